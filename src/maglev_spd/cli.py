@@ -1,0 +1,82 @@
+"""The ``maglev-spd`` command line (design.md §2).
+
+Each subcommand is a thin layer: it reads files, builds the stages from validated
+configuration, runs them with a progress bar, writes files and prints a rich summary.
+User mistakes end with one line on stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from maglev_spd.errors import SpdError
+from maglev_spd.recording import read_recording, summarize
+
+app = typer.Typer(
+    name="maglev-spd",
+    help="Speed and position detection for maglev trains from raw onboard sensor signals.\n\n"
+    "Units: time in seconds, phase in electrical degrees (0-60 per 86 mm tooth-slot period), "
+    "positions in metres, joint widths and gaps in millimetres, speeds in m/s (km/h in "
+    "summaries).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+simulate_app = typer.Typer(
+    help="Simulate a recording with truth (seeded).", no_args_is_help=True, rich_markup_mode=None
+)
+app.add_typer(simulate_app, name="simulate")
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+@app.command()
+def info(
+    path: Annotated[Path, typer.Argument(help="Recording (.parquet or .csv).")],
+) -> None:
+    """Summarise a recording: duration [s], sample rate [Hz], channels, time gaps, truth."""
+    rec = read_recording(path)
+    s = summarize(rec)
+    table = Table(title=f"{path}", show_header=False)
+    for key in ("kind", "rows", "duration_s", "sample_rate_hz", "time_gaps",
+                "largest_time_gap_s", "embedded_config"):
+        val = s[key]
+        table.add_row(key, f"{val:.6g}" if isinstance(val, float) else str(val))
+    table.add_row("channels", ", ".join(s["channels"]) or "none")  # type: ignore[arg-type]
+    table.add_row("truth", ", ".join(s["truth"]) or "none")  # type: ignore[arg-type]
+    console.print(table)
+
+
+def _register_subcommands() -> None:
+    # Subsystem commands live beside their subsystem; importing registers them on `app`.
+    from maglev_spd import cli_longstator  # noqa: F401
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: run the app, turning user mistakes into one line and exit code 2."""
+    _register_subcommands()
+    try:
+        app(args=argv, standalone_mode=False)
+    except SpdError as exc:
+        err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        sys.exit(2)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        err_console.print("aborted")
+        sys.exit(130)
+    except Exception as exc:
+        # typer's (vendored click) usage errors: they know how to show themselves.
+        show = getattr(exc, "show", None)
+        if callable(show) and hasattr(exc, "exit_code"):
+            show()
+            sys.exit(2)
+        raise

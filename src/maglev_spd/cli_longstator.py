@@ -1,0 +1,1 @@
+"""Long-stator subcommands (simulate longstator, switch, evaluate, report)."""

@@ -1,0 +1,334 @@
+"""Validated configuration: ``vehicle.toml`` (sensor geometry, algorithm parameters) and
+``line.toml`` (stator gaps, rail panels, joint map).
+
+Every key has a unit in its name, a documented default and an allowed range. Unknown keys
+and out-of-range values raise :class:`~maglev_spd.errors.ConfigError` naming the file, the
+key, the value received and what is allowed.
+
+Examples
+--------
+>>> v = VehicleConfig()
+>>> v.longstator.tooth_slot_period_mm
+86.0
+>>> v2 = vehicle_from_toml_text("[longstator]\\nsample_period_s = 0.00025\\n")
+>>> v2.longstator.sample_period_s
+0.00025
+>>> vehicle_from_toml_text("[longstator]\\nsample_period = 1\\n")
+Traceback (most recent call last):
+...
+maglev_spd.errors.ConfigError: <text>: key longstator.sample_period = 1: unknown key (allowed: ...)
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+import tomli_w
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from maglev_spd.errors import ConfigError
+
+__all__ = [
+    "GapSensorConfig",
+    "LevitationPoint",
+    "LineConfig",
+    "LongStatorLineConfig",
+    "LongStatorSensorConfig",
+    "ShortStatorLineConfig",
+    "SwitchingConfig",
+    "VehicleConfig",
+    "line_from_toml_text",
+    "load_line",
+    "load_vehicle",
+    "to_toml_text",
+    "vehicle_from_toml_text",
+]
+
+
+class _Strict(BaseModel):
+    """Base: unknown keys are errors, values are validated on assignment too."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+
+# --------------------------------------------------------------------------- vehicle
+
+
+class LongStatorSensorConfig(_Strict):
+    """Geometry of the two redundant long-stator positioning sensors (paper A §1, §6)."""
+
+    tooth_slot_period_mm: float = Field(
+        86.0, ge=10.0, le=500.0, description="Tooth-slot period τ of the long stator [mm]."
+    )
+    sensor_spacing_periods: int = Field(
+        3,
+        ge=1,
+        le=50,
+        description="Distance between sensor 1 and sensor 2 in tooth-slot periods; sensor 1 "
+        "leads in the forward direction, so n1 - n2 = this calibrated offset [periods].",
+    )
+    sample_period_s: float = Field(
+        0.0005, ge=1e-5, le=0.01, description="Sensor sample period [s] (paper A: 500 µs)."
+    )
+    count_modulus: int = Field(
+        65536,
+        ge=16,
+        le=2**32,
+        description="Modulus at which the firmware's tooth-slot counter wraps [counts].",
+    )
+
+    @property
+    def sensor_spacing_mm(self) -> float:
+        """Sensor spacing [mm] = periods × τ (258 mm by default)."""
+        return self.sensor_spacing_periods * self.tooth_slot_period_mm
+
+
+class SwitchingConfig(_Strict):
+    """Parameters of paper A's switching algorithms (§2–§6) and of their preprocessing."""
+
+    detector: Literal["prediction", "full", "simplified"] = Field(
+        "simplified",
+        description="Decision statistic: 'prediction' = NLMS error of p_ha (§3), 'full' = "
+        "wavelet denoising then prediction (§4), 'simplified' = multiscale product (§5).",
+    )
+    nlms_order: int = Field(2, ge=1, le=64, description="NLMS predictor length m [samples].")
+    nlms_eps: float = Field(
+        1e-6, ge=0.0, le=1e3, description="Regularisation of μ = 1/(ε + ‖p‖²) [deg²]."
+    )
+    wavelet: str = Field("haar", description="Orthogonal wavelet name from pywt (e.g. haar, db2).")
+    levels: int = Field(2, ge=2, le=6, description="SWT levels J (the product uses J-1 and J).")
+    product_offset_c: float = Field(
+        0.5, ge=0.0, le=1.0, description="c of Eq. 12, k' = k + int(c(2^{j+1}N - 1)) [-]."
+    )
+    product_threshold: float = Field(
+        10.0, gt=0.0, le=1e6, description="Threshold T on the multiscale product [deg²]."
+    )
+    prediction_threshold_deg: float = Field(
+        20.0, gt=0.0, le=360.0, description="Threshold on |prediction error| for 'prediction' "
+        "and 'full' [deg].",
+    )
+    spike_tolerance_deg: float = Field(
+        12.0, ge=0.0, le=30.0, description="A jump of 60 ± this between samples is a "
+        "phase/count edge spike (§2) [deg].",
+    )
+    spike_edge_window_deg: float = Field(
+        12.0, ge=0.0, le=30.0, description="Spikes are only removed while the raw phase lies "
+        "within this distance of the period boundary 0/60 [deg].",
+    )
+    recovery_samples: int = Field(
+        40, ge=1, le=100000, description="A switched-away sensor is re-admitted after its "
+        "statistic stayed below threshold for this many samples after leaving the gap [samples].",
+    )
+    agreement_tolerance_deg: float = Field(
+        10.0, gt=0.0, le=30.0, description="Two sensors agree when their referred phases differ "
+        "by less than this [deg].",
+    )
+
+
+class GapSensorConfig(_Strict):
+    """Four-probe eddy-current levitation gap sensor of one levitation point (paper B §1.1)."""
+
+    probe_offsets_mm: list[float] = Field(
+        default_factory=lambda: [0.0, 80.0, 160.0, 240.0],
+        min_length=2,
+        max_length=8,
+        description="Probe centre positions along the rail, probe 1 first (leading when moving "
+        "forward) [mm].",
+    )
+    probe_diameter_mm: float = Field(
+        30.0, ge=1.0, le=200.0, description="Sensing footprint of one probe along the rail [mm]."
+    )
+    sample_rate_hz: float = Field(
+        10000.0, ge=100.0, le=1e6, description="Gap sensor sample rate [Hz]."
+    )
+    range_min_mm: float = Field(0.0, ge=-10.0, le=50.0, description="Lower clip of reading [mm].")
+    range_max_mm: float = Field(30.0, ge=1.0, le=100.0, description="Upper clip of reading [mm].")
+
+    @model_validator(mode="after")
+    def _check(self) -> GapSensorConfig:
+        offs = self.probe_offsets_mm
+        if any(b <= a for a, b in zip(offs, offs[1:], strict=False)):
+            raise ValueError(f"probe_offsets_mm must be strictly increasing, got {offs}")
+        if self.range_max_mm <= self.range_min_mm:
+            raise ValueError("range_max_mm must be greater than range_min_mm")
+        return self
+
+
+class LevitationPoint(_Strict):
+    """One levitation point (one gap sensor) on the train."""
+
+    offset_m: float = Field(
+        ..., ge=-500.0, le=500.0, description="Longitudinal offset of probe 1 behind the train "
+        "reference point (positive = towards the rear) [m].",
+    )
+    side: Literal["left", "right"] = Field(..., description="Rail side.")
+
+
+def _default_points() -> list[LevitationPoint]:
+    # 3 cars of 15 m, 5 levitation modules per car side, points at module ends.
+    points = []
+    for car in range(3):
+        for module in range(5):
+            for side in ("left", "right"):
+                offset = car * 15.5 + 1.0 + module * 2.7
+                points.append(LevitationPoint(offset_m=round(offset, 3), side=side))
+    return points
+
+
+class VehicleConfig(_Strict):
+    """Everything that belongs to the vehicle: sensors and algorithm parameters."""
+
+    longstator: LongStatorSensorConfig = Field(default_factory=LongStatorSensorConfig)
+    switching: SwitchingConfig = Field(default_factory=SwitchingConfig)
+    gap_sensor: GapSensorConfig = Field(default_factory=GapSensorConfig)
+    levitation_points: list[LevitationPoint] = Field(default_factory=_default_points)
+
+
+# --------------------------------------------------------------------------- line
+
+
+class LongStatorLineConfig(_Strict):
+    """Large joint gaps between long-stator sections (paper A Fig. 3)."""
+
+    gap_length_mm: float = Field(
+        172.0, ge=1.0, le=2000.0, description="Length of a large joint gap (about 2τ) [mm]."
+    )
+    gap_spacing_m: float = Field(
+        24.768, ge=1.0, le=10000.0, description="Distance between gaps (girder length 288τ) [m]."
+    )
+    first_gap_m: float = Field(
+        12.0, ge=0.0, le=1e6, description="Position of the first gap's start [m]."
+    )
+    gap_positions_m: list[float] | None = Field(
+        None, description="Explicit gap start positions [m]; overrides spacing when given."
+    )
+
+    def gap_starts_m(self, start_m: float, stop_m: float) -> list[float]:
+        """Gap start positions within ``[start_m, stop_m]`` [m]."""
+        if self.gap_positions_m is not None:
+            return sorted(g for g in self.gap_positions_m if start_m <= g <= stop_m)
+        out = []
+        g = self.first_gap_m
+        while g <= stop_m:
+            if g >= start_m:
+                out.append(g)
+            g += self.gap_spacing_m
+        if start_m < self.first_gap_m:
+            g = self.first_gap_m - self.gap_spacing_m
+            while g >= start_m:
+                out.append(g)
+                g -= self.gap_spacing_m
+        return sorted(out)
+
+
+class ShortStatorLineConfig(_Strict):
+    """Rail panels of a short-stator line (paper B §1.2.3)."""
+
+    panel_lengths_m: list[float] = Field(
+        default_factory=lambda: [12.0, 24.0],
+        min_length=1,
+        description="Standard rail-panel lengths D_1..D_n [m].",
+    )
+    joint_map: str | None = Field(
+        None, description="Path of the joint map (joints.csv/.parquet) of the line, if known."
+    )
+
+
+class LineConfig(_Strict):
+    """Everything that belongs to the line."""
+
+    longstator: LongStatorLineConfig = Field(default_factory=LongStatorLineConfig)
+    shortstator: ShortStatorLineConfig = Field(default_factory=ShortStatorLineConfig)
+
+
+# --------------------------------------------------------------------------- I/O
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def _field_hint(model: type[BaseModel], loc: tuple[Any, ...]) -> str:
+    """Allowed keys or range of the field at ``loc`` (best effort, for messages)."""
+    current: Any = model
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        fields = getattr(current, "model_fields", None)
+        if fields is None or part not in fields:
+            names = ", ".join(sorted(fields)) if fields else "none"
+            return f"allowed: {names}"
+        info = fields[part]
+        ann = info.annotation
+        inner = getattr(ann, "__args__", None)
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            current = ann
+        elif inner and isinstance(inner[0], type) and issubclass(inner[0], BaseModel):
+            current = inner[0]
+        else:
+            bounds = []
+            for meta in info.metadata:
+                for key, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<")):
+                    val = getattr(meta, key, None)
+                    if val is not None:
+                        bounds.append(f"{sym} {val}")
+            desc = info.description or ""
+            rng = " and ".join(bounds)
+            return f"allowed: {rng}; {desc}" if rng else f"expected: {desc}"
+    return ""
+
+
+def _validate(model: type[M], data: dict[str, Any], source: str) -> M:
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = tuple(err["loc"])
+        key = ".".join(str(p) for p in loc) or "<root>"
+        value = err.get("input")
+        if err["type"] == "extra_forbidden":
+            hint = _field_hint(model, loc[:-1] + ("\0",))
+            msg = f"unknown key ({hint})"
+        else:
+            hint = _field_hint(model, loc)
+            msg = f"{err['msg']} ({hint})" if hint else err["msg"]
+        raise ConfigError(f"{source}: key {key} = {value!r}: {msg}") from None
+
+
+def _parse(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+
+
+def vehicle_from_toml_text(text: str, source: str = "<text>") -> VehicleConfig:
+    """Parse and validate ``vehicle.toml`` text."""
+    return _validate(VehicleConfig, _parse(text, source), source)
+
+
+def line_from_toml_text(text: str, source: str = "<text>") -> LineConfig:
+    """Parse and validate ``line.toml`` text."""
+    return _validate(LineConfig, _parse(text, source), source)
+
+
+def _read(path: str | Path) -> str:
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+
+
+def load_vehicle(path: str | Path | None) -> VehicleConfig:
+    """Load ``vehicle.toml`` (defaults when ``path`` is None)."""
+    return VehicleConfig() if path is None else vehicle_from_toml_text(_read(path), str(path))
+
+
+def load_line(path: str | Path | None) -> LineConfig:
+    """Load ``line.toml`` (defaults when ``path`` is None)."""
+    return LineConfig() if path is None else line_from_toml_text(_read(path), str(path))
+
+
+def to_toml_text(config: BaseModel) -> str:
+    """Serialise a configuration to TOML (``None`` values are omitted)."""
+    return tomli_w.dumps(config.model_dump(mode="json", exclude_none=True))
