@@ -1,0 +1,1 @@
+"""Long-stator (high-speed) redundant positioning: simulation, preprocessing, detectors, switching."""

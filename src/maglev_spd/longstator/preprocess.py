@@ -1,0 +1,126 @@
+"""Counter unwrap, the converted phase ``p_ha = 60 n + p_h`` (paper A Eq. 1) and removal of
+the ~60° spikes caused by slightly misaligned phase and count edges (paper A §2).
+
+References
+----------
+Paper A (He et al., Sensors 2012), §2, Eq. 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from maglev_spd.errors import InputError
+from maglev_spd.stage import Outputs, Stage
+
+__all__ = ["PhaseConverter"]
+
+PERIOD_DEG = 60.0
+
+
+@njit(cache=True)
+def _convert_kernel(
+    phase: np.ndarray,
+    count: np.ndarray,
+    modulus: int,
+    tol: float,
+    window: float,
+    st_i: np.ndarray,
+    st_f: np.ndarray,
+    out_pha: np.ndarray,
+    out_n: np.ndarray,
+    out_spike: np.ndarray,
+) -> None:
+    """``st_i = [started, last_raw_count, unwrapped_count]``, ``st_f = [last_clean_pha]``."""
+    half = modulus // 2
+    for s in range(phase.shape[0]):
+        raw = count[s] % modulus
+        if st_i[0] == 0:
+            st_i[0] = 1
+            st_i[2] = raw
+        else:
+            step = (raw - st_i[1]) % modulus
+            if step >= half:
+                step -= modulus
+            st_i[2] += step
+        st_i[1] = raw
+        pha = PERIOD_DEG * st_i[2] + phase[s]
+        spike = False
+        if st_f[1] > 0.0:  # a previous converted value exists
+            jump = abs(pha - st_f[0])
+            near_edge = phase[s] < window or phase[s] > PERIOD_DEG - window
+            if near_edge and abs(jump - PERIOD_DEG) < tol:
+                # §2: "make the current sampling phase equal to the former"
+                pha = st_f[0]
+                spike = True
+        st_f[0] = pha
+        st_f[1] = 1.0
+        out_pha[s] = pha
+        out_n[s] = st_i[2]
+        out_spike[s] = spike
+
+
+class PhaseConverter(Stage):
+    """Unwrap the firmware counter and form the converted phase ``p_ha`` without edge spikes.
+
+    Parameters
+    ----------
+    count_modulus
+        Modulus at which the firmware counter wraps [counts].
+    spike_tolerance_deg
+        A jump of ``60 ± tolerance`` from the previous converted value is a spike [deg].
+    spike_edge_window_deg
+        Spikes are only removed while the raw phase is within this distance of 0 or 60,
+        where phase and count edges can disagree [deg].
+
+    Notes
+    -----
+    ``process(phase_deg, count)`` returns ``p_ha`` (absolute: ``60·n + p_h`` with ``n`` the
+    unwrapped count, starting at the first raw count), ``count_unwrapped`` (int64) and
+    ``spike`` (bool: the sample was replaced by the previous value). Latency 0.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> conv = PhaseConverter(count_modulus=16)
+    >>> out = conv.process(np.array([50.0, 58.0, 1.0, 4.0]), np.array([15, 15, 15, 0]))
+    >>> out["p_ha"].tolist(), out["spike"].tolist()   # 3rd sample: phase wrapped, count not
+    ([950.0, 958.0, 958.0, 964.0], [False, False, True, False])
+    """
+
+    latency_samples = 0
+
+    def __init__(
+        self,
+        count_modulus: int = 65536,
+        spike_tolerance_deg: float = 12.0,
+        spike_edge_window_deg: float = 12.0,
+    ) -> None:
+        if not (isinstance(count_modulus, int | np.integer) and count_modulus >= 4):
+            raise InputError(f"count_modulus={count_modulus!r} must be an integer >= 4")
+        self.count_modulus = int(count_modulus)
+        self.spike_tolerance_deg = float(spike_tolerance_deg)
+        self.spike_edge_window_deg = float(spike_edge_window_deg)
+        super().__init__()
+
+    def _reset(self) -> None:
+        self._state = {"int": np.zeros(3, np.int64), "float": np.zeros(2)}
+
+    def process(self, *arrays: np.ndarray) -> Outputs:
+        """Process one block of ``(phase_deg, count)``."""
+        phase, count = arrays
+        phase = np.ascontiguousarray(phase, dtype=np.float64)
+        count = np.ascontiguousarray(count, dtype=np.int64)
+        if phase.shape != count.shape or phase.ndim != 1:
+            raise InputError(
+                f"phase and count must be 1-D of equal length, got {phase.shape}, {count.shape}"
+            )
+        n = len(phase)
+        pha = np.empty(n)
+        cnt = np.empty(n, np.int64)
+        spike = np.empty(n, np.bool_)
+        st = self._state
+        _convert_kernel(phase, count, self.count_modulus, self.spike_tolerance_deg,
+                        self.spike_edge_window_deg, st["int"], st["float"], pha, cnt, spike)
+        return {"p_ha": pha, "count_unwrapped": cnt, "spike": spike}
