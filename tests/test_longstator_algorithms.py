@@ -1,0 +1,153 @@
+"""Converter, detectors and the paper's switcher on synthetic signals with known answers."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from maglev_spd.errors import InputError
+from maglev_spd.longstator.detectors import DETECTORS, make_detector
+from maglev_spd.longstator.preprocess import PhaseConverter
+from maglev_spd.longstator.switching import EVENT_KINDS, PaperSwitcher
+
+from stage_contract import check_stage_contract, split_points
+
+PAPER_DELAY = {"prediction": 0, "full": 4, "simplified": 2}  # §5, Eqs. 14–15
+
+
+def _split(true: np.ndarray, modulus: int = 65536) -> tuple[np.ndarray, np.ndarray]:
+    count = np.floor(true / 60.0).astype(np.int64)
+    return true - 60.0 * count, np.mod(count, modulus)
+
+
+def _two_sensors(n: int = 1200, slope: float = 1.5, loss_at: tuple[int, int] = (300, 700),
+                 start: float = 60.0 * 65530):
+    """Sensor 1 loses a count at loss_at[0], sensor 2 at loss_at[1] (3 periods behind)."""
+    true = start + slope * np.arange(n)
+    p1, n1 = _split(true)
+    p2, n2 = _split(true - 180.0)
+    n1 = n1.copy()
+    n2 = n2.copy()
+    step = -1 if slope > 0 else 1
+    n1[loss_at[0]:] += step
+    n2[loss_at[1]:] += step
+    return true, np.mod(n1, 65536), p1, np.mod(n2, 65536), p2
+
+
+def test_converter_unwraps_counter() -> None:
+    true = 60.0 * 65534 + 2.0 * np.arange(400)
+    phase, count = _split(true)
+    out = PhaseConverter(count_modulus=65536).process(phase, count)
+    np.testing.assert_allclose(out["p_ha"], true)
+    assert out["count_unwrapped"][-1] == 65534 + 13
+
+
+def test_converter_removes_edge_spikes_only_near_edges() -> None:
+    true = 1000 * 60.0 + 0.5 * np.arange(300)
+    phase, count = _split(true)
+    count = count.copy()
+    edges = np.flatnonzero(np.diff(count)) + 1
+    count[edges] -= 1  # the count edge lags the phase wrap by one sample
+    out = PhaseConverter().process(phase, count)
+    assert out["spike"][edges].all()
+    assert np.max(np.abs(out["p_ha"] - true)) <= 0.5 + 1e-9  # held for one sample
+    # a 60-degree jump far from the period boundary is a real change: kept
+    phase2 = np.full(10, 30.0)
+    count2 = np.r_[np.full(5, 100), np.full(5, 99)]
+    out2 = PhaseConverter().process(phase2, count2)
+    assert not out2["spike"].any()
+
+
+@given(splits=split_points(500))
+def test_converter_chunked(splits: list[int]) -> None:
+    true = 60.0 * 65530 + 1.7 * np.arange(500)
+    phase, count = _split(true)
+    check_stage_contract(lambda: PhaseConverter(), [phase, count], splits)
+
+
+@pytest.mark.parametrize("name", list(DETECTORS))
+@pytest.mark.parametrize("slope", [0.3, 1.9, -1.9])
+def test_detector_delay_matches_paper(name: str, slope: float) -> None:
+    """Measured delay from the first distorted sample to the first flag (Eqs. 14–15).
+
+    A lost count lags the motion: -60 deg moving forward, +60 deg in reverse.
+    """
+    step_at = 150
+    x = 6000.0 + slope * np.arange(300)
+    x[step_at:] -= 60.0 * np.sign(slope)
+    det = make_detector(name)
+    flags = det.process(x)["flag"]
+    first = int(np.argmax(flags[20:])) + 20
+    assert first - step_at == PAPER_DELAY[name] == det.latency_samples
+
+
+@pytest.mark.parametrize("name", list(DETECTORS))
+def test_detector_quiet_on_clean_motion(name: str) -> None:
+    x = 6000.0 + 1.9 * np.arange(2000) + np.random.default_rng(0).normal(0, 0.2, 2000)
+    assert not make_detector(name).process(x)["flag"][20:].any()
+
+
+@pytest.mark.parametrize("name", list(DETECTORS))
+@given(splits=split_points(300))
+def test_detector_chunked(name: str, splits: list[int]) -> None:
+    x = 6000.0 + 1.2 * np.arange(300) + np.random.default_rng(1).normal(0, 0.3, 300)
+    x[120:] -= 60.0
+    check_stage_contract(lambda: make_detector(name), [x], splits)
+
+
+def test_make_detector_rejects_unknown() -> None:
+    with pytest.raises(InputError, match="choose one of prediction, full, simplified"):
+        make_detector("wavelets")
+
+
+@pytest.mark.parametrize("name", list(DETECTORS))
+@pytest.mark.parametrize("slope", [1.5, -1.5])
+def test_switcher_corrects_both_losses(name: str, slope: float) -> None:
+    loss = (300, 700) if slope > 0 else (700, 300)  # in reverse, sensor 2 meets the gap first
+    true, n1, p1, n2, p2 = _two_sensors(slope=slope, loss_at=loss)
+    out = PaperSwitcher(name).process(p1, n1, p2, n2)
+    err = out["phase_unwrapped_deg"] - true
+    delay = PAPER_DELAY[name]
+    wrong = np.flatnonzero(np.abs(err) > 1e-6)
+    # only the detector's delay after a loss of the *active* sensor is wrong, never
+    # afterwards (no count slip); in reverse the first loss hits the inactive sensor 2
+    hits = [loss[0], loss[1]] if slope > 0 else [loss[0]]
+    expected = sorted(i for h in hits for i in range(h, h + delay))
+    assert wrong.tolist() == expected
+    kinds = [EVENT_KINDS[int(k)] for k in out["event_kind"]]
+    # forward: 1 -> 2 at the first loss, 2 -> 1 at the second; reverse: the inactive sensor 2
+    # is corrected without a switch, then 1 -> 2
+    assert kinds.count("switch") == (2 if slope > 0 else 1)
+    assert kinds.count("count-correction") == 2
+    assert not out["alarm"][loss[1] + delay:].any()
+
+
+def test_switcher_alarm_when_both_distorted() -> None:
+    true, n1, p1, n2, p2 = _two_sensors(loss_at=(300, 302))
+    out = PaperSwitcher("simplified", recovery_samples=40).process(p1, n1, p2, n2)
+    assert out["alarm"][304:320].all()
+    assert (out["active"][304:320] == 0).all()
+    # the held output is the last trusted value, never a wrong count presented as trusted
+    assert np.all(out["phase_unwrapped_deg"][304:320] <= true[304])
+
+
+def test_switcher_guard_catches_silent_loss_of_inactive_sensor() -> None:
+    # sensor 2 silently changes its count (its detector threshold is huge)
+    true, n1, p1, n2, p2 = _two_sensors(loss_at=(10**6, 500))
+    sw = PaperSwitcher("prediction", detector_params={"threshold": 1e9}, recovery_samples=30)
+    out = sw.process(p1, n1, p2, n2)
+    np.testing.assert_allclose(out["phase_unwrapped_deg"], true)
+    kinds = [EVENT_KINDS[int(k)] for k in out["event_kind"]]
+    assert "disagreement" in kinds and "count-correction" in kinds
+    assert out["alarm"][500:530].all() and not out["alarm"][600:].any()
+
+
+@given(splits=split_points(1200), name=st.sampled_from(list(DETECTORS)))
+def test_switcher_chunked(splits: list[int], name: str) -> None:
+    true, n1, p1, n2, p2 = _two_sensors()
+    check_stage_contract(lambda: PaperSwitcher(name), [p1, n1, p2, n2], splits)
+
+
+def test_switcher_rejects_mismatched_arrays() -> None:
+    with pytest.raises(InputError, match="one length"):
+        PaperSwitcher().process(np.zeros(3), np.zeros(3), np.zeros(2), np.zeros(3))
