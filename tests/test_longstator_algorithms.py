@@ -119,7 +119,7 @@ def test_switcher_corrects_both_losses(name: str, slope: float) -> None:
     # is corrected without a switch, then 1 -> 2
     assert kinds.count("switch") == (2 if slope > 0 else 1)
     assert kinds.count("count-correction") == 2
-    assert not out["alarm"][loss[1] + delay:].any()
+    assert not out["alarm"][max(loss) + delay:].any()
 
 
 def test_switcher_alarm_when_both_distorted() -> None:
