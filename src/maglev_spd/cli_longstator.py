@@ -1,1 +1,226 @@
-"""Long-stator subcommands (simulate longstator, switch, evaluate, report)."""
+"""Long-stator subcommands: ``simulate longstator``, ``switch``, ``evaluate``, ``report``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from maglev_spd.cli import app, console, simulate_app
+from maglev_spd.config import (
+    LineConfig,
+    VehicleConfig,
+    line_from_toml_text,
+    load_line,
+    load_vehicle,
+    vehicle_from_toml_text,
+)
+from maglev_spd.errors import ConfigError, RecordingError
+from maglev_spd.recording import (
+    Recording,
+    check_longstator,
+    read_recording,
+    read_table,
+    write_recording,
+    write_table,
+)
+
+DETECTOR_HELP = (
+    "Decision statistic: 'prediction' (paper A §3, NLMS error, 0-sample delay), 'full' "
+    "(§4, wavelet denoising + prediction, 4 samples = 2 ms) or 'simplified' (§5, multiscale "
+    "product, 2 samples = 1 ms)."
+)
+
+
+def events_path(out: Path) -> Path:
+    """Where the events table of a switching result lives: ``OUT.events.<suffix>``."""
+    return out.with_name(out.stem + ".events" + out.suffix)
+
+
+def configs_for(rec: Recording, vehicle: Path | None, line: Path | None
+                ) -> tuple[VehicleConfig, LineConfig]:
+    """Embedded configuration of a recording, overridden by files given on the command line."""
+    if vehicle is not None:
+        v = load_vehicle(vehicle)
+    elif rec.vehicle_toml:
+        v = vehicle_from_toml_text(rec.vehicle_toml, f"{rec.path} (embedded vehicle.toml)")
+    else:
+        v = VehicleConfig()
+    if line is not None:
+        ln = load_line(line)
+    elif rec.line_toml:
+        ln = line_from_toml_text(rec.line_toml, f"{rec.path} (embedded line.toml)")
+    else:
+        ln = LineConfig()
+    return v, ln
+
+
+def progress_bar() -> Progress:
+    """The progress bar used by long commands."""
+    return Progress(TextColumn("{task.description}"), BarColumn(),
+                    TextColumn("{task.completed}/{task.total}"), TimeRemainingColumn(),
+                    console=console, transient=True)
+
+
+VehicleOpt = Annotated[Path | None, typer.Option(
+    "--vehicle", help="vehicle.toml (overrides the recording's embedded one).")]
+LineOpt = Annotated[Path | None, typer.Option(
+    "--line", help="line.toml (overrides the recording's embedded one).")]
+
+
+@simulate_app.command("longstator")
+def simulate_longstator_cmd(
+    out: Annotated[Path, typer.Option("-o", "--out", help="Recording to write (.parquet/.csv).")],
+    scenario: Annotated[str, typer.Option(help="constant, accelerate, brake-to-stop, "
+                                          "stop-in-gap, reverse or stop-and-go.")] = "constant",
+    seed: Annotated[int, typer.Option(help="Random seed (same seed, same recording).")] = 0,
+    noise: Annotated[str, typer.Option(help="Noise level: low, nominal or high.")] = "nominal",
+    duration_s: Annotated[float | None, typer.Option(help="Duration [s] (default: the "
+                                                     "scenario's).")] = None,
+    speed_kmh: Annotated[float | None, typer.Option(help="Cruising speed [km/h] (0-20).")] = None,
+    vehicle: VehicleOpt = None,
+    line: LineOpt = None,
+) -> None:
+    """Simulate two redundant long-stator positioning sensors over stator joint gaps."""
+    from maglev_spd.longstator.simulate import NOISE_LEVELS, SCENARIOS, simulate_longstator
+
+    if scenario not in SCENARIOS:
+        raise ConfigError(f"--scenario {scenario!r} unknown; choose one of {', '.join(SCENARIOS)}")
+    if noise not in NOISE_LEVELS:
+        raise ConfigError(f"--noise {noise!r} unknown; choose one of {', '.join(NOISE_LEVELS)}")
+    with console.status("simulating ..."):
+        rec = simulate_longstator(scenario, seed=seed, noise=noise, duration_s=duration_s,
+                                  speed_kmh=speed_kmh, vehicle=load_vehicle(vehicle),
+                                  line=load_line(line))
+    write_recording(rec, out)
+    console.print(f"wrote {out}: {len(rec)} samples, {float(rec.t[-1] - rec.t[0]):.2f} s, "
+                  f"scenario {scenario}, seed {seed}, noise {noise}")
+
+
+@app.command()
+def switch(
+    recording: Annotated[Path, typer.Argument(help="Long-stator recording (.parquet/.csv).")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Result table to write; the events "
+                                      "go to OUT.events.<suffix>.")],
+    detector: Annotated[str | None, typer.Option(help=DETECTOR_HELP)] = None,
+    block_ms: Annotated[float, typer.Option(help="Block length fed to the streaming stages "
+                                            "[ms] (0 = whole recording).")] = 20.0,
+    vehicle: VehicleOpt = None,
+    line: LineOpt = None,
+) -> None:
+    """Switch between the two positioning sensors (paper A §6): one continuous phase."""
+    from maglev_spd.longstator.run import run_switching
+    from maglev_spd.longstator.switching import switcher_from_config
+
+    rec = read_recording(recording)
+    check_longstator(rec)
+    v, _ = configs_for(rec, vehicle, line)
+    if detector is not None and detector not in ("prediction", "full", "simplified"):
+        raise ConfigError(f"--detector {detector!r}; choose prediction, full or simplified")
+    sw = switcher_from_config(v.longstator, v.switching, detector)
+    block = int(round(block_ms * 1e-3 / v.longstator.sample_period_s)) if block_ms > 0 else None
+    with progress_bar() as bar:
+        task = bar.add_task(f"switching ({sw.detector})", total=len(rec))
+        result = run_switching(rec.columns, sw, block_size=block,
+                               progress=lambda done: bar.update(task, completed=done))
+    write_table(result.output, out)
+    write_table(result.events, events_path(out))
+    kinds = list(result.events["kind"])
+    table = Table(title=f"switching result ({sw.detector} detector)")
+    for col in ("samples", "switches", "count corrections", "alarm samples", "active 1/2/0"):
+        table.add_column(col, justify="right")
+    act = result.output["active"]
+    table.add_row(str(len(rec)), str(kinds.count("switch")), str(kinds.count("count-correction")),
+                  str(int(result.output["alarm"].sum())),
+                  f"{int((act == 1).sum())}/{int((act == 2).sum())}/{int((act == 0).sum())}")
+    console.print(table)
+    console.print(f"wrote {out} and {events_path(out)}")
+
+
+def _read_events(out: Path) -> dict[str, np.ndarray]:
+    path = events_path(out)
+    if not path.exists():
+        raise RecordingError("events table missing (run `maglev-spd switch` to write it)",
+                             path=str(path))
+    try:
+        import pyarrow.parquet as pq
+
+        if path.suffix == ".parquet":
+            tab = pq.read_table(path)
+            return {c: tab.column(c).to_numpy(zero_copy_only=False) for c in tab.column_names}
+        import pyarrow.csv as pacsv
+
+        tab = pacsv.read_csv(path)
+        return {c: tab.column(c).to_numpy(zero_copy_only=False) for c in tab.column_names}
+    except Exception as exc:  # noqa: BLE001 - any read failure is a bad input file
+        raise RecordingError(f"unreadable events table ({exc})", path=str(path)) from None
+
+
+def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
+    """A rich table of switching metrics, one row per algorithm."""
+    table = Table(title=title)
+    cols = ("count slips", "false sw", "missed sw", "delay med", "delay p99",
+            "max err [deg]", "max err excl [deg]", "alarm samples")
+    table.add_column("detector")
+    for c in cols:
+        table.add_column(c, justify="right")
+    for name, m in rows.items():
+        d = np.asarray(m["delays_samples"], float)
+        table.add_row(name, str(m["count_slips"]), str(m["false_switches"]),
+                      str(m["missed_switches"]),
+                      f"{np.median(d):.1f}" if len(d) else "-",
+                      f"{np.quantile(d, 0.99):.1f}" if len(d) else "-",
+                      f"{m['max_phase_error_deg']:.2f}", f"{m['max_phase_error_excl_deg']:.2f}",
+                      str(m["alarm_samples"]))
+    return table
+
+
+@app.command()
+def evaluate(
+    result: Annotated[Path, typer.Argument(help="Result of `switch` (or `gaps`).")],
+    truth: Annotated[Path, typer.Option("--truth", help="The simulated recording with truth.")],
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the metrics as "
+                                                  "JSON here.")] = None,
+) -> None:
+    """Score a result against the truth of its recording (design.md §6 metrics)."""
+    from maglev_spd.evaluation.longstator import evaluate_switching
+
+    columns, _ = read_table(result)
+    rec = read_recording(truth)
+    if "phase_unwrapped_deg" not in columns:
+        raise RecordingError("not a switching result (no phase_unwrapped_deg column)",
+                             path=str(result))
+    v, _ = configs_for(rec, None, None)
+    m = evaluate_switching(columns, _read_events(result), rec.columns,
+                           spacing_periods=v.longstator.sensor_spacing_periods,
+                           count_modulus=v.longstator.count_modulus)
+    console.print(metrics_table({result.name: m.as_dict()}, f"evaluation against {truth}"))
+    console.print(f"gap zones {m.zones}, distorted {m.distorted_zones}, detected {m.detected}, "
+                  f"false detections {m.false_detections}, RMS phase error "
+                  f"{m.rms_phase_error_deg:.3f} deg")
+    if json_out is not None:
+        json_out.write_text(json.dumps(m.as_dict(), indent=2))
+
+
+@app.command()
+def report(
+    recording: Annotated[Path, typer.Argument(help="Long-stator recording (.parquet/.csv).")],
+    out_dir: Annotated[Path, typer.Option("--out", help="Directory for the PNG figures.")] = Path(
+        "out/report"),
+    vehicle: VehicleOpt = None,
+) -> None:
+    """Figures like paper A's Figs. 5-10 and 12 for a recording, all three detectors."""
+    from maglev_spd.evaluation.figures_longstator import write_longstator_figures
+
+    rec = read_recording(recording)
+    check_longstator(rec)
+    v, _ = configs_for(rec, vehicle, None)
+    with console.status("drawing figures ..."):
+        paths = write_longstator_figures(rec.columns, v, out_dir)
+    for p in paths:
+        console.print(f"wrote {p}")

@@ -159,12 +159,14 @@ def read_table(path: str | Path) -> tuple[dict[str, np.ndarray], dict[bytes, byt
     except (pa.ArrowInvalid, pa.ArrowTypeError, OSError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RecordingError(f"unreadable or truncated file ({first})", path=str(path)) from None
+    if table.num_rows == 0:
+        raise RecordingError("recording has no rows", path=str(path))
     columns: dict[str, np.ndarray] = {}
     for name in table.column_names:
         col = table.column(name)
         if col.null_count:
             row = int(np.flatnonzero(col.is_null().to_numpy(zero_copy_only=False))[0])
-            raise RecordingError("empty value", path=str(path), column=name, row=row)
+            raise RecordingError("empty or NaN value", path=str(path), column=name, row=row)
         if not (pa.types.is_integer(col.type) or pa.types.is_floating(col.type)
                 or pa.types.is_boolean(col.type)):
             raise RecordingError(
@@ -240,7 +242,7 @@ def check_longstator(rec: Recording) -> None:
         bad = (phase < 0.0) | (phase >= 60.0)
         if bad.any():
             row = _first_bad(bad)
-            raise RecordingError(f"phase {phase[row]!r} outside [0, 60) degrees",
+            raise RecordingError(f"phase {float(phase[row])!r} outside [0, 60) degrees",
                                  path=rec.path, column=name, row=row)
         name = f"s{i}_count"
         count = np.asarray(rec.columns[name])
@@ -252,7 +254,7 @@ def check_longstator(rec: Recording) -> None:
             bad = ~np.isfinite(c) | (c != np.round(c))
             if bad.any():
                 row = _first_bad(bad)
-                raise RecordingError(f"count {c[row]!r} is not an integer", path=rec.path,
+                raise RecordingError(f"count {float(c[row])!r} is not an integer", path=rec.path,
                                      column=name, row=row)
         if (np.asarray(count) < 0).any():
             row = _first_bad(np.asarray(count) < 0)

@@ -1,0 +1,214 @@
+"""Long-stator switching metrics against simulator truth (design.md §6).
+
+Definitions (all in samples of the recording):
+
+- *phase error* ``e(k) = phase_unwrapped_deg(k) - (60 truth_count(k) + truth_phase_deg(k))``,
+  not wrapped, so a lost count shows as ±60°.
+- *zone*: a maximal run where ``truth_s{i}_valid`` is False (sensor i under a gap's
+  influence). A zone is *distorted* when the sensor's own converted phase, referred to
+  sensor 1, deviates from truth by more than ``distortion_tol_deg`` inside it; the first
+  such sample is the *first distorted sample*.
+- *detection*: the first ``distortion`` event of that sensor within the zone widened by
+  ``margin_samples``; *switching delay* = detection − first distorted sample; a distorted
+  zone without detection is a *missed switch*.
+- *false switch*: a ``switch`` event away from a sensor that is not inside any widened zone;
+  *false detections*: ``distortion`` events outside every widened zone.
+- *count slips*: over the maximal runs where both sensors are valid, the sum of the changes
+  of the run's typical count error ``round(e / 60)`` (starting from 0).
+- *max phase error excluding entries*: max |e| leaving out ``exclude_samples`` after each
+  first distorted sample of the sensor that was active then.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from maglev_spd.errors import RecordingError
+from maglev_spd.longstator.preprocess import PhaseConverter
+from maglev_spd.longstator.switching import EVENT_KINDS
+
+__all__ = ["SwitchingMetrics", "evaluate_switching", "runs_of"]
+
+_KIND = {v: k for k, v in EVENT_KINDS.items()}
+
+
+def runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal runs ``[start, stop)`` where ``mask`` is True.
+
+    Examples
+    --------
+    >>> runs_of(np.array([0, 1, 1, 0, 1], bool))
+    [(1, 3), (4, 5)]
+    """
+    m = np.r_[False, np.asarray(mask, bool), False]
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+@dataclass
+class SwitchingMetrics:
+    """Scores of one switching run (see the module docstring for definitions)."""
+
+    samples: int
+    zones: int
+    distorted_zones: int
+    detected: int
+    missed_switches: int
+    false_switches: int
+    false_detections: int
+    count_slips: int
+    max_abs_count_error: int
+    delays_samples: list[int] = field(default_factory=list)
+    max_phase_error_deg: float = 0.0
+    rms_phase_error_deg: float = 0.0
+    max_phase_error_excl_deg: float = 0.0
+    alarm_samples: int = 0
+    peak_statistic: list[float] = field(default_factory=list)
+    noise_statistic_p999: float = 0.0
+    noise_statistic_max: float = 0.0
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain dict (for JSON and tables)."""
+        return asdict(self)
+
+
+def _referred_sensor_phase(phase: np.ndarray, count: np.ndarray, modulus: int) -> np.ndarray:
+    return PhaseConverter(count_modulus=modulus).process(phase, count)["p_ha"]
+
+
+def evaluate_switching(  # noqa: PLR0913, PLR0915
+    output: dict[str, np.ndarray],
+    events: dict[str, np.ndarray],
+    recording: dict[str, np.ndarray],
+    *,
+    spacing_periods: int = 3,
+    count_modulus: int = 65536,
+    distortion_tol_deg: float = 5.0,
+    margin_samples: int = 20,
+    exclude_samples: int = 10,
+    statistics: tuple[np.ndarray, np.ndarray] | None = None,
+) -> SwitchingMetrics:
+    """Score a switching output against the truth columns of its recording.
+
+    Parameters
+    ----------
+    output
+        Switching result columns (``phase_unwrapped_deg``, ``active``, ``alarm``).
+    events
+        Events table columns (``index``, ``kind`` as names or codes, ``sensor``).
+    recording
+        Recording columns including ``s{i}_phase``, ``s{i}_count`` and the truth columns
+        ``truth_count``, ``truth_phase_deg``, ``truth_s1_valid``, ``truth_s2_valid``.
+    statistics
+        Optional decision statistics of both sensors' detectors, for the peak-to-noise table.
+    """
+    need = ("truth_count", "truth_phase_deg", "truth_s1_valid", "truth_s2_valid")
+    missing = [c for c in need if c not in recording]
+    if missing:
+        raise RecordingError(f"truth column(s) {', '.join(missing)} missing: cannot evaluate")
+    n = len(output["phase_unwrapped_deg"])
+    if len(recording["truth_count"]) != n:
+        raise RecordingError(
+            f"output has {n} rows but the truth recording has {len(recording['truth_count'])}"
+        )
+    truth = 60.0 * recording["truth_count"].astype(np.float64) + recording["truth_phase_deg"]
+    out = output["phase_unwrapped_deg"].astype(np.float64)
+    turn = 60.0 * count_modulus
+    err = out - truth
+    err -= turn * np.round(err[0] / turn)  # the output's count frame starts at the raw count
+    # each sensor referred to sensor 1, in the same frame as truth
+    referred = []
+    for i in (1, 2):
+        p = _referred_sensor_phase(recording[f"s{i}_phase"], recording[f"s{i}_count"],
+                                   count_modulus)
+        if i == 2:
+            p = p + 60.0 * spacing_periods
+        d = p - truth
+        p = p - turn * np.round(d[0] / turn)
+        referred.append(p - truth)
+    kinds = events.get("kind", np.zeros(0, np.int8))
+    if kinds.dtype.kind in ("U", "S", "O"):
+        codes = np.array([_KIND.get(str(k), 0) for k in kinds], np.int64)
+    else:
+        codes = np.asarray(kinds, np.int64)
+    ev_index = np.asarray(events.get("index", np.zeros(0, np.int64)), np.int64)
+    ev_sensor = np.asarray(events.get("sensor", np.zeros(0, np.int64)), np.int64)
+    active = np.asarray(output["active"], np.int64)
+
+    zones_total = distorted = detected = missed = 0
+    delays: list[int] = []
+    peaks: list[float] = []
+    excluded = np.zeros(n, bool)
+    in_zone = [np.zeros(n, bool), np.zeros(n, bool)]
+    for i in (1, 2):
+        valid = np.asarray(recording[f"truth_s{i}_valid"], bool)
+        for a, b in runs_of(~valid):
+            zones_total += 1
+            lo, hi = max(0, a - margin_samples), min(n, b + margin_samples)
+            in_zone[i - 1][lo:hi] = True
+            dev = np.flatnonzero(np.abs(referred[i - 1][a:b]) > distortion_tol_deg)
+            sel = (codes == _KIND["distortion"]) & (ev_sensor == i) & (ev_index >= lo) & (
+                ev_index < hi)
+            if statistics is not None:
+                peaks.append(float(np.nanmax(np.r_[statistics[i - 1][a:hi], 0.0])))
+            if len(dev) == 0:
+                continue
+            distorted += 1
+            first = a + int(dev[0])
+            if sel.any():
+                detected += 1
+                delays.append(int(ev_index[sel].min()) - first)
+            else:
+                missed += 1
+            if active[max(first - 1, 0)] == i:
+                excluded[first:first + exclude_samples] = True
+    sw = codes == _KIND["switch"]
+    false_sw = 0
+    for idx, new in zip(ev_index[sw], ev_sensor[sw], strict=True):
+        old = 3 - new
+        if not in_zone[old - 1][idx] and idx > 0:
+            false_sw += 1
+    dist = codes == _KIND["distortion"]
+    false_det = sum(
+        1 for idx, s in zip(ev_index[dist], ev_sensor[dist], strict=True)
+        if not in_zone[s - 1][idx]
+    )
+    both_valid = np.asarray(recording["truth_s1_valid"], bool) & np.asarray(
+        recording["truth_s2_valid"], bool)
+    count_err = np.round(err / 60.0).astype(np.int64)
+    slips = 0
+    prev = 0
+    for a, b in runs_of(both_valid):
+        vals, cnts = np.unique(count_err[a:b], return_counts=True)
+        typical = int(vals[np.argmax(cnts)])
+        slips += abs(typical - prev)
+        prev = typical
+    abs_err = np.abs(err)
+    noise_p999 = noise_max = 0.0
+    if statistics is not None:
+        quiet = np.r_[statistics[0][~in_zone[0]], statistics[1][~in_zone[1]]]
+        quiet = quiet[np.isfinite(quiet)]
+        if len(quiet):
+            noise_p999 = float(np.quantile(quiet, 0.999))
+            noise_max = float(np.max(quiet))
+    return SwitchingMetrics(
+        samples=n,
+        zones=zones_total,
+        distorted_zones=distorted,
+        detected=detected,
+        missed_switches=missed,
+        false_switches=false_sw,
+        false_detections=int(false_det),
+        count_slips=int(slips),
+        max_abs_count_error=int(np.max(np.abs(count_err))) if n else 0,
+        delays_samples=delays,
+        max_phase_error_deg=float(abs_err.max()) if n else 0.0,
+        rms_phase_error_deg=float(np.sqrt(np.mean(err**2))) if n else 0.0,
+        max_phase_error_excl_deg=float(abs_err[~excluded].max()) if (~excluded).any() else 0.0,
+        alarm_samples=int(np.count_nonzero(output["alarm"])),
+        peak_statistic=peaks,
+        noise_statistic_p999=noise_p999,
+        noise_statistic_max=noise_max,
+    )
