@@ -1,0 +1,1 @@
+"""Long-stator (high-speed maglev) positioning: sensor physics simulation and switching."""

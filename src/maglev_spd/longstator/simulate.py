@@ -1,0 +1,746 @@
+"""Seeded simulator of the two long-stator positioning sensors (design.md §4, paper A §1–2).
+
+The simulator models the sensor at the coil level and lets the gap behaviour *emerge*:
+
+1. **Motion.** A scenario (:data:`SCENARIOS`) gives a piecewise-constant-acceleration travel
+   profile; sensor 1's reference point is at ``x(t)``, sensor 2 at ``x(t) - 3τ``.
+2. **Stator.** Iron fraction ``ι(v)`` is 1 along a stator section and 0 over a large joint gap,
+   with a cosine fringe of half-width equal to the suspension gap ``g`` at each gap edge. The
+   tooth-slot permeance along the iron is ``1 + m(g)·sin(2πv/τ) + m₃·sin(6πv/τ)``.
+3. **Coils.** Each channel (``s`` ∝ sin, ``c`` ∝ cos) is ``coil_count`` differential coil pairs at
+   pitch τ; a pair is a ``+`` coil at ``u`` and a ``−`` coil at ``u + τ/2`` (the ``c`` pairs are
+   shifted by τ/4). A coil reads ``b_air + b(g)·⟨ι·permeance⟩_w``, the average over its window of
+   width ``w``. Over iron the pair cancels the DC term; a pair straddling a gap edge does not,
+   and pairs over the gap lose their modulation — so abrupt jumps, fading amplitude and the
+   lost tooth-slot count all follow from the geometry.
+4. **Electronics.** Amplitude demodulation with a first-order lag, electronic offsets, additive
+   noise, EMI impulses, 12-bit ADC; then the sensor's own nominal calibration (gain and zero
+   offset for the nominal suspension gap), ``phase = 60·atan2(s, c)/2π mod 60`` and a
+   quadrature (×4) edge counter on two hysteresis comparators whose period count steps at the
+   ``s`` comparator's edge — slightly off the phase wrap, which gives the ~60° spikes of
+   paper A §2 in ``60·n + phase``.
+
+Truth columns give the ideal phase and the unwrapped count of sensor 1, the speed, and per
+sensor whether its coil footprint overlaps a gap's influence zone (the gap plus its fringe).
+
+References
+----------
+He, Long, Xue, "Switching Algorithm for Maglev Train Double-Modular Redundant Positioning
+Sensors", Sensors 12 (2012), §1–2 (signals, count loss at large joint gaps, Eq. 1) and §6.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numba import njit
+from scipy.signal import lfilter
+
+from maglev_spd.config import LineConfig, VehicleConfig, to_toml_text
+from maglev_spd.errors import InputError
+from maglev_spd.recording import Recording
+
+__all__ = [
+    "NOISE_LEVELS",
+    "SCENARIOS",
+    "NoiseLevel",
+    "SensorModel",
+    "simulate_longstator",
+]
+
+SCENARIOS: tuple[str, ...] = (
+    "constant",
+    "accelerate",
+    "brake-to-stop",
+    "stop-in-gap",
+    "reverse",
+    "stop-and-go",
+)
+NOISE_LEVELS: tuple[str, ...] = ("low", "nominal", "high")
+
+# Stator and magnetic circuit (relative units: b(g0) = 1 for the iron term of one coil).
+_NOMINAL_GAP_MM = 10.0  # suspension gap the sensor is calibrated at [mm]
+_GAP_RANGE_MM = (8.0, 12.0)  # suspension gap stays within this band [mm]
+_MAX_MODULATION = 0.95  # tooth-slot modulation depth is capped here at small gaps [-]
+# Modulation depth ranges drawn for 2 and for 3 coil pairs per channel. Deeper modulation lets
+# the coils still over iron keep counting while a gap is under the sensor; these ranges give
+# the single lost count per crossing that paper A §2 reports (shallower: 2, deeper: 0).
+_DEPTH_RANGE = ((0.75, 0.85), (0.42, 0.50))
+_THIRD_HARMONIC = 0.04  # 3rd harmonic of the tooth-slot permeance [-]
+_AIR_LEVEL = 0.35  # coil reading with no iron in front, relative to b(g0) [-]
+_FRINGE_PER_GAP = 1.0  # fringe half-width at a gap edge per mm of suspension gap [-]
+_INFLUENCE_MARGIN_MM = _GAP_RANGE_MM[1] * _FRINGE_PER_GAP + 3.0  # zone beyond a gap edge [mm]
+_ADC_BITS = 12
+_ADC_FULL_SCALE = 2.5  # ADC range ±2.5 × nominal channel amplitude [-]
+_QUAD_NODES = 8  # Gauss-Legendre nodes per coil window
+_TAIL_S = 0.4  # run continues this long after the last sensor leaves the gap zone [s]
+_MAX_SAMPLES = 2_000_000
+
+
+@dataclass(frozen=True)
+class NoiseLevel:
+    """Disturbance intensities of one :data:`NOISE_LEVELS` entry.
+
+    Parameters
+    ----------
+    channel_noise
+        Standard deviation of additive white noise on each demodulated channel, relative to
+        the nominal channel amplitude [-].
+    emi_rate_hz
+        Mean rate of EMI impulses (Poisson) over both sensors [1/s].
+    vibration_mm
+        Amplitude scale of the suspension-gap vibration [mm].
+    """
+
+    channel_noise: float
+    emi_rate_hz: float
+    vibration_mm: float
+
+
+_NOISE: dict[str, NoiseLevel] = {
+    "low": NoiseLevel(channel_noise=0.003, emi_rate_hz=0.2, vibration_mm=0.1),
+    "nominal": NoiseLevel(channel_noise=0.008, emi_rate_hz=1.0, vibration_mm=0.2),
+    "high": NoiseLevel(channel_noise=0.02, emi_rate_hz=4.0, vibration_mm=0.4),
+}
+
+
+def _pair(value: Any, name: str) -> tuple[float, float]:
+    try:
+        a, b = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise InputError(f"SensorModel.{name} must be a pair (sensor 1, sensor 2), "
+                         f"got {value!r}") from None
+    return a, b
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Per-run variations of the two positioning sensors (paper A §1).
+
+    Geometry is shared by both sensors; the electrical imperfections are pairs
+    ``(sensor 1, sensor 2)`` so that the two sensors differ slightly.
+
+    Parameters
+    ----------
+    coil_count
+        Differential coil pairs per channel, at pitch τ along the stator [-].
+    modulation_depth
+        Tooth-slot modulation depth ``m`` of a coil's inductance at the nominal suspension
+        gap; it scales as ``sqrt(g0/g)`` with the gap ``g`` [-].
+    footprint_mm
+        Sensor length along the stator, from the first coil window's start to the last coil
+        window's end [mm]; the coil window width is ``footprint - ((coil_count-1) + 3/4)·τ``
+        and must lie in ``[0.1τ, τ]``.
+    gain_mismatch
+        Relative gain of the ``s`` channel over the ``c`` channel minus 1 [-].
+    offset_s, offset_c
+        Electronic offsets of the demodulated channels, relative to nominal amplitude [-].
+    pair_mismatch
+        Gain imbalance of the ``−`` coil of each differential pair (leaks DC) [-].
+    quadrature_error_deg
+        Displacement of the ``c`` coils from a quarter period, in degrees of the 360° coil
+        cycle [deg].
+    demod_lag_s
+        Time constant of the first-order amplitude-demodulator low-pass [s].
+    hysteresis
+        Half-width of the edge comparators' hysteresis band, relative to nominal amplitude [-].
+    edge_offset
+        Offset of the ``s`` comparator (count edge) from zero, relative to nominal amplitude:
+        shifts the count edge away from the phase wrap [-].
+
+    Examples
+    --------
+    >>> m = SensorModel.random(np.random.default_rng(1))
+    >>> m.coil_count in (2, 3) and 150.0 <= m.footprint_mm <= 300.0
+    True
+    >>> SensorModel.ideal().gain_mismatch
+    (0.0, 0.0)
+    """
+
+    coil_count: int = 2
+    modulation_depth: float = 0.8
+    footprint_mm: float = 193.5
+    gain_mismatch: tuple[float, float] = (0.0, 0.0)
+    offset_s: tuple[float, float] = (0.0, 0.0)
+    offset_c: tuple[float, float] = (0.0, 0.0)
+    pair_mismatch: tuple[float, float] = (0.0, 0.0)
+    quadrature_error_deg: tuple[float, float] = (0.0, 0.0)
+    demod_lag_s: tuple[float, float] = (1e-4, 1e-4)
+    hysteresis: tuple[float, float] = (0.06, 0.06)
+    edge_offset: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.coil_count, int | np.integer) or not 1 <= self.coil_count <= 8:
+            raise InputError(f"SensorModel.coil_count must be an integer in 1..8, "
+                             f"got {self.coil_count!r}")
+        if not 0.05 <= float(self.modulation_depth) <= _MAX_MODULATION:
+            raise InputError(f"SensorModel.modulation_depth must be in [0.05, {_MAX_MODULATION}],"
+                             f" got {self.modulation_depth!r}")
+        if not 20.0 <= float(self.footprint_mm) <= 1000.0:
+            raise InputError(f"SensorModel.footprint_mm must be in [20, 1000] mm, "
+                             f"got {self.footprint_mm!r}")
+        limits = {
+            "gain_mismatch": (-0.3, 0.3),
+            "offset_s": (-0.3, 0.3),
+            "offset_c": (-0.3, 0.3),
+            "pair_mismatch": (-0.2, 0.2),
+            "quadrature_error_deg": (-20.0, 20.0),
+            "demod_lag_s": (0.0, 0.01),
+            "hysteresis": (0.0, 0.5),
+            "edge_offset": (-0.5, 0.5),
+        }
+        for name, (lo, hi) in limits.items():
+            value = _pair(getattr(self, name), name)
+            for v in value:
+                if not lo <= v <= hi:
+                    raise InputError(f"SensorModel.{name} = {value!r}: each value must be in "
+                                     f"[{lo}, {hi}]")
+            object.__setattr__(self, name, value)
+
+    def coil_width_mm(self, tooth_slot_period_mm: float) -> float:
+        """Width of one coil window [mm] for a tooth-slot period τ [mm]."""
+        return float(self.footprint_mm) - (self.coil_count - 0.25) * tooth_slot_period_mm
+
+    @classmethod
+    def ideal(cls, tooth_slot_period_mm: float = 86.0, coil_count: int = 2) -> SensorModel:
+        """A sensor without mismatch (coil windows τ/2 wide, 0.1 ms lag, 6 % hysteresis)."""
+        return cls(coil_count=coil_count, modulation_depth=_DEPTH_RANGE[coil_count > 2][0],
+                   footprint_mm=(coil_count + 0.25) * tooth_slot_period_mm)
+
+    @classmethod
+    def random(cls, rng: np.random.Generator, tooth_slot_period_mm: float = 86.0) -> SensorModel:
+        """Draw a plausible sensor pair.
+
+        Ranges: 2–3 coil pairs per channel, modulation depth 0.75–0.85 (2 pairs) or
+        0.42–0.50 (3 pairs), coil window 0.3–0.7 τ (footprint 176–297 mm at τ = 86 mm), gain mismatch ±3 %, offsets ±3 %, pair imbalance ±2 %, quadrature error
+        ±3°, demodulator lag 30–200 µs, hysteresis 3–12 %, count-edge offset ±6 % of the
+        nominal amplitude; sensor 2 differs from sensor 1 by a few per cent of each.
+        """
+        tau = tooth_slot_period_mm
+        coil_count = int(rng.integers(2, 4))
+        depth = rng.uniform(*_DEPTH_RANGE[coil_count > 2])
+        width = rng.uniform(0.3, 0.7) * tau
+
+        def two(lo: float, hi: float, spread: float) -> tuple[float, float]:
+            base = rng.uniform(lo, hi)
+            a, b = base + spread * rng.standard_normal(2)
+            return float(np.clip(a, lo, hi)), float(np.clip(b, lo, hi))
+
+        return cls(
+            coil_count=coil_count,
+            modulation_depth=float(depth),
+            footprint_mm=float((coil_count - 0.25) * tau + width),
+            gain_mismatch=two(-0.03, 0.03, 0.005),
+            offset_s=two(-0.03, 0.03, 0.005),
+            offset_c=two(-0.03, 0.03, 0.005),
+            pair_mismatch=two(-0.02, 0.02, 0.003),
+            quadrature_error_deg=two(-3.0, 3.0, 0.5),
+            demod_lag_s=two(3e-5, 2e-4, 1e-5),
+            hysteresis=two(0.03, 0.12, 0.005),
+            edge_offset=two(-0.06, 0.06, 0.01),
+        )
+
+
+# --------------------------------------------------------------------------- motion
+
+
+@dataclass
+class _Plan:
+    """Travel profile: ``x(t) = x0_m + direction·d(t)``, d from constant-acceleration segments."""
+
+    x0_m: float
+    direction: int
+    v0_mps: float
+    segments: list[tuple[float, float]]  # (duration_s, accel_mps2); last one may be inf
+    duration_s: float
+    info: dict[str, float] = field(default_factory=dict)
+
+    def _starts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        t0, d0, v0, acc = [0.0], [0.0], [self.v0_mps], []
+        for dur, a in self.segments:
+            acc.append(a)
+            if math.isinf(dur):
+                break
+            v_end = max(0.0, v0[-1] + a * dur)
+            d0.append(d0[-1] + v0[-1] * dur + 0.5 * a * dur * dur)
+            t0.append(t0[-1] + dur)
+            v0.append(v_end)
+        n = len(acc)
+        return np.array(t0[:n]), np.array(d0[:n]), np.array(v0[:n]), np.array(acc)
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position of sensor 1 [m] and signed speed [m/s] at times ``t`` [s]."""
+        t0, d0, v0, acc = self._starts()
+        k = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, len(t0) - 1)
+        dt = t - t0[k]
+        speed = np.maximum(v0[k] + acc[k] * dt, 0.0)
+        dist = d0[k] + v0[k] * dt + 0.5 * acc[k] * dt * dt
+        return self.x0_m + self.direction * dist, self.direction * speed
+
+    def time_to_travel(self, distance_m: float) -> float:
+        """First time [s] at which the travelled distance reaches ``distance_m``."""
+        t0, d0, v0, acc = self._starts()
+        for i in range(len(t0)):
+            rem = distance_m - d0[i]
+            end = t0[i + 1] if i + 1 < len(t0) else math.inf
+            v, a = v0[i], acc[i]
+            if a == 0.0:
+                dt = rem / v if v > 0 else math.inf
+            else:
+                disc = v * v + 2.0 * a * rem
+                dt = (-v + math.sqrt(disc)) / a if disc >= 0 else math.inf
+            if dt <= end - t0[i]:
+                return float(t0[i] + max(dt, 0.0))
+        return math.inf
+
+
+@dataclass(frozen=True)
+class _Geometry:
+    """Coil layout of one sensor relative to its reference point [m]."""
+
+    tau_m: float
+    spacing_m: float
+    width_m: float
+    s_plus: np.ndarray
+    s_minus: np.ndarray
+    c_plus: np.ndarray
+    c_minus: np.ndarray
+
+    @property
+    def front_m(self) -> float:
+        return float(self.c_minus.max() + self.width_m / 2)
+
+    @property
+    def back_m(self) -> float:
+        return float(self.s_plus.min() - self.width_m / 2)
+
+    def invalid_x1(self, gap_start_m: float, gap_length_m: float, sensor: int) -> tuple[float,
+                                                                                         float]:
+        """Interval of sensor-1 positions [m] in which ``sensor`` overlaps the gap zone."""
+        margin = _INFLUENCE_MARGIN_MM * 1e-3
+        shift = 0.0 if sensor == 1 else self.spacing_m
+        lo = gap_start_m - margin - self.front_m + shift
+        hi = gap_start_m + gap_length_m + margin - self.back_m + shift
+        return lo, hi
+
+
+def _geometry(sensor: SensorModel, tau_m: float, spacing_m: float,
+              quad_err_rad: float) -> _Geometry:
+    width_m = sensor.coil_width_mm(tau_m * 1e3) * 1e-3
+    base = np.arange(sensor.coil_count) * tau_m
+    shift_c = tau_m / 4 + quad_err_rad / (2 * np.pi) * tau_m
+    return _Geometry(
+        tau_m=tau_m,
+        spacing_m=spacing_m,
+        width_m=width_m,
+        s_plus=base,
+        s_minus=base + tau_m / 2,
+        c_plus=base + shift_c,
+        c_minus=base + shift_c + tau_m / 2,
+    )
+
+
+def _anchor_gaps(line: LineConfig) -> list[float]:
+    """Gap starts [m] the scenarios are placed at (grid anchors when the line has none)."""
+    ls = line.longstator
+    grid = [ls.first_gap_m + k * ls.gap_spacing_m for k in range(4)]
+    if ls.gap_positions_m:
+        explicit = sorted(ls.gap_positions_m)
+        return explicit + [explicit[-1] + k * ls.gap_spacing_m for k in range(1, 4)]
+    return grid
+
+
+def _plan(scenario: str, rng: np.random.Generator, speed_kmh: float | None,
+          geo: _Geometry, line: LineConfig) -> _Plan:
+    """Travel profile of a scenario, placed around one (or two) gaps."""
+    anchors = _anchor_gaps(line)
+    k = int(rng.integers(1, 3)) if len(anchors) > 2 else 0
+    gap_m = anchors[k]
+    next_gap_m = anchors[k + 1]
+    gap_len_m = line.longstator.gap_length_mm * 1e-3
+    s1_lo, s1_hi = geo.invalid_x1(gap_m, gap_len_m, 1)
+    s2_lo, s2_hi = geo.invalid_x1(gap_m, gap_len_m, 2)
+    x_in, x_out = s1_lo, s2_hi  # sensor 1 first touched ... sensor 2 clear (forward)
+
+    def speed(lo_kmh: float, hi_kmh: float) -> float:
+        return (speed_kmh if speed_kmh is not None else rng.uniform(lo_kmh, hi_kmh)) / 3.6
+
+    info = {"gap_m": gap_m}
+    if scenario == "constant":
+        v = speed(3.0, 20.0)
+        x0 = x_in - v * rng.uniform(0.25, 0.5)
+        plan = _Plan(x0, 1, v, [(math.inf, 0.0)], 0.0, info)
+        end = plan.time_to_travel(x_out - x0)
+    elif scenario == "accelerate":
+        v_hi = speed(20.0, 20.0)
+        v_lo = min(rng.uniform(0.5, 2.0) / 3.6, 0.5 * v_hi)
+        a = rng.uniform(0.5, 1.0)
+        x0 = x_in - rng.uniform(0.1, 0.4)
+        plan = _Plan(x0, 1, v_lo, [((v_hi - v_lo) / a, a), (math.inf, 0.0)], 0.0, info)
+        _, s2_hi_next = geo.invalid_x1(next_gap_m, gap_len_m, 2)
+        info["next_gap_m"] = next_gap_m
+        end = plan.time_to_travel(s2_hi_next - x0)
+    elif scenario == "brake-to-stop":
+        v = speed(8.0, 20.0)
+        a = rng.uniform(0.6, 1.2)
+        x_stop = x_out + rng.uniform(0.1, 0.8)
+        lead_s = 0.3
+        x0 = x_stop - v * v / (2 * a) - v * lead_s
+        plan = _Plan(x0, 1, v, [(lead_s, 0.0), (v / a, -a), (math.inf, 0.0)], 0.0, info)
+        end = lead_s + v / a + rng.uniform(0.3, 0.8) - _TAIL_S
+    elif scenario in ("stop-in-gap", "stop-and-go"):
+        v = speed(3.0, 10.0) if scenario == "stop-in-gap" else speed(3.0, 12.0)
+        a = rng.uniform(0.5, 1.0)
+        if scenario == "stop-in-gap":
+            which = int(rng.integers(1, 3))
+            # Stop where only sensor `which` overlaps the zone when possible.
+            lo, hi = (s1_lo, min(s1_hi, s2_lo)) if which == 1 else (max(s2_lo, s1_hi), s2_hi)
+            if hi - lo < 0.02:
+                lo, hi = (s1_lo, s1_hi) if which == 1 else (s2_lo, s2_hi)
+            x_stop = lo + (hi - lo) * rng.uniform(0.25, 0.75)
+            info["stopped_sensor"] = which
+        else:
+            x_stop = x_in - rng.uniform(0.2, 1.0)
+        dwell = rng.uniform(0.5, 2.0) if scenario == "stop-in-gap" else rng.uniform(0.5, 1.5)
+        lead_s = 0.3
+        x0 = x_stop - v * v / (2 * a) - v * lead_s
+        segs = [(lead_s, 0.0), (v / a, -a), (dwell, 0.0), (v / a, a), (math.inf, 0.0)]
+        plan = _Plan(x0, 1, v, segs, 0.0, info)
+        info["stop_m"] = x_stop
+        info["stop_start_s"] = lead_s + v / a
+        info["stop_end_s"] = lead_s + v / a + dwell
+        end = plan.time_to_travel(x_out - x0)
+    elif scenario == "reverse":
+        v = speed(3.0, 20.0)
+        x0 = s2_hi + v * rng.uniform(0.25, 0.5)
+        plan = _Plan(x0, -1, v, [(math.inf, 0.0)], 0.0, info)
+        end = plan.time_to_travel(x0 - s1_lo)
+    else:  # pragma: no cover - validated by the caller
+        raise InputError(f"unknown scenario {scenario!r}")
+    plan.duration_s = float(end + _TAIL_S)
+    return plan
+
+
+# --------------------------------------------------------------------------- physics
+
+
+def _iron_fraction(v_m: np.ndarray, fringe_m: np.ndarray, gaps_m: list[float],
+                   gap_len_m: float) -> np.ndarray:
+    """Iron under position ``v_m``: 1 on a stator section, 0 over a gap, cosine fringe."""
+    iron = np.ones_like(v_m)
+    for g0 in gaps_m:
+        g1 = g0 + gap_len_m
+        near = (v_m > g0 - fringe_m) & (v_m < g1 + fringe_m)
+        if not near.any():
+            continue
+        f = np.broadcast_to(fringe_m, v_m.shape)[near]
+        vv = v_m[near]
+        r_in = np.clip((vv - g0 + f) / (2 * f), 0.0, 1.0)
+        r_out = np.clip((vv - g1 + f) / (2 * f), 0.0, 1.0)
+        # smoothstep into and out of the gap; their product is the missing iron
+        missing = (0.5 - 0.5 * np.cos(np.pi * r_in)) * (0.5 + 0.5 * np.cos(np.pi * r_out))
+        iron[near] -= missing
+    return iron
+
+
+def _coil_reading(ref_m: np.ndarray, offsets_m: np.ndarray, width_m: float, tau_m: float,
+                  depth: float, gap_mm: np.ndarray, gaps_m: list[float],
+                  gap_len_m: float) -> np.ndarray:
+    """Sum over coils at ``ref + offsets`` of ``b_air + b(g)·⟨ι·(1 + m sin + m₃ sin 3)⟩_w``.
+
+    ``b(g) = g0/g`` (reluctance of the air gap) and ``m(g) = depth·sqrt(g0/g)``. Over a whole
+    stator section the window average is analytic (sinc attenuation); where a coil window
+    reaches a gap's fringe it is integrated numerically (Gauss-Legendre).
+    """
+    ratio = _NOMINAL_GAP_MM / gap_mm
+    m = np.minimum(depth * np.sqrt(ratio), _MAX_MODULATION)[:, None]
+    centre = ref_m[:, None] + offsets_m[None, :]
+    arg = 2 * np.pi * centre / tau_m
+    x1, x3 = np.pi * width_m / tau_m, 3 * np.pi * width_m / tau_m
+    window = 1.0 + m * (math.sin(x1) / x1) * np.sin(arg) + (
+        _THIRD_HARMONIC * (math.sin(x3) / x3) * np.sin(3 * arg))
+    fringe_max = _GAP_RANGE_MM[1] * 1e-3 * _FRINGE_PER_GAP
+    near = np.zeros(centre.shape, dtype=bool)
+    for g0 in gaps_m:
+        near |= ((centre > g0 - fringe_max - width_m / 2)
+                 & (centre < g0 + gap_len_m + fringe_max + width_m / 2))
+    if near.any():
+        rows, cols = np.nonzero(near)
+        nodes, weights = np.polynomial.legendre.leggauss(_QUAD_NODES)
+        pos = centre[rows, cols][:, None] + 0.5 * width_m * nodes[None, :]
+        fringe = (gap_mm[rows] * 1e-3 * _FRINGE_PER_GAP)[:, None]
+        iron = _iron_fraction(pos, fringe, gaps_m, gap_len_m)
+        a = 2 * np.pi * pos / tau_m
+        perm = 1.0 + m[rows] * np.sin(a) + _THIRD_HARMONIC * np.sin(3 * a)
+        window[rows, cols] = (iron * perm) @ (0.5 * weights)
+    return _AIR_LEVEL * offsets_m.size + (ratio[:, None] * window).sum(axis=1)
+
+
+def _nominal_amplitude(sensor: SensorModel, width_m: float, tau_m: float) -> float:
+    """Channel amplitude over iron at the nominal gap (the sensor's calibration)."""
+    x = np.pi * width_m / tau_m
+    return 2.0 * sensor.modulation_depth * (math.sin(x) / x) * sensor.coil_count
+
+
+def _demodulate(raw: np.ndarray, lag_s: float, dt_s: float) -> np.ndarray:
+    """First-order low-pass, exact for a piecewise-linear input (first-order hold)."""
+    if lag_s <= 0.0:
+        return raw.copy()
+    alpha = math.exp(-dt_s / lag_s)
+    k = lag_s / dt_s * (1.0 - alpha)
+    b = np.array([1.0 - k, k - alpha])
+    a = np.array([1.0, -alpha])
+    y, _ = lfilter(b, a, raw, zi=np.array([k * raw[0]]))
+    return np.asarray(y)
+
+
+@njit(cache=True)
+def _quadrature_count(s: np.ndarray, c: np.ndarray, hyst: float, offset_s: float,
+                      a0: int, b0: int, n0: int) -> np.ndarray:  # pragma: no cover - numba
+    """Tooth-slot counter: ×4 quadrature decoder on two hysteresis comparators.
+
+    States q = 0..3 for (A, B) = (1,1), (1,0), (0,0), (0,1) follow each other in the forward
+    direction; the period count steps on q3 → q0 (+1) and q0 → q3 (−1), i.e. at the ``s``
+    comparator's edge while ``c`` is high. A diagonal (illegal) transition is not accepted.
+    """
+    n_samples = s.shape[0]
+    out = np.empty(n_samples, dtype=np.int64)
+    a = a0
+    b = b0
+    q_of = np.array([2, 3, 1, 0])  # index 2*A + B -> q
+    q = q_of[2 * a + b]
+    n = n0
+    for k in range(n_samples):
+        if a == 0 and s[k] > offset_s + hyst:
+            a = 1
+        elif a == 1 and s[k] < offset_s - hyst:
+            a = 0
+        if b == 0 and c[k] > hyst:
+            b = 1
+        elif b == 1 and c[k] < -hyst:
+            b = 0
+        q_new = q_of[2 * a + b]
+        step = (q_new - q) % 4
+        if step == 1:
+            if q == 3:
+                n += 1
+            q = q_new
+        elif step == 3:
+            if q == 0:
+                n -= 1
+            q = q_new
+        out[k] = n
+    return out
+
+
+def _suspension_gap_mm(t: np.ndarray, rng: np.random.Generator, level: NoiseLevel,
+                       ) -> np.ndarray:
+    """Common suspension gap [mm]: mean, slow control wander, vibration, clipped to 8–12 mm."""
+    mean = rng.uniform(9.0, 11.0)
+    slow = rng.uniform(0.3, 0.8) * np.sin(2 * np.pi * rng.uniform(0.2, 1.0) * t
+                                          + rng.uniform(0, 2 * np.pi))
+    vib = np.zeros_like(t)
+    for _ in range(3):
+        vib += (level.vibration_mm * rng.uniform(0.3, 1.0)
+                * np.sin(2 * np.pi * rng.uniform(5.0, 40.0) * t + rng.uniform(0, 2 * np.pi)))
+    return np.clip(mean + slow + vib, *_GAP_RANGE_MM)
+
+
+def _wrap_phase(phase_deg: np.ndarray) -> np.ndarray:
+    phase = np.mod(phase_deg, 60.0)
+    phase[phase >= 60.0] = 0.0
+    return phase
+
+
+def _check_args(scenario: str, noise: str, duration_s: float | None,
+                speed_kmh: float | None) -> None:
+    if scenario not in SCENARIOS:
+        raise InputError(f"scenario={scenario!r} is not known (expected one of: "
+                         f"{', '.join(SCENARIOS)})")
+    if noise not in NOISE_LEVELS:
+        raise InputError(f"noise={noise!r} is not known (expected one of: "
+                         f"{', '.join(NOISE_LEVELS)})")
+    if duration_s is not None and not (math.isfinite(duration_s) and 0.0 < duration_s <= 600.0):
+        raise InputError(f"duration_s={duration_s!r} must be in (0, 600] s")
+    if speed_kmh is not None and not (math.isfinite(speed_kmh) and 0.0 < speed_kmh <= 60.0):
+        raise InputError(f"speed_kmh={speed_kmh!r} must be in (0, 60] km/h")
+
+
+def simulate_longstator(
+    scenario: str = "constant",
+    *,
+    seed: int = 0,
+    noise: str = "nominal",
+    duration_s: float | None = None,
+    speed_kmh: float | None = None,
+    vehicle: VehicleConfig | None = None,
+    line: LineConfig | None = None,
+    sensor: SensorModel | None = None,
+) -> Recording:
+    """Simulate both long-stator positioning sensors through large joint gaps.
+
+    Parameters
+    ----------
+    scenario
+        One of :data:`SCENARIOS`: ``constant`` (3–20 km/h), ``accelerate`` (~1 → 20 km/h,
+        two gaps), ``brake-to-stop`` (8–20 km/h to standstill just past a gap),
+        ``stop-in-gap`` (stops 0.5–2 s with one sensor in a gap's zone, then continues),
+        ``reverse`` (backwards at 3–20 km/h, sensor 2 meets the gap first) and
+        ``stop-and-go`` (stops 0.5–1.5 s before a gap, restarts and crosses it).
+    seed
+        Seed of every random choice (profile, sensor, suspension gap, noise, EMI).
+    noise
+        One of :data:`NOISE_LEVELS`; scales channel noise, EMI rate and gap vibration.
+    duration_s
+        Run length [s]; by default until both sensors have cleared the gap zone(s) plus
+        0.4 s (about 0.8–13 s depending on scenario and speed).
+    speed_kmh
+        Cruise speed [km/h] (the initial speed for ``brake-to-stop``, the final one for
+        ``accelerate``, the magnitude for ``reverse``); drawn from the ranges above if None.
+    vehicle, line
+        Configuration (defaults when None); embedded in the recording as TOML.
+    sensor
+        Sensor variations; drawn with :meth:`SensorModel.random` from ``seed`` if None.
+
+    Returns
+    -------
+    Recording
+        ``kind="longstator"`` with ``t`` [s], ``s{i}_phase`` [deg, 0–60), ``s{i}_count``
+        (wrapped at ``count_modulus``) and truth columns ``truth_position_m`` (sensor 1),
+        ``truth_speed_mps``, ``truth_s{i}_valid``, ``truth_count`` (unwrapped count of sensor 1
+        without any loss) and ``truth_phase_deg``; ``60·truth_count + truth_phase_deg`` is the
+        correct unwrapped phase of sensor 1.
+
+    Raises
+    ------
+    InputError
+        Unknown scenario or noise level, out-of-range duration or speed, or a sensor model
+        whose coil window does not fit the tooth-slot period.
+
+    References
+    ----------
+    He, Long, Xue, Sensors 12 (2012), §2 (count loss and Eq. 1 spikes) and §6 (sensor layout).
+
+    Examples
+    --------
+    >>> rec = simulate_longstator("constant", seed=3, speed_kmh=10.0)
+    >>> rec.kind, bool((rec.columns["s1_phase"] < 60).all())
+    ('longstator', True)
+    >>> int((rec.columns["s1_count"] - rec.columns["s2_count"])[0]) % 65536
+    3
+    >>> bool(rec.columns["truth_s1_valid"].all())  # the run crosses a gap
+    False
+    """
+    _check_args(scenario, noise, duration_s, speed_kmh)
+    vehicle = vehicle if vehicle is not None else VehicleConfig()
+    line = line if line is not None else LineConfig()
+    ls = vehicle.longstator
+    tau_m = ls.tooth_slot_period_mm * 1e-3
+    dt_s = ls.sample_period_s
+    level = _NOISE[noise]
+
+    root = np.random.default_rng(seed)
+    rng_sensor, rng_plan, rng_gap, rng_noise, rng_emi, rng_count = root.spawn(6)
+    if sensor is None:
+        sensor = SensorModel.random(rng_sensor, ls.tooth_slot_period_mm)
+    width_mm = sensor.coil_width_mm(ls.tooth_slot_period_mm)
+    if not 0.1 * ls.tooth_slot_period_mm <= width_mm <= ls.tooth_slot_period_mm:
+        raise InputError(
+            f"SensorModel.footprint_mm={sensor.footprint_mm} leaves a coil window of "
+            f"{width_mm:.1f} mm for {sensor.coil_count} coil pairs at τ = "
+            f"{ls.tooth_slot_period_mm} mm (allowed: 0.1τ..τ, i.e. footprint "
+            f"{(sensor.coil_count - 0.15) * ls.tooth_slot_period_mm:.1f}.."
+            f"{(sensor.coil_count + 0.75) * ls.tooth_slot_period_mm:.1f} mm)")
+    spacing_m = ls.sensor_spacing_periods * tau_m
+    geos = [_geometry(sensor, tau_m, spacing_m, math.radians(sensor.quadrature_error_deg[i]))
+            for i in range(2)]
+
+    plan = _plan(scenario, rng_plan, speed_kmh, geos[0], line)
+    total_s = duration_s if duration_s is not None else plan.duration_s
+    n_samples = int(math.floor(total_s / dt_s)) + 1
+    if n_samples > _MAX_SAMPLES:
+        raise InputError(f"duration_s={total_s:.3g} s gives {n_samples} samples "
+                         f"(at most {_MAX_SAMPLES})")
+    t = np.arange(n_samples) * dt_s
+    x1, v = plan.evaluate(t)
+    refs = [x1, x1 - spacing_m]
+
+    gap_len_m = line.longstator.gap_length_mm * 1e-3
+    reach = max(g.front_m for g in geos) + 0.5
+    gaps_m = line.longstator.gap_starts_m(float(min(refs[1].min(), x1.min())) - reach,
+                                          float(x1.max()) + reach)
+    gap_common = _suspension_gap_mm(t, rng_gap, level)
+
+    # One random firmware start value shared by both counters.
+    start = int(rng_count.integers(0, ls.count_modulus))
+    ratio1 = x1 / tau_m
+    truth_count = np.floor(ratio1).astype(np.int64)
+    truth_phase = 60.0 * (ratio1 - truth_count)
+    over = truth_phase >= 60.0
+    truth_phase[over] -= 60.0
+    truth_count[over] += 1
+    truth_count += start
+
+    columns: dict[str, np.ndarray] = {"t": t}
+    lsb = 2 * _ADC_FULL_SCALE / 2**_ADC_BITS
+    n_emi = rng_emi.poisson(level.emi_rate_hz * total_s)
+    emi_at = rng_emi.integers(0, n_samples, size=n_emi)
+    emi_len = rng_emi.integers(1, 3, size=n_emi)
+    emi_who = rng_emi.choice(np.array([1, 2, 3]), size=n_emi, p=[0.4, 0.4, 0.2])  # 3 = both
+    emi_size = rng_emi.uniform(0.4, 2.0, size=n_emi)
+    emi_angle = rng_emi.uniform(0.0, 2 * np.pi, size=n_emi)
+    for i, (ref, geo) in enumerate(zip(refs, geos, strict=True)):
+        gap_mm = np.clip(gap_common + (i - 0.5) * 0.1 + 0.2 * level.vibration_mm
+                         * rng_gap.standard_normal(n_samples), *_GAP_RANGE_MM)
+        amp = _nominal_amplitude(sensor, geo.width_m, tau_m)
+        beta = sensor.pair_mismatch[i]
+        gain = sensor.gain_mismatch[i]
+        chans = []
+        for plus, minus, g, off in ((geo.s_plus, geo.s_minus, 1 + gain / 2, sensor.offset_s[i]),
+                                    (geo.c_plus, geo.c_minus, 1 - gain / 2, sensor.offset_c[i])):
+            read_p = _coil_reading(ref, plus, geo.width_m, tau_m, sensor.modulation_depth,
+                                   gap_mm, gaps_m, gap_len_m)
+            read_m = _coil_reading(ref, minus, geo.width_m, tau_m, sensor.modulation_depth,
+                                   gap_mm, gaps_m, gap_len_m)
+            raw = g * (read_p - (1.0 - beta) * read_m) / amp
+            y = _demodulate(raw, sensor.demod_lag_s[i], dt_s) + off
+            y += level.channel_noise * rng_noise.standard_normal(n_samples)
+            chans.append(y)
+        s_ch, c_ch = chans
+        for k0, ln, who, size, ang in zip(emi_at, emi_len, emi_who, emi_size, emi_angle,
+                                          strict=True):
+            if who in (i + 1, 3):
+                s_ch[k0:k0 + ln] += size * math.sin(ang)
+                c_ch[k0:k0 + ln] += size * math.cos(ang)
+        # 12-bit ADC over ±2.5 × nominal amplitude, then the sensor's own computation.
+        s_q = np.clip(np.round(s_ch / lsb), -(2 ** (_ADC_BITS - 1)), 2 ** (_ADC_BITS - 1) - 1)
+        c_q = np.clip(np.round(c_ch / lsb), -(2 ** (_ADC_BITS - 1)), 2 ** (_ADC_BITS - 1) - 1)
+        s_n, c_n = s_q * lsb, c_q * lsb
+        phase = _wrap_phase(np.degrees(np.arctan2(s_n, c_n)) / 6.0)
+
+        theta0 = 2 * np.pi * ref[0] / tau_m
+        n0 = start + int(math.floor(ref[0] / tau_m))
+        count = _quadrature_count(s_n, c_n, sensor.hysteresis[i], sensor.edge_offset[i],
+                                  int(math.sin(theta0) > 0), int(math.cos(theta0) > 0), n0)
+        columns[f"s{i + 1}_phase"] = phase
+        columns[f"s{i + 1}_count"] = np.mod(count, ls.count_modulus).astype(np.int64)
+
+        valid = np.ones(n_samples, dtype=bool)
+        for g0 in gaps_m:
+            lo, hi = geo.invalid_x1(g0, gap_len_m, i + 1)
+            valid &= ~((x1 > lo) & (x1 < hi))
+        columns[f"truth_s{i + 1}_valid"] = valid
+
+    columns["truth_position_m"] = x1
+    columns["truth_speed_mps"] = v
+    columns["truth_count"] = truth_count
+    columns["truth_phase_deg"] = truth_phase
+    order = ["t", "s1_phase", "s1_count", "s2_phase", "s2_count", "truth_position_m",
+             "truth_speed_mps", "truth_s1_valid", "truth_s2_valid", "truth_count",
+             "truth_phase_deg"]
+    return Recording({name: columns[name] for name in order},
+                     vehicle_toml=to_toml_text(vehicle), line_toml=to_toml_text(line),
+                     kind="longstator")
