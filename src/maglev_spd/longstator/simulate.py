@@ -215,9 +215,10 @@ class SensorModel:
         """Draw a plausible sensor pair.
 
         Ranges: 2–3 coil pairs per channel, modulation depth 0.75–0.85 (2 pairs) or
-        0.42–0.50 (3 pairs), coil window 0.3–0.7 τ (footprint 176–297 mm at τ = 86 mm), gain mismatch ±3 %, offsets ±3 %, pair imbalance ±2 %, quadrature error
-        ±3°, demodulator lag 30–200 µs, hysteresis 3–12 %, count-edge offset ±6 % of the
-        nominal amplitude; sensor 2 differs from sensor 1 by a few per cent of each.
+        0.42–0.50 (3 pairs), coil window 0.3–0.7 τ (footprint 176–297 mm at τ = 86 mm),
+        gain mismatch ±3 %, offsets ±3 %, pair imbalance ±2 %, quadrature error ±3°,
+        demodulator lag 30–200 µs, hysteresis 3–12 %, count-edge offset ±6 % of the nominal
+        amplitude; sensor 2 differs from sensor 1 by a few per cent of each.
         """
         tau = tooth_slot_period_mm
         coil_count = int(rng.integers(2, 4))
@@ -611,8 +612,9 @@ def simulate_longstator(
         ``kind="longstator"`` with ``t`` [s], ``s{i}_phase`` [deg, 0–60), ``s{i}_count``
         (wrapped at ``count_modulus``) and truth columns ``truth_position_m`` (sensor 1),
         ``truth_speed_mps``, ``truth_s{i}_valid``, ``truth_count`` (unwrapped count of sensor 1
-        without any loss) and ``truth_phase_deg``; ``60·truth_count + truth_phase_deg`` is the
-        correct unwrapped phase of sensor 1.
+        without any loss), ``truth_phase_deg`` and ``truth_s{i}_emi`` (an EMI impulse hits
+        that sensor's channels); ``60·truth_count + truth_phase_deg`` is the correct unwrapped
+        phase of sensor 1, and sensor 2's correct count is ``truth_count - 3``.
 
     Raises
     ------
@@ -660,7 +662,7 @@ def simulate_longstator(
 
     plan = _plan(scenario, rng_plan, speed_kmh, geos[0], line)
     total_s = duration_s if duration_s is not None else plan.duration_s
-    n_samples = int(math.floor(total_s / dt_s)) + 1
+    n_samples = math.floor(total_s / dt_s) + 1
     if n_samples > _MAX_SAMPLES:
         raise InputError(f"duration_s={total_s:.3g} s gives {n_samples} samples "
                          f"(at most {_MAX_SAMPLES})")
@@ -710,11 +712,17 @@ def simulate_longstator(
             y += level.channel_noise * rng_noise.standard_normal(n_samples)
             chans.append(y)
         s_ch, c_ch = chans
+        # The edge comparators work on the analog demodulated signal behind their own input
+        # filter; an EMI glitch at the sampling instant only reaches the sampled (ADC) path.
+        s_cmp, c_cmp = s_ch.copy(), c_ch.copy()
+        emi = np.zeros(n_samples, dtype=bool)
         for k0, ln, who, size, ang in zip(emi_at, emi_len, emi_who, emi_size, emi_angle,
                                           strict=True):
             if who in (i + 1, 3):
                 s_ch[k0:k0 + ln] += size * math.sin(ang)
                 c_ch[k0:k0 + ln] += size * math.cos(ang)
+                emi[k0:k0 + ln] = True
+        columns[f"truth_s{i + 1}_emi"] = emi
         # 12-bit ADC over ±2.5 × nominal amplitude, then the sensor's own computation.
         s_q = np.clip(np.round(s_ch / lsb), -(2 ** (_ADC_BITS - 1)), 2 ** (_ADC_BITS - 1) - 1)
         c_q = np.clip(np.round(c_ch / lsb), -(2 ** (_ADC_BITS - 1)), 2 ** (_ADC_BITS - 1) - 1)
@@ -722,8 +730,8 @@ def simulate_longstator(
         phase = _wrap_phase(np.degrees(np.arctan2(s_n, c_n)) / 6.0)
 
         theta0 = 2 * np.pi * ref[0] / tau_m
-        n0 = start + int(math.floor(ref[0] / tau_m))
-        count = _quadrature_count(s_n, c_n, sensor.hysteresis[i], sensor.edge_offset[i],
+        n0 = start + math.floor(ref[0] / tau_m)
+        count = _quadrature_count(s_cmp, c_cmp, sensor.hysteresis[i], sensor.edge_offset[i],
                                   int(math.sin(theta0) > 0), int(math.cos(theta0) > 0), n0)
         columns[f"s{i + 1}_phase"] = phase
         columns[f"s{i + 1}_count"] = np.mod(count, ls.count_modulus).astype(np.int64)
@@ -740,7 +748,7 @@ def simulate_longstator(
     columns["truth_phase_deg"] = truth_phase
     order = ["t", "s1_phase", "s1_count", "s2_phase", "s2_count", "truth_position_m",
              "truth_speed_mps", "truth_s1_valid", "truth_s2_valid", "truth_count",
-             "truth_phase_deg"]
+             "truth_phase_deg", "truth_s1_emi", "truth_s2_emi"]
     return Recording({name: columns[name] for name in order},
                      vehicle_toml=to_toml_text(vehicle), line_toml=to_toml_text(line),
                      kind="longstator")
