@@ -147,18 +147,8 @@ def _read_events(out: Path) -> dict[str, np.ndarray]:
     if not path.exists():
         raise RecordingError("events table missing (run `maglev-spd switch` to write it)",
                              path=str(path))
-    try:
-        import pyarrow.parquet as pq
-
-        if path.suffix == ".parquet":
-            tab = pq.read_table(path)
-            return {c: tab.column(c).to_numpy(zero_copy_only=False) for c in tab.column_names}
-        import pyarrow.csv as pacsv
-
-        tab = pacsv.read_csv(path)
-        return {c: tab.column(c).to_numpy(zero_copy_only=False) for c in tab.column_names}
-    except Exception as exc:  # noqa: BLE001 - any read failure is a bad input file
-        raise RecordingError(f"unreadable events table ({exc})", path=str(path)) from None
+    columns, _ = read_table(path, allow_text=True)
+    return columns
 
 
 def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
@@ -182,14 +172,24 @@ def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
 
 @app.command()
 def evaluate(
-    result: Annotated[Path, typer.Argument(help="Result of `switch` (or `gaps`).")],
-    truth: Annotated[Path, typer.Option("--truth", help="The simulated recording with truth.")],
+    result: Annotated[Path | None, typer.Argument(help="Result of `switch` to score.")] = None,
+    truth: Annotated[Path | None, typer.Option("--truth", help="The simulated recording "
+                                               "with truth.")] = None,
+    suite: Annotated[str | None, typer.Option(help="Run a seeded suite instead: quick, "
+                                              "standard or full.")] = None,
+    out_dir: Annotated[Path, typer.Option("--out", help="Where a suite writes its summary "
+                                          "(summary.md, summary.json).")] = Path("out/suite"),
     json_out: Annotated[Path | None, typer.Option("--json", help="Also write the metrics as "
                                                   "JSON here.")] = None,
 ) -> None:
-    """Score a result against the truth of its recording (design.md §6 metrics)."""
+    """Score a result against the truth of its recording, or run a suite (design.md §6)."""
+    if suite is not None:
+        _evaluate_suite(suite, out_dir)
+        return
     from maglev_spd.evaluation.longstator import evaluate_switching
 
+    if result is None or truth is None:
+        raise ConfigError("give RESULT and --truth REC, or --suite NAME")
     columns, _ = read_table(result)
     rec = read_recording(truth)
     if "phase_unwrapped_deg" not in columns:
@@ -205,6 +205,43 @@ def evaluate(
                   f"{m.rms_phase_error_deg:.3f} deg")
     if json_out is not None:
         json_out.write_text(json.dumps(m.as_dict(), indent=2))
+
+
+def suite_markdown(name: str, agg: dict[str, dict[str, object]]) -> str:
+    """The suite's headline table as Markdown."""
+    lines = [f"# Long-stator suite `{name}`", "",
+             "| detector | runs | crossings (distorted) | count slips | false switches | "
+             "false detections | missed switches | delay median / p99 [samples] | "
+             "max phase error [deg] | max excl. entries [deg] | alarm samples | "
+             "peak / noise p99.9 | worst case |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for det, m in agg.items():
+        lines.append(
+            f"| {det} | {m['runs']} | {m['gap_crossings']} ({m['distorted_crossings']}) | "
+            f"{m['count_slips']} | {m['false_switches']} | {m['false_detections']} | "
+            f"{m['missed_switches']} | {m['delay_median']:.1f} / {m['delay_p99']:.1f} | "
+            f"{m['max_phase_error_deg']:.1f} | {m['max_phase_error_excl_deg']:.1f} | "
+            f"{m['alarm_samples']} | {m['pnr_median_over_p999']:.1f} | {m['worst_case']} |")
+    return "\n".join(lines) + "\n"
+
+
+def _evaluate_suite(name: str, out_dir: Path) -> None:
+    from maglev_spd.evaluation.suite_longstator import aggregate, run_suite, suite_cases
+
+    cases = suite_cases(name)
+    with progress_bar() as bar:
+        task = bar.add_task(f"suite {name}", total=len(cases))
+        results = run_suite(cases, progress=lambda done: bar.update(task, completed=done))
+    agg = aggregate(results)
+    rows = {det: {**m, "delays_samples": m["delays_samples"]} for det, m in agg.items()}
+    console.print(metrics_table(rows, f"long-stator suite {name}: {len(cases)} runs"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "summary.md").write_text(suite_markdown(name, agg))
+    per_case = [{"case": c.name, **{d: {k: v for k, v in m.items() if k != "delays_samples"}
+                                    for d, m in r.items()}} for c, r in results]
+    (out_dir / "summary.json").write_text(json.dumps({"aggregate": agg, "cases": per_case},
+                                                     indent=1, default=float))
+    console.print(f"wrote {out_dir / 'summary.md'} and {out_dir / 'summary.json'}")
 
 
 @app.command()

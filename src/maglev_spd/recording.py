@@ -139,8 +139,13 @@ def write_recording(rec: Recording, path: str | Path) -> None:
     pq.write_table(table.replace_schema_metadata(meta), path)
 
 
-def read_table(path: str | Path) -> tuple[dict[str, np.ndarray], dict[bytes, bytes]]:
-    """Read any ``.parquet``/``.csv`` table into numpy columns plus Parquet metadata."""
+def read_table(
+    path: str | Path, *, allow_text: bool = False
+) -> tuple[dict[str, np.ndarray], dict[bytes, bytes]]:
+    """Read any ``.parquet``/``.csv`` table into numpy columns plus Parquet metadata.
+
+    Text columns are refused unless ``allow_text`` (events tables have a ``kind`` column).
+    """
     path = Path(path)
     if not path.exists():
         raise RecordingError("file does not exist", path=str(path))
@@ -167,8 +172,9 @@ def read_table(path: str | Path) -> tuple[dict[str, np.ndarray], dict[bytes, byt
         if col.null_count:
             row = int(np.flatnonzero(col.is_null().to_numpy(zero_copy_only=False))[0])
             raise RecordingError("empty or NaN value", path=str(path), column=name, row=row)
+        text = pa.types.is_string(col.type) or pa.types.is_large_string(col.type)
         if not (pa.types.is_integer(col.type) or pa.types.is_floating(col.type)
-                or pa.types.is_boolean(col.type)):
+                or pa.types.is_boolean(col.type) or (allow_text and text)):
             raise RecordingError(
                 f"expected numbers, got type {col.type}", path=str(path), column=name
             )

@@ -1,0 +1,66 @@
+"""``maglev-spd demo``: the main job on the built-in default scenarios, end to end."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from maglev_spd.cli import app, console
+
+
+def longstator_demo(out_dir: Path) -> dict[str, dict[str, object]]:
+    """simulate → switch (all three detectors) → evaluate → report, on the default scenario."""
+    from maglev_spd.config import VehicleConfig
+    from maglev_spd.evaluation.figures_longstator import write_longstator_figures
+    from maglev_spd.evaluation.longstator import evaluate_switching
+    from maglev_spd.longstator.run import run_switching
+    from maglev_spd.longstator.simulate import simulate_longstator
+    from maglev_spd.longstator.switching import switcher_from_config
+    from maglev_spd.recording import write_recording, write_table
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    vehicle = VehicleConfig()
+    rec = simulate_longstator("constant", seed=0, vehicle=vehicle)
+    write_recording(rec, out_dir / "longstator.parquet")
+    rows: dict[str, dict[str, object]] = {}
+    for det in ("prediction", "full", "simplified"):
+        sw = switcher_from_config(vehicle.longstator, vehicle.switching, det)
+        run = run_switching(rec.columns, sw, block_size=40)
+        write_table(run.output, out_dir / f"switch_{det}.parquet")
+        write_table(run.events, out_dir / f"switch_{det}.events.parquet")
+        rows[det] = evaluate_switching(run.output, run.events, rec.columns,
+                                       statistics=run.statistics).as_dict()
+    write_longstator_figures(rec.columns, vehicle, out_dir / "figures_longstator")
+    return rows
+
+
+@app.command()
+def demo(
+    out: Annotated[Path, typer.Option("--out", help="Output directory.")] = Path("out/demo"),
+) -> None:
+    """Simulate the default scenarios, run baselines and improved algorithms, print a
+    summary and write recordings, results and figures to OUT."""
+    from maglev_spd.cli_longstator import metrics_table
+
+    t0 = time.perf_counter()
+    with console.status("long-stator: simulate, switch, evaluate, report ..."):
+        rows = longstator_demo(out / "longstator")
+    console.print(metrics_table(rows, "long-stator: default scenario (constant speed, seed 0)"))
+    try:
+        from maglev_spd.shortstator.demo import run_shortstator_demo
+    except ImportError:
+        run_shortstator_demo = None
+    if run_shortstator_demo is not None:
+        with console.status("short-stator: simulate, gaps, evaluate, report ..."):
+            summary = run_shortstator_demo(out / "shortstator")
+        table = Table(title="short-stator: default scenario")
+        table.add_column("metric")
+        table.add_column("value", justify="right")
+        for key, val in summary.items():
+            table.add_row(str(key), f"{val:.4g}" if isinstance(val, float) else str(val))
+        console.print(table)
+    console.print(f"figures and results in {out}/ ({time.perf_counter() - t0:.1f} s)")

@@ -1,0 +1,121 @@
+"""Seeded Monte-Carlo suites for the long-stator switchers: every scenario × noise level ×
+seed, every detector on the same recordings, scored with :func:`evaluate_switching`."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from maglev_spd.config import VehicleConfig
+from maglev_spd.errors import ConfigError
+from maglev_spd.evaluation.longstator import evaluate_switching
+from maglev_spd.longstator.run import run_switching
+from maglev_spd.longstator.switching import switcher_from_config
+
+__all__ = ["SUITES", "Case", "aggregate", "run_case", "run_suite", "suite_cases"]
+
+DETECTOR_NAMES = ("prediction", "full", "simplified")
+#: name -> seeds per (scenario, noise level)
+SUITES = {"quick": 1, "standard": 6, "full": 40}
+
+
+@dataclass(frozen=True)
+class Case:
+    """One seeded recording of a suite."""
+
+    scenario: str
+    noise: str
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.scenario}/{self.noise}/seed{self.seed}"
+
+
+def suite_cases(name: str) -> list[Case]:
+    """The cases of a named suite."""
+    from maglev_spd.longstator.simulate import NOISE_LEVELS, SCENARIOS
+
+    if name not in SUITES:
+        raise ConfigError(f"suite {name!r} unknown; choose one of {', '.join(SUITES)}")
+    return [Case(s, z, seed) for s in SCENARIOS for z in NOISE_LEVELS
+            for seed in range(SUITES[name])]
+
+
+def run_case(case: Case, detectors: Iterable[str] = DETECTOR_NAMES) -> dict[str, dict]:
+    """Simulate one case and score every detector on it."""
+    from maglev_spd.longstator.simulate import simulate_longstator
+
+    vehicle = VehicleConfig()
+    rec = simulate_longstator(case.scenario, seed=case.seed, noise=case.noise, vehicle=vehicle)
+    out = {}
+    for det in detectors:
+        sw = switcher_from_config(vehicle.longstator, vehicle.switching, det)
+        run = run_switching(rec.columns, sw)
+        m = evaluate_switching(run.output, run.events, rec.columns,
+                               spacing_periods=vehicle.longstator.sensor_spacing_periods,
+                               count_modulus=vehicle.longstator.count_modulus,
+                               statistics=run.statistics)
+        out[det] = m.as_dict()
+    return out
+
+
+def run_suite(
+    cases: list[Case], *, workers: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list[tuple[Case, dict[str, dict]]]:
+    """Run all cases (in parallel on the machine's cores); results in case order."""
+    workers = workers or min(len(cases), os.cpu_count() or 1)
+    if workers <= 1:
+        results = []
+        for i, c in enumerate(cases):
+            results.append((c, run_case(c)))
+            if progress:
+                progress(i + 1)
+        return results
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(run_case, c) for c in cases]
+        results = []
+        for i, (c, f) in enumerate(zip(cases, futures, strict=True)):
+            results.append((c, f.result()))
+            if progress:
+                progress(i + 1)
+    return results
+
+
+def aggregate(results: list[tuple[Case, dict[str, dict]]]) -> dict[str, dict[str, object]]:
+    """Per detector: totals, delay quantiles, worst phase errors and peak-to-noise ratios."""
+    table: dict[str, dict[str, object]] = {}
+    for det in results[0][1]:
+        ms = [r[det] for _, r in results]
+        delays = np.array([d for m in ms for d in m["delays_samples"]], float)
+        peaks = np.array([p for m in ms for p in m["peak_statistic"]], float)
+        noise_p999 = np.array([m["noise_statistic_p999"] for m in ms], float)
+        noise_max = np.array([m["noise_statistic_max"] for m in ms], float)
+        worst = max(results, key=lambda cr, d=det: cr[1][d]["max_phase_error_excl_deg"])
+        table[det] = {
+            "runs": len(ms),
+            "gap_crossings": int(sum(m["zones"] for m in ms)),
+            "distorted_crossings": int(sum(m["distorted_zones"] for m in ms)),
+            "count_slips": int(sum(m["count_slips"] for m in ms)),
+            "false_switches": int(sum(m["false_switches"] for m in ms)),
+            "false_detections": int(sum(m["false_detections"] for m in ms)),
+            "missed_switches": int(sum(m["missed_switches"] for m in ms)),
+            "delay_median": float(np.median(delays)) if len(delays) else float("nan"),
+            "delay_p99": float(np.quantile(delays, 0.99)) if len(delays) else float("nan"),
+            "delays_samples": delays.astype(int).tolist(),
+            "max_phase_error_deg": float(max(m["max_phase_error_deg"] for m in ms)),
+            "max_phase_error_excl_deg": float(max(m["max_phase_error_excl_deg"] for m in ms)),
+            "alarm_samples": int(sum(m["alarm_samples"] for m in ms)),
+            "peak_median": float(np.median(peaks)) if len(peaks) else float("nan"),
+            "noise_p999_median": float(np.median(noise_p999)),
+            "noise_max": float(np.max(noise_max)),
+            "pnr_median_over_p999": float(np.median(peaks) / max(np.median(noise_p999), 1e-12))
+            if len(peaks) else float("nan"),
+            "worst_case": worst[0].name,
+        }
+    return table

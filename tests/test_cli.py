@@ -1,0 +1,67 @@
+"""The command line end to end: exit codes, one-line errors, files written."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from maglev_spd.cli import main
+from maglev_spd.recording import read_table
+
+
+def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    try:
+        main(argv)
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def test_help_explains_units(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(["--help"], capsys)
+    assert code == 0 and "degrees" in out and "switch" in out
+
+
+def test_missing_file_is_one_line_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(["info", "nope.parquet"], capsys)
+    assert code == 2
+    assert "nope.parquet: file does not exist" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_bad_option_value_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = run(["simulate", "longstator", "-o", str(tmp_path / "r.parquet"),
+                        "--scenario", "warp"], capsys)
+    assert code == 2 and "--scenario 'warp' unknown" in err
+
+
+def test_bad_csv_names_row(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "r.csv"
+    path.write_text("t,s1_phase,s1_count,s2_phase,s2_count\n0,1,2,1,0\n0.0005,61,2,1,0\n")
+    code, _, err = run(["switch", str(path), "-o", str(tmp_path / "o.csv")], capsys)
+    assert code == 2 and "column 's1_phase', row 1: phase 61.0 outside [0, 60)" in err
+
+
+def test_simulate_switch_evaluate_report(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    rec = tmp_path / "rec.parquet"
+    out = tmp_path / "out.parquet"
+    assert run(["simulate", "longstator", "-o", str(rec), "--seed", "3"], capsys)[0] == 0
+    code, text, _ = run(["info", str(rec)], capsys)
+    assert code == 0 and "truth_position_m" in text
+    assert run(["switch", str(rec), "-o", str(out)], capsys)[0] == 0
+    cols, _ = read_table(out)
+    assert list(cols) == ["t", "phase_deg", "count", "phase_unwrapped_deg", "active", "alarm"]
+    assert np.all((cols["phase_deg"] >= 0) & (cols["phase_deg"] < 60))
+    np.testing.assert_allclose(cols["phase_unwrapped_deg"],
+                               60.0 * cols["count"] + cols["phase_deg"])
+    events, _ = read_table(out.with_name("out.events.parquet"))
+    assert set(events) == {"t", "index", "kind", "sensor", "value"}
+    js = tmp_path / "m.json"
+    code, text, _ = run(["evaluate", str(out), "--truth", str(rec), "--json", str(js)], capsys)
+    assert code == 0 and js.exists() and "count slips" in text
+    code, text, _ = run(["report", str(rec), "--out", str(tmp_path / "fig")], capsys)
+    assert code == 0
+    assert len(list((tmp_path / "fig").glob("fig*.png"))) == 7
