@@ -43,7 +43,7 @@ def time_blocks(make, arrays: list[np.ndarray], block: int, repeat: int = 3) -> 
         stage = make()
         t0 = time.perf_counter()
         for lo in range(0, n, block):
-            stage.process(*[a[lo:lo + block] for a in arrays])
+            stage.process(*[a[lo : lo + block] for a in arrays])
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -60,7 +60,7 @@ def pywt_padasip_full(arrays: list[np.ndarray], block: int) -> float:
     hist = np.zeros(2)
     t0 = time.perf_counter()
     for lo in range(window, len(x), block):
-        seg = x[lo - window:lo + block]
+        seg = x[lo - window : lo + block]
         seg = seg[: len(seg) - len(seg) % 4]
         coeffs = pywt.swt(seg, "haar", level=2, trim_approx=False)
         (a2, d2), (a1, d1) = coeffs
@@ -87,35 +87,53 @@ def main() -> None:
     PaperSwitcher("full").process(*[a[:1000] for a in arrays])
     PaperSwitcher("prediction").process(*[a[:1000] for a in arrays])
     rows = []
-    block = int(round(0.02 / SAMPLE_PERIOD_S))  # 20 ms blocks = 40 samples
+    block = round(0.02 / SAMPLE_PERIOD_S)  # 20 ms blocks = 40 samples
     for det in ("simplified", "full", "prediction"):
         for blk, label in ((block, "20 ms blocks"), (args.samples, "one block")):
             dt = time_blocks(lambda d=det: PaperSwitcher(d), arrays, blk)
             ns = dt / args.samples * 1e9
-            rows.append({"stage": f"PaperSwitcher({det})", "mode": label,
-                         "ns_per_sample": ns,
-                         "fraction_of_500us_budget": ns * 1e-9 / SAMPLE_PERIOD_S})
+            rows.append(
+                {
+                    "stage": f"PaperSwitcher({det})",
+                    "mode": label,
+                    "ns_per_sample": ns,
+                    "fraction_of_500us_budget": ns * 1e-9 / SAMPLE_PERIOD_S,
+                }
+            )
     n_ref = min(args.samples, 20_000)
     ref = [a[:n_ref] for a in arrays]
     dt_ref = pywt_padasip_full(ref, block)
     ns_ref = dt_ref / n_ref * 1e9 * 2  # two sensors
-    rows.append({"stage": "pywt+padasip full algorithm (2 sensors)", "mode": "20 ms blocks",
-                 "ns_per_sample": ns_ref, "fraction_of_500us_budget": ns_ref * 1e-9 / 5e-4})
-    simp = next(r for r in rows if r["stage"] == "PaperSwitcher(simplified)"
-                and r["mode"] == "20 ms blocks")
-    print(f"machine: {platform.machine()} {platform.processor() or ''} "
-          f"python {platform.python_version()}")
+    rows.append(
+        {
+            "stage": "pywt+padasip full algorithm (2 sensors)",
+            "mode": "20 ms blocks",
+            "ns_per_sample": ns_ref,
+            "fraction_of_500us_budget": ns_ref * 1e-9 / 5e-4,
+        }
+    )
+    simp = next(
+        r for r in rows if r["stage"] == "PaperSwitcher(simplified)" and r["mode"] == "20 ms blocks"
+    )
+    print(
+        f"machine: {platform.machine()} {platform.processor() or ''} "
+        f"python {platform.python_version()}"
+    )
     print(f"{'stage':45s} {'mode':14s} {'ns/sample':>10s} {'of 500 µs':>10s}")
     for r in rows:
-        print(f"{r['stage']:45s} {r['mode']:14s} {r['ns_per_sample']:10.0f} "
-              f"{r['fraction_of_500us_budget']:10.2e}")
+        print(
+            f"{r['stage']:45s} {r['mode']:14s} {r['ns_per_sample']:10.0f} "
+            f"{r['fraction_of_500us_budget']:10.2e}"
+        )
     ratio = ns_ref / simp["ns_per_sample"]
-    print(f"simplified switcher is {ratio:.0f}x faster than the pywt+padasip assembly "
-          "(same run)")
+    print(f"simplified switcher is {ratio:.0f}x faster than the pywt+padasip assembly (same run)")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"rows": rows, "speedup_vs_pywt_padasip": ratio,
-                       "machine": platform.platform()}, fh, indent=1)
+            json.dump(
+                {"rows": rows, "speedup_vs_pywt_padasip": ratio, "machine": platform.platform()},
+                fh,
+                indent=1,
+            )
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ and ``repr()`` work; ``snapshot()``/``restore()`` resume exactly.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -27,7 +28,7 @@ def run_chunked(stage: Stage, inputs: Sequence[np.ndarray], splits: Sequence[int
     """Feed ``inputs`` to ``stage`` in chunks cut at ``splits``."""
     n = len(inputs[0])
     edges = [0, *splits, n]
-    parts = [stage.process(*[a[lo:hi] for a in inputs]) for lo, hi in zip(edges, edges[1:])]
+    parts = [stage.process(*[a[lo:hi] for a in inputs]) for lo, hi in itertools.pairwise(edges)]
     return concat_outputs(parts)
 
 

@@ -25,15 +25,16 @@ def test_help_explains_units(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_missing_file_is_one_line_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, err = run(["info", "nope.parquet"], capsys)
+    code, _out, err = run(["info", "nope.parquet"], capsys)
     assert code == 2
     assert "nope.parquet: file does not exist" in err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
 def test_bad_option_value_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code, _, err = run(["simulate", "longstator", "-o", str(tmp_path / "r.parquet"),
-                        "--scenario", "warp"], capsys)
+    code, _, err = run(
+        ["simulate", "longstator", "-o", str(tmp_path / "r.parquet"), "--scenario", "warp"], capsys
+    )
     assert code == 2 and "--scenario 'warp' unknown" in err
 
 
@@ -44,8 +45,9 @@ def test_bad_csv_names_row(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert code == 2 and "column 's1_phase', row 1: phase 61.0 outside [0, 60)" in err
 
 
-def test_simulate_switch_evaluate_report(tmp_path: Path,
-                                         capsys: pytest.CaptureFixture[str]) -> None:
+def test_simulate_switch_evaluate_report(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     rec = tmp_path / "rec.parquet"
     out = tmp_path / "out.parquet"
     assert run(["simulate", "longstator", "-o", str(rec), "--seed", "3"], capsys)[0] == 0
@@ -55,9 +57,10 @@ def test_simulate_switch_evaluate_report(tmp_path: Path,
     cols, _ = read_table(out)
     assert list(cols) == ["t", "phase_deg", "count", "phase_unwrapped_deg", "active", "alarm"]
     assert np.all((cols["phase_deg"] >= 0) & (cols["phase_deg"] < 60))
-    np.testing.assert_allclose(cols["phase_unwrapped_deg"],
-                               60.0 * cols["count"] + cols["phase_deg"])
-    events, _ = read_table(out.with_name("out.events.parquet"))
+    np.testing.assert_allclose(
+        cols["phase_unwrapped_deg"], 60.0 * cols["count"] + cols["phase_deg"]
+    )
+    events, _ = read_table(out.with_name("out.events.parquet"), allow_text=True)
     assert set(events) == {"t", "index", "kind", "sensor", "value"}
     js = tmp_path / "m.json"
     code, text, _ = run(["evaluate", str(out), "--truth", str(rec), "--json", str(js)], capsys)

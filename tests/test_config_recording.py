@@ -34,14 +34,20 @@ def test_defaults_round_trip_through_toml() -> None:
 
 
 def test_unknown_key_names_key_and_allowed() -> None:
-    with pytest.raises(ConfigError, match=r"key longstator\.sample_perod = 1: unknown key "
-                                          r"\(allowed: .*sample_period_s"):
+    with pytest.raises(
+        ConfigError,
+        match=r"key longstator\.sample_perod = 1: unknown key "
+        r"\(allowed: .*sample_period_s",
+    ):
         vehicle_from_toml_text("[longstator]\nsample_perod = 1\n", "v.toml")
 
 
 def test_out_of_range_names_value_and_range() -> None:
-    with pytest.raises(ConfigError, match=r"v.toml: key longstator.tooth_slot_period_mm = "
-                                          r"-3.0: .*allowed: >= 10.0 and <= 500.0"):
+    with pytest.raises(
+        ConfigError,
+        match=r"v.toml: key longstator.tooth_slot_period_mm = "
+        r"-3.0: .*allowed: >= 10.0 and <= 500.0",
+    ):
         vehicle_from_toml_text("[longstator]\ntooth_slot_period_mm = -3.0\n", "v.toml")
 
 
@@ -63,9 +69,11 @@ def _rec(n: int = 50) -> Recording:
     t = np.arange(n) * 5e-4
     phase = np.mod(np.arange(n) * 2.0, 60.0)
     count = (np.arange(n) * 2 // 60).astype(np.int64)
-    return Recording({"t": t, "s1_phase": phase, "s1_count": count, "s2_phase": phase,
-                      "s2_count": count}, vehicle_toml=to_toml_text(VehicleConfig()),
-                     kind="longstator")
+    return Recording(
+        {"t": t, "s1_phase": phase, "s1_count": count, "s2_phase": phase, "s2_count": count},
+        vehicle_toml=to_toml_text(VehicleConfig()),
+        kind="longstator",
+    )
 
 
 @pytest.mark.parametrize("suffix", [".parquet", ".csv"])
@@ -142,8 +150,7 @@ def test_missing_channel() -> None:
         check_longstator(rec)
 
 
-@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), min_size=1,
-                max_size=30))
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), min_size=1, max_size=30))
 def test_any_phase_column_is_accepted_or_rejected_cleanly(values: list[float]) -> None:
     rec = _rec(len(values))
     rec.columns["s1_phase"] = np.asarray(values, np.float64)

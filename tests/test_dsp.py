@@ -5,7 +5,6 @@ import padasip
 import pytest
 import pywt
 from hypothesis import given
-from hypothesis import strategies as st
 
 from maglev_spd.dsp.nlms import NlmsPredictor
 from maglev_spd.dsp.swt import CausalSWT, level_delays
@@ -29,13 +28,13 @@ def test_swt_matches_pywt(wavelet: str, levels: int) -> None:
     ref = pywt.swt(x, wavelet, level=levels, trim_approx=False)  # coarsest first
     n_half = len(pywt.Wavelet(wavelet).rec_lo) // 2
     for j in range(1, levels + 1):
-        mine = out[f"d{j}"][swt.delays[j - 1]:]  # undo the emission delay D_j
+        mine = out[f"d{j}"][swt.delays[j - 1] :]  # undo the emission delay D_j
         shift = (n_half - 1) * (2**j - 1)  # pywt's alignment for longer filters
         theirs = ref[levels - j][1][shift:]
         m = len(x) - 2 * (2 * n_half) * 2**levels  # stay clear of pywt's periodic end
         np.testing.assert_allclose(mine[64:m], theirs[64:m], atol=SWT_ATOL)
     # without thresholding, Eq. 11 (x 1/2 per level) reconstructs the input exactly
-    rec = out["reconstruction"][swt.latency_samples:]
+    rec = out["reconstruction"][swt.latency_samples :]
     np.testing.assert_allclose(rec[100:400], x[100:400], atol=SWT_ATOL)
 
 
@@ -103,7 +102,7 @@ def test_nlms_matches_padasip(order: int) -> None:
     w0 = np.zeros(order)
     w0[0] = 1.0
     ref = padasip.filters.FilterNLMS(n=order, mu=1.0, eps=1e-6, w=w0.copy())
-    regressors = np.array([x[k - order:k][::-1] for k in range(order, len(x))])
+    regressors = np.array([x[k - order : k][::-1] for k in range(order, len(x))])
     y, e, _ = ref.run(x[order:], regressors)
     out = NlmsPredictor(order=order, eps=1e-6).process(x)
     np.testing.assert_allclose(out["prediction"][order:], y, rtol=1e-12, atol=1e-9)

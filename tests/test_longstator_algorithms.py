@@ -20,8 +20,12 @@ def _split(true: np.ndarray, modulus: int = 65536) -> tuple[np.ndarray, np.ndarr
     return true - 60.0 * count, np.mod(count, modulus)
 
 
-def _two_sensors(n: int = 1200, slope: float = 1.5, loss_at: tuple[int, int] = (300, 700),
-                 start: float = 60.0 * 65530):
+def _two_sensors(
+    n: int = 1200,
+    slope: float = 1.5,
+    loss_at: tuple[int, int] = (300, 700),
+    start: float = 60.0 * 65530,
+):
     """Sensor 1 loses a count at loss_at[0], sensor 2 at loss_at[1] (3 periods behind)."""
     true = start + slope * np.arange(n)
     p1, n1 = _split(true)
@@ -29,8 +33,8 @@ def _two_sensors(n: int = 1200, slope: float = 1.5, loss_at: tuple[int, int] = (
     n1 = n1.copy()
     n2 = n2.copy()
     step = -1 if slope > 0 else 1
-    n1[loss_at[0]:] += step
-    n2[loss_at[1]:] += step
+    n1[loss_at[0] :] += step
+    n2[loss_at[1] :] += step
     return true, np.mod(n1, 65536), p1, np.mod(n2, 65536), p2
 
 
@@ -119,7 +123,7 @@ def test_switcher_corrects_both_losses(name: str, slope: float) -> None:
     # is corrected without a switch, then 1 -> 2
     assert kinds.count("switch") == (2 if slope > 0 else 1)
     assert kinds.count("count-correction") == 2
-    assert not out["alarm"][max(loss) + delay:].any()
+    assert not out["alarm"][max(loss) + delay :].any()
 
 
 def test_switcher_alarm_when_both_distorted() -> None:
@@ -144,7 +148,7 @@ def test_switcher_guard_catches_silent_loss_of_inactive_sensor() -> None:
 
 @given(splits=split_points(1200), name=st.sampled_from(list(DETECTORS)))
 def test_switcher_chunked(splits: list[int], name: str) -> None:
-    true, n1, p1, n2, p2 = _two_sensors()
+    _true, n1, p1, n2, p2 = _two_sensors()
     check_stage_contract(lambda: PaperSwitcher(name), [p1, n1, p2, n2], splits)
 
 

@@ -46,8 +46,15 @@ def info(
     rec = read_recording(path)
     s = summarize(rec)
     table = Table(title=f"{path}", show_header=False)
-    for key in ("kind", "rows", "duration_s", "sample_rate_hz", "time_gaps",
-                "largest_time_gap_s", "embedded_config"):
+    for key in (
+        "kind",
+        "rows",
+        "duration_s",
+        "sample_rate_hz",
+        "time_gaps",
+        "largest_time_gap_s",
+        "embedded_config",
+    ):
         val = s[key]
         table.add_row(key, f"{val:.6g}" if isinstance(val, float) else str(val))
     table.add_row("channels", ", ".join(s["channels"]) or "none")  # type: ignore[arg-type]

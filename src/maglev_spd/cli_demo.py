@@ -32,8 +32,9 @@ def longstator_demo(out_dir: Path) -> dict[str, dict[str, object]]:
         run = run_switching(rec.columns, sw, block_size=40)
         write_table(run.output, out_dir / f"switch_{det}.parquet")
         write_table(run.events, out_dir / f"switch_{det}.events.parquet")
-        rows[det] = evaluate_switching(run.output, run.events, rec.columns,
-                                       statistics=run.statistics).as_dict()
+        rows[det] = evaluate_switching(
+            run.output, run.events, rec.columns, statistics=run.statistics
+        ).as_dict()
     write_longstator_figures(rec.columns, vehicle, out_dir / "figures_longstator")
     return rows
 

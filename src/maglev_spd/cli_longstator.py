@@ -42,8 +42,9 @@ def events_path(out: Path) -> Path:
     return out.with_name(out.stem + ".events" + out.suffix)
 
 
-def configs_for(rec: Recording, vehicle: Path | None, line: Path | None
-                ) -> tuple[VehicleConfig, LineConfig]:
+def configs_for(
+    rec: Recording, vehicle: Path | None, line: Path | None
+) -> tuple[VehicleConfig, LineConfig]:
     """Embedded configuration of a recording, overridden by files given on the command line."""
     if vehicle is not None:
         v = load_vehicle(vehicle)
@@ -62,26 +63,39 @@ def configs_for(rec: Recording, vehicle: Path | None, line: Path | None
 
 def progress_bar() -> Progress:
     """The progress bar used by long commands."""
-    return Progress(TextColumn("{task.description}"), BarColumn(),
-                    TextColumn("{task.completed}/{task.total}"), TimeRemainingColumn(),
-                    console=console, transient=True)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+    )
 
 
-VehicleOpt = Annotated[Path | None, typer.Option(
-    "--vehicle", help="vehicle.toml (overrides the recording's embedded one).")]
-LineOpt = Annotated[Path | None, typer.Option(
-    "--line", help="line.toml (overrides the recording's embedded one).")]
+VehicleOpt = Annotated[
+    Path | None,
+    typer.Option("--vehicle", help="vehicle.toml (overrides the recording's embedded one)."),
+]
+LineOpt = Annotated[
+    Path | None, typer.Option("--line", help="line.toml (overrides the recording's embedded one).")
+]
 
 
 @simulate_app.command("longstator")
 def simulate_longstator_cmd(
     out: Annotated[Path, typer.Option("-o", "--out", help="Recording to write (.parquet/.csv).")],
-    scenario: Annotated[str, typer.Option(help="constant, accelerate, brake-to-stop, "
-                                          "stop-in-gap, reverse or stop-and-go.")] = "constant",
+    scenario: Annotated[
+        str,
+        typer.Option(
+            help="constant, accelerate, brake-to-stop, stop-in-gap, reverse or stop-and-go."
+        ),
+    ] = "constant",
     seed: Annotated[int, typer.Option(help="Random seed (same seed, same recording).")] = 0,
     noise: Annotated[str, typer.Option(help="Noise level: low, nominal or high.")] = "nominal",
-    duration_s: Annotated[float | None, typer.Option(help="Duration [s] (default: the "
-                                                     "scenario's).")] = None,
+    duration_s: Annotated[
+        float | None, typer.Option(help="Duration [s] (default: the scenario's).")
+    ] = None,
     speed_kmh: Annotated[float | None, typer.Option(help="Cruising speed [km/h] (0-20).")] = None,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
@@ -94,22 +108,36 @@ def simulate_longstator_cmd(
     if noise not in NOISE_LEVELS:
         raise ConfigError(f"--noise {noise!r} unknown; choose one of {', '.join(NOISE_LEVELS)}")
     with console.status("simulating ..."):
-        rec = simulate_longstator(scenario, seed=seed, noise=noise, duration_s=duration_s,
-                                  speed_kmh=speed_kmh, vehicle=load_vehicle(vehicle),
-                                  line=load_line(line))
+        rec = simulate_longstator(
+            scenario,
+            seed=seed,
+            noise=noise,
+            duration_s=duration_s,
+            speed_kmh=speed_kmh,
+            vehicle=load_vehicle(vehicle),
+            line=load_line(line),
+        )
     write_recording(rec, out)
-    console.print(f"wrote {out}: {len(rec)} samples, {float(rec.t[-1] - rec.t[0]):.2f} s, "
-                  f"scenario {scenario}, seed {seed}, noise {noise}")
+    console.print(
+        f"wrote {out}: {len(rec)} samples, {float(rec.t[-1] - rec.t[0]):.2f} s, "
+        f"scenario {scenario}, seed {seed}, noise {noise}"
+    )
 
 
 @app.command()
 def switch(
     recording: Annotated[Path, typer.Argument(help="Long-stator recording (.parquet/.csv).")],
-    out: Annotated[Path, typer.Option("-o", "--out", help="Result table to write; the events "
-                                      "go to OUT.events.<suffix>.")],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "-o", "--out", help="Result table to write; the events go to OUT.events.<suffix>."
+        ),
+    ],
     detector: Annotated[str | None, typer.Option(help=DETECTOR_HELP)] = None,
-    block_ms: Annotated[float, typer.Option(help="Block length fed to the streaming stages "
-                                            "[ms] (0 = whole recording).")] = 20.0,
+    block_ms: Annotated[
+        float,
+        typer.Option(help="Block length fed to the streaming stages [ms] (0 = whole recording)."),
+    ] = 20.0,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
@@ -123,11 +151,15 @@ def switch(
     if detector is not None and detector not in ("prediction", "full", "simplified"):
         raise ConfigError(f"--detector {detector!r}; choose prediction, full or simplified")
     sw = switcher_from_config(v.longstator, v.switching, detector)
-    block = int(round(block_ms * 1e-3 / v.longstator.sample_period_s)) if block_ms > 0 else None
+    block = round(block_ms * 1e-3 / v.longstator.sample_period_s) if block_ms > 0 else None
     with progress_bar() as bar:
         task = bar.add_task(f"switching ({sw.detector})", total=len(rec))
-        result = run_switching(rec.columns, sw, block_size=block,
-                               progress=lambda done: bar.update(task, completed=done))
+        result = run_switching(
+            rec.columns,
+            sw,
+            block_size=block,
+            progress=lambda done: bar.update(task, completed=done),
+        )
     write_table(result.output, out)
     write_table(result.events, events_path(out))
     kinds = list(result.events["kind"])
@@ -135,9 +167,13 @@ def switch(
     for col in ("samples", "switches", "count corrections", "alarm samples", "active 1/2/0"):
         table.add_column(col, justify="right")
     act = result.output["active"]
-    table.add_row(str(len(rec)), str(kinds.count("switch")), str(kinds.count("count-correction")),
-                  str(int(result.output["alarm"].sum())),
-                  f"{int((act == 1).sum())}/{int((act == 2).sum())}/{int((act == 0).sum())}")
+    table.add_row(
+        str(len(rec)),
+        str(kinds.count("switch")),
+        str(kinds.count("count-correction")),
+        str(int(result.output["alarm"].sum())),
+        f"{int((act == 1).sum())}/{int((act == 2).sum())}/{int((act == 0).sum())}",
+    )
     console.print(table)
     console.print(f"wrote {out} and {events_path(out)}")
 
@@ -145,8 +181,9 @@ def switch(
 def _read_events(out: Path) -> dict[str, np.ndarray]:
     path = events_path(out)
     if not path.exists():
-        raise RecordingError("events table missing (run `maglev-spd switch` to write it)",
-                             path=str(path))
+        raise RecordingError(
+            "events table missing (run `maglev-spd switch` to write it)", path=str(path)
+        )
     columns, _ = read_table(path, allow_text=True)
     return columns
 
@@ -154,33 +191,51 @@ def _read_events(out: Path) -> dict[str, np.ndarray]:
 def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
     """A rich table of switching metrics, one row per algorithm."""
     table = Table(title=title)
-    cols = ("count slips", "false sw", "missed sw", "delay med", "delay p99",
-            "max err [deg]", "max err excl [deg]", "alarm samples")
+    cols = (
+        "count slips",
+        "false sw",
+        "missed sw",
+        "delay med",
+        "delay p99",
+        "max err [deg]",
+        "max err excl [deg]",
+        "alarm samples",
+    )
     table.add_column("detector")
     for c in cols:
         table.add_column(c, justify="right")
     for name, m in rows.items():
         d = np.asarray(m["delays_samples"], float)
-        table.add_row(name, str(m["count_slips"]), str(m["false_switches"]),
-                      str(m["missed_switches"]),
-                      f"{np.median(d):.1f}" if len(d) else "-",
-                      f"{np.quantile(d, 0.99):.1f}" if len(d) else "-",
-                      f"{m['max_phase_error_deg']:.2f}", f"{m['max_phase_error_excl_deg']:.2f}",
-                      str(m["alarm_samples"]))
+        table.add_row(
+            name,
+            str(m["count_slips"]),
+            str(m["false_switches"]),
+            str(m["missed_switches"]),
+            f"{np.median(d):.1f}" if len(d) else "-",
+            f"{np.quantile(d, 0.99):.1f}" if len(d) else "-",
+            f"{m['max_phase_error_deg']:.2f}",
+            f"{m['max_phase_error_excl_deg']:.2f}",
+            str(m["alarm_samples"]),
+        )
     return table
 
 
 @app.command()
 def evaluate(
     result: Annotated[Path | None, typer.Argument(help="Result of `switch` to score.")] = None,
-    truth: Annotated[Path | None, typer.Option("--truth", help="The simulated recording "
-                                               "with truth.")] = None,
-    suite: Annotated[str | None, typer.Option(help="Run a seeded suite instead: quick, "
-                                              "standard or full.")] = None,
-    out_dir: Annotated[Path, typer.Option("--out", help="Where a suite writes its summary "
-                                          "(summary.md, summary.json).")] = Path("out/suite"),
-    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the metrics as "
-                                                  "JSON here.")] = None,
+    truth: Annotated[
+        Path | None, typer.Option("--truth", help="The simulated recording with truth.")
+    ] = None,
+    suite: Annotated[
+        str | None, typer.Option(help="Run a seeded suite instead: quick, standard or full.")
+    ] = None,
+    out_dir: Annotated[
+        Path,
+        typer.Option("--out", help="Where a suite writes its summary (summary.md, summary.json)."),
+    ] = Path("out/suite"),
+    json_out: Annotated[
+        Path | None, typer.Option("--json", help="Also write the metrics as JSON here.")
+    ] = None,
 ) -> None:
     """Score a result against the truth of its recording, or run a suite (design.md §6)."""
     if suite is not None:
@@ -193,35 +248,46 @@ def evaluate(
     columns, _ = read_table(result)
     rec = read_recording(truth)
     if "phase_unwrapped_deg" not in columns:
-        raise RecordingError("not a switching result (no phase_unwrapped_deg column)",
-                             path=str(result))
+        raise RecordingError(
+            "not a switching result (no phase_unwrapped_deg column)", path=str(result)
+        )
     v, _ = configs_for(rec, None, None)
-    m = evaluate_switching(columns, _read_events(result), rec.columns,
-                           spacing_periods=v.longstator.sensor_spacing_periods,
-                           count_modulus=v.longstator.count_modulus)
+    m = evaluate_switching(
+        columns,
+        _read_events(result),
+        rec.columns,
+        spacing_periods=v.longstator.sensor_spacing_periods,
+        count_modulus=v.longstator.count_modulus,
+    )
     console.print(metrics_table({result.name: m.as_dict()}, f"evaluation against {truth}"))
-    console.print(f"gap zones {m.zones}, distorted {m.distorted_zones}, detected {m.detected}, "
-                  f"false detections {m.false_detections}, RMS phase error "
-                  f"{m.rms_phase_error_deg:.3f} deg")
+    console.print(
+        f"gap zones {m.zones}, distorted {m.distorted_zones}, detected {m.detected}, "
+        f"false detections {m.false_detections}, RMS phase error "
+        f"{m.rms_phase_error_deg:.3f} deg"
+    )
     if json_out is not None:
         json_out.write_text(json.dumps(m.as_dict(), indent=2))
 
 
 def suite_markdown(name: str, agg: dict[str, dict[str, object]]) -> str:
     """The suite's headline table as Markdown."""
-    lines = [f"# Long-stator suite `{name}`", "",
-             "| detector | runs | crossings (distorted) | count slips | false switches | "
-             "false detections | missed switches | delay median / p99 [samples] | "
-             "max phase error [deg] | max excl. entries [deg] | alarm samples | "
-             "peak / noise p99.9 | worst case |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Long-stator suite `{name}`",
+        "",
+        "| detector | runs | crossings (distorted) | count slips | false switches | "
+        "false detections | missed switches | delay median / p99 [samples] | "
+        "max phase error [deg] | max excl. entries [deg] | alarm samples | "
+        "peak / noise p99.9 | worst case |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for det, m in agg.items():
         lines.append(
             f"| {det} | {m['runs']} | {m['gap_crossings']} ({m['distorted_crossings']}) | "
             f"{m['count_slips']} | {m['false_switches']} | {m['false_detections']} | "
             f"{m['missed_switches']} | {m['delay_median']:.1f} / {m['delay_p99']:.1f} | "
             f"{m['max_phase_error_deg']:.1f} | {m['max_phase_error_excl_deg']:.1f} | "
-            f"{m['alarm_samples']} | {m['pnr_median_over_p999']:.1f} | {m['worst_case']} |")
+            f"{m['alarm_samples']} | {m['pnr_median_over_p999']:.1f} | {m['worst_case']} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -237,10 +303,16 @@ def _evaluate_suite(name: str, out_dir: Path) -> None:
     console.print(metrics_table(rows, f"long-stator suite {name}: {len(cases)} runs"))
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "summary.md").write_text(suite_markdown(name, agg))
-    per_case = [{"case": c.name, **{d: {k: v for k, v in m.items() if k != "delays_samples"}
-                                    for d, m in r.items()}} for c, r in results]
-    (out_dir / "summary.json").write_text(json.dumps({"aggregate": agg, "cases": per_case},
-                                                     indent=1, default=float))
+    per_case = [
+        {
+            "case": c.name,
+            **{d: {k: v for k, v in m.items() if k != "delays_samples"} for d, m in r.items()},
+        }
+        for c, r in results
+    ]
+    (out_dir / "summary.json").write_text(
+        json.dumps({"aggregate": agg, "cases": per_case}, indent=1, default=float)
+    )
     console.print(f"wrote {out_dir / 'summary.md'} and {out_dir / 'summary.json'}")
 
 
@@ -248,7 +320,8 @@ def _evaluate_suite(name: str, out_dir: Path) -> None:
 def report(
     recording: Annotated[Path, typer.Argument(help="Long-stator recording (.parquet/.csv).")],
     out_dir: Annotated[Path, typer.Option("--out", help="Directory for the PNG figures.")] = Path(
-        "out/report"),
+        "out/report"
+    ),
     vehicle: VehicleOpt = None,
 ) -> None:
     """Figures like paper A's Figs. 5-10 and 12 for a recording, all three detectors."""

@@ -21,6 +21,7 @@ maglev_spd.errors.ConfigError: <text>: key longstator.sample_period = 1: unknown
 
 from __future__ import annotations
 
+import itertools
 import tomllib
 from pathlib import Path
 from typing import Any, Literal, TypeVar
@@ -106,24 +107,36 @@ class SwitchingConfig(_Strict):
         10.0, gt=0.0, le=1e6, description="Threshold T on the multiscale product [deg²]."
     )
     prediction_threshold_deg: float = Field(
-        20.0, gt=0.0, le=360.0, description="Threshold on |prediction error| for 'prediction' "
-        "and 'full' [deg].",
+        20.0,
+        gt=0.0,
+        le=360.0,
+        description="Threshold on |prediction error| for 'prediction' and 'full' [deg].",
     )
     spike_tolerance_deg: float = Field(
-        12.0, ge=0.0, le=30.0, description="A jump of 60 ± this between samples is a "
-        "phase/count edge spike (§2) [deg].",
+        12.0,
+        ge=0.0,
+        le=30.0,
+        description="A jump of 60 ± this between samples is a phase/count edge spike (§2) [deg].",
     )
     spike_edge_window_deg: float = Field(
-        12.0, ge=0.0, le=30.0, description="Spikes are only removed while the raw phase lies "
+        12.0,
+        ge=0.0,
+        le=30.0,
+        description="Spikes are only removed while the raw phase lies "
         "within this distance of the period boundary 0/60 [deg].",
     )
     recovery_samples: int = Field(
-        40, ge=1, le=100000, description="A switched-away sensor is re-admitted after its "
+        40,
+        ge=1,
+        le=100000,
+        description="A switched-away sensor is re-admitted after its "
         "statistic stayed below threshold for this many samples after leaving the gap [samples].",
     )
     agreement_tolerance_deg: float = Field(
-        10.0, gt=0.0, le=30.0, description="Two sensors agree when their referred phases differ "
-        "by less than this [deg].",
+        10.0,
+        gt=0.0,
+        le=30.0,
+        description="Two sensors agree when their referred phases differ by less than this [deg].",
     )
 
 
@@ -149,7 +162,7 @@ class GapSensorConfig(_Strict):
     @model_validator(mode="after")
     def _check(self) -> GapSensorConfig:
         offs = self.probe_offsets_mm
-        if any(b <= a for a, b in zip(offs, offs[1:], strict=False)):
+        if any(b <= a for a, b in itertools.pairwise(offs)):
             raise ValueError(f"probe_offsets_mm must be strictly increasing, got {offs}")
         if self.range_max_mm <= self.range_min_mm:
             raise ValueError("range_max_mm must be greater than range_min_mm")
@@ -160,7 +173,10 @@ class LevitationPoint(_Strict):
     """One levitation point (one gap sensor) on the train."""
 
     offset_m: float = Field(
-        ..., ge=-500.0, le=500.0, description="Longitudinal offset of probe 1 behind the train "
+        ...,
+        ge=-500.0,
+        le=500.0,
+        description="Longitudinal offset of probe 1 behind the train "
         "reference point (positive = towards the rear) [m].",
     )
     side: Literal["left", "right"] = Field(..., description="Rail side.")
@@ -287,7 +303,7 @@ def _validate(model: type[M], data: dict[str, Any], source: str) -> M:
         key = ".".join(str(p) for p in loc) or "<root>"
         value = err.get("input")
         if err["type"] == "extra_forbidden":
-            hint = _field_hint(model, loc[:-1] + ("\0",))
+            hint = _field_hint(model, (*loc[:-1], "\x00"))
             msg = f"unknown key ({hint})"
         else:
             hint = _field_hint(model, loc)

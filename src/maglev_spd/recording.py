@@ -120,8 +120,9 @@ def write_table(columns: Mapping[str, np.ndarray], path: str | Path) -> None:
     elif suffix == ".parquet":
         pq.write_table(table, path)
     else:
-        raise RecordingError(f"unknown table format {suffix!r} (expected .parquet or .csv)",
-                             path=str(path))
+        raise RecordingError(
+            f"unknown table format {suffix!r} (expected .parquet or .csv)", path=str(path)
+        )
 
 
 def write_recording(rec: Recording, path: str | Path) -> None:
@@ -173,8 +174,12 @@ def read_table(
             row = int(np.flatnonzero(col.is_null().to_numpy(zero_copy_only=False))[0])
             raise RecordingError("empty or NaN value", path=str(path), column=name, row=row)
         text = pa.types.is_string(col.type) or pa.types.is_large_string(col.type)
-        if not (pa.types.is_integer(col.type) or pa.types.is_floating(col.type)
-                or pa.types.is_boolean(col.type) or (allow_text and text)):
+        if not (
+            pa.types.is_integer(col.type)
+            or pa.types.is_floating(col.type)
+            or pa.types.is_boolean(col.type)
+            or (allow_text and text)
+        ):
             raise RecordingError(
                 f"expected numbers, got type {col.type}", path=str(path), column=name
             )
@@ -227,8 +232,9 @@ def check_time(rec: Recording) -> None:
     if (dt <= 0).any():
         row = _first_bad(dt <= 0) + 1
         what = "duplicated" if dt[row - 1] == 0 else "goes backwards"
-        raise RecordingError(f"time {what} (t must be strictly increasing)",
-                             path=rec.path, column="t", row=row)
+        raise RecordingError(
+            f"time {what} (t must be strictly increasing)", path=rec.path, column="t", row=row
+        )
 
 
 def check_longstator(rec: Recording) -> None:
@@ -238,30 +244,39 @@ def check_longstator(rec: Recording) -> None:
         phase = np.asarray(rec.columns[f"s{i}_phase"])
         name = f"s{i}_phase"
         if not np.issubdtype(phase.dtype, np.number):
-            raise RecordingError(f"expected degrees, got {phase.dtype}", path=rec.path,
-                                 column=name)
+            raise RecordingError(f"expected degrees, got {phase.dtype}", path=rec.path, column=name)
         phase = phase.astype(np.float64)
         bad = ~np.isfinite(phase)
         if bad.any():
-            raise RecordingError("NaN or infinite phase", path=rec.path, column=name,
-                                 row=_first_bad(bad))
+            raise RecordingError(
+                "NaN or infinite phase", path=rec.path, column=name, row=_first_bad(bad)
+            )
         bad = (phase < 0.0) | (phase >= 60.0)
         if bad.any():
             row = _first_bad(bad)
-            raise RecordingError(f"phase {float(phase[row])!r} outside [0, 60) degrees",
-                                 path=rec.path, column=name, row=row)
+            raise RecordingError(
+                f"phase {float(phase[row])!r} outside [0, 60) degrees",
+                path=rec.path,
+                column=name,
+                row=row,
+            )
         name = f"s{i}_count"
         count = np.asarray(rec.columns[name])
         if count.dtype == np.bool_ or not np.issubdtype(count.dtype, np.number):
-            raise RecordingError(f"expected integer counts, got {count.dtype}",
-                                 path=rec.path, column=name)
+            raise RecordingError(
+                f"expected integer counts, got {count.dtype}", path=rec.path, column=name
+            )
         if not np.issubdtype(count.dtype, np.integer):
             c = count.astype(np.float64)
             bad = ~np.isfinite(c) | (c != np.round(c))
             if bad.any():
                 row = _first_bad(bad)
-                raise RecordingError(f"count {float(c[row])!r} is not an integer", path=rec.path,
-                                     column=name, row=row)
+                raise RecordingError(
+                    f"count {float(c[row])!r} is not an integer",
+                    path=rec.path,
+                    column=name,
+                    row=row,
+                )
         if (np.asarray(count) < 0).any():
             row = _first_bad(np.asarray(count) < 0)
             raise RecordingError("negative count", path=rec.path, column=name, row=row)

@@ -92,7 +92,10 @@ class NlmsPredictor(Stage):
     latency_samples = 0
 
     def __init__(
-        self, order: int = 2, mu: float = 1.0, eps: float = 1e-6,
+        self,
+        order: int = 2,
+        mu: float = 1.0,
+        eps: float = 1e-6,
         initial_weights: str = "persistence",
     ) -> None:
         if not (isinstance(order, int) and order >= 1):

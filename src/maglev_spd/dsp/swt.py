@@ -11,7 +11,8 @@ Definitions (paper A Eqs. 9–10, windows looking forward from index ``k``)::
 
 with ``h = rec_lo``, ``g = rec_hi`` of the pywt wavelet and ``a^0 = x``; away from the periodic
 end of ``pywt.swt(x, level=J)``, ``d^j(k)`` equals its level-j detail at index
-``k + (N - 1)(2^j - 1)`` (the same index for Haar), where ``2N`` is the filter length. The coefficient of index
+``k + (N - 1)(2^j - 1)`` (the same index for Haar), where ``2N`` is the filter length.
+The coefficient of index
 ``k`` at level ``j`` is emitted at input sample ``k + D_j`` where (Eq. 13)::
 
     D_j = sum_{i=1..j} (2^i N - 1)        (Haar, N = 1: D_1 = 1, D_2 = 4)
@@ -56,7 +57,7 @@ def level_delays(filter_half_length: int, levels: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def _swt_kernel(  # noqa: PLR0913
+def _swt_kernel(
     x: np.ndarray,
     h: np.ndarray,
     g: np.ndarray,
@@ -209,8 +210,9 @@ class CausalSWT(Stage):
         self._h, self._g = h, g
         self._delays = level_delays(self._n, levels)
         # true data dependence of level j: sum (2N - 1) 2^{i-1}
-        self._support = np.cumsum([(2 * self._n - 1) * 2 ** (i - 1) for i in
-                                   range(1, levels + 1)]).astype(np.int64)
+        self._support = np.cumsum(
+            [(2 * self._n - 1) * 2 ** (i - 1) for i in range(1, levels + 1)]
+        ).astype(np.int64)
         self._offsets = np.array(
             [int(self.c * (2 ** (j + 1) * self._n - 1)) for j in range(1, levels)], np.int64
         )
@@ -254,9 +256,25 @@ class CausalSWT(Stage):
         out_a = np.empty(n)
         out_r = np.empty(n)
         st = self._state
-        _swt_kernel(x, self._h, self._g, self._delays, self._support, self._offsets,
-                    self.threshold, st["count"], st["ahist"], st["dhist"], st["keep"],
-                    st["phist"], st["rhist"], out_d, out_a, out_p, out_r)
+        _swt_kernel(
+            x,
+            self._h,
+            self._g,
+            self._delays,
+            self._support,
+            self._offsets,
+            self.threshold,
+            st["count"],
+            st["ahist"],
+            st["dhist"],
+            st["keep"],
+            st["phist"],
+            st["rhist"],
+            out_d,
+            out_a,
+            out_p,
+            out_r,
+        )
         out: Outputs = {f"d{j + 1}": out_d[j] for j in range(self.levels)}
         out[f"a{self.levels}"] = out_a
         out.update({f"p{j + 1}": out_p[j] for j in range(self.levels - 1)})

@@ -8,16 +8,16 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from maglev_spd.config import VehicleConfig  # noqa: E402
-from maglev_spd.dsp.nlms import NlmsPredictor  # noqa: E402
-from maglev_spd.dsp.swt import CausalSWT  # noqa: E402
-from maglev_spd.evaluation.longstator import runs_of  # noqa: E402
-from maglev_spd.longstator.preprocess import PhaseConverter  # noqa: E402
-from maglev_spd.longstator.run import run_switching  # noqa: E402
-from maglev_spd.longstator.switching import switcher_from_config  # noqa: E402
+from maglev_spd.config import VehicleConfig
+from maglev_spd.dsp.nlms import NlmsPredictor
+from maglev_spd.dsp.swt import CausalSWT
+from maglev_spd.evaluation.longstator import runs_of
+from maglev_spd.longstator.preprocess import PhaseConverter
+from maglev_spd.longstator.run import run_switching
+from maglev_spd.longstator.switching import switcher_from_config
 
 __all__ = ["write_longstator_figures"]
 
@@ -40,7 +40,7 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
-def write_longstator_figures(  # noqa: PLR0915
+def write_longstator_figures(
     columns: Mapping[str, np.ndarray], vehicle: VehicleConfig, out_dir: Path
 ) -> list[Path]:
     """Write the figures for the first gap crossing of sensor 1; returns the paths."""
@@ -48,9 +48,9 @@ def write_longstator_figures(  # noqa: PLR0915
     out_dir.mkdir(parents=True, exist_ok=True)
     sw_cfg = vehicle.switching
     modulus = vehicle.longstator.count_modulus
-    p_ha = PhaseConverter(modulus, sw_cfg.spike_tolerance_deg,
-                          sw_cfg.spike_edge_window_deg).process(
-        columns["s1_phase"], columns["s1_count"])["p_ha"]
+    p_ha = PhaseConverter(
+        modulus, sw_cfg.spike_tolerance_deg, sw_cfg.spike_edge_window_deg
+    ).process(columns["s1_phase"], columns["s1_count"])["p_ha"]
     n = len(p_ha)
     win = _window(columns, n)
     k = np.arange(n)[win]
@@ -64,8 +64,11 @@ def write_longstator_figures(  # noqa: PLR0915
     ax.plot(k, p_ha[win], "k-", lw=1, label="converted signal $p_{ha}$ (sensor 1)")
     if truth is not None:
         ax.plot(k, truth[win], "r--", lw=1, label="ideal (truth)")
-    ax.set(xlabel="sample k", ylabel="phase [deg]", title="Converted phase near a joint gap "
-           "(cf. paper A Fig. 5)")
+    ax.set(
+        xlabel="sample k",
+        ylabel="phase [deg]",
+        title="Converted phase near a joint gap (cf. paper A Fig. 5)",
+    )
     ax.legend()
     paths.append(_save(fig, out_dir / "fig05_converted_signal.png"))
 
@@ -81,8 +84,9 @@ def write_longstator_figures(  # noqa: PLR0915
     axs[1].legend()
     paths.append(_save(fig, out_dir / "fig06_prediction_error.png"))
 
-    swt = CausalSWT(sw_cfg.wavelet, sw_cfg.levels, sw_cfg.product_offset_c,
-                    sw_cfg.product_threshold)
+    swt = CausalSWT(
+        sw_cfg.wavelet, sw_cfg.levels, sw_cfg.product_offset_c, sw_cfg.product_threshold
+    )
     co = swt.process(p_ha)
     delays = swt.delays
 
@@ -107,28 +111,38 @@ def write_longstator_figures(  # noqa: PLR0915
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(k, prod[win], "b-", lw=1)
     ax.axhline(sw_cfg.product_threshold, color="gray", ls=":", label="T")
-    ax.set(xlabel="sample k", ylabel="$d^1(k') d^2(k)$ [deg²]", yscale="symlog",
-           title="Multiscale product (cf. Fig. 8)")
+    ax.set(
+        xlabel="sample k",
+        ylabel="$d^1(k') d^2(k)$ [deg²]",
+        yscale="symlog",
+        title="Multiscale product (cf. Fig. 8)",
+    )
     ax.legend()
     paths.append(_save(fig, out_dir / "fig08_multiscale_product.png"))
 
     rec = aligned("reconstruction", int(delays[-1]))
     pred_r = NlmsPredictor(sw_cfg.nlms_order, eps=sw_cfg.nlms_eps).process(co["reconstruction"])
-    pr = np.r_[pred_r["prediction"][int(delays[-1]):], np.full(int(delays[-1]), np.nan)]
-    er = np.r_[pred_r["error"][int(delays[-1]):], np.full(int(delays[-1]), np.nan)]
+    pr = np.r_[pred_r["prediction"][int(delays[-1]) :], np.full(int(delays[-1]), np.nan)]
+    er = np.r_[pred_r["error"][int(delays[-1]) :], np.full(int(delays[-1]), np.nan)]
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(k, rec[win], "k-", lw=1, label="thresholded reconstruction")
     ax.plot(k, pr[win], "b--", lw=1, label="prediction")
-    ax.set(xlabel="sample k", ylabel="phase [deg]", title="Reconstructed and predicted signal "
-           "(cf. Fig. 9)")
+    ax.set(
+        xlabel="sample k",
+        ylabel="phase [deg]",
+        title="Reconstructed and predicted signal (cf. Fig. 9)",
+    )
     ax.legend()
     paths.append(_save(fig, out_dir / "fig09_reconstruction.png"))
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(k, np.abs(er[win]), "r-", lw=1)
     ax.axhline(sw_cfg.prediction_threshold_deg, color="gray", ls=":", label="threshold")
-    ax.set(xlabel="sample k", ylabel="|e(k)| [deg]", title="Prediction error after wavelet "
-           "denoising (cf. Fig. 10)")
+    ax.set(
+        xlabel="sample k",
+        ylabel="|e(k)| [deg]",
+        title="Prediction error after wavelet denoising (cf. Fig. 10)",
+    )
     ax.legend()
     paths.append(_save(fig, out_dir / "fig10_denoised_prediction_error.png"))
 
@@ -146,8 +160,9 @@ def write_longstator_figures(  # noqa: PLR0915
     else:
         w2 = win
     k2 = np.arange(n)[w2]
-    fig, axs = plt.subplots(3, 1, figsize=(9, 6.5), sharex=True,
-                            gridspec_kw={"height_ratios": [3, 2, 1]})
+    fig, axs = plt.subplots(
+        3, 1, figsize=(9, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 2, 1]}
+    )
     axs[0].plot(k2, columns["s1_phase"][w2], "r--", lw=0.9, label="sensor 1")
     axs[0].plot(k2, columns["s2_phase"][w2], "b-", lw=0.9, alpha=0.7, label="sensor 2")
     axs[0].plot(k2, run.output["phase_deg"][w2], "k-", lw=1.3, label="switched output")

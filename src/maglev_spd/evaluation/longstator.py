@@ -78,7 +78,7 @@ def _referred_sensor_phase(phase: np.ndarray, count: np.ndarray, modulus: int) -
     return PhaseConverter(count_modulus=modulus).process(phase, count)["p_ha"]
 
 
-def evaluate_switching(  # noqa: PLR0913, PLR0915
+def evaluate_switching(
     output: dict[str, np.ndarray],
     events: dict[str, np.ndarray],
     recording: dict[str, np.ndarray],
@@ -121,8 +121,9 @@ def evaluate_switching(  # noqa: PLR0913, PLR0915
     # each sensor referred to sensor 1, in the same frame as truth
     referred = []
     for i in (1, 2):
-        p = _referred_sensor_phase(recording[f"s{i}_phase"], recording[f"s{i}_count"],
-                                   count_modulus)
+        p = _referred_sensor_phase(
+            recording[f"s{i}_phase"], recording[f"s{i}_count"], count_modulus
+        )
         if i == 2:
             p = p + 60.0 * spacing_periods
         d = p - truth
@@ -149,8 +150,12 @@ def evaluate_switching(  # noqa: PLR0913, PLR0915
             lo, hi = max(0, a - margin_samples), min(n, b + margin_samples)
             in_zone[i - 1][lo:hi] = True
             dev = np.flatnonzero(np.abs(referred[i - 1][a:b]) > distortion_tol_deg)
-            sel = (codes == _KIND["distortion"]) & (ev_sensor == i) & (ev_index >= lo) & (
-                ev_index < hi)
+            sel = (
+                (codes == _KIND["distortion"])
+                & (ev_sensor == i)
+                & (ev_index >= lo)
+                & (ev_index < hi)
+            )
             if statistics is not None:
                 peaks.append(float(np.nanmax(np.r_[statistics[i - 1][a:hi], 0.0])))
             if len(dev) == 0:
@@ -163,7 +168,7 @@ def evaluate_switching(  # noqa: PLR0913, PLR0915
             else:
                 missed += 1
             if active[max(first - 1, 0)] == i:
-                excluded[first:first + exclude_samples] = True
+                excluded[first : first + exclude_samples] = True
     sw = codes == _KIND["switch"]
     false_sw = 0
     for idx, new in zip(ev_index[sw], ev_sensor[sw], strict=True):
@@ -172,11 +177,11 @@ def evaluate_switching(  # noqa: PLR0913, PLR0915
             false_sw += 1
     dist = codes == _KIND["distortion"]
     false_det = sum(
-        1 for idx, s in zip(ev_index[dist], ev_sensor[dist], strict=True)
-        if not in_zone[s - 1][idx]
+        1 for idx, s in zip(ev_index[dist], ev_sensor[dist], strict=True) if not in_zone[s - 1][idx]
     )
     both_valid = np.asarray(recording["truth_s1_valid"], bool) & np.asarray(
-        recording["truth_s2_valid"], bool)
+        recording["truth_s2_valid"], bool
+    )
     count_err = np.round(err / 60.0).astype(np.int64)
     slips = 0
     prev = 0

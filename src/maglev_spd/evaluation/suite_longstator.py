@@ -42,8 +42,9 @@ def suite_cases(name: str) -> list[Case]:
 
     if name not in SUITES:
         raise ConfigError(f"suite {name!r} unknown; choose one of {', '.join(SUITES)}")
-    return [Case(s, z, seed) for s in SCENARIOS for z in NOISE_LEVELS
-            for seed in range(SUITES[name])]
+    return [
+        Case(s, z, seed) for s in SCENARIOS for z in NOISE_LEVELS for seed in range(SUITES[name])
+    ]
 
 
 def run_case(case: Case, detectors: Iterable[str] = DETECTOR_NAMES) -> dict[str, dict]:
@@ -56,16 +57,22 @@ def run_case(case: Case, detectors: Iterable[str] = DETECTOR_NAMES) -> dict[str,
     for det in detectors:
         sw = switcher_from_config(vehicle.longstator, vehicle.switching, det)
         run = run_switching(rec.columns, sw)
-        m = evaluate_switching(run.output, run.events, rec.columns,
-                               spacing_periods=vehicle.longstator.sensor_spacing_periods,
-                               count_modulus=vehicle.longstator.count_modulus,
-                               statistics=run.statistics)
+        m = evaluate_switching(
+            run.output,
+            run.events,
+            rec.columns,
+            spacing_periods=vehicle.longstator.sensor_spacing_periods,
+            count_modulus=vehicle.longstator.count_modulus,
+            statistics=run.statistics,
+        )
         out[det] = m.as_dict()
     return out
 
 
 def run_suite(
-    cases: list[Case], *, workers: int | None = None,
+    cases: list[Case],
+    *,
+    workers: int | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> list[tuple[Case, dict[str, dict]]]:
     """Run all cases (in parallel on the machine's cores); results in case order."""
@@ -96,7 +103,7 @@ def aggregate(results: list[tuple[Case, dict[str, dict]]]) -> dict[str, dict[str
         peaks = np.array([p for m in ms for p in m["peak_statistic"]], float)
         noise_p999 = np.array([m["noise_statistic_p999"] for m in ms], float)
         noise_max = np.array([m["noise_statistic_max"] for m in ms], float)
-        worst = max(results, key=lambda cr, d=det: cr[1][d]["max_phase_error_excl_deg"])
+        worst = max(results, key=lambda cr: float(cr[1][det]["max_phase_error_excl_deg"]))
         table[det] = {
             "runs": len(ms),
             "gap_crossings": int(sum(m["zones"] for m in ms)),
@@ -115,7 +122,8 @@ def aggregate(results: list[tuple[Case, dict[str, dict]]]) -> dict[str, dict[str
             "noise_p999_median": float(np.median(noise_p999)),
             "noise_max": float(np.max(noise_max)),
             "pnr_median_over_p999": float(np.median(peaks) / max(np.median(noise_p999), 1e-12))
-            if len(peaks) else float("nan"),
+            if len(peaks)
+            else float("nan"),
             "worst_case": worst[0].name,
         }
     return table

@@ -1,1 +1,2 @@
-"""Long-stator (high-speed) redundant positioning: simulation, preprocessing, detectors, switching."""
+"""Long-stator (high-speed) redundant positioning: simulation, preprocessing, detectors,
+switching."""

@@ -225,4 +225,4 @@ def make_detector(name: str, **params: float | int | str) -> GapDetector:
         raise InputError(
             f"detector={name!r} is unknown; choose one of {', '.join(DETECTORS)}"
         ) from None
-    return cls(**params)  # type: ignore[arg-type]
+    return cls(**params)

@@ -121,6 +121,16 @@ class PhaseConverter(Stage):
         cnt = np.empty(n, np.int64)
         spike = np.empty(n, np.bool_)
         st = self._state
-        _convert_kernel(phase, count, self.count_modulus, self.spike_tolerance_deg,
-                        self.spike_edge_window_deg, st["int"], st["float"], pha, cnt, spike)
+        _convert_kernel(
+            phase,
+            count,
+            self.count_modulus,
+            self.spike_tolerance_deg,
+            self.spike_edge_window_deg,
+            st["int"],
+            st["float"],
+            pha,
+            cnt,
+            spike,
+        )
         return {"p_ha": pha, "count_unwrapped": cnt, "spike": spike}

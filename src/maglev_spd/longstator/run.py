@@ -55,7 +55,7 @@ def run_switching(
     step = n if not block_size else int(block_size)
     parts = []
     for lo in range(0, max(n, 1), max(step, 1)):
-        parts.append(sw.process(*[a[lo:lo + step] for a in arrays]))
+        parts.append(sw.process(*[a[lo : lo + step] for a in arrays]))
         if progress is not None:
             progress(min(lo + step, n))
     out = concat_outputs(parts)

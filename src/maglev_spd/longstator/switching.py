@@ -57,8 +57,7 @@ EVENT_KINDS = {
 
 
 @njit(cache=True)
-def _emit(ev: np.ndarray, n_ev: np.ndarray, index: int, kind: int, sensor: int,
-          value: int) -> None:
+def _emit(ev: np.ndarray, n_ev: np.ndarray, index: int, kind: int, sensor: int, value: int) -> None:
     i = n_ev[0]
     if i < ev.shape[0]:
         ev[i, 0] = index
@@ -69,7 +68,7 @@ def _emit(ev: np.ndarray, n_ev: np.ndarray, index: int, kind: int, sensor: int,
 
 
 @njit(cache=True)
-def _switch_kernel(  # noqa: C901, PLR0912, PLR0915
+def _switch_kernel(
     u1: np.ndarray,
     u2: np.ndarray,
     f1: np.ndarray,
@@ -269,17 +268,25 @@ class PaperSwitcher(Stage):
 
     def snapshot(self) -> dict[str, np.ndarray]:
         snap = {k: v.copy() for k, v in self._state.items()}
-        for name, stage in (("conv0", self._conv[0]), ("conv1", self._conv[1]),
-                            ("det0", self._det[0]), ("det1", self._det[1])):
+        for name, stage in (
+            ("conv0", self._conv[0]),
+            ("conv1", self._conv[1]),
+            ("det0", self._det[0]),
+            ("det1", self._det[1]),
+        ):
             snap.update({f"{name}.{k}": v for k, v in stage.snapshot().items()})
         return snap
 
     def restore(self, snapshot: dict[str, np.ndarray]) -> None:
         self._state = {k: snapshot[k].copy() for k in ("st", "st_out")}
-        for name, stage in (("conv0", self._conv[0]), ("conv1", self._conv[1]),
-                            ("det0", self._det[0]), ("det1", self._det[1])):
+        for name, stage in (
+            ("conv0", self._conv[0]),
+            ("conv1", self._conv[1]),
+            ("det0", self._det[0]),
+            ("det1", self._det[1]),
+        ):
             pre = name + "."
-            stage.restore({k[len(pre):]: v for k, v in snapshot.items() if k.startswith(pre)})
+            stage.restore({k[len(pre) :]: v for k, v in snapshot.items() if k.startswith(pre)})
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
@@ -298,10 +305,23 @@ class PaperSwitcher(Stage):
         alarm = np.empty(n, np.bool_)
         ev = np.empty((4 * n + 8, 4), np.int64)
         n_ev = np.zeros(1, np.int64)
-        _switch_kernel(c1["p_ha"], c2["p_ha"], d1["flag"], d2["flag"],
-                       self.sensor_spacing_periods, self.count_modulus,
-                       self.recovery_samples, self.agreement_tolerance_deg,
-                       self._state["st"], self._state["st_out"], out_r, active, alarm, ev, n_ev)
+        _switch_kernel(
+            c1["p_ha"],
+            c2["p_ha"],
+            d1["flag"],
+            d2["flag"],
+            self.sensor_spacing_periods,
+            self.count_modulus,
+            self.recovery_samples,
+            self.agreement_tolerance_deg,
+            self._state["st"],
+            self._state["st_out"],
+            out_r,
+            active,
+            alarm,
+            ev,
+            n_ev,
+        )
         ev = ev[: n_ev[0]]
         count = np.floor(out_r / 60.0).astype(np.int64)
         phase = out_r - 60.0 * count
@@ -323,24 +343,35 @@ class PaperSwitcher(Stage):
 
 
 def switcher_from_config(
-    sensors: LongStatorSensorConfig, switching: SwitchingConfig,
+    sensors: LongStatorSensorConfig,
+    switching: SwitchingConfig,
     detector: str | None = None,
 ) -> PaperSwitcher:
     """Build the paper's switcher from validated configuration (``detector`` overrides)."""
     name = detector or switching.detector
     if name == "simplified":
-        params: dict[str, Any] = {"threshold": switching.product_threshold,
-                                  "wavelet": switching.wavelet, "levels": switching.levels,
-                                  "c": switching.product_offset_c}
+        params: dict[str, Any] = {
+            "threshold": switching.product_threshold,
+            "wavelet": switching.wavelet,
+            "levels": switching.levels,
+            "c": switching.product_offset_c,
+        }
     elif name == "full":
-        params = {"threshold": switching.prediction_threshold_deg,
-                  "wavelet": switching.wavelet, "levels": switching.levels,
-                  "c": switching.product_offset_c,
-                  "product_threshold": switching.product_threshold,
-                  "order": switching.nlms_order, "eps": switching.nlms_eps}
+        params = {
+            "threshold": switching.prediction_threshold_deg,
+            "wavelet": switching.wavelet,
+            "levels": switching.levels,
+            "c": switching.product_offset_c,
+            "product_threshold": switching.product_threshold,
+            "order": switching.nlms_order,
+            "eps": switching.nlms_eps,
+        }
     else:
-        params = {"threshold": switching.prediction_threshold_deg,
-                  "order": switching.nlms_order, "eps": switching.nlms_eps}
+        params = {
+            "threshold": switching.prediction_threshold_deg,
+            "order": switching.nlms_order,
+            "eps": switching.nlms_eps,
+        }
     return PaperSwitcher(
         detector=name,
         detector_params=params,
