@@ -64,7 +64,7 @@ def test_simulate_switch_evaluate_report(
     assert set(events) == {"t", "index", "kind", "sensor", "value"}
     js = tmp_path / "m.json"
     code, text, _ = run(["evaluate", str(out), "--truth", str(rec), "--json", str(js)], capsys)
-    assert code == 0 and js.exists() and "count slips" in text
+    assert code == 0 and "count_slips" in js.read_text() and "evaluation against" in text
     code, text, _ = run(["report", str(rec), "--out", str(tmp_path / "fig")], capsys)
     assert code == 0
     assert len(list((tmp_path / "fig").glob("fig*.png"))) == 7
