@@ -128,7 +128,24 @@ class SwitchingConfig(_Strict):
 
 
 class GapSensorConfig(_Strict):
-    """Four-probe eddy-current levitation gap sensor of one levitation point (paper B §1.1)."""
+    """Four-probe eddy-current levitation gap sensor of one levitation point (paper B §1.1).
+
+    Defaults and why:
+
+    - ``probe_offsets_mm = [0, 80, 160, 240]``: four probes in one housing about a quarter
+      metre long, 80 mm apart, so that two probes are never over the same 10–40 mm joint at
+      once (a bump spans ``probe_diameter_mm + 2·probe_fringe_mm + width`` ≤ 90 mm) and the
+      1–3 baseline (paper B's pair for healthy probes) is 160 mm.
+    - ``sample_rate_hz = 5000``: at 100 km/h (27.8 m/s) the narrowest bump (30 + 10 + 10 mm)
+      lasts 1.8 ms = 9 samples, enough to locate its centroid to a fraction of a sample, and
+      the 1–3 interval is 5.8 ms = 29 samples. A 30-point train then yields 0.6 M readings/s,
+      which keeps kilometre-long recordings to a few hundred MB.
+
+    Examples
+    --------
+    >>> GapSensorConfig().probe_offsets_mm
+    [0.0, 80.0, 160.0, 240.0]
+    """
 
     probe_offsets_mm: list[float] = Field(
         default_factory=lambda: [0.0, 80.0, 160.0, 240.0],
@@ -140,8 +157,12 @@ class GapSensorConfig(_Strict):
     probe_diameter_mm: float = Field(
         30.0, ge=1.0, le=200.0, description="Sensing footprint of one probe along the rail [mm]."
     )
+    probe_fringe_mm: float = Field(
+        5.0, ge=0.0, le=100.0, description="Fringe field beyond the probe edge on each side: the "
+        "reading starts rising this far before the probe edge reaches the joint [mm].",
+    )
     sample_rate_hz: float = Field(
-        10000.0, ge=100.0, le=1e6, description="Gap sensor sample rate [Hz]."
+        5000.0, ge=100.0, le=1e6, description="Gap sensor sample rate [Hz]."
     )
     range_min_mm: float = Field(0.0, ge=-10.0, le=50.0, description="Lower clip of reading [mm].")
     range_max_mm: float = Field(30.0, ge=1.0, le=100.0, description="Upper clip of reading [mm].")
@@ -155,6 +176,11 @@ class GapSensorConfig(_Strict):
             raise ValueError("range_max_mm must be greater than range_min_mm")
         return self
 
+    @property
+    def footprint_mm(self) -> float:
+        """Effective footprint ``probe_diameter_mm + 2·probe_fringe_mm`` [mm]."""
+        return self.probe_diameter_mm + 2.0 * self.probe_fringe_mm
+
 
 class LevitationPoint(_Strict):
     """One levitation point (one gap sensor) on the train."""
@@ -167,7 +193,13 @@ class LevitationPoint(_Strict):
 
 
 def _default_points() -> list[LevitationPoint]:
-    # 3 cars of 15 m, 5 levitation modules per car side, points at module ends.
+    """Default train: 3 cars, 5 levitation modules per car and side, one gap sensor per module.
+
+    Cars are 15.5 m apart (car body about 15 m, as on medium-low-speed short-stator trains);
+    modules sit at a 2.7 m pitch starting 1.0 m behind the car front. Points are numbered car
+    by car, module by module, left then right: 30 points, the train reference point is the
+    front of car 1.
+    """
     points = []
     for car in range(3):
         for module in range(5):
@@ -224,16 +256,35 @@ class LongStatorLineConfig(_Strict):
 
 
 class ShortStatorLineConfig(_Strict):
-    """Rail panels of a short-stator line (paper B §1.2.3)."""
+    """Rail panels of a short-stator line (paper B §1.2.3).
+
+    Default panel lengths ``[12.0, 9.0, 6.0]`` m: a 12 m standard F-rail track panel with
+    shorter 9 m and 6 m closure panels (placeholders; replace them with the line's own list).
+    They are 3 m apart, far more than the distance integrated between two joints can be wrong
+    by (speed error × panel length ≈ cm), so paper B's nearest-length correction is
+    unambiguous.
+
+    Examples
+    --------
+    >>> ShortStatorLineConfig().panel_lengths_m
+    [12.0, 9.0, 6.0]
+    """
 
     panel_lengths_m: list[float] = Field(
-        default_factory=lambda: [12.0, 24.0],
+        default_factory=lambda: [12.0, 9.0, 6.0],
         min_length=1,
         description="Standard rail-panel lengths D_1..D_n [m].",
     )
     joint_map: str | None = Field(
         None, description="Path of the joint map (joints.csv/.parquet) of the line, if known."
     )
+
+    @model_validator(mode="after")
+    def _check_lengths(self) -> ShortStatorLineConfig:
+        bad = [x for x in self.panel_lengths_m if not 0.5 <= x <= 1000.0]
+        if bad:
+            raise ValueError(f"panel_lengths_m must lie in [0.5, 1000] m, got {bad}")
+        return self
 
 
 class LineConfig(_Strict):

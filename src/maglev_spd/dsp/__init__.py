@@ -1,0 +1,1 @@
+"""Generic signal-processing building blocks (filters, detectors, transforms)."""

@@ -1,0 +1,1 @@
+"""Metrics, scenario suites and figures."""

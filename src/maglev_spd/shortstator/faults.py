@@ -1,0 +1,227 @@
+"""Probe fault judgement from the gap signals alone (paper B §1.2.2, step 3).
+
+Every probe of one levitation point gets a fault code per sample:
+
+==== ========= ================================================================
+code name      rule (all thresholds are constructor parameters)
+==== ========= ================================================================
+0    ok
+1    dead      reads at/below the range minimum or NaN, or at/above the maximum,
+               for longer than ``dead_s``
+2    stuck     raw reading exactly unchanged for longer than ``stuck_s``
+3    noisy     running mean |second difference| above ``noisy_mm`` and above
+               ``noisy_ratio`` × the median of the other probes'
+4    drift     running mean of (reading − median of all probes), clipped to ±5 mm,
+               beyond ±``drift_mm``
+5    dropout   a low (≤ minimum or NaN) reading within the last ``hold_s``
+==== ========= ================================================================
+
+Dead and stuck stay marked for ``hold_s`` after the condition ends. A high (saturated)
+reading shorter than ``dead_s`` is a clipped joint bump, not a fault.
+
+Examples
+--------
+>>> import numpy as np
+>>> rng = np.random.default_rng(0)
+>>> ok = 8.0 + rng.normal(0, 0.02, 3000)
+>>> mon = ProbeFaultMonitor(n_probes=4, sample_rate_hz=5000.0)
+>>> codes = mon.process(ok, ok + 0.01, ok - 0.01, np.zeros(3000))
+>>> int(codes["fault1"][-1]), int(codes["fault4"][-1])
+(0, 1)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from maglev_spd.errors import InputError
+from maglev_spd.stage import Outputs, Stage
+
+__all__ = ["FAULT_NAMES", "ProbeFaultMonitor"]
+
+FAULT_NAMES = ("ok", "dead", "stuck", "noisy", "drift", "dropout")
+
+
+@njit(cache=True)
+def _fault_kernel(x: np.ndarray, par: np.ndarray, st: np.ndarray) -> np.ndarray:  # pragma: no cover
+    # x: (P, N) raw readings; st: (P, 12) state; par: thresholds (see ProbeFaultMonitor).
+    lo, hi, dead_n, stuck_n, hold_n, a_noise, noisy_mm, noisy_ratio, a_drift, drift_mm = (
+        par[0], par[1], par[2], par[3], par[4], par[5], par[6], par[7], par[8], par[9])
+    n_p, n = x.shape
+    out = np.zeros((n_p, n), dtype=np.int8)
+    vals = np.empty(n_p)
+    others = np.empty(n_p)
+    for k in range(n):
+        # median of the probes' valid readings (common levitation gap)
+        m = 0
+        for j in range(n_p):
+            v = x[j, k]
+            if np.isfinite(v) and lo < v < hi:
+                vals[m] = v
+                m += 1
+        med = np.nan
+        if m > 0:
+            srt = np.sort(vals[:m])
+            med = srt[m // 2] if m % 2 == 1 else 0.5 * (srt[m // 2 - 1] + srt[m // 2])
+        for j in range(n_p):
+            v = x[j, k]
+            low = not (np.isfinite(v) and v > lo)
+            high = np.isfinite(v) and v >= hi
+            # st[j]: 0 invalid run, 1 age since dropout, 2 equal run, 3 last raw,
+            # 4 age since dead, 10 age since stuck, 5 x[k-1], 6 x[k-2], 7 ew|d2|, 8 ew drift, 9 n seen
+            if low or high:
+                st[j, 0] += 1
+            else:
+                st[j, 0] = 0
+            if low:
+                st[j, 1] = 0
+            else:
+                st[j, 1] += 1
+            if np.isfinite(v) and v == st[j, 3]:
+                st[j, 2] += 1
+            else:
+                st[j, 2] = 0
+            st[j, 3] = v
+            dead = st[j, 0] > dead_n
+            stuck = st[j, 2] > stuck_n
+            if dead:
+                st[j, 4] = 0
+            else:
+                st[j, 4] += 1
+            if stuck:
+                st[j, 10] = 0
+            else:
+                st[j, 10] += 1
+            if np.isfinite(v) and not low and not high:
+                if st[j, 9] >= 2:
+                    d2 = abs(v - 2.0 * st[j, 5] + st[j, 6])
+                    st[j, 7] += a_noise * (d2 - st[j, 7])
+                st[j, 6] = st[j, 5]
+                st[j, 5] = v
+                st[j, 9] += 1
+                if np.isfinite(med):
+                    dv = min(max(v - med, -5.0), 5.0)
+                    st[j, 8] += a_drift * (dv - st[j, 8])
+            # noisy: compare with the median of the other probes' noise levels
+            q = 0
+            for i in range(n_p):
+                if i != j:
+                    others[q] = st[i, 7]
+                    q += 1
+            ref = np.median(others[:q]) if q > 0 else 0.0
+            noisy = st[j, 7] > noisy_mm and st[j, 7] > noisy_ratio * ref
+            code = 0
+            if st[j, 4] < hold_n:
+                code = 1
+            elif st[j, 10] < hold_n:
+                code = 2
+            elif noisy:
+                code = 3
+            elif abs(st[j, 8]) > drift_mm:
+                code = 4
+            elif st[j, 1] < hold_n:
+                code = 5
+            out[j, k] = code
+    return out
+
+
+class ProbeFaultMonitor(Stage):
+    """Judge and mark probe faults per sample from the raw readings (paper B step 3).
+
+    Parameters
+    ----------
+    n_probes
+        Probes of the levitation point [-].
+    sample_rate_hz
+        Sample rate [Hz].
+    range_min_mm, range_max_mm, margin_mm
+        Sensor range; readings within ``margin_mm`` of an end count as clipped [mm].
+    dead_s
+        An out-of-range run longer than this is a dead probe [s] (default 0.1 s; the
+        longest clipped bump peak is a few ms).
+    stuck_s
+        An unchanged raw reading for longer than this is a stuck probe [s] (default 0.05 s:
+        250 samples, impossible for a live probe with noise above the ADC step).
+    hold_s
+        Dead/stuck/dropout stay marked this long after the condition ends [s].
+    noisy_tau_s, noisy_mm, noisy_ratio
+        Time constant [s] of the running mean |second difference|, its absolute threshold
+        [mm] and its ratio to the median of the other probes [-].
+    drift_tau_s, drift_mm
+        Time constant [s] and threshold [mm] of the running offset from the probes' median.
+
+    Outputs ``fault{j}`` (int8 code, see the module table). Latency 0 samples (a fault is
+    marked at the first sample its rule fires; the rules themselves need ``dead_s``,
+    ``stuck_s`` or about one time constant to fire).
+
+    Examples
+    --------
+    >>> m = ProbeFaultMonitor(n_probes=2)
+    >>> m.process(np.full(5, 8.0), np.array([8.0, 0.0, 8.0, 8.0, 8.0]))["fault2"].tolist()
+    [0, 5, 5, 5, 5]
+    """
+
+    latency_samples = 0
+
+    def __init__(
+        self,
+        n_probes: int = 4,
+        sample_rate_hz: float = 5000.0,
+        range_min_mm: float = 0.0,
+        range_max_mm: float = 30.0,
+        margin_mm: float = 0.05,
+        dead_s: float = 0.1,
+        stuck_s: float = 0.05,
+        hold_s: float = 1.0,
+        noisy_tau_s: float = 0.2,
+        noisy_mm: float = 0.4,
+        noisy_ratio: float = 4.0,
+        drift_tau_s: float = 1.0,
+        drift_mm: float = 2.5,
+    ) -> None:
+        if n_probes < 1:
+            raise InputError(f"{n_probes=} must be >= 1")
+        for name, val in (("dead_s", dead_s), ("stuck_s", stuck_s), ("hold_s", hold_s),
+                          ("noisy_tau_s", noisy_tau_s), ("drift_tau_s", drift_tau_s)):
+            if not val > 0:
+                raise InputError(f"{name}={val!r} must be > 0 s")
+        self.n_probes = n_probes
+        self.sample_rate_hz = sample_rate_hz
+        self.range_min_mm = range_min_mm
+        self.range_max_mm = range_max_mm
+        self.margin_mm = margin_mm
+        self.dead_s = dead_s
+        self.stuck_s = stuck_s
+        self.hold_s = hold_s
+        self.noisy_tau_s = noisy_tau_s
+        self.noisy_mm = noisy_mm
+        self.noisy_ratio = noisy_ratio
+        self.drift_tau_s = drift_tau_s
+        self.drift_mm = drift_mm
+        fs = sample_rate_hz
+        self._par = np.array([
+            range_min_mm + margin_mm, range_max_mm - margin_mm, dead_s * fs, stuck_s * fs,
+            hold_s * fs, 1.0 - np.exp(-1.0 / (noisy_tau_s * fs)), noisy_mm, noisy_ratio,
+            1.0 - np.exp(-1.0 / (drift_tau_s * fs)), drift_mm,
+        ])
+        self._par.setflags(write=False)
+        super().__init__()
+
+    def _reset(self) -> None:
+        st = np.zeros((self.n_probes, 12))
+        st[:, 1] = 1e12  # no dropout seen
+        st[:, 4] = 1e12  # not dead
+        st[:, 10] = 1e12  # not stuck
+        st[:, 3] = np.nan
+        self._state = {"st": st}
+
+    def process(self, *gaps: np.ndarray) -> Outputs:
+        """Mark faults for one block of raw readings [mm], probe 1 first."""
+        if len(gaps) != self.n_probes:
+            raise InputError(f"expected {self.n_probes} probe arrays, got {len(gaps)}")
+        x = np.vstack([np.asarray(g, dtype=np.float64) for g in gaps]) if gaps else None
+        if x is None or x.shape[1] == 0:
+            return {f"fault{j + 1}": np.zeros(0, dtype=np.int8) for j in range(self.n_probes)}
+        codes = _fault_kernel(x, self._par, self._state["st"])
+        return {f"fault{j + 1}": codes[j] for j in range(self.n_probes)}

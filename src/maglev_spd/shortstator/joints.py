@@ -1,0 +1,297 @@
+"""Joint-crossing times of each probe and height steps between probes (paper B step 4).
+
+A probe passing a rail joint reads a bump of 10–20 mm (paper B Fig. 2). All probes of a
+levitation point see the same magnet gap, so the bump of probe ``j`` is isolated as its
+*excess* over the median of the healthy probes, ``e_j = s_j − median_i s_i`` (which removes
+the gap's fluctuation and the controller's reaction). A bump starts when ``e_j`` exceeds
+``off_mm``, ends when it falls below it, and counts when its peak reached ``on_mm`` and it
+lasted at least ``min_samples``. Its crossing time is the centroid of ``e_j − off_mm`` over
+the bump — the instant the derivative (paper B step 2) changes sign for a symmetric bump,
+but using every sample of the bump, to a fraction of a sample.
+
+The height step between panels is measured on every probe pair ``(a, b)`` from the
+difference ``s_a − s_b`` (free of the common gap): its mean before the leading probe's
+bump, and between the end of that bump and the start of the trailing probe's bump; the
+step (forward convention: gap after the joint minus before, seen in the direction of
+increasing position) is ``after − before`` whichever probe leads.
+
+Examples
+--------
+>>> import numpy as np
+>>> fs = 5000.0
+>>> t = np.arange(2000) / fs
+>>> bump = lambda tc: 12.0 * np.exp(-0.5 * ((t - tc) / 0.001) ** 2)
+>>> s = [8.0 + bump(0.1 + 0.01 * j) for j in range(4)]
+>>> det = CrossingDetector(n_probes=4, sample_rate_hz=fs)
+>>> ev = det.process(t, *s, *[np.zeros(2000, np.int8)] * 4)
+>>> ev["probe"].tolist()
+[1, 2, 3, 4]
+>>> np.round(ev["t_cross"], 4).tolist()
+[0.1, 0.11, 0.12, 0.13]
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from numba import njit
+
+from maglev_spd.errors import InputError
+from maglev_spd.stage import Outputs, Stage
+
+__all__ = ["CrossingDetector"]
+
+_CROSS_FIELDS = ("probe", "t_cross", "peak_mm", "area_mm_s", "duration_s", "code", "fault_mask",
+                 "t_emit")
+_STEP_FIELDS = ("step_t", "step_a", "step_b", "step_mm")
+
+
+@njit(cache=True)
+def _crossing_kernel(
+    t: np.ndarray, s: np.ndarray, code: np.ndarray, par: np.ndarray, pairs: np.ndarray,
+    pst: np.ndarray, qst: np.ndarray, cap: int,
+) -> tuple[np.ndarray, np.ndarray, int, int, bool]:  # pragma: no cover
+    on, off, min_n, max_dur, a_step, dt = par[0], par[1], par[2], par[3], par[4], par[5]
+    n_p, n = s.shape
+    n_q = pairs.shape[0]
+    ev = np.empty((cap, 8))
+    sv = np.empty((cap, 4))
+    ne = 0
+    ns = 0
+    vals = np.empty(n_p)
+    for k in range(n):
+        m = 0
+        mask = 0
+        for j in range(n_p):
+            if code[j, k] == 0:
+                vals[m] = s[j, k]
+                m += 1
+            else:
+                mask |= 1 << j
+        ref = np.nan
+        if m == 2:
+            # with two healthy probes the lower one is the gap (the other may be bumping)
+            ref = min(vals[0], vals[1])
+        elif m >= 3:
+            srt = np.sort(vals[:m])
+            ref = srt[m // 2] if m % 2 == 1 else 0.5 * (srt[m // 2 - 1] + srt[m // 2])
+        tk = t[k]
+        for j in range(n_p):
+            # pst[j]: 0 phase, 1 t0, 2 sum w, 3 sum w·(t−t0), 4 peak, 5 area, 6 n,
+            #         7 max code, 8 baseline, 9 baseline ready
+            c = code[j, k]
+            if c == 1 or c == 2:
+                pst[j, 0] = 0.0
+                continue
+            if pst[j, 9] == 0.0:
+                pst[j, 8] = s[j, k]
+                pst[j, 9] = 1.0
+            r = ref if np.isfinite(ref) else pst[j, 8]
+            e = s[j, k] - r
+            ph = pst[j, 0]
+            if ph == 0.0:
+                pst[j, 8] += a_step * (s[j, k] - pst[j, 8])
+                if e > off:
+                    pst[j, 0] = 1.0
+                    pst[j, 1] = tk
+                    pst[j, 2] = e - off
+                    pst[j, 3] = 0.0
+                    pst[j, 4] = e
+                    pst[j, 5] = e * dt
+                    pst[j, 6] = 1.0
+                    pst[j, 7] = c
+            elif ph == 1.0:
+                if e > off:
+                    w = e - off
+                    pst[j, 2] += w
+                    pst[j, 3] += w * (tk - pst[j, 1])
+                    pst[j, 4] = max(pst[j, 4], e)
+                    pst[j, 5] += e * dt
+                    pst[j, 6] += 1.0
+                    pst[j, 7] = max(pst[j, 7], c)
+                    if tk - pst[j, 1] > max_dur:
+                        pst[j, 0] = 2.0
+                else:
+                    if pst[j, 4] >= on and pst[j, 6] >= min_n:
+                        if ne >= cap:
+                            return ev[:ne], sv[:ns], ne, ns, True
+                        ev[ne, 0] = j + 1
+                        ev[ne, 1] = pst[j, 1] + pst[j, 3] / pst[j, 2]
+                        ev[ne, 2] = pst[j, 4]
+                        ev[ne, 3] = pst[j, 5]
+                        ev[ne, 4] = pst[j, 6] * dt
+                        ev[ne, 5] = pst[j, 7]
+                        ev[ne, 6] = mask
+                        ev[ne, 7] = tk
+                        ne += 1
+                    pst[j, 0] = 0.0
+            else:
+                if e <= off:
+                    pst[j, 0] = 0.0
+        # height steps on every probe pair
+        for q in range(n_q):
+            a = pairs[q, 0]
+            b = pairs[q, 1]
+            # qst[q]: 0 phase, 1 ew diff, 2 pre, 3 post sum, 4 post n, 5 leader, 6 ew n
+            if code[a, k] != 0 or code[b, k] != 0:
+                qst[q, 0] = 3.0
+                qst[q, 6] = 0.0
+                continue
+            busy_a = pst[a, 0] != 0.0
+            busy_b = pst[b, 0] != 0.0
+            diff = s[a, k] - s[b, k]
+            ph = qst[q, 0]
+            if ph == 0.0:
+                if not busy_a and not busy_b:
+                    if qst[q, 6] == 0.0:
+                        qst[q, 1] = diff
+                    else:
+                        qst[q, 1] += a_step * (diff - qst[q, 1])
+                    qst[q, 6] += 1.0
+                elif busy_a and busy_b:
+                    qst[q, 0] = 3.0
+                elif qst[q, 6] >= 3.0:
+                    qst[q, 0] = 1.0
+                    qst[q, 2] = qst[q, 1]
+                    qst[q, 5] = a if busy_a else b
+                else:
+                    qst[q, 0] = 3.0
+            elif ph == 1.0:
+                lead_busy = busy_a if qst[q, 5] == a else busy_b
+                other_busy = busy_b if qst[q, 5] == a else busy_a
+                if other_busy:
+                    qst[q, 0] = 3.0
+                elif not lead_busy:
+                    qst[q, 0] = 2.0
+                    qst[q, 3] = diff
+                    qst[q, 4] = 1.0
+            elif ph == 2.0:
+                lead_busy = busy_a if qst[q, 5] == a else busy_b
+                other_busy = busy_b if qst[q, 5] == a else busy_a
+                if other_busy:
+                    if qst[q, 4] >= 2.0:
+                        if ns >= cap:
+                            return ev[:ne], sv[:ns], ne, ns, True
+                        sv[ns, 0] = tk
+                        sv[ns, 1] = a + 1
+                        sv[ns, 2] = b + 1
+                        sv[ns, 3] = qst[q, 3] / qst[q, 4] - qst[q, 2]
+                        ns += 1
+                    qst[q, 0] = 3.0
+                elif lead_busy:
+                    qst[q, 0] = 3.0
+                else:
+                    qst[q, 3] += diff
+                    qst[q, 4] += 1.0
+            else:
+                if not busy_a and not busy_b:
+                    qst[q, 0] = 0.0
+                    qst[q, 1] = diff
+                    qst[q, 6] = 1.0
+    return ev[:ne], sv[:ns], ne, ns, False
+
+
+class CrossingDetector(Stage):
+    """Find each probe's joint-crossing time and every pair's height step (paper B step 4).
+
+    Parameters
+    ----------
+    n_probes
+        Probes of the levitation point [-].
+    sample_rate_hz
+        Sample rate [Hz].
+    on_mm
+        A bump counts when its excess peak reaches this [mm] (joint bumps are 10–20 mm).
+    off_mm
+        A bump starts and ends where its excess crosses this [mm]; above the largest height
+        step (±1 mm) and the probes' disagreement.
+    min_samples
+        Shortest bump that counts [samples] (rejects noise spikes; a 100 km/h bump is ≥ 9).
+    max_bump_s
+        A bump longer than this is abandoned (train standing over a joint) [s]; 1.5 s ≈ the
+        90 mm footprint at 0.2 km/h.
+    step_tau_s
+        Time constant of the pair-difference level before a joint [s].
+
+    Inputs ``t`` [s], the filtered readings ``s1..sP`` [mm] and the fault codes
+    ``fault1..faultP`` of :class:`~maglev_spd.shortstator.faults.ProbeFaultMonitor`.
+    Outputs (events, any length): ``probe``, ``t_cross`` [s], ``peak_mm``, ``area_mm_s``,
+    ``duration_s``, ``code`` (largest fault code seen during the bump), ``fault_mask``
+    (bit ``j-1`` set when probe ``j`` was marked faulty at the bump's end), ``t_emit`` (time
+    of the sample that ended the bump [s]); height steps (``step_t`` is the emission time)
+    ``step_t`` [s], ``step_a``, ``step_b``, ``step_mm``. Latency: a crossing is emitted when
+    its bump ends, ``H/|v|`` after the crossing time (a few ms; 0.16 s at 1 km/h).
+
+    Examples
+    --------
+    >>> det = CrossingDetector(n_probes=2)
+    >>> sorted(det.process(np.zeros(0), np.zeros(0), np.zeros(0),
+    ...        np.zeros(0, np.int8), np.zeros(0, np.int8)))[:3]
+    ['area_mm_s', 'code', 'duration_s']
+    """
+
+    latency_samples = 0
+
+    def __init__(
+        self,
+        n_probes: int = 4,
+        sample_rate_hz: float = 5000.0,
+        on_mm: float = 5.0,
+        off_mm: float = 1.5,
+        min_samples: int = 3,
+        max_bump_s: float = 1.5,
+        step_tau_s: float = 0.02,
+    ) -> None:
+        if not 0 < off_mm < on_mm:
+            raise InputError(f"need 0 < off_mm < on_mm, got {off_mm=}, {on_mm=}")
+        if n_probes < 2:
+            raise InputError(f"{n_probes=} must be >= 2 (crossing times need a pair)")
+        self.n_probes = n_probes
+        self.sample_rate_hz = sample_rate_hz
+        self.on_mm = on_mm
+        self.off_mm = off_mm
+        self.min_samples = min_samples
+        self.max_bump_s = max_bump_s
+        self.step_tau_s = step_tau_s
+        self._par = np.array([on_mm, off_mm, float(min_samples), max_bump_s,
+                              1.0 - np.exp(-1.0 / (step_tau_s * sample_rate_hz)),
+                              1.0 / sample_rate_hz])
+        self._pairs = np.array(list(itertools.combinations(range(n_probes), 2)),
+                               dtype=np.int64)
+        self._par.setflags(write=False)
+        self._pairs.setflags(write=False)
+        super().__init__()
+
+    def _reset(self) -> None:
+        self._state = {"probes": np.zeros((self.n_probes, 10)),
+                       "pairs": np.zeros((len(self._pairs), 7))}
+
+    def process(self, t: np.ndarray, *arrays: np.ndarray) -> Outputs:
+        """Process one block: ``t``, ``s1..sP``, ``fault1..faultP``."""
+        p = self.n_probes
+        if len(arrays) != 2 * p:
+            raise InputError(f"expected t, {p} readings and {p} fault arrays, "
+                             f"got {1 + len(arrays)} arrays")
+        t = np.asarray(t, dtype=np.float64)
+        n = len(t)
+        s = np.vstack([np.asarray(a, dtype=np.float64) for a in arrays[:p]]).reshape(p, n)
+        code = np.vstack([np.asarray(a, dtype=np.int8) for a in arrays[p:]]).reshape(p, n)
+        cap = 16 + n // 8
+        while True:
+            saved = self.snapshot()
+            ev, sv, _, _, overflow = _crossing_kernel(
+                t, s, code, self._par, self._pairs, self._state["probes"],
+                self._state["pairs"], cap)
+            if not overflow:
+                break
+            self.restore(saved)
+            cap = 16 + 2 * n * max(p, len(self._pairs))
+        out: Outputs = {}
+        for i, name in enumerate(_CROSS_FIELDS):
+            col = ev[:, i]
+            out[name] = col.astype(np.int64) if name in ("probe", "code", "fault_mask") else col
+        for i, name in enumerate(_STEP_FIELDS):
+            col = sv[:, i]
+            out[name] = col.astype(np.int64) if name in ("step_a", "step_b") else col
+        return out

@@ -1,0 +1,212 @@
+"""Paper B's whole chain for one levitation point, and for all points of a recording's arrays.
+
+Examples
+--------
+>>> from maglev_spd.config import VehicleConfig, LineConfig
+>>> from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+>>> sim = simulate_shortstator(VehicleConfig(), LineConfig(),
+...     ShortStatorScenario(speed_kmh=36, distance_m=40, points=[1]))
+>>> cols = sim.recording.columns
+>>> ev = analyze_gaps(cols["t"], {1: [cols[f"point1_gap{j}"] for j in range(1, 5)]},
+...     VehicleConfig(), LineConfig(), initial_position_m=60.0)
+>>> bool(abs(np.median(ev["speed_mps"]) - 10.0) < 0.1)
+True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from maglev_spd.config import LineConfig, VehicleConfig
+from maglev_spd.dsp.shortstator_filters import ProbeFilter
+from maglev_spd.errors import InputError
+from maglev_spd.shortstator.faults import ProbeFaultMonitor
+from maglev_spd.shortstator.joints import CrossingDetector
+from maglev_spd.shortstator.position import PanelPositioner
+from maglev_spd.shortstator.speed import PairSpeedEstimator
+from maglev_spd.stage import Outputs, Stage
+
+__all__ = ["EVENTS_COLUMNS", "GapPointPipeline", "analyze_gaps"]
+
+EVENTS_COLUMNS = ("t", "point", "joint", "speed_mps", "position_m", "width_mm", "step_mm",
+                  "probes", "status")
+
+
+class GapPointPipeline(Stage):
+    """Filter → fault marks → crossings → pair speed → position for one levitation point.
+
+    Parameters
+    ----------
+    vehicle
+        Vehicle configuration (gap sensor geometry and range).
+    panel_lengths_m
+        Standard rail-panel lengths [m].
+    offset_m
+        The point's probe-1 offset behind the train reference [m].
+    initial_position_m, initial_speed_mps, t0_s
+        Known start of the run (see :class:`~maglev_spd.shortstator.position.PanelPositioner`).
+    joint_positions_m, joint_ids
+        This side's joint map, when known.
+
+    Inputs ``t`` [s] and the raw readings ``gap1..gapP`` [mm]; outputs the joint events of
+    :class:`~maglev_spd.shortstator.speed.PairSpeedEstimator` plus ``position_m`` and
+    ``map_joint``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> pipe = GapPointPipeline(VehicleConfig())
+    >>> out = pipe.process(np.arange(100) / 5000.0, *[np.full(100, 8.0)] * 4)
+    >>> len(out["t"])
+    0
+    """
+
+    latency_samples = 0
+
+    def __init__(
+        self,
+        vehicle: VehicleConfig,
+        panel_lengths_m: tuple[float, ...] = (12.0, 9.0, 6.0),
+        offset_m: float = 0.0,
+        initial_position_m: float = 0.0,
+        initial_speed_mps: float | None = None,
+        t0_s: float = 0.0,
+        joint_positions_m: tuple[float, ...] | None = None,
+        joint_ids: tuple[int, ...] | None = None,
+    ) -> None:
+        self.vehicle = vehicle
+        self.panel_lengths_m = tuple(panel_lengths_m)
+        self.offset_m = offset_m
+        self.initial_position_m = initial_position_m
+        self.initial_speed_mps = initial_speed_mps
+        self.t0_s = t0_s
+        self.joint_positions_m = joint_positions_m
+        self.joint_ids = joint_ids
+        gs = vehicle.gap_sensor
+        n = len(gs.probe_offsets_mm)
+        fs = gs.sample_rate_hz
+        self._filter = ProbeFilter(n, fs, range_min_mm=gs.range_min_mm,
+                                   range_max_mm=gs.range_max_mm)
+        self._faults = ProbeFaultMonitor(n, fs, range_min_mm=gs.range_min_mm,
+                                         range_max_mm=gs.range_max_mm)
+        self._crossings = CrossingDetector(n, fs)
+        self._speed = PairSpeedEstimator(tuple(gs.probe_offsets_mm), gs.footprint_mm, fs,
+                                         off_mm=self._crossings.off_mm)
+        self._position = PanelPositioner(self.panel_lengths_m, offset_m, initial_position_m,
+                                         t0_s, initial_speed_mps, joint_positions_m, joint_ids)
+        super().__init__()
+
+    @property
+    def _stages(self) -> tuple[Stage, ...]:
+        return (self._filter, self._faults, self._crossings, self._speed, self._position)
+
+    def _reset(self) -> None:
+        for s in self._stages:
+            s.reset()
+        self._state = {}
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Copies of every sub-stage's state."""
+        return {f"{i}.{k}": v for i, s in enumerate(self._stages) for k, v in s.snapshot().items()}
+
+    def restore(self, snapshot: dict[str, np.ndarray]) -> None:
+        """Restore every sub-stage from :meth:`snapshot`."""
+        for i, s in enumerate(self._stages):
+            prefix = f"{i}."
+            s.restore({k[len(prefix):]: v for k, v in snapshot.items() if k.startswith(prefix)})
+
+    def _finish(self, ev: Outputs) -> Outputs:
+        pos = self._position.process(ev["t"], ev["speed_mps"])
+        return {**ev, **pos}
+
+    def process(self, t: np.ndarray, *gaps: np.ndarray) -> Outputs:
+        """Process one block of samples."""
+        f = self._filter.process(*gaps)
+        n = len(gaps)
+        codes = self._faults.process(*gaps)
+        cr = self._crossings.process(
+            t, *[f[f"s{j + 1}"] for j in range(n)], *[codes[f"fault{j + 1}"] for j in range(n)])
+        ev = self._speed.process(*cr.values())
+        return self._finish(ev)
+
+    def flush(self) -> Outputs:
+        """Close the last open joint passage (end of the recording)."""
+        return self._finish(self._speed.flush())
+
+
+def analyze_gaps(
+    t: np.ndarray,
+    channels: Mapping[int, Sequence[np.ndarray]],
+    vehicle: VehicleConfig,
+    line: LineConfig,
+    *,
+    initial_position_m: float = 0.0,
+    initial_speed_mps: float | None = None,
+    joint_map: Mapping[str, np.ndarray] | None = None,
+    block_size: int | None = None,
+) -> dict[str, np.ndarray]:
+    """Run :class:`GapPointPipeline` over every levitation point; joint events sorted by ``t``.
+
+    Parameters
+    ----------
+    t
+        Sample times [s], strictly increasing.
+    channels
+        Levitation point number (1-based, as in ``point{p}_gap{j}``) → its probes' readings.
+    vehicle, line
+        Configuration (probe geometry, the points' offsets and sides, panel lengths).
+    initial_position_m, initial_speed_mps
+        Train reference position [m] and speed [m/s] at ``t[0]``.
+    joint_map
+        Joint table (``joint``, ``position_m``, ``side`` 0 = left / 1 = right); when given,
+        joints are matched to it and ``joint`` is the map's index.
+    block_size
+        Process in blocks of this many samples (as a live system would); ``None`` = one block.
+
+    Returns
+    -------
+    dict
+        Columns of :data:`EVENTS_COLUMNS` plus ``direction`` and ``n_crossings``.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim != 1 or len(t) < 2:
+        raise InputError(f"t must be 1-D with >= 2 samples, got shape {t.shape}")
+    n_probes = len(vehicle.gap_sensor.probe_offsets_mm)
+    n_points = len(vehicle.levitation_points)
+    parts: list[dict[str, np.ndarray]] = []
+    for p, gaps in channels.items():
+        if not 1 <= p <= n_points:
+            raise InputError(f"point {p}: the vehicle has levitation points 1..{n_points}")
+        if len(gaps) != n_probes:
+            raise InputError(f"point {p}: has {len(gaps)} probe channels, the gap sensor has "
+                             f"{n_probes} (point{p}_gap1..gap{n_probes})")
+        for j, g in enumerate(gaps):
+            if np.shape(g) != t.shape:
+                raise InputError(f"point{p}_gap{j + 1}: length {np.shape(g)} differs from t "
+                                 f"{t.shape}")
+        lp = vehicle.levitation_points[p - 1]
+        jpos = jids = None
+        if joint_map is not None:
+            side = 0 if lp.side == "left" else 1
+            sel = np.asarray(joint_map["side"]) == side
+            jpos = tuple(np.asarray(joint_map["position_m"], dtype=float)[sel])
+            jids = tuple(np.asarray(joint_map["joint"], dtype=int)[sel])
+        pipe = GapPointPipeline(vehicle, tuple(line.shortstator.panel_lengths_m), lp.offset_m,
+                                initial_position_m, initial_speed_mps, float(t[0]), jpos, jids)
+        step = block_size or len(t)
+        chunks = [pipe.process(t[i:i + step], *[np.asarray(g)[i:i + step] for g in gaps])
+                  for i in range(0, len(t), step)]
+        chunks.append(pipe.flush())
+        ev = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
+        if joint_map is not None:
+            ev["joint"] = ev["map_joint"]
+        ev["point"] = np.full(len(ev["t"]), p, dtype=np.int64)
+        parts.append(ev)
+    keys = [*EVENTS_COLUMNS, "direction", "n_crossings"]
+    if not parts:
+        return {k: np.zeros(0) for k in keys}
+    merged = {k: np.concatenate([e[k] for e in parts]) for k in keys}
+    order = np.argsort(merged["t"], kind="stable")
+    return {k: v[order] for k, v in merged.items()}

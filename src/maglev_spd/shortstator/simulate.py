@@ -1,0 +1,372 @@
+"""Seeded simulator of a short-stator line, train and four-probe levitation gap sensors.
+
+Physics (design.md §4, paper B §1.1), per levitation point and probe ``j`` at line position
+``x_j(t)`` (probe 1 leads in the forward direction):
+
+- **Line.** Rail panels of standard lengths laid from the station (position 0) on the left
+  and right rails, the right rail's joints staggered by a fraction of a panel. Each panel has
+  its own surface height (uniform ±``max_step_mm``/2), so the height step at a joint is up to
+  ±``max_step_mm``; joint widths are uniform in ``joint_width_mm``.
+- **Probe footprint.** Over a joint of width ``w`` centred at ``J`` a probe reads high by
+  ``A·½(1 + cos(π u / H))`` for ``|u| = |x_j − J| < H``, ``H = (footprint + w)/2`` with
+  ``footprint = probe_diameter + 2·fringe``: the reading rises as the probe edge nears the
+  joint, peaks when centred and falls after. ``A = 10 mm + 6 mm·(w − 10)/30 + 4 mm·|v|/27.8``
+  (10–20 mm, larger for wider joints and higher speed, paper B §1.3.1). A height step
+  shifts the level smoothly across the footprint.
+- **Levitation control.** The magnet-to-rail gap ``z`` is the 8 mm set point plus a slow
+  fluctuation (sum of 0.5–4 Hz sines, within about 7–10 mm) minus the controller's
+  first-order (30 ms) reaction to the mean probe level: the height steps and a quarter of the
+  false joint bump (the controller partly believes it). Landed: ``z`` is 14–18 mm and fixed.
+- **Sensor.** First-order lag (80 µs), Gaussian noise, clipping at the range, ADC
+  quantisation (``adc_bits`` over the range). Readings are stored as float32 millimetres.
+- **Faults** per probe with onset time: ``dead`` (reads 0, or the range maximum with
+  ``value="max"``), ``stuck`` (holds the reading at onset), ``noisy`` (σ = 1.5 mm),
+  ``drift`` (0.5 mm/s ramp), ``dropout`` (reads 0 in 2–20 ms bursts, about 5 % of the time).
+
+Examples
+--------
+>>> from maglev_spd.config import VehicleConfig, LineConfig
+>>> sc = ShortStatorScenario(motion="constant", speed_kmh=60, distance_m=30, points=[1, 2])
+>>> sim = simulate_shortstator(VehicleConfig(), LineConfig(), sc)
+>>> sorted(c for c in sim.recording.columns if c.startswith("point1_"))
+['point1_gap1', 'point1_gap2', 'point1_gap3', 'point1_gap4']
+>>> bool(abs(sim.recording.columns["truth_speed_mps"][0] - 60 / 3.6) < 1e-9)
+True
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from scipy.signal import lfilter
+
+from maglev_spd.config import LineConfig, VehicleConfig, to_toml_text
+from maglev_spd.errors import InputError
+from maglev_spd.recording import Recording
+
+__all__ = [
+    "FAULT_KINDS",
+    "MOTIONS",
+    "ProbeFault",
+    "ShortStatorScenario",
+    "SimulatedRun",
+    "make_line",
+    "simulate_shortstator",
+    "speed_profile",
+]
+
+MOTIONS = ("constant", "accelerate", "brake", "stop-and-go", "reverse", "landed")
+FAULT_KINDS = ("dead", "stuck", "noisy", "drift", "dropout")
+Motion = Literal["constant", "accelerate", "brake", "stop-and-go", "reverse", "landed"]
+
+
+@dataclass(frozen=True)
+class ProbeFault:
+    """A probe fault: ``kind`` on probe ``probe`` (1..4) of point ``point`` from ``onset_s``.
+
+    ``value`` selects what a dead probe reads: ``"zero"`` (0 mm) or ``"max"`` (saturated).
+    """
+
+    point: int
+    probe: int
+    kind: Literal["dead", "stuck", "noisy", "drift", "dropout"]
+    onset_s: float = 0.0
+    value: Literal["zero", "max"] = "zero"
+
+    def __post_init__(self) -> None:
+        if self.kind not in FAULT_KINDS:
+            raise InputError(f"fault kind {self.kind!r} unknown (allowed: {FAULT_KINDS})")
+        if self.point < 1 or self.probe < 1:
+            raise InputError(f"fault point={self.point}, probe={self.probe}: must be >= 1")
+
+
+@dataclass
+class ShortStatorScenario:
+    """A named, seeded run.
+
+    Parameters
+    ----------
+    motion
+        ``constant`` (``speed_kmh`` throughout), ``accelerate`` (from rest at
+        ``accel_mps2`` up to ``speed_kmh``, then constant), ``brake`` (from ``speed_kmh`` at
+        ``decel_mps2`` to a stop, then 1 s standing), ``stop-and-go`` (brake to a stop, stand
+        2 s, accelerate back), ``reverse`` (backwards at ``speed_kmh``), ``landed``
+        (standing on the skids for ``duration_s`` or 2 s).
+    speed_kmh
+        Cruising speed, 1–100 [km/h].
+    distance_m
+        Distance the train reference point travels in the cruising phases [m]
+        (``constant``/``reverse``: the whole run).
+    line_length_m
+        Length of the simulated line [m]; default 3 km.
+    start_position_m
+        Train reference position at t = 0 [m]; ``None`` = 60 m (``reverse``: start
+        ``distance_m + 60`` m out so the train ends 60 m from the station).
+    points
+        1-based levitation points to record (default: all of the vehicle's points).
+    joint_map
+        Given joint table (``position_m``, ``width_mm``, ``step_mm``, ``side`` 0/1 or
+        left/right) instead of a random line.
+    faults
+        Probe faults.
+    seed
+        Seed of every random draw.
+    """
+
+    motion: Motion = "constant"
+    speed_kmh: float = 60.0
+    distance_m: float = 300.0
+    accel_mps2: float = 0.8
+    decel_mps2: float = 1.0
+    duration_s: float | None = None
+    line_length_m: float = 3000.0
+    start_position_m: float | None = None
+    points: list[int] | None = None
+    joint_map: dict[str, np.ndarray] | None = None
+    faults: tuple[ProbeFault, ...] = ()
+    seed: int = 0
+    noise_mm: float = 0.02
+    adc_bits: int = 12
+    joint_width_mm: tuple[float, float] = (10.0, 40.0)
+    max_step_mm: float = 1.0
+    stagger_fraction: float = 0.5
+    panel_weights: list[float] | None = None
+    extra: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.motion not in MOTIONS:
+            raise InputError(f"motion {self.motion!r} unknown (allowed: {', '.join(MOTIONS)})")
+        if not 1.0 <= self.speed_kmh <= 100.0:
+            raise InputError(f"speed_kmh={self.speed_kmh}: allowed 1..100 km/h")
+        if self.distance_m <= 0 or self.line_length_m <= 0:
+            raise InputError("distance_m and line_length_m must be > 0")
+
+
+@dataclass
+class SimulatedRun:
+    """Recording plus truth: the joint table and the scenario."""
+
+    recording: Recording
+    joints: dict[str, np.ndarray]
+    scenario: ShortStatorScenario
+    points: list[int]
+
+
+def make_line(
+    line: LineConfig, length_m: float, rng: np.random.Generator, *,
+    width_mm: tuple[float, float] = (10.0, 40.0), max_step_mm: float = 1.0,
+    stagger_fraction: float = 0.5, weights: list[float] | None = None,
+) -> dict[str, np.ndarray]:
+    """Random joint table of a line: ``joint``, ``position_m``, ``width_mm``, ``step_mm``,
+    ``side`` (0 = left, 1 = right), sorted by position.
+
+    ``step_mm`` is the gap-reading change across the joint in the forward direction
+    (positive: the next panel's surface is lower, the gap grows).
+    """
+    lengths = np.asarray(line.shortstator.panel_lengths_m, dtype=np.float64)
+    if weights is None:
+        w = np.full(len(lengths), 0.15 / max(len(lengths) - 1, 1))
+        w[0] = 0.85 if len(lengths) > 1 else 1.0
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    cols: dict[str, list[float]] = {"position_m": [], "width_mm": [], "step_mm": [], "side": []}
+    for side in (0, 1):
+        pos = 0.0 if side == 0 else -stagger_fraction * float(lengths[0])
+        height = rng.uniform(-0.5, 0.5) * max_step_mm
+        while True:
+            pos += float(rng.choice(lengths, p=w))
+            if pos >= length_m:
+                break
+            if pos <= 0.0:
+                continue
+            new_height = rng.uniform(-0.5, 0.5) * max_step_mm
+            cols["position_m"].append(pos)
+            cols["width_mm"].append(float(rng.uniform(*width_mm)))
+            cols["step_mm"].append(new_height - height)
+            cols["side"].append(side)
+            height = new_height
+    order = np.argsort(np.asarray(cols["position_m"]), kind="stable")
+    out = {k: np.asarray(v, dtype=np.float64)[order] for k, v in cols.items()}
+    out["side"] = out["side"].astype(np.int8)
+    out = {"joint": np.arange(len(order), dtype=np.int64), **out}
+    return out
+
+
+def speed_profile(sc: ShortStatorScenario, fs: float) -> tuple[np.ndarray, np.ndarray]:
+    """Time [s] and signed speed [m/s] of the train reference point, sampled at ``fs``."""
+    v0 = sc.speed_kmh / 3.6
+    a, d = sc.accel_mps2, sc.decel_mps2
+    if sc.motion == "landed":
+        dur = sc.duration_s or 2.0
+        n = round(dur * fs)
+        t = np.arange(n) / fs
+        return t, np.zeros(n)
+    if sc.motion in ("constant", "reverse"):
+        dur = sc.duration_s or sc.distance_m / v0
+        t = np.arange(round(dur * fs)) / fs
+        v = np.full(len(t), -v0 if sc.motion == "reverse" else v0)
+        return t, v
+    if sc.motion == "accelerate":
+        t_acc = v0 / a
+        cruise = max(sc.distance_m - 0.5 * a * t_acc**2, 0.0) / v0
+        dur = sc.duration_s or t_acc + cruise
+        t = np.arange(round(dur * fs)) / fs
+        return t, np.minimum(a * t, v0)
+    if sc.motion == "brake":
+        t_brk = v0 / d
+        cruise = sc.distance_m / v0
+        dur = sc.duration_s or cruise + t_brk + 1.0
+        t = np.arange(round(dur * fs)) / fs
+        return t, np.clip(v0 - d * (t - cruise), 0.0, v0)
+    # stop-and-go: cruise, brake, stand, accelerate, cruise
+    t_brk, t_acc = v0 / d, v0 / a
+    cruise = 0.5 * sc.distance_m / v0
+    t1 = cruise
+    t2 = t1 + t_brk
+    t3 = t2 + 2.0
+    t4 = t3 + t_acc
+    dur = sc.duration_s or t4 + cruise
+    t = np.arange(round(dur * fs)) / fs
+    v = np.full(len(t), v0)
+    v = np.where((t >= t1) & (t < t2), v0 - d * (t - t1), v)
+    v = np.where((t >= t2) & (t < t3), 0.0, v)
+    v = np.where((t >= t3) & (t < t4), a * (t - t3), v)
+    return t, np.clip(v, 0.0, v0)
+
+
+def _bumps(
+    x: np.ndarray, speed: np.ndarray, jpos: np.ndarray, jwidth: np.ndarray,
+    jstep_level: np.ndarray, footprint_mm: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Joint bump [mm] and surface level [mm] seen by a probe at positions ``x`` [m]."""
+    n = len(x)
+    bump = np.zeros(n)
+    level = np.zeros(n)
+    if len(jpos) == 0:
+        return bump, level
+    idx = np.searchsorted(jpos, x)
+    # level of the panel under the probe centre: cumulative heights, smoothed across footprint
+    level_panel = jstep_level  # level of panel k (k = 0..len(jpos)), len = len(jpos)+1
+    for k in (idx - 1, idx):
+        valid = (k >= 0) & (k < len(jpos))
+        kk = np.clip(k, 0, len(jpos) - 1)
+        u_mm = (x - jpos[kk]) * 1000.0
+        half = 0.5 * (footprint_mm + jwidth[kk])
+        inside = valid & (np.abs(u_mm) < half)
+        amp = 10.0 + 6.0 * (jwidth[kk] - 10.0) / 30.0 + 4.0 * np.minimum(np.abs(speed), 27.8) / 27.8
+        shape = 0.5 * (1.0 + np.cos(np.pi * u_mm / half))
+        bump += np.where(inside, amp * shape, 0.0)
+    lo = np.clip(idx - 1, 0, len(jpos) - 1)
+    hi = np.clip(idx, 0, len(jpos) - 1)
+    nearest = np.where(np.abs(x - jpos[lo]) <= np.abs(x - jpos[hi]), lo, hi)
+    u_mm = (x - jpos[nearest]) * 1000.0
+    frac = np.clip(u_mm / footprint_mm + 0.5, 0.0, 1.0)
+    before = level_panel[nearest]
+    after = level_panel[nearest + 1]
+    level = before + (after - before) * frac
+    return bump, level
+
+
+def simulate_shortstator(
+    vehicle: VehicleConfig, line: LineConfig, scenario: ShortStatorScenario
+) -> SimulatedRun:
+    """Simulate one run; returns the recording (gap channels + truth) and the joint table."""
+    sc = scenario
+    rng = np.random.default_rng(sc.seed)
+    gs = vehicle.gap_sensor
+    fs = gs.sample_rate_hz
+    n_points_all = len(vehicle.levitation_points)
+    points = sc.points or list(range(1, n_points_all + 1))
+    bad = [p for p in points if not 1 <= p <= n_points_all]
+    if bad:
+        raise InputError(f"points {bad} do not exist (vehicle has 1..{n_points_all})")
+    for f in sc.faults:
+        if f.point not in points or f.probe > len(gs.probe_offsets_mm):
+            raise InputError(f"fault {f}: point not recorded or probe > "
+                             f"{len(gs.probe_offsets_mm)}")
+    if sc.joint_map is not None:
+        joints = {k: np.asarray(v) for k, v in sc.joint_map.items()}
+        joints["side"] = np.asarray(joints["side"]).astype(np.int8)
+    else:
+        joints = make_line(line, sc.line_length_m, rng, width_mm=sc.joint_width_mm,
+                           max_step_mm=sc.max_step_mm, stagger_fraction=sc.stagger_fraction,
+                           weights=sc.panel_weights)
+    t, v = speed_profile(sc, fs)
+    if len(t) < 2:
+        raise InputError("scenario is shorter than two samples")
+    x0 = sc.start_position_m
+    if x0 is None:
+        x0 = 60.0 + (sc.distance_m if sc.motion == "reverse" else 0.0)
+    # trapezoidal integration: exact for piecewise-linear speed
+    x = x0 + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) / fs)])
+    columns: dict[str, np.ndarray] = {"t": t}
+    lsb = (gs.range_max_mm - gs.range_min_mm) / 2**sc.adc_bits
+    lag = 1.0 - np.exp(-1.0 / (fs * 80e-6))
+    ctrl = 1.0 - np.exp(-1.0 / (fs * 0.030))
+    offsets_m = np.asarray(gs.probe_offsets_mm) / 1000.0
+    offsets_m = offsets_m - offsets_m[0]
+    landed = sc.motion == "landed"
+    for p in points:
+        lp = vehicle.levitation_points[p - 1]
+        side = 0 if lp.side == "left" else 1
+        sel = joints["side"] == side
+        jpos = np.asarray(joints["position_m"], dtype=np.float64)[sel]
+        jw = np.asarray(joints["width_mm"], dtype=np.float64)[sel]
+        jst = np.asarray(joints["step_mm"], dtype=np.float64)[sel]
+        levels = np.concatenate([[0.0], np.cumsum(jst)])
+        bumps, surf = [], []
+        for off in offsets_m:
+            xj = x - lp.offset_m - off
+            b, lev = _bumps(xj, v, jpos, jw, levels, gs.footprint_mm)
+            bumps.append(b)
+            surf.append(lev)
+        bump_arr, surf_arr = np.array(bumps), np.array(surf)
+        if landed:
+            z = np.full(len(t), rng.uniform(14.5, 17.5)) - surf_arr.mean(axis=0)
+        else:
+            freqs = rng.uniform(0.5, 4.0, 3)
+            phases = rng.uniform(0, 2 * np.pi, 3)
+            fluct = sum(np.sin(2 * np.pi * f * t + ph) for f, ph in zip(freqs, phases,
+                                                                         strict=True))
+            setpoint = 8.4 + 0.45 * fluct
+            seen = surf_arr.mean(axis=0) + 0.25 * bump_arr.mean(axis=0)
+            reaction, _ = lfilter([ctrl], [1.0, ctrl - 1.0], seen - seen[0], zi=[0.0])
+            z = setpoint - reaction - seen[0]
+        for j in range(len(offsets_m)):
+            clean = z + surf_arr[j] + bump_arr[j]
+            lagged, _ = lfilter([lag], [1.0, lag - 1.0], clean, zi=[(1.0 - lag) * clean[0]])
+            reading = lagged + rng.normal(0.0, sc.noise_mm, len(t))
+            for f in sc.faults:
+                if f.point != p or f.probe != j + 1:
+                    continue
+                on = t >= f.onset_s
+                if f.kind == "dead":
+                    reading = np.where(on, 0.0 if f.value == "zero" else 1e9, reading)
+                elif f.kind == "stuck":
+                    k0 = int(np.searchsorted(t, f.onset_s))
+                    k0 = min(k0, len(t) - 1)
+                    reading = np.where(on, reading[k0], reading)
+                elif f.kind == "noisy":
+                    reading = reading + on * rng.normal(0.0, 1.5, len(t))
+                elif f.kind == "drift":
+                    reading = reading + on * 0.5 * (t - f.onset_s)
+                elif f.kind == "dropout":
+                    mask = np.zeros(len(t), dtype=bool)
+                    k = int(np.searchsorted(t, f.onset_s))
+                    while k < len(t):
+                        k += int(rng.exponential(0.2) * fs) + 1
+                        length = int(rng.uniform(0.002, 0.020) * fs) + 1
+                        mask[k:k + length] = True
+                        k += length
+                    reading = np.where(mask, 0.0, reading)
+            reading = np.clip(reading, gs.range_min_mm, gs.range_max_mm)
+            reading = gs.range_min_mm + np.round((reading - gs.range_min_mm) / lsb) * lsb
+            columns[f"point{p}_gap{j + 1}"] = reading.astype(np.float32)
+    columns["truth_position_m"] = x
+    columns["truth_speed_mps"] = v
+    rec = Recording(columns, vehicle_toml=to_toml_text(vehicle), line_toml=to_toml_text(line),
+                    kind="shortstator")
+    return SimulatedRun(rec, joints, sc, points)

@@ -1,0 +1,334 @@
+"""Probe-pair choice by the fault rules and V = L/t at every joint (paper B steps 4–5).
+
+The crossings of one levitation point are grouped into joint passages; the group closes
+when every probe not marked faulty has crossed, or when a crossing arrives that cannot
+belong to it (a probe already in the group, or a time the group's speed does not predict).
+Travel direction follows from the order of the crossings; in reverse the probe order is
+reversed (*logical* probe ``k`` is physical probe ``P + 1 − k``) before the rules apply.
+
+Fault set ``F`` (logical probes) = probes marked by step 3 (any fault code during their bump
+or at the group's end) ∪ probes without a crossing ∪ probes whose crossing is inconsistent
+with the others (beyond the paper: with ≥ 3 crossings a line ``t = α + β·x`` is fitted and
+the worst probe is dropped while its residual exceeds ``2/fs + 0.1·span``). Then, paper B
+step 4 and design.md §5, with the open cases decided here:
+
+============================  =========  ==========================================
+F                             pair       status
+============================  =========  ==========================================
+{}                            1–3        ok
+{1}, {2}, {1, 2}              3–4        degraded
+{3}, {4}, {3, 4}              1–2        degraded
+{1, 3}                        —          fault: alarm, speed stopped (paper)
+three or more                 —          fault: alarm, speed stopped (paper)
+{1, 4} (open)                 2–3        degraded: the only healthy pair
+{2, 3} (open)                 1–4        degraded: the only healthy pair
+{2, 4} (open)                 1–3        degraded: the healthy pair of the {} case
+============================  =========  ==========================================
+
+The paper's rules read "1 or 2 faulty → 3–4; 3 or 4 faulty → 1–2"; for {1, 4}, {2, 3} and
+{2, 4} they point at a faulty pair either way, so we use the one pair of healthy probes left
+(both crossings present and consistent when a third exists). ``V = L/t`` (step 5) with
+``L`` the pair's probe spacing; signed, negative in reverse.
+
+Joint width: the bump of a raised-cosine footprint over a joint has half-length
+``H = (footprint + width)/2``; from the bump's area above ``off_mm`` and its peak ``A``,
+``H = |V|·area / (A·(θ + sin θ)/π)``, ``θ = arccos(2·off/A − 1)``, averaged over the pair.
+Height step: from the widest healthy probe pair's step measurement in the passage.
+
+References: Tang et al., J. Hunan Univ. Tech. 39(1) 2025, §1.2.2 steps 4–5.
+
+Examples
+--------
+>>> import numpy as np
+>>> est = PairSpeedEstimator()
+>>> v = 10.0
+>>> tc = 1.0 + np.array([0.0, 0.08, 0.16, 0.24]) / v
+>>> ev = est.process(np.array([1, 2, 3, 4]), tc, np.full(4, 12.0), np.full(4, 0.06),
+...     np.zeros(4), np.zeros(4, int), np.zeros(4, int), tc + 0.004,
+...     np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0))
+>>> round(float(ev["speed_mps"][0]), 6), str(ev["probes"][0]), str(ev["status"][0])
+(10.0, '1-3', 'ok')
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from maglev_spd.errors import InputError
+from maglev_spd.stage import Outputs, Stage
+
+__all__ = ["EVENT_FIELDS", "PairSpeedEstimator", "choose_pair"]
+
+_FAULT_WORDS = {1: "dead", 2: "stuck", 3: "noisy", 4: "drifting", 5: "dropouts",
+                6: "no crossing", 7: "inconsistent"}
+EVENT_FIELDS = ("t", "joint", "speed_mps", "width_mm", "step_mm", "probes", "status",
+                "direction", "n_crossings")
+_STEP_BUF = 64
+
+
+def choose_pair(faulty: set[int], n_probes: int = 4) -> tuple[tuple[int, int] | None, str]:
+    """Paper B's pair rule on *logical* probes 1..4; returns (pair or None, rule note).
+
+    Examples
+    --------
+    >>> choose_pair(set()), choose_pair({2}), choose_pair({1, 3})[0]
+    (((1, 3), 'ok'), ((3, 4), 'degraded'), None)
+    >>> choose_pair({1, 4})
+    ((2, 3), 'degraded (open case)')
+    """
+    if n_probes != 4:
+        healthy = [k for k in range(1, n_probes + 1) if k not in faulty]
+        if len(healthy) < 2:
+            return None, "alarm"
+        return (healthy[0], healthy[-1]), "ok" if not faulty else "degraded"
+    f = frozenset(faulty)
+    if not f:
+        return (1, 3), "ok"
+    if len(f) >= 3 or f == {1, 3}:
+        return None, "alarm"
+    if f <= {1, 2}:
+        return (3, 4), "degraded"
+    if f <= {3, 4}:
+        return (1, 2), "degraded"
+    open_cases = {frozenset({1, 4}): (2, 3), frozenset({2, 3}): (1, 4),
+                  frozenset({2, 4}): (1, 3)}
+    return open_cases[f], "degraded (open case)"
+
+
+class PairSpeedEstimator(Stage):
+    """Group crossings into joint passages; choose the pair; V = L/t; width and step.
+
+    Parameters
+    ----------
+    probe_offsets_mm
+        Probe positions along the rail, probe 1 first [mm] (default 0, 80, 160, 240).
+    footprint_mm
+        Effective probe footprint (diameter + 2 fringe) of the bump model [mm].
+    sample_rate_hz
+        Sample rate [Hz] (for the consistency tolerance).
+    off_mm
+        The crossing detector's bump threshold [mm] (for the width model).
+    max_group_s
+        Longest time a lone crossing waits for the next probe [s] (sensor length at
+        0.3 km/h).
+
+    Inputs: the outputs of :class:`~maglev_spd.shortstator.joints.CrossingDetector` in
+    order ``probe, t_cross, peak_mm, area_mm_s, duration_s, code, fault_mask, t_emit,
+    step_t, step_a, step_b, step_mm``. Outputs one event per passage: ``t`` (when probe 1
+    was over the joint centre, extrapolated along the pair when probe 1 is faulty) [s],
+    ``joint`` (running number), ``speed_mps`` (NaN with an alarm), ``width_mm``,
+    ``step_mm``, ``probes`` (e.g. ``"1-3"``, physical numbers), ``status``, ``direction``
+    (+1 forward, −1 reverse, 0 unknown), ``n_crossings``. Latency: an event is emitted
+    with the crossing that closes it (the last healthy probe's bump end).
+    """
+
+    latency_samples = 0
+
+    def __init__(
+        self,
+        probe_offsets_mm: tuple[float, ...] = (0.0, 80.0, 160.0, 240.0),
+        footprint_mm: float = 40.0,
+        sample_rate_hz: float = 5000.0,
+        off_mm: float = 1.5,
+        max_group_s: float = 3.0,
+    ) -> None:
+        offs = np.asarray(probe_offsets_mm, dtype=np.float64)
+        if offs.ndim != 1 or len(offs) < 2 or np.any(np.diff(offs) <= 0):
+            raise InputError(f"probe_offsets_mm={probe_offsets_mm!r} must be >= 2 strictly "
+                             "increasing positions [mm]")
+        self.probe_offsets_mm = tuple(float(o) for o in offs)
+        self.footprint_mm = footprint_mm
+        self.sample_rate_hz = sample_rate_hz
+        self.off_mm = off_mm
+        self.max_group_s = max_group_s
+        self._x = (offs - offs[0]) / 1000.0
+        self._x.setflags(write=False)
+        super().__init__()
+
+    @property
+    def n_probes(self) -> int:
+        """Number of probes."""
+        return len(self.probe_offsets_mm)
+
+    def _reset(self) -> None:
+        p = self.n_probes
+        self._state = {
+            "grp": np.full((p, 4), np.nan),  # t_cross, peak, area, code
+            "mask": np.zeros(1, dtype=np.int64),
+            "count": np.zeros(2, dtype=np.int64),  # joints emitted, last direction + 1
+            "steps": np.full((_STEP_BUF, 4), np.nan),
+            "step_i": np.zeros(1, dtype=np.int64),
+        }
+
+    # ------------------------------------------------------------------ helpers
+    def _healthy_expected(self, mask: int) -> list[int]:
+        return [j for j in range(self.n_probes) if not mask >> j & 1]
+
+    def _fits(self, j: int, tc: float) -> bool:
+        g = self._state["grp"]
+        have = np.flatnonzero(np.isfinite(g[:, 0]))
+        if len(have) == 0:
+            return True
+        if np.isfinite(g[j, 0]):
+            return False
+        if len(have) == 1:
+            return abs(tc - g[have[0], 0]) <= self.max_group_s
+        a, b = have[0], have[-1]
+        dt = g[b, 0] - g[a, 0]
+        if dt == 0:
+            return False
+        rate = dt / (self._x[b] - self._x[a])  # s per m, signed by direction
+        pred = g[a, 0] + (self._x[j] - self._x[a]) * rate
+        near = have[np.argmin(np.abs(self._x[have] - self._x[j]))]
+        return bool(abs(tc - pred) <= 0.5 * abs(pred - g[near, 0]) + 3.0 / self.sample_rate_hz)
+
+    def _close(self, out: dict[str, list[object]]) -> None:
+        st = self._state
+        g = st["grp"]
+        have = [j for j in range(self.n_probes) if np.isfinite(g[j, 0])]
+        if not have:
+            return
+        p = self.n_probes
+        mask = int(st["mask"][0])
+        reason: dict[int, int] = {}
+        for j in range(p):
+            if mask >> j & 1:
+                reason[j] = 8
+            if np.isfinite(g[j, 0]) and g[j, 3] > 0:
+                reason[j] = int(g[j, 3])
+            if not np.isfinite(g[j, 0]):
+                reason.setdefault(j, 6)
+        # direction from the order of crossings of the probes present
+        order = sorted(have, key=lambda j: g[j, 0])
+        trusted = [j for j in order if j not in reason]
+        if len(trusted) >= 2:
+            direction = 1 if trusted[-1] > trusted[0] else -1
+        elif len(order) >= 2:
+            direction = 1 if order[-1] > order[0] else -1
+        else:
+            direction = int(st["count"][1]) - 1
+        # consistency: drop the worst crossing while it disagrees with a straight line
+        healthy = [j for j in have if j not in reason]
+        while len(healthy) >= 3:
+            x = self._x[healthy]
+            tt = g[healthy, 0]
+            coef = np.polyfit(x, tt, 1)
+            res = np.abs(tt - np.polyval(coef, x))
+            tol = 2.0 / self.sample_rate_hz + 0.1 * (tt.max() - tt.min())
+            worst = int(np.argmax(res))
+            if res[worst] <= tol:
+                break
+            reason[healthy[worst]] = 7
+            healthy.pop(worst)
+
+        def logical(j: int) -> int:
+            return j + 1 if direction >= 0 else p - j
+
+        def physical(k: int) -> int:
+            return k - 1 if direction >= 0 else p - k
+
+        faulty_logical = {logical(j) for j in reason}
+        pair, rule = choose_pair(faulty_logical, p) if direction != 0 else (None, "alarm")
+        speed = width = step = np.nan
+        t_event = float(g[order[0], 0])
+        probes = ""
+        if pair is not None:
+            a, b = sorted((physical(pair[0]), physical(pair[1])))
+            dt = g[b, 0] - g[a, 0]
+            if dt != 0:
+                speed = float((self._x[b] - self._x[a]) / dt)
+                t_event = float(g[a, 0] - self._x[a] / speed)
+                probes = f"{a + 1}-{b + 1}"
+                widths = []
+                for j in (a, b):
+                    peak, area = g[j, 1], g[j, 2]
+                    c = min(max(self.off_mm / peak, 0.0), 1.0)
+                    theta = np.arccos(2.0 * c - 1.0)
+                    half_m = abs(speed) * area / (peak * (theta + np.sin(theta)) / np.pi)
+                    widths.append(2000.0 * half_m - self.footprint_mm)
+                width = float(np.mean(widths))
+        # height step from the widest healthy pair measured during this passage
+        ok = [j for j in have if j not in reason]
+        t_lo = min(g[j, 0] for j in have) - 1e-9
+        t_hi = max(g[j, 0] for j in have) + 1e-9
+        best = -1.0
+        for row in st["steps"]:
+            if not np.isfinite(row[0]) or not t_lo <= row[0] <= t_hi:
+                continue
+            a, b = int(row[1]) - 1, int(row[2]) - 1
+            if a in ok and b in ok and self._x[b] - self._x[a] > best:
+                best = self._x[b] - self._x[a]
+                step = float(row[3])
+        if pair is None:
+            names = ", ".join(f"{logical(j)}" for j in sorted(reason, key=logical))
+            status = (f"fault: logical probes {names} faulty; speed stopped (alarm)"
+                      if direction != 0 else "fault: direction unknown; speed stopped (alarm)")
+        elif not reason:
+            status = "ok"
+        else:
+            what = "; ".join(f"probe {j + 1} {_FAULT_WORDS[reason[j]]}" for j in sorted(reason))
+            status = f"{rule}: {what}; pair {probes}"
+        out["t"].append(t_event)
+        out["joint"].append(int(st["count"][0]))
+        out["speed_mps"].append(speed)
+        out["width_mm"].append(width)
+        out["step_mm"].append(step)
+        out["probes"].append(probes)
+        out["status"].append(status)
+        out["direction"].append(direction)
+        out["n_crossings"].append(len(have))
+        st["count"][0] += 1
+        if direction != 0:
+            st["count"][1] = direction + 1
+        g[:] = np.nan
+        st["mask"][0] = 0
+
+    # ------------------------------------------------------------------ process
+    def process(self, *arrays: np.ndarray) -> Outputs:
+        """Process one block of crossing and step events (see class docstring)."""
+        if len(arrays) != 12:
+            raise InputError(f"expected the 12 CrossingDetector outputs, got {len(arrays)}")
+        (probe, t_cross, peak, area, _dur, code, fmask, t_emit,
+         step_t, step_a, step_b, step_mm) = (np.asarray(a) for a in arrays)
+        st = self._state
+        out: dict[str, list[object]] = {k: [] for k in EVENT_FIELDS}
+        # merge the two event streams in emission order (steps first on ties)
+        items = [(float(step_t[i]), 0, i) for i in range(len(step_t))]
+        items += [(float(t_emit[i]), 1, i) for i in range(len(t_emit))]
+        items.sort()
+        for _, kind, i in items:
+            if kind == 0:
+                k = int(st["step_i"][0]) % _STEP_BUF
+                st["steps"][k] = (step_t[i], step_a[i], step_b[i], step_mm[i])
+                st["step_i"][0] += 1
+                continue
+            j = int(probe[i]) - 1
+            if not 0 <= j < self.n_probes:
+                raise InputError(f"crossing of probe {j + 1}: only {self.n_probes} probes")
+            if not self._fits(j, float(t_cross[i])):
+                self._close(out)
+            g = st["grp"]
+            g[j] = (t_cross[i], peak[i], area[i], code[i])
+            st["mask"][0] = int(fmask[i])
+            expected = self._healthy_expected(int(fmask[i]))
+            if all(np.isfinite(g[e, 0]) for e in expected):
+                self._close(out)
+        return _as_arrays(out)
+
+    def flush(self) -> Outputs:
+        """Close the open passage (end of a recording)."""
+        out: dict[str, list[object]] = {k: [] for k in EVENT_FIELDS}
+        self._close(out)
+        return _as_arrays(out)
+
+
+def _as_arrays(out: dict[str, list[object]]) -> Outputs:
+    res: Outputs = {}
+    for k in EVENT_FIELDS:
+        if k in ("probes", "status"):
+            res[k] = np.array(out[k], dtype="<U96")
+        elif k in ("joint", "direction", "n_crossings"):
+            res[k] = np.array(out[k], dtype=np.int64)
+        else:
+            res[k] = np.array(out[k], dtype=np.float64)
+    return res
