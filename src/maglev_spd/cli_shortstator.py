@@ -1,0 +1,298 @@
+"""Short-stator subcommands: ``simulate shortstator``, ``gaps``, ``evaluate-gaps``,
+``report-gaps``.
+
+Importing this module registers the commands on :data:`maglev_spd.cli.app`; until the main
+dispatcher imports it, run them with ``python -m maglev_spd.cli_shortstator ...``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from maglev_spd.cli import app, console, main, simulate_app
+from maglev_spd.config import (
+    LineConfig,
+    VehicleConfig,
+    line_from_toml_text,
+    load_line,
+    load_vehicle,
+    vehicle_from_toml_text,
+)
+from maglev_spd.errors import InputError, RecordingError
+from maglev_spd.recording import (
+    Recording,
+    read_recording,
+    shortstator_channels,
+    write_recording,
+    write_table,
+)
+from maglev_spd.shortstator.joint_table import (
+    joint_table_path,
+    read_joint_table,
+    write_joint_table,
+)
+
+__all__ = ["gap_channels", "load_configs", "parse_fault", "read_events", "run_gaps"]
+
+
+def parse_fault(spec: str) -> Any:
+    """``POINT:PROBE:KIND[:ONSET_S[:max]]`` → :class:`ProbeFault` (e.g. ``1:2:dead:0.5``)."""
+    from maglev_spd.shortstator.simulate import FAULT_KINDS, ProbeFault
+
+    parts = spec.split(":")
+    if len(parts) < 3 or parts[2] not in FAULT_KINDS:
+        raise InputError(f"--fault {spec!r}: expected POINT:PROBE:KIND[:ONSET_S[:max]] with "
+                         f"KIND in {', '.join(FAULT_KINDS)}")
+    try:
+        point, probe = int(parts[0]), int(parts[1])
+        onset = float(parts[3]) if len(parts) > 3 else 0.0
+    except ValueError:
+        raise InputError(f"--fault {spec!r}: POINT, PROBE must be integers, ONSET_S a number")\
+            from None
+    value = parts[4] if len(parts) > 4 else "zero"
+    if value not in ("zero", "max"):
+        raise InputError(f"--fault {spec!r}: last field must be 'zero' or 'max'")
+    return ProbeFault(point, probe, parts[2], onset, value)  # type: ignore[arg-type]
+
+
+def load_configs(rec: Recording, vehicle: Path | None, line: Path | None
+                 ) -> tuple[VehicleConfig, LineConfig]:
+    """Configs from the options, else the recording's embedded TOML, else the defaults."""
+    src = rec.path or "<recording>"
+    v = (load_vehicle(vehicle) if vehicle is not None else
+         vehicle_from_toml_text(rec.vehicle_toml, f"{src} (embedded vehicle.toml)")
+         if rec.vehicle_toml else VehicleConfig())
+    ln = (load_line(line) if line is not None else
+          line_from_toml_text(rec.line_toml, f"{src} (embedded line.toml)")
+          if rec.line_toml else LineConfig())
+    return v, ln
+
+
+def gap_channels(rec: Recording, vehicle: VehicleConfig) -> dict[int, list[np.ndarray]]:
+    """Point → probe arrays; errors name the missing column or the bad value's row."""
+    chans = shortstator_channels(rec)
+    if not chans:
+        raise RecordingError("no gap channels point{p}_gap{j} found (have: "
+                             f"{', '.join(rec.columns)})", path=rec.path)
+    n_probes = len(vehicle.gap_sensor.probe_offsets_mm)
+    out: dict[int, list[np.ndarray]] = {}
+    for p, names in chans.items():
+        want = [f"point{p}_gap{j}" for j in range(1, n_probes + 1)]
+        missing = [w for w in want if w not in names]
+        if missing:
+            raise RecordingError(f"point {p} has {len(names)} probe channel(s); the gap sensor "
+                                 f"has {n_probes}: missing", path=rec.path, column=missing[0])
+        if p > len(vehicle.levitation_points):
+            raise RecordingError(f"point {p} is not in the vehicle configuration (it has "
+                                 f"{len(vehicle.levitation_points)} levitation points)",
+                                 path=rec.path, column=want[0])
+        arrs = []
+        for w in want:
+            col = np.asarray(rec.columns[w])
+            if col.dtype == np.bool_ or not np.issubdtype(col.dtype, np.number):
+                raise RecordingError(f"expected millimetres, got {col.dtype}", path=rec.path,
+                                     column=w)
+            arrs.append(col.astype(np.float64))
+        out[p] = arrs
+    return out
+
+
+def run_gaps(rec: Recording, vehicle: VehicleConfig, line: LineConfig, *,
+             joint_map: dict[str, np.ndarray] | None = None, initial_position_m: float = 60.0,
+             initial_speed_mps: float | None = None, block_s: float | None = None,
+             ) -> dict[str, np.ndarray]:
+    """Joint events of a recording (design.md §2 columns, sorted by time)."""
+    from maglev_spd.shortstator.pipeline import analyze_gaps
+
+    chans = gap_channels(rec, vehicle)
+    block = None if block_s is None else max(int(block_s * vehicle.gap_sensor.sample_rate_hz), 1)
+    return analyze_gaps(rec.t, chans, vehicle, line, initial_position_m=initial_position_m,
+                        initial_speed_mps=initial_speed_mps, joint_map=joint_map,
+                        block_size=block)
+
+
+def read_events(path: Path) -> dict[str, np.ndarray]:
+    """Read a joint-events table written by ``gaps``."""
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    if not path.exists():
+        raise RecordingError("events file does not exist", path=str(path))
+    table = pq.read_table(path) if path.suffix.lower() == ".parquet" else pacsv.read_csv(path)
+    cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
+    for need in ("t", "point", "speed_mps", "position_m", "status"):
+        if need not in cols:
+            raise RecordingError("missing column", path=str(path), column=need)
+    cols["status"] = np.asarray(cols["status"]).astype(str)
+    return cols
+
+
+VehicleOpt = Annotated[Path | None, typer.Option("--vehicle", help="vehicle.toml "
+                                                 "(default: embedded in the recording).")]
+LineOpt = Annotated[Path | None, typer.Option("--line", help="line.toml (default: embedded).")]
+
+
+@simulate_app.command("shortstator")
+def simulate_shortstator_cmd(
+    out: Annotated[Path, typer.Option("-o", "--out", help="Recording to write (.parquet/.csv); "
+                                      "joints.<ext> is written beside it.")],
+    motion: Annotated[str, typer.Option(help="constant, accelerate, brake, stop-and-go, "
+                                        "reverse or landed.")] = "constant",
+    speed_kmh: Annotated[float, typer.Option(help="Cruising speed [km/h], 1-100.")] = 60.0,
+    distance_m: Annotated[float, typer.Option(help="Distance of the cruising phases [m].")
+                          ] = 300.0,
+    line_length_m: Annotated[float, typer.Option(help="Length of the random line [m].")
+                             ] = 3000.0,
+    points: Annotated[str, typer.Option(help="Levitation points to record: 'all' or e.g. "
+                                        "'1,2,5'.")] = "all",
+    fault: Annotated[list[str] | None, typer.Option(help="POINT:PROBE:KIND[:ONSET_S[:max]], "
+                                                    "repeatable.")] = None,
+    joint_map: Annotated[Path | None, typer.Option(help="Use this joint table as the line.")
+                         ] = None,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    vehicle: VehicleOpt = None,
+    line: LineOpt = None,
+) -> None:
+    """Simulate gap-sensor readings of a short-stator train over rail joints (with truth)."""
+    from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+
+    v, ln = load_vehicle(vehicle), load_line(line)
+    pts = None
+    if points != "all":
+        try:
+            pts = [int(x) for x in points.split(",") if x.strip()]
+        except ValueError:
+            raise InputError(f"--points {points!r}: expected 'all' or integers like 1,2,5")\
+                from None
+    jm = read_joint_table(joint_map) if joint_map is not None else None
+    sc = ShortStatorScenario(motion=motion, speed_kmh=speed_kmh,  # type: ignore[arg-type]
+                             distance_m=distance_m, line_length_m=line_length_m, points=pts,
+                             joint_map=jm, faults=tuple(parse_fault(f) for f in fault or []),
+                             seed=seed)
+    with console.status("simulating"):
+        sim = simulate_shortstator(v, ln, sc)
+    write_recording(sim.recording, out)
+    jpath = joint_table_path(out)
+    write_joint_table(sim.joints, jpath)
+    console.print(f"wrote {out} ({len(sim.recording)} samples x {len(sim.points)} points, "
+                  f"{sim.recording.t[-1]:.2f} s) and {jpath} ({len(sim.joints['joint'])} joints)")
+
+
+@app.command("gaps")
+def gaps_cmd(
+    rec_path: Annotated[Path, typer.Argument(help="Short-stator recording.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Joint events (.parquet/.csv).")],
+    initial_position_m: Annotated[float, typer.Option(help="Train reference position at the "
+                                  "first sample [m] (60 m is the simulator's start).")] = 60.0,
+    initial_speed_mps: Annotated[float | None, typer.Option(help="Speed at the first sample "
+                                 "[m/s]; default: hold the first measured speed.")] = None,
+    joint_map: Annotated[Path | None, typer.Option(help="Joint table of the line: match joints "
+                                                   "to it.")] = None,
+    block_s: Annotated[float | None, typer.Option(help="Process in blocks of this length [s], "
+                                                  "as live.")] = None,
+    vehicle: VehicleOpt = None,
+    line: LineOpt = None,
+) -> None:
+    """Speed, position, joint width and height step at every joint (paper B)."""
+    rec = read_recording(rec_path)
+    v, ln = load_configs(rec, vehicle, line)
+    jm = read_joint_table(joint_map) if joint_map is not None else None
+    with console.status("processing"):
+        ev = run_gaps(rec, v, ln, joint_map=jm, initial_position_m=initial_position_m,
+                      initial_speed_mps=initial_speed_mps, block_s=block_s)
+    from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
+
+    write_table({k: ev[k] for k in EVENTS_COLUMNS}, out)
+    table = Table(title=f"joint events: {out}")
+    for col in ("point", "joints", "ok", "degraded", "fault", "median km/h", "last position m"):
+        table.add_column(col, justify="right")
+    for p in np.unique(ev["point"]):
+        s = ev["point"] == p
+        st = ev["status"][s].astype(str)
+        ok = np.char.startswith(st, "ok")
+        bad = np.char.startswith(st, "fault")
+        sp = ev["speed_mps"][s]
+        med = f"{np.nanmedian(sp) * 3.6:.2f}" if np.isfinite(sp).any() else "-"
+        table.add_row(str(p), str(int(s.sum())), str(int(ok.sum())),
+                      str(int((~ok & ~bad).sum())), str(int(bad.sum())), med,
+                      f"{ev['position_m'][s][-1]:.2f}")
+    console.print(table)
+    alarms = np.char.startswith(ev["status"].astype(str), "fault")
+    if alarms.any():
+        first = int(np.flatnonzero(alarms)[0])
+        console.print(f"[bold red]ALARM[/]: {int(alarms.sum())} joint events without speed; "
+                      f"first at t={ev['t'][first]:.3f} s, point {ev['point'][first]}: "
+                      f"{ev['status'][first]}", highlight=False)
+
+
+def _truth_and_joints(rec: Recording, rec_path: Path, joints: Path | None
+                      ) -> dict[str, np.ndarray]:
+    rec.require(["truth_position_m", "truth_speed_mps"])
+    return read_joint_table(joints if joints is not None else joint_table_path(rec_path))
+
+
+@app.command("evaluate-gaps")
+def evaluate_gaps_cmd(
+    rec_path: Annotated[Path, typer.Argument(help="Simulated recording (with truth).")],
+    events: Annotated[Path, typer.Argument(help="Joint events written by 'gaps'.")],
+    joints: Annotated[Path | None, typer.Option(help="Truth joint table (default: joints.<ext>"
+                                                " beside the recording).")] = None,
+    out: Annotated[Path | None, typer.Option("-o", "--out", help="Write metrics JSON.")] = None,
+    vehicle: VehicleOpt = None,
+    line: LineOpt = None,
+) -> None:
+    """Score joint events against truth: recall/precision, speed, position, width, step."""
+    from maglev_spd.evaluation.shortstator import evaluate_gaps
+
+    rec = read_recording(rec_path)
+    v, _ = load_configs(rec, vehicle, line)
+    jt = _truth_and_joints(rec, rec_path, joints)
+    ev = read_events(events)
+    m = evaluate_gaps(ev, rec.columns, jt, v, points=sorted(shortstator_channels(rec)))
+    _print_metrics(m)
+    if out is not None:
+        out.write_text(json.dumps(m, indent=2))
+
+
+def _print_metrics(m: dict[str, Any]) -> None:
+    table = Table(title="short-stator evaluation")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for k in ("events", "expected_joints", "recall", "precision", "status_ok",
+              "status_degraded", "status_fault"):
+        table.add_row(k, f"{m[k]:.4g}" if isinstance(m[k], float) else str(m[k]))
+    for k, unit in (("speed_err_kmh", "km/h"), ("speed_err_pct", "%"),
+                    ("position_err_m", "m"), ("width_err_mm", "mm"), ("step_err_mm", "mm")):
+        s = m[k]
+        extra = f", final {s['final']:.3g}" if "final" in s else ""
+        table.add_row(f"|{k}| [{unit}]",
+                      f"median {s['median']:.3g}, p99 {s['p99']:.3g}, max {s['max']:.3g}{extra}")
+    console.print(table)
+
+
+@app.command("report-gaps")
+def report_gaps_cmd(
+    rec_path: Annotated[Path, typer.Argument(help="Recording.")],
+    events: Annotated[Path, typer.Argument(help="Joint events written by 'gaps'.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Directory for the figures.")],
+    point: Annotated[int, typer.Option(help="Levitation point to show.")] = 1,
+) -> None:
+    """Figures like paper B's Figs. 2, 5, 6 (probes over a joint, speed, position)."""
+    from maglev_spd.evaluation.figures_shortstator import write_gap_figures
+
+    rec = read_recording(rec_path)
+    ev = read_events(events)
+    paths = write_gap_figures(rec.columns, ev, out, point=point)
+    console.print("wrote " + ", ".join(str(p) for p in paths))
+
+
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

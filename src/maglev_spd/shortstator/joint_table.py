@@ -1,0 +1,81 @@
+"""Reading and writing the joint table (``joints.csv``/``.parquet``, design.md §2).
+
+Columns: ``joint`` (index), ``position_m`` [m], ``width_mm`` [mm], ``step_mm`` [mm, gap
+after minus before in the forward direction], ``side`` (``left``/``right``). This is I/O at
+the edge: algorithm modules take the arrays, never the file.
+
+Examples
+--------
+>>> import numpy as np, tempfile, pathlib
+>>> tab = {"joint": np.arange(2), "position_m": np.array([12.0, 24.0]),
+...        "width_mm": np.array([20.0, 30.0]), "step_mm": np.zeros(2),
+...        "side": np.array([0, 1], dtype=np.int8)}
+>>> path = pathlib.Path(tempfile.mkdtemp()) / "joints.csv"
+>>> write_joint_table(tab, path)
+>>> read_joint_table(path)["side"].tolist()
+[0, 1]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from maglev_spd.errors import RecordingError
+from maglev_spd.recording import write_table
+
+__all__ = ["JOINT_COLUMNS", "joint_table_path", "read_joint_table", "write_joint_table"]
+
+JOINT_COLUMNS = ("joint", "position_m", "width_mm", "step_mm", "side")
+
+
+def joint_table_path(recording_path: str | Path) -> Path:
+    """``joints.<ext>`` beside a recording (same format as the recording)."""
+    p = Path(recording_path)
+    return p.with_name("joints" + (p.suffix.lower() or ".parquet"))
+
+
+def write_joint_table(joints: Mapping[str, np.ndarray], path: str | Path) -> None:
+    """Write the joint table; ``side`` 0/1 is written as ``left``/``right``."""
+    cols = {k: np.asarray(joints[k]) for k in JOINT_COLUMNS}
+    cols["side"] = np.where(cols["side"].astype(int) == 0, "left", "right")
+    write_table(cols, path)
+
+
+def read_joint_table(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a joint table; ``side`` becomes 0 (left) / 1 (right)."""
+    path = Path(path)
+    if not path.exists():
+        raise RecordingError("joint table does not exist", path=str(path))
+    try:
+        table = pq.read_table(path) if path.suffix.lower() == ".parquet" else pacsv.read_csv(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise RecordingError(f"unreadable joint table ({exc})", path=str(path)) from None
+    missing = [c for c in JOINT_COLUMNS if c not in table.column_names]
+    if missing:
+        raise RecordingError(f"missing column(s) {', '.join(missing)}", path=str(path))
+    out = {c: table.column(c).to_numpy(zero_copy_only=False) for c in JOINT_COLUMNS}
+    side = out["side"]
+    if side.dtype.kind in "OUS":
+        names = np.char.lower(side.astype(str))
+        bad = ~np.isin(names, ["left", "right"])
+        if bad.any():
+            raise RecordingError(f"side {side[bad][0]!r} is not left/right", path=str(path),
+                                 column="side", row=int(np.flatnonzero(bad)[0]))
+        out["side"] = (names == "right").astype(np.int8)
+    else:
+        out["side"] = side.astype(np.int8)
+    for c in ("position_m", "width_mm", "step_mm"):
+        out[c] = out[c].astype(np.float64)
+        bad = ~np.isfinite(out[c])
+        if bad.any():
+            raise RecordingError("not finite", path=str(path), column=c,
+                                 row=int(np.flatnonzero(bad)[0]))
+    out["joint"] = out["joint"].astype(np.int64)
+    order = np.argsort(out["position_m"], kind="stable")
+    return {k: v[order] for k, v in out.items()}
