@@ -2,8 +2,9 @@
 
 A probe passing a rail joint reads a bump of 10–20 mm (paper B Fig. 2). All probes of a
 levitation point see the same magnet gap, so the bump of probe ``j`` is isolated as its
-*excess* over the median of the healthy probes, ``e_j = s_j − median_i s_i`` (which removes
-the gap's fluctuation and the controller's reaction). A bump starts when ``e_j`` exceeds
+*excess* over the median of the healthy probes, ``e_j = s_j − median_i s_i − o_j`` (which
+removes the gap's fluctuation and the controller's reaction; ``o_j`` is the probe's slow
+offset from the others, tracked between bumps, which removes calibration offsets and drift). A bump starts when ``e_j`` exceeds
 ``off_mm``, ends when it falls below it, and counts when its peak reached ``on_mm`` and it
 lasted at least ``min_samples``. Its crossing time is the centroid of ``e_j − off_mm`` over
 the bump — the instant the derivative (paper B step 2) changes sign for a symmetric bump,
@@ -52,7 +53,8 @@ def _crossing_kernel(
     t: np.ndarray, s: np.ndarray, code: np.ndarray, par: np.ndarray, pairs: np.ndarray,
     pst: np.ndarray, qst: np.ndarray, cap: int,
 ) -> tuple[np.ndarray, np.ndarray, int, int, bool]:  # pragma: no cover
-    on, off, min_n, max_dur, a_step, dt = par[0], par[1], par[2], par[3], par[4], par[5]
+    on, off, min_n, max_dur, a_step, dt, a_off = (par[0], par[1], par[2], par[3], par[4],
+                                                  par[5], par[6])
     n_p, n = s.shape
     n_q = pairs.shape[0]
     ev = np.empty((cap, 8))
@@ -79,7 +81,7 @@ def _crossing_kernel(
         tk = t[k]
         for j in range(n_p):
             # pst[j]: 0 phase, 1 t0, 2 sum w, 3 sum w·(t−t0), 4 peak, 5 area, 6 n,
-            #         7 max code, 8 baseline, 9 baseline ready
+            #         7 max code, 8 baseline, 9 baseline ready, 10 probe offset
             c = code[j, k]
             if c == 1 or c == 2:
                 pst[j, 0] = 0.0
@@ -87,11 +89,16 @@ def _crossing_kernel(
             if pst[j, 9] == 0.0:
                 pst[j, 8] = s[j, k]
                 pst[j, 9] = 1.0
-            r = ref if np.isfinite(ref) else pst[j, 8]
-            e = s[j, k] - r
+            if np.isfinite(ref):
+                e = s[j, k] - ref - pst[j, 10]
+            else:
+                e = s[j, k] - pst[j, 8]
             ph = pst[j, 0]
             if ph == 0.0:
                 pst[j, 8] += a_step * (s[j, k] - pst[j, 8])
+                if np.isfinite(ref):
+                    # slow offset of this probe from the others (calibration, drift)
+                    pst[j, 10] += a_off * (s[j, k] - ref - pst[j, 10])
                 if e > off:
                     pst[j, 0] = 1.0
                     pst[j, 1] = tk
@@ -213,6 +220,9 @@ class CrossingDetector(Stage):
         90 mm footprint at 0.2 km/h.
     step_tau_s
         Time constant of the pair-difference level before a joint [s].
+    offset_tau_s
+        Time constant of each probe's slow offset from the others' median (calibration
+        offsets, slow drift), tracked outside bumps and removed from the excess [s].
 
     Inputs ``t`` [s], the filtered readings ``s1..sP`` [mm] and the fault codes
     ``fault1..faultP`` of :class:`~maglev_spd.shortstator.faults.ProbeFaultMonitor`.
@@ -242,6 +252,7 @@ class CrossingDetector(Stage):
         min_samples: int = 3,
         max_bump_s: float = 1.5,
         step_tau_s: float = 0.02,
+        offset_tau_s: float = 0.5,
     ) -> None:
         if not 0 < off_mm < on_mm:
             raise InputError(f"need 0 < off_mm < on_mm, got {off_mm=}, {on_mm=}")
@@ -254,9 +265,11 @@ class CrossingDetector(Stage):
         self.min_samples = min_samples
         self.max_bump_s = max_bump_s
         self.step_tau_s = step_tau_s
+        self.offset_tau_s = offset_tau_s
         self._par = np.array([on_mm, off_mm, float(min_samples), max_bump_s,
                               1.0 - np.exp(-1.0 / (step_tau_s * sample_rate_hz)),
-                              1.0 / sample_rate_hz])
+                              1.0 / sample_rate_hz,
+                              1.0 - np.exp(-1.0 / (offset_tau_s * sample_rate_hz))])
         self._pairs = np.array(list(itertools.combinations(range(n_probes), 2)),
                                dtype=np.int64)
         self._par.setflags(write=False)
@@ -264,7 +277,7 @@ class CrossingDetector(Stage):
         super().__init__()
 
     def _reset(self) -> None:
-        self._state = {"probes": np.zeros((self.n_probes, 10)),
+        self._state = {"probes": np.zeros((self.n_probes, 11)),
                        "pairs": np.zeros((len(self._pairs), 7))}
 
     def process(self, t: np.ndarray, *arrays: np.ndarray) -> Outputs:

@@ -6,7 +6,8 @@ belong to it (a probe already in the group, or a time the group's speed does not
 Travel direction follows from the order of the crossings; in reverse the probe order is
 reversed (*logical* probe ``k`` is physical probe ``P + 1 − k``) before the rules apply.
 
-Fault set ``F`` (logical probes) = probes marked by step 3 (any fault code during their bump
+A passage whose only crossings come from probes marked faulty is dropped (a noisy or
+dropping-out probe makes bumps of its own). Fault set ``F`` (logical probes) = probes marked by step 3 (any fault code during their bump
 or at the group's end) ∪ probes without a crossing ∪ probes whose crossing is inconsistent
 with the others (beyond the paper: with ≥ 3 crossings a line ``t = α + β·x`` is fitted and
 the worst probe is dropped while its residual exceeds ``2/fs + 0.1·span``). Then, paper B
@@ -60,7 +61,7 @@ from maglev_spd.stage import Outputs, Stage
 __all__ = ["EVENT_FIELDS", "PairSpeedEstimator", "choose_pair"]
 
 _FAULT_WORDS = {1: "dead", 2: "stuck", 3: "noisy", 4: "drifting", 5: "dropouts",
-                6: "no crossing", 7: "inconsistent"}
+                6: "no crossing", 7: "inconsistent", 8: "marked faulty"}
 EVENT_FIELDS = ("t", "joint", "speed_mps", "width_mm", "step_mm", "probes", "status",
                 "direction", "n_crossings")
 _STEP_BUF = 64
@@ -153,7 +154,7 @@ class PairSpeedEstimator(Stage):
     def _reset(self) -> None:
         p = self.n_probes
         self._state = {
-            "grp": np.full((p, 4), np.nan),  # t_cross, peak, area, code
+            "grp": np.full((p, 5), np.nan),  # t_cross, peak, area, code, duration
             "mask": np.zeros(1, dtype=np.int64),
             "count": np.zeros(2, dtype=np.int64),  # joints emitted, last direction + 1
             "steps": np.full((_STEP_BUF, 4), np.nan),
@@ -172,7 +173,13 @@ class PairSpeedEstimator(Stage):
         if np.isfinite(g[j, 0]):
             return False
         if len(have) == 1:
-            return abs(tc - g[have[0], 0]) <= self.max_group_s
+            # the bump lasted about (footprint + width)·0.75..0.9 / |v|: bound the time the
+            # next probe may take (generous ×2.5), far below the time to the next joint
+            i = have[0]
+            dx_mm = abs(self._x[j] - self._x[i]) * 1000.0
+            window = 2.5 * dx_mm * g[i, 4] / (0.75 * self.footprint_mm)
+            window = min(window, self.max_group_s) + 3.0 / self.sample_rate_hz
+            return bool(abs(tc - g[i, 0]) <= window)
         a, b = have[0], have[-1]
         dt = g[b, 0] - g[a, 0]
         if dt == 0:
@@ -201,6 +208,11 @@ class PairSpeedEstimator(Stage):
         # direction from the order of crossings of the probes present
         order = sorted(have, key=lambda j: g[j, 0])
         trusted = [j for j in order if j not in reason]
+        if not trusted:
+            # only bumps of probes marked faulty: no evidence of a joint, drop them
+            g[:] = np.nan
+            st["mask"][0] = 0
+            return
         if len(trusted) >= 2:
             direction = 1 if trusted[-1] > trusted[0] else -1
         elif len(order) >= 2:
@@ -308,7 +320,7 @@ class PairSpeedEstimator(Stage):
             if not self._fits(j, float(t_cross[i])):
                 self._close(out)
             g = st["grp"]
-            g[j] = (t_cross[i], peak[i], area[i], code[i])
+            g[j] = (t_cross[i], peak[i], area[i], code[i], _dur[i])
             st["mask"][0] = int(fmask[i])
             expected = self._healthy_expected(int(fmask[i]))
             if all(np.isfinite(g[e, 0]) for e in expected):
