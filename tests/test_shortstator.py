@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -52,7 +54,7 @@ _SETTINGS = settings(max_examples=8, deadline=None,
 @_SETTINGS
 @given(data=split_points(4500))
 def test_contract_filter_and_faults(short_run, data):
-    t, gaps = short_run
+    _t, gaps = short_run
     check_stage_contract(lambda: ProbeFilter(4), gaps, data)
     check_stage_contract(lambda: ProbeFaultMonitor(4), gaps, data)
 
@@ -86,7 +88,7 @@ def test_contract_speed_and_position(short_run, data):
     def run(stage, cuts):
         parts = []
         edges = [0, *cuts, n]
-        for lo, hi in zip(edges, edges[1:], strict=False):
+        for lo, hi in itertools.pairwise(edges):
             t_hi = cr["t_emit"][hi - 1] if hi > 0 else -1.0
             t_lo = cr["t_emit"][lo - 1] if lo > 0 else -1.0
             sel_c = slice(lo, hi)
@@ -202,7 +204,7 @@ def test_nan_and_landed_do_not_crash():
 
 
 def test_stop_and_go_no_silent_wrong_speed():
-    ev, m = _run(_sim(motion="stop-and-go", speed_kmh=20.0, distance_m=40.0))
+    _ev, m = _run(_sim(motion="stop-and-go", speed_kmh=20.0, distance_m=40.0))
     assert m["precision"] == 1.0 and m["recall"] >= 0.9
     assert m["speed_err_kmh"]["max"] < SPEED_TOL_KMH
 
@@ -245,4 +247,5 @@ def test_cli_roundtrip(tmp_path):
     assert (tmp_path / "joints.parquet").exists()
     assert (tmp_path / "fig" / "fig5_speed.png").exists()
     header = ev.read_text().splitlines()[0]
-    assert header.replace('"', "") == "t,point,joint,speed_mps,position_m,width_mm,step_mm,probes,status"
+    want = "t,point,joint,speed_mps,position_m,width_mm,step_mm,probes,status"
+    assert header.replace('"', "") == want

@@ -69,7 +69,8 @@ def _fault_kernel(x: np.ndarray, par: np.ndarray, st: np.ndarray) -> np.ndarray:
             low = not (np.isfinite(v) and v > lo)
             high = np.isfinite(v) and v >= hi
             # st[j]: 0 invalid run, 1 age since dropout, 2 equal run, 3 last raw,
-            # 4 age since dead, 10 age since stuck, 5 x[k-1], 6 x[k-2], 7 ew|d2|, 8 ew drift, 9 n seen
+            # 4 age since dead, 10 age since stuck, 5 x[k-1], 6 x[k-2], 7 ew|d2|,
+            # 8 ew drift, 9 n seen
             if low or high:
                 st[j, 0] += 1
             else:

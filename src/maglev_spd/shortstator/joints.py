@@ -4,7 +4,8 @@ A probe passing a rail joint reads a bump of 10–20 mm (paper B Fig. 2). All pr
 levitation point see the same magnet gap, so the bump of probe ``j`` is isolated as its
 *excess* over the median of the healthy probes, ``e_j = s_j − median_i s_i − o_j`` (which
 removes the gap's fluctuation and the controller's reaction; ``o_j`` is the probe's slow
-offset from the others, tracked between bumps, which removes calibration offsets and drift). A bump starts when ``e_j`` exceeds
+offset from the others, tracked between bumps, which removes calibration offsets and drift). A
+bump starts when ``e_j`` exceeds
 ``off_mm``, ends when it falls below it, and counts when its peak reached ``on_mm`` and it
 lasted at least ``min_samples``. Its crossing time is the centroid of ``e_j − off_mm`` over
 the bump — the instant the derivative (paper B step 2) changes sign for a symmetric bump,
@@ -280,7 +281,7 @@ class CrossingDetector(Stage):
         self._state = {"probes": np.zeros((self.n_probes, 11)),
                        "pairs": np.zeros((len(self._pairs), 7))}
 
-    def process(self, t: np.ndarray, *arrays: np.ndarray) -> Outputs:
+    def process(self, t: np.ndarray, *arrays: np.ndarray) -> Outputs:  # type: ignore[override]
         """Process one block: ``t``, ``s1..sP``, ``fault1..faultP``."""
         p = self.n_probes
         if len(arrays) != 2 * p:

@@ -121,7 +121,7 @@ class GapPointPipeline(Stage):
         pos = self._position.process(ev["t"], ev["speed_mps"])
         return {**ev, **pos}
 
-    def process(self, t: np.ndarray, *gaps: np.ndarray) -> Outputs:
+    def process(self, t: np.ndarray, *gaps: np.ndarray) -> Outputs:  # type: ignore[override]
         """Process one block of samples."""
         f = self._filter.process(*gaps)
         n = len(gaps)

@@ -99,7 +99,7 @@ class PanelPositioner(Stage):
         self._state = {"st": np.array([self.t0_s, np.nan,
                                        self.initial_position_m - self.offset_m, 0.0])}
 
-    def process(self, t: np.ndarray, speed_mps: np.ndarray) -> Outputs:
+    def process(self, t: np.ndarray, speed_mps: np.ndarray) -> Outputs:  # type: ignore[override]
         """Position at each joint event."""
         t = np.asarray(t, dtype=np.float64)
         v = np.asarray(speed_mps, dtype=np.float64)

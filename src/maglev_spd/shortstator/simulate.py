@@ -189,7 +189,8 @@ def make_line(
             cols["side"].append(side)
             height = new_height
     order = np.argsort(np.asarray(cols["position_m"]), kind="stable")
-    out = {k: np.asarray(v, dtype=np.float64)[order] for k, v in cols.items()}
+    out: dict[str, np.ndarray] = {k: np.asarray(v, dtype=np.float64)[order]
+                                  for k, v in cols.items()}
     out["side"] = out["side"].astype(np.int8)
     out = {"joint": np.arange(len(order), dtype=np.int64), **out}
     return out

@@ -7,7 +7,8 @@ Travel direction follows from the order of the crossings; in reverse the probe o
 reversed (*logical* probe ``k`` is physical probe ``P + 1 − k``) before the rules apply.
 
 A passage whose only crossings come from probes marked faulty is dropped (a noisy or
-dropping-out probe makes bumps of its own). Fault set ``F`` (logical probes) = probes marked by step 3 (any fault code during their bump
+dropping-out probe makes bumps of its own). Fault set ``F`` (logical probes) = probes marked by
+step 3 (any fault code during their bump
 or at the group's end) ∪ probes without a crossing ∪ probes whose crossing is inconsistent
 with the others (beyond the paper: with ≥ 3 crossings a line ``t = α + β·x`` is fitted and
 the worst probe is dropped while its residual exceeds ``2/fs + 0.1·span``). Then, paper B
