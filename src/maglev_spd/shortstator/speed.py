@@ -46,7 +46,7 @@ Examples
 >>> v = 10.0
 >>> tc = 1.0 + np.array([0.0, 0.08, 0.16, 0.24]) / v
 >>> ev = est.process(np.array([1, 2, 3, 4]), tc, np.full(4, 12.0), np.full(4, 0.06),
-...     np.zeros(4), np.zeros(4, int), np.zeros(4, int), tc + 0.004,
+...     np.full(4, 0.006), np.zeros(4, int), np.zeros(4, int), tc + 0.004,
 ...     np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0))
 >>> round(float(ev["speed_mps"][0]), 6), str(ev["probes"][0]), str(ev["status"][0])
 (10.0, '1-3', 'ok')
