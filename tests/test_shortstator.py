@@ -19,6 +19,7 @@ from maglev_spd.shortstator.pipeline import GapPointPipeline, analyze_gaps
 from maglev_spd.shortstator.position import PanelPositioner
 from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
 from maglev_spd.shortstator.speed import PairSpeedEstimator, choose_pair
+
 from stage_contract import check_stage_contract, split_points
 
 V, L = VehicleConfig(), LineConfig()

@@ -64,7 +64,7 @@ def info(
 
 def _register_subcommands() -> None:
     # Subsystem commands live beside their subsystem; importing registers them on `app`.
-    from maglev_spd import cli_demo, cli_longstator  # noqa: F401
+    from maglev_spd import cli_demo, cli_longstator, cli_shortstator  # noqa: F401
 
 
 def main(argv: list[str] | None = None) -> None:

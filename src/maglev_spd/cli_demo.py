@@ -51,17 +51,14 @@ def demo(
     with console.status("long-stator: simulate, switch, evaluate, report ..."):
         rows = longstator_demo(out / "longstator")
     console.print(metrics_table(rows, "long-stator: default scenario (constant speed, seed 0)"))
-    try:
-        from maglev_spd.shortstator.demo import run_shortstator_demo
-    except ImportError:
-        run_shortstator_demo = None
-    if run_shortstator_demo is not None:
-        with console.status("short-stator: simulate, gaps, evaluate, report ..."):
-            summary = run_shortstator_demo(out / "shortstator")
-        table = Table(title="short-stator: default scenario")
-        table.add_column("metric")
-        table.add_column("value", justify="right")
-        for key, val in summary.items():
-            table.add_row(str(key), f"{val:.4g}" if isinstance(val, float) else str(val))
-        console.print(table)
+    from maglev_spd.shortstator.demo import run_shortstator_demo
+
+    with console.status("short-stator: simulate, gaps, evaluate, report ..."):
+        summary = run_shortstator_demo(out / "shortstator")
+    table = Table(title="short-stator: default scenario")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for key, val in summary.items():
+        table.add_row(str(key), f"{val:.4g}" if isinstance(val, float) else str(val))
+    console.print(table)
     console.print(f"figures and results in {out}/ ({time.perf_counter() - t0:.1f} s)")

@@ -245,7 +245,12 @@ def evaluate(
 
     if result is None or truth is None:
         raise ConfigError("give RESULT and --truth REC, or --suite NAME")
-    columns, _ = read_table(result)
+    columns, _ = read_table(result, allow_text=True)
+    if "speed_mps" in columns and "joint" in columns:  # short-stator joint events
+        from maglev_spd.cli_shortstator import evaluate_gaps_cmd
+
+        evaluate_gaps_cmd(truth, result, out=json_out)
+        return
     rec = read_recording(truth)
     if "phase_unwrapped_deg" not in columns:
         raise RecordingError(
@@ -322,15 +327,37 @@ def report(
     out_dir: Annotated[Path, typer.Option("--out", help="Directory for the PNG figures.")] = Path(
         "out/report"
     ),
+    events: Annotated[Path | None, typer.Option(help="Short-stator only: joint events of "
+                                                "`gaps` to draw (default: run gaps).")] = None,
     vehicle: VehicleOpt = None,
 ) -> None:
-    """Figures like paper A's Figs. 5-10 and 12 for a recording, all three detectors."""
+    """Figures like paper A's Figs. 5-10 and 12 (long-stator recording) or paper B's
+    Figs. 2, 5, 6 (short-stator recording)."""
     from maglev_spd.evaluation.figures_longstator import write_longstator_figures
 
     rec = read_recording(recording)
+    if rec.kind == "shortstator":
+        _report_shortstator(rec, recording, events, out_dir, vehicle)
+        return
     check_longstator(rec)
     v, _ = configs_for(rec, vehicle, None)
     with console.status("drawing figures ..."):
         paths = write_longstator_figures(rec.columns, v, out_dir)
+    for p in paths:
+        console.print(f"wrote {p}")
+
+
+def _report_shortstator(rec: Recording, path: Path, events: Path | None, out_dir: Path,
+                        vehicle: Path | None) -> None:
+    from maglev_spd.cli_shortstator import load_configs, read_events, run_gaps
+    from maglev_spd.evaluation.figures_shortstator import write_gap_figures
+
+    if events is not None:
+        ev = read_events(events)
+    else:
+        v, ln = load_configs(rec, vehicle, None)
+        with console.status("running gaps ..."):
+            ev = run_gaps(rec, v, ln)
+    paths = write_gap_figures(rec.columns, ev, out_dir)
     for p in paths:
         console.print(f"wrote {p}")
