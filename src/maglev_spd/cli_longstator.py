@@ -189,32 +189,27 @@ def _read_events(out: Path) -> dict[str, np.ndarray]:
 
 
 def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
-    """A rich table of switching metrics, one row per algorithm."""
+    """A rich table of switching metrics, one row per algorithm.
+
+    Columns: count slips, false switches, missed switches, switching delay median/p99
+    [samples], max output phase error and max excluding the samples after gap entries [deg],
+    alarm samples.
+    """
     table = Table(title=title)
-    cols = (
-        "count slips",
-        "false sw",
-        "missed sw",
-        "delay med",
-        "delay p99",
-        "max err [deg]",
-        "max err excl [deg]",
-        "alarm samples",
-    )
-    table.add_column("detector")
-    for c in cols:
-        table.add_column(c, justify="right")
+    table.add_column("algorithm", no_wrap=True)
+    for c in ("slips", "false sw", "missed", "delay med/p99", "max err°", "excl°", "alarms"):
+        table.add_column(c, justify="right", no_wrap=True)
     for name, m in rows.items():
         d = np.asarray(m["delays_samples"], float)
+        delay = f"{np.median(d):.0f}/{np.quantile(d, 0.99):.0f}" if len(d) else "-"
         table.add_row(
             name,
             str(m["count_slips"]),
             str(m["false_switches"]),
             str(m["missed_switches"]),
-            f"{np.median(d):.1f}" if len(d) else "-",
-            f"{np.quantile(d, 0.99):.1f}" if len(d) else "-",
-            f"{m['max_phase_error_deg']:.2f}",
-            f"{m['max_phase_error_excl_deg']:.2f}",
+            delay,
+            f"{m['max_phase_error_deg']:.1f}",
+            f"{m['max_phase_error_excl_deg']:.1f}",
             str(m["alarm_samples"]),
         )
     return table
@@ -327,8 +322,10 @@ def report(
     out_dir: Annotated[Path, typer.Option("--out", help="Directory for the PNG figures.")] = Path(
         "out/report"
     ),
-    events: Annotated[Path | None, typer.Option(help="Short-stator only: joint events of "
-                                                "`gaps` to draw (default: run gaps).")] = None,
+    events: Annotated[
+        Path | None,
+        typer.Option(help="Short-stator only: joint events of `gaps` to draw (default: run gaps)."),
+    ] = None,
     vehicle: VehicleOpt = None,
 ) -> None:
     """Figures like paper A's Figs. 5-10 and 12 (long-stator recording) or paper B's
@@ -347,8 +344,9 @@ def report(
         console.print(f"wrote {p}")
 
 
-def _report_shortstator(rec: Recording, path: Path, events: Path | None, out_dir: Path,
-                        vehicle: Path | None) -> None:
+def _report_shortstator(
+    rec: Recording, path: Path, events: Path | None, out_dir: Path, vehicle: Path | None
+) -> None:
     from maglev_spd.cli_shortstator import load_configs, read_events, run_gaps
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
 
