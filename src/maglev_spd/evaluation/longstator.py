@@ -8,7 +8,7 @@ Definitions (all in samples of the recording):
   influence). A zone is *distorted* when the sensor's own converted phase, referred to
   sensor 1, deviates from truth by more than ``distortion_tol_deg`` inside it; the first
   such sample is the *first distorted sample*.
-- *detection*: the first ``distortion`` event of that sensor within the zone widened by
+- *detection*: the first ``distortion`` (or ``masked``) event of that sensor within the zone widened by
   ``margin_samples``; *switching delay* = detection − first distorted sample; a distorted
   zone without detection is a *missed switch*.
 - *false switch*: a ``switch`` event away from a sensor that is not inside any widened zone;
@@ -32,6 +32,8 @@ from maglev_spd.longstator.switching import EVENT_KINDS
 __all__ = ["SwitchingMetrics", "evaluate_switching", "runs_of"]
 
 _KIND = {v: k for k, v in EVENT_KINDS.items()}
+#: events that mark a detected distortion: the paper's detector flag, or the voter's mask
+_DETECTION = np.array([_KIND["distortion"], _KIND["masked"]])
 
 
 def runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -151,7 +153,7 @@ def evaluate_switching(
             in_zone[i - 1][lo:hi] = True
             dev = np.flatnonzero(np.abs(referred[i - 1][a:b]) > distortion_tol_deg)
             sel = (
-                (codes == _KIND["distortion"])
+                np.isin(codes, _DETECTION)
                 & (ev_sensor == i)
                 & (ev_index >= lo)
                 & (ev_index < hi)
@@ -175,7 +177,7 @@ def evaluate_switching(
         old = 3 - new
         if not in_zone[old - 1][idx] and idx > 0:
             false_sw += 1
-    dist = codes == _KIND["distortion"]
+    dist = np.isin(codes, _DETECTION)
     false_det = sum(
         1 for idx, s in zip(ev_index[dist], ev_sensor[dist], strict=True) if not in_zone[s - 1][idx]
     )

@@ -53,6 +53,8 @@ EVENT_KINDS = {
     6: "distortion",
     7: "readmitted",
     8: "readmit-unreferenced",
+    9: "masked",
+    10: "coast",
 }
 
 
