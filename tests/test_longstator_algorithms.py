@@ -10,32 +10,11 @@ from maglev_spd.longstator.detectors import DETECTORS, make_detector
 from maglev_spd.longstator.preprocess import PhaseConverter
 from maglev_spd.longstator.switching import EVENT_KINDS, PaperSwitcher
 
+from signals import split as _split
+from signals import two_sensors as _two_sensors
 from stage_contract import check_stage_contract, split_points
 
 PAPER_DELAY = {"prediction": 0, "full": 4, "simplified": 2}  # §5, Eqs. 14–15
-
-
-def _split(true: np.ndarray, modulus: int = 65536) -> tuple[np.ndarray, np.ndarray]:
-    count = np.floor(true / 60.0).astype(np.int64)
-    return true - 60.0 * count, np.mod(count, modulus)
-
-
-def _two_sensors(
-    n: int = 1200,
-    slope: float = 1.5,
-    loss_at: tuple[int, int] = (300, 700),
-    start: float = 60.0 * 65530,
-):
-    """Sensor 1 loses a count at loss_at[0], sensor 2 at loss_at[1] (3 periods behind)."""
-    true = start + slope * np.arange(n)
-    p1, n1 = _split(true)
-    p2, n2 = _split(true - 180.0)
-    n1 = n1.copy()
-    n2 = n2.copy()
-    step = -1 if slope > 0 else 1
-    n1[loss_at[0] :] += step
-    n2[loss_at[1] :] += step
-    return true, np.mod(n1, 65536), p1, np.mod(n2, 65536), p2
 
 
 def test_converter_unwraps_counter() -> None:

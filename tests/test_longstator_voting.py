@@ -7,8 +7,8 @@ from hypothesis import given
 from maglev_spd.longstator.switching import EVENT_KINDS
 from maglev_spd.longstator.voting import VotingSwitcher
 
+from signals import two_sensors as _two_sensors
 from stage_contract import check_stage_contract, split_points
-from test_longstator_algorithms import _two_sensors
 
 
 def _kinds(out: dict[str, np.ndarray]) -> list[str]:

@@ -8,7 +8,8 @@ Definitions (all in samples of the recording):
   influence). A zone is *distorted* when the sensor's own converted phase, referred to
   sensor 1, deviates from truth by more than ``distortion_tol_deg`` inside it; the first
   such sample is the *first distorted sample*.
-- *detection*: the first ``distortion`` (or ``masked``) event of that sensor within the zone widened by
+- *detection*: the first ``distortion`` (or ``masked``) event of that sensor within the zone
+  widened by
   ``margin_samples``; *switching delay* = detection − first distorted sample; a distorted
   zone without detection is a *missed switch*.
 - *false switch*: a ``switch`` event away from a sensor that is not inside any widened zone;
@@ -152,12 +153,7 @@ def evaluate_switching(
             lo, hi = max(0, a - margin_samples), min(n, b + margin_samples)
             in_zone[i - 1][lo:hi] = True
             dev = np.flatnonzero(np.abs(referred[i - 1][a:b]) > distortion_tol_deg)
-            sel = (
-                np.isin(codes, _DETECTION)
-                & (ev_sensor == i)
-                & (ev_index >= lo)
-                & (ev_index < hi)
-            )
+            sel = np.isin(codes, _DETECTION) & (ev_sensor == i) & (ev_index >= lo) & (ev_index < hi)
             if statistics is not None:
                 peaks.append(float(np.nanmax(np.r_[statistics[i - 1][a:hi], 0.0])))
             if len(dev) == 0:

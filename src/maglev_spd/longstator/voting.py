@@ -53,7 +53,7 @@ __all__ = ["VotingSwitcher"]
 
 
 @njit(cache=True)
-def _vote_kernel(  # noqa: C901, PLR0912, PLR0913, PLR0915
+def _vote_kernel(
     u1: np.ndarray,
     u2: np.ndarray,
     spacing: int,
