@@ -90,10 +90,10 @@ def test_healthy_sensor_tracks_truth(scenario: str, seed: int) -> None:
         err = circ_err_deg(c[f"s{i}_phase"], c["truth_phase_deg"])[ok]
         assert np.percentile(np.abs(err), 99) < HEALTHY_P99_DEG, (i, np.abs(err).max())
     # Before either sensor meets a gap the counters differ by the calibrated 3 periods.
-    first_bad = min(
-        np.flatnonzero(~c["truth_s1_valid"])[0], np.flatnonzero(~c["truth_s2_valid"])[0]
-    )
-    keep = away_from_edges(rec)[:first_bad] & ~(c["truth_s1_emi"] | c["truth_s2_emi"])[:first_bad]
+    first_bad = min(np.flatnonzero(~c["truth_s1_valid"])[0],
+                    np.flatnonzero(~c["truth_s2_valid"])[0])
+    keep = away_from_edges(rec)[:first_bad] & ~(c["truth_s1_emi"] | c["truth_s2_emi"])[
+        :first_bad]
     diff = np.mod(c["s1_count"] - c["s2_count"], MODULUS)[:first_bad][keep]
     assert keep.sum() > 100
     assert (diff == SPACING).all()
@@ -133,7 +133,7 @@ def test_count_loss_persists_after_the_gap() -> None:
     keep = away_from_edges(rec) & ~(c["truth_s1_emi"] | c["truth_s2_emi"])
     for i in (1, 2):
         _, last_bad = invalid_runs(c[f"truth_s{i}_valid"])[-1]
-        after = count_error(rec, i)[last_bad + 1 :][keep[last_bad + 1 :]]
+        after = count_error(rec, i)[last_bad + 1:][keep[last_bad + 1:]]
         assert len(after) > 100
         assert after[0] != 0 and (after == after[0]).all()
 
@@ -158,8 +158,8 @@ def test_validity_flags_follow_the_sensor_order(scenario: str) -> None:
     rec = simulate_longstator(scenario, seed=4)
     c = rec.columns
     x = c["truth_position_m"]
-    ((a1, b1),) = invalid_runs(c["truth_s1_valid"])
-    ((a2, b2),) = invalid_runs(c["truth_s2_valid"])
+    (a1, b1), = invalid_runs(c["truth_s1_valid"])
+    (a2, b2), = invalid_runs(c["truth_s2_valid"])
     step_m = np.abs(np.diff(x)).max()
     if scenario == "constant":
         assert a1 < a2 and b1 < b2
@@ -238,9 +238,11 @@ def test_counter_wraps_at_the_modulus() -> None:
     assert c["s1_count"].max() < 16 and c["s2_count"].max() < 16
     assert (np.diff(c["s1_count"]) < -8).any()  # it wrapped
     first_bad = np.flatnonzero(~c["truth_s1_valid"])[0]
-    keep = away_from_edges(rec)[:first_bad] & ~(c["truth_s1_emi"] | c["truth_s2_emi"])[:first_bad]
+    keep = away_from_edges(rec)[:first_bad] & ~(c["truth_s1_emi"] | c["truth_s2_emi"])[
+        :first_bad]
     assert (np.mod(c["s1_count"] - c["s2_count"], 16)[:first_bad][keep] == SPACING).all()
-    assert (np.mod(c["truth_count"], 16)[:first_bad][keep] == c["s1_count"][:first_bad][keep]).all()
+    assert (np.mod(c["truth_count"], 16)[:first_bad][keep] == c["s1_count"][:first_bad][keep]
+            ).all()
 
 
 def test_sensor_model_is_validated_and_varies() -> None:
