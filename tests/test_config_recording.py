@@ -52,8 +52,8 @@ def test_out_of_range_names_value_and_range() -> None:
 
 
 def test_bad_choice_and_bad_toml() -> None:
-    with pytest.raises(ConfigError, match="switching.detector = 'magic'"):
-        vehicle_from_toml_text('[switching]\ndetector = "magic"\n')
+    with pytest.raises(ConfigError, match="switching.algorithm = 'magic'"):
+        vehicle_from_toml_text('[switching]\nalgorithm = "magic"\n')
     with pytest.raises(ConfigError, match="not valid TOML"):
         vehicle_from_toml_text("[longstator\n")
     with pytest.raises(ConfigError, match="cannot read"):

@@ -13,7 +13,7 @@ from maglev_spd.cli import app, console
 
 
 def longstator_demo(out_dir: Path) -> dict[str, dict[str, object]]:
-    """simulate → switch (all three detectors) → evaluate → report, on the default scenario."""
+    """simulate → switch (paper A's three detectors and voting) → evaluate → report."""
     from maglev_spd.config import VehicleConfig
     from maglev_spd.evaluation.figures_longstator import write_longstator_figures
     from maglev_spd.evaluation.longstator import evaluate_switching
@@ -27,7 +27,7 @@ def longstator_demo(out_dir: Path) -> dict[str, dict[str, object]]:
     rec = simulate_longstator("constant", seed=0, vehicle=vehicle)
     write_recording(rec, out_dir / "longstator.parquet")
     rows: dict[str, dict[str, object]] = {}
-    for det in ("prediction", "full", "simplified"):
+    for det in ("prediction", "full", "simplified", "voting"):
         sw = switcher_from_config(vehicle.longstator, vehicle.switching, det)
         run = run_switching(rec.columns, sw, block_size=40)
         write_table(run.output, out_dir / f"switch_{det}.parquet")

@@ -30,10 +30,12 @@ from maglev_spd.recording import (
     write_table,
 )
 
-DETECTOR_HELP = (
-    "Decision statistic: 'prediction' (paper A §3, NLMS error, 0-sample delay), 'full' "
-    "(§4, wavelet denoising + prediction, 4 samples = 2 ms) or 'simplified' (§5, multiscale "
-    "product, 2 samples = 1 ms)."
+ALGORITHM_HELP = (
+    "Paper A's switcher with the decision statistic 'prediction' (§3, NLMS error, 0-sample "
+    "delay), 'full' (§4, wavelet denoising + prediction, 4 samples = 2 ms) or 'simplified' "
+    "(§5, multiscale product, 2 samples = 1 ms); or 'voting' (two sensors + motion "
+    "prediction, masks a distortion at its first sample). Default: the config's "
+    "switching.algorithm (voting)."
 )
 
 
@@ -133,7 +135,7 @@ def switch(
             "-o", "--out", help="Result table to write; the events go to OUT.events.<suffix>."
         ),
     ],
-    detector: Annotated[str | None, typer.Option(help=DETECTOR_HELP)] = None,
+    algorithm: Annotated[str | None, typer.Option(help=ALGORITHM_HELP)] = None,
     block_ms: Annotated[
         float,
         typer.Option(help="Block length fed to the streaming stages [ms] (0 = whole recording)."),
@@ -143,17 +145,18 @@ def switch(
 ) -> None:
     """Switch between the two positioning sensors (paper A §6): one continuous phase."""
     from maglev_spd.longstator.run import run_switching
-    from maglev_spd.longstator.switching import switcher_from_config
+    from maglev_spd.longstator.switching import ALGORITHMS, switcher_from_config
 
     rec = read_recording(recording)
     check_longstator(rec)
     v, _ = configs_for(rec, vehicle, line)
-    if detector is not None and detector not in ("prediction", "full", "simplified"):
-        raise ConfigError(f"--detector {detector!r}; choose prediction, full or simplified")
-    sw = switcher_from_config(v.longstator, v.switching, detector)
+    if algorithm is not None and algorithm not in ALGORITHMS:
+        raise ConfigError(f"--algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
+    name = algorithm or v.switching.algorithm
+    sw = switcher_from_config(v.longstator, v.switching, name)
     block = round(block_ms * 1e-3 / v.longstator.sample_period_s) if block_ms > 0 else None
     with progress_bar() as bar:
-        task = bar.add_task(f"switching ({sw.detector})", total=len(rec))
+        task = bar.add_task(f"switching ({name})", total=len(rec))
         result = run_switching(
             rec.columns,
             sw,
@@ -163,7 +166,7 @@ def switch(
     write_table(result.output, out)
     write_table(result.events, events_path(out))
     kinds = list(result.events["kind"])
-    table = Table(title=f"switching result ({sw.detector} detector)")
+    table = Table(title=f"switching result ({name})")
     for col in ("samples", "switches", "count corrections", "alarm samples", "active 1/2/0"):
         table.add_column(col, justify="right")
     act = result.output["active"]
@@ -274,7 +277,7 @@ def suite_markdown(name: str, agg: dict[str, dict[str, object]]) -> str:
     lines = [
         f"# Long-stator suite `{name}`",
         "",
-        "| detector | runs | crossings (distorted) | count slips | false switches | "
+        "| algorithm | runs | crossings (distorted) | count slips | false switches | "
         "false detections | missed switches | delay median / p99 [samples] | "
         "max phase error [deg] | max excl. entries [deg] | alarm samples | "
         "peak / noise p99.9 | worst case |",

@@ -89,10 +89,12 @@ class LongStatorSensorConfig(_Strict):
 class SwitchingConfig(_Strict):
     """Parameters of paper A's switching algorithms (§2–§6) and of their preprocessing."""
 
-    detector: Literal["prediction", "full", "simplified"] = Field(
-        "simplified",
-        description="Decision statistic: 'prediction' = NLMS error of p_ha (§3), 'full' = "
-        "wavelet denoising then prediction (§4), 'simplified' = multiscale product (§5).",
+    algorithm: Literal["prediction", "full", "simplified", "voting"] = Field(
+        "voting",
+        description="Switcher: paper A's switching with the decision statistic 'prediction' "
+        "(NLMS error of p_ha, §3), 'full' (wavelet denoising then prediction, §4) or "
+        "'simplified' (multiscale product, §5); or 'voting' (two sensors and a motion "
+        "prediction vote, zero delay; beyond the paper).",
     )
     nlms_order: int = Field(2, ge=1, le=64, description="NLMS predictor length m [samples].")
     nlms_eps: float = Field(
@@ -131,6 +133,14 @@ class SwitchingConfig(_Strict):
         le=100000,
         description="A switched-away sensor is re-admitted after its "
         "statistic stayed below threshold for this many samples after leaving the gap [samples].",
+    )
+    voting_gate_deg: float = Field(
+        6.0, gt=0.0, le=30.0, description="Voting: a sensor matches the motion prediction "
+        "within this [deg].",
+    )
+    voting_max_coast_samples: int = Field(
+        10, ge=0, le=10000, description="Voting: samples of coasting on the prediction "
+        "before the alarm [samples].",
     )
     agreement_tolerance_deg: float = Field(
         10.0,

@@ -147,7 +147,7 @@ def write_longstator_figures(
     paths.append(_save(fig, out_dir / "fig10_denoised_prediction_error.png"))
 
     # Fig. 12: the two-sensor switching result over both sensors' crossings
-    run = run_switching(columns, switcher_from_config(vehicle.longstator, sw_cfg))
+    run = run_switching(columns, switcher_from_config(vehicle.longstator, sw_cfg, "simplified"))
     zones = []
     for i in (1, 2):
         key = f"truth_s{i}_valid"

@@ -1,5 +1,5 @@
 """Seeded Monte-Carlo suites for the long-stator switchers: every scenario × noise level ×
-seed, every detector on the same recordings, scored with :func:`evaluate_switching`."""
+seed, every switching algorithm on the same recordings, scored with :func:`evaluate_switching`."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from maglev_spd.longstator.switching import switcher_from_config
 
 __all__ = ["SUITES", "Case", "aggregate", "run_case", "run_suite", "suite_cases"]
 
-DETECTOR_NAMES = ("prediction", "full", "simplified")
+DETECTOR_NAMES = ("prediction", "full", "simplified", "voting")
 #: name -> seeds per (scenario, noise level)
 SUITES = {"quick": 1, "standard": 6, "full": 40}
 

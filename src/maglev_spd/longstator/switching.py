@@ -41,7 +41,7 @@ from maglev_spd.longstator.detectors import GapDetector, make_detector
 from maglev_spd.longstator.preprocess import PhaseConverter
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["EVENT_KINDS", "PaperSwitcher", "switcher_from_config"]
+__all__ = ["ALGORITHMS", "EVENT_KINDS", "PaperSwitcher", "switcher_from_config"]
 
 HEALTHY, DISTORTED, RECOVERING = 0, 1, 2
 EVENT_KINDS = {
@@ -344,13 +344,34 @@ class PaperSwitcher(Stage):
         }
 
 
+ALGORITHMS = ("prediction", "full", "simplified", "voting")
+
+
 def switcher_from_config(
     sensors: LongStatorSensorConfig,
     switching: SwitchingConfig,
-    detector: str | None = None,
-) -> PaperSwitcher:
-    """Build the paper's switcher from validated configuration (``detector`` overrides)."""
-    name = detector or switching.detector
+    algorithm: str | None = None,
+) -> Stage:
+    """Build a switcher from validated configuration (``algorithm`` overrides the config's).
+
+    ``prediction``, ``full`` and ``simplified`` are paper A's switcher with that detector;
+    ``voting`` is :class:`~maglev_spd.longstator.voting.VotingSwitcher`.
+    """
+    name = algorithm or switching.algorithm
+    if name not in ALGORITHMS:
+        raise InputError(f"algorithm={name!r} is unknown; choose one of {', '.join(ALGORITHMS)}")
+    if name == "voting":
+        from maglev_spd.longstator.voting import VotingSwitcher
+
+        return VotingSwitcher(
+            sensor_spacing_periods=sensors.sensor_spacing_periods,
+            count_modulus=sensors.count_modulus,
+            gate_deg=switching.voting_gate_deg,
+            readmit_samples=switching.recovery_samples,
+            max_coast_samples=switching.voting_max_coast_samples,
+            spike_tolerance_deg=switching.spike_tolerance_deg,
+            spike_edge_window_deg=switching.spike_edge_window_deg,
+        )
     if name == "simplified":
         params: dict[str, Any] = {
             "threshold": switching.product_threshold,
