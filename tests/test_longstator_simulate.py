@@ -248,9 +248,15 @@ def test_counter_wraps_at_the_modulus() -> None:
 def test_sensor_model_is_validated_and_varies() -> None:
     rng = np.random.default_rng(0)
     models = [SensorModel.random(rng) for _ in range(20)]
-    assert {m.coil_count for m in models} == {2, 3}
-    assert all(150.0 <= m.footprint_mm <= 300.0 for m in models)
+    assert {m.coil_count for m in models} == {1}
+    assert all(75.0 <= m.footprint_mm <= 91.0 for m in models)
+    assert len({round(m.footprint_mm, 3) for m in models}) == 20
     assert all(m.hysteresis[0] != m.hysteresis[1] for m in models)
+    long = [SensorModel.random(rng, family="long") for _ in range(20)]
+    assert {m.coil_count for m in long} == {2, 3}
+    assert all(150.0 <= m.footprint_mm <= 300.0 for m in long)
+    with pytest.raises(InputError, match="compact, long"):
+        SensorModel.random(rng, family="tiny")
     with pytest.raises(InputError, match="hysteresis"):
         SensorModel(hysteresis=(0.1, 0.9))
     with pytest.raises(InputError, match="footprint_mm"):

@@ -193,7 +193,17 @@ class LongStatorLineConfig(_Strict):
     """Large joint gaps between long-stator sections (paper A Fig. 3)."""
 
     gap_length_mm: float = Field(
-        172.0, ge=1.0, le=2000.0, description="Length of a large joint gap (about 2τ) [mm]."
+        129.0,
+        ge=1.0,
+        le=2000.0,
+        description=(
+            "Length of a large joint gap [mm]. Paper A says 'about 2τ' (172 mm), but the two "
+            "sensors 3τ = 258 mm apart must be distorted one after another (paper A Fig. 12): "
+            "sensor 1 must be clear of a gap before sensor 2 reaches it, i.e. gap + sensor "
+            "footprint (≥ 3τ/4 + coil window ≈ 77–90 mm) + fringe + margin < 258 mm. At 172 mm "
+            "even the minimal one-pair sensor overlaps by ~25 mm, so the default is 1.5τ = "
+            "129 mm, which leaves ≥ 15 mm of travel between the two sensors' affected zones."
+        ),
     )
     gap_spacing_m: float = Field(
         24.768, ge=1.0, le=10000.0, description="Distance between gaps (girder length 288τ) [m]."

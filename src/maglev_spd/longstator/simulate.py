@@ -20,8 +20,25 @@ The simulator models the sensor at the coil level and lets the gap behaviour *em
    ``s`` comparator's edge — slightly off the phase wrap, which gives the ~60° spikes of
    paper A §2 in ``60·n + phase``.
 
-Truth columns give the ideal phase and the unwrapped count of sensor 1, the speed, and per
-sensor whether its coil footprint overlaps a gap's influence zone (the gap plus its fringe).
+Truth columns give the ideal phase and the unwrapped count of sensor 1, the speed, EMI hits,
+and per sensor ``truth_s{i}_valid``, which says where that sensor is *actually* affected by a
+gap. It comes from a second, noise-free pass of the same sensor (same sensor model, motion and
+suspension gap; no channel noise, no EMI, no ADC quantisation): a sample is invalid where
+
+* that noise-free phase differs from the ideal phase by more than 2°, or
+* its count differs from the settled count of the surrounding healthy stretch (a count lost
+  at a gap persists, so after the gap the new count is the settled one), ignoring samples
+  within 4° of a period edge, where count and phase edges are misaligned by design, or
+* any part of the sensor's footprint is over the gap itself,
+
+and the invalid runs are then widened by 10 mm of travel on both sides.
+
+Sensor families (:meth:`SensorModel.random`): the default ``compact`` sensor (one differential
+pair per channel, footprint 77–90 mm) with the default 129 mm gap leaves about 19 mm or more
+of travel between sensor 1 leaving its affected zone and sensor 2 entering it (paper A
+Fig. 12: the sensors are distorted one after another), and loses 1 count per crossing
+(forward; gains 1 in reverse), occasionally 2. The ``long`` family (2–3 pairs, 176–297 mm)
+is the hard case: both sensors' zones overlap at every gap.
 
 References
 ----------
@@ -46,6 +63,7 @@ from maglev_spd.recording import Recording
 __all__ = [
     "NOISE_LEVELS",
     "SCENARIOS",
+    "SENSOR_FAMILIES",
     "NoiseLevel",
     "SensorModel",
     "simulate_longstator",
@@ -65,10 +83,16 @@ NOISE_LEVELS: tuple[str, ...] = ("low", "nominal", "high")
 _NOMINAL_GAP_MM = 10.0  # suspension gap the sensor is calibrated at [mm]
 _GAP_RANGE_MM = (8.0, 12.0)  # suspension gap stays within this band [mm]
 _MAX_MODULATION = 0.95  # tooth-slot modulation depth is capped here at small gaps [-]
-# Modulation depth ranges drawn for 2 and for 3 coil pairs per channel. Deeper modulation lets
-# the coils still over iron keep counting while a gap is under the sensor; these ranges give
-# the single lost count per crossing that paper A §2 reports (shallower: 2, deeper: 0).
-_DEPTH_RANGE = ((0.75, 0.85), (0.42, 0.50))
+# Modulation depth ranges drawn per coil-pair count. With several pairs, deeper modulation lets
+# the pairs still over iron keep counting while a gap is under the sensor; these ranges give
+# the single lost count per crossing that paper A §2 reports (shallower: 2, deeper: 0). A
+# single pair has no neighbour to keep counting: its loss follows from the gap length alone.
+_DEPTH_RANGE: dict[int, tuple[float, float]] = {1: (0.6, 0.85), 2: (0.75, 0.85),
+                                                3: (0.42, 0.50)}
+SENSOR_FAMILIES: tuple[str, ...] = ("compact", "long")
+# Coil window of the random sensor families, as a fraction of τ.
+_COMPACT_WIDTH = (0.15, 0.30)
+_LONG_WIDTH = (0.3, 0.7)
 _THIRD_HARMONIC = 0.04  # 3rd harmonic of the tooth-slot permeance [-]
 _AIR_LEVEL = 0.35  # coil reading with no iron in front, relative to b(g0) [-]
 _FRINGE_PER_GAP = 1.0  # fringe half-width at a gap edge per mm of suspension gap [-]
@@ -76,6 +100,9 @@ _INFLUENCE_MARGIN_MM = _GAP_RANGE_MM[1] * _FRINGE_PER_GAP + 3.0  # zone beyond a
 _ADC_BITS = 12
 _ADC_FULL_SCALE = 2.5  # ADC range ±2.5 × nominal channel amplitude [-]
 _QUAD_NODES = 8  # Gauss-Legendre nodes per coil window
+_VALID_PHASE_TOL_DEG = 2.0  # truth_valid: noise-free phase error tolerance [deg]
+_VALID_EDGE_GUARD_DEG = 4.0  # truth_valid: count ignored this close to a period edge [deg]
+_VALID_DILATION_MM = 10.0  # truth_valid: affected zone widened by this much travel [mm]
 _TAIL_S = 0.4  # run continues this long after the last sensor leaves the gap zone [s]
 _MAX_SAMPLES = 2_000_000
 
@@ -154,7 +181,9 @@ class SensorModel:
     Examples
     --------
     >>> m = SensorModel.random(np.random.default_rng(1))
-    >>> m.coil_count in (2, 3) and 150.0 <= m.footprint_mm <= 300.0
+    >>> m.coil_count == 1 and 75.0 <= m.footprint_mm <= 91.0
+    True
+    >>> SensorModel.random(np.random.default_rng(1), family="long").coil_count in (2, 3)
     True
     >>> SensorModel.ideal().gain_mismatch
     (0.0, 0.0)
@@ -207,23 +236,42 @@ class SensorModel:
     @classmethod
     def ideal(cls, tooth_slot_period_mm: float = 86.0, coil_count: int = 2) -> SensorModel:
         """A sensor without mismatch (coil windows τ/2 wide, 0.1 ms lag, 6 % hysteresis)."""
-        return cls(coil_count=coil_count, modulation_depth=_DEPTH_RANGE[coil_count > 2][0],
+        depth = _DEPTH_RANGE[min(max(int(coil_count), 1), 3)][0]
+        return cls(coil_count=coil_count, modulation_depth=depth,
                    footprint_mm=(coil_count + 0.25) * tooth_slot_period_mm)
 
     @classmethod
-    def random(cls, rng: np.random.Generator, tooth_slot_period_mm: float = 86.0) -> SensorModel:
+    def random(cls, rng: np.random.Generator, tooth_slot_period_mm: float = 86.0,
+               family: str = "compact") -> SensorModel:
         """Draw a plausible sensor pair.
 
-        Ranges: 2–3 coil pairs per channel, modulation depth 0.75–0.85 (2 pairs) or
-        0.42–0.50 (3 pairs), coil window 0.3–0.7 τ (footprint 176–297 mm at τ = 86 mm),
-        gain mismatch ±3 %, offsets ±3 %, pair imbalance ±2 %, quadrature error ±3°,
-        demodulator lag 30–200 µs, hysteresis 3–12 %, count-edge offset ±6 % of the nominal
-        amplitude; sensor 2 differs from sensor 1 by a few per cent of each.
+        ``family="compact"`` (default) is the minimal quadrature sensor: one differential
+        coil pair per channel, coil window 0.15–0.30 τ (footprint 3τ/4 + window = 77–90 mm
+        at τ = 86 mm), modulation depth 0.6–0.85. Its distortion zone (the gap, plus the
+        footprint, plus the fringe) is shorter than the 3τ sensor spacing minus the default
+        gap, so at a large joint gap the two sensors are distorted one after another and
+        never both at once — paper A Fig. 12, the condition for switching.
+
+        ``family="long"`` is the hard case: 2–3 coil pairs per channel, modulation depth
+        0.75–0.85 (2 pairs) or 0.42–0.50 (3 pairs), coil window 0.3–0.7 τ (footprint
+        176–297 mm). Gap plus footprint exceeds the sensor spacing, so both sensors' zones
+        overlap and for part of every crossing no healthy sensor exists.
+
+        Both families: gain mismatch ±3 %, offsets ±3 %, pair imbalance ±2 %, quadrature
+        error ±3°, demodulator lag 30–200 µs, hysteresis 3–12 %, count-edge offset ±6 % of
+        the nominal amplitude; sensor 2 differs from sensor 1 by a few per cent of each.
         """
+        if family not in SENSOR_FAMILIES:
+            raise InputError(f"family={family!r} is not known (expected one of: "
+                             f"{', '.join(SENSOR_FAMILIES)})")
         tau = tooth_slot_period_mm
-        coil_count = int(rng.integers(2, 4))
-        depth = rng.uniform(*_DEPTH_RANGE[coil_count > 2])
-        width = rng.uniform(0.3, 0.7) * tau
+        if family == "compact":
+            coil_count = 1
+            width = rng.uniform(*_COMPACT_WIDTH) * tau
+        else:
+            coil_count = int(rng.integers(2, 4))
+            width = rng.uniform(*_LONG_WIDTH) * tau
+        depth = rng.uniform(*_DEPTH_RANGE[coil_count])
 
         def two(lo: float, hi: float, spread: float) -> tuple[float, float]:
             base = rng.uniform(lo, hi)
@@ -537,6 +585,43 @@ def _quadrature_count(s: np.ndarray, c: np.ndarray, hyst: float, offset_s: float
     return out
 
 
+def _dilate(mask: np.ndarray, travel_m: np.ndarray, reach_m: float) -> np.ndarray:
+    """Extend every run of True by ``reach_m`` of travel on both sides."""
+    out = mask.copy()
+    bad = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(bad))
+    for first, stop in zip(edges[::2], edges[1::2], strict=True):
+        lo = np.searchsorted(travel_m, travel_m[first] - reach_m, side="left")
+        hi = np.searchsorted(travel_m, travel_m[stop - 1] + reach_m, side="right")
+        out[lo:hi] = True
+    return out
+
+
+def _affected(phase0: np.ndarray, count0: np.ndarray, truth_phase: np.ndarray,
+              truth_count: np.ndarray, geometric: np.ndarray,
+              travel_m: np.ndarray) -> np.ndarray:
+    """Samples where the noise-free sensor is affected (see the module docstring)."""
+    err = np.mod(phase0 - truth_phase + 30.0, 60.0) - 30.0
+    bad = np.abs(err) > _VALID_PHASE_TOL_DEG
+    # Count error away from the count/phase edge-misalignment windows.
+    edge_ok = ((truth_phase > _VALID_EDGE_GUARD_DEG)
+               & (truth_phase < 60.0 - _VALID_EDGE_GUARD_DEG))
+    count_err = count0 - truth_count
+    # A lost count persists after the gap; "wrong" means different from the settled count
+    # of the stretch of otherwise healthy samples around it.
+    healthy = ~_dilate(bad | geometric, travel_m, _VALID_DILATION_MM * 1e-3)
+    runs = np.concatenate([[False], healthy, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(runs))
+    for first, stop in zip(edges[::2], edges[1::2], strict=True):
+        sel = edge_ok[first:stop]
+        if not sel.any():
+            continue
+        values, counts = np.unique(count_err[first:stop][sel], return_counts=True)
+        settled = values[np.argmax(counts)]
+        bad[first:stop] |= sel & (count_err[first:stop] != settled)
+    return _dilate(bad | geometric, travel_m, _VALID_DILATION_MM * 1e-3)
+
+
 def _suspension_gap_mm(t: np.ndarray, rng: np.random.Generator, level: NoiseLevel,
                        ) -> np.ndarray:
     """Common suspension gap [mm]: mean, slow control wander, vibration, clipped to 8–12 mm."""
@@ -580,6 +665,7 @@ def simulate_longstator(
     vehicle: VehicleConfig | None = None,
     line: LineConfig | None = None,
     sensor: SensorModel | None = None,
+    sensor_family: str = "compact",
 ) -> Recording:
     """Simulate both long-stator positioning sensors through large joint gaps.
 
@@ -605,6 +691,9 @@ def simulate_longstator(
         Configuration (defaults when None); embedded in the recording as TOML.
     sensor
         Sensor variations; drawn with :meth:`SensorModel.random` from ``seed`` if None.
+    sensor_family
+        Family :meth:`SensorModel.random` draws from when ``sensor`` is None: ``"compact"``
+        (the two sensors' zones never overlap) or ``"long"`` (the hard case: they overlap).
 
     Returns
     -------
@@ -647,7 +736,7 @@ def simulate_longstator(
     root = np.random.default_rng(seed)
     rng_sensor, rng_plan, rng_gap, rng_noise, rng_emi, rng_count = root.spawn(6)
     if sensor is None:
-        sensor = SensorModel.random(rng_sensor, ls.tooth_slot_period_mm)
+        sensor = SensorModel.random(rng_sensor, ls.tooth_slot_period_mm, family=sensor_family)
     width_mm = sensor.coil_width_mm(ls.tooth_slot_period_mm)
     if not 0.1 * ls.tooth_slot_period_mm <= width_mm <= ls.tooth_slot_period_mm:
         raise InputError(
@@ -694,13 +783,14 @@ def simulate_longstator(
     emi_who = rng_emi.choice(np.array([1, 2, 3]), size=n_emi, p=[0.4, 0.4, 0.2])  # 3 = both
     emi_size = rng_emi.uniform(0.4, 2.0, size=n_emi)
     emi_angle = rng_emi.uniform(0.0, 2 * np.pi, size=n_emi)
+    travel_m = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(x1)))])
     for i, (ref, geo) in enumerate(zip(refs, geos, strict=True)):
         gap_mm = np.clip(gap_common + (i - 0.5) * 0.1 + 0.2 * level.vibration_mm
                          * rng_gap.standard_normal(n_samples), *_GAP_RANGE_MM)
         amp = _nominal_amplitude(sensor, geo.width_m, tau_m)
         beta = sensor.pair_mismatch[i]
         gain = sensor.gain_mismatch[i]
-        chans = []
+        clean = []
         for plus, minus, g, off in ((geo.s_plus, geo.s_minus, 1 + gain / 2, sensor.offset_s[i]),
                                     (geo.c_plus, geo.c_minus, 1 - gain / 2, sensor.offset_c[i])):
             read_p = _coil_reading(ref, plus, geo.width_m, tau_m, sensor.modulation_depth,
@@ -708,10 +798,9 @@ def simulate_longstator(
             read_m = _coil_reading(ref, minus, geo.width_m, tau_m, sensor.modulation_depth,
                                    gap_mm, gaps_m, gap_len_m)
             raw = g * (read_p - (1.0 - beta) * read_m) / amp
-            y = _demodulate(raw, sensor.demod_lag_s[i], dt_s) + off
-            y += level.channel_noise * rng_noise.standard_normal(n_samples)
-            chans.append(y)
-        s_ch, c_ch = chans
+            clean.append(_demodulate(raw, sensor.demod_lag_s[i], dt_s) + off)
+        s_ch, c_ch = (y + level.channel_noise * rng_noise.standard_normal(n_samples)
+                      for y in clean)
         # The edge comparators work on the analog demodulated signal behind their own input
         # filter; an EMI glitch at the sampling instant only reaches the sampled (ADC) path.
         s_cmp, c_cmp = s_ch.copy(), c_ch.copy()
@@ -731,16 +820,22 @@ def simulate_longstator(
 
         theta0 = 2 * np.pi * ref[0] / tau_m
         n0 = start + math.floor(ref[0] / tau_m)
-        count = _quadrature_count(s_cmp, c_cmp, sensor.hysteresis[i], sensor.edge_offset[i],
-                                  int(math.sin(theta0) > 0), int(math.cos(theta0) > 0), n0)
+        a0, b0 = int(math.sin(theta0) > 0), int(math.cos(theta0) > 0)
+        hyst, edge = sensor.hysteresis[i], sensor.edge_offset[i]
+        count = _quadrature_count(s_cmp, c_cmp, hyst, edge, a0, b0, n0)
         columns[f"s{i + 1}_phase"] = phase
         columns[f"s{i + 1}_count"] = np.mod(count, ls.count_modulus).astype(np.int64)
 
-        valid = np.ones(n_samples, dtype=bool)
+        # Truth validity from the noise-free twin of the same sensor (module docstring).
+        s0, c0 = clean
+        phase0 = _wrap_phase(np.degrees(np.arctan2(s0, c0)) / 6.0)
+        count0 = _quadrature_count(s0, c0, hyst, edge, a0, b0, n0)
+        geometric = np.zeros(n_samples, dtype=bool)
         for g0 in gaps_m:
-            lo, hi = geo.invalid_x1(g0, gap_len_m, i + 1)
-            valid &= ~((x1 > lo) & (x1 < hi))
-        columns[f"truth_s{i + 1}_valid"] = valid
+            geometric |= (ref + geo.front_m > g0) & (ref + geo.back_m < g0 + gap_len_m)
+        columns[f"truth_s{i + 1}_valid"] = ~_affected(
+            phase0, count0, truth_phase, truth_count - i * ls.sensor_spacing_periods,
+            geometric, travel_m)
 
     columns["truth_position_m"] = x1
     columns["truth_speed_mps"] = v
