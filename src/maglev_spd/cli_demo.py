@@ -32,8 +32,9 @@ def longstator_demo(out_dir: Path) -> dict[str, dict[str, object]]:
         run = run_switching(rec.columns, sw, block_size=40)
         write_table(run.output, out_dir / f"switch_{det}.parquet")
         write_table(run.events, out_dir / f"switch_{det}.events.parquet")
-        rows[det] = evaluate_switching(run.output, run.events, rec.columns,
-                                       statistics=run.statistics).as_dict()
+        rows[det] = evaluate_switching(
+            run.output, run.events, rec.columns, statistics=run.statistics
+        ).as_dict()
     write_longstator_figures(rec.columns, vehicle, out_dir / "figures_longstator")
     return rows
 
@@ -50,17 +51,14 @@ def demo(
     with console.status("long-stator: simulate, switch, evaluate, report ..."):
         rows = longstator_demo(out / "longstator")
     console.print(metrics_table(rows, "long-stator: default scenario (constant speed, seed 0)"))
-    try:
-        from maglev_spd.shortstator.demo import run_shortstator_demo
-    except ImportError:
-        run_shortstator_demo = None
-    if run_shortstator_demo is not None:
-        with console.status("short-stator: simulate, gaps, evaluate, report ..."):
-            summary = run_shortstator_demo(out / "shortstator")
-        table = Table(title="short-stator: default scenario")
-        table.add_column("metric")
-        table.add_column("value", justify="right")
-        for key, val in summary.items():
-            table.add_row(str(key), f"{val:.4g}" if isinstance(val, float) else str(val))
-        console.print(table)
+    from maglev_spd.shortstator.demo import run_shortstator_demo
+
+    with console.status("short-stator: simulate, gaps, evaluate, report ..."):
+        summary = run_shortstator_demo(out / "shortstator")
+    table = Table(title="short-stator: default scenario")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for key, val in summary.items():
+        table.add_row(str(key), f"{val:.4g}" if isinstance(val, float) else str(val))
+    console.print(table)
     console.print(f"figures and results in {out}/ ({time.perf_counter() - t0:.1f} s)")
