@@ -284,3 +284,103 @@ def test_thirty_thousand_samples_are_fast() -> None:
     elapsed = time.perf_counter() - start
     assert len(rec) == 30001
     assert elapsed < 1.0
+
+
+# --------------------------------------------------------------------------- gap zones
+
+ZONE_SEEDS = range(30)
+MIN_ZONE_MARGIN_MM = 15.0  # travel between sensor 1 leaving its zone and sensor 2 entering
+
+
+@pytest.fixture(scope="module")
+def default_runs() -> dict[tuple[str, int], Recording]:
+    return {(sc, seed): simulate_longstator(sc, seed=seed)
+            for sc in SCENARIOS for seed in ZONE_SEEDS}
+
+
+def travel_mm(rec: Recording) -> np.ndarray:
+    x = rec.columns["truth_position_m"]
+    return 1e3 * np.concatenate([[0.0], np.cumsum(np.abs(np.diff(x)))])
+
+
+def zone_margin_mm(rec: Recording) -> float:
+    """Least travel between any invalid run of sensor 1 and any invalid run of sensor 2."""
+    d = travel_mm(rec)
+    c = rec.columns
+    margin = np.inf
+    for a1, b1 in invalid_runs(c["truth_s1_valid"]):
+        for a2, b2 in invalid_runs(c["truth_s2_valid"]):
+            margin = min(margin, max(d[a2] - d[b1], d[a1] - d[b2]))
+    return float(margin)
+
+
+def test_default_sensors_are_distorted_one_after_another(default_runs) -> None:
+    # Paper A Fig. 12: at a gap the two sensors are distorted one after another, never both.
+    margins = {}
+    for key, rec in default_runs.items():
+        c = rec.columns
+        assert not (~c["truth_s1_valid"] & ~c["truth_s2_valid"]).any(), key
+        margins[key] = zone_margin_mm(rec)
+    worst = min(margins, key=margins.get)
+    assert margins[worst] >= MIN_ZONE_MARGIN_MM, (worst, margins[worst])
+
+
+def test_forward_and_reverse_order_of_the_zones(default_runs) -> None:
+    for (sc, _), rec in default_runs.items():
+        c = rec.columns
+        first1 = np.flatnonzero(~c["truth_s1_valid"])[0]
+        first2 = np.flatnonzero(~c["truth_s2_valid"])[0]
+        assert (first2 < first1) if sc == "reverse" else (first1 < first2)
+
+
+def test_count_loss_emerges_in_the_default_family(default_runs) -> None:
+    per_crossing = []
+    for (sc, _), rec in default_runs.items():
+        c = rec.columns
+        keep = away_from_edges(rec)
+        for i in (1, 2):
+            crossings = len(invalid_runs(c[f"truth_s{i}_valid"]))
+            last = np.flatnonzero(keep & ~c[f"truth_s{i}_emi"])[-1]
+            err = int(count_error(rec, i)[last])
+            assert (err >= 0) if sc == "reverse" else (err <= 0), (sc, err)
+            per_crossing.append(abs(err) / crossings)
+    lost = np.array(per_crossing)
+    assert (lost <= 2.0).all()
+    assert (lost >= 1.0).mean() >= 0.9, np.unique(lost, return_counts=True)
+
+
+def test_truth_valid_covers_every_noise_free_distortion(monkeypatch) -> None:
+    from maglev_spd.longstator import simulate as sim
+
+    quiet = sim.NoiseLevel(channel_noise=0.0, emi_rate_hz=0.0, vibration_mm=0.0)
+    monkeypatch.setattr(sim, "_NOISE", dict.fromkeys(NOISE_LEVELS, quiet))
+    gap_mm = LongStatorLineConfig().gap_length_mm
+    for sc in SCENARIOS:
+        for seed in range(5):
+            rec = simulate_longstator(sc, seed=seed)
+            c = rec.columns
+            sensor = SensorModel.random(
+                np.random.default_rng(seed).spawn(6)[0])  # the run's own draw
+            d = travel_mm(rec)
+            for i in (1, 2):
+                valid = c[f"truth_s{i}_valid"]
+                assert not c[f"truth_s{i}_emi"].any()
+                err = np.abs(circ_err_deg(c[f"s{i}_phase"], c["truth_phase_deg"]))
+                # 0.1° allowance for the ADC quantisation of the recorded phase
+                assert (err[valid] <= 2.1).all(), (sc, seed, i, err[valid].max())
+                step = np.diff(d).max()
+                for a, b in invalid_runs(valid):
+                    # the gap under the footprint is always inside, plus 2 x 10 mm dilation
+                    # (1 mm: the quadrature error moves the c coils by up to 0.7 mm)
+                    if 0 < a and b < len(valid) - 1:
+                        assert d[b] - d[a] >= gap_mm + sensor.footprint_mm + 19.0 - 2 * step
+
+
+def test_long_family_zones_overlap() -> None:
+    # The hard case: gap + a 176-297 mm sensor exceeds the 258 mm spacing, so for part of
+    # every crossing neither sensor is healthy and switching cannot avoid the distortion.
+    for seed in range(5):
+        rec = simulate_longstator("constant", seed=seed, sensor_family="long")
+        c = rec.columns
+        assert (~c["truth_s1_valid"] & ~c["truth_s2_valid"]).sum() > 20
+        assert zone_margin_mm(rec) < 0.0
