@@ -371,9 +371,10 @@ def test_truth_valid_covers_every_noise_free_distortion(monkeypatch) -> None:
                 step = np.diff(d).max()
                 for a, b in invalid_runs(valid):
                     # the gap under the footprint is always inside, plus 2 x 10 mm dilation
-                    # (1 mm: the quadrature error moves the c coils by up to 0.7 mm)
+                    # (1 mm: the quadrature error moves the c coils by up to 0.7 mm; each edge
+                    # of the geometric run and of the dilation may fall one sample short)
                     if 0 < a and b < len(valid) - 1:
-                        assert d[b] - d[a] >= gap_mm + sensor.footprint_mm + 19.0 - 2 * step
+                        assert d[b] - d[a] >= gap_mm + sensor.footprint_mm + 19.0 - 4 * step
 
 
 def test_long_family_zones_overlap() -> None:
