@@ -47,11 +47,15 @@ def suite_cases(name: str) -> list[Case]:
     ]
 
 
-def run_case(case: Case, detectors: Iterable[str] = DETECTOR_NAMES) -> dict[str, dict]:
-    """Simulate one case and score every detector on it."""
+def run_case(
+    case: Case,
+    detectors: Iterable[str] = DETECTOR_NAMES,
+    vehicle: VehicleConfig | None = None,
+) -> dict[str, dict]:
+    """Simulate one case and score every algorithm on it."""
     from maglev_spd.longstator.simulate import simulate_longstator
 
-    vehicle = VehicleConfig()
+    vehicle = vehicle or VehicleConfig()
     rec = simulate_longstator(case.scenario, seed=case.seed, noise=case.noise, vehicle=vehicle)
     out = {}
     for det in detectors:
@@ -74,18 +78,19 @@ def run_suite(
     *,
     workers: int | None = None,
     progress: Callable[[int], None] | None = None,
+    vehicle: VehicleConfig | None = None,
 ) -> list[tuple[Case, dict[str, dict]]]:
     """Run all cases (in parallel on the machine's cores); results in case order."""
     workers = workers or min(len(cases), os.cpu_count() or 1)
     if workers <= 1:
         results = []
         for i, c in enumerate(cases):
-            results.append((c, run_case(c)))
+            results.append((c, run_case(c, vehicle=vehicle)))
             if progress:
                 progress(i + 1)
         return results
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(run_case, c) for c in cases]
+        futures = [pool.submit(run_case, c, DETECTOR_NAMES, vehicle) for c in cases]
         results = []
         for i, (c, f) in enumerate(zip(cases, futures, strict=True)):
             results.append((c, f.result()))
