@@ -2,13 +2,23 @@
 
 Three estimates of the phase referred to sensor 1 exist at every sample: sensor 1
 (``r_1``), sensor 2 plus the calibrated offset (``r_2``), and a motion-model prediction
-``r̂ = y(k-1) + v(k-1)`` from the output's own recent motion (an α-β tracker, β small). The
-output is the *active* sensor's value while it is consistent, so its error is that of a
-healthy sensor (no averaging delay, no filter lag):
+``r̂ = x + v`` of a constant-velocity track whose velocity may change by at most
+``max_accel_mps2`` (a train cannot follow a sensor whose phase stalls). The track is fed
+the mean of the two sensors while they agree (gain ``alpha``), the lone healthy sensor
+with a small gain ``alpha_lone`` (so a slowly stalling lone sensor drifts away from it),
+and nothing while they disagree or the output coasts (it extrapolates). The output is the
+*active* sensor's value while it is consistent, so its error is that of a healthy sensor
+(no averaging delay, no filter lag):
 
-- A healthy sensor is consistent when it agrees with the other healthy sensor within the
-  tolerance ``tol`` or, when the two disagree, it is the one within ``gate_deg`` of the
-  prediction. ``tol`` adapts to the measured disagreement noise of the two healthy sensors:
+- Two healthy sensors are consistent when they agree within the tolerance ``tol`` and with
+  the prediction within ``gate_deg`` (so a common-mode EMI burst on both is coasted over).
+  When they disagree, the *leading* sensor in the direction of travel is masked — with
+  non-overlapping influence zones only the leading sensor can be entering a gap while both
+  are healthy, and a slow stall is indistinguishable from braking for any motion model —
+  unless the trailing sensor is clearly the inconsistent one (an EMI hit: off the
+  prediction by more than ``tol`` and twice as far as the leading one). The exception is
+  the same gap reaching the trailing sensor: 3 periods (180°) behind the place where the
+  leading sensor was masked, the trailing sensor is the one entering. ``tol`` adapts to the measured disagreement noise of the two healthy sensors:
   ``tol = clip(k_sigma · σ_d, tol_min_deg, tol_max_deg)``.
 - An inconsistent sensor is *masked* at once — on the first distorted sample, with no
   detection delay — and the output moves to the other sensor.
@@ -51,6 +61,10 @@ from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["VotingSwitcher"]
 
+_WARMUP_SAMPLES = 50
+_SAME_GAP_DEG = 90.0  # the trailing sensor meets a gap within 1.5 periods of 3τ behind
+_STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
+
 
 @njit(cache=True)
 def _vote_kernel(
@@ -65,8 +79,7 @@ def _vote_kernel(
     k_sigma: float,
     tol_min: float,
     tol_max: float,
-    beta: float,
-    sigma_alpha: float,
+    gains: np.ndarray,
     st: np.ndarray,
     sf: np.ndarray,
     out_r: np.ndarray,
@@ -79,8 +92,13 @@ def _vote_kernel(
     n_ev: np.ndarray,
 ) -> None:
     """``st`` (int64): [0] started, [1] active, [2] alarm, [3] index, [4:6] masked,
-    [6:8] corrections, [8:10] agreement runs, [10] coast run, [11] mutual agreement run.
-    ``sf`` (float64): [0] last output, [1] velocity [deg/sample], [2] disagreement variance."""
+    [6:8] corrections, [8:10] agreement runs, [10] coast run, [11] mutual agreement run,
+    [12] direction of travel (+1 forward: sensor 1 leads, -1 reverse).
+    ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
+    [2] disagreement variance [deg²], [3:5] track position where each sensor was last
+    masked [deg]. ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
+    """
+    alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
     for s in range(u1.shape[0]):
         n = st[3]
         if st[0] == 0:
@@ -88,9 +106,11 @@ def _vote_kernel(
             st[7] = int(np.round(d / (60.0 * modulus))) * modulus
             st[0] = 1
             st[1] = 1
-            sf[0] = u1[s]
+            sf[0] = u1[s]  # so that the first prediction x + v is sensor 1's first value
             sf[1] = 0.0
             sf[2] = (0.5 * tol_min / k_sigma) ** 2
+            sf[3] = np.inf
+            sf[4] = np.inf
         r1 = u1[s] + 60.0 * st[6]
         r2 = u2[s] + 60.0 * (st[7] + spacing)
         r = (r1, r2)
@@ -100,16 +120,38 @@ def _vote_kernel(
         ok2 = st[5] == 0
         active = st[1]
         chosen = 0
+        agree = False
+        if sf[1] > _STANDSTILL_DEG:
+            st[12] = 1
+        elif sf[1] < -_STANDSTILL_DEG:
+            st[12] = -1
+        lead = 1 if st[12] >= 0 else 2
         if ok1 and ok2:
             if abs(r1 - r2) < tol:
-                chosen = active if active != 0 else 1
-                dd = r1 - r2
-                sf[2] += sigma_alpha * (dd * dd - sf[2])
+                if abs(0.5 * (r1 + r2) - pred) < gate:
+                    agree = True
+                    chosen = active if active != 0 else 1
+                    dd = r1 - r2
+                    sf[2] += sig_a * (dd * dd - sf[2])
+                # else: both jump together (common-mode EMI): coast on the prediction
             else:
-                e1 = abs(r1 - pred)
-                e2 = abs(r2 - pred)
-                if min(e1, e2) < gate:
-                    chosen = 1 if e1 <= e2 else 2
+                # Only the leading sensor (in the direction of travel) can be entering a
+                # gap while both are healthy - the trailing one enters only after the
+                # leading one has left - so the leading one is masked, unless the trailing
+                # one is clearly the inconsistent one (EMI).
+                # ... except 3 periods (spacing·60°) after the other sensor was masked at a
+                # gap: then it is that gap reaching the trailing sensor
+                spac = 60.0 * spacing
+                if abs(pred - (sf[3] + spac)) < _SAME_GAP_DEG:
+                    lead = 2  # sensor 1 was masked one spacing back: sensor 2 now enters
+                elif abs(pred - (sf[4] - spac)) < _SAME_GAP_DEG:
+                    lead = 1  # reverse: sensor 2 was masked one spacing ahead
+                e_lead = abs(r[lead - 1] - pred)
+                e_trail = abs(r[2 - lead] - pred)
+                if e_trail > tol and e_trail > 2.0 * e_lead:
+                    chosen = lead if e_lead < gate else 0
+                else:
+                    chosen = 3 - lead if e_trail < gate else 0
         elif ok1 or ok2:
             i = 0 if ok1 else 1
             if abs(r[i] - pred) < gate:
@@ -126,6 +168,7 @@ def _vote_kernel(
             if bad:
                 st[4 + i] = 1
                 st[8 + i] = 0
+                sf[3 + i] = pred
                 _emit(ev, n_ev, n, 9, i + 1, 0)
         if chosen != 0:
             y = r[chosen - 1]
@@ -170,12 +213,29 @@ def _vote_kernel(
                     st[10] = 0
                     active = 1
                     y = r1
-                    sf[1] = 0.0
+                    sf[0] = r1 - sf[1]
+                    pred = r1
                     _emit(ev, n_ev, n, 8, 0, 0)
             else:
                 st[11] = 0
-        sf[1] += beta * (y - pred)
-        sf[0] = y
+        # track update: constant velocity, acceleration-limited
+        if agree:
+            gain = alpha
+            meas = 0.5 * (r1 + r2)
+        elif chosen != 0 and (st[4] + st[5]) == 1:
+            gain = alpha_lone
+            meas = y
+        else:
+            gain = 0.0
+            meas = pred
+        resid = meas - pred
+        sf[0] = pred + gain * resid
+        if gain > 0.0:
+            if n < _WARMUP_SAMPLES:
+                # acquire the initial speed quickly, before the acceleration limit applies
+                sf[1] += 0.3 * resid
+            else:
+                sf[1] += min(max(beta * resid, -dv_max), dv_max)
         alarm = active == 0
         if alarm and st[2] == 0:
             _emit(ev, n_ev, n, 3, 0, 0)
@@ -214,8 +274,13 @@ class VotingSwitcher(Stage):
         end the coast [samples].
     max_coast_samples
         Samples of coasting on the prediction before ``alarm`` [samples].
-    tracker_beta
-        Gain of the velocity update of the α-β tracker [-].
+    track_alpha, track_alpha_lone, track_beta
+        Position gain of the track while both sensors agree, position gain with one sensor,
+        velocity gain [-].
+    max_accel_mps2
+        Largest acceleration the track may follow [m/s²].
+    tooth_slot_period_mm, sample_period_s
+        Geometry and timing that convert ``max_accel_mps2`` to degrees per sample².
     spike_tolerance_deg, spike_edge_window_deg
         Edge-spike removal of the converter (paper A §2).
 
@@ -240,7 +305,12 @@ class VotingSwitcher(Stage):
         readmit_samples: int = 40,
         confirm_samples: int = 3,
         max_coast_samples: int = 10,
-        tracker_beta: float = 0.05,
+        track_alpha: float = 0.3,
+        track_alpha_lone: float = 0.02,
+        track_beta: float = 0.02,
+        max_accel_mps2: float = 3.0,
+        tooth_slot_period_mm: float = 86.0,
+        sample_period_s: float = 5e-4,
         spike_tolerance_deg: float = 12.0,
         spike_edge_window_deg: float = 12.0,
     ) -> None:
@@ -257,7 +327,16 @@ class VotingSwitcher(Stage):
         self.readmit_samples = int(readmit_samples)
         self.confirm_samples = int(confirm_samples)
         self.max_coast_samples = int(max_coast_samples)
-        self.tracker_beta = float(tracker_beta)
+        self.track_alpha = float(track_alpha)
+        self.track_alpha_lone = float(track_alpha_lone)
+        self.track_beta = float(track_beta)
+        self.max_accel_mps2 = float(max_accel_mps2)
+        self.tooth_slot_period_mm = float(tooth_slot_period_mm)
+        self.sample_period_s = float(sample_period_s)
+        # a [m/s²] -> velocity change per sample in deg/sample: a dt² · 60 / τ
+        dv_max = max_accel_mps2 * sample_period_s**2 * 60.0 / (tooth_slot_period_mm * 1e-3)
+        self._gains = np.array([track_alpha, track_alpha_lone, track_beta, dv_max, 0.01])
+        self._gains.setflags(write=False)
         self.spike_tolerance_deg = float(spike_tolerance_deg)
         self.spike_edge_window_deg = float(spike_edge_window_deg)
         self._conv = [
@@ -269,7 +348,7 @@ class VotingSwitcher(Stage):
     def _reset(self) -> None:
         for c in self._conv:
             c.reset()
-        self._state = {"st": np.zeros(12, np.int64), "sf": np.zeros(3)}
+        self._state = {"st": np.zeros(13, np.int64), "sf": np.zeros(5)}
 
     def snapshot(self) -> dict[str, np.ndarray]:
         snap = {k: v.copy() for k, v in self._state.items()}
@@ -312,8 +391,7 @@ class VotingSwitcher(Stage):
             self.k_sigma,
             self.tol_min_deg,
             self.tol_max_deg,
-            self.tracker_beta,
-            0.01,
+            self._gains,
             self._state["st"],
             self._state["sf"],
             out_r,
