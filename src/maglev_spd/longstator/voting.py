@@ -18,7 +18,8 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   unless the trailing sensor is clearly the inconsistent one (an EMI hit: off the
   prediction by more than ``tol`` and twice as far as the leading one). The exception is
   the same gap reaching the trailing sensor: 3 periods (180°) behind the place where the
-  leading sensor was masked, the trailing sensor is the one entering. ``tol`` adapts to the measured disagreement noise of the two healthy sensors:
+  leading sensor was masked, the trailing sensor is the one entering. ``tol`` adapts to
+  the measured disagreement noise of the two healthy sensors:
   ``tol = clip(k_sigma · σ_d, tol_min_deg, tol_max_deg)``.
 - An inconsistent sensor is *masked* at once — on the first distorted sample, with no
   detection delay — and the output moves to the other sensor.
