@@ -62,6 +62,20 @@ def info(
     console.print(table)
 
 
+@app.command()
+def defaults(
+    which: Annotated[str, typer.Argument(help="vehicle or line")] = "vehicle",
+) -> None:
+    """Print the default vehicle.toml or line.toml (every key, with its default value)."""
+    from maglev_spd.config import LineConfig, VehicleConfig, to_toml_text
+    from maglev_spd.errors import ConfigError
+
+    if which not in ("vehicle", "line"):
+        raise ConfigError(f"defaults {which!r}: choose vehicle or line")
+    model = VehicleConfig() if which == "vehicle" else LineConfig()
+    typer.echo(to_toml_text(model), nl=False)
+
+
 def _register_subcommands() -> None:
     # Subsystem commands live beside their subsystem; importing registers them on `app`.
     from maglev_spd import cli_demo, cli_longstator, cli_shortstator  # noqa: F401
