@@ -49,6 +49,7 @@ Sensors", Sensors 12 (2012), §1–2 (signals, count loss at large joint gaps, E
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -61,6 +62,7 @@ from maglev_spd.errors import InputError
 from maglev_spd.recording import Recording
 
 __all__ = [
+    "DISTORTIONS",
     "NOISE_LEVELS",
     "SCENARIOS",
     "SENSOR_FAMILIES",
@@ -78,6 +80,7 @@ SCENARIOS: tuple[str, ...] = (
     "stop-and-go",
 )
 NOISE_LEVELS: tuple[str, ...] = ("low", "nominal", "high")
+DISTORTIONS: tuple[str, ...] = ("gradual", "abrupt", "mixed")
 
 # Stator and magnetic circuit (relative units: b(g0) = 1 for the iron term of one coil).
 _NOMINAL_GAP_MM = 10.0  # suspension gap the sensor is calibrated at [mm]
@@ -103,6 +106,14 @@ _QUAD_NODES = 8  # Gauss-Legendre nodes per coil window
 _VALID_PHASE_TOL_DEG = 2.0  # truth_valid: noise-free phase error tolerance [deg]
 _VALID_EDGE_GUARD_DEG = 4.0  # truth_valid: count ignored this close to a period edge [deg]
 _VALID_DILATION_MM = 10.0  # truth_valid: affected zone widened by this much travel [mm]
+# End faces of a large joint gap (end plates of the laminated packs, the joint steel): the
+# solid, non-laminated steel carries eddy currents at the carrier frequency and shields a
+# coil whose window reaches it, so that coil's reading drops sharply by ``E`` (relative to
+# b(g0)). Each face is a strip of ``L`` mm on the gap side of the gap edge (the end plate and
+# the end-winding cable loops stand out of the pack into the gap).
+_END_FACE_DROP = (2.0, 3.0)  # "abrupt" end-face drop E per face, uniform [-]
+_END_FACE_LENGTH_MM = (2.0, 6.0)  # end-face strip length L per face, uniform [mm]
+_MIXED_ABRUPT_P = 0.5  # "mixed": probability that a gap has abrupt end faces [-]
 _TAIL_S = 0.4  # run continues this long after the last sensor leaves the gap zone [s]
 _MAX_SAMPLES = 2_000_000
 
@@ -497,12 +508,14 @@ def _iron_fraction(v_m: np.ndarray, fringe_m: np.ndarray, gaps_m: list[float],
 
 def _coil_reading(ref_m: np.ndarray, offsets_m: np.ndarray, width_m: float, tau_m: float,
                   depth: float, gap_mm: np.ndarray, gaps_m: list[float],
-                  gap_len_m: float) -> np.ndarray:
+                  gap_len_m: float,
+                  faces: Sequence[tuple[float, float, float]] = ()) -> np.ndarray:
     """Sum over coils at ``ref + offsets`` of ``b_air + b(g)·⟨ι·(1 + m sin + m₃ sin 3)⟩_w``.
 
     ``b(g) = g0/g`` (reluctance of the air gap) and ``m(g) = depth·sqrt(g0/g)``. Over a whole
     stator section the window average is analytic (sinc attenuation); where a coil window
-    reaches a gap's fringe it is integrated numerically (Gauss-Legendre).
+    reaches a gap's fringe it is integrated numerically (Gauss-Legendre). A coil whose window
+    touches an end-face strip ``(lo, hi, drop)`` of ``faces`` reads ``drop`` less.
     """
     ratio = _NOMINAL_GAP_MM / gap_mm
     m = np.minimum(depth * np.sqrt(ratio), _MAX_MODULATION)[:, None]
@@ -525,7 +538,33 @@ def _coil_reading(ref_m: np.ndarray, offsets_m: np.ndarray, width_m: float, tau_
         a = 2 * np.pi * pos / tau_m
         perm = 1.0 + m[rows] * np.sin(a) + _THIRD_HARMONIC * np.sin(3 * a)
         window[rows, cols] = (iron * perm) @ (0.5 * weights)
-    return _AIR_LEVEL * offsets_m.size + (ratio[:, None] * window).sum(axis=1)
+    reading = _AIR_LEVEL * offsets_m.size + (ratio[:, None] * window).sum(axis=1)
+    for lo, hi, drop in faces:
+        # sharp: the shielding sets in as soon as the window edge reaches the face strip
+        touch = (centre + width_m / 2 > lo) & (centre - width_m / 2 < hi)
+        reading -= drop * touch.sum(axis=1)
+    return reading
+
+
+def _end_faces(gaps_m: list[float], gap_len_m: float, distortion: str,
+               rng: np.random.Generator) -> list[tuple[float, float, float]]:
+    """End-face strips ``(lo_m, hi_m, drop)`` of every gap for a :data:`DISTORTIONS` mode.
+
+    Every gap draws the same numbers in every mode (so the modes differ only in which gaps
+    get their end faces); ``gradual`` has none, ``abrupt`` all, ``mixed`` each gap with
+    probability :data:`_MIXED_ABRUPT_P`.
+    """
+    faces = []
+    for g0 in gaps_m:
+        drops = rng.uniform(*_END_FACE_DROP, size=2)
+        lengths = rng.uniform(*_END_FACE_LENGTH_MM, size=2) * 1e-3
+        coin = rng.uniform()
+        if distortion == "gradual" or (distortion == "mixed" and coin >= _MIXED_ABRUPT_P):
+            continue
+        g1 = g0 + gap_len_m
+        faces.append((g0, g0 + lengths[0], float(drops[0])))
+        faces.append((g1 - lengths[1], g1, float(drops[1])))
+    return faces
 
 
 def _nominal_amplitude(sensor: SensorModel, width_m: float, tau_m: float) -> float:
@@ -666,6 +705,7 @@ def simulate_longstator(
     line: LineConfig | None = None,
     sensor: SensorModel | None = None,
     sensor_family: str = "compact",
+    distortion: str = "mixed",
 ) -> Recording:
     """Simulate both long-stator positioning sensors through large joint gaps.
 
@@ -726,6 +766,9 @@ def simulate_longstator(
     False
     """
     _check_args(scenario, noise, duration_s, speed_kmh)
+    if distortion not in DISTORTIONS:
+        raise InputError(f"distortion={distortion!r} is not known (expected one of: "
+                         f"{', '.join(DISTORTIONS)})")
     vehicle = vehicle if vehicle is not None else VehicleConfig()
     line = line if line is not None else LineConfig()
     ls = vehicle.longstator
@@ -734,7 +777,7 @@ def simulate_longstator(
     level = _NOISE[noise]
 
     root = np.random.default_rng(seed)
-    rng_sensor, rng_plan, rng_gap, rng_noise, rng_emi, rng_count = root.spawn(6)
+    rng_sensor, rng_plan, rng_gap, rng_noise, rng_emi, rng_count, rng_face = root.spawn(7)
     if sensor is None:
         sensor = SensorModel.random(rng_sensor, ls.tooth_slot_period_mm, family=sensor_family)
     width_mm = sensor.coil_width_mm(ls.tooth_slot_period_mm)
@@ -764,6 +807,7 @@ def simulate_longstator(
     gaps_m = line.longstator.gap_starts_m(float(min(refs[1].min(), x1.min())) - reach,
                                           float(x1.max()) + reach)
     gap_common = _suspension_gap_mm(t, rng_gap, level)
+    faces = _end_faces(gaps_m, gap_len_m, distortion, rng_face)
 
     # One random firmware start value shared by both counters.
     start = int(rng_count.integers(0, ls.count_modulus))
@@ -794,9 +838,9 @@ def simulate_longstator(
         for plus, minus, g, off in ((geo.s_plus, geo.s_minus, 1 + gain / 2, sensor.offset_s[i]),
                                     (geo.c_plus, geo.c_minus, 1 - gain / 2, sensor.offset_c[i])):
             read_p = _coil_reading(ref, plus, geo.width_m, tau_m, sensor.modulation_depth,
-                                   gap_mm, gaps_m, gap_len_m)
+                                   gap_mm, gaps_m, gap_len_m, faces)
             read_m = _coil_reading(ref, minus, geo.width_m, tau_m, sensor.modulation_depth,
-                                   gap_mm, gaps_m, gap_len_m)
+                                   gap_mm, gaps_m, gap_len_m, faces)
             raw = g * (read_p - (1.0 - beta) * read_m) / amp
             clean.append(_demodulate(raw, sensor.demod_lag_s[i], dt_s) + off)
         s_ch, c_ch = (y + level.channel_noise * rng_noise.standard_normal(n_samples)
