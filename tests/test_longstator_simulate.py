@@ -11,6 +11,7 @@ import pytest
 from maglev_spd.config import LineConfig, LongStatorLineConfig, VehicleConfig
 from maglev_spd.errors import InputError
 from maglev_spd.longstator.simulate import (
+    DISTORTIONS,
     NOISE_LEVELS,
     SCENARIOS,
     SensorModel,
@@ -101,11 +102,11 @@ def test_healthy_sensor_tracks_truth(scenario: str, seed: int) -> None:
         assert (count_error(rec, i)[:first_bad][keep] == 0).all()
 
 
-def _crossing_losses(scenario: str, seeds: range) -> list[int]:
+def _crossing_losses(scenario: str, seeds: range, distortion: str = "gradual") -> list[int]:
     """Count error of each sensor at the end of each run (after it left every gap)."""
     out = []
     for seed in seeds:
-        rec = simulate_longstator(scenario, seed=seed)
+        rec = simulate_longstator(scenario, seed=seed, distortion=distortion)
         keep = away_from_edges(rec)
         c = rec.columns
         for i in (1, 2):
@@ -128,7 +129,7 @@ def test_reverse_gap_crossing_gains_one_count() -> None:
 
 
 def test_count_loss_persists_after_the_gap() -> None:
-    rec = simulate_longstator("constant", seed=2, speed_kmh=8.0)
+    rec = simulate_longstator("constant", seed=2, speed_kmh=8.0, distortion="gradual")
     c = rec.columns
     keep = away_from_edges(rec) & ~(c["truth_s1_emi"] | c["truth_s2_emi"])
     for i in (1, 2):
@@ -292,10 +293,16 @@ ZONE_SEEDS = range(30)
 MIN_ZONE_MARGIN_MM = 15.0  # travel between sensor 1 leaving its zone and sensor 2 entering
 
 
+@pytest.fixture(scope="module", params=DISTORTIONS)
+def mode_runs(request) -> tuple[str, dict[tuple[str, int], Recording]]:
+    return request.param, {(sc, seed): simulate_longstator(sc, seed=seed,
+                                                           distortion=request.param)
+                           for sc in SCENARIOS for seed in ZONE_SEEDS}
+
+
 @pytest.fixture(scope="module")
-def default_runs() -> dict[tuple[str, int], Recording]:
-    return {(sc, seed): simulate_longstator(sc, seed=seed)
-            for sc in SCENARIOS for seed in ZONE_SEEDS}
+def default_runs(mode_runs) -> dict[tuple[str, int], Recording]:
+    return mode_runs[1]
 
 
 def travel_mm(rec: Recording) -> np.ndarray:
@@ -333,9 +340,15 @@ def test_forward_and_reverse_order_of_the_zones(default_runs) -> None:
         assert (first2 < first1) if sc == "reverse" else (first1 < first2)
 
 
-def test_count_loss_emerges_in_the_default_family(default_runs) -> None:
+# Share of crossings that lose (forward) or gain (reverse) at least one count. The end faces
+# shielding pulses make the comparators see spurious edges that often win the count back.
+MIN_LOSS_SHARE = {"gradual": 0.9, "mixed": 0.55, "abrupt": 0.3}
+
+
+def test_count_loss_emerges_in_the_default_family(mode_runs) -> None:
+    mode, runs = mode_runs
     per_crossing = []
-    for (sc, _), rec in default_runs.items():
+    for (sc, _), rec in runs.items():
         c = rec.columns
         keep = away_from_edges(rec)
         for i in (1, 2):
@@ -346,7 +359,7 @@ def test_count_loss_emerges_in_the_default_family(default_runs) -> None:
             per_crossing.append(abs(err) / crossings)
     lost = np.array(per_crossing)
     assert (lost <= 2.0).all()
-    assert (lost >= 1.0).mean() >= 0.9, np.unique(lost, return_counts=True)
+    assert (lost >= 1.0).mean() >= MIN_LOSS_SHARE[mode], np.unique(lost, return_counts=True)
 
 
 def test_truth_valid_covers_every_noise_free_distortion(monkeypatch) -> None:
@@ -385,3 +398,77 @@ def test_long_family_zones_overlap() -> None:
         c = rec.columns
         assert (~c["truth_s1_valid"] & ~c["truth_s2_valid"]).sum() > 20
         assert zone_margin_mm(rec) < 0.0
+
+
+# --------------------------------------------------------------------------- distortion shapes
+
+JUMP_SEEDS = range(6)
+DISTORTED_DEG = 5.0  # a distorted zone starts where the phase error first exceeds this
+MIN_ABRUPT_JUMP_DEG = 10.0  # every abrupt crossing starts with at least this jump
+BIG_JUMP_DEG = 20.0
+
+
+def first_jumps(distortion: str, seeds: range = JUMP_SEEDS,
+                speeds: tuple[float | None, ...] = (None,)) -> list[float]:
+    """Largest phase change over <= 2 samples at the first distorted sample of every zone."""
+    out = []
+    for sc in SCENARIOS:
+        for seed in seeds:
+            for speed in speeds:
+                rec = simulate_longstator(sc, seed=seed, noise="low", distortion=distortion,
+                                          speed_kmh=speed)
+                c = rec.columns
+                for i in (1, 2):
+                    err = np.abs(circ_err_deg(c[f"s{i}_phase"], c["truth_phase_deg"]))
+                    emi = c[f"truth_s{i}_emi"]
+                    for a, b in invalid_runs(c[f"truth_s{i}_valid"]):
+                        hit = np.flatnonzero((err[a:b + 1] > DISTORTED_DEG) & ~emi[a:b + 1])
+                        assert len(hit), (sc, seed, i)
+                        k = a + int(hit[0])
+                        if a == 0 or k < 2:
+                            continue  # the run starts inside the zone: no onset to look at
+                        # phase change within <= 2 samples, from sample k-2 or k-1 to sample
+                        # k, k+1 or k+2 (the demodulator lag spreads a jump over 2 samples)
+                        ph = c[f"s{i}_phase"]
+                        out.append(max(
+                            float(np.abs(circ_err_deg(ph[j:j + 3][1:], ph[j])).max())
+                            for j in (k - 2, k - 1, k)))
+    return out
+
+
+def test_abrupt_crossings_start_with_a_jump() -> None:
+    jumps = np.array(first_jumps("abrupt", speeds=(None, 1.0, 20.0)))
+    assert jumps.min() >= MIN_ABRUPT_JUMP_DEG, np.sort(jumps)[:5]
+    assert (jumps >= BIG_JUMP_DEG).any()
+
+
+def test_gradual_crossings_have_no_jump() -> None:
+    jumps = np.array(first_jumps("gradual", speeds=(None, 1.0, 20.0)))
+    assert jumps.max() < 5.0, np.sort(jumps)[-5:]
+
+
+def test_mixed_gives_both_shapes() -> None:
+    jumps = np.array(first_jumps("mixed", seeds=range(10)))
+    assert (jumps >= MIN_ABRUPT_JUMP_DEG).sum() >= 0.2 * len(jumps)
+    assert (jumps < 5.0).sum() >= 0.2 * len(jumps)
+
+
+@pytest.mark.parametrize("distortion", DISTORTIONS)
+def test_distortion_is_deterministic_and_validated(distortion: str) -> None:
+    a = simulate_longstator("constant", seed=3, distortion=distortion)
+    b = simulate_longstator("constant", seed=3, distortion=distortion)
+    for name in a.columns:
+        np.testing.assert_array_equal(a.columns[name], b.columns[name])
+    with pytest.raises(InputError, match="gradual, abrupt, mixed"):
+        simulate_longstator(distortion="sudden")
+
+
+def test_gradual_keeps_the_previous_physics() -> None:
+    # the end faces draw from their own stream: gradual runs see the same sensor, motion and
+    # noise as the other modes; abrupt only changes the samples near the gap
+    g = simulate_longstator("constant", seed=1, distortion="gradual").columns
+    a = simulate_longstator("constant", seed=1, distortion="abrupt").columns
+    assert len(g["t"]) == len(a["t"])
+    both = g["truth_s1_valid"] & a["truth_s1_valid"]
+    np.testing.assert_array_equal(g["s1_phase"][both], a["s1_phase"][both])
+    assert not np.array_equal(g["s1_phase"], a["s1_phase"])

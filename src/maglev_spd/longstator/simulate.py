@@ -11,8 +11,13 @@ The simulator models the sensor at the coil level and lets the gap behaviour *em
    pitch τ; a pair is a ``+`` coil at ``u`` and a ``−`` coil at ``u + τ/2`` (the ``c`` pairs are
    shifted by τ/4). A coil reads ``b_air + b(g)·⟨ι·permeance⟩_w``, the average over its window of
    width ``w``. Over iron the pair cancels the DC term; a pair straddling a gap edge does not,
-   and pairs over the gap lose their modulation — so abrupt jumps, fading amplitude and the
-   lost tooth-slot count all follow from the geometry.
+   and pairs over the gap lose their modulation — so fading amplitude, a gradual stall of
+   the phase and the lost tooth-slot count all follow from the geometry. End faces
+   (``distortion``): the solid end plates and end-winding loops at each gap edge, a 2–6 mm
+   strip on the gap side, shield a coil whose window touches them, so its reading drops
+   sharply by 2–3 × b(g0) and the phase jumps by ~10–24° within two samples (the size is set
+   by the tooth-slot phase at which the first coil meets the face; one coil moves only one
+   channel, so 20° is not reached at every gap).
 4. **Electronics.** Amplitude demodulation with a first-order lag, electronic offsets, additive
    noise, EMI impulses, 12-bit ADC; then the sensor's own nominal calibration (gain and zero
    offset for the nominal suspension gap), ``phase = 60·atan2(s, c)/2π mod 60`` and a
@@ -734,6 +739,10 @@ def simulate_longstator(
     sensor_family
         Family :meth:`SensorModel.random` draws from when ``sensor`` is None: ``"compact"``
         (the two sensors' zones never overlap) or ``"long"`` (the hard case: they overlap).
+    distortion
+        One of :data:`DISTORTIONS`: ``"gradual"`` (no end-face effect: the phase stalls
+        smoothly), ``"abrupt"`` (end faces at every gap edge: every crossing starts with a
+        phase jump) or ``"mixed"`` (each gap abrupt with probability 0.5).
 
     Returns
     -------
@@ -748,8 +757,8 @@ def simulate_longstator(
     Raises
     ------
     InputError
-        Unknown scenario or noise level, out-of-range duration or speed, or a sensor model
-        whose coil window does not fit the tooth-slot period.
+        Unknown scenario, noise level or distortion, out-of-range duration or speed, or a
+        sensor model whose coil window does not fit the tooth-slot period.
 
     References
     ----------
