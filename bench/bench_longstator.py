@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from maglev_spd.longstator.switching import PaperSwitcher
+from maglev_spd.longstator.voting import VotingSwitcher
 
 SAMPLE_PERIOD_S = 5e-4
 
@@ -86,6 +87,7 @@ def main() -> None:
     PaperSwitcher("simplified").process(*[a[:1000] for a in arrays])
     PaperSwitcher("full").process(*[a[:1000] for a in arrays])
     PaperSwitcher("prediction").process(*[a[:1000] for a in arrays])
+    VotingSwitcher().process(*[a[:1000] for a in arrays])
     rows = []
     block = round(0.02 / SAMPLE_PERIOD_S)  # 20 ms blocks = 40 samples
     for det in ("simplified", "full", "prediction"):

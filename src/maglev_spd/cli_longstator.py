@@ -227,6 +227,9 @@ def evaluate(
     suite: Annotated[
         str | None, typer.Option(help="Run a seeded suite instead: quick, standard or full.")
     ] = None,
+    distortion: Annotated[
+        str, typer.Option(help="Suite only: gap distortion shape: mixed, abrupt or gradual.")
+    ] = "mixed",
     out_dir: Annotated[
         Path,
         typer.Option("--out", help="Where a suite writes its summary (summary.md, summary.json)."),
@@ -237,7 +240,7 @@ def evaluate(
 ) -> None:
     """Score a result against the truth of its recording, or run a suite (design.md §6)."""
     if suite is not None:
-        _evaluate_suite(suite, out_dir)
+        _evaluate_suite(suite, out_dir, distortion)
         return
     from maglev_spd.evaluation.longstator import evaluate_switching
 
@@ -294,10 +297,10 @@ def suite_markdown(name: str, agg: dict[str, dict[str, object]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _evaluate_suite(name: str, out_dir: Path) -> None:
+def _evaluate_suite(name: str, out_dir: Path, distortion: str) -> None:
     from maglev_spd.evaluation.suite_longstator import aggregate, run_suite, suite_cases
 
-    cases = suite_cases(name)
+    cases = suite_cases(name, distortion)
     with progress_bar() as bar:
         task = bar.add_task(f"suite {name}", total=len(cases))
         results = run_suite(cases, progress=lambda done: bar.update(task, completed=done))
@@ -305,7 +308,7 @@ def _evaluate_suite(name: str, out_dir: Path) -> None:
     rows = {det: {**m, "delays_samples": m["delays_samples"]} for det, m in agg.items()}
     console.print(metrics_table(rows, f"long-stator suite {name}: {len(cases)} runs"))
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "summary.md").write_text(suite_markdown(name, agg))
+    (out_dir / "summary.md").write_text(suite_markdown(f"{name}, {distortion} distortion", agg))
     per_case = [
         {
             "case": c.name,

@@ -106,13 +106,18 @@ class SwitchingConfig(_Strict):
         0.5, ge=0.0, le=1.0, description="c of Eq. 12, k' = k + int(c(2^{j+1}N - 1)) [-]."
     )
     product_threshold: float = Field(
-        10.0, gt=0.0, le=1e6, description="Threshold T on the multiscale product [deg²]."
+        40.0,
+        gt=0.0,
+        le=1e6,
+        description="Threshold T on the multiscale product [deg²]. Paper A uses 10 for its "
+        "sensor; on ours T = 10 is crossed by noise and motion (measured in docs/longstator.md)",
     )
     prediction_threshold_deg: float = Field(
-        20.0,
+        8.0,
         gt=0.0,
         le=360.0,
-        description="Threshold on |prediction error| for 'prediction' and 'full' [deg].",
+        description="Threshold on |prediction error| for 'prediction' and 'full' (paper A gives "
+        "none; end-face jumps are 10-24 deg) [deg].",
     )
     spike_tolerance_deg: float = Field(
         12.0,
@@ -128,15 +133,21 @@ class SwitchingConfig(_Strict):
         "within this distance of the period boundary 0/60 [deg].",
     )
     recovery_samples: int = Field(
-        40,
+        4,
         ge=1,
         le=100000,
-        description="A switched-away sensor is re-admitted after its "
-        "statistic stayed below threshold for this many samples after leaving the gap [samples].",
+        description="Paper switcher: a distorted sensor is compared again after its detector "
+        "stayed quiet this long, and re-admitted after agreeing this long; must be shorter "
+        "than the travel between the two sensors' gap zones (about 40 mm = 7 samples at "
+        "20 km/h) [samples].",
     )
     voting_gate_deg: float = Field(
         6.0, gt=0.0, le=30.0, description="Voting: a sensor matches the motion prediction "
         "within this [deg].",
+    )
+    voting_readmit_samples: int = Field(
+        40, ge=1, le=100000, description="Voting: agreeing samples before a masked sensor is "
+        "re-admitted (its count re-synchronised) [samples].",
     )
     voting_max_coast_samples: int = Field(
         10, ge=0, le=10000, description="Voting: samples of coasting on the prediction "

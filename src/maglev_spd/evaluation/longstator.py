@@ -12,7 +12,8 @@ Definitions (all in samples of the recording):
   widened by
   ``margin_samples``; *switching delay* = detection − first distorted sample; a distorted
   zone without detection is a *missed switch*.
-- *false switch*: a ``switch`` event away from a sensor that is not inside any widened zone;
+- *false switch*: a ``switch`` event away from a sensor (the event's value) that is not
+  inside any of its widened zones (a switch from "no sensor" after an alarm is not one);
   *false detections*: ``distortion`` events outside every widened zone.
 - *count slips*: over the maximal runs where both sensors are valid, the sum of the changes
   of the run's typical count error ``round(e / 60)`` (starting from 0).
@@ -169,9 +170,10 @@ def evaluate_switching(
                 excluded[first : first + exclude_samples] = True
     sw = codes == _KIND["switch"]
     false_sw = 0
-    for idx, new in zip(ev_index[sw], ev_sensor[sw], strict=True):
-        old = 3 - new
-        if not in_zone[old - 1][idx] and idx > 0:
+    ev_value = np.asarray(events.get("value", np.zeros(len(ev_index), np.int64)), np.int64)
+    for idx, old in zip(ev_index[sw], ev_value[sw], strict=True):
+        # a switch event's value is the sensor switched away from (0: from no sensor)
+        if old in (1, 2) and not in_zone[old - 1][idx]:
             false_sw += 1
     dist = np.isin(codes, _DETECTION)
     false_det = sum(

@@ -30,10 +30,11 @@ class Case:
     scenario: str
     noise: str
     seed: int
+    distortion: str = "mixed"
 
     @property
     def name(self) -> str:
-        return f"{self.scenario}/{self.noise}/seed{self.seed}"
+        return f"{self.scenario}/{self.noise}/{self.distortion}/seed{self.seed}"
 
 
 def suite_cases(name: str) -> list[Case]:
@@ -56,7 +57,8 @@ def run_case(
     from maglev_spd.longstator.simulate import simulate_longstator
 
     vehicle = vehicle or VehicleConfig()
-    rec = simulate_longstator(case.scenario, seed=case.seed, noise=case.noise, vehicle=vehicle)
+    rec = simulate_longstator(case.scenario, seed=case.seed, noise=case.noise, vehicle=vehicle,
+                              distortion=case.distortion)
     out = {}
     for det in detectors:
         sw = switcher_from_config(vehicle.longstator, vehicle.switching, det)
@@ -129,6 +131,7 @@ def aggregate(results: list[tuple[Case, dict[str, dict]]]) -> dict[str, dict[str
             "pnr_median_over_p999": float(np.median(peaks) / max(np.median(noise_p999), 1e-12))
             if len(peaks)
             else float("nan"),
+            "peak_min": float(np.min(peaks)) if len(peaks) else float("nan"),
             "worst_case": worst[0].name,
         }
     return table

@@ -367,7 +367,7 @@ def switcher_from_config(
             sensor_spacing_periods=sensors.sensor_spacing_periods,
             count_modulus=sensors.count_modulus,
             gate_deg=switching.voting_gate_deg,
-            readmit_samples=switching.recovery_samples,
+            readmit_samples=switching.voting_readmit_samples,
             max_coast_samples=switching.voting_max_coast_samples,
             spike_tolerance_deg=switching.spike_tolerance_deg,
             spike_edge_window_deg=switching.spike_edge_window_deg,
