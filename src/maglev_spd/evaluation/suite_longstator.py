@@ -37,14 +37,21 @@ class Case:
         return f"{self.scenario}/{self.noise}/{self.distortion}/seed{self.seed}"
 
 
-def suite_cases(name: str) -> list[Case]:
-    """The cases of a named suite."""
-    from maglev_spd.longstator.simulate import NOISE_LEVELS, SCENARIOS
+def suite_cases(name: str, distortion: str = "mixed") -> list[Case]:
+    """The cases of a named suite: every scenario × noise level × seed, one distortion mode."""
+    from maglev_spd.longstator.simulate import DISTORTIONS, NOISE_LEVELS, SCENARIOS
 
     if name not in SUITES:
         raise ConfigError(f"suite {name!r} unknown; choose one of {', '.join(SUITES)}")
+    if distortion not in DISTORTIONS:
+        raise ConfigError(
+            f"distortion {distortion!r} unknown; choose one of {', '.join(DISTORTIONS)}"
+        )
     return [
-        Case(s, z, seed) for s in SCENARIOS for z in NOISE_LEVELS for seed in range(SUITES[name])
+        Case(s, z, seed, distortion)
+        for s in SCENARIOS
+        for z in NOISE_LEVELS
+        for seed in range(SUITES[name])
     ]
 
 
