@@ -18,7 +18,8 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   unless the trailing sensor is clearly the inconsistent one (an EMI hit: off the
   prediction by more than ``tol`` and twice as far as the leading one). The exception is
   the same gap reaching the trailing sensor: 3 periods (180°) behind the place where the
-  leading sensor was masked, the trailing sensor is the one entering. ``tol`` adapts to
+  leading sensor was masked at a gap (one whose count it lost), the trailing sensor is the
+  one entering. ``tol`` adapts to
   the measured disagreement noise of the two healthy sensors:
   ``tol = clip(k_sigma · σ_d, tol_min_deg, tol_max_deg)``.
 - An inconsistent sensor is *masked* at once — on the first distorted sample, with no
@@ -63,7 +64,7 @@ from maglev_spd.stage import Outputs, Stage
 __all__ = ["VotingSwitcher"]
 
 _WARMUP_SAMPLES = 50
-_SAME_GAP_DEG = 90.0  # the trailing sensor meets a gap within 1.5 periods of 3τ behind
+_SAME_GAP_DEG = 60.0  # the trailing sensor meets a gap within 1 period of 3τ behind
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
 
 
@@ -97,6 +98,7 @@ def _vote_kernel(
     [12] direction of travel (+1 forward: sensor 1 leads, -1 reverse).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
+    masked at a gap (its count was corrected afterwards) [deg], [5:7] where each was last
     masked [deg]. ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -110,8 +112,7 @@ def _vote_kernel(
             sf[0] = u1[s]  # so that the first prediction x + v is sensor 1's first value
             sf[1] = 0.0
             sf[2] = (0.5 * tol_min / k_sigma) ** 2
-            sf[3] = np.inf
-            sf[4] = np.inf
+            sf[3:7] = np.inf
         r1 = u1[s] + 60.0 * st[6]
         r2 = u2[s] + 60.0 * (st[7] + spacing)
         r = (r1, r2)
@@ -169,7 +170,7 @@ def _vote_kernel(
             if bad:
                 st[4 + i] = 1
                 st[8 + i] = 0
-                sf[3 + i] = pred
+                sf[5 + i] = pred  # where it was masked; a gap only if its count is corrected
                 _emit(ev, n_ev, n, 9, i + 1, 0)
         if chosen != 0:
             y = r[chosen - 1]
@@ -199,6 +200,7 @@ def _vote_kernel(
                         if st[8 + i] >= need:
                             if delta != 0:
                                 st[6 + i] += delta
+                                sf[3 + i] = sf[5 + i]  # a count was lost: it was a gap
                                 _emit(ev, n_ev, n, 2, i + 1, delta)
                             st[4 + i] = 0
                             _emit(ev, n_ev, n, 7, i + 1, 0)
@@ -349,7 +351,7 @@ class VotingSwitcher(Stage):
     def _reset(self) -> None:
         for c in self._conv:
             c.reset()
-        self._state = {"st": np.zeros(13, np.int64), "sf": np.zeros(5)}
+        self._state = {"st": np.zeros(13, np.int64), "sf": np.zeros(7)}
 
     def snapshot(self) -> dict[str, np.ndarray]:
         snap = {k: v.copy() for k, v in self._state.items()}
