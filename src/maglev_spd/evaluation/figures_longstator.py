@@ -148,6 +148,7 @@ def write_longstator_figures(
 
     # Fig. 12: the two-sensor switching result over both sensors' crossings
     run = run_switching(columns, switcher_from_config(vehicle.longstator, sw_cfg, "simplified"))
+    vote = run_switching(columns, switcher_from_config(vehicle.longstator, sw_cfg, "voting"))
     zones = []
     for i in (1, 2):
         key = f"truth_s{i}_valid"
@@ -165,15 +166,26 @@ def write_longstator_figures(
     )
     axs[0].plot(k2, columns["s1_phase"][w2], "r--", lw=0.9, label="sensor 1")
     axs[0].plot(k2, columns["s2_phase"][w2], "b-", lw=0.9, alpha=0.7, label="sensor 2")
-    axs[0].plot(k2, run.output["phase_deg"][w2], "k-", lw=1.3, label="switched output")
+    axs[0].plot(k2, run.output["phase_deg"][w2], "k-", lw=1.3, label="paper A (simplified)")
+    axs[0].plot(k2, vote.output["phase_deg"][w2], "g:", lw=1.3, label="voting")
     axs[0].set(ylabel="phase [deg]", title="Two-sensor switching (cf. paper A Fig. 12)")
     axs[0].legend(loc="upper right")
     if truth is not None:
-        err = run.output["phase_unwrapped_deg"] - truth
-        axs[1].plot(k2, err[w2], "k-", lw=1)
+        axs[1].plot(
+            k2,
+            (run.output["phase_unwrapped_deg"] - truth)[w2],
+            "k-",
+            lw=1,
+            label="paper A (simplified)",
+        )
+        axs[1].plot(
+            k2, (vote.output["phase_unwrapped_deg"] - truth)[w2], "g-", lw=1, label="voting"
+        )
         axs[1].set(ylabel="output error [deg]")
-    axs[2].step(k2, run.output["active"][w2], "g-", where="post", label="active sensor")
-    axs[2].plot(k2, run.output["alarm"][w2].astype(int) * 0.5, "m-", lw=1, label="alarm")
+        axs[1].legend(loc="lower left")
+    axs[2].step(k2, run.output["active"][w2], "k-", where="post", label="active (paper)")
+    axs[2].step(k2, vote.output["active"][w2] + 0.05, "g-", where="post", label="active (voting)")
+    axs[2].plot(k2, run.output["alarm"][w2].astype(int) * 0.5, "m-", lw=1, label="alarm (paper)")
     axs[2].set(xlabel="sample k", ylabel="active", yticks=[0, 1, 2])
     axs[2].legend(loc="upper right")
     paths.append(_save(fig, out_dir / "fig12_switching_result.png"))
