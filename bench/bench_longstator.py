@@ -90,13 +90,18 @@ def main() -> None:
     VotingSwitcher().process(*[a[:1000] for a in arrays])
     rows = []
     block = round(0.02 / SAMPLE_PERIOD_S)  # 20 ms blocks = 40 samples
-    for det in ("simplified", "full", "prediction"):
+    makers = {
+        f"PaperSwitcher({d})": (lambda d=d: PaperSwitcher(d))
+        for d in ("simplified", "full", "prediction")
+    }
+    makers["VotingSwitcher()"] = VotingSwitcher
+    for name, make in makers.items():
         for blk, label in ((block, "20 ms blocks"), (args.samples, "one block")):
-            dt = time_blocks(lambda d=det: PaperSwitcher(d), arrays, blk)
+            dt = time_blocks(make, arrays, blk)
             ns = dt / args.samples * 1e9
             rows.append(
                 {
-                    "stage": f"PaperSwitcher({det})",
+                    "stage": name,
                     "mode": label,
                     "ns_per_sample": ns,
                     "fraction_of_500us_budget": ns * 1e-9 / SAMPLE_PERIOD_S,

@@ -17,8 +17,9 @@ from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shorts
 
 def main() -> None:
     v, ln = VehicleConfig(), LineConfig()
-    sim = simulate_shortstator(v, ln, ShortStatorScenario(speed_kmh=60, distance_m=100.0,
-                                                          points=[1, 2, 3, 4]))
+    sim = simulate_shortstator(
+        v, ln, ShortStatorScenario(speed_kmh=60, distance_m=100.0, points=[1, 2, 3, 4])
+    )
     c = sim.recording.columns
     chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
     analyze_gaps(c["t"][:2000], {1: [g[:2000] for g in chans[1]]}, v, ln)  # warm up (JIT)
@@ -34,9 +35,15 @@ def main() -> None:
     n_points = len(v.levitation_points)
     # whole default train: the cost scales with points × probes × samples
     rt = duration / (best * n_points / len(chans))
-    out = {"ns_per_sample_per_probe": ns, "samples": n, "points_run": len(chans),
-           "sample_rate_hz": v.gap_sensor.sample_rate_hz, "train_points": n_points,
-           "real_time_factor_default_train": rt, "seconds": best}
+    out = {
+        "ns_per_sample_per_probe": ns,
+        "samples": n,
+        "points_run": len(chans),
+        "sample_rate_hz": v.gap_sensor.sample_rate_hz,
+        "train_points": n_points,
+        "real_time_factor_default_train": rt,
+        "seconds": best,
+    }
     print(json.dumps(out, indent=2))
 
 
