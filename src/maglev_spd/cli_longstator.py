@@ -237,10 +237,11 @@ def evaluate(
     json_out: Annotated[
         Path | None, typer.Option("--json", help="Also write the metrics as JSON here.")
     ] = None,
+    vehicle: VehicleOpt = None,
 ) -> None:
     """Score a result against the truth of its recording, or run a suite (design.md §6)."""
     if suite is not None:
-        _evaluate_suite(suite, out_dir, distortion)
+        _evaluate_suite(suite, out_dir, distortion, load_vehicle(vehicle))
         return
     from maglev_spd.evaluation.longstator import evaluate_switching
 
@@ -297,13 +298,15 @@ def suite_markdown(name: str, agg: dict[str, dict[str, object]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _evaluate_suite(name: str, out_dir: Path, distortion: str) -> None:
+def _evaluate_suite(name: str, out_dir: Path, distortion: str, vehicle: VehicleConfig) -> None:
     from maglev_spd.evaluation.suite_longstator import aggregate, run_suite, suite_cases
 
     cases = suite_cases(name, distortion)
     with progress_bar() as bar:
         task = bar.add_task(f"suite {name}", total=len(cases))
-        results = run_suite(cases, progress=lambda done: bar.update(task, completed=done))
+        results = run_suite(
+            cases, vehicle=vehicle, progress=lambda done: bar.update(task, completed=done)
+        )
     agg = aggregate(results)
     rows = {det: {**m, "delays_samples": m["delays_samples"]} for det, m in agg.items()}
     console.print(metrics_table(rows, f"long-stator suite {name}: {len(cases)} runs"))
