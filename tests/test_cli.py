@@ -68,3 +68,20 @@ def test_simulate_switch_evaluate_report(
     code, text, _ = run(["report", str(rec), "--out", str(tmp_path / "fig")], capsys)
     assert code == 0
     assert len(list((tmp_path / "fig").glob("fig*.png"))) == 7
+
+
+def test_suite_report_and_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "suite"
+    code, text, _ = run(
+        ["evaluate", "--suite", "quick", "--distortion", "abrupt", "--out", str(out)], capsys
+    )
+    assert code == 0 and "long-stator suite quick" in text
+    for name in ("report.html", "summary.md", "summary.json", "delays.png"):
+        assert (out / name).exists(), name
+    md = (out / "summary.md").read_text()
+    assert "by crossing speed" in md and "voting" in md
+    rec = tmp_path / "case.parquet"
+    code, _, _ = run(["evaluate", "--replay", "reverse/low/abrupt/seed0", "-o", str(rec)], capsys)
+    assert code == 0 and read_table(rec)[0]["truth_speed_mps"].min() < 0
+    code, _, err = run(["evaluate", "--replay", "reverse/seed0"], capsys)
+    assert code == 2 and "expected scenario/noise/distortion/seedN" in err

@@ -237,9 +237,27 @@ def evaluate(
     json_out: Annotated[
         Path | None, typer.Option("--json", help="Also write the metrics as JSON here.")
     ] = None,
+    replay: Annotated[
+        str | None,
+        typer.Option(
+            help="Regenerate one suite case's recording (e.g. constant/high/mixed/"
+            "seed3) into the file given by -o."
+        ),
+    ] = None,
+    replay_out: Annotated[
+        Path | None, typer.Option("-o", help="Recording written by --replay.")
+    ] = None,
     vehicle: VehicleOpt = None,
 ) -> None:
-    """Score a result against the truth of its recording, or run a suite (design.md §6)."""
+    """Score a result against the truth of its recording, run a seeded suite with every
+    algorithm (report.html, summary.md), or regenerate one suite case (design.md §6)."""
+    if replay is not None:
+        from maglev_spd.evaluation.suite_longstator import parse_case, simulate_case
+
+        target = replay_out or Path("replay.parquet")
+        write_recording(simulate_case(parse_case(replay), load_vehicle(vehicle)), target)
+        console.print(f"wrote {target} (case {replay})")
+        return
     if suite is not None:
         _evaluate_suite(suite, out_dir, distortion, load_vehicle(vehicle))
         return
@@ -276,30 +294,9 @@ def evaluate(
         json_out.write_text(json.dumps(m.as_dict(), indent=2))
 
 
-def suite_markdown(name: str, agg: dict[str, dict[str, object]]) -> str:
-    """The suite's headline table as Markdown."""
-    lines = [
-        f"# Long-stator suite `{name}`",
-        "",
-        "| algorithm | runs | crossings (distorted) | count slips | false switches | "
-        "false detections | missed switches | delay median / p99 [samples] | "
-        "max phase error [deg] | max excl. entries [deg] | alarm samples | "
-        "peak / noise p99.9 | worst case |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for det, m in agg.items():
-        lines.append(
-            f"| {det} | {m['runs']} | {m['gap_crossings']} ({m['distorted_crossings']}) | "
-            f"{m['count_slips']} | {m['false_switches']} | {m['false_detections']} | "
-            f"{m['missed_switches']} | {m['delay_median']:.1f} / {m['delay_p99']:.1f} | "
-            f"{m['max_phase_error_deg']:.1f} | {m['max_phase_error_excl_deg']:.1f} | "
-            f"{m['alarm_samples']} | {m['pnr_median_over_p999']:.1f} | {m['worst_case']} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
 def _evaluate_suite(name: str, out_dir: Path, distortion: str, vehicle: VehicleConfig) -> None:
-    from maglev_spd.evaluation.suite_longstator import aggregate, run_suite, suite_cases
+    from maglev_spd.evaluation.report_longstator import write_suite_report
+    from maglev_spd.evaluation.suite_longstator import run_suite, suite_cases
 
     cases = suite_cases(name, distortion)
     with progress_bar() as bar:
@@ -307,22 +304,9 @@ def _evaluate_suite(name: str, out_dir: Path, distortion: str, vehicle: VehicleC
         results = run_suite(
             cases, vehicle=vehicle, progress=lambda done: bar.update(task, completed=done)
         )
-    agg = aggregate(results)
-    rows = {det: {**m, "delays_samples": m["delays_samples"]} for det, m in agg.items()}
-    console.print(metrics_table(rows, f"long-stator suite {name}: {len(cases)} runs"))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "summary.md").write_text(suite_markdown(f"{name}, {distortion} distortion", agg))
-    per_case = [
-        {
-            "case": c.name,
-            **{d: {k: v for k, v in m.items() if k != "delays_samples"} for d, m in r.items()},
-        }
-        for c, r in results
-    ]
-    (out_dir / "summary.json").write_text(
-        json.dumps({"aggregate": agg, "cases": per_case}, indent=1, default=float)
-    )
-    console.print(f"wrote {out_dir / 'summary.md'} and {out_dir / 'summary.json'}")
+    agg = write_suite_report(out_dir, f"{name}, {distortion} distortion", results)
+    console.print(metrics_table(agg, f"long-stator suite {name}: {len(cases)} runs"))
+    console.print(f"wrote {out_dir / 'report.html'}, summary.md and summary.json")
 
 
 @app.command()

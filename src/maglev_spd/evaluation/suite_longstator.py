@@ -15,8 +15,23 @@ from maglev_spd.errors import ConfigError
 from maglev_spd.evaluation.longstator import evaluate_switching
 from maglev_spd.longstator.run import run_switching
 from maglev_spd.longstator.switching import switcher_from_config
+from maglev_spd.recording import Recording
 
-__all__ = ["SUITES", "Case", "aggregate", "run_case", "run_suite", "suite_cases"]
+__all__ = [
+    "SPEED_BANDS_KMH",
+    "SUITES",
+    "Case",
+    "aggregate",
+    "by_group",
+    "parse_case",
+    "run_case",
+    "run_suite",
+    "simulate_case",
+    "suite_cases",
+]
+
+#: speed bands of the report [km/h]
+SPEED_BANDS_KMH = ((0.0, 5.0), (5.0, 10.0), (10.0, 15.0), (15.0, 21.0))
 
 DETECTOR_NAMES = ("prediction", "full", "simplified", "voting")
 #: name -> seeds per (scenario, noise level)
@@ -55,17 +70,41 @@ def suite_cases(name: str, distortion: str = "mixed") -> list[Case]:
     ]
 
 
+def parse_case(name: str) -> Case:
+    """The case of a name as reports list it: ``scenario/noise/distortion/seedN``."""
+    parts = name.split("/")
+    if len(parts) != 4 or not parts[3].startswith("seed") or not parts[3][4:].isdigit():
+        raise ConfigError(
+            f"case {name!r}: expected scenario/noise/distortion/seedN, "
+            "e.g. constant/high/mixed/seed3"
+        )
+    return Case(parts[0], parts[1], int(parts[3][4:]), parts[2])
+
+
+def simulate_case(case: Case, vehicle: VehicleConfig | None = None) -> Recording:
+    """The recording of one case (the same one the suite scored)."""
+    from maglev_spd.longstator.simulate import simulate_longstator
+
+    return simulate_longstator(
+        case.scenario,
+        seed=case.seed,
+        noise=case.noise,
+        vehicle=vehicle or VehicleConfig(),
+        distortion=case.distortion,
+    )
+
+
 def run_case(
     case: Case,
     detectors: Iterable[str] = DETECTOR_NAMES,
     vehicle: VehicleConfig | None = None,
 ) -> dict[str, dict]:
-    """Simulate one case and score every algorithm on it."""
-    from maglev_spd.longstator.simulate import simulate_longstator
-
+    """Simulate one case and score every algorithm on it (plus its crossing speed)."""
     vehicle = vehicle or VehicleConfig()
-    rec = simulate_longstator(case.scenario, seed=case.seed, noise=case.noise, vehicle=vehicle,
-                              distortion=case.distortion)
+    rec = simulate_case(case, vehicle)
+    in_zone = ~(rec.columns["truth_s1_valid"] & rec.columns["truth_s2_valid"])
+    speeds = np.abs(rec.columns["truth_speed_mps"][in_zone]) * 3.6
+    crossing_kmh = float(np.mean(speeds)) if len(speeds) else 0.0
     out = {}
     for det in detectors:
         sw = switcher_from_config(vehicle.longstator, vehicle.switching, det)
@@ -78,7 +117,7 @@ def run_case(
             count_modulus=vehicle.longstator.count_modulus,
             statistics=run.statistics,
         )
-        out[det] = m.as_dict()
+        out[det] = {**m.as_dict(), "crossing_speed_kmh": crossing_kmh}
     return out
 
 
@@ -142,3 +181,23 @@ def aggregate(results: list[tuple[Case, dict[str, dict]]]) -> dict[str, dict[str
             "worst_case": worst[0].name,
         }
     return table
+
+
+def by_group(
+    results: list[tuple[Case, dict[str, dict]]], key: str
+) -> dict[str, dict[str, dict[str, object]]]:
+    """:func:`aggregate` per scenario (``key="scenario"``), noise level (``"noise"``) or
+    crossing-speed band (``"speed"``)."""
+    groups: dict[str, list[tuple[Case, dict[str, dict]]]] = {}
+    for case, res in results:
+        if key == "speed":
+            v = next(iter(res.values()))["crossing_speed_kmh"]
+            label = next(
+                f"{lo:.0f}-{hi:.0f} km/h"
+                for lo, hi in SPEED_BANDS_KMH
+                if lo <= v < hi or hi == SPEED_BANDS_KMH[-1][1]
+            )
+        else:
+            label = str(getattr(case, key))
+        groups.setdefault(label, []).append((case, res))
+    return {label: aggregate(rs) for label, rs in sorted(groups.items())}

@@ -1,0 +1,164 @@
+"""The long-stator suite report: Markdown summary and an HTML page with tables and figures."""
+
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from maglev_spd.evaluation.suite_longstator import Case, aggregate, by_group
+
+__all__ = ["write_suite_report"]
+
+_COLS = (
+    ("count_slips", "count slips"),
+    ("false_switches", "false switches"),
+    ("missed_switches", "missed switches"),
+    ("delay_median", "delay median [samples]"),
+    ("delay_p99", "delay p99 [samples]"),
+    ("max_phase_error_deg", "max phase error [deg]"),
+    ("alarm_samples", "alarm samples"),
+)
+
+
+def _fmt(v: object) -> str:
+    return f"{v:.1f}" if isinstance(v, float) else str(v)
+
+
+def _md_table(title: str, rows: dict[str, dict[str, dict[str, object]]]) -> list[str]:
+    """One row per (group, algorithm)."""
+    out = [
+        f"## {title}",
+        "",
+        "| group | algorithm | " + " | ".join(c[1] for c in _COLS) + " |",
+        "|---|---|" + "---|" * len(_COLS),
+    ]
+    for group, agg in rows.items():
+        for alg, m in agg.items():
+            out.append(f"| {group} | {alg} | " + " | ".join(_fmt(m[k]) for k, _ in _COLS) + " |")
+    return [*out, ""]
+
+
+def _html_table(title: str, rows: dict[str, dict[str, dict[str, object]]]) -> str:
+    head = "".join(f"<th>{html.escape(c[1])}</th>" for c in _COLS)
+    body = []
+    for group, agg in rows.items():
+        for alg, m in agg.items():
+            cells = "".join(f"<td>{_fmt(m[k])}</td>" for k, _ in _COLS)
+            body.append(f"<tr><td>{html.escape(group)}</td><td>{alg}</td>{cells}</tr>")
+    return (
+        f"<h2>{html.escape(title)}</h2><table><tr><th>group</th><th>algorithm</th>{head}"
+        f"</tr>{''.join(body)}</table>"
+    )
+
+
+def _figures(results: list[tuple[Case, dict[str, dict]]], out_dir: Path) -> list[str]:
+    algs = list(results[0][1])
+    per_scenario = by_group(results, "scenario")
+    fig, ax = plt.subplots(figsize=(9, 3.8))
+    width = 0.8 / len(algs)
+    for i, alg in enumerate(algs):
+        vals = [float(per_scenario[s][alg]["count_slips"]) for s in per_scenario]  # type: ignore[arg-type]
+        ax.bar(np.arange(len(per_scenario)) + i * width, vals, width, label=alg)
+    ax.set_xticks(np.arange(len(per_scenario)) + 0.4 - width / 2, list(per_scenario))
+    ax.set(ylabel="count slips", title="Count slips by scenario (lower is better)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out_dir / "slips_by_scenario.png", dpi=100)
+    plt.close(fig)
+    agg = aggregate(results)
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    for alg in algs:
+        d = np.asarray(agg[alg]["delays_samples"], float)
+        if len(d):
+            ax.hist(
+                np.clip(d, -10, 60),
+                bins=[float(b) for b in np.arange(-10.5, 61.5, 1.0)],
+                histtype="step",
+                label=alg,
+                lw=1.5,
+            )
+    ax.set(
+        xlabel="switching delay [samples] (clipped to [-10, 60])",
+        ylabel="crossings",
+        title="Delay from the first distorted sample to detection",
+    )
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out_dir / "delays.png", dpi=100)
+    plt.close(fig)
+    return ["slips_by_scenario.png", "delays.png"]
+
+
+def write_suite_report(
+    out_dir: Path, title: str, results: list[tuple[Case, dict[str, dict]]]
+) -> dict[str, dict[str, object]]:
+    """Write ``summary.md``, ``summary.json`` and ``report.html`` (+ PNGs) into ``out_dir``.
+
+    Returns the headline aggregate per algorithm.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    agg = aggregate(results)
+    groups = {
+        "all runs": {"all": agg},
+        "by scenario": by_group(results, "scenario"),
+        "by noise level": by_group(results, "noise"),
+        "by crossing speed": by_group(results, "speed"),
+    }
+    worst = sorted(
+        results, key=lambda cr: -max(float(m["max_phase_error_deg"]) for m in cr[1].values())
+    )[:8]
+    md = [
+        f"# Long-stator suite: {title}",
+        "",
+        f"{len(results)} runs, {next(iter(agg.values()))['gap_crossings']} gap crossings.",
+        "",
+    ]
+    for name, rows in groups.items():
+        md += _md_table(name, rows)
+    md += ["## Worst cases (replay with `maglev-spd evaluate --replay CASE -o rec.parquet`)", ""]
+    md += [
+        f"- `{c.name}`: "
+        + ", ".join(
+            f"{a} {float(m['max_phase_error_deg']):.1f} deg / {m['count_slips']} slips"
+            for a, m in r.items()
+        )
+        for c, r in worst
+    ]
+    (out_dir / "summary.md").write_text("\n".join(md) + "\n")
+    per_case = [
+        {
+            "case": c.name,
+            **{a: {k: v for k, v in m.items() if k != "delays_samples"} for a, m in r.items()},
+        }
+        for c, r in results
+    ]
+    (out_dir / "summary.json").write_text(
+        json.dumps({"aggregate": agg, "cases": per_case}, indent=1, default=float)
+    )
+    figs = _figures(results, out_dir)
+    worst_html = "".join(f"<li><code>{html.escape(c.name)}</code></li>" for c, _ in worst)
+    page = [
+        "<!doctype html><html><head><meta charset='utf-8'>",
+        f"<title>maglev-spd suite {html.escape(title)}</title><style>",
+        "body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;margin:1em 0}",
+        "td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}",
+        "</style></head><body>",
+        f"<h1>Long-stator suite: {html.escape(title)}</h1>",
+        f"<p>{len(results)} runs. Metrics as defined in "
+        "<code>maglev_spd.evaluation.longstator</code>.</p>",
+        *[_html_table(name, rows) for name, rows in groups.items()],
+        *[f"<p><img src='{f}' alt='{f}'></p>" for f in figs],
+        "<h2>Worst cases</h2><p>Regenerate one with <code>maglev-spd evaluate --replay CASE "
+        f"-o rec.parquet</code>.</p><ul>{worst_html}</ul>",
+        "</body></html>",
+    ]
+    (out_dir / "report.html").write_text("\n".join(page))
+    return agg
