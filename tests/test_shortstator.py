@@ -250,3 +250,38 @@ def test_cli_roundtrip(tmp_path):
     header = ev.read_text().splitlines()[0]
     want = "t,point,joint,speed_mps,position_m,width_mm,step_mm,probes,status"
     assert header.replace('"', "") == want
+
+
+def _crossings(probes, times, dur=0.003):
+    n = len(probes)
+    z = np.zeros(n, dtype=np.int64)
+    tc = np.asarray(times, dtype=float)
+    return [np.asarray(probes), tc, np.full(n, 15.0), np.full(n, 0.05), np.full(n, dur), z, z,
+            tc + dur / 2, np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0)]
+
+
+def test_passage_cut_by_stream_start_or_end_is_dropped():
+    # probe 4 alone, 2.6 ms after the first sample: probes 1-3 crossed before t0 (the
+    # default 60 km/h run's "logical probes 2, 3, 4 faulty" alarm at t = 0.003 s, point 9)
+    v = 60 / 3.6
+    tc = 0.0026 + (np.array([0.0, 0.08, 0.16, 0.24]) - 0.24) / v
+    est = PairSpeedEstimator(t0_s=0.0)
+    ev = est.process(*_crossings([4], tc[3:]))
+    nxt = 0.72 + np.array([0.0, 0.08, 0.16, 0.24]) / v
+    ev2 = est.process(*_crossings([1, 2, 3, 4], nxt))
+    assert len(ev["t"]) == 0 and list(ev2["status"]) == ["ok"]
+    # the same lone crossing long after the start is a fault, not a cut passage
+    late = PairSpeedEstimator(t0_s=-10.0)
+    late.process(*_crossings([4], tc[3:]))
+    ev3 = late.process(*_crossings([1, 2, 3, 4], nxt))
+    assert len(ev3["t"]) == 2 and "alarm" in str(ev3["status"][0])
+    # end: probes 1-2 of the last joint, then the recording ends
+    est.process(*_crossings([1, 2], 1.44 + np.array([0.0, 0.08]) / v))
+    assert len(est.flush()["t"]) == 0
+
+
+def test_default_run_has_no_startup_alarm():
+    # point 9 of the default line starts with probe 4 entering a joint (the others passed it)
+    ev, m = _run(_sim(speed_kmh=60.0, distance_m=20.0, points=[9, 10]))
+    assert all(s == "ok" for s in ev["status"]), set(ev["status"])
+    assert m["recall"] == 1.0 and m["precision"] == 1.0

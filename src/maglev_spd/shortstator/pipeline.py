@@ -93,7 +93,7 @@ class GapPointPipeline(Stage):
                                          range_max_mm=gs.range_max_mm)
         self._crossings = CrossingDetector(n, fs)
         self._speed = PairSpeedEstimator(tuple(gs.probe_offsets_mm), gs.footprint_mm, fs,
-                                         off_mm=self._crossings.off_mm)
+                                         off_mm=self._crossings.off_mm, t0_s=t0_s)
         self._position = PanelPositioner(self.panel_lengths_m, offset_m, initial_position_m,
                                          t0_s, initial_speed_mps, joint_positions_m, joint_ids)
         super().__init__()

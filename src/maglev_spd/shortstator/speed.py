@@ -6,6 +6,10 @@ belong to it (a probe already in the group, or a time the group's speed does not
 Travel direction follows from the order of the crossings; in reverse the probe order is
 reversed (*logical* probe ``k`` is physical probe ``P + 1 − k``) before the rules apply.
 
+A passage cut by the stream's start (the probes leading in the direction of travel crossed
+before the first sample) or end (the trailing ones not yet, at :meth:`flush`) is dropped:
+its missing probes are not marked faulty, the crossings present are a contiguous run of
+probes at the sensor's trailing (start) / leading (end) end, in the order of travel.
 A passage whose only crossings come from probes marked faulty is dropped (a noisy or
 dropping-out probe makes bumps of its own). Fault set ``F`` (logical probes) = probes marked by
 step 3 (any fault code during their bump
@@ -113,6 +117,9 @@ class PairSpeedEstimator(Stage):
     max_group_s
         Longest time a lone crossing waits for the next probe [s] (sensor length at
         0.3 km/h).
+    t0_s
+        Time of the stream's first sample [s], when known: the first passage is dropped as
+        cut by the start only if its missing leading probes could have crossed before it.
 
     Inputs: the outputs of :class:`~maglev_spd.shortstator.joints.CrossingDetector` in
     order ``probe, t_cross, peak_mm, area_mm_s, duration_s, code, fault_mask, t_emit,
@@ -133,6 +140,7 @@ class PairSpeedEstimator(Stage):
         sample_rate_hz: float = 5000.0,
         off_mm: float = 1.5,
         max_group_s: float = 3.0,
+        t0_s: float | None = None,
     ) -> None:
         offs = np.asarray(probe_offsets_mm, dtype=np.float64)
         if offs.ndim != 1 or len(offs) < 2 or np.any(np.diff(offs) <= 0):
@@ -143,6 +151,7 @@ class PairSpeedEstimator(Stage):
         self.sample_rate_hz = sample_rate_hz
         self.off_mm = off_mm
         self.max_group_s = max_group_s
+        self.t0_s = t0_s
         self._x = (offs - offs[0]) / 1000.0
         self._x.setflags(write=False)
         super().__init__()
@@ -157,7 +166,8 @@ class PairSpeedEstimator(Stage):
         self._state = {
             "grp": np.full((p, 5), np.nan),  # t_cross, peak, area, code, duration
             "mask": np.zeros(1, dtype=np.int64),
-            "count": np.zeros(2, dtype=np.int64),  # joints emitted, last direction + 1
+            # joints emitted, last direction + 1 (1 = unknown), passages closed so far
+            "count": np.array([0, 1, 0], dtype=np.int64),
             "steps": np.full((_STEP_BUF, 4), np.nan),
             "step_i": np.zeros(1, dtype=np.int64),
         }
@@ -190,13 +200,55 @@ class PairSpeedEstimator(Stage):
         near = have[np.argmin(np.abs(self._x[have] - self._x[j]))]
         return bool(abs(tc - pred) <= 0.5 * abs(pred - g[near, 0]) + 3.0 / self.sample_rate_hz)
 
-    def _close(self, out: dict[str, list[object]]) -> None:
+    def _truncated(self, have: list[int], at_end: bool) -> bool:
+        """Whether a passage is cut by the start (or end) of the stream, not by a fault.
+
+        At the start the probes that lead in the direction of travel may have crossed before
+        the first sample; at the end the trailing probes may not have crossed yet. Such a
+        passage has its crossings on a contiguous run of probes that touches the trailing
+        (start) or leading (end) end of the sensor, in the order that direction implies.
+        """
+        p = self.n_probes
+        g = self._state["grp"]
+        mask = int(self._state["mask"][0])
+        missing = [j for j in range(p) if j not in have]
+        if not missing or any(mask >> j & 1 for j in missing):
+            return False
+        order = sorted(have, key=lambda j: g[j, 0])
+        run = list(range(min(have), max(have) + 1))
+        if sorted(have) != run:
+            return False
+        fwd_ok = order == sorted(have)
+        rev_ok = order == sorted(have, reverse=True)
+        # forward: probe 1 leads; start cuts the leading probes, end cuts the trailing ones
+        if at_end:
+            return (fwd_ok and run[0] == 0) or (rev_ok and run[-1] == p - 1)
+        cut = (fwd_ok and run[-1] == p - 1) or (rev_ok and run[0] == 0)
+        if not cut or self.t0_s is None:
+            return cut
+        # the missing leading probes must have crossed before t0: the nearest one did so at
+        # most dx·duration/(0.75·footprint) before the first present crossing (|v| bound
+        # from the bump's duration, as in _fits)
+        i = order[0]
+        dx_mm = min(abs(self._x[m] - self._x[i]) for m in missing) * 1000.0
+        window = 2.5 * dx_mm * g[i, 4] / (0.75 * self.footprint_mm) + 3.0 / self.sample_rate_hz
+        return bool(g[i, 0] - window <= self.t0_s)
+
+    def _close(self, out: dict[str, list[object]], at_end: bool = False) -> None:
         st = self._state
         g = st["grp"]
         have = [j for j in range(self.n_probes) if np.isfinite(g[j, 0])]
         if not have:
             return
         p = self.n_probes
+        first = st["count"][2] == 0
+        st["count"][2] += 1
+        if (first or at_end) and self._truncated(have, at_end):
+            # a passage cut by the stream's start/end: its missing probes are not faulty,
+            # they crossed before the first sample (or will after the last); drop it
+            g[:] = np.nan
+            st["mask"][0] = 0
+            return
         mask = int(st["mask"][0])
         reason: dict[int, int] = {}
         for j in range(p):
@@ -331,7 +383,7 @@ class PairSpeedEstimator(Stage):
     def flush(self) -> Outputs:
         """Close the open passage (end of a recording)."""
         out: dict[str, list[object]] = {k: [] for k in EVENT_FIELDS}
-        self._close(out)
+        self._close(out, at_end=True)
         return _as_arrays(out)
 
 
