@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import numpy as np
@@ -33,6 +34,9 @@ def _sim(**kw: object):
 
 
 def _run(sim, **kw: object):
+    """Paper B's baseline stages unless ``speed``/``position`` say otherwise."""
+    kw.setdefault("speed", "pair")
+    kw.setdefault("position", "panel")
     c = sim.recording.columns
     chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
     ev = analyze_gaps(c["t"], chans, V, L, initial_position_m=float(c["truth_position_m"][0]),
@@ -68,8 +72,10 @@ def test_contract_crossings_and_pipeline(short_run, data):
     codes = ProbeFaultMonitor(4).process(*gaps)
     ins = [t, *[f[f"s{j}"] for j in range(1, 5)], *[codes[f"fault{j}"] for j in range(1, 5)]]
     check_stage_contract(lambda: CrossingDetector(4), ins, data)
-    check_stage_contract(lambda: GapPointPipeline(V, offset_m=1.0, initial_position_m=60.0),
-                         [t, *gaps], data)
+    for speed in ("pair", "lsq"):
+        check_stage_contract(functools.partial(GapPointPipeline, V, offset_m=1.0,
+                                               initial_position_m=60.0, speed=speed),
+                             [t, *gaps], data)
 
 
 @_SETTINGS
@@ -195,7 +201,7 @@ def test_nan_and_landed_do_not_crash():
     g2 = c["point1_gap2"].astype(np.float64)
     g2[::7] = np.nan
     ev = analyze_gaps(c["t"], {1: [c["point1_gap1"], g2, c["point1_gap3"], c["point1_gap4"]]},
-                      V, L, initial_position_m=60.0)
+                      V, L, initial_position_m=60.0, speed="pair")
     vt = np.interp(ev["t"], c["t"], c["truth_speed_mps"])
     assert len(ev["t"]) > 0
     assert np.all(np.abs(ev["speed_mps"] - vt) < SPEED_TOL_KMH / 3.6)

@@ -25,10 +25,21 @@ from maglev_spd.errors import InputError
 from maglev_spd.shortstator.faults import ProbeFaultMonitor
 from maglev_spd.shortstator.joints import CrossingDetector
 from maglev_spd.shortstator.position import PanelPositioner
+from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
 from maglev_spd.shortstator.speed import PairSpeedEstimator
+from maglev_spd.shortstator.speed_lsq import LsqSpeedEstimator
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["EVENTS_COLUMNS", "GapPointPipeline", "analyze_gaps"]
+__all__ = ["EVENTS_COLUMNS", "POSITION_STAGES", "SPEED_STAGES", "GapPointPipeline",
+           "analyze_gaps"]
+
+#: Speed stages by name (same interface): paper B's pair rule, least squares over all probes.
+SPEED_STAGES: dict[str, type[PairSpeedEstimator]] = {
+    "pair": PairSpeedEstimator, "lsq": LsqSpeedEstimator}
+#: Position stages by name (same interface ``(t, speed_mps) -> position_m, map_joint``):
+#: paper B's nearest panel, panel snapping aware of missed/spurious joints, line-map matching.
+POSITION_STAGES: dict[str, type[PanelPositioner] | type[SnapPositioner] | type[MapMatcher]] = {
+    "panel": PanelPositioner, "snap": SnapPositioner, "map": MapMatcher}
 
 EVENTS_COLUMNS = ("t", "point", "joint", "speed_mps", "position_m", "width_mm", "step_mm",
                   "probes", "status")
@@ -70,12 +81,28 @@ class GapPointPipeline(Stage):
         vehicle: VehicleConfig,
         panel_lengths_m: tuple[float, ...] = (12.0, 9.0, 6.0),
         offset_m: float = 0.0,
-        initial_position_m: float = 0.0,
+        initial_position_m: float | None = 0.0,
         initial_speed_mps: float | None = None,
         t0_s: float = 0.0,
         joint_positions_m: tuple[float, ...] | None = None,
         joint_ids: tuple[int, ...] | None = None,
+        speed: str = "lsq",
+        position: str | None = None,
     ) -> None:
+        if speed not in SPEED_STAGES:
+            raise InputError(f"speed={speed!r} unknown (allowed: {', '.join(SPEED_STAGES)})")
+        if position is None:
+            position = "map" if joint_positions_m is not None else "snap"
+        if position not in POSITION_STAGES:
+            raise InputError(f"position={position!r} unknown (allowed: "
+                             f"{', '.join(POSITION_STAGES)})")
+        if initial_position_m is None and position != "map":
+            raise InputError(f"position={position!r} needs initial_position_m; an unknown start "
+                             "is found only by matching to the joint map (position='map')")
+        if position == "map" and joint_positions_m is None:
+            raise InputError("position='map' needs the line's joint map (--joint-map)")
+        self.speed = speed
+        self.position = position
         self.vehicle = vehicle
         self.panel_lengths_m = tuple(panel_lengths_m)
         self.offset_m = offset_m
@@ -92,10 +119,11 @@ class GapPointPipeline(Stage):
         self._faults = ProbeFaultMonitor(n, fs, range_min_mm=gs.range_min_mm,
                                          range_max_mm=gs.range_max_mm)
         self._crossings = CrossingDetector(n, fs)
-        self._speed = PairSpeedEstimator(tuple(gs.probe_offsets_mm), gs.footprint_mm, fs,
-                                         off_mm=self._crossings.off_mm, t0_s=t0_s)
-        self._position = PanelPositioner(self.panel_lengths_m, offset_m, initial_position_m,
-                                         t0_s, initial_speed_mps, joint_positions_m, joint_ids)
+        self._speed = SPEED_STAGES[speed](tuple(gs.probe_offsets_mm), gs.footprint_mm, fs,
+                                          off_mm=self._crossings.off_mm, t0_s=t0_s)
+        self._position = POSITION_STAGES[position](
+            self.panel_lengths_m, offset_m, initial_position_m, t0_s, initial_speed_mps,
+            joint_positions_m, joint_ids)
         super().__init__()
 
     @property
@@ -142,10 +170,12 @@ def analyze_gaps(
     vehicle: VehicleConfig,
     line: LineConfig,
     *,
-    initial_position_m: float = 0.0,
+    initial_position_m: float | None = 0.0,
     initial_speed_mps: float | None = None,
     joint_map: Mapping[str, np.ndarray] | None = None,
     block_size: int | None = None,
+    speed: str = "lsq",
+    position: str | None = None,
 ) -> dict[str, np.ndarray]:
     """Run :class:`GapPointPipeline` over every levitation point; joint events sorted by ``t``.
 
@@ -162,6 +192,10 @@ def analyze_gaps(
     joint_map
         Joint table (``joint``, ``position_m``, ``side`` 0 = left / 1 = right); when given,
         joints are matched to it and ``joint`` is the map's index.
+    speed, position
+        Stage names (:data:`SPEED_STAGES`, :data:`POSITION_STAGES`); ``position=None`` =
+        ``"map"`` with a joint map, else ``"snap"``. Paper B's baseline: ``"pair"``,
+        ``"panel"``.
     block_size
         Process in blocks of this many samples (as a live system would); ``None`` = one block.
 
@@ -194,7 +228,8 @@ def analyze_gaps(
             jpos = tuple(np.asarray(joint_map["position_m"], dtype=float)[sel])
             jids = tuple(np.asarray(joint_map["joint"], dtype=int)[sel])
         pipe = GapPointPipeline(vehicle, tuple(line.shortstator.panel_lengths_m), lp.offset_m,
-                                initial_position_m, initial_speed_mps, float(t[0]), jpos, jids)
+                                initial_position_m, initial_speed_mps, float(t[0]), jpos, jids,
+                                speed=speed, position=position)
         step = block_size or len(t)
         chunks = [pipe.process(t[i:i + step], *[np.asarray(g)[i:i + step] for g in gaps])
                   for i in range(0, len(t), step)]
@@ -204,7 +239,7 @@ def analyze_gaps(
             ev["joint"] = ev["map_joint"]
         ev["point"] = np.full(len(ev["t"]), p, dtype=np.int64)
         parts.append(ev)
-    keys = [*EVENTS_COLUMNS, "direction", "n_crossings"]
+    keys = [*EVENTS_COLUMNS, "direction", "n_crossings", "accel_mps2", "t_emit"]
     if not parts:
         return {k: np.zeros(0) for k in keys}
     merged = {k: np.concatenate([e[k] for e in parts]) for k in keys}

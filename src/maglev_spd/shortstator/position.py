@@ -65,12 +65,15 @@ class PanelPositioner(Stage):
         self,
         panel_lengths_m: tuple[float, ...] = (12.0, 9.0, 6.0),
         offset_m: float = 0.0,
-        initial_position_m: float = 0.0,
+        initial_position_m: float | None = 0.0,
         t0_s: float = 0.0,
         initial_speed_mps: float | None = None,
         joint_positions_m: tuple[float, ...] | None = None,
         joint_ids: tuple[int, ...] | None = None,
     ) -> None:
+        if initial_position_m is None:
+            raise InputError("PanelPositioner needs initial_position_m (paper B starts from a "
+                             "known position)")
         lengths = np.asarray(panel_lengths_m, dtype=np.float64)
         if lengths.ndim != 1 or len(lengths) == 0 or np.any(lengths <= 0):
             raise InputError(f"panel_lengths_m={panel_lengths_m!r} must be positive lengths [m]")
@@ -96,8 +99,8 @@ class PanelPositioner(Stage):
 
     def _reset(self) -> None:
         # last t, last valid speed, probe-1 position D, events seen
-        self._state = {"st": np.array([self.t0_s, np.nan,
-                                       self.initial_position_m - self.offset_m, 0.0])}
+        x0 = float(self.initial_position_m)  # not None: checked in __init__
+        self._state = {"st": np.array([self.t0_s, np.nan, x0 - self.offset_m, 0.0])}
 
     def process(self, t: np.ndarray, speed_mps: np.ndarray) -> Outputs:  # type: ignore[override]
         """Position at each joint event."""

@@ -111,6 +111,20 @@ class ShortStatorScenario:
         left/right) instead of a random line.
     faults
         Probe faults.
+    noise_mm
+        Gaussian noise of every reading [mm].
+    probe_gain_spread
+        Each probe's gain is ``1 + U(−s, s)`` (per point and probe) [-]; the whole reading
+        (gap + bump) is scaled.
+    spacing_tol_mm
+        Each probe's true position differs from its nominal offset by ``N(0, σ)`` [mm] (the
+        algorithms use the nominal offsets).
+    missed_fraction
+        Fraction of the line's joints that make no bump (closed, welded): they stay in the
+        joint table (the map has them) but are marked ``visible = False``.
+    spurious_per_km
+        Joint-like rail features per km and side that are not joints (``SimulatedRun.spurious``:
+        ``position_m``, ``side``): a 15 mm feature with a 10–14 mm bump.
     seed
         Seed of every random draw.
     """
@@ -133,6 +147,10 @@ class ShortStatorScenario:
     max_step_mm: float = 1.0
     stagger_fraction: float = 0.5
     panel_weights: list[float] | None = None
+    probe_gain_spread: float = 0.0
+    spacing_tol_mm: float = 0.0
+    missed_fraction: float = 0.0
+    spurious_per_km: float = 0.0
     extra: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -152,6 +170,7 @@ class SimulatedRun:
     joints: dict[str, np.ndarray]
     scenario: ShortStatorScenario
     points: list[int]
+    spurious: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def make_line(
@@ -240,7 +259,7 @@ def speed_profile(sc: ShortStatorScenario, fs: float) -> tuple[np.ndarray, np.nd
 
 def _bumps(
     x: np.ndarray, speed: np.ndarray, jpos: np.ndarray, jwidth: np.ndarray,
-    jstep_level: np.ndarray, footprint_mm: float,
+    jstep_level: np.ndarray, footprint_mm: float, amp_scale: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Joint bump [mm] and surface level [mm] seen by a probe at positions ``x`` [m]."""
     n = len(x)
@@ -258,6 +277,8 @@ def _bumps(
         half = 0.5 * (footprint_mm + jwidth[kk])
         inside = valid & (np.abs(u_mm) < half)
         amp = 10.0 + 6.0 * (jwidth[kk] - 10.0) / 30.0 + 4.0 * np.minimum(np.abs(speed), 27.8) / 27.8
+        if amp_scale is not None:
+            amp = amp * amp_scale[kk]
         shape = 0.5 * (1.0 + np.cos(np.pi * u_mm / half))
         bump += np.where(inside, amp * shape, 0.0)
     lo = np.clip(idx - 1, 0, len(jpos) - 1)
@@ -295,6 +316,16 @@ def simulate_shortstator(
         joints = make_line(line, sc.line_length_m, rng, width_mm=sc.joint_width_mm,
                            max_step_mm=sc.max_step_mm, stagger_fraction=sc.stagger_fraction,
                            weights=sc.panel_weights)
+    # the harder-variant options draw from their own stream: seeded runs without them are
+    # unchanged
+    rng2 = np.random.default_rng([sc.seed, 2])
+    visible = rng2.random(len(joints["position_m"])) >= sc.missed_fraction
+    joints["visible"] = visible
+    n_sp = rng2.poisson(sc.spurious_per_km * sc.line_length_m / 1000.0 * 2)
+    spurious: dict[str, np.ndarray] = {
+        "position_m": np.sort(rng2.uniform(0.0, sc.line_length_m, n_sp)),
+        "side": rng2.integers(0, 2, n_sp).astype(np.int8),
+        "amp_scale": rng2.uniform(10.0, 14.0, n_sp) / 11.0}
     t, v = speed_profile(sc, fs)
     if len(t) < 2:
         raise InputError("scenario is shorter than two samples")
@@ -318,10 +349,21 @@ def simulate_shortstator(
         jw = np.asarray(joints["width_mm"], dtype=np.float64)[sel]
         jst = np.asarray(joints["step_mm"], dtype=np.float64)[sel]
         levels = np.concatenate([[0.0], np.cumsum(jst)])
+        vis = visible[sel].astype(np.float64)
+        ssel = spurious["side"] == side
+        spos = spurious["position_m"][ssel]
+        sorder = np.argsort(spos)
+        spos, samp = spos[sorder], spurious["amp_scale"][ssel][sorder]
+        true_offs = offsets_m + rng2.normal(0.0, sc.spacing_tol_mm / 1000.0, len(offsets_m))
+        gains = 1.0 + rng2.uniform(-sc.probe_gain_spread, sc.probe_gain_spread,
+                                   len(offsets_m))
         bumps, surf = [], []
-        for off in offsets_m:
+        for off in true_offs:
             xj = x - lp.offset_m - off
-            b, lev = _bumps(xj, v, jpos, jw, levels, gs.footprint_mm)
+            b, lev = _bumps(xj, v, jpos, jw, levels, gs.footprint_mm, vis)
+            if len(spos):
+                b = b + _bumps(xj, v, spos, np.full(len(spos), 15.0),
+                               np.zeros(len(spos) + 1), gs.footprint_mm, samp)[0]
             bumps.append(b)
             surf.append(lev)
         bump_arr, surf_arr = np.array(bumps), np.array(surf)
@@ -337,7 +379,7 @@ def simulate_shortstator(
             reaction, _ = lfilter([ctrl], [1.0, ctrl - 1.0], seen - seen[0], zi=[0.0])
             z = setpoint - reaction - seen[0]
         for j in range(len(offsets_m)):
-            clean = z + surf_arr[j] + bump_arr[j]
+            clean = gains[j] * (z + surf_arr[j] + bump_arr[j])
             lagged, _ = lfilter([lag], [1.0, lag - 1.0], clean, zi=[(1.0 - lag) * clean[0]])
             reading = lagged + rng.normal(0.0, sc.noise_mm, len(t))
             for f in sc.faults:
@@ -370,4 +412,4 @@ def simulate_shortstator(
     columns["truth_speed_mps"] = v
     rec = Recording(columns, vehicle_toml=to_toml_text(vehicle), line_toml=to_toml_text(line),
                     kind="shortstator")
-    return SimulatedRun(rec, joints, sc, points)
+    return SimulatedRun(rec, joints, sc, points, spurious)

@@ -68,7 +68,7 @@ __all__ = ["EVENT_FIELDS", "PairSpeedEstimator", "choose_pair"]
 _FAULT_WORDS = {1: "dead", 2: "stuck", 3: "noisy", 4: "drifting", 5: "dropouts",
                 6: "no crossing", 7: "inconsistent", 8: "marked faulty"}
 EVENT_FIELDS = ("t", "joint", "speed_mps", "width_mm", "step_mm", "probes", "status",
-                "direction", "n_crossings")
+                "direction", "n_crossings", "accel_mps2", "t_emit")
 _STEP_BUF = 64
 
 
@@ -170,7 +170,12 @@ class PairSpeedEstimator(Stage):
             "count": np.array([0, 1, 0], dtype=np.int64),
             "steps": np.full((_STEP_BUF, 4), np.nan),
             "step_i": np.zeros(1, dtype=np.int64),
+            "last_emit": np.full(1, np.nan),
+            **self._extra_state(),
         }
+
+    def _extra_state(self) -> dict[str, np.ndarray]:
+        return {}
 
     # ------------------------------------------------------------------ helpers
     def _healthy_expected(self, mask: int) -> list[int]:
@@ -234,7 +239,54 @@ class PairSpeedEstimator(Stage):
         window = 2.5 * dx_mm * g[i, 4] / (0.75 * self.footprint_mm) + 3.0 / self.sample_rate_hz
         return bool(g[i, 0] - window <= self.t0_s)
 
-    def _close(self, out: dict[str, list[object]], at_end: bool = False) -> None:
+    _used_word = "pair"
+
+    def _estimate(
+        self, have: list[int], reason: dict[int, int], direction: int
+    ) -> tuple[float, float, list[int], str, str | None, float]:
+        """Paper B: consistency check, pair rule, ``V = L/t``.
+
+        Returns speed [m/s] (NaN on alarm), event time [s], the physical probes used, their
+        label, the rule note (``None`` = alarm) and the acceleration [m/s², NaN: not
+        estimated]. Probes found inconsistent are added to ``reason`` (code 7).
+        """
+        g = self._state["grp"]
+        p = self.n_probes
+        # consistency: drop the worst crossing while it disagrees with a straight line
+        healthy = [j for j in have if j not in reason]
+        while len(healthy) >= 3:
+            x = self._x[healthy]
+            tt = g[healthy, 0]
+            coef = np.polyfit(x, tt, 1)
+            res = np.abs(tt - np.polyval(coef, x))
+            tol = 2.0 / self.sample_rate_hz + 0.1 * (tt.max() - tt.min())
+            worst = int(np.argmax(res))
+            if res[worst] <= tol:
+                break
+            reason[healthy[worst]] = 7
+            healthy.pop(worst)
+
+        def logical(j: int) -> int:
+            return j + 1 if direction >= 0 else p - j
+
+        def physical(k: int) -> int:
+            return k - 1 if direction >= 0 else p - k
+
+        faulty_logical = {logical(j) for j in reason}
+        pair, rule = choose_pair(faulty_logical, p) if direction != 0 else (None, "alarm")
+        t_event = float(min(g[j, 0] for j in have))
+        if pair is None:
+            return np.nan, t_event, [], "", None, np.nan
+        a, b = sorted((physical(pair[0]), physical(pair[1])))
+        dt = g[b, 0] - g[a, 0]
+        if dt == 0:
+            return np.nan, t_event, [], "", None, np.nan
+        speed = float((self._x[b] - self._x[a]) / dt)
+        t_event = float(g[a, 0] - self._x[a] / speed)
+        return speed, t_event, [a, b], f"{a + 1}-{b + 1}", rule, np.nan
+
+    def _close(self, out: dict[str, list[object]], at_end: bool = False,
+               t_emit: float = np.nan) -> None:
         st = self._state
         g = st["grp"]
         have = [j for j in range(self.n_probes) if np.isfinite(g[j, 0])]
@@ -272,46 +324,20 @@ class PairSpeedEstimator(Stage):
             direction = 1 if order[-1] > order[0] else -1
         else:
             direction = int(st["count"][1]) - 1
-        # consistency: drop the worst crossing while it disagrees with a straight line
-        healthy = [j for j in have if j not in reason]
-        while len(healthy) >= 3:
-            x = self._x[healthy]
-            tt = g[healthy, 0]
-            coef = np.polyfit(x, tt, 1)
-            res = np.abs(tt - np.polyval(coef, x))
-            tol = 2.0 / self.sample_rate_hz + 0.1 * (tt.max() - tt.min())
-            worst = int(np.argmax(res))
-            if res[worst] <= tol:
-                break
-            reason[healthy[worst]] = 7
-            healthy.pop(worst)
-
         def logical(j: int) -> int:
             return j + 1 if direction >= 0 else p - j
 
-        def physical(k: int) -> int:
-            return k - 1 if direction >= 0 else p - k
-
-        faulty_logical = {logical(j) for j in reason}
-        pair, rule = choose_pair(faulty_logical, p) if direction != 0 else (None, "alarm")
-        speed = width = step = np.nan
-        t_event = float(g[order[0], 0])
-        probes = ""
-        if pair is not None:
-            a, b = sorted((physical(pair[0]), physical(pair[1])))
-            dt = g[b, 0] - g[a, 0]
-            if dt != 0:
-                speed = float((self._x[b] - self._x[a]) / dt)
-                t_event = float(g[a, 0] - self._x[a] / speed)
-                probes = f"{a + 1}-{b + 1}"
-                widths = []
-                for j in (a, b):
-                    peak, area = g[j, 1], g[j, 2]
-                    c = min(max(self.off_mm / peak, 0.0), 1.0)
-                    theta = np.arccos(2.0 * c - 1.0)
-                    half_m = abs(speed) * area / (peak * (theta + np.sin(theta)) / np.pi)
-                    widths.append(2000.0 * half_m - self.footprint_mm)
-                width = float(np.mean(widths))
+        speed, t_event, used, probes, rule, accel = self._estimate(have, reason, direction)
+        width = step = np.nan
+        if used:
+            widths = []
+            for j in used:
+                peak, area = g[j, 1], g[j, 2]
+                c = min(max(self.off_mm / peak, 0.0), 1.0)
+                theta = np.arccos(2.0 * c - 1.0)
+                half_m = abs(speed) * area / (peak * (theta + np.sin(theta)) / np.pi)
+                widths.append(2000.0 * half_m - self.footprint_mm)
+            width = float(np.mean(widths))
         # height step from the widest healthy pair measured during this passage
         ok = [j for j in have if j not in reason]
         t_lo = min(g[j, 0] for j in have) - 1e-9
@@ -324,7 +350,7 @@ class PairSpeedEstimator(Stage):
             if a in ok and b in ok and self._x[b] - self._x[a] > best:
                 best = self._x[b] - self._x[a]
                 step = float(row[3])
-        if pair is None:
+        if rule is None:
             names = ", ".join(f"{logical(j)}" for j in sorted(reason, key=logical))
             status = (f"fault: logical probes {names} faulty; speed stopped (alarm)"
                       if direction != 0 else "fault: direction unknown; speed stopped (alarm)")
@@ -332,7 +358,7 @@ class PairSpeedEstimator(Stage):
             status = "ok"
         else:
             what = "; ".join(f"probe {j + 1} {_FAULT_WORDS[reason[j]]}" for j in sorted(reason))
-            status = f"{rule}: {what}; pair {probes}"
+            status = f"{rule}: {what}; {self._used_word} {probes}"
         out["t"].append(t_event)
         out["joint"].append(int(st["count"][0]))
         out["speed_mps"].append(speed)
@@ -342,6 +368,8 @@ class PairSpeedEstimator(Stage):
         out["status"].append(status)
         out["direction"].append(direction)
         out["n_crossings"].append(len(have))
+        out["accel_mps2"].append(accel)
+        out["t_emit"].append(t_emit)
         st["count"][0] += 1
         if direction != 0:
             st["count"][1] = direction + 1
@@ -371,19 +399,20 @@ class PairSpeedEstimator(Stage):
             if not 0 <= j < self.n_probes:
                 raise InputError(f"crossing of probe {j + 1}: only {self.n_probes} probes")
             if not self._fits(j, float(t_cross[i])):
-                self._close(out)
+                self._close(out, t_emit=float(t_emit[i]))
             g = st["grp"]
             g[j] = (t_cross[i], peak[i], area[i], code[i], _dur[i])
             st["mask"][0] = int(fmask[i])
             expected = self._healthy_expected(int(fmask[i]))
+            st["last_emit"][0] = t_emit[i]
             if all(np.isfinite(g[e, 0]) for e in expected):
-                self._close(out)
+                self._close(out, t_emit=float(t_emit[i]))
         return _as_arrays(out)
 
     def flush(self) -> Outputs:
         """Close the open passage (end of a recording)."""
         out: dict[str, list[object]] = {k: [] for k in EVENT_FIELDS}
-        self._close(out, at_end=True)
+        self._close(out, at_end=True, t_emit=float(self._state["last_emit"][0]))
         return _as_arrays(out)
 
 

@@ -1,0 +1,356 @@
+"""Positioning that survives missed and spurious joints: panel snapping with multi-panel
+intervals, and matching to the line's joint map (beyond paper B §1.2.3–1.2.4).
+
+Both stages have the interface of :class:`~maglev_spd.shortstator.position.PanelPositioner`:
+inputs ``t`` [s] and ``speed_mps`` [m/s] of one point's joint events, outputs ``position_m``
+(train reference) [m] and ``map_joint``. Both dead-reckon between joints with the
+trapezoidal ``ΔD = ½(V_{k−1} + V_k)·Δt`` (signed, so reverse travel is integrated
+backwards) from an *anchor*, the last joint they trust, and never move the anchor on a
+joint they cannot explain:
+
+* :class:`SnapPositioner` (no map): the distance since the anchor is snapped to the nearest
+  sum of one to ``max_panels`` standard panel lengths when within ``snap_tol_m`` (a missed
+  joint = two panels, recognised instead of snapped to one); a joint far from every such
+  sum is spurious: it gets the dead-reckoned position and the anchor stays. An interval
+  longer than every sum re-anchors at the dead-reckoned position (a non-standard panel).
+* :class:`MapMatcher` (joint map of this rail side): the dead-reckoned position is matched
+  to the nearest map joint within a gate ``gate_m + gate_fraction·|ΔD|``; outside it the
+  event is spurious (``map_joint = −1``, dead-reckoned position). A missed joint needs
+  nothing: the next joint is found by its position. When the start is unknown
+  (``initial_position_m=None``), or after ``relock_after`` consecutive unmatched events,
+  the matcher *acquires*: it keeps the dead-reckoned odometer reading of the last
+  ``buffer_events`` events and tries every alignment of one of them with one map joint,
+  scoring the events that land within the gate of a map joint (robust to spurious and
+  missed joints); it locks once the best alignment beats the runner-up by ``lock_margin``
+  events. Until locked, events have ``position_m = NaN``.
+
+Examples
+--------
+>>> import numpy as np
+>>> snap = SnapPositioner(panel_lengths_m=(12.0, 6.0), initial_position_m=0.0)
+>>> # joints at 12, 24, (36 missed), 48, and a spurious one at 52.5
+>>> snap.process(np.array([1.2, 2.4, 4.8, 5.25, 6.0]), np.full(5, 10.0))["position_m"].tolist()
+[12.0, 24.0, 48.0, 52.5, 60.0]
+>>> jm = tuple(float(x) for x in np.cumsum([12, 12, 9, 12, 6, 12, 12, 9, 6, 12, 12, 12]))
+>>> mm = MapMatcher(joint_positions_m=jm, initial_position_m=None)
+>>> t = np.array(jm) / 10.0
+>>> out = mm.process(t, np.full(len(t), 10.0))
+>>> out["map_joint"].tolist()[-4:], out["position_m"].tolist()[-1]
+([8, 9, 10, 11], 126.0)
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from maglev_spd.errors import InputError
+from maglev_spd.stage import Outputs, Stage
+
+__all__ = ["MapMatcher", "SnapPositioner"]
+
+# st: 0 t_last, 1 v_last (NaN: none), 2 anchor D (probe-1 position), 3 distance since anchor,
+#     4 odometer, 5 locked, 6 consecutive unmatched, 7 last map joint (index into the map),
+#     8 direction at it, 9 events seen, 10 alignment offset (map − odometer)
+_NST = 11
+
+
+def _integrate(st: np.ndarray, t: float, v: float, first: bool, t0: float,
+               v0: float | None) -> tuple[float, float]:
+    """Trapezoidal distance since the last event (signed); returns (distance, speed used)."""
+    vk = v if np.isfinite(v) else st[1]
+    if not np.isfinite(vk):
+        vk = 0.0
+    if first:
+        vp = vk if v0 is None else v0
+        return 0.5 * (vp + vk) * (t - t0), vk
+    vp = st[1] if np.isfinite(st[1]) else vk
+    return 0.5 * (vp + vk) * (t - st[0]), vk
+
+
+class _DeadReckoner(Stage):
+    """Shared constructor and integration of the two positioning stages."""
+
+    latency_samples = 0
+
+    def __init__(
+        self,
+        panel_lengths_m: tuple[float, ...] = (12.0, 9.0, 6.0),
+        offset_m: float = 0.0,
+        initial_position_m: float | None = 0.0,
+        t0_s: float = 0.0,
+        initial_speed_mps: float | None = None,
+        joint_positions_m: tuple[float, ...] | None = None,
+        joint_ids: tuple[int, ...] | None = None,
+    ) -> None:
+        lengths = np.asarray(panel_lengths_m, dtype=np.float64)
+        if lengths.ndim != 1 or len(lengths) == 0 or np.any(lengths <= 0):
+            raise InputError(f"panel_lengths_m={panel_lengths_m!r} must be positive lengths [m]")
+        self.panel_lengths_m = tuple(float(x) for x in lengths)
+        self.offset_m = offset_m
+        self.initial_position_m = initial_position_m
+        self.t0_s = t0_s
+        self.initial_speed_mps = initial_speed_mps
+        self.joint_positions_m = (None if joint_positions_m is None
+                                  else tuple(float(x) for x in joint_positions_m))
+        self.joint_ids = None if joint_ids is None else tuple(int(i) for i in joint_ids)
+        super().__init__()
+
+    def _reset(self) -> None:
+        st = np.zeros(_NST)
+        st[0] = self.t0_s
+        st[1] = np.nan
+        x0 = np.nan if self.initial_position_m is None else self.initial_position_m
+        st[2] = x0 - self.offset_m
+        st[7] = -1
+        self._state = {"st": st}
+
+    def _check(self, t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t = np.asarray(t, dtype=np.float64)
+        v = np.asarray(v, dtype=np.float64)
+        if t.shape != v.shape:
+            raise InputError(f"t and speed_mps differ in shape: {t.shape} vs {v.shape}")
+        return t, v
+
+
+class SnapPositioner(_DeadReckoner):
+    """Paper B's panel snapping, aware of missed (multi-panel) and spurious joints.
+
+    Parameters
+    ----------
+    panel_lengths_m, offset_m, initial_position_m, t0_s, initial_speed_mps
+        As for :class:`~maglev_spd.shortstator.position.PanelPositioner`.
+    joint_positions_m, joint_ids
+        Ignored (interface compatibility; use :class:`MapMatcher` with a map).
+    max_panels
+        Largest number of panels one interval may span (``2``: one missed joint in a row).
+    snap_tol_m
+        Largest distance [m] between the integrated interval and a panel sum that is snapped.
+
+    Examples
+    --------
+    >>> SnapPositioner(panel_lengths_m=(12.0, 9.0)).candidates_m.tolist()
+    [9.0, 12.0, 18.0, 21.0, 24.0]
+    """
+
+    def __init__(
+        self,
+        panel_lengths_m: tuple[float, ...] = (12.0, 9.0, 6.0),
+        offset_m: float = 0.0,
+        initial_position_m: float | None = 0.0,
+        t0_s: float = 0.0,
+        initial_speed_mps: float | None = None,
+        joint_positions_m: tuple[float, ...] | None = None,
+        joint_ids: tuple[int, ...] | None = None,
+        max_panels: int = 2,
+        snap_tol_m: float = 0.6,
+    ) -> None:
+        if initial_position_m is None:
+            raise InputError("SnapPositioner needs initial_position_m (without a joint map "
+                             "the start cannot be found)")
+        if max_panels < 1:
+            raise InputError(f"{max_panels=} must be >= 1")
+        self.max_panels = max_panels
+        self.snap_tol_m = snap_tol_m
+        super().__init__(panel_lengths_m, offset_m, initial_position_m, t0_s,
+                         initial_speed_mps, joint_positions_m, joint_ids)
+        sums = {round(sum(c), 9) for n in range(1, max_panels + 1)
+                for c in itertools.combinations_with_replacement(self.panel_lengths_m, n)}
+        self.candidates_m = np.array(sorted(sums))
+        self.candidates_m.setflags(write=False)
+
+    def process(self, t: np.ndarray, speed_mps: np.ndarray) -> Outputs:  # type: ignore[override]
+        """Position at each joint event."""
+        t, v = self._check(t, speed_mps)
+        st = self._state["st"]
+        pos = np.empty(len(t))
+        cand = self.candidates_m
+        for k in range(len(t)):
+            first = st[9] == 0
+            d, _ = _integrate(st, t[k], v[k], first, self.t0_s, self.initial_speed_mps)
+            st[3] += d
+            if first:
+                # the first joint is not a whole panel from the start: integrated, anchored
+                st[2] += st[3]
+                st[3] = 0.0
+                d_out = st[2]
+            else:
+                i = int(np.argmin(np.abs(abs(st[3]) - cand)))
+                if abs(abs(st[3]) - cand[i]) <= self.snap_tol_m:
+                    st[2] += float(np.sign(st[3])) * cand[i]
+                    st[3] = 0.0
+                    d_out = st[2]
+                elif abs(st[3]) > cand[-1] + self.snap_tol_m:
+                    # longer than any panel sum: a non-standard panel; trust the integral
+                    st[2] += st[3]
+                    st[3] = 0.0
+                    d_out = st[2]
+                else:
+                    d_out = st[2] + st[3]  # spurious joint: dead-reckoned, anchor kept
+            st[0] = t[k]
+            if np.isfinite(v[k]):
+                st[1] = v[k]
+            st[9] += 1
+            pos[k] = d_out + self.offset_m
+        return {"position_m": pos, "map_joint": np.full(len(t), -1, dtype=np.int64)}
+
+
+class MapMatcher(_DeadReckoner):
+    """Associate every joint event with its joint on the line's map; find an unknown start.
+
+    Parameters
+    ----------
+    panel_lengths_m, offset_m, t0_s, initial_speed_mps
+        As for :class:`~maglev_spd.shortstator.position.PanelPositioner`.
+    initial_position_m
+        Train reference position at ``t0_s`` [m]; ``None`` = unknown (acquire from the
+        sequence of inter-joint distances).
+    joint_positions_m, joint_ids
+        This rail side's joint map (required): positions [m], strictly increasing, and ids.
+    gate_m, gate_fraction
+        An event matches a map joint within ``gate_m + gate_fraction·|distance since the
+        last matched joint|`` [m], at most 0.4 × the smallest map interval.
+    relock_after
+        Consecutive unmatched events after which the matcher re-acquires [-].
+    buffer_events, min_events, lock_margin
+        Events kept for acquisition; fewest events to lock on; how many more events the
+        best alignment must explain than the runner-up [-].
+
+    Examples
+    --------
+    >>> m = MapMatcher(joint_positions_m=(12.0, 24.0, 33.0), initial_position_m=0.0)
+    >>> m.process(np.array([1.2, 2.4, 3.3]), np.full(3, 10.0))["map_joint"].tolist()
+    [0, 1, 2]
+    """
+
+    def __init__(
+        self,
+        panel_lengths_m: tuple[float, ...] = (12.0, 9.0, 6.0),
+        offset_m: float = 0.0,
+        initial_position_m: float | None = 0.0,
+        t0_s: float = 0.0,
+        initial_speed_mps: float | None = None,
+        joint_positions_m: tuple[float, ...] | None = None,
+        joint_ids: tuple[int, ...] | None = None,
+        gate_m: float = 0.3,
+        gate_fraction: float = 0.03,
+        relock_after: int = 4,
+        buffer_events: int = 48,
+        min_events: int = 8,
+        lock_margin: int = 3,
+    ) -> None:
+        if joint_positions_m is None or len(joint_positions_m) < 2:
+            raise InputError("MapMatcher needs the joint map of the rail side (>= 2 joints)")
+        jp = np.asarray(joint_positions_m, dtype=np.float64)
+        if np.any(np.diff(jp) <= 0):
+            raise InputError("joint_positions_m must be strictly increasing [m]")
+        ids = np.asarray(joint_ids if joint_ids is not None else range(len(jp)), dtype=np.int64)
+        if len(ids) != len(jp):
+            raise InputError("joint_ids and joint_positions_m differ in length")
+        self.gate_m = gate_m
+        self.gate_fraction = gate_fraction
+        self.relock_after = relock_after
+        self.buffer_events = buffer_events
+        self.min_events = min_events
+        self.lock_margin = lock_margin
+        self._jp = jp
+        self._ids = ids
+        self._gate_max = 0.4 * float(np.min(np.diff(jp)))
+        self._jp.setflags(write=False)
+        self._ids.setflags(write=False)
+        super().__init__(panel_lengths_m, offset_m, initial_position_m, t0_s,
+                         initial_speed_mps, joint_positions_m, joint_ids)
+
+    def _reset(self) -> None:
+        super()._reset()
+        self._state["st"][5] = 0.0 if self.initial_position_m is None else 1.0
+        self._state["buf"] = np.full(self.buffer_events, np.nan)  # odometer at events
+        self._state["n_buf"] = np.zeros(1, dtype=np.int64)
+
+    def _nearest(self, x: float) -> int:
+        i = int(np.searchsorted(self._jp, x))
+        if i <= 0:
+            return 0
+        if i >= len(self._jp):
+            return len(self._jp) - 1
+        return i if self._jp[i] - x < x - self._jp[i - 1] else i - 1
+
+    def _acquire(self) -> float | None:
+        """Alignment offset (map position − odometer) explaining most buffered events."""
+        buf = self._state["buf"]
+        n = int(min(self._state["n_buf"][0], self.buffer_events))
+        if n < self.min_events:
+            return None
+        odo = buf[:n]
+        # every alignment of one buffered event with one map joint
+        offsets = (self._jp[None, :] - odo[:, None]).ravel()
+        offsets = np.unique(np.round(offsets, 2))
+        pred = offsets[:, None] + odo[None, :]
+        idx = np.clip(np.searchsorted(self._jp, pred), 1, len(self._jp) - 1)
+        dist = np.minimum(np.abs(pred - self._jp[idx - 1]), np.abs(self._jp[idx] - pred))
+        span = np.abs(odo - odo[-1])
+        gate = np.minimum(self.gate_m + self.gate_fraction * span, self._gate_max)
+        score = (dist <= gate[None, :]).sum(axis=1)
+        best = int(np.argmax(score))
+        # the runner-up must be a different alignment (not the same one shifted within gate)
+        other = np.abs(offsets - offsets[best]) > self._gate_max
+        second = int(score[other].max()) if other.any() else 0
+        if score[best] >= self.min_events - 1 and score[best] - second >= self.lock_margin:
+            # refine: mean residual of the explained events
+            p = offsets[best] + odo
+            k = np.array([self._nearest(x) for x in p])
+            ok = np.abs(self._jp[k] - p) <= gate
+            return float(offsets[best] + np.mean(self._jp[k][ok] - p[ok]))
+        return None
+
+    def process(self, t: np.ndarray, speed_mps: np.ndarray) -> Outputs:  # type: ignore[override]
+        """Position and map joint at each joint event."""
+        t, v = self._check(t, speed_mps)
+        st = self._state["st"]
+        buf = self._state["buf"]
+        pos = np.full(len(t), np.nan)
+        mj = np.full(len(t), -1, dtype=np.int64)
+        for k in range(len(t)):
+            first = st[9] == 0
+            d, vk = _integrate(st, t[k], v[k], first, self.t0_s, self.initial_speed_mps)
+            st[3] += d
+            st[4] += d
+            nb = int(self._state["n_buf"][0])
+            if nb >= self.buffer_events:
+                buf[:-1] = buf[1:]
+                buf[-1] = st[4]
+            else:
+                buf[nb] = st[4]
+            self._state["n_buf"][0] = nb + 1
+            direction = 1.0 if vk > 0 else -1.0 if vk < 0 else st[8]
+            if st[5] == 0.0:
+                off = self._acquire()
+                if off is not None:
+                    st[5] = 1.0
+                    st[2] = off + st[4] - st[3]  # anchor such that anchor + since = off + odo
+                    st[7] = -1
+            if st[5] == 1.0:
+                pred = st[2] + st[3]
+                i = self._nearest(pred)
+                gate = min(self.gate_m + self.gate_fraction * abs(st[3]), self._gate_max)
+                same = i == st[7] and direction == st[8]
+                if abs(self._jp[i] - pred) <= gate and not same:
+                    st[2] = self._jp[i]
+                    st[3] = 0.0
+                    st[6] = 0.0
+                    st[7] = i
+                    st[8] = direction
+                    mj[k] = self._ids[i]
+                    pos[k] = self._jp[i] + self.offset_m
+                else:
+                    st[6] += 1.0
+                    pos[k] = pred + self.offset_m
+                    if st[6] >= self.relock_after:
+                        # lost: re-acquire from the recent events (odometer continuous)
+                        st[5] = 0.0
+            st[0] = t[k]
+            if np.isfinite(v[k]):
+                st[1] = v[k]
+            st[9] += 1
+        return {"position_m": pos, "map_joint": mj}

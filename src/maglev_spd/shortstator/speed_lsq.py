@@ -1,0 +1,204 @@
+"""Least-squares speed over all healthy probes with residual-based probe rejection.
+
+Beyond paper B (design.md §5): instead of ``V = L/t`` on one probe pair chosen by the fault
+rules, fit the crossing times of every probe not marked faulty against the probe positions,
+
+    t_j = α + β·x_j              (constant speed, V = 1/β)
+    t_j = α + β·x_j + γ·x_j²     (constant acceleration, V = 1/β, a = −2γ/β³ at x = 0)
+
+(``x_j`` the probe's offset from probe 1 along the rail, exact; ``t_j`` the sub-sample
+centroid crossing time of :class:`~maglev_spd.shortstator.joints.CrossingDetector`). The fit
+is in time because the times carry the noise. ``α`` is when probe 1 was over the joint (the
+event time, as for the baseline), so the speed refers to the same instant.
+
+Residual test, in millimetres along the rail (``r_j = (t_j − t̂_j)·|V|``): the tolerance is
+``max(residual_floor_mm, residual_k · σ)``, ``σ`` a running RMS of the accepted fits'
+residuals (so it follows the actual timing noise). With four or more probes:
+
+1. the line fits all (every studentized residual within tolerance) → constant speed;
+2. else, if a constant-acceleration fit does (and ``|a| ≤ max_accel_mps2``) → speed and
+   acceleration (the residuals "call for" acceleration: at 5 km/h braking at 1 m/s² the
+   crossing times bend by ≈ 4 mm over the sensor);
+3. else the probe whose removal leaves the most consistent line (smallest residual sum
+   of squares of the others, i.e. the largest externally studentized residual) is
+   rejected as inconsistent, by itself, without a fault mark, and the fit is repeated.
+
+With three probes left, one inconsistent probe cannot be identified (one degree of freedom):
+the exact quadratic is used when its acceleration is plausible (status says "unchecked"),
+else the passage alarms. Two probes give ``V = L/t`` on that pair, whichever they are (the
+paper alarms for {1, 3}; the least-squares stage does not need probes 2 and 4 to be spares).
+
+The fault marks of step 3 are used by default (``use_fault_marks=True``); with ``False`` only
+the residual test rejects probes (to compare the two).
+
+Examples
+--------
+>>> import numpy as np
+>>> est = LsqSpeedEstimator()
+>>> v = 10.0
+>>> tc = 1.0 + np.array([0.0, 0.08, 0.16, 0.24]) / v
+>>> tc[1] += 0.0003  # probe 2 is 3 mm late, and not marked faulty
+>>> ev = est.process(np.array([1, 2, 3, 4]), tc, np.full(4, 12.0), np.full(4, 0.06),
+...     np.full(4, 0.006), np.zeros(4, int), np.zeros(4, int), tc + 0.004,
+...     np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0))
+>>> round(float(ev["speed_mps"][0]), 6), str(ev["probes"][0]), str(ev["status"][0])
+(10.0, '1-3-4', 'degraded: probe 2 inconsistent; probes 1-3-4')
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from maglev_spd.errors import InputError
+from maglev_spd.shortstator.speed import PairSpeedEstimator
+
+__all__ = ["LsqSpeedEstimator", "fit_crossings"]
+
+
+def fit_crossings(x: np.ndarray, t: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray,
+                                                                     np.ndarray]:
+    """Least-squares ``t = Σ c_k x^k`` (k ≤ order); returns coefficients, residuals [s] and
+    leverages (diagonal of the hat matrix).
+
+    Examples
+    --------
+    >>> c, r, h = fit_crossings(np.array([0.0, 1.0, 2.0]), np.array([1.0, 2.0, 3.0]), 1)
+    >>> np.round(c, 9).tolist(), bool(np.allclose(r, 0)), np.round(h, 3).tolist()
+    ([1.0, 1.0], True, [0.833, 0.333, 0.833])
+    """
+    a = np.vander(x, order + 1, increasing=True)
+    q, rr = np.linalg.qr(a)
+    coef = np.linalg.solve(rr, q.T @ t)
+    res = t - a @ coef
+    lev = np.sum(q * q, axis=1)
+    return coef, res, lev
+
+
+class LsqSpeedEstimator(PairSpeedEstimator):
+    """Speed (and acceleration) by least squares over all healthy probes; rejects an
+    inconsistent probe by its residual. Same inputs and outputs as
+    :class:`~maglev_spd.shortstator.speed.PairSpeedEstimator` (``probes`` lists every probe
+    used, e.g. ``"1-2-3-4"``; ``accel_mps2`` is set when the acceleration fit was used).
+
+    Parameters
+    ----------
+    probe_offsets_mm, footprint_mm, sample_rate_hz, off_mm, max_group_s, t0_s
+        As for :class:`~maglev_spd.shortstator.speed.PairSpeedEstimator`.
+    residual_floor_mm
+        Smallest residual tolerance along the rail [mm]; a probe 0.5 mm out of line biases
+        a four-probe speed by 0.15 %.
+    residual_k
+        Tolerance in running residual RMS [-].
+    max_accel_mps2
+        Largest plausible acceleration of the train [m/s²]; a curvature implying more is an
+        outlier, not acceleration.
+    use_fault_marks
+        Exclude probes marked faulty by step 3 (``False``: only the residual test rejects).
+
+    Examples
+    --------
+    >>> LsqSpeedEstimator(residual_floor_mm=0.3).residual_floor_mm
+    0.3
+
+    References: beyond Tang et al. 2025 (paper B) §1.2.2 steps 4–5, which use one pair.
+    """
+
+    _used_word = "probes"
+
+    def __init__(
+        self,
+        probe_offsets_mm: tuple[float, ...] = (0.0, 80.0, 160.0, 240.0),
+        footprint_mm: float = 40.0,
+        sample_rate_hz: float = 5000.0,
+        off_mm: float = 1.5,
+        max_group_s: float = 3.0,
+        t0_s: float | None = None,
+        residual_floor_mm: float = 0.5,
+        residual_k: float = 5.0,
+        max_accel_mps2: float = 2.0,
+        use_fault_marks: bool = True,
+    ) -> None:
+        for name, val in (("residual_floor_mm", residual_floor_mm), ("residual_k", residual_k),
+                          ("max_accel_mps2", max_accel_mps2)):
+            if not val > 0:
+                raise InputError(f"{name}={val!r} must be > 0")
+        self.residual_floor_mm = residual_floor_mm
+        self.residual_k = residual_k
+        self.max_accel_mps2 = max_accel_mps2
+        self.use_fault_marks = use_fault_marks
+        super().__init__(probe_offsets_mm, footprint_mm, sample_rate_hz, off_mm, max_group_s,
+                         t0_s)
+
+    def _extra_state(self) -> dict[str, np.ndarray]:
+        # running mean square of accepted studentized residuals [mm²]
+        return {"res_ms": np.full(1, (self.residual_floor_mm / self.residual_k) ** 2)}
+
+    def _tol_mm(self) -> float:
+        return max(self.residual_floor_mm,
+                   self.residual_k * float(np.sqrt(self._state["res_ms"][0])))
+
+    def _estimate(
+        self, have: list[int], reason: dict[int, int], direction: int
+    ) -> tuple[float, float, list[int], str, str | None, float]:
+        g = self._state["grp"]
+        t_first = float(min(g[j, 0] for j in have))
+        if not self.use_fault_marks:
+            for j in have:
+                reason.pop(j, None)
+        used = [j for j in have if j not in reason]
+        nan = np.nan
+        if direction == 0 or len(used) < 2:
+            return nan, t_first, [], "", None, nan
+        rule = "ok"
+        tol = self._tol_mm()
+        while True:
+            x = self._x[used]
+            tt = g[used, 0]
+            c1, r1, h1 = fit_crossings(x, tt, 1)
+            if c1[1] == 0:
+                return nan, t_first, [], "", None, nan
+            speed = 1.0 / c1[1]
+            n = len(used)
+            if n == 2:
+                return self._result(c1, used, "degraded" if reason else rule, nan, None)
+            stud = np.abs(r1) * abs(speed) * 1000.0 / np.sqrt(np.maximum(1.0 - h1, 1e-12))
+            if stud.max() <= tol:
+                return self._result(c1, used, "degraded" if reason else rule, nan, r1 * speed)
+            if n >= 4:
+                c2, r2, h2 = fit_crossings(x, tt, 2)
+                accel = -2.0 * c2[2] / c2[1] ** 3
+                stud2 = np.abs(r2) * abs(1.0 / c2[1]) * 1000.0 / np.sqrt(
+                    np.maximum(1.0 - h2, 1e-12))
+                if stud2.max() <= tol and abs(accel) <= self.max_accel_mps2:
+                    return self._result(c2, used, "degraded" if reason else rule, accel,
+                                        r2 / c2[1])
+                # the probe whose removal leaves the most consistent line (smallest
+                # residual sum of squares of the others: the externally studentized choice)
+                rss = [float(np.sum(fit_crossings(np.delete(x, i), np.delete(tt, i), 1)[1] ** 2))
+                       for i in range(n)]
+                worst = int(np.argmin(rss))
+                reason[used[worst]] = 7
+                used.pop(worst)
+                continue
+            # three probes, not on a line: the exact quadratic if its acceleration is plausible
+            c2, _, _ = fit_crossings(x, tt, 2)
+            accel = -2.0 * c2[2] / c2[1] ** 3
+            if abs(accel) <= self.max_accel_mps2:
+                return self._result(c2, used, "degraded (acceleration unchecked)", accel, None)
+            for j in used:
+                reason.setdefault(j, 7)
+            return nan, t_first, [], "", None, nan
+
+    def _result(
+        self, coef: np.ndarray, used: list[int], rule: str, accel: float,
+        res_m: np.ndarray | None,
+    ) -> tuple[float, float, list[int], str, str | None, float]:
+        if res_m is not None and len(res_m) > 2:
+            # running RMS of the accepted residuals (dof-corrected) [mm²], weight 1/20
+            ms = float(np.sum((res_m * 1000.0) ** 2) / (len(res_m) - 2))
+            self._state["res_ms"][0] += 0.05 * (ms - self._state["res_ms"][0])
+        speed = float(1.0 / coef[1])
+        # α = t at x = 0: probe 1 over the joint (x measured from probe 1)
+        t_event = float(coef[0])
+        label = "-".join(str(j + 1) for j in sorted(used))
+        return speed, t_event, sorted(used), label, rule, float(accel)
