@@ -38,7 +38,8 @@ from maglev_spd.shortstator.joint_table import (
     write_joint_table,
 )
 
-__all__ = ["gap_channels", "load_configs", "parse_fault", "read_events", "run_gaps"]
+__all__ = ["gap_channels", "load_configs", "parse_fault", "read_events", "run_fusion",
+           "run_gaps"]
 
 
 def parse_fault(spec: str) -> Any:
@@ -104,8 +105,10 @@ def gap_channels(rec: Recording, vehicle: VehicleConfig) -> dict[int, list[np.nd
 
 
 def run_gaps(rec: Recording, vehicle: VehicleConfig, line: LineConfig, *,
-             joint_map: dict[str, np.ndarray] | None = None, initial_position_m: float = 60.0,
+             joint_map: dict[str, np.ndarray] | None = None,
+             initial_position_m: float | None = 60.0,
              initial_speed_mps: float | None = None, block_s: float | None = None,
+             speed: str = "lsq", position: str | None = None,
              ) -> dict[str, np.ndarray]:
     """Joint events of a recording (design.md §2 columns, sorted by time)."""
     from maglev_spd.shortstator.pipeline import analyze_gaps
@@ -114,7 +117,18 @@ def run_gaps(rec: Recording, vehicle: VehicleConfig, line: LineConfig, *,
     block = None if block_s is None else max(int(block_s * vehicle.gap_sensor.sample_rate_hz), 1)
     return analyze_gaps(rec.t, chans, vehicle, line, initial_position_m=initial_position_m,
                         initial_speed_mps=initial_speed_mps, joint_map=joint_map,
-                        block_size=block)
+                        block_size=block, speed=speed, position=position)
+
+
+def run_fusion(rec: Recording, ev: dict[str, np.ndarray], vehicle: VehicleConfig,
+               rate_hz: float = 200.0) -> dict[str, np.ndarray]:
+    """Fused train track (design.md §2) from a recording's joint events."""
+    from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion
+
+    fus = TrainFusion(output_rate_hz=rate_hz, n_points=len(vehicle.levitation_points))
+    tr = fus.process(rec.t, ev["t"], ev["t_emit"], ev["point"], ev["position_m"],
+                     ev["speed_mps"])
+    return {k: tr[k] for k in TRACK_COLUMNS}
 
 
 def read_events(path: Path) -> dict[str, np.ndarray]:
@@ -133,6 +147,13 @@ def read_events(path: Path) -> dict[str, np.ndarray]:
     return cols
 
 
+SpeedOpt = Annotated[str, typer.Option(help="Speed stage: 'lsq' (least squares over all "
+                                     "healthy probes, default) or 'pair' (paper B).")]
+PositionOpt = Annotated[str | None, typer.Option(help="Position stage: 'map' (joint map, "
+                        "default with --joint-map), 'snap' (panels, missed-joint aware, "
+                        "default without) or 'panel' (paper B).")]
+UnknownStartOpt = Annotated[bool, typer.Option(help="Start position unknown: find it by "
+                            "matching joint intervals to --joint-map.")]
 VehicleOpt = Annotated[Path | None, typer.Option("--vehicle", help="vehicle.toml "
                                                  "(default: embedded in the recording).")]
 LineOpt = Annotated[Path | None, typer.Option("--line", help="line.toml (default: embedded).")]
@@ -156,6 +177,14 @@ def simulate_shortstator_cmd(
     joint_map: Annotated[Path | None, typer.Option(help="Use this joint table as the line.")
                          ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    noise_mm: Annotated[float, typer.Option(help="Reading noise sigma [mm].")] = 0.02,
+    probe_gain_spread: Annotated[float, typer.Option(help="Probe gains 1 +- U(s) [-].")] = 0.0,
+    spacing_tol_mm: Annotated[float, typer.Option(help="Probe position error sigma [mm].")
+                              ] = 0.0,
+    missed_fraction: Annotated[float, typer.Option(help="Fraction of joints without a bump.")
+                               ] = 0.0,
+    spurious_per_km: Annotated[float, typer.Option(help="Joint-like rail features per km and "
+                                                   "side (not in the joint table).")] = 0.0,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
@@ -174,7 +203,9 @@ def simulate_shortstator_cmd(
     sc = ShortStatorScenario(motion=motion, speed_kmh=speed_kmh,  # type: ignore[arg-type]
                              distance_m=distance_m, line_length_m=line_length_m, points=pts,
                              joint_map=jm, faults=tuple(parse_fault(f) for f in fault or []),
-                             seed=seed)
+                             seed=seed, noise_mm=noise_mm, probe_gain_spread=probe_gain_spread,
+                             spacing_tol_mm=spacing_tol_mm, missed_fraction=missed_fraction,
+                             spurious_per_km=spurious_per_km)
     with console.status("simulating"):
         sim = simulate_shortstator(v, ln, sc)
     write_recording(sim.recording, out)
@@ -196,19 +227,29 @@ def gaps_cmd(
                                                    "to it.")] = None,
     block_s: Annotated[float | None, typer.Option(help="Process in blocks of this length [s], "
                                                   "as live.")] = None,
+    speed: SpeedOpt = "lsq",
+    position: PositionOpt = None,
+    unknown_start: UnknownStartOpt = False,
+    track: Annotated[Path | None, typer.Option(help="Also write the fused train track here.")
+                     ] = None,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
-    """Speed, position, joint width and height step at every joint (paper B)."""
+    """Speed, position, joint width and height step at every joint (paper B and beyond)."""
     rec = read_recording(rec_path)
     v, ln = load_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
     with console.status("processing"):
-        ev = run_gaps(rec, v, ln, joint_map=jm, initial_position_m=initial_position_m,
-                      initial_speed_mps=initial_speed_mps, block_s=block_s)
+        ev = run_gaps(rec, v, ln, joint_map=jm,
+                      initial_position_m=None if unknown_start else initial_position_m,
+                      initial_speed_mps=initial_speed_mps, block_s=block_s, speed=speed,
+                      position=position)
     from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
 
     write_table({k: ev[k] for k in EVENTS_COLUMNS}, out)
+    if track is not None:
+        write_table(run_fusion(rec, ev, v), track)
+        console.print(f"wrote fused track {track}")
     table = Table(title=f"joint events: {out}")
     for col in ("point", "joints", "ok", "degraded", "fault", "median km/h", "last position m"):
         table.add_column(col, justify="right")
@@ -235,6 +276,35 @@ def _truth_and_joints(rec: Recording, rec_path: Path, joints: Path | None
                       ) -> dict[str, np.ndarray]:
     rec.require(["truth_position_m", "truth_speed_mps"])
     return read_joint_table(joints if joints is not None else joint_table_path(rec_path))
+
+
+@app.command("fuse")
+def fuse_cmd(
+    rec_path: Annotated[Path, typer.Argument(help="Short-stator recording.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Fused track (.parquet/.csv).")],
+    joint_map: Annotated[Path | None, typer.Option(help="Joint table of the line.")] = None,
+    initial_position_m: Annotated[float, typer.Option(help="Train reference position at the "
+                                  "first sample [m].")] = 60.0,
+    rate_hz: Annotated[float, typer.Option(help="Output rate [Hz].")] = 200.0,
+    speed: SpeedOpt = "lsq",
+    position: PositionOpt = None,
+    unknown_start: UnknownStartOpt = False,
+    vehicle: VehicleOpt = None,
+    line: LineOpt = None,
+) -> None:
+    """Train-level track: position, speed, acceleration and their std at a fixed rate."""
+    rec = read_recording(rec_path)
+    v, ln = load_configs(rec, vehicle, line)
+    jm = read_joint_table(joint_map) if joint_map is not None else None
+    with console.status("processing"):
+        ev = run_gaps(rec, v, ln, joint_map=jm,
+                      initial_position_m=None if unknown_start else initial_position_m,
+                      speed=speed, position=position)
+        tr = run_fusion(rec, ev, v, rate_hz)
+    write_table(tr, out)
+    ok = np.isfinite(tr["position_m"])
+    console.print(f"wrote {out}: {len(tr['t'])} samples at {rate_hz:g} Hz from "
+                  f"{len(ev['t'])} joint events ({int(ok.sum())} with a position)")
 
 
 @app.command("evaluate-gaps")

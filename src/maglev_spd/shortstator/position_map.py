@@ -52,21 +52,58 @@ __all__ = ["MapMatcher", "SnapPositioner"]
 
 # st: 0 t_last, 1 v_last (NaN: none), 2 anchor D (probe-1 position), 3 distance since anchor,
 #     4 odometer, 5 locked, 6 consecutive unmatched, 7 last map joint (index into the map),
-#     8 direction at it, 9 events seen, 10 alignment offset (map − odometer)
-_NST = 11
+#     8 direction at it, 9 events seen, 10 alignment offset (map − odometer),
+#     11, 12 least and most distance since the anchor (acceleration bounds),
+#     13, 14 time and speed of the event before the last, 15 stop-aware distance since anchor,
+#     16 1 when a stop was assumed since the anchor
+_NST = 17
+
+
+#: A speed that changed faster than this since the last event is implausible [m/s²] ...
+_MAX_ACCEL_MPS2 = 2.5
+#: ... beyond this margin [m/s] (measurement noise, the first events)
+_SPEED_MARGIN_MPS = 1.0
 
 
 def _integrate(st: np.ndarray, t: float, v: float, first: bool, t0: float,
                v0: float | None) -> tuple[float, float]:
-    """Trapezoidal distance since the last event (signed); returns (distance, speed used)."""
+    """Trapezoidal distance since the last event (signed); returns (distance, the event's
+    speed if usable else NaN).
+
+    A speed that is not physically reachable from the last one (a passage garbled by a
+    rail feature next to a joint can give any number) is replaced by the last speed.
+    """
+    if (np.isfinite(v) and np.isfinite(st[1]) and not first
+            and abs(v - st[1]) > _MAX_ACCEL_MPS2 * (t - st[0]) + _SPEED_MARGIN_MPS):
+        v = np.nan
     vk = v if np.isfinite(v) else st[1]
     if not np.isfinite(vk):
         vk = 0.0
     if first:
         vp = vk if v0 is None else v0
-        return 0.5 * (vp + vk) * (t - t0), vk
+        return 0.5 * (vp + vk) * (t - t0), v
     vp = st[1] if np.isfinite(st[1]) else vk
-    return 0.5 * (vp + vk) * (t - st[0]), vk
+    return 0.5 * (vp + vk) * (t - st[0]), v
+
+
+def _bounds(v1: float, v2: float, dt: float, a_max: float) -> tuple[float, float]:
+    """Least and most distance [m] (signed by travel) from speed ``v1`` to ``v2`` in ``dt``
+    with ``|acceleration| ≤ a_max``: through the lowest (possibly a stop) or the highest
+    speed reachable in between. A long interval at low speed (a stop between two joints)
+    makes the trapezoid meaningless; these bounds stay true."""
+    if not (np.isfinite(v1) and np.isfinite(v2)) or dt <= 0:
+        return 0.0, 0.0
+    if v1 * v2 < 0:  # reversed in between: anything from one extreme to the other
+        r = max(abs(v1), abs(v2)) * dt
+        return -r, r
+    sgn = 1.0 if v1 + v2 >= 0 else -1.0
+    u1, u2 = abs(v1), abs(v2)
+    up = 0.5 * (u1 + u2 + a_max * dt)
+    hi = (2 * up * up - u1 * u1 - u2 * u2) / (2 * a_max)
+    uv = 0.5 * (u1 + u2 - a_max * dt)
+    lo = ((u1 * u1 + u2 * u2 - 2 * uv * uv) / (2 * a_max) if uv >= 0
+          else (u1 * u1 + u2 * u2) / (2 * a_max))
+    return (sgn * lo, sgn * hi) if sgn > 0 else (sgn * hi, sgn * lo)
 
 
 class _DeadReckoner(Stage):
@@ -104,6 +141,8 @@ class _DeadReckoner(Stage):
         x0 = np.nan if self.initial_position_m is None else self.initial_position_m
         st[2] = x0 - self.offset_m
         st[7] = -1
+        st[13] = np.nan
+        st[14] = np.nan
         self._state = {"st": st}
 
     def _check(self, t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -168,7 +207,7 @@ class SnapPositioner(_DeadReckoner):
         cand = self.candidates_m
         for k in range(len(t)):
             first = st[9] == 0
-            d, _ = _integrate(st, t[k], v[k], first, self.t0_s, self.initial_speed_mps)
+            d, vk = _integrate(st, t[k], v[k], first, self.t0_s, self.initial_speed_mps)
             st[3] += d
             if first:
                 # the first joint is not a whole panel from the start: integrated, anchored
@@ -189,8 +228,8 @@ class SnapPositioner(_DeadReckoner):
                 else:
                     d_out = st[2] + st[3]  # spurious joint: dead-reckoned, anchor kept
             st[0] = t[k]
-            if np.isfinite(v[k]):
-                st[1] = v[k]
+            if np.isfinite(vk):
+                st[1] = vk
             st[9] += 1
             pos[k] = d_out + self.offset_m
         return {"position_m": pos, "map_joint": np.full(len(t), -1, dtype=np.int64)}
@@ -313,9 +352,34 @@ class MapMatcher(_DeadReckoner):
         mj = np.full(len(t), -1, dtype=np.int64)
         for k in range(len(t)):
             first = st[9] == 0
+            vprev = st[1]
+            tprev = self.t0_s if first else st[0]
             d, vk = _integrate(st, t[k], v[k], first, self.t0_s, self.initial_speed_mps)
             st[3] += d
             st[4] += d
+            v2 = vk if np.isfinite(vk) else vprev
+            v1 = vprev if np.isfinite(vprev) else v2
+            if first and self.initial_speed_mps is not None:
+                v1 = self.initial_speed_mps
+            lo, hi = _bounds(v1, v2, t[k] - tprev, _MAX_ACCEL_MPS2)
+            if lo == hi == 0.0:
+                lo = hi = d
+            st[11] += min(lo, d)
+            st[12] += max(hi, d)
+            # a stop between two joints: the speed was falling at the last event and the
+            # interval is longer than braking to standstill at that rate takes; then the
+            # trapezoid is meaningless and the distance is braking + starting (same rate)
+            d_stop = d
+            if not first and np.isfinite(st[14]) and np.isfinite(vprev) and np.isfinite(v2):
+                a1 = (vprev - st[14]) / max(tprev - st[13], 1e-9)
+                if a1 * vprev < 0 and abs(a1) > 0.2 and abs(vprev / a1) < t[k] - tprev \
+                        and vprev * v2 >= 0:
+                    d_stop = float(np.sign(vprev + v2)) * (vprev * vprev + v2 * v2) / (2 * abs(a1))
+                    st[16] = 1.0
+            st[15] += d_stop
+            st[13] = tprev
+            st[14] = vprev
+            vdir = vk if np.isfinite(vk) else st[1]
             nb = int(self._state["n_buf"][0])
             if nb >= self.buffer_events:
                 buf[:-1] = buf[1:]
@@ -323,7 +387,7 @@ class MapMatcher(_DeadReckoner):
             else:
                 buf[nb] = st[4]
             self._state["n_buf"][0] = nb + 1
-            direction = 1.0 if vk > 0 else -1.0 if vk < 0 else st[8]
+            direction = 1.0 if vdir > 0 else -1.0 if vdir < 0 else st[8]
             if st[5] == 0.0:
                 off = self._acquire()
                 if off is not None:
@@ -332,12 +396,31 @@ class MapMatcher(_DeadReckoner):
                     st[7] = -1
             if st[5] == 1.0:
                 pred = st[2] + st[3]
-                i = self._nearest(pred)
                 gate = min(self.gate_m + self.gate_fraction * abs(st[3]), self._gate_max)
+                if st[16] == 1.0:
+                    pred = st[2] + st[15]
+                    gate = self._gate_max
+                # candidates: map joints the train can have reached (acceleration bounds),
+                # the one nearest the dead-reckoned position
+                lo_x, hi_x = st[2] + st[11] - gate, st[2] + st[12] + gate
+                a_i = int(np.searchsorted(self._jp, min(lo_x, pred - gate)))
+                b_i = int(np.searchsorted(self._jp, max(hi_x, pred + gate), side="right"))
+                i = self._nearest(pred)
+                ok = abs(self._jp[i] - pred) <= gate
+                if not ok and b_i > a_i:
+                    cand = np.arange(a_i, b_i)
+                    cand = cand[~((cand == st[7]) & (direction == st[8]))]
+                    if len(cand) == 1:  # unambiguous within the bounds
+                        i = int(cand[0])
+                        ok = True
                 same = i == st[7] and direction == st[8]
-                if abs(self._jp[i] - pred) <= gate and not same:
+                if ok and not same:
                     st[2] = self._jp[i]
                     st[3] = 0.0
+                    st[11] = 0.0
+                    st[12] = 0.0
+                    st[15] = 0.0
+                    st[16] = 0.0
                     st[6] = 0.0
                     st[7] = i
                     st[8] = direction
@@ -347,10 +430,15 @@ class MapMatcher(_DeadReckoner):
                     st[6] += 1.0
                     pos[k] = pred + self.offset_m
                     if st[6] >= self.relock_after:
-                        # lost: re-acquire from the recent events (odometer continuous)
+                        # lost: re-acquire from the events since (odometer continuous)
                         st[5] = 0.0
+                        keep = int(min(self.relock_after, self.buffer_events))
+                        nb = int(min(self._state["n_buf"][0], self.buffer_events))
+                        buf[:keep] = buf[nb - keep:nb].copy()
+                        buf[keep:] = np.nan
+                        self._state["n_buf"][0] = keep
             st[0] = t[k]
-            if np.isfinite(v[k]):
-                st[1] = v[k]
+            if np.isfinite(vk):
+                st[1] = vk
             st[9] += 1
         return {"position_m": pos, "map_joint": mj}

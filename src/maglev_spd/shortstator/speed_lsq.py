@@ -4,7 +4,8 @@ Beyond paper B (design.md §5): instead of ``V = L/t`` on one probe pair chosen 
 rules, fit the crossing times of every probe not marked faulty against the probe positions,
 
     t_j = α + β·x_j              (constant speed, V = 1/β)
-    t_j = α + β·x_j + γ·x_j²     (constant acceleration, V = 1/β, a = −2γ/β³ at x = 0)
+    x_j = b0 + b1·τ_j + b2·τ_j²  (constant acceleration, exact; τ = t − t_1, solved for
+                                  x = 0: V = b1 + 2·b2·τ_0, a = 2·b2)
 
 (``x_j`` the probe's offset from probe 1 along the rail, exact; ``t_j`` the sub-sample
 centroid crossing time of :class:`~maglev_spd.shortstator.joints.CrossingDetector`). The fit
@@ -72,6 +73,18 @@ def fit_crossings(x: np.ndarray, t: np.ndarray, order: int) -> tuple[np.ndarray,
     res = t - a @ coef
     lev = np.sum(q * q, axis=1)
     return coef, res, lev
+
+
+def _accel_fit(x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Constant acceleration, exact: ``x = b0 + b1·τ + b2·τ²`` (τ = t − t_0) by least squares;
+    returns ((t at x = 0, speed there, acceleration), residuals [m], leverages)."""
+    tau = t - t[0]
+    b, res, lev = fit_crossings(tau, x, 2)
+    # τ0: the root of x(τ) = 0 near τ = 0 (probe 1 over the joint), by Newton from the line
+    t0 = -b[0] / b[1] if b[1] != 0 else np.nan
+    for _ in range(3):
+        t0 -= (b[0] + b[1] * t0 + b[2] * t0 * t0) / (b[1] + 2 * b[2] * t0)
+    return np.array([t[0] + t0, b[1] + 2 * b[2] * t0, 2 * b[2]]), res, lev
 
 
 class LsqSpeedEstimator(PairSpeedEstimator):
@@ -165,13 +178,12 @@ class LsqSpeedEstimator(PairSpeedEstimator):
             if stud.max() <= tol:
                 return self._result(c1, used, "degraded" if reason else rule, nan, r1 * speed)
             if n >= 4:
-                c2, r2, h2 = fit_crossings(x, tt, 2)
-                accel = -2.0 * c2[2] / c2[1] ** 3
-                stud2 = np.abs(r2) * abs(1.0 / c2[1]) * 1000.0 / np.sqrt(
-                    np.maximum(1.0 - h2, 1e-12))
-                if stud2.max() <= tol and abs(accel) <= self.max_accel_mps2:
-                    return self._result(c2, used, "degraded" if reason else rule, accel,
-                                        r2 / c2[1])
+                ca, ra, ha = _accel_fit(x, tt)
+                stud2 = np.abs(ra) * 1000.0 / np.sqrt(np.maximum(1.0 - ha, 1e-12))
+                if (np.isfinite(ca[1]) and stud2.max() <= tol
+                        and abs(ca[2]) <= self.max_accel_mps2):
+                    return self._result(ca, used, "degraded" if reason else rule, ca[2], ra,
+                                        direct=True)
                 # the probe whose removal leaves the most consistent line (smallest
                 # residual sum of squares of the others: the externally studentized choice)
                 rss = [float(np.sum(fit_crossings(np.delete(x, i), np.delete(tt, i), 1)[1] ** 2))
@@ -181,24 +193,27 @@ class LsqSpeedEstimator(PairSpeedEstimator):
                 used.pop(worst)
                 continue
             # three probes, not on a line: the exact quadratic if its acceleration is plausible
-            c2, _, _ = fit_crossings(x, tt, 2)
-            accel = -2.0 * c2[2] / c2[1] ** 3
-            if abs(accel) <= self.max_accel_mps2:
-                return self._result(c2, used, "degraded (acceleration unchecked)", accel, None)
+            ca, _, _ = _accel_fit(x, tt)
+            if np.isfinite(ca[1]) and abs(ca[2]) <= self.max_accel_mps2:
+                return self._result(ca, used, "degraded (acceleration unchecked)", ca[2], None,
+                                    direct=True)
             for j in used:
                 reason.setdefault(j, 7)
             return nan, t_first, [], "", None, nan
 
     def _result(
         self, coef: np.ndarray, used: list[int], rule: str, accel: float,
-        res_m: np.ndarray | None,
+        res_m: np.ndarray | None, direct: bool = False,
     ) -> tuple[float, float, list[int], str, str | None, float]:
         if res_m is not None and len(res_m) > 2:
             # running RMS of the accepted residuals (dof-corrected) [mm²], weight 1/20
             ms = float(np.sum((res_m * 1000.0) ** 2) / (len(res_m) - 2))
             self._state["res_ms"][0] += 0.05 * (ms - self._state["res_ms"][0])
-        speed = float(1.0 / coef[1])
-        # α = t at x = 0: probe 1 over the joint (x measured from probe 1)
-        t_event = float(coef[0])
+        if direct:  # (t at x = 0, speed, acceleration) from _accel_fit
+            t_event, speed = float(coef[0]), float(coef[1])
+        else:
+            speed = float(1.0 / coef[1])
+            # α = t at x = 0: probe 1 over the joint (x measured from probe 1)
+            t_event = float(coef[0])
         label = "-".join(str(j + 1) for j in sorted(used))
         return speed, t_event, sorted(used), label, rule, float(accel)
