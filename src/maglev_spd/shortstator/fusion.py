@@ -84,8 +84,8 @@ def _fusion_kernel(
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
     # par: 0 q, 1 σx, 2 σt, 3 σv, 4 ρv, 5 gate χ², 6 point gate count, 7 point hold [s],
     #      8 initial σ of acceleration
-    # misc: 0 t of state, 1 initialised, 2 updates, 3 consecutive rejections (all points); pts[point]: 0 consecutive rejections,
-    #       1 gated until [s]
+    # misc: 0 t of state, 1 initialised, 2 updates, 3 consecutive rejections (all points);
+    # pts[point]: 0 consecutive rejections, 1 gated until [s]
     q, sx, st, sv, rv, gate, pgate, phold, sa0 = (par[0], par[1], par[2], par[3], par[4],
                                                   par[5], par[6], par[7], par[8])
     ng = len(grid)
