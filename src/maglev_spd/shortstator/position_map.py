@@ -63,6 +63,9 @@ _NST = 17
 _MAX_ACCEL_MPS2 = 2.5
 #: ... beyond this margin [m/s] (measurement noise, the first events)
 _SPEED_MARGIN_MPS = 1.0
+#: A stop between two joints is possible only below this speed at the last joint [m/s]
+#: (sqrt(2 · 2.5 m/s² · 24 m), braking to standstill within two 12 m panels)
+_STOP_FROM_MPS = 11.0
 
 
 def _integrate(st: np.ndarray, t: float, v: float, first: bool, t0: float,
@@ -369,16 +372,20 @@ class MapMatcher(_DeadReckoner):
             # a stop between two joints: the speed was falling at the last event and the
             # interval is longer than braking to standstill at that rate takes; then the
             # trapezoid is meaningless and the distance is braking + starting (same rate)
+            # (only from below the speed that can stop within two panels at a_max, with the
+            # rate taken over at least 0.1 s: a garbled passage gives events a few µs apart)
             d_stop = d
-            if not first and np.isfinite(st[14]) and np.isfinite(vprev) and np.isfinite(v2):
-                a1 = (vprev - st[14]) / max(tprev - st[13], 1e-9)
+            if (not first and np.isfinite(st[14]) and np.isfinite(vprev) and np.isfinite(v2)
+                    and tprev - st[13] >= 0.1 and abs(vprev) < _STOP_FROM_MPS):
+                a1 = (vprev - st[14]) / (tprev - st[13])
                 if a1 * vprev < 0 and abs(a1) > 0.2 and abs(vprev / a1) < t[k] - tprev \
                         and vprev * v2 >= 0:
                     d_stop = float(np.sign(vprev + v2)) * (vprev * vprev + v2 * v2) / (2 * abs(a1))
                     st[16] = 1.0
             st[15] += d_stop
-            st[13] = tprev
-            st[14] = vprev
+            if t[k] - tprev >= 0.05:
+                st[13] = tprev
+                st[14] = vprev
             vdir = vk if np.isfinite(vk) else st[1]
             nb = int(self._state["n_buf"][0])
             if nb >= self.buffer_events:
