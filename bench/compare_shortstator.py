@@ -86,8 +86,11 @@ def position_row(sim: Any, speed: str, position: str, with_map: bool, known: boo
                            "p99_m": _pct(err, 99), "max_m": _pct(err, 100),
                            "final_m": max(last.values(), key=abs)}
     if with_map:
-        jt = m["joint_true"]
-        row["joint_index_errors"] = int(np.sum((ev["joint"] != jt) & fin))
+        jt, jid = m["joint_true"], ev["joint"]
+        # a wrong id: a joint given another joint's id, or a non-joint given an id
+        row["joint_index_errors"] = int(np.sum((jid >= 0) & (jid != jt)))
+        # a joint event left without an id (duplicates of a garbled passage, before lock)
+        row["unassociated"] = int(np.sum((jid < 0) & (jt >= 0)))
         row["spurious_events"] = int(np.sum(jt < 0))
     return row
 
