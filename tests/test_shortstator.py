@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import numpy as np
@@ -33,6 +34,9 @@ def _sim(**kw: object):
 
 
 def _run(sim, **kw: object):
+    """Paper B's baseline stages unless ``speed``/``position`` say otherwise."""
+    kw.setdefault("speed", "pair")
+    kw.setdefault("position", "panel")
     c = sim.recording.columns
     chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
     ev = analyze_gaps(c["t"], chans, V, L, initial_position_m=float(c["truth_position_m"][0]),
@@ -68,8 +72,10 @@ def test_contract_crossings_and_pipeline(short_run, data):
     codes = ProbeFaultMonitor(4).process(*gaps)
     ins = [t, *[f[f"s{j}"] for j in range(1, 5)], *[codes[f"fault{j}"] for j in range(1, 5)]]
     check_stage_contract(lambda: CrossingDetector(4), ins, data)
-    check_stage_contract(lambda: GapPointPipeline(V, offset_m=1.0, initial_position_m=60.0),
-                         [t, *gaps], data)
+    for speed in ("pair", "lsq"):
+        check_stage_contract(functools.partial(GapPointPipeline, V, offset_m=1.0,
+                                               initial_position_m=60.0, speed=speed),
+                             [t, *gaps], data)
 
 
 @_SETTINGS
@@ -195,7 +201,7 @@ def test_nan_and_landed_do_not_crash():
     g2 = c["point1_gap2"].astype(np.float64)
     g2[::7] = np.nan
     ev = analyze_gaps(c["t"], {1: [c["point1_gap1"], g2, c["point1_gap3"], c["point1_gap4"]]},
-                      V, L, initial_position_m=60.0)
+                      V, L, initial_position_m=60.0, speed="pair")
     vt = np.interp(ev["t"], c["t"], c["truth_speed_mps"])
     assert len(ev["t"]) > 0
     assert np.all(np.abs(ev["speed_mps"] - vt) < SPEED_TOL_KMH / 3.6)
@@ -250,3 +256,38 @@ def test_cli_roundtrip(tmp_path):
     header = ev.read_text().splitlines()[0]
     want = "t,point,joint,speed_mps,position_m,width_mm,step_mm,probes,status"
     assert header.replace('"', "") == want
+
+
+def _crossings(probes, times, dur=0.003):
+    n = len(probes)
+    z = np.zeros(n, dtype=np.int64)
+    tc = np.asarray(times, dtype=float)
+    return [np.asarray(probes), tc, np.full(n, 15.0), np.full(n, 0.05), np.full(n, dur), z, z,
+            tc + dur / 2, np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0)]
+
+
+def test_passage_cut_by_stream_start_or_end_is_dropped():
+    # probe 4 alone, 2.6 ms after the first sample: probes 1-3 crossed before t0 (the
+    # default 60 km/h run's "logical probes 2, 3, 4 faulty" alarm at t = 0.003 s, point 9)
+    v = 60 / 3.6
+    tc = 0.0026 + (np.array([0.0, 0.08, 0.16, 0.24]) - 0.24) / v
+    est = PairSpeedEstimator(t0_s=0.0)
+    ev = est.process(*_crossings([4], tc[3:]))
+    nxt = 0.72 + np.array([0.0, 0.08, 0.16, 0.24]) / v
+    ev2 = est.process(*_crossings([1, 2, 3, 4], nxt))
+    assert len(ev["t"]) == 0 and list(ev2["status"]) == ["ok"]
+    # the same lone crossing long after the start is a fault, not a cut passage
+    late = PairSpeedEstimator(t0_s=-10.0)
+    late.process(*_crossings([4], tc[3:]))
+    ev3 = late.process(*_crossings([1, 2, 3, 4], nxt))
+    assert len(ev3["t"]) == 2 and "alarm" in str(ev3["status"][0])
+    # end: probes 1-2 of the last joint, then the recording ends
+    est.process(*_crossings([1, 2], 1.44 + np.array([0.0, 0.08]) / v))
+    assert len(est.flush()["t"]) == 0
+
+
+def test_default_run_has_no_startup_alarm():
+    # point 9 of the default line starts with probe 4 entering a joint (the others passed it)
+    ev, m = _run(_sim(speed_kmh=60.0, distance_m=20.0, points=[9, 10]))
+    assert all(s == "ok" for s in ev["status"]), set(ev["status"])
+    assert m["recall"] == 1.0 and m["precision"] == 1.0

@@ -6,6 +6,10 @@ belong to it (a probe already in the group, or a time the group's speed does not
 Travel direction follows from the order of the crossings; in reverse the probe order is
 reversed (*logical* probe ``k`` is physical probe ``P + 1 − k``) before the rules apply.
 
+A passage cut by the stream's start (the probes leading in the direction of travel crossed
+before the first sample) or end (the trailing ones not yet, at :meth:`flush`) is dropped:
+its missing probes are not marked faulty, the crossings present are a contiguous run of
+probes at the sensor's trailing (start) / leading (end) end, in the order of travel.
 A passage whose only crossings come from probes marked faulty is dropped (a noisy or
 dropping-out probe makes bumps of its own). Fault set ``F`` (logical probes) = probes marked by
 step 3 (any fault code during their bump
@@ -64,7 +68,7 @@ __all__ = ["EVENT_FIELDS", "PairSpeedEstimator", "choose_pair"]
 _FAULT_WORDS = {1: "dead", 2: "stuck", 3: "noisy", 4: "drifting", 5: "dropouts",
                 6: "no crossing", 7: "inconsistent", 8: "marked faulty"}
 EVENT_FIELDS = ("t", "joint", "speed_mps", "width_mm", "step_mm", "probes", "status",
-                "direction", "n_crossings")
+                "direction", "n_crossings", "accel_mps2", "t_emit")
 _STEP_BUF = 64
 
 
@@ -113,6 +117,9 @@ class PairSpeedEstimator(Stage):
     max_group_s
         Longest time a lone crossing waits for the next probe [s] (sensor length at
         0.3 km/h).
+    t0_s
+        Time of the stream's first sample [s], when known: the first passage is dropped as
+        cut by the start only if its missing leading probes could have crossed before it.
 
     Inputs: the outputs of :class:`~maglev_spd.shortstator.joints.CrossingDetector` in
     order ``probe, t_cross, peak_mm, area_mm_s, duration_s, code, fault_mask, t_emit,
@@ -133,6 +140,7 @@ class PairSpeedEstimator(Stage):
         sample_rate_hz: float = 5000.0,
         off_mm: float = 1.5,
         max_group_s: float = 3.0,
+        t0_s: float | None = None,
     ) -> None:
         offs = np.asarray(probe_offsets_mm, dtype=np.float64)
         if offs.ndim != 1 or len(offs) < 2 or np.any(np.diff(offs) <= 0):
@@ -143,6 +151,7 @@ class PairSpeedEstimator(Stage):
         self.sample_rate_hz = sample_rate_hz
         self.off_mm = off_mm
         self.max_group_s = max_group_s
+        self.t0_s = t0_s
         self._x = (offs - offs[0]) / 1000.0
         self._x.setflags(write=False)
         super().__init__()
@@ -157,10 +166,16 @@ class PairSpeedEstimator(Stage):
         self._state = {
             "grp": np.full((p, 5), np.nan),  # t_cross, peak, area, code, duration
             "mask": np.zeros(1, dtype=np.int64),
-            "count": np.zeros(2, dtype=np.int64),  # joints emitted, last direction + 1
+            # joints emitted, last direction + 1 (1 = unknown), passages closed so far
+            "count": np.array([0, 1, 0], dtype=np.int64),
             "steps": np.full((_STEP_BUF, 4), np.nan),
             "step_i": np.zeros(1, dtype=np.int64),
+            "last_emit": np.full(1, np.nan),
+            **self._extra_state(),
         }
+
+    def _extra_state(self) -> dict[str, np.ndarray]:
+        return {}
 
     # ------------------------------------------------------------------ helpers
     def _healthy_expected(self, mask: int) -> list[int]:
@@ -190,13 +205,102 @@ class PairSpeedEstimator(Stage):
         near = have[np.argmin(np.abs(self._x[have] - self._x[j]))]
         return bool(abs(tc - pred) <= 0.5 * abs(pred - g[near, 0]) + 3.0 / self.sample_rate_hz)
 
-    def _close(self, out: dict[str, list[object]]) -> None:
+    def _truncated(self, have: list[int], at_end: bool) -> bool:
+        """Whether a passage is cut by the start (or end) of the stream, not by a fault.
+
+        At the start the probes that lead in the direction of travel may have crossed before
+        the first sample; at the end the trailing probes may not have crossed yet. Such a
+        passage has its crossings on a contiguous run of probes that touches the trailing
+        (start) or leading (end) end of the sensor, in the order that direction implies.
+        """
+        p = self.n_probes
+        g = self._state["grp"]
+        mask = int(self._state["mask"][0])
+        missing = [j for j in range(p) if j not in have]
+        if not missing or any(mask >> j & 1 for j in missing):
+            return False
+        order = sorted(have, key=lambda j: g[j, 0])
+        run = list(range(min(have), max(have) + 1))
+        if sorted(have) != run:
+            return False
+        fwd_ok = order == sorted(have)
+        rev_ok = order == sorted(have, reverse=True)
+        # forward: probe 1 leads; start cuts the leading probes, end cuts the trailing ones
+        if at_end:
+            return (fwd_ok and run[0] == 0) or (rev_ok and run[-1] == p - 1)
+        cut = (fwd_ok and run[-1] == p - 1) or (rev_ok and run[0] == 0)
+        if not cut or self.t0_s is None:
+            return cut
+        # the missing leading probes must have crossed before t0: the nearest one did so at
+        # most dx·duration/(0.75·footprint) before the first present crossing (|v| bound
+        # from the bump's duration, as in _fits)
+        i = order[0]
+        dx_mm = min(abs(self._x[m] - self._x[i]) for m in missing) * 1000.0
+        window = 2.5 * dx_mm * g[i, 4] / (0.75 * self.footprint_mm) + 3.0 / self.sample_rate_hz
+        return bool(g[i, 0] - window <= self.t0_s)
+
+    _used_word = "pair"
+
+    def _estimate(
+        self, have: list[int], reason: dict[int, int], direction: int
+    ) -> tuple[float, float, list[int], str, str | None, float]:
+        """Paper B: consistency check, pair rule, ``V = L/t``.
+
+        Returns speed [m/s] (NaN on alarm), event time [s], the physical probes used, their
+        label, the rule note (``None`` = alarm) and the acceleration [m/s², NaN: not
+        estimated]. Probes found inconsistent are added to ``reason`` (code 7).
+        """
+        g = self._state["grp"]
+        p = self.n_probes
+        # consistency: drop the worst crossing while it disagrees with a straight line
+        healthy = [j for j in have if j not in reason]
+        while len(healthy) >= 3:
+            x = self._x[healthy]
+            tt = g[healthy, 0]
+            coef = np.polyfit(x, tt, 1)
+            res = np.abs(tt - np.polyval(coef, x))
+            tol = 2.0 / self.sample_rate_hz + 0.1 * (tt.max() - tt.min())
+            worst = int(np.argmax(res))
+            if res[worst] <= tol:
+                break
+            reason[healthy[worst]] = 7
+            healthy.pop(worst)
+
+        def logical(j: int) -> int:
+            return j + 1 if direction >= 0 else p - j
+
+        def physical(k: int) -> int:
+            return k - 1 if direction >= 0 else p - k
+
+        faulty_logical = {logical(j) for j in reason}
+        pair, rule = choose_pair(faulty_logical, p) if direction != 0 else (None, "alarm")
+        t_event = float(min(g[j, 0] for j in have))
+        if pair is None:
+            return np.nan, t_event, [], "", None, np.nan
+        a, b = sorted((physical(pair[0]), physical(pair[1])))
+        dt = g[b, 0] - g[a, 0]
+        if dt == 0:
+            return np.nan, t_event, [], "", None, np.nan
+        speed = float((self._x[b] - self._x[a]) / dt)
+        t_event = float(g[a, 0] - self._x[a] / speed)
+        return speed, t_event, [a, b], f"{a + 1}-{b + 1}", rule, np.nan
+
+    def _close(self, out: dict[str, list[object]], at_end: bool = False,
+               t_emit: float = np.nan) -> None:
         st = self._state
         g = st["grp"]
         have = [j for j in range(self.n_probes) if np.isfinite(g[j, 0])]
         if not have:
             return
         p = self.n_probes
+        first = st["count"][2] == 0
+        st["count"][2] += 1
+        if (first or at_end) and self._truncated(have, at_end):
+            # a passage cut by the stream's start/end: its missing probes are not faulty,
+            # they crossed before the first sample (or will after the last); drop it
+            g[:] = np.nan
+            st["mask"][0] = 0
+            return
         mask = int(st["mask"][0])
         reason: dict[int, int] = {}
         for j in range(p):
@@ -220,46 +324,20 @@ class PairSpeedEstimator(Stage):
             direction = 1 if order[-1] > order[0] else -1
         else:
             direction = int(st["count"][1]) - 1
-        # consistency: drop the worst crossing while it disagrees with a straight line
-        healthy = [j for j in have if j not in reason]
-        while len(healthy) >= 3:
-            x = self._x[healthy]
-            tt = g[healthy, 0]
-            coef = np.polyfit(x, tt, 1)
-            res = np.abs(tt - np.polyval(coef, x))
-            tol = 2.0 / self.sample_rate_hz + 0.1 * (tt.max() - tt.min())
-            worst = int(np.argmax(res))
-            if res[worst] <= tol:
-                break
-            reason[healthy[worst]] = 7
-            healthy.pop(worst)
-
         def logical(j: int) -> int:
             return j + 1 if direction >= 0 else p - j
 
-        def physical(k: int) -> int:
-            return k - 1 if direction >= 0 else p - k
-
-        faulty_logical = {logical(j) for j in reason}
-        pair, rule = choose_pair(faulty_logical, p) if direction != 0 else (None, "alarm")
-        speed = width = step = np.nan
-        t_event = float(g[order[0], 0])
-        probes = ""
-        if pair is not None:
-            a, b = sorted((physical(pair[0]), physical(pair[1])))
-            dt = g[b, 0] - g[a, 0]
-            if dt != 0:
-                speed = float((self._x[b] - self._x[a]) / dt)
-                t_event = float(g[a, 0] - self._x[a] / speed)
-                probes = f"{a + 1}-{b + 1}"
-                widths = []
-                for j in (a, b):
-                    peak, area = g[j, 1], g[j, 2]
-                    c = min(max(self.off_mm / peak, 0.0), 1.0)
-                    theta = np.arccos(2.0 * c - 1.0)
-                    half_m = abs(speed) * area / (peak * (theta + np.sin(theta)) / np.pi)
-                    widths.append(2000.0 * half_m - self.footprint_mm)
-                width = float(np.mean(widths))
+        speed, t_event, used, probes, rule, accel = self._estimate(have, reason, direction)
+        width = step = np.nan
+        if used:
+            widths = []
+            for j in used:
+                peak, area = g[j, 1], g[j, 2]
+                c = min(max(self.off_mm / peak, 0.0), 1.0)
+                theta = np.arccos(2.0 * c - 1.0)
+                half_m = abs(speed) * area / (peak * (theta + np.sin(theta)) / np.pi)
+                widths.append(2000.0 * half_m - self.footprint_mm)
+            width = float(np.mean(widths))
         # height step from the widest healthy pair measured during this passage
         ok = [j for j in have if j not in reason]
         t_lo = min(g[j, 0] for j in have) - 1e-9
@@ -272,7 +350,7 @@ class PairSpeedEstimator(Stage):
             if a in ok and b in ok and self._x[b] - self._x[a] > best:
                 best = self._x[b] - self._x[a]
                 step = float(row[3])
-        if pair is None:
+        if rule is None:
             names = ", ".join(f"{logical(j)}" for j in sorted(reason, key=logical))
             status = (f"fault: logical probes {names} faulty; speed stopped (alarm)"
                       if direction != 0 else "fault: direction unknown; speed stopped (alarm)")
@@ -280,7 +358,7 @@ class PairSpeedEstimator(Stage):
             status = "ok"
         else:
             what = "; ".join(f"probe {j + 1} {_FAULT_WORDS[reason[j]]}" for j in sorted(reason))
-            status = f"{rule}: {what}; pair {probes}"
+            status = f"{rule}: {what}; {self._used_word} {probes}"
         out["t"].append(t_event)
         out["joint"].append(int(st["count"][0]))
         out["speed_mps"].append(speed)
@@ -290,6 +368,8 @@ class PairSpeedEstimator(Stage):
         out["status"].append(status)
         out["direction"].append(direction)
         out["n_crossings"].append(len(have))
+        out["accel_mps2"].append(accel)
+        out["t_emit"].append(t_emit)
         st["count"][0] += 1
         if direction != 0:
             st["count"][1] = direction + 1
@@ -319,19 +399,20 @@ class PairSpeedEstimator(Stage):
             if not 0 <= j < self.n_probes:
                 raise InputError(f"crossing of probe {j + 1}: only {self.n_probes} probes")
             if not self._fits(j, float(t_cross[i])):
-                self._close(out)
+                self._close(out, t_emit=float(t_emit[i]))
             g = st["grp"]
             g[j] = (t_cross[i], peak[i], area[i], code[i], _dur[i])
             st["mask"][0] = int(fmask[i])
             expected = self._healthy_expected(int(fmask[i]))
+            st["last_emit"][0] = t_emit[i]
             if all(np.isfinite(g[e, 0]) for e in expected):
-                self._close(out)
+                self._close(out, t_emit=float(t_emit[i]))
         return _as_arrays(out)
 
     def flush(self) -> Outputs:
         """Close the open passage (end of a recording)."""
         out: dict[str, list[object]] = {k: [] for k in EVENT_FIELDS}
-        self._close(out)
+        self._close(out, at_end=True, t_emit=float(self._state["last_emit"][0]))
         return _as_arrays(out)
 
 
