@@ -101,3 +101,7 @@ def main(argv: list[str] | None = None) -> None:
             show()
             sys.exit(2)
         raise
+
+
+if __name__ == "__main__":  # python -m maglev_spd.cli
+    main()
