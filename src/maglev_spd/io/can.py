@@ -1,0 +1,283 @@
+"""CAN frames of the maglev sensors and of the SPD results, through the shipped DBC.
+
+Everything about the wire format lives in ``maglev_spd.dbc`` (beside this module, in the
+wheel): message IDs, bit layout, units and scaling. This module only maps recording columns
+(design.md §2) to DBC signal names and calls cantools to encode and decode; python-can moves
+the frames (a bus such as ``virtual:test`` or ``socketcan:can0``, or a ``.blf``/``.asc`` log).
+
+Frames (11-bit IDs):
+
+=============  ======  =====================================================================
+message        ID      signals
+=============  ======  =====================================================================
+PosSensor1/2   0x080+  ``phase`` [deg, 0.001], ``count`` [32 bit], ``seq`` (8 bit), ``status``
+GapPoint01..   0x101+  ``gap1..gap4`` [mm, 0.01, 0–40.95], ``seq`` (8 bit), ``status`` (4 bit)
+SwitchResult   0x300   ``phase_deg``, ``count``, ``active``, ``alarm``, ``input_missing``,
+                       ``resync``, ``seq``
+JointResultA   0x310   ``point``, ``joint``, ``speed_mps`` [0.001 m/s], ``status``, ``seq``
+JointResultB   0x311   ``point``, ``position_m`` [mm], ``width_mm``, ``step_mm``, ``seq``
+LiveStatus     0x320   ``frames_lost``, ``frames_reordered``, ``frames_late``, ``resyncs``,
+                       ``bus_quiet``
+=============  ======  =====================================================================
+
+Every sensor frame carries the sample's sequence counter (+1 per sample, mod 256): the
+receiver rebuilds the sample clock from it and detects lost and reordered frames.
+
+Examples
+--------
+>>> codec = FrameCodec.for_longstator()
+>>> msg = codec.encode_sample({"s1_phase": 12.5, "s1_count": 7, "s2_phase": 12.5,
+...                            "s2_count": 4}, seq=3, timestamp=0.0)[0]
+>>> hex(msg.arbitration_id), codec.decode(msg)
+('0x80', (1, 3, 0, (12.5, 7.0)))
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from maglev_spd.errors import InputError, RecordingError
+
+__all__ = [
+    "DBC_PATH",
+    "SEQ_MODULUS",
+    "FrameCodec",
+    "load_database",
+    "open_bus",
+    "read_log",
+    "recording_frames",
+    "send_paced",
+    "write_log",
+]
+
+SEQ_MODULUS = 256
+DBC_PATH = Path(str(resources.files("maglev_spd.io") / "maglev_spd.dbc"))
+LOG_SUFFIXES = (".blf", ".asc")
+
+
+def _need_can() -> Any:
+    try:
+        import can
+    except ImportError:  # pragma: no cover - depends on the installed extras
+        raise InputError("CAN support needs the 'can' extra: pip install 'maglev-spd[can]'")\
+            from None
+    return can
+
+
+def load_database(path: str | Path | None = None) -> Any:
+    """The cantools database of the shipped DBC (or of ``path``)."""
+    try:
+        import cantools
+    except ImportError:  # pragma: no cover
+        raise InputError("CAN support needs the 'can' extra: pip install 'maglev-spd[can]'")\
+            from None
+    p = Path(path) if path is not None else DBC_PATH
+    if not p.exists():
+        raise RecordingError("DBC file does not exist", path=str(p))
+    try:
+        return cantools.database.load_file(str(p))
+    except Exception as exc:  # cantools raises its own parse errors
+        raise RecordingError(f"unreadable DBC ({str(exc).splitlines()[0]})", path=str(p))\
+            from None
+
+
+@dataclass
+class FrameCodec:
+    """Map recording samples to sensor frames and decoded frames back to sources.
+
+    Parameters
+    ----------
+    db
+        cantools database (see :func:`load_database`).
+    kind
+        ``"longstator"`` (sources are sensors 1, 2) or ``"shortstator"`` (sources are
+        levitation points).
+    sources
+        Sensor numbers or levitation point numbers, in order.
+    """
+
+    db: Any
+    kind: str
+    sources: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        can = _need_can()
+        self._can = can
+        self._msgs = {}
+        for s in self.sources:
+            name = f"PosSensor{s}" if self.kind == "longstator" else f"GapPoint{s:02d}"
+            try:
+                self._msgs[s] = self.db.get_message_by_name(name)
+            except KeyError:
+                raise InputError(f"the DBC has no message {name} for source {s} "
+                                 f"({self.kind})") from None
+        self._by_id = {m.frame_id: (s, m) for s, m in self._msgs.items()}
+        self.channel_names = {
+            s: ((f"s{s}_phase", f"s{s}_count") if self.kind == "longstator"
+                else tuple(f"point{s}_gap{j}" for j in range(1, 5)))
+            for s in self.sources
+        }
+        self._signals = ("phase", "count") if self.kind == "longstator" else (
+            "gap1", "gap2", "gap3", "gap4")
+
+    @classmethod
+    def for_longstator(cls, db: Any = None) -> FrameCodec:
+        """Codec of the two positioning sensors."""
+        return cls(db if db is not None else load_database(), "longstator", (1, 2))
+
+    @classmethod
+    def for_shortstator(cls, points: Sequence[int], db: Any = None) -> FrameCodec:
+        """Codec of the given levitation points' gap sensors."""
+        return cls(db if db is not None else load_database(), "shortstator", tuple(points))
+
+    @property
+    def frame_ids(self) -> list[int]:
+        """Arbitration IDs of the sensor frames, in source order."""
+        return [self._msgs[s].frame_id for s in self.sources]
+
+    def encode_sample(self, values: Mapping[str, float], seq: int, timestamp: float,
+                      status: int = 0) -> list[Any]:
+        """One frame per source for one sample (``values`` keyed by recording column)."""
+        out = []
+        for s in self.sources:
+            m = self._msgs[s]
+            sig = {n: values[c] for n, c in zip(self._signals, self.channel_names[s],
+                                                strict=True)}
+            sig["seq"] = seq % SEQ_MODULUS
+            sig["status"] = status
+            out.append(self._can.Message(arbitration_id=m.frame_id, is_extended_id=False,
+                                         data=m.encode(sig), timestamp=timestamp))
+        return out
+
+    def decode(self, msg: Any) -> tuple[int, int, int, tuple[float, ...]] | None:
+        """``(source, seq, status, values)`` of a sensor frame; ``None`` for other frames."""
+        hit = self._by_id.get(msg.arbitration_id)
+        if hit is None or msg.is_extended_id:
+            return None
+        s, m = hit
+        d = m.decode(bytes(msg.data), decode_choices=False)
+        return s, int(d["seq"]), int(d["status"]), tuple(float(d[n]) for n in self._signals)
+
+    def quantize(self, columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The recording's channels as they arrive after one encode/decode (the DBC scaling)."""
+        out = {"t": np.asarray(columns["t"], np.float64)}
+        for s in self.sources:
+            m = self._msgs[s]
+            for n, c in zip(self._signals, self.channel_names[s], strict=True):
+                sig = m.get_signal_by_name(n)
+                raw = np.round((np.asarray(columns[c], np.float64) - sig.offset) / sig.scale)
+                v = raw * sig.scale + sig.offset
+                out[c] = v.astype(np.int64) if n == "count" else v
+        return out
+
+
+def recording_frames(columns: Mapping[str, np.ndarray], codec: FrameCodec,
+                     drop: set[tuple[int, int]] | None = None) -> Iterator[tuple[float, Any]]:
+    """``(t, frame)`` of every sample of a recording, sample by sample, source by source.
+
+    ``drop`` holds ``(sample index, source)`` pairs to leave out (tests of loss detection).
+    """
+    t = np.asarray(columns["t"], np.float64)
+    cols = {c: np.asarray(columns[c]) for names in codec.channel_names.values() for c in names}
+    missing = [c for c in cols if c not in columns]
+    if missing:
+        raise RecordingError(f"missing column(s) {', '.join(missing)}")
+    for k in range(len(t)):
+        values = {c: float(a[k]) for c, a in cols.items()}
+        frames = codec.encode_sample(values, k, float(t[k]))
+        for s, f in zip(codec.sources, frames, strict=True):
+            if drop and (k, s) in drop:
+                continue
+            yield float(t[k]), f
+
+
+def parse_bus_spec(spec: str) -> tuple[str, str]:
+    """``INTERFACE:CHANNEL`` → ``(interface, channel)`` (e.g. ``virtual:test``)."""
+    interface, sep, channel = spec.partition(":")
+    if not sep or not interface or not channel:
+        raise InputError(f"--bus {spec!r}: expected INTERFACE:CHANNEL, e.g. virtual:test or "
+                         "socketcan:can0")
+    return interface, channel
+
+
+@contextlib.contextmanager
+def open_bus(spec: str, **kwargs: Any) -> Iterator[Any]:
+    """A python-can bus from ``INTERFACE:CHANNEL``, shut down on exit."""
+    can = _need_can()
+    interface, channel = parse_bus_spec(spec)
+    try:
+        bus = can.Bus(interface=interface, channel=channel, ignore_config=True, **kwargs)
+    except (can.CanError, ValueError, ImportError, OSError) as exc:
+        raise InputError(f"--bus {spec!r}: cannot open ({exc})") from None
+    try:
+        yield bus
+    finally:
+        bus.shutdown()
+
+
+def _check_log_suffix(path: Path) -> None:
+    if path.suffix.lower() not in LOG_SUFFIXES:
+        raise RecordingError(f"unknown CAN log format {path.suffix!r} (expected .blf or .asc)",
+                             path=str(path))
+
+
+def write_log(frames: Iterator[tuple[float, Any]] | Sequence[tuple[float, Any]],
+              path: str | Path) -> int:
+    """Write ``(t, frame)`` pairs to a ``.blf``/``.asc`` log; returns the frame count."""
+    can = _need_can()
+    path = Path(path)
+    _check_log_suffix(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    n = 0
+    with can.Logger(str(path)) as log:
+        for t, f in frames:
+            f.timestamp = t
+            log.on_message_received(f)
+            n += 1
+    return n
+
+
+def read_log(path: str | Path) -> Iterator[Any]:
+    """The frames of a ``.blf``/``.asc`` log, in file order."""
+    can = _need_can()
+    path = Path(path)
+    _check_log_suffix(path)
+    if not path.exists():
+        raise RecordingError("file does not exist", path=str(path))
+    try:
+        yield from can.LogReader(str(path))
+    except (OSError, ValueError, EOFError) as exc:  # truncated or foreign file
+        raise RecordingError(f"unreadable CAN log ({exc})", path=str(path)) from None
+
+
+def send_paced(bus: Any, frames: Iterator[tuple[float, Any]], speed: float = 1.0) -> int:
+    """Send ``(t, frame)`` at their original timing divided by ``speed`` (0 = flat out).
+
+    Frames keep the sample time of the recording in ``t`` only for pacing; each frame is
+    stamped with the wall clock when it is sent (as a real sensor node's bus would).
+    """
+    if speed < 0:
+        raise InputError(f"--speed {speed}: must be >= 0 (0 = as fast as possible)")
+    n = 0
+    wall0 = time.perf_counter()
+    t0: float | None = None
+    for t, f in frames:
+        if t0 is None:
+            t0 = t
+        if speed > 0:
+            due = wall0 + (t - t0) / speed
+            lag = due - time.perf_counter()
+            if lag > 0.0005:
+                time.sleep(lag)
+        f.timestamp = time.time()
+        bus.send(f)
+        n += 1
+    return n

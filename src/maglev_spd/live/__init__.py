@@ -1,0 +1,1 @@
+"""Live operation: block pipeline over CAN frames, result frames, web display."""

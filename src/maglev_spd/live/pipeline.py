@@ -1,0 +1,508 @@
+"""Live block pipeline: sensor frames → samples → streaming stages → results.
+
+Frames arrive one by one, possibly late, out of order or not at all. :class:`SampleAssembler`
+rebuilds the sample grid from each frame's sequence counter; :class:`LiveProcessor` feeds
+complete 10–20 ms blocks to the same streaming stages that batch processing uses (so a
+lossless stream gives exactly the batch result) and flags every sample or event that was
+built from a filled-in value.
+
+Clock. The algorithms run on the *sensor's sample clock*: sample ``k`` has time
+``t_k = t_anchor + k·T_s`` where ``k`` is the unwrapped sequence counter and ``T_s`` the
+configured sample period; ``t_anchor`` comes from the first frame's timestamp (the
+interface's hardware timestamp where it has one, else the host's receive time). Bus and
+host jitter therefore never enter a speed: speeds come from sample counts between
+crossings. Frame timestamps are used only to re-anchor the counter after the bus was quiet
+for longer than half a counter cycle, to detect quiet and to measure latency.
+
+Rules (all counted in :class:`LiveCounters`):
+
+- a sequence jump of ``d > 1`` marks ``d - 1`` frames *lost* (provisionally);
+- a frame older than the newest of its source is *reordered* and still used if its sample
+  has not been processed yet (it then stops counting as lost), else it is *late* and
+  dropped; a repeated sequence is a *duplicate* and dropped;
+- a sample is processed when every source has moved past it, or when it is ``hold_s`` older
+  than the newest sample seen (a silent source never stalls the pipeline), or when the bus
+  is quiet; a missing value is held from the source's previous sample and the output flags
+  it (``input_missing``, status bit 16);
+- a frame is placed by the unwrapped counter, so a frame later than half a counter cycle
+  (128 samples: 64 ms long-stator, 25.6 ms short-stator) would alias to a future sample;
+  one whose timestamp contradicts that is counted late and dropped;
+- a hole longer than ``max_fill_s`` is not filled: the stages restart after it (*resync*,
+  status bit 32) — the long-stator count stays absolute, the short-stator position is
+  extrapolated from the last event and flagged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from maglev_spd.config import LineConfig, VehicleConfig
+from maglev_spd.errors import InputError
+from maglev_spd.io.can import SEQ_MODULUS, FrameCodec
+
+__all__ = ["LiveCounters", "LiveProcessor", "LiveResult", "SampleAssembler", "status_code"]
+
+STATUS_INPUT_MISSING = 16
+STATUS_RESYNC = 32
+
+
+def status_code(status: str) -> int:
+    """Joint-event status text → 0 ok, 1 degraded, 2 fault (the result frame's low bits)."""
+    if status.startswith("ok"):
+        return 0
+    if status.startswith("fault"):
+        return 2
+    return 1
+
+
+@dataclass
+class LiveCounters:
+    """What the sequence counters tell about the stream (cumulative)."""
+
+    frames_received: int = 0
+    frames_lost: int = 0
+    frames_reordered: int = 0
+    frames_late: int = 0
+    frames_duplicate: int = 0
+    frames_foreign: int = 0
+    samples_processed: int = 0
+    samples_filled: int = 0
+    resyncs: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        """Plain dict (for JSON and the display)."""
+        return asdict(self)
+
+
+class SampleAssembler:
+    """Rebuild the sample grid from per-source frames and their 8-bit sequence counters.
+
+    Parameters
+    ----------
+    sources
+        Source numbers (sensors or levitation points).
+    n_values
+        Values per frame.
+    sample_period_s
+        Sensor sample period ``T_s`` [s].
+    hold_s
+        A sample this much older than the newest one is processed even if incomplete [s].
+    max_fill_s
+        Holes longer than this are skipped (resync) instead of filled [s].
+
+    Examples
+    --------
+    >>> a = SampleAssembler((1, 2), 1, 0.001, hold_s=0.002, max_fill_s=0.1)
+    >>> for seq in (0, 1, 3):
+    ...     for s in (1, 2):
+    ...         a.add(s, seq, 0, (float(seq),), ts=seq * 0.001)
+    >>> a.counters.frames_lost
+    2
+    >>> k, v, missing, resync = a.take(a.ready_until(quiet=True))
+    >>> k.tolist(), missing[:, 0].tolist()
+    ([0, 1, 2, 3], [False, False, True, False])
+    """
+
+    def __init__(self, sources: Sequence[int], n_values: int, sample_period_s: float, *,
+                 hold_s: float = 0.02, max_fill_s: float = 0.1) -> None:
+        self.sources = tuple(sources)
+        self.n_values = n_values
+        self.sample_period_s = sample_period_s
+        self.hold_samples = max(round(hold_s / sample_period_s), 1)
+        self.max_fill_samples = max(round(max_fill_s / sample_period_s), 1)
+        self._index = {s: i for i, s in enumerate(self.sources)}
+        self.counters = LiveCounters()
+        self._k_last: dict[int, int] = {}
+        self._ts_last: dict[int, float] = {}
+        self._k_max: int | None = None
+        self._ts_max = 0.0
+        self._pending: dict[int, list[Any]] = {}
+        self.k_next: int | None = None
+        self.anchor_ts: float | None = None
+        self._last_values = np.zeros((len(self.sources), n_values))
+        self._have_last = np.zeros(len(self.sources), bool)
+        self.last_frame_ts = 0.0
+
+    def sample_time(self, k: np.ndarray) -> np.ndarray:
+        """``t_anchor + k·T_s`` [s]."""
+        return float(self.anchor_ts or 0.0) + np.asarray(k) * self.sample_period_s
+
+    def _unwrap(self, seq: int, ref: int, ts: float, ts_ref: float) -> int:
+        est = ref
+        dt = ts - ts_ref
+        if dt > 0.5 * SEQ_MODULUS * self.sample_period_s:
+            # Quiet for over half a counter cycle: the clock says how many samples passed.
+            est = ref + round(dt / self.sample_period_s)
+        d = (seq - est) % SEQ_MODULUS
+        if d >= SEQ_MODULUS // 2:
+            d -= SEQ_MODULUS
+        return est + d
+
+    def add(self, source: int, seq: int, status: int, values: Sequence[float],
+            ts: float) -> None:
+        """Take one decoded frame (``ts`` = its timestamp [s])."""
+        c = self.counters
+        c.frames_received += 1
+        i = self._index.get(source)
+        if i is None:
+            c.frames_foreign += 1
+            return
+        if self._k_max is None:
+            k = seq
+            self._k_max = k
+            self.k_next = k
+            self.anchor_ts = ts - k * self.sample_period_s
+        else:
+            ref = self._k_last.get(source, self._k_max)
+            k = self._unwrap(seq, ref, ts, self._ts_last.get(source, self._ts_max))
+            if k > self._k_max + 32 and ts < self._ts_max + 0.5 * (k - self._k_max) * (
+                    self.sample_period_s):
+                # Claims to be far ahead but its timestamp is not: a frame late by more
+                # than half a counter cycle (aliased); drop it rather than jump.
+                c.frames_late += 1
+                return
+        last = self._k_last.get(source)
+        self.last_frame_ts = max(self.last_frame_ts, ts)
+        if last is not None and k <= last:
+            assert self.k_next is not None
+            slot = self._pending.get(k)
+            if k < self.k_next:
+                c.frames_late += 1
+                return
+            if k == last or (slot is not None and slot[i] is not None):
+                c.frames_duplicate += 1
+                return
+            c.frames_reordered += 1
+            c.frames_lost -= 1
+        else:
+            if last is not None and 1 < k - last <= self.max_fill_samples + 1:
+                # A longer hole is a quiet bus, skipped by a resync, not a loss.
+                c.frames_lost += k - last - 1
+            self._k_last[source] = k
+            self._ts_last[source] = ts
+        if k > self._k_max:
+            self._k_max = k
+            self._ts_max = ts
+        elif k == self._k_max:
+            self._ts_max = max(self._ts_max, ts)
+        slot = self._pending.setdefault(k, [None] * len(self.sources))
+        slot[i] = (tuple(values), status)
+
+    def ready_until(self, quiet: bool = False) -> int:
+        """Samples below this index may be processed now."""
+        if self._k_max is None or self.k_next is None:
+            return 0
+        if quiet:
+            return self._k_max + 1
+        lows = [self._k_last.get(s) for s in self.sources]
+        complete = min(lows) + 1 if all(v is not None for v in lows) else -(2**62)
+        return max(complete, self._k_max + 1 - self.hold_samples, self.k_next)  # type: ignore[type-var]
+
+    @property
+    def pending_samples(self) -> int:
+        """Samples seen but not processed yet."""
+        if self._k_max is None or self.k_next is None:
+            return 0
+        return self._k_max + 1 - self.k_next
+
+    def take(self, k_end: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """Samples ``k_next .. k_end - 1``: ``(k, values[n, S, V], missing[n, S], resync)``.
+
+        ``resync`` is True when a hole longer than ``max_fill_s`` was skipped before them.
+        """
+        resync = False
+        assert self.k_next is not None or k_end == 0
+        if self.k_next is None or k_end <= self.k_next:
+            return (np.zeros(0, np.int64), np.zeros((0, len(self.sources), self.n_values)),
+                    np.zeros((0, len(self.sources)), bool), False)
+        if self.k_next not in self._pending:
+            later = [k for k in self._pending if k >= self.k_next]
+            first = min(later) if later else k_end
+            if first - self.k_next > self.max_fill_samples:
+                self.k_next = first
+                resync = True
+                self.counters.resyncs += 1
+                if k_end <= first:
+                    return (*self.take(k_end)[:3], True)
+        ks = np.arange(self.k_next, k_end, dtype=np.int64)
+        n = len(ks)
+        vals = np.empty((n, len(self.sources), self.n_values))
+        missing = np.zeros((n, len(self.sources)), bool)
+        pending = self._pending
+        for r, k in enumerate(range(self.k_next, k_end)):
+            slot = pending.pop(k, None)
+            for i in range(len(self.sources)):
+                item = None if slot is None else slot[i]
+                if item is None:
+                    missing[r, i] = True
+                    vals[r, i] = self._last_values[i]
+                else:
+                    vals[r, i] = item[0]
+                    self._last_values[i] = item[0]
+                    if not self._have_last[i]:
+                        # Values before a source's first frame: its first value.
+                        vals[:r, i] = item[0]
+                        self._have_last[i] = True
+        # Frames from the "future" side of a skipped hole that were counted lost are not.
+        self.k_next = k_end
+        self.counters.samples_processed += n
+        self.counters.samples_filled += int(missing.any(axis=1).sum())
+        return ks, vals, missing, resync
+
+
+@dataclass
+class LiveResult:
+    """What one processing step produced."""
+
+    samples: dict[str, np.ndarray] = field(default_factory=dict)
+    events: dict[str, np.ndarray] = field(default_factory=dict)
+    resync: bool = False
+    frame_ts: float = 0.0
+
+    @property
+    def n_samples(self) -> int:
+        """Samples in this step."""
+        return len(self.samples.get("t", ()))
+
+
+class LiveProcessor:
+    """Decode frames, assemble samples, run the streaming stages block by block.
+
+    Parameters
+    ----------
+    codec
+        Frame codec (long-stator sensors or short-stator points).
+    vehicle, line
+        Configuration.
+    block_s
+        Block length fed to the stages [s] (10–20 ms live).
+    hold_s, max_fill_s
+        See :class:`SampleAssembler`.
+    algorithm
+        Long-stator switcher (default: the config's).
+    initial_position_m, initial_speed_mps, joint_map
+        Short-stator start of run and line map (as in ``maglev-spd gaps``).
+
+    Examples
+    --------
+    >>> codec = FrameCodec.for_longstator()
+    >>> proc = LiveProcessor(codec, VehicleConfig(), LineConfig())
+    >>> for k in range(40):
+    ...     for f in codec.encode_sample({"s1_phase": k % 60, "s1_count": 3 + k // 60,
+    ...             "s2_phase": k % 60, "s2_count": k // 60}, seq=k, timestamp=k * 5e-4):
+    ...         proc.feed(f)
+    >>> out = proc.finish()
+    >>> len(out.samples["t"]), proc.counters.frames_lost
+    (40, 0)
+    """
+
+    def __init__(self, codec: FrameCodec, vehicle: VehicleConfig, line: LineConfig, *,
+                 block_s: float = 0.01, hold_s: float = 0.02, max_fill_s: float = 0.1,
+                 algorithm: str | None = None, initial_position_m: float = 60.0,
+                 initial_speed_mps: float | None = None,
+                 joint_map: dict[str, np.ndarray] | None = None) -> None:
+        if not 0.001 <= block_s <= 1.0:
+            raise InputError(f"block_s={block_s}: allowed 0.001..1 s (10-20 ms live)")
+        self.codec = codec
+        self.vehicle = vehicle
+        self.line = line
+        self.kind = codec.kind
+        self.algorithm = algorithm
+        self.initial_position_m = initial_position_m
+        self.initial_speed_mps = initial_speed_mps
+        self.joint_map = joint_map
+        if self.kind == "longstator":
+            period = vehicle.longstator.sample_period_s
+            n_values = 2
+        else:
+            period = 1.0 / vehicle.gap_sensor.sample_rate_hz
+            n_values = len(vehicle.gap_sensor.probe_offsets_mm)
+            for p in codec.sources:
+                if not 1 <= p <= len(vehicle.levitation_points):
+                    raise InputError(f"point {p}: the vehicle has levitation points "
+                                     f"1..{len(vehicle.levitation_points)}")
+        self.sample_period_s = period
+        self.block_samples = max(round(block_s / period), 1)
+        self.assembler = SampleAssembler(codec.sources, n_values, period, hold_s=hold_s,
+                                         max_fill_s=max_fill_s)
+        self._stages: dict[int, Any] = {}
+        self._last_event: dict[int, tuple[float, float, float]] = {}
+        self._filled_until: dict[int, float] = {}
+        self._resync_pending = False
+        self._resync_mark = False
+
+    @property
+    def counters(self) -> LiveCounters:
+        """Frame and sample counters."""
+        return self.assembler.counters
+
+    def feed(self, msg: Any) -> None:
+        """Take one CAN frame (other IDs are counted as foreign and ignored)."""
+        d = self.codec.decode(msg)
+        if d is None:
+            self.assembler.counters.frames_foreign += 1
+            self.assembler.counters.frames_received += 1
+            return
+        self.assembler.add(d[0], d[1], d[2], d[3], float(msg.timestamp))
+
+    def feed_decoded(self, source: int, seq: int, status: int, values: Sequence[float],
+                     ts: float) -> None:
+        """Take one already decoded frame."""
+        self.assembler.add(source, seq, status, values, ts)
+
+    # ----------------------------------------------------------------- stages
+    def _make_stages(self, t0: float) -> None:
+        if self.kind == "longstator":
+            from maglev_spd.longstator.switching import switcher_from_config
+
+            self._stages[0] = switcher_from_config(self.vehicle.longstator,
+                                                   self.vehicle.switching, self.algorithm)
+            return
+        from maglev_spd.shortstator.pipeline import GapPointPipeline
+
+        for p in self.codec.sources:
+            lp = self.vehicle.levitation_points[p - 1]
+            jpos = jids = None
+            if self.joint_map is not None:
+                side = 0 if lp.side == "left" else 1
+                sel = np.asarray(self.joint_map["side"]) == side
+                jpos = tuple(np.asarray(self.joint_map["position_m"], dtype=float)[sel])
+                jids = tuple(np.asarray(self.joint_map["joint"], dtype=int)[sel])
+            x0 = self.initial_position_m
+            v0 = self.initial_speed_mps
+            if p in self._last_event:
+                te, xe, ve = self._last_event[p]
+                x0, v0 = xe + ve * (t0 - te), ve
+            self._stages[p] = GapPointPipeline(
+                self.vehicle, tuple(self.line.shortstator.panel_lengths_m), lp.offset_m,
+                x0, v0, t0, jpos, jids)
+
+    def _run_block(self, t: np.ndarray, vals: np.ndarray, missing: np.ndarray,
+                   final: bool = False) -> LiveResult:
+        res = LiveResult()
+        if self.kind == "longstator":
+            sw = self._stages[0]
+            c1 = vals[:, 0, 1].astype(np.int64)
+            c2 = vals[:, 1, 1].astype(np.int64)
+            out = sw.process(vals[:, 0, 0], c1, vals[:, 1, 0], c2) if len(t) else None
+            if out is not None:
+                res.samples = {
+                    "t": t, "s1_phase": vals[:, 0, 0], "s1_count": c1,
+                    "s2_phase": vals[:, 1, 0], "s2_count": c2,
+                    **{k: out[k] for k in ("phase_deg", "count", "phase_unwrapped_deg",
+                                           "active", "alarm")},
+                    "input_missing": missing.any(axis=1),
+                }
+            return res
+        parts = []
+        samples: dict[str, np.ndarray] = {"t": t}
+        for i, p in enumerate(self.codec.sources):
+            pipe = self._stages[p]
+            gaps = [vals[:, i, j] for j in range(vals.shape[2])]
+            for j, g in enumerate(gaps):
+                samples[f"point{p}_gap{j + 1}"] = g
+            if missing[:, i].any():
+                self._filled_until[p] = float(t[missing[:, i]][-1])
+            ev = pipe.process(t, *gaps) if len(t) else None
+            chunks = [ev] if ev is not None else []
+            if final:
+                chunks.append(pipe.flush())
+            for ev in chunks:
+                if ev is None or not len(ev["t"]):
+                    continue
+                ev = dict(ev)
+                if self.joint_map is not None:
+                    ev["joint"] = ev["map_joint"]
+                ev["point"] = np.full(len(ev["t"]), p, dtype=np.int64)
+                codes = np.array([status_code(str(s)) for s in ev["status"]], np.int64)
+                status = np.asarray(ev["status"], dtype=object).copy()
+                filled = self._filled_until.get(p, -np.inf)
+                # A passage takes well under 0.5 s; a fill inside it taints the event.
+                taint = np.asarray(ev["t"]) - 0.5 <= filled
+                codes[taint] |= STATUS_INPUT_MISSING
+                for r in np.flatnonzero(taint):
+                    status[r] = f"{status[r]}; input frames missing (held)"
+                if self._resync_pending:
+                    codes |= STATUS_RESYNC
+                    status = np.array([f"{s}; after resync (position extrapolated)"
+                                       for s in status], dtype=object)
+                ev["status"] = status
+                ev["status_code"] = codes
+                parts.append(ev)
+                k = len(ev["t"]) - 1
+                self._last_event[p] = (float(ev["t"][k]), float(ev["position_m"][k]),
+                                       float(ev["speed_mps"][k]))
+        if parts:
+            self._resync_pending = False
+            keys = list(parts[0])
+            merged = {k: np.concatenate([e[k] for e in parts]) for k in keys}
+            order = np.argsort(merged["t"], kind="stable")
+            res.events = {k: v[order] for k, v in merged.items()}
+        res.samples = samples
+        return res
+
+    def _process(self, k_end: int, final: bool = False) -> LiveResult:
+        a = self.assembler
+        ks, vals, missing, resync = a.take(k_end)
+        if resync:
+            self._stages.clear()
+            self._resync_pending = True
+            self._resync_mark = True
+        if not len(ks) and not final:
+            return LiveResult(resync=resync, frame_ts=a.last_frame_ts)
+        t = a.sample_time(ks)
+        if not self._stages and len(t):
+            self._make_stages(float(t[0]))
+        if not self._stages:
+            return LiveResult(resync=resync, frame_ts=a.last_frame_ts)
+        res = self._run_block(t, vals, missing, final)
+        res.resync = resync
+        res.frame_ts = a.last_frame_ts
+        if self.kind == "longstator" and res.samples:
+            res.samples["resync"] = np.zeros(len(t), bool)
+            if self._resync_mark:
+                res.samples["resync"][0] = True
+                self._resync_mark = False
+        return res
+
+    def step(self, quiet: bool = False) -> list[LiveResult]:
+        """Process every whole block that is ready (all that is pending when ``quiet``)."""
+        a = self.assembler
+        out = []
+        end = a.ready_until(quiet)
+        while a.k_next is not None:
+            avail = end - a.k_next
+            if avail >= self.block_samples:
+                out.append(self._process(a.k_next + self.block_samples))
+            elif quiet and avail > 0:
+                out.append(self._process(end))
+            else:
+                break
+        return out
+
+    def finish(self) -> LiveResult:
+        """End of stream: process everything pending and close open joint passages."""
+        parts = self.step(quiet=True)
+        if self.kind == "shortstator" and self._stages:
+            parts.append(self._process(self.assembler.k_next or 0, final=True))
+        return merge_results(parts)
+
+
+def merge_results(parts: Sequence[LiveResult]) -> LiveResult:
+    """Concatenate the results of consecutive steps."""
+    out = LiveResult()
+    sample_parts = [p.samples for p in parts if p.samples and len(p.samples.get("t", ()))]
+    if sample_parts:
+        keys = list(sample_parts[0])
+        out.samples = {k: np.concatenate([s[k] for s in sample_parts]) for k in keys}
+    event_parts = [p.events for p in parts if p.events]
+    if event_parts:
+        keys = list(event_parts[0])
+        out.events = {k: np.concatenate([e[k] for e in event_parts]) for k in keys}
+    out.resync = any(p.resync for p in parts)
+    out.frame_ts = max((p.frame_ts for p in parts), default=0.0)
+    return out
