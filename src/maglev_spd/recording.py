@@ -126,8 +126,14 @@ def write_table(columns: Mapping[str, np.ndarray], path: str | Path) -> None:
 
 
 def write_recording(rec: Recording, path: str | Path) -> None:
-    """Write a recording; Parquet embeds the config text in its metadata."""
+    """Write a recording; Parquet embeds the config text in its metadata (``.mf4``: MDF4)."""
+    from maglev_spd.io.formats import writer_for
+
     path = Path(path)
+    writer = writer_for(path)
+    if writer is not None:
+        writer(rec, path)
+        return
     if path.suffix.lower() != ".parquet":
         write_table(rec.columns, path)
         return
@@ -195,6 +201,14 @@ def read_recording(path: str | Path) -> Recording:
     RecordingError
         Unreadable, truncated or empty file, missing/invalid ``t``.
     """
+    from maglev_spd.io.formats import reader_for
+
+    reader = reader_for(path)
+    if reader is not None:
+        rec = reader(path)
+        _infer_kind(rec)
+        check_time(rec)
+        return rec
     columns, meta = read_table(path)
     rec = Recording(
         columns,
@@ -203,13 +217,17 @@ def read_recording(path: str | Path) -> Recording:
         kind=meta.get(_META_KIND, b"").decode(),
         path=str(path),
     )
-    if not rec.kind:
-        if all(c in columns for c in LONGSTATOR_CHANNELS):
-            rec.kind = "longstator"
-        elif any(_GAP_RE.match(c) for c in columns):
-            rec.kind = "shortstator"
+    _infer_kind(rec)
     check_time(rec)
     return rec
+
+
+def _infer_kind(rec: Recording) -> None:
+    if not rec.kind:
+        if all(c in rec.columns for c in LONGSTATOR_CHANNELS):
+            rec.kind = "longstator"
+        elif any(_GAP_RE.match(c) for c in rec.columns):
+            rec.kind = "shortstator"
 
 
 def _first_bad(mask: np.ndarray) -> int:
