@@ -173,7 +173,8 @@ def live(
             with open_bus(bus) as b:
                 try:
                     result = run_bus(b, proc, encoder=ResultEncoder(db), out_bus=b,
-                                     sinks=sinks, duration_s=duration, idle_exit_s=idle_exit)
+                                     sinks=sinks, duration_s=duration, idle_exit_s=idle_exit,
+                                     enabled=server.enabled if server is not None else None)
                 except KeyboardInterrupt:
                     result = proc.finish()
     c = proc.counters

@@ -125,7 +125,8 @@ def run_log(frames: Iterable[Any], proc: LiveProcessor, *, encoder: ResultEncode
 def run_bus(bus: Any, proc: LiveProcessor, *, encoder: ResultEncoder | None = None,
             out_bus: Any = None, sinks: Sequence[Sink] = (), stop: threading.Event | None = None,
             duration_s: float | None = None, idle_exit_s: float | None = None,
-            quiet_s: float = 0.25, status_period_s: float = 0.1) -> LiveResult:
+            quiet_s: float = 0.25, status_period_s: float = 0.1,
+            enabled: threading.Event | None = None) -> LiveResult:
     """Receive from ``bus`` until ``stop`` is set, ``duration_s`` passed or idle too long.
 
     The bus is *quiet* after ``quiet_s`` without a sensor frame: everything pending is then
@@ -143,6 +144,12 @@ def run_bus(bus: Any, proc: LiveProcessor, *, encoder: ResultEncoder | None = No
     while not stop.is_set():
         msg = bus.recv(timeout=0.002)
         got = 0
+        if enabled is not None and not enabled.is_set():
+            while msg is not None:
+                msg = bus.recv(timeout=0)
+            state["connected"] = False
+        else:
+            state["connected"] = True
         while msg is not None:
             proc.feed(msg)
             got += 1
