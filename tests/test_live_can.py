@@ -208,3 +208,16 @@ def test_cli_bad_input_exits_2(argv, capsys):
         main(argv)
     assert e.value.code == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_one_sensor_silent_for_300_samples_is_lost_not_aliased(long_rec):
+    codec = FrameCodec.for_longstator()
+    drop = {(k, 2) for k in range(500, 800)}  # longer than the 8-bit counter's cycle
+    proc = LiveProcessor(codec, V, L)
+    out = run_log((f for _, f in recording_frames(long_rec.columns, codec, drop)), proc)
+    assert proc.counters.frames_lost == 300
+    assert (proc.counters.frames_late, proc.counters.resyncs) == (0, 0)
+    np.testing.assert_array_equal(np.flatnonzero(out.samples["input_missing"]),
+                                  np.arange(500, 800))
+    np.testing.assert_array_equal(out.samples["s2_phase"][800:],
+                                  codec.quantize(long_rec.columns)["s2_phase"][800:])

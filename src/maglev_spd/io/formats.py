@@ -29,7 +29,8 @@ def _lookup(path: str | Path, which: int) -> Callable[..., Any] | None:
         return None
     import importlib
 
-    return getattr(importlib.import_module(entry[0]), entry[which])  # type: ignore[no-any-return]
+    fn: Callable[..., Any] = getattr(importlib.import_module(entry[0]), entry[which])
+    return fn
 
 
 def reader_for(path: str | Path) -> Callable[..., Any] | None:

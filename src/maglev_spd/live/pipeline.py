@@ -24,9 +24,12 @@ Rules (all counted in :class:`LiveCounters`):
   than the newest sample seen (a silent source never stalls the pipeline), or when the bus
   is quiet; a missing value is held from the source's previous sample and the output flags
   it (``input_missing``, status bit 16);
-- a frame is placed by the unwrapped counter, so a frame later than half a counter cycle
-  (128 samples: 64 ms long-stator, 25.6 ms short-stator) would alias to a future sample;
-  one whose timestamp contradicts that is counted late and dropped;
+- a frame is placed by its counter relative to the newest sample of any source, so a frame
+  later than half a counter cycle (128 samples: 64 ms long-stator, 25.6 ms short-stator)
+  would alias to a future sample; one whose timestamp contradicts that is counted late and
+  dropped; after the whole bus was silent for ``reanchor_s`` the timestamp places the next
+  frame (a silence between half a cycle and ``reanchor_s`` is the one case the 8-bit
+  counter cannot place: it shows as lost frames, loud, not as a silent shift);
 - a hole longer than ``max_fill_s`` is not filled: the stages restart after it (*resync*,
   status bit 32) — the long-stator count stays absolute, the short-stator position is
   extrapolated from the last event and flagged.
@@ -93,6 +96,9 @@ class SampleAssembler:
         A sample this much older than the newest one is processed even if incomplete [s].
     max_fill_s
         Holes longer than this are skipped (resync) instead of filled [s].
+    reanchor_s
+        After the whole bus was silent this long the frame timestamp, not the counter
+        alone, places the next frame [s].
 
     Examples
     --------
@@ -108,12 +114,15 @@ class SampleAssembler:
     """
 
     def __init__(self, sources: Sequence[int], n_values: int, sample_period_s: float, *,
-                 hold_s: float = 0.02, max_fill_s: float = 0.1) -> None:
+                 hold_s: float = 0.02, max_fill_s: float = 0.1,
+                 reanchor_s: float = 0.2) -> None:
         self.sources = tuple(sources)
         self.n_values = n_values
         self.sample_period_s = sample_period_s
         self.hold_samples = max(round(hold_s / sample_period_s), 1)
         self.max_fill_samples = max(round(max_fill_s / sample_period_s), 1)
+        self.reanchor_s = reanchor_s
+        self._silence = (0, 0)
         self._index = {s: i for i, s in enumerate(self.sources)}
         self.counters = LiveCounters()
         self._k_last: dict[int, int] = {}
@@ -131,12 +140,16 @@ class SampleAssembler:
         """``t_anchor + k·T_s`` [s]."""
         return float(self.anchor_ts or 0.0) + np.asarray(k) * self.sample_period_s
 
-    def _unwrap(self, seq: int, ref: int, ts: float, ts_ref: float) -> int:
-        est = ref
-        dt = ts - ts_ref
-        if dt > 0.5 * SEQ_MODULUS * self.sample_period_s:
-            # Quiet for over half a counter cycle: the clock says how many samples passed.
-            est = ref + round(dt / self.sample_period_s)
+    def _unwrap(self, seq: int, ts: float) -> int:
+        # Relative to the newest sample of *any* source: all sources send sample k at about
+        # the same time, so a source that lost a long run of frames still lands right.
+        assert self._k_max is not None
+        est = self._k_max
+        dt = ts - self._ts_max
+        if dt > self.reanchor_s:
+            # The whole bus was silent: the clock says how many samples passed (the 8-bit
+            # counter alone cannot tell a silence longer than half its cycle).
+            est += round(dt / self.sample_period_s)
         d = (seq - est) % SEQ_MODULUS
         if d >= SEQ_MODULUS // 2:
             d -= SEQ_MODULUS
@@ -157,8 +170,10 @@ class SampleAssembler:
             self.k_next = k
             self.anchor_ts = ts - k * self.sample_period_s
         else:
-            ref = self._k_last.get(source, self._k_max)
-            k = self._unwrap(seq, ref, ts, self._ts_last.get(source, self._ts_max))
+            k_before = self._k_max
+            k = self._unwrap(seq, ts)
+            if ts - self._ts_max > self.reanchor_s:
+                self._silence = (k_before, k)
             if k > self._k_max + 32 and ts < self._ts_max + 0.5 * (k - self._k_max) * (
                     self.sample_period_s):
                 # Claims to be far ahead but its timestamp is not: a frame late by more
@@ -179,9 +194,13 @@ class SampleAssembler:
             c.frames_reordered += 1
             c.frames_lost -= 1
         else:
-            if last is not None and 1 < k - last <= self.max_fill_samples + 1:
-                # A longer hole is a quiet bus, skipped by a resync, not a loss.
-                c.frames_lost += k - last - 1
+            if last is not None and k - last > 1:
+                hole = k - last - 1
+                a, b = self._silence
+                if last <= a and k >= b:
+                    # Samples while the whole bus was silent are skipped (resync), not lost.
+                    hole -= b - a - 1
+                c.frames_lost += hole
             self._k_last[source] = k
             self._ts_last[source] = ts
         if k > self._k_max:
@@ -198,9 +217,9 @@ class SampleAssembler:
             return 0
         if quiet:
             return self._k_max + 1
-        lows = [self._k_last.get(s) for s in self.sources]
-        complete = min(lows) + 1 if all(v is not None for v in lows) else -(2**62)
-        return max(complete, self._k_max + 1 - self.hold_samples, self.k_next)  # type: ignore[type-var]
+        lows = [self._k_last[s] for s in self.sources if s in self._k_last]
+        complete = min(lows) + 1 if len(lows) == len(self.sources) else -(2**62)
+        return max(complete, self._k_max + 1 - self.hold_samples, self.k_next)
 
     @property
     def pending_samples(self) -> int:
@@ -395,7 +414,7 @@ class LiveProcessor:
                     "s2_phase": vals[:, 1, 0], "s2_count": c2,
                     **{k: out[k] for k in ("phase_deg", "count", "phase_unwrapped_deg",
                                            "active", "alarm")},
-                    "input_missing": missing.any(axis=1),
+                    "input_missing": np.asarray(missing.any(axis=1)),
                 }
             return res
         parts = []

@@ -110,7 +110,7 @@ def run_log(frames: Iterable[Any], proc: LiveProcessor, *, encoder: ResultEncode
             out_bus: Any = None, sinks: Sequence[Sink] = ()) -> LiveResult:
     """Feed a log's frames in file order; returns everything produced."""
     rec = ResultRecorder()
-    allsinks = [rec, *sinks]
+    allsinks: list[Sink] = [rec, *sinks]
     state = {"quiet": False, "connected": True, "counters": proc.counters.as_dict()}
     for i, f in enumerate(frames):
         proc.feed(f)
@@ -135,7 +135,7 @@ def run_bus(bus: Any, proc: LiveProcessor, *, encoder: ResultEncoder | None = No
     """
     stop = stop or threading.Event()
     rec = ResultRecorder()
-    allsinks = [rec, *sinks]
+    allsinks: list[Sink] = [rec, *sinks]
     t_start = last_rx = time.monotonic()
     last_status = 0.0
     quiet = False

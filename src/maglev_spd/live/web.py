@@ -55,7 +55,9 @@ def summarize_result(res: LiveResult, proc: LiveProcessor) -> dict[str, Any]:
     n = len(s.get("t", ()))
     if n:
         sl = _decimate(n, proc.sample_period_s)
-        out["t"] = [_f(x, 5) for x in s["t"][sl]]
+        # Chart time: seconds since the first frame (the sample clock's anchor).
+        t0 = proc.assembler.anchor_ts or 0.0
+        out["t"] = [_f(x - t0, 5) for x in s["t"][sl]]
         if proc.kind == "longstator":
             spacing = proc.vehicle.longstator.sensor_spacing_periods
             # Sensor 2 referred to sensor 1 (n1 - n2 = spacing): the phases overlay.
@@ -83,7 +85,8 @@ def summarize_result(res: LiveResult, proc: LiveProcessor) -> dict[str, Any]:
     e = res.events
     if e and len(e.get("t", ())):
         out["events"] = [
-            {"t": _f(e["t"][k], 4), "point": int(e["point"][k]), "joint": int(e["joint"][k]),
+            {"t": _f(e["t"][k] - (proc.assembler.anchor_ts or 0.0), 4),
+             "point": int(e["point"][k]), "joint": int(e["joint"][k]),
              "speed_mps": _f(e["speed_mps"][k], 3), "position_m": _f(e["position_m"][k], 3),
              "width_mm": _f(e["width_mm"][k], 2), "step_mm": _f(e["step_mm"][k], 2),
              "status": str(e["status"][k]), "status_code": int(e["status_code"][k])}

@@ -11,7 +11,7 @@ const fmt = (v, nd) => (v === null || v === undefined) ? "—" : Number(v).toFix
 
 function plot(el, title, series, height) {
   const opts = { title, width: Math.min(window.innerWidth - 40, 1100), height: height || 200,
-    scales: { x: { time: false } }, series: [{ label: "t [s]" }, ...series],
+    scales: { x: { time: false } }, series: [{ label: "time since first frame [s]" }, ...series],
     axes: [{}, {}] };
   return new uPlot(opts, [[], ...series.map(() => [])], el);
 }
