@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 pytest.importorskip("asammdf")
-
 from maglev_spd.cli import main
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import RecordingError
@@ -14,6 +13,9 @@ from maglev_spd.io.mdf import channel_unit
 from maglev_spd.longstator.simulate import simulate_longstator
 from maglev_spd.recording import read_recording, write_recording
 from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+
+# asammdf's MDF4.__del__ fails on an object whose open failed (truncated file); harmless.
+pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +57,6 @@ def test_units_follow_design_names(name, unit):
     assert channel_unit(name) == unit
 
 
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_bad_and_truncated_files_raise_recording_error(long_rec, tmp_path):
     bad = tmp_path / "bad.mf4"
     bad.write_bytes(b"not an mdf file at all" * 10)
