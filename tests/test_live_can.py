@@ -221,3 +221,22 @@ def test_one_sensor_silent_for_300_samples_is_lost_not_aliased(long_rec):
                                   np.arange(500, 800))
     np.testing.assert_array_equal(out.samples["s2_phase"][800:],
                                   codec.quantize(long_rec.columns)["s2_phase"][800:])
+
+
+def test_joint_event_with_a_lost_frame_is_flagged(short_rec):
+    codec = FrameCodec.for_shortstator([1, 2])
+    q = codec.quantize(short_rec.columns)
+    ref = analyze_gaps(q["t"], {p: [q[f"point{p}_gap{j}"] for j in range(1, 5)]
+                                for p in (1, 2)}, V, L, initial_position_m=60.0)
+    t_ev = float(ref["t"][ref["point"] == 1][1])
+    k = int(np.searchsorted(q["t"], t_ev))
+    drop = {(kk, 1) for kk in range(k - 3, k)}
+    proc = LiveProcessor(codec, V, L)
+    ev = run_log((f for _, f in recording_frames(short_rec.columns, codec, drop)), proc).events
+    assert proc.counters.frames_lost == 3
+    sel = (ev["point"] == 1) & (np.abs(ev["t"] - t_ev) < 0.05)
+    assert sel.any()
+    assert all(int(c) & 16 for c in ev["status_code"][sel])
+    assert all("input frames missing" in s for s in ev["status"][sel])
+    clean = ev["point"] == 2
+    assert not any(int(c) & 16 for c in ev["status_code"][clean])
