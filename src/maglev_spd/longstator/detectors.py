@@ -36,8 +36,8 @@ class GapDetector(Stage):
     threshold: float
 
     def _flag(self, statistic: np.ndarray) -> np.ndarray:
-        with np.errstate(invalid="ignore"):
-            return np.nan_to_num(statistic, nan=0.0) > self.threshold
+        # NaN (not yet defined) compares False: no flag during warm-up
+        return np.greater(statistic, self.threshold)
 
     @staticmethod
     def _check(arrays: tuple[np.ndarray, ...]) -> np.ndarray:
