@@ -18,8 +18,8 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   unless the trailing sensor is clearly the inconsistent one (an EMI hit: off the
   prediction by more than ``tol`` and twice as far as the leading one). The exception is
   the same gap reaching the trailing sensor: 3 periods (180°) behind the place where the
-  leading sensor was masked at a gap (one whose count it lost), the trailing sensor is the
-  one entering. ``tol`` adapts to
+  leading sensor was masked at a gap (a mask that lost a count or lasted longer than an
+  EMI hit), the trailing sensor is the one entering. ``tol`` adapts to
   the measured disagreement noise of the two healthy sensors:
   ``tol = clip(k_sigma · σ_d, tol_min_deg, tol_max_deg)``.
 - An inconsistent sensor is *masked* at once — on the first distorted sample, with no
@@ -64,6 +64,7 @@ from maglev_spd.stage import Outputs, Stage
 __all__ = ["VotingSwitcher"]
 
 _WARMUP_SAMPLES = 50
+_EMI_MASK_SAMPLES = 5  # a mask lasting readmit + this is not a 1-2 sample EMI hit
 _SAME_GAP_DEG = 60.0  # the trailing sensor meets a gap within 1 period of 3τ behind
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
 
@@ -95,7 +96,8 @@ def _vote_kernel(
 ) -> None:
     """``st`` (int64): [0] started, [1] active, [2] alarm, [3] index, [4:6] masked,
     [6:8] corrections, [8:10] agreement runs, [10] coast run, [11] mutual agreement run,
-    [12] direction of travel (+1 forward: sensor 1 leads, -1 reverse).
+    [12] direction of travel (+1 forward: sensor 1 leads, -1 reverse), [13:15] sample
+    index at which each sensor was last masked.
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (its count was corrected afterwards) [deg], [5:7] where each was last
@@ -170,7 +172,8 @@ def _vote_kernel(
             if bad:
                 st[4 + i] = 1
                 st[8 + i] = 0
-                sf[5 + i] = pred  # where it was masked; a gap only if its count is corrected
+                sf[5 + i] = pred  # where it was masked (a gap if it lasts or loses a count)
+                st[13 + i] = n
                 _emit(ev, n_ev, n, 9, i + 1, 0)
         if chosen != 0:
             y = r[chosen - 1]
@@ -198,9 +201,11 @@ def _vote_kernel(
                     if abs(diff - 60.0 * delta) < tol:
                         st[8 + i] += 1
                         if st[8 + i] >= need:
+                            if delta != 0 or n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
+                                # a lost count or a long mask: that was a gap zone
+                                sf[3 + i] = sf[5 + i]
                             if delta != 0:
                                 st[6 + i] += delta
-                                sf[3 + i] = sf[5 + i]  # a count was lost: it was a gap
                                 _emit(ev, n_ev, n, 2, i + 1, delta)
                             st[4 + i] = 0
                             _emit(ev, n_ev, n, 7, i + 1, 0)
@@ -351,7 +356,7 @@ class VotingSwitcher(Stage):
     def _reset(self) -> None:
         for c in self._conv:
             c.reset()
-        self._state = {"st": np.zeros(13, np.int64), "sf": np.zeros(7)}
+        self._state = {"st": np.zeros(15, np.int64), "sf": np.zeros(7)}
 
     def snapshot(self) -> dict[str, np.ndarray]:
         snap = {k: v.copy() for k, v in self._state.items()}
