@@ -146,7 +146,7 @@ class SwitchingConfig(_Strict):
         "within this [deg].",
     )
     voting_readmit_samples: int = Field(
-        40, ge=1, le=100000, description="Voting: agreeing samples before a masked sensor is "
+        8, ge=1, le=100000, description="Voting: agreeing samples before a masked sensor is "
         "re-admitted (its count re-synchronised) [samples].",
     )
     voting_max_coast_samples: int = Field(

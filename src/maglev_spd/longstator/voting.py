@@ -78,7 +78,7 @@ def _vote_kernel(
     readmit: int,
     confirm: int,
     max_coast: int,
-    gate: float,
+    gate_deg: float,
     k_sigma: float,
     tol_min: float,
     tol_max: float,
@@ -97,7 +97,8 @@ def _vote_kernel(
     """``st`` (int64): [0] started, [1] active, [2] alarm, [3] index, [4:6] masked,
     [6:8] corrections, [8:10] agreement runs, [10] coast run, [11] mutual agreement run,
     [12] direction of travel (+1 forward: sensor 1 leads, -1 reverse), [13:15] sample
-    index at which each sensor was last masked.
+    index at which each sensor was last masked, [15] track updates from agreeing sensors
+    (the prediction is a reference only after ``_WARMUP_SAMPLES`` of them).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (its count was corrected afterwards) [deg], [5:7] where each was last
@@ -120,6 +121,8 @@ def _vote_kernel(
         r = (r1, r2)
         pred = sf[0] + sf[1]
         tol = min(max(k_sigma * np.sqrt(sf[2]), tol_min), tol_max)
+        # until the track has learnt the speed from agreeing sensors, it is no reference
+        gate = gate_deg if st[15] >= _WARMUP_SAMPLES else np.inf
         ok1 = st[4] == 0
         ok2 = st[5] == 0
         active = st[1]
@@ -239,7 +242,8 @@ def _vote_kernel(
         resid = meas - pred
         sf[0] = pred + gain * resid
         if gain > 0.0:
-            if n < _WARMUP_SAMPLES:
+            if agree and st[15] < _WARMUP_SAMPLES:
+                st[15] += 1
                 # acquire the initial speed quickly, before the acceleration limit applies
                 sf[1] += 0.3 * resid
             else:
@@ -310,7 +314,7 @@ class VotingSwitcher(Stage):
         k_sigma: float = 6.0,
         tol_min_deg: float = 1.5,
         tol_max_deg: float = 5.0,
-        readmit_samples: int = 40,
+        readmit_samples: int = 8,
         confirm_samples: int = 3,
         max_coast_samples: int = 10,
         track_alpha: float = 0.3,
@@ -356,7 +360,7 @@ class VotingSwitcher(Stage):
     def _reset(self) -> None:
         for c in self._conv:
             c.reset()
-        self._state = {"st": np.zeros(15, np.int64), "sf": np.zeros(7)}
+        self._state = {"st": np.zeros(16, np.int64), "sf": np.zeros(7)}
 
     def snapshot(self) -> dict[str, np.ndarray]:
         snap = {k: v.copy() for k, v in self._state.items()}
