@@ -13,12 +13,13 @@ Examples
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import butter, lfilter, lfilter_zi
+from numba import njit
+from scipy.signal import butter, lfilter_zi
 
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["ProbeFilter", "hold_invalid"]
+__all__ = ["ProbeFilter", "filter_block", "filter_start", "hold_invalid"]
 
 
 def hold_invalid(x: np.ndarray, valid: np.ndarray, last: float) -> np.ndarray:
@@ -28,14 +29,72 @@ def hold_invalid(x: np.ndarray, valid: np.ndarray, last: float) -> np.ndarray:
     return np.where(idx >= 0, x[np.maximum(idx, 0)], last)
 
 
+@njit(cache=True)
+def filter_start(x: np.ndarray, par: np.ndarray, last: np.ndarray) -> None:  # pragma: no cover
+    """Before a block of raw readings ``x`` (P, N): a probe without a valid reading yet holds
+    the block's first valid one (8 mm if none), as :func:`hold_invalid` is started."""
+    n_p, n = x.shape
+    if n == 0:
+        return
+    lo, hi = par[0], par[1]
+    for j in range(n_p):
+        if not np.isfinite(last[j]):
+            last[j] = 8.0
+            for k in range(n):
+                v = x[j, k]
+                if np.isfinite(v) and v > lo and v < hi:
+                    last[j] = v
+                    break
+
+
+@njit(cache=True)
+def filter_block(
+    x: np.ndarray, par: np.ndarray, b: np.ndarray, a: np.ndarray, zi0: np.ndarray,
+    zi: np.ndarray, last: np.ndarray, prev_s: np.ndarray, started: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+    """:class:`ProbeFilter` on a block ``x`` (P, N): filtered readings, derivative, validity."""
+    n_p, n = x.shape
+    s = np.empty((n_p, n))
+    d = np.empty((n_p, n))
+    valid = np.empty((n_p, n), dtype=np.bool_)
+    m = zi.shape[1]
+    filter_start(x, par, last)
+    for k in range(n):
+        first = k == 0 and not started[0]
+        for j in range(n_p):
+            v = x[j, k]
+            ok = np.isfinite(v) and v > par[0] and v < par[1]
+            valid[j, k] = ok
+            if ok:
+                last[j] = v
+            h = last[j]  # invalid readings hold the last valid one
+            if first:
+                for i in range(m):
+                    zi[j, i] = zi0[i] * h  # steady state: lfilter_zi · x0
+            # direct form II transposed in lfilter's order of operations (same rounding):
+            # y = b0·x + z0; z_i = z_{i+1} + b_{i+1}·x − a_{i+1}·y; z_{m−1} = b_m·x − a_m·y
+            y = b[0] * h + zi[j, 0]
+            for i in range(m - 1):
+                zi[j, i] = zi[j, i + 1] + h * b[i + 1] - y * a[i + 1]
+            zi[j, m - 1] = h * b[m] - y * a[m]
+            prev = prev_s[j] if np.isfinite(prev_s[j]) else y
+            d[j, k] = (y - prev) * par[2]
+            prev_s[j] = y
+            s[j, k] = y
+    if n > 0:
+        started[0] = True
+    return s, d, valid
+
+
 class ProbeFilter(Stage):
     """Decode and low-pass filter each probe, then differentiate (paper B §1.2.2, steps 1–2).
 
     Invalid samples (NaN, at or below ``range_min_mm + margin_mm``, at or above
     ``range_max_mm - margin_mm``) are replaced by the last valid reading before filtering
-    and flagged in ``valid{j}``. The filter is a Butterworth low-pass run by
-    :func:`scipy.signal.lfilter` with its state carried between blocks; its delay is the same
-    for every probe, so it cancels in crossing-time differences.
+    and flagged in ``valid{j}``. The filter is a Butterworth low-pass in direct form II
+    transposed (the structure and rounding of :func:`scipy.signal.lfilter`, which the tests
+    use as reference) in a compiled kernel, its state carried between blocks; its delay is
+    the same for every probe, so it cancels in crossing-time differences.
 
     Parameters
     ----------
@@ -86,8 +145,17 @@ class ProbeFilter(Stage):
         self.margin_mm = margin_mm
         b, a = butter(order, cutoff_hz / (sample_rate_hz / 2))
         self._b, self._a = np.asarray(b), np.asarray(a)
-        self._b.setflags(write=False)
-        self._a.setflags(write=False)
+        self._zi0 = np.asarray(lfilter_zi(self._b, self._a), dtype=np.float64)
+        # kernel coefficients: equal lengths, normalised by a[0] (as lfilter does)
+        m = max(len(self._a), len(self._b))
+        self._kb = np.zeros(m)
+        self._ka = np.zeros(m)
+        self._kb[:len(self._b)] = self._b / self._a[0]
+        self._ka[:len(self._a)] = self._a / self._a[0]
+        self._par = np.array([range_min_mm + margin_mm, range_max_mm - margin_mm,
+                              sample_rate_hz])
+        for arr in (self._b, self._a, self._zi0, self._kb, self._ka, self._par):
+            arr.setflags(write=False)
         super().__init__()
 
     def _reset(self) -> None:
@@ -103,31 +171,19 @@ class ProbeFilter(Stage):
         """Filter one block; ``gaps`` are the probes' readings [mm], probe 1 first."""
         if len(gaps) != self.n_probes:
             raise InputError(f"expected {self.n_probes} probe arrays, got {len(gaps)}")
-        out: Outputs = {}
+        n = len(gaps[0])
+        x = np.empty((self.n_probes, n))
+        for j, g in enumerate(gaps):
+            if np.shape(g) != (n,):
+                raise InputError(f"probe {j + 1}: shape {np.shape(g)}, expected ({n},) like "
+                                 "probe 1")
+            x[j] = g
         st = self._state
-        for j, raw in enumerate(gaps):
-            x = np.asarray(raw, dtype=np.float64)
-            valid = (np.isfinite(x) & (x > self.range_min_mm + self.margin_mm)
-                     & (x < self.range_max_mm - self.margin_mm))
-            last = st["last"][j]
-            if not np.isfinite(last):
-                first = np.flatnonzero(valid)
-                last = x[first[0]] if len(first) else 8.0 if len(x) else np.nan
-            held = hold_invalid(x, valid, last)
-            if len(x):
-                if not st["started"][0]:
-                    st["zi"][j] = lfilter_zi(self._b, self._a) * held[0]
-                s, st["zi"][j] = lfilter(self._b, self._a, held, zi=st["zi"][j])
-                prev = st["prev_s"][j] if np.isfinite(st["prev_s"][j]) else s[0]
-                d = np.diff(s, prepend=prev) * self.sample_rate_hz
-                st["prev_s"][j] = s[-1]
-                st["last"][j] = held[-1]
-            else:
-                s = np.zeros(0)
-                d = np.zeros(0)
-            out[f"s{j + 1}"] = s
-            out[f"d{j + 1}"] = d
-            out[f"valid{j + 1}"] = valid
-        if any(len(g) for g in gaps):
-            st["started"][0] = True
+        s, d, valid = filter_block(x, self._par, self._kb, self._ka, self._zi0, st["zi"],
+                                   st["last"], st["prev_s"], st["started"])
+        out: Outputs = {}
+        for j in range(self.n_probes):
+            out[f"s{j + 1}"] = s[j]
+            out[f"d{j + 1}"] = d[j]
+            out[f"valid{j + 1}"] = valid[j]
         return out

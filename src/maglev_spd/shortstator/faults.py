@@ -33,98 +33,14 @@ Examples
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from maglev_spd.errors import InputError
+from maglev_spd.shortstator.kernel import FAULTS, WRITE_CODES, run_kernel
 from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["FAULT_NAMES", "ProbeFaultMonitor"]
 
 FAULT_NAMES = ("ok", "dead", "stuck", "noisy", "drift", "dropout")
-
-
-@njit(cache=True)
-def _fault_kernel(x: np.ndarray, par: np.ndarray, st: np.ndarray) -> np.ndarray:  # pragma: no cover
-    # x: (P, N) raw readings; st: (P, 12) state; par: thresholds (see ProbeFaultMonitor).
-    lo, hi, dead_n, stuck_n, hold_n, a_noise, noisy_mm, noisy_ratio, a_drift, drift_mm = (
-        par[0], par[1], par[2], par[3], par[4], par[5], par[6], par[7], par[8], par[9])
-    n_p, n = x.shape
-    out = np.zeros((n_p, n), dtype=np.int8)
-    vals = np.empty(n_p)
-    others = np.empty(n_p)
-    for k in range(n):
-        # median of the probes' valid readings (common levitation gap)
-        m = 0
-        for j in range(n_p):
-            v = x[j, k]
-            if np.isfinite(v) and lo < v < hi:
-                vals[m] = v
-                m += 1
-        med = np.nan
-        if m > 0:
-            srt = np.sort(vals[:m])
-            med = srt[m // 2] if m % 2 == 1 else 0.5 * (srt[m // 2 - 1] + srt[m // 2])
-        for j in range(n_p):
-            v = x[j, k]
-            low = not (np.isfinite(v) and v > lo)
-            high = np.isfinite(v) and v >= hi
-            # st[j]: 0 invalid run, 1 age since dropout, 2 equal run, 3 last raw,
-            # 4 age since dead, 10 age since stuck, 5 x[k-1], 6 x[k-2], 7 ew|d2|,
-            # 8 ew drift, 9 n seen
-            if low or high:
-                st[j, 0] += 1
-            else:
-                st[j, 0] = 0
-            if low:
-                st[j, 1] = 0
-            else:
-                st[j, 1] += 1
-            if np.isfinite(v) and v == st[j, 3]:
-                st[j, 2] += 1
-            else:
-                st[j, 2] = 0
-            st[j, 3] = v
-            dead = st[j, 0] > dead_n
-            stuck = st[j, 2] > stuck_n
-            if dead:
-                st[j, 4] = 0
-            else:
-                st[j, 4] += 1
-            if stuck:
-                st[j, 10] = 0
-            else:
-                st[j, 10] += 1
-            if np.isfinite(v) and not low and not high:
-                if st[j, 9] >= 2:
-                    d2 = abs(v - 2.0 * st[j, 5] + st[j, 6])
-                    st[j, 7] += a_noise * (d2 - st[j, 7])
-                st[j, 6] = st[j, 5]
-                st[j, 5] = v
-                st[j, 9] += 1
-                if np.isfinite(med):
-                    dv = min(max(v - med, -5.0), 5.0)
-                    st[j, 8] += a_drift * (dv - st[j, 8])
-            # noisy: compare with the median of the other probes' noise levels
-            q = 0
-            for i in range(n_p):
-                if i != j:
-                    others[q] = st[i, 7]
-                    q += 1
-            ref = np.median(others[:q]) if q > 0 else 0.0
-            noisy = st[j, 7] > noisy_mm and st[j, 7] > noisy_ratio * ref
-            code = 0
-            if st[j, 4] < hold_n:
-                code = 1
-            elif st[j, 10] < hold_n:
-                code = 2
-            elif noisy:
-                code = 3
-            elif abs(st[j, 8]) > drift_mm:
-                code = 4
-            elif st[j, 1] < hold_n:
-                code = 5
-            out[j, k] = code
-    return out
 
 
 class ProbeFaultMonitor(Stage):
@@ -224,5 +140,6 @@ class ProbeFaultMonitor(Stage):
         x = np.vstack([np.asarray(g, dtype=np.float64) for g in gaps]) if gaps else None
         if x is None or x.shape[1] == 0:
             return {f"fault{j + 1}": np.zeros(0, dtype=np.int8) for j in range(self.n_probes)}
-        codes = _fault_kernel(x, self._par, self._state["st"])
+        codes = np.zeros(x.shape, dtype=np.int8)
+        run_kernel(FAULTS | WRITE_CODES, None, self, None, np.zeros(0), x, code_out=codes)
         return {f"fault{j + 1}": codes[j] for j in range(self.n_probes)}

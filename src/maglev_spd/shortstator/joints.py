@@ -37,9 +37,9 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from numba import njit
 
 from maglev_spd.errors import InputError
+from maglev_spd.shortstator.kernel import CROSSINGS, N_CROSS_FIELDS, N_STEP_FIELDS, run_kernel
 from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["CrossingDetector"]
@@ -47,157 +47,19 @@ __all__ = ["CrossingDetector"]
 _CROSS_FIELDS = ("probe", "t_cross", "peak_mm", "area_mm_s", "duration_s", "code", "fault_mask",
                  "t_emit")
 _STEP_FIELDS = ("step_t", "step_a", "step_b", "step_mm")
+# the kernel writes N_CROSS_FIELDS / N_STEP_FIELDS columns in these orders
 
 
-@njit(cache=True)
-def _crossing_kernel(
-    t: np.ndarray, s: np.ndarray, code: np.ndarray, par: np.ndarray, pairs: np.ndarray,
-    pst: np.ndarray, qst: np.ndarray, cap: int,
-) -> tuple[np.ndarray, np.ndarray, int, int, bool]:  # pragma: no cover
-    on, off, min_n, max_dur, a_step, dt, a_off = (par[0], par[1], par[2], par[3], par[4],
-                                                  par[5], par[6])
-    n_p, n = s.shape
-    n_q = pairs.shape[0]
-    ev = np.empty((cap, 8))
-    sv = np.empty((cap, 4))
-    ne = 0
-    ns = 0
-    vals = np.empty(n_p)
-    for k in range(n):
-        m = 0
-        mask = 0
-        for j in range(n_p):
-            if code[j, k] == 0:
-                vals[m] = s[j, k]
-                m += 1
-            else:
-                mask |= 1 << j
-        ref = np.nan
-        if m == 2:
-            # with two healthy probes the lower one is the gap (the other may be bumping)
-            ref = min(vals[0], vals[1])
-        elif m >= 3:
-            srt = np.sort(vals[:m])
-            ref = srt[m // 2] if m % 2 == 1 else 0.5 * (srt[m // 2 - 1] + srt[m // 2])
-        tk = t[k]
-        for j in range(n_p):
-            # pst[j]: 0 phase, 1 t0, 2 sum w, 3 sum w·(t−t0), 4 peak, 5 area, 6 n,
-            #         7 max code, 8 baseline, 9 baseline ready, 10 probe offset
-            c = code[j, k]
-            if c == 1 or c == 2:
-                pst[j, 0] = 0.0
-                continue
-            if pst[j, 9] == 0.0:
-                pst[j, 8] = s[j, k]
-                pst[j, 9] = 1.0
-            if np.isfinite(ref):
-                e = s[j, k] - ref - pst[j, 10]
-            else:
-                e = s[j, k] - pst[j, 8]
-            ph = pst[j, 0]
-            if ph == 0.0:
-                pst[j, 8] += a_step * (s[j, k] - pst[j, 8])
-                if np.isfinite(ref):
-                    # slow offset of this probe from the others (calibration, drift)
-                    pst[j, 10] += a_off * (s[j, k] - ref - pst[j, 10])
-                if e > off:
-                    pst[j, 0] = 1.0
-                    pst[j, 1] = tk
-                    pst[j, 2] = e - off
-                    pst[j, 3] = 0.0
-                    pst[j, 4] = e
-                    pst[j, 5] = e * dt
-                    pst[j, 6] = 1.0
-                    pst[j, 7] = c
-            elif ph == 1.0:
-                if e > off:
-                    w = e - off
-                    pst[j, 2] += w
-                    pst[j, 3] += w * (tk - pst[j, 1])
-                    pst[j, 4] = max(pst[j, 4], e)
-                    pst[j, 5] += e * dt
-                    pst[j, 6] += 1.0
-                    pst[j, 7] = max(pst[j, 7], c)
-                    if tk - pst[j, 1] > max_dur:
-                        pst[j, 0] = 2.0
-                else:
-                    if pst[j, 4] >= on and pst[j, 6] >= min_n:
-                        if ne >= cap:
-                            return ev[:ne], sv[:ns], ne, ns, True
-                        ev[ne, 0] = j + 1
-                        ev[ne, 1] = pst[j, 1] + pst[j, 3] / pst[j, 2]
-                        ev[ne, 2] = pst[j, 4]
-                        ev[ne, 3] = pst[j, 5]
-                        ev[ne, 4] = pst[j, 6] * dt
-                        ev[ne, 5] = pst[j, 7]
-                        ev[ne, 6] = mask
-                        ev[ne, 7] = tk
-                        ne += 1
-                    pst[j, 0] = 0.0
-            else:
-                if e <= off:
-                    pst[j, 0] = 0.0
-        # height steps on every probe pair
-        for q in range(n_q):
-            a = pairs[q, 0]
-            b = pairs[q, 1]
-            # qst[q]: 0 phase, 1 ew diff, 2 pre, 3 post sum, 4 post n, 5 leader, 6 ew n
-            if code[a, k] != 0 or code[b, k] != 0:
-                qst[q, 0] = 3.0
-                qst[q, 6] = 0.0
-                continue
-            busy_a = pst[a, 0] != 0.0
-            busy_b = pst[b, 0] != 0.0
-            diff = s[a, k] - s[b, k]
-            ph = qst[q, 0]
-            if ph == 0.0:
-                if not busy_a and not busy_b:
-                    if qst[q, 6] == 0.0:
-                        qst[q, 1] = diff
-                    else:
-                        qst[q, 1] += a_step * (diff - qst[q, 1])
-                    qst[q, 6] += 1.0
-                elif busy_a and busy_b:
-                    qst[q, 0] = 3.0
-                elif qst[q, 6] >= 3.0:
-                    qst[q, 0] = 1.0
-                    qst[q, 2] = qst[q, 1]
-                    qst[q, 5] = a if busy_a else b
-                else:
-                    qst[q, 0] = 3.0
-            elif ph == 1.0:
-                lead_busy = busy_a if qst[q, 5] == a else busy_b
-                other_busy = busy_b if qst[q, 5] == a else busy_a
-                if other_busy:
-                    qst[q, 0] = 3.0
-                elif not lead_busy:
-                    qst[q, 0] = 2.0
-                    qst[q, 3] = diff
-                    qst[q, 4] = 1.0
-            elif ph == 2.0:
-                lead_busy = busy_a if qst[q, 5] == a else busy_b
-                other_busy = busy_b if qst[q, 5] == a else busy_a
-                if other_busy:
-                    if qst[q, 4] >= 2.0:
-                        if ns >= cap:
-                            return ev[:ne], sv[:ns], ne, ns, True
-                        sv[ns, 0] = tk
-                        sv[ns, 1] = a + 1
-                        sv[ns, 2] = b + 1
-                        sv[ns, 3] = qst[q, 3] / qst[q, 4] - qst[q, 2]
-                        ns += 1
-                    qst[q, 0] = 3.0
-                elif lead_busy:
-                    qst[q, 0] = 3.0
-                else:
-                    qst[q, 3] += diff
-                    qst[q, 4] += 1.0
-            else:
-                if not busy_a and not busy_b:
-                    qst[q, 0] = 0.0
-                    qst[q, 1] = diff
-                    qst[q, 6] = 1.0
-    return ev[:ne], sv[:ns], ne, ns, False
+def events_to_outputs(ev: np.ndarray, sv: np.ndarray) -> Outputs:
+    """Crossing rows (``_CROSS_FIELDS``) and step rows (``_STEP_FIELDS``) → output dict."""
+    out: Outputs = {}
+    for i, name in enumerate(_CROSS_FIELDS):
+        col = ev[:, i]
+        out[name] = col.astype(np.int64) if name in ("probe", "code", "fault_mask") else col
+    for i, name in enumerate(_STEP_FIELDS):
+        col = sv[:, i]
+        out[name] = col.astype(np.int64) if name in ("step_a", "step_b") else col
+    return out
 
 
 class CrossingDetector(Stage):
@@ -291,21 +153,6 @@ class CrossingDetector(Stage):
         n = len(t)
         s = np.vstack([np.asarray(a, dtype=np.float64) for a in arrays[:p]]).reshape(p, n)
         code = np.vstack([np.asarray(a, dtype=np.int8) for a in arrays[p:]]).reshape(p, n)
-        cap = 16 + n // 8
-        while True:
-            saved = self.snapshot()
-            ev, sv, _, _, overflow = _crossing_kernel(
-                t, s, code, self._par, self._pairs, self._state["probes"],
-                self._state["pairs"], cap)
-            if not overflow:
-                break
-            self.restore(saved)
-            cap = 16 + 2 * n * max(p, len(self._pairs))
-        out: Outputs = {}
-        for i, name in enumerate(_CROSS_FIELDS):
-            col = ev[:, i]
-            out[name] = col.astype(np.int64) if name in ("probe", "code", "fault_mask") else col
-        for i, name in enumerate(_STEP_FIELDS):
-            col = sv[:, i]
-            out[name] = col.astype(np.int64) if name in ("step_a", "step_b") else col
-        return out
+        ev, sv = run_kernel(CROSSINGS, None, None, self, t, np.zeros((p, 0)), s_in=s,
+                            code_in=code)
+        return events_to_outputs(ev, sv)

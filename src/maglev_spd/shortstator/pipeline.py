@@ -23,6 +23,7 @@ from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.dsp.shortstator_filters import ProbeFilter
 from maglev_spd.errors import InputError
 from maglev_spd.shortstator.faults import ProbeFaultMonitor
+from maglev_spd.shortstator.kernel import run_fused
 from maglev_spd.shortstator.joints import CrossingDetector
 from maglev_spd.shortstator.position import PanelPositioner
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
@@ -60,6 +61,13 @@ class GapPointPipeline(Stage):
         Known start of the run (see :class:`~maglev_spd.shortstator.position.PanelPositioner`).
     joint_positions_m, joint_ids
         This side's joint map, when known.
+    speed, position
+        Stage names (:data:`SPEED_STAGES`, :data:`POSITION_STAGES`).
+    fused
+        Run steps 1–4 (filter, faults, crossings) in one compiled pass
+        (:func:`~maglev_spd.shortstator.kernel.point_kernel`); ``False`` runs the three stages
+        one after the other. Same outputs and states either way (tested); the fused pass
+        allocates no per-sample arrays and is several times faster.
 
     Inputs ``t`` [s] and the raw readings ``gap1..gapP`` [mm]; outputs the joint events of
     :class:`~maglev_spd.shortstator.speed.PairSpeedEstimator` plus ``position_m`` and
@@ -88,6 +96,7 @@ class GapPointPipeline(Stage):
         joint_ids: tuple[int, ...] | None = None,
         speed: str = "lsq",
         position: str | None = None,
+        fused: bool = True,
     ) -> None:
         if speed not in SPEED_STAGES:
             raise InputError(f"speed={speed!r} unknown (allowed: {', '.join(SPEED_STAGES)})")
@@ -103,6 +112,7 @@ class GapPointPipeline(Stage):
             raise InputError("position='map' needs the line's joint map (--joint-map)")
         self.speed = speed
         self.position = position
+        self.fused = fused
         self.vehicle = vehicle
         self.panel_lengths_m = tuple(panel_lengths_m)
         self.offset_m = offset_m
@@ -151,11 +161,23 @@ class GapPointPipeline(Stage):
 
     def process(self, t: np.ndarray, *gaps: np.ndarray) -> Outputs:  # type: ignore[override]
         """Process one block of samples."""
-        f = self._filter.process(*gaps)
         n = len(gaps)
-        codes = self._faults.process(*gaps)
-        cr = self._crossings.process(
-            t, *[f[f"s{j + 1}"] for j in range(n)], *[codes[f"fault{j + 1}"] for j in range(n)])
+        if self.fused:
+            if n != self._filter.n_probes:
+                raise InputError(f"expected {self._filter.n_probes} probe arrays, got {n}")
+            t = np.ascontiguousarray(t, dtype=np.float64)
+            x = np.empty((n, len(t)))
+            for j, g in enumerate(gaps):
+                if np.shape(g) != t.shape:
+                    raise InputError(f"probe {j + 1}: shape {np.shape(g)} differs from t "
+                                     f"{t.shape}")
+                x[j] = g
+            cr = run_fused(self._filter, self._faults, self._crossings, t, x)
+        else:
+            f = self._filter.process(*gaps)
+            codes = self._faults.process(*gaps)
+            cr = self._crossings.process(t, *[f[f"s{j + 1}"] for j in range(n)],
+                                         *[codes[f"fault{j + 1}"] for j in range(n)])
         ev = self._speed.process(*cr.values())
         return self._finish(ev)
 
