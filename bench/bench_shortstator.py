@@ -1,7 +1,9 @@
 """Processing cost of the short-stator chain per sample per probe: paper B's baseline stages
-and the improved ones, in the same run, and the real-time factor for the default train.
+and the improved ones, in the same run; the real-time factor of the whole default train
+(all 30 levitation points × 4 probes at 5 kHz, measured directly, one core); and the peak
+memory of block-by-block processing for two recording lengths (it must stay flat).
 
-Run: PYTHONPATH=src python bench/bench_shortstator.py [--json FILE]
+Run: PYTHONPATH=src python bench/bench_shortstator.py [--json FILE]   (about 1 min)
 """
 
 from __future__ import annotations
@@ -9,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import tracemalloc
 from collections.abc import Callable
 
 import numpy as np
@@ -31,6 +34,53 @@ def _best(fn: Callable[[], object], repeat: int = 3) -> float:
         fn()
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def _whole_train(v: VehicleConfig, ln: LineConfig, seconds: float = 4.0) -> dict[str, object]:
+    """All levitation points of the default train, ``seconds`` of recording at 60 km/h."""
+    kmh = 60.0
+    sim = simulate_shortstator(v, ln, ShortStatorScenario(
+        speed_kmh=kmh, distance_m=kmh / 3.6 * seconds,
+        points=list(range(1, len(v.levitation_points) + 1))))
+    c = sim.recording.columns
+    chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
+    duration = float(c["t"][-1] - c["t"][0])
+    values = len(c["t"]) * 4 * len(chans)
+    res: dict[str, object] = {"points": len(chans), "duration_s": duration,
+                              "samples": len(c["t"])}
+    for name, (sp, pos, with_map) in VARIANTS.items():
+        def run(sp: str = sp, pos: str = pos, with_map: bool = with_map) -> object:
+            return analyze_gaps(c["t"], chans, v, ln, initial_position_m=60.0, speed=sp,
+                                position=pos, joint_map=sim.joints if with_map else None)
+        sec = _best(run, repeat=2)
+        res[name] = {"seconds": sec, "real_time_factor": duration / sec,
+                     "ns_per_sample_per_probe": sec / values * 1e9}
+    # as a live system feeds it: 20 ms blocks (100 samples)
+    def live() -> object:
+        return analyze_gaps(c["t"], chans, v, ln, initial_position_m=60.0, block_size=100)
+    sec = _best(live, repeat=1)
+    res["lsq+snap, 20 ms blocks"] = {"seconds": sec, "real_time_factor": duration / sec,
+                                     "ns_per_sample_per_probe": sec / values * 1e9}
+    return res
+
+
+def _memory(v: VehicleConfig, ln: LineConfig) -> dict[str, object]:
+    """Peak traced allocation while processing 1000-sample blocks (inputs excluded): two
+    recording lengths, 4 points. (Numba's own allocations are not traced; the kernel keeps
+    only a block's events.)"""
+    res: dict[str, object] = {}
+    for seconds in (4.0, 16.0):
+        sim = simulate_shortstator(v, ln, ShortStatorScenario(
+            speed_kmh=60.0, distance_m=60.0 / 3.6 * seconds, points=[1, 2, 3, 4]))
+        c = sim.recording.columns
+        chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
+        tracemalloc.start()
+        analyze_gaps(c["t"], chans, v, ln, initial_position_m=60.0, block_size=1000)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        res[f"{seconds:g} s"] = {"samples": len(c["t"]), "peak_traced_bytes": peak,
+                                 "input_bytes": len(c["t"]) * 8 * 17}
+    return res
 
 
 def main() -> None:
@@ -76,6 +126,8 @@ def main() -> None:
         "ns_per_sample_per_probe": sec / values * 1e9, "ns_per_event": sec / len(ev["t"]) * 1e9,
         "events": len(ev["t"])}
     out["stages"] = stages
+    out["whole_train"] = _whole_train(v, ln)
+    out["memory_blocks"] = _memory(v, ln)
     # the baseline's headline numbers under their earlier names
     base = stages["baseline pair+panel"]
     out["ns_per_sample_per_probe"] = base["ns_per_sample_per_probe"]

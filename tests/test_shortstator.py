@@ -291,3 +291,55 @@ def test_default_run_has_no_startup_alarm():
     ev, m = _run(_sim(speed_kmh=60.0, distance_m=20.0, points=[9, 10]))
     assert all(s == "ok" for s in ev["status"]), set(ev["status"])
     assert m["recall"] == 1.0 and m["precision"] == 1.0
+
+
+def test_numba_filter_matches_scipy_lfilter_with_zi():
+    from scipy.signal import butter, lfilter, lfilter_zi
+
+    from maglev_spd.dsp.shortstator_filters import hold_invalid
+
+    rng = np.random.default_rng(4)
+    x = 8.0 + rng.normal(0.0, 2.0, (4, 3000))
+    x[:, rng.integers(0, 3000, 40)] = np.nan
+    x[x < 0.05] = 0.0
+    f = ProbeFilter(4)
+    cuts = [0, 1, 700, 701, 2500, 3000]
+    parts = [f.process(*x[:, lo:hi]) for lo, hi in itertools.pairwise(cuts)]
+    b, a = butter(2, 1000.0 / 2500.0)
+    for j in range(4):
+        s = np.concatenate([p[f"s{j + 1}"] for p in parts])
+        valid = np.isfinite(x[j]) & (x[j] > 0.05) & (x[j] < 29.95)
+        held = hold_invalid(x[j], valid, x[j][np.flatnonzero(valid)[0]])
+        ref, _ = lfilter(b, a, held, zi=lfilter_zi(b, a) * held[0])
+        np.testing.assert_allclose(s, ref, rtol=0, atol=1e-12)
+    # a broken reference (no steady-state start) is detected
+    bad, _ = lfilter(b, a, held, zi=np.zeros(2))
+    assert np.abs(s - bad).max() > 1e-3
+
+
+@pytest.mark.parametrize("speed", ["pair", "lsq"])
+def test_fused_kernel_equals_separate_stages(speed):
+    # seeded run with faults and NaNs: the fused pass (default) gives exactly the events and
+    # the sub-stage states of filter → fault monitor → crossing detector run one by one
+    sim = _sim(speed_kmh=60.0, distance_m=40.0, points=[1], seed=3,
+               faults=(ProbeFault(1, 2, "dropout", 0.3), ProbeFault(1, 4, "noisy", 0.6)))
+    c = sim.recording.columns
+    gaps = [c[f"point1_gap{j}"].astype(np.float64) for j in range(1, 5)]
+    gaps[0][::53] = np.nan
+    t = c["t"]
+    outs = []
+    for fused in (True, False):
+        pipe = GapPointPipeline(V, offset_m=1.0, initial_position_m=60.0, speed=speed,
+                                fused=fused)
+        parts = [pipe.process(t[i:i + 777], *[g[i:i + 777] for g in gaps])
+                 for i in range(0, len(t), 777)]
+        parts.append(pipe.flush())
+        outs.append(({k: np.concatenate([p[k] for p in parts]) for k in parts[0]},
+                     pipe.snapshot()))
+    (ev_f, st_f), (ev_s, st_s) = outs
+    assert len(ev_f["t"]) >= 3 and any(s != "ok" for s in ev_f["status"])
+    for k in ev_s:
+        np.testing.assert_array_equal(ev_f[k], ev_s[k], err_msg=k)
+    assert st_f.keys() == st_s.keys()
+    for k in st_s:
+        np.testing.assert_array_equal(st_f[k], st_s[k], err_msg=k)

@@ -181,22 +181,27 @@ def point_kernel(
                     if np.isfinite(med):
                         dv = min(max(v - med, -5.0), 5.0)
                         qst[j, 8] += a_drift * (dv - qst[j, 8])
-                # noisy: against the median of the other probes' noise levels (probes < j
-                # already updated at this sample, probes > j not yet)
-                q = 0
-                for i in range(n_p):
-                    if i != j:
-                        w = qst[i, 7]
-                        r = q
-                        while r > 0 and buf[r - 1] > w:
-                            buf[r] = buf[r - 1]
-                            r -= 1
-                        buf[r] = w
-                        q += 1
-                ref = 0.0
-                if q > 0:
-                    ref = buf[q // 2] if q % 2 == 1 else 0.5 * (buf[q // 2 - 1] + buf[q // 2])
-                noisy = qst[j, 7] > noisy_mm and qst[j, 7] > noisy_ratio * ref
+                # noisy: above noisy_mm and above noisy_ratio × the median of the other
+                # probes' noise levels (probes < j already updated at this sample, probes
+                # > j not yet); the median is needed only above noisy_mm
+                lev = qst[j, 7]
+                noisy = False
+                if lev > noisy_mm:
+                    q = 0
+                    for i in range(n_p):
+                        if i != j:
+                            w = qst[i, 7]
+                            r = q
+                            while r > 0 and buf[r - 1] > w:
+                                buf[r] = buf[r - 1]
+                                r -= 1
+                            buf[r] = w
+                            q += 1
+                    ref = 0.0
+                    if q > 0:
+                        ref = (buf[q // 2] if q % 2 == 1
+                               else 0.5 * (buf[q // 2 - 1] + buf[q // 2]))
+                    noisy = lev > noisy_ratio * ref
                 c = 0
                 if qst[j, 4] < hold_n:
                     c = 1

@@ -253,8 +253,12 @@ def analyze_gaps(
                                 initial_position_m, initial_speed_mps, float(t[0]), jpos, jids,
                                 speed=speed, position=position)
         step = block_size or len(t)
-        chunks = [pipe.process(t[i:i + step], *[np.asarray(g)[i:i + step] for g in gaps])
-                  for i in range(0, len(t), step)]
+        # keep only blocks with events: memory grows with the events, not the blocks
+        chunks = []
+        for i in range(0, len(t), step):
+            c = pipe.process(t[i:i + step], *[np.asarray(g)[i:i + step] for g in gaps])
+            if len(c["t"]) or not chunks:
+                chunks.append(c)
         chunks.append(pipe.flush())
         ev = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
         if joint_map is not None:
