@@ -39,7 +39,7 @@ import itertools
 import numpy as np
 
 from maglev_spd.errors import InputError
-from maglev_spd.shortstator.kernel import CROSSINGS, N_CROSS_FIELDS, N_STEP_FIELDS, run_kernel
+from maglev_spd.shortstator.kernel import CROSSINGS, run_kernel
 from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["CrossingDetector"]

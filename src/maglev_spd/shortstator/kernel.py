@@ -396,7 +396,9 @@ def run_kernel(
     c = ((crossings._par, crossings._pairs, crossings._state["probes"],
           crossings._state["pairs"]) if crossings is not None else
          (np.zeros(7), _NO_PAIRS, np.zeros((0, 11)), np.zeros((0, 7))))
-    return point_kernel(flags, t, x, s_in, code_in, *_filter_args(filt), *q, *c, code_out)
+    return point_kernel(  # type: ignore[call-arg]
+        flags, t, x, s_in, code_in, *_filter_args(filt), *q, *c, code_out
+    )
 
 
 def run_fused(filt: Any, faults: Any, crossings: Any, t: np.ndarray, x: np.ndarray

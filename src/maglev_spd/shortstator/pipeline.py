@@ -23,8 +23,8 @@ from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.dsp.shortstator_filters import ProbeFilter
 from maglev_spd.errors import InputError
 from maglev_spd.shortstator.faults import ProbeFaultMonitor
-from maglev_spd.shortstator.kernel import run_fused
 from maglev_spd.shortstator.joints import CrossingDetector
+from maglev_spd.shortstator.kernel import run_fused
 from maglev_spd.shortstator.position import PanelPositioner
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
 from maglev_spd.shortstator.speed import PairSpeedEstimator
@@ -254,7 +254,7 @@ def analyze_gaps(
                                 speed=speed, position=position)
         step = block_size or len(t)
         # keep only blocks with events: memory grows with the events, not the blocks
-        chunks = []
+        chunks: list[dict[str, np.ndarray]] = []
         for i in range(0, len(t), step):
             c = pipe.process(t[i:i + step], *[np.asarray(g)[i:i + step] for g in gaps])
             if len(c["t"]) or not chunks:
