@@ -104,4 +104,8 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":  # python -m maglev_spd.cli
-    main()
+    # The subcommand modules register on maglev_spd.cli.app, which under -m is a different
+    # module object from this __main__: run that one's main.
+    from maglev_spd import cli as _cli
+
+    _cli.main()

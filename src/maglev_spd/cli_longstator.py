@@ -8,6 +8,7 @@ from typing import Annotated
 
 import numpy as np
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -218,6 +219,9 @@ def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
     return table
 
 
+SYSTEMS = ("longstator", "shortstator", "both")
+
+
 @app.command()
 def evaluate(
     result: Annotated[Path | None, typer.Argument(help="Result of `switch` to score.")] = None,
@@ -227,9 +231,22 @@ def evaluate(
     suite: Annotated[
         str | None, typer.Option(help="Run a seeded suite instead: quick, standard or full.")
     ] = None,
+    system: Annotated[
+        str,
+        typer.Option(
+            help="Suite only: longstator (paper A switchers), shortstator (paper B chain vs "
+            "lsq+snap and lsq+map) or both (into OUT/longstator and OUT/shortstator)."
+        ),
+    ] = "longstator",
     distortion: Annotated[
-        str, typer.Option(help="Suite only: gap distortion shape: mixed, abrupt or gradual.")
+        str,
+        typer.Option(
+            help="Long-stator suite only: gap distortion shape: mixed, abrupt or gradual."
+        ),
     ] = "mixed",
+    workers: Annotated[
+        int | None, typer.Option(help="Suite only: worker processes (default: all cores).")
+    ] = None,
     out_dir: Annotated[
         Path,
         typer.Option("--out", help="Where a suite writes its summary (summary.md, summary.json)."),
@@ -241,7 +258,8 @@ def evaluate(
         str | None,
         typer.Option(
             help="Regenerate one suite case's recording (e.g. constant/high/mixed/"
-            "seed3) into the file given by -o."
+            "seed3, or shortstator/reverse/fault1/40-70/seed0: joints.<ext> is written "
+            "beside it) into the file given by -o."
         ),
     ] = None,
     replay_out: Annotated[
@@ -252,14 +270,31 @@ def evaluate(
     """Score a result against the truth of its recording, run a seeded suite with every
     algorithm (report.html, summary.md), or regenerate one suite case (design.md §6)."""
     if replay is not None:
+        target = replay_out or Path("replay.parquet")
+        if replay.startswith("shortstator/"):
+            _replay_shortstator(replay, target, load_vehicle(vehicle))
+            return
         from maglev_spd.evaluation.suite_longstator import parse_case, simulate_case
 
-        target = replay_out or Path("replay.parquet")
         write_recording(simulate_case(parse_case(replay), load_vehicle(vehicle)), target)
         console.print(f"wrote {target} (case {replay})")
         return
     if suite is not None:
-        _evaluate_suite(suite, out_dir, distortion, load_vehicle(vehicle))
+        if system not in SYSTEMS:
+            raise ConfigError(f"--system {system!r} unknown; choose one of {', '.join(SYSTEMS)}")
+        both = system == "both"
+        if system in ("longstator", "both"):
+            _evaluate_suite(
+                suite,
+                out_dir / "longstator" if both else out_dir,
+                distortion,
+                load_vehicle(vehicle),
+                workers,
+            )
+        if system in ("shortstator", "both"):
+            _evaluate_suite_shortstator(
+                suite, out_dir / "shortstator" if both else out_dir, load_vehicle(vehicle), workers
+            )
         return
     from maglev_spd.evaluation.longstator import evaluate_switching
 
@@ -294,7 +329,9 @@ def evaluate(
         json_out.write_text(json.dumps(m.as_dict(), indent=2))
 
 
-def _evaluate_suite(name: str, out_dir: Path, distortion: str, vehicle: VehicleConfig) -> None:
+def _evaluate_suite(
+    name: str, out_dir: Path, distortion: str, vehicle: VehicleConfig, workers: int | None = None
+) -> None:
     from maglev_spd.evaluation.report_longstator import write_suite_report
     from maglev_spd.evaluation.suite_longstator import run_suite, suite_cases
 
@@ -302,11 +339,88 @@ def _evaluate_suite(name: str, out_dir: Path, distortion: str, vehicle: VehicleC
     with progress_bar() as bar:
         task = bar.add_task(f"suite {name}", total=len(cases))
         results = run_suite(
-            cases, vehicle=vehicle, progress=lambda done: bar.update(task, completed=done)
+            cases,
+            workers=workers,
+            vehicle=vehicle,
+            progress=lambda done: bar.update(task, completed=done),
         )
     agg = write_suite_report(out_dir, f"{name}, {distortion} distortion", results)
     console.print(metrics_table(agg, f"long-stator suite {name}: {len(cases)} runs"))
     console.print(f"wrote {out_dir / 'report.html'}, summary.md and summary.json")
+
+
+def _replay_shortstator(name: str, target: Path, vehicle: VehicleConfig) -> None:
+    from maglev_spd.evaluation.suite_shortstator import parse_case, simulate_case
+    from maglev_spd.shortstator.joint_table import joint_table_path, write_joint_table
+
+    sim = simulate_case(parse_case(name), vehicle)
+    write_recording(sim.recording, target)
+    jpath = joint_table_path(target)
+    write_joint_table(sim.joints, jpath)
+    points = ",".join(str(p) for p in sim.points)
+    console.print(
+        f"wrote {target} and {jpath} (case {name}: points {points}, start "
+        f"{float(sim.recording.columns['truth_position_m'][0]):.3f} m)"
+    )
+
+
+def shortstator_suite_table(rows: dict[str, dict[str, object]], title: str) -> Table:
+    """A rich table of the short-stator suite's headline metrics: one column per chain."""
+    from maglev_spd.evaluation.report_shortstator import COLUMNS
+
+    table = Table(title=title)
+    table.add_column("metric")
+    for name in rows:
+        table.add_column(name, justify="right", no_wrap=True)
+    for key, head, spec in COLUMNS:
+        cells = []
+        for m in rows.values():
+            v = m[key]
+            finite = not isinstance(v, float) or np.isfinite(v)
+            cells.append(format(v, spec) if finite else "-")
+        table.add_row(escape(head), *cells)
+    return table
+
+
+def _evaluate_suite_shortstator(
+    name: str, out_dir: Path, vehicle: VehicleConfig, workers: int | None
+) -> None:
+    import os
+    import time
+
+    from maglev_spd.evaluation.report_shortstator import write_suite_report
+    from maglev_spd.evaluation.suite_shortstator import run_suite, suite_cases
+
+    cases = suite_cases(name)
+    n_workers = workers or min(len(cases), os.cpu_count() or 1)
+    t0 = time.perf_counter()
+    with progress_bar() as bar:
+        task = bar.add_task(f"short-stator suite {name}", total=len(cases))
+        results = run_suite(
+            cases,
+            workers=n_workers,
+            vehicle=vehicle,
+            progress=lambda done: bar.update(task, completed=done),
+        )
+    elapsed = time.perf_counter() - t0
+    agg = write_suite_report(
+        out_dir,
+        name,
+        results,
+        elapsed_s=elapsed,
+        workers=n_workers,
+        full_cases=len(suite_cases("full")),
+    )
+    crossings = next(iter(agg.values()))["crossings"]
+    console.print(
+        shortstator_suite_table(
+            agg, f"short-stator suite {name}: {len(cases)} runs, {crossings} joint crossings"
+        )
+    )
+    console.print(
+        f"wrote {out_dir / 'report.html'}, summary.md and summary.json ({elapsed:.0f} s on "
+        f"{n_workers} worker(s))"
+    )
 
 
 @app.command()
