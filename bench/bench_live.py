@@ -40,8 +40,14 @@ from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shorts
 V = VehicleConfig()
 L = LineConfig()
 CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--no-first-run", "--disable-component-update", "--disable-sync"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--no-first-run",
+    "--disable-component-update",
+    "--disable-sync",
+]
 
 
 def pct(x: list[float] | np.ndarray, q: float) -> float:
@@ -85,13 +91,27 @@ def bench_longstator(duration_s: float, with_page: bool) -> dict[str, Any]:
     chan = f"bench-{time.monotonic_ns()}"
     stop = threading.Event()
     rx_times: list[float] = []
-    with DisplayServer(proc, port=0) as server, open_bus(f"virtual:{chan}") as rx, \
-            open_bus(f"virtual:{chan}") as tx, open_bus(f"virtual:{chan}") as lis, \
-            chromium_page(server.url) if with_page else contextlib.nullcontext() as page:
-        runner = threading.Thread(target=run_bus, args=(rx, proc), kwargs={
-            "encoder": ResultEncoder(db), "out_bus": rx, "sinks": [server.sink], "stop": stop})
-        listener = threading.Thread(target=listen, args=(
-            lis, db.get_message_by_name("SwitchResult").frame_id, stop, rx_times))
+    with (
+        DisplayServer(proc, port=0) as server,
+        open_bus(f"virtual:{chan}") as rx,
+        open_bus(f"virtual:{chan}") as tx,
+        open_bus(f"virtual:{chan}") as lis,
+        chromium_page(server.url) if with_page else contextlib.nullcontext() as page,
+    ):
+        runner = threading.Thread(
+            target=run_bus,
+            args=(rx, proc),
+            kwargs={
+                "encoder": ResultEncoder(db),
+                "out_bus": rx,
+                "sinks": [server.sink],
+                "stop": stop,
+            },
+        )
+        listener = threading.Thread(
+            target=listen,
+            args=(lis, db.get_message_by_name("SwitchResult").frame_id, stop, rx_times),
+        )
         runner.start()
         listener.start()
         time.sleep(0.5)
@@ -114,20 +134,27 @@ def bench_longstator(duration_s: float, with_page: bool) -> dict[str, Any]:
         "result_frames_per_s": 1 / V.longstator.sample_period_s,
         "duration_s": duration_s,
         "frames_lost": proc.counters.frames_lost,
-        "results_received": len(rx_times), "samples": len(rec),
-        "frame_to_result_ms": {"median": pct(lat, 50), "p99": pct(lat, 99),
-                               "max": pct(lat, 100)},
-        "frame_to_page_ms": ({"median": pct(lat_page, 50), "p99": pct(lat_page, 99),
-                              "updates": len(lat_page)} if lat_page else None),
+        "results_received": len(rx_times),
+        "samples": len(rec),
+        "frame_to_result_ms": {"median": pct(lat, 50), "p99": pct(lat, 99), "max": pct(lat, 100)},
+        "frame_to_page_ms": (
+            {"median": pct(lat_page, 50), "p99": pct(lat_page, 99), "updates": len(lat_page)}
+            if lat_page
+            else None
+        ),
     }
 
 
 def bench_shortstator_rate(points_list: list[int], duration_s: float) -> dict[str, Any]:
     """Largest levitation-point count (× 5 kHz frames) sustained without loss or backlog."""
     n_max = max(points_list)
-    sim = simulate_shortstator(V, L, ShortStatorScenario(
-        speed_kmh=60, distance_m=60 / 3.6 * duration_s, points=list(range(1, n_max + 1)),
-        seed=1))
+    sim = simulate_shortstator(
+        V,
+        L,
+        ShortStatorScenario(
+            speed_kmh=60, distance_m=60 / 3.6 * duration_s, points=list(range(1, n_max + 1)), seed=1
+        ),
+    )
     cols = sim.recording.columns
     rows = []
     sustained = 0
@@ -147,27 +174,40 @@ def bench_shortstator_rate(points_list: list[int], duration_s: float) -> dict[st
             t_send = time.perf_counter() - t0
             # Backlog: how long after the last frame until every sample was processed.
             t1 = time.perf_counter()
-            while proc.counters.samples_processed < k_end - proc.block_samples and \
-                    time.perf_counter() - t1 < 10:
+            while (
+                proc.counters.samples_processed < k_end - proc.block_samples
+                and time.perf_counter() - t1 < 10
+            ):
                 time.sleep(0.005)
             backlog = time.perf_counter() - t1
             stop.set()
             runner.join()
         rate_nominal = n * V.gap_sensor.sample_rate_hz
         rate_sent = len(frames) / t_send
-        ok = (proc.counters.frames_lost == 0 and rate_sent > 0.95 * rate_nominal
-              and backlog < 0.5)
-        rows.append({"points": n, "frames_per_s_nominal": rate_nominal,
-                     "frames_per_s_sent": round(rate_sent), "backlog_s": round(backlog, 3),
-                     "frames_lost": proc.counters.frames_lost, "sustained": ok})
-        print(f"  {n:2d} points: nominal {rate_nominal:8.0f} frames/s, sent {rate_sent:8.0f}, "
-              f"backlog {backlog:.3f} s, lost {proc.counters.frames_lost} -> "
-              f"{'sustained' if ok else 'NOT sustained'}")
+        ok = proc.counters.frames_lost == 0 and rate_sent > 0.95 * rate_nominal and backlog < 0.5
+        rows.append(
+            {
+                "points": n,
+                "frames_per_s_nominal": rate_nominal,
+                "frames_per_s_sent": round(rate_sent),
+                "backlog_s": round(backlog, 3),
+                "frames_lost": proc.counters.frames_lost,
+                "sustained": ok,
+            }
+        )
+        print(
+            f"  {n:2d} points: nominal {rate_nominal:8.0f} frames/s, sent {rate_sent:8.0f}, "
+            f"backlog {backlog:.3f} s, lost {proc.counters.frames_lost} -> "
+            f"{'sustained' if ok else 'NOT sustained'}"
+        )
         if not ok:
             break
         sustained = int(rate_nominal)
-    return {"runs": rows, "sustained_frames_per_s": sustained,
-            "default_train_frames_per_s": len(V.levitation_points) * V.gap_sensor.sample_rate_hz}
+    return {
+        "runs": rows,
+        "sustained_frames_per_s": sustained,
+        "default_train_frames_per_s": len(V.levitation_points) * V.gap_sensor.sample_rate_hz,
+    }
 
 
 def bench_loss_reports() -> dict[str, Any]:
@@ -178,10 +218,8 @@ def bench_loss_reports() -> dict[str, Any]:
     out = {}
     rng = np.random.default_rng(0)
     plans = {
-        "random_1pct": {(int(k), int(s)) for k in range(n) for s in (1, 2)
-                        if rng.random() < 0.01},
-        "random_5pct": {(int(k), int(s)) for k in range(n) for s in (1, 2)
-                        if rng.random() < 0.05},
+        "random_1pct": {(int(k), int(s)) for k in range(n) for s in (1, 2) if rng.random() < 0.01},
+        "random_5pct": {(int(k), int(s)) for k in range(n) for s in (1, 2) if rng.random() < 0.05},
         "burst_40_sensor1": {(k, 1) for k in range(1000, 1040)},
         "burst_400_both_(quiet)": {(k, s) for k in range(1000, 1400) for s in (1, 2)},
     }
@@ -191,27 +229,39 @@ def bench_loss_reports() -> dict[str, Any]:
         proc = LiveProcessor(codec, V, L)
         res = run_log((f for _, f in recording_frames(rec.columns, codec, drop)), proc)
         c = proc.counters.as_dict()
-        out[name] = {"dropped": len(drop), "reported_lost": c["frames_lost"],
-                     "samples_flagged": int(res.samples["input_missing"].sum()),
-                     "samples_filled": c["samples_filled"], "resyncs": c["resyncs"],
-                     "alarm_samples": int(res.samples["alarm"].sum())}
+        out[name] = {
+            "dropped": len(drop),
+            "reported_lost": c["frames_lost"],
+            "samples_flagged": int(res.samples["input_missing"].sum()),
+            "samples_filled": c["samples_filled"],
+            "resyncs": c["resyncs"],
+            "alarm_samples": int(res.samples["alarm"].sum()),
+        }
     return out
 
 
 def screenshot(path: Path) -> None:
     """The display under replay of a 3-point short-stator run at 60 km/h (15 000 frames/s)."""
-    sim = simulate_shortstator(V, L, ShortStatorScenario(speed_kmh=60, distance_m=80,
-                                                         points=[1, 2, 3], seed=3))
+    sim = simulate_shortstator(
+        V, L, ShortStatorScenario(speed_kmh=60, distance_m=80, points=[1, 2, 3], seed=3)
+    )
     codec = FrameCodec.for_shortstator([1, 2, 3])
     proc = LiveProcessor(codec, V, L)
     chan = f"shot-{time.monotonic_ns()}"
     stop = threading.Event()
-    with DisplayServer(proc, port=0) as server, open_bus(f"virtual:{chan}") as rx, \
-            open_bus(f"virtual:{chan}") as tx, chromium_page(server.url) as page:
+    with (
+        DisplayServer(proc, port=0) as server,
+        open_bus(f"virtual:{chan}") as rx,
+        open_bus(f"virtual:{chan}") as tx,
+        chromium_page(server.url) as page,
+    ):
         if page is None:
             raise SystemExit("screenshot needs /usr/bin/chromium")
-        runner = threading.Thread(target=run_bus, args=(rx, proc), kwargs={
-            "sinks": [server.sink], "stop": stop, "enabled": server.enabled})
+        runner = threading.Thread(
+            target=run_bus,
+            args=(rx, proc),
+            kwargs={"sinks": [server.sink], "stop": stop, "enabled": server.enabled},
+        )
         runner.start()
         time.sleep(0.5)
         k_stop = int(4.2 * V.gap_sensor.sample_rate_hz)
@@ -244,8 +294,12 @@ def main() -> None:
     print("lost-frame detection ...")
     loss = bench_loss_reports()
     print(json.dumps(loss, indent=1))
-    result = {"longstator": long, "shortstator": short, "loss_detection": loss,
-              "runtime_s": round(time.perf_counter() - t0, 1)}
+    result = {
+        "longstator": long,
+        "shortstator": short,
+        "loss_detection": loss,
+        "runtime_s": round(time.perf_counter() - t0, 1),
+    }
     print(f"runtime {result['runtime_s']} s")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

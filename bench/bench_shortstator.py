@@ -21,10 +21,12 @@ from maglev_spd.shortstator.fusion import TrainFusion
 from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
 
-VARIANTS = {"baseline pair+panel": ("pair", "panel", False),
-            "lsq+snap": ("lsq", "snap", False),
-            "baseline pair+panel, map": ("pair", "panel", True),
-            "lsq+map": ("lsq", "map", True)}
+VARIANTS = {
+    "baseline pair+panel": ("pair", "panel", False),
+    "lsq+snap": ("lsq", "snap", False),
+    "baseline pair+panel, map": ("pair", "panel", True),
+    "lsq+map": ("lsq", "map", True),
+}
 
 
 def _best(fn: Callable[[], object], repeat: int = 3) -> float:
@@ -39,28 +41,51 @@ def _best(fn: Callable[[], object], repeat: int = 3) -> float:
 def _whole_train(v: VehicleConfig, ln: LineConfig, seconds: float = 4.0) -> dict[str, object]:
     """All levitation points of the default train, ``seconds`` of recording at 60 km/h."""
     kmh = 60.0
-    sim = simulate_shortstator(v, ln, ShortStatorScenario(
-        speed_kmh=kmh, distance_m=kmh / 3.6 * seconds,
-        points=list(range(1, len(v.levitation_points) + 1))))
+    sim = simulate_shortstator(
+        v,
+        ln,
+        ShortStatorScenario(
+            speed_kmh=kmh,
+            distance_m=kmh / 3.6 * seconds,
+            points=list(range(1, len(v.levitation_points) + 1)),
+        ),
+    )
     c = sim.recording.columns
     chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
     duration = float(c["t"][-1] - c["t"][0])
     values = len(c["t"]) * 4 * len(chans)
-    res: dict[str, object] = {"points": len(chans), "duration_s": duration,
-                              "samples": len(c["t"])}
+    res: dict[str, object] = {"points": len(chans), "duration_s": duration, "samples": len(c["t"])}
     for name, (sp, pos, with_map) in VARIANTS.items():
+
         def run(sp: str = sp, pos: str = pos, with_map: bool = with_map) -> object:
-            return analyze_gaps(c["t"], chans, v, ln, initial_position_m=60.0, speed=sp,
-                                position=pos, joint_map=sim.joints if with_map else None)
+            return analyze_gaps(
+                c["t"],
+                chans,
+                v,
+                ln,
+                initial_position_m=60.0,
+                speed=sp,
+                position=pos,
+                joint_map=sim.joints if with_map else None,
+            )
+
         sec = _best(run, repeat=2)
-        res[name] = {"seconds": sec, "real_time_factor": duration / sec,
-                     "ns_per_sample_per_probe": sec / values * 1e9}
+        res[name] = {
+            "seconds": sec,
+            "real_time_factor": duration / sec,
+            "ns_per_sample_per_probe": sec / values * 1e9,
+        }
+
     # as a live system feeds it: 20 ms blocks (100 samples)
     def live() -> object:
         return analyze_gaps(c["t"], chans, v, ln, initial_position_m=60.0, block_size=100)
+
     sec = _best(live, repeat=1)
-    res["lsq+snap, 20 ms blocks"] = {"seconds": sec, "real_time_factor": duration / sec,
-                                     "ns_per_sample_per_probe": sec / values * 1e9}
+    res["lsq+snap, 20 ms blocks"] = {
+        "seconds": sec,
+        "real_time_factor": duration / sec,
+        "ns_per_sample_per_probe": sec / values * 1e9,
+    }
     return res
 
 
@@ -70,16 +95,24 @@ def _memory(v: VehicleConfig, ln: LineConfig) -> dict[str, object]:
     only a block's events.)"""
     res: dict[str, object] = {}
     for seconds in (4.0, 16.0):
-        sim = simulate_shortstator(v, ln, ShortStatorScenario(
-            speed_kmh=60.0, distance_m=60.0 / 3.6 * seconds, points=[1, 2, 3, 4]))
+        sim = simulate_shortstator(
+            v,
+            ln,
+            ShortStatorScenario(
+                speed_kmh=60.0, distance_m=60.0 / 3.6 * seconds, points=[1, 2, 3, 4]
+            ),
+        )
         c = sim.recording.columns
         chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
         tracemalloc.start()
         analyze_gaps(c["t"], chans, v, ln, initial_position_m=60.0, block_size=1000)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
-        res[f"{seconds:g} s"] = {"samples": len(c["t"]), "peak_traced_bytes": peak,
-                                 "input_bytes": len(c["t"]) * 8 * 17}
+        res[f"{seconds:g} s"] = {
+            "samples": len(c["t"]),
+            "peak_traced_bytes": peak,
+            "input_bytes": len(c["t"]) * 8 * 17,
+        }
     return res
 
 
@@ -88,43 +121,67 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     v, ln = VehicleConfig(), LineConfig()
-    sim = simulate_shortstator(v, ln, ShortStatorScenario(speed_kmh=60, distance_m=100.0,
-                                                          points=[1, 2, 3, 4]))
+    sim = simulate_shortstator(
+        v, ln, ShortStatorScenario(speed_kmh=60, distance_m=100.0, points=[1, 2, 3, 4])
+    )
     c = sim.recording.columns
     chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
     n = len(c["t"])
     values = n * 4 * len(chans)
     duration = float(c["t"][-1] - c["t"][0])
     n_points = len(v.levitation_points)
-    out: dict[str, object] = {"samples": n, "points_run": len(chans),
-                              "sample_rate_hz": v.gap_sensor.sample_rate_hz,
-                              "train_points": n_points}
+    out: dict[str, object] = {
+        "samples": n,
+        "points_run": len(chans),
+        "sample_rate_hz": v.gap_sensor.sample_rate_hz,
+        "train_points": n_points,
+    }
     analyze_gaps(c["t"][:2000], {1: [g[:2000] for g in chans[1]]}, v, ln)  # warm up (JIT)
     stages: dict[str, dict[str, float]] = {}
     ev = None
     for name, (sp, pos, with_map) in VARIANTS.items():
+
         def run(sp: str = sp, pos: str = pos, with_map: bool = with_map) -> object:
-            return analyze_gaps(c["t"], chans, v, ln, initial_position_m=60.0, speed=sp,
-                                position=pos, joint_map=sim.joints if with_map else None)
+            return analyze_gaps(
+                c["t"],
+                chans,
+                v,
+                ln,
+                initial_position_m=60.0,
+                speed=sp,
+                position=pos,
+                joint_map=sim.joints if with_map else None,
+            )
+
         sec = _best(run)
-        stages[name] = {"ns_per_sample_per_probe": sec / values * 1e9,
-                        "real_time_factor_default_train":
-                            duration / (sec * n_points / len(chans))}
+        stages[name] = {
+            "ns_per_sample_per_probe": sec / values * 1e9,
+            "real_time_factor_default_train": duration / (sec * n_points / len(chans)),
+        }
         if name == "lsq+map":
             ev = run()
     assert ev is not None
     fus = TrainFusion()
-    fus.process(c["t"][:10], ev["t"][:3], ev["t_emit"][:3], ev["point"][:3],
-                ev["position_m"][:3], ev["speed_mps"][:3])  # warm up (JIT)
+    fus.process(
+        c["t"][:10],
+        ev["t"][:3],
+        ev["t_emit"][:3],
+        ev["point"][:3],
+        ev["position_m"][:3],
+        ev["speed_mps"][:3],
+    )  # warm up (JIT)
 
     def fuse() -> object:
-        return TrainFusion().process(c["t"], ev["t"], ev["t_emit"], ev["point"],
-                                     ev["position_m"], ev["speed_mps"])
+        return TrainFusion().process(
+            c["t"], ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"]
+        )
 
     sec = _best(fuse)
     stages["fusion (TrainFusion, 200 Hz)"] = {
-        "ns_per_sample_per_probe": sec / values * 1e9, "ns_per_event": sec / len(ev["t"]) * 1e9,
-        "events": len(ev["t"])}
+        "ns_per_sample_per_probe": sec / values * 1e9,
+        "ns_per_event": sec / len(ev["t"]) * 1e9,
+        "events": len(ev["t"]),
+    }
     out["stages"] = stages
     out["whole_train"] = _whole_train(v, ln)
     out["memory_blocks"] = _memory(v, ln)

@@ -20,8 +20,15 @@ def run(**kw: object) -> tuple[dict, dict]:
     sim = simulate_shortstator(V, L, ShortStatorScenario(**kw))  # type: ignore[arg-type]
     c = sim.recording.columns
     chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
-    ev = analyze_gaps(c["t"], chans, V, L, initial_position_m=float(c["truth_position_m"][0]),
-                      speed="pair", position="panel")  # paper B baseline
+    ev = analyze_gaps(
+        c["t"],
+        chans,
+        V,
+        L,
+        initial_position_m=float(c["truth_position_m"][0]),
+        speed="pair",
+        position="panel",
+    )  # paper B baseline
     return ev, evaluate_gaps(ev, c, sim.joints, V)
 
 

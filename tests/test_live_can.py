@@ -46,8 +46,9 @@ def long_rec():
 
 @pytest.fixture(scope="module")
 def short_rec():
-    return simulate_shortstator(V, L, ShortStatorScenario(speed_kmh=36, distance_m=30,
-                                                          points=[1, 2], seed=4)).recording
+    return simulate_shortstator(
+        V, L, ShortStatorScenario(speed_kmh=36, distance_m=30, points=[1, 2], seed=4)
+    ).recording
 
 
 def batch_switch(columns):
@@ -57,8 +58,16 @@ def batch_switch(columns):
 def test_dbc_is_shipped_and_has_units():
     db = load_database()
     names = {m.name for m in db.messages}
-    assert {"PosSensor1", "PosSensor2", "GapPoint01", "GapPoint30", "SwitchResult",
-            "JointResultA", "JointResultB", "LiveStatus"} <= names
+    assert {
+        "PosSensor1",
+        "PosSensor2",
+        "GapPoint01",
+        "GapPoint30",
+        "SwitchResult",
+        "JointResultA",
+        "JointResultB",
+        "LiveStatus",
+    } <= names
     gap = db.get_message_by_name("GapPoint01")
     assert gap.get_signal_by_name("gap1").unit == "mm"
     assert db.get_message_by_name("JointResultA").get_signal_by_name("speed_mps").unit == "m/s"
@@ -69,8 +78,10 @@ def test_quantize_matches_cantools(long_rec):
     codec = FrameCodec.for_longstator()
     q = codec.quantize(long_rec.columns)
     for k in (0, 100, 777):
-        values = {c: float(long_rec.columns[c][k]) for c in codec.channel_names[1] +
-                  codec.channel_names[2]}
+        values = {
+            c: float(long_rec.columns[c][k])
+            for c in codec.channel_names[1] + codec.channel_names[2]
+        }
         for f in codec.encode_sample(values, k, 0.0):
             s, seq, _, vals = codec.decode(f)
             assert seq == k % 256
@@ -98,8 +109,13 @@ def test_shortstator_log_round_trip_equals_batch(short_rec, tmp_path):
     proc = LiveProcessor(codec, V, L, block_s=0.02)
     ev = run_log(read_log(path), proc).events
     q = codec.quantize(short_rec.columns)
-    ref = analyze_gaps(q["t"], {p: [q[f"point{p}_gap{j}"] for j in range(1, 5)]
-                                for p in (1, 2)}, V, L, initial_position_m=60.0)
+    ref = analyze_gaps(
+        q["t"],
+        {p: [q[f"point{p}_gap{j}"] for j in range(1, 5)] for p in (1, 2)},
+        V,
+        L,
+        initial_position_m=60.0,
+    )
     assert len(ref["t"]) >= 4
     o1 = np.lexsort((ev["t"], ev["point"]))
     o2 = np.lexsort((ref["t"], ref["point"]))
@@ -113,14 +129,19 @@ def test_virtual_bus_round_trip_and_result_frames(long_rec):
     codec = FrameCodec.for_longstator()
     db = load_database()
     channel = f"test-{time.monotonic_ns()}"
-    with open_bus(f"virtual:{channel}") as rx, open_bus(f"virtual:{channel}") as tx, \
-            open_bus(f"virtual:{channel}") as listener:
+    with (
+        open_bus(f"virtual:{channel}") as rx,
+        open_bus(f"virtual:{channel}") as tx,
+        open_bus(f"virtual:{channel}") as listener,
+    ):
         sender = threading.Thread(
-            target=send_paced, args=(tx, recording_frames(long_rec.columns, codec), 0.0))
+            target=send_paced, args=(tx, recording_frames(long_rec.columns, codec), 0.0)
+        )
         proc = LiveProcessor(codec, V, L)
         sender.start()
-        out = run_bus(rx, proc, encoder=ResultEncoder(db), out_bus=rx, idle_exit_s=0.5,
-                      duration_s=20).samples
+        out = run_bus(
+            rx, proc, encoder=ResultEncoder(db), out_bus=rx, idle_exit_s=0.5, duration_s=20
+        ).samples
         sender.join()
         results = []
         msg = listener.recv(timeout=0.1)
@@ -147,8 +168,9 @@ def test_dropped_frames_are_reported_and_flagged(long_rec):
     c = proc.counters
     assert c.frames_lost == len(drop)
     assert c.samples_filled == len({k for k, _ in drop})
-    np.testing.assert_array_equal(np.flatnonzero(out.samples["input_missing"]),
-                                  sorted({k for k, _ in drop}))
+    np.testing.assert_array_equal(
+        np.flatnonzero(out.samples["input_missing"]), sorted({k for k, _ in drop})
+    )
     assert len(out.samples["t"]) == len(long_rec)  # the pipeline never stalls
 
 
@@ -197,12 +219,15 @@ def test_cli_replay_log_then_live_log(long_rec, tmp_path, capsys):
     assert 10 < lost < 60
 
 
-@pytest.mark.parametrize("argv", [
-    ["live", "--bus", "novirtual"],
-    ["live"],
-    ["live", "--log", "nope.blf"],
-    ["live", "--log", "x.txt"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["live", "--bus", "novirtual"],
+        ["live"],
+        ["live", "--log", "nope.blf"],
+        ["live", "--log", "x.txt"],
+    ],
+)
 def test_cli_bad_input_exits_2(argv, capsys):
     with pytest.raises(SystemExit) as e:
         main(argv)
@@ -217,17 +242,22 @@ def test_one_sensor_silent_for_300_samples_is_lost_not_aliased(long_rec):
     out = run_log((f for _, f in recording_frames(long_rec.columns, codec, drop)), proc)
     assert proc.counters.frames_lost == 300
     assert (proc.counters.frames_late, proc.counters.resyncs) == (0, 0)
-    np.testing.assert_array_equal(np.flatnonzero(out.samples["input_missing"]),
-                                  np.arange(500, 800))
-    np.testing.assert_array_equal(out.samples["s2_phase"][800:],
-                                  codec.quantize(long_rec.columns)["s2_phase"][800:])
+    np.testing.assert_array_equal(np.flatnonzero(out.samples["input_missing"]), np.arange(500, 800))
+    np.testing.assert_array_equal(
+        out.samples["s2_phase"][800:], codec.quantize(long_rec.columns)["s2_phase"][800:]
+    )
 
 
 def test_joint_event_with_a_lost_frame_is_flagged(short_rec):
     codec = FrameCodec.for_shortstator([1, 2])
     q = codec.quantize(short_rec.columns)
-    ref = analyze_gaps(q["t"], {p: [q[f"point{p}_gap{j}"] for j in range(1, 5)]
-                                for p in (1, 2)}, V, L, initial_position_m=60.0)
+    ref = analyze_gaps(
+        q["t"],
+        {p: [q[f"point{p}_gap{j}"] for j in range(1, 5)] for p in (1, 2)},
+        V,
+        L,
+        initial_position_m=60.0,
+    )
     t_ev = float(ref["t"][ref["point"] == 1][1])
     k = int(np.searchsorted(q["t"], t_ev))
     drop = {(kk, 1) for kk in range(k - 3, k)}

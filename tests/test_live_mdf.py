@@ -36,8 +36,9 @@ def test_longstator_round_trip(long_rec, tmp_path):
 
 
 def test_shortstator_round_trip_and_units(tmp_path):
-    rec = simulate_shortstator(VehicleConfig(), LineConfig(), ShortStatorScenario(
-        speed_kmh=36, distance_m=10, points=[1])).recording
+    rec = simulate_shortstator(
+        VehicleConfig(), LineConfig(), ShortStatorScenario(speed_kmh=36, distance_m=10, points=[1])
+    ).recording
     path = tmp_path / "gaps.mf4"
     write_recording(rec, path)
     back = read_recording(path)
@@ -50,9 +51,17 @@ def test_shortstator_round_trip_and_units(tmp_path):
         assert mdf.get("truth_speed_mps").unit == "m/s"
 
 
-@pytest.mark.parametrize(("name", "unit"), [("s1_phase", "deg"), ("s2_count", "count"),
-                                            ("point12_gap4", "mm"), ("truth_position_m", "m"),
-                                            ("truth_speed_mps", "m/s"), ("truth_s1_valid", "")])
+@pytest.mark.parametrize(
+    ("name", "unit"),
+    [
+        ("s1_phase", "deg"),
+        ("s2_count", "count"),
+        ("point12_gap4", "mm"),
+        ("truth_position_m", "m"),
+        ("truth_speed_mps", "m/s"),
+        ("truth_s1_valid", ""),
+    ],
+)
 def test_units_follow_design_names(name, unit):
     assert channel_unit(name) == unit
 

@@ -26,8 +26,14 @@ from maglev_spd.longstator.simulate import simulate_longstator
 from maglev_spd.longstator.switching import switcher_from_config
 
 CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--no-first-run", "--disable-component-update", "--disable-sync"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--no-first-run",
+    "--disable-component-update",
+    "--disable-sync",
+]
 #: A value sent on the bus must be on the page within this [s] (20 Hz updates + 10 ms
 #: blocks + 20 ms hold give about 0.1 s; the margin is for a loaded CI machine).
 PAGE_LATENCY_S = 1.0
@@ -38,15 +44,27 @@ L = LineConfig()
 @contextlib.contextmanager
 def live_stack(kind: str, points: tuple[int, ...] = (1, 2)):
     """Virtual bus + live runner thread + display server; yields (server, tx bus, codec)."""
-    codec = FrameCodec.for_longstator() if kind == "longstator" else \
-        FrameCodec.for_shortstator(points)
+    codec = (
+        FrameCodec.for_longstator() if kind == "longstator" else FrameCodec.for_shortstator(points)
+    )
     proc = LiveProcessor(codec, V, L)
     channel = f"web-{time.monotonic_ns()}"
     stop = threading.Event()
-    with DisplayServer(proc, port=0) as server, open_bus(f"virtual:{channel}") as rx, \
-            open_bus(f"virtual:{channel}") as tx:
-        runner = threading.Thread(target=run_bus, args=(rx, proc), kwargs={
-            "sinks": [server.sink], "stop": stop, "enabled": server.enabled, "quiet_s": 0.25})
+    with (
+        DisplayServer(proc, port=0) as server,
+        open_bus(f"virtual:{channel}") as rx,
+        open_bus(f"virtual:{channel}") as tx,
+    ):
+        runner = threading.Thread(
+            target=run_bus,
+            args=(rx, proc),
+            kwargs={
+                "sinks": [server.sink],
+                "stop": stop,
+                "enabled": server.enabled,
+                "quiet_s": 0.25,
+            },
+        )
         runner.start()
         try:
             yield server, tx, codec, proc
@@ -61,8 +79,7 @@ def browser():
         pytest.skip("Debian chromium is not installed (/usr/bin/chromium); .ci/run installs it")
     sync_api = pytest.importorskip("playwright.sync_api")
     with sync_api.sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS,
-                               headless=True)
+        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
         try:
             yield b
         finally:
@@ -80,9 +97,13 @@ def send_constant(tx, codec, gaps, seq0, n, period_s=2e-4):
 
 def wait_text(page, selector, text, timeout_s):
     t0 = time.monotonic()
-    page.wait_for_function("([s, t]) => document.querySelector(s) && "
-                           "document.querySelector(s).textContent.includes(t)",
-                           arg=[selector, text], timeout=timeout_s * 1000, polling=20)
+    page.wait_for_function(
+        "([s, t]) => document.querySelector(s) && "
+        "document.querySelector(s).textContent.includes(t)",
+        arg=[selector, text],
+        timeout=timeout_s * 1000,
+        polling=20,
+    )
     return time.monotonic() - t0
 
 
@@ -137,8 +158,9 @@ def test_longstator_page_and_bus_disconnect_button():
         page.goto(server.url)
         page.wait_for_selector("#ls-count", timeout=10000)
         send_paced(tx, recording_frames(rec.columns, codec), 4.0)
-        ref = run_switching(codec.quantize(rec.columns),
-                            switcher_from_config(V.longstator, V.switching)).output
+        ref = run_switching(
+            codec.quantize(rec.columns), switcher_from_config(V.longstator, V.switching)
+        ).output
         wait_text(page, "#ls-count", str(int(ref["count"][-1])), PAGE_LATENCY_S + 2)
         assert page.text_content("#ls-active") == f"sensor {int(ref['active'][-1])}"
         page.click("#toggle")

@@ -91,10 +91,10 @@ def test_healthy_sensor_tracks_truth(scenario: str, seed: int) -> None:
         err = circ_err_deg(c[f"s{i}_phase"], c["truth_phase_deg"])[ok]
         assert np.percentile(np.abs(err), 99) < HEALTHY_P99_DEG, (i, np.abs(err).max())
     # Before either sensor meets a gap the counters differ by the calibrated 3 periods.
-    first_bad = min(np.flatnonzero(~c["truth_s1_valid"])[0],
-                    np.flatnonzero(~c["truth_s2_valid"])[0])
-    keep = away_from_edges(rec)[:first_bad] & ~(c["truth_s1_emi"] | c["truth_s2_emi"])[
-        :first_bad]
+    first_bad = min(
+        np.flatnonzero(~c["truth_s1_valid"])[0], np.flatnonzero(~c["truth_s2_valid"])[0]
+    )
+    keep = away_from_edges(rec)[:first_bad] & ~(c["truth_s1_emi"] | c["truth_s2_emi"])[:first_bad]
     diff = np.mod(c["s1_count"] - c["s2_count"], MODULUS)[:first_bad][keep]
     assert keep.sum() > 100
     assert (diff == SPACING).all()
@@ -134,7 +134,7 @@ def test_count_loss_persists_after_the_gap() -> None:
     keep = away_from_edges(rec) & ~(c["truth_s1_emi"] | c["truth_s2_emi"])
     for i in (1, 2):
         _, last_bad = invalid_runs(c[f"truth_s{i}_valid"])[-1]
-        after = count_error(rec, i)[last_bad + 1:][keep[last_bad + 1:]]
+        after = count_error(rec, i)[last_bad + 1 :][keep[last_bad + 1 :]]
         assert len(after) > 100
         assert after[0] != 0 and (after == after[0]).all()
 
@@ -159,8 +159,8 @@ def test_validity_flags_follow_the_sensor_order(scenario: str) -> None:
     rec = simulate_longstator(scenario, seed=4)
     c = rec.columns
     x = c["truth_position_m"]
-    (a1, b1), = invalid_runs(c["truth_s1_valid"])
-    (a2, b2), = invalid_runs(c["truth_s2_valid"])
+    ((a1, b1),) = invalid_runs(c["truth_s1_valid"])
+    ((a2, b2),) = invalid_runs(c["truth_s2_valid"])
     step_m = np.abs(np.diff(x)).max()
     if scenario == "constant":
         assert a1 < a2 and b1 < b2
@@ -239,11 +239,9 @@ def test_counter_wraps_at_the_modulus() -> None:
     assert c["s1_count"].max() < 16 and c["s2_count"].max() < 16
     assert (np.diff(c["s1_count"]) < -8).any()  # it wrapped
     first_bad = np.flatnonzero(~c["truth_s1_valid"])[0]
-    keep = away_from_edges(rec)[:first_bad] & ~(c["truth_s1_emi"] | c["truth_s2_emi"])[
-        :first_bad]
+    keep = away_from_edges(rec)[:first_bad] & ~(c["truth_s1_emi"] | c["truth_s2_emi"])[:first_bad]
     assert (np.mod(c["s1_count"] - c["s2_count"], 16)[:first_bad][keep] == SPACING).all()
-    assert (np.mod(c["truth_count"], 16)[:first_bad][keep] == c["s1_count"][:first_bad][keep]
-            ).all()
+    assert (np.mod(c["truth_count"], 16)[:first_bad][keep] == c["s1_count"][:first_bad][keep]).all()
 
 
 def test_sensor_model_is_validated_and_varies() -> None:
@@ -295,9 +293,11 @@ MIN_ZONE_MARGIN_MM = 15.0  # travel between sensor 1 leaving its zone and sensor
 
 @pytest.fixture(scope="module", params=DISTORTIONS)
 def mode_runs(request) -> tuple[str, dict[tuple[str, int], Recording]]:
-    return request.param, {(sc, seed): simulate_longstator(sc, seed=seed,
-                                                           distortion=request.param)
-                           for sc in SCENARIOS for seed in ZONE_SEEDS}
+    return request.param, {
+        (sc, seed): simulate_longstator(sc, seed=seed, distortion=request.param)
+        for sc in SCENARIOS
+        for seed in ZONE_SEEDS
+    }
 
 
 @pytest.fixture(scope="module")
@@ -373,7 +373,8 @@ def test_truth_valid_covers_every_noise_free_distortion(monkeypatch) -> None:
             rec = simulate_longstator(sc, seed=seed)
             c = rec.columns
             sensor = SensorModel.random(
-                np.random.default_rng(seed).spawn(6)[0])  # the run's own draw
+                np.random.default_rng(seed).spawn(6)[0]
+            )  # the run's own draw
             d = travel_mm(rec)
             for i in (1, 2):
                 valid = c[f"truth_s{i}_valid"]
@@ -408,21 +409,23 @@ MIN_ABRUPT_JUMP_DEG = 10.0  # every abrupt crossing starts with at least this ju
 BIG_JUMP_DEG = 20.0
 
 
-def first_jumps(distortion: str, seeds: range = JUMP_SEEDS,
-                speeds: tuple[float | None, ...] = (None,)) -> list[float]:
+def first_jumps(
+    distortion: str, seeds: range = JUMP_SEEDS, speeds: tuple[float | None, ...] = (None,)
+) -> list[float]:
     """Largest phase change over <= 2 samples at the first distorted sample of every zone."""
     out = []
     for sc in SCENARIOS:
         for seed in seeds:
             for speed in speeds:
-                rec = simulate_longstator(sc, seed=seed, noise="low", distortion=distortion,
-                                          speed_kmh=speed)
+                rec = simulate_longstator(
+                    sc, seed=seed, noise="low", distortion=distortion, speed_kmh=speed
+                )
                 c = rec.columns
                 for i in (1, 2):
                     err = np.abs(circ_err_deg(c[f"s{i}_phase"], c["truth_phase_deg"]))
                     emi = c[f"truth_s{i}_emi"]
                     for a, b in invalid_runs(c[f"truth_s{i}_valid"]):
-                        hit = np.flatnonzero((err[a:b + 1] > DISTORTED_DEG) & ~emi[a:b + 1])
+                        hit = np.flatnonzero((err[a : b + 1] > DISTORTED_DEG) & ~emi[a : b + 1])
                         assert len(hit), (sc, seed, i)
                         k = a + int(hit[0])
                         if a == 0 or k < 2:
@@ -430,9 +433,12 @@ def first_jumps(distortion: str, seeds: range = JUMP_SEEDS,
                         # phase change within <= 2 samples, from sample k-2 or k-1 to sample
                         # k, k+1 or k+2 (the demodulator lag spreads a jump over 2 samples)
                         ph = c[f"s{i}_phase"]
-                        out.append(max(
-                            float(np.abs(circ_err_deg(ph[j:j + 3][1:], ph[j])).max())
-                            for j in (k - 2, k - 1, k)))
+                        out.append(
+                            max(
+                                float(np.abs(circ_err_deg(ph[j : j + 3][1:], ph[j])).max())
+                                for j in (k - 2, k - 1, k)
+                            )
+                        )
     return out
 
 

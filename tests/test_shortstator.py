@@ -39,8 +39,7 @@ def _run(sim, **kw: object):
     kw.setdefault("position", "panel")
     c = sim.recording.columns
     chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
-    ev = analyze_gaps(c["t"], chans, V, L, initial_position_m=float(c["truth_position_m"][0]),
-                      **kw)  # type: ignore[arg-type]
+    ev = analyze_gaps(c["t"], chans, V, L, initial_position_m=float(c["truth_position_m"][0]), **kw)  # type: ignore[arg-type]
     return ev, evaluate_gaps(ev, c, sim.joints, V)
 
 
@@ -52,8 +51,9 @@ def short_run():
     return c["t"], gaps
 
 
-_SETTINGS = settings(max_examples=8, deadline=None,
-                     suppress_health_check=[HealthCheck.function_scoped_fixture])
+_SETTINGS = settings(
+    max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 
 
 @_SETTINGS
@@ -73,9 +73,13 @@ def test_contract_crossings_and_pipeline(short_run, data):
     ins = [t, *[f[f"s{j}"] for j in range(1, 5)], *[codes[f"fault{j}"] for j in range(1, 5)]]
     check_stage_contract(lambda: CrossingDetector(4), ins, data)
     for speed in ("pair", "lsq"):
-        check_stage_contract(functools.partial(GapPointPipeline, V, offset_m=1.0,
-                                               initial_position_m=60.0, speed=speed),
-                             [t, *gaps], data)
+        check_stage_contract(
+            functools.partial(
+                GapPointPipeline, V, offset_m=1.0, initial_position_m=60.0, speed=speed
+            ),
+            [t, *gaps],
+            data,
+        )
 
 
 @_SETTINGS
@@ -84,8 +88,9 @@ def test_contract_speed_and_position(short_run, data):
     t, gaps = short_run
     f = ProbeFilter(4).process(*gaps)
     codes = ProbeFaultMonitor(4).process(*gaps)
-    cr = CrossingDetector(4).process(t, *[f[f"s{j}"] for j in range(1, 5)],
-                                     *[codes[f"fault{j}"] for j in range(1, 5)])
+    cr = CrossingDetector(4).process(
+        t, *[f[f"s{j}"] for j in range(1, 5)], *[codes[f"fault{j}"] for j in range(1, 5)]
+    )
     # the estimator takes two event streams of different lengths: split each at its share
     n = len(cr["t_emit"])
     assert n >= 8
@@ -99,8 +104,11 @@ def test_contract_speed_and_position(short_run, data):
             t_hi = cr["t_emit"][hi - 1] if hi > 0 else -1.0
             t_lo = cr["t_emit"][lo - 1] if lo > 0 else -1.0
             sel_c = slice(lo, hi)
-            ks = (cr["step_t"] > t_lo) & (cr["step_t"] <= t_hi) if hi > lo else \
-                np.zeros(len(cr["step_t"]), bool)
+            ks = (
+                (cr["step_t"] > t_lo) & (cr["step_t"] <= t_hi)
+                if hi > lo
+                else np.zeros(len(cr["step_t"]), bool)
+            )
             block = [a[sel_c] for a in ins[:8]] + [a[ks] for a in ins[8:]]
             parts.append(stage.process(*block))
         return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
@@ -110,8 +118,11 @@ def test_contract_speed_and_position(short_run, data):
     for k in whole:
         np.testing.assert_array_equal(whole[k], chunked[k], err_msg=k)
     m = len(whole["t"])
-    check_stage_contract(lambda: PanelPositioner(offset_m=1.0, initial_position_m=60.0),
-                         [whole["t"], whole["speed_mps"]], [min(s, m) for s in data])
+    check_stage_contract(
+        lambda: PanelPositioner(offset_m=1.0, initial_position_m=60.0),
+        [whole["t"], whole["speed_mps"]],
+        [min(s, m) for s in data],
+    )
 
 
 def test_no_fault_accuracy_and_recall():
@@ -138,8 +149,14 @@ def test_reverse_travel_reverses_probe_order():
     # probe 4 leads in reverse: logical 1-3 is physical 2-4
     assert set(ev["probes"]) == {"2-4"}
     # probe 4 (logical 1) dead in reverse -> logical 3-4 = physical 1-2
-    ev2, m2 = _run(_sim(motion="reverse", speed_kmh=40.0, distance_m=50.0,
-                        faults=(ProbeFault(1, 4, "dead", 0.0),)))
+    ev2, m2 = _run(
+        _sim(
+            motion="reverse",
+            speed_kmh=40.0,
+            distance_m=50.0,
+            faults=(ProbeFault(1, 4, "dead", 0.0),),
+        )
+    )
     assert set(ev2["probes"]) == {"1-2"} and m2["speed_err_kmh"]["max"] < SPEED_TOL_KMH
 
 
@@ -149,8 +166,9 @@ SINGLE = {1: "3-4", 2: "3-4", 3: "1-2", 4: "1-2"}
 @pytest.mark.parametrize("kind", ["dead", "stuck", "noisy", "dropout"])
 @pytest.mark.parametrize("probe", [1, 2, 3, 4])
 def test_single_probe_faults(kind, probe):
-    sim = _sim(speed_kmh=60.0, distance_m=40.0, seed=probe,
-               faults=(ProbeFault(1, probe, kind, 0.0),))
+    sim = _sim(
+        speed_kmh=60.0, distance_m=40.0, seed=probe, faults=(ProbeFault(1, probe, kind, 0.0),)
+    )
     ev, m = _run(sim)
     assert m["recall"] == 1.0 and m["precision"] == 1.0
     good = np.isfinite(ev["speed_mps"])
@@ -165,8 +183,7 @@ def test_single_probe_faults(kind, probe):
         assert used == {SINGLE[probe]}
 
 
-DOUBLE = {(1, 2): "3-4", (3, 4): "1-2", (1, 3): None, (1, 4): "2-3", (2, 3): "1-4",
-          (2, 4): "1-3"}
+DOUBLE = {(1, 2): "3-4", (3, 4): "1-2", (1, 3): None, (1, 4): "2-3", (2, 3): "1-4", (2, 4): "1-3"}
 
 
 @pytest.mark.parametrize(("pair", "expect"), list(DOUBLE.items()))
@@ -200,8 +217,14 @@ def test_nan_and_landed_do_not_crash():
     c = sim.recording.columns
     g2 = c["point1_gap2"].astype(np.float64)
     g2[::7] = np.nan
-    ev = analyze_gaps(c["t"], {1: [c["point1_gap1"], g2, c["point1_gap3"], c["point1_gap4"]]},
-                      V, L, initial_position_m=60.0, speed="pair")
+    ev = analyze_gaps(
+        c["t"],
+        {1: [c["point1_gap1"], g2, c["point1_gap3"], c["point1_gap4"]]},
+        V,
+        L,
+        initial_position_m=60.0,
+        speed="pair",
+    )
     vt = np.interp(ev["t"], c["t"], c["truth_speed_mps"])
     assert len(ev["t"]) > 0
     assert np.all(np.abs(ev["speed_mps"] - vt) < SPEED_TOL_KMH / 3.6)
@@ -222,8 +245,9 @@ def test_bad_input_errors(tmp_path):
     from maglev_spd.recording import write_recording
 
     t = np.arange(100) / 5000.0
-    rec = Recording({"t": t, **{f"point1_gap{j}": np.full(100, 8.0) for j in (1, 2, 4)}},
-                    path="r.parquet")
+    rec = Recording(
+        {"t": t, **{f"point1_gap{j}": np.full(100, 8.0) for j in (1, 2, 4)}}, path="r.parquet"
+    )
     with pytest.raises(RecordingError, match="point1_gap3"):
         gap_channels(rec, V)
     with pytest.raises(RecordingError, match="no gap channels"):
@@ -245,11 +269,23 @@ def test_cli_roundtrip(tmp_path):
 
     rec = tmp_path / "rec.parquet"
     ev = tmp_path / "ev.csv"
-    for argv in (["simulate", "shortstator", "-o", str(rec), "--points", "1,2",
-                  "--distance-m", "30", "--fault", "1:3:dead:0.1"],
-                 ["gaps", str(rec), "-o", str(ev)],
-                 ["evaluate-gaps", str(rec), str(ev), "-o", str(tmp_path / "m.json")],
-                 ["report-gaps", str(rec), str(ev), "-o", str(tmp_path / "fig")]):
+    for argv in (
+        [
+            "simulate",
+            "shortstator",
+            "-o",
+            str(rec),
+            "--points",
+            "1,2",
+            "--distance-m",
+            "30",
+            "--fault",
+            "1:3:dead:0.1",
+        ],
+        ["gaps", str(rec), "-o", str(ev)],
+        ["evaluate-gaps", str(rec), str(ev), "-o", str(tmp_path / "m.json")],
+        ["report-gaps", str(rec), str(ev), "-o", str(tmp_path / "fig")],
+    ):
         main(argv)
     assert (tmp_path / "joints.parquet").exists()
     assert (tmp_path / "fig" / "fig5_speed.png").exists()
@@ -262,8 +298,20 @@ def _crossings(probes, times, dur=0.003):
     n = len(probes)
     z = np.zeros(n, dtype=np.int64)
     tc = np.asarray(times, dtype=float)
-    return [np.asarray(probes), tc, np.full(n, 15.0), np.full(n, 0.05), np.full(n, dur), z, z,
-            tc + dur / 2, np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0)]
+    return [
+        np.asarray(probes),
+        tc,
+        np.full(n, 15.0),
+        np.full(n, 0.05),
+        np.full(n, dur),
+        z,
+        z,
+        tc + dur / 2,
+        np.zeros(0),
+        np.zeros(0, int),
+        np.zeros(0, int),
+        np.zeros(0),
+    ]
 
 
 def test_passage_cut_by_stream_start_or_end_is_dropped():
@@ -321,21 +369,26 @@ def test_numba_filter_matches_scipy_lfilter_with_zi():
 def test_fused_kernel_equals_separate_stages(speed):
     # seeded run with faults and NaNs: the fused pass (default) gives exactly the events and
     # the sub-stage states of filter → fault monitor → crossing detector run one by one
-    sim = _sim(speed_kmh=60.0, distance_m=40.0, points=[1], seed=3,
-               faults=(ProbeFault(1, 2, "dropout", 0.3), ProbeFault(1, 4, "noisy", 0.6)))
+    sim = _sim(
+        speed_kmh=60.0,
+        distance_m=40.0,
+        points=[1],
+        seed=3,
+        faults=(ProbeFault(1, 2, "dropout", 0.3), ProbeFault(1, 4, "noisy", 0.6)),
+    )
     c = sim.recording.columns
     gaps = [c[f"point1_gap{j}"].astype(np.float64) for j in range(1, 5)]
     gaps[0][::53] = np.nan
     t = c["t"]
     outs = []
     for fused in (True, False):
-        pipe = GapPointPipeline(V, offset_m=1.0, initial_position_m=60.0, speed=speed,
-                                fused=fused)
-        parts = [pipe.process(t[i:i + 777], *[g[i:i + 777] for g in gaps])
-                 for i in range(0, len(t), 777)]
+        pipe = GapPointPipeline(V, offset_m=1.0, initial_position_m=60.0, speed=speed, fused=fused)
+        parts = [
+            pipe.process(t[i : i + 777], *[g[i : i + 777] for g in gaps])
+            for i in range(0, len(t), 777)
+        ]
         parts.append(pipe.flush())
-        outs.append(({k: np.concatenate([p[k] for p in parts]) for k in parts[0]},
-                     pipe.snapshot()))
+        outs.append(({k: np.concatenate([p[k] for p in parts]) for k in parts[0]}, pipe.snapshot()))
     (ev_f, st_f), (ev_s, st_s) = outs
     assert len(ev_f["t"]) >= 3 and any(s != "ok" for s in ev_f["status"])
     for k in ev_s:

@@ -40,8 +40,20 @@ def _crossings(tc, speed_mps=20.0):
     n = len(tc)
     z = np.zeros(n, dtype=np.int64)
     dur = 0.05 / speed_mps  # a 20 mm joint under the 40 mm footprint, ≈ 0.8·(40 + 20) mm
-    return [np.arange(1, n + 1), tc, np.full(n, 15.0), np.full(n, 0.05), np.full(n, dur),
-            z, z, tc + 0.002, np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0)]
+    return [
+        np.arange(1, n + 1),
+        tc,
+        np.full(n, 15.0),
+        np.full(n, 0.05),
+        np.full(n, dur),
+        z,
+        z,
+        tc + 0.002,
+        np.zeros(0),
+        np.zeros(0, int),
+        np.zeros(0, int),
+        np.zeros(0),
+    ]
 
 
 def test_lsq_rejects_an_unmarked_inconsistent_probe_and_fits_acceleration():
@@ -53,6 +65,7 @@ def test_lsq_rejects_an_unmarked_inconsistent_probe_and_fits_acceleration():
     assert ev["status"][0] == "ok"
     # the pair baseline reports the mean speed over probes 1-3 instead
     from maglev_spd.shortstator.speed import PairSpeedEstimator
+
     base = PairSpeedEstimator().process(*_crossings(1.0 + tau, v))
     assert abs(base["speed_mps"][0] - v) > 0.02
     for bad in range(4):  # any single probe 2 mm out of line, not marked
@@ -65,9 +78,17 @@ def test_lsq_rejects_an_unmarked_inconsistent_probe_and_fits_acceleration():
 
 @pytest.mark.parametrize("probe", [1, 2, 3, 4])
 def test_lsq_single_fault_meets_goal_at_100kmh(probe):
-    sim = simulate_shortstator(V, L, ShortStatorScenario(
-        speed_kmh=100.0, distance_m=60.0, points=[1], seed=probe,
-        faults=(ProbeFault(1, probe, "dead", 0.0),)))
+    sim = simulate_shortstator(
+        V,
+        L,
+        ShortStatorScenario(
+            speed_kmh=100.0,
+            distance_m=60.0,
+            points=[1],
+            seed=probe,
+            faults=(ProbeFault(1, probe, "dead", 0.0),),
+        ),
+    )
     ev, m = _events(sim, speed="lsq")
     err = np.abs(ev["speed_mps"] - m["truth_speed_mps"]) * 3.6
     assert np.all(np.isfinite(err)) and err.max() < GOAL_SPEED_KMH
@@ -101,8 +122,11 @@ def _event_stream(reverse: bool, seed: int = 3):
 @pytest.mark.parametrize("known", [True, False])
 def test_map_matcher_survives_missed_and_spurious(reverse, known):
     left, ids, x, truth, t, v, x0 = _event_stream(reverse)
-    mm = MapMatcher(joint_positions_m=tuple(left), joint_ids=tuple(ids),
-                    initial_position_m=x0 if known else None)
+    mm = MapMatcher(
+        joint_positions_m=tuple(left),
+        joint_ids=tuple(ids),
+        initial_position_m=x0 if known else None,
+    )
     out = mm.process(t, v)
     fin = np.isfinite(out["position_m"])
     assert np.all(out["map_joint"][fin] == truth[fin])  # zero joint-index errors
@@ -117,8 +141,9 @@ def test_snap_recognises_missed_and_spurious_joints():
     assert abs(out["position_m"][-1] - x[-1]) < 0.1
 
 
-_SETTINGS = settings(max_examples=8, deadline=None,
-                     suppress_health_check=[HealthCheck.function_scoped_fixture])
+_SETTINGS = settings(
+    max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 
 
 @_SETTINGS
@@ -127,21 +152,28 @@ def test_contract_position_stages(data):
     left, ids, _x, _truth, t, v, x0 = _event_stream(False)
     t, v = t[:150], v[:150]
     check_stage_contract(lambda: SnapPositioner(initial_position_m=x0), [t, v], data)
-    check_stage_contract(lambda: MapMatcher(joint_positions_m=tuple(left), joint_ids=tuple(ids),
-                                            initial_position_m=None), [t, v], data)
+    check_stage_contract(
+        lambda: MapMatcher(
+            joint_positions_m=tuple(left), joint_ids=tuple(ids), initial_position_m=None
+        ),
+        [t, v],
+        data,
+    )
 
 
 @pytest.fixture(scope="module")
 def fused_run():
     pts = [1, 2, 11, 12, 29, 30]
-    sim = simulate_shortstator(V, L, ShortStatorScenario(speed_kmh=100.0, distance_m=120.0,
-                                                         points=pts, seed=5))
+    sim = simulate_shortstator(
+        V, L, ShortStatorScenario(speed_kmh=100.0, distance_m=120.0, points=pts, seed=5)
+    )
     ev, _ = _events(sim, joint_map=sim.joints)
     return sim, ev
 
 
-@settings(max_examples=6, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(cuts=st.lists(st.floats(0.0, 1.0), max_size=6))
 def test_contract_fusion_chunked_equals_whole(fused_run, cuts):
     sim, ev = fused_run
@@ -167,18 +199,18 @@ def test_contract_fusion_chunked_equals_whole(fused_run, cuts):
 def test_fusion_track_accuracy(fused_run):
     sim, ev = fused_run
     c = sim.recording.columns
-    tr = TrainFusion(output_rate_hz=200.0).process(c["t"], ev["t"], ev["t_emit"], ev["point"],
-                                                   ev["position_m"], ev["speed_mps"])
+    tr = TrainFusion(output_rate_hz=200.0).process(
+        c["t"], ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"]
+    )
     ok = np.isfinite(tr["position_m"])
-    assert ok[len(ok) // 4:].all() and np.allclose(np.diff(tr["t"]), 0.005)
+    assert ok[len(ok) // 4 :].all() and np.allclose(np.diff(tr["t"]), 0.005)
     xe = tr["position_m"][ok] - np.interp(tr["t"][ok], c["t"], c["truth_position_m"])
     ve = (tr["speed_mps"][ok] - np.interp(tr["t"][ok], c["t"], c["truth_speed_mps"])) * 3.6
     assert np.percentile(np.abs(xe), 99) < 0.05
     assert np.percentile(np.abs(ve), 99) < GOAL_SPEED_KMH
     # a point whose events are all 1 m off is gated out, the track stays right
     bad = ev["position_m"] + np.where(ev["point"] == 11, 1.0, 0.0)
-    tr2 = TrainFusion().process(c["t"], ev["t"], ev["t_emit"], ev["point"], bad,
-                                ev["speed_mps"])
+    tr2 = TrainFusion().process(c["t"], ev["t"], ev["t_emit"], ev["point"], bad, ev["speed_mps"])
     xe2 = tr2["position_m"][ok] - np.interp(tr2["t"][ok], c["t"], c["truth_position_m"])
-    assert np.percentile(np.abs(xe2[len(xe2) // 4:]), 99) < 0.05
+    assert np.percentile(np.abs(xe2[len(xe2) // 4 :]), 99) < 0.05
     assert np.all(tr2["used"][(ev["point"] == 11)][3:] >= 2)

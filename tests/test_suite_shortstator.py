@@ -108,26 +108,50 @@ def test_speed_bands_partition_the_crossings(results: Results) -> None:
 
 
 def test_report_files(results: Results, tmp_path: Path) -> None:
-    agg = write_suite_report(tmp_path, "subset", results, elapsed_s=1.0, workers=1,
-                             full_cases=429)
+    agg = write_suite_report(tmp_path, "subset", results, elapsed_s=1.0, workers=1, full_cases=429)
     assert set(agg) == set(ALGORITHMS)
-    for name in ("report.html", "summary.md", "summary.json", "speed_error.png",
-                 "position_error.png", "speed_error_cdf.png"):
+    for name in (
+        "report.html",
+        "summary.md",
+        "summary.json",
+        "speed_error.png",
+        "position_error.png",
+        "speed_error_cdf.png",
+    ):
         assert (tmp_path / name).stat().st_size > 0, name
     md = (tmp_path / "summary.md").read_text()
-    for text in ("By true speed at the joint", "By condition", "By motion", "lsq+map",
-                 "Estimated `full` suite", SUBSET[2]):
+    for text in (
+        "By true speed at the joint",
+        "By condition",
+        "By motion",
+        "lsq+map",
+        "Estimated `full` suite",
+        SUBSET[2],
+    ):
         assert text in md, text
     assert "<table>" in (tmp_path / "report.html").read_text()
 
 
-def test_cli_suite_and_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                              monkeypatch: pytest.MonkeyPatch) -> None:
+def test_cli_suite_and_replay(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     cases = [parse_case(SUBSET[0])]
     monkeypatch.setattr(suite_shortstator, "suite_cases", lambda name: cases)
     out = tmp_path / "suite"
-    code, text, err = run(["evaluate", "--suite", "quick", "--system", "shortstator",
-                           "--workers", "1", "--out", str(out)], capsys)
+    code, text, err = run(
+        [
+            "evaluate",
+            "--suite",
+            "quick",
+            "--system",
+            "shortstator",
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert "short-stator suite quick: 1 runs, 27 joint crossings" in text
     assert (out / "report.html").exists() and (out / "summary.json").exists()

@@ -19,8 +19,10 @@ from maglev_spd.errors import InputError, RecordingError
 
 __all__ = ["codec_for_recording", "drop_plan", "parse_points"]
 
-BUS_HELP = ("python-can bus as INTERFACE:CHANNEL, e.g. virtual:maglev (in-process, tests) or "
-            "socketcan:can0.")
+BUS_HELP = (
+    "python-can bus as INTERFACE:CHANNEL, e.g. virtual:maglev (in-process, tests) or "
+    "socketcan:can0."
+)
 
 
 def parse_points(spec: str | None) -> list[int] | None:
@@ -46,19 +48,22 @@ def codec_for_recording(rec: Any, points: list[int] | None = None) -> Any:
         return FrameCodec.for_longstator()
     chans = shortstator_channels(rec)
     if not chans:
-        raise RecordingError("neither long-stator channels nor point{p}_gap{j} found",
-                             path=rec.path)
+        raise RecordingError(
+            "neither long-stator channels nor point{p}_gap{j} found", path=rec.path
+        )
     have = sorted(chans)
     pts = points or have
     missing = [p for p in pts if p not in chans]
     if missing:
-        raise RecordingError(f"--points: point {missing[0]} not in the recording (has "
-                             f"{have})", path=rec.path)
+        raise RecordingError(
+            f"--points: point {missing[0]} not in the recording (has {have})", path=rec.path
+        )
     return FrameCodec.for_shortstator(pts)
 
 
-def drop_plan(n_samples: int, sources: tuple[int, ...], fraction: float,
-              seed: int) -> set[tuple[int, int]]:
+def drop_plan(
+    n_samples: int, sources: tuple[int, ...], fraction: float, seed: int
+) -> set[tuple[int, int]]:
     """Seeded ``(sample, source)`` pairs to drop on purpose (a fraction of all frames)."""
     if not 0.0 <= fraction < 1.0:
         raise InputError(f"--drop-fraction {fraction}: allowed 0 <= x < 1")
@@ -73,15 +78,26 @@ def drop_plan(n_samples: int, sources: tuple[int, ...], fraction: float,
 def replay(
     recording: Annotated[Path, typer.Argument(help="Recording (.parquet/.csv/.mf4).")],
     bus: Annotated[str | None, typer.Option(help=BUS_HELP)] = None,
-    log: Annotated[Path | None, typer.Option(help="Write the frames to a .blf/.asc log "
-                                             "(timestamps = recording t [s]).")] = None,
-    speed: Annotated[float, typer.Option(help="Time scale: 1 = original timing, 2 = twice "
-                                         "as fast, 0 = as fast as possible.")] = 1.0,
-    points: Annotated[str | None, typer.Option(help="Short-stator levitation points to send, "
-                                               "e.g. 1,2 (default: all in the recording).")]
-    = None,
-    drop_fraction: Annotated[float, typer.Option(help="Leave out this fraction of frames "
-                                                 "(seeded; to test loss detection).")] = 0.0,
+    log: Annotated[
+        Path | None,
+        typer.Option(help="Write the frames to a .blf/.asc log (timestamps = recording t [s])."),
+    ] = None,
+    speed: Annotated[
+        float,
+        typer.Option(
+            help="Time scale: 1 = original timing, 2 = twice as fast, 0 = as fast as possible."
+        ),
+    ] = 1.0,
+    points: Annotated[
+        str | None,
+        typer.Option(
+            help="Short-stator levitation points to send, e.g. 1,2 (default: all in the recording)."
+        ),
+    ] = None,
+    drop_fraction: Annotated[
+        float,
+        typer.Option(help="Leave out this fraction of frames (seeded; to test loss detection)."),
+    ] = 0.0,
     seed: Annotated[int, typer.Option(help="Seed of --drop-fraction.")] = 0,
 ) -> None:
     """Send a recording's samples as CAN frames at their original timing (or log them)."""
@@ -119,28 +135,35 @@ def _maybe_display(web: bool, host: str, port: int, proc: Any) -> Iterator[Any]:
 @app.command()
 def live(
     bus: Annotated[str | None, typer.Option(help=BUS_HELP)] = None,
-    log: Annotated[Path | None, typer.Option(help="Read frames from a .blf/.asc log instead "
-                                             "of a bus.")] = None,
+    log: Annotated[
+        Path | None, typer.Option(help="Read frames from a .blf/.asc log instead of a bus.")
+    ] = None,
     kind: Annotated[str, typer.Option(help="longstator or shortstator.")] = "longstator",
-    points: Annotated[str | None, typer.Option(help="Short-stator points on the bus, e.g. "
-                                               "1,2 (default: all of the vehicle's).")] = None,
-    out: Annotated[Path | None, typer.Option(help="Write the results (switching result or "
-                                             "joint events) to this table.")] = None,
-    block_ms: Annotated[float, typer.Option(help="Block length fed to the stages [ms].")]
-    = 10.0,
-    duration: Annotated[float | None, typer.Option(help="Stop after this many seconds.")]
-    = None,
-    idle_exit: Annotated[float | None, typer.Option(help="Stop after the bus was quiet this "
-                                                    "long [s].")] = None,
+    points: Annotated[
+        str | None,
+        typer.Option(
+            help="Short-stator points on the bus, e.g. 1,2 (default: all of the vehicle's)."
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Write the results (switching result or joint events) to this table."),
+    ] = None,
+    block_ms: Annotated[float, typer.Option(help="Block length fed to the stages [ms].")] = 10.0,
+    duration: Annotated[float | None, typer.Option(help="Stop after this many seconds.")] = None,
+    idle_exit: Annotated[
+        float | None, typer.Option(help="Stop after the bus was quiet this long [s].")
+    ] = None,
     web: Annotated[bool, typer.Option(help="Serve the display (paper B Fig. 9).")] = False,
-    host: Annotated[str, typer.Option(help="Display address; loopback unless given.")]
-    = "127.0.0.1",
+    host: Annotated[
+        str, typer.Option(help="Display address; loopback unless given.")
+    ] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Display port (0 = any free port).")] = 8765,
     vehicle: Annotated[Path | None, typer.Option(help="vehicle.toml.")] = None,
     line: Annotated[Path | None, typer.Option(help="line.toml.")] = None,
-    initial_position: Annotated[float, typer.Option(help="Short-stator train reference "
-                                                    "position at the first sample [m].")]
-    = 60.0,
+    initial_position: Annotated[
+        float, typer.Option(help="Short-stator train reference position at the first sample [m].")
+    ] = 60.0,
 ) -> None:
     """Decode sensor frames, run the streaming stages in blocks, transmit result frames."""
     from maglev_spd.config import LineConfig, VehicleConfig, load_line, load_vehicle
@@ -160,8 +183,7 @@ def live(
     else:
         pts = parse_points(points) or list(range(1, len(v.levitation_points) + 1))
         codec = FrameCodec.for_shortstator(pts, db)
-    proc = LiveProcessor(codec, v, ln, block_s=block_ms * 1e-3,
-                         initial_position_m=initial_position)
+    proc = LiveProcessor(codec, v, ln, block_s=block_ms * 1e-3, initial_position_m=initial_position)
     with _maybe_display(web, host, port, proc) as server:
         sinks = [server.sink] if server is not None else []
         if log is not None:
@@ -172,27 +194,51 @@ def live(
             assert bus is not None
             with open_bus(bus) as b:
                 try:
-                    result = run_bus(b, proc, encoder=ResultEncoder(db), out_bus=b,
-                                     sinks=sinks, duration_s=duration, idle_exit_s=idle_exit,
-                                     enabled=server.enabled if server is not None else None)
+                    result = run_bus(
+                        b,
+                        proc,
+                        encoder=ResultEncoder(db),
+                        out_bus=b,
+                        sinks=sinks,
+                        duration_s=duration,
+                        idle_exit_s=idle_exit,
+                        enabled=server.enabled if server is not None else None,
+                    )
                 except KeyboardInterrupt:
                     result = proc.finish()
     c = proc.counters
-    console.print(f"samples {c.samples_processed}, frames {c.frames_received}, lost "
-                  f"{c.frames_lost}, reordered {c.frames_reordered}, late {c.frames_late}, "
-                  f"duplicate {c.frames_duplicate}, filled samples {c.samples_filled}, "
-                  f"resyncs {c.resyncs}")
+    console.print(
+        f"samples {c.samples_processed}, frames {c.frames_received}, lost "
+        f"{c.frames_lost}, reordered {c.frames_reordered}, late {c.frames_late}, "
+        f"duplicate {c.frames_duplicate}, filled samples {c.samples_filled}, "
+        f"resyncs {c.resyncs}"
+    )
     if out is not None:
         from maglev_spd.recording import write_table
 
-        table = result.samples if kind == "longstator" else {
-            k: (np.asarray(val).astype(str) if np.asarray(val).dtype == object else val)
-            for k, val in result.events.items()}
+        table = (
+            result.samples
+            if kind == "longstator"
+            else {
+                k: (np.asarray(val).astype(str) if np.asarray(val).dtype == object else val)
+                for k, val in result.events.items()
+            }
+        )
         if kind == "longstator":
-            table = {k: table[k] for k in ("t", "phase_deg", "count", "phase_unwrapped_deg",
-                                           "active", "alarm", "input_missing", "resync")}
+            table = {
+                k: table[k]
+                for k in (
+                    "t",
+                    "phase_deg",
+                    "count",
+                    "phase_unwrapped_deg",
+                    "active",
+                    "alarm",
+                    "input_missing",
+                    "resync",
+                )
+            }
         if not table or not len(next(iter(table.values()))):
-            raise RecordingError("no results to write (no sensor frames received)",
-                                 path=str(out))
+            raise RecordingError("no results to write (no sensor frames received)", path=str(out))
         write_table(table, out)
         console.print(f"wrote {out}")

@@ -38,8 +38,7 @@ from maglev_spd.shortstator.joint_table import (
     write_joint_table,
 )
 
-__all__ = ["gap_channels", "load_configs", "parse_fault", "read_events", "run_fusion",
-           "run_gaps"]
+__all__ = ["gap_channels", "load_configs", "parse_fault", "read_events", "run_fusion", "run_gaps"]
 
 
 def parse_fault(spec: str) -> Any:
@@ -48,30 +47,42 @@ def parse_fault(spec: str) -> Any:
 
     parts = spec.split(":")
     if len(parts) < 3 or parts[2] not in FAULT_KINDS:
-        raise InputError(f"--fault {spec!r}: expected POINT:PROBE:KIND[:ONSET_S[:max]] with "
-                         f"KIND in {', '.join(FAULT_KINDS)}")
+        raise InputError(
+            f"--fault {spec!r}: expected POINT:PROBE:KIND[:ONSET_S[:max]] with "
+            f"KIND in {', '.join(FAULT_KINDS)}"
+        )
     try:
         point, probe = int(parts[0]), int(parts[1])
         onset = float(parts[3]) if len(parts) > 3 else 0.0
     except ValueError:
-        raise InputError(f"--fault {spec!r}: POINT, PROBE must be integers, ONSET_S a number")\
-            from None
+        raise InputError(
+            f"--fault {spec!r}: POINT, PROBE must be integers, ONSET_S a number"
+        ) from None
     value = parts[4] if len(parts) > 4 else "zero"
     if value not in ("zero", "max"):
         raise InputError(f"--fault {spec!r}: last field must be 'zero' or 'max'")
     return ProbeFault(point, probe, parts[2], onset, value)  # type: ignore[arg-type]
 
 
-def load_configs(rec: Recording, vehicle: Path | None, line: Path | None
-                 ) -> tuple[VehicleConfig, LineConfig]:
+def load_configs(
+    rec: Recording, vehicle: Path | None, line: Path | None
+) -> tuple[VehicleConfig, LineConfig]:
     """Configs from the options, else the recording's embedded TOML, else the defaults."""
     src = rec.path or "<recording>"
-    v = (load_vehicle(vehicle) if vehicle is not None else
-         vehicle_from_toml_text(rec.vehicle_toml, f"{src} (embedded vehicle.toml)")
-         if rec.vehicle_toml else VehicleConfig())
-    ln = (load_line(line) if line is not None else
-          line_from_toml_text(rec.line_toml, f"{src} (embedded line.toml)")
-          if rec.line_toml else LineConfig())
+    v = (
+        load_vehicle(vehicle)
+        if vehicle is not None
+        else vehicle_from_toml_text(rec.vehicle_toml, f"{src} (embedded vehicle.toml)")
+        if rec.vehicle_toml
+        else VehicleConfig()
+    )
+    ln = (
+        load_line(line)
+        if line is not None
+        else line_from_toml_text(rec.line_toml, f"{src} (embedded line.toml)")
+        if rec.line_toml
+        else LineConfig()
+    )
     return v, ln
 
 
@@ -79,55 +90,80 @@ def gap_channels(rec: Recording, vehicle: VehicleConfig) -> dict[int, list[np.nd
     """Point → probe arrays; errors name the missing column or the bad value's row."""
     chans = shortstator_channels(rec)
     if not chans:
-        raise RecordingError("no gap channels point{p}_gap{j} found (have: "
-                             f"{', '.join(rec.columns)})", path=rec.path)
+        raise RecordingError(
+            f"no gap channels point{{p}}_gap{{j}} found (have: {', '.join(rec.columns)})",
+            path=rec.path,
+        )
     n_probes = len(vehicle.gap_sensor.probe_offsets_mm)
     out: dict[int, list[np.ndarray]] = {}
     for p, names in chans.items():
         want = [f"point{p}_gap{j}" for j in range(1, n_probes + 1)]
         missing = [w for w in want if w not in names]
         if missing:
-            raise RecordingError(f"point {p} has {len(names)} probe channel(s); the gap sensor "
-                                 f"has {n_probes}: missing", path=rec.path, column=missing[0])
+            raise RecordingError(
+                f"point {p} has {len(names)} probe channel(s); the gap sensor "
+                f"has {n_probes}: missing",
+                path=rec.path,
+                column=missing[0],
+            )
         if p > len(vehicle.levitation_points):
-            raise RecordingError(f"point {p} is not in the vehicle configuration (it has "
-                                 f"{len(vehicle.levitation_points)} levitation points)",
-                                 path=rec.path, column=want[0])
+            raise RecordingError(
+                f"point {p} is not in the vehicle configuration (it has "
+                f"{len(vehicle.levitation_points)} levitation points)",
+                path=rec.path,
+                column=want[0],
+            )
         arrs = []
         for w in want:
             col = np.asarray(rec.columns[w])
             if col.dtype == np.bool_ or not np.issubdtype(col.dtype, np.number):
-                raise RecordingError(f"expected millimetres, got {col.dtype}", path=rec.path,
-                                     column=w)
+                raise RecordingError(
+                    f"expected millimetres, got {col.dtype}", path=rec.path, column=w
+                )
             arrs.append(col.astype(np.float64))
         out[p] = arrs
     return out
 
 
-def run_gaps(rec: Recording, vehicle: VehicleConfig, line: LineConfig, *,
-             joint_map: dict[str, np.ndarray] | None = None,
-             initial_position_m: float | None = 60.0,
-             initial_speed_mps: float | None = None, block_s: float | None = None,
-             speed: str = "lsq", position: str | None = None,
-             ) -> dict[str, np.ndarray]:
+def run_gaps(
+    rec: Recording,
+    vehicle: VehicleConfig,
+    line: LineConfig,
+    *,
+    joint_map: dict[str, np.ndarray] | None = None,
+    initial_position_m: float | None = 60.0,
+    initial_speed_mps: float | None = None,
+    block_s: float | None = None,
+    speed: str = "lsq",
+    position: str | None = None,
+) -> dict[str, np.ndarray]:
     """Joint events of a recording (design.md §2 columns, sorted by time)."""
     from maglev_spd.shortstator.pipeline import analyze_gaps
 
     chans = gap_channels(rec, vehicle)
     block = None if block_s is None else max(int(block_s * vehicle.gap_sensor.sample_rate_hz), 1)
-    return analyze_gaps(rec.t, chans, vehicle, line, initial_position_m=initial_position_m,
-                        initial_speed_mps=initial_speed_mps, joint_map=joint_map,
-                        block_size=block, speed=speed, position=position)
+    return analyze_gaps(
+        rec.t,
+        chans,
+        vehicle,
+        line,
+        initial_position_m=initial_position_m,
+        initial_speed_mps=initial_speed_mps,
+        joint_map=joint_map,
+        block_size=block,
+        speed=speed,
+        position=position,
+    )
 
 
-def run_fusion(rec: Recording, ev: dict[str, np.ndarray], vehicle: VehicleConfig,
-               rate_hz: float = 200.0) -> dict[str, np.ndarray]:
+def run_fusion(
+    rec: Recording, ev: dict[str, np.ndarray], vehicle: VehicleConfig, rate_hz: float = 200.0
+) -> dict[str, np.ndarray]:
     """Fused train track (design.md §2) from a recording's joint events."""
     from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion
 
     fus = TrainFusion(output_rate_hz=rate_hz, n_points=len(vehicle.levitation_points))
-    tr = fus.process(rec.t, ev["t"], ev["t_emit"], ev["point"], ev["position_m"],
-                     ev["speed_mps"])
+    tr = fus.process(rec.t, ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"])
     return {k: tr[k] for k in TRACK_COLUMNS}
 
 
@@ -147,44 +183,70 @@ def read_events(path: Path) -> dict[str, np.ndarray]:
     return cols
 
 
-SpeedOpt = Annotated[str, typer.Option(help="Speed stage: 'lsq' (least squares over all "
-                                     "healthy probes, default) or 'pair' (paper B).")]
-PositionOpt = Annotated[str | None, typer.Option(help="Position stage: 'map' (joint map, "
-                        "default with --joint-map), 'snap' (panels, missed-joint aware, "
-                        "default without) or 'panel' (paper B).")]
-UnknownStartOpt = Annotated[bool, typer.Option(help="Start position unknown: find it by "
-                            "matching joint intervals to --joint-map.")]
-VehicleOpt = Annotated[Path | None, typer.Option("--vehicle", help="vehicle.toml "
-                                                 "(default: embedded in the recording).")]
+SpeedOpt = Annotated[
+    str,
+    typer.Option(
+        help="Speed stage: 'lsq' (least squares over all "
+        "healthy probes, default) or 'pair' (paper B)."
+    ),
+]
+PositionOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="Position stage: 'map' (joint map, "
+        "default with --joint-map), 'snap' (panels, missed-joint aware, "
+        "default without) or 'panel' (paper B)."
+    ),
+]
+UnknownStartOpt = Annotated[
+    bool,
+    typer.Option(
+        help="Start position unknown: find it by matching joint intervals to --joint-map."
+    ),
+]
+VehicleOpt = Annotated[
+    Path | None,
+    typer.Option("--vehicle", help="vehicle.toml (default: embedded in the recording)."),
+]
 LineOpt = Annotated[Path | None, typer.Option("--line", help="line.toml (default: embedded).")]
 
 
 @simulate_app.command("shortstator")
 def simulate_shortstator_cmd(
-    out: Annotated[Path, typer.Option("-o", "--out", help="Recording to write (.parquet/.csv); "
-                                      "joints.<ext> is written beside it.")],
-    motion: Annotated[str, typer.Option(help="constant, accelerate, brake, stop-and-go, "
-                                        "reverse or landed.")] = "constant",
+    out: Annotated[
+        Path,
+        typer.Option(
+            "-o",
+            "--out",
+            help="Recording to write (.parquet/.csv); joints.<ext> is written beside it.",
+        ),
+    ],
+    motion: Annotated[
+        str, typer.Option(help="constant, accelerate, brake, stop-and-go, reverse or landed.")
+    ] = "constant",
     speed_kmh: Annotated[float, typer.Option(help="Cruising speed [km/h], 1-100.")] = 60.0,
-    distance_m: Annotated[float, typer.Option(help="Distance of the cruising phases [m].")
-                          ] = 300.0,
-    line_length_m: Annotated[float, typer.Option(help="Length of the random line [m].")
-                             ] = 3000.0,
-    points: Annotated[str, typer.Option(help="Levitation points to record: 'all' or e.g. "
-                                        "'1,2,5'.")] = "all",
-    fault: Annotated[list[str] | None, typer.Option(help="POINT:PROBE:KIND[:ONSET_S[:max]], "
-                                                    "repeatable.")] = None,
-    joint_map: Annotated[Path | None, typer.Option(help="Use this joint table as the line.")
-                         ] = None,
+    distance_m: Annotated[float, typer.Option(help="Distance of the cruising phases [m].")] = 300.0,
+    line_length_m: Annotated[float, typer.Option(help="Length of the random line [m].")] = 3000.0,
+    points: Annotated[
+        str, typer.Option(help="Levitation points to record: 'all' or e.g. '1,2,5'.")
+    ] = "all",
+    fault: Annotated[
+        list[str] | None, typer.Option(help="POINT:PROBE:KIND[:ONSET_S[:max]], repeatable.")
+    ] = None,
+    joint_map: Annotated[
+        Path | None, typer.Option(help="Use this joint table as the line.")
+    ] = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     noise_mm: Annotated[float, typer.Option(help="Reading noise sigma [mm].")] = 0.02,
     probe_gain_spread: Annotated[float, typer.Option(help="Probe gains 1 +- U(s) [-].")] = 0.0,
-    spacing_tol_mm: Annotated[float, typer.Option(help="Probe position error sigma [mm].")
-                              ] = 0.0,
-    missed_fraction: Annotated[float, typer.Option(help="Fraction of joints without a bump.")
-                               ] = 0.0,
-    spurious_per_km: Annotated[float, typer.Option(help="Joint-like rail features per km and "
-                                                   "side (not in the joint table).")] = 0.0,
+    spacing_tol_mm: Annotated[float, typer.Option(help="Probe position error sigma [mm].")] = 0.0,
+    missed_fraction: Annotated[
+        float, typer.Option(help="Fraction of joints without a bump.")
+    ] = 0.0,
+    spurious_per_km: Annotated[
+        float,
+        typer.Option(help="Joint-like rail features per km and side (not in the joint table)."),
+    ] = 0.0,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
@@ -197,41 +259,64 @@ def simulate_shortstator_cmd(
         try:
             pts = [int(x) for x in points.split(",") if x.strip()]
         except ValueError:
-            raise InputError(f"--points {points!r}: expected 'all' or integers like 1,2,5")\
-                from None
+            raise InputError(
+                f"--points {points!r}: expected 'all' or integers like 1,2,5"
+            ) from None
     jm = read_joint_table(joint_map) if joint_map is not None else None
-    sc = ShortStatorScenario(motion=motion, speed_kmh=speed_kmh,  # type: ignore[arg-type]
-                             distance_m=distance_m, line_length_m=line_length_m, points=pts,
-                             joint_map=jm, faults=tuple(parse_fault(f) for f in fault or []),
-                             seed=seed, noise_mm=noise_mm, probe_gain_spread=probe_gain_spread,
-                             spacing_tol_mm=spacing_tol_mm, missed_fraction=missed_fraction,
-                             spurious_per_km=spurious_per_km)
+    sc = ShortStatorScenario(
+        motion=motion,  # type: ignore[arg-type]
+        speed_kmh=speed_kmh,
+        distance_m=distance_m,
+        line_length_m=line_length_m,
+        points=pts,
+        joint_map=jm,
+        faults=tuple(parse_fault(f) for f in fault or []),
+        seed=seed,
+        noise_mm=noise_mm,
+        probe_gain_spread=probe_gain_spread,
+        spacing_tol_mm=spacing_tol_mm,
+        missed_fraction=missed_fraction,
+        spurious_per_km=spurious_per_km,
+    )
     with console.status("simulating"):
         sim = simulate_shortstator(v, ln, sc)
     write_recording(sim.recording, out)
     jpath = joint_table_path(out)
     write_joint_table(sim.joints, jpath)
-    console.print(f"wrote {out} ({len(sim.recording)} samples x {len(sim.points)} points, "
-                  f"{sim.recording.t[-1]:.2f} s) and {jpath} ({len(sim.joints['joint'])} joints)")
+    console.print(
+        f"wrote {out} ({len(sim.recording)} samples x {len(sim.points)} points, "
+        f"{sim.recording.t[-1]:.2f} s) and {jpath} ({len(sim.joints['joint'])} joints)"
+    )
 
 
 @app.command("gaps")
 def gaps_cmd(
     rec_path: Annotated[Path, typer.Argument(help="Short-stator recording.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Joint events (.parquet/.csv).")],
-    initial_position_m: Annotated[float, typer.Option(help="Train reference position at the "
-                                  "first sample [m] (60 m is the simulator's start).")] = 60.0,
-    initial_speed_mps: Annotated[float | None, typer.Option(help="Speed at the first sample "
-                                 "[m/s]; default: hold the first measured speed.")] = None,
-    joint_map: Annotated[Path | None, typer.Option(help="Joint table of the line: match joints "
-                                                   "to it.")] = None,
-    block_s: Annotated[float | None, typer.Option(help="Process in blocks of this length [s], "
-                                                  "as live.")] = None,
+    initial_position_m: Annotated[
+        float,
+        typer.Option(
+            help="Train reference position at the first sample [m] (60 m is the simulator's start)."
+        ),
+    ] = 60.0,
+    initial_speed_mps: Annotated[
+        float | None,
+        typer.Option(
+            help="Speed at the first sample [m/s]; default: hold the first measured speed."
+        ),
+    ] = None,
+    joint_map: Annotated[
+        Path | None, typer.Option(help="Joint table of the line: match joints to it.")
+    ] = None,
+    block_s: Annotated[
+        float | None, typer.Option(help="Process in blocks of this length [s], as live.")
+    ] = None,
     speed: SpeedOpt = "lsq",
     position: PositionOpt = None,
     unknown_start: UnknownStartOpt = False,
-    track: Annotated[Path | None, typer.Option(help="Also write the fused train track here.")
-                     ] = None,
+    track: Annotated[
+        Path | None, typer.Option(help="Also write the fused train track here.")
+    ] = None,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
@@ -240,10 +325,17 @@ def gaps_cmd(
     v, ln = load_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
     with console.status("processing"):
-        ev = run_gaps(rec, v, ln, joint_map=jm,
-                      initial_position_m=None if unknown_start else initial_position_m,
-                      initial_speed_mps=initial_speed_mps, block_s=block_s, speed=speed,
-                      position=position)
+        ev = run_gaps(
+            rec,
+            v,
+            ln,
+            joint_map=jm,
+            initial_position_m=None if unknown_start else initial_position_m,
+            initial_speed_mps=initial_speed_mps,
+            block_s=block_s,
+            speed=speed,
+            position=position,
+        )
     from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
 
     write_table({k: ev[k] for k in EVENTS_COLUMNS}, out)
@@ -260,20 +352,28 @@ def gaps_cmd(
         bad = np.char.startswith(st, "fault")
         sp = ev["speed_mps"][s]
         med = f"{np.nanmedian(sp) * 3.6:.2f}" if np.isfinite(sp).any() else "-"
-        table.add_row(str(p), str(int(s.sum())), str(int(ok.sum())),
-                      str(int((~ok & ~bad).sum())), str(int(bad.sum())), med,
-                      f"{ev['position_m'][s][-1]:.2f}")
+        table.add_row(
+            str(p),
+            str(int(s.sum())),
+            str(int(ok.sum())),
+            str(int((~ok & ~bad).sum())),
+            str(int(bad.sum())),
+            med,
+            f"{ev['position_m'][s][-1]:.2f}",
+        )
     console.print(table)
     alarms = np.char.startswith(ev["status"].astype(str), "fault")
     if alarms.any():
         first = int(np.flatnonzero(alarms)[0])
-        console.print(f"[bold red]ALARM[/]: {int(alarms.sum())} joint events without speed; "
-                      f"first at t={ev['t'][first]:.3f} s, point {ev['point'][first]}: "
-                      f"{ev['status'][first]}", highlight=False)
+        console.print(
+            f"[bold red]ALARM[/]: {int(alarms.sum())} joint events without speed; "
+            f"first at t={ev['t'][first]:.3f} s, point {ev['point'][first]}: "
+            f"{ev['status'][first]}",
+            highlight=False,
+        )
 
 
-def _truth_and_joints(rec: Recording, rec_path: Path, joints: Path | None
-                      ) -> dict[str, np.ndarray]:
+def _truth_and_joints(rec: Recording, rec_path: Path, joints: Path | None) -> dict[str, np.ndarray]:
     rec.require(["truth_position_m", "truth_speed_mps"])
     return read_joint_table(joints if joints is not None else joint_table_path(rec_path))
 
@@ -283,8 +383,9 @@ def fuse_cmd(
     rec_path: Annotated[Path, typer.Argument(help="Short-stator recording.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Fused track (.parquet/.csv).")],
     joint_map: Annotated[Path | None, typer.Option(help="Joint table of the line.")] = None,
-    initial_position_m: Annotated[float, typer.Option(help="Train reference position at the "
-                                  "first sample [m].")] = 60.0,
+    initial_position_m: Annotated[
+        float, typer.Option(help="Train reference position at the first sample [m].")
+    ] = 60.0,
     rate_hz: Annotated[float, typer.Option(help="Output rate [Hz].")] = 200.0,
     speed: SpeedOpt = "lsq",
     position: PositionOpt = None,
@@ -297,22 +398,32 @@ def fuse_cmd(
     v, ln = load_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
     with console.status("processing"):
-        ev = run_gaps(rec, v, ln, joint_map=jm,
-                      initial_position_m=None if unknown_start else initial_position_m,
-                      speed=speed, position=position)
+        ev = run_gaps(
+            rec,
+            v,
+            ln,
+            joint_map=jm,
+            initial_position_m=None if unknown_start else initial_position_m,
+            speed=speed,
+            position=position,
+        )
         tr = run_fusion(rec, ev, v, rate_hz)
     write_table(tr, out)
     ok = np.isfinite(tr["position_m"])
-    console.print(f"wrote {out}: {len(tr['t'])} samples at {rate_hz:g} Hz from "
-                  f"{len(ev['t'])} joint events ({int(ok.sum())} with a position)")
+    console.print(
+        f"wrote {out}: {len(tr['t'])} samples at {rate_hz:g} Hz from "
+        f"{len(ev['t'])} joint events ({int(ok.sum())} with a position)"
+    )
 
 
 @app.command("evaluate-gaps")
 def evaluate_gaps_cmd(
     rec_path: Annotated[Path, typer.Argument(help="Simulated recording (with truth).")],
     events: Annotated[Path, typer.Argument(help="Joint events written by 'gaps'.")],
-    joints: Annotated[Path | None, typer.Option(help="Truth joint table (default: joints.<ext>"
-                                                " beside the recording).")] = None,
+    joints: Annotated[
+        Path | None,
+        typer.Option(help="Truth joint table (default: joints.<ext> beside the recording)."),
+    ] = None,
     out: Annotated[Path | None, typer.Option("-o", "--out", help="Write metrics JSON.")] = None,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
@@ -334,15 +445,29 @@ def _print_metrics(m: dict[str, Any]) -> None:
     table = Table(title="short-stator evaluation")
     table.add_column("metric")
     table.add_column("value", justify="right")
-    for k in ("events", "expected_joints", "recall", "precision", "status_ok",
-              "status_degraded", "status_fault"):
+    for k in (
+        "events",
+        "expected_joints",
+        "recall",
+        "precision",
+        "status_ok",
+        "status_degraded",
+        "status_fault",
+    ):
         table.add_row(k, f"{m[k]:.4g}" if isinstance(m[k], float) else str(m[k]))
-    for k, unit in (("speed_err_kmh", "km/h"), ("speed_err_pct", "%"),
-                    ("position_err_m", "m"), ("width_err_mm", "mm"), ("step_err_mm", "mm")):
+    for k, unit in (
+        ("speed_err_kmh", "km/h"),
+        ("speed_err_pct", "%"),
+        ("position_err_m", "m"),
+        ("width_err_mm", "mm"),
+        ("step_err_mm", "mm"),
+    ):
         s = m[k]
         extra = f", final {s['final']:.3g}" if "final" in s else ""
-        table.add_row(f"|{k}| [{unit}]",
-                      f"median {s['median']:.3g}, p99 {s['p99']:.3g}, max {s['max']:.3g}{extra}")
+        table.add_row(
+            f"|{k}| [{unit}]",
+            f"median {s['median']:.3g}, p99 {s['p99']:.3g}, max {s['max']:.3g}{extra}",
+        )
     console.print(table)
 
 
@@ -360,8 +485,6 @@ def report_gaps_cmd(
     ev = read_events(events)
     paths = write_gap_figures(rec.columns, ev, out, point=point)
     console.print("wrote " + ", ".join(str(p) for p in paths))
-
-
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -142,16 +142,23 @@ class SwitchingConfig(_Strict):
         "20 km/h) [samples].",
     )
     voting_gate_deg: float = Field(
-        6.0, gt=0.0, le=30.0, description="Voting: a sensor matches the motion prediction "
-        "within this [deg].",
+        6.0,
+        gt=0.0,
+        le=30.0,
+        description="Voting: a sensor matches the motion prediction within this [deg].",
     )
     voting_readmit_samples: int = Field(
-        8, ge=1, le=100000, description="Voting: agreeing samples before a masked sensor is "
+        8,
+        ge=1,
+        le=100000,
+        description="Voting: agreeing samples before a masked sensor is "
         "re-admitted (its count re-synchronised) [samples].",
     )
     voting_max_coast_samples: int = Field(
-        10, ge=0, le=10000, description="Voting: samples of coasting on the prediction "
-        "before the alarm [samples].",
+        10,
+        ge=0,
+        le=10000,
+        description="Voting: samples of coasting on the prediction before the alarm [samples].",
     )
     agreement_tolerance_deg: float = Field(
         10.0,
@@ -192,7 +199,10 @@ class GapSensorConfig(_Strict):
         30.0, ge=1.0, le=200.0, description="Sensing footprint of one probe along the rail [mm]."
     )
     probe_fringe_mm: float = Field(
-        5.0, ge=0.0, le=100.0, description="Fringe field beyond the probe edge on each side: the "
+        5.0,
+        ge=0.0,
+        le=100.0,
+        description="Fringe field beyond the probe edge on each side: the "
         "reading starts rising this far before the probe edge reaches the joint [mm].",
     )
     sample_rate_hz: float = Field(

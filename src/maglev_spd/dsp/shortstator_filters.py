@@ -49,8 +49,15 @@ def filter_start(x: np.ndarray, par: np.ndarray, last: np.ndarray) -> None:  # p
 
 @njit(cache=True)
 def filter_block(
-    x: np.ndarray, par: np.ndarray, b: np.ndarray, a: np.ndarray, zi0: np.ndarray,
-    zi: np.ndarray, last: np.ndarray, prev_s: np.ndarray, started: np.ndarray,
+    x: np.ndarray,
+    par: np.ndarray,
+    b: np.ndarray,
+    a: np.ndarray,
+    zi0: np.ndarray,
+    zi: np.ndarray,
+    last: np.ndarray,
+    prev_s: np.ndarray,
+    started: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
     """:class:`ProbeFilter` on a block ``x`` (P, N): filtered readings, derivative, validity."""
     n_p, n = x.shape
@@ -150,10 +157,9 @@ class ProbeFilter(Stage):
         m = max(len(self._a), len(self._b))
         self._kb = np.zeros(m)
         self._ka = np.zeros(m)
-        self._kb[:len(self._b)] = self._b / self._a[0]
-        self._ka[:len(self._a)] = self._a / self._a[0]
-        self._par = np.array([range_min_mm + margin_mm, range_max_mm - margin_mm,
-                              sample_rate_hz])
+        self._kb[: len(self._b)] = self._b / self._a[0]
+        self._ka[: len(self._a)] = self._a / self._a[0]
+        self._par = np.array([range_min_mm + margin_mm, range_max_mm - margin_mm, sample_rate_hz])
         for arr in (self._b, self._a, self._zi0, self._kb, self._ka, self._par):
             arr.setflags(write=False)
         super().__init__()
@@ -175,12 +181,22 @@ class ProbeFilter(Stage):
         x = np.empty((self.n_probes, n))
         for j, g in enumerate(gaps):
             if np.shape(g) != (n,):
-                raise InputError(f"probe {j + 1}: shape {np.shape(g)}, expected ({n},) like "
-                                 "probe 1")
+                raise InputError(
+                    f"probe {j + 1}: shape {np.shape(g)}, expected ({n},) like probe 1"
+                )
             x[j] = g
         st = self._state
-        s, d, valid = filter_block(x, self._par, self._kb, self._ka, self._zi0, st["zi"],
-                                   st["last"], st["prev_s"], st["started"])
+        s, d, valid = filter_block(
+            x,
+            self._par,
+            self._kb,
+            self._ka,
+            self._zi0,
+            st["zi"],
+            st["last"],
+            st["prev_s"],
+            st["started"],
+        )
         out: Outputs = {}
         for j in range(self.n_probes):
             out[f"s{j + 1}"] = s[j]

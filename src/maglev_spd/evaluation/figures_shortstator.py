@@ -28,8 +28,11 @@ __all__ = ["write_gap_figures"]
 
 
 def write_gap_figures(
-    columns: Mapping[str, np.ndarray], events: Mapping[str, np.ndarray], out_dir: Path,
-    point: int = 1, window_s: float | None = None,
+    columns: Mapping[str, np.ndarray],
+    events: Mapping[str, np.ndarray],
+    out_dir: Path,
+    point: int = 1,
+    window_s: float | None = None,
 ) -> list[Path]:
     """Write Fig. 2 (four probes over a joint), Fig. 5 (speed), Fig. 6 (position) PNGs."""
     out_dir = Path(out_dir)
@@ -64,12 +67,21 @@ def write_gap_figures(
         fig, ax = plt.subplots(figsize=(7, 3.5))
         if truth in columns:
             ax.plot(t, np.asarray(columns[truth]) * scale, "-", lw=1.2, label="true")
-        ax.plot(ev_t[sel], np.asarray(events[col])[sel] * scale, "o", mfc="none", ms=4,
-                label=f"computed at joints (point {point})")
+        ax.plot(
+            ev_t[sel],
+            np.asarray(events[col])[sel] * scale,
+            "o",
+            mfc="none",
+            ms=4,
+            label=f"computed at joints (point {point})",
+        )
         ax.set_xlabel("t [s]")
         ax.set_ylabel(unit)
-        ax.set_title("Computed vs true " + unit.split()[0]
-                     + (" (cf. paper B Fig. 5)" if "speed" in col else " (cf. paper B Fig. 6)"))
+        ax.set_title(
+            "Computed vs true "
+            + unit.split()[0]
+            + (" (cf. paper B Fig. 5)" if "speed" in col else " (cf. paper B Fig. 6)")
+        )
         ax.legend()
         fig.tight_layout()
         paths.append(out_dir / name)

@@ -71,12 +71,17 @@ def _fmt(v: object, spec: str) -> str:
 
 
 def _md_table(title: str, rows: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
-    out = [f"## {title}", "", "| group | chain | " + " | ".join(c[1] for c in COLUMNS) + " |",
-           "|---|---|" + "---|" * len(COLUMNS)]
+    out = [
+        f"## {title}",
+        "",
+        "| group | chain | " + " | ".join(c[1] for c in COLUMNS) + " |",
+        "|---|---|" + "---|" * len(COLUMNS),
+    ]
     for group, agg in rows.items():
         for alg, m in agg.items():
-            out.append(f"| {group} | {alg} | "
-                       + " | ".join(_fmt(m[k], f) for k, _, f in COLUMNS) + " |")
+            out.append(
+                f"| {group} | {alg} | " + " | ".join(_fmt(m[k], f) for k, _, f in COLUMNS) + " |"
+            )
     return [*out, ""]
 
 
@@ -86,10 +91,11 @@ def _html_table(title: str, rows: dict[str, dict[str, dict[str, Any]]]) -> str:
     for group, agg in rows.items():
         for alg, m in agg.items():
             cells = "".join(f"<td>{_fmt(m[k], f)}</td>" for k, _, f in COLUMNS)
-            body.append(f"<tr><td>{html.escape(group)}</td><td>{html.escape(alg)}</td>"
-                        f"{cells}</tr>")
-    return (f"<h2>{html.escape(title)}</h2><table><tr><th>group</th><th>chain</th>{head}"
-            f"</tr>{''.join(body)}</table>")
+            body.append(f"<tr><td>{html.escape(group)}</td><td>{html.escape(alg)}</td>{cells}</tr>")
+    return (
+        f"<h2>{html.escape(title)}</h2><table><tr><th>group</th><th>chain</th>{head}"
+        f"</tr>{''.join(body)}</table>"
+    )
 
 
 def worst_cases(results: Results, n: int = 5) -> list[tuple[Case, str]]:
@@ -123,9 +129,11 @@ def _worst_rows(results: Results) -> list[dict[str, Any]]:
         row: dict[str, Any] = {"case": case.name, "listed for": why}
         for alg, rec in by_name[case.name].items():
             m = case_metrics([rec])
-            row[alg] = (f"recall {_fmt(m['recall'], '.3f')}, speed max "
-                        f"{_fmt(m['speed_err_max_kmh'], '.3g')} km/h, position max "
-                        f"{_fmt(m['position_err_max_m'], '.3g')} m, alarms {m['alarms']}")
+            row[alg] = (
+                f"recall {_fmt(m['recall'], '.3f')}, speed max "
+                f"{_fmt(m['speed_err_max_kmh'], '.3g')} km/h, position max "
+                f"{_fmt(m['position_err_max_m'], '.3g')} m, alarms {m['alarms']}"
+            )
         rows.append(row)
     return rows
 
@@ -134,8 +142,10 @@ def _bars(ax: Any, groups: dict[str, dict[str, dict[str, Any]]], key: str) -> No
     algs = list(ALGORITHMS)
     width = 0.8 / len(algs)
     for i, alg in enumerate(algs):
-        vals = [float(np.nan_to_num(groups[g][alg][key], nan=0.0)) if alg in groups[g] else 0.0
-                for g in groups]
+        vals = [
+            float(np.nan_to_num(groups[g][alg][key], nan=0.0)) if alg in groups[g] else 0.0
+            for g in groups
+        ]
         ax.bar(np.arange(len(groups)) + i * width, np.maximum(vals, 1e-6), width, label=alg)
     ax.set_xticks(np.arange(len(groups)) + 0.4 - width / 2, list(groups), rotation=20)
     ax.set_yscale("log")
@@ -168,10 +178,13 @@ def _figures(results: Results, out_dir: Path) -> list[str]:
         e = np.abs(np.concatenate([r[alg]["ev_speed_err_kmh"] for _, r in results]))
         e = np.sort(e[np.isfinite(e)])
         if len(e):
-            ax.step(np.maximum(e, 1e-6), np.arange(1, len(e) + 1) / len(e), where="post",
-                    label=alg)
-    ax.set(xscale="log", xlabel="|speed error| at a joint [km/h]", ylabel="fraction of events",
-           title="Speed error distribution (all events)")
+            ax.step(np.maximum(e, 1e-6), np.arange(1, len(e) + 1) / len(e), where="post", label=alg)
+    ax.set(
+        xscale="log",
+        xlabel="|speed error| at a joint [km/h]",
+        ylabel="fraction of events",
+        title="Speed error distribution (all events)",
+    )
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
@@ -181,9 +194,14 @@ def _figures(results: Results, out_dir: Path) -> list[str]:
     return names
 
 
-def write_suite_report(out_dir: Path, title: str, results: Results,
-                       elapsed_s: float | None = None, workers: int | None = None,
-                       full_cases: int | None = None) -> dict[str, dict[str, Any]]:
+def write_suite_report(
+    out_dir: Path,
+    title: str,
+    results: Results,
+    elapsed_s: float | None = None,
+    workers: int | None = None,
+    full_cases: int | None = None,
+) -> dict[str, dict[str, Any]]:
     """Write ``summary.md``, ``summary.json`` and ``report.html`` (+ PNGs) into ``out_dir``.
 
     ``elapsed_s``, ``workers`` and ``full_cases`` (the number of cases of the ``full`` suite)
@@ -201,41 +219,69 @@ def write_suite_report(out_dir: Path, title: str, results: Results,
     }
     first = next(iter(agg.values()))
     cpu_s = sum(r[a]["seconds"] for _, r in results for a in r) + sum(
-        next(iter(r.values()))["simulate_seconds"] for _, r in results)
+        next(iter(r.values()))["simulate_seconds"] for _, r in results
+    )
     timing: dict[str, Any] = {"cases": len(results), "cpu_seconds": cpu_s}
-    lines = [f"{len(results)} recordings, {first['crossings']} joint crossings, "
-             f"{first['events']} events (chain {next(iter(agg))}); simulation + all chains "
-             f"{cpu_s:.0f} CPU-s."]
+    lines = [
+        f"{len(results)} recordings, {first['crossings']} joint crossings, "
+        f"{first['events']} events (chain {next(iter(agg))}); simulation + all chains "
+        f"{cpu_s:.0f} CPU-s."
+    ]
     if elapsed_s is not None:
         timing.update(elapsed_seconds=elapsed_s, workers=workers)
         lines.append(f"Wall time {elapsed_s:.0f} s on {workers} worker(s).")
     if full_cases is not None and workers:
         est = cpu_s / len(results) * full_cases / workers
         timing.update(full_cases=full_cases, full_estimate_seconds=est)
-        lines.append(f"Estimated `full` suite ({full_cases} recordings): {est / 60:.0f} min "
-                     f"on {workers} worker(s).")
+        lines.append(
+            f"Estimated `full` suite ({full_cases} recordings): {est / 60:.0f} min "
+            f"on {workers} worker(s)."
+        )
     worst = _worst_rows(results)
-    md = [f"# Short-stator suite: {title}", "", *lines, "", *[f"- {n}" for n in _NOTES], "",
-          "Conditions: " + "; ".join(f"`{k}` {v}" for k, v in CONDITIONS.items()) + ".", ""]
+    md = [
+        f"# Short-stator suite: {title}",
+        "",
+        *lines,
+        "",
+        *[f"- {n}" for n in _NOTES],
+        "",
+        "Conditions: " + "; ".join(f"`{k}` {v}" for k, v in CONDITIONS.items()) + ".",
+        "",
+    ]
     for name, rows in groups.items():
         md += _md_table(name, rows)
-    md += ["## Worst cases (replay with `maglev-spd evaluate --replay CASE -o rec.parquet`)",
-           ""]
+    md += ["## Worst cases (replay with `maglev-spd evaluate --replay CASE -o rec.parquet`)", ""]
     for row in worst:
-        md.append(f"- `{row['case']}` ({row['listed for']}): "
-                  + "; ".join(f"{a}: {row[a]}" for a in ALGORITHMS if a in row))
+        md.append(
+            f"- `{row['case']}` ({row['listed for']}): "
+            + "; ".join(f"{a}: {row[a]}" for a in ALGORITHMS if a in row)
+        )
     (out_dir / "summary.md").write_text("\n".join(md) + "\n")
-    per_case = [{"case": c.name, **{a: case_metrics([m]) for a, m in r.items()}}
-                for c, r in results]
+    per_case = [
+        {"case": c.name, **{a: case_metrics([m]) for a, m in r.items()}} for c, r in results
+    ]
     tables = {name: rows for name, rows in groups.items()}
-    (out_dir / "summary.json").write_text(json.dumps(
-        {"title": title, "timing": timing, "aggregate": agg, "tables": tables,
-         "worst_cases": worst, "cases": per_case}, indent=1, default=float))
+    (out_dir / "summary.json").write_text(
+        json.dumps(
+            {
+                "title": title,
+                "timing": timing,
+                "aggregate": agg,
+                "tables": tables,
+                "worst_cases": worst,
+                "cases": per_case,
+            },
+            indent=1,
+            default=float,
+        )
+    )
     figs = _figures(results, out_dir)
     worst_html = "".join(
         f"<li><code>{html.escape(r['case'])}</code> ({html.escape(r['listed for'])})<br>"
         + "<br>".join(f"{html.escape(a)}: {html.escape(r[a])}" for a in ALGORITHMS if a in r)
-        + "</li>" for r in worst)
+        + "</li>"
+        for r in worst
+    )
     notes = "".join(f"<li>{html.escape(n).replace('`', '')}</li>" for n in _NOTES)
     page = [
         "<!doctype html><html><head><meta charset='utf-8'>",

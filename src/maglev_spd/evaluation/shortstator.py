@@ -36,8 +36,11 @@ __all__ = ["evaluate_gaps", "match_events"]
 
 
 def match_events(
-    events: Mapping[str, np.ndarray], columns: Mapping[str, np.ndarray],
-    joints: Mapping[str, np.ndarray], vehicle: VehicleConfig, match_tol_m: float = 0.5,
+    events: Mapping[str, np.ndarray],
+    columns: Mapping[str, np.ndarray],
+    joints: Mapping[str, np.ndarray],
+    vehicle: VehicleConfig,
+    match_tol_m: float = 0.5,
 ) -> dict[str, np.ndarray]:
     """Per event: matched joint index (−1 if none) and the truth at the event time."""
     t = np.asarray(columns["t"], dtype=np.float64)
@@ -65,14 +68,23 @@ def match_events(
             matched[i] = jid[k]
             width[i] = joints["width_mm"][k]
             step[i] = joints["step_mm"][k]
-    return {"joint_true": matched, "truth_speed_mps": tv, "truth_position_m": tx,
-            "truth_width_mm": width, "truth_step_mm": step}
+    return {
+        "joint_true": matched,
+        "truth_speed_mps": tv,
+        "truth_position_m": tx,
+        "truth_width_mm": width,
+        "truth_step_mm": step,
+    }
 
 
-def _expected(columns: Mapping[str, np.ndarray], joints: Mapping[str, np.ndarray],
-              vehicle: VehicleConfig, points: list[int]) -> set[tuple[int, int]]:
+def _expected(
+    columns: Mapping[str, np.ndarray],
+    joints: Mapping[str, np.ndarray],
+    vehicle: VehicleConfig,
+    points: list[int],
+) -> set[tuple[int, int]]:
     xt = np.asarray(columns["truth_position_m"], dtype=np.float64)
-    span = (vehicle.gap_sensor.probe_offsets_mm[-1] - vehicle.gap_sensor.probe_offsets_mm[0])
+    span = vehicle.gap_sensor.probe_offsets_mm[-1] - vehicle.gap_sensor.probe_offsets_mm[0]
     out = set()
     for p in points:
         lp = vehicle.levitation_points[p - 1]
@@ -80,8 +92,7 @@ def _expected(columns: Mapping[str, np.ndarray], joints: Mapping[str, np.ndarray
         x1 = xt - lp.offset_m
         lo, hi = x1.min(), x1.max()
         margin = span / 1000.0 + 0.05
-        for jp, s, jid in zip(joints["position_m"], joints["side"], joints["joint"],
-                              strict=True):
+        for jp, s, jid in zip(joints["position_m"], joints["side"], joints["joint"], strict=True):
             # probe 1 and the last probe both passed the joint (either direction)
             if int(s) == side and lo + margin < jp < hi - margin:
                 out.add((p, int(jid)))
@@ -92,14 +103,21 @@ def _stats(err: np.ndarray) -> dict[str, float]:
     e = np.abs(err[np.isfinite(err)])
     if len(e) == 0:
         return {"median": float("nan"), "p99": float("nan"), "max": float("nan"), "n": 0}
-    return {"median": float(np.median(e)), "p99": float(np.percentile(e, 99)),
-            "max": float(e.max()), "n": len(e)}
+    return {
+        "median": float(np.median(e)),
+        "p99": float(np.percentile(e, 99)),
+        "max": float(e.max()),
+        "n": len(e),
+    }
 
 
 def evaluate_gaps(
-    events: Mapping[str, np.ndarray], columns: Mapping[str, np.ndarray],
-    joints: Mapping[str, np.ndarray], vehicle: VehicleConfig,
-    points: list[int] | None = None, match_tol_m: float = 0.5,
+    events: Mapping[str, np.ndarray],
+    columns: Mapping[str, np.ndarray],
+    joints: Mapping[str, np.ndarray],
+    vehicle: VehicleConfig,
+    points: list[int] | None = None,
+    match_tol_m: float = 0.5,
 ) -> dict[str, Any]:
     """Headline metrics of joint events against truth (see module docstring).
 
@@ -111,16 +129,22 @@ def evaluate_gaps(
         points = sorted({int(p) for p in events["point"]}) if len(events["point"]) else []
     m = match_events(events, columns, joints, vehicle, match_tol_m)
     exp = _expected(columns, joints, vehicle, points)
-    pairs = {(int(p), int(j)) for p, j in zip(events["point"], m["joint_true"], strict=True)
-             if j >= 0}
+    pairs = {
+        (int(p), int(j)) for p, j in zip(events["point"], m["joint_true"], strict=True) if j >= 0
+    }
     hit = exp & pairs
     n_ev = len(events["t"])
     distinct = len({pj for pj in pairs if pj in exp})
     speed = np.asarray(events["speed_mps"], dtype=np.float64)
     err_kmh = (speed - m["truth_speed_mps"]) * 3.6
     moving = np.abs(m["truth_speed_mps"]) > 0.05
-    err_pct = np.where(moving, 100.0 * (speed - m["truth_speed_mps"])
-                       / np.where(moving, np.abs(m["truth_speed_mps"]), 1.0), np.nan)
+    err_pct = np.where(
+        moving,
+        100.0
+        * (speed - m["truth_speed_mps"])
+        / np.where(moving, np.abs(m["truth_speed_mps"]), 1.0),
+        np.nan,
+    )
     pos_err = np.asarray(events["position_m"], dtype=np.float64) - m["truth_position_m"]
     status = np.asarray(events["status"]).astype(str)
     ok = np.char.startswith(status, "ok")

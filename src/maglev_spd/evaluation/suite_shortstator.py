@@ -124,8 +124,9 @@ class Case:
 
 
 def _grid() -> list[tuple[str, str, str]]:
-    cells = [(m, c, b) for m in MOTIONS if m != "landed" for c in CONDITIONS
-             for b in SPEED_BANDS_KMH]
+    cells = [
+        (m, c, b) for m in MOTIONS if m != "landed" for c in CONDITIONS for b in SPEED_BANDS_KMH
+    ]
     return cells + [("landed", c, "stand") for c in _LANDED_CONDITIONS]
 
 
@@ -142,22 +143,32 @@ def suite_cases(name: str) -> list[Case]:
 def parse_case(name: str) -> Case:
     """The case of a name as reports list it: ``shortstator/motion/condition/band/seedN``."""
     parts = name.split("/")
-    ok = (len(parts) == 5 and parts[0] == "shortstator" and parts[4].startswith("seed")
-          and parts[4][4:].isdigit())
+    ok = (
+        len(parts) == 5
+        and parts[0] == "shortstator"
+        and parts[4].startswith("seed")
+        and parts[4][4:].isdigit()
+    )
     if not ok:
-        raise ConfigError(f"case {name!r}: expected shortstator/motion/condition/band/seedN, "
-                          "e.g. shortstator/reverse/fault1/40-70/seed0")
+        raise ConfigError(
+            f"case {name!r}: expected shortstator/motion/condition/band/seedN, "
+            "e.g. shortstator/reverse/fault1/40-70/seed0"
+        )
     _, motion, condition, band, seed = parts
     if motion not in MOTIONS:
-        raise ConfigError(f"case {name!r}: motion {motion!r} unknown; choose one of "
-                          f"{', '.join(MOTIONS)}")
+        raise ConfigError(
+            f"case {name!r}: motion {motion!r} unknown; choose one of {', '.join(MOTIONS)}"
+        )
     if condition not in CONDITIONS:
-        raise ConfigError(f"case {name!r}: condition {condition!r} unknown; choose one of "
-                          f"{', '.join(CONDITIONS)}")
+        raise ConfigError(
+            f"case {name!r}: condition {condition!r} unknown; choose one of {', '.join(CONDITIONS)}"
+        )
     bands = ("stand",) if motion == "landed" else tuple(SPEED_BANDS_KMH)
     if band not in bands:
-        raise ConfigError(f"case {name!r}: band {band!r} not allowed for {motion}; choose one "
-                          f"of {', '.join(bands)}")
+        raise ConfigError(
+            f"case {name!r}: band {band!r} not allowed for {motion}; choose one "
+            f"of {', '.join(bands)}"
+        )
     return Case(motion, condition, band, int(seed[4:]))
 
 
@@ -176,13 +187,21 @@ def scenario_of(case: Case, vehicle: VehicleConfig | None = None) -> Any:
 
     vehicle = vehicle or VehicleConfig()
     bands = [*SPEED_BANDS_KMH, "stand"]
-    rng = np.random.default_rng([case.seed, MOTIONS.index(case.motion),
-                                 list(CONDITIONS).index(case.condition),
-                                 bands.index(case.band), 5])
+    rng = np.random.default_rng(
+        [
+            case.seed,
+            MOTIONS.index(case.motion),
+            list(CONDITIONS).index(case.condition),
+            bands.index(case.band),
+            5,
+        ]
+    )
     n_all = len(vehicle.levitation_points)
     n_probes = len(vehicle.gap_sensor.probe_offsets_mm)
-    points = sorted(int(p) + 1 for p in rng.choice(n_all, size=min(int(rng.integers(2, 5)),
-                                                                    n_all), replace=False))
+    points = sorted(
+        int(p) + 1
+        for p in rng.choice(n_all, size=min(int(rng.integers(2, 5)), n_all), replace=False)
+    )
     lo, hi = SPEED_BANDS_KMH.get(case.band, (3.0, 10.0))
     kmh = float(rng.uniform(max(lo, 3.0), hi))
     v = kmh / 3.6
@@ -206,16 +225,29 @@ def scenario_of(case: Case, vehicle: VehicleConfig | None = None) -> Any:
         kw["spurious_per_km"] = 4.0
     elif case.has_probe_faults:
         point = int(rng.choice(points))
-        probes = rng.choice(n_probes, size=1 if case.condition == "fault1" else 2,
-                            replace=False) + 1
+        probes = (
+            rng.choice(n_probes, size=1 if case.condition == "fault1" else 2, replace=False) + 1
+        )
         kw["faults"] = tuple(
-            ProbeFault(point, int(j), str(rng.choice(FAULT_KINDS)),  # type: ignore[arg-type]
-                       float(rng.uniform(0.0, 2.0)),
-                       "max" if rng.random() < 0.25 else "zero")
-            for j in sorted(probes))
-    sc = ShortStatorScenario(motion=case.motion, speed_kmh=kmh,  # type: ignore[arg-type]
-                             distance_m=distance, accel_mps2=accel, decel_mps2=decel,
-                             points=points, seed=int(rng.integers(2**31)), **kw)
+            ProbeFault(
+                point,
+                int(j),
+                str(rng.choice(FAULT_KINDS)),  # type: ignore[arg-type]
+                float(rng.uniform(0.0, 2.0)),
+                "max" if rng.random() < 0.25 else "zero",
+            )
+            for j in sorted(probes)
+        )
+    sc = ShortStatorScenario(
+        motion=case.motion,  # type: ignore[arg-type]
+        speed_kmh=kmh,
+        distance_m=distance,
+        accel_mps2=accel,
+        decel_mps2=decel,
+        points=points,
+        seed=int(rng.integers(2**31)),
+        **kw,
+    )
     # a line just long enough for the run (+ the train behind the reference, + margin)
     _, vt = speed_profile(sc, vehicle.gap_sensor.sample_rate_hz)
     travel = float(np.sum(np.abs(vt))) / vehicle.gap_sensor.sample_rate_hz
@@ -223,8 +255,9 @@ def scenario_of(case: Case, vehicle: VehicleConfig | None = None) -> Any:
     return sc
 
 
-def simulate_case(case: Case, vehicle: VehicleConfig | None = None,
-                  line: LineConfig | None = None) -> Any:
+def simulate_case(
+    case: Case, vehicle: VehicleConfig | None = None, line: LineConfig | None = None
+) -> Any:
     """The :class:`~maglev_spd.shortstator.simulate.SimulatedRun` of one case (the same one
     the suite scored)."""
     from maglev_spd.shortstator.simulate import simulate_shortstator
@@ -251,9 +284,12 @@ def _expected(sim: Any, vehicle: VehicleConfig) -> tuple[list[tuple[int, int]], 
         x1 = xt - lp.offset_m
         forward = x1[-1] >= x1[0]
         key = x1 if forward else -x1  # monotone in every motion of the simulator
-        sel = np.flatnonzero((np.asarray(j["side"]) == side) & visible
-                             & (j["position_m"] > x1.min() + margin)
-                             & (j["position_m"] < x1.max() - margin))
+        sel = np.flatnonzero(
+            (np.asarray(j["side"]) == side)
+            & visible
+            & (j["position_m"] > x1.min() + margin)
+            & (j["position_m"] < x1.max() - margin)
+        )
         k = np.searchsorted(key, j["position_m"][sel] if forward else -j["position_m"][sel])
         k = np.clip(k, 0, len(x1) - 1)
         pairs += [(p, int(jid)) for jid in j["joint"][sel]]
@@ -261,8 +297,14 @@ def _expected(sim: Any, vehicle: VehicleConfig) -> tuple[list[tuple[int, int]], 
     return pairs, np.asarray(speeds, dtype=np.float64)
 
 
-def _score(ev: dict[str, np.ndarray], sim: Any, vehicle: VehicleConfig, uses_map: bool,
-           expected: list[tuple[int, int]], expected_kmh: np.ndarray) -> dict[str, Any]:
+def _score(
+    ev: dict[str, np.ndarray],
+    sim: Any,
+    vehicle: VehicleConfig,
+    uses_map: bool,
+    expected: list[tuple[int, int]],
+    expected_kmh: np.ndarray,
+) -> dict[str, Any]:
     """Per-event errors and per-crossing hits of one chain on one recording."""
     c = sim.recording.columns
     m = match_events(ev, c, sim.joints, vehicle)
@@ -299,8 +341,8 @@ def _score(ev: dict[str, np.ndarray], sim: Any, vehicle: VehicleConfig, uses_map
     status = np.asarray(ev["status"]).astype(str)
     return {
         "ev_kmh": np.abs(m["truth_speed_mps"]) * 3.6,
-        "ev_speed_err_kmh": (np.asarray(ev["speed_mps"], dtype=np.float64)
-                             - m["truth_speed_mps"]) * 3.6,
+        "ev_speed_err_kmh": (np.asarray(ev["speed_mps"], dtype=np.float64) - m["truth_speed_mps"])
+        * 3.6,
         "ev_position_err_m": pos_err,
         "ev_width_err_mm": np.asarray(ev["width_mm"], dtype=np.float64) - m["truth_width_mm"],
         "ev_step_err_mm": np.asarray(ev["step_mm"], dtype=np.float64) - m["truth_step_mm"],
@@ -328,9 +370,10 @@ def run_case(
     t0 = time.perf_counter()
     sim = simulate_case(case, vehicle, line)
     c = sim.recording.columns
-    chans = {p: [c[f"point{p}_gap{j}"]
-                 for j in range(1, len(vehicle.gap_sensor.probe_offsets_mm) + 1)]
-             for p in sim.points}
+    chans = {
+        p: [c[f"point{p}_gap{j}"] for j in range(1, len(vehicle.gap_sensor.probe_offsets_mm) + 1)]
+        for p in sim.points
+    }
     expected, expected_kmh = _expected(sim, vehicle)
     sim_s = time.perf_counter() - t0
     out: dict[str, dict[str, Any]] = {}
@@ -339,15 +382,25 @@ def run_case(
             raise ConfigError(f"algorithm {name!r} unknown; choose one of {', '.join(ALGORITHMS)}")
         speed, position = ALGORITHMS[name]
         t1 = time.perf_counter()
-        ev = analyze_gaps(c["t"], chans, vehicle, line,
-                          initial_position_m=float(c["truth_position_m"][0]),
-                          initial_speed_mps=float(c["truth_speed_mps"][0]), speed=speed,
-                          position=position,
-                          joint_map=sim.joints if position == "map" else None)
+        ev = analyze_gaps(
+            c["t"],
+            chans,
+            vehicle,
+            line,
+            initial_position_m=float(c["truth_position_m"][0]),
+            initial_speed_mps=float(c["truth_speed_mps"][0]),
+            speed=speed,
+            position=position,
+            joint_map=sim.joints if position == "map" else None,
+        )
         run_s = time.perf_counter() - t1
-        out[name] = {**_score(ev, sim, vehicle, position == "map", expected, expected_kmh),
-                     "seconds": run_s, "simulate_seconds": sim_s,
-                     "samples": len(c["t"]), "points": len(sim.points)}
+        out[name] = {
+            **_score(ev, sim, vehicle, position == "map", expected, expected_kmh),
+            "seconds": run_s,
+            "simulate_seconds": sim_s,
+            "samples": len(c["t"]),
+            "points": len(sim.points),
+        }
     return out
 
 
@@ -371,8 +424,7 @@ def run_suite(
         return results
     done: dict[int, dict[str, dict[str, Any]]] = {}
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(run_case, c, algs, vehicle, line): i
-                   for i, c in enumerate(cases)}
+        futures = {pool.submit(run_case, c, algs, vehicle, line): i for i, c in enumerate(cases)}
         for f in as_completed(futures):
             done[futures[f]] = f.result()
             if progress:
@@ -385,10 +437,12 @@ def _q(x: np.ndarray, q: float) -> float:
     return float(np.percentile(x, q)) if len(x) else float("nan")
 
 
-def case_metrics(recs: list[dict[str, Any]], band: tuple[float, float] | None = None
-                 ) -> dict[str, Any]:
+def case_metrics(
+    recs: list[dict[str, Any]], band: tuple[float, float] | None = None
+) -> dict[str, Any]:
     """Metrics of one chain over scored recordings; with ``band``, only the events and
     crossings whose true speed [km/h] is in ``[lo, hi)`` (final errors: every recording)."""
+
     def cat(key: str) -> np.ndarray:
         return np.concatenate([r[key] for r in recs]) if recs else np.zeros(0)
 
@@ -425,8 +479,9 @@ def case_metrics(recs: list[dict[str, Any]], band: tuple[float, float] | None = 
     }
 
 
-def aggregate(results: list[tuple[Case, dict[str, dict[str, Any]]]],
-              band: tuple[float, float] | None = None) -> dict[str, dict[str, Any]]:
+def aggregate(
+    results: list[tuple[Case, dict[str, dict[str, Any]]]], band: tuple[float, float] | None = None
+) -> dict[str, dict[str, Any]]:
     """Per chain: :func:`case_metrics` over all results, plus alarms on healthy probes,
     cases, compute seconds and the worst case (largest speed error)."""
     table: dict[str, dict[str, Any]] = {}
@@ -439,20 +494,24 @@ def aggregate(results: list[tuple[Case, dict[str, dict[str, Any]]]],
         m["alarms_healthy_probes"] = int(case_metrics(healthy, band)["alarms"]) if healthy else 0
         m["cases"] = len(recs)
         m["seconds"] = float(sum(r["seconds"] for r in recs))
-        worst = max(results, key=lambda cr: np.nan_to_num(
-            _q(cr[1][alg]["ev_speed_err_kmh"], 100), nan=-1.0))
+        worst = max(
+            results, key=lambda cr: np.nan_to_num(_q(cr[1][alg]["ev_speed_err_kmh"], 100), nan=-1.0)
+        )
         m["worst_case"] = worst[0].name
         table[alg] = m
     return table
 
 
-def by_group(results: list[tuple[Case, dict[str, dict[str, Any]]]], key: str
-             ) -> dict[str, dict[str, dict[str, Any]]]:
+def by_group(
+    results: list[tuple[Case, dict[str, dict[str, Any]]]], key: str
+) -> dict[str, dict[str, dict[str, Any]]]:
     """:func:`aggregate` per ``"motion"``, ``"condition"`` or true-speed ``"band"`` (events
     and crossings binned by the true speed at the joint)."""
     if key == "band":
-        return {f"{lo:g}-{hi:g} km/h": aggregate(results, (lo, hi))
-                for lo, hi in SPEED_BANDS_KMH.values()}
+        return {
+            f"{lo:g}-{hi:g} km/h": aggregate(results, (lo, hi))
+            for lo, hi in SPEED_BANDS_KMH.values()
+        }
     order = MOTIONS if key == "motion" else tuple(CONDITIONS)
     groups: dict[str, list[tuple[Case, dict[str, dict[str, Any]]]]] = {}
     for case, res in results:

@@ -67,8 +67,9 @@ def _need_can() -> Any:
     try:
         import can
     except ImportError:  # pragma: no cover - depends on the installed extras
-        raise InputError("CAN support needs the 'can' extra: pip install 'maglev-spd[can]'")\
-            from None
+        raise InputError(
+            "CAN support needs the 'can' extra: pip install 'maglev-spd[can]'"
+        ) from None
     return can
 
 
@@ -77,16 +78,16 @@ def load_database(path: str | Path | None = None) -> Any:
     try:
         import cantools
     except ImportError:  # pragma: no cover
-        raise InputError("CAN support needs the 'can' extra: pip install 'maglev-spd[can]'")\
-            from None
+        raise InputError(
+            "CAN support needs the 'can' extra: pip install 'maglev-spd[can]'"
+        ) from None
     p = Path(path) if path is not None else DBC_PATH
     if not p.exists():
         raise RecordingError("DBC file does not exist", path=str(p))
     try:
         return cantools.database.load_file(str(p))
     except Exception as exc:  # cantools raises its own parse errors
-        raise RecordingError(f"unreadable DBC ({str(exc).splitlines()[0]})", path=str(p))\
-            from None
+        raise RecordingError(f"unreadable DBC ({str(exc).splitlines()[0]})", path=str(p)) from None
 
 
 @dataclass
@@ -117,16 +118,21 @@ class FrameCodec:
             try:
                 self._msgs[s] = self.db.get_message_by_name(name)
             except KeyError:
-                raise InputError(f"the DBC has no message {name} for source {s} "
-                                 f"({self.kind})") from None
+                raise InputError(
+                    f"the DBC has no message {name} for source {s} ({self.kind})"
+                ) from None
         self._by_id = {m.frame_id: (s, m) for s, m in self._msgs.items()}
         self.channel_names = {
-            s: ((f"s{s}_phase", f"s{s}_count") if self.kind == "longstator"
-                else tuple(f"point{s}_gap{j}" for j in range(1, 5)))
+            s: (
+                (f"s{s}_phase", f"s{s}_count")
+                if self.kind == "longstator"
+                else tuple(f"point{s}_gap{j}" for j in range(1, 5))
+            )
             for s in self.sources
         }
-        self._signals = ("phase", "count") if self.kind == "longstator" else (
-            "gap1", "gap2", "gap3", "gap4")
+        self._signals = (
+            ("phase", "count") if self.kind == "longstator" else ("gap1", "gap2", "gap3", "gap4")
+        )
 
     @classmethod
     def for_longstator(cls, db: Any = None) -> FrameCodec:
@@ -143,18 +149,24 @@ class FrameCodec:
         """Arbitration IDs of the sensor frames, in source order."""
         return [self._msgs[s].frame_id for s in self.sources]
 
-    def encode_sample(self, values: Mapping[str, float], seq: int, timestamp: float,
-                      status: int = 0) -> list[Any]:
+    def encode_sample(
+        self, values: Mapping[str, float], seq: int, timestamp: float, status: int = 0
+    ) -> list[Any]:
         """One frame per source for one sample (``values`` keyed by recording column)."""
         out = []
         for s in self.sources:
             m = self._msgs[s]
-            sig = {n: values[c] for n, c in zip(self._signals, self.channel_names[s],
-                                                strict=True)}
+            sig = {n: values[c] for n, c in zip(self._signals, self.channel_names[s], strict=True)}
             sig["seq"] = seq % SEQ_MODULUS
             sig["status"] = status
-            out.append(self._can.Message(arbitration_id=m.frame_id, is_extended_id=False,
-                                         data=m.encode(sig), timestamp=timestamp))
+            out.append(
+                self._can.Message(
+                    arbitration_id=m.frame_id,
+                    is_extended_id=False,
+                    data=m.encode(sig),
+                    timestamp=timestamp,
+                )
+            )
         return out
 
     def decode(self, msg: Any) -> tuple[int, int, int, tuple[float, ...]] | None:
@@ -179,8 +191,9 @@ class FrameCodec:
         return out
 
 
-def recording_frames(columns: Mapping[str, np.ndarray], codec: FrameCodec,
-                     drop: set[tuple[int, int]] | None = None) -> Iterator[tuple[float, Any]]:
+def recording_frames(
+    columns: Mapping[str, np.ndarray], codec: FrameCodec, drop: set[tuple[int, int]] | None = None
+) -> Iterator[tuple[float, Any]]:
     """``(t, frame)`` of every sample of a recording, sample by sample, source by source.
 
     ``drop`` holds ``(sample index, source)`` pairs to leave out (tests of loss detection).
@@ -203,8 +216,9 @@ def parse_bus_spec(spec: str) -> tuple[str, str]:
     """``INTERFACE:CHANNEL`` → ``(interface, channel)`` (e.g. ``virtual:test``)."""
     interface, sep, channel = spec.partition(":")
     if not sep or not interface or not channel:
-        raise InputError(f"--bus {spec!r}: expected INTERFACE:CHANNEL, e.g. virtual:test or "
-                         "socketcan:can0")
+        raise InputError(
+            f"--bus {spec!r}: expected INTERFACE:CHANNEL, e.g. virtual:test or socketcan:can0"
+        )
     return interface, channel
 
 
@@ -225,12 +239,14 @@ def open_bus(spec: str, **kwargs: Any) -> Iterator[Any]:
 
 def _check_log_suffix(path: Path) -> None:
     if path.suffix.lower() not in LOG_SUFFIXES:
-        raise RecordingError(f"unknown CAN log format {path.suffix!r} (expected .blf or .asc)",
-                             path=str(path))
+        raise RecordingError(
+            f"unknown CAN log format {path.suffix!r} (expected .blf or .asc)", path=str(path)
+        )
 
 
-def write_log(frames: Iterator[tuple[float, Any]] | Sequence[tuple[float, Any]],
-              path: str | Path) -> int:
+def write_log(
+    frames: Iterator[tuple[float, Any]] | Sequence[tuple[float, Any]], path: str | Path
+) -> int:
     """Write ``(t, frame)`` pairs to a ``.blf``/``.asc`` log; returns the frame count."""
     can = _need_can()
     path = Path(path)

@@ -55,8 +55,9 @@ def _asammdf() -> Any:
     try:
         import asammdf
     except ImportError:  # pragma: no cover - depends on the installed extras
-        raise InputError("MDF4 support needs the 'mdf' extra: pip install 'maglev-spd[mdf]'")\
-            from None
+        raise InputError(
+            "MDF4 support needs the 'mdf' extra: pip install 'maglev-spd[mdf]'"
+        ) from None
     return asammdf
 
 
@@ -75,10 +76,10 @@ def write_mdf(rec: Recording, path: str | Path) -> None:
         if a.dtype == np.bool_:
             a, comment = a.astype(np.uint8), "bool"
         elif not np.issubdtype(a.dtype, np.number):
-            raise RecordingError(f"MDF4 takes numeric channels, got {a.dtype}", path=str(path),
-                                 column=name)
-        signals.append(asammdf.Signal(a, t, name=name, unit=channel_unit(name),
-                                      comment=comment))
+            raise RecordingError(
+                f"MDF4 takes numeric channels, got {a.dtype}", path=str(path), column=name
+            )
+        signals.append(asammdf.Signal(a, t, name=name, unit=channel_unit(name), comment=comment))
     mdf = asammdf.MDF(version="4.10")
     try:
         if signals:
@@ -113,8 +114,9 @@ def read_mdf(path: str | Path) -> Recording:
         mdf = asammdf.MDF(str(path))
     except Exception as exc:  # asammdf raises many types for a bad file
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise RecordingError(f"unreadable or truncated MDF4 file ({first})", path=str(path))\
-            from None
+        raise RecordingError(
+            f"unreadable or truncated MDF4 file ({first})", path=str(path)
+        ) from None
     try:
         columns: dict[str, np.ndarray] = {}
         t: np.ndarray | None = None
@@ -124,14 +126,18 @@ def read_mdf(path: str | Path) -> Recording:
             try:
                 sig = mdf.get(name)
             except Exception as exc:
-                raise RecordingError(f"unreadable channel ({exc})", path=str(path),
-                                     column=name) from None
+                raise RecordingError(
+                    f"unreadable channel ({exc})", path=str(path), column=name
+                ) from None
             ts = np.asarray(sig.timestamps, np.float64)
             if t is None:
                 t = ts
             elif len(ts) != len(t) or not np.array_equal(ts, t):
-                raise RecordingError("channels have different time bases (resample first)",
-                                     path=str(path), column=name)
+                raise RecordingError(
+                    "channels have different time bases (resample first)",
+                    path=str(path),
+                    column=name,
+                )
             a = np.asarray(sig.samples)
             columns[name] = a.astype(bool) if (sig.comment or "") == "bool" else a
         if t is None:
@@ -146,5 +152,4 @@ def read_mdf(path: str | Path) -> Recording:
     finally:
         mdf.close()
     m = re.search(r"maglev_spd\.kind=(\w*)", comment)
-    return Recording({"t": t, **columns}, kind=m.group(1) if m else "", path=str(path),
-                     **texts)
+    return Recording({"t": t, **columns}, kind=m.group(1) if m else "", path=str(path), **texts)

@@ -113,9 +113,16 @@ class SampleAssembler:
     ([0, 1, 2, 3], [False, False, True, False])
     """
 
-    def __init__(self, sources: Sequence[int], n_values: int, sample_period_s: float, *,
-                 hold_s: float = 0.02, max_fill_s: float = 0.1,
-                 reanchor_s: float = 0.2) -> None:
+    def __init__(
+        self,
+        sources: Sequence[int],
+        n_values: int,
+        sample_period_s: float,
+        *,
+        hold_s: float = 0.02,
+        max_fill_s: float = 0.1,
+        reanchor_s: float = 0.2,
+    ) -> None:
         self.sources = tuple(sources)
         self.n_values = n_values
         self.sample_period_s = sample_period_s
@@ -155,8 +162,7 @@ class SampleAssembler:
             d -= SEQ_MODULUS
         return est + d
 
-    def add(self, source: int, seq: int, status: int, values: Sequence[float],
-            ts: float) -> None:
+    def add(self, source: int, seq: int, status: int, values: Sequence[float], ts: float) -> None:
         """Take one decoded frame (``ts`` = its timestamp [s])."""
         c = self.counters
         c.frames_received += 1
@@ -175,7 +181,8 @@ class SampleAssembler:
             if ts - self._ts_max > self.reanchor_s:
                 self._silence = (k_before, k)
             if k > self._k_max + 32 and ts < self._ts_max + 0.5 * (k - self._k_max) * (
-                    self.sample_period_s):
+                self.sample_period_s
+            ):
                 # Claims to be far ahead but its timestamp is not: a frame late by more
                 # than half a counter cycle (aliased); drop it rather than jump.
                 c.frames_late += 1
@@ -236,8 +243,12 @@ class SampleAssembler:
         resync = False
         assert self.k_next is not None or k_end == 0
         if self.k_next is None or k_end <= self.k_next:
-            return (np.zeros(0, np.int64), np.zeros((0, len(self.sources), self.n_values)),
-                    np.zeros((0, len(self.sources)), bool), False)
+            return (
+                np.zeros(0, np.int64),
+                np.zeros((0, len(self.sources), self.n_values)),
+                np.zeros((0, len(self.sources)), bool),
+                False,
+            )
         if self.k_next not in self._pending:
             later = [k for k in self._pending if k >= self.k_next]
             first = min(later) if later else k_end
@@ -319,11 +330,20 @@ class LiveProcessor:
     (40, 0)
     """
 
-    def __init__(self, codec: FrameCodec, vehicle: VehicleConfig, line: LineConfig, *,
-                 block_s: float = 0.01, hold_s: float = 0.02, max_fill_s: float = 0.1,
-                 algorithm: str | None = None, initial_position_m: float = 60.0,
-                 initial_speed_mps: float | None = None,
-                 joint_map: dict[str, np.ndarray] | None = None) -> None:
+    def __init__(
+        self,
+        codec: FrameCodec,
+        vehicle: VehicleConfig,
+        line: LineConfig,
+        *,
+        block_s: float = 0.01,
+        hold_s: float = 0.02,
+        max_fill_s: float = 0.1,
+        algorithm: str | None = None,
+        initial_position_m: float = 60.0,
+        initial_speed_mps: float | None = None,
+        joint_map: dict[str, np.ndarray] | None = None,
+    ) -> None:
         if not 0.001 <= block_s <= 1.0:
             raise InputError(f"block_s={block_s}: allowed 0.001..1 s (10-20 ms live)")
         self.codec = codec
@@ -342,12 +362,15 @@ class LiveProcessor:
             n_values = len(vehicle.gap_sensor.probe_offsets_mm)
             for p in codec.sources:
                 if not 1 <= p <= len(vehicle.levitation_points):
-                    raise InputError(f"point {p}: the vehicle has levitation points "
-                                     f"1..{len(vehicle.levitation_points)}")
+                    raise InputError(
+                        f"point {p}: the vehicle has levitation points "
+                        f"1..{len(vehicle.levitation_points)}"
+                    )
         self.sample_period_s = period
         self.block_samples = max(round(block_s / period), 1)
-        self.assembler = SampleAssembler(codec.sources, n_values, period, hold_s=hold_s,
-                                         max_fill_s=max_fill_s)
+        self.assembler = SampleAssembler(
+            codec.sources, n_values, period, hold_s=hold_s, max_fill_s=max_fill_s
+        )
         self._stages: dict[int, Any] = {}
         self._last_event: dict[int, tuple[float, float, float]] = {}
         self._filled_until: dict[int, float] = {}
@@ -368,8 +391,9 @@ class LiveProcessor:
             return
         self.assembler.add(d[0], d[1], d[2], d[3], float(msg.timestamp))
 
-    def feed_decoded(self, source: int, seq: int, status: int, values: Sequence[float],
-                     ts: float) -> None:
+    def feed_decoded(
+        self, source: int, seq: int, status: int, values: Sequence[float], ts: float
+    ) -> None:
         """Take one already decoded frame."""
         self.assembler.add(source, seq, status, values, ts)
 
@@ -378,8 +402,9 @@ class LiveProcessor:
         if self.kind == "longstator":
             from maglev_spd.longstator.switching import switcher_from_config
 
-            self._stages[0] = switcher_from_config(self.vehicle.longstator,
-                                                   self.vehicle.switching, self.algorithm)
+            self._stages[0] = switcher_from_config(
+                self.vehicle.longstator, self.vehicle.switching, self.algorithm
+            )
             return
         from maglev_spd.shortstator.pipeline import GapPointPipeline
 
@@ -397,11 +422,19 @@ class LiveProcessor:
                 te, xe, ve = self._last_event[p]
                 x0, v0 = xe + ve * (t0 - te), ve
             self._stages[p] = GapPointPipeline(
-                self.vehicle, tuple(self.line.shortstator.panel_lengths_m), lp.offset_m,
-                x0, v0, t0, jpos, jids)
+                self.vehicle,
+                tuple(self.line.shortstator.panel_lengths_m),
+                lp.offset_m,
+                x0,
+                v0,
+                t0,
+                jpos,
+                jids,
+            )
 
-    def _run_block(self, t: np.ndarray, vals: np.ndarray, missing: np.ndarray,
-                   final: bool = False) -> LiveResult:
+    def _run_block(
+        self, t: np.ndarray, vals: np.ndarray, missing: np.ndarray, final: bool = False
+    ) -> LiveResult:
         res = LiveResult()
         if self.kind == "longstator":
             sw = self._stages[0]
@@ -410,10 +443,15 @@ class LiveProcessor:
             out = sw.process(vals[:, 0, 0], c1, vals[:, 1, 0], c2) if len(t) else None
             if out is not None:
                 res.samples = {
-                    "t": t, "s1_phase": vals[:, 0, 0], "s1_count": c1,
-                    "s2_phase": vals[:, 1, 0], "s2_count": c2,
-                    **{k: out[k] for k in ("phase_deg", "count", "phase_unwrapped_deg",
-                                           "active", "alarm")},
+                    "t": t,
+                    "s1_phase": vals[:, 0, 0],
+                    "s1_count": c1,
+                    "s2_phase": vals[:, 1, 0],
+                    "s2_count": c2,
+                    **{
+                        k: out[k]
+                        for k in ("phase_deg", "count", "phase_unwrapped_deg", "active", "alarm")
+                    },
                     "input_missing": np.asarray(missing.any(axis=1)),
                 }
             return res
@@ -447,14 +485,18 @@ class LiveProcessor:
                     status[r] = f"{status[r]}; input frames missing (held)"
                 if self._resync_pending:
                     codes |= STATUS_RESYNC
-                    status = np.array([f"{s}; after resync (position extrapolated)"
-                                       for s in status], dtype=object)
+                    status = np.array(
+                        [f"{s}; after resync (position extrapolated)" for s in status], dtype=object
+                    )
                 ev["status"] = status
                 ev["status_code"] = codes
                 parts.append(ev)
                 k = len(ev["t"]) - 1
-                self._last_event[p] = (float(ev["t"][k]), float(ev["position_m"][k]),
-                                       float(ev["speed_mps"][k]))
+                self._last_event[p] = (
+                    float(ev["t"][k]),
+                    float(ev["position_m"][k]),
+                    float(ev["speed_mps"][k]),
+                )
         if parts:
             self._resync_pending = False
             keys = list(parts[0])

@@ -38,8 +38,12 @@ class ResultEncoder:
         self._seq_joint = 0
 
     def _msg(self, m: Any, data: dict[str, Any]) -> Any:
-        return self._can.Message(arbitration_id=m.frame_id, is_extended_id=False,
-                                 data=m.encode(data, strict=False), timestamp=time.time())
+        return self._can.Message(
+            arbitration_id=m.frame_id,
+            is_extended_id=False,
+            data=m.encode(data, strict=False),
+            timestamp=time.time(),
+        )
 
     def frames(self, res: LiveResult) -> list[Any]:
         """Result frames of one step."""
@@ -47,33 +51,63 @@ class ResultEncoder:
         s = res.samples
         if "phase_deg" in s:
             for k in range(len(s["t"])):
-                out.append(self._msg(self._switch, {
-                    "phase_deg": min(float(s["phase_deg"][k]), 59.999),
-                    "count": int(s["count"][k]), "active": int(s["active"][k]),
-                    "alarm": int(s["alarm"][k]), "input_missing": int(s["input_missing"][k]),
-                    "resync": int(s["resync"][k]), "seq": self._seq_switch}))
+                out.append(
+                    self._msg(
+                        self._switch,
+                        {
+                            "phase_deg": min(float(s["phase_deg"][k]), 59.999),
+                            "count": int(s["count"][k]),
+                            "active": int(s["active"][k]),
+                            "alarm": int(s["alarm"][k]),
+                            "input_missing": int(s["input_missing"][k]),
+                            "resync": int(s["resync"][k]),
+                            "seq": self._seq_switch,
+                        },
+                    )
+                )
                 self._seq_switch = (self._seq_switch + 1) % SEQ_MODULUS
         e = res.events
         for k in range(len(e.get("t", ()))):
             seq = self._seq_joint
             self._seq_joint = (seq + 1) % SEQ_MODULUS
-            out.append(self._msg(self._joint_a, {
-                "point": int(e["point"][k]), "joint": int(e["joint"][k]) % 65536,
-                "speed_mps": _finite(e["speed_mps"][k]), "status": int(e["status_code"][k]),
-                "seq": seq}))
-            out.append(self._msg(self._joint_b, {
-                "point": int(e["point"][k]), "position_m": _finite(e["position_m"][k]),
-                "width_mm": _finite(e["width_mm"][k]), "step_mm": _finite(e["step_mm"][k]),
-                "seq": seq % 16}))
+            out.append(
+                self._msg(
+                    self._joint_a,
+                    {
+                        "point": int(e["point"][k]),
+                        "joint": int(e["joint"][k]) % 65536,
+                        "speed_mps": _finite(e["speed_mps"][k]),
+                        "status": int(e["status_code"][k]),
+                        "seq": seq,
+                    },
+                )
+            )
+            out.append(
+                self._msg(
+                    self._joint_b,
+                    {
+                        "point": int(e["point"][k]),
+                        "position_m": _finite(e["position_m"][k]),
+                        "width_mm": _finite(e["width_mm"][k]),
+                        "step_mm": _finite(e["step_mm"][k]),
+                        "seq": seq % 16,
+                    },
+                )
+            )
         return out
 
     def status(self, counters: dict[str, int], quiet: bool) -> Any:
         """The ``LiveStatus`` frame."""
-        return self._msg(self._status, {
-            "frames_lost": min(max(counters["frames_lost"], 0), 65535),
-            "frames_reordered": min(counters["frames_reordered"], 65535),
-            "frames_late": min(counters["frames_late"], 65535),
-            "resyncs": min(counters["resyncs"], 255), "bus_quiet": int(quiet)})
+        return self._msg(
+            self._status,
+            {
+                "frames_lost": min(max(counters["frames_lost"], 0), 65535),
+                "frames_reordered": min(counters["frames_reordered"], 65535),
+                "frames_late": min(counters["frames_late"], 65535),
+                "resyncs": min(counters["resyncs"], 255),
+                "bus_quiet": int(quiet),
+            },
+        )
 
 
 def _finite(x: Any) -> float:
@@ -96,8 +130,14 @@ class ResultRecorder:
         return merge_results(self.parts)
 
 
-def _emit(results: Sequence[LiveResult], proc: LiveProcessor, encoder: ResultEncoder | None,
-          out_bus: Any, sinks: Sequence[Sink], state: dict[str, Any]) -> None:
+def _emit(
+    results: Sequence[LiveResult],
+    proc: LiveProcessor,
+    encoder: ResultEncoder | None,
+    out_bus: Any,
+    sinks: Sequence[Sink],
+    state: dict[str, Any],
+) -> None:
     for res in results:
         if encoder is not None and out_bus is not None:
             for f in encoder.frames(res):
@@ -106,8 +146,14 @@ def _emit(results: Sequence[LiveResult], proc: LiveProcessor, encoder: ResultEnc
             sink(res, state)
 
 
-def run_log(frames: Iterable[Any], proc: LiveProcessor, *, encoder: ResultEncoder | None = None,
-            out_bus: Any = None, sinks: Sequence[Sink] = ()) -> LiveResult:
+def run_log(
+    frames: Iterable[Any],
+    proc: LiveProcessor,
+    *,
+    encoder: ResultEncoder | None = None,
+    out_bus: Any = None,
+    sinks: Sequence[Sink] = (),
+) -> LiveResult:
     """Feed a log's frames in file order; returns everything produced."""
     rec = ResultRecorder()
     allsinks: list[Sink] = [rec, *sinks]
@@ -122,11 +168,20 @@ def run_log(frames: Iterable[Any], proc: LiveProcessor, *, encoder: ResultEncode
     return rec.merged()
 
 
-def run_bus(bus: Any, proc: LiveProcessor, *, encoder: ResultEncoder | None = None,
-            out_bus: Any = None, sinks: Sequence[Sink] = (), stop: threading.Event | None = None,
-            duration_s: float | None = None, idle_exit_s: float | None = None,
-            quiet_s: float = 0.25, status_period_s: float = 0.1,
-            enabled: threading.Event | None = None) -> LiveResult:
+def run_bus(
+    bus: Any,
+    proc: LiveProcessor,
+    *,
+    encoder: ResultEncoder | None = None,
+    out_bus: Any = None,
+    sinks: Sequence[Sink] = (),
+    stop: threading.Event | None = None,
+    duration_s: float | None = None,
+    idle_exit_s: float | None = None,
+    quiet_s: float = 0.25,
+    status_period_s: float = 0.1,
+    enabled: threading.Event | None = None,
+) -> LiveResult:
     """Receive from ``bus`` until ``stop`` is set, ``duration_s`` passed or idle too long.
 
     The bus is *quiet* after ``quiet_s`` without a sensor frame: everything pending is then
@@ -139,8 +194,7 @@ def run_bus(bus: Any, proc: LiveProcessor, *, encoder: ResultEncoder | None = No
     t_start = last_rx = time.monotonic()
     last_status = 0.0
     quiet = False
-    state: dict[str, Any] = {"quiet": False, "connected": True,
-                             "counters": proc.counters.as_dict()}
+    state: dict[str, Any] = {"quiet": False, "connected": True, "counters": proc.counters.as_dict()}
     while not stop.is_set():
         msg = bus.recv(timeout=0.002)
         got = 0
@@ -166,8 +220,14 @@ def run_bus(bus: Any, proc: LiveProcessor, *, encoder: ResultEncoder | None = No
             state["quiet"] = quiet
             if encoder is not None and out_bus is not None:
                 out_bus.send(encoder.status(state["counters"], quiet))
-            _emit([LiveResult(frame_ts=proc.assembler.last_frame_ts)], proc, encoder, None,
-                  allsinks, state)
+            _emit(
+                [LiveResult(frame_ts=proc.assembler.last_frame_ts)],
+                proc,
+                encoder,
+                None,
+                allsinks,
+                state,
+            )
         results = proc.step(quiet=now_quiet)
         if results:
             _emit(results, proc, encoder, out_bus, allsinks, state)

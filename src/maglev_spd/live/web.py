@@ -64,33 +64,47 @@ def summarize_result(res: LiveResult, proc: LiveProcessor) -> dict[str, Any]:
             p1 = 60.0 * s["s1_count"] + s["s1_phase"]
             p2 = 60.0 * (s["s2_count"] + spacing) + s["s2_phase"]
             out["long"] = {
-                "s1": [_f(x, 3) for x in p1[sl]], "s2": [_f(x, 3) for x in p2[sl]],
+                "s1": [_f(x, 3) for x in p1[sl]],
+                "s2": [_f(x, 3) for x in p2[sl]],
                 "out": [_f(x, 3) for x in s["phase_unwrapped_deg"][sl]],
                 "active": [int(x) for x in s["active"][sl]],
-                "latest": {"s1_phase": _f(s["s1_phase"][-1], 3),
-                           "s2_phase": _f(s["s2_phase"][-1], 3),
-                           "s1_count": int(s["s1_count"][-1]),
-                           "s2_count": int(s["s2_count"][-1]),
-                           "phase_deg": _f(s["phase_deg"][-1], 3),
-                           "count": int(s["count"][-1]), "active": int(s["active"][-1]),
-                           "alarm": bool(s["alarm"].any()),
-                           "input_missing": bool(s["input_missing"].any())}}
+                "latest": {
+                    "s1_phase": _f(s["s1_phase"][-1], 3),
+                    "s2_phase": _f(s["s2_phase"][-1], 3),
+                    "s1_count": int(s["s1_count"][-1]),
+                    "s2_count": int(s["s2_count"][-1]),
+                    "phase_deg": _f(s["phase_deg"][-1], 3),
+                    "count": int(s["count"][-1]),
+                    "active": int(s["active"][-1]),
+                    "alarm": bool(s["alarm"].any()),
+                    "input_missing": bool(s["input_missing"].any()),
+                },
+            }
         else:
             pts: dict[str, Any] = {}
             for p in proc.codec.sources:
                 g = [s[f"point{p}_gap{j}"] for j in range(1, 5)]
-                pts[str(p)] = {"latest": [_f(x[-1], 2) for x in g],
-                               "series": [[_f(v, 2) for v in x[sl]] for x in g]}
+                pts[str(p)] = {
+                    "latest": [_f(x[-1], 2) for x in g],
+                    "series": [[_f(v, 2) for v in x[sl]] for x in g],
+                }
             out["points"] = pts
     e = res.events
     if e and len(e.get("t", ())):
         out["events"] = [
-            {"t": _f(e["t"][k] - (proc.assembler.anchor_ts or 0.0), 4),
-             "point": int(e["point"][k]), "joint": int(e["joint"][k]),
-             "speed_mps": _f(e["speed_mps"][k], 3), "position_m": _f(e["position_m"][k], 3),
-             "width_mm": _f(e["width_mm"][k], 2), "step_mm": _f(e["step_mm"][k], 2),
-             "status": str(e["status"][k]), "status_code": int(e["status_code"][k])}
-            for k in range(len(e["t"]))]
+            {
+                "t": _f(e["t"][k] - (proc.assembler.anchor_ts or 0.0), 4),
+                "point": int(e["point"][k]),
+                "joint": int(e["joint"][k]),
+                "speed_mps": _f(e["speed_mps"][k], 3),
+                "position_m": _f(e["position_m"][k], 3),
+                "width_mm": _f(e["width_mm"][k], 2),
+                "step_mm": _f(e["step_mm"][k], 2),
+                "status": str(e["status"][k]),
+                "status_code": int(e["status_code"][k]),
+            }
+            for k in range(len(e["t"]))
+        ]
     return out
 
 
@@ -156,8 +170,14 @@ class DisplayServer:
             state = dict(self._state)
             state["connected"] = self.enabled.is_set()
             frame_ts = self._frame_ts
-        msg: dict[str, Any] = {"type": "update", "kind": self.proc.kind, "state": state,
-                               "frame_ts": frame_ts, "server_ts": time.time(), "t": []}
+        msg: dict[str, Any] = {
+            "type": "update",
+            "kind": self.proc.kind,
+            "state": state,
+            "frame_ts": frame_ts,
+            "server_ts": time.time(),
+            "t": [],
+        }
         events: list[dict[str, Any]] = []
         for p in parts:
             msg["t"] += p.get("t", [])
@@ -197,10 +217,15 @@ class DisplayServer:
 
         async def ws(websocket: WebSocket) -> None:
             await websocket.accept()
-            hello = {"type": "hello", "kind": self.proc.kind, "state": self._state,
-                     "latest": self._latest, "events": self._events,
-                     "points": list(self.proc.codec.sources),
-                     "update_period_s": UPDATE_PERIOD_S}
+            hello = {
+                "type": "hello",
+                "kind": self.proc.kind,
+                "state": self._state,
+                "latest": self._latest,
+                "events": self._events,
+                "points": list(self.proc.codec.sources),
+                "update_period_s": UPDATE_PERIOD_S,
+            }
             # No await between the snapshot and joining the broadcast: no update is missed.
             self._clients.add(websocket)
             await websocket.send_text(json.dumps(hello))
@@ -235,11 +260,14 @@ class DisplayServer:
             yield
             task.cancel()
 
-        return Starlette(routes=[
-            Route("/", index),
-            WebSocketRoute("/ws", ws),
-            Mount("/static", StaticFiles(directory=str(STATIC_DIR)), name="static"),
-        ], lifespan=lifespan)
+        return Starlette(
+            routes=[
+                Route("/", index),
+                WebSocketRoute("/ws", ws),
+                Mount("/static", StaticFiles(directory=str(STATIC_DIR)), name="static"),
+            ],
+            lifespan=lifespan,
+        )
 
     def __enter__(self) -> DisplayServer:
         import uvicorn
@@ -251,14 +279,23 @@ class DisplayServer:
             sock.bind((self.host, self.port))
         except OSError as exc:
             sock.close()
-            raise InputError(f"--host {self.host} --port {self.port}: cannot bind ({exc})")\
-                from None
+            raise InputError(
+                f"--host {self.host} --port {self.port}: cannot bind ({exc})"
+            ) from None
         self.port = sock.getsockname()[1]
-        config = uvicorn.Config(self._app(), log_level="warning", lifespan="on",
-                                ws="websockets-sansio" if _has_sansio() else "websockets")
+        config = uvicorn.Config(
+            self._app(),
+            log_level="warning",
+            lifespan="on",
+            ws="websockets-sansio" if _has_sansio() else "websockets",
+        )
         self._server = uvicorn.Server(config)
-        self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [sock]},
-                                        name="maglev-spd-display", daemon=True)
+        self._thread = threading.Thread(
+            target=self._server.run,
+            kwargs={"sockets": [sock]},
+            name="maglev-spd-display",
+            daemon=True,
+        )
         self._thread.start()
         deadline = time.monotonic() + 10
         while not self._server.started and time.monotonic() < deadline:

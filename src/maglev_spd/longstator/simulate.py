@@ -95,8 +95,7 @@ _MAX_MODULATION = 0.95  # tooth-slot modulation depth is capped here at small ga
 # the pairs still over iron keep counting while a gap is under the sensor; these ranges give
 # the single lost count per crossing that paper A §2 reports (shallower: 2, deeper: 0). A
 # single pair has no neighbour to keep counting: its loss follows from the gap length alone.
-_DEPTH_RANGE: dict[int, tuple[float, float]] = {1: (0.6, 0.85), 2: (0.75, 0.85),
-                                                3: (0.42, 0.50)}
+_DEPTH_RANGE: dict[int, tuple[float, float]] = {1: (0.6, 0.85), 2: (0.75, 0.85), 3: (0.42, 0.50)}
 SENSOR_FAMILIES: tuple[str, ...] = ("compact", "long")
 # Coil window of the random sensor families, as a fraction of τ.
 _COMPACT_WIDTH = (0.15, 0.30)
@@ -154,8 +153,9 @@ def _pair(value: Any, name: str) -> tuple[float, float]:
     try:
         a, b = (float(v) for v in value)
     except (TypeError, ValueError):
-        raise InputError(f"SensorModel.{name} must be a pair (sensor 1, sensor 2), "
-                         f"got {value!r}") from None
+        raise InputError(
+            f"SensorModel.{name} must be a pair (sensor 1, sensor 2), got {value!r}"
+        ) from None
     return a, b
 
 
@@ -219,14 +219,18 @@ class SensorModel:
 
     def __post_init__(self) -> None:
         if not isinstance(self.coil_count, int | np.integer) or not 1 <= self.coil_count <= 8:
-            raise InputError(f"SensorModel.coil_count must be an integer in 1..8, "
-                             f"got {self.coil_count!r}")
+            raise InputError(
+                f"SensorModel.coil_count must be an integer in 1..8, got {self.coil_count!r}"
+            )
         if not 0.05 <= float(self.modulation_depth) <= _MAX_MODULATION:
-            raise InputError(f"SensorModel.modulation_depth must be in [0.05, {_MAX_MODULATION}],"
-                             f" got {self.modulation_depth!r}")
+            raise InputError(
+                f"SensorModel.modulation_depth must be in [0.05, {_MAX_MODULATION}],"
+                f" got {self.modulation_depth!r}"
+            )
         if not 20.0 <= float(self.footprint_mm) <= 1000.0:
-            raise InputError(f"SensorModel.footprint_mm must be in [20, 1000] mm, "
-                             f"got {self.footprint_mm!r}")
+            raise InputError(
+                f"SensorModel.footprint_mm must be in [20, 1000] mm, got {self.footprint_mm!r}"
+            )
         limits = {
             "gain_mismatch": (-0.3, 0.3),
             "offset_s": (-0.3, 0.3),
@@ -241,8 +245,9 @@ class SensorModel:
             value = _pair(getattr(self, name), name)
             for v in value:
                 if not lo <= v <= hi:
-                    raise InputError(f"SensorModel.{name} = {value!r}: each value must be in "
-                                     f"[{lo}, {hi}]")
+                    raise InputError(
+                        f"SensorModel.{name} = {value!r}: each value must be in [{lo}, {hi}]"
+                    )
             object.__setattr__(self, name, value)
 
     def coil_width_mm(self, tooth_slot_period_mm: float) -> float:
@@ -253,12 +258,16 @@ class SensorModel:
     def ideal(cls, tooth_slot_period_mm: float = 86.0, coil_count: int = 2) -> SensorModel:
         """A sensor without mismatch (coil windows τ/2 wide, 0.1 ms lag, 6 % hysteresis)."""
         depth = _DEPTH_RANGE[min(max(int(coil_count), 1), 3)][0]
-        return cls(coil_count=coil_count, modulation_depth=depth,
-                   footprint_mm=(coil_count + 0.25) * tooth_slot_period_mm)
+        return cls(
+            coil_count=coil_count,
+            modulation_depth=depth,
+            footprint_mm=(coil_count + 0.25) * tooth_slot_period_mm,
+        )
 
     @classmethod
-    def random(cls, rng: np.random.Generator, tooth_slot_period_mm: float = 86.0,
-               family: str = "compact") -> SensorModel:
+    def random(
+        cls, rng: np.random.Generator, tooth_slot_period_mm: float = 86.0, family: str = "compact"
+    ) -> SensorModel:
         """Draw a plausible sensor pair.
 
         ``family="compact"`` (default) is the minimal quadrature sensor: one differential
@@ -278,8 +287,9 @@ class SensorModel:
         the nominal amplitude; sensor 2 differs from sensor 1 by a few per cent of each.
         """
         if family not in SENSOR_FAMILIES:
-            raise InputError(f"family={family!r} is not known (expected one of: "
-                             f"{', '.join(SENSOR_FAMILIES)})")
+            raise InputError(
+                f"family={family!r} is not known (expected one of: {', '.join(SENSOR_FAMILIES)})"
+            )
         tau = tooth_slot_period_mm
         if family == "compact":
             coil_count = 1
@@ -382,8 +392,9 @@ class _Geometry:
     def back_m(self) -> float:
         return float(self.s_plus.min() - self.width_m / 2)
 
-    def invalid_x1(self, gap_start_m: float, gap_length_m: float, sensor: int) -> tuple[float,
-                                                                                         float]:
+    def invalid_x1(
+        self, gap_start_m: float, gap_length_m: float, sensor: int
+    ) -> tuple[float, float]:
         """Interval of sensor-1 positions [m] in which ``sensor`` overlaps the gap zone."""
         margin = _INFLUENCE_MARGIN_MM * 1e-3
         shift = 0.0 if sensor == 1 else self.spacing_m
@@ -392,8 +403,9 @@ class _Geometry:
         return lo, hi
 
 
-def _geometry(sensor: SensorModel, tau_m: float, spacing_m: float,
-              quad_err_rad: float) -> _Geometry:
+def _geometry(
+    sensor: SensorModel, tau_m: float, spacing_m: float, quad_err_rad: float
+) -> _Geometry:
     width_m = sensor.coil_width_mm(tau_m * 1e3) * 1e-3
     base = np.arange(sensor.coil_count) * tau_m
     shift_c = tau_m / 4 + quad_err_rad / (2 * np.pi) * tau_m
@@ -418,8 +430,13 @@ def _anchor_gaps(line: LineConfig) -> list[float]:
     return grid
 
 
-def _plan(scenario: str, rng: np.random.Generator, speed_kmh: float | None,
-          geo: _Geometry, line: LineConfig) -> _Plan:
+def _plan(
+    scenario: str,
+    rng: np.random.Generator,
+    speed_kmh: float | None,
+    geo: _Geometry,
+    line: LineConfig,
+) -> _Plan:
     """Travel profile of a scenario, placed around one (or two) gaps."""
     anchors = _anchor_gaps(line)
     k = int(rng.integers(1, 3)) if len(anchors) > 2 else 0
@@ -492,8 +509,9 @@ def _plan(scenario: str, rng: np.random.Generator, speed_kmh: float | None,
 # --------------------------------------------------------------------------- physics
 
 
-def _iron_fraction(v_m: np.ndarray, fringe_m: np.ndarray, gaps_m: list[float],
-                   gap_len_m: float) -> np.ndarray:
+def _iron_fraction(
+    v_m: np.ndarray, fringe_m: np.ndarray, gaps_m: list[float], gap_len_m: float
+) -> np.ndarray:
     """Iron under position ``v_m``: 1 on a stator section, 0 over a gap, cosine fringe."""
     iron = np.ones_like(v_m)
     for g0 in gaps_m:
@@ -511,10 +529,17 @@ def _iron_fraction(v_m: np.ndarray, fringe_m: np.ndarray, gaps_m: list[float],
     return iron
 
 
-def _coil_reading(ref_m: np.ndarray, offsets_m: np.ndarray, width_m: float, tau_m: float,
-                  depth: float, gap_mm: np.ndarray, gaps_m: list[float],
-                  gap_len_m: float,
-                  faces: Sequence[tuple[float, float, float]] = ()) -> np.ndarray:
+def _coil_reading(
+    ref_m: np.ndarray,
+    offsets_m: np.ndarray,
+    width_m: float,
+    tau_m: float,
+    depth: float,
+    gap_mm: np.ndarray,
+    gaps_m: list[float],
+    gap_len_m: float,
+    faces: Sequence[tuple[float, float, float]] = (),
+) -> np.ndarray:
     """Sum over coils at ``ref + offsets`` of ``b_air + b(g)·⟨ι·(1 + m sin + m₃ sin 3)⟩_w``.
 
     ``b(g) = g0/g`` (reluctance of the air gap) and ``m(g) = depth·sqrt(g0/g)``. Over a whole
@@ -527,13 +552,17 @@ def _coil_reading(ref_m: np.ndarray, offsets_m: np.ndarray, width_m: float, tau_
     centre = ref_m[:, None] + offsets_m[None, :]
     arg = 2 * np.pi * centre / tau_m
     x1, x3 = np.pi * width_m / tau_m, 3 * np.pi * width_m / tau_m
-    window = 1.0 + m * (math.sin(x1) / x1) * np.sin(arg) + (
-        _THIRD_HARMONIC * (math.sin(x3) / x3) * np.sin(3 * arg))
+    window = (
+        1.0
+        + m * (math.sin(x1) / x1) * np.sin(arg)
+        + (_THIRD_HARMONIC * (math.sin(x3) / x3) * np.sin(3 * arg))
+    )
     fringe_max = _GAP_RANGE_MM[1] * 1e-3 * _FRINGE_PER_GAP
     near = np.zeros(centre.shape, dtype=bool)
     for g0 in gaps_m:
-        near |= ((centre > g0 - fringe_max - width_m / 2)
-                 & (centre < g0 + gap_len_m + fringe_max + width_m / 2))
+        near |= (centre > g0 - fringe_max - width_m / 2) & (
+            centre < g0 + gap_len_m + fringe_max + width_m / 2
+        )
     if near.any():
         rows, cols = np.nonzero(near)
         nodes, weights = np.polynomial.legendre.leggauss(_QUAD_NODES)
@@ -551,8 +580,9 @@ def _coil_reading(ref_m: np.ndarray, offsets_m: np.ndarray, width_m: float, tau_
     return reading
 
 
-def _end_faces(gaps_m: list[float], gap_len_m: float, distortion: str,
-               rng: np.random.Generator) -> list[tuple[float, float, float]]:
+def _end_faces(
+    gaps_m: list[float], gap_len_m: float, distortion: str, rng: np.random.Generator
+) -> list[tuple[float, float, float]]:
     """End-face strips ``(lo_m, hi_m, drop)`` of every gap for a :data:`DISTORTIONS` mode.
 
     Every gap draws the same numbers in every mode (so the modes differ only in which gaps
@@ -591,8 +621,9 @@ def _demodulate(raw: np.ndarray, lag_s: float, dt_s: float) -> np.ndarray:
 
 
 @njit(cache=True)
-def _quadrature_count(s: np.ndarray, c: np.ndarray, hyst: float, offset_s: float,
-                      a0: int, b0: int, n0: int) -> np.ndarray:  # pragma: no cover - numba
+def _quadrature_count(
+    s: np.ndarray, c: np.ndarray, hyst: float, offset_s: float, a0: int, b0: int, n0: int
+) -> np.ndarray:  # pragma: no cover - numba
     """Tooth-slot counter: ×4 quadrature decoder on two hysteresis comparators.
 
     States q = 0..3 for (A, B) = (1,1), (1,0), (0,0), (0,1) follow each other in the forward
@@ -641,15 +672,19 @@ def _dilate(mask: np.ndarray, travel_m: np.ndarray, reach_m: float) -> np.ndarra
     return out
 
 
-def _affected(phase0: np.ndarray, count0: np.ndarray, truth_phase: np.ndarray,
-              truth_count: np.ndarray, geometric: np.ndarray,
-              travel_m: np.ndarray) -> np.ndarray:
+def _affected(
+    phase0: np.ndarray,
+    count0: np.ndarray,
+    truth_phase: np.ndarray,
+    truth_count: np.ndarray,
+    geometric: np.ndarray,
+    travel_m: np.ndarray,
+) -> np.ndarray:
     """Samples where the noise-free sensor is affected (see the module docstring)."""
     err = np.mod(phase0 - truth_phase + 30.0, 60.0) - 30.0
     bad = np.abs(err) > _VALID_PHASE_TOL_DEG
     # Count error away from the count/phase edge-misalignment windows.
-    edge_ok = ((truth_phase > _VALID_EDGE_GUARD_DEG)
-               & (truth_phase < 60.0 - _VALID_EDGE_GUARD_DEG))
+    edge_ok = (truth_phase > _VALID_EDGE_GUARD_DEG) & (truth_phase < 60.0 - _VALID_EDGE_GUARD_DEG)
     count_err = count0 - truth_count
     # A lost count persists after the gap; "wrong" means different from the settled count
     # of the stretch of otherwise healthy samples around it.
@@ -666,16 +701,23 @@ def _affected(phase0: np.ndarray, count0: np.ndarray, truth_phase: np.ndarray,
     return _dilate(bad | geometric, travel_m, _VALID_DILATION_MM * 1e-3)
 
 
-def _suspension_gap_mm(t: np.ndarray, rng: np.random.Generator, level: NoiseLevel,
-                       ) -> np.ndarray:
+def _suspension_gap_mm(
+    t: np.ndarray,
+    rng: np.random.Generator,
+    level: NoiseLevel,
+) -> np.ndarray:
     """Common suspension gap [mm]: mean, slow control wander, vibration, clipped to 8–12 mm."""
     mean = rng.uniform(9.0, 11.0)
-    slow = rng.uniform(0.3, 0.8) * np.sin(2 * np.pi * rng.uniform(0.2, 1.0) * t
-                                          + rng.uniform(0, 2 * np.pi))
+    slow = rng.uniform(0.3, 0.8) * np.sin(
+        2 * np.pi * rng.uniform(0.2, 1.0) * t + rng.uniform(0, 2 * np.pi)
+    )
     vib = np.zeros_like(t)
     for _ in range(3):
-        vib += (level.vibration_mm * rng.uniform(0.3, 1.0)
-                * np.sin(2 * np.pi * rng.uniform(5.0, 40.0) * t + rng.uniform(0, 2 * np.pi)))
+        vib += (
+            level.vibration_mm
+            * rng.uniform(0.3, 1.0)
+            * np.sin(2 * np.pi * rng.uniform(5.0, 40.0) * t + rng.uniform(0, 2 * np.pi))
+        )
     return np.clip(mean + slow + vib, *_GAP_RANGE_MM)
 
 
@@ -685,14 +727,17 @@ def _wrap_phase(phase_deg: np.ndarray) -> np.ndarray:
     return phase
 
 
-def _check_args(scenario: str, noise: str, duration_s: float | None,
-                speed_kmh: float | None) -> None:
+def _check_args(
+    scenario: str, noise: str, duration_s: float | None, speed_kmh: float | None
+) -> None:
     if scenario not in SCENARIOS:
-        raise InputError(f"scenario={scenario!r} is not known (expected one of: "
-                         f"{', '.join(SCENARIOS)})")
+        raise InputError(
+            f"scenario={scenario!r} is not known (expected one of: {', '.join(SCENARIOS)})"
+        )
     if noise not in NOISE_LEVELS:
-        raise InputError(f"noise={noise!r} is not known (expected one of: "
-                         f"{', '.join(NOISE_LEVELS)})")
+        raise InputError(
+            f"noise={noise!r} is not known (expected one of: {', '.join(NOISE_LEVELS)})"
+        )
     if duration_s is not None and not (math.isfinite(duration_s) and 0.0 < duration_s <= 600.0):
         raise InputError(f"duration_s={duration_s!r} must be in (0, 600] s")
     if speed_kmh is not None and not (math.isfinite(speed_kmh) and 0.0 < speed_kmh <= 60.0):
@@ -776,8 +821,9 @@ def simulate_longstator(
     """
     _check_args(scenario, noise, duration_s, speed_kmh)
     if distortion not in DISTORTIONS:
-        raise InputError(f"distortion={distortion!r} is not known (expected one of: "
-                         f"{', '.join(DISTORTIONS)})")
+        raise InputError(
+            f"distortion={distortion!r} is not known (expected one of: {', '.join(DISTORTIONS)})"
+        )
     vehicle = vehicle if vehicle is not None else VehicleConfig()
     line = line if line is not None else LineConfig()
     ls = vehicle.longstator
@@ -796,25 +842,30 @@ def simulate_longstator(
             f"{width_mm:.1f} mm for {sensor.coil_count} coil pairs at τ = "
             f"{ls.tooth_slot_period_mm} mm (allowed: 0.1τ..τ, i.e. footprint "
             f"{(sensor.coil_count - 0.15) * ls.tooth_slot_period_mm:.1f}.."
-            f"{(sensor.coil_count + 0.75) * ls.tooth_slot_period_mm:.1f} mm)")
+            f"{(sensor.coil_count + 0.75) * ls.tooth_slot_period_mm:.1f} mm)"
+        )
     spacing_m = ls.sensor_spacing_periods * tau_m
-    geos = [_geometry(sensor, tau_m, spacing_m, math.radians(sensor.quadrature_error_deg[i]))
-            for i in range(2)]
+    geos = [
+        _geometry(sensor, tau_m, spacing_m, math.radians(sensor.quadrature_error_deg[i]))
+        for i in range(2)
+    ]
 
     plan = _plan(scenario, rng_plan, speed_kmh, geos[0], line)
     total_s = duration_s if duration_s is not None else plan.duration_s
     n_samples = math.floor(total_s / dt_s) + 1
     if n_samples > _MAX_SAMPLES:
-        raise InputError(f"duration_s={total_s:.3g} s gives {n_samples} samples "
-                         f"(at most {_MAX_SAMPLES})")
+        raise InputError(
+            f"duration_s={total_s:.3g} s gives {n_samples} samples (at most {_MAX_SAMPLES})"
+        )
     t = np.arange(n_samples) * dt_s
     x1, v = plan.evaluate(t)
     refs = [x1, x1 - spacing_m]
 
     gap_len_m = line.longstator.gap_length_mm * 1e-3
     reach = max(g.front_m for g in geos) + 0.5
-    gaps_m = line.longstator.gap_starts_m(float(min(refs[1].min(), x1.min())) - reach,
-                                          float(x1.max()) + reach)
+    gaps_m = line.longstator.gap_starts_m(
+        float(min(refs[1].min(), x1.min())) - reach, float(x1.max()) + reach
+    )
     gap_common = _suspension_gap_mm(t, rng_gap, level)
     faces = _end_faces(gaps_m, gap_len_m, distortion, rng_face)
 
@@ -838,32 +889,56 @@ def simulate_longstator(
     emi_angle = rng_emi.uniform(0.0, 2 * np.pi, size=n_emi)
     travel_m = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(x1)))])
     for i, (ref, geo) in enumerate(zip(refs, geos, strict=True)):
-        gap_mm = np.clip(gap_common + (i - 0.5) * 0.1 + 0.2 * level.vibration_mm
-                         * rng_gap.standard_normal(n_samples), *_GAP_RANGE_MM)
+        gap_mm = np.clip(
+            gap_common
+            + (i - 0.5) * 0.1
+            + 0.2 * level.vibration_mm * rng_gap.standard_normal(n_samples),
+            *_GAP_RANGE_MM,
+        )
         amp = _nominal_amplitude(sensor, geo.width_m, tau_m)
         beta = sensor.pair_mismatch[i]
         gain = sensor.gain_mismatch[i]
         clean = []
-        for plus, minus, g, off in ((geo.s_plus, geo.s_minus, 1 + gain / 2, sensor.offset_s[i]),
-                                    (geo.c_plus, geo.c_minus, 1 - gain / 2, sensor.offset_c[i])):
-            read_p = _coil_reading(ref, plus, geo.width_m, tau_m, sensor.modulation_depth,
-                                   gap_mm, gaps_m, gap_len_m, faces)
-            read_m = _coil_reading(ref, minus, geo.width_m, tau_m, sensor.modulation_depth,
-                                   gap_mm, gaps_m, gap_len_m, faces)
+        for plus, minus, g, off in (
+            (geo.s_plus, geo.s_minus, 1 + gain / 2, sensor.offset_s[i]),
+            (geo.c_plus, geo.c_minus, 1 - gain / 2, sensor.offset_c[i]),
+        ):
+            read_p = _coil_reading(
+                ref,
+                plus,
+                geo.width_m,
+                tau_m,
+                sensor.modulation_depth,
+                gap_mm,
+                gaps_m,
+                gap_len_m,
+                faces,
+            )
+            read_m = _coil_reading(
+                ref,
+                minus,
+                geo.width_m,
+                tau_m,
+                sensor.modulation_depth,
+                gap_mm,
+                gaps_m,
+                gap_len_m,
+                faces,
+            )
             raw = g * (read_p - (1.0 - beta) * read_m) / amp
             clean.append(_demodulate(raw, sensor.demod_lag_s[i], dt_s) + off)
-        s_ch, c_ch = (y + level.channel_noise * rng_noise.standard_normal(n_samples)
-                      for y in clean)
+        s_ch, c_ch = (y + level.channel_noise * rng_noise.standard_normal(n_samples) for y in clean)
         # The edge comparators work on the analog demodulated signal behind their own input
         # filter; an EMI glitch at the sampling instant only reaches the sampled (ADC) path.
         s_cmp, c_cmp = s_ch.copy(), c_ch.copy()
         emi = np.zeros(n_samples, dtype=bool)
-        for k0, ln, who, size, ang in zip(emi_at, emi_len, emi_who, emi_size, emi_angle,
-                                          strict=True):
+        for k0, ln, who, size, ang in zip(
+            emi_at, emi_len, emi_who, emi_size, emi_angle, strict=True
+        ):
             if who in (i + 1, 3):
-                s_ch[k0:k0 + ln] += size * math.sin(ang)
-                c_ch[k0:k0 + ln] += size * math.cos(ang)
-                emi[k0:k0 + ln] = True
+                s_ch[k0 : k0 + ln] += size * math.sin(ang)
+                c_ch[k0 : k0 + ln] += size * math.cos(ang)
+                emi[k0 : k0 + ln] = True
         columns[f"truth_s{i + 1}_emi"] = emi
         # 12-bit ADC over ±2.5 × nominal amplitude, then the sensor's own computation.
         s_q = np.clip(np.round(s_ch / lsb), -(2 ** (_ADC_BITS - 1)), 2 ** (_ADC_BITS - 1) - 1)
@@ -887,16 +962,36 @@ def simulate_longstator(
         for g0 in gaps_m:
             geometric |= (ref + geo.front_m > g0) & (ref + geo.back_m < g0 + gap_len_m)
         columns[f"truth_s{i + 1}_valid"] = ~_affected(
-            phase0, count0, truth_phase, truth_count - i * ls.sensor_spacing_periods,
-            geometric, travel_m)
+            phase0,
+            count0,
+            truth_phase,
+            truth_count - i * ls.sensor_spacing_periods,
+            geometric,
+            travel_m,
+        )
 
     columns["truth_position_m"] = x1
     columns["truth_speed_mps"] = v
     columns["truth_count"] = truth_count
     columns["truth_phase_deg"] = truth_phase
-    order = ["t", "s1_phase", "s1_count", "s2_phase", "s2_count", "truth_position_m",
-             "truth_speed_mps", "truth_s1_valid", "truth_s2_valid", "truth_count",
-             "truth_phase_deg", "truth_s1_emi", "truth_s2_emi"]
-    return Recording({name: columns[name] for name in order},
-                     vehicle_toml=to_toml_text(vehicle), line_toml=to_toml_text(line),
-                     kind="longstator")
+    order = [
+        "t",
+        "s1_phase",
+        "s1_count",
+        "s2_phase",
+        "s2_count",
+        "truth_position_m",
+        "truth_speed_mps",
+        "truth_s1_valid",
+        "truth_s2_valid",
+        "truth_count",
+        "truth_phase_deg",
+        "truth_s1_emi",
+        "truth_s2_emi",
+    ]
+    return Recording(
+        {name: columns[name] for name in order},
+        vehicle_toml=to_toml_text(vehicle),
+        line_toml=to_toml_text(line),
+        kind="longstator",
+    )

@@ -101,7 +101,8 @@ def _vote_kernel(
     (the prediction is a reference only after ``_WARMUP_SAMPLES`` of them).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
-    masked at a gap (its count was corrected afterwards) [deg], [5:7] where each was last
+    masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
+    where each was last
     masked [deg]. ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]

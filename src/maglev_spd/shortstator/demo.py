@@ -30,8 +30,9 @@ def run_shortstator_demo(out_dir: Path) -> dict[str, Any]:
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
     v, ln = VehicleConfig(), LineConfig()
-    sc = ShortStatorScenario(motion="constant", speed_kmh=60.0, distance_m=300.0,
-                             points=[1, 2, 11, 30], seed=0)
+    sc = ShortStatorScenario(
+        motion="constant", speed_kmh=60.0, distance_m=300.0, points=[1, 2, 11, 30], seed=0
+    )
     sim = simulate_shortstator(v, ln, sc)
     c = sim.recording.columns
     write_recording(sim.recording, out_dir / "shortstator.parquet")
@@ -42,11 +43,13 @@ def run_shortstator_demo(out_dir: Path) -> dict[str, Any]:
     m = evaluate_gaps(ev, c, sim.joints, v)
     write_gap_figures(c, ev, out_dir)
     return {
-        "joint_recall": m["recall"], "joint_precision": m["precision"],
+        "joint_recall": m["recall"],
+        "joint_precision": m["precision"],
         "speed_err_kmh_median": m["speed_err_kmh"]["median"],
         "speed_err_kmh_p99": m["speed_err_kmh"]["p99"],
         "position_err_m_max": m["position_err_m"]["max"],
         "width_err_mm_median": m["width_err_mm"]["median"],
         "step_err_mm_median": m["step_err_mm"]["median"],
-        "events": m["events"], "seconds": time.perf_counter() - t0,
+        "events": m["events"],
+        "seconds": time.perf_counter() - t0,
     }

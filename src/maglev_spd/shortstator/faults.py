@@ -99,8 +99,13 @@ class ProbeFaultMonitor(Stage):
     ) -> None:
         if n_probes < 1:
             raise InputError(f"{n_probes=} must be >= 1")
-        for name, val in (("dead_s", dead_s), ("stuck_s", stuck_s), ("hold_s", hold_s),
-                          ("noisy_tau_s", noisy_tau_s), ("drift_tau_s", drift_tau_s)):
+        for name, val in (
+            ("dead_s", dead_s),
+            ("stuck_s", stuck_s),
+            ("hold_s", hold_s),
+            ("noisy_tau_s", noisy_tau_s),
+            ("drift_tau_s", drift_tau_s),
+        ):
             if not val > 0:
                 raise InputError(f"{name}={val!r} must be > 0 s")
         self.n_probes = n_probes
@@ -117,11 +122,20 @@ class ProbeFaultMonitor(Stage):
         self.drift_tau_s = drift_tau_s
         self.drift_mm = drift_mm
         fs = sample_rate_hz
-        self._par = np.array([
-            range_min_mm + margin_mm, range_max_mm - margin_mm, dead_s * fs, stuck_s * fs,
-            hold_s * fs, 1.0 - np.exp(-1.0 / (noisy_tau_s * fs)), noisy_mm, noisy_ratio,
-            1.0 - np.exp(-1.0 / (drift_tau_s * fs)), drift_mm,
-        ])
+        self._par = np.array(
+            [
+                range_min_mm + margin_mm,
+                range_max_mm - margin_mm,
+                dead_s * fs,
+                stuck_s * fs,
+                hold_s * fs,
+                1.0 - np.exp(-1.0 / (noisy_tau_s * fs)),
+                noisy_mm,
+                noisy_ratio,
+                1.0 - np.exp(-1.0 / (drift_tau_s * fs)),
+                drift_mm,
+            ]
+        )
         self._par.setflags(write=False)
         super().__init__()
 

@@ -51,8 +51,7 @@ from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["TRACK_COLUMNS", "TrainFusion"]
 
-TRACK_COLUMNS = ("t", "position_m", "speed_mps", "accel_mps2", "position_std_m",
-                 "speed_std_mps")
+TRACK_COLUMNS = ("t", "position_m", "speed_mps", "accel_mps2", "position_std_m", "speed_std_mps")
 
 
 @njit(cache=True)
@@ -63,9 +62,13 @@ def _predict(x: np.ndarray, p: np.ndarray, dt: float, q: float) -> None:  # prag
     f[1, 2] = dt
     d2 = dt * dt
     d3 = d2 * dt
-    qm = q * np.array([[d3 * d2 / 20.0, d2 * d2 / 8.0, d3 / 6.0],
-                       [d2 * d2 / 8.0, d3 / 3.0, d2 / 2.0],
-                       [d3 / 6.0, d2 / 2.0, dt]])
+    qm = q * np.array(
+        [
+            [d3 * d2 / 20.0, d2 * d2 / 8.0, d3 / 6.0],
+            [d2 * d2 / 8.0, d3 / 3.0, d2 / 2.0],
+            [d3 / 6.0, d2 / 2.0, dt],
+        ]
+    )
     v0 = x[1]
     x[:] = f @ x
     p[:, :] = f @ p @ f.T + qm
@@ -78,16 +81,33 @@ def _predict(x: np.ndarray, p: np.ndarray, dt: float, q: float) -> None:  # prag
 
 @njit(cache=True)
 def _fusion_kernel(
-    grid: np.ndarray, ev_t: np.ndarray, ev_te: np.ndarray, ev_pt: np.ndarray,
-    ev_pos: np.ndarray, ev_v: np.ndarray, par: np.ndarray, x: np.ndarray, p: np.ndarray,
-    misc: np.ndarray, pts: np.ndarray,
+    grid: np.ndarray,
+    ev_t: np.ndarray,
+    ev_te: np.ndarray,
+    ev_pt: np.ndarray,
+    ev_pos: np.ndarray,
+    ev_v: np.ndarray,
+    par: np.ndarray,
+    x: np.ndarray,
+    p: np.ndarray,
+    misc: np.ndarray,
+    pts: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
     # par: 0 q, 1 σx, 2 σt, 3 σv, 4 ρv, 5 gate χ², 6 point gate count, 7 point hold [s],
     #      8 initial σ of acceleration
     # misc: 0 t of state, 1 initialised, 2 updates, 3 consecutive rejections (all points);
     # pts[point]: 0 consecutive rejections, 1 gated until [s]
-    q, sx, st, sv, rv, gate, pgate, phold, sa0 = (par[0], par[1], par[2], par[3], par[4],
-                                                  par[5], par[6], par[7], par[8])
+    q, sx, st, sv, rv, gate, pgate, phold, sa0 = (
+        par[0],
+        par[1],
+        par[2],
+        par[3],
+        par[4],
+        par[5],
+        par[6],
+        par[7],
+        par[8],
+    )
     ng = len(grid)
     ne = len(ev_t)
     out = np.full((ng, 5), np.nan)
@@ -263,24 +283,45 @@ class TrainFusion(Stage):
         self.gate_chi2 = gate_chi2
         self.point_gate_after = point_gate_after
         self.point_hold_s = point_hold_s
-        self._par = np.array([jerk_psd, sigma_position_m, sigma_time_s, sigma_speed_mps,
-                              sigma_speed_rel, gate_chi2, float(point_gate_after), point_hold_s,
-                              1.0])
+        self._par = np.array(
+            [
+                jerk_psd,
+                sigma_position_m,
+                sigma_time_s,
+                sigma_speed_mps,
+                sigma_speed_rel,
+                gate_chi2,
+                float(point_gate_after),
+                point_hold_s,
+                1.0,
+            ]
+        )
         self._par.setflags(write=False)
         super().__init__()
 
     def _reset(self) -> None:
-        self._state = {"x": np.zeros(3), "p": np.zeros((3, 3)), "misc": np.zeros(4),
-                       "pts": np.zeros((self.n_points + 1, 2)),
-                       "next_k": np.full(1, np.nan)}  # next grid index (NaN: from t[0])
+        self._state = {
+            "x": np.zeros(3),
+            "p": np.zeros((3, 3)),
+            "misc": np.zeros(4),
+            "pts": np.zeros((self.n_points + 1, 2)),
+            "next_k": np.full(1, np.nan),
+        }  # next grid index (NaN: from t[0])
 
-    def process(self, t: np.ndarray, ev_t: np.ndarray, ev_t_emit: np.ndarray,  # type: ignore[override]
-                ev_point: np.ndarray, ev_position_m: np.ndarray,
-                ev_speed_mps: np.ndarray) -> Outputs:
+    def process(  # type: ignore[override]
+        self,
+        t: np.ndarray,
+        ev_t: np.ndarray,
+        ev_t_emit: np.ndarray,
+        ev_point: np.ndarray,
+        ev_position_m: np.ndarray,
+        ev_speed_mps: np.ndarray,
+    ) -> Outputs:
         """Fuse one block's events; track samples up to the block's last sample time."""
         t = np.asarray(t, dtype=np.float64)
-        evs = [np.asarray(a, dtype=np.float64) for a in (ev_t, ev_t_emit, ev_position_m,
-                                                         ev_speed_mps)]
+        evs = [
+            np.asarray(a, dtype=np.float64) for a in (ev_t, ev_t_emit, ev_position_m, ev_speed_mps)
+        ]
         pt = np.asarray(ev_point, dtype=np.int64)
         if any(len(a) != len(pt) for a in evs):
             raise InputError("event arrays differ in length")
@@ -298,11 +339,27 @@ class TrainFusion(Stage):
         else:
             grid = np.zeros(0)
         order = np.lexsort((pt, evs[0], evs[1]))  # by t_emit, then t, then point
-        out, used = _fusion_kernel(grid, evs[0][order], evs[1][order], pt[order],
-                                   evs[2][order], evs[3][order], self._par, st["x"], st["p"],
-                                   st["misc"], st["pts"])
+        out, used = _fusion_kernel(
+            grid,
+            evs[0][order],
+            evs[1][order],
+            pt[order],
+            evs[2][order],
+            evs[3][order],
+            self._par,
+            st["x"],
+            st["p"],
+            st["misc"],
+            st["pts"],
+        )
         used_in = np.zeros(len(pt), dtype=np.int8)
         used_in[order] = used
-        return {"t": grid, "position_m": out[:, 0], "speed_mps": out[:, 1],
-                "accel_mps2": out[:, 2], "position_std_m": out[:, 3],
-                "speed_std_mps": out[:, 4], "used": used_in}
+        return {
+            "t": grid,
+            "position_m": out[:, 0],
+            "speed_mps": out[:, 1],
+            "accel_mps2": out[:, 2],
+            "position_std_m": out[:, 3],
+            "speed_std_mps": out[:, 4],
+            "used": used_in,
+        }

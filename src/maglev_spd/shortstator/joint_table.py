@@ -65,8 +65,12 @@ def read_joint_table(path: str | Path) -> dict[str, np.ndarray]:
         names = np.char.lower(side.astype(str))
         bad = ~np.isin(names, ["left", "right"])
         if bad.any():
-            raise RecordingError(f"side {side[bad][0]!r} is not left/right", path=str(path),
-                                 column="side", row=int(np.flatnonzero(bad)[0]))
+            raise RecordingError(
+                f"side {side[bad][0]!r} is not left/right",
+                path=str(path),
+                column="side",
+                row=int(np.flatnonzero(bad)[0]),
+            )
         out["side"] = (names == "right").astype(np.int8)
     else:
         out["side"] = side.astype(np.int8)
@@ -74,8 +78,9 @@ def read_joint_table(path: str | Path) -> dict[str, np.ndarray]:
         out[c] = out[c].astype(np.float64)
         bad = ~np.isfinite(out[c])
         if bad.any():
-            raise RecordingError("not finite", path=str(path), column=c,
-                                 row=int(np.flatnonzero(bad)[0]))
+            raise RecordingError(
+                "not finite", path=str(path), column=c, row=int(np.flatnonzero(bad)[0])
+            )
     out["joint"] = out["joint"].astype(np.int64)
     order = np.argsort(out["position_m"], kind="stable")
     return {k: v[order] for k, v in out.items()}

@@ -44,8 +44,16 @@ from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["CrossingDetector"]
 
-_CROSS_FIELDS = ("probe", "t_cross", "peak_mm", "area_mm_s", "duration_s", "code", "fault_mask",
-                 "t_emit")
+_CROSS_FIELDS = (
+    "probe",
+    "t_cross",
+    "peak_mm",
+    "area_mm_s",
+    "duration_s",
+    "code",
+    "fault_mask",
+    "t_emit",
+)
 _STEP_FIELDS = ("step_t", "step_a", "step_b", "step_mm")
 # the kernel writes N_CROSS_FIELDS / N_STEP_FIELDS columns in these orders
 
@@ -129,30 +137,38 @@ class CrossingDetector(Stage):
         self.max_bump_s = max_bump_s
         self.step_tau_s = step_tau_s
         self.offset_tau_s = offset_tau_s
-        self._par = np.array([on_mm, off_mm, float(min_samples), max_bump_s,
-                              1.0 - np.exp(-1.0 / (step_tau_s * sample_rate_hz)),
-                              1.0 / sample_rate_hz,
-                              1.0 - np.exp(-1.0 / (offset_tau_s * sample_rate_hz))])
-        self._pairs = np.array(list(itertools.combinations(range(n_probes), 2)),
-                               dtype=np.int64)
+        self._par = np.array(
+            [
+                on_mm,
+                off_mm,
+                float(min_samples),
+                max_bump_s,
+                1.0 - np.exp(-1.0 / (step_tau_s * sample_rate_hz)),
+                1.0 / sample_rate_hz,
+                1.0 - np.exp(-1.0 / (offset_tau_s * sample_rate_hz)),
+            ]
+        )
+        self._pairs = np.array(list(itertools.combinations(range(n_probes), 2)), dtype=np.int64)
         self._par.setflags(write=False)
         self._pairs.setflags(write=False)
         super().__init__()
 
     def _reset(self) -> None:
-        self._state = {"probes": np.zeros((self.n_probes, 11)),
-                       "pairs": np.zeros((len(self._pairs), 7))}
+        self._state = {
+            "probes": np.zeros((self.n_probes, 11)),
+            "pairs": np.zeros((len(self._pairs), 7)),
+        }
 
     def process(self, t: np.ndarray, *arrays: np.ndarray) -> Outputs:  # type: ignore[override]
         """Process one block: ``t``, ``s1..sP``, ``fault1..faultP``."""
         p = self.n_probes
         if len(arrays) != 2 * p:
-            raise InputError(f"expected t, {p} readings and {p} fault arrays, "
-                             f"got {1 + len(arrays)} arrays")
+            raise InputError(
+                f"expected t, {p} readings and {p} fault arrays, got {1 + len(arrays)} arrays"
+            )
         t = np.asarray(t, dtype=np.float64)
         n = len(t)
         s = np.vstack([np.asarray(a, dtype=np.float64) for a in arrays[:p]]).reshape(p, n)
         code = np.vstack([np.asarray(a, dtype=np.int8) for a in arrays[p:]]).reshape(p, n)
-        ev, sv = run_kernel(CROSSINGS, None, None, self, t, np.zeros((p, 0)), s_in=s,
-                            code_in=code)
+        ev, sv = run_kernel(CROSSINGS, None, None, self, t, np.zeros((p, 0)), s_in=s, code_in=code)
         return events_to_outputs(ev, sv)

@@ -38,8 +38,16 @@ from numba import njit
 
 from maglev_spd.dsp.shortstator_filters import filter_start
 
-__all__ = ["CROSSINGS", "FAULTS", "FILTER", "FUSED", "N_CROSS_FIELDS", "N_STEP_FIELDS",
-           "point_kernel", "run_fused"]
+__all__ = [
+    "CROSSINGS",
+    "FAULTS",
+    "FILTER",
+    "FUSED",
+    "N_CROSS_FIELDS",
+    "N_STEP_FIELDS",
+    "point_kernel",
+    "run_fused",
+]
 
 FILTER, FAULTS, CROSSINGS = 1, 2, 4
 FUSED = FILTER | FAULTS | CROSSINGS
@@ -55,17 +63,31 @@ def grow_rows(a: np.ndarray, need: int) -> np.ndarray:  # pragma: no cover
     if need <= a.shape[0]:
         return a
     b = np.empty((max(need, 2 * a.shape[0]), a.shape[1]))
-    b[:a.shape[0]] = a
+    b[: a.shape[0]] = a
     return b
 
 
 @njit(cache=True)
 def point_kernel(
-    flags: int, t: np.ndarray, x: np.ndarray, s_in: np.ndarray, code_in: np.ndarray,
-    fpar: np.ndarray, fb: np.ndarray, fa: np.ndarray, zi0: np.ndarray,
-    zi: np.ndarray, last: np.ndarray, prev_s: np.ndarray, started: np.ndarray,
-    qpar: np.ndarray, qst: np.ndarray,
-    cpar: np.ndarray, pairs: np.ndarray, pst: np.ndarray, pair_st: np.ndarray,
+    flags: int,
+    t: np.ndarray,
+    x: np.ndarray,
+    s_in: np.ndarray,
+    code_in: np.ndarray,
+    fpar: np.ndarray,
+    fb: np.ndarray,
+    fa: np.ndarray,
+    zi0: np.ndarray,
+    zi: np.ndarray,
+    last: np.ndarray,
+    prev_s: np.ndarray,
+    started: np.ndarray,
+    qpar: np.ndarray,
+    qst: np.ndarray,
+    cpar: np.ndarray,
+    pairs: np.ndarray,
+    pst: np.ndarray,
+    pair_st: np.ndarray,
     code_out: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
     """One block of one levitation point through the steps selected by ``flags``.
@@ -97,10 +119,26 @@ def point_kernel(
     buf = np.empty(n_p)
     m_f = zi.shape[1]
     lo, hi, dead_n, stuck_n, hold_n, a_noise, noisy_mm, noisy_ratio, a_drift, drift_mm = (
-        qpar[0], qpar[1], qpar[2], qpar[3], qpar[4], qpar[5], qpar[6], qpar[7], qpar[8],
-        qpar[9])
-    on, off, min_n, max_dur, a_step, dt, a_off = (cpar[0], cpar[1], cpar[2], cpar[3],
-                                                  cpar[4], cpar[5], cpar[6])
+        qpar[0],
+        qpar[1],
+        qpar[2],
+        qpar[3],
+        qpar[4],
+        qpar[5],
+        qpar[6],
+        qpar[7],
+        qpar[8],
+        qpar[9],
+    )
+    on, off, min_n, max_dur, a_step, dt, a_off = (
+        cpar[0],
+        cpar[1],
+        cpar[2],
+        cpar[3],
+        cpar[4],
+        cpar[5],
+        cpar[6],
+    )
     if do_filter:
         filter_start(x, fpar, last)
     for k in range(n):
@@ -199,8 +237,7 @@ def point_kernel(
                             q += 1
                     ref = 0.0
                     if q > 0:
-                        ref = (buf[q // 2] if q % 2 == 1
-                               else 0.5 * (buf[q // 2 - 1] + buf[q // 2]))
+                        ref = buf[q // 2] if q % 2 == 1 else 0.5 * (buf[q // 2 - 1] + buf[q // 2])
                     noisy = lev > noisy_ratio * ref
                 c = 0
                 if qst[j, 4] < hold_n:
@@ -381,28 +418,49 @@ def _filter_args(filt: Any) -> tuple[np.ndarray, ...]:
     if filt is None:
         return (_NO_F1, _NO_F1, _NO_F1, _NO_F1, np.zeros((0, 1)), _NO_F1, _NO_F1, _NO_B1)
     st = filt._state
-    return (filt._par, filt._kb, filt._ka, filt._zi0, st["zi"], st["last"], st["prev_s"],
-            st["started"])
+    return (
+        filt._par,
+        filt._kb,
+        filt._ka,
+        filt._zi0,
+        st["zi"],
+        st["last"],
+        st["prev_s"],
+        st["started"],
+    )
 
 
 def run_kernel(
-    flags: int, filt: Any, faults: Any, crossings: Any, t: np.ndarray, x: np.ndarray,
-    s_in: np.ndarray = _NO_F2, code_in: np.ndarray = _NO_I2, code_out: np.ndarray = _NO_I2,
+    flags: int,
+    filt: Any,
+    faults: Any,
+    crossings: Any,
+    t: np.ndarray,
+    x: np.ndarray,
+    s_in: np.ndarray = _NO_F2,
+    code_in: np.ndarray = _NO_I2,
+    code_out: np.ndarray = _NO_I2,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Call :func:`point_kernel` with the parameters and state arrays of the given stages
     (``None`` for a stage whose step is not selected)."""
-    q = (faults._par, faults._state["st"]) if faults is not None else (
-        np.zeros(10), np.zeros((0, 12)))
-    c = ((crossings._par, crossings._pairs, crossings._state["probes"],
-          crossings._state["pairs"]) if crossings is not None else
-         (np.zeros(7), _NO_PAIRS, np.zeros((0, 11)), np.zeros((0, 7))))
+    q = (
+        (faults._par, faults._state["st"])
+        if faults is not None
+        else (np.zeros(10), np.zeros((0, 12)))
+    )
+    c = (
+        (crossings._par, crossings._pairs, crossings._state["probes"], crossings._state["pairs"])
+        if crossings is not None
+        else (np.zeros(7), _NO_PAIRS, np.zeros((0, 11)), np.zeros((0, 7)))
+    )
     return point_kernel(  # type: ignore[call-arg]
         flags, t, x, s_in, code_in, *_filter_args(filt), *q, *c, code_out
     )
 
 
-def run_fused(filt: Any, faults: Any, crossings: Any, t: np.ndarray, x: np.ndarray
-              ) -> dict[str, np.ndarray]:
+def run_fused(
+    filt: Any, faults: Any, crossings: Any, t: np.ndarray, x: np.ndarray
+) -> dict[str, np.ndarray]:
     """Steps 1–3 of one block at once: the stages' states advance exactly as if each had
     processed it; returns the :class:`~maglev_spd.shortstator.joints.CrossingDetector`
     outputs. ``x``: (P, N) float64 raw readings, ``t``: (N,) float64."""

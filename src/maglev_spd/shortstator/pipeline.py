@@ -31,19 +31,32 @@ from maglev_spd.shortstator.speed import PairSpeedEstimator
 from maglev_spd.shortstator.speed_lsq import LsqSpeedEstimator
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["EVENTS_COLUMNS", "POSITION_STAGES", "SPEED_STAGES", "GapPointPipeline",
-           "analyze_gaps"]
+__all__ = ["EVENTS_COLUMNS", "POSITION_STAGES", "SPEED_STAGES", "GapPointPipeline", "analyze_gaps"]
 
 #: Speed stages by name (same interface): paper B's pair rule, least squares over all probes.
 SPEED_STAGES: dict[str, type[PairSpeedEstimator]] = {
-    "pair": PairSpeedEstimator, "lsq": LsqSpeedEstimator}
+    "pair": PairSpeedEstimator,
+    "lsq": LsqSpeedEstimator,
+}
 #: Position stages by name (same interface ``(t, speed_mps) -> position_m, map_joint``):
 #: paper B's nearest panel, panel snapping aware of missed/spurious joints, line-map matching.
 POSITION_STAGES: dict[str, type[PanelPositioner] | type[SnapPositioner] | type[MapMatcher]] = {
-    "panel": PanelPositioner, "snap": SnapPositioner, "map": MapMatcher}
+    "panel": PanelPositioner,
+    "snap": SnapPositioner,
+    "map": MapMatcher,
+}
 
-EVENTS_COLUMNS = ("t", "point", "joint", "speed_mps", "position_m", "width_mm", "step_mm",
-                  "probes", "status")
+EVENTS_COLUMNS = (
+    "t",
+    "point",
+    "joint",
+    "speed_mps",
+    "position_m",
+    "width_mm",
+    "step_mm",
+    "probes",
+    "status",
+)
 
 
 class GapPointPipeline(Stage):
@@ -103,11 +116,14 @@ class GapPointPipeline(Stage):
         if position is None:
             position = "map" if joint_positions_m is not None else "snap"
         if position not in POSITION_STAGES:
-            raise InputError(f"position={position!r} unknown (allowed: "
-                             f"{', '.join(POSITION_STAGES)})")
+            raise InputError(
+                f"position={position!r} unknown (allowed: {', '.join(POSITION_STAGES)})"
+            )
         if initial_position_m is None and position != "map":
-            raise InputError(f"position={position!r} needs initial_position_m; an unknown start "
-                             "is found only by matching to the joint map (position='map')")
+            raise InputError(
+                f"position={position!r} needs initial_position_m; an unknown start "
+                "is found only by matching to the joint map (position='map')"
+            )
         if position == "map" and joint_positions_m is None:
             raise InputError("position='map' needs the line's joint map (--joint-map)")
         self.speed = speed
@@ -124,16 +140,29 @@ class GapPointPipeline(Stage):
         gs = vehicle.gap_sensor
         n = len(gs.probe_offsets_mm)
         fs = gs.sample_rate_hz
-        self._filter = ProbeFilter(n, fs, range_min_mm=gs.range_min_mm,
-                                   range_max_mm=gs.range_max_mm)
-        self._faults = ProbeFaultMonitor(n, fs, range_min_mm=gs.range_min_mm,
-                                         range_max_mm=gs.range_max_mm)
+        self._filter = ProbeFilter(
+            n, fs, range_min_mm=gs.range_min_mm, range_max_mm=gs.range_max_mm
+        )
+        self._faults = ProbeFaultMonitor(
+            n, fs, range_min_mm=gs.range_min_mm, range_max_mm=gs.range_max_mm
+        )
         self._crossings = CrossingDetector(n, fs)
-        self._speed = SPEED_STAGES[speed](tuple(gs.probe_offsets_mm), gs.footprint_mm, fs,
-                                          off_mm=self._crossings.off_mm, t0_s=t0_s)
+        self._speed = SPEED_STAGES[speed](
+            tuple(gs.probe_offsets_mm),
+            gs.footprint_mm,
+            fs,
+            off_mm=self._crossings.off_mm,
+            t0_s=t0_s,
+        )
         self._position = POSITION_STAGES[position](
-            self.panel_lengths_m, offset_m, initial_position_m, t0_s, initial_speed_mps,
-            joint_positions_m, joint_ids)
+            self.panel_lengths_m,
+            offset_m,
+            initial_position_m,
+            t0_s,
+            initial_speed_mps,
+            joint_positions_m,
+            joint_ids,
+        )
         super().__init__()
 
     @property
@@ -153,7 +182,7 @@ class GapPointPipeline(Stage):
         """Restore every sub-stage from :meth:`snapshot`."""
         for i, s in enumerate(self._stages):
             prefix = f"{i}."
-            s.restore({k[len(prefix):]: v for k, v in snapshot.items() if k.startswith(prefix)})
+            s.restore({k[len(prefix) :]: v for k, v in snapshot.items() if k.startswith(prefix)})
 
     def _finish(self, ev: Outputs) -> Outputs:
         pos = self._position.process(ev["t"], ev["speed_mps"])
@@ -169,15 +198,15 @@ class GapPointPipeline(Stage):
             x = np.empty((n, len(t)))
             for j, g in enumerate(gaps):
                 if np.shape(g) != t.shape:
-                    raise InputError(f"probe {j + 1}: shape {np.shape(g)} differs from t "
-                                     f"{t.shape}")
+                    raise InputError(f"probe {j + 1}: shape {np.shape(g)} differs from t {t.shape}")
                 x[j] = g
             cr = run_fused(self._filter, self._faults, self._crossings, t, x)
         else:
             f = self._filter.process(*gaps)
             codes = self._faults.process(*gaps)
-            cr = self._crossings.process(t, *[f[f"s{j + 1}"] for j in range(n)],
-                                         *[codes[f"fault{j + 1}"] for j in range(n)])
+            cr = self._crossings.process(
+                t, *[f[f"s{j + 1}"] for j in range(n)], *[codes[f"fault{j + 1}"] for j in range(n)]
+            )
         ev = self._speed.process(*cr.values())
         return self._finish(ev)
 
@@ -236,12 +265,15 @@ def analyze_gaps(
         if not 1 <= p <= n_points:
             raise InputError(f"point {p}: the vehicle has levitation points 1..{n_points}")
         if len(gaps) != n_probes:
-            raise InputError(f"point {p}: has {len(gaps)} probe channels, the gap sensor has "
-                             f"{n_probes} (point{p}_gap1..gap{n_probes})")
+            raise InputError(
+                f"point {p}: has {len(gaps)} probe channels, the gap sensor has "
+                f"{n_probes} (point{p}_gap1..gap{n_probes})"
+            )
         for j, g in enumerate(gaps):
             if np.shape(g) != t.shape:
-                raise InputError(f"point{p}_gap{j + 1}: length {np.shape(g)} differs from t "
-                                 f"{t.shape}")
+                raise InputError(
+                    f"point{p}_gap{j + 1}: length {np.shape(g)} differs from t {t.shape}"
+                )
         lp = vehicle.levitation_points[p - 1]
         jpos = jids = None
         if joint_map is not None:
@@ -249,14 +281,23 @@ def analyze_gaps(
             sel = np.asarray(joint_map["side"]) == side
             jpos = tuple(np.asarray(joint_map["position_m"], dtype=float)[sel])
             jids = tuple(np.asarray(joint_map["joint"], dtype=int)[sel])
-        pipe = GapPointPipeline(vehicle, tuple(line.shortstator.panel_lengths_m), lp.offset_m,
-                                initial_position_m, initial_speed_mps, float(t[0]), jpos, jids,
-                                speed=speed, position=position)
+        pipe = GapPointPipeline(
+            vehicle,
+            tuple(line.shortstator.panel_lengths_m),
+            lp.offset_m,
+            initial_position_m,
+            initial_speed_mps,
+            float(t[0]),
+            jpos,
+            jids,
+            speed=speed,
+            position=position,
+        )
         step = block_size or len(t)
         # keep only blocks with events: memory grows with the events, not the blocks
         chunks: list[dict[str, np.ndarray]] = []
         for i in range(0, len(t), step):
-            c = pipe.process(t[i:i + step], *[np.asarray(g)[i:i + step] for g in gaps])
+            c = pipe.process(t[i : i + step], *[np.asarray(g)[i : i + step] for g in gaps])
             if len(c["t"]) or not chunks:
                 chunks.append(c)
         chunks.append(pipe.flush())

@@ -72,8 +72,9 @@ class PanelPositioner(Stage):
         joint_ids: tuple[int, ...] | None = None,
     ) -> None:
         if initial_position_m is None:
-            raise InputError("PanelPositioner needs initial_position_m (paper B starts from a "
-                             "known position)")
+            raise InputError(
+                "PanelPositioner needs initial_position_m (paper B starts from a known position)"
+            )
         lengths = np.asarray(panel_lengths_m, dtype=np.float64)
         if lengths.ndim != 1 or len(lengths) == 0 or np.any(lengths <= 0):
             raise InputError(f"panel_lengths_m={panel_lengths_m!r} must be positive lengths [m]")
@@ -82,8 +83,9 @@ class PanelPositioner(Stage):
         self.initial_position_m = initial_position_m
         self.t0_s = t0_s
         self.initial_speed_mps = initial_speed_mps
-        self.joint_positions_m = (None if joint_positions_m is None
-                                  else tuple(float(x) for x in joint_positions_m))
+        self.joint_positions_m = (
+            None if joint_positions_m is None else tuple(float(x) for x in joint_positions_m)
+        )
         self.joint_ids = None if joint_ids is None else tuple(int(i) for i in joint_ids)
         if self.joint_positions_m is not None:
             jp = np.asarray(self.joint_positions_m)

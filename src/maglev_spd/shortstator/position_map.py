@@ -68,16 +68,21 @@ _SPEED_MARGIN_MPS = 1.0
 _STOP_FROM_MPS = 11.0
 
 
-def _integrate(st: np.ndarray, t: float, v: float, first: bool, t0: float,
-               v0: float | None) -> tuple[float, float]:
+def _integrate(
+    st: np.ndarray, t: float, v: float, first: bool, t0: float, v0: float | None
+) -> tuple[float, float]:
     """Trapezoidal distance since the last event (signed); returns (distance, the event's
     speed if usable else NaN).
 
     A speed that is not physically reachable from the last one (a passage garbled by a
     rail feature next to a joint can give any number) is replaced by the last speed.
     """
-    if (np.isfinite(v) and np.isfinite(st[1]) and not first
-            and abs(v - st[1]) > _MAX_ACCEL_MPS2 * (t - st[0]) + _SPEED_MARGIN_MPS):
+    if (
+        np.isfinite(v)
+        and np.isfinite(st[1])
+        and not first
+        and abs(v - st[1]) > _MAX_ACCEL_MPS2 * (t - st[0]) + _SPEED_MARGIN_MPS
+    ):
         v = np.nan
     vk = v if np.isfinite(v) else st[1]
     if not np.isfinite(vk):
@@ -104,8 +109,11 @@ def _bounds(v1: float, v2: float, dt: float, a_max: float) -> tuple[float, float
     up = 0.5 * (u1 + u2 + a_max * dt)
     hi = (2 * up * up - u1 * u1 - u2 * u2) / (2 * a_max)
     uv = 0.5 * (u1 + u2 - a_max * dt)
-    lo = ((u1 * u1 + u2 * u2 - 2 * uv * uv) / (2 * a_max) if uv >= 0
-          else (u1 * u1 + u2 * u2) / (2 * a_max))
+    lo = (
+        (u1 * u1 + u2 * u2 - 2 * uv * uv) / (2 * a_max)
+        if uv >= 0
+        else (u1 * u1 + u2 * u2) / (2 * a_max)
+    )
     return (sgn * lo, sgn * hi) if sgn > 0 else (sgn * hi, sgn * lo)
 
 
@@ -132,8 +140,9 @@ class _DeadReckoner(Stage):
         self.initial_position_m = initial_position_m
         self.t0_s = t0_s
         self.initial_speed_mps = initial_speed_mps
-        self.joint_positions_m = (None if joint_positions_m is None
-                                  else tuple(float(x) for x in joint_positions_m))
+        self.joint_positions_m = (
+            None if joint_positions_m is None else tuple(float(x) for x in joint_positions_m)
+        )
         self.joint_ids = None if joint_ids is None else tuple(int(i) for i in joint_ids)
         super().__init__()
 
@@ -189,16 +198,28 @@ class SnapPositioner(_DeadReckoner):
         snap_tol_m: float = 0.6,
     ) -> None:
         if initial_position_m is None:
-            raise InputError("SnapPositioner needs initial_position_m (without a joint map "
-                             "the start cannot be found)")
+            raise InputError(
+                "SnapPositioner needs initial_position_m (without a joint map "
+                "the start cannot be found)"
+            )
         if max_panels < 1:
             raise InputError(f"{max_panels=} must be >= 1")
         self.max_panels = max_panels
         self.snap_tol_m = snap_tol_m
-        super().__init__(panel_lengths_m, offset_m, initial_position_m, t0_s,
-                         initial_speed_mps, joint_positions_m, joint_ids)
-        sums = {round(sum(c), 9) for n in range(1, max_panels + 1)
-                for c in itertools.combinations_with_replacement(self.panel_lengths_m, n)}
+        super().__init__(
+            panel_lengths_m,
+            offset_m,
+            initial_position_m,
+            t0_s,
+            initial_speed_mps,
+            joint_positions_m,
+            joint_ids,
+        )
+        sums = {
+            round(sum(c), 9)
+            for n in range(1, max_panels + 1)
+            for c in itertools.combinations_with_replacement(self.panel_lengths_m, n)
+        }
         self.candidates_m = np.array(sorted(sums))
         self.candidates_m.setflags(write=False)
 
@@ -301,8 +322,15 @@ class MapMatcher(_DeadReckoner):
         self._gate_max = 0.4 * float(np.min(np.diff(jp)))
         self._jp.setflags(write=False)
         self._ids.setflags(write=False)
-        super().__init__(panel_lengths_m, offset_m, initial_position_m, t0_s,
-                         initial_speed_mps, joint_positions_m, joint_ids)
+        super().__init__(
+            panel_lengths_m,
+            offset_m,
+            initial_position_m,
+            t0_s,
+            initial_speed_mps,
+            joint_positions_m,
+            joint_ids,
+        )
 
     def _reset(self) -> None:
         super()._reset()
@@ -375,11 +403,21 @@ class MapMatcher(_DeadReckoner):
             # (only from below the speed that can stop within two panels at a_max, with the
             # rate taken over at least 0.1 s: a garbled passage gives events a few µs apart)
             d_stop = d
-            if (not first and np.isfinite(st[14]) and np.isfinite(vprev) and np.isfinite(v2)
-                    and tprev - st[13] >= 0.1 and abs(vprev) < _STOP_FROM_MPS):
+            if (
+                not first
+                and np.isfinite(st[14])
+                and np.isfinite(vprev)
+                and np.isfinite(v2)
+                and tprev - st[13] >= 0.1
+                and abs(vprev) < _STOP_FROM_MPS
+            ):
                 a1 = (vprev - st[14]) / (tprev - st[13])
-                if a1 * vprev < 0 and abs(a1) > 0.2 and abs(vprev / a1) < t[k] - tprev \
-                        and vprev * v2 >= 0:
+                if (
+                    a1 * vprev < 0
+                    and abs(a1) > 0.2
+                    and abs(vprev / a1) < t[k] - tprev
+                    and vprev * v2 >= 0
+                ):
                     d_stop = float(np.sign(vprev + v2)) * (vprev * vprev + v2 * v2) / (2 * abs(a1))
                     st[16] = 1.0
             st[15] += d_stop
@@ -441,7 +479,7 @@ class MapMatcher(_DeadReckoner):
                         st[5] = 0.0
                         keep = int(min(self.relock_after, self.buffer_events))
                         nb = int(min(self._state["n_buf"][0], self.buffer_events))
-                        buf[:keep] = buf[nb - keep:nb].copy()
+                        buf[:keep] = buf[nb - keep : nb].copy()
                         buf[keep:] = np.nan
                         self._state["n_buf"][0] = keep
             st[0] = t[k]

@@ -174,9 +174,14 @@ class SimulatedRun:
 
 
 def make_line(
-    line: LineConfig, length_m: float, rng: np.random.Generator, *,
-    width_mm: tuple[float, float] = (10.0, 40.0), max_step_mm: float = 1.0,
-    stagger_fraction: float = 0.5, weights: list[float] | None = None,
+    line: LineConfig,
+    length_m: float,
+    rng: np.random.Generator,
+    *,
+    width_mm: tuple[float, float] = (10.0, 40.0),
+    max_step_mm: float = 1.0,
+    stagger_fraction: float = 0.5,
+    weights: list[float] | None = None,
 ) -> dict[str, np.ndarray]:
     """Random joint table of a line: ``joint``, ``position_m``, ``width_mm``, ``step_mm``,
     ``side`` (0 = left, 1 = right), sorted by position.
@@ -208,8 +213,9 @@ def make_line(
             cols["side"].append(side)
             height = new_height
     order = np.argsort(np.asarray(cols["position_m"]), kind="stable")
-    out: dict[str, np.ndarray] = {k: np.asarray(v, dtype=np.float64)[order]
-                                  for k, v in cols.items()}
+    out: dict[str, np.ndarray] = {
+        k: np.asarray(v, dtype=np.float64)[order] for k, v in cols.items()
+    }
     out["side"] = out["side"].astype(np.int8)
     out = {"joint": np.arange(len(order), dtype=np.int64), **out}
     return out
@@ -258,8 +264,13 @@ def speed_profile(sc: ShortStatorScenario, fs: float) -> tuple[np.ndarray, np.nd
 
 
 def _bumps(
-    x: np.ndarray, speed: np.ndarray, jpos: np.ndarray, jwidth: np.ndarray,
-    jstep_level: np.ndarray, footprint_mm: float, amp_scale: np.ndarray | None = None,
+    x: np.ndarray,
+    speed: np.ndarray,
+    jpos: np.ndarray,
+    jwidth: np.ndarray,
+    jstep_level: np.ndarray,
+    footprint_mm: float,
+    amp_scale: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Joint bump [mm] and surface level [mm] seen by a probe at positions ``x`` [m]."""
     n = len(x)
@@ -307,15 +318,20 @@ def simulate_shortstator(
         raise InputError(f"points {bad} do not exist (vehicle has 1..{n_points_all})")
     for f in sc.faults:
         if f.point not in points or f.probe > len(gs.probe_offsets_mm):
-            raise InputError(f"fault {f}: point not recorded or probe > "
-                             f"{len(gs.probe_offsets_mm)}")
+            raise InputError(f"fault {f}: point not recorded or probe > {len(gs.probe_offsets_mm)}")
     if sc.joint_map is not None:
         joints = {k: np.asarray(v) for k, v in sc.joint_map.items()}
         joints["side"] = np.asarray(joints["side"]).astype(np.int8)
     else:
-        joints = make_line(line, sc.line_length_m, rng, width_mm=sc.joint_width_mm,
-                           max_step_mm=sc.max_step_mm, stagger_fraction=sc.stagger_fraction,
-                           weights=sc.panel_weights)
+        joints = make_line(
+            line,
+            sc.line_length_m,
+            rng,
+            width_mm=sc.joint_width_mm,
+            max_step_mm=sc.max_step_mm,
+            stagger_fraction=sc.stagger_fraction,
+            weights=sc.panel_weights,
+        )
     # the harder-variant options draw from their own stream: seeded runs without them are
     # unchanged
     rng2 = np.random.default_rng([sc.seed, 2])
@@ -325,7 +341,8 @@ def simulate_shortstator(
     spurious: dict[str, np.ndarray] = {
         "position_m": np.sort(rng2.uniform(0.0, sc.line_length_m, n_sp)),
         "side": rng2.integers(0, 2, n_sp).astype(np.int8),
-        "amp_scale": rng2.uniform(10.0, 14.0, n_sp) / 11.0}
+        "amp_scale": rng2.uniform(10.0, 14.0, n_sp) / 11.0,
+    }
     t, v = speed_profile(sc, fs)
     if len(t) < 2:
         raise InputError("scenario is shorter than two samples")
@@ -355,15 +372,24 @@ def simulate_shortstator(
         sorder = np.argsort(spos)
         spos, samp = spos[sorder], spurious["amp_scale"][ssel][sorder]
         true_offs = offsets_m + rng2.normal(0.0, sc.spacing_tol_mm / 1000.0, len(offsets_m))
-        gains = 1.0 + rng2.uniform(-sc.probe_gain_spread, sc.probe_gain_spread,
-                                   len(offsets_m))
+        gains = 1.0 + rng2.uniform(-sc.probe_gain_spread, sc.probe_gain_spread, len(offsets_m))
         bumps, surf = [], []
         for off in true_offs:
             xj = x - lp.offset_m - off
             b, lev = _bumps(xj, v, jpos, jw, levels, gs.footprint_mm, vis)
             if len(spos):
-                b = b + _bumps(xj, v, spos, np.full(len(spos), 15.0),
-                               np.zeros(len(spos) + 1), gs.footprint_mm, samp)[0]
+                b = (
+                    b
+                    + _bumps(
+                        xj,
+                        v,
+                        spos,
+                        np.full(len(spos), 15.0),
+                        np.zeros(len(spos) + 1),
+                        gs.footprint_mm,
+                        samp,
+                    )[0]
+                )
             bumps.append(b)
             surf.append(lev)
         bump_arr, surf_arr = np.array(bumps), np.array(surf)
@@ -372,8 +398,7 @@ def simulate_shortstator(
         else:
             freqs = rng.uniform(0.5, 4.0, 3)
             phases = rng.uniform(0, 2 * np.pi, 3)
-            fluct = sum(np.sin(2 * np.pi * f * t + ph) for f, ph in zip(freqs, phases,
-                                                                         strict=True))
+            fluct = sum(np.sin(2 * np.pi * f * t + ph) for f, ph in zip(freqs, phases, strict=True))
             setpoint = 8.4 + 0.45 * fluct
             seen = surf_arr.mean(axis=0) + 0.25 * bump_arr.mean(axis=0)
             reaction, _ = lfilter([ctrl], [1.0, ctrl - 1.0], seen - seen[0], zi=[0.0])
@@ -402,7 +427,7 @@ def simulate_shortstator(
                     while k < len(t):
                         k += int(rng.exponential(0.2) * fs) + 1
                         length = int(rng.uniform(0.002, 0.020) * fs) + 1
-                        mask[k:k + length] = True
+                        mask[k : k + length] = True
                         k += length
                     reading = np.where(mask, 0.0, reading)
             reading = np.clip(reading, gs.range_min_mm, gs.range_max_mm)
@@ -410,6 +435,10 @@ def simulate_shortstator(
             columns[f"point{p}_gap{j + 1}"] = reading.astype(np.float32)
     columns["truth_position_m"] = x
     columns["truth_speed_mps"] = v
-    rec = Recording(columns, vehicle_toml=to_toml_text(vehicle), line_toml=to_toml_text(line),
-                    kind="shortstator")
+    rec = Recording(
+        columns,
+        vehicle_toml=to_toml_text(vehicle),
+        line_toml=to_toml_text(line),
+        kind="shortstator",
+    )
     return SimulatedRun(rec, joints, sc, points, spurious)

@@ -65,10 +65,29 @@ from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["EVENT_FIELDS", "PairSpeedEstimator", "choose_pair"]
 
-_FAULT_WORDS = {1: "dead", 2: "stuck", 3: "noisy", 4: "drifting", 5: "dropouts",
-                6: "no crossing", 7: "inconsistent", 8: "marked faulty"}
-EVENT_FIELDS = ("t", "joint", "speed_mps", "width_mm", "step_mm", "probes", "status",
-                "direction", "n_crossings", "accel_mps2", "t_emit")
+_FAULT_WORDS = {
+    1: "dead",
+    2: "stuck",
+    3: "noisy",
+    4: "drifting",
+    5: "dropouts",
+    6: "no crossing",
+    7: "inconsistent",
+    8: "marked faulty",
+}
+EVENT_FIELDS = (
+    "t",
+    "joint",
+    "speed_mps",
+    "width_mm",
+    "step_mm",
+    "probes",
+    "status",
+    "direction",
+    "n_crossings",
+    "accel_mps2",
+    "t_emit",
+)
 _STEP_BUF = 64
 
 
@@ -96,8 +115,7 @@ def choose_pair(faulty: set[int], n_probes: int = 4) -> tuple[tuple[int, int] | 
         return (3, 4), "degraded"
     if f <= {3, 4}:
         return (1, 2), "degraded"
-    open_cases = {frozenset({1, 4}): (2, 3), frozenset({2, 3}): (1, 4),
-                  frozenset({2, 4}): (1, 3)}
+    open_cases = {frozenset({1, 4}): (2, 3), frozenset({2, 3}): (1, 4), frozenset({2, 4}): (1, 3)}
     return open_cases[f], "degraded (open case)"
 
 
@@ -144,8 +162,10 @@ class PairSpeedEstimator(Stage):
     ) -> None:
         offs = np.asarray(probe_offsets_mm, dtype=np.float64)
         if offs.ndim != 1 or len(offs) < 2 or np.any(np.diff(offs) <= 0):
-            raise InputError(f"probe_offsets_mm={probe_offsets_mm!r} must be >= 2 strictly "
-                             "increasing positions [mm]")
+            raise InputError(
+                f"probe_offsets_mm={probe_offsets_mm!r} must be >= 2 strictly "
+                "increasing positions [mm]"
+            )
         self.probe_offsets_mm = tuple(float(o) for o in offs)
         self.footprint_mm = footprint_mm
         self.sample_rate_hz = sample_rate_hz
@@ -285,8 +305,9 @@ class PairSpeedEstimator(Stage):
         t_event = float(g[a, 0] - self._x[a] / speed)
         return speed, t_event, [a, b], f"{a + 1}-{b + 1}", rule, np.nan
 
-    def _close(self, out: dict[str, list[object]], at_end: bool = False,
-               t_emit: float = np.nan) -> None:
+    def _close(
+        self, out: dict[str, list[object]], at_end: bool = False, t_emit: float = np.nan
+    ) -> None:
         st = self._state
         g = st["grp"]
         have = [j for j in range(self.n_probes) if np.isfinite(g[j, 0])]
@@ -324,6 +345,7 @@ class PairSpeedEstimator(Stage):
             direction = 1 if order[-1] > order[0] else -1
         else:
             direction = int(st["count"][1]) - 1
+
         def logical(j: int) -> int:
             return j + 1 if direction >= 0 else p - j
 
@@ -352,8 +374,11 @@ class PairSpeedEstimator(Stage):
                 step = float(row[3])
         if rule is None:
             names = ", ".join(f"{logical(j)}" for j in sorted(reason, key=logical))
-            status = (f"fault: logical probes {names} faulty; speed stopped (alarm)"
-                      if direction != 0 else "fault: direction unknown; speed stopped (alarm)")
+            status = (
+                f"fault: logical probes {names} faulty; speed stopped (alarm)"
+                if direction != 0
+                else "fault: direction unknown; speed stopped (alarm)"
+            )
         elif not reason:
             status = "ok"
         else:
@@ -381,8 +406,9 @@ class PairSpeedEstimator(Stage):
         """Process one block of crossing and step events (see class docstring)."""
         if len(arrays) != 12:
             raise InputError(f"expected the 12 CrossingDetector outputs, got {len(arrays)}")
-        (probe, t_cross, peak, area, _dur, code, fmask, t_emit,
-         step_t, step_a, step_b, step_mm) = (np.asarray(a) for a in arrays)
+        (probe, t_cross, peak, area, _dur, code, fmask, t_emit, step_t, step_a, step_b, step_mm) = (
+            np.asarray(a) for a in arrays
+        )
         st = self._state
         out: dict[str, list[object]] = {k: [] for k in EVENT_FIELDS}
         # merge the two event streams in emission order (steps first on ties)

@@ -56,8 +56,9 @@ from maglev_spd.shortstator.speed import PairSpeedEstimator
 __all__ = ["LsqSpeedEstimator", "fit_crossings"]
 
 
-def fit_crossings(x: np.ndarray, t: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray,
-                                                                     np.ndarray]:
+def fit_crossings(
+    x: np.ndarray, t: np.ndarray, order: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Least-squares ``t = Σ c_k x^k`` (k ≤ order); returns coefficients, residuals [s] and
     leverages (diagonal of the hat matrix).
 
@@ -131,24 +132,27 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         max_accel_mps2: float = 2.0,
         use_fault_marks: bool = True,
     ) -> None:
-        for name, val in (("residual_floor_mm", residual_floor_mm), ("residual_k", residual_k),
-                          ("max_accel_mps2", max_accel_mps2)):
+        for name, val in (
+            ("residual_floor_mm", residual_floor_mm),
+            ("residual_k", residual_k),
+            ("max_accel_mps2", max_accel_mps2),
+        ):
             if not val > 0:
                 raise InputError(f"{name}={val!r} must be > 0")
         self.residual_floor_mm = residual_floor_mm
         self.residual_k = residual_k
         self.max_accel_mps2 = max_accel_mps2
         self.use_fault_marks = use_fault_marks
-        super().__init__(probe_offsets_mm, footprint_mm, sample_rate_hz, off_mm, max_group_s,
-                         t0_s)
+        super().__init__(probe_offsets_mm, footprint_mm, sample_rate_hz, off_mm, max_group_s, t0_s)
 
     def _extra_state(self) -> dict[str, np.ndarray]:
         # running mean square of accepted studentized residuals [mm²]
         return {"res_ms": np.full(1, (self.residual_floor_mm / self.residual_k) ** 2)}
 
     def _tol_mm(self) -> float:
-        return max(self.residual_floor_mm,
-                   self.residual_k * float(np.sqrt(self._state["res_ms"][0])))
+        return max(
+            self.residual_floor_mm, self.residual_k * float(np.sqrt(self._state["res_ms"][0]))
+        )
 
     def _estimate(
         self, have: list[int], reason: dict[int, int], direction: int
@@ -180,14 +184,16 @@ class LsqSpeedEstimator(PairSpeedEstimator):
             if n >= 4:
                 ca, ra, ha = _accel_fit(x, tt)
                 stud2 = np.abs(ra) * 1000.0 / np.sqrt(np.maximum(1.0 - ha, 1e-12))
-                if (np.isfinite(ca[1]) and stud2.max() <= tol
-                        and abs(ca[2]) <= self.max_accel_mps2):
-                    return self._result(ca, used, "degraded" if reason else rule, ca[2], ra,
-                                        direct=True)
+                if np.isfinite(ca[1]) and stud2.max() <= tol and abs(ca[2]) <= self.max_accel_mps2:
+                    return self._result(
+                        ca, used, "degraded" if reason else rule, ca[2], ra, direct=True
+                    )
                 # the probe whose removal leaves the most consistent line (smallest
                 # residual sum of squares of the others: the externally studentized choice)
-                rss = [float(np.sum(fit_crossings(np.delete(x, i), np.delete(tt, i), 1)[1] ** 2))
-                       for i in range(n)]
+                rss = [
+                    float(np.sum(fit_crossings(np.delete(x, i), np.delete(tt, i), 1)[1] ** 2))
+                    for i in range(n)
+                ]
                 worst = int(np.argmin(rss))
                 reason[used[worst]] = 7
                 used.pop(worst)
@@ -195,15 +201,21 @@ class LsqSpeedEstimator(PairSpeedEstimator):
             # three probes, not on a line: the exact quadratic if its acceleration is plausible
             ca, _, _ = _accel_fit(x, tt)
             if np.isfinite(ca[1]) and abs(ca[2]) <= self.max_accel_mps2:
-                return self._result(ca, used, "degraded (acceleration unchecked)", ca[2], None,
-                                    direct=True)
+                return self._result(
+                    ca, used, "degraded (acceleration unchecked)", ca[2], None, direct=True
+                )
             for j in used:
                 reason.setdefault(j, 7)
             return nan, t_first, [], "", None, nan
 
     def _result(
-        self, coef: np.ndarray, used: list[int], rule: str, accel: float,
-        res_m: np.ndarray | None, direct: bool = False,
+        self,
+        coef: np.ndarray,
+        used: list[int],
+        rule: str,
+        accel: float,
+        res_m: np.ndarray | None,
+        direct: bool = False,
     ) -> tuple[float, float, list[int], str, str | None, float]:
         if res_m is not None and len(res_m) > 2:
             # running RMS of the accepted residuals (dof-corrected) [mm²], weight 1/20
