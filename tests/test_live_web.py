@@ -35,8 +35,9 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 #: A value sent on the bus must be on the page within this [s] (20 Hz updates + 10 ms
-#: blocks + 20 ms hold give about 0.1 s; the margin is for a loaded CI machine).
-PAGE_LATENCY_S = 1.0
+#: blocks + 20 ms hold give about 0.1 s; the margin is for a loaded CI machine: at 1 s the
+#: test failed once with four CPU-bound processes on the two cores).
+PAGE_LATENCY_S = 2.0
 V = VehicleConfig()
 L = LineConfig()
 
