@@ -15,8 +15,16 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from maglev_spd.config import (
+    LineConfig,
+    VehicleConfig,
+    line_from_toml_text,
+    load_line,
+    load_vehicle,
+    vehicle_from_toml_text,
+)
 from maglev_spd.errors import SpdError
-from maglev_spd.recording import read_recording, summarize
+from maglev_spd.recording import Recording, read_recording, summarize
 
 app = typer.Typer(
     name="maglev-spd",
@@ -36,6 +44,27 @@ app.add_typer(simulate_app, name="simulate")
 
 console = Console()
 err_console = Console(stderr=True)
+
+
+def recording_configs(
+    rec: Recording, vehicle: Path | None, line: Path | None
+) -> tuple[VehicleConfig, LineConfig]:
+    """The configs a command uses: files given as options, else the recording's embedded
+    TOML, else the defaults."""
+    src = rec.path or "<recording>"
+    if vehicle is not None:
+        v = load_vehicle(vehicle)
+    elif rec.vehicle_toml:
+        v = vehicle_from_toml_text(rec.vehicle_toml, f"{src} (embedded vehicle.toml)")
+    else:
+        v = VehicleConfig()
+    if line is not None:
+        ln = load_line(line)
+    elif rec.line_toml:
+        ln = line_from_toml_text(rec.line_toml, f"{src} (embedded line.toml)")
+    else:
+        ln = LineConfig()
+    return v, ln
 
 
 @app.command()

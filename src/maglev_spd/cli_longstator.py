@@ -12,14 +12,11 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from maglev_spd.cli import app, console, simulate_app
+from maglev_spd.cli import app, console, recording_configs, simulate_app
 from maglev_spd.config import (
-    LineConfig,
     VehicleConfig,
-    line_from_toml_text,
     load_line,
     load_vehicle,
-    vehicle_from_toml_text,
 )
 from maglev_spd.errors import ConfigError, RecordingError
 from maglev_spd.recording import (
@@ -43,25 +40,6 @@ ALGORITHM_HELP = (
 def events_path(out: Path) -> Path:
     """Where the events table of a switching result lives: ``OUT.events.<suffix>``."""
     return out.with_name(out.stem + ".events" + out.suffix)
-
-
-def configs_for(
-    rec: Recording, vehicle: Path | None, line: Path | None
-) -> tuple[VehicleConfig, LineConfig]:
-    """Embedded configuration of a recording, overridden by files given on the command line."""
-    if vehicle is not None:
-        v = load_vehicle(vehicle)
-    elif rec.vehicle_toml:
-        v = vehicle_from_toml_text(rec.vehicle_toml, f"{rec.path} (embedded vehicle.toml)")
-    else:
-        v = VehicleConfig()
-    if line is not None:
-        ln = load_line(line)
-    elif rec.line_toml:
-        ln = line_from_toml_text(rec.line_toml, f"{rec.path} (embedded line.toml)")
-    else:
-        ln = LineConfig()
-    return v, ln
 
 
 def progress_bar() -> Progress:
@@ -150,7 +128,7 @@ def switch(
 
     rec = read_recording(recording)
     check_longstator(rec)
-    v, _ = configs_for(rec, vehicle, line)
+    v, _ = recording_configs(rec, vehicle, line)
     if algorithm is not None and algorithm not in ALGORITHMS:
         raise ConfigError(f"--algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
     name = algorithm or v.switching.algorithm
@@ -311,7 +289,7 @@ def evaluate(
         raise RecordingError(
             "not a switching result (no phase_unwrapped_deg column)", path=str(result)
         )
-    v, _ = configs_for(rec, None, None)
+    v, _ = recording_configs(rec, None, None)
     m = evaluate_switching(
         columns,
         _read_events(result),
@@ -444,7 +422,7 @@ def report(
         _report_shortstator(rec, recording, events, out_dir, vehicle)
         return
     check_longstator(rec)
-    v, _ = configs_for(rec, vehicle, None)
+    v, _ = recording_configs(rec, vehicle, None)
     with console.status("drawing figures ..."):
         paths = write_longstator_figures(rec.columns, v, out_dir)
     for p in paths:
@@ -454,13 +432,13 @@ def report(
 def _report_shortstator(
     rec: Recording, path: Path, events: Path | None, out_dir: Path, vehicle: Path | None
 ) -> None:
-    from maglev_spd.cli_shortstator import load_configs, read_events, run_gaps
+    from maglev_spd.cli_shortstator import read_events, run_gaps
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
 
     if events is not None:
         ev = read_events(events)
     else:
-        v, ln = load_configs(rec, vehicle, None)
+        v, ln = recording_configs(rec, vehicle, None)
         with console.status("running gaps ..."):
             ev = run_gaps(rec, v, ln)
     paths = write_gap_figures(rec.columns, ev, out_dir)

@@ -15,14 +15,12 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from maglev_spd.cli import app, console, main, simulate_app
+from maglev_spd.cli import app, console, main, recording_configs, simulate_app
 from maglev_spd.config import (
     LineConfig,
     VehicleConfig,
-    line_from_toml_text,
     load_line,
     load_vehicle,
-    vehicle_from_toml_text,
 )
 from maglev_spd.errors import InputError, RecordingError
 from maglev_spd.recording import (
@@ -38,7 +36,7 @@ from maglev_spd.shortstator.joint_table import (
     write_joint_table,
 )
 
-__all__ = ["gap_channels", "load_configs", "parse_fault", "read_events", "run_fusion", "run_gaps"]
+__all__ = ["gap_channels", "parse_fault", "read_events", "run_fusion", "run_gaps"]
 
 
 def parse_fault(spec: str) -> Any:
@@ -62,28 +60,6 @@ def parse_fault(spec: str) -> Any:
     if value not in ("zero", "max"):
         raise InputError(f"--fault {spec!r}: last field must be 'zero' or 'max'")
     return ProbeFault(point, probe, parts[2], onset, value)  # type: ignore[arg-type]
-
-
-def load_configs(
-    rec: Recording, vehicle: Path | None, line: Path | None
-) -> tuple[VehicleConfig, LineConfig]:
-    """Configs from the options, else the recording's embedded TOML, else the defaults."""
-    src = rec.path or "<recording>"
-    v = (
-        load_vehicle(vehicle)
-        if vehicle is not None
-        else vehicle_from_toml_text(rec.vehicle_toml, f"{src} (embedded vehicle.toml)")
-        if rec.vehicle_toml
-        else VehicleConfig()
-    )
-    ln = (
-        load_line(line)
-        if line is not None
-        else line_from_toml_text(rec.line_toml, f"{src} (embedded line.toml)")
-        if rec.line_toml
-        else LineConfig()
-    )
-    return v, ln
 
 
 def gap_channels(rec: Recording, vehicle: VehicleConfig) -> dict[int, list[np.ndarray]]:
@@ -322,7 +298,7 @@ def gaps_cmd(
 ) -> None:
     """Speed, position, joint width and height step at every joint (paper B and beyond)."""
     rec = read_recording(rec_path)
-    v, ln = load_configs(rec, vehicle, line)
+    v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
     with console.status("processing"):
         ev = run_gaps(
@@ -395,7 +371,7 @@ def fuse_cmd(
 ) -> None:
     """Train-level track: position, speed, acceleration and their std at a fixed rate."""
     rec = read_recording(rec_path)
-    v, ln = load_configs(rec, vehicle, line)
+    v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
     with console.status("processing"):
         ev = run_gaps(
@@ -432,7 +408,7 @@ def evaluate_gaps_cmd(
     from maglev_spd.evaluation.shortstator import evaluate_gaps
 
     rec = read_recording(rec_path)
-    v, _ = load_configs(rec, vehicle, line)
+    v, _ = recording_configs(rec, vehicle, line)
     jt = _truth_and_joints(rec, rec_path, joints)
     ev = read_events(events)
     m = evaluate_gaps(ev, rec.columns, jt, v, points=sorted(shortstator_channels(rec)))
