@@ -98,12 +98,13 @@ def _vote_kernel(
     [6:8] corrections, [8:10] agreement runs, [10] coast run, [11] mutual agreement run,
     [12] direction of travel (+1 forward: sensor 1 leads, -1 reverse), [13:15] sample
     index at which each sensor was last masked, [15] track updates from agreeing sensors
-    (the prediction is a reference only after ``_WARMUP_SAMPLES`` of them).
+    (the prediction is a reference only after ``_WARMUP_SAMPLES`` of them), [16] sample
+    index of the first of them.
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
-    where each was last
-    masked [deg]. ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
+    where each was last masked [deg], [7] the first agreeing measurement [deg].
+    ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
     for s in range(u1.shape[0]):
@@ -244,9 +245,16 @@ def _vote_kernel(
         sf[0] = pred + gain * resid
         if gain > 0.0:
             if agree and st[15] < _WARMUP_SAMPLES:
+                # acquire the initial speed as the mean slope since the first agreeing
+                # sample, before the acceleration limit applies (a sensor's phase ripples
+                # within a period, so a fast tracker would end its warm-up on a ripple)
+                if st[15] == 0:
+                    sf[7] = meas
+                    st[16] = n
                 st[15] += 1
-                # acquire the initial speed quickly, before the acceleration limit applies
-                sf[1] += 0.3 * resid
+                if n > st[16]:
+                    sf[1] = (meas - sf[7]) / (n - st[16])
+                sf[0] = meas
             else:
                 sf[1] += min(max(beta * resid, -dv_max), dv_max)
         alarm = active == 0
@@ -361,7 +369,7 @@ class VotingSwitcher(Stage):
     def _reset(self) -> None:
         for c in self._conv:
             c.reset()
-        self._state = {"st": np.zeros(16, np.int64), "sf": np.zeros(7)}
+        self._state = {"st": np.zeros(17, np.int64), "sf": np.zeros(8)}
 
     def snapshot(self) -> dict[str, np.ndarray]:
         snap = {k: v.copy() for k, v in self._state.items()}
