@@ -29,11 +29,12 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   ``readmit_samples`` in a row.
 - When neither sensor is consistent the output coasts on the prediction (event ``coast``)
   and both are masked; a sensor that agrees with the prediction for ``confirm_samples``
-  ends the coast. ``alarm`` is raised only when the coast lasts longer than
-  ``max_coast_samples`` — so a one-sample EMI burst on both sensors gives no alarm, a real
-  double failure does; after such a long coast the prediction is no longer trusted as a
-  reference, and the two sensors are re-admitted together only once they agree with each
-  other for ``readmit_samples`` (the alarm stays up until then).
+  ends the coast — the prediction never changes a count. Two sensors that agree with each
+  other for ``confirm_samples`` overrule the prediction (it drifted): they are re-admitted
+  as they are and the track learns the speed again. ``alarm`` is raised only when the
+  coast lasts longer than ``max_coast_samples`` — so a one-sample EMI burst on both sensors
+  gives no alarm, a real double failure does; after such a long coast the sensors must
+  agree with each other for ``readmit_samples`` (the alarm stays up until then).
 
 Standstill, reversal and stopping in a gap's influence zone need no special case: the
 prediction follows the output, and a sensor standing in a gap stays masked until it agrees.
@@ -197,15 +198,16 @@ def _vote_kernel(
         # against the prediction during a short coast (confirm samples), or - after a long
         # coast, when the prediction is no longer a reference - both together once they
         # agree with each other (no count correction, the alarm stays up until then)
-        if st[10] <= max_coast:
-            need = readmit if chosen != 0 else confirm
+        if chosen != 0:
+            st[11] = 0
+            # against the output: count re-synchronised by whole periods
             for i in range(2):
                 if st[4 + i] == 1:
                     diff = y - r[i]
                     delta = int(np.round(diff / 60.0))
                     if abs(diff - 60.0 * delta) < tol:
                         st[8 + i] += 1
-                        if st[8 + i] >= need:
+                        if st[8 + i] >= readmit:
                             if delta != 0 or n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
                                 # a lost count or a long mask: that was a gap zone
                                 sf[3 + i] = sf[5 + i]
@@ -216,17 +218,29 @@ def _vote_kernel(
                             _emit(ev, n_ev, n, 7, i + 1, 0)
                     else:
                         st[8 + i] = 0
-        elif st[4] == 1 and st[5] == 1:
+        else:
+            # coasting: the prediction may end a short coast, but never changes a count; two
+            # sensors that agree with each other overrule the prediction (it drifted) - they
+            # are re-admitted as they are and the track restarts from them
+            for i in range(2):
+                if st[4 + i] == 1:
+                    if st[10] <= max_coast and abs(pred - r[i]) < tol:
+                        st[8 + i] += 1
+                        if st[8 + i] >= confirm:
+                            st[4 + i] = 0
+                            _emit(ev, n_ev, n, 7, i + 1, 0)
+                    else:
+                        st[8 + i] = 0
             if abs(r1 - r2) < tol:
                 st[11] += 1
-                if st[11] >= readmit:
+                need = confirm if st[10] <= max_coast else readmit
+                if st[11] >= need and (st[4] == 1 or st[5] == 1):
                     st[4] = 0
                     st[5] = 0
-                    st[11] = 0
                     st[10] = 0
+                    st[15] = 0  # learn the speed again before trusting the prediction
                     active = 1
                     y = r1
-                    sf[0] = r1 - sf[1]
                     pred = r1
                     _emit(ev, n_ev, n, 8, 0, 0)
             else:
