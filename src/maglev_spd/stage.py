@@ -61,17 +61,33 @@ class Stage(ABC):
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block; returns per-sample and event outputs."""
 
+    def _substages(self) -> dict[str, Stage]:
+        """The stages this one is built from, by name; their state is part of its
+        snapshot and they are reset with it. Composite stages override this."""
+        return {}
+
     def reset(self) -> None:
         """Forget all history: the next block is processed as if it were the first."""
+        for sub in self._substages().values():
+            sub.reset()
         self._reset()
 
     def snapshot(self) -> dict[str, np.ndarray]:
-        """A copy of the running state (restore it with :meth:`restore`)."""
-        return {k: np.array(v, copy=True) for k, v in self._state.items()}
+        """A copy of the running state, sub-stages' under ``name.`` (see :meth:`restore`)."""
+        snap = {k: np.array(v, copy=True) for k, v in self._state.items()}
+        for name, sub in self._substages().items():
+            snap.update({f"{name}.{k}": v for k, v in sub.snapshot().items()})
+        return snap
 
     def restore(self, snapshot: dict[str, np.ndarray]) -> None:
         """Continue from a state taken with :meth:`snapshot`."""
-        self._state = {k: np.array(v, copy=True) for k, v in snapshot.items()}
+        subs = self._substages()
+        self._state = {
+            k: np.array(v, copy=True) for k, v in snapshot.items() if k.split(".", 1)[0] not in subs
+        }
+        for name, sub in subs.items():
+            pre = name + "."
+            sub.restore({k[len(pre) :]: v for k, v in snapshot.items() if k.startswith(pre)})
 
     def _get_params(self) -> dict[str, Any]:
         sig = inspect.signature(type(self).__init__)

@@ -78,15 +78,11 @@ class PredictionDetector(GapDetector):
         self._predictor = NlmsPredictor(order=order, eps=eps)
         super().__init__()
 
+    def _substages(self) -> dict[str, Stage]:
+        return {"nlms": self._predictor}
+
     def _reset(self) -> None:
-        self._predictor.reset()
         self._state = {}
-
-    def snapshot(self) -> dict[str, np.ndarray]:
-        return {f"nlms.{k}": v for k, v in self._predictor.snapshot().items()}
-
-    def restore(self, snapshot: dict[str, np.ndarray]) -> None:
-        self._predictor.restore({k[5:]: v for k, v in snapshot.items()})
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         x = self._check(arrays)
@@ -139,19 +135,11 @@ class FullDetector(GapDetector):
         self.latency_samples = self._swt.latency_samples
         super().__init__()
 
+    def _substages(self) -> dict[str, Stage]:
+        return {"swt": self._swt, "nlms": self._predictor}
+
     def _reset(self) -> None:
-        self._swt.reset()
-        self._predictor.reset()
         self._state = {}
-
-    def snapshot(self) -> dict[str, np.ndarray]:
-        snap = {f"swt.{k}": v for k, v in self._swt.snapshot().items()}
-        snap.update({f"nlms.{k}": v for k, v in self._predictor.snapshot().items()})
-        return snap
-
-    def restore(self, snapshot: dict[str, np.ndarray]) -> None:
-        self._swt.restore({k[4:]: v for k, v in snapshot.items() if k.startswith("swt.")})
-        self._predictor.restore({k[5:]: v for k, v in snapshot.items() if k.startswith("nlms.")})
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         x = self._check(arrays)
@@ -194,15 +182,11 @@ class SimplifiedDetector(GapDetector):
         self.latency_samples = int((1.0 - c) * self._swt.latency_samples)
         super().__init__()
 
+    def _substages(self) -> dict[str, Stage]:
+        return {"swt": self._swt}
+
     def _reset(self) -> None:
-        self._swt.reset()
         self._state = {}
-
-    def snapshot(self) -> dict[str, np.ndarray]:
-        return self._swt.snapshot()
-
-    def restore(self, snapshot: dict[str, np.ndarray]) -> None:
-        self._swt.restore(snapshot)
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         x = self._check(arrays)

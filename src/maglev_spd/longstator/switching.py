@@ -263,32 +263,16 @@ class PaperSwitcher(Stage):
         self.latency_samples = self._det[0].latency_samples
         super().__init__()
 
+    def _substages(self) -> dict[str, Stage]:
+        return {
+            "conv0": self._conv[0],
+            "conv1": self._conv[1],
+            "det0": self._det[0],
+            "det1": self._det[1],
+        }
+
     def _reset(self) -> None:
-        for stage in (*self._conv, *self._det):
-            stage.reset()
         self._state = {"st": np.zeros(14, np.int64), "st_out": np.zeros(1)}
-
-    def snapshot(self) -> dict[str, np.ndarray]:
-        snap = {k: v.copy() for k, v in self._state.items()}
-        for name, stage in (
-            ("conv0", self._conv[0]),
-            ("conv1", self._conv[1]),
-            ("det0", self._det[0]),
-            ("det1", self._det[1]),
-        ):
-            snap.update({f"{name}.{k}": v for k, v in stage.snapshot().items()})
-        return snap
-
-    def restore(self, snapshot: dict[str, np.ndarray]) -> None:
-        self._state = {k: snapshot[k].copy() for k in ("st", "st_out")}
-        for name, stage in (
-            ("conv0", self._conv[0]),
-            ("conv1", self._conv[1]),
-            ("det0", self._det[0]),
-            ("det1", self._det[1]),
-        ):
-            pre = name + "."
-            stage.restore({k[len(pre) :]: v for k, v in snapshot.items() if k.startswith(pre)})
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""

@@ -380,22 +380,11 @@ class VotingSwitcher(Stage):
         ]
         super().__init__()
 
+    def _substages(self) -> dict[str, Stage]:
+        return {"conv0": self._conv[0], "conv1": self._conv[1]}
+
     def _reset(self) -> None:
-        for c in self._conv:
-            c.reset()
         self._state = {"st": np.zeros(17, np.int64), "sf": np.zeros(8)}
-
-    def snapshot(self) -> dict[str, np.ndarray]:
-        snap = {k: v.copy() for k, v in self._state.items()}
-        for i, c in enumerate(self._conv):
-            snap.update({f"conv{i}.{k}": v for k, v in c.snapshot().items()})
-        return snap
-
-    def restore(self, snapshot: dict[str, np.ndarray]) -> None:
-        self._state = {k: snapshot[k].copy() for k in ("st", "sf")}
-        for i, c in enumerate(self._conv):
-            pre = f"conv{i}."
-            c.restore({k[len(pre) :]: v for k, v in snapshot.items() if k.startswith(pre)})
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""

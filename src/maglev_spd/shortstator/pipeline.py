@@ -169,20 +169,11 @@ class GapPointPipeline(Stage):
     def _stages(self) -> tuple[Stage, ...]:
         return (self._filter, self._faults, self._crossings, self._speed, self._position)
 
+    def _substages(self) -> dict[str, Stage]:
+        return {str(i): s for i, s in enumerate(self._stages)}
+
     def _reset(self) -> None:
-        for s in self._stages:
-            s.reset()
         self._state = {}
-
-    def snapshot(self) -> dict[str, np.ndarray]:
-        """Copies of every sub-stage's state."""
-        return {f"{i}.{k}": v for i, s in enumerate(self._stages) for k, v in s.snapshot().items()}
-
-    def restore(self, snapshot: dict[str, np.ndarray]) -> None:
-        """Restore every sub-stage from :meth:`snapshot`."""
-        for i, s in enumerate(self._stages):
-            prefix = f"{i}."
-            s.restore({k[len(prefix) :]: v for k, v in snapshot.items() if k.startswith(prefix)})
 
     def _finish(self, ev: Outputs) -> Outputs:
         pos = self._position.process(ev["t"], ev["speed_mps"])
