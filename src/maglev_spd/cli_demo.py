@@ -19,7 +19,7 @@ def longstator_demo(out_dir: Path) -> dict[str, dict[str, object]]:
     from maglev_spd.evaluation.longstator import evaluate_switching
     from maglev_spd.longstator.run import run_switching
     from maglev_spd.longstator.simulate import simulate_longstator
-    from maglev_spd.longstator.switching import switcher_from_config
+    from maglev_spd.longstator.switching import ALGORITHMS, switcher_from_config
     from maglev_spd.recording import write_recording, write_table
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -27,7 +27,7 @@ def longstator_demo(out_dir: Path) -> dict[str, dict[str, object]]:
     rec = simulate_longstator("constant", seed=0, vehicle=vehicle)
     write_recording(rec, out_dir / "longstator.parquet")
     rows: dict[str, dict[str, object]] = {}
-    for det in ("prediction", "full", "simplified", "voting"):
+    for det in ALGORITHMS:
         sw = switcher_from_config(vehicle.longstator, vehicle.switching, det)
         run = run_switching(rec.columns, sw, block_size=40)
         write_table(run.output, out_dir / f"switch_{det}.parquet")

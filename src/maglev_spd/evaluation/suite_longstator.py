@@ -14,7 +14,7 @@ from maglev_spd.config import VehicleConfig
 from maglev_spd.errors import ConfigError
 from maglev_spd.evaluation.longstator import evaluate_switching
 from maglev_spd.longstator.run import run_switching
-from maglev_spd.longstator.switching import switcher_from_config
+from maglev_spd.longstator.switching import ALGORITHMS, switcher_from_config
 from maglev_spd.recording import Recording
 
 __all__ = [
@@ -33,7 +33,6 @@ __all__ = [
 #: speed bands of the report [km/h]
 SPEED_BANDS_KMH = ((0.0, 5.0), (5.0, 10.0), (10.0, 15.0), (15.0, 21.0))
 
-DETECTOR_NAMES = ("prediction", "full", "simplified", "voting")
 #: name -> seeds per (scenario, noise level)
 SUITES = {"quick": 1, "standard": 6, "full": 40}
 
@@ -96,7 +95,7 @@ def simulate_case(case: Case, vehicle: VehicleConfig | None = None) -> Recording
 
 def run_case(
     case: Case,
-    detectors: Iterable[str] = DETECTOR_NAMES,
+    detectors: Iterable[str] = ALGORITHMS,
     vehicle: VehicleConfig | None = None,
 ) -> dict[str, dict]:
     """Simulate one case and score every algorithm on it (plus its crossing speed)."""
@@ -138,7 +137,7 @@ def run_suite(
                 progress(i + 1)
         return results
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(run_case, c, DETECTOR_NAMES, vehicle) for c in cases]
+        futures = [pool.submit(run_case, c, ALGORITHMS, vehicle) for c in cases]
         results = []
         for i, (c, f) in enumerate(zip(cases, futures, strict=True)):
             results.append((c, f.result()))
