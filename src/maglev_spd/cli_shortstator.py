@@ -26,6 +26,7 @@ from maglev_spd.errors import InputError, RecordingError
 from maglev_spd.recording import (
     Recording,
     read_recording,
+    read_table,
     shortstator_channels,
     write_recording,
     write_table,
@@ -145,13 +146,7 @@ def run_fusion(
 
 def read_events(path: Path) -> dict[str, np.ndarray]:
     """Read a joint-events table written by ``gaps``."""
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
-
-    if not path.exists():
-        raise RecordingError("events file does not exist", path=str(path))
-    table = pq.read_table(path) if path.suffix.lower() == ".parquet" else pacsv.read_csv(path)
-    cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
+    cols, _ = read_table(path, allow_text=True, allow_nan=True)
     for need in ("t", "point", "speed_mps", "position_m", "status"):
         if need not in cols:
             raise RecordingError("missing column", path=str(path), column=need)

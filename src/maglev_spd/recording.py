@@ -147,11 +147,13 @@ def write_recording(rec: Recording, path: str | Path) -> None:
 
 
 def read_table(
-    path: str | Path, *, allow_text: bool = False
+    path: str | Path, *, allow_text: bool = False, allow_nan: bool = False
 ) -> tuple[dict[str, np.ndarray], dict[bytes, bytes]]:
     """Read any ``.parquet``/``.csv`` table into numpy columns plus Parquet metadata.
 
-    Text columns are refused unless ``allow_text`` (events tables have a ``kind`` column).
+    Text columns are refused unless ``allow_text`` (events tables have a ``kind`` column);
+    empty/NaN values are refused unless ``allow_nan`` (float columns only: an alarm event
+    has no speed).
     """
     path = Path(path)
     if not path.exists():
@@ -176,7 +178,7 @@ def read_table(
     columns: dict[str, np.ndarray] = {}
     for name in table.column_names:
         col = table.column(name)
-        if col.null_count:
+        if col.null_count and not (allow_nan and pa.types.is_floating(col.type)):
             row = int(np.flatnonzero(col.is_null().to_numpy(zero_copy_only=False))[0])
             raise RecordingError("empty or NaN value", path=str(path), column=name, row=row)
         text = pa.types.is_string(col.type) or pa.types.is_large_string(col.type)
