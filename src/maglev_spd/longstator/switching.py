@@ -55,6 +55,7 @@ EVENT_KINDS = {
     8: "readmit-unreferenced",
     9: "masked",
     10: "coast",
+    11: "handover",
 }
 
 

@@ -67,6 +67,9 @@ __all__ = ["VotingSwitcher"]
 _WARMUP_SAMPLES = 50
 _EMI_MASK_SAMPLES = 5  # a mask lasting readmit + this is not a 1-2 sample EMI hit
 _SAME_GAP_DEG = 60.0  # the trailing sensor meets a gap within 1 period of 3τ behind
+_SAME_GAP_NEAR_DEG = 20.0  # ... and not more than this before its recorded zone
+_ONSET_SAMPLES = 24  # close agreement this long marks "before a zone"
+_READMIT_TRAVEL_DEG = 5.0  # re-admission after a gap zone needs this much travel (~7 mm)
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
 
 
@@ -100,11 +103,13 @@ def _vote_kernel(
     [12] direction of travel (+1 forward: sensor 1 leads, -1 reverse), [13:15] sample
     index at which each sensor was last masked, [15] track updates from agreeing sensors
     (the prediction is a reference only after ``_WARMUP_SAMPLES`` of them), [16] sample
-    index of the first of them.
+    index of the first of them, [17] run of close agreement (below ``tol_min``).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
-    where each was last masked [deg], [7] the first agreeing measurement [deg].
+    where each was last masked [deg], [7] the first agreeing measurement [deg], [8:10]
+    where each was re-admitted after that gap [deg]: the gap zone is [3+i, 8+i], [10] the
+    last place the two sensors agreed within tol/2 [deg].
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -116,9 +121,11 @@ def _vote_kernel(
             st[0] = 1
             st[1] = 1
             sf[0] = u1[s]  # so that the first prediction x + v is sensor 1's first value
+            sf[10] = u1[s]
             sf[1] = 0.0
             sf[2] = (0.5 * tol_min / k_sigma) ** 2
-            sf[3:7] = np.inf
+            sf[3:7] = np.inf  # no gap zone recorded yet: [3+i] = +inf, [8+i] = -inf
+            sf[8:10] = -np.inf
         r1 = u1[s] + 60.0 * st[6]
         r2 = u2[s] + 60.0 * (st[7] + spacing)
         r = (r1, r2)
@@ -136,26 +143,41 @@ def _vote_kernel(
         elif sf[1] < -_STANDSTILL_DEG:
             st[12] = -1
         lead = 1 if st[12] >= 0 else 2
+        # The sensor that can be entering a gap now: the leading one in the direction of
+        # travel (the trailing one enters only after the leading one has left, the zones do
+        # not overlap) - except where the gap that masked one sensor reaches the other one,
+        # 3 periods (spacing·60°) further on: r_2 is referred to sensor 1, so sensor 2 meets
+        # a gap at r = (where sensor 1 met it) + spacing·60°, in either direction.
+        # The window opens _SAME_GAP_NEAR_DEG before the recorded zone on the side the
+        # train approaches from (the other sensor's zone may end only ~13° before: keep
+        # clear of it) and closes _SAME_GAP_DEG after it.
+        spac = 60.0 * spacing
+        m_lo, m_hi = (_SAME_GAP_NEAR_DEG, _SAME_GAP_DEG)
+        if st[12] < 0:
+            m_lo, m_hi = m_hi, m_lo
+        if sf[3] + spac - m_lo < pred < sf[8] + spac + m_hi:
+            lead = 2  # sensor 1 met a gap one spacing back: sensor 2 meets it now
+        elif sf[4] - spac - m_lo < pred < sf[9] - spac + m_hi:
+            lead = 1  # sensor 2 met a gap one spacing ahead: sensor 1 meets it now
         if ok1 and ok2:
+            # the last place both had agreed closely for a while (tol_min, not tol: the
+            # running σ_d learns a slow stall; a while: a stall may pass through zero): a
+            # gap zone starts after it
+            st[17] = st[17] + 1 if abs(r1 - r2) < tol_min else 0
+            if st[17] >= _ONSET_SAMPLES:
+                sf[10] = pred
             if abs(r1 - r2) < tol:
                 if abs(0.5 * (r1 + r2) - pred) < gate:
                     agree = True
-                    chosen = active if active != 0 else 1
+                    # output the sensor that cannot be entering a gap, so a stall that
+                    # has not yet grown past the tolerance never reaches the output
+                    chosen = 3 - lead
                     dd = r1 - r2
                     sf[2] += sig_a * (dd * dd - sf[2])
                 # else: both jump together (common-mode EMI): coast on the prediction
             else:
-                # Only the leading sensor (in the direction of travel) can be entering a
-                # gap while both are healthy - the trailing one enters only after the
-                # leading one has left - so the leading one is masked, unless the trailing
-                # one is clearly the inconsistent one (EMI).
-                # ... except 3 periods (spacing·60°) after the other sensor was masked at a
-                # gap: then it is that gap reaching the trailing sensor
-                spac = 60.0 * spacing
-                if abs(pred - (sf[3] + spac)) < _SAME_GAP_DEG:
-                    lead = 2  # sensor 1 was masked one spacing back: sensor 2 now enters
-                elif abs(pred - (sf[4] - spac)) < _SAME_GAP_DEG:
-                    lead = 1  # reverse: sensor 2 was masked one spacing ahead
+                # only the sensor that can be entering a gap is masked, unless the other
+                # one is clearly the inconsistent one (an EMI hit)
                 e_lead = abs(r[lead - 1] - pred)
                 e_trail = abs(r[2 - lead] - pred)
                 if e_trail > tol and e_trail > 2.0 * e_lead:
@@ -184,7 +206,8 @@ def _vote_kernel(
         if chosen != 0:
             y = r[chosen - 1]
             if chosen != active:
-                _emit(ev, n_ev, n, 1, chosen, active)
+                # between two agreeing sensors it is a planned hand-over, not a switch
+                _emit(ev, n_ev, n, 11 if agree and active != 0 else 1, chosen, active)
             active = chosen
             st[10] = 0
         else:
@@ -200,17 +223,43 @@ def _vote_kernel(
         # agree with each other (no count correction, the alarm stays up until then)
         if chosen != 0:
             st[11] = 0
-            # against the output: count re-synchronised by whole periods
+            # against the output: count re-synchronised by whole periods; or - for a short
+            # (EMI) mask, with no count to correct - against the prediction when the sensor
+            # is closer to it than the output, after confirm samples: the lone output
+            # sensor may be starting to stall at a gap
             for i in range(2):
                 if st[4 + i] == 1:
                     diff = y - r[i]
                     delta = int(np.round(diff / 60.0))
-                    if abs(diff - 60.0 * delta) < tol:
+                    e_pred = abs(pred - r[i])
+                    near_pred = (
+                        delta == 0
+                        and st[15] >= _WARMUP_SAMPLES
+                        and n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES
+                        and e_pred < min(tol, abs(pred - y))
+                    )
+                    if abs(diff - 60.0 * delta) < tol or near_pred:
+                        if st[8 + i] == 0:
+                            sf[11 + i] = pred  # where this agreement run began
                         st[8 + i] += 1
-                        if st[8 + i] >= readmit:
+                        short = delta == 0 and n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES
+                        # after a gap zone or with a count to correct, the agreement must
+                        # also span some travel: a sensor standing still in a gap may agree
+                        # by chance, modulo 60°, for any number of samples
+                        moved = short or abs(pred - sf[11 + i]) >= _READMIT_TRAVEL_DEG
+                        if st[8 + i] >= (confirm if near_pred else readmit) and moved:
                             if delta != 0 or n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
-                                # a lost count or a long mask: that was a gap zone
-                                sf[3 + i] = sf[5 + i]
+                                # a lost count or a long mask: that was a gap zone,
+                                # from where it was masked to here ([3+i] <= [8+i]); a
+                                # second mask in the same zone widens the record
+                                onset = sf[10] if abs(sf[10] - sf[5 + i]) < spac else sf[5 + i]
+                                a = min(sf[5 + i], onset, pred)
+                                b = max(sf[5 + i], onset, pred)
+                                if a < sf[8 + i] + _SAME_GAP_DEG and sf[3 + i] - _SAME_GAP_DEG < b:
+                                    a = min(a, sf[3 + i])
+                                    b = max(b, sf[8 + i])
+                                sf[3 + i] = a
+                                sf[8 + i] = b
                             if delta != 0:
                                 st[6 + i] += delta
                                 _emit(ev, n_ev, n, 2, i + 1, delta)
@@ -384,7 +433,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(17, np.int64), "sf": np.zeros(8)}
+        self._state = {"st": np.zeros(18, np.int64), "sf": np.zeros(13)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
