@@ -134,3 +134,23 @@ def test_switcher_chunked(splits: list[int], name: str) -> None:
 def test_switcher_rejects_mismatched_arrays() -> None:
     with pytest.raises(InputError, match="one length"):
         PaperSwitcher().process(np.zeros(3), np.zeros(3), np.zeros(2), np.zeros(3))
+
+
+def test_nearest_edge_rule_survives_emi_while_count_lags() -> None:
+    """The count lags the phase edge by 40 samples (firmware hysteresis) and an EMI hit
+    lands inside the lag. Paper A's hold rule then releases the held value and shows the
+    lag as a whole period; the nearest rule keeps p_ha on the true phase."""
+    from maglev_spd.longstator.preprocess import PhaseConverter
+
+    true = 60.0 * 100 + 50.0 + 0.25 * np.arange(200)  # crosses an edge at sample 40
+    phase = np.mod(true, 60.0)
+    count = np.floor(true / 60.0).astype(np.int64)
+    count[40:80] -= 1  # the count edge comes 40 samples (10°) late
+    phase[50] = np.mod(phase[50] + 20.0, 60.0)  # EMI
+    hold = PhaseConverter(edge_rule="hold").process(phase, count)["p_ha"]
+    near = PhaseConverter(edge_rule="nearest").process(phase, count)["p_ha"]
+    keep = np.arange(200) != 50
+    assert np.abs(hold - true)[keep].max() > 50.0  # the paper's rule: a period off
+    np.testing.assert_allclose(near[keep], true[keep], atol=1e-9)
+    with pytest.raises(InputError, match="edge_rule"):
+        PhaseConverter(edge_rule="round")

@@ -68,3 +68,62 @@ def test_both_sensors_distorted_raises_alarm() -> None:
 def test_voting_chunked(splits: list[int]) -> None:
     _, n1, p1, n2, p2 = _two_sensors()
     check_stage_contract(lambda: VotingSwitcher(), [p1, n1, p2, n2], splits)
+
+
+def _stalling_zone(true: np.ndarray, lo: int, hi: int, depth_deg: float) -> np.ndarray:
+    """A gradual stall: the phase lags by up to ``depth_deg`` inside [lo, hi), then the
+    sensor has lost one count (-60°) after the zone."""
+    lag = np.zeros(len(true))
+    k = np.arange(hi - lo)
+    lag[lo:hi] = depth_deg * np.sin(np.pi * k / (hi - lo)) + 60.0 * k / (hi - lo)
+    lag[hi:] = 60.0
+    return true - lag
+
+
+def test_slow_stall_of_leading_sensor_never_reaches_output() -> None:
+    """A stall that grows slowly (below the agreement tolerance for many samples) on the
+    leading sensor, then the same gap 3 periods later on the trailing one: the output
+    stays on the sensor that cannot be entering the gap, at the healthy noise floor."""
+    slope = 0.4  # deg/sample: ~1.2 km/h
+    n = 2600
+    true = 60.0 * 500 + slope * np.arange(n)
+    rng = np.random.default_rng(3)
+    s1 = _stalling_zone(true, 600, 900, 4.0) + rng.normal(0, 0.1, n)
+    zone2 = (600 + int(180 / slope), 900 + int(180 / slope))  # the same gap reaches sensor 2
+    s2 = _stalling_zone(true - 180.0, *zone2, 4.0) + rng.normal(0, 0.1, n)
+    n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
+    out = VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    err = np.abs(out["phase_unwrapped_deg"] - true)
+    assert err.max() < 0.6  # 6σ of one healthy sensor, while each stall reaches 4° + 60°
+    assert not out["alarm"].any()
+    assert _kinds(out).count("count-correction") == 2
+
+
+def test_sensor_standing_in_gap_is_not_readmitted_without_travel() -> None:
+    """Stopped with sensor 1 in a gap: its phase jitters around two lost counts. It must
+    stay masked (no count 'correction' from chance agreement) until the train moves."""
+    n = 3000
+    # 0.29 m/s braking at 1 m/s² to a stop at sample ~573 [deg/sample, deg/sample²]
+    speed = np.maximum(0.1 - 1.744e-4 * np.arange(n), 0.0)
+    true = 60.0 * 500 + np.cumsum(speed)
+    rng = np.random.default_rng(4)
+    s1 = true.copy()
+    s1[400:] -= 120.0 + rng.uniform(-1.0, 1.0, n - 400)  # in the gap, lost two counts
+    s1[380:400] = true[380:400] - np.linspace(0, 120, 20)  # stalling on the way in
+    s2 = true - 180.0 + rng.normal(0, 0.05, n)
+    n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
+    out = VotingSwitcher(tol_min_deg=2.5).process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    assert "count-correction" not in _kinds(out)
+    assert out["flag1"][420:].all() and (out["active"][420:] == 2).all()
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
+
+
+def test_disagreement_before_any_consensus_raises_alarm() -> None:
+    true = 60.0 * 500 + 1.2 * np.arange(400)
+    p1, n1, p2, n2 = _noisy(true, seed=6)
+    p1[:2] = np.mod(p1[:2] + 13.0, 60.0)  # EMI on sensor 1 at the first two samples
+    out = VotingSwitcher(readmit_samples=8).process(p1, n1, p2, n2)
+    assert out["alarm"][:2].all() and (out["active"][:2] == 0).all()
+    # consensus once the masked sensor is re-admitted (8 agreeing samples)
+    assert not out["alarm"][2 + 8 :].any()
+    assert _kinds(out).count("alarm-on") == 1

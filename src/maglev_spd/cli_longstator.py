@@ -174,12 +174,13 @@ def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
     """A rich table of switching metrics, one row per algorithm.
 
     Columns: count slips, false switches, missed switches, switching delay median/p99
-    [samples], max output phase error and max excluding the samples after gap entries [deg],
-    alarm samples.
+    [samples], max output phase error, max excluding the samples after gap entries, max over
+    the samples without alarm, and the healthy sensors' noise floor [deg]; alarm samples.
     """
     table = Table(title=title)
     table.add_column("algorithm", no_wrap=True)
-    for c in ("slips", "false sw", "missed", "delay med/p99", "max err°", "excl°", "alarms"):
+    cols = ("slips", "false sw", "missed", "delay med/p99", "max err°", "excl°", "unflagged°")
+    for c in (*cols, "floor°", "alarms"):
         table.add_column(c, justify="right", no_wrap=True)
     for name, m in rows.items():
         d = np.asarray(m["delays_samples"], float)
@@ -192,6 +193,8 @@ def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
             delay,
             f"{m['max_phase_error_deg']:.1f}",
             f"{m['max_phase_error_excl_deg']:.1f}",
+            f"{m['max_unflagged_error_deg']:.1f}",
+            f"{m['healthy_floor_deg']:.1f}",
             str(m["alarm_samples"]),
         )
     return table

@@ -19,6 +19,11 @@ Definitions (all in samples of the recording):
   of the run's typical count error ``round(e / 60)`` (starting from 0).
 - *max phase error excluding entries*: max |e| leaving out ``exclude_samples`` after each
   first distorted sample of the sensor that was active then.
+- *max unflagged phase error*: max |e| over the samples without ``alarm`` - the error a
+  user would not be warned about.
+- *healthy floor*: max over both sensors of the error of the sensor's own referred phase,
+  modulo whole periods, where it is outside its zones and not hit by EMI
+  (``truth_s{i}_emi``, when the recording has it) - the noise floor of a healthy sensor.
 """
 
 from __future__ import annotations
@@ -68,6 +73,8 @@ class SwitchingMetrics:
     max_phase_error_deg: float = 0.0
     rms_phase_error_deg: float = 0.0
     max_phase_error_excl_deg: float = 0.0
+    max_unflagged_error_deg: float = 0.0
+    healthy_floor_deg: float = 0.0
     alarm_samples: int = 0
     peak_statistic: list[float] = field(default_factory=list)
     noise_statistic_p999: float = 0.0
@@ -191,6 +198,15 @@ def evaluate_switching(
         slips += abs(typical - prev)
         prev = typical
     abs_err = np.abs(err)
+    unflagged = ~np.asarray(output["alarm"], bool)
+    floor = 0.0
+    for i in (1, 2):
+        quiet = np.asarray(recording[f"truth_s{i}_valid"], bool).copy()
+        if f"truth_s{i}_emi" in recording:
+            quiet &= ~np.asarray(recording[f"truth_s{i}_emi"], bool)
+        e = referred[i - 1][quiet]
+        if len(e):
+            floor = max(floor, float(np.max(np.abs(e - 60.0 * np.round(e / 60.0)))))
     noise_p999 = noise_max = 0.0
     if statistics is not None:
         quiet = np.r_[statistics[0][~in_zone[0]], statistics[1][~in_zone[1]]]
@@ -212,6 +228,8 @@ def evaluate_switching(
         max_phase_error_deg=float(abs_err.max()) if n else 0.0,
         rms_phase_error_deg=float(np.sqrt(np.mean(err**2))) if n else 0.0,
         max_phase_error_excl_deg=float(abs_err[~excluded].max()) if (~excluded).any() else 0.0,
+        max_unflagged_error_deg=float(abs_err[unflagged].max()) if unflagged.any() else 0.0,
+        healthy_floor_deg=floor,
         alarm_samples=int(np.count_nonzero(output["alarm"])),
         peak_statistic=peaks,
         noise_statistic_p999=noise_p999,

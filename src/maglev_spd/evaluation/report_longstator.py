@@ -23,6 +23,10 @@ _COLS = (
     ("delay_median", "delay median [samples]"),
     ("delay_p99", "delay p99 [samples]"),
     ("max_phase_error_deg", "max phase error [deg]"),
+    ("max_unflagged_error_deg", "max error without alarm [deg]"),
+    ("healthy_floor_deg", "healthy-sensor floor [deg]"),
+    ("runs_above_floor", "runs above floor"),
+    ("max_excess_over_floor_deg", "max excess over floor [deg]"),
     ("alarm_samples", "alarm samples"),
 )
 

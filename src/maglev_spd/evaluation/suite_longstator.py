@@ -169,6 +169,15 @@ def aggregate(results: list[tuple[Case, dict[str, dict]]]) -> dict[str, dict[str
             "delays_samples": delays.astype(int).tolist(),
             "max_phase_error_deg": float(max(m["max_phase_error_deg"] for m in ms)),
             "max_phase_error_excl_deg": float(max(m["max_phase_error_excl_deg"] for m in ms)),
+            "max_unflagged_error_deg": float(max(m["max_unflagged_error_deg"] for m in ms)),
+            "healthy_floor_deg": float(max(m["healthy_floor_deg"] for m in ms)),
+            # runs whose unflagged output error exceeds that run's healthy-sensor floor
+            "max_excess_over_floor_deg": float(
+                max(m["max_unflagged_error_deg"] - m["healthy_floor_deg"] for m in ms)
+            ),
+            "runs_above_floor": int(
+                sum(m["max_unflagged_error_deg"] > m["healthy_floor_deg"] for m in ms)
+            ),
             "alarm_samples": int(sum(m["alarm_samples"] for m in ms)),
             "peak_median": float(np.median(peaks)) if len(peaks) else float("nan"),
             "noise_p999_median": float(np.median(noise_p999)),

@@ -14,9 +14,12 @@ from numba import njit
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["PhaseConverter"]
+__all__ = ["EDGE_RULES", "PhaseConverter"]
+
+EDGE_RULES = ("hold", "nearest")
 
 PERIOD_DEG = 60.0
+_OUTLIER_ACCEPT = 3  # a jump that persists this many samples becomes the reference
 
 
 @njit(cache=True)
@@ -31,8 +34,18 @@ def _convert_kernel(
     out_pha: np.ndarray,
     out_n: np.ndarray,
     out_spike: np.ndarray,
+    nearest: bool = False,
 ) -> None:
-    """``st_i = [started, last_raw_count, unwrapped_count]``, ``st_f = [last_clean_pha]``."""
+    """``st_i = [started, last_raw_count, unwrapped_count, outlier_run]``,
+    ``st_f = [last_clean_pha, has_previous]``.
+
+    ``nearest=False`` is paper A §2: a spike is replaced by the former value, which then
+    stays the reference. ``nearest=True`` (ours): near an edge the count is moved by ±1
+    when that continues the last trusted value, and a jump that is neither (an EMI hit)
+    is passed on but does not become the reference until it persists for
+    ``_OUTLIER_ACCEPT`` samples - an EMI hit while the count lags the phase edge then cannot
+    make the lag permanent (with hold, a hit releases the held value and the lagging
+    count shows as a whole period for as long as the lag lasts)."""
     half = modulus // 2
     for s in range(phase.shape[0]):
         raw = count[s] % modulus
@@ -47,14 +60,25 @@ def _convert_kernel(
         st_i[1] = raw
         pha = PERIOD_DEG * st_i[2] + phase[s]
         spike = False
+        trusted = True
         if st_f[1] > 0.0:  # a previous converted value exists
             jump = abs(pha - st_f[0])
             near_edge = phase[s] < window or phase[s] > PERIOD_DEG - window
-            if near_edge and abs(jump - PERIOD_DEG) < tol:
+            if nearest:
+                if near_edge and abs(jump - PERIOD_DEG) < tol:
+                    pha += PERIOD_DEG if pha < st_f[0] else -PERIOD_DEG
+                    spike = True
+                elif jump >= tol and st_i[3] + 1 < _OUTLIER_ACCEPT:
+                    trusted = False
+            elif near_edge and abs(jump - PERIOD_DEG) < tol:
                 # §2: "make the current sampling phase equal to the former"
                 pha = st_f[0]
                 spike = True
-        st_f[0] = pha
+        if trusted:
+            st_f[0] = pha
+            st_i[3] = 0
+        else:
+            st_i[3] += 1
         st_f[1] = 1.0
         out_pha[s] = pha
         out_n[s] = st_i[2]
@@ -73,6 +97,10 @@ class PhaseConverter(Stage):
     spike_edge_window_deg
         Spikes are only removed while the raw phase is within this distance of 0 or 60,
         where phase and count edges can disagree [deg].
+    edge_rule
+        ``"hold"`` (paper A §2: a spike takes the former value) or ``"nearest"`` (ours: the
+        count is moved by one period to continue the last trusted value, and isolated
+        jumps do not become the reference).
 
     Notes
     -----
@@ -96,16 +124,20 @@ class PhaseConverter(Stage):
         count_modulus: int = 65536,
         spike_tolerance_deg: float = 12.0,
         spike_edge_window_deg: float = 12.0,
+        edge_rule: str = "hold",
     ) -> None:
         if not (isinstance(count_modulus, int | np.integer) and count_modulus >= 4):
             raise InputError(f"count_modulus={count_modulus!r} must be an integer >= 4")
+        if edge_rule not in EDGE_RULES:
+            raise InputError(f"edge_rule={edge_rule!r}: choose one of {', '.join(EDGE_RULES)}")
+        self.edge_rule = edge_rule
         self.count_modulus = int(count_modulus)
         self.spike_tolerance_deg = float(spike_tolerance_deg)
         self.spike_edge_window_deg = float(spike_edge_window_deg)
         super().__init__()
 
     def _reset(self) -> None:
-        self._state = {"int": np.zeros(3, np.int64), "float": np.zeros(2)}
+        self._state = {"int": np.zeros(4, np.int64), "float": np.zeros(2)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(phase_deg, count)``."""
@@ -132,5 +164,6 @@ class PhaseConverter(Stage):
             pha,
             cnt,
             spike,
+            self.edge_rule == "nearest",
         )
         return {"p_ha": pha, "count_unwrapped": cnt, "spike": spike}

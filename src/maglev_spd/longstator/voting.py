@@ -103,7 +103,8 @@ def _vote_kernel(
     [12] direction of travel (+1 forward: sensor 1 leads, -1 reverse), [13:15] sample
     index at which each sensor was last masked, [15] track updates from agreeing sensors
     (the prediction is a reference only after ``_WARMUP_SAMPLES`` of them), [16] sample
-    index of the first of them, [17] run of close agreement (below ``tol_min``).
+    index of the first of them, [17] run of close agreement (below ``tol_min``), [18] the
+    two sensors have agreed at least once (before that, a disagreement is an alarm).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -320,7 +321,11 @@ def _vote_kernel(
                 sf[0] = meas
             else:
                 sf[1] += min(max(beta * resid, -dv_max), dv_max)
-        alarm = active == 0
+        if agree:
+            st[18] = 1
+        # no consensus yet since the start: nothing is trusted (shown as active 0)
+        shown = active if st[18] == 1 else 0
+        alarm = shown == 0
         if alarm and st[2] == 0:
             _emit(ev, n_ev, n, 3, 0, 0)
         elif not alarm and st[2] == 1:
@@ -328,7 +333,7 @@ def _vote_kernel(
         st[2] = 1 if alarm else 0
         st[1] = active
         out_r[s] = y
-        out_active[s] = active
+        out_active[s] = shown
         out_alarm[s] = alarm
         out_dev1[s] = abs(r1 - y)
         out_dev2[s] = abs(r2 - y)
@@ -424,7 +429,7 @@ class VotingSwitcher(Stage):
         self.spike_tolerance_deg = float(spike_tolerance_deg)
         self.spike_edge_window_deg = float(spike_edge_window_deg)
         self._conv = [
-            PhaseConverter(count_modulus, spike_tolerance_deg, spike_edge_window_deg)
+            PhaseConverter(count_modulus, spike_tolerance_deg, spike_edge_window_deg, "nearest")
             for _ in range(2)
         ]
         super().__init__()
@@ -433,7 +438,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(18, np.int64), "sf": np.zeros(13)}
+        self._state = {"st": np.zeros(19, np.int64), "sf": np.zeros(13)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
