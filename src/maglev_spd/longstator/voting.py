@@ -12,21 +12,27 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
 
 - Two healthy sensors are consistent when they agree within the tolerance ``tol`` and with
   the prediction within ``gate_deg`` (so a common-mode EMI burst on both is coasted over).
-  When they disagree, the *leading* sensor in the direction of travel is masked — with
-  non-overlapping influence zones only the leading sensor can be entering a gap while both
-  are healthy, and a slow stall is indistinguishable from braking for any motion model —
-  unless the trailing sensor is clearly the inconsistent one (an EMI hit: off the
-  prediction by more than ``tol`` and twice as far as the leading one). The exception is
-  the same gap reaching the trailing sensor: 3 periods (180°) behind the place where the
-  leading sensor was masked at a gap (a mask that lost a count or lasted longer than an
-  EMI hit), the trailing sensor is the one entering. ``tol`` adapts to
-  the measured disagreement noise of the two healthy sensors:
+  ``tol`` adapts to the measured disagreement noise of the two healthy sensors:
   ``tol = clip(k_sigma · σ_d, tol_min_deg, tol_max_deg)``.
+- While they agree, the output is the sensor that *cannot* be entering a gap, so a slow
+  stall never reaches the output while it is still below ``tol``. With non-overlapping
+  influence zones only the *leading* sensor in the direction of travel can be entering a
+  gap while both are healthy - except where the gap that masked one sensor (a recorded gap
+  zone, from the last close agreement before the mask to the re-admission) reaches the
+  other one, 3 periods (180°) further on: there the trailing sensor is the one entering.
+  Moving the output between two agreeing sensors is a ``handover`` event, not a switch.
+- When they disagree, the sensor that can be entering a gap is masked, unless the other is
+  clearly the inconsistent one (an EMI hit: off the prediction by more than ``tol`` and
+  twice as far as the first one).
 - An inconsistent sensor is *masked* at once — on the first distorted sample, with no
   detection delay — and the output moves to the other sensor.
 - A masked sensor is re-admitted only after its count is re-synchronised (the whole number
   of periods by which it differs from the output) and it has agreed within ``tol`` for
-  ``readmit_samples`` in a row.
+  ``readmit_samples`` in a row; after a gap zone or with a count to correct, that agreement
+  must also span 5° of travel (a sensor standing still in a gap can agree by chance, modulo
+  60°, for any number of samples). A sensor masked for a short EMI hit, with no count to
+  correct, may instead come back after ``confirm_samples`` against the prediction when it
+  is closer to it than the output (the lone output sensor may be starting to stall).
 - When neither sensor is consistent the output coasts on the prediction (event ``coast``)
   and both are masked; a sensor that agrees with the prediction for ``confirm_samples``
   ends the coast — the prediction never changes a count. Two sensors that agree with each
@@ -36,8 +42,12 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   gives no alarm, a real double failure does; after such a long coast the sensors must
   agree with each other for ``readmit_samples`` (the alarm stays up until then).
 
-Standstill, reversal and stopping in a gap's influence zone need no special case: the
-prediction follows the output, and a sensor standing in a gap stays masked until it agrees.
+Until the two sensors have agreed once, nothing is trusted: a disagreement at start-up
+gives ``active = 0`` and ``alarm``. Reversal needs no special case: the prediction follows
+the output and the direction of travel is the sign of the track velocity (kept through a
+standstill). The converter uses the ``nearest`` edge rule (see
+:class:`~maglev_spd.longstator.preprocess.PhaseConverter`), so an EMI hit while the count
+lags the phase edge cannot turn the lag into a whole period on both sensors.
 
 Examples
 --------
