@@ -21,8 +21,8 @@ Definitions (all in samples of the recording):
   first distorted sample of the sensor that was active then.
 - *max unflagged phase error*: max |e| over the samples without ``alarm`` - the error a
   user would not be warned about.
-- *healthy floor*: max over both sensors of the error of the sensor's own referred phase,
-  modulo whole periods, where it is outside its zones and not hit by EMI
+- *healthy floor*: max over both sensors of the error of the sensor's raw phase, modulo
+  whole periods, where it is outside its zones and not hit by EMI
   (``truth_s{i}_emi``, when the recording has it) - the noise floor of a healthy sensor.
 """
 
@@ -204,7 +204,9 @@ def evaluate_switching(
         quiet = np.asarray(recording[f"truth_s{i}_valid"], bool).copy()
         if f"truth_s{i}_emi" in recording:
             quiet &= ~np.asarray(recording[f"truth_s{i}_emi"], bool)
-        e = referred[i - 1][quiet]
+        # the sensor's raw phase against truth, modulo whole periods (the sensors are a
+        # whole number of periods apart), so no converter's spike handling enters it
+        e = (np.asarray(recording[f"s{i}_phase"], np.float64) - recording["truth_phase_deg"])[quiet]
         if len(e):
             floor = max(floor, float(np.max(np.abs(e - 60.0 * np.round(e / 60.0)))))
     noise_p999 = noise_max = 0.0
