@@ -80,6 +80,8 @@ _SAME_GAP_DEG = 60.0  # the trailing sensor meets a gap within 1 period of 3τ b
 _SAME_GAP_NEAR_DEG = 20.0  # ... and not more than this before its recorded zone
 _ONSET_SAMPLES = 24  # close agreement this long marks "before a zone"
 _READMIT_TRAVEL_DEG = 5.0  # re-admission after a gap zone needs this much travel (~7 mm)
+_SPIKE_HOLD = 2  # samples a lone sensor's jump may be held on the local prediction
+_LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of the output
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
 
 
@@ -114,7 +116,8 @@ def _vote_kernel(
     index at which each sensor was last masked, [15] track updates from agreeing sensors
     (the prediction is a reference only after ``_WARMUP_SAMPLES`` of them), [16] sample
     index of the first of them, [17] run of close agreement (below ``tol_min``), [18] the
-    two sensors have agreed at least once (before that, a disagreement is an alarm).
+    two sensors have agreed at least once (before that, a disagreement is an alarm), [19]
+    samples the lone sensor has been held on the local prediction.
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -133,6 +136,9 @@ def _vote_kernel(
             st[1] = 1
             sf[0] = u1[s]  # so that the first prediction x + v is sensor 1's first value
             sf[10] = u1[s]
+            sf[13] = u1[s]
+            sf[14] = 0.0
+            sf[15] = (tol_min / k_sigma) ** 2
             sf[1] = 0.0
             sf[2] = (0.5 * tol_min / k_sigma) ** 2
             sf[3:7] = np.inf  # no gap zone recorded yet: [3+i] = +inf, [8+i] = -inf
@@ -216,6 +222,23 @@ def _vote_kernel(
                 _emit(ev, n_ev, n, 9, i + 1, 0)
         if chosen != 0:
             y = r[chosen - 1]
+            # An EMI hit smaller than gate_deg on a lone sensor, or on both agreeing ones:
+            # test it against a fast local α-β predictor of the output (the slow track may
+            # lag a real deceleration by a few degrees; this one follows within a few
+            # samples). A jump of more than k_sigma times its RMS residual σ_loc is held on
+            # the local prediction for at most _SPIKE_HOLD samples.
+            lp = sf[13] + sf[14]
+            spike_tol = max(k_sigma * np.sqrt(sf[15]), tol_min)
+            if (
+                (agree or st[4] + st[5] == 1)
+                and st[15] >= _WARMUP_SAMPLES
+                and abs(y - lp) > spike_tol
+                and st[19] < _SPIKE_HOLD
+            ):
+                y = lp
+                st[19] += 1
+            else:
+                st[19] = 0
             if chosen != active:
                 # between two agreeing sensors it is a planned hand-over, not a switch
                 _emit(ev, n_ev, n, 11 if agree and active != 0 else 1, chosen, active)
@@ -302,6 +325,7 @@ def _vote_kernel(
                     active = 1
                     y = r1
                     pred = r1
+                    sf[13] = r1 - sf[14]  # the local predictor restarts from them too
                     _emit(ev, n_ev, n, 8, 0, 0)
             else:
                 st[11] = 0
@@ -336,6 +360,12 @@ def _vote_kernel(
         # no consensus yet since the start: nothing is trusted (shown as active 0)
         shown = active if st[18] == 1 else 0
         alarm = shown == 0
+        # local α-β predictor of the output (for the lone-sensor EMI test)
+        lres = y - (sf[13] + sf[14])
+        sf[13] += sf[14] + _LOCAL_ALPHA * lres
+        sf[14] += _LOCAL_BETA * lres
+        if st[19] == 0:
+            sf[15] += sig_a * (lres * lres - sf[15])
         if alarm and st[2] == 0:
             _emit(ev, n_ev, n, 3, 0, 0)
         elif not alarm and st[2] == 1:
@@ -448,7 +478,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(19, np.int64), "sf": np.zeros(13)}
+        self._state = {"st": np.zeros(20, np.int64), "sf": np.zeros(16)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
