@@ -117,7 +117,8 @@ def _vote_kernel(
     (the prediction is a reference only after ``_WARMUP_SAMPLES`` of them), [16] sample
     index of the first of them, [17] run of close agreement (below ``tol_min``), [18] the
     two sensors have agreed at least once (before that, a disagreement is an alarm), [19]
-    samples the lone sensor has been held on the local prediction.
+    samples the lone sensor has been held on the local prediction, [20] index of the last
+    agreeing sample (its disagreement is ``sf[16]``).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -139,6 +140,7 @@ def _vote_kernel(
             sf[13] = u1[s]
             sf[14] = 0.0
             sf[15] = (tol_min / k_sigma) ** 2
+            st[20] = -2
             sf[1] = 0.0
             sf[2] = (0.5 * tol_min / k_sigma) ** 2
             sf[3:7] = np.inf  # no gap zone recorded yet: [3+i] = +inf, [8+i] = -inf
@@ -190,7 +192,14 @@ def _vote_kernel(
                     # has not yet grown past the tolerance never reaches the output
                     chosen = 3 - lead
                     dd = r1 - r2
-                    sf[2] += sig_a * (dd * dd - sf[2])
+                    # σ_d² from successive differences of the disagreement (white noise:
+                    # Var(Δd) = 2σ_d²), so a slow stall or a static offset under tol does
+                    # not widen tol (an EMA of d² learns them)
+                    if st[20] == n - 1:
+                        dd1 = dd - sf[16]
+                        sf[2] += sig_a * (0.5 * dd1 * dd1 - sf[2])
+                    sf[16] = dd
+                    st[20] = n
                 # else: both jump together (common-mode EMI): coast on the prediction
             else:
                 # only the sensor that can be entering a gap is masked, unless the other
@@ -478,7 +487,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(20, np.int64), "sf": np.zeros(16)}
+        self._state = {"st": np.zeros(21, np.int64), "sf": np.zeros(17)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
