@@ -127,3 +127,17 @@ def test_disagreement_before_any_consensus_raises_alarm() -> None:
     # consensus once the masked sensor is re-admitted (8 agreeing samples)
     assert not out["alarm"][2 + 8 :].any()
     assert _kinds(out).count("alarm-on") == 1
+
+
+def test_small_emi_on_lone_sensor_is_held_on_local_prediction() -> None:
+    """Sensor 2 is masked in a gap zone; a 3.5° EMI hit (inside the 6° prediction gate) on
+    the lone healthy sensor 1 is held on the local α-β prediction, not passed on."""
+    true = 60.0 * 500 + 1.2 * np.arange(1500)
+    p1, n1, p2, n2 = _noisy(true, seed=7, sigma=0.05)
+    rng = np.random.default_rng(8)
+    p2[700:900] = rng.uniform(0, 60, 200)  # sensor 2 in a gap zone
+    p1[800] = np.mod(p1[800] + 3.5, 60.0)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert out["flag2"][800] and out["active"][800] == 1
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
+    assert not out["alarm"].any()

@@ -240,6 +240,7 @@ def _vote_kernel(
             spike_tol = max(k_sigma * np.sqrt(sf[15]), tol_min)
             if (
                 (agree or st[4] + st[5] == 1)
+                and chosen == active  # not across a switch or a hand-over
                 and st[15] >= _WARMUP_SAMPLES
                 and abs(y - lp) > spike_tol
                 and st[19] < _SPIKE_HOLD
