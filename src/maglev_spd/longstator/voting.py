@@ -13,7 +13,8 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
 - Two healthy sensors are consistent when they agree within the tolerance ``tol`` and with
   the prediction within ``gate_deg`` (so a common-mode EMI burst on both is coasted over).
   ``tol`` adapts to the measured disagreement noise of the two healthy sensors:
-  ``tol = clip(k_sigma · σ_d, tol_min_deg, tol_max_deg)``.
+  ``tol = clip(k_sigma · σ_d, tol_min_deg, tol_max_deg)``, with σ_d from successive
+  differences of the disagreement, so a slow stall or a static offset does not widen it.
 - While they agree, the output is the sensor that *cannot* be entering a gap, so a slow
   stall never reaches the output while it is still below ``tol``. With non-overlapping
   influence zones only the *leading* sensor in the direction of travel can be entering a
@@ -33,6 +34,10 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   60°, for any number of samples). A sensor masked for a short EMI hit, with no count to
   correct, may instead come back after ``confirm_samples`` against the prediction when it
   is closer to it than the output (the lone output sensor may be starting to stall).
+- An EMI hit smaller than ``gate_deg`` on a lone sensor, or on both agreeing sensors at
+  once, is held on a fast local α-β prediction of the output for at most 2 samples when it
+  jumps by more than ``k_sigma`` times that predictor's RMS residual (the slow track is no
+  reference for this: it may lag a real deceleration by a few degrees).
 - When neither sensor is consistent the output coasts on the prediction (event ``coast``)
   and both are masked; a sensor that agrees with the prediction for ``confirm_samples``
   ends the coast — the prediction never changes a count. Two sensors that agree with each
