@@ -223,6 +223,14 @@ class CausalSWT(Stage):
         self.latency_samples = int(self._delays[-1])
         super().__init__()
 
+    #: The ring buffers of the state, in the order :func:`_swt_kernel` takes them.
+    HISTORY_KEYS = ("ahist", "dhist", "keep", "phist", "rhist")
+
+    def kernel_constants(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(h, g, delays, support, offsets)``, the constant (read-only) array arguments of
+        :func:`_swt_kernel`, for compiled drivers that run the kernel on their own state."""
+        return self._h, self._g, self._delays, self._support, self._offsets
+
     @property
     def delays(self) -> np.ndarray:
         """Emission delay ``D_j`` of each level's coefficients [samples] (Eq. 13)."""
@@ -237,11 +245,7 @@ class CausalSWT(Stage):
         j1 = self.levels + 1
         self._state = {
             "count": np.zeros(1, np.int64),
-            "ahist": np.zeros((j1, self._size)),
-            "dhist": np.zeros((j1, self._size)),
-            "keep": np.zeros((j1, self._size)),
-            "phist": np.zeros((j1, self._size)),
-            "rhist": np.zeros((j1, self._size)),
+            **{key: np.zeros((j1, self._size)) for key in self.HISTORY_KEYS},
         }
 
     def process(self, *arrays: np.ndarray) -> Outputs:

@@ -37,8 +37,16 @@ from numba import njit
 
 from maglev_spd.config import LongStatorSensorConfig, SwitchingConfig
 from maglev_spd.errors import InputError
-from maglev_spd.longstator.detectors import GapDetector, make_detector
-from maglev_spd.longstator.preprocess import PhaseConverter
+from maglev_spd.dsp.nlms import NlmsPredictor, _nlms_kernel
+from maglev_spd.dsp.swt import CausalSWT, _swt_kernel
+from maglev_spd.longstator.detectors import (
+    FullDetector,
+    GapDetector,
+    PredictionDetector,
+    SimplifiedDetector,
+    make_detector,
+)
+from maglev_spd.longstator.preprocess import PhaseConverter, _convert_kernel
 from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["ALGORITHMS", "EVENT_KINDS", "PaperSwitcher", "switcher_from_config"]
@@ -98,9 +106,9 @@ def _switch_kernel(
             st[7] = int(np.round(d / (60.0 * modulus))) * modulus
             st[0] = 1
             st[1] = 1
-        r = np.empty(2)
-        r[0] = u1[s] + 60.0 * st[6]
-        r[1] = u2[s] + 60.0 * (st[7] + spacing)
+        # referred phases r_1, r_2 (scalars: an array here would be a heap allocation per sample)
+        r0 = u1[s] + 60.0 * st[6]
+        r1 = u2[s] + 60.0 * (st[7] + spacing)
         flags = (f1[s], f2[s])
         for i in range(2):
             if flags[i]:
@@ -131,11 +139,11 @@ def _switch_kernel(
         st[1] = active
         guard_alarm = False
         if active != 0:
-            ra = r[active - 1]
+            ra = r0 if active == 1 else r1
             for i in range(2):
                 if i + 1 == active:
                     continue
-                diff = ra - r[i]
+                diff = ra - (r0 if i == 0 else r1)
                 delta = int(np.round(diff / 60.0))
                 resid = abs(diff - 60.0 * delta)
                 if st[4 + i] == RECOVERING:
@@ -166,7 +174,7 @@ def _switch_kernel(
             # no trusted sensor: hold the last trusted value; re-admit two recovering
             # sensors together once they agree with each other
             if st[4] == RECOVERING and st[5] == RECOVERING:
-                if abs(r[0] - r[1]) < tol:
+                if abs(r0 - r1) < tol:
                     st[13] += 1
                     if st[13] >= recovery:
                         st[4] = HEALTHY
@@ -185,6 +193,174 @@ def _switch_kernel(
         out_active[s] = active
         out_alarm[s] = alarm
         st[3] = n + 1
+
+
+# detector codes of the fused kernel
+_PREDICTION, _FULL, _SIMPLIFIED = 0, 1, 2
+_DETECTOR_CODES = {PredictionDetector: _PREDICTION, FullDetector: _FULL, SimplifiedDetector: _SIMPLIFIED}
+_INT64_MIN = np.iinfo(np.int64).min
+_TWO_63 = 2.0**63
+
+
+@njit(cache=True)
+def _paper_block_kernel(
+    phase1: np.ndarray,
+    count1: np.ndarray,
+    phase2: np.ndarray,
+    count2: np.ndarray,
+    detector: int,
+    modulus: int,
+    spike_tol: float,
+    spike_window: float,
+    h: np.ndarray,
+    g: np.ndarray,
+    delays: np.ndarray,
+    support: np.ndarray,
+    offsets: np.ndarray,
+    product_threshold: float,
+    mu: float,
+    eps: float,
+    threshold: float,
+    spacing: int,
+    recovery: int,
+    tol: float,
+    conv_int: np.ndarray,
+    conv_float: np.ndarray,
+    swt_count: np.ndarray,
+    swt_hist: np.ndarray,
+    nlms_w: np.ndarray,
+    nlms_hist: np.ndarray,
+    nlms_filled: np.ndarray,
+    st: np.ndarray,
+    st_out: np.ndarray,
+    out_f: np.ndarray,
+    out_count: np.ndarray,
+    out_active: np.ndarray,
+    out_b: np.ndarray,
+    ev: np.ndarray,
+) -> int:
+    """One block of paper A's whole chain for both sensors in one compiled call.
+
+    There is no second copy of any algorithm here: for each sensor ``i`` this runs the
+    stages' own kernels on row ``i`` of the stacked state, in the order of the composed
+    stages — :func:`_convert_kernel` (``p_ha = 60 n + p_h``, Eq. 1, and spike removal),
+    then the detector's statistic: ``|e(k)|`` of :func:`_nlms_kernel` on ``p_ha``
+    (prediction, Eqs. 2–6), ``|e(k)|`` of :func:`_nlms_kernel` on the thresholded
+    reconstruction of :func:`_swt_kernel` (full, Eqs. 11, 14) or the product
+    ``P^{J-1}`` of :func:`_swt_kernel` (simplified, Eqs. 12, 15); ``flag = statistic >
+    threshold`` (NaN during warm-up compares False) — and finally :func:`_switch_kernel` on
+    both sensors and ``count = floor(r / 60)``, ``phase = r - 60 count`` of its output.
+    One Python-to-numba transition per block instead of six: in 20 ms blocks (40 samples)
+    the per-call overhead, not the arithmetic, is what costs.
+
+    ``swt_hist[i]`` stacks the SWT ring buffers in the order of ``CausalSWT.HISTORY_KEYS``.
+    Outputs: ``out_f`` rows ``r``, ``phase``, ``statistic1``, ``statistic2``; ``out_b`` rows
+    ``alarm``, ``flag1``, ``flag2``; events into ``ev[: 4 n + 8]`` (the capacity the
+    composed path gave :func:`_switch_kernel`). Returns the number of events.
+
+    Numba's cache does not see edits of the kernels called here (they live in other
+    files): after changing one of them, clear ``NUMBA_CACHE_DIR`` (the fused-vs-composed
+    test fails loudly on a stale cache).
+    """
+    n = phase1.shape[0]
+    levels = delays.shape[0]
+    m_swt = n if detector != _PREDICTION else 0
+    m_nlms = n if detector != _SIMPLIFIED else 0
+    pha = np.empty((2, n))
+    cnt = np.empty(n, np.int64)
+    spike = np.empty(n, np.bool_)
+    out_d = np.empty((levels, m_swt))
+    out_a = np.empty(m_swt)
+    out_p = np.empty((max(levels - 1, 0), m_swt))
+    out_r = np.empty(m_swt)
+    pred = np.empty(m_nlms)
+    err = np.empty(m_nlms)
+    for i in range(2):
+        x = pha[i]
+        _convert_kernel(
+            phase1 if i == 0 else phase2,
+            count1 if i == 0 else count2,
+            modulus,
+            spike_tol,
+            spike_window,
+            conv_int[i],
+            conv_float[i],
+            x,
+            cnt,
+            spike,
+        )
+        stat = out_f[2 + i]
+        if detector != _PREDICTION:
+            hist = swt_hist[i]
+            _swt_kernel(
+                x,
+                h,
+                g,
+                delays,
+                support,
+                offsets,
+                product_threshold,
+                swt_count[i],
+                hist[0],
+                hist[1],
+                hist[2],
+                hist[3],
+                hist[4],
+                out_d,
+                out_a,
+                out_p,
+                out_r,
+            )
+        if detector == _SIMPLIFIED:
+            prod = out_p[levels - 2]
+            for s in range(n):  # a loop: slice assignment would add seconds of compile time
+                stat[s] = prod[s]
+        else:
+            y = out_r if detector == _FULL else x
+            _nlms_kernel(y, mu, eps, nlms_w[i], nlms_hist[i], nlms_filled[i], pred, err)
+            for s in range(n):
+                stat[s] = abs(err[s])
+        flag = out_b[1 + i]
+        for s in range(n):
+            flag[s] = stat[s] > threshold
+    n_ev = np.empty(1, np.int64)  # (np.zeros would cost half a second of first compile)
+    n_ev[0] = 0
+    _switch_kernel(
+        pha[0],
+        pha[1],
+        out_b[1],
+        out_b[2],
+        spacing,
+        modulus,
+        recovery,
+        tol,
+        st,
+        st_out,
+        out_f[0],
+        out_active,
+        out_b[0],
+        ev[: 4 * n + 8],
+        n_ev,
+    )
+    r = out_f[0]
+    phase = out_f[1]
+    for s in range(n):
+        c = np.floor(r[s] / 60.0)
+        # numpy's float -> int64 cast gives INT64_MIN for NaN, inf and out-of-range values
+        # (x86); say so explicitly instead of relying on LLVM's undefined conversion
+        k = np.int64(c) if -_TWO_63 <= c < _TWO_63 else _INT64_MIN
+        out_count[s] = k
+        phase[s] = r[s] - 60.0 * k
+    return n_ev[0]
+
+
+# shared, read-only empty arrays: the event outputs of a block without events, and the SWT
+# constants of the prediction detector (same types as CausalSWT's, so one compiled kernel)
+_NO_EVENTS = np.zeros(0, np.int64)
+_NO_EVENTS_I8 = np.zeros(0, np.int8)
+_NO_SWT = (np.zeros(0), np.zeros(0), *(np.zeros(0, np.int64) for _ in range(3)))
+for _a in (_NO_EVENTS, _NO_EVENTS_I8, *_NO_SWT):
+    _a.setflags(write=False)
 
 
 class PaperSwitcher(Stage):
@@ -216,6 +392,14 @@ class PaperSwitcher(Stage):
     ``phase_deg``, ``active`` (1, 2 or 0), ``alarm``, the detectors' ``statistic1/2`` and
     ``flag1/2``; and the events ``event_index``, ``event_kind`` (see ``EVENT_KINDS``),
     ``event_sensor``, ``event_value``. The switching delay is the detector's latency.
+
+    The result is exactly that of two :class:`PhaseConverter` and two detectors (one per
+    sensor) feeding :func:`_switch_kernel`, but a block runs as one compiled call
+    (:func:`_paper_block_kernel`) on this stage's own state: the converter's, SWT's and
+    NLMS predictor's state arrays stacked over the two sensors (``conv_*``, ``swt_*``,
+    ``nlms_*``; unused ones are empty) and the switch's ``st``, ``st_out``. The component
+    stages are built only to validate the parameters and to give the initial state.
+    Per-sample outputs of one block are rows of two arrays (views).
 
     Examples
     --------
@@ -253,78 +437,127 @@ class PaperSwitcher(Stage):
         self.agreement_tolerance_deg = float(agreement_tolerance_deg)
         self.spike_tolerance_deg = float(spike_tolerance_deg)
         self.spike_edge_window_deg = float(spike_edge_window_deg)
-        self._conv = [
-            PhaseConverter(count_modulus, spike_tolerance_deg, spike_edge_window_deg)
-            for _ in range(2)
-        ]
-        self._det: list[GapDetector] = [
-            make_detector(detector, **self.detector_params) for _ in range(2)
-        ]
-        self.latency_samples = self._det[0].latency_samples
+        # the component stages: parameter validation, constants and initial state
+        self._conv = PhaseConverter(count_modulus, spike_tolerance_deg, spike_edge_window_deg)
+        self._det: GapDetector = make_detector(detector, **self.detector_params)
+        self._swt: CausalSWT | None = getattr(self._det, "_swt", None)
+        self._nlms: NlmsPredictor | None = getattr(self._det, "_predictor", None)
+        swt_consts = self._swt.kernel_constants() if self._swt else _NO_SWT
+        self._consts = (
+            _DETECTOR_CODES[type(self._det)],
+            self._conv.count_modulus,
+            self._conv.spike_tolerance_deg,
+            self._conv.spike_edge_window_deg,
+            *swt_consts,
+            self._swt.threshold if self._swt else 0.0,
+            self._nlms.mu if self._nlms else 1.0,
+            self._nlms.eps if self._nlms else 0.0,
+            self._det.threshold,
+            self.sensor_spacing_periods,
+            self.recovery_samples,
+            self.agreement_tolerance_deg,
+        )
+        self._ev = np.empty((4 * 64 + 8, 4), np.int64)  # event scratch, grown as needed
+        self.latency_samples = self._det.latency_samples
         super().__init__()
 
-    def _substages(self) -> dict[str, Stage]:
-        return {
-            "conv0": self._conv[0],
-            "conv1": self._conv[1],
-            "det0": self._det[0],
-            "det1": self._det[1],
-        }
-
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(14, np.int64), "st_out": np.zeros(1)}
+        for part in (self._conv, self._det):
+            part.reset()
+
+        def pair(a: np.ndarray) -> np.ndarray:  # one copy of a component's state per sensor
+            return np.stack([a, a])
+
+        conv = self._conv._state
+        state = {
+            "st": np.zeros(14, np.int64),
+            "st_out": np.zeros(1),
+            "conv_int": pair(conv["int"]),
+            "conv_float": pair(conv["float"]),
+        }
+        if self._swt is not None:
+            swt = self._swt._state
+            state["swt_count"] = pair(swt["count"])
+            state["swt_hist"] = pair(np.stack([swt[k] for k in CausalSWT.HISTORY_KEYS]))
+        else:
+            state["swt_count"] = np.zeros((2, 1), np.int64)
+            state["swt_hist"] = np.zeros((2, len(CausalSWT.HISTORY_KEYS), 0, 0))
+        if self._nlms is not None:
+            nlms = self._nlms._state
+            state.update({f"nlms_{k}": pair(v) for k, v in nlms.items()})
+        else:
+            state.update(
+                nlms_w=np.zeros((2, 0)),
+                nlms_hist=np.zeros((2, 0)),
+                nlms_filled=np.zeros((2, 1), np.int64),
+            )
+        self._state = state
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
         if len(arrays) != 4:
             raise InputError("process takes s1_phase, s1_count, s2_phase, s2_count")
-        lengths = {len(a) for a in arrays}
-        if len(lengths) != 1:
-            raise InputError(f"all four arrays must have one length, got {sorted(lengths)}")
-        c1 = self._conv[0].process(arrays[0], arrays[1])
-        c2 = self._conv[1].process(arrays[2], arrays[3])
-        d1 = self._det[0].process(c1["p_ha"])
-        d2 = self._det[1].process(c2["p_ha"])
-        n = len(arrays[0])
-        out_r = np.empty(n)
+        # no copy when the block already is contiguous float64 / int64 (the usual case)
+        p1 = np.ascontiguousarray(arrays[0], dtype=np.float64)
+        c1 = np.ascontiguousarray(arrays[1], dtype=np.int64)
+        p2 = np.ascontiguousarray(arrays[2], dtype=np.float64)
+        c2 = np.ascontiguousarray(arrays[3], dtype=np.int64)
+        shape = p1.shape
+        if len(shape) != 1 or c1.shape != shape or p2.shape != shape or c2.shape != shape:
+            raise InputError(
+                "s1_phase, s1_count, s2_phase, s2_count must be 1-D arrays of one length, "
+                f"got shapes {', '.join(str(np.shape(a)) for a in arrays)}"
+            )
+        n = shape[0]
+        if self._ev.shape[0] < 4 * n + 8:
+            self._ev = np.empty((4 * n + 8, 4), np.int64)
+        out_f = np.empty((4, n))
+        count = np.empty(n, np.int64)
         active = np.empty(n, np.int8)
-        alarm = np.empty(n, np.bool_)
-        ev = np.empty((4 * n + 8, 4), np.int64)
-        n_ev = np.zeros(1, np.int64)
-        _switch_kernel(
-            c1["p_ha"],
-            c2["p_ha"],
-            d1["flag"],
-            d2["flag"],
-            self.sensor_spacing_periods,
-            self.count_modulus,
-            self.recovery_samples,
-            self.agreement_tolerance_deg,
-            self._state["st"],
-            self._state["st_out"],
-            out_r,
+        out_b = np.empty((3, n), np.bool_)
+        st = self._state
+        n_ev = _paper_block_kernel(
+            p1,
+            c1,
+            p2,
+            c2,
+            *self._consts,
+            st["conv_int"],
+            st["conv_float"],
+            st["swt_count"],
+            st["swt_hist"],
+            st["nlms_w"],
+            st["nlms_hist"],
+            st["nlms_filled"],
+            st["st"],
+            st["st_out"],
+            out_f,
+            count,
             active,
-            alarm,
-            ev,
-            n_ev,
+            out_b,
+            self._ev,
         )
-        ev = ev[: n_ev[0]]
-        count = np.floor(out_r / 60.0).astype(np.int64)
-        phase = out_r - 60.0 * count
+        if n_ev:
+            ev = self._ev[:n_ev]
+            events = (ev[:, 0].copy(), ev[:, 1].astype(np.int8), ev[:, 2].astype(np.int8))
+            value = ev[:, 3].copy()
+        else:
+            events = (_NO_EVENTS, _NO_EVENTS_I8, _NO_EVENTS_I8)
+            value = _NO_EVENTS
         return {
-            "phase_unwrapped_deg": out_r,
+            "phase_unwrapped_deg": out_f[0],
             "count": count,
-            "phase_deg": phase,
+            "phase_deg": out_f[1],
             "active": active,
-            "alarm": alarm,
-            "statistic1": d1["statistic"],
-            "statistic2": d2["statistic"],
-            "flag1": d1["flag"],
-            "flag2": d2["flag"],
-            "event_index": ev[:, 0].copy(),
-            "event_kind": ev[:, 1].astype(np.int8),
-            "event_sensor": ev[:, 2].astype(np.int8),
-            "event_value": ev[:, 3].copy(),
+            "alarm": out_b[0],
+            "statistic1": out_f[2],
+            "statistic2": out_f[3],
+            "flag1": out_b[1],
+            "flag2": out_b[2],
+            "event_index": events[0],
+            "event_kind": events[1],
+            "event_sensor": events[2],
+            "event_value": value,
         }
 
 
