@@ -36,9 +36,9 @@ import numpy as np
 from numba import njit
 
 from maglev_spd.config import LongStatorSensorConfig, SwitchingConfig
-from maglev_spd.errors import InputError
 from maglev_spd.dsp.nlms import NlmsPredictor, _nlms_kernel
 from maglev_spd.dsp.swt import CausalSWT, _swt_kernel
+from maglev_spd.errors import InputError
 from maglev_spd.longstator.detectors import (
     FullDetector,
     GapDetector,
@@ -197,9 +197,38 @@ def _switch_kernel(
 
 # detector codes of the fused kernel
 _PREDICTION, _FULL, _SIMPLIFIED = 0, 1, 2
-_DETECTOR_CODES = {PredictionDetector: _PREDICTION, FullDetector: _FULL, SimplifiedDetector: _SIMPLIFIED}
+_DETECTOR_CODES = {
+    PredictionDetector: _PREDICTION,
+    FullDetector: _FULL,
+    SimplifiedDetector: _SIMPLIFIED,
+}
 _INT64_MIN = np.iinfo(np.int64).min
 _TWO_63 = 2.0**63
+_N_ST = 14  # int64 state of _switch_kernel
+_N_SENSOR_INT = 5  # converter [started, last raw count, unwrapped count], SWT count, NLMS filled
+
+
+@njit(cache=True)
+def _sensor_state(
+    sf: np.ndarray, si: np.ndarray, i: int, order: int, j1: int, size: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Views of sensor ``i``'s stage states in the packed state of :class:`PaperSwitcher`.
+
+    ``sf`` (float64) is ``[st_out (1) | sensor 0 | sensor 1]``, each sensor
+    ``[converter float (2) | NLMS w (m) | NLMS history (m) | SWT buffers (5, J + 1, size)]``;
+    ``si`` (int64) is ``[switch st (14) | sensor 0 | sensor 1]``, each sensor
+    ``[converter int (3) | SWT count (1) | NLMS filled (1)]`` — the arrays that
+    :class:`PhaseConverter`, :class:`CausalSWT` (``HISTORY_KEYS`` order) and
+    :class:`NlmsPredictor` keep in their ``_state``. ``m = 0`` without NLMS and
+    ``size = 0`` without SWT. Returns ``(conv_int, conv_float, swt_count, swt_buffers,
+    nlms_w, nlms_hist, nlms_filled)``. The one definition of the layout: Python calls
+    ``_sensor_state.py_func`` to fill the initial state.
+    """
+    nf = 2 + 2 * order + 5 * j1 * size
+    f = sf[1 + i * nf : 1 + (i + 1) * nf]
+    k = si[_N_ST + _N_SENSOR_INT * i : _N_ST + _N_SENSOR_INT * (i + 1)]
+    buffers = f[2 + 2 * order :].reshape((5, j1, size))
+    return k[0:3], f[0:2], k[3:4], buffers, f[2 : 2 + order], f[2 + order : 2 + 2 * order], k[4:5]
 
 
 @njit(cache=True)
@@ -212,27 +241,19 @@ def _paper_block_kernel(
     modulus: int,
     spike_tol: float,
     spike_window: float,
-    h: np.ndarray,
-    g: np.ndarray,
-    delays: np.ndarray,
-    support: np.ndarray,
-    offsets: np.ndarray,
+    filters: np.ndarray,
+    lags: np.ndarray,
+    swt_size: int,
     product_threshold: float,
+    order: int,
     mu: float,
     eps: float,
     threshold: float,
     spacing: int,
     recovery: int,
     tol: float,
-    conv_int: np.ndarray,
-    conv_float: np.ndarray,
-    swt_count: np.ndarray,
-    swt_hist: np.ndarray,
-    nlms_w: np.ndarray,
-    nlms_hist: np.ndarray,
-    nlms_filled: np.ndarray,
-    st: np.ndarray,
-    st_out: np.ndarray,
+    sf: np.ndarray,
+    si: np.ndarray,
     out_f: np.ndarray,
     out_count: np.ndarray,
     out_active: np.ndarray,
@@ -241,57 +262,67 @@ def _paper_block_kernel(
 ) -> int:
     """One block of paper A's whole chain for both sensors in one compiled call.
 
-    There is no second copy of any algorithm here: for each sensor ``i`` this runs the
-    stages' own kernels on row ``i`` of the stacked state, in the order of the composed
-    stages — :func:`_convert_kernel` (``p_ha = 60 n + p_h``, Eq. 1, and spike removal),
-    then the detector's statistic: ``|e(k)|`` of :func:`_nlms_kernel` on ``p_ha``
-    (prediction, Eqs. 2–6), ``|e(k)|`` of :func:`_nlms_kernel` on the thresholded
-    reconstruction of :func:`_swt_kernel` (full, Eqs. 11, 14) or the product
+    There is no second copy of any algorithm here: for each sensor this runs the stages'
+    own kernels on that sensor's views of the packed state (:func:`_sensor_state`), in the
+    order of the composed stages — :func:`_convert_kernel` (``p_ha = 60 n + p_h``, Eq. 1,
+    and spike removal), then the detector's statistic: ``|e(k)|`` of :func:`_nlms_kernel`
+    on ``p_ha`` (prediction, Eqs. 2–6), ``|e(k)|`` of :func:`_nlms_kernel` on the
+    thresholded reconstruction of :func:`_swt_kernel` (full, Eqs. 11, 14) or the product
     ``P^{J-1}`` of :func:`_swt_kernel` (simplified, Eqs. 12, 15); ``flag = statistic >
-    threshold`` (NaN during warm-up compares False) — and finally :func:`_switch_kernel` on
-    both sensors and ``count = floor(r / 60)``, ``phase = r - 60 count`` of its output.
-    One Python-to-numba transition per block instead of six: in 20 ms blocks (40 samples)
-    the per-call overhead, not the arithmetic, is what costs.
+    threshold`` (NaN during warm-up compares False) — and finally :func:`_switch_kernel`
+    on both sensors and ``count = floor(r / 60)``, ``phase = r - 60 count`` of its output.
+    In 20 ms blocks (40 samples) the per-call overhead, not the arithmetic, is what costs:
+    one Python-to-numba transition per block instead of six, with few array arguments
+    (each costs about 0.1 µs to pass).
 
-    ``swt_hist[i]`` stacks the SWT ring buffers in the order of ``CausalSWT.HISTORY_KEYS``.
-    Outputs: ``out_f`` rows ``r``, ``phase``, ``statistic1``, ``statistic2``; ``out_b`` rows
-    ``alarm``, ``flag1``, ``flag2``; events into ``ev[: 4 n + 8]`` (the capacity the
-    composed path gave :func:`_switch_kernel`). Returns the number of events.
+    ``filters`` = ``[h; g]`` and ``lags`` = ``[D_j; support; k' - k (padded)]`` are the
+    constants of :meth:`CausalSWT.kernel_constants` (empty without SWT). Outputs: rows
+    ``r``, ``phase``, ``statistic1``, ``statistic2`` of ``out_f``; rows ``alarm``,
+    ``flag1``, ``flag2`` of ``out_b``; events into ``ev[: 4 n + 8]`` (the capacity the
+    composed stages gave :func:`_switch_kernel`). Returns the number of events.
 
     Numba's cache does not see edits of the kernels called here (they live in other
     files): after changing one of them, clear ``NUMBA_CACHE_DIR`` (the fused-vs-composed
     test fails loudly on a stale cache).
     """
     n = phase1.shape[0]
-    levels = delays.shape[0]
-    m_swt = n if detector != _PREDICTION else 0
-    m_nlms = n if detector != _SIMPLIFIED else 0
-    pha = np.empty((2, n))
-    cnt = np.empty(n, np.int64)
+    levels = lags.shape[1]
+    j1 = levels + 1
+    h = filters[0]
+    g = filters[1]
+    delays = lags[0]
+    support = lags[1]
+    offsets = lags[2, : max(levels - 1, 0)]
+    # scratch, three allocations: rows p_ha (2 sensors), a^J, reconstruction, prediction,
+    # error, d^1..d^J, P^1..P^{J-1}; the unwrapped count and the event count; spikes
+    work = np.empty((6 + levels + max(levels - 1, 0), n))
+    iwork = np.empty(n + 1, np.int64)
     spike = np.empty(n, np.bool_)
-    out_d = np.empty((levels, m_swt))
-    out_a = np.empty(m_swt)
-    out_p = np.empty((max(levels - 1, 0), m_swt))
-    out_r = np.empty(m_swt)
-    pred = np.empty(m_nlms)
-    err = np.empty(m_nlms)
+    out_a = work[2]
+    out_r = work[3]
+    pred = work[4]
+    err = work[5]
+    out_d = work[6 : 6 + levels]
+    out_p = work[6 + levels :]
     for i in range(2):
-        x = pha[i]
+        conv_int, conv_float, swt_count, buffers, nlms_w, nlms_hist, nlms_filled = _sensor_state(
+            sf, si, i, order, j1, swt_size
+        )
+        x = work[i]
         _convert_kernel(
             phase1 if i == 0 else phase2,
             count1 if i == 0 else count2,
             modulus,
             spike_tol,
             spike_window,
-            conv_int[i],
-            conv_float[i],
+            conv_int,
+            conv_float,
             x,
-            cnt,
+            iwork[:n],
             spike,
         )
         stat = out_f[2 + i]
         if detector != _PREDICTION:
-            hist = swt_hist[i]
             _swt_kernel(
                 x,
                 h,
@@ -300,12 +331,12 @@ def _paper_block_kernel(
                 support,
                 offsets,
                 product_threshold,
-                swt_count[i],
-                hist[0],
-                hist[1],
-                hist[2],
-                hist[3],
-                hist[4],
+                swt_count,
+                buffers[0],
+                buffers[1],
+                buffers[2],
+                buffers[3],
+                buffers[4],
                 out_d,
                 out_a,
                 out_p,
@@ -317,25 +348,25 @@ def _paper_block_kernel(
                 stat[s] = prod[s]
         else:
             y = out_r if detector == _FULL else x
-            _nlms_kernel(y, mu, eps, nlms_w[i], nlms_hist[i], nlms_filled[i], pred, err)
+            _nlms_kernel(y, mu, eps, nlms_w, nlms_hist, nlms_filled, pred, err)
             for s in range(n):
                 stat[s] = abs(err[s])
         flag = out_b[1 + i]
         for s in range(n):
             flag[s] = stat[s] > threshold
-    n_ev = np.empty(1, np.int64)  # (np.zeros would cost half a second of first compile)
+    n_ev = iwork[n:]
     n_ev[0] = 0
     _switch_kernel(
-        pha[0],
-        pha[1],
+        work[0],
+        work[1],
         out_b[1],
         out_b[2],
         spacing,
         modulus,
         recovery,
         tol,
-        st,
-        st_out,
+        si[:_N_ST],
+        sf[:1],
         out_f[0],
         out_active,
         out_b[0],
@@ -354,13 +385,14 @@ def _paper_block_kernel(
     return n_ev[0]
 
 
-# shared, read-only empty arrays: the event outputs of a block without events, and the SWT
-# constants of the prediction detector (same types as CausalSWT's, so one compiled kernel)
-_NO_EVENTS = np.zeros(0, np.int64)
-_NO_EVENTS_I8 = np.zeros(0, np.int8)
-_NO_SWT = (np.zeros(0), np.zeros(0), *(np.zeros(0, np.int64) for _ in range(3)))
-for _a in (_NO_EVENTS, _NO_EVENTS_I8, *_NO_SWT):
-    _a.setflags(write=False)
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+# shared, read-only empty event outputs of a block without events
+_NO_EVENTS = _readonly(np.zeros(0, np.int64))
+_NO_EVENTS_I8 = _readonly(np.zeros(0, np.int8))
 
 
 class PaperSwitcher(Stage):
@@ -393,13 +425,13 @@ class PaperSwitcher(Stage):
     ``flag1/2``; and the events ``event_index``, ``event_kind`` (see ``EVENT_KINDS``),
     ``event_sensor``, ``event_value``. The switching delay is the detector's latency.
 
-    The result is exactly that of two :class:`PhaseConverter` and two detectors (one per
-    sensor) feeding :func:`_switch_kernel`, but a block runs as one compiled call
-    (:func:`_paper_block_kernel`) on this stage's own state: the converter's, SWT's and
-    NLMS predictor's state arrays stacked over the two sensors (``conv_*``, ``swt_*``,
-    ``nlms_*``; unused ones are empty) and the switch's ``st``, ``st_out``. The component
-    stages are built only to validate the parameters and to give the initial state.
-    Per-sample outputs of one block are rows of two arrays (views).
+    The result is exactly that of a :class:`PhaseConverter` and a detector per sensor
+    feeding :func:`_switch_kernel`, but a block is one compiled call
+    (:func:`_paper_block_kernel`) on this stage's own state: ``float`` and ``int``, the
+    converters', SWTs', NLMS predictors' and the switch's state arrays packed as
+    :func:`_sensor_state` describes. The component stages are built once, to validate
+    the parameters and to give the constants and the initial state. The per-sample
+    outputs of a block are rows of two arrays (views).
 
     Examples
     --------
@@ -442,14 +474,25 @@ class PaperSwitcher(Stage):
         self._det: GapDetector = make_detector(detector, **self.detector_params)
         self._swt: CausalSWT | None = getattr(self._det, "_swt", None)
         self._nlms: NlmsPredictor | None = getattr(self._det, "_predictor", None)
-        swt_consts = self._swt.kernel_constants() if self._swt else _NO_SWT
+        if self._swt is not None:
+            h, g, delays, support, offsets = self._swt.kernel_constants()
+            filters = np.stack([h, g])
+            lags = np.stack([delays, support, np.r_[offsets, 0]])
+            j1, size = self._swt.levels + 1, self._swt._size
+        else:
+            filters, lags = np.zeros((2, 0)), np.zeros((3, 0), np.int64)
+            j1, size = 1, 0
+        self._dims = (self._nlms.order if self._nlms else 0, j1, size)
         self._consts = (
             _DETECTOR_CODES[type(self._det)],
             self._conv.count_modulus,
             self._conv.spike_tolerance_deg,
             self._conv.spike_edge_window_deg,
-            *swt_consts,
+            _readonly(filters),  # read-only like CausalSWT's: one compiled _swt_kernel
+            _readonly(lags),
+            size,
             self._swt.threshold if self._swt else 0.0,
+            self._dims[0],
             self._nlms.mu if self._nlms else 1.0,
             self._nlms.eps if self._nlms else 0.0,
             self._det.threshold,
@@ -462,46 +505,51 @@ class PaperSwitcher(Stage):
         super().__init__()
 
     def _reset(self) -> None:
+        order, j1, size = self._dims
+        sf = np.zeros(1 + 2 * (2 + 2 * order + 5 * j1 * size))
+        si = np.zeros(_N_ST + 2 * _N_SENSOR_INT, np.int64)
         for part in (self._conv, self._det):
             part.reset()
-
-        def pair(a: np.ndarray) -> np.ndarray:  # one copy of a component's state per sensor
-            return np.stack([a, a])
-
-        conv = self._conv._state
-        state = {
-            "st": np.zeros(14, np.int64),
-            "st_out": np.zeros(1),
-            "conv_int": pair(conv["int"]),
-            "conv_float": pair(conv["float"]),
-        }
-        if self._swt is not None:
-            swt = self._swt._state
-            state["swt_count"] = pair(swt["count"])
-            state["swt_hist"] = pair(np.stack([swt[k] for k in CausalSWT.HISTORY_KEYS]))
-        else:
-            state["swt_count"] = np.zeros((2, 1), np.int64)
-            state["swt_hist"] = np.zeros((2, len(CausalSWT.HISTORY_KEYS), 0, 0))
-        if self._nlms is not None:
-            nlms = self._nlms._state
-            state.update({f"nlms_{k}": pair(v) for k, v in nlms.items()})
-        else:
-            state.update(
-                nlms_w=np.zeros((2, 0)),
-                nlms_hist=np.zeros((2, 0)),
-                nlms_filled=np.zeros((2, 1), np.int64),
+        for i in range(2):
+            conv_i, conv_f, swt_count, buffers, w, hist, filled = _sensor_state.py_func(
+                sf, si, i, order, j1, size
             )
-        self._state = state
+            conv_i[:] = self._conv._state["int"]
+            conv_f[:] = self._conv._state["float"]
+            if self._swt is not None:
+                swt = self._swt._state
+                swt_count[:] = swt["count"]
+                for b, key in enumerate(CausalSWT.HISTORY_KEYS):
+                    buffers[b] = swt[key]
+            if self._nlms is not None:
+                nlms = self._nlms._state
+                w[:], hist[:], filled[:] = nlms["w"], nlms["hist"], nlms["filled"]
+        self._state = {"float": sf, "int": si}
+
+    def restore(self, snapshot: dict[str, np.ndarray]) -> None:
+        """Continue from a state taken with :meth:`snapshot` of a switcher configured alike
+        (the kernel does not bounds-check the packed state, so its shape is checked here)."""
+        want = {k: (v.shape, v.dtype) for k, v in self._state.items()}
+        got = {k: (np.shape(v), np.asarray(v).dtype) for k, v in snapshot.items()}
+        if got != want:
+            raise InputError(f"snapshot does not fit this switcher: expected {want}, got {got}")
+        super().restore(snapshot)
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
         if len(arrays) != 4:
             raise InputError("process takes s1_phase, s1_count, s2_phase, s2_count")
-        # no copy when the block already is contiguous float64 / int64 (the usual case)
+        # no copy when a block already is contiguous float64 / int64 (the usual case)
         p1 = np.ascontiguousarray(arrays[0], dtype=np.float64)
         c1 = np.ascontiguousarray(arrays[1], dtype=np.int64)
         p2 = np.ascontiguousarray(arrays[2], dtype=np.float64)
         c2 = np.ascontiguousarray(arrays[3], dtype=np.int64)
+        if not (
+            p1.flags.writeable and c1.flags.writeable and p2.flags.writeable and c2.flags.writeable
+        ):
+            # read-only blocks (Parquet columns) are another numba type: copy them rather
+            # than compile and cache a second variant of the whole kernel
+            p1, c1, p2, c2 = p1.copy(), c1.copy(), p2.copy(), c2.copy()
         shape = p1.shape
         if len(shape) != 1 or c1.shape != shape or p2.shape != shape or c2.shape != shape:
             raise InputError(
@@ -522,15 +570,8 @@ class PaperSwitcher(Stage):
             p2,
             c2,
             *self._consts,
-            st["conv_int"],
-            st["conv_float"],
-            st["swt_count"],
-            st["swt_hist"],
-            st["nlms_w"],
-            st["nlms_hist"],
-            st["nlms_filled"],
-            st["st"],
-            st["st_out"],
+            st["float"],
+            st["int"],
             out_f,
             count,
             active,
@@ -539,11 +580,14 @@ class PaperSwitcher(Stage):
         )
         if n_ev:
             ev = self._ev[:n_ev]
-            events = (ev[:, 0].copy(), ev[:, 1].astype(np.int8), ev[:, 2].astype(np.int8))
+            index, kind, sensor = (
+                ev[:, 0].copy(),
+                ev[:, 1].astype(np.int8),
+                ev[:, 2].astype(np.int8),
+            )
             value = ev[:, 3].copy()
         else:
-            events = (_NO_EVENTS, _NO_EVENTS_I8, _NO_EVENTS_I8)
-            value = _NO_EVENTS
+            index, kind, sensor, value = _NO_EVENTS, _NO_EVENTS_I8, _NO_EVENTS_I8, _NO_EVENTS
         return {
             "phase_unwrapped_deg": out_f[0],
             "count": count,
@@ -554,9 +598,9 @@ class PaperSwitcher(Stage):
             "statistic2": out_f[3],
             "flag1": out_b[1],
             "flag2": out_b[2],
-            "event_index": events[0],
-            "event_kind": events[1],
-            "event_sensor": events[2],
+            "event_index": index,
+            "event_kind": kind,
+            "event_sensor": sensor,
             "event_value": value,
         }
 
