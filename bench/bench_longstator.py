@@ -109,7 +109,8 @@ def main() -> None:
             )
     n_ref = min(args.samples, 20_000)
     ref = [a[:n_ref] for a in arrays]
-    dt_ref = pywt_padasip_full(ref, block)
+    # best of 3, like the switchers' timings (one run is at the mercy of the machine's load)
+    dt_ref = min(pywt_padasip_full(ref, block) for _ in range(3))
     ns_ref = dt_ref / n_ref * 1e9 * 2  # two sensors
     rows.append(
         {
@@ -119,25 +120,36 @@ def main() -> None:
             "fraction_of_500us_budget": ns_ref * 1e-9 / 5e-4,
         }
     )
-    simp = next(
-        r for r in rows if r["stage"] == "PaperSwitcher(simplified)" and r["mode"] == "20 ms blocks"
-    )
+    in_blocks = {r["stage"]: r["ns_per_sample"] for r in rows if r["mode"] == "20 ms blocks"}
+    simp = in_blocks["PaperSwitcher(simplified)"]
     print(
         f"machine: {platform.machine()} {platform.processor() or ''} "
         f"python {platform.python_version()}"
     )
-    print(f"{'stage':45s} {'mode':14s} {'ns/sample':>10s} {'of 500 µs':>10s}")
+    print(f"{'stage':45s} {'mode':14s} {'ns/sample':>10s} {'of 500 µs':>10s} {'µs/block':>9s}")
     for r in rows:
+        per_block = (
+            f"{r['ns_per_sample'] * block * 1e-3:9.1f}" if r["mode"] == "20 ms blocks" else ""
+        )
         print(
             f"{r['stage']:45s} {r['mode']:14s} {r['ns_per_sample']:10.0f} "
-            f"{r['fraction_of_500us_budget']:10.2e}"
+            f"{r['fraction_of_500us_budget']:10.2e} {per_block}"
         )
-    ratio = ns_ref / simp["ns_per_sample"]
-    print(f"simplified switcher is {ratio:.0f}x faster than the pywt+padasip assembly (same run)")
+    ratio = ns_ref / simp
+    speedups = {d: ns_ref / in_blocks[f"PaperSwitcher({d})"] for d in ("full", "prediction")}
+    print(
+        f"simplified switcher is {ratio:.0f}x faster than the pywt+padasip assembly in 20 ms "
+        f"blocks (same run; full {speedups['full']:.0f}x, prediction {speedups['prediction']:.0f}x)"
+    )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(
-                {"rows": rows, "speedup_vs_pywt_padasip": ratio, "machine": platform.platform()},
+                {
+                    "rows": rows,
+                    "speedup_vs_pywt_padasip": ratio,
+                    "speedup_vs_pywt_padasip_full_prediction": speedups,
+                    "machine": platform.platform(),
+                },
                 fh,
                 indent=1,
             )

@@ -65,6 +65,7 @@ def _swt_kernel(
     support: np.ndarray,
     offsets: np.ndarray,
     threshold: float,
+    reconstruct: bool,
     count: np.ndarray,
     ahist: np.ndarray,
     dhist: np.ndarray,
@@ -80,7 +81,9 @@ def _swt_kernel(
 
     ``ahist[j]`` holds a^j (a^0 = x), ``dhist[j]`` d^j, ``keep[j]`` the threshold mask of
     d^j, ``phist[j]`` P^j, ``rhist[j]`` the reconstructed a^j, all as ring buffers indexed
-    by absolute coefficient index modulo the buffer length.
+    by absolute coefficient index modulo the buffer length. With ``reconstruct`` False the
+    reconstruction (half the work) is skipped: ``rhist`` and ``out_r`` are left untouched,
+    for callers that only use the products (the simplified detector).
     """
     levels = delays.shape[0]
     taps = h.shape[0]
@@ -118,7 +121,7 @@ def _swt_kernel(
                 keep[j, kp & mask] = 0.0
         # thresholded reconstruction, Eq. 11 (x 1/2 per level), index r = n - D_J
         r = n - delays[levels - 1]
-        if r >= 0:
+        if reconstruct and r >= 0:
             rhist[levels, r & mask] = ahist[levels, r & mask]
             for j in range(levels, 0, -1):
                 step = 1 << (j - 1)
@@ -138,7 +141,8 @@ def _swt_kernel(
             out_d[j - 1, s] = dhist[j, k & mask] if k >= 0 else nan
         k = n - delays[levels - 1]
         out_a[s] = ahist[levels, k & mask] if k >= 0 else nan
-        out_r[s] = rhist[0, k & mask] if k >= 0 else nan
+        if reconstruct:
+            out_r[s] = rhist[0, k & mask] if k >= 0 else nan
         for j in range(1, levels):
             q = n - delays[j]
             out_p[j - 1, s] = phist[j, q & mask] if q >= 0 else nan
@@ -268,6 +272,7 @@ class CausalSWT(Stage):
             self._support,
             self._offsets,
             self.threshold,
+            True,
             st["count"],
             st["ahist"],
             st["dhist"],

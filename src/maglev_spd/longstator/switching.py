@@ -268,7 +268,8 @@ def _paper_block_kernel(
     and spike removal), then the detector's statistic: ``|e(k)|`` of :func:`_nlms_kernel`
     on ``p_ha`` (prediction, Eqs. 2–6), ``|e(k)|`` of :func:`_nlms_kernel` on the
     thresholded reconstruction of :func:`_swt_kernel` (full, Eqs. 11, 14) or the product
-    ``P^{J-1}`` of :func:`_swt_kernel` (simplified, Eqs. 12, 15); ``flag = statistic >
+    ``P^{J-1}`` of :func:`_swt_kernel` without the reconstruction it never reads
+    (simplified, Eqs. 12, 15); ``flag = statistic >
     threshold`` (NaN during warm-up compares False) — and finally :func:`_switch_kernel`
     on both sensors and ``count = floor(r / 60)``, ``phase = r - 60 count`` of its output.
     In 20 ms blocks (40 samples) the per-call overhead, not the arithmetic, is what costs:
@@ -331,6 +332,7 @@ def _paper_block_kernel(
                 support,
                 offsets,
                 product_threshold,
+                detector == _FULL,  # the simplified detector needs no reconstruction
                 swt_count,
                 buffers[0],
                 buffers[1],
@@ -390,6 +392,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+_F8, _I8 = np.dtype(np.float64), np.dtype(np.int64)
 # shared, read-only empty event outputs of a block without events
 _NO_EVENTS = _readonly(np.zeros(0, np.int64))
 _NO_EVENTS_I8 = _readonly(np.zeros(0, np.int8))
@@ -539,11 +542,12 @@ class PaperSwitcher(Stage):
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
         if len(arrays) != 4:
             raise InputError("process takes s1_phase, s1_count, s2_phase, s2_count")
-        # no copy when a block already is contiguous float64 / int64 (the usual case)
-        p1 = np.ascontiguousarray(arrays[0], dtype=np.float64)
-        c1 = np.ascontiguousarray(arrays[1], dtype=np.int64)
-        p2 = np.ascontiguousarray(arrays[2], dtype=np.float64)
-        c2 = np.ascontiguousarray(arrays[3], dtype=np.int64)
+        # no copy when a block already is contiguous float64 / int64 (the usual case); dtype
+        # objects, not np.float64: converting the type to a dtype costs more than the check
+        p1 = np.ascontiguousarray(arrays[0], _F8)
+        c1 = np.ascontiguousarray(arrays[1], _I8)
+        p2 = np.ascontiguousarray(arrays[2], _F8)
+        c2 = np.ascontiguousarray(arrays[3], _I8)
         if not (
             p1.flags.writeable and c1.flags.writeable and p2.flags.writeable and c2.flags.writeable
         ):
