@@ -231,27 +231,21 @@ def _sensor_state(
     return k[0:3], f[0:2], k[3:4], buffers, f[2 : 2 + order], f[2 + order : 2 + 2 * order], k[4:5]
 
 
+# layout of the constants of _paper_block_kernel: named scalars first, then the SWT's
+# constant arrays (CausalSWT.kernel_constants; empty without SWT)
+_IC_NAMES = ("detector", "modulus", "swt_size", "order", "spacing", "recovery", "levels", "taps")
+_FC_NAMES = ("spike_tol", "spike_window", "product_threshold", "mu", "eps", "threshold", "tol")
+_N_IC, _N_FC = len(_IC_NAMES), len(_FC_NAMES)
+
+
 @njit(cache=True)
 def _paper_block_kernel(
     phase1: np.ndarray,
     count1: np.ndarray,
     phase2: np.ndarray,
     count2: np.ndarray,
-    detector: int,
-    modulus: int,
-    spike_tol: float,
-    spike_window: float,
-    filters: np.ndarray,
-    lags: np.ndarray,
-    swt_size: int,
-    product_threshold: float,
-    order: int,
-    mu: float,
-    eps: float,
-    threshold: float,
-    spacing: int,
-    recovery: int,
-    tol: float,
+    iconst: np.ndarray,
+    fconst: np.ndarray,
     sf: np.ndarray,
     si: np.ndarray,
     out_f: np.ndarray,
@@ -269,31 +263,35 @@ def _paper_block_kernel(
     on ``p_ha`` (prediction, Eqs. 2–6), ``|e(k)|`` of :func:`_nlms_kernel` on the
     thresholded reconstruction of :func:`_swt_kernel` (full, Eqs. 11, 14) or the product
     ``P^{J-1}`` of :func:`_swt_kernel` without the reconstruction it never reads
-    (simplified, Eqs. 12, 15); ``flag = statistic >
-    threshold`` (NaN during warm-up compares False) — and finally :func:`_switch_kernel`
-    on both sensors and ``count = floor(r / 60)``, ``phase = r - 60 count`` of its output.
-    In 20 ms blocks (40 samples) the per-call overhead, not the arithmetic, is what costs:
-    one Python-to-numba transition per block instead of six, with few array arguments
-    (each costs about 0.1 µs to pass).
+    (simplified, Eqs. 12, 15); ``flag = statistic > threshold`` (NaN during warm-up
+    compares False) — and finally :func:`_switch_kernel` on both sensors and
+    ``count = floor(r / 60)``, ``phase = r - 60 count`` of its output.
 
-    ``filters`` = ``[h; g]`` and ``lags`` = ``[D_j; support; k' - k (padded)]`` are the
-    constants of :meth:`CausalSWT.kernel_constants` (empty without SWT). Outputs: rows
-    ``r``, ``phase``, ``statistic1``, ``statistic2`` of ``out_f``; rows ``alarm``,
-    ``flag1``, ``flag2`` of ``out_b``; events into ``ev[: 4 n + 8]`` (the capacity the
-    composed stages gave :func:`_switch_kernel`). Returns the number of events.
+    In 20 ms blocks (40 samples) the per-call overhead, not the arithmetic, is what costs:
+    so one Python-to-numba transition per block instead of six, and few arguments (an
+    array costs about 0.1 µs to pass, a scalar almost as much), hence the constants packed
+    in two read-only arrays: ``iconst`` = the ``_IC_NAMES`` then ``D_j``, the supports and
+    ``k' - k`` of the SWT; ``fconst`` = the ``_FC_NAMES`` then the filters ``h``, ``g``.
+
+    Outputs: rows ``r``, ``phase``, ``statistic1``, ``statistic2`` of ``out_f``; rows
+    ``alarm``, ``flag1``, ``flag2`` of ``out_b``; events into ``ev[: 4 n + 8]`` (the
+    capacity the composed stages gave :func:`_switch_kernel`). Returns the number of events.
 
     Numba's cache does not see edits of the kernels called here (they live in other
     files): after changing one of them, clear ``NUMBA_CACHE_DIR`` (the fused-vs-composed
     test fails loudly on a stale cache).
     """
+    detector, modulus, swt_size, order = iconst[0], iconst[1], iconst[2], iconst[3]
+    spacing, recovery, levels, taps = iconst[4], iconst[5], iconst[6], iconst[7]
+    spike_tol, spike_window, product_threshold = fconst[0], fconst[1], fconst[2]
+    mu, eps, threshold, tol = fconst[3], fconst[4], fconst[5], fconst[6]
+    delays = iconst[_N_IC : _N_IC + levels]
+    support = iconst[_N_IC + levels : _N_IC + 2 * levels]
+    offsets = iconst[_N_IC + 2 * levels :]
+    h = fconst[_N_FC : _N_FC + taps]
+    g = fconst[_N_FC + taps :]
     n = phase1.shape[0]
-    levels = lags.shape[1]
     j1 = levels + 1
-    h = filters[0]
-    g = filters[1]
-    delays = lags[0]
-    support = lags[1]
-    offsets = lags[2, : max(levels - 1, 0)]
     # scratch, three allocations: rows p_ha (2 sensors), a^J, reconstruction, prediction,
     # error, d^1..d^J, P^1..P^{J-1}; the unwrapped count and the event count; spikes
     work = np.empty((6 + levels + max(levels - 1, 0), n))
@@ -477,32 +475,39 @@ class PaperSwitcher(Stage):
         self._det: GapDetector = make_detector(detector, **self.detector_params)
         self._swt: CausalSWT | None = getattr(self._det, "_swt", None)
         self._nlms: NlmsPredictor | None = getattr(self._det, "_predictor", None)
+        order = self._nlms.order if self._nlms else 0
         if self._swt is not None:
             h, g, delays, support, offsets = self._swt.kernel_constants()
-            filters = np.stack([h, g])
-            lags = np.stack([delays, support, np.r_[offsets, 0]])
-            j1, size = self._swt.levels + 1, self._swt._size
+            levels, size = self._swt.levels, self._swt._size
         else:
-            filters, lags = np.zeros((2, 0)), np.zeros((3, 0), np.int64)
-            j1, size = 1, 0
-        self._dims = (self._nlms.order if self._nlms else 0, j1, size)
-        self._consts = (
-            _DETECTOR_CODES[type(self._det)],
-            self._conv.count_modulus,
-            self._conv.spike_tolerance_deg,
-            self._conv.spike_edge_window_deg,
-            _readonly(filters),  # read-only like CausalSWT's: one compiled _swt_kernel
-            _readonly(lags),
-            size,
-            self._swt.threshold if self._swt else 0.0,
-            self._dims[0],
-            self._nlms.mu if self._nlms else 1.0,
-            self._nlms.eps if self._nlms else 0.0,
-            self._det.threshold,
-            self.sensor_spacing_periods,
-            self.recovery_samples,
-            self.agreement_tolerance_deg,
+            h = g = np.zeros(0)
+            delays = support = offsets = np.zeros(0, np.int64)
+            levels, size = 0, 0
+        self._dims = (order, levels + 1, size)
+        ints = {
+            "detector": _DETECTOR_CODES[type(self._det)],
+            "modulus": self._conv.count_modulus,
+            "swt_size": size,
+            "order": order,
+            "spacing": self.sensor_spacing_periods,
+            "recovery": self.recovery_samples,
+            "levels": levels,
+            "taps": len(h),
+        }
+        floats = {
+            "spike_tol": self._conv.spike_tolerance_deg,
+            "spike_window": self._conv.spike_edge_window_deg,
+            "product_threshold": self._swt.threshold if self._swt else 0.0,
+            "mu": self._nlms.mu if self._nlms else 1.0,
+            "eps": self._nlms.eps if self._nlms else 0.0,
+            "threshold": self._det.threshold,
+            "tol": self.agreement_tolerance_deg,
+        }
+        # read-only, like CausalSWT's own constants: one compiled _swt_kernel serves both
+        self._iconst = _readonly(
+            np.r_[np.array([ints[k] for k in _IC_NAMES], np.int64), delays, support, offsets]
         )
+        self._fconst = _readonly(np.r_[np.array([floats[k] for k in _FC_NAMES]), h, g])
         self._ev = np.empty((4 * 64 + 8, 4), np.int64)  # event scratch, grown as needed
         self.latency_samples = self._det.latency_samples
         super().__init__()
@@ -573,7 +578,8 @@ class PaperSwitcher(Stage):
             c1,
             p2,
             c2,
-            *self._consts,
+            self._iconst,
+            self._fconst,
             st["float"],
             st["int"],
             out_f,
