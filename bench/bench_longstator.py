@@ -2,7 +2,8 @@
 period, and (for reference) a pywt + padasip assembly of paper A's full algorithm.
 
 Usage: ``python bench/bench_longstator.py [--samples N] [--json FILE]``. All ratios are
-measured in one run on this machine; absolute numbers depend on the machine's load.
+measured in one run on this machine; absolute numbers depend on the machine's load. Every
+figure is the best of ``ROUNDS`` rounds that time each stage and the reference in turn.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from maglev_spd.longstator.switching import PaperSwitcher
 from maglev_spd.longstator.voting import VotingSwitcher
 
 SAMPLE_PERIOD_S = 5e-4
+ROUNDS = 5
 
 
 def two_sensor_signal(n: int, seed: int = 0) -> list[np.ndarray]:
@@ -95,22 +97,29 @@ def main() -> None:
         for d in ("simplified", "full", "prediction")
     }
     makers["VotingSwitcher()"] = VotingSwitcher
-    for name, make in makers.items():
-        for blk, label in ((block, "20 ms blocks"), (args.samples, "one block")):
-            dt = time_blocks(make, arrays, blk)
-            ns = dt / args.samples * 1e9
-            rows.append(
-                {
-                    "stage": name,
-                    "mode": label,
-                    "ns_per_sample": ns,
-                    "fraction_of_500us_budget": ns * 1e-9 / SAMPLE_PERIOD_S,
-                }
-            )
     n_ref = min(args.samples, 20_000)
     ref = [a[:n_ref] for a in arrays]
-    # best of 3, like the switchers' timings (one run is at the mercy of the machine's load)
-    dt_ref = min(pywt_padasip_full(ref, block) for _ in range(3))
+    modes = ((block, "20 ms blocks"), (args.samples, "one block"))
+    # best of ROUNDS rounds, each timing every stage and the reference once: interleaved, a
+    # burst of load on a shared machine hits both sides of a ratio alike
+    best = {(name, label): np.inf for name in makers for _blk, label in modes}
+    dt_ref = np.inf
+    for _ in range(ROUNDS):
+        for name, make in makers.items():
+            for blk, label in modes:
+                dt = time_blocks(make, arrays, blk, repeat=1)
+                best[name, label] = min(best[name, label], dt)
+        dt_ref = min(dt_ref, pywt_padasip_full(ref, block))
+    for (name, label), dt in best.items():
+        ns = dt / args.samples * 1e9
+        rows.append(
+            {
+                "stage": name,
+                "mode": label,
+                "ns_per_sample": ns,
+                "fraction_of_500us_budget": ns * 1e-9 / SAMPLE_PERIOD_S,
+            }
+        )
     ns_ref = dt_ref / n_ref * 1e9 * 2  # two sensors
     rows.append(
         {
