@@ -269,3 +269,13 @@ def test_fused_flags_like_the_detectors_at_a_tie() -> None:
     fused = run(PaperSwitcher("prediction"), arrays, 40)
     assert fused["statistic1"][100] == 20.0 and not fused["flag1"][100]
     assert_identical(fused, run(ComposedSwitcher("prediction"), arrays, 40))
+
+
+def test_a_large_block_leaves_no_large_scratch_behind() -> None:
+    _true, n1, p1, n2, p2 = _two_sensors(n=20_000)
+    sw = PaperSwitcher()
+    sw.process(p1[:400], n1[:400], p2[:400], n2[:400])
+    kept = sw._ev
+    assert kept.shape[0] >= 4 * 400 + 8
+    sw.process(p1[400:], n1[400:], p2[400:], n2[400:])
+    assert sw._ev is kept  # a batch-sized event buffer is not kept in the stage

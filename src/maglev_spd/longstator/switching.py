@@ -391,6 +391,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 
 _F8, _I8 = np.dtype(np.float64), np.dtype(np.int64)
+_KEEP_SCRATCH_SAMPLES = 4096  # the event scratch of larger blocks is not kept (32 B/sample)
 # shared, read-only empty event outputs of a block without events
 _NO_EVENTS = _readonly(np.zeros(0, np.int64))
 _NO_EVENTS_I8 = _readonly(np.zeros(0, np.int8))
@@ -508,7 +509,7 @@ class PaperSwitcher(Stage):
             np.r_[np.array([ints[k] for k in _IC_NAMES], np.int64), delays, support, offsets]
         )
         self._fconst = _readonly(np.r_[np.array([floats[k] for k in _FC_NAMES]), h, g])
-        self._ev = np.empty((4 * 64 + 8, 4), np.int64)  # event scratch, grown as needed
+        self._ev = np.empty((4 * 64 + 8, 4), np.int64)  # event scratch of _switch_kernel
         self.latency_samples = self._det.latency_samples
         super().__init__()
 
@@ -566,8 +567,11 @@ class PaperSwitcher(Stage):
                 f"got shapes {', '.join(str(np.shape(a)) for a in arrays)}"
             )
         n = shape[0]
-        if self._ev.shape[0] < 4 * n + 8:
-            self._ev = np.empty((4 * n + 8, 4), np.int64)
+        ev = self._ev
+        if ev.shape[0] < 4 * n + 8:
+            ev = np.empty((4 * n + 8, 4), np.int64)
+            if n <= _KEEP_SCRATCH_SAMPLES:  # keep it for the next block; not a batch's
+                self._ev = ev
         out_f = np.empty((4, n))
         count = np.empty(n, np.int64)
         active = np.empty(n, np.int8)
@@ -586,10 +590,10 @@ class PaperSwitcher(Stage):
             count,
             active,
             out_b,
-            self._ev,
+            ev,
         )
         if n_ev:
-            ev = self._ev[:n_ev]
+            ev = ev[:n_ev]
             index, kind, sensor = (
                 ev[:, 0].copy(),
                 ev[:, 1].astype(np.int8),
