@@ -38,22 +38,29 @@ def two_sensor_signal(n: int, seed: int = 0) -> list[np.ndarray]:
     return out
 
 
-def time_blocks(make, arrays: list[np.ndarray], block: int, repeat: int = 3) -> float:
-    """Best wall time over ``repeat`` runs of the whole signal in blocks [s]."""
-    best = np.inf
+def clocks() -> np.ndarray:
+    """Wall clock and this process's CPU time [s]. Real time is judged by the wall clock;
+    on a machine shared with other jobs the CPU time is the steadier measure of cost."""
+    return np.array([time.perf_counter(), time.process_time()])
+
+
+def time_blocks(make, arrays: list[np.ndarray], block: int, repeat: int = 3) -> np.ndarray:
+    """Best (wall, CPU) time over ``repeat`` runs of the whole signal in blocks [s]."""
+    best = np.full(2, np.inf)
     n = len(arrays[0])
     for _ in range(repeat):
         stage = make()
-        t0 = time.perf_counter()
+        t0 = clocks()
         for lo in range(0, n, block):
             stage.process(*[a[lo : lo + block] for a in arrays])
-        best = min(best, time.perf_counter() - t0)
+        best = np.minimum(best, clocks() - t0)
     return best
 
 
-def pywt_padasip_full(arrays: list[np.ndarray], block: int) -> float:
+def pywt_padasip_full(arrays: list[np.ndarray], block: int) -> np.ndarray:
     """Paper A's full algorithm, sensor 1 only, as an engineer would assemble it from
-    pywt.swt (on a sliding window per block) and padasip (sample by sample) [s]."""
+    pywt.swt (on a sliding window per block) and padasip (sample by sample): (wall, CPU)
+    time [s]."""
     import padasip
     import pywt
 
@@ -61,7 +68,7 @@ def pywt_padasip_full(arrays: list[np.ndarray], block: int) -> float:
     window = 64
     f = padasip.filters.FilterNLMS(n=2, mu=1.0, eps=1e-6, w=np.array([1.0, 0.0]))
     hist = np.zeros(2)
-    t0 = time.perf_counter()
+    t0 = clocks()
     for lo in range(window, len(x), block):
         seg = x[lo - window : lo + block]
         seg = seg[: len(seg) - len(seg) % 4]
@@ -76,7 +83,7 @@ def pywt_padasip_full(arrays: list[np.ndarray], block: int) -> float:
             f.adapt(v, hist)
             hist = np.array([v, hist[0]])
             _ = v - y
-    return time.perf_counter() - t0
+    return clocks() - t0
 
 
 def main() -> None:
@@ -102,61 +109,72 @@ def main() -> None:
     modes = ((block, "20 ms blocks"), (args.samples, "one block"))
     # best of ROUNDS rounds, each timing every stage and the reference once: interleaved, a
     # burst of load on a shared machine hits both sides of a ratio alike
-    best = {(name, label): np.inf for name in makers for _blk, label in modes}
-    dt_ref = np.inf
+    best = {(name, label): np.full(2, np.inf) for name in makers for _blk, label in modes}
+    dt_ref = np.full(2, np.inf)
     for _ in range(ROUNDS):
         for name, make in makers.items():
             for blk, label in modes:
                 dt = time_blocks(make, arrays, blk, repeat=1)
-                best[name, label] = min(best[name, label], dt)
-        dt_ref = min(dt_ref, pywt_padasip_full(ref, block))
+                best[name, label] = np.minimum(best[name, label], dt)
+        dt_ref = np.minimum(dt_ref, pywt_padasip_full(ref, block))
     for (name, label), dt in best.items():
-        ns = dt / args.samples * 1e9
+        ns, cpu_ns = dt / args.samples * 1e9
         rows.append(
             {
                 "stage": name,
                 "mode": label,
                 "ns_per_sample": ns,
+                "cpu_ns_per_sample": cpu_ns,
                 "fraction_of_500us_budget": ns * 1e-9 / SAMPLE_PERIOD_S,
             }
         )
-    ns_ref = dt_ref / n_ref * 1e9 * 2  # two sensors
+    ns_ref, cpu_ns_ref = dt_ref / n_ref * 1e9 * 2  # two sensors
     rows.append(
         {
             "stage": "pywt+padasip full algorithm (2 sensors)",
             "mode": "20 ms blocks",
             "ns_per_sample": ns_ref,
+            "cpu_ns_per_sample": cpu_ns_ref,
             "fraction_of_500us_budget": ns_ref * 1e-9 / 5e-4,
         }
     )
-    in_blocks = {r["stage"]: r["ns_per_sample"] for r in rows if r["mode"] == "20 ms blocks"}
-    simp = in_blocks["PaperSwitcher(simplified)"]
+    in_blocks = {r["stage"]: r for r in rows if r["mode"] == "20 ms blocks"}
     print(
         f"machine: {platform.machine()} {platform.processor() or ''} "
         f"python {platform.python_version()}"
     )
-    print(f"{'stage':45s} {'mode':14s} {'ns/sample':>10s} {'of 500 µs':>10s} {'µs/block':>9s}")
+    print(
+        f"{'stage':45s} {'mode':14s} {'ns/sample':>10s} {'of 500 µs':>10s} {'µs/block':>9s} "
+        f"{'CPU ns/sample':>13s}"
+    )
     for r in rows:
         per_block = (
-            f"{r['ns_per_sample'] * block * 1e-3:9.1f}" if r["mode"] == "20 ms blocks" else ""
+            f"{r['ns_per_sample'] * block * 1e-3:.1f}" if r["mode"] == "20 ms blocks" else ""
         )
         print(
             f"{r['stage']:45s} {r['mode']:14s} {r['ns_per_sample']:10.0f} "
-            f"{r['fraction_of_500us_budget']:10.2e} {per_block}"
+            f"{r['fraction_of_500us_budget']:10.2e} {per_block:>9s} {r['cpu_ns_per_sample']:13.0f}"
         )
-    ratio = ns_ref / simp
-    speedups = {d: ns_ref / in_blocks[f"PaperSwitcher({d})"] for d in ("full", "prediction")}
-    print(
-        f"simplified switcher is {ratio:.0f}x faster than the pywt+padasip assembly in 20 ms "
-        f"blocks (same run; full {speedups['full']:.0f}x, prediction {speedups['prediction']:.0f}x)"
+    detectors = ("simplified", "full", "prediction")
+    speedups, cpu_speedups = (
+        {d: ref_ns / in_blocks[f"PaperSwitcher({d})"][key] for d in detectors}
+        for key, ref_ns in (("ns_per_sample", ns_ref), ("cpu_ns_per_sample", cpu_ns_ref))
     )
+    ratio = speedups["simplified"]
+    for clock, sp in (("wall clock", speedups), ("CPU time", cpu_speedups)):
+        print(
+            f"{clock}: simplified switcher is {sp['simplified']:.0f}x faster than the "
+            f"pywt+padasip assembly in 20 ms blocks (same run; full {sp['full']:.0f}x, "
+            f"prediction {sp['prediction']:.0f}x)"
+        )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(
                 {
                     "rows": rows,
                     "speedup_vs_pywt_padasip": ratio,
-                    "speedup_vs_pywt_padasip_full_prediction": speedups,
+                    "speedup_vs_pywt_padasip_by_detector": speedups,
+                    "speedup_vs_pywt_padasip_cpu_time": cpu_speedups,
                     "machine": platform.platform(),
                 },
                 fh,
