@@ -276,6 +276,6 @@ def test_a_large_block_leaves_no_large_scratch_behind() -> None:
     sw = PaperSwitcher()
     sw.process(p1[:400], n1[:400], p2[:400], n2[:400])
     kept = sw._ev
-    assert kept.shape[0] >= 4 * 400 + 8
+    assert kept.shape[0] >= 4 * 400 + 9
     sw.process(p1[400:], n1[400:], p2[400:], n2[400:])
     assert sw._ev is kept  # a batch-sized event buffer is not kept in the stage

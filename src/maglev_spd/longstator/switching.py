@@ -275,7 +275,8 @@ def _paper_block_kernel(
 
     Outputs: rows ``r``, ``phase``, ``statistic1``, ``statistic2`` of ``out_f``; rows
     ``alarm``, ``flag1``, ``flag2`` of ``out_b``; events into ``ev[: 4 n + 8]`` (the
-    capacity the composed stages gave :func:`_switch_kernel`). Returns the number of events.
+    capacity the composed stages gave :func:`_switch_kernel`; ``ev`` has at least one more
+    row, for their number). Returns the number of events.
 
     Numba's cache does not see edits of the kernels called here (they live in other
     files): after changing one of them, clear ``NUMBA_CACHE_DIR`` (the fused-vs-composed
@@ -292,11 +293,10 @@ def _paper_block_kernel(
     g = fconst[_N_FC + taps :]
     n = phase1.shape[0]
     j1 = levels + 1
-    # scratch, three allocations: rows p_ha (2 sensors), a^J, reconstruction, prediction,
-    # error, d^1..d^J, P^1..P^{J-1}; the unwrapped count and the event count; spikes
+    # scratch, one allocation: rows p_ha (2 sensors), a^J, reconstruction, prediction,
+    # error, d^1..d^J, P^1..P^{J-1}. The converter's unwrapped count and spike flags are
+    # not used here: they go to out_count and out_b[0] (alarm), which are written last
     work = np.empty((6 + levels + max(levels - 1, 0), n))
-    iwork = np.empty(n + 1, np.int64)
-    spike = np.empty(n, np.bool_)
     out_a = work[2]
     out_r = work[3]
     pred = work[4]
@@ -317,8 +317,8 @@ def _paper_block_kernel(
             conv_int,
             conv_float,
             x,
-            iwork[:n],
-            spike,
+            out_count,
+            out_b[0],
         )
         stat = out_f[2 + i]
         if detector != _PREDICTION:
@@ -354,7 +354,7 @@ def _paper_block_kernel(
         flag = out_b[1 + i]
         for s in range(n):
             flag[s] = stat[s] > threshold
-    n_ev = iwork[n:]
+    n_ev = ev[4 * n + 8, :1]  # the row after the events' capacity holds their number
     n_ev[0] = 0
     _switch_kernel(
         work[0],
@@ -509,7 +509,7 @@ class PaperSwitcher(Stage):
             np.r_[np.array([ints[k] for k in _IC_NAMES], np.int64), delays, support, offsets]
         )
         self._fconst = _readonly(np.r_[np.array([floats[k] for k in _FC_NAMES]), h, g])
-        self._ev = np.empty((4 * 64 + 8, 4), np.int64)  # event scratch of _switch_kernel
+        self._ev = np.empty((4 * 64 + 9, 4), np.int64)  # event scratch of _switch_kernel
         self.latency_samples = self._det.latency_samples
         super().__init__()
 
@@ -568,8 +568,8 @@ class PaperSwitcher(Stage):
             )
         n = shape[0]
         ev = self._ev
-        if ev.shape[0] < 4 * n + 8:
-            ev = np.empty((4 * n + 8, 4), np.int64)
+        if ev.shape[0] < 4 * n + 9:
+            ev = np.empty((4 * n + 9, 4), np.int64)
             if n <= _KEEP_SCRATCH_SAMPLES:  # keep it for the next block; not a batch's
                 self._ev = ev
         out_f = np.empty((4, n))
