@@ -206,7 +206,7 @@ _DETECTOR_CODES = {
 _INT64_MIN = np.iinfo(np.int64).min
 _TWO_63 = 2.0**63
 _N_ST = 14  # int64 state of _switch_kernel
-_N_SENSOR_INT = 5  # converter [started, last raw count, unwrapped count], SWT count, NLMS filled
+_N_SENSOR_INT = 6  # converter [started, last raw count, unwrapped count, outlier run], SWT count, NLMS filled
 
 
 @njit(cache=True)
@@ -218,7 +218,7 @@ def _sensor_state(
     ``sf`` (float64) is ``[st_out (1) | sensor 0 | sensor 1]``, each sensor
     ``[converter float (2) | NLMS w (m) | NLMS history (m) | SWT buffers (5, J + 1, size)]``;
     ``si`` (int64) is ``[switch st (14) | sensor 0 | sensor 1]``, each sensor
-    ``[converter int (3) | SWT count (1) | NLMS filled (1)]`` — the arrays that
+    ``[converter int (4) | SWT count (1) | NLMS filled (1)]`` — the arrays that
     :class:`PhaseConverter`, :class:`CausalSWT` (``HISTORY_KEYS`` order) and
     :class:`NlmsPredictor` keep in their ``_state``. ``m = 0`` without NLMS and
     ``size = 0`` without SWT. Returns ``(conv_int, conv_float, swt_count, swt_buffers,
@@ -229,7 +229,7 @@ def _sensor_state(
     f = sf[1 + i * nf : 1 + (i + 1) * nf]
     k = si[_N_ST + _N_SENSOR_INT * i : _N_ST + _N_SENSOR_INT * (i + 1)]
     buffers = f[2 + 2 * order :].reshape((5, j1, size))
-    return k[0:3], f[0:2], k[3:4], buffers, f[2 : 2 + order], f[2 + order : 2 + 2 * order], k[4:5]
+    return k[0:4], f[0:2], k[4:5], buffers, f[2 : 2 + order], f[2 + order : 2 + 2 * order], k[5:6]
 
 
 # layout of the constants of _paper_block_kernel: named scalars first, then the SWT's
