@@ -68,6 +68,18 @@ def grow_rows(a: np.ndarray, need: int) -> np.ndarray:  # pragma: no cover
 
 
 @njit(cache=True)
+def median4(a: float, b: float, c: float, d: float) -> float:  # pragma: no cover
+    """Median of four finite numbers without branches: the middle two of the sorted four
+    are ``max(min(a, b), min(c, d))`` and ``min(max(a, b), max(c, d))`` (their sum is the
+    sorted ``buf[1] + buf[2]`` exactly; an insertion sort mispredicts on noisy readings)."""
+    lo1 = a if a < b else b
+    hi1 = b if a < b else a
+    lo2 = c if c < d else d
+    hi2 = d if c < d else c
+    return 0.5 * ((lo1 if lo1 > lo2 else lo2) + (hi1 if hi1 < hi2 else hi2))
+
+
+@njit(cache=True)
 def point_kernel(
     flags: int,
     t: np.ndarray,
@@ -171,16 +183,19 @@ def point_kernel(
                 if np.isfinite(v) and lo < v < hi:
                     vals[m] = v
                     m += 1
-            for i in range(m):  # insertion sort into buf
-                w = vals[i]
-                r = i
-                while r > 0 and buf[r - 1] > w:
-                    buf[r] = buf[r - 1]
-                    r -= 1
-                buf[r] = w
-            med = np.nan
-            if m > 0:
-                med = buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+            if m == 4:
+                med = median4(vals[0], vals[1], vals[2], vals[3])
+            else:
+                for i in range(m):  # insertion sort into buf
+                    w = vals[i]
+                    r = i
+                    while r > 0 and buf[r - 1] > w:
+                        buf[r] = buf[r - 1]
+                        r -= 1
+                    buf[r] = w
+                med = np.nan
+                if m > 0:
+                    med = buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
             for j in range(n_p):
                 v = x[j, k]
                 low = not (np.isfinite(v) and v > lo)
@@ -276,6 +291,8 @@ def point_kernel(
         if m == 2:
             # with two healthy probes the lower one is the gap (the other may be bumping)
             ref = min(vals[0], vals[1])
+        elif m == 4 and np.isfinite(vals[0] + vals[1] + vals[2] + vals[3]):
+            ref = median4(vals[0], vals[1], vals[2], vals[3])
         elif m >= 3:
             for i in range(m):
                 w = vals[i]
