@@ -58,12 +58,14 @@ Examples
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["EVENT_FIELDS", "PairSpeedEstimator", "choose_pair"]
+__all__ = ["EVENT_FIELDS", "PairSpeedEstimator", "choose_pair", "line_residuals"]
 
 _FAULT_WORDS = {
     1: "dead",
@@ -89,6 +91,10 @@ EVENT_FIELDS = (
     "t_emit",
 )
 _STEP_BUF = 64
+#: A passage's crossings while it is open, as Python floats (``grp`` of the state):
+#: one row per probe, ``[t_cross, peak_mm, area_mm_s, code, duration_s]``, NaN = none yet.
+Group = list[list[float]]
+_NO_ROW = [math.nan] * 5
 
 
 def choose_pair(faulty: set[int], n_probes: int = 4) -> tuple[tuple[int, int] | None, str]:
@@ -174,6 +180,7 @@ class PairSpeedEstimator(Stage):
         self.t0_s = t0_s
         self._x = (offs - offs[0]) / 1000.0
         self._x.setflags(write=False)
+        self._xl = self._x.tolist()  # the same positions as floats, for per-event Python
         super().__init__()
 
     @property
@@ -201,31 +208,31 @@ class PairSpeedEstimator(Stage):
     def _healthy_expected(self, mask: int) -> list[int]:
         return [j for j in range(self.n_probes) if not mask >> j & 1]
 
-    def _fits(self, j: int, tc: float) -> bool:
-        g = self._state["grp"]
-        have = np.flatnonzero(np.isfinite(g[:, 0]))
-        if len(have) == 0:
+    def _fits(self, g: Group, j: int, tc: float) -> bool:
+        have = [i for i in range(self.n_probes) if math.isfinite(g[i][0])]
+        if not have:
             return True
-        if np.isfinite(g[j, 0]):
+        if math.isfinite(g[j][0]):
             return False
+        x = self._xl
         if len(have) == 1:
             # the bump lasted about (footprint + width)·0.75..0.9 / |v|: bound the time the
             # next probe may take (generous ×2.5), far below the time to the next joint
             i = have[0]
-            dx_mm = abs(self._x[j] - self._x[i]) * 1000.0
-            window = 2.5 * dx_mm * g[i, 4] / (0.75 * self.footprint_mm)
+            dx_mm = abs(x[j] - x[i]) * 1000.0
+            window = 2.5 * dx_mm * g[i][4] / (0.75 * self.footprint_mm)
             window = min(window, self.max_group_s) + 3.0 / self.sample_rate_hz
-            return bool(abs(tc - g[i, 0]) <= window)
+            return abs(tc - g[i][0]) <= window
         a, b = have[0], have[-1]
-        dt = g[b, 0] - g[a, 0]
+        dt = g[b][0] - g[a][0]
         if dt == 0:
             return False
-        rate = dt / (self._x[b] - self._x[a])  # s per m, signed by direction
-        pred = g[a, 0] + (self._x[j] - self._x[a]) * rate
-        near = have[np.argmin(np.abs(self._x[have] - self._x[j]))]
-        return bool(abs(tc - pred) <= 0.5 * abs(pred - g[near, 0]) + 3.0 / self.sample_rate_hz)
+        rate = dt / (x[b] - x[a])  # s per m, signed by direction
+        pred = g[a][0] + (x[j] - x[a]) * rate
+        near = min(have, key=lambda i: abs(x[i] - x[j]))  # the first nearest, as argmin
+        return abs(tc - pred) <= 0.5 * abs(pred - g[near][0]) + 3.0 / self.sample_rate_hz
 
-    def _truncated(self, have: list[int], at_end: bool) -> bool:
+    def _truncated(self, g: Group, have: list[int], at_end: bool) -> bool:
         """Whether a passage is cut by the start (or end) of the stream, not by a fault.
 
         At the start the probes that lead in the direction of travel may have crossed before
@@ -234,12 +241,11 @@ class PairSpeedEstimator(Stage):
         (start) or leading (end) end of the sensor, in the order that direction implies.
         """
         p = self.n_probes
-        g = self._state["grp"]
         mask = int(self._state["mask"][0])
         missing = [j for j in range(p) if j not in have]
         if not missing or any(mask >> j & 1 for j in missing):
             return False
-        order = sorted(have, key=lambda j: g[j, 0])
+        order = sorted(have, key=lambda j: g[j][0])
         run = list(range(min(have), max(have) + 1))
         if sorted(have) != run:
             return False
@@ -255,14 +261,15 @@ class PairSpeedEstimator(Stage):
         # most dx·duration/(0.75·footprint) before the first present crossing (|v| bound
         # from the bump's duration, as in _fits)
         i = order[0]
-        dx_mm = min(abs(self._x[m] - self._x[i]) for m in missing) * 1000.0
-        window = 2.5 * dx_mm * g[i, 4] / (0.75 * self.footprint_mm) + 3.0 / self.sample_rate_hz
-        return bool(g[i, 0] - window <= self.t0_s)
+        x = self._xl
+        dx_mm = min(abs(x[m] - x[i]) for m in missing) * 1000.0
+        window = 2.5 * dx_mm * g[i][4] / (0.75 * self.footprint_mm) + 3.0 / self.sample_rate_hz
+        return g[i][0] - window <= self.t0_s
 
     _used_word = "pair"
 
     def _estimate(
-        self, have: list[int], reason: dict[int, int], direction: int
+        self, g: Group, have: list[int], reason: dict[int, int], direction: int
     ) -> tuple[float, float, list[int], str, str | None, float]:
         """Paper B: consistency check, pair rule, ``V = L/t``.
 
@@ -270,17 +277,14 @@ class PairSpeedEstimator(Stage):
         label, the rule note (``None`` = alarm) and the acceleration [m/s², NaN: not
         estimated]. Probes found inconsistent are added to ``reason`` (code 7).
         """
-        g = self._state["grp"]
         p = self.n_probes
         # consistency: drop the worst crossing while it disagrees with a straight line
         healthy = [j for j in have if j not in reason]
         while len(healthy) >= 3:
-            x = self._x[healthy]
-            tt = g[healthy, 0]
-            coef = np.polyfit(x, tt, 1)
-            res = np.abs(tt - np.polyval(coef, x))
-            tol = 2.0 / self.sample_rate_hz + 0.1 * (tt.max() - tt.min())
-            worst = int(np.argmax(res))
+            tt = [g[j][0] for j in healthy]
+            res = line_residuals([self._xl[j] for j in healthy], tt)
+            tol = 2.0 / self.sample_rate_hz + 0.1 * (max(tt) - min(tt))
+            worst = max(range(len(res)), key=res.__getitem__)  # the first largest
             if res[worst] <= tol:
                 break
             reason[healthy[worst]] = 7
@@ -294,32 +298,33 @@ class PairSpeedEstimator(Stage):
 
         faulty_logical = {logical(j) for j in reason}
         pair, rule = choose_pair(faulty_logical, p) if direction != 0 else (None, "alarm")
-        t_event = float(min(g[j, 0] for j in have))
+        t_event = min(g[j][0] for j in have)
         if pair is None:
-            return np.nan, t_event, [], "", None, np.nan
+            return math.nan, t_event, [], "", None, math.nan
         a, b = sorted((physical(pair[0]), physical(pair[1])))
-        dt = g[b, 0] - g[a, 0]
+        dt = g[b][0] - g[a][0]
         if dt == 0:
-            return np.nan, t_event, [], "", None, np.nan
-        speed = float((self._x[b] - self._x[a]) / dt)
-        t_event = float(g[a, 0] - self._x[a] / speed)
-        return speed, t_event, [a, b], f"{a + 1}-{b + 1}", rule, np.nan
+            return math.nan, t_event, [], "", None, math.nan
+        x = self._xl
+        speed = (x[b] - x[a]) / dt
+        t_event = g[a][0] - x[a] / speed
+        return speed, t_event, [a, b], f"{a + 1}-{b + 1}", rule, math.nan
 
     def _close(
-        self, out: dict[str, list[object]], at_end: bool = False, t_emit: float = np.nan
+        self, g: Group, out: dict[str, list[object]], at_end: bool = False, t_emit: float = np.nan
     ) -> None:
         st = self._state
-        g = st["grp"]
-        have = [j for j in range(self.n_probes) if np.isfinite(g[j, 0])]
+        p = self.n_probes
+        have = [j for j in range(p) if math.isfinite(g[j][0])]
         if not have:
             return
-        p = self.n_probes
-        first = st["count"][2] == 0
-        st["count"][2] += 1
-        if (first or at_end) and self._truncated(have, at_end):
+        count = st["count"]
+        first = count[2] == 0
+        count[2] += 1
+        if (first or at_end) and self._truncated(g, have, at_end):
             # a passage cut by the stream's start/end: its missing probes are not faulty,
             # they crossed before the first sample (or will after the last); drop it
-            g[:] = np.nan
+            _clear(g)
             st["mask"][0] = 0
             return
         mask = int(st["mask"][0])
@@ -327,16 +332,16 @@ class PairSpeedEstimator(Stage):
         for j in range(p):
             if mask >> j & 1:
                 reason[j] = 8
-            if np.isfinite(g[j, 0]) and g[j, 3] > 0:
-                reason[j] = int(g[j, 3])
-            if not np.isfinite(g[j, 0]):
+            if math.isfinite(g[j][0]) and g[j][3] > 0:
+                reason[j] = int(g[j][3])
+            if not math.isfinite(g[j][0]):
                 reason.setdefault(j, 6)
         # direction from the order of crossings of the probes present
-        order = sorted(have, key=lambda j: g[j, 0])
+        order = sorted(have, key=lambda j: g[j][0])
         trusted = [j for j in order if j not in reason]
         if not trusted:
             # only bumps of probes marked faulty: no evidence of a joint, drop them
-            g[:] = np.nan
+            _clear(g)
             st["mask"][0] = 0
             return
         if len(trusted) >= 2:
@@ -344,17 +349,18 @@ class PairSpeedEstimator(Stage):
         elif len(order) >= 2:
             direction = 1 if order[-1] > order[0] else -1
         else:
-            direction = int(st["count"][1]) - 1
+            direction = int(count[1]) - 1
 
         def logical(j: int) -> int:
             return j + 1 if direction >= 0 else p - j
 
-        speed, t_event, used, probes, rule, accel = self._estimate(have, reason, direction)
-        width = step = np.nan
+        speed, t_event, used, probes, rule, accel = self._estimate(g, have, reason, direction)
+        width = step = math.nan
         if used:
             widths = []
             for j in used:
-                peak, area = g[j, 1], g[j, 2]
+                # numpy scalars: numpy's arccos/sin (and its division semantics) as before
+                peak, area = np.float64(g[j][1]), np.float64(g[j][2])
                 c = min(max(self.off_mm / peak, 0.0), 1.0)
                 theta = np.arccos(2.0 * c - 1.0)
                 half_m = abs(speed) * area / (peak * (theta + np.sin(theta)) / np.pi)
@@ -362,16 +368,16 @@ class PairSpeedEstimator(Stage):
             width = float(np.mean(widths))
         # height step from the widest healthy pair measured during this passage
         ok = [j for j in have if j not in reason]
-        t_lo = min(g[j, 0] for j in have) - 1e-9
-        t_hi = max(g[j, 0] for j in have) + 1e-9
+        t_lo = min(g[j][0] for j in have) - 1e-9
+        t_hi = max(g[j][0] for j in have) + 1e-9
+        steps = st["steps"]
+        x = self._xl
         best = -1.0
-        for row in st["steps"]:
-            if not np.isfinite(row[0]) or not t_lo <= row[0] <= t_hi:
-                continue
+        for row in steps[(steps[:, 0] >= t_lo) & (steps[:, 0] <= t_hi)].tolist():
             a, b = int(row[1]) - 1, int(row[2]) - 1
-            if a in ok and b in ok and self._x[b] - self._x[a] > best:
-                best = self._x[b] - self._x[a]
-                step = float(row[3])
+            if a in ok and b in ok and x[b] - x[a] > best:
+                best = x[b] - x[a]
+                step = row[3]
         if rule is None:
             names = ", ".join(f"{logical(j)}" for j in sorted(reason, key=logical))
             status = (
@@ -385,7 +391,7 @@ class PairSpeedEstimator(Stage):
             what = "; ".join(f"probe {j + 1} {_FAULT_WORDS[reason[j]]}" for j in sorted(reason))
             status = f"{rule}: {what}; {self._used_word} {probes}"
         out["t"].append(t_event)
-        out["joint"].append(int(st["count"][0]))
+        out["joint"].append(int(count[0]))
         out["speed_mps"].append(speed)
         out["width_mm"].append(width)
         out["step_mm"].append(step)
@@ -395,10 +401,10 @@ class PairSpeedEstimator(Stage):
         out["n_crossings"].append(len(have))
         out["accel_mps2"].append(accel)
         out["t_emit"].append(t_emit)
-        st["count"][0] += 1
+        count[0] += 1
         if direction != 0:
-            st["count"][1] = direction + 1
-        g[:] = np.nan
+            count[1] = direction + 1
+        _clear(g)
         st["mask"][0] = 0
 
     # ------------------------------------------------------------------ process
@@ -406,40 +412,77 @@ class PairSpeedEstimator(Stage):
         """Process one block of crossing and step events (see class docstring)."""
         if len(arrays) != 12:
             raise InputError(f"expected the 12 CrossingDetector outputs, got {len(arrays)}")
-        (probe, t_cross, peak, area, _dur, code, fmask, t_emit, step_t, step_a, step_b, step_mm) = (
+        (probe, t_cross, peak, area, dur, code, fmask, t_emit, step_t, step_a, step_b, step_mm) = (
             np.asarray(a) for a in arrays
         )
-        st = self._state
         out: dict[str, list[object]] = {k: [] for k in EVENT_FIELDS}
+        if len(t_emit) == 0 and len(step_t) == 0:
+            return _as_arrays(out)
+        st = self._state
+        steps, step_i = st["steps"], st["step_i"]
+        # the open passage as Python floats while the block is processed (per-event work is
+        # scalar: numpy scalars cost ~1 µs an operation), written back to the state at the end
+        g: Group = st["grp"].tolist()
+        # crossing rows: t_cross, peak, area, code, duration (the order of ``grp``)
+        rows = np.column_stack(
+            [np.asarray(a, dtype=np.float64) for a in (t_cross, peak, area, code, dur)]
+        ).tolist()
+        probe_l, fmask_l, t_emit_l = probe.tolist(), fmask.tolist(), t_emit.tolist()
         # merge the two event streams in emission order (steps first on ties)
-        items = [(float(step_t[i]), 0, i) for i in range(len(step_t))]
-        items += [(float(t_emit[i]), 1, i) for i in range(len(t_emit))]
+        items = [(tk, 0, i) for i, tk in enumerate(step_t.tolist())]
+        items += [(tk, 1, i) for i, tk in enumerate(t_emit_l)]
         items.sort()
         for _, kind, i in items:
             if kind == 0:
-                k = int(st["step_i"][0]) % _STEP_BUF
-                st["steps"][k] = (step_t[i], step_a[i], step_b[i], step_mm[i])
-                st["step_i"][0] += 1
+                k = int(step_i[0]) % _STEP_BUF
+                steps[k] = (step_t[i], step_a[i], step_b[i], step_mm[i])
+                step_i[0] += 1
                 continue
-            j = int(probe[i]) - 1
+            j = int(probe_l[i]) - 1
             if not 0 <= j < self.n_probes:
+                st["grp"][:] = g
                 raise InputError(f"crossing of probe {j + 1}: only {self.n_probes} probes")
-            if not self._fits(j, float(t_cross[i])):
-                self._close(out, t_emit=float(t_emit[i]))
-            g = st["grp"]
-            g[j] = (t_cross[i], peak[i], area[i], code[i], _dur[i])
-            st["mask"][0] = int(fmask[i])
-            expected = self._healthy_expected(int(fmask[i]))
-            st["last_emit"][0] = t_emit[i]
-            if all(np.isfinite(g[e, 0]) for e in expected):
-                self._close(out, t_emit=float(t_emit[i]))
+            row = rows[i]
+            if not self._fits(g, j, row[0]):
+                self._close(g, out, t_emit=t_emit_l[i])
+            g[j] = row
+            st["mask"][0] = int(fmask_l[i])
+            st["last_emit"][0] = t_emit_l[i]
+            if all(math.isfinite(g[e][0]) for e in self._healthy_expected(int(fmask_l[i]))):
+                self._close(g, out, t_emit=t_emit_l[i])
+        st["grp"][:] = g
         return _as_arrays(out)
 
     def flush(self) -> Outputs:
         """Close the open passage (end of a recording)."""
         out: dict[str, list[object]] = {k: [] for k in EVENT_FIELDS}
-        self._close(out, at_end=True, t_emit=float(self._state["last_emit"][0]))
+        g: Group = self._state["grp"].tolist()
+        self._close(g, out, at_end=True, t_emit=float(self._state["last_emit"][0]))
+        self._state["grp"][:] = g
         return _as_arrays(out)
+
+
+def line_residuals(x: list[float], t: list[float]) -> list[float]:
+    """Absolute residuals [s] of the least-squares line ``t = α + β·x`` through the points,
+    in closed form about the means (the consistency check needs only these; a few points,
+    so plain Python beats ``np.polyfit``'s ~30 µs a call).
+
+    Examples
+    --------
+    >>> [round(r, 12) for r in line_residuals([0.0, 1.0, 2.0], [5.0, 6.0, 5.0])]
+    [0.333333333333, 0.666666666667, 0.333333333333]
+    """
+    n = len(x)
+    xm = sum(x) / n
+    tm = sum(ti - t[0] for ti in t) / n + t[0]  # about the first: no cancellation at large t
+    dx = [xi - xm for xi in x]
+    dt = [ti - tm for ti in t]
+    beta = sum(a * b for a, b in zip(dx, dt, strict=True)) / sum(a * a for a in dx)
+    return [abs(b - beta * a) for a, b in zip(dx, dt, strict=True)]
+
+
+def _clear(g: Group) -> None:
+    g[:] = [list(_NO_ROW) for _ in g]
 
 
 def _as_arrays(out: dict[str, list[object]]) -> Outputs:

@@ -51,7 +51,7 @@ from __future__ import annotations
 import numpy as np
 
 from maglev_spd.errors import InputError
-from maglev_spd.shortstator.speed import PairSpeedEstimator
+from maglev_spd.shortstator.speed import Group, PairSpeedEstimator
 
 __all__ = ["LsqSpeedEstimator", "fit_crossings"]
 
@@ -155,10 +155,9 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         )
 
     def _estimate(
-        self, have: list[int], reason: dict[int, int], direction: int
+        self, g: Group, have: list[int], reason: dict[int, int], direction: int
     ) -> tuple[float, float, list[int], str, str | None, float]:
-        g = self._state["grp"]
-        t_first = float(min(g[j, 0] for j in have))
+        t_first = min(g[j][0] for j in have)
         if not self.use_fault_marks:
             for j in have:
                 reason.pop(j, None)
@@ -170,7 +169,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         tol = self._tol_mm()
         while True:
             x = self._x[used]
-            tt = g[used, 0]
+            tt = np.array([g[j][0] for j in used])
             c1, r1, h1 = fit_crossings(x, tt, 1)
             if c1[1] == 0:
                 return nan, t_first, [], "", None, nan
