@@ -12,6 +12,8 @@ Examples
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numba import njit
 from scipy.signal import butter, lfilter_zi
@@ -93,6 +95,18 @@ def filter_block(
     return s, d, valid
 
 
+@functools.cache
+def _design(order: int, wn: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Butterworth ``b, a`` and ``lfilter_zi`` (read-only; designed once per setting: a
+    train has dozens of levitation points with the same filter, ~0.5 ms a design)."""
+    b, a = butter(order, wn)
+    b, a = np.asarray(b, dtype=np.float64), np.asarray(a, dtype=np.float64)
+    zi0 = np.asarray(lfilter_zi(b, a), dtype=np.float64)
+    for arr in (b, a, zi0):
+        arr.setflags(write=False)
+    return b, a, zi0
+
+
 class ProbeFilter(Stage):
     """Decode and low-pass filter each probe, then differentiate (paper B §1.2.2, steps 1–2).
 
@@ -150,9 +164,7 @@ class ProbeFilter(Stage):
         self.range_min_mm = range_min_mm
         self.range_max_mm = range_max_mm
         self.margin_mm = margin_mm
-        b, a = butter(order, cutoff_hz / (sample_rate_hz / 2))
-        self._b, self._a = np.asarray(b), np.asarray(a)
-        self._zi0 = np.asarray(lfilter_zi(self._b, self._a), dtype=np.float64)
+        self._b, self._a, self._zi0 = _design(order, cutoff_hz / (sample_rate_hz / 2))
         # kernel coefficients: equal lengths, normalised by a[0] (as lfilter does)
         m = max(len(self._a), len(self._b))
         self._kb = np.zeros(m)
