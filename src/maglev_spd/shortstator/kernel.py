@@ -55,6 +55,7 @@ FUSED = FILTER | FAULTS | CROSSINGS
 WRITE_CODES = 8
 N_CROSS_FIELDS = 8  # probe, t_cross, peak_mm, area_mm_s, duration_s, code, fault_mask, t_emit
 N_STEP_FIELDS = 4  # step_t, step_a, step_b, step_mm
+_CHUNK = 64  # samples between checks of the event buffers' room
 
 
 @njit(cache=True)
@@ -153,270 +154,275 @@ def point_kernel(
     )
     if do_filter:
         filter_start(x, fpar, last)
-    for k in range(n):
-        # ---------------------------------------------------------------- 1. filter
-        if do_filter:
-            first = k == 0 and not started[0]
-            for j in range(n_p):
-                v = x[j, k]
-                if np.isfinite(v) and v > fpar[0] and v < fpar[1]:
-                    last[j] = v
-                h = last[j]  # invalid readings hold the last valid one
-                if first:
-                    for i in range(m_f):
-                        zi[j, i] = zi0[i] * h  # steady state: lfilter_zi · x0
-                # direct form II transposed, lfilter's order of operations
-                y = fb[0] * h + zi[j, 0]
-                for i in range(m_f - 1):
-                    zi[j, i] = zi[j, i + 1] + h * fb[i + 1] - y * fa[i + 1]
-                zi[j, m_f - 1] = h * fb[m_f] - y * fa[m_f]
-                s[j] = y
-        elif do_cross:
-            for j in range(n_p):
-                s[j] = s_in[j, k]
-        # ---------------------------------------------------------------- 2. faults
-        if do_faults:
-            # median of the probes' valid readings (common levitation gap)
+    for k0 in range(0, n, _CHUNK):
+        k1 = min(n, k0 + _CHUNK)
+        if do_cross:
+            # room for all the chunk's events (at most one per probe / pair and sample):
+            # growing inside the sample loop makes numba count references at every sample
+            ev = grow_rows(ev, ne + (k1 - k0) * n_p)
+            sv = grow_rows(sv, ns + (k1 - k0) * n_q)
+        for k in range(k0, k1):
+            # ---------------------------------------------------------------- 1. filter
+            if do_filter:
+                first = k == 0 and not started[0]
+                for j in range(n_p):
+                    v = x[j, k]
+                    if np.isfinite(v) and v > fpar[0] and v < fpar[1]:
+                        last[j] = v
+                    h = last[j]  # invalid readings hold the last valid one
+                    if first:
+                        for i in range(m_f):
+                            zi[j, i] = zi0[i] * h  # steady state: lfilter_zi · x0
+                    # direct form II transposed, lfilter's order of operations
+                    y = fb[0] * h + zi[j, 0]
+                    for i in range(m_f - 1):
+                        zi[j, i] = zi[j, i + 1] + h * fb[i + 1] - y * fa[i + 1]
+                    zi[j, m_f - 1] = h * fb[m_f] - y * fa[m_f]
+                    s[j] = y
+            elif do_cross:
+                for j in range(n_p):
+                    s[j] = s_in[j, k]
+            # ---------------------------------------------------------------- 2. faults
+            if do_faults:
+                # median of the probes' valid readings (common levitation gap)
+                m = 0
+                for j in range(n_p):
+                    v = x[j, k]
+                    if np.isfinite(v) and lo < v < hi:
+                        vals[m] = v
+                        m += 1
+                if m == 4:
+                    med = median4(vals[0], vals[1], vals[2], vals[3])
+                else:
+                    for i in range(m):  # insertion sort into buf
+                        w = vals[i]
+                        r = i
+                        while r > 0 and buf[r - 1] > w:
+                            buf[r] = buf[r - 1]
+                            r -= 1
+                        buf[r] = w
+                    med = np.nan
+                    if m > 0:
+                        med = buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+                for j in range(n_p):
+                    v = x[j, k]
+                    low = not (np.isfinite(v) and v > lo)
+                    high = np.isfinite(v) and v >= hi
+                    # qst[j]: 0 invalid run, 1 age since dropout, 2 equal run, 3 last raw,
+                    # 4 age since dead, 10 age since stuck, 5 x[k-1], 6 x[k-2], 7 ew|d2|,
+                    # 8 ew drift, 9 n seen
+                    if low or high:
+                        qst[j, 0] += 1
+                    else:
+                        qst[j, 0] = 0
+                    if low:
+                        qst[j, 1] = 0
+                    else:
+                        qst[j, 1] += 1
+                    if np.isfinite(v) and v == qst[j, 3]:
+                        qst[j, 2] += 1
+                    else:
+                        qst[j, 2] = 0
+                    qst[j, 3] = v
+                    if qst[j, 0] > dead_n:
+                        qst[j, 4] = 0
+                    else:
+                        qst[j, 4] += 1
+                    if qst[j, 2] > stuck_n:
+                        qst[j, 10] = 0
+                    else:
+                        qst[j, 10] += 1
+                    if np.isfinite(v) and not low and not high:
+                        if qst[j, 9] >= 2:
+                            d2 = abs(v - 2.0 * qst[j, 5] + qst[j, 6])
+                            qst[j, 7] += a_noise * (d2 - qst[j, 7])
+                        qst[j, 6] = qst[j, 5]
+                        qst[j, 5] = v
+                        qst[j, 9] += 1
+                        if np.isfinite(med):
+                            dv = min(max(v - med, -5.0), 5.0)
+                            qst[j, 8] += a_drift * (dv - qst[j, 8])
+                    # noisy: above noisy_mm and above noisy_ratio × the median of the other
+                    # probes' noise levels (probes < j already updated at this sample, probes
+                    # > j not yet); the median is needed only above noisy_mm
+                    lev = qst[j, 7]
+                    noisy = False
+                    if lev > noisy_mm:
+                        q = 0
+                        for i in range(n_p):
+                            if i != j:
+                                w = qst[i, 7]
+                                r = q
+                                while r > 0 and buf[r - 1] > w:
+                                    buf[r] = buf[r - 1]
+                                    r -= 1
+                                buf[r] = w
+                                q += 1
+                        ref = 0.0
+                        if q > 0:
+                            ref = (
+                                buf[q // 2] if q % 2 == 1 else 0.5 * (buf[q // 2 - 1] + buf[q // 2])
+                            )
+                        noisy = lev > noisy_ratio * ref
+                    c = 0
+                    if qst[j, 4] < hold_n:
+                        c = 1
+                    elif qst[j, 10] < hold_n:
+                        c = 2
+                    elif noisy:
+                        c = 3
+                    elif abs(qst[j, 8]) > drift_mm:
+                        c = 4
+                    elif qst[j, 1] < hold_n:
+                        c = 5
+                    code[j] = c
+                    if write_codes:
+                        code_out[j, k] = c
+            elif do_cross:
+                for j in range(n_p):
+                    code[j] = code_in[j, k]
+            if not do_cross:
+                continue
+            # ---------------------------------------------------------------- 3. crossings
+            tk = t[k]
             m = 0
+            mask = 0
             for j in range(n_p):
-                v = x[j, k]
-                if np.isfinite(v) and lo < v < hi:
-                    vals[m] = v
+                if code[j] == 0:
+                    vals[m] = s[j]
                     m += 1
-            if m == 4:
-                med = median4(vals[0], vals[1], vals[2], vals[3])
-            else:
-                for i in range(m):  # insertion sort into buf
+                else:
+                    mask |= 1 << j
+            ref = np.nan
+            if m == 2:
+                # with two healthy probes the lower one is the gap (the other may be bumping)
+                ref = min(vals[0], vals[1])
+            elif m == 4 and np.isfinite(vals[0] + vals[1] + vals[2] + vals[3]):
+                ref = median4(vals[0], vals[1], vals[2], vals[3])
+            elif m >= 3:
+                for i in range(m):
                     w = vals[i]
                     r = i
                     while r > 0 and buf[r - 1] > w:
                         buf[r] = buf[r - 1]
                         r -= 1
                     buf[r] = w
-                med = np.nan
-                if m > 0:
-                    med = buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+                ref = buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
             for j in range(n_p):
-                v = x[j, k]
-                low = not (np.isfinite(v) and v > lo)
-                high = np.isfinite(v) and v >= hi
-                # qst[j]: 0 invalid run, 1 age since dropout, 2 equal run, 3 last raw,
-                # 4 age since dead, 10 age since stuck, 5 x[k-1], 6 x[k-2], 7 ew|d2|,
-                # 8 ew drift, 9 n seen
-                if low or high:
-                    qst[j, 0] += 1
-                else:
-                    qst[j, 0] = 0
-                if low:
-                    qst[j, 1] = 0
-                else:
-                    qst[j, 1] += 1
-                if np.isfinite(v) and v == qst[j, 3]:
-                    qst[j, 2] += 1
-                else:
-                    qst[j, 2] = 0
-                qst[j, 3] = v
-                if qst[j, 0] > dead_n:
-                    qst[j, 4] = 0
-                else:
-                    qst[j, 4] += 1
-                if qst[j, 2] > stuck_n:
-                    qst[j, 10] = 0
-                else:
-                    qst[j, 10] += 1
-                if np.isfinite(v) and not low and not high:
-                    if qst[j, 9] >= 2:
-                        d2 = abs(v - 2.0 * qst[j, 5] + qst[j, 6])
-                        qst[j, 7] += a_noise * (d2 - qst[j, 7])
-                    qst[j, 6] = qst[j, 5]
-                    qst[j, 5] = v
-                    qst[j, 9] += 1
-                    if np.isfinite(med):
-                        dv = min(max(v - med, -5.0), 5.0)
-                        qst[j, 8] += a_drift * (dv - qst[j, 8])
-                # noisy: above noisy_mm and above noisy_ratio × the median of the other
-                # probes' noise levels (probes < j already updated at this sample, probes
-                # > j not yet); the median is needed only above noisy_mm
-                lev = qst[j, 7]
-                noisy = False
-                if lev > noisy_mm:
-                    q = 0
-                    for i in range(n_p):
-                        if i != j:
-                            w = qst[i, 7]
-                            r = q
-                            while r > 0 and buf[r - 1] > w:
-                                buf[r] = buf[r - 1]
-                                r -= 1
-                            buf[r] = w
-                            q += 1
-                    ref = 0.0
-                    if q > 0:
-                        ref = buf[q // 2] if q % 2 == 1 else 0.5 * (buf[q // 2 - 1] + buf[q // 2])
-                    noisy = lev > noisy_ratio * ref
-                c = 0
-                if qst[j, 4] < hold_n:
-                    c = 1
-                elif qst[j, 10] < hold_n:
-                    c = 2
-                elif noisy:
-                    c = 3
-                elif abs(qst[j, 8]) > drift_mm:
-                    c = 4
-                elif qst[j, 1] < hold_n:
-                    c = 5
-                code[j] = c
-                if write_codes:
-                    code_out[j, k] = c
-        elif do_cross:
-            for j in range(n_p):
-                code[j] = code_in[j, k]
-        if not do_cross:
-            continue
-        # ---------------------------------------------------------------- 3. crossings
-        if ne + n_p > ev.shape[0]:
-            ev = grow_rows(ev, ne + n_p)
-        if ns + n_q > sv.shape[0]:
-            sv = grow_rows(sv, ns + n_q)
-        tk = t[k]
-        m = 0
-        mask = 0
-        for j in range(n_p):
-            if code[j] == 0:
-                vals[m] = s[j]
-                m += 1
-            else:
-                mask |= 1 << j
-        ref = np.nan
-        if m == 2:
-            # with two healthy probes the lower one is the gap (the other may be bumping)
-            ref = min(vals[0], vals[1])
-        elif m == 4 and np.isfinite(vals[0] + vals[1] + vals[2] + vals[3]):
-            ref = median4(vals[0], vals[1], vals[2], vals[3])
-        elif m >= 3:
-            for i in range(m):
-                w = vals[i]
-                r = i
-                while r > 0 and buf[r - 1] > w:
-                    buf[r] = buf[r - 1]
-                    r -= 1
-                buf[r] = w
-            ref = buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
-        for j in range(n_p):
-            # pst[j]: 0 phase, 1 t0, 2 sum w, 3 sum w·(t−t0), 4 peak, 5 area, 6 n,
-            #         7 max code, 8 baseline, 9 baseline ready, 10 probe offset
-            c = code[j]
-            sj = s[j]
-            if c == 1 or c == 2:
-                pst[j, 0] = 0.0
-                continue
-            if pst[j, 9] == 0.0:
-                pst[j, 8] = sj
-                pst[j, 9] = 1.0
-            if np.isfinite(ref):
-                e = sj - ref - pst[j, 10]
-            else:
-                e = sj - pst[j, 8]
-            ph = pst[j, 0]
-            if ph == 0.0:
-                pst[j, 8] += a_step * (sj - pst[j, 8])
+                # pst[j]: 0 phase, 1 t0, 2 sum w, 3 sum w·(t−t0), 4 peak, 5 area, 6 n,
+                #         7 max code, 8 baseline, 9 baseline ready, 10 probe offset
+                c = code[j]
+                sj = s[j]
+                if c == 1 or c == 2:
+                    pst[j, 0] = 0.0
+                    continue
+                if pst[j, 9] == 0.0:
+                    pst[j, 8] = sj
+                    pst[j, 9] = 1.0
                 if np.isfinite(ref):
-                    # slow offset of this probe from the others (calibration, drift)
-                    pst[j, 10] += a_off * (sj - ref - pst[j, 10])
-                if e > off:
-                    pst[j, 0] = 1.0
-                    pst[j, 1] = tk
-                    pst[j, 2] = e - off
-                    pst[j, 3] = 0.0
-                    pst[j, 4] = e
-                    pst[j, 5] = e * dt
-                    pst[j, 6] = 1.0
-                    pst[j, 7] = c
-            elif ph == 1.0:
-                if e > off:
-                    w = e - off
-                    pst[j, 2] += w
-                    pst[j, 3] += w * (tk - pst[j, 1])
-                    pst[j, 4] = max(pst[j, 4], e)
-                    pst[j, 5] += e * dt
-                    pst[j, 6] += 1.0
-                    pst[j, 7] = max(pst[j, 7], c)
-                    if tk - pst[j, 1] > max_dur:
-                        pst[j, 0] = 2.0
+                    e = sj - ref - pst[j, 10]
                 else:
-                    if pst[j, 4] >= on and pst[j, 6] >= min_n:
-                        # centroid of (excess − off) over the bump: the crossing time
-                        ev[ne, 0] = j + 1
-                        ev[ne, 1] = pst[j, 1] + pst[j, 3] / pst[j, 2]
-                        ev[ne, 2] = pst[j, 4]
-                        ev[ne, 3] = pst[j, 5]
-                        ev[ne, 4] = pst[j, 6] * dt
-                        ev[ne, 5] = pst[j, 7]
-                        ev[ne, 6] = mask
-                        ev[ne, 7] = tk
-                        ne += 1
-                    pst[j, 0] = 0.0
-            else:
-                if e <= off:
-                    pst[j, 0] = 0.0
-        # height steps on every probe pair
-        for qq in range(n_q):
-            pa = pairs[qq, 0]
-            pb = pairs[qq, 1]
-            # pair_st[qq]: 0 phase, 1 ew diff, 2 pre, 3 post sum, 4 post n, 5 leader, 6 ew n
-            if code[pa] != 0 or code[pb] != 0:
-                pair_st[qq, 0] = 3.0
-                pair_st[qq, 6] = 0.0
-                continue
-            busy_a = pst[pa, 0] != 0.0
-            busy_b = pst[pb, 0] != 0.0
-            diff = s[pa] - s[pb]
-            ph = pair_st[qq, 0]
-            if ph == 0.0:
-                if not busy_a and not busy_b:
-                    if pair_st[qq, 6] == 0.0:
-                        pair_st[qq, 1] = diff
+                    e = sj - pst[j, 8]
+                ph = pst[j, 0]
+                if ph == 0.0:
+                    pst[j, 8] += a_step * (sj - pst[j, 8])
+                    if np.isfinite(ref):
+                        # slow offset of this probe from the others (calibration, drift)
+                        pst[j, 10] += a_off * (sj - ref - pst[j, 10])
+                    if e > off:
+                        pst[j, 0] = 1.0
+                        pst[j, 1] = tk
+                        pst[j, 2] = e - off
+                        pst[j, 3] = 0.0
+                        pst[j, 4] = e
+                        pst[j, 5] = e * dt
+                        pst[j, 6] = 1.0
+                        pst[j, 7] = c
+                elif ph == 1.0:
+                    if e > off:
+                        w = e - off
+                        pst[j, 2] += w
+                        pst[j, 3] += w * (tk - pst[j, 1])
+                        pst[j, 4] = max(pst[j, 4], e)
+                        pst[j, 5] += e * dt
+                        pst[j, 6] += 1.0
+                        pst[j, 7] = max(pst[j, 7], c)
+                        if tk - pst[j, 1] > max_dur:
+                            pst[j, 0] = 2.0
                     else:
-                        pair_st[qq, 1] += a_step * (diff - pair_st[qq, 1])
-                    pair_st[qq, 6] += 1.0
-                elif busy_a and busy_b:
-                    pair_st[qq, 0] = 3.0
-                elif pair_st[qq, 6] >= 3.0:
-                    pair_st[qq, 0] = 1.0
-                    pair_st[qq, 2] = pair_st[qq, 1]
-                    pair_st[qq, 5] = pa if busy_a else pb
+                        if pst[j, 4] >= on and pst[j, 6] >= min_n:
+                            # centroid of (excess − off) over the bump: the crossing time
+                            ev[ne, 0] = j + 1
+                            ev[ne, 1] = pst[j, 1] + pst[j, 3] / pst[j, 2]
+                            ev[ne, 2] = pst[j, 4]
+                            ev[ne, 3] = pst[j, 5]
+                            ev[ne, 4] = pst[j, 6] * dt
+                            ev[ne, 5] = pst[j, 7]
+                            ev[ne, 6] = mask
+                            ev[ne, 7] = tk
+                            ne += 1
+                        pst[j, 0] = 0.0
                 else:
+                    if e <= off:
+                        pst[j, 0] = 0.0
+            # height steps on every probe pair
+            for qq in range(n_q):
+                pa = pairs[qq, 0]
+                pb = pairs[qq, 1]
+                # pair_st[qq]: 0 phase, 1 ew diff, 2 pre, 3 post sum, 4 post n, 5 leader, 6 ew n
+                if code[pa] != 0 or code[pb] != 0:
                     pair_st[qq, 0] = 3.0
-            elif ph == 1.0:
-                lead_busy = busy_a if pair_st[qq, 5] == pa else busy_b
-                other_busy = busy_b if pair_st[qq, 5] == pa else busy_a
-                if other_busy:
-                    pair_st[qq, 0] = 3.0
-                elif not lead_busy:
-                    pair_st[qq, 0] = 2.0
-                    pair_st[qq, 3] = diff
-                    pair_st[qq, 4] = 1.0
-            elif ph == 2.0:
-                lead_busy = busy_a if pair_st[qq, 5] == pa else busy_b
-                other_busy = busy_b if pair_st[qq, 5] == pa else busy_a
-                if other_busy:
-                    if pair_st[qq, 4] >= 2.0:
-                        sv[ns, 0] = tk
-                        sv[ns, 1] = pa + 1
-                        sv[ns, 2] = pb + 1
-                        sv[ns, 3] = pair_st[qq, 3] / pair_st[qq, 4] - pair_st[qq, 2]
-                        ns += 1
-                    pair_st[qq, 0] = 3.0
-                elif lead_busy:
-                    pair_st[qq, 0] = 3.0
+                    pair_st[qq, 6] = 0.0
+                    continue
+                busy_a = pst[pa, 0] != 0.0
+                busy_b = pst[pb, 0] != 0.0
+                diff = s[pa] - s[pb]
+                ph = pair_st[qq, 0]
+                if ph == 0.0:
+                    if not busy_a and not busy_b:
+                        if pair_st[qq, 6] == 0.0:
+                            pair_st[qq, 1] = diff
+                        else:
+                            pair_st[qq, 1] += a_step * (diff - pair_st[qq, 1])
+                        pair_st[qq, 6] += 1.0
+                    elif busy_a and busy_b:
+                        pair_st[qq, 0] = 3.0
+                    elif pair_st[qq, 6] >= 3.0:
+                        pair_st[qq, 0] = 1.0
+                        pair_st[qq, 2] = pair_st[qq, 1]
+                        pair_st[qq, 5] = pa if busy_a else pb
+                    else:
+                        pair_st[qq, 0] = 3.0
+                elif ph == 1.0:
+                    lead_busy = busy_a if pair_st[qq, 5] == pa else busy_b
+                    other_busy = busy_b if pair_st[qq, 5] == pa else busy_a
+                    if other_busy:
+                        pair_st[qq, 0] = 3.0
+                    elif not lead_busy:
+                        pair_st[qq, 0] = 2.0
+                        pair_st[qq, 3] = diff
+                        pair_st[qq, 4] = 1.0
+                elif ph == 2.0:
+                    lead_busy = busy_a if pair_st[qq, 5] == pa else busy_b
+                    other_busy = busy_b if pair_st[qq, 5] == pa else busy_a
+                    if other_busy:
+                        if pair_st[qq, 4] >= 2.0:
+                            sv[ns, 0] = tk
+                            sv[ns, 1] = pa + 1
+                            sv[ns, 2] = pb + 1
+                            sv[ns, 3] = pair_st[qq, 3] / pair_st[qq, 4] - pair_st[qq, 2]
+                            ns += 1
+                        pair_st[qq, 0] = 3.0
+                    elif lead_busy:
+                        pair_st[qq, 0] = 3.0
+                    else:
+                        pair_st[qq, 3] += diff
+                        pair_st[qq, 4] += 1.0
                 else:
-                    pair_st[qq, 3] += diff
-                    pair_st[qq, 4] += 1.0
-            else:
-                if not busy_a and not busy_b:
-                    pair_st[qq, 0] = 0.0
-                    pair_st[qq, 1] = diff
-                    pair_st[qq, 6] = 1.0
+                    if not busy_a and not busy_b:
+                        pair_st[qq, 0] = 0.0
+                        pair_st[qq, 1] = diff
+                        pair_st[qq, 6] = 1.0
     if do_filter and n > 0:
         for j in range(n_p):
             prev_s[j] = s[j]
