@@ -1,7 +1,8 @@
 """Processing cost of the short-stator chain per sample per probe: paper B's baseline stages
 and the improved ones, in the same run; the real-time factor of the whole default train
 (all 30 levitation points × 4 probes at 5 kHz, measured directly, one core); and the peak
-memory of block-by-block processing for two recording lengths (it must stay flat).
+memory of streaming 1000-sample blocks with the events consumed block by block, for three
+recording lengths (it must stay flat).
 
 Run: PYTHONPATH=src python bench/bench_shortstator.py [--json FILE]   (about 1 min)
 """
@@ -18,7 +19,7 @@ import numpy as np
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.shortstator.fusion import TrainFusion
-from maglev_spd.shortstator.pipeline import analyze_gaps
+from maglev_spd.shortstator.pipeline import GapPointPipeline, analyze_gaps
 from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
 
 VARIANTS = {
@@ -90,11 +91,25 @@ def _whole_train(v: VehicleConfig, ln: LineConfig, seconds: float = 4.0) -> dict
 
 
 def _memory(v: VehicleConfig, ln: LineConfig) -> dict[str, object]:
-    """Peak traced allocation while processing 1000-sample blocks (inputs excluded): two
-    recording lengths, 4 points. (Numba's own allocations are not traced; the kernel keeps
-    only a block's events.)"""
+    """Peak traced allocation while streaming 1000-sample blocks (0.2 s) through the
+    pipelines of 4 points and consuming each block's events as a live user does (counted
+    and dropped: a display shows them, a logger writes them out), for three recording
+    lengths; the recording itself is excluded (allocated before tracing). It must be flat:
+    every stage's state is bounded. For comparison, :func:`analyze_gaps` in the same blocks
+    returns the whole events table, which grows with the run (≈ 850 bytes per event).
+    tracemalloc sees numba's allocations too (the kernel's event buffers)."""
     res: dict[str, object] = {}
-    for seconds in (4.0, 16.0):
+    block = 1000
+    # warm-up: numba's dispatch and CPython's free lists (up to 2000 tuples of each size,
+    # which tracemalloc counts as allocated) fill once per process, not per run
+    sim = simulate_shortstator(
+        v, ln, ShortStatorScenario(speed_kmh=60.0, distance_m=20.0, points=[1])
+    )
+    c = sim.recording.columns
+    pipe = GapPointPipeline(v, initial_position_m=60.0)
+    for i in range(0, len(c["t"]), 2):
+        pipe.process(c["t"][i : i + 2], *[c[f"point1_gap{j}"][i : i + 2] for j in range(1, 5)])
+    for seconds in (4.0, 16.0, 64.0):
         sim = simulate_shortstator(
             v,
             ln,
@@ -103,15 +118,39 @@ def _memory(v: VehicleConfig, ln: LineConfig) -> dict[str, object]:
             ),
         )
         c = sim.recording.columns
+        t = c["t"]
         chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
         tracemalloc.start()
-        analyze_gaps(c["t"], chans, v, ln, initial_position_m=60.0, block_size=1000)
+        pipes = {
+            p: GapPointPipeline(
+                v,
+                tuple(ln.shortstator.panel_lengths_m),
+                v.levitation_points[p - 1].offset_m,
+                60.0,
+                None,
+                float(t[0]),
+            )
+            for p in chans
+        }
+        n_events = 0
+        for i in range(0, len(t), block):
+            for p, pipe in pipes.items():
+                ev = pipe.process(t[i : i + block], *[g[i : i + block] for g in chans[p]])
+                n_events += len(ev["t"])  # consumed: nothing is kept
+        n_events += sum(len(pipe.flush()["t"]) for pipe in pipes.values())
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
+        tracemalloc.start()
+        ev_all = analyze_gaps(t, chans, v, ln, initial_position_m=60.0, block_size=block)
+        _, peak_batch = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
         res[f"{seconds:g} s"] = {
-            "samples": len(c["t"]),
+            "samples": len(t),
+            "events": n_events,
             "peak_traced_bytes": peak,
-            "input_bytes": len(c["t"]) * 8 * 17,
+            "analyze_gaps_peak_traced_bytes": peak_batch,
+            "analyze_gaps_events": len(ev_all["t"]),
+            "input_bytes": len(t) * 8 * 17,
         }
     return res
 
