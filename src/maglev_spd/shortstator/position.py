@@ -95,6 +95,8 @@ class PanelPositioner(Stage):
             self._map_ids = np.asarray(ids, dtype=np.int64)
             if len(self._map_ids) != len(jp):
                 raise InputError("joint_ids and joint_positions_m differ in length")
+            self._jp = jp
+            self._jp.setflags(write=False)
         self._lengths = lengths
         self._lengths.setflags(write=False)
         super().__init__()
@@ -129,10 +131,9 @@ class PanelPositioner(Stage):
                 step = float(np.sign(d_temp)) * self._lengths[i]
             d = st[2] + step
             if self.joint_positions_m is not None:
-                jp = np.asarray(self.joint_positions_m)
                 est = st[2] + d_temp
-                i = int(np.argmin(np.abs(jp - est)))
-                d = jp[i]
+                i = int(np.argmin(np.abs(self._jp - est)))
+                d = self._jp[i]
                 mj[k] = self._map_ids[i]
             st[2] = d
             st[0] = t[k]
