@@ -357,15 +357,12 @@ class PairSpeedEstimator(Stage):
         speed, t_event, used, probes, rule, accel = self._estimate(g, have, reason, direction)
         width = step = math.nan
         if used:
-            widths = []
-            for j in used:
-                # numpy scalars: numpy's arccos/sin (and its division semantics) as before
-                peak, area = np.float64(g[j][1]), np.float64(g[j][2])
-                c = min(max(self.off_mm / peak, 0.0), 1.0)
-                theta = np.arccos(2.0 * c - 1.0)
-                half_m = abs(speed) * area / (peak * (theta + np.sin(theta)) / np.pi)
-                widths.append(2000.0 * half_m - self.footprint_mm)
-            width = float(np.mean(widths))
+            peak = np.array([g[j][1] for j in used])
+            area = np.array([g[j][2] for j in used])
+            c = np.minimum(np.maximum(self.off_mm / peak, 0.0), 1.0)
+            theta = np.arccos(2.0 * c - 1.0)
+            half_m = abs(speed) * area / (peak * (theta + np.sin(theta)) / np.pi)
+            width = float(np.mean(2000.0 * half_m - self.footprint_mm))
         # height step from the widest healthy pair measured during this passage
         ok = [j for j in have if j not in reason]
         t_lo = min(g[j][0] for j in have) - 1e-9
