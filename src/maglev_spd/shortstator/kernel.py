@@ -219,10 +219,9 @@ def point_kernel(
                         qst[j, 1] = 0
                     else:
                         qst[j, 1] += 1
-                    if np.isfinite(v) and v == qst[j, 3]:
-                        qst[j, 2] += 1
-                    else:
-                        qst[j, 2] = 0
+                    # equal readings in a row (branch-free: equal readings are common
+                    # with ADC quantization, and a mispredicted branch costs more)
+                    qst[j, 2] = (qst[j, 2] + 1.0) * (np.isfinite(v) and v == qst[j, 3])
                     qst[j, 3] = v
                     if qst[j, 0] > dead_n:
                         qst[j, 4] = 0
@@ -367,8 +366,9 @@ def point_kernel(
                         pst[j, 0] = 0.0
             # height steps on every probe pair
             for qq in range(n_q):
-                pa = pairs[qq, 0]
-                pb = pairs[qq, 1]
+                # unsigned: indexing needs no negative-index fix-up
+                pa = np.uint64(pairs[qq, 0])
+                pb = np.uint64(pairs[qq, 1])
                 # pair_st[qq]: 0 phase, 1 ew diff, 2 pre, 3 post sum, 4 post n, 5 leader, 6 ew n
                 if code[pa] != 0 or code[pb] != 0:
                     pair_st[qq, 0] = 3.0
