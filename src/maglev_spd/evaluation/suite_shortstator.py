@@ -67,7 +67,8 @@ ALGORITHMS: dict[str, tuple[str, str]] = {
     "lsq+snap": ("lsq", "snap"),
     "lsq+map": ("lsq", "map"),
 }
-MOTIONS = ("constant", "accelerate", "brake", "stop-and-go", "reverse", "landed")
+#: (``shuttle`` last so that the seeds of the other motions' cases are unchanged)
+MOTIONS = ("constant", "accelerate", "brake", "stop-and-go", "reverse", "landed", "shuttle")
 #: condition -> what differs from the healthy simulator defaults
 CONDITIONS: dict[str, str] = {
     "healthy": "defaults (noise 0.02 mm)",
@@ -266,34 +267,54 @@ def simulate_case(
     return simulate_shortstator(vehicle, line or LineConfig(), scenario_of(case, vehicle))
 
 
-def _expected(sim: Any, vehicle: VehicleConfig) -> tuple[list[tuple[int, int]], np.ndarray]:
-    """Crossings (point, joint) of visible joints that probe 1 and the last probe both passed,
-    and |true speed| [km/h] when probe 1 was over each."""
+def _segments(v: np.ndarray) -> np.ndarray:
+    """Index of the monotone segment of motion of every sample: a new segment starts where
+    the direction of travel changes (standing continues the current one)."""
+    sgn = np.sign(v)
+    moving = np.flatnonzero(sgn != 0)
+    if len(moving) < 2:
+        return np.zeros(len(v), dtype=np.int64)
+    flips = moving[1:][sgn[moving[1:]] != sgn[moving[:-1]]]
+    seg = np.zeros(len(v), dtype=np.int64)
+    for k in flips:
+        seg[k:] += 1
+    return seg
+
+
+def _expected(
+    sim: Any, vehicle: VehicleConfig
+) -> tuple[list[tuple[int, int, int]], np.ndarray]:
+    """Crossings (point, joint, segment) of visible joints that probe 1 and the last probe
+    both passed within one monotone segment of motion (a shuttle crosses a joint twice), and
+    |true speed| [km/h] when probe 1 was over each."""
     c = sim.recording.columns
     xt = np.asarray(c["truth_position_m"], dtype=np.float64)
     vt = np.abs(np.asarray(c["truth_speed_mps"], dtype=np.float64)) * 3.6
+    segs = _segments(np.asarray(c["truth_speed_mps"], dtype=np.float64))
     offs = vehicle.gap_sensor.probe_offsets_mm
     margin = (offs[-1] - offs[0]) / 1000.0 + 0.05
     j = sim.joints
     visible = np.asarray(j.get("visible", np.ones(len(j["joint"]), bool)), dtype=bool)
-    pairs: list[tuple[int, int]] = []
+    pairs: list[tuple[int, int, int]] = []
     speeds: list[float] = []
-    for p in sim.points:
-        lp = vehicle.levitation_points[p - 1]
-        side = 0 if lp.side == "left" else 1
-        x1 = xt - lp.offset_m
-        forward = x1[-1] >= x1[0]
-        key = x1 if forward else -x1  # monotone in every motion of the simulator
-        sel = np.flatnonzero(
-            (np.asarray(j["side"]) == side)
-            & visible
-            & (j["position_m"] > x1.min() + margin)
-            & (j["position_m"] < x1.max() - margin)
-        )
-        k = np.searchsorted(key, j["position_m"][sel] if forward else -j["position_m"][sel])
-        k = np.clip(k, 0, len(x1) - 1)
-        pairs += [(p, int(jid)) for jid in j["joint"][sel]]
-        speeds += list(vt[k])
+    for s in range(int(segs[-1]) + 1):
+        ks = np.flatnonzero(segs == s)
+        for p in sim.points:
+            lp = vehicle.levitation_points[p - 1]
+            side = 0 if lp.side == "left" else 1
+            x1 = xt[ks] - lp.offset_m
+            forward = x1[-1] >= x1[0]
+            key = x1 if forward else -x1  # monotone within a segment
+            sel = np.flatnonzero(
+                (np.asarray(j["side"]) == side)
+                & visible
+                & (j["position_m"] > x1.min() + margin)
+                & (j["position_m"] < x1.max() - margin)
+            )
+            k = np.searchsorted(key, j["position_m"][sel] if forward else -j["position_m"][sel])
+            k = ks[np.clip(k, 0, len(x1) - 1)]
+            pairs += [(p, int(jid), s) for jid in j["joint"][sel]]
+            speeds += list(vt[k])
     return pairs, np.asarray(speeds, dtype=np.float64)
 
 
@@ -302,7 +323,7 @@ def _score(
     sim: Any,
     vehicle: VehicleConfig,
     uses_map: bool,
-    expected: list[tuple[int, int]],
+    expected: list[tuple[int, int, int]],
     expected_kmh: np.ndarray,
 ) -> dict[str, Any]:
     """Per-event errors and per-crossing hits of one chain on one recording."""
@@ -312,9 +333,11 @@ def _score(
     jt = m["joint_true"]
     exp_set = set(expected)
     first = np.zeros(n, dtype=bool)
-    seen: set[tuple[int, int]] = set()
+    seen: set[tuple[int, int, int]] = set()
+    segs = _segments(np.asarray(c["truth_speed_mps"], dtype=np.float64))
+    ev_seg = segs[np.clip(np.searchsorted(c["t"], ev["t"]), 0, len(segs) - 1)] if n else segs[:0]
     for i in range(n):
-        pj = (int(ev["point"][i]), int(jt[i]))
+        pj = (int(ev["point"][i]), int(jt[i]), int(ev_seg[i]))
         if jt[i] >= 0 and pj in exp_set and pj not in seen:
             first[i] = True
             seen.add(pj)

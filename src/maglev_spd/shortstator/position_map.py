@@ -1,28 +1,54 @@
-"""Positioning that survives missed and spurious joints: panel snapping with multi-panel
-intervals, and matching to the line's joint map (beyond paper B §1.2.3–1.2.4).
+"""Positioning that survives missed and spurious joints, stops and reversals: panel snapping
+with multi-panel intervals, and matching to the line's joint map (beyond paper B
+§1.2.3–1.2.4).
 
 Both stages have the interface of :class:`~maglev_spd.shortstator.position.PanelPositioner`:
 inputs ``t`` [s] and ``speed_mps`` [m/s] of one point's joint events, outputs ``position_m``
-(train reference) [m] and ``map_joint``. Both dead-reckon between joints with the
-trapezoidal ``ΔD = ½(V_{k−1} + V_k)·Δt`` (signed, so reverse travel is integrated
-backwards) from an *anchor*, the last joint they trust, and never move the anchor on a
-joint they cannot explain:
+(train reference) [m] and ``map_joint``. Both dead-reckon from an *anchor*, the last joint
+they trust, and decide at every event which joint it is by *position gating*: the distance
+since the anchor is an estimate with a standard deviation and hard kinematic bounds, and the
+event is given the candidate joint that is feasible (within the bounds) and most likely
+(nearest in standard deviations, with a penalty for every joint it would skip). An event
+with no candidate is spurious and never moves the anchor.
 
-* :class:`SnapPositioner` (no map): the distance since the anchor is snapped to the nearest
-  sum of one to ``max_panels`` standard panel lengths when within ``snap_tol_m`` (a missed
-  joint = two panels, recognised instead of snapped to one); a joint far from every such
-  sum is spurious: it gets the dead-reckoned position and the anchor stays. An interval
-  longer than every sum re-anchors at the dead-reckoned position (a non-standard panel).
-* :class:`MapMatcher` (joint map of this rail side): the dead-reckoned position is matched
-  to the nearest map joint within a gate ``gate_m + gate_fraction·|ΔD|``; outside it the
-  event is spurious (``map_joint = −1``, dead-reckoned position). A missed joint needs
-  nothing: the next joint is found by its position. When the start is unknown
-  (``initial_position_m=None``), or after ``relock_after`` consecutive unmatched events,
-  the matcher *acquires*: it keeps the dead-reckoned odometer reading of the last
-  ``buffer_events`` events and tries every alignment of one of them with one map joint,
-  scoring the events that land within the gate of a map joint (robust to spurious and
-  missed joints); it locks once the best alignment beats the runner-up by ``lock_margin``
-  events. Until locked, events have ``position_m = NaN``.
+The distance of one inter-joint interval ``[t₁, t₂]`` with speeds ``v₁, v₂`` comes from a
+*two-line* speed model (:func:`interval_distance`): the speed leaves ``t₁`` along
+``L₁(τ) = v₁ + a₁τ`` (``a₁`` the acceleration just before ``t₁``, the slope of the previous
+interval) and arrives at ``t₂`` along ``L₂`` with slope ``a₂`` (the acceleration just after
+``t₂``, the slope of the *next* interval); the profile follows ``L₁`` until the lines meet
+and ``L₂`` after, and stands at zero between them when ``L₁`` reaches zero before ``L₂``
+leaves it (a stop, or a reversal at a stop). With one piecewise-constant acceleration change
+inside the interval this is exact; with constant acceleration it is the trapezoid
+``½(v₁ + v₂)(t₂ − t₁)`` of paper B. ``a₂`` is not known when the event is emitted, so:
+
+* **causally** an interval is the trapezoid, unless the train was braking at ``t₁`` and the
+  braking line reaches zero before ``t₂`` (*stop*: braking distance ``v₁²/2|a₁|`` plus a
+  restart ``v₂²/2a`` at an assumed ``a = max(accel_nominal_mps2, |v₂|/(time since the
+  stop))``), or the interval is longer than any two panels at its speeds (*overdue*: the
+  train slowed or stood at an unknown time; only the bounds are known);
+* **one event later** the slope of the next interval gives ``a₂`` and the previous event is
+  decided again from the state saved before it (its own output is not changed, but the
+  anchor is): a stop's restart distance and a kink at low speed (cruise → brake) are then
+  measured instead of assumed.
+
+The per-interval standard deviation grows with the unexplained acceleration change (a kink
+of ``Δa`` inside an interval of ``Δt`` moves the distance by up to ``Δa·Δt²/8``) and with the
+range of restart accelerations after a stop; it is summed since the anchor.
+
+* :class:`SnapPositioner` (no map): the candidates are the joints it has crossed (kept, so a
+  reversal crosses them again exactly) and, ahead of the farthest one, that joint plus a sum
+  of one to ``max_panels`` standard panel lengths (a missed joint = two panels). A joint far
+  from every candidate is spurious: it gets the dead-reckoned position and the anchor stays.
+  An interval longer than every sum re-anchors at the dead-reckoned position (a non-standard
+  panel).
+* :class:`MapMatcher` (joint map of this rail side): the candidates are the map's joints; a
+  missed joint needs nothing. When the start is unknown (``initial_position_m=None``), or
+  after ``relock_after`` consecutive unmatched events, the matcher *acquires*: it keeps the
+  dead-reckoned odometer reading of the last ``buffer_events`` events and tries every
+  alignment of one of them with one map joint, scoring the events that land within the gate
+  of a map joint (robust to spurious and missed joints); it locks once the best alignment
+  beats the runner-up by ``lock_margin`` events. Until locked, events have
+  ``position_m = NaN``.
 
 Examples
 --------
@@ -42,63 +68,71 @@ Examples
 from __future__ import annotations
 
 import itertools
+import math
+from typing import NamedTuple
 
 import numpy as np
 
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["MapMatcher", "SnapPositioner"]
-
-# st: 0 t_last, 1 v_last (NaN: none), 2 anchor D (probe-1 position), 3 distance since anchor,
-#     4 odometer, 5 locked, 6 consecutive unmatched, 7 last map joint (index into the map),
-#     8 direction at it, 9 events seen, 10 alignment offset (map − odometer),
-#     11, 12 least and most distance since the anchor (acceleration bounds),
-#     13, 14 time and speed of the event before the last, 15 stop-aware distance since anchor,
-#     16 1 when a stop was assumed since the anchor
-_NST = 17
-
+__all__ = ["FIRST", "REGULAR", "STOP", "Interval", "MapMatcher", "SnapPositioner", "interval_distance"]
 
 #: A speed that changed faster than this since the last event is implausible [m/s²] ...
 _MAX_ACCEL_MPS2 = 2.5
+#: ... and a train in service accelerates and brakes at most this hard [m/s²] (the bounds of
+#: an unseen slow-down or restart)
+_SERVICE_ACCEL_MPS2 = 1.5
 #: ... beyond this margin [m/s] (measurement noise, the first events)
 _SPEED_MARGIN_MPS = 1.0
-#: A stop between two joints is possible only below this speed at the last joint [m/s]
-#: (sqrt(2 · 2.5 m/s² · 24 m), braking to standstill within two 12 m panels)
-_STOP_FROM_MPS = 11.0
+#: Slopes are taken only over intervals at least this long [s] (a passage garbled by a rail
+#: feature gives events a few µs apart)
+_MIN_SLOPE_DT_S = 0.05
+#: Speed below which a train counts as standing at the start of a run [m/s]
+_AT_REST_MPS = 0.05
+
+# interval kinds
+REGULAR, STOP, FIRST = 0, 1, 2
+
+# st: the running state of one point
+_T, _V, _A = 0, 1, 2  # last event: time [s], valid speed [m/s] (NaN: none), accel from the left
+_ANCHOR = 3  # probe-1 position of the anchor (last trusted joint) [m]
+_SINCE, _VAR = 4, 5  # dead-reckoned distance since the anchor [m] and its variance [m²]
+_LO, _HI = 6, 7  # hard kinematic bounds of that distance [m]
+_STOP = 8  # where (relative to the anchor) the train last stood since the anchor; NaN: no stop
+_SLO = 9  # least distance since the anchor if the train slowed or stood unseen [m]
+_ODO = 10  # odometer: every interval summed [m]
+_LOCKED, _UNMATCHED = 11, 12  # map: locked on the map; consecutive unmatched events
+_LAST_J, _LAST_DIR = 13, 14  # anchor joint (map index; snap: 0) and travel direction there
+_N = 15  # events seen
+_P_T, _P_V, _P_OK = 16, 17, 18  # last event (time, raw speed) and 1 when its pre-state is saved
+_SHI = 19  # most distance since the anchor under the same assumption [m]
+_NST = 20
 
 
-def _integrate(
-    st: np.ndarray, t: float, v: float, first: bool, t0: float, v0: float | None
-) -> tuple[float, float]:
-    """Trapezoidal distance since the last event (signed); returns (distance, the event's
-    speed if usable else NaN).
-
-    A speed that is not physically reachable from the last one (a passage garbled by a
-    rail feature next to a joint can give any number) is replaced by the last speed.
-    """
-    if (
-        np.isfinite(v)
-        and np.isfinite(st[1])
-        and not first
-        and abs(v - st[1]) > _MAX_ACCEL_MPS2 * (t - st[0]) + _SPEED_MARGIN_MPS
-    ):
-        v = np.nan
-    vk = v if np.isfinite(v) else st[1]
-    if not np.isfinite(vk):
-        vk = 0.0
-    if first:
-        vp = vk if v0 is None else v0
-        return 0.5 * (vp + vk) * (t - t0), v
-    vp = st[1] if np.isfinite(st[1]) else vk
-    return 0.5 * (vp + vk) * (t - st[0]), v
+def _two_line(dt: float, v1: float, a1: float, v2: float, a2: float) -> float | None:
+    """Distance [m] under the two-line speed profile (module docstring), or ``None`` when the
+    lines do not meet inside the interval (inconsistent slopes)."""
+    ta = -v1 / a1 if a1 * v1 < 0 else math.inf  # L₁ reaches zero
+    tb = dt - v2 / a2 if a2 * v2 > 0 else -math.inf  # L₂ leaves zero
+    if ta <= tb and ta <= dt and tb >= 0:
+        # braking to a standstill, standing, starting (either direction)
+        return math.copysign(v1 * v1 / (2 * abs(a1)), v1) + math.copysign(
+            v2 * v2 / (2 * abs(a2)), v2
+        )
+    if a1 == a2:
+        return None
+    tau = (v2 - a2 * dt - v1) / (a1 - a2)
+    if not 0.0 <= tau <= dt:
+        return None
+    vm = v1 + a1 * tau
+    return 0.5 * (v1 + vm) * tau + 0.5 * (vm + v2) * (dt - tau)
 
 
 def _bounds(v1: float, v2: float, dt: float, a_max: float) -> tuple[float, float]:
     """Least and most distance [m] (signed by travel) from speed ``v1`` to ``v2`` in ``dt``
     with ``|acceleration| ≤ a_max``: through the lowest (possibly a stop) or the highest
-    speed reachable in between. A long interval at low speed (a stop between two joints)
-    makes the trapezoid meaningless; these bounds stay true."""
+    speed reachable in between."""
     if not (np.isfinite(v1) and np.isfinite(v2)) or dt <= 0:
         return 0.0, 0.0
     if v1 * v2 < 0:  # reversed in between: anything from one extreme to the other
@@ -117,8 +151,145 @@ def _bounds(v1: float, v2: float, dt: float, a_max: float) -> tuple[float, float
     return (sgn * lo, sgn * hi) if sgn > 0 else (sgn * hi, sgn * lo)
 
 
+class Interval(NamedTuple):
+    """One inter-joint interval as :func:`interval_distance` estimates it (signed by travel)."""
+
+    #: estimated distance [m]
+    distance_m: float
+    #: its variance [m²]
+    var_m2: float
+    #: hard kinematic bounds [m] (``|acceleration| ≤ accel_max_mps2``)
+    lo_m: float
+    hi_m: float
+    #: ``REGULAR``, ``STOP`` or ``FIRST``
+    kind: int
+    #: where the train stood, from the first event [m] (NaN: no stop in the model)
+    stop_m: float
+    #: acceleration at the second event as the profile has it [m/s²] (NaN: unknown)
+    accel_end_mps2: float
+    #: range of the distance if the train slowed down or stood where no joint saw it [m]
+    slow_lo_m: float
+    slow_hi_m: float
+
+
+def interval_distance(
+    dt: float,
+    v1: float,
+    a1: float,
+    v2: float,
+    a2: float = math.nan,
+    *,
+    first: bool = False,
+    accel_nominal_mps2: float = 1.0,
+    accel_max_mps2: float = _MAX_ACCEL_MPS2,
+    accel_service_mps2: float = _SERVICE_ACCEL_MPS2,
+) -> Interval:
+    """Distance travelled between two joint events, with its uncertainty (module docstring).
+
+    Parameters
+    ----------
+    dt
+        Time between the events [s].
+    v1, v2
+        Speed at the first and second event [m/s] (signed).
+    a1
+        Acceleration just before the first event [m/s²] (NaN: unknown).
+    a2
+        Acceleration just after the second event [m/s²] (NaN: not yet known, the causal
+        estimate).
+    first
+        The interval starts at the beginning of the run, not at a joint.
+    accel_nominal_mps2
+        Acceleration assumed for a restart after a stop when not measured [m/s²].
+    accel_max_mps2
+        Largest acceleration of the train [m/s²] (hard bounds).
+    accel_service_mps2
+        Largest acceleration in service [m/s²]: bounds an unseen slow-down or restart.
+
+    Returns
+    -------
+    Interval
+
+    Examples
+    --------
+    >>> # braking at 1 m/s² from 3 m/s, 2 s standing, starting at 1 m/s² to 2 m/s
+    >>> iv = interval_distance(7.0, 3.0, -1.0, 2.0, 1.0)
+    >>> round(iv.distance_m, 6), iv.kind == STOP, round(iv.stop_m, 6)
+    (6.5, True, 4.5)
+    >>> # cruising at 5 m/s, then braking at 1 m/s² from 2 s into the interval
+    >>> round(interval_distance(4.0, 5.0, 0.0, 3.0, -1.0).distance_m, 6)
+    18.0
+    """
+    nan = math.nan
+    if dt <= 0:
+        return Interval(0.0, 0.0, 0.0, 0.0, REGULAR, nan, nan, 0.0, 0.0)
+    trap = 0.5 * (v1 + v2) * dt
+    lo, hi = _bounds(v1, v2, dt, accel_max_mps2)
+    # slowing down (or standing) unseen only ever shortens the way, at most as much as
+    # service braking and acceleration allow
+    slo, shi = _bounds(v1, v2, dt, accel_service_mps2)
+    if v1 * v2 >= 0:
+        slo, shi = (min(slo, trap), trap) if trap >= 0 else (trap, max(shi, trap))
+    chord = (v2 - v1) / dt
+    base_var = (0.01 + 0.002 * abs(trap)) ** 2
+    if first:
+        if abs(v1) >= _AT_REST_MPS:
+            var = base_var + (0.3 * dt * dt / 8) ** 2
+            return Interval(trap, var, lo, hi, FIRST, nan, nan, trap, trap)
+        # from rest at the start of the run: accelerating at a nominal rate from the start,
+        # then as after the first event (causally: cruising); one event later the slope
+        # after it tells whether the train still accelerated there
+        u = abs(v2)
+        a_hi = min(max(u / dt, accel_max_mps2), accel_max_mps2)
+        if math.isfinite(a2) and a2 * v2 > 0.05 * u:
+            tb = dt - v2 / a2
+            if tb >= 0:  # stood until tb, then accelerated at a₂
+                d = math.copysign(u * u / (2 * abs(a2)), v2)
+                return Interval(d, base_var + (0.05 * d) ** 2, lo, hi, FIRST, nan, a2, d, d)
+            return Interval(trap, base_var, lo, hi, FIRST, nan, a2, trap, trap)
+        a_n = max(accel_nominal_mps2, u / dt)
+        d = math.copysign(u * dt - u * u / (2 * a_n), v2)
+        # the start's acceleration is unknown: anything from u/dt (the trapezoid) to a_max
+        d_fast = math.copysign(u * dt - u * u / (2 * a_hi), v2)
+        var = base_var + ((d_fast - trap) / 4) ** 2
+        a_end = 0.0 if math.isfinite(a2) or u / accel_nominal_mps2 < dt else nan
+        return Interval(d, var, lo, hi, FIRST, nan, a_end, d, d)
+    if math.isfinite(a1) and a1 * v1 < 0 and (v1 + a1 * dt) * v1 < 0:
+        # braking at the first event, and the braking line reaches zero before the second:
+        # a stop (then a restart in either direction)
+        ta = -v1 / a1
+        b = math.copysign(v1 * v1 / (2 * abs(a1)), v1)
+        if math.isfinite(a2) and a2 * v2 > 0:
+            d2 = _two_line(dt, v1, a1, v2, a2)
+            if d2 is not None:
+                stands = ta <= dt - v2 / a2
+                var = base_var + (0.05 * abs(d2)) ** 2
+                return Interval(d2, var, lo, hi, STOP, b if stands else nan, a2, d2, d2)
+        # restart at an assumed acceleration, at least what reaches v₂ in the time left
+        a_lo = abs(v2) / max(dt - ta, 1e-3)
+        a_c = max(accel_nominal_mps2, a_lo)
+        r_c = math.copysign(v2 * v2 / (2 * a_c), v2)
+        r_lo = math.copysign(v2 * v2 / (2 * max(accel_service_mps2, a_lo)), v2)
+        r_hi = math.copysign(v2 * v2 / (2 * min(max(a_lo, 0.2), accel_max_mps2)), v2)
+        var = base_var + (0.1 * b) ** 2 + ((r_hi - r_lo) / 4) ** 2
+        s_lo, s_hi = sorted((0.8 * b + r_lo, 1.2 * b + r_hi))
+        return Interval(b + r_c, var, lo, hi, STOP, b, nan, s_lo, s_hi)
+    if math.isfinite(a1) and math.isfinite(a2):
+        var = base_var + (0.05 * dt * dt / 8) ** 2
+        # a kink inside this interval: the chord is an average of the slopes either side
+        if min(a1, a2) <= chord <= max(a1, a2) and abs(a2 - a1) > 0.05:
+            d2 = _two_line(dt, v1, a1, v2, a2)
+            if d2 is not None:
+                return Interval(d2, var, lo, hi, REGULAR, nan, a2, slo, shi)
+        return Interval(trap, var, lo, hi, REGULAR, nan, chord, slo, shi)
+    mismatch = abs(a1 - chord) if math.isfinite(a1) else 0.3
+    var = base_var + (mismatch * dt * dt / 6) ** 2
+    return Interval(trap, var, lo, hi, REGULAR, nan, chord, slo, shi)
+
+
 class _DeadReckoner(Stage):
-    """Shared constructor and integration of the two positioning stages."""
+    """Shared constructor, interval estimation, one-event-late revision and gating of the two
+    positioning stages; subclasses give the candidate joints and what a match does."""
 
     latency_samples = 0
 
@@ -131,10 +302,19 @@ class _DeadReckoner(Stage):
         initial_speed_mps: float | None = None,
         joint_positions_m: tuple[float, ...] | None = None,
         joint_ids: tuple[int, ...] | None = None,
+        accel_nominal_mps2: float = 1.0,
+        skip_penalty: float = 6.0,
+        slow_penalty: float = 10.0,
     ) -> None:
         lengths = np.asarray(panel_lengths_m, dtype=np.float64)
         if lengths.ndim != 1 or len(lengths) == 0 or np.any(lengths <= 0):
             raise InputError(f"panel_lengths_m={panel_lengths_m!r} must be positive lengths [m]")
+        if not 0.1 <= accel_nominal_mps2 <= _MAX_ACCEL_MPS2:
+            raise InputError(
+                f"{accel_nominal_mps2=} must lie in [0.1, {_MAX_ACCEL_MPS2}] m/s²"
+            )
+        if skip_penalty < 0 or slow_penalty < 0:
+            raise InputError(f"{skip_penalty=} and {slow_penalty=} must be >= 0")
         self.panel_lengths_m = tuple(float(x) for x in lengths)
         self.offset_m = offset_m
         self.initial_position_m = initial_position_m
@@ -144,17 +324,25 @@ class _DeadReckoner(Stage):
             None if joint_positions_m is None else tuple(float(x) for x in joint_positions_m)
         )
         self.joint_ids = None if joint_ids is None else tuple(int(i) for i in joint_ids)
+        self.accel_nominal_mps2 = accel_nominal_mps2
+        self.skip_penalty = skip_penalty
+        self.slow_penalty = slow_penalty
         super().__init__()
+
+    #: longest plausible joint interval [m] (subclasses set it)
+    _d_max = math.inf
+    #: state keys a decision changes (saved before every event for the revision)
+    _revisable: tuple[str, ...] = ("st",)
 
     def _reset(self) -> None:
         st = np.zeros(_NST)
-        st[0] = self.t0_s
-        st[1] = np.nan
+        st[_T] = self.t0_s
+        st[_V] = np.nan
+        st[_A] = np.nan
         x0 = np.nan if self.initial_position_m is None else self.initial_position_m
-        st[2] = x0 - self.offset_m
-        st[7] = -1
-        st[13] = np.nan
-        st[14] = np.nan
+        st[_ANCHOR] = x0 - self.offset_m
+        st[_STOP] = np.nan
+        st[_LAST_J] = -1
         self._state = {"st": st}
 
     def _check(self, t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -164,9 +352,194 @@ class _DeadReckoner(Stage):
             raise InputError(f"t and speed_mps differ in shape: {t.shape} vs {v.shape}")
         return t, v
 
+    def _plausible(self, st: np.ndarray, t: float, v: float) -> float:
+        """The event's speed, or NaN when it is not reachable from the last one (a passage
+        garbled by a rail feature next to a joint can give any number)."""
+        if (
+            np.isfinite(v)
+            and np.isfinite(st[_V])
+            and st[_N] > 0
+            and abs(v - st[_V]) > _MAX_ACCEL_MPS2 * (t - st[_T]) + _SPEED_MARGIN_MPS
+        ):
+            return math.nan
+        return float(v)
+
+    def _interval(
+        self, st: np.ndarray, t: float, v_raw: float, a2: float
+    ) -> tuple[float, float, Interval]:
+        """(this event's plausible speed or NaN, the speed used, :func:`interval_distance`
+        since the last event)."""
+        first = st[_N] == 0
+        v = self._plausible(st, t, v_raw)
+        vk = v if np.isfinite(v) else st[_V]
+        if not np.isfinite(v) and np.isfinite(st[_V]) and np.isfinite(st[_A]) and not first:
+            # no speed (alarm, implausible): follow the acceleration of the last event, to a
+            # standstill at most (a braking train stops, it does not reverse by itself)
+            vk = st[_V] + st[_A] * (t - st[_T])
+            if vk * st[_V] < 0:
+                vk = 0.0
+            v = vk
+        if not np.isfinite(vk):
+            vk = 0.0
+        if first:
+            v0 = self.initial_speed_mps
+            t1, v1, a1 = self.t0_s, vk if v0 is None else float(v0), math.nan
+        else:
+            t1, v1, a1 = st[_T], st[_V] if np.isfinite(st[_V]) else vk, st[_A]
+        res = interval_distance(
+            t - t1,
+            v1,
+            a1,
+            vk,
+            a2,
+            first=bool(first),
+            accel_nominal_mps2=self.accel_nominal_mps2,
+        )
+        return v, vk, res
+
+    def _right_accel(self, st: np.ndarray, t: float, v_raw: float) -> float:
+        """Slope of the interval from the last event to this one [m/s²] when it is a plain
+        one (the acceleration just after the last event); NaN otherwise."""
+        if st[_N] == 0 or not np.isfinite(st[_V]) or t - st[_T] < _MIN_SLOPE_DT_S:
+            return math.nan
+        v, _, iv = self._interval(st, t, v_raw, math.nan)
+        if not np.isfinite(v) or iv.kind != REGULAR or v * st[_V] <= 0:
+            return math.nan
+        return float((v - st[_V]) / (t - st[_T]))
+
+    def _step(self, t: float, v_raw: float, a2: float) -> tuple[float, int]:
+        """Integrate one event, decide which joint it is; returns (position, map joint)."""
+        st = self._state["st"]
+        v, vk, iv = self._interval(st, t, v_raw, a2)
+        # the acceleration at this event for the next interval (kept over a garbled passage's
+        # events a few µs apart)
+        if iv.kind != REGULAR or t - (st[_T] if st[_N] else self.t0_s) >= _MIN_SLOPE_DT_S:
+            st[_A] = iv.accel_end_mps2
+        if np.isfinite(iv.stop_m):
+            st[_STOP] = st[_SINCE] + iv.stop_m
+        st[_SINCE] += iv.distance_m
+        st[_VAR] += iv.var_m2
+        st[_LO] += iv.lo_m
+        st[_HI] += iv.hi_m
+        st[_SLO] += iv.slow_lo_m
+        st[_SHI] += iv.slow_hi_m
+        st[_ODO] += iv.distance_m
+        direction = 1.0 if vk > 0 else -1.0 if vk < 0 else st[_LAST_DIR]
+        pos, mj = self._decide(st, direction, iv.kind == FIRST)
+        st[_T] = t
+        if np.isfinite(v):
+            st[_V] = v
+        st[_N] += 1
+        return pos, mj
+
+    def _anchor_at(self, st: np.ndarray, x: float, j: float, direction: float) -> None:
+        """Make ``x`` the anchor (a trusted joint)."""
+        st[_ANCHOR] = x
+        for k in (_SINCE, _VAR, _LO, _HI, _SLO, _SHI, _UNMATCHED):
+            st[k] = 0.0
+        st[_STOP] = np.nan
+        st[_LAST_J] = j
+        st[_LAST_DIR] = direction
+
+    def _choose(
+        self,
+        st: np.ndarray,
+        cand: np.ndarray,
+        rank: np.ndarray,
+        gate_floor: float,
+        gate_max: float,
+        prefer: np.ndarray | None = None,
+    ) -> int:
+        """Index into ``cand`` (absolute probe-1 positions [m]) of the joint this event is,
+        or −1 (spurious).
+
+        A candidate must be feasible (within the kinematic bounds since the anchor). Its
+        score is ``min((miss / σ)², slow_penalty if within the slow-down range) +
+        skip_penalty · rank (+ prefer)``: either the dead reckoning explains it, or the
+        train slowed or stood where no joint saw it (:data:`_SLO`, :data:`_SHI`), which is
+        as unlikely as a ``√slow_penalty``-σ miss. The best is accepted within the gate
+        ``clip(3σ, gate_floor, gate_max)``, or when slowing down explains it and it skips
+        no joint.
+        """
+        if len(cand) == 0:
+            return -1
+        pred = st[_ANCHOR] + st[_SINCE]
+        sigma = max(math.sqrt(st[_VAR]), gate_floor / 3)
+        gate = min(max(3 * sigma, gate_floor), gate_max)
+        feasible = (cand >= st[_ANCHOR] + st[_LO] - gate_floor) & (
+            cand <= st[_ANCHOR] + st[_HI] + gate_floor
+        )
+        if not feasible.any():
+            return -1
+        miss = np.abs(cand - pred)
+        slow = (cand >= st[_ANCHOR] + st[_SLO] - gate_floor) & (
+            cand <= st[_ANCHOR] + st[_SHI] + gate_floor
+        )
+        fit = np.minimum((miss / sigma) ** 2, np.where(slow, self.slow_penalty, np.inf))
+        score = np.where(feasible, fit + self.skip_penalty * rank, np.inf)
+        if prefer is not None:
+            score = score + prefer
+        best = int(np.argmin(score))
+        if not np.isfinite(score[best]):
+            return -1
+        if miss[best] <= gate or slow[best] and rank[best] == 0:
+            return best
+        return -1
+
+    @staticmethod
+    def _ref(st: np.ndarray, direction: float) -> float:
+        """Where the train last was at a joint or stood: the anchor, or where it stopped
+        since; after an unseen reversal just past the anchor in the old direction."""
+        if np.isfinite(st[_STOP]):
+            return float(st[_ANCHOR] + st[_STOP])
+        if direction != st[_LAST_DIR] and st[_LAST_DIR] != 0.0:
+            return float(st[_ANCHOR] + 1e-3 * st[_LAST_DIR])
+        return float(st[_ANCHOR])
+
+    @classmethod
+    def _ranks(cls, st: np.ndarray, cand: np.ndarray, direction: float) -> np.ndarray:
+        """Number of candidate joints strictly between :meth:`_ref` and each candidate in
+        the direction of travel (0 = the next joint; behind: 10⁶)."""
+        key = (cand - cls._ref(st, direction)) * direction
+        srt = np.sort(key[key > 1e-6])
+        r = np.searchsorted(srt, key - 1e-6, side="left").astype(np.float64)
+        return np.where(key > 1e-6, r, 1e6)
+
+    def _decide(self, st: np.ndarray, direction: float, first: bool) -> tuple[float, int]:
+        raise NotImplementedError
+
+    def _save(self) -> None:
+        for k in self._revisable:
+            self._state["pre." + k] = self._state[k].copy()
+
+    def _restore(self) -> None:
+        for k in self._revisable:
+            self._state[k][...] = self._state["pre." + k]
+
+    def process(self, t: np.ndarray, speed_mps: np.ndarray) -> Outputs:  # type: ignore[override]
+        """Position (and map joint) at each joint event."""
+        t, v = self._check(t, speed_mps)
+        pos = np.full(len(t), np.nan)
+        mj = np.full(len(t), -1, dtype=np.int64)
+        for k in range(len(t)):
+            st = self._state["st"]
+            if st[_P_OK] == 1.0:
+                a2 = self._right_accel(st, t[k], v[k])
+                if np.isfinite(a2):
+                    # the previous event again, now that the acceleration after it is known
+                    tp, vp = st[_P_T], st[_P_V]
+                    self._restore()
+                    self._step(tp, vp, a2)
+            self._save()
+            st = self._state["st"]
+            st[_P_T], st[_P_V], st[_P_OK] = t[k], v[k], 1.0
+            pos[k], mj[k] = self._step(float(t[k]), float(v[k]), math.nan)
+        return {"position_m": pos, "map_joint": mj}
+
 
 class SnapPositioner(_DeadReckoner):
-    """Paper B's panel snapping, aware of missed (multi-panel) and spurious joints.
+    """Paper B's panel snapping, aware of missed (multi-panel) and spurious joints, stops and
+    reversals.
 
     Parameters
     ----------
@@ -174,15 +547,30 @@ class SnapPositioner(_DeadReckoner):
         As for :class:`~maglev_spd.shortstator.position.PanelPositioner`.
     joint_positions_m, joint_ids
         Ignored (interface compatibility; use :class:`MapMatcher` with a map).
+    accel_nominal_mps2
+        Restart acceleration assumed after a stop until the next event measures it [m/s²].
+    skip_penalty
+        Score of every joint a candidate skips (a missed joint), in units of squared
+        standard deviations [-] (6 ≈ −2 ln 0.05: one joint in 20 missed).
+    slow_penalty
+        Score of explaining a distance by an unseen slow-down or stop [-].
     max_panels
         Largest number of panels one interval may span (``2``: one missed joint in a row).
     snap_tol_m
-        Largest distance [m] between the integrated interval and a panel sum that is snapped.
+        Smallest gate [m]: an interval within this of a candidate is always snapped.
+    remember_joints
+        How many crossed joints are kept as exact candidates for a reversal [-].
 
     Examples
     --------
     >>> SnapPositioner(panel_lengths_m=(12.0, 9.0)).candidates_m.tolist()
     [9.0, 12.0, 18.0, 21.0, 24.0]
+    >>> # forward over 12 m panels, stop 4 m past the third joint, back over it and one more
+    >>> snap = SnapPositioner(panel_lengths_m=(12.0,), initial_position_m=0.0)
+    >>> t = np.array([1.2, 2.4, 3.6, 4.8, 13.2, 14.4])
+    >>> v = np.array([10.0, 10.0, 10.0, 8.0, -4.0, -8.0])
+    >>> snap.process(t, v)["position_m"].round(3).tolist()
+    [12.0, 24.0, 36.0, 48.0, 48.0, 36.0]
     """
 
     def __init__(
@@ -194,8 +582,12 @@ class SnapPositioner(_DeadReckoner):
         initial_speed_mps: float | None = None,
         joint_positions_m: tuple[float, ...] | None = None,
         joint_ids: tuple[int, ...] | None = None,
+        accel_nominal_mps2: float = 1.0,
+        skip_penalty: float = 6.0,
+        slow_penalty: float = 10.0,
         max_panels: int = 2,
         snap_tol_m: float = 0.6,
+        remember_joints: int = 8,
     ) -> None:
         if initial_position_m is None:
             raise InputError(
@@ -204,8 +596,40 @@ class SnapPositioner(_DeadReckoner):
             )
         if max_panels < 1:
             raise InputError(f"{max_panels=} must be >= 1")
+        if remember_joints < 1:
+            raise InputError(f"{remember_joints=} must be >= 1")
         self.max_panels = max_panels
         self.snap_tol_m = snap_tol_m
+        self.remember_joints = remember_joints
+        sums = {
+            round(sum(c), 9)
+            for n in range(1, max_panels + 1)
+            for c in itertools.combinations_with_replacement(panel_lengths_m, n)
+        }
+        self.candidates_m = np.array(sorted(sums))
+        self.candidates_m.setflags(write=False)
+        # how many panels each sum needs at least (a missed joint per extra panel)
+        self._panels = np.array(
+            [
+                min(
+                    n
+                    for n in range(1, max_panels + 1)
+                    for c in itertools.combinations_with_replacement(panel_lengths_m, n)
+                    if abs(sum(c) - s) < 1e-6
+                )
+                for s in self.candidates_m
+            ],
+            dtype=np.float64,
+        )
+        # tie-break between equally likely single panels: the order of panel_lengths_m
+        # (the standard length first)
+        order = {round(x, 9): 0.1 * i for i, x in enumerate(panel_lengths_m)}
+        self._length_order = np.array([order.get(round(x, 9), 0.0) for x in self.candidates_m])
+        self._length_order.setflags(write=False)
+        gaps = np.diff(self.candidates_m)
+        self._gate_max = 0.45 * float(gaps.min()) if len(gaps) else 0.45 * self.candidates_m[0]
+        self._gate_max = max(self._gate_max, snap_tol_m)
+        self._d_max = float(self.candidates_m[-1]) + snap_tol_m
         super().__init__(
             panel_lengths_m,
             offset_m,
@@ -214,49 +638,63 @@ class SnapPositioner(_DeadReckoner):
             initial_speed_mps,
             joint_positions_m,
             joint_ids,
+            accel_nominal_mps2,
+            skip_penalty,
+            slow_penalty,
         )
-        sums = {
-            round(sum(c), 9)
-            for n in range(1, max_panels + 1)
-            for c in itertools.combinations_with_replacement(self.panel_lengths_m, n)
-        }
-        self.candidates_m = np.array(sorted(sums))
-        self.candidates_m.setflags(write=False)
 
-    def process(self, t: np.ndarray, speed_mps: np.ndarray) -> Outputs:  # type: ignore[override]
-        """Position at each joint event."""
-        t, v = self._check(t, speed_mps)
-        st = self._state["st"]
-        pos = np.empty(len(t))
-        cand = self.candidates_m
-        for k in range(len(t)):
-            first = st[9] == 0
-            d, vk = _integrate(st, t[k], v[k], first, self.t0_s, self.initial_speed_mps)
-            st[3] += d
-            if first:
-                # the first joint is not a whole panel from the start: integrated, anchored
-                st[2] += st[3]
-                st[3] = 0.0
-                d_out = st[2]
-            else:
-                i = int(np.argmin(np.abs(abs(st[3]) - cand)))
-                if abs(abs(st[3]) - cand[i]) <= self.snap_tol_m:
-                    st[2] += float(np.sign(st[3])) * cand[i]
-                    st[3] = 0.0
-                    d_out = st[2]
-                elif abs(st[3]) > cand[-1] + self.snap_tol_m:
-                    # longer than any panel sum: a non-standard panel; trust the integral
-                    st[2] += st[3]
-                    st[3] = 0.0
-                    d_out = st[2]
-                else:
-                    d_out = st[2] + st[3]  # spurious joint: dead-reckoned, anchor kept
-            st[0] = t[k]
-            if np.isfinite(vk):
-                st[1] = vk
-            st[9] += 1
-            pos[k] = d_out + self.offset_m
-        return {"position_m": pos, "map_joint": np.full(len(t), -1, dtype=np.int64)}
+    _revisable = ("st", "seen")
+
+    def _reset(self) -> None:
+        super()._reset()
+        self._state["seen"] = np.full(self.remember_joints, np.nan)  # crossed joints [m]
+
+    def _remember(self, x: float) -> None:
+        seen = self._state["seen"]
+        if np.any(np.abs(seen - x) < 1e-6):
+            return
+        free = np.flatnonzero(np.isnan(seen))
+        if len(free):
+            seen[free[0]] = x
+        else:  # forget the one farthest from here
+            seen[int(np.nanargmax(np.abs(seen - x)))] = x
+
+    def _decide(self, st: np.ndarray, direction: float, first: bool) -> tuple[float, int]:
+        if first:
+            # the first joint is not a whole panel from the start: integrated, anchored
+            x = st[_ANCHOR] + st[_SINCE]
+            self._anchor_at(st, x, 0.0, direction)
+            self._remember(x)
+            return x + self.offset_m, -1
+        seen = self._state["seen"]
+        known = seen[np.isfinite(seen)]
+        # ahead of the farthest crossed joint in the direction of travel: panel sums; they
+        # skip the crossed joints up to it and one joint per extra panel
+        front = float(known.max() if direction > 0 else known.min()) if len(known) else st[_ANCHOR]
+        ahead = front + direction * self.candidates_m
+        key_known = (known - self._ref(st, direction)) * direction
+        key_front = (front - self._ref(st, direction)) * direction
+        passed = float(np.sum((key_known > 1e-6) & (key_known <= key_front + 1e-6)))
+        cand = np.concatenate([known, ahead])
+        rank = np.concatenate([self._ranks(st, known, direction), passed + self._panels - 1])
+        self._prefer = np.concatenate([np.zeros(len(known)), self._length_order])
+        # the anchor itself is not crossed twice in the same direction
+        same = (np.abs(cand - st[_ANCHOR]) < 1e-6) & (direction == st[_LAST_DIR])
+        cand = cand[~same]
+        rank = rank[~same]
+        i = self._choose(st, cand, rank, self.snap_tol_m, self._gate_max, self._prefer[~same])
+        if i >= 0:
+            x = float(cand[i])
+            self._anchor_at(st, x, 0.0, direction)
+            self._remember(x)
+            return x + self.offset_m, -1
+        x = st[_ANCHOR] + st[_SINCE]
+        shortest = st[_SLO] if st[_SINCE] >= 0 else -st[_SHI]
+        if abs(st[_SINCE]) > self._d_max and shortest > self._d_max:
+            # longer than any panel sum: a non-standard panel; trust the integral
+            self._anchor_at(st, x, 0.0, direction)
+            self._remember(x)
+        return x + self.offset_m, -1  # else spurious: dead-reckoned, anchor kept
 
 
 class MapMatcher(_DeadReckoner):
@@ -271,9 +709,12 @@ class MapMatcher(_DeadReckoner):
         sequence of inter-joint distances).
     joint_positions_m, joint_ids
         This rail side's joint map (required): positions [m], strictly increasing, and ids.
+    accel_nominal_mps2, skip_penalty, slow_penalty
+        As for :class:`SnapPositioner`.
     gate_m, gate_fraction
-        An event matches a map joint within ``gate_m + gate_fraction·|distance since the
-        last matched joint|`` [m], at most 0.4 × the smallest map interval.
+        Smallest gate: an event matches a map joint within ``gate_m + gate_fraction·|distance
+        since the last matched joint|`` [m] (or 3σ of that distance when larger), at most
+        0.4 × the smallest map interval.
     relock_after
         Consecutive unmatched events after which the matcher re-acquires [-].
     buffer_events, min_events, lock_margin
@@ -296,6 +737,9 @@ class MapMatcher(_DeadReckoner):
         initial_speed_mps: float | None = None,
         joint_positions_m: tuple[float, ...] | None = None,
         joint_ids: tuple[int, ...] | None = None,
+        accel_nominal_mps2: float = 1.0,
+        skip_penalty: float = 6.0,
+        slow_penalty: float = 10.0,
         gate_m: float = 0.3,
         gate_fraction: float = 0.03,
         relock_after: int = 4,
@@ -330,11 +774,16 @@ class MapMatcher(_DeadReckoner):
             initial_speed_mps,
             joint_positions_m,
             joint_ids,
+            accel_nominal_mps2,
+            skip_penalty,
+            slow_penalty,
         )
+
+    _revisable = ("st", "buf", "n_buf")
 
     def _reset(self) -> None:
         super()._reset()
-        self._state["st"][5] = 0.0 if self.initial_position_m is None else 1.0
+        self._state["st"][_LOCKED] = 0.0 if self.initial_position_m is None else 1.0
         self._state["buf"] = np.full(self.buffer_events, np.nan)  # odometer at events
         self._state["n_buf"] = np.zeros(1, dtype=np.int64)
 
@@ -374,116 +823,46 @@ class MapMatcher(_DeadReckoner):
             return float(offsets[best] + np.mean(self._jp[k][ok] - p[ok]))
         return None
 
-    def process(self, t: np.ndarray, speed_mps: np.ndarray) -> Outputs:  # type: ignore[override]
-        """Position and map joint at each joint event."""
-        t, v = self._check(t, speed_mps)
-        st = self._state["st"]
+    def _decide(self, st: np.ndarray, direction: float, first: bool) -> tuple[float, int]:
         buf = self._state["buf"]
-        pos = np.full(len(t), np.nan)
-        mj = np.full(len(t), -1, dtype=np.int64)
-        for k in range(len(t)):
-            first = st[9] == 0
-            vprev = st[1]
-            tprev = self.t0_s if first else st[0]
-            d, vk = _integrate(st, t[k], v[k], first, self.t0_s, self.initial_speed_mps)
-            st[3] += d
-            st[4] += d
-            v2 = vk if np.isfinite(vk) else vprev
-            v1 = vprev if np.isfinite(vprev) else v2
-            if first and self.initial_speed_mps is not None:
-                v1 = self.initial_speed_mps
-            lo, hi = _bounds(v1, v2, t[k] - tprev, _MAX_ACCEL_MPS2)
-            if lo == hi == 0.0:
-                lo = hi = d
-            st[11] += min(lo, d)
-            st[12] += max(hi, d)
-            # a stop between two joints: the speed was falling at the last event and the
-            # interval is longer than braking to standstill at that rate takes; then the
-            # trapezoid is meaningless and the distance is braking + starting (same rate)
-            # (only from below the speed that can stop within two panels at a_max, with the
-            # rate taken over at least 0.1 s: a garbled passage gives events a few µs apart)
-            d_stop = d
-            if (
-                not first
-                and np.isfinite(st[14])
-                and np.isfinite(vprev)
-                and np.isfinite(v2)
-                and tprev - st[13] >= 0.1
-                and abs(vprev) < _STOP_FROM_MPS
-            ):
-                a1 = (vprev - st[14]) / (tprev - st[13])
-                if (
-                    a1 * vprev < 0
-                    and abs(a1) > 0.2
-                    and abs(vprev / a1) < t[k] - tprev
-                    and vprev * v2 >= 0
-                ):
-                    d_stop = float(np.sign(vprev + v2)) * (vprev * vprev + v2 * v2) / (2 * abs(a1))
-                    st[16] = 1.0
-            st[15] += d_stop
-            if t[k] - tprev >= 0.05:
-                st[13] = tprev
-                st[14] = vprev
-            vdir = vk if np.isfinite(vk) else st[1]
-            nb = int(self._state["n_buf"][0])
-            if nb >= self.buffer_events:
-                buf[:-1] = buf[1:]
-                buf[-1] = st[4]
-            else:
-                buf[nb] = st[4]
-            self._state["n_buf"][0] = nb + 1
-            direction = 1.0 if vdir > 0 else -1.0 if vdir < 0 else st[8]
-            if st[5] == 0.0:
-                off = self._acquire()
-                if off is not None:
-                    st[5] = 1.0
-                    st[2] = off + st[4] - st[3]  # anchor such that anchor + since = off + odo
-                    st[7] = -1
-            if st[5] == 1.0:
-                pred = st[2] + st[3]
-                gate = min(self.gate_m + self.gate_fraction * abs(st[3]), self._gate_max)
-                if st[16] == 1.0:
-                    pred = st[2] + st[15]
-                    gate = self._gate_max
-                # candidates: map joints the train can have reached (acceleration bounds),
-                # the one nearest the dead-reckoned position
-                lo_x, hi_x = st[2] + st[11] - gate, st[2] + st[12] + gate
-                a_i = int(np.searchsorted(self._jp, min(lo_x, pred - gate)))
-                b_i = int(np.searchsorted(self._jp, max(hi_x, pred + gate), side="right"))
-                i = self._nearest(pred)
-                ok = abs(self._jp[i] - pred) <= gate
-                if not ok and b_i > a_i:
-                    cand = np.arange(a_i, b_i)
-                    cand = cand[~((cand == st[7]) & (direction == st[8]))]
-                    if len(cand) == 1:  # unambiguous within the bounds
-                        i = int(cand[0])
-                        ok = True
-                same = i == st[7] and direction == st[8]
-                if ok and not same:
-                    st[2] = self._jp[i]
-                    st[3] = 0.0
-                    st[11] = 0.0
-                    st[12] = 0.0
-                    st[15] = 0.0
-                    st[16] = 0.0
-                    st[6] = 0.0
-                    st[7] = i
-                    st[8] = direction
-                    mj[k] = self._ids[i]
-                    pos[k] = self._jp[i] + self.offset_m
-                else:
-                    st[6] += 1.0
-                    pos[k] = pred + self.offset_m
-                    if st[6] >= self.relock_after:
-                        # lost: re-acquire from the events since (odometer continuous)
-                        st[5] = 0.0
-                        keep = int(min(self.relock_after, self.buffer_events))
-                        nb = int(min(self._state["n_buf"][0], self.buffer_events))
-                        buf[:keep] = buf[nb - keep : nb].copy()
-                        buf[keep:] = np.nan
-                        self._state["n_buf"][0] = keep
-            st[0] = t[k]
-            if np.isfinite(vk):
-                st[1] = vk
-            st[9] += 1
-        return {"position_m": pos, "map_joint": mj}
+        nb = int(self._state["n_buf"][0])
+        if nb >= self.buffer_events:
+            buf[:-1] = buf[1:]
+            buf[-1] = st[_ODO]
+        else:
+            buf[nb] = st[_ODO]
+        self._state["n_buf"][0] = nb + 1
+        if st[_LOCKED] == 0.0:
+            off = self._acquire()
+            if off is None:
+                return math.nan, -1
+            st[_LOCKED] = 1.0
+            st[_ANCHOR] = off + st[_ODO] - st[_SINCE]  # anchor + since = off + odometer
+            st[_LAST_J] = -1
+            st[_VAR] = 0.0
+        pred = st[_ANCHOR] + st[_SINCE]
+        floor = min(self.gate_m + self.gate_fraction * abs(st[_SINCE]), self._gate_max)
+        reach = max(abs(st[_LO]), abs(st[_HI]), 3 * math.sqrt(st[_VAR])) + self._gate_max
+        a_i = int(np.searchsorted(self._jp, pred - reach))
+        b_i = int(np.searchsorted(self._jp, pred + reach, side="right"))
+        a_i, b_i = max(a_i - 1, 0), min(b_i + 1, len(self._jp))
+        idx = np.arange(a_i, b_i)
+        idx = idx[~((idx == st[_LAST_J]) & (direction == st[_LAST_DIR]))]
+        cand = self._jp[idx]
+        rank = self._ranks(st, cand, direction)
+        i = self._choose(st, cand, rank, floor, self._gate_max)
+        if i >= 0:
+            j = int(idx[i])
+            self._anchor_at(st, float(self._jp[j]), float(j), direction)
+            return float(self._jp[j]) + self.offset_m, int(self._ids[j])
+        st[_UNMATCHED] += 1.0
+        if st[_UNMATCHED] >= self.relock_after:
+            # lost: re-acquire from the events since (odometer continuous)
+            st[_LOCKED] = 0.0
+            st[_UNMATCHED] = 0.0
+            keep = int(min(self.relock_after, self.buffer_events))
+            nb = int(min(self._state["n_buf"][0], self.buffer_events))
+            buf[:keep] = buf[nb - keep : nb].copy()
+            buf[keep:] = np.nan
+            self._state["n_buf"][0] = keep
+        return pred + self.offset_m, -1

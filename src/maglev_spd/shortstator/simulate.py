@@ -57,9 +57,11 @@ __all__ = [
     "speed_profile",
 ]
 
-MOTIONS = ("constant", "accelerate", "brake", "stop-and-go", "reverse", "landed")
+MOTIONS = ("constant", "accelerate", "brake", "stop-and-go", "reverse", "landed", "shuttle", "legs")
 FAULT_KINDS = ("dead", "stuck", "noisy", "drift", "dropout")
-Motion = Literal["constant", "accelerate", "brake", "stop-and-go", "reverse", "landed"]
+Motion = Literal[
+    "constant", "accelerate", "brake", "stop-and-go", "reverse", "landed", "shuttle", "legs"
+]
 
 
 @dataclass(frozen=True)
@@ -92,13 +94,21 @@ class ShortStatorScenario:
         ``constant`` (``speed_kmh`` throughout), ``accelerate`` (from rest at
         ``accel_mps2`` up to ``speed_kmh``, then constant), ``brake`` (from ``speed_kmh`` at
         ``decel_mps2`` to a stop, then 1 s standing), ``stop-and-go`` (brake to a stop, stand
-        2 s, accelerate back), ``reverse`` (backwards at ``speed_kmh``), ``landed``
-        (standing on the skids for ``duration_s`` or 2 s).
+        ``stand_s``, accelerate back), ``reverse`` (backwards at ``speed_kmh``), ``landed``
+        (standing on the skids for ``duration_s`` or 2 s), ``shuttle`` (like ``stop-and-go``
+        but the train comes back: after the stop it accelerates backwards to ``speed_kmh``),
+        ``legs`` (a service run from rest: for every ``(speed_kmh, distance_m)`` of
+        ``legs`` accelerate to that signed speed, cruise that distance, brake to a stop and
+        stand ``stand_s``).
     speed_kmh
         Cruising speed, 1–100 [km/h].
     distance_m
         Distance the train reference point travels in the cruising phases [m]
-        (``constant``/``reverse``: the whole run).
+        (``constant``/``reverse``: the whole run; ``legs``: unused).
+    stand_s
+        Standing time of a stop [s] (``stop-and-go``, ``shuttle``, ``legs``).
+    legs
+        ``legs`` motion: ``(signed cruising speed [km/h], cruising distance [m])`` per leg.
     line_length_m
         Length of the simulated line [m]; default 3 km.
     start_position_m
@@ -135,6 +145,8 @@ class ShortStatorScenario:
     accel_mps2: float = 0.8
     decel_mps2: float = 1.0
     duration_s: float | None = None
+    stand_s: float = 2.0
+    legs: tuple[tuple[float, float], ...] = ()
     line_length_m: float = 3000.0
     start_position_m: float | None = None
     points: list[int] | None = None
@@ -158,6 +170,16 @@ class ShortStatorScenario:
             raise InputError(f"motion {self.motion!r} unknown (allowed: {', '.join(MOTIONS)})")
         if not 1.0 <= self.speed_kmh <= 100.0:
             raise InputError(f"speed_kmh={self.speed_kmh}: allowed 1..100 km/h")
+        if self.stand_s < 0:
+            raise InputError(f"stand_s={self.stand_s}: must be >= 0 s")
+        if self.motion == "legs":
+            if not self.legs:
+                raise InputError("motion 'legs' needs legs=((speed_kmh, distance_m), ...)")
+            for kmh, dist in self.legs:
+                if not 1.0 <= abs(kmh) <= 100.0 or dist < 0:
+                    raise InputError(
+                        f"leg ({kmh}, {dist}): allowed |speed_kmh| 1..100 km/h, distance_m >= 0"
+                    )
         if self.distance_m <= 0 or self.line_length_m <= 0:
             raise InputError("distance_m and line_length_m must be > 0")
 
@@ -247,12 +269,29 @@ def speed_profile(sc: ShortStatorScenario, fs: float) -> tuple[np.ndarray, np.nd
         dur = sc.duration_s or cruise + t_brk + 1.0
         t = np.arange(round(dur * fs)) / fs
         return t, np.clip(v0 - d * (t - cruise), 0.0, v0)
+    if sc.motion == "shuttle":
+        # cruise, brake, stand, accelerate backwards, cruise back: speed knots, linear between
+        cruise = 0.5 * sc.distance_m / v0
+        kt = np.cumsum([0.0, cruise, v0 / d, sc.stand_s, v0 / a, cruise])
+        kv = np.array([v0, v0, 0.0, 0.0, -v0, -v0])
+        t = np.arange(round((sc.duration_s or kt[-1]) * fs)) / fs
+        return t, np.interp(t, kt, kv)
+    if sc.motion == "legs":
+        kts, kvs = [0.0], [0.0]
+        for kmh, dist in sc.legs:
+            vl = kmh / 3.6
+            u = abs(vl)
+            for dt_, vk in ((u / a, vl), (dist / u, vl), (u / d, 0.0), (sc.stand_s, 0.0)):
+                kts.append(kts[-1] + dt_)
+                kvs.append(vk)
+        t = np.arange(round((sc.duration_s or kts[-1]) * fs)) / fs
+        return t, np.interp(t, np.asarray(kts), np.asarray(kvs))
     # stop-and-go: cruise, brake, stand, accelerate, cruise
     t_brk, t_acc = v0 / d, v0 / a
     cruise = 0.5 * sc.distance_m / v0
     t1 = cruise
     t2 = t1 + t_brk
-    t3 = t2 + 2.0
+    t3 = t2 + sc.stand_s
     t4 = t3 + t_acc
     dur = sc.duration_s or t4 + cruise
     t = np.arange(round(dur * fs)) / fs
