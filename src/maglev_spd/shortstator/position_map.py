@@ -88,6 +88,9 @@ _SPEED_MARGIN_MPS = 1.0
 #: Slopes are taken only over intervals at least this long [s] (a passage garbled by a rail
 #: feature gives events a few µs apart)
 _MIN_SLOPE_DT_S = 0.05
+#: An event this close to the anchor in the same direction is a duplicate of its passage [m]
+#: (a crawl garbles a passage into several events within the probe span)
+_DUPLICATE_M = 0.3
 #: Speed below which a train counts as standing at the start of a run [m/s]
 _AT_REST_MPS = 0.05
 
@@ -165,7 +168,8 @@ class Interval(NamedTuple):
     kind: int
     #: where the train stood, from the first event [m] (NaN: no stop in the model)
     stop_m: float
-    #: acceleration at the second event as the profile has it [m/s²] (NaN: unknown)
+    #: acceleration at the second event from this interval alone (its chord; NaN: unknown,
+    #: e.g. after a stop) [m/s²]
     accel_end_mps2: float
     #: range of the distance if the train slowed down or stood where no joint saw it [m]
     slow_lo_m: float
@@ -234,8 +238,8 @@ def interval_distance(
     base_var = (0.01 + 0.002 * abs(trap)) ** 2
     if first:
         if abs(v1) >= _AT_REST_MPS:
-            var = base_var + (0.3 * dt * dt / 8) ** 2
-            return Interval(trap, var, lo, hi, FIRST, nan, nan, trap, trap)
+            var = base_var + (0.1 * dt * dt / 6) ** 2
+            return Interval(trap, var, lo, hi, FIRST, nan, chord, trap, trap)
         # from rest at the start of the run: accelerating at a nominal rate from the start,
         # then as after the first event (causally: cruising); one event later the slope
         # after it tells whether the train still accelerated there
@@ -245,8 +249,8 @@ def interval_distance(
             tb = dt - v2 / a2
             if tb >= 0:  # stood until tb, then accelerated at a₂
                 d = math.copysign(u * u / (2 * abs(a2)), v2)
-                return Interval(d, base_var + (0.05 * d) ** 2, lo, hi, FIRST, nan, a2, d, d)
-            return Interval(trap, base_var, lo, hi, FIRST, nan, a2, trap, trap)
+                return Interval(d, base_var + (0.05 * d) ** 2, lo, hi, FIRST, nan, nan, d, d)
+            return Interval(trap, base_var, lo, hi, FIRST, nan, nan, trap, trap)
         a_n = max(accel_nominal_mps2, u / dt)
         d = math.copysign(u * dt - u * u / (2 * a_n), v2)
         # the start's acceleration is unknown: anything from u/dt (the trapezoid) to a_max
@@ -259,32 +263,38 @@ def interval_distance(
         # a stop (then a restart in either direction)
         ta = -v1 / a1
         b = math.copysign(v1 * v1 / (2 * abs(a1)), v1)
+        # a₁ is a slope over the last interval: braking may have been harder at its end
+        b_lo = math.copysign(v1 * v1 / (2 * max(abs(a1), accel_service_mps2)), v1)
+        b_var = ((b - b_lo) / 4) ** 2 + (0.05 * b) ** 2
         if math.isfinite(a2) and a2 * v2 > 0:
             d2 = _two_line(dt, v1, a1, v2, a2)
             if d2 is not None:
                 stands = ta <= dt - v2 / a2
-                var = base_var + (0.05 * abs(d2)) ** 2
-                return Interval(d2, var, lo, hi, STOP, b if stands else nan, a2, d2, d2)
+                var = base_var + (0.05 * abs(d2)) ** 2 + b_var
+                s_lo, s_hi = sorted((d2, d2 - b + b_lo))
+                return Interval(d2, var, lo, hi, STOP, b if stands else nan, nan, s_lo, s_hi)
         # restart at an assumed acceleration, at least what reaches v₂ in the time left
         a_lo = abs(v2) / max(dt - ta, 1e-3)
         a_c = max(accel_nominal_mps2, a_lo)
         r_c = math.copysign(v2 * v2 / (2 * a_c), v2)
         r_lo = math.copysign(v2 * v2 / (2 * max(accel_service_mps2, a_lo)), v2)
         r_hi = math.copysign(v2 * v2 / (2 * min(max(a_lo, 0.2), accel_max_mps2)), v2)
-        var = base_var + (0.1 * b) ** 2 + ((r_hi - r_lo) / 4) ** 2
-        s_lo, s_hi = sorted((0.8 * b + r_lo, 1.2 * b + r_hi))
-        return Interval(b + r_c, var, lo, hi, STOP, b, nan, s_lo, s_hi)
+        var = base_var + b_var + ((r_hi - r_lo) / 4) ** 2
+        ends = (b_lo + r_lo, b_lo + r_hi, b + r_lo, b + r_hi)
+        return Interval(b + r_c, var, lo, hi, STOP, b, nan, min(ends), max(ends))
     if math.isfinite(a1) and math.isfinite(a2):
         var = base_var + (0.05 * dt * dt / 8) ** 2
         # a kink inside this interval: the chord is an average of the slopes either side
         if min(a1, a2) <= chord <= max(a1, a2) and abs(a2 - a1) > 0.05:
             d2 = _two_line(dt, v1, a1, v2, a2)
             if d2 is not None:
-                return Interval(d2, var, lo, hi, REGULAR, nan, a2, slo, shi)
+                return Interval(d2, var, lo, hi, REGULAR, nan, chord, slo, shi)
         return Interval(trap, var, lo, hi, REGULAR, nan, chord, slo, shi)
-    mismatch = abs(a1 - chord) if math.isfinite(a1) else 0.3
+    mismatch = abs(a1 - chord) if math.isfinite(a1) else 0.1
     var = base_var + (mismatch * dt * dt / 6) ** 2
-    return Interval(trap, var, lo, hi, REGULAR, nan, chord, slo, shi)
+    # a reversal with no stop seen: through zero at the chord's rate
+    turn = math.copysign(v1 * v1 / (2 * abs(chord)), v1) if v1 * v2 < 0 else nan
+    return Interval(trap, var, lo, hi, REGULAR, turn, chord, slo, shi)
 
 
 class _DeadReckoner(Stage):
@@ -304,7 +314,7 @@ class _DeadReckoner(Stage):
         joint_ids: tuple[int, ...] | None = None,
         accel_nominal_mps2: float = 1.0,
         skip_penalty: float = 6.0,
-        slow_penalty: float = 10.0,
+        slow_penalty: float = 7.0,
     ) -> None:
         lengths = np.asarray(panel_lengths_m, dtype=np.float64)
         if lengths.ndim != 1 or len(lengths) == 0 or np.any(lengths <= 0):
@@ -425,7 +435,16 @@ class _DeadReckoner(Stage):
         st[_SHI] += iv.slow_hi_m
         st[_ODO] += iv.distance_m
         direction = 1.0 if vk > 0 else -1.0 if vk < 0 else st[_LAST_DIR]
-        pos, mj = self._decide(st, direction, iv.kind == FIRST)
+        if (
+            iv.kind != FIRST
+            and abs(st[_SINCE]) <= _DUPLICATE_M
+            and direction == st[_LAST_DIR]
+            and st[_LAST_J] >= 0
+        ):
+            # a passage at a crawl garbled into several events: the anchor's joint again
+            pos, mj = st[_ANCHOR] + st[_SINCE] + self.offset_m, self._joint_id(st)
+        else:
+            pos, mj = self._decide(st, direction, iv.kind == FIRST)
         st[_T] = t
         if np.isfinite(v):
             st[_V] = v
@@ -465,7 +484,6 @@ class _DeadReckoner(Stage):
             return -1
         pred = st[_ANCHOR] + st[_SINCE]
         sigma = max(math.sqrt(st[_VAR]), gate_floor / 3)
-        gate = min(max(3 * sigma, gate_floor), gate_max)
         feasible = (cand >= st[_ANCHOR] + st[_LO] - gate_floor) & (
             cand <= st[_ANCHOR] + st[_HI] + gate_floor
         )
@@ -482,7 +500,7 @@ class _DeadReckoner(Stage):
         best = int(np.argmin(score))
         if not np.isfinite(score[best]):
             return -1
-        if miss[best] <= gate or slow[best] and rank[best] == 0:
+        if miss[best] <= max(3 * sigma, gate_floor) or slow[best] and rank[best] == 0:
             return best
         return -1
 
@@ -507,6 +525,10 @@ class _DeadReckoner(Stage):
 
     def _decide(self, st: np.ndarray, direction: float, first: bool) -> tuple[float, int]:
         raise NotImplementedError
+
+    def _joint_id(self, st: np.ndarray) -> int:
+        """Id of the anchor joint as an output ``map_joint`` (−1 without a map)."""
+        return -1
 
     def _save(self) -> None:
         for k in self._revisable:
@@ -560,6 +582,9 @@ class SnapPositioner(_DeadReckoner):
         Smallest gate [m]: an interval within this of a candidate is always snapped.
     remember_joints
         How many crossed joints are kept as exact candidates for a reversal [-].
+    length_penalty
+        Score of a single panel of another length than the standard one (the first of
+        ``panel_lengths_m``) [-] (3: the standard length is about 4.5× as common).
 
     Examples
     --------
@@ -584,10 +609,11 @@ class SnapPositioner(_DeadReckoner):
         joint_ids: tuple[int, ...] | None = None,
         accel_nominal_mps2: float = 1.0,
         skip_penalty: float = 6.0,
-        slow_penalty: float = 10.0,
+        slow_penalty: float = 7.0,
         max_panels: int = 2,
         snap_tol_m: float = 0.6,
         remember_joints: int = 8,
+        length_penalty: float = 3.0,
     ) -> None:
         if initial_position_m is None:
             raise InputError(
@@ -601,6 +627,7 @@ class SnapPositioner(_DeadReckoner):
         self.max_panels = max_panels
         self.snap_tol_m = snap_tol_m
         self.remember_joints = remember_joints
+        self.length_penalty = length_penalty
         sums = {
             round(sum(c), 9)
             for n in range(1, max_panels + 1)
@@ -621,9 +648,9 @@ class SnapPositioner(_DeadReckoner):
             ],
             dtype=np.float64,
         )
-        # tie-break between equally likely single panels: the order of panel_lengths_m
-        # (the standard length first)
-        order = {round(x, 9): 0.1 * i for i, x in enumerate(panel_lengths_m)}
+        # a single panel of another than the standard length (the first of panel_lengths_m)
+        # costs length_penalty
+        order = {round(x, 9): length_penalty * min(i, 1) for i, x in enumerate(panel_lengths_m)}
         self._length_order = np.array([order.get(round(x, 9), 0.0) for x in self.candidates_m])
         self._length_order.setflags(write=False)
         gaps = np.diff(self.candidates_m)
@@ -739,7 +766,7 @@ class MapMatcher(_DeadReckoner):
         joint_ids: tuple[int, ...] | None = None,
         accel_nominal_mps2: float = 1.0,
         skip_penalty: float = 6.0,
-        slow_penalty: float = 10.0,
+        slow_penalty: float = 7.0,
         gate_m: float = 0.3,
         gate_fraction: float = 0.03,
         relock_after: int = 4,
@@ -786,6 +813,9 @@ class MapMatcher(_DeadReckoner):
         self._state["st"][_LOCKED] = 0.0 if self.initial_position_m is None else 1.0
         self._state["buf"] = np.full(self.buffer_events, np.nan)  # odometer at events
         self._state["n_buf"] = np.zeros(1, dtype=np.int64)
+
+    def _joint_id(self, st: np.ndarray) -> int:
+        return int(self._ids[int(st[_LAST_J])]) if st[_LAST_J] >= 0 and st[_LOCKED] else -1
 
     def _nearest(self, x: float) -> int:
         i = int(np.searchsorted(self._jp, x))
@@ -847,6 +877,7 @@ class MapMatcher(_DeadReckoner):
         b_i = int(np.searchsorted(self._jp, pred + reach, side="right"))
         a_i, b_i = max(a_i - 1, 0), min(b_i + 1, len(self._jp))
         idx = np.arange(a_i, b_i)
+        # the anchor itself is not crossed twice in the same direction
         idx = idx[~((idx == st[_LAST_J]) & (direction == st[_LAST_DIR]))]
         cand = self._jp[idx]
         rank = self._ranks(st, cand, direction)
