@@ -89,8 +89,9 @@ _SPEED_MARGIN_MPS = 1.0
 #: feature gives events a few µs apart)
 _MIN_SLOPE_DT_S = 0.05
 #: An event this close to the anchor in the same direction is a duplicate of its passage [m]
-#: (a crawl garbles a passage into several events within the probe span)
-_DUPLICATE_M = 0.3
+#: (a crawl garbles a passage into several events within the probe span; a rail feature
+#: this close to a joint is not told from it)
+_DUPLICATE_M = 0.5
 #: Speed below which a train counts as standing at the start of a run [m/s]
 _AT_REST_MPS = 0.05
 
@@ -110,7 +111,8 @@ _LAST_J, _LAST_DIR = 13, 14  # anchor joint (map index; snap: 0) and travel dire
 _N = 15  # events seen
 _P_T, _P_V, _P_OK = 16, 17, 18  # last event (time, raw speed) and 1 when its pre-state is saved
 _SHI = 19  # most distance since the anchor under the same assumption [m]
-_NST = 20
+_DIP = 20  # 1 when an interval since the anchor shows a slow-down (Interval.dip)
+_NST = 21
 
 
 def _two_line(dt: float, v1: float, a1: float, v2: float, a2: float) -> float | None:
@@ -174,6 +176,9 @@ class Interval(NamedTuple):
     #: range of the distance if the train slowed down or stood where no joint saw it [m]
     slow_lo_m: float
     slow_hi_m: float
+    #: the speed dipped in between (the slope across is below the slopes either side): the
+    #: train slowed or stood unseen, and the slow-down range is the estimate
+    dip: bool = False
 
 
 def interval_distance(
@@ -280,10 +285,19 @@ def interval_distance(
         r_lo = math.copysign(v2 * v2 / (2 * max(accel_service_mps2, a_lo)), v2)
         r_hi = math.copysign(v2 * v2 / (2 * min(max(a_lo, 0.2), accel_max_mps2)), v2)
         var = base_var + b_var + ((r_hi - r_lo) / 4) ** 2
-        ends = (b_lo + r_lo, b_lo + r_hi, b + r_lo, b + r_hi)
+        # ... or it started at once, accelerated hard and cruised at v₂ (a₁ is a lower bound
+        # of the braking rate, so the stop may have come earlier)
+        t_run = max(dt - abs(v1) / accel_max_mps2, 0.0)
+        r_cruise = math.copysign(max(abs(v2) * t_run - v2 * v2 / (2 * accel_max_mps2), 0.0), v2)
+        ends = (b_lo + r_lo, b_lo + r_hi, b + r_lo, b + r_hi, b_lo + r_cruise)
         return Interval(b + r_c, var, lo, hi, STOP, b, nan, min(ends), max(ends))
     if math.isfinite(a1) and math.isfinite(a2):
         var = base_var + (0.05 * dt * dt / 8) ** 2
+        if chord < min(a1, a2) - 0.05 and v1 * v2 > 0 and trap > 0 and slo < trap:
+            # cruise (or braking), slowing down further, speeding up again: three phases
+            # the end speeds cannot place; anything in the slow-down range
+            var = base_var + ((shi - slo) / 4) ** 2
+            return Interval(0.5 * (slo + shi), var, lo, hi, REGULAR, nan, chord, slo, shi, True)
         # a kink inside this interval: the chord is an average of the slopes either side
         if min(a1, a2) <= chord <= max(a1, a2) and abs(a2 - a1) > 0.05:
             d2 = _two_line(dt, v1, a1, v2, a2)
@@ -433,6 +447,8 @@ class _DeadReckoner(Stage):
         st[_HI] += iv.hi_m
         st[_SLO] += iv.slow_lo_m
         st[_SHI] += iv.slow_hi_m
+        if iv.dip:
+            st[_DIP] = 1.0
         st[_ODO] += iv.distance_m
         direction = 1.0 if vk > 0 else -1.0 if vk < 0 else st[_LAST_DIR]
         if (
@@ -454,7 +470,7 @@ class _DeadReckoner(Stage):
     def _anchor_at(self, st: np.ndarray, x: float, j: float, direction: float) -> None:
         """Make ``x`` the anchor (a trusted joint)."""
         st[_ANCHOR] = x
-        for k in (_SINCE, _VAR, _LO, _HI, _SLO, _SHI, _UNMATCHED):
+        for k in (_SINCE, _VAR, _LO, _HI, _SLO, _SHI, _DIP, _UNMATCHED):
             st[k] = 0.0
         st[_STOP] = np.nan
         st[_LAST_J] = j
@@ -493,7 +509,8 @@ class _DeadReckoner(Stage):
         slow = (cand >= st[_ANCHOR] + st[_SLO] - gate_floor) & (
             cand <= st[_ANCHOR] + st[_SHI] + gate_floor
         )
-        fit = np.minimum((miss / sigma) ** 2, np.where(slow, self.slow_penalty, np.inf))
+        pen = 0.0 if st[_DIP] == 1.0 else self.slow_penalty
+        fit = np.minimum((miss / sigma) ** 2, np.where(slow, pen, np.inf))
         score = np.where(feasible, fit + self.skip_penalty * rank, np.inf)
         if prefer is not None:
             score = score + prefer
