@@ -255,14 +255,15 @@ def interval_distance(
             if tb >= 0:  # stood until tb, then accelerated at a₂
                 d = math.copysign(u * u / (2 * abs(a2)), v2)
                 return Interval(d, base_var + (0.05 * d) ** 2, lo, hi, FIRST, nan, nan, d, d)
-            return Interval(trap, base_var, lo, hi, FIRST, nan, nan, trap, trap)
+            return Interval(trap, base_var, lo, hi, FIRST, nan, chord, trap, trap)
         a_n = max(accel_nominal_mps2, u / dt)
         d = math.copysign(u * dt - u * u / (2 * a_n), v2)
         # the start's acceleration is unknown: anything from u/dt (the trapezoid) to a_max
         d_fast = math.copysign(u * dt - u * u / (2 * a_hi), v2)
         var = base_var + ((d_fast - trap) / 4) ** 2
-        a_end = 0.0 if math.isfinite(a2) or u / accel_nominal_mps2 < dt else nan
-        return Interval(d, var, lo, hi, FIRST, nan, a_end, d, d)
+        # the slope from the start: whether the train still accelerates or already cruises,
+        # the next interval's own slope differs from it as much as it may
+        return Interval(d, var, lo, hi, FIRST, nan, chord, d, d)
     if math.isfinite(a1) and a1 * v1 < 0 and (v1 + a1 * dt) * v1 < 0:
         # braking at the first event, and the braking line reaches zero before the second:
         # a stop (then a restart in either direction)
