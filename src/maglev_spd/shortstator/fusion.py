@@ -1,4 +1,5 @@
-"""Train-level fusion of every levitation point's joint events (paper B's future work).
+"""Train-level fusion of every levitation point's joint events (paper B's future work), and
+its offline Rauch–Tung–Striebel smoother.
 
 Every levitation point crosses every joint of its rail side at its own time, at a known
 offset on the train; each joint event (from
@@ -9,26 +10,48 @@ acceleration Kalman filter, state ``x = [position, speed, acceleration]``:
     x_k = F x_{k−1} + w,   F = [[1, Δ, Δ²/2], [0, 1, Δ], [0, 0, 1]],
     Q = q·[[Δ⁵/20, Δ⁴/8, Δ³/6], [Δ⁴/8, Δ³/3, Δ²/2], [Δ³/6, Δ²/2, Δ]]   (white jerk, density q)
 
-with measurements ``z = [position_m, speed_mps]`` of each event at its time ``t``
-(``R = diag(σ_x² + (|v|·σ_t)², (σ_v + ρ_v·|v|)²)``; an event without speed updates the
-position only). An event whose normalised innovation ``yᵀS⁻¹y`` exceeds ``gate_chi2`` is
-rejected; a point rejected ``point_gate_after`` times in a row is gated out for
-``point_hold_s`` (an inconsistent point: wrong map joint, bad probes). Points that drop out
-simply stop contributing. A predicted speed that crosses zero is held at standstill (a
-braking train stops; without joints there is no measurement while it stands), and eight
-rejections in a row from any points restart the filter from the next event (divergence).
+Measurements of an event at its time ``t``: the position ``z_p = p(t − τ) ≈ p − τ·v`` (the
+event time lags the crossing by the probe filter's group delay ``τ = event_delay_s``), with
+``R_p = σ_x² + (|v|·σ_t)²``, and the speed ``z_v = v`` with
+``R_v = σ_v² + (ρ_v·|v|)² + (ℓ·a/|v|)²`` (the least-squares speed refers to the probes'
+centroid ``ℓ`` behind probe 1: at low speed under acceleration that is a bias, taken as
+noise). An event without speed updates the position only. An event whose normalised
+innovation ``yᵀS⁻¹y`` exceeds ``gate_chi2`` is rejected; a point rejected
+``point_gate_after`` times in a row is gated out for ``point_hold_s`` (an inconsistent point:
+wrong map joint, bad probes); eight rejections in a row from any points restart the filter
+from the next event (divergence).
+
+**Stops.** Between joints nothing is measured, and a braking train's predicted speed crosses
+zero. The filter never predicts through zero: when the prediction from the last update
+reaches standstill at ``t_s`` before the next event, it applies a *zero-velocity update*
+(pseudo-measurement ``v = 0, a = 0`` at ``t_s``), and the track stands there. The next event
+(``z_p, z_v`` at ``t_e``) says when the train started again: at constant acceleration from
+rest at the stop position ``p_s``, ``t_e − t_r = 2(z_p − p_s)/z_v`` — in either direction, so
+a reversal at a stop is the same case. The filter applies a second zero-velocity update at
+``t_r`` (standing until then) and releases the acceleration there (adds ``σ_a0²`` to its
+variance: the restart's rate is unknown), predicts to ``t_e`` and updates. Causally the
+track stands until that event (nothing can tell a restart earlier); the smoother
+(:func:`rts_smooth`) reconstructs the restart. All of this keeps the model linear and
+Gaussian: a stop is two pseudo-measurements and one process-noise impulse, so the same
+stored predictions serve the smoother.
 
 Events are taken in order of *emission* (``t_emit``, when the pipeline produced them) and
 applied at their own time ``t`` (predicting forward) — or, when an event is older than the
 filter's state, shifted to the state's time along the current speed and acceleration. The
 track is output on a fixed grid ``k / output_rate_hz`` up to the last sample of each block,
-predicted from the latest state: its latency is zero samples beyond the events' own
-detection latency, i.e. less than one processing block. Because only events emitted by the
-grid time are used, any split of the input into blocks gives the same track.
+predicted from the latest state (through a predicted stop): its latency is zero samples
+beyond the events' own detection latency, i.e. less than one processing block. Because
+only events emitted by the grid time are used, any split of the input into blocks gives the
+same track.
 
-The filter is hand-written over state arrays in one numba kernel (3 states; filterpy is
-not a dependency, and a jitted kernel over explicit arrays is what makes the stage
-snapshottable and fast at 100+ Hz for a whole train).
+With ``store_history=True`` the stage keeps every filter step (time, predicted and updated
+mean and covariance, whether the step starts a new segment); :meth:`TrainFusion.smoothed`
+runs :func:`rts_smooth` over them — the smoother uses the filter's own stored predictions
+(filterpy's ``batch_filter``/``rts_smoother`` pattern), so the model is written once.
+
+The filter is hand-written over state arrays in numba kernels (3 states; filterpy is not a
+dependency, and jitted kernels over explicit arrays make the stage snapshottable and fast at
+100+ Hz for a whole train).
 
 Examples
 --------
@@ -39,6 +62,12 @@ Examples
 ...                 np.full(39, 20.0))
 >>> len(out["t"]), round(float(out["speed_mps"][-1]), 3), round(float(out["position_m"][-1]), 2)
 (201, 20.0, 40.0)
+
+References
+----------
+Rauch, Tung, Striebel, "Maximum likelihood estimates of linear dynamic systems", AIAA J.
+3(8), 1965 (the smoother); Bar-Shalom, Li, Kirubarajan, *Estimation with Applications to
+Tracking and Navigation*, 2001, §6.2 (white-jerk model) and §5.4 (NEES).
 """
 
 from __future__ import annotations
@@ -49,13 +78,27 @@ from numba import njit
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["TRACK_COLUMNS", "TrainFusion"]
+__all__ = ["HISTORY_KEYS", "TRACK_COLUMNS", "TrainFusion", "rts_smooth"]
 
 TRACK_COLUMNS = ("t", "position_m", "speed_mps", "accel_mps2", "position_std_m", "speed_std_mps")
+#: per filter step: time [s], predicted and updated mean (3) and covariance (3×3), and how
+#: the step follows the previous one (0 constant acceleration, 1 a new segment:
+#: initialisation or restart, 2 standing from a stop until a restart)
+HISTORY_KEYS = ("h_t", "h_xp", "h_pp", "h_xf", "h_pf", "h_new")
+
+# par: indices of the parameter vector
+_Q, _SX, _ST, _SV, _RV, _GATE, _PGATE, _PHOLD, _SA0, _DELAY, _LEVER, _AMAX = range(12)
+# misc: 0 time of the state, 1 initialised, 2 updates, 3 consecutive rejections (all points)
+_NMISC = 4
+#: variance of a zero-velocity pseudo-measurement [(m/s)²]
+_ZUPT_VAR = 1e-8
+# step modes (history ``h_new``): transition from the previous step
+_CA, _NEW, _STAND = 0.0, 1.0, 2.0
 
 
 @njit(cache=True)
-def _predict(x: np.ndarray, p: np.ndarray, dt: float, q: float) -> None:  # pragma: no cover
+def _fq(dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """Transition and white-jerk process noise over ``dt``."""
     f = np.eye(3)
     f[0, 1] = dt
     f[0, 2] = 0.5 * dt * dt
@@ -69,14 +112,94 @@ def _predict(x: np.ndarray, p: np.ndarray, dt: float, q: float) -> None:  # prag
             [d3 / 6.0, d2 / 2.0, dt],
         ]
     )
-    v0 = x[1]
+    return f, qm
+
+
+@njit(cache=True)
+def _predict(x: np.ndarray, p: np.ndarray, dt: float, q: float) -> None:  # pragma: no cover
+    f, qm = _fq(dt, q)
     x[:] = f @ x
     p[:, :] = f @ p @ f.T + qm
-    if v0 * x[1] < 0.0:
-        # a braking train stops, it does not reverse by itself: hold at standstill
-        x[0] -= 0.5 * x[1] * x[1] / x[2] if x[2] != 0.0 else 0.0
-        x[1] = 0.0
-        x[2] = 0.0
+
+
+@njit(cache=True)
+def _update(
+    x: np.ndarray, p: np.ndarray, h: np.ndarray, z: np.ndarray, r: np.ndarray
+) -> None:  # pragma: no cover
+    s = h @ p @ h.T + r
+    k = p @ h.T @ np.linalg.inv(s)
+    x[:] = x + k @ (z - h @ x)
+    ikh = np.eye(3) - k @ h
+    # P = (I − KH) P (I − KH)ᵀ + K R Kᵀ — Joseph form, stays symmetric positive
+    p[:, :] = ikh @ p @ ikh.T + k @ r @ k.T
+
+
+@njit(cache=True)
+def _zupt(x: np.ndarray, p: np.ndarray) -> None:  # pragma: no cover
+    """Zero-velocity update: pseudo-measurement ``v = 0``."""
+    h = np.zeros((1, 3))
+    h[0, 1] = 1.0
+    _update(x, p, h, np.zeros(1), np.eye(1) * _ZUPT_VAR)
+
+
+@njit(cache=True)
+def _stand(x: np.ndarray, p: np.ndarray, accel_var: float) -> None:  # pragma: no cover
+    """Standing: ``x ← diag(1, 0, 0) x`` (speed and acceleration zero), then the
+    acceleration of a restart released with variance ``accel_var``."""
+    x[1] = 0.0
+    x[2] = 0.0
+    p[1, :] = 0.0
+    p[:, 1] = 0.0
+    p[2, :] = 0.0
+    p[:, 2] = 0.0
+    p[2, 2] = accel_var
+
+
+@njit(cache=True)
+def _stop_time(x: np.ndarray, dt: float) -> float:  # pragma: no cover
+    """Time after the state at which the predicted speed reaches zero (∞: not within ``dt``)."""
+    if x[1] * x[2] < 0.0:
+        ts = -x[1] / x[2]
+        if ts < dt:
+            return ts
+    return np.inf
+
+
+@njit(cache=True)
+def _predict_stopping(x: np.ndarray, p: np.ndarray, dt: float, q: float) -> None:  # pragma: no cover
+    """Predict ``dt`` ahead, but a braking train stops, it does not reverse by itself: once
+    the predicted speed reaches zero it stands there."""
+    ts = _stop_time(x, dt)
+    if ts < np.inf:
+        _predict(x, p, ts, q)
+        _zupt(x, p)
+        _stand(x, p, 0.0)
+    else:
+        _predict(x, p, dt, q)
+
+
+@njit(cache=True)
+def _record(
+    hist_t: np.ndarray,
+    hist_x: np.ndarray,
+    hist_p: np.ndarray,
+    n: np.ndarray,
+    t: float,
+    xp: np.ndarray,
+    pp: np.ndarray,
+    xf: np.ndarray,
+    pf: np.ndarray,
+    new: float,
+) -> None:  # pragma: no cover
+    i = n[0]
+    if i < len(hist_t):
+        hist_t[i, 0] = t
+        hist_t[i, 1] = new
+        hist_x[i, 0:3] = xp
+        hist_x[i, 3:6] = xf
+        hist_p[i, 0] = pp
+        hist_p[i, 1] = pf
+    n[0] = i + 1
 
 
 @njit(cache=True)
@@ -92,26 +215,21 @@ def _fusion_kernel(
     p: np.ndarray,
     misc: np.ndarray,
     pts: np.ndarray,
+    hist_t: np.ndarray,
+    hist_x: np.ndarray,
+    hist_p: np.ndarray,
+    n_hist: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
-    # par: 0 q, 1 σx, 2 σt, 3 σv, 4 ρv, 5 gate χ², 6 point gate count, 7 point hold [s],
-    #      8 initial σ of acceleration
-    # misc: 0 t of state, 1 initialised, 2 updates, 3 consecutive rejections (all points);
-    # pts[point]: 0 consecutive rejections, 1 gated until [s]
-    q, sx, st, sv, rv, gate, pgate, phold, sa0 = (
-        par[0],
-        par[1],
-        par[2],
-        par[3],
-        par[4],
-        par[5],
-        par[6],
-        par[7],
-        par[8],
-    )
+    q = par[_Q]
+    sx, st_, sv, rv = par[_SX], par[_ST], par[_SV], par[_RV]
+    gate, pgate, phold, sa0 = par[_GATE], par[_PGATE], par[_PHOLD], par[_SA0]
+    delay, lever, amax = par[_DELAY], par[_LEVER], par[_AMAX]
     ng = len(grid)
     ne = len(ev_t)
     out = np.full((ng, 5), np.nan)
     used = np.zeros(ne, dtype=np.int8)  # 1 accepted, 2 rejected by the gate, 3 point gated
+    xp = np.zeros(3)
+    pp = np.zeros((3, 3))
     e = 0
     for gi in range(ng + 1):
         tg = grid[gi] if gi < ng else np.inf
@@ -127,12 +245,12 @@ def _fusion_kernel(
                 used[e - 1] = 3
                 continue
             vabs = abs(zv) if np.isfinite(zv) else abs(x[1])
-            r_p = sx * sx + (vabs * st) ** 2
-            r_v = (sv + rv * vabs) ** 2
+            r_p = sx * sx + (vabs * st_) ** 2
+            r_v = sv * sv + (rv * vabs) ** 2
             if misc[1] == 0.0:
                 if not np.isfinite(zp):
                     continue
-                x[0] = zp
+                x[0] = zp + delay * (zv if np.isfinite(zv) else 0.0)
                 x[1] = zv if np.isfinite(zv) else 0.0
                 x[2] = 0.0
                 p[:, :] = 0.0
@@ -143,19 +261,53 @@ def _fusion_kernel(
                 misc[1] = 1.0
                 misc[2] = 1.0
                 used[e - 1] = 1
+                _record(hist_t, hist_x, hist_p, n_hist, tm, x, p, x, p, _NEW)
                 continue
-            if tm >= misc[0]:
-                _predict(x, p, tm - misc[0], q)
-                misc[0] = tm
+            # the trial state: through a stop (and a restart) when the prediction stands
+            xs = x.copy()
+            ps = p.copy()
+            t0 = misc[0]
+            steps = 0  # 2: the event adds a stop and a restart step before its own
+            stop_t = np.inf
+            rest_t = np.inf
+            if tm >= t0:
+                ts = _stop_time(xs, tm - t0)
+                if ts < np.inf and np.isfinite(zp) and np.isfinite(zv) and zv != 0.0:
+                    # the prediction stands before the event: stop, stand, and (from the
+                    # event) a restart from rest at the stop position at constant accel
+                    _predict(xs, ps, ts, q)
+                    _zupt(xs, ps)
+                    run = 2.0 * (zp + delay * zv - xs[0]) / zv
+                    if 0.0 < run <= tm - t0 - ts and abs(zv) / run <= amax:
+                        stop_t = t0 + ts
+                        rest_t = tm - run
+                        steps = 2
+                        _stand(xs, ps, sa0 * sa0)
+                        _predict(xs, ps, tm - rest_t, q)
+                    else:
+                        # no restart from that stop explains the event: it did not stop
+                        xs[:] = x
+                        ps[:, :] = p
+                        _predict(xs, ps, tm - t0, q)
+                else:
+                    _predict(xs, ps, tm - t0, q)
+                xp[:] = xs
+                pp[:, :] = ps
+                t_new = tm
+                dz = 0.0
             else:
                 # older than the state: move the measurement to the state's time
-                dt = misc[0] - tm
+                xp[:] = xs
+                pp[:, :] = ps
+                t_new = t0
+                dz = t0 - tm
                 if np.isfinite(zp):
-                    zp += x[1] * dt + 0.5 * x[2] * dt * dt
+                    zp += x[1] * dz + 0.5 * x[2] * dz * dz
                 if np.isfinite(zv):
-                    zv += x[2] * dt
-                r_p += (np.sqrt(p[1, 1]) * dt) ** 2
-                r_v += (np.sqrt(p[2, 2]) * dt) ** 2
+                    zv += x[2] * dz
+                r_p += (np.sqrt(p[1, 1]) * dz) ** 2
+                r_v += (np.sqrt(p[2, 2]) * dz) ** 2
+            r_v += (lever * xs[2] / max(vabs, 0.5)) ** 2
             rows = np.zeros(2, dtype=np.int64)
             m = 0
             if np.isfinite(zp):
@@ -168,21 +320,27 @@ def _fusion_kernel(
             z = np.zeros(m)
             r = np.zeros((m, m))
             for i in range(m):
-                h[i, rows[i]] = 1.0
-                z[i] = zp if rows[i] == 0 else zv
-                r[i, i] = r_p if rows[i] == 0 else r_v
-            y = z - h @ x
-            s = h @ p @ h.T + r
-            si = np.linalg.inv(s)
-            d2 = y @ si @ y
+                if rows[i] == 0:
+                    h[i, 0] = 1.0
+                    h[i, 1] = -delay
+                    z[i] = zp
+                    r[i, i] = r_p
+                else:
+                    h[i, 1] = 1.0
+                    z[i] = zv
+                    r[i, i] = r_v
+            y = z - h @ xs
+            s = h @ ps @ h.T + r
+            d2 = y @ np.linalg.inv(s) @ y
             if d2 > gate:
                 used[e - 1] = 2
                 misc[3] += 1.0
                 if misc[3] >= 8.0 and np.isfinite(ev_pos[e - 1]):
                     # every point disagrees with the filter: it has diverged (or started on
                     # a bad event); restart from this one
-                    x[0] = ev_pos[e - 1]
-                    x[1] = ev_v[e - 1] if np.isfinite(ev_v[e - 1]) else x[1]
+                    zv0 = ev_v[e - 1]
+                    x[0] = ev_pos[e - 1] + delay * (zv0 if np.isfinite(zv0) else 0.0)
+                    x[1] = zv0 if np.isfinite(zv0) else x[1]
                     x[2] = 0.0
                     p[:, :] = 0.0
                     p[0, 0] = r_p
@@ -191,6 +349,7 @@ def _fusion_kernel(
                     misc[0] = tm
                     misc[3] = 0.0
                     used[e - 1] = 1
+                    _record(hist_t, hist_x, hist_p, n_hist, tm, x, p, x, p, _NEW)
                     continue
                 pts[pt, 0] += 1.0
                 if pts[pt, 0] >= pgate:
@@ -199,25 +358,160 @@ def _fusion_kernel(
                 continue
             pts[pt, 0] = 0.0
             misc[3] = 0.0
-            k = p @ h.T @ si
-            x[:] = x + k @ y
-            ikh = np.eye(3) - k @ h
-            # P = (I − KH) P (I − KH)ᵀ + K R Kᵀ — Joseph form, stays symmetric positive
-            p[:, :] = ikh @ p @ ikh.T + k @ r @ k.T
+            # accepted: commit the stop and restart steps, then this update
+            if steps == 2:
+                xa = x.copy()
+                pa = p.copy()
+                _predict(xa, pa, stop_t - t0, q)
+                xb = xa.copy()
+                pb = pa.copy()
+                _zupt(xa, pa)
+                _record(hist_t, hist_x, hist_p, n_hist, stop_t, xb, pb, xa, pa, _CA)
+                _stand(xa, pa, sa0 * sa0)
+                _record(hist_t, hist_x, hist_p, n_hist, rest_t, xa, pa, xa, pa, _STAND)
+            _update(xs, ps, h, z, r)
+            x[:] = xs
+            p[:, :] = ps
+            misc[0] = t_new
             misc[2] += 1.0
             used[e - 1] = 1
+            _record(hist_t, hist_x, hist_p, n_hist, t_new, xp, pp, x, p, _CA)
         if gi < ng and misc[1] == 1.0:
             xx = x.copy()
-            pp = p.copy()
+            pp2 = p.copy()
             dt = tg - misc[0]
             if dt > 0:
-                _predict(xx, pp, dt, q)
+                _predict_stopping(xx, pp2, dt, q)
             out[gi, 0] = xx[0]
             out[gi, 1] = xx[1]
             out[gi, 2] = xx[2]
-            out[gi, 3] = np.sqrt(pp[0, 0])
-            out[gi, 4] = np.sqrt(pp[1, 1])
+            out[gi, 3] = np.sqrt(pp2[0, 0])
+            out[gi, 4] = np.sqrt(pp2[1, 1])
     return out, used
+
+
+@njit(cache=True)
+def _step_f(dt: float, q: float, mode: float) -> np.ndarray:  # pragma: no cover
+    """Transition into a step of ``mode`` from the previous one, ``dt`` before it."""
+    if mode == _STAND:
+        f = np.zeros((3, 3))
+        f[0, 0] = 1.0
+        return f
+    f, _ = _fq(dt, q)
+    return f
+
+
+@njit(cache=True)
+def _rts_kernel(
+    t: np.ndarray,
+    new: np.ndarray,
+    xp: np.ndarray,
+    pp: np.ndarray,
+    xf: np.ndarray,
+    pf: np.ndarray,
+    q: float,
+    grid: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+    n = len(t)
+    xs = xf.copy()
+    ps = pf.copy()
+    # backward pass: x̂ₖ = x̂ₖ|ₖ + Cₖ (x̂ₖ₊₁ − x̂ₖ₊₁|ₖ),  Cₖ = Pₖ|ₖ Fᵀ Pₖ₊₁|ₖ⁻¹,
+    #                Pₖ = Pₖ|ₖ + Cₖ (Pₖ₊₁ − Pₖ₊₁|ₖ) Cₖᵀ   (the filter's stored predictions)
+    for k in range(n - 2, -1, -1):
+        if new[k + 1] == _NEW:
+            continue  # the next step starts a new segment: nothing links them
+        f = _step_f(t[k + 1] - t[k], q, new[k + 1])
+        c = pf[k] @ f.T @ np.linalg.pinv(pp[k + 1])
+        xs[k] = xf[k] + c @ (xs[k + 1] - xp[k + 1])
+        ps[k] = pf[k] + c @ (ps[k + 1] - pp[k + 1]) @ c.T
+    # grid samples between steps k and k+1: a predict-only step inserted there
+    ng = len(grid)
+    gx = np.full((ng, 3), np.nan)
+    gs = np.full((ng, 2), np.nan)
+    k = 0
+    for gi in range(ng):
+        tg = grid[gi]
+        while k + 1 < n and t[k + 1] <= tg:
+            k += 1
+        if n == 0 or tg < t[0]:
+            continue
+        if k + 1 < n and new[k + 1] == _STAND:
+            # standing between a stop and a restart
+            gx[gi] = np.array([xs[k + 1][0], 0.0, 0.0])
+            gs[gi, 0] = np.sqrt(max(ps[k + 1][0, 0], 0.0))
+            gs[gi, 1] = 0.0
+            continue
+        f1, q1 = _fq(tg - t[k], q)
+        xg = f1 @ xf[k]
+        pg = f1 @ pf[k] @ f1.T + q1
+        if k + 1 < n and new[k + 1] == _CA:
+            f2, _ = _fq(t[k + 1] - tg, q)
+            c = pg @ f2.T @ np.linalg.pinv(pp[k + 1])
+            xg = xg + c @ (xs[k + 1] - xp[k + 1])
+            pg = pg + c @ (ps[k + 1] - pp[k + 1]) @ c.T
+        elif k + 1 >= n:
+            # after the last step: the smoothed last state predicted on (and stopping)
+            xg = xs[k].copy()
+            pg = ps[k].copy()
+            _predict_stopping(xg, pg, tg - t[k], q)
+        gx[gi] = xg
+        gs[gi, 0] = np.sqrt(max(pg[0, 0], 0.0))
+        gs[gi, 1] = np.sqrt(max(pg[1, 1], 0.0))
+    return xs, gx, gs
+
+
+def rts_smooth(history: dict[str, np.ndarray], q: float, grid: np.ndarray) -> Outputs:
+    """Rauch–Tung–Striebel smoothing of stored filter steps, evaluated on ``grid``.
+
+    Parameters
+    ----------
+    history
+        The filter's steps (:data:`HISTORY_KEYS`: times [s], predicted and updated means
+        ``(n, 3)`` and covariances ``(n, 3, 3)``, segment starts), as
+        :meth:`TrainFusion.history` returns them.
+    q
+        The white-jerk density the filter used [m²/s⁵] (the same transition and noise).
+    grid
+        Output times [s], increasing.
+
+    Returns
+    -------
+    dict
+        :data:`TRACK_COLUMNS` on ``grid`` (NaN before the first step) and ``steps``: the
+        smoothed mean at every stored step ``(n, 3)``. A grid time between two steps is a
+        predict-only step of the same model, smoothed with the same recursion; a segment
+        boundary (restart) is not smoothed across.
+
+    Examples
+    --------
+    >>> f = TrainFusion(output_rate_hz=10.0, store_history=True)
+    >>> te = np.arange(1, 20) * 0.1
+    >>> _ = f.process(np.array([0.0, 2.0]), te, te, np.ones(19, int), 5.0 * te, np.full(19, 5.0))
+    >>> sm = f.smoothed(np.array([0.55, 1.05]))
+    >>> np.round(sm["position_m"], 3).tolist(), np.round(sm["speed_mps"], 3).tolist()
+    ([2.75, 5.25], [5.0, 5.0])
+    """
+    t = np.ascontiguousarray(history["h_t"], dtype=np.float64)
+    grid = np.ascontiguousarray(grid, dtype=np.float64)
+    xs, gx, gs = _rts_kernel(
+        t,
+        np.ascontiguousarray(history["h_new"], dtype=np.float64),
+        np.ascontiguousarray(history["h_xp"], dtype=np.float64),
+        np.ascontiguousarray(history["h_pp"], dtype=np.float64),
+        np.ascontiguousarray(history["h_xf"], dtype=np.float64),
+        np.ascontiguousarray(history["h_pf"], dtype=np.float64),
+        float(q),
+        grid,
+    )
+    return {
+        "t": grid,
+        "position_m": gx[:, 0],
+        "speed_mps": gx[:, 1],
+        "accel_mps2": gx[:, 2],
+        "position_std_m": gs[:, 0],
+        "speed_std_mps": gs[:, 1],
+        "steps": xs,
+    }
 
 
 class TrainFusion(Stage):
@@ -231,16 +525,32 @@ class TrainFusion(Stage):
         Largest levitation point number (size of the per-point gating state) [-].
     jerk_psd
         Spectral density ``q`` of the white jerk of the constant-acceleration model
-        [m²/s⁵]; a train's jerk is limited to about 1 m/s³ for comfort.
+        [m²/s⁵]. The trains' acceleration changes in steps of about 1 m/s² (start of
+        braking, end of acceleration): ``q`` is chosen so that the track's standard
+        deviation covers 95 % of its errors (docs/shortstator.md).
     sigma_position_m, sigma_time_s
-        Position noise of a joint event: map/snap error and the event-time error (times
+        Position noise of a joint event: map error and the event-time jitter (times
         ``|v|``) [m], [s].
     sigma_speed_mps, sigma_speed_rel
-        Speed noise of a joint event: ``σ_v + ρ_v·|v|`` [m/s], [-].
+        Speed noise of a joint event: ``√(σ_v² + (ρ_v·|v|)²)`` [m/s], [-].
+    speed_lever_m
+        Distance behind probe 1 the least-squares speed refers to [m] (the probes'
+        centroid); its bias ``ℓ·a/|v|`` is added as noise.
+    event_delay_s
+        How much the event times lag the crossings [s]: the probe filter's group delay
+        (2nd-order Butterworth at 1 kHz: √2/(2π·1 kHz) = 0.225 ms; 0.22 ms measured).
     gate_chi2
         Normalised-innovation gate (2 degrees of freedom; 16 ≈ 99.97 %) [-].
     point_gate_after, point_hold_s
         A point rejected this many times in a row is ignored for ``point_hold_s`` [s].
+    restart_accel_std_mps2
+        Standard deviation of the acceleration when a stopped train starts again (and at
+        initialisation) [m/s²].
+    accel_max_mps2
+        Largest acceleration of a restart that is accepted as one [m/s²].
+    store_history
+        Keep every filter step for :meth:`smoothed` (offline use; memory grows with the
+        events).
 
     Inputs: ``t`` (the block's sample times, the clock) [s], and the block's joint events
     ``ev_t`` [s], ``ev_t_emit`` [s], ``ev_point``, ``ev_position_m`` (train reference) [m],
@@ -260,19 +570,33 @@ class TrainFusion(Stage):
         self,
         output_rate_hz: float = 200.0,
         n_points: int = 64,
-        jerk_psd: float = 0.5,
-        sigma_position_m: float = 0.003,
+        jerk_psd: float = 2.0,
+        sigma_position_m: float = 0.001,
         sigma_time_s: float = 3e-5,
-        sigma_speed_mps: float = 0.002,
+        sigma_speed_mps: float = 0.008,
         sigma_speed_rel: float = 5e-4,
+        speed_lever_m: float = 0.12,
+        event_delay_s: float = 2.2e-4,
         gate_chi2: float = 16.0,
         point_gate_after: int = 3,
         point_hold_s: float = 2.0,
+        restart_accel_std_mps2: float = 1.0,
+        accel_max_mps2: float = 2.5,
+        store_history: bool = False,
     ) -> None:
         if not output_rate_hz > 0:
             raise InputError(f"{output_rate_hz=} must be > 0 Hz")
         if n_points < 1:
             raise InputError(f"{n_points=} must be >= 1")
+        for name, val in (
+            ("jerk_psd", jerk_psd),
+            ("sigma_position_m", sigma_position_m),
+            ("sigma_speed_mps", sigma_speed_mps),
+            ("restart_accel_std_mps2", restart_accel_std_mps2),
+            ("accel_max_mps2", accel_max_mps2),
+        ):
+            if not val > 0:
+                raise InputError(f"{name}={val} must be > 0")
         self.output_rate_hz = output_rate_hz
         self.n_points = n_points
         self.jerk_psd = jerk_psd
@@ -280,9 +604,14 @@ class TrainFusion(Stage):
         self.sigma_time_s = sigma_time_s
         self.sigma_speed_mps = sigma_speed_mps
         self.sigma_speed_rel = sigma_speed_rel
+        self.speed_lever_m = speed_lever_m
+        self.event_delay_s = event_delay_s
         self.gate_chi2 = gate_chi2
         self.point_gate_after = point_gate_after
         self.point_hold_s = point_hold_s
+        self.restart_accel_std_mps2 = restart_accel_std_mps2
+        self.accel_max_mps2 = accel_max_mps2
+        self.store_history = store_history
         self._par = np.array(
             [
                 jerk_psd,
@@ -293,7 +622,10 @@ class TrainFusion(Stage):
                 gate_chi2,
                 float(point_gate_after),
                 point_hold_s,
-                1.0,
+                restart_accel_std_mps2,
+                event_delay_s,
+                speed_lever_m,
+                accel_max_mps2,
             ]
         )
         self._par.setflags(write=False)
@@ -303,10 +635,16 @@ class TrainFusion(Stage):
         self._state = {
             "x": np.zeros(3),
             "p": np.zeros((3, 3)),
-            "misc": np.zeros(4),
+            "misc": np.zeros(_NMISC),
             "pts": np.zeros((self.n_points + 1, 2)),
-            "next_k": np.full(1, np.nan),
-        }  # next grid index (NaN: from t[0])
+            "next_k": np.full(1, np.nan),  # next grid index (NaN: from t[0])
+            "h_t": np.zeros(0),
+            "h_new": np.zeros(0),
+            "h_xp": np.zeros((0, 3)),
+            "h_pp": np.zeros((0, 3, 3)),
+            "h_xf": np.zeros((0, 3)),
+            "h_pf": np.zeros((0, 3, 3)),
+        }
 
     def process(  # type: ignore[override]
         self,
@@ -339,6 +677,11 @@ class TrainFusion(Stage):
         else:
             grid = np.zeros(0)
         order = np.lexsort((pt, evs[0], evs[1]))  # by t_emit, then t, then point
+        cap = 3 * len(pt) + 1 if self.store_history else 0
+        hist_t = np.zeros((cap, 2))
+        hist_x = np.zeros((cap, 6))
+        hist_p = np.zeros((cap, 2, 3, 3))
+        n_hist = np.zeros(1, dtype=np.int64)
         out, used = _fusion_kernel(
             grid,
             evs[0][order],
@@ -351,7 +694,19 @@ class TrainFusion(Stage):
             st["p"],
             st["misc"],
             st["pts"],
+            hist_t,
+            hist_x,
+            hist_p,
+            n_hist,
         )
+        if self.store_history:
+            n = int(min(n_hist[0], cap))
+            st["h_t"] = np.concatenate([st["h_t"], hist_t[:n, 0]])
+            st["h_new"] = np.concatenate([st["h_new"], hist_t[:n, 1]])
+            st["h_xp"] = np.concatenate([st["h_xp"], hist_x[:n, 0:3]])
+            st["h_xf"] = np.concatenate([st["h_xf"], hist_x[:n, 3:6]])
+            st["h_pp"] = np.concatenate([st["h_pp"], hist_p[:n, 0]])
+            st["h_pf"] = np.concatenate([st["h_pf"], hist_p[:n, 1]])
         used_in = np.zeros(len(pt), dtype=np.int8)
         used_in[order] = used
         return {
@@ -363,3 +718,14 @@ class TrainFusion(Stage):
             "speed_std_mps": out[:, 4],
             "used": used_in,
         }
+
+    def history(self) -> dict[str, np.ndarray]:
+        """The stored filter steps (:data:`HISTORY_KEYS`; empty without ``store_history``)."""
+        return {k: self._state[k].copy() for k in HISTORY_KEYS}
+
+    def smoothed(self, grid: np.ndarray) -> Outputs:
+        """The Rauch–Tung–Striebel smoothed track on ``grid`` [s] over everything processed
+        so far (offline; needs ``store_history=True``). See :func:`rts_smooth`."""
+        if not self.store_history:
+            raise InputError("TrainFusion(store_history=True) is needed to smooth")
+        return rts_smooth(self.history(), self.jerk_psd, grid)

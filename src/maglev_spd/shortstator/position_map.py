@@ -112,7 +112,8 @@ _N = 15  # events seen
 _P_T, _P_V, _P_OK = 16, 17, 18  # last event (time, raw speed) and 1 when its pre-state is saved
 _SHI = 19  # most distance since the anchor under the same assumption [m]
 _DIP = 20  # 1 when an interval since the anchor shows a slow-down (Interval.dip)
-_NST = 21
+_MATCHED, _P_M = 21, 22  # 1 when the event just decided / the last event was matched
+_NST = 23
 
 
 def _two_line(dt: float, v1: float, a1: float, v2: float, a2: float) -> float | None:
@@ -272,31 +273,40 @@ def interval_distance(
         # a₁ is a slope over the last interval: braking may have been harder at its end
         b_lo = math.copysign(v1 * v1 / (2 * max(abs(a1), accel_service_mps2)), v1)
         b_var = ((b - b_lo) / 4) ** 2 + (0.05 * b) ** 2
-        if math.isfinite(a2) and a2 * v2 > 0:
-            d2 = _two_line(dt, v1, a1, v2, a2)
-            if d2 is not None:
-                stands = ta <= dt - v2 / a2
-                var = base_var + (0.05 * abs(d2)) ** 2 + b_var
-                s_lo, s_hi = sorted((d2, d2 - b + b_lo))
-                return Interval(d2, var, lo, hi, STOP, b if stands else nan, nan, s_lo, s_hi)
-        # restart at an assumed acceleration, at least what reaches v₂ in the time left
+        # the restart: at an assumed acceleration, at least what reaches v₂ in the time left
         a_lo = abs(v2) / max(dt - ta, 1e-3)
         a_c = max(accel_nominal_mps2, a_lo)
-        r_c = math.copysign(v2 * v2 / (2 * a_c), v2)
         r_lo = math.copysign(v2 * v2 / (2 * max(accel_service_mps2, a_lo)), v2)
         r_hi = math.copysign(v2 * v2 / (2 * min(max(a_lo, 0.2), accel_max_mps2)), v2)
-        var = base_var + b_var + ((r_hi - r_lo) / 4) ** 2
+        r_var = ((r_hi - r_lo) / 4) ** 2
+        if math.isfinite(a2) and a2 * v2 > 0:
+            # one event later: the slope after the second event measures the restart's rate
+            # — an average if the acceleration ended in that interval, so a lower bound of
+            # the rate: it narrows the assumed range, it does not leave it
+            a_c = max(abs(a2), a_lo)
+            r_var = ((r_hi - r_lo) / 8) ** 2
+        r_c = math.copysign(v2 * v2 / (2 * a_c), v2)
+        r_c = min(max(r_c, min(r_lo, r_hi)), max(r_lo, r_hi))
+        var = base_var + b_var + r_var
+        stands = ta <= dt - abs(v2) / a_c
         # ... or it started at once, accelerated hard and cruised at v₂ (a₁ is a lower bound
         # of the braking rate, so the stop may have come earlier)
         t_run = max(dt - abs(v1) / accel_max_mps2, 0.0)
         r_cruise = math.copysign(max(abs(v2) * t_run - v2 * v2 / (2 * accel_max_mps2), 0.0), v2)
         ends = (b_lo + r_lo, b_lo + r_hi, b + r_lo, b + r_hi, b_lo + r_cruise)
-        return Interval(b + r_c, var, lo, hi, STOP, b, nan, min(ends), max(ends))
+        stop = b if stands else nan
+        return Interval(b + r_c, var, lo, hi, STOP, stop, nan, min(ends), max(ends))
     if math.isfinite(a1) and math.isfinite(a2):
         var = base_var + (0.05 * dt * dt / 8) ** 2
-        if chord < min(a1, a2) - 0.05 and v1 * v2 > 0 and trap > 0 and slo < trap:
-            # cruise (or braking), slowing down further, speeding up again: three phases
-            # the end speeds cannot place; anything in the slow-down range
+        u = math.copysign(1.0, v2)  # in the direction of travel:
+        if (
+            v1 * v2 > 0
+            and u * chord < min(u * a1, u * a2) - 0.05
+            and u * a2 > 0.05
+            and abs(slo - shi) > 0
+        ):
+            # cruise (or braking), slowing down further, speeding up again (faster at the
+            # end): three phases the end speeds cannot place; anything in the slow range
             var = base_var + ((shi - slo) / 4) ** 2
             return Interval(0.5 * (slo + shi), var, lo, hi, REGULAR, nan, chord, slo, shi, True)
         # a kink inside this interval: the chord is an average of the slopes either side
@@ -304,6 +314,9 @@ def interval_distance(
             d2 = _two_line(dt, v1, a1, v2, a2)
             if d2 is not None:
                 return Interval(d2, var, lo, hi, REGULAR, nan, chord, slo, shi)
+        # the slopes either side do not bracket this one: two changes or more inside
+        mismatch = max(abs(a1 - chord), abs(a2 - chord))
+        var = base_var + (mismatch * dt * dt / 6) ** 2
         return Interval(trap, var, lo, hi, REGULAR, nan, chord, slo, shi)
     mismatch = abs(a1 - chord) if math.isfinite(a1) else 0.1
     var = base_var + (mismatch * dt * dt / 6) ** 2
@@ -435,6 +448,7 @@ class _DeadReckoner(Stage):
     def _step(self, t: float, v_raw: float, a2: float) -> tuple[float, int]:
         """Integrate one event, decide which joint it is; returns (position, map joint)."""
         st = self._state["st"]
+        st[_MATCHED] = 0.0
         v, vk, iv = self._interval(st, t, v_raw, a2)
         # the acceleration at this event for the next interval (kept over a garbled passage's
         # events a few µs apart)
@@ -460,6 +474,7 @@ class _DeadReckoner(Stage):
         ):
             # a passage at a crawl garbled into several events: the anchor's joint again
             pos, mj = st[_ANCHOR] + st[_SINCE] + self.offset_m, self._joint_id(st)
+            st[_MATCHED] = 1.0
         else:
             pos, mj = self._decide(st, direction, iv.kind == FIRST)
         st[_T] = t
@@ -476,6 +491,7 @@ class _DeadReckoner(Stage):
         st[_STOP] = np.nan
         st[_LAST_J] = j
         st[_LAST_DIR] = direction
+        st[_MATCHED] = 1.0
 
     def _choose(
         self,
@@ -567,13 +583,18 @@ class _DeadReckoner(Stage):
                 a2 = self._right_accel(st, t[k], v[k])
                 if np.isfinite(a2):
                     # the previous event again, now that the acceleration after it is known
-                    tp, vp = st[_P_T], st[_P_V]
+                    # (a joint it found stays found: the revision may move it, not drop it)
+                    tp, vp, was = st[_P_T], st[_P_V], st[_P_M]
                     self._restore()
                     self._step(tp, vp, a2)
+                    if st[_MATCHED] == 0.0 and was == 1.0:
+                        self._restore()
+                        self._step(tp, vp, math.nan)
             self._save()
             st = self._state["st"]
             st[_P_T], st[_P_V], st[_P_OK] = t[k], v[k], 1.0
             pos[k], mj[k] = self._step(float(t[k]), float(v[k]), math.nan)
+            st[_P_M] = st[_MATCHED]
         return {"position_m": pos, "map_joint": mj}
 
 
@@ -608,12 +629,11 @@ class SnapPositioner(_DeadReckoner):
     --------
     >>> SnapPositioner(panel_lengths_m=(12.0, 9.0)).candidates_m.tolist()
     [9.0, 12.0, 18.0, 21.0, 24.0]
-    >>> # forward over 12 m panels, stop 4 m past the third joint, back over it and one more
+    >>> # 12 m panels at 4 m/s; 8 m past the third joint the train stops and comes back
     >>> snap = SnapPositioner(panel_lengths_m=(12.0,), initial_position_m=0.0)
-    >>> t = np.array([1.2, 2.4, 3.6, 4.8, 13.2, 14.4])
-    >>> v = np.array([10.0, 10.0, 10.0, 8.0, -4.0, -8.0])
+    >>> t, v = np.array([3.0, 6.0, 9.0, 19.0, 22.0]), np.array([4.0, 4.0, 4.0, -4.0, -4.0])
     >>> snap.process(t, v)["position_m"].round(3).tolist()
-    [12.0, 24.0, 36.0, 48.0, 48.0, 36.0]
+    [12.0, 24.0, 36.0, 36.0, 24.0]
     """
 
     def __init__(
