@@ -113,7 +113,8 @@ _P_T, _P_V, _P_OK = 16, 17, 18  # last event (time, raw speed) and 1 when its pr
 _SHI = 19  # most distance since the anchor under the same assumption [m]
 _DIP = 20  # 1 when an interval since the anchor shows a slow-down (Interval.dip)
 _MATCHED, _P_M = 21, 22  # 1 when the event just decided / the last event was matched
-_NST = 23
+_A0 = 23  # acceleration from the left one event earlier [m/s²]
+_NST = 24
 
 
 def _two_line(dt: float, v1: float, a1: float, v2: float, a2: float) -> float | None:
@@ -190,6 +191,7 @@ def interval_distance(
     a2: float = math.nan,
     *,
     first: bool = False,
+    a0: float = math.nan,
     accel_nominal_mps2: float = 1.0,
     accel_max_mps2: float = _MAX_ACCEL_MPS2,
     accel_service_mps2: float = _SERVICE_ACCEL_MPS2,
@@ -209,6 +211,10 @@ def interval_distance(
         estimate).
     first
         The interval starts at the beginning of the run, not at a joint.
+    a0
+        Acceleration one interval earlier [m/s²] (NaN: unknown): when it agrees with ``a1``
+        the train was braking steadily and ``a1`` is its rate; else braking may have begun
+        inside the last interval, whose slope then understates the rate.
     accel_nominal_mps2
         Acceleration assumed for a restart after a stop when not measured [m/s²].
     accel_max_mps2
@@ -268,11 +274,17 @@ def interval_distance(
     if math.isfinite(a1) and a1 * v1 < 0 and (v1 + a1 * dt) * v1 < 0:
         # braking at the first event, and the braking line reaches zero before the second:
         # a stop (then a restart in either direction)
-        ta = -v1 / a1
-        b = math.copysign(v1 * v1 / (2 * abs(a1)), v1)
-        # a₁ is a slope over the last interval: braking may have been harder at its end
-        b_lo = math.copysign(v1 * v1 / (2 * max(abs(a1), accel_service_mps2)), v1)
-        b_var = ((b - b_lo) / 4) ** 2 + (0.05 * b) ** 2
+        # a₁ is a slope over the last interval: braking may have been harder at its end, so
+        # the braking distance lies between the service rate's and a₁'s; the estimate takes
+        # at least the nominal rate
+        steady = math.isfinite(a0) and abs(a0 - a1) <= 0.15 * abs(a1) + 0.05
+        a_b = abs(a1) if steady else max(abs(a1), accel_nominal_mps2)
+        ta = abs(v1) / a_b
+        b = math.copysign(v1 * v1 / (2 * a_b), v1)
+        b_hi = math.copysign(v1 * v1 / (2 * abs(a1)), v1)
+        a_fast = 1.2 * abs(a1) if steady else max(abs(a1), accel_service_mps2)
+        b_lo = math.copysign(v1 * v1 / (2 * a_fast), v1)
+        b_var = ((b_hi - b_lo) / 4) ** 2 + (0.05 * b) ** 2
         # the restart: at an assumed acceleration, at least what reaches v₂ in the time left
         a_lo = abs(v2) / max(dt - ta, 1e-3)
         a_c = max(accel_nominal_mps2, a_lo)
@@ -293,8 +305,9 @@ def interval_distance(
         # of the braking rate, so the stop may have come earlier)
         t_run = max(dt - abs(v1) / accel_max_mps2, 0.0)
         r_cruise = math.copysign(max(abs(v2) * t_run - v2 * v2 / (2 * accel_max_mps2), 0.0), v2)
-        ends = (b_lo + r_lo, b_lo + r_hi, b + r_lo, b + r_hi, b_lo + r_cruise)
-        stop = b if stands else nan
+        ends = (b_lo + r_lo, b_lo + r_hi, b_hi + r_lo, b_hi + r_hi, b_lo + r_cruise)
+        # where it stood, for ranking the joints after it: as early as it can have been
+        stop = b_lo if stands else nan
         return Interval(b + r_c, var, lo, hi, STOP, stop, nan, min(ends), max(ends))
     if math.isfinite(a1) and math.isfinite(a2):
         var = base_var + (0.05 * dt * dt / 8) ** 2
@@ -377,6 +390,7 @@ class _DeadReckoner(Stage):
         st[_T] = self.t0_s
         st[_V] = np.nan
         st[_A] = np.nan
+        st[_A0] = np.nan
         x0 = np.nan if self.initial_position_m is None else self.initial_position_m
         st[_ANCHOR] = x0 - self.offset_m
         st[_STOP] = np.nan
@@ -431,6 +445,7 @@ class _DeadReckoner(Stage):
             vk,
             a2,
             first=bool(first),
+            a0=st[_A0],
             accel_nominal_mps2=self.accel_nominal_mps2,
         )
         return v, vk, res
@@ -453,6 +468,7 @@ class _DeadReckoner(Stage):
         # the acceleration at this event for the next interval (kept over a garbled passage's
         # events a few µs apart)
         if iv.kind != REGULAR or t - (st[_T] if st[_N] else self.t0_s) >= _MIN_SLOPE_DT_S:
+            st[_A0] = st[_A]
             st[_A] = iv.accel_end_mps2
         if np.isfinite(iv.stop_m):
             st[_STOP] = st[_SINCE] + iv.stop_m
