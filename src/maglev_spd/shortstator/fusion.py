@@ -13,9 +13,10 @@ acceleration Kalman filter, state ``x = [position, speed, acceleration]``:
 Measurements of an event at its time ``t``: the position ``z_p = p(t − τ) ≈ p − τ·v`` (the
 event time lags the crossing by the probe filter's group delay ``τ = event_delay_s``), with
 ``R_p = σ_x² + (|v|·σ_t)²``, and the speed ``z_v = v`` with
-``R_v = σ_v² + (ρ_v·|v|)² + (ℓ·a/|v|)²`` (the least-squares speed refers to the probes'
-centroid ``ℓ`` behind probe 1: at low speed under acceleration that is a bias, taken as
-noise). An event without speed updates the position only. An event whose normalised
+``z_v = v + (ℓ/|v|)·a`` with ``R_v = σ_v² + (ρ_v·|v|)² + (0.3·ℓ·a/|v|)²`` (the line fit's
+speed refers to the probes' centroid, ``ℓ`` behind probe 1 — at low speed under
+acceleration a bias of several cm/s; an event whose own acceleration fit gave the speed at
+probe 1 has ``ℓ = 0``). An event without speed updates the position only. An event whose normalised
 innovation ``yᵀS⁻¹y`` exceeds ``gate_chi2`` is rejected; a point rejected
 ``point_gate_after`` times in a row is gated out for ``point_hold_s`` (an inconsistent point:
 wrong map joint, bad probes); eight rejections in a row from any points restart the filter
@@ -56,7 +57,7 @@ dependency, and jitted kernels over explicit arrays make the stage snapshottable
 Examples
 --------
 >>> import numpy as np
->>> f = TrainFusion(output_rate_hz=100.0)
+>>> f = TrainFusion(output_rate_hz=100.0, event_delay_s=0.0)
 >>> te = np.arange(1, 40) * 0.05            # events every 50 ms at 20 m/s
 >>> out = f.process(np.array([0.0, 2.0]), te, te + 0.004, np.ones(39, int), 20.0 * te,
 ...                 np.full(39, 20.0))
@@ -87,7 +88,7 @@ TRACK_COLUMNS = ("t", "position_m", "speed_mps", "accel_mps2", "position_std_m",
 HISTORY_KEYS = ("h_t", "h_xp", "h_pp", "h_xf", "h_pf", "h_new")
 
 # par: indices of the parameter vector
-_Q, _SX, _ST, _SV, _RV, _GATE, _PGATE, _PHOLD, _SA0, _DELAY, _LEVER, _AMAX = range(12)
+_Q, _SX, _ST, _SV, _RV, _GATE, _PGATE, _PHOLD, _SA0, _DELAY, _LEVER, _AMAX, _SJ = range(13)
 # misc: 0 time of the state, 1 initialised, 2 updates, 3 consecutive rejections (all points)
 _NMISC = 4
 #: variance of a zero-velocity pseudo-measurement [(m/s)²]
@@ -210,6 +211,7 @@ def _fusion_kernel(
     ev_pt: np.ndarray,
     ev_pos: np.ndarray,
     ev_v: np.ndarray,
+    ev_a: np.ndarray,
     par: np.ndarray,
     x: np.ndarray,
     p: np.ndarray,
@@ -223,7 +225,7 @@ def _fusion_kernel(
     q = par[_Q]
     sx, st_, sv, rv = par[_SX], par[_ST], par[_SV], par[_RV]
     gate, pgate, phold, sa0 = par[_GATE], par[_PGATE], par[_PHOLD], par[_SA0]
-    delay, lever, amax = par[_DELAY], par[_LEVER], par[_AMAX]
+    delay, lever, amax, sj = par[_DELAY], par[_LEVER], par[_AMAX], par[_SJ]
     ng = len(grid)
     ne = len(ev_t)
     out = np.full((ng, 5), np.nan)
@@ -307,7 +309,10 @@ def _fusion_kernel(
                     zv += x[2] * dz
                 r_p += (np.sqrt(p[1, 1]) * dz) ** 2
                 r_v += (np.sqrt(p[2, 2]) * dz) ** 2
-            r_v += (lever * xs[2] / max(vabs, 0.5)) ** 2
+            # the line fit's speed refers to the probes' centroid: z_v = v + ℓ·a/|v| (not
+            # when the event's own acceleration fit gave the speed at probe 1)
+            lev = 0.0 if np.isfinite(ev_a[e - 1]) else lever / max(vabs, 0.5)
+            r_v += (0.3 * lev * xs[2]) ** 2
             rows = np.zeros(2, dtype=np.int64)
             m = 0
             if np.isfinite(zp):
@@ -327,11 +332,24 @@ def _fusion_kernel(
                     r[i, i] = r_p
                 else:
                     h[i, 1] = 1.0
+                    h[i, 2] = lev
                     z[i] = zv
                     r[i, i] = r_v
             y = z - h @ xs
             s = h @ ps @ h.T + r
             d2 = y @ np.linalg.inv(s) @ y
+            if d2 > gate and t_new > t0:
+                # a manoeuvre? the acceleration may have stepped since the last update
+                # (start of braking, end of acceleration): P += σ_j² g gᵀ, g = [τ²/2, τ, 1]
+                tau = min(t_new - t0, 2.0)
+                g = np.array([0.5 * tau * tau, tau, 1.0])
+                pj = ps + sj * sj * np.outer(g, g)
+                sjm = h @ pj @ h.T + r
+                d2j = y @ np.linalg.inv(sjm) @ y
+                if d2j <= gate:
+                    ps[:, :] = pj
+                    pp[:, :] = pj
+                    d2 = d2j
             if d2 > gate:
                 used[e - 1] = 2
                 misc[3] += 1.0
@@ -484,7 +502,7 @@ def rts_smooth(history: dict[str, np.ndarray], q: float, grid: np.ndarray) -> Ou
 
     Examples
     --------
-    >>> f = TrainFusion(output_rate_hz=10.0, store_history=True)
+    >>> f = TrainFusion(output_rate_hz=10.0, event_delay_s=0.0, store_history=True)
     >>> te = np.arange(1, 20) * 0.1
     >>> _ = f.process(np.array([0.0, 2.0]), te, te, np.ones(19, int), 5.0 * te, np.full(19, 5.0))
     >>> sm = f.smoothed(np.array([0.55, 1.05]))
@@ -534,8 +552,8 @@ class TrainFusion(Stage):
     sigma_speed_mps, sigma_speed_rel
         Speed noise of a joint event: ``√(σ_v² + (ρ_v·|v|)²)`` [m/s], [-].
     speed_lever_m
-        Distance behind probe 1 the least-squares speed refers to [m] (the probes'
-        centroid); its bias ``ℓ·a/|v|`` is added as noise.
+        Distance behind probe 1 the least-squares line-fit speed refers to [m]: 0.089 m
+        measured (the probes' centroid is 0.12 m behind probe 1; the fit is in time).
     event_delay_s
         How much the event times lag the crossings [s]: the probe filter's group delay
         (2nd-order Butterworth at 1 kHz: √2/(2π·1 kHz) = 0.225 ms; 0.22 ms measured).
@@ -548,13 +566,18 @@ class TrainFusion(Stage):
         initialisation) [m/s²].
     accel_max_mps2
         Largest acceleration of a restart that is accepted as one [m/s²].
+    manoeuvre_accel_std_mps2
+        An event outside the gate is tried again with the acceleration allowed to have
+        stepped by this much (std) since the last update [m/s²]; if it then fits, it is a
+        manoeuvre (braking starts, acceleration ends) and the filter takes it.
     store_history
         Keep every filter step for :meth:`smoothed` (offline use; memory grows with the
         events).
 
     Inputs: ``t`` (the block's sample times, the clock) [s], and the block's joint events
     ``ev_t`` [s], ``ev_t_emit`` [s], ``ev_point``, ``ev_position_m`` (train reference) [m],
-    ``ev_speed_mps`` [m/s] (NaN allowed). Outputs the track :data:`TRACK_COLUMNS` on the grid
+    ``ev_speed_mps`` [m/s] (NaN allowed) and optionally ``ev_accel_mps2`` (the events'
+    ``accel_mps2``: where finite the speed is at probe 1, not at the centroid). Outputs the track :data:`TRACK_COLUMNS` on the grid
     (NaN before the first event) and, per event, ``used`` (1 accepted, 2 rejected by the
     gate, 3 point gated out, 0 not usable). Latency 0 samples.
 
@@ -570,18 +593,19 @@ class TrainFusion(Stage):
         self,
         output_rate_hz: float = 200.0,
         n_points: int = 64,
-        jerk_psd: float = 2.0,
+        jerk_psd: float = 0.15,
         sigma_position_m: float = 0.001,
         sigma_time_s: float = 3e-5,
         sigma_speed_mps: float = 0.008,
         sigma_speed_rel: float = 5e-4,
-        speed_lever_m: float = 0.12,
+        speed_lever_m: float = 0.089,
         event_delay_s: float = 2.2e-4,
         gate_chi2: float = 16.0,
         point_gate_after: int = 3,
         point_hold_s: float = 2.0,
         restart_accel_std_mps2: float = 1.0,
         accel_max_mps2: float = 2.5,
+        manoeuvre_accel_std_mps2: float = 1.0,
         store_history: bool = False,
     ) -> None:
         if not output_rate_hz > 0:
@@ -594,6 +618,7 @@ class TrainFusion(Stage):
             ("sigma_speed_mps", sigma_speed_mps),
             ("restart_accel_std_mps2", restart_accel_std_mps2),
             ("accel_max_mps2", accel_max_mps2),
+            ("manoeuvre_accel_std_mps2", manoeuvre_accel_std_mps2),
         ):
             if not val > 0:
                 raise InputError(f"{name}={val} must be > 0")
@@ -611,6 +636,7 @@ class TrainFusion(Stage):
         self.point_hold_s = point_hold_s
         self.restart_accel_std_mps2 = restart_accel_std_mps2
         self.accel_max_mps2 = accel_max_mps2
+        self.manoeuvre_accel_std_mps2 = manoeuvre_accel_std_mps2
         self.store_history = store_history
         self._par = np.array(
             [
@@ -626,6 +652,7 @@ class TrainFusion(Stage):
                 event_delay_s,
                 speed_lever_m,
                 accel_max_mps2,
+                manoeuvre_accel_std_mps2,
             ]
         )
         self._par.setflags(write=False)
@@ -654,11 +681,15 @@ class TrainFusion(Stage):
         ev_point: np.ndarray,
         ev_position_m: np.ndarray,
         ev_speed_mps: np.ndarray,
+        ev_accel_mps2: np.ndarray | None = None,
     ) -> Outputs:
         """Fuse one block's events; track samples up to the block's last sample time."""
         t = np.asarray(t, dtype=np.float64)
+        if ev_accel_mps2 is None:
+            ev_accel_mps2 = np.full(len(ev_t), np.nan)
         evs = [
-            np.asarray(a, dtype=np.float64) for a in (ev_t, ev_t_emit, ev_position_m, ev_speed_mps)
+            np.asarray(a, dtype=np.float64)
+            for a in (ev_t, ev_t_emit, ev_position_m, ev_speed_mps, ev_accel_mps2)
         ]
         pt = np.asarray(ev_point, dtype=np.int64)
         if any(len(a) != len(pt) for a in evs):
@@ -689,6 +720,7 @@ class TrainFusion(Stage):
             pt[order],
             evs[2][order],
             evs[3][order],
+            evs[4][order],
             self._par,
             st["x"],
             st["p"],
