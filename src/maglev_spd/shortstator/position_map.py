@@ -288,6 +288,9 @@ def interval_distance(
         # the restart: at an assumed acceleration, at least what reaches v₂ in the time left
         a_lo = abs(v2) / max(dt - ta, 1e-3)
         a_c = max(accel_nominal_mps2, a_lo)
+        # (the next interval is judged against the assumed rate, also once it is measured:
+        # measured, it is that interval's own slope)
+        a_end = math.copysign(a_c, v2) if v2 != 0 else nan
         r_lo = math.copysign(v2 * v2 / (2 * max(accel_service_mps2, a_lo)), v2)
         r_hi = math.copysign(v2 * v2 / (2 * min(max(a_lo, 0.2), accel_max_mps2)), v2)
         r_var = ((r_hi - r_lo) / 4) ** 2
@@ -308,7 +311,7 @@ def interval_distance(
         ends = (b_lo + r_lo, b_lo + r_hi, b_hi + r_lo, b_hi + r_hi, b_lo + r_cruise)
         # where it stood, for ranking the joints after it: as early as it can have been
         stop = b_lo if stands else nan
-        return Interval(b + r_c, var, lo, hi, STOP, stop, nan, min(ends), max(ends))
+        return Interval(b + r_c, var, lo, hi, STOP, stop, a_end, min(ends), max(ends))
     if math.isfinite(a1) and math.isfinite(a2):
         var = base_var + (0.05 * dt * dt / 8) ** 2
         u = math.copysign(1.0, v2)  # in the direction of travel:
@@ -333,9 +336,7 @@ def interval_distance(
         return Interval(trap, var, lo, hi, REGULAR, nan, chord, slo, shi)
     mismatch = abs(a1 - chord) if math.isfinite(a1) else 0.1
     var = base_var + (mismatch * dt * dt / 6) ** 2
-    # a reversal with no stop seen: through zero at the chord's rate
-    turn = math.copysign(v1 * v1 / (2 * abs(chord)), v1) if v1 * v2 < 0 else nan
-    return Interval(trap, var, lo, hi, REGULAR, turn, chord, slo, shi)
+    return Interval(trap, var, lo, hi, REGULAR, nan, chord, slo, shi)
 
 
 class _DeadReckoner(Stage):
@@ -428,7 +429,7 @@ class _DeadReckoner(Stage):
             # no speed (alarm, implausible): follow the acceleration of the last event, to a
             # standstill at most (a braking train stops, it does not reverse by itself)
             vk = st[_V] + st[_A] * (t - st[_T])
-            if vk * st[_V] < 0:
+            if vk * st[_V] <= 0:  # (from a standstill: still standing, as far as we know)
                 vk = 0.0
             v = vk
         if not np.isfinite(vk):
