@@ -299,7 +299,7 @@ def interval_distance(
             # — an average if the acceleration ended in that interval, so a lower bound of
             # the rate: it narrows the assumed range, it does not leave it
             a_c = max(abs(a2), a_lo)
-            r_var = ((r_hi - r_lo) / 8) ** 2
+            r_var = ((r_hi - r_lo) / 6) ** 2
         r_c = math.copysign(v2 * v2 / (2 * a_c), v2)
         r_c = min(max(r_c, min(r_lo, r_hi)), max(r_lo, r_hi))
         var = base_var + b_var + r_var
