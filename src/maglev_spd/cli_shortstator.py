@@ -134,13 +134,25 @@ def run_gaps(
 
 
 def run_fusion(
-    rec: Recording, ev: dict[str, np.ndarray], vehicle: VehicleConfig, rate_hz: float = 200.0
+    rec: Recording,
+    ev: dict[str, np.ndarray],
+    vehicle: VehicleConfig,
+    rate_hz: float = 200.0,
+    smooth: bool = False,
 ) -> dict[str, np.ndarray]:
-    """Fused train track (design.md §2) from a recording's joint events."""
+    """Fused train track (design.md §2) from a recording's joint events; with ``smooth``
+    the offline Rauch–Tung–Striebel smoothed track on the same grid."""
     from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion
 
-    fus = TrainFusion(output_rate_hz=rate_hz, n_points=len(vehicle.levitation_points))
-    tr = fus.process(rec.t, ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"])
+    fus = TrainFusion(
+        output_rate_hz=rate_hz, n_points=len(vehicle.levitation_points), store_history=smooth
+    )
+    accel = ev.get("accel_mps2")
+    tr = fus.process(
+        rec.t, ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"], accel
+    )
+    if smooth:
+        tr = fus.smoothed(tr["t"])
     return {k: tr[k] for k in TRACK_COLUMNS}
 
 
@@ -193,7 +205,11 @@ def simulate_shortstator_cmd(
         ),
     ],
     motion: Annotated[
-        str, typer.Option(help="constant, accelerate, brake, stop-and-go, reverse or landed.")
+        str,
+        typer.Option(
+            help="constant, accelerate, brake, stop-and-go, reverse, landed or shuttle (stop and"
+            " come back)."
+        ),
     ] = "constant",
     speed_kmh: Annotated[float, typer.Option(help="Cruising speed [km/h], 1-100.")] = 60.0,
     distance_m: Annotated[float, typer.Option(help="Distance of the cruising phases [m].")] = 300.0,
@@ -358,6 +374,13 @@ def fuse_cmd(
         float, typer.Option(help="Train reference position at the first sample [m].")
     ] = 60.0,
     rate_hz: Annotated[float, typer.Option(help="Output rate [Hz].")] = 200.0,
+    smooth: Annotated[
+        bool,
+        typer.Option(
+            help="Offline: the Rauch–Tung–Striebel smoothed track (uses later events; not "
+            "causal) instead of the live filter's."
+        ),
+    ] = False,
     speed: SpeedOpt = "lsq",
     position: PositionOpt = None,
     unknown_start: UnknownStartOpt = False,
@@ -378,11 +401,12 @@ def fuse_cmd(
             speed=speed,
             position=position,
         )
-        tr = run_fusion(rec, ev, v, rate_hz)
+        tr = run_fusion(rec, ev, v, rate_hz, smooth=smooth)
     write_table(tr, out)
     ok = np.isfinite(tr["position_m"])
     console.print(
-        f"wrote {out}: {len(tr['t'])} samples at {rate_hz:g} Hz from "
+        f"wrote {out}: {len(tr['t'])} {'smoothed ' if smooth else ''}samples at "
+        f"{rate_hz:g} Hz from "
         f"{len(ev['t'])} joint events ({int(ok.sum())} with a position)"
     )
 

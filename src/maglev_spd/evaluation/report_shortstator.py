@@ -17,13 +17,14 @@ import numpy as np
 from maglev_spd.evaluation.suite_shortstator import (
     ALGORITHMS,
     CONDITIONS,
+    FUSED_CHAIN,
     Case,
     aggregate,
     by_group,
     case_metrics,
 )
 
-__all__ = ["COLUMNS", "worst_cases", "write_suite_report"]
+__all__ = ["COLUMNS", "FUSION_COLUMNS", "worst_cases", "write_suite_report"]
 
 Results = list[tuple[Case, dict[str, dict[str, Any]]]]
 
@@ -43,6 +44,22 @@ COLUMNS = (
     ("alarms_healthy_probes", "alarms, healthy probes", "d"),
 )
 
+#: the fused track's table (chain :data:`FUSED_CHAIN` only)
+FUSION_COLUMNS = (
+    ("fusion_pos_err_p99_m", "filter position err p99 [m]", ".3f"),
+    ("fusion_speed_err_joints_p50_kmh", "filter speed err at joints p50 [km/h]", ".3f"),
+    ("fusion_speed_err_joints_p99_kmh", "at joints p99 [km/h]", ".3f"),
+    ("fusion_speed_err_between_p50_kmh", "between joints p50 [km/h]", ".3f"),
+    ("fusion_speed_err_between_p99_kmh", "between joints p99 [km/h]", ".3f"),
+    ("fusion_pos_cover_2sd", "position within 2σ", ".3f"),
+    ("fusion_speed_cover_2sd", "speed within 2σ", ".3f"),
+    ("smoother_pos_err_p99_m", "smoother position err p99 [m]", ".3f"),
+    ("smoother_speed_err_p99_kmh", "smoother speed err p99 [km/h]", ".3f"),
+    ("smoother_pos_cover_2sd", "smoother position within 2σ", ".3f"),
+    ("restart_share", "restart windows (share of samples)", ".3f"),
+    ("restart_speed_err_p99_kmh", "filter speed err p99 in them [km/h]", ".2f"),
+)
+
 _NOTES = [
     "Chains: `pair+panel` = paper B (`--speed pair --position panel`), `lsq+snap`, `lsq+map` "
     "(with the line's joint map); every chain on the same recordings, known start position "
@@ -59,6 +76,12 @@ _NOTES = [
     "duplicates; the others: the joint nearest their estimated position within 0.5 m).",
     "Alarms = events with status `fault` (no speed). By speed band: events and crossings "
     "binned by the true speed at the joint; final errors there are over all recordings.",
+    f"Train-level fusion: the `{FUSED_CHAIN}` events fused by `TrainFusion` (causal "
+    "filter) and smoothed offline (RTS), scored at 50 Hz against the truth. At joints = "
+    "within 10 ms of an event; restart windows (the train moves again after standing and no "
+    "event about it has been emitted) are left out of the filter's other columns: no causal "
+    "estimate can know of the restart there. Within 2σ = fraction of samples whose error is "
+    "within twice the reported standard deviation (95 % if calibrated).",
 ]
 
 
@@ -70,32 +93,52 @@ def _fmt(v: object, spec: str) -> str:
     return format(float(v), spec)  # type: ignore[arg-type]
 
 
-def _md_table(title: str, rows: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
+Columns = tuple[tuple[str, str, str], ...]
+
+
+def _md_table(
+    title: str, rows: dict[str, dict[str, dict[str, Any]]], columns: Columns = COLUMNS
+) -> list[str]:
     out = [
         f"## {title}",
         "",
-        "| group | chain | " + " | ".join(c[1] for c in COLUMNS) + " |",
-        "|---|---|" + "---|" * len(COLUMNS),
+        "| group | chain | " + " | ".join(c[1] for c in columns) + " |",
+        "|---|---|" + "---|" * len(columns),
     ]
     for group, agg in rows.items():
         for alg, m in agg.items():
             out.append(
-                f"| {group} | {alg} | " + " | ".join(_fmt(m[k], f) for k, _, f in COLUMNS) + " |"
+                f"| {group} | {alg} | " + " | ".join(_fmt(m[k], f) for k, _, f in columns) + " |"
             )
     return [*out, ""]
 
 
-def _html_table(title: str, rows: dict[str, dict[str, dict[str, Any]]]) -> str:
-    head = "".join(f"<th>{html.escape(c[1])}</th>" for c in COLUMNS)
+def _html_table(
+    title: str, rows: dict[str, dict[str, dict[str, Any]]], columns: Columns = COLUMNS
+) -> str:
+    head = "".join(f"<th>{html.escape(c[1])}</th>" for c in columns)
     body = []
     for group, agg in rows.items():
         for alg, m in agg.items():
-            cells = "".join(f"<td>{_fmt(m[k], f)}</td>" for k, _, f in COLUMNS)
+            cells = "".join(f"<td>{_fmt(m[k], f)}</td>" for k, _, f in columns)
             body.append(f"<tr><td>{html.escape(group)}</td><td>{html.escape(alg)}</td>{cells}</tr>")
     return (
         f"<h2>{html.escape(title)}</h2><table><tr><th>group</th><th>chain</th>{head}"
         f"</tr>{''.join(body)}</table>"
     )
+
+
+def _fusion_rows(
+    groups: dict[str, dict[str, dict[str, dict[str, Any]]]],
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """The fused chain's row of every group of the main tables (all runs, by motion, by
+    condition)."""
+    rows: dict[str, dict[str, dict[str, Any]]] = {}
+    for title in ("All runs", "By motion", "By condition"):
+        for group, agg in groups.get(title, {}).items():
+            if FUSED_CHAIN in agg:
+                rows[group] = {FUSED_CHAIN: agg[FUSED_CHAIN]}
+    return rows
 
 
 def worst_cases(results: Results, n: int = 5) -> list[tuple[Case, str]]:
@@ -250,6 +293,8 @@ def write_suite_report(
     ]
     for name, rows in groups.items():
         md += _md_table(name, rows)
+    fusion = _fusion_rows(groups)
+    md += _md_table(f"Train-level fusion of the {FUSED_CHAIN} events", fusion, FUSION_COLUMNS)
     md += ["## Worst cases (replay with `maglev-spd evaluate --replay CASE -o rec.parquet`)", ""]
     for row in worst:
         md.append(
@@ -260,7 +305,7 @@ def write_suite_report(
     per_case = [
         {"case": c.name, **{a: case_metrics([m]) for a, m in r.items()}} for c, r in results
     ]
-    tables = {name: rows for name, rows in groups.items()}
+    tables = {**groups, "Train-level fusion": fusion}
     (out_dir / "summary.json").write_text(
         json.dumps(
             {
@@ -293,6 +338,7 @@ def write_suite_report(
         *[f"<p>{html.escape(x).replace('`', '')}</p>" for x in lines],
         f"<ul>{notes}</ul>",
         *[_html_table(name, rows) for name, rows in groups.items()],
+        _html_table(f"Train-level fusion of the {FUSED_CHAIN} events", fusion, FUSION_COLUMNS),
         *[f"<p><img src='{f}' alt='{f}'></p>" for f in figs],
         "<h2>Worst cases</h2><p>Regenerate one with <code>maglev-spd evaluate --replay CASE "
         f"-o rec.parquet</code> (joints.parquet is written beside it).</p><ul>{worst_html}</ul>",

@@ -11,6 +11,13 @@ competes for the job runs on the same recording:
   spurious joints;
 - ``lsq+map``: least squares, matched to the line's joint map.
 
+The ``lsq+map`` chain's events are also fused into the train track
+(:class:`~maglev_spd.shortstator.fusion.TrainFusion`, causal filter and offline RTS
+smoother), scored at 50 Hz against the truth: position and speed error at joints and
+between them, and the fraction of samples within two reported standard deviations;
+*restart windows* (the train moves again after standing and no event about it has been
+emitted yet) are scored apart — no causal estimate can know of the restart there.
+
 Each chain is scored against the truth with
 :func:`~maglev_spd.evaluation.shortstator.match_events`; the per-event errors are kept so
 that any grouping (motion, condition, speed band at the joint) is aggregated from the events
@@ -45,6 +52,7 @@ from maglev_spd.evaluation.shortstator import match_events
 
 __all__ = [
     "ALGORITHMS",
+    "FUSED_CHAIN",
     "CONDITIONS",
     "MOTIONS",
     "SPEED_BANDS_KMH",
@@ -54,6 +62,7 @@ __all__ = [
     "by_group",
     "case_metrics",
     "parse_case",
+    "restart_windows",
     "run_case",
     "run_suite",
     "scenario_of",
@@ -424,7 +433,78 @@ def run_case(
             "samples": len(c["t"]),
             "points": len(sim.points),
         }
+        if name == FUSED_CHAIN:
+            out[name].update(_score_fusion(ev, c, vehicle))
     return out
+
+
+#: the chain whose events the suite also fuses into a train track (filter and smoother)
+FUSED_CHAIN = "lsq+map"
+#: the fused track is scored at this rate [Hz] (every 4th sample of its 200 Hz grid)
+_FUSION_SCORE_HZ = 50.0
+#: a track sample is "at a joint" when an event is this close in time [s]
+_AT_JOINT_S = 0.0101
+
+
+def restart_windows(
+    t: np.ndarray, truth_t: np.ndarray, truth_speed: np.ndarray, ev_t: np.ndarray, ev_t_emit: np.ndarray
+) -> np.ndarray:
+    """Samples ``t`` at which the train moves again after standing but no event about its
+    motion since has been emitted: nothing can tell a causal filter the train restarted."""
+    stand = np.abs(truth_speed) < 1e-9
+    last = np.maximum.accumulate(np.where(stand, np.arange(len(stand)), -1))
+    t_stood = np.where(last >= 0, truth_t[np.maximum(last, 0)], -1e9)
+    k = np.clip(np.searchsorted(truth_t, t, side="right") - 1, 0, len(truth_t) - 1)
+    t_stood_g = t_stood[k]
+    moving = ~stand[k]
+    if len(ev_t) == 0:
+        return moving & (t_stood_g > -1e9)
+    oe = np.argsort(ev_t_emit, kind="stable")
+    known = np.maximum.accumulate(np.asarray(ev_t)[oe])
+    i = np.searchsorted(np.asarray(ev_t_emit)[oe], t, side="right") - 1
+    t_known = np.where(i >= 0, known[np.maximum(i, 0)], -1e9)
+    return moving & (t_stood_g > t_known)
+
+
+def _score_fusion(
+    ev: dict[str, np.ndarray], c: dict[str, np.ndarray], vehicle: VehicleConfig
+) -> dict[str, Any]:
+    """Fused track (filter and RTS smoother) of one recording's events against the truth."""
+    from maglev_spd.shortstator.fusion import TrainFusion
+
+    f = TrainFusion(n_points=len(vehicle.levitation_points), store_history=True)
+    tr = f.process(
+        c["t"], ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"],
+        ev["accel_mps2"],
+    )
+    step = max(int(round(f.output_rate_hz / _FUSION_SCORE_HZ)), 1)
+    grid = tr["t"][::step]
+    sm = f.smoothed(grid)
+    tt = np.asarray(c["t"], dtype=np.float64)
+    xt = np.interp(grid, tt, c["truth_position_m"])
+    vt = np.interp(grid, tt, c["truth_speed_mps"])
+    et = np.sort(np.asarray(ev["t"], dtype=np.float64))
+    near = np.zeros(len(grid), dtype=bool)
+    if len(et):
+        k = np.searchsorted(et, grid)
+        before = et[np.clip(k - 1, 0, len(et) - 1)]
+        after = et[np.clip(k, 0, len(et) - 1)]
+        near = np.minimum(np.abs(grid - before), np.abs(after - grid)) <= _AT_JOINT_S
+    rw = restart_windows(grid, tt, np.asarray(c["truth_speed_mps"]), ev["t"], ev["t_emit"])
+    f32 = np.float32
+    return {
+        "fu_kmh": (np.abs(vt) * 3.6).astype(f32),
+        "fu_pos_err_m": (tr["position_m"][::step] - xt).astype(f32),
+        "fu_speed_err_kmh": ((tr["speed_mps"][::step] - vt) * 3.6).astype(f32),
+        "fu_pos_std_m": tr["position_std_m"][::step].astype(f32),
+        "fu_speed_std_kmh": (tr["speed_std_mps"][::step] * 3.6).astype(f32),
+        "fu_sm_pos_err_m": (sm["position_m"] - xt).astype(f32),
+        "fu_sm_speed_err_kmh": ((sm["speed_mps"] - vt) * 3.6).astype(f32),
+        "fu_sm_pos_std_m": sm["position_std_m"].astype(f32),
+        "fu_sm_speed_std_kmh": (sm["speed_std_mps"] * 3.6).astype(f32),
+        "fu_at_joint": near,
+        "fu_restart": rw,
+    }
 
 
 def run_suite(
@@ -499,7 +579,78 @@ def case_metrics(
         "step_err_p50_mm": _q(cat("ev_step_err_mm")[es], 50),
         "step_err_p99_mm": _q(cat("ev_step_err_mm")[es], 99),
         "alarms": int(cat("ev_alarm")[es].sum()),
+        **_fusion_metrics([r for r in recs if "fu_kmh" in r], band),
     }
+
+
+def _fusion_metrics(
+    recs: list[dict[str, Any]], band: tuple[float, float] | None
+) -> dict[str, float]:
+    """Fused-track metrics (NaN for chains that are not fused): position and speed error
+    percentiles outside restart windows, at joints and between them, the smoother's, the
+    fraction of samples within 2σ (coverage), and the restart windows' share and speed
+    error."""
+    keys = (
+        "fusion_pos_err_p99_m",
+        "fusion_speed_err_p50_kmh",
+        "fusion_speed_err_p99_kmh",
+        "fusion_speed_err_joints_p50_kmh",
+        "fusion_speed_err_joints_p99_kmh",
+        "fusion_speed_err_between_p50_kmh",
+        "fusion_speed_err_between_p99_kmh",
+        "fusion_pos_cover_2sd",
+        "fusion_speed_cover_2sd",
+        "smoother_pos_err_p99_m",
+        "smoother_speed_err_p50_kmh",
+        "smoother_speed_err_p99_kmh",
+        "smoother_pos_cover_2sd",
+        "smoother_speed_cover_2sd",
+        "restart_share",
+        "restart_speed_err_p99_kmh",
+    )
+    if not recs:
+        return dict.fromkeys(keys, float("nan"))
+
+    def cat(key: str) -> np.ndarray:
+        return np.concatenate([np.asarray(r[key]) for r in recs])
+
+    kmh = cat("fu_kmh")
+    sel = np.isfinite(cat("fu_pos_err_m"))
+    if band is not None:
+        lo, hi = band
+        top = hi if hi < max(b[1] for b in SPEED_BANDS_KMH.values()) else np.inf
+        sel &= (kmh >= lo) & (kmh < top)
+    rw = cat("fu_restart") & sel
+    ok = sel & ~rw
+    at = cat("fu_at_joint")
+    pe, ve = cat("fu_pos_err_m"), cat("fu_speed_err_kmh")
+    ps, vs = cat("fu_pos_std_m"), cat("fu_speed_std_kmh")
+    spe, sve = cat("fu_sm_pos_err_m"), cat("fu_sm_speed_err_kmh")
+    sps, svs = cat("fu_sm_pos_std_m"), cat("fu_sm_speed_std_kmh")
+    sm_ok = sel & np.isfinite(spe)
+
+    def cover(e: np.ndarray, sd: np.ndarray, m: np.ndarray) -> float:
+        return float(np.mean(np.abs(e[m]) <= 2 * sd[m])) if m.any() else float("nan")
+
+    vals = (
+        _q(pe[ok], 99),
+        _q(ve[ok], 50),
+        _q(ve[ok], 99),
+        _q(ve[ok & at], 50),
+        _q(ve[ok & at], 99),
+        _q(ve[ok & ~at], 50),
+        _q(ve[ok & ~at], 99),
+        cover(pe, ps, ok),
+        cover(ve, vs, ok),
+        _q(spe[sm_ok], 99),
+        _q(sve[sm_ok], 50),
+        _q(sve[sm_ok], 99),
+        cover(spe, sps, sm_ok),
+        cover(sve, svs, sm_ok),
+        float(rw.sum() / sel.sum()) if sel.any() else float("nan"),
+        _q(ve[rw], 99),
+    )
+    return dict(zip(keys, vals, strict=True))
 
 
 def aggregate(
