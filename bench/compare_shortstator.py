@@ -2,15 +2,21 @@
 
 Run: PYTHONPATH=src python bench/compare_shortstator.py [--json FILE] [--quick]
 
+Run only some parts: --only speed,position,line,fusion
+
 Suites: speed (nominal 5/30/60/100 km/h, the baseline's; harder: 5x noise + 5 % probe
 gains + 0.1 mm spacing tolerance; every single dead/noisy probe; reverse; stop-and-go);
 position over a whole line (15 km at 100 km/h with 2 % missed and 2 % spurious joints;
-3 km reverse); train-level fusion (10 points, stop-and-go and constant, with the map).
+3 km reverse); a 15 km service run with stops, crawling and reversals (`line`: seeded legs,
+2 % missed and 2 % spurious joints, 4 points); train-level fusion (10 points: constant,
+brake, accelerate from rest, stop-and-go at 8/20/60 km/h, shuttle; filter and smoother,
+coverage of the reported standard deviations).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import time
 from typing import Any
@@ -19,6 +25,7 @@ import numpy as np
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.shortstator import match_events
+from maglev_spd.evaluation.suite_shortstator import restart_windows
 from maglev_spd.shortstator.fusion import TrainFusion
 from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
@@ -44,6 +51,7 @@ def _events(
         V,
         L,
         initial_position_m=x0,
+        initial_speed_mps=float(c["truth_speed_mps"][0]) if known_start else None,
         speed=speed,
         position=position,
         joint_map=sim.joints if with_map else None,
@@ -102,8 +110,22 @@ def position_row(
         "max_m": _pct(err, 100),
         "final_m": max(last.values(), key=abs),
     }
-    if with_map:
-        jt, jid = m["joint_true"], ev["joint"]
+    jt = m["joint_true"]
+    if not with_map:
+        # the joint the estimated position names: nearest of the side within 0.5 m
+        jid = np.full(len(err), -1, dtype=np.int64)
+        for i in range(len(err)):
+            lp = V.levitation_points[int(ev["point"][i]) - 1]
+            sel = np.flatnonzero(np.asarray(sim.joints["side"]) == (0 if lp.side == "left" else 1))
+            x1 = ev["position_m"][i] - lp.offset_m
+            if np.isfinite(x1):
+                k = sel[np.argmin(np.abs(sim.joints["position_m"][sel] - x1))]
+                if abs(sim.joints["position_m"][k] - x1) <= 0.5:
+                    jid[i] = sim.joints["joint"][k]
+        row["joint_index_errors"] = int(np.sum((jid >= 0) & (jid != jt)))
+        row["unassociated"] = int(np.sum((jid < 0) & (jt >= 0)))
+    else:
+        jid = ev["joint"]
         # a wrong id: a joint given another joint's id, or a non-joint given an id
         row["joint_index_errors"] = int(np.sum((jid >= 0) & (jid != jt)))
         # a joint event left without an id (duplicates of a garbled passage, before lock)
@@ -112,42 +134,187 @@ def position_row(
     return row
 
 
-def fusion_row(sim: Any) -> dict[str, Any]:
-    ev = _events(sim, "lsq", "map", with_map=True)
+def fusion_row(sim: Any, ev: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """Fused track of the ``lsq`` + ``map`` events: filter and RTS smoother against truth
+    (200 Hz), restart windows apart, coverage of ±2σ."""
+    ev = ev if ev is not None else _events(sim, "lsq", "map", with_map=True)
     c = sim.recording.columns
     t0 = time.perf_counter()
-    tr = TrainFusion(output_rate_hz=200.0).process(
-        c["t"], ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"]
+    f = TrainFusion(output_rate_hz=200.0, n_points=len(V.levitation_points), store_history=True)
+    tr = f.process(
+        c["t"], ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"],
+        ev["accel_mps2"],
     )
     cost = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    sm = f.smoothed(tr["t"])
+    cost_sm = time.perf_counter() - t1
     ok = np.isfinite(tr["position_m"])
     tt = tr["t"][ok]
     xt = np.interp(tt, c["t"], c["truth_position_m"])
     vt = np.interp(tt, c["t"], c["truth_speed_mps"])
+    rw = restart_windows(tt, c["t"], c["truth_speed_mps"], ev["t"], ev["t_emit"])
+    et = np.sort(ev["t"])
+    k = np.searchsorted(et, tt)
+    near = np.minimum(
+        np.abs(tt - et[np.clip(k - 1, 0, len(et) - 1)]), np.abs(et[np.clip(k, 0, len(et) - 1)] - tt)
+    ) <= 0.0101
     m = match_events(ev, c, sim.joints, V)
     ej = (ev["speed_mps"] - m["truth_speed_mps"]) * 3.6
+    pe = tr["position_m"][ok] - xt
+    ve = (tr["speed_mps"][ok] - vt) * 3.6
+    ps, vs = tr["position_std_m"][ok], tr["speed_std_mps"][ok] * 3.6
+    spe = sm["position_m"][ok] - xt
+    sve = (sm["speed_mps"][ok] - vt) * 3.6
+    sps, svs = sm["position_std_m"][ok], sm["speed_std_mps"][ok] * 3.6
+    o = ~rw
     return {
         "track_samples": int(ok.sum()),
         "events": len(ev["t"]),
         "rejected": int(np.sum(tr["used"] >= 2)),
-        "position_p99_m": _pct(tr["position_m"][ok] - xt, 99),
-        "speed_track_p50_kmh": _pct((tr["speed_mps"][ok] - vt) * 3.6, 50),
-        "speed_track_p99_kmh": _pct((tr["speed_mps"][ok] - vt) * 3.6, 99),
-        "speed_joints_p50_kmh": _pct(ej, 50),
-        "speed_joints_p99_kmh": _pct(ej, 99),
-        "std_covers_p99": float(
-            np.mean(np.abs(tr["position_m"][ok] - xt) <= 3 * tr["position_std_m"][ok])
-        ),
-        "fusion_ns_per_event": cost / max(len(ev["t"]), 1) * 1e9,
+        "restart_share": float(rw.mean()),
+        "position_p99_m": _pct(pe[o], 99),
+        "speed_joints_p50_kmh": _pct(ve[o & near], 50),
+        "speed_joints_p99_kmh": _pct(ve[o & near], 99),
+        "speed_between_p50_kmh": _pct(ve[o & ~near], 50),
+        "speed_between_p99_kmh": _pct(ve[o & ~near], 99),
+        "event_speed_p50_kmh": _pct(ej, 50),
+        "event_speed_p99_kmh": _pct(ej, 99),
+        "position_within_2sd": float(np.mean(np.abs(pe[o]) <= 2 * ps[o])),
+        "speed_within_2sd": float(np.mean(np.abs(ve[o]) <= 2 * vs[o])),
+        # normalised estimation error squared, per component (1 if calibrated), where the
+        # filter reports a deviation (a standing track reports σ_v = 0)
+        "position_nees": float(np.mean((pe[o & (ps > 0)] / ps[o & (ps > 0)]) ** 2)),
+        "speed_nees": float(np.mean((ve[o & (vs > 0)] / vs[o & (vs > 0)]) ** 2)),
+        "restart_position_p99_m": _pct(pe[rw], 99),
+        "restart_speed_p99_kmh": _pct(ve[rw], 99),
+        "smoother_position_p99_m": _pct(spe, 99),
+        "smoother_speed_p50_kmh": _pct(sve, 50),
+        "smoother_speed_p99_kmh": _pct(sve, 99),
+        "smoother_position_within_2sd": float(np.mean(np.abs(spe) <= 2 * sps)),
+        "smoother_speed_within_2sd": float(np.mean(np.abs(sve) <= 2 * svs)),
+        "fusion_us_per_event": cost / max(len(ev["t"]), 1) * 1e6,
+        "smoother_us_per_event": cost_sm / max(len(ev["t"]), 1) * 1e6,
     }
+
+
+def service_legs(seed: int, km: float) -> tuple[tuple[float, float], ...]:
+    """Seeded legs of a service run of at least ``km`` net forward: cruises of 300–1500 m at
+    30–100 km/h, one leg in four at a crawl (5–15 km/h, 20–60 m), one in five followed by
+    a shunt back (10–20 km/h, 20–60 m); a stop after every leg."""
+    rng = np.random.default_rng([seed, 41])
+    legs: list[tuple[float, float]] = []
+    net = 0.0
+    while net < km * 1000:
+        if rng.random() < 0.25:
+            legs.append((float(rng.uniform(5, 15)), float(rng.uniform(20, 60))))
+        else:
+            legs.append((float(rng.uniform(30, 100)), float(rng.uniform(300, 1500))))
+        net += legs[-1][1] + (legs[-1][0] / 3.6) ** 2 * 1.0  # + accelerating and braking
+        if rng.random() < 0.2:
+            back = float(rng.uniform(20, 60))
+            legs.append((-float(rng.uniform(10, 20)), back))
+            net -= back
+    return tuple(legs)
+
+
+def line_runs(q: bool) -> dict[str, Any]:
+    """Position over a 15 km service run with stops, crawls and shunts back."""
+    km = 2.0 if q else 15.0
+    legs = service_legs(51, km)
+    sim = _sim(
+        motion="legs",
+        legs=legs,
+        speed_kmh=60.0,
+        accel_mps2=0.8,
+        decel_mps2=1.0,
+        stand_s=3.0,
+        line_length_m=km * 1000 + 2500.0,
+        points=[1, 2, 29, 30],
+        seed=51,
+        missed_fraction=0.02,
+        spurious_per_km=1.7,
+    )
+    c = sim.recording.columns
+    x = np.asarray(c["truth_position_m"])
+    v = np.asarray(c["truth_speed_mps"])
+    info = {
+        "legs": len(legs),
+        "stops": len(legs),
+        "reversals": int(sum(1 for a, b in itertools.pairwise(legs) if a[0] * b[0] < 0)),
+        "crawl_legs": int(sum(1 for kmh, _ in legs if abs(kmh) <= 15)),
+        "net_km": float((x[-1] - x[0]) / 1000),
+        "travelled_km": float(np.sum(np.abs(v)) / V.gap_sensor.sample_rate_hz / 1000),
+        "duration_s": float(c["t"][-1]),
+    }
+    print(json.dumps({"line": info}), flush=True)
+    out: dict[str, Any] = {"run": info}
+    for label, sp, ps, mp, known in (
+        ("baseline panel", "pair", "panel", False, True),
+        ("baseline panel+map (nearest)", "pair", "panel", True, True),
+        ("lsq+snap", "lsq", "snap", False, True),
+        ("lsq+map", "lsq", "map", True, True),
+        ("lsq+map, start unknown", "lsq", "map", True, False),
+    ):
+        row = position_row(sim, sp, ps, mp, known)
+        out[label] = row
+        print(json.dumps({f"line/{label}": row}), flush=True)
+    ev = _events(sim, "lsq", "map", with_map=True)
+    out["fusion"] = fusion_row(sim, ev)
+    print(json.dumps({"line/fusion": out["fusion"]}), flush=True)
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--json", default=None)
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test)")
+    ap.add_argument("--only", default="speed,position,line,fusion", help="parts to run")
     args = ap.parse_args()
     q = args.quick
+    parts = set(args.only.split(","))
+    results: dict[str, Any] = {}
+    if "line" in parts:
+        results["line"] = line_runs(q)
+    if "fusion" in parts:
+        results["fusion"] = fusion_runs(q)
+    if "speed" in parts or "position" in parts:
+        results.update(speed_and_position(q, parts))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(results, fh, indent=1)
+
+
+def fusion_runs(q: bool) -> dict[str, Any]:
+    """Train-level fusion, 10 points (both sides, every car), seeded."""
+    fpts = [1, 2, 5, 6, 11, 12, 19, 20, 29, 30]
+    fus: dict[str, Any] = {}
+    scale = 0.3 if q else 1.0
+    for name, kw in (
+        ("constant 100", {"speed_kmh": 100.0, "distance_m": 1000.0}),
+        (
+            "constant 100, point 5 dead 1-2-3",
+            {
+                "speed_kmh": 100.0,
+                "distance_m": 1000.0,
+                "faults": tuple(ProbeFault(5, j, "dead", 0.0) for j in (1, 2, 3)),
+            },
+        ),
+        ("brake from 80", {"motion": "brake", "speed_kmh": 80.0, "distance_m": 300.0}),
+        ("accelerate to 60", {"motion": "accelerate", "speed_kmh": 60.0, "distance_m": 400.0}),
+        ("stop-and-go 60", {"motion": "stop-and-go", "speed_kmh": 60.0, "distance_m": 1000.0}),
+        ("stop-and-go 20", {"motion": "stop-and-go", "speed_kmh": 20.0, "distance_m": 200.0}),
+        ("stop-and-go 8", {"motion": "stop-and-go", "speed_kmh": 8.0, "distance_m": 60.0}),
+        ("shuttle 30", {"motion": "shuttle", "speed_kmh": 30.0, "distance_m": 300.0}),
+    ):
+        kw = {**kw, "distance_m": kw["distance_m"] * scale}
+        sim = _sim(points=fpts, seed=31, line_length_m=2000.0, **kw)
+        fus[name] = fusion_row(sim)
+        print(json.dumps({f"fusion/{name}": fus[name]}), flush=True)
+    return fus
+
+
+def speed_and_position(q: bool, parts: set[str]) -> dict[str, Any]:
     pts = [1, 2, 11, 30]
     hard = {"noise_mm": 0.1, "probe_gain_spread": 0.05, "spacing_tol_mm": 0.1}
     dist = (
@@ -155,7 +322,7 @@ def main() -> None:
         if q
         else (lambda kmh: 100.0 if kmh == 5 else 400.0)
     )
-    sims: dict[str, list[Any]] = {
+    sims: dict[str, list[Any]] = {} if "speed" not in parts else {
         "nominal": [
             _sim(speed_kmh=k, distance_m=dist(k), points=pts, seed=k) for k in (5, 30, 60, 100)
         ],
@@ -180,7 +347,11 @@ def main() -> None:
             _sim(motion="stop-and-go", speed_kmh=60.0, distance_m=200.0, points=pts, seed=4),
         ],
     }
-    results: dict[str, Any] = {"speed": speed_table(sims)}
+    results: dict[str, Any] = {}
+    if "speed" in parts:
+        results["speed"] = speed_table(sims)
+    if "position" not in parts:
+        return results
     long_km = 2.0 if q else 15.0
     runs = {
         "line_100kmh_missed_spurious": _sim(
@@ -216,23 +387,7 @@ def main() -> None:
             pos[f"{name}/{label}"] = row
             print(json.dumps({f"{name}/{label}": row}), flush=True)
     results["position"] = pos
-    fpts = [1, 2, 5, 6, 11, 12, 19, 20, 29, 30]
-    fus: dict[str, Any] = {}
-    for name, kw in (
-        ("stop-and-go 60", {"motion": "stop-and-go", "speed_kmh": 60.0}),
-        ("constant 100", {"speed_kmh": 100.0}),
-        (
-            "constant 100, point 5 dead 1-2-3",
-            {"speed_kmh": 100.0, "faults": tuple(ProbeFault(5, j, "dead", 0.0) for j in (1, 2, 3))},
-        ),
-    ):
-        sim = _sim(distance_m=300.0 if q else 1000.0, points=fpts, seed=31, **kw)
-        fus[name] = fusion_row(sim)
-        print(json.dumps({f"fusion/{name}": fus[name]}), flush=True)
-    results["fusion"] = fus
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=1)
+    return results
 
 
 if __name__ == "__main__":
