@@ -50,9 +50,9 @@ def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, 
 
 def test_case_names_round_trip_and_regenerate_the_same_scenario() -> None:
     cases = suite_cases("standard")
-    assert len(cases) == len({c.name for c in cases}) == 143
+    assert len(cases) == len({c.name for c in cases}) == 171
     assert all(parse_case(c.name) == c for c in cases)
-    assert len(suite_cases("full")) == 3 * 143 and len(suite_cases("quick")) == 12
+    assert len(suite_cases("full")) == 3 * 171 and len(suite_cases("quick")) == 12
     a, b = scenario_of(cases[7]), scenario_of(parse_case(cases[7].name))
     assert (a.speed_kmh, a.points, a.seed, a.faults) == (b.speed_kmh, b.points, b.seed, b.faults)
     assert 2 <= len(a.points) <= 4
@@ -108,7 +108,7 @@ def test_speed_bands_partition_the_crossings(results: Results) -> None:
 
 
 def test_report_files(results: Results, tmp_path: Path) -> None:
-    agg = write_suite_report(tmp_path, "subset", results, elapsed_s=1.0, workers=1, full_cases=429)
+    agg = write_suite_report(tmp_path, "subset", results, elapsed_s=1.0, workers=1, full_cases=513)
     assert set(agg) == set(ALGORITHMS)
     for name in (
         "report.html",

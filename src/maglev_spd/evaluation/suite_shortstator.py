@@ -142,7 +142,7 @@ def _grid() -> list[tuple[str, str, str]]:
 
 def suite_cases(name: str) -> list[Case]:
     """The cases of a named suite: ``quick`` a 12-case subset; ``standard`` every motion ×
-    condition × speed band once (143 cases); ``full`` the grid with 3 seeds (429 cases)."""
+    condition × speed band once (171 cases); ``full`` the grid with 3 seeds (513 cases)."""
     if name not in SUITES:
         raise ConfigError(f"suite {name!r} unknown; choose one of {', '.join(SUITES)}")
     if name == "quick":

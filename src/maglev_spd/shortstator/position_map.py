@@ -114,7 +114,12 @@ _SHI = 19  # most distance since the anchor under the same assumption [m]
 _DIP = 20  # 1 when an interval since the anchor shows a slow-down (Interval.dip)
 _MATCHED, _P_M = 21, 22  # 1 when the event just decided / the last event was matched
 _A0 = 23  # acceleration from the left one event earlier [m/s²]
-_NST = 24
+_NREL = 24  # map: buffered events since the last interval the odometer cannot be trusted over
+_RELIABLE = 25  # 1 when the interval just integrated is one the odometer can be trusted over
+_NST = 26
+#: an interval with a larger standard deviation [m] or slow-down range [m] breaks the
+#: odometer's relative accuracy (a stop, a crawl with an unseen slow-down)
+_UNRELIABLE_SD_M, _UNRELIABLE_SLOW_M = 1.0, 3.0
 
 
 def _two_line(dt: float, v1: float, a1: float, v2: float, a2: float) -> float | None:
@@ -335,7 +340,7 @@ def interval_distance(
         var = base_var + (mismatch * dt * dt / 6) ** 2
         return Interval(trap, var, lo, hi, REGULAR, nan, chord, slo, shi)
     mismatch = abs(a1 - chord) if math.isfinite(a1) else 0.1
-    var = base_var + (mismatch * dt * dt / 6) ** 2
+    var = base_var + (mismatch * dt * dt / 4) ** 2
     return Interval(trap, var, lo, hi, REGULAR, nan, chord, slo, shi)
 
 
@@ -479,6 +484,9 @@ class _DeadReckoner(Stage):
         st[_HI] += iv.hi_m
         st[_SLO] += iv.slow_lo_m
         st[_SHI] += iv.slow_hi_m
+        st[_RELIABLE] = float(
+            iv.var_m2 <= _UNRELIABLE_SD_M**2 and iv.slow_hi_m - iv.slow_lo_m <= _UNRELIABLE_SLOW_M
+        )
         if iv.dip:
             st[_DIP] = 1.0
         st[_ODO] += iv.distance_m
@@ -802,6 +810,11 @@ class MapMatcher(_DeadReckoner):
     buffer_events, min_events, lock_margin
         Events kept for acquisition; fewest events to lock on; how many more events the
         best alignment must explain than the runner-up [-].
+    slip_joints, slip_margin, slip_events
+        Once locked, alignments up to ``slip_joints`` map joints either way are scored on
+        the recent events (since the last stop or crawl the odometer cannot bridge, at
+        least ``slip_events``); one explaining ``slip_margin`` events more than the current
+        one replaces it [-].
 
     Examples
     --------
@@ -822,12 +835,15 @@ class MapMatcher(_DeadReckoner):
         accel_nominal_mps2: float = 1.0,
         skip_penalty: float = 6.0,
         slow_penalty: float = 7.0,
-        gate_m: float = 0.3,
-        gate_fraction: float = 0.03,
+        gate_m: float = 0.15,
+        gate_fraction: float = 0.01,
         relock_after: int = 4,
         buffer_events: int = 48,
         min_events: int = 8,
         lock_margin: int = 3,
+        slip_joints: int = 4,
+        slip_margin: int = 2,
+        slip_events: int = 5,
     ) -> None:
         if joint_positions_m is None or len(joint_positions_m) < 2:
             raise InputError("MapMatcher needs the joint map of the rail side (>= 2 joints)")
@@ -843,6 +859,9 @@ class MapMatcher(_DeadReckoner):
         self.buffer_events = buffer_events
         self.min_events = min_events
         self.lock_margin = lock_margin
+        self.slip_joints = slip_joints
+        self.slip_margin = slip_margin
+        self.slip_events = slip_events
         self._jp = jp
         self._ids = ids
         self._gate_max = 0.4 * float(np.min(np.diff(jp)))
@@ -908,6 +927,30 @@ class MapMatcher(_DeadReckoner):
             return float(offsets[best] + np.mean(self._jp[k][ok] - p[ok]))
         return None
 
+    def _check_alignment(self, st: np.ndarray) -> None:
+        """Move the anchor by whole map intervals when that explains the recent events
+        (since the last interval the odometer cannot be trusted over) clearly better: a slip
+        (an unseen stop taken for a missed joint, or the reverse) heals as soon as the
+        panel lengths tell."""
+        buf = self._state["buf"]
+        n = int(min(st[_NREL], self._state["n_buf"][0], self.buffer_events))
+        nb = int(min(self._state["n_buf"][0], self.buffer_events))
+        odo = buf[nb - n : nb]
+        base = st[_ANCHOR] + st[_SINCE] - st[_ODO]  # map position = base + odometer
+        j0 = int(st[_LAST_J]) if st[_LAST_J] >= 0 else self._nearest(st[_ANCHOR])
+        ks = np.arange(max(j0 - self.slip_joints, 0), min(j0 + self.slip_joints + 1, len(self._jp)))
+        shifts = self._jp[ks] - self._jp[j0]
+        pred = base + shifts[:, None] + odo[None, :]
+        idx = np.clip(np.searchsorted(self._jp, pred), 1, len(self._jp) - 1)
+        dist = np.minimum(np.abs(pred - self._jp[idx - 1]), np.abs(self._jp[idx] - pred))
+        gate = np.minimum(self.gate_m + self.gate_fraction * np.abs(odo - odo[-1]), self._gate_max)
+        score = (dist <= gate[None, :]).sum(axis=1)
+        cur = int(score[ks == j0][0])
+        best = int(np.argmax(score))
+        if score[best] - cur >= self.slip_margin:
+            st[_ANCHOR] += shifts[best]
+            st[_LAST_J] = float(ks[best]) if st[_LAST_J] >= 0 else -1.0
+
     def _decide(self, st: np.ndarray, direction: float, first: bool) -> tuple[float, int]:
         buf = self._state["buf"]
         nb = int(self._state["n_buf"][0])
@@ -917,6 +960,9 @@ class MapMatcher(_DeadReckoner):
         else:
             buf[nb] = st[_ODO]
         self._state["n_buf"][0] = nb + 1
+        st[_NREL] = st[_NREL] + 1.0 if st[_RELIABLE] == 1.0 else 1.0
+        if st[_LOCKED] == 1.0 and st[_NREL] >= self.slip_events:
+            self._check_alignment(st)
         if st[_LOCKED] == 0.0:
             off = self._acquire()
             if off is None:
