@@ -198,15 +198,15 @@ def fusion_row(sim: Any, ev: dict[str, np.ndarray] | None = None) -> dict[str, A
     }
 
 
-def service_legs(seed: int, km: float) -> tuple[tuple[float, float], ...]:
+def service_legs(seed: int, km: float, crawl: bool = True) -> tuple[tuple[float, float], ...]:
     """Seeded legs of a service run of at least ``km`` net forward: cruises of 300–1500 m at
-    30–100 km/h, one leg in four at a crawl (5–15 km/h, 20–60 m), one in five followed by
-    a shunt back (10–20 km/h, 20–60 m); a stop after every leg."""
+    30–100 km/h, one leg in four (``crawl``) at a crawl (5–15 km/h, 20–60 m), one in five
+    followed by a shunt back (10–20 km/h, 20–60 m); a stop after every leg."""
     rng = np.random.default_rng([seed, 41])
     legs: list[tuple[float, float]] = []
     net = 0.0
     while net < km * 1000:
-        if rng.random() < 0.25:
+        if rng.random() < 0.25 and crawl:
             legs.append((float(rng.uniform(5, 15)), float(rng.uniform(20, 60))))
         else:
             legs.append((float(rng.uniform(30, 100)), float(rng.uniform(300, 1500))))
@@ -219,9 +219,18 @@ def service_legs(seed: int, km: float) -> tuple[tuple[float, float], ...]:
 
 
 def line_runs(q: bool) -> dict[str, Any]:
-    """Position over a 15 km service run with stops, crawls and shunts back."""
+    """Position over a 15 km service run with stops, crawls and shunts back; and the same
+    without the crawls."""
+    return {
+        "service": line_run(q, crawl=True),
+        "service, no crawls": line_run(q, crawl=False),
+    }
+
+
+def line_run(q: bool, crawl: bool) -> dict[str, Any]:
+    """One service run (see :func:`service_legs`)."""
     km = 2.0 if q else 15.0
-    legs = service_legs(51, km)
+    legs = service_legs(51, km, crawl)
     sim = _sim(
         motion="legs",
         legs=legs,
@@ -247,7 +256,8 @@ def line_runs(q: bool) -> dict[str, Any]:
         "travelled_km": float(np.sum(np.abs(v)) / V.gap_sensor.sample_rate_hz / 1000),
         "duration_s": float(c["t"][-1]),
     }
-    print(json.dumps({"line": info}), flush=True)
+    tag = "line" if crawl else "line, no crawls"
+    print(json.dumps({tag: info}), flush=True)
     out: dict[str, Any] = {"run": info}
     for label, sp, ps, mp, known in (
         ("baseline panel", "pair", "panel", False, True),
@@ -258,10 +268,10 @@ def line_runs(q: bool) -> dict[str, Any]:
     ):
         row = position_row(sim, sp, ps, mp, known)
         out[label] = row
-        print(json.dumps({f"line/{label}": row}), flush=True)
+        print(json.dumps({f"{tag}/{label}": row}), flush=True)
     ev = _events(sim, "lsq", "map", with_map=True)
     out["fusion"] = fusion_row(sim, ev)
-    print(json.dumps({"line/fusion": out["fusion"]}), flush=True)
+    print(json.dumps({f"{tag}/fusion": out["fusion"]}), flush=True)
     return out
 
 

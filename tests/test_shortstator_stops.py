@@ -66,6 +66,12 @@ def shuttle():
     return _run(motion="shuttle", speed_kmh=15.0, distance_m=60.0)
 
 
+@pytest.fixture(scope="module")
+def stop_and_go_20():
+    # braking from 20 km/h to a stop between two joints: needs the stop model
+    return _run(motion="stop-and-go", speed_kmh=20.0, distance_m=60.0)
+
+
 # -- the interval model ------------------------------------------------------------------
 
 
@@ -126,7 +132,7 @@ def _errors(out, position):
     return np.abs(ev["position_m"] - m["truth_position_m"]), ev, m
 
 
-@pytest.mark.parametrize("run", ["stop_and_go", "shuttle"])
+@pytest.mark.parametrize("run", ["stop_and_go", "stop_and_go_20", "shuttle"])
 def test_map_matcher_through_stops_and_reversal_meets_goal(run, request):
     _sim, out = request.getfixturevalue(run)
     err, ev, m = _errors(out, "map")
@@ -149,6 +155,23 @@ def test_baseline_slips_a_panel_through_a_stop_at_a_crawl(stop_and_go):
     assert base.max() > 5.0
     err, _, _ = _errors(out, "map")
     assert err.max() < 0.01
+
+
+def test_map_matcher_heals_a_slip():
+    # a line of mostly 12 m panels, started one panel off: the first events all fit the
+    # wrong alignment; the first 9 or 6 m panels tell, and the matcher moves over
+    rng = np.random.default_rng(2)
+    lengths = rng.choice([12.0, 12.0, 12.0, 12.0, 9.0, 6.0], 60)
+    jp = np.cumsum(lengths)
+    t = (jp[5:] - jp[4] + 3.0) / 10.0
+    v = np.full(len(t), 10.0)
+    x0 = jp[4] - 3.0 + 12.0  # one panel too far
+    out = MapMatcher(joint_positions_m=tuple(jp), initial_position_m=x0).process(t, v)
+    truth = np.arange(5, 60)
+    assert np.any(out["map_joint"][:3] != truth[:3])  # it starts slipped
+    assert np.all(out["map_joint"][-30:] == truth[-30:])  # and heals
+    stuck = MapMatcher(joint_positions_m=tuple(jp), initial_position_m=x0, slip_margin=99)
+    assert np.any(stuck.process(t, v)["map_joint"][-30:] != truth[-30:])
 
 
 def _point_stream(sim, out, point):

@@ -111,7 +111,7 @@ _LAST_J, _LAST_DIR = 13, 14  # anchor joint (map index; snap: 0) and travel dire
 _N = 15  # events seen
 _P_T, _P_V, _P_OK = 16, 17, 18  # last event (time, raw speed) and 1 when its pre-state is saved
 _SHI = 19  # most distance since the anchor under the same assumption [m]
-_DIP = 20  # 1 when an interval since the anchor shows a slow-down (Interval.dip)
+_DIP = 20  # 1: an interval since the anchor shows a slow-down (Interval.dip); 0.5: braking
 _MATCHED, _P_M = 21, 22  # 1 when the event just decided / the last event was matched
 _A0 = 23  # acceleration from the left one event earlier [m/s²]
 _NREL = 24  # map: buffered events since the last interval the odometer cannot be trusted over
@@ -470,6 +470,7 @@ class _DeadReckoner(Stage):
         """Integrate one event, decide which joint it is; returns (position, map joint)."""
         st = self._state["st"]
         st[_MATCHED] = 0.0
+        a_start = float(st[_A]) if st[_N] else math.nan
         v, vk, iv = self._interval(st, t, v_raw, a2)
         # the acceleration at this event for the next interval (kept over a garbled passage's
         # events a few µs apart)
@@ -489,6 +490,9 @@ class _DeadReckoner(Stage):
         )
         if iv.dip:
             st[_DIP] = 1.0
+        elif iv.kind == REGULAR and np.isfinite(a_start) and a_start * vk < 0:
+            # it was braking at the interval's start: slowing down (to a stop) is no surprise
+            st[_DIP] = max(st[_DIP], 0.5)
         st[_ODO] += iv.distance_m
         direction = 1.0 if vk > 0 else -1.0 if vk < 0 else st[_LAST_DIR]
         if (
@@ -551,7 +555,7 @@ class _DeadReckoner(Stage):
         slow = (cand >= st[_ANCHOR] + st[_SLO] - gate_floor) & (
             cand <= st[_ANCHOR] + st[_SHI] + gate_floor
         )
-        pen = 0.0 if st[_DIP] == 1.0 else self.slow_penalty
+        pen = 0.0 if st[_DIP] == 1.0 else self.slow_penalty * (0.3 if st[_DIP] else 1.0)
         fit = np.minimum((miss / sigma) ** 2, np.where(slow, pen, np.inf))
         score = np.where(feasible, fit + self.skip_penalty * rank, np.inf)
         if prefer is not None:
