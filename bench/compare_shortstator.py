@@ -142,7 +142,12 @@ def fusion_row(sim: Any, ev: dict[str, np.ndarray] | None = None) -> dict[str, A
     t0 = time.perf_counter()
     f = TrainFusion(output_rate_hz=200.0, n_points=len(V.levitation_points), store_history=True)
     tr = f.process(
-        c["t"], ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"],
+        c["t"],
+        ev["t"],
+        ev["t_emit"],
+        ev["point"],
+        ev["position_m"],
+        ev["speed_mps"],
         ev["accel_mps2"],
     )
     cost = time.perf_counter() - t0
@@ -156,9 +161,13 @@ def fusion_row(sim: Any, ev: dict[str, np.ndarray] | None = None) -> dict[str, A
     rw = restart_windows(tt, c["t"], c["truth_speed_mps"], ev["t"], ev["t_emit"])
     et = np.sort(ev["t"])
     k = np.searchsorted(et, tt)
-    near = np.minimum(
-        np.abs(tt - et[np.clip(k - 1, 0, len(et) - 1)]), np.abs(et[np.clip(k, 0, len(et) - 1)] - tt)
-    ) <= 0.0101
+    near = (
+        np.minimum(
+            np.abs(tt - et[np.clip(k - 1, 0, len(et) - 1)]),
+            np.abs(et[np.clip(k, 0, len(et) - 1)] - tt),
+        )
+        <= 0.0101
+    )
     m = match_events(ev, c, sim.joints, V)
     ej = (ev["speed_mps"] - m["truth_speed_mps"]) * 3.6
     pe = tr["position_m"][ok] - xt
@@ -332,31 +341,35 @@ def speed_and_position(q: bool, parts: set[str]) -> dict[str, Any]:
         if q
         else (lambda kmh: 100.0 if kmh == 5 else 400.0)
     )
-    sims: dict[str, list[Any]] = {} if "speed" not in parts else {
-        "nominal": [
-            _sim(speed_kmh=k, distance_m=dist(k), points=pts, seed=k) for k in (5, 30, 60, 100)
-        ],
-        "hard": [
-            _sim(speed_kmh=k, distance_m=dist(k), points=pts, seed=k, **hard)
-            for k in (5, 30, 60, 100)
-        ],
-        "single_fault": [
-            _sim(
-                speed_kmh=k,
-                distance_m=60.0 if q else 150.0,
-                points=[1],
-                seed=10 * j + k,
-                faults=(ProbeFault(1, j, kind, 0.0),),
-            )
-            for k in (30, 100)
-            for j in (1, 2, 3, 4)
-            for kind in ("dead", "noisy")
-        ],
-        "reverse_stops": [
-            _sim(motion="reverse", speed_kmh=40.0, distance_m=150.0, points=pts, seed=3),
-            _sim(motion="stop-and-go", speed_kmh=60.0, distance_m=200.0, points=pts, seed=4),
-        ],
-    }
+    sims: dict[str, list[Any]] = (
+        {}
+        if "speed" not in parts
+        else {
+            "nominal": [
+                _sim(speed_kmh=k, distance_m=dist(k), points=pts, seed=k) for k in (5, 30, 60, 100)
+            ],
+            "hard": [
+                _sim(speed_kmh=k, distance_m=dist(k), points=pts, seed=k, **hard)
+                for k in (5, 30, 60, 100)
+            ],
+            "single_fault": [
+                _sim(
+                    speed_kmh=k,
+                    distance_m=60.0 if q else 150.0,
+                    points=[1],
+                    seed=10 * j + k,
+                    faults=(ProbeFault(1, j, kind, 0.0),),
+                )
+                for k in (30, 100)
+                for j in (1, 2, 3, 4)
+                for kind in ("dead", "noisy")
+            ],
+            "reverse_stops": [
+                _sim(motion="reverse", speed_kmh=40.0, distance_m=150.0, points=pts, seed=3),
+                _sim(motion="stop-and-go", speed_kmh=60.0, distance_m=200.0, points=pts, seed=4),
+            ],
+        }
+    )
     results: dict[str, Any] = {}
     if "speed" in parts:
         results["speed"] = speed_table(sims)

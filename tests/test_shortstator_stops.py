@@ -208,12 +208,14 @@ def test_contract_positioners_with_a_reversal(shuttle, data):
 
 
 def test_simulator_shuttle_and_legs_profiles():
-    t, v = speed_profile(ShortStatorScenario(motion="shuttle", speed_kmh=36.0, distance_m=40.0), 100.0)
+    _, v = speed_profile(
+        ShortStatorScenario(motion="shuttle", speed_kmh=36.0, distance_m=40.0), 100.0
+    )
     assert v[0] == pytest.approx(10.0) and v[-1] == pytest.approx(-10.0)
     assert np.any(v == 0.0)  # it stands between
     legs = ((36.0, 20.0), (-18.0, 10.0))
     sc = ShortStatorScenario(motion="legs", legs=legs, stand_s=1.0)
-    t, v = speed_profile(sc, 1000.0)
+    _, v = speed_profile(sc, 1000.0)
     assert v[0] == 0.0 and v.max() == pytest.approx(10.0) and v.min() == pytest.approx(-5.0)
     cruise = np.sum(np.abs(v) >= 10.0 - 1e-9) / 1000.0
     assert cruise == pytest.approx(2.0, abs=0.01)  # 20 m at 10 m/s
@@ -281,10 +283,12 @@ def test_fused_track_through_a_stop(fused_stops):
     assert np.percentile(np.abs(sve[rw]), 99) < 0.5
 
 
-@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=5, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(data=split_points(40, max_splits=4))
 def test_contract_fusion_with_history_chunked_equals_whole(fused_stops, data):
-    sim, ev, ins, _f, _tr = fused_stops
+    sim, _ev, ins, _f, _tr = fused_stops
     t = sim.recording.columns["t"]
     edges = [int(x / 40 * len(t)) for x in data]
     whole = TrainFusion(store_history=True)

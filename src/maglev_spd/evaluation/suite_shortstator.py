@@ -52,8 +52,8 @@ from maglev_spd.evaluation.shortstator import match_events
 
 __all__ = [
     "ALGORITHMS",
-    "FUSED_CHAIN",
     "CONDITIONS",
+    "FUSED_CHAIN",
     "MOTIONS",
     "SPEED_BANDS_KMH",
     "SUITES",
@@ -290,9 +290,7 @@ def _segments(v: np.ndarray) -> np.ndarray:
     return seg
 
 
-def _expected(
-    sim: Any, vehicle: VehicleConfig
-) -> tuple[list[tuple[int, int, int]], np.ndarray]:
+def _expected(sim: Any, vehicle: VehicleConfig) -> tuple[list[tuple[int, int, int]], np.ndarray]:
     """Crossings (point, joint, segment) of visible joints that probe 1 and the last probe
     both passed within one monotone segment of motion (a shuttle crosses a joint twice), and
     |true speed| [km/h] when probe 1 was over each."""
@@ -447,7 +445,11 @@ _AT_JOINT_S = 0.0101
 
 
 def restart_windows(
-    t: np.ndarray, truth_t: np.ndarray, truth_speed: np.ndarray, ev_t: np.ndarray, ev_t_emit: np.ndarray
+    t: np.ndarray,
+    truth_t: np.ndarray,
+    truth_speed: np.ndarray,
+    ev_t: np.ndarray,
+    ev_t_emit: np.ndarray,
 ) -> np.ndarray:
     """Samples ``t`` at which the train moves again after standing but no event about its
     motion since has been emitted: nothing can tell a causal filter the train restarted."""
@@ -474,10 +476,15 @@ def _score_fusion(
 
     f = TrainFusion(n_points=len(vehicle.levitation_points), store_history=True)
     tr = f.process(
-        c["t"], ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"],
+        c["t"],
+        ev["t"],
+        ev["t_emit"],
+        ev["point"],
+        ev["position_m"],
+        ev["speed_mps"],
         ev["accel_mps2"],
     )
-    step = max(int(round(f.output_rate_hz / _FUSION_SCORE_HZ)), 1)
+    step = max(round(f.output_rate_hz / _FUSION_SCORE_HZ), 1)
     grid = tr["t"][::step]
     sm = f.smoothed(grid)
     tt = np.asarray(c["t"], dtype=np.float64)

@@ -167,7 +167,9 @@ def _stop_time(x: np.ndarray, dt: float) -> float:  # pragma: no cover
 
 
 @njit(cache=True)
-def _predict_stopping(x: np.ndarray, p: np.ndarray, dt: float, q: float) -> None:  # pragma: no cover
+def _predict_stopping(
+    x: np.ndarray, p: np.ndarray, dt: float, q: float
+) -> None:  # pragma: no cover
     """Predict ``dt`` ahead, but a braking train stops, it does not reverse by itself: once
     the predicted speed reaches zero it stands there."""
     ts = _stop_time(x, dt)
@@ -577,9 +579,10 @@ class TrainFusion(Stage):
     Inputs: ``t`` (the block's sample times, the clock) [s], and the block's joint events
     ``ev_t`` [s], ``ev_t_emit`` [s], ``ev_point``, ``ev_position_m`` (train reference) [m],
     ``ev_speed_mps`` [m/s] (NaN allowed) and optionally ``ev_accel_mps2`` (the events'
-    ``accel_mps2``: where finite the speed is at probe 1, not at the centroid). Outputs the track :data:`TRACK_COLUMNS` on the grid
-    (NaN before the first event) and, per event, ``used`` (1 accepted, 2 rejected by the
-    gate, 3 point gated out, 0 not usable). Latency 0 samples.
+    ``accel_mps2``: where finite the speed is at probe 1, not at the centroid). Outputs the
+    track :data:`TRACK_COLUMNS` on the grid (NaN before the first event) and, per event,
+    ``used`` (1 accepted, 2 rejected by the gate, 3 point gated out, 0 not usable).
+    Latency 0 samples.
 
     Examples
     --------

@@ -76,7 +76,15 @@ import numpy as np
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["FIRST", "REGULAR", "STOP", "Interval", "MapMatcher", "SnapPositioner", "interval_distance"]
+__all__ = [
+    "FIRST",
+    "REGULAR",
+    "STOP",
+    "Interval",
+    "MapMatcher",
+    "SnapPositioner",
+    "interval_distance",
+]
 
 #: A speed that changed faster than this since the last event is implausible [m/s²] ...
 _MAX_ACCEL_MPS2 = 2.5
@@ -367,9 +375,7 @@ class _DeadReckoner(Stage):
         if lengths.ndim != 1 or len(lengths) == 0 or np.any(lengths <= 0):
             raise InputError(f"panel_lengths_m={panel_lengths_m!r} must be positive lengths [m]")
         if not 0.1 <= accel_nominal_mps2 <= _MAX_ACCEL_MPS2:
-            raise InputError(
-                f"{accel_nominal_mps2=} must lie in [0.1, {_MAX_ACCEL_MPS2}] m/s²"
-            )
+            raise InputError(f"{accel_nominal_mps2=} must lie in [0.1, {_MAX_ACCEL_MPS2}] m/s²")
         if skip_penalty < 0 or slow_penalty < 0:
             raise InputError(f"{skip_penalty=} and {slow_penalty=} must be >= 0")
         self.panel_lengths_m = tuple(float(x) for x in lengths)
@@ -563,7 +569,7 @@ class _DeadReckoner(Stage):
         best = int(np.argmin(score))
         if not np.isfinite(score[best]):
             return -1
-        if miss[best] <= max(3 * sigma, gate_floor) or slow[best] and rank[best] == 0:
+        if miss[best] <= max(3 * sigma, gate_floor) or (slow[best] and rank[best] == 0):
             return best
         return -1
 
