@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.shortstator import match_events
 from maglev_spd.evaluation.suite_shortstator import restart_windows
-from maglev_spd.shortstator.fusion import TrainFusion, rts_smooth
+from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion, rts_smooth
 from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.position_map import (
     FIRST,
@@ -399,3 +399,32 @@ def test_rts_smoother_equals_batch_least_squares():
 def test_smoothing_needs_history():
     with pytest.raises(Exception, match="store_history"):
         TrainFusion().smoothed(np.zeros(3))
+
+
+def test_cli_fuse_filter_and_smoother(tmp_path):
+    from maglev_spd.cli import main
+    from maglev_spd.recording import read_table
+
+    rec = tmp_path / "rec.parquet"
+    main(
+        [
+            "simulate", "shortstator", "-o", str(rec), "--motion", "shuttle",
+            "--speed-kmh", "20", "--distance-m", "40", "--points", "1,2,11,12",
+            "--line-length-m", "400",
+        ]
+    )  # fmt: skip
+    tracks = {}
+    for name, extra in (("filter", []), ("smooth", ["--smooth"])):
+        out = tmp_path / f"{name}.parquet"
+        joints = str(tmp_path / "joints.parquet")
+        main(["fuse", str(rec), "-o", str(out), "--joint-map", joints, *extra])
+        tracks[name] = read_table(out)[0]
+    truth = read_table(rec)[0]
+    errs = {}
+    for name, tr in tracks.items():
+        assert list(tr) == list(TRACK_COLUMNS)
+        ok = np.isfinite(tr["position_m"])
+        xt = np.interp(tr["t"][ok], truth["t"], truth["truth_position_m"])
+        errs[name] = np.percentile(np.abs(tr["position_m"][ok] - xt), 99)
+    np.testing.assert_array_equal(tracks["filter"]["t"], tracks["smooth"]["t"])
+    assert errs["smooth"] < errs["filter"] and errs["smooth"] < GOAL_TRACK_POSITION_M

@@ -243,8 +243,11 @@ def interval_distance(
     --------
     >>> # braking at 1 m/s² from 3 m/s, 2 s standing, starting at 1 m/s² to 2 m/s
     >>> iv = interval_distance(7.0, 3.0, -1.0, 2.0, 1.0)
-    >>> round(iv.distance_m, 6), iv.kind == STOP, round(iv.stop_m, 6)
-    (6.5, True, 4.5)
+    >>> round(iv.distance_m, 6), iv.kind == STOP
+    (6.5, True)
+    >>> # where it stood, as early as braking at up to 1.5 m/s² allows (4.5 m at 1 m/s²)
+    >>> round(iv.stop_m, 6)
+    3.0
     >>> # cruising at 5 m/s, then braking at 1 m/s² from 2 s into the interval
     >>> round(interval_distance(4.0, 5.0, 0.0, 3.0, -1.0).distance_m, 6)
     18.0
@@ -991,7 +994,8 @@ class MapMatcher(_DeadReckoner):
         # the anchor itself is not crossed twice in the same direction
         idx = idx[~((idx == st[_LAST_J]) & (direction == st[_LAST_DIR]))]
         cand = self._jp[idx]
-        rank = self._ranks(st, cand, direction)
+        # joints skipped since the last joint matched (none matched yet: nothing to count)
+        rank = self._ranks(st, cand, direction) if st[_LAST_J] >= 0 else np.zeros(len(cand))
         i = self._choose(st, cand, rank, floor, self._gate_max)
         if i >= 0:
             j = int(idx[i])
