@@ -6,10 +6,15 @@ Both stages have the interface of :class:`~maglev_spd.shortstator.position.Panel
 inputs ``t`` [s] and ``speed_mps`` [m/s] of one point's joint events, outputs ``position_m``
 (train reference) [m] and ``map_joint``. Both dead-reckon from an *anchor*, the last joint
 they trust, and decide at every event which joint it is by *position gating*: the distance
-since the anchor is an estimate with a standard deviation and hard kinematic bounds, and the
-event is given the candidate joint that is feasible (within the bounds) and most likely
-(nearest in standard deviations, with a penalty for every joint it would skip). An event
-with no candidate is spurious and never moves the anchor.
+since the anchor is an estimate with a standard deviation, hard kinematic bounds and a
+*slow-down range* (where the train would be had it slowed or stood where no joint saw it),
+and the event is given the feasible candidate joint with the least
+``min((miss/σ)², slow penalty if in the slow-down range) + skip_penalty · (joints skipped)``
+— within ``3σ`` (at least a gate floor) or, when a slow-down explains it, if it skips none.
+Joints are counted from where the train last was at a joint or stood, so after a reversal
+the next joint is the one just crossed. An event with no candidate is spurious and never
+moves the anchor; a second event within 0.5 m after a joint in the same direction is that
+joint's garbled passage.
 
 The distance of one inter-joint interval ``[t₁, t₂]`` with speeds ``v₁, v₂`` comes from a
 *two-line* speed model (:func:`interval_distance`): the speed leaves ``t₁`` along
@@ -22,25 +27,26 @@ inside the interval this is exact; with constant acceleration it is the trapezoi
 ``½(v₁ + v₂)(t₂ − t₁)`` of paper B. ``a₂`` is not known when the event is emitted, so:
 
 * **causally** an interval is the trapezoid, unless the train was braking at ``t₁`` and the
-  braking line reaches zero before ``t₂`` (*stop*: braking distance ``v₁²/2|a₁|`` plus a
-  restart ``v₂²/2a`` at an assumed ``a = max(accel_nominal_mps2, |v₂|/(time since the
-  stop))``), or the interval is longer than any two panels at its speeds (*overdue*: the
-  train slowed or stood at an unknown time; only the bounds are known);
+  braking line reaches zero before ``t₂`` (*stop*: braking distance ``v₁²/2a_b`` —
+  ``a_b = |a₁|`` when braking was steady, else at least ``accel_nominal_mps2`` since ``a₁``
+  then understates it — plus a restart ``v₂²/2a`` at an assumed
+  ``a = max(accel_nominal_mps2, |v₂|/(time since the stop))``); an event without speed
+  follows the last acceleration down to standstill;
 * **one event later** the slope of the next interval gives ``a₂`` and the previous event is
   decided again from the state saved before it (its own output is not changed, but the
-  anchor is): a stop's restart distance and a kink at low speed (cruise → brake) are then
-  measured instead of assumed.
+  anchor is; a joint it found stays found): a stop's restart rate and a kink at low speed
+  (cruise → brake) are then measured instead of assumed.
 
-The per-interval standard deviation grows with the unexplained acceleration change (a kink
-of ``Δa`` inside an interval of ``Δt`` moves the distance by up to ``Δa·Δt²/8``) and with the
-range of restart accelerations after a stop; it is summed since the anchor.
+The per-interval standard deviation grows with the acceleration the end speeds do not
+explain (a kink of ``Δa`` inside an interval of ``Δt`` moves the distance by up to
+``Δa·Δt²/8``) and with the range of braking and restart rates around a stop; it is summed
+since the anchor.
 
 * :class:`SnapPositioner` (no map): the candidates are the joints it has crossed (kept, so a
   reversal crosses them again exactly) and, ahead of the farthest one, that joint plus a sum
-  of one to ``max_panels`` standard panel lengths (a missed joint = two panels). A joint far
-  from every candidate is spurious: it gets the dead-reckoned position and the anchor stays.
-  An interval longer than every sum re-anchors at the dead-reckoned position (a non-standard
-  panel).
+  of one to ``max_panels`` standard panel lengths (a missed joint = two panels). An interval
+  longer than every sum, even slowed down, re-anchors at the dead-reckoned position (a
+  non-standard panel).
 * :class:`MapMatcher` (joint map of this rail side): the candidates are the map's joints; a
   missed joint needs nothing. When the start is unknown (``initial_position_m=None``), or
   after ``relock_after`` consecutive unmatched events, the matcher *acquires*: it keeps the
@@ -48,7 +54,9 @@ range of restart accelerations after a stop; it is summed since the anchor.
   alignment of one of them with one map joint, scoring the events that land within the gate
   of a map joint (robust to spurious and missed joints); it locks once the best alignment
   beats the runner-up by ``lock_margin`` events. Until locked, events have
-  ``position_m = NaN``.
+  ``position_m = NaN``. Once locked, a slip by whole map intervals (an unseen stop taken for
+  a missed joint, or the reverse) heals: nearby alignments are scored the same way on the
+  events since the last stop or crawl, and a clearly better one replaces the current one.
 
 Examples
 --------
@@ -183,7 +191,8 @@ class Interval(NamedTuple):
     hi_m: float
     #: ``REGULAR``, ``STOP`` or ``FIRST``
     kind: int
-    #: where the train stood, from the first event [m] (NaN: no stop in the model)
+    #: where the train stood, from the first event, as early as plausible (the joints after
+    #: it are counted from there) [m] (NaN: no stop in the model)
     stop_m: float
     #: acceleration at the second event from this interval alone (its chord; NaN: unknown,
     #: e.g. after a stop) [m/s²]
@@ -537,7 +546,6 @@ class _DeadReckoner(Stage):
         cand: np.ndarray,
         rank: np.ndarray,
         gate_floor: float,
-        gate_max: float,
         prefer: np.ndarray | None = None,
     ) -> int:
         """Index into ``cand`` (absolute probe-1 positions [m]) of the joint this event is,
@@ -547,9 +555,9 @@ class _DeadReckoner(Stage):
         score is ``min((miss / σ)², slow_penalty if within the slow-down range) +
         skip_penalty · rank (+ prefer)``: either the dead reckoning explains it, or the
         train slowed or stood where no joint saw it (:data:`_SLO`, :data:`_SHI`), which is
-        as unlikely as a ``√slow_penalty``-σ miss. The best is accepted within the gate
-        ``clip(3σ, gate_floor, gate_max)``, or when slowing down explains it and it skips
-        no joint.
+        as unlikely as a ``√slow_penalty``-σ miss (less after braking, none after a dip).
+        The best is accepted within ``max(3σ, gate_floor)``, or when slowing down explains
+        it and it skips no joint.
         """
         if len(cand) == 0:
             return -1
@@ -729,9 +737,6 @@ class SnapPositioner(_DeadReckoner):
         order = {round(x, 9): length_penalty * min(i, 1) for i, x in enumerate(panel_lengths_m)}
         self._length_order = np.array([order.get(round(x, 9), 0.0) for x in self.candidates_m])
         self._length_order.setflags(write=False)
-        gaps = np.diff(self.candidates_m)
-        self._gate_max = 0.45 * float(gaps.min()) if len(gaps) else 0.45 * self.candidates_m[0]
-        self._gate_max = max(self._gate_max, snap_tol_m)
         self._d_max = float(self.candidates_m[-1]) + snap_tol_m
         super().__init__(
             panel_lengths_m,
@@ -785,7 +790,7 @@ class SnapPositioner(_DeadReckoner):
         same = (np.abs(cand - st[_ANCHOR]) < 1e-6) & (direction == st[_LAST_DIR])
         cand = cand[~same]
         rank = rank[~same]
-        i = self._choose(st, cand, rank, self.snap_tol_m, self._gate_max, self._prefer[~same])
+        i = self._choose(st, cand, rank, self.snap_tol_m, self._prefer[~same])
         if i >= 0:
             x = float(cand[i])
             self._anchor_at(st, x, 0.0, direction)
@@ -816,8 +821,8 @@ class MapMatcher(_DeadReckoner):
         As for :class:`SnapPositioner`.
     gate_m, gate_fraction
         Smallest gate: an event matches a map joint within ``gate_m + gate_fraction·|distance
-        since the last matched joint|`` [m] (or 3σ of that distance when larger), at most
-        0.4 × the smallest map interval.
+        since the last matched joint|`` [m] (at most 0.4 × the smallest map interval), or
+        within 3σ of that distance when larger.
     relock_after
         Consecutive unmatched events after which the matcher re-acquires [-].
     buffer_events, min_events, lock_margin
@@ -996,7 +1001,7 @@ class MapMatcher(_DeadReckoner):
         cand = self._jp[idx]
         # joints skipped since the last joint matched (none matched yet: nothing to count)
         rank = self._ranks(st, cand, direction) if st[_LAST_J] >= 0 else np.zeros(len(cand))
-        i = self._choose(st, cand, rank, floor, self._gate_max)
+        i = self._choose(st, cand, rank, floor)
         if i >= 0:
             j = int(idx[i])
             self._anchor_at(st, float(self._jp[j]), float(j), direction)
