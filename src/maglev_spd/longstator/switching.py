@@ -206,7 +206,8 @@ _DETECTOR_CODES = {
 _INT64_MIN = np.iinfo(np.int64).min
 _TWO_63 = 2.0**63
 _N_ST = 14  # int64 state of _switch_kernel
-_N_SENSOR_INT = 6  # converter [started, last raw count, unwrapped count, outlier run], SWT count, NLMS filled
+# converter [started, last raw count, unwrapped count, outlier run], SWT count, NLMS filled
+_N_SENSOR_INT = 6
 
 
 @njit(cache=True)
