@@ -125,9 +125,33 @@ def test_shortstator_log_round_trip_equals_batch(short_rec, tmp_path):
     assert proc.counters.frames_lost == 0
 
 
+def _warm_up(long_rec, codec, db) -> None:
+    """One short round trip first, so no numba compile runs while frames are sent flat out.
+
+    The sender stamps frames with the wall clock; a compile holding the GIL for longer than
+    the assembler's ``reanchor_s`` (0.2 s) stalls the sender thread, and the gap in the
+    timestamps reads as a bus silence (a fresh clone's cold cache under ``-n 2`` did this
+    once: 3008 samples for 3001).
+    """
+    channel = f"warm-{time.monotonic_ns()}"
+    with open_bus(f"virtual:{channel}") as rx, open_bus(f"virtual:{channel}") as tx:
+        frames = list(recording_frames(long_rec.columns, codec))[:400]
+        send_paced(tx, iter(frames), 0.0)
+        run_bus(
+            rx,
+            LiveProcessor(codec, V, L),
+            encoder=ResultEncoder(db),
+            out_bus=rx,
+            idle_exit_s=0.3,
+            duration_s=10,
+        )
+
+
 def test_virtual_bus_round_trip_and_result_frames(long_rec):
     codec = FrameCodec.for_longstator()
     db = load_database()
+    ref = batch_switch(codec.quantize(long_rec.columns))
+    _warm_up(long_rec, codec, db)
     channel = f"test-{time.monotonic_ns()}"
     with (
         open_bus(f"virtual:{channel}") as rx,
@@ -149,7 +173,6 @@ def test_virtual_bus_round_trip_and_result_frames(long_rec):
             if msg.arbitration_id == db.get_message_by_name("SwitchResult").frame_id:
                 results.append(db.decode_message(msg.arbitration_id, msg.data))
             msg = listener.recv(timeout=0)
-    ref = batch_switch(codec.quantize(long_rec.columns))
     for k in RESULT_KEYS:
         np.testing.assert_array_equal(out[k], ref[k], err_msg=k)
     assert proc.counters.frames_lost == 0
