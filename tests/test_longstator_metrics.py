@@ -1,0 +1,52 @@
+"""The switching metrics that judge voting against a healthy sensor: the max error without
+alarm and the healthy-sensor floor (evaluation/longstator.py)."""
+
+import numpy as np
+
+from maglev_spd.evaluation.longstator import evaluate_switching
+
+from signals import split
+
+
+def _case():
+    n = 400
+    true = 60.0 * 1000 + 1.0 * np.arange(n)
+    p_true, c_true = split(true)
+    s1 = true + 0.3  # sensor 1: 0.3° off everywhere ...
+    s1[100] += 9.0  # ... an EMI hit (excluded from the floor)
+    s1[200:260] -= 25.0  # ... and a gap zone (excluded)
+    s2 = true - 180.0 - 0.8  # sensor 2: 0.8° off
+    p1, n1 = split(s1)
+    p2, n2 = split(s2)
+    valid1 = np.ones(n, bool)
+    valid1[200:260] = False
+    emi1 = np.zeros(n, bool)
+    emi1[100] = True
+    rec = {
+        "s1_phase": p1, "s1_count": n1, "s2_phase": p2, "s2_count": n2,
+        "truth_count": c_true, "truth_phase_deg": p_true,
+        "truth_s1_valid": valid1, "truth_s2_valid": np.ones(n, bool),
+        "truth_s1_emi": emi1, "truth_s2_emi": np.zeros(n, bool),
+    }  # fmt: skip
+    out_r = true.copy()
+    out_r[50] += 2.5  # unflagged error
+    out_r[300] += 40.0  # a larger one, under alarm
+    alarm = np.zeros(n, bool)
+    alarm[300] = True
+    output = {"phase_unwrapped_deg": out_r, "active": np.ones(n, np.int8), "alarm": alarm}
+    events = {"index": np.zeros(0, np.int64), "kind": np.zeros(0, np.int8)}
+    return output, events, rec
+
+
+def test_unflagged_error_and_healthy_floor() -> None:
+    output, events, rec = _case()
+    m = evaluate_switching(output, events, rec)
+    np.testing.assert_allclose(m.max_phase_error_deg, 40.0, atol=1e-9)
+    np.testing.assert_allclose(m.max_unflagged_error_deg, 2.5, atol=1e-9)
+    np.testing.assert_allclose(m.healthy_floor_deg, 0.8, atol=1e-9)
+
+
+def test_floor_counts_emi_when_the_recording_has_no_emi_truth() -> None:
+    output, events, rec = _case()
+    del rec["truth_s1_emi"], rec["truth_s2_emi"]
+    np.testing.assert_allclose(evaluate_switching(output, events, rec).healthy_floor_deg, 9.3)
