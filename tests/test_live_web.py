@@ -118,7 +118,18 @@ def test_server_binds_loopback_and_serves_static():
         assert len(js) > 10000
 
 
+def warm_up_shortstator(points: tuple[int, ...] = (1, 2)) -> None:
+    """Process a few frames once, so no numba compile (seconds on a cold cache under
+    ``-n 2``) delays the timed part: the bus would go quiet before "receiving" shows."""
+    codec = FrameCodec.for_shortstator(points)
+    channel = f"warm-{time.monotonic_ns()}"
+    with open_bus(f"virtual:{channel}") as rx, open_bus(f"virtual:{channel}") as tx:
+        send_constant(tx, codec, (8.0, 8.0, 8.0, 8.0), 0, 100)
+        run_bus(rx, LiveProcessor(codec, V, L), idle_exit_s=0.3, duration_s=20)
+
+
 def test_page_shows_bus_values_within_latency_in_two_tabs_and_survives_quiet():
+    warm_up_shortstator()
     with browser() as b, live_stack("shortstator") as (server, tx, codec, _proc):
         tabs = [b.new_page(), b.new_page()]
         for tab in tabs:
