@@ -293,3 +293,50 @@ def test_joint_event_with_a_lost_frame_is_flagged(short_rec):
     assert all("input frames missing" in s for s in ev["status"][sel])
     clean = ev["point"] == 2
     assert not any(int(c) & 16 for c in ev["status_code"][clean])
+
+
+def _restamped(long_rec, codec, stamp):
+    """The recording's frames with ``frame.timestamp = stamp(sample index)``."""
+    frames = []
+    for k, (_, f) in enumerate(recording_frames(long_rec.columns, codec)):
+        f.timestamp = stamp(k // 2)
+        frames.append(f)
+    return frames
+
+
+def test_sender_stall_in_a_flat_out_stream_is_placed_by_the_counter(long_rec):
+    """Frames sent as fast as possible (1 µs apart) with the sender stalled 0.3 s (longer
+    than ``reanchor_s``) at sample 1000: the timestamps do not run on the sample clock, so
+    the stall is not a bus silence; every sample lands where it was, as in batch."""
+    codec = FrameCodec.for_longstator()
+    frames = _restamped(long_rec, codec, lambda k: 1e-6 * k + (0.3 if k >= 1000 else 0.0))
+    proc = LiveProcessor(codec, V, L)
+    out = run_log(frames, proc).samples
+    c = proc.counters
+    assert (c.sender_stalls, c.clock_conflicts, c.resyncs, c.frames_lost) == (1, 0, 0, 0)
+    assert len(out["t"]) == len(long_rec)
+    np.testing.assert_allclose(out["t"], long_rec.columns["t"], rtol=0, atol=1e-9)
+    ref = batch_switch(codec.quantize(long_rec.columns))
+    for k in RESULT_KEYS:
+        np.testing.assert_array_equal(out[k], ref[k], err_msg=k)
+
+
+def test_counter_contradicting_the_clock_restarts_flagged_not_shifted(long_rec):
+    """A real-time stream whose sender stalls 0.3 s at sample 1000 and then continues its
+    counter (a paced replay that fell behind): the clock says 600 samples passed, the
+    counter says 1. The frame is placed by the counter and the stages restart there,
+    flagged, instead of shifting the rest of the run by whole counter cycles."""
+    codec = FrameCodec.for_longstator()
+    period = V.longstator.sample_period_s
+    frames = _restamped(long_rec, codec, lambda k: period * k + (0.3 if k >= 1000 else 0.0))
+    proc = LiveProcessor(codec, V, L)
+    out = run_log(frames, proc).samples
+    c = proc.counters
+    assert (c.sender_stalls, c.clock_conflicts, c.resyncs, c.frames_lost) == (0, 1, 1, 0)
+    assert len(out["t"]) == len(long_rec)
+    np.testing.assert_allclose(out["t"], long_rec.columns["t"], rtol=0, atol=1e-9)
+    assert np.flatnonzero(out["resync"]).tolist() == [1000]
+    ref = batch_switch(codec.quantize(long_rec.columns))
+    np.testing.assert_array_equal(out["count"][:1000], ref["count"][:1000])
+    # the restarted switcher refers its count to sensor 1's firmware counter, as batch does
+    np.testing.assert_array_equal(out["count"][1000:], ref["count"][1000:])

@@ -211,7 +211,8 @@ def live(
         f"samples {c.samples_processed}, frames {c.frames_received}, lost "
         f"{c.frames_lost}, reordered {c.frames_reordered}, late {c.frames_late}, "
         f"duplicate {c.frames_duplicate}, filled samples {c.samples_filled}, "
-        f"resyncs {c.resyncs}"
+        f"resyncs {c.resyncs}, sender stalls {c.sender_stalls}, "
+        f"clock conflicts {c.clock_conflicts}"
     )
     if out is not None:
         from maglev_spd.recording import write_table

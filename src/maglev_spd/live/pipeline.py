@@ -30,6 +30,12 @@ Rules (all counted in :class:`LiveCounters`):
   dropped; after the whole bus was silent for ``reanchor_s`` the timestamp places the next
   frame (a silence between half a cycle and ``reanchor_s`` is the one case the 8-bit
   counter cannot place: it shows as lost frames, loud, not as a silent shift);
+- timestamps place a frame after a silence only while they run on the sample clock: frames
+  sent faster than real time (a log replayed flat out) are placed by the counter alone, a
+  silence then being a stalled sender (*sender_stalls*); and where the frame's counter
+  contradicts the timestamp's sample estimate by more than ``16 + 1 %`` of the samples
+  elapsed, the counter places it and the stages restart there, flagged (*clock_conflicts*,
+  a resync) — a loud restart rather than a silent shift by whole counter cycles;
 - a hole longer than ``max_fill_s`` is not filled: the stages restart after it (*resync*,
   status bit 32) — the long-stator count stays absolute, the short-stator position is
   extrapolated from the last event and flagged.
@@ -37,6 +43,7 @@ Rules (all counted in :class:`LiveCounters`):
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -51,6 +58,17 @@ __all__ = ["LiveCounters", "LiveProcessor", "LiveResult", "SampleAssembler", "st
 
 STATUS_INPUT_MISSING = 16
 STATUS_RESYNC = 32
+# A stream whose timestamps advance at least this fast against the sample clock runs on
+# it [-] (a live sensor: 1; a slow, loaded sender: above 1, its silences still checked
+# against the counter; a log sent flat out: far below).
+_MIN_TIME_RATE = 0.5
+_SPAN_SAMPLES = 16
+
+
+def _wrap(d: int) -> int:
+    """A counter difference folded into [-128, 128)."""
+    d %= SEQ_MODULUS
+    return d - SEQ_MODULUS if d >= SEQ_MODULUS // 2 else d
 
 
 def status_code(status: str) -> int:
@@ -75,6 +93,8 @@ class LiveCounters:
     samples_processed: int = 0
     samples_filled: int = 0
     resyncs: int = 0
+    sender_stalls: int = 0
+    clock_conflicts: int = 0
 
     def as_dict(self) -> dict[str, int]:
         """Plain dict (for JSON and the display)."""
@@ -139,6 +159,12 @@ class SampleAssembler:
         self._pending: dict[int, list[Any]] = {}
         self.k_next: int | None = None
         self.anchor_ts: float | None = None
+        # Timestamp spans of the last 32 stretches of _SPAN_SAMPLES samples: their median,
+        # over the sample period, is the stream's speed against real time (robust to frames
+        # delivered in bursts and to a stall or two).
+        self._spans: deque[float] = deque(maxlen=32)
+        self._span_mark: tuple[int, float] | None = None
+        self._resync_at: set[int] = set()
         self._last_values = np.zeros((len(self.sources), n_values))
         self._have_last = np.zeros(len(self.sources), bool)
         self.last_frame_ts = 0.0
@@ -147,20 +173,51 @@ class SampleAssembler:
         """``t_anchor + k·T_s`` [s]."""
         return float(self.anchor_ts or 0.0) + np.asarray(k) * self.sample_period_s
 
-    def _unwrap(self, seq: int, ts: float) -> int:
+    def _unwrap(self, seq: int, ts: float) -> tuple[int, bool]:
+        """Unwrapped sample index of a frame, and whether its timestamp placed it."""
         # Relative to the newest sample of *any* source: all sources send sample k at about
         # the same time, so a source that lost a long run of frames still lands right.
         assert self._k_max is not None
-        est = self._k_max
+        k_counter = self._k_max + _wrap(seq - self._k_max)
         dt = ts - self._ts_max
-        if dt > self.reanchor_s:
-            # The whole bus was silent: the clock says how many samples passed (the 8-bit
-            # counter alone cannot tell a silence longer than half its cycle).
-            est += round(dt / self.sample_period_s)
-        d = (seq - est) % SEQ_MODULUS
-        if d >= SEQ_MODULUS // 2:
-            d -= SEQ_MODULUS
-        return est + d
+        if dt <= self.reanchor_s:
+            return k_counter, False
+        if not self._on_sample_clock():
+            # Frames arrive faster than the sensor samples them: the timestamps do
+            # not measure the sample clock, and the silence is the sender's, not the bus's.
+            self.counters.sender_stalls += 1
+            return k_counter, False
+        # The whole bus was silent: the clock says how many samples passed (the 8-bit
+        # counter alone cannot tell a silence longer than half its cycle).
+        elapsed = round(dt / self.sample_period_s)
+        est = self._k_max + elapsed
+        d = _wrap(seq - est)
+        if abs(d) > 16 + 0.01 * elapsed:
+            # The counter contradicts the clock (a stalled, delayed sender; or timestamps
+            # far off): place by the counter, and restart the stages there, flagged.
+            self.counters.clock_conflicts += 1
+            self._resync_at.add(k_counter)
+            return k_counter, False
+        return est + d, True
+
+    def time_rate(self) -> float | None:
+        """Median timestamp span per sample over the sample period (1 for a live sensor,
+        below 1 for frames sent faster than real time); None before 4 spans were seen."""
+        if len(self._spans) < 4:
+            return None
+        return float(np.median(self._spans)) / self.sample_period_s
+
+    def _on_sample_clock(self) -> bool:
+        rate = self.time_rate()
+        return rate is None or rate >= _MIN_TIME_RATE
+
+    def _note_span(self, k: int, ts: float) -> None:
+        mark = self._span_mark
+        if mark is None:
+            self._span_mark = (k, ts)
+        elif k - mark[0] >= _SPAN_SAMPLES:
+            self._spans.append((ts - mark[1]) / (k - mark[0]))
+            self._span_mark = (k, ts)
 
     def add(self, source: int, seq: int, status: int, values: Sequence[float], ts: float) -> None:
         """Take one decoded frame (``ts`` = its timestamp [s])."""
@@ -177,14 +234,20 @@ class SampleAssembler:
             self.anchor_ts = ts - k * self.sample_period_s
         else:
             k_before = self._k_max
-            k = self._unwrap(seq, ts)
-            if ts - self._ts_max > self.reanchor_s:
+            k, by_time = self._unwrap(seq, ts)
+            if by_time:
                 self._silence = (k_before, k)
-            if k > self._k_max + 32 and ts < self._ts_max + 0.5 * (k - self._k_max) * (
-                self.sample_period_s
+                self._span_mark = None  # a span across the silence measures nothing
+            elif ts - self._ts_max > self.reanchor_s:
+                self._span_mark = None
+            if (
+                k > self._k_max + 32
+                and ts < self._ts_max + 0.5 * (k - self._k_max) * self.sample_period_s
+                and self._on_sample_clock()
             ):
                 # Claims to be far ahead but its timestamp is not: a frame late by more
-                # than half a counter cycle (aliased); drop it rather than jump.
+                # than half a counter cycle (aliased); drop it rather than jump. (Frames
+                # sent faster than real time have no such timestamps to tell.)
                 c.frames_late += 1
                 return
         last = self._k_last.get(source)
@@ -213,6 +276,7 @@ class SampleAssembler:
         if k > self._k_max:
             self._k_max = k
             self._ts_max = ts
+            self._note_span(k, ts)
         elif k == self._k_max:
             self._ts_max = max(self._ts_max, ts)
         slot = self._pending.setdefault(k, [None] * len(self.sources))
@@ -242,12 +306,20 @@ class SampleAssembler:
         """
         resync = False
         assert self.k_next is not None or k_end == 0
+        if self.k_next is not None and self._resync_at:
+            if self.k_next in self._resync_at:
+                self._resync_at.discard(self.k_next)
+                resync = True
+                self.counters.resyncs += 1
+            # A restart mark ends the samples taken before it.
+            k_end = min([k_end] + [m for m in self._resync_at if m > self.k_next])
+            self._resync_at = {m for m in self._resync_at if m >= self.k_next}
         if self.k_next is None or k_end <= self.k_next:
             return (
                 np.zeros(0, np.int64),
                 np.zeros((0, len(self.sources), self.n_values)),
                 np.zeros((0, len(self.sources)), bool),
-                False,
+                resync,
             )
         if self.k_next not in self._pending:
             later = [k for k in self._pending if k >= self.k_next]

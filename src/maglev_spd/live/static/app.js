@@ -76,7 +76,8 @@ function showState(s) {
   const c = s.counters || {};
   $("counters").textContent = `frames ${c.frames_received ?? 0} · lost ${c.frames_lost ?? 0} · ` +
     `reordered ${c.frames_reordered ?? 0} · late ${c.frames_late ?? 0} · filled samples ` +
-    `${c.samples_filled ?? 0} · resyncs ${c.resyncs ?? 0}`;
+    `${c.samples_filled ?? 0} · resyncs ${c.resyncs ?? 0} · sender stalls ` +
+    `${c.sender_stalls ?? 0} · clock conflicts ${c.clock_conflicts ?? 0}`;
 }
 
 function showLong(l) {
