@@ -141,3 +141,19 @@ def test_small_emi_on_lone_sensor_is_held_on_local_prediction() -> None:
     assert out["flag2"][800] and out["active"][800] == 1
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
     assert not out["alarm"].any()
+
+
+@pytest.mark.parametrize("hit", [30, 49])
+def test_common_mode_emi_before_the_track_has_learnt_the_speed_is_held(hit: int) -> None:
+    """Both sensors thrown 18° for two samples while the slow track is still learning the
+    speed (its first 50 agreeing samples; also after the two sensors overrule it), so its
+    gate is open: the local α-β predictor (warm after 20) holds the output, and the held
+    hit is not fed to the track (at sample 49 it would end the warm-up on the hit and
+    coast 18° off)."""
+    true = 60.0 * 500 + 1.2 * np.arange(600)
+    p1, n1, p2, n2 = _noisy(true, seed=9, sigma=0.2)
+    for p in (p1, p2):
+        p[hit : hit + 2] = np.mod(p[hit : hit + 2] + 18.0, 60.0)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.5
+    assert not out["alarm"].any()

@@ -86,6 +86,7 @@ _SAME_GAP_NEAR_DEG = 20.0  # ... and not more than this before its recorded zone
 _ONSET_SAMPLES = 24  # close agreement this long marks "before a zone"
 _READMIT_TRAVEL_DEG = 5.0  # re-admission after a gap zone needs this much travel (~7 mm)
 _SPIKE_HOLD = 2  # samples a lone sensor's jump may be held on the local prediction
+_LOCAL_WARMUP_SAMPLES = 20  # the local α-β predictor settles on a ramp in about 10
 _LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of the output
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
 
@@ -123,7 +124,9 @@ def _vote_kernel(
     index of the first of them, [17] run of close agreement (below ``tol_min``), [18] the
     two sensors have agreed at least once (before that, a disagreement is an alarm), [19]
     samples the lone sensor has been held on the local prediction, [20] index of the last
-    agreeing sample (its disagreement is ``sf[16]``).
+    agreeing sample (its disagreement is ``sf[16]``), [21] samples the local predictor has
+    followed the output (its spike test needs ``_LOCAL_WARMUP_SAMPLES``; unlike [15] it is
+    not reset when the two sensors overrule the track).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -243,14 +246,18 @@ def _vote_kernel(
             # the local prediction for at most _SPIKE_HOLD samples.
             lp = sf[13] + sf[14]
             spike_tol = max(k_sigma * np.sqrt(sf[15]), tol_min)
+            held = False
             if (
                 (agree or st[4] + st[5] == 1)
                 and chosen == active  # not across a switch or a hand-over
-                and st[15] >= _WARMUP_SAMPLES
+                # its own warm-up, not the track's: the track re-learns the speed after
+                # the sensors overruled it, and an EMI hit in those samples must be held
+                and st[21] >= _LOCAL_WARMUP_SAMPLES
                 and abs(y - lp) > spike_tol
                 and st[19] < _SPIKE_HOLD
             ):
                 y = lp
+                held = True
                 st[19] += 1
             else:
                 st[19] = 0
@@ -261,6 +268,7 @@ def _vote_kernel(
             st[10] = 0
         else:
             y = pred
+            held = False
             if st[10] == 0:
                 _emit(ev, n_ev, n, 10, 0, 0)
             st[10] += 1
@@ -283,7 +291,7 @@ def _vote_kernel(
                     e_pred = abs(pred - r[i])
                     near_pred = (
                         delta == 0
-                        and st[15] >= _WARMUP_SAMPLES
+                        and st[21] >= _LOCAL_WARMUP_SAMPLES
                         and n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES
                         and e_pred < min(tol, abs(pred - y))
                     )
@@ -344,8 +352,12 @@ def _vote_kernel(
                     _emit(ev, n_ev, n, 8, 0, 0)
             else:
                 st[11] = 0
-        # track update: constant velocity, acceleration-limited
-        if agree:
+        # track update: constant velocity, acceleration-limited; a held EMI hit is not
+        # fed to it (in its warm-up it would take the hit as its position and slope)
+        if held:
+            gain = 0.0
+            meas = pred
+        elif agree:
             gain = alpha
             meas = 0.5 * (r1 + r2)
         elif chosen != 0 and (st[4] + st[5]) == 1:
@@ -381,6 +393,8 @@ def _vote_kernel(
         sf[14] += _LOCAL_BETA * lres
         if st[19] == 0:
             sf[15] += sig_a * (lres * lres - sf[15])
+        if st[21] < _LOCAL_WARMUP_SAMPLES:
+            st[21] += 1
         if alarm and st[2] == 0:
             _emit(ev, n_ev, n, 3, 0, 0)
         elif not alarm and st[2] == 1:
@@ -493,7 +507,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(21, np.int64), "sf": np.zeros(17)}
+        self._state = {"st": np.zeros(22, np.int64), "sf": np.zeros(17)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
