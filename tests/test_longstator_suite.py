@@ -8,7 +8,7 @@ switcher must then still keep every count.
 
 import pytest
 
-from maglev_spd.evaluation.suite_longstator import Case, aggregate, run_case
+from maglev_spd.evaluation.suite_longstator import Case, aggregate, parse_case, run_case
 
 SCENARIOS = ("constant", "accelerate", "brake-to-stop", "stop-in-gap", "reverse", "stop-and-go")
 
@@ -36,3 +36,23 @@ def test_paper_delays_on_abrupt_distortions(abrupt_low: dict[str, dict[str, obje
     assert abrupt_low["simplified"]["delay_median"] <= 2  # Eq. 15: 2 samples
     assert abrupt_low["full"]["delay_median"] <= 4  # Eq. 14: 4 samples
     assert abrupt_low["voting"]["delay_median"] <= 0  # masked at the first distorted sample
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        # sensor 1's long mask in its gap zone ended during a coast, and the zone was not
+        # recorded, so sensor 2's stall in the same gap 3 periods on came before the
+        # window that makes it "the sensor entering a gap": 3 slips
+        "stop-in-gap/high/gradual/seed32",
+        # a common-mode EMI hit on the track's last warm-up sample was learnt by the
+        # track: it then coasted 20° off
+        "brake-to-stop/high/abrupt/seed29",
+    ],
+)
+def test_voting_pinned_worst_cases_of_the_full_suite(name: str) -> None:
+    """Former worst cases of ``evaluate --suite full`` at high noise: no slip, and the
+    error without an alarm within 1.5x the healthy-sensor floor (2.06° at high noise)."""
+    m = run_case(parse_case(name), ("voting",))["voting"]
+    assert m["count_slips"] == 0
+    assert m["max_unflagged_error_deg"] < 1.5 * m["healthy_floor_deg"]

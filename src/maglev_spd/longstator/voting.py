@@ -92,6 +92,22 @@ _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the las
 
 
 @njit(cache=True)
+def _record_gap_zone(sf: np.ndarray, i: int, pred: float, spac: float) -> None:
+    """Sensor ``i`` (0-based) comes back after a lost count or a long mask: that was a gap
+    zone, from the last close agreement before the mask (``sf[10]``) to here
+    (``[3+i] <= [8+i]``); a second mask in the same zone widens the record. Whichever way
+    the sensor comes back (against the output, the prediction, or the other sensor)."""
+    onset = sf[10] if abs(sf[10] - sf[5 + i]) < spac else sf[5 + i]
+    a = min(sf[5 + i], onset, pred)
+    b = max(sf[5 + i], onset, pred)
+    if a < sf[8 + i] + _SAME_GAP_DEG and sf[3 + i] - _SAME_GAP_DEG < b:
+        a = min(a, sf[3 + i])
+        b = max(b, sf[8 + i])
+    sf[3 + i] = a
+    sf[8 + i] = b
+
+
+@njit(cache=True)
 def _vote_kernel(
     u1: np.ndarray,
     u2: np.ndarray,
@@ -306,17 +322,7 @@ def _vote_kernel(
                         moved = short or abs(pred - sf[11 + i]) >= _READMIT_TRAVEL_DEG
                         if st[8 + i] >= (confirm if near_pred else readmit) and moved:
                             if delta != 0 or n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
-                                # a lost count or a long mask: that was a gap zone,
-                                # from where it was masked to here ([3+i] <= [8+i]); a
-                                # second mask in the same zone widens the record
-                                onset = sf[10] if abs(sf[10] - sf[5 + i]) < spac else sf[5 + i]
-                                a = min(sf[5 + i], onset, pred)
-                                b = max(sf[5 + i], onset, pred)
-                                if a < sf[8 + i] + _SAME_GAP_DEG and sf[3 + i] - _SAME_GAP_DEG < b:
-                                    a = min(a, sf[3 + i])
-                                    b = max(b, sf[8 + i])
-                                sf[3 + i] = a
-                                sf[8 + i] = b
+                                _record_gap_zone(sf, i, pred, spac)
                             if delta != 0:
                                 st[6 + i] += delta
                                 _emit(ev, n_ev, n, 2, i + 1, delta)
@@ -333,6 +339,8 @@ def _vote_kernel(
                     if st[10] <= max_coast and abs(pred - r[i]) < tol:
                         st[8 + i] += 1
                         if st[8 + i] >= confirm:
+                            if n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
+                                _record_gap_zone(sf, i, pred, spac)
                             st[4 + i] = 0
                             _emit(ev, n_ev, n, 7, i + 1, 0)
                     else:
@@ -341,6 +349,9 @@ def _vote_kernel(
                 st[11] += 1
                 need = confirm if st[10] <= max_coast else readmit
                 if st[11] >= need and (st[4] == 1 or st[5] == 1):
+                    for i in range(2):
+                        if st[4 + i] == 1 and n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
+                            _record_gap_zone(sf, i, pred, spac)
                     st[4] = 0
                     st[5] = 0
                     st[10] = 0
