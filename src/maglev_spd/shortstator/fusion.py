@@ -88,7 +88,24 @@ TRACK_COLUMNS = ("t", "position_m", "speed_mps", "accel_mps2", "position_std_m",
 HISTORY_KEYS = ("h_t", "h_xp", "h_pp", "h_xf", "h_pf", "h_new")
 
 # par: indices of the parameter vector
-_Q, _SX, _ST, _SV, _RV, _GATE, _PGATE, _PHOLD, _SA0, _DELAY, _LEVER, _AMAX, _SJ = range(13)
+(
+    _Q,
+    _SX,
+    _ST,
+    _SV,
+    _RV,
+    _GATE,
+    _PGATE,
+    _PHOLD,
+    _SA0,
+    _DELAY,
+    _LEVER,
+    _AMAX,
+    _SJ,
+    _SAE,
+    _DWELL,
+    _SDEP,
+) = range(16)
 # misc: 0 time of the state, 1 initialised, 2 updates, 3 consecutive rejections (all points)
 _NMISC = 4
 #: variance of a zero-velocity pseudo-measurement [(m/s)²]
@@ -168,15 +185,21 @@ def _stop_time(x: np.ndarray, dt: float) -> float:  # pragma: no cover
 
 @njit(cache=True)
 def _predict_stopping(
-    x: np.ndarray, p: np.ndarray, dt: float, q: float
+    x: np.ndarray, p: np.ndarray, dt: float, q: float, dwell: float, sdep: float
 ) -> None:  # pragma: no cover
     """Predict ``dt`` ahead, but a braking train stops, it does not reverse by itself: once
-    the predicted speed reaches zero it stands there."""
+    the predicted speed reaches zero it stands there. ``dwell`` [s] after the stop it may
+    start again, either way, at an unknown time and rate: the acceleration is released
+    with variance ``sdep²`` and the prediction goes on from rest (the mean stands, the
+    covariance grows as ``σ_p² ≈ P_pp + (sdep·τ²/2)²``, τ the time since the release)."""
     ts = _stop_time(x, dt)
     if ts < np.inf:
         _predict(x, p, ts, q)
         _zupt(x, p)
         _stand(x, p, 0.0)
+        if dt - ts > dwell:
+            p[2, 2] = sdep * sdep
+            _predict(x, p, dt - ts - dwell, q)
     else:
         _predict(x, p, dt, q)
 
@@ -228,6 +251,7 @@ def _fusion_kernel(
     sx, st_, sv, rv = par[_SX], par[_ST], par[_SV], par[_RV]
     gate, pgate, phold, sa0 = par[_GATE], par[_PGATE], par[_PHOLD], par[_SA0]
     delay, lever, amax, sj = par[_DELAY], par[_LEVER], par[_AMAX], par[_SJ]
+    sae, dwell, sdep = par[_SAE], par[_DWELL], par[_SDEP]
     ng = len(grid)
     ne = len(ev_t)
     out = np.full((ng, 5), np.nan)
@@ -241,6 +265,7 @@ def _fusion_kernel(
             tm = ev_t[e]
             zp = ev_pos[e]
             zv = ev_v[e]
+            za = ev_a[e]
             pt = ev_pt[e]
             e += 1
             if not np.isfinite(tm) or (not np.isfinite(zp) and not np.isfinite(zv)):
@@ -251,16 +276,17 @@ def _fusion_kernel(
             vabs = abs(zv) if np.isfinite(zv) else abs(x[1])
             r_p = sx * sx + (vabs * st_) ** 2
             r_v = sv * sv + (rv * vabs) ** 2
+            r_a = sae * sae
             if misc[1] == 0.0:
                 if not np.isfinite(zp):
                     continue
                 x[0] = zp + delay * (zv if np.isfinite(zv) else 0.0)
                 x[1] = zv if np.isfinite(zv) else 0.0
-                x[2] = 0.0
+                x[2] = za if np.isfinite(za) else 0.0
                 p[:, :] = 0.0
                 p[0, 0] = r_p
                 p[1, 1] = r_v if np.isfinite(zv) else 100.0
-                p[2, 2] = sa0 * sa0
+                p[2, 2] = sae * sae if np.isfinite(za) else sa0 * sa0
                 misc[0] = tm
                 misc[1] = 1.0
                 misc[2] = 1.0
@@ -311,11 +337,12 @@ def _fusion_kernel(
                     zv += x[2] * dz
                 r_p += (np.sqrt(p[1, 1]) * dz) ** 2
                 r_v += (np.sqrt(p[2, 2]) * dz) ** 2
+                r_a += q * dz
             # the line fit's speed refers to the probes' centroid: z_v = v + ℓ·a/|v| (not
             # when the event's own acceleration fit gave the speed at probe 1)
             lev = 0.0 if np.isfinite(ev_a[e - 1]) else lever / max(vabs, 0.5)
             r_v += (0.3 * lev * xs[2]) ** 2
-            rows = np.zeros(2, dtype=np.int64)
+            rows = np.zeros(3, dtype=np.int64)
             m = 0
             if np.isfinite(zp):
                 rows[m] = 0
@@ -323,6 +350,10 @@ def _fusion_kernel(
             if np.isfinite(zv):
                 rows[m] = 1
                 m += 1
+                if np.isfinite(za):
+                    # the event's own acceleration fit (low speed: probes far apart in time)
+                    rows[m] = 2
+                    m += 1
             h = np.zeros((m, 3))
             z = np.zeros(m)
             r = np.zeros((m, m))
@@ -332,11 +363,15 @@ def _fusion_kernel(
                     h[i, 1] = -delay
                     z[i] = zp
                     r[i, i] = r_p
-                else:
+                elif rows[i] == 1:
                     h[i, 1] = 1.0
                     h[i, 2] = lev
                     z[i] = zv
                     r[i, i] = r_v
+                else:
+                    h[i, 2] = 1.0
+                    z[i] = za
+                    r[i, i] = r_a
             y = z - h @ xs
             s = h @ ps @ h.T + r
             d2 = y @ np.linalg.inv(s) @ y
@@ -401,7 +436,7 @@ def _fusion_kernel(
             pp2 = p.copy()
             dt = tg - misc[0]
             if dt > 0:
-                _predict_stopping(xx, pp2, dt, q)
+                _predict_stopping(xx, pp2, dt, q, dwell, sdep)
             out[gi, 0] = xx[0]
             out[gi, 1] = xx[1]
             out[gi, 2] = xx[2]
@@ -431,6 +466,8 @@ def _rts_kernel(
     pf: np.ndarray,
     q: float,
     grid: np.ndarray,
+    dwell: float,
+    sdep: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
     n = len(t)
     xs = xf.copy()
@@ -473,14 +510,21 @@ def _rts_kernel(
             # after the last step: the smoothed last state predicted on (and stopping)
             xg = xs[k].copy()
             pg = ps[k].copy()
-            _predict_stopping(xg, pg, tg - t[k], q)
+            _predict_stopping(xg, pg, tg - t[k], q, dwell, sdep)
         gx[gi] = xg
         gs[gi, 0] = np.sqrt(max(pg[0, 0], 0.0))
         gs[gi, 1] = np.sqrt(max(pg[1, 1], 0.0))
     return xs, gx, gs
 
 
-def rts_smooth(history: dict[str, np.ndarray], q: float, grid: np.ndarray) -> Outputs:
+def rts_smooth(
+    history: dict[str, np.ndarray],
+    q: float,
+    grid: np.ndarray,
+    *,
+    stand_release_s: float = np.inf,
+    departure_accel_std_mps2: float = 0.0,
+) -> Outputs:
     """Rauch–Tung–Striebel smoothing of stored filter steps, evaluated on ``grid``.
 
     Parameters
@@ -493,6 +537,10 @@ def rts_smooth(history: dict[str, np.ndarray], q: float, grid: np.ndarray) -> Ou
         The white-jerk density the filter used [m²/s⁵] (the same transition and noise).
     grid
         Output times [s], increasing.
+    stand_release_s, departure_accel_std_mps2
+        After the last step, a predicted stop releases the acceleration this long after it
+        [s] with this standard deviation [m/s²], as the filter does
+        (:class:`TrainFusion` passes its own; the defaults here never release).
 
     Returns
     -------
@@ -522,6 +570,8 @@ def rts_smooth(history: dict[str, np.ndarray], q: float, grid: np.ndarray) -> Ou
         np.ascontiguousarray(history["h_pf"], dtype=np.float64),
         float(q),
         grid,
+        float(stand_release_s),
+        float(departure_accel_std_mps2),
     )
     return {
         "t": grid,
@@ -609,6 +659,9 @@ class TrainFusion(Stage):
         restart_accel_std_mps2: float = 1.0,
         accel_max_mps2: float = 2.5,
         manoeuvre_accel_std_mps2: float = 1.0,
+        sigma_event_accel_mps2: float = 0.01,
+        stand_release_s: float = 0.0,
+        departure_accel_std_mps2: float = 1.0,
         store_history: bool = False,
     ) -> None:
         if not output_rate_hz > 0:
@@ -622,6 +675,7 @@ class TrainFusion(Stage):
             ("restart_accel_std_mps2", restart_accel_std_mps2),
             ("accel_max_mps2", accel_max_mps2),
             ("manoeuvre_accel_std_mps2", manoeuvre_accel_std_mps2),
+            ("sigma_event_accel_mps2", sigma_event_accel_mps2),
         ):
             if not val > 0:
                 raise InputError(f"{name}={val} must be > 0")
@@ -640,6 +694,13 @@ class TrainFusion(Stage):
         self.restart_accel_std_mps2 = restart_accel_std_mps2
         self.accel_max_mps2 = accel_max_mps2
         self.manoeuvre_accel_std_mps2 = manoeuvre_accel_std_mps2
+        if not stand_release_s >= 0:
+            raise InputError(f"{stand_release_s=} must be >= 0 s (np.inf: never)")
+        if not departure_accel_std_mps2 >= 0:
+            raise InputError(f"{departure_accel_std_mps2=} must be >= 0 m/s²")
+        self.sigma_event_accel_mps2 = sigma_event_accel_mps2
+        self.stand_release_s = stand_release_s
+        self.departure_accel_std_mps2 = departure_accel_std_mps2
         self.store_history = store_history
         self._par = np.array(
             [
@@ -656,6 +717,9 @@ class TrainFusion(Stage):
                 speed_lever_m,
                 accel_max_mps2,
                 manoeuvre_accel_std_mps2,
+                sigma_event_accel_mps2,
+                stand_release_s,
+                departure_accel_std_mps2,
             ]
         )
         self._par.setflags(write=False)
@@ -763,4 +827,10 @@ class TrainFusion(Stage):
         so far (offline; needs ``store_history=True``). See :func:`rts_smooth`."""
         if not self.store_history:
             raise InputError("TrainFusion(store_history=True) is needed to smooth")
-        return rts_smooth(self.history(), self.jerk_psd, grid)
+        return rts_smooth(
+            self.history(),
+            self.jerk_psd,
+            grid,
+            stand_release_s=self.stand_release_s,
+            departure_accel_std_mps2=self.departure_accel_std_mps2,
+        )
