@@ -1,0 +1,177 @@
+"""TrainFusion through stops and restarts: the reported σ covers a restart no event has told
+of yet (the acceleration is released after ``stand_release_s``), and the events' own
+acceleration fit places the stop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maglev_spd.config import LineConfig, VehicleConfig
+from maglev_spd.errors import InputError
+from maglev_spd.evaluation.suite_shortstator import restart_windows
+from maglev_spd.shortstator.fusion import TrainFusion
+from maglev_spd.shortstator.pipeline import analyze_gaps
+from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+
+V, L = VehicleConfig(), LineConfig()
+FS = 1000.0
+#: emission latency of the synthetic events [s]
+EMIT_S = 0.1
+
+
+def _truth(v0=3.0, t_brake=1.0, decel=1.0, stand_s=2.0, accel=0.8, dur=12.0):
+    """Cruise at ``v0``, brake to a stop, stand, accelerate: time, position, speed, accel."""
+    t = np.arange(round(dur * FS)) / FS
+    t_stop = t_brake + v0 / decel
+    t_go = t_stop + stand_s
+    a = np.where((t >= t_brake) & (t < t_stop), -decel, 0.0)
+    a = np.where(t >= t_go, accel, a)
+    v = np.concatenate([[v0], v0 + np.cumsum(a[:-1]) / FS])
+    v = np.where((t >= t_stop) & (t < t_go), 0.0, v)
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1])) / FS])
+    return t, x, v, a
+
+
+def _events(t, x, v, a, crossings_m, *, seed=0, sigma_v=0.008, sigma_a=0.01, with_accel=True):
+    """A joint event wherever the train reaches one of ``crossings_m`` (the train reference
+    positions at which some point crosses a joint), with the speed (and below 3.5 m/s the
+    acceleration fit) measured with noise."""
+    rng = np.random.default_rng(seed)
+    te = np.interp(crossings_m, x[np.r_[True, np.diff(x) > 0]], t[np.r_[True, np.diff(x) > 0]])
+    ve = np.interp(te, t, v) + rng.normal(0.0, sigma_v, len(te))
+    ae = np.interp(te, t, a) + rng.normal(0.0, sigma_a, len(te))
+    ae = np.where(with_accel & (np.abs(ve) < 3.5), ae, np.nan)
+    pts = np.arange(len(te)) % 4 + 1
+    return te, te + EMIT_S, pts, np.asarray(crossings_m, float), ve, ae
+
+
+def _run(f, t, ev):
+    return f.process(t, *ev)
+
+
+@pytest.fixture(scope="module")
+def restart_case():
+    t, x, v, a = _truth()
+    x_stop = x[np.flatnonzero(v == 0.0)[0]]
+    # crossings every 0.6 m, none from 0.3 m before the stop to 2.5 m after it: the
+    # restart (0.8 m/s²) goes unseen for 2.5 s
+    cross = np.arange(0.3, x[-1], 0.6)
+    cross = cross[(cross < x_stop - 0.3) | (cross > x_stop + 2.5)]
+    return t, x, v, a, _events(t, x, v, a, cross)
+
+
+def _restart_window(t, x, v, ev, tr):
+    rw = restart_windows(tr["t"], t, v, ev[0], ev[1])
+    err = tr["position_m"] - np.interp(tr["t"], t, x)
+    return rw, err
+
+
+def test_sigma_covers_an_unseen_restart(restart_case):
+    t, x, v, _a, ev = restart_case
+    tr = _run(TrainFusion(event_delay_s=0.0), t, ev)
+    rw, err = _restart_window(t, x, v, ev, tr)
+    assert rw.sum() > 200  # over a second of restart before the next event is emitted
+    assert np.max(np.abs(err[rw])) > 1.0  # the causal track cannot know: it stands
+    # ... but it says so: |error| ≤ 2σ at every sample of the restart window
+    assert np.all(np.abs(err[rw]) <= 2.0 * tr["position_std_m"][rw])
+    assert np.all(
+        np.abs(tr["speed_mps"][rw] - np.interp(tr["t"][rw], t, v)) <= 2.0 * tr["speed_std_mps"][rw]
+    )
+    # the track's mean stands (the restart's direction and time are unknown)
+    assert np.ptp(tr["position_m"][rw]) < 1e-9
+    assert np.all(tr["speed_mps"][rw] == 0.0)
+    # control: without the release (the previous behaviour) σ stays at the stop's
+    old = _run(TrainFusion(event_delay_s=0.0, stand_release_s=np.inf), t, ev)
+    assert np.mean(np.abs(err[rw]) <= 2.0 * old["position_std_m"][rw]) < 0.5
+
+
+def test_release_waits_for_the_dwell(restart_case):
+    t, _x, v, _a, ev = restart_case
+    tr = _run(TrainFusion(event_delay_s=0.0, stand_release_s=1.0), t, ev)
+    t_stop = t[np.flatnonzero(v == 0.0)[0]]
+    sd = tr["position_std_m"]
+    first = (tr["t"] > t_stop + 0.1) & (tr["t"] < t_stop + 0.95)
+    later = (tr["t"] > t_stop + 1.2) & (tr["t"] < t_stop + 1.9)
+    assert np.ptp(sd[first]) < 1e-9 and np.all(tr["speed_std_mps"][first] == 0.0)
+    assert np.all(np.diff(sd[later]) > 0) and sd[later][-1] > sd[first][-1] + 0.05
+    # σ_p grows as the released acceleration's σ·τ²/2 (τ from the release)
+    k = np.flatnonzero(later)[-1]
+    tau = tr["t"][k] - (t_stop + 1.0)
+    grow = np.sqrt(sd[k] ** 2 - sd[first][-1] ** 2)
+    assert grow == pytest.approx(0.5 * 1.0 * tau**2, rel=0.1)
+
+
+def test_event_acceleration_places_the_stop():
+    # cruise at 2.5 m/s, brake at 1 m/s² from t = 1 s: crossings sparse (one per 1.1 m),
+    # the last 0.3 s into the braking, then nothing until well after the stop
+    t, x, v, a = _truth(v0=2.5, stand_s=8.0, dur=10.0)
+    x_stop = x[np.flatnonzero(v == 0.0)[0]]
+    cross = np.arange(0.2, x_stop - 2.0, 1.1)
+    cross = np.r_[cross[cross < x[1300]], x[1150], x[1300]]
+    stand = (t > t[np.flatnonzero(v == 0.0)[0]] + 0.5) & (t < 9.0)
+    errs = {}
+    for with_accel in (True, False):
+        e = []
+        for seed in range(5):
+            ev = _events(t, x, v, a, cross, seed=seed, with_accel=with_accel)
+            tr = _run(TrainFusion(event_delay_s=0.0, output_rate_hz=100.0), t, ev)
+            g = np.isin(np.round(tr["t"] * FS), np.round(t[stand] * FS))
+            e.append(np.max(np.abs(tr["position_m"][g] - x_stop)))
+        errs[with_accel] = max(e)
+    # the stop 2 m after the last event, within ~σ_a·d/|a| + speed noise (5 seeds' worst)
+    assert errs[True] < 0.1
+    assert errs[False] > 3.0 * errs[True]  # the speeds alone place it much worse
+
+
+@pytest.fixture(scope="module")
+def sim_stops():
+    pts = [1, 2, 5, 6, 11, 12, 19, 20, 29, 30]
+    sc = ShortStatorScenario(
+        motion="stop-and-go", speed_kmh=20.0, distance_m=80.0, points=pts, seed=31
+    )
+    sim = simulate_shortstator(V, L, sc)
+    c = sim.recording.columns
+    chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
+    ev = analyze_gaps(
+        c["t"],
+        chans,
+        V,
+        L,
+        initial_position_m=float(c["truth_position_m"][0]),
+        initial_speed_mps=float(c["truth_speed_mps"][0]),
+        joint_map=sim.joints,
+    )
+    ins = (ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"], ev["accel_mps2"])
+    return c, ins
+
+
+def test_coverage_on_a_seeded_stop_and_go(sim_stops):
+    c, ins = sim_stops
+    tr = TrainFusion().process(c["t"], *ins)
+    ok = np.isfinite(tr["position_m"])
+    tt = tr["t"][ok]
+    pe = tr["position_m"][ok] - np.interp(tt, c["t"], c["truth_position_m"])
+    ps = tr["position_std_m"][ok]
+    rw = restart_windows(tt, c["t"], c["truth_speed_mps"], ins[0], ins[1])
+    assert rw.any()
+    # outside the restart windows about as often as 2σ says (heavy tails: the model's
+    # white jerk stands for acceleration steps), inside them always
+    cover = np.mean(np.abs(pe[~rw]) <= 2 * ps[~rw])
+    assert 0.93 <= cover <= 1.0
+    assert np.all(np.abs(pe[rw]) <= 2 * ps[rw])
+    old = TrainFusion(stand_release_s=np.inf).process(c["t"], *ins)
+    assert np.mean(np.abs(pe[rw]) <= 2 * old["position_std_m"][ok][rw]) < 0.5
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"stand_release_s": -1.0}, "stand_release_s"),
+        ({"departure_accel_std_mps2": -0.1}, "departure_accel_std_mps2"),
+        ({"sigma_event_accel_mps2": 0.0}, "sigma_event_accel_mps2"),
+    ],
+)
+def test_parameters_validated(kw, match):
+    with pytest.raises(InputError, match=match):
+        TrainFusion(**kw)
