@@ -10,7 +10,7 @@ position over a whole line (15 km at 100 km/h with 2 % missed and 2 % spurious j
 3 km reverse); a 15 km service run with stops, crawling and reversals (`line`: seeded legs,
 2 % missed and 2 % spurious joints, 4 points); train-level fusion (10 points: constant,
 brake, accelerate from rest, stop-and-go at 8/20/60 km/h, shuttle; filter and smoother,
-coverage of the reported standard deviations).
+coverage of the reported standard deviations, inside the restart windows too).
 """
 
 from __future__ import annotations
@@ -197,6 +197,13 @@ def fusion_row(sim: Any, ev: dict[str, np.ndarray] | None = None) -> dict[str, A
         "speed_nees": float(np.mean((ve[o & (vs > 0)] / vs[o & (vs > 0)]) ** 2)),
         "restart_position_p99_m": _pct(pe[rw], 99),
         "restart_speed_p99_kmh": _pct(ve[rw], 99),
+        # inside the restart windows the causal track cannot know: its σ must say so
+        "restart_position_within_2sd": float(np.mean(np.abs(pe[rw]) <= 2 * ps[rw]))
+        if rw.any()
+        else float("nan"),
+        "restart_speed_within_2sd": float(np.mean(np.abs(ve[rw]) <= 2 * vs[rw]))
+        if rw.any()
+        else float("nan"),
         "smoother_position_p99_m": _pct(spe, 99),
         "smoother_speed_p50_kmh": _pct(sve, 50),
         "smoother_speed_p99_kmh": _pct(sve, 99),

@@ -16,7 +16,10 @@ event time lags the crossing by the probe filter's group delay ``τ = event_dela
 ``z_v = v + (ℓ/|v|)·a`` with ``R_v = σ_v² + (ρ_v·|v|)² + (0.3·ℓ·a/|v|)²`` (the line fit's
 speed refers to the probes' centroid, ``ℓ`` behind probe 1 — at low speed under
 acceleration a bias of several cm/s; an event whose own acceleration fit gave the speed at
-probe 1 has ``ℓ = 0``). An event without speed updates the position only. An event whose normalised
+probe 1 has ``ℓ = 0``); that fit's acceleration (given at low speed, where the probes
+cross far apart in time) is a third measurement ``z_a = a``, ``R_a = σ_a,ev²`` (0.008 m/s²
+measured, 0.01 default) — it places a stop: ``v²/2a`` from the last event. An event
+without speed updates the position only. An event whose normalised
 innovation ``yᵀS⁻¹y`` exceeds ``gate_chi2`` is rejected; a point rejected
 ``point_gate_after`` times in a row is gated out for ``point_hold_s`` (an inconsistent point:
 wrong map joint, bad probes); eight rejections in a row from any points restart the filter
@@ -30,8 +33,14 @@ reaches standstill at ``t_s`` before the next event, it applies a *zero-velocity
 rest at the stop position ``p_s``, ``t_e − t_r = 2(z_p − p_s)/z_v`` — in either direction, so
 a reversal at a stop is the same case. The filter applies a second zero-velocity update at
 ``t_r`` (standing until then) and releases the acceleration there (adds ``σ_a0²`` to its
-variance: the restart's rate is unknown), predicts to ``t_e`` and updates. Causally the
-track stands until that event (nothing can tell a restart earlier); the smoother
+variance: the restart's rate is unknown), predicts to ``t_e`` and updates. Causally
+nothing tells of a restart before that event is emitted, so the output track's *mean*
+stands at the stop — but its covariance says the train may have left:
+``stand_release_s`` after the predicted stop the acceleration is released with standard
+deviation ``departure_accel_std_mps2`` and the output is predicted on from rest, so
+``σ_p² = P_pp + (σ_dep·τ²/2)² + q·τ⁵/20`` and ``σ_v ≈ σ_dep·τ`` grow with the time τ since
+the release (a departure at up to ``2σ_dep`` in either direction stays within 2σ). This
+is output only: the filter's state waits for the next event as above. The smoother
 (:func:`rts_smooth`) reconstructs the restart. All of this keeps the model linear and
 Gaussian: a stop is two pseudo-measurements and one process-noise impulse, so the same
 stored predictions serve the smoother.
@@ -618,6 +627,18 @@ class TrainFusion(Stage):
         initialisation) [m/s²].
     accel_max_mps2
         Largest acceleration of a restart that is accepted as one [m/s²].
+    sigma_event_accel_mps2
+        Noise of an event's own acceleration fit (``ev_accel_mps2``) [m/s²]: 0.008 m/s²
+        measured against the simulator's truth (48 events, 0.6–3.4 m/s).
+    stand_release_s
+        Dwell after a predicted stop after which the output allows a restart [s]; 0 (the
+        default) from the stop on, ``np.inf`` never (the track then reports the stop's
+        σ until the next event, however far the train has gone). Set it to the line's
+        shortest possible dwell to keep σ small at stops.
+    departure_accel_std_mps2
+        Standard deviation of the acceleration of a departure the events have not yet
+        told of [m/s²]: 1 m/s² (2σ = 2 m/s², above a maglev's usual 0.8–1.5 m/s²
+        departures; the simulator's is 0.8 m/s²).
     manoeuvre_accel_std_mps2
         An event outside the gate is tried again with the acceleration allowed to have
         stepped by this much (std) since the last update [m/s²]; if it then fits, it is a
