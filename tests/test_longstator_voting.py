@@ -157,3 +157,17 @@ def test_common_mode_emi_before_the_track_has_learnt_the_speed_is_held(hit: int)
     out = VotingSwitcher().process(p1, n1, p2, n2)
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.5
     assert not out["alarm"].any()
+
+
+def test_common_mode_emi_in_the_first_samples_raises_the_alarm() -> None:
+    """Both sensors thrown 8° at samples 2-3, before anything knows the speed: no train
+    moves that far in one sample (max_speed_mps), so those samples are alarmed, not
+    passed on silently; the alarm ends once the output has moved plausibly again."""
+    true = 60.0 * 500 + 1.2 * np.arange(600)
+    p1, n1, p2, n2 = _noisy(true, seed=10, sigma=0.2)
+    for p in (p1, p2):
+        p[2:4] = np.mod(p[2:4] - 8.0, 60.0)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    wrong = np.abs(out["phase_unwrapped_deg"] - true) > 1.5
+    assert wrong[2:4].all() and out["alarm"][wrong].all()
+    assert not out["alarm"][30:].any()

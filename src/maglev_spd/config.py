@@ -160,6 +160,14 @@ class SwitchingConfig(_Strict):
         le=10000,
         description="Voting: samples of coasting on the prediction before the alarm [samples].",
     )
+    voting_max_speed_mps: float = Field(
+        8.0,
+        gt=0.0,
+        le=150.0,
+        description="Voting: largest speed of use; at start-up a step of the output larger "
+        "than this speed's travel in one sample plus twice the agreement tolerance is a "
+        "common-mode EMI hit and raises the alarm [m/s].",
+    )
     agreement_tolerance_deg: float = Field(
         10.0,
         gt=0.0,

@@ -646,6 +646,9 @@ def switcher_from_config(
             gate_deg=switching.voting_gate_deg,
             readmit_samples=switching.voting_readmit_samples,
             max_coast_samples=switching.voting_max_coast_samples,
+            max_speed_mps=switching.voting_max_speed_mps,
+            tooth_slot_period_mm=sensors.tooth_slot_period_mm,
+            sample_period_s=sensors.sample_period_s,
             spike_tolerance_deg=switching.spike_tolerance_deg,
             spike_edge_window_deg=switching.spike_edge_window_deg,
         )

@@ -48,7 +48,9 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   agree with each other for ``readmit_samples`` (the alarm stays up until then).
 
 Until the two sensors have agreed once, nothing is trusted: a disagreement at start-up
-gives ``active = 0`` and ``alarm``. Reversal needs no special case: the prediction follows
+gives ``active = 0`` and ``alarm``; so does a common-mode EMI hit before the local
+predictor knows the speed, seen as a step no train can make in one sample
+(``max_speed_mps``). Reversal needs no special case: the prediction follows
 the output and the direction of travel is the sign of the track velocity (kept through a
 standstill). The converter uses the ``nearest`` edge rule (see
 :class:`~maglev_spd.longstator.preprocess.PhaseConverter`), so an EMI hit while the count
@@ -120,6 +122,7 @@ def _vote_kernel(
     k_sigma: float,
     tol_min: float,
     tol_max: float,
+    step_max: float,
     gains: np.ndarray,
     st: np.ndarray,
     sf: np.ndarray,
@@ -142,13 +145,17 @@ def _vote_kernel(
     samples the lone sensor has been held on the local prediction, [20] index of the last
     agreeing sample (its disagreement is ``sf[16]``), [21] samples the local predictor has
     followed the output (its spike test needs ``_LOCAL_WARMUP_SAMPLES``; unlike [15] it is
-    not reset when the two sensors overrule the track).
+    not reset when the two sensors overrule the track), [22] a start-up step was
+    implausible (alarm until the local predictor is warm again).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
     where each was last masked [deg], [7] the first agreeing measurement [deg], [8:10]
     where each was re-admitted after that gap [deg]: the gap zone is [3+i, 8+i], [10] the
-    last place the two sensors agreed within tol/2 [deg].
+    last place the two sensors agreed within tol/2 [deg], [11:13] where each sensor's
+    agreement run began [deg], [13] [14] local α-β predictor position [deg] and velocity
+    [deg/sample], [15] its residual variance [deg²], [16] the last agreeing disagreement
+    [deg], [17] the previous output [deg].
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -162,6 +169,7 @@ def _vote_kernel(
             sf[0] = u1[s]  # so that the first prediction x + v is sensor 1's first value
             sf[10] = u1[s]
             sf[13] = u1[s]
+            sf[17] = u1[s]
             sf[14] = 0.0
             sf[15] = (tol_min / k_sigma) ** 2
             st[20] = -2
@@ -169,6 +177,7 @@ def _vote_kernel(
             sf[2] = (0.5 * tol_min / k_sigma) ** 2
             sf[3:7] = np.inf  # no gap zone recorded yet: [3+i] = +inf, [8+i] = -inf
             sf[8:10] = -np.inf
+        had_consensus = st[18] == 1  # the previous output was trusted
         r1 = u1[s] + 60.0 * st[6]
         r2 = u2[s] + 60.0 * (st[7] + spacing)
         r = (r1, r2)
@@ -404,8 +413,22 @@ def _vote_kernel(
         sf[14] += _LOCAL_BETA * lres
         if st[19] == 0:
             sf[15] += sig_a * (lres * lres - sf[15])
-        if st[21] < _LOCAL_WARMUP_SAMPLES:
+        # Start-up, before the local predictor knows the speed: an output step between
+        # consecutive samples larger than the travel at the largest speed of use plus twice
+        # tol_min is an EMI hit on both sensors (they agreed on it): raise the alarm until
+        # the output has moved plausibly for the local warm-up again. (From a trusted
+        # output only: the first consensus may well be far from an untrusted start.)
+        if st[21] < _LOCAL_WARMUP_SAMPLES and had_consensus and abs(y - sf[17]) > step_max:
+            st[21] = 0
+            st[22] = 1
+        elif st[21] < _LOCAL_WARMUP_SAMPLES:
             st[21] += 1
+            if st[21] == _LOCAL_WARMUP_SAMPLES:
+                st[22] = 0
+        sf[17] = y
+        if st[22] == 1:
+            shown = 0
+            alarm = True
         if alarm and st[2] == 0:
             _emit(ev, n_ev, n, 3, 0, 0)
         elif not alarm and st[2] == 1:
@@ -448,8 +471,14 @@ class VotingSwitcher(Stage):
         velocity gain [-].
     max_accel_mps2
         Largest acceleration the track may follow [m/s²].
+    max_speed_mps
+        Largest speed of use [m/s] (8 m/s, above the 0–20 km/h of use). At start-up, before
+        the local predictor knows the speed, an output step between consecutive samples
+        larger than this speed's travel plus ``2 tol_min_deg`` is an EMI hit on both sensors:
+        ``alarm`` until the output has moved plausibly for 20 samples.
     tooth_slot_period_mm, sample_period_s
-        Geometry and timing that convert ``max_accel_mps2`` to degrees per sample².
+        Geometry and timing that convert ``max_accel_mps2`` and ``max_speed_mps`` to
+        degrees per sample.
     spike_tolerance_deg, spike_edge_window_deg
         Edge-spike removal of the converter (paper A §2).
 
@@ -478,6 +507,7 @@ class VotingSwitcher(Stage):
         track_alpha_lone: float = 0.02,
         track_beta: float = 0.02,
         max_accel_mps2: float = 3.0,
+        max_speed_mps: float = 8.0,
         tooth_slot_period_mm: float = 86.0,
         sample_period_s: float = 5e-4,
         spike_tolerance_deg: float = 12.0,
@@ -499,11 +529,19 @@ class VotingSwitcher(Stage):
         self.track_alpha = float(track_alpha)
         self.track_alpha_lone = float(track_alpha_lone)
         self.track_beta = float(track_beta)
+        if max_speed_mps <= 0:
+            raise InputError(f"max_speed_mps={max_speed_mps}: must be > 0 [m/s]")
         self.max_accel_mps2 = float(max_accel_mps2)
+        self.max_speed_mps = float(max_speed_mps)
         self.tooth_slot_period_mm = float(tooth_slot_period_mm)
         self.sample_period_s = float(sample_period_s)
         # a [m/s²] -> velocity change per sample in deg/sample: a dt² · 60 / τ
         dv_max = max_accel_mps2 * sample_period_s**2 * 60.0 / (tooth_slot_period_mm * 1e-3)
+        # the largest plausible step of the output between two samples [deg]: the travel
+        # at max_speed_mps, v dt · 60 / τ, plus twice the agreement tolerance for the noise
+        self._step_max_deg = 2.0 * self.tol_min_deg + max_speed_mps * sample_period_s * 60.0 / (
+            tooth_slot_period_mm * 1e-3
+        )
         self._gains = np.array([track_alpha, track_alpha_lone, track_beta, dv_max, 0.01])
         self._gains.setflags(write=False)
         self.spike_tolerance_deg = float(spike_tolerance_deg)
@@ -518,7 +556,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(22, np.int64), "sf": np.zeros(17)}
+        self._state = {"st": np.zeros(23, np.int64), "sf": np.zeros(18)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
@@ -549,6 +587,7 @@ class VotingSwitcher(Stage):
             self.k_sigma,
             self.tol_min_deg,
             self.tol_max_deg,
+            self._step_max_deg,
             self._gains,
             self._state["st"],
             self._state["sf"],
