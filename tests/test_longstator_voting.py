@@ -171,3 +171,24 @@ def test_common_mode_emi_in_the_first_samples_raises_the_alarm() -> None:
     wrong = np.abs(out["phase_unwrapped_deg"] - true) > 1.5
     assert wrong[2:4].all() and out["alarm"][wrong].all()
     assert not out["alarm"][30:].any()
+
+
+def test_sensor_standing_in_gap_is_not_readmitted_during_a_coast() -> None:
+    """Stopped with sensor 1 in a gap (its phase off by up to 1.4°, count kept), sensor 2
+    the output; an EMI hit on sensor 2 for 3 samples makes the output coast. Sensor 1,
+    masked for long, agreed with the output until then by chance; it must not end the coast
+    after the 3 confirm samples of an EMI mask (agreement counts from the coast's start,
+    and a long mask needs readmit samples): the output comes back to sensor 2."""
+    n = 3000
+    speed = np.maximum(0.1 - 1.744e-4 * np.arange(n), 0.0)
+    true = 60.0 * 500 + np.cumsum(speed)
+    rng = np.random.default_rng(11)
+    s1 = true.copy()
+    s1[380:400] = true[380:400] - np.linspace(0, 30, 20)  # stalling on the way in
+    s1[400:] -= np.resize([1.4, -1.4], n - 400)  # standing in the gap
+    s2 = true - 180.0 + rng.normal(0, 0.05, n)
+    s2[1500:1503] += 25.0  # EMI on the output sensor
+    n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
+    out = VotingSwitcher(tol_min_deg=2.5).process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    assert out["flag1"][420:].all()
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5

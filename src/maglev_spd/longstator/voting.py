@@ -296,6 +296,11 @@ def _vote_kernel(
             held = False
             if st[10] == 0:
                 _emit(ev, n_ev, n, 10, 0, 0)
+                # agreement with the prediction counts from the coast's start: a sensor
+                # that was masked entering a gap agreed with the output until now, but
+                # its stall may only be starting
+                st[8] = 0
+                st[9] = 0
             st[10] += 1
             if st[10] > max_coast:
                 active = 0
@@ -341,13 +346,16 @@ def _vote_kernel(
                         st[8 + i] = 0
         else:
             # coasting: the prediction may end a short coast, but never changes a count; two
-            # sensors that agree with each other overrule the prediction (it drifted) - they
-            # are re-admitted as they are and the track restarts from them
+            # sensors, both masked, that agree with each other overrule the prediction (it
+            # drifted) - they are re-admitted as they are and the track restarts from them
             for i in range(2):
                 if st[4 + i] == 1:
                     if st[10] <= max_coast and abs(pred - r[i]) < tol:
                         st[8 + i] += 1
-                        if st[8 + i] >= confirm:
+                        # a sensor masked longer than an EMI hit (it may be standing in a
+                        # gap zone, agreeing by chance) must agree for readmit samples
+                        short = n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES
+                        if st[8 + i] >= (confirm if short else readmit):
                             if n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
                                 _record_gap_zone(sf, i, pred, spac)
                             st[4 + i] = 0
@@ -357,7 +365,7 @@ def _vote_kernel(
             if abs(r1 - r2) < tol:
                 st[11] += 1
                 need = confirm if st[10] <= max_coast else readmit
-                if st[11] >= need and (st[4] == 1 or st[5] == 1):
+                if st[11] >= need and st[4] == 1 and st[5] == 1:
                     for i in range(2):
                         if st[4 + i] == 1 and n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
                             _record_gap_zone(sf, i, pred, spac)
