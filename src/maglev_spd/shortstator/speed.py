@@ -59,6 +59,7 @@ Examples
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -95,6 +96,32 @@ _STEP_BUF = 64
 #: one row per probe, ``[t_cross, peak_mm, area_mm_s, code, duration_s]``, NaN = none yet.
 Group = list[list[float]]
 _NO_ROW = [math.nan] * 5
+
+
+@dataclass
+class _Block:
+    """The estimator's state as Python objects while one block is processed (the work per
+    crossing is scalar, and a numpy scalar costs ~1 µs an operation against ~50 ns for a
+    float); read from ``_state`` at the block's start and written back at its end."""
+
+    grp: Group  # the open passage, one row per probe (see ``Group``)
+    steps: list[list[float]]  # ring buffer of height steps: t, probe a, probe b, step_mm
+    step_i: int  # height steps seen so far (next ring slot = step_i % _STEP_BUF)
+    mask: int  # fault mask of the passage's last crossing
+    count: list[int]  # joints emitted, last direction + 1 (1 = unknown), passages closed
+    last_emit: float  # emission time of the last crossing [s]
+
+
+def np_sum(values: list[float]) -> float:
+    """``Σ values`` rounded as ``np.sum`` rounds it: numpy adds fewer than 8 terms in order
+    (its pairwise summation starts at 8), so the built-in ``sum`` gives the same bits.
+
+    Examples
+    --------
+    >>> np_sum([0.1, 0.2, 0.3]) == float(np.sum([0.1, 0.2, 0.3]))
+    True
+    """
+    return sum(values, 0.0) if len(values) < 8 else float(np.sum(values))
 
 
 def choose_pair(faulty: set[int], n_probes: int = 4) -> tuple[tuple[int, int] | None, str]:
@@ -181,6 +208,7 @@ class PairSpeedEstimator(Stage):
         self._x = (offs - offs[0]) / 1000.0
         self._x.setflags(write=False)
         self._xl = self._x.tolist()  # the same positions as floats, for per-event Python
+        self._p = len(offs)
         super().__init__()
 
     @property
@@ -204,12 +232,33 @@ class PairSpeedEstimator(Stage):
     def _extra_state(self) -> dict[str, np.ndarray]:
         return {}
 
+    def _load(self) -> _Block:
+        st = self._state
+        return _Block(
+            grp=st["grp"].tolist(),
+            steps=st["steps"].tolist(),
+            step_i=int(st["step_i"][0]),
+            mask=int(st["mask"][0]),
+            count=st["count"].tolist(),
+            last_emit=float(st["last_emit"][0]),
+        )
+
+    def _store(self, b: _Block) -> None:
+        st = self._state
+        st["grp"][:] = b.grp
+        st["steps"][:] = b.steps
+        st["step_i"][0] = b.step_i
+        st["mask"][0] = b.mask
+        st["count"][:] = b.count
+        st["last_emit"][0] = b.last_emit
+
     # ------------------------------------------------------------------ helpers
-    def _healthy_expected(self, mask: int) -> list[int]:
-        return [j for j in range(self.n_probes) if not mask >> j & 1]
+    def _complete(self, g: Group, mask: int) -> bool:
+        """Whether every probe not marked faulty in ``mask`` has crossed."""
+        return all(mask >> j & 1 or math.isfinite(g[j][0]) for j in range(self._p))
 
     def _fits(self, g: Group, j: int, tc: float) -> bool:
-        have = [i for i in range(self.n_probes) if math.isfinite(g[i][0])]
+        have = [i for i in range(self._p) if math.isfinite(g[i][0])]
         if not have:
             return True
         if math.isfinite(g[j][0]):
@@ -232,7 +281,7 @@ class PairSpeedEstimator(Stage):
         near = min(have, key=lambda i: abs(x[i] - x[j]))  # the first nearest, as argmin
         return abs(tc - pred) <= 0.5 * abs(pred - g[near][0]) + 3.0 / self.sample_rate_hz
 
-    def _truncated(self, g: Group, have: list[int], at_end: bool) -> bool:
+    def _truncated(self, b: _Block, have: list[int], at_end: bool) -> bool:
         """Whether a passage is cut by the start (or end) of the stream, not by a fault.
 
         At the start the probes that lead in the direction of travel may have crossed before
@@ -240,8 +289,8 @@ class PairSpeedEstimator(Stage):
         passage has its crossings on a contiguous run of probes that touches the trailing
         (start) or leading (end) end of the sensor, in the order that direction implies.
         """
-        p = self.n_probes
-        mask = int(self._state["mask"][0])
+        p = self._p
+        g, mask = b.grp, b.mask
         missing = [j for j in range(p) if j not in have]
         if not missing or any(mask >> j & 1 for j in missing):
             return False
@@ -311,23 +360,23 @@ class PairSpeedEstimator(Stage):
         return speed, t_event, [a, b], f"{a + 1}-{b + 1}", rule, math.nan
 
     def _close(
-        self, g: Group, out: dict[str, list[object]], at_end: bool = False, t_emit: float = np.nan
+        self, b: _Block, out: dict[str, list[object]], at_end: bool = False, t_emit: float = np.nan
     ) -> None:
-        st = self._state
-        p = self.n_probes
+        g = b.grp
+        p = self._p
         have = [j for j in range(p) if math.isfinite(g[j][0])]
         if not have:
             return
-        count = st["count"]
+        count = b.count
         first = count[2] == 0
         count[2] += 1
-        if (first or at_end) and self._truncated(g, have, at_end):
+        if (first or at_end) and self._truncated(b, have, at_end):
             # a passage cut by the stream's start/end: its missing probes are not faulty,
             # they crossed before the first sample (or will after the last); drop it
             _clear(g)
-            st["mask"][0] = 0
+            b.mask = 0
             return
-        mask = int(st["mask"][0])
+        mask = b.mask
         reason: dict[int, int] = {}
         for j in range(p):
             if mask >> j & 1:
@@ -342,38 +391,33 @@ class PairSpeedEstimator(Stage):
         if not trusted:
             # only bumps of probes marked faulty: no evidence of a joint, drop them
             _clear(g)
-            st["mask"][0] = 0
+            b.mask = 0
             return
         if len(trusted) >= 2:
             direction = 1 if trusted[-1] > trusted[0] else -1
         elif len(order) >= 2:
             direction = 1 if order[-1] > order[0] else -1
         else:
-            direction = int(count[1]) - 1
+            direction = count[1] - 1
 
         def logical(j: int) -> int:
             return j + 1 if direction >= 0 else p - j
 
         speed, t_event, used, probes, rule, accel = self._estimate(g, have, reason, direction)
-        width = step = math.nan
-        if used:
-            peak = np.array([g[j][1] for j in used])
-            area = np.array([g[j][2] for j in used])
-            c = np.minimum(np.maximum(self.off_mm / peak, 0.0), 1.0)
-            theta = np.arccos(2.0 * c - 1.0)
-            half_m = abs(speed) * area / (peak * (theta + np.sin(theta)) / np.pi)
-            width = float(np.mean(2000.0 * half_m - self.footprint_mm))
+        width = self._width(g, used, speed) if used else math.nan
         # height step from the widest healthy pair measured during this passage
+        step = math.nan
         ok = [j for j in have if j not in reason]
         t_lo = min(g[j][0] for j in have) - 1e-9
         t_hi = max(g[j][0] for j in have) + 1e-9
-        steps = st["steps"]
         x = self._xl
         best = -1.0
-        for row in steps[(steps[:, 0] >= t_lo) & (steps[:, 0] <= t_hi)].tolist():
-            a, b = int(row[1]) - 1, int(row[2]) - 1
-            if a in ok and b in ok and x[b] - x[a] > best:
-                best = x[b] - x[a]
+        for row in b.steps:  # in buffer order; NaN rows (never written) fail the test
+            if not t_lo <= row[0] <= t_hi:
+                continue
+            ia, ib = int(row[1]) - 1, int(row[2]) - 1
+            if ia in ok and ib in ok and x[ib] - x[ia] > best:
+                best = x[ib] - x[ia]
                 step = row[3]
         if rule is None:
             names = ", ".join(f"{logical(j)}" for j in sorted(reason, key=logical))
@@ -402,7 +446,24 @@ class PairSpeedEstimator(Stage):
         if direction != 0:
             count[1] = direction + 1
         _clear(g)
-        st["mask"][0] = 0
+        b.mask = 0
+
+    def _width(self, g: Group, used: list[int], speed: float) -> float:
+        """Joint width [mm] from the bumps of the probes used (module docstring):
+        ``H = |V|·area / (A·(θ + sin θ)/π)``, ``θ = arccos(2·off/A − 1)``, width = 2H − footprint,
+        averaged. θ and sin θ through numpy (its vectorised arccos rounds differently from
+        ``math.acos`` in the last bit), the rest in floats in numpy's order of operations."""
+        peak = [g[j][1] for j in used]
+        area = [g[j][2] for j in used]
+        cos_arg = [2.0 * min(max(self.off_mm / a, 0.0), 1.0) - 1.0 for a in peak]
+        theta_a = np.arccos(cos_arg)
+        theta, sin_theta = theta_a.tolist(), np.sin(theta_a).tolist()
+        v = abs(speed)
+        half_m = [
+            v * ar / (pk * (th + sn) / math.pi)
+            for ar, pk, th, sn in zip(area, peak, theta, sin_theta, strict=True)
+        ]
+        return np_sum([2000.0 * h - self.footprint_mm for h in half_m]) / len(half_m)
 
     # ------------------------------------------------------------------ process
     def process(self, *arrays: np.ndarray) -> Outputs:
@@ -415,47 +476,46 @@ class PairSpeedEstimator(Stage):
         out: dict[str, list[object]] = {k: [] for k in EVENT_FIELDS}
         if len(t_emit) == 0 and len(step_t) == 0:
             return _as_arrays(out)
-        st = self._state
-        steps, step_i = st["steps"], st["step_i"]
-        # the open passage as Python floats while the block is processed (per-event work is
-        # scalar: numpy scalars cost ~1 µs an operation), written back to the state at the end
-        g: Group = st["grp"].tolist()
+        b = self._load()
         # crossing rows: t_cross, peak, area, code, duration (the order of ``grp``)
         rows = np.column_stack(
             [np.asarray(a, dtype=np.float64) for a in (t_cross, peak, area, code, dur)]
         ).tolist()
         probe_l, fmask_l, t_emit_l = probe.tolist(), fmask.tolist(), t_emit.tolist()
+        step_rows = np.column_stack(
+            [np.asarray(a, dtype=np.float64) for a in (step_t, step_a, step_b, step_mm)]
+        ).tolist()
         # merge the two event streams in emission order (steps first on ties)
-        items = [(tk, 0, i) for i, tk in enumerate(step_t.tolist())]
+        items = [(row[0], 0, i) for i, row in enumerate(step_rows)]
         items += [(tk, 1, i) for i, tk in enumerate(t_emit_l)]
         items.sort()
-        for _, kind, i in items:
-            if kind == 0:
-                k = int(step_i[0]) % _STEP_BUF
-                steps[k] = (step_t[i], step_a[i], step_b[i], step_mm[i])
-                step_i[0] += 1
-                continue
-            j = int(probe_l[i]) - 1
-            if not 0 <= j < self.n_probes:
-                st["grp"][:] = g
-                raise InputError(f"crossing of probe {j + 1}: only {self.n_probes} probes")
-            row = rows[i]
-            if not self._fits(g, j, row[0]):
-                self._close(g, out, t_emit=t_emit_l[i])
-            g[j] = row
-            st["mask"][0] = int(fmask_l[i])
-            st["last_emit"][0] = t_emit_l[i]
-            if all(math.isfinite(g[e][0]) for e in self._healthy_expected(int(fmask_l[i]))):
-                self._close(g, out, t_emit=t_emit_l[i])
-        st["grp"][:] = g
+        try:
+            for _, kind, i in items:
+                if kind == 0:
+                    b.steps[b.step_i % _STEP_BUF] = step_rows[i]
+                    b.step_i += 1
+                    continue
+                j = int(probe_l[i]) - 1
+                if not 0 <= j < self._p:
+                    raise InputError(f"crossing of probe {j + 1}: only {self._p} probes")
+                row = rows[i]
+                if not self._fits(b.grp, j, row[0]):
+                    self._close(b, out, t_emit=t_emit_l[i])
+                b.grp[j] = row
+                b.mask = int(fmask_l[i])
+                b.last_emit = t_emit_l[i]
+                if self._complete(b.grp, b.mask):
+                    self._close(b, out, t_emit=t_emit_l[i])
+        finally:
+            self._store(b)
         return _as_arrays(out)
 
     def flush(self) -> Outputs:
         """Close the open passage (end of a recording)."""
         out: dict[str, list[object]] = {k: [] for k in EVENT_FIELDS}
-        g: Group = self._state["grp"].tolist()
-        self._close(g, out, at_end=True, t_emit=float(self._state["last_emit"][0]))
-        self._state["grp"][:] = g
+        b = self._load()
+        self._close(b, out, at_end=True, t_emit=b.last_emit)
+        self._store(b)
         return _as_arrays(out)
 
 

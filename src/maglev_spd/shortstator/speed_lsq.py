@@ -48,10 +48,14 @@ Examples
 
 from __future__ import annotations
 
+import functools
+import itertools
+import math
+
 import numpy as np
 
 from maglev_spd.errors import InputError
-from maglev_spd.shortstator.speed import Group, PairSpeedEstimator
+from maglev_spd.shortstator.speed import Group, PairSpeedEstimator, np_sum
 
 __all__ = ["LsqSpeedEstimator", "fit_crossings"]
 
@@ -86,6 +90,41 @@ def _accel_fit(x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     for _ in range(3):
         t0 -= (b[0] + b[1] * t0 + b[2] * t0 * t0) / (b[1] + 2 * b[2] * t0)
     return np.array([t[0] + t0, b[1] + 2 * b[2] * t0, 2 * b[2]]), res, lev
+
+
+#: One subset of probes' line design ``[1, x_j]``: its QR factors (as ``np.linalg.qr``
+#: returns them) and leverages, which depend only on the probe positions.
+LineDesign = tuple[np.ndarray, np.ndarray, np.ndarray, list[float]]
+
+
+@functools.cache
+def _line_designs(x: tuple[float, ...]) -> dict[tuple[int, ...], LineDesign]:
+    """The QR factors of ``t = α + β·x`` for every subset of >= 2 probes, once per probe
+    geometry (a train has dozens of levitation points with the same probes, and the QR of
+    a 4×2 matrix costs ~30 µs through numpy: per passage it was most of the fit)."""
+    designs: dict[tuple[int, ...], LineDesign] = {}
+    xa = np.asarray(x, dtype=np.float64)
+    for k in range(2, len(x) + 1):
+        for sub in itertools.combinations(range(len(x)), k):
+            a = np.vander(xa[list(sub)], 2, increasing=True)
+            q, rr = np.linalg.qr(a)
+            lev = np.sum(q * q, axis=1)
+            for arr in (a, q, rr):
+                arr.setflags(write=False)
+            designs[sub] = (a, q, rr, lev.tolist())
+    return designs
+
+
+def _line_fit(design: LineDesign, t: list[float]) -> tuple[float, float, list[float]]:
+    """:func:`fit_crossings` (order 1) with the design's QR factors precomputed: the same
+    numpy operations on the same arrays, so the same bits; returns ``α``, ``β`` and the
+    residuals [s] (the leverages are the design's)."""
+    a, q, rr, _ = design
+    tt = np.array(t)
+    coef = np.linalg.solve(rr, q.T @ tt)
+    res = tt - a @ coef
+    alpha, beta = coef.tolist()
+    return alpha, beta, res.tolist()
 
 
 class LsqSpeedEstimator(PairSpeedEstimator):
@@ -144,6 +183,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         self.max_accel_mps2 = max_accel_mps2
         self.use_fault_marks = use_fault_marks
         super().__init__(probe_offsets_mm, footprint_mm, sample_rate_hz, off_mm, max_group_s, t0_s)
+        self._designs = _line_designs(tuple(self._xl))
 
     def _extra_state(self) -> dict[str, np.ndarray]:
         # running mean square of accepted studentized residuals [mm²]
@@ -151,80 +191,93 @@ class LsqSpeedEstimator(PairSpeedEstimator):
 
     def _tol_mm(self) -> float:
         return max(
-            self.residual_floor_mm, self.residual_k * float(np.sqrt(self._state["res_ms"][0]))
+            self.residual_floor_mm, self.residual_k * math.sqrt(float(self._state["res_ms"][0]))
         )
 
     def _estimate(
         self, g: Group, have: list[int], reason: dict[int, int], direction: int
     ) -> tuple[float, float, list[int], str, str | None, float]:
+        # decisions in plain floats (numpy scalars cost ~1 µs an operation), in the order of
+        # operations of the numpy expressions they replace (the same bits)
         t_first = min(g[j][0] for j in have)
         if not self.use_fault_marks:
             for j in have:
                 reason.pop(j, None)
         used = [j for j in have if j not in reason]
-        nan = np.nan
+        nan = math.nan
         if direction == 0 or len(used) < 2:
             return nan, t_first, [], "", None, nan
         rule = "ok"
         tol = self._tol_mm()
         while True:
-            x = self._x[used]
-            tt = np.array([g[j][0] for j in used])
-            c1, r1, h1 = fit_crossings(x, tt, 1)
-            if c1[1] == 0:
+            tt = [g[j][0] for j in used]
+            design = self._designs[tuple(used)]
+            alpha, beta, r1 = _line_fit(design, tt)
+            if beta == 0:
                 return nan, t_first, [], "", None, nan
-            speed = 1.0 / c1[1]
+            speed = 1.0 / beta
             n = len(used)
+            status = "degraded" if reason else rule
             if n == 2:
-                return self._result(c1, used, "degraded" if reason else rule, nan, None)
-            stud = np.abs(r1) * abs(speed) * 1000.0 / np.sqrt(np.maximum(1.0 - h1, 1e-12))
-            if stud.max() <= tol:
-                return self._result(c1, used, "degraded" if reason else rule, nan, r1 * speed)
+                return self._result(alpha, speed, used, status, nan, None)
+            if _max_studentized(r1, design[3], abs(speed)) <= tol:
+                return self._result(alpha, speed, used, status, nan, [r * speed for r in r1])
             if n >= 4:
-                ca, ra, ha = _accel_fit(x, tt)
-                stud2 = np.abs(ra) * 1000.0 / np.sqrt(np.maximum(1.0 - ha, 1e-12))
-                if np.isfinite(ca[1]) and stud2.max() <= tol and abs(ca[2]) <= self.max_accel_mps2:
-                    return self._result(
-                        ca, used, "degraded" if reason else rule, ca[2], ra, direct=True
-                    )
+                x = self._x[used]
+                ca, ra, ha = _accel_fit(x, np.array(tt))
+                ta, va, aa = ca.tolist()
+                if (
+                    math.isfinite(va)
+                    and _max_studentized(ra.tolist(), ha.tolist(), 1.0) <= tol
+                    and abs(aa) <= self.max_accel_mps2
+                ):
+                    return self._result(ta, va, used, status, aa, ra.tolist())
                 # the probe whose removal leaves the most consistent line (smallest
                 # residual sum of squares of the others: the externally studentized choice)
-                rss = [
-                    float(np.sum(fit_crossings(np.delete(x, i), np.delete(tt, i), 1)[1] ** 2))
-                    for i in range(n)
-                ]
-                worst = int(np.argmin(rss))
+                rss = []
+                for i in range(n):
+                    rest = used[:i] + used[i + 1 :]
+                    ri = _line_fit(self._designs[tuple(rest)], tt[:i] + tt[i + 1 :])[2]
+                    rss.append(np_sum([r * r for r in ri]))
+                worst = min(range(n), key=rss.__getitem__)  # the first smallest, as argmin
                 reason[used[worst]] = 7
                 used.pop(worst)
                 continue
             # three probes, not on a line: the exact quadratic if its acceleration is plausible
-            ca, _, _ = _accel_fit(x, tt)
-            if np.isfinite(ca[1]) and abs(ca[2]) <= self.max_accel_mps2:
-                return self._result(
-                    ca, used, "degraded (acceleration unchecked)", ca[2], None, direct=True
-                )
+            ca, _, _ = _accel_fit(self._x[used], np.array(tt))
+            ta, va, aa = ca.tolist()
+            if math.isfinite(va) and abs(aa) <= self.max_accel_mps2:
+                return self._result(ta, va, used, "degraded (acceleration unchecked)", aa, None)
             for j in used:
                 reason.setdefault(j, 7)
             return nan, t_first, [], "", None, nan
 
     def _result(
         self,
-        coef: np.ndarray,
+        t_event: float,
+        speed: float,
         used: list[int],
         rule: str,
         accel: float,
-        res_m: np.ndarray | None,
-        direct: bool = False,
+        res_m: list[float] | None,
     ) -> tuple[float, float, list[int], str, str | None, float]:
+        """The estimate: ``t_event`` when probe 1 was over the joint (x = 0), the speed
+        there; ``res_m``, the accepted fit's residuals [m], feed the running residual RMS."""
         if res_m is not None and len(res_m) > 2:
             # running RMS of the accepted residuals (dof-corrected) [mm²], weight 1/20
-            ms = float(np.sum((res_m * 1000.0) ** 2) / (len(res_m) - 2))
-            self._state["res_ms"][0] += 0.05 * (ms - self._state["res_ms"][0])
-        if direct:  # (t at x = 0, speed, acceleration) from _accel_fit
-            t_event, speed = float(coef[0]), float(coef[1])
-        else:
-            speed = float(1.0 / coef[1])
-            # α = t at x = 0: probe 1 over the joint (x measured from probe 1)
-            t_event = float(coef[0])
+            ms = np_sum([(r * 1000.0) * (r * 1000.0) for r in res_m]) / (len(res_m) - 2)
+            res_ms = self._state["res_ms"]
+            res_ms[0] = float(res_ms[0]) + 0.05 * (ms - float(res_ms[0]))
         label = "-".join(str(j + 1) for j in sorted(used))
-        return speed, t_event, sorted(used), label, rule, float(accel)
+        return speed, t_event, sorted(used), label, rule, accel
+
+
+def _max_studentized(res: list[float], lev: list[float], scale: float) -> float:
+    """Largest studentized residual along the rail [mm], ``|r|·scale·1000 / √(1 − h)``
+    (``scale`` = |V| for residuals in seconds, 1 in metres; ``1 − h`` floored at 1e-12: an
+    exactly fitted point has ``h = 1``); NaN if any is NaN, as ``np.max``."""
+    stud = [
+        abs(r) * scale * 1000.0 / math.sqrt(max(1.0 - h, 1e-12))
+        for r, h in zip(res, lev, strict=True)
+    ]
+    return math.nan if any(map(math.isnan, stud)) else max(stud)
