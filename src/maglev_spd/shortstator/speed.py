@@ -58,6 +58,7 @@ Examples
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -194,12 +195,13 @@ class PairSpeedEstimator(Stage):
         t0_s: float | None = None,
     ) -> None:
         offs = np.asarray(probe_offsets_mm, dtype=np.float64)
-        if offs.ndim != 1 or len(offs) < 2 or np.any(np.diff(offs) <= 0):
+        ol = offs.tolist()  # (checked in floats: 30 levitation points build 30 of these)
+        if offs.ndim != 1 or len(ol) < 2 or not all(b > a for a, b in itertools.pairwise(ol)):
             raise InputError(
                 f"probe_offsets_mm={probe_offsets_mm!r} must be >= 2 strictly "
                 "increasing positions [mm]"
             )
-        self.probe_offsets_mm = tuple(float(o) for o in offs)
+        self.probe_offsets_mm = tuple(ol)
         self.footprint_mm = footprint_mm
         self.sample_rate_hz = sample_rate_hz
         self.off_mm = off_mm
@@ -470,12 +472,12 @@ class PairSpeedEstimator(Stage):
         """Process one block of crossing and step events (see class docstring)."""
         if len(arrays) != 12:
             raise InputError(f"expected the 12 CrossingDetector outputs, got {len(arrays)}")
+        if len(arrays[7]) == 0 and len(arrays[8]) == 0:  # no crossing, no height step
+            return _as_arrays({"t": []})
         (probe, t_cross, peak, area, dur, code, fmask, t_emit, step_t, step_a, step_b, step_mm) = (
             np.asarray(a) for a in arrays
         )
         out: dict[str, list[object]] = {k: [] for k in EVENT_FIELDS}
-        if len(t_emit) == 0 and len(step_t) == 0:
-            return _as_arrays(out)
         b = self._load()
         # crossing rows: t_cross, peak, area, code, duration (the order of ``grp``)
         rows = np.column_stack(
@@ -542,13 +544,14 @@ def _clear(g: Group) -> None:
     g[:] = [list(_NO_ROW) for _ in g]
 
 
+_FIELD_DTYPES = {
+    **{k: np.dtype(np.float64) for k in EVENT_FIELDS},
+    **{k: np.dtype(np.int64) for k in ("joint", "direction", "n_crossings")},
+    **{k: np.dtype("<U96") for k in ("probes", "status")},
+}
+
+
 def _as_arrays(out: dict[str, list[object]]) -> Outputs:
-    res: Outputs = {}
-    for k in EVENT_FIELDS:
-        if k in ("probes", "status"):
-            res[k] = np.array(out[k], dtype="<U96")
-        elif k in ("joint", "direction", "n_crossings"):
-            res[k] = np.array(out[k], dtype=np.int64)
-        else:
-            res[k] = np.array(out[k], dtype=np.float64)
-    return res
+    if not out["t"]:  # most blocks of a live stream: no passage closed
+        return {k: np.empty(0, dtype=dt) for k, dt in _FIELD_DTYPES.items()}
+    return {k: np.array(out[k], dtype=dt) for k, dt in _FIELD_DTYPES.items()}
