@@ -1,8 +1,9 @@
 """Processing cost of the short-stator chain per sample per probe: paper B's baseline stages
 and the improved ones, in the same run; the real-time factor of the whole default train
-(all 30 levitation points × 4 probes at 5 kHz, measured directly, one core); and the peak
-memory of streaming 1000-sample blocks with the events consumed block by block, for three
-recording lengths (it must stay flat).
+(all 30 levitation points × 4 probes at 5 kHz, measured directly, one core) and its cost
+stage by stage (compiled kernel, speed, position, constructors); and the peak memory of
+streaming 1000-sample blocks with the events consumed block by block, for three recording
+lengths (it must stay flat).
 
 Run: PYTHONPATH=src python bench/bench_shortstator.py [--json FILE]   (about 1 min)
 """
@@ -10,17 +11,24 @@ Run: PYTHONPATH=src python bench/bench_shortstator.py [--json FILE]   (about 1 m
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 import tracemalloc
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.shortstator.fusion import TrainFusion
+from maglev_spd.shortstator.kernel import run_fused
 from maglev_spd.shortstator.pipeline import GapPointPipeline, analyze_gaps
-from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+from maglev_spd.shortstator.simulate import (
+    ShortStatorScenario,
+    SimulatedRun,
+    simulate_shortstator,
+)
 
 VARIANTS = {
     "baseline pair+panel": ("pair", "panel", False),
@@ -39,10 +47,10 @@ def _best(fn: Callable[[], object], repeat: int = 3) -> float:
     return best
 
 
-def _whole_train(v: VehicleConfig, ln: LineConfig, seconds: float = 4.0) -> dict[str, object]:
+def _train_recording(v: VehicleConfig, ln: LineConfig, seconds: float) -> SimulatedRun:
     """All levitation points of the default train, ``seconds`` of recording at 60 km/h."""
     kmh = 60.0
-    sim = simulate_shortstator(
+    return simulate_shortstator(
         v,
         ln,
         ShortStatorScenario(
@@ -51,6 +59,13 @@ def _whole_train(v: VehicleConfig, ln: LineConfig, seconds: float = 4.0) -> dict
             points=list(range(1, len(v.levitation_points) + 1)),
         ),
     )
+
+
+def _whole_train(
+    v: VehicleConfig, ln: LineConfig, sim: SimulatedRun, repeat: int = 5
+) -> dict[str, object]:
+    """Every chain over the whole train's recording ``sim`` (best of ``repeat``: the
+    machine may be shared, and the minimum is the cost without interruptions)."""
     c = sim.recording.columns
     chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
     duration = float(c["t"][-1] - c["t"][0])
@@ -70,7 +85,7 @@ def _whole_train(v: VehicleConfig, ln: LineConfig, seconds: float = 4.0) -> dict
                 joint_map=sim.joints if with_map else None,
             )
 
-        sec = _best(run, repeat=2)
+        sec = _best(run, repeat=repeat)
         res[name] = {
             "seconds": sec,
             "real_time_factor": duration / sec,
@@ -88,6 +103,78 @@ def _whole_train(v: VehicleConfig, ln: LineConfig, seconds: float = 4.0) -> dict
         "ns_per_sample_per_probe": sec / values * 1e9,
     }
     return res
+
+
+def _stages_whole_train(
+    v: VehicleConfig, ln: LineConfig, sim: SimulatedRun, repeat: int = 5
+) -> dict[str, dict[str, float]]:
+    """The whole train's cost stage by stage, each stage fed the previous one's outputs
+    for all points (as :func:`analyze_gaps` runs them, one block per point): steps 1–3
+    in the compiled kernel, the speed stages on its crossings, the position stages on the
+    lsq speed events, and building the 30 pipelines of each chain. Best of ``repeat``."""
+    c = sim.recording.columns
+    t = c["t"]
+    pl = tuple(ln.shortstator.panel_lengths_m)
+    values = len(t) * 4 * len(sim.points)
+    gaps = {p: np.vstack([c[f"point{p}_gap{j}"] for j in range(1, 5)]) for p in sim.points}
+    sides = np.asarray(sim.joints["side"])
+
+    def pipe(p: int, sp: str = "lsq", pos: str = "snap") -> GapPointPipeline:
+        lp = v.levitation_points[p - 1]
+        jpos = jids = None
+        if pos == "map":
+            sel = sides == (0 if lp.side == "left" else 1)
+            jpos = tuple(np.asarray(sim.joints["position_m"], dtype=float)[sel])
+            jids = tuple(np.asarray(sim.joints["joint"], dtype=int)[sel])
+        return GapPointPipeline(
+            v, pl, lp.offset_m, 60.0, None, float(t[0]), jpos, jids, speed=sp, position=pos
+        )
+
+    def timed(make: Callable[[int], Any], work: Callable[..., object]) -> float:
+        best = np.inf
+        for _ in range(repeat):
+            stages = {p: make(p) for p in sim.points}  # built outside the timed part
+            t0 = time.perf_counter()
+            for p, st in stages.items():
+                work(p, st)
+            best = min(best, time.perf_counter() - t0)
+        return best
+
+    res: dict[str, float] = {}
+    crossings: dict[int, dict[str, np.ndarray]] = {}
+    for p in sim.points:
+        pp = pipe(p)
+        crossings[p] = run_fused(pp._filter, pp._faults, pp._crossings, t, gaps[p])
+    res["kernel (filter, faults, crossings)"] = timed(
+        pipe, lambda p, pp: run_fused(pp._filter, pp._faults, pp._crossings, t, gaps[p])
+    )
+    events: dict[int, dict[str, np.ndarray]] = {}
+    for sp in ("pair", "lsq"):
+
+        def speed(p: int, pp: GapPointPipeline, keep: bool = sp == "lsq") -> object:
+            out = pp._speed.process(*crossings[p].values())
+            fl = pp._speed.flush()
+            if keep:  # the lsq events are the position stages' input
+                events[p] = {k: np.concatenate([out[k], fl[k]]) for k in out}
+            return out
+
+        res[f"speed {sp}"] = timed(functools.partial(pipe, sp=sp), speed)
+    for pos in ("panel", "snap", "map"):
+        res[f"position {pos}"] = timed(
+            functools.partial(pipe, sp="lsq", pos=pos),
+            lambda p, pp: pp._position.process(events[p]["t"], events[p]["speed_mps"]),
+        )
+    for sp, pos in (("pair", "panel"), ("lsq", "snap"), ("lsq", "map")):
+
+        def build(p: int, sp: str = sp, pos: str = pos) -> Callable[[], GapPointPipeline]:
+            return functools.partial(pipe, p, sp, pos)
+
+        # the timed work is calling the constructors
+        res[f"constructors {sp}+{pos}"] = timed(build, lambda p, make: make())
+    return {
+        name: {"seconds": sec, "ns_per_sample_per_probe": sec / values * 1e9}
+        for name, sec in res.items()
+    }
 
 
 def _memory(v: VehicleConfig, ln: LineConfig) -> dict[str, object]:
@@ -222,7 +309,9 @@ def main() -> None:
         "events": len(ev["t"]),
     }
     out["stages"] = stages
-    out["whole_train"] = _whole_train(v, ln)
+    train = _train_recording(v, ln, seconds=4.0)
+    out["whole_train"] = _whole_train(v, ln, train)
+    out["whole_train_stages"] = _stages_whole_train(v, ln, train)
     out["memory_blocks"] = _memory(v, ln)
     # the baseline's headline numbers under their earlier names
     base = stages["baseline pair+panel"]
