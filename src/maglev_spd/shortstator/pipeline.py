@@ -270,8 +270,9 @@ def analyze_gaps(
         if joint_map is not None:
             side = 0 if lp.side == "left" else 1
             sel = np.asarray(joint_map["side"]) == side
-            jpos = tuple(np.asarray(joint_map["position_m"], dtype=float)[sel])
-            jids = tuple(np.asarray(joint_map["joint"], dtype=int)[sel])
+            # as Python floats / ints (the stages' parameter types), not numpy scalars
+            jpos = tuple(np.asarray(joint_map["position_m"], dtype=float)[sel].tolist())
+            jids = tuple(np.asarray(joint_map["joint"], dtype=int)[sel].tolist())
         pipe = GapPointPipeline(
             vehicle,
             tuple(line.shortstator.panel_lengths_m),
