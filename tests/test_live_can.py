@@ -340,3 +340,20 @@ def test_counter_contradicting_the_clock_restarts_flagged_not_shifted(long_rec):
     np.testing.assert_array_equal(out["count"][:1000], ref["count"][:1000])
     # the restarted switcher refers its count to sensor 1's firmware counter, as batch does
     np.testing.assert_array_equal(out["count"][1000:], ref["count"][1000:])
+
+
+def test_silence_with_a_clock_off_the_counter_is_placed_by_the_clock(long_rec):
+    """The bus is silent for 1000 samples, but the timestamps say 0.3 s more: the counter
+    contradicts the clock and does not read as a stalled sender going on, so the clock
+    places the next frame (the counter's nearest sample to it), after a resync; no frame
+    is dropped as late."""
+    codec = FrameCodec.for_longstator()
+    period = V.longstator.sample_period_s
+    frames = _restamped(long_rec, codec, lambda k: period * k + (0.3 if k >= 2000 else 0.0))
+    kept = frames[:2000] + frames[4000:]  # samples 1000..1999 never sent
+    proc = LiveProcessor(codec, V, L)
+    out = run_log(kept, proc).samples
+    c = proc.counters
+    assert (c.clock_conflicts, c.resyncs, c.frames_late, c.frames_lost) == (1, 1, 0, 0)
+    assert len(out["t"]) == len(long_rec) - 1000
+    assert out["resync"][1000]

@@ -34,8 +34,10 @@ Rules (all counted in :class:`LiveCounters`):
   sent faster than real time (a log replayed flat out) are placed by the counter alone, a
   silence then being a stalled sender (*sender_stalls*); and where the frame's counter
   contradicts the timestamp's sample estimate by more than ``16 + 1 %`` of the samples
-  elapsed, the counter places it and the stages restart there, flagged (*clock_conflicts*,
-  a resync) — a loud restart rather than a silent shift by whole counter cycles;
+  elapsed (*clock_conflicts*), a counter that reads as the next few samples places it (a
+  stalled sender going on) and the stages restart there, flagged (a resync) — a loud
+  restart rather than a silent shift by whole counter cycles; any other counter value is
+  placed by the clock, after the skipped silence (a resync as well);
 - a hole longer than ``max_fill_s`` is not filled: the stages restart after it (*resync*,
   status bit 32) — the long-stator count stays absolute, the short-stator position is
   extrapolated from the last event and flagged.
@@ -193,11 +195,14 @@ class SampleAssembler:
         est = self._k_max + elapsed
         d = _wrap(seq - est)
         if abs(d) > 16 + 0.01 * elapsed:
-            # The counter contradicts the clock (a stalled, delayed sender; or timestamps
-            # far off): place by the counter, and restart the stages there, flagged.
+            # The counter contradicts the clock. If it reads as the next few samples, the
+            # sender stalled and goes on (a paced replay that fell behind): place by the
+            # counter and restart the stages there, flagged. Else the clock places it (the
+            # counter's nearest sample to it), after the skipped silence (a resync too).
             self.counters.clock_conflicts += 1
-            self._resync_at.add(k_counter)
-            return k_counter, False
+            if 0 < k_counter - self._k_max <= 16:
+                self._resync_at.add(k_counter)
+                return k_counter, False
         return est + d, True
 
     def time_rate(self) -> float | None:
