@@ -133,6 +133,9 @@ _A0 = 23  # acceleration from the left one event earlier [m/s²]
 _NREL = 24  # map: buffered events since the last interval the odometer cannot be trusted over
 _RELIABLE = 25  # 1 when the interval just integrated is one the odometer can be trusted over
 _NST = 26
+# amb (map): an open ambiguity
+_AMB_ON, _AMB_LO, _AMB_HI, _AMB_N, _AMB_T = 0, 1, 2, 3, 4
+_NAMB = 5
 #: an interval with a larger standard deviation [m] or slow-down range [m] breaks the
 #: odometer's relative accuracy (a stop, a crawl with an unseen slow-down)
 _UNRELIABLE_SD_M, _UNRELIABLE_SLOW_M = 1.0, 3.0
@@ -406,6 +409,12 @@ class _DeadReckoner(Stage):
 
     #: longest plausible joint interval [m] (subclasses set it)
     _d_max = math.inf
+    #: candidates scored within this of the best are alternatives (:meth:`_choose`) [-]
+    ambiguity_margin = 0.0
+    #: the alternatives of the last :meth:`_choose` (probe-1 positions [m])
+    _alternatives = np.zeros(0)
+    #: time of the event being decided [s]
+    _t_now = math.nan
     #: state keys a decision changes (saved before every event for the revision)
     _revisable: tuple[str, ...] = ("st",)
 
@@ -488,6 +497,7 @@ class _DeadReckoner(Stage):
         """Integrate one event, decide which joint it is; returns (position, map joint)."""
         st = self._state["st"]
         st[_MATCHED] = 0.0
+        self._t_now = t  # (for the subclasses' decision: set before every use)
         a_start = float(st[_A]) if st[_N] else math.nan
         v, vk, iv = self._interval(st, t, v_raw, a2)
         # the acceleration at this event for the next interval (kept over a garbled passage's
@@ -578,9 +588,19 @@ class _DeadReckoner(Stage):
         if prefer is not None:
             score = score + prefer
         best = int(np.argmin(score))
+        self._alternatives = cand[:0]
         if not np.isfinite(score[best]):
             return -1
-        if miss[best] <= max(3 * sigma, gate_floor) or (slow[best] and rank[best] == 0):
+        gate = max(3 * sigma, gate_floor)
+        if miss[best] <= gate or (slow[best] and rank[best] == 0):
+            # the other joints this event may as well be: explained by the dead reckoning
+            # or by a slow-down (a missed joint more is what the score weighs), and scored
+            # within ambiguity_margin of the best
+            plausible = feasible & ((miss <= gate) | slow)
+            plausible[best] = False
+            near = plausible & (score < score[best] + self.ambiguity_margin)
+            if near.any():
+                self._alternatives = cand[near]
             return best
         return -1
 
@@ -610,6 +630,10 @@ class _DeadReckoner(Stage):
         """Id of the anchor joint as an output ``map_joint`` (−1 without a map)."""
         return -1
 
+    def _status(self) -> str:
+        """``position_status`` of the event just decided: ``ok``, or ``degraded: <reason>``."""
+        return "ok"
+
     def _save(self) -> None:
         for k in self._revisable:
             self._state["pre." + k] = self._state[k].copy()
@@ -623,6 +647,7 @@ class _DeadReckoner(Stage):
         t, v = self._check(t, speed_mps)
         pos = np.full(len(t), np.nan)
         mj = np.full(len(t), -1, dtype=np.int64)
+        status: list[str] = []
         for k in range(len(t)):
             st = self._state["st"]
             if st[_P_OK] == 1.0:
@@ -641,7 +666,8 @@ class _DeadReckoner(Stage):
             st[_P_T], st[_P_V], st[_P_OK] = t[k], v[k], 1.0
             pos[k], mj[k] = self._step(float(t[k]), float(v[k]), math.nan)
             st[_P_M] = st[_MATCHED]
-        return {"position_m": pos, "map_joint": mj}
+            status.append(self._status())
+        return {"position_m": pos, "map_joint": mj, "position_status": np.array(status, dtype=str)}
 
 
 class SnapPositioner(_DeadReckoner):
@@ -862,6 +888,8 @@ class MapMatcher(_DeadReckoner):
         slip_joints: int = 4,
         slip_margin: int = 2,
         slip_events: int = 5,
+        ambiguity_margin: float = 8.0,
+        resolve_margin: int = 1,
     ) -> None:
         if joint_positions_m is None or len(joint_positions_m) < 2:
             raise InputError("MapMatcher needs the joint map of the rail side (>= 2 joints)")
@@ -880,6 +908,10 @@ class MapMatcher(_DeadReckoner):
         self.slip_joints = slip_joints
         self.slip_margin = slip_margin
         self.slip_events = slip_events
+        if ambiguity_margin < 0:
+            raise InputError(f"{ambiguity_margin=} must be >= 0")
+        self.ambiguity_margin = ambiguity_margin
+        self.resolve_margin = resolve_margin
         self._jp = jp
         self._ids = ids
         self._gate_max = 0.4 * float(np.min(np.diff(jp)))
@@ -898,16 +930,46 @@ class MapMatcher(_DeadReckoner):
             slow_penalty,
         )
 
-    _revisable = ("st", "buf", "n_buf")
+    _revisable = ("st", "buf", "n_buf", "amb")
 
     def _reset(self) -> None:
         super()._reset()
         self._state["st"][_LOCKED] = 0.0 if self.initial_position_m is None else 1.0
         self._state["buf"] = np.full(self.buffer_events, np.nan)  # odometer at events
         self._state["n_buf"] = np.zeros(1, dtype=np.int64)
+        # an open ambiguity: [1 while open, least and most alternative shift (map joints),
+        # events since it arose, its time [s]]
+        self._state["amb"] = np.zeros(_NAMB)
 
     def _joint_id(self, st: np.ndarray) -> int:
+        if self._state["amb"][_AMB_ON]:
+            return -1  # withheld: another joint is as likely (position_status says)
         return int(self._ids[int(st[_LAST_J])]) if st[_LAST_J] >= 0 and st[_LOCKED] else -1
+
+    def _status(self) -> str:
+        amb = self._state["amb"]
+        if not amb[_AMB_ON]:
+            return "ok"
+        lo, hi = int(amb[_AMB_LO]), int(amb[_AMB_HI])
+        return (
+            f"degraded: joint ambiguous since t={amb[_AMB_T]:.3f} s (map alignments "
+            f"{lo:+d}..{hi:+d} joints fit as well); joint id withheld"
+        )
+
+    def _open_ambiguity(self, st: np.ndarray, j: int, t: float) -> None:
+        """The event just matched to map joint ``j`` may as well be one of
+        :attr:`_alternatives`: withhold ids until the events after it tell (:meth:`_resolve`)."""
+        amb = self._state["amb"]
+        k = np.searchsorted(self._jp, self._alternatives - 1e-6)
+        lo = min(int(np.min(k)) - j, 0)
+        hi = max(int(np.max(k)) - j, 0)
+        if amb[_AMB_ON]:  # still open: the alignments of both
+            lo, hi = min(lo, int(amb[_AMB_LO])), max(hi, int(amb[_AMB_HI]))
+        amb[_AMB_ON] = 1.0
+        amb[_AMB_LO] = max(lo, -self.slip_joints)
+        amb[_AMB_HI] = min(hi, self.slip_joints)
+        amb[_AMB_N] = 0.0
+        amb[_AMB_T] = t
 
     def _nearest(self, x: float) -> int:
         i = int(np.searchsorted(self._jp, x))
@@ -950,24 +1012,53 @@ class MapMatcher(_DeadReckoner):
         (since the last interval the odometer cannot be trusted over) clearly better: a slip
         (an unseen stop taken for a missed joint, or the reverse) heals as soon as the
         panel lengths tell."""
-        buf = self._state["buf"]
         n = int(min(st[_NREL], self._state["n_buf"][0], self.buffer_events))
-        nb = int(min(self._state["n_buf"][0], self.buffer_events))
-        odo = buf[nb - n : nb]
-        base = st[_ANCHOR] + st[_SINCE] - st[_ODO]  # map position = base + odometer
         j0 = int(st[_LAST_J]) if st[_LAST_J] >= 0 else self._nearest(st[_ANCHOR])
-        ks = np.arange(max(j0 - self.slip_joints, 0), min(j0 + self.slip_joints + 1, len(self._jp)))
-        shifts = self._jp[ks] - self._jp[j0]
-        pred = base + shifts[:, None] + odo[None, :]
-        idx = np.clip(np.searchsorted(self._jp, pred), 1, len(self._jp) - 1)
-        dist = np.minimum(np.abs(pred - self._jp[idx - 1]), np.abs(self._jp[idx] - pred))
-        gate = np.minimum(self.gate_m + self.gate_fraction * np.abs(odo - odo[-1]), self._gate_max)
-        score = (dist <= gate[None, :]).sum(axis=1)
+        ks, shifts, score = self._alignments(st, j0, -self.slip_joints, self.slip_joints, n)
         cur = int(score[ks == j0][0])
         best = int(np.argmax(score))
         if score[best] - cur >= self.slip_margin:
             st[_ANCHOR] += shifts[best]
             st[_LAST_J] = float(ks[best]) if st[_LAST_J] >= 0 else -1.0
+            self._state["amb"][_AMB_ON] = 0.0  # the events told
+
+    def _alignments(
+        self, st: np.ndarray, j0: int, lo: int, hi: int, n: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Alignments moving the anchor from map joint ``j0`` to ``j0 + lo .. j0 + hi``: the
+        joints, the shifts [m] and how many of the last ``n`` buffered events each puts
+        within the gate of a map joint."""
+        buf = self._state["buf"]
+        nb = int(min(self._state["n_buf"][0], self.buffer_events))
+        odo = buf[nb - n : nb]
+        base = st[_ANCHOR] + st[_SINCE] - st[_ODO]  # map position = base + odometer
+        ks = np.arange(max(j0 + lo, 0), min(j0 + hi + 1, len(self._jp)))
+        shifts = self._jp[ks] - self._jp[j0]
+        pred = base + shifts[:, None] + odo[None, :]
+        idx = np.clip(np.searchsorted(self._jp, pred), 1, len(self._jp) - 1)
+        dist = np.minimum(np.abs(pred - self._jp[idx - 1]), np.abs(self._jp[idx] - pred))
+        gate = np.minimum(self.gate_m + self.gate_fraction * np.abs(odo - odo[-1]), self._gate_max)
+        return ks, shifts, (dist <= gate[None, :]).sum(axis=1)
+
+    def _resolve(self, st: np.ndarray) -> None:
+        """Close an open ambiguity once one of its alignments explains ``slip_margin``
+        events more (since it arose, on an odometer that can be trusted) than every other:
+        move there if it is not the current one."""
+        amb = self._state["amb"]
+        n = int(min(amb[_AMB_N], st[_NREL], self._state["n_buf"][0], self.buffer_events))
+        if n < 2 or st[_LAST_J] < 0:
+            return
+        j0 = int(st[_LAST_J])
+        ks, shifts, score = self._alignments(st, j0, int(amb[_AMB_LO]), int(amb[_AMB_HI]), n)
+        if len(ks) < 2:
+            amb[_AMB_ON] = 0.0
+            return
+        best = int(np.argmax(score))
+        others = np.delete(score, best)
+        if score[best] - int(others.max()) >= self.resolve_margin:
+            st[_ANCHOR] += shifts[best]
+            st[_LAST_J] = float(ks[best])
+            amb[_AMB_ON] = 0.0
 
     def _decide(self, st: np.ndarray, direction: float, first: bool) -> tuple[float, int]:
         buf = self._state["buf"]
@@ -979,6 +1070,11 @@ class MapMatcher(_DeadReckoner):
             buf[nb] = st[_ODO]
         self._state["n_buf"][0] = nb + 1
         st[_NREL] = st[_NREL] + 1.0 if st[_RELIABLE] == 1.0 else 1.0
+        amb = self._state["amb"]
+        if amb[_AMB_ON]:
+            amb[_AMB_N] += 1.0
+            if st[_LOCKED] == 1.0:
+                self._resolve(st)
         if st[_LOCKED] == 1.0 and st[_NREL] >= self.slip_events:
             self._check_alignment(st)
         if st[_LOCKED] == 0.0:
@@ -989,6 +1085,7 @@ class MapMatcher(_DeadReckoner):
             st[_ANCHOR] = off + st[_ODO] - st[_SINCE]  # anchor + since = off + odometer
             st[_LAST_J] = -1
             st[_VAR] = 0.0
+            amb[_AMB_ON] = 0.0
         pred = st[_ANCHOR] + st[_SINCE]
         floor = min(self.gate_m + self.gate_fraction * abs(st[_SINCE]), self._gate_max)
         reach = max(abs(st[_LO]), abs(st[_HI]), 3 * math.sqrt(st[_VAR])) + self._gate_max
@@ -1005,12 +1102,15 @@ class MapMatcher(_DeadReckoner):
         if i >= 0:
             j = int(idx[i])
             self._anchor_at(st, float(self._jp[j]), float(j), direction)
-            return float(self._jp[j]) + self.offset_m, int(self._ids[j])
+            if len(self._alternatives):
+                self._open_ambiguity(st, j, self._t_now)
+            return float(self._jp[j]) + self.offset_m, self._joint_id(st)
         st[_UNMATCHED] += 1.0
         if st[_UNMATCHED] >= self.relock_after:
             # lost: re-acquire from the events since (odometer continuous)
             st[_LOCKED] = 0.0
             st[_UNMATCHED] = 0.0
+            amb[_AMB_ON] = 0.0
             keep = int(min(self.relock_after, self.buffer_events))
             nb = int(min(self._state["n_buf"][0], self.buffer_events))
             buf[:keep] = buf[nb - keep : nb].copy()

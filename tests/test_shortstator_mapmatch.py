@@ -1,0 +1,145 @@
+"""Line-map matching when an association is ambiguous (issue 4 part 3: zero joint-index
+errors over a whole line): an unseen stop or slow-down that explains an interval as well as
+a missed joint does. The matcher must not name a joint it cannot tell from its neighbour:
+it withholds the id and flags the event (``position_status`` degraded) until the map's
+panel pattern tells, then names the joints again — moving over if the pattern says so.
+
+The event streams are exact crossings of piecewise-constant-acceleration profiles over a
+map of 12 m panels with one 9 m and one 6 m panel, the two patterns of the 16.6 km service
+run (``bench/compare_shortstator.py --only line``) that gave wrong ids.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+
+from maglev_spd.shortstator.position_map import MapMatcher
+
+from stage_contract import check_stage_contract, split_points
+
+LENGTHS_M = [12.0] * 14 + [9.0] + [12.0] * 6 + [6.0] + [12.0] * 5
+JOINTS_M = tuple(float(x) for x in np.cumsum(LENGTHS_M))
+
+
+def _crossings(phases, x0, v0, missed, step_s=1e-3):
+    """Events (t, v, true joint index) of a profile ``[(duration_s, accel_mps2), ...]``
+    starting at ``x0`` [m] with ``v0`` [m/s]; joints in ``missed`` give none."""
+    t, x, v = [0.0], [x0], [v0]
+    for dur, a in phases:
+        n = max(round(dur / step_s), 1)
+        h = dur / n
+        for _ in range(n):
+            x.append(x[-1] + v[-1] * h + 0.5 * a * h * h)
+            v.append(v[-1] + a * h)
+            t.append(t[-1] + h)
+    ts, xs, vs = np.array(t), np.array(x), np.array(v)
+    ev = []
+    for k, jp in enumerate(JOINTS_M):
+        d = xs - jp
+        for i in np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0):
+            f = d[i] / (d[i] - d[i + 1])
+            if k not in missed:
+                ev.append((ts[i] + f * step_s, vs[i] + f * (vs[i + 1] - vs[i]), k))
+    ev.sort()
+    return tuple(np.array([e[i] for e in ev]) for i in range(3))
+
+
+@pytest.fixture(scope="module")
+def unseen_stop():
+    # crawling at 2.3 m/s; joint 2 (36 m) missed; braking at 1 m/s² to a stop 7 m past it,
+    # 3 s standing, away at 0.8 m/s²: 12 m (an unseen stop) or 24 m (a missed joint) to
+    # the next event fit equally; only the 9 m panel (joint 14) tells
+    v0 = 2.323
+    brake_at = 36.0 + 6.96 - v0**2 / 2
+    phases = [(brake_at / v0, 0.0), (v0, -1.0), (3.0, 0.0), (15.0, 0.8), (20.0, 0.0)]
+    return (*_crossings(phases, 0.0, v0, missed={2}), v0)
+
+
+@pytest.fixture(scope="module")
+def slow_down_before_reversal():
+    # crawling at 3.7 m/s; joint 3 (48 m) missed; braking from 0.17 s before joint 4, a stop
+    # just past it, back at 0.8 m/s²: the trapezoid misses 60 m by 0.5 m, and a dip unseen
+    # between 36 m and 48 m would explain the event as the missed joint
+    v0 = 3.665
+    phases = [(60.0 / v0 - 0.17, 0.0), (v0, -1.0), (3.0, 0.0), (v0 / 0.8, -0.8), (40.0, 0.0)]
+    return (*_crossings(phases, 0.0, v0, missed={3}), v0)
+
+
+def _match(stream, **kw):
+    t, v, _truth, v0 = stream
+    mm = MapMatcher(joint_positions_m=JOINTS_M, initial_position_m=0.0, initial_speed_mps=v0, **kw)
+    return mm.process(t, v)
+
+
+def _check_no_wrong_ids(stream, out):
+    truth = stream[2]
+    named = out["map_joint"] >= 0
+    assert np.all(out["map_joint"][named] == truth[named])  # no wrong id
+    flagged = np.char.startswith(out["position_status"], "degraded: joint ambiguous")
+    # every withheld id is flagged, every flagged event withholds its id
+    np.testing.assert_array_equal(flagged, ~named)
+    assert np.all((out["position_status"] == "ok") | flagged)
+    assert np.all(np.isfinite(out["position_m"]))
+    return flagged
+
+
+def test_unseen_stop_next_to_a_missed_joint_is_flagged_not_misnamed(unseen_stop):
+    out = _match(unseen_stop)
+    flagged = _check_no_wrong_ids(unseen_stop, out)
+    truth = unseen_stop[2]
+    # from the first event after the stop until the 9 m panel tells
+    first = int(np.flatnonzero(truth == 3)[0])
+    assert flagged[first] and not flagged[:first].any()
+    assert "joint id withheld" in str(out["position_status"][first])
+    tells = int(np.flatnonzero(truth == 14)[0])
+    assert flagged[first:tells].all()
+    # resolved to the alternative (the first choice was the unseen stop): named from there
+    np.testing.assert_array_equal(out["map_joint"][tells:], truth[tells:])
+    np.testing.assert_allclose(out["position_m"][tells:], np.array(JOINTS_M)[truth[tells:]])
+
+
+def test_slow_down_or_missed_joint_before_a_reversal_is_flagged(slow_down_before_reversal):
+    out = _match(slow_down_before_reversal)
+    flagged = _check_no_wrong_ids(slow_down_before_reversal, out)
+    truth = slow_down_before_reversal[2]
+    first = int(np.flatnonzero(truth == 4)[0])
+    assert flagged[first] and not flagged[:first].any()
+    assert np.all(out["map_joint"][:first] == truth[:first])
+
+
+@pytest.mark.parametrize("stream", ["unseen_stop", "slow_down_before_reversal"])
+def test_without_the_ambiguity_check_the_ids_are_wrong(stream, request):
+    # the check can fail: deciding every event as before names the wrong joints
+    s = request.getfixturevalue(stream)
+    out = _match(s, ambiguity_margin=0.0)
+    named = out["map_joint"] >= 0
+    assert np.any(out["map_joint"][named] != s[2][named])
+    assert np.all(out["position_status"] == "ok")
+
+
+def test_a_clear_run_is_not_flagged():
+    # cruising over the same map with one missed joint: nothing is ambiguous
+    t, v, truth = _crossings([(300.0 / 15.0, 0.0)], 0.0, 15.0, missed={5})
+    out = MapMatcher(joint_positions_m=JOINTS_M, initial_speed_mps=15.0).process(t, v)
+    np.testing.assert_array_equal(out["map_joint"], truth)
+    assert np.all(out["position_status"] == "ok")
+
+
+def test_ambiguity_margin_is_validated():
+    with pytest.raises(ValueError, match="ambiguity_margin"):
+        MapMatcher(joint_positions_m=JOINTS_M, ambiguity_margin=-1.0)
+
+
+@settings(max_examples=10, deadline=None)
+@given(data=split_points(26, max_splits=6))
+def test_contract_through_an_open_ambiguity(data):
+    v0 = 2.323
+    brake_at = 36.0 + 6.96 - v0**2 / 2
+    phases = [(brake_at / v0, 0.0), (v0, -1.0), (3.0, 0.0), (15.0, 0.8), (20.0, 0.0)]
+    t, v, _ = _crossings(phases, 0.0, v0, missed={2}, step_s=1e-2)
+    assert len(t) == 26
+    check_stage_contract(
+        lambda: MapMatcher(joint_positions_m=JOINTS_M, initial_speed_mps=v0), [t, v], data
+    )
