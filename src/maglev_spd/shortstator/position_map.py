@@ -4,11 +4,12 @@ with multi-panel intervals, and matching to the line's joint map (beyond paper B
 
 Both stages have the interface of :class:`~maglev_spd.shortstator.position.PanelPositioner`:
 inputs ``t`` [s] and ``speed_mps`` [m/s] of one point's joint events, outputs ``position_m``
-(train reference) [m] and ``map_joint``. Both dead-reckon from an *anchor*, the last joint
-they trust, and decide at every event which joint it is by *position gating*: the distance
-since the anchor is an estimate with a standard deviation, hard kinematic bounds and a
-*slow-down range* (where the train would be had it slowed or stood where no joint saw it),
-and the event is given the feasible candidate joint with the least
+(train reference) [m] and ``map_joint`` (plus ``position_status``, below). Both
+dead-reckon from an *anchor*, the last joint they trust, and decide at every event which
+joint it is by *position gating*: the distance since the anchor is an estimate with a
+standard deviation, hard kinematic bounds and a *slow-down range* (where the train would
+be had it slowed or stood where no joint saw it), and the event is given the feasible
+candidate joint with the least
 ``min((miss/σ)², slow penalty if in the slow-down range) + skip_penalty · (joints skipped)``
 — within ``3σ`` (at least a gate floor) or, when a slow-down explains it, if it skips none.
 Joints are counted from where the train last was at a joint or stood, so after a reversal
@@ -57,6 +58,18 @@ since the anchor.
   ``position_m = NaN``. Once locked, a slip by whole map intervals (an unseen stop taken for
   a missed joint, or the reverse) heals: nearby alignments are scored the same way on the
   events since the last stop or crawl, and a clearly better one replaces the current one.
+  An association is *ambiguous* when another map joint this event may be (explained by the
+  dead reckoning or by a slow-down) scores within ``ambiguity_margin`` of the best — an
+  unseen stop against a missed joint, say (the best is about 20× as likely at the default
+  8: as likely as not a missed joint in a line of 2 % missed): the event and the ones after
+  it withhold their ``map_joint`` (−1) and say so in ``position_status`` (``degraded: joint
+  ambiguous since t=… s (map alignments −1..+0 joints fit as well); joint id withheld``)
+  until one of the alignments explains ``resolve_margin`` events more than every other
+  (the map's panel pattern tells; the matcher moves over if it is not the current one).
+  A wrong id is the worst failure; a loud, withheld one is acceptable (design.md §1).
+
+Both stages also output ``position_status`` per event: ``ok`` or ``degraded: <reason>``
+(the reason words follow the events table's ``status``, design.md §2).
 
 Examples
 --------
@@ -859,6 +872,13 @@ class MapMatcher(_DeadReckoner):
         the recent events (since the last stop or crawl the odometer cannot bridge, at
         least ``slip_events``); one explaining ``slip_margin`` events more than the current
         one replaces it [-].
+    ambiguity_margin
+        A map joint other than the best that the event may be and that scores within this
+        of the best makes the association ambiguous: ids are withheld (``map_joint`` −1,
+        ``position_status`` degraded) until the events tell [-] (``0``: never ambiguous).
+    resolve_margin
+        An open ambiguity is resolved by the alignment (among the ambiguous ones) that
+        explains this many events more than every other since it arose [-].
 
     Examples
     --------
