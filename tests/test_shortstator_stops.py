@@ -134,11 +134,30 @@ def _errors(out, position):
 
 @pytest.mark.parametrize("run", ["stop_and_go", "stop_and_go_20", "shuttle"])
 def test_map_matcher_through_stops_and_reversal_meets_goal(run, request):
-    _sim, out = request.getfixturevalue(run)
+    sim, out = request.getfixturevalue(run)
     err, ev, m = _errors(out, "map")
     assert np.all(np.isfinite(err)) and len(err) >= 14
     assert np.percentile(err, 99) <= GOAL_POSITION_M
-    assert np.all(ev["joint"] == m["joint_true"])  # zero joint-index errors
+    named = ev["joint"] >= 0
+    assert np.all(ev["joint"][named] == m["joint_true"][named])  # zero wrong ids
+    # an id is withheld only where the stage flags the association ambiguous (a stop
+    # unseen between two joints explains an interval as well as a missed joint)
+    c = sim.recording.columns
+    for p in sim.points:
+        s = np.flatnonzero(ev["point"] == p)
+        lp = V.levitation_points[p - 1]
+        side = sim.joints["side"] == (0 if lp.side == "left" else 1)
+        again = MapMatcher(
+            offset_m=lp.offset_m,
+            initial_position_m=float(c["truth_position_m"][0]),
+            initial_speed_mps=float(c["truth_speed_mps"][0]),
+            joint_positions_m=tuple(sim.joints["position_m"][side]),
+            joint_ids=tuple(sim.joints["joint"][side]),
+        ).process(ev["t"][s], ev["speed_mps"][s])
+        np.testing.assert_array_equal(again["map_joint"], ev["joint"][s])
+        flagged = np.char.startswith(again["position_status"], "degraded: joint")
+        np.testing.assert_array_equal(flagged, ~named[s])
+    assert np.mean(named) >= 0.5  # (8 km/h stop-and-go on 12 m panels: 8 of 14 named)
 
 
 def test_snap_through_a_reversal_and_the_baseline_does_not(shuttle):

@@ -428,6 +428,16 @@ class _DeadReckoner(Stage):
     _alternatives = np.zeros(0)
     #: time of the event being decided [s]
     _t_now = math.nan
+    #: the event being decided has no (plausible) speed of its own
+    _speed_missing = False
+    #: the last :meth:`_choose`'s match may as well be a rail feature that is no joint
+    _maybe_spurious = False
+    #: rail features that are no joint, per metre (MapMatcher) [1/m]
+    spurious_per_m = 0.0
+    #: the reason the event being decided alone is flagged ("" = none)
+    _event_flag = ""
+    #: σ of the last :meth:`_choose` [m]
+    _match_sigma = math.nan
     #: state keys a decision changes (saved before every event for the revision)
     _revisable: tuple[str, ...] = ("st",)
 
@@ -469,6 +479,7 @@ class _DeadReckoner(Stage):
         since the last event)."""
         first = st[_N] == 0
         v = self._plausible(st, t, v_raw)
+        self._speed_missing = not math.isfinite(v)
         vk = v if np.isfinite(v) else st[_V]
         if not np.isfinite(v) and np.isfinite(st[_V]) and np.isfinite(st[_A]) and not first:
             # no speed (alarm, implausible): follow the acceleration of the last event, to a
@@ -511,6 +522,7 @@ class _DeadReckoner(Stage):
         st = self._state["st"]
         st[_MATCHED] = 0.0
         self._t_now = t  # (for the subclasses' decision: set before every use)
+        self._event_flag = ""
         a_start = float(st[_A]) if st[_N] else math.nan
         v, vk, iv = self._interval(st, t, v_raw, a2)
         # the acceleration at this event for the next interval (kept over a garbled passage's
@@ -602,6 +614,7 @@ class _DeadReckoner(Stage):
             score = score + prefer
         best = int(np.argmin(score))
         self._alternatives = cand[:0]
+        self._maybe_spurious = False
         if not np.isfinite(score[best]):
             return -1
         gate = max(3 * sigma, gate_floor)
@@ -614,6 +627,14 @@ class _DeadReckoner(Stage):
             near = plausible & (score < score[best] + self.ambiguity_margin)
             if near.any():
                 self._alternatives = cand[near]
+            # ... or a rail feature, not a joint: −2 ln of its density against the joint's
+            # (a normal of σ; its −2 ln density is the fit + 2 ln(σ√2π))
+            if fit[best] < np.inf and self.spurious_per_m > 0:
+                joint = float(fit[best]) + 2 * math.log(sigma * math.sqrt(2 * math.pi))
+                self._match_sigma = sigma
+                self._maybe_spurious = (
+                    -2 * math.log(self.spurious_per_m) - joint < self.ambiguity_margin
+                )
             return best
         return -1
 
@@ -910,6 +931,7 @@ class MapMatcher(_DeadReckoner):
         slip_events: int = 5,
         ambiguity_margin: float = 8.0,
         resolve_margin: int = 1,
+        spurious_per_m: float = 2e-3,
     ) -> None:
         if joint_positions_m is None or len(joint_positions_m) < 2:
             raise InputError("MapMatcher needs the joint map of the rail side (>= 2 joints)")
@@ -932,6 +954,9 @@ class MapMatcher(_DeadReckoner):
             raise InputError(f"{ambiguity_margin=} must be >= 0")
         self.ambiguity_margin = ambiguity_margin
         self.resolve_margin = resolve_margin
+        if not 0.0 <= spurious_per_m < 1.0:
+            raise InputError(f"{spurious_per_m=} must lie in [0, 1) per metre")
+        self.spurious_per_m = spurious_per_m
         self._jp = jp
         self._ids = ids
         self._gate_max = 0.4 * float(np.min(np.diff(jp)))
@@ -968,6 +993,8 @@ class MapMatcher(_DeadReckoner):
 
     def _status(self) -> str:
         amb = self._state["amb"]
+        if self._event_flag and not amb[_AMB_ON]:
+            return self._event_flag
         if not amb[_AMB_ON]:
             return "ok"
         lo, hi = int(amb[_AMB_LO]), int(amb[_AMB_HI])
@@ -979,10 +1006,13 @@ class MapMatcher(_DeadReckoner):
     def _open_ambiguity(self, st: np.ndarray, j: int, t: float) -> None:
         """The event just matched to map joint ``j`` may as well be one of
         :attr:`_alternatives`: withhold ids until the events after it tell (:meth:`_resolve`)."""
-        amb = self._state["amb"]
         k = np.searchsorted(self._jp, self._alternatives - 1e-6)
-        lo = min(int(np.min(k)) - j, 0)
-        hi = max(int(np.max(k)) - j, 0)
+        self._open_range(min(int(np.min(k)) - j, 0), max(int(np.max(k)) - j, 0), t)
+
+    def _open_range(self, lo: int, hi: int, t: float) -> None:
+        """Open (or widen) the ambiguity to the alignments ``lo .. hi`` map joints from the
+        current one."""
+        amb = self._state["amb"]
         if amb[_AMB_ON]:  # still open: the alignments of both
             lo, hi = min(lo, int(amb[_AMB_LO])), max(hi, int(amb[_AMB_HI]))
         amb[_AMB_ON] = 1.0
@@ -1104,7 +1134,10 @@ class MapMatcher(_DeadReckoner):
             st[_LOCKED] = 1.0
             st[_ANCHOR] = off + st[_ODO] - st[_SINCE]  # anchor + since = off + odometer
             st[_LAST_J] = -1
+            # the alignment places this event: nothing since the run's start widens it
             st[_VAR] = 0.0
+            st[_LO] = st[_HI] = st[_SLO] = st[_SHI] = st[_SINCE]
+            st[_DIP] = 0.0
             amb[_AMB_ON] = 0.0
         pred = st[_ANCHOR] + st[_SINCE]
         floor = min(self.gate_m + self.gate_fraction * abs(st[_SINCE]), self._gate_max)
@@ -1124,8 +1157,25 @@ class MapMatcher(_DeadReckoner):
             self._anchor_at(st, float(self._jp[j]), float(j), direction)
             if len(self._alternatives):
                 self._open_ambiguity(st, j, self._t_now)
+            if self._maybe_spurious and not self._state["amb"][_AMB_ON]:
+                # matched in a wide gate (after a stop, say): a rail feature next to the
+                # joint is about as likely; this event alone withholds the id
+                self._event_flag = (
+                    f"degraded: joint {int(self._ids[j])} or a rail feature next to it "
+                    f"(gate σ {self._match_sigma:.2f} m); joint id withheld"
+                )
+                return float(self._jp[j]) + self.offset_m, -1
             return float(self._jp[j]) + self.offset_m, self._joint_id(st)
         st[_UNMATCHED] += 1.0
+        if (
+            self._speed_missing
+            and st[_LAST_J] >= 0
+            and abs(st[_V]) <= _SERVICE_ACCEL_MPS2 * (self._t_now - st[_T])
+        ):
+            # no speed, no joint where the train would be going on: it may as well have
+            # come back over the anchor (a reversal at a crawl the speed did not show), and
+            # the dead reckoning from here cannot tell which way it went
+            self._open_range(-1, 1, self._t_now)
         if st[_UNMATCHED] >= self.relock_after:
             # lost: re-acquire from the events since (odometer continuous)
             st[_LOCKED] = 0.0
