@@ -463,11 +463,12 @@ class _DeadReckoner(Stage):
     def _plausible(self, st: np.ndarray, t: float, v: float) -> float:
         """The event's speed, or NaN when it is not reachable from the last one (a passage
         garbled by a rail feature next to a joint can give any number)."""
+        v_last = float(st[_V])
         if (
-            np.isfinite(v)
-            and np.isfinite(st[_V])
+            math.isfinite(v)
+            and math.isfinite(v_last)
             and st[_N] > 0
-            and abs(v - st[_V]) > _MAX_ACCEL_MPS2 * (t - st[_T]) + _SPEED_MARGIN_MPS
+            and abs(v - v_last) > _MAX_ACCEL_MPS2 * (t - float(st[_T])) + _SPEED_MARGIN_MPS
         ):
             return math.nan
         return float(v)
@@ -480,21 +481,23 @@ class _DeadReckoner(Stage):
         first = st[_N] == 0
         v = self._plausible(st, t, v_raw)
         self._speed_missing = not math.isfinite(v)
-        vk = v if np.isfinite(v) else st[_V]
-        if not np.isfinite(v) and np.isfinite(st[_V]) and np.isfinite(st[_A]) and not first:
+        # (Python floats: numpy scalar arithmetic is several times slower)
+        v_last, a_last, t_last = float(st[_V]), float(st[_A]), float(st[_T])
+        vk = v if math.isfinite(v) else v_last
+        if not math.isfinite(v) and math.isfinite(v_last) and math.isfinite(a_last) and not first:
             # no speed (alarm, implausible): follow the acceleration of the last event, to a
             # standstill at most (a braking train stops, it does not reverse by itself)
-            vk = st[_V] + st[_A] * (t - st[_T])
-            if vk * st[_V] <= 0:  # (from a standstill: still standing, as far as we know)
+            vk = v_last + a_last * (t - t_last)
+            if vk * v_last <= 0:  # (from a standstill: still standing, as far as we know)
                 vk = 0.0
             v = vk
-        if not np.isfinite(vk):
+        if not math.isfinite(vk):
             vk = 0.0
         if first:
             v0 = self.initial_speed_mps
             t1, v1, a1 = self.t0_s, vk if v0 is None else float(v0), math.nan
         else:
-            t1, v1, a1 = st[_T], st[_V] if np.isfinite(st[_V]) else vk, st[_A]
+            t1, v1, a1 = t_last, v_last if math.isfinite(v_last) else vk, a_last
         res = interval_distance(
             t - t1,
             v1,
@@ -502,7 +505,7 @@ class _DeadReckoner(Stage):
             vk,
             a2,
             first=bool(first),
-            a0=st[_A0],
+            a0=float(st[_A0]),
             accel_nominal_mps2=self.accel_nominal_mps2,
         )
         return v, vk, res
@@ -961,6 +964,8 @@ class MapMatcher(_DeadReckoner):
         self._ids = ids
         self._gate_max = 0.4 * float(np.min(np.diff(jp)))
         self._jp.setflags(write=False)
+        self._jp_pad = np.concatenate([[-np.inf], jp, [np.inf]])
+        self._jp_pad.setflags(write=False)
         self._ids.setflags(write=False)
         super().__init__(
             panel_lengths_m,
@@ -1064,6 +1069,8 @@ class MapMatcher(_DeadReckoner):
         panel lengths tell."""
         n = int(min(st[_NREL], self._state["n_buf"][0], self.buffer_events))
         j0 = int(st[_LAST_J]) if st[_LAST_J] >= 0 else self._nearest(st[_ANCHOR])
+        if n - int(self._alignments(st, j0, 0, 0, n)[2][0]) < self.slip_margin:
+            return  # the current alignment explains too many for another to beat it
         ks, shifts, score = self._alignments(st, j0, -self.slip_joints, self.slip_joints, n)
         cur = int(score[ks == j0][0])
         best = int(np.argmax(score))
@@ -1085,8 +1092,10 @@ class MapMatcher(_DeadReckoner):
         ks = np.arange(max(j0 + lo, 0), min(j0 + hi + 1, len(self._jp)))
         shifts = self._jp[ks] - self._jp[j0]
         pred = base + shifts[:, None] + odo[None, :]
-        idx = np.clip(np.searchsorted(self._jp, pred), 1, len(self._jp) - 1)
-        dist = np.minimum(np.abs(pred - self._jp[idx - 1]), np.abs(self._jp[idx] - pred))
+        # distance to the nearest map joint (the padded map has a joint either side of any)
+        pad = self._jp_pad
+        idx = pad.searchsorted(pred)
+        dist = np.minimum(pred - pad[idx - 1], pad[idx] - pred)
         gate = np.minimum(self.gate_m + self.gate_fraction * np.abs(odo - odo[-1]), self._gate_max)
         return ks, shifts, (dist <= gate[None, :]).sum(axis=1)
 
