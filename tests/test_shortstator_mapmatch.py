@@ -143,3 +143,53 @@ def test_contract_through_an_open_ambiguity(data):
     check_stage_contract(
         lambda: MapMatcher(joint_positions_m=JOINTS_M, initial_speed_mps=v0), [t, v], data
     )
+
+
+def test_a_rail_feature_in_a_wide_gate_after_a_stop_is_not_named():
+    # braking to a stop between joints 3 and 4 and away at 0.8 m/s²: the gate at the
+    # next joint is metres wide, and a rail feature 1.5 m before it arrives first
+    v0 = 5.0
+    phases = [(40.0 / v0, 0.0), (v0, -1.0), (3.0, 0.0), (8.0, 0.8), (10.0, 0.0)]
+    t, v, truth = _crossings(phases, 0.0, v0, missed=set())
+    k = int(np.flatnonzero(truth == 4)[0])  # the first joint after the stop (60 m)
+    # the feature: where the train was 1.5 m before joint 4, at the speed there
+    dt = 1.5 / v[k]
+    t = np.insert(t, k, t[k] - dt)
+    v = np.insert(v, k, v[k] - 0.8 * dt)
+    truth = np.insert(truth, k, -1)
+    kw = dict(joint_positions_m=JOINTS_M, initial_position_m=0.0, initial_speed_mps=v0)
+    out = MapMatcher(**kw).process(t, v)
+    named = out["map_joint"] >= 0
+    assert np.all(out["map_joint"][named] == truth[named])  # no wrong id
+    assert out["map_joint"][k] == -1
+    assert str(out["position_status"][k]).startswith("degraded: joint 4 or a rail feature")
+    # and the check can fail: without the rail-feature alternative the feature is joint 4
+    plain = MapMatcher(**kw, spurious_per_m=0.0).process(t, v)
+    assert plain["map_joint"][k] == 4 and truth[k] == -1
+
+
+def test_a_speedless_reversal_at_a_crawl_is_flagged_not_misnamed():
+    # suite case shortstator/shuttle/healthy/0-10/seed0, point 26 (its events as the lsq
+    # stage gave them): over joint 6 (42 m) forward and back again at a crawl, both
+    # passages without a speed; the matcher cannot tell the second from a feature ahead,
+    # so the next event (joint 4, 30 m, coming back) could be taken for joint 6 again
+    jp = (6.0, 18.0, 30.0, 42.0, 54.0, 66.0, 78.0, 90.0, 102.0, 114.0, 126.0, 138.0)
+    ids = (0, 2, 4, 6, 8, 10, 13, 15, 17, 19, 21, 23)
+    t = np.array([2.962041, 9.089105, 12.136811, 18.455199])
+    v = np.array([2.498655, np.nan, np.nan, -2.49859])
+    truth = np.array([4, 6, 6, 4])
+    kw = dict(
+        offset_m=37.4,
+        initial_position_m=60.0,
+        initial_speed_mps=2.498550282755294,
+        joint_positions_m=jp,
+        joint_ids=ids,
+    )
+    out = MapMatcher(**kw).process(t, v)
+    named = out["map_joint"] >= 0
+    assert np.all(out["map_joint"][named] == truth[named])  # no wrong id
+    np.testing.assert_array_equal(out["map_joint"][:2], truth[:2])
+    assert out["map_joint"][3] == -1
+    assert str(out["position_status"][3]).startswith("degraded: joint ambiguous")
+    plain = MapMatcher(**kw, ambiguity_margin=0.0).process(t, v)
+    assert plain["map_joint"][3] == 6  # the check can fail: the anchor again

@@ -60,12 +60,16 @@ since the anchor.
   events since the last stop or crawl, and a clearly better one replaces the current one.
   An association is *ambiguous* when another map joint this event may be (explained by the
   dead reckoning or by a slow-down) scores within ``ambiguity_margin`` of the best — an
-  unseen stop against a missed joint, say (the best is about 20× as likely at the default
-  8: as likely as not a missed joint in a line of 2 % missed): the event and the ones after
-  it withhold their ``map_joint`` (−1) and say so in ``position_status`` (``degraded: joint
-  ambiguous since t=… s (map alignments −1..+0 joints fit as well); joint id withheld``)
-  until one of the alignments explains ``resolve_margin`` events more than every other
-  (the map's panel pattern tells; the matcher moves over if it is not the current one).
+  unseen stop against a missed joint, say (within the default 8 the alternative is at least
+  1/55 as likely as the best, about the odds of a missed joint in a line of 2 % missed):
+  the event and the ones after it withhold their ``map_joint`` (−1) and say so in
+  ``position_status`` (``degraded: joint ambiguous since t=… s (map alignments −1..+0 joints
+  fit as well); joint id withheld``) until one of the alignments explains ``resolve_margin``
+  events more than every other (the map's panel pattern tells; the matcher moves over if it
+  is not the current one). So does an event without a speed that matches no joint when the
+  train may have reversed since the last one (it may have come back over the anchor). A
+  match in a gate so wide (after a stop) that a rail feature next to the joint explains the
+  event as well (``spurious_per_m``) withholds that event's id alone.
   A wrong id is the worst failure; a loud, withheld one is acceptable (design.md §1).
 
 Both stages also output ``position_status`` per event: ``ok`` or ``degraded: <reason>``
@@ -632,7 +636,7 @@ class _DeadReckoner(Stage):
                 self._alternatives = cand[near]
             # ... or a rail feature, not a joint: −2 ln of its density against the joint's
             # (a normal of σ; its −2 ln density is the fit + 2 ln(σ√2π))
-            if fit[best] < np.inf and self.spurious_per_m > 0:
+            if fit[best] < np.inf and self.spurious_per_m > 0 and self.ambiguity_margin > 0:
                 joint = float(fit[best]) + 2 * math.log(sigma * math.sqrt(2 * math.pi))
                 self._match_sigma = sigma
                 self._maybe_spurious = (
@@ -899,7 +903,13 @@ class MapMatcher(_DeadReckoner):
     ambiguity_margin
         A map joint other than the best that the event may be and that scores within this
         of the best makes the association ambiguous: ids are withheld (``map_joint`` −1,
-        ``position_status`` degraded) until the events tell [-] (``0``: never ambiguous).
+        ``position_status`` degraded) until the events tell [-]; so does a rail feature
+        (``spurious_per_m``) scoring within it, for that event alone (``0``: nothing is
+        ever flagged ambiguous, the decisions are those of the best score).
+    spurious_per_m
+        Density of rail features that look like joints [1/m] (2e-3: the 2 % spurious
+        detections of issue 4 on ~10 m panels): a match in a gate so wide that such a
+        feature explains the event within ``ambiguity_margin`` is flagged.
     resolve_margin
         An open ambiguity is resolved by the alignment (among the ambiguous ones) that
         explains this many events more than every other since it arose [-].
@@ -1178,6 +1188,7 @@ class MapMatcher(_DeadReckoner):
         st[_UNMATCHED] += 1.0
         if (
             self._speed_missing
+            and self.ambiguity_margin > 0
             and st[_LAST_J] >= 0
             and abs(st[_V]) <= _SERVICE_ACCEL_MPS2 * (self._t_now - st[_T])
         ):
