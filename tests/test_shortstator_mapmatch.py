@@ -163,6 +163,10 @@ def test_a_rail_feature_in_a_wide_gate_after_a_stop_is_not_named():
     assert np.all(out["map_joint"][named] == truth[named])  # no wrong id
     assert out["map_joint"][k] == -1
     assert str(out["position_status"][k]).startswith("degraded: joint 4 or a rail feature")
+    # joint 4 itself, just after: no id, and its dead-reckoned position is flagged
+    assert out["map_joint"][k + 1] == -1
+    assert "a rail feature may have made" in str(out["position_status"][k + 1])
+    assert np.all(out["position_status"][k + 2 :] == "ok")
     # and the check can fail: without the rail-feature alternative the feature is joint 4
     plain = MapMatcher(**kw, spurious_per_m=0.0).process(t, v)
     assert plain["map_joint"][k] == 4 and truth[k] == -1

@@ -69,7 +69,8 @@ since the anchor.
   is not the current one). So does an event without a speed that matches no joint when the
   train may have reversed since the last one (it may have come back over the anchor). A
   match in a gate so wide (after a stop) that a rail feature next to the joint explains the
-  event as well (``spurious_per_m``) withholds that event's id alone.
+  event as well (``spurious_per_m``) withholds that event's id alone, and an unmatched event
+  just after it (the joint, if the match was the feature) flags its dead-reckoned position.
   A wrong id is the worst failure; a loud, withheld one is acceptable (design.md §1).
 
 Both stages also output ``position_status`` per event: ``ok`` or ``degraded: <reason>``
@@ -152,7 +153,8 @@ _RELIABLE = 25  # 1 when the interval just integrated is one the odometer can be
 _NST = 26
 # amb (map): an open ambiguity
 _AMB_ON, _AMB_LO, _AMB_HI, _AMB_N, _AMB_T = 0, 1, 2, 3, 4
-_NAMB = 5
+_AMB_SP = 5  # σ [m] of the last event's match when a rail feature explained it as well; 0: no
+_NAMB = 6
 #: an interval with a larger standard deviation [m] or slow-down range [m] breaks the
 #: odometer's relative accuracy (a stop, a crawl with an unseen slow-down)
 _UNRELIABLE_SD_M, _UNRELIABLE_SLOW_M = 1.0, 3.0
@@ -675,6 +677,13 @@ class _DeadReckoner(Stage):
         """``position_status`` of the event just decided: ``ok``, or ``degraded: <reason>``."""
         return "ok"
 
+    def _kept_over_revision(self) -> float:
+        """What the revision of the last event must not forget of its first decision."""
+        return 0.0
+
+    def _keep_over_revision(self, kept: float) -> None:
+        """Put back after the revision what :meth:`_kept_over_revision` returned."""
+
     def _save(self) -> None:
         for k in self._revisable:
             self._state["pre." + k] = self._state[k].copy()
@@ -697,11 +706,13 @@ class _DeadReckoner(Stage):
                     # the previous event again, now that the acceleration after it is known
                     # (a joint it found stays found: the revision may move it, not drop it)
                     tp, vp, was = st[_P_T], st[_P_V], st[_P_M]
+                    keep = self._kept_over_revision()
                     self._restore()
                     self._step(tp, vp, a2)
                     if st[_MATCHED] == 0.0 and was == 1.0:
                         self._restore()
                         self._step(tp, vp, math.nan)
+                    self._keep_over_revision(keep)
             self._save()
             st = self._state["st"]
             st[_P_T], st[_P_V], st[_P_OK] = t[k], v[k], 1.0
@@ -998,13 +1009,22 @@ class MapMatcher(_DeadReckoner):
         self._state["buf"] = np.full(self.buffer_events, np.nan)  # odometer at events
         self._state["n_buf"] = np.zeros(1, dtype=np.int64)
         # an open ambiguity: [1 while open, least and most alternative shift (map joints),
-        # events since it arose, its time [s]]
+        # events since it arose, its time [s], σ of a match a rail feature may have made]
         self._state["amb"] = np.zeros(_NAMB)
 
     def _joint_id(self, st: np.ndarray) -> int:
         if self._state["amb"][_AMB_ON]:
             return -1  # withheld: another joint is as likely (position_status says)
         return int(self._ids[int(st[_LAST_J])]) if st[_LAST_J] >= 0 and st[_LOCKED] else -1
+
+    def _kept_over_revision(self) -> float:
+        # the event's output said a rail feature may have made its match: the next event
+        # is judged with that in mind even if the revision is surer
+        return float(self._state["amb"][_AMB_SP])
+
+    def _keep_over_revision(self, kept: float) -> None:
+        amb = self._state["amb"]
+        amb[_AMB_SP] = max(float(amb[_AMB_SP]), kept)
 
     def _status(self) -> str:
         amb = self._state["amb"]
@@ -1140,6 +1160,7 @@ class MapMatcher(_DeadReckoner):
         self._state["n_buf"][0] = nb + 1
         st[_NREL] = st[_NREL] + 1.0 if st[_RELIABLE] == 1.0 else 1.0
         amb = self._state["amb"]
+        sp_prev, amb[_AMB_SP] = float(amb[_AMB_SP]), 0.0
         if amb[_AMB_ON]:
             amb[_AMB_N] += 1.0
             if st[_LOCKED] == 1.0:
@@ -1183,9 +1204,17 @@ class MapMatcher(_DeadReckoner):
                     f"degraded: joint {int(self._ids[j])} or a rail feature next to it "
                     f"(gate σ {self._match_sigma:.2f} m); joint id withheld"
                 )
+                amb[_AMB_SP] = self._match_sigma
                 return float(self._jp[j]) + self.offset_m, -1
             return float(self._jp[j]) + self.offset_m, self._joint_id(st)
         st[_UNMATCHED] += 1.0
+        if sp_prev > 0 and abs(st[_SINCE]) <= 3 * sp_prev:
+            # no joint here if the last event was its joint; if that was a rail feature,
+            # this is the joint, and the dead reckoning from it is off by as much
+            self._event_flag = (
+                "degraded: unmatched just after a match a rail feature may have made; "
+                f"position may be off by up to {3 * sp_prev:.1f} m"
+            )
         if (
             self._speed_missing
             and self.ambiguity_margin > 0
