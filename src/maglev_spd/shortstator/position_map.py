@@ -4,11 +4,12 @@ with multi-panel intervals, and matching to the line's joint map (beyond paper B
 
 Both stages have the interface of :class:`~maglev_spd.shortstator.position.PanelPositioner`:
 inputs ``t`` [s] and ``speed_mps`` [m/s] of one point's joint events, outputs ``position_m``
-(train reference) [m] and ``map_joint``. Both dead-reckon from an *anchor*, the last joint
-they trust, and decide at every event which joint it is by *position gating*: the distance
-since the anchor is an estimate with a standard deviation, hard kinematic bounds and a
-*slow-down range* (where the train would be had it slowed or stood where no joint saw it),
-and the event is given the feasible candidate joint with the least
+(train reference) [m] and ``map_joint`` (plus ``position_status``, below). Both
+dead-reckon from an *anchor*, the last joint they trust, and decide at every event which
+joint it is by *position gating*: the distance since the anchor is an estimate with a
+standard deviation, hard kinematic bounds and a *slow-down range* (where the train would
+be had it slowed or stood where no joint saw it), and the event is given the feasible
+candidate joint with the least
 ``min((miss/σ)², slow penalty if in the slow-down range) + skip_penalty · (joints skipped)``
 — within ``3σ`` (at least a gate floor) or, when a slow-down explains it, if it skips none.
 Joints are counted from where the train last was at a joint or stood, so after a reversal
@@ -57,6 +58,23 @@ since the anchor.
   ``position_m = NaN``. Once locked, a slip by whole map intervals (an unseen stop taken for
   a missed joint, or the reverse) heals: nearby alignments are scored the same way on the
   events since the last stop or crawl, and a clearly better one replaces the current one.
+  An association is *ambiguous* when another map joint this event may be (explained by the
+  dead reckoning or by a slow-down) scores within ``ambiguity_margin`` of the best — an
+  unseen stop against a missed joint, say (within the default 8 the alternative is at least
+  1/55 as likely as the best, about the odds of a missed joint in a line of 2 % missed):
+  the event and the ones after it withhold their ``map_joint`` (−1) and say so in
+  ``position_status`` (``degraded: joint ambiguous since t=… s (map alignments −1..+0 joints
+  fit as well); joint id withheld``) until one of the alignments explains ``resolve_margin``
+  events more than every other (the map's panel pattern tells; the matcher moves over if it
+  is not the current one). So does an event without a speed that matches no joint when the
+  train may have reversed since the last one (it may have come back over the anchor). A
+  match in a gate so wide (after a stop) that a rail feature next to the joint explains the
+  event as well (``spurious_per_m``) withholds that event's id alone, and an unmatched event
+  just after it (the joint, if the match was the feature) flags its dead-reckoned position.
+  A wrong id is the worst failure; a loud, withheld one is acceptable (design.md §1).
+
+Both stages also output ``position_status`` per event: ``ok`` or ``degraded: <reason>``
+(the reason words follow the events table's ``status``, design.md §2).
 
 Examples
 --------
@@ -133,6 +151,10 @@ _A0 = 23  # acceleration from the left one event earlier [m/s²]
 _NREL = 24  # map: buffered events since the last interval the odometer cannot be trusted over
 _RELIABLE = 25  # 1 when the interval just integrated is one the odometer can be trusted over
 _NST = 26
+# amb (map): an open ambiguity
+_AMB_ON, _AMB_LO, _AMB_HI, _AMB_N, _AMB_T = 0, 1, 2, 3, 4
+_AMB_SP = 5  # σ [m] of the last event's match when a rail feature explained it as well; 0: no
+_NAMB = 6
 #: an interval with a larger standard deviation [m] or slow-down range [m] breaks the
 #: odometer's relative accuracy (a stop, a crawl with an unseen slow-down)
 _UNRELIABLE_SD_M, _UNRELIABLE_SLOW_M = 1.0, 3.0
@@ -406,6 +428,22 @@ class _DeadReckoner(Stage):
 
     #: longest plausible joint interval [m] (subclasses set it)
     _d_max = math.inf
+    #: candidates scored within this of the best are alternatives (:meth:`_choose`) [-]
+    ambiguity_margin = 0.0
+    #: the alternatives of the last :meth:`_choose` (probe-1 positions [m])
+    _alternatives = np.zeros(0)
+    #: time of the event being decided [s]
+    _t_now = math.nan
+    #: the event being decided has no (plausible) speed of its own
+    _speed_missing = False
+    #: the last :meth:`_choose`'s match may as well be a rail feature that is no joint
+    _maybe_spurious = False
+    #: rail features that are no joint, per metre (MapMatcher) [1/m]
+    spurious_per_m = 0.0
+    #: the reason the event being decided alone is flagged ("" = none)
+    _event_flag = ""
+    #: σ of the last :meth:`_choose` [m]
+    _match_sigma = math.nan
     #: state keys a decision changes (saved before every event for the revision)
     _revisable: tuple[str, ...] = ("st",)
 
@@ -431,11 +469,12 @@ class _DeadReckoner(Stage):
     def _plausible(self, st: np.ndarray, t: float, v: float) -> float:
         """The event's speed, or NaN when it is not reachable from the last one (a passage
         garbled by a rail feature next to a joint can give any number)."""
+        v_last = float(st[_V])
         if (
-            np.isfinite(v)
-            and np.isfinite(st[_V])
+            math.isfinite(v)
+            and math.isfinite(v_last)
             and st[_N] > 0
-            and abs(v - st[_V]) > _MAX_ACCEL_MPS2 * (t - st[_T]) + _SPEED_MARGIN_MPS
+            and abs(v - v_last) > _MAX_ACCEL_MPS2 * (t - float(st[_T])) + _SPEED_MARGIN_MPS
         ):
             return math.nan
         return float(v)
@@ -447,21 +486,24 @@ class _DeadReckoner(Stage):
         since the last event)."""
         first = st[_N] == 0
         v = self._plausible(st, t, v_raw)
-        vk = v if np.isfinite(v) else st[_V]
-        if not np.isfinite(v) and np.isfinite(st[_V]) and np.isfinite(st[_A]) and not first:
+        self._speed_missing = not math.isfinite(v)
+        # (Python floats: numpy scalar arithmetic is several times slower)
+        v_last, a_last, t_last = float(st[_V]), float(st[_A]), float(st[_T])
+        vk = v if math.isfinite(v) else v_last
+        if not math.isfinite(v) and math.isfinite(v_last) and math.isfinite(a_last) and not first:
             # no speed (alarm, implausible): follow the acceleration of the last event, to a
             # standstill at most (a braking train stops, it does not reverse by itself)
-            vk = st[_V] + st[_A] * (t - st[_T])
-            if vk * st[_V] <= 0:  # (from a standstill: still standing, as far as we know)
+            vk = v_last + a_last * (t - t_last)
+            if vk * v_last <= 0:  # (from a standstill: still standing, as far as we know)
                 vk = 0.0
             v = vk
-        if not np.isfinite(vk):
+        if not math.isfinite(vk):
             vk = 0.0
         if first:
             v0 = self.initial_speed_mps
             t1, v1, a1 = self.t0_s, vk if v0 is None else float(v0), math.nan
         else:
-            t1, v1, a1 = st[_T], st[_V] if np.isfinite(st[_V]) else vk, st[_A]
+            t1, v1, a1 = t_last, v_last if math.isfinite(v_last) else vk, a_last
         res = interval_distance(
             t - t1,
             v1,
@@ -469,7 +511,7 @@ class _DeadReckoner(Stage):
             vk,
             a2,
             first=bool(first),
-            a0=st[_A0],
+            a0=float(st[_A0]),
             accel_nominal_mps2=self.accel_nominal_mps2,
         )
         return v, vk, res
@@ -488,6 +530,8 @@ class _DeadReckoner(Stage):
         """Integrate one event, decide which joint it is; returns (position, map joint)."""
         st = self._state["st"]
         st[_MATCHED] = 0.0
+        self._t_now = t  # (for the subclasses' decision: set before every use)
+        self._event_flag = ""
         a_start = float(st[_A]) if st[_N] else math.nan
         v, vk, iv = self._interval(st, t, v_raw, a2)
         # the acceleration at this event for the next interval (kept over a garbled passage's
@@ -578,9 +622,28 @@ class _DeadReckoner(Stage):
         if prefer is not None:
             score = score + prefer
         best = int(np.argmin(score))
+        self._alternatives = cand[:0]
+        self._maybe_spurious = False
         if not np.isfinite(score[best]):
             return -1
-        if miss[best] <= max(3 * sigma, gate_floor) or (slow[best] and rank[best] == 0):
+        gate = max(3 * sigma, gate_floor)
+        if miss[best] <= gate or (slow[best] and rank[best] == 0):
+            # the other joints this event may as well be: explained by the dead reckoning
+            # or by a slow-down (a missed joint more is what the score weighs), and scored
+            # within ambiguity_margin of the best
+            plausible = feasible & ((miss <= gate) | slow)
+            plausible[best] = False
+            near = plausible & (score < score[best] + self.ambiguity_margin)
+            if near.any():
+                self._alternatives = cand[near]
+            # ... or a rail feature, not a joint: −2 ln of its density against the joint's
+            # (a normal of σ; its −2 ln density is the fit + 2 ln(σ√2π))
+            if fit[best] < np.inf and self.spurious_per_m > 0 and self.ambiguity_margin > 0:
+                joint = float(fit[best]) + 2 * math.log(sigma * math.sqrt(2 * math.pi))
+                self._match_sigma = sigma
+                self._maybe_spurious = (
+                    -2 * math.log(self.spurious_per_m) - joint < self.ambiguity_margin
+                )
             return best
         return -1
 
@@ -610,6 +673,17 @@ class _DeadReckoner(Stage):
         """Id of the anchor joint as an output ``map_joint`` (−1 without a map)."""
         return -1
 
+    def _status(self) -> str:
+        """``position_status`` of the event just decided: ``ok``, or ``degraded: <reason>``."""
+        return "ok"
+
+    def _kept_over_revision(self) -> float:
+        """What the revision of the last event must not forget of its first decision."""
+        return 0.0
+
+    def _keep_over_revision(self, kept: float) -> None:
+        """Put back after the revision what :meth:`_kept_over_revision` returned."""
+
     def _save(self) -> None:
         for k in self._revisable:
             self._state["pre." + k] = self._state[k].copy()
@@ -623,6 +697,7 @@ class _DeadReckoner(Stage):
         t, v = self._check(t, speed_mps)
         pos = np.full(len(t), np.nan)
         mj = np.full(len(t), -1, dtype=np.int64)
+        status: list[str] = []
         for k in range(len(t)):
             st = self._state["st"]
             if st[_P_OK] == 1.0:
@@ -631,17 +706,20 @@ class _DeadReckoner(Stage):
                     # the previous event again, now that the acceleration after it is known
                     # (a joint it found stays found: the revision may move it, not drop it)
                     tp, vp, was = st[_P_T], st[_P_V], st[_P_M]
+                    keep = self._kept_over_revision()
                     self._restore()
                     self._step(tp, vp, a2)
                     if st[_MATCHED] == 0.0 and was == 1.0:
                         self._restore()
                         self._step(tp, vp, math.nan)
+                    self._keep_over_revision(keep)
             self._save()
             st = self._state["st"]
             st[_P_T], st[_P_V], st[_P_OK] = t[k], v[k], 1.0
             pos[k], mj[k] = self._step(float(t[k]), float(v[k]), math.nan)
             st[_P_M] = st[_MATCHED]
-        return {"position_m": pos, "map_joint": mj}
+            status.append(self._status())
+        return {"position_m": pos, "map_joint": mj, "position_status": np.array(status, dtype=str)}
 
 
 class SnapPositioner(_DeadReckoner):
@@ -833,6 +911,19 @@ class MapMatcher(_DeadReckoner):
         the recent events (since the last stop or crawl the odometer cannot bridge, at
         least ``slip_events``); one explaining ``slip_margin`` events more than the current
         one replaces it [-].
+    ambiguity_margin
+        A map joint other than the best that the event may be and that scores within this
+        of the best makes the association ambiguous: ids are withheld (``map_joint`` −1,
+        ``position_status`` degraded) until the events tell [-]; so does a rail feature
+        (``spurious_per_m``) scoring within it, for that event alone (``0``: nothing is
+        ever flagged ambiguous, the decisions are those of the best score).
+    spurious_per_m
+        Density of rail features that look like joints [1/m] (2e-3: the 2 % spurious
+        detections of issue 4 on ~10 m panels): a match in a gate so wide that such a
+        feature explains the event within ``ambiguity_margin`` is flagged.
+    resolve_margin
+        An open ambiguity is resolved by the alignment (among the ambiguous ones) that
+        explains this many events more than every other since it arose [-].
 
     Examples
     --------
@@ -862,6 +953,9 @@ class MapMatcher(_DeadReckoner):
         slip_joints: int = 4,
         slip_margin: int = 2,
         slip_events: int = 5,
+        ambiguity_margin: float = 8.0,
+        resolve_margin: int = 1,
+        spurious_per_m: float = 2e-3,
     ) -> None:
         if joint_positions_m is None or len(joint_positions_m) < 2:
             raise InputError("MapMatcher needs the joint map of the rail side (>= 2 joints)")
@@ -880,10 +974,19 @@ class MapMatcher(_DeadReckoner):
         self.slip_joints = slip_joints
         self.slip_margin = slip_margin
         self.slip_events = slip_events
+        if ambiguity_margin < 0:
+            raise InputError(f"{ambiguity_margin=} must be >= 0")
+        self.ambiguity_margin = ambiguity_margin
+        self.resolve_margin = resolve_margin
+        if not 0.0 <= spurious_per_m < 1.0:
+            raise InputError(f"{spurious_per_m=} must lie in [0, 1) per metre")
+        self.spurious_per_m = spurious_per_m
         self._jp = jp
         self._ids = ids
         self._gate_max = 0.4 * float(np.min(np.diff(jp)))
         self._jp.setflags(write=False)
+        self._jp_pad = np.concatenate([[-np.inf], jp, [np.inf]])
+        self._jp_pad.setflags(write=False)
         self._ids.setflags(write=False)
         super().__init__(
             panel_lengths_m,
@@ -898,16 +1001,60 @@ class MapMatcher(_DeadReckoner):
             slow_penalty,
         )
 
-    _revisable = ("st", "buf", "n_buf")
+    _revisable = ("st", "buf", "n_buf", "amb")
 
     def _reset(self) -> None:
         super()._reset()
         self._state["st"][_LOCKED] = 0.0 if self.initial_position_m is None else 1.0
         self._state["buf"] = np.full(self.buffer_events, np.nan)  # odometer at events
         self._state["n_buf"] = np.zeros(1, dtype=np.int64)
+        # an open ambiguity: [1 while open, least and most alternative shift (map joints),
+        # events since it arose, its time [s], σ of a match a rail feature may have made]
+        self._state["amb"] = np.zeros(_NAMB)
 
     def _joint_id(self, st: np.ndarray) -> int:
+        if self._state["amb"][_AMB_ON]:
+            return -1  # withheld: another joint is as likely (position_status says)
         return int(self._ids[int(st[_LAST_J])]) if st[_LAST_J] >= 0 and st[_LOCKED] else -1
+
+    def _kept_over_revision(self) -> float:
+        # the event's output said a rail feature may have made its match: the next event
+        # is judged with that in mind even if the revision is surer
+        return float(self._state["amb"][_AMB_SP])
+
+    def _keep_over_revision(self, kept: float) -> None:
+        amb = self._state["amb"]
+        amb[_AMB_SP] = max(float(amb[_AMB_SP]), kept)
+
+    def _status(self) -> str:
+        amb = self._state["amb"]
+        if self._event_flag and not amb[_AMB_ON]:
+            return self._event_flag
+        if not amb[_AMB_ON]:
+            return "ok"
+        lo, hi = int(amb[_AMB_LO]), int(amb[_AMB_HI])
+        return (
+            f"degraded: joint ambiguous since t={amb[_AMB_T]:.3f} s (map alignments "
+            f"{lo:+d}..{hi:+d} joints fit as well); joint id withheld"
+        )
+
+    def _open_ambiguity(self, st: np.ndarray, j: int, t: float) -> None:
+        """The event just matched to map joint ``j`` may as well be one of
+        :attr:`_alternatives`: withhold ids until the events after it tell (:meth:`_resolve`)."""
+        k = np.searchsorted(self._jp, self._alternatives - 1e-6)
+        self._open_range(min(int(np.min(k)) - j, 0), max(int(np.max(k)) - j, 0), t)
+
+    def _open_range(self, lo: int, hi: int, t: float) -> None:
+        """Open (or widen) the ambiguity to the alignments ``lo .. hi`` map joints from the
+        current one."""
+        amb = self._state["amb"]
+        if amb[_AMB_ON]:  # still open: the alignments of both
+            lo, hi = min(lo, int(amb[_AMB_LO])), max(hi, int(amb[_AMB_HI]))
+        amb[_AMB_ON] = 1.0
+        amb[_AMB_LO] = max(lo, -self.slip_joints)
+        amb[_AMB_HI] = min(hi, self.slip_joints)
+        amb[_AMB_N] = 0.0
+        amb[_AMB_T] = t
 
     def _nearest(self, x: float) -> int:
         i = int(np.searchsorted(self._jp, x))
@@ -950,24 +1097,57 @@ class MapMatcher(_DeadReckoner):
         (since the last interval the odometer cannot be trusted over) clearly better: a slip
         (an unseen stop taken for a missed joint, or the reverse) heals as soon as the
         panel lengths tell."""
-        buf = self._state["buf"]
         n = int(min(st[_NREL], self._state["n_buf"][0], self.buffer_events))
-        nb = int(min(self._state["n_buf"][0], self.buffer_events))
-        odo = buf[nb - n : nb]
-        base = st[_ANCHOR] + st[_SINCE] - st[_ODO]  # map position = base + odometer
         j0 = int(st[_LAST_J]) if st[_LAST_J] >= 0 else self._nearest(st[_ANCHOR])
-        ks = np.arange(max(j0 - self.slip_joints, 0), min(j0 + self.slip_joints + 1, len(self._jp)))
-        shifts = self._jp[ks] - self._jp[j0]
-        pred = base + shifts[:, None] + odo[None, :]
-        idx = np.clip(np.searchsorted(self._jp, pred), 1, len(self._jp) - 1)
-        dist = np.minimum(np.abs(pred - self._jp[idx - 1]), np.abs(self._jp[idx] - pred))
-        gate = np.minimum(self.gate_m + self.gate_fraction * np.abs(odo - odo[-1]), self._gate_max)
-        score = (dist <= gate[None, :]).sum(axis=1)
+        if n - int(self._alignments(st, j0, 0, 0, n)[2][0]) < self.slip_margin:
+            return  # the current alignment explains too many for another to beat it
+        ks, shifts, score = self._alignments(st, j0, -self.slip_joints, self.slip_joints, n)
         cur = int(score[ks == j0][0])
         best = int(np.argmax(score))
         if score[best] - cur >= self.slip_margin:
             st[_ANCHOR] += shifts[best]
             st[_LAST_J] = float(ks[best]) if st[_LAST_J] >= 0 else -1.0
+            self._state["amb"][_AMB_ON] = 0.0  # the events told
+
+    def _alignments(
+        self, st: np.ndarray, j0: int, lo: int, hi: int, n: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Alignments moving the anchor from map joint ``j0`` to ``j0 + lo .. j0 + hi``: the
+        joints, the shifts [m] and how many of the last ``n`` buffered events each puts
+        within the gate of a map joint."""
+        buf = self._state["buf"]
+        nb = int(min(self._state["n_buf"][0], self.buffer_events))
+        odo = buf[nb - n : nb]
+        base = st[_ANCHOR] + st[_SINCE] - st[_ODO]  # map position = base + odometer
+        ks = np.arange(max(j0 + lo, 0), min(j0 + hi + 1, len(self._jp)))
+        shifts = self._jp[ks] - self._jp[j0]
+        pred = base + shifts[:, None] + odo[None, :]
+        # distance to the nearest map joint (the padded map has a joint either side of any)
+        pad = self._jp_pad
+        idx = pad.searchsorted(pred)
+        dist = np.minimum(pred - pad[idx - 1], pad[idx] - pred)
+        gate = np.minimum(self.gate_m + self.gate_fraction * np.abs(odo - odo[-1]), self._gate_max)
+        return ks, shifts, (dist <= gate[None, :]).sum(axis=1)
+
+    def _resolve(self, st: np.ndarray) -> None:
+        """Close an open ambiguity once one of its alignments explains ``slip_margin``
+        events more (since it arose, on an odometer that can be trusted) than every other:
+        move there if it is not the current one."""
+        amb = self._state["amb"]
+        n = int(min(amb[_AMB_N], st[_NREL], self._state["n_buf"][0], self.buffer_events))
+        if n < 2 or st[_LAST_J] < 0:
+            return
+        j0 = int(st[_LAST_J])
+        ks, shifts, score = self._alignments(st, j0, int(amb[_AMB_LO]), int(amb[_AMB_HI]), n)
+        if len(ks) < 2:
+            amb[_AMB_ON] = 0.0
+            return
+        best = int(np.argmax(score))
+        others = np.delete(score, best)
+        if score[best] - int(others.max()) >= self.resolve_margin:
+            st[_ANCHOR] += shifts[best]
+            st[_LAST_J] = float(ks[best])
+            amb[_AMB_ON] = 0.0
 
     def _decide(self, st: np.ndarray, direction: float, first: bool) -> tuple[float, int]:
         buf = self._state["buf"]
@@ -979,6 +1159,12 @@ class MapMatcher(_DeadReckoner):
             buf[nb] = st[_ODO]
         self._state["n_buf"][0] = nb + 1
         st[_NREL] = st[_NREL] + 1.0 if st[_RELIABLE] == 1.0 else 1.0
+        amb = self._state["amb"]
+        sp_prev, amb[_AMB_SP] = float(amb[_AMB_SP]), 0.0
+        if amb[_AMB_ON]:
+            amb[_AMB_N] += 1.0
+            if st[_LOCKED] == 1.0:
+                self._resolve(st)
         if st[_LOCKED] == 1.0 and st[_NREL] >= self.slip_events:
             self._check_alignment(st)
         if st[_LOCKED] == 0.0:
@@ -988,7 +1174,11 @@ class MapMatcher(_DeadReckoner):
             st[_LOCKED] = 1.0
             st[_ANCHOR] = off + st[_ODO] - st[_SINCE]  # anchor + since = off + odometer
             st[_LAST_J] = -1
+            # the alignment places this event: nothing since the run's start widens it
             st[_VAR] = 0.0
+            st[_LO] = st[_HI] = st[_SLO] = st[_SHI] = st[_SINCE]
+            st[_DIP] = 0.0
+            amb[_AMB_ON] = 0.0
         pred = st[_ANCHOR] + st[_SINCE]
         floor = min(self.gate_m + self.gate_fraction * abs(st[_SINCE]), self._gate_max)
         reach = max(abs(st[_LO]), abs(st[_HI]), 3 * math.sqrt(st[_VAR])) + self._gate_max
@@ -1005,12 +1195,41 @@ class MapMatcher(_DeadReckoner):
         if i >= 0:
             j = int(idx[i])
             self._anchor_at(st, float(self._jp[j]), float(j), direction)
-            return float(self._jp[j]) + self.offset_m, int(self._ids[j])
+            if len(self._alternatives):
+                self._open_ambiguity(st, j, self._t_now)
+            if self._maybe_spurious and not self._state["amb"][_AMB_ON]:
+                # matched in a wide gate (after a stop, say): a rail feature next to the
+                # joint is about as likely; this event alone withholds the id
+                self._event_flag = (
+                    f"degraded: joint {int(self._ids[j])} or a rail feature next to it "
+                    f"(gate σ {self._match_sigma:.2f} m); joint id withheld"
+                )
+                amb[_AMB_SP] = self._match_sigma
+                return float(self._jp[j]) + self.offset_m, -1
+            return float(self._jp[j]) + self.offset_m, self._joint_id(st)
         st[_UNMATCHED] += 1.0
+        if sp_prev > 0 and abs(st[_SINCE]) <= 3 * sp_prev:
+            # no joint here if the last event was its joint; if that was a rail feature,
+            # this is the joint, and the dead reckoning from it is off by as much
+            self._event_flag = (
+                "degraded: unmatched just after a match a rail feature may have made; "
+                f"position may be off by up to {3 * sp_prev:.1f} m"
+            )
+        if (
+            self._speed_missing
+            and self.ambiguity_margin > 0
+            and st[_LAST_J] >= 0
+            and abs(st[_V]) <= _SERVICE_ACCEL_MPS2 * (self._t_now - st[_T])
+        ):
+            # no speed, no joint where the train would be going on: it may as well have
+            # come back over the anchor (a reversal at a crawl the speed did not show), and
+            # the dead reckoning from here cannot tell which way it went
+            self._open_range(-1, 1, self._t_now)
         if st[_UNMATCHED] >= self.relock_after:
             # lost: re-acquire from the events since (odometer continuous)
             st[_LOCKED] = 0.0
             st[_UNMATCHED] = 0.0
+            amb[_AMB_ON] = 0.0
             keep = int(min(self.relock_after, self.buffer_events))
             nb = int(min(self._state["n_buf"][0], self.buffer_events))
             buf[:keep] = buf[nb - keep : nb].copy()
