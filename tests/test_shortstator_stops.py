@@ -158,6 +158,9 @@ def test_map_matcher_through_stops_and_reversal_meets_goal(run, request):
         flagged = np.char.startswith(again["position_status"], "degraded: joint")
         np.testing.assert_array_equal(flagged, ~named[s])
     assert np.mean(named) >= 0.5  # (8 km/h stop-and-go on 12 m panels: 8 of 14 named)
+    # and the events table says so: a withheld id is a degraded event, with the reason
+    withheld = [str(x) for x in ev["status"][~named]]
+    assert all(x.startswith(("degraded", "fault")) and "withheld" in x for x in withheld)
 
 
 def test_snap_through_a_reversal_and_the_baseline_does_not(shuttle):

@@ -38,6 +38,7 @@ COLUMNS = (
     ("position_err_p99_m", "position err p99 [m]", ".3f"),
     ("final_err_max_m", "final position err max [m]", ".3f"),
     ("index_errors", "joint-index errors", "d"),
+    ("wrong_ids", "of which named wrongly", "d"),
     ("width_err_p99_mm", "width err p99 [mm]", ".2f"),
     ("step_err_p99_mm", "step err p99 [mm]", ".3f"),
     ("alarms", "alarms", "d"),
@@ -73,7 +74,9 @@ _NOTES = [
     "(the largest over its points), max over recordings.",
     "Joint-index errors: events whose joint id is not the true one, or none for a true "
     "joint, or one for a spurious feature (`lsq+map`: the map index, −1 before lock and for "
-    "duplicates; the others: the joint nearest their estimated position within 0.5 m).",
+    "duplicates, and withheld where the association is ambiguous — flagged `degraded`; the "
+    "others: the joint nearest their estimated position within 0.5 m). Of which named "
+    "wrongly: an id given but not the true one (the silent failure; a withheld id is not).",
     "Alarms = events with status `fault` (no speed). By speed band: events and crossings "
     "binned by the true speed at the joint; final errors there are over all recordings.",
     f"Train-level fusion: the `{FUSED_CHAIN}` events fused by `TrainFusion` (causal "

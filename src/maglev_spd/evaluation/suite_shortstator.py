@@ -381,6 +381,9 @@ def _score(
         # a joint named wrongly or not at all, or a non-joint (spurious) named a joint
         "ev_index_error": ident != jt,
         "ev_unassociated": (ident < 0) & (jt >= 0),
+        # named, and named wrongly (a joint for another, or a non-joint named a joint): the
+        # silent failure; an id withheld (ambiguous, flagged degraded) is not one
+        "ev_wrong_id": (ident >= 0) & (ident != jt),
         "exp_kmh": expected_kmh,
         "exp_hit": np.array([pj in seen for pj in expected], dtype=bool),
         "final_position_err_m": final if n else float("nan"),
@@ -581,6 +584,7 @@ def case_metrics(
         "final_err_max_m": _q(finals, 100),
         "index_errors": int(cat("ev_index_error")[es].sum()),
         "unassociated": int(cat("ev_unassociated")[es].sum()),
+        "wrong_ids": int(cat("ev_wrong_id")[es].sum()),
         "width_err_p50_mm": _q(cat("ev_width_err_mm")[es], 50),
         "width_err_p99_mm": _q(cat("ev_width_err_mm")[es], 99),
         "step_err_p50_mm": _q(cat("ev_step_err_mm")[es], 50),

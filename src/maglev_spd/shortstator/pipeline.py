@@ -176,8 +176,14 @@ class GapPointPipeline(Stage):
         self._state = {}
 
     def _finish(self, ev: Outputs) -> Outputs:
-        pos = self._position.process(ev["t"], ev["speed_mps"])
-        return {**ev, **pos}
+        pos = dict(self._position.process(ev["t"], ev["speed_mps"]))
+        # the improved positioners say why a position or joint id is doubtful: the
+        # event's status carries it (paper B's panel positioner has no such output)
+        pstatus = pos.pop("position_status", None)
+        out = {**ev, **pos}
+        if pstatus is not None:
+            out["status"] = merge_position_status(ev["status"], pstatus)
+        return out
 
     def process(self, t: np.ndarray, *gaps: np.ndarray) -> Outputs:  # type: ignore[override]
         """Process one block of samples."""
@@ -204,6 +210,27 @@ class GapPointPipeline(Stage):
     def flush(self) -> Outputs:
         """Close the last open joint passage (end of the recording)."""
         return self._finish(self._speed.flush())
+
+
+def merge_position_status(status: np.ndarray, position_status: np.ndarray) -> np.ndarray:
+    """The events' ``status`` with the positioner's reasons folded in: an ``ok`` event whose
+    position is ``degraded`` (e.g. its map joint withheld as ambiguous) becomes ``degraded:
+    <reason>``; a degraded or faulty one keeps its level and gains the reason.
+
+    Examples
+    --------
+    >>> merge_position_status(np.array(["ok", "ok", "fault: probes 1 and 3"], dtype=object),
+    ...     np.array(["ok", "degraded: joint ambiguous", "degraded: joint ambiguous"])).tolist()
+    ['ok', 'degraded: joint ambiguous', 'fault: probes 1 and 3; joint ambiguous']
+    """
+    flagged = np.flatnonzero(np.asarray(position_status) != "ok")
+    if not len(flagged):
+        return status
+    out = [str(s) for s in status]
+    for i in flagged:
+        reason = str(position_status[i]).removeprefix("degraded: ")
+        out[i] = f"degraded: {reason}" if out[i].startswith("ok") else f"{out[i]}; {reason}"
+    return np.array(out, dtype=str)  # a string array as before, wide enough for the reasons
 
 
 def analyze_gaps(
