@@ -40,8 +40,10 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   reference for this: it may lag a real deceleration by a few degrees).
 - When neither sensor is consistent the output coasts on the prediction (event ``coast``)
   and both are masked; a sensor that agrees with the prediction for ``confirm_samples``
-  ends the coast — the prediction never changes a count. Two sensors that agree with each
-  other for ``confirm_samples`` overrule the prediction (it drifted): they are re-admitted
+  counted from the coast's start (``readmit_samples`` if it was masked for longer than an
+  EMI hit: it may be standing in a gap) ends the coast — the prediction never changes a
+  count. Two masked sensors that agree with each other for ``confirm_samples`` overrule
+  the prediction (it drifted): they are re-admitted
   as they are and the track learns the speed again. ``alarm`` is raised only when the
   coast lasts longer than ``max_coast_samples`` — so a one-sample EMI burst on both sensors
   gives no alarm, a real double failure does; after such a long coast the sensors must
