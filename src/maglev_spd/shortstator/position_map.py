@@ -93,6 +93,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from typing import NamedTuple
@@ -605,41 +606,63 @@ class _DeadReckoner(Stage):
         """
         if len(cand) == 0:
             return -1
-        pred = st[_ANCHOR] + st[_SINCE]
+        # plain floats over a handful of candidates (numpy costs ~1 µs per operation on
+        # arrays this small), in the order of operations of the array expressions: the
+        # same bits
+        anchor = float(st[_ANCHOR])
+        pred = anchor + float(st[_SINCE])
         sigma = max(math.sqrt(st[_VAR]), gate_floor / 3)
-        feasible = (cand >= st[_ANCHOR] + st[_LO] - gate_floor) & (
-            cand <= st[_ANCHOR] + st[_HI] + gate_floor
-        )
-        if not feasible.any():
+        f_lo = anchor + float(st[_LO]) - gate_floor
+        f_hi = anchor + float(st[_HI]) + gate_floor
+        s_lo = anchor + float(st[_SLO]) - gate_floor
+        s_hi = anchor + float(st[_SHI]) + gate_floor
+        cl = cand.tolist()
+        feasible = [f_lo <= c <= f_hi for c in cl]
+        if not any(feasible):
             return -1
-        miss = np.abs(cand - pred)
-        slow = (cand >= st[_ANCHOR] + st[_SLO] - gate_floor) & (
-            cand <= st[_ANCHOR] + st[_SHI] + gate_floor
-        )
-        pen = 0.0 if st[_DIP] == 1.0 else self.slow_penalty * (0.3 if st[_DIP] else 1.0)
-        fit = np.minimum((miss / sigma) ** 2, np.where(slow, pen, np.inf))
-        score = np.where(feasible, fit + self.skip_penalty * rank, np.inf)
+        miss = [abs(c - pred) for c in cl]
+        slow = [s_lo <= c <= s_hi for c in cl]
+        dip = float(st[_DIP])
+        pen = 0.0 if dip == 1.0 else self.slow_penalty * (0.3 if dip else 1.0)
+        fit = []
+        for m, sl in zip(miss, slow, strict=True):
+            q = m / sigma
+            f = q * q
+            fit.append(f if not sl or f <= pen or f != f else pen)  # np.minimum, NaN kept
+        rl = rank.tolist()
+        score = [
+            fit[i] + self.skip_penalty * rl[i] if feasible[i] else math.inf for i in range(len(cl))
+        ]
         if prefer is not None:
-            score = score + prefer
-        best = int(np.argmin(score))
+            score = [x + p for x, p in zip(score, prefer.tolist(), strict=True)]
+        # np.argmin: the first smallest, or the first NaN
+        best = 0
+        for i, x in enumerate(score):
+            if x != x:
+                best = i
+                break
+            if x < score[best]:
+                best = i
         self._alternatives = cand[:0]
         self._maybe_spurious = False
-        if not np.isfinite(score[best]):
+        if not math.isfinite(score[best]):
             return -1
         gate = max(3 * sigma, gate_floor)
-        if miss[best] <= gate or (slow[best] and rank[best] == 0):
+        if miss[best] <= gate or (slow[best] and rl[best] == 0):
             # the other joints this event may as well be: explained by the dead reckoning
             # or by a slow-down (a missed joint more is what the score weighs), and scored
             # within ambiguity_margin of the best
-            plausible = feasible & ((miss <= gate) | slow)
-            plausible[best] = False
-            near = plausible & (score < score[best] + self.ambiguity_margin)
-            if near.any():
-                self._alternatives = cand[near]
+            limit = score[best] + self.ambiguity_margin
+            near = [
+                i != best and feasible[i] and (miss[i] <= gate or slow[i]) and score[i] < limit
+                for i in range(len(cl))
+            ]
+            if any(near):
+                self._alternatives = cand[np.array(near)]
             # ... or a rail feature, not a joint: −2 ln of its density against the joint's
             # (a normal of σ; its −2 ln density is the fit + 2 ln(σ√2π))
-            if fit[best] < np.inf and self.spurious_per_m > 0 and self.ambiguity_margin > 0:
-                joint = float(fit[best]) + 2 * math.log(sigma * math.sqrt(2 * math.pi))
+            if fit[best] < math.inf and self.spurious_per_m > 0 and self.ambiguity_margin > 0:
+                joint = fit[best] + 2 * math.log(sigma * math.sqrt(2 * math.pi))
                 self._match_sigma = sigma
                 self._maybe_spurious = (
                     -2 * math.log(self.spurious_per_m) - joint < self.ambiguity_margin
@@ -722,6 +745,39 @@ class _DeadReckoner(Stage):
         return {"position_m": pos, "map_joint": mj, "position_status": np.array(status, dtype=str)}
 
 
+@functools.cache
+def _panel_sums(
+    panel_lengths_m: tuple[float, ...], max_panels: int, length_penalty: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The inter-joint distances of 1..``max_panels`` panels [m] (sorted), how many panels
+    each needs at least (a missed joint per extra panel), and the penalty of each for a
+    single panel of another than the standard length (the first of ``panel_lengths_m``);
+    read-only, once per panel setting (a train builds one positioner per point)."""
+    sums = {
+        round(sum(c), 9)
+        for n in range(1, max_panels + 1)
+        for c in itertools.combinations_with_replacement(panel_lengths_m, n)
+    }
+    candidates = np.array(sorted(sums))
+    panels = np.array(
+        [
+            min(
+                n
+                for n in range(1, max_panels + 1)
+                for c in itertools.combinations_with_replacement(panel_lengths_m, n)
+                if abs(sum(c) - s) < 1e-6
+            )
+            for s in candidates
+        ],
+        dtype=np.float64,
+    )
+    order = {round(x, 9): length_penalty * min(i, 1) for i, x in enumerate(panel_lengths_m)}
+    length_order = np.array([order.get(round(x, 9), 0.0) for x in candidates])
+    for a in (candidates, panels, length_order):
+        a.setflags(write=False)
+    return candidates, panels, length_order
+
+
 class SnapPositioner(_DeadReckoner):
     """Paper B's panel snapping, aware of missed (multi-panel) and spurious joints, stops and
     reversals.
@@ -790,31 +846,9 @@ class SnapPositioner(_DeadReckoner):
         self.snap_tol_m = snap_tol_m
         self.remember_joints = remember_joints
         self.length_penalty = length_penalty
-        sums = {
-            round(sum(c), 9)
-            for n in range(1, max_panels + 1)
-            for c in itertools.combinations_with_replacement(panel_lengths_m, n)
-        }
-        self.candidates_m = np.array(sorted(sums))
-        self.candidates_m.setflags(write=False)
-        # how many panels each sum needs at least (a missed joint per extra panel)
-        self._panels = np.array(
-            [
-                min(
-                    n
-                    for n in range(1, max_panels + 1)
-                    for c in itertools.combinations_with_replacement(panel_lengths_m, n)
-                    if abs(sum(c) - s) < 1e-6
-                )
-                for s in self.candidates_m
-            ],
-            dtype=np.float64,
+        self.candidates_m, self._panels, self._length_order = _panel_sums(
+            tuple(float(x) for x in panel_lengths_m), max_panels, float(length_penalty)
         )
-        # a single panel of another than the standard length (the first of panel_lengths_m)
-        # costs length_penalty
-        order = {round(x, 9): length_penalty * min(i, 1) for i, x in enumerate(panel_lengths_m)}
-        self._length_order = np.array([order.get(round(x, 9), 0.0) for x in self.candidates_m])
-        self._length_order.setflags(write=False)
         self._d_max = float(self.candidates_m[-1]) + snap_tol_m
         super().__init__(
             panel_lengths_m,
