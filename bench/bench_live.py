@@ -210,6 +210,20 @@ def bench_shortstator_rate(points_list: list[int], duration_s: float) -> dict[st
     }
 
 
+def warm_up() -> None:
+    """Run both systems' stages once before anything is timed: after an edit numba's
+    cache is cold, and a compile inside a timed window is seconds of latency that has
+    nothing to do with the steady state a live system runs in."""
+    rec = simulate_longstator("constant", seed=1, duration_s=0.2)
+    codec = FrameCodec.for_longstator()
+    run_log((f for _, f in recording_frames(rec.columns, codec)), LiveProcessor(codec, V, L))
+    short = simulate_shortstator(
+        V, L, ShortStatorScenario(speed_kmh=36, distance_m=5, points=[1], seed=1)
+    ).recording
+    codec = FrameCodec.for_shortstator([1])
+    run_log((f for _, f in recording_frames(short.columns, codec)), LiveProcessor(codec, V, L))
+
+
 def bench_loss_reports() -> dict[str, Any]:
     """Counters after dropping frames on purpose (random 1 %, 5 %, a 40-frame burst)."""
     rec = simulate_longstator("constant", seed=2, duration_s=2.0)
@@ -284,6 +298,7 @@ def main() -> None:
     if args.screenshot:
         screenshot(args.screenshot)
         return
+    warm_up()
     t0 = time.perf_counter()
     print("long-stator at full frame rate ...")
     long = bench_longstator(2.0 if args.quick else 6.0, with_page=True)
