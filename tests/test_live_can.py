@@ -357,3 +357,19 @@ def test_silence_with_a_clock_off_the_counter_is_placed_by_the_clock(long_rec):
     assert (c.clock_conflicts, c.resyncs, c.frames_late, c.frames_lost) == (1, 1, 0, 0)
     assert len(out["t"]) == len(long_rec) - 1000
     assert out["resync"][1000]
+
+
+def test_silence_in_a_stream_received_in_bursts_is_placed_by_the_clock(long_rec):
+    """Host receive times in bursts of 40 samples (20 ms: an adapter that delivers frames
+    in batches) still run on the sample clock: a bus silence of 1000 samples is placed by
+    the timestamps (a resync), not by the counter alone (which would drop the rest as
+    late)."""
+    codec = FrameCodec.for_longstator()
+    period = V.longstator.sample_period_s
+    frames = _restamped(long_rec, codec, lambda k: period * (k // 40 * 40 + 39))
+    kept = frames[:2000] + frames[4000:]  # samples 1000..1999 never sent
+    proc = LiveProcessor(codec, V, L)
+    out = run_log(kept, proc).samples
+    c = proc.counters
+    assert (c.sender_stalls, c.resyncs, c.frames_late, c.frames_lost) == (0, 1, 0, 0)
+    assert len(out["t"]) == len(long_rec) - 1000

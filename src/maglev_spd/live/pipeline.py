@@ -64,7 +64,7 @@ STATUS_RESYNC = 32
 # it [-] (a live sensor: 1; a slow, loaded sender: above 1, its silences still checked
 # against the counter; a log sent flat out: far below).
 _MIN_TIME_RATE = 0.5
-_SPAN_SAMPLES = 16
+_SPAN_SAMPLES = 64  # long enough to average out a paced sender's bursts
 
 
 def _wrap(d: int) -> int:
@@ -161,10 +161,10 @@ class SampleAssembler:
         self._pending: dict[int, list[Any]] = {}
         self.k_next: int | None = None
         self.anchor_ts: float | None = None
-        # Timestamp spans of the last 32 stretches of _SPAN_SAMPLES samples: their median,
+        # Timestamp spans of the last 16 stretches of _SPAN_SAMPLES samples: their median,
         # over the sample period, is the stream's speed against real time (robust to frames
         # delivered in bursts and to a stall or two).
-        self._spans: deque[float] = deque(maxlen=32)
+        self._spans: deque[float] = deque(maxlen=16)
         self._span_mark: tuple[int, float] | None = None
         self._resync_at: set[int] = set()
         self._last_values = np.zeros((len(self.sources), n_values))
@@ -207,7 +207,8 @@ class SampleAssembler:
 
     def time_rate(self) -> float | None:
         """Median timestamp span per sample over the sample period (1 for a live sensor,
-        below 1 for frames sent faster than real time); None before 4 spans were seen."""
+        below 1 for frames sent faster than real time); None before 4 spans were seen
+        (256 samples: until then the stream is taken to run on the sample clock)."""
         if len(self._spans) < 4:
             return None
         return float(np.median(self._spans)) / self.sample_period_s
