@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from hypothesis import given
 
-from maglev_spd.longstator.switching import EVENT_KINDS
+from maglev_spd.config import vehicle_from_toml_text
+from maglev_spd.longstator.switching import EVENT_KINDS, switcher_from_config
 from maglev_spd.longstator.voting import VotingSwitcher
 
 from signals import two_sensors as _two_sensors
@@ -192,3 +193,16 @@ def test_sensor_standing_in_gap_is_not_readmitted_during_a_coast() -> None:
     out = VotingSwitcher(tol_min_deg=2.5).process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
     assert out["flag1"][420:].all()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
+
+
+def test_config_geometry_and_speed_limit_reach_the_voting_switcher() -> None:
+    """The configured sample period, tooth-slot period and voting_max_speed_mps set the
+    switcher's acceleration and start-up step limits (they were left at the defaults)."""
+    v = vehicle_from_toml_text(
+        "[longstator]\nsample_period_s = 0.00025\ntooth_slot_period_mm = 80.0\n"
+        "[switching]\nvoting_max_speed_mps = 4.0\n"
+    )
+    sw = switcher_from_config(v.longstator, v.switching, "voting")
+    assert isinstance(sw, VotingSwitcher)
+    assert (sw.sample_period_s, sw.tooth_slot_period_mm, sw.max_speed_mps) == (2.5e-4, 80.0, 4.0)
+    assert sw._step_max_deg == pytest.approx(2 * 1.5 + 4.0 * 2.5e-4 * 60 / 0.080)
