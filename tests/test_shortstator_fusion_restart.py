@@ -7,14 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import InputError
 from maglev_spd.evaluation.suite_shortstator import restart_windows
 from maglev_spd.shortstator.fusion import TrainFusion
-from maglev_spd.shortstator.pipeline import analyze_gaps
-from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
 
-V, L = VehicleConfig(), LineConfig()
+from signals import stop_and_go_train
+
 FS = 1000.0
 #: emission latency of the synthetic events [s]
 EMIT_S = 0.1
@@ -126,24 +124,8 @@ def test_event_acceleration_places_the_stop():
 
 @pytest.fixture(scope="module")
 def sim_stops():
-    pts = [1, 2, 5, 6, 11, 12, 19, 20, 29, 30]
-    sc = ShortStatorScenario(
-        motion="stop-and-go", speed_kmh=20.0, distance_m=80.0, points=pts, seed=31
-    )
-    sim = simulate_shortstator(V, L, sc)
-    c = sim.recording.columns
-    chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
-    ev = analyze_gaps(
-        c["t"],
-        chans,
-        V,
-        L,
-        initial_position_m=float(c["truth_position_m"][0]),
-        initial_speed_mps=float(c["truth_speed_mps"][0]),
-        joint_map=sim.joints,
-    )
-    ins = (ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"], ev["accel_mps2"])
-    return c, ins
+    sim, _ev, ins = stop_and_go_train()
+    return sim.recording.columns, ins
 
 
 def test_coverage_on_a_seeded_stop_and_go(sim_stops):

@@ -26,6 +26,7 @@ from maglev_spd.shortstator.position_map import (
 )
 from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator, speed_profile
 
+from signals import stop_and_go_train
 from stage_contract import assert_outputs_equal, check_stage_contract, split_points
 
 V, L = VehicleConfig(), LineConfig()
@@ -250,25 +251,9 @@ def test_simulator_shuttle_and_legs_profiles():
 
 @pytest.fixture(scope="module")
 def fused_stops():
-    pts = [1, 2, 5, 6, 11, 12, 19, 20, 29, 30]
-    sc = ShortStatorScenario(
-        motion="stop-and-go", speed_kmh=20.0, distance_m=80.0, points=pts, seed=31
-    )
-    sim = simulate_shortstator(V, L, sc)
-    c = sim.recording.columns
-    chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
-    ev = analyze_gaps(
-        c["t"],
-        chans,
-        V,
-        L,
-        initial_position_m=float(c["truth_position_m"][0]),
-        initial_speed_mps=float(c["truth_speed_mps"][0]),
-        joint_map=sim.joints,
-    )
+    sim, ev, ins = stop_and_go_train()
     f = TrainFusion(store_history=True)
-    ins = (ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"], ev["accel_mps2"])
-    tr = f.process(c["t"], *ins)
+    tr = f.process(sim.recording.columns["t"], *ins)
     return sim, ev, ins, f, tr
 
 
