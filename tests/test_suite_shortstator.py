@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from maglev_spd.cli import main
+from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import ConfigError
 from maglev_spd.evaluation import suite_shortstator
 from maglev_spd.evaluation.report_shortstator import write_suite_report
@@ -22,6 +23,7 @@ from maglev_spd.evaluation.suite_shortstator import (
     suite_cases,
 )
 from maglev_spd.recording import read_table
+from maglev_spd.shortstator.pipeline import analyze_gaps
 
 SUBSET = (
     "shortstator/constant/healthy/70-100/seed0",
@@ -164,3 +166,34 @@ def test_cli_suite_and_replay(
     assert code == 2 and "expected shortstator/motion/condition/band/seedN" in err
     code, _, err = run(["evaluate", "--suite", "quick", "--system", "maglev"], capsys)
     assert code == 2 and "--system 'maglev' unknown" in err
+
+
+def test_a_withheld_joint_id_is_an_index_error_but_not_named_wrongly() -> None:
+    """`wrong_ids` counts ids given but not the true one (the silent failure); a withheld
+    id (−1, flagged) counts in `index_errors` only."""
+    v, ln = VehicleConfig(), LineConfig()
+    sim = suite_shortstator.simulate_case(parse_case(SUBSET[0]), v, ln)
+    c = sim.recording.columns
+    chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
+    ev = dict(
+        analyze_gaps(
+            c["t"],
+            chans,
+            v,
+            ln,
+            initial_position_m=float(c["truth_position_m"][0]),
+            initial_speed_mps=float(c["truth_speed_mps"][0]),
+            joint_map=sim.joints,
+        )
+    )
+    expected = suite_shortstator._expected(sim, v)
+
+    def score(joint: np.ndarray) -> tuple[int, int]:
+        m = suite_shortstator._score({**ev, "joint": joint}, sim, v, True, *expected)
+        return int(m["ev_index_error"].sum()), int(m["ev_wrong_id"].sum())
+
+    assert score(ev["joint"]) == (0, 0)
+    joint = np.asarray(ev["joint"]).copy()
+    joint[0] = -1  # withheld
+    joint[1] = joint[1] + 1  # named wrongly
+    assert score(joint) == (2, 1)
