@@ -16,6 +16,7 @@ from maglev_spd.evaluation.shortstator import evaluate_gaps
 from maglev_spd.recording import Recording
 from maglev_spd.shortstator.faults import ProbeFaultMonitor
 from maglev_spd.shortstator.joints import CrossingDetector
+from maglev_spd.shortstator.kernel import run_fused
 from maglev_spd.shortstator.pipeline import GapPointPipeline, analyze_gaps
 from maglev_spd.shortstator.position import PanelPositioner
 from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
@@ -363,6 +364,33 @@ def test_numba_filter_matches_scipy_lfilter_with_zi():
     # a broken reference (no steady-state start) is detected
     bad, _ = lfilter(b, a, held, zi=np.zeros(2))
     assert np.abs(s - bad).max() > 1e-3
+
+
+@pytest.mark.parametrize("order", [1, 2, 4])
+def test_fused_kernel_filters_as_the_filter_stage_at_every_order(order):
+    # the kernel runs the default order 2 with its state in locals and any other order
+    # generically: both give the filter stage's state and the crossing detector's events
+    # from the filter stage's output, across blocks (a block boundary inside the chunk)
+    sim = _sim(speed_kmh=60.0, distance_m=30.0, points=[1], seed=4)
+    c = sim.recording.columns
+    x = np.vstack([c[f"point1_gap{j}"] for j in range(1, 5)])
+    x[1, ::41] = np.nan
+    t = c["t"]
+    fused = ProbeFilter(4, order=order), ProbeFaultMonitor(4), CrossingDetector(4)
+    alone = ProbeFilter(4, order=order), ProbeFaultMonitor(4), CrossingDetector(4)
+    got, want = [], []
+    for lo in range(0, len(t), 1000):
+        sl = slice(lo, lo + 1000)
+        got.append(run_fused(*fused, t[sl], x[:, sl])["t_cross"])
+        f = alone[0].process(*x[:, sl])
+        codes = alone[1].process(*x[:, sl])
+        s = [f[f"s{j}"] for j in range(1, 5)]
+        want.append(alone[2].process(t[sl], *s, *[codes[f"fault{j}"] for j in range(1, 5)]))
+    want_t = np.concatenate([w["t_cross"] for w in want])
+    assert len(want_t) >= 4
+    np.testing.assert_array_equal(np.concatenate(got), want_t)
+    for k, v in alone[0].snapshot().items():
+        np.testing.assert_array_equal(fused[0].snapshot()[k], v, err_msg=k)
 
 
 @pytest.mark.parametrize("speed", ["pair", "lsq"])

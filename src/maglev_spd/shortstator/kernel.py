@@ -15,6 +15,8 @@ on the stages' own state arrays. The stages call it for their own step (flags
 for all three at once (:data:`FUSED`), keeping only the events — no per-sample arrays, one
 pass over the data. The code is written out inline (no helper calls in the sample loop:
 a numba call with array arguments costs ~100 ns in reference counting, more than the work).
+The filter runs probe by probe over chunks of 64 samples into a scratch array, the other
+steps sample by sample.
 
 Examples
 --------
@@ -154,6 +156,7 @@ def point_kernel(
     )
     if do_filter:
         filter_start(x, fpar, last)
+    s_c = np.empty((n_p, _CHUNK))  # the chunk's filtered readings
     for k0 in range(0, n, _CHUNK):
         k1 = min(n, k0 + _CHUNK)
         if do_cross:
@@ -161,27 +164,55 @@ def point_kernel(
             # growing inside the sample loop makes numba count references at every sample
             ev = grow_rows(ev, ne + (k1 - k0) * n_p)
             sv = grow_rows(sv, ns + (k1 - k0) * n_q)
-        for k in range(k0, k1):
-            # ---------------------------------------------------------------- 1. filter
+        # ---------------------------------------------------------------- 1. filter
+        # probe by probe over the chunk, the filter state in locals: through the state
+        # array every store forces a reload, and the loop over the order costs more than
+        # the arithmetic (the whole kernel 28 → 26 ns per reading, bench/bench_shortstator.py
+        # conditions). Not so the other steps: their recursions are short chains that run
+        # in parallel only across probes (probe by probe, the fault step and the height
+        # steps were measured slower)
+        for j in range(n_p):
             if do_filter:
-                first = k == 0 and not started[0]
-                for j in range(n_p):
-                    v = x[j, k]
-                    if np.isfinite(v) and v > fpar[0] and v < fpar[1]:
-                        last[j] = v
-                    h = last[j]  # invalid readings hold the last valid one
-                    if first:
-                        for i in range(m_f):
-                            zi[j, i] = zi0[i] * h  # steady state: lfilter_zi · x0
-                    # direct form II transposed, lfilter's order of operations
-                    y = fb[0] * h + zi[j, 0]
-                    for i in range(m_f - 1):
-                        zi[j, i] = zi[j, i + 1] + h * fb[i + 1] - y * fa[i + 1]
-                    zi[j, m_f - 1] = h * fb[m_f] - y * fa[m_f]
-                    s[j] = y
+                h = last[j]
+                if m_f == 2:  # the default order
+                    b0, b1, b2, a1, a2 = fb[0], fb[1], fb[2], fa[1], fa[2]
+                    z0 = zi[j, 0]
+                    z1 = zi[j, 1]
+                    for k in range(k0, k1):
+                        v = x[j, k]
+                        if np.isfinite(v) and v > fpar[0] and v < fpar[1]:
+                            h = v  # invalid readings hold the last valid one
+                        if k == 0 and not started[0]:
+                            z0 = zi0[0] * h  # steady state: lfilter_zi · x0
+                            z1 = zi0[1] * h
+                        # direct form II transposed, lfilter's order of operations
+                        y = b0 * h + z0
+                        z0 = z1 + h * b1 - y * a1
+                        z1 = h * b2 - y * a2
+                        s_c[j, k - k0] = y
+                    zi[j, 0] = z0
+                    zi[j, 1] = z1
+                else:
+                    for k in range(k0, k1):
+                        v = x[j, k]
+                        if np.isfinite(v) and v > fpar[0] and v < fpar[1]:
+                            h = v
+                        if k == 0 and not started[0]:
+                            for i in range(m_f):
+                                zi[j, i] = zi0[i] * h
+                        y = fb[0] * h + zi[j, 0]
+                        for i in range(m_f - 1):
+                            zi[j, i] = zi[j, i + 1] + h * fb[i + 1] - y * fa[i + 1]
+                        zi[j, m_f - 1] = h * fb[m_f] - y * fa[m_f]
+                        s_c[j, k - k0] = y
+                last[j] = h
             elif do_cross:
+                for k in range(k0, k1):
+                    s_c[j, k - k0] = s_in[j, k]
+        for k in range(k0, k1):
+            if do_filter or do_cross:
                 for j in range(n_p):
-                    s[j] = s_in[j, k]
+                    s[j] = s_c[j, k - k0]
             # ---------------------------------------------------------------- 2. faults
             if do_faults:
                 # median of the probes' valid readings (common levitation gap)
@@ -425,7 +456,7 @@ def point_kernel(
                         pair_st[qq, 6] = 1.0
     if do_filter and n > 0:
         for j in range(n_p):
-            prev_s[j] = s[j]
+            prev_s[j] = s_c[j, (n - 1) % _CHUNK]
         started[0] = True
     return ev[:ne], sv[:ns]
 
