@@ -25,7 +25,7 @@ import numpy as np
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.shortstator import match_events
-from maglev_spd.evaluation.suite_shortstator import restart_windows
+from maglev_spd.evaluation.suite_shortstator import position_flagged, restart_windows
 from maglev_spd.shortstator.fusion import TrainFusion
 from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
@@ -110,6 +110,10 @@ def position_row(
         "max_m": _pct(err, 100),
         "final_m": max(last.values(), key=abs),
     }
+    # the silent failure: a position off by more than a metre (a slip) without a caveat
+    flagged = position_flagged(ev["status"])
+    row["position_flagged"] = int(flagged.sum())
+    row["unflagged_over_1m"] = int(np.sum(fin & (np.abs(np.nan_to_num(err)) > 1.0) & ~flagged))
     jt = m["joint_true"]
     if not with_map:
         # the joint the estimated position names: nearest of the side within 0.5 m

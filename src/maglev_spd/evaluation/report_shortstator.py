@@ -39,6 +39,8 @@ COLUMNS = (
     ("final_err_max_m", "final position err max [m]", ".3f"),
     ("index_errors", "joint-index errors", "d"),
     ("wrong_ids", "of which named wrongly", "d"),
+    ("position_flagged", "events with a position caveat", "d"),
+    ("unflagged_slips", "unflagged events off > 1 m", "d"),
     ("width_err_p99_mm", "width err p99 [mm]", ".2f"),
     ("step_err_p99_mm", "step err p99 [mm]", ".3f"),
     ("alarms", "alarms", "d"),

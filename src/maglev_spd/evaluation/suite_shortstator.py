@@ -325,6 +325,36 @@ def _expected(sim: Any, vehicle: VehicleConfig) -> tuple[list[tuple[int, int, in
     return pairs, np.asarray(speeds, dtype=np.float64)
 
 
+#: words of the positioners' reasons in an event's ``status`` (``position_status`` folded in
+#: by :func:`~maglev_spd.shortstator.pipeline.merge_position_status`): the event says its
+#: position or joint id is doubtful
+POSITION_FLAG_WORDS = (
+    "position uncertain",
+    "position dead-reckoned",
+    "position may be off",
+    "joint ambiguous",
+    "joint id withheld",
+)
+#: a position error above this [m] is a slip (a wrong joint), not integration error
+SLIP_M = 1.0
+
+
+def position_flagged(status: np.ndarray) -> np.ndarray:
+    """Per event: its ``status`` carries a positioner's caveat (:data:`POSITION_FLAG_WORDS`).
+
+    Examples
+    --------
+    >>> position_flagged(np.array(["ok", "degraded: probe 2 inconsistent",
+    ...     "degraded: position uncertain by -3.0..+0.0 m since t=4.000 s"])).tolist()
+    [False, False, True]
+    """
+    st = np.asarray(status).astype(str)
+    out = np.zeros(len(st), dtype=bool)
+    for w in POSITION_FLAG_WORDS:
+        out |= np.char.find(st, w) >= 0
+    return out
+
+
 def _score(
     ev: dict[str, np.ndarray],
     sim: Any,
@@ -377,6 +407,7 @@ def _score(
         "ev_width_err_mm": np.asarray(ev["width_mm"], dtype=np.float64) - m["truth_width_mm"],
         "ev_step_err_mm": np.asarray(ev["step_mm"], dtype=np.float64) - m["truth_step_mm"],
         "ev_alarm": np.char.startswith(status, "fault"),
+        "ev_position_flagged": position_flagged(status),
         "ev_first_match": first,
         # a joint named wrongly or not at all, or a non-joint (spurious) named a joint
         "ev_index_error": ident != jt,
@@ -585,6 +616,14 @@ def case_metrics(
         "index_errors": int(cat("ev_index_error")[es].sum()),
         "unassociated": int(cat("ev_unassociated")[es].sum()),
         "wrong_ids": int(cat("ev_wrong_id")[es].sum()),
+        # the silent failure of a position: off by more than SLIP_M and not flagged
+        "position_flagged": int(cat("ev_position_flagged")[es].sum()),
+        "unflagged_slips": int(
+            (
+                (np.abs(np.nan_to_num(pos, nan=0.0)) > SLIP_M)
+                & ~cat("ev_position_flagged")[es].astype(bool)
+            ).sum()
+        ),
         "width_err_p50_mm": _q(cat("ev_width_err_mm")[es], 50),
         "width_err_p99_mm": _q(cat("ev_width_err_mm")[es], 99),
         "step_err_p50_mm": _q(cat("ev_step_err_mm")[es], 50),

@@ -156,6 +156,12 @@ _NST = 26
 _AMB_ON, _AMB_LO, _AMB_HI, _AMB_N, _AMB_T = 0, 1, 2, 3, 4
 _AMB_SP = 5  # σ [m] of the last event's match when a rail feature explained it as well; 0: no
 _NAMB = 6
+# unc (snap): the position's uncertainty from ambiguous decisions since the start
+_UNC_ON, _UNC_LO, _UNC_HI, _UNC_T, _UNC_N = 0, 1, 2, 3, 4
+_NUNC = 5
+#: a position that is dead-reckoned, not snapped to a joint (the first joint, a spurious
+#: event), with a larger standard deviation [m] is flagged (3σ ≈ 1 m)
+_DEAD_RECKONED_SD_M = 0.3
 #: an interval with a larger standard deviation [m] or slow-down range [m] breaks the
 #: odometer's relative accuracy (a stop, a crawl with an unseen slow-down)
 _UNRELIABLE_SD_M, _UNRELIABLE_SLOW_M = 1.0, 3.0
@@ -804,6 +810,15 @@ class SnapPositioner(_DeadReckoner):
     length_penalty
         Score of a single panel of another length than the standard one (the first of
         ``panel_lengths_m``) [-] (3: the standard length is about 4.5× as common).
+    ambiguity_margin
+        A candidate other than the best that the event may be (explained by the dead
+        reckoning or by a slow-down) and that scores within this of the best makes the
+        decision *ambiguous* [-] (8, as :class:`MapMatcher`: the alternative is at least
+        1/55 as likely). Without a map nothing later tells which was right, so from that
+        event on every position is flagged (``position_status`` ``degraded: position
+        uncertain by −a..+b m since t=… s …``, the range summed over every ambiguous
+        decision) until :meth:`reset` (a new known start). ``0``: nothing is flagged.
+        The decisions, and so the positions, are the same for every value.
 
     Examples
     --------
@@ -832,6 +847,7 @@ class SnapPositioner(_DeadReckoner):
         snap_tol_m: float = 0.6,
         remember_joints: int = 8,
         length_penalty: float = 3.0,
+        ambiguity_margin: float = 8.0,
     ) -> None:
         if initial_position_m is None:
             raise InputError(
@@ -842,6 +858,9 @@ class SnapPositioner(_DeadReckoner):
             raise InputError(f"{max_panels=} must be >= 1")
         if remember_joints < 1:
             raise InputError(f"{remember_joints=} must be >= 1")
+        if not ambiguity_margin >= 0:
+            raise InputError(f"{ambiguity_margin=} must be >= 0")
+        self.ambiguity_margin = ambiguity_margin
         self.max_panels = max_panels
         self.snap_tol_m = snap_tol_m
         self.remember_joints = remember_joints
@@ -863,11 +882,50 @@ class SnapPositioner(_DeadReckoner):
             slow_penalty,
         )
 
-    _revisable = ("st", "seen")
+    _revisable = ("st", "seen", "unc")
 
     def _reset(self) -> None:
         super()._reset()
         self._state["seen"] = np.full(self.remember_joints, np.nan)  # crossed joints [m]
+        # [1 once a decision was ambiguous, least and most shift of the position it may
+        # carry [m] (summed over the ambiguous decisions), time of the first [s], count]
+        self._state["unc"] = np.zeros(_NUNC)
+
+    def _status(self) -> str:
+        unc = self._state["unc"]
+        if not unc[_UNC_ON]:
+            return self._event_flag or "ok"
+        n = int(unc[_UNC_N])
+        reason = (
+            f"degraded: position uncertain by {unc[_UNC_LO]:+.1f}..{unc[_UNC_HI]:+.1f} m "
+            f"since t={unc[_UNC_T]:.3f} s ({n} ambiguous joint decision{'s' if n > 1 else ''}; "
+            "no joint map to tell)"
+        )
+        return (
+            f"{reason}; {self._event_flag.removeprefix('degraded: ')}"
+            if self._event_flag
+            else reason
+        )
+
+    def _widen(self, chosen_m: float) -> None:
+        """The decision for ``chosen_m`` had :attr:`_alternatives`: the position from here
+        on may be shifted by as much as any of them (and any earlier ambiguity)."""
+        unc = self._state["unc"]
+        shift = (self._alternatives - chosen_m).tolist()
+        if not unc[_UNC_ON]:
+            unc[_UNC_ON], unc[_UNC_T] = 1.0, self._t_now
+        unc[_UNC_LO] += min(min(shift), 0.0)
+        unc[_UNC_HI] += max(max(shift), 0.0)
+        unc[_UNC_N] += 1.0
+
+    def _dead_reckoned(self, st: np.ndarray) -> None:
+        """Flag this event when its position, dead-reckoned instead of snapped, is this
+        uncertain."""
+        sd = math.sqrt(float(st[_VAR]))
+        if sd > _DEAD_RECKONED_SD_M:
+            self._event_flag = (
+                f"degraded: position dead-reckoned (σ {sd:.1f} m), no joint to snap to"
+            )
 
     def _remember(self, x: float) -> None:
         seen = self._state["seen"]
@@ -883,6 +941,7 @@ class SnapPositioner(_DeadReckoner):
         if first:
             # the first joint is not a whole panel from the start: integrated, anchored
             x = st[_ANCHOR] + st[_SINCE]
+            self._dead_reckoned(st)
             self._anchor_at(st, x, 0.0, direction)
             self._remember(x)
             return x + self.offset_m, -1
@@ -905,10 +964,13 @@ class SnapPositioner(_DeadReckoner):
         i = self._choose(st, cand, rank, self.snap_tol_m, self._prefer[~same])
         if i >= 0:
             x = float(cand[i])
+            if len(self._alternatives):
+                self._widen(x)
             self._anchor_at(st, x, 0.0, direction)
             self._remember(x)
             return x + self.offset_m, -1
         x = st[_ANCHOR] + st[_SINCE]
+        self._dead_reckoned(st)
         shortest = st[_SLO] if st[_SINCE] >= 0 else -st[_SHI]
         if abs(st[_SINCE]) > self._d_max and shortest > self._d_max:
             # longer than any panel sum: a non-standard panel; trust the integral

@@ -1,0 +1,148 @@
+"""Panel snapping without a map when a decision is ambiguous (issue 4 part 3: no silently
+wrong position). An unseen stop that explains an interval as well as a missed joint, a
+crawl's uncertain interval between panels 3 m apart, a reversal at a stop: without a map
+nothing later tells which was right, so ``SnapPositioner`` flags the event and every one
+after it (``position_status`` ``degraded: position uncertain by … m since t=… s``) instead
+of reporting a position that may be whole panels off as ``ok``. The flag never changes a
+decision: the positions are those of ``ambiguity_margin=0``, bit for bit.
+
+The event streams are exact crossings of piecewise-constant-acceleration profiles (as in
+``test_shortstator_mapmatch.py``) over 12 m panels with 9 m and 6 m closure panels.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+
+from maglev_spd.shortstator.position_map import SnapPositioner
+
+from stage_contract import check_stage_contract, split_points
+
+LENGTHS_M = [12.0] * 14 + [9.0] + [12.0] * 6 + [6.0] + [12.0] * 5
+JOINTS_M = np.cumsum(LENGTHS_M)
+PANELS_M = (12.0, 9.0, 6.0)
+
+
+def _crossings(phases, x0, v0, missed, step_s=1e-3):
+    """Events (t, v, true probe-1 position) of a profile ``[(duration_s, accel_mps2), ...]``
+    from ``x0`` [m] at ``v0`` [m/s]; joints in ``missed`` (indices) give none."""
+    t, x, v = [0.0], [x0], [v0]
+    for dur, a in phases:
+        n = max(round(dur / step_s), 1)
+        h = dur / n
+        for _ in range(n):
+            x.append(x[-1] + v[-1] * h + 0.5 * a * h * h)
+            v.append(v[-1] + a * h)
+            t.append(t[-1] + h)
+    ts, xs, vs = np.array(t), np.array(x), np.array(v)
+    ev = []
+    for k, jp in enumerate(JOINTS_M):
+        d = xs - jp
+        for i in np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0):
+            f = d[i] / (d[i] - d[i + 1])
+            if k not in missed:
+                ev.append((ts[i] + f * step_s, vs[i] + f * (vs[i + 1] - vs[i]), jp))
+    ev.sort()
+    return tuple(np.array([e[i] for e in ev]) for i in range(3))
+
+
+def _unseen_stop():
+    # crawling at 2.323 m/s; joint 2 (36 m) missed; braking at 1 m/s² to a stop 7 m past
+    # it, 3 s standing, away at 0.8 m/s²: 12 m (an unseen stop) or 24 m (a missed joint)
+    v0 = 2.323
+    brake_at = 36.0 + 6.96 - v0**2 / 2
+    phases = [(brake_at / v0, 0.0), (v0, -1.0), (3.0, 0.0), (15.0, 0.8), (20.0, 0.0)]
+    return (*_crossings(phases, 0.0, v0, missed={2}), v0)
+
+
+def _reversal_after_missed():
+    # crawling at 3.665 m/s; joint 3 (48 m) missed; braking from 0.17 s before joint 4, a
+    # stop just past it, back at 0.8 m/s²
+    v0 = 3.665
+    phases = [(60.0 / v0 - 0.17, 0.0), (v0, -1.0), (3.0, 0.0), (v0 / 0.8, -0.8), (40.0, 0.0)]
+    return (*_crossings(phases, 0.0, v0, missed={3}), v0)
+
+
+STREAMS = {"unseen_stop": _unseen_stop, "reversal_after_missed": _reversal_after_missed}
+
+
+def _snap(stream, **kw):
+    t, v, _x, v0 = stream
+    return SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=v0, **kw).process(
+        t, v
+    )
+
+
+@pytest.mark.parametrize("name", list(STREAMS))
+def test_a_position_that_may_have_slipped_is_flagged(name):
+    stream = STREAMS[name]()
+    out = _snap(stream)
+    err = out["position_m"] - stream[2]
+    status = out["position_status"]
+    flagged = status != "ok"
+    assert np.abs(err).max() > 1.0  # a slip the stream provokes ...
+    assert not np.any((np.abs(err) > 1.0) & ~flagged)  # ... is never reported ok
+    # from the ambiguous decision on, every event carries the caveat with its range
+    uncertain = np.char.startswith(status.astype(str), "degraded: position uncertain by ")
+    first = int(np.flatnonzero(uncertain)[0])
+    assert uncertain[first:].all() and np.abs(err[:first]).max() < 0.1
+    assert f"since t={stream[0][first]:.3f} s" in str(status[-1])
+
+
+@pytest.mark.parametrize("name", list(STREAMS))
+def test_the_flag_changes_no_position(name):
+    # the check can fail: without it the same (slipped) positions are reported ok
+    stream = STREAMS[name]()
+    plain = _snap(stream, ambiguity_margin=0.0)
+    assert not any("uncertain" in s for s in plain["position_status"])
+    assert np.abs(plain["position_m"] - stream[2]).max() > 1.0
+    np.testing.assert_array_equal(_snap(stream)["position_m"], plain["position_m"])
+
+
+def test_the_uncertainty_names_the_alternative_shift():
+    # the unseen stop was taken for a stop (12 m): the alternative is the missed joint, one
+    # panel further on; the position may be short by 12 m, and it is
+    stream = _unseen_stop()
+    out = _snap(stream)
+    status = out["position_status"].astype(str)
+    first = int(np.flatnonzero(np.char.startswith(status, "degraded: position uncertain"))[0])
+    assert "+12.0 m since" in status[first]
+    np.testing.assert_allclose(out["position_m"][first] - stream[2][first], -12.0, atol=0.01)
+
+
+def test_a_clear_run_is_not_flagged():
+    # cruising at 15 m/s over the same panels with one missed joint: nothing is ambiguous
+    t, v, x = _crossings([(300.0 / 15.0, 0.0)], 0.0, 15.0, missed={5})
+    out = SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=15.0).process(t, v)
+    np.testing.assert_allclose(out["position_m"], x, atol=1e-6)
+    assert np.all(out["position_status"] == "ok")
+
+
+def test_a_first_joint_dead_reckoned_from_rest_is_flagged():
+    # from rest at 0.6 m/s² (the positioner assumes 1 m/s² until the next event): the
+    # first joint is integrated, not snapped, and off by metres; the one-event-late
+    # revision corrects the anchor, so only that event is flagged
+    t, v, x = _crossings([(12.0, 0.6), (10.0, 0.0)], 0.0, 0.0, missed=set())
+    out = SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=0.0).process(t, v)
+    err = out["position_m"] - x
+    assert abs(err[0]) > 1.0 and np.abs(err[1:]).max() < 0.1
+    assert str(out["position_status"][0]).startswith("degraded: position dead-reckoned")
+    assert np.all(out["position_status"][1:] == "ok")
+
+
+def test_ambiguity_margin_is_validated():
+    with pytest.raises(ValueError, match="ambiguity_margin"):
+        SnapPositioner(ambiguity_margin=-1.0)
+
+
+@settings(max_examples=10, deadline=None)
+@given(data=split_points(20, max_splits=6))
+def test_contract_through_an_ambiguous_decision(data):
+    t, v, _x, v0 = _unseen_stop()
+    n = 20
+    assert len(t) >= n
+    check_stage_contract(
+        lambda: SnapPositioner(PANELS_M, initial_speed_mps=v0), [t[:n], v[:n]], data
+    )
