@@ -47,7 +47,13 @@ since the anchor.
   reversal crosses them again exactly) and, ahead of the farthest one, that joint plus a sum
   of one to ``max_panels`` standard panel lengths (a missed joint = two panels). An interval
   longer than every sum, even slowed down, re-anchors at the dead-reckoned position (a
-  non-standard panel).
+  non-standard panel). A decision is *ambiguous* when another candidate scores within
+  ``ambiguity_margin`` of the best (as for the map below); without a map nothing later
+  tells, so from that event on every position says so in ``position_status``
+  (``degraded: position uncertain by −a..+b m since t=… s (n ambiguous joint decisions; no
+  joint map to tell)``, the shifts of the alternatives summed) until a reset. A position
+  dead-reckoned instead of snapped (the first joint, a spurious event) with σ > 0.3 m is
+  flagged on that event (``degraded: position dead-reckoned (σ … m) …``).
 * :class:`MapMatcher` (joint map of this rail side): the candidates are the map's joints; a
   missed joint needs nothing. When the start is unknown (``initial_position_m=None``), or
   after ``relock_after`` consecutive unmatched events, the matcher *acquires*: it keeps the
