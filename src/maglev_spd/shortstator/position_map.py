@@ -99,6 +99,7 @@ Examples
 
 from __future__ import annotations
 
+import bisect
 import functools
 import itertools
 import math
@@ -168,6 +169,8 @@ _NUNC = 5
 #: a position that is dead-reckoned, not snapped to a joint (the first joint, a spurious
 #: event), with a larger standard deviation [m] is flagged (3σ ≈ 1 m)
 _DEAD_RECKONED_SD_M = 0.3
+_NO_ALTERNATIVES = np.zeros(0)
+_NO_ALTERNATIVES.setflags(write=False)
 #: an interval with a larger standard deviation [m] or slow-down range [m] breaks the
 #: odometer's relative accuracy (a stop, a crawl with an unseen slow-down)
 _UNRELIABLE_SD_M, _UNRELIABLE_SLOW_M = 1.0, 3.0
@@ -196,7 +199,7 @@ def _bounds(v1: float, v2: float, dt: float, a_max: float) -> tuple[float, float
     """Least and most distance [m] (signed by travel) from speed ``v1`` to ``v2`` in ``dt``
     with ``|acceleration| ≤ a_max``: through the lowest (possibly a stop) or the highest
     speed reachable in between."""
-    if not (np.isfinite(v1) and np.isfinite(v2)) or dt <= 0:
+    if not (math.isfinite(v1) and math.isfinite(v2)) or dt <= 0:
         return 0.0, 0.0
     if v1 * v2 < 0:  # reversed in between: anything from one extreme to the other
         r = max(abs(v1), abs(v2)) * dt
@@ -532,10 +535,10 @@ class _DeadReckoner(Stage):
     def _right_accel(self, st: np.ndarray, t: float, v_raw: float) -> float:
         """Slope of the interval from the last event to this one [m/s²] when it is a plain
         one (the acceleration just after the last event); NaN otherwise."""
-        if st[_N] == 0 or not np.isfinite(st[_V]) or t - st[_T] < _MIN_SLOPE_DT_S:
+        if st[_N] == 0 or not math.isfinite(st[_V]) or t - st[_T] < _MIN_SLOPE_DT_S:
             return math.nan
         v, _, iv = self._interval(st, t, v_raw, math.nan)
-        if not np.isfinite(v) or iv.kind != REGULAR or v * st[_V] <= 0:
+        if not math.isfinite(v) or iv.kind != REGULAR or v * st[_V] <= 0:
             return math.nan
         return float((v - st[_V]) / (t - st[_T]))
 
@@ -552,7 +555,7 @@ class _DeadReckoner(Stage):
         if iv.kind != REGULAR or t - (st[_T] if st[_N] else self.t0_s) >= _MIN_SLOPE_DT_S:
             st[_A0] = st[_A]
             st[_A] = iv.accel_end_mps2
-        if np.isfinite(iv.stop_m):
+        if math.isfinite(iv.stop_m):
             st[_STOP] = st[_SINCE] + iv.stop_m
         st[_SINCE] += iv.distance_m
         st[_VAR] += iv.var_m2
@@ -565,7 +568,7 @@ class _DeadReckoner(Stage):
         )
         if iv.dip:
             st[_DIP] = 1.0
-        elif iv.kind == REGULAR and np.isfinite(a_start) and a_start * vk < 0:
+        elif iv.kind == REGULAR and math.isfinite(a_start) and a_start * vk < 0:
             # it was braking at the interval's start: slowing down (to a stop) is no surprise
             st[_DIP] = max(st[_DIP], 0.5)
         st[_ODO] += iv.distance_m
@@ -582,7 +585,7 @@ class _DeadReckoner(Stage):
         else:
             pos, mj = self._decide(st, direction, iv.kind == FIRST)
         st[_T] = t
-        if np.isfinite(v):
+        if math.isfinite(v):
             st[_V] = v
         st[_N] += 1
         return pos, mj
@@ -600,10 +603,10 @@ class _DeadReckoner(Stage):
     def _choose(
         self,
         st: np.ndarray,
-        cand: np.ndarray,
-        rank: np.ndarray,
+        cand: np.ndarray | list[float],
+        rank: np.ndarray | list[float],
         gate_floor: float,
-        prefer: np.ndarray | None = None,
+        prefer: np.ndarray | list[float] | None = None,
     ) -> int:
         """Index into ``cand`` (absolute probe-1 positions [m]) of the joint this event is,
         or −1 (spurious).
@@ -628,7 +631,7 @@ class _DeadReckoner(Stage):
         f_hi = anchor + float(st[_HI]) + gate_floor
         s_lo = anchor + float(st[_SLO]) - gate_floor
         s_hi = anchor + float(st[_SHI]) + gate_floor
-        cl = cand.tolist()
+        cl = cand if isinstance(cand, list) else cand.tolist()
         feasible = [f_lo <= c <= f_hi for c in cl]
         if not any(feasible):
             return -1
@@ -641,12 +644,13 @@ class _DeadReckoner(Stage):
             q = m / sigma
             f = q * q
             fit.append(f if not sl or f <= pen or f != f else pen)  # np.minimum, NaN kept
-        rl = rank.tolist()
+        rl = rank if isinstance(rank, list) else rank.tolist()
         score = [
             fit[i] + self.skip_penalty * rl[i] if feasible[i] else math.inf for i in range(len(cl))
         ]
         if prefer is not None:
-            score = [x + p for x, p in zip(score, prefer.tolist(), strict=True)]
+            pl = prefer if isinstance(prefer, list) else prefer.tolist()
+            score = [x + p for x, p in zip(score, pl, strict=True)]
         # np.argmin: the first smallest, or the first NaN
         best = 0
         for i, x in enumerate(score):
@@ -655,7 +659,7 @@ class _DeadReckoner(Stage):
                 break
             if x < score[best]:
                 best = i
-        self._alternatives = cand[:0]
+        self._alternatives = _NO_ALTERNATIVES
         self._maybe_spurious = False
         if not math.isfinite(score[best]):
             return -1
@@ -670,7 +674,7 @@ class _DeadReckoner(Stage):
                 for i in range(len(cl))
             ]
             if any(near):
-                self._alternatives = cand[np.array(near)]
+                self._alternatives = np.array([c for c, n in zip(cl, near, strict=True) if n])
             # ... or a rail feature, not a joint: −2 ln of its density against the joint's
             # (a normal of σ; its −2 ln density is the fit + 2 ln(σ√2π))
             if fit[best] < math.inf and self.spurious_per_m > 0 and self.ambiguity_margin > 0:
@@ -686,11 +690,19 @@ class _DeadReckoner(Stage):
     def _ref(st: np.ndarray, direction: float) -> float:
         """Where the train last was at a joint or stood: the anchor, or where it stopped
         since; after an unseen reversal just past the anchor in the old direction."""
-        if np.isfinite(st[_STOP]):
+        if math.isfinite(st[_STOP]):
             return float(st[_ANCHOR] + st[_STOP])
         if direction != st[_LAST_DIR] and st[_LAST_DIR] != 0.0:
             return float(st[_ANCHOR] + 1e-3 * st[_LAST_DIR])
         return float(st[_ANCHOR])
+
+    @classmethod
+    def _rank_list(cls, st: np.ndarray, cand: list[float], direction: float) -> list[float]:
+        """:meth:`_ranks` of a few candidates in plain floats (the same numbers)."""
+        ref = cls._ref(st, direction)
+        key = [(c - ref) * direction for c in cand]
+        srt = sorted(k for k in key if k > 1e-6)
+        return [float(bisect.bisect_left(srt, k - 1e-6)) if k > 1e-6 else 1e6 for k in key]
 
     @classmethod
     def _ranks(cls, st: np.ndarray, cand: np.ndarray, direction: float) -> np.ndarray:
@@ -737,7 +749,7 @@ class _DeadReckoner(Stage):
             st = self._state["st"]
             if st[_P_OK] == 1.0:
                 a2 = self._right_accel(st, t[k], v[k])
-                if np.isfinite(a2):
+                if math.isfinite(a2):
                     # the previous event again, now that the acceleration after it is known
                     # (a joint it found stays found: the revision may move it, not drop it)
                     tp, vp, was = st[_P_T], st[_P_V], st[_P_M]
@@ -875,6 +887,9 @@ class SnapPositioner(_DeadReckoner):
             tuple(float(x) for x in panel_lengths_m), max_panels, float(length_penalty)
         )
         self._d_max = float(self.candidates_m[-1]) + snap_tol_m
+        self._cand_list = self.candidates_m.tolist()
+        self._panels_list = self._panels.tolist()
+        self._length_order_list = self._length_order.tolist()
         super().__init__(
             panel_lengths_m,
             offset_m,
@@ -935,13 +950,14 @@ class SnapPositioner(_DeadReckoner):
 
     def _remember(self, x: float) -> None:
         seen = self._state["seen"]
-        if np.any(np.abs(seen - x) < 1e-6):
+        sl = seen.tolist()  # (plain floats: numpy costs ~1 µs per operation on 8 numbers)
+        if any(abs(s - x) < 1e-6 for s in sl):
             return
-        free = np.flatnonzero(np.isnan(seen))
-        if len(free):
+        free = [i for i, s in enumerate(sl) if s != s]
+        if free:
             seen[free[0]] = x
-        else:  # forget the one farthest from here
-            seen[int(np.nanargmax(np.abs(seen - x)))] = x
+        else:  # forget the one farthest from here (the first of equals, as np.argmax)
+            seen[max(range(len(sl)), key=lambda i: abs(sl[i] - x))] = x
 
     def _decide(self, st: np.ndarray, direction: float, first: bool) -> tuple[float, int]:
         if first:
@@ -951,25 +967,34 @@ class SnapPositioner(_DeadReckoner):
             self._anchor_at(st, x, 0.0, direction)
             self._remember(x)
             return x + self.offset_m, -1
-        seen = self._state["seen"]
-        known = seen[np.isfinite(seen)]
+        # plain floats over the few candidates (the order of operations of array
+        # expressions: the same bits)
+        known = [x for x in self._state["seen"].tolist() if math.isfinite(x)]
+        anchor = float(st[_ANCHOR])
         # ahead of the farthest crossed joint in the direction of travel: panel sums; they
         # skip the crossed joints up to it and one joint per extra panel
-        front = float(known.max() if direction > 0 else known.min()) if len(known) else st[_ANCHOR]
-        ahead = front + direction * self.candidates_m
-        key_known = (known - self._ref(st, direction)) * direction
-        key_front = (front - self._ref(st, direction)) * direction
-        passed = float(np.sum((key_known > 1e-6) & (key_known <= key_front + 1e-6)))
-        cand = np.concatenate([known, ahead])
-        rank = np.concatenate([self._ranks(st, known, direction), passed + self._panels - 1])
-        self._prefer = np.concatenate([np.zeros(len(known)), self._length_order])
+        front = (max(known) if direction > 0 else min(known)) if known else anchor
+        ahead = [front + direction * c for c in self._cand_list]
+        ref = self._ref(st, direction)
+        key_front = (front - ref) * direction
+        passed = 0.0
+        for x in known:
+            key = (x - ref) * direction
+            if key > 1e-6 and key <= key_front + 1e-6:
+                passed += 1.0
+        cand = known + ahead
+        rank = self._rank_list(st, known, direction) + [passed + p - 1 for p in self._panels_list]
+        prefer = [0.0] * len(known) + self._length_order_list
         # the anchor itself is not crossed twice in the same direction
-        same = (np.abs(cand - st[_ANCHOR]) < 1e-6) & (direction == st[_LAST_DIR])
-        cand = cand[~same]
-        rank = rank[~same]
-        i = self._choose(st, cand, rank, self.snap_tol_m, self._prefer[~same])
+        if direction == st[_LAST_DIR]:
+            keep = [i for i, c in enumerate(cand) if not abs(c - anchor) < 1e-6]
+            if len(keep) < len(cand):
+                cand = [cand[i] for i in keep]
+                rank = [rank[i] for i in keep]
+                prefer = [prefer[i] for i in keep]
+        i = self._choose(st, cand, rank, self.snap_tol_m, prefer)
         if i >= 0:
-            x = float(cand[i])
+            x = cand[i]
             if len(self._alternatives):
                 self._widen(x)
             self._anchor_at(st, x, 0.0, direction)
@@ -1084,6 +1109,7 @@ class MapMatcher(_DeadReckoner):
             raise InputError(f"{spurious_per_m=} must lie in [0, 1) per metre")
         self.spurious_per_m = spurious_per_m
         self._jp = jp
+        self._jp_list = jp.tolist()
         self._ids = ids
         self._gate_max = 0.4 * float(np.min(np.diff(jp)))
         self._jp.setflags(write=False)
@@ -1284,18 +1310,21 @@ class MapMatcher(_DeadReckoner):
         pred = st[_ANCHOR] + st[_SINCE]
         floor = min(self.gate_m + self.gate_fraction * abs(st[_SINCE]), self._gate_max)
         reach = max(abs(st[_LO]), abs(st[_HI]), 3 * math.sqrt(st[_VAR])) + self._gate_max
-        a_i = int(np.searchsorted(self._jp, pred - reach))
-        b_i = int(np.searchsorted(self._jp, pred + reach, side="right"))
-        a_i, b_i = max(a_i - 1, 0), min(b_i + 1, len(self._jp))
-        idx = np.arange(a_i, b_i)
+        # (plain floats over the few joints in reach: numpy costs ~1 µs per operation on
+        # arrays this small; bisect_left / _right are searchsorted's left / right)
+        jp = self._jp_list
+        a_i = bisect.bisect_left(jp, pred - reach)
+        b_i = bisect.bisect_right(jp, pred + reach)
+        a_i, b_i = max(a_i - 1, 0), min(b_i + 1, len(jp))
         # the anchor itself is not crossed twice in the same direction
-        idx = idx[~((idx == st[_LAST_J]) & (direction == st[_LAST_DIR]))]
-        cand = self._jp[idx]
+        last_j = st[_LAST_J] if direction == st[_LAST_DIR] else math.nan
+        idx = [i for i in range(a_i, b_i) if i != last_j]
+        cand = [jp[i] for i in idx]
         # joints skipped since the last joint matched (none matched yet: nothing to count)
-        rank = self._ranks(st, cand, direction) if st[_LAST_J] >= 0 else np.zeros(len(cand))
+        rank = self._rank_list(st, cand, direction) if st[_LAST_J] >= 0 else [0.0] * len(cand)
         i = self._choose(st, cand, rank, floor)
         if i >= 0:
-            j = int(idx[i])
+            j = idx[i]
             self._anchor_at(st, float(self._jp[j]), float(j), direction)
             if len(self._alternatives):
                 self._open_ambiguity(st, j, self._t_now)
