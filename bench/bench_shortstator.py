@@ -1,6 +1,7 @@
 """Processing cost of the short-stator chain per sample per probe: paper B's baseline stages
 and the improved ones, in the same run; the real-time factor of the whole default train
-(all 30 levitation points × 4 probes at 5 kHz, measured directly, one core) and its cost
+(all 30 levitation points × 4 probes at 5 kHz, measured directly, one core; by the wall
+clock and by the thread's CPU time, which a shared machine disturbs less) and its cost
 stage by stage (compiled kernel, speed, position, constructors); and the peak memory of
 streaming 1000-sample blocks with the events consumed block by block, for three recording
 lengths (it must stay flat).
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import os
 import time
 import tracemalloc
 from collections.abc import Callable
@@ -39,12 +41,20 @@ VARIANTS = {
 
 
 def _best(fn: Callable[[], object], repeat: int = 3) -> float:
-    best = np.inf
+    return _best_wall_cpu(fn, repeat)[0]
+
+
+def _best_wall_cpu(fn: Callable[[], object], repeat: int = 3) -> tuple[float, float]:
+    """Least wall-clock and least CPU time of this thread [s] over ``repeat`` calls. On a
+    shared machine the wall clock includes the time other processes held the core; the
+    thread's CPU time does not (it still includes their cache and memory contention)."""
+    wall = cpu = np.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, time.thread_time() - c0)
+    return wall, cpu
 
 
 def _train_recording(v: VehicleConfig, ln: LineConfig, seconds: float) -> SimulatedRun:
@@ -70,7 +80,13 @@ def _whole_train(
     chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
     duration = float(c["t"][-1] - c["t"][0])
     values = len(c["t"]) * 4 * len(chans)
-    res: dict[str, object] = {"points": len(chans), "duration_s": duration, "samples": len(c["t"])}
+    res: dict[str, object] = {
+        "points": len(chans),
+        "duration_s": duration,
+        "samples": len(c["t"]),
+        # how busy the machine was: the wall-clock figures are only as good as this
+        "load_average_1min": os.getloadavg()[0],
+    }
     for name, (sp, pos, with_map) in VARIANTS.items():
 
         def run(sp: str = sp, pos: str = pos, with_map: bool = with_map) -> object:
@@ -85,11 +101,13 @@ def _whole_train(
                 joint_map=sim.joints if with_map else None,
             )
 
-        sec = _best(run, repeat=repeat)
+        sec, cpu = _best_wall_cpu(run, repeat=repeat)
         res[name] = {
             "seconds": sec,
             "real_time_factor": duration / sec,
             "ns_per_sample_per_probe": sec / values * 1e9,
+            "cpu_seconds": cpu,
+            "real_time_factor_cpu": duration / cpu,
         }
 
     # as a live system feeds it: 20 ms blocks (100 samples)
