@@ -18,13 +18,15 @@ FS = 1000.0
 EMIT_S = 0.1
 
 
-def _truth(v0=3.0, t_brake=1.0, decel=1.0, stand_s=2.0, accel=0.8, dur=12.0):
-    """Cruise at ``v0``, brake to a stop, stand, accelerate: time, position, speed, accel."""
+def _truth(v0=3.0, t_brake=1.0, decel=1.0, stand_s=2.0, accel=0.8, dur=12.0, v_top=np.inf):
+    """Cruise at ``v0``, brake to a stop, stand, accelerate (up to ``v_top``, then cruise):
+    time, position, speed, accel."""
     t = np.arange(round(dur * FS)) / FS
     t_stop = t_brake + v0 / decel
     t_go = t_stop + stand_s
     a = np.where((t >= t_brake) & (t < t_stop), -decel, 0.0)
     a = np.where(t >= t_go, accel, a)
+    a = np.where((t >= t_go) & (t >= t_go + v_top / accel), 0.0, a)
     v = np.concatenate([[v0], v0 + np.cumsum(a[:-1]) / FS])
     v = np.where((t >= t_stop) & (t < t_go), 0.0, v)
     x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1])) / FS])
@@ -122,6 +124,49 @@ def test_event_acceleration_places_the_stop():
     assert errs[False] > 3.0 * errs[True]  # the speeds alone place it much worse
 
 
+def _crawl_restart(v_top, x_first):
+    """A crawl at 2.2 m/s, a stop and a restart at 0.8 m/s² up to ``v_top``: crossings every
+    0.6 m before the stop, one ``x_first`` [m] after it, the next 5 m after it (1–2 s
+    later), then every 0.6 m — and the samples from the first to the next one's emission."""
+    t, x, v, a = _truth(v0=2.2, stand_s=2.0, dur=14.0, v_top=v_top)
+    x_stop = x[np.flatnonzero(v == 0.0)[0]]
+    cross = np.r_[np.arange(0.3, x_stop - 0.3, 0.6), x_stop + x_first, x_stop + 5.0]
+    cross = np.r_[cross, np.arange(x_stop + 5.6, x[-1], 0.6)]
+    ev = _events(t, x, v, a, cross)
+    k = len(cross[cross < x_stop]) + 1
+    return t, x, v, ev, (ev[1][k - 1], ev[1][k])
+
+
+def test_speed_up_is_not_extrapolated_past_the_last_cruising_speed():
+    # the restart's acceleration ends at the speed cruised before the stop, 1 s before the
+    # next event: the output holds that speed instead of carrying the acceleration on
+    t, x, v, ev, (t0, t1) = _crawl_restart(v_top=2.2, x_first=0.9)
+    gap = {}
+    for cruise in (0.1, 0.0):
+        tr = _run(TrainFusion(event_delay_s=0.0, cruise_accel_mps2=cruise), t, ev)
+        w = (tr["t"] > t0) & (tr["t"] < t1)
+        err = tr["position_m"][w] - np.interp(tr["t"][w], t, x)
+        gap[cruise] = np.max(np.abs(err))
+        verr = tr["speed_mps"][w] - np.interp(tr["t"][w], t, v)
+        assert np.all(np.abs(err) <= 2.0 * tr["position_std_m"][w])
+        assert np.all(np.abs(verr) <= 2.0 * tr["speed_std_mps"][w])
+    assert gap[0.1] < 0.02  # the speed-up ends where the crawl's speed was
+    assert gap[0.0] > 0.3  # off: the acceleration carried on for 1 s (0.5·0.8·1² m)
+
+
+def test_sigma_covers_a_speed_up_beyond_the_last_cruising_speed():
+    # the train speeds up past its old crawl speed (to 4.4 m/s): the output's mean stops
+    # accelerating at 2.2 m/s, but its σ covers the acceleration that carries on
+    t, x, v, ev, (t0, t1) = _crawl_restart(v_top=4.4, x_first=2.4)
+    tr = _run(TrainFusion(event_delay_s=0.0), t, ev)
+    w = (tr["t"] > t0) & (tr["t"] < t1)
+    err = tr["position_m"][w] - np.interp(tr["t"][w], t, x)
+    verr = tr["speed_mps"][w] - np.interp(tr["t"][w], t, v)
+    assert np.max(np.abs(err)) > 0.2  # the mean does not know
+    assert np.all(np.abs(err) <= 2.0 * tr["position_std_m"][w])
+    assert np.all(np.abs(verr) <= 2.0 * tr["speed_std_mps"][w])
+
+
 @pytest.fixture(scope="module")
 def sim_stops():
     sim, _ev, ins = stop_and_go_train()
@@ -152,6 +197,7 @@ def test_coverage_on_a_seeded_stop_and_go(sim_stops):
         ({"stand_release_s": -1.0}, "stand_release_s"),
         ({"departure_accel_std_mps2": -0.1}, "departure_accel_std_mps2"),
         ({"sigma_event_accel_mps2": 0.0}, "sigma_event_accel_mps2"),
+        ({"cruise_accel_mps2": -0.1}, "cruise_accel_mps2"),
     ],
 )
 def test_parameters_validated(kw, match):

@@ -114,9 +114,11 @@ HISTORY_KEYS = ("h_t", "h_xp", "h_pp", "h_xf", "h_pf", "h_new")
     _SAE,
     _DWELL,
     _SDEP,
-) = range(16)
-# misc: 0 time of the state, 1 initialised, 2 updates, 3 consecutive rejections (all points)
-_NMISC = 4
+    _CRUISE,
+) = range(17)
+# misc: 0 time of the state, 1 initialised, 2 updates, 3 consecutive rejections (all points),
+# 4 the speed [m/s] at the last update that found the train cruising (0: none yet)
+_NMISC = 5
 #: variance of a zero-velocity pseudo-measurement [(m/s)²]
 _ZUPT_VAR = 1e-8
 # step modes (history ``h_new``): transition from the previous step
@@ -214,6 +216,38 @@ def _predict_stopping(
 
 
 @njit(cache=True)
+def _predict_output(
+    x: np.ndarray,
+    p: np.ndarray,
+    dt: float,
+    q: float,
+    dwell: float,
+    sdep: float,
+    v_cruise: float,
+) -> None:  # pragma: no cover
+    """The output's prediction ``dt`` ahead: as :func:`_predict_stopping`, but a train
+    speeding up again towards the speed it last cruised at (``v_cruise`` [m/s], after a
+    stop or a slow-down) is extrapolated at its acceleration only until it reaches that
+    speed, then at constant speed — the events do not support extrapolating a speed-up
+    beyond it. The covariance is the constant-acceleration one plus ``d dᵀ``, ``d`` the
+    difference of the two means, so that an acceleration carrying on stays within σ."""
+    if x[1] * x[2] > 0.0 and abs(x[1]) < v_cruise:
+        tc = (v_cruise - abs(x[1])) / abs(x[2])
+        if tc < dt:
+            xm = x.copy()
+            _predict(x, p, dt, q)
+            xm[0] += xm[1] * tc + 0.5 * xm[2] * tc * tc
+            xm[1] += xm[2] * tc
+            xm[2] = 0.0
+            xm[0] += xm[1] * (dt - tc)
+            d = x - xm
+            p[:, :] = p + np.outer(d, d)
+            x[:] = xm
+            return
+    _predict_stopping(x, p, dt, q, dwell, sdep)
+
+
+@njit(cache=True)
 def _record(
     hist_t: np.ndarray,
     hist_x: np.ndarray,
@@ -261,6 +295,7 @@ def _fusion_kernel(
     gate, pgate, phold, sa0 = par[_GATE], par[_PGATE], par[_PHOLD], par[_SA0]
     delay, lever, amax, sj = par[_DELAY], par[_LEVER], par[_AMAX], par[_SJ]
     sae, dwell, sdep = par[_SAE], par[_DWELL], par[_SDEP]
+    cruise = par[_CRUISE]
     ng = len(grid)
     ne = len(ev_t)
     out = np.full((ng, 5), np.nan)
@@ -438,6 +473,8 @@ def _fusion_kernel(
             p[:, :] = ps
             misc[0] = t_new
             misc[2] += 1.0
+            if abs(x[2]) < cruise:
+                misc[4] = abs(x[1])
             used[e - 1] = 1
             _record(hist_t, hist_x, hist_p, n_hist, t_new, xp, pp, x, p, _CA)
         if gi < ng and misc[1] == 1.0:
@@ -445,7 +482,7 @@ def _fusion_kernel(
             pp2 = p.copy()
             dt = tg - misc[0]
             if dt > 0:
-                _predict_stopping(xx, pp2, dt, q, dwell, sdep)
+                _predict_output(xx, pp2, dt, q, dwell, sdep, misc[4])
             out[gi, 0] = xx[0]
             out[gi, 1] = xx[1]
             out[gi, 2] = xx[2]
@@ -639,6 +676,13 @@ class TrainFusion(Stage):
         Standard deviation of the acceleration of a departure the events have not yet
         told of [m/s²]: 1 m/s² (2σ = 2 m/s², above a maglev's usual 0.8–1.5 m/s²
         departures; the simulator's is 0.8 m/s²).
+    cruise_accel_mps2
+        An update whose acceleration estimate is within ± this [m/s²] finds the train
+        cruising and records its speed. A later speed-up below that speed (the restart
+        after a stop, or after a slow-down) is extrapolated in the output only up to it,
+        then at constant speed: the end of an acceleration phase between two events
+        (a crawl's events 1.5 s apart) no longer carries the acceleration on. The output's
+        σ still covers an acceleration that carries on. 0 turns this off.
     manoeuvre_accel_std_mps2
         An event outside the gate is tried again with the acceleration allowed to have
         stepped by this much (std) since the last update [m/s²]; if it then fits, it is a
@@ -683,6 +727,7 @@ class TrainFusion(Stage):
         sigma_event_accel_mps2: float = 0.01,
         stand_release_s: float = 0.0,
         departure_accel_std_mps2: float = 1.0,
+        cruise_accel_mps2: float = 0.1,
         store_history: bool = False,
     ) -> None:
         if not output_rate_hz > 0:
@@ -719,6 +764,9 @@ class TrainFusion(Stage):
             raise InputError(f"{stand_release_s=} must be >= 0 s (np.inf: never)")
         if not departure_accel_std_mps2 >= 0:
             raise InputError(f"{departure_accel_std_mps2=} must be >= 0 m/s²")
+        if not cruise_accel_mps2 >= 0:
+            raise InputError(f"{cruise_accel_mps2=} must be >= 0 m/s² (0: off)")
+        self.cruise_accel_mps2 = cruise_accel_mps2
         self.sigma_event_accel_mps2 = sigma_event_accel_mps2
         self.stand_release_s = stand_release_s
         self.departure_accel_std_mps2 = departure_accel_std_mps2
@@ -741,6 +789,7 @@ class TrainFusion(Stage):
                 sigma_event_accel_mps2,
                 stand_release_s,
                 departure_accel_std_mps2,
+                cruise_accel_mps2,
             ]
         )
         self._par.setflags(write=False)
