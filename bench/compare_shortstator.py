@@ -26,7 +26,7 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.shortstator import match_events
 from maglev_spd.evaluation.suite_shortstator import restart_windows
-from maglev_spd.shortstator.fusion import TrainFusion
+from maglev_spd.shortstator.fusion import TrainFusion, flagged_events
 from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
 
@@ -134,9 +134,12 @@ def position_row(
     return row
 
 
-def fusion_row(sim: Any, ev: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+def fusion_row(
+    sim: Any, ev: dict[str, np.ndarray] | None = None, flags: bool = False
+) -> dict[str, Any]:
     """Fused track of the ``lsq`` + ``map`` events: filter and RTS smoother against truth
-    (200 Hz), restart windows apart, coverage of ±2σ."""
+    (200 Hz), restart windows apart, coverage of ±2σ; with ``flags`` the events' degraded /
+    fault status is passed to the fusion."""
     ev = ev if ev is not None else _events(sim, "lsq", "map", with_map=True)
     c = sim.recording.columns
     t0 = time.perf_counter()
@@ -149,6 +152,7 @@ def fusion_row(sim: Any, ev: dict[str, np.ndarray] | None = None) -> dict[str, A
         ev["position_m"],
         ev["speed_mps"],
         ev["accel_mps2"],
+        flagged_events(ev["status"]) if flags else None,
     )
     cost = time.perf_counter() - t0
     t1 = time.perf_counter()
@@ -296,6 +300,11 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test)")
     ap.add_argument("--only", default="speed,position,line,fusion", help="parts to run")
+    ap.add_argument(
+        "--fusion-flags",
+        action="store_true",
+        help="fusion: pass the events' degraded/fault status to TrainFusion (ev_flagged)",
+    )
     args = ap.parse_args()
     q = args.quick
     parts = set(args.only.split(","))
@@ -303,7 +312,7 @@ def main() -> None:
     if "line" in parts:
         results["line"] = line_runs(q)
     if "fusion" in parts:
-        results["fusion"] = fusion_runs(q)
+        results["fusion"] = fusion_runs(q, args.fusion_flags)
     if "speed" in parts or "position" in parts:
         results.update(speed_and_position(q, parts))
     if args.json:
@@ -311,7 +320,7 @@ def main() -> None:
             json.dump(results, fh, indent=1)
 
 
-def fusion_runs(q: bool) -> dict[str, Any]:
+def fusion_runs(q: bool, flags: bool = False) -> dict[str, Any]:
     """Train-level fusion, 10 points (both sides, every car), seeded."""
     fpts = [1, 2, 5, 6, 11, 12, 19, 20, 29, 30]
     fus: dict[str, Any] = {}
@@ -335,7 +344,7 @@ def fusion_runs(q: bool) -> dict[str, Any]:
     ):
         kw = {**kw, "distance_m": kw["distance_m"] * scale}
         sim = _sim(points=fpts, seed=31, line_length_m=2000.0, **kw)
-        fus[name] = fusion_row(sim)
+        fus[name] = fusion_row(sim, flags=flags)
         print(json.dumps({f"fusion/{name}": fus[name]}), flush=True)
     return fus
 

@@ -167,6 +167,53 @@ def test_sigma_covers_a_speed_up_beyond_the_last_cruising_speed():
     assert np.all(np.abs(verr) <= 2.0 * tr["speed_std_mps"][w])
 
 
+def _cruise_with_gap(slip_m=12.0):
+    """3 m/s, crossings every 0.6 m but none for 10 s (the prediction's σ grows to metres),
+    then one event a panel off (``slip_m``), then every 0.6 m again: time, position,
+    events, the slipped event's index."""
+    t = np.arange(round(20 * FS)) / FS
+    v = np.full(len(t), 3.0)
+    x, a = 3.0 * t, np.zeros(len(t))
+    cross = np.r_[np.arange(0.3, 10.0, 0.6), 40.0, np.arange(40.6, 58.0, 0.6)]
+    ev = list(_events(t, x, v, a, cross, with_accel=False))
+    k = int(np.flatnonzero(cross == 40.0)[0])
+    ev[3] = ev[3].copy()
+    ev[3][k] += slip_m
+    return t, x, tuple(ev), k
+
+
+def test_flagged_event_the_prediction_cannot_check_is_not_taken_at_millimetres():
+    t, x, ev, k = _cruise_with_gap()
+    flag = np.zeros(len(ev[0]), dtype=bool)
+    flag[k] = True
+    res = {}
+    for name, fl in (("flagged", flag), ("unflagged", None)):
+        tr = TrainFusion(event_delay_s=0.0).process(t, *ev, fl)
+        w = (tr["t"] > ev[1][k]) & (tr["t"] < ev[1][k + 1])
+        err = tr["position_m"][w] - np.interp(tr["t"][w], t, x)
+        res[name] = (np.mean((err / tr["position_std_m"][w]) ** 2), tr["position_std_m"][w][0])
+    # unflagged (the former behaviour) the slip is taken at σ ≈ 2 mm: NEES ≈ 1e7
+    assert res["unflagged"][1] < 0.005 and res["unflagged"][0] > 1e6
+    # flagged it counts with flagged_position_std_m (0.3 m) more noise
+    assert res["flagged"][1] == pytest.approx(0.3, abs=0.02)
+    assert res["flagged"][0] < res["unflagged"][0] / 1000
+
+
+def test_flagged_events_the_prediction_checks_count_in_full():
+    # dense events, every other one flagged (not the first ones, nor the first after the
+    # gap: nothing checks those): the prediction (σ ≪ 1 m) checks each flagged one, so the
+    # track is the unflagged one exactly
+    t, _x, ev, k = _cruise_with_gap(slip_m=0.0)
+    flag = np.arange(len(ev[0])) % 2 == 1
+    flag[:5] = False
+    flag[k] = False
+    a = TrainFusion(event_delay_s=0.0).process(t, *ev, flag)
+    b = TrainFusion(event_delay_s=0.0).process(t, *ev)
+    assert flag.sum() >= 20
+    np.testing.assert_array_equal(a["position_m"], b["position_m"])
+    np.testing.assert_array_equal(a["position_std_m"], b["position_std_m"])
+
+
 @pytest.fixture(scope="module")
 def sim_stops():
     sim, _ev, ins = stop_and_go_train()
@@ -198,6 +245,8 @@ def test_coverage_on_a_seeded_stop_and_go(sim_stops):
         ({"departure_accel_std_mps2": -0.1}, "departure_accel_std_mps2"),
         ({"sigma_event_accel_mps2": 0.0}, "sigma_event_accel_mps2"),
         ({"cruise_accel_mps2": -0.1}, "cruise_accel_mps2"),
+        ({"flagged_position_std_m": -1.0}, "flagged_position_std_m"),
+        ({"flagged_check_std_m": -1.0}, "flagged_check_std_m"),
     ],
 )
 def test_parameters_validated(kw, match):

@@ -139,17 +139,21 @@ def run_fusion(
     vehicle: VehicleConfig,
     rate_hz: float = 200.0,
     smooth: bool = False,
+    down_weight_flagged: bool = False,
 ) -> dict[str, np.ndarray]:
     """Fused train track (design.md §2) from a recording's joint events; with ``smooth``
-    the offline Rauch–Tung–Striebel smoothed track on the same grid."""
-    from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion
+    the offline Rauch–Tung–Striebel smoothed track on the same grid; with
+    ``down_weight_flagged`` the events whose ``status`` is degraded or fault are flagged
+    to the fusion (:func:`~maglev_spd.shortstator.fusion.flagged_events`)."""
+    from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion, flagged_events
 
     fus = TrainFusion(
         output_rate_hz=rate_hz, n_points=len(vehicle.levitation_points), store_history=smooth
     )
     accel = ev.get("accel_mps2")
+    flags = flagged_events(ev["status"]) if down_weight_flagged else None
     tr = fus.process(
-        rec.t, ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"], accel
+        rec.t, ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"], accel, flags
     )
     if smooth:
         tr = fus.smoothed(tr["t"])
@@ -381,6 +385,14 @@ def fuse_cmd(
             "causal) instead of the live filter's."
         ),
     ] = False,
+    down_weight_flagged: Annotated[
+        bool,
+        typer.Option(
+            help="Flag the events the per-point stages marked degraded or fault to the "
+            "fusion: where its prediction cannot check their position, it counts with "
+            "0.3 m more noise (a withheld map joint may be a panel off)."
+        ),
+    ] = False,
     speed: SpeedOpt = "lsq",
     position: PositionOpt = None,
     unknown_start: UnknownStartOpt = False,
@@ -401,7 +413,7 @@ def fuse_cmd(
             speed=speed,
             position=position,
         )
-        tr = run_fusion(rec, ev, v, rate_hz, smooth=smooth)
+        tr = run_fusion(rec, ev, v, rate_hz, smooth=smooth, down_weight_flagged=down_weight_flagged)
     write_table(tr, out)
     ok = np.isfinite(tr["position_m"])
     console.print(

@@ -472,10 +472,14 @@ def restart_windows(
 
 
 def _score_fusion(
-    ev: dict[str, np.ndarray], c: dict[str, np.ndarray], vehicle: VehicleConfig
+    ev: dict[str, np.ndarray],
+    c: dict[str, np.ndarray],
+    vehicle: VehicleConfig,
+    use_flags: bool = False,
 ) -> dict[str, Any]:
-    """Fused track (filter and RTS smoother) of one recording's events against the truth."""
-    from maglev_spd.shortstator.fusion import TrainFusion
+    """Fused track (filter and RTS smoother) of one recording's events against the truth;
+    with ``use_flags`` the events' degraded/fault status is passed to the fusion."""
+    from maglev_spd.shortstator.fusion import TrainFusion, flagged_events
 
     f = TrainFusion(n_points=len(vehicle.levitation_points), store_history=True)
     tr = f.process(
@@ -486,6 +490,7 @@ def _score_fusion(
         ev["position_m"],
         ev["speed_mps"],
         ev["accel_mps2"],
+        flagged_events(ev["status"]) if use_flags else None,
     )
     step = max(round(f.output_rate_hz / _FUSION_SCORE_HZ), 1)
     grid = tr["t"][::step]

@@ -45,6 +45,16 @@ is output only: the filter's state waits for the next event as above. The smooth
 Gaussian: a stop is two pseudo-measurements and one process-noise impulse, so the same
 stored predictions serve the smoother.
 
+**Speed-ups.** The constant-acceleration prediction carries a restart's acceleration on
+until the next event, however long; a crawl's events come 1.5 s apart, and the train may
+reach its speed in between. An update whose acceleration estimate is within
+``±cruise_accel_mps2`` records the speed the train cruises at; the *output* extrapolates a
+later speed-up below that speed (a restart, or after a slow-down) only until it reaches
+it, then at constant speed, and adds ``d dᵀ`` to its covariance (``d`` the difference from
+the constant-acceleration mean) so that an acceleration carrying on beyond stays within
+σ. Output only, like the stand release: the filter, its gating and the smoother are
+unchanged (the smoother's extrapolation after its last step does not cap).
+
 Events are taken in order of *emission* (``t_emit``, when the pipeline produced them) and
 applied at their own time ``t`` (predicting forward) — or, when an event is older than the
 filter's state, shifted to the state's time along the current speed and acceleration. The
@@ -88,7 +98,7 @@ from numba import njit
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["HISTORY_KEYS", "TRACK_COLUMNS", "TrainFusion", "rts_smooth"]
+__all__ = ["HISTORY_KEYS", "TRACK_COLUMNS", "TrainFusion", "flagged_events", "rts_smooth"]
 
 TRACK_COLUMNS = ("t", "position_m", "speed_mps", "accel_mps2", "position_std_m", "speed_std_mps")
 #: per filter step: time [s], predicted and updated mean (3) and covariance (3×3), and how
@@ -115,7 +125,9 @@ HISTORY_KEYS = ("h_t", "h_xp", "h_pp", "h_xf", "h_pf", "h_new")
     _DWELL,
     _SDEP,
     _CRUISE,
-) = range(17)
+    _SFLAG,
+    _SCHECK,
+) = range(19)
 # misc: 0 time of the state, 1 initialised, 2 updates, 3 consecutive rejections (all points),
 # 4 the speed [m/s] at the last update that found the train cruising (0: none yet)
 _NMISC = 5
@@ -280,6 +292,7 @@ def _fusion_kernel(
     ev_pos: np.ndarray,
     ev_v: np.ndarray,
     ev_a: np.ndarray,
+    ev_flag: np.ndarray,
     par: np.ndarray,
     x: np.ndarray,
     p: np.ndarray,
@@ -295,7 +308,7 @@ def _fusion_kernel(
     gate, pgate, phold, sa0 = par[_GATE], par[_PGATE], par[_PHOLD], par[_SA0]
     delay, lever, amax, sj = par[_DELAY], par[_LEVER], par[_AMAX], par[_SJ]
     sae, dwell, sdep = par[_SAE], par[_DWELL], par[_SDEP]
-    cruise = par[_CRUISE]
+    cruise, sflag, scheck = par[_CRUISE], par[_SFLAG], par[_SCHECK]
     ng = len(grid)
     ne = len(ev_t)
     out = np.full((ng, 5), np.nan)
@@ -310,6 +323,7 @@ def _fusion_kernel(
             zp = ev_pos[e]
             zv = ev_v[e]
             za = ev_a[e]
+            flagged = ev_flag[e] != 0.0
             pt = ev_pt[e]
             e += 1
             if not np.isfinite(tm) or (not np.isfinite(zp) and not np.isfinite(zv)):
@@ -328,7 +342,7 @@ def _fusion_kernel(
                 x[1] = zv if np.isfinite(zv) else 0.0
                 x[2] = za if np.isfinite(za) else 0.0
                 p[:, :] = 0.0
-                p[0, 0] = r_p
+                p[0, 0] = r_p + (sflag * sflag if flagged else 0.0)
                 p[1, 1] = r_v if np.isfinite(zv) else 100.0
                 p[2, 2] = sae * sae if np.isfinite(za) else sa0 * sa0
                 misc[0] = tm
@@ -407,6 +421,10 @@ def _fusion_kernel(
                     h[i, 1] = -delay
                     z[i] = zp
                     r[i, i] = r_p
+                    if flagged and ps[0, 0] > scheck * scheck:
+                        # a flagged position the prediction cannot check (a withheld map
+                        # joint may be a panel off): not at its own few millimetres
+                        r[i, i] += sflag * sflag
                 elif rows[i] == 1:
                     h[i, 1] = 1.0
                     h[i, 2] = lev
@@ -683,6 +701,16 @@ class TrainFusion(Stage):
         then at constant speed: the end of an acceleration phase between two events
         (a crawl's events 1.5 s apart) no longer carries the acceleration on. The output's
         σ still covers an acceleration that carries on. 0 turns this off.
+    flagged_position_std_m, flagged_check_std_m
+        An event the per-point stages flagged (``ev_flagged``: status ``degraded`` or
+        ``fault``) whose position the prediction cannot check — predicted position σ above
+        ``flagged_check_std_m`` [m], e.g. after a stop, at the start, or after a long gap —
+        is taken with ``flagged_position_std_m`` [m] added to its position noise (in
+        quadrature): a withheld map joint may be a panel off (12 m in the suite, at σ mm).
+        Below ``flagged_check_std_m`` the χ² gate rejects a slip of a panel (≥ 6σ) and the
+        event counts in full. 0.3 m and 1 m scanned on the standard suite (σ_flag 0.1–20 m:
+        larger loses the flagged events' mostly right positions where few points see
+        joints; smaller keeps a slip's NEES in the thousands).
     manoeuvre_accel_std_mps2
         An event outside the gate is tried again with the acceleration allowed to have
         stepped by this much (std) since the last update [m/s²]; if it then fits, it is a
@@ -694,7 +722,9 @@ class TrainFusion(Stage):
     Inputs: ``t`` (the block's sample times, the clock) [s], and the block's joint events
     ``ev_t`` [s], ``ev_t_emit`` [s], ``ev_point``, ``ev_position_m`` (train reference) [m],
     ``ev_speed_mps`` [m/s] (NaN allowed) and optionally ``ev_accel_mps2`` (the events'
-    ``accel_mps2``: where finite the speed is at probe 1, not at the centroid). Outputs the
+    ``accel_mps2``: where finite the speed is at probe 1, not at the centroid) and
+    ``ev_flagged`` (bool, :func:`flagged_events` of the events' ``status``; default none
+    flagged, the behaviour before the flag existed). Outputs the
     track :data:`TRACK_COLUMNS` on the grid (NaN before the first event) and, per event,
     ``used`` (1 accepted, 2 rejected by the gate, 3 point gated out, 0 not usable).
     Latency 0 samples.
@@ -728,6 +758,8 @@ class TrainFusion(Stage):
         stand_release_s: float = 0.0,
         departure_accel_std_mps2: float = 1.0,
         cruise_accel_mps2: float = 0.1,
+        flagged_position_std_m: float = 0.3,
+        flagged_check_std_m: float = 1.0,
         store_history: bool = False,
     ) -> None:
         if not output_rate_hz > 0:
@@ -767,6 +799,14 @@ class TrainFusion(Stage):
         if not cruise_accel_mps2 >= 0:
             raise InputError(f"{cruise_accel_mps2=} must be >= 0 m/s² (0: off)")
         self.cruise_accel_mps2 = cruise_accel_mps2
+        for name, val in (
+            ("flagged_position_std_m", flagged_position_std_m),
+            ("flagged_check_std_m", flagged_check_std_m),
+        ):
+            if not val >= 0:
+                raise InputError(f"{name}={val} must be >= 0 m")
+        self.flagged_position_std_m = flagged_position_std_m
+        self.flagged_check_std_m = flagged_check_std_m
         self.sigma_event_accel_mps2 = sigma_event_accel_mps2
         self.stand_release_s = stand_release_s
         self.departure_accel_std_mps2 = departure_accel_std_mps2
@@ -790,6 +830,8 @@ class TrainFusion(Stage):
                 stand_release_s,
                 departure_accel_std_mps2,
                 cruise_accel_mps2,
+                flagged_position_std_m,
+                flagged_check_std_m,
             ]
         )
         self._par.setflags(write=False)
@@ -819,14 +861,17 @@ class TrainFusion(Stage):
         ev_position_m: np.ndarray,
         ev_speed_mps: np.ndarray,
         ev_accel_mps2: np.ndarray | None = None,
+        ev_flagged: np.ndarray | None = None,
     ) -> Outputs:
         """Fuse one block's events; track samples up to the block's last sample time."""
         t = np.asarray(t, dtype=np.float64)
         if ev_accel_mps2 is None:
             ev_accel_mps2 = np.full(len(ev_t), np.nan)
+        if ev_flagged is None:
+            ev_flagged = np.zeros(len(ev_t), dtype=bool)
         evs = [
             np.asarray(a, dtype=np.float64)
-            for a in (ev_t, ev_t_emit, ev_position_m, ev_speed_mps, ev_accel_mps2)
+            for a in (ev_t, ev_t_emit, ev_position_m, ev_speed_mps, ev_accel_mps2, ev_flagged)
         ]
         pt = np.asarray(ev_point, dtype=np.int64)
         if any(len(a) != len(pt) for a in evs):
@@ -858,6 +903,7 @@ class TrainFusion(Stage):
             evs[2][order],
             evs[3][order],
             evs[4][order],
+            evs[5][order],
             self._par,
             st["x"],
             st["p"],
@@ -904,3 +950,16 @@ class TrainFusion(Stage):
             stand_release_s=self.stand_release_s,
             departure_accel_std_mps2=self.departure_accel_std_mps2,
         )
+
+
+def flagged_events(status: np.ndarray) -> np.ndarray:
+    """Which joint events the per-point stages flagged: ``status`` (design.md §2) starting
+    with ``degraded`` or ``fault`` — the ``ev_flagged`` input of :meth:`TrainFusion.process`.
+
+    Examples
+    --------
+    >>> flagged_events(np.array(["ok", "degraded: joint ambiguous", "fault: probes 1 and 3"]))
+    array([False,  True,  True])
+    """
+    st = np.asarray(status).astype(str)
+    return np.char.startswith(st, "degraded") | np.char.startswith(st, "fault")
