@@ -138,6 +138,10 @@ def position_row(
     return row
 
 
+#: ``TrainFusion(cruise_accel_mps2=...)`` of every fused run (``--fusion-cruise-accel``)
+FUSION_CRUISE_ACCEL_MPS2 = [0.0]
+
+
 def fusion_row(
     sim: Any, ev: dict[str, np.ndarray] | None = None, flags: bool = False
 ) -> dict[str, Any]:
@@ -147,7 +151,12 @@ def fusion_row(
     ev = ev if ev is not None else _events(sim, "lsq", "map", with_map=True)
     c = sim.recording.columns
     t0 = time.perf_counter()
-    f = TrainFusion(output_rate_hz=200.0, n_points=len(V.levitation_points), store_history=True)
+    f = TrainFusion(
+        output_rate_hz=200.0,
+        n_points=len(V.levitation_points),
+        store_history=True,
+        cruise_accel_mps2=FUSION_CRUISE_ACCEL_MPS2[0],
+    )
     tr = f.process(
         c["t"],
         ev["t"],
@@ -309,7 +318,14 @@ def main() -> None:
         action="store_true",
         help="fusion: pass the events' degraded/fault status to TrainFusion (ev_flagged)",
     )
+    ap.add_argument(
+        "--fusion-cruise-accel",
+        type=float,
+        default=0.0,
+        help="fusion: TrainFusion(cruise_accel_mps2=...) [m/s²] (0: off, the default)",
+    )
     args = ap.parse_args()
+    FUSION_CRUISE_ACCEL_MPS2[0] = args.fusion_cruise_accel
     q = args.quick
     parts = set(args.only.split(","))
     results: dict[str, Any] = {}

@@ -158,7 +158,7 @@ def test_sigma_covers_a_speed_up_beyond_the_last_cruising_speed():
     # the train speeds up past its old crawl speed (to 4.4 m/s): the output's mean stops
     # accelerating at 2.2 m/s, but its σ covers the acceleration that carries on
     t, x, v, ev, (t0, t1) = _crawl_restart(v_top=4.4, x_first=2.4)
-    tr = _run(TrainFusion(event_delay_s=0.0), t, ev)
+    tr = _run(TrainFusion(event_delay_s=0.0, cruise_accel_mps2=0.1), t, ev)
     w = (tr["t"] > t0) & (tr["t"] < t1)
     err = tr["position_m"][w] - np.interp(tr["t"][w], t, x)
     verr = tr["speed_mps"][w] - np.interp(tr["t"][w], t, v)

@@ -700,7 +700,12 @@ class TrainFusion(Stage):
         after a stop, or after a slow-down) is extrapolated in the output only up to it,
         then at constant speed: the end of an acceleration phase between two events
         (a crawl's events 1.5 s apart) no longer carries the acceleration on. The output's
-        σ still covers an acceleration that carries on. 0 turns this off.
+        σ still covers an acceleration that carries on. 0 (the default) turns this off: it
+        is a prior that a train speeds up again to the speed it last cruised at, which
+        the simulator's stop-and-go runs obey by construction (8 km/h: position p99 0.088
+        → 0.010 m) and a service run with legs at other speeds does not (15 km, with
+        crawls: 0.127 → 0.172 m, speed between joints p99 1.62 → 2.04 km/h; without:
+        0.060 m either way). Set it (0.1 m/s²) for a line whose trains do.
     flagged_position_std_m, flagged_check_std_m
         An event the per-point stages flagged (``ev_flagged``: status ``degraded`` or
         ``fault``) whose position the prediction cannot check — predicted position σ above
@@ -757,7 +762,7 @@ class TrainFusion(Stage):
         sigma_event_accel_mps2: float = 0.01,
         stand_release_s: float = 0.0,
         departure_accel_std_mps2: float = 1.0,
-        cruise_accel_mps2: float = 0.1,
+        cruise_accel_mps2: float = 0.0,
         flagged_position_std_m: float = 0.3,
         flagged_check_std_m: float = 1.0,
         store_history: bool = False,
