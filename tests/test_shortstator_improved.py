@@ -214,3 +214,21 @@ def test_fusion_track_accuracy(fused_run):
     xe2 = tr2["position_m"][ok] - np.interp(tr2["t"][ok], c["t"], c["truth_position_m"])
     assert np.percentile(np.abs(xe2[len(xe2) // 4 :]), 99) < 0.05
     assert np.all(tr2["used"][(ev["point"] == 11)][3:] >= 2)
+
+
+def test_width_at_a_start_from_rest_uses_each_probes_own_speed():
+    # accelerating from rest, probe 4 crosses the first joints at up to twice probe 1's
+    # speed; with one speed for all probes (the acceleration fit's, at probe 1) the width
+    # was off by up to 21.6 mm at 1–3 km/h in this suite case; each probe's own speed
+    # from the fit puts it within the footprint model's few millimetres, as paper B's pair
+    from maglev_spd.evaluation.suite_shortstator import parse_case, run_case
+
+    case = parse_case("shortstator/accelerate/gains/70-100/seed0")
+    r = run_case(case, ("pair+panel", "lsq+snap"))
+    err = {}
+    for name, m in r.items():
+        slow = (m["ev_kmh"] < 5.0) & np.isfinite(m["ev_width_err_mm"])
+        err[name] = np.abs(m["ev_width_err_mm"][slow])
+    assert len(err["lsq+snap"]) >= 2
+    assert err["lsq+snap"].max() < 4.0
+    assert err["lsq+snap"].max() < 2.0 * err["pair+panel"].max() + 1.0

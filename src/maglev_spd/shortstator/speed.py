@@ -406,7 +406,7 @@ class PairSpeedEstimator(Stage):
             return j + 1 if direction >= 0 else p - j
 
         speed, t_event, used, probes, rule, accel = self._estimate(g, have, reason, direction)
-        width = self._width(g, used, speed) if used else math.nan
+        width = self._width(g, used, speed, accel, t_event) if used else math.nan
         # height step from the widest healthy pair measured during this passage
         step = math.nan
         ok = [j for j in have if j not in reason]
@@ -450,20 +450,34 @@ class PairSpeedEstimator(Stage):
         _clear(g)
         b.mask = 0
 
-    def _width(self, g: Group, used: list[int], speed: float) -> float:
+    def _width(
+        self,
+        g: Group,
+        used: list[int],
+        speed: float,
+        accel: float = math.nan,
+        t_event: float = math.nan,
+    ) -> float:
         """Joint width [mm] from the bumps of the probes used (module docstring):
         ``H = |V|·area / (A·(θ + sin θ)/π)``, ``θ = arccos(2·off/A − 1)``, width = 2H − footprint,
-        averaged. θ and sin θ through numpy (its vectorised arccos rounds differently from
-        ``math.acos`` in the last bit), the rest in floats in numpy's order of operations."""
+        averaged. With an acceleration fit (``accel`` finite, ``speed`` at ``t_event``) ``V``
+        is each probe's own speed at its crossing, ``speed + accel·(t_j − t_event)``: a train
+        starting from rest passes the last probe at twice the first one's speed, and one
+        speed for all put the width off by up to 20 mm at 1–3 km/h. θ and sin θ through
+        numpy (its vectorised arccos rounds differently from ``math.acos`` in the last bit),
+        the rest in floats in numpy's order of operations."""
         peak = [g[j][1] for j in used]
         area = [g[j][2] for j in used]
         cos_arg = [2.0 * min(max(self.off_mm / a, 0.0), 1.0) - 1.0 for a in peak]
         theta_a = np.arccos(cos_arg)
         theta, sin_theta = theta_a.tolist(), np.sin(theta_a).tolist()
-        v = abs(speed)
+        if math.isfinite(accel):
+            vs = [abs(speed + accel * (g[j][0] - t_event)) for j in used]
+        else:
+            vs = [abs(speed)] * len(used)
         half_m = [
             v * ar / (pk * (th + sn) / math.pi)
-            for ar, pk, th, sn in zip(area, peak, theta, sin_theta, strict=True)
+            for v, ar, pk, th, sn in zip(vs, area, peak, theta, sin_theta, strict=True)
         ]
         return np_sum([2000.0 * h - self.footprint_mm for h in half_m]) / len(half_m)
 
