@@ -56,3 +56,25 @@ def test_voting_pinned_worst_cases_of_the_full_suite(name: str) -> None:
     m = run_case(parse_case(name), ("voting",))["voting"]
     assert m["count_slips"] == 0
     assert m["max_unflagged_error_deg"] < 1.5 * m["healthy_floor_deg"]
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        # sensor 1's gradual stall stayed under tol_min (+1.4°) and passed through zero
+        # before it grew: with "close agreement" at tol_min its zone was recorded from 36°
+        # too late, the window that makes sensor 2 "the sensor entering the gap" opened after
+        # sensor 2's stall began, and the output followed that stall (1.96° at a 0.43° floor)
+        "stop-in-gap/low/gradual/seed11",
+        # reverse: with the zone onset recorded closely, a window opening 20° before it
+        # opened while sensor 2 was still stalling in its zone and handed the output to it
+        # (2.22° at a 0.98° floor)
+        "reverse/high/gradual/seed1",
+    ],
+)
+def test_voting_output_stays_off_the_stalling_trailing_sensor(name: str) -> None:
+    """The trailing sensor meeting the gap the leading one recorded: the output stays on
+    the healthy one, at this run's healthy-sensor floor."""
+    m = run_case(parse_case(name), ("voting",))["voting"]
+    assert m["count_slips"] == 0
+    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]

@@ -86,8 +86,15 @@ __all__ = ["VotingSwitcher"]
 _WARMUP_SAMPLES = 50
 _EMI_MASK_SAMPLES = 5  # a mask lasting readmit + this is not a 1-2 sample EMI hit
 _SAME_GAP_DEG = 60.0  # the trailing sensor meets a gap within 1 period of 3τ behind
-_SAME_GAP_NEAR_DEG = 20.0  # ... and not more than this before its recorded zone
+# ... and not more than this before its recorded zone: the recorded start is a few degrees
+# after the true one (the stall reaches tol_min/2 there), and the other sensor's zone may
+# end only ~13° before the trailing sensor's begins (20° opened the window inside it)
+_SAME_GAP_NEAR_DEG = 10.0
 _ONSET_SAMPLES = 24  # close agreement this long marks "before a zone"
+# ... within this fraction of tol_min: a gradual stall may stay under tol_min and pass
+# through zero for 30-40° of travel before it grows (with tol_min itself the recorded zone
+# started that late, and the window for the trailing sensor opened after its stall began)
+_ONSET_FRACTION = 0.5
 _READMIT_TRAVEL_DEG = 5.0  # re-admission after a gap zone needs this much travel (~7 mm)
 _SPIKE_HOLD = 2  # samples a lone sensor's jump may be held on the local prediction
 _LOCAL_WARMUP_SAMPLES = 20  # the local α-β predictor settles on a ramp in about 10
@@ -142,7 +149,7 @@ def _vote_kernel(
     [12] direction of travel (+1 forward: sensor 1 leads, -1 reverse), [13:15] sample
     index at which each sensor was last masked, [15] track updates from agreeing sensors
     (the prediction is a reference only after ``_WARMUP_SAMPLES`` of them), [16] sample
-    index of the first of them, [17] run of close agreement (below ``tol_min``), [18] the
+    index of the first of them, [17] run of close agreement (below ``tol_min/2``), [18] the
     two sensors have agreed at least once (before that, a disagreement is an alarm), [19]
     samples the lone sensor has been held on the local prediction, [20] index of the last
     agreeing sample (its disagreement is ``sf[16]``), [21] samples the local predictor has
@@ -154,10 +161,10 @@ def _vote_kernel(
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
     where each was last masked [deg], [7] the first agreeing measurement [deg], [8:10]
     where each was re-admitted after that gap [deg]: the gap zone is [3+i, 8+i], [10] the
-    last place the two sensors agreed within tol/2 [deg], [11:13] where each sensor's
-    agreement run began [deg], [13] [14] local α-β predictor position [deg] and velocity
-    [deg/sample], [15] its residual variance [deg²], [16] the last agreeing disagreement
-    [deg], [17] the previous output [deg].
+    last place the two sensors agreed within tol_min/2 for a while [deg], [11:13] where
+    each sensor's agreement run began [deg], [13] [14] local α-β predictor position [deg]
+    and velocity [deg/sample], [15] its residual variance [deg²], [16] the last agreeing
+    disagreement [deg], [17] the previous output [deg].
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -214,10 +221,10 @@ def _vote_kernel(
         elif sf[4] - spac - m_lo < pred < sf[9] - spac + m_hi:
             lead = 1  # sensor 2 met a gap one spacing ahead: sensor 1 meets it now
         if ok1 and ok2:
-            # the last place both had agreed closely for a while (tol_min, not tol: the
-            # running σ_d learns a slow stall; a while: a stall may pass through zero): a
-            # gap zone starts after it
-            st[17] = st[17] + 1 if abs(r1 - r2) < tol_min else 0
+            # the last place both had agreed closely for a while (tol_min/2, not tol: the
+            # running σ_d learns a slow stall, and a stall may stay under tol_min for long;
+            # a while: a stall may pass through zero): a gap zone starts after it
+            st[17] = st[17] + 1 if abs(r1 - r2) < _ONSET_FRACTION * tol_min else 0
             if st[17] >= _ONSET_SAMPLES:
                 sf[10] = pred
             if abs(r1 - r2) < tol:
