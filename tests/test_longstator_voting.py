@@ -100,6 +100,31 @@ def test_slow_stall_of_leading_sensor_never_reaches_output() -> None:
     assert _kinds(out).count("count-correction") == 2
 
 
+@pytest.mark.parametrize("second", [0.0, -1.4])
+def test_emi_on_output_sensor_is_held_not_handed_to_the_stalling_one(second: float) -> None:
+    """The leading sensor (1) has a small stall (1.2°, under the tolerance) as it nears a
+    gap; an EMI hit on the output sensor (2) for two samples, the second one smaller
+    (``second`` degrees: within the tolerance of sensor 1 and under the spike test). The
+    output is held on the local prediction over the hit, not handed to the stalling
+    sensor (1.2° off until sensor 2 was re-admitted), and the hit's second sample is not
+    taken for healthy. A longer hit is handed over after the hold."""
+    n = 1500
+    true = 60.0 * 500 + 1.2 * np.arange(n)
+    rng = np.random.default_rng(12)
+    lag = np.interp(np.arange(n), [500, 650, 900, 1000], [0.0, 1.2, 1.2, 0.0])
+    s1 = true - lag + rng.normal(0, 0.05, n)
+    s2 = true - 180.0 + rng.normal(0, 0.05, n)
+    s2[700] += 20.0
+    s2[701] += second
+    s2[1200:1230] += 20.0  # not an EMI hit of 1-2 samples
+    n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
+    out = VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    assert (out["active"][600:900] == 2).all()
+    assert np.abs(out["phase_unwrapped_deg"][:1100] - true[:1100]).max() < 0.5
+    assert out["flag2"][1202:1230].all() and (out["active"][1202:1230] == 1).all()
+    assert not out["alarm"].any()
+
+
 def test_sensor_standing_in_gap_is_not_readmitted_without_travel() -> None:
     """Stopped with sensor 1 in a gap: its phase jitters around two lost counts. It must
     stay masked (no count 'correction' from chance agreement) until the train moves."""

@@ -24,7 +24,11 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   Moving the output between two agreeing sensors is a ``handover`` event, not a switch.
 - When they disagree, the sensor that can be entering a gap is masked, unless the other is
   clearly the inconsistent one (an EMI hit: off the prediction by more than ``tol`` and
-  twice as far as the first one).
+  twice as far as the first one). An EMI hit on the output sensor is not handed to the
+  other one (it is the sensor that can be entering a gap: its stall may have begun, under
+  ``tol``): the output is held on the fast local prediction for 2 samples (an EMI hit
+  lasts 1-2; the second may be smaller and look healthy), nothing is masked, and only a
+  hit that lasts longer is handed over.
 - An inconsistent sensor is *masked* at once — on the first distorted sample, with no
   detection delay — and the output moves to the other sensor.
 - A masked sensor is re-admitted only after its count is re-synchronised (the whole number
@@ -155,7 +159,9 @@ def _vote_kernel(
     agreeing sample (its disagreement is ``sf[16]``), [21] samples the local predictor has
     followed the output (its spike test needs ``_LOCAL_WARMUP_SAMPLES``; unlike [15] it is
     not reset when the two sensors overrule the track), [22] a start-up step was
-    implausible (alarm until the local predictor is warm again).
+    implausible (alarm until the local predictor is warm again), [23] samples the output
+    has been held over an EMI hit on the output sensor while the other one is the sensor
+    that can be entering a gap (0: no such hold).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -199,6 +205,7 @@ def _vote_kernel(
         active = st[1]
         chosen = 0
         agree = False
+        emi_hold = False
         if sf[1] > _STANDSTILL_DEG:
             st[12] = 1
         elif sf[1] < -_STANDSTILL_DEG:
@@ -227,7 +234,13 @@ def _vote_kernel(
             st[17] = st[17] + 1 if abs(r1 - r2) < _ONSET_FRACTION * tol_min else 0
             if st[17] >= _ONSET_SAMPLES:
                 sf[10] = pred
-            if abs(r1 - r2) < tol:
+            if 0 < st[23] < _SPIKE_HOLD:
+                # the hold over an EMI hit on the output sensor lasts _SPIKE_HOLD samples:
+                # the hit's second sample may be smaller, within tol of the other sensor
+                # or of the prediction, and pass as healthy
+                chosen = active
+                emi_hold = True
+            elif abs(r1 - r2) < tol:
                 if abs(0.5 * (r1 + r2) - pred) < gate:
                     agree = True
                     # output the sensor that cannot be entering a gap, so a stall that
@@ -249,7 +262,20 @@ def _vote_kernel(
                 e_lead = abs(r[lead - 1] - pred)
                 e_trail = abs(r[2 - lead] - pred)
                 if e_trail > tol and e_trail > 2.0 * e_lead:
-                    chosen = lead if e_lead < gate else 0
+                    if (
+                        active == 3 - lead
+                        and st[21] >= _LOCAL_WARMUP_SAMPLES
+                        and st[23] < _SPIKE_HOLD
+                    ):
+                        # an EMI hit on the output sensor: the other one is the sensor
+                        # that can be entering a gap (its stall may be starting, under
+                        # tol), so hold the output on the local prediction for
+                        # _SPIKE_HOLD samples (an EMI hit lasts 1-2) instead of handing it
+                        # over; nothing is masked, the hit sensor stays the output
+                        chosen = active
+                        emi_hold = True
+                    else:
+                        chosen = lead if e_lead < gate else 0
                 else:
                     chosen = 3 - lead if e_trail < gate else 0
         elif ok1 or ok2:
@@ -258,8 +284,9 @@ def _vote_kernel(
                 chosen = i + 1
         # mask every healthy sensor inconsistent with the chosen one, or with the
         # prediction when none is chosen
+        st[23] = st[23] + 1 if emi_hold else 0
         for i in range(2):
-            if st[4 + i] != 0:
+            if st[4 + i] != 0 or emi_hold:
                 continue
             if chosen != 0:
                 bad = i + 1 != chosen and abs(r[i] - r[chosen - 1]) >= tol
@@ -281,7 +308,10 @@ def _vote_kernel(
             lp = sf[13] + sf[14]
             spike_tol = max(k_sigma * np.sqrt(sf[15]), tol_min)
             held = False
-            if (
+            if emi_hold:
+                y = lp
+                held = True
+            elif (
                 (agree or st[4] + st[5] == 1)
                 and chosen == active  # not across a switch or a hand-over
                 # its own warm-up, not the track's: the track re-learns the speed after
@@ -573,7 +603,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(23, np.int64), "sf": np.zeros(18)}
+        self._state = {"st": np.zeros(24, np.int64), "sf": np.zeros(18)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
