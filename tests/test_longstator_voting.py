@@ -125,6 +125,25 @@ def test_emi_on_output_sensor_is_held_not_handed_to_the_stalling_one(second: flo
     assert not out["alarm"].any()
 
 
+def test_emi_on_output_sensor_within_tol_of_the_track_is_held() -> None:
+    """Sensor 1 (leading) is 0.9° ahead of sensor 2, under the tolerance; a 1.0° EMI hit
+    on the output sensor 2 away from it makes them disagree, but it is within the
+    tolerance of the slow track (the mean of the two): the output sensor is the one that
+    jumped away from the local prediction, so the output is held - sensor 1 is not masked
+    and the hit is not passed on."""
+    n = 1200
+    true = 60.0 * 500 + 1.2 * np.arange(n)
+    rng = np.random.default_rng(13)
+    lag = np.interp(np.arange(n), [300, 450, 800, 900], [0.0, -0.9, -0.9, 0.0])
+    s1 = true - lag + rng.normal(0, 0.05, n)
+    s2 = true - 180.0 + rng.normal(0, 0.05, n)
+    s2[600] -= 1.0
+    n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
+    out = VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    assert not out["flag1"].any() and (out["active"][400:800] == 2).all()
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
+
+
 def test_sensor_standing_in_gap_is_not_readmitted_without_travel() -> None:
     """Stopped with sensor 1 in a gap: its phase jitters around two lost counts. It must
     stay masked (no count 'correction' from chance agreement) until the train moves."""

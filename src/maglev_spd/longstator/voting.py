@@ -28,7 +28,9 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   other one (it is the sensor that can be entering a gap: its stall may have begun, under
   ``tol``): the output is held on the fast local prediction for 2 samples (an EMI hit
   lasts 1-2; the second may be smaller and look healthy), nothing is masked, and only a
-  hit that lasts longer is handed over.
+  hit that lasts longer is handed over. The output sensor counts as hit also when it is
+  farther from that local prediction (which follows it) than the other sensor is, though
+  within ``tol`` of the slow track.
 - An inconsistent sensor is *masked* at once — on the first distorted sample, with no
   detection delay — and the output moves to the other sensor.
 - A masked sensor is re-admitted only after its count is re-synchronised (the whole number
@@ -261,12 +263,19 @@ def _vote_kernel(
                 # one is clearly the inconsistent one (an EMI hit)
                 e_lead = abs(r[lead - 1] - pred)
                 e_trail = abs(r[2 - lead] - pred)
-                if e_trail > tol and e_trail > 2.0 * e_lead:
-                    if (
-                        active == 3 - lead
-                        and st[21] >= _LOCAL_WARMUP_SAMPLES
-                        and st[23] < _SPIKE_HOLD
-                    ):
+                lp = sf[13] + sf[14]
+                hit_out = (
+                    active == 3 - lead and st[21] >= _LOCAL_WARMUP_SAMPLES and st[23] < _SPIKE_HOLD
+                )
+                # the local prediction follows the output sensor: if that one is now
+                # farther from it than the other sensor, it jumped (an EMI hit smaller
+                # than tol from the slow track) - the other one has not stalled past it
+                jumped = abs(r[2 - lead] - lp) > abs(r[lead - 1] - lp)
+                if hit_out and jumped:
+                    chosen = active
+                    emi_hold = True
+                elif e_trail > tol and e_trail > 2.0 * e_lead:
+                    if hit_out:
                         # an EMI hit on the output sensor: the other one is the sensor
                         # that can be entering a gap (its stall may be starting, under
                         # tol), so hold the output on the local prediction for
