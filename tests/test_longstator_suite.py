@@ -78,3 +78,22 @@ def test_voting_output_stays_off_the_stalling_trailing_sensor(name: str) -> None
     m = run_case(parse_case(name), ("voting",))["voting"]
     assert m["count_slips"] == 0
     assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        # a common-mode EMI hit of 1.2° then 0.6° on both sensors passed (under tol_min,
+        # the least jump the hold tested), and the return from it was held: 2.41° at a
+        # 1.16° floor
+        "brake-to-stop/nominal/abrupt/seed13",
+        # a hold over an EMI hit on the output sensor chained to a spike hold: the local
+        # prediction, its speed lagging an acceleration, drifted 1.8° in 4 samples
+        "accelerate/high/abrupt/seed0",
+    ],
+)
+def test_voting_emi_holds_stay_at_the_floor(name: str) -> None:
+    """Former worst cases of the full suites' EMI holds: at this run's floor."""
+    m = run_case(parse_case(name), ("voting",))["voting"]
+    assert m["count_slips"] == 0
+    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]

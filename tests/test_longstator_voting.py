@@ -144,6 +144,44 @@ def test_emi_on_output_sensor_within_tol_of_the_track_is_held() -> None:
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
 
 
+def _agreeing(sigma: float, seed: int, n: int = 1000):
+    true = 60.0 * 500 + 1.2 * np.arange(n)
+    rng = np.random.default_rng(seed)
+    return true, true + rng.normal(0, sigma, n), true - 180.0 + rng.normal(0, sigma, n)
+
+
+def _vote(s1: np.ndarray, s2: np.ndarray) -> dict[str, np.ndarray]:
+    n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
+    return VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+
+
+@pytest.mark.parametrize(("sigma", "hit"), [(0.05, 1.2), (0.3, 1.6)])
+def test_small_common_mode_emi_is_held(sigma: float, hit: float) -> None:
+    """Both agreeing sensors thrown ``hit`` degrees for one sample, under the tolerance
+    and the gate: a jump of more than 3 σ_loc of the local predictor (at least tol_min/2)
+    is held. (With tol_min as the least jump, 1.2° at low noise passed; with 6 σ_loc,
+    1.6° at σ = 0.3°.)"""
+    true, s1, s2 = _agreeing(sigma, seed=20)
+    s1[600] += hit
+    s2[600] += hit
+    out = _vote(s1, s2)
+    assert abs(out["phase_unwrapped_deg"][600] - true[600]) < 0.5 * hit
+    assert not out["alarm"].any()
+
+
+def test_return_from_a_common_excursion_is_not_held() -> None:
+    """Both sensors drift 1.5° off over 4 samples and snap back: the local predictor
+    followed the excursion, so the return is a jump from it - but back towards where the
+    output was before, so it is not held; and the local predictor starts again from the
+    output (re-converging, it made the next samples look like hits)."""
+    true, s1, s2 = _agreeing(0.05, seed=20)
+    ex = -1.5 * np.arange(1, 5) / 4
+    s1[600:604] += ex
+    s2[600:604] += ex
+    out = _vote(s1, s2)
+    assert np.abs(out["phase_unwrapped_deg"][604:] - true[604:]).max() < 0.3
+
+
 def test_sensor_standing_in_gap_is_not_readmitted_without_travel() -> None:
     """Stopped with sensor 1 in a gap: its phase jitters around two lost counts. It must
     stay masked (no count 'correction' from chance agreement) until the train moves."""

@@ -42,8 +42,12 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   is closer to it than the output (the lone output sensor may be starting to stall).
 - An EMI hit smaller than ``gate_deg`` on a lone sensor, or on both agreeing sensors at
   once, is held on a fast local α-β prediction of the output for at most 2 samples when it
-  jumps by more than ``k_sigma`` times that predictor's RMS residual (the slow track is no
-  reference for this: it may lag a real deceleration by a few degrees).
+  jumps by more than 3 times that predictor's RMS residual, and at least ``tol_min_deg/2``
+  (the slow track is no reference for this: it may lag a real deceleration by a few
+  degrees) - unless the jump goes back towards the output of 4 samples before (carried on
+  at the track's speed): that is the end of an excursion the local predictor followed, and
+  the local predictor restarts from it. It is not chained to a hold over an EMI hit on the
+  output sensor (the local prediction drifts while held).
 - When neither sensor is consistent the output coasts on the prediction (event ``coast``)
   and both are masked; a sensor that agrees with the prediction for ``confirm_samples``
   counted from the coast's start (``readmit_samples`` if it was masked for longer than an
@@ -102,6 +106,8 @@ _ONSET_SAMPLES = 24  # close agreement this long marks "before a zone"
 # started that late, and the window for the trailing sensor opened after its stall began)
 _ONSET_FRACTION = 0.5
 _READMIT_TRAVEL_DEG = 5.0  # re-admission after a gap zone needs this much travel (~7 mm)
+_SPIKE_K_SIGMA = 3.0
+_SPIKE_REF_SAMPLES = 4
 _SPIKE_HOLD = 2  # samples a lone sensor's jump may be held on the local prediction
 _LOCAL_WARMUP_SAMPLES = 20  # the local α-β predictor settles on a ramp in about 10
 _LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of the output
@@ -172,7 +178,8 @@ def _vote_kernel(
     last place the two sensors agreed within tol_min/2 for a while [deg], [11:13] where
     each sensor's agreement run began [deg], [13] [14] local α-β predictor position [deg]
     and velocity [deg/sample], [15] its residual variance [deg²], [16] the last agreeing
-    disagreement [deg], [17] the previous output [deg].
+    disagreement [deg], [17] the previous output [deg], [18:22] the last
+    ``_SPIKE_REF_SAMPLES`` outputs (ring, index n mod 4) [deg].
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -187,6 +194,7 @@ def _vote_kernel(
             sf[10] = u1[s]
             sf[13] = u1[s]
             sf[17] = u1[s]
+            sf[18 : 18 + _SPIKE_REF_SAMPLES] = u1[s]
             sf[14] = 0.0
             sf[15] = (tol_min / k_sigma) ** 2
             st[20] = -2
@@ -208,6 +216,8 @@ def _vote_kernel(
         chosen = 0
         agree = False
         emi_hold = False
+        snap = False
+        after_emi_hold = st[23] > 0  # the output was held over an EMI hit last sample
         if sf[1] > _STANDSTILL_DEG:
             st[12] = 1
         elif sf[1] < -_STANDSTILL_DEG:
@@ -312,10 +322,12 @@ def _vote_kernel(
             # An EMI hit smaller than gate_deg on a lone sensor, or on both agreeing ones:
             # test it against a fast local α-β predictor of the output (the slow track may
             # lag a real deceleration by a few degrees; this one follows within a few
-            # samples). A jump of more than k_sigma times its RMS residual σ_loc is held on
-            # the local prediction for at most _SPIKE_HOLD samples.
+            # samples). A jump of more than _SPIKE_K_SIGMA times its RMS residual σ_loc (at
+            # least tol_min/2: a hold costs little, the local prediction is good over 2
+            # samples) is held on the local prediction for at most _SPIKE_HOLD samples.
             lp = sf[13] + sf[14]
-            spike_tol = max(k_sigma * np.sqrt(sf[15]), tol_min)
+            ref = sf[18 + n % _SPIKE_REF_SAMPLES] + _SPIKE_REF_SAMPLES * sf[1]
+            spike_tol = max(_SPIKE_K_SIGMA * np.sqrt(sf[15]), 0.5 * tol_min)
             held = False
             if emi_hold:
                 y = lp
@@ -327,6 +339,13 @@ def _vote_kernel(
                 # the sensors overruled it, and an EMI hit in those samples must be held
                 and st[21] >= _LOCAL_WARMUP_SAMPLES
                 and abs(y - lp) > spike_tol
+                # away from where the output was before: a jump back towards the output of
+                # _SPIKE_REF_SAMPLES ago (carried on at the track's speed) ends an excursion
+                # that the local predictor followed (a ripple, or a hit it was not held on)
+                and abs(y - ref) > abs(lp - ref)
+                # not chained to a hold over an EMI hit on the output sensor (that one
+                # lasts _SPIKE_HOLD samples): the local prediction drifts while held
+                and not after_emi_hold
                 and st[19] < _SPIKE_HOLD
             ):
                 y = lp
@@ -334,6 +353,10 @@ def _vote_kernel(
                 st[19] += 1
             else:
                 st[19] = 0
+                # a jump the output takes (the end of an excursion, a switch): the local
+                # predictor starts from it, or its slow re-convergence would look like
+                # hits in the next samples
+                snap = abs(y - lp) > spike_tol
             if chosen != active:
                 # between two agreeing sensors it is a planned hand-over, not a switch
                 _emit(ev, n_ev, n, 11 if agree and active != 0 else 1, chosen, active)
@@ -465,7 +488,7 @@ def _vote_kernel(
         alarm = shown == 0
         # local α-β predictor of the output (for the lone-sensor EMI test)
         lres = y - (sf[13] + sf[14])
-        sf[13] += sf[14] + _LOCAL_ALPHA * lres
+        sf[13] = y if snap else sf[13] + sf[14] + _LOCAL_ALPHA * lres
         sf[14] += _LOCAL_BETA * lres
         if st[19] == 0:
             sf[15] += sig_a * (lres * lres - sf[15])
@@ -482,6 +505,7 @@ def _vote_kernel(
             if st[21] == _LOCAL_WARMUP_SAMPLES:
                 st[22] = 0
         sf[17] = y
+        sf[18 + n % _SPIKE_REF_SAMPLES] = y
         if st[22] == 1:
             shown = 0
             alarm = True
@@ -612,7 +636,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(24, np.int64), "sf": np.zeros(18)}
+        self._state = {"st": np.zeros(24, np.int64), "sf": np.zeros(18 + _SPIKE_REF_SAMPLES)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
