@@ -97,3 +97,16 @@ def test_voting_emi_holds_stay_at_the_floor(name: str) -> None:
     m = run_case(parse_case(name), ("voting",))["voting"]
     assert m["count_slips"] == 0
     assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]
+
+
+def test_voting_no_alarm_with_one_healthy_sensor_after_a_common_mode_hit() -> None:
+    """``stop-and-go/high/mixed/seed29``: sensor 2 stalls in its zone (2-4° under the
+    gate), sensor 1 healthy, then a common-mode EMI hit makes the output coast. The track
+    was fed the mean of the two agreeing sensors before sensor 2 was masked, so it carried
+    part of the stall and lagged sensor 1 by about tol: sensor 1 could not end the coast
+    and 51 samples were alarmed with a healthy sensor. The track follows the output
+    sensor: no alarm."""
+    m = run_case(parse_case("stop-and-go/high/mixed/seed29"), ("voting",))["voting"]
+    assert m["count_slips"] == 0
+    assert m["alarm_samples"] == 0
+    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]

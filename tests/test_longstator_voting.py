@@ -182,6 +182,22 @@ def test_return_from_a_common_excursion_is_not_held() -> None:
     assert np.abs(out["phase_unwrapped_deg"][604:] - true[604:]).max() < 0.3
 
 
+def test_emi_hit_out_of_a_common_mode_coast_is_held() -> None:
+    """A two-sample common-mode EMI hit: at the first sample sensor 2 is beyond the gate
+    and sensor 1 just inside it (they agree, so the output coasts); at the second, sensor
+    1 alone is still 5.5° off, inside the gate. Coming out of the coast onto it is a
+    switch, but the output was the prediction: the jump is held, not passed on."""
+    true, s1, s2 = _agreeing(0.05, seed=21)
+    s1[600] += 5.8
+    s2[600] += 6.3
+    s1[601] += 5.5
+    s2[601] += 6.3
+    out = _vote(s1, s2)
+    assert "coast" in _kinds(out)
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
+    assert not out["alarm"].any()
+
+
 def test_sensor_standing_in_gap_is_not_readmitted_without_travel() -> None:
     """Stopped with sensor 1 in a gap: its phase jitters around two lost counts. It must
     stay masked (no count 'correction' from chance agreement) until the train moves."""

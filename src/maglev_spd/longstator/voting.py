@@ -4,7 +4,8 @@ Three estimates of the phase referred to sensor 1 exist at every sample: sensor 
 (``r_1``), sensor 2 plus the calibrated offset (``r_2``), and a motion-model prediction
 ``r̂ = x + v`` of a constant-velocity track whose velocity may change by at most
 ``max_accel_mps2`` (a train cannot follow a sensor whose phase stalls). The track is fed
-the mean of the two sensors while they agree (gain ``alpha``), the lone healthy sensor
+the output sensor while the two agree (gain ``alpha``; not their mean, which carries half
+of the other one's stall under the tolerance), the lone healthy sensor
 with a small gain ``alpha_lone`` (so a slowly stalling lone sensor drifts away from it),
 and nothing while they disagree or the output coasts (it extrapolates). The output is the
 *active* sensor's value while it is consistent, so its error is that of a healthy sensor
@@ -47,7 +48,8 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   degrees) - unless the jump goes back towards the output of 4 samples before (carried on
   at the track's speed): that is the end of an excursion the local predictor followed, and
   the local predictor restarts from it. It is not chained to a hold over an EMI hit on the
-  output sensor (the local prediction drifts while held).
+  output sensor (the local prediction drifts while held). The output coming out of a
+  coast onto a sensor is tested too (the output was the prediction, not a sensor).
 - When neither sensor is consistent the output coasts on the prediction (event ``coast``)
   and both are masked; a sensor that agrees with the prediction for ``confirm_samples``
   counted from the coast's start (``readmit_samples`` if it was masked for longer than an
@@ -334,7 +336,9 @@ def _vote_kernel(
                 held = True
             elif (
                 (agree or st[4] + st[5] == 1)
-                and chosen == active  # not across a switch or a hand-over
+                # not across a switch or a hand-over (two sensors agreeing within tol),
+                # except out of a coast: the output was the prediction
+                and (chosen == active or st[10] > 0)
                 # its own warm-up, not the track's: the track re-learns the speed after
                 # the sensors overruled it, and an EMI hit in those samples must be held
                 and st[21] >= _LOCAL_WARMUP_SAMPLES
@@ -457,8 +461,10 @@ def _vote_kernel(
             gain = 0.0
             meas = pred
         elif agree:
+            # the sensor that cannot be entering a gap, not the mean of the two: the
+            # mean carries half the other one's stall (under tol) into the track
             gain = alpha
-            meas = 0.5 * (r1 + r2)
+            meas = r[chosen - 1]
         elif chosen != 0 and (st[4] + st[5]) == 1:
             gain = alpha_lone
             meas = y
