@@ -228,6 +228,20 @@ def test_disagreement_before_any_consensus_raises_alarm() -> None:
     assert _kinds(out).count("alarm-on") == 1
 
 
+def test_start_up_alarm_ends_once_the_hit_sensor_agrees_for_confirm_samples() -> None:
+    """EMI on sensor 1 at the first two samples (no consensus yet: alarm). Sensor 1 comes
+    back with no count to correct and agrees with sensor 2: after ``confirm_samples``
+    (not ``readmit_samples``) it is re-admitted and the alarm ends - it was up with both
+    sensors agreeing (the full suites' start-up hits: 10 alarm samples, 8 of them so)."""
+    true = 60.0 * 500 + 1.2 * np.arange(400)
+    p1, n1, p2, n2 = _noisy(true, seed=6)
+    p1[:2] = np.mod(p1[:2] + 13.0, 60.0)
+    out = VotingSwitcher(readmit_samples=8, confirm_samples=3).process(p1, n1, p2, n2)
+    assert out["alarm"][:2].all()
+    assert not out["alarm"][2 + 3 :].any()
+    assert np.abs(out["phase_unwrapped_deg"][2:] - true[2:]).max() < 1.5
+
+
 def test_small_emi_on_lone_sensor_is_held_on_local_prediction() -> None:
     """Sensor 2 is masked in a gap zone; a 3.5° EMI hit (inside the 6° prediction gate) on
     the lone healthy sensor 1 is held on the local α-β prediction, not passed on."""

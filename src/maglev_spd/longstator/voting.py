@@ -62,9 +62,10 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   agree with each other for ``readmit_samples`` (the alarm stays up until then).
 
 Until the two sensors have agreed once, nothing is trusted: a disagreement at start-up
-gives ``active = 0`` and ``alarm``; so does a common-mode EMI hit before the local
-predictor knows the speed, seen as a step no train can make in one sample
-(``max_speed_mps``). Reversal needs no special case: the prediction follows
+gives ``active = 0`` and ``alarm`` (a sensor masked then for an EMI hit, with no count to
+correct, is re-admitted after ``confirm_samples`` of agreement, which ends it); so does
+a common-mode EMI hit before the local predictor knows the speed, seen as a step no train
+can make in one sample (``max_speed_mps``). Reversal needs no special case: the prediction follows
 the output and the direction of travel is the sign of the track velocity (kept through a
 standstill). The converter uses the ``nearest`` edge rule (see
 :class:`~maglev_spd.longstator.preprocess.PhaseConverter`), so an EMI hit while the count
@@ -409,7 +410,11 @@ def _vote_kernel(
                         # also span some travel: a sensor standing still in a gap may agree
                         # by chance, modulo 60°, for any number of samples
                         moved = short or abs(pred - sf[11 + i]) >= _READMIT_TRAVEL_DEG
-                        if st[8 + i] >= (confirm if near_pred else readmit) and moved:
+                        # before the first consensus, a sensor masked for an EMI hit with
+                        # no count to correct needs only confirm samples: until then the
+                        # alarm is up although both agree
+                        quick = near_pred or (short and st[18] == 0)
+                        if st[8 + i] >= (confirm if quick else readmit) and moved:
                             if delta != 0 or n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
                                 _record_gap_zone(sf, i, pred, spac)
                             if delta != 0:
