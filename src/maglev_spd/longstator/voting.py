@@ -109,8 +109,8 @@ _ONSET_SAMPLES = 24  # close agreement this long marks "before a zone"
 # started that late, and the window for the trailing sensor opened after its stall began)
 _ONSET_FRACTION = 0.5
 _READMIT_TRAVEL_DEG = 5.0  # re-admission after a gap zone needs this much travel (~7 mm)
-_SPIKE_K_SIGMA = 3.0
-_SPIKE_REF_SAMPLES = 4
+_SPIKE_K_SIGMA = 3.0  # a jump of this many σ_loc (at least tol_min/2) is held: a hold is cheap
+_SPIKE_REF_SAMPLES = 4  # a jump back towards the output this many samples ago is not a hit
 _SPIKE_HOLD = 2  # samples a lone sensor's jump may be held on the local prediction
 _LOCAL_WARMUP_SAMPLES = 20  # the local α-β predictor settles on a ramp in about 10
 _LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of the output
