@@ -56,3 +56,57 @@ def test_voting_pinned_worst_cases_of_the_full_suite(name: str) -> None:
     m = run_case(parse_case(name), ("voting",))["voting"]
     assert m["count_slips"] == 0
     assert m["max_unflagged_error_deg"] < 1.5 * m["healthy_floor_deg"]
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        # sensor 1's gradual stall stayed under tol_min (+1.4°) and passed through zero
+        # before it grew: with "close agreement" at tol_min its zone was recorded from 36°
+        # too late, the window that makes sensor 2 "the sensor entering the gap" opened after
+        # sensor 2's stall began, and the output followed that stall (1.96° at a 0.43° floor)
+        "stop-in-gap/low/gradual/seed11",
+        # reverse: with the zone onset recorded closely, a window opening 20° before it
+        # opened while sensor 2 was still stalling in its zone and handed the output to it
+        # (2.22° at a 0.98° floor)
+        "reverse/high/gradual/seed1",
+    ],
+)
+def test_voting_output_stays_off_the_stalling_trailing_sensor(name: str) -> None:
+    """The trailing sensor meeting the gap the leading one recorded: the output stays on
+    the healthy one, at this run's healthy-sensor floor."""
+    m = run_case(parse_case(name), ("voting",))["voting"]
+    assert m["count_slips"] == 0
+    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        # a common-mode EMI hit of 1.2° then 0.6° on both sensors passed (under tol_min,
+        # the least jump the hold tested), and the return from it was held: 2.41° at a
+        # 1.16° floor
+        "brake-to-stop/nominal/abrupt/seed13",
+        # a hold over an EMI hit on the output sensor chained to a spike hold: the local
+        # prediction, its speed lagging an acceleration, drifted 1.8° in 4 samples
+        "accelerate/high/abrupt/seed0",
+    ],
+)
+def test_voting_emi_holds_stay_at_the_floor(name: str) -> None:
+    """Former worst cases of the full suites' EMI holds: at this run's floor."""
+    m = run_case(parse_case(name), ("voting",))["voting"]
+    assert m["count_slips"] == 0
+    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]
+
+
+def test_voting_no_alarm_with_one_healthy_sensor_after_a_common_mode_hit() -> None:
+    """``stop-and-go/high/mixed/seed29``: sensor 2 stalls in its zone (2-4° under the
+    gate), sensor 1 healthy, then a common-mode EMI hit makes the output coast. The track
+    was fed the mean of the two agreeing sensors before sensor 2 was masked, so it carried
+    part of the stall and lagged sensor 1 by about tol: sensor 1 could not end the coast
+    and 51 samples were alarmed with a healthy sensor. The track follows the output
+    sensor: no alarm."""
+    m = run_case(parse_case("stop-and-go/high/mixed/seed29"), ("voting",))["voting"]
+    assert m["count_slips"] == 0
+    assert m["alarm_samples"] == 0
+    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]

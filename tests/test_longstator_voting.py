@@ -100,6 +100,104 @@ def test_slow_stall_of_leading_sensor_never_reaches_output() -> None:
     assert _kinds(out).count("count-correction") == 2
 
 
+@pytest.mark.parametrize("second", [0.0, -1.4])
+def test_emi_on_output_sensor_is_held_not_handed_to_the_stalling_one(second: float) -> None:
+    """The leading sensor (1) has a small stall (1.2°, under the tolerance) as it nears a
+    gap; an EMI hit on the output sensor (2) for two samples, the second one smaller
+    (``second`` degrees: within the tolerance of sensor 1 and under the spike test). The
+    output is held on the local prediction over the hit, not handed to the stalling
+    sensor (1.2° off until sensor 2 was re-admitted), and the hit's second sample is not
+    taken for healthy. A longer hit is handed over after the hold."""
+    n = 1500
+    true = 60.0 * 500 + 1.2 * np.arange(n)
+    rng = np.random.default_rng(12)
+    lag = np.interp(np.arange(n), [500, 650, 900, 1000], [0.0, 1.2, 1.2, 0.0])
+    s1 = true - lag + rng.normal(0, 0.05, n)
+    s2 = true - 180.0 + rng.normal(0, 0.05, n)
+    s2[700] += 20.0
+    s2[701] += second
+    s2[1200:1230] += 20.0  # not an EMI hit of 1-2 samples
+    n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
+    out = VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    assert (out["active"][600:900] == 2).all()
+    assert np.abs(out["phase_unwrapped_deg"][:1100] - true[:1100]).max() < 0.5
+    assert out["flag2"][1202:1230].all() and (out["active"][1202:1230] == 1).all()
+    assert not out["alarm"].any()
+
+
+def test_emi_on_output_sensor_within_tol_of_the_track_is_held() -> None:
+    """Sensor 1 (leading) is 0.9° ahead of sensor 2, under the tolerance; a 1.0° EMI hit
+    on the output sensor 2 away from it makes them disagree, but it is within the
+    tolerance of the slow track (the mean of the two): the output sensor is the one that
+    jumped away from the local prediction, so the output is held - sensor 1 is not masked
+    and the hit is not passed on."""
+    n = 1200
+    true = 60.0 * 500 + 1.2 * np.arange(n)
+    rng = np.random.default_rng(13)
+    lag = np.interp(np.arange(n), [300, 450, 800, 900], [0.0, -0.9, -0.9, 0.0])
+    s1 = true - lag + rng.normal(0, 0.05, n)
+    s2 = true - 180.0 + rng.normal(0, 0.05, n)
+    s2[600] -= 1.0
+    n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
+    out = VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    assert not out["flag1"].any() and (out["active"][400:800] == 2).all()
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
+
+
+def _agreeing(sigma: float, seed: int, n: int = 1000):
+    true = 60.0 * 500 + 1.2 * np.arange(n)
+    rng = np.random.default_rng(seed)
+    return true, true + rng.normal(0, sigma, n), true - 180.0 + rng.normal(0, sigma, n)
+
+
+def _vote(s1: np.ndarray, s2: np.ndarray) -> dict[str, np.ndarray]:
+    n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
+    return VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+
+
+@pytest.mark.parametrize(("sigma", "hit"), [(0.05, 1.2), (0.3, 1.6)])
+def test_small_common_mode_emi_is_held(sigma: float, hit: float) -> None:
+    """Both agreeing sensors thrown ``hit`` degrees for one sample, under the tolerance
+    and the gate: a jump of more than 3 σ_loc of the local predictor (at least tol_min/2)
+    is held. (With tol_min as the least jump, 1.2° at low noise passed; with 6 σ_loc,
+    1.6° at σ = 0.3°.)"""
+    true, s1, s2 = _agreeing(sigma, seed=20)
+    s1[600] += hit
+    s2[600] += hit
+    out = _vote(s1, s2)
+    assert abs(out["phase_unwrapped_deg"][600] - true[600]) < 0.5 * hit
+    assert not out["alarm"].any()
+
+
+def test_return_from_a_common_excursion_is_not_held() -> None:
+    """Both sensors drift 1.5° off over 4 samples and snap back: the local predictor
+    followed the excursion, so the return is a jump from it - but back towards where the
+    output was before, so it is not held; and the local predictor starts again from the
+    output (re-converging, it made the next samples look like hits)."""
+    true, s1, s2 = _agreeing(0.05, seed=20)
+    ex = -1.5 * np.arange(1, 5) / 4
+    s1[600:604] += ex
+    s2[600:604] += ex
+    out = _vote(s1, s2)
+    assert np.abs(out["phase_unwrapped_deg"][604:] - true[604:]).max() < 0.3
+
+
+def test_emi_hit_out_of_a_common_mode_coast_is_held() -> None:
+    """A two-sample common-mode EMI hit: at the first sample sensor 2 is beyond the gate
+    and sensor 1 just inside it (they agree, so the output coasts); at the second, sensor
+    1 alone is still 5.5° off, inside the gate. Coming out of the coast onto it is a
+    switch, but the output was the prediction: the jump is held, not passed on."""
+    true, s1, s2 = _agreeing(0.05, seed=21)
+    s1[600] += 5.8
+    s2[600] += 6.3
+    s1[601] += 5.5
+    s2[601] += 6.3
+    out = _vote(s1, s2)
+    assert "coast" in _kinds(out)
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
+    assert not out["alarm"].any()
+
+
 def test_sensor_standing_in_gap_is_not_readmitted_without_travel() -> None:
     """Stopped with sensor 1 in a gap: its phase jitters around two lost counts. It must
     stay masked (no count 'correction' from chance agreement) until the train moves."""
@@ -128,6 +226,20 @@ def test_disagreement_before_any_consensus_raises_alarm() -> None:
     # consensus once the masked sensor is re-admitted (8 agreeing samples)
     assert not out["alarm"][2 + 8 :].any()
     assert _kinds(out).count("alarm-on") == 1
+
+
+def test_start_up_alarm_ends_once_the_hit_sensor_agrees_for_confirm_samples() -> None:
+    """EMI on sensor 1 at the first two samples (no consensus yet: alarm). Sensor 1 comes
+    back with no count to correct and agrees with sensor 2: after ``confirm_samples``
+    (not ``readmit_samples``) it is re-admitted and the alarm ends - it was up with both
+    sensors agreeing (the full suites' start-up hits: 10 alarm samples, 8 of them so)."""
+    true = 60.0 * 500 + 1.2 * np.arange(400)
+    p1, n1, p2, n2 = _noisy(true, seed=6)
+    p1[:2] = np.mod(p1[:2] + 13.0, 60.0)
+    out = VotingSwitcher(readmit_samples=8, confirm_samples=3).process(p1, n1, p2, n2)
+    assert out["alarm"][:2].all()
+    assert not out["alarm"][2 + 3 :].any()
+    assert np.abs(out["phase_unwrapped_deg"][2:] - true[2:]).max() < 1.5
 
 
 def test_small_emi_on_lone_sensor_is_held_on_local_prediction() -> None:

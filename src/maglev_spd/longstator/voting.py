@@ -4,7 +4,8 @@ Three estimates of the phase referred to sensor 1 exist at every sample: sensor 
 (``r_1``), sensor 2 plus the calibrated offset (``r_2``), and a motion-model prediction
 ``r̂ = x + v`` of a constant-velocity track whose velocity may change by at most
 ``max_accel_mps2`` (a train cannot follow a sensor whose phase stalls). The track is fed
-the mean of the two sensors while they agree (gain ``alpha``), the lone healthy sensor
+the output sensor while the two agree (gain ``alpha``; not their mean, which carries half
+of the other one's stall under the tolerance), the lone healthy sensor
 with a small gain ``alpha_lone`` (so a slowly stalling lone sensor drifts away from it),
 and nothing while they disagree or the output coasts (it extrapolates). The output is the
 *active* sensor's value while it is consistent, so its error is that of a healthy sensor
@@ -24,7 +25,13 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   Moving the output between two agreeing sensors is a ``handover`` event, not a switch.
 - When they disagree, the sensor that can be entering a gap is masked, unless the other is
   clearly the inconsistent one (an EMI hit: off the prediction by more than ``tol`` and
-  twice as far as the first one).
+  twice as far as the first one). An EMI hit on the output sensor is not handed to the
+  other one (it is the sensor that can be entering a gap: its stall may have begun, under
+  ``tol``): the output is held on the fast local prediction for 2 samples (an EMI hit
+  lasts 1-2; the second may be smaller and look healthy), nothing is masked, and only a
+  hit that lasts longer is handed over. The output sensor counts as hit also when it is
+  farther from that local prediction (which follows it) than the other sensor is, though
+  within ``tol`` of the slow track.
 - An inconsistent sensor is *masked* at once — on the first distorted sample, with no
   detection delay — and the output moves to the other sensor.
 - A masked sensor is re-admitted only after its count is re-synchronised (the whole number
@@ -36,8 +43,13 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   is closer to it than the output (the lone output sensor may be starting to stall).
 - An EMI hit smaller than ``gate_deg`` on a lone sensor, or on both agreeing sensors at
   once, is held on a fast local α-β prediction of the output for at most 2 samples when it
-  jumps by more than ``k_sigma`` times that predictor's RMS residual (the slow track is no
-  reference for this: it may lag a real deceleration by a few degrees).
+  jumps by more than 3 times that predictor's RMS residual, and at least ``tol_min_deg/2``
+  (the slow track is no reference for this: it may lag a real deceleration by a few
+  degrees) - unless the jump goes back towards the output of 4 samples before (carried on
+  at the track's speed): that is the end of an excursion the local predictor followed, and
+  the local predictor restarts from it. It is not chained to a hold over an EMI hit on the
+  output sensor (the local prediction drifts while held). The output coming out of a
+  coast onto a sensor is tested too (the output was the prediction, not a sensor).
 - When neither sensor is consistent the output coasts on the prediction (event ``coast``)
   and both are masked; a sensor that agrees with the prediction for ``confirm_samples``
   counted from the coast's start (``readmit_samples`` if it was masked for longer than an
@@ -50,9 +62,10 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   agree with each other for ``readmit_samples`` (the alarm stays up until then).
 
 Until the two sensors have agreed once, nothing is trusted: a disagreement at start-up
-gives ``active = 0`` and ``alarm``; so does a common-mode EMI hit before the local
-predictor knows the speed, seen as a step no train can make in one sample
-(``max_speed_mps``). Reversal needs no special case: the prediction follows
+gives ``active = 0`` and ``alarm`` (a sensor masked then for an EMI hit, with no count to
+correct, is re-admitted after ``confirm_samples`` of agreement, which ends it); so does
+a common-mode EMI hit before the local predictor knows the speed, seen as a step no train
+can make in one sample (``max_speed_mps``). Reversal needs no special case: the prediction follows
 the output and the direction of travel is the sign of the track velocity (kept through a
 standstill). The converter uses the ``nearest`` edge rule (see
 :class:`~maglev_spd.longstator.preprocess.PhaseConverter`), so an EMI hit while the count
@@ -86,9 +99,18 @@ __all__ = ["VotingSwitcher"]
 _WARMUP_SAMPLES = 50
 _EMI_MASK_SAMPLES = 5  # a mask lasting readmit + this is not a 1-2 sample EMI hit
 _SAME_GAP_DEG = 60.0  # the trailing sensor meets a gap within 1 period of 3τ behind
-_SAME_GAP_NEAR_DEG = 20.0  # ... and not more than this before its recorded zone
+# ... and not more than this before its recorded zone: the recorded start is a few degrees
+# after the true one (the stall reaches tol_min/2 there), and the other sensor's zone may
+# end only ~13° before the trailing sensor's begins (20° opened the window inside it)
+_SAME_GAP_NEAR_DEG = 10.0
 _ONSET_SAMPLES = 24  # close agreement this long marks "before a zone"
+# ... within this fraction of tol_min: a gradual stall may stay under tol_min and pass
+# through zero for 30-40° of travel before it grows (with tol_min itself the recorded zone
+# started that late, and the window for the trailing sensor opened after its stall began)
+_ONSET_FRACTION = 0.5
 _READMIT_TRAVEL_DEG = 5.0  # re-admission after a gap zone needs this much travel (~7 mm)
+_SPIKE_K_SIGMA = 3.0  # a jump of this many σ_loc (at least tol_min/2) is held: a hold is cheap
+_SPIKE_REF_SAMPLES = 4  # a jump back towards the output this many samples ago is not a hit
 _SPIKE_HOLD = 2  # samples a lone sensor's jump may be held on the local prediction
 _LOCAL_WARMUP_SAMPLES = 20  # the local α-β predictor settles on a ramp in about 10
 _LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of the output
@@ -142,22 +164,25 @@ def _vote_kernel(
     [12] direction of travel (+1 forward: sensor 1 leads, -1 reverse), [13:15] sample
     index at which each sensor was last masked, [15] track updates from agreeing sensors
     (the prediction is a reference only after ``_WARMUP_SAMPLES`` of them), [16] sample
-    index of the first of them, [17] run of close agreement (below ``tol_min``), [18] the
+    index of the first of them, [17] run of close agreement (below ``tol_min/2``), [18] the
     two sensors have agreed at least once (before that, a disagreement is an alarm), [19]
     samples the lone sensor has been held on the local prediction, [20] index of the last
     agreeing sample (its disagreement is ``sf[16]``), [21] samples the local predictor has
     followed the output (its spike test needs ``_LOCAL_WARMUP_SAMPLES``; unlike [15] it is
     not reset when the two sensors overrule the track), [22] a start-up step was
-    implausible (alarm until the local predictor is warm again).
+    implausible (alarm until the local predictor is warm again), [23] samples the output
+    has been held over an EMI hit on the output sensor while the other one is the sensor
+    that can be entering a gap (0: no such hold).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
     where each was last masked [deg], [7] the first agreeing measurement [deg], [8:10]
     where each was re-admitted after that gap [deg]: the gap zone is [3+i, 8+i], [10] the
-    last place the two sensors agreed within tol/2 [deg], [11:13] where each sensor's
-    agreement run began [deg], [13] [14] local α-β predictor position [deg] and velocity
-    [deg/sample], [15] its residual variance [deg²], [16] the last agreeing disagreement
-    [deg], [17] the previous output [deg].
+    last place the two sensors agreed within tol_min/2 for a while [deg], [11:13] where
+    each sensor's agreement run began [deg], [13] [14] local α-β predictor position [deg]
+    and velocity [deg/sample], [15] its residual variance [deg²], [16] the last agreeing
+    disagreement [deg], [17] the previous output [deg], [18:22] the last
+    ``_SPIKE_REF_SAMPLES`` outputs (ring, index n mod 4) [deg].
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -172,6 +197,7 @@ def _vote_kernel(
             sf[10] = u1[s]
             sf[13] = u1[s]
             sf[17] = u1[s]
+            sf[18 : 18 + _SPIKE_REF_SAMPLES] = u1[s]
             sf[14] = 0.0
             sf[15] = (tol_min / k_sigma) ** 2
             st[20] = -2
@@ -192,6 +218,9 @@ def _vote_kernel(
         active = st[1]
         chosen = 0
         agree = False
+        emi_hold = False
+        snap = False
+        after_emi_hold = st[23] > 0  # the output was held over an EMI hit last sample
         if sf[1] > _STANDSTILL_DEG:
             st[12] = 1
         elif sf[1] < -_STANDSTILL_DEG:
@@ -214,13 +243,19 @@ def _vote_kernel(
         elif sf[4] - spac - m_lo < pred < sf[9] - spac + m_hi:
             lead = 1  # sensor 2 met a gap one spacing ahead: sensor 1 meets it now
         if ok1 and ok2:
-            # the last place both had agreed closely for a while (tol_min, not tol: the
-            # running σ_d learns a slow stall; a while: a stall may pass through zero): a
-            # gap zone starts after it
-            st[17] = st[17] + 1 if abs(r1 - r2) < tol_min else 0
+            # the last place both had agreed closely for a while (tol_min/2, not tol: the
+            # running σ_d learns a slow stall, and a stall may stay under tol_min for long;
+            # a while: a stall may pass through zero): a gap zone starts after it
+            st[17] = st[17] + 1 if abs(r1 - r2) < _ONSET_FRACTION * tol_min else 0
             if st[17] >= _ONSET_SAMPLES:
                 sf[10] = pred
-            if abs(r1 - r2) < tol:
+            if 0 < st[23] < _SPIKE_HOLD:
+                # the hold over an EMI hit on the output sensor lasts _SPIKE_HOLD samples:
+                # the hit's second sample may be smaller, within tol of the other sensor
+                # or of the prediction, and pass as healthy
+                chosen = active
+                emi_hold = True
+            elif abs(r1 - r2) < tol:
                 if abs(0.5 * (r1 + r2) - pred) < gate:
                     agree = True
                     # output the sensor that cannot be entering a gap, so a stall that
@@ -241,8 +276,28 @@ def _vote_kernel(
                 # one is clearly the inconsistent one (an EMI hit)
                 e_lead = abs(r[lead - 1] - pred)
                 e_trail = abs(r[2 - lead] - pred)
-                if e_trail > tol and e_trail > 2.0 * e_lead:
-                    chosen = lead if e_lead < gate else 0
+                lp = sf[13] + sf[14]
+                hit_out = (
+                    active == 3 - lead and st[21] >= _LOCAL_WARMUP_SAMPLES and st[23] < _SPIKE_HOLD
+                )
+                # the local prediction follows the output sensor: if that one is now
+                # farther from it than the other sensor, it jumped (an EMI hit smaller
+                # than tol from the slow track) - the other one has not stalled past it
+                jumped = abs(r[2 - lead] - lp) > abs(r[lead - 1] - lp)
+                if hit_out and jumped:
+                    chosen = active
+                    emi_hold = True
+                elif e_trail > tol and e_trail > 2.0 * e_lead:
+                    if hit_out:
+                        # an EMI hit on the output sensor: the other one is the sensor
+                        # that can be entering a gap (its stall may be starting, under
+                        # tol), so hold the output on the local prediction for
+                        # _SPIKE_HOLD samples (an EMI hit lasts 1-2) instead of handing it
+                        # over; nothing is masked, the hit sensor stays the output
+                        chosen = active
+                        emi_hold = True
+                    else:
+                        chosen = lead if e_lead < gate else 0
                 else:
                     chosen = 3 - lead if e_trail < gate else 0
         elif ok1 or ok2:
@@ -251,8 +306,9 @@ def _vote_kernel(
                 chosen = i + 1
         # mask every healthy sensor inconsistent with the chosen one, or with the
         # prediction when none is chosen
+        st[23] = st[23] + 1 if emi_hold else 0
         for i in range(2):
-            if st[4 + i] != 0:
+            if st[4 + i] != 0 or emi_hold:
                 continue
             if chosen != 0:
                 bad = i + 1 != chosen and abs(r[i] - r[chosen - 1]) >= tol
@@ -269,18 +325,32 @@ def _vote_kernel(
             # An EMI hit smaller than gate_deg on a lone sensor, or on both agreeing ones:
             # test it against a fast local α-β predictor of the output (the slow track may
             # lag a real deceleration by a few degrees; this one follows within a few
-            # samples). A jump of more than k_sigma times its RMS residual σ_loc is held on
-            # the local prediction for at most _SPIKE_HOLD samples.
+            # samples). A jump of more than _SPIKE_K_SIGMA times its RMS residual σ_loc (at
+            # least tol_min/2: a hold costs little, the local prediction is good over 2
+            # samples) is held on the local prediction for at most _SPIKE_HOLD samples.
             lp = sf[13] + sf[14]
-            spike_tol = max(k_sigma * np.sqrt(sf[15]), tol_min)
+            ref = sf[18 + n % _SPIKE_REF_SAMPLES] + _SPIKE_REF_SAMPLES * sf[1]
+            spike_tol = max(_SPIKE_K_SIGMA * np.sqrt(sf[15]), 0.5 * tol_min)
             held = False
-            if (
+            if emi_hold:
+                y = lp
+                held = True
+            elif (
                 (agree or st[4] + st[5] == 1)
-                and chosen == active  # not across a switch or a hand-over
+                # not across a switch or a hand-over (two sensors agreeing within tol),
+                # except out of a coast: the output was the prediction
+                and (chosen == active or st[10] > 0)
                 # its own warm-up, not the track's: the track re-learns the speed after
                 # the sensors overruled it, and an EMI hit in those samples must be held
                 and st[21] >= _LOCAL_WARMUP_SAMPLES
                 and abs(y - lp) > spike_tol
+                # away from where the output was before: a jump back towards the output of
+                # _SPIKE_REF_SAMPLES ago (carried on at the track's speed) ends an excursion
+                # that the local predictor followed (a ripple, or a hit it was not held on)
+                and abs(y - ref) > abs(lp - ref)
+                # not chained to a hold over an EMI hit on the output sensor (that one
+                # lasts _SPIKE_HOLD samples): the local prediction drifts while held
+                and not after_emi_hold
                 and st[19] < _SPIKE_HOLD
             ):
                 y = lp
@@ -288,6 +358,10 @@ def _vote_kernel(
                 st[19] += 1
             else:
                 st[19] = 0
+                # a jump the output takes (the end of an excursion, a switch): the local
+                # predictor starts from it, or its slow re-convergence would look like
+                # hits in the next samples
+                snap = abs(y - lp) > spike_tol
             if chosen != active:
                 # between two agreeing sensors it is a planned hand-over, not a switch
                 _emit(ev, n_ev, n, 11 if agree and active != 0 else 1, chosen, active)
@@ -336,7 +410,11 @@ def _vote_kernel(
                         # also span some travel: a sensor standing still in a gap may agree
                         # by chance, modulo 60°, for any number of samples
                         moved = short or abs(pred - sf[11 + i]) >= _READMIT_TRAVEL_DEG
-                        if st[8 + i] >= (confirm if near_pred else readmit) and moved:
+                        # before the first consensus, a sensor masked for an EMI hit with
+                        # no count to correct needs only confirm samples: until then the
+                        # alarm is up although both agree
+                        quick = near_pred or (short and st[18] == 0)
+                        if st[8 + i] >= (confirm if quick else readmit) and moved:
                             if delta != 0 or n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
                                 _record_gap_zone(sf, i, pred, spac)
                             if delta != 0:
@@ -388,8 +466,10 @@ def _vote_kernel(
             gain = 0.0
             meas = pred
         elif agree:
+            # the sensor that cannot be entering a gap, not the mean of the two: the
+            # mean carries half the other one's stall (under tol) into the track
             gain = alpha
-            meas = 0.5 * (r1 + r2)
+            meas = r[chosen - 1]
         elif chosen != 0 and (st[4] + st[5]) == 1:
             gain = alpha_lone
             meas = y
@@ -419,7 +499,7 @@ def _vote_kernel(
         alarm = shown == 0
         # local α-β predictor of the output (for the lone-sensor EMI test)
         lres = y - (sf[13] + sf[14])
-        sf[13] += sf[14] + _LOCAL_ALPHA * lres
+        sf[13] = y if snap else sf[13] + sf[14] + _LOCAL_ALPHA * lres
         sf[14] += _LOCAL_BETA * lres
         if st[19] == 0:
             sf[15] += sig_a * (lres * lres - sf[15])
@@ -436,6 +516,7 @@ def _vote_kernel(
             if st[21] == _LOCAL_WARMUP_SAMPLES:
                 st[22] = 0
         sf[17] = y
+        sf[18 + n % _SPIKE_REF_SAMPLES] = y
         if st[22] == 1:
             shown = 0
             alarm = True
@@ -566,7 +647,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(23, np.int64), "sf": np.zeros(18)}
+        self._state = {"st": np.zeros(24, np.int64), "sf": np.zeros(18 + _SPIKE_REF_SAMPLES)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
