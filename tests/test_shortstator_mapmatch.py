@@ -197,3 +197,18 @@ def test_a_speedless_reversal_at_a_crawl_is_flagged_not_misnamed():
     assert str(out["position_status"][3]).startswith("degraded: joint ambiguous")
     plain = MapMatcher(**kw, ambiguity_margin=0.0).process(t, v)
     assert plain["map_joint"][3] == 6  # the check can fail: the anchor again
+
+
+def test_unmatched_dead_reckoned_position_is_flagged():
+    # a point's first joint after a start from rest has no map joint within its gate (its
+    # joint missed, 3.5 s of acceleration since the start): the position is dead-reckoned,
+    # 1.07 m off at σ 0.8 m, and was reported "ok"; an unmatched position with σ > 0.3 m
+    # is flagged (every event off by more than 1 m in this case is then flagged)
+    from maglev_spd.evaluation.suite_shortstator import parse_case, run_case
+
+    r = run_case(parse_case("shortstator/accelerate/missed-spurious/70-100/seed0"), ("lsq+map",))
+    m = r["lsq+map"]
+    off = np.abs(np.nan_to_num(m["ev_position_err_m"])) > 1.0
+    assert off.any()
+    assert np.all(m["ev_position_flagged"][off])
+    assert m["ev_position_flagged"].mean() < 0.1

@@ -1366,4 +1366,11 @@ class MapMatcher(_DeadReckoner):
             buf[:keep] = buf[nb - keep : nb].copy()
             buf[keep:] = np.nan
             self._state["n_buf"][0] = keep
+        sd = math.sqrt(float(st[_VAR]))
+        if sd > _DEAD_RECKONED_SD_M and not self._event_flag:
+            # no map joint here, and the dead reckoning from the last one is this
+            # uncertain (a start from rest before the first joint matched, say)
+            self._event_flag = (
+                f"degraded: position dead-reckoned (σ {sd:.1f} m), no map joint matched"
+            )
         return pred + self.offset_m, -1
