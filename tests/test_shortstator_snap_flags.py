@@ -146,3 +146,18 @@ def test_contract_through_an_ambiguous_decision(data):
     check_stage_contract(
         lambda: SnapPositioner(PANELS_M, initial_speed_mps=v0), [t[:n], v[:n]], data
     )
+
+
+def test_a_rail_feature_at_constant_speed_is_not_a_slowed_down_panel():
+    # cruising at 6.95 m/s, a rail feature 10.4 m after the joint at 36 m: the kinematic
+    # slow-down range ends at 9.58 m, and the 0.6 m snap tolerance added to it let the
+    # feature pass as the 9 m closure panel after an unseen slow-down (1.4 m off, and every
+    # later joint 3 m off, unflagged: the full suite's stop-and-go/missed-spurious/10-40/
+    # seed1); widened by 3σ of the dead reckoning it is a spurious event, dead-reckoned
+    v0 = 6.95
+    t, v, x = _crossings([(80.0 / v0, 0.0)], 0.0, v0, missed=set())
+    k = int(np.searchsorted(x, 46.4))
+    t, v, x = np.insert(t, k, 46.4 / v0), np.insert(v, k, v0), np.insert(x, k, 46.4)
+    out = SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=v0).process(t, v)
+    assert len(t) >= 7
+    assert np.abs(out["position_m"] - x).max() < 0.1

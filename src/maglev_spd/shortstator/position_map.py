@@ -629,8 +629,9 @@ class _DeadReckoner(Stage):
         sigma = max(math.sqrt(st[_VAR]), gate_floor / 3)
         f_lo = anchor + float(st[_LO]) - gate_floor
         f_hi = anchor + float(st[_HI]) + gate_floor
-        s_lo = anchor + float(st[_SLO]) - gate_floor
-        s_hi = anchor + float(st[_SHI]) + gate_floor
+        widen = self._slow_widen_m(gate_floor, float(st[_VAR]))
+        s_lo = anchor + float(st[_SLO]) - widen
+        s_hi = anchor + float(st[_SHI]) + widen
         cl = cand if isinstance(cand, list) else cand.tolist()
         feasible = [f_lo <= c <= f_hi for c in cl]
         if not any(feasible):
@@ -685,6 +686,11 @@ class _DeadReckoner(Stage):
                 )
             return best
         return -1
+
+    def _slow_widen_m(self, gate_floor: float, var_m2: float) -> float:
+        """How far beyond the kinematic slow-down range [m] a candidate still counts as
+        explained by an unseen slow-down (the map's: its gate floor)."""
+        return gate_floor
 
     @staticmethod
     def _ref(st: np.ndarray, direction: float) -> float:
@@ -947,6 +953,13 @@ class SnapPositioner(_DeadReckoner):
             self._event_flag = (
                 f"degraded: position dead-reckoned (σ {sd:.1f} m), no joint to snap to"
             )
+
+    def _slow_widen_m(self, gate_floor: float, var_m2: float) -> float:
+        """The slow-down range is kinematic (service acceleration): widened by 3σ of the
+        dead reckoning (at least 0.1 m), not by the 0.6 m snap tolerance, which let a rail
+        feature 10.4 m after a joint at a constant 6.95 m/s pass as the 9 m panel after an
+        unseen slow-down (the range reached 9.58 m)."""
+        return max(3.0 * math.sqrt(var_m2), 0.1)
 
     def _remember(self, x: float) -> None:
         seen = self._state["seen"]
