@@ -138,16 +138,15 @@ def position_row(
     return row
 
 
-#: ``TrainFusion(cruise_accel_mps2=...)`` of every fused run (``--fusion-cruise-accel``)
-FUSION_CRUISE_ACCEL_MPS2 = [0.0]
-
-
 def fusion_row(
-    sim: Any, ev: dict[str, np.ndarray] | None = None, flags: bool = False
+    sim: Any,
+    ev: dict[str, np.ndarray] | None = None,
+    flags: bool = False,
+    cruise_accel_mps2: float = 0.0,
 ) -> dict[str, Any]:
     """Fused track of the ``lsq`` + ``map`` events: filter and RTS smoother against truth
     (200 Hz), restart windows apart, coverage of ±2σ; with ``flags`` the events' degraded /
-    fault status is passed to the fusion."""
+    fault status is passed to the fusion; ``cruise_accel_mps2`` as ``TrainFusion``'s."""
     ev = ev if ev is not None else _events(sim, "lsq", "map", with_map=True)
     c = sim.recording.columns
     t0 = time.perf_counter()
@@ -155,7 +154,7 @@ def fusion_row(
         output_rate_hz=200.0,
         n_points=len(V.levitation_points),
         store_history=True,
-        cruise_accel_mps2=FUSION_CRUISE_ACCEL_MPS2[0],
+        cruise_accel_mps2=cruise_accel_mps2,
     )
     tr = f.process(
         c["t"],
@@ -251,16 +250,16 @@ def service_legs(seed: int, km: float, crawl: bool = True) -> tuple[tuple[float,
     return tuple(legs)
 
 
-def line_runs(q: bool) -> dict[str, Any]:
+def line_runs(q: bool, cruise_accel_mps2: float = 0.0) -> dict[str, Any]:
     """Position over a 15 km service run with stops, crawls and shunts back; and the same
     without the crawls."""
     return {
-        "service": line_run(q, crawl=True),
-        "service, no crawls": line_run(q, crawl=False),
+        "service": line_run(q, crawl=True, cruise_accel_mps2=cruise_accel_mps2),
+        "service, no crawls": line_run(q, crawl=False, cruise_accel_mps2=cruise_accel_mps2),
     }
 
 
-def line_run(q: bool, crawl: bool) -> dict[str, Any]:
+def line_run(q: bool, crawl: bool, cruise_accel_mps2: float = 0.0) -> dict[str, Any]:
     """One service run (see :func:`service_legs`)."""
     km = 2.0 if q else 15.0
     legs = service_legs(51, km, crawl)
@@ -303,7 +302,7 @@ def line_run(q: bool, crawl: bool) -> dict[str, Any]:
         out[label] = row
         print(json.dumps({f"{tag}/{label}": row}), flush=True)
     ev = _events(sim, "lsq", "map", with_map=True)
-    out["fusion"] = fusion_row(sim, ev)
+    out["fusion"] = fusion_row(sim, ev, cruise_accel_mps2=cruise_accel_mps2)
     print(json.dumps({f"{tag}/fusion": out["fusion"]}), flush=True)
     return out
 
@@ -325,14 +324,13 @@ def main() -> None:
         help="fusion: TrainFusion(cruise_accel_mps2=...) [m/s²] (0: off, the default)",
     )
     args = ap.parse_args()
-    FUSION_CRUISE_ACCEL_MPS2[0] = args.fusion_cruise_accel
     q = args.quick
     parts = set(args.only.split(","))
     results: dict[str, Any] = {}
     if "line" in parts:
-        results["line"] = line_runs(q)
+        results["line"] = line_runs(q, args.fusion_cruise_accel)
     if "fusion" in parts:
-        results["fusion"] = fusion_runs(q, args.fusion_flags)
+        results["fusion"] = fusion_runs(q, args.fusion_flags, args.fusion_cruise_accel)
     if "speed" in parts or "position" in parts:
         results.update(speed_and_position(q, parts))
     if args.json:
@@ -340,7 +338,7 @@ def main() -> None:
             json.dump(results, fh, indent=1)
 
 
-def fusion_runs(q: bool, flags: bool = False) -> dict[str, Any]:
+def fusion_runs(q: bool, flags: bool = False, cruise_accel_mps2: float = 0.0) -> dict[str, Any]:
     """Train-level fusion, 10 points (both sides, every car), seeded."""
     fpts = [1, 2, 5, 6, 11, 12, 19, 20, 29, 30]
     fus: dict[str, Any] = {}
@@ -364,7 +362,7 @@ def fusion_runs(q: bool, flags: bool = False) -> dict[str, Any]:
     ):
         kw = {**kw, "distance_m": kw["distance_m"] * scale}
         sim = _sim(points=fpts, seed=31, line_length_m=2000.0, **kw)
-        fus[name] = fusion_row(sim, flags=flags)
+        fus[name] = fusion_row(sim, flags=flags, cruise_accel_mps2=cruise_accel_mps2)
         print(json.dumps({f"fusion/{name}": fus[name]}), flush=True)
     return fus
 

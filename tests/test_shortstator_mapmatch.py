@@ -17,54 +17,18 @@ from hypothesis import given, settings
 
 from maglev_spd.shortstator.position_map import MapMatcher
 
+from signals import JOINTS_M, profile_crossings, reversal_after_missed_stream, unseen_stop_stream
 from stage_contract import check_stage_contract, split_points
-
-LENGTHS_M = [12.0] * 14 + [9.0] + [12.0] * 6 + [6.0] + [12.0] * 5
-JOINTS_M = tuple(float(x) for x in np.cumsum(LENGTHS_M))
-
-
-def _crossings(phases, x0, v0, missed, step_s=1e-3):
-    """Events (t, v, true joint index) of a profile ``[(duration_s, accel_mps2), ...]``
-    starting at ``x0`` [m] with ``v0`` [m/s]; joints in ``missed`` give none."""
-    t, x, v = [0.0], [x0], [v0]
-    for dur, a in phases:
-        n = max(round(dur / step_s), 1)
-        h = dur / n
-        for _ in range(n):
-            x.append(x[-1] + v[-1] * h + 0.5 * a * h * h)
-            v.append(v[-1] + a * h)
-            t.append(t[-1] + h)
-    ts, xs, vs = np.array(t), np.array(x), np.array(v)
-    ev = []
-    for k, jp in enumerate(JOINTS_M):
-        d = xs - jp
-        for i in np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0):
-            f = d[i] / (d[i] - d[i + 1])
-            if k not in missed:
-                ev.append((ts[i] + f * step_s, vs[i] + f * (vs[i + 1] - vs[i]), k))
-    ev.sort()
-    return tuple(np.array([e[i] for e in ev]) for i in range(3))
 
 
 @pytest.fixture(scope="module")
 def unseen_stop():
-    # crawling at 2.3 m/s; joint 2 (36 m) missed; braking at 1 m/s² to a stop 7 m past it,
-    # 3 s standing, away at 0.8 m/s²: 12 m (an unseen stop) or 24 m (a missed joint) to
-    # the next event fit equally; only the 9 m panel (joint 14) tells
-    v0 = 2.323
-    brake_at = 36.0 + 6.96 - v0**2 / 2
-    phases = [(brake_at / v0, 0.0), (v0, -1.0), (3.0, 0.0), (15.0, 0.8), (20.0, 0.0)]
-    return (*_crossings(phases, 0.0, v0, missed={2}), v0)
+    return unseen_stop_stream()
 
 
 @pytest.fixture(scope="module")
 def slow_down_before_reversal():
-    # crawling at 3.7 m/s; joint 3 (48 m) missed; braking from 0.17 s before joint 4, a stop
-    # just past it, back at 0.8 m/s²: the trapezoid misses 60 m by 0.5 m, and a dip unseen
-    # between 36 m and 48 m would explain the event as the missed joint
-    v0 = 3.665
-    phases = [(60.0 / v0 - 0.17, 0.0), (v0, -1.0), (3.0, 0.0), (v0 / 0.8, -0.8), (40.0, 0.0)]
-    return (*_crossings(phases, 0.0, v0, missed={3}), v0)
+    return reversal_after_missed_stream()
 
 
 def _match(stream, **kw):
@@ -121,7 +85,7 @@ def test_without_the_ambiguity_check_the_ids_are_wrong(stream, request):
 
 def test_a_clear_run_is_not_flagged():
     # cruising over the same map with one missed joint: nothing is ambiguous
-    t, v, truth = _crossings([(300.0 / 15.0, 0.0)], 0.0, 15.0, missed={5})
+    t, v, truth = profile_crossings([(300.0 / 15.0, 0.0)], 0.0, 15.0, missed={5})
     out = MapMatcher(joint_positions_m=JOINTS_M, initial_speed_mps=15.0).process(t, v)
     np.testing.assert_array_equal(out["map_joint"], truth)
     assert np.all(out["position_status"] == "ok")
@@ -138,7 +102,7 @@ def test_contract_through_an_open_ambiguity(data):
     v0 = 2.323
     brake_at = 36.0 + 6.96 - v0**2 / 2
     phases = [(brake_at / v0, 0.0), (v0, -1.0), (3.0, 0.0), (15.0, 0.8), (20.0, 0.0)]
-    t, v, _ = _crossings(phases, 0.0, v0, missed={2}, step_s=1e-2)
+    t, v, _ = profile_crossings(phases, 0.0, v0, missed={2}, step_s=1e-2)
     assert len(t) == 26
     check_stage_contract(
         lambda: MapMatcher(joint_positions_m=JOINTS_M, initial_speed_mps=v0), [t, v], data
@@ -150,7 +114,7 @@ def test_a_rail_feature_in_a_wide_gate_after_a_stop_is_not_named():
     # next joint is metres wide, and a rail feature 1.5 m before it arrives first
     v0 = 5.0
     phases = [(40.0 / v0, 0.0), (v0, -1.0), (3.0, 0.0), (8.0, 0.8), (10.0, 0.0)]
-    t, v, truth = _crossings(phases, 0.0, v0, missed=set())
+    t, v, truth = profile_crossings(phases, 0.0, v0, missed=set())
     k = int(np.flatnonzero(truth == 4)[0])  # the first joint after the stop (60 m)
     # the feature: where the train was 1.5 m before joint 4, at the speed there
     dt = 1.5 / v[k]

@@ -7,7 +7,8 @@ of reporting a position that may be whole panels off as ``ok``. The flag never c
 decision: the positions are those of ``ambiguity_margin=0``, bit for bit.
 
 The event streams are exact crossings of piecewise-constant-acceleration profiles (as in
-``test_shortstator_mapmatch.py``) over 12 m panels with 9 m and 6 m closure panels.
+``tests/signals.py``, shared with ``test_shortstator_mapmatch.py``) over 12 m panels with
+9 m and 6 m closure panels.
 """
 
 from __future__ import annotations
@@ -18,51 +19,26 @@ from hypothesis import given, settings
 
 from maglev_spd.shortstator.position_map import SnapPositioner
 
+from signals import JOINTS_M, profile_crossings, reversal_after_missed_stream, unseen_stop_stream
 from stage_contract import check_stage_contract, split_points
 
-LENGTHS_M = [12.0] * 14 + [9.0] + [12.0] * 6 + [6.0] + [12.0] * 5
-JOINTS_M = np.cumsum(LENGTHS_M)
 PANELS_M = (12.0, 9.0, 6.0)
 
 
-def _crossings(phases, x0, v0, missed, step_s=1e-3):
-    """Events (t, v, true probe-1 position) of a profile ``[(duration_s, accel_mps2), ...]``
-    from ``x0`` [m] at ``v0`` [m/s]; joints in ``missed`` (indices) give none."""
-    t, x, v = [0.0], [x0], [v0]
-    for dur, a in phases:
-        n = max(round(dur / step_s), 1)
-        h = dur / n
-        for _ in range(n):
-            x.append(x[-1] + v[-1] * h + 0.5 * a * h * h)
-            v.append(v[-1] + a * h)
-            t.append(t[-1] + h)
-    ts, xs, vs = np.array(t), np.array(x), np.array(v)
-    ev = []
-    for k, jp in enumerate(JOINTS_M):
-        d = xs - jp
-        for i in np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0):
-            f = d[i] / (d[i] - d[i + 1])
-            if k not in missed:
-                ev.append((ts[i] + f * step_s, vs[i] + f * (vs[i + 1] - vs[i]), jp))
-    ev.sort()
-    return tuple(np.array([e[i] for e in ev]) for i in range(3))
+def _crossings(phases, x0, v0, missed):
+    """:func:`signals.profile_crossings` with the true probe-1 positions [m] of the joints."""
+    t, v, k = profile_crossings(phases, x0, v0, missed)
+    return t, v, np.asarray(JOINTS_M)[k]
 
 
 def _unseen_stop():
-    # crawling at 2.323 m/s; joint 2 (36 m) missed; braking at 1 m/s² to a stop 7 m past
-    # it, 3 s standing, away at 0.8 m/s²: 12 m (an unseen stop) or 24 m (a missed joint)
-    v0 = 2.323
-    brake_at = 36.0 + 6.96 - v0**2 / 2
-    phases = [(brake_at / v0, 0.0), (v0, -1.0), (3.0, 0.0), (15.0, 0.8), (20.0, 0.0)]
-    return (*_crossings(phases, 0.0, v0, missed={2}), v0)
+    t, v, k, v0 = unseen_stop_stream()
+    return t, v, np.asarray(JOINTS_M)[k], v0
 
 
 def _reversal_after_missed():
-    # crawling at 3.665 m/s; joint 3 (48 m) missed; braking from 0.17 s before joint 4, a
-    # stop just past it, back at 0.8 m/s²
-    v0 = 3.665
-    phases = [(60.0 / v0 - 0.17, 0.0), (v0, -1.0), (3.0, 0.0), (v0 / 0.8, -0.8), (40.0, 0.0)]
-    return (*_crossings(phases, 0.0, v0, missed={3}), v0)
+    t, v, k, v0 = reversal_after_missed_stream()
+    return t, v, np.asarray(JOINTS_M)[k], v0
 
 
 STREAMS = {"unseen_stop": _unseen_stop, "reversal_after_missed": _reversal_after_missed}

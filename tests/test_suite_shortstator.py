@@ -23,7 +23,8 @@ from maglev_spd.evaluation.suite_shortstator import (
     suite_cases,
 )
 from maglev_spd.recording import read_table
-from maglev_spd.shortstator.pipeline import analyze_gaps
+
+from signals import map_events
 
 SUBSET = (
     "shortstator/constant/healthy/70-100/seed0",
@@ -173,19 +174,7 @@ def test_a_withheld_joint_id_is_an_index_error_but_not_named_wrongly() -> None:
     id (−1, flagged) counts in `index_errors` only."""
     v, ln = VehicleConfig(), LineConfig()
     sim = suite_shortstator.simulate_case(parse_case(SUBSET[0]), v, ln)
-    c = sim.recording.columns
-    chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
-    ev = dict(
-        analyze_gaps(
-            c["t"],
-            chans,
-            v,
-            ln,
-            initial_position_m=float(c["truth_position_m"][0]),
-            initial_speed_mps=float(c["truth_speed_mps"][0]),
-            joint_map=sim.joints,
-        )
-    )
+    ev = dict(map_events(sim, v, ln))
     expected = suite_shortstator._expected(sim, v)
 
     def score(joint: np.ndarray) -> tuple[int, int]:
