@@ -108,6 +108,18 @@ def wait_text(page, selector, text, timeout_s):
     return time.monotonic() - t0
 
 
+def saw_bus(page, label, min_frames, timeout_s):
+    """Wait until the page has shown the bus ``label`` with at least ``min_frames`` frames
+    received (its history: a burst's "receiving" lasts only until the bus goes quiet, which
+    may come before a slow page is looked at)."""
+    page.wait_for_function(
+        "([l, n]) => window.__maglev.busSeen.some(([x, f]) => x === l && f >= n)",
+        arg=[label, min_frames],
+        timeout=timeout_s * 1000,
+        polling=20,
+    )
+
+
 def test_server_binds_loopback_and_serves_static():
     proc = LiveProcessor(FrameCodec.for_longstator(), V, L)
     with DisplayServer(proc, port=0) as server:
@@ -142,16 +154,18 @@ def test_page_shows_bus_values_within_latency_in_two_tabs_and_survives_quiet():
         first = time.monotonic() - t_sent
         assert first < PAGE_LATENCY_S, f"first value took {first:.3f} s"
         assert tabs[0].text_content("#p1-g1") == "8.11"
-        wait_text(tabs[0], "#bus", "receiving", 2)
+        saw_bus(tabs[0], "receiving", 1, 2)
         # The bus goes quiet ...
         wait_text(tabs[1], "#bus", "quiet", 2)
+        wait_text(tabs[0], "#bus", "quiet", 2)
+        n_first = tabs[0].evaluate("window.__maglev.busSeen.at(-1)[1]")
         # ... and comes back with new values 0.4 s later (seq continues on the sensor clock).
         t0 = time.monotonic()
         send_constant(tx, codec, (9.5, 9.6, 9.7, 12.34), 2100, 100)
         lat = wait_text(tabs[1], "#p2-g4", "12.34", PAGE_LATENCY_S + 2)
         assert time.monotonic() - t0 - 0.02 < PAGE_LATENCY_S + 0.1
         assert lat < PAGE_LATENCY_S
-        wait_text(tabs[0], "#bus", "receiving", 2)
+        saw_bus(tabs[0], "receiving", n_first + 1, 2)
         assert tabs[0].text_content("#p1-g4") == "12.34"
         # The page's own frame -> page latency (same host clock on a virtual bus).
         lats = tabs[0].evaluate("window.__maglev.lat")

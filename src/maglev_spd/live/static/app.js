@@ -1,7 +1,8 @@
 // maglev-spd live display: one WebSocket, ~20 updates/s, uPlot strip charts.
 "use strict";
 const WINDOW_S = 5;            // strip-chart length [s]
-const state = { kind: null, points: [], rows: {}, chartPoint: null, lat: [],
+// busSeen: every bus label shown, with the frames received then ([label, frames])
+const state = { kind: null, points: [], rows: {}, chartPoint: null, lat: [], busSeen: [],
                 ls: null, gap: null, speed: null, lsData: [[], [], [], []],
                 gapData: {}, speedData: {} };
 window.__maglev = state;       // read by the end-to-end test
@@ -72,8 +73,10 @@ function showState(s) {
   const label = !s.connected ? "disconnected" : s.quiet ? "quiet" : "receiving";
   b.textContent = `bus ${label}`;
   b.className = `badge ${label}`;
-  $("toggle").textContent = s.connected ? "disconnect bus" : "connect bus";
   const c = s.counters || {};
+  const seen = state.busSeen;
+  if (!seen.length || seen[seen.length - 1][0] !== label) seen.push([label, c.frames_received ?? 0]);
+  $("toggle").textContent = s.connected ? "disconnect bus" : "connect bus";
   $("counters").textContent = `frames ${c.frames_received ?? 0} · lost ${c.frames_lost ?? 0} · ` +
     `reordered ${c.frames_reordered ?? 0} · late ${c.frames_late ?? 0} · filled samples ` +
     `${c.samples_filled ?? 0} · resyncs ${c.resyncs ?? 0} · sender stalls ` +
