@@ -393,17 +393,23 @@ def test_fused_kernel_filters_as_the_filter_stage_at_every_order(order):
         np.testing.assert_array_equal(fused[0].snapshot()[k], v, err_msg=k)
 
 
+_FAULT_SETS = {
+    "dropout+noisy": (ProbeFault(1, 2, "dropout", 0.3), ProbeFault(1, 4, "noisy", 0.6)),
+    "dead+stuck+drift": (
+        ProbeFault(1, 1, "dead", 0.5, "max"),
+        ProbeFault(1, 3, "stuck", 0.2),
+        ProbeFault(1, 4, "drift", 0.1),
+    ),
+}
+
+
+@pytest.mark.parametrize("faults", _FAULT_SETS)
 @pytest.mark.parametrize("speed", ["pair", "lsq"])
-def test_fused_kernel_equals_separate_stages(speed):
-    # seeded run with faults and NaNs: the fused pass (default) gives exactly the events and
-    # the sub-stage states of filter → fault monitor → crossing detector run one by one
-    sim = _sim(
-        speed_kmh=60.0,
-        distance_m=40.0,
-        points=[1],
-        seed=3,
-        faults=(ProbeFault(1, 2, "dropout", 0.3), ProbeFault(1, 4, "noisy", 0.6)),
-    )
+def test_fused_kernel_equals_separate_stages(speed, faults):
+    # seeded run with faults and NaNs: the fused pass (default; the four-probe kernel with
+    # its state in locals) gives exactly the events and the sub-stage states of filter →
+    # fault monitor → crossing detector run one by one (the general kernel, state in arrays)
+    sim = _sim(speed_kmh=60.0, distance_m=40.0, points=[1], seed=3, faults=_FAULT_SETS[faults])
     c = sim.recording.columns
     gaps = [c[f"point1_gap{j}"].astype(np.float64) for j in range(1, 5)]
     gaps[0][::53] = np.nan

@@ -13,10 +13,16 @@
 on the stages' own state arrays. The stages call it for their own step (flags
 :data:`FAULTS` or :data:`CROSSINGS`, writing the per-sample outputs); the pipeline calls it
 for all three at once (:data:`FUSED`), keeping only the events — no per-sample arrays, one
-pass over the data. The code is written out inline (no helper calls in the sample loop:
-a numba call with array arguments costs ~100 ns in reference counting, more than the work).
-The filter runs probe by probe over chunks of 64 samples into a scratch array, the other
-steps sample by sample.
+pass over the data. The rules of each step are written once, as per-sample functions of
+one probe (or probe pair) on its state as a tuple of floats, taking no arrays: a numba
+call with array arguments costs ~100 ns in reference counting, more than the work, while
+these LLVM inlines (inlining them in numba's IR instead doubled the compile time, to
+~55 s, for no measurable gain). The general kernel loads and stores that state in the
+state arrays; the pipeline's call (all three steps, four probes, the default filter
+order) runs :func:`_point_kernel4`, which keeps the whole state in locals and the four
+probes side by side: 23–48 % less time per reading than the general kernel with the
+state in arrays (30 points × 4 s at 60 km/h, thread CPU time, best of 15 interleaved
+rounds, three runs on this shared host).
 
 Examples
 --------
@@ -83,6 +89,313 @@ def median4(a: float, b: float, c: float, d: float) -> float:  # pragma: no cove
 
 
 @njit(cache=True)
+def median_sorted(vals: np.ndarray, buf: np.ndarray, m: int) -> float:  # pragma: no cover
+    """Median of ``vals[:m]`` by an insertion sort into ``buf`` (NaN for ``m == 0``)."""
+    for i in range(m):
+        w = vals[i]
+        r = i
+        while r > 0 and buf[r - 1] > w:
+            buf[r] = buf[r - 1]
+            r -= 1
+        buf[r] = w
+    if m == 0:
+        return np.nan
+    return buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+
+
+@njit(cache=True)
+def _mid3(a: float, b: float, c: float) -> float:  # pragma: no cover
+    """The middle of three finite numbers (what :func:`median_sorted` gives for three)."""
+    lo = a if a < b else b
+    hi = b if a < b else a
+    return lo if lo > c else (c if c < hi else hi)
+
+
+# Per-sample steps of one probe (step 1 at order 2, step 2, step 3) and of one probe pair
+# (height step), on their state as tuples in the columns' order of the state arrays: the
+# general kernel keeps the state in the arrays and the four-probe kernel in locals, with
+# one copy of the rules.
+_F11 = tuple[float, float, float, float, float, float, float, float, float, float, float]
+_F7 = tuple[float, float, float, float, float, float, float]
+_F10 = tuple[float, float, float, float, float, float, float, float, float, float]
+_F9 = tuple[float, float, float, float, float, float, float, float, float]
+
+
+@njit(cache=True, inline="always")
+def _params(
+    fpar: np.ndarray,
+    fb: np.ndarray,
+    fa: np.ndarray,
+    zi0: np.ndarray,
+    qpar: np.ndarray,
+    cpar: np.ndarray,
+) -> tuple[_F9, _F10, _F7]:  # pragma: no cover
+    """The parameter arrays as tuples of floats (the per-sample helpers take no arrays:
+    an array argument costs reference counting at every call, inlined or not); the
+    filter's only at order 2 (zeros for the others, which loop over the arrays)."""
+    fc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    if len(fb) == 3 and len(fpar) >= 2:
+        fc = (fpar[0], fpar[1], fb[0], fb[1], fb[2], fa[1], fa[2], zi0[0], zi0[1])
+    qp = (
+        qpar[0], qpar[1], qpar[2], qpar[3], qpar[4], qpar[5], qpar[6], qpar[7], qpar[8], qpar[9]
+    )  # fmt: skip
+    cp = (cpar[0], cpar[1], cpar[2], cpar[3], cpar[4], cpar[5], cpar[6])
+    return fc, qp, cp
+
+
+@njit(cache=True, inline="always")
+def _row11(a: np.ndarray, j: int) -> _F11:  # pragma: no cover
+    return (
+        a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5],
+        a[j, 6], a[j, 7], a[j, 8], a[j, 9], a[j, 10],
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _put11(a: np.ndarray, j: int, s: _F11) -> None:  # pragma: no cover
+    a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5] = s[0], s[1], s[2], s[3], s[4], s[5]
+    a[j, 6], a[j, 7], a[j, 8], a[j, 9], a[j, 10] = s[6], s[7], s[8], s[9], s[10]
+
+
+@njit(cache=True, inline="always")
+def _row7(a: np.ndarray, j: int) -> _F7:  # pragma: no cover
+    return (a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5], a[j, 6])
+
+
+@njit(cache=True, inline="always")
+def _put7(a: np.ndarray, j: int, s: _F7) -> None:  # pragma: no cover
+    a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5], a[j, 6] = s
+
+
+@njit(cache=True)
+def _filter2(
+    v: float,
+    h: float,
+    z0: float,
+    z1: float,
+    init: bool,
+    fc: _F9,
+) -> tuple[float, float, float, float]:  # pragma: no cover
+    """Step 1 at order 2 for one reading: hold an invalid one, then direct form II
+    transposed in lfilter's order of operations (``init``: start at the steady state of
+    the held reading, ``lfilter_zi · x0``). Returns ``y, h, z0, z1``. ``fc``: valid low,
+    valid high, b0, b1, b2, a1, a2 and the two steady-state factors (:func:`_filter_coefs`)."""
+    lo, hi, b0, b1, b2, a1, a2, zi00, zi01 = fc
+    if np.isfinite(v) and v > lo and v < hi:
+        h = v  # invalid readings hold the last valid one
+    if init:
+        z0 = zi00 * h
+        z1 = zi01 * h
+    y = b0 * h + z0
+    return y, h, z1 + h * b1 - y * a1, h * b2 - y * a2
+
+
+@njit(cache=True)
+def _fault_state(v: float, med: float, qp: _F10, s: _F11) -> _F11:  # pragma: no cover
+    """Step 2's running state of one probe after the raw reading ``v``; ``med`` is the
+    median of the probes' valid readings at that sample. ``s`` (``qst[j]``): 0 invalid
+    run, 1 age since dropout, 2 equal run, 3 last raw, 4 age since dead, 5 x[k-1],
+    6 x[k-2], 7 ew|d2| (noise level), 8 ew drift, 9 n seen, 10 age since stuck."""
+    n_inv, age_drop, n_eq, raw, age_dead, x1, x2, lev, drift, n_seen, age_stuck = s
+    lo, hi, dead_n, stuck_n, _, a_noise, _, _, a_drift, _ = qp
+    v = float(v)  # the readings may be float32 (the stages' own calls)
+    fin = np.isfinite(v)
+    low = not (fin and v > lo)
+    high = fin and v >= hi
+    n_inv = n_inv + 1.0 if low or high else 0.0
+    age_drop = 0.0 if low else age_drop + 1.0
+    # equal readings in a row (branch-free: equal readings are common with ADC
+    # quantization, and a mispredicted branch costs more)
+    n_eq = (n_eq + 1.0) * (fin and v == raw)
+    age_dead = 0.0 if n_inv > dead_n else age_dead + 1.0
+    age_stuck = 0.0 if n_eq > stuck_n else age_stuck + 1.0
+    if fin and not low and not high:
+        if n_seen >= 2:
+            d2 = abs(v - 2.0 * x1 + x2)
+            lev += a_noise * (d2 - lev)
+        x2 = x1
+        x1 = v
+        n_seen += 1.0
+        if np.isfinite(med):
+            dv = min(max(v - med, -5.0), 5.0)
+            drift += a_drift * (dv - drift)
+    return n_inv, age_drop, n_eq, v, age_dead, x1, x2, lev, drift, n_seen, age_stuck
+
+
+@njit(cache=True)
+def _fault_code(s: _F11, qp: _F10, noisy: bool) -> int:  # pragma: no cover
+    """The fault code of a probe in state ``s`` (module :mod:`~maglev_spd.shortstator.
+    faults` table); ``noisy``: its noise level is above the threshold and the others'."""
+    hold_n = qp[4]
+    if s[4] < hold_n:
+        return 1
+    if s[10] < hold_n:
+        return 2
+    if noisy:
+        return 3
+    if abs(s[8]) > qp[9]:
+        return 4
+    if s[1] < hold_n:
+        return 5
+    return 0
+
+
+@njit(cache=True)
+def _crossing_state(
+    c: int, sj: float, ref: float, tk: float, cp: _F7, s: _F11
+) -> tuple[_F11, bool]:  # pragma: no cover
+    """Step 3 for one probe: its bump state after the filtered reading ``sj`` (fault code
+    ``c``, ``ref`` the healthy probes' median or NaN) at ``tk``; whether a crossing ends
+    here (its fields are then in the returned state). ``s`` (``pst[j]``): 0 phase, 1 t0,
+    2 sum w, 3 sum w·(t−t0), 4 peak, 5 area, 6 n, 7 max code, 8 baseline, 9 baseline
+    ready, 10 probe offset; ``cp`` the parameters (``CrossingDetector._par``)."""
+    ph, t0, sw, swt, peak, area, nn, cmax, base, ready, offs = s
+    on, off, min_n, max_dur, a_step, dt, a_off = cp
+    emit = False
+    if c == 1 or c == 2:
+        ph = 0.0
+    else:
+        if ready == 0.0:
+            base = sj
+            ready = 1.0
+        e = sj - ref - offs if np.isfinite(ref) else sj - base
+        if ph == 0.0:
+            base += a_step * (sj - base)
+            if np.isfinite(ref):
+                # slow offset of this probe from the others (calibration, drift)
+                offs += a_off * (sj - ref - offs)
+            if e > off:
+                ph, t0, sw, swt, peak, area, nn, cmax = 1.0, tk, e - off, 0.0, e, e * dt, 1.0, c
+        elif ph == 1.0:
+            if e > off:
+                w = e - off
+                sw += w
+                swt += w * (tk - t0)
+                peak = max(peak, e)
+                area += e * dt
+                nn += 1.0
+                cmax = max(cmax, c)
+                if tk - t0 > max_dur:
+                    ph = 2.0
+            else:
+                emit = peak >= on and nn >= min_n
+                ph = 0.0
+        elif e <= off:
+            ph = 0.0
+    return (ph, t0, sw, swt, peak, area, nn, float(cmax), base, ready, offs), emit
+
+
+@njit(cache=True)
+def _pair_state(
+    faulty: bool,
+    busy_a: bool,
+    busy_b: bool,
+    diff: float,
+    pa: float,
+    pb: float,
+    a_step: float,
+    s: _F7,
+) -> tuple[_F7, bool]:  # pragma: no cover
+    """The height-step state of the probe pair ``pa, pb`` after one sample: ``faulty``,
+    either probe has a fault code; ``busy_*``, it is in a bump; ``diff`` the difference of
+    their filtered readings. Whether a step is measured here (``s[3] / s[4] − s[2]``).
+    ``s`` (``pair_st[q]``): 0 phase, 1 ew diff, 2 pre, 3 post sum, 4 post n, 5 leader,
+    6 ew n."""
+    ph, ewd, pre, post_sum, post_n, leader, ew_n = s
+    emit = False
+    if faulty:
+        ph = 3.0
+        ew_n = 0.0
+    elif ph == 0.0:
+        if not busy_a and not busy_b:
+            ewd = diff if ew_n == 0.0 else ewd + a_step * (diff - ewd)
+            ew_n += 1.0
+        elif busy_a and busy_b:
+            ph = 3.0
+        elif ew_n >= 3.0:
+            ph = 1.0
+            pre = ewd
+            leader = pa if busy_a else pb
+        else:
+            ph = 3.0
+    elif ph == 1.0 or ph == 2.0:
+        lead_busy = busy_a if leader == pa else busy_b
+        other_busy = busy_b if leader == pa else busy_a
+        if ph == 1.0:
+            if other_busy:
+                ph = 3.0
+            elif not lead_busy:
+                ph = 2.0
+                post_sum = diff
+                post_n = 1.0
+        elif other_busy:
+            emit = post_n >= 2.0
+            ph = 3.0
+        elif lead_busy:
+            ph = 3.0
+        else:
+            post_sum += diff
+            post_n += 1.0
+    elif not busy_a and not busy_b:
+        ph = 0.0
+        ewd = diff
+        ew_n = 1.0
+    return (ph, ewd, pre, post_sum, post_n, leader, ew_n), emit
+
+
+@njit(cache=True, inline="always")
+def _healthy_ref(
+    s: np.ndarray, code: np.ndarray, vals: np.ndarray, buf: np.ndarray, n_p: int
+) -> tuple[float, int]:  # pragma: no cover
+    """Step 3's reference at one sample, from the filtered readings ``s`` of the probes
+    without a fault code: with two, the lower (the other may be bumping); with three or
+    more, the median; else NaN. And the bit mask of the probes with a fault code."""
+    m = 0
+    mask = 0
+    for j in range(n_p):
+        if code[j] == 0:
+            vals[m] = s[j]
+            m += 1
+        else:
+            mask |= 1 << j
+    ref = np.nan
+    if m == 2:
+        ref = min(vals[0], vals[1])
+    elif m == 4 and np.isfinite(vals[0] + vals[1] + vals[2] + vals[3]):
+        ref = median4(vals[0], vals[1], vals[2], vals[3])
+    elif m >= 3:
+        ref = median_sorted(vals, buf, m)
+    return ref, mask
+
+
+@njit(cache=True, inline="always")
+def _emit_crossing(
+    ev: np.ndarray, ne: int, j: int, s: _F11, mask: int, tk: float, dt: float
+) -> None:  # pragma: no cover
+    """Row ``ne`` of the crossing events: probe ``j`` (0-based), its bump ``s`` just ended
+    at ``tk``; the crossing time is the centroid of (excess − off) over the bump."""
+    ev[ne, 0] = j + 1
+    ev[ne, 1] = s[1] + s[3] / s[2]
+    ev[ne, 2] = s[4]
+    ev[ne, 3] = s[5]
+    ev[ne, 4] = s[6] * dt
+    ev[ne, 5] = s[7]
+    ev[ne, 6] = mask
+    ev[ne, 7] = tk
+
+
+@njit(cache=True, inline="always")
+def _emit_step(
+    sv: np.ndarray, ns: int, pa: int, pb: int, s: _F7, tk: float
+) -> None:  # pragma: no cover
+    """Row ``ns`` of the height steps: pair ``pa, pb`` (0-based), state ``s`` at ``tk``."""
+    sv[ns, 0] = tk
+    sv[ns, 1] = pa + 1
+    sv[ns, 2] = pb + 1
+    sv[ns, 3] = s[3] / s[4] - s[2]
+
+
+@njit(cache=True)
 def point_kernel(
     flags: int,
     t: np.ndarray,
@@ -113,7 +426,8 @@ def point_kernel(
     fs), ``fb, fa, zi0`` / ``zi, last, prev_s, started`` (filter); ``qpar`` / ``qst``
     (faults, see ``ProbeFaultMonitor``); ``cpar, pairs`` / ``pst, pair_st`` (crossings).
     ``code_out`` (P, N) receives the codes with :data:`WRITE_CODES`. Returns crossing rows
-    and step rows (empty without :data:`CROSSINGS`).
+    and step rows (empty without :data:`CROSSINGS`). All three steps of a four-probe
+    point at the default order (the pipeline's call) run in :func:`_point_kernel4`.
     """
     do_filter = (flags & FILTER) != 0
     do_faults = (flags & FAULTS) != 0
@@ -124,6 +438,13 @@ def point_kernel(
     else:
         n_p, n = s_in.shape
     n_q = pairs.shape[0]
+    m_f = zi.shape[1]
+    if do_filter:
+        filter_start(x, fpar, last)
+    if flags == FUSED and n_p == 4 and m_f == 2 and _all_pairs4(pairs):
+        return _point_kernel4(
+            t, x, fpar, fb, fa, zi0, zi, last, prev_s, started, qpar, qst, cpar, pst, pair_st
+        )
     ev = np.empty((16 + n_p, N_CROSS_FIELDS))
     sv = np.empty((16 + n_q, N_STEP_FIELDS))
     ne = 0
@@ -132,30 +453,9 @@ def point_kernel(
     code = np.zeros(n_p, dtype=np.int8)
     vals = np.empty(n_p)
     buf = np.empty(n_p)
-    m_f = zi.shape[1]
-    lo, hi, dead_n, stuck_n, hold_n, a_noise, noisy_mm, noisy_ratio, a_drift, drift_mm = (
-        qpar[0],
-        qpar[1],
-        qpar[2],
-        qpar[3],
-        qpar[4],
-        qpar[5],
-        qpar[6],
-        qpar[7],
-        qpar[8],
-        qpar[9],
-    )
-    on, off, min_n, max_dur, a_step, dt, a_off = (
-        cpar[0],
-        cpar[1],
-        cpar[2],
-        cpar[3],
-        cpar[4],
-        cpar[5],
-        cpar[6],
-    )
-    if do_filter:
-        filter_start(x, fpar, last)
+    fc, qp, cp = _params(fpar, fb, fa, zi0, qpar, cpar)
+    lo, hi, noisy_mm, noisy_ratio = qp[0], qp[1], qp[6], qp[7]
+    a_step, dt = cp[4], cp[5]
     s_c = np.empty((n_p, _CHUNK))  # the chunk's filtered readings
     for k0 in range(0, n, _CHUNK):
         k1 = min(n, k0 + _CHUNK)
@@ -165,30 +465,17 @@ def point_kernel(
             ev = grow_rows(ev, ne + (k1 - k0) * n_p)
             sv = grow_rows(sv, ns + (k1 - k0) * n_q)
         # ---------------------------------------------------------------- 1. filter
-        # probe by probe over the chunk, the filter state in locals: through the state
-        # array every store forces a reload, and the loop over the order costs more than
-        # the arithmetic (the whole kernel 28 → 26 ns per reading, bench/bench_shortstator.py
-        # conditions). Not so the other steps: their recursions are short chains that run
-        # in parallel only across probes (probe by probe, the fault step and the height
-        # steps were measured slower)
+        # probe by probe over the chunk, the filter state in locals (through the state
+        # array every store forces a reload)
         for j in range(n_p):
             if do_filter:
                 h = last[j]
                 if m_f == 2:  # the default order
-                    b0, b1, b2, a1, a2 = fb[0], fb[1], fb[2], fa[1], fa[2]
                     z0 = zi[j, 0]
                     z1 = zi[j, 1]
                     for k in range(k0, k1):
-                        v = x[j, k]
-                        if np.isfinite(v) and v > fpar[0] and v < fpar[1]:
-                            h = v  # invalid readings hold the last valid one
-                        if k == 0 and not started[0]:
-                            z0 = zi0[0] * h  # steady state: lfilter_zi · x0
-                            z1 = zi0[1] * h
-                        # direct form II transposed, lfilter's order of operations
-                        y = b0 * h + z0
-                        z0 = z1 + h * b1 - y * a1
-                        z1 = h * b2 - y * a2
+                        init = k == 0 and not started[0]
+                        y, h, z0, z1 = _filter2(x[j, k], h, z0, z1, init, fc)
                         s_c[j, k - k0] = y
                     zi[j, 0] = z0
                     zi[j, 1] = z1
@@ -225,86 +512,23 @@ def point_kernel(
                 if m == 4:
                     med = median4(vals[0], vals[1], vals[2], vals[3])
                 else:
-                    for i in range(m):  # insertion sort into buf
-                        w = vals[i]
-                        r = i
-                        while r > 0 and buf[r - 1] > w:
-                            buf[r] = buf[r - 1]
-                            r -= 1
-                        buf[r] = w
-                    med = np.nan
-                    if m > 0:
-                        med = buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+                    med = median_sorted(vals, buf, m)
                 for j in range(n_p):
-                    v = x[j, k]
-                    low = not (np.isfinite(v) and v > lo)
-                    high = np.isfinite(v) and v >= hi
-                    # qst[j]: 0 invalid run, 1 age since dropout, 2 equal run, 3 last raw,
-                    # 4 age since dead, 10 age since stuck, 5 x[k-1], 6 x[k-2], 7 ew|d2|,
-                    # 8 ew drift, 9 n seen
-                    if low or high:
-                        qst[j, 0] += 1
-                    else:
-                        qst[j, 0] = 0
-                    if low:
-                        qst[j, 1] = 0
-                    else:
-                        qst[j, 1] += 1
-                    # equal readings in a row (branch-free: equal readings are common
-                    # with ADC quantization, and a mispredicted branch costs more)
-                    qst[j, 2] = (qst[j, 2] + 1.0) * (np.isfinite(v) and v == qst[j, 3])
-                    qst[j, 3] = v
-                    if qst[j, 0] > dead_n:
-                        qst[j, 4] = 0
-                    else:
-                        qst[j, 4] += 1
-                    if qst[j, 2] > stuck_n:
-                        qst[j, 10] = 0
-                    else:
-                        qst[j, 10] += 1
-                    if np.isfinite(v) and not low and not high:
-                        if qst[j, 9] >= 2:
-                            d2 = abs(v - 2.0 * qst[j, 5] + qst[j, 6])
-                            qst[j, 7] += a_noise * (d2 - qst[j, 7])
-                        qst[j, 6] = qst[j, 5]
-                        qst[j, 5] = v
-                        qst[j, 9] += 1
-                        if np.isfinite(med):
-                            dv = min(max(v - med, -5.0), 5.0)
-                            qst[j, 8] += a_drift * (dv - qst[j, 8])
+                    st = _fault_state(x[j, k], med, qp, _row11(qst, j))
+                    _put11(qst, j, st)
                     # noisy: above noisy_mm and above noisy_ratio × the median of the other
-                    # probes' noise levels (probes < j already updated at this sample, probes
-                    # > j not yet); the median is needed only above noisy_mm
-                    lev = qst[j, 7]
+                    # probes' noise levels (probes < j already updated at this sample,
+                    # probes > j not yet); the median is needed only above noisy_mm
                     noisy = False
-                    if lev > noisy_mm:
+                    if st[7] > noisy_mm:
                         q = 0
                         for i in range(n_p):
                             if i != j:
-                                w = qst[i, 7]
-                                r = q
-                                while r > 0 and buf[r - 1] > w:
-                                    buf[r] = buf[r - 1]
-                                    r -= 1
-                                buf[r] = w
+                                vals[q] = qst[i, 7]
                                 q += 1
-                        ref = 0.0
-                        if q > 0:
-                            ref = (
-                                buf[q // 2] if q % 2 == 1 else 0.5 * (buf[q // 2 - 1] + buf[q // 2])
-                            )
-                        noisy = lev > noisy_ratio * ref
-                    c = 0
-                    if qst[j, 4] < hold_n:
-                        c = 1
-                    elif qst[j, 10] < hold_n:
-                        c = 2
-                    elif noisy:
-                        c = 3
-                    elif abs(qst[j, 8]) > drift_mm:
-                        c = 4
-                    elif qst[j, 1] < hold_n:
-                        c = 5
+                        ref = median_sorted(vals, buf, q) if q > 0 else 0.0
+                        noisy = st[7] > noisy_ratio * ref
+                    c = _fault_code(st, qp, noisy)
                     code[j] = c
                     if write_codes:
                         code_out[j, k] = c
@@ -315,148 +539,199 @@ def point_kernel(
                 continue
             # ---------------------------------------------------------------- 3. crossings
             tk = t[k]
-            m = 0
-            mask = 0
+            ref, mask = _healthy_ref(s, code, vals, buf, n_p)
             for j in range(n_p):
-                if code[j] == 0:
-                    vals[m] = s[j]
-                    m += 1
-                else:
-                    mask |= 1 << j
-            ref = np.nan
-            if m == 2:
-                # with two healthy probes the lower one is the gap (the other may be bumping)
-                ref = min(vals[0], vals[1])
-            elif m == 4 and np.isfinite(vals[0] + vals[1] + vals[2] + vals[3]):
-                ref = median4(vals[0], vals[1], vals[2], vals[3])
-            elif m >= 3:
-                for i in range(m):
-                    w = vals[i]
-                    r = i
-                    while r > 0 and buf[r - 1] > w:
-                        buf[r] = buf[r - 1]
-                        r -= 1
-                    buf[r] = w
-                ref = buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
-            for j in range(n_p):
-                # pst[j]: 0 phase, 1 t0, 2 sum w, 3 sum w·(t−t0), 4 peak, 5 area, 6 n,
-                #         7 max code, 8 baseline, 9 baseline ready, 10 probe offset
-                c = code[j]
-                sj = s[j]
-                if c == 1 or c == 2:
-                    pst[j, 0] = 0.0
-                    continue
-                if pst[j, 9] == 0.0:
-                    pst[j, 8] = sj
-                    pst[j, 9] = 1.0
-                if np.isfinite(ref):
-                    e = sj - ref - pst[j, 10]
-                else:
-                    e = sj - pst[j, 8]
-                ph = pst[j, 0]
-                if ph == 0.0:
-                    pst[j, 8] += a_step * (sj - pst[j, 8])
-                    if np.isfinite(ref):
-                        # slow offset of this probe from the others (calibration, drift)
-                        pst[j, 10] += a_off * (sj - ref - pst[j, 10])
-                    if e > off:
-                        pst[j, 0] = 1.0
-                        pst[j, 1] = tk
-                        pst[j, 2] = e - off
-                        pst[j, 3] = 0.0
-                        pst[j, 4] = e
-                        pst[j, 5] = e * dt
-                        pst[j, 6] = 1.0
-                        pst[j, 7] = c
-                elif ph == 1.0:
-                    if e > off:
-                        w = e - off
-                        pst[j, 2] += w
-                        pst[j, 3] += w * (tk - pst[j, 1])
-                        pst[j, 4] = max(pst[j, 4], e)
-                        pst[j, 5] += e * dt
-                        pst[j, 6] += 1.0
-                        pst[j, 7] = max(pst[j, 7], c)
-                        if tk - pst[j, 1] > max_dur:
-                            pst[j, 0] = 2.0
-                    else:
-                        if pst[j, 4] >= on and pst[j, 6] >= min_n:
-                            # centroid of (excess − off) over the bump: the crossing time
-                            ev[ne, 0] = j + 1
-                            ev[ne, 1] = pst[j, 1] + pst[j, 3] / pst[j, 2]
-                            ev[ne, 2] = pst[j, 4]
-                            ev[ne, 3] = pst[j, 5]
-                            ev[ne, 4] = pst[j, 6] * dt
-                            ev[ne, 5] = pst[j, 7]
-                            ev[ne, 6] = mask
-                            ev[ne, 7] = tk
-                            ne += 1
-                        pst[j, 0] = 0.0
-                else:
-                    if e <= off:
-                        pst[j, 0] = 0.0
+                st, emit = _crossing_state(code[j], s[j], ref, tk, cp, _row11(pst, j))
+                _put11(pst, j, st)
+                if emit:
+                    _emit_crossing(ev, ne, j, st, mask, tk, dt)
+                    ne += 1
             # height steps on every probe pair
             for qq in range(n_q):
-                # unsigned: indexing needs no negative-index fix-up
-                pa = np.uint64(pairs[qq, 0])
-                pb = np.uint64(pairs[qq, 1])
-                # pair_st[qq]: 0 phase, 1 ew diff, 2 pre, 3 post sum, 4 post n, 5 leader, 6 ew n
-                if code[pa] != 0 or code[pb] != 0:
-                    pair_st[qq, 0] = 3.0
-                    pair_st[qq, 6] = 0.0
-                    continue
-                busy_a = pst[pa, 0] != 0.0
-                busy_b = pst[pb, 0] != 0.0
-                diff = s[pa] - s[pb]
-                ph = pair_st[qq, 0]
-                if ph == 0.0:
-                    if not busy_a and not busy_b:
-                        if pair_st[qq, 6] == 0.0:
-                            pair_st[qq, 1] = diff
-                        else:
-                            pair_st[qq, 1] += a_step * (diff - pair_st[qq, 1])
-                        pair_st[qq, 6] += 1.0
-                    elif busy_a and busy_b:
-                        pair_st[qq, 0] = 3.0
-                    elif pair_st[qq, 6] >= 3.0:
-                        pair_st[qq, 0] = 1.0
-                        pair_st[qq, 2] = pair_st[qq, 1]
-                        pair_st[qq, 5] = pa if busy_a else pb
-                    else:
-                        pair_st[qq, 0] = 3.0
-                elif ph == 1.0:
-                    lead_busy = busy_a if pair_st[qq, 5] == pa else busy_b
-                    other_busy = busy_b if pair_st[qq, 5] == pa else busy_a
-                    if other_busy:
-                        pair_st[qq, 0] = 3.0
-                    elif not lead_busy:
-                        pair_st[qq, 0] = 2.0
-                        pair_st[qq, 3] = diff
-                        pair_st[qq, 4] = 1.0
-                elif ph == 2.0:
-                    lead_busy = busy_a if pair_st[qq, 5] == pa else busy_b
-                    other_busy = busy_b if pair_st[qq, 5] == pa else busy_a
-                    if other_busy:
-                        if pair_st[qq, 4] >= 2.0:
-                            sv[ns, 0] = tk
-                            sv[ns, 1] = pa + 1
-                            sv[ns, 2] = pb + 1
-                            sv[ns, 3] = pair_st[qq, 3] / pair_st[qq, 4] - pair_st[qq, 2]
-                            ns += 1
-                        pair_st[qq, 0] = 3.0
-                    elif lead_busy:
-                        pair_st[qq, 0] = 3.0
-                    else:
-                        pair_st[qq, 3] += diff
-                        pair_st[qq, 4] += 1.0
-                else:
-                    if not busy_a and not busy_b:
-                        pair_st[qq, 0] = 0.0
-                        pair_st[qq, 1] = diff
-                        pair_st[qq, 6] = 1.0
+                pa, pb = pairs[qq, 0], pairs[qq, 1]
+                ps, emit = _pair_state(
+                    code[pa] != 0 or code[pb] != 0,
+                    pst[pa, 0] != 0.0,
+                    pst[pb, 0] != 0.0,
+                    s[pa] - s[pb],
+                    float(pa),
+                    float(pb),
+                    a_step,
+                    _row7(pair_st, qq),
+                )
+                _put7(pair_st, qq, ps)
+                if emit:
+                    _emit_step(sv, ns, pa, pb, ps, tk)
+                    ns += 1
     if do_filter and n > 0:
         for j in range(n_p):
             prev_s[j] = s_c[j, (n - 1) % _CHUNK]
+        started[0] = True
+    return ev[:ne], sv[:ns]
+
+
+@njit(cache=True)
+def _all_pairs4(pairs: np.ndarray) -> bool:  # pragma: no cover
+    """Whether ``pairs`` are the six pairs of four probes in ``itertools.combinations``
+    order (:class:`~maglev_spd.shortstator.joints.CrossingDetector`'s)."""
+    if pairs.shape[0] != 6:
+        return False
+    q = 0
+    for a in range(4):
+        for b in range(a + 1, 4):
+            if pairs[q, 0] != a or pairs[q, 1] != b:
+                return False
+            q += 1
+    return True
+
+
+@njit(cache=True)
+def _point_kernel4(
+    t: np.ndarray,
+    x: np.ndarray,
+    fpar: np.ndarray,
+    fb: np.ndarray,
+    fa: np.ndarray,
+    zi0: np.ndarray,
+    zi: np.ndarray,
+    last: np.ndarray,
+    prev_s: np.ndarray,
+    started: np.ndarray,
+    qpar: np.ndarray,
+    qst: np.ndarray,
+    cpar: np.ndarray,
+    pst: np.ndarray,
+    pair_st: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """:func:`point_kernel`'s three steps for four probes at filter order 2, the same
+    rules on the same state, written out probe by probe and pair by pair with the whole
+    state in locals: through the state arrays every store forces the other fields to be
+    reloaded (numba cannot tell the arrays apart), and one probe at a time leaves the
+    recursions' latency unhidden; four probes side by side, the core overlaps them.
+    Bit-identical to the general kernel (``test_fused_kernel_equals_separate_stages``)."""
+    n = x.shape[1]
+    ev = np.empty((16 + 4, N_CROSS_FIELDS))
+    sv = np.empty((16 + 6, N_STEP_FIELDS))
+    ne = 0
+    ns = 0
+    s = np.empty(4)
+    code = np.zeros(4, dtype=np.int8)
+    vals = np.empty(4)
+    buf = np.empty(4)
+    fc, qp, cp = _params(fpar, fb, fa, zi0, qpar, cpar)
+    lo, hi, noisy_mm, noisy_ratio = qp[0], qp[1], qp[6], qp[7]
+    a_step, dt = cp[4], cp[5]
+    h0, h1, h2, h3 = last[0], last[1], last[2], last[3]
+    z00, z01, z10, z11 = zi[0, 0], zi[0, 1], zi[1, 0], zi[1, 1]
+    z20, z21, z30, z31 = zi[2, 0], zi[2, 1], zi[3, 0], zi[3, 1]
+    f0, f1, f2, f3 = _row11(qst, 0), _row11(qst, 1), _row11(qst, 2), _row11(qst, 3)
+    p0, p1, p2, p3 = _row11(pst, 0), _row11(pst, 1), _row11(pst, 2), _row11(pst, 3)
+    q01, q02, q03 = _row7(pair_st, 0), _row7(pair_st, 1), _row7(pair_st, 2)
+    q12, q13, q23 = _row7(pair_st, 3), _row7(pair_st, 4), _row7(pair_st, 5)
+    y0 = y1 = y2 = y3 = np.nan
+    fresh = not started[0]
+    for k0 in range(0, n, _CHUNK):
+        k1 = min(n, k0 + _CHUNK)
+        ev = grow_rows(ev, ne + (k1 - k0) * 4)
+        sv = grow_rows(sv, ns + (k1 - k0) * 6)
+        for k in range(k0, k1):
+            v0, v1, v2, v3 = x[0, k], x[1, k], x[2, k], x[3, k]
+            # 1. filter
+            init = fresh and k == 0
+            y0, h0, z00, z01 = _filter2(v0, h0, z00, z01, init, fc)
+            y1, h1, z10, z11 = _filter2(v1, h1, z10, z11, init, fc)
+            y2, h2, z20, z21 = _filter2(v2, h2, z20, z21, init, fc)
+            y3, h3, z30, z31 = _filter2(v3, h3, z30, z31, init, fc)
+            # 2. faults: the median of the valid readings, then the probes in turn (the
+            # noisy test sees the probes before at this sample, the ones after at the last)
+            ok0 = np.isfinite(v0) and lo < v0 < hi
+            ok1 = np.isfinite(v1) and lo < v1 < hi
+            ok2 = np.isfinite(v2) and lo < v2 < hi
+            ok3 = np.isfinite(v3) and lo < v3 < hi
+            if ok0 and ok1 and ok2 and ok3:
+                med = median4(v0, v1, v2, v3)
+            else:
+                m = 0
+                for v, ok in ((v0, ok0), (v1, ok1), (v2, ok2), (v3, ok3)):
+                    if ok:
+                        vals[m] = v
+                        m += 1
+                med = median_sorted(vals, buf, m)
+            f0 = _fault_state(v0, med, qp, f0)
+            n0 = f0[7] > noisy_mm and f0[7] > noisy_ratio * _mid3(f1[7], f2[7], f3[7])
+            c0 = _fault_code(f0, qp, n0)
+            f1 = _fault_state(v1, med, qp, f1)
+            n1 = f1[7] > noisy_mm and f1[7] > noisy_ratio * _mid3(f0[7], f2[7], f3[7])
+            c1 = _fault_code(f1, qp, n1)
+            f2 = _fault_state(v2, med, qp, f2)
+            n2 = f2[7] > noisy_mm and f2[7] > noisy_ratio * _mid3(f0[7], f1[7], f3[7])
+            c2 = _fault_code(f2, qp, n2)
+            f3 = _fault_state(v3, med, qp, f3)
+            n3 = f3[7] > noisy_mm and f3[7] > noisy_ratio * _mid3(f0[7], f1[7], f2[7])
+            c3 = _fault_code(f3, qp, n3)
+            # 3. crossings
+            tk = t[k]
+            if c0 == 0 and c1 == 0 and c2 == 0 and c3 == 0 and np.isfinite(y0 + y1 + y2 + y3):
+                ref = median4(y0, y1, y2, y3)
+                mask = 0
+            else:
+                s[0], s[1], s[2], s[3] = y0, y1, y2, y3
+                code[0], code[1], code[2], code[3] = c0, c1, c2, c3
+                ref, mask = _healthy_ref(s, code, vals, buf, 4)
+            p0, e0 = _crossing_state(c0, y0, ref, tk, cp, p0)
+            if e0:
+                _emit_crossing(ev, ne, 0, p0, mask, tk, dt)
+                ne += 1
+            p1, e1 = _crossing_state(c1, y1, ref, tk, cp, p1)
+            if e1:
+                _emit_crossing(ev, ne, 1, p1, mask, tk, dt)
+                ne += 1
+            p2, e2 = _crossing_state(c2, y2, ref, tk, cp, p2)
+            if e2:
+                _emit_crossing(ev, ne, 2, p2, mask, tk, dt)
+                ne += 1
+            p3, e3 = _crossing_state(c3, y3, ref, tk, cp, p3)
+            if e3:
+                _emit_crossing(ev, ne, 3, p3, mask, tk, dt)
+                ne += 1
+            # height steps, pairs in CrossingDetector's order
+            b0, b1, b2, b3 = p0[0] != 0.0, p1[0] != 0.0, p2[0] != 0.0, p3[0] != 0.0
+            bad0, bad1, bad2, bad3 = c0 != 0, c1 != 0, c2 != 0, c3 != 0
+            q01, e = _pair_state(bad0 or bad1, b0, b1, y0 - y1, 0.0, 1.0, a_step, q01)
+            if e:
+                _emit_step(sv, ns, 0, 1, q01, tk)
+                ns += 1
+            q02, e = _pair_state(bad0 or bad2, b0, b2, y0 - y2, 0.0, 2.0, a_step, q02)
+            if e:
+                _emit_step(sv, ns, 0, 2, q02, tk)
+                ns += 1
+            q03, e = _pair_state(bad0 or bad3, b0, b3, y0 - y3, 0.0, 3.0, a_step, q03)
+            if e:
+                _emit_step(sv, ns, 0, 3, q03, tk)
+                ns += 1
+            q12, e = _pair_state(bad1 or bad2, b1, b2, y1 - y2, 1.0, 2.0, a_step, q12)
+            if e:
+                _emit_step(sv, ns, 1, 2, q12, tk)
+                ns += 1
+            q13, e = _pair_state(bad1 or bad3, b1, b3, y1 - y3, 1.0, 3.0, a_step, q13)
+            if e:
+                _emit_step(sv, ns, 1, 3, q13, tk)
+                ns += 1
+            q23, e = _pair_state(bad2 or bad3, b2, b3, y2 - y3, 2.0, 3.0, a_step, q23)
+            if e:
+                _emit_step(sv, ns, 2, 3, q23, tk)
+                ns += 1
+    last[0], last[1], last[2], last[3] = h0, h1, h2, h3
+    zi[0, 0], zi[0, 1], zi[1, 0], zi[1, 1] = z00, z01, z10, z11
+    zi[2, 0], zi[2, 1], zi[3, 0], zi[3, 1] = z20, z21, z30, z31
+    for j, f in enumerate((f0, f1, f2, f3)):
+        _put11(qst, j, f)
+    for j, p in enumerate((p0, p1, p2, p3)):
+        _put11(pst, j, p)
+    for j, q in enumerate((q01, q02, q03, q12, q13, q23)):
+        _put7(pair_st, j, q)
+    if n > 0:
+        prev_s[0], prev_s[1], prev_s[2], prev_s[3] = y0, y1, y2, y3
         started[0] = True
     return ev[:ne], sv[:ns]
 
