@@ -23,8 +23,8 @@ from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.dsp.shortstator_filters import ProbeFilter
 from maglev_spd.errors import InputError
 from maglev_spd.shortstator.faults import ProbeFaultMonitor
-from maglev_spd.shortstator.joints import CrossingDetector
-from maglev_spd.shortstator.kernel import run_fused
+from maglev_spd.shortstator.joints import CrossingDetector, events_to_outputs
+from maglev_spd.shortstator.kernel import FUSED, run_kernel
 from maglev_spd.shortstator.position import PanelPositioner
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
 from maglev_spd.shortstator.speed import PairSpeedEstimator
@@ -174,6 +174,8 @@ class GapPointPipeline(Stage):
 
     def _reset(self) -> None:
         self._state = {}
+        # the outputs of a block without events (most blocks of a live stream), once seen
+        self._no_events: Outputs | None = None
 
     def _finish(self, ev: Outputs) -> Outputs:
         pos = dict(self._position.process(ev["t"], ev["speed_mps"]))
@@ -197,15 +199,22 @@ class GapPointPipeline(Stage):
                 if np.shape(g) != t.shape:
                     raise InputError(f"probe {j + 1}: shape {np.shape(g)} differs from t {t.shape}")
                 x[j] = g
-            cr = run_fused(self._filter, self._faults, self._crossings, t, x)
+            rows, steps = run_kernel(FUSED, self._filter, self._faults, self._crossings, t, x)
+            if not len(rows) and not len(steps) and self._no_events is not None:
+                # no crossing and no height step: the speed and position stages would take
+                # nothing and change nothing (in 20 ms blocks they cost most of a block)
+                return dict(self._no_events)
+            cr = events_to_outputs(rows, steps)
         else:
             f = self._filter.process(*gaps)
             codes = self._faults.process(*gaps)
             cr = self._crossings.process(
                 t, *[f[f"s{j + 1}"] for j in range(n)], *[codes[f"fault{j + 1}"] for j in range(n)]
             )
-        ev = self._speed.process(*cr.values())
-        return self._finish(ev)
+        out = self._finish(self._speed.process(*cr.values()))
+        if not len(out["t"]):
+            self._no_events = dict(out)
+        return out
 
     def flush(self) -> Outputs:
         """Close the last open joint passage (end of the recording)."""
