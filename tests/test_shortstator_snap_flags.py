@@ -137,3 +137,39 @@ def test_a_rail_feature_at_constant_speed_is_not_a_slowed_down_panel():
     out = SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=v0).process(t, v)
     assert len(t) >= 7
     assert np.abs(out["position_m"] - x).max() < 0.1
+
+
+def _feature_while_braking():
+    """Braking at 0.7 m/s² from 6.95 m/s past the joint at 36 m; a rail feature 10.4 m
+    after it (a harder braking makes that the 9 m panel), the joint at 48 m 1.6 m later."""
+    v0 = 6.95
+    t, v, k = profile_crossings([(36.0 / v0, 0.0), (5.0, -0.7), (30.0, 0.0)], 0.0, v0, set())
+    x = np.asarray(JOINTS_M)[k]
+    tau = (v0 - np.sqrt(v0**2 - 4 * 0.35 * 10.4)) / 0.7  # 10.4 m at -0.7 m/s²
+    i = int(np.searchsorted(x, 46.4))
+    return np.insert(t, i, 36.0 / v0 + tau), np.insert(v, i, v0 - 0.7 * tau), np.insert(x, i, 46.4)
+
+
+@pytest.mark.parametrize("relook", [True, False])
+def test_a_feature_taken_for_a_joint_is_re_read_when_the_joint_follows(relook):
+    # the full suite's stop-and-go/missed-spurious/10-40/seed1, point 13: the feature was
+    # snapped as the 9 m panel, the joint 1.6 m after it taken for a feature, and every
+    # later position was 3 m off, unflagged. Two joints 1.6 m apart cannot both be: the
+    # event after the feature decides the feature again as one (relook_previous)
+    t, v, x = _feature_while_braking()
+    snap = SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=6.95)
+    snap.relook_previous = relook
+    out = snap.process(t, v)
+    err = out["position_m"] - x
+    i = int(np.searchsorted(x, 46.4))
+    assert abs(err[i] + 1.4) < 0.05  # the feature itself: causally, nothing tells yet
+    off = np.abs(err[i + 1 :]) > 1.0
+    unflagged = out["position_status"][i + 1 :] == "ok"
+    if not relook:  # without it, what the suite saw: 3 m off, and said to be ok
+        assert np.all(np.abs(err[i + 2 :] + 3.0) < 0.05)
+        assert np.any(off & unflagged)
+        return
+    assert np.abs(err[i + 1 :]).max() < 0.05
+    assert "t=6.810 s re-read as a rail feature" in out["position_status"][i + 1]
+    # a harder braking explained the feature within ambiguity_margin: flagged from there
+    assert out["position_status"][i + 1].startswith("degraded: position uncertain by -3.0")

@@ -78,6 +78,10 @@ since the anchor.
   event as well (``spurious_per_m``) withholds that event's id alone, and an unmatched event
   just after it (the joint, if the match was the feature) flags its dead-reckoned position.
   A wrong id is the worst failure; a loud, withheld one is acceptable (design.md §1).
+  Without a map, ``SnapPositioner`` reads such a pair again (``relook_previous``): an event
+  that matches nothing right after one that matched is decided once more with the previous
+  event taken for a rail feature, and that reading is kept when this event then matches
+  better than the previous one had (two joints closer than any panel cannot both be).
 
 Both stages also output ``position_status`` per event: ``ok`` or ``degraded: <reason>``
 (the reason words follow the events table's ``status``, design.md §2).
@@ -158,7 +162,8 @@ _MATCHED, _P_M = 21, 22  # 1 when the event just decided / the last event was ma
 _A0 = 23  # acceleration from the left one event earlier [m/s²]
 _NREL = 24  # map: buffered events since the last interval the odometer cannot be trusted over
 _RELIABLE = 25  # 1 when the interval just integrated is one the odometer can be trusted over
-_NST = 26
+_P_SCORE = 26  # snap: score of the last event's match (NaN: not matched by a score)
+_NST = 27
 # amb (map): an open ambiguity
 _AMB_ON, _AMB_LO, _AMB_HI, _AMB_N, _AMB_T = 0, 1, 2, 3, 4
 _AMB_SP = 5  # σ [m] of the last event's match when a rail feature explained it as well; 0: no
@@ -462,6 +467,13 @@ class _DeadReckoner(Stage):
     _match_sigma = math.nan
     #: state keys a decision changes (saved before every event for the revision)
     _revisable: tuple[str, ...] = ("st",)
+    #: an event that matches nothing right after a match may mean the match was a rail
+    #: feature and this the joint (:meth:`_relook`)
+    relook_previous = False
+    #: the event being decided is taken for a rail feature whatever the candidates
+    _force_spurious = False
+    #: score of the last :meth:`_choose` that matched (NaN: none in this step)
+    _last_score = math.nan
 
     def _reset(self) -> None:
         st = np.zeros(_NST)
@@ -473,6 +485,7 @@ class _DeadReckoner(Stage):
         st[_ANCHOR] = x0 - self.offset_m
         st[_STOP] = np.nan
         st[_LAST_J] = -1
+        st[_P_SCORE] = np.nan
         self._state = {"st": st}
 
     def _check(self, t: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -548,6 +561,7 @@ class _DeadReckoner(Stage):
         st[_MATCHED] = 0.0
         self._t_now = t  # (for the subclasses' decision: set before every use)
         self._event_flag = ""
+        self._last_score = math.nan
         a_start = float(st[_A]) if st[_N] else math.nan
         v, vk, iv = self._interval(st, t, v_raw, a2)
         # the acceleration at this event for the next interval (kept over a garbled passage's
@@ -684,6 +698,7 @@ class _DeadReckoner(Stage):
                 self._maybe_spurious = (
                     -2 * math.log(self.spurious_per_m) - joint < self.ambiguity_margin
                 )
+            self._last_score = float(score[best])
             return best
         return -1
 
@@ -737,6 +752,21 @@ class _DeadReckoner(Stage):
     def _keep_over_revision(self, kept: float) -> None:
         """Put back after the revision what :meth:`_kept_over_revision` returned."""
 
+    def _relook(
+        self,
+        pre_prev: dict[str, np.ndarray],
+        prev: tuple[float, float, float, float, bool],
+        t: float,
+        v: float,
+        pos: float,
+    ) -> tuple[float, int]:
+        """This event (``t, v``) matched nothing right after one that matched (``prev``: its
+        time, speed, revision acceleration, match score; ``pre_prev``: the state before
+        it): were that a rail feature, would this be a better joint? Two joints closer than
+        any panel cannot both be; the likelier reading is kept (subclasses; this one keeps
+        the first: ``pos``, no map joint)."""
+        return pos, -1
+
     def _save(self) -> None:
         for k in self._revisable:
             self._state["pre." + k] = self._state[k].copy()
@@ -753,7 +783,9 @@ class _DeadReckoner(Stage):
         status: list[str] = []
         for k in range(len(t)):
             st = self._state["st"]
-            if st[_P_OK] == 1.0:
+            a2 = math.nan
+            has_prev, t_prev, v_prev = st[_P_OK] == 1.0, float(st[_P_T]), float(st[_P_V])
+            if has_prev:
                 a2 = self._right_accel(st, t[k], v[k])
                 if math.isfinite(a2):
                     # the previous event again, now that the acceleration after it is known
@@ -766,10 +798,24 @@ class _DeadReckoner(Stage):
                         self._restore()
                         self._step(tp, vp, math.nan)
                     self._keep_over_revision(keep)
+                    st[_P_SCORE] = self._last_score
+            # the state before the previous event (the saved one is replaced, not changed)
+            pre_prev = (
+                {key: self._state["pre." + key] for key in self._revisable}
+                if self.relook_previous and has_prev
+                else None
+            )
+            # (after a revision, the last decision is the previous event's)
+            matched = st[_MATCHED] if math.isfinite(a2) else st[_P_M]
+            prev = (t_prev, v_prev, a2, float(st[_P_SCORE]), matched == 1.0)
             self._save()
             st = self._state["st"]
             st[_P_T], st[_P_V], st[_P_OK] = t[k], v[k], 1.0
             pos[k], mj[k] = self._step(float(t[k]), float(v[k]), math.nan)
+            st[_P_SCORE] = self._last_score
+            if pre_prev is not None and st[_MATCHED] == 0.0 and prev[4] and prev[3] == prev[3]:
+                pos[k], mj[k] = self._relook(pre_prev, prev, float(t[k]), float(v[k]), pos[k])
+                st = self._state["st"]
             st[_P_M] = st[_MATCHED]
             status.append(self._status())
         return {"position_m": pos, "map_joint": mj, "position_status": np.array(status, dtype=str)}
@@ -910,6 +956,7 @@ class SnapPositioner(_DeadReckoner):
         )
 
     _revisable = ("st", "seen", "unc")
+    relook_previous = True
 
     def _reset(self) -> None:
         super()._reset()
@@ -972,7 +1019,54 @@ class SnapPositioner(_DeadReckoner):
         else:  # forget the one farthest from here (the first of equals, as np.argmax)
             seen[max(range(len(sl)), key=lambda i: abs(sl[i] - x))] = x
 
+    def _relook(
+        self,
+        pre_prev: dict[str, np.ndarray],
+        prev: tuple[float, float, float, float, bool],
+        t: float,
+        v: float,
+        pos: float,
+    ) -> tuple[float, int]:
+        """Decide the previous event again as a rail feature (dead-reckoned, the anchor
+        kept), then this one: when it now matches with a lower score than the previous
+        event's match had, that reading is kept and this event says so; within
+        ``ambiguity_margin`` of it, the position carries the other reading's shift from
+        here on (the persistent flag). A 10.4 m feature after a braking joint passed as
+        the 9 m panel (a harder braking explains it), the joint 1.6 m after it as a
+        feature, and every later position was 3 m off without a flag."""
+        t_prev, v_prev, a2_prev, score_prev, _ = prev
+        keys = [*self._revisable, *("pre." + k for k in self._revisable)]
+        first_reading = {k: self._state[k].copy() for k in keys}
+        flag, anchor_first = self._event_flag, float(self._state["st"][_ANCHOR])
+        for k, arr in pre_prev.items():
+            self._state[k][...] = arr
+        self._force_spurious = True
+        try:
+            self._step(t_prev, v_prev, a2_prev)
+        finally:
+            self._force_spurious = False
+        self._save()
+        st = self._state["st"]
+        st[_P_T], st[_P_V], st[_P_OK] = t, v, 1.0
+        pos2, _ = self._step(t, v, math.nan)
+        score = self._last_score
+        if st[_MATCHED] == 1.0 and score < score_prev:
+            st[_P_SCORE] = score
+            note = f"degraded: the joint event at t={t_prev:.3f} s re-read as a rail feature"
+            self._event_flag = f"{self._event_flag}; {note[10:]}" if self._event_flag else note
+            if score_prev - score < self.ambiguity_margin:
+                self._alternatives = np.array([anchor_first])
+                self._widen(float(st[_ANCHOR]))
+            return pos2, -1
+        for k, arr in first_reading.items():  # the first reading stands
+            self._state[k][...] = arr
+        self._event_flag = flag
+        return pos, -1
+
     def _decide(self, st: np.ndarray, direction: float, first: bool) -> tuple[float, int]:
+        if self._force_spurious and not first:
+            # (:meth:`_relook`) dead-reckoned, the anchor kept
+            return float(st[_ANCHOR] + st[_SINCE]) + self.offset_m, -1
         if first:
             # the first joint is not a whole panel from the start: integrated, anchored
             x = st[_ANCHOR] + st[_SINCE]
