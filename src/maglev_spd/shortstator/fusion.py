@@ -13,8 +13,9 @@ acceleration Kalman filter, state ``x = [position, speed, acceleration]``:
 Measurements of an event at its time ``t``: the position ``z_p = p(t − τ) ≈ p − τ·v`` (the
 event time lags the crossing by the probe filter's group delay ``τ = event_delay_s``), with
 ``R_p = σ_x² + (|v|·σ_t)²``, and the speed ``z_v = v`` with
-``z_v = v + (ℓ/|v|)·a`` with ``R_v = σ_v² + (ρ_v·|v|)² + (0.3·ℓ·a/|v|)²`` (the line fit's
-speed refers to the probes' centroid, ``ℓ`` behind probe 1 — at low speed under
+``z_v = v + ℓ·a/v`` with ``R_v = σ_v² + (ρ_v·|v|)² + (0.3·ℓ·a/v)²`` (the line fit's
+speed refers to the probes' centroid, ``ℓ`` behind probe 1, which crosses ``ℓ/|v|`` after
+probe 1 going forwards and before it going backwards: ``v`` signed — at low speed under
 acceleration a bias of several cm/s; an event whose own acceleration fit gave the speed at
 probe 1 has ``ℓ = 0``); that fit's acceleration (given at low speed, where the probes
 cross far apart in time) is a third measurement ``z_a = a``, ``R_a = σ_a,ev²`` (0.008 m/s²
@@ -396,9 +397,15 @@ def _fusion_kernel(
                 r_p += (np.sqrt(p[1, 1]) * dz) ** 2
                 r_v += (np.sqrt(p[2, 2]) * dz) ** 2
                 r_a += q * dz
-            # the line fit's speed refers to the probes' centroid: z_v = v + ℓ·a/|v| (not
-            # when the event's own acceleration fit gave the speed at probe 1)
-            lev = 0.0 if np.isfinite(ev_a[e - 1]) else lever / max(vabs, 0.5)
+            # the line fit's speed refers to the probes' centroid, ℓ behind probe 1 (the
+            # event time): it crosses ℓ/|v| after probe 1 going forward and before it going
+            # backwards, so z_v = v(t + ℓ/v) = v + ℓ·a/v, v signed (not when the event's
+            # own acceleration fit gave the speed at probe 1)
+            lev = 0.0
+            if not np.isfinite(ev_a[e - 1]):
+                lev = lever / max(vabs, 0.5)
+                if np.isfinite(zv) and zv < 0.0:
+                    lev = -lev
             r_v += (0.3 * lev * xs[2]) ** 2
             rows = np.zeros(3, dtype=np.int64)
             m = 0
