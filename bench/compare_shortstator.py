@@ -26,7 +26,7 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.shortstator import match_events
 from maglev_spd.evaluation.suite_shortstator import position_flagged, restart_windows
-from maglev_spd.shortstator.fusion import TrainFusion, flagged_events
+from maglev_spd.shortstator.fusion import TrainFusion, flagged_events, speed_levers
 from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
 
@@ -143,10 +143,13 @@ def fusion_row(
     ev: dict[str, np.ndarray] | None = None,
     flags: bool = False,
     cruise_accel_mps2: float = 0.0,
+    levers: bool = True,
 ) -> dict[str, Any]:
     """Fused track of the ``lsq`` + ``map`` events: filter and RTS smoother against truth
     (200 Hz), restart windows apart, coverage of ±2σ; with ``flags`` the events' degraded /
-    fault status is passed to the fusion; ``cruise_accel_mps2`` as ``TrainFusion``'s."""
+    fault status is passed to the fusion; ``cruise_accel_mps2`` as ``TrainFusion``'s; with
+    ``levers`` each event's speed lever from the probes it used (``speed_levers``), else
+    ``TrainFusion``'s one ``speed_lever_m``."""
     ev = ev if ev is not None else _events(sim, "lsq", "map", with_map=True)
     c = sim.recording.columns
     t0 = time.perf_counter()
@@ -165,6 +168,7 @@ def fusion_row(
         ev["speed_mps"],
         ev["accel_mps2"],
         flagged_events(ev["status"]) if flags else None,
+        speed_levers(ev["probes"], V.gap_sensor.probe_offsets_mm) if levers else None,
     )
     cost = time.perf_counter() - t0
     t1 = time.perf_counter()
@@ -250,16 +254,18 @@ def service_legs(seed: int, km: float, crawl: bool = True) -> tuple[tuple[float,
     return tuple(legs)
 
 
-def line_runs(q: bool, cruise_accel_mps2: float = 0.0) -> dict[str, Any]:
+def line_runs(q: bool, cruise_accel_mps2: float = 0.0, levers: bool = True) -> dict[str, Any]:
     """Position over a 15 km service run with stops, crawls and shunts back; and the same
     without the crawls."""
     return {
-        "service": line_run(q, crawl=True, cruise_accel_mps2=cruise_accel_mps2),
-        "service, no crawls": line_run(q, crawl=False, cruise_accel_mps2=cruise_accel_mps2),
+        "service": line_run(q, True, cruise_accel_mps2, levers),
+        "service, no crawls": line_run(q, False, cruise_accel_mps2, levers),
     }
 
 
-def line_run(q: bool, crawl: bool, cruise_accel_mps2: float = 0.0) -> dict[str, Any]:
+def line_run(
+    q: bool, crawl: bool, cruise_accel_mps2: float = 0.0, levers: bool = True
+) -> dict[str, Any]:
     """One service run (see :func:`service_legs`)."""
     km = 2.0 if q else 15.0
     legs = service_legs(51, km, crawl)
@@ -302,7 +308,7 @@ def line_run(q: bool, crawl: bool, cruise_accel_mps2: float = 0.0) -> dict[str, 
         out[label] = row
         print(json.dumps({f"{tag}/{label}": row}), flush=True)
     ev = _events(sim, "lsq", "map", with_map=True)
-    out["fusion"] = fusion_row(sim, ev, cruise_accel_mps2=cruise_accel_mps2)
+    out["fusion"] = fusion_row(sim, ev, cruise_accel_mps2=cruise_accel_mps2, levers=levers)
     print(json.dumps({f"{tag}/fusion": out["fusion"]}), flush=True)
     return out
 
@@ -323,14 +329,21 @@ def main() -> None:
         default=0.0,
         help="fusion: TrainFusion(cruise_accel_mps2=...) [m/s²] (0: off, the default)",
     )
+    ap.add_argument(
+        "--fusion-one-lever",
+        action="store_true",
+        help="fusion: TrainFusion's one speed_lever_m for every event, not each event's "
+        "from the probes it used (speed_levers)",
+    )
     args = ap.parse_args()
+    levers = not args.fusion_one_lever
     q = args.quick
     parts = set(args.only.split(","))
     results: dict[str, Any] = {}
     if "line" in parts:
-        results["line"] = line_runs(q, args.fusion_cruise_accel)
+        results["line"] = line_runs(q, args.fusion_cruise_accel, levers)
     if "fusion" in parts:
-        results["fusion"] = fusion_runs(q, args.fusion_flags, args.fusion_cruise_accel)
+        results["fusion"] = fusion_runs(q, args.fusion_flags, args.fusion_cruise_accel, levers)
     if "speed" in parts or "position" in parts:
         results.update(speed_and_position(q, parts))
     if args.json:
@@ -338,7 +351,9 @@ def main() -> None:
             json.dump(results, fh, indent=1)
 
 
-def fusion_runs(q: bool, flags: bool = False, cruise_accel_mps2: float = 0.0) -> dict[str, Any]:
+def fusion_runs(
+    q: bool, flags: bool = False, cruise_accel_mps2: float = 0.0, levers: bool = True
+) -> dict[str, Any]:
     """Train-level fusion, 10 points (both sides, every car), seeded."""
     fpts = [1, 2, 5, 6, 11, 12, 19, 20, 29, 30]
     fus: dict[str, Any] = {}
@@ -362,7 +377,7 @@ def fusion_runs(q: bool, flags: bool = False, cruise_accel_mps2: float = 0.0) ->
     ):
         kw = {**kw, "distance_m": kw["distance_m"] * scale}
         sim = _sim(points=fpts, seed=31, line_length_m=2000.0, **kw)
-        fus[name] = fusion_row(sim, flags=flags, cruise_accel_mps2=cruise_accel_mps2)
+        fus[name] = fusion_row(sim, flags=flags, cruise_accel_mps2=cruise_accel_mps2, levers=levers)
         print(json.dumps({f"fusion/{name}": fus[name]}), flush=True)
     return fus
 

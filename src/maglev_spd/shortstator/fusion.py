@@ -93,13 +93,22 @@ Tracking and Navigation*, 2001, §6.2 (white-jerk model) and §5.4 (NEES).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numba import njit
 
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["HISTORY_KEYS", "TRACK_COLUMNS", "TrainFusion", "flagged_events", "rts_smooth"]
+__all__ = [
+    "HISTORY_KEYS",
+    "TRACK_COLUMNS",
+    "TrainFusion",
+    "flagged_events",
+    "rts_smooth",
+    "speed_levers",
+]
 
 TRACK_COLUMNS = ("t", "position_m", "speed_mps", "accel_mps2", "position_std_m", "speed_std_mps")
 #: per filter step: time [s], predicted and updated mean (3) and covariance (3×3), and how
@@ -294,6 +303,7 @@ def _fusion_kernel(
     ev_v: np.ndarray,
     ev_a: np.ndarray,
     ev_flag: np.ndarray,
+    ev_lev: np.ndarray,
     par: np.ndarray,
     x: np.ndarray,
     p: np.ndarray,
@@ -325,6 +335,7 @@ def _fusion_kernel(
             zv = ev_v[e]
             za = ev_a[e]
             flagged = ev_flag[e] != 0.0
+            lever_e = ev_lev[e] if np.isfinite(ev_lev[e]) else lever
             pt = ev_pt[e]
             e += 1
             if not np.isfinite(tm) or (not np.isfinite(zp) and not np.isfinite(zv)):
@@ -403,7 +414,7 @@ def _fusion_kernel(
             # own acceleration fit gave the speed at probe 1)
             lev = 0.0
             if not np.isfinite(ev_a[e - 1]):
-                lev = lever / max(vabs, 0.5)
+                lev = lever_e / max(vabs, 0.5)
                 if np.isfinite(zv) and zv < 0.0:
                     lev = -lev
             r_v += (0.3 * lev * xs[2]) ** 2
@@ -675,8 +686,15 @@ class TrainFusion(Stage):
     sigma_speed_mps, sigma_speed_rel
         Speed noise of a joint event: ``√(σ_v² + (ρ_v·|v|)²)`` [m/s], [-].
     speed_lever_m
-        Distance behind probe 1 the least-squares line-fit speed refers to [m]: 0.089 m
-        measured (the probes' centroid is 0.12 m behind probe 1; the fit is in time).
+        Distance behind probe 1 the least-squares line-fit speed refers to [m], for the
+        events without their own (``ev_speed_lever_m``): the centroid of the probes the
+        speed was fitted on. Regressing the events' speed error on ``a/v`` against the
+        simulator's truth (the 10-point and service runs of ``bench/compare_shortstator.py``)
+        gives 0.118 m for fits on all four probes (4433 events; their centroid is at
+        0.12 m), 0.049 m for probes 1–2 (3 events; 0.04 m), 0.20 m for 3–4 (2; 0.20 m).
+        The default 0.089 m (an earlier measurement) is kept for callers that pass no
+        per-event levers: 0.12 m for every event misreads the few pair-fit events near a
+        stop (service run smoother position p99 0.063 → 0.075 m).
     event_delay_s
         How much the event times lag the crossings [s]: the probe filter's group delay
         (2nd-order Butterworth at 1 kHz: √2/(2π·1 kHz) = 0.225 ms; 0.22 ms measured).
@@ -736,7 +754,9 @@ class TrainFusion(Stage):
     ``ev_speed_mps`` [m/s] (NaN allowed) and optionally ``ev_accel_mps2`` (the events'
     ``accel_mps2``: where finite the speed is at probe 1, not at the centroid) and
     ``ev_flagged`` (bool, :func:`flagged_events` of the events' ``status``; default none
-    flagged, the behaviour before the flag existed). Outputs the
+    flagged, the behaviour before the flag existed) and ``ev_speed_lever_m`` (each
+    event's speed lever [m], :func:`speed_levers` of the events' ``probes``; NaN or
+    absent: ``speed_lever_m``). Outputs the
     track :data:`TRACK_COLUMNS` on the grid (NaN before the first event) and, per event,
     ``used`` (1 accepted, 2 rejected by the gate, 3 point gated out, 0 not usable).
     Latency 0 samples.
@@ -874,16 +894,27 @@ class TrainFusion(Stage):
         ev_speed_mps: np.ndarray,
         ev_accel_mps2: np.ndarray | None = None,
         ev_flagged: np.ndarray | None = None,
+        ev_speed_lever_m: np.ndarray | None = None,
     ) -> Outputs:
         """Fuse one block's events; track samples up to the block's last sample time."""
         t = np.asarray(t, dtype=np.float64)
         if ev_accel_mps2 is None:
             ev_accel_mps2 = np.full(len(ev_t), np.nan)
+        if ev_speed_lever_m is None:
+            ev_speed_lever_m = np.full(len(ev_t), np.nan)
         if ev_flagged is None:
             ev_flagged = np.zeros(len(ev_t), dtype=bool)
         evs = [
             np.asarray(a, dtype=np.float64)
-            for a in (ev_t, ev_t_emit, ev_position_m, ev_speed_mps, ev_accel_mps2, ev_flagged)
+            for a in (
+                ev_t,
+                ev_t_emit,
+                ev_position_m,
+                ev_speed_mps,
+                ev_accel_mps2,
+                ev_flagged,
+                ev_speed_lever_m,
+            )
         ]
         pt = np.asarray(ev_point, dtype=np.int64)
         if any(len(a) != len(pt) for a in evs):
@@ -916,6 +947,7 @@ class TrainFusion(Stage):
             evs[3][order],
             evs[4][order],
             evs[5][order],
+            evs[6][order],
             self._par,
             st["x"],
             st["p"],
@@ -962,6 +994,32 @@ class TrainFusion(Stage):
             stand_release_s=self.stand_release_s,
             departure_accel_std_mps2=self.departure_accel_std_mps2,
         )
+
+
+def speed_levers(probes: np.ndarray, probe_offsets_mm: Sequence[float]) -> np.ndarray:
+    """The speed lever ``ℓ`` [m] of each joint event: how far behind probe 1 the centroid
+    of the probes its speed was fitted on lies (the events' ``probes``, e.g. ``"1-2-3-4"``
+    or ``"3-4"``) — the ``ev_speed_lever_m`` input of :meth:`TrainFusion.process`; NaN
+    where ``probes`` names none (the constructor's ``speed_lever_m`` is used there).
+
+    Examples
+    --------
+    >>> speed_levers(np.array(["1-2-3-4", "1-2", "3-4", ""]), [0.0, 80.0, 160.0, 240.0])
+    array([0.12, 0.04, 0.2 ,  nan])
+    """
+    off = np.asarray(probe_offsets_mm, dtype=np.float64) / 1000.0
+    out = np.full(len(probes), np.nan)
+    cache: dict[str, float] = {}
+    for i, word in enumerate(np.asarray(probes).astype(str)):
+        if word not in cache:
+            try:
+                used = [int(j) for j in word.split("-") if j.strip()]
+            except ValueError:
+                used = []
+            ok = bool(used) and all(1 <= j <= len(off) for j in used)
+            cache[word] = float(np.mean(off[np.array(used) - 1]) - off[0]) if ok else np.nan
+        out[i] = cache[word]
+    return out
 
 
 def flagged_events(status: np.ndarray) -> np.ndarray:
