@@ -351,32 +351,42 @@ def main() -> None:
             json.dump(results, fh, indent=1)
 
 
+#: the 10 levitation points of the fusion runs (both sides, every car)
+FUSION_POINTS = [1, 2, 5, 6, 11, 12, 19, 20, 29, 30]
+#: the fusion runs: name, scenario keywords
+FUSION_RUNS: tuple[tuple[str, dict[str, Any]], ...] = (
+    ("constant 100", {"speed_kmh": 100.0, "distance_m": 1000.0}),
+    (
+        "constant 100, point 5 dead 1-2-3",
+        {
+            "speed_kmh": 100.0,
+            "distance_m": 1000.0,
+            "faults": tuple(ProbeFault(5, j, "dead", 0.0) for j in (1, 2, 3)),
+        },
+    ),
+    ("brake from 80", {"motion": "brake", "speed_kmh": 80.0, "distance_m": 300.0}),
+    ("accelerate to 60", {"motion": "accelerate", "speed_kmh": 60.0, "distance_m": 400.0}),
+    ("stop-and-go 60", {"motion": "stop-and-go", "speed_kmh": 60.0, "distance_m": 1000.0}),
+    ("stop-and-go 20", {"motion": "stop-and-go", "speed_kmh": 20.0, "distance_m": 200.0}),
+    ("stop-and-go 8", {"motion": "stop-and-go", "speed_kmh": 8.0, "distance_m": 60.0}),
+    ("shuttle 30", {"motion": "shuttle", "speed_kmh": 30.0, "distance_m": 300.0}),
+)
+
+
+def fusion_sim(name: str, q: bool = False) -> Any:
+    """The seeded recording of the fusion run ``name`` (:data:`FUSION_RUNS`)."""
+    kw = dict(FUSION_RUNS)[name]
+    kw = {**kw, "distance_m": kw["distance_m"] * (0.3 if q else 1.0)}
+    return _sim(points=FUSION_POINTS, seed=31, line_length_m=2000.0, **kw)
+
+
 def fusion_runs(
     q: bool, flags: bool = False, cruise_accel_mps2: float = 0.0, levers: bool = True
 ) -> dict[str, Any]:
     """Train-level fusion, 10 points (both sides, every car), seeded."""
-    fpts = [1, 2, 5, 6, 11, 12, 19, 20, 29, 30]
     fus: dict[str, Any] = {}
-    scale = 0.3 if q else 1.0
-    for name, kw in (
-        ("constant 100", {"speed_kmh": 100.0, "distance_m": 1000.0}),
-        (
-            "constant 100, point 5 dead 1-2-3",
-            {
-                "speed_kmh": 100.0,
-                "distance_m": 1000.0,
-                "faults": tuple(ProbeFault(5, j, "dead", 0.0) for j in (1, 2, 3)),
-            },
-        ),
-        ("brake from 80", {"motion": "brake", "speed_kmh": 80.0, "distance_m": 300.0}),
-        ("accelerate to 60", {"motion": "accelerate", "speed_kmh": 60.0, "distance_m": 400.0}),
-        ("stop-and-go 60", {"motion": "stop-and-go", "speed_kmh": 60.0, "distance_m": 1000.0}),
-        ("stop-and-go 20", {"motion": "stop-and-go", "speed_kmh": 20.0, "distance_m": 200.0}),
-        ("stop-and-go 8", {"motion": "stop-and-go", "speed_kmh": 8.0, "distance_m": 60.0}),
-        ("shuttle 30", {"motion": "shuttle", "speed_kmh": 30.0, "distance_m": 300.0}),
-    ):
-        kw = {**kw, "distance_m": kw["distance_m"] * scale}
-        sim = _sim(points=fpts, seed=31, line_length_m=2000.0, **kw)
+    for name, _ in FUSION_RUNS:
+        sim = fusion_sim(name, q)
         fus[name] = fusion_row(sim, flags=flags, cruise_accel_mps2=cruise_accel_mps2, levers=levers)
         print(json.dumps({f"fusion/{name}": fus[name]}), flush=True)
     return fus
