@@ -54,7 +54,17 @@ later speed-up below that speed (a restart, or after a slow-down) only until it 
 it, then at constant speed, and adds ``d dᵀ`` to its covariance (``d`` the difference from
 the constant-acceleration mean) so that an acceleration carrying on beyond stays within
 σ. Output only, like the stand release: the filter, its gating and the smoother are
-unchanged (the smoother's extrapolation after its last step does not cap).
+unchanged (the smoother's extrapolation after its last step does not cap). It is off by
+default because it is a prior on the target speed, and without one nothing causal tells
+the end of a speed-up between two events: a crawl's restart (stop-and-go 8 km/h, update
+at 1.57 m/s and 0.81 m/s², 1.6 s to the next) and a long acceleration from rest
+(accelerate to 60, 1.27 m/s and 0.80 m/s², 1.4 s) look alike and end differently. The
+filter's own state extrapolated with the true future acceleration gives 0.0039 m p99 at
+8 km/h (0.088 m as filtered), and every acceleration decay towards 0 between events
+(Singer's mean ``a·e^{−s/τ}``; with no measurement in the gap also a CV/CA IMM's mean)
+that brings the crawl under 0.05 m (τ 2–4 s) makes accelerate to 60 0.074–0.14 m (0.0032);
+``bench/fusion_oracle.py`` and docs/shortstator.md ("Why stop-and-go at 8 km/h misses
+0.05 m").
 
 Events are taken in order of *emission* (``t_emit``, when the pipeline produced them) and
 applied at their own time ``t`` (predicting forward) — or, when an event is older than the
@@ -728,8 +738,8 @@ class TrainFusion(Stage):
         σ still covers an acceleration that carries on. 0 (the default) turns this off: it
         is a prior that a train speeds up again to the speed it last cruised at, which
         the simulator's stop-and-go runs obey by construction (8 km/h: position p99 0.088
-        → 0.010 m) and a service run with legs at other speeds does not (15 km, with
-        crawls: 0.127 → 0.172 m, speed between joints p99 1.62 → 2.04 km/h; without:
+        → 0.0099 m) and a service run with legs at other speeds does not (15 km, with
+        crawls: 0.107 → 0.137 m, speed between joints p99 1.56 → 2.01 km/h; without:
         0.060 m either way). Set it (0.1 m/s²) for a line whose trains do.
     flagged_position_std_m, flagged_check_std_m
         An event the per-point stages flagged (``ev_flagged``: status ``degraded`` or
