@@ -813,7 +813,7 @@ class _DeadReckoner(Stage):
             st[_P_T], st[_P_V], st[_P_OK] = t[k], v[k], 1.0
             pos[k], mj[k] = self._step(float(t[k]), float(v[k]), math.nan)
             st[_P_SCORE] = self._last_score
-            if pre_prev is not None and st[_MATCHED] == 0.0 and prev[4] and prev[3] == prev[3]:
+            if pre_prev is not None and st[_MATCHED] == 0.0 and prev[4] and math.isfinite(prev[3]):
                 pos[k], mj[k] = self._relook(pre_prev, prev, float(t[k]), float(v[k]), pos[k])
                 st = self._state["st"]
             st[_P_M] = st[_MATCHED]
