@@ -127,10 +127,20 @@ def test_a_rail_feature_in_a_wide_gate_after_a_stop_is_not_named():
     assert np.all(out["map_joint"][named] == truth[named])  # no wrong id
     assert out["map_joint"][k] == -1
     assert str(out["position_status"][k]).startswith("degraded: joint 4 or a rail feature")
-    # joint 4 itself, just after: no id, and its dead-reckoned position is flagged
+    # joint 4 itself, just after: the feature re-read as one (relook_previous), joint 4's
+    # position, its id withheld (the first reading scored within ambiguity_margin)
     assert out["map_joint"][k + 1] == -1
-    assert "a rail feature may have made" in str(out["position_status"][k + 1])
+    assert str(out["position_status"][k + 1]).endswith(
+        "re-read as a rail feature; joint id withheld"
+    )
+    assert abs(out["position_m"][k + 1] - JOINTS_M[4]) < 0.05
     assert np.all(out["position_status"][k + 2 :] == "ok")
+    # without the re-reading: dead-reckoned and flagged as possibly off
+    first = MapMatcher(**kw)
+    first.relook_previous = False
+    once = first.process(t, v)
+    assert once["map_joint"][k + 1] == -1
+    assert "a rail feature may have made" in str(once["position_status"][k + 1])
     # and the check can fail: without the rail-feature alternative the feature is joint 4
     plain = MapMatcher(**kw, spurious_per_m=0.0).process(t, v)
     assert plain["map_joint"][k] == 4 and truth[k] == -1

@@ -78,10 +78,12 @@ since the anchor.
   event as well (``spurious_per_m``) withholds that event's id alone, and an unmatched event
   just after it (the joint, if the match was the feature) flags its dead-reckoned position.
   A wrong id is the worst failure; a loud, withheld one is acceptable (design.md §1).
-  Without a map, ``SnapPositioner`` reads such a pair again (``relook_previous``): an event
-  that matches nothing right after one that matched is decided once more with the previous
-  event taken for a rail feature, and that reading is kept when this event then matches
-  better than the previous one had (two joints closer than any panel cannot both be).
+  Both stages read such a pair again (``relook_previous``): an event that matches nothing
+  right after one that matched is decided once more with the previous event taken for a
+  rail feature, and that reading is kept when this event then matches better than the
+  previous one had (two joints closer than any panel cannot both be); within
+  ``ambiguity_margin`` of the first reading the map matcher withholds the id and the snap
+  positioner carries the shift in its uncertainty (flagged).
 
 Both stages also output ``position_status`` per event: ``ok`` or ``degraded: <reason>``
 (the reason words follow the events table's ``status``, design.md §2).
@@ -633,7 +635,7 @@ class _DeadReckoner(Stage):
         The best is accepted within ``max(3σ, gate_floor)``, or when slowing down explains
         it and it skips no joint.
         """
-        if len(cand) == 0:
+        if len(cand) == 0 or self._force_spurious:  # (:meth:`_relook`: taken for a feature)
             return -1
         # plain floats over a handful of candidates (numpy costs ~1 µs per operation on
         # arrays this small), in the order of operations of the array expressions: the
@@ -759,13 +761,50 @@ class _DeadReckoner(Stage):
         t: float,
         v: float,
         pos: float,
+        mj: int,
     ) -> tuple[float, int]:
-        """This event (``t, v``) matched nothing right after one that matched (``prev``: its
-        time, speed, revision acceleration, match score; ``pre_prev``: the state before
-        it): were that a rail feature, would this be a better joint? Two joints closer than
-        any panel cannot both be; the likelier reading is kept (subclasses; this one keeps
-        the first: ``pos``, no map joint)."""
-        return pos, -1
+        """This event (``t, v``; decided: ``pos, mj``) matched nothing right after one that
+        matched (``prev``: its time, speed, revision acceleration, match score;
+        ``pre_prev``: the state before it). Two joints closer than any panel cannot both be:
+        decide the previous event again as a rail feature (dead-reckoned, the anchor kept),
+        then this one; when this one now matches with a lower score than the previous
+        event's match had, that reading is kept and this event says so (within
+        ``ambiguity_margin`` of the other reading: :meth:`_close_call`); else the first
+        reading stands. Returns this event's position and map joint."""
+        t_prev, v_prev, a2_prev, score_prev, _ = prev
+        keys = [*self._revisable, *("pre." + k for k in self._revisable)]
+        first_reading = {k: self._state[k].copy() for k in keys}
+        flag, anchor_first = self._event_flag, float(self._state["st"][_ANCHOR])
+        for k, arr in pre_prev.items():
+            self._state[k][...] = arr
+        self._force_spurious = True
+        try:
+            self._step(t_prev, v_prev, a2_prev)
+        finally:
+            self._force_spurious = False
+        self._save()
+        st = self._state["st"]
+        st[_P_T], st[_P_V], st[_P_OK] = t, v, 1.0
+        pos2, mj2 = self._step(t, v, math.nan)
+        score = self._last_score
+        if st[_MATCHED] == 1.0 and score < score_prev:
+            st[_P_SCORE] = score
+            note = f"the joint event at t={t_prev:.3f} s re-read as a rail feature"
+            if score_prev - score < self.ambiguity_margin:
+                mj2, more = self._close_call(anchor_first, float(st[_ANCHOR]), mj2)
+                note += more
+            own = self._event_flag.removeprefix("degraded: ")
+            self._event_flag = f"degraded: {own}; {note}" if own else f"degraded: {note}"
+            return pos2, mj2
+        for k, arr in first_reading.items():  # the first reading stands
+            self._state[k][...] = arr
+        self._event_flag = flag
+        return pos, mj
+
+    def _close_call(self, anchor_first: float, anchor_now: float, mj: int) -> tuple[int, str]:
+        """The re-reading (:meth:`_relook`) beat the first one by less than
+        ``ambiguity_margin``: what this event's map joint becomes and what its status adds."""
+        return mj, ""
 
     def _save(self) -> None:
         for k in self._revisable:
@@ -814,7 +853,9 @@ class _DeadReckoner(Stage):
             pos[k], mj[k] = self._step(float(t[k]), float(v[k]), math.nan)
             st[_P_SCORE] = self._last_score
             if pre_prev is not None and st[_MATCHED] == 0.0 and prev[4] and math.isfinite(prev[3]):
-                pos[k], mj[k] = self._relook(pre_prev, prev, float(t[k]), float(v[k]), pos[k])
+                pos[k], mj[k] = self._relook(
+                    pre_prev, prev, float(t[k]), float(v[k]), pos[k], int(mj[k])
+                )
                 st = self._state["st"]
             st[_P_M] = st[_MATCHED]
             status.append(self._status())
@@ -1019,54 +1060,16 @@ class SnapPositioner(_DeadReckoner):
         else:  # forget the one farthest from here (the first of equals, as np.argmax)
             seen[max(range(len(sl)), key=lambda i: abs(sl[i] - x))] = x
 
-    def _relook(
-        self,
-        pre_prev: dict[str, np.ndarray],
-        prev: tuple[float, float, float, float, bool],
-        t: float,
-        v: float,
-        pos: float,
-    ) -> tuple[float, int]:
-        """Decide the previous event again as a rail feature (dead-reckoned, the anchor
-        kept), then this one: when it now matches with a lower score than the previous
-        event's match had, that reading is kept and this event says so; within
-        ``ambiguity_margin`` of it, the position carries the other reading's shift from
-        here on (the persistent flag). A 10.4 m feature after a braking joint passed as
-        the 9 m panel (a harder braking explains it), the joint 1.6 m after it as a
-        feature, and every later position was 3 m off without a flag."""
-        t_prev, v_prev, a2_prev, score_prev, _ = prev
-        keys = [*self._revisable, *("pre." + k for k in self._revisable)]
-        first_reading = {k: self._state[k].copy() for k in keys}
-        flag, anchor_first = self._event_flag, float(self._state["st"][_ANCHOR])
-        for k, arr in pre_prev.items():
-            self._state[k][...] = arr
-        self._force_spurious = True
-        try:
-            self._step(t_prev, v_prev, a2_prev)
-        finally:
-            self._force_spurious = False
-        self._save()
-        st = self._state["st"]
-        st[_P_T], st[_P_V], st[_P_OK] = t, v, 1.0
-        pos2, _ = self._step(t, v, math.nan)
-        score = self._last_score
-        if st[_MATCHED] == 1.0 and score < score_prev:
-            st[_P_SCORE] = score
-            note = f"degraded: the joint event at t={t_prev:.3f} s re-read as a rail feature"
-            self._event_flag = f"{self._event_flag}; {note[10:]}" if self._event_flag else note
-            if score_prev - score < self.ambiguity_margin:
-                self._alternatives = np.array([anchor_first])
-                self._widen(float(st[_ANCHOR]))
-            return pos2, -1
-        for k, arr in first_reading.items():  # the first reading stands
-            self._state[k][...] = arr
-        self._event_flag = flag
-        return pos, -1
+    def _close_call(self, anchor_first: float, anchor_now: float, mj: int) -> tuple[int, str]:
+        """The position carries the first reading's shift from here on (the persistent
+        flag). The case: a 10.4 m feature after a braking joint passed as the 9 m panel (a
+        harder braking explains it), the joint 1.6 m after it as a feature, and every later
+        position was 3 m off without a flag."""
+        self._alternatives = np.array([anchor_first])
+        self._widen(anchor_now)
+        return mj, ""
 
     def _decide(self, st: np.ndarray, direction: float, first: bool) -> tuple[float, int]:
-        if self._force_spurious and not first:
-            # (:meth:`_relook`) dead-reckoned, the anchor kept
-            return float(st[_ANCHOR] + st[_SINCE]) + self.offset_m, -1
         if first:
             # the first joint is not a whole panel from the start: integrated, anchored
             x = st[_ANCHOR] + st[_SINCE]
@@ -1237,6 +1240,11 @@ class MapMatcher(_DeadReckoner):
         )
 
     _revisable = ("st", "buf", "n_buf", "amb")
+    relook_previous = True
+
+    def _close_call(self, anchor_first: float, anchor_now: float, mj: int) -> tuple[int, str]:
+        """This event's joint id is withheld (the first reading named another)."""
+        return -1, "; joint id withheld"
 
     def _reset(self) -> None:
         super()._reset()
