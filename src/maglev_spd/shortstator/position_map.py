@@ -931,6 +931,10 @@ class SnapPositioner(_DeadReckoner):
         decision) until :meth:`reset` (a new known start). ``0``: nothing is flagged.
         The decisions, and so the positions, are the same for every value.
 
+    An event that matches nothing right after one that matched is read again with that
+    one taken for a rail feature (module docstring); set the attribute
+    ``relook_previous = False`` on an instance for the decisions without it.
+
     Examples
     --------
     >>> SnapPositioner(panel_lengths_m=(12.0, 9.0)).candidates_m.tolist()
@@ -1161,6 +1165,11 @@ class MapMatcher(_DeadReckoner):
     resolve_margin
         An open ambiguity is resolved by the alignment (among the ambiguous ones) that
         explains this many events more than every other since it arose [-].
+
+    An event that matches nothing right after one that matched is read again with that
+    one taken for a rail feature (module docstring; within ``ambiguity_margin`` of the
+    first reading its id is withheld); ``relook_previous = False`` on an instance turns
+    this off.
 
     Examples
     --------
