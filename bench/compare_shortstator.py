@@ -26,7 +26,7 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.shortstator import match_events
 from maglev_spd.evaluation.suite_shortstator import position_flagged, restart_windows
-from maglev_spd.shortstator.fusion import TrainFusion, flagged_events, speed_levers
+from maglev_spd.shortstator.fusion import TrainFusion, event_inputs
 from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
 
@@ -160,15 +160,7 @@ def fusion_row(
         cruise_accel_mps2=cruise_accel_mps2,
     )
     tr = f.process(
-        c["t"],
-        ev["t"],
-        ev["t_emit"],
-        ev["point"],
-        ev["position_m"],
-        ev["speed_mps"],
-        ev["accel_mps2"],
-        flagged_events(ev["status"]) if flags else None,
-        speed_levers(ev["probes"], V.gap_sensor.probe_offsets_mm) if levers else None,
+        c["t"], *event_inputs(ev, V.gap_sensor.probe_offsets_mm, flags=flags, levers=levers)
     )
     cost = time.perf_counter() - t0
     t1 = time.perf_counter()

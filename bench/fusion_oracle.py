@@ -31,7 +31,7 @@ import numpy as np
 
 from compare_shortstator import FUSION_RUNS, V, _events, _pct, fusion_sim
 from maglev_spd.evaluation.suite_shortstator import restart_windows
-from maglev_spd.shortstator.fusion import TrainFusion, speed_levers
+from maglev_spd.shortstator.fusion import TrainFusion, event_inputs
 
 
 def oracle_row(sim: Any, n_gaps: int = 0) -> dict[str, Any]:
@@ -42,16 +42,7 @@ def oracle_row(sim: Any, n_gaps: int = 0) -> dict[str, Any]:
     xt_all = np.asarray(c["truth_position_m"])
     vt_all = np.asarray(c["truth_speed_mps"])
     f = TrainFusion(output_rate_hz=200.0, n_points=len(V.levitation_points))
-    ins = [
-        ev["t"],
-        ev["t_emit"],
-        ev["point"],
-        ev["position_m"],
-        ev["speed_mps"],
-        ev["accel_mps2"],
-        None,
-        speed_levers(ev["probes"], V.gap_sensor.probe_offsets_mm),
-    ]
+    ins = event_inputs(ev, V.gap_sensor.probe_offsets_mm)
     whole = f.process(t, *ins)
     f.reset()
     # one block per output sample: it ends at the sample (t·200 an integer)

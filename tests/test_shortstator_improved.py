@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.shortstator import match_events
-from maglev_spd.shortstator.fusion import TrainFusion, flagged_events, speed_levers
+from maglev_spd.shortstator.fusion import TrainFusion, event_inputs
 from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
 from maglev_spd.shortstator.simulate import (
@@ -178,13 +178,9 @@ def fused_run():
 def test_contract_fusion_chunked_equals_whole(fused_run, cuts):
     sim, ev = fused_run
     t = sim.recording.columns["t"]
-    ins = [ev["t"], ev["t_emit"], ev["point"], ev["position_m"], ev["speed_mps"]]
     # with the optional per-event inputs: acceleration, flags and speed levers
-    ins += [
-        ev["accel_mps2"],
-        flagged_events(ev["status"]),
-        speed_levers(ev["probes"], V.gap_sensor.probe_offsets_mm),
-    ]
+    ins = event_inputs(ev, V.gap_sensor.probe_offsets_mm, flags=True)
+    assert all(a is not None for a in ins)
     whole = TrainFusion().process(t, *ins)
     idx = sorted(int(c * len(t)) for c in cuts)
     f = TrainFusion()

@@ -145,34 +145,15 @@ def run_fusion(
     the offline Rauch–Tung–Striebel smoothed track on the same grid; with
     ``down_weight_flagged`` the events whose ``status`` is degraded or fault are flagged
     to the fusion (:func:`~maglev_spd.shortstator.fusion.flagged_events`)."""
-    from maglev_spd.shortstator.fusion import (
-        TRACK_COLUMNS,
-        TrainFusion,
-        flagged_events,
-        speed_levers,
-    )
+    from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion, event_inputs
 
     fus = TrainFusion(
         output_rate_hz=rate_hz, n_points=len(vehicle.levitation_points), store_history=smooth
     )
-    accel = ev.get("accel_mps2")
-    flags = flagged_events(ev["status"]) if down_weight_flagged else None
     # each event's speed lever from the probes its speed was fitted on (where the events
     # table has them)
-    levers = (
-        speed_levers(ev["probes"], vehicle.gap_sensor.probe_offsets_mm) if "probes" in ev else None
-    )
-    tr = fus.process(
-        rec.t,
-        ev["t"],
-        ev["t_emit"],
-        ev["point"],
-        ev["position_m"],
-        ev["speed_mps"],
-        accel,
-        flags,
-        levers,
-    )
+    ins = event_inputs(ev, vehicle.gap_sensor.probe_offsets_mm, flags=down_weight_flagged)
+    tr = fus.process(rec.t, *ins)
     if smooth:
         tr = fus.smoothed(tr["t"])
     return {k: tr[k] for k in TRACK_COLUMNS}

@@ -510,20 +510,11 @@ def _score_fusion(
 ) -> dict[str, Any]:
     """Fused track (filter and RTS smoother) of one recording's events against the truth;
     with ``use_flags`` the events' degraded/fault status is passed to the fusion."""
-    from maglev_spd.shortstator.fusion import TrainFusion, flagged_events, speed_levers
+    from maglev_spd.shortstator.fusion import TrainFusion, event_inputs
 
     f = TrainFusion(n_points=len(vehicle.levitation_points), store_history=True)
-    tr = f.process(
-        c["t"],
-        ev["t"],
-        ev["t_emit"],
-        ev["point"],
-        ev["position_m"],
-        ev["speed_mps"],
-        ev["accel_mps2"],
-        flagged_events(ev["status"]) if use_flags else None,
-        speed_levers(ev["probes"], vehicle.gap_sensor.probe_offsets_mm),
-    )
+    ins = event_inputs(ev, vehicle.gap_sensor.probe_offsets_mm, flags=use_flags)
+    tr = f.process(c["t"], *ins)
     step = max(round(f.output_rate_hz / _FUSION_SCORE_HZ), 1)
     grid = tr["t"][::step]
     sm = f.smoothed(grid)

@@ -103,7 +103,7 @@ Tracking and Navigation*, 2001, §6.2 (white-jerk model) and §5.4 (NEES).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numba import njit
@@ -115,6 +115,7 @@ __all__ = [
     "HISTORY_KEYS",
     "TRACK_COLUMNS",
     "TrainFusion",
+    "event_inputs",
     "flagged_events",
     "rts_smooth",
     "speed_levers",
@@ -1043,3 +1044,46 @@ def flagged_events(status: np.ndarray) -> np.ndarray:
     """
     st = np.asarray(status).astype(str)
     return np.char.startswith(st, "degraded") | np.char.startswith(st, "fault")
+
+
+def event_inputs(
+    ev: Mapping[str, np.ndarray],
+    probe_offsets_mm: Sequence[float],
+    *,
+    flags: bool = False,
+    levers: bool = True,
+) -> tuple[
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray | None,
+    np.ndarray | None,
+    np.ndarray | None,
+]:
+    """The inputs of :meth:`TrainFusion.process` after ``t``, in its order, from a joint
+    events table (:func:`~maglev_spd.shortstator.pipeline.analyze_gaps`): times, emission
+    times, points, positions, speeds, accelerations (``None`` if the table has none), the
+    flags of :func:`flagged_events` (with ``flags``) and the speed levers of
+    :func:`speed_levers` (with ``levers``, where the table has ``probes``).
+
+    Examples
+    --------
+    >>> ev = {"t": np.array([1.0]), "t_emit": np.array([1.01]), "point": np.array([1]),
+    ...       "position_m": np.array([12.0]), "speed_mps": np.array([10.0]),
+    ...       "probes": np.array(["1-2-3-4"])}
+    >>> ins = event_inputs(ev, (0.0, 80.0, 160.0, 240.0))
+    >>> len(ins), ins[5] is None, ins[6] is None, ins[7].tolist()
+    (8, True, True, [0.12])
+    """
+    return (
+        ev["t"],
+        ev["t_emit"],
+        ev["point"],
+        ev["position_m"],
+        ev["speed_mps"],
+        ev.get("accel_mps2"),
+        flagged_events(ev["status"]) if flags else None,
+        speed_levers(ev["probes"], probe_offsets_mm) if levers and "probes" in ev else None,
+    )

@@ -471,7 +471,7 @@ class _DeadReckoner(Stage):
     _revisable: tuple[str, ...] = ("st",)
     #: an event that matches nothing right after a match may mean the match was a rail
     #: feature and this the joint (:meth:`_relook`)
-    relook_previous = False
+    relook_previous = True
     #: the event being decided is taken for a rail feature whatever the candidates
     _force_spurious = False
     #: score of the last :meth:`_choose` that matched (NaN: none in this step)
@@ -1001,7 +1001,6 @@ class SnapPositioner(_DeadReckoner):
         )
 
     _revisable = ("st", "seen", "unc")
-    relook_previous = True
 
     def _reset(self) -> None:
         super()._reset()
@@ -1249,7 +1248,6 @@ class MapMatcher(_DeadReckoner):
         )
 
     _revisable = ("st", "buf", "n_buf", "amb")
-    relook_previous = True
 
     def _close_call(self, anchor_first: float, anchor_now: float, mj: int) -> tuple[int, str]:
         """This event's joint id is withheld (the first reading named another)."""
