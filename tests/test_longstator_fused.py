@@ -184,7 +184,7 @@ def test_comparison_detects_a_perturbation(recordings: dict[str, list[np.ndarray
 @pytest.mark.parametrize("name", list(DETECTORS))
 def test_fused_state_is_the_component_stages_state(name: str) -> None:
     """The packed state holds what the composed stages hold after the same input (but for
-    the reconstruction, which the simplified detector does not compute)."""
+    the reconstruction and its masks, which the simplified detector does not compute)."""
     _true, n1, p1, n2, p2 = _two_sensors()
     sw, ref = PaperSwitcher(name), ComposedSwitcher(name)
     for lo in range(0, 600, 40):
@@ -204,7 +204,7 @@ def test_fused_state_is_the_component_stages_state(name: str) -> None:
         if swt is not None:
             np.testing.assert_array_equal(swt_count, swt._state["count"])
             for b, key in enumerate(CausalSWT.HISTORY_KEYS):
-                if key == "rhist" and name == "simplified":
+                if key in ("keep", "rhist") and name == "simplified":
                     assert not buffers[b].any()  # the product needs no reconstruction
                     continue
                 np.testing.assert_array_equal(buffers[b], swt._state[key], err_msg=key)

@@ -81,9 +81,10 @@ def _swt_kernel(
 
     ``ahist[j]`` holds a^j (a^0 = x), ``dhist[j]`` d^j, ``keep[j]`` the threshold mask of
     d^j, ``phist[j]`` P^j, ``rhist[j]`` the reconstructed a^j, all as ring buffers indexed
-    by absolute coefficient index modulo the buffer length. With ``reconstruct`` False the
-    reconstruction (half the work) is skipped: ``rhist`` and ``out_r`` are left untouched,
-    for callers that only use the products (the simplified detector).
+    by absolute coefficient index modulo the buffer length. With ``reconstruct`` False only
+    the products are computed, for callers that use nothing else (the simplified detector):
+    the reconstruction (half the work) and the threshold masks it reads are skipped, and
+    ``keep``, ``rhist``, ``out_d``, ``out_a`` and ``out_r`` are left untouched.
     """
     levels = delays.shape[0]
     taps = h.shape[0]
@@ -107,7 +108,8 @@ def _swt_kernel(
                 acc_d += g[i] * v
             ahist[j, k & mask] = acc_a
             dhist[j, k & mask] = acc_d
-            keep[j, k & mask] = 1.0
+            if reconstruct:
+                keep[j, k & mask] = 1.0
         # multiscale products, Eq. 12, emitted with d^{j+1}(q) at q + D_{j+1}
         for j in range(1, levels):
             q = n - delays[j]
@@ -116,7 +118,7 @@ def _swt_kernel(
             kp = q + offsets[j - 1]
             prod = dhist[j, kp & mask] * dhist[j + 1, q & mask]
             phist[j, q & mask] = prod
-            if prod < threshold:
+            if reconstruct and prod < threshold:
                 keep[j + 1, q & mask] = 0.0
                 keep[j, kp & mask] = 0.0
         # thresholded reconstruction, Eq. 11 (x 1/2 per level), index r = n - D_J
@@ -136,13 +138,12 @@ def _swt_kernel(
                     acc += g[i] * dhist[j, m & mask] * keep[j, m & mask]
                 rhist[j - 1, r & mask] = 0.5 * acc if ok else nan
         # delayed, time-aligned outputs
-        for j in range(1, levels + 1):
-            k = n - delays[j - 1]
-            out_d[j - 1, s] = dhist[j, k & mask] if k >= 0 else nan
-        k = n - delays[levels - 1]
-        out_a[s] = ahist[levels, k & mask] if k >= 0 else nan
         if reconstruct:
-            out_r[s] = rhist[0, k & mask] if k >= 0 else nan
+            for j in range(1, levels + 1):
+                k = n - delays[j - 1]
+                out_d[j - 1, s] = dhist[j, k & mask] if k >= 0 else nan
+            out_a[s] = ahist[levels, r & mask] if r >= 0 else nan
+            out_r[s] = rhist[0, r & mask] if r >= 0 else nan
         for j in range(1, levels):
             q = n - delays[j]
             out_p[j - 1, s] = phist[j, q & mask] if q >= 0 else nan

@@ -48,12 +48,18 @@ def _convert_kernel(
     count shows as a whole period for as long as the lag lasts)."""
     half = modulus // 2
     for s in range(phase.shape[0]):
-        raw = count[s] % modulus
+        # ``%`` only when needed: an integer division costs more than all the rest of a
+        # sample, and a firmware count already is in [0, modulus)
+        raw = count[s]
+        if raw < 0 or raw >= modulus:
+            raw %= modulus
         if st_i[0] == 0:
             st_i[0] = 1
             st_i[2] = raw
         else:
-            step = (raw - st_i[1]) % modulus
+            step = raw - st_i[1]  # in (-modulus, modulus): ``% modulus`` is one addition
+            if step < 0:
+                step += modulus
             if step >= half:
                 step -= modulus
             st_i[2] += step

@@ -264,8 +264,8 @@ def _paper_block_kernel(
     and spike removal), then the detector's statistic: ``|e(k)|`` of :func:`_nlms_kernel`
     on ``p_ha`` (prediction, Eqs. 2–6), ``|e(k)|`` of :func:`_nlms_kernel` on the
     thresholded reconstruction of :func:`_swt_kernel` (full, Eqs. 11, 14) or the product
-    ``P^{J-1}`` of :func:`_swt_kernel` without the reconstruction it never reads
-    (simplified, Eqs. 12, 15); ``flag = statistic > threshold`` (NaN during warm-up
+    ``P^{J-1}`` of :func:`_swt_kernel` computing only the products, without the
+    reconstruction, masks and coefficient outputs it never reads (simplified, Eqs. 12, 15); ``flag = statistic > threshold`` (NaN during warm-up
     compares False) — and finally :func:`_switch_kernel` on both sensors and
     ``count = floor(r / 60)``, ``phase = r - 60 count`` of its output.
 
@@ -332,7 +332,7 @@ def _paper_block_kernel(
                 support,
                 offsets,
                 product_threshold,
-                detector == _FULL,  # the simplified detector needs no reconstruction
+                detector == _FULL,  # the simplified detector needs the products only
                 swt_count,
                 buffers[0],
                 buffers[1],
@@ -392,7 +392,8 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-_F8, _I8 = np.dtype(np.float64), np.dtype(np.int64)
+_F8, _I8, _I1, _B1 = (np.dtype(t) for t in (np.float64, np.int64, np.int8, np.bool_))
+_contiguous, _empty = np.ascontiguousarray, np.empty  # module globals: one lookup, not two
 _KEEP_SCRATCH_SAMPLES = 4096  # the event scratch of larger blocks is not kept (32 B/sample)
 # shared, read-only empty event outputs of a block without events
 _NO_EVENTS = _readonly(np.zeros(0, np.int64))
@@ -551,33 +552,38 @@ class PaperSwitcher(Stage):
         if len(arrays) != 4:
             raise InputError("process takes s1_phase, s1_count, s2_phase, s2_count")
         # no copy when a block already is contiguous float64 / int64 (the usual case); dtype
-        # objects, not np.float64: converting the type to a dtype costs more than the check
-        p1 = np.ascontiguousarray(arrays[0], _F8)
-        c1 = np.ascontiguousarray(arrays[1], _I8)
-        p2 = np.ascontiguousarray(arrays[2], _F8)
-        c2 = np.ascontiguousarray(arrays[3], _I8)
+        # objects, not np.float64: converting the type to a dtype costs more than the check.
+        # In 20 ms blocks this method costs as much as the kernel: every line here is measured
+        p1 = _contiguous(arrays[0], _F8)
+        c1 = _contiguous(arrays[1], _I8)
+        p2 = _contiguous(arrays[2], _F8)
+        c2 = _contiguous(arrays[3], _I8)
         if not (
             p1.flags.writeable and c1.flags.writeable and p2.flags.writeable and c2.flags.writeable
         ):
             # read-only blocks (Parquet columns) are another numba type: copy them rather
             # than compile and cache a second variant of the whole kernel
             p1, c1, p2, c2 = p1.copy(), c1.copy(), p2.copy(), c2.copy()
-        shape = p1.shape
-        if len(shape) != 1 or c1.shape != shape or p2.shape != shape or c2.shape != shape:
+        n = len(p1)
+        if not (
+            p1.ndim == c1.ndim == p2.ndim == c2.ndim == 1
+            and len(c1) == n
+            and len(p2) == n
+            and len(c2) == n
+        ):
             raise InputError(
                 "s1_phase, s1_count, s2_phase, s2_count must be 1-D arrays of one length, "
                 f"got shapes {', '.join(str(np.shape(a)) for a in arrays)}"
             )
-        n = shape[0]
         ev = self._ev
-        if ev.shape[0] < 4 * n + 9:
-            ev = np.empty((4 * n + 9, 4), np.int64)
+        if len(ev) < 4 * n + 9:
+            ev = _empty((4 * n + 9, 4), _I8)
             if n <= _KEEP_SCRATCH_SAMPLES:  # keep it for the next block; not a batch's
                 self._ev = ev
-        out_f = np.empty((4, n))
-        count = np.empty(n, np.int64)
-        active = np.empty(n, np.int8)
-        out_b = np.empty((3, n), np.bool_)
+        out_f = _empty((4, n), _F8)
+        count = _empty(n, _I8)
+        active = _empty(n, _I1)
+        out_b = _empty((3, n), _B1)
         st = self._state
         n_ev = _paper_block_kernel(
             p1,
