@@ -56,7 +56,7 @@ def level_delays(filter_half_length: int, levels: int) -> np.ndarray:
     return np.cumsum([2**i * n - 1 for i in range(1, levels + 1)]).astype(np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _swt_kernel(
     x: np.ndarray,
     h: np.ndarray,

@@ -22,7 +22,7 @@ PERIOD_DEG = 60.0
 _OUTLIER_ACCEPT = 3  # a jump that persists this many samples becomes the reference
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _convert_kernel(
     phase: np.ndarray,
     count: np.ndarray,

@@ -67,7 +67,7 @@ EVENT_KINDS = {
 }
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _emit(ev: np.ndarray, n_ev: np.ndarray, index: int, kind: int, sensor: int, value: int) -> None:
     i = n_ev[0]
     if i < ev.shape[0]:
@@ -78,7 +78,7 @@ def _emit(ev: np.ndarray, n_ev: np.ndarray, index: int, kind: int, sensor: int, 
         n_ev[0] = i + 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _switch_kernel(
     u1: np.ndarray,
     u2: np.ndarray,
@@ -210,7 +210,7 @@ _N_ST = 14  # int64 state of _switch_kernel
 _N_SENSOR_INT = 6
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")  # a call returning 7 views costs ~0.3 µs a block
 def _sensor_state(
     sf: np.ndarray, si: np.ndarray, i: int, order: int, j1: int, size: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -240,7 +240,7 @@ _FC_NAMES = ("spike_tol", "spike_window", "product_threshold", "mu", "eps", "thr
 _N_IC, _N_FC = len(_IC_NAMES), len(_FC_NAMES)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _paper_block_kernel(
     phase1: np.ndarray,
     count1: np.ndarray,
