@@ -56,6 +56,8 @@ def level_delays(filter_half_length: int, levels: int) -> np.ndarray:
     return np.cumsum([2**i * n - 1 for i in range(1, levels + 1)]).astype(np.int64)
 
 
+# inlined into the long-stator switcher's fused kernel; no divisor here can be 0 (see
+# maglev_spd.longstator.switching._paper_block_kernel)
 @njit(cache=True, error_model="numpy", inline="always")
 def _swt_kernel(
     x: np.ndarray,

@@ -22,6 +22,8 @@ PERIOD_DEG = 60.0
 _OUTLIER_ACCEPT = 3  # a jump that persists this many samples becomes the reference
 
 
+# inlined into the long-stator switcher's fused kernel; no divisor here can be 0 (see
+# maglev_spd.longstator.switching._paper_block_kernel)
 @njit(cache=True, error_model="numpy", inline="always")
 def _convert_kernel(
     phase: np.ndarray,

@@ -210,7 +210,7 @@ _N_ST = 14  # int64 state of _switch_kernel
 _N_SENSOR_INT = 6
 
 
-@njit(cache=True, error_model="numpy", inline="always")  # a call returning 7 views costs ~0.3 µs a block
+@njit(cache=True, error_model="numpy", inline="always")  # see _paper_block_kernel
 def _sensor_state(
     sf: np.ndarray, si: np.ndarray, i: int, order: int, j1: int, size: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -265,15 +265,23 @@ def _paper_block_kernel(
     on ``p_ha`` (prediction, Eqs. 2–6), ``|e(k)|`` of :func:`_nlms_kernel` on the
     thresholded reconstruction of :func:`_swt_kernel` (full, Eqs. 11, 14) or the product
     ``P^{J-1}`` of :func:`_swt_kernel` computing only the products, without the
-    reconstruction, masks and coefficient outputs it never reads (simplified, Eqs. 12, 15); ``flag = statistic > threshold`` (NaN during warm-up
-    compares False) — and finally :func:`_switch_kernel` on both sensors and
-    ``count = floor(r / 60)``, ``phase = r - 60 count`` of its output.
+    reconstruction, masks and coefficient outputs it never reads (simplified, Eqs. 12,
+    15); ``flag = statistic > threshold`` (NaN during warm-up compares False) — and
+    finally :func:`_switch_kernel` on both sensors and ``count = floor(r / 60)``,
+    ``phase = r - 60 count`` of its output.
 
     In 20 ms blocks (40 samples) the per-call overhead, not the arithmetic, is what costs:
     so one Python-to-numba transition per block instead of six, and few arguments (an
     array costs about 0.1 µs to pass, a scalar almost as much), hence the constants packed
     in two read-only arrays: ``iconst`` = the ``_IC_NAMES`` then ``D_j``, the supports and
     ``k' - k`` of the SWT; ``fconst`` = the ``_FC_NAMES`` then the filters ``h``, ``g``.
+    The stage kernels, :func:`_emit` and :func:`_sensor_state` are inlined here (numba
+    ``inline="always"``; the fresh compile takes no longer): a compiled call that takes
+    arrays, or returns views, costs an atomic reference-count increment and decrement per
+    array. They and this kernel use numpy's error model, under which a division by zero
+    is not checked (and has no exception path that keeps those counts alive): every
+    divisor here is a constant or the counter modulus, which :class:`PhaseConverter`
+    checks to be at least 4. :func:`_nlms_kernel` keeps Python's model (``eps`` may be 0).
 
     Outputs: rows ``r``, ``phase``, ``statistic1``, ``statistic2`` of ``out_f``; rows
     ``alarm``, ``flag1``, ``flag2`` of ``out_b``; events into ``ev[: 4 n + 8]`` (the
