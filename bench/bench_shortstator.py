@@ -1,5 +1,7 @@
 """Processing cost of the short-stator chain per sample per probe: paper B's baseline stages
-and the improved ones, in the same run; the real-time factor of the whole default train
+and the improved ones, in the same run, and their ratio to paper B written in plain
+numpy / scipy (``bench/paperb_numpy.py``, checked against the truth); the real-time factor
+of the whole default train
 (all 30 levitation points × 4 probes at 5 kHz, measured directly, one core; by the wall
 clock and by the thread's CPU time, which a shared machine disturbs less) and its cost
 stage by stage (compiled kernel, speed, position, constructors); and the peak memory of
@@ -31,6 +33,7 @@ from maglev_spd.shortstator.simulate import (
     SimulatedRun,
     simulate_shortstator,
 )
+from paperb_numpy import paper_b_numpy  # bench/, beside this script
 
 VARIANTS = {
     "baseline pair+panel": ("pair", "panel", False),
@@ -87,6 +90,31 @@ def _whole_train(
         # how busy the machine was: the wall-clock figures are only as good as this
         "load_average_1min": os.getloadavg()[0],
     }
+    # paper B as a user would write it in numpy / scipy (bench/paperb_numpy.py): the
+    # reference of the ratios; checked against the truth so that it is a working one
+    gaps = {p: np.vstack(chans[p]) for p in chans}
+    offsets = np.asarray(v.gap_sensor.probe_offsets_mm)
+    panels = tuple(ln.shortstator.panel_lengths_m)
+
+    def reference() -> dict[int, dict[str, np.ndarray]]:
+        return {
+            p: paper_b_numpy(c["t"], gaps[p], offsets, panels, 60.0, v.gap_sensor.sample_rate_hz)
+            for p in chans
+        }
+
+    ref = reference()
+    ref_err = np.concatenate(
+        [r["speed_mps"] - np.interp(r["t"], c["t"], c["truth_speed_mps"]) for r in ref.values()]
+    )
+    ours = analyze_gaps(c["t"], chans, v, ln, initial_position_m=60.0, speed="pair")
+    n_ref = sum(len(r["t"]) for r in ref.values())
+    if n_ref != len(ours["t"]) or np.percentile(np.abs(ref_err), 99) * 3.6 > 0.5:
+        raise RuntimeError(
+            f"the numpy reference is not a working paper B here: {n_ref} events (the "
+            f"chain's {len(ours['t'])}), speed error p99 "
+            f"{np.percentile(np.abs(ref_err), 99) * 3.6:.3f} km/h"
+        )
+    timings = {"paper B, plain numpy/scipy (reference)": (lambda: reference(), None)}
     for name, (sp, pos, with_map) in VARIANTS.items():
 
         def run(sp: str = sp, pos: str = pos, with_map: bool = with_map) -> object:
@@ -101,14 +129,31 @@ def _whole_train(
                 joint_map=sim.joints if with_map else None,
             )
 
-        sec, cpu = _best_wall_cpu(run, repeat=repeat)
+        timings[name] = (run, None)
+    # interleaved rounds: a burst of load on a shared machine hits every side of a ratio;
+    # two calls each, the second warm (the other's allocations evict caches and pages)
+    best = {name: (np.inf, np.inf) for name in timings}
+    for _ in range(repeat):
+        for name, (fn, _) in timings.items():
+            wall, cpu = _best_wall_cpu(fn, repeat=2)
+            best[name] = (min(best[name][0], wall), min(best[name][1], cpu))
+    ref_wall, ref_cpu = best["paper B, plain numpy/scipy (reference)"]
+    for name, (sec, cpu) in best.items():
         res[name] = {
             "seconds": sec,
             "real_time_factor": duration / sec,
             "ns_per_sample_per_probe": sec / values * 1e9,
             "cpu_seconds": cpu,
             "real_time_factor_cpu": duration / cpu,
+            "speedup_vs_numpy_paper_b": ref_wall / sec,
+            "speedup_vs_numpy_paper_b_cpu": ref_cpu / cpu,
         }
+    res["paper B, plain numpy/scipy (reference)"].update(
+        {
+            "events": n_ref,
+            "speed_err_p99_kmh": float(np.percentile(np.abs(ref_err), 99) * 3.6),
+        }
+    )
 
     # as a live system feeds it: 20 ms blocks (100 samples)
     def live() -> object:
@@ -336,6 +381,16 @@ def main() -> None:
     out["ns_per_sample_per_probe"] = base["ns_per_sample_per_probe"]
     out["real_time_factor_default_train"] = base["real_time_factor_default_train"]
     print(json.dumps(out, indent=2))
+    whole = out["whole_train"]
+    assert isinstance(whole, dict)
+    ref = whole["paper B, plain numpy/scipy (reference)"]
+    print(
+        f"whole train, one block per point: against paper B in plain numpy/scipy "
+        f"({ref['events']} events, speed error p99 {ref['speed_err_p99_kmh']:.3f} km/h, "
+        f"{ref['real_time_factor']:.1f}x real time) this project's chains are "
+        + ", ".join(f"{name} {whole[name]['speedup_vs_numpy_paper_b']:.1f}x" for name in VARIANTS)
+        + " faster (same run, wall clock)"
+    )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=1)
