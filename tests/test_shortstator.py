@@ -257,6 +257,15 @@ def test_bad_input_errors(tmp_path):
         analyze_gaps(t, {1: [np.zeros(100)] * 3}, V, L)
     with pytest.raises(InputError, match="point1_gap2"):
         analyze_gaps(t, {1: [np.zeros(100), np.zeros(99), np.zeros(100), np.zeros(100)]}, V, L)
+    pipe = GapPointPipeline(V)
+    with pytest.raises(InputError, match="probe 3: shape"):
+        pipe.process(t, np.zeros(100), np.zeros(100), np.zeros((100, 1)), np.zeros(100))
+    with pytest.raises(InputError, match="probe 2: shape"):
+        pipe.process(t, np.zeros(100), np.zeros(99), np.zeros(100), np.zeros(100))
+    with pytest.raises(InputError, match="must be numbers"):
+        pipe.process(t, np.zeros(100), np.full(100, "x"), np.zeros(100), np.zeros(100))
+    with pytest.raises(InputError, match="probe 1: shape"):
+        pipe.process(t.reshape(10, 10), *[np.zeros((10, 10))] * 4)
     path = tmp_path / "r.parquet"
     write_recording(rec, path)
     with pytest.raises(SystemExit) as exc:

@@ -194,11 +194,18 @@ class GapPointPipeline(Stage):
             if n != self._filter.n_probes:
                 raise InputError(f"expected {self._filter.n_probes} probe arrays, got {n}")
             t = np.ascontiguousarray(t, dtype=np.float64)
-            x = np.empty((n, len(t)))
-            for j, g in enumerate(gaps):
-                if np.shape(g) != t.shape:
-                    raise InputError(f"probe {j + 1}: shape {np.shape(g)} differs from t {t.shape}")
-                x[j] = g
+            try:
+                x = np.array(gaps, dtype=np.float64)  # one copy in C, half the loop's time
+            except (ValueError, TypeError):
+                x = None  # ragged or not numbers: said below
+            if x is None or x.shape != (n, len(t)) or t.ndim != 1:
+                for j, g in enumerate(gaps):
+                    if np.shape(g) != t.shape or t.ndim != 1:
+                        raise InputError(
+                            f"probe {j + 1}: shape {np.shape(g)} differs from t {t.shape} "
+                            "(1-D arrays of one length expected)"
+                        )
+                raise InputError("the probes' readings must be numbers")
             rows, steps = run_kernel(FUSED, self._filter, self._faults, self._crossings, t, x)
             if not len(rows) and not len(steps) and self._no_events is not None:
                 # no crossing and no height step: the speed and position stages would take
