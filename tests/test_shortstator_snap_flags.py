@@ -13,11 +13,13 @@ The event streams are exact crossings of piecewise-constant-acceleration profile
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 
-from maglev_spd.shortstator.position_map import SnapPositioner
+from maglev_spd.shortstator.position_map import FIRST, SnapPositioner, interval_distance
 
 from signals import JOINTS_M, profile_crossings, reversal_after_missed_stream, unseen_stop_stream
 from stage_contract import check_stage_contract, split_points
@@ -106,6 +108,49 @@ def test_a_first_joint_dead_reckoned_from_rest_is_flagged():
     assert abs(err[0]) > 1.0 and np.abs(err[1:]).max() < 0.1
     assert str(out["position_status"][0]).startswith("degraded: position dead-reckoned")
     assert np.all(out["position_status"][1:] == "ok")
+
+
+def test_a_first_joint_from_rest_that_stays_uncertain_flags_every_later_position():
+    # the full suite's accelerate/gains/0-10/seed2, point 19: from rest at 0.6 m/s² to
+    # 2.2 m/s, then cruising; the first joint comes after the acceleration ended, so the
+    # slope after it (0) does not tell where the train reached its speed: dead-reckoned at
+    # the nominal 1 m/s² (1.6 m off, σ 1.8 m), revised to the same one event later, and
+    # every joint snapped from it is 1.6 m off: without a map nothing tells, so they are
+    # flagged (they were reported ok)
+    t, v, x = _crossings([(2.2 / 0.6, 0.6), (60.0, 0.0)], 0.0, 0.0, missed=set())
+    out = SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=0.0).process(t, v)
+    err = out["position_m"] - x
+    status = out["position_status"].astype(str)
+    assert len(t) >= 5 and np.all(np.abs(err - 1.62) < 0.05)
+    assert status[0].startswith("degraded: position dead-reckoned (σ 1.8 m)")
+    carried = "the first joint dead-reckoned from rest, σ 1.8 m; no joint map to tell)"
+    assert all(s.startswith("degraded: position uncertain by ") for s in status[1:])
+    assert all(f"since t={t[0]:.3f} s (" in s and carried in s for s in status[1:])
+    # ±3σ, with no ambiguous decision (the second event's is revised away one event later)
+    assert str(status[-1]).startswith("degraded: position uncertain by -5.3..+5.3 m ")
+
+
+@settings(max_examples=10, deadline=None)
+@given(data=split_points(11, max_splits=6))
+def test_contract_through_a_start_from_rest(data):
+    t, v, _x = _crossings([(2.2 / 0.6, 0.6), (60.0, 0.0)], 0.0, 0.0, missed=set())
+    assert len(t) == 11
+    check_stage_contract(lambda: SnapPositioner(PANELS_M, initial_speed_mps=0.0), [t, v], data)
+
+
+def test_the_revised_start_from_rest_has_an_honest_sigma():
+    # one event late the slope after the first joint gives the start: standing until tb,
+    # then that rate; every profile with one change of acceleration lies between that and
+    # the constant rate from the start (the trapezoid), which is 2σ away
+    for stand_s in (0.0, 0.5, 2.0):
+        a, u = 0.6, 3.0
+        dt = stand_s + u / a
+        iv = interval_distance(dt, 0.0, math.nan, u, a, first=True)
+        assert iv.kind == FIRST and abs(iv.distance_m - u * u / (2 * a)) < 1e-9
+        trap = 0.5 * u * dt
+        sd = math.sqrt(iv.var_m2)
+        assert sd < 0.05 + (trap - iv.distance_m) / 2  # was 5 % of the distance, 0.38 m
+        assert abs(trap - iv.distance_m) <= 2 * sd + 1e-9
 
 
 def test_ambiguity_margin_is_validated():

@@ -53,7 +53,13 @@ since the anchor.
   (``degraded: position uncertain by −a..+b m since t=… s (n ambiguous joint decisions; no
   joint map to tell)``, the shifts of the alternatives summed) until a reset. A position
   dead-reckoned instead of snapped (the first joint, a spurious event) with σ > 0.3 m is
-  flagged on that event (``degraded: position dead-reckoned (σ … m) …``).
+  flagged on that event (``degraded: position dead-reckoned (σ … m) …``). A first joint
+  dead-reckoned *from rest* is the anchor of every later joint, and no panel length tells
+  its error: while its σ, after the one-event-late revision, stays above 0.3 m every later
+  position says so too (``position uncertain by ±3σ since t=… s (the first joint
+  dead-reckoned from rest, σ … m; …)``), until a reset. The revision's σ is honest, so an
+  exact start is not flagged: it spans the profiles with one acceleration change that fit
+  the slope after the joint (:func:`interval_distance`).
 * :class:`MapMatcher` (joint map of this rail side): the candidates are the map's joints; a
   missed joint needs nothing. When the start is unknown (``initial_position_m=None``), or
   after ``relock_after`` consecutive unmatched events, the matcher *acquires*: it keeps the
@@ -172,7 +178,9 @@ _AMB_SP = 5  # σ [m] of the last event's match when a rail feature explained it
 _NAMB = 6
 # unc (snap): the position's uncertainty from ambiguous decisions since the start
 _UNC_ON, _UNC_LO, _UNC_HI, _UNC_T, _UNC_N = 0, 1, 2, 3, 4
-_NUNC = 5
+# ... and from a first joint dead-reckoned from rest: its variance [m²] (0: none) and time [s]
+_UNC_DR_VAR, _UNC_DR_T = 5, 6
+_NUNC = 7
 #: a position that is dead-reckoned, not snapped to a joint (the first joint, a spurious
 #: event), with a larger standard deviation [m] is flagged (3σ ≈ 1 m)
 _DEAD_RECKONED_SD_M = 0.3
@@ -330,8 +338,14 @@ def interval_distance(
         if math.isfinite(a2) and a2 * v2 > 0.05 * u:
             tb = dt - v2 / a2
             if tb >= 0:  # stood until tb, then accelerated at a₂
+                # every profile with one change of acceleration that reaches v₂ at a₂ starts
+                # at some t_c in [tb, dt] from rate (u − a₂(dt − t_c))/t_c: from standing
+                # until tb (this estimate) to the constant rate u/dt from the start (the
+                # trapezoid), u·tb/2 further; the other end is 2σ away
                 d = math.copysign(u * u / (2 * abs(a2)), v2)
-                return Interval(d, base_var + (0.05 * d) ** 2, lo, hi, FIRST, nan, nan, d, d)
+                var = base_var + ((trap - d) / 2) ** 2
+                return Interval(d, var, lo, hi, FIRST, nan, nan, d, d)
+            # the only profile with one change: the constant rate u/dt from the start
             return Interval(trap, base_var, lo, hi, FIRST, nan, chord, trap, trap)
         a_n = max(accel_nominal_mps2, u / dt)
         d = math.copysign(u * dt - u * u / (2 * a_n), v2)
@@ -928,8 +942,15 @@ class SnapPositioner(_DeadReckoner):
         1/55 as likely). Without a map nothing later tells which was right, so from that
         event on every position is flagged (``position_status`` ``degraded: position
         uncertain by −a..+b m since t=… s …``, the range summed over every ambiguous
-        decision) until :meth:`reset` (a new known start). ``0``: nothing is flagged.
-        The decisions, and so the positions, are the same for every value.
+        decision) until :meth:`reset` (a new known start). ``0``: nothing is flagged
+        ambiguous. The decisions, and so the positions, are the same for every value.
+
+    A start from rest (``initial_speed_mps`` below 0.05 m/s) whose first joint stays
+    dead-reckoned with σ > 0.3 m after the one-event-late revision (the train reached its
+    speed before the joint: where is not known) flags every later position the same way,
+    ±3σ of that joint (``… (the first joint dead-reckoned from rest, σ … m; no joint map to
+    tell)``); the first joint's own event says ``position dead-reckoned``. Positions are
+    unchanged by it.
 
     An event that matches nothing right after one that matched is read again with that
     one taken for a rail feature (module docstring); set the attribute
@@ -1011,13 +1032,22 @@ class SnapPositioner(_DeadReckoner):
 
     def _status(self) -> str:
         unc = self._state["unc"]
-        if not unc[_UNC_ON]:
+        # the first joint's own event says it was dead-reckoned; the events after it carry it
+        carried = unc[_UNC_DR_VAR] > 0 and self._t_now > unc[_UNC_DR_T]
+        if not unc[_UNC_ON] and not carried:
             return self._event_flag or "ok"
         n = int(unc[_UNC_N])
+        lo, hi, since, why = float(unc[_UNC_LO]), float(unc[_UNC_HI]), math.inf, []
+        if unc[_UNC_ON]:
+            since = float(unc[_UNC_T])
+            why.append(f"{n} ambiguous joint decision{'s' if n > 1 else ''}")
+        if carried:
+            sd = math.sqrt(float(unc[_UNC_DR_VAR]))
+            lo, hi, since = lo - 3 * sd, hi + 3 * sd, min(since, float(unc[_UNC_DR_T]))
+            why.append(f"the first joint dead-reckoned from rest, σ {sd:.1f} m")
         reason = (
-            f"degraded: position uncertain by {unc[_UNC_LO]:+.1f}..{unc[_UNC_HI]:+.1f} m "
-            f"since t={unc[_UNC_T]:.3f} s ({n} ambiguous joint decision{'s' if n > 1 else ''}; "
-            "no joint map to tell)"
+            f"degraded: position uncertain by {lo:+.1f}..{hi:+.1f} m since t={since:.3f} s "
+            f"({', '.join(why)}; no joint map to tell)"
         )
         return (
             f"{reason}; {self._event_flag.removeprefix('degraded: ')}"
@@ -1077,6 +1107,19 @@ class SnapPositioner(_DeadReckoner):
             # the first joint is not a whole panel from the start: integrated, anchored
             x = st[_ANCHOR] + st[_SINCE]
             self._dead_reckoned(st)
+            v0 = self.initial_speed_mps
+            if (
+                v0 is not None
+                and abs(v0) < _AT_REST_MPS
+                and float(st[_VAR]) > _DEAD_RECKONED_SD_M**2
+            ):
+                # from rest: where the train started and how it accelerated is a model's
+                # guess, and every joint snapped from this anchor carries its error (no
+                # panel length tells): flagged from here on, until a reset. One event
+                # later the revision re-decides this with the slope after it and an
+                # honest σ (:func:`interval_distance`), which clears it when it is exact
+                unc = self._state["unc"]
+                unc[_UNC_DR_VAR], unc[_UNC_DR_T] = float(st[_VAR]), self._t_now
             self._anchor_at(st, x, 0.0, direction)
             self._remember(x)
             return x + self.offset_m, -1
