@@ -153,9 +153,92 @@ def test_the_revised_start_from_rest_has_an_honest_sigma():
         assert abs(trap - iv.distance_m) <= 2 * sd + 1e-9
 
 
+@pytest.mark.parametrize("spurious_per_m", [2e-3, 0.0])
+def test_a_feature_matched_by_an_unseen_braking_is_flagged(spurious_per_m):
+    # the full suite's stop-and-go/missed-spurious/10-40/seed1, point 13, as it was: braking
+    # began 0.5 s after the joint at 36 m, so only an unseen braking explains the feature
+    # 10.4 m after it as the 9 m panel; a rail feature explains it about as well, and the
+    # event, already output when the joint 1.6 m later re-reads it, says so (it was 1.4 m
+    # off and ok)
+    v0, lag = 6.95, 0.5
+    t, v, k = profile_crossings([(36.0 / v0 + lag, 0.0), (5.0, -0.7), (30.0, 0.0)], 0.0, v0, set())
+    x = np.asarray(JOINTS_M)[k]
+    tau = (v0 - np.sqrt(v0**2 - 1.4 * (10.4 - lag * v0))) / 0.7
+    i = int(np.searchsorted(x, 46.4))
+    t = np.insert(t, i, 36.0 / v0 + lag + tau)
+    v, x = np.insert(v, i, v0 - 0.7 * tau), np.insert(x, i, 46.4)
+    snap = SnapPositioner(
+        PANELS_M, initial_position_m=0.0, initial_speed_mps=v0, spurious_per_m=spurious_per_m
+    )
+    out = snap.process(t, v)
+    err = out["position_m"] - x
+    status = out["position_status"].astype(str)
+    assert abs(err[i] + 1.4) < 0.05 and np.abs(np.delete(err, i)).max() < 0.05
+    if spurious_per_m == 0.0:
+        assert status[i] == "ok"
+        return
+    assert status[i].startswith("degraded: a joint or a rail feature (gate σ 0.29 m)")
+    assert status[i].endswith("position may be off by +1.2 m")
+    assert not np.any((np.abs(err) > 1.0) & (status == "ok"))
+
+
+def _crawl_back_over_features():
+    """The full suite's shuttle/missed-spurious/0-10/seed2, point 2, moved to this line: a
+    crawl at 0.862 m/s from 8 m over rail features at 9.905 m and 15.951 m and the joint at
+    12 m between them, a stop near 20 m, back at the same crawl: (t, v, true position)."""
+    v0 = 0.862
+    phases = [(11.5 / v0, 0.0), (v0 / 0.6, -0.6), (2.0, 0.0), (v0 / 0.6, -0.6), (15.0, 0.0)]
+    t, x, v = [0.0], [8.0], [v0]
+    for dur, a in phases:
+        n = round(dur / 1e-3)
+        h = dur / n
+        for _ in range(n):
+            x.append(x[-1] + v[-1] * h + 0.5 * a * h * h)
+            v.append(v[-1] + a * h)
+            t.append(t[-1] + h)
+    ts, xs, vs = np.array(t), np.array(x), np.array(v)
+    ev = []
+    for p in (9.905, 12.0, 15.951, 24.0):
+        d = xs - p
+        for i in np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0):
+            f = d[i] / (d[i] - d[i + 1])
+            ev.append((ts[i] + f * 1e-3, vs[i] + f * (vs[i + 1] - vs[i]), p))
+    ev.sort()
+    return tuple(np.array([e[k] for e in ev]) for k in range(3))
+
+
+@pytest.mark.parametrize("spurious_per_m", [2e-3, 0.0])
+def test_a_match_a_rail_feature_explains_as_well_is_flagged(spurious_per_m):
+    # the first feature is taken for the first joint, the second for a 6 m panel after it
+    # (0.05 m off) and the joint between for a feature (dead-reckoned, right); crawling back
+    # over the joint, the first feature is 6.0 m from the second where the dead reckoning
+    # says 3.95 m: 3.0σ, only an unseen slow-down explains it, and it was taken (2.1 m off,
+    # reported ok; the next event re-reads it as a feature). A rail feature in that gate is
+    # about as likely: the event says so
+    t, v, x = _crawl_back_over_features()
+    snap = SnapPositioner(
+        PANELS_M, initial_position_m=8.0, initial_speed_mps=0.862, spurious_per_m=spurious_per_m
+    )
+    out = snap.process(t, v)
+    err = out["position_m"] - x
+    status = out["position_status"].astype(str)
+    assert len(t) == 6 and abs(err[4] + 2.095) < 0.01 and np.abs(np.delete(err, 4)).max() < 0.05
+    assert "re-read as a rail feature" in status[5]
+    if spurious_per_m == 0.0:  # what the suite saw
+        assert status[4] == "ok"
+        return
+    assert (
+        status[4]
+        == "degraded: a joint or a rail feature (gate σ 0.69 m); position may be off by +2.0 m"
+    )
+    assert not np.any((np.abs(err) > 1.0) & (status == "ok"))
+
+
 def test_ambiguity_margin_is_validated():
     with pytest.raises(ValueError, match="ambiguity_margin"):
         SnapPositioner(ambiguity_margin=-1.0)
+    with pytest.raises(ValueError, match="spurious_per_m"):
+        SnapPositioner(spurious_per_m=-1e-3)
 
 
 @settings(max_examples=10, deadline=None)
@@ -207,7 +290,10 @@ def test_a_feature_taken_for_a_joint_is_re_read_when_the_joint_follows(relook):
     out = snap.process(t, v)
     err = out["position_m"] - x
     i = int(np.searchsorted(x, 46.4))
-    assert abs(err[i] + 1.4) < 0.05  # the feature itself: causally, nothing tells yet
+    # the feature itself, already output when the joint tells (braking known since the
+    # last joint: a harder braking explains 9 m better than a rail feature does, so it is
+    # not flagged; when braking began after the joint, it is: the next test)
+    assert abs(err[i] + 1.4) < 0.05
     off = np.abs(err[i + 1 :]) > 1.0
     unflagged = out["position_status"][i + 1 :] == "ok"
     if not relook:  # without it, what the suite saw: 3 m off, and said to be ok

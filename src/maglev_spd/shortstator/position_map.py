@@ -89,7 +89,10 @@ since the anchor.
   rail feature, and that reading is kept when this event then matches better than the
   previous one had (two joints closer than any panel cannot both be); within
   ``ambiguity_margin`` of the first reading the map matcher withholds the id and the snap
-  positioner carries the shift in its uncertainty (flagged).
+  positioner carries the shift in its uncertainty (flagged). The snap positioner flags a
+  match that a rail feature explains as well (``spurious_per_m``, as the map matcher) on
+  that event (``position may be off by …``): the re-reading comes one event later, and the
+  matched event, already output, was the one left unflagged when it was a feature.
 
 Both stages also output ``position_status`` per event: ``ok`` or ``degraded: <reason>``
 (the reason words follow the events table's ``status``, design.md §2).
@@ -944,6 +947,13 @@ class SnapPositioner(_DeadReckoner):
         uncertain by −a..+b m since t=… s …``, the range summed over every ambiguous
         decision) until :meth:`reset` (a new known start). ``0``: nothing is flagged
         ambiguous. The decisions, and so the positions, are the same for every value.
+    spurious_per_m
+        Density of rail features that look like joints [1/m] (2e-3, as
+        :class:`MapMatcher`): a match that such a feature explains within
+        ``ambiguity_margin`` (a wide gate after a stop or reversal, or a match only an
+        unseen slow-down explains) flags that event (``degraded: a joint or a rail feature
+        (gate σ … m); position may be off by … m``, the dead-reckoned position's shift); the
+        next event tells (:meth:`_relook`). ``0``: never.
 
     A start from rest (``initial_speed_mps`` below 0.05 m/s) whose first joint stays
     dead-reckoned with σ > 0.3 m after the one-event-late revision (the train reached its
@@ -984,6 +994,7 @@ class SnapPositioner(_DeadReckoner):
         remember_joints: int = 8,
         length_penalty: float = 3.0,
         ambiguity_margin: float = 8.0,
+        spurious_per_m: float = 2e-3,
     ) -> None:
         if initial_position_m is None:
             raise InputError(
@@ -996,7 +1007,10 @@ class SnapPositioner(_DeadReckoner):
             raise InputError(f"{remember_joints=} must be >= 1")
         if not ambiguity_margin >= 0:
             raise InputError(f"{ambiguity_margin=} must be >= 0")
+        if not 0.0 <= spurious_per_m < 1.0:
+            raise InputError(f"{spurious_per_m=} must lie in [0, 1) per metre")
         self.ambiguity_margin = ambiguity_margin
+        self.spurious_per_m = spurious_per_m
         self.max_panels = max_panels
         self.snap_tol_m = snap_tol_m
         self.remember_joints = remember_joints
@@ -1151,6 +1165,15 @@ class SnapPositioner(_DeadReckoner):
         i = self._choose(st, cand, rank, self.snap_tol_m, prefer)
         if i >= 0:
             x = cand[i]
+            if self._maybe_spurious:
+                # a rail feature in the gate is about as likely (:meth:`_choose`): then the
+                # train is where the dead reckoning says; the next event tells (a joint
+                # that then matches nothing re-reads this one, :meth:`_relook`)
+                off = float(st[_ANCHOR] + st[_SINCE]) - x
+                self._event_flag = (
+                    f"degraded: a joint or a rail feature (gate σ {self._match_sigma:.2f} m); "
+                    f"position may be off by {off:+.1f} m"
+                )
             if len(self._alternatives):
                 self._widen(x)
             self._anchor_at(st, x, 0.0, direction)
