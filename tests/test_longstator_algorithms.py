@@ -41,6 +41,35 @@ def test_converter_removes_edge_spikes_only_near_edges() -> None:
     assert not out2["spike"].any()
 
 
+@given(
+    modulus=st.integers(4, 2**40),
+    counts=st.lists(st.integers(-(2**50), 2**50), min_size=1, max_size=60),
+    near=st.booleans(),
+)
+def test_converter_unwraps_any_counter_like_integer_arithmetic(
+    modulus: int, counts: list[int], near: bool
+) -> None:
+    """The unwrapped count follows each step of the raw count modulo the counter, taken
+    in [-modulus/2, modulus/2) (exact Python integers as the reference), for counts
+    inside and outside [0, modulus): the kernel divides only outside."""
+    if near:  # a counter that mostly counts, now and then wraps or jumps
+        counts = [counts[0] + sum(c % 3 - 1 for c in counts[: i + 1]) for i in range(len(counts))]
+    half = modulus // 2
+    want, last = [], None
+    for c in counts:
+        raw = c % modulus
+        if last is None:
+            want.append(raw)
+        else:
+            step = (raw - last) % modulus
+            want.append(want[-1] + (step - modulus if step >= half else step))
+        last = raw
+    out = PhaseConverter(count_modulus=modulus).process(
+        np.full(len(counts), 30.0), np.array(counts, dtype=np.int64)
+    )
+    assert out["count_unwrapped"].tolist() == want
+
+
 @given(splits=split_points(500))
 def test_converter_chunked(splits: list[int]) -> None:
     true = 60.0 * 65530 + 1.7 * np.arange(500)
