@@ -114,7 +114,7 @@ def _whole_train(
             f"chain's {len(ours['t'])}), speed error p99 "
             f"{np.percentile(np.abs(ref_err), 99) * 3.6:.3f} km/h"
         )
-    timings = {"paper B, plain numpy/scipy (reference)": (lambda: reference(), None)}
+    timings: dict[str, Callable[[], object]] = {"paper B, plain numpy/scipy (reference)": reference}
     for name, (sp, pos, with_map) in VARIANTS.items():
 
         def run(sp: str = sp, pos: str = pos, with_map: bool = with_map) -> object:
@@ -129,12 +129,12 @@ def _whole_train(
                 joint_map=sim.joints if with_map else None,
             )
 
-        timings[name] = (run, None)
+        timings[name] = run
     # interleaved rounds: a burst of load on a shared machine hits every side of a ratio;
     # two calls each, the second warm (the other's allocations evict caches and pages)
     best = {name: (np.inf, np.inf) for name in timings}
     for _ in range(repeat):
-        for name, (fn, _) in timings.items():
+        for name, fn in timings.items():
             wall, cpu = _best_wall_cpu(fn, repeat=2)
             best[name] = (min(best[name][0], wall), min(best[name][1], cpu))
     ref_wall, ref_cpu = best["paper B, plain numpy/scipy (reference)"]

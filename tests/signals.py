@@ -40,10 +40,10 @@ PANEL_LENGTHS_M = [12.0] * 14 + [9.0] + [12.0] * 6 + [6.0] + [12.0] * 5
 JOINTS_M = tuple(float(x) for x in np.cumsum(PANEL_LENGTHS_M))
 
 
-def profile_crossings(phases, x0, v0, missed, step_s=1e-3):
-    """Events (t, v, true joint index into :data:`JOINTS_M`) of a profile ``[(duration_s,
-    accel_mps2), ...]`` starting at ``x0`` [m] with ``v0`` [m/s]; joints in ``missed``
-    give none."""
+def profile_crossings(phases, x0, v0, missed, step_s=1e-3, positions_m=JOINTS_M):
+    """Events (t, v, true index into ``positions_m``, default :data:`JOINTS_M`) of a
+    profile ``[(duration_s, accel_mps2), ...]`` starting at ``x0`` [m] with ``v0`` [m/s];
+    indices in ``missed`` give none."""
     t, x, v = [0.0], [x0], [v0]
     for dur, a in phases:
         n = max(round(dur / step_s), 1)
@@ -54,7 +54,7 @@ def profile_crossings(phases, x0, v0, missed, step_s=1e-3):
             t.append(t[-1] + h)
     ts, xs, vs = np.array(t), np.array(x), np.array(v)
     ev = []
-    for k, jp in enumerate(JOINTS_M):
+    for k, jp in enumerate(positions_m):
         d = xs - jp
         for i in np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0):
             f = d[i] / (d[i] - d[i + 1])

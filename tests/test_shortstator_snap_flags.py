@@ -188,23 +188,9 @@ def _crawl_back_over_features():
     12 m between them, a stop near 20 m, back at the same crawl: (t, v, true position)."""
     v0 = 0.862
     phases = [(11.5 / v0, 0.0), (v0 / 0.6, -0.6), (2.0, 0.0), (v0 / 0.6, -0.6), (15.0, 0.0)]
-    t, x, v = [0.0], [8.0], [v0]
-    for dur, a in phases:
-        n = round(dur / 1e-3)
-        h = dur / n
-        for _ in range(n):
-            x.append(x[-1] + v[-1] * h + 0.5 * a * h * h)
-            v.append(v[-1] + a * h)
-            t.append(t[-1] + h)
-    ts, xs, vs = np.array(t), np.array(x), np.array(v)
-    ev = []
-    for p in (9.905, 12.0, 15.951, 24.0):
-        d = xs - p
-        for i in np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0):
-            f = d[i] / (d[i] - d[i + 1])
-            ev.append((ts[i] + f * 1e-3, vs[i] + f * (vs[i + 1] - vs[i]), p))
-    ev.sort()
-    return tuple(np.array([e[k] for e in ev]) for k in range(3))
+    places = (9.905, 12.0, 15.951, 24.0)
+    t, v, k = profile_crossings(phases, 8.0, v0, missed=set(), positions_m=places)
+    return t, v, np.array(places)[k]
 
 
 @pytest.mark.parametrize("spurious_per_m", [2e-3, 0.0])
