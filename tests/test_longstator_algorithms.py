@@ -183,3 +183,35 @@ def test_nearest_edge_rule_survives_emi_while_count_lags() -> None:
     np.testing.assert_allclose(near[keep], true[keep], atol=1e-9)
     with pytest.raises(InputError, match="edge_rule"):
         PhaseConverter(edge_rule="round")
+
+
+@pytest.mark.parametrize("late", [1, 3, 6])
+def test_nearest_rule_takes_the_late_count_of_a_wrap_before_the_start(late: int) -> None:
+    """The first sample may itself be a phase-edge spike: the phase wrapped just before
+    the recording began and the count follows ``late`` samples later. The nearest rule
+    takes that count step (towards the phase's side of the edge, before the phase has
+    crossed it) so p_ha is right from it on; before, the spike lasted until the phase left
+    the edge window (60 samples here). Mirrored going backwards; a wrap after the first
+    sample is continuity as ever (right from the first sample)."""
+    from maglev_spd.longstator.preprocess import PhaseConverter
+
+    k = np.arange(120)
+    cases = []
+    for sign, start in ((1.0, 0.4), (-1.0, 59.6)):
+        true = 60.0 * 100 + start + sign * 0.2 * k
+        count = np.floor(true / 60.0).astype(np.int64)
+        count[:late] -= int(sign)  # a whole period off until the late count edge
+        cases.append((true, count, late))
+    true = 60.0 * 100 + 59.2 + 0.2 * k  # wraps at sample 4, its count 3 samples late
+    count = np.floor(true / 60.0).astype(np.int64)
+    count[4:7] -= 1
+    cases.append((true, count, 0))
+    for true, count, first_right in cases:
+        phase = np.mod(true, 60.0)
+        near = PhaseConverter(edge_rule="nearest").process(phase, count)["p_ha"]
+        np.testing.assert_allclose(near[first_right:], true[first_right:], atol=1e-9)
+        if first_right:  # the spike at the start is passed on: nothing can tell it yet
+            np.testing.assert_allclose(np.abs(near[:first_right] - true[:first_right]), 60.0)
+        hold = PhaseConverter(edge_rule="hold").process(phase, count)["p_ha"]
+        if first_right:  # paper A's rule, unchanged: the first sample stays the reference
+            assert np.abs(hold - true)[first_right:].max() > 50.0

@@ -50,3 +50,28 @@ def test_floor_counts_emi_when_the_recording_has_no_emi_truth() -> None:
     output, events, rec = _case()
     del rec["truth_s1_emi"], rec["truth_s2_emi"]
     np.testing.assert_allclose(evaluate_switching(output, events, rec).healthy_floor_deg, 9.3)
+
+
+def test_false_alarms_and_switches_count_only_sensors_reading_right() -> None:
+    """An alarm is false where both sensors read right (valid, no EMI, raw reading within
+    tolerance after the whole periods it is off by in that valid run); a false switch
+    (outside every gap zone) is also counted apart when the sensor it left read right
+    over the 20 samples before it."""
+    output, events, rec = _case()
+    rec["s2_count"] = rec["s2_count"].copy()
+    rec["s2_count"][10] -= 1  # a phase-edge spike on sensor 2: a wrong reading
+    rec["s1_count"] = rec["s1_count"].copy()
+    rec["s1_count"][262:] -= 1  # sensor 1 lost a count in its zone: still reading right
+    alarm = np.zeros(len(output["alarm"]), bool)
+    alarm[[10, 100, 230, 300, 350, 351]] = True  # spike, EMI, zone, and three right
+    output["alarm"] = alarm
+    events = {
+        "index": np.array([105, 230, 290, 330]),
+        "kind": np.array(["switch"] * 4),
+        "sensor": np.array([2, 2, 1, 1]),
+        "value": np.array([1, 1, 2, 2]),  # switched away from
+    }
+    m = evaluate_switching(output, events, rec)
+    assert m.alarm_samples == 6 and m.false_alarm_samples == 3
+    # 105: sensor 1 hit by EMI 5 samples before; 230: in its zone; 290, 330: reading right
+    assert m.false_switches == 3 and m.false_switches_reading_right == 2

@@ -283,7 +283,39 @@ def test_common_mode_emi_in_the_first_samples_raises_the_alarm() -> None:
     out = VotingSwitcher().process(p1, n1, p2, n2)
     wrong = np.abs(out["phase_unwrapped_deg"] - true) > 1.5
     assert wrong[2:4].all() and out["alarm"][wrong].all()
-    assert not out["alarm"][30:].any()
+    # the output comes back within a plausible travel of sample 1 two samples later: the
+    # excursion was the hit, and the alarm ends there (it lasted 20 samples more before)
+    assert not out["alarm"][4:].any()
+    assert np.abs(out["phase_unwrapped_deg"][4:] - true[4:]).max() < 1.5
+
+
+def test_common_mode_start_up_step_that_lasts_keeps_the_alarm() -> None:
+    """The same step lasting 5 samples is longer than an EMI hit: which side of it is
+    right is not known, so the alarm stays up until the output has moved plausibly for
+    the local predictor's warm-up (20 samples) after the step back."""
+    true = 60.0 * 500 + 1.2 * np.arange(600)
+    p1, n1, p2, n2 = _noisy(true, seed=10, sigma=0.2)
+    for p in (p1, p2):
+        p[2:7] = np.mod(p[2:7] - 8.0, 60.0)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert out["alarm"][2 : 7 + 19].all()
+    assert not out["alarm"][40:].any()
+
+
+@pytest.mark.parametrize("lag", [1, 2, 4])
+def test_count_lagging_its_phase_wrap_at_the_first_sample(lag: int) -> None:
+    """Sensor 2's phase wrapped just before the recording began and its count follows
+    ``lag`` samples late: its first samples read a whole period low (a phase-edge spike).
+    The converter takes the late count edge (the start was the spike), so the start-up
+    alarm lasts until that edge plus the ``confirm_samples`` re-admission, not until the
+    phase leaves the edge window (33 samples in the full suite's stop-in-gap seed 35)."""
+    true = 60.0 * 500 + 0.6 + 0.5 * np.arange(400)  # phase 0.6° at the first sample
+    p1, n1, p2, n2 = _noisy(true, seed=11, sigma=0.05)
+    n2[:lag] -= 1
+    out = VotingSwitcher(confirm_samples=3).process(p1, n1, p2, n2)
+    assert not out["alarm"][max(lag + 1, 3) :].any()
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
+    assert "count-correction" not in _kinds(out)
 
 
 def test_sensor_standing_in_gap_is_not_readmitted_during_a_coast() -> None:

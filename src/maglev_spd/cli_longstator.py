@@ -175,12 +175,13 @@ def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
 
     Columns: count slips, false switches, missed switches, switching delay median/p99
     [samples], max output phase error, max excluding the samples after gap entries, max over
-    the samples without alarm, and the healthy sensors' noise floor [deg]; alarm samples.
+    the samples without alarm, and the healthy sensors' noise floor [deg]; alarm samples,
+    and of them the false alarm samples (both sensors reading right).
     """
     table = Table(title=title)
     table.add_column("algorithm", no_wrap=True)
     cols = ("slips", "false sw", "missed", "delay med/p99", "max err°", "excl°", "unflagged°")
-    for c in (*cols, "floor°", "alarms"):
+    for c in (*cols, "floor°", "alarms", "false al."):
         table.add_column(c, justify="right", no_wrap=True)
     for name, m in rows.items():
         d = np.asarray(m["delays_samples"], float)
@@ -196,6 +197,7 @@ def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
             f"{m['max_unflagged_error_deg']:.1f}",
             f"{m['healthy_floor_deg']:.1f}",
             str(m["alarm_samples"]),
+            str(m.get("false_alarm_samples", "-")),
         )
     return table
 

@@ -21,6 +21,17 @@ Definitions (all in samples of the recording):
   first distorted sample of the sensor that was active then.
 - *max unflagged phase error*: max |e| over the samples without ``alarm`` - the error a
   user would not be warned about.
+- *reading right*: a sensor at a sample where it is valid, not hit by EMI
+  (``truth_s{i}_emi``, when the recording has it) and its raw reading ``60 n + p_h`` (the
+  unwrapped firmware count, no spike handling), referred to sensor 1, is within
+  ``distortion_tol_deg`` of the truth after the whole periods it is off by over most of
+  that valid run (the counts it lost at earlier gaps). A phase-edge spike (the count not
+  yet following a phase wrap) is a wrong reading.
+- *false alarm samples*: ``alarm`` samples where both sensors read right - a correct
+  consensus was there to be found.
+- *false switches, sensor reading right*: the false switches away from a sensor that read
+  right over the ``margin_samples`` before the switch and at it (the others left a sensor
+  hit by EMI or reading an edge spike).
 - *healthy floor*: max over both sensors of the error of the sensor's raw phase, modulo
   whole periods, where it is outside its zones and not hit by EMI
   (``truth_s{i}_emi``, when the recording has it) - the noise floor of a healthy sensor.
@@ -76,6 +87,8 @@ class SwitchingMetrics:
     max_unflagged_error_deg: float = 0.0
     healthy_floor_deg: float = 0.0
     alarm_samples: int = 0
+    false_alarm_samples: int = 0
+    false_switches_reading_right: int = 0
     peak_statistic: list[float] = field(default_factory=list)
     noise_statistic_p999: float = 0.0
     noise_statistic_max: float = 0.0
@@ -85,8 +98,20 @@ class SwitchingMetrics:
         return asdict(self)
 
 
-def _referred_sensor_phase(phase: np.ndarray, count: np.ndarray, modulus: int) -> np.ndarray:
-    return PhaseConverter(count_modulus=modulus).process(phase, count)["p_ha"]
+def _reading_right(
+    raw_err: np.ndarray, valid: np.ndarray, emi: np.ndarray | None, tol_deg: float
+) -> np.ndarray:
+    """Where a sensor reads right: valid, no EMI, and its raw error ``raw_err`` [deg] within
+    ``tol_deg`` of the whole periods it is off by over most of its valid run."""
+    right = np.zeros(len(raw_err), bool)
+    for a, b in runs_of(valid):
+        periods = np.round(raw_err[a:b] / 60.0)
+        vals, cnts = np.unique(periods, return_counts=True)
+        typical = 60.0 * vals[np.argmax(cnts)]
+        right[a:b] = np.abs(raw_err[a:b] - typical) < tol_deg
+    if emi is not None:
+        right &= ~emi
+    return right
 
 
 def evaluate_switching(
@@ -129,17 +154,28 @@ def evaluate_switching(
     turn = 60.0 * count_modulus
     err = out - truth
     err -= turn * np.round(err[0] / turn)  # the output's count frame starts at the raw count
-    # each sensor referred to sensor 1, in the same frame as truth
+    # each sensor referred to sensor 1, in the same frame as truth: its converted phase
+    # (paper A §2's spike handling) and its raw reading 60 n + p_h
     referred = []
+    right = []
     for i in (1, 2):
-        p = _referred_sensor_phase(
-            recording[f"s{i}_phase"], recording[f"s{i}_count"], count_modulus
+        conv = PhaseConverter(count_modulus=count_modulus).process(
+            recording[f"s{i}_phase"], recording[f"s{i}_count"]
         )
-        if i == 2:
-            p = p + 60.0 * spacing_periods
-        d = p - truth
-        p = p - turn * np.round(d[0] / turn)
-        referred.append(p - truth)
+        p = conv["p_ha"] + (60.0 * spacing_periods if i == 2 else 0.0)
+        frame = turn * np.round((p[0] - truth[0]) / turn)
+        referred.append(p - frame - truth)
+        raw = 60.0 * (conv["count_unwrapped"] + (spacing_periods if i == 2 else 0))
+        raw_err = raw + np.asarray(recording[f"s{i}_phase"], np.float64) - frame - truth
+        emi = recording.get(f"truth_s{i}_emi")
+        right.append(
+            _reading_right(
+                raw_err,
+                np.asarray(recording[f"truth_s{i}_valid"], bool),
+                None if emi is None else np.asarray(emi, bool),
+                distortion_tol_deg,
+            )
+        )
     kinds = events.get("kind", np.zeros(0, np.int8))
     if kinds.dtype.kind in ("U", "S", "O"):
         codes = np.array([_KIND.get(str(k), 0) for k in kinds], np.int64)
@@ -176,12 +212,13 @@ def evaluate_switching(
             if active[max(first - 1, 0)] == i:
                 excluded[first : first + exclude_samples] = True
     sw = codes == _KIND["switch"]
-    false_sw = 0
+    false_sw = false_sw_right = 0
     ev_value = np.asarray(events.get("value", np.zeros(len(ev_index), np.int64)), np.int64)
     for idx, old in zip(ev_index[sw], ev_value[sw], strict=True):
         # a switch event's value is the sensor switched away from (0: from no sensor)
         if old in (1, 2) and not in_zone[old - 1][idx]:
             false_sw += 1
+            false_sw_right += bool(right[old - 1][max(0, idx - margin_samples) : idx + 1].all())
     dist = np.isin(codes, _DETECTION)
     false_det = sum(
         1 for idx, s in zip(ev_index[dist], ev_sensor[dist], strict=True) if not in_zone[s - 1][idx]
@@ -233,6 +270,8 @@ def evaluate_switching(
         max_unflagged_error_deg=float(abs_err[unflagged].max()) if unflagged.any() else 0.0,
         healthy_floor_deg=floor,
         alarm_samples=int(np.count_nonzero(output["alarm"])),
+        false_alarm_samples=int(np.count_nonzero(~unflagged & right[0] & right[1])),
+        false_switches_reading_right=int(false_sw_right),
         peak_statistic=peaks,
         noise_statistic_p999=noise_p999,
         noise_statistic_max=noise_max,

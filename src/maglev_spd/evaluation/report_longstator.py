@@ -19,6 +19,7 @@ __all__ = ["write_suite_report"]
 _COLS = (
     ("count_slips", "count slips"),
     ("false_switches", "false switches"),
+    ("false_switches_reading_right", "of which from a sensor reading right"),
     ("missed_switches", "missed switches"),
     ("delay_median", "delay median [samples]"),
     ("delay_p99", "delay p99 [samples]"),
@@ -28,6 +29,7 @@ _COLS = (
     ("runs_above_floor", "runs above floor"),
     ("max_excess_over_floor_deg", "max excess over floor [deg]"),
     ("alarm_samples", "alarm samples"),
+    ("false_alarm_samples", "false alarm samples (both sensors reading right)"),
 )
 
 

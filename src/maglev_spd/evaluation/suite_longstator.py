@@ -162,6 +162,7 @@ def aggregate(results: list[tuple[Case, dict[str, dict]]]) -> dict[str, dict[str
             "distorted_crossings": int(sum(m["distorted_zones"] for m in ms)),
             "count_slips": int(sum(m["count_slips"] for m in ms)),
             "false_switches": int(sum(m["false_switches"] for m in ms)),
+            "false_switches_reading_right": int(sum(m["false_switches_reading_right"] for m in ms)),
             "false_detections": int(sum(m["false_detections"] for m in ms)),
             "missed_switches": int(sum(m["missed_switches"] for m in ms)),
             "delay_median": float(np.median(delays)) if len(delays) else float("nan"),
@@ -179,6 +180,7 @@ def aggregate(results: list[tuple[Case, dict[str, dict]]]) -> dict[str, dict[str
                 sum(m["max_unflagged_error_deg"] > m["healthy_floor_deg"] for m in ms)
             ),
             "alarm_samples": int(sum(m["alarm_samples"] for m in ms)),
+            "false_alarm_samples": int(sum(m["false_alarm_samples"] for m in ms)),
             "peak_median": float(np.median(peaks)) if len(peaks) else float("nan"),
             "noise_p999_median": float(np.median(noise_p999)),
             "noise_max": float(np.max(noise_max)),

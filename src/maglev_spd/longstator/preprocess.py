@@ -39,7 +39,10 @@ def _convert_kernel(
     nearest: bool = False,
 ) -> None:
     """``st_i = [started, last_raw_count, unwrapped_count, outlier_run]``,
-    ``st_f = [last_clean_pha, has_previous]``.
+    ``st_f = [last_clean_pha, has_previous]`` (``has_previous`` 2: the first sample was
+    inside the edge window and the phase has neither left the window nor crossed its edge
+    since - the *start is open*, nearest rule only; the slot is reused so that the state
+    layout, which the fused switcher packs, does not change).
 
     ``nearest=False`` is paper A §2: a spike is replaced by the former value, which then
     stays the reference. ``nearest=True`` (ours): near an edge the count is moved by ±1
@@ -47,7 +50,12 @@ def _convert_kernel(
     is passed on but does not become the reference until it persists for
     ``_OUTLIER_ACCEPT`` samples - an EMI hit while the count lags the phase edge then cannot
     make the lag permanent (with hold, a hit releases the held value and the lagging
-    count shows as a whole period for as long as the lag lasts)."""
+    count shows as a whole period for as long as the lag lasts). The first sample may be
+    such a spike itself (its count not yet following a phase wrap just before the
+    recording began): while the start is open, a count step towards the side of the edge
+    the phase is on (up just above 0, down just below 60) before any crossing of the edge
+    is that late count edge, not a spike - it is taken, and becomes the reference. (With
+    continuity alone the first sample's lag lasted until the phase left the window.)"""
     half = modulus // 2
     for s in range(phase.shape[0]):
         # ``%`` only when needed: an integer division costs more than all the rest of a
@@ -55,6 +63,7 @@ def _convert_kernel(
         raw = count[s]
         if raw < 0 or raw >= modulus:
             raw %= modulus
+        step = 0
         if st_i[0] == 0:
             st_i[0] = 1
             st_i[2] = raw
@@ -69,10 +78,24 @@ def _convert_kernel(
         pha = PERIOD_DEG * st_i[2] + phase[s]
         spike = False
         trusted = True
+        near_edge = phase[s] < window or phase[s] > PERIOD_DEG - window
         if st_f[1] > 0.0:  # a previous converted value exists
             jump = abs(pha - st_f[0])
-            near_edge = phase[s] < window or phase[s] > PERIOD_DEG - window
-            if nearest:
+            late_edge = False
+            if st_f[1] > 1.0:  # the start is open (nearest only)
+                prev = st_f[0] - PERIOD_DEG * np.floor(st_f[0] / PERIOD_DEG)
+                crossed = (prev < window) != (phase[s] < window)
+                if not near_edge or crossed:
+                    st_f[1] = 1.0
+                elif step != 0:
+                    # a count step before the phase crossed the edge: it follows the
+                    # wrap that came before the first sample if it moves towards the
+                    # phase's side of the edge
+                    late_edge = (step > 0) == (phase[s] < window)
+                    st_f[1] = 1.0
+            if nearest and late_edge:
+                pass  # the late count edge: the raw value is right and the reference
+            elif nearest:
                 if near_edge and abs(jump - PERIOD_DEG) < tol:
                     pha += PERIOD_DEG if pha < st_f[0] else -PERIOD_DEG
                     spike = True
@@ -87,7 +110,8 @@ def _convert_kernel(
             st_i[3] = 0
         else:
             st_i[3] += 1
-        st_f[1] = 1.0
+        if st_f[1] == 0.0:
+            st_f[1] = 2.0 if nearest and near_edge else 1.0
         out_pha[s] = pha
         out_n[s] = st_i[2]
         out_spike[s] = spike

@@ -65,7 +65,10 @@ Until the two sensors have agreed once, nothing is trusted: a disagreement at st
 gives ``active = 0`` and ``alarm`` (a sensor masked then for an EMI hit, with no count to
 correct, is re-admitted after ``confirm_samples`` of agreement, which ends it); so does
 a common-mode EMI hit before the local predictor knows the speed, seen as a step no train
-can make in one sample (``max_speed_mps``). Reversal needs no special case: the prediction follows
+can make in one sample (``max_speed_mps``) - until the output comes back, within at most 3
+samples, to a plausible travel from where it was before the step (the excursion was the
+hit: the alarm ends there), or else until the output has moved plausibly for 20 samples.
+Reversal needs no special case: the prediction follows
 the output and the direction of travel is the sign of the track velocity (kept through a
 standstill). The converter uses the ``nearest`` edge rule (see
 :class:`~maglev_spd.longstator.preprocess.PhaseConverter`), so an EMI hit while the count
@@ -114,6 +117,7 @@ _SPIKE_REF_SAMPLES = 4  # a jump back towards the output this many samples ago i
 _SPIKE_HOLD = 2  # samples a lone sensor's jump may be held on the local prediction
 _LOCAL_WARMUP_SAMPLES = 20  # the local α-β predictor settles on a ramp in about 10
 _LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of the output
+_SF_BEFORE_STEP = 18 + _SPIKE_REF_SAMPLES  # sf slot after the ring of past outputs
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
 
 
@@ -172,7 +176,8 @@ def _vote_kernel(
     not reset when the two sensors overrule the track), [22] a start-up step was
     implausible (alarm until the local predictor is warm again), [23] samples the output
     has been held over an EMI hit on the output sensor while the other one is the sensor
-    that can be entering a gap (0: no such hold).
+    that can be entering a gap (0: no such hold), [24] index of the last output before the
+    implausible start-up step of [22].
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -182,7 +187,8 @@ def _vote_kernel(
     each sensor's agreement run began [deg], [13] [14] local α-β predictor position [deg]
     and velocity [deg/sample], [15] its residual variance [deg²], [16] the last agreeing
     disagreement [deg], [17] the previous output [deg], [18:22] the last
-    ``_SPIKE_REF_SAMPLES`` outputs (ring, index n mod 4) [deg].
+    ``_SPIKE_REF_SAMPLES`` outputs (ring, index n mod 4) [deg], [22] the last output before
+    the implausible start-up step of ``st[22]`` [deg].
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -509,8 +515,26 @@ def _vote_kernel(
         # the output has moved plausibly for the local warm-up again. (From a trusted
         # output only: the first consensus may well be far from an untrusted start.)
         if st[21] < _LOCAL_WARMUP_SAMPLES and had_consensus and abs(y - sf[17]) > step_max:
+            # an output back within a plausible travel of where it was before the first
+            # implausible step, at most _SPIKE_HOLD + 1 samples later, ends that excursion:
+            # it was the hit (an EMI hit lasts 1-2 samples). The local predictor restarts
+            # from the two ends of the excursion, and the alarm ends.
+            k_back = n - st[24]
+            back = (
+                st[22] == 1
+                and k_back <= _SPIKE_HOLD + 1
+                and abs(y - sf[_SF_BEFORE_STEP])
+                <= k_back * (step_max - 2.0 * tol_min) + 2.0 * tol_min
+            )
+            if back:
+                st[22] = 0
+                sf[13] = y
+                sf[14] = (y - sf[_SF_BEFORE_STEP]) / k_back
+            elif st[22] == 0:
+                sf[_SF_BEFORE_STEP] = sf[17]  # the last output before the excursion
+                st[24] = n - 1
+                st[22] = 1
             st[21] = 0
-            st[22] = 1
         elif st[21] < _LOCAL_WARMUP_SAMPLES:
             st[21] += 1
             if st[21] == _LOCAL_WARMUP_SAMPLES:
@@ -647,7 +671,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(24, np.int64), "sf": np.zeros(18 + _SPIKE_REF_SAMPLES)}
+        self._state = {"st": np.zeros(25, np.int64), "sf": np.zeros(_SF_BEFORE_STEP + 1)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
