@@ -228,18 +228,34 @@ def test_disagreement_before_any_consensus_raises_alarm() -> None:
     assert _kinds(out).count("alarm-on") == 1
 
 
-def test_start_up_alarm_ends_once_the_hit_sensor_agrees_for_confirm_samples() -> None:
-    """EMI on sensor 1 at the first two samples (no consensus yet: alarm). Sensor 1 comes
-    back with no count to correct and agrees with sensor 2: after ``confirm_samples``
-    (not ``readmit_samples``) it is re-admitted and the alarm ends - it was up with both
-    sensors agreeing (the full suites' start-up hits: 10 alarm samples, 8 of them so)."""
+def test_start_up_alarm_ends_at_the_first_agreement_after_a_hit() -> None:
+    """EMI on sensor 1 at the first two samples (no consensus yet: alarm). At the first
+    sample where it agrees with sensor 2 again (no count to correct, sensor 2 moved
+    plausibly) it is re-admitted before the vote and the alarm ends there - it used to
+    wait ``confirm_samples`` more with both sensors right (the full suites' start-up
+    hits: 15 such samples)."""
     true = 60.0 * 500 + 1.2 * np.arange(400)
     p1, n1, p2, n2 = _noisy(true, seed=6)
     p1[:2] = np.mod(p1[:2] + 13.0, 60.0)
     out = VotingSwitcher(readmit_samples=8, confirm_samples=3).process(p1, n1, p2, n2)
     assert out["alarm"][:2].all()
-    assert not out["alarm"][2 + 3 :].any()
+    assert not out["alarm"][2:].any()
     assert np.abs(out["phase_unwrapped_deg"][2:] - true[2:]).max() < 1.5
+
+
+def test_start_up_agreement_made_by_a_common_mode_hit_is_not_a_consensus() -> None:
+    """EMI on sensor 2 at the first sample, then both sensors thrown 12° together at
+    samples 1-2: they agree, but neither moved plausibly since the last sample, so that
+    agreement is not the first consensus - every sample the output is wrong is alarmed."""
+    true = 60.0 * 500 + 1.2 * np.arange(400)
+    p1, n1, p2, n2 = _noisy(true, seed=6, sigma=0.1)
+    p2[0] = np.mod(p2[0] - 5.0, 60.0)
+    for p in (p1, p2):
+        p[1:3] = np.mod(p[1:3] + 12.0, 60.0)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    wrong = np.abs(out["phase_unwrapped_deg"] - true) > 1.5
+    assert wrong[1:3].all() and out["alarm"][wrong].all()
+    assert not out["alarm"][40:].any()
 
 
 def test_small_emi_on_lone_sensor_is_held_on_local_prediction() -> None:

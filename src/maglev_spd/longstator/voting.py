@@ -118,6 +118,7 @@ _SPIKE_HOLD = 2  # samples a lone sensor's jump may be held on the local predict
 _LOCAL_WARMUP_SAMPLES = 20  # the local α-β predictor settles on a ramp in about 10
 _LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of the output
 _SF_BEFORE_STEP = 18 + _SPIKE_REF_SAMPLES  # sf slot after the ring of past outputs
+_SF_PREV = _SF_BEFORE_STEP + 1  # two sf slots: the sensors' referred values last sample
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
 
 
@@ -177,7 +178,8 @@ def _vote_kernel(
     implausible (alarm until the local predictor is warm again), [23] samples the output
     has been held over an EMI hit on the output sensor while the other one is the sensor
     that can be entering a gap (0: no such hold), [24] index of the last output before the
-    implausible start-up step of [22].
+    implausible start-up step of [22], [25:27] index of each sensor's last plausible value
+    (``sf[23+i]``).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -188,7 +190,8 @@ def _vote_kernel(
     and velocity [deg/sample], [15] its residual variance [deg²], [16] the last agreeing
     disagreement [deg], [17] the previous output [deg], [18:22] the last
     ``_SPIKE_REF_SAMPLES`` outputs (ring, index n mod 4) [deg], [22] the last output before
-    the implausible start-up step of ``st[22]`` [deg].
+    the implausible start-up step of ``st[22]`` [deg], [23:25] each sensor's referred value
+    at its last plausible sample (index ``st[25+i]``) [deg].
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -219,6 +222,29 @@ def _vote_kernel(
         tol = min(max(k_sigma * np.sqrt(sf[2]), tol_min), tol_max)
         # until the track has learnt the speed from agreeing sensors, it is no reference
         gate = gate_deg if st[15] >= _WARMUP_SAMPLES else np.inf
+        # each sensor's last plausible value: within the travel at max speed (plus twice
+        # tol_min for the noise) of the one before, over the samples in between
+        travel = step_max - 2.0 * tol_min  # at max speed in one sample [deg]
+        plausible1 = n == 0 or abs(r1 - sf[_SF_PREV]) <= (n - st[25]) * travel + 2 * tol_min
+        plausible2 = n == 0 or abs(r2 - sf[_SF_PREV + 1]) <= (n - st[26]) * travel + 2 * tol_min
+        if plausible1:
+            sf[_SF_PREV] = r1
+            st[25] = n
+        if plausible2:
+            sf[_SF_PREV + 1] = r2
+            st[26] = n
+        if st[18] == 0 and st[4] + st[5] == 1 and n > 0:
+            # Before the first consensus, a sensor masked for an EMI hit (a short mask)
+            # that agrees with the other one now, where at least one of them moved
+            # plausibly from its last plausible value, is re-admitted before the vote: the
+            # first consensus is then as well founded as one at the very first sample, and
+            # an agreement a common-mode hit makes (both sensors jump together) is not one.
+            i = 0 if st[4] == 1 else 1
+            short = n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES
+            if short and abs(r1 - r2) < tol and (plausible1 or plausible2):
+                st[4 + i] = 0
+                st[8 + i] = 0
+                _emit(ev, n_ev, n, 7, i + 1, 0)
         ok1 = st[4] == 0
         ok2 = st[5] == 0
         active = st[1]
@@ -671,7 +697,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(25, np.int64), "sf": np.zeros(_SF_BEFORE_STEP + 1)}
+        self._state = {"st": np.zeros(27, np.int64), "sf": np.zeros(_SF_PREV + 2)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
