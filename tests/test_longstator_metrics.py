@@ -75,3 +75,22 @@ def test_false_alarms_and_switches_count_only_sensors_reading_right() -> None:
     assert m.alarm_samples == 6 and m.false_alarm_samples == 3
     # 105: sensor 1 hit by EMI 5 samples before; 230: in its zone; 290, 330: reading right
     assert m.false_switches == 3 and m.false_switches_reading_right == 2
+
+
+def test_runs_above_floor_ignore_float_rounding() -> None:
+    """A run whose output is the sensor itself at the floor's sample differs from the floor
+    by float rounding only: it is not above it; a run 0.05° above is."""
+    from maglev_spd.evaluation.longstator import SwitchingMetrics
+    from maglev_spd.evaluation.suite_longstator import aggregate, parse_case
+
+    runs = []
+    for seed, err in ((0, 1.2 + 1e-12), (1, 1.25), (2, 1.1)):
+        m = SwitchingMetrics(
+            samples=10, zones=0, distorted_zones=0, detected=0, missed_switches=0,
+            false_switches=0, false_detections=0, count_slips=0, max_abs_count_error=0,
+            max_unflagged_error_deg=err, healthy_floor_deg=1.2,
+        )  # fmt: skip
+        runs.append((parse_case(f"constant/low/mixed/seed{seed}"), {"voting": m.as_dict()}))
+    agg = aggregate(runs)["voting"]
+    assert agg["runs_above_floor"] == 1
+    np.testing.assert_allclose(agg["max_excess_over_floor_deg"], 0.05)

@@ -146,6 +146,9 @@ def run_suite(
     return results
 
 
+_FLOOR_ROUNDING_DEG = 1e-6
+
+
 def aggregate(results: list[tuple[Case, dict[str, dict]]]) -> dict[str, dict[str, object]]:
     """Per detector: totals, delay quantiles, worst phase errors and peak-to-noise ratios."""
     table: dict[str, dict[str, object]] = {}
@@ -176,8 +179,13 @@ def aggregate(results: list[tuple[Case, dict[str, dict]]]) -> dict[str, dict[str
             "max_excess_over_floor_deg": float(
                 max(m["max_unflagged_error_deg"] - m["healthy_floor_deg"] for m in ms)
             ),
+            # (by more than _FLOOR_ROUNDING_DEG: an output that is the sensor itself at the
+            # floor's sample differs from it by float rounding, ~1e-12°)
             "runs_above_floor": int(
-                sum(m["max_unflagged_error_deg"] > m["healthy_floor_deg"] for m in ms)
+                sum(
+                    m["max_unflagged_error_deg"] > m["healthy_floor_deg"] + _FLOOR_ROUNDING_DEG
+                    for m in ms
+                )
             ),
             "alarm_samples": int(sum(m["alarm_samples"] for m in ms)),
             "false_alarm_samples": int(sum(m["false_alarm_samples"] for m in ms)),
