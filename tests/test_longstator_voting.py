@@ -366,3 +366,20 @@ def test_config_geometry_and_speed_limit_reach_the_voting_switcher() -> None:
     assert isinstance(sw, VotingSwitcher)
     assert (sw.sample_period_s, sw.tooth_slot_period_mm, sw.max_speed_mps) == (2.5e-4, 80.0, 4.0)
     assert sw._step_max_deg == pytest.approx(2 * 1.5 + 4.0 * 2.5e-4 * 60 / 0.080)
+
+
+def test_small_emi_on_the_output_sensor_is_replaced_by_the_other_one() -> None:
+    """A 0.6° hit on the output sensor (sensor 2, the trailing one going forwards) is
+    under the tolerance and the spike threshold (0.75°), but the two sensors' disagreement
+    jumps from its steady mean by 8 σ: the output is sensor 1 plus the mean disagreement
+    there (it was sensor 2, 0.6° off)."""
+    true = 60.0 * 500 + 1.2 * np.arange(600)
+    p1, n1, p2, n2 = _noisy(true, seed=12, sigma=0.05)
+    p2 = p2.copy()
+    p2[400] += 0.6
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert out["active"][399] == 2 and out["active"][400] == 2
+    assert abs(out["phase_unwrapped_deg"][400] - true[400]) < 0.25
+    ref = VotingSwitcher().process(p1, n1, *_noisy(true, seed=12, sigma=0.05)[2:])
+    assert np.abs(ref["phase_unwrapped_deg"] - true).max() < 0.25
+    assert not out["alarm"].any()

@@ -41,6 +41,12 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   60°, for any number of samples). A sensor masked for a short EMI hit, with no count to
   correct, may instead come back after ``confirm_samples`` against the prediction when it
   is closer to it than the output (the lone output sensor may be starting to stall).
+- An EMI hit on the output sensor too small for that (under the tolerance and the spike
+  threshold below), while the other one is steady: the disagreement of the two jumps from
+  its slow mean by more than 3 σ in one sample while the other sensor stays with the local
+  prediction; the output is then the other sensor plus the mean disagreement, for at most
+  2 samples. A stall of the other sensor moves the disagreement off its mean gradually
+  first, and is not followed.
 - An EMI hit smaller than ``gate_deg`` on a lone sensor, or on both agreeing sensors at
   once, is held on a fast local α-β prediction of the output for at most 2 samples when it
   jumps by more than 3 times that predictor's RMS residual, and at least ``tol_min_deg/2``
@@ -119,6 +125,9 @@ _LOCAL_WARMUP_SAMPLES = 20  # the local α-β predictor settles on a ramp in abo
 _LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of the output
 _SF_BEFORE_STEP = 18 + _SPIKE_REF_SAMPLES  # sf slot after the ring of past outputs
 _SF_PREV = _SF_BEFORE_STEP + 1  # two sf slots: the sensors' referred values last sample
+_SF_DBAR = _SF_PREV + 2  # two sf slots: slow mean of the disagreement, the last one
+_CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on one sensor
+_DBAR_GAIN = 0.02  # gain of the slow mean of the disagreement (about 50 samples)
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
 
 
@@ -179,7 +188,8 @@ def _vote_kernel(
     has been held over an EMI hit on the output sensor while the other one is the sensor
     that can be entering a gap (0: no such hold), [24] index of the last output before the
     implausible start-up step of [22], [25:27] index of each sensor's last plausible value
-    (``sf[23+i]``).
+    (``sf[23+i]``), [27] the last sample both sensors were unmasked at, [28] samples the
+    output has been the other sensor plus the mean disagreement (0: not so).
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -191,7 +201,8 @@ def _vote_kernel(
     disagreement [deg], [17] the previous output [deg], [18:22] the last
     ``_SPIKE_REF_SAMPLES`` outputs (ring, index n mod 4) [deg], [22] the last output before
     the implausible start-up step of ``st[22]`` [deg], [23:25] each sensor's referred value
-    at its last plausible sample (index ``st[25+i]``) [deg].
+    at its last plausible sample (index ``st[25+i]``) [deg], [25] slow mean of the
+    disagreement r1 - r2 while the two agree, [26] the disagreement at ``st[27]`` [deg].
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -302,6 +313,10 @@ def _vote_kernel(
                         sf[2] += sig_a * (0.5 * dd1 * dd1 - sf[2])
                     sf[16] = dd
                     st[20] = n
+                    if st[15] == 0:
+                        sf[_SF_DBAR] = dd
+                    else:
+                        sf[_SF_DBAR] += _DBAR_GAIN * (dd - sf[_SF_DBAR])
                 # else: both jump together (common-mode EMI): coast on the prediction
             else:
                 # only the sensor that can be entering a gap is masked, unless the other
@@ -390,10 +405,43 @@ def _vote_kernel(
                 st[19] += 1
             else:
                 st[19] = 0
+                # A hit on the output sensor under the spike threshold, with the other one
+                # steady: the disagreement d = r1 - r2 jumps by more than _CROSS_K_SIGMA σ
+                # from a sample where it sat at its slow mean d̄, away from the output of
+                # _SPIKE_REF_SAMPLES ago, and the other sensor (plus d̄) is the closer to
+                # the local prediction, within half the spike threshold. The output is then
+                # the other sensor plus d̄ (its own bias kept) for at most _SPIKE_HOLD
+                # samples, the second while d is still that far from d̄. A stall of the
+                # other sensor (the one that can be entering a gap) moves d gradually: d
+                # has left d̄ before it jumps, and the cross-over is not taken.
+                cross = False
+                if (
+                    agree
+                    and chosen == active
+                    and st[21] >= _LOCAL_WARMUP_SAMPLES
+                    and st[15] >= _WARMUP_SAMPLES
+                    and st[27] == n - 1
+                    and st[28] < _SPIKE_HOLD
+                ):
+                    dbar = sf[_SF_DBAR]
+                    o = r2 + dbar if chosen == 1 else r1 - dbar
+                    if st[28] == 0:
+                        jump = (
+                            abs((r1 - r2) - sf[_SF_DBAR + 1])
+                            > _CROSS_K_SIGMA * np.sqrt(2.0 * sf[2])
+                            and abs(sf[_SF_DBAR + 1] - dbar) < np.sqrt(sf[2])
+                            and abs(y - ref) > abs(lp - ref)
+                        )
+                    else:
+                        jump = abs((r1 - r2) - dbar) > _CROSS_K_SIGMA * np.sqrt(sf[2])
+                    cross = jump and abs(o - lp) < 0.5 * spike_tol and abs(y - lp) > abs(o - lp)
+                    if cross:
+                        y = o
+                st[28] = st[28] + 1 if cross else 0
                 # a jump the output takes (the end of an excursion, a switch): the local
                 # predictor starts from it, or its slow re-convergence would look like
                 # hits in the next samples
-                snap = abs(y - lp) > spike_tol
+                snap = abs(y - lp) > spike_tol and not cross
             if chosen != active:
                 # between two agreeing sensors it is a planned hand-over, not a switch
                 _emit(ev, n_ev, n, 11 if agree and active != 0 else 1, chosen, active)
@@ -567,6 +615,9 @@ def _vote_kernel(
                 st[22] = 0
         sf[17] = y
         sf[18 + n % _SPIKE_REF_SAMPLES] = y
+        if ok1 and ok2:
+            sf[_SF_DBAR + 1] = r1 - r2
+            st[27] = n
         if st[22] == 1:
             shown = 0
             alarm = True
@@ -697,7 +748,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(27, np.int64), "sf": np.zeros(_SF_PREV + 2)}
+        self._state = {"st": np.zeros(29, np.int64), "sf": np.zeros(_SF_DBAR + 2)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
