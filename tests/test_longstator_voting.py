@@ -321,17 +321,49 @@ def test_common_mode_start_up_step_that_lasts_keeps_the_alarm() -> None:
 @pytest.mark.parametrize("lag", [1, 2, 4])
 def test_count_lagging_its_phase_wrap_at_the_first_sample(lag: int) -> None:
     """Sensor 2's phase wrapped just before the recording began and its count follows
-    ``lag`` samples late: its first samples read a whole period low (a phase-edge spike).
-    The converter takes the late count edge (the start was the spike), so the start-up
-    alarm lasts until that edge plus the ``confirm_samples`` re-admission, not until the
-    phase leaves the edge window (33 samples in the full suite's stop-in-gap seed 35)."""
+    ``lag`` samples late: its first samples read a whole period low (a phase-edge spike),
+    both phases just above 0. A count can only lag there, so the lower reading is the
+    spike: sensor 1 is right from the first sample, no alarm (33 alarm samples in the full
+    suite's stop-in-gap seed 35 before, which had the phases on both sides of the edge)."""
     true = 60.0 * 500 + 0.6 + 0.5 * np.arange(400)  # phase 0.6° at the first sample
     p1, n1, p2, n2 = _noisy(true, seed=11, sigma=0.05)
     n2[:lag] -= 1
-    out = VotingSwitcher(confirm_samples=3).process(p1, n1, p2, n2)
-    assert not out["alarm"][max(lag + 1, 3) :].any()
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert not out["alarm"].any()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
     assert "count-correction" not in _kinds(out)
+
+
+def test_count_leading_its_phase_wrap_at_the_first_sample() -> None:
+    """Sensor 1's count stepped just before the recording began, its phase wraps 3
+    samples later: it reads a whole period high, both phases just below 60. A count can
+    only lead there, so the higher reading is the spike: sensor 2 is right from the first
+    sample, no alarm (sensor 1's converter carries the spike by continuity until its phase
+    leaves the edge window, then it is re-admitted without a count correction)."""
+    true = 60.0 * 500 + 59.4 + 0.2 * np.arange(600)  # wraps at sample 3
+    p1, n1, p2, n2 = _noisy(true, seed=13, sigma=0.05)
+    n1[:3] += 1
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert not out["alarm"].any()
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
+    assert out["flag1"][0] and not out["flag1"][-1]
+    assert "count-correction" not in _kinds(out)
+
+
+def test_period_apart_on_both_sides_of_the_edge_at_the_first_sample_is_an_alarm() -> None:
+    """Sensor 1 reads just below 60 (right), sensor 2 just above 0 with its count lagging
+    (a period low): either could be the spike (a lead below 60, a lag above 0), so the
+    first samples are an alarm - until sensor 2's late count edge comes (the converter
+    takes it) and the two agree."""
+    true = 60.0 * 500 + 59.95 + 0.5 * np.arange(400)
+    p1, n1, p2, n2 = _noisy(true, seed=14, sigma=0.0)
+    p1[0], n1[0] = 59.9, 500  # noise just below the edge: 0.05° off, its count right
+    p2[0] = 0.1
+    n2[:3] = 500 - 3  # sensor 2's count follows its wrap 3 samples late
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert out["alarm"][0] and (out["active"][0] == 0)
+    assert not out["alarm"][4:].any()
+    assert np.abs(out["phase_unwrapped_deg"][4:] - true[4:]).max() < 0.5
 
 
 def test_sensor_standing_in_gap_is_not_readmitted_during_a_coast() -> None:

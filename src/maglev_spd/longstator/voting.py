@@ -148,9 +148,48 @@ def _record_gap_zone(sf: np.ndarray, i: int, pred: float, spac: float) -> None:
 
 
 @njit(cache=True)
+def _edge_spike_at_start(
+    u1: float,
+    u2: float,
+    n1: int,
+    n2: int,
+    spacing: int,
+    st: np.ndarray,
+    window: float,
+    tol: float,
+) -> bool:
+    """Two raw readings ``60 n + p_h`` (count ``n`` unwrapped, phase from ``u mod 60``) a
+    whole period apart, both phases in the same edge window: a count can lead its phase
+    wrap only just below 60 (reading one period high) and lag it only just above 0 (one
+    period low), so the higher reading is the spike in the upper window and the lower one
+    in the lower window. Writes the right sensor's 0-based index to ``st[29]``."""
+    p1 = u1 - 60.0 * np.floor(u1 / 60.0)
+    p2 = u2 - 60.0 * np.floor(u2 / 60.0)
+    upper = p1 > 60.0 - window and p2 > 60.0 - window
+    lower = p1 < window and p2 < window
+    if not (upper or lower):
+        return False
+    d = (60.0 * (n1 + st[6]) + p1) - (60.0 * (n2 + st[7] + spacing) + p2)
+    if abs(abs(d) - 60.0) >= tol:
+        return False
+    one_is_higher = d > 0.0
+    # upper window: the higher one leads (wrong); lower window: the lower one lags (wrong)
+    good = 1 if one_is_higher == upper else 0
+    # ... and the right one's converted value must be its raw reading (its converter may
+    # carry a spike of its own start by continuity)
+    if np.floor((u2 if good else u1) / 60.0) != (n2 if good else n1):
+        return False
+    st[29] = good
+    return True
+
+
+@njit(cache=True)
 def _vote_kernel(
     u1: np.ndarray,
     u2: np.ndarray,
+    n1: np.ndarray,
+    n2: np.ndarray,
+    edge_window: float,
     spacing: int,
     modulus: int,
     readmit: int,
@@ -244,7 +283,34 @@ def _vote_kernel(
         if plausible2:
             sf[_SF_PREV + 1] = r2
             st[26] = n
-        if st[18] == 0 and st[4] + st[5] == 1 and n > 0:
+        if st[18] == 0 and _edge_spike_at_start(
+            u1[s], u2[s], n1[s], n2[s], spacing, st, edge_window, tol
+        ):
+            # a phase-edge spike on one sensor before the first consensus, which the edge
+            # window tells apart (see _edge_spike_at_start): the other one is right - it is
+            # the first consensus, the track starts from it, the spiking one is masked
+            good = st[29]
+            y0 = r[good]
+            for i in range(2):
+                if (i == good) == (st[4 + i] == 1):
+                    st[4 + i] = 1 - st[4 + i]
+                    st[8 + i] = 0
+                    if st[4 + i] == 1:
+                        sf[5 + i] = y0
+                        st[13 + i] = n
+                    _emit(ev, n_ev, n, 9 if st[4 + i] == 1 else 7, i + 1, 0)
+            sf[0] = y0
+            sf[1] = 0.0
+            sf[10] = y0
+            sf[13] = y0
+            sf[14] = 0.0
+            sf[17] = y0
+            sf[18 : 18 + _SPIKE_REF_SAMPLES] = y0
+            sf[_SF_PREV + good] = y0
+            st[25 + good] = n
+            pred = y0
+            st[18] = 1
+        elif st[18] == 0 and st[4] + st[5] == 1 and n > 0:
             # Before the first consensus, a sensor masked for an EMI hit (a short mask)
             # that agrees with the other one now, where at least one of them moved
             # plausibly from its last plausible value, is re-admitted before the vote: the
@@ -494,7 +560,18 @@ def _vote_kernel(
                         # no count to correct needs only confirm samples: until then the
                         # alarm is up although both agree
                         quick = near_pred or (short and st[18] == 0)
-                        if st[8 + i] >= (confirm if quick else readmit) and moved:
+                        # no count correction while the sensor's converter carries a spike
+                        # correction of its own (its value is not its raw reading): the
+                        # spike ends when its phase leaves the edge window, and a count
+                        # corrected by it would be a period off then
+                        u_i = u1[s] if i == 0 else u2[s]
+                        n_i = n1[s] if i == 0 else n2[s]
+                        carried = np.floor(u_i / 60.0) != n_i
+                        if (
+                            st[8 + i] >= (confirm if quick else readmit)
+                            and moved
+                            and not (delta != 0 and carried)
+                        ):
                             if delta != 0 or n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
                                 _record_gap_zone(sf, i, pred, spac)
                             if delta != 0:
@@ -748,7 +825,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(29, np.int64), "sf": np.zeros(_SF_DBAR + 2)}
+        self._state = {"st": np.zeros(30, np.int64), "sf": np.zeros(_SF_DBAR + 2)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
@@ -770,6 +847,9 @@ class VotingSwitcher(Stage):
         _vote_kernel(
             c1["p_ha"],
             c2["p_ha"],
+            c1["count_unwrapped"],
+            c2["count_unwrapped"],
+            self.spike_edge_window_deg,
             self.sensor_spacing_periods,
             self.count_modulus,
             self.readmit_samples,
