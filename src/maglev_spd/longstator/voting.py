@@ -42,11 +42,12 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   correct, may instead come back after ``confirm_samples`` against the prediction when it
   is closer to it than the output (the lone output sensor may be starting to stall).
 - An EMI hit on the output sensor too small for that (under the tolerance and the spike
-  threshold below), while the other one is steady: the disagreement of the two jumps from
-  its slow mean by more than 3 σ in one sample while the other sensor stays with the local
-  prediction; the output is then the other sensor plus the mean disagreement, for at most
-  2 samples. A stall of the other sensor moves the disagreement off its mean gradually
-  first, and is not followed.
+  threshold below), while the other one is steady: the disagreement of the two jumps by
+  more than 3 σ in one sample from within 2 σ of its slow mean, the output sensor is the
+  farther from the local prediction and its own step changed the more, and the other one
+  is within half the spike threshold of the local prediction; the output is then the
+  other sensor plus the mean disagreement, for at most 2 samples. A stall of the other
+  sensor moves the disagreement off its mean gradually first, and is not followed.
 - An EMI hit smaller than ``gate_deg`` on a lone sensor, or on both agreeing sensors at
   once, is held on a fast local α-β prediction of the output for at most 2 samples when it
   jumps by more than 3 times that predictor's RMS residual, and at least ``tol_min_deg/2``
@@ -126,7 +127,9 @@ _LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of th
 _SF_BEFORE_STEP = 18 + _SPIKE_REF_SAMPLES  # sf slot after the ring of past outputs
 _SF_PREV = _SF_BEFORE_STEP + 1  # two sf slots: the sensors' referred values last sample
 _SF_DBAR = _SF_PREV + 2  # two sf slots: slow mean of the disagreement, the last one
+_SF_STEP = _SF_DBAR + 2  # two sf slots: each sensor's last step [deg/sample]
 _CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on one sensor
+_STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow mean
 _DBAR_GAIN = 0.02  # gain of the slow mean of the disagreement (about 50 samples)
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
 
@@ -241,7 +244,8 @@ def _vote_kernel(
     ``_SPIKE_REF_SAMPLES`` outputs (ring, index n mod 4) [deg], [22] the last output before
     the implausible start-up step of ``st[22]`` [deg], [23:25] each sensor's referred value
     at its last plausible sample (index ``st[25+i]``) [deg], [25] slow mean of the
-    disagreement r1 - r2 while the two agree, [26] the disagreement at ``st[27]`` [deg].
+    disagreement r1 - r2 while the two agree, [26] the disagreement at ``st[27]`` [deg],
+    [27:29] each sensor's last step (NaN when its last sample was not plausible) [deg].
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -275,6 +279,13 @@ def _vote_kernel(
         # each sensor's last plausible value: within the travel at max speed (plus twice
         # tol_min for the noise) of the one before, over the samples in between
         travel = step_max - 2.0 * tol_min  # at max speed in one sample [deg]
+        # each sensor's change of step (its second difference) since the last sample
+        step1 = r1 - sf[_SF_PREV] if st[25] == n - 1 else np.nan
+        step2 = r2 - sf[_SF_PREV + 1] if st[26] == n - 1 else np.nan
+        jerk1 = abs(step1 - sf[_SF_STEP])
+        jerk2 = abs(step2 - sf[_SF_STEP + 1])
+        sf[_SF_STEP] = step1
+        sf[_SF_STEP + 1] = step2
         plausible1 = n == 0 or abs(r1 - sf[_SF_PREV]) <= (n - st[25]) * travel + 2 * tol_min
         plausible2 = n == 0 or abs(r2 - sf[_SF_PREV + 1]) <= (n - st[26]) * travel + 2 * tol_min
         if plausible1:
@@ -492,15 +503,18 @@ def _vote_kernel(
                     dbar = sf[_SF_DBAR]
                     o = r2 + dbar if chosen == 1 else r1 - dbar
                     if st[28] == 0:
-                        jump = (
-                            abs((r1 - r2) - sf[_SF_DBAR + 1])
-                            > _CROSS_K_SIGMA * np.sqrt(2.0 * sf[2])
-                            and abs(sf[_SF_DBAR + 1] - dbar) < np.sqrt(sf[2])
-                            and abs(y - ref) > abs(lp - ref)
-                        )
+                        jump = abs((r1 - r2) - sf[_SF_DBAR + 1]) > _CROSS_K_SIGMA * np.sqrt(
+                            2.0 * sf[2]
+                        ) and abs(sf[_SF_DBAR + 1] - dbar) < _STEADY_K_SIGMA * np.sqrt(sf[2])
                     else:
                         jump = abs((r1 - r2) - dbar) > _CROSS_K_SIGMA * np.sqrt(sf[2])
-                    cross = jump and abs(o - lp) < 0.5 * spike_tol and abs(y - lp) > abs(o - lp)
+                    # the output sensor is the one that jumped: farther from the local
+                    # prediction, and the larger change of its own step (both must say
+                    # so: the local predictor may lag a braking, a sensor's step is noisy)
+                    out_jumped = abs(y - lp) > abs(o - lp) and (
+                        jerk1 > jerk2 if chosen == 1 else jerk2 > jerk1
+                    )
+                    cross = jump and abs(o - lp) < 0.5 * spike_tol and out_jumped
                     if cross:
                         y = o
                 st[28] = st[28] + 1 if cross else 0
@@ -825,7 +839,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(30, np.int64), "sf": np.zeros(_SF_DBAR + 2)}
+        self._state = {"st": np.zeros(30, np.int64), "sf": np.zeros(_SF_STEP + 2)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
