@@ -215,3 +215,19 @@ def test_nearest_rule_takes_the_late_count_of_a_wrap_before_the_start(late: int)
         hold = PhaseConverter(edge_rule="hold").process(phase, count)["p_ha"]
         if first_right:  # paper A's rule, unchanged: the first sample stays the reference
             assert np.abs(hold - true)[first_right:].max() > 50.0
+
+
+def test_nearest_rule_an_emi_hit_just_under_the_spike_tolerance_is_no_reference() -> None:
+    """An 11.5° EMI hit just below the phase edge, then the wrap with the count 3 samples
+    late: the hit must not become the reference (it is more than half the spike tolerance
+    off), or the lagging count reads 47° off it - no spike - and p_ha a whole period off."""
+    from maglev_spd.longstator.preprocess import PhaseConverter
+
+    true = 60.0 * 100 + 57.0 + 0.6 * np.arange(60)  # wraps at sample 5
+    phase = np.mod(true, 60.0)
+    count = np.floor(true / 60.0).astype(np.int64)
+    count[5:8] -= 1
+    phase[4] -= 11.5  # EMI
+    near = PhaseConverter(edge_rule="nearest").process(phase, count)["p_ha"]
+    keep = np.arange(60) != 4
+    np.testing.assert_allclose(near[keep], true[keep], atol=1e-9)

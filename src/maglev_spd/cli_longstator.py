@@ -212,7 +212,11 @@ def evaluate(
         Path | None, typer.Option("--truth", help="The simulated recording with truth.")
     ] = None,
     suite: Annotated[
-        str | None, typer.Option(help="Run a seeded suite instead: quick, standard or full.")
+        str | None,
+        typer.Option(
+            help="Run a seeded suite instead: quick, standard, full or holdout (seeds no "
+            "other suite uses)."
+        ),
     ] = None,
     system: Annotated[
         str,

@@ -33,8 +33,15 @@ __all__ = [
 #: speed bands of the report [km/h]
 SPEED_BANDS_KMH = ((0.0, 5.0), (5.0, 10.0), (10.0, 15.0), (15.0, 21.0))
 
-#: name -> seeds per (scenario, noise level)
-SUITES = {"quick": 1, "standard": 6, "full": 40}
+#: name -> seeds of every (scenario, noise level); ``holdout``'s seeds are in no other
+#: suite and were not looked at while the algorithms were tuned: a check that they
+#: generalise, not a development set
+SUITES = {
+    "quick": range(1),
+    "standard": range(6),
+    "full": range(40),
+    "holdout": range(100, 140),
+}
 
 
 @dataclass(frozen=True)
@@ -65,7 +72,7 @@ def suite_cases(name: str, distortion: str = "mixed") -> list[Case]:
         Case(s, z, seed, distortion)
         for s in SCENARIOS
         for z in NOISE_LEVELS
-        for seed in range(SUITES[name])
+        for seed in SUITES[name]
     ]
 
 

@@ -111,8 +111,9 @@ _QUICK = (
     ("constant", "spacing", "40-70"),
     ("constant", "missed-spurious", "70-100"),
 )
-#: name -> replicates of the whole grid (``quick``: a fixed 12-case subset, seed 0)
-SUITES = {"quick": 0, "standard": 1, "full": 3}
+#: name -> seeds of the whole grid (``quick``: a fixed 12-case subset, seed 0);
+#: ``holdout``'s seeds are in no other suite (a check that the tuning generalises)
+SUITES = {"quick": range(0), "standard": range(1), "full": range(3), "holdout": range(100, 103)}
 
 
 @dataclass(frozen=True)
@@ -142,12 +143,13 @@ def _grid() -> list[tuple[str, str, str]]:
 
 def suite_cases(name: str) -> list[Case]:
     """The cases of a named suite: ``quick`` a 12-case subset; ``standard`` every motion ×
-    condition × speed band once (171 cases); ``full`` the grid with 3 seeds (513 cases)."""
+    condition × speed band once (171 cases); ``full`` the grid with 3 seeds (513 cases);
+    ``holdout`` the grid with 3 seeds no other suite uses (513 cases)."""
     if name not in SUITES:
         raise ConfigError(f"suite {name!r} unknown; choose one of {', '.join(SUITES)}")
     if name == "quick":
         return [Case(m, c, b, 0) for m, c, b in _QUICK]
-    return [Case(m, c, b, seed) for seed in range(SUITES[name]) for m, c, b in _grid()]
+    return [Case(m, c, b, seed) for seed in SUITES[name] for m, c, b in _grid()]
 
 
 def parse_case(name: str) -> Case:

@@ -20,6 +20,11 @@ EDGE_RULES = ("hold", "nearest")
 
 PERIOD_DEG = 60.0
 _OUTLIER_ACCEPT = 3  # a jump that persists this many samples becomes the reference
+# ... a jump of at least this fraction of the spike tolerance is one (nearest rule): a
+# smaller one may become the reference, and a later 60° jump off it still reads as a spike
+# (an 11.5° EMI hit just below the phase edge, taken as the reference, left the next
+# sample's lagging count 47° off it - no spike - and a whole period off on both sensors)
+_OUTLIER_FRACTION = 0.5
 
 
 # inlined into the long-stator switcher's fused kernel; no divisor here can be 0 (see
@@ -99,7 +104,7 @@ def _convert_kernel(
                 if near_edge and abs(jump - PERIOD_DEG) < tol:
                     pha += PERIOD_DEG if pha < st_f[0] else -PERIOD_DEG
                     spike = True
-                elif jump >= tol and st_i[3] + 1 < _OUTLIER_ACCEPT:
+                elif jump >= _OUTLIER_FRACTION * tol and st_i[3] + 1 < _OUTLIER_ACCEPT:
                     trusted = False
             elif near_edge and abs(jump - PERIOD_DEG) < tol:
                 # §2: "make the current sampling phase equal to the former"

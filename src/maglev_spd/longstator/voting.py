@@ -128,9 +128,12 @@ _SF_BEFORE_STEP = 18 + _SPIKE_REF_SAMPLES  # sf slot after the ring of past outp
 _SF_PREV = _SF_BEFORE_STEP + 1  # two sf slots: the sensors' referred values last sample
 _SF_DBAR = _SF_PREV + 2  # two sf slots: slow mean of the disagreement, the last one
 _SF_STEP = _SF_DBAR + 2  # two sf slots: each sensor's last step [deg/sample]
+_SF_LONE_LAG = _SF_STEP + 2  # the lone sensor's mean lead over the track [deg]
+_LONE_LAG_GAIN = 0.1
 _CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on one sensor
 _STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow mean
 _DBAR_GAIN = 0.02  # gain of the slow mean of the disagreement (about 50 samples)
+_COAST_V_STD_DEG = 0.01  # the track's velocity uncertainty in a coast [deg/sample]
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
 
 
@@ -528,7 +531,9 @@ def _vote_kernel(
             active = chosen
             st[10] = 0
         else:
-            y = pred
+            # the prediction, plus the lag the track had behind a lone sensor (0 after
+            # two agreeing ones)
+            y = pred + sf[_SF_LONE_LAG]
             held = False
             if st[10] == 0:
                 _emit(ev, n_ev, n, 10, 0, 0)
@@ -601,7 +606,12 @@ def _vote_kernel(
             # drifted) - they are re-admitted as they are and the track restarts from them
             for i in range(2):
                 if st[4 + i] == 1:
-                    if st[10] <= max_coast and abs(pred - r[i]) < tol:
+                    # a sensor masked for an EMI hit is compared with the prediction plus
+                    # the track's lag behind the lone sensor before the coast (the lone
+                    # track follows slowly, so it lags an acceleration): it comes back to
+                    # where it was relative to the track, no more
+                    lag = sf[_SF_LONE_LAG] if n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES else 0.0
+                    if st[10] <= max_coast and abs(pred + lag - r[i]) < tol:
                         st[8 + i] += 1
                         # a sensor masked longer than an EMI hit (it may be standing in a
                         # gap zone, agreeing by chance) must agree for readmit samples
@@ -616,7 +626,26 @@ def _vote_kernel(
             if abs(r1 - r2) < tol:
                 st[11] += 1
                 need = confirm if st[10] <= max_coast else readmit
-                if st[11] >= need and st[4] == 1 and st[5] == 1:
+                # The pair a whole number of periods off the prediction, within what the
+                # coast can have drifted at the acceleration limit: both carry a count
+                # error - one lost at a gap by a sensor that was never re-admitted (the
+                # other was masked before it could be), then the other's at the same gap
+                # (zones never overlap, so two counts are never lost at once). Their counts
+                # are corrected to the prediction; near the phase edge it may instead be
+                # a count spike on both, which passes: no overrule until it does.
+                k_per = np.round((pred - r1) / 60.0)
+                drift = tol + 0.5 * dv_max * st[10] * st[10] + _COAST_V_STD_DEG * st[10]
+                whole = k_per != 0 and abs(pred - r1 - 60.0 * k_per) < drift and drift < 20.0
+                ph1 = u1[s] - 60.0 * np.floor(u1[s] / 60.0)
+                ph2 = u2[s] - 60.0 * np.floor(u2[s] / 60.0)
+                at_edge = min(ph1, 60.0 - ph1, ph2, 60.0 - ph2) < edge_window
+                if st[11] >= need and st[4] == 1 and st[5] == 1 and not (whole and at_edge):
+                    if whole:
+                        for i in range(2):
+                            st[6 + i] += int(k_per)
+                            _emit(ev, n_ev, n, 2, i + 1, int(k_per))
+                        r1 += 60.0 * k_per
+                        r2 += 60.0 * k_per
                     for i in range(2):
                         if st[4 + i] == 1 and n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
                             _record_gap_zone(sf, i, pred, spac)
@@ -649,6 +678,10 @@ def _vote_kernel(
             meas = pred
         resid = meas - pred
         sf[0] = pred + gain * resid
+        if gain == alpha_lone and gain > 0.0:
+            sf[_SF_LONE_LAG] += _LONE_LAG_GAIN * (resid - sf[_SF_LONE_LAG])
+        elif agree:
+            sf[_SF_LONE_LAG] = 0.0
         if gain > 0.0:
             if agree and st[15] < _WARMUP_SAMPLES:
                 # acquire the initial speed as the mean slope since the first agreeing
@@ -839,7 +872,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(30, np.int64), "sf": np.zeros(_SF_STEP + 2)}
+        self._state = {"st": np.zeros(30, np.int64), "sf": np.zeros(_SF_LONE_LAG + 1)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
