@@ -452,3 +452,33 @@ def test_lone_sensor_hit_by_emi_while_accelerating_comes_back() -> None:
     out = VotingSwitcher().process(p1, n1, p2, n2)
     assert not out["alarm"].any()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.0
+
+
+def test_a_common_mode_hit_does_not_count_towards_the_pair_overruling_the_track() -> None:
+    """Both sensors thrown 20° together for two samples: the output coasts, and both come
+    back against the prediction. The hit's samples (the two agree with each other there)
+    must not count towards the pair's run that overrules the prediction - that restarted
+    the track, whose open gate then passed a second hit 10 samples later (17.6° in the
+    holdout suite's stop-and-go/high/*/seed128)."""
+    true = 60.0 * 500 + 25.0 + 0.8 * np.arange(600)
+    p1, n1, p2, n2 = _noisy(true, seed=19, sigma=0.2)
+    for p in (p1, p2):
+        p[300:302] = np.mod(p[300:302] + 20.0, 60.0)
+        p[312:314] = np.mod(p[312:314] - 15.0, 60.0)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert "readmit-unreferenced" not in _kinds(out)
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.5
+    assert not out["alarm"].any()
+
+
+def test_a_hold_on_a_small_jump_does_not_use_up_the_hold_of_a_large_hit() -> None:
+    """While the slow track still learns the speed (its gate is open), a 1.2° common-mode
+    jump is held on the local prediction, and a 15° common-mode hit on the next two
+    samples must be held too: a jump larger than gate_deg gets two more samples of hold."""
+    true = 60.0 * 500 + 25.0 + 0.8 * np.arange(200)
+    p1, n1, p2, n2 = _noisy(true, seed=20, sigma=0.05)
+    for p in (p1, p2):
+        p[30] = np.mod(p[30] + 1.2, 60.0)
+        p[31:33] = np.mod(p[31:33] + 15.0, 60.0)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.5

@@ -49,7 +49,9 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   other sensor plus the mean disagreement, for at most 2 samples. A stall of the other
   sensor moves the disagreement off its mean gradually first, and is not followed.
 - An EMI hit smaller than ``gate_deg`` on a lone sensor, or on both agreeing sensors at
-  once, is held on a fast local α-β prediction of the output for at most 2 samples when it
+  once, is held on a fast local α-β prediction of the output for at most 2 samples (4 for
+  a jump larger than ``gate_deg``, which no motion makes: a hold on noise just before a
+  two-sample hit must not use the hold up; also at a hand-over then) when it
   jumps by more than 3 times that predictor's RMS residual, and at least ``tol_min_deg/2``
   (the slow track is no reference for this: it may lag a real deceleration by a few
   degrees) - unless the jump goes back towards the output of 4 samples before (carried on
@@ -61,12 +63,20 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   and both are masked; a sensor that agrees with the prediction for ``confirm_samples``
   counted from the coast's start (``readmit_samples`` if it was masked for longer than an
   EMI hit: it may be standing in a gap) ends the coast — the prediction never changes a
-  count. Two masked sensors that agree with each other for ``confirm_samples`` overrule
-  the prediction (it drifted): they are re-admitted
-  as they are and the track learns the speed again. ``alarm`` is raised only when the
-  coast lasts longer than ``max_coast_samples`` — so a one-sample EMI burst on both sensors
-  gives no alarm, a real double failure does; after such a long coast the sensors must
-  agree with each other for ``readmit_samples`` (the alarm stays up until then).
+  count (the output is the prediction plus the lag the slow track had behind a lone
+  sensor, against which a sensor masked for an EMI hit is also compared). Two masked
+  sensors that agree with each other, and not with the prediction, for
+  ``confirm_samples`` counted from the coast's start (so a common-mode hit's samples do not
+  count) overrule the prediction (it drifted): they are re-admitted as they are and the
+  track learns the speed again - unless they are a whole number of periods off a
+  prediction that cannot have drifted that far at the acceleration limit: then both carry
+  a count error (one lost at a gap by a sensor that never came back before the other was
+  masked, then the other's), and their counts are corrected to it (near the phase edge it
+  may be a count spike on both instead: they wait until the phase leaves the edge window).
+  ``alarm`` is raised only when the coast lasts longer than ``max_coast_samples`` — so a
+  one-sample EMI burst on both sensors gives no alarm, a real double failure does; after
+  such a long coast the sensors must agree with each other for ``readmit_samples`` (the
+  alarm stays up until then).
 
 Until the two sensors have agreed once, nothing is trusted: a disagreement at start-up
 gives ``active = 0`` and ``alarm`` (a sensor masked then for an EMI hit, with no count to
@@ -464,9 +474,11 @@ def _vote_kernel(
                 held = True
             elif (
                 (agree or st[4] + st[5] == 1)
-                # not across a switch or a hand-over (two sensors agreeing within tol),
-                # except out of a coast: the output was the prediction
-                and (chosen == active or st[10] > 0)
+                # not across a switch or a hand-over, except out of a coast (the output
+                # was the prediction) or, at a hand-over between two agreeing sensors, a
+                # jump larger than tol_max (they differ by less than tol: a common-mode hit
+                # came with it)
+                and (chosen == active or st[10] > 0 or (agree and abs(y - lp) > tol_max))
                 # its own warm-up, not the track's: the track re-learns the speed after
                 # the sensors overruled it, and an EMI hit in those samples must be held
                 and st[21] >= _LOCAL_WARMUP_SAMPLES
@@ -478,7 +490,10 @@ def _vote_kernel(
                 # not chained to a hold over an EMI hit on the output sensor (that one
                 # lasts _SPIKE_HOLD samples): the local prediction drifts while held
                 and not after_emi_hold
-                and st[19] < _SPIKE_HOLD
+                # at most _SPIKE_HOLD samples - 2 more for a jump larger than gate_deg,
+                # which no motion makes against the local prediction: a hold on noise just
+                # before a two-sample hit must not use up the hold (it passed 17.6° on)
+                and (st[19] < _SPIKE_HOLD or (st[19] < _SPIKE_HOLD + 2 and abs(y - lp) > gate_deg))
             ):
                 y = lp
                 held = True
@@ -542,6 +557,7 @@ def _vote_kernel(
                 # its stall may only be starting
                 st[8] = 0
                 st[9] = 0
+                st[11] = 0
             st[10] += 1
             if st[10] > max_coast:
                 active = 0
@@ -623,7 +639,12 @@ def _vote_kernel(
                             _emit(ev, n_ev, n, 7, i + 1, 0)
                     else:
                         st[8 + i] = 0
-            if abs(r1 - r2) < tol:
+            # the pair overrules the prediction only where it disagrees with it: in a
+            # short coast, a pair that agrees with the prediction comes back against it
+            # (from the coast's start), and the samples of a common-mode hit (both thrown
+            # alike: they agree with each other) must not count towards the pair's run
+            pair_off = st[10] > max_coast or abs(0.5 * (r1 + r2) - pred) >= tol
+            if abs(r1 - r2) < tol and pair_off:
                 st[11] += 1
                 need = confirm if st[10] <= max_coast else readmit
                 # The pair a whole number of periods off the prediction, within what the
