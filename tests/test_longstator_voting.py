@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given
 
 from maglev_spd.config import vehicle_from_toml_text
+from maglev_spd.errors import InputError
 from maglev_spd.longstator.switching import EVENT_KINDS, switcher_from_config
 from maglev_spd.longstator.voting import VotingSwitcher
 
@@ -482,3 +483,13 @@ def test_a_hold_on_a_small_jump_does_not_use_up_the_hold_of_a_large_hit() -> Non
         p[31:33] = np.mod(p[31:33] + 15.0, 60.0)
     out = VotingSwitcher().process(p1, n1, p2, n2)
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.5
+
+
+def test_restore_refuses_a_snapshot_of_another_state_layout() -> None:
+    """The voting kernel indexes its state arrays without bounds checks: a snapshot of an
+    earlier version (fewer slots) is refused with a message naming the array."""
+    sw = VotingSwitcher()
+    snap = sw.snapshot()
+    snap["st"] = snap["st"][:24]
+    with pytest.raises(InputError, match="'st' has shape"):
+        VotingSwitcher().restore(snap)

@@ -37,6 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from maglev_spd.errors import InputError
+
 __all__ = ["Outputs", "Stage", "concat_outputs"]
 
 Outputs = dict[str, np.ndarray]
@@ -80,11 +82,27 @@ class Stage(ABC):
         return snap
 
     def restore(self, snapshot: dict[str, np.ndarray]) -> None:
-        """Continue from a state taken with :meth:`snapshot`."""
+        """Continue from a state taken with :meth:`snapshot`.
+
+        Every state array the snapshot shares with the stage must have the stage's own
+        shape and dtype (a snapshot from another version of a stage whose compiled kernel
+        indexes its state arrays would run past their ends): otherwise
+        :class:`~maglev_spd.errors.InputError` names the key.
+        """
         subs = self._substages()
-        self._state = {
-            k: np.array(v, copy=True) for k, v in snapshot.items() if k.split(".", 1)[0] not in subs
-        }
+        own = {k: v for k, v in snapshot.items() if k.split(".", 1)[0] not in subs}
+        for k, v in own.items():
+            want = self._state.get(k)  # a stage may add keys as it runs: only shared ones
+            got = np.asarray(v)
+            if isinstance(want, np.ndarray) and (
+                got.shape != want.shape or got.dtype != want.dtype
+            ):
+                raise InputError(
+                    f"{type(self).__name__}.restore: state {k!r} has shape {got.shape} "
+                    f"{got.dtype}, expected {want.shape} {want.dtype} (a snapshot of "
+                    "another version?)"
+                )
+        self._state = {k: np.array(v, copy=True) for k, v in own.items()}
         for name, sub in subs.items():
             pre = name + "."
             sub.restore({k[len(pre) :]: v for k, v in snapshot.items() if k.startswith(pre)})
