@@ -186,3 +186,38 @@ def test_unmatched_dead_reckoned_position_is_flagged():
     assert off.any()
     assert np.all(m["ev_position_flagged"][off])
     assert m["ev_position_flagged"].mean() < 0.1
+
+
+def test_a_first_reading_that_wins_only_narrowly_is_flagged() -> None:
+    """The holdout suite's accelerate/missed-spurious/40-70/seed102, point 1: a rail
+    feature 2.6 m before the first joint after a start from rest took that joint's id;
+    the joint itself then matched nothing, and re-reading the feature as a feature fitted
+    within the ambiguity margin but lost - the joint's position, 2.6 m off, was "ok". A
+    first reading that wins by less than the margin now flags the event."""
+    from maglev_spd.config import LineConfig, VehicleConfig
+    from maglev_spd.evaluation.suite_shortstator import (
+        match_events,
+        parse_case,
+        position_flagged,
+        simulate_case,
+    )
+    from maglev_spd.shortstator.pipeline import analyze_gaps
+
+    vehicle, line = VehicleConfig(), LineConfig()
+    sim = simulate_case(
+        parse_case("shortstator/accelerate/missed-spurious/40-70/seed102"), vehicle, line
+    )
+    c = sim.recording.columns
+    chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
+    ev = analyze_gaps(
+        c["t"], chans, vehicle, line,
+        initial_position_m=float(c["truth_position_m"][0]),
+        initial_speed_mps=float(c["truth_speed_mps"][0]),
+        speed="lsq", position="map", joint_map=sim.joints,
+    )  # fmt: skip
+    err = (
+        np.asarray(ev["position_m"]) - match_events(ev, c, sim.joints, vehicle)["truth_position_m"]
+    )
+    flagged = position_flagged(np.asarray(ev["status"]))
+    late = (np.asarray(ev["point"]) == 1) & (np.asarray(ev["t"]) > 4.0) & (np.abs(err) > 1.0)
+    assert late.any() and flagged[late].all()

@@ -139,7 +139,7 @@ _SF_PREV = _SF_BEFORE_STEP + 1  # two sf slots: the sensors' referred values las
 _SF_DBAR = _SF_PREV + 2  # two sf slots: slow mean of the disagreement, the last one
 _SF_STEP = _SF_DBAR + 2  # two sf slots: each sensor's last step [deg/sample]
 _SF_LONE_LAG = _SF_STEP + 2  # the lone sensor's mean lead over the track [deg]
-_LONE_LAG_GAIN = 0.1
+_LONE_LAG_GAIN = 0.1  # gain of that mean (about 10 samples)
 _CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on one sensor
 _STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow mean
 _DBAR_GAIN = 0.02  # gain of the slow mean of the disagreement (about 50 samples)
@@ -244,7 +244,8 @@ def _vote_kernel(
     that can be entering a gap (0: no such hold), [24] index of the last output before the
     implausible start-up step of [22], [25:27] index of each sensor's last plausible value
     (``sf[23+i]``), [27] the last sample both sensors were unmasked at, [28] samples the
-    output has been the other sensor plus the mean disagreement (0: not so).
+    output has been the other sensor plus the mean disagreement (0: not so), [29] the
+    0-based index of the right sensor found by :func:`_edge_spike_at_start`.
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -258,7 +259,9 @@ def _vote_kernel(
     the implausible start-up step of ``st[22]`` [deg], [23:25] each sensor's referred value
     at its last plausible sample (index ``st[25+i]``) [deg], [25] slow mean of the
     disagreement r1 - r2 while the two agree, [26] the disagreement at ``st[27]`` [deg],
-    [27:29] each sensor's last step (NaN when its last sample was not plausible) [deg].
+    [27:29] each sensor's last step (NaN when its last sample was not plausible) [deg],
+    [29] the mean lead of a lone sensor over the track (an EMA, gain ``_LONE_LAG_GAIN``;
+    0 once two sensors agree) [deg].
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -502,13 +505,14 @@ def _vote_kernel(
                 st[19] = 0
                 # A hit on the output sensor under the spike threshold, with the other one
                 # steady: the disagreement d = r1 - r2 jumps by more than _CROSS_K_SIGMA σ
-                # from a sample where it sat at its slow mean d̄, away from the output of
-                # _SPIKE_REF_SAMPLES ago, and the other sensor (plus d̄) is the closer to
-                # the local prediction, within half the spike threshold. The output is then
-                # the other sensor plus d̄ (its own bias kept) for at most _SPIKE_HOLD
-                # samples, the second while d is still that far from d̄. A stall of the
-                # other sensor (the one that can be entering a gap) moves d gradually: d
-                # has left d̄ before it jumps, and the cross-over is not taken.
+                # from a sample where it sat within _STEADY_K_SIGMA σ of its slow mean d̄,
+                # the output sensor is the one that jumped (below), and the other sensor
+                # (plus d̄) is within half the spike threshold of the local prediction.
+                # The output is then the other sensor plus d̄ (the output sensor's bias
+                # kept) for at most _SPIKE_HOLD samples, the second while d is still that
+                # far from d̄. A stall of the other sensor (the one that can be entering a
+                # gap) moves d gradually: d has left d̄ before it jumps, and it is the
+                # other sensor's step that changes - the cross-over is not taken.
                 cross = False
                 if (
                     agree
@@ -683,6 +687,7 @@ def _vote_kernel(
                 st[11] = 0
         # track update: constant velocity, acceleration-limited; a held EMI hit is not
         # fed to it (in its warm-up it would take the hit as its position and slope)
+        lone = False
         if held:
             gain = 0.0
             meas = pred
@@ -694,12 +699,13 @@ def _vote_kernel(
         elif chosen != 0 and (st[4] + st[5]) == 1:
             gain = alpha_lone
             meas = y
+            lone = True
         else:
             gain = 0.0
             meas = pred
         resid = meas - pred
         sf[0] = pred + gain * resid
-        if gain == alpha_lone and gain > 0.0:
+        if lone:
             sf[_SF_LONE_LAG] += _LONE_LAG_GAIN * (resid - sf[_SF_LONE_LAG])
         elif agree:
             sf[_SF_LONE_LAG] = 0.0

@@ -813,9 +813,20 @@ class _DeadReckoner(Stage):
             own = self._event_flag.removeprefix("degraded: ")
             self._event_flag = f"degraded: {own}; {note}" if own else f"degraded: {note}"
             return pos2, mj2
+        rival = st[_MATCHED] == 1.0 and score - score_prev < self.ambiguity_margin
         for k, arr in first_reading.items():  # the first reading stands
             self._state[k][...] = arr
         self._event_flag = flag
+        if rival:
+            # ... but only just: the previous event may have been the rail feature and
+            # this one the joint (a feature 2.6 m before the first joint after a start
+            # from rest took its id, and this joint was left 2.6 m off, both "ok")
+            note = (
+                f"position may be off: the joint event at t={t_prev:.3f} s read as a rail "
+                "feature fits within the ambiguity margin"
+            )
+            own = flag.removeprefix("degraded: ")
+            self._event_flag = f"degraded: {own}; {note}" if own else f"degraded: {note}"
         return pos, mj
 
     def _close_call(self, anchor_first: float, anchor_now: float, mj: int) -> tuple[int, str]:
