@@ -70,6 +70,11 @@ def test_voting_pinned_worst_cases_of_the_full_suite(name: str) -> None:
         # opened while sensor 2 was still stalling in its zone and handed the output to it
         # (2.22° at a 0.98° floor)
         "reverse/high/gradual/seed1",
+        # the holdout's: sensor 1's stall was masked, re-admitted for 9 samples as it
+        # passed through zero, and masked again 25° on; its zone was recorded from the
+        # second mask, 37° late, and the output followed sensor 2's stall (4.65° at a
+        # 1.08° floor)
+        "constant/high/mixed/seed128",
     ],
 )
 def test_voting_output_stays_off_the_stalling_trailing_sensor(name: str) -> None:

@@ -139,6 +139,7 @@ _SF_PREV = _SF_BEFORE_STEP + 1  # two sf slots: the sensors' referred values las
 _SF_DBAR = _SF_PREV + 2  # two sf slots: slow mean of the disagreement, the last one
 _SF_STEP = _SF_DBAR + 2  # two sf slots: each sensor's last step [deg/sample]
 _SF_LONE_LAG = _SF_STEP + 2  # the lone sensor's mean lead over the track [deg]
+_SF_MASK_FIRST = _SF_LONE_LAG + 1  # two sf slots: where each sensor's mask cluster began
 _LONE_LAG_GAIN = 0.1  # gain of that mean (about 10 samples)
 _CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on one sensor
 _STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow mean
@@ -150,17 +151,35 @@ _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the las
 @njit(cache=True)
 def _record_gap_zone(sf: np.ndarray, i: int, pred: float, spac: float) -> None:
     """Sensor ``i`` (0-based) comes back after a lost count or a long mask: that was a gap
-    zone, from the last close agreement before the mask (``sf[10]``) to here
-    (``[3+i] <= [8+i]``); a second mask in the same zone widens the record. Whichever way
-    the sensor comes back (against the output, the prediction, or the other sensor)."""
-    onset = sf[10] if abs(sf[10] - sf[5 + i]) < spac else sf[5 + i]
-    a = min(sf[5 + i], onset, pred)
-    b = max(sf[5 + i], onset, pred)
+    zone, from the last close agreement before the mask cluster (``sf[10]``) or else the
+    cluster's first mask, to here (``[3+i] <= [8+i]``); a second mask in the same zone
+    widens the record. Whichever way the sensor comes back (against the output, the
+    prediction, or the other sensor)."""
+    first = sf[_SF_MASK_FIRST + i]  # the first mask of this cluster (see _mark_masked)
+    onset = sf[10] if abs(sf[10] - first) < spac else first
+    a = min(sf[5 + i], onset, pred, first)
+    b = max(sf[5 + i], onset, pred, first)
     if a < sf[8 + i] + _SAME_GAP_DEG and sf[3 + i] - _SAME_GAP_DEG < b:
         a = min(a, sf[3 + i])
         b = max(b, sf[8 + i])
     sf[3 + i] = a
     sf[8 + i] = b
+
+
+@njit(cache=True)
+def _mark_masked(sf: np.ndarray, st: np.ndarray, i: int, n: int, place: float, within: int) -> None:
+    """Sensor ``i`` (0-based) is masked at sample ``n``, track position ``place``. A mask
+    within ``within`` samples of the sensor's last re-admission continues the cluster of
+    masks that re-admission ended (``sf[_SF_MASK_FIRST + i]`` keeps where the cluster
+    began): a gradual stall may pass back through zero and be re-admitted for a few
+    samples before it grows; the zone then began at the cluster's first mask, not at this
+    one, and the trailing sensor's window must open from there (it opened 37° late, and
+    the trailing sensor's stall reached the output: 4.6° in the holdout's
+    ``constant/high/*/seed128``)."""
+    if n - st[30 + i] > within:
+        sf[_SF_MASK_FIRST + i] = place
+    sf[5 + i] = place
+    st[13 + i] = n
 
 
 @njit(cache=True)
@@ -245,7 +264,8 @@ def _vote_kernel(
     implausible start-up step of [22], [25:27] index of each sensor's last plausible value
     (``sf[23+i]``), [27] the last sample both sensors were unmasked at, [28] samples the
     output has been the other sensor plus the mean disagreement (0: not so), [29] the
-    0-based index of the right sensor found by :func:`_edge_spike_at_start`.
+    0-based index of the right sensor found by :func:`_edge_spike_at_start`, [30:32] index
+    of each sensor's last re-admission.
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -261,7 +281,8 @@ def _vote_kernel(
     disagreement r1 - r2 while the two agree, [26] the disagreement at ``st[27]`` [deg],
     [27:29] each sensor's last step (NaN when its last sample was not plausible) [deg],
     [29] the mean lead of a lone sensor over the track (an EMA, gain ``_LONE_LAG_GAIN``;
-    0 once two sensors agree) [deg].
+    0 once two sensors agree) [deg], [30:32] where each sensor's current mask cluster
+    began (:func:`_mark_masked`) [deg].
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -280,6 +301,7 @@ def _vote_kernel(
             sf[14] = 0.0
             sf[15] = (tol_min / k_sigma) ** 2
             st[20] = -2
+            st[30:32] = -(1 << 40)  # no re-admission yet
             sf[1] = 0.0
             sf[2] = (0.5 * tol_min / k_sigma) ** 2
             sf[3:7] = np.inf  # no gap zone recorded yet: [3+i] = +inf, [8+i] = -inf
@@ -323,8 +345,9 @@ def _vote_kernel(
                     st[4 + i] = 1 - st[4 + i]
                     st[8 + i] = 0
                     if st[4 + i] == 1:
-                        sf[5 + i] = y0
-                        st[13 + i] = n
+                        _mark_masked(sf, st, i, n, y0, readmit + _EMI_MASK_SAMPLES)
+                    else:
+                        st[30 + i] = n
                     _emit(ev, n_ev, n, 9 if st[4 + i] == 1 else 7, i + 1, 0)
             sf[0] = y0
             sf[1] = 0.0
@@ -348,6 +371,7 @@ def _vote_kernel(
             if short and abs(r1 - r2) < tol and (plausible1 or plausible2):
                 st[4 + i] = 0
                 st[8 + i] = 0
+                st[30 + i] = n
                 _emit(ev, n_ev, n, 7, i + 1, 0)
         ok1 = st[4] == 0
         ok2 = st[5] == 0
@@ -457,8 +481,8 @@ def _vote_kernel(
             if bad:
                 st[4 + i] = 1
                 st[8 + i] = 0
-                sf[5 + i] = pred  # where it was masked (a gap if it lasts or loses a count)
-                st[13 + i] = n
+                # where it was masked (a gap if it lasts or loses a count)
+                _mark_masked(sf, st, i, n, pred, readmit + _EMI_MASK_SAMPLES)
                 _emit(ev, n_ev, n, 9, i + 1, 0)
         if chosen != 0:
             y = r[chosen - 1]
@@ -617,6 +641,7 @@ def _vote_kernel(
                                 st[6 + i] += delta
                                 _emit(ev, n_ev, n, 2, i + 1, delta)
                             st[4 + i] = 0
+                            st[30 + i] = n
                             _emit(ev, n_ev, n, 7, i + 1, 0)
                     else:
                         st[8 + i] = 0
@@ -640,6 +665,7 @@ def _vote_kernel(
                             if n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
                                 _record_gap_zone(sf, i, pred, spac)
                             st[4 + i] = 0
+                            st[30 + i] = n
                             _emit(ev, n_ev, n, 7, i + 1, 0)
                     else:
                         st[8 + i] = 0
@@ -899,7 +925,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(30, np.int64), "sf": np.zeros(_SF_LONE_LAG + 1)}
+        self._state = {"st": np.zeros(32, np.int64), "sf": np.zeros(_SF_MASK_FIRST + 2)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
