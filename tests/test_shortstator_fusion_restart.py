@@ -82,13 +82,19 @@ def test_sigma_covers_an_unseen_restart(restart_case):
     assert np.ptp(tr["position_m"][rw]) < 1e-9
     assert np.all(tr["speed_mps"][rw] == 0.0)
     # control: without the release (the previous behaviour) σ stays at the stop's
-    old = _run(TrainFusion(event_delay_s=0.0, stand_release_s=np.inf), t, ev)
+    old = _run(
+        TrainFusion(event_delay_s=0.0, stand_release_s=np.inf, unseen_manoeuvre_accel_std_mps2=0.0),
+        t,
+        ev,
+    )
     assert np.mean(np.abs(err[rw]) <= 2.0 * old["position_std_m"][rw]) < 0.5
 
 
 def test_release_waits_for_the_dwell(restart_case):
     t, _x, v, _a, ev = restart_case
-    tr = _run(TrainFusion(event_delay_s=0.0, stand_release_s=1.0), t, ev)
+    # (the unseen-manoeuvre σ off: it grows from the last update, not from the release)
+    f = TrainFusion(event_delay_s=0.0, stand_release_s=1.0, unseen_manoeuvre_accel_std_mps2=0.0)
+    tr = _run(f, t, ev)
     t_stop = t[np.flatnonzero(v == 0.0)[0]]
     sd = tr["position_std_m"]
     first = (tr["t"] > t_stop + 0.1) & (tr["t"] < t_stop + 0.95)
@@ -234,7 +240,9 @@ def test_coverage_on_a_seeded_stop_and_go(sim_stops):
     cover = np.mean(np.abs(pe[~rw]) <= 2 * ps[~rw])
     assert 0.93 <= cover <= 1.0
     assert np.all(np.abs(pe[rw]) <= 2 * ps[rw])
-    old = TrainFusion(stand_release_s=np.inf).process(c["t"], *ins)
+    old = TrainFusion(stand_release_s=np.inf, unseen_manoeuvre_accel_std_mps2=0.0).process(
+        c["t"], *ins
+    )
     assert np.mean(np.abs(pe[rw]) <= 2 * old["position_std_m"][ok][rw]) < 0.5
 
 
@@ -247,6 +255,7 @@ def test_coverage_on_a_seeded_stop_and_go(sim_stops):
         ({"cruise_accel_mps2": -0.1}, "cruise_accel_mps2"),
         ({"flagged_position_std_m": -1.0}, "flagged_position_std_m"),
         ({"flagged_check_std_m": -1.0}, "flagged_check_std_m"),
+        ({"unseen_manoeuvre_accel_std_mps2": -0.1}, "unseen_manoeuvre_accel_std_mps2"),
     ],
 )
 def test_parameters_validated(kw, match):

@@ -41,10 +41,14 @@ stands at the stop — but its covariance says the train may have left:
 deviation ``departure_accel_std_mps2`` and the output is predicted on from rest, so
 ``σ_p² = P_pp + (σ_dep·τ²/2)² + q·τ⁵/20`` and ``σ_v ≈ σ_dep·τ`` grow with the time τ since
 the release (a departure at up to ``2σ_dep`` in either direction stays within 2σ). This
-is output only: the filter's state waits for the next event as above. The smoother
-(:func:`rts_smooth`) reconstructs the restart. All of this keeps the model linear and
-Gaussian: a stop is two pseudo-measurements and one process-noise impulse, so the same
-stored predictions serve the smoother.
+is output only: the filter's state waits for the next event as above. Likewise an
+acceleration step no event has told of yet (braking that begins, an acceleration that ends,
+between two events a second or more apart) widens the output's covariance by
+``σ_m² g gᵀ``, ``g = [τ²/2, τ, 1]`` from the last update
+(``unseen_manoeuvre_accel_std_mps2``). The smoother (:func:`rts_smooth`) reconstructs
+the restart. All of this keeps the model linear and Gaussian: a stop is two
+pseudo-measurements and one process-noise impulse, so the same stored predictions serve the
+smoother.
 
 **Speed-ups.** The constant-acceleration prediction carries a restart's acceleration on
 until the next event, however long; a crawl's events come 1.5 s apart, and the train may
@@ -148,7 +152,8 @@ HISTORY_KEYS = ("h_t", "h_xp", "h_pp", "h_xf", "h_pf", "h_new")
     _CRUISE,
     _SFLAG,
     _SCHECK,
-) = range(19)
+    _SMAN,
+) = range(20)
 # misc: 0 time of the state, 1 initialised, 2 updates, 3 consecutive rejections (all points),
 # 4 the speed [m/s] at the last update that found the train cruising (0: none yet)
 _NMISC = 5
@@ -249,6 +254,16 @@ def _predict_stopping(
 
 
 @njit(cache=True)
+def _add_unseen_manoeuvre(p: np.ndarray, dt: float, sman: float) -> None:  # pragma: no cover
+    """Covariance of an acceleration step no event has told of yet: ``P += σ_m² g gᵀ``,
+    ``g = [τ²/2, τ, 1]`` (a step of std ``sman`` right after the state's time, τ = ``dt``
+    before the output; the mean is unchanged)."""
+    if sman > 0.0 and dt > 0.0:
+        g = np.array([0.5 * dt * dt, dt, 1.0])
+        p[:, :] = p + sman * sman * np.outer(g, g)
+
+
+@njit(cache=True)
 def _predict_output(
     x: np.ndarray,
     p: np.ndarray,
@@ -257,8 +272,25 @@ def _predict_output(
     dwell: float,
     sdep: float,
     v_cruise: float,
+    sman: float,
 ) -> None:  # pragma: no cover
-    """The output's prediction ``dt`` ahead: as :func:`_predict_stopping`, but a train
+    """The output's prediction ``dt`` ahead (:func:`_predict_capped`), its covariance
+    widened by an unseen manoeuvre (:func:`_add_unseen_manoeuvre`)."""
+    _predict_capped(x, p, dt, q, dwell, sdep, v_cruise)
+    _add_unseen_manoeuvre(p, dt, sman)
+
+
+@njit(cache=True)
+def _predict_capped(
+    x: np.ndarray,
+    p: np.ndarray,
+    dt: float,
+    q: float,
+    dwell: float,
+    sdep: float,
+    v_cruise: float,
+) -> None:  # pragma: no cover
+    """The output's mean prediction ``dt`` ahead: as :func:`_predict_stopping`, but a train
     speeding up again towards the speed it last cruised at (``v_cruise`` [m/s], after a
     stop or a slow-down) is extrapolated at its acceleration only until it reaches that
     speed, then at constant speed — the events do not support extrapolating a speed-up
@@ -330,7 +362,7 @@ def _fusion_kernel(
     gate, pgate, phold, sa0 = par[_GATE], par[_PGATE], par[_PHOLD], par[_SA0]
     delay, lever, amax, sj = par[_DELAY], par[_LEVER], par[_AMAX], par[_SJ]
     sae, dwell, sdep = par[_SAE], par[_DWELL], par[_SDEP]
-    cruise, sflag, scheck = par[_CRUISE], par[_SFLAG], par[_SCHECK]
+    cruise, sflag, scheck, sman = par[_CRUISE], par[_SFLAG], par[_SCHECK], par[_SMAN]
     ng = len(grid)
     ne = len(ev_t)
     out = np.full((ng, 5), np.nan)
@@ -529,7 +561,7 @@ def _fusion_kernel(
             pp2 = p.copy()
             dt = tg - misc[0]
             if dt > 0:
-                _predict_output(xx, pp2, dt, q, dwell, sdep, misc[4])
+                _predict_output(xx, pp2, dt, q, dwell, sdep, misc[4], sman)
             out[gi, 0] = xx[0]
             out[gi, 1] = xx[1]
             out[gi, 2] = xx[2]
@@ -561,6 +593,7 @@ def _rts_kernel(
     grid: np.ndarray,
     dwell: float,
     sdep: float,
+    sman: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
     n = len(t)
     xs = xf.copy()
@@ -604,6 +637,7 @@ def _rts_kernel(
             xg = xs[k].copy()
             pg = ps[k].copy()
             _predict_stopping(xg, pg, tg - t[k], q, dwell, sdep)
+            _add_unseen_manoeuvre(pg, tg - t[k], sman)
         gx[gi] = xg
         gs[gi, 0] = np.sqrt(max(pg[0, 0], 0.0))
         gs[gi, 1] = np.sqrt(max(pg[1, 1], 0.0))
@@ -617,6 +651,7 @@ def rts_smooth(
     *,
     stand_release_s: float = np.inf,
     departure_accel_std_mps2: float = 0.0,
+    unseen_manoeuvre_accel_std_mps2: float = 0.0,
 ) -> Outputs:
     """Rauch–Tung–Striebel smoothing of stored filter steps, evaluated on ``grid``.
 
@@ -634,6 +669,9 @@ def rts_smooth(
         After the last step, a predicted stop releases the acceleration this long after it
         [s] with this standard deviation [m/s²], as the filter does
         (:class:`TrainFusion` passes its own; the defaults here never release).
+    unseen_manoeuvre_accel_std_mps2
+        After the last step, the covariance also allows an acceleration step of this
+        standard deviation [m/s²] since it, as the filter's output does (0: none).
 
     Returns
     -------
@@ -665,6 +703,7 @@ def rts_smooth(
         grid,
         float(stand_release_s),
         float(departure_accel_std_mps2),
+        float(unseen_manoeuvre_accel_std_mps2),
     )
     return {
         "t": grid,
@@ -752,6 +791,18 @@ class TrainFusion(Stage):
         event counts in full. 0.3 m and 1 m scanned on the standard suite (σ_flag 0.1–20 m:
         larger loses the flagged events' mostly right positions where few points see
         joints; smaller keeps a slip's NEES in the thousands).
+    unseen_manoeuvre_accel_std_mps2
+        The output's covariance allows an acceleration step of this standard deviation
+        [m/s²] since the last update, which no event has told of yet (braking that
+        begins, or an acceleration that ends, between two events): ``P += σ_m² g gᵀ``,
+        ``g = [τ²/2, τ, 1]``, τ since the last update (the manoeuvre retry's form). Output
+        only: the mean, the filter and its gating are unchanged; the smoother adds it
+        after its last step. In the standard suite's sparse runs (2–4 points) the ±2σ
+        coverage where braking begins or an acceleration ends between events was
+        0.83–0.84 (position) / 0.72–0.74 (speed) without it, 1.000 with 0.5 m/s² (the
+        default; 0.25: 0.93–0.97 / 0.86–0.90); the price is a larger σ everywhere between
+        events (suite position σ p50 0.015 → 0.044 m; 10-point runs' NEES 0.05–0.28 →
+        0.001–0.04). 0 turns it off (the former behaviour).
     manoeuvre_accel_std_mps2
         An event outside the gate is tried again with the acceleration allowed to have
         stepped by this much (std) since the last update [m/s²]; if it then fits, it is a
@@ -803,6 +854,7 @@ class TrainFusion(Stage):
         cruise_accel_mps2: float = 0.0,
         flagged_position_std_m: float = 0.3,
         flagged_check_std_m: float = 1.0,
+        unseen_manoeuvre_accel_std_mps2: float = 0.5,
         store_history: bool = False,
     ) -> None:
         if not output_rate_hz > 0:
@@ -850,6 +902,9 @@ class TrainFusion(Stage):
                 raise InputError(f"{name}={val} must be >= 0 m")
         self.flagged_position_std_m = flagged_position_std_m
         self.flagged_check_std_m = flagged_check_std_m
+        if not unseen_manoeuvre_accel_std_mps2 >= 0:
+            raise InputError(f"{unseen_manoeuvre_accel_std_mps2=} must be >= 0 m/s² (0: off)")
+        self.unseen_manoeuvre_accel_std_mps2 = unseen_manoeuvre_accel_std_mps2
         self.sigma_event_accel_mps2 = sigma_event_accel_mps2
         self.stand_release_s = stand_release_s
         self.departure_accel_std_mps2 = departure_accel_std_mps2
@@ -875,6 +930,7 @@ class TrainFusion(Stage):
                 cruise_accel_mps2,
                 flagged_position_std_m,
                 flagged_check_std_m,
+                unseen_manoeuvre_accel_std_mps2,
             ]
         )
         self._par.setflags(write=False)
@@ -1004,6 +1060,7 @@ class TrainFusion(Stage):
             grid,
             stand_release_s=self.stand_release_s,
             departure_accel_std_mps2=self.departure_accel_std_mps2,
+            unseen_manoeuvre_accel_std_mps2=self.unseen_manoeuvre_accel_std_mps2,
         )
 
 

@@ -1,0 +1,117 @@
+"""TrainFusion's reported σ covers an acceleration step no event has told of yet (braking
+that begins, or an acceleration that ends, between two sparse events): the output's
+covariance adds ``σ_m² g gᵀ``, ``g = [τ²/2, τ, 1]`` from the last update; its mean is
+unchanged."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maglev_spd.shortstator.fusion import TrainFusion
+
+FS = 1000.0
+EMIT_S = 0.1
+
+
+def _train(v0: float, t_step: float, accel_after: float, dur: float):
+    """Cruise at ``v0`` [m/s], from ``t_step`` [s] accelerate at ``accel_after`` [m/s²]
+    (negative: braking, never below standstill): time, position, speed."""
+    t = np.arange(round(dur * FS)) / FS
+    v = np.maximum(v0 + accel_after * np.clip(t - t_step, 0.0, None), 0.0)
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1])) / FS])
+    return t, x, v
+
+
+def _events(t, x, v, t_events):
+    """Exact events (position, speed) at ``t_events``, emitted ``EMIT_S`` later."""
+    te = np.asarray(t_events, dtype=np.float64)
+    pts = np.arange(len(te)) % 2 + 1
+    return te, te + EMIT_S, pts, np.interp(te, t, x), np.interp(te, t, v)
+
+
+@pytest.fixture(scope="module")
+def braking_unseen():
+    # 4 m/s, events every 0.4 s until 1.8 s, braking at 1 m/s² from 2 s, and no event
+    # until 5 s: nothing tells the filter that the braking began
+    t, x, v = _train(4.0, 2.0, -1.0, 6.0)
+    ev = _events(t, x, v, np.r_[np.arange(0.2, 1.81, 0.4), 5.0])
+    t_out = np.arange(round(6.0 * 200)) / 200.0
+    gap = (t_out > 2.2) & (t_out < 5.0)
+    return t, x, v, ev, gap
+
+
+def _errors(f, t, x, v, ev):
+    tr = f.process(t, *ev)
+    pe = tr["position_m"] - np.interp(tr["t"], t, x)
+    ve = tr["speed_mps"] - np.interp(tr["t"], t, v)
+    return tr, pe, ve
+
+
+def test_sigma_covers_braking_no_event_has_told_of(braking_unseen):
+    t, x, v, ev, gap = braking_unseen
+    tr, pe, ve = _errors(TrainFusion(event_delay_s=0.0), t, x, v, ev)
+    g = gap[: len(tr["t"])]
+    assert np.max(np.abs(pe[g])) > 0.5  # the causal mean cannot know: it cruises on
+    assert np.all(np.abs(pe[g]) <= 2.0 * tr["position_std_m"][g])
+    assert np.all(np.abs(ve[g]) <= 2.0 * tr["speed_std_mps"][g])
+    # control: without the unseen-manoeuvre term (the former behaviour) it does not
+    old, pe0, ve0 = _errors(
+        TrainFusion(event_delay_s=0.0, unseen_manoeuvre_accel_std_mps2=0.0), t, x, v, ev
+    )
+    assert np.mean(np.abs(pe0[g]) <= 2.0 * old["position_std_m"][g]) < 0.8
+    assert np.mean(np.abs(ve0[g]) <= 2.0 * old["speed_std_mps"][g]) < 0.8
+    # output only: the mean track is the same
+    np.testing.assert_array_equal(tr["position_m"], old["position_m"])
+    np.testing.assert_array_equal(tr["speed_mps"], old["speed_mps"])
+
+
+def test_sigma_covers_the_end_of_an_acceleration_between_events():
+    # accelerating at 1 m/s² from 1 m/s, the acceleration ends at 2 s; events every 0.4 s
+    # until 1.8 s, then none until 5 s
+    t, x, v = _train(1.0, 0.0, 1.0, 6.0)
+    v = np.where(t > 2.0, v[int(2.0 * FS)], v)
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1])) / FS])
+    ev = _events(t, x, v, np.r_[np.arange(0.2, 1.81, 0.4), 5.0])
+    cover = {}
+    for sm in (0.5, 0.0):
+        f = TrainFusion(event_delay_s=0.0, unseen_manoeuvre_accel_std_mps2=sm)
+        tr, pe, ve = _errors(f, t, x, v, ev)
+        g = (tr["t"] > 2.2) & (tr["t"] < 5.0)
+        assert np.max(np.abs(pe[g])) > 0.5
+        cover[sm] = (
+            np.mean(np.abs(pe[g]) <= 2.0 * tr["position_std_m"][g]),
+            np.mean(np.abs(ve[g]) <= 2.0 * tr["speed_std_mps"][g]),
+        )
+    assert cover[0.5] == (1.0, 1.0)
+    assert max(cover[0.0]) < 0.8
+
+
+def test_unseen_manoeuvre_sigma_grows_as_a_step_from_the_last_update(braking_unseen):
+    t, _x, _v, ev, _gap = braking_unseen
+    sm = 0.5
+    a = TrainFusion(event_delay_s=0.0).process(t, *ev)
+    b = TrainFusion(event_delay_s=0.0, unseen_manoeuvre_accel_std_mps2=0.0).process(t, *ev)
+    k = np.flatnonzero((a["t"] > 2.5) & (a["t"] < 4.9))
+    tau = a["t"][k] - ev[0][4]  # since the last update (the event at 1.8 s)
+    grow_p = np.sqrt(a["position_std_m"][k] ** 2 - b["position_std_m"][k] ** 2)
+    grow_v = np.sqrt(a["speed_std_mps"][k] ** 2 - b["speed_std_mps"][k] ** 2)
+    np.testing.assert_allclose(grow_p, sm * tau**2 / 2, rtol=1e-6)
+    np.testing.assert_allclose(grow_v, sm * tau, rtol=1e-6)
+
+
+def test_smoother_after_the_last_event_allows_the_step_too(braking_unseen):
+    t, x, _v, ev, _gap = braking_unseen
+    # only the events before the braking: the smoother extrapolates past the last one
+    keep = ev[0] < 2.1
+    evs = tuple(a[keep] for a in ev)
+    grid = np.arange(2.5, 5.0, 0.05)
+    sds = {}
+    for sm in (0.5, 0.0):
+        f = TrainFusion(event_delay_s=0.0, unseen_manoeuvre_accel_std_mps2=sm, store_history=True)
+        f.process(t, *evs)
+        out = f.smoothed(grid)
+        err = np.abs(out["position_m"] - np.interp(grid, t, x))
+        sds[sm] = np.mean(err <= 2.0 * out["position_std_m"])
+    assert sds[0.5] == 1.0
+    assert sds[0.0] < 0.8
