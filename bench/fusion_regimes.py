@@ -10,7 +10,6 @@ The ``lsq+map`` events of every case are computed once and pickled under ``--cac
 (re-fusing is then seconds).
 """
 
-# ruff: noqa
 from __future__ import annotations
 
 import argparse
@@ -139,7 +138,6 @@ def regimes(d, r):
     cst = np.concatenate([[0], np.cumsum(stand)])
     k_s = np.clip(np.searchsorted(tt, grid, side="right"), 0, len(tt))
     k_l = np.clip(np.searchsorted(tt, np.nan_to_num(last_t, nan=tt[0]), side="left"), 0, len(tt))
-    stood_since = has & ((cst[k_s] - cst[k_l]) > 0)
     # next event (any, by time) after the sample
     et_sorted = np.sort(evt)
     kn = np.searchsorted(et_sorted, grid, side="right")
@@ -150,8 +148,7 @@ def regimes(d, r):
     # acceleration change since the last event: compare truth accel at the last event and now
     a_last = np.interp(np.nan_to_num(last_t, nan=0), tt, at)
     a_now = np.interp(grid, tt, at)
-    # max |a - a_last| over (last_t, t]: approximated by endpoints plus the max/min in between
-    amax = np.maximum.accumulate(at)  # not used
+    # max |a - a_last| over (last_t, t]
     da = np.zeros(n)
     for i in np.flatnonzero(has):
         seg = at[k_l[i] : k_s[i]]
@@ -225,7 +222,8 @@ def main() -> None:
         f"{np.mean(np.abs(ve) <= 2 * vs):.3f}; > 0.05 m {n05}, > 0.5 m {n5}"
     )
     print(
-        "| regime | samples | > 0.05 m (share) | > 0.5 m (share) | p99 without [m] | ±2σ position / speed |"
+        "| regime | samples | > 0.05 m (share) | > 0.5 m (share) | p99 without [m] "
+        "| ±2σ position / speed |"
     )
     print("|---|---|---|---|---|---|")
     for name in sorted(set(lab), key=lambda x: -(ape[lab == x] > 0.05).sum()):
