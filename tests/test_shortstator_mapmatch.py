@@ -166,7 +166,11 @@ def test_a_speedless_reversal_at_a_crawl_is_flagged_not_misnamed():
     out = MapMatcher(**kw).process(t, v)
     named = out["map_joint"] >= 0
     assert np.all(out["map_joint"][named] == truth[named])  # no wrong id
-    np.testing.assert_array_equal(out["map_joint"][:2], truth[:2])
+    assert out["map_joint"][0] == truth[0]
+    # joint 6 without a speed, 6 s after the last event: only a slow-down range 11.75 m wide
+    # places it, so a rail feature in that range is about as likely (withheld, flagged)
+    assert out["map_joint"][1] == -1
+    assert str(out["position_status"][1]).startswith("degraded: joint 6 or a rail feature")
     assert out["map_joint"][3] == -1
     assert str(out["position_status"][3]).startswith("degraded: joint ambiguous")
     plain = MapMatcher(**kw, ambiguity_margin=0.0).process(t, v)
@@ -221,3 +225,54 @@ def test_a_first_reading_that_wins_only_narrowly_is_flagged() -> None:
     flagged = position_flagged(np.asarray(ev["status"]))
     late = (np.asarray(ev["point"]) == 1) & (np.asarray(ev["t"]) > 4.0) & (np.abs(err) > 1.0)
     assert late.any() and flagged[late].all()
+
+
+def _with_feature(v0_mps: float, joint: int, after_m: float, missed: set[int]):
+    """Constant-speed crossings of :data:`JOINTS_M` with a rail feature ``after_m`` past
+    joint ``joint`` (``(t, v, truth)``, the feature's truth −1) and its index."""
+    t, v, truth = profile_crossings([(120.0 / v0_mps, 0.0)], 0.0, v0_mps, missed=missed)
+    tf = (JOINTS_M[joint] + after_m) / v0_mps
+    k = int(np.searchsorted(t, tf))
+    return np.insert(t, k, tf), np.insert(v, k, v0_mps), np.insert(truth, k, -1), k
+
+
+def test_a_feature_only_a_slow_down_explains_is_not_named() -> None:
+    """Holdout shuttle/missed-spurious/70-100/seed100, points 20 and 28: joint 49 missed, a
+    rail feature 0.64 m past it; the dead reckoning (σ 0.09 m) misses the joint by 7σ and
+    only an unseen slow-down (penalty 7) explains it. The feature check weighed the joint
+    as a normal of σ 0.09 m about the prediction (density 4.1 against the feature's 12.4:
+    sure); a slow-down's match is spread over its range (about 1 m: 7.0, within the
+    ambiguity margin), so the id is withheld."""
+    t, v, truth, k = _with_feature(10.0, 5, 0.64, missed={5})
+    kw = dict(joint_positions_m=JOINTS_M, initial_position_m=0.0, initial_speed_mps=10.0)
+    out = MapMatcher(**kw).process(t, v)
+    named = out["map_joint"] >= 0
+    assert np.all(out["map_joint"][named] == truth[named])  # no wrong id
+    assert out["map_joint"][k] == -1
+    assert str(out["position_status"][k]).startswith(
+        "degraded: joint 5 or a rail feature next to it (slow-down range"
+    )
+    np.testing.assert_array_equal(out["map_joint"][k + 2 :], truth[k + 2 :])
+    # the check can fail: without the rail-feature alternative the feature is joint 5
+    plain = MapMatcher(**kw, spurious_per_m=0.0).process(t, v)
+    assert plain["map_joint"][k] == 5
+
+
+def test_a_second_bump_just_beyond_the_duplicate_window_is_not_named() -> None:
+    """Holdout reverse/missed-spurious/70-100/seed101, point 18: a rail feature 0.503 m
+    past joint 26 at 80 km/h, dead-reckoned 0.499 m past it, was named joint 26 (a second
+    event within 0.5 m is the joint's passage again). Named only when surely within
+    0.5 m; a second bump 0.2 m past it still is."""
+    kw = dict(joint_positions_m=JOINTS_M, initial_position_m=0.0, initial_speed_mps=22.3)
+    t, v, truth, k = _with_feature(22.3, 4, 0.499, missed=set())
+    out = MapMatcher(**kw).process(t, v)
+    assert out["map_joint"][k - 1] == 4 and out["map_joint"][k] == -1
+    assert str(out["position_status"][k]) == (
+        "degraded: a second event 0.50 m after joint 4 (its passage again or a rail feature "
+        "next to it); joint id withheld"
+    )
+    np.testing.assert_array_equal(out["map_joint"][k + 1 :], truth[k + 1 :])
+    assert np.all(out["position_status"][k + 1 :] == "ok")
+    t, v, truth, k = _with_feature(22.3, 4, 0.2, missed=set())
+    near = MapMatcher(**kw).process(t, v)
+    assert near["map_joint"][k] == 4 and near["position_status"][k] == "ok"

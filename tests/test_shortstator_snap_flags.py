@@ -177,7 +177,7 @@ def test_a_feature_matched_by_an_unseen_braking_is_flagged(spurious_per_m):
     if spurious_per_m == 0.0:
         assert status[i] == "ok"
         return
-    assert status[i].startswith("degraded: a joint or a rail feature (gate σ 0.29 m)")
+    assert status[i].startswith("degraded: a joint or a rail feature (slow-down range 2.54 m)")
     assert status[i].endswith("position may be off by +1.2 m")
     assert not np.any((np.abs(err) > 1.0) & (status == "ok"))
 
@@ -214,8 +214,8 @@ def test_a_match_a_rail_feature_explains_as_well_is_flagged(spurious_per_m):
         assert status[4] == "ok"
         return
     assert (
-        status[4]
-        == "degraded: a joint or a rail feature (gate σ 0.69 m); position may be off by +2.0 m"
+        status[4] == "degraded: a joint or a rail feature (slow-down range 7.60 m); "
+        "position may be off by +2.0 m"
     )
     assert not np.any((np.abs(err) > 1.0) & (status == "ok"))
 

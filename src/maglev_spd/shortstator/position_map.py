@@ -235,6 +235,36 @@ def _bounds(v1: float, v2: float, dt: float, a_max: float) -> tuple[float, float
     return (sgn * lo, sgn * hi) if sgn > 0 else (sgn * hi, sgn * lo)
 
 
+def _joint_nll(
+    q2: float, slow_penalty: float, by_slow: bool, sigma_m: float, slow_width_m: float
+) -> tuple[float, float, str]:
+    """−2 ln of the density [1/m] of a matched event's dead-reckoned position if the event
+    is the joint (to weigh against a rail feature's ``−2 ln spurious_per_m``), the spread
+    [m] it implies and a note for the flags.
+
+    Where the dead reckoning explains the match the density is a normal of σ about the
+    joint: ``q² + 2 ln(σ√2π)``. Where only an unseen slow-down explains it (``by_slow``:
+    the miss beyond ``√slow_penalty`` σ), the joint may be anywhere in the slow-down range,
+    so the density is that range's prior ``exp(−slow_penalty/2)`` spread over its width
+    (at least σ√2π): ``slow_penalty + 2 ln(width)`` — a normal of the small σ would make a
+    match many σ away look as sure as one at the prediction.
+
+    Examples
+    --------
+    >>> round(_joint_nll(1.0, 7.0, False, 0.1, 1.0)[0], 2)
+    -1.77
+    >>> nll, spread, note = _joint_nll(46.0, 7.0, True, 0.09, 1.0)
+    >>> round(nll, 2), round(spread, 2), note
+    (7.0, 0.33, 'slow-down range 1.00 m')
+    """
+    normal_m = sigma_m * math.sqrt(2 * math.pi)
+    if by_slow:
+        width_m = max(slow_width_m, normal_m)
+        nll = slow_penalty + 2 * math.log(width_m)
+        return nll, max(sigma_m, width_m / 3), f"slow-down range {width_m:.2f} m"
+    return q2 + 2 * math.log(normal_m), sigma_m, f"gate σ {sigma_m:.2f} m"
+
+
 class Interval(NamedTuple):
     """One inter-joint interval as :func:`interval_distance` estimates it (signed by travel)."""
 
@@ -482,8 +512,10 @@ class _DeadReckoner(Stage):
     spurious_per_m = 0.0
     #: the reason the event being decided alone is flagged ("" = none)
     _event_flag = ""
-    #: σ of the last :meth:`_choose` [m]
+    #: σ of the last :meth:`_choose` [m] (a slow-down's match: a third of its range)
     _match_sigma = math.nan
+    #: how far the last :meth:`_choose`'s match may be off, in words (for the flags)
+    _match_note = ""
     #: state keys a decision changes (saved before every event for the revision)
     _revisable: tuple[str, ...] = ("st",)
     #: an event that matches nothing right after a match may mean the match was a rail
@@ -613,7 +645,7 @@ class _DeadReckoner(Stage):
             and st[_LAST_J] >= 0
         ):
             # a passage at a crawl garbled into several events: the anchor's joint again
-            pos, mj = st[_ANCHOR] + st[_SINCE] + self.offset_m, self._joint_id(st)
+            pos, mj = st[_ANCHOR] + st[_SINCE] + self.offset_m, self._duplicate_id(st)
             st[_MATCHED] = 1.0
         else:
             pos, mj = self._decide(st, direction, iv.kind == FIRST)
@@ -710,10 +742,12 @@ class _DeadReckoner(Stage):
             if any(near):
                 self._alternatives = np.array([c for c, n in zip(cl, near, strict=True) if n])
             # ... or a rail feature, not a joint: −2 ln of its density against the joint's
-            # (a normal of σ; its −2 ln density is the fit + 2 ln(σ√2π))
             if fit[best] < math.inf and self.spurious_per_m > 0 and self.ambiguity_margin > 0:
-                joint = fit[best] + 2 * math.log(sigma * math.sqrt(2 * math.pi))
-                self._match_sigma = sigma
+                q = miss[best] / sigma
+                by_slow = slow[best] and q * q > pen  # only an unseen slow-down explains it
+                joint, self._match_sigma, self._match_note = _joint_nll(
+                    q * q, pen, by_slow, sigma, s_hi - s_lo
+                )
                 self._maybe_spurious = (
                     -2 * math.log(self.spurious_per_m) - joint < self.ambiguity_margin
                 )
@@ -759,6 +793,11 @@ class _DeadReckoner(Stage):
     def _joint_id(self, st: np.ndarray) -> int:
         """Id of the anchor joint as an output ``map_joint`` (−1 without a map)."""
         return -1
+
+    def _duplicate_id(self, st: np.ndarray) -> int:
+        """Map joint of an event within :data:`_DUPLICATE_M` after the anchor in the same
+        direction (its passage again, or a rail feature too close to tell)."""
+        return self._joint_id(st)
 
     def _status(self) -> str:
         """``position_status`` of the event just decided: ``ok``, or ``degraded: <reason>``."""
@@ -1182,7 +1221,7 @@ class SnapPositioner(_DeadReckoner):
                 # that then matches nothing re-reads this one, :meth:`_relook`)
                 off = float(st[_ANCHOR] + st[_SINCE]) - x
                 self._event_flag = (
-                    f"degraded: a joint or a rail feature (gate σ {self._match_sigma:.2f} m); "
+                    f"degraded: a joint or a rail feature ({self._match_note}); "
                     f"position may be off by {off:+.1f} m"
                 )
             if len(self._alternatives):
@@ -1343,6 +1382,25 @@ class MapMatcher(_DeadReckoner):
         if self._state["amb"][_AMB_ON]:
             return -1  # withheld: another joint is as likely (position_status says)
         return int(self._ids[int(st[_LAST_J])]) if st[_LAST_J] >= 0 and st[_LOCKED] else -1
+
+    def _duplicate_id(self, st: np.ndarray) -> int:
+        """The anchor's id when the dead reckoning puts this second event surely within
+        :data:`_DUPLICATE_M` of the anchor (within 3σ, σ at least the gate floor's third);
+        else withheld and flagged: a bump just beyond that is a rail feature next to the
+        joint (holdout reverse/missed-spurious/70-100/seed101: 0.50 m after joint 26 at
+        80 km/h, named joint 26), and 0.5 m is also where an event stops counting as the
+        joint's (:func:`~maglev_spd.evaluation.shortstator.match_events`)."""
+        since = abs(float(st[_SINCE]))
+        floor = min(self.gate_m + self.gate_fraction * since, self._gate_max)
+        sd = max(math.sqrt(float(st[_VAR])), floor / 3)
+        mj = self._joint_id(st)
+        if since + 3 * sd <= _DUPLICATE_M or mj < 0:
+            return mj
+        self._event_flag = (
+            f"degraded: a second event {since:.2f} m after joint {mj} (its passage again or "
+            "a rail feature next to it); joint id withheld"
+        )
+        return -1
 
     def _kept_over_revision(self) -> float:
         # the event's output said a rail feature may have made its match: the next event
@@ -1532,7 +1590,7 @@ class MapMatcher(_DeadReckoner):
                 # joint is about as likely; this event alone withholds the id
                 self._event_flag = (
                     f"degraded: joint {int(self._ids[j])} or a rail feature next to it "
-                    f"(gate σ {self._match_sigma:.2f} m); joint id withheld"
+                    f"({self._match_note}); joint id withheld"
                 )
                 amb[_AMB_SP] = self._match_sigma
                 return float(self._jp[j]) + self.offset_m, -1
