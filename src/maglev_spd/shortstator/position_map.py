@@ -15,7 +15,8 @@ candidate joint with the least
 Joints are counted from where the train last was at a joint or stood, so after a reversal
 the next joint is the one just crossed. An event with no candidate is spurious and never
 moves the anchor; a second event within 0.5 m after a joint in the same direction is that
-joint's garbled passage.
+joint's garbled passage (the map matcher names it that joint only when the dead reckoning
+puts it within 0.5 m by 3σ; else its id is withheld: a rail feature just beyond).
 
 The distance of one inter-joint interval ``[t₁, t₂]`` with speeds ``v₁, v₂`` comes from a
 *two-line* speed model (:func:`interval_distance`): the speed leaves ``t₁`` along
@@ -83,6 +84,8 @@ since the anchor.
   match in a gate so wide (after a stop) that a rail feature next to the joint explains the
   event as well (``spurious_per_m``) withholds that event's id alone, and an unmatched event
   just after it (the joint, if the match was the feature) flags its dead-reckoned position.
+  The joint's density there is a normal of the gate's σ, or, for a match only an unseen
+  slow-down explains, the slow-down's prior spread over its range (:func:`_joint_nll`).
   A wrong id is the worst failure; a loud, withheld one is acceptable (design.md §1).
   Both stages read such a pair again (``relook_previous``): an event that matches nothing
   right after one that matched is decided once more with the previous event taken for a
@@ -1275,8 +1278,10 @@ class MapMatcher(_DeadReckoner):
         ever flagged ambiguous, the decisions are those of the best score).
     spurious_per_m
         Density of rail features that look like joints [1/m] (2e-3: the 2 % spurious
-        detections of issue 4 on ~10 m panels): a match in a gate so wide that such a
-        feature explains the event within ``ambiguity_margin`` is flagged.
+        detections of issue 4 on ~10 m panels): a match in a gate so wide, or a
+        slow-down range so wide, that such a feature explains the event within
+        ``ambiguity_margin`` is flagged. A line with more features needs it raised (the
+        suite's ``missed-spurious`` condition has 4e-3 per side).
     resolve_margin
         An open ambiguity is resolved by the alignment (among the ambiguous ones) that
         explains this many events more than every other since it arose [-].
