@@ -95,6 +95,11 @@ def test_voting_output_stays_off_the_stalling_trailing_sensor(name: str) -> None
         # a hold over an EMI hit on the output sensor chained to a spike hold: the local
         # prediction, its speed lagging an acceleration, drifted 1.8° in 4 samples
         "accelerate/high/abrupt/seed0",
+        # fresh seeds (200-239): a common-mode hit at a hand-over (4.2° and 2.1°, under
+        # tol_max) was not held - the jump of the output at a hand-over was taken for the
+        # sensors' disagreement (3.33° at a 1.75° floor, 2.81° at 1.84°)
+        "accelerate/high/mixed/seed200",
+        "brake-to-stop/high/mixed/seed233",
     ],
 )
 def test_voting_emi_holds_stay_at_the_floor(name: str) -> None:

@@ -504,8 +504,20 @@ def _vote_kernel(
                 # not across a switch or a hand-over, except out of a coast (the output
                 # was the prediction) or, at a hand-over between two agreeing sensors, a
                 # jump larger than tol_max (they differ by less than tol: a common-mode hit
-                # came with it)
-                and (chosen == active or st[10] > 0 or (agree and abs(y - lp) > tol_max))
+                # came with it), or one the former output sensor made too (both jumped
+                # the same way from the local prediction: a common-mode hit at the
+                # hand-over, which the jump of the disagreement alone cannot be)
+                and (
+                    chosen == active
+                    or st[10] > 0
+                    or (agree and abs(y - lp) > tol_max)
+                    or (
+                        agree
+                        and active != 0
+                        and abs(r[active - 1] - lp) > spike_tol
+                        and (r[active - 1] - lp) * (y - lp) > 0
+                    )
+                )
                 # its own warm-up, not the track's: the track re-learns the speed after
                 # the sensors overruled it, and an EMI hit in those samples must be held
                 and st[21] >= _LOCAL_WARMUP_SAMPLES
