@@ -276,3 +276,50 @@ def test_a_second_bump_just_beyond_the_duplicate_window_is_not_named() -> None:
     t, v, truth, k = _with_feature(22.3, 4, 0.2, missed=set())
     near = MapMatcher(**kw).process(t, v)
     assert near["map_joint"][k] == 4 and near["position_status"][k] == "ok"
+
+
+#: a map of 12 m panels with a 9 m and a 6 m one (fresh stop-and-go/fault2/10-40/seed200)
+_FRESH_MAP_M = (12.0, 24.0, 36.0, 48.0, 60.0, 72.0, 84.0, 93.0, 105.0, 117.0, 129.0, 141.0,
+                147.0, 159.0, 171.0, 183.0, 195.0, 207.0, 219.0)  # fmt: skip
+
+
+def test_an_ambiguity_resolves_only_to_an_alignment_no_nearby_one_explains_as_well() -> None:
+    """Fresh stop-and-go/fault2/10-40/seed200, point 17 (the events as the speed stage gave
+    them): a faulty probe's unchecked speed of −1.93 m/s at joint 7 (the train went on)
+    reads as a reversal back over joint 6; the ambiguity then opened (−1..+1 joints) was
+    resolved to +1 on two events that +2, the truth, explained as well, and joints 9-11
+    were named one panel short, "ok". Every nearby alignment competes now: the ids stay
+    withheld until the panel pattern tells, then the right ones come back."""
+    t = np.array([0.07, 1.473, 2.876, 4.412, 6.502, 10.328, 17.674, 19.833, 21.488, 22.913,
+                  23.614, 25.017])  # fmt: skip
+    v = np.array([8.56, 8.56, 8.56, 6.92, 4.51, -1.93, 4.63, 6.53, 7.99, 8.56, 8.56, 8.56])
+    truth = np.arange(2, 14)
+    out = MapMatcher(
+        joint_positions_m=_FRESH_MAP_M, initial_position_m=35.4, initial_speed_mps=8.56
+    ).process(t, v)
+    named = out["map_joint"] >= 0
+    np.testing.assert_array_equal(out["map_joint"][named], truth[named])  # no wrong id
+    assert np.all(out["map_joint"][5:10] == -1)
+    assert all(str(s).startswith("degraded: joint ambiguous") for s in out["position_status"][5:10])
+    np.testing.assert_array_equal(out["map_joint"][10:], truth[10:])
+    np.testing.assert_allclose(out["position_m"][10:], np.array(_FRESH_MAP_M)[truth[10:]])
+
+
+def test_a_speedless_second_event_long_after_the_anchor_opens_an_ambiguity() -> None:
+    """Fresh shuttle/fault2/10-40/seed202, point 4: the speed alarmed for 13 s around a
+    stop at joint 8; the train came back over joints 7 and 6 while the dead reckoning,
+    with no speed, had it standing at joint 8 and took joint 7's events for joint 8's
+    passage again (withheld); it then named joint 7 where the train crossed joint 5,
+    24 m off, "ok". Without a speed the train may have come back over the anchor: the ids
+    stay withheld (a regular 12 m stretch cannot tell)."""
+    jm = (*(6.0 + 12.0 * k for k in range(15)), 180.0, 192.0)
+    t = np.array([1.568, 3.523, 5.936, 11.17, 14.267, 19.687, 19.737, 22.173, 24.131])
+    v = np.array([6.19, 5.81, 4.11, np.nan, np.nan, np.nan, np.nan, -5.77, -6.19])
+    truth = np.array([5, 6, 7, 8, 8, 7, 7, 6, 5])
+    out = MapMatcher(joint_positions_m=jm, initial_position_m=56.3, initial_speed_mps=6.19).process(
+        t, v
+    )
+    named = out["map_joint"] >= 0
+    np.testing.assert_array_equal(out["map_joint"][named], truth[named])  # no wrong id
+    assert np.all(out["map_joint"][5:] == -1)
+    assert all("joint ambiguous since t=19.687 s" in str(s) for s in out["position_status"][5:])

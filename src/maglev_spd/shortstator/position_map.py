@@ -1284,7 +1284,8 @@ class MapMatcher(_DeadReckoner):
         suite's ``missed-spurious`` condition has 4e-3 per side).
     resolve_margin
         An open ambiguity is resolved by the alignment (among the ambiguous ones) that
-        explains this many events more than every other since it arose [-].
+        explains this many events more than every other within ``slip_joints`` since it
+        arose (one outside the range that explains as many keeps it open) [-].
 
     An event that matches nothing right after one that matched is read again with that
     one taken for a rail feature (module docstring; within ``ambiguity_margin`` of the
@@ -1401,11 +1402,28 @@ class MapMatcher(_DeadReckoner):
         mj = self._joint_id(st)
         if since + 3 * sd <= _DUPLICATE_M or mj < 0:
             return mj
+        if self._may_have_reversed(st):
+            # no speed, and not surely the anchor's passage again: "standing at the anchor"
+            # is the dead reckoning's guess; the train may have come back over it and gone
+            # on (fresh shuttle/fault2/10-40/seed202: 5 s without speed, back two joints,
+            # the next one named 24 m off, "ok")
+            self._open_range(-1, 1, self._t_now)
+            return -1
         self._event_flag = (
             f"degraded: a second event {since:.2f} m after joint {mj} (its passage again or "
             "a rail feature next to it); joint id withheld"
         )
         return -1
+
+    def _may_have_reversed(self, st: np.ndarray) -> bool:
+        """The event being decided has no speed and the train, as slow as it last was,
+        may have stopped and come back since the last event (the ambiguity checks on)."""
+        return (
+            self._speed_missing
+            and self.ambiguity_margin > 0
+            and st[_LAST_J] >= 0
+            and abs(st[_V]) <= _SERVICE_ACCEL_MPS2 * (self._t_now - st[_T])
+        )
 
     def _kept_over_revision(self) -> float:
         # the event's output said a rail feature may have made its match: the next event
@@ -1520,21 +1538,26 @@ class MapMatcher(_DeadReckoner):
         return ks, shifts, (dist <= gate[None, :]).sum(axis=1)
 
     def _resolve(self, st: np.ndarray) -> None:
-        """Close an open ambiguity once one of its alignments explains ``slip_margin``
-        events more (since it arose, on an odometer that can be trusted) than every other:
-        move there if it is not the current one."""
+        """Close an open ambiguity once one of its alignments explains ``resolve_margin``
+        events more (since it arose, on an odometer that can be trusted) than every other
+        within ``slip_joints``: move there if it is not the current one."""
         amb = self._state["amb"]
         n = int(min(amb[_AMB_N], st[_NREL], self._state["n_buf"][0], self.buffer_events))
         if n < 2 or st[_LAST_J] < 0:
             return
         j0 = int(st[_LAST_J])
-        ks, shifts, score = self._alignments(st, j0, int(amb[_AMB_LO]), int(amb[_AMB_HI]), n)
-        if len(ks) < 2:
+        lo, hi = int(amb[_AMB_LO]), int(amb[_AMB_HI])
+        if min(j0 + hi, len(self._jp) - 1) - max(j0 + lo, 0) < 1:
             amb[_AMB_ON] = 0.0
             return
+        # every nearby alignment competes, not only the ambiguous ones: the truth may lie
+        # outside the range (a doubtful speed's unseen reversal took the train back, and
+        # it had gone on: fresh stop-and-go/fault2/10-40/seed200 resolved to +1 on two
+        # events that +2, the truth, also explained, and named 3 joints 12 m off, "ok")
+        ks, shifts, score = self._alignments(st, j0, -self.slip_joints, self.slip_joints, n)
         best = int(np.argmax(score))
         others = np.delete(score, best)
-        if score[best] - int(others.max()) >= self.resolve_margin:
+        if lo <= ks[best] - j0 <= hi and score[best] - int(others.max()) >= self.resolve_margin:
             st[_ANCHOR] += shifts[best]
             st[_LAST_J] = float(ks[best])
             amb[_AMB_ON] = 0.0
@@ -1608,12 +1631,7 @@ class MapMatcher(_DeadReckoner):
                 "degraded: unmatched just after a match a rail feature may have made; "
                 f"position may be off by up to {3 * sp_prev:.1f} m"
             )
-        if (
-            self._speed_missing
-            and self.ambiguity_margin > 0
-            and st[_LAST_J] >= 0
-            and abs(st[_V]) <= _SERVICE_ACCEL_MPS2 * (self._t_now - st[_T])
-        ):
+        if self._may_have_reversed(st):
             # no speed, no joint where the train would be going on: it may as well have
             # come back over the anchor (a reversal at a crawl the speed did not show), and
             # the dead reckoning from here cannot tell which way it went
