@@ -435,3 +435,16 @@ def test_cli_fuse_filter_and_smoother(tmp_path):
         errs[name] = np.percentile(np.abs(tr["position_m"][ok] - xt), 99)
     np.testing.assert_array_equal(tracks["filter"]["t"], tracks["smooth"]["t"])
     assert errs["smooth"] < errs["filter"] and errs["smooth"] < GOAL_TRACK_POSITION_M
+    # --unseen-manoeuvre-accel 0: the same track, a tighter std (no unseen-step allowance)
+    tight = tmp_path / "tight.parquet"
+    main(["fuse", str(rec), "-o", str(tight), "--joint-map", joints,
+          "--unseen-manoeuvre-accel", "0"])  # fmt: skip
+    tt = read_table(tight)[0]
+    np.testing.assert_array_equal(tt["position_m"], tracks["filter"]["position_m"])
+    ok = np.isfinite(tt["position_std_m"])
+    assert np.all(tt["position_std_m"][ok] <= tracks["filter"]["position_std_m"][ok])
+    assert np.any(tt["position_std_m"][ok] < tracks["filter"]["position_std_m"][ok])
+    with pytest.raises(SystemExit) as exc:
+        main(["fuse", str(rec), "-o", str(tight), "--joint-map", joints,
+              "--unseen-manoeuvre-accel", "-1"])  # fmt: skip
+    assert exc.value.code == 2

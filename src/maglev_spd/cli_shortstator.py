@@ -140,15 +140,20 @@ def run_fusion(
     rate_hz: float = 200.0,
     smooth: bool = False,
     down_weight_flagged: bool = False,
+    unseen_manoeuvre_accel_std_mps2: float = 0.5,
 ) -> dict[str, np.ndarray]:
     """Fused train track (design.md §2) from a recording's joint events; with ``smooth``
     the offline Rauch–Tung–Striebel smoothed track on the same grid; with
     ``down_weight_flagged`` the events whose ``status`` is degraded or fault are flagged
-    to the fusion (:func:`~maglev_spd.shortstator.fusion.flagged_events`)."""
+    to the fusion (:func:`~maglev_spd.shortstator.fusion.flagged_events`);
+    ``unseen_manoeuvre_accel_std_mps2`` is :class:`TrainFusion`'s [m/s²]."""
     from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion, event_inputs
 
     fus = TrainFusion(
-        output_rate_hz=rate_hz, n_points=len(vehicle.levitation_points), store_history=smooth
+        output_rate_hz=rate_hz,
+        n_points=len(vehicle.levitation_points),
+        store_history=smooth,
+        unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel_std_mps2,
     )
     # each event's speed lever from the probes its speed was fitted on (where the events
     # table has them)
@@ -392,6 +397,15 @@ def fuse_cmd(
             "0.3 m more noise (a withheld map joint may be a panel off)."
         ),
     ] = False,
+    unseen_manoeuvre_accel: Annotated[
+        float,
+        typer.Option(
+            help="The reported std allows an acceleration step of this std since the last "
+            "event, which no event has told of yet (braking that begins between sparse "
+            "events) [m/s², >= 0]; 0 gives a tighter, less conservative std that does "
+            "not cover such steps. The track itself does not change."
+        ),
+    ] = 0.5,
     speed: SpeedOpt = "lsq",
     position: PositionOpt = None,
     unknown_start: UnknownStartOpt = False,
@@ -399,6 +413,8 @@ def fuse_cmd(
     line: LineOpt = None,
 ) -> None:
     """Train-level track: position, speed, acceleration and their std at a fixed rate."""
+    if not unseen_manoeuvre_accel >= 0:
+        raise InputError(f"--unseen-manoeuvre-accel {unseen_manoeuvre_accel}: must be >= 0 m/s²")
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
@@ -412,7 +428,15 @@ def fuse_cmd(
             speed=speed,
             position=position,
         )
-        tr = run_fusion(rec, ev, v, rate_hz, smooth=smooth, down_weight_flagged=down_weight_flagged)
+        tr = run_fusion(
+            rec,
+            ev,
+            v,
+            rate_hz,
+            smooth=smooth,
+            down_weight_flagged=down_weight_flagged,
+            unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel,
+        )
     write_table(tr, out)
     ok = np.isfinite(tr["position_m"])
     console.print(
