@@ -1,5 +1,6 @@
 """The command line end to end: exit codes, one-line errors, files written."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -85,3 +86,26 @@ def test_suite_report_and_replay(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert code == 0 and read_table(rec)[0]["truth_speed_mps"].min() < 0
     code, _, err = run(["evaluate", "--replay", "reverse/seed0"], capsys)
     assert code == 2 and "expected scenario/noise/distortion/seedN" in err
+
+
+def test_suite_on_fresh_seeds(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--seeds FIRST-LAST`` runs a suite's grid on other seeds (a generalisation check);
+    a malformed range, or ``--seeds`` without a suite, is a one-line error."""
+    from maglev_spd.evaluation import suite_longstator, suite_shortstator
+
+    cases = suite_longstator.suite_cases("full", "abrupt", range(300, 302))
+    assert {c.seed for c in cases} == {300, 301}
+    assert len(cases) == len(suite_longstator.suite_cases("quick", "abrupt")) * 2
+    assert {c.seed for c in suite_shortstator.suite_cases("holdout", range(7, 8))} == {7}
+    out = tmp_path / "fresh"
+    code, text, _ = run(
+        ["evaluate", "--suite", "quick", "--seeds", "300-300", "--out", str(out)], capsys
+    )
+    assert code == 0 and "seeds 300-300" in text
+    names = [c["case"] for c in json.loads((out / "summary.json").read_text())["cases"]]
+    assert names and all(n.endswith("/seed300") for n in names)
+    for bad in ("300-200", "a-b", "-3"):
+        code, _, err = run(["evaluate", "--suite", "quick", "--seeds", bad], capsys)
+        assert code == 2 and "--seeds" in err and len(err.strip().splitlines()) == 1
+    code, _, err = run(["evaluate", "--seeds", "1-2"], capsys)
+    assert code == 2 and "--seeds needs --suite" in err

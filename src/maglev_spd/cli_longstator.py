@@ -231,6 +231,14 @@ def evaluate(
             help="Long-stator suite only: gap distortion shape: mixed, abrupt or gradual."
         ),
     ] = "mixed",
+    seeds: Annotated[
+        str | None,
+        typer.Option(
+            help="Suite only: run the suite's grid on these seeds instead, FIRST-LAST "
+            "inclusive (e.g. 200-239): fresh seeds no suite uses, to check that a change "
+            "generalises."
+        ),
+    ] = None,
     workers: Annotated[
         int | None, typer.Option(help="Suite only: worker processes (default: all cores).")
     ] = None,
@@ -269,6 +277,7 @@ def evaluate(
     if suite is not None:
         if system not in SYSTEMS:
             raise ConfigError(f"--system {system!r} unknown; choose one of {', '.join(SYSTEMS)}")
+        seed_range = parse_seed_range(seeds) if seeds is not None else None
         both = system == "both"
         if system in ("longstator", "both"):
             _evaluate_suite(
@@ -277,12 +286,19 @@ def evaluate(
                 distortion,
                 load_vehicle(vehicle),
                 workers,
+                seed_range,
             )
         if system in ("shortstator", "both"):
             _evaluate_suite_shortstator(
-                suite, out_dir / "shortstator" if both else out_dir, load_vehicle(vehicle), workers
+                suite,
+                out_dir / "shortstator" if both else out_dir,
+                load_vehicle(vehicle),
+                workers,
+                seed_range,
             )
         return
+    if seeds is not None:
+        raise ConfigError("--seeds needs --suite NAME")
     from maglev_spd.evaluation.longstator import evaluate_switching
 
     if result is None or truth is None:
@@ -316,13 +332,40 @@ def evaluate(
         json_out.write_text(json.dumps(m.as_dict(), indent=2))
 
 
+def parse_seed_range(text: str) -> range:
+    """``FIRST-LAST`` (inclusive, non-negative integers) as a range of seeds.
+
+    Examples
+    --------
+    >>> parse_seed_range("200-239")
+    range(200, 240)
+    >>> parse_seed_range("7")
+    range(7, 8)
+    """
+    first, sep, last = text.partition("-")
+    try:
+        lo, hi = int(first), int(last if sep else first)
+    except ValueError:
+        raise ConfigError(f"--seeds {text!r}: expected FIRST-LAST, e.g. 200-239") from None
+    if not 0 <= lo <= hi:
+        raise ConfigError(f"--seeds {text!r}: need 0 <= FIRST <= LAST")
+    return range(lo, hi + 1)
+
+
 def _evaluate_suite(
-    name: str, out_dir: Path, distortion: str, vehicle: VehicleConfig, workers: int | None = None
+    name: str,
+    out_dir: Path,
+    distortion: str,
+    vehicle: VehicleConfig,
+    workers: int | None = None,
+    seeds: range | None = None,
 ) -> None:
     from maglev_spd.evaluation.report_longstator import write_suite_report
     from maglev_spd.evaluation.suite_longstator import run_suite, suite_cases
 
-    cases = suite_cases(name, distortion)
+    cases = suite_cases(name, distortion, seeds)
+    if seeds is not None:
+        name = f"{name} grid, seeds {seeds.start}-{seeds.stop - 1}"
     with progress_bar() as bar:
         task = bar.add_task(f"suite {name}", total=len(cases))
         results = run_suite(
@@ -370,7 +413,11 @@ def shortstator_suite_table(rows: dict[str, dict[str, object]], title: str) -> T
 
 
 def _evaluate_suite_shortstator(
-    name: str, out_dir: Path, vehicle: VehicleConfig, workers: int | None
+    name: str,
+    out_dir: Path,
+    vehicle: VehicleConfig,
+    workers: int | None,
+    seeds: range | None = None,
 ) -> None:
     import os
     import time
@@ -378,7 +425,9 @@ def _evaluate_suite_shortstator(
     from maglev_spd.evaluation.report_shortstator import write_suite_report
     from maglev_spd.evaluation.suite_shortstator import run_suite, suite_cases
 
-    cases = suite_cases(name)
+    cases = suite_cases(name, seeds)
+    if seeds is not None:
+        name = f"{name} grid, seeds {seeds.start}-{seeds.stop - 1}"
     n_workers = workers or min(len(cases), os.cpu_count() or 1)
     t0 = time.perf_counter()
     with progress_bar() as bar:

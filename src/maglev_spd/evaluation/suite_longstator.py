@@ -58,8 +58,10 @@ class Case:
         return f"{self.scenario}/{self.noise}/{self.distortion}/seed{self.seed}"
 
 
-def suite_cases(name: str, distortion: str = "mixed") -> list[Case]:
-    """The cases of a named suite: every scenario × noise level × seed, one distortion mode."""
+def suite_cases(name: str, distortion: str = "mixed", seeds: range | None = None) -> list[Case]:
+    """The cases of a named suite: every scenario × noise level × seed, one distortion mode;
+    ``seeds`` replaces the suite's own seeds (e.g. fresh ones, to check that a change
+    generalises)."""
     from maglev_spd.longstator.simulate import DISTORTIONS, NOISE_LEVELS, SCENARIOS
 
     if name not in SUITES:
@@ -72,7 +74,7 @@ def suite_cases(name: str, distortion: str = "mixed") -> list[Case]:
         Case(s, z, seed, distortion)
         for s in SCENARIOS
         for z in NOISE_LEVELS
-        for seed in SUITES[name]
+        for seed in (SUITES[name] if seeds is None else seeds)
     ]
 
 

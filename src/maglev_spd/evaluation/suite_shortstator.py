@@ -141,15 +141,17 @@ def _grid() -> list[tuple[str, str, str]]:
     return cells + [("landed", c, "stand") for c in _LANDED_CONDITIONS]
 
 
-def suite_cases(name: str) -> list[Case]:
+def suite_cases(name: str, seeds: range | None = None) -> list[Case]:
     """The cases of a named suite: ``quick`` a 12-case subset; ``standard`` every motion ×
     condition × speed band once (171 cases); ``full`` the grid with 3 seeds (513 cases);
-    ``holdout`` the grid with 3 seeds no other suite uses (513 cases)."""
+    ``holdout`` the grid with 3 seeds no other suite uses (513 cases). ``seeds`` replaces
+    the suite's own seeds (the quick subset's too)."""
     if name not in SUITES:
         raise ConfigError(f"suite {name!r} unknown; choose one of {', '.join(SUITES)}")
     if name == "quick":
-        return [Case(m, c, b, 0) for m, c, b in _QUICK]
-    return [Case(m, c, b, seed) for seed in SUITES[name] for m, c, b in _grid()]
+        return [Case(m, c, b, seed) for seed in seeds or range(1) for m, c, b in _QUICK]
+    use = SUITES[name] if seeds is None else seeds
+    return [Case(m, c, b, seed) for seed in use for m, c, b in _grid()]
 
 
 def parse_case(name: str) -> Case:
