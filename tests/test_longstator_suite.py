@@ -100,6 +100,11 @@ def test_voting_output_stays_off_the_stalling_trailing_sensor(name: str) -> None
         # sensors' disagreement (3.33° at a 1.75° floor, 2.81° at 1.84°)
         "accelerate/high/mixed/seed200",
         "brake-to-stop/high/mixed/seed233",
+        # fresh seeds (300-339): a common-mode hit right after a hold over an EMI hit on
+        # the output sensor was not held - a spike hold is not chained to an EMI hold,
+        # unless (now) the jump is larger than tol (3.42° and 1.90° above the floor)
+        "constant/high/mixed/seed338",
+        "brake-to-stop/nominal/mixed/seed301",
     ],
 )
 def test_voting_emi_holds_stay_at_the_floor(name: str) -> None:

@@ -139,7 +139,7 @@ def test_cli_suite_and_replay(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     cases = [parse_case(SUBSET[0])]
-    monkeypatch.setattr(suite_shortstator, "suite_cases", lambda name: cases)
+    monkeypatch.setattr(suite_shortstator, "suite_cases", lambda name, seeds=None: cases)
     out = tmp_path / "suite"
     code, text, err = run(
         [

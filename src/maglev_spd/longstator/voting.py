@@ -527,8 +527,10 @@ def _vote_kernel(
                 # that the local predictor followed (a ripple, or a hit it was not held on)
                 and abs(y - ref) > abs(lp - ref)
                 # not chained to a hold over an EMI hit on the output sensor (that one
-                # lasts _SPIKE_HOLD samples): the local prediction drifts while held
-                and not after_emi_hold
+                # lasts _SPIKE_HOLD samples): the local prediction drifts while held -
+                # unless the jump is larger than tol, more than it drifts in 2 samples (a
+                # common-mode hit right after the hit on the output sensor passed 4.7° on)
+                and (not after_emi_hold or abs(y - lp) > tol)
                 # at most _SPIKE_HOLD samples - 2 more for a jump larger than gate_deg,
                 # which no motion makes against the local prediction: a hold on noise just
                 # before a two-sample hit must not use up the hold (it passed 17.6° on)
