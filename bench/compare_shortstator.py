@@ -25,7 +25,11 @@ import numpy as np
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.shortstator import match_events
-from maglev_spd.evaluation.suite_shortstator import position_flagged, restart_windows
+from maglev_spd.evaluation.suite_shortstator import (
+    near_events,
+    position_flagged,
+    restart_windows,
+)
 from maglev_spd.shortstator.fusion import TrainFusion, event_inputs
 from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
@@ -171,15 +175,7 @@ def fusion_row(
     xt = np.interp(tt, c["t"], c["truth_position_m"])
     vt = np.interp(tt, c["t"], c["truth_speed_mps"])
     rw = restart_windows(tt, c["t"], c["truth_speed_mps"], ev["t"], ev["t_emit"])
-    et = np.sort(ev["t"])
-    k = np.searchsorted(et, tt)
-    near = (
-        np.minimum(
-            np.abs(tt - et[np.clip(k - 1, 0, len(et) - 1)]),
-            np.abs(et[np.clip(k, 0, len(et) - 1)] - tt),
-        )
-        <= 0.0101
-    )
+    near = near_events(tt, ev["t"])
     m = match_events(ev, c, sim.joints, V)
     ej = (ev["speed_mps"] - m["truth_speed_mps"]) * 3.6
     pe = tr["position_m"][ok] - xt

@@ -75,17 +75,7 @@ def fuse(d, **kw):
     xt = np.interp(grid, tt, c["truth_position_m"])
     vt = np.interp(grid, tt, c["truth_speed_mps"])
     rw = S.restart_windows(grid, tt, c["truth_speed_mps"], ev["t"], ev["t_emit"])
-    et = np.sort(ev["t"])
-    near = np.zeros(len(grid), bool)
-    if len(et):
-        k = np.searchsorted(et, grid)
-        near = (
-            np.minimum(
-                np.abs(grid - et[np.clip(k - 1, 0, len(et) - 1)]),
-                np.abs(et[np.clip(k, 0, len(et) - 1)] - grid),
-            )
-            <= 0.0101
-        )
+    near = S.near_events(grid, ev["t"])
     sm = f.smoothed(grid)
     return dict(
         grid=grid,

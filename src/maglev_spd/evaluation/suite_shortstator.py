@@ -506,6 +506,24 @@ def restart_windows(
     return moving & (t_stood_g > t_known)
 
 
+def near_events(t: np.ndarray, ev_t: np.ndarray, within_s: float = _AT_JOINT_S) -> np.ndarray:
+    """Samples ``t`` [s] within ``within_s`` [s] of an event time ``ev_t`` (the fused
+    track's "at joints"; the rest is "between joints").
+
+    Examples
+    --------
+    >>> near_events(np.array([0.0, 0.5, 1.005]), np.array([1.0, 0.001]))
+    array([ True, False,  True])
+    """
+    et = np.sort(np.asarray(ev_t, dtype=np.float64))
+    if len(et) == 0:
+        return np.zeros(len(t), dtype=bool)
+    k = np.searchsorted(et, t)
+    before = et[np.clip(k - 1, 0, len(et) - 1)]
+    after = et[np.clip(k, 0, len(et) - 1)]
+    return np.minimum(np.abs(t - before), np.abs(after - t)) <= within_s
+
+
 def _score_fusion(
     ev: dict[str, np.ndarray],
     c: dict[str, np.ndarray],
@@ -525,13 +543,7 @@ def _score_fusion(
     tt = np.asarray(c["t"], dtype=np.float64)
     xt = np.interp(grid, tt, c["truth_position_m"])
     vt = np.interp(grid, tt, c["truth_speed_mps"])
-    et = np.sort(np.asarray(ev["t"], dtype=np.float64))
-    near = np.zeros(len(grid), dtype=bool)
-    if len(et):
-        k = np.searchsorted(et, grid)
-        before = et[np.clip(k - 1, 0, len(et) - 1)]
-        after = et[np.clip(k, 0, len(et) - 1)]
-        near = np.minimum(np.abs(grid - before), np.abs(after - grid)) <= _AT_JOINT_S
+    near = near_events(grid, ev["t"])
     rw = restart_windows(grid, tt, np.asarray(c["truth_speed_mps"]), ev["t"], ev["t_emit"])
     f32 = np.float32
     return {

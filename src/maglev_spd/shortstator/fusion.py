@@ -272,25 +272,8 @@ def _predict_output(
     dwell: float,
     sdep: float,
     v_cruise: float,
-    sman: float,
 ) -> None:  # pragma: no cover
-    """The output's prediction ``dt`` ahead (:func:`_predict_capped`), its covariance
-    widened by an unseen manoeuvre (:func:`_add_unseen_manoeuvre`)."""
-    _predict_capped(x, p, dt, q, dwell, sdep, v_cruise)
-    _add_unseen_manoeuvre(p, dt, sman)
-
-
-@njit(cache=True)
-def _predict_capped(
-    x: np.ndarray,
-    p: np.ndarray,
-    dt: float,
-    q: float,
-    dwell: float,
-    sdep: float,
-    v_cruise: float,
-) -> None:  # pragma: no cover
-    """The output's mean prediction ``dt`` ahead: as :func:`_predict_stopping`, but a train
+    """The output's prediction ``dt`` ahead: as :func:`_predict_stopping`, but a train
     speeding up again towards the speed it last cruised at (``v_cruise`` [m/s], after a
     stop or a slow-down) is extrapolated at its acceleration only until it reaches that
     speed, then at constant speed — the events do not support extrapolating a speed-up
@@ -561,7 +544,8 @@ def _fusion_kernel(
             pp2 = p.copy()
             dt = tg - misc[0]
             if dt > 0:
-                _predict_output(xx, pp2, dt, q, dwell, sdep, misc[4], sman)
+                _predict_output(xx, pp2, dt, q, dwell, sdep, misc[4])
+                _add_unseen_manoeuvre(pp2, dt, sman)
             out[gi, 0] = xx[0]
             out[gi, 1] = xx[1]
             out[gi, 2] = xx[2]
