@@ -217,6 +217,51 @@ def test_nearest_rule_takes_the_late_count_of_a_wrap_before_the_start(late: int)
             assert np.abs(hold - true)[first_right:].max() > 50.0
 
 
+def test_nearest_rule_a_first_sample_wrapped_before_its_count_is_no_reference() -> None:
+    """``accelerate/nominal/mixed/seed407``, sensor 2: the first sample's phase noise has
+    wrapped it (0.01° for a true 59.92°) before its count, and the next sample is back
+    below the edge (59.97°, the count right). Continuity took the first sample as the
+    reference: every later sample in the edge window then read as a spike, corrected one
+    period down just above 0 - where a count never leads its wrap - for the 90 samples
+    until the phase left the window (93 false alarm samples in the voting switcher). A
+    correction in that impossible direction now means the reference carried the spike:
+    the raw value is right and becomes the reference."""
+    true = 60.0 * 100 + 59.80 + 0.125 * np.arange(120)  # wraps at sample 2
+    phase = np.mod(true, 60.0)
+    count = np.floor(true / 60.0).astype(np.int64)
+    phase[0] = 0.01  # wrapped by noise before its count (the count is right: 100)
+    near = PhaseConverter(edge_rule="nearest").process(phase, count)["p_ha"]
+    # samples 0 and 1 are a period apart, each possibly right: nothing can tell them yet
+    np.testing.assert_allclose(np.abs(near[:2] - true[:2]), [59.79, 60.0], atol=1e-9)
+    np.testing.assert_allclose(near[2:], true[2:], atol=1e-9)
+
+
+@given(
+    st.lists(st.floats(0.0, 59.999), min_size=2, max_size=40),
+    st.lists(st.integers(-1, 1), min_size=2, max_size=40),
+)
+def test_nearest_rule_corrects_only_in_the_direction_an_edge_can_err(
+    phases: list[float], steps: list[int]
+) -> None:
+    """A count lags its wrap just above 0 (the raw value one period low) and leads it just
+    below 60 (one period high), in either direction of travel: the nearest rule moves a
+    raw value up by a period only in the lower edge window, down only in the upper one,
+    and by nothing else, whatever the input."""
+    n = min(len(phases), len(steps))
+    phase = np.array(phases[:n])
+    count = 1000 + np.cumsum(steps[:n])
+    conv = PhaseConverter(edge_rule="nearest")
+    window = conv.spike_edge_window_deg
+    d = conv.process(phase, count)["p_ha"] - (60.0 * count + phase)
+    lower = phase < window
+    upper = phase > 60.0 - window
+    assert np.all(
+        (np.abs(d) < 1e-9)
+        | ((np.abs(d - 60.0) < 1e-9) & lower)
+        | ((np.abs(d + 60.0) < 1e-9) & upper)
+    )
+
+
 def test_nearest_rule_an_emi_hit_just_under_the_spike_tolerance_is_no_reference() -> None:
     """An 11.5° EMI hit just below the phase edge, then the wrap with the count 3 samples
     late: the hit must not become the reference (it is more than half the spike tolerance

@@ -125,3 +125,16 @@ def test_voting_no_alarm_with_one_healthy_sensor_after_a_common_mode_hit() -> No
     assert m["count_slips"] == 0
     assert m["alarm_samples"] == 0
     assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]
+
+
+def test_voting_start_at_the_phase_edge_with_both_counts_lagging_gives_no_long_alarm() -> None:
+    """``accelerate/nominal/mixed/seed407`` (fresh seeds 400-439) starts at the phase edge:
+    sensor 2's first sample wrapped before its count, sensor 1's count lags the wrap one
+    sample later. Sensor 2's converter kept the first sample as its reference and read a
+    period low until its phase left the edge window, and the switcher alarmed for 97
+    samples (93 of them false) although both sensors read right from sample 2."""
+    m = run_case(parse_case("accelerate/nominal/mixed/seed407"), ("voting",))["voting"]
+    assert m["count_slips"] == 0
+    assert m["alarm_samples"] <= 2
+    assert m["false_alarm_samples"] == 0
+    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]

@@ -60,7 +60,12 @@ def _convert_kernel(
     recording began): while the start is open, a count step towards the side of the edge
     the phase is on (up just above 0, down just below 60) before any crossing of the edge
     is that late count edge, not a spike - it is taken, and becomes the reference. (With
-    continuity alone the first sample's lag lasted until the phase left the window.)"""
+    continuity alone the first sample's lag lasted until the phase left the window.) And
+    a count lags its wrap only just above 0 (the raw value a period low) and leads it only
+    just below 60 (a period high), in either direction of travel: a correction the other
+    way means the reference carries a spike (a first sample whose phase noise wrapped it
+    before its count, followed by samples back below the edge), so the raw value is taken
+    as the new reference instead."""
     half = modulus // 2
     for s in range(phase.shape[0]):
         # ``%`` only when needed: an integer division costs more than all the rest of a
@@ -102,8 +107,14 @@ def _convert_kernel(
                 pass  # the late count edge: the raw value is right and the reference
             elif nearest:
                 if near_edge and abs(jump - PERIOD_DEG) < tol:
-                    pha += PERIOD_DEG if pha < st_f[0] else -PERIOD_DEG
-                    spike = True
+                    up = pha < st_f[0]  # the raw value reads one period low
+                    if up == (phase[s] < window):
+                        pha += PERIOD_DEG if up else -PERIOD_DEG
+                        spike = True
+                    # else a count would lead its wrap just above 0 or lag it just below
+                    # 60, which an edge never does: the reference carries a spike (a
+                    # first sample whose phase had wrapped before its count), and the
+                    # raw value, which is right, becomes the reference
                 elif jump >= _OUTLIER_FRACTION * tol and st_i[3] + 1 < _OUTLIER_ACCEPT:
                     trusted = False
             elif near_edge and abs(jump - PERIOD_DEG) < tol:

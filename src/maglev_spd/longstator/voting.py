@@ -207,6 +207,8 @@ def _edge_spike_at_start(
     d = (60.0 * (n1 + st[6]) + p1) - (60.0 * (n2 + st[7] + spacing) + p2)
     if abs(abs(d) - 60.0) >= tol:
         return False
+    if abs((u1 + 60.0 * st[6]) - (u2 + 60.0 * (st[7] + spacing))) < tol:
+        return False  # the spiking one's converter has removed its spike: they agree
     one_is_higher = d > 0.0
     # upper window: the higher one leads (wrong); lower window: the lower one lags (wrong)
     good = 1 if one_is_higher == upper else 0
