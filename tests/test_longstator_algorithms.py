@@ -262,6 +262,31 @@ def test_nearest_rule_corrects_only_in_the_direction_an_edge_can_err(
     )
 
 
+@given(
+    st.floats(-14.0, 14.0),
+    st.floats(0.02, 1.0),
+    st.sampled_from([1.0, -1.0]),
+    st.floats(-2.0, 2.0),
+)
+def test_nearest_rule_is_right_wherever_its_start_is_closed(
+    start_deg: float, speed_deg: float, sign: float, edge_offset_deg: float
+) -> None:
+    """Any start in or near the edge window (``start_deg`` from the wrap), either
+    direction, a count edge up to 2° before or after the phase wrap: the converted phase
+    is right at every sample whose ``start_open`` is 0. (A recording that begins just
+    after a wrap whose count led it reads a period high at first; the converter took the
+    first sample for the reference and stayed a period off, silently, until the phase
+    left the edge window.)"""
+    n = int(40.0 / speed_deg) + 1  # 40° of travel: out of the edge window at the end
+    true = 60.0 * 500 + start_deg + sign * speed_deg * np.arange(n)
+    phase = np.mod(true, 60.0)
+    count = np.floor((true - edge_offset_deg) / 60.0).astype(np.int64)
+    out = PhaseConverter(edge_rule="nearest").process(phase, count)
+    closed = out["start_open"] == 0
+    assert closed[-1]
+    np.testing.assert_allclose(out["p_ha"][closed], true[closed], atol=1e-6)
+
+
 def test_nearest_rule_an_emi_hit_just_under_the_spike_tolerance_is_no_reference() -> None:
     """An 11.5° EMI hit just below the phase edge, then the wrap with the count 3 samples
     late: the hit must not become the reference (it is more than half the spike tolerance

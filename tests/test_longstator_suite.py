@@ -120,10 +120,12 @@ def test_voting_no_alarm_with_one_healthy_sensor_after_a_common_mode_hit() -> No
     was fed the mean of the two agreeing sensors before sensor 2 was masked, so it carried
     part of the stall and lagged sensor 1 by about tol: sensor 1 could not end the coast
     and 51 samples were alarmed with a healthy sensor. The track follows the output
-    sensor: no alarm."""
+    sensor: no alarm after the start (sample 23 is one: the recording began 8° before a
+    wrap and both phases crossed it before their counts, see
+    ``test_start_before_a_wrap_with_both_counts_lagging_it_is_a_short_alarm``)."""
     m = run_case(parse_case("stop-and-go/high/mixed/seed29"), ("voting",))["voting"]
     assert m["count_slips"] == 0
-    assert m["alarm_samples"] == 0
+    assert m["alarm_samples"] <= 1
     assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]
 
 

@@ -6,6 +6,7 @@ from hypothesis import given
 
 from maglev_spd.config import vehicle_from_toml_text
 from maglev_spd.errors import InputError
+from maglev_spd.longstator.preprocess import PhaseConverter
 from maglev_spd.longstator.switching import EVENT_KINDS, switcher_from_config
 from maglev_spd.longstator.voting import VotingSwitcher
 
@@ -493,3 +494,69 @@ def test_restore_refuses_a_snapshot_of_another_state_layout() -> None:
     snap["st"] = snap["st"][:24]
     with pytest.raises(InputError, match="'st' has shape"):
         VotingSwitcher().restore(snap)
+
+
+def _led_start(true: np.ndarray, lag_deg: float = 0.1):
+    """Both sensors' phases read ``lag_deg`` behind the truth and their counts step at the
+    true wrap: a recording that begins just after a wrap begins with both counts past it
+    and both phases not yet, a period high."""
+    a, b = true - lag_deg, true - 180.0 - lag_deg
+    n1, n2 = np.floor(true / 60).astype(np.int64), np.floor((true - 180.0) / 60).astype(np.int64)
+    return np.mod(a, 60.0), n1, np.mod(b, 60.0), n2
+
+
+def test_start_at_a_wrap_with_both_counts_past_it_is_an_alarm_not_a_period_off() -> None:
+    """``stop-in-gap/low/mixed/seed514`` (fresh seeds 500-539): both sensors' counts had
+    stepped just before the recording began, their phases (0.1° behind) had not wrapped
+    yet - the first sample reads a period high on both, then right. The converters took
+    the first sample as their reference and read a period high until the phases left the
+    12° edge window: 60° without alarm for 33 samples, then a silent jump. Either the
+    first counts had led their wraps or the later ones lag them, and the two sensors
+    cannot tell (their phases match): alarm until the converters do."""
+    true = 60.0 * 500 + 0.05 + 0.4 * np.arange(300)
+    p1, n1, p2, n2 = _led_start(true)
+    exit_ = 1 + int(np.argmax(p1[1:] >= 12.0))  # the phase leaves the edge window
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    err = np.abs(out["phase_unwrapped_deg"] - true)
+    assert err[1:][~out["alarm"][1:]].max() < 0.5  # sample 0: nothing can tell yet
+    assert out["alarm"][1:exit_].all() and (out["active"][1:exit_] == 0).all()
+    assert not out["alarm"][exit_ + 2 :].any()
+    assert "count-correction" not in _kinds(out)
+    conv = PhaseConverter(edge_rule="nearest").process(p1, n1)
+    assert (conv["start_open"][1:exit_] == 3).all() and not conv["start_open"][exit_:].any()
+
+
+def test_start_before_a_wrap_with_both_counts_lagging_it_is_a_short_alarm() -> None:
+    """The other reading of the same samples: the first sample right just below 60, the
+    counts stepping 3 samples after the wrap. The alarm lasts until the count step tells
+    (3 samples), and the output is right from it on."""
+    true = 60.0 * 500 + 59.5 + 0.4 * np.arange(300)  # wraps at sample 2
+    p1, n1, p2, n2 = _noisy(true, seed=17, sigma=0.0)
+    n1[2:5] -= 1
+    n2[2:5] -= 1
+    conv = PhaseConverter(edge_rule="nearest").process(p1, n1)
+    np.testing.assert_allclose(conv["p_ha"], true, atol=1e-9)
+    assert (conv["start_open"][:2] == 2).all() and (conv["start_open"][2:5] == 3).all()
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert out["alarm"][2:5].all() and not out["alarm"][5:].any()
+    assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 0.5
+
+
+def test_sensor_back_from_its_gap_with_a_lost_count_ends_a_coast() -> None:
+    """``reverse/nominal/*/seed118`` (holdout): sensor 2 leaves its gap zone a period off
+    (a lost count) and sensor 1 enters its own 4 samples later, before sensor 2 was
+    re-admitted against it. The coast that follows ended only when sensor 1 came back: 83
+    alarm samples with sensor 2 healthy. Sensor 2 agrees with the short coast's
+    prediction by a whole period over the travel: its count is corrected to it, and the
+    coast ends before the alarm."""
+    true = 60.0 * 500 + 25.0 - 1.0 * np.arange(900)
+    p1, n1, p2, n2 = _noisy(true, seed=18, sigma=0.05)
+    rng = np.random.default_rng(19)
+    p2[200:376] = rng.uniform(0, 60, 176)  # sensor 2 (leading in reverse) in its zone
+    n2[376:] += 1  # ... a count lost there (going backwards: one decrement missed)
+    p1[380:556] = rng.uniform(0, 60, 176)  # sensor 1 in the same gap, 4 samples later
+    n1[556:] += 1
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert not out["alarm"].any()
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
+    assert _kinds(out).count("count-correction") >= 2

@@ -41,13 +41,17 @@ def _convert_kernel(
     out_pha: np.ndarray,
     out_n: np.ndarray,
     out_spike: np.ndarray,
+    out_open: np.ndarray,
     nearest: bool = False,
 ) -> None:
     """``st_i = [started, last_raw_count, unwrapped_count, outlier_run]``,
     ``st_f = [last_clean_pha, has_previous]`` (``has_previous`` 2: the first sample was
     inside the edge window and the phase has neither left the window nor crossed its edge
-    since - the *start is open*, nearest rule only; the slot is reused so that the state
-    layout, which the fused switcher packs, does not change).
+    since - the *start is open*, nearest rule only; 3: it has crossed the edge with no
+    count step, and no count step or exit from the window has told since whether the
+    first sample's count had led the wrap or this count lags it; ``out_open`` (int8) is
+    this state after each sample, 0 once the start is closed; the slot
+    is reused so that the state layout, which the fused switcher packs, does not change).
 
     ``nearest=False`` is paper A §2: a spike is replaced by the former value, which then
     stays the reference. ``nearest=True`` (ours): near an edge the count is moved by ±1
@@ -60,7 +64,13 @@ def _convert_kernel(
     recording began): while the start is open, a count step towards the side of the edge
     the phase is on (up just above 0, down just below 60) before any crossing of the edge
     is that late count edge, not a spike - it is taken, and becomes the reference. (With
-    continuity alone the first sample's lag lasted until the phase left the window.) And
+    continuity alone the first sample's lag lasted until the phase left the window.) If
+    the phase crosses the edge with no count step while the start is open, either the
+    first sample's count had led the wrap (it read a period high, or low going backwards)
+    or this count lags it: the converted value continues the first sample, ``out_open``
+    3 says the sample could be a period off, and a count step (the lag ends) or the phase
+    leaving the window with no step (no count lags that far: the first count had led)
+    decides. And
     a count lags its wrap only just above 0 (the raw value a period low) and leads it only
     just below 60 (a period high), in either direction of travel: a correction the other
     way means the reference carries a spike (a first sample whose phase noise wrapped it
@@ -92,11 +102,30 @@ def _convert_kernel(
         if st_f[1] > 0.0:  # a previous converted value exists
             jump = abs(pha - st_f[0])
             late_edge = False
-            if st_f[1] > 1.0:  # the start is open (nearest only)
+            if st_f[1] > 2.0:  # the edge crossed with no count step after an open start
+                prev = st_f[0] - PERIOD_DEG * np.floor(st_f[0] / PERIOD_DEG)
+                if step != 0:
+                    st_f[1] = 1.0  # the count followed the wrap late: continuity was right
+                elif not near_edge:
+                    # out of the window with no count step, a period off continuity: no
+                    # count lags its wrap that far, so the first sample's count had led it
+                    # (before the recording began) - the raw value is right (unless the
+                    # phase was thrown out by an EMI hit: the outlier rule then decides)
+                    late_edge = abs(jump - PERIOD_DEG) < _OUTLIER_FRACTION * tol
+                    st_f[1] = 1.0
+                elif (prev < window) != (phase[s] < window) and jump < _OUTLIER_FRACTION * tol:
+                    st_f[1] = 2.0  # back across the edge, on the first sample's side
+            elif st_f[1] > 1.0:  # the start is open (nearest only)
                 prev = st_f[0] - PERIOD_DEG * np.floor(st_f[0] / PERIOD_DEG)
                 crossed = (prev < window) != (phase[s] < window)
-                if not near_edge or crossed:
+                if not near_edge:
                     st_f[1] = 1.0
+                elif crossed:
+                    # with a count step it is the wrap; without one, the first sample's
+                    # count may have led the wrap or this one lags it: open until it tells
+                    # (unless the phase jumped there: an EMI hit, the outlier rule's)
+                    wrap = step == 0 and abs(jump - PERIOD_DEG) < _OUTLIER_FRACTION * tol
+                    st_f[1] = 3.0 if wrap else 1.0
                 elif step != 0:
                     # a count step before the phase crossed the edge: it follows the
                     # wrap that came before the first sample if it moves towards the
@@ -131,6 +160,7 @@ def _convert_kernel(
         out_pha[s] = pha
         out_n[s] = st_i[2]
         out_spike[s] = spike
+        out_open[s] = np.int8(st_f[1]) if st_f[1] > 1.0 else np.int8(0)
 
 
 class PhaseConverter(Stage):
@@ -153,8 +183,15 @@ class PhaseConverter(Stage):
     Notes
     -----
     ``process(phase_deg, count)`` returns ``p_ha`` (absolute: ``60·n + p_h`` with ``n`` the
-    unwrapped count, starting at the first raw count), ``count_unwrapped`` (int64) and
-    ``spike`` (bool: the sample was replaced by the previous value). Latency 0.
+    unwrapped count, starting at the first raw count), ``count_unwrapped`` (int64),
+    ``spike`` (bool: the sample was replaced by the previous value) and ``start_open``
+    (int8, nearest rule only; 0 for every sample once the start is closed): 2 while the
+    recording's first sample was in the edge window and the phase has neither left the
+    window nor crossed the edge since; 3 once it has crossed the edge with no count step
+    - this sample may read a whole period off (the first sample's count may have led the
+    wrap, or this one lags it) until a count step or the phase's exit from the window
+    tells.
+    Latency 0.
 
     Examples
     --------
@@ -200,6 +237,7 @@ class PhaseConverter(Stage):
         pha = np.empty(n)
         cnt = np.empty(n, np.int64)
         spike = np.empty(n, np.bool_)
+        start_open = np.empty(n, np.int8)
         st = self._state
         _convert_kernel(
             phase,
@@ -212,6 +250,7 @@ class PhaseConverter(Stage):
             pha,
             cnt,
             spike,
+            start_open,
             self.edge_rule == "nearest",
         )
-        return {"p_ha": pha, "count_unwrapped": cnt, "spike": spike}
+        return {"p_ha": pha, "count_unwrapped": cnt, "spike": spike, "start_open": start_open}

@@ -329,6 +329,7 @@ def _paper_block_kernel(
             x,
             out_count,
             out_b[0],
+            out_b[0],
         )
         stat = out_f[2 + i]
         if detector != _PREDICTION:

@@ -62,9 +62,11 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
 - When neither sensor is consistent the output coasts on the prediction (event ``coast``)
   and both are masked; a sensor that agrees with the prediction for ``confirm_samples``
   counted from the coast's start (``readmit_samples`` if it was masked for longer than an
-  EMI hit: it may be standing in a gap) ends the coast — the prediction never changes a
-  count (the output is the prediction plus the lag the slow track had behind a lone
-  sensor, against which a sensor masked for an EMI hit is also compared). Two masked
+  EMI hit: it may be standing in a gap) ends the coast — the prediction changes a count
+  only of a sensor masked that long, one that agrees with it by whole periods over
+  ``_READMIT_TRAVEL_DEG`` of travel (a count lost in its gap zone); the output is the
+  prediction plus the lag the slow track had behind a lone sensor, against which a sensor
+  masked for an EMI hit is also compared. Two masked
   sensors that agree with each other, and not with the prediction, for
   ``confirm_samples`` counted from the coast's start (so a common-mode hit's samples do not
   count) overrule the prediction (it drifted): they are re-admitted as they are and the
@@ -85,6 +87,12 @@ a common-mode EMI hit before the local predictor knows the speed, seen as a step
 can make in one sample (``max_speed_mps``) - until the output comes back, within at most 3
 samples, to a plausible travel from where it was before the step (the excursion was the
 hit: the alarm ends there), or else until the output has moved plausibly for 20 samples.
+A recording that begins at a phase edge may begin with both counts past their wrap (or
+both lagging it, their phases match): while both converters' starts are open and one has
+crossed the edge with no count step (``start_open``, see
+:class:`~maglev_spd.longstator.preprocess.PhaseConverter`) either sensor may read a whole
+period off, so nothing is trusted (``active = 0``, ``alarm``) and the switcher starts
+afresh when the converters have told.
 Reversal needs no special case: the prediction follows
 the output and the direction of travel is the sign of the track velocity (kept through a
 standstill). The converter uses the ``nearest`` edge rule (see
@@ -226,6 +234,8 @@ def _vote_kernel(
     u2: np.ndarray,
     n1: np.ndarray,
     n2: np.ndarray,
+    open1: np.ndarray,
+    open2: np.ndarray,
     edge_window: float,
     spacing: int,
     modulus: int,
@@ -290,6 +300,26 @@ def _vote_kernel(
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
     for s in range(u1.shape[0]):
         n = st[3]
+        if open1[s] >= 2 and open2[s] >= 2 and (open1[s] == 3 or open2[s] == 3):
+            # both converters' starts are open and one has crossed the edge with no count
+            # step (PhaseConverter's ``start_open``): each may read a whole period off,
+            # the same way (their phases match) - nothing can be trusted, and the
+            # switcher starts afresh once the converters have told
+            if st[2] == 0:
+                _emit(ev, n_ev, n, 3, 0, 0)
+            st[:] = 0
+            sf[:] = 0.0
+            st[2] = 1
+            st[3] = n + 1
+            out_r[s] = u1[s]
+            out_active[s] = 0
+            out_alarm[s] = True
+            out_dev1[s] = 0.0
+            out_dev2[s] = 0.0
+            out_masked[s, 0] = False
+            out_masked[s, 1] = False
+            continue
+        first = st[0] == 0  # the first sample (of a fresh start)
         if st[0] == 0:
             d = u1[s] - u2[s] - 60.0 * spacing
             st[7] = int(np.round(d / (60.0 * modulus))) * modulus
@@ -326,8 +356,8 @@ def _vote_kernel(
         jerk2 = abs(step2 - sf[_SF_STEP + 1])
         sf[_SF_STEP] = step1
         sf[_SF_STEP + 1] = step2
-        plausible1 = n == 0 or abs(r1 - sf[_SF_PREV]) <= (n - st[25]) * travel + 2 * tol_min
-        plausible2 = n == 0 or abs(r2 - sf[_SF_PREV + 1]) <= (n - st[26]) * travel + 2 * tol_min
+        plausible1 = first or abs(r1 - sf[_SF_PREV]) <= (n - st[25]) * travel + 2 * tol_min
+        plausible2 = first or abs(r2 - sf[_SF_PREV + 1]) <= (n - st[26]) * travel + 2 * tol_min
         if plausible1:
             sf[_SF_PREV] = r1
             st[25] = n
@@ -362,7 +392,7 @@ def _vote_kernel(
             st[25 + good] = n
             pred = y0
             st[18] = 1
-        elif st[18] == 0 and st[4] + st[5] == 1 and n > 0:
+        elif st[18] == 0 and st[4] + st[5] == 1 and not first:
             # Before the first consensus, a sensor masked for an EMI hit (a short mask)
             # that agrees with the other one now, where at least one of them moved
             # plausibly from its last plausible value, is re-admitted before the vote: the
@@ -662,7 +692,8 @@ def _vote_kernel(
                     else:
                         st[8 + i] = 0
         else:
-            # coasting: the prediction may end a short coast, but never changes a count; two
+            # coasting: the prediction may end a short coast, and re-synchronise the count of
+            # a sensor back from a gap zone by whole periods (see below); two
             # sensors, both masked, that agree with each other overrule the prediction (it
             # drifted) - they are re-admitted as they are and the track restarts from them
             for i in range(2):
@@ -671,15 +702,33 @@ def _vote_kernel(
                     # the track's lag behind the lone sensor before the coast (the lone
                     # track follows slowly, so it lags an acceleration): it comes back to
                     # where it was relative to the track, no more
-                    lag = sf[_SF_LONE_LAG] if n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES else 0.0
-                    if st[10] <= max_coast and abs(pred + lag - r[i]) < tol:
+                    short = n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES
+                    lag = sf[_SF_LONE_LAG] if short else 0.0
+                    diff = pred + lag - r[i]
+                    # a sensor back from a gap zone may have lost a count there: it is
+                    # re-synchronised to a short coast's prediction by whole periods (the
+                    # prediction drifts far less than tol in max_coast samples)
+                    delta = 0 if short else int(np.round(diff / 60.0))
+                    if st[10] <= max_coast and abs(diff - 60.0 * delta) < tol:
+                        if st[8 + i] == 0:
+                            sf[11 + i] = pred  # where this agreement run began
                         st[8 + i] += 1
                         # a sensor masked longer than an EMI hit (it may be standing in a
-                        # gap zone, agreeing by chance) must agree for readmit samples
-                        short = n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES
-                        if st[8 + i] >= (confirm if short else readmit):
-                            if n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
+                        # gap zone, agreeing by chance modulo 60°) must agree for readmit
+                        # samples, over some travel with a count to correct, and not while
+                        # its converter carries a spike correction
+                        u_i = u1[s] if i == 0 else u2[s]
+                        n_i = n1[s] if i == 0 else n2[s]
+                        resync_ok = delta == 0 or (
+                            abs(pred - sf[11 + i]) >= _READMIT_TRAVEL_DEG
+                            and np.floor(u_i / 60.0) == n_i
+                        )
+                        if st[8 + i] >= (confirm if short else readmit) and resync_ok:
+                            if not short:
                                 _record_gap_zone(sf, i, pred, spac)
+                            if delta != 0:
+                                st[6 + i] += delta
+                                _emit(ev, n_ev, n, 2, i + 1, delta)
                             st[4 + i] = 0
                             st[30 + i] = n
                             _emit(ev, n_ev, n, 7, i + 1, 0)
@@ -965,6 +1014,8 @@ class VotingSwitcher(Stage):
             c2["p_ha"],
             c1["count_unwrapped"],
             c2["count_unwrapped"],
+            c1["start_open"],
+            c2["start_open"],
             self.spike_edge_window_deg,
             self.sensor_spacing_periods,
             self.count_modulus,
