@@ -560,3 +560,22 @@ def test_sensor_back_from_its_gap_with_a_lost_count_ends_a_coast() -> None:
     assert not out["alarm"].any()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
     assert _kinds(out).count("count-correction") >= 2
+
+
+def test_common_mode_emi_hit_while_the_start_is_open_is_no_fresh_start() -> None:
+    """``accelerate/nominal/abrupt/seed833`` (fresh seeds 800-839): both phases crossed
+    the wrap before their counts (the start open, an alarm), then a common-mode EMI hit
+    threw both 15° out of the edge window. That closed both starts, and the switcher's
+    fresh start took the hit for its first consensus: 44° without alarm for 2 samples. A
+    phase thrown out of the window without a period jump tells nothing: the start stays
+    open through it."""
+    true = 60.0 * 500 + 59.0 + 0.1 * np.arange(400)  # wraps at sample 10
+    p1, n1, p2, n2 = _noisy(true, seed=20, sigma=0.0)
+    n1[10:22] -= 1  # both counts follow the wrap 12 samples late
+    n2[10:22] -= 1
+    for p in (p1, p2):
+        p[14:16] += 15.6  # common-mode EMI
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    err = np.abs(out["phase_unwrapped_deg"] - true)
+    assert err[~out["alarm"]].max() < 0.5
+    assert out["alarm"][10:22].all()

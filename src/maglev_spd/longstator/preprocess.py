@@ -109,10 +109,12 @@ def _convert_kernel(
                 elif not near_edge:
                     # out of the window with no count step, a period off continuity: no
                     # count lags its wrap that far, so the first sample's count had led it
-                    # (before the recording began) - the raw value is right (unless the
-                    # phase was thrown out by an EMI hit: the outlier rule then decides)
+                    # (before the recording began) - the raw value is right. A phase thrown
+                    # out by an EMI hit (no period jump) tells nothing: still open, unless
+                    # it lasts as long as the outlier rule takes to accept a jump
                     late_edge = abs(jump - PERIOD_DEG) < _OUTLIER_FRACTION * tol
-                    st_f[1] = 1.0
+                    if late_edge or st_i[3] + 1 >= _OUTLIER_ACCEPT:
+                        st_f[1] = 1.0
                 elif (prev < window) != (phase[s] < window) and jump < _OUTLIER_FRACTION * tol:
                     st_f[1] = 2.0  # back across the edge, on the first sample's side
             elif st_f[1] > 1.0:  # the start is open (nearest only)
