@@ -579,3 +579,20 @@ def test_common_mode_emi_hit_while_the_start_is_open_is_no_fresh_start() -> None
     err = np.abs(out["phase_unwrapped_deg"] - true)
     assert err[~out["alarm"]].max() < 0.5
     assert out["alarm"][10:22].all()
+
+
+def test_a_hold_on_a_small_jump_does_not_use_up_the_hold_of_a_hit_under_the_gate() -> None:
+    """``stop-in-gap/high/*/seed128`` (holdout) and ``stop-in-gap/high/gradual/seed713``:
+    sensor 1 stands in its gap (masked), the lone sensor 2 jumps 0.9° (noise, held), then
+    a 2-sample EMI hit of 5.3° - under gate_deg (6°), so the two more samples of hold did
+    not apply and the hit's second sample passed (3.6° above the floor). A jump larger
+    than tol gets them too."""
+    true = 60.0 * 500 + 25.0 + 0.3 * np.arange(600)
+    p1, n1, p2, n2 = _noisy(true, seed=21, sigma=0.05)
+    rng = np.random.default_rng(22)
+    p1[100:] = rng.uniform(0, 60, 500)  # sensor 1 in a gap zone from sample 100
+    p2[400] += 0.9
+    p2[401:403] += 5.3
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert out["flag1"][150:].all() and not out["alarm"][150:].any()
+    assert np.abs(out["phase_unwrapped_deg"] - true)[150:].max() < 1.5

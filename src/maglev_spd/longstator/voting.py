@@ -563,10 +563,14 @@ def _vote_kernel(
                 # unless the jump is larger than tol, more than it drifts in 2 samples (a
                 # common-mode hit right after the hit on the output sensor passed 4.7° on)
                 and (not after_emi_hold or abs(y - lp) > tol)
-                # at most _SPIKE_HOLD samples - 2 more for a jump larger than gate_deg,
-                # which no motion makes against the local prediction: a hold on noise just
-                # before a two-sample hit must not use up the hold (it passed 17.6° on)
-                and (st[19] < _SPIKE_HOLD or (st[19] < _SPIKE_HOLD + 2 and abs(y - lp) > gate_deg))
+                # at most _SPIKE_HOLD samples - 2 more for a jump larger than gate_deg or
+                # tol, which no motion makes against the local prediction: a hold on noise
+                # just before a two-sample hit must not use up the hold (it passed 17.6°
+                # on; with gate_deg alone, a 5.3° hit on a lone sensor 4.8°)
+                and (
+                    st[19] < _SPIKE_HOLD
+                    or (st[19] < _SPIKE_HOLD + 2 and abs(y - lp) > min(gate_deg, tol))
+                )
             ):
                 y = lp
                 held = True
