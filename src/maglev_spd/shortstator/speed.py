@@ -67,7 +67,14 @@ import numpy as np
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["EVENT_FIELDS", "PairSpeedEstimator", "choose_pair", "line_residuals"]
+__all__ = [
+    "BUMP_TOO_LONG",
+    "EVENT_FIELDS",
+    "PairSpeedEstimator",
+    "choose_pair",
+    "fault_words",
+    "line_residuals",
+]
 
 _FAULT_WORDS = {
     1: "dead",
@@ -78,7 +85,11 @@ _FAULT_WORDS = {
     6: "no crossing",
     7: "inconsistent",
     8: "marked faulty",
+    9: "bump too long",
 }
+#: reason code of a probe whose bump, at the fitted speed, is longer than any joint's
+#: (:class:`~maglev_spd.shortstator.speed_lsq.LsqSpeedEstimator`; the pair rule never sets it)
+BUMP_TOO_LONG = 9
 EVENT_FIELDS = (
     "t",
     "joint",
@@ -402,9 +413,6 @@ class PairSpeedEstimator(Stage):
         else:
             direction = count[1] - 1
 
-        def logical(j: int) -> int:
-            return j + 1 if direction >= 0 else p - j
-
         speed, t_event, used, probes, rule, accel = self._estimate(g, have, reason, direction)
         width = self._width(g, used, speed, accel, t_event) if used else math.nan
         # height step from the widest healthy pair measured during this passage
@@ -422,17 +430,11 @@ class PairSpeedEstimator(Stage):
                 best = x[ib] - x[ia]
                 step = row[3]
         if rule is None:
-            names = ", ".join(f"{logical(j)}" for j in sorted(reason, key=logical))
-            status = (
-                f"fault: logical probes {names} faulty; speed stopped (alarm)"
-                if direction != 0
-                else "fault: direction unknown; speed stopped (alarm)"
-            )
+            status = self._alarm_status(reason, direction)
         elif not reason:
             status = "ok"
         else:
-            what = "; ".join(f"probe {j + 1} {_FAULT_WORDS[reason[j]]}" for j in sorted(reason))
-            status = f"{rule}: {what}; {self._used_word} {probes}"
+            status = f"{rule}: {fault_words(reason)}; {self._used_word} {probes}"
         out["t"].append(t_event)
         out["joint"].append(int(count[0]))
         out["speed_mps"].append(speed)
@@ -449,6 +451,19 @@ class PairSpeedEstimator(Stage):
             count[1] = direction + 1
         _clear(g)
         b.mask = 0
+
+    def _alarm_status(self, reason: dict[int, int], direction: int) -> str:
+        """``status`` of a passage without a speed: the faulty *logical* probes (paper B's
+        rule) or the unknown direction."""
+        if direction == 0:
+            return "fault: direction unknown; speed stopped (alarm)"
+        p = self._p
+
+        def logical(j: int) -> int:
+            return j + 1 if direction >= 0 else p - j
+
+        names = ", ".join(f"{logical(j)}" for j in sorted(reason, key=logical))
+        return f"fault: logical probes {names} faulty; speed stopped (alarm)"
 
     def _width(
         self,
@@ -535,6 +550,17 @@ class PairSpeedEstimator(Stage):
         return _as_arrays(out)
 
 
+def fault_words(reason: dict[int, int]) -> str:
+    """The probes' reasons in words, physical probe order (for an event's ``status``).
+
+    Examples
+    --------
+    >>> fault_words({2: 8, 0: 7})
+    'probe 1 inconsistent; probe 3 marked faulty'
+    """
+    return "; ".join(f"probe {j + 1} {_FAULT_WORDS[reason[j]]}" for j in sorted(reason))
+
+
 def line_residuals(x: list[float], t: list[float]) -> list[float]:
     """Absolute residuals [s] of the least-squares line ``t = α + β·x`` through the points,
     in closed form about the means (the consistency check needs only these; a few points,
@@ -561,7 +587,8 @@ def _clear(g: Group) -> None:
 _FIELD_DTYPES = {
     **{k: np.dtype(np.float64) for k in EVENT_FIELDS},
     **{k: np.dtype(np.int64) for k in ("joint", "direction", "n_crossings")},
-    **{k: np.dtype("<U96") for k in ("probes", "status")},
+    # (192: a withheld speed names up to four probes with their reasons, and the fit's)
+    **{k: np.dtype("<U192") for k in ("probes", "status")},
 }
 
 

@@ -32,6 +32,16 @@ paper alarms for {1, 3}; the least-squares stage does not need probes 2 and 4 to
 The fault marks of step 3 are used by default (``use_fault_marks=True``); with ``False`` only
 the residual test rejects probes (to compare the two).
 
+Bump-length plausibility: a joint's bump spans the footprint plus the joint's width along
+the rail (80 mm for a 40 mm joint under the 40 mm footprint), so an accepted fit whose
+speed, times a probe's bump duration, makes that bump longer than ``max_bump_mm`` did not
+time a joint crossing on that probe: the probe is rejected ("bump too long",
+the longest first) and the fit repeated; with fewer than two probes left the speed is
+withheld (status ``fault: …; speed withheld``). The case: a drifting probe marked faulty
+changed the healthy probes' median by 5 mm, which lifted two healthy probes' excess above
+the threshold for 0.56 s; the centroids of these level steps, 5.6 ms apart, gave −51 km/h
+at 20 km/h, as probes 1–2 (paper B's pair rule reports it too; its chain is unchanged).
+
 Examples
 --------
 >>> import numpy as np
@@ -51,11 +61,18 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from maglev_spd.errors import InputError
-from maglev_spd.shortstator.speed import Group, PairSpeedEstimator, np_sum
+from maglev_spd.shortstator.speed import (
+    BUMP_TOO_LONG,
+    Group,
+    PairSpeedEstimator,
+    fault_words,
+    np_sum,
+)
 
 __all__ = ["LsqSpeedEstimator", "fit_crossings"]
 
@@ -147,6 +164,11 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         outlier, not acceleration.
     use_fault_marks
         Exclude probes marked faulty by step 3 (``False``: only the residual test rejects).
+    max_bump_mm
+        Longest plausible bump along the rail, ``|V|`` at the probe's crossing times its
+        bump's duration [mm]; a longer one is no joint crossing (module docstring). 250 mm
+        is 3× the longest real bump (40 mm footprint + 40 mm joint); the suites' longest is
+        77 mm (a reversal at a crawl).
 
     Examples
     --------
@@ -170,11 +192,13 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         residual_k: float = 5.0,
         max_accel_mps2: float = 2.0,
         use_fault_marks: bool = True,
+        max_bump_mm: float = 250.0,
     ) -> None:
         for name, val in (
             ("residual_floor_mm", residual_floor_mm),
             ("residual_k", residual_k),
             ("max_accel_mps2", max_accel_mps2),
+            ("max_bump_mm", max_bump_mm),
         ):
             if not val > 0:
                 raise InputError(f"{name}={val!r} must be > 0")
@@ -182,8 +206,11 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         self.residual_k = residual_k
         self.max_accel_mps2 = max_accel_mps2
         self.use_fault_marks = use_fault_marks
+        self.max_bump_mm = max_bump_mm
         super().__init__(probe_offsets_mm, footprint_mm, sample_rate_hz, off_mm, max_group_s, t0_s)
         self._designs = _line_designs(tuple(self._xl))
+        #: why the passage being estimated has no speed, in words ("" = it has one)
+        self._withheld = ""
 
     def _extra_state(self) -> dict[str, np.ndarray]:
         # running mean square of accepted studentized residuals [mm²]
@@ -197,31 +224,49 @@ class LsqSpeedEstimator(PairSpeedEstimator):
     def _estimate(
         self, g: Group, have: list[int], reason: dict[int, int], direction: int
     ) -> tuple[float, float, list[int], str, str | None, float]:
-        # decisions in plain floats (numpy scalars cost ~1 µs an operation), in the order of
-        # operations of the numpy expressions they replace (the same bits)
         t_first = min(g[j][0] for j in have)
         if not self.use_fault_marks:
             for j in have:
                 reason.pop(j, None)
         used = [j for j in have if j not in reason]
-        nan = math.nan
-        if direction == 0 or len(used) < 2:
-            return nan, t_first, [], "", None, nan
-        rule = "ok"
         tol = self._tol_mm()
+        self._withheld = ""
+        while direction != 0 and len(used) >= 2:
+            fit = self._fit(g, used, reason, tol)
+            if fit is None:
+                break
+            longest, bump_mm = self._longest_implausible_bump(g, fit)
+            if longest < 0:
+                return self._result(fit)
+            # that probe's "crossing" is no joint's (module docstring): without it, again
+            reason[longest] = BUMP_TOO_LONG
+            used = [j for j in fit.used if j != longest]
+            label = "-".join(str(j + 1) for j in sorted(fit.used))
+            self._withheld = (
+                f"probes {label}: bump {bump_mm / 1000.0:.1f} m at {fit.speed * 3.6:.0f} km/h"
+            )
+        return math.nan, t_first, [], "", None, math.nan
+
+    def _fit(self, g: Group, used: list[int], reason: dict[int, int], tol: float) -> _Fit | None:
+        """The residual-tested fit over ``used`` (module docstring, steps 1–3; ``used`` and
+        ``reason`` lose and gain the probes rejected as inconsistent), or ``None`` (alarm)."""
+        # decisions in plain floats (numpy scalars cost ~1 µs an operation), in the order of
+        # operations of the numpy expressions they replace (the same bits)
+        nan = math.nan
+        rule = "ok"
         while True:
             tt = [g[j][0] for j in used]
             design = self._designs[tuple(used)]
             alpha, beta, r1 = _line_fit(design, tt)
             if beta == 0:
-                return nan, t_first, [], "", None, nan
+                return None
             speed = 1.0 / beta
             n = len(used)
             status = "degraded" if reason else rule
             if n == 2:
-                return self._result(alpha, speed, used, status, nan, None)
+                return _Fit(alpha, speed, used, status, nan, None)
             if _max_studentized(r1, design[3], abs(speed)) <= tol:
-                return self._result(alpha, speed, used, status, nan, [r * speed for r in r1])
+                return _Fit(alpha, speed, used, status, nan, [r * speed for r in r1])
             if n >= 4:
                 x = self._x[used]
                 ca, ra, ha = _accel_fit(x, np.array(tt))
@@ -231,7 +276,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
                     and _max_studentized(ra.tolist(), ha.tolist(), 1.0) <= tol
                     and abs(aa) <= self.max_accel_mps2
                 ):
-                    return self._result(ta, va, used, status, aa, ra.tolist())
+                    return _Fit(ta, va, used, status, aa, ra.tolist())
                 # the probe whose removal leaves the most consistent line (smallest
                 # residual sum of squares of the others: the externally studentized choice)
                 rss = []
@@ -247,29 +292,55 @@ class LsqSpeedEstimator(PairSpeedEstimator):
             ca, _, _ = _accel_fit(self._x[used], np.array(tt))
             ta, va, aa = ca.tolist()
             if math.isfinite(va) and abs(aa) <= self.max_accel_mps2:
-                return self._result(ta, va, used, "degraded (acceleration unchecked)", aa, None)
+                return _Fit(ta, va, used, "degraded (acceleration unchecked)", aa, None)
             for j in used:
                 reason.setdefault(j, 7)
-            return nan, t_first, [], "", None, nan
+            return None
 
-    def _result(
-        self,
-        t_event: float,
-        speed: float,
-        used: list[int],
-        rule: str,
-        accel: float,
-        res_m: list[float] | None,
-    ) -> tuple[float, float, list[int], str, str | None, float]:
-        """The estimate: ``t_event`` when probe 1 was over the joint (x = 0), the speed
-        there; ``res_m``, the accepted fit's residuals [m], feed the running residual RMS."""
+    def _longest_implausible_bump(self, g: Group, fit: _Fit) -> tuple[int, float]:
+        """The probe of ``fit`` whose bump, ``|V|`` at its crossing (with the fit's
+        acceleration, when fitted) times its duration, is the longest along the rail, and
+        that length [mm], if it is above ``max_bump_mm``; else (−1, ``max_bump_mm``)."""
+        longest, length_mm = -1, self.max_bump_mm
+        for j in fit.used:
+            v = fit.speed
+            if math.isfinite(fit.accel_mps2):
+                v += fit.accel_mps2 * (g[j][0] - fit.t_event)
+            bump_mm = abs(v) * g[j][4] * 1000.0
+            if bump_mm > length_mm:
+                longest, length_mm = j, bump_mm
+        return longest, length_mm
+
+    def _result(self, fit: _Fit) -> tuple[float, float, list[int], str, str | None, float]:
+        """The estimate of an accepted fit: ``t_event`` when probe 1 was over the joint
+        (x = 0), the speed there; its residuals [m] feed the running residual RMS."""
+        res_m = fit.res_m
         if res_m is not None and len(res_m) > 2:
             # running RMS of the accepted residuals (dof-corrected) [mm²], weight 1/20
             ms = np_sum([(r * 1000.0) * (r * 1000.0) for r in res_m]) / (len(res_m) - 2)
             res_ms = self._state["res_ms"]
             res_ms[0] = float(res_ms[0]) + 0.05 * (ms - float(res_ms[0]))
-        label = "-".join(str(j + 1) for j in sorted(used))
-        return speed, t_event, sorted(used), label, rule, accel
+        used = sorted(fit.used)
+        label = "-".join(str(j + 1) for j in used)
+        return fit.speed, fit.t_event, used, label, fit.rule, fit.accel_mps2
+
+    def _alarm_status(self, reason: dict[int, int], direction: int) -> str:
+        """A passage whose speed is withheld because a bump was too long for it says why,
+        probe by probe; other alarms as the baseline."""
+        if BUMP_TOO_LONG in reason.values():
+            return f"fault: {fault_words(reason)}; speed withheld ({self._withheld})"
+        return super()._alarm_status(reason, direction)
+
+
+class _Fit(NamedTuple):
+    """A fit accepted by the residual test, before the bump-length check."""
+
+    t_event: float  # when probe 1 was over the joint [s]
+    speed: float  # speed then [m/s]
+    used: list[int]  # probes fitted (0-based, physical)
+    rule: str  # status word: ok / degraded / degraded (acceleration unchecked)
+    accel_mps2: float  # fitted acceleration (NaN: constant speed)
+    res_m: list[float] | None  # residuals along the rail [m] (None: none to judge)
 
 
 def _max_studentized(res: list[float], lev: list[float], scale: float) -> float:
