@@ -276,10 +276,13 @@ def test_a_feature_taken_for_a_joint_is_re_read_when_the_joint_follows(relook):
     out = snap.process(t, v)
     err = out["position_m"] - x
     i = int(np.searchsorted(x, 46.4))
-    # the feature itself, already output when the joint tells (braking known since the
-    # last joint: a harder braking explains 9 m better than a rail feature does, so it is
-    # not flagged; when braking began after the joint, it is: the next test)
+    # the feature itself, already output when the joint tells: braking known since the
+    # last joint made a harder braking explain 9 m better than a rail feature did, and it
+    # was not flagged; but the slope across the interval is the braking's own (steady), so
+    # nothing shows a harder braking, and it says so now (when braking began after the
+    # joint, it did already: test_a_feature_matched_by_an_unseen_braking_is_flagged)
     assert abs(err[i] + 1.4) < 0.05
+    assert str(out["position_status"][i]).endswith("position may be off by +1.4 m")
     off = np.abs(err[i + 1 :]) > 1.0
     unflagged = out["position_status"][i + 1 :] == "ok"
     if not relook:  # without it, what the suite saw: 3 m off, and said to be ok
@@ -290,3 +293,86 @@ def test_a_feature_taken_for_a_joint_is_re_read_when_the_joint_follows(relook):
     assert "t=6.810 s re-read as a rail feature" in out["position_status"][i + 1]
     # a harder braking explained the feature within ambiguity_margin: flagged from there
     assert out["position_status"][i + 1].startswith("degraded: position uncertain by -3.0")
+
+
+def _feature_in_steady_braking(feature_m, decel_mps2, speed_at_joint_mps):
+    """Braking steadily over 12 m panels; the joint at 36 m is crossed at
+    ``speed_at_joint_mps``, a rail feature ``feature_m`` after it; the train stops before
+    the joint at 48 m: (t, v, true position, v0)."""
+    v0 = float(np.sqrt(speed_at_joint_mps**2 + 2 * decel_mps2 * 36.0))
+    places = (12.0, 24.0, 36.0, 36.0 + feature_m, 48.0)
+    t, v, k = profile_crossings(
+        [(v0 / decel_mps2, -decel_mps2), (5.0, 0.0)], 0.0, v0, set(), positions_m=places
+    )
+    return t, v, np.array(places)[k], v0
+
+
+@pytest.mark.parametrize(
+    ("feature_m", "decel_mps2", "speed_at_joint_mps"),
+    [(8.0, 0.8, 3.87), (10.3, 0.7, 4.5)],
+)
+def test_a_feature_in_steady_braking_taken_for_a_shorter_panel_is_flagged(
+    feature_m, decel_mps2, speed_at_joint_mps
+):
+    # the fresh seed 201's brake/missed-spurious/70-100, point 29 (next test), in exact
+    # crossings: braking steadily, a rail feature 8.0 m (10.3 m) after the joint at 36 m is
+    # taken for the 6 m (9 m) panel after an unseen harder braking, 2.0 m (1.3 m) off. The
+    # slope across the interval is the braking's before it, so nothing shows a harder
+    # braking: against a rail feature the slow-down costs its full prior, and the event
+    # says "position may be off" (it was ok)
+    t, v, x, v0 = _feature_in_steady_braking(feature_m, decel_mps2, speed_at_joint_mps)
+    out = SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=v0).process(t, v)
+    err = out["position_m"] - x
+    status = out["position_status"].astype(str)
+    i = int(np.flatnonzero(x == 36.0 + feature_m)[0])
+    assert abs(err[i]) > 1.0 and np.abs(err[:i]).max() < 0.01
+    assert status[i].startswith("degraded: a joint or a rail feature (slow-down range ")
+    assert status[i].endswith(f"position may be off by {-err[i]:+.1f} m")
+    assert np.all(status[:i] == "ok")
+    assert not np.any((np.abs(err) > 1.0) & (status == "ok"))
+
+
+def test_the_flag_leaves_the_steady_braking_run_without_a_feature_ok():
+    # the first run without the feature (put beyond the stop): every joint found, none
+    # flagged (the joints themselves match the dead reckoning, not a slow-down)
+    t, v, x, v0 = _feature_in_steady_braking(20.0, 0.8, 3.87)
+    assert len(t) == 3
+    out = SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=v0).process(t, v)
+    np.testing.assert_allclose(out["position_m"], x, atol=0.01)
+    assert np.all(out["position_status"] == "ok")
+
+
+def test_the_seeded_feature_in_steady_braking_is_flagged():
+    """The recording (fresh seed 201 of the holdout grid; ≈ 3 s): point 29 brakes steadily
+    at 0.80 m/s² from 13.9 km/h at the joint at 612.0 m; 8.42 m on (dead reckoning 8.38 ±
+    0.04 m) a rail feature was placed as the 6 m panel, 2.4 m off, ``ok``."""
+    from maglev_spd.config import LineConfig, VehicleConfig
+    from maglev_spd.evaluation.shortstator import match_events
+    from maglev_spd.evaluation.suite_shortstator import (
+        SLIP_M,
+        parse_case,
+        position_flagged,
+        simulate_case,
+    )
+    from maglev_spd.shortstator.pipeline import analyze_gaps
+
+    vehicle, line = VehicleConfig(), LineConfig()
+    sim = simulate_case(parse_case("shortstator/brake/missed-spurious/70-100/seed201"))
+    c = sim.recording.columns
+    ev = analyze_gaps(
+        c["t"],
+        {29: [c[f"point29_gap{j}"] for j in range(1, 5)]},
+        vehicle,
+        line,
+        initial_position_m=float(c["truth_position_m"][0]),
+        initial_speed_mps=float(c["truth_speed_mps"][0]),
+        position="snap",
+    )
+    m = match_events(ev, c, sim.joints, vehicle)
+    err = ev["position_m"] - m["truth_position_m"]
+    flagged = position_flagged(ev["status"])
+    k = int(np.argmin(np.abs(ev["t"] - 37.562)))
+    assert m["joint_true"][k] == -1 and abs(err[k] + 2.415) < 0.01  # the feature, 2.4 m off
+    assert "position may be off by +2.4 m" in str(ev["status"][k])
+    assert not np.any((np.abs(err) > SLIP_M) & ~flagged)
+    assert flagged.sum() == 1  # that event alone

@@ -95,7 +95,11 @@ since the anchor.
   positioner carries the shift in its uncertainty (flagged). The snap positioner flags a
   match that a rail feature explains as well (``spurious_per_m``, as the map matcher) on
   that event (``position may be off by …``): the re-reading comes one event later, and the
-  matched event, already output, was the one left unflagged when it was a feature.
+  matched event, already output, was the one left unflagged when it was a feature. In that
+  weighing (both stages) an unseen slow-down costs its full ``slow_penalty`` when the
+  slope across the interval is the braking's before it: the end speeds then show no
+  harder braking, however cheap braking at the interval's start makes one for the decision
+  among joints (``_DeadReckoner._feature_test_penalty``).
 
 Both stages also output ``position_status`` per event: ``ok`` or ``degraded: <reason>``
 (the reason words follow the events table's ``status``, design.md §2).
@@ -195,6 +199,22 @@ _NO_ALTERNATIVES.setflags(write=False)
 #: an interval with a larger standard deviation [m] or slow-down range [m] breaks the
 #: odometer's relative accuracy (a stop, a crawl with an unseen slow-down)
 _UNRELIABLE_SD_M, _UNRELIABLE_SLOW_M = 1.0, 3.0
+
+
+def _steady(a_before: float, a_after: float) -> bool:
+    """Whether two successive slopes [m/s²] are one steady acceleration (within 15 % of the
+    later one, + 0.05 m/s²); ``False`` when either is unknown.
+
+    Examples
+    --------
+    >>> _steady(-0.81, -0.80), _steady(-0.2, -0.8), _steady(math.nan, -0.8)
+    (True, False, False)
+    """
+    return (
+        math.isfinite(a_before)
+        and math.isfinite(a_after)
+        and abs(a_before - a_after) <= 0.15 * abs(a_after) + 0.05
+    )
 
 
 def _two_line(dt: float, v1: float, a1: float, v2: float, a2: float) -> float | None:
@@ -397,7 +417,7 @@ def interval_distance(
         # a₁ is a slope over the last interval: braking may have been harder at its end, so
         # the braking distance lies between the service rate's and a₁'s; the estimate takes
         # at least the nominal rate
-        steady = math.isfinite(a0) and abs(a0 - a1) <= 0.15 * abs(a1) + 0.05
+        steady = _steady(a0, a1)
         a_b = abs(a1) if steady else max(abs(a1), accel_nominal_mps2)
         ta = abs(v1) / a_b
         b = math.copysign(v1 * v1 / (2 * a_b), v1)
@@ -749,7 +769,7 @@ class _DeadReckoner(Stage):
                 q = miss[best] / sigma
                 by_slow = slow[best] and q * q > pen  # only an unseen slow-down explains it
                 joint, self._match_sigma, self._match_note = _joint_nll(
-                    q * q, pen, by_slow, sigma, s_hi - s_lo
+                    q * q, self._feature_test_penalty(st, pen, by_slow), by_slow, sigma, s_hi - s_lo
                 )
                 self._maybe_spurious = (
                     -2 * math.log(self.spurious_per_m) - joint < self.ambiguity_margin
@@ -757,6 +777,24 @@ class _DeadReckoner(Stage):
             self._last_score = float(score[best])
             return best
         return -1
+
+    def _feature_test_penalty(self, st: np.ndarray, pen: float, by_slow: bool) -> float:
+        """The slow-down penalty of a match weighed against a rail feature (:meth:`_choose`):
+        the decision's ``pen``, but the full ``slow_penalty`` when only an unseen slow-down
+        explains the match, no dip was seen, and the slope across the interval is the
+        braking's before it (:func:`_steady`).
+
+        Braking at the interval's start makes the slow-down cheap for the decision among
+        joints (a braking train may brake harder, or stop); but when the end speeds are
+        what that braking predicts, they show no harder braking, and against a rail feature
+        where the dead reckoning puts the event the slow-down costs its full prior. The
+        case: a rail feature 8.42 m after a joint while braking steadily at 0.80 m/s² (dead
+        reckoning 8.38 ± 0.04 m) was taken for the 6 m panel after an unseen harder braking,
+        2.4 m off and ``ok`` (fresh seed 201, ``brake/missed-spurious/70-100``, point 29).
+        """
+        if by_slow and st[_DIP] != 1.0 and _steady(float(st[_A0]), float(st[_A])):
+            return self.slow_penalty
+        return pen
 
     def _slow_widen_m(self, gate_floor: float, var_m2: float) -> float:
         """How far beyond the kinematic slow-down range [m] a candidate still counts as
