@@ -181,7 +181,11 @@ _A0 = 23  # acceleration from the left one event earlier [m/s²]
 _NREL = 24  # map: buffered events since the last interval the odometer cannot be trusted over
 _RELIABLE = 25  # 1 when the interval just integrated is one the odometer can be trusted over
 _P_SCORE = 26  # snap: score of the last event's match (NaN: not matched by a score)
-_NST = 27
+#: events in a row with a measured (plausible) speed, the one being decided included: with
+#: 3 or more, the slopes ``_A0`` and ``_A`` come from measured speeds, not from a speed
+#: extrapolated over an event without one
+_MEASURED = 27
+_NST = 28
 # amb (map): an open ambiguity
 _AMB_ON, _AMB_LO, _AMB_HI, _AMB_N, _AMB_T = 0, 1, 2, 3, 4
 _AMB_SP = 5  # σ [m] of the last event's match when a rail feature explained it as well; 0: no
@@ -638,6 +642,7 @@ class _DeadReckoner(Stage):
         self._last_score = math.nan
         a_start = float(st[_A]) if st[_N] else math.nan
         v, vk, iv = self._interval(st, t, v_raw, a2)
+        st[_MEASURED] = 0.0 if self._speed_missing else st[_MEASURED] + 1.0
         # the acceleration at this event for the next interval (kept over a garbled passage's
         # events a few µs apart)
         if iv.kind != REGULAR or t - (st[_T] if st[_N] else self.t0_s) >= _MIN_SLOPE_DT_S:
@@ -768,8 +773,9 @@ class _DeadReckoner(Stage):
             if fit[best] < math.inf and self.spurious_per_m > 0 and self.ambiguity_margin > 0:
                 q = miss[best] / sigma
                 by_slow = slow[best] and q * q > pen  # only an unseen slow-down explains it
+                pen_feature = self._feature_test_penalty(st, pen, by_slow, cl[best])
                 joint, self._match_sigma, self._match_note = _joint_nll(
-                    q * q, self._feature_test_penalty(st, pen, by_slow), by_slow, sigma, s_hi - s_lo
+                    q * q, pen_feature, by_slow, sigma, s_hi - s_lo
                 )
                 self._maybe_spurious = (
                     -2 * math.log(self.spurious_per_m) - joint < self.ambiguity_margin
@@ -778,11 +784,16 @@ class _DeadReckoner(Stage):
             return best
         return -1
 
-    def _feature_test_penalty(self, st: np.ndarray, pen: float, by_slow: bool) -> float:
-        """The slow-down penalty of a match weighed against a rail feature (:meth:`_choose`):
-        the decision's ``pen``, but the full ``slow_penalty`` when only an unseen slow-down
-        explains the match, no dip was seen, and the slope across the interval is the
-        braking's before it (:func:`_steady`).
+    def _feature_test_penalty(
+        self, st: np.ndarray, pen: float, by_slow: bool, chosen_m: float
+    ) -> float:
+        """The slow-down penalty of a match at ``chosen_m`` (probe-1 position [m]) weighed
+        against a rail feature (:meth:`_choose`): the decision's ``pen``, but the full
+        ``slow_penalty`` when only an unseen slow-down explains the match and the joint is
+        short of the dead reckoning (inside the kinematic slow-down range, not only its
+        widening), no dip was seen, and the slope across the interval is the braking's
+        before it (:func:`_steady`), both from measured speeds (an event without one follows
+        the last slope: steady by construction, not by evidence).
 
         Braking at the interval's start makes the slow-down cheap for the decision among
         joints (a braking train may brake harder, or stop); but when the end speeds are
@@ -792,7 +803,14 @@ class _DeadReckoner(Stage):
         reckoning 8.38 ± 0.04 m) was taken for the 6 m panel after an unseen harder braking,
         2.4 m off and ``ok`` (fresh seed 201, ``brake/missed-spurious/70-100``, point 29).
         """
-        if by_slow and st[_DIP] != 1.0 and _steady(float(st[_A0]), float(st[_A])):
+        anchor = float(st[_ANCHOR])
+        if (
+            by_slow
+            and anchor + float(st[_SLO]) <= chosen_m <= anchor + float(st[_SHI])
+            and st[_DIP] != 1.0
+            and st[_MEASURED] >= 3.0
+            and _steady(float(st[_A0]), float(st[_A]))
+        ):
             return self.slow_penalty
         return pen
 
