@@ -376,3 +376,37 @@ def test_the_seeded_feature_in_steady_braking_is_flagged():
     assert "position may be off by +2.4 m" in str(ev["status"][k])
     assert not np.any((np.abs(err) > SLIP_M) & ~flagged)
     assert flagged.sum() == 1  # that event alone
+
+
+@pytest.mark.parametrize(
+    ("name", "point", "t_s", "joint"),
+    [
+        # a speed biased by two faulty probes put the joint 0.15 m beyond the dead
+        # reckoning: inside the slow-down range only by its widening, no slow-down needed
+        ("shortstator/brake/fault2/40-70/seed202", 26, 19.116, 36),
+        # an event without a speed (alarm): its slope is the last one, steady by construction
+        ("shortstator/reverse/fault2/10-40/seed200", 9, 5.993, 7),
+    ],
+)
+def test_the_full_slow_penalty_needs_a_shortfall_and_measured_slopes(name, point, t_s, joint):
+    """The map matcher shares the weighing: without these two conditions these joints'
+    ids were withheld (`or a rail feature next to it`) on the fresh seeds, both right."""
+    from maglev_spd.config import LineConfig, VehicleConfig
+    from maglev_spd.evaluation.suite_shortstator import parse_case, simulate_case
+    from maglev_spd.shortstator.pipeline import analyze_gaps
+
+    vehicle, line = VehicleConfig(), LineConfig()
+    sim = simulate_case(parse_case(name))
+    c = sim.recording.columns
+    ev = analyze_gaps(
+        c["t"],
+        {point: [c[f"point{point}_gap{j}"] for j in range(1, 5)]},
+        vehicle,
+        line,
+        initial_position_m=float(c["truth_position_m"][0]),
+        initial_speed_mps=float(c["truth_speed_mps"][0]),
+        joint_map=sim.joints,
+    )
+    k = int(np.argmin(np.abs(ev["t"] - t_s)))
+    assert abs(ev["t"][k] - t_s) < 1e-3
+    assert ev["joint"][k] == joint and "withheld" not in str(ev["status"][k])
