@@ -481,9 +481,13 @@ def _fusion_kernel(
             y = z - h @ xs
             s = h @ ps @ h.T + r
             d2 = y @ np.linalg.inv(s) @ y
-            if d2 > gate and t_new > t0:
+            if d2 > gate and t_new > t0 and np.isfinite(zv):
                 # a manoeuvre? the acceleration may have stepped since the last update
-                # (start of braking, end of acceleration): P += σ_j² g gᵀ, g = [τ²/2, τ, 1]
+                # (start of braking, end of acceleration): P += σ_j² g gᵀ, g = [τ²/2, τ, 1].
+                # Not for a position alone (a speed withheld): it cannot tell a manoeuvre
+                # from a bad position, and a 0.21 m one 30 ms after the last update taken
+                # as a manoeuvre made the track 7 m/s fast and 26 m off (holdout
+                # accelerate/missed-spurious/40-70/seed102, point 1, t = 9.34 s)
                 tau = min(t_new - t0, 2.0)
                 g = np.array([0.5 * tau * tau, tau, 1.0])
                 pj = ps + sj * sj * np.outer(g, g)
@@ -790,7 +794,8 @@ class TrainFusion(Stage):
     manoeuvre_accel_std_mps2
         An event outside the gate is tried again with the acceleration allowed to have
         stepped by this much (std) since the last update [m/s²]; if it then fits, it is a
-        manoeuvre (braking starts, acceleration ends) and the filter takes it.
+        manoeuvre (braking starts, acceleration ends) and the filter takes it. Not an
+        event without a speed: its position alone cannot tell a manoeuvre from a bad one.
     store_history
         Keep every filter step for :meth:`smoothed` (offline use; memory grows with the
         events).
