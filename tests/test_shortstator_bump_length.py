@@ -127,3 +127,16 @@ def test_the_seeded_case_withholds_the_speed_and_the_positions_cope():
         (k,) = np.flatnonzero(np.isnan(ev["speed_mps"]))
         assert 11.0 < ev["t"][k] < 11.1 and "speed withheld" in ev["status"][k]
         assert abs(ev["position_m"][k] - truth_x[k]) < 0.5, position
+
+
+def test_a_speed_from_a_joint_and_a_rail_feature_interleaved_is_withheld():
+    # the holdout's brake/missed-spurious/70-100/seed100, point 17, at 92 km/h: a rail
+    # feature 0.1 m before the joint, so probe 2 crosses the feature between probe 1's
+    # feature and joint; the passage of probe 1's joint and probe 3's feature (probes 2
+    # and 4 in other passages) gave 272 km/h: 2.0 ms bumps 151 mm long at that speed
+    est = LsqSpeedEstimator()
+    ev = est.process(*_crossings([1, 3], [0.37721, 0.37932], [0.0020, 0.0016]))
+    ev = {k: np.concatenate([ev[k], v]) for k, v in est.flush().items()}
+    assert len(ev["t"]) == 1 and math.isnan(ev["speed_mps"][0])
+    assert "probe 1 bump too long" in str(ev["status"][0])
+    assert "probes 1-3: bump 0.2 m at 273 km/h" in str(ev["status"][0])

@@ -166,9 +166,11 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         Exclude probes marked faulty by step 3 (``False``: only the residual test rejects).
     max_bump_mm
         Longest plausible bump along the rail, ``|V|`` at the probe's crossing times its
-        bump's duration [mm]; a longer one is no joint crossing (module docstring). 250 mm
-        is 3× the longest real bump (40 mm footprint + 40 mm joint); the suites' longest is
-        77 mm (a reversal at a crawl).
+        bump's duration [mm]; a longer one is no joint crossing (module docstring). 120 mm
+        is 1.5× the longest joint bump (40 mm footprint + 40 mm joint); of 62 399 accepted
+        fits in the standard, holdout and fresh-seed suites the longest with a right speed
+        is 88 mm, the shortest with a wrong one 136 mm (a rail feature 0.1 m before a joint
+        interleaves the probes' crossings: 272 km/h at 92 km/h).
 
     Examples
     --------
@@ -192,7 +194,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         residual_k: float = 5.0,
         max_accel_mps2: float = 2.0,
         use_fault_marks: bool = True,
-        max_bump_mm: float = 250.0,
+        max_bump_mm: float = 120.0,
     ) -> None:
         for name, val in (
             ("residual_floor_mm", residual_floor_mm),
