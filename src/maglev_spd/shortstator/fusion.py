@@ -20,7 +20,13 @@ acceleration a bias of several cm/s; an event whose own acceleration fit gave th
 probe 1 has ``ℓ = 0``); that fit's acceleration (given at low speed, where the probes
 cross far apart in time) is a third measurement ``z_a = a``, ``R_a = σ_a,ev²`` (0.008 m/s²
 measured, 0.01 default) — it places a stop: ``v²/2a`` from the last event. An event
-without speed updates the position only. An event whose normalised
+without a speed is not used: its time is its first crossing's, not probe 1's (there is no
+line to extrapolate along), so its position is up to the sensor's length off, and a speed
+withheld as implausible (:class:`~maglev_spd.shortstator.speed_lsq.LsqSpeedEstimator`)
+means its crossings are not a joint's. Taken as a position alone, such events — a garbled
+passage's duplicates 0.1–0.2 m off, milliseconds apart — ran the track 7–9 km/h fast and
+up to 26 m off in two holdout runs (``brake/missed-spurious/70-100/seed100``,
+``accelerate/missed-spurious/40-70/seed102``). An event whose normalised
 innovation ``yᵀS⁻¹y`` exceeds ``gate_chi2`` is rejected; a point rejected
 ``point_gate_after`` times in a row is gated out for ``point_hold_s`` (an inconsistent point:
 wrong map joint, bad probes); eight rejections in a row from any points restart the filter
@@ -364,7 +370,8 @@ def _fusion_kernel(
             lever_e = ev_lev[e] if np.isfinite(ev_lev[e]) else lever
             pt = ev_pt[e]
             e += 1
-            if not np.isfinite(tm) or (not np.isfinite(zp) and not np.isfinite(zv)):
+            if not np.isfinite(tm) or not np.isfinite(zv):
+                # no speed: not used (module docstring, "An event without a speed")
                 continue
             if tm < pts[pt, 1]:
                 used[e - 1] = 3
@@ -481,13 +488,9 @@ def _fusion_kernel(
             y = z - h @ xs
             s = h @ ps @ h.T + r
             d2 = y @ np.linalg.inv(s) @ y
-            if d2 > gate and t_new > t0 and np.isfinite(zv):
+            if d2 > gate and t_new > t0:
                 # a manoeuvre? the acceleration may have stepped since the last update
-                # (start of braking, end of acceleration): P += σ_j² g gᵀ, g = [τ²/2, τ, 1].
-                # Not for a position alone (a speed withheld): it cannot tell a manoeuvre
-                # from a bad position, and a 0.21 m one 30 ms after the last update taken
-                # as a manoeuvre made the track 7 m/s fast and 26 m off (holdout
-                # accelerate/missed-spurious/40-70/seed102, point 1, t = 9.34 s)
+                # (start of braking, end of acceleration): P += σ_j² g gᵀ, g = [τ²/2, τ, 1]
                 tau = min(t_new - t0, 2.0)
                 g = np.array([0.5 * tau * tau, tau, 1.0])
                 pj = ps + sj * sj * np.outer(g, g)
@@ -794,8 +797,7 @@ class TrainFusion(Stage):
     manoeuvre_accel_std_mps2
         An event outside the gate is tried again with the acceleration allowed to have
         stepped by this much (std) since the last update [m/s²]; if it then fits, it is a
-        manoeuvre (braking starts, acceleration ends) and the filter takes it. Not an
-        event without a speed: its position alone cannot tell a manoeuvre from a bad one.
+        manoeuvre (braking starts, acceleration ends) and the filter takes it.
     store_history
         Keep every filter step for :meth:`smoothed` (offline use; memory grows with the
         events).
