@@ -276,11 +276,10 @@ def test_a_feature_taken_for_a_joint_is_re_read_when_the_joint_follows(relook):
     out = snap.process(t, v)
     err = out["position_m"] - x
     i = int(np.searchsorted(x, 46.4))
-    # the feature itself, already output when the joint tells: braking known since the
-    # last joint made a harder braking explain 9 m better than a rail feature did, and it
-    # was not flagged; but the slope across the interval is the braking's own (steady), so
-    # nothing shows a harder braking, and it says so now (when braking began after the
-    # joint, it did already: test_a_feature_matched_by_an_unseen_braking_is_flagged)
+    # the feature itself, already output when the joint tells: a rail feature explains it
+    # about as well as a harder braking does (its slow-down range is 3.58 m wide), so it
+    # says so (test_a_feature_in_steady_braking_taken_for_a_shorter_panel_is_flagged: the
+    # narrower ranges the braking's discounted penalty let pass)
     assert abs(err[i] + 1.4) < 0.05
     assert str(out["position_status"][i]).endswith("position may be off by +1.4 m")
     off = np.abs(err[i + 1 :]) > 1.0
