@@ -50,8 +50,8 @@ def _convert_kernel(
     since - the *start is open*, nearest rule only; 3: it has crossed the edge with no
     count step, and no count step or exit from the window has told since whether the
     first sample's count had led the wrap or this count lags it; ``out_open`` (int8) is
-    this state after each sample, 0 once the start is closed; the slot
-    is reused so that the state layout, which the fused switcher packs, does not change).
+    this state after each sample, 0 once the start is closed; the slot is reused so that
+    the state layout, which the fused switcher packs, does not change).
 
     ``nearest=False`` is paper A §2: a spike is replaced by the former value, which then
     stays the reference. ``nearest=True`` (ours): near an edge the count is moved by ±1
@@ -70,12 +70,11 @@ def _convert_kernel(
     or this count lags it: the converted value continues the first sample, ``out_open``
     3 says the sample could be a period off, and a count step (the lag ends) or the phase
     leaving the window with no step (no count lags that far: the first count had led)
-    decides. And
-    a count lags its wrap only just above 0 (the raw value a period low) and leads it only
-    just below 60 (a period high), in either direction of travel: a correction the other
-    way means the reference carries a spike (a first sample whose phase noise wrapped it
-    before its count, followed by samples back below the edge), so the raw value is taken
-    as the new reference instead."""
+    decides. And a count lags its wrap only just above 0 (the raw value a period low) and
+    leads it only just below 60 (a period high), in either direction of travel: a
+    correction the other way means the reference carries a spike (a first sample whose
+    phase noise wrapped it before its count, followed by samples back below the edge), so
+    the raw value is taken as the new reference instead."""
     half = modulus // 2
     for s in range(phase.shape[0]):
         # ``%`` only when needed: an integer division costs more than all the rest of a
@@ -192,8 +191,7 @@ class PhaseConverter(Stage):
     window nor crossed the edge since; 3 once it has crossed the edge with no count step
     - this sample may read a whole period off (the first sample's count may have led the
     wrap, or this one lags it) until a count step or the phase's exit from the window
-    tells.
-    Latency 0.
+    tells. Latency 0.
 
     Examples
     --------
