@@ -596,3 +596,20 @@ def test_a_hold_on_a_small_jump_does_not_use_up_the_hold_of_a_hit_under_the_gate
     out = VotingSwitcher().process(p1, n1, p2, n2)
     assert out["flag1"][150:].all() and not out["alarm"][150:].any()
     assert np.abs(out["phase_unwrapped_deg"] - true)[150:].max() < 1.5
+
+
+def test_after_a_start_the_counts_lagged_the_switcher_goes_on_warm() -> None:
+    """``accelerate/high/mixed/seed614`` (fresh seeds 600-639): both counts lagged the wrap
+    after an open start (alarm until they stepped). The switcher then started afresh, its
+    local predictor cold, and a 4.8° common-mode EMI hit 11 samples later passed (3.2°
+    above the floor). The counts lagged, so what came before was right: it goes on warm,
+    and the hit is held."""
+    true = 60.0 * 500 + 52.1 + 0.4 * np.arange(300)  # wraps at sample 20
+    p1, n1, p2, n2 = _noisy(true, seed=23, sigma=0.0)
+    n1[20:23] -= 1  # both counts follow the wrap 3 samples late
+    n2[20:23] -= 1
+    for p in (p1, p2):
+        p[34] += 4.8  # common-mode EMI, 11 samples after the alarm
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert out["alarm"][20:23].all() and not out["alarm"][23:].any()
+    assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 0.5

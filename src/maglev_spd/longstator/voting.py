@@ -91,8 +91,9 @@ A recording that begins at a phase edge may begin with both counts past their wr
 both lagging it, their phases match): while both converters' starts are open and one has
 crossed the edge with no count step (``start_open``, see
 :class:`~maglev_spd.longstator.preprocess.PhaseConverter`) either sensor may read a whole
-period off, so nothing is trusted (``active = 0``, ``alarm``) and the switcher starts
-afresh when the converters have told.
+period off, so nothing is trusted (``active = 0``, ``alarm``) until the converters have
+told; if one of them then jumps a whole period (the first counts had led), the switcher
+starts afresh there, else it goes on warm.
 Reversal needs no special case: the prediction follows
 the output and the direction of travel is the sign of the track velocity (kept through a
 standstill). The converter uses the ``nearest`` edge rule (see
@@ -149,6 +150,8 @@ _SF_STEP = _SF_DBAR + 2  # two sf slots: each sensor's last step [deg/sample]
 _SF_LONE_LAG = _SF_STEP + 2  # the lone sensor's mean lead over the track [deg]
 _SF_MASK_FIRST = _SF_LONE_LAG + 1  # two sf slots: where each sensor's mask cluster began
 _LONE_LAG_GAIN = 0.1  # gain of that mean (about 10 samples)
+_ST_START_OPEN = 32  # st slot: 1 while both converters' starts are open and undecided
+_ST_SIZE = 33
 _CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on one sensor
 _STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow mean
 _DBAR_GAIN = 0.02  # gain of the slow mean of the disagreement (about 50 samples)
@@ -277,7 +280,8 @@ def _vote_kernel(
     (``sf[23+i]``), [27] the last sample both sensors were unmasked at, [28] samples the
     output has been the other sensor plus the mean disagreement (0: not so), [29] the
     0-based index of the right sensor found by :func:`_edge_spike_at_start`, [30:32] index
-    of each sensor's last re-admission.
+    of each sensor's last re-admission, [32] (``_ST_START_OPEN``) 1 while both
+    converters' starts are open and undecided.
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -300,25 +304,28 @@ def _vote_kernel(
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
     for s in range(u1.shape[0]):
         n = st[3]
-        if open1[s] >= 2 and open2[s] >= 2 and (open1[s] == 3 or open2[s] == 3):
-            # both converters' starts are open and one has crossed the edge with no count
-            # step (PhaseConverter's ``start_open``): each may read a whole period off,
-            # the same way (their phases match) - nothing can be trusted, and the
-            # switcher starts afresh once the converters have told
-            if st[2] == 0:
-                _emit(ev, n_ev, n, 3, 0, 0)
-            st[:] = 0
-            sf[:] = 0.0
-            st[2] = 1
-            st[3] = n + 1
-            out_r[s] = u1[s]
-            out_active[s] = 0
-            out_alarm[s] = True
-            out_dev1[s] = 0.0
-            out_dev2[s] = 0.0
-            out_masked[s, 0] = False
-            out_masked[s, 1] = False
-            continue
+        # Both converters' starts open and one crossed the edge with no count step
+        # (PhaseConverter's ``start_open``): each may read a whole period off, the same way
+        # (their phases match) - nothing is trusted (alarm) until the converters tell. If
+        # one then jumps a whole period (the first counts had led their wraps), all that
+        # came before was a period off: the switcher starts afresh at that sample;
+        # otherwise (the counts lagged) it goes on, warm.
+        start_open = open1[s] >= 2 and open2[s] >= 2 and (open1[s] == 3 or open2[s] == 3)
+        if start_open:
+            st[_ST_START_OPEN] = 1
+        elif st[_ST_START_OPEN] == 1:
+            st[_ST_START_OPEN] = 0
+            travel = step_max - 2.0 * tol_min
+            d1 = abs(u1[s] + 60.0 * st[6] - sf[_SF_PREV])
+            d2 = abs(u2[s] + 60.0 * (st[7] + spacing) - sf[_SF_PREV + 1])
+            b1 = abs(d1 - 60.0) <= (n - st[25]) * travel + 2 * tol_min
+            b2 = abs(d2 - 60.0) <= (n - st[26]) * travel + 2 * tol_min
+            if b1 or b2:
+                alarm_on = st[2]
+                st[:] = 0
+                sf[:] = 0.0
+                st[2] = alarm_on
+                st[3] = n
         first = st[0] == 0  # the first sample (of a fresh start)
         if st[0] == 0:
             d = u1[s] - u2[s] - 60.0 * spacing
@@ -864,7 +871,7 @@ def _vote_kernel(
         if ok1 and ok2:
             sf[_SF_DBAR + 1] = r1 - r2
             st[27] = n
-        if st[22] == 1:
+        if st[22] == 1 or start_open:
             shown = 0
             alarm = True
         if alarm and st[2] == 0:
@@ -994,7 +1001,7 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1]}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(32, np.int64), "sf": np.zeros(_SF_MASK_FIRST + 2)}
+        self._state = {"st": np.zeros(_ST_SIZE, np.int64), "sf": np.zeros(_SF_MASK_FIRST + 2)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
