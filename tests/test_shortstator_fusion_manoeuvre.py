@@ -10,6 +10,8 @@ import pytest
 
 from maglev_spd.shortstator.fusion import TrainFusion
 
+from signals import map_events
+
 FS = 1000.0
 EMIT_S = 0.1
 
@@ -117,36 +119,41 @@ def test_smoother_after_the_last_event_allows_the_step_too(braking_unseen):
     assert sds[0.0] < 0.8
 
 
+def _holdout_events(name: str):
+    """A short-stator suite case's recording and its default chain's events (with the map,
+    started at the truth)."""
+    from maglev_spd.config import LineConfig, VehicleConfig
+    from maglev_spd.evaluation.suite_shortstator import parse_case, simulate_case
+
+    sim = simulate_case(parse_case(f"shortstator/{name}"))
+    return sim, map_events(sim, VehicleConfig(), LineConfig())
+
+
+def _fused_errors(sim, ev):
+    """The fused track's position [m] and speed [m/s] errors against the truth."""
+    from maglev_spd.config import VehicleConfig
+    from maglev_spd.shortstator.fusion import event_inputs
+
+    vehicle = VehicleConfig()
+    c = sim.recording.columns
+    tr = TrainFusion(n_points=len(vehicle.levitation_points)).process(
+        c["t"], *event_inputs(ev, vehicle.gap_sensor.probe_offsets_mm)
+    )
+    pe = tr["position_m"] - np.interp(tr["t"], c["t"], c["truth_position_m"])
+    ve = tr["speed_mps"] - np.interp(tr["t"], c["t"], c["truth_speed_mps"])
+    return pe, ve
+
+
 def test_an_event_without_a_speed_is_not_used():
     """The holdout's accelerate/missed-spurious/40-70/seed102 (≈ 3 s): point 1's garbled
     passage at 9.34 s has its speed withheld (a bump too long for it) and a position 0.21 m
     off (a rail feature 30 ms before was named the joint). With no speed to contradict it,
     the manoeuvre retry took the jump as an acceleration step: the track ran 7 m/s fast
     and 26 m off (±2σ coverage 0.80). An event without a speed is not used."""
-    from maglev_spd.config import LineConfig, VehicleConfig
-    from maglev_spd.evaluation.suite_shortstator import parse_case, simulate_case
-    from maglev_spd.shortstator.fusion import event_inputs
-    from maglev_spd.shortstator.pipeline import analyze_gaps
-
-    vehicle, line = VehicleConfig(), LineConfig()
-    sim = simulate_case(parse_case("shortstator/accelerate/missed-spurious/40-70/seed102"))
-    c = sim.recording.columns
-    ev = analyze_gaps(
-        c["t"],
-        {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points},
-        vehicle,
-        line,
-        initial_position_m=float(c["truth_position_m"][0]),
-        initial_speed_mps=float(c["truth_speed_mps"][0]),
-        joint_map=sim.joints,
-    )
+    sim, ev = _holdout_events("accelerate/missed-spurious/40-70/seed102")
     withheld = np.isnan(ev["speed_mps"]) & np.isfinite(ev["position_m"])
     assert np.any(withheld & (np.abs(ev["t"] - 9.3405) < 1e-3))
-    tr = TrainFusion(n_points=len(vehicle.levitation_points)).process(
-        c["t"], *event_inputs(ev, vehicle.gap_sensor.probe_offsets_mm)
-    )
-    pe = tr["position_m"] - np.interp(tr["t"], c["t"], c["truth_position_m"])
-    ve = tr["speed_mps"] - np.interp(tr["t"], c["t"], c["truth_speed_mps"])
+    pe, ve = _fused_errors(sim, ev)
     assert np.nanmax(np.abs(pe)) < 0.2 and np.nanmax(np.abs(ve)) < 0.5
 
 
@@ -155,27 +162,7 @@ def test_a_garbled_passage_without_speeds_leaves_the_track_alone():
     0.1 m before a joint garbles points 17 and 25's passages into four events each, two of
     them with withheld speeds, positions 0.1 m off and 2–4 ms apart; right after the
     start, taken as positions, they ran the track 9 km/h fast and 1.6 m off."""
-    from maglev_spd.config import LineConfig, VehicleConfig
-    from maglev_spd.evaluation.suite_shortstator import parse_case, simulate_case
-    from maglev_spd.shortstator.fusion import event_inputs
-    from maglev_spd.shortstator.pipeline import analyze_gaps
-
-    vehicle, line = VehicleConfig(), LineConfig()
-    sim = simulate_case(parse_case("shortstator/brake/missed-spurious/70-100/seed100"))
-    c = sim.recording.columns
-    ev = analyze_gaps(
-        c["t"],
-        {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points},
-        vehicle,
-        line,
-        initial_position_m=float(c["truth_position_m"][0]),
-        initial_speed_mps=float(c["truth_speed_mps"][0]),
-        joint_map=sim.joints,
-    )
+    sim, ev = _holdout_events("brake/missed-spurious/70-100/seed100")
     assert np.sum(np.isnan(ev["speed_mps"]) & (ev["t"] < 1.0)) == 4
-    tr = TrainFusion(n_points=len(vehicle.levitation_points)).process(
-        c["t"], *event_inputs(ev, vehicle.gap_sensor.probe_offsets_mm)
-    )
-    pe = tr["position_m"] - np.interp(tr["t"], c["t"], c["truth_position_m"])
-    ve = tr["speed_mps"] - np.interp(tr["t"], c["t"], c["truth_speed_mps"])
+    pe, ve = _fused_errors(sim, ev)
     assert np.nanmax(np.abs(pe)) < 0.2 and np.nanmax(np.abs(ve)) < 0.5

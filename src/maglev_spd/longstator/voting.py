@@ -302,6 +302,7 @@ def _vote_kernel(
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
+    travel = step_max - 2.0 * tol_min  # the travel at max speed in one sample [deg]
     for s in range(u1.shape[0]):
         n = st[3]
         # Both converters' starts open and one crossed the edge with no count step
@@ -315,7 +316,6 @@ def _vote_kernel(
             st[_ST_START_OPEN] = 1
         elif st[_ST_START_OPEN] == 1:
             st[_ST_START_OPEN] = 0
-            travel = step_max - 2.0 * tol_min
             d1 = abs(u1[s] + 60.0 * st[6] - sf[_SF_PREV])
             d2 = abs(u2[s] + 60.0 * (st[7] + spacing) - sf[_SF_PREV + 1])
             b1 = abs(d1 - 60.0) <= (n - st[25]) * travel + 2 * tol_min
@@ -355,7 +355,6 @@ def _vote_kernel(
         gate = gate_deg if st[15] >= _WARMUP_SAMPLES else np.inf
         # each sensor's last plausible value: within the travel at max speed (plus twice
         # tol_min for the noise) of the one before, over the samples in between
-        travel = step_max - 2.0 * tol_min  # at max speed in one sample [deg]
         # each sensor's change of step (its second difference) since the last sample
         step1 = r1 - sf[_SF_PREV] if st[25] == n - 1 else np.nan
         step2 = r2 - sf[_SF_PREV + 1] if st[26] == n - 1 else np.nan
