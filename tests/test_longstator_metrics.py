@@ -77,6 +77,20 @@ def test_false_alarms_and_switches_count_only_sensors_reading_right() -> None:
     assert m.false_switches == 3 and m.false_switches_reading_right == 2
 
 
+def test_false_alarms_at_the_start_are_those_of_an_alarm_from_the_first_sample() -> None:
+    """False alarm samples of the alarm that runs from sample 0 are counted apart; a later
+    alarm, or one that begins after sample 0, is not among them."""
+    output, events, rec = _case()
+    alarm = np.zeros(len(output["alarm"]), bool)
+    alarm[:4] = True  # from the first sample, both sensors reading right: 4 at the start
+    alarm[350:352] = True  # later: false, not at the start
+    output["alarm"] = alarm
+    m = evaluate_switching(output, events, rec)
+    assert m.false_alarm_samples == 6 and m.false_alarm_samples_at_start == 4
+    alarm[0] = False  # the alarm now begins at sample 1: none at the start
+    assert evaluate_switching(output, events, rec).false_alarm_samples_at_start == 0
+
+
 def test_runs_above_floor_ignore_float_rounding() -> None:
     """A run whose output is the sensor itself at the floor's sample differs from the floor
     by float rounding only: it is not above it; a run 0.05° above is."""

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from hypothesis import given
+from hypothesis import strategies as st
 
 from maglev_spd.config import vehicle_from_toml_text
 from maglev_spd.errors import InputError
@@ -21,7 +22,8 @@ def _kinds(out: dict[str, np.ndarray]) -> list[str]:
 @pytest.mark.parametrize("slope", [1.5, -1.5, 0.05])
 def test_lost_counts_masked_at_first_sample(slope: float) -> None:
     loss = (300, 700) if slope > 0 else (700, 300)
-    true, n1, p1, n2, p2 = _two_sensors(slope=slope, loss_at=loss)
+    # 25° into a period: a start at the edge is an alarm until the phase moves on
+    true, n1, p1, n2, p2 = _two_sensors(slope=slope, loss_at=loss, start=60.0 * 65530 + 25.0)
     out = VotingSwitcher().process(p1, n1, p2, n2)
     np.testing.assert_allclose(out["phase_unwrapped_deg"], true, atol=1e-9)
     assert not out["alarm"].any()
@@ -37,7 +39,7 @@ def _noisy(true: np.ndarray, seed: int = 0, sigma: float = 0.2):
 
 
 def test_emi_on_healthy_sensor_is_masked_without_alarm() -> None:
-    true = 60.0 * 500 + 1.2 * np.arange(2000)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(2000)
     p1, n1, p2, n2 = _noisy(true)
     p1[[400, 401, 1200]] = np.mod(p1[[400, 401, 1200]] + 35.0, 60.0)  # EMI hits, sensor 1
     p2[900] = np.mod(p2[900] - 25.0, 60.0)  # and sensor 2
@@ -48,7 +50,7 @@ def test_emi_on_healthy_sensor_is_masked_without_alarm() -> None:
 
 
 def test_emi_on_both_sensors_coasts_without_alarm() -> None:
-    true = 60.0 * 500 + 1.2 * np.arange(1000)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(1000)
     p1, n1, p2, n2 = _noisy(true, seed=1)
     p1[500] = np.mod(p1[500] + 30.0, 60.0)
     p2[500] = np.mod(p2[500] - 30.0, 60.0)
@@ -58,7 +60,7 @@ def test_emi_on_both_sensors_coasts_without_alarm() -> None:
 
 
 def test_both_sensors_distorted_raises_alarm() -> None:
-    true = 60.0 * 500 + 1.2 * np.arange(1000)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(1000)
     p1, n1, p2, n2 = _noisy(true, seed=2)
     rng = np.random.default_rng(5)
     p1[400:460] = rng.uniform(0, 60, 60)
@@ -89,7 +91,7 @@ def test_slow_stall_of_leading_sensor_never_reaches_output() -> None:
     stays on the sensor that cannot be entering the gap, at the healthy noise floor."""
     slope = 0.4  # deg/sample: ~1.2 km/h
     n = 2600
-    true = 60.0 * 500 + slope * np.arange(n)
+    true = 60.0 * 500 + 25.0 + slope * np.arange(n)
     rng = np.random.default_rng(3)
     s1 = _stalling_zone(true, 600, 900, 4.0) + rng.normal(0, 0.1, n)
     zone2 = (600 + int(180 / slope), 900 + int(180 / slope))  # the same gap reaches sensor 2
@@ -111,7 +113,7 @@ def test_emi_on_output_sensor_is_held_not_handed_to_the_stalling_one(second: flo
     sensor (1.2° off until sensor 2 was re-admitted), and the hit's second sample is not
     taken for healthy. A longer hit is handed over after the hold."""
     n = 1500
-    true = 60.0 * 500 + 1.2 * np.arange(n)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(n)
     rng = np.random.default_rng(12)
     lag = np.interp(np.arange(n), [500, 650, 900, 1000], [0.0, 1.2, 1.2, 0.0])
     s1 = true - lag + rng.normal(0, 0.05, n)
@@ -134,7 +136,7 @@ def test_emi_on_output_sensor_within_tol_of_the_track_is_held() -> None:
     jumped away from the local prediction, so the output is held - sensor 1 is not masked
     and the hit is not passed on."""
     n = 1200
-    true = 60.0 * 500 + 1.2 * np.arange(n)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(n)
     rng = np.random.default_rng(13)
     lag = np.interp(np.arange(n), [300, 450, 800, 900], [0.0, -0.9, -0.9, 0.0])
     s1 = true - lag + rng.normal(0, 0.05, n)
@@ -147,7 +149,7 @@ def test_emi_on_output_sensor_within_tol_of_the_track_is_held() -> None:
 
 
 def _agreeing(sigma: float, seed: int, n: int = 1000):
-    true = 60.0 * 500 + 1.2 * np.arange(n)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(n)
     rng = np.random.default_rng(seed)
     return true, true + rng.normal(0, sigma, n), true - 180.0 + rng.normal(0, sigma, n)
 
@@ -206,7 +208,7 @@ def test_sensor_standing_in_gap_is_not_readmitted_without_travel() -> None:
     n = 3000
     # 0.29 m/s braking at 1 m/s² to a stop at sample ~573 [deg/sample, deg/sample²]
     speed = np.maximum(0.1 - 1.744e-4 * np.arange(n), 0.0)
-    true = 60.0 * 500 + np.cumsum(speed)
+    true = 60.0 * 500 + 25.0 + np.cumsum(speed)
     rng = np.random.default_rng(4)
     s1 = true.copy()
     s1[400:] -= 120.0 + rng.uniform(-1.0, 1.0, n - 400)  # in the gap, lost two counts
@@ -220,7 +222,7 @@ def test_sensor_standing_in_gap_is_not_readmitted_without_travel() -> None:
 
 
 def test_disagreement_before_any_consensus_raises_alarm() -> None:
-    true = 60.0 * 500 + 1.2 * np.arange(400)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(400)
     p1, n1, p2, n2 = _noisy(true, seed=6)
     p1[:2] = np.mod(p1[:2] + 13.0, 60.0)  # EMI on sensor 1 at the first two samples
     out = VotingSwitcher(readmit_samples=8).process(p1, n1, p2, n2)
@@ -236,7 +238,7 @@ def test_start_up_alarm_ends_at_the_first_agreement_after_a_hit() -> None:
     plausibly) it is re-admitted before the vote and the alarm ends there - it used to
     wait ``confirm_samples`` more with both sensors right (the full suites' start-up
     hits: 15 such samples)."""
-    true = 60.0 * 500 + 1.2 * np.arange(400)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(400)
     p1, n1, p2, n2 = _noisy(true, seed=6)
     p1[:2] = np.mod(p1[:2] + 13.0, 60.0)
     out = VotingSwitcher(readmit_samples=8, confirm_samples=3).process(p1, n1, p2, n2)
@@ -249,7 +251,7 @@ def test_start_up_agreement_made_by_a_common_mode_hit_is_not_a_consensus() -> No
     """EMI on sensor 2 at the first sample, then both sensors thrown 12° together at
     samples 1-2: they agree, but neither moved plausibly since the last sample, so that
     agreement is not the first consensus - every sample the output is wrong is alarmed."""
-    true = 60.0 * 500 + 1.2 * np.arange(400)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(400)
     p1, n1, p2, n2 = _noisy(true, seed=6, sigma=0.1)
     p2[0] = np.mod(p2[0] - 5.0, 60.0)
     for p in (p1, p2):
@@ -263,7 +265,7 @@ def test_start_up_agreement_made_by_a_common_mode_hit_is_not_a_consensus() -> No
 def test_small_emi_on_lone_sensor_is_held_on_local_prediction() -> None:
     """Sensor 2 is masked in a gap zone; a 3.5° EMI hit (inside the 6° prediction gate) on
     the lone healthy sensor 1 is held on the local α-β prediction, not passed on."""
-    true = 60.0 * 500 + 1.2 * np.arange(1500)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(1500)
     p1, n1, p2, n2 = _noisy(true, seed=7, sigma=0.05)
     rng = np.random.default_rng(8)
     p2[700:900] = rng.uniform(0, 60, 200)  # sensor 2 in a gap zone
@@ -281,7 +283,7 @@ def test_common_mode_emi_before_the_track_has_learnt_the_speed_is_held(hit: int)
     gate is open: the local α-β predictor (warm after 20) holds the output, and the held
     hit is not fed to the track (at sample 49 it would end the warm-up on the hit and
     coast 18° off)."""
-    true = 60.0 * 500 + 1.2 * np.arange(600)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(600)
     p1, n1, p2, n2 = _noisy(true, seed=9, sigma=0.2)
     for p in (p1, p2):
         p[hit : hit + 2] = np.mod(p[hit : hit + 2] + 18.0, 60.0)
@@ -294,7 +296,7 @@ def test_common_mode_emi_in_the_first_samples_raises_the_alarm() -> None:
     """Both sensors thrown 8° at samples 2-3, before anything knows the speed: no train
     moves that far in one sample (max_speed_mps), so those samples are alarmed, not
     passed on silently; the alarm ends once the output has moved plausibly again."""
-    true = 60.0 * 500 + 1.2 * np.arange(600)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(600)
     p1, n1, p2, n2 = _noisy(true, seed=10, sigma=0.2)
     for p in (p1, p2):
         p[2:4] = np.mod(p[2:4] - 8.0, 60.0)
@@ -311,7 +313,7 @@ def test_common_mode_start_up_step_that_lasts_keeps_the_alarm() -> None:
     """The same step lasting 5 samples is longer than an EMI hit: which side of it is
     right is not known, so the alarm stays up until the output has moved plausibly for
     the local predictor's warm-up (20 samples) after the step back."""
-    true = 60.0 * 500 + 1.2 * np.arange(600)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(600)
     p1, n1, p2, n2 = _noisy(true, seed=10, sigma=0.2)
     for p in (p1, p2):
         p[2:7] = np.mod(p[2:7] - 8.0, 60.0)
@@ -376,7 +378,7 @@ def test_sensor_standing_in_gap_is_not_readmitted_during_a_coast() -> None:
     and a long mask needs readmit samples): the output comes back to sensor 2."""
     n = 3000
     speed = np.maximum(0.1 - 1.744e-4 * np.arange(n), 0.0)
-    true = 60.0 * 500 + np.cumsum(speed)
+    true = 60.0 * 500 + 25.0 + np.cumsum(speed)
     rng = np.random.default_rng(11)
     s1 = true.copy()
     s1[380:400] = true[380:400] - np.linspace(0, 30, 20)  # stalling on the way in
@@ -407,7 +409,7 @@ def test_small_emi_on_the_output_sensor_is_replaced_by_the_other_one() -> None:
     under the tolerance and the spike threshold (0.75°), but the two sensors' disagreement
     jumps from its steady mean by 8 σ: the output is sensor 1 plus the mean disagreement
     there (it was sensor 2, 0.6° off)."""
-    true = 60.0 * 500 + 1.2 * np.arange(600)
+    true = 60.0 * 500 + 25.0 + 1.2 * np.arange(600)
     p1, n1, p2, n2 = _noisy(true, seed=12, sigma=0.05)
     p2 = p2.copy()
     p2[400] += 0.6
@@ -446,7 +448,7 @@ def test_lone_sensor_hit_by_emi_while_accelerating_comes_back() -> None:
     stop-and-go/high/*/seed118: 638 alarm samples, then a slip)."""
     k = np.arange(3000)
     dt, tau = 5e-4, 0.086
-    true = 60.0 * 500 + (1.0 * k * dt + 0.5 * 2.5 * (k * dt) ** 2) * 60.0 / tau
+    true = 60.0 * 500 + 25.0 + (1.0 * k * dt + 0.5 * 2.5 * (k * dt) ** 2) * 60.0 / tau
     p1, n1, p2, n2 = _noisy(true, seed=17, sigma=0.2)
     rng = np.random.default_rng(18)
     p1[1000:2500] = rng.uniform(0, 60, 1500)  # sensor 1 in a gap zone
@@ -518,12 +520,56 @@ def test_start_at_a_wrap_with_both_counts_past_it_is_an_alarm_not_a_period_off()
     exit_ = 1 + int(np.argmax(p1[1:] >= 12.0))  # the phase leaves the edge window
     out = VotingSwitcher().process(p1, n1, p2, n2)
     err = np.abs(out["phase_unwrapped_deg"] - true)
-    assert err[1:][~out["alarm"][1:]].max() < 0.5  # sample 0: nothing can tell yet
-    assert out["alarm"][1:exit_].all() and (out["active"][1:exit_] == 0).all()
+    assert err[~out["alarm"]].max() < 0.5
+    assert out["alarm"][:exit_].all() and (out["active"][:exit_] == 0).all()
     assert not out["alarm"][exit_ + 2 :].any()
     assert "count-correction" not in _kinds(out)
     conv = PhaseConverter(edge_rule="nearest").process(p1, n1)
     assert (conv["start_open"][1:exit_] == 3).all() and not conv["start_open"][exit_:].any()
+
+
+@given(
+    st.floats(-14.0, 14.0),
+    st.floats(0.02, 1.0),
+    st.sampled_from([1.0, -1.0]),
+    st.floats(-2.0, 2.0),
+    st.floats(-2.0, 2.0),
+)
+def test_a_start_near_a_wrap_is_never_a_silent_period_off(
+    start_deg: float, speed_deg: float, sign: float, offset1_deg: float, offset2_deg: float
+) -> None:
+    """Any start near a wrap (``start_deg`` from it), either direction, each sensor's
+    count edge up to 2° before or after its phase wrap: wherever the output carries no
+    alarm it is right - from the first sample on. (A first sample just below 60 whose
+    counts had both led their wraps read 60° high without alarm: 11 of 3600 fresh runs.)"""
+    n = int(40.0 / speed_deg) + 1  # 40° of travel: out of the edge window at the end
+    true = 60.0 * 500 + start_deg + sign * speed_deg * np.arange(n)
+    p1, p2 = np.mod(true, 60.0), np.mod(true - 180.0, 60.0)
+    n1 = np.floor((true - offset1_deg) / 60.0).astype(np.int64)
+    n2 = np.floor((true - 180.0 - offset2_deg) / 60.0).astype(np.int64)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    quiet = ~out["alarm"]
+    assert quiet[-1]
+    np.testing.assert_allclose(out["phase_unwrapped_deg"][quiet], true[quiet], atol=1e-6)
+
+
+def test_standing_at_a_wrap_with_both_counts_past_it_stays_an_alarm() -> None:
+    """A train standing 0.1° before a wrap whose counts have both stepped already: each
+    reads 60° high, and nothing can tell while it stands - alarm, not a silent period off,
+    until the train moves back and the counts step back (a count step with no wrap: they
+    had led); from there on the output is right without alarm."""
+    standing = np.full(400, 60.0 * 500 - 0.1)
+    true = np.concatenate([standing, standing[0] - 0.2 * np.arange(1, 200)])
+    p1, p2 = np.mod(true, 60.0), np.mod(true - 180.0, 60.0)
+    n1 = np.floor((true + 0.5) / 60.0).astype(np.int64)  # count edges 0.5° before the wrap
+    n2 = np.floor((true - 180.0 + 0.5) / 60.0).astype(np.int64)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    told = int(np.argmax(n1 != n1[0]))  # the counts step back
+    assert told > 400
+    assert out["alarm"][:told].all() and (out["active"][:told] == 0).all()
+    assert not out["alarm"][told:].any()
+    err = np.abs(out["phase_unwrapped_deg"] - true)
+    assert err[~out["alarm"]].max() < 1e-6
 
 
 def test_start_before_a_wrap_with_both_counts_lagging_it_is_a_short_alarm() -> None:

@@ -28,7 +28,9 @@ Definitions (all in samples of the recording):
   that valid run (the counts it lost at earlier gaps). A phase-edge spike (the count not
   yet following a phase wrap) is a wrong reading.
 - *false alarm samples*: ``alarm`` samples where both sensors read right - a correct
-  consensus was there to be found.
+  consensus was there to be found; *of which at the start*: those in an alarm that runs
+  from the recording's first sample (a start at a phase edge, where a count may be a
+  period off on both sensors and only the phases' later motion tells).
 - *false switches, sensor reading right*: the false switches away from a sensor that read
   right over the ``margin_samples`` before the switch and at it (the others left a sensor
   hit by EMI or reading an edge spike).
@@ -88,6 +90,7 @@ class SwitchingMetrics:
     healthy_floor_deg: float = 0.0
     alarm_samples: int = 0
     false_alarm_samples: int = 0
+    false_alarm_samples_at_start: int = 0
     false_switches_reading_right: int = 0
     peak_statistic: list[float] = field(default_factory=list)
     noise_statistic_p999: float = 0.0
@@ -253,6 +256,8 @@ def evaluate_switching(
         if len(quiet):
             noise_p999 = float(np.quantile(quiet, 0.999))
             noise_max = float(np.max(quiet))
+    false_alarm = ~unflagged & right[0] & right[1]
+    start_alarm = runs_of(~unflagged)[0][1] if n and not unflagged[0] else 0
     return SwitchingMetrics(
         samples=n,
         zones=zones_total,
@@ -270,7 +275,8 @@ def evaluate_switching(
         max_unflagged_error_deg=float(abs_err[unflagged].max()) if unflagged.any() else 0.0,
         healthy_floor_deg=floor,
         alarm_samples=int(np.count_nonzero(output["alarm"])),
-        false_alarm_samples=int(np.count_nonzero(~unflagged & right[0] & right[1])),
+        false_alarm_samples=int(np.count_nonzero(false_alarm)),
+        false_alarm_samples_at_start=int(np.count_nonzero(false_alarm[:start_alarm])),
         false_switches_reading_right=int(false_sw_right),
         peak_statistic=peaks,
         noise_statistic_p999=noise_p999,

@@ -30,6 +30,7 @@ _COLS = (
     ("max_excess_over_floor_deg", "max excess over floor [deg]"),
     ("alarm_samples", "alarm samples"),
     ("false_alarm_samples", "false alarm samples (both sensors reading right)"),
+    ("false_alarm_samples_at_start", "of which in an alarm from the first sample"),
 )
 
 

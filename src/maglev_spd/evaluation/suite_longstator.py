@@ -198,6 +198,9 @@ def aggregate(results: list[tuple[Case, dict[str, dict]]]) -> dict[str, dict[str
             ),
             "alarm_samples": int(sum(m["alarm_samples"] for m in ms)),
             "false_alarm_samples": int(sum(m["false_alarm_samples"] for m in ms)),
+            "false_alarm_samples_at_start": int(
+                sum(m.get("false_alarm_samples_at_start", 0) for m in ms)
+            ),
             "peak_median": float(np.median(peaks)) if len(peaks) else float("nan"),
             "noise_p999_median": float(np.median(noise_p999)),
             "noise_max": float(np.max(noise_max)),

@@ -92,8 +92,11 @@ both lagging it, their phases match): while both converters' starts are open and
 crossed the edge with no count step (``start_open``, see
 :class:`~maglev_spd.longstator.preprocess.PhaseConverter`) either sensor may read a whole
 period off, so nothing is trusted (``active = 0``, ``alarm``) until the converters have
-told; if one of them then jumps a whole period (the first counts had led), the switcher
-starts afresh there, else it goes on warm.
+told. So too from the first sample while both phases stay within 2.5° of the edge (a
+count edge lies at most that close to its wrap) and the two agree: both counts may then be
+a period off the same way, which only the phases' motion tells. If a converter then jumps
+a whole period (the first counts had led, or had lagged and stepped), the switcher starts
+afresh there, else it goes on warm.
 Reversal needs no special case: the prediction follows
 the output and the direction of travel is the sign of the track velocity (kept through a
 standstill). The converter uses the ``nearest`` edge rule (see
@@ -150,13 +153,25 @@ _SF_STEP = _SF_DBAR + 2  # two sf slots: each sensor's last step [deg/sample]
 _SF_LONE_LAG = _SF_STEP + 2  # the lone sensor's mean lead over the track [deg]
 _SF_MASK_FIRST = _SF_LONE_LAG + 1  # two sf slots: where each sensor's mask cluster began
 _LONE_LAG_GAIN = 0.1  # gain of that mean (about 10 samples)
+# A count edge lies this close to its phase wrap at most (count-edge offset and
+# hysteresis; the sensors of every suite read a count a period off only within 2.0° of the
+# edge): at an open start inside it, the count is not known yet [deg]
+_COUNT_EDGE_MISALIGNMENT_DEG = 2.5
 _ST_START_OPEN = 32  # st slot: 1 while both converters' starts are open and undecided
-_ST_SIZE = 33
+_ST_AMBIGUOUS = 33  # st slot: 1 while an open start has stayed within a count edge's reach
+_ST_SIZE = 34
 _CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on one sensor
 _STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow mean
 _DBAR_GAIN = 0.02  # gain of the slow mean of the disagreement (about 50 samples)
 _COAST_V_STD_DEG = 0.01  # the track's velocity uncertainty in a coast [deg/sample]
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
+
+
+@njit(cache=True)
+def _edge_distance(value: float) -> float:  # pragma: no cover - compiled
+    """Distance [deg] of a converted value's phase from the nearest period edge."""
+    phase = value - 60.0 * np.floor(value / 60.0)
+    return min(phase, 60.0 - phase)
 
 
 @njit(cache=True)
@@ -281,7 +296,8 @@ def _vote_kernel(
     output has been the other sensor plus the mean disagreement (0: not so), [29] the
     0-based index of the right sensor found by :func:`_edge_spike_at_start`, [30:32] index
     of each sensor's last re-admission, [32] (``_ST_START_OPEN``) 1 while both
-    converters' starts are open and undecided.
+    converters' starts are open and undecided, [33] (``_ST_AMBIGUOUS``) 1 while both have
+    stayed within ``_COUNT_EDGE_MISALIGNMENT_DEG`` of the edge since a fresh start.
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -307,12 +323,27 @@ def _vote_kernel(
         n = st[3]
         # Both converters' starts open and one crossed the edge with no count step
         # (PhaseConverter's ``start_open``): each may read a whole period off, the same way
-        # (their phases match) - nothing is trusted (alarm) until the converters tell. If
-        # one then jumps a whole period (the first counts had led their wraps), all that
-        # came before was a period off: the switcher starts afresh at that sample;
-        # otherwise (the counts lagged) it goes on, warm.
+        # (their phases match) - nothing is trusted (alarm) until the converters tell.
+        # So too while both starts are open and both phases have stayed within a count
+        # edge's reach of the wrap since the first sample (the latch ``_ST_AMBIGUOUS``):
+        # a first sample just below 60 whose counts have both led their wraps reads 60°
+        # high on both, just above 0 with both lagging 60° low. Once a phase has been
+        # farther than that from the edge, its count has told (one that had led steps
+        # back there). If a converter then jumps a whole period (the first counts had led
+        # their wraps, or lagged and stepped), all that came before was a period off: the
+        # switcher starts afresh at that sample; otherwise it goes on, warm.
         start_open = open1[s] >= 2 and open2[s] >= 2 and (open1[s] == 3 or open2[s] == 3)
-        if start_open:
+        if st[0] == 0 and st[_ST_START_OPEN] == 0:  # the recording's first sample
+            st[_ST_AMBIGUOUS] = 1
+        near = (
+            open1[s] >= 2
+            and open2[s] >= 2
+            and _edge_distance(u1[s]) < _COUNT_EDGE_MISALIGNMENT_DEG
+            and _edge_distance(u2[s]) < _COUNT_EDGE_MISALIGNMENT_DEG
+        )
+        if not near:
+            st[_ST_AMBIGUOUS] = 0
+        if start_open or st[_ST_AMBIGUOUS] == 1:
             st[_ST_START_OPEN] = 1
         elif st[_ST_START_OPEN] == 1:
             st[_ST_START_OPEN] = 0
@@ -349,6 +380,8 @@ def _vote_kernel(
         r1 = u1[s] + 60.0 * st[6]
         r2 = u2[s] + 60.0 * (st[7] + spacing)
         r = (r1, r2)
+        # (the two a period apart: the edge rule tells which one is the spike)
+        ambiguous = st[_ST_AMBIGUOUS] == 1 and abs(r1 - r2) < 0.5 * 60.0
         pred = sf[0] + sf[1]
         tol = min(max(k_sigma * np.sqrt(sf[2]), tol_min), tol_max)
         # until the track has learnt the speed from agreeing sensors, it is no reference
@@ -870,7 +903,7 @@ def _vote_kernel(
         if ok1 and ok2:
             sf[_SF_DBAR + 1] = r1 - r2
             st[27] = n
-        if st[22] == 1 or start_open:
+        if st[22] == 1 or start_open or ambiguous:
             shown = 0
             alarm = True
         if alarm and st[2] == 0:
