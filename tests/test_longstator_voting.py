@@ -475,6 +475,38 @@ def test_a_common_mode_hit_does_not_count_towards_the_pair_overruling_the_track(
     assert not out["alarm"].any()
 
 
+def test_a_common_mode_hit_lasting_four_samples_does_not_overrule_a_short_coast() -> None:
+    """``brake-to-stop/high/mixed/seed518`` (fresh seeds 500-539): both sensors thrown
+    8.2, 8.1, 6.2, 5.8° for 4 samples. The two agreed with each other for
+    ``confirm_samples`` (3) and overruled the coast's prediction: 6.3° without alarm.
+    Three samples into a coast the prediction cannot have drifted 6°: the coast goes on
+    and both sensors come back against it."""
+    true = 60.0 * 500 + 25.0 + 0.66 * np.arange(600)
+    p1, n1, p2, n2 = _noisy(true, seed=24, sigma=0.2)
+    for p in (p1, p2):
+        p[300:304] = np.mod(p[300:304] + np.array([8.2, 8.1, 6.2, 5.8]), 60.0)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert not out["alarm"].any()
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.5
+
+
+def test_a_start_up_hit_does_not_teach_the_local_predictor_its_noise() -> None:
+    """``stop-and-go/high/mixed/seed909`` (fresh seeds 900-939): EMI on sensor 2 at sample
+    9, then 46° on sensor 1 at sample 10 - an alarm, the local predictor restarted - and
+    σ_loc had learnt the excursion (6.8°, decaying over hundreds of samples): a 4°
+    common-mode hit at sample 49 passed (2.8° above the floor). σ_loc learns from trusted
+    outputs only."""
+    true = 60.0 * 500 + 25.0 + 1.04 * np.arange(400)
+    p1, n1, p2, n2 = _noisy(true, seed=25, sigma=0.1)
+    p2[9] = np.mod(p2[9] - 7.0, 60.0)
+    p1[10] = np.mod(p1[10] - 46.0, 60.0)
+    for p in (p1, p2):
+        p[49] = np.mod(p[49] + 4.1, 60.0)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert not out["alarm"][12:].any()
+    assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 1.0
+
+
 def test_a_hold_on_a_small_jump_does_not_use_up_the_hold_of_a_large_hit() -> None:
     """While the slow track still learns the speed (its gate is open), a 1.2° common-mode
     jump is held on the local prediction, and a 15° common-mode hit on the next two

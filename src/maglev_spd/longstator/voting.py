@@ -70,7 +70,9 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   sensors that agree with each other, and not with the prediction, for
   ``confirm_samples`` counted from the coast's start (so a common-mode hit's samples do not
   count) overrule the prediction (it drifted): they are re-admitted as they are and the
-  track learns the speed again - unless they are a whole number of periods off a
+  track learns the speed again - not in a short coast when they are farther off it than
+  it can have drifted (a common-mode hit lasting longer than ``confirm_samples``: the
+  coast goes on), and unless they are a whole number of periods off a
   prediction that cannot have drifted that far at the acceleration limit: then both carry
   a count error (one lost at a gap by a sensor that never came back before the other was
   masked, then the other's), and their counts are corrected to it (near the phase edge it
@@ -798,7 +800,17 @@ def _vote_kernel(
                 ph1 = u1[s] - 60.0 * np.floor(u1[s] / 60.0)
                 ph2 = u2[s] - 60.0 * np.floor(u2[s] / 60.0)
                 at_edge = min(ph1, 60.0 - ph1, ph2, 60.0 - ph2) < edge_window
-                if st[11] >= need and st[4] == 1 and st[5] == 1 and not (whole and at_edge):
+                # In a short coast a pair farther off the prediction than it can have
+                # drifted (and not by whole periods) is a common-mode hit that lasts: the
+                # coast goes on (it raises the alarm if it lasts max_coast samples)
+                jumped = st[10] <= max_coast and not whole and abs(0.5 * (r1 + r2) - pred) >= drift
+                if (
+                    st[11] >= need
+                    and st[4] == 1
+                    and st[5] == 1
+                    and not (whole and at_edge)
+                    and not jumped
+                ):
                     if whole:
                         for i in range(2):
                             st[6 + i] += int(k_per)
@@ -866,14 +878,13 @@ def _vote_kernel(
         lres = y - (sf[13] + sf[14])
         sf[13] = y if snap else sf[13] + sf[14] + _LOCAL_ALPHA * lres
         sf[14] += _LOCAL_BETA * lres
-        if st[19] == 0:
-            sf[15] += sig_a * (lres * lres - sf[15])
         # Start-up, before the local predictor knows the speed: an output step between
         # consecutive samples larger than the travel at the largest speed of use plus twice
         # tol_min is an EMI hit on both sensors (they agreed on it): raise the alarm until
         # the output has moved plausibly for the local warm-up again. (From a trusted
         # output only: the first consensus may well be far from an untrusted start.)
-        if st[21] < _LOCAL_WARMUP_SAMPLES and had_consensus and abs(y - sf[17]) > step_max:
+        excursion = st[21] < _LOCAL_WARMUP_SAMPLES and had_consensus and abs(y - sf[17]) > step_max
+        if excursion:
             # an output back within a plausible travel of where it was before the first
             # implausible step, at most _SPIKE_HOLD + 1 samples later, ends that excursion:
             # it was the hit (an EMI hit lasts 1-2 samples). The local predictor restarts
@@ -898,6 +909,11 @@ def _vote_kernel(
             st[21] += 1
             if st[21] == _LOCAL_WARMUP_SAMPLES:
                 st[22] = 0
+        # σ_loc learns from trusted outputs only: a start-up hit's excursion and its end
+        # (the local predictor restarts there) raised it to 6.8° for 40 samples, and a
+        # 4° common-mode hit then passed
+        if st[19] == 0 and not alarm and not excursion:
+            sf[15] += sig_a * (lres * lres - sf[15])
         sf[17] = y
         sf[18 + n % _SPIKE_REF_SAMPLES] = y
         if ok1 and ok2:
