@@ -82,6 +82,7 @@ def compute(
                 speed=sp,
                 position=pos,
                 joint_map=sim.joints if with_map else None,
+                train_check=False,  # the per-point stages (the train check has its tests)
             )
             out.update({f"{name}/{chain}/{k}": a for k, a in ev.items()})
         for p in sim.points if states else ():

@@ -113,6 +113,7 @@ def run_gaps(
     block_s: float | None = None,
     speed: str = "lsq",
     position: str | None = None,
+    train_check: bool | None = None,
 ) -> dict[str, np.ndarray]:
     """Joint events of a recording (design.md §2 columns, sorted by time)."""
     from maglev_spd.shortstator.pipeline import analyze_gaps
@@ -130,6 +131,7 @@ def run_gaps(
         block_size=block,
         speed=speed,
         position=position,
+        train_check=train_check,
     )
 
 
@@ -312,6 +314,16 @@ def gaps_cmd(
     track: Annotated[
         Path | None, typer.Option(help="Also write the fused train track here.")
     ] = None,
+    train_check: Annotated[
+        bool | None,
+        typer.Option(
+            "--train-check/--no-train-check",
+            help="Check each event's position against the other points' events and flag "
+            "(and withhold the map id of) one more than 0.3 m + 1.5 m/s² Δt² off. Default: "
+            "on, off for paper B's pair + panel chain.",
+            show_default=False,
+        ),
+    ] = None,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
@@ -330,6 +342,7 @@ def gaps_cmd(
             block_s=block_s,
             speed=speed,
             position=position,
+            train_check=train_check,
         )
     from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
 

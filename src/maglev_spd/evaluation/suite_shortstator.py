@@ -49,6 +49,10 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import ConfigError
 from maglev_spd.evaluation.shortstator import match_events
+from maglev_spd.shortstator.consistency import (  # noqa: F401 - re-exported for the tests
+    POSITION_FLAG_WORDS,
+    position_flagged,
+)
 
 __all__ = [
     "ALGORITHMS",
@@ -329,34 +333,8 @@ def _expected(sim: Any, vehicle: VehicleConfig) -> tuple[list[tuple[int, int, in
     return pairs, np.asarray(speeds, dtype=np.float64)
 
 
-#: words of the positioners' reasons in an event's ``status`` (``position_status`` folded in
-#: by :func:`~maglev_spd.shortstator.pipeline.merge_position_status`): the event says its
-#: position or joint id is doubtful
-POSITION_FLAG_WORDS = (
-    "position uncertain",
-    "position dead-reckoned",
-    "position may be off",
-    "joint ambiguous",
-    "joint id withheld",
-)
 #: a position error above this [m] is a slip (a wrong joint), not integration error
 SLIP_M = 1.0
-
-
-def position_flagged(status: np.ndarray) -> np.ndarray:
-    """Per event: its ``status`` carries a positioner's caveat (:data:`POSITION_FLAG_WORDS`).
-
-    Examples
-    --------
-    >>> position_flagged(np.array(["ok", "degraded: probe 2 inconsistent",
-    ...     "degraded: position uncertain by -3.0..+0.0 m since t=4.000 s"])).tolist()
-    [False, False, True]
-    """
-    st = np.asarray(status).astype(str)
-    out = np.zeros(len(st), dtype=bool)
-    for w in POSITION_FLAG_WORDS:
-        out |= np.char.find(st, w) >= 0
-    return out
 
 
 def _score(

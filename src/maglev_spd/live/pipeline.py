@@ -55,6 +55,7 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import InputError
 from maglev_spd.io.can import SEQ_MODULUS, FrameCodec
+from maglev_spd.shortstator.consistency import TrainConsistencyCheck, check_train_consistency
 
 __all__ = ["LiveCounters", "LiveProcessor", "LiveResult", "SampleAssembler", "status_code"]
 
@@ -451,6 +452,8 @@ class LiveProcessor:
         )
         self._stages: dict[int, Any] = {}
         self._last_event: dict[int, tuple[float, float, float]] = {}
+        # the train-level check of the events (made with the stages, anew after a resync)
+        self._check = TrainConsistencyCheck(len(vehicle.levitation_points))
         self._filled_until: dict[int, float] = {}
         self._resync_pending = False
         self._resync_mark = False
@@ -486,6 +489,7 @@ class LiveProcessor:
             return
         from maglev_spd.shortstator.pipeline import GapPointPipeline
 
+        self._check = TrainConsistencyCheck(len(self.vehicle.levitation_points))
         for p in self.codec.sources:
             lp = self.vehicle.levitation_points[p - 1]
             jpos = jids = None
@@ -579,6 +583,13 @@ class LiveProcessor:
             self._resync_pending = False
             keys = list(parts[0])
             merged = {k: np.concatenate([e[k] for e in parts]) for k in keys}
+            # each point's position against the other points' events, as analyze_gaps
+            merged = check_train_consistency(
+                self._check, merged, uses_map=self.joint_map is not None
+            )
+            level = np.array([status_code(str(s)) for s in merged["status"]], np.int64)
+            codes = merged["status_code"]
+            merged["status_code"] = (codes & ~3) | np.maximum(codes & 3, level)
             order = np.argsort(merged["t"], kind="stable")
             res.events = {k: v[order] for k, v in merged.items()}
         res.samples = samples

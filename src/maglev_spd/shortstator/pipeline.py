@@ -22,6 +22,7 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.dsp.shortstator_filters import ProbeFilter
 from maglev_spd.errors import InputError
+from maglev_spd.shortstator.consistency import TrainConsistencyCheck, check_train_consistency
 from maglev_spd.shortstator.faults import ProbeFaultMonitor
 from maglev_spd.shortstator.joints import CrossingDetector, events_to_outputs
 from maglev_spd.shortstator.kernel import FUSED, run_kernel
@@ -261,6 +262,7 @@ def analyze_gaps(
     block_size: int | None = None,
     speed: str = "lsq",
     position: str | None = None,
+    train_check: bool | None = None,
 ) -> dict[str, np.ndarray]:
     """Run :class:`GapPointPipeline` over every levitation point; joint events sorted by ``t``.
 
@@ -283,6 +285,12 @@ def analyze_gaps(
         ``"panel"``.
     block_size
         Process in blocks of this many samples (as a live system would); ``None`` = one block.
+    train_check
+        Check each event's position against the other points' events
+        (:class:`~maglev_spd.shortstator.consistency.TrainConsistencyCheck`: an inconsistent
+        one is flagged ``position may be off`` and its map id withheld). ``None`` = on,
+        except for paper B's baseline chain (``speed="pair"`` with ``position="panel"``),
+        which stays as the paper has it.
 
     Returns
     -------
@@ -292,6 +300,8 @@ def analyze_gaps(
     t = np.asarray(t, dtype=np.float64)
     if t.ndim != 1 or len(t) < 2:
         raise InputError(f"t must be 1-D with >= 2 samples, got shape {t.shape}")
+    if train_check is None:
+        train_check = not (speed == "pair" and position == "panel")
     n_probes = len(vehicle.gap_sensor.probe_offsets_mm)
     n_points = len(vehicle.levitation_points)
     parts: list[dict[str, np.ndarray]] = []
@@ -345,5 +355,10 @@ def analyze_gaps(
     if not parts:
         return {k: np.zeros(0) for k in keys}
     merged = {k: np.concatenate([e[k] for e in parts]) for k in keys}
+    if train_check:
+        # each point's position against the other points' events (train level)
+        merged = check_train_consistency(
+            TrainConsistencyCheck(n_points), merged, uses_map=joint_map is not None
+        )
     order = np.argsort(merged["t"], kind="stable")
     return {k: v[order] for k, v in merged.items()}

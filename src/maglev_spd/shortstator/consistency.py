@@ -1,0 +1,214 @@
+"""Train-level check of each joint event's position against the other points' events.
+
+Every levitation point's positioner dead-reckons and matches joints on its own, from its
+own events only; a rail feature where its dead reckoning is wide (the first event after a
+start from rest) can be taken for a joint metres away, with nothing on that point to say
+so. The other points of the same train crossed other joints a moment before, and each of
+their events gives the train reference position at its time: ``x_q + v_q Δt + ½ a_q Δt²``
+carries it to this event's time. :class:`TrainConsistencyCheck` compares each event with
+the nearest-in-time trusted event of another point (within ``horizon_s``); an event farther
+off than ``tol_m + ½ accel_change_mps2 Δt²`` (the acceleration may change between the two)
+is *inconsistent*: its caller flags it (``position may be off``) and withholds its joint id.
+It is no reference itself, nor is an event the caller does not trust (a position flag, a
+fault, no speed).
+
+Events go in in the order they are emitted (``t_emit``), the order a live system sees
+them; the reference may be an event of a later crossing time that was emitted earlier.
+Which of two inconsistent events is wrong is not known: the later one is flagged, the
+earlier one was emitted already. A loud flag on a right event is the price of no silent
+slip.
+
+Examples
+--------
+>>> import numpy as np
+>>> chk = TrainConsistencyCheck(n_points=2)
+>>> out = chk.process(np.array([1.0, 1.1]), np.array([2, 1]), np.array([50.0, 53.5]),
+...     np.array([5.0, 5.0]), np.array([0.0, 0.0]), np.array([True, True]))
+>>> out["inconsistent"].tolist(), [round(float(x), 2) for x in out["off_m"]]
+([False, True], [nan, 3.0])
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from maglev_spd.errors import InputError
+from maglev_spd.stage import Outputs, Stage
+
+__all__ = ["POSITION_FLAG_WORDS", "TrainConsistencyCheck", "check_train_consistency"]
+
+#: words of the positioners' reasons in an event's ``status``: the event says its position
+#: or joint id is doubtful (such an event is no reference for the train-level check)
+POSITION_FLAG_WORDS = (
+    "position uncertain",
+    "position dead-reckoned",
+    "position may be off",
+    "joint ambiguous",
+    "joint id withheld",
+)
+
+
+class TrainConsistencyCheck(Stage):
+    """Each event's train position against the nearest trusted event of another point.
+
+    Parameters
+    ----------
+    n_points
+        Levitation points of the train (events name them 1..n_points).
+    horizon_s
+        A reference event at most this far in time from the event [s].
+    tol_m
+        Allowed difference at Δt = 0 [m]: the events' own position errors (mm at a joint)
+        and the offsets' (cm), with margin; a rail feature 0.5 m from a joint stays within.
+    accel_change_mps2
+        Largest change of the acceleration between the two events [m/s²]: adds
+        ``½ accel_change_mps2 Δt²`` to the tolerance (3 m/s²: full braking after full
+        traction).
+
+    ``process(t, point, position_m, speed_mps, accel_mps2, trusted)`` takes the events in
+    emission order and returns ``inconsistent`` (bool), ``off_m`` (this event's position
+    minus the reference's prediction [m], NaN without a reference), ``reference_point``
+    (0 without) and ``reference_t`` [s]. Latency: 0 events.
+    """
+
+    def __init__(
+        self,
+        n_points: int,
+        horizon_s: float = 1.0,
+        tol_m: float = 0.3,
+        accel_change_mps2: float = 3.0,
+    ) -> None:
+        if n_points < 1:
+            raise InputError(f"n_points={n_points} must be >= 1")
+        for name, v in (
+            ("horizon_s", horizon_s),
+            ("tol_m", tol_m),
+            ("accel_change_mps2", accel_change_mps2),
+        ):
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(f"{name}={v} must be finite and > 0")
+        self.n_points = int(n_points)
+        self.horizon_s = float(horizon_s)
+        self.tol_m = float(tol_m)
+        self.accel_change_mps2 = float(accel_change_mps2)
+        super().__init__()
+
+    def _reset(self) -> None:
+        n = self.n_points
+        # each point's last trusted, consistent event: t [s], x [m], v [m/s], a [m/s²]
+        self._state = {"ref": np.full((n, 4), np.nan)}
+
+    def process(  # type: ignore[override]
+        self,
+        t: np.ndarray,
+        point: np.ndarray,
+        position_m: np.ndarray,
+        speed_mps: np.ndarray,
+        accel_mps2: np.ndarray,
+        trusted: np.ndarray,
+    ) -> Outputs:
+        t = np.asarray(t, dtype=np.float64)
+        n = len(t)
+        point = np.asarray(point, dtype=np.int64)
+        x = np.asarray(position_m, dtype=np.float64)
+        v = np.asarray(speed_mps, dtype=np.float64)
+        a = np.asarray(accel_mps2, dtype=np.float64)
+        ok = np.asarray(trusted, dtype=bool)
+        if any(len(arr) != n for arr in (point, x, v, a, ok)):
+            raise InputError("TrainConsistencyCheck: inputs differ in length")
+        if n and (point.min() < 1 or point.max() > self.n_points):
+            raise InputError(f"point numbers must lie in 1..{self.n_points}")
+        ref = self._state["ref"]
+        inconsistent = np.zeros(n, dtype=bool)
+        off = np.full(n, np.nan)
+        ref_point = np.zeros(n, dtype=np.int64)
+        ref_t = np.full(n, np.nan)
+        # a handful of events per second: plain Python over the few points
+        for i in range(n):
+            p = int(point[i]) - 1
+            best, best_dt = -1, math.inf
+            for q in range(self.n_points):
+                dt = abs(t[i] - ref[q, 0])
+                if q != p and dt <= self.horizon_s and dt < best_dt:
+                    best, best_dt = q, dt
+            if best >= 0 and math.isfinite(x[i]):
+                tq, xq, vq, aq = ref[best]
+                dt = t[i] - tq
+                pred = xq + vq * dt + 0.5 * (aq if math.isfinite(aq) else 0.0) * dt * dt
+                off[i] = x[i] - pred
+                ref_point[i] = best + 1
+                ref_t[i] = tq
+                inconsistent[i] = abs(off[i]) > self.tol_m + 0.5 * self.accel_change_mps2 * dt * dt
+            if ok[i] and not inconsistent[i] and math.isfinite(x[i]) and math.isfinite(v[i]):
+                ref[p] = (t[i], x[i], v[i], a[i])
+        return {
+            "inconsistent": inconsistent,
+            "off_m": off,
+            "reference_point": ref_point,
+            "reference_t": ref_t,
+        }
+
+
+def position_flagged(status: np.ndarray) -> np.ndarray:
+    """Per event: its ``status`` carries a positioner's caveat (:data:`POSITION_FLAG_WORDS`).
+
+    Examples
+    --------
+    >>> position_flagged(np.array(["ok", "degraded: probe 2 inconsistent",
+    ...     "degraded: position uncertain by -3.0..+0.0 m since t=4.000 s"])).tolist()
+    [False, False, True]
+    """
+    st = np.asarray(status).astype(str)
+    out = np.zeros(len(st), dtype=bool)
+    for w in POSITION_FLAG_WORDS:
+        out |= np.char.find(st, w) >= 0
+    return out
+
+
+def check_train_consistency(
+    check: TrainConsistencyCheck, events: dict[str, np.ndarray], uses_map: bool
+) -> dict[str, np.ndarray]:
+    """Run ``check`` over a block of joint events (any order; taken in emission order,
+    ``t_emit``) and fold its verdict in: an inconsistent event's ``status`` gains ``position
+    may be off by … m against point q's event at t=… s`` (``ok`` becomes ``degraded``) and,
+    with a map, its ``joint`` is withheld (−1, ``joint id withheld``). Returns the events in
+    their input order."""
+    n = len(events["t"])
+    if not n:
+        return events
+    order = np.argsort(events.get("t_emit", events["t"]), kind="stable")
+    status = np.asarray(events["status"]).astype(str)
+    speed = np.asarray(events["speed_mps"], dtype=np.float64)
+    trusted = ~np.char.startswith(status, "fault") & ~position_flagged(status) & np.isfinite(speed)
+    accel = events.get("accel_mps2", np.zeros(n))
+    res = check.process(
+        events["t"][order],
+        events["point"][order],
+        events["position_m"][order],
+        speed[order],
+        np.asarray(accel, dtype=np.float64)[order],
+        trusted[order],
+    )
+    bad = order[res["inconsistent"]]
+    if not len(bad):
+        return events
+    out = dict(events)
+    new_status = [str(s) for s in status]
+    joint = np.asarray(events["joint"]).copy()
+    where = {int(k): j for j, k in enumerate(order)}
+    for i in bad:
+        j = where[int(i)]
+        reason = (
+            f"position may be off by {res['off_m'][j]:+.2f} m against point "
+            f"{res['reference_point'][j]}'s event at t={res['reference_t'][j]:.3f} s"
+        )
+        if uses_map and joint[i] >= 0:
+            reason += "; joint id withheld"
+            joint[i] = -1
+        s = new_status[i]
+        new_status[i] = f"degraded: {reason}" if s.startswith("ok") else f"{s}; {reason}"
+    out["status"] = np.array(new_status, dtype=str)
+    out["joint"] = joint
+    return out
