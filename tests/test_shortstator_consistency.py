@@ -17,29 +17,28 @@ def _train_events(n: int, seed: int, slip_at: int | None = None):
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(0.05, 0.6, n))
     x = 100.0 + 5.0 * t + 0.4 * t * t + rng.normal(0, 0.003, n)
-    v = 5.0 + 0.8 * t
-    a = np.full(n, 0.8)
+    v = 5.0 + 0.8 * t + rng.normal(0, 0.01, n)
     point = rng.integers(1, 4, n)
     if slip_at is not None:
         x[slip_at] += 2.4
-    return t, point, x, v, a, np.ones(n, dtype=bool)
+    return t, point, x, v, np.ones(n, dtype=bool)
 
 
 @settings(max_examples=30)
 @given(st.integers(0, 10**6), split_points(60))
 def test_chunked_equals_whole(seed: int, splits: list[int]) -> None:
-    t, point, x, v, a, ok = _train_events(60, seed, slip_at=30)
+    t, point, x, v, ok = _train_events(60, seed, slip_at=30)
     ok[::7] = False
-    check_stage_contract(lambda: TrainConsistencyCheck(3), [t, point, x, v, a, ok], splits)
+    check_stage_contract(lambda: TrainConsistencyCheck(3), [t, point, x, v, ok], splits)
 
 
 def test_a_slipped_event_is_inconsistent_and_the_rest_are_not() -> None:
-    """A train's events agree within millimetres plus the acceleration's change; the one
-    2.4 m off is flagged, and it is no reference for the next ones."""
-    t, point, x, v, a, ok = _train_events(80, seed=3, slip_at=40)
-    out = TrainConsistencyCheck(3).process(t, point, x, v, a, ok)
+    """A train's events lie within the range the two speeds allow; the one 2.4 m off is
+    flagged, and it is no reference for the next ones."""
+    t, point, x, v, ok = _train_events(80, seed=3, slip_at=40)
+    out = TrainConsistencyCheck(3).process(t, point, x, v, ok)
     assert np.flatnonzero(out["inconsistent"]).tolist() == [40]
-    np.testing.assert_allclose(out["off_m"][40], 2.4, atol=0.05)
+    assert 2.0 < out["off_m"][40] <= 2.4  # outside the range the two speeds allow
     assert out["reference_point"][40] != point[40]
     assert np.isnan(out["off_m"][0])  # no reference yet
 
@@ -49,27 +48,27 @@ def test_an_untrusted_event_is_no_reference() -> None:
     point's event, with no other reference within the horizon, is not judged."""
     t = np.array([1.0, 1.1])
     out = TrainConsistencyCheck(2).process(
-        t, np.array([1, 2]), np.array([50.0, 53.5]), np.full(2, 5.0), np.zeros(2),
-        np.array([False, True]),
+        t, np.array([1, 2]), np.array([50.0, 53.5]), np.full(2, 5.0), np.array([False, True]),
     )  # fmt: skip
     assert not out["inconsistent"].any() and np.isnan(out["off_m"][1])
 
 
 def test_the_tolerance_grows_with_the_time_between_the_events() -> None:
-    """0.5 m off 0.2 s after the reference is inconsistent; 0.5 m off 0.9 s after it is
-    within what a change of acceleration (3 m/s²) can give; beyond the horizon no verdict."""
+    """0.5 m more than 5 m/s gives, 0.2 s after the reference, is more than 2.5 m/s² allows
+    between two speeds of 5 m/s; 0.9 s after it, it is within; beyond the horizon no
+    verdict."""
     chk = TrainConsistencyCheck(2)
     for dt, expect in ((0.2, True), (0.9, False)):
         chk.reset()
         out = chk.process(
             np.array([0.0, dt]), np.array([1, 2]), np.array([0.0, 5.0 * dt + 0.5]),
-            np.full(2, 5.0), np.zeros(2), np.ones(2, bool),
+            np.full(2, 5.0), np.ones(2, bool),
         )  # fmt: skip
         assert bool(out["inconsistent"][1]) is expect
     chk.reset()
     out = chk.process(
         np.array([0.0, 1.5]), np.array([1, 2]), np.array([0.0, 20.0]), np.full(2, 5.0),
-        np.zeros(2), np.ones(2, bool),
+        np.ones(2, bool),
     )  # fmt: skip
     assert not out["inconsistent"][1] and out["reference_point"][1] == 0
 
@@ -81,11 +80,11 @@ def test_bad_parameters_and_inputs_are_errors() -> None:
         TrainConsistencyCheck(2, tol_m=-1.0)
     with pytest.raises(InputError, match="1..2"):
         TrainConsistencyCheck(2).process(
-            np.zeros(1), np.array([3]), np.zeros(1), np.zeros(1), np.zeros(1), np.ones(1, bool)
+            np.zeros(1), np.array([3]), np.zeros(1), np.zeros(1), np.ones(1, bool)
         )
     with pytest.raises(InputError, match="length"):
         TrainConsistencyCheck(2).process(
-            np.zeros(2), np.array([1]), np.zeros(2), np.zeros(2), np.zeros(2), np.ones(2, bool)
+            np.zeros(2), np.array([1]), np.zeros(2), np.zeros(2), np.ones(2, bool)
         )
 
 
@@ -98,13 +97,12 @@ def test_folding_flags_the_event_and_withholds_its_map_id() -> None:
         "point": np.array([1, 2]),
         "position_m": np.array([52.9, 50.5]),
         "speed_mps": np.full(2, 5.0),
-        "accel_mps2": np.zeros(2),
         "joint": np.array([7, 3]),
         "status": np.array(["ok", "ok"]),
     }
     out = check_train_consistency(TrainConsistencyCheck(2), ev, uses_map=True)
     assert out["status"][1] == "ok" and out["joint"][1] == 3
-    assert out["status"][0].startswith("degraded: position may be off by +2.90 m against point 2")
+    assert out["status"][0].startswith("degraded: position may be off by +2.89 m against point 2")
     assert out["joint"][0] == -1 and "joint id withheld" in out["status"][0]
     assert ev["joint"][0] == 7  # the input is not changed
 

@@ -318,9 +318,10 @@ def gaps_cmd(
         bool | None,
         typer.Option(
             "--train-check/--no-train-check",
-            help="Check each event's position against the other points' events and flag "
-            "(and withhold the map id of) one more than 0.3 m + 1.5 m/s² Δt² off. Default: "
-            "on, off for paper B's pair + panel chain.",
+            help="Check each event's position against the other points' events of the "
+            "last second and flag (and withhold the map id of) one more than 0.3 m outside "
+            "the travel their two speeds allow at 2.5 m/s². Default: on, off for paper B's "
+            "pair + panel chain.",
             show_default=False,
         ),
     ] = None,

@@ -4,11 +4,13 @@ Every levitation point's positioner dead-reckons and matches joints on its own, 
 own events only; a rail feature where its dead reckoning is wide (the first event after a
 start from rest) can be taken for a joint metres away, with nothing on that point to say
 so. The other points of the same train crossed other joints a moment before, and each of
-their events gives the train reference position at its time: ``x_q + v_q Δt + ½ a_q Δt²``
-carries it to this event's time. :class:`TrainConsistencyCheck` compares each event with
-the nearest-in-time trusted event of another point (within ``horizon_s``); an event farther
-off than ``tol_m + ½ accel_change_mps2 Δt²`` (the acceleration may change between the two)
-is *inconsistent*: its caller flags it (``position may be off``) and withholds its joint id.
+their events gives the train reference position and speed at its time.
+:class:`TrainConsistencyCheck` compares each event with the nearest-in-time trusted event
+of another point (within ``horizon_s``): between the two, with the two measured speeds
+and ``|acceleration| ≤ accel_max_mps2``, the train can have travelled only so little or so
+much (the positioners' kinematic bounds, :func:`~maglev_spd.shortstator.position_map.
+kinematic_bounds`). An event whose position lies more than ``tol_m`` outside that range is
+*inconsistent*: its caller flags it (``position may be off``) and withholds its joint id.
 It is no reference itself, nor is an event the caller does not trust (a position flag, a
 fault, no speed).
 
@@ -23,9 +25,9 @@ Examples
 >>> import numpy as np
 >>> chk = TrainConsistencyCheck(n_points=2)
 >>> out = chk.process(np.array([1.0, 1.1]), np.array([2, 1]), np.array([50.0, 53.5]),
-...     np.array([5.0, 5.0]), np.array([0.0, 0.0]), np.array([True, True]))
+...     np.array([5.0, 5.0]), np.array([True, True]))
 >>> out["inconsistent"].tolist(), [round(float(x), 2) for x in out["off_m"]]
-([False, True], [nan, 3.0])
+([False, True], [nan, 2.99])
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import math
 import numpy as np
 
 from maglev_spd.errors import InputError
+from maglev_spd.shortstator.position_map import kinematic_bounds
 from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["POSITION_FLAG_WORDS", "TrainConsistencyCheck", "check_train_consistency"]
@@ -60,17 +63,17 @@ class TrainConsistencyCheck(Stage):
     horizon_s
         A reference event at most this far in time from the event [s].
     tol_m
-        Allowed difference at Δt = 0 [m]: the events' own position errors (mm at a joint)
-        and the offsets' (cm), with margin; a rail feature 0.5 m from a joint stays within.
-    accel_change_mps2
-        Largest change of the acceleration between the two events [m/s²]: adds
-        ``½ accel_change_mps2 Δt²`` to the tolerance (3 m/s²: full braking after full
-        traction).
+        Allowed distance outside the kinematic range [m]: the events' own position errors
+        (mm at a joint) and the speeds' (cm over a second), with margin; a rail feature
+        0.2 m from a joint stays within.
+    accel_max_mps2
+        Largest |acceleration| of the train [m/s²] (the positioners' 2.5 m/s²).
 
-    ``process(t, point, position_m, speed_mps, accel_mps2, trusted)`` takes the events in
-    emission order and returns ``inconsistent`` (bool), ``off_m`` (this event's position
-    minus the reference's prediction [m], NaN without a reference), ``reference_point``
-    (0 without) and ``reference_t`` [s]. Latency: 0 events.
+    ``process(t, point, position_m, speed_mps, trusted)`` takes the events in emission
+    order and returns ``inconsistent`` (bool), ``off_m`` (how far this event's position
+    lies outside the range the reference allows [m], signed, 0 inside it, NaN without a
+    reference or a speed), ``reference_point`` (0 without) and ``reference_t`` [s].
+    Latency: 0 events.
     """
 
     def __init__(
@@ -78,27 +81,27 @@ class TrainConsistencyCheck(Stage):
         n_points: int,
         horizon_s: float = 1.0,
         tol_m: float = 0.3,
-        accel_change_mps2: float = 3.0,
+        accel_max_mps2: float = 2.5,
     ) -> None:
         if n_points < 1:
             raise InputError(f"n_points={n_points} must be >= 1")
         for name, v in (
             ("horizon_s", horizon_s),
             ("tol_m", tol_m),
-            ("accel_change_mps2", accel_change_mps2),
+            ("accel_max_mps2", accel_max_mps2),
         ):
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"{name}={v} must be finite and > 0")
         self.n_points = int(n_points)
         self.horizon_s = float(horizon_s)
         self.tol_m = float(tol_m)
-        self.accel_change_mps2 = float(accel_change_mps2)
+        self.accel_max_mps2 = float(accel_max_mps2)
         super().__init__()
 
     def _reset(self) -> None:
         n = self.n_points
-        # each point's last trusted, consistent event: t [s], x [m], v [m/s], a [m/s²]
-        self._state = {"ref": np.full((n, 4), np.nan)}
+        # each point's last trusted, consistent event: t [s], x [m], v [m/s]
+        self._state = {"ref": np.full((n, 3), np.nan)}
 
     def process(  # type: ignore[override]
         self,
@@ -106,7 +109,6 @@ class TrainConsistencyCheck(Stage):
         point: np.ndarray,
         position_m: np.ndarray,
         speed_mps: np.ndarray,
-        accel_mps2: np.ndarray,
         trusted: np.ndarray,
     ) -> Outputs:
         t = np.asarray(t, dtype=np.float64)
@@ -114,9 +116,8 @@ class TrainConsistencyCheck(Stage):
         point = np.asarray(point, dtype=np.int64)
         x = np.asarray(position_m, dtype=np.float64)
         v = np.asarray(speed_mps, dtype=np.float64)
-        a = np.asarray(accel_mps2, dtype=np.float64)
         ok = np.asarray(trusted, dtype=bool)
-        if any(len(arr) != n for arr in (point, x, v, a, ok)):
+        if any(len(arr) != n for arr in (point, x, v, ok)):
             raise InputError("TrainConsistencyCheck: inputs differ in length")
         if n and (point.min() < 1 or point.max() > self.n_points):
             raise InputError(f"point numbers must lie in 1..{self.n_points}")
@@ -133,16 +134,24 @@ class TrainConsistencyCheck(Stage):
                 dt = abs(t[i] - ref[q, 0])
                 if q != p and dt <= self.horizon_s and dt < best_dt:
                     best, best_dt = q, dt
-            if best >= 0 and math.isfinite(x[i]):
-                tq, xq, vq, aq = ref[best]
-                dt = t[i] - tq
-                pred = xq + vq * dt + 0.5 * (aq if math.isfinite(aq) else 0.0) * dt * dt
-                off[i] = x[i] - pred
+            if best >= 0 and math.isfinite(x[i]) and math.isfinite(v[i]):
+                tq, xq, vq = ref[best]
+                # the two in time order: the distance between them against the range the
+                # two speeds allow (the later one's position minus the earlier one's)
+                later = t[i] >= tq
+                d = x[i] - xq if later else xq - x[i]
+                lo, hi = (
+                    kinematic_bounds(vq, v[i], t[i] - tq, self.accel_max_mps2)
+                    if later
+                    else kinematic_bounds(v[i], vq, tq - t[i], self.accel_max_mps2)
+                )
+                outside = d - min(max(d, lo), hi)
+                off[i] = outside if later else -outside
                 ref_point[i] = best + 1
                 ref_t[i] = tq
-                inconsistent[i] = abs(off[i]) > self.tol_m + 0.5 * self.accel_change_mps2 * dt * dt
+                inconsistent[i] = abs(outside) > self.tol_m
             if ok[i] and not inconsistent[i] and math.isfinite(x[i]) and math.isfinite(v[i]):
-                ref[p] = (t[i], x[i], v[i], a[i])
+                ref[p] = (t[i], x[i], v[i])
         return {
             "inconsistent": inconsistent,
             "off_m": off,
@@ -182,13 +191,11 @@ def check_train_consistency(
     status = np.asarray(events["status"]).astype(str)
     speed = np.asarray(events["speed_mps"], dtype=np.float64)
     trusted = ~np.char.startswith(status, "fault") & ~position_flagged(status) & np.isfinite(speed)
-    accel = events.get("accel_mps2", np.zeros(n))
     res = check.process(
         events["t"][order],
         events["point"][order],
         events["position_m"][order],
         speed[order],
-        np.asarray(accel, dtype=np.float64)[order],
         trusted[order],
     )
     bad = order[res["inconsistent"]]

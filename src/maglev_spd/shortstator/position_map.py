@@ -140,6 +140,7 @@ __all__ = [
     "MapMatcher",
     "SnapPositioner",
     "interval_distance",
+    "kinematic_bounds",
 ]
 
 #: A speed that changed faster than this since the last event is implausible [m/s²] ...
@@ -240,10 +241,16 @@ def _two_line(dt: float, v1: float, a1: float, v2: float, a2: float) -> float | 
     return 0.5 * (v1 + vm) * tau + 0.5 * (vm + v2) * (dt - tau)
 
 
-def _bounds(v1: float, v2: float, dt: float, a_max: float) -> tuple[float, float]:
+def kinematic_bounds(v1: float, v2: float, dt: float, a_max: float) -> tuple[float, float]:
     """Least and most distance [m] (signed by travel) from speed ``v1`` to ``v2`` in ``dt``
     with ``|acceleration| ≤ a_max``: through the lowest (possibly a stop) or the highest
-    speed reachable in between."""
+    speed reachable in between.
+
+    Examples
+    --------
+    >>> [round(d, 3) for d in kinematic_bounds(5.0, 5.0, 0.2, 2.5)]
+    [0.975, 1.025]
+    """
     if not (math.isfinite(v1) and math.isfinite(v2)) or dt <= 0:
         return 0.0, 0.0
     if v1 * v2 < 0:  # reversed in between: anything from one extreme to the other
@@ -378,10 +385,10 @@ def interval_distance(
     if dt <= 0:
         return Interval(0.0, 0.0, 0.0, 0.0, REGULAR, nan, nan, 0.0, 0.0)
     trap = 0.5 * (v1 + v2) * dt
-    lo, hi = _bounds(v1, v2, dt, accel_max_mps2)
+    lo, hi = kinematic_bounds(v1, v2, dt, accel_max_mps2)
     # slowing down (or standing) unseen only ever shortens the way, at most as much as
     # service braking and acceleration allow
-    slo, shi = _bounds(v1, v2, dt, accel_service_mps2)
+    slo, shi = kinematic_bounds(v1, v2, dt, accel_service_mps2)
     if v1 * v2 >= 0:
         slo, shi = (min(slo, trap), trap) if trap >= 0 else (trap, max(shi, trap))
     chord = (v2 - v1) / dt
