@@ -156,8 +156,9 @@ _SF_LONE_LAG = _SF_STEP + 2  # the lone sensor's mean lead over the track [deg]
 _SF_MASK_FIRST = _SF_LONE_LAG + 1  # two sf slots: where each sensor's mask cluster began
 _LONE_LAG_GAIN = 0.1  # gain of that mean (about 10 samples)
 # A count edge lies this close to its phase wrap at most (count-edge offset and
-# hysteresis; the sensors of every suite read a count a period off only within 2.0° of the
-# edge): at an open start inside it, the count is not known yet [deg]
+# hysteresis; in every 3rd run of the full mixed suite both sensors read a count a period
+# off only within 1.99° of the edge): at an open start inside it, the count is not known
+# yet [deg]
 _COUNT_EDGE_MISALIGNMENT_DEG = 2.5
 _ST_START_OPEN = 32  # st slot: 1 while both converters' starts are open and undecided
 _ST_AMBIGUOUS = 33  # st slot: 1 while an open start has stayed within a count edge's reach
@@ -299,7 +300,7 @@ def _vote_kernel(
     0-based index of the right sensor found by :func:`_edge_spike_at_start`, [30:32] index
     of each sensor's last re-admission, [32] (``_ST_START_OPEN``) 1 while both
     converters' starts are open and undecided, [33] (``_ST_AMBIGUOUS``) 1 while both have
-    stayed within ``_COUNT_EDGE_MISALIGNMENT_DEG`` of the edge since a fresh start.
+    stayed within ``_COUNT_EDGE_MISALIGNMENT_DEG`` of the edge since the first sample.
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -909,9 +910,10 @@ def _vote_kernel(
             st[21] += 1
             if st[21] == _LOCAL_WARMUP_SAMPLES:
                 st[22] = 0
-        # σ_loc learns from trusted outputs only: a start-up hit's excursion and its end
-        # (the local predictor restarts there) raised it to 6.8° for 40 samples, and a
-        # 4° common-mode hit then passed
+        # σ_loc learns from trusted outputs only - not before the first consensus, nor
+        # from a start-up hit's excursion and its end (the local predictor restarts
+        # there): one such hit raised it to 6.8°, still 5.7° 37 samples later, and a 4°
+        # common-mode hit then passed
         if st[19] == 0 and not alarm and not excursion:
             sf[15] += sig_a * (lres * lres - sf[15])
         sf[17] = y
