@@ -49,6 +49,10 @@ def test_out_of_range_names_value_and_range() -> None:
         r"-3.0: .*allowed: >= 10.0 and <= 500.0",
     ):
         vehicle_from_toml_text("[longstator]\ntooth_slot_period_mm = -3.0\n", "v.toml")
+    with pytest.raises(ConfigError, match=r"l.toml: key shortstator.spurious_features_per_km"):
+        line_from_toml_text("[shortstator]\nspurious_features_per_km = -1.0\n", "l.toml")
+    ln = line_from_toml_text("[shortstator]\nspurious_features_per_km = 4.0\n", "l.toml")
+    assert ln.shortstator.spurious_features_per_km == 4.0
 
 
 def test_bad_choice_and_bad_toml() -> None:

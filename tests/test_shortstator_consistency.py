@@ -132,3 +132,30 @@ def test_a_feature_taken_for_a_joint_after_a_start_from_rest_is_flagged() -> Non
     slip = np.flatnonzero(err > 1.0)
     assert len(slip) and by_check[slip[0]] and ev["joint"][slip[0]] == -1
     assert not (by_check & (err < 0.3)).any()
+
+
+def test_the_lines_feature_rate_is_what_the_matcher_weighs() -> None:
+    """The same holdout event with the check off: at the default 2 rail features per km
+    the matcher names the feature joint 10 (1/58 as likely as the joint, beyond the margin's
+    1/55); told the line's own rate (the simulator's 4 per km, ``line.toml``
+    ``shortstator.spurious_features_per_km``) it withholds the id itself."""
+    from maglev_spd.config import LineConfig, ShortStatorLineConfig, VehicleConfig
+    from maglev_spd.evaluation.suite_shortstator import match_events, parse_case, simulate_case
+    from maglev_spd.shortstator.pipeline import analyze_gaps
+
+    vehicle = VehicleConfig()
+    sim = simulate_case(parse_case("shortstator/accelerate/missed-spurious/40-70/seed102"))
+    c = sim.recording.columns
+    chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
+    named = []
+    for rate in (2.0, 4.0):
+        line = LineConfig(shortstator=ShortStatorLineConfig(spurious_features_per_km=rate))
+        ev = analyze_gaps(
+            c["t"], chans, vehicle, line, initial_position_m=float(c["truth_position_m"][0]),
+            initial_speed_mps=float(c["truth_speed_mps"][0]), speed="lsq", position="map",
+            joint_map=sim.joints, train_check=False,
+        )  # fmt: skip
+        m = match_events(ev, c, sim.joints, vehicle)
+        slip = np.abs(ev["position_m"] - m["truth_position_m"]) > 1.0
+        named.append(int(ev["joint"][np.flatnonzero(slip)[0]]))
+    assert named == [10, -1]

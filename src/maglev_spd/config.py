@@ -343,6 +343,15 @@ class ShortStatorLineConfig(_Strict):
     joint_map: str | None = Field(
         None, description="Path of the joint map (joints.csv/.parquet) of the line, if known."
     )
+    spurious_features_per_km: float = Field(
+        2.0,
+        ge=0.0,
+        lt=1000.0,
+        description="Joint-like rail features (not joints) per km and rail side that the "
+        "positioners weigh a match against: a match a feature explains about as well is "
+        "flagged and its map id withheld. 2 per km: the service run's 1.7; set the line's "
+        "own rate (the simulator's missed-spurious condition has 4) [1/km].",
+    )
 
     @model_validator(mode="after")
     def _check_lengths(self) -> ShortStatorLineConfig:

@@ -512,6 +512,7 @@ class LiveProcessor:
                 t0,
                 jpos,
                 jids,
+                spurious_per_m=self.line.shortstator.spurious_features_per_km / 1000.0,
             )
 
     def _run_block(

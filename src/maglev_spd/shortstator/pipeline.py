@@ -82,6 +82,10 @@ class GapPointPipeline(Stage):
         (:func:`~maglev_spd.shortstator.kernel.point_kernel`); ``False`` runs the three stages
         one after the other. Same outputs and states either way (tested); the fused pass
         allocates no per-sample arrays and is several times faster.
+    spurious_per_m
+        Joint-like rail features per metre of this side that the improved positioners
+        weigh a match against (``snap``, ``map``; the line's
+        ``shortstator.spurious_features_per_km`` / 1000) [1/m].
 
     Inputs ``t`` [s] and the raw readings ``gap1..gapP`` [mm]; outputs the joint events of
     :class:`~maglev_spd.shortstator.speed.PairSpeedEstimator` plus ``position_m`` and
@@ -111,6 +115,7 @@ class GapPointPipeline(Stage):
         speed: str = "lsq",
         position: str | None = None,
         fused: bool = True,
+        spurious_per_m: float = 2e-3,
     ) -> None:
         if speed not in SPEED_STAGES:
             raise InputError(f"speed={speed!r} unknown (allowed: {', '.join(SPEED_STAGES)})")
@@ -138,6 +143,7 @@ class GapPointPipeline(Stage):
         self.t0_s = t0_s
         self.joint_positions_m = joint_positions_m
         self.joint_ids = joint_ids
+        self.spurious_per_m = spurious_per_m
         gs = vehicle.gap_sensor
         n = len(gs.probe_offsets_mm)
         fs = gs.sample_rate_hz
@@ -155,7 +161,7 @@ class GapPointPipeline(Stage):
             off_mm=self._crossings.off_mm,
             t0_s=t0_s,
         )
-        self._position = POSITION_STAGES[position](
+        args = (
             self.panel_lengths_m,
             offset_m,
             initial_position_m,
@@ -164,6 +170,12 @@ class GapPointPipeline(Stage):
             joint_positions_m,
             joint_ids,
         )
+        self._position: PanelPositioner | SnapPositioner | MapMatcher
+        if position == "panel":
+            self._position = PanelPositioner(*args)
+        else:  # the improved positioners weigh a match against a rail feature
+            improved = SnapPositioner if position == "snap" else MapMatcher
+            self._position = improved(*args, spurious_per_m=spurious_per_m)
         super().__init__()
 
     @property
@@ -337,6 +349,7 @@ def analyze_gaps(
             jids,
             speed=speed,
             position=position,
+            spurious_per_m=line.shortstator.spurious_features_per_km / 1000.0,
         )
         step = block_size or len(t)
         # keep only blocks with events: memory grows with the events, not the blocks
