@@ -40,7 +40,12 @@ from maglev_spd.errors import InputError
 from maglev_spd.shortstator.position_map import kinematic_bounds
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["POSITION_FLAG_WORDS", "TrainConsistencyCheck", "check_train_consistency"]
+__all__ = [
+    "POSITION_FLAG_WORDS",
+    "TrainConsistencyCheck",
+    "check_train_consistency",
+    "position_flagged",
+]
 
 #: words of the positioners' reasons in an event's ``status``: the event says its position
 #: or joint id is doubtful (such an event is no reference for the train-level check)
