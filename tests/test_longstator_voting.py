@@ -507,6 +507,20 @@ def test_a_start_up_hit_does_not_teach_the_local_predictor_its_noise() -> None:
     assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 1.0
 
 
+def test_a_common_mode_hit_while_the_local_predictor_warms_up_is_held() -> None:
+    """``stop-and-go/high/mixed/seed222`` (fresh seeds 200-239): a 3.5° common-mode hit at
+    sample 16, before the local predictor's 20-sample warm-up, passed (2.35° above the
+    floor). The track's warm-up prediction (the mean slope since the first agreement) is
+    the reference there: the hit is held."""
+    true = 60.0 * 500 + 25.0 + 1.16 * np.arange(300)
+    p1, n1, p2, n2 = _noisy(true, seed=26, sigma=0.2)
+    for p in (p1, p2):
+        p[16] = np.mod(p[16] + 3.5, 60.0)
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    assert not out["alarm"].any()
+    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.2
+
+
 def test_a_hold_on_a_small_jump_does_not_use_up_the_hold_of_a_large_hit() -> None:
     """While the slow track still learns the speed (its gate is open), a 1.2° common-mode
     jump is held on the local prediction, and a 15° common-mode hit on the next two

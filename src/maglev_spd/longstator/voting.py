@@ -147,6 +147,9 @@ _SPIKE_K_SIGMA = 3.0  # a jump of this many σ_loc (at least tol_min/2) is held:
 _SPIKE_REF_SAMPLES = 4  # a jump back towards the output this many samples ago is not a hit
 _SPIKE_HOLD = 2  # samples a lone sensor's jump may be held on the local prediction
 _LOCAL_WARMUP_SAMPLES = 20  # the local α-β predictor settles on a ramp in about 10
+# ... before that, the track's warm-up prediction (mean slope since the first agreement)
+# is the reference for a common-mode hit once it has this many agreeing samples
+_EARLY_HOLD_SAMPLES = 10
 _LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of the output
 _SF_BEFORE_STEP = 18 + _SPIKE_REF_SAMPLES  # sf slot after the ring of past outputs
 _SF_PREV = _SF_BEFORE_STEP + 1  # two sf slots: the sensors' referred values last sample
@@ -615,6 +618,23 @@ def _vote_kernel(
                 )
             ):
                 y = lp
+                held = True
+                st[19] += 1
+            elif (
+                # the local predictor still warming up: the track's warm-up prediction (the
+                # mean slope since the first agreement) is the reference for a common-mode
+                # hit on agreeing sensors, a jump of more than 2 tol_min from it held for at
+                # most _SPIKE_HOLD samples (a 3.5° hit at sample 16 passed: 2.35° above
+                # the floor; a hold on noise costs the prediction's error, well under it)
+                agree
+                and chosen == active
+                and st[21] < _LOCAL_WARMUP_SAMPLES
+                and _EARLY_HOLD_SAMPLES <= st[15] < _WARMUP_SAMPLES
+                and st[10] == 0
+                and abs(y - pred) > 2.0 * tol_min
+                and st[19] < _SPIKE_HOLD
+            ):
+                y = pred
                 held = True
                 st[19] += 1
             else:
