@@ -49,7 +49,7 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import ConfigError
 from maglev_spd.evaluation.shortstator import match_events
-from maglev_spd.shortstator.consistency import (  # noqa: F401 - re-exported for the tests
+from maglev_spd.shortstator.status import (  # noqa: F401 - re-exported for the tests
     POSITION_FLAG_WORDS,
     position_flagged,
 )

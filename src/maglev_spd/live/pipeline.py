@@ -452,7 +452,7 @@ class LiveProcessor:
         )
         self._stages: dict[int, Any] = {}
         self._last_event: dict[int, tuple[float, float, float]] = {}
-        # the train-level check of the events (made with the stages, anew after a resync)
+        # the train-level check of the events (reset with the stages, after a resync)
         self._check = TrainConsistencyCheck(len(vehicle.levitation_points))
         self._filled_until: dict[int, float] = {}
         self._resync_pending = False
@@ -489,7 +489,7 @@ class LiveProcessor:
             return
         from maglev_spd.shortstator.pipeline import GapPointPipeline
 
-        self._check = TrainConsistencyCheck(len(self.vehicle.levitation_points))
+        self._check.reset()
         for p in self.codec.sources:
             lp = self.vehicle.levitation_points[p - 1]
             jpos = jids = None

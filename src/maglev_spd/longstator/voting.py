@@ -818,9 +818,7 @@ def _vote_kernel(
                 k_per = np.round((pred - r1) / 60.0)
                 drift = tol + 0.5 * dv_max * st[10] * st[10] + _COAST_V_STD_DEG * st[10]
                 whole = k_per != 0 and abs(pred - r1 - 60.0 * k_per) < drift and drift < 20.0
-                ph1 = u1[s] - 60.0 * np.floor(u1[s] / 60.0)
-                ph2 = u2[s] - 60.0 * np.floor(u2[s] / 60.0)
-                at_edge = min(ph1, 60.0 - ph1, ph2, 60.0 - ph2) < edge_window
+                at_edge = min(_edge_distance(u1[s]), _edge_distance(u2[s])) < edge_window
                 # In a short coast a pair farther off the prediction than it can have
                 # drifted (and not by whole periods) is a common-mode hit that lasts: the
                 # coast goes on (it raises the alarm if it lasts max_coast samples)

@@ -38,24 +38,10 @@ import numpy as np
 
 from maglev_spd.errors import InputError
 from maglev_spd.shortstator.position_map import kinematic_bounds
+from maglev_spd.shortstator.status import merge_position_status, position_flagged
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = [
-    "POSITION_FLAG_WORDS",
-    "TrainConsistencyCheck",
-    "check_train_consistency",
-    "position_flagged",
-]
-
-#: words of the positioners' reasons in an event's ``status``: the event says its position
-#: or joint id is doubtful (such an event is no reference for the train-level check)
-POSITION_FLAG_WORDS = (
-    "position uncertain",
-    "position dead-reckoned",
-    "position may be off",
-    "joint ambiguous",
-    "joint id withheld",
-)
+__all__ = ["TrainConsistencyCheck", "check_train_consistency"]
 
 
 class TrainConsistencyCheck(Stage):
@@ -165,22 +151,6 @@ class TrainConsistencyCheck(Stage):
         }
 
 
-def position_flagged(status: np.ndarray) -> np.ndarray:
-    """Per event: its ``status`` carries a positioner's caveat (:data:`POSITION_FLAG_WORDS`).
-
-    Examples
-    --------
-    >>> position_flagged(np.array(["ok", "degraded: probe 2 inconsistent",
-    ...     "degraded: position uncertain by -3.0..+0.0 m since t=4.000 s"])).tolist()
-    [False, False, True]
-    """
-    st = np.asarray(status).astype(str)
-    out = np.zeros(len(st), dtype=bool)
-    for w in POSITION_FLAG_WORDS:
-        out |= np.char.find(st, w) >= 0
-    return out
-
-
 def check_train_consistency(
     check: TrainConsistencyCheck, events: dict[str, np.ndarray], uses_map: bool
 ) -> dict[str, np.ndarray]:
@@ -203,24 +173,18 @@ def check_train_consistency(
         speed[order],
         trusted[order],
     )
-    bad = order[res["inconsistent"]]
-    if not len(bad):
+    if not res["inconsistent"].any():
         return events
-    out = dict(events)
-    new_status = [str(s) for s in status]
+    reasons = np.full(n, "ok", dtype=object)
     joint = np.asarray(events["joint"]).copy()
-    where = {int(k): j for j, k in enumerate(order)}
-    for i in bad:
-        j = where[int(i)]
+    for j in np.flatnonzero(res["inconsistent"]):
+        i = order[j]
         reason = (
-            f"position may be off by {res['off_m'][j]:+.2f} m against point "
+            f"degraded: position may be off by {res['off_m'][j]:+.2f} m against point "
             f"{res['reference_point'][j]}'s event at t={res['reference_t'][j]:.3f} s"
         )
         if uses_map and joint[i] >= 0:
             reason += "; joint id withheld"
             joint[i] = -1
-        s = new_status[i]
-        new_status[i] = f"degraded: {reason}" if s.startswith("ok") else f"{s}; {reason}"
-    out["status"] = np.array(new_status, dtype=str)
-    out["joint"] = joint
-    return out
+        reasons[i] = reason
+    return {**events, "status": merge_position_status(status, reasons), "joint": joint}

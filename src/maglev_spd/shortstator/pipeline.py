@@ -30,6 +30,7 @@ from maglev_spd.shortstator.position import PanelPositioner
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
 from maglev_spd.shortstator.speed import PairSpeedEstimator
 from maglev_spd.shortstator.speed_lsq import LsqSpeedEstimator
+from maglev_spd.shortstator.status import merge_position_status
 from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["EVENTS_COLUMNS", "POSITION_STAGES", "SPEED_STAGES", "GapPointPipeline", "analyze_gaps"]
@@ -239,27 +240,6 @@ class GapPointPipeline(Stage):
     def flush(self) -> Outputs:
         """Close the last open joint passage (end of the recording)."""
         return self._finish(self._speed.flush())
-
-
-def merge_position_status(status: np.ndarray, position_status: np.ndarray) -> np.ndarray:
-    """The events' ``status`` with the positioner's reasons folded in: an ``ok`` event whose
-    position is ``degraded`` (e.g. its map joint withheld as ambiguous) becomes ``degraded:
-    <reason>``; a degraded or faulty one keeps its level and gains the reason.
-
-    Examples
-    --------
-    >>> merge_position_status(np.array(["ok", "ok", "fault: probes 1 and 3"], dtype=object),
-    ...     np.array(["ok", "degraded: joint ambiguous", "degraded: joint ambiguous"])).tolist()
-    ['ok', 'degraded: joint ambiguous', 'fault: probes 1 and 3; joint ambiguous']
-    """
-    flagged = np.flatnonzero(np.asarray(position_status) != "ok")
-    if not len(flagged):
-        return status
-    out = [str(s) for s in status]
-    for i in flagged:
-        reason = str(position_status[i]).removeprefix("degraded: ")
-        out[i] = f"degraded: {reason}" if out[i].startswith("ok") else f"{out[i]}; {reason}"
-    return np.array(out, dtype=str)  # a string array as before, wide enough for the reasons
 
 
 def analyze_gaps(
