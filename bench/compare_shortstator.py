@@ -2,7 +2,7 @@
 
 Run: PYTHONPATH=src python bench/compare_shortstator.py [--json FILE] [--quick]
 
-Run only some parts: --only speed,position,line,fusion
+Run only some parts: --only speed,position,line,fusion,train
 
 Suites: speed (nominal 5/30/60/100 km/h, the baseline's; harder: 5x noise + 5 % probe
 gains + 0.1 mm spacing tolerance; every single dead/noisy probe; reverse; stop-and-go);
@@ -10,7 +10,8 @@ position over a whole line (15 km at 100 km/h with 2 % missed and 2 % spurious j
 3 km reverse); a 15 km service run with stops, crawling and reversals (`line`: seeded legs,
 2 % missed and 2 % spurious joints, 4 points); train-level fusion (10 points: constant,
 brake, accelerate from rest, stop-and-go at 8/20/60 km/h, shuttle; filter and smoother,
-coverage of the reported standard deviations, inside the restart windows too).
+coverage of the reported standard deviations, inside the restart windows too); the whole
+train (`train`: all 30 points, the same runs, nominal and harsh, seeds 31-33).
 """
 
 from __future__ import annotations
@@ -191,6 +192,8 @@ def fusion_row(
         "rejected": int(np.sum(tr["used"] >= 2)),
         "restart_share": float(rw.mean()),
         "position_p99_m": _pct(pe[o], 99),
+        # every scored sample, the restart windows included
+        "position_p99_all_m": _pct(pe, 99),
         "speed_joints_p50_kmh": _pct(ve[o & near], 50),
         "speed_joints_p99_kmh": _pct(ve[o & near], 99),
         "speed_between_p50_kmh": _pct(ve[o & ~near], 50),
@@ -305,7 +308,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--json", default=None)
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke test)")
-    ap.add_argument("--only", default="speed,position,line,fusion", help="parts to run")
+    ap.add_argument("--only", default="speed,position,line,fusion,train", help="parts to run")
     ap.add_argument(
         "--fusion-flags",
         action="store_true",
@@ -332,6 +335,8 @@ def main() -> None:
         results["line"] = line_runs(q, args.fusion_cruise_accel, levers)
     if "fusion" in parts:
         results["fusion"] = fusion_runs(q, args.fusion_flags, args.fusion_cruise_accel, levers)
+    if "train" in parts:
+        results["train"] = train_runs(q, levers)
     if "speed" in parts or "position" in parts:
         results.update(speed_and_position(q, parts))
     if args.json:
@@ -366,6 +371,43 @@ def fusion_sim(name: str, q: bool = False) -> Any:
     kw = dict(FUSION_RUNS)[name]
     kw = {**kw, "distance_m": kw["distance_m"] * (0.3 if q else 1.0)}
     return _sim(points=FUSION_POINTS, seed=31, line_length_m=2000.0, **kw)
+
+
+#: the harsh variant of a whole-train fusion run: 2 % missed joints, 2 spurious features
+#: per km and side, 5× the noise, 5 % probe gains, 0.1 mm spacing tolerance, a noisy probe,
+#: a dead probe, and point 22 dropping out (all four probes dead from 2 s)
+HARSH: dict[str, Any] = {
+    "missed_fraction": 0.02,
+    "spurious_per_km": 2.0,
+    "noise_mm": 0.1,
+    "probe_gain_spread": 0.05,
+    "spacing_tol_mm": 0.1,
+    "faults": (
+        ProbeFault(7, 2, "noisy"),
+        ProbeFault(14, 1, "dead"),
+        *(ProbeFault(22, j, "dead", 2.0) for j in range(1, 5)),
+    ),
+}
+#: the seeds of the whole-train fusion runs
+TRAIN_SEEDS = (31, 32, 33)
+
+
+def train_runs(q: bool, levers: bool = True) -> dict[str, Any]:
+    """Train-level fusion of every levitation point (all 30), each fusion run nominal and
+    harsh (:data:`HARSH`), seeds :data:`TRAIN_SEEDS` (``q``: the first seed only)."""
+    out: dict[str, Any] = {}
+    all_points = list(range(1, len(V.levitation_points) + 1))
+    for name, kw in FUSION_RUNS:
+        for variant in ("nominal", "harsh"):
+            for seed in TRAIN_SEEDS[:1] if q else TRAIN_SEEDS:
+                run = {**kw, "distance_m": kw["distance_m"] * (0.3 if q else 1.0)}
+                if variant == "harsh":
+                    run = {**run, **HARSH, "faults": tuple(kw.get("faults", ())) + HARSH["faults"]}
+                sim = _sim(points=all_points, seed=seed, line_length_m=2000.0, **run)
+                key = f"{name}/{variant}/seed{seed}"
+                out[key] = fusion_row(sim, levers=levers)
+                print(json.dumps({f"train/{key}": out[key]}), flush=True)
+    return out
 
 
 def fusion_runs(
