@@ -86,7 +86,10 @@ _NOTES = [
     "within 10 ms of an event; restart windows (the train moves again after standing and no "
     "event about it has been emitted) are left out of the filter's other columns: no causal "
     "estimate can know of the restart there. Within 2σ = fraction of samples whose error is "
-    "within twice the reported standard deviation (95 % if calibrated).",
+    "within twice the reported standard deviation (95 % if calibrated). The suite records "
+    "2–4 of the train's points, so events are seconds apart at low speed and a whole stop "
+    "can fall between two of them; the whole train's fused track (all 30 points) is "
+    "measured by `bench/compare_shortstator.py --only train`.",
 ]
 
 
