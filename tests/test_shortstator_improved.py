@@ -234,3 +234,28 @@ def test_width_at_a_start_from_rest_uses_each_probes_own_speed():
     assert len(err["lsq+snap"]) >= 2
     assert err["lsq+snap"].max() < 4.0
     assert err["lsq+snap"].max() < 2.0 * err["pair+panel"].max() + 1.0
+
+
+def test_a_passage_split_by_a_stop_has_its_speed_withheld():
+    """stop-and-go 20 km/h, seed 33: point 25's probe 1 crossed a joint just before the
+    train stopped; probes 2-4 crossed it after the restart. Their exact quadratic reaches
+    probe 1 only on the far side of the standstill, at -0.64 m/s while the train stood
+    (reported ``degraded``). The speed is withheld instead, and says why."""
+    sc = ShortStatorScenario(
+        motion="stop-and-go",
+        speed_kmh=20.0,
+        distance_m=200.0,
+        seed=33,
+        points=[25],
+        line_length_m=2000.0,
+    )
+    sim = simulate_shortstator(V, L, sc)
+    ev, m = _events(sim, speed="lsq", position="map", joint_map=sim.joints)
+    c = sim.recording.columns
+    v_true = np.interp(ev["t"], c["t"], c["truth_speed_mps"])
+    has = np.isfinite(ev["speed_mps"])
+    assert np.max(np.abs(ev["speed_mps"][has] - v_true[has])) < 0.3
+    split = [i for i, s in enumerate(ev["status"]) if "on the far side of a standstill" in str(s)]
+    assert len(split) == 1
+    assert str(ev["status"][split[0]]).startswith("fault: probe 1 no crossing; speed withheld")
+    assert not has[split[0]]

@@ -42,6 +42,15 @@ changed the healthy probes' median by 5 mm, which lifted two healthy probes' exc
 the threshold for 0.56 s; the centroids of these level steps, 5.6 ms apart, gave −51 km/h
 at 20 km/h, as probes 1–2 (paper B's pair rule reports it too; its chain is unchanged).
 
+A passage split by a stop: when a train stops with a point's probes straddling a joint,
+probe 1 crosses before the stop (its passage alarms: the others never follow) and the
+others after the restart. Their exact quadratic reaches probe 1's place (the event time)
+only on the far side of the standstill, at a speed of the wrong sign (−0.64 m/s while the
+train stood, in a seeded whole-train stop). A quadratic whose speed at probe 1 has the
+other sign than the line through the probes is therefore no passage at constant
+acceleration: the speed is withheld (``fault: …; speed withheld (probes 2-3-4 crossed
+1.1 s after probe 1's extrapolated crossing, on the far side of a standstill)``).
+
 Examples
 --------
 >>> import numpy as np
@@ -277,6 +286,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
                     math.isfinite(va)
                     and _max_studentized(ra.tolist(), ha.tolist(), 1.0) <= tol
                     and abs(aa) <= self.max_accel_mps2
+                    and va * speed > 0.0
                 ):
                     return _Fit(ta, va, used, status, aa, ra.tolist())
                 # the probe whose removal leaves the most consistent line (smallest
@@ -294,7 +304,17 @@ class LsqSpeedEstimator(PairSpeedEstimator):
             ca, _, _ = _accel_fit(self._x[used], np.array(tt))
             ta, va, aa = ca.tolist()
             if math.isfinite(va) and abs(aa) <= self.max_accel_mps2:
-                return _Fit(ta, va, used, "degraded (acceleration unchecked)", aa, None)
+                if va * speed > 0.0:
+                    return _Fit(ta, va, used, "degraded (acceleration unchecked)", aa, None)
+                # the quadratic reaches probe 1 only through a standstill: these probes
+                # crossed after the train stood (probe 1 before it, in another passage),
+                # and no constant acceleration spans the stop
+                label = "-".join(str(j + 1) for j in sorted(used))
+                self._withheld = (
+                    f"probes {label} crossed {min(tt) - ta:.1f} s after probe 1's "
+                    f"extrapolated crossing, on the far side of a standstill"
+                )
+                return None
             for j in used:
                 reason.setdefault(j, 7)
             return None
@@ -327,9 +347,9 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         return fit.speed, fit.t_event, used, label, fit.rule, fit.accel_mps2
 
     def _alarm_status(self, reason: dict[int, int], direction: int) -> str:
-        """A passage whose speed is withheld because a bump was too long for it says why,
-        probe by probe; other alarms as the baseline."""
-        if BUMP_TOO_LONG in reason.values():
+        """A passage whose speed is withheld (a bump too long for it, or a fit through a
+        standstill) says why, probe by probe; other alarms as the baseline."""
+        if self._withheld:
             return f"fault: {fault_words(reason)}; speed withheld ({self._withheld})"
         return super()._alarm_status(reason, direction)
 
