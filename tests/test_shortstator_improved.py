@@ -250,7 +250,7 @@ def test_a_passage_split_by_a_stop_has_its_speed_withheld():
         line_length_m=2000.0,
     )
     sim = simulate_shortstator(V, L, sc)
-    ev, m = _events(sim, speed="lsq", position="map", joint_map=sim.joints)
+    ev, _ = _events(sim, speed="lsq", position="map", joint_map=sim.joints)
     c = sim.recording.columns
     v_true = np.interp(ev["t"], c["t"], c["truth_speed_mps"])
     has = np.isfinite(ev["speed_mps"])
