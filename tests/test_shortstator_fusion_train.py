@@ -10,8 +10,9 @@ import pytest
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.suite_shortstator import restart_windows
 from maglev_spd.shortstator.fusion import TrainFusion, event_inputs
-from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+
+from signals import map_events
 
 VEHICLE, LINE = VehicleConfig(), LineConfig()
 #: the 10-point subset of bench/compare_shortstator.py's fusion runs
@@ -25,20 +26,7 @@ def crawl():
         motion="stop-and-go", speed_kmh=8.0, distance_m=30.0, seed=31, line_length_m=400.0
     )
     sim = simulate_shortstator(VEHICLE, LINE, sc)
-    c = sim.recording.columns
-    chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
-    ev = analyze_gaps(
-        c["t"],
-        chans,
-        VEHICLE,
-        LINE,
-        initial_position_m=float(c["truth_position_m"][0]),
-        initial_speed_mps=float(c["truth_speed_mps"][0]),
-        speed="lsq",
-        position="map",
-        joint_map=sim.joints,
-    )
-    return sim, ev
+    return sim, map_events(sim, VEHICLE, LINE)
 
 
 def _fused_errors(sim, ev, points):

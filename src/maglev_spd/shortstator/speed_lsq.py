@@ -286,7 +286,6 @@ class LsqSpeedEstimator(PairSpeedEstimator):
                     math.isfinite(va)
                     and _max_studentized(ra.tolist(), ha.tolist(), 1.0) <= tol
                     and abs(aa) <= self.max_accel_mps2
-                    and va * speed > 0.0
                 ):
                     return _Fit(ta, va, used, status, aa, ra.tolist())
                 # the probe whose removal leaves the most consistent line (smallest
