@@ -117,17 +117,48 @@ def test_event_acceleration_places_the_stop():
     cross = np.r_[cross[cross < x[1300]], x[1150], x[1300]]
     stand = (t > t[np.flatnonzero(v == 0.0)[0]] + 0.5) & (t < 9.0)
     errs = {}
-    for with_accel in (True, False):
+    for with_accel, k_a in ((True, 0.0), (False, 0.0), (True, None)):
         e = []
         for seed in range(5):
             ev = _events(t, x, v, a, cross, seed=seed, with_accel=with_accel)
-            tr = _run(TrainFusion(event_delay_s=0.0, output_rate_hz=100.0), t, ev)
+            # these fits are exact but for their noise: probes exactly at their offsets
+            # (k_a = 0); None: the default k_a, which allows for misplaced probes
+            kw = {} if k_a is None else {"sigma_event_accel_v2_per_m": k_a}
+            tr = _run(TrainFusion(event_delay_s=0.0, output_rate_hz=100.0, **kw), t, ev)
             g = np.isin(np.round(tr["t"] * FS), np.round(t[stand] * FS))
-            e.append(np.max(np.abs(tr["position_m"][g] - x_stop)))
-        errs[with_accel] = max(e)
+            err = np.abs(tr["position_m"][g] - x_stop)
+            if k_a is None:
+                # the fits trusted less: a stop placed worse, but within the σ it reports
+                assert np.all(err <= 2.0 * tr["position_std_m"][g])
+            e.append(np.max(err))
+        errs[with_accel, k_a] = max(e)
     # the stop 2 m after the last event, within ~σ_a·d/|a| + speed noise (5 seeds' worst)
-    assert errs[True] < 0.1
-    assert errs[False] > 3.0 * errs[True]  # the speeds alone place it much worse
+    assert errs[True, 0.0] < 0.1
+    assert errs[False, 0.0] > 3.0 * errs[True, 0.0]  # the speeds alone place it much worse
+    assert errs[True, 0.0] < errs[True, None] < errs[False, 0.0]
+
+
+def test_acceleration_fits_of_misplaced_probes_do_not_steer_the_speed():
+    # braking from 4.5 m/s at 1 m/s², an event every 1.2 m; each point's acceleration fit
+    # carries its probes' fixed placement error, b·v² (0.016 m/s² per 0.1 mm at 1 m/s)
+    t, x, v, a = _truth(v0=4.5, t_brake=1.0, decel=1.0, stand_s=1.0, dur=5.0)
+    cross = np.arange(0.2, x[v > 0.3][-1], 1.2)
+    worst: dict[object, list[float]] = {0.0: [], None: []}
+    for seed in range(5):
+        te, tem, pts, xe, ve, ae = _events(t, x, v, a, cross, seed=seed)
+        ae = ae + np.array([0.0, 0.016, 0.016, -0.008, 0.024])[pts] * ve**2
+        for k_a in worst:
+            kw = {} if k_a is None else {"sigma_event_accel_v2_per_m": k_a}
+            f = TrainFusion(event_delay_s=0.0, output_rate_hz=100.0, **kw)
+            tr = _run(f, t, (te, tem, pts, xe, ve, ae))
+            # after the braking's onset (its own manoeuvre), while the train still moves
+            ok = (tr["t"] > 2.2) & (tr["t"] < te[-1])
+            k = np.round(tr["t"][ok] * FS).astype(int)
+            worst[k_a].append(float(np.max(np.abs(tr["speed_mps"][ok] - v[k]))))
+    # taken at their noise alone the fits steer the speed 0.14 m/s off between events
+    assert np.mean(worst[0.0]) > 0.1
+    assert np.mean(worst[None]) < 0.5 * np.mean(worst[0.0])
+    assert np.mean(worst[None]) < 0.07
 
 
 def _crawl_restart(v_top, x_first):

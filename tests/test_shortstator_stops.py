@@ -448,3 +448,12 @@ def test_cli_fuse_filter_and_smoother(tmp_path):
         main(["fuse", str(rec), "-o", str(tight), "--joint-map", joints,
               "--unseen-manoeuvre-accel", "-1"])  # fmt: skip
     assert exc.value.code == 2
+    # --accel-fit-noise-v2 reaches the filter: trusting the fits more changes the track
+    exact = tmp_path / "exact.parquet"
+    main(["fuse", str(rec), "-o", str(exact), "--joint-map", joints,
+          "--accel-fit-noise-v2", "0"])  # fmt: skip
+    assert not np.array_equal(read_table(exact)[0]["speed_mps"], tracks["filter"]["speed_mps"])
+    with pytest.raises(SystemExit) as exc:
+        main(["fuse", str(rec), "-o", str(exact), "--joint-map", joints,
+              "--accel-fit-noise-v2", "-0.1"])  # fmt: skip
+    assert exc.value.code == 2

@@ -143,12 +143,14 @@ def run_fusion(
     smooth: bool = False,
     down_weight_flagged: bool = False,
     unseen_manoeuvre_accel_std_mps2: float = 0.5,
+    sigma_event_accel_v2_per_m: float = 0.04,
 ) -> dict[str, np.ndarray]:
     """Fused train track (design.md §2) from a recording's joint events; with ``smooth``
     the offline Rauch–Tung–Striebel smoothed track on the same grid; with
     ``down_weight_flagged`` the events whose ``status`` is degraded or fault are flagged
     to the fusion (:func:`~maglev_spd.shortstator.fusion.flagged_events`);
-    ``unseen_manoeuvre_accel_std_mps2`` is :class:`TrainFusion`'s [m/s²]."""
+    ``unseen_manoeuvre_accel_std_mps2`` [m/s²] and ``sigma_event_accel_v2_per_m`` [1/m]
+    are :class:`TrainFusion`'s."""
     from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion, event_inputs
 
     fus = TrainFusion(
@@ -156,6 +158,7 @@ def run_fusion(
         n_points=len(vehicle.levitation_points),
         store_history=smooth,
         unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel_std_mps2,
+        sigma_event_accel_v2_per_m=sigma_event_accel_v2_per_m,
     )
     # each event's speed lever from the probes its speed was fitted on (where the events
     # table has them)
@@ -420,6 +423,16 @@ def fuse_cmd(
             "not cover such steps. The track itself does not change."
         ),
     ] = 0.5,
+    accel_fit_noise_v2: Annotated[
+        float,
+        typer.Option(
+            help="How much less the events' own acceleration fits are trusted as the speed "
+            "grows: their std is sqrt(0.01² + (k·v²)²) m/s² with this k [1/m, >= 0]. "
+            "Probes a little off their configured offsets bend the crossing times like an "
+            "acceleration (0.016 per 0.1 mm for four probes 80 mm apart); 0 for a sensor "
+            "whose probe offsets are measured exactly."
+        ),
+    ] = 0.04,
     speed: SpeedOpt = "lsq",
     position: PositionOpt = None,
     unknown_start: UnknownStartOpt = False,
@@ -429,6 +442,8 @@ def fuse_cmd(
     """Train-level track: position, speed, acceleration and their std at a fixed rate."""
     if not unseen_manoeuvre_accel >= 0:
         raise InputError(f"--unseen-manoeuvre-accel {unseen_manoeuvre_accel}: must be >= 0 m/s²")
+    if not accel_fit_noise_v2 >= 0:
+        raise InputError(f"--accel-fit-noise-v2 {accel_fit_noise_v2}: must be >= 0 1/m")
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
@@ -450,6 +465,7 @@ def fuse_cmd(
             smooth=smooth,
             down_weight_flagged=down_weight_flagged,
             unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel,
+            sigma_event_accel_v2_per_m=accel_fit_noise_v2,
         )
     write_table(tr, out)
     ok = np.isfinite(tr["position_m"])
