@@ -166,3 +166,25 @@ def test_a_garbled_passage_without_speeds_leaves_the_track_alone():
     assert np.sum(np.isnan(ev["speed_mps"]) & (ev["t"] < 1.0)) == 4
     pe, ve = _fused_errors(sim, ev)
     assert np.nanmax(np.abs(pe)) < 0.2 and np.nanmax(np.abs(ve)) < 0.5
+
+
+def test_a_speed_outlier_ms_after_the_last_update_is_no_manoeuvre():
+    # 100 km/h, an event every 7 ms with noisy speeds (σ 0.016 m/s, the filter's R_v there),
+    # one of them 0.07-0.09 m/s high: an acceleration step cannot move the speed that far
+    # in 7 ms (a 1 m/s² step: 7 mm/s, 13 mm/s with the centroid's lever), so it is an
+    # outlier and the track's acceleration stays near 0 (the manoeuvre retry took these
+    # for 2.0-2.5 m/s² steps, the speed 0.24-0.29 m/s off until the next events)
+    t, x, v = _train(27.78, 99.0, 0.0, 1.2)
+    for seed, high in ((4, 0.07), (3, 0.09)):
+        te, tem, pts, xe, ve = _events(t, x, v, np.arange(0.01, 1.19, 0.007))
+        ve = ve + np.random.default_rng(seed).normal(0.0, 0.016, len(ve))
+        k = len(te) // 2
+        ve[k] = v[0] + high
+        lever = np.full(len(te), 0.12)
+        lever[k] = 0.16  # probes 2-3-4 (probe 1 dead, as in the harsh whole-train run)
+        tr = TrainFusion(event_delay_s=0.0).process(t, te, tem, pts, xe, ve, None, None, lever)
+        after = (tr["t"] > te[k] + EMIT_S) & (tr["t"] < te[k] + EMIT_S + 0.05)
+        assert tr["used"][k] == 2  # rejected by the gate
+        assert np.max(np.abs(tr["accel_mps2"][after])) < 0.3
+        speed_err = tr["speed_mps"] - np.interp(tr["t"], t, v)
+        assert np.max(np.abs(speed_err[after])) < 0.03

@@ -498,10 +498,20 @@ def _fusion_kernel(
             y = z - h @ xs
             s = h @ ps @ h.T + r
             d2 = y @ np.linalg.inv(s) @ y
-            if d2 > gate and t_new > t0:
+            tau = min(t_new - t0, 2.0)
+            # a step of σ_j moves the speed measured by σ_j·(τ + lever) (the lever: the
+            # line fit's speed is the centroid's, ℓ/|v| later): where that is below the
+            # innovation's own σ, no plausible step explains the event - it is an outlier
+            # (at 100 km/h 7 ms after the last update, the retry took a speed 0.07 m/s off
+            # for a 2.2 m/s² step: 0.38 km/h off until the next event). An event with its
+            # own acceleration fit measures the step itself.
+            could_step = np.isfinite(za)
+            for i in range(m):
+                if rows[i] == 1 and sj * (tau + abs(lev)) >= np.sqrt(s[i, i]):
+                    could_step = True
+            if d2 > gate and t_new > t0 and could_step:
                 # a manoeuvre? the acceleration may have stepped since the last update
                 # (start of braking, end of acceleration): P += σ_j² g gᵀ, g = [τ²/2, τ, 1]
-                tau = min(t_new - t0, 2.0)
                 g = np.array([0.5 * tau * tau, tau, 1.0])
                 pj = ps + sj * sj * np.outer(g, g)
                 sjm = h @ pj @ h.T + r
