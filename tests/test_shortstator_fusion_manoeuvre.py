@@ -188,3 +188,30 @@ def test_a_speed_outlier_ms_after_the_last_update_is_no_manoeuvre():
         assert np.max(np.abs(tr["accel_mps2"][after])) < 0.3
         speed_err = tr["speed_mps"] - np.interp(tr["t"], t, v)
         assert np.max(np.abs(speed_err[after])) < 0.03
+
+
+def _start_on_a_slip(points):
+    """3 m/s, events every 0.4 s from ``points`` in turn; the first one 12 m off (a map
+    joint a panel off), the filter starts on it: time, position, events."""
+    t, x, v = _train(3.0, 99.0, 0.0, 6.0)
+    ev_t, ev_te, _pts, ev_x, ev_v = _events(t, x, v, np.arange(0.2, 5.9, 0.4))
+    ev_x[0] += 12.0
+    pts = np.array([points[i % len(points)] for i in range(len(ev_t))])
+    return t, x, (ev_t, ev_te, pts, ev_x, ev_v)
+
+
+def test_rejected_events_of_two_points_that_agree_restart_the_filter():
+    t, x, ev = _start_on_a_slip([1, 2])
+    tr = TrainFusion(event_delay_s=0.0).process(t, *ev)
+    # the 3 right events after it are rejected, agree, and the filter restarts at the
+    # third (before: at the 8th, the track 12 m off for 3.2 s)
+    assert list(tr["used"][:5]) == [1, 2, 2, 1, 1]
+    err = np.abs(tr["position_m"] - np.interp(tr["t"], t, x))
+    assert np.max(err[tr["t"] > ev[1][3] + 0.01]) < 0.01
+
+
+def test_rejected_events_of_one_point_do_not_restart_the_filter():
+    # one point's events may all share its own slip: another point must agree
+    t, x, ev = _start_on_a_slip([1])
+    tr = TrainFusion(event_delay_s=0.0, point_gate_after=99).process(t, *ev)
+    assert list(tr["used"][:9]) == [1, 2, 2, 2, 2, 2, 2, 2, 1]

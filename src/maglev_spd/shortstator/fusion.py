@@ -169,8 +169,14 @@ HISTORY_KEYS = ("h_t", "h_xp", "h_pp", "h_xf", "h_pf", "h_new")
     _SAEV,
 ) = range(21)
 # misc: 0 time of the state, 1 initialised, 2 updates, 3 consecutive rejections (all points),
-# 4 the speed [m/s] at the last update that found the train cruising (0: none yet)
-_NMISC = 5
+# 4 the speed [m/s] at the last update that found the train cruising (0: none yet),
+# 5.. the last _AGREE_N rejected events (time, position, speed, point; oldest first)
+_REJ = 5
+_AGREE_N = 3
+_NMISC = _REJ + 4 * _AGREE_N
+#: rejected events agree when each lies this close [m] to the trapezoid through the
+#: oldest one's position and the two speeds (exact at constant acceleration)
+_AGREE_TOL_M = 0.1
 #: variance of a zero-velocity pseudo-measurement [(m/s)²]
 _ZUPT_VAR = 1e-8
 # step modes (history ``h_new``): transition from the previous step
@@ -194,6 +200,30 @@ def _fq(dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cov
         ]
     )
     return f, qm
+
+
+@njit(cache=True)
+def _rejected_agree(misc: np.ndarray, amax: float) -> bool:  # pragma: no cover
+    """The last ``_AGREE_N`` rejected events (``misc[_REJ:]``), from at least two points,
+    agree with each other: one motion at constant acceleration (≤ ``amax``) through all of
+    them. The filter that rejects them has diverged - e.g. it took a flagged event a panel
+    off after a long gap, and every later event was a panel from it."""
+    t1 = misc[_REJ]
+    p1 = misc[_REJ + 1]
+    v1 = misc[_REJ + 2]
+    two_points = False
+    for k in range(1, _AGREE_N):
+        b = _REJ + 4 * k
+        tk, pk, vk = misc[b], misc[b + 1], misc[b + 2]
+        if not (np.isfinite(tk) and np.isfinite(pk) and np.isfinite(vk)):
+            return False
+        if abs(vk - v1) > amax * abs(tk - t1):
+            return False
+        if abs(pk - p1 - 0.5 * (v1 + vk) * (tk - t1)) > _AGREE_TOL_M:
+            return False
+        if misc[b + 3] != misc[_REJ + 3]:
+            two_points = True
+    return two_points and np.isfinite(t1) and np.isfinite(p1) and np.isfinite(v1)
 
 
 @njit(cache=True)
@@ -523,9 +553,17 @@ def _fusion_kernel(
             if d2 > gate:
                 used[e - 1] = 2
                 misc[3] += 1.0
-                if misc[3] >= 8.0 and np.isfinite(ev_pos[e - 1]):
-                    # every point disagrees with the filter: it has diverged (or started on
-                    # a bad event); restart from this one
+                for k in range(_REJ, _NMISC - 4):
+                    misc[k] = misc[k + 4]
+                misc[_NMISC - 4] = tm
+                misc[_NMISC - 3] = ev_pos[e - 1]
+                misc[_NMISC - 2] = ev_v[e - 1]
+                misc[_NMISC - 1] = pt
+                agree = misc[3] >= _AGREE_N and _rejected_agree(misc, amax)
+                if (misc[3] >= 8.0 or agree) and np.isfinite(ev_pos[e - 1]):
+                    # every point disagrees with the filter, or the last rejected events of
+                    # two or more points agree among themselves: it has diverged (or started
+                    # on a bad event); restart from this one
                     zv0 = ev_v[e - 1]
                     x[0] = ev_pos[e - 1] + delay * (zv0 if np.isfinite(zv0) else 0.0)
                     x[1] = zv0 if np.isfinite(zv0) else x[1]
