@@ -212,6 +212,6 @@ def test_rejected_events_of_two_points_that_agree_restart_the_filter():
 
 def test_rejected_events_of_one_point_do_not_restart_the_filter():
     # one point's events may all share its own slip: another point must agree
-    t, x, ev = _start_on_a_slip([1])
+    t, _x, ev = _start_on_a_slip([1])
     tr = TrainFusion(event_delay_s=0.0, point_gate_after=99).process(t, *ev)
     assert list(tr["used"][:9]) == [1, 2, 2, 2, 2, 2, 2, 2, 1]
