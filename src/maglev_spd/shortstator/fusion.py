@@ -36,8 +36,13 @@ up to 26 m off in two holdout runs (``brake/missed-spurious/70-100/seed100``,
 ``accelerate/missed-spurious/40-70/seed102``). An event whose normalised
 innovation ``yᵀS⁻¹y`` exceeds ``gate_chi2`` is rejected; a point rejected
 ``point_gate_after`` times in a row is gated out for ``point_hold_s`` (an inconsistent point:
-wrong map joint, bad probes); eight rejections in a row from any points restart the filter
-from the next event (divergence).
+wrong map joint, bad probes). The filter has diverged (or started on a bad event) when
+eight events in a row are rejected, or when the last three, from two or more points, agree
+with each other — one constant-acceleration motion through their positions and speeds,
+within 0.1 m — and it restarts from the last one. The second rule is for a flagged event a
+panel off that the filter took, unchecked, after a long gap: every right event after it
+was rejected (a 3-point run 12 m off for 6 s; one point's events alone may share that
+point's own slip, and do not count).
 
 **Stops.** Between joints nothing is measured, and a braking train's predicted speed crosses
 zero. The filter never predicts through zero: when the prediction from the last update
@@ -865,7 +870,11 @@ class TrainFusion(Stage):
     manoeuvre_accel_std_mps2
         An event outside the gate is tried again with the acceleration allowed to have
         stepped by this much (std) since the last update [m/s²]; if it then fits, it is a
-        manoeuvre (braking starts, acceleration ends) and the filter takes it.
+        manoeuvre (braking starts, acceleration ends) and the filter takes it. Not where
+        such a step moves the measured speed by less than the innovation's own σ
+        (``σ_j·(τ + ℓ/|v|) < √S_vv``, e.g. 7 ms after the last update at 100 km/h) and
+        the event has no acceleration fit of its own: there no manoeuvre explains it,
+        and the retry had taken a speed 0.07 m/s off for a 2.2 m/s² step.
     store_history
         Keep every filter step for :meth:`smoothed` (offline use; memory grows with the
         events).
