@@ -841,10 +841,11 @@ class TrainFusion(Stage):
         (a crawl's events 1.5 s apart) no longer carries the acceleration on. The output's
         σ still covers an acceleration that carries on. 0 (the default) turns this off: it
         is a prior that a train speeds up again to the speed it last cruised at, which
-        the simulator's stop-and-go runs obey by construction (8 km/h: position p99 0.088
-        → 0.0099 m) and a service run with legs at other speeds does not (15 km, with
-        crawls: 0.107 → 0.137 m, speed between joints p99 1.56 → 2.01 km/h; without:
-        0.060 m either way). Set it (0.1 m/s²) for a line whose trains do.
+        the simulator's stop-and-go runs obey by construction (8 km/h: position p99 0.086
+        → 0.022 m; 0.0099 m before ``sigma_event_accel_v2_per_m``) and a service run
+        with legs at other speeds does not (15 km, with crawls: 0.107 → 0.137 m, speed
+        between joints p99 1.56 → 2.01 km/h; without: 0.060 m either way). Set it
+        (0.1 m/s²) for a line whose trains do.
     flagged_position_std_m, flagged_check_std_m
         An event the per-point stages flagged (``ev_flagged``: status ``degraded`` or
         ``fault``) whose position the prediction cannot check — predicted position σ above
