@@ -705,3 +705,23 @@ def test_after_a_start_the_counts_lagged_the_switcher_goes_on_warm() -> None:
     out = VotingSwitcher().process(p1, n1, p2, n2)
     assert out["alarm"][20:23].all() and not out["alarm"][23:].any()
     assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 0.5
+
+
+def test_a_known_smaller_count_edge_misalignment_shortens_the_start_up_alarm() -> None:
+    """A slow start 0.4° after the phase wrap, both counts right: with the default 2.5°
+    the switcher cannot know both counts are not lagging until a phase has left 2.5° (53
+    samples at 0.04°/sample); configured to 0.5°, until it has left 0.5°. Neither
+    emits a wrong value unflagged, and the setting reaches it from vehicle.toml."""
+    true = 60.0 * 500 + 0.4 + 0.04 * np.arange(200)
+    p1, n1, p2, n2 = _noisy(true, seed=21, sigma=0.0)
+    alarms = {}
+    for deg in (2.5, 0.5):
+        v = vehicle_from_toml_text(f"[switching]\nvoting_count_edge_misalignment_deg = {deg}\n")
+        sw = switcher_from_config(v.longstator, v.switching, "voting")
+        out = sw.process(p1, n1, p2, n2)
+        alarms[deg] = int(out["alarm"].sum())
+        assert not out["alarm"][alarms[deg] :].any()  # one alarm, from the first sample
+        assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 1e-6
+    assert alarms[2.5] == 53 and alarms[0.5] == 3
+    with pytest.raises(InputError, match="count_edge_misalignment_deg"):
+        VotingSwitcher(count_edge_misalignment_deg=12.0)

@@ -168,6 +168,16 @@ class SwitchingConfig(_Strict):
         "than this speed's travel in one sample plus twice the agreement tolerance is a "
         "common-mode EMI hit and raises the alarm [m/s].",
     )
+    voting_count_edge_misalignment_deg: float = Field(
+        2.5,
+        gt=0.0,
+        le=11.9,
+        description="Voting: how far from its phase wrap a sensor's count edge may lie "
+        "(misalignment of phase and count edges plus hysteresis); a recording that starts "
+        "with both phases this close to the edge raises the alarm until a phase has left "
+        "it, since both counts may be a period off the same way. Must be below "
+        "spike_edge_window_deg [deg].",
+    )
     agreement_tolerance_deg: float = Field(
         10.0,
         gt=0.0,

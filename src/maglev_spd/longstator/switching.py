@@ -666,6 +666,7 @@ def switcher_from_config(
             sample_period_s=sensors.sample_period_s,
             spike_tolerance_deg=switching.spike_tolerance_deg,
             spike_edge_window_deg=switching.spike_edge_window_deg,
+            count_edge_misalignment_deg=switching.voting_count_edge_misalignment_deg,
         )
     if name == "simplified":
         params: dict[str, Any] = {

@@ -161,7 +161,7 @@ _LONE_LAG_GAIN = 0.1  # gain of that mean (about 10 samples)
 # A count edge lies this close to its phase wrap at most (count-edge offset and
 # hysteresis; in every 3rd run of the full mixed suite both sensors read a count a period
 # off only within 1.99° of the edge): at an open start inside it, the count is not known
-# yet [deg]
+# yet [deg]. The default of ``VotingSwitcher(count_edge_misalignment_deg=...)``.
 _COUNT_EDGE_MISALIGNMENT_DEG = 2.5
 _ST_START_OPEN = 32  # st slot: 1 while both converters' starts are open and undecided
 _ST_AMBIGUOUS = 33  # st slot: 1 while an open start has stayed within a count edge's reach
@@ -303,7 +303,8 @@ def _vote_kernel(
     0-based index of the right sensor found by :func:`_edge_spike_at_start`, [30:32] index
     of each sensor's last re-admission, [32] (``_ST_START_OPEN``) 1 while both
     converters' starts are open and undecided, [33] (``_ST_AMBIGUOUS``) 1 while both have
-    stayed within ``_COUNT_EDGE_MISALIGNMENT_DEG`` of the edge since the first sample.
+    stayed within ``count_edge_misalignment_deg`` (``gains[5]``) of the edge since the
+    first sample.
     ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
     [2] disagreement variance [deg²], [3:5] track position where each sensor was last
     masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
@@ -324,6 +325,7 @@ def _vote_kernel(
     ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
+    edge_misalign = gains[5]
     travel = step_max - 2.0 * tol_min  # the travel at max speed in one sample [deg]
     for s in range(u1.shape[0]):
         n = st[3]
@@ -344,8 +346,8 @@ def _vote_kernel(
         near = (
             open1[s] >= 2
             and open2[s] >= 2
-            and _edge_distance(u1[s]) < _COUNT_EDGE_MISALIGNMENT_DEG
-            and _edge_distance(u2[s]) < _COUNT_EDGE_MISALIGNMENT_DEG
+            and _edge_distance(u1[s]) < edge_misalign
+            and _edge_distance(u2[s]) < edge_misalign
         )
         if not near:
             st[_ST_AMBIGUOUS] = 0
@@ -994,6 +996,14 @@ class VotingSwitcher(Stage):
         degrees per sample.
     spike_tolerance_deg, spike_edge_window_deg
         Edge-spike removal of the converter (paper A §2).
+    count_edge_misalignment_deg
+        How far from its phase wrap a sensor's count edge may lie [deg]: the slight
+        misalignment of phase and count edges (paper A §2) plus the counter's hysteresis.
+        A recording that starts with both phases this close to the edge is ``alarm`` until
+        a phase has left it (both counts may be a period off the same way, which only the
+        motion tells). 2.5° covers the simulator's sensors (a count a period off only
+        within 1.99° of the edge); a sensor whose edge offset is known to be smaller
+        shortens that start-up alarm. Must be below ``spike_edge_window_deg``.
 
     Notes
     -----
@@ -1025,7 +1035,13 @@ class VotingSwitcher(Stage):
         sample_period_s: float = 5e-4,
         spike_tolerance_deg: float = 12.0,
         spike_edge_window_deg: float = 12.0,
+        count_edge_misalignment_deg: float = _COUNT_EDGE_MISALIGNMENT_DEG,
     ) -> None:
+        if not 0 < count_edge_misalignment_deg < spike_edge_window_deg:
+            raise InputError(
+                f"count_edge_misalignment_deg={count_edge_misalignment_deg}: must be > 0 and "
+                f"below spike_edge_window_deg={spike_edge_window_deg} [deg]"
+            )
         if not 0 < tol_min_deg <= tol_max_deg:
             raise InputError(f"need 0 < tol_min_deg={tol_min_deg} <= tol_max_deg={tol_max_deg}")
         if gate_deg <= 0 or readmit_samples < 1 or max_coast_samples < 0:
@@ -1055,7 +1071,10 @@ class VotingSwitcher(Stage):
         self._step_max_deg = 2.0 * self.tol_min_deg + max_speed_mps * sample_period_s * 60.0 / (
             tooth_slot_period_mm * 1e-3
         )
-        self._gains = np.array([track_alpha, track_alpha_lone, track_beta, dv_max, 0.01])
+        self.count_edge_misalignment_deg = float(count_edge_misalignment_deg)
+        self._gains = np.array(
+            [track_alpha, track_alpha_lone, track_beta, dv_max, 0.01, count_edge_misalignment_deg]
+        )
         self._gains.setflags(write=False)
         self.spike_tolerance_deg = float(spike_tolerance_deg)
         self.spike_edge_window_deg = float(spike_edge_window_deg)
