@@ -843,9 +843,9 @@ class TrainFusion(Stage):
         is a prior that a train speeds up again to the speed it last cruised at, which
         the simulator's stop-and-go runs obey by construction (8 km/h: position p99 0.086
         → 0.022 m; 0.0099 m before ``sigma_event_accel_v2_per_m``) and a service run
-        with legs at other speeds does not (15 km, with crawls: 0.107 → 0.137 m, speed
-        between joints p99 1.56 → 2.01 km/h; without: 0.060 m either way). Set it
-        (0.1 m/s²) for a line whose trains do.
+        with legs at other speeds does not (15 km, with crawls: 0.258 → 0.312 m, speed
+        between joints p99 1.00 → 1.38 km/h; before ``sigma_event_accel_v2_per_m``
+        0.107 → 0.137 m). Set it (0.1 m/s²) for a line whose trains do.
     flagged_position_std_m, flagged_check_std_m
         An event the per-point stages flagged (``ev_flagged``: status ``degraded`` or
         ``fault``) whose position the prediction cannot check — predicted position σ above
