@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from maglev_spd.config import vehicle_from_toml_text
-from maglev_spd.errors import InputError
+from maglev_spd.errors import ConfigError, InputError
 from maglev_spd.longstator.preprocess import PhaseConverter
 from maglev_spd.longstator.switching import EVENT_KINDS, switcher_from_config
 from maglev_spd.longstator.voting import VotingSwitcher
@@ -725,3 +725,5 @@ def test_a_known_smaller_count_edge_misalignment_shortens_the_start_up_alarm() -
     assert alarms[2.5] == 53 and alarms[0.5] == 3
     with pytest.raises(InputError, match="count_edge_misalignment_deg"):
         VotingSwitcher(count_edge_misalignment_deg=12.0)
+    with pytest.raises(ConfigError, match="below spike_edge_window_deg"):
+        vehicle_from_toml_text("[switching]\nspike_edge_window_deg = 2.0\n")

@@ -171,7 +171,7 @@ class SwitchingConfig(_Strict):
     voting_count_edge_misalignment_deg: float = Field(
         2.5,
         gt=0.0,
-        le=11.9,
+        le=30.0,
         description="Voting: how far from its phase wrap a sensor's count edge may lie "
         "(misalignment of phase and count edges plus hysteresis); a recording that starts "
         "with both phases this close to the edge raises the alarm until a phase has left "
@@ -184,6 +184,15 @@ class SwitchingConfig(_Strict):
         le=30.0,
         description="Two sensors agree when their referred phases differ by less than this [deg].",
     )
+
+    @model_validator(mode="after")
+    def _check(self) -> SwitchingConfig:
+        if not self.voting_count_edge_misalignment_deg < self.spike_edge_window_deg:
+            raise ValueError(
+                "voting_count_edge_misalignment_deg must be below spike_edge_window_deg, got "
+                f"{self.voting_count_edge_misalignment_deg} >= {self.spike_edge_window_deg}"
+            )
+        return self
 
 
 class GapSensorConfig(_Strict):

@@ -539,12 +539,14 @@ def _fusion_kernel(
             # innovation's own σ, no plausible step explains the event - it is an outlier
             # (at 100 km/h 7 ms after the last update, the retry took a speed 0.07 m/s off
             # for a 2.2 m/s² step: 0.38 km/h off until the next event). An event with its
-            # own acceleration fit measures the step itself.
-            could_step = np.isfinite(za)
-            for i in range(m):
-                if rows[i] == 1 and sj * (tau + abs(lev)) >= np.sqrt(s[i, i]):
-                    could_step = True
-            if d2 > gate and t_new > t0 and could_step:
+            # own acceleration fit measures the step itself. (Every event here has a speed:
+            # its row follows the position's, if any.)
+            iv = 1 if np.isfinite(zp) else 0
+            if (
+                d2 > gate
+                and t_new > t0
+                and (np.isfinite(za) or sj * (tau + abs(lev)) >= np.sqrt(s[iv, iv]))
+            ):
                 # a manoeuvre? the acceleration may have stepped since the last update
                 # (start of braking, end of acceleration): P += σ_j² g gᵀ, g = [τ²/2, τ, 1]
                 g = np.array([0.5 * tau * tau, tau, 1.0])
