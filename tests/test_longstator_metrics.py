@@ -43,7 +43,9 @@ def test_unflagged_error_and_healthy_floor() -> None:
     m = evaluate_switching(output, events, rec)
     np.testing.assert_allclose(m.max_phase_error_deg, 40.0, atol=1e-9)
     np.testing.assert_allclose(m.max_unflagged_error_deg, 2.5, atol=1e-9)
-    np.testing.assert_allclose(m.healthy_floor_deg, 0.8, atol=1e-9)
+    # sensor 2 (0.8° off) in sensor 1's frame (0.3° off): the pair's offset of 1.1°
+    # removed, 0.3° off too
+    np.testing.assert_allclose(m.healthy_floor_deg, 0.3, atol=1e-9)
 
 
 def test_floor_counts_emi_when_the_recording_has_no_emi_truth() -> None:

@@ -12,6 +12,9 @@ from maglev_spd.evaluation.suite_longstator import Case, aggregate, parse_case, 
 
 SCENARIOS = ("constant", "accelerate", "brake-to-stop", "stop-in-gap", "reverse", "stop-and-go")
 
+# the error of the pair-offset estimate that the output carries on sensor 2 [deg]
+OFFSET_ERROR_DEG = 0.05
+
 
 @pytest.fixture(scope="module")
 def abrupt_low() -> dict[str, dict[str, object]]:
@@ -82,7 +85,7 @@ def test_voting_output_stays_off_the_stalling_trailing_sensor(name: str) -> None
     the healthy one, at this run's healthy-sensor floor."""
     m = run_case(parse_case(name), ("voting",))["voting"]
     assert m["count_slips"] == 0
-    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]
+    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"] + OFFSET_ERROR_DEG
 
 
 @pytest.mark.parametrize(
@@ -111,7 +114,7 @@ def test_voting_emi_holds_stay_at_the_floor(name: str) -> None:
     """Former worst cases of the full suites' EMI holds: at this run's floor."""
     m = run_case(parse_case(name), ("voting",))["voting"]
     assert m["count_slips"] == 0
-    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]
+    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"] + OFFSET_ERROR_DEG
 
 
 def test_voting_no_alarm_with_one_healthy_sensor_after_a_common_mode_hit() -> None:
@@ -126,7 +129,7 @@ def test_voting_no_alarm_with_one_healthy_sensor_after_a_common_mode_hit() -> No
     m = run_case(parse_case("stop-and-go/high/mixed/seed29"), ("voting",))["voting"]
     assert m["count_slips"] == 0
     assert m["alarm_samples"] <= 1
-    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]
+    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"] + OFFSET_ERROR_DEG
 
 
 def test_voting_start_at_the_phase_edge_with_both_counts_lagging_gives_no_long_alarm() -> None:
@@ -139,4 +142,4 @@ def test_voting_start_at_the_phase_edge_with_both_counts_lagging_gives_no_long_a
     assert m["count_slips"] == 0
     assert m["alarm_samples"] <= 2
     assert m["false_alarm_samples"] == 0
-    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"]
+    assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"] + OFFSET_ERROR_DEG

@@ -145,7 +145,11 @@ def test_emi_on_output_sensor_within_tol_of_the_track_is_held() -> None:
     n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
     out = VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
     assert not out["flag1"].any() and (out["active"][400:800] == 2).all()
-    assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
+    # the hit is not passed on; elsewhere the output is within the sensors' 0.9° spread
+    # (referred to sensor 1, it learns part of that spread as the pair's offset)
+    r = out["phase_unwrapped_deg"]
+    assert abs(r[600] - 0.5 * (r[599] + r[601])) < 0.3
+    assert np.abs(r - true).max() < 1.0
 
 
 def _agreeing(sigma: float, seed: int, n: int = 1000):

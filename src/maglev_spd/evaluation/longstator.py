@@ -36,7 +36,9 @@ Definitions (all in samples of the recording):
   hit by EMI or reading an edge spike).
 - *healthy floor*: max over both sensors of the error of the sensor's raw phase, modulo
   whole periods, where it is outside its zones and not hit by EMI
-  (``truth_s{i}_emi``, when the recording has it) - the noise floor of a healthy sensor.
+  (``truth_s{i}_emi``, when the recording has it) - the noise floor of a healthy sensor;
+  sensor 2's in sensor 1's frame (plus the median of the two sensors' error difference on
+  healthy track, the pair's offset that the output is referred to).
 """
 
 from __future__ import annotations
@@ -240,15 +242,26 @@ def evaluate_switching(
     abs_err = np.abs(err)
     unflagged = ~np.asarray(output["alarm"], bool)
     floor = 0.0
+    quiets = []
+    errs = []
     for i in (1, 2):
         quiet = np.asarray(recording[f"truth_s{i}_valid"], bool).copy()
         if f"truth_s{i}_emi" in recording:
             quiet &= ~np.asarray(recording[f"truth_s{i}_emi"], bool)
         # the sensor's raw phase against truth, modulo whole periods (the sensors are a
         # whole number of periods apart), so no converter's spike handling enters it
-        e = (np.asarray(recording[f"s{i}_phase"], np.float64) - recording["truth_phase_deg"])[quiet]
-        if len(e):
-            floor = max(floor, float(np.max(np.abs(e - 60.0 * np.round(e / 60.0)))))
+        e = np.asarray(recording[f"s{i}_phase"], np.float64) - recording["truth_phase_deg"]
+        quiets.append(quiet)
+        errs.append(e - 60.0 * np.round(e / 60.0))
+    # sensor 2 in sensor 1's frame: plus the pair's mean offset on healthy track (the
+    # output is referred to sensor 1; the switcher learns that offset)
+    both = quiets[0] & quiets[1]
+    if both.any():
+        d = errs[0][both] - errs[1][both]
+        errs[1] = errs[1] + float(np.median(d - 60.0 * np.round(d / 60.0)))
+    for e, quiet in zip(errs, quiets, strict=True):
+        if quiet.any():
+            floor = max(floor, float(np.max(np.abs(e[quiet]))))
     noise_p999 = noise_max = 0.0
     if statistics is not None:
         quiet = np.r_[statistics[0][~in_zone[0]], statistics[1][~in_zone[1]]]

@@ -49,7 +49,7 @@ from maglev_spd.longstator.detectors import (
 from maglev_spd.longstator.preprocess import PhaseConverter, _convert_kernel
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["ALGORITHMS", "EVENT_KINDS", "PaperSwitcher", "switcher_from_config"]
+__all__ = ["ALGORITHMS", "EVENT_CODES", "EVENT_KINDS", "PaperSwitcher", "switcher_from_config"]
 
 HEALTHY, DISTORTED, RECOVERING = 0, 1, 2
 EVENT_KINDS = {
@@ -64,7 +64,11 @@ EVENT_KINDS = {
     9: "masked",
     10: "coast",
     11: "handover",
+    12: "pair-offset-acquired",
+    13: "pair-offset-reacquired",
 }
+#: event name -> code
+EVENT_CODES = {name: code for code, name in EVENT_KINDS.items()}
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -124,8 +124,9 @@ import numpy as np
 from numba import njit
 
 from maglev_spd.errors import InputError
+from maglev_spd.longstator.pair_offset import PairOffsetEstimator
 from maglev_spd.longstator.preprocess import PhaseConverter
-from maglev_spd.longstator.switching import _emit
+from maglev_spd.longstator.switching import EVENT_CODES, _emit
 from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["VotingSwitcher"]
@@ -224,6 +225,7 @@ def _edge_spike_at_start(
     st: np.ndarray,
     window: float,
     tol: float,
+    off2: float,
 ) -> bool:
     """Two raw readings ``60 n + p_h`` (count ``n`` unwrapped, phase from ``u mod 60``) a
     whole period apart, both phases in the same edge window: a count can lead its phase
@@ -236,10 +238,10 @@ def _edge_spike_at_start(
     lower = p1 < window and p2 < window
     if not (upper or lower):
         return False
-    d = (60.0 * (n1 + st[6]) + p1) - (60.0 * (n2 + st[7] + spacing) + p2)
+    d = (60.0 * (n1 + st[6]) + p1) - (60.0 * (n2 + st[7] + spacing) + p2 + off2)
     if abs(abs(d) - 60.0) >= tol:
         return False
-    if abs((u1 + 60.0 * st[6]) - (u2 + 60.0 * (st[7] + spacing))) < tol:
+    if abs((u1 + 60.0 * st[6]) - (u2 + off2 + 60.0 * (st[7] + spacing))) < tol:
         return False  # the spiking one's converter has removed its spike: they agree
     one_is_higher = d > 0.0
     # upper window: the higher one leads (wrong); lower window: the lower one lags (wrong)
@@ -256,6 +258,7 @@ def _edge_spike_at_start(
 def _vote_kernel(
     u1: np.ndarray,
     u2: np.ndarray,
+    off2: np.ndarray,
     n1: np.ndarray,
     n2: np.ndarray,
     open1: np.ndarray,
@@ -356,7 +359,7 @@ def _vote_kernel(
         elif st[_ST_START_OPEN] == 1:
             st[_ST_START_OPEN] = 0
             d1 = abs(u1[s] + 60.0 * st[6] - sf[_SF_PREV])
-            d2 = abs(u2[s] + 60.0 * (st[7] + spacing) - sf[_SF_PREV + 1])
+            d2 = abs(u2[s] + off2[s] + 60.0 * (st[7] + spacing) - sf[_SF_PREV + 1])
             b1 = abs(d1 - 60.0) <= (n - st[25]) * travel + 2 * tol_min
             b2 = abs(d2 - 60.0) <= (n - st[26]) * travel + 2 * tol_min
             if b1 or b2:
@@ -386,7 +389,7 @@ def _vote_kernel(
             sf[8:10] = -np.inf
         had_consensus = st[18] == 1  # the previous output was trusted
         r1 = u1[s] + 60.0 * st[6]
-        r2 = u2[s] + 60.0 * (st[7] + spacing)
+        r2 = u2[s] + off2[s] + 60.0 * (st[7] + spacing)  # the pair's fractional offset δ
         r = (r1, r2)
         # (the two a period apart: the edge rule tells which one is the spike)
         ambiguous = st[_ST_AMBIGUOUS] == 1 and abs(r1 - r2) < 0.5 * 60.0
@@ -412,7 +415,7 @@ def _vote_kernel(
             sf[_SF_PREV + 1] = r2
             st[26] = n
         if st[18] == 0 and _edge_spike_at_start(
-            u1[s], u2[s], n1[s], n2[s], spacing, st, edge_window, tol
+            u1[s], u2[s], n1[s], n2[s], spacing, st, edge_window, tol, off2[s]
         ):
             # a phase-edge spike on one sensor before the first consensus, which the edge
             # window tells apart (see _edge_spike_at_start): the other one is right - it is
@@ -1004,12 +1007,20 @@ class VotingSwitcher(Stage):
         motion tells). 2.5° covers the simulator's sensors (a count a period off only
         within 1.99° of the edge); a sensor whose edge offset is known to be smaller
         shortens that start-up alarm. Must be below ``spike_edge_window_deg``.
+    pair_offset_deg
+        Starting value of the pair's fractional phase offset ``δ`` [deg] (sensor 2 plus
+        ``60 S`` plus ``δ`` reads sensor 1); None: acquired from the data. Either way it
+        is tracked online by :class:`~maglev_spd.longstator.pair_offset.PairOffsetEstimator`
+        and used wherever the two sensors are compared or handed over.
 
     Notes
     -----
     ``process(s1_phase, s1_count, s2_phase, s2_count)`` returns the same keys as
     :class:`~maglev_spd.longstator.switching.PaperSwitcher`; ``statistic1/2`` are the
-    sensors' deviations from the output [deg] and ``flag1/2`` whether each is masked.
+    sensors' deviations from the output [deg], ``flag1/2`` whether each is masked, and
+    ``pair_offset_deg`` the offset ``δ`` applied to sensor 2 at each sample [deg]; the
+    estimator's acquisitions are events ``pair-offset-acquired`` / ``-reacquired`` with
+    the new ``δ`` in millidegrees as their value.
     Latency 0 samples.
     """
 
@@ -1036,6 +1047,7 @@ class VotingSwitcher(Stage):
         spike_tolerance_deg: float = 12.0,
         spike_edge_window_deg: float = 12.0,
         count_edge_misalignment_deg: float = _COUNT_EDGE_MISALIGNMENT_DEG,
+        pair_offset_deg: float | None = None,
     ) -> None:
         if not 0 < count_edge_misalignment_deg < spike_edge_window_deg:
             raise InputError(
@@ -1082,10 +1094,23 @@ class VotingSwitcher(Stage):
             PhaseConverter(count_modulus, spike_tolerance_deg, spike_edge_window_deg, "nearest")
             for _ in range(2)
         ]
+        self.pair_offset_deg = None if pair_offset_deg is None else float(pair_offset_deg)
+        self._offset = PairOffsetEstimator(self.sensor_spacing_periods, self.pair_offset_deg)
         super().__init__()
 
+    @property
+    def pair_offset_estimate_deg(self) -> float:
+        """The current estimate of the pair's fractional offset ``δ`` [deg] (NaN until
+        acquired)."""
+        return self._offset.offset_deg
+
+    @property
+    def pair_offset_std_deg(self) -> float:
+        """RMS residual of the pair's disagreement about ``δ`` [deg]."""
+        return self._offset.offset_std_deg
+
     def _substages(self) -> dict[str, Stage]:
-        return {"conv0": self._conv[0], "conv1": self._conv[1]}
+        return {"conv0": self._conv[0], "conv1": self._conv[1], "offset": self._offset}
 
     def _reset(self) -> None:
         self._state = {"st": np.zeros(_ST_SIZE, np.int64), "sf": np.zeros(_SF_MASK_FIRST + 2)}
@@ -1098,6 +1123,7 @@ class VotingSwitcher(Stage):
             raise InputError("all four arrays must have one length")
         c1 = self._conv[0].process(arrays[0], arrays[1])
         c2 = self._conv[1].process(arrays[2], arrays[3])
+        off = self._offset.process(c1["p_ha"], c2["p_ha"])
         n = len(arrays[0])
         out_r = np.empty(n)
         active = np.empty(n, np.int8)
@@ -1110,6 +1136,7 @@ class VotingSwitcher(Stage):
         _vote_kernel(
             c1["p_ha"],
             c2["p_ha"],
+            off["pair_offset_deg"],
             c1["count_unwrapped"],
             c2["count_unwrapped"],
             c1["start_open"],
@@ -1138,6 +1165,18 @@ class VotingSwitcher(Stage):
             n_ev,
         )
         ev = ev[: n_ev[0]]
+        if len(off["event_index"]):  # the offset's acquisitions join the events, in order
+            kinds = np.array(
+                [
+                    EVENT_CODES[f"pair-offset-{k}"]
+                    for k in np.where(off["event_kind"] == 1, "acquired", "reacquired")
+                ]
+            )
+            extra = np.column_stack(
+                [off["event_index"], kinds, np.full(len(kinds), 2), off["event_value"]]
+            )
+            ev = np.concatenate([ev, extra])
+            ev = ev[np.argsort(ev[:, 0], kind="stable")]
         count = np.floor(out_r / 60.0).astype(np.int64)
         return {
             "phase_unwrapped_deg": out_r,
@@ -1149,6 +1188,7 @@ class VotingSwitcher(Stage):
             "statistic2": dev2,
             "flag1": masked[:, 0].copy(),
             "flag2": masked[:, 1].copy(),
+            "pair_offset_deg": off["pair_offset_deg"],
             "event_index": ev[:, 0].copy(),
             "event_kind": ev[:, 1].astype(np.int8),
             "event_sensor": ev[:, 2].astype(np.int8),
