@@ -8,12 +8,16 @@ switcher must then still keep every count.
 
 import pytest
 
+from maglev_spd.config import VehicleConfig
 from maglev_spd.evaluation.suite_longstator import Case, aggregate, parse_case, run_case
 
 SCENARIOS = ("constant", "accelerate", "brake-to-stop", "stop-in-gap", "reverse", "stop-and-go")
 
 # the error of the pair-offset estimate that the output carries on sensor 2 [deg]
 OFFSET_ERROR_DEG = 0.05
+# the start-up rules, with the pair's offset given (this simulator's suites place the pair
+# exactly): no acquisition window at the start
+KNOWN_OFFSET = VehicleConfig(longstator={"pair_offset_deg": 0.0})
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +130,7 @@ def test_voting_no_alarm_with_one_healthy_sensor_after_a_common_mode_hit() -> No
     sensor: no alarm after the start (sample 23 is one: the recording began 8° before a
     wrap and both phases crossed it before their counts, see
     ``test_start_before_a_wrap_with_both_counts_lagging_it_is_a_short_alarm``)."""
-    m = run_case(parse_case("stop-and-go/high/mixed/seed29"), ("voting",))["voting"]
+    m = run_case(parse_case("stop-and-go/high/mixed/seed29"), ("voting",), KNOWN_OFFSET)["voting"]
     assert m["count_slips"] == 0
     assert m["alarm_samples"] <= 1
     assert m["max_unflagged_error_deg"] <= 1.02 * m["healthy_floor_deg"] + OFFSET_ERROR_DEG
@@ -138,7 +142,8 @@ def test_voting_start_at_the_phase_edge_with_both_counts_lagging_gives_no_long_a
     sample later. Sensor 2's converter kept the first sample as its reference and read a
     period low until its phase left the edge window, and the switcher alarmed for 97
     samples (93 of them false) although both sensors read right from sample 2."""
-    m = run_case(parse_case("accelerate/nominal/mixed/seed407"), ("voting",))["voting"]
+    case = parse_case("accelerate/nominal/mixed/seed407")
+    m = run_case(case, ("voting",), KNOWN_OFFSET)["voting"]
     assert m["count_slips"] == 0
     assert m["alarm_samples"] <= 2
     assert m["false_alarm_samples"] == 0

@@ -24,7 +24,7 @@ def test_lost_counts_masked_at_first_sample(slope: float) -> None:
     loss = (300, 700) if slope > 0 else (700, 300)
     # 25° into a period: a start at the edge is an alarm until the phase moves on
     true, n1, p1, n2, p2 = _two_sensors(slope=slope, loss_at=loss, start=60.0 * 65530 + 25.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     np.testing.assert_allclose(out["phase_unwrapped_deg"], true, atol=1e-9)
     assert not out["alarm"].any()
     assert _kinds(out).count("count-correction") == 2
@@ -43,7 +43,7 @@ def test_emi_on_healthy_sensor_is_masked_without_alarm() -> None:
     p1, n1, p2, n2 = _noisy(true)
     p1[[400, 401, 1200]] = np.mod(p1[[400, 401, 1200]] + 35.0, 60.0)  # EMI hits, sensor 1
     p2[900] = np.mod(p2[900] - 25.0, 60.0)  # and sensor 2
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     err = np.abs(out["phase_unwrapped_deg"] - true)
     assert err.max() < 1.5  # within the healthy sensors' noise floor (sigma 0.2)
     assert not out["alarm"].any()
@@ -54,7 +54,7 @@ def test_emi_on_both_sensors_coasts_without_alarm() -> None:
     p1, n1, p2, n2 = _noisy(true, seed=1)
     p1[500] = np.mod(p1[500] + 30.0, 60.0)
     p2[500] = np.mod(p2[500] - 30.0, 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert "coast" in _kinds(out) and not out["alarm"].any()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.5
 
@@ -65,14 +65,14 @@ def test_both_sensors_distorted_raises_alarm() -> None:
     rng = np.random.default_rng(5)
     p1[400:460] = rng.uniform(0, 60, 60)
     p2[400:460] = rng.uniform(0, 60, 60)
-    out = VotingSwitcher(max_coast_samples=10).process(p1, n1, p2, n2)
+    out = VotingSwitcher(max_coast_samples=10, pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert out["alarm"][412:460].all() and (out["active"][412:460] == 0).all()
 
 
 @given(splits=split_points(1200))
 def test_voting_chunked(splits: list[int]) -> None:
     _, n1, p1, n2, p2 = _two_sensors()
-    check_stage_contract(lambda: VotingSwitcher(), [p1, n1, p2, n2], splits)
+    check_stage_contract(lambda: VotingSwitcher(pair_offset_deg=0.0), [p1, n1, p2, n2], splits)
 
 
 def _stalling_zone(true: np.ndarray, lo: int, hi: int, depth_deg: float) -> np.ndarray:
@@ -97,7 +97,7 @@ def test_slow_stall_of_leading_sensor_never_reaches_output() -> None:
     zone2 = (600 + int(180 / slope), 900 + int(180 / slope))  # the same gap reaches sensor 2
     s2 = _stalling_zone(true - 180.0, *zone2, 4.0) + rng.normal(0, 0.1, n)
     n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
-    out = VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
     err = np.abs(out["phase_unwrapped_deg"] - true)
     assert err.max() < 0.6  # 6σ of one healthy sensor, while each stall reaches 4° + 60°
     assert not out["alarm"].any()
@@ -122,7 +122,7 @@ def test_emi_on_output_sensor_is_held_not_handed_to_the_stalling_one(second: flo
     s2[701] += second
     s2[1200:1230] += 20.0  # not an EMI hit of 1-2 samples
     n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
-    out = VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
     assert (out["active"][600:900] == 2).all()
     assert np.abs(out["phase_unwrapped_deg"][:1100] - true[:1100]).max() < 0.5
     assert out["flag2"][1202:1230].all() and (out["active"][1202:1230] == 1).all()
@@ -143,7 +143,7 @@ def test_emi_on_output_sensor_within_tol_of_the_track_is_held() -> None:
     s2 = true - 180.0 + rng.normal(0, 0.05, n)
     s2[600] -= 1.0
     n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
-    out = VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
     assert not out["flag1"].any() and (out["active"][400:800] == 2).all()
     # the hit is not passed on; elsewhere the output is within the sensors' 0.9° spread
     # (referred to sensor 1, it learns part of that spread as the pair's offset)
@@ -160,7 +160,7 @@ def _agreeing(sigma: float, seed: int, n: int = 1000):
 
 def _vote(s1: np.ndarray, s2: np.ndarray) -> dict[str, np.ndarray]:
     n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
-    return VotingSwitcher().process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    return VotingSwitcher(pair_offset_deg=0.0).process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
 
 
 @pytest.mark.parametrize(("sigma", "hit"), [(0.05, 1.2), (0.3, 1.6)])
@@ -219,7 +219,9 @@ def test_sensor_standing_in_gap_is_not_readmitted_without_travel() -> None:
     s1[380:400] = true[380:400] - np.linspace(0, 120, 20)  # stalling on the way in
     s2 = true - 180.0 + rng.normal(0, 0.05, n)
     n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
-    out = VotingSwitcher(tol_min_deg=2.5).process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    out = VotingSwitcher(tol_min_deg=2.5, pair_offset_deg=0.0).process(
+        s1 - 60 * n1, n1, s2 - 60 * n2, n2
+    )
     assert "count-correction" not in _kinds(out)
     assert out["flag1"][420:].all() and (out["active"][420:] == 2).all()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
@@ -229,7 +231,7 @@ def test_disagreement_before_any_consensus_raises_alarm() -> None:
     true = 60.0 * 500 + 25.0 + 1.2 * np.arange(400)
     p1, n1, p2, n2 = _noisy(true, seed=6)
     p1[:2] = np.mod(p1[:2] + 13.0, 60.0)  # EMI on sensor 1 at the first two samples
-    out = VotingSwitcher(readmit_samples=8).process(p1, n1, p2, n2)
+    out = VotingSwitcher(readmit_samples=8, pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert out["alarm"][:2].all() and (out["active"][:2] == 0).all()
     # consensus once the masked sensor is re-admitted (8 agreeing samples)
     assert not out["alarm"][2 + 8 :].any()
@@ -245,7 +247,9 @@ def test_start_up_alarm_ends_at_the_first_agreement_after_a_hit() -> None:
     true = 60.0 * 500 + 25.0 + 1.2 * np.arange(400)
     p1, n1, p2, n2 = _noisy(true, seed=6)
     p1[:2] = np.mod(p1[:2] + 13.0, 60.0)
-    out = VotingSwitcher(readmit_samples=8, confirm_samples=3).process(p1, n1, p2, n2)
+    out = VotingSwitcher(readmit_samples=8, confirm_samples=3, pair_offset_deg=0.0).process(
+        p1, n1, p2, n2
+    )
     assert out["alarm"][:2].all()
     assert not out["alarm"][2:].any()
     assert np.abs(out["phase_unwrapped_deg"][2:] - true[2:]).max() < 1.5
@@ -260,7 +264,7 @@ def test_start_up_agreement_made_by_a_common_mode_hit_is_not_a_consensus() -> No
     p2[0] = np.mod(p2[0] - 5.0, 60.0)
     for p in (p1, p2):
         p[1:3] = np.mod(p[1:3] + 12.0, 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     wrong = np.abs(out["phase_unwrapped_deg"] - true) > 1.5
     assert wrong[1:3].all() and out["alarm"][wrong].all()
     assert not out["alarm"][40:].any()
@@ -274,7 +278,7 @@ def test_small_emi_on_lone_sensor_is_held_on_local_prediction() -> None:
     rng = np.random.default_rng(8)
     p2[700:900] = rng.uniform(0, 60, 200)  # sensor 2 in a gap zone
     p1[800] = np.mod(p1[800] + 3.5, 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert out["flag2"][800] and out["active"][800] == 1
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
     assert not out["alarm"].any()
@@ -291,7 +295,7 @@ def test_common_mode_emi_before_the_track_has_learnt_the_speed_is_held(hit: int)
     p1, n1, p2, n2 = _noisy(true, seed=9, sigma=0.2)
     for p in (p1, p2):
         p[hit : hit + 2] = np.mod(p[hit : hit + 2] + 18.0, 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.5
     assert not out["alarm"].any()
 
@@ -304,7 +308,7 @@ def test_common_mode_emi_in_the_first_samples_raises_the_alarm() -> None:
     p1, n1, p2, n2 = _noisy(true, seed=10, sigma=0.2)
     for p in (p1, p2):
         p[2:4] = np.mod(p[2:4] - 8.0, 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     wrong = np.abs(out["phase_unwrapped_deg"] - true) > 1.5
     assert wrong[2:4].all() and out["alarm"][wrong].all()
     # the output comes back within a plausible travel of sample 1 two samples later: the
@@ -321,7 +325,7 @@ def test_common_mode_start_up_step_that_lasts_keeps_the_alarm() -> None:
     p1, n1, p2, n2 = _noisy(true, seed=10, sigma=0.2)
     for p in (p1, p2):
         p[2:7] = np.mod(p[2:7] - 8.0, 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert out["alarm"][2 : 7 + 19].all()
     assert not out["alarm"][40:].any()
 
@@ -336,7 +340,7 @@ def test_count_lagging_its_phase_wrap_at_the_first_sample(lag: int) -> None:
     true = 60.0 * 500 + 0.6 + 0.5 * np.arange(400)  # phase 0.6° at the first sample
     p1, n1, p2, n2 = _noisy(true, seed=11, sigma=0.05)
     n2[:lag] -= 1
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert not out["alarm"].any()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
     assert "count-correction" not in _kinds(out)
@@ -351,7 +355,7 @@ def test_count_leading_its_phase_wrap_at_the_first_sample() -> None:
     true = 60.0 * 500 + 59.4 + 0.2 * np.arange(600)  # wraps at sample 3
     p1, n1, p2, n2 = _noisy(true, seed=13, sigma=0.05)
     n1[:3] += 1
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert not out["alarm"].any()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
     assert out["flag1"][0] and not out["flag1"][-1]
@@ -368,7 +372,7 @@ def test_period_apart_on_both_sides_of_the_edge_at_the_first_sample_is_an_alarm(
     p1[0], n1[0] = 59.9, 500  # noise just below the edge: 0.05° off, its count right
     p2[0] = 0.1
     n2[:3] = 500 - 3  # sensor 2's count follows its wrap 3 samples late
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert out["alarm"][0] and (out["active"][0] == 0)
     assert not out["alarm"][4:].any()
     assert np.abs(out["phase_unwrapped_deg"][4:] - true[4:]).max() < 0.5
@@ -390,7 +394,9 @@ def test_sensor_standing_in_gap_is_not_readmitted_during_a_coast() -> None:
     s2 = true - 180.0 + rng.normal(0, 0.05, n)
     s2[1500:1503] += 25.0  # EMI on the output sensor
     n1, n2 = np.floor(s1 / 60).astype(np.int64), np.floor(s2 / 60).astype(np.int64)
-    out = VotingSwitcher(tol_min_deg=2.5).process(s1 - 60 * n1, n1, s2 - 60 * n2, n2)
+    out = VotingSwitcher(tol_min_deg=2.5, pair_offset_deg=0.0).process(
+        s1 - 60 * n1, n1, s2 - 60 * n2, n2
+    )
     assert out["flag1"][420:].all()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
 
@@ -417,10 +423,12 @@ def test_small_emi_on_the_output_sensor_is_replaced_by_the_other_one() -> None:
     p1, n1, p2, n2 = _noisy(true, seed=12, sigma=0.05)
     p2 = p2.copy()
     p2[400] += 0.6
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert out["active"][399] == 2 and out["active"][400] == 2
     assert abs(out["phase_unwrapped_deg"][400] - true[400]) < 0.25
-    ref = VotingSwitcher().process(p1, n1, *_noisy(true, seed=12, sigma=0.05)[2:])
+    ref = VotingSwitcher(pair_offset_deg=0.0).process(
+        p1, n1, *_noisy(true, seed=12, sigma=0.05)[2:]
+    )
     assert np.abs(ref["phase_unwrapped_deg"] - true).max() < 0.25
     assert not out["alarm"].any()
 
@@ -436,7 +444,7 @@ def test_pair_a_whole_period_off_a_long_coast_is_count_corrected() -> None:
     p1[290:400] = rng.uniform(0, 60, 110)  # sensor 1 in a gap zone
     n1[400:] -= 1  # ... it lost a count there
     n2[300:] -= 1  # the lone sensor 2 loses one too
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     ok = ~out["alarm"]
     assert out["alarm"][320:400].all()  # nothing trusted while both are masked
     assert np.abs(out["phase_unwrapped_deg"] - true)[ok].max() < 0.5
@@ -457,7 +465,7 @@ def test_lone_sensor_hit_by_emi_while_accelerating_comes_back() -> None:
     rng = np.random.default_rng(18)
     p1[1000:2500] = rng.uniform(0, 60, 1500)  # sensor 1 in a gap zone
     p2[1600] = np.mod(p2[1600] + 20.0, 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert not out["alarm"].any()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.0
 
@@ -473,7 +481,7 @@ def test_a_common_mode_hit_does_not_count_towards_the_pair_overruling_the_track(
     for p in (p1, p2):
         p[300:302] = np.mod(p[300:302] + 20.0, 60.0)
         p[312:314] = np.mod(p[312:314] - 15.0, 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert "readmit-unreferenced" not in _kinds(out)
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.5
     assert not out["alarm"].any()
@@ -489,7 +497,7 @@ def test_a_common_mode_hit_lasting_four_samples_does_not_overrule_a_short_coast(
     p1, n1, p2, n2 = _noisy(true, seed=24, sigma=0.2)
     for p in (p1, p2):
         p[300:304] = np.mod(p[300:304] + np.array([8.2, 8.1, 6.2, 5.8]), 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert not out["alarm"].any()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.5
 
@@ -506,7 +514,7 @@ def test_a_start_up_hit_does_not_teach_the_local_predictor_its_noise() -> None:
     p1[10] = np.mod(p1[10] - 46.0, 60.0)
     for p in (p1, p2):
         p[49] = np.mod(p[49] + 4.1, 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert not out["alarm"][12:].any()
     assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 1.0
 
@@ -520,7 +528,7 @@ def test_a_common_mode_hit_while_the_local_predictor_warms_up_is_held() -> None:
     p1, n1, p2, n2 = _noisy(true, seed=26, sigma=0.2)
     for p in (p1, p2):
         p[16] = np.mod(p[16] + 3.5, 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert not out["alarm"].any()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.2
 
@@ -534,18 +542,18 @@ def test_a_hold_on_a_small_jump_does_not_use_up_the_hold_of_a_large_hit() -> Non
     for p in (p1, p2):
         p[30] = np.mod(p[30] + 1.2, 60.0)
         p[31:33] = np.mod(p[31:33] + 15.0, 60.0)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 1.5
 
 
 def test_restore_refuses_a_snapshot_of_another_state_layout() -> None:
     """The voting kernel indexes its state arrays without bounds checks: a snapshot of an
     earlier version (fewer slots) is refused with a message naming the array."""
-    sw = VotingSwitcher()
+    sw = VotingSwitcher(pair_offset_deg=0.0)
     snap = sw.snapshot()
     snap["st"] = snap["st"][:24]
     with pytest.raises(InputError, match="'st' has shape"):
-        VotingSwitcher().restore(snap)
+        VotingSwitcher(pair_offset_deg=0.0).restore(snap)
 
 
 def _led_start(true: np.ndarray, lag_deg: float = 0.1):
@@ -568,7 +576,7 @@ def test_start_at_a_wrap_with_both_counts_past_it_is_an_alarm_not_a_period_off()
     true = 60.0 * 500 + 0.05 + 0.4 * np.arange(300)
     p1, n1, p2, n2 = _led_start(true)
     exit_ = 1 + int(np.argmax(p1[1:] >= 12.0))  # the phase leaves the edge window
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     err = np.abs(out["phase_unwrapped_deg"] - true)
     assert err[~out["alarm"]].max() < 0.5
     assert out["alarm"][:exit_].all() and (out["active"][:exit_] == 0).all()
@@ -597,7 +605,7 @@ def test_a_start_near_a_wrap_is_never_a_silent_period_off(
     p1, p2 = np.mod(true, 60.0), np.mod(true - 180.0, 60.0)
     n1 = np.floor((true - offset1_deg) / 60.0).astype(np.int64)
     n2 = np.floor((true - 180.0 - offset2_deg) / 60.0).astype(np.int64)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     quiet = ~out["alarm"]
     assert quiet[-1]
     np.testing.assert_allclose(out["phase_unwrapped_deg"][quiet], true[quiet], atol=1e-6)
@@ -613,7 +621,7 @@ def test_standing_at_a_wrap_with_both_counts_past_it_stays_an_alarm() -> None:
     p1, p2 = np.mod(true, 60.0), np.mod(true - 180.0, 60.0)
     n1 = np.floor((true + 0.5) / 60.0).astype(np.int64)  # count edges 0.5° before the wrap
     n2 = np.floor((true - 180.0 + 0.5) / 60.0).astype(np.int64)
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     told = int(np.argmax(n1 != n1[0]))  # the counts step back
     assert told > 400
     assert out["alarm"][:told].all() and (out["active"][:told] == 0).all()
@@ -633,7 +641,7 @@ def test_start_before_a_wrap_with_both_counts_lagging_it_is_a_short_alarm() -> N
     conv = PhaseConverter(edge_rule="nearest").process(p1, n1)
     np.testing.assert_allclose(conv["p_ha"], true, atol=1e-9)
     assert (conv["start_open"][:2] == 2).all() and (conv["start_open"][2:5] == 3).all()
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert out["alarm"][2:5].all() and not out["alarm"][5:].any()
     assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 0.5
 
@@ -652,7 +660,7 @@ def test_sensor_back_from_its_gap_with_a_lost_count_ends_a_coast() -> None:
     n2[376:] += 1  # ... a count lost there (going backwards: one decrement missed)
     p1[380:556] = rng.uniform(0, 60, 176)  # sensor 1 in the same gap, 4 samples later
     n1[556:] += 1
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert not out["alarm"].any()
     assert np.abs(out["phase_unwrapped_deg"] - true).max() < 0.5
     assert _kinds(out).count("count-correction") >= 2
@@ -671,7 +679,7 @@ def test_common_mode_emi_hit_while_the_start_is_open_is_no_fresh_start() -> None
     n2[10:22] -= 1
     for p in (p1, p2):
         p[14:16] += 15.6  # common-mode EMI
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     err = np.abs(out["phase_unwrapped_deg"] - true)
     assert err[~out["alarm"]].max() < 0.5
     assert out["alarm"][10:22].all()
@@ -689,7 +697,7 @@ def test_a_hold_on_a_small_jump_does_not_use_up_the_hold_of_a_hit_under_the_gate
     p1[100:] = rng.uniform(0, 60, 500)  # sensor 1 in a gap zone from sample 100
     p2[400] += 0.9
     p2[401:403] += 5.3
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert out["flag1"][150:].all() and not out["alarm"][150:].any()
     assert np.abs(out["phase_unwrapped_deg"] - true)[150:].max() < 1.5
 
@@ -706,7 +714,7 @@ def test_after_a_start_the_counts_lagged_the_switcher_goes_on_warm() -> None:
     n2[20:23] -= 1
     for p in (p1, p2):
         p[34] += 4.8  # common-mode EMI, 11 samples after the alarm
-    out = VotingSwitcher().process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     assert out["alarm"][20:23].all() and not out["alarm"][23:].any()
     assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 0.5
 
@@ -720,7 +728,10 @@ def test_a_known_smaller_count_edge_misalignment_shortens_the_start_up_alarm() -
     p1, n1, p2, n2 = _noisy(true, seed=21, sigma=0.0)
     alarms = {}
     for deg in (2.5, 0.5):
-        v = vehicle_from_toml_text(f"[switching]\nvoting_count_edge_misalignment_deg = {deg}\n")
+        v = vehicle_from_toml_text(
+            "[longstator]\npair_offset_deg = 0.0\n"
+            f"[switching]\nvoting_count_edge_misalignment_deg = {deg}\n"
+        )
         sw = switcher_from_config(v.longstator, v.switching, "voting")
         out = sw.process(p1, n1, p2, n2)
         alarms[deg] = int(out["alarm"].sum())

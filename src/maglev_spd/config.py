@@ -80,6 +80,18 @@ class LongStatorSensorConfig(_Strict):
         description="Modulus at which the firmware's tooth-slot counter wraps [counts].",
     )
 
+    pair_offset_deg: float | None = Field(
+        None,
+        ge=-30.0,
+        lt=30.0,
+        description="Optional starting value of the pair's fractional phase offset: sensor 2 "
+        "plus 60 x sensor_spacing_periods plus this reads sensor 1 on healthy track (mounting "
+        "tolerance and the sensors' own phase-zero calibration; 1 deg = tau/60 = 1.43 mm). "
+        "Not required: the voting switcher learns and tracks it online either way, and "
+        "`maglev-spd calibrate` estimates it; with it, the vote needs no acquisition at "
+        "the start [deg].",
+    )
+
     @property
     def sensor_spacing_mm(self) -> float:
         """Sensor spacing [mm] = periods × τ (258 mm by default)."""

@@ -102,6 +102,7 @@ def _pair_offset_kernel(
     st: np.ndarray,
     ring: np.ndarray,
     out: np.ndarray,
+    out_known: np.ndarray,
     ev: np.ndarray,
     n_ev: np.ndarray,
     start: int,
@@ -191,6 +192,7 @@ def _pair_offset_kernel(
             elif not steady:
                 st[_S_RUN] = 0.0
         out[s] = st[_S_EST]
+        out_known[s] = st[_S_KNOWN] != 0.0
 
 
 class PairOffsetEstimator(Stage):
@@ -209,7 +211,7 @@ class PairOffsetEstimator(Stage):
         Largest spread of a window of disagreements that counts as steady [deg].
     track_travel_deg
         Travel over which the tracking averages [deg]: its gain per sample is the sample's
-        travel over this (3600° = 60 periods, 5.2 m at τ = 86 mm).
+        travel over this (1800° = 30 periods, 2.6 m at τ = 86 mm).
     track_gain_max
         Largest tracking gain per sample [-] (at high speed).
     gate_min_deg, gate_max_deg
@@ -221,7 +223,8 @@ class PairOffsetEstimator(Stage):
     Notes
     -----
     ``process(p_ha1, p_ha2)`` takes the two converted phases [deg] and returns
-    ``pair_offset_deg`` per sample (0 until acquired, or ``initial_offset_deg``) and the
+    ``pair_offset_deg`` per sample (0 until acquired, or ``initial_offset_deg``),
+    ``pair_offset_known`` (False until acquired) and the
     events ``event_index``, ``event_kind`` (:data:`PAIR_OFFSET_EVENTS`) and
     ``event_value`` (the new estimate [millidegrees]). Latency 0 samples.
     """
@@ -234,7 +237,7 @@ class PairOffsetEstimator(Stage):
         initial_offset_deg: float | None = None,
         window_samples: int = 32,
         stable_spread_deg: float = 4.0,
-        track_travel_deg: float = 3600.0,
+        track_travel_deg: float = 1800.0,
         track_gain_max: float = 0.02,
         gate_min_deg: float = 1.0,
         gate_max_deg: float = 3.0,
@@ -310,6 +313,7 @@ class PairOffsetEstimator(Stage):
         u2 = np.asarray(arrays[1], np.float64)
         n = len(u1)
         out = np.empty(n)
+        known = np.empty(n, np.bool_)
         ev = np.empty((2 * n + 2, 3), np.int64)
         n_ev = np.zeros(1, np.int64)
         samples = self._state["samples"]
@@ -321,6 +325,7 @@ class PairOffsetEstimator(Stage):
             self._state["st"],
             self._state["ring"],
             out,
+            known,
             ev,
             n_ev,
             int(samples[0]),
@@ -329,6 +334,7 @@ class PairOffsetEstimator(Stage):
         ev = ev[: n_ev[0]]
         return {
             "pair_offset_deg": out,
+            "pair_offset_known": known,
             "event_index": ev[:, 0].copy(),
             "event_kind": ev[:, 1].astype(np.int8),
             "event_value": ev[:, 2].copy(),

@@ -72,6 +72,7 @@ __all__ = [
     "SCENARIOS",
     "SENSOR_FAMILIES",
     "NoiseLevel",
+    "PairImperfections",
     "SensorModel",
     "simulate_longstator",
 ]
@@ -316,6 +317,59 @@ class SensorModel:
             demod_lag_s=two(3e-5, 2e-4, 1e-5),
             hysteresis=two(0.03, 0.12, 0.005),
             edge_offset=two(-0.06, 0.06, 0.01),
+        )
+
+
+@dataclass(frozen=True)
+class PairImperfections:
+    """What a real sensor pair does not guarantee, and the switcher must learn.
+
+    Parameters
+    ----------
+    pair_offset_mm
+        Mounting error of sensor 2 along the stator: it sits this much farther behind
+        sensor 1 than ``sensor_spacing_periods`` τ [mm] (1° of phase = τ/60 = 1.43 mm).
+    phase_zero_deg
+        Each sensor's phase-zero calibration error: added to its reported phase, so its
+        phase wrap sits this far from its count edge [deg].
+    register_lag_samples
+        Samples by which each sensor's count register lags its phase register [samples].
+    start_time_s
+        ``t`` of the first sample [s] (a recording cut from a longer log).
+
+    Examples
+    --------
+    >>> p = PairImperfections.random(np.random.default_rng(2))
+    >>> abs(p.pair_offset_mm) <= 20.0 and all(0 <= k <= 3 for k in p.register_lag_samples)
+    True
+    """
+
+    pair_offset_mm: float = 0.0
+    phase_zero_deg: tuple[float, float] = (0.0, 0.0)
+    register_lag_samples: tuple[int, int] = (0, 0)
+    start_time_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not -30.0 <= self.pair_offset_mm <= 30.0:
+            raise InputError(f"pair_offset_mm={self.pair_offset_mm}: must be in [-30, 30] mm")
+        if any(not -10.0 <= z <= 10.0 for z in self.phase_zero_deg):
+            raise InputError(f"phase_zero_deg={self.phase_zero_deg}: each in [-10, 10] deg")
+        if any(not 0 <= k <= 10 for k in self.register_lag_samples):
+            raise InputError(
+                f"register_lag_samples={self.register_lag_samples}: each in 0..10 samples"
+            )
+        if not (math.isfinite(self.start_time_s) and self.start_time_s >= 0.0):
+            raise InputError(f"start_time_s={self.start_time_s}: must be finite and >= 0 s")
+
+    @classmethod
+    def random(cls, rng: np.random.Generator) -> PairImperfections:
+        """Draw a pair: offset ±20 mm, phase zeros ±3°, register lags 0–3 samples, start
+        time 0–10,000 s."""
+        return cls(
+            pair_offset_mm=float(rng.uniform(-20.0, 20.0)),
+            phase_zero_deg=(float(rng.uniform(-3.0, 3.0)), float(rng.uniform(-3.0, 3.0))),
+            register_lag_samples=(int(rng.integers(0, 4)), int(rng.integers(0, 4))),
+            start_time_s=float(np.round(rng.uniform(0.0, 1e4), 3)),
         )
 
 
@@ -740,8 +794,8 @@ def _check_args(
         )
     if duration_s is not None and not (math.isfinite(duration_s) and 0.0 < duration_s <= 600.0):
         raise InputError(f"duration_s={duration_s!r} must be in (0, 600] s")
-    if speed_kmh is not None and not (math.isfinite(speed_kmh) and 0.0 < speed_kmh <= 60.0):
-        raise InputError(f"speed_kmh={speed_kmh!r} must be in (0, 60] km/h")
+    if speed_kmh is not None and not (math.isfinite(speed_kmh) and 0.0 < speed_kmh <= 360.0):
+        raise InputError(f"speed_kmh={speed_kmh!r} must be in (0, 360] km/h")
 
 
 def simulate_longstator(
@@ -756,6 +810,7 @@ def simulate_longstator(
     sensor: SensorModel | None = None,
     sensor_family: str = "compact",
     distortion: str = "mixed",
+    imperfections: PairImperfections | None = None,
 ) -> Recording:
     """Simulate both long-stator positioning sensors through large joint gaps.
 
@@ -788,6 +843,11 @@ def simulate_longstator(
         One of :data:`DISTORTIONS`: ``"gradual"`` (no end-face effect: the phase stalls
         smoothly), ``"abrupt"`` (end faces at every gap edge: every crossing starts with a
         phase jump) or ``"mixed"`` (each gap abrupt with probability 0.5).
+    imperfections
+        The pair's mounting offset, phase-zero calibrations, register lags and start time
+        (:class:`PairImperfections`); None: an exact pair starting at ``t = 0``. With a
+        mounting offset or phase zeros, ``truth_count``/``truth_phase_deg`` stay sensor 1's
+        ideal reading; score such runs from ``truth_position_m`` (the contract's truth).
 
     Returns
     -------
@@ -859,7 +919,8 @@ def simulate_longstator(
         )
     t = np.arange(n_samples) * dt_s
     x1, v = plan.evaluate(t)
-    refs = [x1, x1 - spacing_m]
+    imp = imperfections if imperfections is not None else PairImperfections()
+    refs = [x1, x1 - spacing_m - imp.pair_offset_mm * 1e-3]
 
     gap_len_m = line.longstator.gap_length_mm * 1e-3
     reach = max(g.front_m for g in geos) + 0.5
@@ -944,13 +1005,16 @@ def simulate_longstator(
         s_q = np.clip(np.round(s_ch / lsb), -(2 ** (_ADC_BITS - 1)), 2 ** (_ADC_BITS - 1) - 1)
         c_q = np.clip(np.round(c_ch / lsb), -(2 ** (_ADC_BITS - 1)), 2 ** (_ADC_BITS - 1) - 1)
         s_n, c_n = s_q * lsb, c_q * lsb
-        phase = _wrap_phase(np.degrees(np.arctan2(s_n, c_n)) / 6.0)
+        phase = _wrap_phase(np.degrees(np.arctan2(s_n, c_n)) / 6.0 + imp.phase_zero_deg[i])
 
         theta0 = 2 * np.pi * ref[0] / tau_m
         n0 = start + math.floor(ref[0] / tau_m)
         a0, b0 = int(math.sin(theta0) > 0), int(math.cos(theta0) > 0)
         hyst, edge = sensor.hysteresis[i], sensor.edge_offset[i]
         count = _quadrature_count(s_cmp, c_cmp, hyst, edge, a0, b0, n0)
+        lag = imp.register_lag_samples[i]
+        if lag:
+            count = np.r_[np.full(lag, count[0]), count[:-lag]]
         columns[f"s{i + 1}_phase"] = phase
         columns[f"s{i + 1}_count"] = np.mod(count, ls.count_modulus).astype(np.int64)
 
@@ -961,15 +1025,17 @@ def simulate_longstator(
         geometric = np.zeros(n_samples, dtype=bool)
         for g0 in gaps_m:
             geometric |= (ref + geo.front_m > g0) & (ref + geo.back_m < g0 + gap_len_m)
+        own_phase, own_count = truth_phase, truth_count - i * ls.sensor_spacing_periods
+        if i == 1 and imp.pair_offset_mm != 0.0:  # sensor 2's own ideal reading
+            ratio2 = ref / tau_m
+            own_count = np.floor(ratio2).astype(np.int64)
+            own_phase = 60.0 * (ratio2 - own_count)
+            own_count = own_count + start
         columns[f"truth_s{i + 1}_valid"] = ~_affected(
-            phase0,
-            count0,
-            truth_phase,
-            truth_count - i * ls.sensor_spacing_periods,
-            geometric,
-            travel_m,
+            phase0, count0, own_phase, own_count, geometric, travel_m
         )
 
+    columns["t"] = t + imp.start_time_s
     columns["truth_position_m"] = x1
     columns["truth_speed_mps"] = v
     columns["truth_count"] = truth_count

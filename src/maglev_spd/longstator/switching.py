@@ -671,6 +671,7 @@ def switcher_from_config(
             spike_tolerance_deg=switching.spike_tolerance_deg,
             spike_edge_window_deg=switching.spike_edge_window_deg,
             count_edge_misalignment_deg=switching.voting_count_edge_misalignment_deg,
+            pair_offset_deg=sensors.pair_offset_deg,
         )
     if name == "simplified":
         params: dict[str, Any] = {

@@ -259,6 +259,7 @@ def _vote_kernel(
     u1: np.ndarray,
     u2: np.ndarray,
     off2: np.ndarray,
+    off_known: np.ndarray,
     n1: np.ndarray,
     n2: np.ndarray,
     open1: np.ndarray,
@@ -332,6 +333,21 @@ def _vote_kernel(
     travel = step_max - 2.0 * tol_min  # the travel at max speed in one sample [deg]
     for s in range(u1.shape[0]):
         n = st[3]
+        if off_known[s] == 0 and st[0] == 0:
+            # the pair's offset is not known yet: the two sensors cannot be compared, so
+            # nothing is trusted and nothing is decided (the vote starts afresh once known)
+            if st[2] == 0:
+                _emit(ev, n_ev, n, 3, 0, 0)
+                st[2] = 1
+            out_r[s] = u1[s]
+            out_active[s] = 0
+            out_alarm[s] = True
+            out_dev1[s] = 0.0
+            out_dev2[s] = abs(u2[s] + off2[s] + 60.0 * spacing - u1[s])
+            out_masked[s, 0] = False
+            out_masked[s, 1] = False
+            st[3] = n + 1
+            continue
         # Both converters' starts open and one crossed the edge with no count step
         # (PhaseConverter's ``start_open``): each may read a whole period off, the same way
         # (their phases match) - nothing is trusted (alarm) until the converters tell.
@@ -1137,6 +1153,7 @@ class VotingSwitcher(Stage):
             c1["p_ha"],
             c2["p_ha"],
             off["pair_offset_deg"],
+            off["pair_offset_known"],
             c1["count_unwrapped"],
             c2["count_unwrapped"],
             c1["start_open"],

@@ -1,0 +1,94 @@
+"""Voting on randomised sensor pairs, scored from the contract's truth alone.
+
+Each case draws, from its seed, a scenario, a noise level, a sensor model and the pair's
+imperfections (:class:`~maglev_spd.longstator.simulate.PairImperfections`: mounting offset
+±20 mm, phase zeros ±3°, register lags 0–3 samples, start time). Suites:
+
+- ``random``: seeds 1000-1059, for development;
+- ``holdout``: seeds 9000-9059, which no tuning uses: run it to check, never to tune;
+- ``fast``: seeds 2000-2019 at constant speeds of 60-360 km/h (up to 0.58 periods per
+  sample at 500 µs).
+
+Usage: ``python bench/random_longstator.py [--suite random|holdout|fast] [--json F]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from maglev_spd.config import VehicleConfig
+from maglev_spd.evaluation.longstator_contract import evaluate_switching_contract
+from maglev_spd.longstator.run import run_switching
+from maglev_spd.longstator.simulate import (
+    NOISE_LEVELS,
+    SCENARIOS,
+    PairImperfections,
+    simulate_longstator,
+)
+from maglev_spd.longstator.switching import switcher_from_config
+
+SUITES = {"random": range(1000, 1060), "holdout": range(9000, 9060), "fast": range(2000, 2020)}
+
+
+def run_one(seed: int, fast: bool) -> dict[str, object]:
+    rng = np.random.default_rng(seed)
+    scenario = "constant" if fast else str(rng.choice(SCENARIOS))
+    noise = str(rng.choice(NOISE_LEVELS))
+    imp = PairImperfections.random(rng)
+    speed = float(rng.uniform(60.0, 360.0)) if fast else None
+    v = VehicleConfig()
+    rec = simulate_longstator(
+        scenario, seed=seed, noise=noise, speed_kmh=speed, imperfections=imp, vehicle=v,
+        duration_s=1.0 if fast else None,
+    )
+    sw = switcher_from_config(v.longstator, v.switching, "voting")
+    run = run_switching(rec.columns, sw)
+    m = evaluate_switching_contract(run.output, rec.columns).as_dict()
+    true_deg = imp.pair_offset_mm * 60.0 / v.longstator.tooth_slot_period_mm
+    true_deg += imp.phase_zero_deg[0] - imp.phase_zero_deg[1]
+    est = sw.pair_offset_estimate_deg  # type: ignore[attr-defined]
+    m.update(
+        case=f"{scenario}/{noise}/seed{seed}",
+        speed_kmh=speed,
+        pair_offset_true_deg=true_deg,
+        pair_offset_estimate_deg=est,
+        pair_offset_error_deg=float(est - true_deg),
+    )
+    return m
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--suite", default="random", choices=sorted(SUITES))
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    rows = [run_one(seed, args.suite == "fast") for seed in SUITES[args.suite]]
+    for m in rows:
+        print(
+            f"{m['case']:32s} slips={m['count_slips']} silent={m['silent_samples']} "
+            f"excess={m['max_unflagged_excess_deg']:.2f} alarm_after={m['alarm_samples_after_start']}"
+            f" ({100 * m['alarm_share_after_start']:.3f} %) offset err={m['pair_offset_error_deg']:+.3f}"
+        )
+    err = np.array([m["pair_offset_error_deg"] for m in rows])
+    total = {
+        "runs": len(rows),
+        "count_slips": int(sum(m["count_slips"] for m in rows)),
+        "silent_samples": int(sum(m["silent_samples"] for m in rows)),
+        "runs_with_alarm_share_over_0.1%": int(sum(m["alarm_share_after_start"] > 1e-3 for m in rows)),
+        "alarm_samples_after_start": int(sum(m["alarm_samples_after_start"] for m in rows)),
+        "samples": int(sum(m["samples"] for m in rows)),
+        "offset_error_abs_p50_deg": float(np.quantile(np.abs(err), 0.5)),
+        "offset_error_abs_p99_deg": float(np.quantile(np.abs(err), 0.99)),
+        "offset_error_abs_max_deg": float(np.abs(err).max()),
+    }
+    print(json.dumps(total, indent=1))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"total": total, "runs": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
