@@ -104,3 +104,21 @@ def test_voting_keeps_the_count_for_an_offset_pair(offset: float, lost: int) -> 
     assert ok[100:].all()  # no alarm after the 16 ms acquisition
     assert np.abs(err[ok]).max() < 2.0  # no count slip, no stall passed on
     assert abs(out["pair_offset_deg"][-1] - offset) < 0.1
+
+
+def test_faster_than_the_speed_of_use_is_a_loud_alarm() -> None:
+    """A clean pair at 30 m/s (12.6° per sample), above ``max_speed_mps`` = 8 m/s: every
+    sample after the guard's 20-sample window is ``alarm`` with no active sensor, and the
+    event says why; at 6 m/s nothing is alarmed after the acquisition."""
+    for speed_mps, expect_alarm in ((30.0, True), (6.0, False)):
+        step = speed_mps * 5e-4 / 0.086 * 60.0
+        true = 60.0 * 700 + 3.0 + step * np.arange(4000)
+        p1, n1 = split(true)
+        p2, n2 = split(true - 180.0)
+        out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
+        kinds = [int(k) for k in out["event_kind"]]
+        if expect_alarm:
+            assert out["alarm"][20:].all() and (out["active"][20:] == 0).all()
+            assert 14 in kinds  # over-speed
+        else:
+            assert not out["alarm"].any() and 14 not in kinds

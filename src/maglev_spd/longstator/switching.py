@@ -66,6 +66,7 @@ EVENT_KINDS = {
     11: "handover",
     12: "pair-offset-acquired",
     13: "pair-offset-reacquired",
+    14: "over-speed",
 }
 #: event name -> code
 EVENT_CODES = {name: code for code, name in EVENT_KINDS.items()}

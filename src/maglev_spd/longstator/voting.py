@@ -171,7 +171,8 @@ _CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on o
 _STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow mean
 _DBAR_GAIN = 0.02  # gain of the slow mean of the disagreement (about 50 samples)
 _COAST_V_STD_DEG = 0.01  # the track's velocity uncertainty in a coast [deg/sample]
-_STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
+_STANDSTILL_DEG = 1e-3
+_SPEED_WINDOW = 20  # samples over which the speed guard measures the raw counts' travel  # |track velocity| below this [deg/sample] keeps the last direction
 
 
 @njit(cache=True)
@@ -1006,7 +1007,11 @@ class VotingSwitcher(Stage):
     max_accel_mps2
         Largest acceleration the track may follow [m/s²].
     max_speed_mps
-        Largest speed of use [m/s] (8 m/s, above the 0–20 km/h of use). At start-up, before
+        Largest speed of use [m/s] (8 m/s, above the 0–20 km/h the rules are validated
+        for). Faster - both raw counts moving more than this speed allows over 20 samples,
+        plus 2 counts - is ``alarm`` with no active sensor (event ``over-speed`` where it
+        begins): the rules are not made for it, and an alarm is better than a silently
+        wrong count. At start-up, before
         the local predictor knows the speed, an output step between consecutive samples
         larger than this speed's travel plus ``2 tol_min_deg`` is an EMI hit on both sensors:
         ``alarm`` until the output has moved plausibly for 20 samples.
@@ -1096,6 +1101,8 @@ class VotingSwitcher(Stage):
         dv_max = max_accel_mps2 * sample_period_s**2 * 60.0 / (tooth_slot_period_mm * 1e-3)
         # the largest plausible step of the output between two samples [deg]: the travel
         # at max_speed_mps, v dt · 60 / τ, plus twice the agreement tolerance for the noise
+        # the speed guard's limit: max_speed_mps in tooth-slot periods per sample
+        self._periods_per_sample = max_speed_mps * sample_period_s / (tooth_slot_period_mm * 1e-3)
         self._step_max_deg = 2.0 * self.tol_min_deg + max_speed_mps * sample_period_s * 60.0 / (
             tooth_slot_period_mm * 1e-3
         )
@@ -1129,7 +1136,33 @@ class VotingSwitcher(Stage):
         return {"conv0": self._conv[0], "conv1": self._conv[1], "offset": self._offset}
 
     def _reset(self) -> None:
-        self._state = {"st": np.zeros(_ST_SIZE, np.int64), "sf": np.zeros(_SF_MASK_FIRST + 2)}
+        self._state = {
+            "st": np.zeros(_ST_SIZE, np.int64),
+            "sf": np.zeros(_SF_MASK_FIRST + 2),
+            # the last _SPEED_WINDOW raw unwrapped counts of both sensors, and how many
+            # samples have been seen (for the speed guard)
+            "counts": np.zeros((2, _SPEED_WINDOW), np.int64),
+            "seen": np.zeros(1, np.int64),
+            "over": np.zeros(1, np.bool_),
+        }
+
+    def _over_speed(self, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
+        """Where both raw counts moved farther over the last ``_SPEED_WINDOW`` samples than
+        ``max_speed_mps`` allows (plus 2 counts: quantisation and a lost count)."""
+        st = self._state
+        w = _SPEED_WINDOW
+        seen = int(st["seen"][0])
+        limit = w * self._periods_per_sample + 2.0
+        moved = []
+        for i, cnt in enumerate((n1, n2)):
+            hist = np.r_[st["counts"][i], cnt]
+            d = np.abs(hist[w:] - hist[:-w]).astype(np.float64)
+            # the first w samples of a recording have no full window yet
+            d[: max(0, w - seen)] = 0.0
+            moved.append(d)
+            st["counts"][i] = hist[-w:]
+        st["seen"][0] = seen + len(n1)
+        return (moved[0] > limit) & (moved[1] > limit)
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
@@ -1140,6 +1173,7 @@ class VotingSwitcher(Stage):
         c1 = self._conv[0].process(arrays[0], arrays[1])
         c2 = self._conv[1].process(arrays[2], arrays[3])
         off = self._offset.process(c1["p_ha"], c2["p_ha"])
+        over = self._over_speed(c1["count_unwrapped"], c2["count_unwrapped"])
         n = len(arrays[0])
         out_r = np.empty(n)
         active = np.empty(n, np.int8)
@@ -1182,6 +1216,20 @@ class VotingSwitcher(Stage):
             n_ev,
         )
         ev = ev[: n_ev[0]]
+        if over.any() or self._state["over"][0]:
+            # faster than max_speed_mps: the rules are not made for it - alarm, no sensor
+            active[over] = 0
+            alarm[over] = True
+            prev = np.r_[self._state["over"][0], over[:-1]]
+            start0 = int(self._state["seen"][0]) - n
+            rise = np.flatnonzero(over & ~prev) + start0
+            extra = np.column_stack(
+                [rise, np.full(len(rise), EVENT_CODES["over-speed"]), np.zeros_like(rise),
+                 np.zeros_like(rise)]
+            )
+            ev = np.concatenate([ev, extra.astype(np.int64)])
+            ev = ev[np.argsort(ev[:, 0], kind="stable")]
+            self._state["over"][0] = over[-1] if n else self._state["over"][0]
         if len(off["event_index"]):  # the offset's acquisitions join the events, in order
             kinds = np.array(
                 [
