@@ -42,7 +42,12 @@ def run_one(seed: int, fast: bool) -> dict[str, object]:
     speed = float(rng.uniform(60.0, 360.0)) if fast else None
     v = VehicleConfig()
     rec = simulate_longstator(
-        scenario, seed=seed, noise=noise, speed_kmh=speed, imperfections=imp, vehicle=v,
+        scenario,
+        seed=seed,
+        noise=noise,
+        speed_kmh=speed,
+        imperfections=imp,
+        vehicle=v,
         duration_s=1.0 if fast else None,
     )
     sw = switcher_from_config(v.longstator, v.switching, "voting")
@@ -78,7 +83,9 @@ def main() -> None:
         "runs": len(rows),
         "count_slips": int(sum(m["count_slips"] for m in rows)),
         "silent_samples": int(sum(m["silent_samples"] for m in rows)),
-        "runs_with_alarm_share_over_0.1%": int(sum(m["alarm_share_after_start"] > 1e-3 for m in rows)),
+        "runs_with_alarm_share_over_0.1%": int(
+            sum(m["alarm_share_after_start"] > 1e-3 for m in rows)
+        ),
         "alarm_samples_after_start": int(sum(m["alarm_samples_after_start"] for m in rows)),
         "samples": int(sum(m["samples"] for m in rows)),
         "offset_error_abs_p50_deg": float(np.quantile(np.abs(err), 0.5)),

@@ -46,6 +46,17 @@ def test_bad_csv_names_row(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert code == 2 and "column 's1_phase', row 1: phase 61.0 outside [0, 60)" in err
 
 
+def test_switch_refuses_a_recording_of_another_sample_period(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``t`` in milliseconds (1000x the configured 500 µs period): exit 2, both named."""
+    path = tmp_path / "ms.csv"
+    rows = "".join(f"{0.5 * k},{(2.0 * k) % 60},{100 + (2 * k) // 60},1,97\n" for k in range(50))
+    path.write_text("t,s1_phase,s1_count,s2_phase,s2_count\n" + rows)
+    code, _, err = run(["switch", str(path), "-o", str(tmp_path / "o.csv")], capsys)
+    assert code == 2 and "sample period 0.5 s" in err and "sample_period_s = 0.0005 s" in err
+
+
 def test_simulate_switch_evaluate_report(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -56,7 +67,13 @@ def test_simulate_switch_evaluate_report(
     assert code == 0 and "truth_position_m" in text
     assert run(["switch", str(rec), "-o", str(out)], capsys)[0] == 0
     cols, _ = read_table(out)
-    assert list(cols) == ["t", "phase_deg", "count", "phase_unwrapped_deg", "active", "alarm"]
+    assert list(cols) == [
+        "t", "phase_deg", "count", "phase_unwrapped_deg", "active", "alarm",
+        "position_m", "speed_mps", "pair_offset_deg",
+    ]  # fmt: skip
+    ok = ~cols["alarm"].astype(bool)
+    assert np.isnan(cols["position_m"][~ok]).all() and np.isfinite(cols["position_m"][ok]).all()
+    np.testing.assert_allclose(cols["position_m"][ok], 0.086 * cols["phase_unwrapped_deg"][ok] / 60)
     assert np.all((cols["phase_deg"] >= 0) & (cols["phase_deg"] < 60))
     np.testing.assert_allclose(
         cols["phase_unwrapped_deg"], 60.0 * cols["count"] + cols["phase_deg"]

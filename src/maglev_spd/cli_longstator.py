@@ -22,6 +22,7 @@ from maglev_spd.errors import ConfigError, RecordingError
 from maglev_spd.recording import (
     Recording,
     check_longstator,
+    check_sample_period,
     read_recording,
     read_table,
     write_recording,
@@ -129,6 +130,7 @@ def switch(
     rec = read_recording(recording)
     check_longstator(rec)
     v, _ = recording_configs(rec, vehicle, line)
+    check_sample_period(rec, v.longstator.sample_period_s, "longstator.sample_period_s")
     if algorithm is not None and algorithm not in ALGORITHMS:
         raise ConfigError(f"--algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
     name = algorithm or v.switching.algorithm
@@ -141,6 +143,8 @@ def switch(
             sw,
             block_size=block,
             progress=lambda done: bar.update(task, completed=done),
+            tooth_slot_period_mm=v.longstator.tooth_slot_period_mm,
+            sample_period_s=v.longstator.sample_period_s,
         )
     write_table(result.output, out)
     write_table(result.events, events_path(out))
@@ -157,6 +161,17 @@ def switch(
         f"{int((act == 1).sum())}/{int((act == 2).sum())}/{int((act == 0).sum())}",
     )
     console.print(table)
+    offset = getattr(sw, "pair_offset_estimate_deg", None)
+    if offset is not None:
+        if np.isnan(offset):
+            console.print("pair offset: not acquired (the two sensors never agreed steadily)")
+        else:
+            mm = offset * v.longstator.tooth_slot_period_mm / 60.0
+            console.print(
+                f"pair offset learnt: sensor 2 + {v.longstator.sensor_spacing_periods} periods "
+                f"{offset:+.2f} deg ({mm:+.2f} mm) reads sensor 1; residual RMS "
+                f"{sw.pair_offset_std_deg:.2f} deg"
+            )
     console.print(f"wrote {out} and {events_path(out)}")
 
 
@@ -314,7 +329,21 @@ def evaluate(
         raise RecordingError(
             "not a switching result (no phase_unwrapped_deg column)", path=str(result)
         )
-    v, _ = recording_configs(rec, None, None)
+    v, _ = recording_configs(rec, vehicle, None)
+    if "truth_count" not in rec.columns:  # a recording with the contract's truth only
+        from maglev_spd.evaluation.longstator_contract import evaluate_switching_contract
+
+        mc = evaluate_switching_contract(
+            columns, rec.columns, tooth_slot_period_mm=v.longstator.tooth_slot_period_mm
+        ).as_dict()
+        table = Table(title=f"evaluation against {truth} (truth_position_m)")
+        for col in mc:
+            table.add_column(col.replace("_", " "), justify="right")
+        table.add_row(*(f"{x:.4g}" if isinstance(x, float) else str(x) for x in mc.values()))
+        console.print(table)
+        if json_out is not None:
+            json_out.write_text(json.dumps(mc, indent=1))
+        return
     m = evaluate_switching(
         columns,
         _read_events(result),

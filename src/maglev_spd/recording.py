@@ -257,6 +257,27 @@ def check_time(rec: Recording) -> None:
         )
 
 
+def check_sample_period(rec: Recording, period_s: float, key: str) -> None:
+    """The recording's median sample period is within 1 % of the configured ``period_s``.
+
+    ``key`` names the configuration key in the message (e.g.
+    ``longstator.sample_period_s``). A ``t`` in milliseconds, or a recording of another
+    rate, would otherwise be processed with the wrong time base.
+    """
+    t = np.asarray(rec.t, np.float64)
+    if len(t) < 2:
+        return
+    measured = float(np.median(np.diff(t)))
+    if abs(measured - period_s) > 0.01 * period_s:
+        raise RecordingError(
+            f"sample period {measured:.6g} s ({1 / measured:.6g} Hz) differs from {key} = "
+            f"{period_s:.6g} s ({1 / period_s:.6g} Hz) by more than 1 %: fix the config or "
+            "the recording's time base",
+            path=rec.path,
+            column="t",
+        )
+
+
 def check_longstator(rec: Recording) -> None:
     """Long-stator channels exist, phases are finite in [0, 60), counts are integers."""
     rec.require(LONGSTATOR_CHANNELS)

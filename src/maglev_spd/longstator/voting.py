@@ -1224,8 +1224,12 @@ class VotingSwitcher(Stage):
             start0 = int(self._state["seen"][0]) - n
             rise = np.flatnonzero(over & ~prev) + start0
             extra = np.column_stack(
-                [rise, np.full(len(rise), EVENT_CODES["over-speed"]), np.zeros_like(rise),
-                 np.zeros_like(rise)]
+                [
+                    rise,
+                    np.full(len(rise), EVENT_CODES["over-speed"]),
+                    np.zeros_like(rise),
+                    np.zeros_like(rise),
+                ]
             )
             ev = np.concatenate([ev, extra.astype(np.int64)])
             ev = ev[np.argsort(ev[:, 0], kind="stable")]
