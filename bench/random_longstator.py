@@ -75,8 +75,10 @@ def main() -> None:
     for m in rows:
         print(
             f"{m['case']:32s} slips={m['count_slips']} silent={m['silent_samples']} "
-            f"excess={m['max_unflagged_excess_deg']:.2f} alarm_after={m['alarm_samples_after_start']}"
-            f" ({100 * m['alarm_share_after_start']:.3f} %) offset err={m['pair_offset_error_deg']:+.3f}"
+            f"excess={m['max_unflagged_excess_deg']:.2f} "
+            f"alarm_after={m['alarm_samples_after_start']} "
+            f"({100 * m['alarm_share_after_start']:.3f} %) "
+            f"offset err={m['pair_offset_error_deg']:+.3f}"
         )
     err = np.array([m["pair_offset_error_deg"] for m in rows])
     total = {

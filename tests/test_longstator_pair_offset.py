@@ -36,7 +36,7 @@ def test_a_slow_drift_is_followed() -> None:
     """The offset drifts by 2° over 24,000 samples (26,400° = 38 m of travel): the
     estimate follows within 0.25° (its lag is the drift over ``track_travel_deg``)."""
     n = 24000
-    true, u1, u2 = _pair(n, 1.1, 2.0, 0.3, seed=4)
+    _, u1, u2 = _pair(n, 1.1, 2.0, 0.3, seed=4)
     drift = np.linspace(0.0, 2.0, n)
     out = PairOffsetEstimator().process(u1, u2 - drift)
     err = out["pair_offset_deg"] - (2.0 + drift)

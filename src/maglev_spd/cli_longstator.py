@@ -170,7 +170,7 @@ def switch(
             console.print(
                 f"pair offset learnt: sensor 2 + {v.longstator.sensor_spacing_periods} periods "
                 f"{offset:+.2f} deg ({mm:+.2f} mm) reads sensor 1; residual RMS "
-                f"{sw.pair_offset_std_deg:.2f} deg"
+                f"{getattr(sw, 'pair_offset_std_deg', float('nan')):.2f} deg"
             )
     console.print(f"wrote {out} and {events_path(out)}")
 

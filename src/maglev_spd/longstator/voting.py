@@ -171,8 +171,8 @@ _CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on o
 _STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow mean
 _DBAR_GAIN = 0.02  # gain of the slow mean of the disagreement (about 50 samples)
 _COAST_V_STD_DEG = 0.01  # the track's velocity uncertainty in a coast [deg/sample]
-_STANDSTILL_DEG = 1e-3
-_SPEED_WINDOW = 20  # samples over which the speed guard measures the raw counts' travel  # |track velocity| below this [deg/sample] keeps the last direction
+_STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
+_SPEED_WINDOW = 20  # samples over which the speed guard measures the raw counts' travel
 
 
 @njit(cache=True)
