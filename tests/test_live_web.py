@@ -13,8 +13,10 @@ import numpy as np
 import pytest
 
 pytest.importorskip("can")
+pytest.importorskip("cantools")
 pytest.importorskip("starlette")
 pytest.importorskip("uvicorn")
+pytest.importorskip("websockets")
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.io.can import FrameCodec, open_bus, recording_frames, send_paced
