@@ -235,9 +235,8 @@ def test_disagreement_before_any_consensus_raises_alarm() -> None:
 def test_start_up_alarm_ends_at_the_first_agreement_after_a_hit() -> None:
     """EMI on sensor 1 at the first two samples (no consensus yet: alarm). At the first
     sample where it agrees with sensor 2 again (no count to correct, sensor 2 moved
-    plausibly) it is re-admitted before the vote and the alarm ends there - it used to
-    wait ``confirm_samples`` more with both sensors right (the full suites' start-up
-    hits: 15 such samples)."""
+    plausibly) it is re-admitted before the vote and the alarm ends there, without waiting
+    ``confirm_samples`` more with both sensors right."""
     true = 60.0 * 500 + 25.0 + 1.2 * np.arange(400)
     p1, n1, p2, n2 = _noisy(true, seed=6)
     p1[:2] = np.mod(p1[:2] + 13.0, 60.0)

@@ -50,7 +50,7 @@ def test_backwards_speed_up_is_tracked_as_well_as_forwards():
         tt = tr["t"][ok]
         acc = direction * 0.8 * (tt < 4.375)
         # the lever-corrected speed leaves no bias: 0.8 m/s² acceleration, cm-level track
-        # (the former |v| rule read a backwards speed-up's centroid speed as 2ℓa/v too slow)
+        # (with ℓ·a/|v| instead, a backwards speed-up's centroid speed reads 2ℓa/v too slow)
         assert np.percentile(np.abs(tr["accel_mps2"][ok] - acc), 50) < 0.05
         assert np.percentile(np.abs(tr["speed_mps"][ok] - np.interp(tt, t, v)), 50) < 0.005
         assert np.percentile(np.abs(tr["position_m"][ok] - np.interp(tt, t, x)), 99) < 0.01

@@ -57,7 +57,7 @@ def test_sigma_covers_braking_no_event_has_told_of(braking_unseen):
     assert np.max(np.abs(pe[g])) > 0.5  # the causal mean cannot know: it cruises on
     assert np.all(np.abs(pe[g]) <= 2.0 * tr["position_std_m"][g])
     assert np.all(np.abs(ve[g]) <= 2.0 * tr["speed_std_mps"][g])
-    # control: without the unseen-manoeuvre term (the former behaviour) it does not
+    # control: without the unseen-manoeuvre term it does not
     old, pe0, ve0 = _errors(
         TrainFusion(event_delay_s=0.0, unseen_manoeuvre_accel_std_mps2=0.0), t, x, v, ev
     )
@@ -148,8 +148,8 @@ def test_an_event_without_a_speed_is_not_used():
     """The holdout's accelerate/missed-spurious/40-70/seed102 (≈ 3 s): point 1's garbled
     passage at 9.34 s has its speed withheld (a bump too long for it) and a position 0.21 m
     off (a rail feature 30 ms before was named the joint). With no speed to contradict it,
-    the manoeuvre retry took the jump as an acceleration step: the track ran 7 m/s fast
-    and 26 m off (±2σ coverage 0.80). An event without a speed is not used."""
+    the manoeuvre retry would take the jump for an acceleration step and run the track
+    metres off. An event without a speed is not used."""
     sim, ev = _holdout_events("accelerate/missed-spurious/40-70/seed102")
     withheld = np.isnan(ev["speed_mps"]) & np.isfinite(ev["position_m"])
     assert np.any(withheld & (np.abs(ev["t"] - 9.3405) < 1e-3))
@@ -161,7 +161,7 @@ def test_a_garbled_passage_without_speeds_leaves_the_track_alone():
     """The holdout's brake/missed-spurious/70-100/seed100 (≈ 3 s): at 92 km/h a rail feature
     0.1 m before a joint garbles points 17 and 25's passages into four events each, two of
     them with withheld speeds, positions 0.1 m off and 2–4 ms apart; right after the
-    start, taken as positions, they ran the track 9 km/h fast and 1.6 m off."""
+    start, taken as positions, they would run the track fast and off."""
     sim, ev = _holdout_events("brake/missed-spurious/70-100/seed100")
     assert np.sum(np.isnan(ev["speed_mps"]) & (ev["t"] < 1.0)) == 4
     pe, ve = _fused_errors(sim, ev)
@@ -172,8 +172,8 @@ def test_a_speed_outlier_ms_after_the_last_update_is_no_manoeuvre():
     # 100 km/h, an event every 7 ms with noisy speeds (σ 0.016 m/s, the filter's R_v there),
     # one of them 0.07-0.09 m/s high: an acceleration step cannot move the speed that far
     # in 7 ms (a 1 m/s² step: 7 mm/s, 13 mm/s with the centroid's lever), so it is an
-    # outlier and the track's acceleration stays near 0 (the manoeuvre retry took these
-    # for 2.0-2.5 m/s² steps, the speed 0.24-0.29 m/s off until the next events)
+    # outlier and the track's acceleration stays near 0 (taken for a 2-2.5 m/s² step, it
+    # would put the speed 0.24-0.29 m/s off until the next events)
     t, x, v = _train(27.78, 99.0, 0.0, 1.2)
     for seed, high in ((4, 0.07), (3, 0.09)):
         te, tem, pts, xe, ve = _events(t, x, v, np.arange(0.01, 1.19, 0.007))

@@ -229,7 +229,7 @@ def test_flagged_event_the_prediction_cannot_check_is_not_taken_at_millimetres()
         w = (tr["t"] > ev[1][k]) & (tr["t"] < ev[1][k + 1])
         err = tr["position_m"][w] - np.interp(tr["t"][w], t, x)
         res[name] = (np.mean((err / tr["position_std_m"][w]) ** 2), tr["position_std_m"][w][0])
-    # unflagged (the former behaviour) the slip is taken at σ ≈ 2 mm: NEES ≈ 1e7
+    # unflagged, the slip is taken at σ ≈ 2 mm: NEES ≈ 1e7
     assert res["unflagged"][1] < 0.005 and res["unflagged"][0] > 1e6
     # flagged it counts with flagged_position_std_m (0.3 m) more noise
     assert res["flagged"][1] == pytest.approx(0.3, abs=0.02)

@@ -1,6 +1,6 @@
-"""TrainFusion of every levitation point of the train (issue 4, part 4): at a crawl with a
-stop, the 30 points' crossings come often enough that the fused position stays within
-0.05 m (p99) outside the restart windows, where a 10-point subset does not."""
+"""TrainFusion of every levitation point of the train: at a crawl with a stop, the 30
+points' crossings come often enough that the fused position stays within 0.05 m (p99)
+outside the restart windows, where a 10-point subset does not."""
 
 from __future__ import annotations
 

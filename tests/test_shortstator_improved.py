@@ -25,7 +25,7 @@ from maglev_spd.shortstator.speed_lsq import LsqSpeedEstimator
 from stage_contract import assert_outputs_equal, check_stage_contract, split_points
 
 V, L = VehicleConfig(), LineConfig()
-GOAL_SPEED_KMH = 0.2  # issue 4 goal: p99 speed error, healthy or one faulty probe
+GOAL_SPEED_KMH = 0.2  # the goal: p99 speed error, healthy or one faulty probe
 
 
 def _events(sim, **kw):

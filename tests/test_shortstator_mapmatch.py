@@ -1,5 +1,5 @@
-"""Line-map matching when an association is ambiguous (issue 4 part 3: zero joint-index
-errors over a whole line): an unseen stop or slow-down that explains an interval as well as
+"""Line-map matching when an association is ambiguous (the goal: zero joint-index errors
+over a whole line): an unseen stop or slow-down that explains an interval as well as
 a missed joint does. The matcher must not name a joint it cannot tell from its neighbour:
 it withholds the id and flags the event (``position_status`` degraded) until the map's
 panel pattern tells, then names the joints again — moving over if the pattern says so.

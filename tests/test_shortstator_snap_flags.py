@@ -1,5 +1,5 @@
-"""Panel snapping without a map when a decision is ambiguous (issue 4 part 3: no silently
-wrong position). An unseen stop that explains an interval as well as a missed joint, a
+"""Panel snapping without a map when a decision is ambiguous (the goal: no silently wrong
+position). An unseen stop that explains an interval as well as a missed joint, a
 crawl's uncertain interval between panels 3 m apart, a reversal at a stop: without a map
 nothing later tells which was right, so ``SnapPositioner`` flags the event and every one
 after it (``position_status`` ``degraded: position uncertain by … m since t=… s``) instead

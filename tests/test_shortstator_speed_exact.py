@@ -1,6 +1,6 @@
-"""The speed stages' plain-float shortcuts (issue 5) give numpy's bits exactly: the line
-fit with its QR factors precomputed per probe geometry equals :func:`fit_crossings`, and
-``np_sum`` equals ``np.sum`` for the few terms it is used on."""
+"""The speed stages' plain-float shortcuts give numpy's bits exactly: the line fit with its
+QR factors precomputed per probe geometry equals :func:`fit_crossings`, and ``np_sum``
+equals ``np.sum`` for the few terms it is used on."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
-"""Short-stator positioning and fusion through stops, crawls and reversals (issue 4, parts
-3–4): the two-line interval model, the improved positioners on stop-and-go and shuttle runs,
-the fused track's stop handling and calibration, and the RTS smoother against a brute-force
-batch least-squares solution."""
+"""Short-stator positioning and fusion through stops, crawls and reversals: the two-line
+interval model, the improved positioners on stop-and-go and shuttle runs, the fused track's
+stop handling and calibration, and the RTS smoother against a brute-force batch
+least-squares solution."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from stage_contract import assert_outputs_equal, check_stage_contract, split_poi
 
 V, L = VehicleConfig(), LineConfig()
 POINTS = [1, 2, 11, 12]  # both rails, two cars
-GOAL_POSITION_M = 0.1  # issue 4: position error p99 over a line, with stops and reverse
+GOAL_POSITION_M = 0.1  # the goal: position error p99 over a line, with stops and reverse
 GOAL_TRACK_POSITION_M = 0.05  # fused track, p99
 
 
