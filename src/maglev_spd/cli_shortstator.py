@@ -385,11 +385,6 @@ def gaps_cmd(
         )
 
 
-def _truth_and_joints(rec: Recording, rec_path: Path, joints: Path | None) -> dict[str, np.ndarray]:
-    rec.require(["truth_position_m", "truth_speed_mps"])
-    return read_joint_table(joints if joints is not None else joint_table_path(rec_path))
-
-
 @app.command("fuse")
 def fuse_cmd(
     rec_path: Annotated[Path, typer.Argument(help="Short-stator recording.")],
@@ -476,29 +471,95 @@ def fuse_cmd(
     )
 
 
+def parse_truth_fault(spec: str) -> tuple[int, int, float]:
+    """``POINT:PROBE[:ONSET_S]`` → ``(point, probe, onset_s)`` (onset after the first sample
+    [s], default 0): a probe the recording's description says is faulty."""
+    parts = spec.split(":")
+    try:
+        if len(parts) not in (2, 3):
+            raise ValueError
+        return int(parts[0]), int(parts[1]), float(parts[2]) if len(parts) == 3 else 0.0
+    except ValueError:
+        raise InputError(
+            f"--truth-fault {spec!r}: expected POINT:PROBE[:ONSET_S] (integers, onset in s)"
+        ) from None
+
+
 @app.command("evaluate-gaps")
 def evaluate_gaps_cmd(
-    rec_path: Annotated[Path, typer.Argument(help="Simulated recording (with truth).")],
+    rec_path: Annotated[Path, typer.Argument(help="Recording with truth columns.")],
     events: Annotated[Path, typer.Argument(help="Joint events written by 'gaps'.")],
     joints: Annotated[
         Path | None,
-        typer.Option(help="Truth joint table (default: joints.<ext> beside the recording)."),
+        typer.Option(
+            help="Joint table or surveyed joint map of the line (default: the simulator's "
+            "joints.<ext> beside the recording; without one, the joint metrics are skipped)."
+        ),
+    ] = None,
+    truth_fault: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="POINT:PROBE[:ONSET_S]: this probe is truly faulty from ONSET_S after the "
+            "first sample (repeatable); all others count as healthy for the false-fault rate."
+        ),
     ] = None,
     out: Annotated[Path | None, typer.Option("-o", "--out", help="Write metrics JSON.")] = None,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
-    """Score joint events against truth: recall/precision, speed, position, width, step."""
+    """Score joint events against truth: recall/precision, speed, position, width, step.
+
+    With the simulator's joint table beside the recording (or ``--joints`` naming one) it
+    scores as the suites do; a recording without one (a customer's, another sensor
+    model's) is scored from the contract's truth columns alone
+    (:func:`~maglev_spd.evaluation.contract_shortstator.evaluate_joint_events_contract`).
+    """
+    from maglev_spd.evaluation.contract_shortstator import evaluate_joint_events_contract
     from maglev_spd.evaluation.shortstator import evaluate_gaps
 
     rec = read_recording(rec_path)
     v, _ = recording_configs(rec, vehicle, line)
-    jt = _truth_and_joints(rec, rec_path, joints)
+    rec.require(["truth_position_m", "truth_speed_mps"])
+    faults = [parse_truth_fault(f) for f in truth_fault or []]
     ev = read_events(events)
-    m = evaluate_gaps(ev, rec.columns, jt, v, points=sorted(shortstator_channels(rec)))
-    _print_metrics(m)
+    beside = joint_table_path(rec_path)
+    if joints is None and not beside.exists():
+        m = evaluate_joint_events_contract(
+            ev, rec.columns, v, None, faults, points=sorted(shortstator_channels(rec))
+        )
+        _print_contract_metrics(m)
+    else:
+        jt = read_joint_table(joints if joints is not None else beside)
+        pts = sorted(shortstator_channels(rec))
+        m = evaluate_gaps(ev, rec.columns, jt, v, points=pts)
+        m["contract"] = evaluate_joint_events_contract(ev, rec.columns, v, jt, faults, pts)
+        _print_metrics(m)
+        _print_contract_metrics(m["contract"])
     if out is not None:
         out.write_text(json.dumps(m, indent=2))
+
+
+def _print_contract_metrics(m: dict[str, Any]) -> None:
+    table = Table(title="short-stator evaluation (contract truth)")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for band, s in m["speed_err_kmh"].items():
+        table.add_row(
+            f"|speed err| {band} km/h",
+            f"p50 {s['p50']:.3g}, p99 {s['p99']:.3g}, max {s['max']:.3g} (n {s['n']})",
+        )
+    s = m["position_err_m"]
+    table.add_row(
+        "|position err| [m]", f"p50 {s['p50']:.3g}, p99 {s['p99']:.3g}, max {s['max']:.3g}"
+    )
+    for k in ("events", "expected_joints", "recall", "precision", "wrong_names"):
+        table.add_row(k, f"{m[k]:.4g}" if isinstance(m[k], float) else str(m[k]))
+    table.add_row(
+        "false fault marks",
+        f"{m['false_fault_marks']} of {m['healthy_crossings']} healthy probe-crossings "
+        f"({m['false_fault_rate']:.3%}); false alarms {m['false_alarms']}",
+    )
+    console.print(table)
 
 
 def _print_metrics(m: dict[str, Any]) -> None:

@@ -32,7 +32,7 @@ import numpy as np
 
 from maglev_spd.config import VehicleConfig
 
-__all__ = ["evaluate_gaps", "match_events"]
+__all__ = ["evaluate_gaps", "expected_joints", "match_events"]
 
 
 def match_events(
@@ -77,12 +77,15 @@ def match_events(
     }
 
 
-def _expected(
+def expected_joints(
     columns: Mapping[str, np.ndarray],
     joints: Mapping[str, np.ndarray],
     vehicle: VehicleConfig,
     points: list[int],
 ) -> set[tuple[int, int]]:
+    """The (point, joint id) pairs the points truly crossed: their probe 1, at
+    ``truth_position_m − offset_m``, and their last probe both passed the joint of their
+    side (either direction), with a margin of ``span + 50 mm`` at both ends of the travel."""
     xt = np.asarray(columns["truth_position_m"], dtype=np.float64)
     span = vehicle.gap_sensor.probe_offsets_mm[-1] - vehicle.gap_sensor.probe_offsets_mm[0]
     out = set()
@@ -128,7 +131,7 @@ def evaluate_gaps(
     if points is None:
         points = sorted({int(p) for p in events["point"]}) if len(events["point"]) else []
     m = match_events(events, columns, joints, vehicle, match_tol_m)
-    exp = _expected(columns, joints, vehicle, points)
+    exp = expected_joints(columns, joints, vehicle, points)
     pairs = {
         (int(p), int(j)) for p, j in zip(events["point"], m["joint_true"], strict=True) if j >= 0
     }
