@@ -101,8 +101,11 @@ def test_the_bump_limit_decides():
 
 
 def test_the_seeded_case_withholds_the_speed_and_the_positions_cope():
-    """The recording itself (point 2 only; ≈ 2 s): the event is withheld and both
-    positioners place it within 0.5 m (they follow the last acceleration over it)."""
+    """The recording itself (point 2 only; ≈ 2 s): the event has no speed and both
+    positioners place it within 0.5 m (they follow the last acceleration over it). The
+    level step itself no longer makes bumps: with two probes raised at once the crossing
+    detector's reference is the quiet probes' (``joints.py``), and probes 2 and 4 time the
+    joint."""
     from maglev_spd.evaluation.suite_shortstator import parse_case, simulate_case
     from maglev_spd.shortstator.pipeline import analyze_gaps
 
@@ -124,8 +127,10 @@ def test_the_seeded_case_withholds_the_speed_and_the_positions_cope():
         truth_x = np.interp(ev["t"], c["t"], c["truth_position_m"])
         speed_err_kmh = np.abs(ev["speed_mps"] - truth_v) * 3.6
         assert np.nanmax(speed_err_kmh) < 1.0, position
+        # the passage over the joint at 11.31 s (probe 1's excess, lifted by its drift
+        # before it is marked, has no speed to fit with probes 2 and 4 alone): no speed
         (k,) = np.flatnonzero(np.isnan(ev["speed_mps"]))
-        assert 11.0 < ev["t"][k] < 11.1 and "speed withheld" in ev["status"][k]
+        assert 11.25 < ev["t"][k] < 11.35 and ev["status"][k].startswith("fault: ")
         assert abs(ev["position_m"][k] - truth_x[k]) < 0.5, position
 
 

@@ -4,7 +4,13 @@ A probe passing a rail joint reads a bump of 10–20 mm (paper B Fig. 2). All pr
 levitation point see the same magnet gap, so the bump of probe ``j`` is isolated as its
 *excess* over the median of the healthy probes, ``e_j = s_j − median_i s_i − o_j`` (which
 removes the gap's fluctuation and the controller's reaction; ``o_j`` is the probe's slow
-offset from the others, tracked between bumps, which removes calibration offsets and drift). A
+offset from the others, tracked between bumps, which removes calibration offsets and drift). Probes
+closer along the rail than a bump's reach (``reach_mm``, footprint plus the widest joint)
+can be over one joint at once, their bumps overlapping in time; while one of them is in a
+bump the median of all would take up the others' raised readings, so the reference is then
+the median of the offset-corrected readings ``s_i − o_i`` of the healthy probes out of
+reach of every bump (:func:`~maglev_spd.shortstator.kernel.point_kernel`'s
+``_overlap_ref``). A
 bump starts when ``e_j`` exceeds
 ``off_mm``, ends when it falls below it, and counts when its peak reached ``on_mm`` and it
 lasted at least ``min_samples``. Its crossing time is the centroid of ``e_j − off_mm`` over
@@ -42,7 +48,12 @@ from maglev_spd.errors import InputError
 from maglev_spd.shortstator.kernel import CROSSINGS, run_kernel
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["CrossingDetector"]
+__all__ = ["DEFAULT_REACH_MM", "MAX_JOINT_WIDTH_MM", "CrossingDetector", "near_masks"]
+
+#: Widest rail joint the detector expects (design.md §4: joints of 10–40 mm) [mm].
+MAX_JOINT_WIDTH_MM = 40.0
+#: Reach of a bump for the default footprint (30 mm probe + 2 × 5 mm fringe) [mm].
+DEFAULT_REACH_MM = 40.0 + MAX_JOINT_WIDTH_MM
 
 _CROSS_FIELDS = (
     "probe",
@@ -70,6 +81,28 @@ def events_to_outputs(ev: np.ndarray, sv: np.ndarray) -> Outputs:
     return out
 
 
+def near_masks(
+    probe_offsets_mm: tuple[float, ...] | None, n_probes: int, reach_mm: float
+) -> np.ndarray:
+    """Per probe, the bit mask of the probes closer than ``reach_mm`` along the rail
+    (itself included): the probes that can be over one joint with it.
+
+    Examples
+    --------
+    >>> near_masks((0.0, 38.0, 104.0, 147.0), 4, 60.0).tolist()
+    [3, 3, 12, 12]
+    >>> near_masks(None, 3, 80.0).tolist()
+    [1, 2, 4]
+    """
+    if probe_offsets_mm is None:
+        return np.array([1 << j for j in range(n_probes)], dtype=np.int64)
+    x = np.asarray(probe_offsets_mm, dtype=np.float64)
+    if x.shape != (n_probes,):
+        raise InputError(f"probe_offsets_mm={probe_offsets_mm!r}: expected {n_probes} offsets [mm]")
+    close = np.abs(x[:, None] - x[None, :]) < reach_mm
+    return (close * (1 << np.arange(n_probes))).sum(axis=1).astype(np.int64)
+
+
 class CrossingDetector(Stage):
     """Find each probe's joint-crossing time and every pair's height step (paper B step 4).
 
@@ -94,6 +127,13 @@ class CrossingDetector(Stage):
     offset_tau_s
         Time constant of each probe's slow offset from the others' median (calibration
         offsets, slow drift), tracked outside bumps and removed from the excess [s].
+    probe_offsets_mm
+        Probe positions along the rail, probe 1 first [mm]; ``None``: no two probes are
+        within ``reach_mm`` (the probes' bumps never overlap).
+    reach_mm
+        Two probes closer than this along the rail can be over one joint at once [mm]: the
+        length of the longest bump, the probe footprint plus the widest joint (default
+        :data:`DEFAULT_REACH_MM`).
 
     Inputs ``t`` [s], the filtered readings ``s1..sP`` [mm] and the fault codes
     ``fault1..faultP`` of :class:`~maglev_spd.shortstator.faults.ProbeFaultMonitor`.
@@ -124,6 +164,8 @@ class CrossingDetector(Stage):
         max_bump_s: float = 1.5,
         step_tau_s: float = 0.02,
         offset_tau_s: float = 0.5,
+        probe_offsets_mm: tuple[float, ...] | None = None,
+        reach_mm: float = DEFAULT_REACH_MM,
     ) -> None:
         if not 0 < off_mm < on_mm:
             raise InputError(f"need 0 < off_mm < on_mm, got {off_mm=}, {on_mm=}")
@@ -137,6 +179,12 @@ class CrossingDetector(Stage):
         self.max_bump_s = max_bump_s
         self.step_tau_s = step_tau_s
         self.offset_tau_s = offset_tau_s
+        if not reach_mm > 0:
+            raise InputError(f"{reach_mm=} must be > 0 mm")
+        self.probe_offsets_mm = None if probe_offsets_mm is None else tuple(probe_offsets_mm)
+        self.reach_mm = reach_mm
+        self._near = near_masks(self.probe_offsets_mm, n_probes, reach_mm)
+        self._near.setflags(write=False)
         self._par = np.array(
             [
                 on_mm,

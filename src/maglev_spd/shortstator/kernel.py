@@ -369,6 +369,48 @@ def _healthy_ref(
 
 
 @njit(cache=True, inline="always")
+def _overlap_ref(
+    s: np.ndarray,
+    code: np.ndarray,
+    pst: np.ndarray,
+    near: np.ndarray,
+    vals: np.ndarray,
+    buf: np.ndarray,
+    n_p: int,
+    ref: float,
+) -> float:  # pragma: no cover
+    """Step 3's reference where probes are close enough to be over one joint at once.
+
+    ``near[j]`` is the bit mask of the probes within a bump's reach of probe ``j`` (itself
+    included; :class:`~maglev_spd.shortstator.joints.CrossingDetector`). While a healthy
+    probe is in a bump (``pst[j, 0] != 0`` after the last sample) its near probes may be
+    rising into, or falling out of, the same joint's bump below ``off_mm``, or be in it:
+    the median of all healthy probes then takes up a raised reading and lifts the
+    reference, which cuts the overlapping parts of the bumps and moves their centroids
+    apart. When the probes so excluded are two or
+    more, the common gap is the median of the other healthy probes' offset-corrected
+    readings ``s_i − o_i`` (``o_i`` = ``pst[i, 10]``, each probe's tracked offset from the
+    common gap, so any subset estimates the same level); NaN if none is left. Otherwise
+    (one probe in a bump and no probe near it: the median of all then holds quiet probes
+    only) ``ref``, :func:`_healthy_ref`'s, is returned unchanged."""
+    busy = 0
+    for j in range(n_p):
+        if code[j] == 0 and pst[j, 0] != 0.0:
+            busy |= near[j]
+    n_busy = 0
+    for j in range(n_p):
+        n_busy += (busy >> j) & 1
+    if n_busy < 2:
+        return ref
+    m = 0
+    for j in range(n_p):
+        if code[j] == 0 and not (busy >> j) & 1:
+            vals[m] = s[j] - pst[j, 10]
+            m += 1
+    return median_sorted(vals, buf, m)
+
+
+@njit(cache=True, inline="always")
 def _emit_crossing(
     ev: np.ndarray, ne: int, j: int, s: _F11, mask: int, tk: float, dt: float
 ) -> None:  # pragma: no cover
@@ -414,6 +456,7 @@ def point_kernel(
     qst: np.ndarray,
     cpar: np.ndarray,
     pairs: np.ndarray,
+    near: np.ndarray,
     pst: np.ndarray,
     pair_st: np.ndarray,
     code_out: np.ndarray,
@@ -424,7 +467,8 @@ def point_kernel(
     (P, N) fault codes when the crossing step runs without step 1 / step 2; ``t`` (N,)
     sample times (step 3). Parameters / state in place: ``fpar`` = (valid low, valid high,
     fs), ``fb, fa, zi0`` / ``zi, last, prev_s, started`` (filter); ``qpar`` / ``qst``
-    (faults, see ``ProbeFaultMonitor``); ``cpar, pairs`` / ``pst, pair_st`` (crossings).
+    (faults, see ``ProbeFaultMonitor``); ``cpar, pairs, near`` / ``pst, pair_st``
+    (crossings).
     ``code_out`` (P, N) receives the codes with :data:`WRITE_CODES`. Returns crossing rows
     and step rows (empty without :data:`CROSSINGS`). All three steps of a four-probe
     point at the default order (the pipeline's call) run in :func:`_point_kernel4`.
@@ -443,7 +487,7 @@ def point_kernel(
         filter_start(x, fpar, last)
     if flags == FUSED and n_p == 4 and m_f == 2 and _all_pairs4(pairs):
         return _point_kernel4(
-            t, x, fpar, fb, fa, zi0, zi, last, prev_s, started, qpar, qst, cpar, pst, pair_st
+            t, x, fpar, fb, fa, zi0, zi, last, prev_s, started, qpar, qst, cpar, near, pst, pair_st
         )
     ev = np.empty((16 + n_p, N_CROSS_FIELDS))
     sv = np.empty((16 + n_q, N_STEP_FIELDS))
@@ -540,6 +584,7 @@ def point_kernel(
             # ---------------------------------------------------------------- 3. crossings
             tk = t[k]
             ref, mask = _healthy_ref(s, code, vals, buf, n_p)
+            ref = _overlap_ref(s, code, pst, near, vals, buf, n_p, ref)
             for j in range(n_p):
                 st, emit = _crossing_state(code[j], s[j], ref, tk, cp, _row11(pst, j))
                 _put11(pst, j, st)
@@ -600,6 +645,7 @@ def _point_kernel4(
     qpar: np.ndarray,
     qst: np.ndarray,
     cpar: np.ndarray,
+    near: np.ndarray,
     pst: np.ndarray,
     pair_st: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
@@ -610,6 +656,7 @@ def _point_kernel4(
     recursions' latency unhidden; four probes side by side, the core overlaps them.
     Bit-identical to the general kernel (``test_fused_kernel_equals_separate_stages``)."""
     n = x.shape[1]
+    pst_loc = np.zeros((4, 11))  # phases and offsets for _overlap_ref
     ev = np.empty((16 + 4, N_CROSS_FIELDS))
     sv = np.empty((16 + 6, N_STEP_FIELDS))
     ne = 0
@@ -678,6 +725,14 @@ def _point_kernel4(
                 s[0], s[1], s[2], s[3] = y0, y1, y2, y3
                 code[0], code[1], code[2], code[3] = c0, c1, c2, c3
                 ref, mask = _healthy_ref(s, code, vals, buf, 4)
+            if p0[0] != 0.0 or p1[0] != 0.0 or p2[0] != 0.0 or p3[0] != 0.0:
+                # a bump: the reference of close probes (_overlap_ref), through arrays
+                s[0], s[1], s[2], s[3] = y0, y1, y2, y3
+                code[0], code[1], code[2], code[3] = c0, c1, c2, c3
+                for j, pj in enumerate((p0, p1, p2, p3)):
+                    pst_loc[j, 0] = pj[0]
+                    pst_loc[j, 10] = pj[10]
+                ref = _overlap_ref(s, code, pst_loc, near, vals, buf, 4, ref)
             p0, e0 = _crossing_state(c0, y0, ref, tk, cp, p0)
             if e0:
                 _emit_crossing(ev, ne, 0, p0, mask, tk, dt)
@@ -741,6 +796,7 @@ _NO_I2 = np.zeros((0, 0), dtype=np.int8)
 _NO_F1 = np.zeros(0)
 _NO_B1 = np.zeros(0, dtype=np.bool_)
 _NO_PAIRS = np.zeros((0, 2), dtype=np.int64)
+_NO_NEAR = np.zeros(0, dtype=np.int64)
 
 
 def _filter_args(filt: Any) -> tuple[np.ndarray, ...]:
@@ -778,9 +834,15 @@ def run_kernel(
         else (np.zeros(10), np.zeros((0, 12)))
     )
     c = (
-        (crossings._par, crossings._pairs, crossings._state["probes"], crossings._state["pairs"])
+        (
+            crossings._par,
+            crossings._pairs,
+            crossings._near,
+            crossings._state["probes"],
+            crossings._state["pairs"],
+        )
         if crossings is not None
-        else (np.zeros(7), _NO_PAIRS, np.zeros((0, 11)), np.zeros((0, 7)))
+        else (np.zeros(7), _NO_PAIRS, _NO_NEAR, np.zeros((0, 11)), np.zeros((0, 7)))
     )
     return point_kernel(  # type: ignore[call-arg]
         flags, t, x, s_in, code_in, *_filter_args(filt), *q, *c, code_out

@@ -24,7 +24,7 @@ from maglev_spd.dsp.shortstator_filters import ProbeFilter
 from maglev_spd.errors import InputError
 from maglev_spd.shortstator.consistency import TrainConsistencyCheck, check_train_consistency
 from maglev_spd.shortstator.faults import ProbeFaultMonitor
-from maglev_spd.shortstator.joints import CrossingDetector, events_to_outputs
+from maglev_spd.shortstator.joints import MAX_JOINT_WIDTH_MM, CrossingDetector, events_to_outputs
 from maglev_spd.shortstator.kernel import FUSED, run_kernel
 from maglev_spd.shortstator.position import PanelPositioner
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
@@ -154,7 +154,12 @@ class GapPointPipeline(Stage):
         self._faults = ProbeFaultMonitor(
             n, fs, range_min_mm=gs.range_min_mm, range_max_mm=gs.range_max_mm
         )
-        self._crossings = CrossingDetector(n, fs)
+        self._crossings = CrossingDetector(
+            n,
+            fs,
+            probe_offsets_mm=tuple(gs.probe_offsets_mm),
+            reach_mm=gs.footprint_mm + MAX_JOINT_WIDTH_MM,
+        )
         self._speed = SPEED_STAGES[speed](
             tuple(gs.probe_offsets_mm),
             gs.footprint_mm,
