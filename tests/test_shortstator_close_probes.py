@@ -117,3 +117,27 @@ def test_fused_kernel_equals_separate_stages_with_close_probes(close_run):
         np.testing.assert_array_equal(got[k], want[k], err_msg=k)
     for k, v in alone[2].snapshot().items():
         np.testing.assert_array_equal(fused[2].snapshot()[k], v, err_msg=k)
+
+
+@pytest.mark.parametrize("command", ["gaps", "fuse"])
+def test_a_recording_in_milliseconds_is_refused(tmp_path, capsys, command):
+    from maglev_spd import cli_shortstator  # noqa: F401  (registers the commands)
+    from maglev_spd.cli import main
+    from maglev_spd.recording import Recording, write_recording
+
+    sim = simulate_shortstator(
+        V, L, ShortStatorScenario(speed_kmh=36.0, distance_m=20.0, points=[1], seed=3)
+    )
+    cols = dict(sim.recording.columns)
+    path = tmp_path / "r.parquet"
+    write_recording(Recording(columns=cols, vehicle_toml=sim.recording.vehicle_toml), path)
+    args = [command, str(path), "-o", str(tmp_path / "o.parquet")]
+    main(args)  # in seconds: accepted
+    cols["t"] = cols["t"] * 1000.0  # the same recording with t in milliseconds
+    write_recording(Recording(columns=cols, vehicle_toml=sim.recording.vehicle_toml), path)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2
+    assert "sample rate 5 Hz" in err and "5000 Hz" in err and "column 't'" in err

@@ -25,6 +25,7 @@ from maglev_spd.config import (
 from maglev_spd.errors import InputError, RecordingError
 from maglev_spd.recording import (
     Recording,
+    check_sample_rate,
     read_recording,
     read_table,
     shortstator_channels,
@@ -115,10 +116,13 @@ def run_gaps(
     position: str | None = None,
     train_check: bool | None = None,
 ) -> dict[str, np.ndarray]:
-    """Joint events of a recording (design.md §2 columns, sorted by time)."""
+    """Joint events of a recording (design.md §2 columns, sorted by time); a recording
+    whose sample rate is not the vehicle's ``gap_sensor.sample_rate_hz`` (within 1 %) is
+    refused (:func:`~maglev_spd.recording.check_sample_rate`)."""
     from maglev_spd.shortstator.pipeline import analyze_gaps
 
     chans = gap_channels(rec, vehicle)
+    check_sample_rate(rec.t, vehicle.gap_sensor.sample_rate_hz, rec.path)
     block = None if block_s is None else max(int(block_s * vehicle.gap_sensor.sample_rate_hz), 1)
     return analyze_gaps(
         rec.t,

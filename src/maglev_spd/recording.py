@@ -33,6 +33,7 @@ __all__ = [
     "LONGSTATOR_CHANNELS",
     "Recording",
     "check_longstator",
+    "check_sample_rate",
     "check_time",
     "read_recording",
     "read_table",
@@ -230,6 +231,41 @@ def _infer_kind(rec: Recording) -> None:
             rec.kind = "longstator"
         elif any(_GAP_RE.match(c) for c in rec.columns):
             rec.kind = "shortstator"
+
+
+def check_sample_rate(
+    t: np.ndarray, sample_rate_hz: float, path: str | None = None, rel_tol: float = 0.01
+) -> float:
+    """The recording's sample rate, ``1 / median(diff(t))`` [Hz]; a
+    :class:`~maglev_spd.errors.RecordingError` naming both rates if it differs from the
+    configured ``sample_rate_hz`` by more than ``rel_tol`` (``t`` in milliseconds, or a
+    recording at another rate than its configuration says: the stages' time constants
+    and sample counts would all be off).
+
+    Examples
+    --------
+    >>> round(check_sample_rate(np.arange(10) / 5000.0, 5000.0))
+    5000
+    >>> try:
+    ...     check_sample_rate(np.arange(10) * 0.2, 5000.0, "r.parquet")
+    ... except RecordingError as exc:
+    ...     print(str(exc)[:56])
+    r.parquet, column 't': sample rate 5 Hz (median step 0.2
+    """
+    dt = np.diff(np.asarray(t, dtype=np.float64))
+    if len(dt) == 0:
+        return float("nan")
+    step = float(np.median(dt))
+    rate = 1.0 / step if step > 0 else float("inf")
+    if not abs(rate - sample_rate_hz) <= rel_tol * sample_rate_hz:
+        raise RecordingError(
+            f"sample rate {rate:.6g} Hz (median step {step:.6g} s) differs from the "
+            f"configured gap_sensor.sample_rate_hz = {sample_rate_hz:g} Hz by more than "
+            f"{rel_tol:.0%} (is t in seconds?)",
+            path=path,
+            column="t",
+        )
+    return rate
 
 
 def _first_bad(mask: np.ndarray) -> int:
