@@ -1,6 +1,7 @@
 """The short-stator chains on the field sample of another sensor model (shared/foreign).
 
 Run: PYTHONPATH=src python bench/foreign_shortstator.py [--root DIR] [--json FILE]
+[--initial-speed-mps V]
 
 For every folder of ``DIR`` (default ``/work/shared/foreign/shortstator``) it runs ``gaps``
 with the improved chain (``lsq`` speed, ``map`` position where the folder has a joint map,
@@ -47,8 +48,9 @@ TRUTH_FAULTS: dict[str, list[tuple[int, int, float]]] = {
 CHAINS = {"lsq+map": ("lsq", "map"), "lsq+snap": ("lsq", "snap"), "pair+panel": ("pair", "panel")}
 
 
-def run_folder(folder: Path) -> dict[str, Any]:
-    """All chains on one folder: their metrics and the fused track's."""
+def run_folder(folder: Path, initial_speed_mps: float | None = None) -> dict[str, Any]:
+    """All chains on one folder: their metrics and the fused track's; ``initial_speed_mps``
+    as ``gaps --initial-speed-mps`` (``None``: hold the first measured speed)."""
     rec = read_recording(folder / "recording.parquet")
     vehicle = load_vehicle(folder / "vehicle.toml")
     line = load_line(folder / "line.toml")
@@ -69,6 +71,7 @@ def run_folder(folder: Path) -> dict[str, Any]:
                 line,
                 joint_map=jm if position == "map" else None,
                 initial_position_m=x0,
+                initial_speed_mps=initial_speed_mps,
                 speed=speed,
                 position=position,
             )
@@ -126,9 +129,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", type=Path, default=ROOT)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--initial-speed-mps",
+        type=float,
+        default=None,
+        help="speed at the first sample (0: the start at a station is at rest); default: "
+        "gaps' default, hold the first measured speed",
+    )
     args = ap.parse_args()
     results = {
-        f.name: run_folder(f)
+        f.name: run_folder(f, args.initial_speed_mps)
         for f in sorted(args.root.iterdir())
         if (f / "recording.parquet").exists()
     }
