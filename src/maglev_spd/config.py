@@ -202,8 +202,12 @@ class GapSensorConfig(_Strict):
 
     - ``probe_offsets_mm = [0, 80, 160, 240]``: four probes in one housing about a quarter
       metre long, 80 mm apart, so that two probes are never over the same 10–40 mm joint at
-      once (a bump spans ``probe_diameter_mm + 2·probe_fringe_mm + width`` ≤ 90 mm) and the
-      1–3 baseline (paper B's pair for healthy probes) is 160 mm.
+      once (a bump spans ``probe_diameter_mm + 2·probe_fringe_mm + width`` ≤ 80 mm) and the
+      1–3 baseline (paper B's pair for healthy probes) is 160 mm. Closer and uneven probes
+      (2–8 of them, any strictly increasing offsets) are served too: the crossing detector
+      takes the probes within a bump's reach of each other out of each other's reference
+      while one of them is in a bump (:class:`~maglev_spd.shortstator.joints.
+      CrossingDetector`), so their overlapping bumps are timed each on its own.
     - ``sample_rate_hz = 5000``: at 100 km/h (27.8 m/s) the narrowest bump (30 + 10 + 10 mm)
       lasts 1.8 ms = 9 samples, enough to locate its centroid to a fraction of a sample, and
       the 1–3 interval is 5.8 ms = 29 samples. A 30-point train then yields 0.6 M readings/s,

@@ -4,18 +4,21 @@ A probe passing a rail joint reads a bump of 10–20 mm (paper B Fig. 2). All pr
 levitation point see the same magnet gap, so the bump of probe ``j`` is isolated as its
 *excess* over the median of the healthy probes, ``e_j = s_j − median_i s_i − o_j`` (which
 removes the gap's fluctuation and the controller's reaction; ``o_j`` is the probe's slow
-offset from the others, tracked between bumps, which removes calibration offsets and drift). Probes
-closer along the rail than a bump's reach (``reach_mm``, footprint plus the widest joint)
-can be over one joint at once, their bumps overlapping in time; while one of them is in a
-bump the median of all would take up the others' raised readings, so the reference is then
-the median of the offset-corrected readings ``s_i − o_i`` of the healthy probes out of
-reach of every bump (:func:`~maglev_spd.shortstator.kernel.point_kernel`'s
-``_overlap_ref``). A
-bump starts when ``e_j`` exceeds
-``off_mm``, ends when it falls below it, and counts when its peak reached ``on_mm`` and it
-lasted at least ``min_samples``. Its crossing time is the centroid of ``e_j − off_mm`` over
-the bump — the instant the derivative (paper B step 2) changes sign for a symmetric bump,
-but using every sample of the bump, to a fraction of a sample.
+offset from the others, tracked between bumps, which removes calibration offsets and
+drift). A bump starts when ``e_j`` exceeds ``off_mm``, ends when it falls below it, and
+counts when its peak reached ``on_mm`` and it lasted at least ``min_samples``. Its
+crossing time is the centroid of ``e_j − off_mm`` over the bump — the instant the
+derivative (paper B step 2) changes sign for a symmetric bump, but using every sample of
+the bump, to a fraction of a sample.
+
+Close probes: probes closer along the rail than a bump's reach (``reach_mm``, the
+footprint plus the widest joint) can be over one joint at once, their bumps overlapping in
+time. While one of them is in a bump, the median of all would take up its neighbours'
+rising or falling readings and cut the overlapping parts of their bumps, moving the
+centroids apart; the reference is then the median of the offset-corrected readings
+``s_i − o_i`` of the healthy probes out of reach of every bump in progress (the same level
+from any subset). With no probe within reach of another (the default 80 mm spacing) this
+changes nothing unless two probes are in a bump at the same time.
 
 The height step between panels is measured on every probe pair ``(a, b)`` from the
 difference ``s_a − s_b`` (free of the common gap): its mean before the leading probe's
