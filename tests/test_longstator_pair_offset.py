@@ -107,18 +107,49 @@ def test_voting_keeps_the_count_for_an_offset_pair(offset: float, lost: int) -> 
 
 
 def test_faster_than_the_speed_of_use_is_a_loud_alarm() -> None:
-    """A clean pair at 30 m/s (12.6° per sample), above ``max_speed_mps`` = 8 m/s: every
-    sample after the guard's 20-sample window is ``alarm`` with no active sensor, and the
-    event says why; at 6 m/s nothing is alarmed after the acquisition."""
+    """A clean pair at 30 m/s (12.6° per sample), above a configured ``max_speed_mps`` of
+    8 m/s: every sample after the guard's 20-sample window is ``alarm`` with no active
+    sensor, and the event says why; at 6 m/s nothing is alarmed."""
     for speed_mps, expect_alarm in ((30.0, True), (6.0, False)):
         step = speed_mps * 5e-4 / 0.086 * 60.0
         true = 60.0 * 700 + 3.0 + step * np.arange(4000)
         p1, n1 = split(true)
         p2, n2 = split(true - 180.0)
-        out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
+        out = VotingSwitcher(pair_offset_deg=0.0, max_speed_mps=8.0).process(p1, n1, p2, n2)
         kinds = [int(k) for k in out["event_kind"]]
         if expect_alarm:
             assert out["alarm"][20:].all() and (out["active"][20:] == 0).all()
             assert 14 in kinds  # over-speed
         else:
             assert not out["alarm"].any() and 14 not in kinds
+
+
+@pytest.mark.parametrize("speed_mps", [-100.0, -30.0, 30.0, 60.0, 100.0])
+@pytest.mark.parametrize("lag", [0, 3])
+def test_the_default_speed_range_reaches_100_mps(speed_mps: float, lag: int) -> None:
+    """Up to 100 m/s (0.58 periods per sample at 500 µs, 86 mm), both directions, with
+    both count registers ``lag`` samples late: the default switcher (its speed of use from
+    the sample period) keeps every count with no alarm after the acquisition, and sensor
+    2's lost count in a gap is corrected."""
+    n = 3000
+    step = speed_mps * 5e-4 / 0.086 * 60.0
+    rng = np.random.default_rng(12)
+    true = 60.0 * 5000 + 7.0 + step * np.arange(n)
+    u2 = true - 180.0 - 2.0 + rng.normal(0, 0.2, n)
+    k = 1500
+    u2[k : k + 6] = u2[k]  # a stall over the gap ...
+    u2[k + 6 :] -= 60.0 * np.sign(speed_mps)  # ... that loses a count
+    p1, n1 = split(true + rng.normal(0, 0.2, n))
+    p2, n2 = split(u2)
+    if lag:
+        n1 = np.r_[np.full(lag, n1[0]), n1[:-lag]]
+        n2 = np.r_[np.full(lag, n2[0]), n2[:-lag]]
+    out = VotingSwitcher().process(p1, n1, p2, n2)
+    err = out["phase_unwrapped_deg"] - true
+    ok = ~out["alarm"]
+    assert ok[100:].all()
+    # no count slips: one whole-period frame after the start ...
+    frame = 60.0 * np.round(err[100] / 60.0)
+    assert np.abs(err[100:] - frame).max() < 2.0
+    if lag == 0:  # ... and it is the true one (a lagging register's first count is not)
+        assert frame == 0.0

@@ -14,6 +14,10 @@ from maglev_spd.longstator.voting import VotingSwitcher
 from signals import two_sensors as _two_sensors
 from stage_contract import check_stage_contract, split_points
 
+# the start-up plausibility rules judge a first step against the speed of use: these tests
+# use a low-speed line's (the default, what the sample period allows, is 103 m/s)
+LOW_SPEED_OF_USE_MPS = 8.0
+
 
 def _kinds(out: dict[str, np.ndarray]) -> list[str]:
     return [EVENT_KINDS[int(k)] for k in out["event_kind"]]
@@ -263,7 +267,9 @@ def test_start_up_agreement_made_by_a_common_mode_hit_is_not_a_consensus() -> No
     p2[0] = np.mod(p2[0] - 5.0, 60.0)
     for p in (p1, p2):
         p[1:3] = np.mod(p[1:3] + 12.0, 60.0)
-    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0, max_speed_mps=LOW_SPEED_OF_USE_MPS).process(
+        p1, n1, p2, n2
+    )
     wrong = np.abs(out["phase_unwrapped_deg"] - true) > 1.5
     assert wrong[1:3].all() and out["alarm"][wrong].all()
     assert not out["alarm"][40:].any()
@@ -307,7 +313,9 @@ def test_common_mode_emi_in_the_first_samples_raises_the_alarm() -> None:
     p1, n1, p2, n2 = _noisy(true, seed=10, sigma=0.2)
     for p in (p1, p2):
         p[2:4] = np.mod(p[2:4] - 8.0, 60.0)
-    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0, max_speed_mps=LOW_SPEED_OF_USE_MPS).process(
+        p1, n1, p2, n2
+    )
     wrong = np.abs(out["phase_unwrapped_deg"] - true) > 1.5
     assert wrong[2:4].all() and out["alarm"][wrong].all()
     # the output comes back within a plausible travel of sample 1 two samples later: the
@@ -324,7 +332,9 @@ def test_common_mode_start_up_step_that_lasts_keeps_the_alarm() -> None:
     p1, n1, p2, n2 = _noisy(true, seed=10, sigma=0.2)
     for p in (p1, p2):
         p[2:7] = np.mod(p[2:7] - 8.0, 60.0)
-    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0, max_speed_mps=LOW_SPEED_OF_USE_MPS).process(
+        p1, n1, p2, n2
+    )
     assert out["alarm"][2 : 7 + 19].all()
     assert not out["alarm"][40:].any()
 
@@ -513,7 +523,9 @@ def test_a_start_up_hit_does_not_teach_the_local_predictor_its_noise() -> None:
     p1[10] = np.mod(p1[10] - 46.0, 60.0)
     for p in (p1, p2):
         p[49] = np.mod(p[49] + 4.1, 60.0)
-    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0, max_speed_mps=LOW_SPEED_OF_USE_MPS).process(
+        p1, n1, p2, n2
+    )
     assert not out["alarm"][12:].any()
     assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 1.0
 

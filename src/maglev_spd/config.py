@@ -172,13 +172,15 @@ class SwitchingConfig(_Strict):
         le=10000,
         description="Voting: samples of coasting on the prediction before the alarm [samples].",
     )
-    voting_max_speed_mps: float = Field(
-        8.0,
+    voting_max_speed_mps: float | None = Field(
+        None,
         gt=0.0,
-        le=150.0,
-        description="Voting: largest speed of use; at start-up a step of the output larger "
-        "than this speed's travel in one sample plus twice the agreement tolerance is a "
-        "common-mode EMI hit and raises the alarm [m/s].",
+        le=500.0,
+        description="Voting: largest speed of use; faster is an alarm (event over-speed), and "
+        "at start-up a step of the output larger than this speed's travel in one sample plus "
+        "twice the agreement tolerance is a common-mode EMI hit. Default (unset): what the "
+        "sample period allows, 0.6 tooth-slot periods per sample (103 m/s at 86 mm, 500 us) "
+        "[m/s].",
     )
     voting_count_edge_misalignment_deg: float = Field(
         2.5,

@@ -16,7 +16,7 @@ from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["EDGE_RULES", "PhaseConverter"]
 
-EDGE_RULES = ("hold", "nearest")
+EDGE_RULES = ("hold", "nearest", "motion")
 
 PERIOD_DEG = 60.0
 _OUTLIER_ACCEPT = 3  # a jump that persists this many samples becomes the reference
@@ -25,6 +25,11 @@ _OUTLIER_ACCEPT = 3  # a jump that persists this many samples becomes the refere
 # (an 11.5° EMI hit just below the phase edge, taken as the reference, left the next
 # sample's lagging count 47° off it - no spike - and a whole period off on both sensors)
 _OUTLIER_FRACTION = 0.5
+# motion rule: gain of the converter's velocity estimate after its first few samples
+_VELOCITY_GAIN = 0.2
+# motion rule: the most samples a count register may lag its phase register (plus one
+# for the comparators' hysteresis)
+_MAX_REGISTER_LAG = 4.0
 
 
 # inlined into the long-stator switcher's fused kernel; no divisor here can be 0 (see
@@ -43,6 +48,7 @@ def _convert_kernel(
     out_spike: np.ndarray,
     out_open: np.ndarray,
     nearest: bool = False,
+    motion: bool = False,
 ) -> None:
     """``st_i = [started, last_raw_count, unwrapped_count, outlier_run]``,
     ``st_f = [last_clean_pha, has_previous]`` (``has_previous`` 2: the first sample was
@@ -74,7 +80,20 @@ def _convert_kernel(
     leads it only just below 60 (a period high), in either direction of travel: a
     correction the other way means the reference carries a spike (a first sample whose
     phase noise wrapped it before its count, followed by samples back below the edge), so
-    the raw value is taken as the new reference instead."""
+    the raw value is taken as the new reference instead.
+
+    ``motion=True`` (with ``nearest``; ``st_f`` then has two more slots, ``[2]`` velocity
+    [deg/sample] and ``[3]`` trusted updates so far): every jump is measured from the
+    reference carried on at the velocity of the trusted values, ``ref + v·k`` for a
+    reference ``k`` samples old, not from the reference itself, so a train's own travel
+    per sample (up to 35° at 100 m/s, 500 µs, 86 mm) is neither an outlier nor, near an
+    edge, part of a 60° spike. The velocity is the mean step of the first trusted values,
+    then an average with gain ``_VELOCITY_GAIN``; until two steps have been taken, a large
+    step that is not a 60° edge spike is the travel, taken as it is. Where the travel in ``_MAX_REGISTER_LAG`` samples
+    exceeds the edge window (at speed), a raw value whole periods behind the carried-on
+    reference in the direction of travel - at most that travel's periods plus one - is a
+    count read through its register's lag (0-3 samples): it is moved up to the reference,
+    and ``count_unwrapped`` reports the count the phase implies."""
     half = modulus // 2
     for s in range(phase.shape[0]):
         # ``%`` only when needed: an integer division costs more than all the rest of a
@@ -96,10 +115,14 @@ def _convert_kernel(
         st_i[1] = raw
         pha = PERIOD_DEG * st_i[2] + phase[s]
         spike = False
+        lagged = False
         trusted = True
         near_edge = phase[s] < window or phase[s] > PERIOD_DEG - window
+        ref = st_f[0]
+        if motion and st_f[1] > 0.0:
+            ref = st_f[0] + st_f[2] * (st_i[3] + 1)  # the reference carried on
         if st_f[1] > 0.0:  # a previous converted value exists
-            jump = abs(pha - st_f[0])
+            jump = abs(pha - ref)
             late_edge = False
             if st_f[1] > 2.0:  # the edge crossed with no count step after an open start
                 prev = st_f[0] - PERIOD_DEG * np.floor(st_f[0] / PERIOD_DEG)
@@ -133,11 +156,31 @@ def _convert_kernel(
                     # phase's side of the edge
                     late_edge = (step > 0) == (phase[s] < window)
                     st_f[1] = 1.0
-            if nearest and late_edge:
+            # a count register lagging its phase register by up to _MAX_REGISTER_LAG
+            # samples reads up to that many samples' travel behind the phase: where that
+            # reach exceeds the edge window (at speed), whole periods behind the carried-on
+            # reference in the direction of travel are that lag, not a jump
+            reach = abs(st_f[2]) * _MAX_REGISTER_LAG if motion else 0.0
+            behind = 0.0
+            if reach > window and st_f[3] >= 2.0:
+                sign = 1.0 if st_f[2] > 0.0 else -1.0
+                behind = np.round(sign * (ref - pha) / PERIOD_DEG)
+                if not (
+                    1.0 <= behind <= np.ceil(reach / PERIOD_DEG) + 1.0
+                    and abs(pha + sign * PERIOD_DEG * behind - ref) < tol
+                ):
+                    behind = 0.0
+            edge_spike = near_edge and abs(jump - PERIOD_DEG) < tol
+            if motion and st_f[3] < 2.0 and jump >= _OUTLIER_FRACTION * tol and not edge_spike:
+                pass  # velocity not known yet: a large step is the travel, taken as it is
+            elif behind > 0.0:
+                pha += (1.0 if st_f[2] > 0.0 else -1.0) * PERIOD_DEG * behind
+                lagged = True
+            elif nearest and late_edge:
                 pass  # the late count edge: the raw value is right and the reference
             elif nearest:
                 if near_edge and abs(jump - PERIOD_DEG) < tol:
-                    up = pha < st_f[0]  # the raw value reads one period low
+                    up = pha < ref  # the raw value reads one period low
                     if up == (phase[s] < window):
                         pha += PERIOD_DEG if up else -PERIOD_DEG
                         spike = True
@@ -152,6 +195,10 @@ def _convert_kernel(
                 pha = st_f[0]
                 spike = True
         if trusted:
+            if motion and st_f[1] > 0.0:
+                step_v = (pha - st_f[0]) / (st_i[3] + 1)
+                st_f[3] += 1.0
+                st_f[2] += max(1.0 / st_f[3], _VELOCITY_GAIN) * (step_v - st_f[2])
             st_f[0] = pha
             st_i[3] = 0
         else:
@@ -159,7 +206,8 @@ def _convert_kernel(
         if st_f[1] == 0.0:
             st_f[1] = 2.0 if nearest and near_edge else 1.0
         out_pha[s] = pha
-        out_n[s] = st_i[2]
+        # a count read through its register's lag is reported as the phase implies it
+        out_n[s] = np.int64(np.floor(pha / PERIOD_DEG)) if lagged else st_i[2]
         out_spike[s] = spike
         out_open[s] = np.int8(st_f[1]) if st_f[1] > 1.0 else np.int8(0)
 
@@ -177,9 +225,11 @@ class PhaseConverter(Stage):
         Spikes are only removed while the raw phase is within this distance of 0 or 60,
         where phase and count edges can disagree [deg].
     edge_rule
-        ``"hold"`` (paper A §2: a spike takes the former value) or ``"nearest"`` (ours: the
+        ``"hold"`` (paper A §2: a spike takes the former value), ``"nearest"`` (ours: the
         count is moved by one period to continue the last trusted value, and isolated
-        jumps do not become the reference).
+        jumps do not become the reference) or ``"motion"`` (``nearest`` with every jump
+        measured from the last trusted value carried on at its velocity: for speeds up to
+        0.58 periods per sample).
 
     Notes
     -----
@@ -222,7 +272,8 @@ class PhaseConverter(Stage):
         super().__init__()
 
     def _reset(self) -> None:
-        self._state = {"int": np.zeros(4, np.int64), "float": np.zeros(2)}
+        n_float = 4 if self.edge_rule == "motion" else 2
+        self._state = {"int": np.zeros(4, np.int64), "float": np.zeros(n_float)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(phase_deg, count)``."""
@@ -251,6 +302,7 @@ class PhaseConverter(Stage):
             cnt,
             spike,
             start_open,
-            self.edge_rule == "nearest",
+            self.edge_rule in ("nearest", "motion"),
+            self.edge_rule == "motion",
         )
         return {"p_ha": pha, "count_unwrapped": cnt, "spike": spike, "start_open": start_open}

@@ -949,6 +949,16 @@ def simulate_longstator(
     emi_size = rng_emi.uniform(0.4, 2.0, size=n_emi)
     emi_angle = rng_emi.uniform(0.0, 2 * np.pi, size=n_emi)
     travel_m = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(x1)))])
+    # The firmware counter counts the comparators' edges continuously, not at the sample
+    # instants: above ~0.1 periods per sample its input is simulated on a finer grid
+    # (``over`` sub-samples per sample, at most 0.05 periods apart), so the count does not
+    # alias; at the suites' speeds ``over`` is 1 and the count is the sampled one.
+    periods_per_sample = float(np.max(np.abs(v))) * dt_s / tau_m if n_samples else 0.0
+    over = 1 if periods_per_sample <= 0.1 else math.ceil(periods_per_sample / 0.05)
+    if over > 1:
+        t_fine = np.arange((n_samples - 1) * over + 1) * (dt_s / over)
+        x_fine = plan.evaluate(t_fine)[0]
+        refs_fine = [x_fine, x_fine - spacing_m - imp.pair_offset_mm * 1e-3]
     for i, (ref, geo) in enumerate(zip(refs, geos, strict=True)):
         gap_mm = np.clip(
             gap_common
@@ -1011,7 +1021,26 @@ def simulate_longstator(
         n0 = start + math.floor(ref[0] / tau_m)
         a0, b0 = int(math.sin(theta0) > 0), int(math.cos(theta0) > 0)
         hyst, edge = sensor.hysteresis[i], sensor.edge_offset[i]
-        count = _quadrature_count(s_cmp, c_cmp, hyst, edge, a0, b0, n0)
+        if over > 1:
+            # the comparator path on the fine grid: the same coil physics, demodulator
+            # lag and (white) channel noise, then the count at the sample instants
+            gap_fine = np.interp(t_fine, t, gap_mm)
+            fine = []
+            for plus, minus, g, off in (
+                (geo.s_plus, geo.s_minus, 1 + gain / 2, sensor.offset_s[i]),
+                (geo.c_plus, geo.c_minus, 1 - gain / 2, sensor.offset_c[i]),
+            ):
+                args = (geo.width_m, tau_m, sensor.modulation_depth, gap_fine, gaps_m)
+                rp = _coil_reading(refs_fine[i], plus, *args, gap_len_m, faces)
+                rm = _coil_reading(refs_fine[i], minus, *args, gap_len_m, faces)
+                y = _demodulate(
+                    g * (rp - (1.0 - beta) * rm) / amp, sensor.demod_lag_s[i], dt_s / over
+                )
+                fine.append(y + off)
+            noisy = [y + level.channel_noise * rng_noise.standard_normal(len(y)) for y in fine]
+            count = _quadrature_count(noisy[0], noisy[1], hyst, edge, a0, b0, n0)[::over]
+        else:
+            count = _quadrature_count(s_cmp, c_cmp, hyst, edge, a0, b0, n0)
         lag = imp.register_lag_samples[i]
         if lag:
             count = np.r_[np.full(lag, count[0]), count[:-lag]]
@@ -1021,7 +1050,10 @@ def simulate_longstator(
         # Truth validity from the noise-free twin of the same sensor (module docstring).
         s0, c0 = clean
         phase0 = _wrap_phase(np.degrees(np.arctan2(s0, c0)) / 6.0)
-        count0 = _quadrature_count(s0, c0, hyst, edge, a0, b0, n0)
+        if over > 1:
+            count0 = _quadrature_count(fine[0], fine[1], hyst, edge, a0, b0, n0)[::over]
+        else:
+            count0 = _quadrature_count(s0, c0, hyst, edge, a0, b0, n0)
         geometric = np.zeros(n_samples, dtype=bool)
         for g0 in gaps_m:
             geometric |= (ref + geo.front_m > g0) & (ref + geo.back_m < g0 + gap_len_m)

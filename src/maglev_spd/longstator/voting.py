@@ -172,6 +172,9 @@ _STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow
 _DBAR_GAIN = 0.02  # gain of the slow mean of the disagreement (about 50 samples)
 _COAST_V_STD_DEG = 0.01  # the track's velocity uncertainty in a coast [deg/sample]
 _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last direction
+#: the default largest speed of use [tooth-slot periods per sample]: nearer a period per
+#: sample, a sample's travel looks like a 60° count-edge spike to the converter
+MAX_PERIODS_PER_SAMPLE = 0.6
 _SPEED_WINDOW = 20  # samples over which the speed guard measures the raw counts' travel
 
 
@@ -1007,8 +1010,9 @@ class VotingSwitcher(Stage):
     max_accel_mps2
         Largest acceleration the track may follow [m/s²].
     max_speed_mps
-        Largest speed of use [m/s] (8 m/s, above the 0–20 km/h the rules are validated
-        for). Faster - both raw counts moving more than this speed allows over 20 samples,
+        Largest speed of use [m/s]; None: what the sample period allows,
+        ``MAX_PERIODS_PER_SAMPLE`` (0.6) tooth-slot periods per sample (103 m/s at 86 mm
+        and 500 µs). Faster - both raw counts moving more than this speed allows over 20 samples,
         plus 2 counts - is ``alarm`` with no active sensor (event ``over-speed`` where it
         begins): the rules are not made for it, and an alarm is better than a silently
         wrong count. At start-up, before
@@ -1062,7 +1066,7 @@ class VotingSwitcher(Stage):
         track_alpha_lone: float = 0.02,
         track_beta: float = 0.02,
         max_accel_mps2: float = 3.0,
-        max_speed_mps: float = 8.0,
+        max_speed_mps: float | None = None,
         tooth_slot_period_mm: float = 86.0,
         sample_period_s: float = 5e-4,
         spike_tolerance_deg: float = 12.0,
@@ -1091,6 +1095,8 @@ class VotingSwitcher(Stage):
         self.track_alpha = float(track_alpha)
         self.track_alpha_lone = float(track_alpha_lone)
         self.track_beta = float(track_beta)
+        if max_speed_mps is None:  # what the sample period allows
+            max_speed_mps = MAX_PERIODS_PER_SAMPLE * tooth_slot_period_mm * 1e-3 / sample_period_s
         if max_speed_mps <= 0:
             raise InputError(f"max_speed_mps={max_speed_mps}: must be > 0 [m/s]")
         self.max_accel_mps2 = float(max_accel_mps2)
@@ -1114,7 +1120,7 @@ class VotingSwitcher(Stage):
         self.spike_tolerance_deg = float(spike_tolerance_deg)
         self.spike_edge_window_deg = float(spike_edge_window_deg)
         self._conv = [
-            PhaseConverter(count_modulus, spike_tolerance_deg, spike_edge_window_deg, "nearest")
+            PhaseConverter(count_modulus, spike_tolerance_deg, spike_edge_window_deg, "motion")
             for _ in range(2)
         ]
         self.pair_offset_deg = None if pair_offset_deg is None else float(pair_offset_deg)
