@@ -90,8 +90,8 @@ def _convert_kernel(
     edge, part of a 60° spike. The velocity is the mean step of the first trusted values,
     then an average with gain ``_VELOCITY_GAIN``; until two steps have been taken, a large
     step that is not a 60° edge spike is the travel, taken as it is. Where the travel in
-    ``_MAX_REGISTER_LAG`` samples exceeds the edge window (at speed), a raw value whole periods behind the carried-on
-    reference in the direction of travel - at most that travel's periods plus one - is a
+    ``_MAX_REGISTER_LAG`` samples exceeds the edge window (at speed), a raw value whole
+    periods behind the carried-on reference in the direction of travel - at most that travel's periods plus one - is a
     count read through its register's lag (0-3 samples): it is moved up to the reference,
     and ``count_unwrapped`` reports the count the phase implies."""
     half = modulus // 2
