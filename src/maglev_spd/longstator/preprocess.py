@@ -91,9 +91,10 @@ def _convert_kernel(
     then an average with gain ``_VELOCITY_GAIN``; until two steps have been taken, a large
     step that is not a 60° edge spike is the travel, taken as it is. Where the travel in
     ``_MAX_REGISTER_LAG`` samples exceeds the edge window (at speed), a raw value whole
-    periods behind the carried-on reference in the direction of travel - at most that travel's periods plus one - is a
-    count read through its register's lag (0-3 samples): it is moved up to the reference,
-    and ``count_unwrapped`` reports the count the phase implies."""
+    periods behind the carried-on reference in the direction of travel - at most that
+    travel's periods plus one - is a count read through its register's lag (0-3 samples):
+    it is moved up to the reference, and ``count_unwrapped`` reports the count the phase
+    implies."""
     half = modulus // 2
     for s in range(phase.shape[0]):
         # ``%`` only when needed: an integer division costs more than all the rest of a
