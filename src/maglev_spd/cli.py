@@ -107,7 +107,13 @@ def defaults(
 
 def _register_subcommands() -> None:
     # Subsystem commands live beside their subsystem; importing registers them on `app`.
-    from maglev_spd import cli_demo, cli_live, cli_longstator, cli_shortstator  # noqa: F401
+    from maglev_spd import (  # noqa: F401
+        cli_calibrate,
+        cli_demo,
+        cli_live,
+        cli_longstator,
+        cli_shortstator,
+    )
 
 
 def main(argv: list[str] | None = None) -> None:

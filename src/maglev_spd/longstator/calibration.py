@@ -1,0 +1,201 @@
+"""Commissioning estimates of a long-stator sensor pair from one recording.
+
+What a real pair does not guarantee, estimated from its own signals (no truth):
+
+- **Sample period** [s]: the median of the recording's ``t`` steps, with the spread of
+  the steps as its uncertainty.
+- **Pair offset** ``δ`` [deg]: sensor 2 plus ``60 S`` plus ``δ`` reads sensor 1 on
+  healthy track, from the voting switcher's online estimate
+  (:class:`~maglev_spd.longstator.pair_offset.PairOffsetEstimator`) over the whole
+  recording; its uncertainty is the RMS residual over the square root of the number of
+  independent windows that fed it.
+- **Count edge** of each sensor: where its count steps, the phase it reads is the count
+  edge's offset ``m`` from the phase wrap plus the travel during the count register's lag
+  ``L``: ``φ_k = m + v_k L`` (forward; mirrored in reverse), ``v_k`` the phase's step per
+  sample there. A least-squares fit over the count steps gives ``m`` [deg] and ``L``
+  [samples]; ``L`` is told apart from ``m`` only where the speed varies (its uncertainty
+  says how well).
+
+A recording with fewer than :data:`MIN_COUNT_STEPS` count steps per sensor, or whose pair
+never agreed steadily, is refused (:class:`~maglev_spd.errors.RecordingError`): there is
+nothing to estimate from, and a guess would be worse than the defaults.
+
+Examples
+--------
+>>> import numpy as np
+>>> k = np.arange(6000)
+>>> true = 60.0 * 400 + 0.6 * k + 0.0001 * k**2            # accelerating
+>>> cols = {"t": 5e-4 * k, "s1_phase": np.mod(true, 60.0), "s1_count": (true // 60).astype(int),
+...         "s2_phase": np.mod(true - 182.5, 60.0),
+...         "s2_count": ((true - 182.5) // 60).astype(int)}
+>>> cal = calibrate_longstator(cols)
+>>> round(cal.pair_offset_deg, 1), round(cal.sample_period_s, 6)
+(2.5, 0.0005)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from maglev_spd.config import LongStatorSensorConfig
+from maglev_spd.errors import RecordingError
+from maglev_spd.longstator.preprocess import PhaseConverter
+from maglev_spd.longstator.voting import VotingSwitcher
+
+__all__ = ["MIN_COUNT_STEPS", "CountEdgeEstimate", "PairCalibration", "calibrate_longstator"]
+
+#: a sensor needs at least this many count steps for its count edge to be estimated
+MIN_COUNT_STEPS = 20
+
+
+@dataclass(frozen=True)
+class CountEdgeEstimate:
+    """One sensor's count edge: offset from the phase wrap and register lag."""
+
+    edge_offset_deg: float
+    edge_offset_std_deg: float
+    register_lag_samples: float
+    register_lag_std_samples: float
+    count_steps: int
+
+
+@dataclass(frozen=True)
+class PairCalibration:
+    """Everything :func:`calibrate_longstator` estimated, with uncertainties and evidence."""
+
+    sample_period_s: float
+    sample_period_std_s: float
+    samples: int
+    pair_offset_deg: float
+    pair_offset_std_deg: float
+    edges: tuple[CountEdgeEstimate, CountEdgeEstimate]
+
+
+def _count_edge(phase: np.ndarray, count: np.ndarray, modulus: int) -> CountEdgeEstimate:
+    """Fit ``φ_k = m + v_k L`` over the count steps of one sensor (module docstring)."""
+    conv = PhaseConverter(count_modulus=modulus, edge_rule="hold").process(phase, count)
+    n = conv["count_unwrapped"]
+    steps = np.flatnonzero(np.diff(n) != 0) + 1
+    steps = steps[(steps >= 2) & (steps < len(phase))]
+    if len(steps) < MIN_COUNT_STEPS:
+        raise RecordingError(
+            f"only {len(steps)} count steps (need {MIN_COUNT_STEPS}): the recording is too "
+            "short or too still to calibrate from"
+        )
+    direction = np.sign(n[steps] - n[steps - 1]).astype(np.float64)
+    # the phase at the step, as the distance past the wrap in the direction of travel
+    past = np.where(direction > 0, phase[steps], 60.0 - phase[steps])
+    past = past - 60.0 * np.round(past / 60.0)
+    # the phase's step per sample there (from the previous sample, modulo one period)
+    v = np.abs((phase[steps] - phase[steps - 1] + 30.0) % 60.0 - 30.0)
+    a = np.column_stack([np.ones(len(steps)), v])
+    coef, *_ = np.linalg.lstsq(a, past, rcond=None)
+    resid = past - a @ coef
+    dof = max(len(steps) - 2, 1)
+    sigma2 = float(resid @ resid) / dof
+    cov = sigma2 * np.linalg.pinv(a.T @ a)
+    return CountEdgeEstimate(
+        edge_offset_deg=float(coef[0]),
+        edge_offset_std_deg=float(np.sqrt(max(cov[0, 0], 0.0))),
+        register_lag_samples=float(coef[1]),
+        register_lag_std_samples=float(np.sqrt(max(cov[1, 1], 0.0))),
+        count_steps=len(steps),
+    )
+
+
+def calibrate_longstator(
+    columns: Mapping[str, np.ndarray], sensors: LongStatorSensorConfig | None = None
+) -> PairCalibration:
+    """Estimate the sample period, the pair offset and both count edges (module docstring).
+
+    Parameters
+    ----------
+    columns
+        Recording columns ``t``, ``s{1,2}_phase`` [deg], ``s{1,2}_count``.
+    sensors
+        The configured geometry (``sensor_spacing_periods``, ``count_modulus``, τ); the
+        defaults when None.
+
+    Raises
+    ------
+    RecordingError
+        Too few samples or count steps, or a pair that never agreed steadily.
+    """
+    sensors = sensors or LongStatorSensorConfig()
+    t = np.asarray(columns["t"], np.float64)
+    if len(t) < 100:
+        raise RecordingError(f"only {len(t)} samples (need 100) to calibrate from")
+    dt = np.diff(t)
+    period = float(np.median(dt))
+    mad = float(np.median(np.abs(dt - period)))
+    sw = VotingSwitcher(
+        sensor_spacing_periods=sensors.sensor_spacing_periods,
+        count_modulus=sensors.count_modulus,
+        tooth_slot_period_mm=sensors.tooth_slot_period_mm,
+        sample_period_s=period,
+    )
+    arrays = [np.asarray(columns[c]) for c in ("s1_phase", "s1_count", "s2_phase", "s2_count")]
+    sw.process(*arrays)
+    offset = sw.pair_offset_estimate_deg
+    if not np.isfinite(offset):
+        raise RecordingError("the two sensors never agreed steadily: no pair offset to estimate")
+    windows = max(len(t) // 32, 1)
+    edges = tuple(
+        _count_edge(
+            np.asarray(columns[f"s{i}_phase"], np.float64),
+            np.asarray(columns[f"s{i}_count"], np.int64),
+            sensors.count_modulus,
+        )
+        for i in (1, 2)
+    )
+    return PairCalibration(
+        sample_period_s=period,
+        sample_period_std_s=1.4826 * mad,
+        samples=len(t),
+        pair_offset_deg=float(offset),
+        pair_offset_std_deg=float(sw.pair_offset_std_deg / np.sqrt(windows)),
+        edges=(edges[0], edges[1]),
+    )
+
+
+def calibrated_vehicle_toml(
+    cal: PairCalibration, base_toml: str, sensors: LongStatorSensorConfig
+) -> str:
+    """``base_toml`` (a complete vehicle.toml) with the estimated keys set and commented.
+
+    The ``[longstator]`` table's ``sample_period_s`` and ``pair_offset_deg`` are replaced;
+    each estimated key, and the count edges (which no key consumes: the voting learns them
+    online), get a comment with the value, its uncertainty and the evidence.
+    """
+    lines = base_toml.splitlines()
+    out: list[str] = []
+    in_ls = False
+    for line in lines:
+        stripped = line.strip()
+        if stripped.startswith("["):
+            in_ls = stripped == "[longstator]"
+        key = stripped.split("=", 1)[0].strip() if "=" in stripped else ""
+        if in_ls and key in ("sample_period_s", "pair_offset_deg"):
+            continue
+        out.append(line)
+        if stripped == "[longstator]":
+            mm = cal.pair_offset_deg * sensors.tooth_slot_period_mm / 60.0
+            out += [
+                f"# estimated: median of {cal.samples - 1} time steps, spread "
+                f"{cal.sample_period_std_s:.2g} s",
+                f"sample_period_s = {cal.sample_period_s:.9g}",
+                f"# estimated: {cal.pair_offset_deg:+.3f} +- {cal.pair_offset_std_deg:.3f} deg "
+                f"({mm:+.2f} mm), from {cal.samples} samples of the two sensors' disagreement",
+                f"pair_offset_deg = {cal.pair_offset_deg:.4f}",
+            ]
+            for i, e in enumerate(cal.edges, start=1):
+                out.append(
+                    f"# sensor {i} count edge (no key: learnt online): "
+                    f"{e.edge_offset_deg:+.2f} +- {e.edge_offset_std_deg:.2f} deg from the "
+                    f"phase wrap, register lag {e.register_lag_samples:.2f} +- "
+                    f"{e.register_lag_std_samples:.2f} samples, from {e.count_steps} count steps"
+                )
+    return "\n".join(out) + "\n"
