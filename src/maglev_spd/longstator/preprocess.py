@@ -47,8 +47,9 @@ def _convert_kernel(
     out_n: np.ndarray,
     out_spike: np.ndarray,
     out_open: np.ndarray,
-    nearest: bool = False,
-    motion: bool = False,
+    nearest: bool,
+    motion: bool,
+    out_v: np.ndarray,
 ) -> None:
     """``st_i = [started, last_raw_count, unwrapped_count, outlier_run]``,
     ``st_f = [last_clean_pha, has_previous]`` (``has_previous`` 2: the first sample was
@@ -211,6 +212,8 @@ def _convert_kernel(
         out_n[s] = np.int64(np.floor(pha / PERIOD_DEG)) if lagged else st_i[2]
         out_spike[s] = spike
         out_open[s] = np.int8(st_f[1]) if st_f[1] > 1.0 else np.int8(0)
+        if motion:
+            out_v[s] = st_f[2]
 
 
 class PhaseConverter(Stage):
@@ -236,13 +239,14 @@ class PhaseConverter(Stage):
     -----
     ``process(phase_deg, count)`` returns ``p_ha`` (absolute: ``60·n + p_h`` with ``n`` the
     unwrapped count, starting at the first raw count), ``count_unwrapped`` (int64),
-    ``spike`` (bool: the sample was replaced by the previous value) and ``start_open``
-    (int8, nearest rule only; 0 for every sample once the start is closed): 2 while the
-    recording's first sample was in the edge window and the phase has neither left the
-    window nor crossed the edge since; 3 once it has crossed the edge with no count step
-    - this sample may read a whole period off (the first sample's count may have led the
-    wrap, or this one lags it) until a count step or the phase's exit from the window
-    tells. Latency 0.
+    ``spike`` (bool: the sample was replaced by the previous value), ``start_open``
+    (int8, nearest and motion rules only; 0 for every sample once the start is closed): 2
+    while the recording's first sample was in the edge window and the phase has neither
+    left the window nor crossed the edge since; 3 once it has crossed the edge with no
+    count step - this sample may read a whole period off (the first sample's count may have
+    led the wrap, or this one lags it) until a count step or the phase's exit from the
+    window tells; and ``velocity_deg`` (motion rule: its velocity estimate after each
+    sample [deg/sample]; 0 otherwise). Latency 0.
 
     Examples
     --------
@@ -290,6 +294,7 @@ class PhaseConverter(Stage):
         cnt = np.empty(n, np.int64)
         spike = np.empty(n, np.bool_)
         start_open = np.empty(n, np.int8)
+        velocity = np.zeros(n)
         st = self._state
         _convert_kernel(
             phase,
@@ -305,5 +310,12 @@ class PhaseConverter(Stage):
             start_open,
             self.edge_rule in ("nearest", "motion"),
             self.edge_rule == "motion",
+            velocity,
         )
-        return {"p_ha": pha, "count_unwrapped": cnt, "spike": spike, "start_open": start_open}
+        return {
+            "p_ha": pha,
+            "count_unwrapped": cnt,
+            "spike": spike,
+            "start_open": start_open,
+            "velocity_deg": velocity,
+        }

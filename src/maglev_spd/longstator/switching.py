@@ -335,6 +335,9 @@ def _paper_block_kernel(
             out_count,
             out_b[0],
             out_b[0],
+            False,
+            False,
+            x,  # (velocity output: unused by the hold rule)
         )
         stat = out_f[2 + i]
         if detector != _PREDICTION:

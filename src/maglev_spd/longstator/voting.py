@@ -166,7 +166,8 @@ _LONE_LAG_GAIN = 0.1  # gain of that mean (about 10 samples)
 _COUNT_EDGE_MISALIGNMENT_DEG = 2.5
 _ST_START_OPEN = 32  # st slot: 1 while both converters' starts are open and undecided
 _ST_AMBIGUOUS = 33  # st slot: 1 while an open start has stayed within a count edge's reach
-_ST_SIZE = 34
+_ST_WARM_ONCE = 34  # st slot: 1 once the track has learnt the speed since the (fresh) start
+_ST_SIZE = 35
 _CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on one sensor
 _STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow mean
 _DBAR_GAIN = 0.02  # gain of the slow mean of the disagreement (about 50 samples)
@@ -278,7 +279,8 @@ def _vote_kernel(
     k_sigma: float,
     tol_min: float,
     tol_max: float,
-    step_max: float,
+    step_max_arr: np.ndarray,
+    step_cap: float,
     gains: np.ndarray,
     st: np.ndarray,
     sf: np.ndarray,
@@ -334,9 +336,17 @@ def _vote_kernel(
     """
     alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
     edge_misalign = gains[5]
-    travel = step_max - 2.0 * tol_min  # the travel at max speed in one sample [deg]
     for s in range(u1.shape[0]):
         n = st[3]
+        # the largest plausible step of a sensor in one sample [deg], and its travel part:
+        # at start-up, until the track has first learnt the speed, at the converters'
+        # measured speed (so a common-mode hit larger than the train's own travel is
+        # caught); after that at the largest speed of use (the local predictor and the
+        # track then judge the steps)
+        if st[15] >= _WARMUP_SAMPLES:
+            st[_ST_WARM_ONCE] = 1
+        step_max = step_max_arr[s] if st[_ST_WARM_ONCE] == 0 else step_cap
+        travel = step_max - 2.0 * tol_min
         if off_known[s] == 0 and st[0] == 0:
             # the pair's offset is not known yet: the two sensors cannot be compared, so
             # nothing is trusted and nothing is decided (the vote starts afresh once known)
@@ -1170,6 +1180,17 @@ class VotingSwitcher(Stage):
         st["seen"][0] = seen + len(n1)
         return (moved[0] > limit) & (moved[1] > limit)
 
+    def _plausible_steps(self, c1: Outputs, c2: Outputs) -> np.ndarray:
+        """The largest plausible step of a sensor per sample [deg]: twice ``tol_min`` plus
+        the travel at the converters' measured speed (the larger of the two, plus 20 % and
+        2° per sample for its error and the acceleration), at most the travel at
+        ``max_speed_mps``: before the local predictor knows the speed, a common-mode hit
+        larger than that is implausible at the speed the train is going, not only at the
+        largest speed of use."""
+        v = np.maximum(np.abs(c1["velocity_deg"]), np.abs(c2["velocity_deg"]))
+        travel = np.minimum(1.2 * v + 2.0, self._step_max_deg - 2.0 * self.tol_min_deg)
+        return 2.0 * self.tol_min_deg + travel
+
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(s1_phase, s1_count, s2_phase, s2_count)``."""
         if len(arrays) != 4:
@@ -1208,6 +1229,7 @@ class VotingSwitcher(Stage):
             self.k_sigma,
             self.tol_min_deg,
             self.tol_max_deg,
+            self._plausible_steps(c1, c2),
             self._step_max_deg,
             self._gains,
             self._state["st"],
