@@ -444,9 +444,10 @@ def test_small_emi_on_the_output_sensor_is_replaced_by_the_other_one() -> None:
 
 def test_pair_a_whole_period_off_a_long_coast_is_count_corrected() -> None:
     """Sensor 1 is in a gap zone (masked); the lone sensor 2 loses a count (masked: a
-    coast, then the alarm); sensor 1 comes back with a lost count of its own. The two agree
-    with each other a whole period off the coast's prediction, which cannot have drifted
-    that far at the acceleration limit: both counts are corrected to it, no slip."""
+    coast, then the alarm); sensor 1 comes back with a lost count of its own. The coast's
+    prediction cannot have drifted by half the tolerance at the acceleration limit, so it
+    stays the reference past ``max_coast_samples``: sensor 2, a whole period off it, is
+    count-corrected to it and ends the alarm (sample 322); sensor 1 follows. No slip."""
     true = 60.0 * 500 + 25.0 + 1.0 * np.arange(800)
     p1, n1, p2, n2 = _noisy(true, seed=15, sigma=0.05)
     rng = np.random.default_rng(16)
@@ -455,7 +456,8 @@ def test_pair_a_whole_period_off_a_long_coast_is_count_corrected() -> None:
     n2[300:] -= 1  # the lone sensor 2 loses one too
     out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
     ok = ~out["alarm"]
-    assert out["alarm"][320:400].all()  # nothing trusted while both are masked
+    alarm = np.flatnonzero(out["alarm"])
+    assert alarm.min() == 310 and alarm.max() < 330  # the coast's alarm, then sensor 2
     assert np.abs(out["phase_unwrapped_deg"] - true)[ok].max() < 0.5
     assert not out["alarm"][-100:].any()
     assert _kinds(out).count("count-correction") >= 2

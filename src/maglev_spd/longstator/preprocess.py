@@ -30,6 +30,15 @@ _VELOCITY_GAIN = 0.2
 # motion rule: the most samples a count register may lag its phase register (plus one
 # for the comparators' hysteresis)
 _MAX_REGISTER_LAG = 4.0
+# motion rule: samples over which the count's own velocity is measured (its ring buffer
+# follows the converter's 4 int slots), and how far [deg/sample] the phase steps' velocity
+# may stray from it: one count in the window (3°/sample) plus the register lag's jitter
+_CONV_INT = 4
+_COUNT_WINDOW = 20
+# motion rule: the largest step of a train in one sample [deg]: 0.6 periods, the speed of
+# use's bound (VotingSwitcher's MAX_PERIODS_PER_SAMPLE)
+_MAX_STEP_DEG = 0.6 * PERIOD_DEG
+_COUNT_V_TOL_DEG = 2.0 * PERIOD_DEG / _COUNT_WINDOW
 
 
 # inlined into the long-stator switcher's fused kernel; no divisor here can be 0 (see
@@ -84,12 +93,15 @@ def _convert_kernel(
     the raw value is taken as the new reference instead.
 
     ``motion=True`` (with ``nearest``; ``st_f`` then has two more slots, ``[2]`` velocity
-    [deg/sample] and ``[3]`` trusted updates so far): every jump is measured from the
+    [deg/sample] and ``[3]`` trusted updates so far, and ``st_i`` a ring of the last
+    ``_COUNT_WINDOW`` unwrapped counts and its sample count): every jump is measured from the
     reference carried on at the velocity of the trusted values, ``ref + v·k`` for a
     reference ``k`` samples old, not from the reference itself, so a train's own travel
     per sample (up to 35° at 100 m/s, 500 µs, 86 mm) is neither an outlier nor, near an
     edge, part of a 60° spike. The velocity is the mean step of the first trusted values,
-    then an average with gain ``_VELOCITY_GAIN``; until two steps have been taken, a large
+    then an average with gain ``_VELOCITY_GAIN`` over consecutive trusted samples,
+    re-seeded from the count's own velocity over ``_COUNT_WINDOW`` samples when it strays
+    farther from it than ``_COUNT_V_TOL_DEG``; until two steps have been taken, a large
     step that is not a 60° edge spike is the travel, taken as it is. Where the travel in
     ``_MAX_REGISTER_LAG`` samples exceeds the edge window (at speed), a raw value whole
     periods behind the carried-on reference in the direction of travel - at most that
@@ -196,9 +208,26 @@ def _convert_kernel(
                 # §2: "make the current sampling phase equal to the former"
                 pha = st_f[0]
                 spike = True
+        if motion:
+            # the count's own velocity over the last _COUNT_WINDOW samples [deg/sample]:
+            # coarse (a count in the window is 60/_COUNT_WINDOW deg/sample) but never a
+            # period off; the phase steps' velocity that strays farther from it than the
+            # count's resolution allows is re-seeded from it (a count lost in a gap, taken
+            # after the outlier rule, would otherwise teach a step a period too long)
+            pos = _CONV_INT + int(st_i[_CONV_INT + _COUNT_WINDOW]) % _COUNT_WINDOW
+            old_count = st_i[pos]
+            st_i[pos] = st_i[2]
+            st_i[_CONV_INT + _COUNT_WINDOW] += 1
+            if st_i[_CONV_INT + _COUNT_WINDOW] > _COUNT_WINDOW:
+                v_count = PERIOD_DEG * (st_i[2] - old_count) / _COUNT_WINDOW
+                if abs(st_f[2] - v_count) > _COUNT_V_TOL_DEG:
+                    st_f[2] = v_count
         if trusted:
-            if motion and st_f[1] > 0.0:
-                step_v = (pha - st_f[0]) / (st_i[3] + 1)
+            # the velocity learns from consecutive trusted samples only: a step over
+            # outliers may span a count lost in between
+            # and not from a step no train makes (a late count edge at the start)
+            step_v = pha - st_f[0]
+            if motion and st_f[1] > 0.0 and st_i[3] == 0 and abs(step_v) <= _MAX_STEP_DEG:
                 st_f[3] += 1.0
                 st_f[2] += max(1.0 / st_f[3], _VELOCITY_GAIN) * (step_v - st_f[2])
             st_f[0] = pha
@@ -277,8 +306,9 @@ class PhaseConverter(Stage):
         super().__init__()
 
     def _reset(self) -> None:
-        n_float = 4 if self.edge_rule == "motion" else 2
-        self._state = {"int": np.zeros(4, np.int64), "float": np.zeros(n_float)}
+        motion = self.edge_rule == "motion"
+        n_int = _CONV_INT + _COUNT_WINDOW + 1 if motion else _CONV_INT
+        self._state = {"int": np.zeros(n_int, np.int64), "float": np.zeros(4 if motion else 2)}
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(phase_deg, count)``."""

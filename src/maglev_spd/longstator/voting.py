@@ -810,7 +810,14 @@ def _vote_kernel(
                     # re-synchronised to a short coast's prediction by whole periods (the
                     # prediction drifts far less than tol in max_coast samples)
                     delta = 0 if short else int(np.round(diff / 60.0))
-                    if st[10] <= max_coast and abs(diff - 60.0 * delta) < tol:
+                    # the prediction is a reference while the coast is short, or for as
+                    # long as it cannot have drifted by half the tolerance at the
+                    # acceleration limit (at speed a coast over both sensors' zones lasts
+                    # longer than max_coast samples but only a few mm)
+                    k_c = float(st[10])
+                    drift_c = 0.5 * dv_max * k_c * k_c + _COAST_V_STD_DEG * k_c
+                    reference = st[10] <= max_coast or drift_c < 0.5 * tol
+                    if reference and abs(diff - 60.0 * delta) < tol:
                         if st[8 + i] == 0:
                             sf[11 + i] = pred  # where this agreement run began
                         st[8 + i] += 1
