@@ -126,3 +126,10 @@ def test_suite_on_fresh_seeds(tmp_path: Path, capsys: pytest.CaptureFixture[str]
         assert code == 2 and "--seeds" in err and len(err.strip().splitlines()) == 1
     code, _, err = run(["evaluate", "--seeds", "1-2"], capsys)
     assert code == 2 and "--seeds needs --suite" in err
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from maglev_spd import __version__
+
+    code, out, _ = run(["--version"], capsys)
+    assert code == 0 and out.strip() == f"maglev-spd {__version__}"

@@ -33,7 +33,7 @@ app = typer.Typer(
     "positions in metres, joint widths and gaps in millimetres, speeds in m/s (km/h in "
     "summaries).",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
 )
@@ -44,6 +44,26 @@ app.add_typer(simulate_app, name="simulate")
 
 console = Console()
 err_console = Console(stderr=True)
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from maglev_spd import __version__
+
+        typer.echo(f"maglev-spd {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_print_version, is_eager=True, help="Print the version."
+        ),
+    ] = False,
+) -> None:
+    """Speed and position detection for maglev trains from raw onboard sensor signals."""
 
 
 def recording_configs(
