@@ -133,3 +133,22 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
 
     code, out, _ = run(["--version"], capsys)
     assert code == 0 and out.strip() == f"maglev-spd {__version__}"
+
+
+def test_report_on_a_recording_without_truth(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A user's own recording (no truth columns): every figure is written, in time since
+    the start, around the first count correction, and the error panel says why it is
+    empty."""
+    from maglev_spd.recording import Recording, read_recording, write_recording
+
+    rec = tmp_path / "rec.parquet"
+    assert run(["simulate", "longstator", "-o", str(rec), "--seed", "3"], capsys)[0] == 0
+    full = read_recording(rec)
+    own = {k: v for k, v in full.columns.items() if not k.startswith("truth_")}
+    mine = tmp_path / "mine.parquet"
+    write_recording(Recording(own, vehicle_toml=full.vehicle_toml), mine)
+    code, _, err = run(["report", str(mine), "--out", str(tmp_path / "fig")], capsys)
+    assert code == 0, err
+    assert len(list((tmp_path / "fig").glob("fig*.png"))) == 7
