@@ -21,7 +21,7 @@ OFFSET_TOL_DEG = 0.2
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_calibrate_recovers_the_pair_offset_and_the_sample_period(seed: int) -> None:
+def test_calibrate_recovers_the_pair_offset_lags_and_sample_period(seed: int) -> None:
     imp = PairImperfections.random(np.random.default_rng(100 + seed))
     rec = simulate_longstator("accelerate", seed=seed, imperfections=imp)
     cal = calibrate_longstator(rec.columns)
@@ -29,6 +29,9 @@ def test_calibrate_recovers_the_pair_offset_and_the_sample_period(seed: int) -> 
     assert abs(cal.pair_offset_deg - true) < OFFSET_TOL_DEG
     assert cal.sample_period_s == pytest.approx(5e-4, rel=1e-9)
     assert all(e.count_steps >= 20 for e in cal.edges)
+    # each register lag to the nearest sample (the accelerating run tells lag from edge)
+    lags = [round(e.register_lag_samples) for e in cal.edges]
+    assert lags == list(imp.register_lag_samples)
 
 
 def test_a_recording_too_still_is_refused(tmp_path: Path) -> None:

@@ -13,8 +13,9 @@ What a real pair does not guarantee, estimated from its own signals (no truth):
   edge's offset ``m`` from the phase wrap plus the travel during the count register's lag
   ``L``: ``φ_k = m + v_k L`` (forward; mirrored in reverse), ``v_k`` the phase's step per
   sample there. A least-squares fit over the count steps gives ``m`` [deg] and ``L``
-  [samples]; ``L`` is told apart from ``m`` only where the speed varies (its uncertainty
-  says how well).
+  [samples] (the fitted slope less half a sample: the edge falls between two samples);
+  ``L`` is told apart from ``m`` only where the speed varies (its uncertainty says how
+  well).
 
 A recording with fewer than :data:`MIN_COUNT_STEPS` count steps per sensor, or whose pair
 never agreed steadily, is refused (:class:`~maglev_spd.errors.RecordingError`): there is
@@ -92,17 +93,31 @@ def _count_edge(phase: np.ndarray, count: np.ndarray, modulus: int) -> CountEdge
     # the phase's step per sample there (from the previous sample, modulo one period)
     v = np.abs((phase[steps] - phase[steps - 1] + 30.0) % 60.0 - 30.0)
     a = np.column_stack([np.ones(len(steps)), v])
-    coef, *_ = np.linalg.lstsq(a, past, rcond=None)
+    keep = np.ones(len(steps), bool)
+    # two refits without the steps far off the line (count steps inside a gap's
+    # distortion read a phase that says nothing about the edge): 3.5 robust σ
+    for _ in range(3):
+        coef, *_ = np.linalg.lstsq(a[keep], past[keep], rcond=None)
+        resid = past - a @ coef
+        mad = float(np.median(np.abs(resid[keep] - np.median(resid[keep]))))
+        keep = np.abs(resid) <= 3.5 * 1.4826 * max(mad, 1e-9)
+        if keep.sum() < MIN_COUNT_STEPS:
+            keep[:] = True
+            break
+    coef, *_ = np.linalg.lstsq(a[keep], past[keep], rcond=None)
+    a, past = a[keep], past[keep]
     resid = past - a @ coef
     dof = max(len(steps) - 2, 1)
     sigma2 = float(resid @ resid) / dof
     cov = sigma2 * np.linalg.pinv(a.T @ a)
+    # the count edge falls between two samples: at the sample that shows the step, the
+    # phase has moved on by half a sample's travel on average, which the slope carries
     return CountEdgeEstimate(
         edge_offset_deg=float(coef[0]),
         edge_offset_std_deg=float(np.sqrt(max(cov[0, 0], 0.0))),
-        register_lag_samples=float(coef[1]),
+        register_lag_samples=float(coef[1]) - 0.5,
         register_lag_std_samples=float(np.sqrt(max(cov[1, 1], 0.0))),
-        count_steps=len(steps),
+        count_steps=int(keep.sum()),
     )
 
 
