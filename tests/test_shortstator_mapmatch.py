@@ -197,7 +197,9 @@ def test_a_first_reading_that_wins_only_narrowly_is_flagged() -> None:
     feature 2.6 m before the first joint after a start from rest took that joint's id;
     the joint itself then matched nothing, and re-reading the feature as a feature fitted
     within the ambiguity margin but lost - the joint's position, 2.6 m off, was "ok". A
-    first reading that wins by less than the margin now flags the event."""
+    first reading that wins by less than the margin flags the event. With the first
+    interval's range honest (a start from rest may have dwelt before leaving), the joint
+    is placed within 0.1 m; every position more than 1 m off stays flagged."""
     from maglev_spd.config import LineConfig, VehicleConfig
     from maglev_spd.evaluation.suite_shortstator import (
         match_events,
@@ -223,8 +225,11 @@ def test_a_first_reading_that_wins_only_narrowly_is_flagged() -> None:
         np.asarray(ev["position_m"]) - match_events(ev, c, sim.joints, vehicle)["truth_position_m"]
     )
     flagged = position_flagged(np.asarray(ev["status"]))
-    late = (np.asarray(ev["point"]) == 1) & (np.asarray(ev["t"]) > 4.0) & (np.abs(err) > 1.0)
-    assert late.any() and flagged[late].all()
+    p1 = np.asarray(ev["point"]) == 1
+    late = p1 & (np.asarray(ev["t"]) > 4.0) & (np.abs(err) > 1.0)
+    assert flagged[late].all()
+    joint = np.flatnonzero(p1 & (np.asarray(ev["t"]) > 4.0))[0]  # the joint after the feature
+    assert abs(err[joint]) < 0.1
 
 
 def _with_feature(v0_mps: float, joint: int, after_m: float, missed: set[int]):

@@ -98,36 +98,57 @@ def test_a_clear_run_is_not_flagged():
     assert np.all(out["position_status"] == "ok")
 
 
+def _sigma_in(status: str) -> float:
+    """The σ [m] a ``position dead-reckoned (σ … m)`` status gives."""
+    return float(status.split("(σ ")[1].split(" m")[0])
+
+
 def test_a_first_joint_dead_reckoned_from_rest_is_flagged():
-    # from rest at 0.6 m/s² (the positioner assumes 1 m/s² until the next event): the
-    # first joint is integrated, not snapped, and off by metres; the one-event-late
-    # revision corrects the anchor, so only that event is flagged
+    # a dwell of 2 s at the station, then 0.6 m/s²: nothing before the first joint tells
+    # when the train left, so the first joint is integrated, not snapped, off by metres and
+    # flagged with a σ that covers it; the one-event-late revision (the slope after it
+    # places the departure) corrects the anchor, so the later joints are exact
+    t, v, x = _crossings([(2.0, 0.0), (12.0, 0.6), (10.0, 0.0)], 0.0, 0.0, missed=set())
+    out = SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=0.0).process(t, v)
+    err = out["position_m"] - x
+    first = str(out["position_status"][0])
+    assert abs(err[0]) > 1.0 and np.abs(err[1:]).max() < 0.1
+    assert first.startswith("degraded: position dead-reckoned")
+    assert abs(err[0]) <= 3 * _sigma_in(first)
+
+
+def test_a_first_joint_after_a_departure_at_once_is_within_its_sigma():
+    # leaving at once at 0.6 m/s²: the same events' timing, and the first joint's σ spans
+    # both departures (the old model assumed 1 m/s² from the first sample and put a
+    # station dwell's first joint metres off with a σ that did not cover it)
     t, v, x = _crossings([(12.0, 0.6), (10.0, 0.0)], 0.0, 0.0, missed=set())
     out = SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=0.0).process(t, v)
     err = out["position_m"] - x
-    assert abs(err[0]) > 1.0 and np.abs(err[1:]).max() < 0.1
-    assert str(out["position_status"][0]).startswith("degraded: position dead-reckoned")
+    first = str(out["position_status"][0])
+    assert first.startswith("degraded: position dead-reckoned")
+    assert abs(err[0]) <= 3 * _sigma_in(first) and np.abs(err[1:]).max() < 0.1
     assert np.all(out["position_status"][1:] == "ok")
 
 
 def test_a_first_joint_from_rest_that_stays_uncertain_flags_every_later_position():
     # the full suite's accelerate/gains/0-10/seed2, point 19: from rest at 0.6 m/s² to
     # 2.2 m/s, then cruising; the first joint comes after the acceleration ended, so the
-    # slope after it (0) does not tell where the train reached its speed: dead-reckoned at
-    # the nominal 1 m/s² (1.6 m off, σ 1.8 m), revised to the same one event later, and
-    # every joint snapped from it is 1.6 m off: without a map nothing tells, so they are
-    # flagged (they were reported ok)
+    # slope after it (0) does not tell when the train left or where it reached its speed:
+    # dead-reckoned in the middle of the range (a late departure at the service rate to one
+    # at once; 4 m off, σ 3.2 m), and every joint snapped from it is as far off: without a
+    # map nothing tells, so they are flagged
     t, v, x = _crossings([(2.2 / 0.6, 0.6), (60.0, 0.0)], 0.0, 0.0, missed=set())
     out = SnapPositioner(PANELS_M, initial_position_m=0.0, initial_speed_mps=0.0).process(t, v)
     err = out["position_m"] - x
     status = out["position_status"].astype(str)
-    assert len(t) >= 5 and np.all(np.abs(err - 1.62) < 0.05)
-    assert status[0].startswith("degraded: position dead-reckoned (σ 1.8 m)")
-    carried = "the first joint dead-reckoned from rest, σ 1.8 m; no joint map to tell)"
+    assert len(t) >= 5 and np.all(np.abs(err - err[0]) < 0.05)
+    assert status[0].startswith("degraded: position dead-reckoned (σ 3.2 m)")
+    assert abs(err[0]) <= 3 * _sigma_in(status[0])
+    carried = "the first joint dead-reckoned from rest, σ 3.2 m; no joint map to tell)"
     assert all(s.startswith("degraded: position uncertain by ") for s in status[1:])
     assert all(f"since t={t[0]:.3f} s (" in s and carried in s for s in status[1:])
     # ±3σ, with no ambiguous decision (the second event's is revised away one event later)
-    assert str(status[-1]).startswith("degraded: position uncertain by -5.3..+5.3 m ")
+    assert str(status[-1]).startswith("degraded: position uncertain by -9.6..+9.6 m ")
 
 
 @settings(max_examples=10, deadline=None)

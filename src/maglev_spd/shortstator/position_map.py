@@ -39,6 +39,13 @@ inside the interval this is exact; with constant acceleration it is the trapezoi
   anchor is; a joint it found stays found): a stop's restart rate and a kink at low speed
   (cruise → brake) are then measured instead of assumed.
 
+The *first* interval, from the start of the run to the first joint event, was seen by no
+joint: a start at a known moving speed is the trapezoid; a start from rest
+(``initial_speed_mps=0``) or at an unknown speed (``None``) spans every departure, from a
+late one at the service acceleration to one at once (or, speed unknown, a train moving at
+the first event's speed all along), with the middle as estimate and a quarter of the range
+as σ (:func:`_first_unseen`); a map match then waits for the joints after it to tell.
+
 The per-interval standard deviation grows with the acceleration the end speeds do not
 explain (a kink of ``Δa`` inside an interval of ``Δt`` moves the distance by up to
 ``Δa·Δt²/8``) and with the range of braking and restart rates around a stop; it is summed
@@ -325,6 +332,70 @@ class Interval(NamedTuple):
     dip: bool = False
 
 
+def _first_unseen(
+    dt: float,
+    v1: float,
+    v2: float,
+    a2: float,
+    accel_max_mps2: float,
+    accel_service_mps2: float,
+) -> Interval:
+    """The first interval, from the start of the run to the first joint event, when the
+    speed in it was not seen: from rest (``v1`` = 0) or unknown (``v1`` NaN).
+
+    No joint saw the train before the first event, so neither when it left nor how hard
+    it accelerated is known: a station dwell, then a departure, puts the first joint as
+    near as ``u²/2a`` (``u = |v2|``, ``a`` the service acceleration, or the least rate that
+    reaches ``u`` in ``dt``); a departure at once, or (speed unknown) a train already
+    moving at ``u``, puts it as far as ``u·dt − u²/2a`` (from rest) or ``u·dt``. The
+    estimate is the middle of that range and its standard deviation a quarter of it (the
+    ends 2σ away); the hard bounds are those of ``accel_max_mps2``. A speed unknown at the
+    start allows the train to have braked into the first joint too (the hard upper bound).
+
+    From rest, one event later the slope after the first event ``a₂`` places the
+    departure when it still accelerated there: stood until ``tb = dt − u/a₂``, then
+    accelerated at ``a₂`` — every profile with one change of acceleration that reaches
+    ``v₂`` at ``a₂`` lies between that (``u²/2a₂``) and the constant rate ``u/dt`` from the
+    start (the trapezoid), the other end 2σ away.
+    """
+    nan = math.nan
+    u = abs(v2)
+    sgn = 1.0 if v2 >= 0 else -1.0
+    trap = 0.5 * u * dt
+    # (the distance-proportional part of every interval's variance, as interval_distance)
+    base_var = (0.01 + 0.002 * trap) ** 2
+    if math.isfinite(v1):  # from rest
+        lo, hi = kinematic_bounds(0.0, v2, dt, accel_max_mps2)
+        if math.isfinite(a2) and a2 * v2 > 0.05 * u:
+            tb = dt - v2 / a2
+            if tb >= 0:
+                d = u * u / (2 * abs(a2))
+                var = base_var + ((trap - d) / 2) ** 2
+                return Interval(sgn * d, var, lo, hi, FIRST, nan, nan, sgn * d, sgn * d)
+            # the only profile with one change: the constant rate u/dt from the start
+            chord = v2 / dt
+            return Interval(sgn * trap, base_var, lo, hi, FIRST, nan, chord, sgn * trap, sgn * trap)
+        a = min(max(accel_service_mps2, u / dt), accel_max_mps2)
+        near = u * u / (2 * a)
+        far = u * dt - near
+        if far < near:  # faster than the hardest acceleration from rest allows
+            near = far = trap
+        chord = v2 / dt
+    else:  # speed unknown: from rest, or moving at up to u all along
+        a = accel_service_mps2
+        near = u * u / (2 * a) if u <= a * dt else u * dt - 0.5 * a * dt * dt
+        far = u * dt
+        a_hard = accel_max_mps2
+        lo_h = u * u / (2 * a_hard) if u <= a_hard * dt else u * dt - 0.5 * a_hard * dt * dt
+        hi_h = u * dt + 0.5 * a_hard * dt * dt
+        lo, hi = (lo_h, hi_h) if sgn > 0 else (-hi_h, -lo_h)
+        chord = nan
+        base_var = (0.01 + 0.002 * 0.5 * (near + far)) ** 2
+    d = 0.5 * (near + far)
+    var = base_var + ((far - near) / 4) ** 2
+    return Interval(sgn * d, var, lo, hi, FIRST, nan, chord, sgn * d, sgn * d)
+
+
 def interval_distance(
     dt: float,
     v1: float,
@@ -394,34 +465,10 @@ def interval_distance(
     chord = (v2 - v1) / dt
     base_var = (0.01 + 0.002 * abs(trap)) ** 2
     if first:
-        if abs(v1) >= _AT_REST_MPS:
+        if math.isfinite(v1) and abs(v1) >= _AT_REST_MPS:
             var = base_var + (0.1 * dt * dt / 6) ** 2
             return Interval(trap, var, lo, hi, FIRST, nan, chord, trap, trap)
-        # from rest at the start of the run: accelerating at a nominal rate from the start,
-        # then as after the first event (causally: cruising); one event later the slope
-        # after it tells whether the train still accelerated there
-        u = abs(v2)
-        a_hi = min(max(u / dt, accel_max_mps2), accel_max_mps2)
-        if math.isfinite(a2) and a2 * v2 > 0.05 * u:
-            tb = dt - v2 / a2
-            if tb >= 0:  # stood until tb, then accelerated at a₂
-                # every profile with one change of acceleration that reaches v₂ at a₂ starts
-                # at some t_c in [tb, dt] from rate (u − a₂(dt − t_c))/t_c: from standing
-                # until tb (this estimate) to the constant rate u/dt from the start (the
-                # trapezoid), u·tb/2 further; the other end is 2σ away
-                d = math.copysign(u * u / (2 * abs(a2)), v2)
-                var = base_var + ((trap - d) / 2) ** 2
-                return Interval(d, var, lo, hi, FIRST, nan, nan, d, d)
-            # the only profile with one change: the constant rate u/dt from the start
-            return Interval(trap, base_var, lo, hi, FIRST, nan, chord, trap, trap)
-        a_n = max(accel_nominal_mps2, u / dt)
-        d = math.copysign(u * dt - u * u / (2 * a_n), v2)
-        # the start's acceleration is unknown: anything from u/dt (the trapezoid) to a_max
-        d_fast = math.copysign(u * dt - u * u / (2 * a_hi), v2)
-        var = base_var + ((d_fast - trap) / 4) ** 2
-        # the slope from the start: whether the train still accelerates or already cruises,
-        # the next interval's own slope differs from it as much as it may
-        return Interval(d, var, lo, hi, FIRST, nan, chord, d, d)
+        return _first_unseen(dt, v1, v2, a2, accel_max_mps2, accel_service_mps2)
     if math.isfinite(a1) and a1 * v1 < 0 and (v1 + a1 * dt) * v1 < 0:
         # braking at the first event, and the braking line reaches zero before the second:
         # a stop (then a restart in either direction)
@@ -615,7 +662,8 @@ class _DeadReckoner(Stage):
             vk = 0.0
         if first:
             v0 = self.initial_speed_mps
-            t1, v1, a1 = self.t0_s, vk if v0 is None else float(v0), math.nan
+            # (an unknown start speed is NaN: the first interval spans rest to cruising)
+            t1, v1, a1 = self.t0_s, math.nan if v0 is None else float(v0), math.nan
         else:
             t1, v1, a1 = t_last, v_last if math.isfinite(v_last) else vk, a_last
         res = interval_distance(
@@ -1174,7 +1222,8 @@ class SnapPositioner(_DeadReckoner):
         if carried:
             sd = math.sqrt(float(unc[_UNC_DR_VAR]))
             lo, hi, since = lo - 3 * sd, hi + 3 * sd, min(since, float(unc[_UNC_DR_T]))
-            why.append(f"the first joint dead-reckoned from rest, σ {sd:.1f} m")
+            start = "rest" if self.initial_speed_mps is not None else "an unknown speed"
+            why.append(f"the first joint dead-reckoned from {start}, σ {sd:.1f} m")
         reason = (
             f"degraded: position uncertain by {lo:+.1f}..{hi:+.1f} m since t={since:.3f} s "
             f"({', '.join(why)}; no joint map to tell)"
@@ -1238,13 +1287,10 @@ class SnapPositioner(_DeadReckoner):
             x = st[_ANCHOR] + st[_SINCE]
             self._dead_reckoned(st)
             v0 = self.initial_speed_mps
-            if (
-                v0 is not None
-                and abs(v0) < _AT_REST_MPS
-                and float(st[_VAR]) > _DEAD_RECKONED_SD_M**2
-            ):
-                # from rest: where the train started and how it accelerated is a model's
-                # guess, and every joint snapped from this anchor carries its error (no
+            if (v0 is None or abs(v0) < _AT_REST_MPS) and float(st[_VAR]) > _DEAD_RECKONED_SD_M**2:
+                # from rest or at an unknown speed: where the train started and how it
+                # accelerated is not seen, and every joint snapped from this anchor carries
+                # its error (no
                 # panel length tells): flagged from here on, until a reset. One event
                 # later the revision re-decides this with the slope after it and an
                 # honest σ (:func:`interval_distance`), which clears it when it is exact
