@@ -135,10 +135,10 @@ def test_a_feature_taken_for_a_joint_after_a_start_from_rest_is_flagged() -> Non
 
 
 def test_the_lines_feature_rate_is_what_the_matcher_weighs() -> None:
-    """The same holdout event with the check off: at the default 2 rail features per km
-    the matcher names the feature joint 10 (1/58 as likely as the joint, beyond the margin's
-    1/55); told the line's own rate (the simulator's 4 per km, ``line.toml``
-    ``shortstator.spurious_features_per_km``) it withholds the id itself."""
+    """The same holdout event with the check off: told a line of 0.1 rail features per km
+    the matcher names the feature joint 10; at the simulator's 4 per km (``line.toml``
+    ``shortstator.spurious_features_per_km``) it withholds the id itself (the first joint
+    after a start from rest is matched in a gate of σ 1.15 m, the departure unseen)."""
     from maglev_spd.config import LineConfig, ShortStatorLineConfig, VehicleConfig
     from maglev_spd.evaluation.suite_shortstator import match_events, parse_case, simulate_case
     from maglev_spd.shortstator.pipeline import analyze_gaps
@@ -148,7 +148,7 @@ def test_the_lines_feature_rate_is_what_the_matcher_weighs() -> None:
     c = sim.recording.columns
     chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
     named = []
-    for rate in (2.0, 4.0):
+    for rate in (0.1, 4.0):
         line = LineConfig(shortstator=ShortStatorLineConfig(spurious_features_per_km=rate))
         ev = analyze_gaps(
             c["t"], chans, vehicle, line, initial_position_m=float(c["truth_position_m"][0]),

@@ -120,9 +120,16 @@ def test_interval_kinds_and_the_stop_position():
     # ranked from where it may have stood at the earliest (braking up to 1.2× the slope)
     assert iv.stop_m == pytest.approx(4.5 / 1.0, rel=0.01) or iv.stop_m <= 4.5
     assert interval_distance(3.0, 0.0, np.nan, 3.0, first=True).kind == FIRST
-    # from rest: accelerating at the nominal rate, then cruising
-    d = interval_distance(3.0, 0.0, np.nan, 2.0, first=True, accel_nominal_mps2=1.0)
-    assert d.distance_m == pytest.approx(2.0 * 3.0 - 2.0**2 / 2.0)
+    # from rest, 2 m/s after 3 s: anything from a late departure at the service 1.5 m/s²
+    # (4/3 m) to one at once, cruising from 4/3 s (6 − 4/3 m); the middle, σ a quarter
+    d = interval_distance(3.0, 0.0, np.nan, 2.0, first=True, accel_service_mps2=1.5)
+    near = 2.0**2 / (2 * 1.5)
+    assert d.distance_m == pytest.approx(3.0)
+    assert np.sqrt(d.var_m2) == pytest.approx((6.0 - 2 * near) / 4, rel=0.01)
+    # speed unknown (NaN): from a late departure to moving at 2 m/s all along (6 m)
+    d = interval_distance(3.0, np.nan, np.nan, 2.0, first=True, accel_service_mps2=1.5)
+    assert d.distance_m == pytest.approx(0.5 * (near + 6.0))
+    assert d.lo_m <= near and d.hi_m > 6.0
 
 
 # -- positioners through stops and reversals -----------------------------------------------
