@@ -12,9 +12,10 @@ run_fusion`), with nothing but the folder's ``vehicle.toml``, ``line.toml``,
 ``joint_map.parquet`` and ``start.txt``. It scores them from the contract's truth alone
 (:func:`~maglev_spd.evaluation.contract_shortstator.evaluate_joint_events_contract`) and
 prints one table: speed error p50/p99 by band of true speed, position p99 with and without
-the map, the fused track's position and speed p99, the false-fault rate (healthy probes
-named faulty or inconsistent, per healthy probe-crossing) and false alarms, joint recall
-and wrongly named joints.
+the map (over every event, and over the events whose status carries no positioner's caveat,
+with the count of those more than 0.5 m off: silent position errors), the fused track's
+position and speed p99, the false-fault rate (healthy probes named faulty or inconsistent,
+per healthy probe-crossing) and false alarms, joint recall and wrongly named joints.
 
 The truly faulty probes are those the folders' README describes (``TRUTH_FAULTS``); they
 decide only which probe marks count as false.
@@ -99,7 +100,8 @@ def table(results: dict[str, dict[str, Any]]) -> str:
     head = (
         f"{'folder':<13} {'chain':<10} {'ev':>4} "
         + " ".join(f"{'v' + b:>13}" for b in bands)
-        + f" {'v p99 all':>9} {'x p99 m':>9} {'trk x p99':>9} {'trk v p99':>9}"
+        + f" {'v p99 all':>9} {'x p99 m':>9} {'x ok p99':>9} {'silent':>6}"
+        + f" {'trk x p99':>9} {'trk v p99':>9}"
         + f" {'falsefault':>10} {'alarms':>6} {'recall':>6} {'wrong':>5}"
     )
     lines = [
@@ -117,6 +119,8 @@ def table(results: dict[str, dict[str, Any]]) -> str:
             lines.append(
                 f"{folder:<13} {name:<10} {m['events']:>4} {cells}"
                 f" {_fmt(se['all']['p99']):>9} {_fmt(m['position_err_m']['p99'], 3):>9}"
+                f" {_fmt(m['position_err_unflagged_m']['p99'], 3):>9}"
+                f" {m['silent_position_errors']:>6}"
                 f" {_fmt(tr['position_err_m']['p99'], 3) if tr else '':>9}"
                 f" {_fmt(tr['speed_err_kmh']['p99']) if tr else '':>9}"
                 f" {100 * m['false_fault_rate']:>9.2f}% {m['false_alarms']:>6}"

@@ -306,7 +306,8 @@ def gaps_cmd(
     initial_speed_mps: Annotated[
         float | None,
         typer.Option(
-            help="Speed at the first sample [m/s]; default: hold the first measured speed."
+            help="Speed at the first sample [m/s] (0: standing); default: unknown, the way to "
+            "the first joint spans a departure from rest to moving at its speed all along."
         ),
     ] = None,
     joint_map: Annotated[
@@ -354,7 +355,7 @@ def gaps_cmd(
         )
     from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
 
-    write_table({k: ev[k] for k in EVENTS_COLUMNS}, out)
+    write_table({k: ev[k] for k in (*EVENTS_COLUMNS, "position_std_m")}, out)
     if track is not None:
         write_table(run_fusion(rec, ev, v), track)
         console.print(f"wrote fused track {track}")

@@ -8,7 +8,10 @@ these alone:
 
 - speed error of each event: ``speed_mps`` against ``truth_speed_mps`` interpolated at the
   event time ``t``, by band of the true speed;
-- position error: ``position_m`` against ``truth_position_m`` at ``t``;
+- position error: ``position_m`` against ``truth_position_m`` at ``t``, over every event
+  and over the events whose ``status`` carries no positioner's caveat
+  (:func:`~maglev_spd.shortstator.status.position_flagged`), and the *silent position
+  errors*: unflagged events more than ``silent_position_m`` off;
 - with a joint map: the joints each point truly crossed (where its probe 1, at
   ``truth_position_m − offset_m``, and its last probe both passed a joint of its side),
   joint recall and precision (an event is matched to the joint of its side nearest to
@@ -45,6 +48,7 @@ import numpy as np
 
 from maglev_spd.config import VehicleConfig
 from maglev_spd.evaluation.shortstator import expected_joints, match_events
+from maglev_spd.shortstator.status import position_flagged
 
 __all__ = [
     "SPEED_BANDS_KMH",
@@ -105,6 +109,7 @@ def evaluate_joint_events_contract(
     points: Sequence[int] | None = None,
     match_tol_m: float = 0.5,
     speed_bands_kmh: Sequence[tuple[float, float]] = SPEED_BANDS_KMH,
+    silent_position_m: float = 0.5,
 ) -> dict[str, Any]:
     """Metrics of joint events from the contract's truth columns (module docstring).
 
@@ -129,13 +134,17 @@ def evaluate_joint_events_contract(
         Largest distance of an event's probe 1 from its matched joint [m].
     speed_bands_kmh
         Bands of ``|truth speed|`` for the speed error [km/h].
+    silent_position_m
+        An event without a positioner's caveat this far off [m] is a silent position error
+        (the joint-matching tolerance: farther, it is another place than its joint).
 
     Returns
     -------
     dict
         ``events``; ``speed_err_kmh`` (``all`` and one entry per band ``"lo-hi"``, each
         ``p50``, ``p99``, ``max`` [km/h], ``n``); ``position_err_m`` (``p50``, ``p99``,
-        ``max`` [m], ``n``); ``expected_joints``, ``recall``, ``precision``,
+        ``max`` [m], ``n``), the same over unflagged events (``position_err_unflagged_m``)
+        and ``silent_position_errors``; ``expected_joints``, ``recall``, ``precision``,
         ``wrong_names``; ``false_fault_marks``, ``healthy_crossings``,
         ``false_fault_rate`` (marks per healthy probe-crossing), ``false_alarms`` (fault
         events while ≥ 2 probes are healthy), ``false_fault_events`` (events with a false
@@ -162,6 +171,7 @@ def evaluate_joint_events_contract(
         sel = (true_kmh >= lo) & (true_kmh < hi)
         speed_err[f"{lo:g}-{hi:g}"] = _stats(err_kmh[sel])
     pos_err = np.asarray(events["position_m"], dtype=np.float64) - tx
+    pos_flag = position_flagged(np.asarray(events["status"]).astype(str))
 
     # joints against the map
     recall = precision = float("nan")
@@ -203,6 +213,8 @@ def evaluate_joint_events_contract(
         "events": n,
         "speed_err_kmh": speed_err,
         "position_err_m": _stats(pos_err),
+        "position_err_unflagged_m": _stats(pos_err[~pos_flag]),
+        "silent_position_errors": int(np.sum(~pos_flag & (np.abs(pos_err) > silent_position_m))),
         "expected_joints": n_expected,
         "recall": recall,
         "precision": precision,

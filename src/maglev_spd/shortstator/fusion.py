@@ -12,7 +12,9 @@ acceleration Kalman filter, state ``x = [position, speed, acceleration]``:
 
 Measurements of an event at its time ``t``: the position ``z_p = p(t − τ) ≈ p − τ·v`` (the
 event time lags the crossing by the probe filter's group delay ``τ = event_delay_s``), with
-``R_p = σ_x² + (|v|·σ_t)²``, and the speed ``z_v = v`` with
+``R_p = σ_x² + (|v|·σ_t)² + σ_e²`` (``σ_e`` the positioner's own σ of a position it
+flagged, the events' ``position_std_m``: a first joint dead-reckoned from the start, an
+ambiguous alignment), and the speed ``z_v = v`` with
 ``z_v = v + ℓ·a/v`` with ``R_v = σ_v² + (ρ_v·|v|)² + (0.3·ℓ·a/v)²`` (the line fit's
 speed refers to the probes' centroid, ``ℓ`` behind probe 1, which crosses ``ℓ/|v|`` after
 probe 1 going forwards and before it going backwards: ``v`` signed — at low speed under
@@ -379,6 +381,7 @@ def _fusion_kernel(
     ev_a: np.ndarray,
     ev_flag: np.ndarray,
     ev_lev: np.ndarray,
+    ev_psd: np.ndarray,
     par: np.ndarray,
     x: np.ndarray,
     p: np.ndarray,
@@ -412,6 +415,8 @@ def _fusion_kernel(
             za = ev_a[e]
             flagged = ev_flag[e] != 0.0
             lever_e = ev_lev[e] if np.isfinite(ev_lev[e]) else lever
+            # the positioner's own σ of a position it flagged (dead-reckoned, ambiguous)
+            psd = ev_psd[e] if np.isfinite(ev_psd[e]) else 0.0
             pt = ev_pt[e]
             e += 1
             if not np.isfinite(tm) or not np.isfinite(zv):
@@ -421,7 +426,7 @@ def _fusion_kernel(
                 used[e - 1] = 3
                 continue
             vabs = abs(zv) if np.isfinite(zv) else abs(x[1])
-            r_p = sx * sx + (vabs * st_) ** 2
+            r_p = sx * sx + (vabs * st_) ** 2 + psd * psd
             r_v = sv * sv + (rv * vabs) ** 2
             # an acceleration fit's curvature error grows as v² (module docstring)
             r_a = sae * sae + (saev * vabs * vabs) ** 2
@@ -1038,8 +1043,13 @@ class TrainFusion(Stage):
         ev_accel_mps2: np.ndarray | None = None,
         ev_flagged: np.ndarray | None = None,
         ev_speed_lever_m: np.ndarray | None = None,
+        ev_position_std_m: np.ndarray | None = None,
     ) -> Outputs:
-        """Fuse one block's events; track samples up to the block's last sample time."""
+        """Fuse one block's events; track samples up to the block's last sample time.
+
+        ``ev_position_std_m`` [m] is the positioner's standard deviation of each event's
+        position (the events' ``position_std_m``: 0 for a trusted one, larger for one
+        dead-reckoned or ambiguous; NaN or ``None``: 0); it adds to the position noise."""
         t = np.asarray(t, dtype=np.float64)
         if ev_accel_mps2 is None:
             ev_accel_mps2 = np.full(len(ev_t), np.nan)
@@ -1047,6 +1057,8 @@ class TrainFusion(Stage):
             ev_speed_lever_m = np.full(len(ev_t), np.nan)
         if ev_flagged is None:
             ev_flagged = np.zeros(len(ev_t), dtype=bool)
+        if ev_position_std_m is None:
+            ev_position_std_m = np.zeros(len(ev_t))
         evs = [
             np.asarray(a, dtype=np.float64)
             for a in (
@@ -1057,6 +1069,7 @@ class TrainFusion(Stage):
                 ev_accel_mps2,
                 ev_flagged,
                 ev_speed_lever_m,
+                ev_position_std_m,
             )
         ]
         pt = np.asarray(ev_point, dtype=np.int64)
@@ -1091,6 +1104,7 @@ class TrainFusion(Stage):
             evs[4][order],
             evs[5][order],
             evs[6][order],
+            evs[7][order],
             self._par,
             st["x"],
             st["p"],
@@ -1194,12 +1208,14 @@ def event_inputs(
     np.ndarray | None,
     np.ndarray | None,
     np.ndarray | None,
+    np.ndarray | None,
 ]:
     """The inputs of :meth:`TrainFusion.process` after ``t``, in its order, from a joint
     events table (:func:`~maglev_spd.shortstator.pipeline.analyze_gaps`): times, emission
     times, points, positions, speeds, accelerations (``None`` if the table has none), the
-    flags of :func:`flagged_events` (with ``flags``) and the speed levers of
-    :func:`speed_levers` (with ``levers``, where the table has ``probes``).
+    flags of :func:`flagged_events` (with ``flags``), the speed levers of
+    :func:`speed_levers` (with ``levers``, where the table has ``probes``) and the
+    positions' standard deviations (``position_std_m``; ``None`` if the table has none).
 
     Examples
     --------
@@ -1207,8 +1223,8 @@ def event_inputs(
     ...       "position_m": np.array([12.0]), "speed_mps": np.array([10.0]),
     ...       "probes": np.array(["1-2-3-4"])}
     >>> ins = event_inputs(ev, (0.0, 80.0, 160.0, 240.0))
-    >>> len(ins), ins[5] is None, ins[6] is None, ins[7].tolist()
-    (8, True, True, [0.12])
+    >>> len(ins), ins[5] is None, ins[6] is None, ins[7].tolist(), ins[8] is None
+    (9, True, True, [0.12], True)
     """
     return (
         ev["t"],
@@ -1219,4 +1235,5 @@ def event_inputs(
         ev.get("accel_mps2"),
         flagged_events(ev["status"]) if flags else None,
         speed_levers(ev["probes"], probe_offsets_mm) if levers and "probes" in ev else None,
+        ev.get("position_std_m"),
     )

@@ -202,6 +202,8 @@ class GapPointPipeline(Stage):
         # event's status carries it (paper B's panel positioner has no such output)
         pstatus = pos.pop("position_status", None)
         out = {**ev, **pos}
+        if "position_std_m" not in out:  # (paper B's panel positioner does not say)
+            out["position_std_m"] = np.full(len(ev["t"]), np.nan)
         if pstatus is not None:
             out["status"] = merge_position_status(ev["status"], pstatus)
         return out
@@ -272,7 +274,10 @@ def analyze_gaps(
     vehicle, line
         Configuration (probe geometry, the points' offsets and sides, panel lengths).
     initial_position_m, initial_speed_mps
-        Train reference position [m] and speed [m/s] at ``t[0]``.
+        Train reference position [m] and speed [m/s] at ``t[0]``; a speed of ``None`` is
+        unknown: the distance to the first joint spans a departure from rest to a train
+        moving at the first measured speed all along, flagged until a joint map tells
+        (:mod:`~maglev_spd.shortstator.position_map`).
     joint_map
         Joint table (``joint``, ``position_m``, ``side`` 0 = left / 1 = right); when given,
         joints are matched to it and ``joint`` is the map's index.
@@ -292,7 +297,10 @@ def analyze_gaps(
     Returns
     -------
     dict
-        Columns of :data:`EVENTS_COLUMNS` plus ``direction`` and ``n_crossings``.
+        Columns of :data:`EVENTS_COLUMNS` plus ``direction``, ``n_crossings``,
+        ``accel_mps2``, ``t_emit`` and ``position_std_m`` (the positioner's standard
+        deviation of a flagged position [m]: 0 for a trusted one, NaN where the stage does
+        not say).
     """
     t = np.asarray(t, dtype=np.float64)
     if t.ndim != 1 or len(t) < 2:
@@ -349,7 +357,7 @@ def analyze_gaps(
             ev["joint"] = ev["map_joint"]
         ev["point"] = np.full(len(ev["t"]), p, dtype=np.int64)
         parts.append(ev)
-    keys = [*EVENTS_COLUMNS, "direction", "n_crossings", "accel_mps2", "t_emit"]
+    keys = [*EVENTS_COLUMNS, "direction", "n_crossings", "accel_mps2", "t_emit", "position_std_m"]
     if not parts:
         return {k: np.zeros(0) for k in keys}
     merged = {k: np.concatenate([e[k] for e in parts]) for k in keys}

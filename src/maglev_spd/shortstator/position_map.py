@@ -114,7 +114,8 @@ Both stages also output ``position_status`` per event: ``ok`` or ``degraded: <re
 Examples
 --------
 >>> import numpy as np
->>> snap = SnapPositioner(panel_lengths_m=(12.0, 6.0), initial_position_m=0.0)
+>>> snap = SnapPositioner(panel_lengths_m=(12.0, 6.0), initial_position_m=0.0,
+...                       initial_speed_mps=10.0)
 >>> # joints at 12, 24, (36 missed), 48, and a spurious one at 52.5
 >>> snap.process(np.array([1.2, 2.4, 4.8, 5.25, 6.0]), np.full(5, 10.0))["position_m"].tolist()
 [12.0, 24.0, 48.0, 52.5, 60.0]
@@ -606,6 +607,11 @@ class _DeadReckoner(Stage):
     _force_spurious = False
     #: score of the last :meth:`_choose` that matched (NaN: none in this step)
     _last_score = math.nan
+    #: σ [m] of the dead reckoning since the anchor when the event being decided was
+    #: decided (the gate's, before a match moved the anchor)
+    _decide_sd = 0.0
+    #: the event being decided is placed by the dead reckoning, not at a joint
+    _own_dead_reckoned = False
 
     def _reset(self) -> None:
         st = np.zeros(_NST)
@@ -695,6 +701,7 @@ class _DeadReckoner(Stage):
         self._t_now = t  # (for the subclasses' decision: set before every use)
         self._event_flag = ""
         self._last_score = math.nan
+        self._own_dead_reckoned = False
         a_start = float(st[_A]) if st[_N] else math.nan
         v, vk, iv = self._interval(st, t, v_raw, a2)
         st[_MEASURED] = 0.0 if self._speed_missing else st[_MEASURED] + 1.0
@@ -728,9 +735,11 @@ class _DeadReckoner(Stage):
             and st[_LAST_J] >= 0
         ):
             # a passage at a crawl garbled into several events: the anchor's joint again
+            self._decide_sd = math.sqrt(float(st[_VAR]))
             pos, mj = st[_ANCHOR] + st[_SINCE] + self.offset_m, self._duplicate_id(st)
             st[_MATCHED] = 1.0
         else:
+            self._decide_sd = math.sqrt(float(st[_VAR]))
             pos, mj = self._decide(st, direction, iv.kind == FIRST)
         st[_T] = t
         if math.isfinite(v):
@@ -917,6 +926,11 @@ class _DeadReckoner(Stage):
         """``position_status`` of the event just decided: ``ok``, or ``degraded: <reason>``."""
         return "ok"
 
+    def _status_sd(self) -> float:
+        """A standard deviation [m] of the position the event's flag stands for beyond the
+        dead reckoning's (an open ambiguity's or a carried uncertainty's spread)."""
+        return 0.0
+
     def _kept_over_revision(self) -> float:
         """What the revision of the last event must not forget of its first decision."""
         return 0.0
@@ -945,6 +959,7 @@ class _DeadReckoner(Stage):
         keys = [*self._revisable, *("pre." + k for k in self._revisable)]
         first_reading = {k: self._state[k].copy() for k in keys}
         flag, anchor_first = self._event_flag, float(self._state["st"][_ANCHOR])
+        sd_first, dr_first = self._decide_sd, self._own_dead_reckoned
         for k, arr in pre_prev.items():
             self._state[k][...] = arr
         self._force_spurious = True
@@ -970,6 +985,7 @@ class _DeadReckoner(Stage):
         for k, arr in first_reading.items():  # the first reading stands
             self._state[k][...] = arr
         self._event_flag = flag
+        self._decide_sd, self._own_dead_reckoned = sd_first, dr_first
         if rival:
             # ... but only just: the previous event may have been the rail feature and
             # this one the joint (a feature 2.6 m before the first joint after a start
@@ -1000,6 +1016,7 @@ class _DeadReckoner(Stage):
         t, v = self._check(t, speed_mps)
         pos = np.full(len(t), np.nan)
         mj = np.full(len(t), -1, dtype=np.int64)
+        sd = np.zeros(len(t))
         status: list[str] = []
         for k in range(len(t)):
             st = self._state["st"]
@@ -1040,7 +1057,19 @@ class _DeadReckoner(Stage):
                 st = self._state["st"]
             st[_P_M] = st[_MATCHED]
             status.append(self._status())
-        return {"position_m": pos, "map_joint": mj, "position_status": np.array(status, dtype=str)}
+            # (a mapless run's offset carried from its first joint is common to every later
+            # position and stays in the status: as independent noise it would be averaged)
+            sd[k] = (
+                max(self._decide_sd if self._own_dead_reckoned else 0.0, self._status_sd())
+                if status[-1] != "ok"
+                else 0.0
+            )
+        return {
+            "position_m": pos,
+            "map_joint": mj,
+            "position_status": np.array(status, dtype=str),
+            "position_std_m": sd,
+        }
 
 
 @functools.cache
@@ -1135,7 +1164,8 @@ class SnapPositioner(_DeadReckoner):
     >>> SnapPositioner(panel_lengths_m=(12.0, 9.0)).candidates_m.tolist()
     [9.0, 12.0, 18.0, 21.0, 24.0]
     >>> # 12 m panels at 4 m/s; 8 m past the third joint the train stops and comes back
-    >>> snap = SnapPositioner(panel_lengths_m=(12.0,), initial_position_m=0.0)
+    >>> snap = SnapPositioner(panel_lengths_m=(12.0,), initial_position_m=0.0,
+    ...                       initial_speed_mps=4.0)
     >>> t, v = np.array([3.0, 6.0, 9.0, 19.0, 22.0]), np.array([4.0, 4.0, 4.0, -4.0, -4.0])
     >>> snap.process(t, v)["position_m"].round(3).tolist()
     [12.0, 24.0, 36.0, 36.0, 24.0]
@@ -1248,6 +1278,7 @@ class SnapPositioner(_DeadReckoner):
     def _dead_reckoned(self, st: np.ndarray) -> None:
         """Flag this event when its position, dead-reckoned instead of snapped, is this
         uncertain."""
+        self._own_dead_reckoned = True
         sd = math.sqrt(float(st[_VAR]))
         if sd > _DEAD_RECKONED_SD_M:
             self._event_flag = (
@@ -1555,6 +1586,19 @@ class MapMatcher(_DeadReckoner):
             f"{lo:+d}..{hi:+d} joints fit as well); joint id withheld"
         )
 
+    def _status_sd(self) -> float:
+        """An open ambiguity's largest shift [m] (the alignments it spans from the anchor's
+        joint): a Gaussian cannot say "this joint or the next", so σ reaches the farthest."""
+        amb = self._state["amb"]
+        st = self._state["st"]
+        if not amb[_AMB_ON] or st[_LAST_J] < 0:
+            return 0.0
+        j0, n = int(st[_LAST_J]), len(self._jp_list)
+        lo, hi = max(j0 + int(amb[_AMB_LO]), 0), min(j0 + int(amb[_AMB_HI]), n - 1)
+        return max(
+            abs(self._jp_list[lo] - self._jp_list[j0]), abs(self._jp_list[hi] - self._jp_list[j0])
+        )
+
     def _open_ambiguity(self, st: np.ndarray, j: int, t: float) -> None:
         """The event just matched to map joint ``j`` may as well be one of
         :attr:`_alternatives`: withhold ids until the events after it tell (:meth:`_resolve`)."""
@@ -1733,6 +1777,7 @@ class MapMatcher(_DeadReckoner):
                 return float(self._jp[j]) + self.offset_m, -1
             return float(self._jp[j]) + self.offset_m, self._joint_id(st)
         st[_UNMATCHED] += 1.0
+        self._own_dead_reckoned = True
         if sp_prev > 0 and abs(st[_SINCE]) <= 3 * sp_prev:
             # no joint here if the last event was its joint; if that was a rail feature,
             # this is the joint, and the dead reckoning from it is off by as much
