@@ -5,10 +5,11 @@ track takes such a position at its σ."""
 
 import numpy as np
 import pytest
-from signals import JOINTS_M, PANEL_LENGTHS_M, profile_crossings
 
 from maglev_spd.shortstator.fusion import TrainFusion
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
+
+from signals import JOINTS_M, PANEL_LENGTHS_M, profile_crossings
 
 #: departures from a station at 0 m: (phases, start speed [m/s]); the train reaches 8 m/s
 DEPARTURES = {
