@@ -39,6 +39,7 @@ ATOL_BY_COLUMN = {
     "speed_mps": SPEED_ATOL_MPS,
     "accel_mps2": ACCEL_ATOL_MPS2,
     "position_m": POSITION_ATOL_M,
+    "position_std_m": POSITION_ATOL_M,
     "width_mm": LENGTH_ATOL_MM,
     "step_mm": LENGTH_ATOL_MM,
 }
