@@ -19,6 +19,15 @@ Physics (design.md §4, paper B §1.1), per levitation point and probe ``j`` at 
   false joint bump (the controller partly believes it). Landed: ``z`` is 14–18 mm and fixed.
 - **Sensor.** First-order lag (80 µs), Gaussian noise, clipping at the range, ADC
   quantisation (``adc_bits`` over the range). Readings are stored as float32 millimetres.
+- **Imperfections** (opt-in, :class:`SensorImperfections`, ``ShortStatorScenario.sensor``):
+  per probe lag, gain and baseline offset; a footprint family the algorithms do not assume
+  (a cylinder with a linear fringe, or a Gaussian); the bump law's coefficients and speed
+  exponent; saturation below the configured range. The bump is then the footprint's
+  sensitivity convolved with the joint's opening, ``A·[K(u + w/2) − K(u − w/2)] /
+  [K(w/2) − K(−w/2)]`` with ``K`` the footprint's cumulative sensitivity. Rail panels can be
+  laid with a tolerance (``laying_tol_mm``: each panel's length off by ``U(−tol, tol)``,
+  summed along the rail) and the right rail staggered by a distance (``stagger_m``).
+  Without them (the default) every draw and output is as before.
 - **Faults** per probe with onset time: ``dead`` (reads 0, or the range maximum with
   ``value="max"``), ``stuck`` (holds the reading at onset), ``noisy`` (σ = 1.5 mm),
   ``drift`` (0.5 mm/s ramp), ``dropout`` (reads 0 in 2–20 ms bursts, about 5 % of the time).
@@ -48,8 +57,10 @@ from maglev_spd.recording import Recording
 
 __all__ = [
     "FAULT_KINDS",
+    "FOOTPRINTS",
     "MOTIONS",
     "ProbeFault",
+    "SensorImperfections",
     "ShortStatorScenario",
     "SimulatedRun",
     "make_line",
@@ -82,6 +93,124 @@ class ProbeFault:
             raise InputError(f"fault kind {self.kind!r} unknown (allowed: {FAULT_KINDS})")
         if self.point < 1 or self.probe < 1:
             raise InputError(f"fault point={self.point}, probe={self.probe}: must be >= 1")
+
+
+FOOTPRINTS = ("cosine", "cylinder", "gaussian")
+
+
+@dataclass(frozen=True)
+class SensorImperfections:
+    """What a real gap sensor does not guarantee, drawn per recording (opt-in).
+
+    Parameters
+    ----------
+    lag_s
+        First-order lag of each probe [s] (the default sensor: 80 µs on every probe).
+    gain
+        Gain of each probe [-] (the whole reading is scaled).
+    offset_mm
+        Baseline offset of each probe [mm] (added to the reading).
+    footprint
+        ``"cosine"`` (the default simulator's raised cosine over footprint + width),
+        ``"cylinder"`` (uniform over ``diameter_mm``, a linear fringe of ``fringe_mm`` each
+        side) or ``"gaussian"`` (full width at half maximum ``diameter_mm``).
+    diameter_mm, fringe_mm
+        The footprint's size [mm].
+    bump_base_mm, bump_per_30mm_width, bump_at_100kmh_mm, bump_speed_exponent
+        Bump law: ``A = base + per_30mm·(w − 10)/30 + at_100kmh·(|v|/27.8)^exponent`` [mm].
+    saturation_mm
+        The reading clips here [mm] (below the configured range's top: the sensor's linear
+        range ends first; ``None``: the range's top).
+
+    Examples
+    --------
+    >>> imp = SensorImperfections.random(np.random.default_rng(1), n_probes=4)
+    >>> len(imp.lag_s), imp.footprint in FOOTPRINTS, all(50e-6 <= x <= 200e-6 for x in imp.lag_s)
+    (4, True, True)
+    """
+
+    lag_s: tuple[float, ...]
+    gain: tuple[float, ...]
+    offset_mm: tuple[float, ...]
+    footprint: Literal["cosine", "cylinder", "gaussian"] = "cosine"
+    diameter_mm: float = 30.0
+    fringe_mm: float = 5.0
+    bump_base_mm: float = 10.0
+    bump_per_30mm_width: float = 6.0
+    bump_at_100kmh_mm: float = 4.0
+    bump_speed_exponent: float = 1.0
+    saturation_mm: float | None = None
+
+    def __post_init__(self) -> None:
+        n = len(self.lag_s)
+        if len(self.gain) != n or len(self.offset_mm) != n:
+            raise InputError("lag_s, gain and offset_mm must have one value per probe")
+        if self.footprint not in FOOTPRINTS:
+            raise InputError(f"footprint {self.footprint!r} unknown (allowed: {FOOTPRINTS})")
+        if any(x <= 0 for x in self.lag_s) or self.diameter_mm <= 0 or self.fringe_mm < 0:
+            raise InputError("lag_s and diameter_mm must be > 0, fringe_mm >= 0")
+
+    @classmethod
+    def random(cls, rng: np.random.Generator, n_probes: int = 4) -> SensorImperfections:
+        """Draw a sensor: lag 50–200 µs, gain 0.9–1.1, offset ±1.5 mm per probe; a cylinder
+        (25–35 mm, fringe 2–8 mm) or a Gaussian (FWHM 25–40 mm); bump 8–12 mm + 3–8 mm per
+        30 mm of width + 2–6 mm at 100 km/h (speed exponent 0.5–2); saturation at 22–30 mm
+        half of the time."""
+        fam = "cylinder" if rng.random() < 0.5 else "gaussian"
+        return cls(
+            lag_s=tuple(float(x) for x in rng.uniform(50e-6, 200e-6, n_probes)),
+            gain=tuple(float(x) for x in rng.uniform(0.9, 1.1, n_probes)),
+            offset_mm=tuple(float(x) for x in rng.uniform(-1.5, 1.5, n_probes)),
+            footprint=fam,
+            diameter_mm=float(
+                rng.uniform(25.0, 35.0) if fam == "cylinder" else rng.uniform(25, 40)
+            ),
+            fringe_mm=float(rng.uniform(2.0, 8.0)),
+            bump_base_mm=float(rng.uniform(8.0, 12.0)),
+            bump_per_30mm_width=float(rng.uniform(3.0, 8.0)),
+            bump_at_100kmh_mm=float(rng.uniform(2.0, 6.0)),
+            bump_speed_exponent=float(rng.uniform(0.5, 2.0)),
+            saturation_mm=float(rng.uniform(22.0, 30.0)) if rng.random() < 0.5 else None,
+        )
+
+    def kernel_cdf(self, u_mm: np.ndarray) -> np.ndarray:
+        """The footprint's cumulative sensitivity ``K(u)`` [-] (0 far before, 1 far after)."""
+        u = np.asarray(u_mm, dtype=np.float64)
+        if self.footprint == "gaussian":
+            sigma = self.diameter_mm / 2.3548
+            return 0.5 * (1.0 + _erf(u / (sigma * np.sqrt(2.0))))
+        a = 0.5 * self.diameter_mm
+        f = max(self.fringe_mm, 1e-9)
+        b = a + f
+        area = self.diameter_mm + f
+        k = np.where(
+            u <= -b,
+            0.0,
+            np.where(
+                u <= -a,
+                (u + b) ** 2 / (2 * f),
+                np.where(
+                    u <= a,
+                    0.5 * f + (u + a),
+                    np.where(
+                        u < b, 0.5 * f + self.diameter_mm + 0.5 * f - (b - u) ** 2 / (2 * f), area
+                    ),
+                ),
+            ),
+        )
+        return k / area
+
+    def reach_mm(self) -> float:
+        """Half the footprint's extent [mm] beyond which it senses nothing (Gaussian: 4σ)."""
+        if self.footprint == "gaussian":
+            return 4.0 * self.diameter_mm / 2.3548
+        return 0.5 * self.diameter_mm + self.fringe_mm
+
+
+def _erf(x: np.ndarray) -> np.ndarray:
+    from scipy.special import erf
+
+    return np.asarray(erf(x), dtype=np.float64)
 
 
 @dataclass
@@ -135,6 +264,14 @@ class ShortStatorScenario:
     spurious_per_km
         Joint-like rail features per km and side that are not joints (``SimulatedRun.spurious``:
         ``position_m``, ``side``): a 15 mm feature with a 10–14 mm bump.
+    sensor
+        The probes' imperfections (:class:`SensorImperfections`); ``None``: the default
+        sensor (80 µs lag, the raised-cosine footprint, the default bump law).
+    laying_tol_mm
+        Each rail panel's length is off by ``U(−tol, tol)`` [mm], summed along the rail.
+    stagger_m
+        The right rail's joints lie this far [m] after the left's panel pattern start
+        instead of ``stagger_fraction`` of a panel (``None``: the fraction).
     seed
         Seed of every random draw.
     """
@@ -164,6 +301,9 @@ class ShortStatorScenario:
     missed_fraction: float = 0.0
     spurious_per_km: float = 0.0
     extra: dict[str, float] = field(default_factory=dict)
+    sensor: SensorImperfections | None = None
+    laying_tol_mm: float = 0.0
+    stagger_m: float | None = None
 
     def __post_init__(self) -> None:
         if self.motion not in MOTIONS:
@@ -204,9 +344,18 @@ def make_line(
     max_step_mm: float = 1.0,
     stagger_fraction: float = 0.5,
     weights: list[float] | None = None,
+    stagger_m: float | None = None,
+    laying_tol_mm: float = 0.0,
+    laying_rng: np.random.Generator | None = None,
 ) -> dict[str, np.ndarray]:
     """Random joint table of a line: ``joint``, ``position_m``, ``width_mm``, ``step_mm``,
     ``side`` (0 = left, 1 = right), sorted by position.
+
+    With ``stagger_m`` the right rail repeats the left's panel sequence that far [m] behind
+    (both rails laid from the same drawings, the right's joints ``stagger_m`` off; its
+    widths and steps are its own); else it starts ``stagger_fraction`` of a panel behind with
+    panels of its own. ``laying_tol_mm`` puts each panel's length off by ``U(−tol, tol)``
+    [mm] (drawn from ``laying_rng``), summed along each rail.
 
     ``step_mm`` is the gap-reading change across the joint in the forward direction
     (positive: the next panel's surface is lower, the gap grows).
@@ -219,11 +368,24 @@ def make_line(
         w = np.asarray(weights, dtype=np.float64)
     w = w / w.sum()
     cols: dict[str, list[float]] = {"position_m": [], "width_mm": [], "step_mm": [], "side": []}
+    sequence: list[float] = []  # the left rail's panels, for a right rail of the same drawings
     for side in (0, 1):
         pos = 0.0 if side == 0 else -stagger_fraction * float(lengths[0])
+        if side == 1 and stagger_m is not None:
+            pos = float(stagger_m)
         height = rng.uniform(-0.5, 0.5) * max_step_mm
+        k_panel = 0
         while True:
-            pos += float(rng.choice(lengths, p=w))
+            if side == 1 and stagger_m is not None and k_panel < len(sequence):
+                panel = sequence[k_panel]
+            else:
+                panel = float(rng.choice(lengths, p=w))
+            if side == 0:
+                sequence.append(panel)
+            k_panel += 1
+            if laying_tol_mm > 0 and laying_rng is not None:
+                panel += float(laying_rng.uniform(-laying_tol_mm, laying_tol_mm)) / 1000.0
+            pos += panel
             if pos >= length_m:
                 break
             if pos <= 0.0:
@@ -310,8 +472,10 @@ def _bumps(
     jstep_level: np.ndarray,
     footprint_mm: float,
     amp_scale: np.ndarray | None = None,
+    sensor: SensorImperfections | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Joint bump [mm] and surface level [mm] seen by a probe at positions ``x`` [m]."""
+    """Joint bump [mm] and surface level [mm] seen by a probe at positions ``x`` [m]
+    (``sensor``: its footprint and bump law instead of the default's)."""
     n = len(x)
     bump = np.zeros(n)
     level = np.zeros(n)
@@ -324,12 +488,34 @@ def _bumps(
         valid = (k >= 0) & (k < len(jpos))
         kk = np.clip(k, 0, len(jpos) - 1)
         u_mm = (x - jpos[kk]) * 1000.0
-        half = 0.5 * (footprint_mm + jwidth[kk])
+        if sensor is None or sensor.footprint == "cosine":
+            half = 0.5 * (footprint_mm + jwidth[kk])
+        else:
+            half = sensor.reach_mm() + 0.5 * jwidth[kk]
         inside = valid & (np.abs(u_mm) < half)
-        amp = 10.0 + 6.0 * (jwidth[kk] - 10.0) / 30.0 + 4.0 * np.minimum(np.abs(speed), 27.8) / 27.8
+        if sensor is None:
+            amp = (
+                10.0
+                + 6.0 * (jwidth[kk] - 10.0) / 30.0
+                + 4.0 * np.minimum(np.abs(speed), 27.8) / 27.8
+            )
+        else:
+            amp = (
+                sensor.bump_base_mm
+                + sensor.bump_per_30mm_width * (jwidth[kk] - 10.0) / 30.0
+                + sensor.bump_at_100kmh_mm
+                * (np.minimum(np.abs(speed), 27.8) / 27.8) ** sensor.bump_speed_exponent
+            )
         if amp_scale is not None:
             amp = amp * amp_scale[kk]
-        shape = 0.5 * (1.0 + np.cos(np.pi * u_mm / half))
+        if sensor is None or sensor.footprint == "cosine":
+            shape = 0.5 * (1.0 + np.cos(np.pi * u_mm / half))
+        else:
+            # the footprint's sensitivity over the joint's opening, 1 when centred
+            hw = 0.5 * jwidth[kk]
+            shape = (sensor.kernel_cdf(u_mm + hw) - sensor.kernel_cdf(u_mm - hw)) / (
+                sensor.kernel_cdf(hw) - sensor.kernel_cdf(-hw)
+            )
         bump += np.where(inside, amp * shape, 0.0)
     lo = np.clip(idx - 1, 0, len(jpos) - 1)
     hi = np.clip(idx, 0, len(jpos) - 1)
@@ -358,6 +544,11 @@ def simulate_shortstator(
     for f in sc.faults:
         if f.point not in points or f.probe > len(gs.probe_offsets_mm):
             raise InputError(f"fault {f}: point not recorded or probe > {len(gs.probe_offsets_mm)}")
+    if sc.sensor is not None and len(sc.sensor.lag_s) != len(gs.probe_offsets_mm):
+        raise InputError(
+            f"sensor imperfections for {len(sc.sensor.lag_s)} probes, the gap sensor has "
+            f"{len(gs.probe_offsets_mm)}"
+        )
     if sc.joint_map is not None:
         joints = {k: np.asarray(v) for k, v in sc.joint_map.items()}
         joints["side"] = np.asarray(joints["side"]).astype(np.int8)
@@ -370,6 +561,9 @@ def simulate_shortstator(
             max_step_mm=sc.max_step_mm,
             stagger_fraction=sc.stagger_fraction,
             weights=sc.panel_weights,
+            stagger_m=sc.stagger_m,
+            laying_tol_mm=sc.laying_tol_mm,
+            laying_rng=np.random.default_rng([sc.seed, 3]),
         )
     # the harder-variant options draw from their own stream: seeded runs without them are
     # unchanged
@@ -415,7 +609,7 @@ def simulate_shortstator(
         bumps, surf = [], []
         for off in true_offs:
             xj = x - lp.offset_m - off
-            b, lev = _bumps(xj, v, jpos, jw, levels, gs.footprint_mm, vis)
+            b, lev = _bumps(xj, v, jpos, jw, levels, gs.footprint_mm, vis, sc.sensor)
             if len(spos):
                 b = (
                     b
@@ -427,6 +621,7 @@ def simulate_shortstator(
                         np.zeros(len(spos) + 1),
                         gs.footprint_mm,
                         samp,
+                        sc.sensor,
                     )[0]
                 )
             bumps.append(b)
@@ -444,7 +639,11 @@ def simulate_shortstator(
             z = setpoint - reaction - seen[0]
         for j in range(len(offsets_m)):
             clean = gains[j] * (z + surf_arr[j] + bump_arr[j])
-            lagged, _ = lfilter([lag], [1.0, lag - 1.0], clean, zi=[(1.0 - lag) * clean[0]])
+            lag_j = lag
+            if sc.sensor is not None:
+                clean = sc.sensor.gain[j] * clean + sc.sensor.offset_mm[j]
+                lag_j = 1.0 - np.exp(-1.0 / (fs * sc.sensor.lag_s[j]))
+            lagged, _ = lfilter([lag_j], [1.0, lag_j - 1.0], clean, zi=[(1.0 - lag_j) * clean[0]])
             reading = lagged + rng.normal(0.0, sc.noise_mm, len(t))
             for f in sc.faults:
                 if f.point != p or f.probe != j + 1:
@@ -469,7 +668,10 @@ def simulate_shortstator(
                         mask[k : k + length] = True
                         k += length
                     reading = np.where(mask, 0.0, reading)
-            reading = np.clip(reading, gs.range_min_mm, gs.range_max_mm)
+            top = gs.range_max_mm
+            if sc.sensor is not None and sc.sensor.saturation_mm is not None:
+                top = min(top, sc.sensor.saturation_mm)
+            reading = np.clip(reading, gs.range_min_mm, top)
             reading = gs.range_min_mm + np.round((reading - gs.range_min_mm) / lsb) * lsb
             columns[f"point{p}_gap{j + 1}"] = reading.astype(np.float32)
     columns["truth_position_m"] = x
