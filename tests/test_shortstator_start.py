@@ -35,9 +35,9 @@ def test_no_joint_is_named_wrongly_after_a_departure_from_a_station(name, initia
     err = np.abs(out["position_m"] - np.asarray(JOINTS_M)[k])
     ok = out["position_status"] == "ok"
     assert np.all(err[ok] < 0.01)
-    # a flagged position is within 3σ of its own standard deviation, or an ambiguity's
-    flagged = ~ok
-    assert np.all(err[flagged] <= 3 * out["position_std_m"][flagged] + 0.01)
+    # a dead-reckoned position is within 3σ of its own standard deviation
+    dr = np.char.find(out["position_status"].astype(str), "dead-reckoned") >= 0
+    assert np.all(err[dr] <= 3 * out["position_std_m"][dr] + 0.01)
     assert np.all(out["position_std_m"][ok] == 0.0)
     # the joints tell within a few events
     assert ok[-5:].all()

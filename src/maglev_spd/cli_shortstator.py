@@ -355,7 +355,7 @@ def gaps_cmd(
         )
     from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
 
-    write_table({k: ev[k] for k in (*EVENTS_COLUMNS, "position_std_m")}, out)
+    write_table({k: ev[k] for k in EVENTS_COLUMNS}, out)
     if track is not None:
         write_table(run_fusion(rec, ev, v), track)
         console.print(f"wrote fused track {track}")

@@ -485,9 +485,26 @@ def point_kernel(
     m_f = zi.shape[1]
     if do_filter:
         filter_start(x, fpar, last)
-    if flags == FUSED and n_p == 4 and m_f == 2 and _all_pairs4(pairs):
+    if (flags & ~WRITE_CODES) == FUSED and n_p == 4 and m_f == 2 and _all_pairs4(pairs):
         return _point_kernel4(
-            t, x, fpar, fb, fa, zi0, zi, last, prev_s, started, qpar, qst, cpar, near, pst, pair_st
+            t,
+            x,
+            fpar,
+            fb,
+            fa,
+            zi0,
+            zi,
+            last,
+            prev_s,
+            started,
+            qpar,
+            qst,
+            cpar,
+            near,
+            pst,
+            pair_st,
+            code_out,
+            write_codes,
         )
     ev = np.empty((16 + n_p, N_CROSS_FIELDS))
     sv = np.empty((16 + n_q, N_STEP_FIELDS))
@@ -648,6 +665,8 @@ def _point_kernel4(
     near: np.ndarray,
     pst: np.ndarray,
     pair_st: np.ndarray,
+    code_out: np.ndarray,
+    write_codes: bool,
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
     """:func:`point_kernel`'s three steps for four probes at filter order 2, the same
     rules on the same state, written out probe by probe and pair by pair with the whole
@@ -716,6 +735,8 @@ def _point_kernel4(
             f3 = _fault_state(v3, med, qp, f3)
             n3 = f3[7] > noisy_mm and f3[7] > noisy_ratio * _mid3(f0[7], f1[7], f2[7])
             c3 = _fault_code(f3, qp, n3)
+            if write_codes:
+                code_out[0, k], code_out[1, k], code_out[2, k], code_out[3, k] = c0, c1, c2, c3
             # 3. crossings
             tk = t[k]
             if c0 == 0 and c1 == 0 and c2 == 0 and c3 == 0 and np.isfinite(y0 + y1 + y2 + y3):

@@ -23,9 +23,9 @@ from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.dsp.shortstator_filters import ProbeFilter
 from maglev_spd.errors import InputError
 from maglev_spd.shortstator.consistency import TrainConsistencyCheck, check_train_consistency
-from maglev_spd.shortstator.faults import ProbeFaultMonitor
+from maglev_spd.shortstator.faults import FAULT_NAMES, ProbeFaultMonitor
 from maglev_spd.shortstator.joints import MAX_JOINT_WIDTH_MM, CrossingDetector, events_to_outputs
-from maglev_spd.shortstator.kernel import FUSED, run_kernel
+from maglev_spd.shortstator.kernel import FUSED, WRITE_CODES, run_kernel
 from maglev_spd.shortstator.position import PanelPositioner
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
 from maglev_spd.shortstator.speed import PairSpeedEstimator
@@ -91,6 +91,14 @@ class GapPointPipeline(Stage):
     Inputs ``t`` [s] and the raw readings ``gap1..gapP`` [mm]; outputs the joint events of
     :class:`~maglev_spd.shortstator.speed.PairSpeedEstimator` plus ``position_m`` and
     ``map_joint``.
+
+    A *fault row* is output, whether or not a joint is seen, at the sample where fewer than
+    two probes are left healthy (with four probes: three or more marked faulty by
+    :class:`~maglev_spd.shortstator.faults.ProbeFaultMonitor`), and again whenever the set
+    of faulty probes changes while it lasts: ``t`` (that sample), ``status`` ``fault: probe
+    1 dead; probe 2 dead; probe 3 stuck; fewer than two healthy probes, no speed (alarm)``,
+    no speed, position or joint. No crossing can give a speed then, so the train's SPD must
+    hear of it before the next joint, not at it. Rows come in the order of ``t_emit``.
 
     Examples
     --------
@@ -192,9 +200,59 @@ class GapPointPipeline(Stage):
         return {str(i): s for i, s in enumerate(self._stages)}
 
     def _reset(self) -> None:
-        self._state = {}
+        # the faulty probes (bit j: probe j + 1) of a standing fault alarm; 0: none
+        self._state = {"alarm_mask": np.zeros(1, dtype=np.int64)}
         # the outputs of a block without events (most blocks of a live stream), once seen
         self._no_events: Outputs | None = None
+
+    def _fault_rows(self, t: np.ndarray, codes: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """Indices into ``t`` and statuses of this block's fault rows (class docstring) from
+        the probes' fault codes ``codes`` (P, N)."""
+        n_probes = codes.shape[0]
+        faulty = codes != 0
+        bits = (faulty.astype(np.int64) << np.arange(n_probes, dtype=np.int64)[:, None]).sum(0)
+        mask = np.where(n_probes - faulty.sum(axis=0) < 2, bits, 0)
+        st = self._state["alarm_mask"]
+        prev = np.concatenate([st, mask[:-1]])
+        idx = np.flatnonzero((mask != prev) & (mask != 0))
+        if len(mask):
+            st[0] = mask[-1]
+        statuses = []
+        for i in idx:
+            names = "; ".join(
+                f"probe {j + 1} {FAULT_NAMES[int(codes[j, i])]}"
+                for j in range(n_probes)
+                if codes[j, i] != 0
+            )
+            statuses.append(f"fault: {names}; fewer than two healthy probes, no speed (alarm)")
+        return idx, statuses
+
+    @staticmethod
+    def _with_fault_rows(
+        out: Outputs, t: np.ndarray, idx: np.ndarray, statuses: list[str]
+    ) -> Outputs:
+        """``out`` with the fault rows at ``t[idx]`` merged in, in the order of ``t_emit``."""
+        if not len(idx):
+            return out
+        rows: dict[str, np.ndarray] = {}
+        n = len(idx)
+        for key, col in out.items():
+            col = np.asarray(col)
+            if key in ("t", "t_emit"):
+                rows[key] = t[idx].astype(col.dtype)
+            elif key == "status":
+                rows[key] = np.array(statuses, dtype=str)
+            elif col.dtype.kind == "f":
+                rows[key] = np.full(n, np.nan, dtype=col.dtype)
+            elif col.dtype.kind in "iu":
+                rows[key] = np.full(n, -1 if key in ("joint", "map_joint") else 0, col.dtype)
+            elif col.dtype.kind == "b":
+                rows[key] = np.zeros(n, dtype=bool)
+            else:
+                rows[key] = np.full(n, "", dtype=str)
+        merged = {k: np.concatenate([np.asarray(out[k]), rows[k]]) for k in out}
+        order = np.argsort(merged["t_emit"], kind="stable")
+        return {k: v[order] for k, v in merged.items()}
 
     def _finish(self, ev: Outputs) -> Outputs:
         pos = dict(self._position.process(ev["t"], ev["speed_mps"]))
@@ -227,22 +285,42 @@ class GapPointPipeline(Stage):
                             "(1-D arrays of one length expected)"
                         )
                 raise InputError("the probes' readings must be numbers")
-            rows, steps = run_kernel(FUSED, self._filter, self._faults, self._crossings, t, x)
-            if not len(rows) and not len(steps) and self._no_events is not None:
-                # no crossing and no height step: the speed and position stages would take
-                # nothing and change nothing (in 20 ms blocks they cost most of a block)
+            codes = np.zeros((n, len(t)), dtype=np.int8)
+            rows, steps = run_kernel(
+                FUSED | WRITE_CODES,
+                self._filter,
+                self._faults,
+                self._crossings,
+                t,
+                x,
+                code_out=codes,
+            )
+            alarm_idx, alarm_status = self._fault_rows(t, codes)
+            if (
+                not len(rows)
+                and not len(steps)
+                and not len(alarm_idx)
+                and self._no_events is not None
+            ):
+                # no crossing, no height step, no fault row: the speed and position stages
+                # would take nothing and change nothing (in 20 ms blocks they cost most of a
+                # block)
                 return dict(self._no_events)
             cr = events_to_outputs(rows, steps)
         else:
             f = self._filter.process(*gaps)
-            codes = self._faults.process(*gaps)
+            fc = self._faults.process(*gaps)
             cr = self._crossings.process(
-                t, *[f[f"s{j + 1}"] for j in range(n)], *[codes[f"fault{j + 1}"] for j in range(n)]
+                t, *[f[f"s{j + 1}"] for j in range(n)], *[fc[f"fault{j + 1}"] for j in range(n)]
+            )
+            t = np.asarray(t, dtype=np.float64)
+            alarm_idx, alarm_status = self._fault_rows(
+                t, np.array([fc[f"fault{j + 1}"] for j in range(n)]).reshape(n, len(t))
             )
         out = self._finish(self._speed.process(*cr.values()))
-        if not len(out["t"]):
+        if not len(out["t"]) and not len(alarm_idx):
             self._no_events = dict(out)
-        return out
+        return self._with_fault_rows(out, t, alarm_idx, alarm_status)
 
     def flush(self) -> Outputs:
         """Close the last open joint passage (end of the recording)."""

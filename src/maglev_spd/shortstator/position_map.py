@@ -926,11 +926,6 @@ class _DeadReckoner(Stage):
         """``position_status`` of the event just decided: ``ok``, or ``degraded: <reason>``."""
         return "ok"
 
-    def _status_sd(self) -> float:
-        """A standard deviation [m] of the position the event's flag stands for beyond the
-        dead reckoning's (an open ambiguity's or a carried uncertainty's spread)."""
-        return 0.0
-
     def _kept_over_revision(self) -> float:
         """What the revision of the last event must not forget of its first decision."""
         return 0.0
@@ -1057,13 +1052,10 @@ class _DeadReckoner(Stage):
                 st = self._state["st"]
             st[_P_M] = st[_MATCHED]
             status.append(self._status())
-            # (a mapless run's offset carried from its first joint is common to every later
-            # position and stays in the status: as independent noise it would be averaged)
-            sd[k] = (
-                max(self._decide_sd if self._own_dead_reckoned else 0.0, self._status_sd())
-                if status[-1] != "ok"
-                else 0.0
-            )
+            # the σ of a position the dead reckoning placed (not at a joint); a joint's
+            # position is the joint's, and an ambiguous or carried doubt about which joint
+            # it is stays in the status (a Gaussian cannot say "this joint or the next")
+            sd[k] = self._decide_sd if self._own_dead_reckoned and status[-1] != "ok" else 0.0
         return {
             "position_m": pos,
             "map_joint": mj,
@@ -1584,19 +1576,6 @@ class MapMatcher(_DeadReckoner):
         return (
             f"degraded: joint ambiguous since t={amb[_AMB_T]:.3f} s (map alignments "
             f"{lo:+d}..{hi:+d} joints fit as well); joint id withheld"
-        )
-
-    def _status_sd(self) -> float:
-        """An open ambiguity's largest shift [m] (the alignments it spans from the anchor's
-        joint): a Gaussian cannot say "this joint or the next", so σ reaches the farthest."""
-        amb = self._state["amb"]
-        st = self._state["st"]
-        if not amb[_AMB_ON] or st[_LAST_J] < 0:
-            return 0.0
-        j0, n = int(st[_LAST_J]), len(self._jp_list)
-        lo, hi = max(j0 + int(amb[_AMB_LO]), 0), min(j0 + int(amb[_AMB_HI]), n - 1)
-        return max(
-            abs(self._jp_list[lo] - self._jp_list[j0]), abs(self._jp_list[hi] - self._jp_list[j0])
         )
 
     def _open_ambiguity(self, st: np.ndarray, j: int, t: float) -> None:
