@@ -156,7 +156,7 @@ class SensorImperfections:
         (25–35 mm, fringe 2–8 mm) or a Gaussian (FWHM 25–40 mm); bump 8–12 mm + 3–8 mm per
         30 mm of width + 2–6 mm at 100 km/h (speed exponent 0.5–2); saturation at 22–30 mm
         half of the time."""
-        fam = "cylinder" if rng.random() < 0.5 else "gaussian"
+        fam: Literal["cylinder", "gaussian"] = "cylinder" if rng.random() < 0.5 else "gaussian"
         return cls(
             lag_s=tuple(float(x) for x in rng.uniform(50e-6, 200e-6, n_probes)),
             gain=tuple(float(x) for x in rng.uniform(0.9, 1.1, n_probes)),
