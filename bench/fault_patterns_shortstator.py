@@ -8,7 +8,7 @@ known, start known). Per chain (``lsq``, paper B's ``pair``):
 - *crossings after onset*: the joints point 1 truly crossed (probe 1 and probe 4 both
   passed) after the onset;
 - *correct*: the share of them with an event whose speed is within max(0.5 km/h, 5 %) of
-  the truth;
+  the truth, and the share within 0.2 km/h (the issue's speed acceptance);
 - *silently wrong*: events after the onset with a speed off by more than that and an
   ``ok`` status;
 - *alarm rows*: fault rows of point 1 after the onset (events with a ``fault`` status);
@@ -84,7 +84,7 @@ def _run(vehicle, sensor, pattern, speed, kmh, motion, seed):  # type: ignore[no
 
 def measure(sensor_name: str, pattern: tuple[int, ...], speed: str) -> dict[str, Any]:
     vehicle, sensor = SENSORS[sensor_name]
-    crossings = correct = silent = alarms = 0
+    crossings = correct = precise = silent = alarms = 0
     first_alarm = np.inf
     for kmh in (20.0, 60.0, 100.0):
         sim, c, ev = _run(vehicle, sensor, pattern, speed, kmh, "constant", int(kmh))
@@ -113,6 +113,8 @@ def measure(sensor_name: str, pattern: tuple[int, ...], speed: str) -> dict[str,
         if len(ev1["t"]):
             m = match_events(ev1, c, sim.joints, vehicle)
             correct += len({int(j) for j, g in zip(m["joint_true"], good, strict=True) if g} & jids)
+            fine = np.isfinite(err) & (err <= 0.2)
+            precise += len({int(j) for j, g in zip(m["joint_true"], fine, strict=True) if g} & jids)
         silent += int(np.sum(np.isfinite(err) & (err > tol) & np.char.startswith(status, "ok")))
         is_alarm = np.char.startswith(status, "fault")
         alarms += int(is_alarm.sum())
@@ -133,6 +135,7 @@ def measure(sensor_name: str, pattern: tuple[int, ...], speed: str) -> dict[str,
         "chain": speed,
         "crossings_after_onset": crossings,
         "correct_share": correct / crossings if crossings else float("nan"),
+        "within_0_2kmh_share": precise / crossings if crossings else float("nan"),
         "silently_wrong": silent,
         "alarm_rows": alarms,
         "first_alarm_s": first_alarm if np.isfinite(first_alarm) else None,
@@ -147,10 +150,11 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     print(
-        "| sensor | dead probes | chain | crossings after onset | correct speed | silently wrong"
+        "| sensor | dead probes | chain | crossings after onset | correct speed | within 0.2 km/h"
+        " | silently wrong"
         " | fault rows | first fault row after onset [s] | fault row while standing |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name in args.sensors.split(","):
         for pattern in PATTERNS:
             for speed in ("lsq", "pair"):
@@ -159,7 +163,8 @@ def main() -> None:
                 fa = "-" if r["first_alarm_s"] is None else f"{r['first_alarm_s']:.3f}"
                 print(
                     f"| {name} | {r['pattern']} | {speed} | {r['crossings_after_onset']} |"
-                    f" {100 * r['correct_share']:.0f} % | {r['silently_wrong']} |"
+                    f" {100 * r['correct_share']:.0f} % | {100 * r['within_0_2kmh_share']:.0f} % |"
+                    f" {r['silently_wrong']} |"
                     f" {r['alarm_rows']} | {fa} | {'yes' if r['alarm_standing'] else 'no'} |",
                     flush=True,
                 )
