@@ -167,6 +167,9 @@ _MIN_SLOPE_DT_S = 0.05
 _DUPLICATE_M = 0.5
 #: Speed below which a train counts as standing at the start of a run [m/s]
 _AT_REST_MPS = 0.05
+#: Bound of the speed where none was measured since a start at an unknown speed [m/s]:
+#: twice the short-stator range of use (100 km/h, design.md §4), a bound and no estimate
+_SPEED_BOUND_MPS = 200.0 / 3.6
 
 # interval kinds
 REGULAR, STOP, FIRST = 0, 1, 2
@@ -588,6 +591,8 @@ class _DeadReckoner(Stage):
     _t_now = math.nan
     #: the event being decided has no (plausible) speed of its own
     _speed_missing = False
+    #: ... and none was measured before it since a start at an unknown speed
+    _speed_unknown = False
     #: the last :meth:`_choose`'s match may as well be a rail feature that is no joint
     _maybe_spurious = False
     #: rail features that are no joint, per metre (MapMatcher) [1/m]
@@ -665,8 +670,15 @@ class _DeadReckoner(Stage):
             if vk * v_last <= 0:  # (from a standstill: still standing, as far as we know)
                 vk = 0.0
             v = vk
+        # no speed measured yet, and none known at the start: the way since is unknown
+        self._speed_unknown = not math.isfinite(vk) and self.initial_speed_mps is None
         if not math.isfinite(vk):
             vk = 0.0
+        if self._speed_unknown:
+            # any speed up to the bound, either way: the dead reckoning knows nothing
+            b = _SPEED_BOUND_MPS * max(t - (t_last if not first else self.t0_s), 0.0)
+            kind = FIRST if first else REGULAR
+            return v, vk, Interval(0.0, (b / 2) ** 2, -b, b, kind, math.nan, math.nan, 0.0, 0.0)
         if first:
             v0 = self.initial_speed_mps
             # (an unknown start speed is NaN: the first interval spans rest to cruising)
@@ -1714,6 +1726,19 @@ class MapMatcher(_DeadReckoner):
                 self._resolve(st)
         if st[_LOCKED] == 1.0 and st[_NREL] >= self.slip_events:
             self._check_alignment(st)
+        if self._speed_unknown:
+            # no speed since a start at an unknown speed: where the train is, the dead
+            # reckoning cannot say; the map's panel pattern will (acquire afresh)
+            st[_LOCKED] = 0.0
+            st[_UNMATCHED] = 0.0
+            amb[_AMB_ON] = 0.0
+            self._state["n_buf"][0] = 0
+            buf[:] = np.nan
+            self._event_flag = (
+                "degraded: position unknown (no speed measured since a start at an unknown "
+                "speed); acquiring on the joint map"
+            )
+            return math.nan, -1
         if st[_LOCKED] == 0.0:
             off = self._acquire()
             if off is None:
