@@ -76,3 +76,30 @@ def test_the_fused_track_takes_a_dead_reckoned_position_at_its_sigma():
     # σ 0 is the track without the input, bit for bit
     for key in ("position_m", "speed_mps", "position_std_m"):
         np.testing.assert_array_equal(zeros[key], without[key])
+
+
+#: a line of mixed panels (12, 9, 6 m), so that its pattern places the train within a
+#: few joints
+MIXED_M = tuple(float(x) for x in np.cumsum(np.random.default_rng(5).choice([12.0, 9.0, 6.0], 40)))
+
+
+def test_events_without_speed_after_an_unknown_start_leave_the_position_unknown():
+    # cruising at 15 m/s from an unknown speed; the first three events alarm (no speed):
+    # "standing at the start" would put them at the start, metres off; the map matcher
+    # says it does not know and finds the train on the map from the events after
+    t, v, k = profile_crossings([(25.0, 0.0)], 0.0, 15.0, missed=set(), positions_m=MIXED_M)
+    v = v.copy()
+    v[:3] = np.nan
+    out = MapMatcher(
+        panel_lengths_m=(12.0, 9.0, 6.0),
+        joint_positions_m=MIXED_M,
+        initial_position_m=0.0,
+        initial_speed_mps=None,
+    ).process(t, v)
+    st = out["position_status"].astype(str)
+    assert np.all(np.isnan(out["position_m"][:3]))
+    assert all("position unknown" in s for s in st[:3])
+    err = np.abs(out["position_m"] - np.asarray(MIXED_M)[k])
+    named = out["map_joint"] >= 0
+    assert named[-5:].all() and np.array_equal(out["map_joint"][named], k[named])
+    assert np.all(err[np.isfinite(err)] < 0.01)
