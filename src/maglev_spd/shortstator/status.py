@@ -18,6 +18,7 @@ __all__ = ["POSITION_FLAG_WORDS", "merge_position_status", "position_flagged"]
 #: or joint id is doubtful (such an event is no reference for the train-level check)
 POSITION_FLAG_WORDS = (
     "position uncertain",
+    "position unknown",
     "position dead-reckoned",
     "position may be off",
     "joint ambiguous",
