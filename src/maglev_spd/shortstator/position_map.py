@@ -615,8 +615,9 @@ class _DeadReckoner(Stage):
     #: σ [m] of the dead reckoning since the anchor when the event being decided was
     #: decided (the gate's, before a match moved the anchor)
     _decide_sd = 0.0
-    #: the event being decided is placed by the dead reckoning, not at a joint (or at a
-    #: joint a rail feature in the gate explains as well: the dead reckoning's σ holds)
+    #: the event being decided is placed by the dead reckoning, not at a joint (a match a
+    #: rail feature explains as well keeps the joint's position: it is the joint far more
+    #: often than not, and the fused track is better for taking it at the joint's σ)
     _own_dead_reckoned = False
 
     def _reset(self) -> None:
@@ -1364,7 +1365,6 @@ class SnapPositioner(_DeadReckoner):
         if i >= 0:
             x = cand[i]
             if self._maybe_spurious:
-                self._own_dead_reckoned = True  # (the joint's position, or the feature's)
                 # a rail feature in the gate is about as likely (:meth:`_choose`): then the
                 # train is where the dead reckoning says; the next event tells (a joint
                 # that then matches nothing re-reads this one, :meth:`_relook`)
@@ -1773,7 +1773,6 @@ class MapMatcher(_DeadReckoner):
             if len(self._alternatives):
                 self._open_ambiguity(st, j, self._t_now)
             if self._maybe_spurious and not self._state["amb"][_AMB_ON]:
-                self._own_dead_reckoned = True  # (the joint's position, or the feature's)
                 # matched in a wide gate (after a stop, say): a rail feature next to the
                 # joint is about as likely; this event alone withholds the id
                 self._event_flag = (
