@@ -129,7 +129,9 @@ def test_the_seeded_case_withholds_the_speed_and_the_positions_cope():
         assert np.nanmax(speed_err_kmh) < 1.0, position
         # the passage over the joint at 11.31 s (probe 1's excess, lifted by its drift
         # before it is marked, has no speed to fit with probes 2 and 4 alone): no speed
-        (k,) = np.flatnonzero(np.isnan(ev["speed_mps"]))
+        # (joint events only: the fault rows after it, when the drift rule marks all four
+        # probes, are no passage)
+        (k,) = np.flatnonzero(np.isnan(ev["speed_mps"]) & (ev["n_crossings"] > 0))
         assert 11.25 < ev["t"][k] < 11.35 and ev["status"][k].startswith("fault: ")
         assert abs(ev["position_m"][k] - truth_x[k]) < 0.5, position
 
