@@ -1327,10 +1327,9 @@ class SnapPositioner(_DeadReckoner):
             if (v0 is None or abs(v0) < _AT_REST_MPS) and float(st[_VAR]) > _DEAD_RECKONED_SD_M**2:
                 # from rest or at an unknown speed: where the train started and how it
                 # accelerated is not seen, and every joint snapped from this anchor carries
-                # its error (no
-                # panel length tells): flagged from here on, until a reset. One event
-                # later the revision re-decides this with the slope after it and an
-                # honest σ (:func:`interval_distance`), which clears it when it is exact
+                # its error (no panel length tells): flagged from here on, until a reset.
+                # One event later the revision re-decides this with the slope after it and
+                # an honest σ (:func:`interval_distance`), which clears it when it is exact
                 unc = self._state["unc"]
                 unc[_UNC_DR_VAR], unc[_UNC_DR_T] = float(st[_VAR]), self._t_now
             self._anchor_at(st, x, 0.0, direction)
