@@ -355,7 +355,8 @@ def analyze_gaps(
         Train reference position [m] and speed [m/s] at ``t[0]``; a speed of ``None`` is
         unknown: the distance to the first joint spans a departure from rest to a train
         moving at the first measured speed all along, flagged until a joint map tells
-        (:mod:`~maglev_spd.shortstator.position_map`).
+        (:mod:`~maglev_spd.shortstator.position_map`; paper B's panel positioner holds the
+        first measured speed instead, as the paper does).
     joint_map
         Joint table (``joint``, ``position_m``, ``side`` 0 = left / 1 = right); when given,
         joints are matched to it and ``joint`` is the map's index.
