@@ -306,7 +306,8 @@ def gaps_cmd(
     initial_speed_mps: Annotated[
         float | None,
         typer.Option(
-            help="Speed at the first sample [m/s]; default: hold the first measured speed."
+            help="Speed at the first sample [m/s] (0: standing); default: unknown, the way to "
+            "the first joint spans a departure from rest to moving at its speed all along."
         ),
     ] = None,
     joint_map: Annotated[

@@ -39,6 +39,13 @@ inside the interval this is exact; with constant acceleration it is the trapezoi
   anchor is; a joint it found stays found): a stop's restart rate and a kink at low speed
   (cruise → brake) are then measured instead of assumed.
 
+The *first* interval, from the start of the run to the first joint event, was seen by no
+joint: a start at a known moving speed is the trapezoid; a start from rest
+(``initial_speed_mps=0``) or at an unknown speed (``None``) spans every departure, from a
+late one at the service acceleration to one at once (or, speed unknown, a train moving at
+the first event's speed all along), with the middle as estimate and a quarter of the range
+as σ (:func:`_first_unseen`); a map match then waits for the joints after it to tell.
+
 The per-interval standard deviation grows with the acceleration the end speeds do not
 explain (a kink of ``Δa`` inside an interval of ``Δt`` moves the distance by up to
 ``Δa·Δt²/8``) and with the range of braking and restart rates around a stop; it is summed
@@ -107,7 +114,8 @@ Both stages also output ``position_status`` per event: ``ok`` or ``degraded: <re
 Examples
 --------
 >>> import numpy as np
->>> snap = SnapPositioner(panel_lengths_m=(12.0, 6.0), initial_position_m=0.0)
+>>> snap = SnapPositioner(panel_lengths_m=(12.0, 6.0), initial_position_m=0.0,
+...                       initial_speed_mps=10.0)
 >>> # joints at 12, 24, (36 missed), 48, and a spurious one at 52.5
 >>> snap.process(np.array([1.2, 2.4, 4.8, 5.25, 6.0]), np.full(5, 10.0))["position_m"].tolist()
 [12.0, 24.0, 48.0, 52.5, 60.0]
@@ -159,6 +167,9 @@ _MIN_SLOPE_DT_S = 0.05
 _DUPLICATE_M = 0.5
 #: Speed below which a train counts as standing at the start of a run [m/s]
 _AT_REST_MPS = 0.05
+#: Bound of the speed where none was measured since a start at an unknown speed [m/s]:
+#: twice the short-stator range of use (100 km/h, design.md §4), a bound and no estimate
+_SPEED_BOUND_MPS = 200.0 / 3.6
 
 # interval kinds
 REGULAR, STOP, FIRST = 0, 1, 2
@@ -325,6 +336,70 @@ class Interval(NamedTuple):
     dip: bool = False
 
 
+def _first_unseen(
+    dt: float,
+    v1: float,
+    v2: float,
+    a2: float,
+    accel_max_mps2: float,
+    accel_service_mps2: float,
+) -> Interval:
+    """The first interval, from the start of the run to the first joint event, when the
+    speed in it was not seen: from rest (``v1`` = 0) or unknown (``v1`` NaN).
+
+    No joint saw the train before the first event, so neither when it left nor how hard
+    it accelerated is known: a station dwell, then a departure, puts the first joint as
+    near as ``u²/2a`` (``u = |v2|``, ``a`` the service acceleration, or the least rate that
+    reaches ``u`` in ``dt``); a departure at once, or (speed unknown) a train already
+    moving at ``u``, puts it as far as ``u·dt − u²/2a`` (from rest) or ``u·dt``. The
+    estimate is the middle of that range and its standard deviation a quarter of it (the
+    ends 2σ away); the hard bounds are those of ``accel_max_mps2``. A speed unknown at the
+    start allows the train to have braked into the first joint too (the hard upper bound).
+
+    From rest, one event later the slope after the first event ``a₂`` places the
+    departure when it still accelerated there: stood until ``tb = dt − u/a₂``, then
+    accelerated at ``a₂`` — every profile with one change of acceleration that reaches
+    ``v₂`` at ``a₂`` lies between that (``u²/2a₂``) and the constant rate ``u/dt`` from the
+    start (the trapezoid), the other end 2σ away.
+    """
+    nan = math.nan
+    u = abs(v2)
+    sgn = 1.0 if v2 >= 0 else -1.0
+    trap = 0.5 * u * dt
+    # (the distance-proportional part of every interval's variance, as interval_distance)
+    base_var = (0.01 + 0.002 * trap) ** 2
+    if math.isfinite(v1):  # from rest
+        lo, hi = kinematic_bounds(0.0, v2, dt, accel_max_mps2)
+        if math.isfinite(a2) and a2 * v2 > 0.05 * u:
+            tb = dt - v2 / a2
+            if tb >= 0:
+                d = u * u / (2 * abs(a2))
+                var = base_var + ((trap - d) / 2) ** 2
+                return Interval(sgn * d, var, lo, hi, FIRST, nan, nan, sgn * d, sgn * d)
+            # the only profile with one change: the constant rate u/dt from the start
+            chord = v2 / dt
+            return Interval(sgn * trap, base_var, lo, hi, FIRST, nan, chord, sgn * trap, sgn * trap)
+        a = min(max(accel_service_mps2, u / dt), accel_max_mps2)
+        near = u * u / (2 * a)
+        far = u * dt - near
+        if far < near:  # faster than the hardest acceleration from rest allows
+            near = far = trap
+        chord = v2 / dt
+    else:  # speed unknown: from rest, or moving at up to u all along
+        a = accel_service_mps2
+        near = u * u / (2 * a) if u <= a * dt else u * dt - 0.5 * a * dt * dt
+        far = u * dt
+        a_hard = accel_max_mps2
+        lo_h = u * u / (2 * a_hard) if u <= a_hard * dt else u * dt - 0.5 * a_hard * dt * dt
+        hi_h = u * dt + 0.5 * a_hard * dt * dt
+        lo, hi = (lo_h, hi_h) if sgn > 0 else (-hi_h, -lo_h)
+        chord = nan
+        base_var = (0.01 + 0.002 * 0.5 * (near + far)) ** 2
+    d = 0.5 * (near + far)
+    var = base_var + ((far - near) / 4) ** 2
+    return Interval(sgn * d, var, lo, hi, FIRST, nan, chord, sgn * d, sgn * d)
+
+
 def interval_distance(
     dt: float,
     v1: float,
@@ -394,34 +469,10 @@ def interval_distance(
     chord = (v2 - v1) / dt
     base_var = (0.01 + 0.002 * abs(trap)) ** 2
     if first:
-        if abs(v1) >= _AT_REST_MPS:
+        if math.isfinite(v1) and abs(v1) >= _AT_REST_MPS:
             var = base_var + (0.1 * dt * dt / 6) ** 2
             return Interval(trap, var, lo, hi, FIRST, nan, chord, trap, trap)
-        # from rest at the start of the run: accelerating at a nominal rate from the start,
-        # then as after the first event (causally: cruising); one event later the slope
-        # after it tells whether the train still accelerated there
-        u = abs(v2)
-        a_hi = min(max(u / dt, accel_max_mps2), accel_max_mps2)
-        if math.isfinite(a2) and a2 * v2 > 0.05 * u:
-            tb = dt - v2 / a2
-            if tb >= 0:  # stood until tb, then accelerated at a₂
-                # every profile with one change of acceleration that reaches v₂ at a₂ starts
-                # at some t_c in [tb, dt] from rate (u − a₂(dt − t_c))/t_c: from standing
-                # until tb (this estimate) to the constant rate u/dt from the start (the
-                # trapezoid), u·tb/2 further; the other end is 2σ away
-                d = math.copysign(u * u / (2 * abs(a2)), v2)
-                var = base_var + ((trap - d) / 2) ** 2
-                return Interval(d, var, lo, hi, FIRST, nan, nan, d, d)
-            # the only profile with one change: the constant rate u/dt from the start
-            return Interval(trap, base_var, lo, hi, FIRST, nan, chord, trap, trap)
-        a_n = max(accel_nominal_mps2, u / dt)
-        d = math.copysign(u * dt - u * u / (2 * a_n), v2)
-        # the start's acceleration is unknown: anything from u/dt (the trapezoid) to a_max
-        d_fast = math.copysign(u * dt - u * u / (2 * a_hi), v2)
-        var = base_var + ((d_fast - trap) / 4) ** 2
-        # the slope from the start: whether the train still accelerates or already cruises,
-        # the next interval's own slope differs from it as much as it may
-        return Interval(d, var, lo, hi, FIRST, nan, chord, d, d)
+        return _first_unseen(dt, v1, v2, a2, accel_max_mps2, accel_service_mps2)
     if math.isfinite(a1) and a1 * v1 < 0 and (v1 + a1 * dt) * v1 < 0:
         # braking at the first event, and the braking line reaches zero before the second:
         # a stop (then a restart in either direction)
@@ -540,6 +591,8 @@ class _DeadReckoner(Stage):
     _t_now = math.nan
     #: the event being decided has no (plausible) speed of its own
     _speed_missing = False
+    #: ... and none was measured before it since a start at an unknown speed
+    _speed_unknown = False
     #: the last :meth:`_choose`'s match may as well be a rail feature that is no joint
     _maybe_spurious = False
     #: rail features that are no joint, per metre (MapMatcher) [1/m]
@@ -559,6 +612,13 @@ class _DeadReckoner(Stage):
     _force_spurious = False
     #: score of the last :meth:`_choose` that matched (NaN: none in this step)
     _last_score = math.nan
+    #: σ [m] of the dead reckoning since the anchor when the event being decided was
+    #: decided (the gate's, before a match moved the anchor)
+    _decide_sd = 0.0
+    #: the event being decided is placed by the dead reckoning, not at a joint (a match a
+    #: rail feature explains as well keeps the joint's position: it is the joint far more
+    #: often than not, and the fused track is better for taking it at the joint's σ)
+    _own_dead_reckoned = False
 
     def _reset(self) -> None:
         st = np.zeros(_NST)
@@ -611,11 +671,19 @@ class _DeadReckoner(Stage):
             if vk * v_last <= 0:  # (from a standstill: still standing, as far as we know)
                 vk = 0.0
             v = vk
+        # no speed measured yet, and none known at the start: the way since is unknown
+        self._speed_unknown = not math.isfinite(vk) and self.initial_speed_mps is None
         if not math.isfinite(vk):
             vk = 0.0
+        if self._speed_unknown:
+            # any speed up to the bound, either way: the dead reckoning knows nothing
+            b = _SPEED_BOUND_MPS * max(t - (t_last if not first else self.t0_s), 0.0)
+            kind = FIRST if first else REGULAR
+            return v, vk, Interval(0.0, (b / 2) ** 2, -b, b, kind, math.nan, math.nan, 0.0, 0.0)
         if first:
             v0 = self.initial_speed_mps
-            t1, v1, a1 = self.t0_s, vk if v0 is None else float(v0), math.nan
+            # (an unknown start speed is NaN: the first interval spans rest to cruising)
+            t1, v1, a1 = self.t0_s, math.nan if v0 is None else float(v0), math.nan
         else:
             t1, v1, a1 = t_last, v_last if math.isfinite(v_last) else vk, a_last
         res = interval_distance(
@@ -647,6 +715,7 @@ class _DeadReckoner(Stage):
         self._t_now = t  # (for the subclasses' decision: set before every use)
         self._event_flag = ""
         self._last_score = math.nan
+        self._own_dead_reckoned = False
         a_start = float(st[_A]) if st[_N] else math.nan
         v, vk, iv = self._interval(st, t, v_raw, a2)
         st[_MEASURED] = 0.0 if self._speed_missing else st[_MEASURED] + 1.0
@@ -680,9 +749,11 @@ class _DeadReckoner(Stage):
             and st[_LAST_J] >= 0
         ):
             # a passage at a crawl garbled into several events: the anchor's joint again
+            self._decide_sd = math.sqrt(float(st[_VAR]))
             pos, mj = st[_ANCHOR] + st[_SINCE] + self.offset_m, self._duplicate_id(st)
             st[_MATCHED] = 1.0
         else:
+            self._decide_sd = math.sqrt(float(st[_VAR]))
             pos, mj = self._decide(st, direction, iv.kind == FIRST)
         st[_T] = t
         if math.isfinite(v):
@@ -897,6 +968,7 @@ class _DeadReckoner(Stage):
         keys = [*self._revisable, *("pre." + k for k in self._revisable)]
         first_reading = {k: self._state[k].copy() for k in keys}
         flag, anchor_first = self._event_flag, float(self._state["st"][_ANCHOR])
+        sd_first, dr_first = self._decide_sd, self._own_dead_reckoned
         for k, arr in pre_prev.items():
             self._state[k][...] = arr
         self._force_spurious = True
@@ -922,6 +994,7 @@ class _DeadReckoner(Stage):
         for k, arr in first_reading.items():  # the first reading stands
             self._state[k][...] = arr
         self._event_flag = flag
+        self._decide_sd, self._own_dead_reckoned = sd_first, dr_first
         if rival:
             # ... but only just: the previous event may have been the rail feature and
             # this one the joint (a feature 2.6 m before the first joint after a start
@@ -952,6 +1025,7 @@ class _DeadReckoner(Stage):
         t, v = self._check(t, speed_mps)
         pos = np.full(len(t), np.nan)
         mj = np.full(len(t), -1, dtype=np.int64)
+        sd = np.zeros(len(t))
         status: list[str] = []
         for k in range(len(t)):
             st = self._state["st"]
@@ -992,7 +1066,16 @@ class _DeadReckoner(Stage):
                 st = self._state["st"]
             st[_P_M] = st[_MATCHED]
             status.append(self._status())
-        return {"position_m": pos, "map_joint": mj, "position_status": np.array(status, dtype=str)}
+            # the σ of a position the dead reckoning placed (not at a joint); a joint's
+            # position is the joint's, and an ambiguous or carried doubt about which joint
+            # it is stays in the status (a Gaussian cannot say "this joint or the next")
+            sd[k] = self._decide_sd if self._own_dead_reckoned and status[-1] != "ok" else 0.0
+        return {
+            "position_m": pos,
+            "map_joint": mj,
+            "position_status": np.array(status, dtype=str),
+            "position_std_m": sd,
+        }
 
 
 @functools.cache
@@ -1087,7 +1170,8 @@ class SnapPositioner(_DeadReckoner):
     >>> SnapPositioner(panel_lengths_m=(12.0, 9.0)).candidates_m.tolist()
     [9.0, 12.0, 18.0, 21.0, 24.0]
     >>> # 12 m panels at 4 m/s; 8 m past the third joint the train stops and comes back
-    >>> snap = SnapPositioner(panel_lengths_m=(12.0,), initial_position_m=0.0)
+    >>> snap = SnapPositioner(panel_lengths_m=(12.0,), initial_position_m=0.0,
+    ...                       initial_speed_mps=4.0)
     >>> t, v = np.array([3.0, 6.0, 9.0, 19.0, 22.0]), np.array([4.0, 4.0, 4.0, -4.0, -4.0])
     >>> snap.process(t, v)["position_m"].round(3).tolist()
     [12.0, 24.0, 36.0, 36.0, 24.0]
@@ -1174,7 +1258,8 @@ class SnapPositioner(_DeadReckoner):
         if carried:
             sd = math.sqrt(float(unc[_UNC_DR_VAR]))
             lo, hi, since = lo - 3 * sd, hi + 3 * sd, min(since, float(unc[_UNC_DR_T]))
-            why.append(f"the first joint dead-reckoned from rest, σ {sd:.1f} m")
+            start = "rest" if self.initial_speed_mps is not None else "an unknown speed"
+            why.append(f"the first joint dead-reckoned from {start}, σ {sd:.1f} m")
         reason = (
             f"degraded: position uncertain by {lo:+.1f}..{hi:+.1f} m since t={since:.3f} s "
             f"({', '.join(why)}; no joint map to tell)"
@@ -1199,6 +1284,7 @@ class SnapPositioner(_DeadReckoner):
     def _dead_reckoned(self, st: np.ndarray) -> None:
         """Flag this event when its position, dead-reckoned instead of snapped, is this
         uncertain."""
+        self._own_dead_reckoned = True
         sd = math.sqrt(float(st[_VAR]))
         if sd > _DEAD_RECKONED_SD_M:
             self._event_flag = (
@@ -1238,16 +1324,12 @@ class SnapPositioner(_DeadReckoner):
             x = st[_ANCHOR] + st[_SINCE]
             self._dead_reckoned(st)
             v0 = self.initial_speed_mps
-            if (
-                v0 is not None
-                and abs(v0) < _AT_REST_MPS
-                and float(st[_VAR]) > _DEAD_RECKONED_SD_M**2
-            ):
-                # from rest: where the train started and how it accelerated is a model's
-                # guess, and every joint snapped from this anchor carries its error (no
-                # panel length tells): flagged from here on, until a reset. One event
-                # later the revision re-decides this with the slope after it and an
-                # honest σ (:func:`interval_distance`), which clears it when it is exact
+            if (v0 is None or abs(v0) < _AT_REST_MPS) and float(st[_VAR]) > _DEAD_RECKONED_SD_M**2:
+                # from rest or at an unknown speed: where the train started and how it
+                # accelerated is not seen, and every joint snapped from this anchor carries
+                # its error (no panel length tells): flagged from here on, until a reset.
+                # One event later the revision re-decides this with the slope after it and
+                # an honest σ (:func:`interval_distance`), which clears it when it is exact
                 unc = self._state["unc"]
                 unc[_UNC_DR_VAR], unc[_UNC_DR_T] = float(st[_VAR]), self._t_now
             self._anchor_at(st, x, 0.0, direction)
@@ -1643,6 +1725,19 @@ class MapMatcher(_DeadReckoner):
                 self._resolve(st)
         if st[_LOCKED] == 1.0 and st[_NREL] >= self.slip_events:
             self._check_alignment(st)
+        if self._speed_unknown:
+            # no speed since a start at an unknown speed: where the train is, the dead
+            # reckoning cannot say; the map's panel pattern will (acquire afresh)
+            st[_LOCKED] = 0.0
+            st[_UNMATCHED] = 0.0
+            amb[_AMB_ON] = 0.0
+            self._state["n_buf"][0] = 0
+            buf[:] = np.nan
+            self._event_flag = (
+                "degraded: position unknown (no speed measured since a start at an unknown "
+                "speed); acquiring on the joint map"
+            )
+            return math.nan, -1
         if st[_LOCKED] == 0.0:
             off = self._acquire()
             if off is None:
@@ -1687,6 +1782,7 @@ class MapMatcher(_DeadReckoner):
                 return float(self._jp[j]) + self.offset_m, -1
             return float(self._jp[j]) + self.offset_m, self._joint_id(st)
         st[_UNMATCHED] += 1.0
+        self._own_dead_reckoned = True
         if sp_prev > 0 and abs(st[_SINCE]) <= 3 * sp_prev:
             # no joint here if the last event was its joint; if that was a rail feature,
             # this is the joint, and the dead reckoning from it is off by as much
