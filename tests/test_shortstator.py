@@ -297,7 +297,7 @@ def test_cli_roundtrip(tmp_path):
         ["report-gaps", str(rec), str(ev), "-o", str(tmp_path / "fig")],
     ):
         main(argv)
-    assert (tmp_path / "joints.parquet").exists()
+    assert (tmp_path / "rec.joints.parquet").exists()
     assert (tmp_path / "fig" / "fig5_speed.png").exists()
     header = ev.read_text().splitlines()[0]
     want = "t,point,joint,speed_mps,position_m,width_mm,step_mm,probes,status"

@@ -423,7 +423,7 @@ def test_cli_fuse_filter_and_smoother(tmp_path):
     tracks = {}
     for name, extra in (("filter", []), ("smooth", ["--smooth"])):
         out = tmp_path / f"{name}.parquet"
-        joints = str(tmp_path / "joints.parquet")
+        joints = str(tmp_path / "rec.joints.parquet")
         main(["fuse", str(rec), "-o", str(out), "--joint-map", joints, *extra])
         tracks[name] = read_table(out)[0]
     truth = read_table(rec)[0]

@@ -162,7 +162,7 @@ def test_cli_suite_and_replay(
     code, text, err = run(["evaluate", "--replay", SUBSET[1], "-o", str(rec)], capsys)
     assert code == 0, err
     cols = read_table(rec)[0]
-    assert np.all(cols["truth_speed_mps"] > 0) and (tmp_path / "joints.parquet").exists()
+    assert np.all(cols["truth_speed_mps"] > 0) and (tmp_path / "case.joints.parquet").exists()
     code, _, err = run(["evaluate", "--replay", "shortstator/constant/seed0"], capsys)
     assert code == 2 and "expected shortstator/motion/condition/band/seedN" in err
     code, _, err = run(["evaluate", "--suite", "quick", "--system", "maglev"], capsys)

@@ -7,9 +7,16 @@ User mistakes end with one line on stderr and exit code 2, never a traceback.
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import math
+import os
+import signal
 import sys
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -23,7 +30,8 @@ from maglev_spd.config import (
     load_vehicle,
     vehicle_from_toml_text,
 )
-from maglev_spd.errors import SpdError
+from maglev_spd.errors import ConfigError, SpdError
+from maglev_spd.outputs import output_set
 from maglev_spd.recording import Recording, read_recording, summarize
 
 app = typer.Typer(
@@ -65,6 +73,60 @@ def recording_configs(
     else:
         ln = LineConfig()
     return v, ln
+
+
+def number_check(
+    option: str,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    unit: str = "",
+) -> Callable[[Any], Any]:
+    """A typer option callback refusing, at parse time, a value that is not finite or is
+    out of range: :class:`~maglev_spd.errors.ConfigError` naming the option, the value and
+    the allowed range (one line, exit code 2). ``None`` (option not given) passes.
+
+    Examples
+    --------
+    >>> check = number_check("--block-ms", ge=0, unit="ms")
+    >>> check(20.0)
+    20.0
+    >>> try:
+    ...     check(float("nan"))
+    ... except ConfigError as exc:
+    ...     print(exc)
+    --block-ms nan: allowed a finite number >= 0 ms
+    """
+    bounds = []
+    if ge is not None:
+        bounds.append(f">= {ge:g}")
+    if gt is not None:
+        bounds.append(f"> {gt:g}")
+    if le is not None:
+        bounds.append(f"<= {le:g}")
+    if lt is not None:
+        bounds.append(f"< {lt:g}")
+    allowed = "a finite number" + (" " + " and ".join(bounds) if bounds else "")
+    allowed += f" {unit}" if unit else ""
+
+    def callback(value: Any) -> Any:
+        if value is None:
+            return value
+        v = float(value)
+        ok = (
+            math.isfinite(v)
+            and (ge is None or v >= ge)
+            and (gt is None or v > gt)
+            and (le is None or v <= le)
+            and (lt is None or v < lt)
+        )
+        if not ok:
+            raise ConfigError(f"{option} {value!r}: allowed {allowed}")
+        return value
+
+    return callback
 
 
 @app.command()
@@ -110,26 +172,128 @@ def _register_subcommands() -> None:
     from maglev_spd import cli_demo, cli_live, cli_longstator, cli_shortstator  # noqa: F401
 
 
-def main(argv: list[str] | None = None) -> None:
-    """Entry point: run the app, turning user mistakes into one line and exit code 2."""
-    _register_subcommands()
+#: Signals received during the current command (SIGINT, SIGTERM), in order.
+_SIGNALS: list[int] = []
+INTERNAL_ERROR_HINT = (
+    "internal error in maglev-spd (a bug, not a problem with your input): please report it "
+    "with the command line and the traceback above"
+)
+
+
+def _on_signal(signum: int, frame: object) -> None:
+    # Ctrl-C and SIGTERM both unwind as KeyboardInterrupt: every ``finally`` and the output
+    # set's rollback run, and code that stops on Ctrl-C (``live``) stops on SIGTERM too.
+    _SIGNALS.append(signum)
+    raise KeyboardInterrupt
+
+
+def acknowledge_interrupt() -> None:
+    """Tell :func:`main` that the command handled the interrupt as a normal stop (``live``
+    ends on Ctrl-C and writes its results): it then commits the outputs and exits 0."""
+    _SIGNALS.clear()
+
+
+@contextlib.contextmanager
+def _signal_handlers() -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        app(args=argv, standalone_mode=False)
-    except SpdError as exc:
-        err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
-        sys.exit(2)
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _abort_code() -> int:
+    return 128 + (_SIGNALS[0] if _SIGNALS else int(signal.SIGINT))
+
+
+def _quiet_stdout() -> None:
+    """Flush stdout; if that fails (``> /dev/full``, a closed pipe), point it at /dev/null so
+    the interpreter's own flush at exit prints nothing either."""
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+
+
+def _error_line(message: str) -> None:
+    with contextlib.suppress(OSError, ValueError):
+        err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+
+
+def _os_error_text(exc: OSError) -> str:
+    name = exc.filename or ("standard output" if exc.errno in (errno.ENOSPC, errno.EPIPE) else "")
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return f"{name}: {reason}" if name else reason
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: run one command with its outputs staged (:func:`~maglev_spd.outputs.
+    output_set`), committed only when it succeeds.
+
+    Exit codes: 0 success; 2 a user mistake (one line on stderr naming the file, row, column
+    or option and the reason); 130 (Ctrl-C) or 143 (SIGTERM) an interrupt ("aborted", no
+    output replaced, temporary files removed); 1 an internal error (traceback and a request
+    to report it).
+    """
+    _register_subcommands()
+    _SIGNALS.clear()
+    code, aborted = 0, False
+    try:
+        with _signal_handlers(), output_set():
+            rv = app(args=argv, standalone_mode=False)
+            # typer turns a KeyboardInterrupt into a returned 130 and any typer.Exit into
+            # its code: neither may commit the outputs.
+            if _SIGNALS or rv == 130:
+                raise KeyboardInterrupt
+            if isinstance(rv, int) and rv != 0:
+                code = rv
+                raise typer.Exit(rv)
     except typer.Exit as exc:
-        sys.exit(exc.exit_code)
-    except typer.Abort:
-        err_console.print("aborted")
-        sys.exit(130)
-    except Exception as exc:
+        code = exc.exit_code
+    except (KeyboardInterrupt, typer.Abort):
+        code, aborted = _abort_code(), True
+    except BaseException as exc:
+        aborted = bool(_SIGNALS)
+        code = _classify(exc)
+    if aborted:
+        with contextlib.suppress(OSError, ValueError):
+            err_console.print("aborted")
+    _quiet_stdout()
+    if code:
+        sys.exit(code)
+
+
+def _classify(exc: BaseException) -> int:
+    """Report an exception that ended a command; return the exit code."""
+    if _SIGNALS:  # an interrupt that surfaced as another error (e.g. inside a numba kernel)
+        return _abort_code()
+    if isinstance(exc, SystemExit):
+        return int(exc.code) if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    if isinstance(exc, SpdError):
+        _error_line(str(exc))
+        return 2
+    if isinstance(exc, OSError):
+        _error_line(_os_error_text(exc))
+        return 2
+    if isinstance(exc, MemoryError):
+        _error_line("out of memory: the input or the options ask for more than this machine has")
+        return 2
+    show = getattr(exc, "show", None)
+    if callable(show) and hasattr(exc, "exit_code"):
         # typer's (vendored click) usage errors: they know how to show themselves.
-        show = getattr(exc, "show", None)
-        if callable(show) and hasattr(exc, "exit_code"):
-            show()
-            sys.exit(2)
-        raise
+        show()
+        return 2
+    import traceback
+
+    traceback.print_exception(exc)
+    _error_line(INTERNAL_ERROR_HINT)
+    return 1
 
 
 if __name__ == "__main__":  # python -m maglev_spd.cli

@@ -12,13 +12,14 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from maglev_spd.cli import app, console, recording_configs, simulate_app
+from maglev_spd.cli import app, console, number_check, recording_configs, simulate_app
 from maglev_spd.config import (
     VehicleConfig,
     load_line,
     load_vehicle,
 )
 from maglev_spd.errors import ConfigError, RecordingError
+from maglev_spd.outputs import check_outputs, write_text
 from maglev_spd.recording import (
     Recording,
     check_longstator,
@@ -73,12 +74,28 @@ def simulate_longstator_cmd(
             help="constant, accelerate, brake-to-stop, stop-in-gap, reverse or stop-and-go."
         ),
     ] = "constant",
-    seed: Annotated[int, typer.Option(help="Random seed (same seed, same recording).")] = 0,
+    seed: Annotated[
+        int,
+        typer.Option(
+            help="Random seed >= 0 (same seed, same recording).",
+            callback=number_check("--seed", ge=0),
+        ),
+    ] = 0,
     noise: Annotated[str, typer.Option(help="Noise level: low, nominal or high.")] = "nominal",
     duration_s: Annotated[
-        float | None, typer.Option(help="Duration [s] (default: the scenario's).")
+        float | None,
+        typer.Option(
+            help="Duration [s] (default: the scenario's).",
+            callback=number_check("--duration-s", gt=0, le=600, unit="s"),
+        ),
     ] = None,
-    speed_kmh: Annotated[float | None, typer.Option(help="Cruising speed [km/h] (0-20).")] = None,
+    speed_kmh: Annotated[
+        float | None,
+        typer.Option(
+            help="Cruising speed [km/h] (default: drawn by the scenario).",
+            callback=number_check("--speed-kmh", gt=0, le=360, unit="km/h"),
+        ),
+    ] = None,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
@@ -89,6 +106,7 @@ def simulate_longstator_cmd(
         raise ConfigError(f"--scenario {scenario!r} unknown; choose one of {', '.join(SCENARIOS)}")
     if noise not in NOISE_LEVELS:
         raise ConfigError(f"--noise {noise!r} unknown; choose one of {', '.join(NOISE_LEVELS)}")
+    check_outputs([out], [vehicle, line])
     with console.status("simulating ..."):
         rec = simulate_longstator(
             scenario,
@@ -118,7 +136,10 @@ def switch(
     algorithm: Annotated[str | None, typer.Option(help=ALGORITHM_HELP)] = None,
     block_ms: Annotated[
         float,
-        typer.Option(help="Block length fed to the streaming stages [ms] (0 = whole recording)."),
+        typer.Option(
+            help="Block length fed to the streaming stages [ms] (0 = whole recording).",
+            callback=number_check("--block-ms", ge=0, unit="ms"),
+        ),
     ] = 20.0,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
@@ -127,15 +148,16 @@ def switch(
     from maglev_spd.longstator.run import run_switching
     from maglev_spd.longstator.switching import ALGORITHMS, switcher_from_config
 
+    check_outputs([out, events_path(out)], [recording, vehicle, line])
     rec = read_recording(recording)
-    check_longstator(rec)
     v, _ = recording_configs(rec, vehicle, line)
+    check_longstator(rec, v.longstator.count_modulus)
     check_sample_period(rec, v.longstator.sample_period_s, "longstator.sample_period_s")
     if algorithm is not None and algorithm not in ALGORITHMS:
         raise ConfigError(f"--algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
     name = algorithm or v.switching.algorithm
     sw = switcher_from_config(v.longstator, v.switching, name)
-    block = round(block_ms * 1e-3 / v.longstator.sample_period_s) if block_ms > 0 else None
+    block = max(round(block_ms * 1e-3 / v.longstator.sample_period_s), 1) if block_ms > 0 else None
     with progress_bar() as bar:
         task = bar.add_task(f"switching ({name})", total=len(rec))
         result = run_switching(
@@ -255,7 +277,11 @@ def evaluate(
         ),
     ] = None,
     workers: Annotated[
-        int | None, typer.Option(help="Suite only: worker processes (default: all cores).")
+        int | None,
+        typer.Option(
+            help="Suite only: worker processes (default: all cores).",
+            callback=number_check("--workers", ge=1),
+        ),
     ] = None,
     out_dir: Annotated[
         Path,
@@ -268,8 +294,8 @@ def evaluate(
         str | None,
         typer.Option(
             help="Regenerate one suite case's recording (e.g. constant/high/mixed/"
-            "seed3, or shortstator/reverse/fault1/40-70/seed0: joints.<ext> is written "
-            "beside it) into the file given by -o."
+            "seed3, or shortstator/reverse/fault1/40-70/seed0: its joint table goes to "
+            "OUT.joints.<ext> beside it) into the file given by -o."
         ),
     ] = None,
     replay_out: Annotated[
@@ -279,6 +305,11 @@ def evaluate(
 ) -> None:
     """Score a result against the truth of its recording, run a seeded suite with every
     algorithm (report.html, summary.md), or regenerate one suite case (design.md §6)."""
+    check_outputs(
+        [json_out, replay_out],
+        [result, truth, vehicle],
+        out_dirs=[out_dir] if suite is not None else [],
+    )
     if replay is not None:
         target = replay_out or Path("replay.parquet")
         if replay.startswith("shortstator/"):
@@ -342,7 +373,7 @@ def evaluate(
         table.add_row(*(f"{x:.4g}" if isinstance(x, float) else str(x) for x in mc.values()))
         console.print(table)
         if json_out is not None:
-            json_out.write_text(json.dumps(mc, indent=1))
+            write_text(json_out, json.dumps(mc, indent=1))
         return
     m = evaluate_switching(
         columns,
@@ -358,7 +389,7 @@ def evaluate(
         f"{m.rms_phase_error_deg:.3f} deg"
     )
     if json_out is not None:
-        json_out.write_text(json.dumps(m.as_dict(), indent=2))
+        write_text(json_out, json.dumps(m.as_dict(), indent=2))
 
 
 def parse_seed_range(text: str) -> range:
@@ -412,9 +443,10 @@ def _replay_shortstator(name: str, target: Path, vehicle: VehicleConfig) -> None
     from maglev_spd.evaluation.suite_shortstator import parse_case, simulate_case
     from maglev_spd.shortstator.joint_table import joint_table_path, write_joint_table
 
+    jpath = joint_table_path(target)
+    check_outputs([target, jpath])
     sim = simulate_case(parse_case(name), vehicle)
     write_recording(sim.recording, target)
-    jpath = joint_table_path(target)
     write_joint_table(sim.joints, jpath)
     points = ",".join(str(p) for p in sim.points)
     console.print(
@@ -504,12 +536,13 @@ def report(
     Figs. 2, 5, 6 (short-stator recording)."""
     from maglev_spd.evaluation.figures_longstator import write_longstator_figures
 
+    check_outputs([], [recording, events, vehicle], out_dirs=[out_dir])
     rec = read_recording(recording)
     if rec.kind == "shortstator":
         _report_shortstator(rec, recording, events, out_dir, vehicle)
         return
-    check_longstator(rec)
     v, _ = recording_configs(rec, vehicle, None)
+    check_longstator(rec, v.longstator.count_modulus)
     with console.status("drawing figures ..."):
         paths = write_longstator_figures(rec.columns, v, out_dir)
     for p in paths:

@@ -15,7 +15,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from maglev_spd.cli import app, console, main, recording_configs, simulate_app
+from maglev_spd.cli import app, console, main, number_check, recording_configs, simulate_app
 from maglev_spd.config import (
     LineConfig,
     VehicleConfig,
@@ -23,6 +23,7 @@ from maglev_spd.config import (
     load_vehicle,
 )
 from maglev_spd.errors import InputError, RecordingError
+from maglev_spd.outputs import check_outputs, write_text
 from maglev_spd.recording import (
     Recording,
     check_sample_rate,
@@ -33,6 +34,7 @@ from maglev_spd.recording import (
     write_table,
 )
 from maglev_spd.shortstator.joint_table import (
+    find_joint_table,
     joint_table_path,
     read_joint_table,
     write_joint_table,
@@ -218,7 +220,8 @@ def simulate_shortstator_cmd(
         typer.Option(
             "-o",
             "--out",
-            help="Recording to write (.parquet/.csv); joints.<ext> is written beside it.",
+            help="Recording to write (.parquet/.csv); its joint table goes to "
+            "OUT.joints.<ext> beside it.",
         ),
     ],
     motion: Annotated[
@@ -228,9 +231,27 @@ def simulate_shortstator_cmd(
             " come back)."
         ),
     ] = "constant",
-    speed_kmh: Annotated[float, typer.Option(help="Cruising speed [km/h], 1-100.")] = 60.0,
-    distance_m: Annotated[float, typer.Option(help="Distance of the cruising phases [m].")] = 300.0,
-    line_length_m: Annotated[float, typer.Option(help="Length of the random line [m].")] = 3000.0,
+    speed_kmh: Annotated[
+        float,
+        typer.Option(
+            help="Cruising speed [km/h], 1-100.",
+            callback=number_check("--speed-kmh", ge=1, le=100, unit="km/h"),
+        ),
+    ] = 60.0,
+    distance_m: Annotated[
+        float,
+        typer.Option(
+            help="Distance of the cruising phases [m].",
+            callback=number_check("--distance-m", gt=0, unit="m"),
+        ),
+    ] = 300.0,
+    line_length_m: Annotated[
+        float,
+        typer.Option(
+            help="Length of the random line [m].",
+            callback=number_check("--line-length-m", gt=0, unit="m"),
+        ),
+    ] = 3000.0,
     points: Annotated[
         str, typer.Option(help="Levitation points to record: 'all' or e.g. '1,2,5'.")
     ] = "all",
@@ -240,16 +261,42 @@ def simulate_shortstator_cmd(
     joint_map: Annotated[
         Path | None, typer.Option(help="Use this joint table as the line.")
     ] = None,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    noise_mm: Annotated[float, typer.Option(help="Reading noise sigma [mm].")] = 0.02,
-    probe_gain_spread: Annotated[float, typer.Option(help="Probe gains 1 +- U(s) [-].")] = 0.0,
-    spacing_tol_mm: Annotated[float, typer.Option(help="Probe position error sigma [mm].")] = 0.0,
+    seed: Annotated[
+        int, typer.Option(help="Random seed >= 0.", callback=number_check("--seed", ge=0))
+    ] = 0,
+    noise_mm: Annotated[
+        float,
+        typer.Option(
+            help="Reading noise sigma [mm].", callback=number_check("--noise-mm", ge=0, unit="mm")
+        ),
+    ] = 0.02,
+    probe_gain_spread: Annotated[
+        float,
+        typer.Option(
+            help="Probe gains 1 +- U(s) [-].",
+            callback=number_check("--probe-gain-spread", ge=0, lt=1),
+        ),
+    ] = 0.0,
+    spacing_tol_mm: Annotated[
+        float,
+        typer.Option(
+            help="Probe position error sigma [mm].",
+            callback=number_check("--spacing-tol-mm", ge=0, unit="mm"),
+        ),
+    ] = 0.0,
     missed_fraction: Annotated[
-        float, typer.Option(help="Fraction of joints without a bump.")
+        float,
+        typer.Option(
+            help="Fraction of joints without a bump.",
+            callback=number_check("--missed-fraction", ge=0, le=1),
+        ),
     ] = 0.0,
     spurious_per_km: Annotated[
         float,
-        typer.Option(help="Joint-like rail features per km and side (not in the joint table)."),
+        typer.Option(
+            help="Joint-like rail features per km and side (not in the joint table).",
+            callback=number_check("--spurious-per-km", ge=0, unit="per km"),
+        ),
     ] = 0.0,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
@@ -257,6 +304,7 @@ def simulate_shortstator_cmd(
     """Simulate gap-sensor readings of a short-stator train over rail joints (with truth)."""
     from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
 
+    check_outputs([out, joint_table_path(out)], [vehicle, line, joint_map])
     v, ln = load_vehicle(vehicle), load_line(line)
     pts = None
     if points != "all":
@@ -300,20 +348,27 @@ def gaps_cmd(
     initial_position_m: Annotated[
         float,
         typer.Option(
-            help="Train reference position at the first sample [m] (60 m is the simulator's start)."
+            help="Train reference position at the first sample [m] (60 m is the simulator's "
+            "start).",
+            callback=number_check("--initial-position-m", unit="m"),
         ),
     ] = 60.0,
     initial_speed_mps: Annotated[
         float | None,
         typer.Option(
-            help="Speed at the first sample [m/s]; default: hold the first measured speed."
+            help="Speed at the first sample [m/s]; default: hold the first measured speed.",
+            callback=number_check("--initial-speed-mps", ge=-100, le=100, unit="m/s"),
         ),
     ] = None,
     joint_map: Annotated[
         Path | None, typer.Option(help="Joint table of the line: match joints to it.")
     ] = None,
     block_s: Annotated[
-        float | None, typer.Option(help="Process in blocks of this length [s], as live.")
+        float | None,
+        typer.Option(
+            help="Process in blocks of this length [s], as live.",
+            callback=number_check("--block-s", gt=0, unit="s"),
+        ),
     ] = None,
     speed: SpeedOpt = "lsq",
     position: PositionOpt = None,
@@ -336,6 +391,7 @@ def gaps_cmd(
     line: LineOpt = None,
 ) -> None:
     """Speed, position, joint width and height step at every joint (paper B and beyond)."""
+    check_outputs([out, track], [rec_path, joint_map, vehicle, line])
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
@@ -395,9 +451,19 @@ def fuse_cmd(
     out: Annotated[Path, typer.Option("-o", "--out", help="Fused track (.parquet/.csv).")],
     joint_map: Annotated[Path | None, typer.Option(help="Joint table of the line.")] = None,
     initial_position_m: Annotated[
-        float, typer.Option(help="Train reference position at the first sample [m].")
+        float,
+        typer.Option(
+            help="Train reference position at the first sample [m].",
+            callback=number_check("--initial-position-m", unit="m"),
+        ),
     ] = 60.0,
-    rate_hz: Annotated[float, typer.Option(help="Output rate [Hz].")] = 200.0,
+    rate_hz: Annotated[
+        float,
+        typer.Option(
+            help="Output rate [Hz], at most 10 kHz.",
+            callback=number_check("--rate-hz", gt=0, le=10000, unit="Hz"),
+        ),
+    ] = 200.0,
     smooth: Annotated[
         bool,
         typer.Option(
@@ -419,7 +485,8 @@ def fuse_cmd(
             help="The reported std allows an acceleration step of this std since the last "
             "event, which no event has told of yet (braking that begins between sparse "
             "events) [m/s², >= 0]; 0 gives a tighter, less conservative std that does "
-            "not cover such steps. The track itself does not change."
+            "not cover such steps. The track itself does not change.",
+            callback=number_check("--unseen-manoeuvre-accel", ge=0, unit="m/s²"),
         ),
     ] = 0.5,
     accel_fit_noise_v2: Annotated[
@@ -429,7 +496,8 @@ def fuse_cmd(
             "grows: their std is sqrt(0.01² + (k·v²)²) m/s² with this k [1/m, >= 0]. "
             "Probes a little off their configured offsets bend the crossing times like an "
             "acceleration (0.016 per 0.1 mm for four probes 80 mm apart); 0 for a sensor "
-            "whose probe offsets are measured exactly."
+            "whose probe offsets are measured exactly.",
+            callback=number_check("--accel-fit-noise-v2", ge=0, unit="1/m"),
         ),
     ] = 0.04,
     speed: SpeedOpt = "lsq",
@@ -439,10 +507,7 @@ def fuse_cmd(
     line: LineOpt = None,
 ) -> None:
     """Train-level track: position, speed, acceleration and their std at a fixed rate."""
-    if not unseen_manoeuvre_accel >= 0:
-        raise InputError(f"--unseen-manoeuvre-accel {unseen_manoeuvre_accel}: must be >= 0 m/s²")
-    if not accel_fit_noise_v2 >= 0:
-        raise InputError(f"--accel-fit-noise-v2 {accel_fit_noise_v2}: must be >= 0 1/m")
+    check_outputs([out], [rec_path, joint_map, vehicle, line])
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
@@ -497,7 +562,8 @@ def evaluate_gaps_cmd(
         Path | None,
         typer.Option(
             help="Joint table or surveyed joint map of the line (default: the simulator's "
-            "joints.<ext> beside the recording; without one, the joint metrics are skipped)."
+            "REC.joints.<ext> beside the recording, else an older joints.<ext> there; without "
+            "one, the joint metrics are skipped)."
         ),
     ] = None,
     truth_fault: Annotated[
@@ -521,26 +587,28 @@ def evaluate_gaps_cmd(
     from maglev_spd.evaluation.contract_shortstator import evaluate_joint_events_contract
     from maglev_spd.evaluation.shortstator import evaluate_gaps
 
+    beside = find_joint_table(rec_path)
+    check_outputs([out], [rec_path, events, joints, beside, vehicle, line])
     rec = read_recording(rec_path)
     v, _ = recording_configs(rec, vehicle, line)
     rec.require(["truth_position_m", "truth_speed_mps"])
     faults = [parse_truth_fault(f) for f in truth_fault or []]
     ev = read_events(events)
-    beside = joint_table_path(rec_path)
-    if joints is None and not beside.exists():
+    table_path = joints if joints is not None else beside
+    if table_path is None:
         m = evaluate_joint_events_contract(
             ev, rec.columns, v, None, faults, points=sorted(shortstator_channels(rec))
         )
         _print_contract_metrics(m)
     else:
-        jt = read_joint_table(joints if joints is not None else beside)
+        jt = read_joint_table(table_path)
         pts = sorted(shortstator_channels(rec))
         m = evaluate_gaps(ev, rec.columns, jt, v, points=pts)
         m["contract"] = evaluate_joint_events_contract(ev, rec.columns, v, jt, faults, pts)
         _print_metrics(m)
         _print_contract_metrics(m["contract"])
     if out is not None:
-        out.write_text(json.dumps(m, indent=2))
+        write_text(out, json.dumps(m, indent=2))
 
 
 def _print_contract_metrics(m: dict[str, Any]) -> None:
@@ -601,12 +669,23 @@ def report_gaps_cmd(
     rec_path: Annotated[Path, typer.Argument(help="Recording.")],
     events: Annotated[Path, typer.Argument(help="Joint events written by 'gaps'.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Directory for the figures.")],
-    point: Annotated[int, typer.Option(help="Levitation point to show.")] = 1,
+    point: Annotated[
+        int,
+        typer.Option(help="Levitation point to show.", callback=number_check("--point", ge=1)),
+    ] = 1,
 ) -> None:
     """Figures like paper B's Figs. 2, 5, 6 (probes over a joint, speed, position)."""
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
 
+    check_outputs([], [rec_path, events], out_dirs=[out])
     rec = read_recording(rec_path)
+    have = sorted(shortstator_channels(rec))
+    if point not in have:
+        raise RecordingError(
+            f"--point {point}: no gap channels point{point}_gap{{j}} (points: "
+            f"{', '.join(map(str, have)) or 'none'})",
+            path=rec.path,
+        )
     ev = read_events(events)
     paths = write_gap_figures(rec.columns, ev, out, point=point)
     console.print("wrote " + ", ".join(str(p) for p in paths))

@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "ConfigError",
     "InputError",
+    "OutputError",
     "RecordingError",
     "SpdError",
     "StageError",
@@ -67,3 +68,23 @@ class InputError(SpdError, ValueError):
 
 class StageError(SpdError, RuntimeError):
     """A streaming stage was used out of order (e.g. time going backwards between blocks)."""
+
+
+class OutputError(SpdError, OSError):
+    """An output cannot be written where asked (a folder, an input of the same command,
+    no permission, disk full): nothing was replaced.
+
+    Parameters
+    ----------
+    message
+        What is wrong.
+    path
+        The output, when known.
+    """
+
+    def __init__(self, message: str, *, path: str | None = None) -> None:
+        self.path = path
+        super().__init__(f"{path}: {message}" if path is not None else message)
+
+    def __str__(self) -> str:
+        return str(self.args[0])

@@ -28,6 +28,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from maglev_spd.errors import RecordingError
+from maglev_spd.outputs import atomic_path
 
 __all__ = [
     "LONGSTATOR_CHANNELS",
@@ -111,23 +112,30 @@ def _to_table(columns: Mapping[str, np.ndarray]) -> pa.Table:
 
 
 def write_table(columns: Mapping[str, np.ndarray], path: str | Path) -> None:
-    """Write plain columns to ``.parquet`` or ``.csv`` (chosen by suffix)."""
+    """Write plain columns to ``.parquet`` or ``.csv`` (chosen by suffix).
+
+    The file is written safely (:func:`maglev_spd.outputs.atomic_path`): a temporary file
+    beside it, ``fsync``, rename; an old file of that name stays intact on any error.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    table = _to_table(columns)
     suffix = path.suffix.lower()
-    if suffix == ".csv":
-        pacsv.write_csv(table, path)
-    elif suffix == ".parquet":
-        pq.write_table(table, path)
-    else:
+    if suffix not in (".csv", ".parquet"):
         raise RecordingError(
             f"unknown table format {suffix!r} (expected .parquet or .csv)", path=str(path)
         )
+    table = _to_table(columns)
+    with atomic_path(path) as tmp:
+        if suffix == ".csv":
+            pacsv.write_csv(table, tmp)
+        else:
+            pq.write_table(table, tmp)
 
 
 def write_recording(rec: Recording, path: str | Path) -> None:
-    """Write a recording; Parquet embeds the config text in its metadata (``.mf4``: MDF4)."""
+    """Write a recording; Parquet embeds the config text in its metadata (``.mf4``: MDF4).
+
+    Written safely, as :func:`write_table`.
+    """
     from maglev_spd.io.formats import writer_for
 
     path = Path(path)
@@ -138,13 +146,13 @@ def write_recording(rec: Recording, path: str | Path) -> None:
     if path.suffix.lower() != ".parquet":
         write_table(rec.columns, path)
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
     table = _to_table(rec.columns)
     meta = dict(table.schema.metadata or {})
     meta[_META_VEHICLE] = rec.vehicle_toml.encode()
     meta[_META_LINE] = rec.line_toml.encode()
     meta[_META_KIND] = rec.kind.encode()
-    pq.write_table(table.replace_schema_metadata(meta), path)
+    with atomic_path(path) as tmp:
+        pq.write_table(table.replace_schema_metadata(meta), tmp)
 
 
 def read_table(
@@ -314,8 +322,10 @@ def check_sample_period(rec: Recording, period_s: float, key: str) -> None:
         )
 
 
-def check_longstator(rec: Recording) -> None:
-    """Long-stator channels exist, phases are finite in [0, 60), counts are integers."""
+def check_longstator(rec: Recording, count_modulus: int | None = None) -> None:
+    """Long-stator channels exist, phases are finite in [0, 60), counts are integers in
+    ``[0, count_modulus)`` (the firmware's counter wraps at ``count_modulus``; a count at or
+    above it, like a negative one, is not a reading of that counter)."""
     rec.require(LONGSTATOR_CHANNELS)
     for i in (1, 2):
         phase = np.asarray(rec.columns[f"s{i}_phase"])
@@ -357,6 +367,15 @@ def check_longstator(rec: Recording) -> None:
         if (np.asarray(count) < 0).any():
             row = _first_bad(np.asarray(count) < 0)
             raise RecordingError("negative count", path=rec.path, column=name, row=row)
+        if count_modulus is not None and (np.asarray(count) >= count_modulus).any():
+            row = _first_bad(np.asarray(count) >= count_modulus)
+            raise RecordingError(
+                f"count {int(np.asarray(count)[row])} >= longstator.count_modulus = "
+                f"{count_modulus} (the counter wraps below it)",
+                path=rec.path,
+                column=name,
+                row=row,
+            )
 
 
 def shortstator_channels(rec: Recording) -> dict[int, list[str]]:

@@ -18,6 +18,7 @@ from maglev_spd.evaluation.longstator import runs_of
 from maglev_spd.longstator.preprocess import PhaseConverter
 from maglev_spd.longstator.run import run_switching
 from maglev_spd.longstator.switching import switcher_from_config
+from maglev_spd.outputs import save_figure
 
 __all__ = ["write_longstator_figures"]
 
@@ -35,7 +36,7 @@ def _window(columns: Mapping[str, np.ndarray], n: int, half: int = 250) -> slice
 
 def _save(fig: plt.Figure, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 

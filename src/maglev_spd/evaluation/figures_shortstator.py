@@ -24,6 +24,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from maglev_spd.outputs import save_figure
+
 __all__ = ["write_gap_figures"]
 
 
@@ -57,7 +59,7 @@ def write_gap_figures(
     ax.legend()
     fig.tight_layout()
     paths.append(out_dir / "fig2_probes_over_joint.png")
-    fig.savefig(paths[-1], dpi=110)
+    save_figure(fig, paths[-1], dpi=110)
     plt.close(fig)
     # Fig. 5 / Fig. 6
     for name, col, truth, unit, scale in (
@@ -85,6 +87,6 @@ def write_gap_figures(
         ax.legend()
         fig.tight_layout()
         paths.append(out_dir / name)
-        fig.savefig(paths[-1], dpi=110)
+        save_figure(fig, paths[-1], dpi=110)
         plt.close(fig)
     return paths

@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from maglev_spd.evaluation.suite_longstator import Case, aggregate, by_group
+from maglev_spd.outputs import save_figure, write_text
 
 __all__ = ["write_suite_report"]
 
@@ -77,7 +78,7 @@ def _figures(results: list[tuple[Case, dict[str, dict]]], out_dir: Path) -> list
     ax.set(ylabel="count slips", title="Count slips by scenario (lower is better)")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out_dir / "slips_by_scenario.png", dpi=100)
+    save_figure(fig, out_dir / "slips_by_scenario.png", dpi=100)
     plt.close(fig)
     agg = aggregate(results)
     fig, ax = plt.subplots(figsize=(9, 3.5))
@@ -98,7 +99,7 @@ def _figures(results: list[tuple[Case, dict[str, dict]]], out_dir: Path) -> list
     )
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out_dir / "delays.png", dpi=100)
+    save_figure(fig, out_dir / "delays.png", dpi=100)
     plt.close(fig)
     return ["slips_by_scenario.png", "delays.png"]
 
@@ -139,7 +140,7 @@ def write_suite_report(
         )
         for c, r in worst
     ]
-    (out_dir / "summary.md").write_text("\n".join(md) + "\n")
+    write_text(out_dir / "summary.md", "\n".join(md) + "\n")
     per_case = [
         {
             "case": c.name,
@@ -147,8 +148,9 @@ def write_suite_report(
         }
         for c, r in results
     ]
-    (out_dir / "summary.json").write_text(
-        json.dumps({"aggregate": agg, "cases": per_case}, indent=1, default=float)
+    write_text(
+        out_dir / "summary.json",
+        json.dumps({"aggregate": agg, "cases": per_case}, indent=1, default=float),
     )
     figs = _figures(results, out_dir)
     worst_html = "".join(f"<li><code>{html.escape(c.name)}</code></li>" for c, _ in worst)
@@ -167,5 +169,5 @@ def write_suite_report(
         f"-o rec.parquet</code>.</p><ul>{worst_html}</ul>",
         "</body></html>",
     ]
-    (out_dir / "report.html").write_text("\n".join(page))
+    write_text(out_dir / "report.html", "\n".join(page))
     return agg

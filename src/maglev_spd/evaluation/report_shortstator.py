@@ -23,6 +23,7 @@ from maglev_spd.evaluation.suite_shortstator import (
     by_group,
     case_metrics,
 )
+from maglev_spd.outputs import save_figure, write_text
 
 __all__ = ["COLUMNS", "FUSION_COLUMNS", "worst_cases", "write_suite_report"]
 
@@ -212,7 +213,7 @@ def _figures(results: Results, out_dir: Path) -> list[str]:
     _bars(axes[1], by_group(results, "condition"), "speed_err_p99_kmh")
     axes[1].set(ylabel="|speed error| p99 [km/h]", title="Speed error p99 by condition")
     fig.tight_layout()
-    fig.savefig(out_dir / "speed_error.png", dpi=100)
+    save_figure(fig, out_dir / "speed_error.png", dpi=100)
     plt.close(fig)
     names.append("speed_error.png")
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
@@ -221,7 +222,7 @@ def _figures(results: Results, out_dir: Path) -> list[str]:
     _bars(axes[1], by_group(results, "condition"), "position_err_p99_m")
     axes[1].set(ylabel="|position error| p99 [m]", title="Position error p99 by condition")
     fig.tight_layout()
-    fig.savefig(out_dir / "position_error.png", dpi=100)
+    save_figure(fig, out_dir / "position_error.png", dpi=100)
     plt.close(fig)
     names.append("position_error.png")
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -239,7 +240,7 @@ def _figures(results: Results, out_dir: Path) -> list[str]:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out_dir / "speed_error_cdf.png", dpi=100)
+    save_figure(fig, out_dir / "speed_error_cdf.png", dpi=100)
     plt.close(fig)
     names.append("speed_error_cdf.png")
     return names
@@ -309,12 +310,13 @@ def write_suite_report(
             f"- `{row['case']}` ({row['listed for']}): "
             + "; ".join(f"{a}: {row[a]}" for a in ALGORITHMS if a in row)
         )
-    (out_dir / "summary.md").write_text("\n".join(md) + "\n")
+    write_text(out_dir / "summary.md", "\n".join(md) + "\n")
     per_case = [
         {"case": c.name, **{a: case_metrics([m]) for a, m in r.items()}} for c, r in results
     ]
     tables = {**groups, "Train-level fusion": fusion}
-    (out_dir / "summary.json").write_text(
+    write_text(
+        out_dir / "summary.json",
         json.dumps(
             {
                 "title": title,
@@ -326,7 +328,7 @@ def write_suite_report(
             },
             indent=1,
             default=float,
-        )
+        ),
     )
     figs = _figures(results, out_dir)
     worst_html = "".join(
@@ -349,8 +351,9 @@ def write_suite_report(
         _html_table(f"Train-level fusion of the {FUSED_CHAIN} events", fusion, FUSION_COLUMNS),
         *[f"<p><img src='{f}' alt='{f}'></p>" for f in figs],
         "<h2>Worst cases</h2><p>Regenerate one with <code>maglev-spd evaluate --replay CASE "
-        f"-o rec.parquet</code> (joints.parquet is written beside it).</p><ul>{worst_html}</ul>",
+        "-o rec.parquet</code> (rec.joints.parquet is written beside it).</p>"
+        f"<ul>{worst_html}</ul>",
         "</body></html>",
     ]
-    (out_dir / "report.html").write_text("\n".join(page))
+    write_text(out_dir / "report.html", "\n".join(page))
     return agg

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from maglev_spd.errors import InputError, RecordingError
+from maglev_spd.outputs import atomic_path
 
 __all__ = [
     "DBC_PATH",
@@ -247,13 +248,14 @@ def _check_log_suffix(path: Path) -> None:
 def write_log(
     frames: Iterator[tuple[float, Any]] | Sequence[tuple[float, Any]], path: str | Path
 ) -> int:
-    """Write ``(t, frame)`` pairs to a ``.blf``/``.asc`` log; returns the frame count."""
+    """Write ``(t, frame)`` pairs to a ``.blf``/``.asc`` log; returns the frame count.
+
+    Written safely (:func:`maglev_spd.outputs.atomic_path`)."""
     can = _need_can()
     path = Path(path)
     _check_log_suffix(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     n = 0
-    with can.Logger(str(path)) as log:
+    with atomic_path(path) as tmp, can.Logger(str(tmp)) as log:
         for t, f in frames:
             f.timestamp = t
             log.on_message_received(f)

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from maglev_spd.errors import InputError, RecordingError
+from maglev_spd.outputs import atomic_path
 from maglev_spd.recording import Recording
 
 __all__ = ["channel_unit", "read_mdf", "write_mdf"]
@@ -62,10 +63,9 @@ def _asammdf() -> Any:
 
 
 def write_mdf(rec: Recording, path: str | Path) -> None:
-    """Write a recording as MDF 4.10."""
+    """Write a recording as MDF 4.10 (safely: :func:`maglev_spd.outputs.atomic_path`)."""
     asammdf = _asammdf()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     t = np.asarray(rec.t, np.float64)
     signals = []
     for name, col in rec.columns.items():
@@ -89,7 +89,8 @@ def write_mdf(rec: Recording, path: str | Path) -> None:
             if text:
                 mdf.attach(text.encode(), file_name=fname, embedded=True)
         mdf.header.comment = f"maglev_spd.kind={rec.kind}"
-        mdf.save(str(path), overwrite=True)
+        with atomic_path(path) as tmp:
+            mdf.save(str(tmp), overwrite=True)
     finally:
         mdf.close()
 

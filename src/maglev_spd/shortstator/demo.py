@@ -16,7 +16,7 @@ from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.figures_shortstator import write_gap_figures
 from maglev_spd.evaluation.shortstator import evaluate_gaps
 from maglev_spd.recording import write_recording, write_table
-from maglev_spd.shortstator.joint_table import write_joint_table
+from maglev_spd.shortstator.joint_table import joint_table_path, write_joint_table
 from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS, analyze_gaps
 from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
 
@@ -36,7 +36,7 @@ def run_shortstator_demo(out_dir: Path) -> dict[str, Any]:
     sim = simulate_shortstator(v, ln, sc)
     c = sim.recording.columns
     write_recording(sim.recording, out_dir / "shortstator.parquet")
-    write_joint_table(sim.joints, out_dir / "joints.parquet")
+    write_joint_table(sim.joints, joint_table_path(out_dir / "shortstator.parquet"))
     chans = {p: [c[f"point{p}_gap{j}"] for j in range(1, 5)] for p in sim.points}
     ev = analyze_gaps(c["t"], chans, v, ln, initial_position_m=float(c["truth_position_m"][0]))
     write_table({k: ev[k] for k in EVENTS_COLUMNS}, out_dir / "shortstator_events.parquet")

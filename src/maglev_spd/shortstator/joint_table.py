@@ -1,4 +1,4 @@
-"""Reading and writing the joint table (``joints.csv``/``.parquet``, design.md §2).
+"""Reading and writing the joint table (``REC.joints.csv``/``.parquet``, design.md §2).
 
 Columns: ``joint`` (index), ``position_m`` [m], ``width_mm`` [mm], ``step_mm`` [mm, gap
 after minus before in the forward direction], ``side`` (``left``/``right``). This is I/O at
@@ -29,15 +29,40 @@ import pyarrow.parquet as pq
 from maglev_spd.errors import RecordingError
 from maglev_spd.recording import write_table
 
-__all__ = ["JOINT_COLUMNS", "joint_table_path", "read_joint_table", "write_joint_table"]
+__all__ = [
+    "JOINT_COLUMNS",
+    "find_joint_table",
+    "joint_table_path",
+    "read_joint_table",
+    "write_joint_table",
+]
 
 JOINT_COLUMNS = ("joint", "position_m", "width_mm", "step_mm", "side")
 
 
 def joint_table_path(recording_path: str | Path) -> Path:
-    """``joints.<ext>`` beside a recording (same format as the recording)."""
+    """``REC.joints.<ext>`` beside recording ``REC.<ext>`` (same format as the recording):
+    where the simulator writes a recording's joint table, so that two recordings in one
+    folder never share one.
+
+    Examples
+    --------
+    >>> joint_table_path("runs/rec.parquet").as_posix()
+    'runs/rec.joints.parquet'
+    """
     p = Path(recording_path)
-    return p.with_name("joints" + (p.suffix.lower() or ".parquet"))
+    return p.with_name(p.stem + ".joints" + (p.suffix.lower() or ".parquet"))
+
+
+def find_joint_table(recording_path: str | Path) -> Path | None:
+    """The joint table beside a recording: ``REC.joints.<ext>``, else the older shared name
+    ``joints.<ext>`` in the same folder (read as a fallback), else ``None``."""
+    own = joint_table_path(recording_path)
+    if own.exists():
+        return own
+    p = Path(recording_path)
+    shared = p.with_name("joints" + (p.suffix.lower() or ".parquet"))
+    return shared if shared.exists() else None
 
 
 def write_joint_table(joints: Mapping[str, np.ndarray], path: str | Path) -> None:
