@@ -14,8 +14,9 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from maglev_spd.cli import app, console
+from maglev_spd.cli import acknowledge_interrupt, app, console, err_console, number_check
 from maglev_spd.errors import InputError, RecordingError
+from maglev_spd.outputs import check_outputs
 
 __all__ = ["codec_for_recording", "drop_plan", "parse_points"]
 
@@ -85,7 +86,8 @@ def replay(
     speed: Annotated[
         float,
         typer.Option(
-            help="Time scale: 1 = original timing, 2 = twice as fast, 0 = as fast as possible."
+            help="Time scale: 1 = original timing, 2 = twice as fast, 0 = as fast as possible.",
+            callback=number_check("--speed", ge=0),
         ),
     ] = 1.0,
     points: Annotated[
@@ -96,9 +98,15 @@ def replay(
     ] = None,
     drop_fraction: Annotated[
         float,
-        typer.Option(help="Leave out this fraction of frames (seeded; to test loss detection)."),
+        typer.Option(
+            help="Leave out this fraction of frames (seeded; to test loss detection).",
+            callback=number_check("--drop-fraction", ge=0, lt=1),
+        ),
     ] = 0.0,
-    seed: Annotated[int, typer.Option(help="Seed of --drop-fraction.")] = 0,
+    seed: Annotated[
+        int,
+        typer.Option(help="Seed of --drop-fraction (>= 0).", callback=number_check("--seed", ge=0)),
+    ] = 0,
 ) -> None:
     """Send a recording's samples as CAN frames at their original timing (or log them)."""
     from maglev_spd.io.can import open_bus, recording_frames, send_paced, write_log
@@ -106,6 +114,7 @@ def replay(
 
     if (bus is None) == (log is None):
         raise InputError("give exactly one of --bus INTERFACE:CHANNEL or --log FILE.blf|.asc")
+    check_outputs([log], [recording])
     rec = read_recording(recording)
     codec = codec_for_recording(rec, parse_points(points))
     drop = drop_plan(len(rec), codec.sources, drop_fraction, seed)
@@ -149,20 +158,46 @@ def live(
         Path | None,
         typer.Option(help="Write the results (switching result or joint events) to this table."),
     ] = None,
-    block_ms: Annotated[float, typer.Option(help="Block length fed to the stages [ms].")] = 10.0,
-    duration: Annotated[float | None, typer.Option(help="Stop after this many seconds.")] = None,
+    block_ms: Annotated[
+        float,
+        typer.Option(
+            help="Block length fed to the stages [ms].",
+            callback=number_check("--block-ms", gt=0, le=60000, unit="ms"),
+        ),
+    ] = 10.0,
+    duration: Annotated[
+        float | None,
+        typer.Option(
+            help="Stop after this many seconds.",
+            callback=number_check("--duration", gt=0, unit="s"),
+        ),
+    ] = None,
     idle_exit: Annotated[
-        float | None, typer.Option(help="Stop after the bus was quiet this long [s].")
+        float | None,
+        typer.Option(
+            help="Stop after the bus was quiet this long [s].",
+            callback=number_check("--idle-exit", gt=0, unit="s"),
+        ),
     ] = None,
     web: Annotated[bool, typer.Option(help="Serve the display (paper B Fig. 9).")] = False,
     host: Annotated[
         str, typer.Option(help="Display address; loopback unless given.")
     ] = "127.0.0.1",
-    port: Annotated[int, typer.Option(help="Display port (0 = any free port).")] = 8765,
+    port: Annotated[
+        int,
+        typer.Option(
+            help="Display port (0 = any free port).",
+            callback=number_check("--port", ge=0, le=65535),
+        ),
+    ] = 8765,
     vehicle: Annotated[Path | None, typer.Option(help="vehicle.toml.")] = None,
     line: Annotated[Path | None, typer.Option(help="line.toml.")] = None,
     initial_position: Annotated[
-        float, typer.Option(help="Short-stator train reference position at the first sample [m].")
+        float,
+        typer.Option(
+            help="Short-stator train reference position at the first sample [m].",
+            callback=number_check("--initial-position", unit="m"),
+        ),
     ] = 60.0,
 ) -> None:
     """Decode sensor frames, run the streaming stages in blocks, transmit result frames."""
@@ -175,6 +210,7 @@ def live(
         raise InputError("give exactly one of --bus INTERFACE:CHANNEL or --log FILE.blf|.asc")
     if kind not in ("longstator", "shortstator"):
         raise InputError(f"--kind {kind!r}: choose longstator or shortstator")
+    check_outputs([out], [log, vehicle, line])
     v = load_vehicle(vehicle) if vehicle else VehicleConfig()
     ln = load_line(line) if line else LineConfig()
     db = load_database()
@@ -184,10 +220,11 @@ def live(
         pts = parse_points(points) or list(range(1, len(v.levitation_points) + 1))
         codec = FrameCodec.for_shortstator(pts, db)
     proc = LiveProcessor(codec, v, ln, block_s=block_ms * 1e-3, initial_position_m=initial_position)
+    truncated: list[str] = []
     with _maybe_display(web, host, port, proc) as server:
         sinks = [server.sink] if server is not None else []
         if log is not None:
-            result = run_log(read_log(log), proc, sinks=sinks)
+            result = run_log(read_log(log, truncated.append), proc, sinks=sinks)
             if server is not None and duration:
                 threading.Event().wait(duration)
         else:
@@ -205,6 +242,8 @@ def live(
                         enabled=server.enabled if server is not None else None,
                     )
                 except KeyboardInterrupt:
+                    # Ctrl-C is how a user stops a live run: finish and write the results.
+                    acknowledge_interrupt()
                     result = proc.finish()
     c = proc.counters
     console.print(
@@ -214,9 +253,17 @@ def live(
         f"resyncs {c.resyncs}, sender stalls {c.sender_stalls}, "
         f"clock conflicts {c.clock_conflicts}"
     )
+    for why in truncated:
+        err_console.print(
+            f"[bold yellow]WARNING[/]: {why}: processed up to the cut",
+            highlight=False,
+            soft_wrap=True,
+        )
     if out is not None:
         from maglev_spd.recording import write_table
 
+        if not (result.samples if kind == "longstator" else result.events):
+            raise RecordingError("no results to write (no sensor frames received)", path=str(out))
         table = (
             result.samples
             if kind == "longstator"

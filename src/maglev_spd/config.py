@@ -460,6 +460,8 @@ def _parse(text: str, source: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+    except ValueError as exc:  # e.g. a NUL character: TOML text cannot hold it
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from None
 
 
 def vehicle_from_toml_text(text: str, source: str = "<text>") -> VehicleConfig:
@@ -477,6 +479,10 @@ def _read(path: str | Path) -> str:
         return Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not a TOML text file (byte {exc.start} is not UTF-8 text)"
+        ) from None
 
 
 def load_vehicle(path: str | Path | None) -> VehicleConfig:

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -230,8 +230,9 @@ def open_bus(spec: str, **kwargs: Any) -> Iterator[Any]:
     interface, channel = parse_bus_spec(spec)
     try:
         bus = can.Bus(interface=interface, channel=channel, ignore_config=True, **kwargs)
-    except (can.CanError, ValueError, ImportError, OSError) as exc:
-        raise InputError(f"--bus {spec!r}: cannot open ({exc})") from None
+    except (can.CanError, ValueError, ImportError, OSError, NotImplementedError) as exc:
+        reason = str(exc) or type(exc).__name__
+        raise InputError(f"--bus {spec!r}: cannot open ({reason})") from None
     try:
         yield bus
     finally:
@@ -263,17 +264,72 @@ def write_log(
     return n
 
 
-def read_log(path: str | Path) -> Iterator[Any]:
-    """The frames of a ``.blf``/``.asc`` log, in file order."""
+def log_truncation(path: str | Path, frames_read: int) -> str | None:
+    """Why a ``.blf``/``.asc`` log that read ``frames_read`` frames looks cut short, or ``None``.
+
+    A BLF header records the file size and the object count its writer closed it with; an
+    ASC log ends with ``End TriggerBlock``. A log whose tail is missing (a logger that lost
+    power, a copy cut off) reads without an error up to the cut: this says so.
+    """
+    path = Path(path)
+    if path.suffix.lower() == ".blf":
+        can = _need_can()
+        try:
+            reader = can.BLFReader(str(path))
+        except Exception:  # unreadable headers are reported by read_log itself
+            return None
+        try:
+            size = path.stat().st_size
+            want_size = int(getattr(reader, "file_size", 0) or 0)
+            want_objects = int(getattr(reader, "object_count", 0) or 0)
+        finally:
+            with contextlib.suppress(Exception):
+                reader.stop()
+        if want_size and size < want_size:
+            return (
+                f"truncated: {size} of the {want_size} bytes its header records "
+                f"({frames_read} frames read)"
+            )
+        if want_objects and frames_read < want_objects:
+            return f"truncated: {frames_read} of the {want_objects} frames its header records"
+        return None
+    with path.open("rb") as fh:
+        fh.seek(max(path.stat().st_size - 256, 0))
+        tail = fh.read()
+    if b"end triggerblock" not in tail.lower():
+        return f"truncated: no 'End TriggerBlock' at its end ({frames_read} frames read)"
+    return None
+
+
+def read_log(path: str | Path, on_truncated: Callable[[str], None] | None = None) -> Iterator[Any]:
+    """The frames of a ``.blf``/``.asc`` log, in file order.
+
+    A log that cannot be decoded is a :class:`~maglev_spd.errors.RecordingError` naming the
+    file and the number of frames read before the fault. A log cut short
+    (:func:`log_truncation`) is one too, unless ``on_truncated`` is given: then it is called
+    with the reason once the readable frames have been yielded.
+    """
     can = _need_can()
     path = Path(path)
     _check_log_suffix(path)
     if not path.exists():
         raise RecordingError("file does not exist", path=str(path))
+    n = 0
     try:
-        yield from can.LogReader(str(path))
-    except (OSError, ValueError, EOFError) as exc:  # truncated or foreign file
-        raise RecordingError(f"unreadable CAN log ({exc})", path=str(path)) from None
+        for msg in can.LogReader(str(path)):
+            n += 1
+            yield msg
+    except Exception as exc:  # a truncated or foreign file: python-can raises many types
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise RecordingError(
+            f"unreadable or truncated CAN log after {n} frames ({type(exc).__name__}: {reason})",
+            path=str(path),
+        ) from None
+    why = log_truncation(path, n)
+    if why is not None:
+        if on_truncated is None:
+            raise RecordingError(why, path=str(path))
+        on_truncated(f"{path}: {why}")
 
 
 def send_paced(bus: Any, frames: Iterator[tuple[float, Any]], speed: float = 1.0) -> int:

@@ -20,7 +20,9 @@ Examples
 
 from __future__ import annotations
 
+import gc
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -95,6 +97,25 @@ def write_mdf(rec: Recording, path: str | Path) -> None:
         mdf.close()
 
 
+def _open_mdf(asammdf: Any, path: Path) -> tuple[Any, str]:
+    """``(MDF, "")``, or ``(None, reason)`` for a file asammdf cannot open.
+
+    A half-built ``MDF4`` of a truncated file complains from its ``__del__``; it is
+    collected here, with that complaint silenced, so the user sees one line only.
+    """
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
+    try:
+        try:
+            return asammdf.MDF(str(path)), ""
+        except Exception as exc:  # asammdf raises many types for a bad file
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
+    return None, first
+
+
 def read_mdf(path: str | Path) -> Recording:
     """Read an MDF4 recording written by :func:`write_mdf` or by a logger with §2 names.
 
@@ -111,13 +132,9 @@ def read_mdf(path: str | Path) -> Recording:
         magic = fh.read(8)
     if magic != b"MDF     ":
         raise RecordingError(f"not an MDF file (starts with {magic[:8]!r})", path=str(path))
-    try:
-        mdf = asammdf.MDF(str(path))
-    except Exception as exc:  # asammdf raises many types for a bad file
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise RecordingError(
-            f"unreadable or truncated MDF4 file ({first})", path=str(path)
-        ) from None
+    mdf, first = _open_mdf(asammdf, path)
+    if mdf is None:
+        raise RecordingError(f"unreadable or truncated MDF4 file ({first})", path=str(path))
     try:
         columns: dict[str, np.ndarray] = {}
         t: np.ndarray | None = None
