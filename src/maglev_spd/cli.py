@@ -286,8 +286,16 @@ def _classify(exc: BaseException) -> int:
         return 2
     show = getattr(exc, "show", None)
     if callable(show) and hasattr(exc, "exit_code"):
-        # typer's (vendored click) usage errors: they know how to show themselves.
-        show()
+        # typer's (vendored click) usage errors: the help text when no arguments were
+        # given, else one line naming the option and the command's --help.
+        if type(exc).__name__ == "NoArgsIsHelpError":
+            show()
+            return 2
+        ctx = getattr(exc, "ctx", None)
+        where = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+        fmt = getattr(exc, "format_message", None)
+        text = fmt() if callable(fmt) else str(exc)
+        _error_line(" ".join(str(text).split()) + where)
         return 2
     import traceback
 
