@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed-dev
 export NUMBA_CACHE_DIR := $(CURDIR)/$(VENV)/numba-cache
 export MPLBACKEND := Agg
 
-.PHONY: demo test bench lint install clean
+.PHONY: demo test fuzz bench lint install clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -23,6 +23,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2
+
+# the command-line fuzz suite with ten times the examples of `make test` (several minutes)
+fuzz: $(STAMP)
+	$(BIN)/python -m pytest -q -s tests/test_cli_fuzz.py --hypothesis-profile=fuzz
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py --out bench/results.json

@@ -253,6 +253,9 @@ def live(
         f"resyncs {c.resyncs}, sender stalls {c.sender_stalls}, "
         f"clock conflicts {c.clock_conflicts}"
     )
+    empty = not (result.samples if kind == "longstator" else result.events)
+    if out is not None and empty and truncated:
+        raise RecordingError(f"{truncated[0]}; no sensor frame before the cut")
     for why in truncated:
         err_console.print(
             f"[bold yellow]WARNING[/]: {why}: processed up to the cut",
@@ -262,7 +265,7 @@ def live(
     if out is not None:
         from maglev_spd.recording import write_table
 
-        if not (result.samples if kind == "longstator" else result.events):
+        if empty:
             raise RecordingError("no results to write (no sensor frames received)", path=str(out))
         table = (
             result.samples

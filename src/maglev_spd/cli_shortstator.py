@@ -242,14 +242,14 @@ def simulate_shortstator_cmd(
         float,
         typer.Option(
             help="Distance of the cruising phases [m].",
-            callback=number_check("--distance-m", gt=0, unit="m"),
+            callback=number_check("--distance-m", gt=0, le=1e6, unit="m"),
         ),
     ] = 300.0,
     line_length_m: Annotated[
         float,
         typer.Option(
             help="Length of the random line [m].",
-            callback=number_check("--line-length-m", gt=0, unit="m"),
+            callback=number_check("--line-length-m", gt=0, le=1e6, unit="m"),
         ),
     ] = 3000.0,
     points: Annotated[
@@ -267,7 +267,7 @@ def simulate_shortstator_cmd(
     noise_mm: Annotated[
         float,
         typer.Option(
-            help="Reading noise sigma [mm].", callback=number_check("--noise-mm", ge=0, unit="mm")
+            help="Reading noise sigma [mm].", callback=number_check("--noise-mm", ge=0, le=100, unit="mm")
         ),
     ] = 0.02,
     probe_gain_spread: Annotated[
@@ -281,7 +281,7 @@ def simulate_shortstator_cmd(
         float,
         typer.Option(
             help="Probe position error sigma [mm].",
-            callback=number_check("--spacing-tol-mm", ge=0, unit="mm"),
+            callback=number_check("--spacing-tol-mm", ge=0, le=20, unit="mm"),
         ),
     ] = 0.0,
     missed_fraction: Annotated[
@@ -295,7 +295,7 @@ def simulate_shortstator_cmd(
         float,
         typer.Option(
             help="Joint-like rail features per km and side (not in the joint table).",
-            callback=number_check("--spurious-per-km", ge=0, unit="per km"),
+            callback=number_check("--spurious-per-km", ge=0, le=1000, unit="per km"),
         ),
     ] = 0.0,
     vehicle: VehicleOpt = None,
@@ -332,6 +332,12 @@ def simulate_shortstator_cmd(
     )
     with console.status("simulating"):
         sim = simulate_shortstator(v, ln, sc)
+    reach = float(np.max(sim.recording.columns["truth_position_m"]))
+    if jm is None and reach > line_length_m:
+        raise InputError(
+            f"--line-length-m {line_length_m:g}: the run reaches {reach:.1f} m, beyond the "
+            "end of the line (give a longer line or a shorter --distance-m)"
+        )
     write_recording(sim.recording, out)
     jpath = joint_table_path(out)
     write_joint_table(sim.joints, jpath)

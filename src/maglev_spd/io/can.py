@@ -171,12 +171,20 @@ class FrameCodec:
         return out
 
     def decode(self, msg: Any) -> tuple[int, int, int, tuple[float, ...]] | None:
-        """``(source, seq, status, values)`` of a sensor frame; ``None`` for other frames."""
+        """``(source, seq, status, values)`` of a sensor frame; ``None`` for other frames
+        and for a malformed one (wrong length, undecodable): its sample then counts as lost
+        by the sequence check, as on a bus that corrupted it."""
         hit = self._by_id.get(msg.arbitration_id)
         if hit is None or msg.is_extended_id:
             return None
         s, m = hit
-        d = m.decode(bytes(msg.data), decode_choices=False)
+        data = bytes(msg.data)
+        if len(data) != m.length:
+            return None
+        try:
+            d = m.decode(data, decode_choices=False)
+        except Exception:  # cantools' DecodeError and friends: a corrupted frame
+            return None
         return s, int(d["seq"]), int(d["status"]), tuple(float(d[n]) for n in self._signals)
 
     def quantize(self, columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:

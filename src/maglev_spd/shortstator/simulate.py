@@ -342,6 +342,10 @@ def _bumps(
     return bump, level
 
 
+#: The most samples one simulated run may have (memory: about 40 bytes per sample and probe).
+MAX_SAMPLES = 20_000_000
+
+
 def simulate_shortstator(
     vehicle: VehicleConfig, line: LineConfig, scenario: ShortStatorScenario
 ) -> SimulatedRun:
@@ -382,6 +386,13 @@ def simulate_shortstator(
         "side": rng2.integers(0, 2, n_sp).astype(np.int8),
         "amp_scale": rng2.uniform(10.0, 14.0, n_sp) / 11.0,
     }
+    slowest_mps = max(sc.speed_kmh / 3.6, 1e-9)
+    if sc.motion != "legs" and sc.distance_m / slowest_mps * fs > MAX_SAMPLES:
+        raise InputError(
+            f"distance_m={sc.distance_m:g} at speed_kmh={sc.speed_kmh:g} gives about "
+            f"{sc.distance_m / slowest_mps * fs:.3g} samples (at most {MAX_SAMPLES}): "
+            "simulate a shorter run"
+        )
     t, v = speed_profile(sc, fs)
     if len(t) < 2:
         raise InputError("scenario is shorter than two samples")
