@@ -267,7 +267,8 @@ def simulate_shortstator_cmd(
     noise_mm: Annotated[
         float,
         typer.Option(
-            help="Reading noise sigma [mm].", callback=number_check("--noise-mm", ge=0, le=100, unit="mm")
+            help="Reading noise sigma [mm].",
+            callback=number_check("--noise-mm", ge=0, le=100, unit="mm"),
         ),
     ] = 0.02,
     probe_gain_spread: Annotated[
