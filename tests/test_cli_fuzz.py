@@ -666,3 +666,44 @@ def test_zz_print_the_audit_table() -> None:
         for k, v in sorted(TALLY.items())
     ]
     print("\n" + "\n".join(rows))
+
+
+# ---------------------------------------------------------------- silent holes
+
+
+def test_a_hole_in_t_is_reported_and_flags_the_events_after_it(work: Path) -> None:
+    """A 10 s hole in ``t``: a WARNING naming it, and no event after it says ``ok``."""
+    from maglev_spd.recording import read_recording, read_table
+
+    rec = read_recording(work / "ss.parquet")
+    cols = dict(rec.columns)
+    half = len(rec) // 2
+    cols["t"] = np.where(np.arange(len(rec)) >= half, rec.t + 10.0, rec.t)
+    holed = work / "hole.parquet"
+    write_recording(
+        Recording(cols, vehicle_toml=rec.vehicle_toml, line_toml=rec.line_toml, kind=rec.kind),
+        holed,
+    )
+    code, _, err = run_cli(["gaps", str(holed), "-o", str(work / "hev.parquet")])
+    assert code == 0 and "WARNING" in err and "1 hole(s)" in err and f"row {half}" in err, err
+    ev = read_table(work / "hev.parquet", allow_text=True, allow_nan=True)[0]
+    after = ev["t"] >= cols["t"][half]
+    assert after.any() and (~after).any()
+    assert all("dead-reckoned across a 10" in str(s) for s in ev["status"][after])
+    assert not any("hole in t" in str(s) for s in ev["status"][~after])
+
+
+def test_messages_name_the_file(work: Path) -> None:
+    """A 1-sample recording and a joint map with two joints at one place: the file named."""
+    from maglev_spd.recording import read_recording
+
+    rec = read_recording(work / "ss.parquet")
+    one = work / "one.parquet"
+    write_recording(Recording({k: v[:1] for k, v in rec.columns.items()}, kind=rec.kind), one)
+    code, err = check_promises("short input", ["gaps", str(one), "-o", str(work / "e.csv")], [one])
+    assert code == 2 and "one.parquet" in err and "at least 2" in err, err
+    jm = work / "dup.csv"
+    jm.write_text("joint,position_m,width_mm,step_mm,side\n0,12.0,20,0,left\n1,12.0,20,0,left\n")
+    argv = ["gaps", str(work / "ss.parquet"), "-o", str(work / "e.csv"), "--joint-map", str(jm)]
+    code, err = check_promises("short input", argv, [jm])
+    assert code == 2 and "dup.csv" in err and "row 1" in err, err

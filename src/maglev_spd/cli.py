@@ -75,6 +75,17 @@ def recording_configs(
     return v, ln
 
 
+def warn_time_holes(rec: Recording) -> None:
+    """A WARNING line on stderr when the recording's ``t`` has holes
+    (:func:`~maglev_spd.recording.describe_time_holes`): never dead-reckon across one
+    silently."""
+    from maglev_spd.recording import describe_time_holes
+
+    text = describe_time_holes(rec)
+    if text is not None:
+        err_console.print(f"[bold yellow]WARNING[/]: {text}", highlight=False, soft_wrap=True)
+
+
 def number_check(
     option: str,
     *,

@@ -12,7 +12,14 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from maglev_spd.cli import app, console, number_check, recording_configs, simulate_app
+from maglev_spd.cli import (
+    app,
+    console,
+    number_check,
+    recording_configs,
+    simulate_app,
+    warn_time_holes,
+)
 from maglev_spd.config import (
     VehicleConfig,
     load_line,
@@ -153,6 +160,7 @@ def switch(
     v, _ = recording_configs(rec, vehicle, line)
     check_longstator(rec, v.longstator.count_modulus)
     check_sample_period(rec, v.longstator.sample_period_s, "longstator.sample_period_s")
+    warn_time_holes(rec)
     if algorithm is not None and algorithm not in ALGORITHMS:
         raise ConfigError(f"--algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
     name = algorithm or v.switching.algorithm

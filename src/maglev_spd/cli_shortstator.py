@@ -15,7 +15,15 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from maglev_spd.cli import app, console, main, number_check, recording_configs, simulate_app
+from maglev_spd.cli import (
+    app,
+    console,
+    main,
+    number_check,
+    recording_configs,
+    simulate_app,
+    warn_time_holes,
+)
 from maglev_spd.config import (
     LineConfig,
     VehicleConfig,
@@ -123,10 +131,14 @@ def run_gaps(
     refused (:func:`~maglev_spd.recording.check_sample_rate`)."""
     from maglev_spd.shortstator.pipeline import analyze_gaps
 
+    if len(rec) < 2:
+        raise RecordingError(
+            f"{len(rec)} sample(s): a recording needs at least 2", path=rec.path, column="t"
+        )
     chans = gap_channels(rec, vehicle)
     check_sample_rate(rec.t, vehicle.gap_sensor.sample_rate_hz, rec.path)
     block = None if block_s is None else max(int(block_s * vehicle.gap_sensor.sample_rate_hz), 1)
-    return analyze_gaps(
+    ev = analyze_gaps(
         rec.t,
         chans,
         vehicle,
@@ -139,6 +151,37 @@ def run_gaps(
         position=position,
         train_check=train_check,
     )
+    return flag_after_time_holes(ev, rec.t)
+
+
+def flag_after_time_holes(ev: dict[str, np.ndarray], t: np.ndarray) -> dict[str, np.ndarray]:
+    """Events after a hole in ``t`` (:func:`~maglev_spd.recording.time_holes`) marked
+    ``degraded: position dead-reckoned across a ... s hole in t``: the stages carry speed and
+    position across the hole as if no time had passed unobserved, so no event after it is
+    reported ``ok`` without a word.
+
+    Examples
+    --------
+    >>> ev = {"t": np.array([0.5, 20.0]), "status": np.array(["ok", "ok"])}
+    >>> t = np.concatenate([np.arange(0, 1, 1e-3), 11 + np.arange(0, 10, 1e-3)])
+    >>> flag_after_time_holes(ev, t)["status"].tolist()[1][:40]
+    'degraded: position dead-reckoned across '
+    """
+    from maglev_spd.recording import time_holes
+    from maglev_spd.shortstator.status import merge_position_status
+
+    holes = time_holes(t)
+    if not holes or not len(ev["t"]):
+        return ev
+    row, length = holes[0]
+    t_after = float(np.asarray(t, np.float64)[row])
+    note = np.where(
+        np.asarray(ev["t"], np.float64) >= t_after,
+        f"degraded: position dead-reckoned across a {length:.6g} s hole in t before "
+        f"t={t_after:.3f} s",
+        "ok",
+    )
+    return {**ev, "status": merge_position_status(np.asarray(ev["status"]), note)}
 
 
 def run_fusion(
@@ -402,6 +445,7 @@ def gaps_cmd(
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
+    warn_time_holes(rec)
     with console.status("processing"):
         ev = run_gaps(
             rec,
@@ -518,6 +562,7 @@ def fuse_cmd(
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
+    warn_time_holes(rec)
     with console.status("processing"):
         ev = run_gaps(
             rec,

@@ -36,10 +36,12 @@ __all__ = [
     "check_longstator",
     "check_sample_rate",
     "check_time",
+    "describe_time_holes",
     "read_recording",
     "read_table",
     "shortstator_channels",
     "summarize",
+    "time_holes",
     "write_recording",
     "write_table",
 ]
@@ -376,6 +378,37 @@ def check_longstator(rec: Recording, count_modulus: int | None = None) -> None:
                 column=name,
                 row=row,
             )
+
+
+def time_holes(t: np.ndarray, factor: float = 5.0) -> list[tuple[int, float]]:
+    """``(row, length_s)`` of every step of ``t`` longer than ``factor`` median sample
+    periods: samples are missing there (a logger pause, a cut-and-joined file), and a stage
+    that integrates across the hole dead-reckons over it. ``row`` is the first sample
+    after the hole.
+
+    Examples
+    --------
+    >>> time_holes(np.array([0.0, 1e-3, 2e-3, 12e-3, 13e-3]))
+    [(3, 0.01)]
+    """
+    dt = np.diff(np.asarray(t, np.float64))
+    if len(dt) == 0:
+        return []
+    bad = np.flatnonzero(dt > factor * float(np.median(dt)))
+    return [(int(k) + 1, round(float(dt[k]), 12)) for k in bad]
+
+
+def describe_time_holes(rec: Recording, factor: float = 5.0) -> str | None:
+    """One line on the holes in a recording's ``t`` (:func:`time_holes`), or ``None``."""
+    holes = time_holes(rec.t, factor)
+    if not holes:
+        return None
+    row, length = max(holes, key=lambda h: h[1])
+    return (
+        f"{rec.path or '<recording>'}, column 't': {len(holes)} hole(s) longer than "
+        f"{factor:g} sample periods (largest {length:.6g} s before row {row}); the results "
+        "after a hole are carried across it and may be wrong until re-established"
+    )
 
 
 def shortstator_channels(rec: Recording) -> dict[int, list[str]]:

@@ -108,4 +108,16 @@ def read_joint_table(path: str | Path) -> dict[str, np.ndarray]:
             )
     out["joint"] = out["joint"].astype(np.int64)
     order = np.argsort(out["position_m"], kind="stable")
-    return {k: v[order] for k, v in out.items()}
+    res = {k: v[order] for k, v in out.items()}
+    for side in (0, 1):
+        pos = res["position_m"][res["side"] == side]
+        dup = np.flatnonzero(np.diff(pos) <= 0)
+        if len(dup):
+            row = int(order[np.flatnonzero(res["side"] == side)[dup[0] + 1]])
+            raise RecordingError(
+                f"two joints on one side at position_m = {float(pos[dup[0]])!r}",
+                path=str(path),
+                column="position_m",
+                row=row,
+            )
+    return res
