@@ -2,7 +2,9 @@
 
 Each subcommand is a thin layer: it reads files, builds the stages from validated
 configuration, runs them with a progress bar, writes files and prints a rich summary.
-User mistakes end with one line on stderr and exit code 2, never a traceback.
+User mistakes end with one line on stderr and exit code 2, never a traceback; Ctrl-C and
+SIGTERM with exit code 130 and 143 and the line ``aborted``. A command's outputs are staged
+and appear together only when it succeeds (:mod:`maglev_spd.outputs`).
 """
 
 from __future__ import annotations

@@ -46,7 +46,9 @@ def demo(
     """Simulate the default scenarios, run baselines and improved algorithms, print a
     summary and write recordings, results and figures to OUT."""
     from maglev_spd.cli_longstator import metrics_table
+    from maglev_spd.outputs import check_outputs
 
+    check_outputs([], out_dirs=[out])
     t0 = time.perf_counter()
     with console.status("long-stator: simulate, switch, evaluate, report ..."):
         rows = longstator_demo(out / "longstator")
