@@ -13,6 +13,7 @@ import numpy as np
 from maglev_spd.config import VehicleConfig
 from maglev_spd.errors import ConfigError
 from maglev_spd.evaluation.longstator import evaluate_switching
+from maglev_spd.evaluation.workers import worker_ignores_interrupts
 from maglev_spd.longstator.run import run_switching
 from maglev_spd.longstator.switching import ALGORITHMS, switcher_from_config
 from maglev_spd.recording import Recording
@@ -145,13 +146,19 @@ def run_suite(
             if progress:
                 progress(i + 1)
         return results
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=worker_ignores_interrupts)
+    try:
         futures = [pool.submit(run_case, c, ALGORITHMS, vehicle) for c in cases]
         results = []
         for i, (c, f) in enumerate(zip(cases, futures, strict=True)):
             results.append((c, f.result()))
             if progress:
                 progress(i + 1)
+    except BaseException:
+        # Ctrl-C (or an error): drop the queued cases instead of running them all first
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
     return results
 
 

@@ -49,6 +49,7 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import ConfigError
 from maglev_spd.evaluation.shortstator import match_events
+from maglev_spd.evaluation.workers import worker_ignores_interrupts
 from maglev_spd.shortstator.status import (  # noqa: F401 - re-exported for the tests
     POSITION_FLAG_WORDS,
     position_flagged,
@@ -558,12 +559,18 @@ def run_suite(
                 progress(i + 1)
         return results
     done: dict[int, dict[str, dict[str, Any]]] = {}
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=worker_ignores_interrupts)
+    try:
         futures = {pool.submit(run_case, c, algs, vehicle, line): i for i, c in enumerate(cases)}
         for f in as_completed(futures):
             done[futures[f]] = f.result()
             if progress:
                 progress(len(done))
+    except BaseException:
+        # Ctrl-C (or an error): drop the queued cases instead of running them all first
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
     return [(c, done[i]) for i, c in enumerate(cases)]
 
 
