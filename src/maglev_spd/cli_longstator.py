@@ -160,9 +160,9 @@ def switch(
     v, _ = recording_configs(rec, vehicle, line)
     check_longstator(rec, v.longstator.count_modulus)
     check_sample_period(rec, v.longstator.sample_period_s, "longstator.sample_period_s")
-    warn_time_holes(rec)
     if algorithm is not None and algorithm not in ALGORITHMS:
         raise ConfigError(f"--algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
+    warn_time_holes(rec)
     name = algorithm or v.switching.algorithm
     sw = switcher_from_config(v.longstator, v.switching, name)
     block = max(round(block_ms * 1e-3 / v.longstator.sample_period_s), 1) if block_ms > 0 else None

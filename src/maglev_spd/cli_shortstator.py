@@ -445,7 +445,6 @@ def gaps_cmd(
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
-    warn_time_holes(rec)
     with console.status("processing"):
         ev = run_gaps(
             rec,
@@ -459,6 +458,7 @@ def gaps_cmd(
             position=position,
             train_check=train_check,
         )
+    warn_time_holes(rec)  # after the checks of run_gaps: a refusal stays one line
     from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
 
     write_table({k: ev[k] for k in EVENTS_COLUMNS}, out)
@@ -562,7 +562,6 @@ def fuse_cmd(
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
-    warn_time_holes(rec)
     with console.status("processing"):
         ev = run_gaps(
             rec,
@@ -583,6 +582,7 @@ def fuse_cmd(
             unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel,
             sigma_event_accel_v2_per_m=accel_fit_noise_v2,
         )
+    warn_time_holes(rec)
     write_table(tr, out)
     ok = np.isfinite(tr["position_m"])
     console.print(
