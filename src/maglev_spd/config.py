@@ -305,7 +305,11 @@ class VehicleConfig(_Strict):
     longstator: LongStatorSensorConfig = Field(default_factory=LongStatorSensorConfig)
     switching: SwitchingConfig = Field(default_factory=SwitchingConfig)
     gap_sensor: GapSensorConfig = Field(default_factory=GapSensorConfig)
-    levitation_points: list[LevitationPoint] = Field(default_factory=_default_points)
+    levitation_points: list[LevitationPoint] = Field(
+        default_factory=_default_points,
+        min_length=1,
+        description="The train's levitation points (at least one), point 1 first.",
+    )
 
 
 # --------------------------------------------------------------------------- line

@@ -230,12 +230,14 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """A temporary path beside ``path`` to write to; it becomes ``path`` when done.
 
     The temporary name keeps ``path``'s suffix (writers that choose the format by suffix
-    still work). When the block ends without an error the file is ``fsync``-ed and renamed
+    still work); a symlink is followed (the file it points to is replaced, the link stays). When the block ends without an error the file is ``fsync``-ed and renamed
     to ``path`` (inside :func:`output_set`: when the set commits); on an error it is removed.
     An :class:`OSError` (disk full, no permission, ...) becomes an
     :class:`~maglev_spd.errors.OutputError` naming the file.
     """
     target = Path(path)
+    if target.is_symlink():  # write where the link points: the link itself stays
+        target = Path(_real(target))
     oset = _CURRENT.get()
     if target.is_dir():
         raise OutputError("is a directory (expected a file name)", path=str(target))
