@@ -230,9 +230,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """A temporary path beside ``path`` to write to; it becomes ``path`` when done.
 
     The temporary name keeps ``path``'s suffix (writers that choose the format by suffix
-    still work); a symlink is followed (the file it points to is replaced, the link stays). When the block ends without an error the file is ``fsync``-ed and renamed
-    to ``path`` (inside :func:`output_set`: when the set commits); on an error it is removed.
-    An :class:`OSError` (disk full, no permission, ...) becomes an
+    still work); a symlink is followed (the file it points to is replaced, the link stays).
+    When the block ends without an error the file is ``fsync``-ed and renamed to ``path``
+    (inside :func:`output_set`: when the set commits); on an error it is removed. An
+    :class:`OSError` (disk full, no permission, ...) becomes an
     :class:`~maglev_spd.errors.OutputError` naming the file.
     """
     target = Path(path)
