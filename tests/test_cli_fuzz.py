@@ -234,7 +234,9 @@ def test_counts_at_or_above_the_modulus_are_refused(work: Path) -> None:
     """A count >= count_modulus (65536) is not a reading of a 16-bit counter."""
     rec = work / "wrap.parquet"
     write_recording(_longstator_rec(counts_offset=65536), rec)
-    code, err = check_promises("count >= count_modulus", ["switch", str(rec), "-o", "x.csv"], [rec])
+    code, err = check_promises(
+        "count >= count_modulus", ["switch", str(rec), "-o", str(work / "x.csv")], [rec]
+    )
     assert code == 2 and "s1_count" in err and "count_modulus = 65536" in err
 
 
@@ -501,7 +503,7 @@ def test_corrupt_or_truncated_can_logs(
 def test_a_truncated_blf_says_so(work: Path) -> None:
     data = (work / "ls.blf").read_bytes()
     (work / "half.blf").write_bytes(data[: len(data) // 2])
-    code, _, err = run_cli(["live", "--log", str(work / "half.blf"), "--out", "o.csv"])
+    code, _, err = run_cli(["live", "--log", str(work / "half.blf"), "--out", str(work / "o.csv")])
     assert code == 0 and "truncated" in err and "processed up to the cut" in err, err
 
 
