@@ -15,7 +15,15 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from maglev_spd.cli import app, console, main, recording_configs, simulate_app
+from maglev_spd.cli import (
+    app,
+    console,
+    main,
+    number_check,
+    recording_configs,
+    simulate_app,
+    warn_time_holes,
+)
 from maglev_spd.config import (
     LineConfig,
     VehicleConfig,
@@ -23,6 +31,7 @@ from maglev_spd.config import (
     load_vehicle,
 )
 from maglev_spd.errors import InputError, RecordingError
+from maglev_spd.outputs import check_outputs, write_text
 from maglev_spd.recording import (
     Recording,
     check_sample_rate,
@@ -33,6 +42,7 @@ from maglev_spd.recording import (
     write_table,
 )
 from maglev_spd.shortstator.joint_table import (
+    find_joint_table,
     joint_table_path,
     read_joint_table,
     write_joint_table,
@@ -121,10 +131,14 @@ def run_gaps(
     refused (:func:`~maglev_spd.recording.check_sample_rate`)."""
     from maglev_spd.shortstator.pipeline import analyze_gaps
 
+    if len(rec) < 2:
+        raise RecordingError(
+            f"{len(rec)} sample(s): a recording needs at least 2", path=rec.path, column="t"
+        )
     chans = gap_channels(rec, vehicle)
     check_sample_rate(rec.t, vehicle.gap_sensor.sample_rate_hz, rec.path)
     block = None if block_s is None else max(int(block_s * vehicle.gap_sensor.sample_rate_hz), 1)
-    return analyze_gaps(
+    ev = analyze_gaps(
         rec.t,
         chans,
         vehicle,
@@ -137,6 +151,37 @@ def run_gaps(
         position=position,
         train_check=train_check,
     )
+    return flag_after_time_holes(ev, rec.t)
+
+
+def flag_after_time_holes(ev: dict[str, np.ndarray], t: np.ndarray) -> dict[str, np.ndarray]:
+    """Events after a hole in ``t`` (:func:`~maglev_spd.recording.time_holes`) marked
+    ``degraded: position dead-reckoned across a ... s hole in t``: the stages carry speed and
+    position across the hole as if no time had passed unobserved, so no event after it is
+    reported ``ok`` without a word.
+
+    Examples
+    --------
+    >>> ev = {"t": np.array([0.5, 20.0]), "status": np.array(["ok", "ok"])}
+    >>> t = np.concatenate([np.arange(0, 1, 1e-3), 11 + np.arange(0, 10, 1e-3)])
+    >>> flag_after_time_holes(ev, t)["status"].tolist()[1][:40]
+    'degraded: position dead-reckoned across '
+    """
+    from maglev_spd.recording import time_holes
+    from maglev_spd.shortstator.status import merge_position_status
+
+    holes = time_holes(t)
+    if not holes or not len(ev["t"]):
+        return ev
+    row, length = holes[0]
+    t_after = float(np.asarray(t, np.float64)[row])
+    note = np.where(
+        np.asarray(ev["t"], np.float64) >= t_after,
+        f"degraded: position dead-reckoned across a {length:.6g} s hole in t before "
+        f"t={t_after:.3f} s",
+        "ok",
+    )
+    return {**ev, "status": merge_position_status(np.asarray(ev["status"]), note)}
 
 
 def run_fusion(
@@ -218,7 +263,8 @@ def simulate_shortstator_cmd(
         typer.Option(
             "-o",
             "--out",
-            help="Recording to write (.parquet/.csv); joints.<ext> is written beside it.",
+            help="Recording to write (.parquet/.csv); its joint table goes to "
+            "OUT.joints.<ext> beside it.",
         ),
     ],
     motion: Annotated[
@@ -228,9 +274,27 @@ def simulate_shortstator_cmd(
             " come back)."
         ),
     ] = "constant",
-    speed_kmh: Annotated[float, typer.Option(help="Cruising speed [km/h], 1-100.")] = 60.0,
-    distance_m: Annotated[float, typer.Option(help="Distance of the cruising phases [m].")] = 300.0,
-    line_length_m: Annotated[float, typer.Option(help="Length of the random line [m].")] = 3000.0,
+    speed_kmh: Annotated[
+        float,
+        typer.Option(
+            help="Cruising speed [km/h], 1-100.",
+            callback=number_check("--speed-kmh", ge=1, le=100, unit="km/h"),
+        ),
+    ] = 60.0,
+    distance_m: Annotated[
+        float,
+        typer.Option(
+            help="Distance of the cruising phases [m].",
+            callback=number_check("--distance-m", gt=0, le=1e6, unit="m"),
+        ),
+    ] = 300.0,
+    line_length_m: Annotated[
+        float,
+        typer.Option(
+            help="Length of the random line [m].",
+            callback=number_check("--line-length-m", gt=0, le=1e6, unit="m"),
+        ),
+    ] = 3000.0,
     points: Annotated[
         str, typer.Option(help="Levitation points to record: 'all' or e.g. '1,2,5'.")
     ] = "all",
@@ -240,16 +304,43 @@ def simulate_shortstator_cmd(
     joint_map: Annotated[
         Path | None, typer.Option(help="Use this joint table as the line.")
     ] = None,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    noise_mm: Annotated[float, typer.Option(help="Reading noise sigma [mm].")] = 0.02,
-    probe_gain_spread: Annotated[float, typer.Option(help="Probe gains 1 +- U(s) [-].")] = 0.0,
-    spacing_tol_mm: Annotated[float, typer.Option(help="Probe position error sigma [mm].")] = 0.0,
+    seed: Annotated[
+        int, typer.Option(help="Random seed >= 0.", callback=number_check("--seed", ge=0))
+    ] = 0,
+    noise_mm: Annotated[
+        float,
+        typer.Option(
+            help="Reading noise sigma [mm].",
+            callback=number_check("--noise-mm", ge=0, le=100, unit="mm"),
+        ),
+    ] = 0.02,
+    probe_gain_spread: Annotated[
+        float,
+        typer.Option(
+            help="Probe gains 1 +- U(s) [-].",
+            callback=number_check("--probe-gain-spread", ge=0, lt=1),
+        ),
+    ] = 0.0,
+    spacing_tol_mm: Annotated[
+        float,
+        typer.Option(
+            help="Probe position error sigma [mm].",
+            callback=number_check("--spacing-tol-mm", ge=0, le=20, unit="mm"),
+        ),
+    ] = 0.0,
     missed_fraction: Annotated[
-        float, typer.Option(help="Fraction of joints without a bump.")
+        float,
+        typer.Option(
+            help="Fraction of joints without a bump.",
+            callback=number_check("--missed-fraction", ge=0, le=1),
+        ),
     ] = 0.0,
     spurious_per_km: Annotated[
         float,
-        typer.Option(help="Joint-like rail features per km and side (not in the joint table)."),
+        typer.Option(
+            help="Joint-like rail features per km and side (not in the joint table).",
+            callback=number_check("--spurious-per-km", ge=0, le=1000, unit="per km"),
+        ),
     ] = 0.0,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
@@ -257,6 +348,7 @@ def simulate_shortstator_cmd(
     """Simulate gap-sensor readings of a short-stator train over rail joints (with truth)."""
     from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
 
+    check_outputs([out, joint_table_path(out)], [vehicle, line, joint_map])
     v, ln = load_vehicle(vehicle), load_line(line)
     pts = None
     if points != "all":
@@ -284,6 +376,12 @@ def simulate_shortstator_cmd(
     )
     with console.status("simulating"):
         sim = simulate_shortstator(v, ln, sc)
+    reach = float(np.max(sim.recording.columns["truth_position_m"]))
+    if jm is None and reach > line_length_m:
+        raise InputError(
+            f"--line-length-m {line_length_m:g}: the run reaches {reach:.1f} m, beyond the "
+            "end of the line (give a longer line or a shorter --distance-m)"
+        )
     write_recording(sim.recording, out)
     jpath = joint_table_path(out)
     write_joint_table(sim.joints, jpath)
@@ -300,21 +398,28 @@ def gaps_cmd(
     initial_position_m: Annotated[
         float,
         typer.Option(
-            help="Train reference position at the first sample [m] (60 m is the simulator's start)."
+            help="Train reference position at the first sample [m] (60 m is the simulator's "
+            "start).",
+            callback=number_check("--initial-position-m", unit="m"),
         ),
     ] = 60.0,
     initial_speed_mps: Annotated[
         float | None,
         typer.Option(
             help="Speed at the first sample [m/s] (0: standing); default: unknown, the way to "
-            "the first joint spans a departure from rest to moving at its speed all along."
+            "the first joint spans a departure from rest to moving at its speed all along.",
+            callback=number_check("--initial-speed-mps", ge=-100, le=100, unit="m/s"),
         ),
     ] = None,
     joint_map: Annotated[
         Path | None, typer.Option(help="Joint table of the line: match joints to it.")
     ] = None,
     block_s: Annotated[
-        float | None, typer.Option(help="Process in blocks of this length [s], as live.")
+        float | None,
+        typer.Option(
+            help="Process in blocks of this length [s], as live.",
+            callback=number_check("--block-s", gt=0, unit="s"),
+        ),
     ] = None,
     speed: SpeedOpt = "lsq",
     position: PositionOpt = None,
@@ -337,6 +442,7 @@ def gaps_cmd(
     line: LineOpt = None,
 ) -> None:
     """Speed, position, joint width and height step at every joint (paper B and beyond)."""
+    check_outputs([out, track], [rec_path, joint_map, vehicle, line])
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
@@ -353,6 +459,7 @@ def gaps_cmd(
             position=position,
             train_check=train_check,
         )
+    warn_time_holes(rec)  # after the checks of run_gaps: a refusal stays one line
     from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
 
     write_table({k: ev[k] for k in EVENTS_COLUMNS}, out)
@@ -396,9 +503,19 @@ def fuse_cmd(
     out: Annotated[Path, typer.Option("-o", "--out", help="Fused track (.parquet/.csv).")],
     joint_map: Annotated[Path | None, typer.Option(help="Joint table of the line.")] = None,
     initial_position_m: Annotated[
-        float, typer.Option(help="Train reference position at the first sample [m].")
+        float,
+        typer.Option(
+            help="Train reference position at the first sample [m].",
+            callback=number_check("--initial-position-m", unit="m"),
+        ),
     ] = 60.0,
-    rate_hz: Annotated[float, typer.Option(help="Output rate [Hz].")] = 200.0,
+    rate_hz: Annotated[
+        float,
+        typer.Option(
+            help="Output rate [Hz], at most 10 kHz.",
+            callback=number_check("--rate-hz", gt=0, le=10000, unit="Hz"),
+        ),
+    ] = 200.0,
     smooth: Annotated[
         bool,
         typer.Option(
@@ -420,7 +537,8 @@ def fuse_cmd(
             help="The reported std allows an acceleration step of this std since the last "
             "event, which no event has told of yet (braking that begins between sparse "
             "events) [m/s², >= 0]; 0 gives a tighter, less conservative std that does "
-            "not cover such steps. The track itself does not change."
+            "not cover such steps. The track itself does not change.",
+            callback=number_check("--unseen-manoeuvre-accel", ge=0, unit="m/s²"),
         ),
     ] = 0.5,
     accel_fit_noise_v2: Annotated[
@@ -430,7 +548,8 @@ def fuse_cmd(
             "grows: their std is sqrt(0.01² + (k·v²)²) m/s² with this k [1/m, >= 0]. "
             "Probes a little off their configured offsets bend the crossing times like an "
             "acceleration (0.016 per 0.1 mm for four probes 80 mm apart); 0 for a sensor "
-            "whose probe offsets are measured exactly."
+            "whose probe offsets are measured exactly.",
+            callback=number_check("--accel-fit-noise-v2", ge=0, unit="1/m"),
         ),
     ] = 0.04,
     speed: SpeedOpt = "lsq",
@@ -440,10 +559,7 @@ def fuse_cmd(
     line: LineOpt = None,
 ) -> None:
     """Train-level track: position, speed, acceleration and their std at a fixed rate."""
-    if not unseen_manoeuvre_accel >= 0:
-        raise InputError(f"--unseen-manoeuvre-accel {unseen_manoeuvre_accel}: must be >= 0 m/s²")
-    if not accel_fit_noise_v2 >= 0:
-        raise InputError(f"--accel-fit-noise-v2 {accel_fit_noise_v2}: must be >= 0 1/m")
+    check_outputs([out], [rec_path, joint_map, vehicle, line])
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
@@ -467,6 +583,7 @@ def fuse_cmd(
             unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel,
             sigma_event_accel_v2_per_m=accel_fit_noise_v2,
         )
+    warn_time_holes(rec)
     write_table(tr, out)
     ok = np.isfinite(tr["position_m"])
     console.print(
@@ -498,7 +615,8 @@ def evaluate_gaps_cmd(
         Path | None,
         typer.Option(
             help="Joint table or surveyed joint map of the line (default: the simulator's "
-            "joints.<ext> beside the recording; without one, the joint metrics are skipped)."
+            "REC.joints.<ext> beside the recording, else an older joints.<ext> there; without "
+            "one, the joint metrics are skipped)."
         ),
     ] = None,
     truth_fault: Annotated[
@@ -522,26 +640,28 @@ def evaluate_gaps_cmd(
     from maglev_spd.evaluation.contract_shortstator import evaluate_joint_events_contract
     from maglev_spd.evaluation.shortstator import evaluate_gaps
 
+    beside = find_joint_table(rec_path)
+    check_outputs([out], [rec_path, events, joints, beside, vehicle, line])
     rec = read_recording(rec_path)
     v, _ = recording_configs(rec, vehicle, line)
     rec.require(["truth_position_m", "truth_speed_mps"])
     faults = [parse_truth_fault(f) for f in truth_fault or []]
     ev = read_events(events)
-    beside = joint_table_path(rec_path)
-    if joints is None and not beside.exists():
+    table_path = joints if joints is not None else beside
+    if table_path is None:
         m = evaluate_joint_events_contract(
             ev, rec.columns, v, None, faults, points=sorted(shortstator_channels(rec))
         )
         _print_contract_metrics(m)
     else:
-        jt = read_joint_table(joints if joints is not None else beside)
+        jt = read_joint_table(table_path)
         pts = sorted(shortstator_channels(rec))
         m = evaluate_gaps(ev, rec.columns, jt, v, points=pts)
         m["contract"] = evaluate_joint_events_contract(ev, rec.columns, v, jt, faults, pts)
         _print_metrics(m)
         _print_contract_metrics(m["contract"])
     if out is not None:
-        out.write_text(json.dumps(m, indent=2))
+        write_text(out, json.dumps(m, indent=2))
 
 
 def _print_contract_metrics(m: dict[str, Any]) -> None:
@@ -602,12 +722,23 @@ def report_gaps_cmd(
     rec_path: Annotated[Path, typer.Argument(help="Recording.")],
     events: Annotated[Path, typer.Argument(help="Joint events written by 'gaps'.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Directory for the figures.")],
-    point: Annotated[int, typer.Option(help="Levitation point to show.")] = 1,
+    point: Annotated[
+        int,
+        typer.Option(help="Levitation point to show.", callback=number_check("--point", ge=1)),
+    ] = 1,
 ) -> None:
     """Figures like paper B's Figs. 2, 5, 6 (probes over a joint, speed, position)."""
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
 
+    check_outputs([], [rec_path, events], out_dirs=[out])
     rec = read_recording(rec_path)
+    have = sorted(shortstator_channels(rec))
+    if point not in have:
+        raise RecordingError(
+            f"--point {point}: no gap channels point{point}_gap{{j}} (points: "
+            f"{', '.join(map(str, have)) or 'none'})",
+            path=rec.path,
+        )
     ev = read_events(events)
     paths = write_gap_figures(rec.columns, ev, out, point=point)
     console.print("wrote " + ", ".join(str(p) for p in paths))

@@ -20,13 +20,16 @@ Examples
 
 from __future__ import annotations
 
+import gc
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from maglev_spd.errors import InputError, RecordingError
+from maglev_spd.outputs import atomic_path
 from maglev_spd.recording import Recording
 
 __all__ = ["channel_unit", "read_mdf", "write_mdf"]
@@ -62,10 +65,9 @@ def _asammdf() -> Any:
 
 
 def write_mdf(rec: Recording, path: str | Path) -> None:
-    """Write a recording as MDF 4.10."""
+    """Write a recording as MDF 4.10 (safely: :func:`maglev_spd.outputs.atomic_path`)."""
     asammdf = _asammdf()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     t = np.asarray(rec.t, np.float64)
     signals = []
     for name, col in rec.columns.items():
@@ -89,9 +91,29 @@ def write_mdf(rec: Recording, path: str | Path) -> None:
             if text:
                 mdf.attach(text.encode(), file_name=fname, embedded=True)
         mdf.header.comment = f"maglev_spd.kind={rec.kind}"
-        mdf.save(str(path), overwrite=True)
+        with atomic_path(path) as tmp:
+            mdf.save(str(tmp), overwrite=True)
     finally:
         mdf.close()
+
+
+def _open_mdf(asammdf: Any, path: Path) -> tuple[Any, str]:
+    """``(MDF, "")``, or ``(None, reason)`` for a file asammdf cannot open.
+
+    A half-built ``MDF4`` of a truncated file complains from its ``__del__``; it is
+    collected here, with that complaint silenced, so the user sees one line only.
+    """
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None
+    try:
+        try:
+            return asammdf.MDF(str(path)), ""
+        except Exception as exc:  # asammdf raises many types for a bad file
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        gc.collect()
+    finally:
+        sys.unraisablehook = hook
+    return None, first
 
 
 def read_mdf(path: str | Path) -> Recording:
@@ -110,13 +132,9 @@ def read_mdf(path: str | Path) -> Recording:
         magic = fh.read(8)
     if magic != b"MDF     ":
         raise RecordingError(f"not an MDF file (starts with {magic[:8]!r})", path=str(path))
-    try:
-        mdf = asammdf.MDF(str(path))
-    except Exception as exc:  # asammdf raises many types for a bad file
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise RecordingError(
-            f"unreadable or truncated MDF4 file ({first})", path=str(path)
-        ) from None
+    mdf, first = _open_mdf(asammdf, path)
+    if mdf is None:
+        raise RecordingError(f"unreadable or truncated MDF4 file ({first})", path=str(path))
     try:
         columns: dict[str, np.ndarray] = {}
         t: np.ndarray | None = None
