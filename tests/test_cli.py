@@ -54,7 +54,7 @@ def test_switch_refuses_a_recording_of_another_sample_period(
     rows = "".join(f"{0.5 * k},{(2.0 * k) % 60},{100 + (2 * k) // 60},1,97\n" for k in range(50))
     path.write_text("t,s1_phase,s1_count,s2_phase,s2_count\n" + rows)
     code, _, err = run(["switch", str(path), "-o", str(tmp_path / "o.csv")], capsys)
-    assert code == 2 and "sample period 0.5 s" in err and "sample_period_s = 0.0005 s" in err
+    assert code == 2 and "median step 0.5 s" in err and "sample_period_s = 0.0005 s" in err
 
 
 def test_simulate_switch_evaluate_report(

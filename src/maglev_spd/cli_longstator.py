@@ -30,7 +30,7 @@ from maglev_spd.outputs import check_outputs, write_text
 from maglev_spd.recording import (
     Recording,
     check_longstator,
-    check_sample_period,
+    check_sample_rate,
     read_recording,
     read_table,
     write_recording,
@@ -159,7 +159,9 @@ def switch(
     rec = read_recording(recording)
     v, _ = recording_configs(rec, vehicle, line)
     check_longstator(rec, v.longstator.count_modulus)
-    check_sample_period(rec, v.longstator.sample_period_s, "longstator.sample_period_s")
+    check_sample_rate(
+        rec.t, 1.0 / v.longstator.sample_period_s, rec.path, key="longstator.sample_period_s"
+    )
     if algorithm is not None and algorithm not in ALGORITHMS:
         raise ConfigError(f"--algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
     warn_time_holes(rec)

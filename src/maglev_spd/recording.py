@@ -244,13 +244,18 @@ def _infer_kind(rec: Recording) -> None:
 
 
 def check_sample_rate(
-    t: np.ndarray, sample_rate_hz: float, path: str | None = None, rel_tol: float = 0.01
+    t: np.ndarray,
+    sample_rate_hz: float,
+    path: str | None = None,
+    rel_tol: float = 0.01,
+    key: str = "gap_sensor.sample_rate_hz",
 ) -> float:
     """The recording's sample rate, ``1 / median(diff(t))`` [Hz]; a
     :class:`~maglev_spd.errors.RecordingError` naming both rates if it differs from the
     configured ``sample_rate_hz`` by more than ``rel_tol`` (``t`` in milliseconds, or a
     recording at another rate than its configuration says: the stages' time constants
-    and sample counts would all be off).
+    and sample counts would all be off). ``key`` names the configuration key in the
+    message (a ``..._period_s`` key is shown as a period).
 
     Examples
     --------
@@ -268,10 +273,14 @@ def check_sample_rate(
     step = float(np.median(dt))
     rate = 1.0 / step if step > 0 else float("inf")
     if not abs(rate - sample_rate_hz) <= rel_tol * sample_rate_hz:
+        configured = (
+            f"{1.0 / sample_rate_hz:g} s ({sample_rate_hz:g} Hz)"
+            if key.endswith("_period_s")
+            else f"{sample_rate_hz:g} Hz"
+        )
         raise RecordingError(
             f"sample rate {rate:.6g} Hz (median step {step:.6g} s) differs from the "
-            f"configured gap_sensor.sample_rate_hz = {sample_rate_hz:g} Hz by more than "
-            f"{rel_tol:.0%} (is t in seconds?)",
+            f"configured {key} = {configured} by more than {rel_tol:.0%} (is t in seconds?)",
             path=path,
             column="t",
         )
@@ -300,27 +309,6 @@ def check_time(rec: Recording) -> None:
         what = "duplicated" if dt[row - 1] == 0 else "goes backwards"
         raise RecordingError(
             f"time {what} (t must be strictly increasing)", path=rec.path, column="t", row=row
-        )
-
-
-def check_sample_period(rec: Recording, period_s: float, key: str) -> None:
-    """The recording's median sample period is within 1 % of the configured ``period_s``.
-
-    ``key`` names the configuration key in the message (e.g.
-    ``longstator.sample_period_s``). A ``t`` in milliseconds, or a recording of another
-    rate, would otherwise be processed with the wrong time base.
-    """
-    t = np.asarray(rec.t, np.float64)
-    if len(t) < 2:
-        return
-    measured = float(np.median(np.diff(t)))
-    if abs(measured - period_s) > 0.01 * period_s:
-        raise RecordingError(
-            f"sample period {measured:.6g} s ({1 / measured:.6g} Hz) differs from {key} = "
-            f"{period_s:.6g} s ({1 / period_s:.6g} Hz) by more than 1 %: fix the config or "
-            "the recording's time base",
-            path=rec.path,
-            column="t",
         )
 
 
