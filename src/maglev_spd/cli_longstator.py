@@ -124,6 +124,7 @@ def switch(
     line: LineOpt = None,
 ) -> None:
     """Switch between the two positioning sensors (paper A §6): one continuous phase."""
+    from maglev_spd.longstator.events import EventKind
     from maglev_spd.longstator.run import run_switching
     from maglev_spd.longstator.switching import ALGORITHMS, switcher_from_config
 
@@ -155,8 +156,8 @@ def switch(
     act = result.output["active"]
     table.add_row(
         str(len(rec)),
-        str(kinds.count("switch")),
-        str(kinds.count("count-correction")),
+        str(kinds.count(EventKind.SWITCH.label)),
+        str(kinds.count(EventKind.COUNT_CORRECTION.label)),
         str(int(result.output["alarm"].sum())),
         f"{int((act == 1).sum())}/{int((act == 2).sum())}/{int((act == 0).sum())}",
     )

@@ -48,14 +48,13 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from maglev_spd.errors import RecordingError
+from maglev_spd.longstator.events import EVENT_CODES, EventKind
 from maglev_spd.longstator.preprocess import PhaseConverter
-from maglev_spd.longstator.switching import EVENT_KINDS
 
 __all__ = ["SwitchingMetrics", "evaluate_switching", "runs_of"]
 
-_KIND = {v: k for k, v in EVENT_KINDS.items()}
 #: events that mark a detected distortion: the paper's detector flag, or the voter's mask
-_DETECTION = np.array([_KIND["distortion"], _KIND["masked"]])
+_DETECTION = np.array([EventKind.DISTORTION, EventKind.MASKED], np.int64)
 
 
 def runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -183,7 +182,7 @@ def evaluate_switching(
         )
     kinds = events.get("kind", np.zeros(0, np.int8))
     if kinds.dtype.kind in ("U", "S", "O"):
-        codes = np.array([_KIND.get(str(k), 0) for k in kinds], np.int64)
+        codes = np.array([EVENT_CODES.get(str(k), 0) for k in kinds], np.int64)
     else:
         codes = np.asarray(kinds, np.int64)
     ev_index = np.asarray(events.get("index", np.zeros(0, np.int64)), np.int64)
@@ -216,7 +215,7 @@ def evaluate_switching(
                 missed += 1
             if active[max(first - 1, 0)] == i:
                 excluded[first : first + exclude_samples] = True
-    sw = codes == _KIND["switch"]
+    sw = codes == EventKind.SWITCH
     false_sw = false_sw_right = 0
     ev_value = np.asarray(events.get("value", np.zeros(len(ev_index), np.int64)), np.int64)
     for idx, old in zip(ev_index[sw], ev_value[sw], strict=True):

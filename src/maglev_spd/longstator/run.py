@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from maglev_spd.longstator.switching import EVENT_KINDS, PaperSwitcher
+from maglev_spd.longstator.events import EVENT_KINDS
+from maglev_spd.longstator.switching import PaperSwitcher
 from maglev_spd.stage import Stage, concat_outputs
 
 __all__ = ["SwitchingRun", "position_and_speed", "run_switching"]

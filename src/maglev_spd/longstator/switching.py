@@ -46,30 +46,13 @@ from maglev_spd.longstator.detectors import (
     SimplifiedDetector,
     make_detector,
 )
+from maglev_spd.longstator.events import EVENT_CODES, EVENT_KINDS, EventKind
 from maglev_spd.longstator.preprocess import PhaseConverter, _convert_kernel
 from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["ALGORITHMS", "EVENT_CODES", "EVENT_KINDS", "PaperSwitcher", "switcher_from_config"]
 
 HEALTHY, DISTORTED, RECOVERING = 0, 1, 2
-EVENT_KINDS = {
-    1: "switch",
-    2: "count-correction",
-    3: "alarm-on",
-    4: "alarm-off",
-    5: "disagreement",
-    6: "distortion",
-    7: "readmitted",
-    8: "readmit-unreferenced",
-    9: "masked",
-    10: "coast",
-    11: "handover",
-    12: "pair-offset-acquired",
-    13: "pair-offset-reacquired",
-    14: "over-speed",
-}
-#: event name -> code
-EVENT_CODES = {name: code for code, name in EVENT_KINDS.items()}
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -119,7 +102,7 @@ def _switch_kernel(
         for i in range(2):
             if flags[i]:
                 if st[4 + i] != DISTORTED:
-                    _emit(ev, n_ev, n, 6, i + 1, 0)
+                    _emit(ev, n_ev, n, EventKind.DISTORTION, i + 1, 0)
                 st[4 + i] = DISTORTED
                 st[8 + i] = 0
                 st[10 + i] = 0
@@ -132,14 +115,14 @@ def _switch_kernel(
         if active != 0 and st[4 + active - 1] != HEALTHY:
             other = 3 - active
             if st[4 + other - 1] == HEALTHY:
-                _emit(ev, n_ev, n, 1, other, active)
+                _emit(ev, n_ev, n, EventKind.SWITCH, other, active)
                 active = other
             else:
                 active = 0
         if active == 0:
             for i in range(2):
                 if st[4 + i] == HEALTHY:
-                    _emit(ev, n_ev, n, 1, i + 1, 0)
+                    _emit(ev, n_ev, n, EventKind.SWITCH, i + 1, 0)
                     active = i + 1
                     break
         st[1] = active
@@ -158,9 +141,9 @@ def _switch_kernel(
                         if st[10 + i] >= recovery:
                             if delta != 0:
                                 st[6 + i] += delta
-                                _emit(ev, n_ev, n, 2, i + 1, delta)
+                                _emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
                             st[4 + i] = HEALTHY
-                            _emit(ev, n_ev, n, 7, i + 1, 0)
+                            _emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
                     else:
                         st[10 + i] = 0
                 elif st[4 + i] == HEALTHY:
@@ -171,7 +154,7 @@ def _switch_kernel(
                             st[4 + i] = RECOVERING
                             st[10 + i] = 0
                             st[12] = 0
-                            _emit(ev, n_ev, n, 5, i + 1, delta)
+                            _emit(ev, n_ev, n, EventKind.DISAGREEMENT, i + 1, delta)
                     else:
                         st[12] = 0
             out_r[s] = ra
@@ -186,15 +169,15 @@ def _switch_kernel(
                         st[4] = HEALTHY
                         st[5] = HEALTHY
                         st[13] = 0
-                        _emit(ev, n_ev, n, 8, 0, 0)
+                        _emit(ev, n_ev, n, EventKind.READMIT_UNREFERENCED, 0, 0)
                 else:
                     st[13] = 0
             out_r[s] = st_out[0]
         alarm = active == 0 or guard_alarm
         if alarm and st[2] == 0:
-            _emit(ev, n_ev, n, 3, active, 0)
+            _emit(ev, n_ev, n, EventKind.ALARM_ON, active, 0)
         elif not alarm and st[2] == 1:
-            _emit(ev, n_ev, n, 4, active, 0)
+            _emit(ev, n_ev, n, EventKind.ALARM_OFF, active, 0)
         st[2] = 1 if alarm else 0
         out_active[s] = active
         out_alarm[s] = alarm
