@@ -22,7 +22,7 @@ __all__ = ["NlmsPredictor"]
 
 
 @njit(cache=True)
-def _nlms_kernel(
+def nlms_kernel(
     x: np.ndarray,
     mu: float,
     eps: float,
@@ -134,5 +134,5 @@ class NlmsPredictor(Stage):
         pred = np.empty(len(x))
         err = np.empty(len(x))
         st = self._state
-        _nlms_kernel(x, self.mu, self.eps, st["w"], st["hist"], st["filled"], pred, err)
+        nlms_kernel(x, self.mu, self.eps, st["w"], st["hist"], st["filled"], pred, err)
         return {"prediction": pred, "error": err}

@@ -59,7 +59,7 @@ def level_delays(filter_half_length: int, levels: int) -> np.ndarray:
 # inlined into the long-stator switcher's fused kernel; no divisor here can be 0 (see
 # maglev_spd.longstator.switching._paper_block_kernel)
 @njit(cache=True, error_model="numpy", inline="always")
-def _swt_kernel(
+def swt_kernel(
     x: np.ndarray,
     h: np.ndarray,
     g: np.ndarray,
@@ -230,12 +230,12 @@ class CausalSWT(Stage):
         self.latency_samples = int(self._delays[-1])
         super().__init__()
 
-    #: The ring buffers of the state, in the order :func:`_swt_kernel` takes them.
+    #: The ring buffers of the state, in the order :func:`swt_kernel` takes them.
     HISTORY_KEYS = ("ahist", "dhist", "keep", "phist", "rhist")
 
     def kernel_constants(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(h, g, delays, support, offsets)``, the constant (read-only) array arguments of
-        :func:`_swt_kernel`, for compiled drivers that run the kernel on their own state."""
+        :func:`swt_kernel`, for compiled drivers that run the kernel on their own state."""
         return self._h, self._g, self._delays, self._support, self._offsets
 
     @property
@@ -267,7 +267,7 @@ class CausalSWT(Stage):
         out_a = np.empty(n)
         out_r = np.empty(n)
         st = self._state
-        _swt_kernel(
+        swt_kernel(
             x,
             self._h,
             self._g,

@@ -44,7 +44,7 @@ _COUNT_V_TOL_DEG = 2.0 * PERIOD_DEG / _COUNT_WINDOW
 # inlined into the long-stator switcher's fused kernel; no divisor here can be 0 (see
 # maglev_spd.longstator.switching._paper_block_kernel)
 @njit(cache=True, error_model="numpy", inline="always")
-def _convert_kernel(
+def convert_kernel(
     phase: np.ndarray,
     count: np.ndarray,
     modulus: int,
@@ -326,7 +326,7 @@ class PhaseConverter(Stage):
         start_open = np.empty(n, np.int8)
         velocity = np.zeros(n)
         st = self._state
-        _convert_kernel(
+        convert_kernel(
             phase,
             count,
             self.count_modulus,

@@ -36,9 +36,11 @@ import numpy as np
 from numba import njit
 
 from maglev_spd.config import LongStatorSensorConfig, SwitchingConfig
-from maglev_spd.dsp.nlms import NlmsPredictor, _nlms_kernel
-from maglev_spd.dsp.swt import CausalSWT, _swt_kernel
+from maglev_spd.dsp._kernels import nlms_kernel, swt_kernel
+from maglev_spd.dsp.nlms import NlmsPredictor
+from maglev_spd.dsp.swt import CausalSWT
 from maglev_spd.errors import InputError
+from maglev_spd.longstator._kernels import convert_kernel, emit
 from maglev_spd.longstator.detectors import (
     FullDetector,
     GapDetector,
@@ -47,23 +49,12 @@ from maglev_spd.longstator.detectors import (
     make_detector,
 )
 from maglev_spd.longstator.events import EVENT_CODES, EVENT_KINDS, EventKind
-from maglev_spd.longstator.preprocess import PhaseConverter, _convert_kernel
+from maglev_spd.longstator.preprocess import PhaseConverter
 from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["ALGORITHMS", "EVENT_CODES", "EVENT_KINDS", "PaperSwitcher", "switcher_from_config"]
 
 HEALTHY, DISTORTED, RECOVERING = 0, 1, 2
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _emit(ev: np.ndarray, n_ev: np.ndarray, index: int, kind: int, sensor: int, value: int) -> None:
-    i = n_ev[0]
-    if i < ev.shape[0]:
-        ev[i, 0] = index
-        ev[i, 1] = kind
-        ev[i, 2] = sensor
-        ev[i, 3] = value
-        n_ev[0] = i + 1
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -102,7 +93,7 @@ def _switch_kernel(
         for i in range(2):
             if flags[i]:
                 if st[4 + i] != DISTORTED:
-                    _emit(ev, n_ev, n, EventKind.DISTORTION, i + 1, 0)
+                    emit(ev, n_ev, n, EventKind.DISTORTION, i + 1, 0)
                 st[4 + i] = DISTORTED
                 st[8 + i] = 0
                 st[10 + i] = 0
@@ -115,14 +106,14 @@ def _switch_kernel(
         if active != 0 and st[4 + active - 1] != HEALTHY:
             other = 3 - active
             if st[4 + other - 1] == HEALTHY:
-                _emit(ev, n_ev, n, EventKind.SWITCH, other, active)
+                emit(ev, n_ev, n, EventKind.SWITCH, other, active)
                 active = other
             else:
                 active = 0
         if active == 0:
             for i in range(2):
                 if st[4 + i] == HEALTHY:
-                    _emit(ev, n_ev, n, EventKind.SWITCH, i + 1, 0)
+                    emit(ev, n_ev, n, EventKind.SWITCH, i + 1, 0)
                     active = i + 1
                     break
         st[1] = active
@@ -141,9 +132,9 @@ def _switch_kernel(
                         if st[10 + i] >= recovery:
                             if delta != 0:
                                 st[6 + i] += delta
-                                _emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
+                                emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
                             st[4 + i] = HEALTHY
-                            _emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
+                            emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
                     else:
                         st[10 + i] = 0
                 elif st[4 + i] == HEALTHY:
@@ -154,7 +145,7 @@ def _switch_kernel(
                             st[4 + i] = RECOVERING
                             st[10 + i] = 0
                             st[12] = 0
-                            _emit(ev, n_ev, n, EventKind.DISAGREEMENT, i + 1, delta)
+                            emit(ev, n_ev, n, EventKind.DISAGREEMENT, i + 1, delta)
                     else:
                         st[12] = 0
             out_r[s] = ra
@@ -169,15 +160,15 @@ def _switch_kernel(
                         st[4] = HEALTHY
                         st[5] = HEALTHY
                         st[13] = 0
-                        _emit(ev, n_ev, n, EventKind.READMIT_UNREFERENCED, 0, 0)
+                        emit(ev, n_ev, n, EventKind.READMIT_UNREFERENCED, 0, 0)
                 else:
                     st[13] = 0
             out_r[s] = st_out[0]
         alarm = active == 0 or guard_alarm
         if alarm and st[2] == 0:
-            _emit(ev, n_ev, n, EventKind.ALARM_ON, active, 0)
+            emit(ev, n_ev, n, EventKind.ALARM_ON, active, 0)
         elif not alarm and st[2] == 1:
-            _emit(ev, n_ev, n, EventKind.ALARM_OFF, active, 0)
+            emit(ev, n_ev, n, EventKind.ALARM_OFF, active, 0)
         st[2] = 1 if alarm else 0
         out_active[s] = active
         out_alarm[s] = alarm
@@ -248,11 +239,11 @@ def _paper_block_kernel(
 
     There is no second copy of any algorithm here: for each sensor this runs the stages'
     own kernels on that sensor's views of the packed state (:func:`_sensor_state`), in the
-    order of the composed stages — :func:`_convert_kernel` (``p_ha = 60 n + p_h``, Eq. 1,
-    and spike removal), then the detector's statistic: ``|e(k)|`` of :func:`_nlms_kernel`
-    on ``p_ha`` (prediction, Eqs. 2–6), ``|e(k)|`` of :func:`_nlms_kernel` on the
-    thresholded reconstruction of :func:`_swt_kernel` (full, Eqs. 11, 14) or the product
-    ``P^{J-1}`` of :func:`_swt_kernel` computing only the products, without the
+    order of the composed stages — :func:`convert_kernel` (``p_ha = 60 n + p_h``, Eq. 1,
+    and spike removal), then the detector's statistic: ``|e(k)|`` of :func:`nlms_kernel`
+    on ``p_ha`` (prediction, Eqs. 2–6), ``|e(k)|`` of :func:`nlms_kernel` on the
+    thresholded reconstruction of :func:`swt_kernel` (full, Eqs. 11, 14) or the product
+    ``P^{J-1}`` of :func:`swt_kernel` computing only the products, without the
     reconstruction, masks and coefficient outputs it never reads (simplified, Eqs. 12,
     15); ``flag = statistic > threshold`` (NaN during warm-up compares False) — and
     finally :func:`_switch_kernel` on both sensors and ``count = floor(r / 60)``,
@@ -263,13 +254,13 @@ def _paper_block_kernel(
     array costs about 0.1 µs to pass, a scalar almost as much), hence the constants packed
     in two read-only arrays: ``iconst`` = the ``_IC_NAMES`` then ``D_j``, the supports and
     ``k' - k`` of the SWT; ``fconst`` = the ``_FC_NAMES`` then the filters ``h``, ``g``.
-    The stage kernels, :func:`_emit` and :func:`_sensor_state` are inlined here (numba
+    The stage kernels, :func:`emit` and :func:`_sensor_state` are inlined here (numba
     ``inline="always"``; the fresh compile takes no longer): a compiled call that takes
     arrays, or returns views, costs an atomic reference-count increment and decrement per
     array. They and this kernel use numpy's error model, under which a division by zero
     is not checked (and has no exception path that keeps those counts alive): every
     divisor here is a constant or the counter modulus, which :class:`PhaseConverter`
-    checks to be at least 4. :func:`_nlms_kernel` keeps Python's model (``eps`` may be 0).
+    checks to be at least 4. :func:`nlms_kernel` keeps Python's model (``eps`` may be 0).
 
     Outputs: rows ``r``, ``phase``, ``statistic1``, ``statistic2`` of ``out_f``; rows
     ``alarm``, ``flag1``, ``flag2`` of ``out_b``; events into ``ev[: 4 n + 8]`` (the
@@ -306,7 +297,7 @@ def _paper_block_kernel(
             sf, si, i, order, j1, swt_size
         )
         x = work[i]
-        _convert_kernel(
+        convert_kernel(
             phase1 if i == 0 else phase2,
             count1 if i == 0 else count2,
             modulus,
@@ -324,7 +315,7 @@ def _paper_block_kernel(
         )
         stat = out_f[2 + i]
         if detector != _PREDICTION:
-            _swt_kernel(
+            swt_kernel(
                 x,
                 h,
                 g,
@@ -350,7 +341,7 @@ def _paper_block_kernel(
                 stat[s] = prod[s]
         else:
             y = out_r if detector == _FULL else x
-            _nlms_kernel(y, mu, eps, nlms_w, nlms_hist, nlms_filled, pred, err)
+            nlms_kernel(y, mu, eps, nlms_w, nlms_hist, nlms_filled, pred, err)
             for s in range(n):
                 stat[s] = abs(err[s])
         flag = out_b[1 + i]
@@ -507,7 +498,7 @@ class PaperSwitcher(Stage):
             "threshold": self._det.threshold,
             "tol": self.agreement_tolerance_deg,
         }
-        # read-only, like CausalSWT's own constants: one compiled _swt_kernel serves both
+        # read-only, like CausalSWT's own constants: one compiled swt_kernel serves both
         self._iconst = _readonly(
             np.r_[np.array([ints[k] for k in _IC_NAMES], np.int64), delays, support, offsets]
         )

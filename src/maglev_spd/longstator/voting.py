@@ -124,10 +124,10 @@ import numpy as np
 from numba import njit
 
 from maglev_spd.errors import InputError
+from maglev_spd.longstator._kernels import emit
 from maglev_spd.longstator.events import EventKind
 from maglev_spd.longstator.pair_offset import PairOffsetEstimator
 from maglev_spd.longstator.preprocess import PhaseConverter
-from maglev_spd.longstator.switching import _emit
 from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["VotingSwitcher"]
@@ -352,7 +352,7 @@ def _vote_kernel(
             # the pair's offset is not known yet: the two sensors cannot be compared, so
             # nothing is trusted and nothing is decided (the vote starts afresh once known)
             if st[2] == 0:
-                _emit(ev, n_ev, n, EventKind.ALARM_ON, 0, 0)
+                emit(ev, n_ev, n, EventKind.ALARM_ON, 0, 0)
                 st[2] = 1
             out_r[s] = u1[s]
             out_active[s] = 0
@@ -461,7 +461,7 @@ def _vote_kernel(
                         _mark_masked(sf, st, i, n, y0, readmit + _EMI_MASK_SAMPLES)
                     else:
                         st[30 + i] = n
-                    _emit(
+                    emit(
                         ev,
                         n_ev,
                         n,
@@ -492,7 +492,7 @@ def _vote_kernel(
                 st[4 + i] = 0
                 st[8 + i] = 0
                 st[30 + i] = n
-                _emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
+                emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
         ok1 = st[4] == 0
         ok2 = st[5] == 0
         active = st[1]
@@ -603,7 +603,7 @@ def _vote_kernel(
                 st[8 + i] = 0
                 # where it was masked (a gap if it lasts or loses a count)
                 _mark_masked(sf, st, i, n, pred, readmit + _EMI_MASK_SAMPLES)
-                _emit(ev, n_ev, n, EventKind.MASKED, i + 1, 0)
+                emit(ev, n_ev, n, EventKind.MASKED, i + 1, 0)
         if chosen != 0:
             y = r[chosen - 1]
             # An EMI hit smaller than gate_deg on a lone sensor, or on both agreeing ones:
@@ -726,7 +726,7 @@ def _vote_kernel(
             if chosen != active:
                 # between two agreeing sensors it is a planned hand-over, not a switch
                 kind = EventKind.HANDOVER if agree and active != 0 else EventKind.SWITCH
-                _emit(ev, n_ev, n, kind, chosen, active)
+                emit(ev, n_ev, n, kind, chosen, active)
             active = chosen
             st[10] = 0
         else:
@@ -735,7 +735,7 @@ def _vote_kernel(
             y = pred + sf[_SF_LONE_LAG]
             held = False
             if st[10] == 0:
-                _emit(ev, n_ev, n, EventKind.COAST, 0, 0)
+                emit(ev, n_ev, n, EventKind.COAST, 0, 0)
                 # agreement with the prediction counts from the coast's start: a sensor
                 # that was masked entering a gap agreed with the output until now, but
                 # its stall may only be starting
@@ -795,10 +795,10 @@ def _vote_kernel(
                                 _record_gap_zone(sf, i, pred, spac)
                             if delta != 0:
                                 st[6 + i] += delta
-                                _emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
+                                emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
                             st[4 + i] = 0
                             st[30 + i] = n
-                            _emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
+                            emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
                     else:
                         st[8 + i] = 0
         else:
@@ -845,10 +845,10 @@ def _vote_kernel(
                                 _record_gap_zone(sf, i, pred, spac)
                             if delta != 0:
                                 st[6 + i] += delta
-                                _emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
+                                emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
                             st[4 + i] = 0
                             st[30 + i] = n
-                            _emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
+                            emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
                     else:
                         st[8 + i] = 0
             # the pair overrules the prediction only where it disagrees with it: in a
@@ -884,7 +884,7 @@ def _vote_kernel(
                     if whole:
                         for i in range(2):
                             st[6 + i] += int(k_per)
-                            _emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, int(k_per))
+                            emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, int(k_per))
                         r1 += 60.0 * k_per
                         r2 += 60.0 * k_per
                     for i in range(2):
@@ -898,7 +898,7 @@ def _vote_kernel(
                     y = r1
                     pred = r1
                     sf[13] = r1 - sf[14]  # the local predictor restarts from them too
-                    _emit(ev, n_ev, n, EventKind.READMIT_UNREFERENCED, 0, 0)
+                    emit(ev, n_ev, n, EventKind.READMIT_UNREFERENCED, 0, 0)
             else:
                 st[11] = 0
         # track update: constant velocity, acceleration-limited; a held EMI hit is not
@@ -994,9 +994,9 @@ def _vote_kernel(
             shown = 0
             alarm = True
         if alarm and st[2] == 0:
-            _emit(ev, n_ev, n, EventKind.ALARM_ON, 0, 0)
+            emit(ev, n_ev, n, EventKind.ALARM_ON, 0, 0)
         elif not alarm and st[2] == 1:
-            _emit(ev, n_ev, n, EventKind.ALARM_OFF, active, 0)
+            emit(ev, n_ev, n, EventKind.ALARM_OFF, active, 0)
         st[2] = 1 if alarm else 0
         st[1] = active
         out_r[s] = y
