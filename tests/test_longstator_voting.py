@@ -755,3 +755,26 @@ def test_a_known_smaller_count_edge_misalignment_shortens_the_start_up_alarm() -
         VotingSwitcher(count_edge_misalignment_deg=12.0)
     with pytest.raises(ConfigError, match="below spike_edge_window_deg"):
         vehicle_from_toml_text("[switching]\nspike_edge_window_deg = 2.0\n")
+
+
+def test_state_slot_constants_follow_the_legend() -> None:
+    """Each ``_ST_*`` / ``_SF_*`` slot constant is its field's offset in ``_ST_FIELDS`` /
+    ``_SF_FIELDS`` (the kernel's legend), and the state arrays have the tables' sizes."""
+    from maglev_spd.longstator import voting
+
+    for prefix, fields, key in (
+        ("_ST_", voting._ST_FIELDS, "st"),
+        ("_SF_", voting._SF_FIELDS, "sf"),
+    ):
+        names = [name for name, _, _ in fields]
+        assert len(set(names)) == len(names)
+        offset = 0
+        for name, width, meaning in fields:
+            assert getattr(voting, prefix + name.upper()) == offset, name
+            assert width >= 1 and meaning
+            offset += width
+        assert getattr(voting, prefix + "SIZE") == offset
+        assert len(VotingSwitcher().snapshot()[key]) == offset
+    for i, name in enumerate(voting._GAIN_NAMES):
+        assert getattr(voting, "_G_" + name.upper()) == i
+    assert len(VotingSwitcher()._gains) == len(voting._GAIN_NAMES)

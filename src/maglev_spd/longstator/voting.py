@@ -153,22 +153,12 @@ _LOCAL_WARMUP_SAMPLES = 20  # the local α-β predictor settles on a ramp in abo
 # is the reference for a common-mode hit once it has this many agreeing samples
 _EARLY_HOLD_SAMPLES = 10
 _LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of the output
-_SF_BEFORE_STEP = 18 + _SPIKE_REF_SAMPLES  # sf slot after the ring of past outputs
-_SF_PREV = _SF_BEFORE_STEP + 1  # two sf slots: the sensors' referred values last sample
-_SF_DBAR = _SF_PREV + 2  # two sf slots: slow mean of the disagreement, the last one
-_SF_STEP = _SF_DBAR + 2  # two sf slots: each sensor's last step [deg/sample]
-_SF_LONE_LAG = _SF_STEP + 2  # the lone sensor's mean lead over the track [deg]
-_SF_MASK_FIRST = _SF_LONE_LAG + 1  # two sf slots: where each sensor's mask cluster began
 _LONE_LAG_GAIN = 0.1  # gain of that mean (about 10 samples)
 # A count edge lies this close to its phase wrap at most (count-edge offset and
 # hysteresis; in every 3rd run of the full mixed suite both sensors read a count a period
 # off only within 1.99° of the edge): at an open start inside it, the count is not known
 # yet [deg]. The default of ``VotingSwitcher(count_edge_misalignment_deg=...)``.
 _COUNT_EDGE_MISALIGNMENT_DEG = 2.5
-_ST_START_OPEN = 32  # st slot: 1 while both converters' starts are open and undecided
-_ST_AMBIGUOUS = 33  # st slot: 1 while an open start has stayed within a count edge's reach
-_ST_WARM_ONCE = 34  # st slot: 1 once the track has learnt the speed since the (fresh) start
-_ST_SIZE = 35
 _CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on one sensor
 _STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow mean
 _DBAR_GAIN = 0.02  # gain of the slow mean of the disagreement (about 50 samples)
@@ -178,6 +168,177 @@ _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the las
 #: sample, a sample's travel looks like a 60° count-edge spike to the converter
 MAX_PERIODS_PER_SAMPLE = 0.6
 _SPEED_WINDOW = 20  # samples over which the speed guard measures the raw counts' travel
+
+
+# The kernel's state, one table per array: (name, slots, meaning). The slot constants
+# below are unpacked from it in the same order (a test checks that they match), and it is
+# the legend of the kernel's state. Per-sensor fields have 2 slots: ``[_ST_X + i]`` for
+# sensor ``i + 1``.
+_ST_FIELDS: tuple[tuple[str, int, str], ...] = (
+    ("started", 1, "1 once the first sample (of a fresh start) has been seen"),
+    ("active", 1, "the output sensor (1, 2; 0: none)"),
+    ("alarm", 1, "1 while the alarm is up"),
+    ("index", 1, "index of the next sample"),
+    ("masked", 2, "1 while the sensor is masked"),
+    ("correction", 2, "the sensor's count correction [periods]"),
+    ("agree_run", 2, "samples a masked sensor has agreed with its reference"),
+    ("coast_run", 1, "samples the output has coasted on the prediction (0: not coasting)"),
+    ("pair_run", 1, "samples two masked sensors have agreed with each other in a coast"),
+    ("direction", 1, "direction of travel: +1 forward (sensor 1 leads), -1 reverse"),
+    ("masked_at", 2, "index at which the sensor was last masked"),
+    (
+        "track_updates",
+        1,
+        "track updates from agreeing sensors (the prediction is a reference only after "
+        "_WARMUP_SAMPLES of them)",
+    ),
+    ("track_first_at", 1, "index of the first of those updates"),
+    ("close_run", 1, "run of close agreement (below _ONSET_FRACTION tol_min)"),
+    ("consensus", 1, "1 once the two sensors have agreed (before that, nothing is trusted)"),
+    ("hold_run", 1, "samples the output has been held on the local prediction"),
+    ("agree_at", 1, "index of the last agreeing sample (its disagreement: _SF_AGREE_D)"),
+    (
+        "local_run",
+        1,
+        "samples the local predictor has followed the output (its spike test needs "
+        "_LOCAL_WARMUP_SAMPLES; not reset when the two sensors overrule the track)",
+    ),
+    (
+        "excursion",
+        1,
+        "1 after an implausible start-up step (alarm until the output comes back or the "
+        "local predictor is warm again)",
+    ),
+    (
+        "emi_hold_run",
+        1,
+        "samples the output has been held over an EMI hit on the output sensor while the "
+        "other one can be entering a gap (0: no such hold)",
+    ),
+    ("before_step_at", 1, "index of the last output before the excursion's first step"),
+    ("plausible_at", 2, "index of the sensor's last plausible value (_SF_PLAUSIBLE)"),
+    ("both_at", 1, "the last sample both sensors were unmasked at (_SF_BOTH_D)"),
+    ("cross_run", 1, "samples the output has been the other sensor plus _SF_DBAR (0: not so)"),
+    ("right_sensor", 1, "0-based index of the right sensor found by _edge_spike_at_start"),
+    ("readmit_at", 2, "index of the sensor's last re-admission"),
+    ("start_open", 1, "1 while both converters' starts are open and undecided"),
+    (
+        "ambiguous",
+        1,
+        "1 while both phases have stayed within count_edge_misalignment_deg of the edge "
+        "since the first sample",
+    ),
+    ("warm_once", 1, "1 once the track has learnt the speed since the (fresh) start"),
+)
+_SF_FIELDS: tuple[tuple[str, int, str], ...] = (
+    ("track_x", 1, "track position x [deg]"),
+    ("track_v", 1, "track velocity v [deg/sample]"),
+    ("d_var", 1, "disagreement variance σ_d² [deg²]"),
+    (
+        "gap_from",
+        2,
+        "track position where the sensor was last masked at a gap (it lost a count or "
+        "stayed masked longer than an EMI hit) [deg]; +inf: none recorded",
+    ),
+    ("masked_x", 2, "track position where the sensor was last masked [deg]"),
+    ("track_first", 1, "the first agreeing measurement of the track's warm-up [deg]"),
+    (
+        "gap_to",
+        2,
+        "where the sensor was re-admitted after that gap [deg]; the gap zone is "
+        "[_SF_GAP_FROM + i, _SF_GAP_TO + i]; -inf: none recorded",
+    ),
+    ("onset", 1, "the last place the two sensors agreed closely for a while [deg]"),
+    ("run_from", 2, "where the sensor's current agreement run began [deg]"),
+    ("local_x", 1, "local α-β predictor position [deg]"),
+    ("local_v", 1, "local α-β predictor velocity [deg/sample]"),
+    ("local_var", 1, "local predictor's residual variance σ_loc² [deg²]"),
+    ("agree_d", 1, "the last agreeing disagreement r1 - r2 [deg]"),
+    ("prev_out", 1, "the previous output [deg]"),
+    ("out_ring", _SPIKE_REF_SAMPLES, "the last _SPIKE_REF_SAMPLES outputs, at n mod 4 [deg]"),
+    ("before_step", 1, "the last output before the excursion's first step [deg]"),
+    ("plausible", 2, "the sensor's referred value at its last plausible sample [deg]"),
+    ("dbar", 1, "slow mean d̄ of the disagreement r1 - r2 while the two agree [deg]"),
+    ("both_d", 1, "the disagreement at _ST_BOTH_AT [deg]"),
+    ("step", 2, "the sensor's last step (NaN when its last sample was not plausible) [deg]"),
+    (
+        "lone_lag",
+        1,
+        "the mean lead of a lone sensor over the track (gain _LONE_LAG_GAIN; 0 once two "
+        "sensors agree) [deg]",
+    ),
+    ("mask_from", 2, "where the sensor's current mask cluster began (_mark_masked) [deg]"),
+)
+#: the kernel's parameters packed in ``gains`` (read-only), in this order
+_GAIN_NAMES = ("alpha", "alpha_lone", "beta", "dv_max", "sigma_a", "edge_misalign")
+
+
+def _offsets(fields: tuple[tuple[str, int, str], ...]) -> tuple[int, ...]:
+    """Each field's first slot, in order, then the array's size."""
+    starts = np.cumsum([0] + [width for _, width, _ in fields])
+    return tuple(int(k) for k in starts)
+
+
+(
+    _ST_STARTED,
+    _ST_ACTIVE,
+    _ST_ALARM,
+    _ST_INDEX,
+    _ST_MASKED,
+    _ST_CORRECTION,
+    _ST_AGREE_RUN,
+    _ST_COAST_RUN,
+    _ST_PAIR_RUN,
+    _ST_DIRECTION,
+    _ST_MASKED_AT,
+    _ST_TRACK_UPDATES,
+    _ST_TRACK_FIRST_AT,
+    _ST_CLOSE_RUN,
+    _ST_CONSENSUS,
+    _ST_HOLD_RUN,
+    _ST_AGREE_AT,
+    _ST_LOCAL_RUN,
+    _ST_EXCURSION,
+    _ST_EMI_HOLD_RUN,
+    _ST_BEFORE_STEP_AT,
+    _ST_PLAUSIBLE_AT,
+    _ST_BOTH_AT,
+    _ST_CROSS_RUN,
+    _ST_RIGHT_SENSOR,
+    _ST_READMIT_AT,
+    _ST_START_OPEN,
+    _ST_AMBIGUOUS,
+    _ST_WARM_ONCE,
+    _ST_SIZE,
+) = _offsets(_ST_FIELDS)
+(
+    _SF_TRACK_X,
+    _SF_TRACK_V,
+    _SF_D_VAR,
+    _SF_GAP_FROM,
+    _SF_MASKED_X,
+    _SF_TRACK_FIRST,
+    _SF_GAP_TO,
+    _SF_ONSET,
+    _SF_RUN_FROM,
+    _SF_LOCAL_X,
+    _SF_LOCAL_V,
+    _SF_LOCAL_VAR,
+    _SF_AGREE_D,
+    _SF_PREV_OUT,
+    _SF_OUT_RING,
+    _SF_BEFORE_STEP,
+    _SF_PLAUSIBLE,
+    _SF_DBAR,
+    _SF_BOTH_D,
+    _SF_STEP,
+    _SF_LONE_LAG,
+    _SF_MASK_FROM,
+    _SF_SIZE,
+) = _offsets(_SF_FIELDS)
+(_G_ALPHA, _G_ALPHA_LONE, _G_BETA, _G_DV_MAX, _G_SIGMA_A, _G_EDGE_MISALIGN) = range(
+    len(_GAIN_NAMES)
+)
 
 
 @njit(cache=True)
@@ -190,35 +351,35 @@ def _edge_distance(value: float) -> float:  # pragma: no cover - compiled
 @njit(cache=True)
 def _record_gap_zone(sf: np.ndarray, i: int, pred: float, spac: float) -> None:
     """Sensor ``i`` (0-based) comes back after a lost count or a long mask: that was a gap
-    zone, from the last close agreement before the mask cluster (``sf[10]``) or else the
-    cluster's first mask, to here (``[3+i] <= [8+i]``); a second mask in the same zone
-    widens the record. Whichever way the sensor comes back (against the output, the
-    prediction, or the other sensor)."""
-    first = sf[_SF_MASK_FIRST + i]  # the first mask of this cluster (see _mark_masked)
-    onset = sf[10] if abs(sf[10] - first) < spac else first
-    a = min(sf[5 + i], onset, pred, first)
-    b = max(sf[5 + i], onset, pred, first)
-    if a < sf[8 + i] + _SAME_GAP_DEG and sf[3 + i] - _SAME_GAP_DEG < b:
-        a = min(a, sf[3 + i])
-        b = max(b, sf[8 + i])
-    sf[3 + i] = a
-    sf[8 + i] = b
+    zone, from the last close agreement before the mask cluster (``_SF_ONSET``) or else the
+    cluster's first mask, to here (``_SF_GAP_FROM + i`` to ``_SF_GAP_TO + i``); a second
+    mask in the same zone widens the record. Whichever way the sensor comes back (against
+    the output, the prediction, or the other sensor)."""
+    first = sf[_SF_MASK_FROM + i]  # the first mask of this cluster (see _mark_masked)
+    onset = sf[_SF_ONSET] if abs(sf[_SF_ONSET] - first) < spac else first
+    a = min(sf[_SF_MASKED_X + i], onset, pred, first)
+    b = max(sf[_SF_MASKED_X + i], onset, pred, first)
+    if a < sf[_SF_GAP_TO + i] + _SAME_GAP_DEG and sf[_SF_GAP_FROM + i] - _SAME_GAP_DEG < b:
+        a = min(a, sf[_SF_GAP_FROM + i])
+        b = max(b, sf[_SF_GAP_TO + i])
+    sf[_SF_GAP_FROM + i] = a
+    sf[_SF_GAP_TO + i] = b
 
 
 @njit(cache=True)
 def _mark_masked(sf: np.ndarray, st: np.ndarray, i: int, n: int, place: float, within: int) -> None:
     """Sensor ``i`` (0-based) is masked at sample ``n``, track position ``place``. A mask
     within ``within`` samples of the sensor's last re-admission continues the cluster of
-    masks that re-admission ended (``sf[_SF_MASK_FIRST + i]`` keeps where the cluster
+    masks that re-admission ended (``_SF_MASK_FROM + i`` keeps where the cluster
     began): a gradual stall may pass back through zero and be re-admitted for a few
     samples before it grows; the zone then began at the cluster's first mask, not at this
     one, and the trailing sensor's window must open from there (it opened 37° late, and
     the trailing sensor's stall reached the output: 4.6° in the holdout's
     ``constant/high/*/seed128``)."""
-    if n - st[30 + i] > within:
-        sf[_SF_MASK_FIRST + i] = place
-    sf[5 + i] = place
-    st[13 + i] = n
+    if n - st[_ST_READMIT_AT + i] > within:
+        sf[_SF_MASK_FROM + i] = place
+    sf[_SF_MASKED_X + i] = place
+    st[_ST_MASKED_AT + i] = n
 
 
 @njit(cache=True)
@@ -237,17 +398,25 @@ def _edge_spike_at_start(
     whole period apart, both phases in the same edge window: a count can lead its phase
     wrap only just below 60 (reading one period high) and lag it only just above 0 (one
     period low), so the higher reading is the spike in the upper window and the lower one
-    in the lower window. Writes the right sensor's 0-based index to ``st[29]``."""
+    in the lower window. Writes the right sensor's 0-based index to ``_ST_RIGHT_SENSOR``."""
     p1 = u1 - 60.0 * np.floor(u1 / 60.0)
     p2 = u2 - 60.0 * np.floor(u2 / 60.0)
     upper = p1 > 60.0 - window and p2 > 60.0 - window
     lower = p1 < window and p2 < window
     if not (upper or lower):
         return False
-    d = (60.0 * (n1 + st[6]) + p1) - (60.0 * (n2 + st[7] + spacing) + p2 + off2)
+    d = (60.0 * (n1 + st[_ST_CORRECTION]) + p1) - (
+        60.0 * (n2 + st[_ST_CORRECTION + 1] + spacing) + p2 + off2
+    )
     if abs(abs(d) - 60.0) >= tol:
         return False
-    if abs((u1 + 60.0 * st[6]) - (u2 + off2 + 60.0 * (st[7] + spacing))) < tol:
+    if (
+        abs(
+            (u1 + 60.0 * st[_ST_CORRECTION])
+            - (u2 + off2 + 60.0 * (st[_ST_CORRECTION + 1] + spacing))
+        )
+        < tol
+    ):
         return False  # the spiking one's converter has removed its spike: they agree
     one_is_higher = d > 0.0
     # upper window: the higher one leads (wrong); lower window: the lower one lags (wrong)
@@ -256,7 +425,7 @@ def _edge_spike_at_start(
     # carry a spike of its own start by continuity)
     if np.floor((u2 if good else u1) / 60.0) != (n2 if good else n1):
         return False
-    st[29] = good
+    st[_ST_RIGHT_SENSOR] = good
     return True
 
 
@@ -294,66 +463,32 @@ def _vote_kernel(
     ev: np.ndarray,
     n_ev: np.ndarray,
 ) -> None:
-    """``st`` (int64): [0] started, [1] active, [2] alarm, [3] index, [4:6] masked,
-    [6:8] corrections, [8:10] agreement runs, [10] coast run, [11] mutual agreement run,
-    [12] direction of travel (+1 forward: sensor 1 leads, -1 reverse), [13:15] sample
-    index at which each sensor was last masked, [15] track updates from agreeing sensors
-    (the prediction is a reference only after ``_WARMUP_SAMPLES`` of them), [16] sample
-    index of the first of them, [17] run of close agreement (below ``tol_min/2``), [18] the
-    two sensors have agreed at least once (before that, a disagreement is an alarm), [19]
-    samples the lone sensor has been held on the local prediction, [20] index of the last
-    agreeing sample (its disagreement is ``sf[16]``), [21] samples the local predictor has
-    followed the output (its spike test needs ``_LOCAL_WARMUP_SAMPLES``; unlike [15] it is
-    not reset when the two sensors overrule the track), [22] a start-up step was
-    implausible (alarm until the local predictor is warm again), [23] samples the output
-    has been held over an EMI hit on the output sensor while the other one is the sensor
-    that can be entering a gap (0: no such hold), [24] index of the last output before the
-    implausible start-up step of [22], [25:27] index of each sensor's last plausible value
-    (``sf[23+i]``), [27] the last sample both sensors were unmasked at, [28] samples the
-    output has been the other sensor plus the mean disagreement (0: not so), [29] the
-    0-based index of the right sensor found by :func:`_edge_spike_at_start`, [30:32] index
-    of each sensor's last re-admission, [32] (``_ST_START_OPEN``) 1 while both
-    converters' starts are open and undecided, [33] (``_ST_AMBIGUOUS``) 1 while both have
-    stayed within ``count_edge_misalignment_deg`` (``gains[5]``) of the edge since the
-    first sample.
-    ``sf`` (float64): [0] track position [deg], [1] track velocity [deg/sample],
-    [2] disagreement variance [deg²], [3:5] track position where each sensor was last
-    masked at a gap (it lost a count or stayed masked longer than an EMI hit) [deg], [5:7]
-    where each was last masked [deg], [7] the first agreeing measurement [deg], [8:10]
-    where each was re-admitted after that gap [deg]: the gap zone is [3+i, 8+i], [10] the
-    last place the two sensors agreed within tol_min/2 for a while [deg], [11:13] where
-    each sensor's agreement run began [deg], [13] [14] local α-β predictor position [deg]
-    and velocity [deg/sample], [15] its residual variance [deg²], [16] the last agreeing
-    disagreement [deg], [17] the previous output [deg], [18:22] the last
-    ``_SPIKE_REF_SAMPLES`` outputs (ring, index n mod 4) [deg], [22] the last output before
-    the implausible start-up step of ``st[22]`` [deg], [23:25] each sensor's referred value
-    at its last plausible sample (index ``st[25+i]``) [deg], [25] slow mean of the
-    disagreement r1 - r2 while the two agree, [26] the disagreement at ``st[27]`` [deg],
-    [27:29] each sensor's last step (NaN when its last sample was not plausible) [deg],
-    [29] the mean lead of a lone sensor over the track (an EMA, gain ``_LONE_LAG_GAIN``;
-    0 once two sensors agree) [deg], [30:32] where each sensor's current mask cluster
-    began (:func:`_mark_masked`) [deg].
-    ``gains`` = [alpha, alpha_lone, beta, dv_max, sigma_a].
+    """The voting rule (module docstring) over one block, sample by sample.
+
+    ``st`` (int64) and ``sf`` (float64) are the switcher's state, laid out by
+    ``_ST_FIELDS`` and ``_SF_FIELDS`` (name, slots, meaning: the legend);
+    ``gains`` holds the ``_GAIN_NAMES``. Outputs go to ``out_*``, events to ``ev``
+    (their number in ``n_ev[0]``).
     """
-    alpha, alpha_lone, beta, dv_max, sig_a = gains[0], gains[1], gains[2], gains[3], gains[4]
-    edge_misalign = gains[5]
+    alpha, alpha_lone, beta = gains[_G_ALPHA], gains[_G_ALPHA_LONE], gains[_G_BETA]
+    dv_max, sig_a, edge_misalign = gains[_G_DV_MAX], gains[_G_SIGMA_A], gains[_G_EDGE_MISALIGN]
     for s in range(u1.shape[0]):
-        n = st[3]
+        n = st[_ST_INDEX]
         # the largest plausible step of a sensor in one sample [deg], and its travel part:
         # at start-up, until the track has first learnt the speed, at the converters'
         # measured speed (so a common-mode hit larger than the train's own travel is
         # caught); after that at the largest speed of use (the local predictor and the
         # track then judge the steps)
-        if st[15] >= _WARMUP_SAMPLES:
+        if st[_ST_TRACK_UPDATES] >= _WARMUP_SAMPLES:
             st[_ST_WARM_ONCE] = 1
         step_max = step_max_arr[s] if st[_ST_WARM_ONCE] == 0 else step_cap
         travel = step_max - 2.0 * tol_min
-        if off_known[s] == 0 and st[0] == 0:
+        if off_known[s] == 0 and st[_ST_STARTED] == 0:
             # the pair's offset is not known yet: the two sensors cannot be compared, so
             # nothing is trusted and nothing is decided (the vote starts afresh once known)
-            if st[2] == 0:
+            if st[_ST_ALARM] == 0:
                 emit(ev, n_ev, n, EventKind.ALARM_ON, 0, 0)
-                st[2] = 1
+                st[_ST_ALARM] = 1
             out_r[s] = u1[s]
             out_active[s] = 0
             out_alarm[s] = True
@@ -361,7 +496,7 @@ def _vote_kernel(
             out_dev2[s] = abs(u2[s] + off2[s] + 60.0 * spacing - u1[s])
             out_masked[s, 0] = False
             out_masked[s, 1] = False
-            st[3] = n + 1
+            st[_ST_INDEX] = n + 1
             continue
         # Both converters' starts open and one crossed the edge with no count step
         # (PhaseConverter's ``start_open``): each may read a whole period off, the same way
@@ -375,7 +510,7 @@ def _vote_kernel(
         # their wraps, or lagged and stepped), all that came before was a period off: the
         # switcher starts afresh at that sample; otherwise it goes on, warm.
         start_open = open1[s] >= 2 and open2[s] >= 2 and (open1[s] == 3 or open2[s] == 3)
-        if st[0] == 0 and st[_ST_START_OPEN] == 0:  # the recording's first sample
+        if st[_ST_STARTED] == 0 and st[_ST_START_OPEN] == 0:  # the recording's first sample
             st[_ST_AMBIGUOUS] = 1
         near = (
             open1[s] >= 2
@@ -389,123 +524,136 @@ def _vote_kernel(
             st[_ST_START_OPEN] = 1
         elif st[_ST_START_OPEN] == 1:
             st[_ST_START_OPEN] = 0
-            d1 = abs(u1[s] + 60.0 * st[6] - sf[_SF_PREV])
-            d2 = abs(u2[s] + off2[s] + 60.0 * (st[7] + spacing) - sf[_SF_PREV + 1])
-            b1 = abs(d1 - 60.0) <= (n - st[25]) * travel + 2 * tol_min
-            b2 = abs(d2 - 60.0) <= (n - st[26]) * travel + 2 * tol_min
+            d1 = abs(u1[s] + 60.0 * st[_ST_CORRECTION] - sf[_SF_PLAUSIBLE])
+            d2 = abs(
+                u2[s] + off2[s] + 60.0 * (st[_ST_CORRECTION + 1] + spacing) - sf[_SF_PLAUSIBLE + 1]
+            )
+            b1 = abs(d1 - 60.0) <= (n - st[_ST_PLAUSIBLE_AT]) * travel + 2 * tol_min
+            b2 = abs(d2 - 60.0) <= (n - st[_ST_PLAUSIBLE_AT + 1]) * travel + 2 * tol_min
             if b1 or b2:
-                alarm_on = st[2]
+                alarm_on = st[_ST_ALARM]
                 st[:] = 0
                 sf[:] = 0.0
-                st[2] = alarm_on
-                st[3] = n
-        first = st[0] == 0  # the first sample (of a fresh start)
-        if st[0] == 0:
+                st[_ST_ALARM] = alarm_on
+                st[_ST_INDEX] = n
+        first = st[_ST_STARTED] == 0  # the first sample (of a fresh start)
+        if st[_ST_STARTED] == 0:
             d = u1[s] - u2[s] - 60.0 * spacing
-            st[7] = int(np.round(d / (60.0 * modulus))) * modulus
-            st[0] = 1
-            st[1] = 1
-            sf[0] = u1[s]  # so that the first prediction x + v is sensor 1's first value
-            sf[10] = u1[s]
-            sf[13] = u1[s]
-            sf[17] = u1[s]
-            sf[18 : 18 + _SPIKE_REF_SAMPLES] = u1[s]
-            sf[14] = 0.0
-            sf[15] = (tol_min / k_sigma) ** 2
-            st[20] = -2
-            st[30:32] = -(1 << 40)  # no re-admission yet
-            sf[1] = 0.0
-            sf[2] = (0.5 * tol_min / k_sigma) ** 2
-            sf[3:7] = np.inf  # no gap zone recorded yet: [3+i] = +inf, [8+i] = -inf
-            sf[8:10] = -np.inf
-        had_consensus = st[18] == 1  # the previous output was trusted
-        r1 = u1[s] + 60.0 * st[6]
-        r2 = u2[s] + off2[s] + 60.0 * (st[7] + spacing)  # the pair's fractional offset δ
+            st[_ST_CORRECTION + 1] = int(np.round(d / (60.0 * modulus))) * modulus
+            st[_ST_STARTED] = 1
+            st[_ST_ACTIVE] = 1
+            sf[_SF_TRACK_X] = u1[s]  # so that the first prediction x + v is sensor 1's first value
+            sf[_SF_ONSET] = u1[s]
+            sf[_SF_LOCAL_X] = u1[s]
+            sf[_SF_PREV_OUT] = u1[s]
+            sf[_SF_OUT_RING : _SF_OUT_RING + _SPIKE_REF_SAMPLES] = u1[s]
+            sf[_SF_LOCAL_V] = 0.0
+            sf[_SF_LOCAL_VAR] = (tol_min / k_sigma) ** 2
+            st[_ST_AGREE_AT] = -2
+            st[_ST_READMIT_AT : _ST_READMIT_AT + 2] = -(1 << 40)  # no re-admission yet
+            sf[_SF_TRACK_V] = 0.0
+            sf[_SF_D_VAR] = (0.5 * tol_min / k_sigma) ** 2
+            # no gap zone recorded yet (from +inf to -inf), no mask yet
+            sf[_SF_GAP_FROM : _SF_GAP_FROM + 2] = np.inf
+            sf[_SF_MASKED_X : _SF_MASKED_X + 2] = np.inf
+            sf[_SF_GAP_TO : _SF_GAP_TO + 2] = -np.inf
+        had_consensus = st[_ST_CONSENSUS] == 1  # the previous output was trusted
+        r1 = u1[s] + 60.0 * st[_ST_CORRECTION]
+        r2 = (
+            u2[s] + off2[s] + 60.0 * (st[_ST_CORRECTION + 1] + spacing)
+        )  # the pair's fractional offset δ
         r = (r1, r2)
         # (the two a period apart: the edge rule tells which one is the spike)
         ambiguous = st[_ST_AMBIGUOUS] == 1 and abs(r1 - r2) < 0.5 * 60.0
-        pred = sf[0] + sf[1]
-        tol = min(max(k_sigma * np.sqrt(sf[2]), tol_min), tol_max)
+        pred = sf[_SF_TRACK_X] + sf[_SF_TRACK_V]
+        tol = min(max(k_sigma * np.sqrt(sf[_SF_D_VAR]), tol_min), tol_max)
         # until the track has learnt the speed from agreeing sensors, it is no reference
-        gate = gate_deg if st[15] >= _WARMUP_SAMPLES else np.inf
+        gate = gate_deg if st[_ST_TRACK_UPDATES] >= _WARMUP_SAMPLES else np.inf
         # each sensor's last plausible value: within the travel at max speed (plus twice
         # tol_min for the noise) of the one before, over the samples in between
         # each sensor's change of step (its second difference) since the last sample
-        step1 = r1 - sf[_SF_PREV] if st[25] == n - 1 else np.nan
-        step2 = r2 - sf[_SF_PREV + 1] if st[26] == n - 1 else np.nan
+        step1 = r1 - sf[_SF_PLAUSIBLE] if st[_ST_PLAUSIBLE_AT] == n - 1 else np.nan
+        step2 = r2 - sf[_SF_PLAUSIBLE + 1] if st[_ST_PLAUSIBLE_AT + 1] == n - 1 else np.nan
         jerk1 = abs(step1 - sf[_SF_STEP])
         jerk2 = abs(step2 - sf[_SF_STEP + 1])
         sf[_SF_STEP] = step1
         sf[_SF_STEP + 1] = step2
-        plausible1 = first or abs(r1 - sf[_SF_PREV]) <= (n - st[25]) * travel + 2 * tol_min
-        plausible2 = first or abs(r2 - sf[_SF_PREV + 1]) <= (n - st[26]) * travel + 2 * tol_min
+        plausible1 = (
+            first
+            or abs(r1 - sf[_SF_PLAUSIBLE]) <= (n - st[_ST_PLAUSIBLE_AT]) * travel + 2 * tol_min
+        )
+        plausible2 = (
+            first
+            or abs(r2 - sf[_SF_PLAUSIBLE + 1])
+            <= (n - st[_ST_PLAUSIBLE_AT + 1]) * travel + 2 * tol_min
+        )
         if plausible1:
-            sf[_SF_PREV] = r1
-            st[25] = n
+            sf[_SF_PLAUSIBLE] = r1
+            st[_ST_PLAUSIBLE_AT] = n
         if plausible2:
-            sf[_SF_PREV + 1] = r2
-            st[26] = n
-        if st[18] == 0 and _edge_spike_at_start(
+            sf[_SF_PLAUSIBLE + 1] = r2
+            st[_ST_PLAUSIBLE_AT + 1] = n
+        if st[_ST_CONSENSUS] == 0 and _edge_spike_at_start(
             u1[s], u2[s], n1[s], n2[s], spacing, st, edge_window, tol, off2[s]
         ):
             # a phase-edge spike on one sensor before the first consensus, which the edge
             # window tells apart (see _edge_spike_at_start): the other one is right - it is
             # the first consensus, the track starts from it, the spiking one is masked
-            good = st[29]
+            good = st[_ST_RIGHT_SENSOR]
             y0 = r[good]
             for i in range(2):
-                if (i == good) == (st[4 + i] == 1):
-                    st[4 + i] = 1 - st[4 + i]
-                    st[8 + i] = 0
-                    if st[4 + i] == 1:
+                if (i == good) == (st[_ST_MASKED + i] == 1):
+                    st[_ST_MASKED + i] = 1 - st[_ST_MASKED + i]
+                    st[_ST_AGREE_RUN + i] = 0
+                    if st[_ST_MASKED + i] == 1:
                         _mark_masked(sf, st, i, n, y0, readmit + _EMI_MASK_SAMPLES)
                     else:
-                        st[30 + i] = n
+                        st[_ST_READMIT_AT + i] = n
                     emit(
                         ev,
                         n_ev,
                         n,
-                        EventKind.MASKED if st[4 + i] == 1 else EventKind.READMITTED,
+                        EventKind.MASKED if st[_ST_MASKED + i] == 1 else EventKind.READMITTED,
                         i + 1,
                         0,
                     )
-            sf[0] = y0
-            sf[1] = 0.0
-            sf[10] = y0
-            sf[13] = y0
-            sf[14] = 0.0
-            sf[17] = y0
-            sf[18 : 18 + _SPIKE_REF_SAMPLES] = y0
-            sf[_SF_PREV + good] = y0
-            st[25 + good] = n
+            sf[_SF_TRACK_X] = y0
+            sf[_SF_TRACK_V] = 0.0
+            sf[_SF_ONSET] = y0
+            sf[_SF_LOCAL_X] = y0
+            sf[_SF_LOCAL_V] = 0.0
+            sf[_SF_PREV_OUT] = y0
+            sf[_SF_OUT_RING : _SF_OUT_RING + _SPIKE_REF_SAMPLES] = y0
+            sf[_SF_PLAUSIBLE + good] = y0
+            st[_ST_PLAUSIBLE_AT + good] = n
             pred = y0
-            st[18] = 1
-        elif st[18] == 0 and st[4] + st[5] == 1 and not first:
+            st[_ST_CONSENSUS] = 1
+        elif st[_ST_CONSENSUS] == 0 and st[_ST_MASKED] + st[_ST_MASKED + 1] == 1 and not first:
             # Before the first consensus, a sensor masked for an EMI hit (a short mask)
             # that agrees with the other one now, where at least one of them moved
             # plausibly from its last plausible value, is re-admitted before the vote: the
             # first consensus is then as well founded as one at the very first sample, and
             # an agreement a common-mode hit makes (both sensors jump together) is not one.
-            i = 0 if st[4] == 1 else 1
-            short = n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES
+            i = 0 if st[_ST_MASKED] == 1 else 1
+            short = n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
             if short and abs(r1 - r2) < tol and (plausible1 or plausible2):
-                st[4 + i] = 0
-                st[8 + i] = 0
-                st[30 + i] = n
+                st[_ST_MASKED + i] = 0
+                st[_ST_AGREE_RUN + i] = 0
+                st[_ST_READMIT_AT + i] = n
                 emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
-        ok1 = st[4] == 0
-        ok2 = st[5] == 0
-        active = st[1]
+        ok1 = st[_ST_MASKED] == 0
+        ok2 = st[_ST_MASKED + 1] == 0
+        active = st[_ST_ACTIVE]
         chosen = 0
         agree = False
         emi_hold = False
         snap = False
-        after_emi_hold = st[23] > 0  # the output was held over an EMI hit last sample
-        if sf[1] > _STANDSTILL_DEG:
-            st[12] = 1
-        elif sf[1] < -_STANDSTILL_DEG:
-            st[12] = -1
-        lead = 1 if st[12] >= 0 else 2
+        after_emi_hold = st[_ST_EMI_HOLD_RUN] > 0  # the output was held over an EMI hit last sample
+        if sf[_SF_TRACK_V] > _STANDSTILL_DEG:
+            st[_ST_DIRECTION] = 1
+        elif sf[_SF_TRACK_V] < -_STANDSTILL_DEG:
+            st[_ST_DIRECTION] = -1
+        lead = 1 if st[_ST_DIRECTION] >= 0 else 2
         # The sensor that can be entering a gap now: the leading one in the direction of
         # travel (the trailing one enters only after the leading one has left, the zones do
         # not overlap) - except where the gap that masked one sensor reaches the other one,
@@ -516,20 +664,22 @@ def _vote_kernel(
         # clear of it) and closes _SAME_GAP_DEG after it.
         spac = 60.0 * spacing
         m_lo, m_hi = (_SAME_GAP_NEAR_DEG, _SAME_GAP_DEG)
-        if st[12] < 0:
+        if st[_ST_DIRECTION] < 0:
             m_lo, m_hi = m_hi, m_lo
-        if sf[3] + spac - m_lo < pred < sf[8] + spac + m_hi:
+        if sf[_SF_GAP_FROM] + spac - m_lo < pred < sf[_SF_GAP_TO] + spac + m_hi:
             lead = 2  # sensor 1 met a gap one spacing back: sensor 2 meets it now
-        elif sf[4] - spac - m_lo < pred < sf[9] - spac + m_hi:
+        elif sf[_SF_GAP_FROM + 1] - spac - m_lo < pred < sf[_SF_GAP_TO + 1] - spac + m_hi:
             lead = 1  # sensor 2 met a gap one spacing ahead: sensor 1 meets it now
         if ok1 and ok2:
             # the last place both had agreed closely for a while (tol_min/2, not tol: the
             # running σ_d learns a slow stall, and a stall may stay under tol_min for long;
             # a while: a stall may pass through zero): a gap zone starts after it
-            st[17] = st[17] + 1 if abs(r1 - r2) < _ONSET_FRACTION * tol_min else 0
-            if st[17] >= _ONSET_SAMPLES:
-                sf[10] = pred
-            if 0 < st[23] < _SPIKE_HOLD:
+            st[_ST_CLOSE_RUN] = (
+                st[_ST_CLOSE_RUN] + 1 if abs(r1 - r2) < _ONSET_FRACTION * tol_min else 0
+            )
+            if st[_ST_CLOSE_RUN] >= _ONSET_SAMPLES:
+                sf[_SF_ONSET] = pred
+            if 0 < st[_ST_EMI_HOLD_RUN] < _SPIKE_HOLD:
                 # the hold over an EMI hit on the output sensor lasts _SPIKE_HOLD samples:
                 # the hit's second sample may be smaller, within tol of the other sensor
                 # or of the prediction, and pass as healthy
@@ -545,12 +695,12 @@ def _vote_kernel(
                     # σ_d² from successive differences of the disagreement (white noise:
                     # Var(Δd) = 2σ_d²), so a slow stall or a static offset under tol does
                     # not widen tol (an EMA of d² learns them)
-                    if st[20] == n - 1:
-                        dd1 = dd - sf[16]
-                        sf[2] += sig_a * (0.5 * dd1 * dd1 - sf[2])
-                    sf[16] = dd
-                    st[20] = n
-                    if st[15] == 0:
+                    if st[_ST_AGREE_AT] == n - 1:
+                        dd1 = dd - sf[_SF_AGREE_D]
+                        sf[_SF_D_VAR] += sig_a * (0.5 * dd1 * dd1 - sf[_SF_D_VAR])
+                    sf[_SF_AGREE_D] = dd
+                    st[_ST_AGREE_AT] = n
+                    if st[_ST_TRACK_UPDATES] == 0:
                         sf[_SF_DBAR] = dd
                     else:
                         sf[_SF_DBAR] += _DBAR_GAIN * (dd - sf[_SF_DBAR])
@@ -560,9 +710,11 @@ def _vote_kernel(
                 # one is clearly the inconsistent one (an EMI hit)
                 e_lead = abs(r[lead - 1] - pred)
                 e_trail = abs(r[2 - lead] - pred)
-                lp = sf[13] + sf[14]
+                lp = sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V]
                 hit_out = (
-                    active == 3 - lead and st[21] >= _LOCAL_WARMUP_SAMPLES and st[23] < _SPIKE_HOLD
+                    active == 3 - lead
+                    and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
+                    and st[_ST_EMI_HOLD_RUN] < _SPIKE_HOLD
                 )
                 # the local prediction follows the output sensor: if that one is now
                 # farther from it than the other sensor, it jumped (an EMI hit smaller
@@ -590,17 +742,17 @@ def _vote_kernel(
                 chosen = i + 1
         # mask every healthy sensor inconsistent with the chosen one, or with the
         # prediction when none is chosen
-        st[23] = st[23] + 1 if emi_hold else 0
+        st[_ST_EMI_HOLD_RUN] = st[_ST_EMI_HOLD_RUN] + 1 if emi_hold else 0
         for i in range(2):
-            if st[4 + i] != 0 or emi_hold:
+            if st[_ST_MASKED + i] != 0 or emi_hold:
                 continue
             if chosen != 0:
                 bad = i + 1 != chosen and abs(r[i] - r[chosen - 1]) >= tol
             else:
                 bad = abs(r[i] - pred) >= gate
             if bad:
-                st[4 + i] = 1
-                st[8 + i] = 0
+                st[_ST_MASKED + i] = 1
+                st[_ST_AGREE_RUN + i] = 0
                 # where it was masked (a gap if it lasts or loses a count)
                 _mark_masked(sf, st, i, n, pred, readmit + _EMI_MASK_SAMPLES)
                 emit(ev, n_ev, n, EventKind.MASKED, i + 1, 0)
@@ -612,15 +764,15 @@ def _vote_kernel(
             # samples). A jump of more than _SPIKE_K_SIGMA times its RMS residual σ_loc (at
             # least tol_min/2: a hold costs little, the local prediction is good over 2
             # samples) is held on the local prediction for at most _SPIKE_HOLD samples.
-            lp = sf[13] + sf[14]
-            ref = sf[18 + n % _SPIKE_REF_SAMPLES] + _SPIKE_REF_SAMPLES * sf[1]
-            spike_tol = max(_SPIKE_K_SIGMA * np.sqrt(sf[15]), 0.5 * tol_min)
+            lp = sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V]
+            ref = sf[_SF_OUT_RING + n % _SPIKE_REF_SAMPLES] + _SPIKE_REF_SAMPLES * sf[_SF_TRACK_V]
+            spike_tol = max(_SPIKE_K_SIGMA * np.sqrt(sf[_SF_LOCAL_VAR]), 0.5 * tol_min)
             held = False
             if emi_hold:
                 y = lp
                 held = True
             elif (
-                (agree or st[4] + st[5] == 1)
+                (agree or st[_ST_MASKED] + st[_ST_MASKED + 1] == 1)
                 # not across a switch or a hand-over, except out of a coast (the output
                 # was the prediction) or, at a hand-over between two agreeing sensors, a
                 # jump larger than tol_max (they differ by less than tol: a common-mode hit
@@ -629,7 +781,7 @@ def _vote_kernel(
                 # hand-over, which the jump of the disagreement alone cannot be)
                 and (
                     chosen == active
-                    or st[10] > 0
+                    or st[_ST_COAST_RUN] > 0
                     or (agree and abs(y - lp) > tol_max)
                     or (
                         agree
@@ -640,7 +792,7 @@ def _vote_kernel(
                 )
                 # its own warm-up, not the track's: the track re-learns the speed after
                 # the sensors overruled it, and an EMI hit in those samples must be held
-                and st[21] >= _LOCAL_WARMUP_SAMPLES
+                and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
                 and abs(y - lp) > spike_tol
                 # away from where the output was before: a jump back towards the output of
                 # _SPIKE_REF_SAMPLES ago (carried on at the track's speed) ends an excursion
@@ -656,13 +808,13 @@ def _vote_kernel(
                 # just before a two-sample hit must not use up the hold (it passed 17.6°
                 # on; with gate_deg alone, a 5.3° hit on a lone sensor 4.8°)
                 and (
-                    st[19] < _SPIKE_HOLD
-                    or (st[19] < _SPIKE_HOLD + 2 and abs(y - lp) > min(gate_deg, tol))
+                    st[_ST_HOLD_RUN] < _SPIKE_HOLD
+                    or (st[_ST_HOLD_RUN] < _SPIKE_HOLD + 2 and abs(y - lp) > min(gate_deg, tol))
                 )
             ):
                 y = lp
                 held = True
-                st[19] += 1
+                st[_ST_HOLD_RUN] += 1
             elif (
                 # the local predictor still warming up: the track's warm-up prediction (the
                 # mean slope since the first agreement) is the reference for a common-mode
@@ -671,17 +823,17 @@ def _vote_kernel(
                 # the floor; a hold on noise costs the prediction's error, well under it)
                 agree
                 and chosen == active
-                and st[21] < _LOCAL_WARMUP_SAMPLES
-                and _EARLY_HOLD_SAMPLES <= st[15] < _WARMUP_SAMPLES
-                and st[10] == 0
+                and st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES
+                and _EARLY_HOLD_SAMPLES <= st[_ST_TRACK_UPDATES] < _WARMUP_SAMPLES
+                and st[_ST_COAST_RUN] == 0
                 and abs(y - pred) > 2.0 * tol_min
-                and st[19] < _SPIKE_HOLD
+                and st[_ST_HOLD_RUN] < _SPIKE_HOLD
             ):
                 y = pred
                 held = True
-                st[19] += 1
+                st[_ST_HOLD_RUN] += 1
             else:
-                st[19] = 0
+                st[_ST_HOLD_RUN] = 0
                 # A hit on the output sensor under the spike threshold, with the other one
                 # steady: the disagreement d = r1 - r2 jumps by more than _CROSS_K_SIGMA σ
                 # from a sample where it sat within _STEADY_K_SIGMA σ of its slow mean d̄,
@@ -696,19 +848,19 @@ def _vote_kernel(
                 if (
                     agree
                     and chosen == active
-                    and st[21] >= _LOCAL_WARMUP_SAMPLES
-                    and st[15] >= _WARMUP_SAMPLES
-                    and st[27] == n - 1
-                    and st[28] < _SPIKE_HOLD
+                    and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
+                    and st[_ST_TRACK_UPDATES] >= _WARMUP_SAMPLES
+                    and st[_ST_BOTH_AT] == n - 1
+                    and st[_ST_CROSS_RUN] < _SPIKE_HOLD
                 ):
                     dbar = sf[_SF_DBAR]
                     o = r2 + dbar if chosen == 1 else r1 - dbar
-                    if st[28] == 0:
-                        jump = abs((r1 - r2) - sf[_SF_DBAR + 1]) > _CROSS_K_SIGMA * np.sqrt(
-                            2.0 * sf[2]
-                        ) and abs(sf[_SF_DBAR + 1] - dbar) < _STEADY_K_SIGMA * np.sqrt(sf[2])
+                    if st[_ST_CROSS_RUN] == 0:
+                        jump = abs((r1 - r2) - sf[_SF_BOTH_D]) > _CROSS_K_SIGMA * np.sqrt(
+                            2.0 * sf[_SF_D_VAR]
+                        ) and abs(sf[_SF_BOTH_D] - dbar) < _STEADY_K_SIGMA * np.sqrt(sf[_SF_D_VAR])
                     else:
-                        jump = abs((r1 - r2) - dbar) > _CROSS_K_SIGMA * np.sqrt(sf[2])
+                        jump = abs((r1 - r2) - dbar) > _CROSS_K_SIGMA * np.sqrt(sf[_SF_D_VAR])
                     # the output sensor is the one that jumped: farther from the local
                     # prediction, and the larger change of its own step (both must say
                     # so: the local predictor may lag a braking, a sensor's step is noisy)
@@ -718,7 +870,7 @@ def _vote_kernel(
                     cross = jump and abs(o - lp) < 0.5 * spike_tol and out_jumped
                     if cross:
                         y = o
-                st[28] = st[28] + 1 if cross else 0
+                st[_ST_CROSS_RUN] = st[_ST_CROSS_RUN] + 1 if cross else 0
                 # a jump the output takes (the end of an excursion, a switch): the local
                 # predictor starts from it, or its slow re-convergence would look like
                 # hits in the next samples
@@ -728,57 +880,59 @@ def _vote_kernel(
                 kind = EventKind.HANDOVER if agree and active != 0 else EventKind.SWITCH
                 emit(ev, n_ev, n, kind, chosen, active)
             active = chosen
-            st[10] = 0
+            st[_ST_COAST_RUN] = 0
         else:
             # the prediction, plus the lag the track had behind a lone sensor (0 after
             # two agreeing ones)
             y = pred + sf[_SF_LONE_LAG]
             held = False
-            if st[10] == 0:
+            if st[_ST_COAST_RUN] == 0:
                 emit(ev, n_ev, n, EventKind.COAST, 0, 0)
                 # agreement with the prediction counts from the coast's start: a sensor
                 # that was masked entering a gap agreed with the output until now, but
                 # its stall may only be starting
-                st[8] = 0
-                st[9] = 0
-                st[11] = 0
-            st[10] += 1
-            if st[10] > max_coast:
+                st[_ST_AGREE_RUN] = 0
+                st[_ST_AGREE_RUN + 1] = 0
+                st[_ST_PAIR_RUN] = 0
+            st[_ST_COAST_RUN] += 1
+            if st[_ST_COAST_RUN] > max_coast:
                 active = 0
         # re-synchronise and re-admit masked sensors: against the output (readmit samples),
         # against the prediction during a short coast (confirm samples), or - after a long
         # coast, when the prediction is no longer a reference - both together once they
         # agree with each other (no count correction, the alarm stays up until then)
         if chosen != 0:
-            st[11] = 0
+            st[_ST_PAIR_RUN] = 0
             # against the output: count re-synchronised by whole periods; or - for a short
             # (EMI) mask, with no count to correct - against the prediction when the sensor
             # is closer to it than the output, after confirm samples: the lone output
             # sensor may be starting to stall at a gap
             for i in range(2):
-                if st[4 + i] == 1:
+                if st[_ST_MASKED + i] == 1:
                     diff = y - r[i]
                     delta = int(np.round(diff / 60.0))
                     e_pred = abs(pred - r[i])
                     near_pred = (
                         delta == 0
-                        and st[21] >= _LOCAL_WARMUP_SAMPLES
-                        and n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES
+                        and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
+                        and n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
                         and e_pred < min(tol, abs(pred - y))
                     )
                     if abs(diff - 60.0 * delta) < tol or near_pred:
-                        if st[8 + i] == 0:
-                            sf[11 + i] = pred  # where this agreement run began
-                        st[8 + i] += 1
-                        short = delta == 0 and n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES
+                        if st[_ST_AGREE_RUN + i] == 0:
+                            sf[_SF_RUN_FROM + i] = pred  # where this agreement run began
+                        st[_ST_AGREE_RUN + i] += 1
+                        short = (
+                            delta == 0 and n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
+                        )
                         # after a gap zone or with a count to correct, the agreement must
                         # also span some travel: a sensor standing still in a gap may agree
                         # by chance, modulo 60°, for any number of samples
-                        moved = short or abs(pred - sf[11 + i]) >= _READMIT_TRAVEL_DEG
+                        moved = short or abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_TRAVEL_DEG
                         # before the first consensus, a sensor masked for an EMI hit with
                         # no count to correct needs only confirm samples: until then the
                         # alarm is up although both agree
-                        quick = near_pred or (short and st[18] == 0)
+                        quick = near_pred or (short and st[_ST_CONSENSUS] == 0)
                         # no count correction while the sensor's converter carries a spike
                         # correction of its own (its value is not its raw reading): the
                         # spike ends when its phase leaves the edge window, and a count
@@ -787,32 +941,35 @@ def _vote_kernel(
                         n_i = n1[s] if i == 0 else n2[s]
                         carried = np.floor(u_i / 60.0) != n_i
                         if (
-                            st[8 + i] >= (confirm if quick else readmit)
+                            st[_ST_AGREE_RUN + i] >= (confirm if quick else readmit)
                             and moved
                             and not (delta != 0 and carried)
                         ):
-                            if delta != 0 or n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
+                            if (
+                                delta != 0
+                                or n - st[_ST_MASKED_AT + i] > readmit + _EMI_MASK_SAMPLES
+                            ):
                                 _record_gap_zone(sf, i, pred, spac)
                             if delta != 0:
-                                st[6 + i] += delta
+                                st[_ST_CORRECTION + i] += delta
                                 emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
-                            st[4 + i] = 0
-                            st[30 + i] = n
+                            st[_ST_MASKED + i] = 0
+                            st[_ST_READMIT_AT + i] = n
                             emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
                     else:
-                        st[8 + i] = 0
+                        st[_ST_AGREE_RUN + i] = 0
         else:
             # coasting: the prediction may end a short coast, and re-synchronise the count of
             # a sensor back from a gap zone by whole periods (see below); two
             # sensors, both masked, that agree with each other overrule the prediction (it
             # drifted) - they are re-admitted as they are and the track restarts from them
             for i in range(2):
-                if st[4 + i] == 1:
+                if st[_ST_MASKED + i] == 1:
                     # a sensor masked for an EMI hit is compared with the prediction plus
                     # the track's lag behind the lone sensor before the coast (the lone
                     # track follows slowly, so it lags an acceleration): it comes back to
                     # where it was relative to the track, no more
-                    short = n - st[13 + i] <= readmit + _EMI_MASK_SAMPLES
+                    short = n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
                     lag = sf[_SF_LONE_LAG] if short else 0.0
                     diff = pred + lag - r[i]
                     # a sensor back from a gap zone may have lost a count there: it is
@@ -823,13 +980,13 @@ def _vote_kernel(
                     # long as it cannot have drifted by half the tolerance at the
                     # acceleration limit (at speed a coast over both sensors' zones lasts
                     # longer than max_coast samples but only a few mm)
-                    k_c = float(st[10])
+                    k_c = float(st[_ST_COAST_RUN])
                     drift_c = 0.5 * dv_max * k_c * k_c + _COAST_V_STD_DEG * k_c
-                    reference = st[10] <= max_coast or drift_c < 0.5 * tol
+                    reference = st[_ST_COAST_RUN] <= max_coast or drift_c < 0.5 * tol
                     if reference and abs(diff - 60.0 * delta) < tol:
-                        if st[8 + i] == 0:
-                            sf[11 + i] = pred  # where this agreement run began
-                        st[8 + i] += 1
+                        if st[_ST_AGREE_RUN + i] == 0:
+                            sf[_SF_RUN_FROM + i] = pred  # where this agreement run began
+                        st[_ST_AGREE_RUN + i] += 1
                         # a sensor masked longer than an EMI hit (it may be standing in a
                         # gap zone, agreeing by chance modulo 60°) must agree for readmit
                         # samples, over some travel with a count to correct, and not while
@@ -837,28 +994,28 @@ def _vote_kernel(
                         u_i = u1[s] if i == 0 else u2[s]
                         n_i = n1[s] if i == 0 else n2[s]
                         resync_ok = delta == 0 or (
-                            abs(pred - sf[11 + i]) >= _READMIT_TRAVEL_DEG
+                            abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_TRAVEL_DEG
                             and np.floor(u_i / 60.0) == n_i
                         )
-                        if st[8 + i] >= (confirm if short else readmit) and resync_ok:
+                        if st[_ST_AGREE_RUN + i] >= (confirm if short else readmit) and resync_ok:
                             if not short:
                                 _record_gap_zone(sf, i, pred, spac)
                             if delta != 0:
-                                st[6 + i] += delta
+                                st[_ST_CORRECTION + i] += delta
                                 emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
-                            st[4 + i] = 0
-                            st[30 + i] = n
+                            st[_ST_MASKED + i] = 0
+                            st[_ST_READMIT_AT + i] = n
                             emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
                     else:
-                        st[8 + i] = 0
+                        st[_ST_AGREE_RUN + i] = 0
             # the pair overrules the prediction only where it disagrees with it: in a
             # short coast, a pair that agrees with the prediction comes back against it
             # (from the coast's start), and the samples of a common-mode hit (both thrown
             # alike: they agree with each other) must not count towards the pair's run
-            pair_off = st[10] > max_coast or abs(0.5 * (r1 + r2) - pred) >= tol
+            pair_off = st[_ST_COAST_RUN] > max_coast or abs(0.5 * (r1 + r2) - pred) >= tol
             if abs(r1 - r2) < tol and pair_off:
-                st[11] += 1
-                need = confirm if st[10] <= max_coast else readmit
+                st[_ST_PAIR_RUN] += 1
+                need = confirm if st[_ST_COAST_RUN] <= max_coast else readmit
                 # The pair a whole number of periods off the prediction, within what the
                 # coast can have drifted at the acceleration limit: both carry a count
                 # error - one lost at a gap by a sensor that was never re-admitted (the
@@ -867,40 +1024,55 @@ def _vote_kernel(
                 # are corrected to the prediction; near the phase edge it may instead be
                 # a count spike on both, which passes: no overrule until it does.
                 k_per = np.round((pred - r1) / 60.0)
-                drift = tol + 0.5 * dv_max * st[10] * st[10] + _COAST_V_STD_DEG * st[10]
+                drift = (
+                    tol
+                    + 0.5 * dv_max * st[_ST_COAST_RUN] * st[_ST_COAST_RUN]
+                    + _COAST_V_STD_DEG * st[_ST_COAST_RUN]
+                )
                 whole = k_per != 0 and abs(pred - r1 - 60.0 * k_per) < drift and drift < 20.0
                 at_edge = min(_edge_distance(u1[s]), _edge_distance(u2[s])) < edge_window
                 # In a short coast a pair farther off the prediction than it can have
                 # drifted (and not by whole periods) is a common-mode hit that lasts: the
                 # coast goes on (it raises the alarm if it lasts max_coast samples)
-                jumped = st[10] <= max_coast and not whole and abs(0.5 * (r1 + r2) - pred) >= drift
+                jumped = (
+                    st[_ST_COAST_RUN] <= max_coast
+                    and not whole
+                    and abs(0.5 * (r1 + r2) - pred) >= drift
+                )
                 if (
-                    st[11] >= need
-                    and st[4] == 1
-                    and st[5] == 1
+                    st[_ST_PAIR_RUN] >= need
+                    and st[_ST_MASKED] == 1
+                    and st[_ST_MASKED + 1] == 1
                     and not (whole and at_edge)
                     and not jumped
                 ):
                     if whole:
                         for i in range(2):
-                            st[6 + i] += int(k_per)
+                            st[_ST_CORRECTION + i] += int(k_per)
                             emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, int(k_per))
                         r1 += 60.0 * k_per
                         r2 += 60.0 * k_per
                     for i in range(2):
-                        if st[4 + i] == 1 and n - st[13 + i] > readmit + _EMI_MASK_SAMPLES:
+                        if (
+                            st[_ST_MASKED + i] == 1
+                            and n - st[_ST_MASKED_AT + i] > readmit + _EMI_MASK_SAMPLES
+                        ):
                             _record_gap_zone(sf, i, pred, spac)
-                    st[4] = 0
-                    st[5] = 0
-                    st[10] = 0
-                    st[15] = 0  # learn the speed again before trusting the prediction
+                    st[_ST_MASKED] = 0
+                    st[_ST_MASKED + 1] = 0
+                    st[_ST_COAST_RUN] = 0
+                    st[_ST_TRACK_UPDATES] = (
+                        0  # learn the speed again before trusting the prediction
+                    )
                     active = 1
                     y = r1
                     pred = r1
-                    sf[13] = r1 - sf[14]  # the local predictor restarts from them too
+                    sf[_SF_LOCAL_X] = (
+                        r1 - sf[_SF_LOCAL_V]
+                    )  # the local predictor restarts from them too
                     emit(ev, n_ev, n, EventKind.READMIT_UNREFERENCED, 0, 0)
             else:
-                st[11] = 0
+                st[_ST_PAIR_RUN] = 0
         # track update: constant velocity, acceleration-limited; a held EMI hit is not
         # fed to it (in its warm-up it would take the hit as its position and slope)
         lone = False
@@ -912,7 +1084,7 @@ def _vote_kernel(
             # mean carries half the other one's stall (under tol) into the track
             gain = alpha
             meas = r[chosen - 1]
-        elif chosen != 0 and (st[4] + st[5]) == 1:
+        elif chosen != 0 and (st[_ST_MASKED] + st[_ST_MASKED + 1]) == 1:
             gain = alpha_lone
             meas = y
             lone = True
@@ -920,93 +1092,97 @@ def _vote_kernel(
             gain = 0.0
             meas = pred
         resid = meas - pred
-        sf[0] = pred + gain * resid
+        sf[_SF_TRACK_X] = pred + gain * resid
         if lone:
             sf[_SF_LONE_LAG] += _LONE_LAG_GAIN * (resid - sf[_SF_LONE_LAG])
         elif agree:
             sf[_SF_LONE_LAG] = 0.0
         if gain > 0.0:
-            if agree and st[15] < _WARMUP_SAMPLES:
+            if agree and st[_ST_TRACK_UPDATES] < _WARMUP_SAMPLES:
                 # acquire the initial speed as the mean slope since the first agreeing
                 # sample, before the acceleration limit applies (a sensor's phase ripples
                 # within a period, so a fast tracker would end its warm-up on a ripple)
-                if st[15] == 0:
-                    sf[7] = meas
-                    st[16] = n
-                st[15] += 1
-                if n > st[16]:
-                    sf[1] = (meas - sf[7]) / (n - st[16])
-                sf[0] = meas
+                if st[_ST_TRACK_UPDATES] == 0:
+                    sf[_SF_TRACK_FIRST] = meas
+                    st[_ST_TRACK_FIRST_AT] = n
+                st[_ST_TRACK_UPDATES] += 1
+                if n > st[_ST_TRACK_FIRST_AT]:
+                    sf[_SF_TRACK_V] = (meas - sf[_SF_TRACK_FIRST]) / (n - st[_ST_TRACK_FIRST_AT])
+                sf[_SF_TRACK_X] = meas
             else:
-                sf[1] += min(max(beta * resid, -dv_max), dv_max)
+                sf[_SF_TRACK_V] += min(max(beta * resid, -dv_max), dv_max)
         if agree:
-            st[18] = 1
+            st[_ST_CONSENSUS] = 1
         # no consensus yet since the start: nothing is trusted (shown as active 0)
-        shown = active if st[18] == 1 else 0
+        shown = active if st[_ST_CONSENSUS] == 1 else 0
         alarm = shown == 0
         # local α-β predictor of the output (for the lone-sensor EMI test)
-        lres = y - (sf[13] + sf[14])
-        sf[13] = y if snap else sf[13] + sf[14] + _LOCAL_ALPHA * lres
-        sf[14] += _LOCAL_BETA * lres
+        lres = y - (sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V])
+        sf[_SF_LOCAL_X] = y if snap else sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V] + _LOCAL_ALPHA * lres
+        sf[_SF_LOCAL_V] += _LOCAL_BETA * lres
         # Start-up, before the local predictor knows the speed: an output step between
         # consecutive samples larger than the travel at the largest speed of use plus twice
         # tol_min is an EMI hit on both sensors (they agreed on it): raise the alarm until
         # the output has moved plausibly for the local warm-up again. (From a trusted
         # output only: the first consensus may well be far from an untrusted start.)
-        excursion = st[21] < _LOCAL_WARMUP_SAMPLES and had_consensus and abs(y - sf[17]) > step_max
+        excursion = (
+            st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES
+            and had_consensus
+            and abs(y - sf[_SF_PREV_OUT]) > step_max
+        )
         if excursion:
             # an output back within a plausible travel of where it was before the first
             # implausible step, at most _SPIKE_HOLD + 1 samples later, ends that excursion:
             # it was the hit (an EMI hit lasts 1-2 samples). The local predictor restarts
             # from the two ends of the excursion, and the alarm ends.
-            k_back = n - st[24]
+            k_back = n - st[_ST_BEFORE_STEP_AT]
             back = (
-                st[22] == 1
+                st[_ST_EXCURSION] == 1
                 and k_back <= _SPIKE_HOLD + 1
                 and abs(y - sf[_SF_BEFORE_STEP])
                 <= k_back * (step_max - 2.0 * tol_min) + 2.0 * tol_min
             )
             if back:
-                st[22] = 0
-                sf[13] = y
-                sf[14] = (y - sf[_SF_BEFORE_STEP]) / k_back
-            elif st[22] == 0:
-                sf[_SF_BEFORE_STEP] = sf[17]  # the last output before the excursion
-                st[24] = n - 1
-                st[22] = 1
-            st[21] = 0
-        elif st[21] < _LOCAL_WARMUP_SAMPLES:
-            st[21] += 1
-            if st[21] == _LOCAL_WARMUP_SAMPLES:
-                st[22] = 0
+                st[_ST_EXCURSION] = 0
+                sf[_SF_LOCAL_X] = y
+                sf[_SF_LOCAL_V] = (y - sf[_SF_BEFORE_STEP]) / k_back
+            elif st[_ST_EXCURSION] == 0:
+                sf[_SF_BEFORE_STEP] = sf[_SF_PREV_OUT]  # the last output before the excursion
+                st[_ST_BEFORE_STEP_AT] = n - 1
+                st[_ST_EXCURSION] = 1
+            st[_ST_LOCAL_RUN] = 0
+        elif st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES:
+            st[_ST_LOCAL_RUN] += 1
+            if st[_ST_LOCAL_RUN] == _LOCAL_WARMUP_SAMPLES:
+                st[_ST_EXCURSION] = 0
         # σ_loc learns from trusted outputs only - not before the first consensus, nor
         # from a start-up hit's excursion and its end (the local predictor restarts
         # there): one such hit raised it to 6.8°, still 5.7° 37 samples later, and a 4°
         # common-mode hit then passed
-        if st[19] == 0 and not alarm and not excursion:
-            sf[15] += sig_a * (lres * lres - sf[15])
-        sf[17] = y
-        sf[18 + n % _SPIKE_REF_SAMPLES] = y
+        if st[_ST_HOLD_RUN] == 0 and not alarm and not excursion:
+            sf[_SF_LOCAL_VAR] += sig_a * (lres * lres - sf[_SF_LOCAL_VAR])
+        sf[_SF_PREV_OUT] = y
+        sf[_SF_OUT_RING + n % _SPIKE_REF_SAMPLES] = y
         if ok1 and ok2:
-            sf[_SF_DBAR + 1] = r1 - r2
-            st[27] = n
-        if st[22] == 1 or start_open or ambiguous:
+            sf[_SF_BOTH_D] = r1 - r2
+            st[_ST_BOTH_AT] = n
+        if st[_ST_EXCURSION] == 1 or start_open or ambiguous:
             shown = 0
             alarm = True
-        if alarm and st[2] == 0:
+        if alarm and st[_ST_ALARM] == 0:
             emit(ev, n_ev, n, EventKind.ALARM_ON, 0, 0)
-        elif not alarm and st[2] == 1:
+        elif not alarm and st[_ST_ALARM] == 1:
             emit(ev, n_ev, n, EventKind.ALARM_OFF, active, 0)
-        st[2] = 1 if alarm else 0
-        st[1] = active
+        st[_ST_ALARM] = 1 if alarm else 0
+        st[_ST_ACTIVE] = active
         out_r[s] = y
         out_active[s] = shown
         out_alarm[s] = alarm
         out_dev1[s] = abs(r1 - y)
         out_dev2[s] = abs(r2 - y)
-        out_masked[s, 0] = st[4] == 1
-        out_masked[s, 1] = st[5] == 1
-        st[3] = n + 1
+        out_masked[s, 0] = st[_ST_MASKED] == 1
+        out_masked[s, 1] = st[_ST_MASKED + 1] == 1
+        st[_ST_INDEX] = n + 1
 
 
 class VotingSwitcher(Stage):
@@ -1139,9 +1315,15 @@ class VotingSwitcher(Stage):
             tooth_slot_period_mm * 1e-3
         )
         self.count_edge_misalignment_deg = float(count_edge_misalignment_deg)
-        self._gains = np.array(
-            [track_alpha, track_alpha_lone, track_beta, dv_max, 0.01, count_edge_misalignment_deg]
-        )
+        gains = {
+            "alpha": track_alpha,
+            "alpha_lone": track_alpha_lone,
+            "beta": track_beta,
+            "dv_max": dv_max,
+            "sigma_a": 0.01,  # gain of the disagreement's and the local residual's variances
+            "edge_misalign": count_edge_misalignment_deg,
+        }
+        self._gains = np.array([gains[k] for k in _GAIN_NAMES])
         self._gains.setflags(write=False)
         self.spike_tolerance_deg = float(spike_tolerance_deg)
         self.spike_edge_window_deg = float(spike_edge_window_deg)
@@ -1170,7 +1352,7 @@ class VotingSwitcher(Stage):
     def _reset(self) -> None:
         self._state = {
             "st": np.zeros(_ST_SIZE, np.int64),
-            "sf": np.zeros(_SF_MASK_FIRST + 2),
+            "sf": np.zeros(_SF_SIZE),
             # the last _SPEED_WINDOW raw unwrapped counts of both sensors, and how many
             # samples have been seen (for the speed guard)
             "counts": np.zeros((2, _SPEED_WINDOW), np.int64),
