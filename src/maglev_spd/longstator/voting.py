@@ -429,6 +429,1058 @@ def _edge_spike_at_start(
     return True
 
 
+@njit(cache=True, inline="always")
+def _step_limits(
+    st: np.ndarray, step_max_now: float, step_cap: float, tol_min: float
+) -> tuple[float, float]:  # pragma: no cover - compiled
+    """The largest plausible step of a sensor in one sample [deg], and its travel part
+    ``step_max - 2 tol_min``: until the track has first learnt the speed, at the
+    converters' measured speed (so a common-mode hit larger than the train's own travel is
+    caught); after that at the largest speed of use (the local predictor and the track
+    then judge the steps)."""
+    if st[_ST_TRACK_UPDATES] >= _WARMUP_SAMPLES:
+        st[_ST_WARM_ONCE] = 1
+    step_max = step_max_now if st[_ST_WARM_ONCE] == 0 else step_cap
+    return step_max, step_max - 2.0 * tol_min
+
+
+@njit(cache=True, inline="always")
+def _refer(
+    st: np.ndarray, u1: float, u2: float, off2: float, spacing: int
+) -> tuple[float, float]:  # pragma: no cover - compiled
+    """The two sensors referred to sensor 1: ``r_1 = u_1 + 60 c_1`` and
+    ``r_2 = u_2 + δ + 60 (c_2 + S)``, with the count corrections ``c_i``, the pair's
+    fractional offset ``δ`` and the spacing ``S`` [deg]."""
+    r1 = u1 + 60.0 * st[_ST_CORRECTION]
+    r2 = u2 + off2 + 60.0 * (st[_ST_CORRECTION + 1] + spacing)
+    return r1, r2
+
+
+@njit(cache=True, inline="always")
+def _offset_unknown(
+    st: np.ndarray,
+    s: int,
+    n: int,
+    u1: float,
+    u2: float,
+    off2: float,
+    spacing: int,
+    out_r: np.ndarray,
+    out_active: np.ndarray,
+    out_alarm: np.ndarray,
+    out_dev1: np.ndarray,
+    out_dev2: np.ndarray,
+    out_masked: np.ndarray,
+    ev: np.ndarray,
+    n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """The pair's offset is not known yet: the two sensors cannot be compared, so nothing
+    is trusted (``alarm``, no active sensor, sensor 1 shown) and nothing is decided (the
+    vote starts afresh once the offset is known)."""
+    if st[_ST_ALARM] == 0:
+        emit(ev, n_ev, n, EventKind.ALARM_ON, 0, 0)
+        st[_ST_ALARM] = 1
+    out_r[s] = u1
+    out_active[s] = 0
+    out_alarm[s] = True
+    out_dev1[s] = 0.0
+    out_dev2[s] = abs(u2 + off2 + 60.0 * spacing - u1)
+    out_masked[s, 0] = False
+    out_masked[s, 1] = False
+    st[_ST_INDEX] = n + 1
+
+
+@njit(cache=True, inline="always")
+def _start_open(
+    st: np.ndarray,
+    sf: np.ndarray,
+    n: int,
+    u1: float,
+    u2: float,
+    off2: float,
+    open1: int,
+    open2: int,
+    spacing: int,
+    edge_misalign: float,
+    travel: float,
+    tol_min: float,
+) -> bool:  # pragma: no cover - compiled
+    """Whether the start is still open (nothing trusted); starts afresh when it told that
+    all before was a period off.
+
+    Both converters' starts open and one crossed the edge with no count step
+    (:class:`PhaseConverter`'s ``start_open`` 3): each may read a whole period off, the
+    same way (their phases match). So too while both starts are open and both phases have
+    stayed within a count edge's reach (``edge_misalign``) of the wrap since the first
+    sample (the latch ``_ST_AMBIGUOUS``): a first sample just below 60 whose counts have
+    both led their wraps reads 60° high on both, just above 0 with both lagging 60° low.
+    Once a phase has been farther than that from the edge, its count has told (one that
+    had led steps back there). If a converter then jumps a whole period from its last
+    plausible value (the first counts had led their wraps, or lagged and stepped), all
+    that came before was a period off: the state is cleared (keeping the alarm and the
+    index) and the switcher starts afresh at this sample; otherwise it goes on, warm."""
+    start_open = open1 >= 2 and open2 >= 2 and (open1 == 3 or open2 == 3)
+    if st[_ST_STARTED] == 0 and st[_ST_START_OPEN] == 0:  # the recording's first sample
+        st[_ST_AMBIGUOUS] = 1
+    near = (
+        open1 >= 2
+        and open2 >= 2
+        and _edge_distance(u1) < edge_misalign
+        and _edge_distance(u2) < edge_misalign
+    )
+    if not near:
+        st[_ST_AMBIGUOUS] = 0
+    if start_open or st[_ST_AMBIGUOUS] == 1:
+        st[_ST_START_OPEN] = 1
+    elif st[_ST_START_OPEN] == 1:
+        st[_ST_START_OPEN] = 0
+        r1, r2 = _refer(st, u1, u2, off2, spacing)
+        d1 = abs(r1 - sf[_SF_PLAUSIBLE])
+        d2 = abs(r2 - sf[_SF_PLAUSIBLE + 1])
+        b1 = abs(d1 - 60.0) <= (n - st[_ST_PLAUSIBLE_AT]) * travel + 2 * tol_min
+        b2 = abs(d2 - 60.0) <= (n - st[_ST_PLAUSIBLE_AT + 1]) * travel + 2 * tol_min
+        if b1 or b2:
+            alarm_on = st[_ST_ALARM]
+            st[:] = 0
+            sf[:] = 0.0
+            st[_ST_ALARM] = alarm_on
+            st[_ST_INDEX] = n
+    return start_open
+
+
+@njit(cache=True, inline="always")
+def _first_sample(
+    st: np.ndarray,
+    sf: np.ndarray,
+    u1: float,
+    u2: float,
+    spacing: int,
+    modulus: int,
+    tol_min: float,
+    k_sigma: float,
+) -> None:  # pragma: no cover - compiled
+    """The first sample (of a fresh start): sensor 2's counter-wrap correction puts
+    ``r_1 - r_2`` within half a counter turn; the track, the local predictor and the output
+    history start at sensor 1 (so the first prediction ``x + v`` is its first value); the
+    variances start at the tolerance floor's; no gap zone, mask or re-admission yet."""
+    d = u1 - u2 - 60.0 * spacing
+    st[_ST_CORRECTION + 1] = int(np.round(d / (60.0 * modulus))) * modulus
+    st[_ST_STARTED] = 1
+    st[_ST_ACTIVE] = 1
+    sf[_SF_TRACK_X] = u1
+    sf[_SF_ONSET] = u1
+    sf[_SF_LOCAL_X] = u1
+    sf[_SF_PREV_OUT] = u1
+    sf[_SF_OUT_RING : _SF_OUT_RING + _SPIKE_REF_SAMPLES] = u1
+    sf[_SF_LOCAL_V] = 0.0
+    sf[_SF_LOCAL_VAR] = (tol_min / k_sigma) ** 2
+    st[_ST_AGREE_AT] = -2
+    st[_ST_READMIT_AT : _ST_READMIT_AT + 2] = -(1 << 40)
+    sf[_SF_TRACK_V] = 0.0
+    sf[_SF_D_VAR] = (0.5 * tol_min / k_sigma) ** 2
+    # a gap zone from +inf to -inf: none recorded yet
+    sf[_SF_GAP_FROM : _SF_GAP_FROM + 2] = np.inf
+    sf[_SF_MASKED_X : _SF_MASKED_X + 2] = np.inf
+    sf[_SF_GAP_TO : _SF_GAP_TO + 2] = -np.inf
+
+
+@njit(cache=True, inline="always")
+def _plausibility(
+    st: np.ndarray,
+    sf: np.ndarray,
+    r1: float,
+    r2: float,
+    n: int,
+    first: bool,
+    travel: float,
+    tol_min: float,
+) -> tuple[bool, bool, float, float]:  # pragma: no cover - compiled
+    """``(plausible1, plausible2, jerk1, jerk2)``: whether each sensor is within the travel
+    at the speed limit (plus ``2 tol_min`` for the noise) of its last plausible value, over
+    the samples in between, ``|r_i - r_i(k_i)| <= (n - k_i) travel + 2 tol_min`` (then it
+    becomes the last plausible value); and each sensor's change of step (its second
+    difference) since the last sample (NaN when a step is not known)."""
+    step1 = r1 - sf[_SF_PLAUSIBLE] if st[_ST_PLAUSIBLE_AT] == n - 1 else np.nan
+    step2 = r2 - sf[_SF_PLAUSIBLE + 1] if st[_ST_PLAUSIBLE_AT + 1] == n - 1 else np.nan
+    jerk1 = abs(step1 - sf[_SF_STEP])
+    jerk2 = abs(step2 - sf[_SF_STEP + 1])
+    sf[_SF_STEP] = step1
+    sf[_SF_STEP + 1] = step2
+    plausible1 = (
+        first or abs(r1 - sf[_SF_PLAUSIBLE]) <= (n - st[_ST_PLAUSIBLE_AT]) * travel + 2 * tol_min
+    )
+    plausible2 = (
+        first
+        or abs(r2 - sf[_SF_PLAUSIBLE + 1]) <= (n - st[_ST_PLAUSIBLE_AT + 1]) * travel + 2 * tol_min
+    )
+    if plausible1:
+        sf[_SF_PLAUSIBLE] = r1
+        st[_ST_PLAUSIBLE_AT] = n
+    if plausible2:
+        sf[_SF_PLAUSIBLE + 1] = r2
+        st[_ST_PLAUSIBLE_AT + 1] = n
+    return plausible1, plausible2, jerk1, jerk2
+
+
+@njit(cache=True, inline="always")
+def _edge_spike_consensus(
+    st: np.ndarray,
+    sf: np.ndarray,
+    r: tuple[float, float],
+    n: int,
+    readmit: int,
+    ev: np.ndarray,
+    n_ev: np.ndarray,
+) -> float:  # pragma: no cover - compiled
+    """A phase-edge spike on one sensor before the first consensus, which the edge window
+    tells apart (:func:`_edge_spike_at_start` found the right sensor): the right one is
+    the first consensus - the track, the local predictor and the output history start
+    from it, the spiking one is masked (the right one re-admitted if it was masked).
+    Returns the new prediction (the right sensor's value)."""
+    good = st[_ST_RIGHT_SENSOR]
+    y0 = r[good]
+    for i in range(2):
+        if (i == good) == (st[_ST_MASKED + i] == 1):
+            st[_ST_MASKED + i] = 1 - st[_ST_MASKED + i]
+            st[_ST_AGREE_RUN + i] = 0
+            if st[_ST_MASKED + i] == 1:
+                _mark_masked(sf, st, i, n, y0, readmit + _EMI_MASK_SAMPLES)
+            else:
+                st[_ST_READMIT_AT + i] = n
+            kind = EventKind.MASKED if st[_ST_MASKED + i] == 1 else EventKind.READMITTED
+            emit(ev, n_ev, n, kind, i + 1, 0)
+    sf[_SF_TRACK_X] = y0
+    sf[_SF_TRACK_V] = 0.0
+    sf[_SF_ONSET] = y0
+    sf[_SF_LOCAL_X] = y0
+    sf[_SF_LOCAL_V] = 0.0
+    sf[_SF_PREV_OUT] = y0
+    sf[_SF_OUT_RING : _SF_OUT_RING + _SPIKE_REF_SAMPLES] = y0
+    sf[_SF_PLAUSIBLE + good] = y0
+    st[_ST_PLAUSIBLE_AT + good] = n
+    st[_ST_CONSENSUS] = 1
+    return y0
+
+
+@njit(cache=True, inline="always")
+def _readmit_before_consensus(
+    st: np.ndarray,
+    r1: float,
+    r2: float,
+    n: int,
+    tol: float,
+    plausible1: bool,
+    plausible2: bool,
+    readmit: int,
+    ev: np.ndarray,
+    n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Before the first consensus, a sensor masked for an EMI hit (a short mask) that
+    agrees with the other one now (``|r_1 - r_2| < tol``), where at least one of them moved
+    plausibly from its last plausible value, is re-admitted before the vote: the first
+    consensus is then as well founded as one at the very first sample, and an agreement a
+    common-mode hit makes (both sensors jump together) is not one."""
+    i = 0 if st[_ST_MASKED] == 1 else 1
+    short = n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
+    if short and abs(r1 - r2) < tol and (plausible1 or plausible2):
+        st[_ST_MASKED + i] = 0
+        st[_ST_AGREE_RUN + i] = 0
+        st[_ST_READMIT_AT + i] = n
+        emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
+
+
+@njit(cache=True, inline="always")
+def _lead_sensor(
+    st: np.ndarray, sf: np.ndarray, pred: float, spac: float
+) -> int:  # pragma: no cover - compiled
+    """The sensor (1, 2) that can be entering a gap now.
+
+    The direction of travel is the sign of the track velocity, kept through a standstill
+    (``|v| <= _STANDSTILL_DEG``). The leading sensor in that direction can be entering a
+    gap (the trailing one enters only after the leading one has left: the zones do not
+    overlap) - except where the gap that masked one sensor reaches the other one, ``spac``
+    (``S·60°``) further on: ``r_2`` is referred to sensor 1, so sensor 2 meets a gap at
+    ``r = (where sensor 1 met it) + S·60°``, in either direction. That window opens
+    ``_SAME_GAP_NEAR_DEG`` before the recorded zone on the side the train approaches from
+    (the other sensor's zone may end only ~13° before: keep clear of it) and closes
+    ``_SAME_GAP_DEG`` after it."""
+    if sf[_SF_TRACK_V] > _STANDSTILL_DEG:
+        st[_ST_DIRECTION] = 1
+    elif sf[_SF_TRACK_V] < -_STANDSTILL_DEG:
+        st[_ST_DIRECTION] = -1
+    lead = 1 if st[_ST_DIRECTION] >= 0 else 2
+    m_lo, m_hi = (_SAME_GAP_NEAR_DEG, _SAME_GAP_DEG)
+    if st[_ST_DIRECTION] < 0:
+        m_lo, m_hi = m_hi, m_lo
+    if sf[_SF_GAP_FROM] + spac - m_lo < pred < sf[_SF_GAP_TO] + spac + m_hi:
+        lead = 2  # sensor 1 met a gap one spacing back: sensor 2 meets it now
+    elif sf[_SF_GAP_FROM + 1] - spac - m_lo < pred < sf[_SF_GAP_TO + 1] - spac + m_hi:
+        lead = 1  # sensor 2 met a gap one spacing ahead: sensor 1 meets it now
+    return lead
+
+
+@njit(cache=True, inline="always")
+def _learn_disagreement(
+    st: np.ndarray, sf: np.ndarray, r1: float, r2: float, n: int, sig_a: float
+) -> None:  # pragma: no cover - compiled
+    """Two agreeing sensors: learn the disagreement ``d = r_1 - r_2``. σ_d² from successive
+    differences of ``d`` (white noise: ``Var(Δd) = 2 σ_d²``, an EMA of gain ``sig_a`` of
+    ``Δd²/2``), so a slow stall or a static offset under ``tol`` does not widen ``tol``
+    (an EMA of ``d²`` learns them); the slow mean ``d̄`` (gain ``_DBAR_GAIN``)."""
+    dd = r1 - r2
+    if st[_ST_AGREE_AT] == n - 1:
+        dd1 = dd - sf[_SF_AGREE_D]
+        sf[_SF_D_VAR] += sig_a * (0.5 * dd1 * dd1 - sf[_SF_D_VAR])
+    sf[_SF_AGREE_D] = dd
+    st[_ST_AGREE_AT] = n
+    if st[_ST_TRACK_UPDATES] == 0:
+        sf[_SF_DBAR] = dd
+    else:
+        sf[_SF_DBAR] += _DBAR_GAIN * (dd - sf[_SF_DBAR])
+
+
+@njit(cache=True, inline="always")
+def _disagreement_vote(
+    st: np.ndarray,
+    sf: np.ndarray,
+    r: tuple[float, float],
+    pred: float,
+    tol: float,
+    gate: float,
+    lead: int,
+    active: int,
+) -> tuple[int, bool]:  # pragma: no cover - compiled
+    """Two healthy sensors that disagree by ``tol`` or more: ``(chosen, emi_hold)``.
+
+    Only the sensor that can be entering a gap (``lead``) is masked, unless the other one
+    is clearly the inconsistent one (an EMI hit): off the prediction by more than ``tol``
+    and twice as far as the lead one. An EMI hit on the output sensor (the trailing one,
+    while the local predictor is warm and not already held ``_SPIKE_HOLD`` samples) is not
+    handed over to the lead one, whose stall may be starting under ``tol``: the output is
+    held on the local prediction instead (``emi_hold``; an EMI hit lasts 1-2 samples) and
+    nothing is masked. The output sensor counts as hit also when it is farther from the
+    local prediction (which follows it) than the other sensor is, though within ``tol`` of
+    the slow track. A chosen sensor must be within ``gate`` of the prediction (0: none)."""
+    e_lead = abs(r[lead - 1] - pred)
+    e_trail = abs(r[2 - lead] - pred)
+    lp = sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V]
+    hit_out = (
+        active == 3 - lead
+        and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
+        and st[_ST_EMI_HOLD_RUN] < _SPIKE_HOLD
+    )
+    jumped = abs(r[2 - lead] - lp) > abs(r[lead - 1] - lp)
+    if hit_out and jumped:
+        return active, True
+    if e_trail > tol and e_trail > 2.0 * e_lead:
+        if hit_out:
+            return active, True
+        return (lead if e_lead < gate else 0), False
+    return (3 - lead if e_trail < gate else 0), False
+
+
+@njit(cache=True, inline="always")
+def _vote(
+    st: np.ndarray,
+    sf: np.ndarray,
+    r: tuple[float, float],
+    ok1: bool,
+    ok2: bool,
+    pred: float,
+    tol: float,
+    gate: float,
+    tol_min: float,
+    lead: int,
+    active: int,
+    n: int,
+    sig_a: float,
+) -> tuple[int, bool, bool]:  # pragma: no cover - compiled
+    """``(chosen, agree, emi_hold)``: the sensor the output takes (0: none, coast).
+
+    Both healthy: the place where they last agreed within ``_ONSET_FRACTION tol_min`` for
+    ``_ONSET_SAMPLES`` (not ``tol``: σ_d learns a slow stall, and a stall may stay under
+    ``tol_min`` for long or pass through zero) is where a gap zone starts. A hold over an
+    EMI hit on the output sensor lasts ``_SPIKE_HOLD`` samples (the hit's second sample may
+    be smaller and pass as healthy). Two that agree (``|r_1 - r_2| < tol``, their mean
+    within ``gate`` of the prediction) give the sensor that cannot be entering a gap, so a
+    stall that has not yet grown past the tolerance never reaches the output; both jumping
+    together off the prediction (common-mode EMI) is a coast. Else
+    :func:`_disagreement_vote`. A lone healthy sensor is chosen within ``gate`` of the
+    prediction."""
+    r1, r2 = r
+    chosen = 0
+    agree = False
+    emi_hold = False
+    if ok1 and ok2:
+        st[_ST_CLOSE_RUN] = st[_ST_CLOSE_RUN] + 1 if abs(r1 - r2) < _ONSET_FRACTION * tol_min else 0
+        if st[_ST_CLOSE_RUN] >= _ONSET_SAMPLES:
+            sf[_SF_ONSET] = pred
+        if 0 < st[_ST_EMI_HOLD_RUN] < _SPIKE_HOLD:
+            chosen = active
+            emi_hold = True
+        elif abs(r1 - r2) < tol:
+            if abs(0.5 * (r1 + r2) - pred) < gate:
+                agree = True
+                chosen = 3 - lead
+                _learn_disagreement(st, sf, r1, r2, n, sig_a)
+        else:
+            chosen, emi_hold = _disagreement_vote(st, sf, r, pred, tol, gate, lead, active)
+    elif ok1 or ok2:
+        i = 0 if ok1 else 1
+        if abs(r[i] - pred) < gate:
+            chosen = i + 1
+    return chosen, agree, emi_hold
+
+
+@njit(cache=True, inline="always")
+def _mask_inconsistent(
+    st: np.ndarray,
+    sf: np.ndarray,
+    r: tuple[float, float],
+    chosen: int,
+    emi_hold: bool,
+    pred: float,
+    tol: float,
+    gate: float,
+    n: int,
+    readmit: int,
+    ev: np.ndarray,
+    n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Mask, at once, every healthy sensor inconsistent with the chosen one
+    (``|r_i - r_chosen| >= tol``), or with the prediction when none is chosen
+    (``|r_i - r̂| >= gate``); nothing during a hold over an EMI hit. Where it was masked is
+    recorded (a gap if it lasts or loses a count)."""
+    st[_ST_EMI_HOLD_RUN] = st[_ST_EMI_HOLD_RUN] + 1 if emi_hold else 0
+    for i in range(2):
+        if st[_ST_MASKED + i] != 0 or emi_hold:
+            continue
+        if chosen != 0:
+            bad = i + 1 != chosen and abs(r[i] - r[chosen - 1]) >= tol
+        else:
+            bad = abs(r[i] - pred) >= gate
+        if bad:
+            st[_ST_MASKED + i] = 1
+            st[_ST_AGREE_RUN + i] = 0
+            _mark_masked(sf, st, i, n, pred, readmit + _EMI_MASK_SAMPLES)
+            emit(ev, n_ev, n, EventKind.MASKED, i + 1, 0)
+
+
+@njit(cache=True, inline="always")
+def _is_spike(
+    st: np.ndarray,
+    r: tuple[float, float],
+    y: float,
+    lp: float,
+    ref: float,
+    spike_tol: float,
+    chosen: int,
+    active: int,
+    agree: bool,
+    after_emi_hold: bool,
+    tol: float,
+    tol_max: float,
+    gate_deg: float,
+) -> bool:  # pragma: no cover - compiled
+    """An EMI hit smaller than ``gate_deg`` on a lone sensor or on both agreeing ones, seen
+    by the fast local α-β predictor ``lp`` of the output: ``|y - lp| > spike_tol``.
+
+    Not across a switch or a hand-over, except out of a coast (the output was the
+    prediction) or, at a hand-over between two agreeing sensors, a jump larger than
+    ``tol_max`` (they differ by less than ``tol``: a common-mode hit came with it), or one
+    the former output sensor made too (both jumped the same way from ``lp``: a common-mode
+    hit at the hand-over, which the jump of the disagreement alone cannot be). Only once
+    the local predictor is warm (its own warm-up, not the track's: the track re-learns the
+    speed after the sensors overruled it, and a hit in those samples must be held). Away
+    from where the output was ``_SPIKE_REF_SAMPLES`` ago, carried on at the track's speed
+    (``ref``): a jump back towards it ends an excursion the local predictor followed (a
+    ripple, or a hit it was not held on). Not chained to a hold over an EMI hit on the
+    output sensor (``lp`` drifts while held), unless the jump is larger than ``tol``, more
+    than ``lp`` drifts in 2 samples. At most ``_SPIKE_HOLD`` samples, 2 more for a jump
+    larger than ``min(gate_deg, tol)``, which no motion makes against ``lp``: a hold on
+    noise just before a two-sample hit must not use up the hold."""
+    return (
+        (agree or st[_ST_MASKED] + st[_ST_MASKED + 1] == 1)
+        and (
+            chosen == active
+            or st[_ST_COAST_RUN] > 0
+            or (agree and abs(y - lp) > tol_max)
+            or (
+                agree
+                and active != 0
+                and abs(r[active - 1] - lp) > spike_tol
+                and (r[active - 1] - lp) * (y - lp) > 0
+            )
+        )
+        and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
+        and abs(y - lp) > spike_tol
+        and abs(y - ref) > abs(lp - ref)
+        and (not after_emi_hold or abs(y - lp) > tol)
+        and (
+            st[_ST_HOLD_RUN] < _SPIKE_HOLD
+            or (st[_ST_HOLD_RUN] < _SPIKE_HOLD + 2 and abs(y - lp) > min(gate_deg, tol))
+        )
+    )
+
+
+@njit(cache=True, inline="always")
+def _is_early_spike(
+    st: np.ndarray,
+    y: float,
+    pred: float,
+    chosen: int,
+    active: int,
+    agree: bool,
+    tol_min: float,
+) -> bool:  # pragma: no cover - compiled
+    """While the local predictor is still warming up: the track's warm-up prediction (the
+    mean slope since the first agreement, once it has ``_EARLY_HOLD_SAMPLES`` agreeing
+    samples) is the reference for a common-mode hit on agreeing sensors - a jump of more
+    than ``2 tol_min`` from it, held at most ``_SPIKE_HOLD`` samples (a hold on noise costs
+    the prediction's error, well under it)."""
+    return (
+        agree
+        and chosen == active
+        and st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES
+        and _EARLY_HOLD_SAMPLES <= st[_ST_TRACK_UPDATES] < _WARMUP_SAMPLES
+        and st[_ST_COAST_RUN] == 0
+        and abs(y - pred) > 2.0 * tol_min
+        and st[_ST_HOLD_RUN] < _SPIKE_HOLD
+    )
+
+
+@njit(cache=True, inline="always")
+def _cross_over(
+    st: np.ndarray,
+    sf: np.ndarray,
+    r1: float,
+    r2: float,
+    y: float,
+    lp: float,
+    spike_tol: float,
+    chosen: int,
+    active: int,
+    agree: bool,
+    jerk1: float,
+    jerk2: float,
+    n: int,
+) -> tuple[float, bool]:  # pragma: no cover - compiled
+    """``(y, cross)``: a hit on the output sensor under the spike threshold, with the other
+    one steady, is crossed over to the other sensor plus the mean disagreement ``d̄``.
+
+    The disagreement ``d = r_1 - r_2`` jumps by more than ``_CROSS_K_SIGMA √2 σ_d`` from a
+    sample where it sat within ``_STEADY_K_SIGMA σ_d`` of ``d̄`` (on the second sample:
+    ``d`` is still more than ``_CROSS_K_SIGMA σ_d`` from ``d̄``); the output sensor is the
+    one that jumped - farther from the local prediction ``lp`` and the larger change of its
+    own step (both must say so: the local predictor may lag a braking, a sensor's step is
+    noisy); and the other sensor plus ``d̄`` is within ``spike_tol/2`` of ``lp``. The output
+    is then the other sensor plus ``d̄`` (the output sensor's bias kept) for at most
+    ``_SPIKE_HOLD`` samples. A stall of the other sensor (the one that can be entering a
+    gap) moves ``d`` gradually: ``d`` has left ``d̄`` before it jumps, and it is the other
+    sensor's step that changes - the cross-over is not taken."""
+    cross = False
+    if (
+        agree
+        and chosen == active
+        and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
+        and st[_ST_TRACK_UPDATES] >= _WARMUP_SAMPLES
+        and st[_ST_BOTH_AT] == n - 1
+        and st[_ST_CROSS_RUN] < _SPIKE_HOLD
+    ):
+        dbar = sf[_SF_DBAR]
+        o = r2 + dbar if chosen == 1 else r1 - dbar
+        if st[_ST_CROSS_RUN] == 0:
+            jump = abs((r1 - r2) - sf[_SF_BOTH_D]) > _CROSS_K_SIGMA * np.sqrt(
+                2.0 * sf[_SF_D_VAR]
+            ) and abs(sf[_SF_BOTH_D] - dbar) < _STEADY_K_SIGMA * np.sqrt(sf[_SF_D_VAR])
+        else:
+            jump = abs((r1 - r2) - dbar) > _CROSS_K_SIGMA * np.sqrt(sf[_SF_D_VAR])
+        out_jumped = abs(y - lp) > abs(o - lp) and (jerk1 > jerk2 if chosen == 1 else jerk2 > jerk1)
+        cross = jump and abs(o - lp) < 0.5 * spike_tol and out_jumped
+        if cross:
+            y = o
+    st[_ST_CROSS_RUN] = st[_ST_CROSS_RUN] + 1 if cross else 0
+    return y, cross
+
+
+@njit(cache=True, inline="always")
+def _sensor_output(
+    st: np.ndarray,
+    sf: np.ndarray,
+    r: tuple[float, float],
+    chosen: int,
+    active: int,
+    agree: bool,
+    emi_hold: bool,
+    after_emi_hold: bool,
+    pred: float,
+    tol: float,
+    tol_min: float,
+    tol_max: float,
+    gate_deg: float,
+    jerk1: float,
+    jerk2: float,
+    n: int,
+) -> tuple[float, bool, bool]:  # pragma: no cover - compiled
+    """``(y, held, snap)``: the output when a sensor is chosen - its value, or held.
+
+    An EMI hit smaller than ``gate_deg`` on a lone sensor, or on both agreeing ones, is
+    tested against a fast local α-β predictor of the output ``lp = x_loc + v_loc`` (the
+    slow track may lag a real deceleration by a few degrees; this one follows within a few
+    samples): a jump of more than ``spike_tol = max(_SPIKE_K_SIGMA σ_loc, tol_min/2)`` (a
+    hold costs little, the local prediction is good over 2 samples) is held on ``lp``
+    (:func:`_is_spike`); so is a hold over an EMI hit on the output sensor (``emi_hold``).
+    Before the local predictor is warm, :func:`_is_early_spike` holds on the prediction.
+    Otherwise :func:`_cross_over` may take the other sensor; a jump the output takes (the
+    end of an excursion, a switch) restarts the local predictor from it (``snap``), or its
+    slow re-convergence would look like hits in the next samples."""
+    y = r[chosen - 1]
+    lp = sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V]
+    ref = sf[_SF_OUT_RING + n % _SPIKE_REF_SAMPLES] + _SPIKE_REF_SAMPLES * sf[_SF_TRACK_V]
+    spike_tol = max(_SPIKE_K_SIGMA * np.sqrt(sf[_SF_LOCAL_VAR]), 0.5 * tol_min)
+    if emi_hold:
+        return lp, True, False
+    if _is_spike(
+        st, r, y, lp, ref, spike_tol, chosen, active, agree, after_emi_hold, tol, tol_max, gate_deg
+    ):
+        st[_ST_HOLD_RUN] += 1
+        return lp, True, False
+    if _is_early_spike(st, y, pred, chosen, active, agree, tol_min):
+        st[_ST_HOLD_RUN] += 1
+        return pred, True, False
+    st[_ST_HOLD_RUN] = 0
+    y, cross = _cross_over(
+        st, sf, r[0], r[1], y, lp, spike_tol, chosen, active, agree, jerk1, jerk2, n
+    )
+    snap = abs(y - lp) > spike_tol and not cross
+    return y, False, snap
+
+
+@njit(cache=True, inline="always")
+def _coast(
+    st: np.ndarray,
+    sf: np.ndarray,
+    pred: float,
+    active: int,
+    max_coast: int,
+    n: int,
+    ev: np.ndarray,
+    n_ev: np.ndarray,
+) -> tuple[float, int]:  # pragma: no cover - compiled
+    """``(y, active)`` when no sensor is chosen: the output coasts on the prediction plus
+    the lag the track had behind a lone sensor (0 after two agreeing ones). Agreement with
+    the prediction counts from the coast's start (a sensor masked entering a gap agreed
+    with the output until now, but its stall may only be starting). Past ``max_coast``
+    samples there is no active sensor (``alarm``)."""
+    y = pred + sf[_SF_LONE_LAG]
+    if st[_ST_COAST_RUN] == 0:
+        emit(ev, n_ev, n, EventKind.COAST, 0, 0)
+        st[_ST_AGREE_RUN] = 0
+        st[_ST_AGREE_RUN + 1] = 0
+        st[_ST_PAIR_RUN] = 0
+    st[_ST_COAST_RUN] += 1
+    if st[_ST_COAST_RUN] > max_coast:
+        active = 0
+    return y, active
+
+
+@njit(cache=True, inline="always")
+def _readmit(
+    st: np.ndarray,
+    sf: np.ndarray,
+    i: int,
+    delta: int,
+    gap: bool,
+    pred: float,
+    spac: float,
+    n: int,
+    ev: np.ndarray,
+    n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Re-admit sensor ``i`` (0-based), its count corrected by ``delta`` periods; ``gap``:
+    it comes back from a gap zone (:func:`_record_gap_zone`)."""
+    if gap:
+        _record_gap_zone(sf, i, pred, spac)
+    if delta != 0:
+        st[_ST_CORRECTION + i] += delta
+        emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
+    st[_ST_MASKED + i] = 0
+    st[_ST_READMIT_AT + i] = n
+    emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
+
+
+@njit(cache=True, inline="always")
+def _readmit_against_output(
+    st: np.ndarray,
+    sf: np.ndarray,
+    r: tuple[float, float],
+    u: tuple[float, float],
+    counts: tuple[int, int],
+    y: float,
+    pred: float,
+    tol: float,
+    n: int,
+    readmit: int,
+    confirm: int,
+    spac: float,
+    ev: np.ndarray,
+    n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Re-synchronise and re-admit masked sensors against the output ``y``.
+
+    A masked sensor agrees when ``|y - r_i - 60 Δ| < tol`` with ``Δ = round((y - r_i)/60)``
+    the whole periods of its count to correct; or - for a short (EMI) mask, with no count
+    to correct, once the local predictor is warm - when it is within ``tol`` of the
+    prediction and closer to it than the output (``near_pred``: the lone output sensor may
+    be starting to stall at a gap). It is re-admitted after ``readmit`` agreeing samples
+    (``confirm`` when ``near_pred``, or for a short mask with no count to correct before
+    the first consensus: the alarm is up until then although both agree); after a gap zone
+    or with a count to correct the agreement must also span ``_READMIT_TRAVEL_DEG`` of
+    travel (a sensor standing still in a gap may agree by chance, modulo 60°, for any
+    number of samples). No count correction while the sensor's converter carries a spike
+    correction of its own (its value is not its raw reading): the spike ends when its
+    phase leaves the edge window, and a count corrected by it would be a period off then."""
+    for i in range(2):
+        if st[_ST_MASKED + i] == 1:
+            diff = y - r[i]
+            delta = int(np.round(diff / 60.0))
+            e_pred = abs(pred - r[i])
+            near_pred = (
+                delta == 0
+                and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
+                and n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
+                and e_pred < min(tol, abs(pred - y))
+            )
+            if abs(diff - 60.0 * delta) < tol or near_pred:
+                if st[_ST_AGREE_RUN + i] == 0:
+                    sf[_SF_RUN_FROM + i] = pred  # where this agreement run began
+                st[_ST_AGREE_RUN + i] += 1
+                short = delta == 0 and n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
+                moved = short or abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_TRAVEL_DEG
+                quick = near_pred or (short and st[_ST_CONSENSUS] == 0)
+                carried = np.floor(u[i] / 60.0) != counts[i]
+                if (
+                    st[_ST_AGREE_RUN + i] >= (confirm if quick else readmit)
+                    and moved
+                    and not (delta != 0 and carried)
+                ):
+                    gap = delta != 0 or n - st[_ST_MASKED_AT + i] > readmit + _EMI_MASK_SAMPLES
+                    _readmit(st, sf, i, delta, gap, pred, spac, n, ev, n_ev)
+            else:
+                st[_ST_AGREE_RUN + i] = 0
+
+
+@njit(cache=True, inline="always")
+def _readmit_in_coast(
+    st: np.ndarray,
+    sf: np.ndarray,
+    r: tuple[float, float],
+    u: tuple[float, float],
+    counts: tuple[int, int],
+    pred: float,
+    tol: float,
+    n: int,
+    readmit: int,
+    confirm: int,
+    max_coast: int,
+    dv_max: float,
+    spac: float,
+    ev: np.ndarray,
+    n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Re-admit masked sensors against the prediction while coasting.
+
+    A sensor masked for an EMI hit is compared with the prediction plus the track's lag
+    behind the lone sensor before the coast (the lone track follows slowly, so it lags an
+    acceleration): it comes back to where it was relative to the track, no more, after
+    ``confirm`` samples. A sensor back from a gap zone may have lost a count there: it is
+    re-synchronised to the prediction by whole periods, after ``readmit`` samples (it may
+    be standing in the gap, agreeing by chance modulo 60°), over ``_READMIT_TRAVEL_DEG`` of
+    travel with a count to correct, and not while its converter carries a spike correction.
+    The prediction is a reference while the coast is short (``max_coast``), or for as long
+    as it cannot have drifted by half the tolerance at the acceleration limit,
+    ``dv_max k²/2 + _COAST_V_STD_DEG k < tol/2`` after ``k`` samples (at speed a coast over
+    both sensors' zones lasts longer than ``max_coast`` samples but only a few mm)."""
+    for i in range(2):
+        if st[_ST_MASKED + i] == 1:
+            short = n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
+            lag = sf[_SF_LONE_LAG] if short else 0.0
+            diff = pred + lag - r[i]
+            delta = 0 if short else int(np.round(diff / 60.0))
+            k_c = float(st[_ST_COAST_RUN])
+            drift_c = 0.5 * dv_max * k_c * k_c + _COAST_V_STD_DEG * k_c
+            reference = st[_ST_COAST_RUN] <= max_coast or drift_c < 0.5 * tol
+            if reference and abs(diff - 60.0 * delta) < tol:
+                if st[_ST_AGREE_RUN + i] == 0:
+                    sf[_SF_RUN_FROM + i] = pred  # where this agreement run began
+                st[_ST_AGREE_RUN + i] += 1
+                resync_ok = delta == 0 or (
+                    abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_TRAVEL_DEG
+                    and np.floor(u[i] / 60.0) == counts[i]
+                )
+                if st[_ST_AGREE_RUN + i] >= (confirm if short else readmit) and resync_ok:
+                    _readmit(st, sf, i, delta, not short, pred, spac, n, ev, n_ev)
+            else:
+                st[_ST_AGREE_RUN + i] = 0
+
+
+@njit(cache=True, inline="always")
+def _pair_overrules(
+    st: np.ndarray,
+    sf: np.ndarray,
+    r1: float,
+    r2: float,
+    u1: float,
+    u2: float,
+    pred: float,
+    y: float,
+    active: int,
+    tol: float,
+    n: int,
+    readmit: int,
+    confirm: int,
+    max_coast: int,
+    dv_max: float,
+    edge_window: float,
+    spac: float,
+    ev: np.ndarray,
+    n_ev: np.ndarray,
+) -> tuple[float, float, float, float, int]:  # pragma: no cover - compiled
+    """``(r1, r2, pred, y, active)``: two masked sensors that agree with each other, and
+    not with the prediction, overrule it while coasting (it drifted).
+
+    Only where the pair disagrees with the prediction (``|(r_1 + r_2)/2 - r̂| >= tol``, or
+    a long coast): in a short coast a pair that agrees with the prediction comes back
+    against it, and the samples of a common-mode hit (both thrown alike) must not count
+    towards the pair's run. After ``confirm`` samples (``readmit`` after a long coast,
+    when the alarm is up until then) both are re-admitted as they are, the track learns
+    the speed again and the local predictor restarts from them (event
+    ``readmit-unreferenced``) - unless:
+
+    - the pair is a whole number of periods off a prediction that cannot have drifted that
+      far, ``drift = tol + dv_max k²/2 + _COAST_V_STD_DEG k < 20°`` after ``k`` samples:
+      both carry a count error (one lost at a gap by a sensor that was never re-admitted,
+      the other masked before it could be, then the other's at the same gap: zones never
+      overlap, so two counts are never lost at once) and their counts are corrected to the
+      prediction - but near the phase edge (``edge_window``) it may instead be a count
+      spike on both, which passes: no overrule until it does;
+    - in a short coast the pair is farther off the prediction than it can have drifted
+      (and not by whole periods): a common-mode hit that lasts, the coast goes on (and
+      raises the alarm if it lasts ``max_coast`` samples)."""
+    pair_off = st[_ST_COAST_RUN] > max_coast or abs(0.5 * (r1 + r2) - pred) >= tol
+    if not (abs(r1 - r2) < tol and pair_off):
+        st[_ST_PAIR_RUN] = 0
+        return r1, r2, pred, y, active
+    st[_ST_PAIR_RUN] += 1
+    need = confirm if st[_ST_COAST_RUN] <= max_coast else readmit
+    k_per = np.round((pred - r1) / 60.0)
+    drift = (
+        tol
+        + 0.5 * dv_max * st[_ST_COAST_RUN] * st[_ST_COAST_RUN]
+        + _COAST_V_STD_DEG * st[_ST_COAST_RUN]
+    )
+    whole = k_per != 0 and abs(pred - r1 - 60.0 * k_per) < drift and drift < 20.0
+    at_edge = min(_edge_distance(u1), _edge_distance(u2)) < edge_window
+    jumped = st[_ST_COAST_RUN] <= max_coast and not whole and abs(0.5 * (r1 + r2) - pred) >= drift
+    if (
+        st[_ST_PAIR_RUN] >= need
+        and st[_ST_MASKED] == 1
+        and st[_ST_MASKED + 1] == 1
+        and not (whole and at_edge)
+        and not jumped
+    ):
+        if whole:
+            for i in range(2):
+                st[_ST_CORRECTION + i] += int(k_per)
+                emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, int(k_per))
+            r1 += 60.0 * k_per
+            r2 += 60.0 * k_per
+        for i in range(2):
+            if st[_ST_MASKED + i] == 1 and n - st[_ST_MASKED_AT + i] > readmit + _EMI_MASK_SAMPLES:
+                _record_gap_zone(sf, i, pred, spac)
+        st[_ST_MASKED] = 0
+        st[_ST_MASKED + 1] = 0
+        st[_ST_COAST_RUN] = 0
+        st[_ST_TRACK_UPDATES] = 0  # learn the speed again before trusting the prediction
+        active = 1
+        y = r1
+        pred = r1
+        sf[_SF_LOCAL_X] = r1 - sf[_SF_LOCAL_V]  # the local predictor restarts from them too
+        emit(ev, n_ev, n, EventKind.READMIT_UNREFERENCED, 0, 0)
+    return r1, r2, pred, y, active
+
+
+@njit(cache=True, inline="always")
+def _update_track(
+    st: np.ndarray,
+    sf: np.ndarray,
+    r: tuple[float, float],
+    chosen: int,
+    agree: bool,
+    held: bool,
+    y: float,
+    pred: float,
+    n: int,
+    alpha: float,
+    alpha_lone: float,
+    beta: float,
+    dv_max: float,
+) -> None:  # pragma: no cover - compiled
+    """The slow track: constant velocity, acceleration-limited.
+
+    ``x = r̂ + g (m - r̂)``, ``v += clip(β (m - r̂), ±dv_max)``, fed with gain ``alpha`` the
+    sensor that cannot be entering a gap while the two agree (not their mean: it carries
+    half the other one's stall, under ``tol``, into the track), ``alpha_lone`` a lone
+    sensor (so a slowly stalling lone sensor drifts away from it; the lone sensor's mean
+    lead over the track is learnt, gain ``_LONE_LAG_GAIN``), and nothing while they
+    disagree, the output coasts, or a held EMI hit (in its warm-up the track would take
+    the hit as its position and slope). For its first ``_WARMUP_SAMPLES`` agreeing samples
+    the velocity is the mean slope since the first one, before the acceleration limit
+    applies (a sensor's phase ripples within a period, so a fast tracker would end its
+    warm-up on a ripple)."""
+    lone = False
+    if held:
+        gain = 0.0
+        meas = pred
+    elif agree:
+        gain = alpha
+        meas = r[chosen - 1]
+    elif chosen != 0 and (st[_ST_MASKED] + st[_ST_MASKED + 1]) == 1:
+        gain = alpha_lone
+        meas = y
+        lone = True
+    else:
+        gain = 0.0
+        meas = pred
+    resid = meas - pred
+    sf[_SF_TRACK_X] = pred + gain * resid
+    if lone:
+        sf[_SF_LONE_LAG] += _LONE_LAG_GAIN * (resid - sf[_SF_LONE_LAG])
+    elif agree:
+        sf[_SF_LONE_LAG] = 0.0
+    if gain > 0.0:
+        if agree and st[_ST_TRACK_UPDATES] < _WARMUP_SAMPLES:
+            if st[_ST_TRACK_UPDATES] == 0:
+                sf[_SF_TRACK_FIRST] = meas
+                st[_ST_TRACK_FIRST_AT] = n
+            st[_ST_TRACK_UPDATES] += 1
+            if n > st[_ST_TRACK_FIRST_AT]:
+                sf[_SF_TRACK_V] = (meas - sf[_SF_TRACK_FIRST]) / (n - st[_ST_TRACK_FIRST_AT])
+            sf[_SF_TRACK_X] = meas
+        else:
+            sf[_SF_TRACK_V] += min(max(beta * resid, -dv_max), dv_max)
+
+
+@njit(cache=True, inline="always")
+def _update_local(
+    st: np.ndarray,
+    sf: np.ndarray,
+    y: float,
+    snap: bool,
+    had_consensus: bool,
+    alarm: bool,
+    n: int,
+    step_max: float,
+    tol_min: float,
+    sig_a: float,
+) -> bool:  # pragma: no cover - compiled
+    """The local α-β predictor of the output, and the start-up excursion; returns whether
+    this sample is part of an excursion.
+
+    ``e = y - (x_loc + v_loc)``, ``x_loc += v_loc + _LOCAL_ALPHA e`` (or ``y`` on a
+    snap), ``v_loc += _LOCAL_BETA e``. Start-up, before the local predictor knows the
+    speed: an output step between consecutive samples larger than ``step_max`` (the
+    travel at the speed limit plus ``2 tol_min``) from a trusted output (the first
+    consensus may well be far from an untrusted start) is an EMI hit on both sensors
+    (they agreed on it): the alarm is raised until the output has moved plausibly for
+    the local warm-up again - or until it comes back, at most ``_SPIKE_HOLD + 1`` samples
+    later, within a plausible travel of where it was before the first implausible step:
+    that excursion was the hit (an EMI hit lasts 1-2 samples), the local predictor
+    restarts from its two ends and the alarm ends. σ_loc² (gain ``sig_a``) learns from
+    trusted outputs only - not while held, before the first consensus, nor from a start-up
+    hit's excursion and its end (the local predictor restarts there): a hit it learnt
+    would hide the next one."""
+    lres = y - (sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V])
+    sf[_SF_LOCAL_X] = y if snap else sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V] + _LOCAL_ALPHA * lres
+    sf[_SF_LOCAL_V] += _LOCAL_BETA * lres
+    excursion = (
+        st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES
+        and had_consensus
+        and abs(y - sf[_SF_PREV_OUT]) > step_max
+    )
+    if excursion:
+        k_back = n - st[_ST_BEFORE_STEP_AT]
+        back = (
+            st[_ST_EXCURSION] == 1
+            and k_back <= _SPIKE_HOLD + 1
+            and abs(y - sf[_SF_BEFORE_STEP]) <= k_back * (step_max - 2.0 * tol_min) + 2.0 * tol_min
+        )
+        if back:
+            st[_ST_EXCURSION] = 0
+            sf[_SF_LOCAL_X] = y
+            sf[_SF_LOCAL_V] = (y - sf[_SF_BEFORE_STEP]) / k_back
+        elif st[_ST_EXCURSION] == 0:
+            sf[_SF_BEFORE_STEP] = sf[_SF_PREV_OUT]  # the last output before the excursion
+            st[_ST_BEFORE_STEP_AT] = n - 1
+            st[_ST_EXCURSION] = 1
+        st[_ST_LOCAL_RUN] = 0
+    elif st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES:
+        st[_ST_LOCAL_RUN] += 1
+        if st[_ST_LOCAL_RUN] == _LOCAL_WARMUP_SAMPLES:
+            st[_ST_EXCURSION] = 0
+    if st[_ST_HOLD_RUN] == 0 and not alarm and not excursion:
+        sf[_SF_LOCAL_VAR] += sig_a * (lres * lres - sf[_SF_LOCAL_VAR])
+    return excursion
+
+
+@njit(cache=True, inline="always")
+def _write_output(
+    st: np.ndarray,
+    sf: np.ndarray,
+    s: int,
+    n: int,
+    y: float,
+    r1: float,
+    r2: float,
+    both_healthy: bool,
+    active: int,
+    shown: int,
+    alarm: bool,
+    out_r: np.ndarray,
+    out_active: np.ndarray,
+    out_alarm: np.ndarray,
+    out_dev1: np.ndarray,
+    out_dev2: np.ndarray,
+    out_masked: np.ndarray,
+    ev: np.ndarray,
+    n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Keep the output history (the previous output, the ring of the last
+    ``_SPIKE_REF_SAMPLES``, the disagreement while both were healthy), emit
+    ``alarm-on``/``alarm-off`` where the alarm changes, and write sample ``s``'s
+    outputs: ``y``, the shown sensor, the alarm, each sensor's deviation ``|r_i - y|``,
+    the masks."""
+    sf[_SF_PREV_OUT] = y
+    sf[_SF_OUT_RING + n % _SPIKE_REF_SAMPLES] = y
+    if both_healthy:
+        sf[_SF_BOTH_D] = r1 - r2
+        st[_ST_BOTH_AT] = n
+    if alarm and st[_ST_ALARM] == 0:
+        emit(ev, n_ev, n, EventKind.ALARM_ON, 0, 0)
+    elif not alarm and st[_ST_ALARM] == 1:
+        emit(ev, n_ev, n, EventKind.ALARM_OFF, active, 0)
+    st[_ST_ALARM] = 1 if alarm else 0
+    st[_ST_ACTIVE] = active
+    out_r[s] = y
+    out_active[s] = shown
+    out_alarm[s] = alarm
+    out_dev1[s] = abs(r1 - y)
+    out_dev2[s] = abs(r2 - y)
+    out_masked[s, 0] = st[_ST_MASKED] == 1
+    out_masked[s, 1] = st[_ST_MASKED + 1] == 1
+    st[_ST_INDEX] = n + 1
+
+
 @njit(cache=True)
 def _vote_kernel(
     u1: np.ndarray,
@@ -462,8 +1514,9 @@ def _vote_kernel(
     out_masked: np.ndarray,
     ev: np.ndarray,
     n_ev: np.ndarray,
-) -> None:
-    """The voting rule (module docstring) over one block, sample by sample.
+) -> None:  # pragma: no cover - compiled
+    """The voting rule (module docstring) over one block, sample by sample, one helper
+    per step of the rule.
 
     ``st`` (int64) and ``sf`` (float64) are the switcher's state, laid out by
     ``_ST_FIELDS`` and ``_SF_FIELDS`` (name, slots, meaning: the legend);
@@ -472,717 +1525,191 @@ def _vote_kernel(
     """
     alpha, alpha_lone, beta = gains[_G_ALPHA], gains[_G_ALPHA_LONE], gains[_G_BETA]
     dv_max, sig_a, edge_misalign = gains[_G_DV_MAX], gains[_G_SIGMA_A], gains[_G_EDGE_MISALIGN]
+    spac = 60.0 * spacing
     for s in range(u1.shape[0]):
         n = st[_ST_INDEX]
-        # the largest plausible step of a sensor in one sample [deg], and its travel part:
-        # at start-up, until the track has first learnt the speed, at the converters'
-        # measured speed (so a common-mode hit larger than the train's own travel is
-        # caught); after that at the largest speed of use (the local predictor and the
-        # track then judge the steps)
-        if st[_ST_TRACK_UPDATES] >= _WARMUP_SAMPLES:
-            st[_ST_WARM_ONCE] = 1
-        step_max = step_max_arr[s] if st[_ST_WARM_ONCE] == 0 else step_cap
-        travel = step_max - 2.0 * tol_min
+        step_max, travel = _step_limits(st, step_max_arr[s], step_cap, tol_min)
         if off_known[s] == 0 and st[_ST_STARTED] == 0:
-            # the pair's offset is not known yet: the two sensors cannot be compared, so
-            # nothing is trusted and nothing is decided (the vote starts afresh once known)
-            if st[_ST_ALARM] == 0:
-                emit(ev, n_ev, n, EventKind.ALARM_ON, 0, 0)
-                st[_ST_ALARM] = 1
-            out_r[s] = u1[s]
-            out_active[s] = 0
-            out_alarm[s] = True
-            out_dev1[s] = 0.0
-            out_dev2[s] = abs(u2[s] + off2[s] + 60.0 * spacing - u1[s])
-            out_masked[s, 0] = False
-            out_masked[s, 1] = False
-            st[_ST_INDEX] = n + 1
-            continue
-        # Both converters' starts open and one crossed the edge with no count step
-        # (PhaseConverter's ``start_open``): each may read a whole period off, the same way
-        # (their phases match) - nothing is trusted (alarm) until the converters tell.
-        # So too while both starts are open and both phases have stayed within a count
-        # edge's reach of the wrap since the first sample (the latch ``_ST_AMBIGUOUS``):
-        # a first sample just below 60 whose counts have both led their wraps reads 60°
-        # high on both, just above 0 with both lagging 60° low. Once a phase has been
-        # farther than that from the edge, its count has told (one that had led steps
-        # back there). If a converter then jumps a whole period (the first counts had led
-        # their wraps, or lagged and stepped), all that came before was a period off: the
-        # switcher starts afresh at that sample; otherwise it goes on, warm.
-        start_open = open1[s] >= 2 and open2[s] >= 2 and (open1[s] == 3 or open2[s] == 3)
-        if st[_ST_STARTED] == 0 and st[_ST_START_OPEN] == 0:  # the recording's first sample
-            st[_ST_AMBIGUOUS] = 1
-        near = (
-            open1[s] >= 2
-            and open2[s] >= 2
-            and _edge_distance(u1[s]) < edge_misalign
-            and _edge_distance(u2[s]) < edge_misalign
-        )
-        if not near:
-            st[_ST_AMBIGUOUS] = 0
-        if start_open or st[_ST_AMBIGUOUS] == 1:
-            st[_ST_START_OPEN] = 1
-        elif st[_ST_START_OPEN] == 1:
-            st[_ST_START_OPEN] = 0
-            d1 = abs(u1[s] + 60.0 * st[_ST_CORRECTION] - sf[_SF_PLAUSIBLE])
-            d2 = abs(
-                u2[s] + off2[s] + 60.0 * (st[_ST_CORRECTION + 1] + spacing) - sf[_SF_PLAUSIBLE + 1]
+            _offset_unknown(
+                st,
+                s,
+                n,
+                u1[s],
+                u2[s],
+                off2[s],
+                spacing,
+                out_r,
+                out_active,
+                out_alarm,
+                out_dev1,
+                out_dev2,
+                out_masked,
+                ev,
+                n_ev,
             )
-            b1 = abs(d1 - 60.0) <= (n - st[_ST_PLAUSIBLE_AT]) * travel + 2 * tol_min
-            b2 = abs(d2 - 60.0) <= (n - st[_ST_PLAUSIBLE_AT + 1]) * travel + 2 * tol_min
-            if b1 or b2:
-                alarm_on = st[_ST_ALARM]
-                st[:] = 0
-                sf[:] = 0.0
-                st[_ST_ALARM] = alarm_on
-                st[_ST_INDEX] = n
+            continue
+        start_open = _start_open(
+            st,
+            sf,
+            n,
+            u1[s],
+            u2[s],
+            off2[s],
+            open1[s],
+            open2[s],
+            spacing,
+            edge_misalign,
+            travel,
+            tol_min,
+        )
         first = st[_ST_STARTED] == 0  # the first sample (of a fresh start)
-        if st[_ST_STARTED] == 0:
-            d = u1[s] - u2[s] - 60.0 * spacing
-            st[_ST_CORRECTION + 1] = int(np.round(d / (60.0 * modulus))) * modulus
-            st[_ST_STARTED] = 1
-            st[_ST_ACTIVE] = 1
-            sf[_SF_TRACK_X] = u1[s]  # so that the first prediction x + v is sensor 1's first value
-            sf[_SF_ONSET] = u1[s]
-            sf[_SF_LOCAL_X] = u1[s]
-            sf[_SF_PREV_OUT] = u1[s]
-            sf[_SF_OUT_RING : _SF_OUT_RING + _SPIKE_REF_SAMPLES] = u1[s]
-            sf[_SF_LOCAL_V] = 0.0
-            sf[_SF_LOCAL_VAR] = (tol_min / k_sigma) ** 2
-            st[_ST_AGREE_AT] = -2
-            st[_ST_READMIT_AT : _ST_READMIT_AT + 2] = -(1 << 40)  # no re-admission yet
-            sf[_SF_TRACK_V] = 0.0
-            sf[_SF_D_VAR] = (0.5 * tol_min / k_sigma) ** 2
-            # no gap zone recorded yet (from +inf to -inf), no mask yet
-            sf[_SF_GAP_FROM : _SF_GAP_FROM + 2] = np.inf
-            sf[_SF_MASKED_X : _SF_MASKED_X + 2] = np.inf
-            sf[_SF_GAP_TO : _SF_GAP_TO + 2] = -np.inf
+        if first:
+            _first_sample(st, sf, u1[s], u2[s], spacing, modulus, tol_min, k_sigma)
         had_consensus = st[_ST_CONSENSUS] == 1  # the previous output was trusted
-        r1 = u1[s] + 60.0 * st[_ST_CORRECTION]
-        r2 = (
-            u2[s] + off2[s] + 60.0 * (st[_ST_CORRECTION + 1] + spacing)
-        )  # the pair's fractional offset δ
+        r1, r2 = _refer(st, u1[s], u2[s], off2[s], spacing)
         r = (r1, r2)
-        # (the two a period apart: the edge rule tells which one is the spike)
+        # an open start that stayed at the edge, the two a period apart: the edge rule
+        # tells which one is the spike
         ambiguous = st[_ST_AMBIGUOUS] == 1 and abs(r1 - r2) < 0.5 * 60.0
+        # the track's prediction r̂ = x + v, the adaptive tolerance
+        # tol = clip(k_sigma σ_d, tol_min, tol_max), and the gate (none until the track
+        # has learnt the speed from agreeing sensors: it is no reference before)
         pred = sf[_SF_TRACK_X] + sf[_SF_TRACK_V]
         tol = min(max(k_sigma * np.sqrt(sf[_SF_D_VAR]), tol_min), tol_max)
-        # until the track has learnt the speed from agreeing sensors, it is no reference
         gate = gate_deg if st[_ST_TRACK_UPDATES] >= _WARMUP_SAMPLES else np.inf
-        # each sensor's last plausible value: within the travel at max speed (plus twice
-        # tol_min for the noise) of the one before, over the samples in between
-        # each sensor's change of step (its second difference) since the last sample
-        step1 = r1 - sf[_SF_PLAUSIBLE] if st[_ST_PLAUSIBLE_AT] == n - 1 else np.nan
-        step2 = r2 - sf[_SF_PLAUSIBLE + 1] if st[_ST_PLAUSIBLE_AT + 1] == n - 1 else np.nan
-        jerk1 = abs(step1 - sf[_SF_STEP])
-        jerk2 = abs(step2 - sf[_SF_STEP + 1])
-        sf[_SF_STEP] = step1
-        sf[_SF_STEP + 1] = step2
-        plausible1 = (
-            first
-            or abs(r1 - sf[_SF_PLAUSIBLE]) <= (n - st[_ST_PLAUSIBLE_AT]) * travel + 2 * tol_min
+        plausible1, plausible2, jerk1, jerk2 = _plausibility(
+            st, sf, r1, r2, n, first, travel, tol_min
         )
-        plausible2 = (
-            first
-            or abs(r2 - sf[_SF_PLAUSIBLE + 1])
-            <= (n - st[_ST_PLAUSIBLE_AT + 1]) * travel + 2 * tol_min
-        )
-        if plausible1:
-            sf[_SF_PLAUSIBLE] = r1
-            st[_ST_PLAUSIBLE_AT] = n
-        if plausible2:
-            sf[_SF_PLAUSIBLE + 1] = r2
-            st[_ST_PLAUSIBLE_AT + 1] = n
         if st[_ST_CONSENSUS] == 0 and _edge_spike_at_start(
             u1[s], u2[s], n1[s], n2[s], spacing, st, edge_window, tol, off2[s]
         ):
-            # a phase-edge spike on one sensor before the first consensus, which the edge
-            # window tells apart (see _edge_spike_at_start): the other one is right - it is
-            # the first consensus, the track starts from it, the spiking one is masked
-            good = st[_ST_RIGHT_SENSOR]
-            y0 = r[good]
-            for i in range(2):
-                if (i == good) == (st[_ST_MASKED + i] == 1):
-                    st[_ST_MASKED + i] = 1 - st[_ST_MASKED + i]
-                    st[_ST_AGREE_RUN + i] = 0
-                    if st[_ST_MASKED + i] == 1:
-                        _mark_masked(sf, st, i, n, y0, readmit + _EMI_MASK_SAMPLES)
-                    else:
-                        st[_ST_READMIT_AT + i] = n
-                    emit(
-                        ev,
-                        n_ev,
-                        n,
-                        EventKind.MASKED if st[_ST_MASKED + i] == 1 else EventKind.READMITTED,
-                        i + 1,
-                        0,
-                    )
-            sf[_SF_TRACK_X] = y0
-            sf[_SF_TRACK_V] = 0.0
-            sf[_SF_ONSET] = y0
-            sf[_SF_LOCAL_X] = y0
-            sf[_SF_LOCAL_V] = 0.0
-            sf[_SF_PREV_OUT] = y0
-            sf[_SF_OUT_RING : _SF_OUT_RING + _SPIKE_REF_SAMPLES] = y0
-            sf[_SF_PLAUSIBLE + good] = y0
-            st[_ST_PLAUSIBLE_AT + good] = n
-            pred = y0
-            st[_ST_CONSENSUS] = 1
+            pred = _edge_spike_consensus(st, sf, r, n, readmit, ev, n_ev)
         elif st[_ST_CONSENSUS] == 0 and st[_ST_MASKED] + st[_ST_MASKED + 1] == 1 and not first:
-            # Before the first consensus, a sensor masked for an EMI hit (a short mask)
-            # that agrees with the other one now, where at least one of them moved
-            # plausibly from its last plausible value, is re-admitted before the vote: the
-            # first consensus is then as well founded as one at the very first sample, and
-            # an agreement a common-mode hit makes (both sensors jump together) is not one.
-            i = 0 if st[_ST_MASKED] == 1 else 1
-            short = n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
-            if short and abs(r1 - r2) < tol and (plausible1 or plausible2):
-                st[_ST_MASKED + i] = 0
-                st[_ST_AGREE_RUN + i] = 0
-                st[_ST_READMIT_AT + i] = n
-                emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
+            _readmit_before_consensus(st, r1, r2, n, tol, plausible1, plausible2, readmit, ev, n_ev)
         ok1 = st[_ST_MASKED] == 0
         ok2 = st[_ST_MASKED + 1] == 0
         active = st[_ST_ACTIVE]
-        chosen = 0
-        agree = False
-        emi_hold = False
+        after_emi_hold = st[_ST_EMI_HOLD_RUN] > 0  # held over an EMI hit last sample
+        lead = _lead_sensor(st, sf, pred, spac)
+        chosen, agree, emi_hold = _vote(
+            st, sf, r, ok1, ok2, pred, tol, gate, tol_min, lead, active, n, sig_a
+        )
+        _mask_inconsistent(st, sf, r, chosen, emi_hold, pred, tol, gate, n, readmit, ev, n_ev)
         snap = False
-        after_emi_hold = st[_ST_EMI_HOLD_RUN] > 0  # the output was held over an EMI hit last sample
-        if sf[_SF_TRACK_V] > _STANDSTILL_DEG:
-            st[_ST_DIRECTION] = 1
-        elif sf[_SF_TRACK_V] < -_STANDSTILL_DEG:
-            st[_ST_DIRECTION] = -1
-        lead = 1 if st[_ST_DIRECTION] >= 0 else 2
-        # The sensor that can be entering a gap now: the leading one in the direction of
-        # travel (the trailing one enters only after the leading one has left, the zones do
-        # not overlap) - except where the gap that masked one sensor reaches the other one,
-        # 3 periods (spacing·60°) further on: r_2 is referred to sensor 1, so sensor 2 meets
-        # a gap at r = (where sensor 1 met it) + spacing·60°, in either direction.
-        # The window opens _SAME_GAP_NEAR_DEG before the recorded zone on the side the
-        # train approaches from (the other sensor's zone may end only ~13° before: keep
-        # clear of it) and closes _SAME_GAP_DEG after it.
-        spac = 60.0 * spacing
-        m_lo, m_hi = (_SAME_GAP_NEAR_DEG, _SAME_GAP_DEG)
-        if st[_ST_DIRECTION] < 0:
-            m_lo, m_hi = m_hi, m_lo
-        if sf[_SF_GAP_FROM] + spac - m_lo < pred < sf[_SF_GAP_TO] + spac + m_hi:
-            lead = 2  # sensor 1 met a gap one spacing back: sensor 2 meets it now
-        elif sf[_SF_GAP_FROM + 1] - spac - m_lo < pred < sf[_SF_GAP_TO + 1] - spac + m_hi:
-            lead = 1  # sensor 2 met a gap one spacing ahead: sensor 1 meets it now
-        if ok1 and ok2:
-            # the last place both had agreed closely for a while (tol_min/2, not tol: the
-            # running σ_d learns a slow stall, and a stall may stay under tol_min for long;
-            # a while: a stall may pass through zero): a gap zone starts after it
-            st[_ST_CLOSE_RUN] = (
-                st[_ST_CLOSE_RUN] + 1 if abs(r1 - r2) < _ONSET_FRACTION * tol_min else 0
-            )
-            if st[_ST_CLOSE_RUN] >= _ONSET_SAMPLES:
-                sf[_SF_ONSET] = pred
-            if 0 < st[_ST_EMI_HOLD_RUN] < _SPIKE_HOLD:
-                # the hold over an EMI hit on the output sensor lasts _SPIKE_HOLD samples:
-                # the hit's second sample may be smaller, within tol of the other sensor
-                # or of the prediction, and pass as healthy
-                chosen = active
-                emi_hold = True
-            elif abs(r1 - r2) < tol:
-                if abs(0.5 * (r1 + r2) - pred) < gate:
-                    agree = True
-                    # output the sensor that cannot be entering a gap, so a stall that
-                    # has not yet grown past the tolerance never reaches the output
-                    chosen = 3 - lead
-                    dd = r1 - r2
-                    # σ_d² from successive differences of the disagreement (white noise:
-                    # Var(Δd) = 2σ_d²), so a slow stall or a static offset under tol does
-                    # not widen tol (an EMA of d² learns them)
-                    if st[_ST_AGREE_AT] == n - 1:
-                        dd1 = dd - sf[_SF_AGREE_D]
-                        sf[_SF_D_VAR] += sig_a * (0.5 * dd1 * dd1 - sf[_SF_D_VAR])
-                    sf[_SF_AGREE_D] = dd
-                    st[_ST_AGREE_AT] = n
-                    if st[_ST_TRACK_UPDATES] == 0:
-                        sf[_SF_DBAR] = dd
-                    else:
-                        sf[_SF_DBAR] += _DBAR_GAIN * (dd - sf[_SF_DBAR])
-                # else: both jump together (common-mode EMI): coast on the prediction
-            else:
-                # only the sensor that can be entering a gap is masked, unless the other
-                # one is clearly the inconsistent one (an EMI hit)
-                e_lead = abs(r[lead - 1] - pred)
-                e_trail = abs(r[2 - lead] - pred)
-                lp = sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V]
-                hit_out = (
-                    active == 3 - lead
-                    and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
-                    and st[_ST_EMI_HOLD_RUN] < _SPIKE_HOLD
-                )
-                # the local prediction follows the output sensor: if that one is now
-                # farther from it than the other sensor, it jumped (an EMI hit smaller
-                # than tol from the slow track) - the other one has not stalled past it
-                jumped = abs(r[2 - lead] - lp) > abs(r[lead - 1] - lp)
-                if hit_out and jumped:
-                    chosen = active
-                    emi_hold = True
-                elif e_trail > tol and e_trail > 2.0 * e_lead:
-                    if hit_out:
-                        # an EMI hit on the output sensor: the other one is the sensor
-                        # that can be entering a gap (its stall may be starting, under
-                        # tol), so hold the output on the local prediction for
-                        # _SPIKE_HOLD samples (an EMI hit lasts 1-2) instead of handing it
-                        # over; nothing is masked, the hit sensor stays the output
-                        chosen = active
-                        emi_hold = True
-                    else:
-                        chosen = lead if e_lead < gate else 0
-                else:
-                    chosen = 3 - lead if e_trail < gate else 0
-        elif ok1 or ok2:
-            i = 0 if ok1 else 1
-            if abs(r[i] - pred) < gate:
-                chosen = i + 1
-        # mask every healthy sensor inconsistent with the chosen one, or with the
-        # prediction when none is chosen
-        st[_ST_EMI_HOLD_RUN] = st[_ST_EMI_HOLD_RUN] + 1 if emi_hold else 0
-        for i in range(2):
-            if st[_ST_MASKED + i] != 0 or emi_hold:
-                continue
-            if chosen != 0:
-                bad = i + 1 != chosen and abs(r[i] - r[chosen - 1]) >= tol
-            else:
-                bad = abs(r[i] - pred) >= gate
-            if bad:
-                st[_ST_MASKED + i] = 1
-                st[_ST_AGREE_RUN + i] = 0
-                # where it was masked (a gap if it lasts or loses a count)
-                _mark_masked(sf, st, i, n, pred, readmit + _EMI_MASK_SAMPLES)
-                emit(ev, n_ev, n, EventKind.MASKED, i + 1, 0)
         if chosen != 0:
-            y = r[chosen - 1]
-            # An EMI hit smaller than gate_deg on a lone sensor, or on both agreeing ones:
-            # test it against a fast local α-β predictor of the output (the slow track may
-            # lag a real deceleration by a few degrees; this one follows within a few
-            # samples). A jump of more than _SPIKE_K_SIGMA times its RMS residual σ_loc (at
-            # least tol_min/2: a hold costs little, the local prediction is good over 2
-            # samples) is held on the local prediction for at most _SPIKE_HOLD samples.
-            lp = sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V]
-            ref = sf[_SF_OUT_RING + n % _SPIKE_REF_SAMPLES] + _SPIKE_REF_SAMPLES * sf[_SF_TRACK_V]
-            spike_tol = max(_SPIKE_K_SIGMA * np.sqrt(sf[_SF_LOCAL_VAR]), 0.5 * tol_min)
-            held = False
-            if emi_hold:
-                y = lp
-                held = True
-            elif (
-                (agree or st[_ST_MASKED] + st[_ST_MASKED + 1] == 1)
-                # not across a switch or a hand-over, except out of a coast (the output
-                # was the prediction) or, at a hand-over between two agreeing sensors, a
-                # jump larger than tol_max (they differ by less than tol: a common-mode hit
-                # came with it), or one the former output sensor made too (both jumped
-                # the same way from the local prediction: a common-mode hit at the
-                # hand-over, which the jump of the disagreement alone cannot be)
-                and (
-                    chosen == active
-                    or st[_ST_COAST_RUN] > 0
-                    or (agree and abs(y - lp) > tol_max)
-                    or (
-                        agree
-                        and active != 0
-                        and abs(r[active - 1] - lp) > spike_tol
-                        and (r[active - 1] - lp) * (y - lp) > 0
-                    )
-                )
-                # its own warm-up, not the track's: the track re-learns the speed after
-                # the sensors overruled it, and an EMI hit in those samples must be held
-                and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
-                and abs(y - lp) > spike_tol
-                # away from where the output was before: a jump back towards the output of
-                # _SPIKE_REF_SAMPLES ago (carried on at the track's speed) ends an excursion
-                # that the local predictor followed (a ripple, or a hit it was not held on)
-                and abs(y - ref) > abs(lp - ref)
-                # not chained to a hold over an EMI hit on the output sensor (that one
-                # lasts _SPIKE_HOLD samples): the local prediction drifts while held -
-                # unless the jump is larger than tol, more than it drifts in 2 samples (a
-                # common-mode hit right after the hit on the output sensor passed 4.7° on)
-                and (not after_emi_hold or abs(y - lp) > tol)
-                # at most _SPIKE_HOLD samples - 2 more for a jump larger than gate_deg or
-                # tol, which no motion makes against the local prediction: a hold on noise
-                # just before a two-sample hit must not use up the hold (it passed 17.6°
-                # on; with gate_deg alone, a 5.3° hit on a lone sensor 4.8°)
-                and (
-                    st[_ST_HOLD_RUN] < _SPIKE_HOLD
-                    or (st[_ST_HOLD_RUN] < _SPIKE_HOLD + 2 and abs(y - lp) > min(gate_deg, tol))
-                )
-            ):
-                y = lp
-                held = True
-                st[_ST_HOLD_RUN] += 1
-            elif (
-                # the local predictor still warming up: the track's warm-up prediction (the
-                # mean slope since the first agreement) is the reference for a common-mode
-                # hit on agreeing sensors, a jump of more than 2 tol_min from it held for at
-                # most _SPIKE_HOLD samples (a 3.5° hit at sample 16 passed: 2.35° above
-                # the floor; a hold on noise costs the prediction's error, well under it)
-                agree
-                and chosen == active
-                and st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES
-                and _EARLY_HOLD_SAMPLES <= st[_ST_TRACK_UPDATES] < _WARMUP_SAMPLES
-                and st[_ST_COAST_RUN] == 0
-                and abs(y - pred) > 2.0 * tol_min
-                and st[_ST_HOLD_RUN] < _SPIKE_HOLD
-            ):
-                y = pred
-                held = True
-                st[_ST_HOLD_RUN] += 1
-            else:
-                st[_ST_HOLD_RUN] = 0
-                # A hit on the output sensor under the spike threshold, with the other one
-                # steady: the disagreement d = r1 - r2 jumps by more than _CROSS_K_SIGMA σ
-                # from a sample where it sat within _STEADY_K_SIGMA σ of its slow mean d̄,
-                # the output sensor is the one that jumped (below), and the other sensor
-                # (plus d̄) is within half the spike threshold of the local prediction.
-                # The output is then the other sensor plus d̄ (the output sensor's bias
-                # kept) for at most _SPIKE_HOLD samples, the second while d is still that
-                # far from d̄. A stall of the other sensor (the one that can be entering a
-                # gap) moves d gradually: d has left d̄ before it jumps, and it is the
-                # other sensor's step that changes - the cross-over is not taken.
-                cross = False
-                if (
-                    agree
-                    and chosen == active
-                    and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
-                    and st[_ST_TRACK_UPDATES] >= _WARMUP_SAMPLES
-                    and st[_ST_BOTH_AT] == n - 1
-                    and st[_ST_CROSS_RUN] < _SPIKE_HOLD
-                ):
-                    dbar = sf[_SF_DBAR]
-                    o = r2 + dbar if chosen == 1 else r1 - dbar
-                    if st[_ST_CROSS_RUN] == 0:
-                        jump = abs((r1 - r2) - sf[_SF_BOTH_D]) > _CROSS_K_SIGMA * np.sqrt(
-                            2.0 * sf[_SF_D_VAR]
-                        ) and abs(sf[_SF_BOTH_D] - dbar) < _STEADY_K_SIGMA * np.sqrt(sf[_SF_D_VAR])
-                    else:
-                        jump = abs((r1 - r2) - dbar) > _CROSS_K_SIGMA * np.sqrt(sf[_SF_D_VAR])
-                    # the output sensor is the one that jumped: farther from the local
-                    # prediction, and the larger change of its own step (both must say
-                    # so: the local predictor may lag a braking, a sensor's step is noisy)
-                    out_jumped = abs(y - lp) > abs(o - lp) and (
-                        jerk1 > jerk2 if chosen == 1 else jerk2 > jerk1
-                    )
-                    cross = jump and abs(o - lp) < 0.5 * spike_tol and out_jumped
-                    if cross:
-                        y = o
-                st[_ST_CROSS_RUN] = st[_ST_CROSS_RUN] + 1 if cross else 0
-                # a jump the output takes (the end of an excursion, a switch): the local
-                # predictor starts from it, or its slow re-convergence would look like
-                # hits in the next samples
-                snap = abs(y - lp) > spike_tol and not cross
+            y, held, snap = _sensor_output(
+                st,
+                sf,
+                r,
+                chosen,
+                active,
+                agree,
+                emi_hold,
+                after_emi_hold,
+                pred,
+                tol,
+                tol_min,
+                tol_max,
+                gate_deg,
+                jerk1,
+                jerk2,
+                n,
+            )
             if chosen != active:
                 # between two agreeing sensors it is a planned hand-over, not a switch
                 kind = EventKind.HANDOVER if agree and active != 0 else EventKind.SWITCH
                 emit(ev, n_ev, n, kind, chosen, active)
             active = chosen
             st[_ST_COAST_RUN] = 0
-        else:
-            # the prediction, plus the lag the track had behind a lone sensor (0 after
-            # two agreeing ones)
-            y = pred + sf[_SF_LONE_LAG]
-            held = False
-            if st[_ST_COAST_RUN] == 0:
-                emit(ev, n_ev, n, EventKind.COAST, 0, 0)
-                # agreement with the prediction counts from the coast's start: a sensor
-                # that was masked entering a gap agreed with the output until now, but
-                # its stall may only be starting
-                st[_ST_AGREE_RUN] = 0
-                st[_ST_AGREE_RUN + 1] = 0
-                st[_ST_PAIR_RUN] = 0
-            st[_ST_COAST_RUN] += 1
-            if st[_ST_COAST_RUN] > max_coast:
-                active = 0
-        # re-synchronise and re-admit masked sensors: against the output (readmit samples),
-        # against the prediction during a short coast (confirm samples), or - after a long
-        # coast, when the prediction is no longer a reference - both together once they
-        # agree with each other (no count correction, the alarm stays up until then)
-        if chosen != 0:
             st[_ST_PAIR_RUN] = 0
-            # against the output: count re-synchronised by whole periods; or - for a short
-            # (EMI) mask, with no count to correct - against the prediction when the sensor
-            # is closer to it than the output, after confirm samples: the lone output
-            # sensor may be starting to stall at a gap
-            for i in range(2):
-                if st[_ST_MASKED + i] == 1:
-                    diff = y - r[i]
-                    delta = int(np.round(diff / 60.0))
-                    e_pred = abs(pred - r[i])
-                    near_pred = (
-                        delta == 0
-                        and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES
-                        and n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
-                        and e_pred < min(tol, abs(pred - y))
-                    )
-                    if abs(diff - 60.0 * delta) < tol or near_pred:
-                        if st[_ST_AGREE_RUN + i] == 0:
-                            sf[_SF_RUN_FROM + i] = pred  # where this agreement run began
-                        st[_ST_AGREE_RUN + i] += 1
-                        short = (
-                            delta == 0 and n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
-                        )
-                        # after a gap zone or with a count to correct, the agreement must
-                        # also span some travel: a sensor standing still in a gap may agree
-                        # by chance, modulo 60°, for any number of samples
-                        moved = short or abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_TRAVEL_DEG
-                        # before the first consensus, a sensor masked for an EMI hit with
-                        # no count to correct needs only confirm samples: until then the
-                        # alarm is up although both agree
-                        quick = near_pred or (short and st[_ST_CONSENSUS] == 0)
-                        # no count correction while the sensor's converter carries a spike
-                        # correction of its own (its value is not its raw reading): the
-                        # spike ends when its phase leaves the edge window, and a count
-                        # corrected by it would be a period off then
-                        u_i = u1[s] if i == 0 else u2[s]
-                        n_i = n1[s] if i == 0 else n2[s]
-                        carried = np.floor(u_i / 60.0) != n_i
-                        if (
-                            st[_ST_AGREE_RUN + i] >= (confirm if quick else readmit)
-                            and moved
-                            and not (delta != 0 and carried)
-                        ):
-                            if (
-                                delta != 0
-                                or n - st[_ST_MASKED_AT + i] > readmit + _EMI_MASK_SAMPLES
-                            ):
-                                _record_gap_zone(sf, i, pred, spac)
-                            if delta != 0:
-                                st[_ST_CORRECTION + i] += delta
-                                emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
-                            st[_ST_MASKED + i] = 0
-                            st[_ST_READMIT_AT + i] = n
-                            emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
-                    else:
-                        st[_ST_AGREE_RUN + i] = 0
+            _readmit_against_output(
+                st,
+                sf,
+                r,
+                (u1[s], u2[s]),
+                (n1[s], n2[s]),
+                y,
+                pred,
+                tol,
+                n,
+                readmit,
+                confirm,
+                spac,
+                ev,
+                n_ev,
+            )
         else:
-            # coasting: the prediction may end a short coast, and re-synchronise the count of
-            # a sensor back from a gap zone by whole periods (see below); two
-            # sensors, both masked, that agree with each other overrule the prediction (it
-            # drifted) - they are re-admitted as they are and the track restarts from them
-            for i in range(2):
-                if st[_ST_MASKED + i] == 1:
-                    # a sensor masked for an EMI hit is compared with the prediction plus
-                    # the track's lag behind the lone sensor before the coast (the lone
-                    # track follows slowly, so it lags an acceleration): it comes back to
-                    # where it was relative to the track, no more
-                    short = n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
-                    lag = sf[_SF_LONE_LAG] if short else 0.0
-                    diff = pred + lag - r[i]
-                    # a sensor back from a gap zone may have lost a count there: it is
-                    # re-synchronised to a short coast's prediction by whole periods (the
-                    # prediction drifts far less than tol in max_coast samples)
-                    delta = 0 if short else int(np.round(diff / 60.0))
-                    # the prediction is a reference while the coast is short, or for as
-                    # long as it cannot have drifted by half the tolerance at the
-                    # acceleration limit (at speed a coast over both sensors' zones lasts
-                    # longer than max_coast samples but only a few mm)
-                    k_c = float(st[_ST_COAST_RUN])
-                    drift_c = 0.5 * dv_max * k_c * k_c + _COAST_V_STD_DEG * k_c
-                    reference = st[_ST_COAST_RUN] <= max_coast or drift_c < 0.5 * tol
-                    if reference and abs(diff - 60.0 * delta) < tol:
-                        if st[_ST_AGREE_RUN + i] == 0:
-                            sf[_SF_RUN_FROM + i] = pred  # where this agreement run began
-                        st[_ST_AGREE_RUN + i] += 1
-                        # a sensor masked longer than an EMI hit (it may be standing in a
-                        # gap zone, agreeing by chance modulo 60°) must agree for readmit
-                        # samples, over some travel with a count to correct, and not while
-                        # its converter carries a spike correction
-                        u_i = u1[s] if i == 0 else u2[s]
-                        n_i = n1[s] if i == 0 else n2[s]
-                        resync_ok = delta == 0 or (
-                            abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_TRAVEL_DEG
-                            and np.floor(u_i / 60.0) == n_i
-                        )
-                        if st[_ST_AGREE_RUN + i] >= (confirm if short else readmit) and resync_ok:
-                            if not short:
-                                _record_gap_zone(sf, i, pred, spac)
-                            if delta != 0:
-                                st[_ST_CORRECTION + i] += delta
-                                emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, delta)
-                            st[_ST_MASKED + i] = 0
-                            st[_ST_READMIT_AT + i] = n
-                            emit(ev, n_ev, n, EventKind.READMITTED, i + 1, 0)
-                    else:
-                        st[_ST_AGREE_RUN + i] = 0
-            # the pair overrules the prediction only where it disagrees with it: in a
-            # short coast, a pair that agrees with the prediction comes back against it
-            # (from the coast's start), and the samples of a common-mode hit (both thrown
-            # alike: they agree with each other) must not count towards the pair's run
-            pair_off = st[_ST_COAST_RUN] > max_coast or abs(0.5 * (r1 + r2) - pred) >= tol
-            if abs(r1 - r2) < tol and pair_off:
-                st[_ST_PAIR_RUN] += 1
-                need = confirm if st[_ST_COAST_RUN] <= max_coast else readmit
-                # The pair a whole number of periods off the prediction, within what the
-                # coast can have drifted at the acceleration limit: both carry a count
-                # error - one lost at a gap by a sensor that was never re-admitted (the
-                # other was masked before it could be), then the other's at the same gap
-                # (zones never overlap, so two counts are never lost at once). Their counts
-                # are corrected to the prediction; near the phase edge it may instead be
-                # a count spike on both, which passes: no overrule until it does.
-                k_per = np.round((pred - r1) / 60.0)
-                drift = (
-                    tol
-                    + 0.5 * dv_max * st[_ST_COAST_RUN] * st[_ST_COAST_RUN]
-                    + _COAST_V_STD_DEG * st[_ST_COAST_RUN]
-                )
-                whole = k_per != 0 and abs(pred - r1 - 60.0 * k_per) < drift and drift < 20.0
-                at_edge = min(_edge_distance(u1[s]), _edge_distance(u2[s])) < edge_window
-                # In a short coast a pair farther off the prediction than it can have
-                # drifted (and not by whole periods) is a common-mode hit that lasts: the
-                # coast goes on (it raises the alarm if it lasts max_coast samples)
-                jumped = (
-                    st[_ST_COAST_RUN] <= max_coast
-                    and not whole
-                    and abs(0.5 * (r1 + r2) - pred) >= drift
-                )
-                if (
-                    st[_ST_PAIR_RUN] >= need
-                    and st[_ST_MASKED] == 1
-                    and st[_ST_MASKED + 1] == 1
-                    and not (whole and at_edge)
-                    and not jumped
-                ):
-                    if whole:
-                        for i in range(2):
-                            st[_ST_CORRECTION + i] += int(k_per)
-                            emit(ev, n_ev, n, EventKind.COUNT_CORRECTION, i + 1, int(k_per))
-                        r1 += 60.0 * k_per
-                        r2 += 60.0 * k_per
-                    for i in range(2):
-                        if (
-                            st[_ST_MASKED + i] == 1
-                            and n - st[_ST_MASKED_AT + i] > readmit + _EMI_MASK_SAMPLES
-                        ):
-                            _record_gap_zone(sf, i, pred, spac)
-                    st[_ST_MASKED] = 0
-                    st[_ST_MASKED + 1] = 0
-                    st[_ST_COAST_RUN] = 0
-                    st[_ST_TRACK_UPDATES] = (
-                        0  # learn the speed again before trusting the prediction
-                    )
-                    active = 1
-                    y = r1
-                    pred = r1
-                    sf[_SF_LOCAL_X] = (
-                        r1 - sf[_SF_LOCAL_V]
-                    )  # the local predictor restarts from them too
-                    emit(ev, n_ev, n, EventKind.READMIT_UNREFERENCED, 0, 0)
-            else:
-                st[_ST_PAIR_RUN] = 0
-        # track update: constant velocity, acceleration-limited; a held EMI hit is not
-        # fed to it (in its warm-up it would take the hit as its position and slope)
-        lone = False
-        if held:
-            gain = 0.0
-            meas = pred
-        elif agree:
-            # the sensor that cannot be entering a gap, not the mean of the two: the
-            # mean carries half the other one's stall (under tol) into the track
-            gain = alpha
-            meas = r[chosen - 1]
-        elif chosen != 0 and (st[_ST_MASKED] + st[_ST_MASKED + 1]) == 1:
-            gain = alpha_lone
-            meas = y
-            lone = True
-        else:
-            gain = 0.0
-            meas = pred
-        resid = meas - pred
-        sf[_SF_TRACK_X] = pred + gain * resid
-        if lone:
-            sf[_SF_LONE_LAG] += _LONE_LAG_GAIN * (resid - sf[_SF_LONE_LAG])
-        elif agree:
-            sf[_SF_LONE_LAG] = 0.0
-        if gain > 0.0:
-            if agree and st[_ST_TRACK_UPDATES] < _WARMUP_SAMPLES:
-                # acquire the initial speed as the mean slope since the first agreeing
-                # sample, before the acceleration limit applies (a sensor's phase ripples
-                # within a period, so a fast tracker would end its warm-up on a ripple)
-                if st[_ST_TRACK_UPDATES] == 0:
-                    sf[_SF_TRACK_FIRST] = meas
-                    st[_ST_TRACK_FIRST_AT] = n
-                st[_ST_TRACK_UPDATES] += 1
-                if n > st[_ST_TRACK_FIRST_AT]:
-                    sf[_SF_TRACK_V] = (meas - sf[_SF_TRACK_FIRST]) / (n - st[_ST_TRACK_FIRST_AT])
-                sf[_SF_TRACK_X] = meas
-            else:
-                sf[_SF_TRACK_V] += min(max(beta * resid, -dv_max), dv_max)
+            held = False
+            y, active = _coast(st, sf, pred, active, max_coast, n, ev, n_ev)
+            _readmit_in_coast(
+                st,
+                sf,
+                r,
+                (u1[s], u2[s]),
+                (n1[s], n2[s]),
+                pred,
+                tol,
+                n,
+                readmit,
+                confirm,
+                max_coast,
+                dv_max,
+                spac,
+                ev,
+                n_ev,
+            )
+            r1, r2, pred, y, active = _pair_overrules(
+                st,
+                sf,
+                r1,
+                r2,
+                u1[s],
+                u2[s],
+                pred,
+                y,
+                active,
+                tol,
+                n,
+                readmit,
+                confirm,
+                max_coast,
+                dv_max,
+                edge_window,
+                spac,
+                ev,
+                n_ev,
+            )
+        _update_track(st, sf, r, chosen, agree, held, y, pred, n, alpha, alpha_lone, beta, dv_max)
         if agree:
             st[_ST_CONSENSUS] = 1
         # no consensus yet since the start: nothing is trusted (shown as active 0)
         shown = active if st[_ST_CONSENSUS] == 1 else 0
         alarm = shown == 0
-        # local α-β predictor of the output (for the lone-sensor EMI test)
-        lres = y - (sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V])
-        sf[_SF_LOCAL_X] = y if snap else sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V] + _LOCAL_ALPHA * lres
-        sf[_SF_LOCAL_V] += _LOCAL_BETA * lres
-        # Start-up, before the local predictor knows the speed: an output step between
-        # consecutive samples larger than the travel at the largest speed of use plus twice
-        # tol_min is an EMI hit on both sensors (they agreed on it): raise the alarm until
-        # the output has moved plausibly for the local warm-up again. (From a trusted
-        # output only: the first consensus may well be far from an untrusted start.)
-        excursion = (
-            st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES
-            and had_consensus
-            and abs(y - sf[_SF_PREV_OUT]) > step_max
-        )
-        if excursion:
-            # an output back within a plausible travel of where it was before the first
-            # implausible step, at most _SPIKE_HOLD + 1 samples later, ends that excursion:
-            # it was the hit (an EMI hit lasts 1-2 samples). The local predictor restarts
-            # from the two ends of the excursion, and the alarm ends.
-            k_back = n - st[_ST_BEFORE_STEP_AT]
-            back = (
-                st[_ST_EXCURSION] == 1
-                and k_back <= _SPIKE_HOLD + 1
-                and abs(y - sf[_SF_BEFORE_STEP])
-                <= k_back * (step_max - 2.0 * tol_min) + 2.0 * tol_min
-            )
-            if back:
-                st[_ST_EXCURSION] = 0
-                sf[_SF_LOCAL_X] = y
-                sf[_SF_LOCAL_V] = (y - sf[_SF_BEFORE_STEP]) / k_back
-            elif st[_ST_EXCURSION] == 0:
-                sf[_SF_BEFORE_STEP] = sf[_SF_PREV_OUT]  # the last output before the excursion
-                st[_ST_BEFORE_STEP_AT] = n - 1
-                st[_ST_EXCURSION] = 1
-            st[_ST_LOCAL_RUN] = 0
-        elif st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES:
-            st[_ST_LOCAL_RUN] += 1
-            if st[_ST_LOCAL_RUN] == _LOCAL_WARMUP_SAMPLES:
-                st[_ST_EXCURSION] = 0
-        # σ_loc learns from trusted outputs only - not before the first consensus, nor
-        # from a start-up hit's excursion and its end (the local predictor restarts
-        # there): one such hit raised it to 6.8°, still 5.7° 37 samples later, and a 4°
-        # common-mode hit then passed
-        if st[_ST_HOLD_RUN] == 0 and not alarm and not excursion:
-            sf[_SF_LOCAL_VAR] += sig_a * (lres * lres - sf[_SF_LOCAL_VAR])
-        sf[_SF_PREV_OUT] = y
-        sf[_SF_OUT_RING + n % _SPIKE_REF_SAMPLES] = y
-        if ok1 and ok2:
-            sf[_SF_BOTH_D] = r1 - r2
-            st[_ST_BOTH_AT] = n
+        _update_local(st, sf, y, snap, had_consensus, alarm, n, step_max, tol_min, sig_a)
         if st[_ST_EXCURSION] == 1 or start_open or ambiguous:
             shown = 0
             alarm = True
-        if alarm and st[_ST_ALARM] == 0:
-            emit(ev, n_ev, n, EventKind.ALARM_ON, 0, 0)
-        elif not alarm and st[_ST_ALARM] == 1:
-            emit(ev, n_ev, n, EventKind.ALARM_OFF, active, 0)
-        st[_ST_ALARM] = 1 if alarm else 0
-        st[_ST_ACTIVE] = active
-        out_r[s] = y
-        out_active[s] = shown
-        out_alarm[s] = alarm
-        out_dev1[s] = abs(r1 - y)
-        out_dev2[s] = abs(r2 - y)
-        out_masked[s, 0] = st[_ST_MASKED] == 1
-        out_masked[s, 1] = st[_ST_MASKED + 1] == 1
-        st[_ST_INDEX] = n + 1
+        _write_output(
+            st,
+            sf,
+            s,
+            n,
+            y,
+            r1,
+            r2,
+            ok1 and ok2,
+            active,
+            shown,
+            alarm,
+            out_r,
+            out_active,
+            out_alarm,
+            out_dev1,
+            out_dev2,
+            out_masked,
+            ev,
+            n_ev,
+        )
 
 
 class VotingSwitcher(Stage):
