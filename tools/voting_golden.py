@@ -13,6 +13,9 @@ event kernels) over
 - randomised pairs as ``bench/random_longstator.py`` draws them (``random``, ``holdout``
   and the ``fast`` 60-360 km/h suite), with :class:`PairImperfections.random`;
 - the field sample ``../shared/foreign/longstator/*/recording.parquet``;
+- every call of ``VotingSwitcher.process`` made by ``tests/test_longstator_voting.py``
+  (its constructed start-up, edge, coast and overrule cases reach branches the
+  recordings do not; the hypothesis-driven tests are left out, their examples vary);
 
 each in one block and in 20 ms blocks (``run_switching(block_size=40)``), and compares
 every output key with ``np.array_equal`` (exact; NaN equals NaN), dtype and shape too.
@@ -21,6 +24,8 @@ How (from the repository root)::
 
     python tools/voting_golden.py record /tmp/voting_golden.npz   # on the unchanged code
     python tools/voting_golden.py check /tmp/voting_golden.npz    # after each step
+
+``--tests DIR`` takes the voting tests from another checkout (the unchanged code's).
 """
 
 from __future__ import annotations
@@ -140,6 +145,44 @@ def outputs() -> dict[str, np.ndarray]:
     return res
 
 
+#: the voting tests whose inputs vary between runs (hypothesis), or that test the layout
+_SKIP_TESTS = "not chunked and not near_a_wrap and not legend"
+
+
+def test_outputs(tests: Path) -> dict[str, np.ndarray]:
+    """The outputs of every ``VotingSwitcher.process`` call the voting tests make, by test
+    and call."""
+    import pytest
+
+    res: dict[str, np.ndarray] = {}
+    where = {"test": "", "call": 0}
+    process = VotingSwitcher.process
+
+    def recording_process(self: VotingSwitcher, *arrays: np.ndarray) -> dict[str, np.ndarray]:
+        out = process(self, *arrays)
+        key = f"test:{where['test']}|call{where['call']}"
+        where["call"] += 1
+        for k, v in out.items():
+            res[f"{key}|{k}"] = np.array(v, copy=True)
+        return out
+
+    class Plugin:
+        @pytest.hookimpl(hookwrapper=True)
+        def pytest_runtest_call(self, item: pytest.Item) -> Iterator[None]:
+            where["test"], where["call"] = item.name, 0
+            yield
+
+    VotingSwitcher.process = recording_process  # type: ignore[method-assign]
+    try:
+        args = [str(tests / "test_longstator_voting.py"), "-q", "-p", "no:cacheprovider"]
+        code = pytest.main([*args, "-k", _SKIP_TESTS], plugins=[Plugin()])
+    finally:
+        VotingSwitcher.process = process  # type: ignore[method-assign]
+    if code != 0:
+        raise SystemExit(f"the voting tests failed (pytest exit code {code})")
+    return res
+
+
 def same(a: np.ndarray, b: np.ndarray) -> bool:
     if a.dtype != b.dtype or a.shape != b.shape:
         return False
@@ -150,8 +193,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("mode", choices=("record", "check"))
     ap.add_argument("path")
+    ap.add_argument("--tests", type=Path, default=ROOT / "tests")
     args = ap.parse_args()
-    res = outputs()
+    res = {**outputs(), **test_outputs(args.tests)}
     n_rec = len({k.split("|")[0] for k in res})
     if args.mode == "record":
         np.savez_compressed(args.path, **res)
