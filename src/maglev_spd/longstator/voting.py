@@ -1481,7 +1481,11 @@ def _write_output(
     st[_ST_INDEX] = n + 1
 
 
-@njit(cache=True)
+# _nrt=False: the kernel allocates nothing, and without numba's reference counting the
+# state and output arrays its inlined helpers take cost nothing to pass. With it, numba
+# increfs and decrefs each array argument at every inlined call, and LLVM's refcount
+# pruning leaves about 30 such atomic pairs per sample in place (2.3x the run time).
+@njit(cache=True, _nrt=False)
 def _vote_kernel(
     u1: np.ndarray,
     u2: np.ndarray,
