@@ -137,12 +137,12 @@ _EMI_MASK_SAMPLES = 5  # a mask lasting readmit + this is not a 1-2 sample EMI h
 _SAME_GAP_DEG = 60.0  # the trailing sensor meets a gap within 1 period of 3τ behind
 # ... and not more than this before its recorded zone: the recorded start is a few degrees
 # after the true one (the stall reaches tol_min/2 there), and the other sensor's zone may
-# end only ~13° before the trailing sensor's begins (20° opened the window inside it)
+# end only ~13° before the trailing sensor's begins
 _SAME_GAP_NEAR_DEG = 10.0
 _ONSET_SAMPLES = 24  # close agreement this long marks "before a zone"
 # ... within this fraction of tol_min: a gradual stall may stay under tol_min and pass
-# through zero for 30-40° of travel before it grows (with tol_min itself the recorded zone
-# started that late, and the window for the trailing sensor opened after its stall began)
+# through zero for 30-40° of travel before it grows (with tol_min itself the zone would be
+# recorded that late, and the trailing sensor's window would open after its stall began)
 _ONSET_FRACTION = 0.5
 _READMIT_TRAVEL_DEG = 5.0  # re-admission after a gap zone needs this much travel (~7 mm)
 _SPIKE_K_SIGMA = 3.0  # a jump of this many σ_loc (at least tol_min/2) is held: a hold is cheap
@@ -153,11 +153,11 @@ _LOCAL_WARMUP_SAMPLES = 20  # the local α-β predictor settles on a ramp in abo
 # is the reference for a common-mode hit once it has this many agreeing samples
 _EARLY_HOLD_SAMPLES = 10
 _LOCAL_ALPHA, _LOCAL_BETA = 0.5, 0.1  # gains of the local α-β predictor of the output
-_LONE_LAG_GAIN = 0.1  # gain of that mean (about 10 samples)
+_LONE_LAG_GAIN = 0.1  # gain of the lone sensor's mean lead over the track (about 10 samples)
 # A count edge lies this close to its phase wrap at most (count-edge offset and
-# hysteresis; in every 3rd run of the full mixed suite both sensors read a count a period
-# off only within 1.99° of the edge): at an open start inside it, the count is not known
-# yet [deg]. The default of ``VotingSwitcher(count_edge_misalignment_deg=...)``.
+# hysteresis; the simulator's sensors read a count a period off only within 1.99° of the
+# edge): at an open start inside it, the count is not known yet [deg]. The default of
+# ``VotingSwitcher(count_edge_misalignment_deg=...)``.
 _COUNT_EDGE_MISALIGNMENT_DEG = 2.5
 _CROSS_K_SIGMA = 3.0  # a jump of the disagreement of this many σ is a hit on one sensor
 _STEADY_K_SIGMA = 2.0  # ... from a disagreement within this many σ of its slow mean
@@ -373,9 +373,8 @@ def _mark_masked(sf: np.ndarray, st: np.ndarray, i: int, n: int, place: float, w
     masks that re-admission ended (``_SF_MASK_FROM + i`` keeps where the cluster
     began): a gradual stall may pass back through zero and be re-admitted for a few
     samples before it grows; the zone then began at the cluster's first mask, not at this
-    one, and the trailing sensor's window must open from there (it opened 37° late, and
-    the trailing sensor's stall reached the output: 4.6° in the holdout's
-    ``constant/high/*/seed128``)."""
+    one, and the trailing sensor's window must open from there (from this mask it would
+    open too late: the trailing sensor's stall would reach the output)."""
     if n - st[_ST_READMIT_AT + i] > within:
         sf[_SF_MASK_FROM + i] = place
     sf[_SF_MASKED_X + i] = place
