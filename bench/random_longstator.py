@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,11 +31,26 @@ from maglev_spd.longstator.simulate import (
     simulate_longstator,
 )
 from maglev_spd.longstator.switching import switcher_from_config
+from maglev_spd.recording import Recording
 
 SUITES = {"random": range(1000, 1060), "holdout": range(9000, 9060), "fast": range(2000, 2020)}
 
 
-def run_one(seed: int, fast: bool) -> dict[str, object]:
+@dataclass(frozen=True)
+class RandomPair:
+    """One case of a suite: what its seed drew, and the recording."""
+
+    scenario: str
+    noise: str
+    speed_kmh: float | None
+    imperfections: PairImperfections
+    vehicle: VehicleConfig
+    recording: Recording
+
+
+def draw_pair(seed: int, fast: bool) -> RandomPair:
+    """The case of ``seed``: scenario (``constant`` when ``fast``), noise level, the pair's
+    imperfections and, when ``fast``, a constant speed of 60-360 km/h for 1 s."""
     rng = np.random.default_rng(seed)
     scenario = "constant" if fast else str(rng.choice(SCENARIOS))
     noise = str(rng.choice(NOISE_LEVELS))
@@ -50,15 +66,21 @@ def run_one(seed: int, fast: bool) -> dict[str, object]:
         vehicle=v,
         duration_s=1.0 if fast else None,
     )
+    return RandomPair(scenario, noise, speed, imp, v, rec)
+
+
+def run_one(seed: int, fast: bool) -> dict[str, object]:
+    case = draw_pair(seed, fast)
+    v, imp, cols = case.vehicle, case.imperfections, case.recording.columns
     sw = switcher_from_config(v.longstator, v.switching, "voting")
-    run = run_switching(rec.columns, sw)
-    m = evaluate_switching_contract(run.output, rec.columns).as_dict()
+    run = run_switching(cols, sw)
+    m = evaluate_switching_contract(run.output, cols).as_dict()
     true_deg = imp.pair_offset_mm * 60.0 / v.longstator.tooth_slot_period_mm
     true_deg += imp.phase_zero_deg[0] - imp.phase_zero_deg[1]
     est = sw.pair_offset_estimate_deg  # type: ignore[attr-defined]
     m.update(
-        case=f"{scenario}/{noise}/seed{seed}",
-        speed_kmh=speed,
+        case=f"{case.scenario}/{case.noise}/seed{seed}",
+        speed_kmh=case.speed_kmh,
         pair_offset_true_deg=true_deg,
         pair_offset_estimate_deg=est,
         pair_offset_error_deg=float(est - true_deg),

@@ -775,6 +775,7 @@ def test_state_slot_constants_follow_the_legend() -> None:
             offset += width
         assert getattr(voting, prefix + "SIZE") == offset
         assert len(VotingSwitcher().snapshot()[key]) == offset
+    assert dict((n, w) for n, w, _ in voting._SF_FIELDS)["out_ring"] == voting._SPIKE_REF_SAMPLES
     for i, name in enumerate(voting._GAIN_NAMES):
         assert getattr(voting, "_G_" + name.upper()) == i
     assert len(VotingSwitcher()._gains) == len(voting._GAIN_NAMES)

@@ -44,8 +44,6 @@ from maglev_spd.longstator.simulate import (
     DISTORTIONS,
     NOISE_LEVELS,
     SCENARIOS,
-    PairImperfections,
-    simulate_longstator,
 )
 from maglev_spd.longstator.switching import switcher_from_config
 from maglev_spd.longstator.voting import VotingSwitcher
@@ -53,6 +51,10 @@ from maglev_spd.recording import read_recording
 from maglev_spd.stage import Stage
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+
+from random_longstator import draw_pair  # noqa: E402
+
 FOREIGN = ROOT / "../shared/foreign/longstator"
 CHANNELS = ("s1_phase", "s1_count", "s2_phase", "s2_count")
 PAPER = ("prediction", "full", "simplified")
@@ -69,26 +71,6 @@ def suite_case_names() -> list[str]:
     return names
 
 
-def random_pair(seed: int, fast: bool) -> tuple[dict[str, np.ndarray], VehicleConfig]:
-    """A recording drawn as ``bench/random_longstator.py``'s ``run_one`` draws it."""
-    rng = np.random.default_rng(seed)
-    scenario = "constant" if fast else str(rng.choice(SCENARIOS))
-    noise = str(rng.choice(NOISE_LEVELS))
-    imp = PairImperfections.random(rng)
-    speed = float(rng.uniform(60.0, 360.0)) if fast else None
-    v = VehicleConfig()
-    rec = simulate_longstator(
-        scenario,
-        seed=seed,
-        noise=noise,
-        speed_kmh=speed,
-        imperfections=imp,
-        vehicle=v,
-        duration_s=1.0 if fast else None,
-    )
-    return rec.columns, v
-
-
 def recordings() -> Iterator[tuple[str, dict[str, np.ndarray], VehicleConfig]]:
     v = VehicleConfig()
     for name in suite_case_names():
@@ -99,8 +81,8 @@ def recordings() -> Iterator[tuple[str, dict[str, np.ndarray], VehicleConfig]]:
         ("fast", range(2000, 2008), True),
     ):
         for seed in seeds:
-            cols, vr = random_pair(seed, fast)
-            yield f"{suite}:seed{seed}", cols, vr
+            case = draw_pair(seed, fast)
+            yield f"{suite}:seed{seed}", case.recording.columns, case.vehicle
     for folder in sorted(FOREIGN.iterdir()) if FOREIGN.is_dir() else []:
         if (folder / "recording.parquet").exists():
             rec = read_recording(folder / "recording.parquet")
@@ -155,13 +137,13 @@ def test_outputs(tests: Path) -> dict[str, np.ndarray]:
     import pytest
 
     res: dict[str, np.ndarray] = {}
-    where = {"test": "", "call": 0}
+    test, calls = [""], [0]  # the running test and its calls so far
     process = VotingSwitcher.process
 
     def recording_process(self: VotingSwitcher, *arrays: np.ndarray) -> dict[str, np.ndarray]:
         out = process(self, *arrays)
-        key = f"test:{where['test']}|call{where['call']}"
-        where["call"] += 1
+        key = f"test:{test[0]}|call{calls[0]}"
+        calls[0] += 1
         for k, v in out.items():
             res[f"{key}|{k}"] = np.array(v, copy=True)
         return out
@@ -169,7 +151,7 @@ def test_outputs(tests: Path) -> dict[str, np.ndarray]:
     class Plugin:
         @pytest.hookimpl(hookwrapper=True)
         def pytest_runtest_call(self, item: pytest.Item) -> Iterator[None]:
-            where["test"], where["call"] = item.name, 0
+            test[0], calls[0] = item.name, 0
             yield
 
     VotingSwitcher.process = recording_process  # type: ignore[method-assign]
@@ -198,7 +180,7 @@ def main() -> int:
     res = {**outputs(), **test_outputs(args.tests)}
     n_rec = len({k.split("|")[0] for k in res})
     if args.mode == "record":
-        np.savez_compressed(args.path, **res)
+        np.savez_compressed(args.path, **res)  # type: ignore[arg-type]
         print(f"recorded {len(res)} arrays from {n_rec} recordings to {args.path}")
         return 0
     with np.load(args.path) as gold:

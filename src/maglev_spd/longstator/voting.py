@@ -170,105 +170,94 @@ MAX_PERIODS_PER_SAMPLE = 0.6
 _SPEED_WINDOW = 20  # samples over which the speed guard measures the raw counts' travel
 
 
-# The kernel's state, one table per array: (name, slots, meaning). The slot constants
-# below are unpacked from it in the same order (a test checks that they match), and it is
-# the legend of the kernel's state. Per-sensor fields have 2 slots: ``[_ST_X + i]`` for
-# sensor ``i + 1``.
-_ST_FIELDS: tuple[tuple[str, int, str], ...] = (
-    ("started", 1, "1 once the first sample (of a fresh start) has been seen"),
-    ("active", 1, "the output sensor (1, 2; 0: none)"),
-    ("alarm", 1, "1 while the alarm is up"),
-    ("index", 1, "index of the next sample"),
-    ("masked", 2, "1 while the sensor is masked"),
-    ("correction", 2, "the sensor's count correction [periods]"),
-    ("agree_run", 2, "samples a masked sensor has agreed with its reference"),
-    ("coast_run", 1, "samples the output has coasted on the prediction (0: not coasting)"),
-    ("pair_run", 1, "samples two masked sensors have agreed with each other in a coast"),
-    ("direction", 1, "direction of travel: +1 forward (sensor 1 leads), -1 reverse"),
-    ("masked_at", 2, "index at which the sensor was last masked"),
-    (
-        "track_updates",
-        1,
-        "track updates from agreeing sensors (the prediction is a reference only after "
-        "_WARMUP_SAMPLES of them)",
-    ),
-    ("track_first_at", 1, "index of the first of those updates"),
-    ("close_run", 1, "run of close agreement (below _ONSET_FRACTION tol_min)"),
-    ("consensus", 1, "1 once the two sensors have agreed (before that, nothing is trusted)"),
-    ("hold_run", 1, "samples the output has been held on the local prediction"),
-    ("agree_at", 1, "index of the last agreeing sample (its disagreement: _SF_AGREE_D)"),
-    (
-        "local_run",
-        1,
-        "samples the local predictor has followed the output (its spike test needs "
-        "_LOCAL_WARMUP_SAMPLES; not reset when the two sensors overrule the track)",
-    ),
-    (
-        "excursion",
-        1,
-        "1 after an implausible start-up step (alarm until the output comes back or the "
-        "local predictor is warm again)",
-    ),
-    (
-        "emi_hold_run",
-        1,
-        "samples the output has been held over an EMI hit on the output sensor while the "
-        "other one can be entering a gap (0: no such hold)",
-    ),
-    ("before_step_at", 1, "index of the last output before the excursion's first step"),
-    ("plausible_at", 2, "index of the sensor's last plausible value (_SF_PLAUSIBLE)"),
-    ("both_at", 1, "the last sample both sensors were unmasked at (_SF_BOTH_D)"),
-    ("cross_run", 1, "samples the output has been the other sensor plus _SF_DBAR (0: not so)"),
-    ("right_sensor", 1, "0-based index of the right sensor found by _edge_spike_at_start"),
-    ("readmit_at", 2, "index of the sensor's last re-admission"),
-    ("start_open", 1, "1 while both converters' starts are open and undecided"),
-    (
-        "ambiguous",
-        1,
-        "1 while both phases have stayed within count_edge_misalignment_deg of the edge "
-        "since the first sample",
-    ),
-    ("warm_once", 1, "1 once the track has learnt the speed since the (fresh) start"),
-)
-_SF_FIELDS: tuple[tuple[str, int, str], ...] = (
-    ("track_x", 1, "track position x [deg]"),
-    ("track_v", 1, "track velocity v [deg/sample]"),
-    ("d_var", 1, "disagreement variance σ_d² [deg²]"),
-    (
-        "gap_from",
-        2,
-        "track position where the sensor was last masked at a gap (it lost a count or "
-        "stayed masked longer than an EMI hit) [deg]; +inf: none recorded",
-    ),
-    ("masked_x", 2, "track position where the sensor was last masked [deg]"),
-    ("track_first", 1, "the first agreeing measurement of the track's warm-up [deg]"),
-    (
-        "gap_to",
-        2,
-        "where the sensor was re-admitted after that gap [deg]; the gap zone is "
-        "[_SF_GAP_FROM + i, _SF_GAP_TO + i]; -inf: none recorded",
-    ),
-    ("onset", 1, "the last place the two sensors agreed closely for a while [deg]"),
-    ("run_from", 2, "where the sensor's current agreement run began [deg]"),
-    ("local_x", 1, "local α-β predictor position [deg]"),
-    ("local_v", 1, "local α-β predictor velocity [deg/sample]"),
-    ("local_var", 1, "local predictor's residual variance σ_loc² [deg²]"),
-    ("agree_d", 1, "the last agreeing disagreement r1 - r2 [deg]"),
-    ("prev_out", 1, "the previous output [deg]"),
-    ("out_ring", _SPIKE_REF_SAMPLES, "the last _SPIKE_REF_SAMPLES outputs, at n mod 4 [deg]"),
-    ("before_step", 1, "the last output before the excursion's first step [deg]"),
-    ("plausible", 2, "the sensor's referred value at its last plausible sample [deg]"),
-    ("dbar", 1, "slow mean d̄ of the disagreement r1 - r2 while the two agree [deg]"),
-    ("both_d", 1, "the disagreement at _ST_BOTH_AT [deg]"),
-    ("step", 2, "the sensor's last step (NaN when its last sample was not plausible) [deg]"),
-    (
-        "lone_lag",
-        1,
-        "the mean lead of a lone sensor over the track (gain _LONE_LAG_GAIN; 0 once two "
-        "sensors agree) [deg]",
-    ),
-    ("mask_from", 2, "where the sensor's current mask cluster began (_mark_masked) [deg]"),
-)
+# The kernel's state, one legend per array: a field's name, its number of slots, and what
+# it holds, in slot order. The ``_ST_*`` / ``_SF_*`` constants below are the fields' first
+# slots, unpacked in the same order (a test checks that the names match); a per-sensor
+# field has 2 slots, ``[_ST_X + i]`` for sensor ``i + 1``.
+_ST_LEGEND = """
+started         1  1 once the first sample (of a fresh start) has been seen
+active          1  the output sensor (1, 2; 0: none)
+alarm           1  1 while the alarm is up
+index           1  index of the next sample
+masked          2  1 while the sensor is masked
+correction      2  the sensor's count correction [periods]
+agree_run       2  samples a masked sensor has agreed with its reference
+coast_run       1  samples the output has coasted on the prediction (0: not coasting)
+pair_run        1  samples two masked sensors have agreed with each other in a coast
+direction       1  direction of travel: +1 forward (sensor 1 leads), -1 reverse
+masked_at       2  index at which the sensor was last masked
+track_updates   1  track updates from agreeing sensors (the prediction is a reference
+                   only after _WARMUP_SAMPLES of them)
+track_first_at  1  index of the first of those updates
+close_run       1  run of close agreement (below _ONSET_FRACTION tol_min)
+consensus       1  1 once the two sensors have agreed (before that, nothing is trusted)
+hold_run        1  samples the output has been held on the local prediction
+agree_at        1  index of the last agreeing sample (its disagreement: _SF_AGREE_D)
+local_run       1  samples the local predictor has followed the output (its spike test
+                   needs _LOCAL_WARMUP_SAMPLES; not reset when the two sensors overrule
+                   the track)
+excursion       1  1 after an implausible start-up step (alarm until the output comes
+                   back or the local predictor is warm again)
+emi_hold_run    1  samples the output has been held over an EMI hit on the output sensor
+                   while the other one can be entering a gap (0: no such hold)
+before_step_at  1  index of the last output before the excursion's first step
+plausible_at    2  index of the sensor's last plausible value (_SF_PLAUSIBLE)
+both_at         1  the last sample both sensors were unmasked at (_SF_BOTH_D)
+cross_run       1  samples the output has been the other sensor plus _SF_DBAR (0: none)
+right_sensor    1  0-based index of the right sensor found by _edge_spike_at_start
+readmit_at      2  index of the sensor's last re-admission
+start_open      1  1 while both converters' starts are open and undecided
+ambiguous       1  1 while both phases have stayed within count_edge_misalignment_deg of
+                   the edge since the first sample
+warm_once       1  1 once the track has learnt the speed since the (fresh) start
+"""
+_SF_LEGEND = """
+track_x      1  track position x [deg]
+track_v      1  track velocity v [deg/sample]
+d_var        1  disagreement variance σ_d² [deg²]
+gap_from     2  track position where the sensor was last masked at a gap (it lost a
+                count or stayed masked longer than an EMI hit) [deg]; +inf: none
+                recorded
+masked_x     2  track position where the sensor was last masked [deg]
+track_first  1  the first agreeing measurement of the track's warm-up [deg]
+gap_to       2  where the sensor was re-admitted after that gap [deg]; the gap zone is
+                [_SF_GAP_FROM + i, _SF_GAP_TO + i]; -inf: none recorded
+onset        1  the last place the two sensors agreed closely for a while [deg]
+run_from     2  where the sensor's current agreement run began [deg]
+local_x      1  local α-β predictor position [deg]
+local_v      1  local α-β predictor velocity [deg/sample]
+local_var    1  local predictor's residual variance σ_loc² [deg²]
+agree_d      1  the last agreeing disagreement r1 - r2 [deg]
+prev_out     1  the previous output [deg]
+out_ring     4  the last _SPIKE_REF_SAMPLES outputs, at n mod 4 [deg]
+before_step  1  the last output before the excursion's first step [deg]
+plausible    2  the sensor's referred value at its last plausible sample [deg]
+dbar         1  slow mean d̄ of the disagreement r1 - r2 while the two agree [deg]
+both_d       1  the disagreement at _ST_BOTH_AT [deg]
+step         2  the sensor's last step (NaN when its last sample was not plausible)
+                [deg]
+lone_lag     1  the mean lead of a lone sensor over the track (gain _LONE_LAG_GAIN; 0
+                once two sensors agree) [deg]
+mask_from    2  where the sensor's current mask cluster began (_mark_masked) [deg]
+"""
+
+
+def _fields(legend: str) -> tuple[tuple[str, int, str], ...]:
+    """The ``(name, slots, meaning)`` of each field of a legend (a meaning may go on over
+    indented lines)."""
+    rows: list[tuple[str, int, str]] = []
+    for line in legend.strip("\n").splitlines():
+        if line.startswith(" "):
+            name, slots, meaning = rows[-1]
+            rows[-1] = (name, slots, f"{meaning} {line.strip()}")
+        else:
+            name, slots, meaning = line.split(maxsplit=2)
+            rows.append((name, int(slots), meaning))
+    return tuple(rows)
+
+
+_ST_FIELDS = _fields(_ST_LEGEND)
+_SF_FIELDS = _fields(_SF_LEGEND)
 #: the kernel's parameters packed in ``gains`` (read-only), in this order
 _GAIN_NAMES = ("alpha", "alpha_lone", "beta", "dv_max", "sigma_a", "edge_misalign")
 
@@ -457,22 +446,10 @@ def _refer(
 
 @njit(cache=True, inline="always")
 def _offset_unknown(
-    st: np.ndarray,
-    s: int,
-    n: int,
-    u1: float,
-    u2: float,
-    off2: float,
-    spacing: int,
-    out_r: np.ndarray,
-    out_active: np.ndarray,
-    out_alarm: np.ndarray,
-    out_dev1: np.ndarray,
-    out_dev2: np.ndarray,
-    out_masked: np.ndarray,
-    ev: np.ndarray,
-    n_ev: np.ndarray,
-) -> None:  # pragma: no cover - compiled
+    st: np.ndarray, s: int, n: int, u1: float, u2: float, off2: float, spacing: int,
+    out_r: np.ndarray, out_active: np.ndarray, out_alarm: np.ndarray, out_dev1: np.ndarray,
+    out_dev2: np.ndarray, out_masked: np.ndarray, ev: np.ndarray, n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled  # fmt: skip
     """The pair's offset is not known yet: the two sensors cannot be compared, so nothing
     is trusted (``alarm``, no active sensor, sensor 1 shown) and nothing is decided (the
     vote starts afresh once the offset is known)."""
@@ -491,19 +468,9 @@ def _offset_unknown(
 
 @njit(cache=True, inline="always")
 def _start_open(
-    st: np.ndarray,
-    sf: np.ndarray,
-    n: int,
-    u1: float,
-    u2: float,
-    off2: float,
-    open1: int,
-    open2: int,
-    spacing: int,
-    edge_misalign: float,
-    travel: float,
-    tol_min: float,
-) -> bool:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, n: int, u1: float, u2: float, off2: float, open1: int,
+    open2: int, spacing: int, edge_misalign: float, travel: float, tol_min: float,
+) -> bool:  # pragma: no cover - compiled  # fmt: skip
     """Whether the start is still open (nothing trusted); starts afresh when it told that
     all before was a period off.
 
@@ -549,15 +516,9 @@ def _start_open(
 
 @njit(cache=True, inline="always")
 def _first_sample(
-    st: np.ndarray,
-    sf: np.ndarray,
-    u1: float,
-    u2: float,
-    spacing: int,
-    modulus: int,
-    tol_min: float,
-    k_sigma: float,
-) -> None:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, u1: float, u2: float, spacing: int, modulus: int,
+    tol_min: float, k_sigma: float,
+) -> None:  # pragma: no cover - compiled  # fmt: skip
     """The first sample (of a fresh start): sensor 2's counter-wrap correction puts
     ``r_1 - r_2`` within half a counter turn; the track, the local predictor and the output
     history start at sensor 1 (so the first prediction ``x + v`` is its first value); the
@@ -585,15 +546,9 @@ def _first_sample(
 
 @njit(cache=True, inline="always")
 def _plausibility(
-    st: np.ndarray,
-    sf: np.ndarray,
-    r1: float,
-    r2: float,
-    n: int,
-    first: bool,
-    travel: float,
+    st: np.ndarray, sf: np.ndarray, r1: float, r2: float, n: int, first: bool, travel: float,
     tol_min: float,
-) -> tuple[bool, bool, float, float]:  # pragma: no cover - compiled
+) -> tuple[bool, bool, float, float]:  # pragma: no cover - compiled  # fmt: skip
     """``(plausible1, plausible2, jerk1, jerk2)``: whether each sensor is within the travel
     at the speed limit (plus ``2 tol_min`` for the noise) of its last plausible value, over
     the samples in between, ``|r_i - r_i(k_i)| <= (n - k_i) travel + 2 tol_min`` (then it
@@ -623,14 +578,9 @@ def _plausibility(
 
 @njit(cache=True, inline="always")
 def _edge_spike_consensus(
-    st: np.ndarray,
-    sf: np.ndarray,
-    r: tuple[float, float],
-    n: int,
-    readmit: int,
-    ev: np.ndarray,
-    n_ev: np.ndarray,
-) -> float:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, r: tuple[float, float], n: int, readmit: int,
+    ev: np.ndarray, n_ev: np.ndarray,
+) -> float:  # pragma: no cover - compiled  # fmt: skip
     """A phase-edge spike on one sensor before the first consensus, which the edge window
     tells apart (:func:`_edge_spike_at_start` found the right sensor): the right one is
     the first consensus - the track, the local predictor and the output history start
@@ -663,17 +613,9 @@ def _edge_spike_consensus(
 
 @njit(cache=True, inline="always")
 def _readmit_before_consensus(
-    st: np.ndarray,
-    r1: float,
-    r2: float,
-    n: int,
-    tol: float,
-    plausible1: bool,
-    plausible2: bool,
-    readmit: int,
-    ev: np.ndarray,
-    n_ev: np.ndarray,
-) -> None:  # pragma: no cover - compiled
+    st: np.ndarray, r1: float, r2: float, n: int, tol: float, plausible1: bool,
+    plausible2: bool, readmit: int, ev: np.ndarray, n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled  # fmt: skip
     """Before the first consensus, a sensor masked for an EMI hit (a short mask) that
     agrees with the other one now (``|r_1 - r_2| < tol``), where at least one of them moved
     plausibly from its last plausible value, is re-admitted before the vote: the first
@@ -740,15 +682,9 @@ def _learn_disagreement(
 
 @njit(cache=True, inline="always")
 def _disagreement_vote(
-    st: np.ndarray,
-    sf: np.ndarray,
-    r: tuple[float, float],
-    pred: float,
-    tol: float,
-    gate: float,
-    lead: int,
-    active: int,
-) -> tuple[int, bool]:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, r: tuple[float, float], pred: float, tol: float,
+    gate: float, lead: int, active: int,
+) -> tuple[int, bool]:  # pragma: no cover - compiled  # fmt: skip
     """Two healthy sensors that disagree by ``tol`` or more: ``(chosen, emi_hold)``.
 
     Only the sensor that can be entering a gap (``lead``) is masked, unless the other one
@@ -780,20 +716,9 @@ def _disagreement_vote(
 
 @njit(cache=True, inline="always")
 def _vote(
-    st: np.ndarray,
-    sf: np.ndarray,
-    r: tuple[float, float],
-    ok1: bool,
-    ok2: bool,
-    pred: float,
-    tol: float,
-    gate: float,
-    tol_min: float,
-    lead: int,
-    active: int,
-    n: int,
-    sig_a: float,
-) -> tuple[int, bool, bool]:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, r: tuple[float, float], ok1: bool, ok2: bool, pred: float,
+    tol: float, gate: float, tol_min: float, lead: int, active: int, n: int, sig_a: float,
+) -> tuple[int, bool, bool]:  # pragma: no cover - compiled  # fmt: skip
     """``(chosen, agree, emi_hold)``: the sensor the output takes (0: none, coast).
 
     Both healthy: the place where they last agreed within ``_ONSET_FRACTION tol_min`` for
@@ -833,19 +758,10 @@ def _vote(
 
 @njit(cache=True, inline="always")
 def _mask_inconsistent(
-    st: np.ndarray,
-    sf: np.ndarray,
-    r: tuple[float, float],
-    chosen: int,
-    emi_hold: bool,
-    pred: float,
-    tol: float,
-    gate: float,
-    n: int,
-    readmit: int,
-    ev: np.ndarray,
+    st: np.ndarray, sf: np.ndarray, r: tuple[float, float], chosen: int, emi_hold: bool,
+    pred: float, tol: float, gate: float, n: int, readmit: int, ev: np.ndarray,
     n_ev: np.ndarray,
-) -> None:  # pragma: no cover - compiled
+) -> None:  # pragma: no cover - compiled  # fmt: skip
     """Mask, at once, every healthy sensor inconsistent with the chosen one
     (``|r_i - r_chosen| >= tol``), or with the prediction when none is chosen
     (``|r_i - r̂| >= gate``); nothing during a hold over an EMI hit. Where it was masked is
@@ -867,20 +783,10 @@ def _mask_inconsistent(
 
 @njit(cache=True, inline="always")
 def _is_spike(
-    st: np.ndarray,
-    r: tuple[float, float],
-    y: float,
-    lp: float,
-    ref: float,
-    spike_tol: float,
-    chosen: int,
-    active: int,
-    agree: bool,
-    after_emi_hold: bool,
-    tol: float,
-    tol_max: float,
+    st: np.ndarray, r: tuple[float, float], y: float, lp: float, ref: float, spike_tol: float,
+    chosen: int, active: int, agree: bool, after_emi_hold: bool, tol: float, tol_max: float,
     gate_deg: float,
-) -> bool:  # pragma: no cover - compiled
+) -> bool:  # pragma: no cover - compiled  # fmt: skip
     """An EMI hit smaller than ``gate_deg`` on a lone sensor or on both agreeing ones, seen
     by the fast local α-β predictor ``lp`` of the output: ``|y - lp| > spike_tol``.
 
@@ -924,14 +830,9 @@ def _is_spike(
 
 @njit(cache=True, inline="always")
 def _is_early_spike(
-    st: np.ndarray,
-    y: float,
-    pred: float,
-    chosen: int,
-    active: int,
-    agree: bool,
+    st: np.ndarray, y: float, pred: float, chosen: int, active: int, agree: bool,
     tol_min: float,
-) -> bool:  # pragma: no cover - compiled
+) -> bool:  # pragma: no cover - compiled  # fmt: skip
     """While the local predictor is still warming up: the track's warm-up prediction (the
     mean slope since the first agreement, once it has ``_EARLY_HOLD_SAMPLES`` agreeing
     samples) is the reference for a common-mode hit on agreeing sensors - a jump of more
@@ -950,20 +851,9 @@ def _is_early_spike(
 
 @njit(cache=True, inline="always")
 def _cross_over(
-    st: np.ndarray,
-    sf: np.ndarray,
-    r1: float,
-    r2: float,
-    y: float,
-    lp: float,
-    spike_tol: float,
-    chosen: int,
-    active: int,
-    agree: bool,
-    jerk1: float,
-    jerk2: float,
-    n: int,
-) -> tuple[float, bool]:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, r1: float, r2: float, y: float, lp: float, spike_tol: float,
+    chosen: int, active: int, agree: bool, jerk1: float, jerk2: float, n: int,
+) -> tuple[float, bool]:  # pragma: no cover - compiled  # fmt: skip
     """``(y, cross)``: a hit on the output sensor under the spike threshold, with the other
     one steady, is crossed over to the other sensor plus the mean disagreement ``d̄``.
 
@@ -1004,23 +894,10 @@ def _cross_over(
 
 @njit(cache=True, inline="always")
 def _sensor_output(
-    st: np.ndarray,
-    sf: np.ndarray,
-    r: tuple[float, float],
-    chosen: int,
-    active: int,
-    agree: bool,
-    emi_hold: bool,
-    after_emi_hold: bool,
-    pred: float,
-    tol: float,
-    tol_min: float,
-    tol_max: float,
-    gate_deg: float,
-    jerk1: float,
-    jerk2: float,
-    n: int,
-) -> tuple[float, bool, bool]:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, r: tuple[float, float], chosen: int, active: int,
+    agree: bool, emi_hold: bool, after_emi_hold: bool, pred: float, tol: float, tol_min: float,
+    tol_max: float, gate_deg: float, jerk1: float, jerk2: float, n: int,
+) -> tuple[float, bool, bool]:  # pragma: no cover - compiled  # fmt: skip
     """``(y, held, snap)``: the output when a sensor is chosen - its value, or held.
 
     An EMI hit smaller than ``gate_deg`` on a lone sensor, or on both agreeing ones, is
@@ -1057,15 +934,9 @@ def _sensor_output(
 
 @njit(cache=True, inline="always")
 def _coast(
-    st: np.ndarray,
-    sf: np.ndarray,
-    pred: float,
-    active: int,
-    max_coast: int,
-    n: int,
-    ev: np.ndarray,
-    n_ev: np.ndarray,
-) -> tuple[float, int]:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, pred: float, active: int, max_coast: int, n: int,
+    ev: np.ndarray, n_ev: np.ndarray,
+) -> tuple[float, int]:  # pragma: no cover - compiled  # fmt: skip
     """``(y, active)`` when no sensor is chosen: the output coasts on the prediction plus
     the lag the track had behind a lone sensor (0 after two agreeing ones). Agreement with
     the prediction counts from the coast's start (a sensor masked entering a gap agreed
@@ -1085,17 +956,9 @@ def _coast(
 
 @njit(cache=True, inline="always")
 def _readmit(
-    st: np.ndarray,
-    sf: np.ndarray,
-    i: int,
-    delta: int,
-    gap: bool,
-    pred: float,
-    spac: float,
-    n: int,
-    ev: np.ndarray,
-    n_ev: np.ndarray,
-) -> None:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, i: int, delta: int, gap: bool, pred: float, spac: float,
+    n: int, ev: np.ndarray, n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled  # fmt: skip
     """Re-admit sensor ``i`` (0-based), its count corrected by ``delta`` periods; ``gap``:
     it comes back from a gap zone (:func:`_record_gap_zone`)."""
     if gap:
@@ -1110,21 +973,10 @@ def _readmit(
 
 @njit(cache=True, inline="always")
 def _readmit_against_output(
-    st: np.ndarray,
-    sf: np.ndarray,
-    r: tuple[float, float],
-    u: tuple[float, float],
-    counts: tuple[int, int],
-    y: float,
-    pred: float,
-    tol: float,
-    n: int,
-    readmit: int,
-    confirm: int,
-    spac: float,
-    ev: np.ndarray,
-    n_ev: np.ndarray,
-) -> None:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, r: tuple[float, float], u: tuple[float, float],
+    counts: tuple[int, int], y: float, pred: float, tol: float, n: int, readmit: int,
+    confirm: int, spac: float, ev: np.ndarray, n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled  # fmt: skip
     """Re-synchronise and re-admit masked sensors against the output ``y``.
 
     A masked sensor agrees when ``|y - r_i - 60 Δ| < tol`` with ``Δ = round((y - r_i)/60)``
@@ -1171,22 +1023,10 @@ def _readmit_against_output(
 
 @njit(cache=True, inline="always")
 def _readmit_in_coast(
-    st: np.ndarray,
-    sf: np.ndarray,
-    r: tuple[float, float],
-    u: tuple[float, float],
-    counts: tuple[int, int],
-    pred: float,
-    tol: float,
-    n: int,
-    readmit: int,
-    confirm: int,
-    max_coast: int,
-    dv_max: float,
-    spac: float,
-    ev: np.ndarray,
-    n_ev: np.ndarray,
-) -> None:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, r: tuple[float, float], u: tuple[float, float],
+    counts: tuple[int, int], pred: float, tol: float, n: int, readmit: int, confirm: int,
+    max_coast: int, dv_max: float, spac: float, ev: np.ndarray, n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled  # fmt: skip
     """Re-admit masked sensors against the prediction while coasting.
 
     A sensor masked for an EMI hit is compared with the prediction plus the track's lag
@@ -1225,26 +1065,10 @@ def _readmit_in_coast(
 
 @njit(cache=True, inline="always")
 def _pair_overrules(
-    st: np.ndarray,
-    sf: np.ndarray,
-    r1: float,
-    r2: float,
-    u1: float,
-    u2: float,
-    pred: float,
-    y: float,
-    active: int,
-    tol: float,
-    n: int,
-    readmit: int,
-    confirm: int,
-    max_coast: int,
-    dv_max: float,
-    edge_window: float,
-    spac: float,
-    ev: np.ndarray,
-    n_ev: np.ndarray,
-) -> tuple[float, float, float, float, int]:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, r1: float, r2: float, u1: float, u2: float, pred: float,
+    y: float, active: int, tol: float, n: int, readmit: int, confirm: int, max_coast: int,
+    dv_max: float, edge_window: float, spac: float, ev: np.ndarray, n_ev: np.ndarray,
+) -> tuple[float, float, float, float, int]:  # pragma: no cover - compiled  # fmt: skip
     """``(r1, r2, pred, y, active)``: two masked sensors that agree with each other, and
     not with the prediction, overrule it while coasting (it drifted).
 
@@ -1311,20 +1135,10 @@ def _pair_overrules(
 
 @njit(cache=True, inline="always")
 def _update_track(
-    st: np.ndarray,
-    sf: np.ndarray,
-    r: tuple[float, float],
-    chosen: int,
-    agree: bool,
-    held: bool,
-    y: float,
-    pred: float,
-    n: int,
-    alpha: float,
-    alpha_lone: float,
-    beta: float,
+    st: np.ndarray, sf: np.ndarray, r: tuple[float, float], chosen: int, agree: bool,
+    held: bool, y: float, pred: float, n: int, alpha: float, alpha_lone: float, beta: float,
     dv_max: float,
-) -> None:  # pragma: no cover - compiled
+) -> None:  # pragma: no cover - compiled  # fmt: skip
     """The slow track: constant velocity, acceleration-limited.
 
     ``x = r̂ + g (m - r̂)``, ``v += clip(β (m - r̂), ±dv_max)``, fed with gain ``alpha`` the
@@ -1372,17 +1186,9 @@ def _update_track(
 
 @njit(cache=True, inline="always")
 def _update_local(
-    st: np.ndarray,
-    sf: np.ndarray,
-    y: float,
-    snap: bool,
-    had_consensus: bool,
-    alarm: bool,
-    n: int,
-    step_max: float,
-    tol_min: float,
-    sig_a: float,
-) -> bool:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, y: float, snap: bool, had_consensus: bool, alarm: bool,
+    n: int, step_max: float, tol_min: float, sig_a: float,
+) -> bool:  # pragma: no cover - compiled  # fmt: skip
     """The local α-β predictor of the output, and the start-up excursion; returns whether
     this sample is part of an excursion.
 
@@ -1434,26 +1240,11 @@ def _update_local(
 
 @njit(cache=True, inline="always")
 def _write_output(
-    st: np.ndarray,
-    sf: np.ndarray,
-    s: int,
-    n: int,
-    y: float,
-    r1: float,
-    r2: float,
-    both_healthy: bool,
-    active: int,
-    shown: int,
-    alarm: bool,
-    out_r: np.ndarray,
-    out_active: np.ndarray,
-    out_alarm: np.ndarray,
-    out_dev1: np.ndarray,
-    out_dev2: np.ndarray,
-    out_masked: np.ndarray,
-    ev: np.ndarray,
-    n_ev: np.ndarray,
-) -> None:  # pragma: no cover - compiled
+    st: np.ndarray, sf: np.ndarray, s: int, n: int, y: float, r1: float, r2: float,
+    both_healthy: bool, active: int, shown: int, alarm: bool, out_r: np.ndarray,
+    out_active: np.ndarray, out_alarm: np.ndarray, out_dev1: np.ndarray, out_dev2: np.ndarray,
+    out_masked: np.ndarray, ev: np.ndarray, n_ev: np.ndarray,
+) -> None:  # pragma: no cover - compiled  # fmt: skip
     """Keep the output history (the previous output, the ring of the last
     ``_SPIKE_REF_SAMPLES``, the disagreement while both were healthy), emit
     ``alarm-on``/``alarm-off`` where the alarm changes, and write sample ``s``'s
@@ -1484,7 +1275,7 @@ def _write_output(
 # state and output arrays its inlined helpers take cost nothing to pass. With it, numba
 # increfs and decrefs each array argument at every inlined call, and LLVM's refcount
 # pruning leaves about 30 such atomic pairs per sample in place (2.3x the run time).
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # (numba's stubs omit _nrt)
 def _vote_kernel(
     u1: np.ndarray,
     u2: np.ndarray,
@@ -1534,37 +1325,14 @@ def _vote_kernel(
         step_max, travel = _step_limits(st, step_max_arr[s], step_cap, tol_min)
         if off_known[s] == 0 and st[_ST_STARTED] == 0:
             _offset_unknown(
-                st,
-                s,
-                n,
-                u1[s],
-                u2[s],
-                off2[s],
-                spacing,
-                out_r,
-                out_active,
-                out_alarm,
-                out_dev1,
-                out_dev2,
-                out_masked,
-                ev,
-                n_ev,
-            )
+                st, s, n, u1[s], u2[s], off2[s], spacing,
+                out_r, out_active, out_alarm, out_dev1, out_dev2, out_masked, ev, n_ev,
+            )  # fmt: skip
             continue
         start_open = _start_open(
-            st,
-            sf,
-            n,
-            u1[s],
-            u2[s],
-            off2[s],
-            open1[s],
-            open2[s],
-            spacing,
-            edge_misalign,
-            travel,
-            tol_min,
-        )
+            st, sf, n, u1[s], u2[s], off2[s], open1[s], open2[s], spacing, edge_misalign,
+            travel, tol_min,
+        )  # fmt: skip
         first = st[_ST_STARTED] == 0  # the first sample (of a fresh start)
         if first:
             _first_sample(st, sf, u1[s], u2[s], spacing, modulus, tol_min, k_sigma)
@@ -1601,23 +1369,9 @@ def _vote_kernel(
         snap = False
         if chosen != 0:
             y, held, snap = _sensor_output(
-                st,
-                sf,
-                r,
-                chosen,
-                active,
-                agree,
-                emi_hold,
-                after_emi_hold,
-                pred,
-                tol,
-                tol_min,
-                tol_max,
-                gate_deg,
-                jerk1,
-                jerk2,
-                n,
-            )
+                st, sf, r, chosen, active, agree, emi_hold, after_emi_hold, pred, tol,
+                tol_min, tol_max, gate_deg, jerk1, jerk2, n,
+            )  # fmt: skip
             if chosen != active:
                 # between two agreeing sensors it is a planned hand-over, not a switch
                 kind = EventKind.HANDOVER if agree and active != 0 else EventKind.SWITCH
@@ -1626,62 +1380,20 @@ def _vote_kernel(
             st[_ST_COAST_RUN] = 0
             st[_ST_PAIR_RUN] = 0
             _readmit_against_output(
-                st,
-                sf,
-                r,
-                (u1[s], u2[s]),
-                (n1[s], n2[s]),
-                y,
-                pred,
-                tol,
-                n,
-                readmit,
-                confirm,
-                spac,
-                ev,
-                n_ev,
-            )
+                st, sf, r, (u1[s], u2[s]), (n1[s], n2[s]), y, pred, tol, n, readmit,
+                confirm, spac, ev, n_ev,
+            )  # fmt: skip
         else:
             held = False
             y, active = _coast(st, sf, pred, active, max_coast, n, ev, n_ev)
             _readmit_in_coast(
-                st,
-                sf,
-                r,
-                (u1[s], u2[s]),
-                (n1[s], n2[s]),
-                pred,
-                tol,
-                n,
-                readmit,
-                confirm,
-                max_coast,
-                dv_max,
-                spac,
-                ev,
-                n_ev,
-            )
+                st, sf, r, (u1[s], u2[s]), (n1[s], n2[s]), pred, tol, n, readmit, confirm,
+                max_coast, dv_max, spac, ev, n_ev,
+            )  # fmt: skip
             r1, r2, pred, y, active = _pair_overrules(
-                st,
-                sf,
-                r1,
-                r2,
-                u1[s],
-                u2[s],
-                pred,
-                y,
-                active,
-                tol,
-                n,
-                readmit,
-                confirm,
-                max_coast,
-                dv_max,
-                edge_window,
-                spac,
-                ev,
-                n_ev,
-            )
+                st, sf, r1, r2, u1[s], u2[s], pred, y, active, tol, n, readmit, confirm,
+                max_coast, dv_max, edge_window, spac, ev, n_ev,
+            )  # fmt: skip
         _update_track(st, sf, r, chosen, agree, held, y, pred, n, alpha, alpha_lone, beta, dv_max)
         if agree:
             st[_ST_CONSENSUS] = 1
@@ -1693,26 +1405,9 @@ def _vote_kernel(
             shown = 0
             alarm = True
         _write_output(
-            st,
-            sf,
-            s,
-            n,
-            y,
-            r1,
-            r2,
-            ok1 and ok2,
-            active,
-            shown,
-            alarm,
-            out_r,
-            out_active,
-            out_alarm,
-            out_dev1,
-            out_dev2,
-            out_masked,
-            ev,
-            n_ev,
-        )
+            st, sf, s, n, y, r1, r2, ok1 and ok2, active, shown, alarm,
+            out_r, out_active, out_alarm, out_dev1, out_dev2, out_masked, ev, n_ev,
+        )  # fmt: skip
 
 
 class VotingSwitcher(Stage):
