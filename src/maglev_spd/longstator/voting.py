@@ -251,8 +251,8 @@ def _fields(legend: str) -> tuple[tuple[str, int, str], ...]:
             name, slots, meaning = rows[-1]
             rows[-1] = (name, slots, f"{meaning} {line.strip()}")
         else:
-            name, slots, meaning = line.split(maxsplit=2)
-            rows.append((name, int(slots), meaning))
+            name, width, text = line.split(maxsplit=2)
+            rows.append((name, int(width), text))
     return tuple(rows)
 
 
