@@ -14,7 +14,27 @@ from numba import njit
 
 from maglev_spd.longstator.preprocess import convert_kernel
 
-__all__ = ["convert_kernel", "emit"]
+__all__ = ["NO_REFCOUNT", "convert_kernel", "emit"]
+
+
+def _no_refcount_options() -> dict[str, bool]:
+    """``{"_nrt": False}`` where this numba knows the option, else ``{}``.
+
+    A kernel that allocates nothing may be compiled without numba's reference counting:
+    its inlined helpers then pass array arguments without an atomic incref/decref each
+    (the voting kernel runs 2-3x faster). The option is numba's own (``CPUTargetOptions``),
+    not a documented one, so a numba without it compiles the same kernel with reference
+    counting - slower, never different.
+    """
+    try:
+        from numba.core.cpu import CPUTargetOptions
+    except ImportError:  # pragma: no cover - another numba layout
+        return {}
+    return {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
+
+
+#: numba options for a kernel that allocates nothing (see :func:`_no_refcount_options`)
+NO_REFCOUNT = _no_refcount_options()
 
 
 @njit(cache=True, error_model="numpy", inline="always")

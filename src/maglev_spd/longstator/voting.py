@@ -124,7 +124,7 @@ import numpy as np
 from numba import njit
 
 from maglev_spd.errors import InputError
-from maglev_spd.longstator._kernels import emit
+from maglev_spd.longstator._kernels import NO_REFCOUNT, emit
 from maglev_spd.longstator.events import EventKind
 from maglev_spd.longstator.pair_offset import PairOffsetEstimator
 from maglev_spd.longstator.preprocess import PhaseConverter
@@ -1271,11 +1271,11 @@ def _write_output(
     st[_ST_INDEX] = n + 1
 
 
-# _nrt=False: the kernel allocates nothing, and without numba's reference counting the
+# NO_REFCOUNT: the kernel allocates nothing, and without numba's reference counting the
 # state and output arrays its inlined helpers take cost nothing to pass. With it, numba
 # increfs and decrefs each array argument at every inlined call, and LLVM's refcount
 # pruning leaves about 30 such atomic pairs per sample in place (2.3x the run time).
-@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # (numba's stubs omit _nrt)
+@njit(cache=True, **NO_REFCOUNT)  # type: ignore[call-overload]  # (numba's stubs omit _nrt)
 def _vote_kernel(
     u1: np.ndarray,
     u2: np.ndarray,
