@@ -184,12 +184,23 @@ def convert_kernel(
                     and abs(pha + sign * PERIOD_DEG * behind - ref) < tol
                 ):
                     behind = 0.0
+            # ... and a lagging count never reads ahead: whole periods ahead of the carried-on
+            # reference, away from the edge (where a count leading its wrap reads a period
+            # high), mean the reference is behind (a count lost in a gap's distortion that
+            # the raw count did not lose): the raw value is right
+            ahead = False
+            if reach > window and st_f[3] >= 2.0 and not near_edge:
+                sign = 1.0 if st_f[2] > 0.0 else -1.0
+                k_ahead = np.round(sign * (pha - ref) / PERIOD_DEG)
+                ahead = k_ahead >= 1.0 and abs(pha - sign * PERIOD_DEG * k_ahead - ref) < tol
             edge_spike = near_edge and abs(jump - PERIOD_DEG) < tol
             if motion and st_f[3] < 2.0 and jump >= _OUTLIER_FRACTION * tol and not edge_spike:
                 pass  # velocity not known yet: a large step is the travel, taken as it is
             elif behind > 0.0:
                 pha += (1.0 if st_f[2] > 0.0 else -1.0) * PERIOD_DEG * behind
                 lagged = True
+            elif ahead:
+                pass  # the raw value is right, and the reference from here on
             elif nearest and late_edge:
                 pass  # the late count edge: the raw value is right and the reference
             elif nearest:
