@@ -117,7 +117,13 @@ def test_make_detector_rejects_unknown() -> None:
 def test_switcher_corrects_both_losses(name: str, slope: float) -> None:
     loss = (300, 700) if slope > 0 else (700, 300)  # in reverse, sensor 2 meets the gap first
     true, n1, p1, n2, p2 = _two_sensors(slope=slope, loss_at=loss)
-    out = PaperSwitcher(name).process(p1, n1, p2, n2)
+    # the thresholds and recovery time these delays were measured with (the
+    # configuration's product threshold of 40 deg², tuned for 'simplified', also
+    # thresholds 'full''s reconstruction, and its 4-sample recovery is shorter than
+    # 'full''s distortion here)
+    params = {"full": {"threshold": 20.0, "product_threshold": 10.0}}.get(name, {})
+    sw = PaperSwitcher(name, detector_params=params, recovery_samples=40)
+    out = sw.process(p1, n1, p2, n2)
     err = out["phase_unwrapped_deg"] - true
     delay = PAPER_DELAY[name]
     wrong = np.flatnonzero(np.abs(err) > 1e-6)

@@ -10,7 +10,7 @@ import pytest
 
 from maglev_spd.dsp.swt import CausalSWT
 from maglev_spd.errors import InputError
-from maglev_spd.longstator.detectors import DETECTORS, make_detector
+from maglev_spd.longstator.detectors import DETECTORS, PredictionDetector, make_detector
 from maglev_spd.longstator.preprocess import PhaseConverter
 from maglev_spd.longstator.simulate import simulate_longstator
 from maglev_spd.longstator.switching import (
@@ -262,12 +262,13 @@ def test_empty_block_and_no_event_outputs() -> None:
 def test_fused_flags_like_the_detectors_at_a_tie() -> None:
     """A statistic exactly at the threshold is not a flag (``>``, as GapDetector._flag)."""
     n = 200
+    threshold = PredictionDetector().threshold
     p1 = np.full(n, 30.0)
-    p1[100:] += 20.0  # |e| of the persistence prediction is exactly the threshold 20
+    p1[100:] += threshold  # |e| of the persistence prediction is exactly the threshold
     c = np.full(n, 1000, np.int64)
     arrays = [p1, c, np.full(n, 30.0), c - 3]
     fused = run(PaperSwitcher("prediction"), arrays, 40)
-    assert fused["statistic1"][100] == 20.0 and not fused["flag1"][100]
+    assert fused["statistic1"][100] == threshold and not fused["flag1"][100]
     assert_identical(fused, run(ComposedSwitcher("prediction"), arrays, 40))
 
 

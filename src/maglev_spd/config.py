@@ -32,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from maglev_spd.errors import ConfigError
 
 __all__ = [
+    "PAPER_A_DEFAULTS",
     "GapSensorConfig",
     "LevitationPoint",
     "LineConfig",
@@ -43,6 +44,7 @@ __all__ = [
     "line_from_toml_text",
     "load_line",
     "load_vehicle",
+    "switching_default",
     "to_toml_text",
     "vehicle_from_toml_text",
 ]
@@ -207,6 +209,23 @@ class SwitchingConfig(_Strict):
                 f"{self.voting_count_edge_misalignment_deg} >= {self.spike_edge_window_deg}"
             )
         return self
+
+
+#: paper A's published values where they differ from ours (select them with
+#: ``SwitchingConfig(**PAPER_A_DEFAULTS)``): the multiscale-product threshold T = 10 of
+#: §4 (Eq. 12). Paper A gives no prediction-error threshold and no recovery time.
+PAPER_A_DEFAULTS: dict[str, Any] = {"product_threshold": 10.0}
+
+
+def switching_default(key: str) -> Any:
+    """The default of ``[switching] key`` - the one value every class default reads.
+
+    Examples
+    --------
+    >>> switching_default("product_threshold")
+    40.0
+    """
+    return SwitchingConfig.model_fields[key].default
 
 
 class GapSensorConfig(_Strict):

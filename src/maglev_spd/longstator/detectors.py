@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from maglev_spd.config import switching_default
 from maglev_spd.dsp.nlms import NlmsPredictor
 from maglev_spd.dsp.swt import CausalSWT
 from maglev_spd.errors import InputError
@@ -71,7 +72,12 @@ class PredictionDetector(GapDetector):
 
     latency_samples = 0
 
-    def __init__(self, threshold: float = 20.0, order: int = 2, eps: float = 1e-6) -> None:
+    def __init__(
+        self,
+        threshold: float = switching_default("prediction_threshold_deg"),
+        order: int = switching_default("nlms_order"),
+        eps: float = switching_default("nlms_eps"),
+    ) -> None:
         self.threshold = float(threshold)
         self.order = order
         self.eps = eps
@@ -115,13 +121,13 @@ class FullDetector(GapDetector):
 
     def __init__(
         self,
-        threshold: float = 20.0,
-        wavelet: str = "haar",
-        levels: int = 2,
-        c: float = 0.5,
-        product_threshold: float = 10.0,
-        order: int = 2,
-        eps: float = 1e-6,
+        threshold: float = switching_default("prediction_threshold_deg"),
+        wavelet: str = switching_default("wavelet"),
+        levels: int = switching_default("levels"),
+        c: float = switching_default("product_offset_c"),
+        product_threshold: float = switching_default("product_threshold"),
+        order: int = switching_default("nlms_order"),
+        eps: float = switching_default("nlms_eps"),
     ) -> None:
         self.threshold = float(threshold)
         self.wavelet = wavelet
@@ -170,7 +176,11 @@ class SimplifiedDetector(GapDetector):
     """
 
     def __init__(
-        self, threshold: float = 10.0, wavelet: str = "haar", levels: int = 2, c: float = 0.5
+        self,
+        threshold: float = switching_default("product_threshold"),
+        wavelet: str = switching_default("wavelet"),
+        levels: int = switching_default("levels"),
+        c: float = switching_default("product_offset_c"),
     ) -> None:
         self.threshold = float(threshold)
         self.wavelet = wavelet

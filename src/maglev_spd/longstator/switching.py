@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from maglev_spd.config import LongStatorSensorConfig, SwitchingConfig
+from maglev_spd.config import LongStatorSensorConfig, SwitchingConfig, switching_default
 from maglev_spd.dsp._kernels import nlms_kernel, swt_kernel
 from maglev_spd.dsp.nlms import NlmsPredictor
 from maglev_spd.dsp.swt import CausalSWT
@@ -450,10 +450,10 @@ class PaperSwitcher(Stage):
         detector_params: dict[str, Any] | None = None,
         sensor_spacing_periods: int = 3,
         count_modulus: int = 65536,
-        recovery_samples: int = 40,
-        agreement_tolerance_deg: float = 10.0,
-        spike_tolerance_deg: float = 12.0,
-        spike_edge_window_deg: float = 12.0,
+        recovery_samples: int = switching_default("recovery_samples"),
+        agreement_tolerance_deg: float = switching_default("agreement_tolerance_deg"),
+        spike_tolerance_deg: float = switching_default("spike_tolerance_deg"),
+        spike_edge_window_deg: float = switching_default("spike_edge_window_deg"),
     ) -> None:
         if recovery_samples < 1:
             raise InputError(f"recovery_samples={recovery_samples!r} must be >= 1")
