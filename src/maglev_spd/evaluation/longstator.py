@@ -43,6 +43,7 @@ Definitions (all in samples of the recording):
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -51,7 +52,7 @@ from maglev_spd.errors import RecordingError
 from maglev_spd.longstator.events import EVENT_CODES, EventKind
 from maglev_spd.longstator.preprocess import PhaseConverter
 
-__all__ = ["SwitchingMetrics", "evaluate_switching", "runs_of"]
+__all__ = ["SwitchingMetrics", "check_truth_columns", "evaluate_switching", "runs_of"]
 
 #: events that mark a detected distortion: the paper's detector flag, or the voter's mask
 _DETECTION = np.array([EventKind.DISTORTION, EventKind.MASKED], np.int64)
@@ -118,6 +119,22 @@ def _reading_right(
     return right
 
 
+def check_truth_columns(
+    output: Mapping[str, np.ndarray], recording: Mapping[str, np.ndarray], need: Sequence[str]
+) -> int:
+    """The output's number of rows, once the recording has the truth columns ``need`` and
+    as many rows; else a :class:`~maglev_spd.errors.RecordingError` naming what is wrong."""
+    missing = [c for c in need if c not in recording]
+    if missing:
+        raise RecordingError(f"truth column(s) {', '.join(missing)} missing: cannot evaluate")
+    n = len(output["phase_unwrapped_deg"])
+    if len(recording[need[0]]) != n:
+        raise RecordingError(
+            f"output has {n} rows but the truth recording has {len(recording[need[0]])}"
+        )
+    return n
+
+
 def evaluate_switching(
     output: dict[str, np.ndarray],
     events: dict[str, np.ndarray],
@@ -144,15 +161,9 @@ def evaluate_switching(
     statistics
         Optional decision statistics of both sensors' detectors, for the peak-to-noise table.
     """
-    need = ("truth_count", "truth_phase_deg", "truth_s1_valid", "truth_s2_valid")
-    missing = [c for c in need if c not in recording]
-    if missing:
-        raise RecordingError(f"truth column(s) {', '.join(missing)} missing: cannot evaluate")
-    n = len(output["phase_unwrapped_deg"])
-    if len(recording["truth_count"]) != n:
-        raise RecordingError(
-            f"output has {n} rows but the truth recording has {len(recording['truth_count'])}"
-        )
+    n = check_truth_columns(
+        output, recording, ("truth_count", "truth_phase_deg", "truth_s1_valid", "truth_s2_valid")
+    )
     truth = 60.0 * recording["truth_count"].astype(np.float64) + recording["truth_phase_deg"]
     out = output["phase_unwrapped_deg"].astype(np.float64)
     turn = 60.0 * count_modulus

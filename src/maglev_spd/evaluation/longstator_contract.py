@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from maglev_spd.errors import RecordingError
+from maglev_spd.evaluation.longstator import check_truth_columns
 
 __all__ = ["ContractSwitchingMetrics", "evaluate_switching_contract"]
 
@@ -100,14 +100,7 @@ def evaluate_switching_contract(
     >>> m.count_slips, m.silent_samples
     (1, 1000)
     """
-    missing = [c for c in (*CONTRACT_TRUTH, "t") if c not in recording]
-    if missing:
-        raise RecordingError(f"truth column(s) {', '.join(missing)} missing: cannot evaluate")
-    n = len(output["phase_unwrapped_deg"])
-    if len(recording["t"]) != n:
-        raise RecordingError(
-            f"output has {n} rows but the truth recording has {len(recording['t'])}"
-        )
+    n = check_truth_columns(output, recording, ("t", *CONTRACT_TRUTH))
     t = np.asarray(recording["t"], np.float64)
     ideal = (
         60.0 * np.asarray(recording["truth_position_m"], np.float64) / (tooth_slot_period_mm * 1e-3)

@@ -85,6 +85,19 @@ def _wrap(x: float) -> float:  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
+def _emit_offset(
+    ev: np.ndarray, n_ev: np.ndarray, index: int, kind: int, offset_deg: float
+) -> None:  # pragma: no cover - compiled
+    """Append event ``(index, kind, offset [millidegrees])`` if ``ev`` has room."""
+    i = n_ev[0]
+    if i < ev.shape[0]:
+        ev[i, 0] = index
+        ev[i, 1] = kind
+        ev[i, 2] = int(np.round(1000.0 * offset_deg))
+        n_ev[0] = i + 1
+
+
+@njit(cache=True, inline="always")
 def _ring_travel(ring: np.ndarray, w: int) -> float:  # pragma: no cover - compiled
     """The travel [deg] over the window's samples."""
     total = 0.0
@@ -149,12 +162,7 @@ def _pair_offset_kernel(
                 st[_S_KNOWN] = 1
                 st[_S_TACC] = _ring_travel(ring, w)  # the window's mean weighs as its travel
                 st[_S_VAR] = (0.25 * gate_min) ** 2
-                i = n_ev[0]
-                if i < ev.shape[0]:
-                    ev[i, 0] = start + s
-                    ev[i, 1] = 1
-                    ev[i, 2] = int(np.round(1000.0 * mean))
-                    n_ev[0] = i + 1
+                _emit_offset(ev, n_ev, start + s, 1, mean)
         else:
             est = st[_S_EST]
             gate = min(max(4.0 * np.sqrt(st[_S_VAR]), gate_min), gate_max)
@@ -183,12 +191,7 @@ def _pair_offset_kernel(
                     st[_S_EST] = mean
                     st[_S_TACC] = _ring_travel(ring, w)
                     st[_S_RUN] = 0.0
-                    i = n_ev[0]
-                    if i < ev.shape[0]:
-                        ev[i, 0] = start + s
-                        ev[i, 1] = 2
-                        ev[i, 2] = int(np.round(1000.0 * mean))
-                        n_ev[0] = i + 1
+                    _emit_offset(ev, n_ev, start + s, 2, mean)
             elif not steady:
                 st[_S_RUN] = 0.0
         out[s] = st[_S_EST]
