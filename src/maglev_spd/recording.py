@@ -37,6 +37,7 @@ __all__ = [
     "check_sample_rate",
     "check_time",
     "describe_time_holes",
+    "read_parquet",
     "read_recording",
     "read_table",
     "shortstator_channels",
@@ -157,6 +158,20 @@ def write_recording(rec: Recording, path: str | Path) -> None:
         pq.write_table(table.replace_schema_metadata(meta), tmp)
 
 
+def read_parquet(path: str | Path) -> pa.Table:
+    """Read one Parquet file whole, schema metadata included.
+
+    Through :class:`pyarrow.parquet.ParquetFile`, not :func:`pyarrow.parquet.read_table`:
+    the latter goes through ``pyarrow.dataset``, whose import (it pulls in pandas) would
+    dominate a short command's start-up. A directory (a partitioned dataset) still goes
+    through :func:`~pyarrow.parquet.read_table`.
+    """
+    if Path(path).is_dir():
+        return pq.read_table(path)
+    with pq.ParquetFile(path) as f:
+        return f.read()
+
+
 def read_table(
     path: str | Path, *, allow_text: bool = False, allow_nan: bool = False
 ) -> tuple[dict[str, np.ndarray], dict[bytes, bytes]]:
@@ -172,7 +187,7 @@ def read_table(
     suffix = path.suffix.lower()
     try:
         if suffix == ".parquet":
-            table = pq.read_table(path)
+            table = read_parquet(path)
         elif suffix == ".csv":
             table = pacsv.read_csv(path)
         else:

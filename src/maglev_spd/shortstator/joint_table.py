@@ -24,10 +24,9 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
-import pyarrow.parquet as pq
 
 from maglev_spd.errors import RecordingError
-from maglev_spd.recording import write_table
+from maglev_spd.recording import read_parquet, write_table
 
 __all__ = [
     "JOINT_COLUMNS",
@@ -78,7 +77,7 @@ def read_joint_table(path: str | Path) -> dict[str, np.ndarray]:
     if not path.exists():
         raise RecordingError("joint table does not exist", path=str(path))
     try:
-        table = pq.read_table(path) if path.suffix.lower() == ".parquet" else pacsv.read_csv(path)
+        table = read_parquet(path) if path.suffix.lower() == ".parquet" else pacsv.read_csv(path)
     except (pa.ArrowInvalid, OSError) as exc:
         raise RecordingError(f"unreadable joint table ({exc})", path=str(path)) from None
     missing = [c for c in JOINT_COLUMNS if c not in table.column_names]
