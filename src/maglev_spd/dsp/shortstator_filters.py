@@ -16,12 +16,18 @@ import functools
 
 import numpy as np
 from numba import njit
-from scipy.signal import butter, lfilter_zi
 
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["ProbeFilter", "filter_block", "filter_start", "hold_invalid"]
+__all__ = [
+    "ProbeFilter",
+    "butter_lowpass",
+    "filter_block",
+    "filter_start",
+    "hold_invalid",
+    "lfilter_zi",
+]
 
 
 def hold_invalid(x: np.ndarray, valid: np.ndarray, last: float) -> np.ndarray:
@@ -95,11 +101,75 @@ def filter_block(
     return s, d, valid
 
 
+def butter_lowpass(order: int, wn: float) -> tuple[np.ndarray, np.ndarray]:
+    """Digital Butterworth low-pass ``b, a``, the same numbers as
+    ``scipy.signal.butter(order, wn)`` (the same operations in the same order), without
+    importing :mod:`scipy.signal`, whose import would dominate a short command's start-up.
+
+    ``wn`` is the cut-off as a fraction of the Nyquist frequency, in (0, 1).
+
+    Examples
+    --------
+    >>> b, a = butter_lowpass(2, 0.4)
+    >>> [round(float(v), 6) for v in b], [round(float(v), 6) for v in a]
+    ([0.206572, 0.413144, 0.206572], [1.0, -0.369527, 0.195816])
+    """
+    # analog prototype: poles p_m = -exp(j·pi·m / 2N), m = -N+1, -N+3, ..., N-1; no zeros
+    m = np.arange(-order + 1, order, 2, dtype=np.float64)
+    p = -np.exp(1j * np.pi * m / (2 * order))
+    z = np.asarray([], dtype=np.float64)
+    # pre-warp the cut-off for the bilinear transform at fs = 2: w = 2·fs·tan(pi·wn / fs)
+    fs = 2.0
+    warped = float(2 * fs * np.tan(np.pi * np.asarray(wn, dtype=np.float64) / fs))
+    # low-pass to low-pass: scale radially by w, gain k·w^(#poles - #zeros)
+    degree = len(p) - len(z)
+    z, p, k = warped * z, warped * p, 1.0 * warped**degree
+    # bilinear transform s -> 2fs(z - 1)/(z + 1); zeros at infinity go to z = -1
+    fs2 = 2.0 * fs
+    z_z = np.concatenate(((fs2 + z) / (fs2 - z), -np.ones(degree)))
+    p_z = (fs2 + p) / (fs2 - p)
+    k_z = k * np.real(np.prod(fs2 - z) / np.prod(fs2 - p))
+    b = np.multiply(np.atleast_1d(np.asarray(k_z, dtype=np.float64)), _poly(z_z))
+    return b, np.atleast_1d(_poly(p_z))
+
+
+def _poly(roots: np.ndarray) -> np.ndarray:
+    # coefficients of prod(x - r), real when the roots come in conjugate pairs (as np.poly)
+    a = np.ones((1,), dtype=roots.dtype)
+    one = np.ones_like(roots[0])
+    for r in roots:
+        a = np.convolve(a, np.stack((one, -r)), mode="full")
+    if np.iscomplexobj(a):
+        c = np.asarray(roots, dtype=np.complex128)
+        if np.all(np.sort(np.imag(c)) == np.sort(np.imag(np.conj(c)))):
+            a = np.asarray(np.real(a), copy=True)
+    return a
+
+
+def lfilter_zi(b: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Steady-state initial state of ``lfilter(b, a)`` for a unit step, the same numbers as
+    ``scipy.signal.lfilter_zi`` (``a[0]`` non-zero), without importing :mod:`scipy.signal`.
+
+    Solves ``zi = A·zi + B`` with ``A = companion(a).T`` and ``B = b[1:] - a[1:]·b[0]``.
+    """
+    b, a = np.atleast_1d(np.asarray(b)), np.atleast_1d(np.asarray(a))
+    if a[0] != 1.0:
+        b, a = b / a[0], a / a[0]
+    n = max(len(a), len(b))
+    a = np.concatenate((a, np.zeros(n - len(a), dtype=a.dtype)))
+    b = np.concatenate((b, np.zeros(n - len(b), dtype=b.dtype)))
+    companion = np.zeros((n - 1, n - 1), dtype=np.result_type(a, 1.0))
+    companion[0] = -a[1:] / (1.0 * a[0])
+    companion[np.arange(1, n - 1), np.arange(0, n - 2)] = 1
+    i_minus_a = np.asarray(np.eye(n - 1) - companion.T, dtype=np.result_type(a, b))
+    return np.asarray(np.linalg.solve(i_minus_a, b[1:] - a[1:] * b[0]))
+
+
 @functools.cache
 def _design(order: int, wn: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Butterworth ``b, a`` and ``lfilter_zi`` (read-only; designed once per setting: a
     train has dozens of levitation points with the same filter, ~0.5 ms a design)."""
-    b, a = butter(order, wn)
+    b, a = butter_lowpass(order, wn)
     b, a = np.asarray(b, dtype=np.float64), np.asarray(a, dtype=np.float64)
     zi0 = np.asarray(lfilter_zi(b, a), dtype=np.float64)
     for arr in (b, a, zi0):

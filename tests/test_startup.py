@@ -1,0 +1,35 @@
+"""Start-up cost: what ``maglev-spd`` imports before a command runs, and the scipy-free filter
+design that keeps :mod:`scipy.signal` out of ``gaps``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maglev_spd.dsp.shortstator_filters import butter_lowpass, lfilter_zi
+
+#: Cut-offs [fraction of Nyquist]: a grid plus the CLI's 1 kHz at 5 and 10 kHz sampling.
+CUTOFFS = [*np.linspace(0.002, 0.998, 200).tolist(), 1000.0 / 2500.0, 1000.0 / 5000.0]
+
+
+@pytest.mark.parametrize("order", range(1, 9))
+def test_butter_lowpass_and_lfilter_zi_equal_scipy_bit_for_bit(order: int) -> None:
+    # The same numbers, not merely close: the filtered gaps, hence every joint event, stay
+    # exactly what scipy's design gave.
+    from scipy.signal import butter
+    from scipy.signal import lfilter_zi as scipy_lfilter_zi
+
+    for wn in CUTOFFS:
+        b_ref, a_ref = butter(order, wn)
+        b, a = butter_lowpass(order, wn)
+        zi = lfilter_zi(b, a)
+        for got, ref in ((b, b_ref), (a, a_ref), (zi, scipy_lfilter_zi(b_ref, a_ref))):
+            assert got.dtype == ref.dtype and got.shape == ref.shape
+            assert np.array_equal(got, ref), (order, wn)
+
+
+def test_lfilter_zi_normalises_a0() -> None:
+    from scipy.signal import lfilter_zi as scipy_lfilter_zi
+
+    b, a = np.array([0.5, 1.0, 0.25]), np.array([2.0, -0.5, 0.1])
+    assert np.array_equal(lfilter_zi(b, a), scipy_lfilter_zi(b, a))
