@@ -54,17 +54,21 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         ls, ss = str(d / "ls.parquet"), str(d / "ss.parquet")
-        subprocess.run(
-            [*CLI, "simulate", "longstator", "-o", ls, "--seed", "1", "--duration-s", "0.5"],
-            check=True,
-            capture_output=True,
-        )
-        subprocess.run(
-            [*CLI, "simulate", "shortstator", "-o", ss, "--seed", "1", "--distance-m", "20"]
-            + ["--line-length-m", "200"],
-            check=True,
-            capture_output=True,
-        )
+        simulate = {
+            "longstator": ["-o", ls, "--seed", "1", "--duration-s", "0.5"],
+            "shortstator": [
+                "-o",
+                ss,
+                "--seed",
+                "1",
+                "--distance-m",
+                "20",
+                "--line-length-m",
+                "200",
+            ],
+        }
+        for system, argv in simulate.items():
+            subprocess.run([*CLI, "simulate", system, *argv], check=True, capture_output=True)
         commands = {
             "help": ["--help"],
             "info": ["info", ls],

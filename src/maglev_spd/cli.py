@@ -5,6 +5,12 @@ configuration, runs them with a progress bar, writes files and prints a rich sum
 User mistakes end with one line on stderr and exit code 2, never a traceback; Ctrl-C and
 SIGTERM with exit code 130 and 143 and the line ``aborted``. A command's outputs are staged
 and appear together only when it succeeds (:mod:`maglev_spd.outputs`).
+
+Start-up: this module and the subcommand modules it registers import at their top only what
+typer needs to build the commands (typer, rich's console, the errors and the output set).
+numpy, pyarrow, the configs, rich tables and every algorithm, evaluation, figure and live
+module are imported inside the commands that use them, so ``--help`` or a short command does
+not pay for the others; ``tests/test_startup.py`` checks it.
 """
 
 from __future__ import annotations
@@ -18,23 +24,17 @@ import sys
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.table import Table
 
-from maglev_spd.config import (
-    LineConfig,
-    VehicleConfig,
-    line_from_toml_text,
-    load_line,
-    load_vehicle,
-    vehicle_from_toml_text,
-)
 from maglev_spd.errors import ConfigError, SpdError
 from maglev_spd.outputs import output_set
-from maglev_spd.recording import Recording, read_recording, summarize
+
+if TYPE_CHECKING:
+    from maglev_spd.config import LineConfig, VehicleConfig
+    from maglev_spd.recording import Recording
 
 app = typer.Typer(
     name="maglev-spd",
@@ -81,6 +81,15 @@ def recording_configs(
 ) -> tuple[VehicleConfig, LineConfig]:
     """The configs a command uses: files given as options, else the recording's embedded
     TOML, else the defaults."""
+    from maglev_spd.config import (
+        LineConfig,
+        VehicleConfig,
+        line_from_toml_text,
+        load_line,
+        load_vehicle,
+        vehicle_from_toml_text,
+    )
+
     src = rec.path or "<recording>"
     if vehicle is not None:
         v = load_vehicle(vehicle)
@@ -167,6 +176,10 @@ def info(
     path: Annotated[Path, typer.Argument(help="Recording (.parquet or .csv).")],
 ) -> None:
     """Summarise a recording: duration [s], sample rate [Hz], channels, time gaps, truth."""
+    from rich.table import Table
+
+    from maglev_spd.recording import read_recording, summarize
+
     rec = read_recording(path)
     s = summarize(rec)
     table = Table(title=f"{path}", show_header=False)

@@ -8,9 +8,7 @@ from typing import Annotated
 import typer
 
 from maglev_spd.cli import app, console, recording_configs
-from maglev_spd.config import to_toml_text, vehicle_from_toml_text
 from maglev_spd.errors import ConfigError
-from maglev_spd.recording import check_longstator, check_time, read_recording
 
 
 @app.command()
@@ -32,7 +30,9 @@ def calibrate(
 
     Example: maglev-spd calibrate run.parquet -o vehicle.toml --vehicle drawings.toml
     """
+    from maglev_spd.config import to_toml_text, vehicle_from_toml_text
     from maglev_spd.longstator.calibration import calibrate_longstator, calibrated_vehicle_toml
+    from maglev_spd.recording import check_longstator, check_time, read_recording
 
     rec = read_recording(recording)
     if rec.kind != "longstator":

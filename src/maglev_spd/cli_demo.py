@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from maglev_spd.cli import app, console
 
@@ -45,6 +44,8 @@ def demo(
 ) -> None:
     """Simulate the default scenarios, run baselines and improved algorithms, print a
     summary and write recordings, results and figures to OUT."""
+    from rich.table import Table
+
     from maglev_spd.cli_longstator import metrics_table
     from maglev_spd.outputs import check_outputs
 

@@ -11,7 +11,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
-import numpy as np
 import typer
 
 from maglev_spd.cli import acknowledge_interrupt, app, console, err_console, number_check
@@ -66,6 +65,8 @@ def drop_plan(
     n_samples: int, sources: tuple[int, ...], fraction: float, seed: int
 ) -> set[tuple[int, int]]:
     """Seeded ``(sample, source)`` pairs to drop on purpose (a fraction of all frames)."""
+    import numpy as np
+
     if not 0.0 <= fraction < 1.0:
         raise InputError(f"--drop-fraction {fraction}: allowed 0 <= x < 1")
     if fraction == 0:
@@ -201,6 +202,8 @@ def live(
     ] = 60.0,
 ) -> None:
     """Decode sensor frames, run the streaming stages in blocks, transmit result frames."""
+    import numpy as np
+
     from maglev_spd.config import LineConfig, VehicleConfig, load_line, load_vehicle
     from maglev_spd.io.can import FrameCodec, load_database, open_bus, read_log
     from maglev_spd.live.pipeline import LiveProcessor

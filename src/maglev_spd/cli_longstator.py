@@ -4,13 +4,9 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
-from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-from rich.table import Table
 
 from maglev_spd.cli import (
     app,
@@ -20,22 +16,16 @@ from maglev_spd.cli import (
     simulate_app,
     warn_time_holes,
 )
-from maglev_spd.config import (
-    VehicleConfig,
-    load_line,
-    load_vehicle,
-)
 from maglev_spd.errors import ConfigError, RecordingError
 from maglev_spd.outputs import check_outputs, write_text
-from maglev_spd.recording import (
-    Recording,
-    check_longstator,
-    check_sample_rate,
-    read_recording,
-    read_table,
-    write_recording,
-    write_table,
-)
+
+if TYPE_CHECKING:
+    import numpy as np
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from maglev_spd.config import VehicleConfig
+    from maglev_spd.recording import Recording
 
 ALGORITHM_HELP = (
     "Paper A's switcher with the decision statistic 'prediction' (§3, NLMS error, 0-sample "
@@ -53,6 +43,8 @@ def events_path(out: Path) -> Path:
 
 def progress_bar() -> Progress:
     """The progress bar used by long commands."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
     return Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -107,7 +99,9 @@ def simulate_longstator_cmd(
     line: LineOpt = None,
 ) -> None:
     """Simulate two redundant long-stator positioning sensors over stator joint gaps."""
+    from maglev_spd.config import load_line, load_vehicle
     from maglev_spd.longstator.simulate import NOISE_LEVELS, SCENARIOS, simulate_longstator
+    from maglev_spd.recording import write_recording
 
     if scenario not in SCENARIOS:
         raise ConfigError(f"--scenario {scenario!r} unknown; choose one of {', '.join(SCENARIOS)}")
@@ -152,9 +146,18 @@ def switch(
     line: LineOpt = None,
 ) -> None:
     """Switch between the two positioning sensors (paper A §6): one continuous phase."""
+    import numpy as np
+    from rich.table import Table
+
     from maglev_spd.longstator.events import EventKind
     from maglev_spd.longstator.run import run_switching
     from maglev_spd.longstator.switching import ALGORITHMS, switcher_from_config
+    from maglev_spd.recording import (
+        check_longstator,
+        check_sample_rate,
+        read_recording,
+        write_table,
+    )
 
     check_outputs([out, events_path(out)], [recording, vehicle, line])
     rec = read_recording(recording)
@@ -209,6 +212,8 @@ def switch(
 
 
 def _read_events(out: Path) -> dict[str, np.ndarray]:
+    from maglev_spd.recording import read_table
+
     path = events_path(out)
     if not path.exists():
         raise RecordingError(
@@ -226,6 +231,9 @@ def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
     the samples without alarm, and the healthy sensors' noise floor [deg]; alarm samples,
     and of them the false alarm samples (both sensors reading right).
     """
+    import numpy as np
+    from rich.table import Table
+
     table = Table(title=title)
     table.add_column("algorithm", no_wrap=True)
     cols = ("slips", "false sw", "missed", "delay med/p99", "max err°", "excl°", "unflagged°")
@@ -316,6 +324,11 @@ def evaluate(
 ) -> None:
     """Score a result against the truth of its recording, run a seeded suite with every
     algorithm (report.html, summary.md), or regenerate one suite case (design.md §6)."""
+    from rich.table import Table
+
+    from maglev_spd.config import load_vehicle
+    from maglev_spd.recording import read_recording, read_table, write_recording
+
     check_outputs(
         [json_out, replay_out],
         [result, truth, vehicle],
@@ -452,6 +465,7 @@ def _evaluate_suite(
 
 def _replay_shortstator(name: str, target: Path, vehicle: VehicleConfig) -> None:
     from maglev_spd.evaluation.suite_shortstator import parse_case, simulate_case
+    from maglev_spd.recording import write_recording
     from maglev_spd.shortstator.joint_table import joint_table_path, write_joint_table
 
     jpath = joint_table_path(target)
@@ -468,6 +482,10 @@ def _replay_shortstator(name: str, target: Path, vehicle: VehicleConfig) -> None
 
 def shortstator_suite_table(rows: dict[str, dict[str, object]], title: str) -> Table:
     """A rich table of the short-stator suite's headline metrics: one column per chain."""
+    import numpy as np
+    from rich.markup import escape
+    from rich.table import Table
+
     from maglev_spd.evaluation.report_shortstator import COLUMNS
 
     table = Table(title=title)
@@ -546,6 +564,7 @@ def report(
     """Figures like paper A's Figs. 5-10 and 12 (long-stator recording) or paper B's
     Figs. 2, 5, 6 (short-stator recording)."""
     from maglev_spd.evaluation.figures_longstator import write_longstator_figures
+    from maglev_spd.recording import check_longstator, read_recording
 
     check_outputs([], [recording, events, vehicle], out_dirs=[out_dir])
     rec = read_recording(recording)

@@ -9,11 +9,9 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
-from rich.table import Table
 
 from maglev_spd.cli import (
     app,
@@ -24,29 +22,14 @@ from maglev_spd.cli import (
     simulate_app,
     warn_time_holes,
 )
-from maglev_spd.config import (
-    LineConfig,
-    VehicleConfig,
-    load_line,
-    load_vehicle,
-)
 from maglev_spd.errors import InputError, RecordingError
 from maglev_spd.outputs import check_outputs, write_text
-from maglev_spd.recording import (
-    Recording,
-    check_sample_rate,
-    read_recording,
-    read_table,
-    shortstator_channels,
-    write_recording,
-    write_table,
-)
-from maglev_spd.shortstator.joint_table import (
-    find_joint_table,
-    joint_table_path,
-    read_joint_table,
-    write_joint_table,
-)
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from maglev_spd.config import LineConfig, VehicleConfig
+    from maglev_spd.recording import Recording
 
 __all__ = ["gap_channels", "parse_fault", "read_events", "run_fusion", "run_gaps"]
 
@@ -76,6 +59,10 @@ def parse_fault(spec: str) -> Any:
 
 def gap_channels(rec: Recording, vehicle: VehicleConfig) -> dict[int, list[np.ndarray]]:
     """Point → probe arrays; errors name the missing column or the bad value's row."""
+    import numpy as np
+
+    from maglev_spd.recording import shortstator_channels
+
     chans = shortstator_channels(rec)
     if not chans:
         raise RecordingError(
@@ -129,6 +116,7 @@ def run_gaps(
     """Joint events of a recording (design.md §2 columns, sorted by time); a recording
     whose sample rate is not the vehicle's ``gap_sensor.sample_rate_hz`` (within 1 %) is
     refused (:func:`~maglev_spd.recording.check_sample_rate`)."""
+    from maglev_spd.recording import check_sample_rate
     from maglev_spd.shortstator.pipeline import analyze_gaps
 
     if len(rec) < 2:
@@ -162,11 +150,14 @@ def flag_after_time_holes(ev: dict[str, np.ndarray], t: np.ndarray) -> dict[str,
 
     Examples
     --------
+    >>> import numpy as np
     >>> ev = {"t": np.array([0.5, 20.0]), "status": np.array(["ok", "ok"])}
     >>> t = np.concatenate([np.arange(0, 1, 1e-3), 11 + np.arange(0, 10, 1e-3)])
     >>> flag_after_time_holes(ev, t)["status"].tolist()[1][:40]
     'degraded: position dead-reckoned across '
     """
+    import numpy as np
+
     from maglev_spd.recording import time_holes
     from maglev_spd.shortstator.status import merge_position_status
 
@@ -220,6 +211,10 @@ def run_fusion(
 
 def read_events(path: Path) -> dict[str, np.ndarray]:
     """Read a joint-events table written by ``gaps``."""
+    import numpy as np
+
+    from maglev_spd.recording import read_table
+
     cols, _ = read_table(path, allow_text=True, allow_nan=True)
     for need in ("t", "point", "speed_mps", "position_m", "status"):
         if need not in cols:
@@ -346,6 +341,15 @@ def simulate_shortstator_cmd(
     line: LineOpt = None,
 ) -> None:
     """Simulate gap-sensor readings of a short-stator train over rail joints (with truth)."""
+    import numpy as np
+
+    from maglev_spd.config import load_line, load_vehicle
+    from maglev_spd.recording import write_recording
+    from maglev_spd.shortstator.joint_table import (
+        joint_table_path,
+        read_joint_table,
+        write_joint_table,
+    )
     from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
 
     check_outputs([out, joint_table_path(out)], [vehicle, line, joint_map])
@@ -442,6 +446,12 @@ def gaps_cmd(
     line: LineOpt = None,
 ) -> None:
     """Speed, position, joint width and height step at every joint (paper B and beyond)."""
+    import numpy as np
+    from rich.table import Table
+
+    from maglev_spd.recording import read_recording, write_table
+    from maglev_spd.shortstator.joint_table import read_joint_table
+
     check_outputs([out, track], [rec_path, joint_map, vehicle, line])
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
@@ -559,6 +569,11 @@ def fuse_cmd(
     line: LineOpt = None,
 ) -> None:
     """Train-level track: position, speed, acceleration and their std at a fixed rate."""
+    import numpy as np
+
+    from maglev_spd.recording import read_recording, write_table
+    from maglev_spd.shortstator.joint_table import read_joint_table
+
     check_outputs([out], [rec_path, joint_map, vehicle, line])
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
@@ -639,6 +654,8 @@ def evaluate_gaps_cmd(
     """
     from maglev_spd.evaluation.contract_shortstator import evaluate_joint_events_contract
     from maglev_spd.evaluation.shortstator import evaluate_gaps
+    from maglev_spd.recording import read_recording, shortstator_channels
+    from maglev_spd.shortstator.joint_table import find_joint_table, read_joint_table
 
     beside = find_joint_table(rec_path)
     check_outputs([out], [rec_path, events, joints, beside, vehicle, line])
@@ -665,6 +682,8 @@ def evaluate_gaps_cmd(
 
 
 def _print_contract_metrics(m: dict[str, Any]) -> None:
+    from rich.table import Table
+
     table = Table(title="short-stator evaluation (contract truth)")
     table.add_column("metric")
     table.add_column("value", justify="right")
@@ -688,6 +707,8 @@ def _print_contract_metrics(m: dict[str, Any]) -> None:
 
 
 def _print_metrics(m: dict[str, Any]) -> None:
+    from rich.table import Table
+
     table = Table(title="short-stator evaluation")
     table.add_column("metric")
     table.add_column("value", justify="right")
@@ -729,6 +750,7 @@ def report_gaps_cmd(
 ) -> None:
     """Figures like paper B's Figs. 2, 5, 6 (probes over a joint, speed, position)."""
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
+    from maglev_spd.recording import read_recording, shortstator_channels
 
     check_outputs([], [rec_path, events], out_dirs=[out])
     rec = read_recording(rec_path)
