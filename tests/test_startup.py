@@ -3,6 +3,10 @@ design that keeps :mod:`scipy.signal` out of ``gaps``."""
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -33,3 +37,49 @@ def test_lfilter_zi_normalises_a0() -> None:
 
     b, a = np.array([0.5, 1.0, 0.25]), np.array([2.0, -0.5, 0.1])
     assert np.array_equal(lfilter_zi(b, a), scipy_lfilter_zi(b, a))
+
+
+#: Modules a command imports when it needs them, never merely to be registered: plotting,
+#: the live stack, file-format extras, the numeric stack and the algorithm/evaluation code.
+LAZY = (
+    "matplotlib",
+    "starlette",
+    "uvicorn",
+    "websockets",
+    "can",
+    "cantools",
+    "asammdf",
+    "scipy",
+    "numba",
+    "numpy",
+    "pyarrow",
+    "pydantic",
+    "rich.table",
+    "rich.progress",
+    "maglev_spd.evaluation",
+    "maglev_spd.live",
+    "maglev_spd.longstator",
+    "maglev_spd.shortstator",
+)
+
+
+def imported_after(code: str) -> list[str]:
+    """The :data:`LAZY` modules in ``sys.modules`` after running ``code`` in a fresh
+    interpreter."""
+    probe = f"import json, sys\n{code}\nprint(json.dumps(sorted(sys.modules)))"
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    loaded = set(json.loads(res.stdout.splitlines()[-1]))
+    return [m for m in LAZY if m in loaded]
+
+
+def test_registering_every_command_imports_no_heavy_module() -> None:
+    code = "import maglev_spd.cli as cli\ncli._register_subcommands()"
+    assert imported_after(code) == []
+
+
+def test_help_imports_no_heavy_module() -> None:
+    code = (
+        "from maglev_spd.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass"
+    )
+    assert imported_after(code) == []
