@@ -718,6 +718,7 @@ def _disagreement_vote(
 def _vote(
     st: np.ndarray, sf: np.ndarray, r: tuple[float, float], ok1: bool, ok2: bool, pred: float,
     tol: float, gate: float, tol_min: float, lead: int, active: int, n: int, sig_a: float,
+    gate_deg: float,
 ) -> tuple[int, bool, bool]:  # pragma: no cover - compiled  # fmt: skip
     """``(chosen, agree, emi_hold)``: the sensor the output takes (0: none, coast).
 
@@ -730,7 +731,8 @@ def _vote(
     stall that has not yet grown past the tolerance never reaches the output; both jumping
     together off the prediction (common-mode EMI) is a coast. Else
     :func:`_disagreement_vote`. A lone healthy sensor is chosen within ``gate`` of the
-    prediction."""
+    prediction - or, while the track is no reference yet, within ``gate_deg`` of the local
+    predictor once that is warm."""
     r1, r2 = r
     chosen = 0
     agree = False
@@ -751,7 +753,13 @@ def _vote(
             chosen, emi_hold = _disagreement_vote(st, sf, r, pred, tol, gate, lead, active)
     elif ok1 or ok2:
         i = 0 if ok1 else 1
-        if abs(r[i] - pred) < gate:
+        ref, lone_gate = pred, gate
+        if not np.isfinite(gate) and st[_ST_LOCAL_RUN] >= _LOCAL_WARMUP_SAMPLES:
+            # the track is no reference yet, the local predictor is: a lone sensor far off
+            # it (one crossing its gap soon after the start, at speed) is not followed
+            ref = sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V]
+            lone_gate = gate_deg
+        if abs(r[i] - ref) < lone_gate:
             chosen = i + 1
     return chosen, agree, emi_hold
 
@@ -1363,7 +1371,7 @@ def _vote_kernel(
         after_emi_hold = st[_ST_EMI_HOLD_RUN] > 0  # held over an EMI hit last sample
         lead = _lead_sensor(st, sf, pred, spac)
         chosen, agree, emi_hold = _vote(
-            st, sf, r, ok1, ok2, pred, tol, gate, tol_min, lead, active, n, sig_a
+            st, sf, r, ok1, ok2, pred, tol, gate, tol_min, lead, active, n, sig_a, gate_deg
         )
         _mask_inconsistent(st, sf, r, chosen, emi_hold, pred, tol, gate, n, readmit, ev, n_ev)
         snap = False

@@ -1,0 +1,36 @@
+"""The switcher at speed on simulated pairs (longstator/voting.py, PhaseConverter's motion
+rule), scored from the contract's truth."""
+
+import pytest
+
+from maglev_spd.config import VehicleConfig
+from maglev_spd.evaluation.longstator_contract import evaluate_switching_contract
+from maglev_spd.longstator.run import run_switching
+from maglev_spd.longstator.simulate import PairImperfections, simulate_longstator
+from maglev_spd.longstator.switching import switcher_from_config
+
+
+@pytest.mark.parametrize("speed_kmh", [108.0, 197.0, 280.0])
+def test_a_lone_sensor_crossing_its_gap_soon_after_the_start_is_not_followed(
+    speed_kmh: float,
+) -> None:
+    """A run that starts in motion just before a gap: sensor 1 is masked in its zone 30
+    samples after the vote starts, and sensor 2, lone, crosses its own gap (with a 2-sample
+    register lag) before the track has learnt the speed. Judged against the warm local
+    predictor, its excursion is coasted over, not followed: no count slip, nothing silently
+    off (at 197 km/h the output followed it and slipped twice)."""
+    imp = PairImperfections(
+        pair_offset_mm=-2.31,
+        phase_zero_deg=(-0.96, 2.81),
+        register_lag_samples=(0, 2),
+        start_time_s=4307.343,
+    )
+    v = VehicleConfig()
+    rec = simulate_longstator(
+        "constant", seed=2019, noise="low", speed_kmh=speed_kmh, imperfections=imp,
+        vehicle=v, duration_s=1.0,
+    )  # fmt: skip
+    run = run_switching(rec.columns, switcher_from_config(v.longstator, v.switching))
+    m = evaluate_switching_contract(run.output, rec.columns)
+    assert m.count_slips == 0
+    assert m.silent_samples == 0
