@@ -152,3 +152,22 @@ def test_report_on_a_recording_without_truth(
     code, _, err = run(["report", str(mine), "--out", str(tmp_path / "fig")], capsys)
     assert code == 0, err
     assert len(list((tmp_path / "fig").glob("fig*.png"))) == 7
+
+
+def test_info_summarises_a_joint_table_and_an_events_table(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``info`` on the simulator's joint table (text ``side``) and on a switch events
+    table: their own summaries, not "column 'side': expected numbers"."""
+    rec = tmp_path / "line.parquet"
+    args = ["simulate", "shortstator", "-o", str(rec), "--distance-m", "30"]
+    assert run(args, capsys)[0] == 0
+    joints = next(tmp_path.glob("*joints.parquet"))
+    code, out, err = run(["info", str(joints)], capsys)
+    assert code == 0, err
+    assert "joint table" in out and "left" in out and "position_m" in out
+    ls = tmp_path / "ls.parquet"
+    assert run(["simulate", "longstator", "-o", str(ls), "--seed", "3"], capsys)[0] == 0
+    assert run(["switch", str(ls), "-o", str(tmp_path / "o.parquet")], capsys)[0] == 0
+    code, out, err = run(["info", str(tmp_path / "o.events.parquet")], capsys)
+    assert code == 0 and "events" in out and "pair-offset-acquired" in out, err

@@ -175,11 +175,29 @@ def number_check(
 def info(
     path: Annotated[Path, typer.Argument(help="Recording (.parquet or .csv).")],
 ) -> None:
-    """Summarise a recording: duration [s], sample rate [Hz], channels, time gaps, truth."""
+    """Summarise a recording: duration [s], sample rate [Hz], channels, time gaps, truth.
+
+    A joint table (``joint, position_m, width_mm, step_mm, side``) or an events table
+    (``index, kind, ...``) is summarised as such.
+    """
+    import numpy as np
     from rich.table import Table
 
-    from maglev_spd.recording import read_recording, summarize
+    from maglev_spd.recording import read_recording, read_table, summarize
 
+    names = _column_names(path)
+    if "t" not in names and {"joint", "position_m", "side"} <= names:
+        _info_joint_table(path)
+        return
+    if {"index", "kind"} <= names:
+        cols, _ = read_table(path, allow_text=True, allow_nan=True)
+        table = Table(title=f"{path}: events", show_header=False)
+        kinds, counts = np.unique(np.asarray(cols["kind"]).astype(str), return_counts=True)
+        table.add_row("events", str(len(cols["index"])))
+        for k, c in zip(kinds, counts, strict=True):
+            table.add_row(k, str(int(c)))
+        console.print(table)
+        return
     rec = read_recording(path)
     s = summarize(rec)
     table = Table(title=f"{path}", show_header=False)
@@ -196,6 +214,42 @@ def info(
         table.add_row(key, f"{val:.6g}" if isinstance(val, float) else str(val))
     table.add_row("channels", ", ".join(s["channels"]) or "none")  # type: ignore[arg-type]
     table.add_row("truth", ", ".join(s["truth"]) or "none")  # type: ignore[arg-type]
+    console.print(table)
+
+
+def _column_names(path: Path) -> set[str]:
+    """The column names of a Parquet or CSV table without reading its rows (empty for
+    another format or an unreadable file: the readers then say what is wrong)."""
+    try:
+        if path.suffix.lower() == ".parquet":
+            import pyarrow.parquet as pq
+
+            return set(pq.read_schema(path).names)
+        if path.suffix.lower() == ".csv":
+            with open(path, encoding="utf-8", errors="replace") as f:
+                return {c.strip() for c in f.readline().split(",")}
+    except Exception:  # an unreadable or non-Parquet file: the readers report it
+        return set()
+    return set()
+
+
+def _info_joint_table(path: Path) -> None:
+    """Summarise a joint table: joints per side, their span [m], widths and steps [mm]."""
+    import numpy as np
+    from rich.table import Table
+
+    from maglev_spd.shortstator.joint_table import read_joint_table
+
+    j = read_joint_table(path)
+    table = Table(title=f"{path}: joint table", show_header=False)
+    pos = np.asarray(j["position_m"], float)
+    table.add_row("joints", f"{len(pos)} ({int((j['side'] == 0).sum())} left, "
+                  f"{int((j['side'] == 1).sum())} right)")  # fmt: skip
+    if len(pos):
+        table.add_row("position_m", f"{pos.min():.6g} .. {pos.max():.6g}")
+        for key in ("width_mm", "step_mm"):
+            v = np.asarray(j[key], float)
+            table.add_row(key, f"{np.nanmin(v):.3g} .. {np.nanmax(v):.3g}")
     console.print(table)
 
 
