@@ -487,32 +487,23 @@ class LiveProcessor:
                 self.vehicle.longstator, self.vehicle.switching, self.algorithm
             )
             return
-        from maglev_spd.shortstator.pipeline import GapPointPipeline
+        from maglev_spd.shortstator.pipeline import point_pipeline
 
         self._check.reset()
         for p in self.codec.sources:
-            lp = self.vehicle.levitation_points[p - 1]
-            jpos = jids = None
-            if self.joint_map is not None:
-                side = 0 if lp.side == "left" else 1
-                sel = np.asarray(self.joint_map["side"]) == side
-                jpos = tuple(np.asarray(self.joint_map["position_m"], dtype=float)[sel])
-                jids = tuple(np.asarray(self.joint_map["joint"], dtype=int)[sel])
             x0 = self.initial_position_m
             v0 = self.initial_speed_mps
             if p in self._last_event:
                 te, xe, ve = self._last_event[p]
                 x0, v0 = xe + ve * (t0 - te), ve
-            self._stages[p] = GapPointPipeline(
+            self._stages[p] = point_pipeline(
                 self.vehicle,
-                tuple(self.line.shortstator.panel_lengths_m),
-                lp.offset_m,
-                x0,
-                v0,
-                t0,
-                jpos,
-                jids,
-                spurious_per_m=self.line.shortstator.spurious_features_per_km / 1000.0,
+                self.line,
+                p,
+                initial_position_m=x0,
+                initial_speed_mps=v0,
+                t0_s=t0,
+                joint_map=self.joint_map,
             )
 
     def _run_block(

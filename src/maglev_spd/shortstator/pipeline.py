@@ -33,7 +33,14 @@ from maglev_spd.shortstator.speed_lsq import LsqSpeedEstimator
 from maglev_spd.shortstator.status import merge_position_status
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["EVENTS_COLUMNS", "POSITION_STAGES", "SPEED_STAGES", "GapPointPipeline", "analyze_gaps"]
+__all__ = [
+    "EVENTS_COLUMNS",
+    "POSITION_STAGES",
+    "SPEED_STAGES",
+    "GapPointPipeline",
+    "analyze_gaps",
+    "point_pipeline",
+]
 
 #: Speed stages by name (same interface): paper B's pair rule, least squares over all probes.
 SPEED_STAGES: dict[str, type[PairSpeedEstimator]] = {
@@ -327,6 +334,54 @@ class GapPointPipeline(Stage):
         return self._finish(self._speed.flush())
 
 
+def point_pipeline(
+    vehicle: VehicleConfig,
+    line: LineConfig,
+    point: int,
+    *,
+    initial_position_m: float | None,
+    initial_speed_mps: float | None,
+    t0_s: float,
+    joint_map: Mapping[str, np.ndarray] | None = None,
+    speed: str = "lsq",
+    position: str | None = None,
+) -> GapPointPipeline:
+    """The :class:`GapPointPipeline` of levitation point ``point`` (1-based), from the
+    configuration: its offset on the train, the line's panels and spurious-feature rate,
+    and its side's joints from ``joint_map`` (``side`` 0 left / 1 right). The one wiring
+    that batch (:func:`analyze_gaps`) and live (:class:`~maglev_spd.live.pipeline.LiveProcessor`)
+    both use.
+
+    Examples
+    --------
+    >>> pipe = point_pipeline(VehicleConfig(), LineConfig(), 1, initial_position_m=0.0,
+    ...                       initial_speed_mps=None, t0_s=0.0)
+    >>> pipe.offset_m == VehicleConfig().levitation_points[0].offset_m
+    True
+    """
+    lp = vehicle.levitation_points[point - 1]
+    jpos = jids = None
+    if joint_map is not None:
+        side = 0 if lp.side == "left" else 1
+        sel = np.asarray(joint_map["side"]) == side
+        # as Python floats / ints (the stages' parameter types), not numpy scalars
+        jpos = tuple(np.asarray(joint_map["position_m"], dtype=float)[sel].tolist())
+        jids = tuple(np.asarray(joint_map["joint"], dtype=int)[sel].tolist())
+    return GapPointPipeline(
+        vehicle,
+        tuple(line.shortstator.panel_lengths_m),
+        lp.offset_m,
+        initial_position_m,
+        initial_speed_mps,
+        t0_s,
+        jpos,
+        jids,
+        speed=speed,
+        position=position,
+        spurious_per_m=line.shortstator.spurious_features_per_km / 1000.0,
+    )
+
+
 def analyze_gaps(
     t: np.ndarray,
     channels: Mapping[int, Sequence[np.ndarray]],
@@ -402,26 +457,16 @@ def analyze_gaps(
                 raise InputError(
                     f"point{p}_gap{j + 1}: length {np.shape(g)} differs from t {t.shape}"
                 )
-        lp = vehicle.levitation_points[p - 1]
-        jpos = jids = None
-        if joint_map is not None:
-            side = 0 if lp.side == "left" else 1
-            sel = np.asarray(joint_map["side"]) == side
-            # as Python floats / ints (the stages' parameter types), not numpy scalars
-            jpos = tuple(np.asarray(joint_map["position_m"], dtype=float)[sel].tolist())
-            jids = tuple(np.asarray(joint_map["joint"], dtype=int)[sel].tolist())
-        pipe = GapPointPipeline(
+        pipe = point_pipeline(
             vehicle,
-            tuple(line.shortstator.panel_lengths_m),
-            lp.offset_m,
-            initial_position_m,
-            initial_speed_mps,
-            float(t[0]),
-            jpos,
-            jids,
+            line,
+            p,
+            initial_position_m=initial_position_m,
+            initial_speed_mps=initial_speed_mps,
+            t0_s=float(t[0]),
+            joint_map=joint_map,
             speed=speed,
             position=position,
-            spurious_per_m=line.shortstator.spurious_features_per_km / 1000.0,
         )
         step = block_size or len(t)
         # keep only blocks with events: memory grows with the events, not the blocks
