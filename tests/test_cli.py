@@ -171,3 +171,18 @@ def test_info_summarises_a_joint_table_and_an_events_table(
     assert run(["switch", str(ls), "-o", str(tmp_path / "o.parquet")], capsys)[0] == 0
     code, out, err = run(["info", str(tmp_path / "o.events.parquet")], capsys)
     assert code == 0 and "events" in out and "pair-offset-acquired" in out, err
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["info"], ["defaults"], ["demo"], ["replay"], ["live"], ["switch"], ["evaluate"],
+        ["report"], ["gaps"], ["fuse"], ["evaluate-gaps"], ["report-gaps"], ["calibrate"],
+        ["simulate", "longstator"], ["simulate", "shortstator"],
+    ],
+)  # fmt: skip
+def test_every_command_help_has_an_example(
+    command: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, _ = run([*command, "--help"], capsys)
+    assert code == 0 and f"Example: maglev-spd {' '.join(command)}" in out

@@ -179,6 +179,8 @@ def info(
 
     A joint table (``joint, position_m, width_mm, step_mm, side``) or an events table
     (``index, kind, ...``) is summarised as such.
+
+    Example: maglev-spd info rec.parquet
     """
     import numpy as np
     from rich.table import Table
@@ -257,7 +259,10 @@ def _info_joint_table(path: Path) -> None:
 def defaults(
     which: Annotated[str, typer.Argument(help="vehicle or line")] = "vehicle",
 ) -> None:
-    """Print the default vehicle.toml or line.toml (every key, with its default value)."""
+    """Print the default vehicle.toml or line.toml (every key, with its default value).
+
+    Example: maglev-spd defaults vehicle > vehicle.toml
+    """
     from maglev_spd.config import LineConfig, VehicleConfig, to_toml_text
     from maglev_spd.errors import ConfigError
 

@@ -43,7 +43,10 @@ def demo(
     out: Annotated[Path, typer.Option("--out", help="Output directory.")] = Path("out/demo"),
 ) -> None:
     """Simulate the default scenarios, run baselines and improved algorithms, print a
-    summary and write recordings, results and figures to OUT."""
+    summary and write recordings, results and figures to OUT.
+
+    Example: maglev-spd demo --out out/demo
+    """
     from rich.table import Table
 
     from maglev_spd.cli_longstator import metrics_table

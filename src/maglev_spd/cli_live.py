@@ -109,7 +109,10 @@ def replay(
         typer.Option(help="Seed of --drop-fraction (>= 0).", callback=number_check("--seed", ge=0)),
     ] = 0,
 ) -> None:
-    """Send a recording's samples as CAN frames at their original timing (or log them)."""
+    """Send a recording's samples as CAN frames at their original timing (or log them).
+
+    Example: maglev-spd replay rec.parquet --log rec.blf
+    """
     from maglev_spd.io.can import open_bus, recording_frames, send_paced, write_log
     from maglev_spd.recording import read_recording
 
@@ -201,7 +204,10 @@ def live(
         ),
     ] = 60.0,
 ) -> None:
-    """Decode sensor frames, run the streaming stages in blocks, transmit result frames."""
+    """Decode sensor frames, run the streaming stages in blocks, transmit result frames.
+
+    Example: maglev-spd live --log rec.blf --out result.parquet
+    """
     import numpy as np
 
     from maglev_spd.config import LineConfig, VehicleConfig, load_line, load_vehicle

@@ -98,7 +98,10 @@ def simulate_longstator_cmd(
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
-    """Simulate two redundant long-stator positioning sensors over stator joint gaps."""
+    """Simulate two redundant long-stator positioning sensors over stator joint gaps.
+
+    Example: maglev-spd simulate longstator -o rec.parquet --scenario stop-in-gap --seed 3
+    """
     from maglev_spd.config import load_line, load_vehicle
     from maglev_spd.longstator.simulate import NOISE_LEVELS, SCENARIOS, simulate_longstator
     from maglev_spd.recording import write_recording
@@ -145,7 +148,10 @@ def switch(
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
-    """Switch between the two positioning sensors (paper A §6): one continuous phase."""
+    """Switch between the two positioning sensors (paper A §6): one continuous phase.
+
+    Example: maglev-spd switch rec.parquet -o out.parquet --vehicle vehicle.toml
+    """
     import numpy as np
     from rich.table import Table
 
@@ -323,7 +329,10 @@ def evaluate(
     vehicle: VehicleOpt = None,
 ) -> None:
     """Score a result against the truth of its recording, run a seeded suite with every
-    algorithm (report.html, summary.md), or regenerate one suite case (design.md §6)."""
+    algorithm (report.html, summary.md), or regenerate one suite case (design.md §6).
+
+    Example: maglev-spd evaluate out.parquet --truth rec.parquet --json metrics.json
+    """
     from rich.table import Table
 
     from maglev_spd.config import load_vehicle
@@ -562,7 +571,10 @@ def report(
     vehicle: VehicleOpt = None,
 ) -> None:
     """Figures like paper A's Figs. 5-10 and 12 (long-stator recording) or paper B's
-    Figs. 2, 5, 6 (short-stator recording)."""
+    Figs. 2, 5, 6 (short-stator recording).
+
+    Example: maglev-spd report rec.parquet --out figures/
+    """
     from maglev_spd.evaluation.figures_longstator import write_longstator_figures
     from maglev_spd.recording import check_longstator, read_recording
 

@@ -340,7 +340,10 @@ def simulate_shortstator_cmd(
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
-    """Simulate gap-sensor readings of a short-stator train over rail joints (with truth)."""
+    """Simulate gap-sensor readings of a short-stator train over rail joints (with truth).
+
+    Example: maglev-spd simulate shortstator -o line.parquet --speed-kmh 60
+    """
     import numpy as np
 
     from maglev_spd.config import load_line, load_vehicle
@@ -445,7 +448,10 @@ def gaps_cmd(
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
-    """Speed, position, joint width and height step at every joint (paper B and beyond)."""
+    """Speed, position, joint width and height step at every joint (paper B and beyond).
+
+    Example: maglev-spd gaps line.parquet -o events.parquet --joint-map joints.parquet
+    """
     import numpy as np
     from rich.table import Table
 
@@ -568,7 +574,10 @@ def fuse_cmd(
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
-    """Train-level track: position, speed, acceleration and their std at a fixed rate."""
+    """Train-level track: position, speed, acceleration and their std at a fixed rate.
+
+    Example: maglev-spd fuse line.parquet -o track.parquet --joint-map joints.parquet
+    """
     import numpy as np
 
     from maglev_spd.recording import read_recording, write_table
@@ -651,6 +660,8 @@ def evaluate_gaps_cmd(
     scores as the suites do; a recording without one (a customer's, another sensor
     model's) is scored from the contract's truth columns alone
     (:func:`~maglev_spd.evaluation.contract_shortstator.evaluate_joint_events_contract`).
+
+    Example: maglev-spd evaluate-gaps line.parquet events.parquet -o metrics.json
     """
     from maglev_spd.evaluation.contract_shortstator import evaluate_joint_events_contract
     from maglev_spd.evaluation.shortstator import evaluate_gaps
@@ -748,7 +759,10 @@ def report_gaps_cmd(
         typer.Option(help="Levitation point to show.", callback=number_check("--point", ge=1)),
     ] = 1,
 ) -> None:
-    """Figures like paper B's Figs. 2, 5, 6 (probes over a joint, speed, position)."""
+    """Figures like paper B's Figs. 2, 5, 6 (probes over a joint, speed, position).
+
+    Example: maglev-spd report-gaps line.parquet events.parquet --out figures/
+    """
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
     from maglev_spd.recording import read_recording, shortstator_channels
 
