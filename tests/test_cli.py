@@ -186,3 +186,22 @@ def test_every_command_help_has_an_example(
 ) -> None:
     code, out, _ = run([*command, "--help"], capsys)
     assert code == 0 and f"Example: maglev-spd {' '.join(command)}" in out
+
+
+def test_the_switching_summary_fits_80_columns() -> None:
+    """Four algorithms' metrics at 80 columns: nothing cut (no ellipsis), units shown."""
+    from rich.console import Console
+
+    from maglev_spd.cli_longstator import metrics_table
+
+    m = {
+        "count_slips": 105, "false_switches": 112, "missed_switches": 20,
+        "delays_samples": [2, 266, -48], "max_phase_error_deg": 6720.5,
+        "max_phase_error_excl_deg": 6710.2, "max_unflagged_error_deg": 109.5,
+        "healthy_floor_deg": 2.1, "alarm_samples": 684124, "false_alarm_samples": 364027,
+    }  # fmt: skip
+    rows = {name: m for name in ("prediction", "full", "simplified", "voting")}
+    console = Console(width=80, record=True)
+    console.print(metrics_table(rows, "suite"))
+    text = console.export_text()
+    assert "…" not in text and "[samples]" in text and "[deg]" in text

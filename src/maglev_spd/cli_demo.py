@@ -49,14 +49,15 @@ def demo(
     """
     from rich.table import Table
 
-    from maglev_spd.cli_longstator import metrics_table
-    from maglev_spd.outputs import check_outputs
+    from maglev_spd.cli_longstator import metrics_markdown, metrics_table
+    from maglev_spd.outputs import check_outputs, write_text
 
     check_outputs([], out_dirs=[out])
     t0 = time.perf_counter()
     with console.status("long-stator: simulate, switch, evaluate, report ..."):
         rows = longstator_demo(out / "longstator")
-    console.print(metrics_table(rows, "long-stator: default scenario (constant speed, seed 0)"))
+    title = "long-stator: default scenario (constant speed, seed 0)"
+    console.print(metrics_table(rows, title))
     from maglev_spd.shortstator.demo import run_shortstator_demo
 
     with console.status("short-stator: simulate, gaps, evaluate, report ..."):
@@ -64,7 +65,15 @@ def demo(
     table = Table(title="short-stator: default scenario")
     table.add_column("metric")
     table.add_column("value", justify="right")
+    md = [metrics_markdown(rows, title), "### short-stator: default scenario", ""]
+    md += ["| metric | value |", "|---|---|"]
     for key, val in summary.items():
-        table.add_row(str(key), f"{val:.4g}" if isinstance(val, float) else str(val))
+        cell = f"{val:.4g}" if isinstance(val, float) else str(val)
+        table.add_row(str(key), cell)
+        md.append(f"| {key} | {cell} |")
     console.print(table)
-    console.print(f"figures and results in {out}/ ({time.perf_counter() - t0:.1f} s)")
+    write_text(out / "summary.md", "\n".join(md) + "\n")
+    console.print(
+        f"summary in {out}/summary.md; figures and results in {out}/ "
+        f"({time.perf_counter() - t0:.1f} s)"
+    )

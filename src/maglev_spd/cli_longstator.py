@@ -229,39 +229,62 @@ def _read_events(out: Path) -> dict[str, np.ndarray]:
     return columns
 
 
-def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
-    """A rich table of switching metrics, one row per algorithm.
+#: the rows of :func:`metrics_table`: label (with unit) -> how a run's metrics give it
+METRIC_ROWS = (
+    ("count slips", "count_slips"),
+    ("false switches", "false_switches"),
+    ("missed switches", "missed_switches"),
+    ("delay med/p99 [samples] (1)", "delays_samples"),
+    ("max phase error [deg]", "max_phase_error_deg"),
+    ("  outside gap entries [deg]", "max_phase_error_excl_deg"),
+    ("  without alarm [deg]", "max_unflagged_error_deg"),
+    ("healthy sensor's floor [deg]", "healthy_floor_deg"),
+    ("alarm samples", "alarm_samples"),
+    ("  of them false (2)", "false_alarm_samples"),
+)
+METRIC_NOTES = (
+    "(1) from the first sample a sensor is more than 5 deg off; negative: masked before "
+    "(voting masks as the distortion begins).",
+    "(2) both sensors were reading right.",
+)
 
-    Columns: count slips, false switches, missed switches, switching delay median/p99
-    [samples], max output phase error, max excluding the samples after gap entries, max over
-    the samples without alarm, and the healthy sensors' noise floor [deg]; alarm samples,
-    and of them the false alarm samples (both sensors reading right).
-    """
+
+def _metric_cell(m: dict[str, object], key: str) -> str:
     import numpy as np
-    from rich.table import Table
 
-    table = Table(title=title)
-    table.add_column("algorithm", no_wrap=True)
-    cols = ("slips", "false sw", "missed", "delay med/p99", "max err°", "excl°", "unflagged°")
-    for c in (*cols, "floor°", "alarms", "false al."):
-        table.add_column(c, justify="right", no_wrap=True)
-    for name, m in rows.items():
+    if key == "delays_samples":
         d = np.asarray(m["delays_samples"], float)
-        delay = f"{np.median(d):.0f}/{np.quantile(d, 0.99):.0f}" if len(d) else "-"
-        table.add_row(
-            name,
-            str(m["count_slips"]),
-            str(m["false_switches"]),
-            str(m["missed_switches"]),
-            delay,
-            f"{m['max_phase_error_deg']:.1f}",
-            f"{m['max_phase_error_excl_deg']:.1f}",
-            f"{m['max_unflagged_error_deg']:.1f}",
-            f"{m['healthy_floor_deg']:.1f}",
-            str(m["alarm_samples"]),
-            str(m.get("false_alarm_samples", "-")),
-        )
+        return f"{np.median(d):.0f}/{np.quantile(d, 0.99):.0f}" if len(d) else "-"
+    v = m.get(key, "-")
+    return f"{v:.1f}" if isinstance(v, float) else str(v)
+
+
+def metrics_table(rows: dict[str, dict[str, object]], title: str) -> Table:
+    """A rich table of switching metrics: one row per metric (its unit in the label), one
+    column per algorithm or result, so four algorithms fit in 80 columns; the footnotes
+    explain the delay's sign and the false alarms.
+    """
+    from rich.table import Table
+    from rich.text import Text
+
+    table = Table(title=title, caption="\n".join(METRIC_NOTES), caption_justify="left")
+    table.add_column("metric", no_wrap=True)
+    for name in rows:
+        table.add_column(name, justify="right", no_wrap=True)
+    for label, key in METRIC_ROWS:  # Text: the units' brackets are not markup
+        table.add_row(Text(label), *(_metric_cell(m, key) for m in rows.values()))
     return table
+
+
+def metrics_markdown(rows: dict[str, dict[str, object]], title: str) -> str:
+    """The same table as Markdown (for a saved summary)."""
+    lines = [f"### {title}", "", "| metric | " + " | ".join(rows) + " |"]
+    lines.append("|---|" + "---|" * len(rows))
+    for label, key in METRIC_ROWS:
+        lines.append(
+            f"| {label.strip()} | " + " | ".join(_metric_cell(m, key) for m in rows.values()) + " |"
+        )
+    return "\n".join([*lines, "", *METRIC_NOTES, ""])
 
 
 SYSTEMS = ("longstator", "shortstator", "both")

@@ -51,5 +51,6 @@ def run_shortstator_demo(out_dir: Path) -> dict[str, Any]:
         "width_err_mm_median": m["width_err_mm"]["median"],
         "step_err_mm_median": m["step_err_mm"]["median"],
         "events": m["events"],
-        "seconds": time.perf_counter() - t0,
+        "recording_s": float(c["t"][-1] - c["t"][0]),
+        "run_time_s": time.perf_counter() - t0,
     }
