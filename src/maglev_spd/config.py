@@ -124,7 +124,8 @@ class SwitchingConfig(_Strict):
         gt=0.0,
         le=1e6,
         description="Threshold T on the multiscale product [deg²]. Paper A uses 10 for its "
-        "sensor; on ours T = 10 is crossed by noise and motion (measured in docs/longstator.md)",
+        "sensor; on ours T = 10 is crossed by noise and motion (`maglev-spd evaluate --suite "
+        "standard` shows both)",
     )
     prediction_threshold_deg: float = Field(
         8.0,
