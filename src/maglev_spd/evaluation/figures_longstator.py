@@ -15,6 +15,7 @@ from maglev_spd.config import VehicleConfig
 from maglev_spd.dsp.nlms import NlmsPredictor
 from maglev_spd.dsp.swt import CausalSWT
 from maglev_spd.evaluation.longstator import runs_of
+from maglev_spd.evaluation.longstator_contract import first_second_median
 from maglev_spd.longstator.preprocess import PhaseConverter
 from maglev_spd.longstator.run import run_switching
 from maglev_spd.longstator.switching import switcher_from_config
@@ -64,8 +65,7 @@ def _ideal_phase(
     if "truth_position_m" in columns:
         ideal = 60.0 * np.asarray(columns["truth_position_m"], float) / (tau_mm * 1e-3)
         t = np.asarray(columns["t"], float)
-        first = t < t[0] + 1.0
-        return ideal + float(np.median((p_ha - ideal)[first]))
+        return ideal + first_second_median(p_ha - ideal, t, np.ones(len(t), bool))
     return None
 
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from maglev_spd.evaluation.longstator import check_truth_columns
 
-__all__ = ["ContractSwitchingMetrics", "evaluate_switching_contract"]
+__all__ = ["ContractSwitchingMetrics", "evaluate_switching_contract", "first_second_median"]
 
 #: a count-error level held this long [samples] is settled (shorter: a spike)
 SETTLED_SAMPLES = 10
@@ -52,7 +52,7 @@ class ContractSwitchingMetrics:
         return asdict(self)
 
 
-def _first_second_median(diff: np.ndarray, t: np.ndarray, usable: np.ndarray) -> float:
+def first_second_median(diff: np.ndarray, t: np.ndarray, usable: np.ndarray) -> float:
     """Median of ``diff`` over the first second of ``usable`` samples (nan when none)."""
     idx = np.flatnonzero(usable)
     if len(idx) == 0:
@@ -107,13 +107,13 @@ def evaluate_switching_contract(
     )
     alarm = np.asarray(output["alarm"], bool)
     raw = np.asarray(output["phase_unwrapped_deg"], np.float64) - ideal
-    err = raw - _first_second_median(raw, t, ~alarm)
+    err = raw - first_second_median(raw, t, ~alarm)
     valid = [np.asarray(recording[f"truth_s{i}_valid"], bool) for i in (1, 2)]
     own = []
     for i in (1, 2):
         e = np.asarray(recording[f"s{i}_phase"], np.float64) - ideal
         e = e - 60.0 * np.round(e / 60.0)
-        c = _first_second_median(e, t, valid[i - 1])
+        c = first_second_median(e, t, valid[i - 1])
         if np.isnan(c):
             c = float(np.median(e[valid[i - 1]])) if valid[i - 1].any() else 0.0
         e = e - c
