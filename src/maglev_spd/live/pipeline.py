@@ -47,7 +47,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -55,12 +55,16 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import InputError
 from maglev_spd.io.can import SEQ_MODULUS, FrameCodec
-from maglev_spd.shortstator.consistency import TrainConsistencyCheck, check_train_consistency
+from maglev_spd.live.adapters import (
+    LiveResult,
+    LongStatorAdapter,
+    ShortStatorAdapter,
+    SystemAdapter,
+    status_code,
+)
 
 __all__ = ["LiveCounters", "LiveProcessor", "LiveResult", "SampleAssembler", "status_code"]
 
-STATUS_INPUT_MISSING = 16
-STATUS_RESYNC = 32
 # A stream whose timestamps advance at least this fast against the sample clock runs on
 # it [-] (a live sensor: 1; a slow, loaded sender: above 1, its silences still checked
 # against the counter; a log sent flat out: far below).
@@ -72,15 +76,6 @@ def _wrap(d: int) -> int:
     """A counter difference folded into [-128, 128)."""
     d %= SEQ_MODULUS
     return d - SEQ_MODULUS if d >= SEQ_MODULUS // 2 else d
-
-
-def status_code(status: str) -> int:
-    """Joint-event status text → 0 ok, 1 degraded, 2 fault (the result frame's low bits)."""
-    if status.startswith("ok"):
-        return 0
-    if status.startswith("fault"):
-        return 2
-    return 1
 
 
 @dataclass
@@ -363,21 +358,6 @@ class SampleAssembler:
         return ks, vals, missing, resync
 
 
-@dataclass
-class LiveResult:
-    """What one processing step produced."""
-
-    samples: dict[str, np.ndarray] = field(default_factory=dict)
-    events: dict[str, np.ndarray] = field(default_factory=dict)
-    resync: bool = False
-    frame_ts: float = 0.0
-
-    @property
-    def n_samples(self) -> int:
-        """Samples in this step."""
-        return len(self.samples.get("t", ()))
-
-
 class LiveProcessor:
     """Decode frames, assemble samples, run the streaming stages block by block.
 
@@ -429,34 +409,24 @@ class LiveProcessor:
         self.vehicle = vehicle
         self.line = line
         self.kind = codec.kind
-        self.algorithm = algorithm
-        self.initial_position_m = initial_position_m
-        self.initial_speed_mps = initial_speed_mps
-        self.joint_map = joint_map
-        if self.kind == "longstator":
-            period = vehicle.longstator.sample_period_s
-            n_values = 2
+        self.adapter: SystemAdapter
+        if codec.kind == "longstator":
+            self.adapter = LongStatorAdapter(vehicle, algorithm)
         else:
-            period = 1.0 / vehicle.gap_sensor.sample_rate_hz
-            n_values = len(vehicle.gap_sensor.probe_offsets_mm)
-            for p in codec.sources:
-                if not 1 <= p <= len(vehicle.levitation_points):
-                    raise InputError(
-                        f"point {p}: the vehicle has levitation points "
-                        f"1..{len(vehicle.levitation_points)}"
-                    )
+            self.adapter = ShortStatorAdapter(
+                vehicle,
+                line,
+                codec.sources,
+                initial_position_m=initial_position_m,
+                initial_speed_mps=initial_speed_mps,
+                joint_map=joint_map,
+            )
+        period = self.adapter.sample_period_s
         self.sample_period_s = period
         self.block_samples = max(round(block_s / period), 1)
         self.assembler = SampleAssembler(
-            codec.sources, n_values, period, hold_s=hold_s, max_fill_s=max_fill_s
+            codec.sources, self.adapter.n_values, period, hold_s=hold_s, max_fill_s=max_fill_s
         )
-        self._stages: dict[int, Any] = {}
-        self._last_event: dict[int, tuple[float, float, float]] = {}
-        # the train-level check of the events (reset with the stages, after a resync)
-        self._check = TrainConsistencyCheck(len(vehicle.levitation_points))
-        self._filled_until: dict[int, float] = {}
-        self._resync_pending = False
-        self._resync_mark = False
 
     @property
     def counters(self) -> LiveCounters:
@@ -478,137 +448,21 @@ class LiveProcessor:
         """Take one already decoded frame."""
         self.assembler.add(source, seq, status, values, ts)
 
-    # ----------------------------------------------------------------- stages
-    def _make_stages(self, t0: float) -> None:
-        if self.kind == "longstator":
-            from maglev_spd.longstator.switching import switcher_from_config
-
-            self._stages[0] = switcher_from_config(
-                self.vehicle.longstator, self.vehicle.switching, self.algorithm
-            )
-            return
-        from maglev_spd.shortstator.pipeline import point_pipeline
-
-        self._check.reset()
-        for p in self.codec.sources:
-            x0 = self.initial_position_m
-            v0 = self.initial_speed_mps
-            if p in self._last_event:
-                te, xe, ve = self._last_event[p]
-                x0, v0 = xe + ve * (t0 - te), ve
-            self._stages[p] = point_pipeline(
-                self.vehicle,
-                self.line,
-                p,
-                initial_position_m=x0,
-                initial_speed_mps=v0,
-                t0_s=t0,
-                joint_map=self.joint_map,
-            )
-
-    def _run_block(
-        self, t: np.ndarray, vals: np.ndarray, missing: np.ndarray, final: bool = False
-    ) -> LiveResult:
-        res = LiveResult()
-        if self.kind == "longstator":
-            sw = self._stages[0]
-            c1 = vals[:, 0, 1].astype(np.int64)
-            c2 = vals[:, 1, 1].astype(np.int64)
-            out = sw.process(vals[:, 0, 0], c1, vals[:, 1, 0], c2) if len(t) else None
-            if out is not None:
-                res.samples = {
-                    "t": t,
-                    "s1_phase": vals[:, 0, 0],
-                    "s1_count": c1,
-                    "s2_phase": vals[:, 1, 0],
-                    "s2_count": c2,
-                    **{
-                        k: out[k]
-                        for k in ("phase_deg", "count", "phase_unwrapped_deg", "active", "alarm")
-                    },
-                    "input_missing": np.asarray(missing.any(axis=1)),
-                }
-            return res
-        parts = []
-        samples: dict[str, np.ndarray] = {"t": t}
-        for i, p in enumerate(self.codec.sources):
-            pipe = self._stages[p]
-            gaps = [vals[:, i, j] for j in range(vals.shape[2])]
-            for j, g in enumerate(gaps):
-                samples[f"point{p}_gap{j + 1}"] = g
-            if missing[:, i].any():
-                self._filled_until[p] = float(t[missing[:, i]][-1])
-            ev = pipe.process(t, *gaps) if len(t) else None
-            chunks = [ev] if ev is not None else []
-            if final:
-                chunks.append(pipe.flush())
-            for ev in chunks:
-                if ev is None or not len(ev["t"]):
-                    continue
-                ev = dict(ev)
-                if self.joint_map is not None:
-                    ev["joint"] = ev["map_joint"]
-                ev["point"] = np.full(len(ev["t"]), p, dtype=np.int64)
-                codes = np.array([status_code(str(s)) for s in ev["status"]], np.int64)
-                status = np.asarray(ev["status"], dtype=object).copy()
-                filled = self._filled_until.get(p, -np.inf)
-                # A passage takes well under 0.5 s; a fill inside it taints the event.
-                taint = np.asarray(ev["t"]) - 0.5 <= filled
-                codes[taint] |= STATUS_INPUT_MISSING
-                for r in np.flatnonzero(taint):
-                    status[r] = f"{status[r]}; input frames missing (held)"
-                if self._resync_pending:
-                    codes |= STATUS_RESYNC
-                    status = np.array(
-                        [f"{s}; after resync (position extrapolated)" for s in status], dtype=object
-                    )
-                ev["status"] = status
-                ev["status_code"] = codes
-                parts.append(ev)
-                k = len(ev["t"]) - 1
-                self._last_event[p] = (
-                    float(ev["t"][k]),
-                    float(ev["position_m"][k]),
-                    float(ev["speed_mps"][k]),
-                )
-        if parts:
-            self._resync_pending = False
-            keys = list(parts[0])
-            merged = {k: np.concatenate([e[k] for e in parts]) for k in keys}
-            # each point's position against the other points' events, as analyze_gaps
-            merged = check_train_consistency(
-                self._check, merged, uses_map=self.joint_map is not None
-            )
-            level = np.array([status_code(str(s)) for s in merged["status"]], np.int64)
-            codes = merged["status_code"]
-            merged["status_code"] = (codes & ~3) | np.maximum(codes & 3, level)
-            order = np.argsort(merged["t"], kind="stable")
-            res.events = {k: v[order] for k, v in merged.items()}
-        res.samples = samples
-        return res
-
     def _process(self, k_end: int, final: bool = False) -> LiveResult:
         a = self.assembler
         ks, vals, missing, resync = a.take(k_end)
         if resync:
-            self._stages.clear()
-            self._resync_pending = True
-            self._resync_mark = True
+            self.adapter.restart()
         if not len(ks) and not final:
             return LiveResult(resync=resync, frame_ts=a.last_frame_ts)
         t = a.sample_time(ks)
-        if not self._stages and len(t):
-            self._make_stages(float(t[0]))
-        if not self._stages:
+        if not self.adapter.started and len(t):
+            self.adapter.start(float(t[0]))
+        if not self.adapter.started:
             return LiveResult(resync=resync, frame_ts=a.last_frame_ts)
-        res = self._run_block(t, vals, missing, final)
+        res = self.adapter.run_block(t, vals, missing, final)
         res.resync = resync
         res.frame_ts = a.last_frame_ts
-        if self.kind == "longstator" and res.samples:
-            res.samples["resync"] = np.zeros(len(t), bool)
-            if self._resync_mark:
-                res.samples["resync"][0] = True
-                self._resync_mark = False
         return res
 
     def step(self, quiet: bool = False) -> list[LiveResult]:
@@ -629,7 +483,8 @@ class LiveProcessor:
     def finish(self) -> LiveResult:
         """End of stream: process everything pending and close open joint passages."""
         parts = self.step(quiet=True)
-        if self.kind == "shortstator" and self._stages:
+        if self.adapter.started:
+            # closes open joint passages (the long-stator switcher has none)
             parts.append(self._process(self.assembler.k_next or 0, final=True))
         return merge_results(parts)
 

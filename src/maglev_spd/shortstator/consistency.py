@@ -33,6 +33,7 @@ Examples
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -41,7 +42,12 @@ from maglev_spd.shortstator.position_map import kinematic_bounds
 from maglev_spd.shortstator.status import merge_position_status, position_flagged
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["TrainConsistencyCheck", "check_train_consistency"]
+__all__ = [
+    "TrainConsistencyCheck",
+    "check_train_consistency",
+    "merge_train_events",
+    "tag_point_events",
+]
 
 
 class TrainConsistencyCheck(Stage):
@@ -188,3 +194,72 @@ def check_train_consistency(
             joint[i] = -1
         reasons[i] = reason
     return {**events, "status": merge_position_status(status, reasons), "joint": joint}
+
+
+def tag_point_events(
+    events: Mapping[str, np.ndarray], point: int, uses_map: bool
+) -> dict[str, np.ndarray]:
+    """One levitation point's joint events as rows of the train's events table.
+
+    Adds the ``point`` column (1-based) and, with a joint map, names each joint by its map
+    index (``joint`` = ``map_joint``). Batch (:func:`~maglev_spd.shortstator.pipeline.
+    analyze_gaps`) and live (:class:`~maglev_spd.live.pipeline.LiveProcessor`) both tag
+    their points' events here, so the two tables agree column for column.
+
+    Examples
+    --------
+    >>> ev = {"t": np.array([1.0, 2.0]), "joint": np.array([0, 1]),
+    ...       "map_joint": np.array([7, 8])}
+    >>> out = tag_point_events(ev, 3, uses_map=True)
+    >>> out["point"].tolist(), out["joint"].tolist()
+    ([3, 3], [7, 8])
+    """
+    out = dict(events)
+    if uses_map:
+        out["joint"] = out["map_joint"]
+    out["point"] = np.full(len(out["t"]), point, dtype=np.int64)
+    return out
+
+
+def merge_train_events(
+    parts: Sequence[Mapping[str, np.ndarray]],
+    check: TrainConsistencyCheck | None,
+    uses_map: bool,
+    keys: Sequence[str] | None = None,
+) -> dict[str, np.ndarray]:
+    """Merge the points' tagged events into one table sorted by crossing time ``t``.
+
+    Parameters
+    ----------
+    parts
+        Each point's events (:func:`tag_point_events`), all with the same columns.
+    check
+        The train-level check to fold in (:func:`check_train_consistency`), or ``None``
+        for none (paper B's baseline chain); it keeps its state from call to call.
+    uses_map
+        Whether the joints are named by a joint map (an inconsistent event's id is then
+        withheld).
+    keys
+        Columns to keep (default: those of the first part).
+
+    Returns
+    -------
+    dict
+        The merged columns, stably sorted by ``t``; empty arrays when ``parts`` is empty
+        and ``keys`` are given.
+
+    Examples
+    --------
+    >>> a = {"t": np.array([2.0]), "point": np.array([1]), "status": np.array(["ok"])}
+    >>> b = {"t": np.array([1.0]), "point": np.array([2]), "status": np.array(["ok"])}
+    >>> merge_train_events([a, b], None, uses_map=False)["point"].tolist()
+    [2, 1]
+    """
+    if not parts:
+        return {k: np.zeros(0) for k in keys or ()}
+    cols = list(keys) if keys is not None else list(parts[0])
+    merged = {k: np.concatenate([np.asarray(e[k]) for e in parts]) for k in cols}
+    if check is not None:
+        merged = check_train_consistency(check, merged, uses_map=uses_map)
+    order = np.argsort(merged["t"], kind="stable")
+    return {k: v[order] for k, v in merged.items()}

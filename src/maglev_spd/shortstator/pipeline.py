@@ -22,7 +22,11 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.dsp.shortstator_filters import ProbeFilter
 from maglev_spd.errors import InputError
-from maglev_spd.shortstator.consistency import TrainConsistencyCheck, check_train_consistency
+from maglev_spd.shortstator.consistency import (
+    TrainConsistencyCheck,
+    merge_train_events,
+    tag_point_events,
+)
 from maglev_spd.shortstator.faults import FAULT_NAMES, ProbeFaultMonitor
 from maglev_spd.shortstator.joints import MAX_JOINT_WIDTH_MM, CrossingDetector, events_to_outputs
 from maglev_spd.shortstator.kernel import FUSED, WRITE_CODES, run_kernel
@@ -477,18 +481,8 @@ def analyze_gaps(
                 chunks.append(c)
         chunks.append(pipe.flush())
         ev = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
-        if joint_map is not None:
-            ev["joint"] = ev["map_joint"]
-        ev["point"] = np.full(len(ev["t"]), p, dtype=np.int64)
-        parts.append(ev)
+        parts.append(tag_point_events(ev, p, uses_map=joint_map is not None))
     keys = [*EVENTS_COLUMNS, "direction", "n_crossings", "accel_mps2", "t_emit", "position_std_m"]
-    if not parts:
-        return {k: np.zeros(0) for k in keys}
-    merged = {k: np.concatenate([e[k] for e in parts]) for k in keys}
-    if train_check:
-        # each point's position against the other points' events (train level)
-        merged = check_train_consistency(
-            TrainConsistencyCheck(n_points), merged, uses_map=joint_map is not None
-        )
-    order = np.argsort(merged["t"], kind="stable")
-    return {k: v[order] for k, v in merged.items()}
+    # each point's position against the other points' events (train level)
+    check = TrainConsistencyCheck(n_points) if train_check else None
+    return merge_train_events(parts, check, uses_map=joint_map is not None, keys=keys)
