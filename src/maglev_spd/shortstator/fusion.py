@@ -80,15 +80,11 @@ the constant-acceleration mean) so that an acceleration carrying on beyond stays
 σ. Output only, like the stand release: the filter, its gating and the smoother are
 unchanged (the smoother's extrapolation after its last step does not cap). It is off by
 default because it is a prior on the target speed, and without one nothing causal tells
-the end of a speed-up between two events: a crawl's restart (stop-and-go 8 km/h, update
-at 1.57 m/s and 0.81 m/s², 1.6 s to the next) and a long acceleration from rest
-(accelerate to 60, 1.27 m/s and 0.80 m/s², 1.4 s) look alike and end differently. The
-filter's own state extrapolated with the true future acceleration gives 0.0039 m p99 at
-8 km/h (0.088 m as filtered), and every acceleration decay towards 0 between events
-(Singer's mean ``a·e^{−s/τ}``; with no measurement in the gap also a CV/CA IMM's mean)
-that brings the crawl under 0.05 m (τ 2–4 s) makes accelerate to 60 0.074–0.14 m (0.0032);
-``bench/fusion_oracle.py`` and docs/shortstator.md ("Why stop-and-go at 8 km/h misses
-0.05 m").
+the end of a speed-up between two events: a crawl's restart and a long acceleration from
+rest can look alike at their last event and end differently. Neither this cap nor an
+acceleration that decays between events (Singer's mean ``a·e^{−s/τ}``; with no
+measurement in the gap also a CV/CA IMM's mean) serves both; ``bench/fusion_oracle.py``
+measures what an oracle of the future acceleration would gain.
 
 Events are taken in order of *emission* (``t_emit``, when the pipeline produced them) and
 applied at their own time ``t`` (predicting forward) — or, when an event is older than the
@@ -799,16 +795,13 @@ class TrainFusion(Stage):
     speed_lever_m
         Distance behind probe 1 the least-squares line-fit speed refers to [m], for the
         events without their own (``ev_speed_lever_m``): the centroid of the probes the
-        speed was fitted on. Regressing the events' speed error on ``a/v`` against the
-        simulator's truth (the 10-point and service runs of ``bench/compare_shortstator.py``)
-        gives 0.118 m for fits on all four probes (4433 events; their centroid is at
-        0.12 m), 0.049 m for probes 1–2 (3 events; 0.04 m), 0.20 m for 3–4 (2; 0.20 m).
-        The default 0.089 m (an earlier measurement) is kept for callers that pass no
-        per-event levers: 0.12 m for every event misreads the few pair-fit events near a
-        stop (service run smoother position p99 0.063 → 0.075 m).
+        speed was fitted on (``bench/compare_shortstator.py`` regresses the events' speed
+        error on ``a/v`` against the simulator's truth: the lever comes out at the fitted
+        probes' centroid). The default is used only by callers that pass no per-event
+        levers; :func:`speed_levers` gives each event its own.
     event_delay_s
         How much the event times lag the crossings [s]: the probe filter's group delay
-        (2nd-order Butterworth at 1 kHz: √2/(2π·1 kHz) = 0.225 ms; 0.22 ms measured).
+        (2nd-order Butterworth at 1 kHz: √2/(2π·1 kHz) = 0.225 ms).
     gate_chi2
         Normalised-innovation gate (2 degrees of freedom; 16 ≈ 99.97 %) [-].
     point_gate_after, point_hold_s
@@ -819,18 +812,14 @@ class TrainFusion(Stage):
     accel_max_mps2
         Largest acceleration of a restart that is accepted as one [m/s²].
     sigma_event_accel_mps2
-        Noise of an event's own acceleration fit (``ev_accel_mps2``) [m/s²]: 0.008 m/s²
-        measured against the simulator's truth (48 events, 0.6–3.4 m/s, probes exactly
-        at their offsets).
+        Noise of an event's own acceleration fit (``ev_accel_mps2``) [m/s²], with the
+        probes exactly at their configured offsets.
     sigma_event_accel_v2_per_m
         Growth of that noise with the speed squared, ``k_a`` [1/m]: ``σ = √(σ_a,ev² +
         (k_a·v²)²)``, for probes that are not exactly where the configuration says
-        (module docstring). The fits' errors measured against truth in the whole-train
-        harsh runs (0.1 mm tolerance) grow as 0.02·v² (0.31 m/s² at 3–5 m/s); the
-        default 0.04 was chosen by scanning 0–0.2 on those runs and the standard and
-        holdout suites (docs/shortstator.md, "The acceleration fits' speed-squared
-        noise"): a fixed pattern, taken as independent noise, needs the wider σ. 0
-        turns it off (the behaviour before).
+        (module docstring): a probe-offset error ``δ`` biases the fit by about
+        ``v²·δ/L²`` over a layout of length ``L``. A fixed pattern, taken as independent
+        noise, needs a wider σ than its own size. 0 turns it off.
     stand_release_s
         Dwell after a predicted stop after which the output allows a restart [s]; 0 (the
         default) from the stop on, ``np.inf`` never (the track then reports the stop's
@@ -848,11 +837,8 @@ class TrainFusion(Stage):
         (a crawl's events 1.5 s apart) no longer carries the acceleration on. The output's
         σ still covers an acceleration that carries on. 0 (the default) turns this off: it
         is a prior that a train speeds up again to the speed it last cruised at, which
-        the simulator's stop-and-go runs obey by construction (8 km/h: position p99 0.086
-        → 0.022 m; 0.0099 m before ``sigma_event_accel_v2_per_m``) and a service run
-        with legs at other speeds does not (15 km, with crawls: 0.258 → 0.312 m, speed
-        between joints p99 1.00 → 1.38 km/h; before ``sigma_event_accel_v2_per_m``
-        0.107 → 0.137 m). Set it (0.1 m/s²) for a line whose trains do.
+        helps a line whose trains do and hurts one whose trains run legs at other
+        speeds. Set it (0.1 m/s²) for a line whose trains do.
     flagged_position_std_m, flagged_check_std_m
         An event the per-point stages flagged (``ev_flagged``: status ``degraded`` or
         ``fault``) whose position the prediction cannot check — predicted position σ above
@@ -860,21 +846,18 @@ class TrainFusion(Stage):
         is taken with ``flagged_position_std_m`` [m] added to its position noise (in
         quadrature): a withheld map joint may be a panel off (12 m in the suite, at σ mm).
         Below ``flagged_check_std_m`` the χ² gate rejects a slip of a panel (≥ 6σ) and the
-        event counts in full. 0.3 m and 1 m scanned on the standard suite (σ_flag 0.1–20 m:
-        larger loses the flagged events' mostly right positions where few points see
-        joints; smaller keeps a slip's NEES in the thousands).
+        event counts in full. A larger ``flagged_position_std_m`` loses the flagged
+        events' mostly right positions where few points see joints; a smaller one lets a
+        slipped event pull the track.
     unseen_manoeuvre_accel_std_mps2
         The output's covariance allows an acceleration step of this standard deviation
         [m/s²] since the last update, which no event has told of yet (braking that
         begins, or an acceleration that ends, between two events): ``P += σ_m² g gᵀ``,
         ``g = [τ²/2, τ, 1]``, τ since the last update (the manoeuvre retry's form). Output
         only: the mean, the filter and its gating are unchanged; the smoother adds it
-        after its last step. In the standard suite's sparse runs (2–4 points) the ±2σ
-        coverage where braking begins or an acceleration ends between events was
-        0.83–0.84 (position) / 0.72–0.74 (speed) without it, 1.000 with 0.5 m/s² (the
-        default; 0.25: 0.93–0.97 / 0.86–0.90); the price is a larger σ everywhere between
-        events (suite position σ p50 0.015 → 0.044 m; 10-point runs' NEES 0.05–0.28 →
-        0.001–0.04). 0 turns it off (the former behaviour).
+        after its last step. It keeps the ±2σ band honest where braking begins or an
+        acceleration ends between sparse events (2–4 points); the price is a larger σ
+        everywhere between events. 0 turns it off.
     manoeuvre_accel_std_mps2
         An event outside the gate is tried again with the acceleration allowed to have
         stepped by this much (std) since the last update [m/s²]; if it then fits, it is a
@@ -882,7 +865,7 @@ class TrainFusion(Stage):
         such a step moves the measured speed by less than the innovation's own σ
         (``σ_j·(τ + ℓ/|v|) < √S_vv``, e.g. 7 ms after the last update at 100 km/h) and
         the event has no acceleration fit of its own: there no manoeuvre explains it,
-        and the retry had taken a speed 0.07 m/s off for a 2.2 m/s² step.
+        and a retry would take a wrong speed for a large step.
     store_history
         Keep every filter step for :meth:`smoothed` (offline use; memory grows with the
         events).
@@ -892,7 +875,7 @@ class TrainFusion(Stage):
     ``ev_speed_mps`` [m/s] (NaN allowed) and optionally ``ev_accel_mps2`` (the events'
     ``accel_mps2``: where finite the speed is at probe 1, not at the centroid) and
     ``ev_flagged`` (bool, :func:`flagged_events` of the events' ``status``; default none
-    flagged, the behaviour before the flag existed) and ``ev_speed_lever_m`` (each
+    flagged) and ``ev_speed_lever_m`` (each
     event's speed lever [m], :func:`speed_levers` of the events' ``probes``; NaN or
     absent: ``speed_lever_m``). Outputs the
     track :data:`TRACK_COLUMNS` on the grid (NaN before the first event) and, per event,

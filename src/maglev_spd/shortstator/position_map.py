@@ -876,10 +876,10 @@ class _DeadReckoner(Stage):
         Braking at the interval's start makes the slow-down cheap for the decision among
         joints (a braking train may brake harder, or stop); but when the end speeds are
         what that braking predicts, they show no harder braking, and against a rail feature
-        where the dead reckoning puts the event the slow-down costs its full prior. The
-        case: a rail feature 8.42 m after a joint while braking steadily at 0.80 m/s² (dead
-        reckoning 8.38 ± 0.04 m) was taken for the 6 m panel after an unseen harder braking,
-        2.4 m off and ``ok`` (fresh seed 201, ``brake/missed-spurious/70-100``, point 29).
+        where the dead reckoning puts the event the slow-down costs its full prior.
+        Otherwise a rail feature 8.42 m after a joint while braking steadily at 0.80 m/s²
+        (dead reckoning 8.38 ± 0.04 m) can be taken for the 6 m panel after an unseen
+        harder braking: 2.4 m off and ``ok``.
         """
         anchor = float(st[_ANCHOR])
         if (
@@ -1311,9 +1311,9 @@ class SnapPositioner(_DeadReckoner):
 
     def _close_call(self, anchor_first: float, anchor_now: float, mj: int) -> tuple[int, str]:
         """The position carries the first reading's shift from here on (the persistent
-        flag). The case: a 10.4 m feature after a braking joint passed as the 9 m panel (a
-        harder braking explains it), the joint 1.6 m after it as a feature, and every later
-        position was 3 m off without a flag."""
+        flag). Without it, a 10.4 m feature after a braking joint can pass as the 9 m panel
+        (a harder braking explains it), the joint 1.6 m after it as a feature, and every
+        later position is 3 m off without a flag."""
         self._alternatives = np.array([anchor_first])
         self._widen(anchor_now)
         return mj, ""
@@ -1422,8 +1422,8 @@ class MapMatcher(_DeadReckoner):
         (``spurious_per_m``) scoring within it, for that event alone (``0``: nothing is
         ever flagged ambiguous, the decisions are those of the best score).
     spurious_per_m
-        Density of rail features that look like joints [1/m] (2e-3: the 2 % spurious
-        detections of issue 4 on ~10 m panels): a match in a gate so wide, or a
+        Density of rail features that look like joints [1/m] (2e-3: 2 % spurious
+        detections on ~10 m panels): a match in a gate so wide, or a
         slow-down range so wide, that such a feature explains the event within
         ``ambiguity_margin`` is flagged. A line with more features needs it raised (the
         suite's ``missed-spurious`` condition has 4e-3 per side).
