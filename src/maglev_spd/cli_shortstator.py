@@ -179,26 +179,31 @@ def run_fusion(
     rec: Recording,
     ev: dict[str, np.ndarray],
     vehicle: VehicleConfig,
-    rate_hz: float = 200.0,
+    rate_hz: float | None = None,
     smooth: bool = False,
     down_weight_flagged: bool = False,
-    unseen_manoeuvre_accel_std_mps2: float = 0.5,
-    sigma_event_accel_v2_per_m: float = 0.04,
+    unseen_manoeuvre_accel_std_mps2: float | None = None,
+    sigma_event_accel_v2_per_m: float | None = None,
 ) -> dict[str, np.ndarray]:
-    """Fused train track (design.md §2) from a recording's joint events; with ``smooth``
-    the offline Rauch–Tung–Striebel smoothed track on the same grid; with
+    """Fused train track (design.md §2) from a recording's joint events, by the vehicle's
+    ``[fusion]`` (:func:`~maglev_spd.shortstator.fusion.fusion_from_config`); with
+    ``smooth`` the offline Rauch–Tung–Striebel smoothed track on the same grid; with
     ``down_weight_flagged`` the events whose ``status`` is degraded or fault are flagged
-    to the fusion (:func:`~maglev_spd.shortstator.fusion.flagged_events`);
-    ``unseen_manoeuvre_accel_std_mps2`` [m/s²] and ``sigma_event_accel_v2_per_m`` [1/m]
-    are :class:`TrainFusion`'s."""
-    from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion, event_inputs
+    to the fusion (:func:`~maglev_spd.shortstator.fusion.flagged_events`). ``rate_hz``
+    [Hz], ``unseen_manoeuvre_accel_std_mps2`` [m/s²] and ``sigma_event_accel_v2_per_m``
+    [1/m] override ``[fusion]`` ``output_rate_hz``, ``unseen_manoeuvre_accel_std_mps2``
+    and ``sigma_event_accel_v2_per_m`` (``None``: the configuration's)."""
+    from maglev_spd.shortstator.fusion import TRACK_COLUMNS, event_inputs, fusion_from_config
 
-    fus = TrainFusion(
-        output_rate_hz=rate_hz,
-        n_points=len(vehicle.levitation_points),
+    overrides = {
+        "output_rate_hz": rate_hz,
+        "unseen_manoeuvre_accel_std_mps2": unseen_manoeuvre_accel_std_mps2,
+        "sigma_event_accel_v2_per_m": sigma_event_accel_v2_per_m,
+    }
+    fus = fusion_from_config(
+        vehicle,
         store_history=smooth,
-        unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel_std_mps2,
-        sigma_event_accel_v2_per_m=sigma_event_accel_v2_per_m,
+        **{k: val for k, val in overrides.items() if val is not None},
     )
     # each event's speed lever from the probes its speed was fitted on (where the events
     # table has them)
@@ -526,12 +531,13 @@ def fuse_cmd(
         ),
     ] = 60.0,
     rate_hz: Annotated[
-        float,
+        float | None,
         typer.Option(
-            help="Output rate [Hz], at most 10 kHz.",
+            help="Output rate [Hz], at most 10 kHz; overrides the vehicle's [fusion] "
+            "output_rate_hz.",
             callback=number_check("--rate-hz", gt=0, le=10000, unit="Hz"),
         ),
-    ] = 200.0,
+    ] = None,
     smooth: Annotated[
         bool,
         typer.Option(
@@ -544,30 +550,33 @@ def fuse_cmd(
         typer.Option(
             help="Flag the events the per-point stages marked degraded or fault to the "
             "fusion: where its prediction cannot check their position, it counts with "
-            "0.3 m more noise (a withheld map joint may be a panel off)."
+            "the vehicle's [fusion] flagged_position_std_m more noise (a withheld map "
+            "joint may be a panel off)."
         ),
     ] = False,
     unseen_manoeuvre_accel: Annotated[
-        float,
+        float | None,
         typer.Option(
             help="The reported std allows an acceleration step of this std since the last "
             "event, which no event has told of yet (braking that begins between sparse "
             "events) [m/s², >= 0]; 0 gives a tighter, less conservative std that does "
-            "not cover such steps. The track itself does not change.",
+            "not cover such steps. The track itself does not change. Overrides the "
+            "vehicle's [fusion] unseen_manoeuvre_accel_std_mps2.",
             callback=number_check("--unseen-manoeuvre-accel", ge=0, unit="m/s²"),
         ),
-    ] = 0.5,
+    ] = None,
     accel_fit_noise_v2: Annotated[
-        float,
+        float | None,
         typer.Option(
             help="How much less the events' own acceleration fits are trusted as the speed "
             "grows: their std is sqrt(0.01² + (k·v²)²) m/s² with this k [1/m, >= 0]. "
             "Probes a little off their configured offsets bend the crossing times like an "
             "acceleration (0.016 per 0.1 mm for four probes 80 mm apart); 0 for a sensor "
-            "whose probe offsets are measured exactly.",
+            "whose probe offsets are measured exactly. Overrides the vehicle's [fusion] "
+            "sigma_event_accel_v2_per_m.",
             callback=number_check("--accel-fit-noise-v2", ge=0, unit="1/m"),
         ),
-    ] = 0.04,
+    ] = None,
     speed: SpeedOpt = "lsq",
     position: PositionOpt = None,
     unknown_start: UnknownStartOpt = False,
@@ -612,7 +621,7 @@ def fuse_cmd(
     ok = np.isfinite(tr["position_m"])
     console.print(
         f"wrote {out}: {len(tr['t'])} {'smoothed ' if smooth else ''}samples at "
-        f"{rate_hz:g} Hz from "
+        f"{v.fusion.output_rate_hz if rate_hz is None else rate_hz:g} Hz from "
         f"{len(ev['t'])} joint events ({int(ok.sum())} with a position)"
     )
 

@@ -33,17 +33,22 @@ from maglev_spd.errors import ConfigError
 
 __all__ = [
     "PAPER_A_DEFAULTS",
+    "FusionConfig",
     "GapSensorConfig",
     "LevitationPoint",
     "LineConfig",
     "LongStatorLineConfig",
     "LongStatorSensorConfig",
+    "PositioningConfig",
     "ShortStatorLineConfig",
     "SwitchingConfig",
     "VehicleConfig",
+    "fusion_default",
     "line_from_toml_text",
     "load_line",
     "load_vehicle",
+    "positioning_default",
+    "shortstator_line_default",
     "switching_default",
     "to_toml_text",
     "vehicle_from_toml_text",
@@ -321,12 +326,375 @@ def _default_points() -> list[LevitationPoint]:
     return points
 
 
+class FusionConfig(_Strict):
+    """Parameters of the train-level fusion (:class:`~maglev_spd.shortstator.fusion.
+    TrainFusion`): its output rate, the constant-acceleration model's noise, the joint
+    events' noise model, the gates and the priors about stops and manoeuvres.
+
+    They sit in ``vehicle.toml``, with the other algorithm parameters; ``line.toml`` keeps
+    what is on the track (its layout and its rail features). Two of them are priors about
+    how the line is operated, ``stand_release_s`` (the shortest dwell) and
+    ``cruise_accel_mps2``; they trade the track's σ against its robustness and are set with
+    the fusion, not with the track's drawings. The number of levitation points and whether
+    the filter steps are kept for the smoother are not tunables: they come from
+    ``[[levitation_points]]`` and from the command (``fuse --smooth``).
+
+    Examples
+    --------
+    >>> FusionConfig().output_rate_hz
+    200.0
+    """
+
+    output_rate_hz: float = Field(
+        200.0, gt=0.0, le=10000.0, description="Rate of the fused output track [Hz]."
+    )
+    jerk_psd: float = Field(
+        0.15,
+        gt=0.0,
+        le=1000.0,
+        description="Spectral density q of the white jerk of the constant-acceleration "
+        "model; chosen so that the track's std covers 95 % of its errors [m²/s⁵].",
+    )
+    sigma_position_m: float = Field(
+        0.001, gt=0.0, le=10.0, description="Position noise of a joint event (map error) [m]."
+    )
+    sigma_time_s: float = Field(
+        3e-5,
+        ge=0.0,
+        le=0.1,
+        description="Event-time jitter; times |v| it adds to the position noise [s].",
+    )
+    sigma_speed_mps: float = Field(
+        0.008,
+        gt=0.0,
+        le=10.0,
+        description="Speed noise of a joint event, sqrt(σ_v² + (ρ_v·|v|)²): σ_v [m/s].",
+    )
+    sigma_speed_rel: float = Field(
+        5e-4, ge=0.0, le=1.0, description="... and its part that grows with |v|, ρ_v [-]."
+    )
+    speed_lever_m: float = Field(
+        0.089,
+        ge=-10.0,
+        le=10.0,
+        description="Distance behind probe 1 that an event's line-fit speed refers to, for "
+        "events without their own lever (the events table's probes give each its own: the "
+        "centroid of the fitted probes) [m].",
+    )
+    event_delay_s: float = Field(
+        2.2e-4,
+        ge=0.0,
+        le=0.1,
+        description="How much the event times lag the crossings: the probe filter's group "
+        "delay (2nd-order Butterworth at 1 kHz: 0.225 ms) [s].",
+    )
+    gate_chi2: float = Field(
+        16.0,
+        gt=0.0,
+        le=10000.0,
+        description="Normalised-innovation gate, 2 degrees of freedom (16: 99.97 %) [-].",
+    )
+    point_gate_after: int = Field(
+        3,
+        ge=1,
+        le=1000,
+        description="A point whose events the gate rejects this many times in a row is "
+        "ignored for point_hold_s [events].",
+    )
+    point_hold_s: float = Field(
+        2.0, ge=0.0, le=3600.0, description="How long such a point is ignored [s]."
+    )
+    restart_accel_std_mps2: float = Field(
+        1.0,
+        gt=0.0,
+        le=10.0,
+        description="Std of the acceleration when a stopped train starts again and at "
+        "initialisation [m/s²].",
+    )
+    accel_max_mps2: float = Field(
+        2.5,
+        gt=0.0,
+        le=20.0,
+        description="Largest acceleration of a restart that is accepted as one [m/s²].",
+    )
+    manoeuvre_accel_std_mps2: float = Field(
+        1.0,
+        gt=0.0,
+        le=10.0,
+        description="An event outside the gate is tried again with the acceleration allowed "
+        "to have stepped by this std since the last update (braking starts, acceleration "
+        "ends) [m/s²].",
+    )
+    sigma_event_accel_mps2: float = Field(
+        0.01,
+        gt=0.0,
+        le=10.0,
+        description="Noise of an event's own acceleration fit with the probes exactly at "
+        "their configured offsets [m/s²].",
+    )
+    sigma_event_accel_v2_per_m: float = Field(
+        0.04,
+        ge=0.0,
+        le=10.0,
+        description="Growth of that noise with the speed squared, k_a: σ = sqrt(σ_a² + "
+        "(k_a·v²)²); probes a little off their configured offsets bend the crossing times "
+        "like an acceleration; 0 turns it off (`fuse --accel-fit-noise-v2` overrides it) "
+        "[1/m].",
+    )
+    stand_release_s: float = Field(
+        0.0,
+        ge=0.0,
+        description="Dwell after a predicted stop after which the output allows a restart; "
+        "0 from the stop on, inf never. Set it to the line's shortest possible dwell to keep "
+        "σ small at stops [s].",
+    )
+    departure_accel_std_mps2: float = Field(
+        1.0,
+        ge=0.0,
+        le=10.0,
+        description="Std of the acceleration of a departure the events have not yet told "
+        "of [m/s²].",
+    )
+    cruise_accel_mps2: float = Field(
+        0.0,
+        ge=0.0,
+        le=10.0,
+        description="An update whose acceleration is within ± this finds the train cruising; "
+        "a later speed-up below that speed is extrapolated only up to it. A prior that "
+        "trains speed up again to the speed they last cruised at (0.1 for a line whose "
+        "trains do); 0 turns it off [m/s²].",
+    )
+    flagged_position_std_m: float = Field(
+        0.3,
+        ge=0.0,
+        le=1000.0,
+        description="Position noise added (in quadrature) to an event the per-point stages "
+        "flagged (degraded or fault) where the prediction cannot check it [m].",
+    )
+    flagged_check_std_m: float = Field(
+        1.0,
+        ge=0.0,
+        le=1000.0,
+        description="... namely where the predicted position's std is above this; below it "
+        "the gate checks such an event and it counts in full [m].",
+    )
+    unseen_manoeuvre_accel_std_mps2: float = Field(
+        0.5,
+        ge=0.0,
+        le=10.0,
+        description="The output's std allows an acceleration step of this std since the "
+        "last update, which no event has told of yet; output only, the track does not "
+        "change; 0 turns it off (`fuse --unseen-manoeuvre-accel` overrides it) [m/s²].",
+    )
+
+
+def fusion_default(key: str) -> Any:
+    """The default of ``[fusion] key`` - the one value :class:`~maglev_spd.shortstator.
+    fusion.TrainFusion`'s defaults read.
+
+    Examples
+    --------
+    >>> fusion_default("jerk_psd")
+    0.15
+    """
+    return FusionConfig.model_fields[key].default
+
+
+class PositioningConfig(_Strict):
+    """Parameters of the per-point positioners (:class:`~maglev_spd.shortstator.
+    position_map.SnapPositioner`, :class:`~maglev_spd.shortstator.position_map.
+    MapMatcher`) and of the train-level position check (:class:`~maglev_spd.shortstator.
+    consistency.TrainConsistencyCheck`, keys ``train_check_*``).
+
+    They sit in ``vehicle.toml`` with the other algorithm parameters. What belongs to the
+    line comes from ``line.toml``: the panel lengths (``shortstator.panel_lengths_m``), the
+    joint map and the rail features that look like joints
+    (``shortstator.spurious_features_per_km``, the positioners' ``spurious_per_m``). What
+    belongs to a run (the start position and speed, the point's offset on the train) comes
+    from the run and ``[[levitation_points]]``. Paper B's ``panel`` positioner has no
+    tunables. ``ambiguity_margin`` is one key for both positioners.
+
+    Examples
+    --------
+    >>> PositioningConfig().gate_m
+    0.15
+    """
+
+    accel_nominal_mps2: float = Field(
+        1.0,
+        ge=0.1,
+        le=2.5,
+        description="Restart acceleration assumed after a stop until the next event "
+        "measures it (snap, map) [m/s²].",
+    )
+    skip_penalty: float = Field(
+        6.0,
+        ge=0.0,
+        le=1000.0,
+        description="Score of every joint a candidate skips (a missed joint), in squared "
+        "standard deviations (6 = -2 ln 0.05: one joint in 20 missed) (snap, map) [-].",
+    )
+    slow_penalty: float = Field(
+        7.0,
+        ge=0.0,
+        le=1000.0,
+        description="Score of explaining a distance by an unseen slow-down or stop "
+        "(snap, map) [-].",
+    )
+    max_panels: int = Field(
+        2,
+        ge=1,
+        le=6,
+        description="Largest number of panels one interval may span (2: one missed joint in "
+        "a row) (snap) [panels].",
+    )
+    snap_tol_m: float = Field(
+        0.6,
+        ge=0.0,
+        le=10.0,
+        description="Smallest gate: an interval within this of a candidate is always "
+        "snapped (snap) [m].",
+    )
+    remember_joints: int = Field(
+        8,
+        ge=1,
+        le=1000,
+        description="Crossed joints kept as exact candidates for a reversal (snap) [joints].",
+    )
+    length_penalty: float = Field(
+        3.0,
+        ge=0.0,
+        le=1000.0,
+        description="Score of a single panel of another length than the standard one (the "
+        "first of shortstator.panel_lengths_m; 3: the standard length about 4.5x as common) "
+        "(snap) [-].",
+    )
+    ambiguity_margin: float = Field(
+        8.0,
+        ge=0.0,
+        le=1000.0,
+        description="Another candidate joint that scores within this of the best makes the "
+        "decision ambiguous (8: the alternative at least 1/55 as likely): the map matcher "
+        "withholds the joint ids until the events tell, the snap positioner flags the "
+        "positions; 0: never (snap, map) [-].",
+    )
+    gate_m: float = Field(
+        0.15,
+        ge=0.0,
+        le=10.0,
+        description="Smallest map gate: an event matches a map joint within gate_m + "
+        "gate_fraction x distance since the last matched joint (at most 0.4 x the smallest "
+        "map interval), or within 3σ of that distance when larger (map) [m].",
+    )
+    gate_fraction: float = Field(
+        0.01, ge=0.0, le=1.0, description="... the gate's growth with that distance (map) [-]."
+    )
+    relock_after: int = Field(
+        4,
+        ge=1,
+        le=1000,
+        description="Consecutive unmatched events after which the matcher re-acquires "
+        "(map) [events].",
+    )
+    buffer_events: int = Field(
+        48,
+        ge=2,
+        le=10000,
+        description="Events kept for acquiring an unknown start (map) [events].",
+    )
+    min_events: int = Field(
+        8,
+        ge=1,
+        le=10000,
+        description="Fewest events to lock on the map; at most buffer_events (map) [events].",
+    )
+    lock_margin: int = Field(
+        3,
+        ge=0,
+        le=1000,
+        description="How many more events the best alignment must explain than the "
+        "runner-up to lock (map) [events].",
+    )
+    slip_joints: int = Field(
+        4,
+        ge=0,
+        le=100,
+        description="Once locked, alignments up to this many map joints either way are "
+        "scored on the recent events to heal a slip (map) [joints].",
+    )
+    slip_margin: int = Field(
+        2,
+        ge=0,
+        le=1000,
+        description="An alignment explaining this many events more than the current one "
+        "replaces it (map) [events].",
+    )
+    slip_events: int = Field(
+        5,
+        ge=1,
+        le=10000,
+        description="Fewest recent events a slip is scored on (since the last stop or crawl "
+        "the odometer cannot bridge, at least this many) (map) [events].",
+    )
+    resolve_margin: int = Field(
+        1,
+        ge=0,
+        le=1000,
+        description="An open ambiguity is resolved by the alignment that explains this many "
+        "events more than every other since it arose (map) [events].",
+    )
+    train_check_horizon_s: float = Field(
+        1.0,
+        gt=0.0,
+        le=3600.0,
+        description="Train check: an event is compared with another point's trusted event "
+        "at most this far in time [s].",
+    )
+    train_check_tol_m: float = Field(
+        0.3,
+        gt=0.0,
+        le=1000.0,
+        description="Train check: allowed distance outside the range the two events' speeds "
+        "allow; beyond it the event is flagged inconsistent and its joint id withheld [m].",
+    )
+    train_check_accel_max_mps2: float = Field(
+        2.5,
+        gt=0.0,
+        le=20.0,
+        description="Train check: largest |acceleration| of the train between the two "
+        "events [m/s²].",
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> PositioningConfig:
+        if self.min_events > self.buffer_events:
+            raise ValueError(
+                f"min_events must be at most buffer_events, got {self.min_events} > "
+                f"{self.buffer_events}"
+            )
+        return self
+
+
+def positioning_default(key: str) -> Any:
+    """The default of ``[positioning] key`` - the one value the positioners' and the train
+    check's defaults read.
+
+    Examples
+    --------
+    >>> positioning_default("ambiguity_margin")
+    8.0
+    """
+    return PositioningConfig.model_fields[key].default
+
+
 class VehicleConfig(_Strict):
     """Everything that belongs to the vehicle: sensors and algorithm parameters."""
 
     longstator: LongStatorSensorConfig = Field(default_factory=LongStatorSensorConfig)
     switching: SwitchingConfig = Field(default_factory=SwitchingConfig)
     gap_sensor: GapSensorConfig = Field(default_factory=GapSensorConfig)
+    positioning: PositioningConfig = Field(default_factory=PositioningConfig)
+    fusion: FusionConfig = Field(default_factory=FusionConfig)
     levitation_points: list[LevitationPoint] = Field(
         default_factory=_default_points,
         min_length=1,
@@ -420,6 +788,18 @@ class ShortStatorLineConfig(_Strict):
         if bad:
             raise ValueError(f"panel_lengths_m must lie in [0.5, 1000] m, got {bad}")
         return self
+
+
+def shortstator_line_default(key: str) -> Any:
+    """The default of ``line.toml``'s ``[shortstator] key`` (the positioners'
+    ``spurious_per_m`` default is ``spurious_features_per_km`` / 1000 of it).
+
+    Examples
+    --------
+    >>> shortstator_line_default("spurious_features_per_km")
+    2.0
+    """
+    return ShortStatorLineConfig.model_fields[key].default
 
 
 class LineConfig(_Strict):

@@ -511,9 +511,9 @@ def _score_fusion(
 ) -> dict[str, Any]:
     """Fused track (filter and RTS smoother) of one recording's events against the truth;
     with ``use_flags`` the events' degraded/fault status is passed to the fusion."""
-    from maglev_spd.shortstator.fusion import TrainFusion, event_inputs
+    from maglev_spd.shortstator.fusion import event_inputs, fusion_from_config
 
-    f = TrainFusion(n_points=len(vehicle.levitation_points), store_history=True)
+    f = fusion_from_config(vehicle, store_history=True)
     ins = event_inputs(ev, vehicle.gap_sensor.probe_offsets_mm, flags=use_flags)
     tr = f.process(c["t"], *ins)
     step = max(round(f.output_rate_hz / _FUSION_SCORE_HZ), 1)

@@ -23,7 +23,6 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import InputError
 from maglev_spd.shortstator.consistency import (
-    TrainConsistencyCheck,
     merge_train_events,
     tag_point_events,
 )
@@ -223,7 +222,9 @@ class ShortStatorAdapter:
         self._last_event: dict[int, tuple[float, float, float]] = {}
         self._filled_until: dict[int, float] = {}
         # the train-level check of the events (reset with the pipelines, after a resync)
-        self._check = TrainConsistencyCheck(n_points)
+        from maglev_spd.shortstator.pipeline import train_check_from_config
+
+        self._check = train_check_from_config(vehicle)
         self._resync_pending = False
 
     @property

@@ -37,6 +37,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from maglev_spd.config import positioning_default
 from maglev_spd.errors import InputError
 from maglev_spd.shortstator.position_map import kinematic_bounds
 from maglev_spd.shortstator.status import merge_position_status, position_flagged
@@ -76,9 +77,9 @@ class TrainConsistencyCheck(Stage):
     def __init__(
         self,
         n_points: int,
-        horizon_s: float = 1.0,
-        tol_m: float = 0.3,
-        accel_max_mps2: float = 2.5,
+        horizon_s: float = positioning_default("train_check_horizon_s"),
+        tol_m: float = positioning_default("train_check_tol_m"),
+        accel_max_mps2: float = positioning_default("train_check_accel_max_mps2"),
     ) -> None:
         if n_points < 1:
             raise InputError(f"n_points={n_points} must be >= 1")

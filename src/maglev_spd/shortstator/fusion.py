@@ -124,10 +124,12 @@ Tracking and Navigation*, 2001, §6.2 (white-jerk model) and §5.4 (NEES).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numba import njit
 
+from maglev_spd.config import FusionConfig, VehicleConfig, fusion_default
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
@@ -137,6 +139,7 @@ __all__ = [
     "TrainFusion",
     "event_inputs",
     "flagged_events",
+    "fusion_from_config",
     "rts_smooth",
     "speed_levers",
 ]
@@ -892,29 +895,29 @@ class TrainFusion(Stage):
 
     def __init__(
         self,
-        output_rate_hz: float = 200.0,
+        output_rate_hz: float = fusion_default("output_rate_hz"),
         n_points: int = 64,
-        jerk_psd: float = 0.15,
-        sigma_position_m: float = 0.001,
-        sigma_time_s: float = 3e-5,
-        sigma_speed_mps: float = 0.008,
-        sigma_speed_rel: float = 5e-4,
-        speed_lever_m: float = 0.089,
-        event_delay_s: float = 2.2e-4,
-        gate_chi2: float = 16.0,
-        point_gate_after: int = 3,
-        point_hold_s: float = 2.0,
-        restart_accel_std_mps2: float = 1.0,
-        accel_max_mps2: float = 2.5,
-        manoeuvre_accel_std_mps2: float = 1.0,
-        sigma_event_accel_mps2: float = 0.01,
-        sigma_event_accel_v2_per_m: float = 0.04,
-        stand_release_s: float = 0.0,
-        departure_accel_std_mps2: float = 1.0,
-        cruise_accel_mps2: float = 0.0,
-        flagged_position_std_m: float = 0.3,
-        flagged_check_std_m: float = 1.0,
-        unseen_manoeuvre_accel_std_mps2: float = 0.5,
+        jerk_psd: float = fusion_default("jerk_psd"),
+        sigma_position_m: float = fusion_default("sigma_position_m"),
+        sigma_time_s: float = fusion_default("sigma_time_s"),
+        sigma_speed_mps: float = fusion_default("sigma_speed_mps"),
+        sigma_speed_rel: float = fusion_default("sigma_speed_rel"),
+        speed_lever_m: float = fusion_default("speed_lever_m"),
+        event_delay_s: float = fusion_default("event_delay_s"),
+        gate_chi2: float = fusion_default("gate_chi2"),
+        point_gate_after: int = fusion_default("point_gate_after"),
+        point_hold_s: float = fusion_default("point_hold_s"),
+        restart_accel_std_mps2: float = fusion_default("restart_accel_std_mps2"),
+        accel_max_mps2: float = fusion_default("accel_max_mps2"),
+        manoeuvre_accel_std_mps2: float = fusion_default("manoeuvre_accel_std_mps2"),
+        sigma_event_accel_mps2: float = fusion_default("sigma_event_accel_mps2"),
+        sigma_event_accel_v2_per_m: float = fusion_default("sigma_event_accel_v2_per_m"),
+        stand_release_s: float = fusion_default("stand_release_s"),
+        departure_accel_std_mps2: float = fusion_default("departure_accel_std_mps2"),
+        cruise_accel_mps2: float = fusion_default("cruise_accel_mps2"),
+        flagged_position_std_m: float = fusion_default("flagged_position_std_m"),
+        flagged_check_std_m: float = fusion_default("flagged_check_std_m"),
+        unseen_manoeuvre_accel_std_mps2: float = fusion_default("unseen_manoeuvre_accel_std_mps2"),
         store_history: bool = False,
     ) -> None:
         if not output_rate_hz > 0:
@@ -1135,6 +1138,31 @@ class TrainFusion(Stage):
             departure_accel_std_mps2=self.departure_accel_std_mps2,
             unseen_manoeuvre_accel_std_mps2=self.unseen_manoeuvre_accel_std_mps2,
         )
+
+
+def fusion_from_config(
+    vehicle: VehicleConfig, *, store_history: bool = False, **overrides: Any
+) -> TrainFusion:
+    """The :class:`TrainFusion` of a vehicle configuration: its ``[fusion]`` values, one
+    gating state per levitation point; ``overrides`` (keys of ``[fusion]``, e.g. a command
+    line's options) replace single values. What ``maglev-spd fuse`` and the evaluation
+    suite run.
+
+    Examples
+    --------
+    >>> f = fusion_from_config(VehicleConfig(), output_rate_hz=100.0)
+    >>> f.output_rate_hz, f.n_points, f.jerk_psd == VehicleConfig().fusion.jerk_psd
+    (100.0, 30, True)
+    """
+    unknown = sorted(set(overrides) - set(FusionConfig.model_fields))
+    if unknown:
+        raise InputError(
+            f"unknown [fusion] keys {unknown} (allowed: {sorted(FusionConfig.model_fields)})"
+        )
+    params = {**vehicle.fusion.model_dump(), **overrides}
+    return TrainFusion(
+        n_points=len(vehicle.levitation_points), store_history=store_history, **params
+    )
 
 
 def speed_levers(probes: np.ndarray, probe_offsets_mm: Sequence[float]) -> np.ndarray:

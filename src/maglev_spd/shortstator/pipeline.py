@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from maglev_spd.config import LineConfig, VehicleConfig
+from maglev_spd.config import LineConfig, VehicleConfig, shortstator_line_default
 from maglev_spd.dsp.shortstator_filters import ProbeFilter
 from maglev_spd.errors import InputError
 from maglev_spd.shortstator.consistency import (
@@ -39,11 +39,13 @@ from maglev_spd.stage import Outputs, Stage
 
 __all__ = [
     "EVENTS_COLUMNS",
+    "POSITIONING_KEYS",
     "POSITION_STAGES",
     "SPEED_STAGES",
     "GapPointPipeline",
     "analyze_gaps",
     "point_pipeline",
+    "train_check_from_config",
 ]
 
 #: Speed stages by name (same interface): paper B's pair rule, least squares over all probes.
@@ -57,6 +59,37 @@ POSITION_STAGES: dict[str, type[PanelPositioner] | type[SnapPositioner] | type[M
     "panel": PanelPositioner,
     "snap": SnapPositioner,
     "map": MapMatcher,
+}
+#: The ``vehicle.toml`` ``[positioning]`` keys each position stage is built with (the
+#: rest of its parameters come from the line and the run).
+POSITIONING_KEYS: dict[str, tuple[str, ...]] = {
+    "panel": (),
+    "snap": (
+        "accel_nominal_mps2",
+        "skip_penalty",
+        "slow_penalty",
+        "max_panels",
+        "snap_tol_m",
+        "remember_joints",
+        "length_penalty",
+        "ambiguity_margin",
+    ),
+    "map": (
+        "accel_nominal_mps2",
+        "skip_penalty",
+        "slow_penalty",
+        "gate_m",
+        "gate_fraction",
+        "relock_after",
+        "buffer_events",
+        "min_events",
+        "lock_margin",
+        "slip_joints",
+        "slip_margin",
+        "slip_events",
+        "ambiguity_margin",
+        "resolve_margin",
+    ),
 }
 
 EVENTS_COLUMNS = (
@@ -78,7 +111,8 @@ class GapPointPipeline(Stage):
     Parameters
     ----------
     vehicle
-        Vehicle configuration (gap sensor geometry and range).
+        Vehicle configuration (gap sensor geometry and range; the position stage's
+        ``[positioning]`` keys, :data:`POSITIONING_KEYS`).
     panel_lengths_m
         Standard rail-panel lengths [m].
     offset_m
@@ -135,7 +169,7 @@ class GapPointPipeline(Stage):
         speed: str = "lsq",
         position: str | None = None,
         fused: bool = True,
-        spurious_per_m: float = 2e-3,
+        spurious_per_m: float = shortstator_line_default("spurious_features_per_km") / 1000.0,
     ) -> None:
         if speed not in SPEED_STAGES:
             raise InputError(f"speed={speed!r} unknown (allowed: {', '.join(SPEED_STAGES)})")
@@ -200,8 +234,14 @@ class GapPointPipeline(Stage):
             self._position = PanelPositioner(*args)
         else:  # the improved positioners weigh a match against a rail feature
             improved = SnapPositioner if position == "snap" else MapMatcher
-            self._position = improved(*args, spurious_per_m=spurious_per_m)
+            tunables = {k: getattr(vehicle.positioning, k) for k in POSITIONING_KEYS[position]}
+            self._position = improved(*args, spurious_per_m=spurious_per_m, **tunables)
         super().__init__()
+
+    @property
+    def positioner(self) -> PanelPositioner | SnapPositioner | MapMatcher:
+        """The position stage, as built from the line, the run and ``[positioning]``."""
+        return self._position
 
     @property
     def _stages(self) -> tuple[Stage, ...]:
@@ -386,6 +426,24 @@ def point_pipeline(
     )
 
 
+def train_check_from_config(vehicle: VehicleConfig) -> TrainConsistencyCheck:
+    """The train-level position check of a vehicle configuration: one state per levitation
+    point, ``[positioning] train_check_*`` (what batch and live both run).
+
+    Examples
+    --------
+    >>> train_check_from_config(VehicleConfig()).tol_m
+    0.3
+    """
+    pos = vehicle.positioning
+    return TrainConsistencyCheck(
+        len(vehicle.levitation_points),
+        horizon_s=pos.train_check_horizon_s,
+        tol_m=pos.train_check_tol_m,
+        accel_max_mps2=pos.train_check_accel_max_mps2,
+    )
+
+
 def analyze_gaps(
     t: np.ndarray,
     channels: Mapping[int, Sequence[np.ndarray]],
@@ -484,5 +542,5 @@ def analyze_gaps(
         parts.append(tag_point_events(ev, p, uses_map=joint_map is not None))
     keys = [*EVENTS_COLUMNS, "direction", "n_crossings", "accel_mps2", "t_emit", "position_std_m"]
     # each point's position against the other points' events (train level)
-    check = TrainConsistencyCheck(n_points) if train_check else None
+    check = train_check_from_config(vehicle) if train_check else None
     return merge_train_events(parts, check, uses_map=joint_map is not None, keys=keys)

@@ -137,6 +137,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from maglev_spd.config import positioning_default, shortstator_line_default
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
@@ -170,6 +171,10 @@ _AT_REST_MPS = 0.05
 #: Bound of the speed where none was measured since a start at an unknown speed [m/s]:
 #: twice the short-stator range of use (100 km/h, design.md §4), a bound and no estimate
 _SPEED_BOUND_MPS = 200.0 / 3.6
+
+#: rail features that look like joints, per metre of one side: the line's default
+#: ``shortstator.spurious_features_per_km`` [1/m]
+_SPURIOUS_PER_M = shortstator_line_default("spurious_features_per_km") / 1000.0
 
 # interval kinds
 REGULAR, STOP, FIRST = 0, 1, 2
@@ -409,7 +414,7 @@ def interval_distance(
     *,
     first: bool = False,
     a0: float = math.nan,
-    accel_nominal_mps2: float = 1.0,
+    accel_nominal_mps2: float = positioning_default("accel_nominal_mps2"),
     accel_max_mps2: float = _MAX_ACCEL_MPS2,
     accel_service_mps2: float = _SERVICE_ACCEL_MPS2,
 ) -> Interval:
@@ -556,9 +561,9 @@ class _DeadReckoner(Stage):
         initial_speed_mps: float | None = None,
         joint_positions_m: tuple[float, ...] | None = None,
         joint_ids: tuple[int, ...] | None = None,
-        accel_nominal_mps2: float = 1.0,
-        skip_penalty: float = 6.0,
-        slow_penalty: float = 7.0,
+        accel_nominal_mps2: float = positioning_default("accel_nominal_mps2"),
+        skip_penalty: float = positioning_default("skip_penalty"),
+        slow_penalty: float = positioning_default("slow_penalty"),
     ) -> None:
         lengths = np.asarray(panel_lengths_m, dtype=np.float64)
         if lengths.ndim != 1 or len(lengths) == 0 or np.any(lengths <= 0):
@@ -1186,15 +1191,15 @@ class SnapPositioner(_DeadReckoner):
         initial_speed_mps: float | None = None,
         joint_positions_m: tuple[float, ...] | None = None,
         joint_ids: tuple[int, ...] | None = None,
-        accel_nominal_mps2: float = 1.0,
-        skip_penalty: float = 6.0,
-        slow_penalty: float = 7.0,
-        max_panels: int = 2,
-        snap_tol_m: float = 0.6,
-        remember_joints: int = 8,
-        length_penalty: float = 3.0,
-        ambiguity_margin: float = 8.0,
-        spurious_per_m: float = 2e-3,
+        accel_nominal_mps2: float = positioning_default("accel_nominal_mps2"),
+        skip_penalty: float = positioning_default("skip_penalty"),
+        slow_penalty: float = positioning_default("slow_penalty"),
+        max_panels: int = positioning_default("max_panels"),
+        snap_tol_m: float = positioning_default("snap_tol_m"),
+        remember_joints: int = positioning_default("remember_joints"),
+        length_penalty: float = positioning_default("length_penalty"),
+        ambiguity_margin: float = positioning_default("ambiguity_margin"),
+        spurious_per_m: float = _SPURIOUS_PER_M,
     ) -> None:
         if initial_position_m is None:
             raise InputError(
@@ -1453,21 +1458,21 @@ class MapMatcher(_DeadReckoner):
         initial_speed_mps: float | None = None,
         joint_positions_m: tuple[float, ...] | None = None,
         joint_ids: tuple[int, ...] | None = None,
-        accel_nominal_mps2: float = 1.0,
-        skip_penalty: float = 6.0,
-        slow_penalty: float = 7.0,
-        gate_m: float = 0.15,
-        gate_fraction: float = 0.01,
-        relock_after: int = 4,
-        buffer_events: int = 48,
-        min_events: int = 8,
-        lock_margin: int = 3,
-        slip_joints: int = 4,
-        slip_margin: int = 2,
-        slip_events: int = 5,
-        ambiguity_margin: float = 8.0,
-        resolve_margin: int = 1,
-        spurious_per_m: float = 2e-3,
+        accel_nominal_mps2: float = positioning_default("accel_nominal_mps2"),
+        skip_penalty: float = positioning_default("skip_penalty"),
+        slow_penalty: float = positioning_default("slow_penalty"),
+        gate_m: float = positioning_default("gate_m"),
+        gate_fraction: float = positioning_default("gate_fraction"),
+        relock_after: int = positioning_default("relock_after"),
+        buffer_events: int = positioning_default("buffer_events"),
+        min_events: int = positioning_default("min_events"),
+        lock_margin: int = positioning_default("lock_margin"),
+        slip_joints: int = positioning_default("slip_joints"),
+        slip_margin: int = positioning_default("slip_margin"),
+        slip_events: int = positioning_default("slip_events"),
+        ambiguity_margin: float = positioning_default("ambiguity_margin"),
+        resolve_margin: int = positioning_default("resolve_margin"),
+        spurious_per_m: float = _SPURIOUS_PER_M,
     ) -> None:
         if joint_positions_m is None or len(joint_positions_m) < 2:
             raise InputError("MapMatcher needs the joint map of the rail side (>= 2 joints)")
