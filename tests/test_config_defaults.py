@@ -130,9 +130,7 @@ def test_the_interval_model_assumes_the_configured_restart_acceleration() -> Non
     assert params["accel_nominal_mps2"].default == PO.accel_nominal_mps2
 
 
-@pytest.mark.parametrize(
-    "cls", [TrainFusion, SnapPositioner, MapMatcher, TrainConsistencyCheck], ids=lambda c: c.__name__
-)
+@pytest.mark.parametrize("cls", list(INPUTS), ids=lambda c: c.__name__)
 def test_every_tunable_is_a_config_key(cls: type) -> None:
     # every constructor parameter but the inputs is in MAPPING (a config key), and the
     # config keys of the stage are exactly those

@@ -54,6 +54,10 @@ __all__ = [
 class TrainConsistencyCheck(Stage):
     """Each event's train position against the nearest trusted event of another point.
 
+    ``horizon_s``, ``tol_m`` and ``accel_max_mps2`` are ``vehicle.toml``'s ``[positioning]``
+    ``train_check_*`` keys, whose defaults are the ones here
+    (:func:`~maglev_spd.shortstator.pipeline.train_check_from_config`).
+
     Parameters
     ----------
     n_points

@@ -779,6 +779,10 @@ def rts_smooth(
 class TrainFusion(Stage):
     """Fuse all levitation points' joint events into one track at a fixed rate.
 
+    Every parameter but ``n_points`` and ``store_history`` is a key of ``vehicle.toml``'s
+    ``[fusion]`` (:class:`~maglev_spd.config.FusionConfig`), whose default is the one here;
+    :func:`fusion_from_config` builds the configured fusion.
+
     Parameters
     ----------
     output_rate_hz

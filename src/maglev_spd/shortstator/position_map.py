@@ -1120,6 +1120,11 @@ class SnapPositioner(_DeadReckoner):
     """Paper B's panel snapping, aware of missed (multi-panel) and spurious joints, stops and
     reversals.
 
+    The tunables (from ``accel_nominal_mps2`` on, but ``spurious_per_m``) are keys of
+    ``vehicle.toml``'s ``[positioning]`` (:class:`~maglev_spd.config.PositioningConfig`),
+    whose defaults are the ones here; ``spurious_per_m``'s is ``line.toml``'s
+    ``shortstator.spurious_features_per_km`` / 1000.
+
     Parameters
     ----------
     panel_lengths_m, offset_m, initial_position_m, t0_s, initial_speed_mps
@@ -1394,6 +1399,9 @@ class SnapPositioner(_DeadReckoner):
 
 class MapMatcher(_DeadReckoner):
     """Associate every joint event with its joint on the line's map; find an unknown start.
+
+    The tunables are keys of ``[positioning]`` and ``spurious_per_m`` comes from the line,
+    as for :class:`SnapPositioner`.
 
     Parameters
     ----------
