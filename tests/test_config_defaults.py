@@ -274,3 +274,21 @@ def test_paper_a_values_are_selectable() -> None:
     assert paper.product_threshold == 10.0 != SwitchingConfig().product_threshold
     sw = switcher_from_config(LS, paper, "simplified")
     assert sw.detector_params["threshold"] == 10.0  # type: ignore[attr-defined]
+
+
+def test_fuse_rate_option_overrides_the_vehicle_file(tmp_path, gap_events: tuple) -> None:
+    from maglev_spd import cli_shortstator  # noqa: F401  (registers the commands)
+    from maglev_spd.cli import main
+    from maglev_spd.recording import read_table, write_recording
+
+    sim, _ = gap_events
+    rec = tmp_path / "rec.parquet"
+    write_recording(sim.recording, rec)
+    vehicle = tmp_path / "vehicle.toml"
+    vehicle.write_text(to_toml_text(VehicleConfig(fusion=FusionConfig(output_rate_hz=50.0))))
+    steps = {}
+    for name, extra in (("file", []), ("option", ["--rate-hz", "20"])):
+        out = tmp_path / f"{name}.csv"
+        main(["fuse", str(rec), "-o", str(out), "--vehicle", str(vehicle), *extra])
+        steps[name] = float(np.median(np.diff(read_table(out, allow_nan=True)[0]["t"])))
+    assert steps == pytest.approx({"file": 1 / 50.0, "option": 1 / 20.0})
