@@ -277,6 +277,7 @@ def _register_subcommands() -> None:
     from maglev_spd import (  # noqa: F401
         cli_calibrate,
         cli_demo,
+        cli_fleet,
         cli_live,
         cli_longstator,
         cli_shortstator,
