@@ -3,6 +3,7 @@ ingest`` / ``track report`` (the joints' condition history in DuckDB); ``docs/fl
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -236,6 +237,7 @@ def track_report(
 
     Example: maglev-spd track report --db track.duckdb --growth-mm 3
     """
+    from rich.markup import escape
     from rich.table import Table
 
     from maglev_spd.fleet.track_history import joint_report
@@ -250,14 +252,20 @@ def track_report(
         ("side", "side", "s"),
         ("obs", "observations", "d"),
         ("days", "days", "d"),
-        ("latest", "last_date", "s"),
-        ("width mm", "latest_width_mm", ".1f"),
-        ("growth mm", "width_growth_mm", "+.1f"),
-        ("mm/day", "width_slope_mm_per_day", "+.2f"),
-        ("std mm", "width_std_mm", ".2f"),
-        ("step mm", "latest_step_mm", "+.1f"),
-        ("flagged", "flagged", "d"),
+        ("width", "latest_width_mm", ".1f"),
+        ("growth", "width_growth_mm", "+.1f"),
+        ("/day", "width_slope_mm_per_day", "+.2f"),
+        ("step", "latest_step_mm", "+.1f"),
+        ("flag", "flagged", "d"),
         ("alerts", "alerts", "s"),
+    )
+    table = Table(
+        title=f"track condition: {db}",
+        caption=escape(
+            "width, growth (first to latest day), step [mm]; /day: width trend [mm/day]; "
+            "flag: observations not ok"
+        ),
+        caption_justify="left",
     )
     for head, _, _ in heads:
         table.add_column(head, justify="left" if head in ("side", "alerts") else "right")
@@ -265,7 +273,8 @@ def track_report(
         cells = []
         for _, key, spec in heads:
             v = r[key]
-            cells.append("-" if v is None else format(v if spec != "s" else str(v), spec))
+            missing = v is None or (isinstance(v, float) and not math.isfinite(v))
+            cells.append("-" if missing else format(v if spec != "s" else str(v), spec))
         table.add_row(*cells)
     console.print(table)
     console.print(

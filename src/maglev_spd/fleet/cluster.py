@@ -44,6 +44,8 @@ from maglev_spd.fleet.manifest import ManifestEntry
 
 __all__ = ["BatchSummary", "read_status", "run_batch", "write_status"]
 
+#: how long to try to reach an existing scheduler [s]
+CONNECT_TIMEOUT_S = 10.0
 #: the status table is rewritten at most this often during a batch [s] (and at its end)
 STATUS_EVERY_S = 5.0
 
@@ -147,7 +149,7 @@ def _client(scheduler: str | None, workers: int) -> Iterator[Any]:
 
     if scheduler is not None:
         try:
-            client = Client(scheduler, timeout="10s")
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
         except (OSError, TimeoutError, ValueError) as exc:
             reason = " ".join(str(exc).split()) or type(exc).__name__
             raise ConfigError(f"--scheduler {scheduler}: cannot connect ({reason})") from None
@@ -228,10 +230,13 @@ def run_batch(
                 _run_on(client, todo, dataset, old, results, summary, on_start, on_done)
         elif on_start is not None:
             on_start(0, "no cluster (nothing to do)", "")
-    finally:  # what finished stays recorded, even when the batch is interrupted
-        summary.status = [results[k] for k in sorted(results)]
-        if summary.ran or not (dataset / STATUS_FILE).exists():
-            write_status(dataset, summary.status)
+    except BaseException:
+        if summary.ran:  # what finished stays recorded, even when the batch is interrupted
+            write_status(dataset, [results[k] for k in sorted(results)])
+        raise
+    summary.status = [results[k] for k in sorted(results)]
+    if summary.ran or not (dataset / STATUS_FILE).exists():
+        write_status(dataset, summary.status)
     return summary
 
 

@@ -24,7 +24,8 @@ An empty CSV cell or a missing TOML key takes the command's default (``--train``
 ``--date``, ``--vehicle``, ``--line``, ``--joint-map``); a TOML ``[defaults]`` table gives
 defaults for every ``[[recording]]`` of its file. Without a date anywhere, the date is the
 recording file's modification day (UTC). A directory instead of a manifest lists every
-recording (``.parquet``, ``.csv``, ``.mf4``) under it, joint and events tables excepted.
+recording (``.parquet``, ``.csv``, ``.mf4``) under it, joint and events tables and batch
+datasets excepted.
 
 Examples
 --------
@@ -277,10 +278,13 @@ def scan_directory(
     exclude: Path | None = None,
 ) -> list[ManifestEntry]:
     """An entry per recording under ``folder`` (sorted by path; ``.joints.*`` and
-    ``.events.*`` tables, hidden files and anything under ``exclude`` left out), each
-    with ``defaults`` (the command's options)."""
+    ``.events.*`` tables, hidden files, batch datasets (folders with a
+    ``status.parquet``) and anything under ``exclude`` left out), each with ``defaults``
+    (the command's options)."""
     folder = Path(folder)
-    skip = exclude.resolve() if exclude is not None else None
+    skip = [d.parent.resolve() for d in folder.rglob("status.parquet")]  # batch datasets
+    if exclude is not None:
+        skip.append(exclude.resolve())
     found = []
     for p in sorted(folder.rglob("*")):
         if not p.is_file() or p.suffix.lower() not in RECORDING_SUFFIXES:
@@ -289,7 +293,7 @@ def scan_directory(
             continue
         if any(p.stem.endswith(mark) for mark in _NOT_RECORDINGS):
             continue
-        if skip is not None and p.resolve().is_relative_to(skip):
+        if any(p.resolve().is_relative_to(d) for d in skip):
             continue
         found.append(p)
     if not found:
