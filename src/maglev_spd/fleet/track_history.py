@@ -226,8 +226,8 @@ def joint_report(
 ) -> list[dict[str, Any]]:
     """Rows of ``joint_trend`` (see :data:`TREND_COLUMNS`, by joint), each with
     ``alerts``: the joint's width change from the first to the latest day above
-    ``growth_mm`` [mm] (``width +X.X``) and the latest day's |step| above ``step_mm``
-    [mm] (``step +X.X``), ``""`` without. With ``only_alerts`` only the joints with an
+    ``growth_mm`` [mm] (``width``) and the latest day's |step| above ``step_mm``
+    [mm] (``step``), comma-separated, ``""`` without. With ``only_alerts`` only the joints with an
     alert, largest width growth first."""
     with _open(db) as con:
         try:
@@ -242,10 +242,10 @@ def joint_report(
         alerts = []
         growth = r["width_growth_mm"]
         if growth_mm is not None and growth is not None and growth > growth_mm:
-            alerts.append(f"width +{growth:.1f}")
+            alerts.append("width")
         step = r["latest_step_mm"]
         if step_mm is not None and step is not None and abs(step) > step_mm:
-            alerts.append(f"step {step:+.1f}")
+            alerts.append("step")
         r["alerts"] = ", ".join(alerts)
     if not only_alerts:
         return rows
