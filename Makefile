@@ -13,7 +13,7 @@ $(BIN)/python:
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[dev,can,mdf,live]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,can,mdf,live,cluster,track]'
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -14,12 +14,13 @@ pytest.importorskip("distributed")
 
 import pyarrow.dataset as pads
 import pyarrow.parquet as pq
-from fleet_data import write_longstator, write_shortstator
 
 from maglev_spd.cli import main
 from maglev_spd.fleet.batch import recording_id
-from maglev_spd.fleet.cluster import run_batch  # noqa: E402
-from maglev_spd.fleet.manifest import read_manifest  # noqa: E402
+from maglev_spd.fleet.cluster import run_batch
+from maglev_spd.fleet.manifest import read_manifest
+
+from fleet_data import write_longstator, write_shortstator
 
 
 def run_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -87,9 +88,7 @@ def test_two_local_workers_process_the_fleet_and_report_the_corrupt_file(
     assert set(events.column("recording").to_pylist()) == {recording_id(fleet / "ss.parquet")}
     switch = pads.dataset(ds / "switch", partitioning="hive", format="parquet").to_table()
     assert switch.num_rows == rows["ls.parquet"]["rows"]
-    assert sorted(p.parent.name for p in (ds / "tracks").rglob("*.parquet")) == [
-        "date=2026-03-02"
-    ]
+    assert sorted(p.parent.name for p in (ds / "tracks").rglob("*.parquet")) == ["date=2026-03-02"]
     assert not list(ds.rglob("*.partial*"))
 
 

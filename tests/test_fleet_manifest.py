@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fleet_data import write_longstator, write_shortstator
 
 from maglev_spd.cli import main
 from maglev_spd.errors import ConfigError, RecordingError
@@ -19,6 +18,8 @@ from maglev_spd.fleet.batch import (
 )
 from maglev_spd.fleet.manifest import ManifestEntry, read_manifest, scan_directory
 from maglev_spd.recording import Recording, read_table
+
+from fleet_data import write_longstator, write_shortstator
 
 
 def test_csv_manifest_paths_defaults_and_start(tmp_path: Path) -> None:

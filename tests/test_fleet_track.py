@@ -11,8 +11,6 @@ import pytest
 
 pytest.importorskip("duckdb")
 
-from fleet_data import write_shortstator
-
 from maglev_spd.cli import main
 from maglev_spd.fleet.batch import dataset_path, process_recording
 from maglev_spd.fleet.cluster import write_status
@@ -20,6 +18,8 @@ from maglev_spd.fleet.manifest import ManifestEntry
 from maglev_spd.fleet.track_history import ingest, joint_report
 from maglev_spd.recording import read_table, write_table
 from maglev_spd.shortstator.joint_table import read_joint_table
+
+from fleet_data import write_shortstator
 
 WIDEN_MM_PER_DAY = 3.0
 STEP_MM = 1.5

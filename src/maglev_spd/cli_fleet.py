@@ -30,9 +30,7 @@ def batch(
     source: Annotated[
         Path, typer.Argument(help="Manifest (.csv/.toml) or a directory of recordings.")
     ],
-    out: Annotated[
-        Path, typer.Option("-o", "--out", help="Dataset folder (partitioned Parquet).")
-    ],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Dataset folder (partitioned Parquet).")],
     scheduler: Annotated[
         str | None,
         typer.Option(
@@ -148,7 +146,7 @@ def _run_with_progress(
                 text = row.error if named else f"{row.path}: {row.error}"
                 err_console.print(f"[bold red]failed[/]: {text}", highlight=False, soft_wrap=True)
 
-        return run_batch(  # type: ignore[no-any-return]
+        return run_batch(
             entries,
             out,
             scheduler=scheduler,
@@ -213,8 +211,7 @@ def track_report(
     growth_mm: Annotated[
         float,
         typer.Option(
-            help="Alert on a width grown by more than this from the first to the latest "
-            "day [mm].",
+            help="Alert on a width grown by more than this from the first to the latest day [mm].",
             callback=number_check("--growth-mm", ge=0, unit="mm"),
         ),
     ] = 2.0,

@@ -15,6 +15,8 @@ EXTRA_PACKAGES: dict[str, tuple[str, ...]] = {
     "can": ("can", "cantools"),
     "mdf": ("asammdf",),
     "live": ("starlette", "uvicorn", "websockets"),
+    "cluster": ("distributed",),
+    "track": ("duckdb",),
 }
 DOCTEST_EXTRAS: dict[str, tuple[str, ...]] = {
     "maglev_spd.io.can": ("can",),

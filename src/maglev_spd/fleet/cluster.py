@@ -22,9 +22,9 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import importlib.util
-import time
 import logging
 import os
+import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path

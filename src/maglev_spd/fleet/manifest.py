@@ -243,7 +243,9 @@ def read_manifest(
             raise ConfigError(f"{source}: invalid TOML ({exc})") from None
         extra = sorted(set(doc) - {"defaults", "recording"})
         if extra:
-            raise ConfigError(f"{source}: unknown table {extra[0]!r} (allowed: defaults, recording)")
+            raise ConfigError(
+                f"{source}: unknown table {extra[0]!r} (allowed: defaults, recording)"
+            )
         file_defaults = {**defaults, **doc.get("defaults", {})}
         tables = doc.get("recording", [])
         if not isinstance(tables, list):
