@@ -30,7 +30,7 @@ def run_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, s
     except SystemExit as exc:
         code = int(exc.code or 0)
     cap = capsys.readouterr()
-    return code, cap.out, cap.err
+    return code, " ".join(cap.out.split()), cap.err  # stdout unwrapped (long paths)
 
 
 def status_rows(ds: Path) -> dict[str, dict[str, object]]:

@@ -118,11 +118,11 @@ def test_track_commands_ingest_and_report(
     for _ in range(2):  # ingest rebuilds the database: the same answer twice
         code, out, err = run_cli(["track", "ingest", str(ds), "--db", str(db)], capsys)
         assert code == 0, err
-        assert "from 4 recording(s) over 3 day(s)" in out
+        assert "from 4 recording(s) over 3 day(s)" in " ".join(out.split())
     assert not list(d.glob("*.partial*")) and not list(d.glob("*.wal"))
     code, out, err = run_cli(["track", "report", "--db", str(db), "--step-mm", "1"], capsys)
     assert code == 0, err
-    assert "3 of " in out and "joints with an alert" in out
+    assert "3 of 5 joints with an alert" in " ".join(out.split())
     lines = {int(x.split("│")[1]): x for x in out.splitlines() if x[:2] == "│ " and
              x.split("│")[1].strip().isdigit()}  # fmt: skip
     assert set(lines) == {*history["widened"], history["stepped"]}  # type: ignore[misc]

@@ -117,6 +117,7 @@ def batch(
             f"[bold red]error:[/] {len(summary.failed)} of {len(summary.ran)} recording(s) "
             f"failed (their errors: {out / 'status.parquet'})",
             highlight=False,
+            soft_wrap=True,
         )
         raise typer.Exit(2)
 
