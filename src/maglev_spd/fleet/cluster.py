@@ -143,7 +143,8 @@ def _dashboard_available() -> bool:
 def _client(scheduler: str | None, workers: int) -> Iterator[Any]:
     if importlib.util.find_spec("distributed") is None:
         raise ConfigError(
-            "batch needs dask.distributed: pip install 'maglev-spd[cluster]' (the cluster extra)"
+            "batch needs dask.distributed: install maglev-spd's cluster extra "
+            "(pip install dask distributed)"
         )
     from distributed import Client, LocalCluster
 

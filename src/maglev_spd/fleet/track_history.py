@@ -148,7 +148,7 @@ class IngestSummary:
 def _duckdb() -> Any:
     if importlib.util.find_spec("duckdb") is None:
         raise ConfigError(
-            "the track history needs DuckDB: pip install 'maglev-spd[track]' (the track extra)"
+            "the track history needs DuckDB: install maglev-spd's track extra (pip install duckdb)"
         )
     import duckdb
 
