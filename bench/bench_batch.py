@@ -123,8 +123,7 @@ def main() -> None:
         for key in ("end_to_end_recordings_per_s", "steady_recordings_per_s")
     }
     result = {
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, load "
-        f"{os.getloadavg()[0]:.1f}",
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}",
         "recording_duration_s": args.duration_s,
         "runs": rows,
         "ratio_2_over_1": ratio,
