@@ -95,11 +95,11 @@ def test_two_local_workers_process_the_fleet_and_report_the_corrupt_file(
 def test_a_rerun_on_an_existing_scheduler_skips_the_finished_recordings(
     fleet: Path, scheduler: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    ds = fleet / "ds"
-    if not (ds / "status.parquet").exists():
-        pytest.skip("needs the dataset of the test before")
-    before = {p: p.stat().st_mtime_ns for p in ds.rglob("*.parquet") if p.name != "status.parquet"}
+    ds = fleet / "ds-rerun"
     argv = ["batch", str(fleet / "fleet.csv"), "-o", str(ds), "--scheduler", scheduler]
+    code, out, err = run_cli(argv, capsys)
+    assert code == 2 and "2 ok, 1 failed, 0 skipped" in out, err
+    before = {p: p.stat().st_mtime_ns for p in ds.rglob("*.parquet") if p.name != "status.parquet"}
     code, out, err = run_cli(argv, capsys)
     # the corrupt file is tried again (it is not done); the two others are skipped
     assert code == 2 and "0 ok, 1 failed, 2 skipped" in out, err
@@ -135,3 +135,20 @@ def test_a_dataset_path_that_is_a_file_is_refused(
     target.write_text("x")
     code, _, err = run_cli(["batch", str(fleet / "fleet.csv"), "-o", str(target)], capsys)
     assert code == 2 and "is a file" in err
+
+
+def test_a_directory_with_the_options_as_defaults(
+    tmp_path: Path, scheduler: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "logs").mkdir()
+    write_longstator(tmp_path / "logs" / "a.parquet", seed=4, duration_s=0.5)
+    ds = tmp_path / "logs" / "ds"  # inside the folder: never taken for a recording
+    argv = ["batch", str(tmp_path / "logs"), "-o", str(ds), "--scheduler", scheduler]
+    argv += ["--train", "T5", "--date", "2026-01-02"]
+    code, out, err = run_cli(argv, capsys)
+    assert code == 0, err
+    assert "1 ok, 0 failed, 0 skipped" in out
+    (part,) = (ds / "switch").rglob("*.parquet")
+    assert part.parent.relative_to(ds).as_posix() == "switch/train=T5/date=2026-01-02"
+    code, out, err = run_cli(argv, capsys)  # the dataset is not an input the second time
+    assert code == 0 and "0 ok, 0 failed, 1 skipped" in out, err
