@@ -208,8 +208,10 @@ def run_batch(
     Returns
     -------
     BatchSummary
-        The rows run, the ids skipped; the status table is written to
-        ``DATASET/status.parquet`` (through the active output set, if any).
+        The rows run, the ids skipped. The status table ``DATASET/status.parquet`` is
+        written at once (atomically, outside any output set) every
+        :data:`STATUS_EVERY_S` seconds, at the end, and when the batch is interrupted
+        after a recording finished.
     """
     dataset = Path(dataset)
     if workers is not None and workers < 1:
