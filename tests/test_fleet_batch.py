@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -107,8 +108,8 @@ def test_a_rerun_on_an_existing_scheduler_skips_the_finished_recordings(
     assert after == before
     # a changed input is done again; its previous partition's files are removed
     entries = read_manifest(fleet / "fleet.csv")
-    moved = [e if e.recording.name != "ls.parquet" else
-             type(e)(**{**e.__dict__, "train": "T09"}) for e in entries[:2]]  # fmt: skip
+    moved = [replace(e, train="T09") if e.recording.name == "ls.parquet" else e for e in entries]
+    moved = moved[:2]
     summary = run_batch(moved, ds, scheduler=scheduler)
     assert [r.recording for r in summary.ran] == [recording_id(fleet / "ls.parquet")]
     assert summary.skipped == [recording_id(fleet / "ss.parquet")]
