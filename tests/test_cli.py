@@ -205,3 +205,11 @@ def test_the_switching_summary_fits_80_columns() -> None:
     console.print(metrics_table(rows, "suite"))
     text = console.export_text()
     assert "…" not in text and "[samples]" in text and "[deg]" in text
+
+
+def test_an_error_line_prints_brackets_as_written(capsys: pytest.CaptureFixture[str]) -> None:
+    from maglev_spd import cli
+
+    cli._error_line("install maglev-spd[cluster]; see [switching] voting_gate_deg")
+    err = capsys.readouterr().err
+    assert "maglev-spd[cluster]" in err and "[switching] voting_gate_deg" in err

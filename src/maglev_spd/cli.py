@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.text import Text
 
 from maglev_spd.errors import ConfigError, SpdError
 from maglev_spd.outputs import output_set
@@ -335,7 +336,11 @@ def _quiet_stdout() -> None:
 
 def _error_line(message: str) -> None:
     with contextlib.suppress(OSError, ValueError):
-        err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+        # the message is text, not markup: a config section such as "[switching]" or an
+        # extra such as "maglev-spd[cluster]" must come out as written
+        err_console.print(
+            Text.assemble(("error:", "bold red"), " ", message), highlight=False, soft_wrap=True
+        )
 
 
 def _os_error_text(exc: OSError) -> str:
