@@ -22,7 +22,6 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.dsp.shortstator_filters import ProbeFilter
 from maglev_spd.errors import InputError
-from maglev_spd.shortstator.consistency import TrainConsistencyCheck, check_train_consistency
 from maglev_spd.shortstator.faults import FAULT_NAMES, ProbeFaultMonitor
 from maglev_spd.shortstator.joints import MAX_JOINT_WIDTH_MM, CrossingDetector, events_to_outputs
 from maglev_spd.shortstator.kernel import FUSED, WRITE_CODES, run_kernel
@@ -439,11 +438,10 @@ def analyze_gaps(
     t = np.asarray(t, dtype=np.float64)
     if t.ndim != 1 or len(t) < 2:
         raise InputError(f"t must be 1-D with >= 2 samples, got shape {t.shape}")
-    if train_check is None:
-        train_check = not (speed == "pair" and position == "panel")
+    from maglev_spd.shortstator.driver import GapsDriver
+
     n_probes = len(vehicle.gap_sensor.probe_offsets_mm)
     n_points = len(vehicle.levitation_points)
-    parts: list[dict[str, np.ndarray]] = []
     for p, gaps in channels.items():
         if not 1 <= p <= n_points:
             raise InputError(f"point {p}: the vehicle has levitation points 1..{n_points}")
@@ -457,38 +455,21 @@ def analyze_gaps(
                 raise InputError(
                     f"point{p}_gap{j + 1}: length {np.shape(g)} differs from t {t.shape}"
                 )
-        pipe = point_pipeline(
-            vehicle,
-            line,
-            p,
-            initial_position_m=initial_position_m,
-            initial_speed_mps=initial_speed_mps,
-            t0_s=float(t[0]),
-            joint_map=joint_map,
-            speed=speed,
-            position=position,
+    driver = GapsDriver(
+        vehicle,
+        line,
+        list(channels),
+        initial_position_m=initial_position_m,
+        initial_speed_mps=initial_speed_mps,
+        joint_map=joint_map,
+        speed=speed,
+        position=position,
+        train_check=train_check,
+    )
+    step = block_size or len(t)
+    for i in range(0, len(t), step):
+        driver.feed(
+            t[i : i + step],
+            {p: [np.asarray(g)[i : i + step] for g in gaps] for p, gaps in channels.items()},
         )
-        step = block_size or len(t)
-        # keep only blocks with events: memory grows with the events, not the blocks
-        chunks: list[dict[str, np.ndarray]] = []
-        for i in range(0, len(t), step):
-            c = pipe.process(t[i : i + step], *[np.asarray(g)[i : i + step] for g in gaps])
-            if len(c["t"]) or not chunks:
-                chunks.append(c)
-        chunks.append(pipe.flush())
-        ev = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
-        if joint_map is not None:
-            ev["joint"] = ev["map_joint"]
-        ev["point"] = np.full(len(ev["t"]), p, dtype=np.int64)
-        parts.append(ev)
-    keys = [*EVENTS_COLUMNS, "direction", "n_crossings", "accel_mps2", "t_emit", "position_std_m"]
-    if not parts:
-        return {k: np.zeros(0) for k in keys}
-    merged = {k: np.concatenate([e[k] for e in parts]) for k in keys}
-    if train_check:
-        # each point's position against the other points' events (train level)
-        merged = check_train_consistency(
-            TrainConsistencyCheck(n_points), merged, uses_map=joint_map is not None
-        )
-    order = np.argsort(merged["t"], kind="stable")
-    return {k: v[order] for k, v in merged.items()}
+    return driver.finish()
