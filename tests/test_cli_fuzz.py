@@ -34,7 +34,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from maglev_spd.cli import main
-from maglev_spd.recording import Recording, write_recording
+from maglev_spd.recording import Recording, read_table, write_recording
 
 #: case class -> counts of cases and of their exit codes; printed by the last test.
 TALLY: dict[str, Counter[str]] = {}
@@ -505,6 +505,33 @@ def test_a_truncated_blf_says_so(work: Path) -> None:
     (work / "half.blf").write_bytes(data[: len(data) // 2])
     code, _, err = run_cli(["live", "--log", str(work / "half.blf"), "--out", str(work / "o.csv")])
     assert code == 0 and "truncated" in err and "processed up to the cut" in err, err
+    out = read_table(work / "o.csv")[0]
+    assert out["log_incomplete"].all()  # every row of the result says its log was cut
+
+
+def test_an_asc_junk_line_is_counted_and_flagged(work: Path) -> None:
+    """Two lines python-can skips in an ASC log: a WARNING counts them, and the result's
+    ``log_incomplete`` column is true; the clean log's is false."""
+    from maglev_spd.io.can import FrameCodec, recording_frames, write_log
+    from maglev_spd.recording import read_recording
+
+    rec = read_recording(work / "ls.parquet")
+    clean = work / "clean.asc"
+    write_log(
+        recording_frames({k: v[:400] for k, v in rec.columns.items()}, FrameCodec.for_longstator()),
+        clean,
+    )
+    lines = clean.read_text().splitlines(keepends=True)
+    lines.insert(200, "this is not a frame\n")
+    lines.insert(100, "1.25\n")
+    dirty = work / "dirty.asc"
+    dirty.write_text("".join(lines))
+    code, _, err = run_cli(["live", "--log", str(clean), "--out", str(work / "c.csv")])
+    assert code == 0 and "not understood" not in err, err
+    assert not read_table(work / "c.csv")[0]["log_incomplete"].any()
+    code, _, err = run_cli(["live", "--log", str(dirty), "--out", str(work / "d.csv")])
+    assert code == 0 and "2 line(s) not understood and skipped (first at line 101)" in err, err
+    assert read_table(work / "d.csv")[0]["log_incomplete"].all()
 
 
 # ---------------------------------------------------------------- full disk
@@ -675,7 +702,7 @@ def test_zz_print_the_audit_table() -> None:
 
 def test_a_hole_in_t_is_reported_and_flags_the_events_after_it(work: Path) -> None:
     """A 10 s hole in ``t``: a WARNING naming it, and no event after it says ``ok``."""
-    from maglev_spd.recording import read_recording, read_table
+    from maglev_spd.recording import read_recording
 
     rec = read_recording(work / "ss.parquet")
     cols = dict(rec.columns)

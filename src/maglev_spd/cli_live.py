@@ -230,10 +230,11 @@ def live(
         codec = FrameCodec.for_shortstator(pts, db)
     proc = LiveProcessor(codec, v, ln, block_s=block_ms * 1e-3, initial_position_m=initial_position)
     truncated: list[str] = []
+    junk: list[str] = []  # ASC lines skipped as not understood
     with _maybe_display(web, host, port, proc) as server:
         sinks = [server.sink] if server is not None else []
         if log is not None:
-            result = run_log(read_log(log, truncated.append), proc, sinks=sinks)
+            result = run_log(read_log(log, truncated.append, junk.append), proc, sinks=sinks)
             if server is not None and duration:
                 threading.Event().wait(duration)
         else:
@@ -271,6 +272,12 @@ def live(
             highlight=False,
             soft_wrap=True,
         )
+    for why in junk:
+        err_console.print(
+            f"[bold yellow]WARNING[/]: {why}: their frames are missing from the results",
+            highlight=False,
+            soft_wrap=True,
+        )
     if out is not None:
         from maglev_spd.recording import write_table
 
@@ -300,5 +307,8 @@ def live(
             }
         if not table or not len(next(iter(table.values()))):
             raise RecordingError("no results to write (no sensor frames received)", path=str(out))
+        if log is not None:  # every row says whether the log it comes from is incomplete
+            rows = len(next(iter(table.values())))
+            table = {**table, "log_incomplete": np.full(rows, bool(truncated or junk))}
         write_table(table, out)
         console.print(f"wrote {out}")

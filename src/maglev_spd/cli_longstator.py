@@ -187,6 +187,7 @@ def switch(
             progress=lambda done: bar.update(task, completed=done),
             tooth_slot_period_mm=v.longstator.tooth_slot_period_mm,
             sample_period_s=v.longstator.sample_period_s,
+            count_modulus=v.longstator.count_modulus,
         )
     write_table(result.output, out)
     write_table(result.events, events_path(out))
@@ -203,6 +204,15 @@ def switch(
         f"{int((act == 1).sum())}/{int((act == 2).sum())}/{int((act == 0).sum())}",
     )
     console.print(table)
+    from maglev_spd.holes import describe_holes
+
+    text = describe_holes(result.holes)
+    console.print(f"time holes: {text}" if text else "time holes: none", highlight=False)
+    if result.holes:
+        console.print(
+            f"resync samples (flagged until the pair re-established the position): "
+            f"{int(result.output['resync'].sum())}"
+        )
     offset = getattr(sw, "pair_offset_estimate_deg", None)
     if offset is not None:
         if np.isnan(offset):

@@ -139,40 +139,16 @@ def run_gaps(
         position=position,
         train_check=train_check,
     )
-    return flag_after_time_holes(ev, rec.t)
+    return ev
 
 
-def flag_after_time_holes(ev: dict[str, np.ndarray], t: np.ndarray) -> dict[str, np.ndarray]:
-    """Events after a hole in ``t`` (:func:`~maglev_spd.recording.time_holes`) marked
-    ``degraded: position dead-reckoned across a ... s hole in t``: the stages carry speed and
-    position across the hole as if no time had passed unobserved, so no event after it is
-    reported ``ok`` without a word.
+def print_holes(rec: Recording, vehicle: VehicleConfig) -> None:
+    """The summary's line on the holes in ``t`` (:func:`maglev_spd.holes.describe_holes`)."""
+    from maglev_spd.holes import describe_holes, find_time_holes
 
-    Examples
-    --------
-    >>> import numpy as np
-    >>> ev = {"t": np.array([0.5, 20.0]), "status": np.array(["ok", "ok"])}
-    >>> t = np.concatenate([np.arange(0, 1, 1e-3), 11 + np.arange(0, 10, 1e-3)])
-    >>> flag_after_time_holes(ev, t)["status"].tolist()[1][:40]
-    'degraded: position dead-reckoned across '
-    """
-    import numpy as np
-
-    from maglev_spd.recording import time_holes
-    from maglev_spd.shortstator.status import merge_position_status
-
-    holes = time_holes(t)
-    if not holes or not len(ev["t"]):
-        return ev
-    row, length = holes[0]
-    t_after = float(np.asarray(t, np.float64)[row])
-    note = np.where(
-        np.asarray(ev["t"], np.float64) >= t_after,
-        f"degraded: position dead-reckoned across a {length:.6g} s hole in t before "
-        f"t={t_after:.3f} s",
-        "ok",
-    )
-    return {**ev, "status": merge_position_status(np.asarray(ev["status"]), note)}
+    holes = find_time_holes(rec.t, 1.0 / vehicle.gap_sensor.sample_rate_hz)
+    text = describe_holes(holes)
+    console.print(f"time holes: {text}" if text else "time holes: none", highlight=False)
 
 
 def run_fusion(
@@ -190,23 +166,37 @@ def run_fusion(
     ``down_weight_flagged`` the events whose ``status`` is degraded or fault are flagged
     to the fusion (:func:`~maglev_spd.shortstator.fusion.flagged_events`);
     ``unseen_manoeuvre_accel_std_mps2`` [m/s²] and ``sigma_event_accel_v2_per_m`` [1/m]
-    are :class:`TrainFusion`'s."""
+    are :class:`TrainFusion`'s. The filter restarts at every hole in ``t``
+    (:mod:`maglev_spd.holes`): no track sample lies inside a hole, and none after it is
+    carried across it."""
+    import numpy as np
+
+    from maglev_spd.holes import find_time_holes, segment_bounds
     from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion, event_inputs
 
-    fus = TrainFusion(
-        output_rate_hz=rate_hz,
-        n_points=len(vehicle.levitation_points),
-        store_history=smooth,
-        unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel_std_mps2,
-        sigma_event_accel_v2_per_m=sigma_event_accel_v2_per_m,
-    )
-    # each event's speed lever from the probes its speed was fitted on (where the events
-    # table has them)
-    ins = event_inputs(ev, vehicle.gap_sensor.probe_offsets_mm, flags=down_weight_flagged)
-    tr = fus.process(rec.t, *ins)
-    if smooth:
-        tr = fus.smoothed(tr["t"])
-    return {k: tr[k] for k in TRACK_COLUMNS}
+    t = np.asarray(rec.t, np.float64)
+    holes = find_time_holes(t, 1.0 / vehicle.gap_sensor.sample_rate_hz)
+    ev_t = np.asarray(ev["t"], np.float64)
+    parts = []
+    for lo, hi in segment_bounds(len(t), holes):
+        # a fresh filter per segment between holes in t: no track across a hole
+        fus = TrainFusion(
+            output_rate_hz=rate_hz,
+            n_points=len(vehicle.levitation_points),
+            store_history=smooth,
+            unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel_std_mps2,
+            sigma_event_accel_v2_per_m=sigma_event_accel_v2_per_m,
+        )
+        inside = (ev_t >= t[lo]) & (ev_t <= t[hi - 1])
+        seg = {k: np.asarray(val)[inside] for k, val in ev.items()}
+        # each event's speed lever from the probes its speed was fitted on (where the
+        # events table has them)
+        ins = event_inputs(seg, vehicle.gap_sensor.probe_offsets_mm, flags=down_weight_flagged)
+        tr = fus.process(t[[lo, hi - 1]], *ins)  # the filter needs only the span of t
+        if smooth:
+            tr = fus.smoothed(tr["t"])
+        parts.append({k: np.asarray(tr[k]) for k in TRACK_COLUMNS})
+    return {k: np.concatenate([p[k] for p in parts]) for k in TRACK_COLUMNS}
 
 
 def read_events(path: Path) -> dict[str, np.ndarray]:
@@ -502,6 +492,7 @@ def gaps_cmd(
             f"{ev['position_m'][s][-1]:.2f}",
         )
     console.print(table)
+    print_holes(rec, v)
     alarms = np.char.startswith(ev["status"].astype(str), "fault")
     if alarms.any():
         first = int(np.flatnonzero(alarms)[0])
@@ -615,6 +606,7 @@ def fuse_cmd(
         f"{rate_hz:g} Hz from "
         f"{len(ev['t'])} joint events ({int(ok.sum())} with a position)"
     )
+    print_holes(rec, v)
 
 
 def parse_truth_fault(spec: str) -> tuple[int, int, float]:

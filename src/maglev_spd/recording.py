@@ -409,8 +409,9 @@ def describe_time_holes(rec: Recording, factor: float = 5.0) -> str | None:
     row, length = max(holes, key=lambda h: h[1])
     return (
         f"{rec.path or '<recording>'}, column 't': {len(holes)} hole(s) longer than "
-        f"{factor:g} sample periods (largest {length:.6g} s before row {row}); the results "
-        "after a hole are carried across it and may be wrong until re-established"
+        f"{factor:g} sample periods (largest {length:.6g} s before row {row}); the stages "
+        "restart after each hole, and their results are flagged until the position is "
+        "re-established"
     )
 
 

@@ -51,6 +51,7 @@ __all__ = [
     "DBC_PATH",
     "SEQ_MODULUS",
     "FrameCodec",
+    "asc_junk_lines",
     "load_database",
     "open_bus",
     "read_log",
@@ -309,13 +310,82 @@ def log_truncation(path: str | Path, frames_read: int) -> str | None:
     return None
 
 
-def read_log(path: str | Path, on_truncated: Callable[[str], None] | None = None) -> Iterator[Any]:
+#: the lines of an ASC log that carry no frame and are not junk (lower case, stripped)
+_ASC_MARKERS = (
+    "date ",
+    "base ",
+    "internal events logged",
+    "no internal events logged",
+    "begin triggerblock",
+    "end triggerblock",
+    "//",
+)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def asc_junk_lines(path: str | Path, frames_read: int) -> tuple[int, int | None]:
+    """``(count, first line number)`` of the lines of an ASC log that are neither a header
+    or marker line nor a frame that was read: python-can's reader skips such a line
+    without a word (a line cut in half, a text editor's stray line, a foreign event).
+
+    A line is counted as a frame line when its first field is a time stamp and its second
+    a channel number or ``CANFD``; the frame lines beyond the ``frames_read`` frames the
+    reader returned did not decode. ``Start of measurement`` and error-frame lines are not
+    junk.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "x.asc"
+    >>> _ = p.write_text("date Mon\\nbase hex timestamps absolute\\nBegin TriggerBlock\\n"
+    ...     "0.1 1 123 Rx d 1 00\\nhello\\nEnd TriggerBlock\\n")
+    >>> asc_junk_lines(p, 1)
+    (1, 5)
+    """
+    junk, first, frame_lines, first_frame = 0, None, 0, None
+    with Path(path).open("r", encoding="utf-8", errors="replace") as fh:
+        for number, line in enumerate(fh, start=1):
+            text = line.strip()
+            low = text.lower()
+            if not text or low.startswith(_ASC_MARKERS):
+                continue
+            fields = text.split()
+            if _is_number(fields[0]):
+                rest = " ".join(fields[1:]).lower()
+                if rest.startswith("start of measurement") or "errorframe" in rest:
+                    continue
+                if len(fields) > 2 and (fields[1].isdigit() or fields[1].upper() == "CANFD"):
+                    frame_lines += 1
+                    first_frame = first_frame or number
+                    continue
+            junk += 1
+            first = first or number
+    undecoded = max(frame_lines - frames_read, 0)
+    if undecoded and first is None:
+        first = first_frame
+    return junk + undecoded, first
+
+
+def read_log(
+    path: str | Path,
+    on_truncated: Callable[[str], None] | None = None,
+    on_junk: Callable[[str], None] | None = None,
+) -> Iterator[Any]:
     """The frames of a ``.blf``/``.asc`` log, in file order.
 
     A log that cannot be decoded is a :class:`~maglev_spd.errors.RecordingError` naming the
     file and the number of frames read before the fault. A log cut short
     (:func:`log_truncation`) is one too, unless ``on_truncated`` is given: then it is called
-    with the reason once the readable frames have been yielded.
+    with the reason once the readable frames have been yielded. Lines of an ASC log that
+    are skipped as not understood (:func:`asc_junk_lines`) are reported through
+    ``on_junk`` (else through ``on_truncated``; with neither they are an error too).
     """
     can = _need_can()
     path = Path(path)
@@ -333,6 +403,14 @@ def read_log(path: str | Path, on_truncated: Callable[[str], None] | None = None
             f"unreadable or truncated CAN log after {n} frames ({type(exc).__name__}: {reason})",
             path=str(path),
         ) from None
+    if path.suffix.lower() == ".asc":
+        junk, line = asc_junk_lines(path, n)
+        if junk:
+            why = f"{junk} line(s) not understood and skipped (first at line {line})"
+            report = on_junk or on_truncated
+            if report is None:
+                raise RecordingError(why, path=str(path))
+            report(f"{path}: {why}")
     why = log_truncation(path, n)
     if why is not None:
         if on_truncated is None:

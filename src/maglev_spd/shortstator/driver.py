@@ -9,8 +9,9 @@ block (or ``block_size`` blocks).
 At a hole the pipelines of every point start afresh at the first sample after it, with an
 unknown speed. With a joint map (and the ``map`` positioner) the position after the hole
 is unknown too and is found again by matching joint intervals to the map: the events
-before a point's first ``ok`` event after the hole are flagged ``degraded: position not
-re-established after a ... s hole in t``; from that event on the map's own statuses hold.
+before a point's first ``ok`` event with a position after the hole are flagged
+``degraded: position not re-established after a ... s hole in t``; from that event on the
+map's own statuses hold.
 Without a map nothing can re-establish the position: the new segment starts from the
 last event's position dead-reckoned across the hole at its speed, and every event after
 the first hole is flagged ``degraded: position dead-reckoned across a ... s hole in t``.
@@ -209,7 +210,10 @@ class GapsDriver:
             note = np.full(len(status), "ok", dtype=object)
             for p in np.unique(seg["point"]):
                 rows = np.flatnonzero(seg["point"] == p)
-                good = np.flatnonzero(np.char.startswith(status[rows], "ok"))
+                good = np.flatnonzero(
+                    np.char.startswith(status[rows], "ok")
+                    & np.isfinite(np.asarray(seg["position_m"], np.float64)[rows])
+                )
                 until = int(good[0]) if len(good) else len(rows)
                 note[rows[:until]] = text
         else:
