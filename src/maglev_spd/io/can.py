@@ -406,11 +406,11 @@ def read_log(
     if path.suffix.lower() == ".asc":
         junk, line = asc_junk_lines(path, n)
         if junk:
-            why = f"{junk} line(s) not understood and skipped (first at line {line})"
+            skipped = f"{junk} line(s) not understood and skipped (first at line {line})"
             report = on_junk or on_truncated
             if report is None:
-                raise RecordingError(why, path=str(path))
-            report(f"{path}: {why}")
+                raise RecordingError(skipped, path=str(path))
+            report(f"{path}: {skipped}")
     why = log_truncation(path, n)
     if why is not None:
         if on_truncated is None:
