@@ -69,8 +69,9 @@ def test_simulate_switch_evaluate_report(
     cols, _ = read_table(out)
     assert list(cols) == [
         "t", "phase_deg", "count", "phase_unwrapped_deg", "active", "alarm",
-        "position_m", "speed_mps", "pair_offset_deg",
+        "position_m", "speed_mps", "pair_offset_deg", "resync",
     ]  # fmt: skip
+    assert not cols["resync"].any()  # no hole in t: never restarted
     ok = ~cols["alarm"].astype(bool)
     assert np.isnan(cols["position_m"][~ok]).all() and np.isfinite(cols["position_m"][ok]).all()
     np.testing.assert_allclose(cols["position_m"][ok], 0.086 * cols["phase_unwrapped_deg"][ok] / 60)

@@ -11,10 +11,10 @@ import typer
 from maglev_spd.cli import (
     app,
     console,
+    err_console,
     number_check,
     recording_configs,
     simulate_app,
-    warn_time_holes,
 )
 from maglev_spd.errors import ConfigError, RecordingError
 from maglev_spd.outputs import check_outputs, write_text
@@ -141,10 +141,11 @@ def switch(
     block_ms: Annotated[
         float,
         typer.Option(
-            help="Block length fed to the streaming stages [ms] (0 = whole recording).",
+            help="Block length fed to the streaming stages [ms] (0 = each batch read from the "
+            "file, 65536 rows, in one block); the results are the same for any block.",
             callback=number_check("--block-ms", ge=0, unit="ms"),
         ),
-    ] = 20.0,
+    ] = 5000.0,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
@@ -155,65 +156,85 @@ def switch(
     import numpy as np
     from rich.table import Table
 
+    from maglev_spd.holes import describe_holes
     from maglev_spd.longstator.events import EventKind
-    from maglev_spd.longstator.run import run_switching
+    from maglev_spd.longstator.run import SwitchingDriver
     from maglev_spd.longstator.switching import ALGORITHMS, switcher_from_config
     from maglev_spd.recording import (
+        LONGSTATOR_CHANNELS,
+        Recording,
         check_longstator,
         check_sample_rate,
-        read_recording,
         write_table,
     )
+    from maglev_spd.streaming import RecordingStream, TableWriter, rows_offset
 
     check_outputs([out, events_path(out)], [recording, vehicle, line])
-    rec = read_recording(recording)
-    v, _ = recording_configs(rec, vehicle, line)
-    check_longstator(rec, v.longstator.count_modulus)
+    stream = RecordingStream(recording)
+    names = ["t", *LONGSTATOR_CHANNELS]
+    head = stream.head(names)
+    v, _ = recording_configs(head, vehicle, line)
+    check_longstator(head, v.longstator.count_modulus)
     check_sample_rate(
-        rec.t, 1.0 / v.longstator.sample_period_s, rec.path, key="longstator.sample_period_s"
+        head.t, 1.0 / v.longstator.sample_period_s, head.path, key="longstator.sample_period_s"
     )
     if algorithm is not None and algorithm not in ALGORITHMS:
         raise ConfigError(f"--algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
-    warn_time_holes(rec)
     name = algorithm or v.switching.algorithm
     sw = switcher_from_config(v.longstator, v.switching, name)
     block = max(round(block_ms * 1e-3 / v.longstator.sample_period_s), 1) if block_ms > 0 else None
-    with progress_bar() as bar:
-        task = bar.add_task(f"switching ({name})", total=len(rec))
-        result = run_switching(
-            rec.columns,
-            sw,
-            block_size=block,
-            progress=lambda done: bar.update(task, completed=done),
-            tooth_slot_period_mm=v.longstator.tooth_slot_period_mm,
-            sample_period_s=v.longstator.sample_period_s,
-            count_modulus=v.longstator.count_modulus,
-        )
-    write_table(result.output, out)
-    write_table(result.events, events_path(out))
-    kinds = list(result.events["kind"])
+    driver = SwitchingDriver(
+        sw,
+        tooth_slot_period_mm=v.longstator.tooth_slot_period_mm,
+        sample_period_s=v.longstator.sample_period_s,
+        count_modulus=v.longstator.count_modulus,
+    )
+    events: list[dict[str, np.ndarray]] = []  # few: kept until the end
+    rows = alarms = resyncs = 0
+    active = np.zeros(3, np.int64)
+    with progress_bar() as bar, TableWriter(out) as writer:
+        task = bar.add_task(f"switching ({name})", total=stream.num_rows)
+        for cols in stream.batches(names):
+            with rows_offset(rows):
+                check_longstator(Recording(cols, path=str(recording)), v.longstator.count_modulus)
+            n = len(cols["t"])
+            step = n if block is None else block
+            for lo in range(0, n, step):
+                res, ev = driver.feed(*[cols[c][lo : lo + step] for c in names])
+                del res["statistic1"], res["statistic2"]
+                writer.write(res)
+                events.append(ev)
+                alarms += int(res["alarm"].sum())
+                resyncs += int(res["resync"].sum())
+                active += np.bincount(np.asarray(res["active"], np.int64), minlength=3)[:3]
+            rows += n
+            bar.update(task, completed=rows)
+    from maglev_spd.stage import concat_outputs
+
+    all_events = concat_outputs(events)
+    write_table(all_events, events_path(out))
+    holes_text = describe_holes(driver.holes, str(recording))
+    if holes_text is not None:
+        err_console.print(f"[bold yellow]WARNING[/]: {holes_text}", highlight=False, soft_wrap=True)
+    kinds = list(all_events["kind"])
     table = Table(title=f"switching result ({name})")
     for col in ("samples", "switches", "count corrections", "alarm samples", "active 1/2/0"):
         table.add_column(col, justify="right")
-    act = result.output["active"]
     table.add_row(
-        str(len(rec)),
+        str(rows),
         str(kinds.count(EventKind.SWITCH.label)),
         str(kinds.count(EventKind.COUNT_CORRECTION.label)),
-        str(int(result.output["alarm"].sum())),
-        f"{int((act == 1).sum())}/{int((act == 2).sum())}/{int((act == 0).sum())}",
+        str(alarms),
+        f"{int(active[1])}/{int(active[2])}/{int(active[0])}",
     )
     console.print(table)
-    from maglev_spd.holes import describe_holes
-
-    text = describe_holes(result.holes)
+    text = describe_holes(driver.holes)
     console.print(f"time holes: {text}" if text else "time holes: none", highlight=False)
-    if result.holes:
+    if driver.holes:
         console.print(
-            f"resync samples (flagged until the pair re-established the position): "
-            f"{int(result.output['resync'].sum())}"
+            f"resync samples (flagged until the pair re-established the position): {resyncs}"
         )
-    offset = getattr(sw, "pair_offset_estimate_deg", None)
+    offset = getattr(driver.switcher, "pair_offset_estimate_deg", None)
     if offset is not None:
         if np.isnan(offset):
             console.print("pair offset: not acquired (the two sensors never agreed steadily)")
@@ -222,7 +243,7 @@ def switch(
             console.print(
                 f"pair offset learnt: sensor 2 + {v.longstator.sensor_spacing_periods} periods "
                 f"{offset:+.2f} deg ({mm:+.2f} mm) reads sensor 1; residual RMS "
-                f"{getattr(sw, 'pair_offset_std_deg', float('nan')):.2f} deg"
+                f"{getattr(driver.switcher, 'pair_offset_std_deg', float('nan')):.2f} deg"
             )
     console.print(f"wrote {out} and {events_path(out)}")
 
