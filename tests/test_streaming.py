@@ -129,3 +129,63 @@ def test_table_writer_is_atomic(tmp_path: Path) -> None:
         for k in range(3):
             w.write({"a": np.arange(k * 2, k * 2 + 2)})
     assert read_table(out)[0]["a"].tolist() == [0, 1, 2, 3, 4, 5]
+
+
+@pytest.fixture(scope="module")
+def short_rec(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("stream_ss")
+    path = d / "ss.parquet"
+    code, _, err = run_cli(
+        ["simulate", "shortstator", "-o", str(path), "--distance-m", "40", "--points", "1,3",
+         "--speed-kmh", "50"]
+    )  # fmt: skip
+    assert code == 0, err
+    from maglev_spd.recording import read_recording
+
+    rec = read_recording(path)
+    cols = dict(rec.columns)
+    t = np.asarray(cols["t"])
+    cols["t"] = np.where(np.arange(len(t)) >= len(t) // 2, t + 1.0, t)  # a hole in t
+    holed = d / "hole.parquet"
+    write_recording(
+        Recording(cols, vehicle_toml=rec.vehicle_toml, line_toml=rec.line_toml, kind=rec.kind),
+        holed,
+    )
+    return holed
+
+
+@pytest.mark.parametrize(("batch_rows", "block"), [(1000, []), (7777, ["--block-s", "0.02"])])
+def test_streamed_gaps_and_fuse_equal_the_whole_file_run(
+    short_rec: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, batch_rows: int, block: list
+) -> None:
+    from maglev_spd.cli import recording_configs
+    from maglev_spd.cli_shortstator import run_fusion, run_gaps
+    from maglev_spd.recording import read_recording
+    from maglev_spd.shortstator.joint_table import joint_table_path, read_joint_table
+
+    joints = joint_table_path(short_rec.with_name("ss.parquet"))
+    rec = read_recording(short_rec)
+    v, ln = recording_configs(rec, None, None)
+    want = run_gaps(rec, v, ln, joint_map=read_joint_table(joints))
+    want_tr = run_fusion(rec, want, v)
+    monkeypatch.setattr(streaming, "DEFAULT_BATCH_ROWS", batch_rows)
+    ev_path, tr_path = tmp_path / "ev.parquet", tmp_path / "tr.parquet"
+    argv = ["gaps", str(short_rec), "-o", str(ev_path), "--joint-map", str(joints), *block]
+    code, _, err = run_cli([*argv, "--track", str(tr_path)])
+    assert code == 0, err
+    got = read_table(ev_path, allow_text=True, allow_nan=True)[0]
+    assert len(got["t"]) > 4
+    for k in got:
+        if k == "status":
+            assert list(got[k]) == [str(s) for s in want[k]]
+        else:
+            np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+    tr = read_table(tr_path, allow_nan=True)[0]
+    for k in want_tr:
+        np.testing.assert_array_equal(tr[k], want_tr[k], err_msg=k)
+    fused = tmp_path / "fuse.parquet"
+    code, _, err = run_cli(["fuse", str(short_rec), "-o", str(fused), "--joint-map", str(joints)])
+    assert code == 0, err
+    tr2 = read_table(fused, allow_nan=True)[0]
+    for k in want_tr:
+        np.testing.assert_array_equal(tr2[k], want_tr[k], err_msg=k)

@@ -20,7 +20,6 @@ from maglev_spd.cli import (
     number_check,
     recording_configs,
     simulate_app,
-    warn_time_holes,
 )
 from maglev_spd.errors import InputError, RecordingError
 from maglev_spd.outputs import check_outputs, write_text
@@ -31,7 +30,16 @@ if TYPE_CHECKING:
     from maglev_spd.config import LineConfig, VehicleConfig
     from maglev_spd.recording import Recording
 
-__all__ = ["gap_channels", "parse_fault", "read_events", "run_fusion", "run_gaps"]
+__all__ = [
+    "fuse_track",
+    "gap_channels",
+    "parse_fault",
+    "read_events",
+    "run_fusion",
+    "run_gaps",
+    "segment_spans",
+    "stream_gaps",
+]
 
 
 def parse_fault(spec: str) -> Any:
@@ -142,11 +150,10 @@ def run_gaps(
     return ev
 
 
-def print_holes(rec: Recording, vehicle: VehicleConfig) -> None:
+def print_holes(holes: list[Any]) -> None:
     """The summary's line on the holes in ``t`` (:func:`maglev_spd.holes.describe_holes`)."""
-    from maglev_spd.holes import describe_holes, find_time_holes
+    from maglev_spd.holes import describe_holes
 
-    holes = find_time_holes(rec.t, 1.0 / vehicle.gap_sensor.sample_rate_hz)
     text = describe_holes(holes)
     console.print(f"time holes: {text}" if text else "time holes: none", highlight=False)
 
@@ -167,19 +174,62 @@ def run_fusion(
     to the fusion (:func:`~maglev_spd.shortstator.fusion.flagged_events`);
     ``unseen_manoeuvre_accel_std_mps2`` [m/s²] and ``sigma_event_accel_v2_per_m`` [1/m]
     are :class:`TrainFusion`'s. The filter restarts at every hole in ``t``
-    (:mod:`maglev_spd.holes`): no track sample lies inside a hole, and none after it is
-    carried across it."""
+    (:mod:`maglev_spd.holes`, :func:`fuse_track`)."""
     import numpy as np
 
-    from maglev_spd.holes import find_time_holes, segment_bounds
-    from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion, event_inputs
+    from maglev_spd.holes import find_time_holes
 
     t = np.asarray(rec.t, np.float64)
     holes = find_time_holes(t, 1.0 / vehicle.gap_sensor.sample_rate_hz)
+    return fuse_track(
+        segment_spans(float(t[0]), float(t[-1]), holes),
+        ev,
+        vehicle,
+        rate_hz,
+        smooth=smooth,
+        down_weight_flagged=down_weight_flagged,
+        unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel_std_mps2,
+        sigma_event_accel_v2_per_m=sigma_event_accel_v2_per_m,
+    )
+
+
+def segment_spans(t_first_s: float, t_last_s: float, holes: list[Any]) -> list[tuple[float, float]]:
+    """``(first, last)`` sample time [s] of each segment between the holes in ``t``.
+
+    Examples
+    --------
+    >>> from maglev_spd.holes import TimeHole
+    >>> segment_spans(0.0, 9.0, [TimeHole(10, 2.0, 5.0)])
+    [(0.0, 2.0), (5.0, 9.0)]
+    """
+    edges = [t_first_s]
+    for h in holes:
+        edges += [h.t_before_s, h.t_after_s]
+    edges.append(t_last_s)
+    return [(edges[i], edges[i + 1]) for i in range(0, len(edges), 2)]
+
+
+def fuse_track(
+    spans: list[tuple[float, float]],
+    ev: dict[str, np.ndarray],
+    vehicle: VehicleConfig,
+    rate_hz: float = 200.0,
+    *,
+    smooth: bool = False,
+    down_weight_flagged: bool = False,
+    unseen_manoeuvre_accel_std_mps2: float = 0.5,
+    sigma_event_accel_v2_per_m: float = 0.04,
+) -> dict[str, np.ndarray]:
+    """The fused track of :func:`run_fusion` from the segments' time spans (the filter
+    needs only the first and last sample time of each): a fresh filter per segment, so no
+    track sample lies inside a hole in ``t`` and none after it is carried across it."""
+    import numpy as np
+
+    from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion, event_inputs
+
     ev_t = np.asarray(ev["t"], np.float64)
     parts = []
-    for lo, hi in segment_bounds(len(t), holes):
-        # a fresh filter per segment between holes in t: no track across a hole
+    for t_lo, t_hi in spans:
         fus = TrainFusion(
             output_rate_hz=rate_hz,
             n_points=len(vehicle.levitation_points),
@@ -187,16 +237,95 @@ def run_fusion(
             unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel_std_mps2,
             sigma_event_accel_v2_per_m=sigma_event_accel_v2_per_m,
         )
-        inside = (ev_t >= t[lo]) & (ev_t <= t[hi - 1])
+        inside = (ev_t >= t_lo) & (ev_t <= t_hi)
         seg = {k: np.asarray(val)[inside] for k, val in ev.items()}
         # each event's speed lever from the probes its speed was fitted on (where the
         # events table has them)
         ins = event_inputs(seg, vehicle.gap_sensor.probe_offsets_mm, flags=down_weight_flagged)
-        tr = fus.process(t[[lo, hi - 1]], *ins)  # the filter needs only the span of t
+        tr = fus.process(np.array([t_lo, t_hi]), *ins)
         if smooth:
             tr = fus.smoothed(tr["t"])
         parts.append({k: np.asarray(tr[k]) for k in TRACK_COLUMNS})
     return {k: np.concatenate([p[k] for p in parts]) for k in TRACK_COLUMNS}
+
+
+def stream_gaps(
+    rec_path: Path,
+    vehicle: Path | None,
+    line: Path | None,
+    joint_map: Path | None,
+    *,
+    initial_position_m: float | None,
+    initial_speed_mps: float | None = None,
+    block_s: float | None = None,
+    speed: str = "lsq",
+    position: str | None = None,
+    train_check: bool | None = None,
+) -> tuple[dict[str, np.ndarray], list[tuple[float, float]], list[Any], VehicleConfig]:
+    """Joint events of a recording read in batches (:class:`~maglev_spd.streaming.
+    RecordingStream`) through :class:`~maglev_spd.shortstator.driver.GapsDriver`: memory
+    for one batch and the events, whatever the recording's length; the same events as
+    :func:`run_gaps` on the whole recording (tested). Returns the events, the segments'
+    time spans, the holes in ``t`` and the vehicle configuration."""
+    import numpy as np
+
+    from maglev_spd.recording import Recording, check_sample_rate
+    from maglev_spd.shortstator.driver import GapsDriver
+    from maglev_spd.shortstator.joint_table import read_joint_table
+    from maglev_spd.streaming import RecordingStream, rows_offset
+
+    stream = RecordingStream(rec_path)
+    head = stream.head()  # one batch of every column: the checks' messages name them all
+    head.require(["t"])
+    v, ln = recording_configs(head, vehicle, line)
+    jm = read_joint_table(joint_map) if joint_map is not None else None
+    if len(head) < 2:
+        raise RecordingError(
+            f"{len(head)} sample(s): a recording needs at least 2", path=head.path, column="t"
+        )
+    chans = gap_channels(head, v)
+    check_sample_rate(head.t, v.gap_sensor.sample_rate_hz, head.path)
+    names = ["t", *[f"point{p}_gap{j}" for p, g in chans.items() for j in range(1, len(g) + 1)]]
+    driver = GapsDriver(
+        v,
+        ln,
+        list(chans),
+        initial_position_m=initial_position_m,
+        initial_speed_mps=initial_speed_mps,
+        joint_map=jm,
+        speed=speed,
+        position=position,
+        train_check=train_check,
+    )
+    block = None if block_s is None else max(int(block_s * v.gap_sensor.sample_rate_hz), 1)
+    rows = 0
+    t_first = t_last = float("nan")
+    for cols in stream.batches(names):
+        with rows_offset(rows):
+            batch = gap_channels(Recording(cols, path=str(rec_path)), v)
+        t = np.asarray(cols["t"], np.float64)
+        if rows == 0:
+            t_first = float(t[0])
+        n = len(t)
+        step = n if block is None else block
+        for lo in range(0, n, step):
+            driver.feed(
+                t[lo : lo + step], {p: [g[lo : lo + step] for g in gs] for p, gs in batch.items()}
+            )
+        rows += n
+        t_last = float(t[-1])
+    ev = driver.finish()
+    return ev, segment_spans(t_first, t_last, driver.holes), driver.holes, v
+
+
+def report_holes(holes: list[Any], path: Path) -> None:
+    """A WARNING on stderr naming the holes in ``t`` (the summary says it too)."""
+    from maglev_spd.cli import err_console
+    from maglev_spd.holes import describe_holes
+
+    text = describe_holes(holes, str(path))
+    if text is not None:
+        err_console.print(f"[bold yellow]WARNING[/]: {text}", highlight=False, soft_wrap=True)
 
 
 def read_events(path: Path) -> dict[str, np.ndarray]:
@@ -445,19 +574,16 @@ def gaps_cmd(
     import numpy as np
     from rich.table import Table
 
-    from maglev_spd.recording import read_recording, write_table
-    from maglev_spd.shortstator.joint_table import read_joint_table
+    from maglev_spd.recording import write_table
+    from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
 
     check_outputs([out, track], [rec_path, joint_map, vehicle, line])
-    rec = read_recording(rec_path)
-    v, ln = recording_configs(rec, vehicle, line)
-    jm = read_joint_table(joint_map) if joint_map is not None else None
     with console.status("processing"):
-        ev = run_gaps(
-            rec,
-            v,
-            ln,
-            joint_map=jm,
+        ev, spans, holes, v = stream_gaps(
+            rec_path,
+            vehicle,
+            line,
+            joint_map,
             initial_position_m=None if unknown_start else initial_position_m,
             initial_speed_mps=initial_speed_mps,
             block_s=block_s,
@@ -465,12 +591,10 @@ def gaps_cmd(
             position=position,
             train_check=train_check,
         )
-    warn_time_holes(rec)  # after the checks of run_gaps: a refusal stays one line
-    from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
-
+    report_holes(holes, rec_path)
     write_table({k: ev[k] for k in EVENTS_COLUMNS}, out)
     if track is not None:
-        write_table(run_fusion(rec, ev, v), track)
+        write_table(fuse_track(spans, ev, v), track)
         console.print(f"wrote fused track {track}")
     table = Table(title=f"joint events: {out}")
     for col in ("point", "joints", "ok", "degraded", "fault", "median km/h", "last position m"):
@@ -492,7 +616,7 @@ def gaps_cmd(
             f"{ev['position_m'][s][-1]:.2f}",
         )
     console.print(table)
-    print_holes(rec, v)
+    print_holes(holes)
     alarms = np.char.startswith(ev["status"].astype(str), "fault")
     if alarms.any():
         first = int(np.flatnonzero(alarms)[0])
@@ -571,25 +695,21 @@ def fuse_cmd(
     """
     import numpy as np
 
-    from maglev_spd.recording import read_recording, write_table
-    from maglev_spd.shortstator.joint_table import read_joint_table
+    from maglev_spd.recording import write_table
 
     check_outputs([out], [rec_path, joint_map, vehicle, line])
-    rec = read_recording(rec_path)
-    v, ln = recording_configs(rec, vehicle, line)
-    jm = read_joint_table(joint_map) if joint_map is not None else None
     with console.status("processing"):
-        ev = run_gaps(
-            rec,
-            v,
-            ln,
-            joint_map=jm,
+        ev, spans, holes, v = stream_gaps(
+            rec_path,
+            vehicle,
+            line,
+            joint_map,
             initial_position_m=None if unknown_start else initial_position_m,
             speed=speed,
             position=position,
         )
-        tr = run_fusion(
-            rec,
+        tr = fuse_track(
+            spans,
             ev,
             v,
             rate_hz,
@@ -598,7 +718,7 @@ def fuse_cmd(
             unseen_manoeuvre_accel_std_mps2=unseen_manoeuvre_accel,
             sigma_event_accel_v2_per_m=accel_fit_noise_v2,
         )
-    warn_time_holes(rec)
+    report_holes(holes, rec_path)
     write_table(tr, out)
     ok = np.isfinite(tr["position_m"])
     console.print(
@@ -606,7 +726,7 @@ def fuse_cmd(
         f"{rate_hz:g} Hz from "
         f"{len(ev['t'])} joint events ({int(ok.sum())} with a position)"
     )
-    print_holes(rec, v)
+    print_holes(holes)
 
 
 def parse_truth_fault(spec: str) -> tuple[int, int, float]:
