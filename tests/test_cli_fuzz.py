@@ -548,7 +548,7 @@ def test_full_disk_replaces_nothing(work: Path, monkeypatch: pytest.MonkeyPatch)
 
     def filling_up(table: object, where: object, *a: object, **k: object) -> None:
         calls.append(where)
-        if len(calls) == 2:
+        if ".events" in str(where):  # the result table went out first (in row groups)
             Path(str(where)).write_bytes(b"PAR1 half a file")
             raise OSError(errno.ENOSPC, "No space left on device")
         real(table, where, *a, **k)
@@ -653,9 +653,9 @@ def test_keyboard_interrupt_inside_a_kernel_is_an_abort(
     """A Ctrl-C that reaches Python inside a numba kernel surfaces as ``SystemError``
     (``CPUDispatcher(...) returned a result with an exception set``): still an abort."""
     import maglev_spd.cli as cli
-    import maglev_spd.shortstator.pipeline as pipeline
+    from maglev_spd.shortstator.driver import GapsDriver
 
-    real = pipeline.analyze_gaps
+    real = GapsDriver.feed  # what gaps runs, batch by batch
 
     def interrupted(*a: object, **k: object) -> object:
         cli._SIGNALS.append(int(signal.SIGINT))
@@ -667,7 +667,7 @@ def test_keyboard_interrupt_inside_a_kernel_is_an_abort(
             ) from exc
         return real(*a, **k)  # pragma: no cover
 
-    monkeypatch.setattr(pipeline, "analyze_gaps", interrupted)
+    monkeypatch.setattr(GapsDriver, "feed", interrupted)
     (work / "o.parquet").write_bytes(b"old")
     code, _, err = run_cli(["gaps", str(work / "ss.parquet"), "-o", str(work / "o.parquet")])
     assert code == 130 and err.strip() == "aborted", err
@@ -676,12 +676,12 @@ def test_keyboard_interrupt_inside_a_kernel_is_an_abort(
 
 def test_internal_error_asks_for_a_report(work: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A bug (not a user mistake) keeps its traceback, asks for a report, exits 1."""
-    import maglev_spd.shortstator.pipeline as pipeline
+    from maglev_spd.shortstator.driver import GapsDriver
 
     def broken(*a: object, **k: object) -> object:
         raise ZeroDivisionError("a bug")
 
-    monkeypatch.setattr(pipeline, "analyze_gaps", broken)
+    monkeypatch.setattr(GapsDriver, "feed", broken)
     code, _, err = run_cli(["gaps", str(work / "ss.parquet"), "-o", str(work / "o.parquet")])
     assert code == 1 and "Traceback" in err and "please report it" in err
     assert not (work / "o.parquet").exists()
