@@ -53,13 +53,13 @@ def run_cli(args: list[str], src: Path, *, quiet: bool = True) -> None:
         raise SystemExit(f"failed: {' '.join(args)}\n{out.stderr}")
 
 
-def measure(args: list[str], src: Path) -> tuple[float, float]:
+def measure(args: list[str], src: Path, numba_cache: Path) -> tuple[float, float]:
     """Peak RSS [MB] and wall time [s] of ``maglev-spd args`` run with ``src``."""
     env = {
         **os.environ,
         "PYTHONPATH": str(src),
         "MPLBACKEND": "Agg",
-        "NUMBA_CACHE_DIR": str(Path(src).parent / ".numba-cache"),
+        "NUMBA_CACHE_DIR": str(numba_cache),
     }
     cmd = [sys.executable, "-c", WRAPPER, sys.executable, "-m", "maglev_spd.cli", *args]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
@@ -162,7 +162,14 @@ def main() -> None:
             else:
                 rec = recs["shortstator"][d]
                 args = [cmd, str(rec), "-o", str(out)]
-            peak_mb, wall = measure(args, a.src)
+            # one numba cache per measured version, in the work folder (a warm-up run
+            # first, so no measurement includes compiling)
+            cache = a.work / f".numba-cache-{a.src.resolve().parent.name}"
+            warm = cache / f".warm-{cmd}"
+            if not warm.exists():
+                measure(args, a.src, cache)
+                warm.touch()
+            peak_mb, wall = measure(args, a.src, cache)
             rows.append({"command": cmd, "duration_s": d, "peak_rss_mb": round(peak_mb, 1),
                          "wall_s": round(wall, 2)})  # fmt: skip
             print(f"{cmd:7s} {d:7g} s  peak RSS {peak_mb:8.1f} MB  wall {wall:7.2f} s", flush=True)

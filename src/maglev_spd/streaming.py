@@ -163,7 +163,9 @@ class RecordingStream:
     def _arrow_batches(self, columns: Sequence[str] | None) -> Iterator[pa.RecordBatch]:
         suffix = self.path.suffix.lower()
         if suffix == ".parquet":
-            with pq.ParquetFile(self.path) as f:
+            # without pre-buffering: pre-buffered column chunks stay in arrow's memory pool
+            # until the iterator ends (the whole file, read once through)
+            with pq.ParquetFile(self.path, pre_buffer=False) as f:
                 yield from f.iter_batches(batch_size=self.batch_rows, columns=columns)
             return
         opts = pacsv.ConvertOptions(include_columns=list(columns) if columns else None)
