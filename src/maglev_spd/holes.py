@@ -131,6 +131,6 @@ def describe_holes(holes: list[TimeHole], path: str | None = None) -> str | None
     return (
         f"{where}{len(holes)} hole(s) in t longer than {HOLE_FACTOR:g} sample periods "
         f"({total:.6g} s missing; largest {big.length_s:.6g} s before row {big.row}, "
-        f"t={big.t_after_s:.6g} s): the stages restart after each hole and its outputs are "
+        f"t={big.t_after_s:.6g} s): the stages restart after each hole and their outputs are "
         "flagged until the position is re-established"
     )
