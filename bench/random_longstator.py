@@ -7,9 +7,11 @@ imperfections (:class:`~maglev_spd.longstator.simulate.PairImperfections`: mount
 - ``random``: seeds 1000-1059, for development;
 - ``holdout``: seeds 9000-9059, which no tuning uses: run it to check, never to tune;
 - ``fast``: seeds 2000-2019 at constant speeds of 60-360 km/h (up to 0.58 periods per
-  sample at 500 µs).
+  sample at 500 µs);
+- ``standard``: the old ``evaluate --suite standard`` grid (every scenario × noise level ×
+  seeds 0-5, mixed distortion, no pair imperfections), scored with the same contract.
 
-Usage: ``python bench/random_longstator.py [--suite random|holdout|fast] [--json F]``
+Usage: ``python bench/random_longstator.py [--suite random|holdout|fast|standard] [--json F]``
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy as np
 
 from maglev_spd.config import VehicleConfig
 from maglev_spd.evaluation.longstator_contract import evaluate_switching_contract
+from maglev_spd.evaluation.suite_longstator import Case, simulate_case, suite_cases
 from maglev_spd.longstator.run import run_switching
 from maglev_spd.longstator.simulate import (
     NOISE_LEVELS,
@@ -33,7 +36,12 @@ from maglev_spd.longstator.simulate import (
 from maglev_spd.longstator.switching import switcher_from_config
 from maglev_spd.recording import Recording
 
-SUITES = {"random": range(1000, 1060), "holdout": range(9000, 9060), "fast": range(2000, 2020)}
+SUITES = {
+    "random": range(1000, 1060),
+    "holdout": range(9000, 9060),
+    "fast": range(2000, 2020),
+    "standard": range(6),
+}
 
 
 @dataclass(frozen=True)
@@ -88,12 +96,28 @@ def run_one(seed: int, fast: bool) -> dict[str, object]:
     return m
 
 
+def run_standard_case(case: Case) -> dict[str, object]:
+    """One case of the old standard grid (pair exactly 3τ apart), scored by the contract."""
+    v = VehicleConfig()
+    cols = simulate_case(case, v).columns
+    sw = switcher_from_config(v.longstator, v.switching, "voting")
+    run = run_switching(cols, sw)
+    m = evaluate_switching_contract(run.output, cols).as_dict()
+    est = float(sw.pair_offset_estimate_deg)  # type: ignore[attr-defined]
+    m.update(case=case.name, speed_kmh=None, pair_offset_true_deg=0.0)
+    m.update(pair_offset_estimate_deg=est, pair_offset_error_deg=est)
+    return m
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--suite", default="random", choices=sorted(SUITES))
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    rows = [run_one(seed, args.suite == "fast") for seed in SUITES[args.suite]]
+    if args.suite == "standard":
+        rows = [run_standard_case(c) for c in suite_cases("standard")]
+    else:
+        rows = [run_one(seed, args.suite == "fast") for seed in SUITES[args.suite]]
     for m in rows:
         print(
             f"{m['case']:32s} slips={m['count_slips']} silent={m['silent_samples']} "

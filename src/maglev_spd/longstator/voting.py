@@ -144,6 +144,11 @@ _ONSET_SAMPLES = 24  # close agreement this long marks "before a zone"
 # through zero for 30-40° of travel before it grows (with tol_min itself the zone would be
 # recorded that late, and the trailing sensor's window would open after its stall began)
 _ONSET_FRACTION = 0.5
+# ... of the disagreement smoothed with this gain (about 4 samples), not of one sample: a
+# pair whose disagreement noise is of the order of tol_min (σ_d ≈ 0.5°) rarely stays within
+# it for _ONSET_SAMPLES in a row, and a stale onset opens the trailing sensor's window
+# while the leading one is still in its zone
+_ONSET_SMOOTH_GAIN = 0.25
 _READMIT_TRAVEL_DEG = 5.0  # re-admission after a gap zone needs this much travel (~7 mm)
 _SPIKE_K_SIGMA = 3.0  # a jump of this many σ_loc (at least tol_min/2) is held: a hold is cheap
 _SPIKE_REF_SAMPLES = 4  # a jump back towards the output this many samples ago is not a hit
@@ -189,7 +194,8 @@ masked_at       2  index at which the sensor was last masked
 track_updates   1  track updates from agreeing sensors (the prediction is a reference
                    only after _WARMUP_SAMPLES of them)
 track_first_at  1  index of the first of those updates
-close_run       1  run of close agreement (below _ONSET_FRACTION tol_min)
+close_run       1  run of close agreement (smoothed disagreement below _ONSET_FRACTION
+                   tol_min)
 consensus       1  1 once the two sensors have agreed (before that, nothing is trusted)
 hold_run        1  samples the output has been held on the local prediction
 agree_at        1  index of the last agreeing sample (its disagreement: _SF_AGREE_D)
@@ -239,6 +245,8 @@ step         2  the sensor's last step (NaN when its last sample was not plausib
 lone_lag     1  the mean lead of a lone sensor over the track (gain _LONE_LAG_GAIN; 0
                 once two sensors agree) [deg]
 mask_from    2  where the sensor's current mask cluster began (_mark_masked) [deg]
+d_smooth     1  the disagreement r1 - r2 smoothed (gain _ONSET_SMOOTH_GAIN) while both
+                are healthy, restarted when they were not at the last sample [deg]
 """
 
 
@@ -323,6 +331,7 @@ def _offsets(fields: tuple[tuple[str, int, str], ...]) -> tuple[int, ...]:
     _SF_STEP,
     _SF_LONE_LAG,
     _SF_MASK_FROM,
+    _SF_D_SMOOTH,
     _SF_SIZE,
 ) = _offsets(_SF_FIELDS)
 (_G_ALPHA, _G_ALPHA_LONE, _G_BETA, _G_DV_MAX, _G_SIGMA_A, _G_EDGE_MISALIGN) = range(
@@ -722,7 +731,8 @@ def _vote(
 ) -> tuple[int, bool, bool]:  # pragma: no cover - compiled  # fmt: skip
     """``(chosen, agree, emi_hold)``: the sensor the output takes (0: none, coast).
 
-    Both healthy: the place where they last agreed within ``_ONSET_FRACTION tol_min`` for
+    Both healthy: the place where they last agreed within ``_ONSET_FRACTION tol_min`` (their
+    disagreement smoothed over a few samples, so the noise does not break the run) for
     ``_ONSET_SAMPLES`` (not ``tol``: σ_d learns a slow stall, and a stall may stay under
     ``tol_min`` for long or pass through zero) is where a gap zone starts. A hold over an
     EMI hit on the output sensor lasts ``_SPIKE_HOLD`` samples (the hit's second sample may
@@ -738,7 +748,10 @@ def _vote(
     agree = False
     emi_hold = False
     if ok1 and ok2:
-        st[_ST_CLOSE_RUN] = st[_ST_CLOSE_RUN] + 1 if abs(r1 - r2) < _ONSET_FRACTION * tol_min else 0
+        d_s = sf[_SF_D_SMOOTH]
+        d_s = d_s + _ONSET_SMOOTH_GAIN * (r1 - r2 - d_s) if st[_ST_BOTH_AT] == n - 1 else r1 - r2
+        sf[_SF_D_SMOOTH] = d_s
+        st[_ST_CLOSE_RUN] = st[_ST_CLOSE_RUN] + 1 if abs(d_s) < _ONSET_FRACTION * tol_min else 0
         if st[_ST_CLOSE_RUN] >= _ONSET_SAMPLES:
             sf[_SF_ONSET] = pred
         if 0 < st[_ST_EMI_HOLD_RUN] < _SPIKE_HOLD:
