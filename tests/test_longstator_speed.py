@@ -34,3 +34,24 @@ def test_a_lone_sensor_crossing_its_gap_soon_after_the_start_is_not_followed(
     m = evaluate_switching_contract(run.output, rec.columns)
     assert m.count_slips == 0
     assert m.silent_samples == 0
+
+
+@pytest.mark.parametrize("seed", [5, 7, 14, 17])
+def test_at_360_kmh_gaps_next_to_the_start_and_double_coasts_slip_nothing(seed: int) -> None:
+    """A perfect pair (no imperfections) at 360 km/h, 0.58 periods per sample:
+
+    - seeds 5 and 7 start within 15 samples of a gap where both sensors lose a count: the
+      lone sensor crossing its own gap is judged against the track's warm-up prediction
+      (its first stalled sample held on it), and is an alarm while nothing can check it;
+    - seeds 14 and 17 coast over both sensors' zones, and the two come back a whole number
+      of periods off the prediction by the sensors' phase ripple (±1° at this speed, not
+      in their disagreement): their counts are corrected, not taken as they are (a 180°
+      jump before, 3 and 2 count slips)."""
+    v = VehicleConfig()
+    rec = simulate_longstator(
+        "constant", seed=seed, noise="low", speed_kmh=360.0, vehicle=v, duration_s=1.0
+    )
+    run = run_switching(rec.columns, switcher_from_config(v.longstator, v.switching))
+    m = evaluate_switching_contract(run.output, rec.columns)
+    assert m.count_slips == 0
+    assert m.silent_samples == 0

@@ -772,6 +772,12 @@ def _vote(
             # it (one crossing its gap soon after the start, at speed) is not followed
             ref = sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V]
             lone_gate = gate_deg
+        elif not np.isfinite(gate) and st[_ST_TRACK_UPDATES] >= _EARLY_HOLD_SAMPLES:
+            # neither is warm, but the track's warm-up prediction (the mean slope over
+            # _EARLY_HOLD_SAMPLES or more agreeing samples) is: a lone sensor off it by more
+            # than the gate is crossing its gap (at speed, within a few samples of the first
+            # agreement), not moving as a train can
+            lone_gate = gate_deg
         if abs(r[i] - ref) < lone_gate:
             chosen = i + 1
     return chosen, agree, emi_hold
@@ -856,11 +862,12 @@ def _is_early_spike(
 ) -> bool:  # pragma: no cover - compiled  # fmt: skip
     """While the local predictor is still warming up: the track's warm-up prediction (the
     mean slope since the first agreement, once it has ``_EARLY_HOLD_SAMPLES`` agreeing
-    samples) is the reference for a common-mode hit on agreeing sensors - a jump of more
+    samples) is the reference for a common-mode hit on agreeing sensors, or for the first
+    stalled samples of a lone sensor entering its gap - a jump of more
     than ``2 tol_min`` from it, held at most ``_SPIKE_HOLD`` samples (a hold on noise costs
     the prediction's error, well under it)."""
     return (
-        agree
+        (agree or st[_ST_MASKED] + st[_ST_MASKED + 1] == 1)
         and chosen == active
         and st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES
         and _EARLY_HOLD_SAMPLES <= st[_ST_TRACK_UPDATES] < _WARMUP_SAMPLES
@@ -1088,7 +1095,8 @@ def _readmit_in_coast(
 def _pair_overrules(
     st: np.ndarray, sf: np.ndarray, r1: float, r2: float, u1: float, u2: float, pred: float,
     y: float, active: int, tol: float, n: int, readmit: int, confirm: int, max_coast: int,
-    dv_max: float, edge_window: float, spac: float, ev: np.ndarray, n_ev: np.ndarray,
+    dv_max: float, edge_window: float, spac: float, gate_deg: float, ev: np.ndarray,
+    n_ev: np.ndarray,
 ) -> tuple[float, float, float, float, int]:  # pragma: no cover - compiled  # fmt: skip
     """``(r1, r2, pred, y, active)``: two masked sensors that agree with each other, and
     not with the prediction, overrule it while coasting (it drifted).
@@ -1102,7 +1110,8 @@ def _pair_overrules(
     ``readmit-unreferenced``) - unless:
 
     - the pair is a whole number of periods off a prediction that cannot have drifted that
-      far, ``drift = tol + dv_max k²/2 + _COAST_V_STD_DEG k < 20°`` after ``k`` samples:
+      far, ``drift = tol + dv_max k²/2 + _COAST_V_STD_DEG k < 20°`` after ``k`` samples
+      (within ``drift`` plus what ``gate_deg`` allows beyond ``tol``):
       both carry a count error (one lost at a gap by a sensor that was never re-admitted,
       the other masked before it could be, then the other's at the same gap: zones never
       overlap, so two counts are never lost at once) and their counts are corrected to the
@@ -1123,7 +1132,14 @@ def _pair_overrules(
         + 0.5 * dv_max * st[_ST_COAST_RUN] * st[_ST_COAST_RUN]
         + _COAST_V_STD_DEG * st[_ST_COAST_RUN]
     )
-    whole = k_per != 0 and abs(pred - r1 - 60.0 * k_per) < drift and drift < 20.0
+    # whole periods off within the gate: a sensor's own error against the smooth
+    # prediction (its phase ripple within a period, common to both, at speed ±1°) is not
+    # in their disagreement's tolerance
+    whole = (
+        k_per != 0
+        and abs(pred - r1 - 60.0 * k_per) < drift + max(gate_deg - tol, 0.0)
+        and drift < 20.0
+    )
     at_edge = min(_edge_distance(u1), _edge_distance(u2)) < edge_window
     jumped = st[_ST_COAST_RUN] <= max_coast and not whole and abs(0.5 * (r1 + r2) - pred) >= drift
     if (
@@ -1413,7 +1429,7 @@ def _vote_kernel(
             )  # fmt: skip
             r1, r2, pred, y, active = _pair_overrules(
                 st, sf, r1, r2, u1[s], u2[s], pred, y, active, tol, n, readmit, confirm,
-                max_coast, dv_max, edge_window, spac, ev, n_ev,
+                max_coast, dv_max, edge_window, spac, gate_deg, ev, n_ev,
             )  # fmt: skip
         _update_track(st, sf, r, chosen, agree, held, y, pred, n, alpha, alpha_lone, beta, dv_max)
         if agree:
@@ -1421,8 +1437,23 @@ def _vote_kernel(
         # no consensus yet since the start: nothing is trusted (shown as active 0)
         shown = active if st[_ST_CONSENSUS] == 1 else 0
         alarm = shown == 0
+        # a lone sensor with nothing to check it against yet (the track has fewer than
+        # _EARLY_HOLD_SAMPLES agreeing samples, the local predictor is not warm), the
+        # other one masked after they agreed, so fast that the lone one reaches the
+        # place of that mask (a gap's, if it is one) one spacing on before the mask can
+        # have told an EMI hit (readmit + _EMI_MASK_SAMPLES samples)
+        masked_i = 0 if st[_ST_MASKED] == 1 else 1
+        unchecked = (
+            chosen != 0
+            and st[_ST_MASKED] + st[_ST_MASKED + 1] == 1
+            and st[_ST_MASKED_AT + masked_i] > st[_ST_TRACK_FIRST_AT]
+            and spac < (readmit + _EMI_MASK_SAMPLES) * abs(sf[_SF_TRACK_V])
+            and st[_ST_WARM_ONCE] == 0
+            and st[_ST_TRACK_UPDATES] < _EARLY_HOLD_SAMPLES
+            and st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES
+        )
         _update_local(st, sf, y, snap, had_consensus, alarm, n, step_max, tol_min, sig_a)
-        if st[_ST_EXCURSION] == 1 or start_open or ambiguous:
+        if st[_ST_EXCURSION] == 1 or start_open or ambiguous or unchecked:
             shown = 0
             alarm = True
         _write_output(
