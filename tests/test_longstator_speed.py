@@ -55,3 +55,39 @@ def test_at_360_kmh_gaps_next_to_the_start_and_double_coasts_slip_nothing(seed: 
     m = evaluate_switching_contract(run.output, rec.columns)
     assert m.count_slips == 0
     assert m.silent_samples == 0
+
+
+@pytest.mark.parametrize(
+    ("seed", "speed_kmh", "imp"),
+    [
+        (14, 360.0, None),
+        (
+            2014,
+            259.16,
+            PairImperfections(
+                pair_offset_mm=8.57,
+                phase_zero_deg=(-1.41, 0.16),
+                register_lag_samples=(3, 2),
+                start_time_s=9916.569,
+            ),
+        ),
+    ],
+)
+def test_a_coast_over_both_zones_at_speed_is_not_an_alarm(
+    seed: int, speed_kmh: float, imp: PairImperfections | None
+) -> None:
+    """At speed the two sensors' zones pass within a few samples, both counts lost: each
+    sensor is back whole periods off the prediction within the samples an EMI mask may
+    last, and agrees with it over a period of travel in 3 samples. It is re-synchronised
+    then, not after ``readmit_samples`` (8 samples: several periods at this speed), so the
+    coast ends within ``max_coast_samples`` (3 and 5 alarm samples before)."""
+    v = VehicleConfig()
+    rec = simulate_longstator(
+        "constant", seed=seed, noise="nominal", speed_kmh=speed_kmh, imperfections=imp,
+        vehicle=v, duration_s=1.0,
+    )  # fmt: skip
+    run = run_switching(rec.columns, switcher_from_config(v.longstator, v.switching))
+    m = evaluate_switching_contract(run.output, rec.columns)
+    assert m.count_slips == 0
+    assert m.silent_samples == 0
+    assert m.alarm_share_after_start <= 1e-3

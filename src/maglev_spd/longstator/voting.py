@@ -150,6 +150,12 @@ _ONSET_FRACTION = 0.5
 # while the leading one is still in its zone
 _ONSET_SMOOTH_GAIN = 0.25
 _READMIT_TRAVEL_DEG = 5.0  # re-admission after a gap zone needs this much travel (~7 mm)
+# ... and an agreement over a whole period of travel needs only confirm_samples, not
+# readmit_samples: a sensor stalled in a gap, its phase moving at another rate than the
+# train, drifts out of the tolerance within a period; one that agrees over a period moves
+# with the train (at speed, readmit_samples span several periods, and a coast over both
+# sensors' zones would outlast max_coast_samples only for that)
+_READMIT_SPAN_DEG = 60.0
 _SPIKE_K_SIGMA = 3.0  # a jump of this many σ_loc (at least tol_min/2) is held: a hold is cheap
 _SPIKE_REF_SAMPLES = 4  # a jump back towards the output this many samples ago is not a hit
 _SPIKE_HOLD = 2  # samples a lone sensor's jump may be held on the local prediction
@@ -1012,8 +1018,9 @@ def _readmit_against_output(
     to correct, once the local predictor is warm - when it is within ``tol`` of the
     prediction and closer to it than the output (``near_pred``: the lone output sensor may
     be starting to stall at a gap). It is re-admitted after ``readmit`` agreeing samples
-    (``confirm`` when ``near_pred``, or for a short mask with no count to correct before
-    the first consensus: the alarm is up until then although both agree); after a gap zone
+    (``confirm`` when ``near_pred``, for a short mask with no count to correct before
+    the first consensus: the alarm is up until then although both agree, or when the
+    agreement spans ``_READMIT_SPAN_DEG`` of travel, at speed); after a gap zone
     or with a count to correct the agreement must also span ``_READMIT_TRAVEL_DEG`` of
     travel (a sensor standing still in a gap may agree by chance, modulo 60°, for any
     number of samples). No count correction while the sensor's converter carries a spike
@@ -1036,7 +1043,11 @@ def _readmit_against_output(
                 st[_ST_AGREE_RUN + i] += 1
                 short = delta == 0 and n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
                 moved = short or abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_TRAVEL_DEG
-                quick = near_pred or (short and st[_ST_CONSENSUS] == 0)
+                quick = (
+                    near_pred
+                    or (short and st[_ST_CONSENSUS] == 0)
+                    or abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_SPAN_DEG
+                )
                 carried = np.floor(u[i] / 60.0) != counts[i]
                 if (
                     st[_ST_AGREE_RUN + i] >= (confirm if quick else readmit)
@@ -1060,9 +1071,13 @@ def _readmit_in_coast(
     A sensor masked for an EMI hit is compared with the prediction plus the track's lag
     behind the lone sensor before the coast (the lone track follows slowly, so it lags an
     acceleration): it comes back to where it was relative to the track, no more, after
-    ``confirm`` samples. A sensor back from a gap zone may have lost a count there: it is
+    ``confirm`` samples, unless it is whole periods off the prediction (a count lost at a
+    gap, which at speed passes within those samples: re-synchronised as below once the
+    agreement spans ``_READMIT_SPAN_DEG``). A sensor back from a gap zone may have lost a
+    count there: it is
     re-synchronised to the prediction by whole periods, after ``readmit`` samples (it may
-    be standing in the gap, agreeing by chance modulo 60°), over ``_READMIT_TRAVEL_DEG`` of
+    be standing in the gap, agreeing by chance modulo 60°; ``confirm`` if the agreement
+    spans ``_READMIT_SPAN_DEG`` of travel), over ``_READMIT_TRAVEL_DEG`` of
     travel with a count to correct, and not while its converter carries a spike correction.
     The prediction is a reference while the coast is short (``max_coast``), or for as long
     as it cannot have drifted by half the tolerance at the acceleration limit,
@@ -1071,6 +1086,12 @@ def _readmit_in_coast(
     for i in range(2):
         if st[_ST_MASKED + i] == 1:
             short = n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
+            # whole periods off the prediction is a count lost at a gap, not an EMI hit
+            # (which leaves the count as it was) - once it holds over a period of travel
+            # (at speed a gap zone passes well within an EMI mask's samples)
+            lost = short and np.round((pred - r[i]) / 60.0) != 0
+            if lost:
+                short = False
             lag = sf[_SF_LONE_LAG] if short else 0.0
             diff = pred + lag - r[i]
             delta = 0 if short else int(np.round(diff / 60.0))
@@ -1085,7 +1106,9 @@ def _readmit_in_coast(
                     abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_TRAVEL_DEG
                     and np.floor(u[i] / 60.0) == counts[i]
                 )
-                if st[_ST_AGREE_RUN + i] >= (confirm if short else readmit) and resync_ok:
+                spanned = abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_SPAN_DEG
+                need = confirm if short or spanned else readmit
+                if st[_ST_AGREE_RUN + i] >= need and resync_ok and (spanned or not lost):
                     _readmit(st, sf, i, delta, not short, pred, spac, n, ev, n_ev)
             else:
                 st[_ST_AGREE_RUN + i] = 0
