@@ -214,6 +214,8 @@ def switch(
                 f"{offset:+.2f} deg ({mm:+.2f} mm) reads sensor 1; residual RMS "
                 f"{getattr(sw, 'pair_offset_std_deg', float('nan')):.2f} deg"
             )
+    for line in getattr(sw, "summary_lines", list)():
+        console.print(line)
     console.print(f"wrote {out} and {events_path(out)}")
 
 

@@ -11,11 +11,10 @@ What a real pair does not guarantee, estimated from its own signals (no truth):
   independent windows that fed it.
 - **Count edge** of each sensor: where its count steps, the phase it reads is the count
   edge's offset ``m`` from the phase wrap plus the travel during the count register's lag
-  ``L``: ``φ_k = m + v_k L`` (forward; mirrored in reverse), ``v_k`` the phase's step per
-  sample there. A least-squares fit over the count steps gives ``m`` [deg] and ``L``
-  [samples] (the fitted slope less half a sample: the edge falls between two samples);
-  ``L`` is told apart from ``m`` only where the speed varies (its uncertainty says how
-  well).
+  ``L``: ``φ_k = m + v_k L`` (forward; mirrored in reverse), fitted over all its count
+  steps by :func:`~maglev_spd.longstator.count_edge.fit_count_edge` (the same maths the
+  voting switcher applies online); ``L`` is told apart from ``m`` only where the speed
+  varies (its uncertainty says how well).
 
 A recording with fewer than :data:`MIN_COUNT_STEPS` count steps per sensor, or whose pair
 never agreed steadily, is refused (:class:`~maglev_spd.errors.RecordingError`): there is
@@ -36,6 +35,7 @@ Examples
 
 from __future__ import annotations
 
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -43,24 +43,22 @@ import numpy as np
 
 from maglev_spd.config import LongStatorSensorConfig
 from maglev_spd.errors import RecordingError
+from maglev_spd.longstator.count_edge import (
+    MIN_COUNT_STEPS,
+    CountEdgeEstimate,
+    count_edge_steps,
+    fit_count_edge,
+)
 from maglev_spd.longstator.preprocess import PhaseConverter
 from maglev_spd.longstator.voting import VotingSwitcher
 
-__all__ = ["MIN_COUNT_STEPS", "CountEdgeEstimate", "PairCalibration", "calibrate_longstator"]
-
-#: a sensor needs at least this many count steps for its count edge to be estimated
-MIN_COUNT_STEPS = 20
-
-
-@dataclass(frozen=True)
-class CountEdgeEstimate:
-    """One sensor's count edge: offset from the phase wrap and register lag."""
-
-    edge_offset_deg: float
-    edge_offset_std_deg: float
-    register_lag_samples: float
-    register_lag_std_samples: float
-    count_steps: int
+__all__ = [
+    "MIN_COUNT_STEPS",
+    "CountEdgeEstimate",
+    "PairCalibration",
+    "calibrate_longstator",
+    "count_edge_bound_deg",
+]
 
 
 @dataclass(frozen=True)
@@ -76,49 +74,17 @@ class PairCalibration:
 
 
 def _count_edge(phase: np.ndarray, count: np.ndarray, modulus: int) -> CountEdgeEstimate:
-    """Fit ``φ_k = m + v_k L`` over the count steps of one sensor (module docstring)."""
+    """Fit ``φ_k = m + v_k L`` over the count steps of one sensor
+    (:func:`~maglev_spd.longstator.count_edge.fit_count_edge`)."""
     conv = PhaseConverter(count_modulus=modulus, edge_rule="hold").process(phase, count)
-    n = conv["count_unwrapped"]
-    steps = np.flatnonzero(np.diff(n) != 0) + 1
-    steps = steps[(steps >= 2) & (steps < len(phase))]
-    if len(steps) < MIN_COUNT_STEPS:
+    past, step = count_edge_steps(phase, conv["count_unwrapped"])
+    est = fit_count_edge(past, step)
+    if est is None:
         raise RecordingError(
-            f"only {len(steps)} count steps (need {MIN_COUNT_STEPS}): the recording is too "
+            f"only {len(past)} count steps (need {MIN_COUNT_STEPS}): the recording is too "
             "short or too still to calibrate from"
         )
-    direction = np.sign(n[steps] - n[steps - 1]).astype(np.float64)
-    # the phase at the step, as the distance past the wrap in the direction of travel
-    past = np.where(direction > 0, phase[steps], 60.0 - phase[steps])
-    past = past - 60.0 * np.round(past / 60.0)
-    # the phase's step per sample there (from the previous sample, modulo one period)
-    v = np.abs((phase[steps] - phase[steps - 1] + 30.0) % 60.0 - 30.0)
-    a = np.column_stack([np.ones(len(steps)), v])
-    keep = np.ones(len(steps), bool)
-    # two refits without the steps far off the line (count steps inside a gap's
-    # distortion read a phase that says nothing about the edge): 3.5 robust σ
-    for _ in range(3):
-        coef, *_ = np.linalg.lstsq(a[keep], past[keep], rcond=None)
-        resid = past - a @ coef
-        mad = float(np.median(np.abs(resid[keep] - np.median(resid[keep]))))
-        keep = np.abs(resid) <= 3.5 * 1.4826 * max(mad, 1e-9)
-        if keep.sum() < MIN_COUNT_STEPS:
-            keep[:] = True
-            break
-    coef, *_ = np.linalg.lstsq(a[keep], past[keep], rcond=None)
-    a, past = a[keep], past[keep]
-    resid = past - a @ coef
-    dof = max(len(steps) - 2, 1)
-    sigma2 = float(resid @ resid) / dof
-    cov = sigma2 * np.linalg.pinv(a.T @ a)
-    # the count edge falls between two samples: at the sample that shows the step, the
-    # phase has moved on by half a sample's travel on average, which the slope carries
-    return CountEdgeEstimate(
-        edge_offset_deg=float(coef[0]),
-        edge_offset_std_deg=float(np.sqrt(max(cov[0, 0], 0.0))),
-        register_lag_samples=float(coef[1]) - 0.5,
-        register_lag_std_samples=float(np.sqrt(max(cov[1, 1], 0.0))),
-        count_steps=int(keep.sum()),
-    )
+    return est
 
 
 def calibrate_longstator(
@@ -176,24 +142,67 @@ def calibrate_longstator(
     )
 
 
+def count_edge_bound_deg(
+    edges: tuple[CountEdgeEstimate, CountEdgeEstimate], window_deg: float
+) -> float | None:
+    """How far from its phase wrap either sensor's count edge may lie [deg]: the farther
+    fitted edge offset plus 3 standard deviations, within [0.5°, ``window_deg`` - 0.5°];
+    None when a fit cannot tell the edge (its lag and offset are confounded at a constant
+    speed, its offset is uncertain by 0.5° or more, or it is off the physical range: 15°
+    from the wrap, a lag of -0.5 to 3.5 samples).
+
+    Examples
+    --------
+    >>> e = CountEdgeEstimate(1.2, 0.1, 2.0, 0.05, 300)
+    >>> round(count_edge_bound_deg((e, e), 12.0), 2)
+    1.5
+    """
+    worst = 0.0
+    for e in edges:
+        if (
+            e.edge_offset_std_deg >= 0.5
+            or e.register_lag_std_samples >= 0.25
+            or abs(e.edge_offset_deg) > 15.0
+            or not -0.5 <= e.register_lag_samples <= 3.5
+        ):
+            return None
+        worst = max(worst, abs(e.edge_offset_deg) + 3.0 * e.edge_offset_std_deg)
+    return float(min(max(worst, 0.5), window_deg - 0.5))
+
+
 def calibrated_vehicle_toml(
     cal: PairCalibration, base_toml: str, sensors: LongStatorSensorConfig
 ) -> str:
     """``base_toml`` (a complete vehicle.toml) with the estimated keys set and commented.
 
-    The ``[longstator]`` table's ``sample_period_s`` and ``pair_offset_deg`` are replaced;
-    each estimated key, and the count edges (which no key consumes: the voting learns them
-    online), get a comment with the value, its uncertainty and the evidence.
+    The ``[longstator]`` table's ``sample_period_s`` and ``pair_offset_deg`` are replaced,
+    and ``[switching] voting_count_edge_misalignment_deg`` by :func:`count_edge_bound_deg`
+    where the count edges tell it (the start-up rule's bound; an accelerating recording);
+    each estimated key, and the count edges, get a comment with the value, its uncertainty
+    and the evidence.
     """
     lines = base_toml.splitlines()
+    window = float(tomllib.loads(base_toml).get("switching", {}).get("spike_edge_window_deg", 12.0))
+    bound = count_edge_bound_deg(cal.edges, window)
     out: list[str] = []
-    in_ls = False
+    in_ls = in_sw = False
     for line in lines:
         stripped = line.strip()
         if stripped.startswith("["):
             in_ls = stripped == "[longstator]"
+            in_sw = stripped == "[switching]"
         key = stripped.split("=", 1)[0].strip() if "=" in stripped else ""
         if in_ls and key in ("sample_period_s", "pair_offset_deg"):
+            continue
+        if in_sw and key == "voting_count_edge_misalignment_deg" and bound is not None:
+            fits = ", ".join(
+                f"{e.edge_offset_deg:+.2f} +- {e.edge_offset_std_deg:.2f}" for e in cal.edges
+            )
+            out += [
+                "# estimated: the farther count edge from its phase wrap, plus 3 sigma "
+                f"({fits} deg)",
+                f"voting_count_edge_misalignment_deg = {bound:.3f}",
+            ]
             continue
         out.append(line)
         if stripped == "[longstator]":
@@ -208,7 +217,7 @@ def calibrated_vehicle_toml(
             ]
             for i, e in enumerate(cal.edges, start=1):
                 out.append(
-                    f"# sensor {i} count edge (no key: learnt online): "
+                    f"# sensor {i} count edge (also learnt online by the voting): "
                     f"{e.edge_offset_deg:+.2f} +- {e.edge_offset_std_deg:.2f} deg from the "
                     f"phase wrap, register lag {e.register_lag_samples:.2f} +- "
                     f"{e.register_lag_std_samples:.2f} samples, from {e.count_steps} count steps"

@@ -125,6 +125,7 @@ from numba import njit
 
 from maglev_spd.errors import InputError
 from maglev_spd.longstator._kernels import NO_REFCOUNT, emit
+from maglev_spd.longstator.count_edge import CountEdgeEstimate, CountEdgeEstimator
 from maglev_spd.longstator.events import EventKind
 from maglev_spd.longstator.pair_offset import PairOffsetEstimator
 from maglev_spd.longstator.preprocess import PhaseConverter
@@ -179,6 +180,9 @@ _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the las
 #: sample, a sample's travel looks like a 60° count-edge spike to the converter
 MAX_PERIODS_PER_SAMPLE = 0.6
 _SPEED_WINDOW = 20  # samples over which the speed guard measures the raw counts' travel
+#: the largest count-register lag a sensor may have [samples] (0-3), assumed where its
+#: own is not learnt yet
+MAX_REGISTER_LAG_SAMPLES = 3.0
 
 
 # The kernel's state, one legend per array: a field's name, its number of slots, and what
@@ -1633,6 +1637,7 @@ class VotingSwitcher(Stage):
         ]
         self.pair_offset_deg = None if pair_offset_deg is None else float(pair_offset_deg)
         self._offset = PairOffsetEstimator(self.sensor_spacing_periods, self.pair_offset_deg)
+        self._edges = [CountEdgeEstimator(count_modulus) for _ in range(2)]
         super().__init__()
 
     @property
@@ -1646,8 +1651,86 @@ class VotingSwitcher(Stage):
         """RMS residual of the pair's disagreement about ``δ`` [deg]."""
         return self._offset.offset_std_deg
 
+    @property
+    def count_edges(self) -> tuple[CountEdgeEstimate | None, CountEdgeEstimate | None]:
+        """Each sensor's count edge learnt online (offset from the phase wrap, register
+        lag; :class:`~maglev_spd.longstator.count_edge.CountEdgeEstimator`): None until
+        it has seen enough count steps."""
+        return (self._edges[0].estimate, self._edges[1].estimate)
+
+    @property
+    def absolute_count_uncertainty_periods(self) -> int:
+        """Whole periods by which the output's absolute count may be low from the start
+        (0: it is right); an upper bound.
+
+        A count register that lags its phase register by ``L`` samples (plus one for the
+        comparators' hysteresis) reads the count of that travel back: at the recording's
+        first sample, which sets the output's count origin, up to
+        ``ceil((|v| (L + 1) - w) / 60)`` periods low, ``v`` the speed where the vote
+        starts [deg/sample] and ``w`` the converter's edge window
+        (``spike_edge_window_deg``: a lag within it is told at the start). Relative counts
+        (and slips) are unaffected. ``L`` is the learnt lag (:meth:`learnt_register_lag`)
+        where the count edges tell it, else :data:`MAX_REGISTER_LAG_SAMPLES`."""
+        v = float(self._state["v_start"][0])
+        if not np.isfinite(v):
+            return 0
+        worst = 0
+        for i in range(2):
+            lag = self.learnt_register_lag(i)
+            lag = MAX_REGISTER_LAG_SAMPLES if lag is None else lag
+            reach = abs(v) * (lag + 1.0)
+            if reach > self.spike_edge_window_deg:
+                need = (reach - self.spike_edge_window_deg) / 60.0
+                worst = max(worst, int(np.ceil(need - 1e-9)))
+        return worst
+
+    def learnt_register_lag(self, sensor: int) -> float | None:
+        """Sensor ``sensor``'s (0-based) register lag [samples] as far as its count edge
+        tells it: the learnt lag plus two standard deviations, or None where the fit cannot
+        tell it - at a constant speed lag and edge offset are one number; an estimate off
+        the physical range (edge within 15° of the wrap, lag 0 to
+        :data:`MAX_REGISTER_LAG_SAMPLES`), or uncertain by a quarter sample or more, is
+        that; and at speed the phase at a count step (known modulo a period) wraps."""
+        e = self.count_edges[sensor]
+        if e is None or e.register_lag_std_samples >= 0.25 or abs(e.edge_offset_deg) > 15.0:
+            return None
+        if not -0.5 <= e.register_lag_samples <= MAX_REGISTER_LAG_SAMPLES + 0.5:
+            return None
+        lag = min(max(e.register_lag_samples + 2.0 * e.register_lag_std_samples, 0.0), 3.0)
+        v = float(self._state["v_start"][0])
+        if np.isfinite(v) and abs(v) * (lag + 1.0) >= 30.0:
+            return None
+        return lag
+
+    def summary_lines(self) -> list[str]:
+        """What the switcher learnt about the pair, for a command's summary."""
+        lines = []
+        for i, e in enumerate(self.count_edges, start=1):
+            if e is None:
+                lines.append(f"sensor {i} count edge: not learnt (too few count steps)")
+            else:
+                lines.append(
+                    f"sensor {i} count edge learnt: {e.edge_offset_deg:+.2f} +- "
+                    f"{e.edge_offset_std_deg:.2f} deg from the phase wrap, register lag "
+                    f"{e.register_lag_samples:.2f} +- {e.register_lag_std_samples:.2f} "
+                    f"samples ({e.count_steps} count steps)"
+                )
+        k = self.absolute_count_uncertainty_periods
+        if k:
+            lines.append(
+                f"absolute count: may be up to {k} period(s) low from the start (a count "
+                "register lagging its phase at speed); relative counts are unaffected"
+            )
+        return lines
+
     def _substages(self) -> dict[str, Stage]:
-        return {"conv0": self._conv[0], "conv1": self._conv[1], "offset": self._offset}
+        return {
+            "conv0": self._conv[0],
+            "conv1": self._conv[1],
+            "offset": self._offset,
+            "edge0": self._edges[0],
+            "edge1": self._edges[1],
+        }
 
     def _reset(self) -> None:
         self._state = {
@@ -1658,6 +1741,10 @@ class VotingSwitcher(Stage):
             "counts": np.zeros((2, _SPEED_WINDOW), np.int64),
             "seen": np.zeros(1, np.int64),
             "over": np.zeros(1, np.bool_),
+            # the converters' speed where the vote first trusts its output [deg/sample]
+            # (NaN: not yet) and each sensor's first phase [deg] (NaN: none seen yet)
+            "v_start": np.full(1, np.nan),
+            "phase0": np.full(2, np.nan),
         }
 
     def _over_speed(self, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
@@ -1697,6 +1784,10 @@ class VotingSwitcher(Stage):
             raise InputError("all four arrays must have one length")
         c1 = self._conv[0].process(arrays[0], arrays[1])
         c2 = self._conv[1].process(arrays[2], arrays[3])
+        self._edges[0].process(arrays[0], arrays[1])
+        self._edges[1].process(arrays[2], arrays[3])
+        if len(arrays[0]) and np.isnan(self._state["phase0"][0]):
+            self._state["phase0"][:] = (arrays[0][0], arrays[2][0])
         off = self._offset.process(c1["p_ha"], c2["p_ha"])
         over = self._over_speed(c1["count_unwrapped"], c2["count_unwrapped"])
         n = len(arrays[0])
@@ -1773,6 +1864,11 @@ class VotingSwitcher(Stage):
             )
             ev = np.concatenate([ev, extra])
             ev = ev[np.argsort(ev[:, 0], kind="stable")]
+        trusted = np.flatnonzero(~alarm)
+        if len(trusted) and np.isnan(self._state["v_start"][0]):
+            k = trusted[0]
+            v1, v2 = c1["velocity_deg"][k], c2["velocity_deg"][k]
+            self._state["v_start"][0] = v1 if abs(v1) >= abs(v2) else v2
         count = np.floor(out_r / 60.0).astype(np.int64)
         return {
             "phase_unwrapped_deg": out_r,
