@@ -38,6 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from maglev_spd.stage import Outputs, Stage
 
@@ -67,6 +68,38 @@ class CountEdgeEstimate:
     count_steps: int
 
 
+@njit(cache=True)
+def _steps_kernel(
+    phase: np.ndarray, raw: np.ndarray, modulus: int, steps: np.ndarray, seen: np.ndarray,
+    last_phase: np.ndarray, last_count: np.ndarray, out: np.ndarray,
+) -> None:  # pragma: no cover - compiled  # fmt: skip
+    """:func:`count_edge_steps` streamed into the ring ``steps`` (``seen`` count steps so
+    far); ``last_phase`` / ``last_count`` = ``[unwrapped count, raw count, has one]``
+    carry the sample before the block."""
+    half = modulus // 2
+    for s in range(phase.shape[0]):
+        r = raw[s] % modulus
+        if last_count[2] == 0:
+            last_count[0] = r
+            last_count[1] = r
+            last_count[2] = 1
+            last_phase[0] = phase[s]
+        d = r - last_count[1]
+        d = (d + half) % modulus - half
+        if d != 0:
+            past = phase[s] if d > 0 else 60.0 - phase[s]
+            past -= 60.0 * np.round(past / 60.0)
+            step = abs((phase[s] - last_phase[0] + 30.0) % 60.0 - 30.0)
+            k = seen[0] % steps.shape[0]
+            steps[k, 0] = past
+            steps[k, 1] = step
+            seen[0] += 1
+        last_count[0] += d
+        last_count[1] = r
+        last_phase[0] = phase[s]
+        out[s] = seen[0]
+
+
 def count_edge_steps(
     phase: np.ndarray, count_unwrapped: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -85,12 +118,15 @@ def count_edge_steps(
     """
     phase = np.asarray(phase, np.float64)
     n = np.asarray(count_unwrapped, np.int64)
-    k = np.flatnonzero(np.diff(n) != 0) + 1
-    direction = np.sign(n[k] - n[k - 1])
-    past = np.where(direction > 0, phase[k], 60.0 - phase[k])
-    past = past - 60.0 * np.round(past / 60.0)
-    step = np.abs((phase[k] - phase[k - 1] + 30.0) % 60.0 - 30.0)
-    return past, step
+    steps = np.empty((len(phase), 2))
+    seen = np.zeros(1, np.int64)
+    # an unwrapped count never wraps: any modulus beyond its range
+    _steps_kernel(
+        phase, n, 1 << 62, steps, seen, np.zeros(1), np.zeros(3, np.int64),
+        np.empty(len(phase), np.int64),
+    )  # fmt: skip
+    k = int(seen[0])
+    return steps[:k, 0].copy(), steps[:k, 1].copy()
 
 
 def fit_count_edge(past_deg: np.ndarray, step_deg: np.ndarray) -> CountEdgeEstimate | None:
@@ -162,35 +198,22 @@ class CountEdgeEstimator(Stage):
         self._state = {
             "steps": np.zeros((BUFFER_STEPS, 2)),
             "seen": np.zeros(1, np.int64),
-            # the last sample: phase [deg], unwrapped count, 1 once one was seen
+            # the last sample: phase [deg]; unwrapped and raw count, 1 once one was seen
             "last_phase": np.zeros(1),
-            "last_count": np.zeros(2, np.int64),
+            "last_count": np.zeros(3, np.int64),
         }
 
     def process(self, *arrays: np.ndarray) -> Outputs:
         """Process one block of ``(phase, count)``."""
         phase = np.asarray(arrays[0], np.float64)
-        raw = np.asarray(arrays[1], np.int64) % self.count_modulus
+        raw = np.asarray(arrays[1], np.int64)
+        out = np.empty(len(raw), np.int64)
         st = self._state
-        has_last = bool(st["last_count"][1])
-        first = st["last_count"][0] if has_last else raw[0] if len(raw) else 0
-        # unwrap the raw count from the last sample's (or the block's first) value
-        step = np.diff(np.r_[first % self.count_modulus, raw])
-        half = self.count_modulus // 2
-        step = (step + half) % self.count_modulus - half
-        n = first + np.cumsum(step)
-        lead_phase = st["last_phase"][0] if has_last else phase[0] if len(phase) else 0.0
-        past, v = count_edge_steps(np.r_[lead_phase, phase], np.r_[first, n])
-        seen = int(st["seen"][0])
-        for j in range(len(past)):
-            st["steps"][(seen + j) % BUFFER_STEPS] = (past[j], v[j])
-        seen += len(past)
-        st["seen"][0] = seen
-        steps_per_sample = seen - len(past) + np.cumsum(np.diff(np.r_[first, n]) != 0)
-        if len(raw):
-            st["last_phase"][0] = phase[-1]
-            st["last_count"][:] = (n[-1], 1)
-        return {"count_steps": steps_per_sample.astype(np.int64)}
+        _steps_kernel(
+            phase, raw, self.count_modulus, st["steps"], st["seen"], st["last_phase"],
+            st["last_count"], out,
+        )  # fmt: skip
+        return {"count_steps": out}
 
     @property
     def estimate(self) -> CountEdgeEstimate | None:

@@ -1864,8 +1864,8 @@ class VotingSwitcher(Stage):
             )
             ev = np.concatenate([ev, extra])
             ev = ev[np.argsort(ev[:, 0], kind="stable")]
-        trusted = np.flatnonzero(~alarm)
-        if len(trusted) and np.isnan(self._state["v_start"][0]):
+        trusted = np.flatnonzero(~alarm) if np.isnan(self._state["v_start"][0]) else ev[:0, 0]
+        if len(trusted):
             k = trusted[0]
             v1, v2 = c1["velocity_deg"][k], c2["velocity_deg"][k]
             self._state["v_start"][0] = v1 if abs(v1) >= abs(v2) else v2
