@@ -125,6 +125,7 @@ from numba import njit
 
 from maglev_spd.errors import InputError
 from maglev_spd.longstator._kernels import NO_REFCOUNT, emit
+from maglev_spd.longstator.count_edge import CountEdgeEstimate, CountEdgeEstimator
 from maglev_spd.longstator.events import EventKind
 from maglev_spd.longstator.pair_offset import PairOffsetEstimator
 from maglev_spd.longstator.preprocess import PhaseConverter
@@ -144,7 +145,18 @@ _ONSET_SAMPLES = 24  # close agreement this long marks "before a zone"
 # through zero for 30-40° of travel before it grows (with tol_min itself the zone would be
 # recorded that late, and the trailing sensor's window would open after its stall began)
 _ONSET_FRACTION = 0.5
+# ... of the disagreement smoothed with this gain (about 4 samples), not of one sample: a
+# pair whose disagreement noise is of the order of tol_min (σ_d ≈ 0.5°) rarely stays within
+# it for _ONSET_SAMPLES in a row, and a stale onset opens the trailing sensor's window
+# while the leading one is still in its zone
+_ONSET_SMOOTH_GAIN = 0.25
 _READMIT_TRAVEL_DEG = 5.0  # re-admission after a gap zone needs this much travel (~7 mm)
+# ... and an agreement over a whole period of travel needs only confirm_samples, not
+# readmit_samples: a sensor stalled in a gap, its phase moving at another rate than the
+# train, drifts out of the tolerance within a period; one that agrees over a period moves
+# with the train (at speed, readmit_samples span several periods, and a coast over both
+# sensors' zones would outlast max_coast_samples only for that)
+_READMIT_SPAN_DEG = 60.0
 _SPIKE_K_SIGMA = 3.0  # a jump of this many σ_loc (at least tol_min/2) is held: a hold is cheap
 _SPIKE_REF_SAMPLES = 4  # a jump back towards the output this many samples ago is not a hit
 _SPIKE_HOLD = 2  # samples a lone sensor's jump may be held on the local prediction
@@ -168,6 +180,9 @@ _STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the las
 #: sample, a sample's travel looks like a 60° count-edge spike to the converter
 MAX_PERIODS_PER_SAMPLE = 0.6
 _SPEED_WINDOW = 20  # samples over which the speed guard measures the raw counts' travel
+#: the largest count-register lag a sensor may have [samples] (0-3), assumed where its
+#: own is not learnt yet
+MAX_REGISTER_LAG_SAMPLES = 3.0
 
 
 # The kernel's state, one legend per array: a field's name, its number of slots, and what
@@ -189,7 +204,8 @@ masked_at       2  index at which the sensor was last masked
 track_updates   1  track updates from agreeing sensors (the prediction is a reference
                    only after _WARMUP_SAMPLES of them)
 track_first_at  1  index of the first of those updates
-close_run       1  run of close agreement (below _ONSET_FRACTION tol_min)
+close_run       1  run of close agreement (smoothed disagreement below _ONSET_FRACTION
+                   tol_min)
 consensus       1  1 once the two sensors have agreed (before that, nothing is trusted)
 hold_run        1  samples the output has been held on the local prediction
 agree_at        1  index of the last agreeing sample (its disagreement: _SF_AGREE_D)
@@ -239,6 +255,8 @@ step         2  the sensor's last step (NaN when its last sample was not plausib
 lone_lag     1  the mean lead of a lone sensor over the track (gain _LONE_LAG_GAIN; 0
                 once two sensors agree) [deg]
 mask_from    2  where the sensor's current mask cluster began (_mark_masked) [deg]
+d_smooth     1  the disagreement r1 - r2 smoothed (gain _ONSET_SMOOTH_GAIN) while both
+                are healthy, restarted when they were not at the last sample [deg]
 """
 
 
@@ -323,6 +341,7 @@ def _offsets(fields: tuple[tuple[str, int, str], ...]) -> tuple[int, ...]:
     _SF_STEP,
     _SF_LONE_LAG,
     _SF_MASK_FROM,
+    _SF_D_SMOOTH,
     _SF_SIZE,
 ) = _offsets(_SF_FIELDS)
 (_G_ALPHA, _G_ALPHA_LONE, _G_BETA, _G_DV_MAX, _G_SIGMA_A, _G_EDGE_MISALIGN) = range(
@@ -722,7 +741,8 @@ def _vote(
 ) -> tuple[int, bool, bool]:  # pragma: no cover - compiled  # fmt: skip
     """``(chosen, agree, emi_hold)``: the sensor the output takes (0: none, coast).
 
-    Both healthy: the place where they last agreed within ``_ONSET_FRACTION tol_min`` for
+    Both healthy: the place where they last agreed within ``_ONSET_FRACTION tol_min`` (their
+    disagreement smoothed over a few samples, so the noise does not break the run) for
     ``_ONSET_SAMPLES`` (not ``tol``: σ_d learns a slow stall, and a stall may stay under
     ``tol_min`` for long or pass through zero) is where a gap zone starts. A hold over an
     EMI hit on the output sensor lasts ``_SPIKE_HOLD`` samples (the hit's second sample may
@@ -738,7 +758,10 @@ def _vote(
     agree = False
     emi_hold = False
     if ok1 and ok2:
-        st[_ST_CLOSE_RUN] = st[_ST_CLOSE_RUN] + 1 if abs(r1 - r2) < _ONSET_FRACTION * tol_min else 0
+        d_s = sf[_SF_D_SMOOTH]
+        d_s = d_s + _ONSET_SMOOTH_GAIN * (r1 - r2 - d_s) if st[_ST_BOTH_AT] == n - 1 else r1 - r2
+        sf[_SF_D_SMOOTH] = d_s
+        st[_ST_CLOSE_RUN] = st[_ST_CLOSE_RUN] + 1 if abs(d_s) < _ONSET_FRACTION * tol_min else 0
         if st[_ST_CLOSE_RUN] >= _ONSET_SAMPLES:
             sf[_SF_ONSET] = pred
         if 0 < st[_ST_EMI_HOLD_RUN] < _SPIKE_HOLD:
@@ -758,6 +781,12 @@ def _vote(
             # the track is no reference yet, the local predictor is: a lone sensor far off
             # it (one crossing its gap soon after the start, at speed) is not followed
             ref = sf[_SF_LOCAL_X] + sf[_SF_LOCAL_V]
+            lone_gate = gate_deg
+        elif not np.isfinite(gate) and st[_ST_TRACK_UPDATES] >= _EARLY_HOLD_SAMPLES:
+            # neither is warm, but the track's warm-up prediction (the mean slope over
+            # _EARLY_HOLD_SAMPLES or more agreeing samples) is: a lone sensor off it by more
+            # than the gate is crossing its gap (at speed, within a few samples of the first
+            # agreement), not moving as a train can
             lone_gate = gate_deg
         if abs(r[i] - ref) < lone_gate:
             chosen = i + 1
@@ -843,11 +872,12 @@ def _is_early_spike(
 ) -> bool:  # pragma: no cover - compiled  # fmt: skip
     """While the local predictor is still warming up: the track's warm-up prediction (the
     mean slope since the first agreement, once it has ``_EARLY_HOLD_SAMPLES`` agreeing
-    samples) is the reference for a common-mode hit on agreeing sensors - a jump of more
+    samples) is the reference for a common-mode hit on agreeing sensors, or for the first
+    stalled samples of a lone sensor entering its gap - a jump of more
     than ``2 tol_min`` from it, held at most ``_SPIKE_HOLD`` samples (a hold on noise costs
     the prediction's error, well under it)."""
     return (
-        agree
+        (agree or st[_ST_MASKED] + st[_ST_MASKED + 1] == 1)
         and chosen == active
         and st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES
         and _EARLY_HOLD_SAMPLES <= st[_ST_TRACK_UPDATES] < _WARMUP_SAMPLES
@@ -992,8 +1022,9 @@ def _readmit_against_output(
     to correct, once the local predictor is warm - when it is within ``tol`` of the
     prediction and closer to it than the output (``near_pred``: the lone output sensor may
     be starting to stall at a gap). It is re-admitted after ``readmit`` agreeing samples
-    (``confirm`` when ``near_pred``, or for a short mask with no count to correct before
-    the first consensus: the alarm is up until then although both agree); after a gap zone
+    (``confirm`` when ``near_pred``, for a short mask with no count to correct before
+    the first consensus: the alarm is up until then although both agree, or when the
+    agreement spans ``_READMIT_SPAN_DEG`` of travel, at speed); after a gap zone
     or with a count to correct the agreement must also span ``_READMIT_TRAVEL_DEG`` of
     travel (a sensor standing still in a gap may agree by chance, modulo 60°, for any
     number of samples). No count correction while the sensor's converter carries a spike
@@ -1016,7 +1047,11 @@ def _readmit_against_output(
                 st[_ST_AGREE_RUN + i] += 1
                 short = delta == 0 and n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
                 moved = short or abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_TRAVEL_DEG
-                quick = near_pred or (short and st[_ST_CONSENSUS] == 0)
+                quick = (
+                    near_pred
+                    or (short and st[_ST_CONSENSUS] == 0)
+                    or abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_SPAN_DEG
+                )
                 carried = np.floor(u[i] / 60.0) != counts[i]
                 if (
                     st[_ST_AGREE_RUN + i] >= (confirm if quick else readmit)
@@ -1040,9 +1075,13 @@ def _readmit_in_coast(
     A sensor masked for an EMI hit is compared with the prediction plus the track's lag
     behind the lone sensor before the coast (the lone track follows slowly, so it lags an
     acceleration): it comes back to where it was relative to the track, no more, after
-    ``confirm`` samples. A sensor back from a gap zone may have lost a count there: it is
+    ``confirm`` samples, unless it is whole periods off the prediction (a count lost at a
+    gap, which at speed passes within those samples: re-synchronised as below once the
+    agreement spans ``_READMIT_SPAN_DEG``). A sensor back from a gap zone may have lost a
+    count there: it is
     re-synchronised to the prediction by whole periods, after ``readmit`` samples (it may
-    be standing in the gap, agreeing by chance modulo 60°), over ``_READMIT_TRAVEL_DEG`` of
+    be standing in the gap, agreeing by chance modulo 60°; ``confirm`` if the agreement
+    spans ``_READMIT_SPAN_DEG`` of travel), over ``_READMIT_TRAVEL_DEG`` of
     travel with a count to correct, and not while its converter carries a spike correction.
     The prediction is a reference while the coast is short (``max_coast``), or for as long
     as it cannot have drifted by half the tolerance at the acceleration limit,
@@ -1051,6 +1090,12 @@ def _readmit_in_coast(
     for i in range(2):
         if st[_ST_MASKED + i] == 1:
             short = n - st[_ST_MASKED_AT + i] <= readmit + _EMI_MASK_SAMPLES
+            # whole periods off the prediction is a count lost at a gap, not an EMI hit
+            # (which leaves the count as it was) - once it holds over a period of travel
+            # (at speed a gap zone passes well within an EMI mask's samples)
+            lost = short and np.round((pred - r[i]) / 60.0) != 0
+            if lost:
+                short = False
             lag = sf[_SF_LONE_LAG] if short else 0.0
             diff = pred + lag - r[i]
             delta = 0 if short else int(np.round(diff / 60.0))
@@ -1065,7 +1110,9 @@ def _readmit_in_coast(
                     abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_TRAVEL_DEG
                     and np.floor(u[i] / 60.0) == counts[i]
                 )
-                if st[_ST_AGREE_RUN + i] >= (confirm if short else readmit) and resync_ok:
+                spanned = abs(pred - sf[_SF_RUN_FROM + i]) >= _READMIT_SPAN_DEG
+                need = confirm if short or spanned else readmit
+                if st[_ST_AGREE_RUN + i] >= need and resync_ok and (spanned or not lost):
                     _readmit(st, sf, i, delta, not short, pred, spac, n, ev, n_ev)
             else:
                 st[_ST_AGREE_RUN + i] = 0
@@ -1075,7 +1122,8 @@ def _readmit_in_coast(
 def _pair_overrules(
     st: np.ndarray, sf: np.ndarray, r1: float, r2: float, u1: float, u2: float, pred: float,
     y: float, active: int, tol: float, n: int, readmit: int, confirm: int, max_coast: int,
-    dv_max: float, edge_window: float, spac: float, ev: np.ndarray, n_ev: np.ndarray,
+    dv_max: float, edge_window: float, spac: float, gate_deg: float, ev: np.ndarray,
+    n_ev: np.ndarray,
 ) -> tuple[float, float, float, float, int]:  # pragma: no cover - compiled  # fmt: skip
     """``(r1, r2, pred, y, active)``: two masked sensors that agree with each other, and
     not with the prediction, overrule it while coasting (it drifted).
@@ -1089,7 +1137,8 @@ def _pair_overrules(
     ``readmit-unreferenced``) - unless:
 
     - the pair is a whole number of periods off a prediction that cannot have drifted that
-      far, ``drift = tol + dv_max k²/2 + _COAST_V_STD_DEG k < 20°`` after ``k`` samples:
+      far, ``drift = tol + dv_max k²/2 + _COAST_V_STD_DEG k < 20°`` after ``k`` samples
+      (within ``drift`` plus what ``gate_deg`` allows beyond ``tol``):
       both carry a count error (one lost at a gap by a sensor that was never re-admitted,
       the other masked before it could be, then the other's at the same gap: zones never
       overlap, so two counts are never lost at once) and their counts are corrected to the
@@ -1110,7 +1159,14 @@ def _pair_overrules(
         + 0.5 * dv_max * st[_ST_COAST_RUN] * st[_ST_COAST_RUN]
         + _COAST_V_STD_DEG * st[_ST_COAST_RUN]
     )
-    whole = k_per != 0 and abs(pred - r1 - 60.0 * k_per) < drift and drift < 20.0
+    # whole periods off within the gate: a sensor's own error against the smooth
+    # prediction (its phase ripple within a period, common to both, at speed ±1°) is not
+    # in their disagreement's tolerance
+    whole = (
+        k_per != 0
+        and abs(pred - r1 - 60.0 * k_per) < drift + max(gate_deg - tol, 0.0)
+        and drift < 20.0
+    )
     at_edge = min(_edge_distance(u1), _edge_distance(u2)) < edge_window
     jumped = st[_ST_COAST_RUN] <= max_coast and not whole and abs(0.5 * (r1 + r2) - pred) >= drift
     if (
@@ -1400,7 +1456,7 @@ def _vote_kernel(
             )  # fmt: skip
             r1, r2, pred, y, active = _pair_overrules(
                 st, sf, r1, r2, u1[s], u2[s], pred, y, active, tol, n, readmit, confirm,
-                max_coast, dv_max, edge_window, spac, ev, n_ev,
+                max_coast, dv_max, edge_window, spac, gate_deg, ev, n_ev,
             )  # fmt: skip
         _update_track(st, sf, r, chosen, agree, held, y, pred, n, alpha, alpha_lone, beta, dv_max)
         if agree:
@@ -1408,8 +1464,23 @@ def _vote_kernel(
         # no consensus yet since the start: nothing is trusted (shown as active 0)
         shown = active if st[_ST_CONSENSUS] == 1 else 0
         alarm = shown == 0
+        # a lone sensor with nothing to check it against yet (the track has fewer than
+        # _EARLY_HOLD_SAMPLES agreeing samples, the local predictor is not warm), the
+        # other one masked after they agreed, so fast that the lone one reaches the
+        # place of that mask (a gap's, if it is one) one spacing on before the mask can
+        # have told an EMI hit (readmit + _EMI_MASK_SAMPLES samples)
+        masked_i = 0 if st[_ST_MASKED] == 1 else 1
+        unchecked = (
+            chosen != 0
+            and st[_ST_MASKED] + st[_ST_MASKED + 1] == 1
+            and st[_ST_MASKED_AT + masked_i] > st[_ST_TRACK_FIRST_AT]
+            and spac < (readmit + _EMI_MASK_SAMPLES) * abs(sf[_SF_TRACK_V])
+            and st[_ST_WARM_ONCE] == 0
+            and st[_ST_TRACK_UPDATES] < _EARLY_HOLD_SAMPLES
+            and st[_ST_LOCAL_RUN] < _LOCAL_WARMUP_SAMPLES
+        )
         _update_local(st, sf, y, snap, had_consensus, alarm, n, step_max, tol_min, sig_a)
-        if st[_ST_EXCURSION] == 1 or start_open or ambiguous:
+        if st[_ST_EXCURSION] == 1 or start_open or ambiguous or unchecked:
             shown = 0
             alarm = True
         _write_output(
@@ -1566,6 +1637,7 @@ class VotingSwitcher(Stage):
         ]
         self.pair_offset_deg = None if pair_offset_deg is None else float(pair_offset_deg)
         self._offset = PairOffsetEstimator(self.sensor_spacing_periods, self.pair_offset_deg)
+        self._edges = [CountEdgeEstimator(count_modulus) for _ in range(2)]
         super().__init__()
 
     @property
@@ -1579,8 +1651,86 @@ class VotingSwitcher(Stage):
         """RMS residual of the pair's disagreement about ``δ`` [deg]."""
         return self._offset.offset_std_deg
 
+    @property
+    def count_edges(self) -> tuple[CountEdgeEstimate | None, CountEdgeEstimate | None]:
+        """Each sensor's count edge learnt online (offset from the phase wrap, register
+        lag; :class:`~maglev_spd.longstator.count_edge.CountEdgeEstimator`): None until
+        it has seen enough count steps."""
+        return (self._edges[0].estimate, self._edges[1].estimate)
+
+    @property
+    def absolute_count_uncertainty_periods(self) -> int:
+        """Whole periods by which the output's absolute count may be low from the start
+        (0: it is right); an upper bound.
+
+        A count register that lags its phase register by ``L`` samples (plus one for the
+        comparators' hysteresis) reads the count of that travel back: at the recording's
+        first sample, which sets the output's count origin, up to
+        ``ceil((|v| (L + 1) - w) / 60)`` periods low, ``v`` the speed where the vote
+        starts [deg/sample] and ``w`` the converter's edge window
+        (``spike_edge_window_deg``: a lag within it is told at the start). Relative counts
+        (and slips) are unaffected. ``L`` is the learnt lag (:meth:`learnt_register_lag`)
+        where the count edges tell it, else :data:`MAX_REGISTER_LAG_SAMPLES`."""
+        v = float(self._state["v_start"][0])
+        if not np.isfinite(v):
+            return 0
+        worst = 0
+        for i in range(2):
+            lag = self.learnt_register_lag(i)
+            lag = MAX_REGISTER_LAG_SAMPLES if lag is None else lag
+            reach = abs(v) * (lag + 1.0)
+            if reach > self.spike_edge_window_deg:
+                need = (reach - self.spike_edge_window_deg) / 60.0
+                worst = max(worst, int(np.ceil(need - 1e-9)))
+        return worst
+
+    def learnt_register_lag(self, sensor: int) -> float | None:
+        """Sensor ``sensor``'s (0-based) register lag [samples] as far as its count edge
+        tells it: the learnt lag plus two standard deviations, or None where the fit cannot
+        tell it - at a constant speed lag and edge offset are one number; an estimate off
+        the physical range (edge within 15° of the wrap, lag 0 to
+        :data:`MAX_REGISTER_LAG_SAMPLES`), or uncertain by a quarter sample or more, is
+        that; and at speed the phase at a count step (known modulo a period) wraps."""
+        e = self.count_edges[sensor]
+        if e is None or e.register_lag_std_samples >= 0.25 or abs(e.edge_offset_deg) > 15.0:
+            return None
+        if not -0.5 <= e.register_lag_samples <= MAX_REGISTER_LAG_SAMPLES + 0.5:
+            return None
+        lag = min(max(e.register_lag_samples + 2.0 * e.register_lag_std_samples, 0.0), 3.0)
+        v = float(self._state["v_start"][0])
+        if np.isfinite(v) and abs(v) * (lag + 1.0) >= 30.0:
+            return None
+        return lag
+
+    def summary_lines(self) -> list[str]:
+        """What the switcher learnt about the pair, for a command's summary."""
+        lines = []
+        for i, e in enumerate(self.count_edges, start=1):
+            if e is None:
+                lines.append(f"sensor {i} count edge: not learnt (too few count steps)")
+            else:
+                lines.append(
+                    f"sensor {i} count edge learnt: {e.edge_offset_deg:+.2f} +- "
+                    f"{e.edge_offset_std_deg:.2f} deg from the phase wrap, register lag "
+                    f"{e.register_lag_samples:.2f} +- {e.register_lag_std_samples:.2f} "
+                    f"samples ({e.count_steps} count steps)"
+                )
+        k = self.absolute_count_uncertainty_periods
+        if k:
+            lines.append(
+                f"absolute count: may be up to {k} period(s) low from the start (a count "
+                "register lagging its phase at speed); relative counts are unaffected"
+            )
+        return lines
+
     def _substages(self) -> dict[str, Stage]:
-        return {"conv0": self._conv[0], "conv1": self._conv[1], "offset": self._offset}
+        return {
+            "conv0": self._conv[0],
+            "conv1": self._conv[1],
+            "offset": self._offset,
+            "edge0": self._edges[0],
+            "edge1": self._edges[1],
+        }
 
     def _reset(self) -> None:
         self._state = {
@@ -1591,6 +1741,10 @@ class VotingSwitcher(Stage):
             "counts": np.zeros((2, _SPEED_WINDOW), np.int64),
             "seen": np.zeros(1, np.int64),
             "over": np.zeros(1, np.bool_),
+            # the converters' speed where the vote first trusts its output [deg/sample]
+            # (NaN: not yet) and each sensor's first phase [deg] (NaN: none seen yet)
+            "v_start": np.full(1, np.nan),
+            "phase0": np.full(2, np.nan),
         }
 
     def _over_speed(self, n1: np.ndarray, n2: np.ndarray) -> np.ndarray:
@@ -1630,6 +1784,10 @@ class VotingSwitcher(Stage):
             raise InputError("all four arrays must have one length")
         c1 = self._conv[0].process(arrays[0], arrays[1])
         c2 = self._conv[1].process(arrays[2], arrays[3])
+        self._edges[0].process(arrays[0], arrays[1])
+        self._edges[1].process(arrays[2], arrays[3])
+        if len(arrays[0]) and np.isnan(self._state["phase0"][0]):
+            self._state["phase0"][:] = (arrays[0][0], arrays[2][0])
         off = self._offset.process(c1["p_ha"], c2["p_ha"])
         over = self._over_speed(c1["count_unwrapped"], c2["count_unwrapped"])
         n = len(arrays[0])
@@ -1706,6 +1864,11 @@ class VotingSwitcher(Stage):
             )
             ev = np.concatenate([ev, extra])
             ev = ev[np.argsort(ev[:, 0], kind="stable")]
+        trusted = np.flatnonzero(~alarm) if np.isnan(self._state["v_start"][0]) else ev[:0, 0]
+        if len(trusted):
+            k = trusted[0]
+            v1, v2 = c1["velocity_deg"][k], c2["velocity_deg"][k]
+            self._state["v_start"][0] = v1 if abs(v1) >= abs(v2) else v2
         count = np.floor(out_r / 60.0).astype(np.int64)
         return {
             "phase_unwrapped_deg": out_r,
