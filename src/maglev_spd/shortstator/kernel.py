@@ -258,6 +258,11 @@ def _crossing_state(
         if ready == 0.0:
             base = sj
             ready = 1.0
+            if np.isfinite(ref):
+                # the probe's offset from the others from its first reading: a probe
+                # calibrated more than off_mm from the others would otherwise start in a
+                # "bump" that never ends (its offset is tracked only between bumps)
+                offs = sj - ref
         e = sj - ref - offs if np.isfinite(ref) else sj - base
         if ph == 0.0:
             base += a_step * (sj - base)

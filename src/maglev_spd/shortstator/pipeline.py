@@ -181,6 +181,7 @@ class GapPointPipeline(Stage):
             fs,
             off_mm=self._crossings.off_mm,
             t0_s=t0_s,
+            **({"panel_lengths_m": self.panel_lengths_m} if speed == "lsq" else {}),
         )
         args = (
             self.panel_lengths_m,

@@ -75,6 +75,7 @@ from typing import NamedTuple
 import numpy as np
 
 from maglev_spd.errors import InputError
+from maglev_spd.shortstator.probe_model import ProbeTimingModel
 from maglev_spd.shortstator.speed import (
     BUMP_TOO_LONG,
     Group,
@@ -82,6 +83,7 @@ from maglev_spd.shortstator.speed import (
     fault_words,
     np_sum,
 )
+from maglev_spd.stage import Stage
 
 __all__ = ["LsqSpeedEstimator", "fit_crossings"]
 
@@ -204,6 +206,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         max_accel_mps2: float = 2.0,
         use_fault_marks: bool = True,
         max_bump_mm: float = 120.0,
+        panel_lengths_m: tuple[float, ...] = (),
     ) -> None:
         for name, val in (
             ("residual_floor_mm", residual_floor_mm),
@@ -218,10 +221,17 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         self.max_accel_mps2 = max_accel_mps2
         self.use_fault_marks = use_fault_marks
         self.max_bump_mm = max_bump_mm
+        self.panel_lengths_m = tuple(panel_lengths_m)
+        self.timing = ProbeTimingModel(
+            tuple(probe_offsets_mm), self.panel_lengths_m, sample_rate_hz
+        )
         super().__init__(probe_offsets_mm, footprint_mm, sample_rate_hz, off_mm, max_group_s, t0_s)
         self._designs = _line_designs(tuple(self._xl))
         #: why the passage being estimated has no speed, in words ("" = it has one)
         self._withheld = ""
+
+    def _substages(self) -> dict[str, Stage]:
+        return {"timing": self.timing}
 
     def _extra_state(self) -> dict[str, np.ndarray]:
         # running mean square of accepted studentized residuals [mm²]
@@ -233,6 +243,18 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         )
 
     def _estimate(
+        self, g: Group, have: list[int], reason: dict[int, int], direction: int
+    ) -> tuple[float, float, list[int], str, str | None, float]:
+        raw = [row[0] for row in g]
+        usable = [math.isfinite(t) and reason.get(j, 0) in (0, 7) for j, t in enumerate(raw)]
+        # the crossing times without the probes' learned lags (module docstring)
+        g = [[t, *row[1:]] for t, row in zip(self.timing.correct(raw), g, strict=True)]
+        out = self._estimate_corrected(g, have, reason, direction)
+        if math.isfinite(out[0]):
+            self.timing.process(np.array(raw), np.array(usable), np.array(out[0]))
+        return out
+
+    def _estimate_corrected(
         self, g: Group, have: list[int], reason: dict[int, int], direction: int
     ) -> tuple[float, float, list[int], str, str | None, float]:
         t_first = min(g[j][0] for j in have)

@@ -1,0 +1,293 @@
+"""Per-probe time offsets (first-order lag) of a gap sensor, learned online from joints.
+
+A gap probe with a first-order lag ``τ_j`` reports every joint's bump ``τ_j`` late: its
+centroid crossing time is ``t_j = t_0 + x_j/v + τ_j`` (``x_j`` its offset along the rail).
+A difference of lags between probes biases the least-squares speed through the probes by
+``v·Δτ/span`` (100 µs over 60 mm is 4.6 % at 100 km/h) and makes probes look out of line.
+The lags are not known from the drawings, so they are learned from the joints themselves:
+
+1. **Lag-free speed.** The time between two consecutive joints seen by the *same* probe
+   does not contain its lag. With the panel length ``L`` between them (one of the line's
+   panel lengths), ``v = L/T`` at the midpoint of the interval (exact for a constant
+   acceleration). Which panel length it was is decided by the speed through the probes:
+   ``D̂ = T·|v̂|``. That speed is biased by the lags still unlearnt, by a factor
+   ``L/D̂ = 1 + c·v`` with one slope ``c`` [s/m] for the sensor. Every interval votes for
+   ``c = (L/D̂ − 1)/v`` for each candidate ``L``; the true ``c`` collects a vote from
+   every interval, the wrong candidates scatter. The interval is assigned the panel length
+   closest to the peak's prediction when that one is unique within the tolerance.
+2. **Time offsets.** Two assigned intervals either side of a passage give its speed and
+   acceleration there; the time each probe needs from probe 1's place follows exactly
+   (``x = v·t + a·t²/2``), and what remains of each probe's crossing time is the event
+   time plus its lag. Each probe's lag (relative to the probes' mean) is the median of its
+   latest ``memory_passages`` residuals: a minority of intervals given a wrong panel
+   length does not move it. What is learned is the lag of the crossing *centroid* (a
+   first-order lag shifts a whole bump's centroid by ``τ``; the part above the detector's
+   threshold moves a little less), which is what the speed needs.
+
+A fixed error of a probe's offset ``δx_j`` would look like ``δx_j/v``: it changes with the
+speed, a lag does not. The model assumes lags (the sensor's physics); a geometry error
+shows as an estimate that follows the speed.
+
+Only differences of lags are observable here (a lag common to all probes shifts every
+time alike): :meth:`ProbeTimingModel.lags_s` has mean zero over the probes.
+
+Examples
+--------
+>>> import numpy as np
+>>> model = ProbeTimingModel((0.0, 30.0, 70.0, 130.0), (6.0,))
+>>> lag = np.array([50e-6, 200e-6, 80e-6, 120e-6])
+>>> v, t = 25.0, 0.0
+>>> for k in range(60):
+...     tc = t + np.array([0.0, 0.03, 0.07, 0.13]) / v + lag
+...     # the speed through the probes, biased by the lags not yet learnt
+...     tcorr = tc - model.lags_s()
+...     v_hat = 1.0 / np.polyfit([0.0, 0.03, 0.07, 0.13], tcorr, 1)[0]
+...     _ = model.process(tc, np.ones(4, bool), np.array(v_hat))
+...     t += 6.0 / v
+>>> bool(np.abs(model.lags_s() - (lag - lag.mean())).max() < 0.1e-6), model.n_updates
+(True, 15)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from maglev_spd.errors import InputError
+from maglev_spd.stage import Outputs, Stage
+
+__all__ = ["ProbeTimingModel"]
+
+_N_BINS = 401
+
+
+class ProbeTimingModel(Stage):
+    """Learn each probe's time offset (lag) from consecutive joint passages (module
+    docstring).
+
+    Parameters
+    ----------
+    probe_offsets_mm
+        Probe positions along the rail, probe 1 first [mm].
+    panel_lengths_m
+        The line's panel lengths [m] (the distances between consecutive joints on a rail);
+        empty: nothing is learned (every lag stays 0).
+    sample_rate_hz
+        Sample rate [Hz]: a crossing time's noise is taken as 0.1 sample.
+    max_lag_s
+        Largest lag difference between two probes considered [s] (a plausibility bound:
+        before the model is warm, a residual beyond it is no lag).
+    length_sd_rel
+        Relative uncertainty of a panel length as laid (and of the interval's timing) [-];
+        2e-3 covers ±4 mm on a 3 m panel.
+    memory_passages
+        The estimate is the median of the latest this many passages' residuals [-]
+        (robust to a minority of intervals given a wrong panel length).
+
+    Inputs per passage (:meth:`process`): the raw crossing times of the probes ``(P,)``
+    [s] (NaN: none), which of them are usable ``(P,)`` (a crossing and no fault mark), and
+    the passage's speed through the probes ``()`` [m/s, signed; NaN: none]. Outputs
+    nothing; :meth:`lags_s`, :meth:`lag_sd_s` and :meth:`correct` give the estimate.
+
+    Examples
+    --------
+    >>> m = ProbeTimingModel((0.0, 80.0), (10.0,))
+    >>> m.lags_s().tolist(), m.n_updates
+    ([0.0, 0.0], 0)
+    """
+
+    latency_samples = 0
+
+    def __init__(
+        self,
+        probe_offsets_mm: tuple[float, ...],
+        panel_lengths_m: tuple[float, ...] = (),
+        sample_rate_hz: float = 5000.0,
+        max_lag_s: float = 3e-4,
+        length_sd_rel: float = 2e-3,
+        memory_passages: int = 15,
+    ) -> None:
+        x = np.asarray(probe_offsets_mm, dtype=np.float64)
+        if x.ndim != 1 or len(x) < 2 or not np.all(np.diff(x) > 0):
+            raise InputError(f"probe_offsets_mm={probe_offsets_mm!r}: >= 2 increasing [mm]")
+        if any(not v > 0 for v in panel_lengths_m):
+            raise InputError(f"panel_lengths_m={panel_lengths_m!r} must be > 0 m")
+        for name, val in (
+            ("sample_rate_hz", sample_rate_hz),
+            ("max_lag_s", max_lag_s),
+            ("length_sd_rel", length_sd_rel),
+            ("memory_passages", memory_passages),
+        ):
+            if not val > 0:
+                raise InputError(f"{name}={val!r} must be > 0")
+        self.probe_offsets_mm = tuple(float(v) for v in x)
+        self.panel_lengths_m = tuple(float(v) for v in panel_lengths_m)
+        self.sample_rate_hz = sample_rate_hz
+        self.max_lag_s = max_lag_s
+        self.length_sd_rel = length_sd_rel
+        self.memory_passages = int(memory_passages)
+        self._x = ((x - x[0]) / 1000.0).tolist()
+        self._p = len(x)
+        span = self._x[-1]
+        self._c_max = 4.0 * max_lag_s / span  # slope of the speed bias [s/m]
+        self._c = np.linspace(-self._c_max, self._c_max, _N_BINS)
+        self._sd_t = 0.1 / sample_rate_hz
+        super().__init__()
+
+    def _reset(self) -> None:
+        p = self._p
+        self._state = {
+            # raw times of the last two passages (row 1 the latest) and their speeds
+            "times": np.full((2, p), np.nan),
+            "speed": np.full(2, np.nan),
+            # the last interval's midpoint time [s] and lag-free speed [m/s] (NaN: none)
+            "interval": np.full(2, np.nan),
+            "votes": np.zeros(_N_BINS),
+            # the latest passages' residual time offsets, per probe (NaN: none)
+            "ring": np.full((self.memory_passages, p), np.nan),
+            "ring_i": np.zeros(1, dtype=np.int64),
+        }
+
+    @property
+    def n_updates(self) -> int:
+        """Passages in the estimate (the fewest over the probes)."""
+        return int(np.isfinite(self._state["ring"]).sum(axis=0).min())
+
+    def _tau(self) -> np.ndarray:
+        ring = self._state["ring"]
+        have = np.isfinite(ring)
+        tau = np.zeros(self._p)
+        for j in range(self._p):
+            if have[:, j].any():
+                tau[j] = float(np.median(ring[have[:, j], j]))
+        return tau
+
+    def lags_s(self) -> np.ndarray:
+        """Each probe's time offset relative to the probes' mean [s] (the median of its
+        latest ``memory_passages`` residuals; 0 before any)."""
+        tau = self._tau()
+        return tau - tau.mean()
+
+    def lag_sd_s(self) -> np.ndarray:
+        """Standard deviation of each estimate of :meth:`lags_s` [s] (from the residuals'
+        median absolute deviation; infinite with fewer than three)."""
+        ring = self._state["ring"]
+        out = np.full(self._p, np.inf)
+        for j in range(self._p):
+            r = ring[np.isfinite(ring[:, j]), j]
+            if len(r) >= 3:
+                mad = float(np.median(np.abs(r - np.median(r))))
+                # MAD → sd (×1.4826), and the median's efficiency (×1.2533)
+                out[j] = 1.4826 * 1.2533 * mad / math.sqrt(len(r))
+        return out
+
+    def correct(self, t_cross: list[float]) -> list[float]:
+        """The crossing times ``t_cross`` (one per probe) without the probes' lags [s].
+
+        Examples
+        --------
+        >>> ProbeTimingModel((0.0, 80.0)).correct([1.0, 2.0])
+        [1.0, 2.0]
+        """
+        tau = self.lags_s().tolist()
+        return [t - d for t, d in zip(t_cross, tau, strict=True)]
+
+    def process(self, *arrays: np.ndarray) -> Outputs:
+        """One passage: ``t_cross (P,)``, ``usable (P,)``, ``speed_mps ()``."""
+        if len(arrays) != 3:
+            raise InputError("expected t_cross, usable and speed_mps")
+        tc = np.asarray(arrays[0], dtype=np.float64).reshape(-1).tolist()
+        ok = np.asarray(arrays[1], dtype=bool).reshape(-1).tolist()
+        v = float(np.asarray(arrays[2], dtype=np.float64).reshape(-1)[0])
+        if len(tc) != self._p or len(ok) != self._p:
+            raise InputError(f"expected {self._p} crossing times and usable flags")
+        times = [t if u and math.isfinite(t) else math.nan for t, u in zip(tc, ok, strict=True)]
+        self._observe(times, v)
+        return {}
+
+    # ------------------------------------------------------------------ learning
+    def _observe(self, tc: list[float], v: float) -> None:
+        st = self._state
+        tb = st["times"][1].tolist()
+        vb = float(st["speed"][1])
+        interval = self._interval(tb, vb, tc, v) if math.isfinite(v) else None
+        prev = st["interval"].tolist()
+        if interval is not None and math.isfinite(prev[0]):
+            self._update(tb, prev, interval)
+        st["interval"][:] = interval if interval is not None else (math.nan, math.nan)
+        st["times"][0] = st["times"][1]
+        st["speed"][0] = st["speed"][1]
+        st["times"][1] = tc
+        st["speed"][1] = v
+
+    def _interval(
+        self, tb: list[float], vb: float, tc: list[float], vc: float
+    ) -> tuple[float, float] | None:
+        """The lag-free speed of the interval between the passages ``b`` and ``c`` and its
+        midpoint time, when a panel length is assigned to it (step 1); else ``None``."""
+        if not self.panel_lengths_m or not math.isfinite(vb) or vb * vc <= 0:
+            return None
+        both = [j for j in range(self._p) if math.isfinite(tb[j]) and math.isfinite(tc[j])]
+        if not both:
+            return None
+        dts = sorted(tc[j] - tb[j] for j in both)
+        big_t = dts[len(dts) // 2] if len(dts) % 2 else 0.5 * sum(dts[len(dts) // 2 - 1 :][:2])
+        if not big_t > 0:
+            return None
+        u_hat = 0.5 * (1.0 / abs(vb) + 1.0 / abs(vc))
+        d_hat = big_t / u_hat
+        v_mean = math.copysign(1.0 / u_hat, vc)
+        # votes for the bias slope c (module docstring): one per candidate length
+        sd_c = self.length_sd_rel / abs(v_mean)
+        st = self._state
+        votes = st["votes"]
+        votes *= 0.85
+        lengths = self.panel_lengths_m
+        cs = [(L / d_hat - 1.0) / v_mean for L in lengths]
+        for c in cs:
+            if abs(c) <= self._c_max + 3 * sd_c:
+                votes += np.exp(-0.5 * ((self._c - c) / sd_c) ** 2) * (
+                    (self._c[1] - self._c[0]) / (sd_c * math.sqrt(2 * math.pi))
+                )
+        half = max(2, math.ceil(2.0 * sd_c / (self._c[1] - self._c[0])))
+        mass = np.convolve(votes, np.ones(2 * half + 1), mode="same")
+        peak = int(np.argmax(mass))
+        others = mass.copy()
+        others[max(peak - 2 * half, 0) : peak + 2 * half + 1] = 0.0
+        if mass[peak] < 2.0 or mass[peak] < 1.5 * float(others.max()):
+            return None  # fewer than two recent intervals agree on one bias
+        c_star = float(self._c[peak])
+        tol = 3.0 * self.length_sd_rel + abs(v_mean) * (self._c[1] - self._c[0])
+        miss = sorted((abs(L / d_hat - 1.0 - c_star * v_mean), L) for L in lengths)
+        if miss[0][0] > tol or (len(miss) > 1 and miss[1][0] <= 2.0 * tol):
+            return None
+        length = miss[0][1]
+        t_mid = sum(0.5 * (tb[j] + tc[j]) for j in both) / len(both)
+        return t_mid, math.copysign(length / big_t, vc)
+
+    def _update(self, tb: list[float], prev: list[float], nxt: tuple[float, float]) -> None:
+        """Step 2 for passage ``b`` (times ``tb``) between the intervals ``prev`` and
+        ``nxt`` (midpoint time, lag-free speed)."""
+        have = [j for j in range(self._p) if math.isfinite(tb[j])]
+        if len(have) < 2 or not nxt[0] > prev[0]:
+            return
+        acc = (nxt[1] - prev[1]) / (nxt[0] - prev[0])
+        t_b = sum(tb[j] for j in have) / len(have)
+        v = prev[1] + acc * (t_b - prev[0])
+        if v * prev[1] <= 0 or v * nxt[1] <= 0:
+            return
+        x = self._x
+        st = self._state
+        tau = self._tau().tolist()
+        # each probe's crossing time less its travel time from probe 1's place
+        e = {j: tb[j] - (x[j] / v - acc * x[j] * x[j] / (2.0 * v**3)) for j in have}
+        alpha = sum(e[j] - tau[j] for j in have) / len(have)
+        row = [math.nan] * self._p
+        for j in have:
+            d = e[j] - alpha
+            if abs(d) <= self.max_lag_s:
+                row[j] = d
+        i = int(st["ring_i"][0])
+        st["ring"][i % self.memory_passages] = row
+        st["ring_i"][0] = i + 1
