@@ -28,6 +28,12 @@ A fixed error of a probe's offset ``δx_j`` would look like ``δx_j/v``: it chan
 speed, a lag does not. The model assumes lags (the sensor's physics); a geometry error
 shows as an estimate that follows the speed.
 
+3. **Before the first lag-free speed** (or when no panel length can be told apart, e.g.
+   panels of 19.13 and 18.84 m), the part of the lags off the line through all probes is
+   still observable without any distance: the median residual of each probe from the line
+   through every probe's crossing. It does not correct the speed (the line's slope keeps
+   the lags' linear part), but a probe no longer looks out of line by its lag alone.
+
 Only differences of lags are observable here (a lag common to all probes shifts every
 time alike): :meth:`ProbeTimingModel.lags_s` has mean zero over the probes.
 
@@ -81,6 +87,9 @@ class ProbeTimingModel(Stage):
     length_sd_rel
         Relative uncertainty of a panel length as laid (and of the interval's timing) [-];
         2e-3 covers ±4 mm on a 3 m panel.
+    max_accel_mps2
+        Largest acceleration of the train [m/s²] (step 3 learns only where it cannot
+        bend the crossing times beyond their noise).
     memory_passages
         The estimate is the median of the latest this many passages' residuals [-]
         (robust to a minority of intervals given a wrong panel length).
@@ -107,6 +116,7 @@ class ProbeTimingModel(Stage):
         max_lag_s: float = 3e-4,
         length_sd_rel: float = 2e-3,
         memory_passages: int = 15,
+        max_accel_mps2: float = 2.0,
     ) -> None:
         x = np.asarray(probe_offsets_mm, dtype=np.float64)
         if x.ndim != 1 or len(x) < 2 or not np.all(np.diff(x) > 0):
@@ -127,6 +137,7 @@ class ProbeTimingModel(Stage):
         self.max_lag_s = max_lag_s
         self.length_sd_rel = length_sd_rel
         self.memory_passages = int(memory_passages)
+        self.max_accel_mps2 = max_accel_mps2
         self._x = ((x - x[0]) / 1000.0).tolist()
         self._p = len(x)
         span = self._x[-1]
@@ -147,6 +158,9 @@ class ProbeTimingModel(Stage):
             # the latest passages' residual time offsets, per probe (NaN: none)
             "ring": np.full((self.memory_passages, p), np.nan),
             "ring_i": np.zeros(1, dtype=np.int64),
+            # the latest full passages' residuals from a line through all probes
+            "perp": np.full((self.memory_passages, p), np.nan),
+            "perp_i": np.zeros(1, dtype=np.int64),
         }
 
     @property
@@ -156,6 +170,10 @@ class ProbeTimingModel(Stage):
 
     def _tau(self) -> np.ndarray:
         ring = self._state["ring"]
+        if np.isfinite(ring).sum(axis=0).min() < 3 and self._p >= 3:
+            # no lag-free speed yet: the part of the lags off the line through the probes
+            # (step 3), which is what makes a probe look out of line
+            ring = self._state["perp"]
         have = np.isfinite(ring)
         tau = np.zeros(self._p)
         for j in range(self._p):
@@ -204,6 +222,7 @@ class ProbeTimingModel(Stage):
             raise InputError(f"expected {self._p} crossing times and usable flags")
         times = [t if u and math.isfinite(t) else math.nan for t, u in zip(tc, ok, strict=True)]
         self._observe(times, v)
+        self._observe_line(times, v)
         return {}
 
     # ------------------------------------------------------------------ learning
@@ -220,6 +239,23 @@ class ProbeTimingModel(Stage):
         st["speed"][0] = st["speed"][1]
         st["times"][1] = tc
         st["speed"][1] = v
+
+    def _observe_line(self, tc: list[float], v: float) -> None:
+        """Step 3: the residuals of a line through every probe's crossing, when all crossed
+        and the train is fast enough that ``max_accel_mps2`` bends the crossing times by
+        less than their noise."""
+        if self._p < 3 or not all(map(math.isfinite, tc)) or not math.isfinite(v):
+            return
+        span = self._x[-1]
+        if self.max_accel_mps2 * span * span / (2.0 * abs(v) ** 3) > self._sd_t:
+            return
+        x = np.array(self._x)
+        t = np.array(tc) - tc[0]
+        coef = np.polyfit(x, t, 1)
+        st = self._state
+        i = int(st["perp_i"][0])
+        st["perp"][i % self.memory_passages] = t - np.polyval(coef, x)
+        st["perp_i"][0] = i + 1
 
     def _interval(
         self, tb: list[float], vb: float, tc: list[float], vc: float

@@ -223,7 +223,10 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         self.max_bump_mm = max_bump_mm
         self.panel_lengths_m = tuple(panel_lengths_m)
         self.timing = ProbeTimingModel(
-            tuple(probe_offsets_mm), self.panel_lengths_m, sample_rate_hz
+            tuple(probe_offsets_mm),
+            self.panel_lengths_m,
+            sample_rate_hz,
+            max_accel_mps2=max_accel_mps2,
         )
         super().__init__(probe_offsets_mm, footprint_mm, sample_rate_hz, off_mm, max_group_s, t0_s)
         self._designs = _line_designs(tuple(self._xl))
