@@ -175,14 +175,18 @@ class GapPointPipeline(Stage):
             probe_offsets_mm=tuple(gs.probe_offsets_mm),
             reach_mm=gs.footprint_mm + MAX_JOINT_WIDTH_MM,
         )
-        self._speed = SPEED_STAGES[speed](
-            tuple(gs.probe_offsets_mm),
-            gs.footprint_mm,
-            fs,
-            off_mm=self._crossings.off_mm,
-            t0_s=t0_s,
-            **({"panel_lengths_m": self.panel_lengths_m} if speed == "lsq" else {}),
-        )
+        geometry = (tuple(gs.probe_offsets_mm), gs.footprint_mm, fs)
+        self._speed: PairSpeedEstimator
+        if SPEED_STAGES[speed] is LsqSpeedEstimator:
+            # each probe's lag is learned from the intervals between panels' joints
+            self._speed = LsqSpeedEstimator(
+                *geometry,
+                off_mm=self._crossings.off_mm,
+                t0_s=t0_s,
+                panel_lengths_m=self.panel_lengths_m,
+            )
+        else:
+            self._speed = SPEED_STAGES[speed](*geometry, off_mm=self._crossings.off_mm, t0_s=t0_s)
         args = (
             self.panel_lengths_m,
             offset_m,
