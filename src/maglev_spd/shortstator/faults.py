@@ -12,7 +12,9 @@ code name      rule (all thresholds are constructor parameters)
 3    noisy     running mean |second difference| above ``noisy_mm`` and above
                ``noisy_ratio`` × the median of the other probes'
 4    drift     running mean of (reading − median of all probes), clipped to ±5 mm,
-               beyond ±``drift_mm``
+               beyond ±``drift_mm`` from the probe's own offset (that mean three
+               ``drift_tau_s`` after its first valid reading: a calibration offset or
+               gain is no drift; no drift is judged before)
 5    dropout   a low (≤ minimum or NaN) reading within the last ``hold_s``
 ==== ========= ================================================================
 
@@ -145,6 +147,7 @@ class ProbeFaultMonitor(Stage):
         st[:, 4] = 1e12  # not dead
         st[:, 10] = 1e12  # not stuck
         st[:, 3] = np.nan
+        st[:, 11] = np.nan  # the probe's own offset from the others, not yet known
         self._state = {"st": st}
 
     def process(self, *gaps: np.ndarray) -> Outputs:

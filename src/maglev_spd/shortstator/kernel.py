@@ -116,6 +116,7 @@ def _mid3(a: float, b: float, c: float) -> float:  # pragma: no cover
 # general kernel keeps the state in the arrays and the four-probe kernel in locals, with
 # one copy of the rules.
 _F11 = tuple[float, float, float, float, float, float, float, float, float, float, float]
+_F12 = tuple[float, float, float, float, float, float, float, float, float, float, float, float]
 _F7 = tuple[float, float, float, float, float, float, float]
 _F10 = tuple[float, float, float, float, float, float, float, float, float, float]
 _F9 = tuple[float, float, float, float, float, float, float, float, float]
@@ -149,6 +150,20 @@ def _row11(a: np.ndarray, j: int) -> _F11:  # pragma: no cover
         a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5],
         a[j, 6], a[j, 7], a[j, 8], a[j, 9], a[j, 10],
     )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _row12(a: np.ndarray, j: int) -> _F12:  # pragma: no cover
+    return (
+        a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5],
+        a[j, 6], a[j, 7], a[j, 8], a[j, 9], a[j, 10], a[j, 11],
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _put12(a: np.ndarray, j: int, s: _F12) -> None:  # pragma: no cover
+    a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5] = s[0], s[1], s[2], s[3], s[4], s[5]
+    a[j, 6], a[j, 7], a[j, 8], a[j, 9], a[j, 10], a[j, 11] = s[6], s[7], s[8], s[9], s[10], s[11]
 
 
 @njit(cache=True, inline="always")
@@ -191,12 +206,14 @@ def _filter2(
 
 
 @njit(cache=True)
-def _fault_state(v: float, med: float, qp: _F10, s: _F11) -> _F11:  # pragma: no cover
+def _fault_state(v: float, med: float, qp: _F10, s: _F12) -> _F12:  # pragma: no cover
     """Step 2's running state of one probe after the raw reading ``v``; ``med`` is the
     median of the probes' valid readings at that sample. ``s`` (``qst[j]``): 0 invalid
     run, 1 age since dropout, 2 equal run, 3 last raw, 4 age since dead, 5 x[k-1],
-    6 x[k-2], 7 ew|d2| (noise level), 8 ew drift, 9 n seen, 10 age since stuck."""
-    n_inv, age_drop, n_eq, raw, age_dead, x1, x2, lev, drift, n_seen, age_stuck = s
+    6 x[k-2], 7 ew|d2| (noise level), 8 ew drift, 9 n seen, 10 age since stuck, 11 the
+    probe's own offset from the others (its calibration: the drift one time constant
+    after its first valid reading; NaN before), from which a drift is judged."""
+    n_inv, age_drop, n_eq, raw, age_dead, x1, x2, lev, drift, n_seen, age_stuck, own = s
     lo, hi, dead_n, stuck_n, _, a_noise, _, _, a_drift, _ = qp
     v = float(v)  # the readings may be float32 (the stages' own calls)
     fin = np.isfinite(v)
@@ -219,11 +236,13 @@ def _fault_state(v: float, med: float, qp: _F10, s: _F11) -> _F11:  # pragma: no
         if np.isfinite(med):
             dv = min(max(v - med, -5.0), 5.0)
             drift += a_drift * (dv - drift)
-    return n_inv, age_drop, n_eq, v, age_dead, x1, x2, lev, drift, n_seen, age_stuck
+        if not np.isfinite(own) and n_seen * a_drift >= 1.0:
+            own = drift
+    return n_inv, age_drop, n_eq, v, age_dead, x1, x2, lev, drift, n_seen, age_stuck, own
 
 
 @njit(cache=True)
-def _fault_code(s: _F11, qp: _F10, noisy: bool) -> int:  # pragma: no cover
+def _fault_code(s: _F12, qp: _F10, noisy: bool) -> int:  # pragma: no cover
     """The fault code of a probe in state ``s`` (module :mod:`~maglev_spd.shortstator.
     faults` table); ``noisy``: its noise level is above the threshold and the others'."""
     hold_n = qp[4]
@@ -233,7 +252,7 @@ def _fault_code(s: _F11, qp: _F10, noisy: bool) -> int:  # pragma: no cover
         return 2
     if noisy:
         return 3
-    if abs(s[8]) > qp[9]:
+    if np.isfinite(s[11]) and abs(s[8] - s[11]) > qp[9]:
         return 4
     if s[1] < hold_n:
         return 5
@@ -258,10 +277,10 @@ def _crossing_state(
         if ready == 0.0:
             base = sj
             ready = 1.0
-            if np.isfinite(ref):
-                # the probe's offset from the others from its first reading: a probe
-                # calibrated more than off_mm from the others would otherwise start in a
-                # "bump" that never ends (its offset is tracked only between bumps)
+            if np.isfinite(ref) and abs(sj - ref) > off:
+                # a probe calibrated more than off_mm from the others would start in a
+                # "bump" that never ends (its offset is tracked only between bumps): its
+                # offset starts at its first reading's
                 offs = sj - ref
         e = sj - ref - offs if np.isfinite(ref) else sj - base
         if ph == 0.0:
@@ -580,8 +599,8 @@ def point_kernel(
                 else:
                     med = median_sorted(vals, buf, m)
                 for j in range(n_p):
-                    st = _fault_state(x[j, k], med, qp, _row11(qst, j))
-                    _put11(qst, j, st)
+                    st = _fault_state(x[j, k], med, qp, _row12(qst, j))
+                    _put12(qst, j, st)
                     # noisy: above noisy_mm and above noisy_ratio × the median of the other
                     # probes' noise levels (probes < j already updated at this sample,
                     # probes > j not yet); the median is needed only above noisy_mm
@@ -695,7 +714,7 @@ def _point_kernel4(
     h0, h1, h2, h3 = last[0], last[1], last[2], last[3]
     z00, z01, z10, z11 = zi[0, 0], zi[0, 1], zi[1, 0], zi[1, 1]
     z20, z21, z30, z31 = zi[2, 0], zi[2, 1], zi[3, 0], zi[3, 1]
-    f0, f1, f2, f3 = _row11(qst, 0), _row11(qst, 1), _row11(qst, 2), _row11(qst, 3)
+    f0, f1, f2, f3 = _row12(qst, 0), _row12(qst, 1), _row12(qst, 2), _row12(qst, 3)
     p0, p1, p2, p3 = _row11(pst, 0), _row11(pst, 1), _row11(pst, 2), _row11(pst, 3)
     q01, q02, q03 = _row7(pair_st, 0), _row7(pair_st, 1), _row7(pair_st, 2)
     q12, q13, q23 = _row7(pair_st, 3), _row7(pair_st, 4), _row7(pair_st, 5)
@@ -806,7 +825,7 @@ def _point_kernel4(
     zi[0, 0], zi[0, 1], zi[1, 0], zi[1, 1] = z00, z01, z10, z11
     zi[2, 0], zi[2, 1], zi[3, 0], zi[3, 1] = z20, z21, z30, z31
     for j, f in enumerate((f0, f1, f2, f3)):
-        _put11(qst, j, f)
+        _put12(qst, j, f)
     for j, p in enumerate((p0, p1, p2, p3)):
         _put11(pst, j, p)
     for j, q in enumerate((q01, q02, q03, q12, q13, q23)):
