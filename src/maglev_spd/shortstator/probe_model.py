@@ -51,7 +51,7 @@ Examples
 ...     _ = model.process(tc, np.ones(4, bool), np.array(v_hat))
 ...     t += 6.0 / v
 >>> bool(np.abs(model.lags_s() - (lag - lag.mean())).max() < 0.1e-6), model.n_updates
-(True, 15)
+(True, 31)
 """
 
 from __future__ import annotations
@@ -115,7 +115,7 @@ class ProbeTimingModel(Stage):
         sample_rate_hz: float = 5000.0,
         max_lag_s: float = 3e-4,
         length_sd_rel: float = 2e-3,
-        memory_passages: int = 15,
+        memory_passages: int = 31,
         max_accel_mps2: float = 2.0,
     ) -> None:
         x = np.asarray(probe_offsets_mm, dtype=np.float64)
