@@ -116,7 +116,7 @@ def test_chunked_equals_whole_with_a_lagged_sensor():
             for i in range(0, len(c["t"]), block)
         ]
         parts.append(pipe.flush())
-        return np.concatenate([p["speed_mps"] for p in parts]), pipe._speed.timing.lags_s()
+        return np.concatenate([p["speed_mps"] for p in parts]), pipe.probe_lags_s
 
     v1, lag1 = run(len(c["t"]))
     v2, lag2 = run(1237)

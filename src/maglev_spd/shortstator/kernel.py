@@ -599,21 +599,21 @@ def point_kernel(
                 else:
                     med = median_sorted(vals, buf, m)
                 for j in range(n_p):
-                    st = _fault_state(x[j, k], med, qp, _row12(qst, j))
-                    _put12(qst, j, st)
+                    fst = _fault_state(x[j, k], med, qp, _row12(qst, j))
+                    _put12(qst, j, fst)
                     # noisy: above noisy_mm and above noisy_ratio × the median of the other
                     # probes' noise levels (probes < j already updated at this sample,
                     # probes > j not yet); the median is needed only above noisy_mm
                     noisy = False
-                    if st[7] > noisy_mm:
+                    if fst[7] > noisy_mm:
                         q = 0
                         for i in range(n_p):
                             if i != j:
                                 vals[q] = qst[i, 7]
                                 q += 1
                         ref = median_sorted(vals, buf, q) if q > 0 else 0.0
-                        noisy = st[7] > noisy_ratio * ref
-                    c = _fault_code(st, qp, noisy)
+                        noisy = fst[7] > noisy_ratio * ref
+                    c = _fault_code(fst, qp, noisy)
                     code[j] = c
                     if write_codes:
                         code_out[j, k] = c

@@ -205,6 +205,23 @@ class GapPointPipeline(Stage):
         super().__init__()
 
     @property
+    def probe_lags_s(self) -> np.ndarray | None:
+        """Each probe's learned time offset (lag) relative to the probes' mean [s]
+        (:class:`~maglev_spd.shortstator.probe_model.ProbeTimingModel`); ``None`` for
+        paper B's pair speed, which does not learn it.
+
+        Examples
+        --------
+        >>> pipe = point_pipeline(VehicleConfig(), LineConfig(), 1, initial_position_m=0.0,
+        ...                       initial_speed_mps=None, t0_s=0.0)
+        >>> pipe.probe_lags_s.tolist()
+        [0.0, 0.0, 0.0, 0.0]
+        """
+        if isinstance(self._speed, LsqSpeedEstimator):
+            return self._speed.timing.lags_s()
+        return None
+
+    @property
     def _stages(self) -> tuple[Stage, ...]:
         return (self._filter, self._faults, self._crossings, self._speed, self._position)
 
