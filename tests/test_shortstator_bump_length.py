@@ -100,12 +100,12 @@ def test_the_bump_limit_decides():
         LsqSpeedEstimator(max_bump_mm=0.0)
 
 
-def test_the_seeded_case_withholds_the_speed_and_the_positions_cope():
-    """The recording itself (point 2 only; ≈ 2 s): the event has no speed and both
-    positioners place it within 0.5 m (they follow the last acceleration over it). The
-    level step itself no longer makes bumps: with two probes raised at once the crossing
-    detector's reference is the quiet probes' (``joints.py``), and probes 2 and 4 time the
-    joint."""
+def test_the_seeded_case_times_the_drifting_probes_joint_right():
+    """The recording itself (point 2 only; ≈ 2 s; probes 1 and 3 drift from 0.56 s and
+    0.14 s). The level step no longer makes bumps: with two probes raised at once the
+    crossing detector's reference is the quiet probes' (``joints.py``). The drift rule
+    judges each probe from its own offset, so probe 3 is marked before the joint at
+    11.31 s and probes 1, 2 and 4 time it right; both positioners place it within 0.5 m."""
     from maglev_spd.evaluation.suite_shortstator import parse_case, simulate_case
     from maglev_spd.shortstator.pipeline import analyze_gaps
 
@@ -127,12 +127,8 @@ def test_the_seeded_case_withholds_the_speed_and_the_positions_cope():
         truth_x = np.interp(ev["t"], c["t"], c["truth_position_m"])
         speed_err_kmh = np.abs(ev["speed_mps"] - truth_v) * 3.6
         assert np.nanmax(speed_err_kmh) < 1.0, position
-        # the passage over the joint at 11.31 s (probe 1's excess, lifted by its drift
-        # before it is marked, has no speed to fit with probes 2 and 4 alone): no speed
-        # (joint events only: the fault rows after it, when the drift rule marks all four
-        # probes, are no passage)
-        (k,) = np.flatnonzero(np.isnan(ev["speed_mps"]) & (ev["n_crossings"] > 0))
-        assert 11.25 < ev["t"][k] < 11.35 and ev["status"][k].startswith("fault: ")
+        (k,) = np.flatnonzero((np.abs(ev["t"] - 11.3) < 0.05) & (ev["n_crossings"] > 0))
+        assert speed_err_kmh[k] < 0.1 and "probe 3 drifting" in ev["status"][k], position
         assert abs(ev["position_m"][k] - truth_x[k]) < 0.5, position
 
 
