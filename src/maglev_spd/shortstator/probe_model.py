@@ -24,15 +24,15 @@ The lags are not known from the drawings, so they are learned from the joints th
    first-order lag shifts a whole bump's centroid by ``τ``; the part above the detector's
    threshold moves a little less), which is what the speed needs.
 
-A fixed error of a probe's offset ``δx_j`` would look like ``δx_j/v``: it changes with the
-speed, a lag does not. The model assumes lags (the sensor's physics); a geometry error
-shows as an estimate that follows the speed.
-
 3. **Before the first lag-free speed** (or when no panel length can be told apart, e.g.
    panels of 19.13 and 18.84 m), the part of the lags off the line through all probes is
    still observable without any distance: the median residual of each probe from the line
    through every probe's crossing. It does not correct the speed (the line's slope keeps
    the lags' linear part), but a probe no longer looks out of line by its lag alone.
+
+A fixed error of a probe's offset ``δx_j`` would look like ``δx_j/v``: it changes with the
+speed, a lag does not. The model assumes lags (the sensor's physics); a geometry error
+shows as an estimate that follows the speed.
 
 Only differences of lags are observable here (a lag common to all probes shifts every
 time alike): :meth:`ProbeTimingModel.lags_s` has mean zero over the probes.
