@@ -209,13 +209,18 @@ class GapPointPipeline(Stage):
             probe_offsets_mm=tuple(gs.probe_offsets_mm),
             reach_mm=gs.footprint_mm + MAX_JOINT_WIDTH_MM,
         )
-        self._speed = SPEED_STAGES[speed](
-            tuple(gs.probe_offsets_mm),
-            gs.footprint_mm,
-            fs,
-            off_mm=self._crossings.off_mm,
-            t0_s=t0_s,
-        )
+        geometry = (tuple(gs.probe_offsets_mm), gs.footprint_mm, fs)
+        self._speed: PairSpeedEstimator
+        if SPEED_STAGES[speed] is LsqSpeedEstimator:
+            # each probe's lag is learned from the intervals between panels' joints
+            self._speed = LsqSpeedEstimator(
+                *geometry,
+                off_mm=self._crossings.off_mm,
+                t0_s=t0_s,
+                panel_lengths_m=self.panel_lengths_m,
+            )
+        else:
+            self._speed = SPEED_STAGES[speed](*geometry, off_mm=self._crossings.off_mm, t0_s=t0_s)
         args = (
             self.panel_lengths_m,
             offset_m,
@@ -238,6 +243,23 @@ class GapPointPipeline(Stage):
     def positioner(self) -> PanelPositioner | SnapPositioner | MapMatcher:
         """The position stage, as built from the line, the run and ``[positioning]``."""
         return self._position
+
+    @property
+    def probe_lags_s(self) -> np.ndarray | None:
+        """Each probe's learned time offset (lag) relative to the probes' mean [s]
+        (:class:`~maglev_spd.shortstator.probe_model.ProbeTimingModel`); ``None`` for
+        paper B's pair speed, which does not learn it.
+
+        Examples
+        --------
+        >>> pipe = point_pipeline(VehicleConfig(), LineConfig(), 1, initial_position_m=0.0,
+        ...                       initial_speed_mps=None, t0_s=0.0)
+        >>> pipe.probe_lags_s.tolist()
+        [0.0, 0.0, 0.0, 0.0]
+        """
+        if isinstance(self._speed, LsqSpeedEstimator):
+            return self._speed.timing.lags_s()
+        return None
 
     @property
     def _stages(self) -> tuple[Stage, ...]:
