@@ -275,6 +275,30 @@ class GapSensorConfig(_Strict):
     )
     range_min_mm: float = Field(0.0, ge=-10.0, le=50.0, description="Lower clip of reading [mm].")
     range_max_mm: float = Field(30.0, ge=1.0, le=100.0, description="Upper clip of reading [mm].")
+    footprint_model: Literal["cylinder", "gaussian"] | None = Field(
+        None,
+        description="Measured shape of the probe's sensitivity along the rail (``maglev-spd "
+        "calibrate``): ``cylinder`` (uniform over probe_diameter_mm, a linear fringe of "
+        "probe_fringe_mm each side) or ``gaussian`` (probe_diameter_mm is its full width at "
+        "half maximum, probe_fringe_mm reaches 5 % sensitivity beyond it); unset: not measured.",
+    )
+    probe_gain: list[float] | None = Field(
+        None,
+        description="Each probe's gain relative to the probes' mean reading: probe j reads "
+        "probe_gain[j] times the mean plus probe_baseline_mm[j] (``maglev-spd calibrate``) [-]; "
+        "unset: not measured.",
+    )
+    probe_baseline_mm: list[float] | None = Field(
+        None,
+        description="Each probe's baseline offset relative to the probes' mean reading (see "
+        "probe_gain) [mm]; unset: not measured.",
+    )
+    probe_lag_s: list[float] | None = Field(
+        None,
+        description="Each probe's first-order lag time constant, as the sampled lag "
+        "y_k = y_(k-1) + (1 - exp(-h/tau))(x_k - y_(k-1)) at the sample period h (mean delay "
+        "h/(exp(h/tau) - 1)) (``maglev-spd calibrate``) [s]; unset: not measured.",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> GapSensorConfig:
@@ -283,6 +307,14 @@ class GapSensorConfig(_Strict):
             raise ValueError(f"probe_offsets_mm must be strictly increasing, got {offs}")
         if self.range_max_mm <= self.range_min_mm:
             raise ValueError("range_max_mm must be greater than range_min_mm")
+        for name in ("probe_gain", "probe_baseline_mm", "probe_lag_s"):
+            vals = getattr(self, name)
+            if vals is not None and len(vals) != len(offs):
+                raise ValueError(f"{name} needs one value per probe ({len(offs)}), got {vals}")
+        if self.probe_gain is not None and any(not 0.1 <= g <= 10.0 for g in self.probe_gain):
+            raise ValueError(f"probe_gain must lie in [0.1, 10], got {self.probe_gain}")
+        if self.probe_lag_s is not None and any(not 0.0 < x <= 0.1 for x in self.probe_lag_s):
+            raise ValueError(f"probe_lag_s must lie in (0, 0.1] s, got {self.probe_lag_s}")
         return self
 
     @property
