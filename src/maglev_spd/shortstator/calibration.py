@@ -11,14 +11,16 @@ readings (no truth), from the bumps of :func:`~maglev_spd.shortstator.bumps.extr
   neighbouring joints. The direction of travel is the sign of the last probe's delay.
 - **Speed at each crossing**, free of any probe lag: the time between two consecutive
   joints on the reference probe is one rail panel, its length the configured panel length
-  (``line.toml``) nearest to a first guess from the drawing's probe span, taken only where
-  that length is the only one within ±8 % of the guess. The mean speed over an interval
+  (``line.toml``) nearest to a guess, taken only where that length is the only one within
+  :data:`FIRST_PASS_TOL` of it; the guess is the drawing's probe span over the crossing's
+  span time, then again with the offsets and lag differences fitted from those speeds
+  (within :data:`SECOND_PASS_TOL`), keeping the pass that times more crossings. The mean speed over an interval
   is the speed at its middle; a crossing's speed is interpolated between the intervals on
   either side (exact under constant acceleration).
 - **Offset and lag difference** of each probe ``j`` from the reference: its crossing
   delays are ``Δt_jk = D_j / v_k + Δδ_j`` (``D_j`` the offset along the track, ``Δδ_j``
-  the difference of the probes' effective delays), a weighted least-squares line in
-  ``1 / v_k`` (three refits without the crossings beyond 3.5 robust σ). ``D_j`` and
+  the difference of the probes' effective delays, ``v_k`` the mean speed between the two
+  crossings, the speed at their middle), a weighted least-squares line in ``1 / v_k`` (three refits without the crossings beyond 3.5 robust σ). ``D_j`` and
   ``Δδ_j`` are told apart only where the speed varies: when the inverse speeds spread by
   less than :data:`MIN_INVERSE_SPEED_SPREAD` or the fit's ``Δδ`` uncertainty exceeds
   :data:`SEPARABLE_STD_S`, the recording does not separate them, and the offset
@@ -66,9 +68,14 @@ __all__ = [
 MIN_CROSSINGS = 6
 #: the lag difference is identified where the fit's std is below this [s] (the lags'
 #: differences span up to 150 µs)
-SEPARABLE_STD_S = 30e-6
+SEPARABLE_STD_S = 20e-6
 #: and the inverse speeds of the crossings spread by at least this fraction of their mean
 MIN_INVERSE_SPEED_SPREAD = 0.05
+#: a panel's length is the configured one alone within this fraction of its guess: from
+#: the drawing's probe span (which the lags and the drawing's errors bias by a few %)
+FIRST_PASS_TOL = 0.025
+#: then from the first fit's offsets and lags
+SECOND_PASS_TOL = 0.012
 #: crossings slower than this carry no timing (bumps as slow as the gap's fluctuation) [m/s]
 MIN_SPEED_MPS = 1.0
 #: a bump counts towards the shape's lag when it lasts at most this many samples (std)
@@ -132,15 +139,15 @@ def group_crossings(
 
 
 def crossing_speeds(
-    cr: Crossings, offsets_mm: list[float], panel_lengths_m: list[float], ref: int, last: int
-) -> np.ndarray:
-    """Signed speed at each crossing [m/s] from the reference probe's panel times (module
-    docstring); NaN where it cannot be told."""
+    cr: Crossings, guess_mps: np.ndarray, panel_lengths_m: list[float], ref: int, tol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Signed speed [m/s] and acceleration [m/s²] at each crossing of the reference probe,
+    from its panel times, each panel the configured length alone within ``tol`` (relative)
+    of the guessed speeds times the panel's time (module docstring); NaN where it cannot
+    be told."""
     t = cr.t_s[:, ref]
     n = len(t)
-    span_m = (offsets_mm[last] - offsets_mm[ref]) / 1000.0
-    dt_span = cr.t_s[:, last] - cr.t_s[:, ref]
-    guess = np.where(np.abs(dt_span) > 0, span_m / dt_span, np.nan)
+    guess = guess_mps
     lengths = np.asarray(sorted(panel_lengths_m))
     v_int = np.full(max(n - 1, 0), np.nan)
     for k in range(n - 1):
@@ -152,16 +159,18 @@ def crossing_speeds(
             continue
         panel_t = t[k + 1] - t[k]
         approx = g * panel_t
-        cand = lengths[np.abs(lengths - approx) <= 0.08 * approx]
+        cand = lengths[np.abs(lengths - approx) <= tol * approx]
         if len(cand) == 1:
             v_int[k] = d * cand[0] / panel_t
     mid = 0.5 * (t[1:] + t[:-1])
     v = np.full(n, np.nan)
+    acc = np.full(n, np.nan)
     for k in range(1, n - 1):
         a, b = v_int[k - 1], v_int[k]
         if np.isfinite(a) and np.isfinite(b):
-            v[k] = a + (b - a) * (t[k] - mid[k - 1]) / (mid[k] - mid[k - 1])
-    return v
+            acc[k] = (b - a) / (mid[k] - mid[k - 1])
+            v[k] = a + acc[k] * (t[k] - mid[k - 1])
+    return v, acc
 
 
 @dataclass(frozen=True)
@@ -237,6 +246,30 @@ def _fit(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.nd
     return coef, cov, int(keep.sum())
 
 
+def _pass(
+    cr: Crossings,
+    guess: np.ndarray,
+    panel_lengths_m: list[float],
+    ref: int,
+    healthy: list[int],
+    tol: float,
+) -> tuple[np.ndarray, np.ndarray, dict[int, tuple[np.ndarray, np.ndarray, int]]]:
+    """Speeds from ``guess``, and every probe's fit ``Δt = D / v + Δδ`` against them."""
+    v, acc = crossing_speeds(cr, guess, panel_lengths_m, ref, tol)
+    good = np.isfinite(v) & (np.abs(v) >= MIN_SPEED_MPS)
+    fits: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
+    if good.sum() < 4:
+        return v, good, fits
+    w = v[good] ** 2 / np.median(v[good] ** 2)
+    for j in healthy:
+        if j != ref:
+            dt = cr.t_s[good, j] - cr.t_s[good, ref]
+            # the mean speed between the two probes' crossings: the speed at their middle
+            v_mid = v[good] + acc[good] * 0.5 * np.nan_to_num(dt)
+            fits[j] = _fit(1.0 / v_mid, dt, w)
+    return v, good, fits
+
+
 def point_timing(
     bumps: dict[int, ProbeBumps],
     cal: RelativeCalibration,
@@ -258,13 +291,17 @@ def point_timing(
         raise RecordingError("fewer than two healthy probes: nothing to time a joint with")
     ref, last = healthy[0], healthy[-1]
     cr = group_crossings({j: bumps[j] for j in healthy}, n_probes, offsets)
-    v = np.full(len(cr.t_s), np.nan)
-    for _ in range(2):
-        v = crossing_speeds(cr, offsets, panel_lengths_m, ref, last)
-        good = np.isfinite(v) & (np.abs(v) >= MIN_SPEED_MPS)
-        if good.sum() >= MIN_CROSSINGS:
-            break
-    good = np.isfinite(v) & (np.abs(v) >= MIN_SPEED_MPS)
+    dt_last = cr.t_s[:, last] - cr.t_s[:, ref]
+    span_m = (offsets[last] - offsets[ref]) / 1000.0
+    # first pass: the speed guessed from the drawing's span; second: from the first fit
+    guess = np.abs(span_m / np.where(dt_last != 0, dt_last, np.nan))
+    v, good, fits = _pass(cr, guess, panel_lengths_m, ref, healthy, FIRST_PASS_TOL)
+    if last in fits:
+        coef = fits[last][0]
+        guess2 = np.abs(coef[0] / np.where(dt_last != coef[1], dt_last - coef[1], np.nan))
+        v2, good2, fits2 = _pass(cr, guess2, panel_lengths_m, ref, healthy, SECOND_PASS_TOL)
+        if good2.sum() >= good.sum():
+            v, good, fits = v2, good2, fits2
     if good.sum() < MIN_CROSSINGS:
         raise RecordingError(
             f"only {int(good.sum())} joint crossings with a speed (need {MIN_CROSSINGS}): "
@@ -272,14 +309,7 @@ def point_timing(
         )
     x = 1.0 / v[good]
     spread = float(np.std(x) / np.mean(np.abs(x)))
-    w = v[good] ** 2 / np.median(v[good] ** 2)
     shape = {j: _shape_delay(bumps[j], h) for j in healthy}
-    fits: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
-    for j in healthy:
-        if j == ref:
-            continue
-        y = cr.t_s[good, j] - cr.t_s[good, ref]
-        fits[j] = _fit(x, y, w)
     separable = (
         bool(fits)
         and spread >= MIN_INVERSE_SPEED_SPREAD

@@ -2,8 +2,9 @@
 a complete vehicle.toml with the value, uncertainty and evidence of each estimate.
 
 Per levitation point (:func:`calibrate_shortstator`): the probes' health (a probe that
-reads a constant, or whose sample-to-sample noise is more than :data:`NOISY_FACTOR` times
-the others' in any tenth of the recording, is left out and keeps the drawing's values),
+reads a constant (in all the recording, or in a tenth of it while the others move), or
+whose sample-to-sample noise is more than :data:`NOISY_FACTOR` times the others' in any
+tenth of the recording, is left out and keeps the drawing's values),
 their relative gain and baseline and their bumps (:mod:`~maglev_spd.shortstator.bumps`),
 offsets and effective delays (:mod:`~maglev_spd.shortstator.calibration`), and the bump
 footprint (:mod:`~maglev_spd.shortstator.footprint_fit`). ``vehicle.toml`` has one gap
@@ -81,6 +82,13 @@ def _health(s: np.ndarray) -> tuple[np.ndarray, list[str]]:
             healthy[j] = False
             notes.append(f"probe {j + 1} reads a constant: left out")
     blocks = np.array_split(np.arange(s.shape[1]), 10)
+    spread = np.array([[float(np.std(s[j][b])) for b in blocks] for j in range(n_probes)])
+    for j in np.flatnonzero(healthy):
+        others = np.median(np.delete(spread, j, axis=0), axis=0)
+        still = (spread[j] < 1e-3) & (others > 0.05)
+        if still.any():
+            healthy[j] = False
+            notes.append(f"probe {j + 1} reads a constant in part of the recording: left out")
     noise = np.array(
         [[1.4826 * np.median(np.abs(np.diff(s[j][b]))) for b in blocks] for j in range(n_probes)]
     )

@@ -1,0 +1,149 @@
+"""``maglev-spd calibrate`` on randomised short-stator sensors, scored against their truth.
+
+Cases are :func:`random_shortstator.draw_case`'s (uneven 4-probe layouts 20-100 mm apart,
+per-probe lag, gain, offset, footprint family and size, bump law, saturation, panel sets,
+one faulty probe in a third of the cases). Per estimated quantity, the error against the
+simulator's truth pooled over the probes of every calibrated point:
+
+- offset [mm]: where lag and offset were separated, against the probe's geometric
+  offset; elsewhere the estimate is the effective offset ``D + mean(v) Δδ`` at the
+  recording's speeds, scored against that;
+- delay [µs]: the probe's mean response delay, ``h / (exp(h/τ) - 1)`` for the simulator's
+  sampled lag ``τ`` (and the lag ``τ`` itself where the estimate resolves it);
+- gain [-] and baseline [mm]: in the relative gauge of the estimate (probe ``j`` reads
+  ``g_j s̄ + b_j``, ``s̄`` the mean of the point's healthy probes);
+- footprint: the family, the cylinder's diameter and fringe, the Gaussian's FWHM.
+
+The seeds are the development suite's (3000-3023 by default), never the holdout's.
+
+Usage: ``python bench/calibrate_shortstator.py [--seeds 3000-3023] [--json F]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from random_shortstator import draw_case  # noqa: E402
+
+from maglev_spd.errors import RecordingError  # noqa: E402
+from maglev_spd.shortstator.commissioning import calibrate_shortstator  # noqa: E402
+from maglev_spd.shortstator.simulate import simulate_shortstator  # noqa: E402
+
+
+def score_case(seed: int) -> dict[str, Any]:
+    """Every estimate's error against the truth of case ``seed``."""
+    vehicle, line, sc, faults = draw_case(seed)
+    sim = simulate_shortstator(vehicle, line, sc)
+    imp = sc.sensor
+    assert imp is not None
+    h = 1.0 / vehicle.gap_sensor.sample_rate_hz
+    lag = np.asarray(imp.lag_s)
+    q = np.exp(-h / lag)
+    delay = q / (1 - q) * h
+    gain, base = np.asarray(imp.gain), np.asarray(imp.offset_mm)
+    offs = np.asarray(vehicle.gap_sensor.probe_offsets_mm)
+    out: dict[str, Any] = {"seed": seed, "case": f"{sc.motion}/{sc.speed_kmh:.0f}kmh/{imp.footprint}"}
+    errs: dict[str, list[float]] = {
+        k: [] for k in ("offset_sep_mm", "offset_eff_mm", "delay_us", "lag_us", "gain", "baseline_mm")
+    }
+    t0 = time.perf_counter()
+    try:
+        cal = calibrate_shortstator(sim.recording.columns, vehicle, line)
+    except RecordingError as exc:
+        out["refused"] = str(exc)
+        return out | {"errors": errs}
+    out["seconds"] = round(time.perf_counter() - t0, 2)
+    out["refused_points"] = list(cal.refused)
+    fp_rows = []
+    for pc in cal.points:
+        tm = pc.timing
+        healthy = pc.relative.healthy
+        truly_bad = {pr for pt, pr, _ in faults if pt == pc.point}
+        g_rel = gain / gain[healthy].mean()
+        b_rel = base - g_rel * base[healthy].mean()
+        r = tm.reference_probe - 1
+        v = np.abs(tm.crossing_speed_mps[np.isfinite(tm.crossing_speed_mps)])
+        for j, pr in enumerate(tm.probes):
+            if not np.isfinite(pr.offset_mm) or (j + 1) in truly_bad:
+                continue
+            errs["gain"].append(float(pc.relative.gain[j] - g_rel[j]))
+            errs["baseline_mm"].append(float(pc.relative.baseline_mm[j] - b_rel[j]))
+            if j != r:
+                if tm.separable:
+                    errs["offset_sep_mm"].append(float(pr.offset_mm - offs[j]))
+                else:
+                    eff = offs[j] + 1000.0 * float(np.mean(v)) * (delay[j] - delay[r])
+                    errs["offset_eff_mm"].append(float(pr.offset_mm - eff))
+            if np.isfinite(pr.delay_s):
+                errs["delay_us"].append(1e6 * float(pr.delay_s - delay[j]))
+            if np.isfinite(pr.lag_s):
+                errs["lag_us"].append(1e6 * float(pr.lag_s - lag[j]))
+        fp = pc.footprint
+        if fp is not None:
+            size = fp.fwhm_mm if fp.model == "gaussian" else fp.diameter_mm
+            fp_rows.append(
+                {
+                    "point": pc.point,
+                    "family_ok": fp.model == imp.footprint,
+                    "size_err_mm": size - imp.diameter_mm,
+                    "fringe_err_mm": fp.fringe_mm - imp.fringe_mm
+                    if fp.model == "cylinder"
+                    else None,
+                }
+            )
+        out.setdefault("separable", []).append(tm.separable)
+    out["footprint"] = fp_rows
+    return out | {"errors": errs}
+
+
+def _stats(x: list[float]) -> str:
+    if not x:
+        return "-"
+    a = np.abs(np.asarray(x))
+    return f"n={len(a)} p50 {np.median(a):.3g} max {a.max():.3g}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="3000-3023", help="a-b (inclusive) or a,b,c")
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    if "-" in args.seeds:
+        a, b = (int(x) for x in args.seeds.split("-"))
+        seeds = list(range(a, b + 1))
+    else:
+        seeds = [int(x) for x in args.seeds.split(",")]
+    rows = []
+    for seed in seeds:
+        row = score_case(seed)
+        rows.append(row)
+        brief = {k: _stats(v) for k, v in row["errors"].items() if v}
+        print(seed, row["case"], row.get("refused", ""), row.get("separable"), brief, flush=True)
+    pooled: dict[str, list[float]] = {}
+    for row in rows:
+        for k, v in row["errors"].items():
+            pooled.setdefault(k, []).extend(v)
+    fps = [f for row in rows for f in row.get("footprint", [])]
+    print(f"\n{len(seeds)} seeds, {sum('refused' in r for r in rows)} refused")
+    for k, v in pooled.items():
+        print(f"{k:15s} {_stats(v)}")
+    if fps:
+        print(f"footprint family right {sum(f['family_ok'] for f in fps)}/{len(fps)} points")
+        print(f"footprint size (D or FWHM) mm  {_stats([f['size_err_mm'] for f in fps if f['family_ok']])}")
+        fr = [f["fringe_err_mm"] for f in fps if f["family_ok"] and f["fringe_err_mm"] is not None]
+        print(f"cylinder fringe mm             {_stats(fr)}")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
