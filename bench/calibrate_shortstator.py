@@ -32,11 +32,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from random_shortstator import draw_case  # noqa: E402
-
-from maglev_spd.errors import RecordingError  # noqa: E402
-from maglev_spd.shortstator.commissioning import calibrate_shortstator  # noqa: E402
-from maglev_spd.shortstator.simulate import simulate_shortstator  # noqa: E402
+from maglev_spd.errors import RecordingError
+from maglev_spd.shortstator.commissioning import calibrate_shortstator
+from maglev_spd.shortstator.simulate import simulate_shortstator
+from random_shortstator import draw_case
 
 
 def score_case(seed: int) -> dict[str, Any]:
@@ -51,9 +50,13 @@ def score_case(seed: int) -> dict[str, Any]:
     delay = q / (1 - q) * h
     gain, base = np.asarray(imp.gain), np.asarray(imp.offset_mm)
     offs = np.asarray(vehicle.gap_sensor.probe_offsets_mm)
-    out: dict[str, Any] = {"seed": seed, "case": f"{sc.motion}/{sc.speed_kmh:.0f}kmh/{imp.footprint}"}
+    out: dict[str, Any] = {
+        "seed": seed,
+        "case": f"{sc.motion}/{sc.speed_kmh:.0f}kmh/{imp.footprint}",
+    }
     errs: dict[str, list[float]] = {
-        k: [] for k in ("offset_sep_mm", "offset_eff_mm", "delay_us", "lag_us", "gain", "baseline_mm")
+        k: []
+        for k in ("offset_sep_mm", "offset_eff_mm", "delay_us", "lag_us", "gain", "baseline_mm")
     }
     t0 = time.perf_counter()
     try:
@@ -138,7 +141,8 @@ def main() -> None:
         print(f"{k:15s} {_stats(v)}")
     if fps:
         print(f"footprint family right {sum(f['family_ok'] for f in fps)}/{len(fps)} points")
-        print(f"footprint size (D or FWHM) mm  {_stats([f['size_err_mm'] for f in fps if f['family_ok']])}")
+        size = [f["size_err_mm"] for f in fps if f["family_ok"]]
+        print(f"footprint size (D or FWHM) mm  {_stats(size)}")
         fr = [f["fringe_err_mm"] for f in fps if f["family_ok"] and f["fringe_err_mm"] is not None]
         print(f"cylinder fringe mm             {_stats(fr)}")
     if args.json:

@@ -139,7 +139,7 @@ def test_gaps_with_the_calibrated_vehicle_is_no_worse(tmp_path: Path) -> None:
     """A drawing off by a few millimetres: the calibrated vehicle.toml loads, carries the
     evidence, and `gaps` with it times the speed no worse than with the drawing."""
     true_offsets = [0.0, 41.0, 102.0, 151.0]
-    vehicle, imp, sim = _case(15, offsets=true_offsets)
+    vehicle, _, sim = _case(15, offsets=true_offsets)
     drawing = vehicle.model_copy(
         update={"gap_sensor": GapSensorConfig(probe_offsets_mm=[0.0, 38.0, 104.0, 147.0])}
     )
@@ -148,10 +148,8 @@ def test_gaps_with_the_calibrated_vehicle_is_no_worse(tmp_path: Path) -> None:
     (tmp_path / "drawing.toml").write_text(to_toml_text(drawing))
     (tmp_path / "line.toml").write_text(to_toml_text(LINE))
     out = tmp_path / "vehicle.toml"
-    main(
-        ["calibrate", str(rec), "-o", str(out), "--vehicle", str(tmp_path / "drawing.toml")]
-        + ["--line", str(tmp_path / "line.toml")]
-    )
+    drawing_toml, line_toml = str(tmp_path / "drawing.toml"), str(tmp_path / "line.toml")
+    main(["calibrate", str(rec), "-o", str(out), "--vehicle", drawing_toml, "--line", line_toml])
     text = out.read_text()
     assert "probe_gain = " in text and "joint crossings" in text and "footprint" in text
     c = sim.recording.columns

@@ -83,7 +83,9 @@ def calibrate(
     console.print(f"wrote {out}")
 
 
-def _calibrate_gap_sensor(rec: Recording, out: Path, vehicle: Path | None, line: Path | None) -> None:
+def _calibrate_gap_sensor(
+    rec: Recording, out: Path, vehicle: Path | None, line: Path | None
+) -> None:
     """The short-stator branch of :func:`calibrate`."""
     from maglev_spd.config import vehicle_from_toml_text
     from maglev_spd.recording import check_sample_rate

@@ -136,7 +136,7 @@ def relative_calibration(
             else:
                 ex[j] = s[j] - r - np.median(s[j] - r)
         hot = _in_bump(ex, healthy, dilate)
-        quiet = ~hot.any(axis=0)
+        quiet = np.asarray(~hot.any(axis=0))
         if quiet.sum() < 100:
             quiet = np.ones(n, bool)
         for j in np.flatnonzero(healthy):
@@ -146,23 +146,27 @@ def relative_calibration(
     gains, bases = [], []
     for part in [idx, *blocks]:
         ab = np.array(
-            [_fit_line(r[part], s[j][part]) if healthy[j] else (np.nan, np.nan) for j in range(n_probes)]
+            [
+                _fit_line(r[part], s[j][part]) if healthy[j] else (np.nan, np.nan)
+                for j in range(n_probes)
+            ]
         )
         g = ab[:, 0] / np.nanmean(ab[healthy, 0])
         gains.append(g)
         bases.append(ab[:, 1] - g * np.nanmean(ab[healthy, 1]))
     spread = max(len(blocks), 2)
+    gain_std = np.full(n_probes, np.nan)
+    base_std = np.full(n_probes, np.nan)
+    if len(gains) > 2:
+        gain_std[healthy] = np.std(np.array(gains[1:])[:, healthy], axis=0) / np.sqrt(spread)
+        base_std[healthy] = np.std(np.array(bases[1:])[:, healthy], axis=0) / np.sqrt(spread)
     return RelativeCalibration(
         a=a,
         c_mm=c,
         gain=gains[0],
-        gain_std=np.nanstd(np.array(gains[1:]), axis=0) / np.sqrt(spread)
-        if len(gains) > 2
-        else np.full(n_probes, np.nan),
+        gain_std=gain_std,
         baseline_mm=bases[0],
-        baseline_std_mm=np.nanstd(np.array(bases[1:]), axis=0) / np.sqrt(spread)
-        if len(bases) > 2
-        else np.full(n_probes, np.nan),
+        baseline_std_mm=base_std,
         healthy=healthy.copy(),
         quiet_samples=int(quiet.sum()),
     )

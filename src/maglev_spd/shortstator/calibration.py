@@ -14,14 +14,15 @@ readings (no truth), from the bumps of :func:`~maglev_spd.shortstator.bumps.extr
   (``line.toml``) nearest to a guess, taken only where that length is the only one within
   :data:`FIRST_PASS_TOL` of it; the guess is the drawing's probe span over the crossing's
   span time, then again with the offsets and lag differences fitted from those speeds
-  (within :data:`SECOND_PASS_TOL`), keeping the pass that times more crossings. The mean speed over an interval
-  is the speed at its middle; a crossing's speed is interpolated between the intervals on
-  either side (exact under constant acceleration).
+  (within :data:`SECOND_PASS_TOL`), keeping the pass that times more crossings. The
+  mean speed over an interval is the speed at its middle; a crossing's speed is
+  interpolated between the intervals on either side (exact under constant acceleration).
 - **Offset and lag difference** of each probe ``j`` from the reference: its crossing
   delays are ``Δt_jk = D_j / v_k + Δδ_j`` (``D_j`` the offset along the track, ``Δδ_j``
   the difference of the probes' effective delays, ``v_k`` the mean speed between the two
-  crossings, the speed at their middle), a weighted least-squares line in ``1 / v_k`` (three refits without the crossings beyond 3.5 robust σ). ``D_j`` and
-  ``Δδ_j`` are told apart only where the speed varies: when the inverse speeds spread by
+  crossings, the speed at their middle), a weighted least-squares line in ``1 / v_k``
+  (three refits without the crossings beyond 3.5 robust σ). ``D_j`` and ``Δδ_j`` are
+  told apart only where the speed varies: when the inverse speeds spread by
   less than :data:`MIN_INVERSE_SPEED_SPREAD` or the fit's ``Δδ`` uncertainty exceeds
   :data:`SEPARABLE_STD_S`, the recording does not separate them, and the offset
   is the *effective* offset ``mean(v_k Δt_jk)`` at the recording's speeds (the comment says
@@ -208,13 +209,13 @@ def _shape_delay(b: ProbeBumps, h: float) -> tuple[float, float, int]:
     use = (~b.saturated) & (sd <= SHAPE_MAX_SD_SAMPLES)
     k3 = b.k3_s3[use] / h**3
     if len(k3) < 5:
-        return float("nan"), float("nan"), int(len(k3))
+        return float("nan"), float("nan"), len(k3)
     med = float(np.median(k3))
     std = 1.2533 * 1.4826 * float(np.median(np.abs(k3 - med))) / np.sqrt(len(k3))
     d = delay_from_k3(med) * h
     d_hi = delay_from_k3(med + std) * h
     d_lo = delay_from_k3(med - std) * h
-    return d, max(0.5 * (d_hi - d_lo), 1e-7), int(len(k3))
+    return d, max(0.5 * (d_hi - d_lo), 1e-7), len(k3)
 
 
 def _lag_from_delay(delay_s: float, h: float) -> float:

@@ -28,6 +28,7 @@ Examples
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -83,17 +84,21 @@ def _health(s: np.ndarray) -> tuple[np.ndarray, list[str]]:
             notes.append(f"probe {j + 1} reads a constant: left out")
     blocks = np.array_split(np.arange(s.shape[1]), 10)
     spread = np.array([[float(np.std(s[j][b])) for b in blocks] for j in range(n_probes)])
-    for j in np.flatnonzero(healthy):
-        others = np.median(np.delete(spread, j, axis=0), axis=0)
-        still = (spread[j] < 1e-3) & (others > 0.05)
+    for j in range(n_probes):
+        if not healthy[j]:
+            continue
+        moving = np.median(np.delete(spread, j, axis=0), axis=0)
+        still = (spread[j] < 1e-3) & (moving > 0.05)
         if still.any():
             healthy[j] = False
             notes.append(f"probe {j + 1} reads a constant in part of the recording: left out")
     noise = np.array(
         [[1.4826 * np.median(np.abs(np.diff(s[j][b]))) for b in blocks] for j in range(n_probes)]
     )
-    for j in np.flatnonzero(healthy):
-        others = [k for k in np.flatnonzero(healthy) if k != j]
+    for j in range(n_probes):
+        others = [k for k in range(n_probes) if healthy[k] and k != j]
+        if not healthy[j]:
+            continue
         if not others:
             continue
         ref = np.median(noise[others], axis=0)
@@ -150,9 +155,9 @@ def calibrate_shortstator(
                     continue
                 lo, hi = b.windows[i]
                 d = timing.probes[j].delay_s
-                alpha = 1.0 - np.exp(-h / timing.probes[j].lag_s) if np.isfinite(d) and d > 0 else 1.0
-                if not np.isfinite(alpha):
-                    alpha = 1.0
+                lag = timing.probes[j].lag_s
+                alpha = 1.0 - float(np.exp(-h / lag)) if np.isfinite(d) and d > 0 else 1.0
+                alpha = alpha if np.isfinite(alpha) else 1.0
                 shapes.append((t[lo:hi], b.profiles_mm[i].astype(np.float64), float(v[k]), alpha))
         points.append(PointCalibration(p, rel, timing, fit_footprint(shapes), tuple(notes)))
     if not points:
@@ -228,7 +233,7 @@ def calibrated_gap_sensor_toml(cal: GapSensorCalibration, vehicle: VehicleConfig
         _mean([(p.offset_mm, p.offset_std_mm or 0.01) for p in ps])[0] if ps else o
         for ps, o in zip(per_probe, sensor.probe_offsets_mm, strict=True)
     ]
-    if all(np.isfinite(offsets)) and all(b > a for a, b in zip(offsets, offsets[1:], strict=False)):
+    if all(np.isfinite(offsets)) and all(b > a for a, b in itertools.pairwise(offsets)):
         keys["probe_offsets_mm"] = _rounded(offsets, 2)
     # one gauge: the points whose every probe is healthy (else the most healthy probes)
     most = max(int(pc.relative.healthy.sum()) for pc in cal.points)

@@ -26,6 +26,7 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,7 +55,9 @@ def cylinder_cdf(u_mm: np.ndarray, diameter_mm: float, fringe_mm: float) -> np.n
         np.where(
             u <= -a,
             (u + b) ** 2 / (2 * f),
-            np.where(u <= a, 0.5 * f + (u + a), np.where(u < b, area - (b - u) ** 2 / (2 * f), area)),
+            np.where(
+                u <= a, 0.5 * f + (u + a), np.where(u < b, area - (b - u) ** 2 / (2 * f), area)
+            ),
         ),
     )
     return np.asarray(k / area, dtype=np.float64)
@@ -87,11 +90,10 @@ class FootprintEstimate:
         return self.diameter_mm + 2.0 * self.fringe_mm
 
 
-def _shape(u: np.ndarray, w: float, cdf: object, *par: float) -> np.ndarray:
-    k = cdf  # type: ignore[assignment]
+def _shape(u: np.ndarray, w: float, k: Callable[..., np.ndarray], *par: float) -> np.ndarray:
     hw = 0.5 * w
-    norm = k(np.array([hw]), *par)[0] - k(np.array([-hw]), *par)[0]  # type: ignore[operator]
-    return (k(u + hw, *par) - k(u - hw, *par)) / max(norm, 1e-9)  # type: ignore[operator]
+    norm = float(k(np.array([hw]), *par)[0] - k(np.array([-hw]), *par)[0])
+    return np.asarray((k(u + hw, *par) - k(u - hw, *par)) / max(norm, 1e-9))
 
 
 def _fit_one(
@@ -155,7 +157,9 @@ def fit_footprint(
     rg = float(np.median([r for _, r in gau]))
     dw = np.array([(p[3], p[2]) for p, r in cyl if np.isfinite(r)])
     grid = np.arange(2.0, 100.0, 0.25)
-    cost = np.minimum(np.abs(grid[:, None] - dw[None, :, 0]), np.abs(grid[:, None] - dw[None, :, 1]))
+    cost = np.minimum(
+        np.abs(grid[:, None] - dw[None, :, 0]), np.abs(grid[:, None] - dw[None, :, 1])
+    )
     diameter = float(grid[np.argmin(cost.sum(axis=1))])
     fringe = float(np.median([p[4] for p, r in cyl if np.isfinite(r)]))
     fwhm = float(np.median([p[3] for p, r in gau if np.isfinite(r)]))
