@@ -16,7 +16,14 @@ simulator's truth pooled over the probes of every calibrated point:
 
 The seeds are the development suite's (3000-3023 by default), never the holdout's.
 
-Usage: ``python bench/calibrate_shortstator.py [--seeds 3000-3023] [--json F]``
+``--foreign DIR`` instead calibrates every folder of a field sample (each with
+``recording.parquet``, ``vehicle.toml`` from drawings, ``line.toml``, ``start.txt`` and
+perhaps ``joint_map.parquet``), prints the estimates against the drawing's offsets, and
+scores ``gaps`` (lsq, with the map where there is one) with the drawing's vehicle.toml and
+with the calibrated one from the contract's truth.
+
+Usage: ``python bench/calibrate_shortstator.py [--seeds 3000-3023] [--json F]
+[--foreign ../shared/foreign/shortstator]``
 """
 
 from __future__ import annotations
@@ -108,6 +115,50 @@ def score_case(seed: int) -> dict[str, Any]:
     return out | {"errors": errs}
 
 
+def foreign(root: Path) -> None:
+    """Calibrate each folder of ``root`` and compare ``gaps`` with and without it."""
+    from maglev_spd.cli_shortstator import run_gaps
+    from maglev_spd.config import load_line, load_vehicle, vehicle_from_toml_text
+    from maglev_spd.evaluation.contract_shortstator import evaluate_joint_events_contract
+    from maglev_spd.recording import read_recording, shortstator_channels
+    from maglev_spd.shortstator.commissioning import calibrated_gap_sensor_toml
+    from maglev_spd.shortstator.joint_table import read_joint_table
+
+    for folder in sorted(p for p in root.iterdir() if (p / "recording.parquet").exists()):
+        rec = read_recording(folder / "recording.parquet")
+        drawing = load_vehicle(folder / "vehicle.toml")
+        line = load_line(folder / "line.toml")
+        jpath = folder / "joint_map.parquet"
+        jm = read_joint_table(jpath) if jpath.exists() else None
+        x0 = float((folder / "start.txt").read_text().split("=")[-1])
+        t0 = time.perf_counter()
+        cal = calibrate_shortstator(rec.columns, drawing, line)
+        calibrated = vehicle_from_toml_text(calibrated_gap_sensor_toml(cal, drawing))
+        print(f"== {folder.name}: calibrated in {time.perf_counter() - t0:.1f} s")
+        for pc in cal.points:
+            tm = pc.timing
+            offs = " ".join(f"{p.offset_mm:7.2f}" for p in tm.probes)
+            dl = " ".join(f"{1e6 * p.delay_s:5.0f}" for p in tm.probes)
+            fp = pc.footprint
+            shape = "-" if fp is None else f"{fp.model} D {fp.diameter_mm:.1f} F {fp.fwhm_mm:.1f}"
+            print(
+                f"  point {pc.point}: {tm.crossings} crossings, separable {tm.separable}; "
+                f"offsets {offs} mm (drawing {drawing.gap_sensor.probe_offsets_mm}); "
+                f"delays {dl} us; gains {np.round(pc.relative.gain, 4).tolist()}; {shape}; "
+                f"{'; '.join(pc.notes)}"
+            )
+        for name, v in (("drawing", drawing), ("calibrated", calibrated)):
+            ev = run_gaps(rec, v, line, joint_map=jm, initial_position_m=x0, speed="lsq")
+            points = sorted(shortstator_channels(rec))
+            m = evaluate_joint_events_contract(ev, rec.columns, v, jm, [], points)
+            se = m["speed_err_kmh"]["all"]
+            print(
+                f"  gaps with the {name:10s} vehicle.toml: {m['events']} events, speed error "
+                f"p50 {se['p50']:.3f} p99 {se['p99']:.3f} km/h, position p99 "
+                f"{m['position_err_m']['p99']:.3f} m"
+            )
+
+
 def _stats(x: list[float]) -> str:
     if not x:
         return "-"
@@ -119,7 +170,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="3000-3023", help="a-b (inclusive) or a,b,c")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--foreign", type=Path, help="a field sample's root folder instead")
     args = ap.parse_args()
+    if args.foreign is not None:
+        foreign(args.foreign)
+        return
     if "-" in args.seeds:
         a, b = (int(x) for x in args.seeds.split("-"))
         seeds = list(range(a, b + 1))

@@ -114,8 +114,14 @@ def test_constant_speed_says_lag_and_offset_are_not_separable(tmp_path: Path) ->
     v = sim.scenario.speed_kmh / 3.6
     d = _true_delay_s(imp)
     eff = np.asarray(vehicle.gap_sensor.probe_offsets_mm) + 1000.0 * v * (d - d[0])
-    got = load_vehicle(out).gap_sensor.probe_offsets_mm
-    assert np.abs(np.asarray(got) - eff).max() < OFFSET_TOL_MM
+    (pc,) = calibrate_shortstator(sim.recording.columns, vehicle, LINE).points
+    est = np.array([p.offset_mm for p in pc.timing.probes])
+    assert not pc.timing.separable and np.abs(est - eff).max() < OFFSET_TOL_MM
+    # vehicle.toml gets each estimate, or the drawing's value where they agree within 0.5 mm
+    got = np.asarray(load_vehicle(out).gap_sensor.probe_offsets_mm)
+    drawn = np.asarray(vehicle.gap_sensor.probe_offsets_mm)
+    kept = np.abs(est - drawn) <= 0.5
+    assert np.allclose(got[kept], drawn[kept]) and np.allclose(got[~kept], est[~kept], atol=0.01)
 
 
 @pytest.mark.parametrize("motion", ["landed", "short"])

@@ -10,9 +10,10 @@ offsets and effective delays (:mod:`~maglev_spd.shortstator.calibration`), and t
 footprint (:mod:`~maglev_spd.shortstator.footprint_fit`). ``vehicle.toml`` has one gap
 sensor for all points: its keys get the inverse-variance mean over the points (the per
 point values are in the comments). Keys written to ``[gap_sensor]``:
-``probe_offsets_mm``, ``probe_diameter_mm`` and ``probe_fringe_mm`` (a Gaussian footprint:
-the diameter is its full width at half maximum and the fringe reaches 5 % sensitivity,
-``0.54 F``), ``footprint_model``, ``probe_gain``, ``probe_baseline_mm`` and, where every
+``probe_offsets_mm`` (a probe's drawn offset is kept where the estimate agrees with it
+within :data:`KEEP_DRAWING_MM` or three standard deviations), ``probe_diameter_mm``
+and ``probe_fringe_mm`` (a Gaussian footprint: the diameter is its full width at half
+maximum and the fringe reaches 5 % sensitivity, ``0.54 F``), ``footprint_model``, ``probe_gain``, ``probe_baseline_mm`` and, where every
 probe's lag is resolved, ``probe_lag_s``.
 
 Examples
@@ -43,6 +44,7 @@ from maglev_spd.shortstator.calibration import PointTiming, point_timing
 from maglev_spd.shortstator.footprint_fit import FootprintEstimate, fit_footprint
 
 __all__ = [
+    "KEEP_DRAWING_MM",
     "NOISY_FACTOR",
     "GapSensorCalibration",
     "PointCalibration",
@@ -52,6 +54,10 @@ __all__ = [
 
 #: a probe noisier than this many times the point's other probes is left out
 NOISY_FACTOR = 5.0
+#: an estimated offset within this of the drawing's (or 3 σ) keeps the drawing's [mm]: the
+#: estimates' error against the truth reaches 0.7 mm on the randomised suite
+#: (bench/calibrate_shortstator.py), and a drawing that is right is better than an estimate
+KEEP_DRAWING_MM = 0.5
 
 
 @dataclass(frozen=True)
@@ -229,10 +235,19 @@ def calibrated_gap_sensor_toml(cal: GapSensorCalibration, vehicle: VehicleConfig
         [pc.timing.probes[j] for pc in cal.points if np.isfinite(pc.timing.probes[j].offset_mm)]
         for j in range(n)
     ]
-    offsets = [
-        _mean([(p.offset_mm, p.offset_std_mm or 0.01) for p in ps])[0] if ps else o
-        for ps, o in zip(per_probe, sensor.probe_offsets_mm, strict=True)
-    ]
+    offsets = list(sensor.probe_offsets_mm)
+    for j, (ps, drawn) in enumerate(zip(per_probe, sensor.probe_offsets_mm, strict=True)):
+        if not ps:
+            continue
+        est, std = _mean([(p.offset_mm, p.offset_std_mm or 0.01) for p in ps])
+        keep = max(3.0 * std, KEEP_DRAWING_MM)
+        if np.isfinite(est) and abs(est - drawn) > keep:
+            offsets[j] = est
+        else:
+            comments.append(
+                f"# probe {j + 1}: offset {est:.2f} mm agrees with the drawing's {drawn:g} mm "
+                f"within {keep:.2f} mm: the drawing is kept"
+            )
     if all(np.isfinite(offsets)) and all(b > a for a, b in itertools.pairwise(offsets)):
         keys["probe_offsets_mm"] = _rounded(offsets, 2)
     # one gauge: the points whose every probe is healthy (else the most healthy probes)
