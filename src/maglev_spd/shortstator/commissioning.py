@@ -13,8 +13,9 @@ point values are in the comments). Keys written to ``[gap_sensor]``:
 ``probe_offsets_mm`` (a probe's drawn offset is kept where the estimate agrees with it
 within :data:`KEEP_DRAWING_MM` or three standard deviations), ``probe_diameter_mm``
 and ``probe_fringe_mm`` (a Gaussian footprint: the diameter is its full width at half
-maximum and the fringe reaches 5 % sensitivity, ``0.54 F``), ``footprint_model``, ``probe_gain``, ``probe_baseline_mm`` and, where every
-probe's lag is resolved, ``probe_lag_s``.
+maximum and the fringe reaches 5 % sensitivity, ``0.54 F``), ``footprint_model``,
+``probe_gain``, ``probe_baseline_mm`` and, where every probe's lag is resolved,
+``probe_lag_s``.
 
 Examples
 --------
