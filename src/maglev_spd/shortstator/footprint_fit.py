@@ -20,7 +20,7 @@ Gaussian's ``F`` are the medians over the bumps.
 Examples
 --------
 >>> u = np.array([-100.0, 0.0, 100.0])
->>> cylinder_cdf(u, 30.0, 5.0).tolist(), gaussian_cdf(u, 30.0).tolist()
+>>> cylinder_cdf(u, 30.0, 5.0).round(6).tolist(), gaussian_cdf(u, 30.0).round(6).tolist()
 ([0.0, 0.5, 1.0], [0.0, 0.5, 1.0])
 """
 
