@@ -9,7 +9,9 @@ simulator's truth pooled over the probes of every calibrated point:
   offset; elsewhere the estimate is the effective offset ``D + mean(v) Δδ`` at the
   recording's speeds, scored against that;
 - delay [µs]: the probe's mean response delay, ``h / (exp(h/τ) - 1)`` for the simulator's
-  sampled lag ``τ`` (and the lag ``τ`` itself where the estimate resolves it);
+  sampled lag ``τ`` (and the lag ``τ`` itself where the estimate resolves it), apart where
+  the timing separated lag and offset (``_sep``: the difference from the reference probe,
+  and the delay) and where only the bump shape gave it (``_shape``);
 - gain [-] and baseline [mm]: in the relative gauge of the estimate (probe ``j`` reads
   ``g_j s̄ + b_j``, ``s̄`` the mean of the point's healthy probes);
 - footprint: the family, the cylinder's diameter and fringe, the Gaussian's FWHM.
@@ -61,10 +63,9 @@ def score_case(seed: int) -> dict[str, Any]:
         "seed": seed,
         "case": f"{sc.motion}/{sc.speed_kmh:.0f}kmh/{imp.footprint}",
     }
-    errs: dict[str, list[float]] = {
-        k: []
-        for k in ("offset_sep_mm", "offset_eff_mm", "delay_us", "lag_us", "gain", "baseline_mm")
-    }
+    names = ("offset_sep_mm", "offset_eff_mm", "delay_diff_sep_us", "delay_sep_us")
+    names += ("delay_shape_us", "lag_sep_us", "lag_shape_us", "gain", "baseline_mm")
+    errs: dict[str, list[float]] = {k: [] for k in names}
     t0 = time.perf_counter()
     try:
         cal = calibrate_shortstator(sim.recording.columns, vehicle, line)
@@ -93,10 +94,15 @@ def score_case(seed: int) -> dict[str, Any]:
                 else:
                     eff = offs[j] + 1000.0 * float(np.mean(v)) * (delay[j] - delay[r])
                     errs["offset_eff_mm"].append(float(pr.offset_mm - eff))
+            kind = "sep" if tm.separable else "shape"
             if np.isfinite(pr.delay_s):
-                errs["delay_us"].append(1e6 * float(pr.delay_s - delay[j]))
+                errs[f"delay_{kind}_us"].append(1e6 * float(pr.delay_s - delay[j]))
             if np.isfinite(pr.lag_s):
-                errs["lag_us"].append(1e6 * float(pr.lag_s - lag[j]))
+                errs[f"lag_{kind}_us"].append(1e6 * float(pr.lag_s - lag[j]))
+            if tm.separable and j != r:
+                errs["delay_diff_sep_us"].append(
+                    1e6 * float(pr.delay_difference_s - (delay[j] - delay[r]))
+                )
         fp = pc.footprint
         if fp is not None:
             size = fp.fwhm_mm if fp.model == "gaussian" else fp.diameter_mm
