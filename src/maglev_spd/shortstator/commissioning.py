@@ -217,10 +217,19 @@ def calibrated_gap_sensor_toml(cal: GapSensorCalibration, vehicle: VehicleConfig
             if not np.isfinite(pr.offset_mm):
                 comments.append(f"#   probe {j + 1}: not estimated")
                 continue
-            comments.append(
-                f"#   probe {j + 1}: offset {pr.offset_mm:.2f} +- {pr.offset_std_mm:.2f} mm, "
+            offset = (
+                f"offset {pr.offset_mm:.2f} mm (the reference: the drawing's)"
+                if j + 1 == tm.reference_probe
+                else f"offset {pr.offset_mm:.2f} +- {pr.offset_std_mm:.2f} mm"
+            )
+            delay = (
                 f"delay {pr.delay_s * 1e6:.0f} +- {pr.delay_std_s * 1e6:.0f} us ({pr.delay_from})"
-                f", lag {pr.lag_s * 1e6:.0f} us, gain {pc.relative.gain[j]:.4f} +- "
+                if np.isfinite(pr.delay_s)
+                else "delay not resolved"
+            )
+            lag = f"lag {pr.lag_s * 1e6:.0f} us" if np.isfinite(pr.lag_s) else "lag not resolved"
+            comments.append(
+                f"#   probe {j + 1}: {offset}, {delay}, {lag}, gain {pc.relative.gain[j]:.4f} +- "
                 f"{pc.relative.gain_std[j]:.4f}, baseline {pc.relative.baseline_mm[j]:+.3f} +- "
                 f"{pc.relative.baseline_std_mm[j]:.3f} mm"
             )
