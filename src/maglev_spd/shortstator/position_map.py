@@ -137,6 +137,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from maglev_spd.config import positioning_default, shortstator_line_default
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
@@ -170,6 +171,10 @@ _AT_REST_MPS = 0.05
 #: Bound of the speed where none was measured since a start at an unknown speed [m/s]:
 #: twice the short-stator range of use (100 km/h, design.md §4), a bound and no estimate
 _SPEED_BOUND_MPS = 200.0 / 3.6
+
+#: rail features that look like joints, per metre of one side: the line's default
+#: ``shortstator.spurious_features_per_km`` [1/m]
+_SPURIOUS_PER_M = shortstator_line_default("spurious_features_per_km") / 1000.0
 
 # interval kinds
 REGULAR, STOP, FIRST = 0, 1, 2
@@ -409,7 +414,7 @@ def interval_distance(
     *,
     first: bool = False,
     a0: float = math.nan,
-    accel_nominal_mps2: float = 1.0,
+    accel_nominal_mps2: float = positioning_default("accel_nominal_mps2"),
     accel_max_mps2: float = _MAX_ACCEL_MPS2,
     accel_service_mps2: float = _SERVICE_ACCEL_MPS2,
 ) -> Interval:
@@ -556,9 +561,9 @@ class _DeadReckoner(Stage):
         initial_speed_mps: float | None = None,
         joint_positions_m: tuple[float, ...] | None = None,
         joint_ids: tuple[int, ...] | None = None,
-        accel_nominal_mps2: float = 1.0,
-        skip_penalty: float = 6.0,
-        slow_penalty: float = 7.0,
+        accel_nominal_mps2: float = positioning_default("accel_nominal_mps2"),
+        skip_penalty: float = positioning_default("skip_penalty"),
+        slow_penalty: float = positioning_default("slow_penalty"),
     ) -> None:
         lengths = np.asarray(panel_lengths_m, dtype=np.float64)
         if lengths.ndim != 1 or len(lengths) == 0 or np.any(lengths <= 0):
@@ -876,10 +881,10 @@ class _DeadReckoner(Stage):
         Braking at the interval's start makes the slow-down cheap for the decision among
         joints (a braking train may brake harder, or stop); but when the end speeds are
         what that braking predicts, they show no harder braking, and against a rail feature
-        where the dead reckoning puts the event the slow-down costs its full prior. The
-        case: a rail feature 8.42 m after a joint while braking steadily at 0.80 m/s² (dead
-        reckoning 8.38 ± 0.04 m) was taken for the 6 m panel after an unseen harder braking,
-        2.4 m off and ``ok`` (fresh seed 201, ``brake/missed-spurious/70-100``, point 29).
+        where the dead reckoning puts the event the slow-down costs its full prior.
+        Otherwise a rail feature 8.42 m after a joint while braking steadily at 0.80 m/s²
+        (dead reckoning 8.38 ± 0.04 m) can be taken for the 6 m panel after an unseen
+        harder braking: 2.4 m off and ``ok``.
         """
         anchor = float(st[_ANCHOR])
         if (
@@ -1115,6 +1120,11 @@ class SnapPositioner(_DeadReckoner):
     """Paper B's panel snapping, aware of missed (multi-panel) and spurious joints, stops and
     reversals.
 
+    The tunables (from ``accel_nominal_mps2`` on, but ``spurious_per_m``) are keys of
+    ``vehicle.toml``'s ``[positioning]`` (:class:`~maglev_spd.config.PositioningConfig`),
+    whose defaults are the ones here; ``spurious_per_m``'s is ``line.toml``'s
+    ``shortstator.spurious_features_per_km`` / 1000.
+
     Parameters
     ----------
     panel_lengths_m, offset_m, initial_position_m, t0_s, initial_speed_mps
@@ -1186,15 +1196,15 @@ class SnapPositioner(_DeadReckoner):
         initial_speed_mps: float | None = None,
         joint_positions_m: tuple[float, ...] | None = None,
         joint_ids: tuple[int, ...] | None = None,
-        accel_nominal_mps2: float = 1.0,
-        skip_penalty: float = 6.0,
-        slow_penalty: float = 7.0,
-        max_panels: int = 2,
-        snap_tol_m: float = 0.6,
-        remember_joints: int = 8,
-        length_penalty: float = 3.0,
-        ambiguity_margin: float = 8.0,
-        spurious_per_m: float = 2e-3,
+        accel_nominal_mps2: float = positioning_default("accel_nominal_mps2"),
+        skip_penalty: float = positioning_default("skip_penalty"),
+        slow_penalty: float = positioning_default("slow_penalty"),
+        max_panels: int = positioning_default("max_panels"),
+        snap_tol_m: float = positioning_default("snap_tol_m"),
+        remember_joints: int = positioning_default("remember_joints"),
+        length_penalty: float = positioning_default("length_penalty"),
+        ambiguity_margin: float = positioning_default("ambiguity_margin"),
+        spurious_per_m: float = _SPURIOUS_PER_M,
     ) -> None:
         if initial_position_m is None:
             raise InputError(
@@ -1311,9 +1321,9 @@ class SnapPositioner(_DeadReckoner):
 
     def _close_call(self, anchor_first: float, anchor_now: float, mj: int) -> tuple[int, str]:
         """The position carries the first reading's shift from here on (the persistent
-        flag). The case: a 10.4 m feature after a braking joint passed as the 9 m panel (a
-        harder braking explains it), the joint 1.6 m after it as a feature, and every later
-        position was 3 m off without a flag."""
+        flag). Without it, a 10.4 m feature after a braking joint can pass as the 9 m panel
+        (a harder braking explains it), the joint 1.6 m after it as a feature, and every
+        later position is 3 m off without a flag."""
         self._alternatives = np.array([anchor_first])
         self._widen(anchor_now)
         return mj, ""
@@ -1390,6 +1400,9 @@ class SnapPositioner(_DeadReckoner):
 class MapMatcher(_DeadReckoner):
     """Associate every joint event with its joint on the line's map; find an unknown start.
 
+    The tunables are keys of ``[positioning]`` and ``spurious_per_m`` comes from the line,
+    as for :class:`SnapPositioner`.
+
     Parameters
     ----------
     panel_lengths_m, offset_m, t0_s, initial_speed_mps
@@ -1422,8 +1435,8 @@ class MapMatcher(_DeadReckoner):
         (``spurious_per_m``) scoring within it, for that event alone (``0``: nothing is
         ever flagged ambiguous, the decisions are those of the best score).
     spurious_per_m
-        Density of rail features that look like joints [1/m] (2e-3: the 2 % spurious
-        detections of issue 4 on ~10 m panels): a match in a gate so wide, or a
+        Density of rail features that look like joints [1/m] (2e-3: 2 % spurious
+        detections on ~10 m panels): a match in a gate so wide, or a
         slow-down range so wide, that such a feature explains the event within
         ``ambiguity_margin`` is flagged. A line with more features needs it raised (the
         suite's ``missed-spurious`` condition has 4e-3 per side).
@@ -1453,21 +1466,21 @@ class MapMatcher(_DeadReckoner):
         initial_speed_mps: float | None = None,
         joint_positions_m: tuple[float, ...] | None = None,
         joint_ids: tuple[int, ...] | None = None,
-        accel_nominal_mps2: float = 1.0,
-        skip_penalty: float = 6.0,
-        slow_penalty: float = 7.0,
-        gate_m: float = 0.15,
-        gate_fraction: float = 0.01,
-        relock_after: int = 4,
-        buffer_events: int = 48,
-        min_events: int = 8,
-        lock_margin: int = 3,
-        slip_joints: int = 4,
-        slip_margin: int = 2,
-        slip_events: int = 5,
-        ambiguity_margin: float = 8.0,
-        resolve_margin: int = 1,
-        spurious_per_m: float = 2e-3,
+        accel_nominal_mps2: float = positioning_default("accel_nominal_mps2"),
+        skip_penalty: float = positioning_default("skip_penalty"),
+        slow_penalty: float = positioning_default("slow_penalty"),
+        gate_m: float = positioning_default("gate_m"),
+        gate_fraction: float = positioning_default("gate_fraction"),
+        relock_after: int = positioning_default("relock_after"),
+        buffer_events: int = positioning_default("buffer_events"),
+        min_events: int = positioning_default("min_events"),
+        lock_margin: int = positioning_default("lock_margin"),
+        slip_joints: int = positioning_default("slip_joints"),
+        slip_margin: int = positioning_default("slip_margin"),
+        slip_events: int = positioning_default("slip_events"),
+        ambiguity_margin: float = positioning_default("ambiguity_margin"),
+        resolve_margin: int = positioning_default("resolve_margin"),
+        spurious_per_m: float = _SPURIOUS_PER_M,
     ) -> None:
         if joint_positions_m is None or len(joint_positions_m) < 2:
             raise InputError("MapMatcher needs the joint map of the rail side (>= 2 joints)")
