@@ -34,7 +34,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from maglev_spd.cli import main
-from maglev_spd.recording import Recording, write_recording
+from maglev_spd.recording import Recording, read_table, write_recording
 
 #: case class -> counts of cases and of their exit codes; printed by the last test.
 TALLY: dict[str, Counter[str]] = {}
@@ -505,6 +505,33 @@ def test_a_truncated_blf_says_so(work: Path) -> None:
     (work / "half.blf").write_bytes(data[: len(data) // 2])
     code, _, err = run_cli(["live", "--log", str(work / "half.blf"), "--out", str(work / "o.csv")])
     assert code == 0 and "truncated" in err and "processed up to the cut" in err, err
+    out = read_table(work / "o.csv")[0]
+    assert out["log_incomplete"].all()  # every row of the result says its log was cut
+
+
+def test_an_asc_junk_line_is_counted_and_flagged(work: Path) -> None:
+    """Two lines python-can skips in an ASC log: a WARNING counts them, and the result's
+    ``log_incomplete`` column is true; the clean log's is false."""
+    from maglev_spd.io.can import FrameCodec, recording_frames, write_log
+    from maglev_spd.recording import read_recording
+
+    rec = read_recording(work / "ls.parquet")
+    clean = work / "clean.asc"
+    write_log(
+        recording_frames({k: v[:400] for k, v in rec.columns.items()}, FrameCodec.for_longstator()),
+        clean,
+    )
+    lines = clean.read_text().splitlines(keepends=True)
+    lines.insert(200, "this is not a frame\n")
+    lines.insert(100, "1.25\n")
+    dirty = work / "dirty.asc"
+    dirty.write_text("".join(lines))
+    code, _, err = run_cli(["live", "--log", str(clean), "--out", str(work / "c.csv")])
+    assert code == 0 and "not understood" not in err, err
+    assert not read_table(work / "c.csv")[0]["log_incomplete"].any()
+    code, _, err = run_cli(["live", "--log", str(dirty), "--out", str(work / "d.csv")])
+    assert code == 0 and "2 line(s) not understood and skipped (first at line 101)" in err, err
+    assert read_table(work / "d.csv")[0]["log_incomplete"].all()
 
 
 # ---------------------------------------------------------------- full disk
@@ -521,7 +548,7 @@ def test_full_disk_replaces_nothing(work: Path, monkeypatch: pytest.MonkeyPatch)
 
     def filling_up(table: object, where: object, *a: object, **k: object) -> None:
         calls.append(where)
-        if len(calls) == 2:
+        if ".events" in str(where):  # the result table went out first (in row groups)
             Path(str(where)).write_bytes(b"PAR1 half a file")
             raise OSError(errno.ENOSPC, "No space left on device")
         real(table, where, *a, **k)
@@ -626,9 +653,9 @@ def test_keyboard_interrupt_inside_a_kernel_is_an_abort(
     """A Ctrl-C that reaches Python inside a numba kernel surfaces as ``SystemError``
     (``CPUDispatcher(...) returned a result with an exception set``): still an abort."""
     import maglev_spd.cli as cli
-    import maglev_spd.shortstator.pipeline as pipeline
+    from maglev_spd.shortstator.driver import GapsDriver
 
-    real = pipeline.analyze_gaps
+    real = GapsDriver.feed  # what gaps runs, batch by batch
 
     def interrupted(*a: object, **k: object) -> object:
         cli._SIGNALS.append(int(signal.SIGINT))
@@ -640,7 +667,7 @@ def test_keyboard_interrupt_inside_a_kernel_is_an_abort(
             ) from exc
         return real(*a, **k)  # pragma: no cover
 
-    monkeypatch.setattr(pipeline, "analyze_gaps", interrupted)
+    monkeypatch.setattr(GapsDriver, "feed", interrupted)
     (work / "o.parquet").write_bytes(b"old")
     code, _, err = run_cli(["gaps", str(work / "ss.parquet"), "-o", str(work / "o.parquet")])
     assert code == 130 and err.strip() == "aborted", err
@@ -649,12 +676,12 @@ def test_keyboard_interrupt_inside_a_kernel_is_an_abort(
 
 def test_internal_error_asks_for_a_report(work: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A bug (not a user mistake) keeps its traceback, asks for a report, exits 1."""
-    import maglev_spd.shortstator.pipeline as pipeline
+    from maglev_spd.shortstator.driver import GapsDriver
 
     def broken(*a: object, **k: object) -> object:
         raise ZeroDivisionError("a bug")
 
-    monkeypatch.setattr(pipeline, "analyze_gaps", broken)
+    monkeypatch.setattr(GapsDriver, "feed", broken)
     code, _, err = run_cli(["gaps", str(work / "ss.parquet"), "-o", str(work / "o.parquet")])
     assert code == 1 and "Traceback" in err and "please report it" in err
     assert not (work / "o.parquet").exists()
@@ -675,7 +702,7 @@ def test_zz_print_the_audit_table() -> None:
 
 def test_a_hole_in_t_is_reported_and_flags_the_events_after_it(work: Path) -> None:
     """A 10 s hole in ``t``: a WARNING naming it, and no event after it says ``ok``."""
-    from maglev_spd.recording import read_recording, read_table
+    from maglev_spd.recording import read_recording
 
     rec = read_recording(work / "ss.parquet")
     cols = dict(rec.columns)
