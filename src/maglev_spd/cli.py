@@ -132,14 +132,14 @@ def number_check(
 
     Examples
     --------
-    >>> check = number_check("--block-ms", ge=0, unit="ms")
+    >>> check = number_check("--block-s", ge=0, unit="s")
     >>> check(20.0)
     20.0
     >>> try:
     ...     check(float("nan"))
     ... except ConfigError as exc:
     ...     print(exc)
-    --block-ms nan: allowed a finite number >= 0 ms
+    --block-s nan: allowed a finite number >= 0 s
     """
     bounds = []
     if ge is not None:
@@ -169,6 +169,26 @@ def number_check(
         return value
 
     return callback
+
+
+def deprecated_option(old: str, new: str, old_value: Any, new_value: Any) -> Any:
+    """The value of option ``new``, or of its hidden deprecated spelling ``old`` when that
+    was given (with a WARNING line on stderr naming the new spelling). Old spellings are
+    kept for one release.
+
+    Examples
+    --------
+    >>> deprecated_option("--speed", "--rate", None, 2.0)
+    2.0
+    """
+    if old_value is None:
+        return new_value
+    err_console.print(
+        f"[bold yellow]WARNING[/]: {old} is deprecated and goes in the next release; use {new}",
+        highlight=False,
+        soft_wrap=True,
+    )
+    return old_value
 
 
 @app.command()

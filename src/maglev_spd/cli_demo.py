@@ -40,7 +40,7 @@ def longstator_demo(out_dir: Path) -> dict[str, dict[str, object]]:
 
 @app.command()
 def demo(
-    out: Annotated[Path, typer.Option("--out", help="Output directory.")] = Path("out/demo"),
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output directory.")] = Path("out/demo"),
 ) -> None:
     """Simulate the default scenarios, run baselines and improved algorithms, print a
     summary and write recordings, results and figures to OUT.

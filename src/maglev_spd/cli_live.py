@@ -13,7 +13,15 @@ from typing import Annotated, Any
 
 import typer
 
-from maglev_spd.cli import acknowledge_interrupt, app, console, err_console, number_check
+from maglev_spd.cli import (
+    acknowledge_interrupt,
+    app,
+    console,
+    deprecated_option,
+    err_console,
+    number_check,
+    recording_configs,
+)
 from maglev_spd.errors import InputError, RecordingError
 from maglev_spd.outputs import check_outputs
 
@@ -38,13 +46,19 @@ def parse_points(spec: str | None) -> list[int] | None:
     return pts
 
 
-def codec_for_recording(rec: Any, points: list[int] | None = None) -> Any:
-    """The frame codec that carries a recording's channels."""
+def codec_for_recording(
+    rec: Any, points: list[int] | None = None, count_modulus: int | None = None
+) -> Any:
+    """The frame codec that carries a recording's channels (a long-stator recording's
+    counts checked against ``count_modulus``, default the vehicle default's)."""
     from maglev_spd.io.can import FrameCodec
     from maglev_spd.recording import check_longstator, shortstator_channels
 
     if rec.kind == "longstator":
-        check_longstator(rec)
+        if count_modulus is None:
+            check_longstator(rec)
+        else:
+            check_longstator(rec, count_modulus)
         return FrameCodec.for_longstator()
     chans = shortstator_channels(rec)
     if not chans:
@@ -82,13 +96,20 @@ def replay(
     bus: Annotated[str | None, typer.Option(help=BUS_HELP)] = None,
     log: Annotated[
         Path | None,
-        typer.Option(help="Write the frames to a .blf/.asc log (timestamps = recording t [s])."),
+        typer.Option(
+            "-o",
+            "--out",
+            "--log",
+            help="Write the frames to this .blf/.asc log instead of a bus (timestamps = "
+            "recording t [s]).",
+        ),
     ] = None,
-    speed: Annotated[
+    rate: Annotated[
         float,
         typer.Option(
-            help="Time scale: 1 = original timing, 2 = twice as fast, 0 = as fast as possible.",
-            callback=number_check("--speed", ge=0),
+            help="Time scale of the sending: 1 = original timing, 2 = twice as fast, 0 = as "
+            "fast as possible.",
+            callback=number_check("--rate", ge=0),
         ),
     ] = 1.0,
     points: Annotated[
@@ -108,19 +129,29 @@ def replay(
         int,
         typer.Option(help="Seed of --drop-fraction (>= 0).", callback=number_check("--seed", ge=0)),
     ] = 0,
+    vehicle: Annotated[
+        Path | None,
+        typer.Option(help="vehicle.toml (overrides the recording's embedded one)."),
+    ] = None,
+    speed: Annotated[
+        float | None,
+        typer.Option("--speed", hidden=True, callback=number_check("--speed", ge=0)),
+    ] = None,
 ) -> None:
     """Send a recording's samples as CAN frames at their original timing (or log them).
 
-    Example: maglev-spd replay rec.parquet --log rec.blf
+    Example: maglev-spd replay rec.parquet -o rec.blf
     """
     from maglev_spd.io.can import open_bus, recording_frames, send_paced, write_log
     from maglev_spd.recording import read_recording
 
+    rate = deprecated_option("--speed", "--rate", speed, rate)
     if (bus is None) == (log is None):
-        raise InputError("give exactly one of --bus INTERFACE:CHANNEL or --log FILE.blf|.asc")
-    check_outputs([log], [recording])
+        raise InputError("give exactly one of --bus INTERFACE:CHANNEL or -o/--out FILE.blf|.asc")
+    check_outputs([log], [recording, vehicle])
     rec = read_recording(recording)
-    codec = codec_for_recording(rec, parse_points(points))
+    v, _ = recording_configs(rec, vehicle, None)
+    codec = codec_for_recording(rec, parse_points(points), v.longstator.count_modulus)
     drop = drop_plan(len(rec), codec.sources, drop_fraction, seed)
     frames = recording_frames(rec.columns, codec, drop)
     if log is not None:
@@ -129,7 +160,7 @@ def replay(
         return
     assert bus is not None
     with open_bus(bus) as b:
-        n = send_paced(b, frames, speed)
+        n = send_paced(b, frames, rate)
     console.print(f"sent {n} frames on {bus} ({len(drop)} dropped on purpose)")
 
 
@@ -160,20 +191,25 @@ def live(
     ] = None,
     out: Annotated[
         Path | None,
-        typer.Option(help="Write the results (switching result or joint events) to this table."),
+        typer.Option(
+            "-o",
+            "--out",
+            help="Write the results (switching result or joint events) to this table.",
+        ),
     ] = None,
-    block_ms: Annotated[
+    block_s: Annotated[
         float,
         typer.Option(
-            help="Block length fed to the stages [ms].",
-            callback=number_check("--block-ms", gt=0, le=60000, unit="ms"),
+            help="Block length fed to the stages [s], 0.001-1 (10-20 ms live).",
+            callback=number_check("--block-s", ge=0.001, le=1, unit="s"),
         ),
-    ] = 10.0,
-    duration: Annotated[
+    ] = 0.01,
+    duration_s: Annotated[
         float | None,
         typer.Option(
-            help="Stop after this many seconds.",
-            callback=number_check("--duration", gt=0, unit="s"),
+            help="Stop after this many seconds [s] (with --log --web: keep the display up "
+            "this long after the log ends).",
+            callback=number_check("--duration-s", gt=0, unit="s"),
         ),
     ] = None,
     idle_exit: Annotated[
@@ -196,17 +232,40 @@ def live(
     ] = 8765,
     vehicle: Annotated[Path | None, typer.Option(help="vehicle.toml.")] = None,
     line: Annotated[Path | None, typer.Option(help="line.toml.")] = None,
-    initial_position: Annotated[
-        float,
+    joint_map: Annotated[
+        Path | None,
+        typer.Option(help="Short-stator: the line's joint table; joints are matched to it."),
+    ] = None,
+    initial_position_m: Annotated[
+        float | None,
         typer.Option(
-            help="Short-stator train reference position at the first sample [m].",
-            callback=number_check("--initial-position", unit="m"),
+            help="Short-stator train reference position at the first sample [m]. Default: "
+            "with --joint-map unknown (found on the map), without 0 (positions from the "
+            "first sample).",
+            callback=number_check("--initial-position-m", unit="m"),
+            show_default=False,
         ),
-    ] = 60.0,
+    ] = None,
+    block_ms: Annotated[
+        float | None,
+        typer.Option(
+            "--block-ms", hidden=True, callback=number_check("--block-ms", gt=0, unit="ms")
+        ),
+    ] = None,
+    duration: Annotated[
+        float | None,
+        typer.Option("--duration", hidden=True, callback=number_check("--duration", gt=0)),
+    ] = None,
+    initial_position: Annotated[
+        float | None,
+        typer.Option(
+            "--initial-position", hidden=True, callback=number_check("--initial-position")
+        ),
+    ] = None,
 ) -> None:
     """Decode sensor frames, run the streaming stages in blocks, transmit result frames.
 
-    Example: maglev-spd live --log rec.blf --out result.parquet
+    Example: maglev-spd live --log rec.blf -o result.parquet
     """
     import numpy as np
 
@@ -215,27 +274,48 @@ def live(
     from maglev_spd.live.pipeline import LiveProcessor
     from maglev_spd.live.runner import ResultEncoder, run_bus, run_log
 
+    block_s = deprecated_option(
+        "--block-ms", "--block-s", None if block_ms is None else block_ms * 1e-3, block_s
+    )
+    duration_s = deprecated_option("--duration", "--duration-s", duration, duration_s)
+    initial_position_m = deprecated_option(
+        "--initial-position", "--initial-position-m", initial_position, initial_position_m
+    )
     if (bus is None) == (log is None):
         raise InputError("give exactly one of --bus INTERFACE:CHANNEL or --log FILE.blf|.asc")
     if kind not in ("longstator", "shortstator"):
         raise InputError(f"--kind {kind!r}: choose longstator or shortstator")
-    check_outputs([out], [log, vehicle, line])
+    check_outputs([out], [log, vehicle, line, joint_map])
     v = load_vehicle(vehicle) if vehicle else VehicleConfig()
     ln = load_line(line) if line else LineConfig()
+    jm = None
+    if joint_map is not None:
+        from maglev_spd.shortstator.joint_table import read_joint_table
+
+        jm = read_joint_table(joint_map)
     db = load_database()
     if kind == "longstator":
         codec = FrameCodec.for_longstator(db)
     else:
         pts = parse_points(points) or list(range(1, len(v.levitation_points) + 1))
         codec = FrameCodec.for_shortstator(pts, db)
-    proc = LiveProcessor(codec, v, ln, block_s=block_ms * 1e-3, initial_position_m=initial_position)
+    from maglev_spd.shortstator.start import resolve_initial_position_m
+
+    proc = LiveProcessor(
+        codec,
+        v,
+        ln,
+        block_s=block_s,
+        initial_position_m=resolve_initial_position_m(initial_position_m, jm),
+        joint_map=jm,
+    )
     truncated: list[str] = []
     with _maybe_display(web, host, port, proc) as server:
         sinks = [server.sink] if server is not None else []
         if log is not None:
             result = run_log(read_log(log, truncated.append), proc, sinks=sinks)
-            if server is not None and duration:
-                threading.Event().wait(duration)
+            if server is not None and duration_s:
+                threading.Event().wait(duration_s)
         else:
             assert bus is not None
             with open_bus(bus) as b:
@@ -246,7 +326,7 @@ def live(
                         encoder=ResultEncoder(db),
                         out_bus=b,
                         sinks=sinks,
-                        duration_s=duration,
+                        duration_s=duration_s,
                         idle_exit_s=idle_exit,
                         enabled=server.enabled if server is not None else None,
                     )

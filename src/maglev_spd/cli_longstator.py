@@ -11,6 +11,7 @@ import typer
 from maglev_spd.cli import (
     app,
     console,
+    deprecated_option,
     number_check,
     recording_configs,
     simulate_app,
@@ -138,15 +139,21 @@ def switch(
         ),
     ],
     algorithm: Annotated[str | None, typer.Option(help=ALGORITHM_HELP)] = None,
-    block_ms: Annotated[
+    block_s: Annotated[
         float,
         typer.Option(
-            help="Block length fed to the streaming stages [ms] (0 = whole recording).",
-            callback=number_check("--block-ms", ge=0, unit="ms"),
+            help="Block length fed to the streaming stages [s] (0 = whole recording).",
+            callback=number_check("--block-s", ge=0, le=3600, unit="s"),
         ),
-    ] = 20.0,
+    ] = 0.02,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
+    block_ms: Annotated[
+        float | None,
+        typer.Option(
+            "--block-ms", hidden=True, callback=number_check("--block-ms", ge=0, unit="ms")
+        ),
+    ] = None,
 ) -> None:
     """Switch between the two positioning sensors (paper A §6): one continuous phase.
 
@@ -177,7 +184,10 @@ def switch(
     warn_time_holes(rec)
     name = algorithm or v.switching.algorithm
     sw = switcher_from_config(v.longstator, v.switching, name)
-    block = max(round(block_ms * 1e-3 / v.longstator.sample_period_s), 1) if block_ms > 0 else None
+    block_s = deprecated_option(
+        "--block-ms", "--block-s", None if block_ms is None else block_ms * 1e-3, block_s
+    )
+    block = max(round(block_s / v.longstator.sample_period_s), 1) if block_s > 0 else None
     with progress_bar() as bar:
         task = bar.add_task(f"switching ({name})", total=len(rec))
         result = run_switching(
@@ -331,23 +341,29 @@ def evaluate(
             callback=number_check("--workers", ge=1),
         ),
     ] = None,
-    out_dir: Annotated[
-        Path,
-        typer.Option("--out", help="Where a suite writes its summary (summary.md, summary.json)."),
-    ] = Path("out/suite"),
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "-o",
+            "--out",
+            help="Output: the directory a suite writes report.html, summary.md and "
+            "summary.json to (default out/suite), or the recording --replay writes "
+            "(default replay.parquet).",
+        ),
+    ] = None,
     json_out: Annotated[
-        Path | None, typer.Option("--json", help="Also write the metrics as JSON here.")
+        Path | None,
+        typer.Option(
+            "--json", help="Scoring a result: also write its metrics as JSON to this file."
+        ),
     ] = None,
     replay: Annotated[
         str | None,
         typer.Option(
             help="Regenerate one suite case's recording (e.g. constant/high/mixed/"
             "seed3, or shortstator/reverse/fault1/40-70/seed0: its joint table goes to "
-            "OUT.joints.<ext> beside it) into the file given by -o."
+            "OUT.joints.<ext> beside it) into the file given by -o/--out."
         ),
-    ] = None,
-    replay_out: Annotated[
-        Path | None, typer.Option("-o", help="Recording written by --replay.")
     ] = None,
     vehicle: VehicleOpt = None,
 ) -> None:
@@ -361,6 +377,10 @@ def evaluate(
     from maglev_spd.config import load_vehicle
     from maglev_spd.recording import read_recording, read_table, write_recording
 
+    if replay is not None and suite is not None:
+        raise ConfigError("give one of --replay CASE or --suite NAME")
+    replay_out = out if replay is not None else None
+    out_dir = out or Path("out/suite")
     check_outputs(
         [json_out, replay_out],
         [result, truth, vehicle],
@@ -584,27 +604,43 @@ def _evaluate_suite_shortstator(
 @app.command()
 def report(
     recording: Annotated[Path, typer.Argument(help="Long-stator recording (.parquet/.csv).")],
-    out_dir: Annotated[Path, typer.Option("--out", help="Directory for the PNG figures.")] = Path(
-        "out/report"
-    ),
+    out_dir: Annotated[
+        Path, typer.Option("-o", "--out", help="Directory for the PNG figures.")
+    ] = Path("out/report"),
     events: Annotated[
         Path | None,
         typer.Option(help="Short-stator only: joint events of `gaps` to draw (default: run gaps)."),
     ] = None,
+    joint_map: Annotated[
+        Path | None,
+        typer.Option(help="Short-stator only, without --events: the line's joint table for gaps."),
+    ] = None,
+    initial_position_m: Annotated[
+        float | None,
+        typer.Option(
+            help="Short-stator only, without --events: the train reference position at the "
+            "first sample [m], as for gaps (default: unknown with --joint-map, else 0 = "
+            "positions from the first sample).",
+            callback=number_check("--initial-position-m", unit="m"),
+        ),
+    ] = None,
     vehicle: VehicleOpt = None,
+    line: LineOpt = None,
 ) -> None:
     """Figures like paper A's Figs. 5-10 and 12 (long-stator recording) or paper B's
     Figs. 2, 5, 6 (short-stator recording).
 
-    Example: maglev-spd report rec.parquet --out figures/
+    Without truth columns in the recording, each figure says so where the error would be.
+
+    Example: maglev-spd report rec.parquet -o figures/
     """
     from maglev_spd.evaluation.figures_longstator import write_longstator_figures
     from maglev_spd.recording import check_longstator, read_recording
 
-    check_outputs([], [recording, events, vehicle], out_dirs=[out_dir])
+    check_outputs([], [recording, events, joint_map, vehicle, line], out_dirs=[out_dir])
     rec = read_recording(recording)
     if rec.kind == "shortstator":
-        _report_shortstator(rec, recording, events, out_dir, vehicle)
+        _report_shortstator(rec, events, out_dir, vehicle, line, joint_map, initial_position_m)
         return
     v, _ = recording_configs(rec, vehicle, None)
     check_longstator(rec, v.longstator.count_modulus)
@@ -615,17 +651,33 @@ def report(
 
 
 def _report_shortstator(
-    rec: Recording, path: Path, events: Path | None, out_dir: Path, vehicle: Path | None
+    rec: Recording,
+    events: Path | None,
+    out_dir: Path,
+    vehicle: Path | None,
+    line: Path | None,
+    joint_map: Path | None,
+    initial_position_m: float | None,
 ) -> None:
     from maglev_spd.cli_shortstator import read_events, run_gaps
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
+    from maglev_spd.shortstator.joint_table import read_joint_table
+    from maglev_spd.shortstator.start import resolve_initial_position_m
 
+    v, ln = recording_configs(rec, vehicle, line)
     if events is not None:
         ev = read_events(events)
     else:
-        v, ln = recording_configs(rec, vehicle, None)
+        jm = read_joint_table(joint_map) if joint_map is not None else None
         with console.status("running gaps ..."):
-            ev = run_gaps(rec, v, ln)
-    paths = write_gap_figures(rec.columns, ev, out_dir)
+            ev = run_gaps(
+                rec,
+                v,
+                ln,
+                joint_map=jm,
+                initial_position_m=resolve_initial_position_m(initial_position_m, jm),
+            )
+    points = sorted(int(p) for p in set(ev["point"].tolist())) or [1]
+    paths = write_gap_figures(rec.columns, ev, out_dir, point=points[0], vehicle=v)
     for p in paths:
         console.print(f"wrote {p}")

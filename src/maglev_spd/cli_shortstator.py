@@ -16,6 +16,7 @@ import typer
 from maglev_spd.cli import (
     app,
     console,
+    deprecated_option,
     main,
     number_check,
     recording_configs,
@@ -24,6 +25,7 @@ from maglev_spd.cli import (
 )
 from maglev_spd.errors import InputError, RecordingError
 from maglev_spd.outputs import check_outputs, write_text
+from maglev_spd.shortstator.start import DEFAULT_INITIAL_POSITION_M
 
 if TYPE_CHECKING:
     import numpy as np
@@ -106,7 +108,7 @@ def run_gaps(
     line: LineConfig,
     *,
     joint_map: dict[str, np.ndarray] | None = None,
-    initial_position_m: float | None = 60.0,
+    initial_position_m: float | None = DEFAULT_INITIAL_POSITION_M,
     initial_speed_mps: float | None = None,
     block_s: float | None = None,
     speed: str = "lsq",
@@ -115,7 +117,9 @@ def run_gaps(
 ) -> dict[str, np.ndarray]:
     """Joint events of a recording (design.md §2 columns, sorted by time); a recording
     whose sample rate is not the vehicle's ``gap_sensor.sample_rate_hz`` (within 1 %) is
-    refused (:func:`~maglev_spd.recording.check_sample_rate`)."""
+    refused (:func:`~maglev_spd.recording.check_sample_rate`). ``initial_position_m``
+    ``None`` is an unknown start, found on ``joint_map``
+    (:mod:`~maglev_spd.shortstator.start`)."""
     from maglev_spd.recording import check_sample_rate
     from maglev_spd.shortstator.pipeline import analyze_gaps
 
@@ -226,22 +230,47 @@ def read_events(path: Path) -> dict[str, np.ndarray]:
 SpeedOpt = Annotated[
     str,
     typer.Option(
+        "--speed-method",
         help="Speed stage: 'lsq' (least squares over all "
-        "healthy probes, default) or 'pair' (paper B)."
+        "healthy probes, default) or 'pair' (paper B).",
     ),
 ]
 PositionOpt = Annotated[
     str | None,
     typer.Option(
+        "--position-method",
         help="Position stage: 'map' (joint map, "
         "default with --joint-map), 'snap' (panels, missed-joint aware, "
-        "default without) or 'panel' (paper B)."
+        "default without) or 'panel' (paper B).",
     ),
 ]
+OldSpeedOpt = Annotated[str | None, typer.Option("--speed", hidden=True)]
+OldPositionOpt = Annotated[str | None, typer.Option("--position", hidden=True)]
 UnknownStartOpt = Annotated[
     bool,
     typer.Option(
-        help="Start position unknown: find it by matching joint intervals to --joint-map."
+        help="Start position unknown: find it by matching joint intervals to --joint-map "
+        "(the default with --joint-map and no --initial-position-m)."
+    ),
+]
+InitialPositionOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--initial-position-m",
+        help="Train reference position at the first sample [m]. Default: with --joint-map "
+        "unknown, found by matching the joint intervals to the map (events flagged until "
+        "then); without a map 0, so position_m is the distance from where the train was at "
+        "the first sample. A recording of `simulate shortstator` starts at 60 m.",
+        callback=number_check("--initial-position-m", unit="m"),
+        show_default=False,
+    ),
+]
+BlockOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--block-s",
+        help="Process in blocks of this length [s], as live (default: the whole recording).",
+        callback=number_check("--block-s", gt=0, le=3600, unit="s"),
     ),
 ]
 VehicleOpt = Annotated[
@@ -402,14 +431,7 @@ def simulate_shortstator_cmd(
 def gaps_cmd(
     rec_path: Annotated[Path, typer.Argument(help="Short-stator recording.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Joint events (.parquet/.csv).")],
-    initial_position_m: Annotated[
-        float,
-        typer.Option(
-            help="Train reference position at the first sample [m] (60 m is the simulator's "
-            "start).",
-            callback=number_check("--initial-position-m", unit="m"),
-        ),
-    ] = 60.0,
+    initial_position_m: InitialPositionOpt = None,
     initial_speed_mps: Annotated[
         float | None,
         typer.Option(
@@ -421,15 +443,9 @@ def gaps_cmd(
     joint_map: Annotated[
         Path | None, typer.Option(help="Joint table of the line: match joints to it.")
     ] = None,
-    block_s: Annotated[
-        float | None,
-        typer.Option(
-            help="Process in blocks of this length [s], as live.",
-            callback=number_check("--block-s", gt=0, unit="s"),
-        ),
-    ] = None,
-    speed: SpeedOpt = "lsq",
-    position: PositionOpt = None,
+    block_s: BlockOpt = None,
+    speed_method: SpeedOpt = "lsq",
+    position_method: PositionOpt = None,
     unknown_start: UnknownStartOpt = False,
     track: Annotated[
         Path | None, typer.Option(help="Also write the fused train track here.")
@@ -447,6 +463,8 @@ def gaps_cmd(
     ] = None,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
+    speed: OldSpeedOpt = None,
+    position: OldPositionOpt = None,
 ) -> None:
     """Speed, position, joint width and height step at every joint (paper B and beyond).
 
@@ -457,22 +475,28 @@ def gaps_cmd(
 
     from maglev_spd.recording import read_recording, write_table
     from maglev_spd.shortstator.joint_table import read_joint_table
+    from maglev_spd.shortstator.start import resolve_initial_position_m
 
+    speed_method = deprecated_option("--speed", "--speed-method", speed, speed_method)
+    position_method = deprecated_option(
+        "--position", "--position-method", position, position_method
+    )
     check_outputs([out, track], [rec_path, joint_map, vehicle, line])
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
+    x0 = resolve_initial_position_m(initial_position_m, jm, unknown_start=unknown_start)
     with console.status("processing"):
         ev = run_gaps(
             rec,
             v,
             ln,
             joint_map=jm,
-            initial_position_m=None if unknown_start else initial_position_m,
+            initial_position_m=x0,
             initial_speed_mps=initial_speed_mps,
             block_s=block_s,
-            speed=speed,
-            position=position,
+            speed=speed_method,
+            position=position_method,
             train_check=train_check,
         )
     warn_time_holes(rec)  # after the checks of run_gaps: a refusal stays one line
@@ -518,13 +542,7 @@ def fuse_cmd(
     rec_path: Annotated[Path, typer.Argument(help="Short-stator recording.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="Fused track (.parquet/.csv).")],
     joint_map: Annotated[Path | None, typer.Option(help="Joint table of the line.")] = None,
-    initial_position_m: Annotated[
-        float,
-        typer.Option(
-            help="Train reference position at the first sample [m].",
-            callback=number_check("--initial-position-m", unit="m"),
-        ),
-    ] = 60.0,
+    initial_position_m: InitialPositionOpt = None,
     rate_hz: Annotated[
         float,
         typer.Option(
@@ -568,11 +586,14 @@ def fuse_cmd(
             callback=number_check("--accel-fit-noise-v2", ge=0, unit="1/m"),
         ),
     ] = 0.04,
-    speed: SpeedOpt = "lsq",
-    position: PositionOpt = None,
+    block_s: BlockOpt = None,
+    speed_method: SpeedOpt = "lsq",
+    position_method: PositionOpt = None,
     unknown_start: UnknownStartOpt = False,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
+    speed: OldSpeedOpt = None,
+    position: OldPositionOpt = None,
 ) -> None:
     """Train-level track: position, speed, acceleration and their std at a fixed rate.
 
@@ -582,20 +603,27 @@ def fuse_cmd(
 
     from maglev_spd.recording import read_recording, write_table
     from maglev_spd.shortstator.joint_table import read_joint_table
+    from maglev_spd.shortstator.start import resolve_initial_position_m
 
+    speed_method = deprecated_option("--speed", "--speed-method", speed, speed_method)
+    position_method = deprecated_option(
+        "--position", "--position-method", position, position_method
+    )
     check_outputs([out], [rec_path, joint_map, vehicle, line])
     rec = read_recording(rec_path)
     v, ln = recording_configs(rec, vehicle, line)
     jm = read_joint_table(joint_map) if joint_map is not None else None
+    x0 = resolve_initial_position_m(initial_position_m, jm, unknown_start=unknown_start)
     with console.status("processing"):
         ev = run_gaps(
             rec,
             v,
             ln,
             joint_map=jm,
-            initial_position_m=None if unknown_start else initial_position_m,
-            speed=speed,
-            position=position,
+            initial_position_m=x0,
+            block_s=block_s,
+            speed=speed_method,
+            position=position_method,
         )
         tr = run_fusion(
             rec,
@@ -650,7 +678,10 @@ def evaluate_gaps_cmd(
             "first sample (repeatable); all others count as healthy for the false-fault rate."
         ),
     ] = None,
-    out: Annotated[Path | None, typer.Option("-o", "--out", help="Write metrics JSON.")] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("-o", "--out", "--json", help="Write the metrics as JSON to this file."),
+    ] = None,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
 ) -> None:
@@ -758,16 +789,21 @@ def report_gaps_cmd(
         int,
         typer.Option(help="Levitation point to show.", callback=number_check("--point", ge=1)),
     ] = 1,
+    vehicle: VehicleOpt = None,
 ) -> None:
     """Figures like paper B's Figs. 2, 5, 6 (probes over a joint, speed, position).
 
-    Example: maglev-spd report-gaps line.parquet events.parquet --out figures/
+    Time in seconds since the recording's first sample; without truth columns in the
+    recording each figure says so in the panel where the error would be.
+
+    Example: maglev-spd report-gaps line.parquet events.parquet -o figures/
     """
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
     from maglev_spd.recording import read_recording, shortstator_channels
 
-    check_outputs([], [rec_path, events], out_dirs=[out])
+    check_outputs([], [rec_path, events, vehicle], out_dirs=[out])
     rec = read_recording(rec_path)
+    v, _ = recording_configs(rec, vehicle, None)
     have = sorted(shortstator_channels(rec))
     if point not in have:
         raise RecordingError(
@@ -776,7 +812,7 @@ def report_gaps_cmd(
             path=rec.path,
         )
     ev = read_events(events)
-    paths = write_gap_figures(rec.columns, ev, out, point=point)
+    paths = write_gap_figures(rec.columns, ev, out, point=point, vehicle=v)
     console.print("wrote " + ", ".join(str(p) for p in paths))
 
 

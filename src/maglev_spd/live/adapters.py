@@ -27,6 +27,7 @@ from maglev_spd.shortstator.consistency import (
     merge_train_events,
     tag_point_events,
 )
+from maglev_spd.shortstator.start import DEFAULT_INITIAL_POSITION_M
 
 __all__ = [
     "STATUS_INPUT_MISSING",
@@ -203,7 +204,7 @@ class ShortStatorAdapter:
         line: LineConfig,
         sources: Sequence[int],
         *,
-        initial_position_m: float | None = 0.0,
+        initial_position_m: float | None = DEFAULT_INITIAL_POSITION_M,
         initial_speed_mps: float | None = None,
         joint_map: dict[str, np.ndarray] | None = None,
     ) -> None:

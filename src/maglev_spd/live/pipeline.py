@@ -62,6 +62,7 @@ from maglev_spd.live.adapters import (
     SystemAdapter,
     status_code,
 )
+from maglev_spd.shortstator.start import DEFAULT_INITIAL_POSITION_M
 
 __all__ = ["LiveCounters", "LiveProcessor", "LiveResult", "SampleAssembler", "status_code"]
 
@@ -374,7 +375,9 @@ class LiveProcessor:
     algorithm
         Long-stator switcher (default: the config's).
     initial_position_m, initial_speed_mps, joint_map
-        Short-stator start of run and line map (as in ``maglev-spd gaps``).
+        Short-stator start of run and line map (as in ``maglev-spd gaps``); the start
+        defaults to :data:`~maglev_spd.shortstator.start.DEFAULT_INITIAL_POSITION_M`, and
+        ``None`` is an unknown start, found on ``joint_map``.
 
     Examples
     --------
@@ -399,7 +402,7 @@ class LiveProcessor:
         hold_s: float = 0.02,
         max_fill_s: float = 0.1,
         algorithm: str | None = None,
-        initial_position_m: float = 60.0,
+        initial_position_m: float | None = DEFAULT_INITIAL_POSITION_M,
         initial_speed_mps: float | None = None,
         joint_map: dict[str, np.ndarray] | None = None,
     ) -> None:

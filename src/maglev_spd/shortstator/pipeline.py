@@ -34,6 +34,7 @@ from maglev_spd.shortstator.position import PanelPositioner
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
 from maglev_spd.shortstator.speed import PairSpeedEstimator
 from maglev_spd.shortstator.speed_lsq import LsqSpeedEstimator
+from maglev_spd.shortstator.start import DEFAULT_INITIAL_POSITION_M
 from maglev_spd.shortstator.status import merge_position_status
 from maglev_spd.stage import Outputs, Stage
 
@@ -127,7 +128,7 @@ class GapPointPipeline(Stage):
         vehicle: VehicleConfig,
         panel_lengths_m: tuple[float, ...] = (12.0, 9.0, 6.0),
         offset_m: float = 0.0,
-        initial_position_m: float | None = 0.0,
+        initial_position_m: float | None = DEFAULT_INITIAL_POSITION_M,
         initial_speed_mps: float | None = None,
         t0_s: float = 0.0,
         joint_positions_m: tuple[float, ...] | None = None,
@@ -392,7 +393,7 @@ def analyze_gaps(
     vehicle: VehicleConfig,
     line: LineConfig,
     *,
-    initial_position_m: float | None = 0.0,
+    initial_position_m: float | None = DEFAULT_INITIAL_POSITION_M,
     initial_speed_mps: float | None = None,
     joint_map: Mapping[str, np.ndarray] | None = None,
     block_size: int | None = None,
@@ -415,7 +416,10 @@ def analyze_gaps(
         unknown: the distance to the first joint spans a departure from rest to a train
         moving at the first measured speed all along, flagged until a joint map tells
         (:mod:`~maglev_spd.shortstator.position_map`; paper B's panel positioner holds the
-        first measured speed instead, as the paper does).
+        first measured speed instead, as the paper does). The position defaults to
+        :data:`~maglev_spd.shortstator.start.DEFAULT_INITIAL_POSITION_M` (0: positions
+        relative to the first sample); ``None`` is an unknown start, found on
+        ``joint_map`` (:func:`~maglev_spd.shortstator.start.resolve_initial_position_m`).
     joint_map
         Joint table (``joint``, ``position_m``, ``side`` 0 = left / 1 = right); when given,
         joints are matched to it and ``joint`` is the map's index.
