@@ -38,7 +38,11 @@ __all__ = ["NO_TRUTH_NOTE", "write_gap_figures"]
 #: What an error panel says when the recording has no truth for it.
 NO_TRUTH_NOTE = "no truth in this recording: the {what} error cannot be shown"
 XLABEL = "time since the recording's start [s]"
-LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0}
+
+
+def _legend(ax: plt.Axes) -> None:
+    """The legend outside the data, right of the axes."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize="small")
 
 
 def _no_truth(ax: plt.Axes, what: str) -> None:
@@ -141,8 +145,15 @@ def write_gap_figures(
             ax.errorbar(ev_t[mask], val[mask], yerr=yerr, ls="none", ms=4, label=label, **style)
         blank = ~fault & ~np.isfinite(val)
         if blank.any():  # e.g. a start still being found on the joint map
-            ax.plot(ev_t[blank], np.full(int(blank.sum()), 0.03), "|", ms=10, color="C7",
-                    transform=ax.get_xaxis_transform(), label=f"event without a {what}")  # fmt: skip
+            ax.plot(
+                ev_t[blank],
+                np.full(int(blank.sum()), 0.03),
+                "|",
+                ms=10,
+                color="C7",
+                transform=ax.get_xaxis_transform(),
+                label=f"event without a {what}",
+            )
         for k, tf in enumerate(ev_t[fault]):
             ax.axvline(
                 tf, color="C3", lw=0.6, alpha=0.5, label="fault row (no speed)" if k == 0 else None
@@ -155,7 +166,7 @@ def write_gap_figures(
         title += " vs truth" if has_truth else " (no truth in this recording)"
         ax.set(ylabel=ylabel, title=f"{title} (cf. paper B Fig. {paper})")
         if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize="small", **LEGEND)
+            _legend(ax)
         if has_truth and n_ev:
             ref = np.interp(ev_t, ts, np.asarray(columns[truth], float) * scale)
             axs[1].plot(ev_t[~fault], (val - ref)[~fault], "o", ms=3, color="C1")
@@ -205,6 +216,6 @@ def _fig2(
         ylabel="gap reading [mm]",
         title=f"Point {point}: probes over {where} (cf. paper B Fig. 2)",
     )
-    ax.legend(fontsize="small", **LEGEND)
+    _legend(ax)
     fig.tight_layout()
     return _save(fig, out_dir / "fig2_probes_over_joint.png")
