@@ -83,7 +83,7 @@ def test_simulate_switch_evaluate_report(
     js = tmp_path / "m.json"
     code, text, _ = run(["evaluate", str(out), "--truth", str(rec), "--json", str(js)], capsys)
     assert code == 0 and "count_slips" in js.read_text() and "evaluation against" in text
-    code, text, _ = run(["report", str(rec), "--out", str(tmp_path / "fig")], capsys)
+    code, text, _ = run(["report", str(rec), "-o", str(tmp_path / "fig")], capsys)
     assert code == 0
     assert len(list((tmp_path / "fig").glob("fig*.png"))) == 7
 
@@ -91,7 +91,7 @@ def test_simulate_switch_evaluate_report(
 def test_suite_report_and_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "suite"
     code, text, _ = run(
-        ["evaluate", "--suite", "quick", "--distortion", "abrupt", "--out", str(out)], capsys
+        ["evaluate", "--suite", "quick", "--distortion", "abrupt", "-o", str(out)], capsys
     )
     assert code == 0 and "long-stator suite quick" in text
     for name in ("report.html", "summary.md", "summary.json", "delays.png"):

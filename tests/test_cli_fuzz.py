@@ -294,12 +294,14 @@ NUMBERS = st.one_of(
 )
 #: (command with {placeholders}, option): every numeric option of every subcommand.
 NUMERIC_OPTIONS = [
+    ("switch {ls} -o {o}", "--block-s"),
     ("switch {ls} -o {o}", "--block-ms"),
     ("gaps {ss} -o {o}", "--initial-position-m"),
     ("gaps {ss} -o {o}", "--initial-speed-mps"),
     ("gaps {ss} -o {o}", "--block-s"),
     ("fuse {ss} -o {o}", "--rate-hz"),
     ("fuse {ss} -o {o}", "--initial-position-m"),
+    ("fuse {ss} -o {o}", "--block-s"),
     ("fuse {ss} -o {o}", "--unseen-manoeuvre-accel"),
     ("fuse {ss} -o {o}", "--accel-fit-noise-v2"),
     ("simulate longstator -o {o}", "--seed"),
@@ -315,14 +317,17 @@ NUMERIC_OPTIONS = [
     ("simulate shortstator -o {o}", "--distance-m"),
     ("simulate shortstator -o {o} --distance-m 10", "--line-length-m"),
     ("report-gaps {ss} {ev} -o {figs}", "--point"),
-    ("replay {ls} --log {blf}", "--speed"),
-    ("replay {ls} --log {blf}", "--drop-fraction"),
-    ("replay {ls} --log {blf}", "--seed"),
-    ("live --log {lsblf} --out {o}", "--block-ms"),
-    ("live --log {lsblf} --out {o}", "--duration"),
-    ("live --log {lsblf} --out {o}", "--initial-position"),
-    ("live --bus virtual:fuzz --idle-exit 0.2 --out {o}", "--idle-exit"),
-    ("evaluate --suite quick --out {figs}", "--workers"),
+    ("replay {ls} -o {blf}", "--rate"),
+    ("replay {ls} -o {blf}", "--speed"),
+    ("replay {ls} -o {blf}", "--drop-fraction"),
+    ("replay {ls} -o {blf}", "--seed"),
+    ("live --log {lsblf} -o {o}", "--block-s"),
+    ("live --log {lsblf} -o {o}", "--block-ms"),
+    ("live --log {lsblf} -o {o}", "--duration-s"),
+    ("live --log {lsblf} -o {o}", "--initial-position-m"),
+    ("live --log {lsblf} -o {o}", "--initial-position"),
+    ("live --bus virtual:fuzz --idle-exit 0.2 -o {o}", "--idle-exit"),
+    ("evaluate --suite quick -o {figs}", "--workers"),
 ]
 
 
@@ -364,8 +369,9 @@ def test_numeric_options(case: tuple[str, str], value: str) -> None:
 @pytest.mark.parametrize(
     ("argv", "needle"),
     [
+        ("switch {ls} -o {o} --block-s -5", "--block-s -5.0"),
+        ("switch {ls} -o {o} --block-s nan", "--block-s nan"),
         ("switch {ls} -o {o} --block-ms -5", "--block-ms -5.0"),
-        ("switch {ls} -o {o} --block-ms nan", "--block-ms nan"),
         ("gaps {ss} -o {o} --block-s 0", "--block-s 0.0"),
         ("gaps {ss} -o {o} --block-s -1", "--block-s -1.0"),
         ("gaps {ss} -o {o} --initial-position-m nan", "--initial-position-m nan"),
@@ -374,7 +380,8 @@ def test_numeric_options(case: tuple[str, str], value: str) -> None:
         ("simulate shortstator -o {o} --noise-mm -1", "--noise-mm -1.0"),
         ("simulate shortstator -o {o} --missed-fraction 1.5", "--missed-fraction 1.5"),
         ("fuse {ss} -o {o} --rate-hz 1e9", "--rate-hz 1000000000.0"),
-        ("live --log {lsblf} --duration -1", "--duration -1.0"),
+        ("live --log {lsblf} --duration-s -1", "--duration-s -1.0"),
+        ("live --log {lsblf} --block-s 2", "--block-s 2.0"),
         ("report-gaps {ss} {ev} -o {figs} --point 99", "--point 99"),
         ("live --bus nosuchiface:can0", "'nosuchiface:can0': cannot open"),
         ("live --bus virtual:fuzz-empty --idle-exit 0.3 --out {o}", "no results to write"),
@@ -402,7 +409,7 @@ def test_audit_options_are_refused(argv: str, needle: str, work: Path) -> None:
         ("simulate shortstator -o {ssjoints} --joint-map {ssjoints}", "is also an input", []),
         ("switch {ls} -o {dir}", "is a directory", []),
         ("switch {ls} -o {under_file}", "not a directory", []),
-        ("report {ls} --out {ls}", "is a file", ["ls.parquet"]),
+        ("report {ls} -o {ls}", "is a file", ["ls.parquet"]),
         ("switch {ls} -o /proc/maglev-fuzz.parquet", "cannot write", []),
         ("switch {ls} -o {link}", "is also an input", ["ls.parquet"]),
     ],
@@ -602,7 +609,7 @@ def test_interrupt_mid_run_keeps_the_old_outputs(sig: signal.Signals, tmp_path: 
     out.write_bytes(b"old result")
     events.write_bytes(b"old events")
     # 1-sample blocks: many seconds of work, so the signal lands mid-run
-    argv = ["switch", str(rec), "-o", str(out), "--block-ms", "0.5"]
+    argv = ["switch", str(rec), "-o", str(out), "--block-s", "0.0005"]
     proc = subprocess.Popen(
         [sys.executable, "-m", "maglev_spd.cli", *argv],
         stdout=subprocess.PIPE,

@@ -106,7 +106,7 @@ def test_shortstator_log_round_trip_equals_batch(short_rec, tmp_path):
     codec = FrameCodec.for_shortstator([1, 2])
     path = tmp_path / "gaps.blf"
     write_log(recording_frames(short_rec.columns, codec), path)
-    proc = LiveProcessor(codec, V, L, block_s=0.02)
+    proc = LiveProcessor(codec, V, L, block_s=0.02, initial_position_m=60.0)
     ev = run_log(read_log(path), proc).events
     q = codec.quantize(short_rec.columns)
     ref = analyze_gaps(
@@ -284,7 +284,7 @@ def test_joint_event_with_a_lost_frame_is_flagged(short_rec):
     t_ev = float(ref["t"][ref["point"] == 1][1])
     k = int(np.searchsorted(q["t"], t_ev))
     drop = {(kk, 1) for kk in range(k - 3, k)}
-    proc = LiveProcessor(codec, V, L)
+    proc = LiveProcessor(codec, V, L, initial_position_m=60.0)
     ev = run_log((f for _, f in recording_frames(short_rec.columns, codec, drop)), proc).events
     assert proc.counters.frames_lost == 3
     sel = (ev["point"] == 1) & (np.abs(ev["t"] - t_ev) < 0.05)
