@@ -205,3 +205,101 @@ def test_the_switching_summary_fits_80_columns() -> None:
     console.print(metrics_table(rows, "suite"))
     text = console.export_text()
     assert "…" not in text and "[samples]" in text and "[deg]" in text
+
+
+def _figure_texts(monkeypatch: pytest.MonkeyPatch) -> dict[str, list[str]]:
+    """Capture every title, axis label and panel text of the short-stator figures."""
+    from maglev_spd.evaluation import figures_shortstator as fs
+
+    texts: dict[str, list[str]] = {}
+    save = fs._save
+
+    def capture(fig, path):  # type: ignore[no-untyped-def]
+        got = []
+        for ax in fig.axes:
+            got += [ax.get_title(), ax.get_xlabel(), ax.get_ylabel()]
+            got += [t.get_text() for t in ax.texts]
+        texts[Path(path).name] = got
+        return save(fig, path)
+
+    monkeypatch.setattr(fs, "_save", capture)
+    return texts
+
+
+@pytest.mark.parametrize("with_truth", [True, False])
+def test_shortstator_figures_are_honest_without_truth(
+    with_truth: bool, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Figs. 2, 5, 6: time since the start with its unit, a y-label on every axis, and,
+    without truth, "no truth in this recording" in the error panel and nothing called
+    true."""
+    from maglev_spd.evaluation.figures_shortstator import write_gap_figures
+
+    t = 100.0 + np.arange(5000) / 5000.0  # t does not start at 0
+    cols = {"t": t, **{f"point1_gap{j}": np.full(len(t), 8.0) for j in range(1, 5)}}
+    if with_truth:
+        cols |= {"truth_speed_mps": np.full(len(t), 10.0), "truth_position_m": 10.0 * (t - 100)}
+    ev = {
+        "t": np.array([100.2, 100.5, 100.7]),
+        "point": np.array([1, 1, 1]),
+        "speed_mps": np.array([10.1, 9.9, np.nan]),
+        "position_m": np.array([2.0, np.nan, np.nan]),
+        "status": np.array(["ok", "degraded: joint ambiguous", "fault: probe 1 dead"]),
+    }
+    texts = _figure_texts(monkeypatch)
+    write_gap_figures(cols, ev, tmp_path)
+    assert sorted(texts) == ["fig2_probes_over_joint.png", "fig5_speed.png", "fig6_position.png"]
+    for name, got in texts.items():
+        assert "time since the recording's start [s]" in got, name
+        assert "true" not in " ".join(got).replace("truth", ""), (name, got)
+    for name in ("fig5_speed.png", "fig6_position.png"):
+        joined = " | ".join(texts[name])
+        assert ("no truth in this recording" in joined) != with_truth, joined
+        assert ("− truth [" in joined) == with_truth, joined
+
+
+def test_old_option_spellings_warn_and_still_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``switch --block-ms 20`` (deprecated): a WARNING naming ``--block-s``, and the same
+    result as ``--block-s 0.02``."""
+    rec = tmp_path / "r.parquet"
+    assert run(["simulate", "longstator", "-o", str(rec), "--duration-s", "2"], capsys)[0] == 0
+    a, b = tmp_path / "a.parquet", tmp_path / "b.parquet"
+    code, _, err = run(["switch", str(rec), "-o", str(a), "--block-ms", "20"], capsys)
+    assert code == 0 and "--block-ms is deprecated" in err and "--block-s" in err, err
+    code, _, err = run(["switch", str(rec), "-o", str(b), "--block-s", "0.02"], capsys)
+    assert code == 0 and "deprecated" not in err
+    ra, rb = read_table(a)[0], read_table(b)[0]
+    assert np.array_equal(ra["phase_unwrapped_deg"], rb["phase_unwrapped_deg"])
+
+
+def test_shortstator_start_default(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``gaps`` without ``--initial-position-m``: without a map, positions from the first
+    sample (0 m); with ``--initial-position-m 60`` (the simulator's start), on the line;
+    with the joint map, the start is found on it; ``--unknown-start`` without a map is
+    one line, exit 2."""
+    rec = tmp_path / "line.parquet"
+    args = ["simulate", "shortstator", "-o", str(rec), "--distance-m", "60", "--points", "1"]
+    assert run(args, capsys)[0] == 0
+    truth = read_table(rec)[0]
+    x0 = float(truth["truth_position_m"][0])
+    pos = {}
+    for name, extra in (
+        ("relative", []),
+        ("given", ["--initial-position-m", str(x0)]),
+        ("map", ["--joint-map", str(tmp_path / "line.joints.parquet")]),
+    ):
+        out = tmp_path / f"{name}.parquet"
+        code, _, err = run(["gaps", str(rec), "-o", str(out), *extra], capsys)
+        assert code == 0, err
+        ev = read_table(out, allow_text=True)[0]
+        ok = np.isfinite(ev["position_m"])
+        want = np.interp(ev["t"][ok], truth["t"], truth["truth_position_m"])
+        pos[name] = np.median(ev["position_m"][ok] - want)
+    assert abs(pos["given"]) < 0.5 and abs(pos["map"]) < 0.5
+    assert abs(pos["relative"] + x0) < 0.5  # positions relative to the first sample
+    code, _, err = run(
+        ["gaps", str(rec), "-o", str(tmp_path / "x.parquet"), "--unknown-start"], capsys
+    )
+    assert code == 2 and "joint map" in err and len(err.strip().splitlines()) == 1
