@@ -280,7 +280,7 @@ def test_shortstator_start_default(tmp_path: Path, capsys: pytest.CaptureFixture
     with the joint map, the start is found on it; ``--unknown-start`` without a map is
     one line, exit 2."""
     rec = tmp_path / "line.parquet"
-    args = ["simulate", "shortstator", "-o", str(rec), "--distance-m", "60", "--points", "1"]
+    args = ["simulate", "shortstator", "-o", str(rec), "--distance-m", "200", "--points", "1"]
     assert run(args, capsys)[0] == 0
     truth = read_table(rec)[0]
     x0 = float(truth["truth_position_m"][0])
