@@ -139,6 +139,7 @@ def write_gap_figures(
             (ok, {"marker": "o", "mfc": "none", "color": "C1"}, "event, ok"),
             (flagged, {"marker": "s", "mfc": "none", "color": "C3"}, "event, flagged"),
         ):
+            mask = mask & np.isfinite(val)
             if not mask.any():
                 continue
             yerr = pos_std[mask] if col == "position_m" and np.any(pos_std[mask] > 0) else None
