@@ -428,10 +428,12 @@ def test_cli_fuse_filter_and_smoother(tmp_path):
         ]
     )  # fmt: skip
     tracks = {}
+    # the simulator's start (with a map and no start, the map would have to find it first)
+    start = ["--initial-position-m", "60"]
     for name, extra in (("filter", []), ("smooth", ["--smooth"])):
         out = tmp_path / f"{name}.parquet"
         joints = str(tmp_path / "rec.joints.parquet")
-        main(["fuse", str(rec), "-o", str(out), "--joint-map", joints, *extra])
+        main(["fuse", str(rec), "-o", str(out), "--joint-map", joints, *start, *extra])
         tracks[name] = read_table(out)[0]
     truth = read_table(rec)[0]
     errs = {}
@@ -444,7 +446,7 @@ def test_cli_fuse_filter_and_smoother(tmp_path):
     assert errs["smooth"] < errs["filter"] and errs["smooth"] < GOAL_TRACK_POSITION_M
     # --unseen-manoeuvre-accel 0: the same track, a tighter std (no unseen-step allowance)
     tight = tmp_path / "tight.parquet"
-    main(["fuse", str(rec), "-o", str(tight), "--joint-map", joints,
+    main(["fuse", str(rec), "-o", str(tight), "--joint-map", joints, *start,
           "--unseen-manoeuvre-accel", "0"])  # fmt: skip
     tt = read_table(tight)[0]
     np.testing.assert_array_equal(tt["position_m"], tracks["filter"]["position_m"])
@@ -452,15 +454,15 @@ def test_cli_fuse_filter_and_smoother(tmp_path):
     assert np.all(tt["position_std_m"][ok] <= tracks["filter"]["position_std_m"][ok])
     assert np.any(tt["position_std_m"][ok] < tracks["filter"]["position_std_m"][ok])
     with pytest.raises(SystemExit) as exc:
-        main(["fuse", str(rec), "-o", str(tight), "--joint-map", joints,
+        main(["fuse", str(rec), "-o", str(tight), "--joint-map", joints, *start,
               "--unseen-manoeuvre-accel", "-1"])  # fmt: skip
     assert exc.value.code == 2
     # --accel-fit-noise-v2 reaches the filter: trusting the fits more changes the track
     exact = tmp_path / "exact.parquet"
-    main(["fuse", str(rec), "-o", str(exact), "--joint-map", joints,
+    main(["fuse", str(rec), "-o", str(exact), "--joint-map", joints, *start,
           "--accel-fit-noise-v2", "0"])  # fmt: skip
     assert not np.array_equal(read_table(exact)[0]["speed_mps"], tracks["filter"]["speed_mps"])
     with pytest.raises(SystemExit) as exc:
-        main(["fuse", str(rec), "-o", str(exact), "--joint-map", joints,
+        main(["fuse", str(rec), "-o", str(exact), "--joint-map", joints, *start,
               "--accel-fit-noise-v2", "-0.1"])  # fmt: skip
     assert exc.value.code == 2

@@ -302,9 +302,12 @@ SYSTEMS = ("longstator", "shortstator", "both")
 
 @app.command()
 def evaluate(
-    result: Annotated[Path | None, typer.Argument(help="Result of `switch` to score.")] = None,
+    result: Annotated[
+        Path | None,
+        typer.Argument(help="Result of `switch`, or joint events of `gaps`, to score."),
+    ] = None,
     truth: Annotated[
-        Path | None, typer.Option("--truth", help="The simulated recording with truth.")
+        Path | None, typer.Option("--truth", help="The recording with truth columns.")
     ] = None,
     suite: Annotated[
         str | None,

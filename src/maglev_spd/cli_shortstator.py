@@ -25,7 +25,6 @@ from maglev_spd.cli import (
 )
 from maglev_spd.errors import InputError, RecordingError
 from maglev_spd.outputs import check_outputs, write_text
-from maglev_spd.shortstator.start import DEFAULT_INITIAL_POSITION_M
 
 if TYPE_CHECKING:
     import numpy as np
@@ -107,8 +106,8 @@ def run_gaps(
     vehicle: VehicleConfig,
     line: LineConfig,
     *,
+    initial_position_m: float | None,
     joint_map: dict[str, np.ndarray] | None = None,
-    initial_position_m: float | None = DEFAULT_INITIAL_POSITION_M,
     initial_speed_mps: float | None = None,
     block_s: float | None = None,
     speed: str = "lsq",
@@ -117,9 +116,10 @@ def run_gaps(
 ) -> dict[str, np.ndarray]:
     """Joint events of a recording (design.md §2 columns, sorted by time); a recording
     whose sample rate is not the vehicle's ``gap_sensor.sample_rate_hz`` (within 1 %) is
-    refused (:func:`~maglev_spd.recording.check_sample_rate`). ``initial_position_m``
-    ``None`` is an unknown start, found on ``joint_map``
-    (:mod:`~maglev_spd.shortstator.start`)."""
+    refused (:func:`~maglev_spd.recording.check_sample_rate`). ``initial_position_m`` has
+    no default: the caller says it (:func:`~maglev_spd.shortstator.start.
+    resolve_initial_position_m` gives the CLI's rule); ``None`` is an unknown start, found
+    on ``joint_map``."""
     from maglev_spd.recording import check_sample_rate
     from maglev_spd.shortstator.pipeline import analyze_gaps
 
