@@ -249,7 +249,7 @@ def live(
     block_ms: Annotated[
         float | None,
         typer.Option(
-            "--block-ms", hidden=True, callback=number_check("--block-ms", gt=0, unit="ms")
+            "--block-ms", hidden=True, callback=number_check("--block-ms", ge=1, le=1000, unit="ms")
         ),
     ] = None,
     duration: Annotated[
