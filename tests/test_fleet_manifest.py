@@ -33,6 +33,7 @@ def test_csv_manifest_paths_defaults_and_start(tmp_path: Path) -> None:
     assert (a.train, a.date, a.initial_position_m) == ("T1", "2026-03-02", 12.5)
     # the start gives the day in UTC (23:30 at -02:00 is 01:30 the next day)
     assert (b.train, b.date, b.initial_position_m) == ("T9", "2026-03-05", None)
+    assert b.unknown_start and not a.unknown_start
     assert b.start == "2026-03-05T01:30:00+00:00"
 
 

@@ -24,6 +24,8 @@ from fleet_data import write_shortstator
 WIDEN_MM_PER_DAY = 3.0
 STEP_MM = 1.5
 DAYS = ("2026-03-01", "2026-03-02", "2026-03-03")
+# the simulator's start: a 30 m run crosses too few joints to find its start on the map
+SIM_START_M = 60.0
 
 
 def run_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -43,7 +45,10 @@ def history(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     survey = d / "survey.joints.parquet"  # the line's joint map, as surveyed
     base = read_joint_table(survey)
     # which joints a run crosses, from a dry run on the surveyed line
-    dry = process_recording(ManifestEntry(d / "survey.parquet", joint_map=survey), d / "dry")
+    dry = process_recording(
+        ManifestEntry(d / "survey.parquet", joint_map=survey, initial_position_m=SIM_START_M),
+        d / "dry",
+    )
     assert dry.status == "ok", dry.error
     seen = np.unique(
         read_table(d / "dry" / dry.outputs.split(";")[0], allow_text=True, allow_nan=True)[0][
@@ -62,7 +67,9 @@ def history(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
         line["step_mm"][line["joint"] == stepped] = STEP_MM
         rec = d / f"day{k}.parquet"
         write_shortstator(rec, seed=20 + k, joint_map=line, distance_m=30.0)
-        entry = ManifestEntry(rec, train="T01", date=day, joint_map=survey)
+        entry = ManifestEntry(
+            rec, train="T01", date=day, joint_map=survey, initial_position_m=SIM_START_M
+        )
         row = process_recording(entry, ds)
         assert row.status == "ok", row.error
         rows.append(row.as_dict())

@@ -166,7 +166,8 @@ def test_streamed_gaps_and_fuse_equal_the_whole_file_run(
     joints = joint_table_path(short_rec.with_name("ss.parquet"))
     rec = read_recording(short_rec)
     v, ln = recording_configs(rec, None, None)
-    want = run_gaps(rec, v, ln, joint_map=read_joint_table(joints))
+    # the CLI's rule with a joint map and no start given: unknown, found on the map
+    want = run_gaps(rec, v, ln, joint_map=read_joint_table(joints), initial_position_m=None)
     want_tr = run_fusion(rec, want, v)
     monkeypatch.setattr(streaming, "DEFAULT_BATCH_ROWS", batch_rows)
     ev_path, tr_path = tmp_path / "ev.parquet", tmp_path / "tr.parquet"

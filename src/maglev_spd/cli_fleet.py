@@ -63,7 +63,7 @@ def batch(
         str | None,
         typer.Option(
             help="Short-stator start position [m] (or 'unknown') where the manifest gives "
-            "none; default 60."
+            "none; default: as gaps (unknown with a joint map, else 0 m)."
         ),
     ] = None,
     force: Annotated[

@@ -161,6 +161,7 @@ def entry_fingerprint(entry: ManifestEntry) -> str:
         "line": _file_digest(entry.line),
         "joint_map": _file_digest(entry.joint_map),
         "initial_position_m": entry.initial_position_m,
+        "unknown_start": entry.unknown_start,
         "partition": [entry.train, entry.date, entry.start],
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
@@ -266,7 +267,10 @@ def _gap_tables(rec: Recording, entry: ManifestEntry) -> dict[str, dict[str, np.
 
     v, ln = recording_configs(rec, entry.vehicle, entry.line)
     jm = read_joint_table(entry.joint_map) if entry.joint_map is not None else None
-    ev = run_gaps(rec, v, ln, joint_map=jm, initial_position_m=entry.initial_position_m)
+    from maglev_spd.shortstator.start import resolve_initial_position_m
+
+    x0 = resolve_initial_position_m(entry.initial_position_m, jm, unknown_start=entry.unknown_start)
+    ev = run_gaps(rec, v, ln, joint_map=jm, initial_position_m=x0)
     events = {k: ev[k] for k in EVENTS_COLUMNS}
     sides = np.array([pt.side for pt in v.levitation_points])
     point = np.asarray(events["point"], np.int64)

@@ -17,7 +17,8 @@ key                    meaning
 ``joint_map``          joint table of the line (short-stator: map joint ids, needed for
                        the track history)
 ``initial_position_m`` short-stator train reference position at the first sample [m], or
-                       ``unknown`` (found by matching the joint map); default 60
+                       ``unknown`` (found by matching the joint map); default: as
+                       ``gaps`` (:mod:`~maglev_spd.shortstator.start`)
 =====================  =============================================================
 
 An empty CSV cell or a missing TOML key takes the command's default (``--train``,
@@ -66,7 +67,6 @@ _PATH_KEYS = ("vehicle", "line", "joint_map")
 _TRAIN_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 RECORDING_SUFFIXES = (".parquet", ".csv", ".mf4")
 _NOT_RECORDINGS = (".joints", ".events")
-DEFAULT_INITIAL_POSITION_M = 60.0
 
 
 @dataclass(frozen=True)
@@ -84,7 +84,10 @@ class ManifestEntry:
     vehicle, line, joint_map
         Configuration files (``None``: embedded in the recording, else defaults; no map).
     initial_position_m
-        Short-stator start position [m]; ``None``: unknown (matched to the joint map).
+        Short-stator start position [m]; ``None``: not given (the rule of
+        :func:`~maglev_spd.shortstator.start.resolve_initial_position_m`).
+    unknown_start
+        The manifest says ``unknown``: the start is found on the joint map.
     """
 
     recording: Path
@@ -94,7 +97,8 @@ class ManifestEntry:
     vehicle: Path | None = None
     line: Path | None = None
     joint_map: Path | None = None
-    initial_position_m: float | None = DEFAULT_INITIAL_POSITION_M
+    initial_position_m: float | None = None
+    unknown_start: bool = False
 
 
 def _where(source: str, row: int | None) -> str:
@@ -170,9 +174,9 @@ def _entry(
     else:
         date = _file_day(recording)
     pos_text = get("initial_position_m")
-    initial: float | None = DEFAULT_INITIAL_POSITION_M
+    initial: float | None = None
     if pos_text.lower() == "unknown":
-        initial = None
+        pass
     elif pos_text:
         try:
             initial = float(pos_text)
@@ -191,6 +195,7 @@ def _entry(
         line=paths["line"],
         joint_map=paths["joint_map"],
         initial_position_m=initial,
+        unknown_start=pos_text.lower() == "unknown",
     )
 
 
