@@ -230,6 +230,16 @@ def test_random_bytes_as_recording(cmd: list[str], data: bytes, suffix: str) -> 
         check_promises("random bytes as recording", _argv(cmd, rec, d), [rec])
 
 
+@pytest.mark.parametrize("cmd", RECORDING_COMMANDS, ids=lambda c: c[0])
+def test_column_names_that_are_not_utf8_are_refused(cmd: list[str]) -> None:
+    """A CSV whose header is not UTF-8 text (found by the random-bytes case)."""
+    with fresh_copy() as d:
+        rec = d / "junk.csv"
+        rec.write_bytes(b"e\xc3\xc3\xc33\x80\n\n\xff0t-0\xff\xff03\xff2")
+        code, err = check_promises("non-UTF-8 header", _argv(cmd, rec, d), [rec])
+        assert code == 2 and "UTF-8" in err, err
+
+
 def test_counts_at_or_above_the_modulus_are_refused(work: Path) -> None:
     """A count >= count_modulus (65536) is not a reading of a 16-bit counter."""
     rec = work / "wrap.parquet"

@@ -194,15 +194,20 @@ def read_table(
             raise RecordingError(
                 f"unknown format {suffix!r} (expected .parquet or .csv)", path=str(path)
             )
+        names = table.column_names
     except RecordingError:
         raise
     except (pa.ArrowInvalid, pa.ArrowTypeError, OSError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RecordingError(f"unreadable or truncated file ({first})", path=str(path)) from None
+    except UnicodeDecodeError:
+        raise RecordingError(
+            "unreadable file (column names are not UTF-8 text)", path=str(path)
+        ) from None
     if table.num_rows == 0:
         raise RecordingError("recording has no rows", path=str(path))
     columns: dict[str, np.ndarray] = {}
-    for name in table.column_names:
+    for name in names:
         col = table.column(name)
         if col.null_count and not (allow_nan and pa.types.is_floating(col.type)):
             row = int(np.flatnonzero(col.is_null().to_numpy(zero_copy_only=False))[0])
@@ -238,12 +243,14 @@ def read_recording(path: str | Path) -> Recording:
         check_time(rec)
         return rec
     columns, meta = read_table(path)
+    try:
+        texts = [meta.get(k, b"").decode() for k in (_META_VEHICLE, _META_LINE, _META_KIND)]
+    except UnicodeDecodeError:
+        raise RecordingError(
+            "unreadable file (its embedded configuration is not UTF-8 text)", path=str(path)
+        ) from None
     rec = Recording(
-        columns,
-        vehicle_toml=meta.get(_META_VEHICLE, b"").decode(),
-        line_toml=meta.get(_META_LINE, b"").decode(),
-        kind=meta.get(_META_KIND, b"").decode(),
-        path=str(path),
+        columns, vehicle_toml=texts[0], line_toml=texts[1], kind=texts[2], path=str(path)
     )
     _infer_kind(rec)
     check_time(rec)

@@ -57,6 +57,13 @@ _META_LINE = b"maglev_spd.line_toml"
 _META_KIND = b"maglev_spd.kind"
 
 
+def _not_text(path: Path) -> RecordingError:
+    """The error for column names or metadata that are not UTF-8 text."""
+    return RecordingError(
+        "unreadable file (column names or metadata are not UTF-8 text)", path=str(path)
+    )
+
+
 def _unreadable(path: Path, exc: BaseException) -> RecordingError:
     text = str(exc).strip()
     first = text.splitlines()[0] if text else type(exc).__name__
@@ -135,19 +142,26 @@ class RecordingStream:
                     self.num_rows = f.metadata.num_rows
             except (pa.ArrowInvalid, pa.ArrowTypeError, OSError) as exc:
                 raise _unreadable(self.path, exc) from None
-            self.columns = list(schema.names)
-            meta = dict(schema.metadata or {})
-            self.vehicle_toml = meta.get(_META_VEHICLE, b"").decode()
-            self.line_toml = meta.get(_META_LINE, b"").decode()
-            self.kind = meta.get(_META_KIND, b"").decode()
+            try:
+                self.columns = list(schema.names)
+                meta = dict(schema.metadata or {})
+                self.vehicle_toml = meta.get(_META_VEHICLE, b"").decode()
+                self.line_toml = meta.get(_META_LINE, b"").decode()
+                self.kind = meta.get(_META_KIND, b"").decode()
+            except UnicodeDecodeError:
+                raise _not_text(self.path) from None
         elif suffix == ".csv":
             self.num_rows = None
             try:
                 reader_csv = pacsv.open_csv(self.path)
             except (pa.ArrowInvalid, pa.ArrowTypeError, OSError) as exc:
                 raise _unreadable(self.path, exc) from None
-            self.columns = list(reader_csv.schema.names)
-            reader_csv.close()
+            try:
+                self.columns = list(reader_csv.schema.names)
+            except UnicodeDecodeError:
+                raise _not_text(self.path) from None
+            finally:
+                reader_csv.close()
         else:
             raise RecordingError(
                 f"unknown format {suffix!r} (expected .parquet or .csv)", path=str(self.path)
