@@ -15,7 +15,6 @@ import contextlib
 import errno
 import functools
 import hashlib
-import io
 import json
 import os
 import shutil
@@ -33,8 +32,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from maglev_spd.cli import main
 from maglev_spd.recording import Recording, read_table, write_recording
+
+from cli_run import run_cli
 
 #: case class -> counts of cases and of their exit codes; printed by the last test.
 TALLY: dict[str, Counter[str]] = {}
@@ -49,18 +49,6 @@ def _digest(path: Path) -> str:
     if path.is_dir():
         return "dir:" + ",".join(sorted(p.name for p in path.iterdir()))
     return hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else "absent"
-
-
-def run_cli(argv: list[str]) -> tuple[int, str, str]:
-    """Run ``maglev-spd argv`` in this process; ``(exit code, stdout, stderr)``."""
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(argv)
-        except SystemExit as exc:
-            code = int(exc.code or 0)
-    return code, out.getvalue(), err.getvalue()
 
 
 def check_promises(
@@ -654,7 +642,12 @@ def test_interrupt_mid_run_keeps_the_old_outputs(sig: signal.Signals, tmp_path: 
         text=True,
         env=_child_env(),
     )
-    time.sleep(4.0)
+    # signal once the result is being written (its temporary file exists): the command
+    # is then mid-run, its handlers installed, however slow the machine's start-up
+    deadline = time.monotonic() + 120.0
+    while not no_partials(tmp_path) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
     assert proc.poll() is None, "switch finished before the signal: make the run longer"
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)

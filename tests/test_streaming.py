@@ -4,15 +4,12 @@ size; the batches are checked like a whole file (rows counted in the whole file)
 
 from __future__ import annotations
 
-import contextlib
-import io
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import maglev_spd.streaming as streaming
-from maglev_spd.cli import main
 from maglev_spd.config import VehicleConfig
 from maglev_spd.errors import RecordingError
 from maglev_spd.longstator.run import run_switching
@@ -21,19 +18,10 @@ from maglev_spd.longstator.switching import switcher_from_config
 from maglev_spd.recording import Recording, read_table, write_recording
 from maglev_spd.streaming import RecordingStream, TableWriter
 
+from cli_run import run_cli
+
 V = VehicleConfig()
 CHANNELS = ("s1_phase", "s1_count", "s2_phase", "s2_count")
-
-
-def run_cli(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(argv)
-        except SystemExit as exc:
-            code = int(exc.code or 0)
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")

@@ -3,14 +3,11 @@ are flagged until the position is re-established, and the summary says so."""
 
 from __future__ import annotations
 
-import contextlib
-import io
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from maglev_spd.cli import main
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.holes import HoleFinder, find_time_holes, segment_bounds
 from maglev_spd.longstator.run import TIME_HOLE_KIND, run_switching
@@ -20,20 +17,11 @@ from maglev_spd.recording import Recording, read_table, write_recording
 from maglev_spd.shortstator.joint_table import joint_table_path, read_joint_table
 from maglev_spd.shortstator.pipeline import analyze_gaps
 
+from cli_run import run_cli
+
 V, L = VehicleConfig(), LineConfig()
 PERIOD_S = V.longstator.sample_period_s
 CHANNELS = ("s1_phase", "s1_count", "s2_phase", "s2_count")
-
-
-def run_cli(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(argv)
-        except SystemExit as exc:
-            code = int(exc.code or 0)
-    return code, out.getvalue(), err.getvalue()
 
 
 def with_hole(columns: dict[str, np.ndarray], row: int, hole_s: float) -> dict[str, np.ndarray]:

@@ -37,21 +37,14 @@ import numpy as np
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.holes import HoleFinder, TimeHole, segment_bounds
 from maglev_spd.shortstator.consistency import merge_train_events, tag_point_events
+from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
 from maglev_spd.shortstator.status import merge_position_status
 
 __all__ = ["EVENT_KEYS", "GapsDriver"]
 
 #: the columns of the driver's events (the events table's plus the fusion's inputs)
 EVENT_KEYS = (
-    "t",
-    "point",
-    "joint",
-    "speed_mps",
-    "position_m",
-    "width_mm",
-    "step_mm",
-    "probes",
-    "status",
+    *EVENTS_COLUMNS,
     "direction",
     "n_crossings",
     "accel_mps2",
