@@ -758,24 +758,24 @@ def test_a_known_smaller_count_edge_misalignment_shortens_the_start_up_alarm() -
 
 
 def test_state_slot_constants_follow_the_legend() -> None:
-    """Each ``_ST_*`` / ``_SF_*`` slot constant is its field's offset in ``_ST_FIELDS`` /
-    ``_SF_FIELDS`` (the kernel's legend), and the state arrays have the tables' sizes."""
-    from maglev_spd.longstator import voting
+    """Each ``ST_*`` / ``SF_*`` slot constant is its field's offset in ``ST_FIELDS`` /
+    ``SF_FIELDS`` (the kernel's legend), and the state arrays have the tables' sizes."""
+    from maglev_spd.longstator import voting_state as vs
 
     for prefix, fields, key in (
-        ("_ST_", voting._ST_FIELDS, "st"),
-        ("_SF_", voting._SF_FIELDS, "sf"),
+        ("ST_", vs.ST_FIELDS, "st"),
+        ("SF_", vs.SF_FIELDS, "sf"),
     ):
         names = [name for name, _, _ in fields]
         assert len(set(names)) == len(names)
         offset = 0
         for name, width, meaning in fields:
-            assert getattr(voting, prefix + name.upper()) == offset, name
+            assert getattr(vs, prefix + name.upper()) == offset, name
             assert width >= 1 and meaning
             offset += width
-        assert getattr(voting, prefix + "SIZE") == offset
+        assert getattr(vs, prefix + "SIZE") == offset
         assert len(VotingSwitcher().snapshot()[key]) == offset
-    assert dict((n, w) for n, w, _ in voting._SF_FIELDS)["out_ring"] == voting._SPIKE_REF_SAMPLES
-    for i, name in enumerate(voting._GAIN_NAMES):
-        assert getattr(voting, "_G_" + name.upper()) == i
-    assert len(VotingSwitcher()._gains) == len(voting._GAIN_NAMES)
+    assert dict((n, w) for n, w, _ in vs.SF_FIELDS)["out_ring"] == vs.SPIKE_REF_SAMPLES
+    for i, name in enumerate(vs.GAIN_NAMES):
+        assert getattr(vs, "G_" + name.upper()) == i
+    assert len(VotingSwitcher()._gains) == len(vs.GAIN_NAMES)
