@@ -156,7 +156,7 @@ STANDSTILL_DEG = 1e-3  # |track velocity| below this [deg/sample] keeps the last
 
 
 # The kernel's state, one legend per array: a field's name, its number of slots, and what
-# it holds, in slot order. The ``_ST_*`` / ``_SF_*`` constants below are the fields' first
+# it holds, in slot order. The ``ST_*`` / ``SF_*`` constants below are the fields' first
 # slots, unpacked in the same order (a test checks that the names match); a per-sensor
 # field has 2 slots, ``[ST_X + i]`` for sensor ``i + 1``.
 ST_LEGEND = """
