@@ -85,8 +85,8 @@ def simulate_longstator_cmd(
     duration_s: Annotated[
         float | None,
         typer.Option(
-            help="Duration [s] (default: the scenario's).",
-            callback=number_check("--duration-s", gt=0, le=600, unit="s"),
+            help="Duration [s] (default: the scenario's; any length, written block by block).",
+            callback=number_check("--duration-s", gt=0, unit="s"),
         ),
     ] = None,
     speed_kmh: Annotated[
@@ -104,8 +104,7 @@ def simulate_longstator_cmd(
     Example: maglev-spd simulate longstator -o rec.parquet --scenario stop-in-gap --seed 3
     """
     from maglev_spd.config import load_line, load_vehicle
-    from maglev_spd.longstator.simulate import NOISE_LEVELS, SCENARIOS, simulate_longstator
-    from maglev_spd.recording import write_recording
+    from maglev_spd.longstator.simulate import NOISE_LEVELS, SCENARIOS, write_longstator
 
     if scenario not in SCENARIOS:
         raise ConfigError(f"--scenario {scenario!r} unknown; choose one of {', '.join(SCENARIOS)}")
@@ -113,7 +112,8 @@ def simulate_longstator_cmd(
         raise ConfigError(f"--noise {noise!r} unknown; choose one of {', '.join(NOISE_LEVELS)}")
     check_outputs([out], [vehicle, line])
     with console.status("simulating ..."):
-        rec = simulate_longstator(
+        rows, span_s = write_longstator(
+            out,
             scenario,
             seed=seed,
             noise=noise,
@@ -122,9 +122,8 @@ def simulate_longstator_cmd(
             vehicle=load_vehicle(vehicle),
             line=load_line(line),
         )
-    write_recording(rec, out)
     console.print(
-        f"wrote {out}: {len(rec)} samples, {float(rec.t[-1] - rec.t[0]):.2f} s, "
+        f"wrote {out}: {rows} samples, {span_s:.2f} s, "
         f"scenario {scenario}, seed {seed}, noise {noise}"
     )
 

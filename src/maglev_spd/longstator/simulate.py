@@ -53,9 +53,11 @@ Sensors", Sensors 12 (2012), §1–2 (signals, count loss at large joint gaps, E
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -75,6 +77,7 @@ __all__ = [
     "PairImperfections",
     "SensorModel",
     "simulate_longstator",
+    "write_longstator",
 ]
 
 SCENARIOS: tuple[str, ...] = (
@@ -684,13 +687,24 @@ def _quadrature_count(
     direction; the period count steps on q3 → q0 (+1) and q0 → q3 (−1), i.e. at the ``s``
     comparator's edge while ``c`` is high. A diagonal (illegal) transition is not accepted.
     """
+    q_of = np.array([2, 3, 1, 0])  # index 2*A + B -> q
+    state = np.array([a0, b0, q_of[2 * a0 + b0], n0], dtype=np.int64)
+    return _quadrature_count_from(s, c, hyst, offset_s, state)
+
+
+@njit(cache=True)
+def _quadrature_count_from(
+    s: np.ndarray, c: np.ndarray, hyst: float, offset_s: float, state: np.ndarray
+) -> np.ndarray:  # pragma: no cover - numba
+    """:func:`_quadrature_count` from an explicit ``state = [A, B, q, n]``, updated in place
+    (a block of a longer run continues where the previous block stopped)."""
     n_samples = s.shape[0]
     out = np.empty(n_samples, dtype=np.int64)
-    a = a0
-    b = b0
+    a = state[0]
+    b = state[1]
     q_of = np.array([2, 3, 1, 0])  # index 2*A + B -> q
-    q = q_of[2 * a + b]
-    n = n0
+    q = state[2]
+    n = state[3]
     for k in range(n_samples):
         if a == 0 and s[k] > offset_s + hyst:
             a = 1
@@ -711,6 +725,10 @@ def _quadrature_count(
                 n -= 1
             q = q_new
         out[k] = n
+    state[0] = a
+    state[1] = b
+    state[2] = q
+    state[3] = n
     return out
 
 
@@ -755,24 +773,41 @@ def _affected(
     return _dilate(bad | geometric, travel_m, _VALID_DILATION_MM * 1e-3)
 
 
+@dataclass(frozen=True)
+class _GapWander:
+    """Common suspension gap [mm]: mean, slow control wander, three vibration tones."""
+
+    mean_mm: float
+    slow: tuple[float, float, float]  # amplitude [mm], frequency [Hz], phase [rad]
+    tones: tuple[tuple[float, float, float], ...]  # amplitude scale, frequency, phase
+    vibration_mm: float
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator, level: NoiseLevel) -> _GapWander:
+        mean = rng.uniform(9.0, 11.0)
+        slow = (rng.uniform(0.3, 0.8), rng.uniform(0.2, 1.0), rng.uniform(0, 2 * np.pi))
+        tones = tuple(
+            (rng.uniform(0.3, 1.0), rng.uniform(5.0, 40.0), rng.uniform(0, 2 * np.pi))
+            for _ in range(3)
+        )
+        return cls(mean, slow, tones, level.vibration_mm)
+
+    def evaluate(self, t: np.ndarray) -> np.ndarray:
+        amp, freq, ph = self.slow
+        slow = amp * np.sin(2 * np.pi * freq * t + ph)
+        vib = np.zeros_like(t)
+        for a, f, p in self.tones:
+            vib += self.vibration_mm * a * np.sin(2 * np.pi * f * t + p)
+        return np.clip(self.mean_mm + slow + vib, *_GAP_RANGE_MM)
+
+
 def _suspension_gap_mm(
     t: np.ndarray,
     rng: np.random.Generator,
     level: NoiseLevel,
 ) -> np.ndarray:
     """Common suspension gap [mm]: mean, slow control wander, vibration, clipped to 8–12 mm."""
-    mean = rng.uniform(9.0, 11.0)
-    slow = rng.uniform(0.3, 0.8) * np.sin(
-        2 * np.pi * rng.uniform(0.2, 1.0) * t + rng.uniform(0, 2 * np.pi)
-    )
-    vib = np.zeros_like(t)
-    for _ in range(3):
-        vib += (
-            level.vibration_mm
-            * rng.uniform(0.3, 1.0)
-            * np.sin(2 * np.pi * rng.uniform(5.0, 40.0) * t + rng.uniform(0, 2 * np.pi))
-        )
-    return np.clip(mean + slow + vib, *_GAP_RANGE_MM)
+    return _GapWander.draw(rng, level).evaluate(t)
 
 
 def _wrap_phase(phase_deg: np.ndarray) -> np.ndarray:
@@ -782,7 +817,11 @@ def _wrap_phase(phase_deg: np.ndarray) -> np.ndarray:
 
 
 def _check_args(
-    scenario: str, noise: str, duration_s: float | None, speed_kmh: float | None
+    scenario: str,
+    noise: str,
+    duration_s: float | None,
+    speed_kmh: float | None,
+    max_duration_s: float = 600.0,
 ) -> None:
     if scenario not in SCENARIOS:
         raise InputError(
@@ -792,8 +831,10 @@ def _check_args(
         raise InputError(
             f"noise={noise!r} is not known (expected one of: {', '.join(NOISE_LEVELS)})"
         )
-    if duration_s is not None and not (math.isfinite(duration_s) and 0.0 < duration_s <= 600.0):
-        raise InputError(f"duration_s={duration_s!r} must be in (0, 600] s")
+    if duration_s is not None and not (
+        math.isfinite(duration_s) and 0.0 < duration_s <= max_duration_s
+    ):
+        raise InputError(f"duration_s={duration_s!r} must be in (0, {max_duration_s:g}] s")
     if speed_kmh is not None and not (math.isfinite(speed_kmh) and 0.0 < speed_kmh <= 360.0):
         raise InputError(f"speed_kmh={speed_kmh!r} must be in (0, 360] km/h")
 
@@ -1092,4 +1133,481 @@ def simulate_longstator(
         vehicle_toml=to_toml_text(vehicle),
         line_toml=to_toml_text(line),
         kind="longstator",
+    )
+
+
+# --------------------------------------------------------------------------- block by block
+
+_COLUMN_ORDER: tuple[str, ...] = (
+    "t",
+    "s1_phase",
+    "s1_count",
+    "s2_phase",
+    "s2_count",
+    "truth_position_m",
+    "truth_speed_mps",
+    "truth_s1_valid",
+    "truth_s2_valid",
+    "truth_count",
+    "truth_phase_deg",
+    "truth_s1_emi",
+    "truth_s2_emi",
+)
+_BLOCK_SAMPLES = 100_000  # samples per block of :func:`write_longstator`
+
+
+def _skip_normals(rng: np.random.Generator, n: int, block: int) -> np.random.Generator:
+    """A copy of ``rng`` advanced by ``n`` standard normals (drawn block by block)."""
+    rng = copy.deepcopy(rng)
+    for k0 in range(0, n, block):
+        rng.standard_normal(min(block, n - k0))
+    return rng
+
+
+def _merge(intervals: list[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted, merged closed intervals ``[lo, hi]`` as two arrays."""
+    lo_out: list[float] = []
+    hi_out: list[float] = []
+    for lo, hi in sorted(intervals):
+        if lo_out and lo <= hi_out[-1]:
+            hi_out[-1] = max(hi_out[-1], hi)
+        else:
+            lo_out.append(lo)
+            hi_out.append(hi)
+    return np.array(lo_out), np.array(hi_out)
+
+
+def _inside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``x`` within any closed interval ``[lo[j], hi[j]]`` (sorted, disjoint)."""
+    if lo.size == 0:
+        return np.zeros(x.shape, dtype=bool)
+    j = np.searchsorted(lo, x, side="right") - 1
+    return (j >= 0) & (x <= hi[np.maximum(j, 0)])
+
+
+def _run_intervals(mask: np.ndarray, travel_m: np.ndarray, reach_m: float) -> list[tuple[float, float]]:
+    """Travel intervals ``[T_first - reach, T_last + reach]`` of the runs of True in ``mask``.
+
+    With travel non-decreasing, a sample is in :func:`_dilate`'s output exactly when its
+    travel lies in one of these intervals; a run cut into pieces gives the same union at
+    the samples, so blocks may cut runs anywhere.
+    """
+    bad = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(bad))
+    return [
+        (float(travel_m[first] - reach_m), float(travel_m[stop - 1] + reach_m))
+        for first, stop in zip(edges[::2], edges[1::2], strict=True)
+    ]
+
+
+@dataclass
+class _Run:
+    """Everything a run is drawn from, and the random streams' starting states."""
+
+    n_samples: int
+    dt_s: float
+    tau_m: float
+    spacing_m: float
+    plan: _Plan
+    sensor: SensorModel
+    geos: list[_Geometry]
+    imp: PairImperfections
+    level: NoiseLevel
+    wander: _GapWander
+    gaps_m: list[float]
+    gap_len_m: float
+    faces: list[tuple[float, float, float]]
+    start: int
+    emi: tuple[np.ndarray, ...]
+    rng_gap: list[np.random.Generator]  # per sensor, at its first draw
+    rng_noise: list[tuple[np.random.Generator, np.random.Generator]]  # per sensor (s, c)
+    modulus: int
+    periods_offset: int
+    over: int
+
+
+class _Blocks:
+    """One pass over a run, block by block, with the explicit state of every stage: the
+    random streams, the demodulator filters, the edge counters, the register lags and the
+    travelled distance."""
+
+    def __init__(self, run: _Run) -> None:
+        self.run = run
+        self.gap_rng = [copy.deepcopy(g) for g in run.rng_gap]
+        self.noise_rng = [tuple(copy.deepcopy(g) for g in pair) for pair in run.rng_noise]
+        self.demod: dict[tuple[int, int], np.ndarray | None] = {}
+        self.counters: dict[tuple[int, str], np.ndarray] = {}
+        self.lag_tail: list[np.ndarray | None] = [None, None]
+        self.x_last: float | None = None
+        self.travel_last = 0.0
+
+    def _demodulate(self, key: tuple[int, int], raw: np.ndarray, lag_s: float) -> np.ndarray:
+        if lag_s <= 0.0:
+            return raw.copy()
+        dt_s = self.run.dt_s
+        alpha = math.exp(-dt_s / lag_s)
+        k = lag_s / dt_s * (1.0 - alpha)
+        zi = self.demod.get(key)
+        if zi is None:
+            zi = np.array([k * raw[0]])
+        y, zf = lfilter(np.array([1.0 - k, k - alpha]), np.array([1.0, -alpha]), raw, zi=zi)
+        self.demod[key] = zf
+        return np.asarray(y)
+
+    def _count(self, key: tuple[int, str], s: np.ndarray, c: np.ndarray, i: int, ref0: float) -> np.ndarray:
+        run = self.run
+        if key not in self.counters:
+            theta0 = 2 * np.pi * ref0 / run.tau_m
+            a0, b0 = int(math.sin(theta0) > 0), int(math.cos(theta0) > 0)
+            q0 = (2, 3, 1, 0)[2 * a0 + b0]
+            n0 = run.start + math.floor(ref0 / run.tau_m)
+            self.counters[key] = np.array([a0, b0, q0, n0], dtype=np.int64)
+        sensor = run.sensor
+        return _quadrature_count_from(
+            s, c, sensor.hysteresis[i], sensor.edge_offset[i], self.counters[key]
+        )
+
+    def block(self, k0: int, k1: int, noisy: bool) -> dict[str, np.ndarray]:
+        """Samples ``k0 .. k1-1``: the recording's columns (``noisy``) or, for the truth
+        validity, each sensor's noise-free twin reading (``phase0_i``, ``count0_i``), its
+        own ideal reading and its geometric overlap with a gap."""
+        run = self.run
+        sensor = run.sensor
+        level = run.level
+        tau_m = run.tau_m
+        m = k1 - k0
+        t = np.arange(k0, k1) * run.dt_s
+        x1, v = run.plan.evaluate(t)
+        refs = [x1, x1 - run.spacing_m - run.imp.pair_offset_mm * 1e-3]
+        prev = x1[:1] if self.x_last is None else np.array([self.x_last])
+        steps = np.abs(np.diff(np.concatenate([prev, x1])))
+        travel = np.cumsum(np.concatenate([[self.travel_last], steps]))[1:]
+        if self.x_last is None:
+            travel[0] = 0.0
+        self.x_last, self.travel_last = float(x1[-1]), float(travel[-1])
+        ratio1 = x1 / tau_m
+        truth_count = np.floor(ratio1).astype(np.int64)
+        truth_phase = 60.0 * (ratio1 - truth_count)
+        over = truth_phase >= 60.0
+        truth_phase[over] -= 60.0
+        truth_count[over] += 1
+        truth_count += run.start
+        out: dict[str, np.ndarray] = {"t": t, "travel": travel}
+        gap_common = run.wander.evaluate(t)
+        lsb = 2 * _ADC_FULL_SCALE / 2**_ADC_BITS
+        for i, (ref, geo) in enumerate(zip(refs, run.geos, strict=True)):
+            gap_mm = np.clip(
+                gap_common
+                + (i - 0.5) * 0.1
+                + 0.2 * level.vibration_mm * self.gap_rng[i].standard_normal(m),
+                *_GAP_RANGE_MM,
+            )
+            amp = _nominal_amplitude(sensor, geo.width_m, tau_m)
+            beta = sensor.pair_mismatch[i]
+            gain = sensor.gain_mismatch[i]
+            clean = []
+            for j, (plus, minus, g, off) in enumerate(
+                (
+                    (geo.s_plus, geo.s_minus, 1 + gain / 2, sensor.offset_s[i]),
+                    (geo.c_plus, geo.c_minus, 1 - gain / 2, sensor.offset_c[i]),
+                )
+            ):
+                args = (geo.width_m, tau_m, sensor.modulation_depth, gap_mm, run.gaps_m)
+                read_p = _coil_reading(ref, plus, *args, run.gap_len_m, run.faces)
+                read_m = _coil_reading(ref, minus, *args, run.gap_len_m, run.faces)
+                raw = g * (read_p - (1.0 - beta) * read_m) / amp
+                clean.append(self._demodulate((i, j), raw, sensor.demod_lag_s[i]) + off)
+            if noisy:
+                rs, rc = self.noise_rng[i]
+                s_ch = clean[0] + level.channel_noise * rs.standard_normal(m)
+                c_ch = clean[1] + level.channel_noise * rc.standard_normal(m)
+                s_cmp, c_cmp = s_ch.copy(), c_ch.copy()
+                emi = np.zeros(m, dtype=bool)
+                for e0, ln, who, size, ang in zip(*run.emi, strict=True):
+                    lo, hi = max(int(e0), k0), min(int(e0) + int(ln), k1)
+                    if who in (i + 1, 3) and lo < hi:
+                        s_ch[lo - k0 : hi - k0] += size * math.sin(ang)
+                        c_ch[lo - k0 : hi - k0] += size * math.cos(ang)
+                        emi[lo - k0 : hi - k0] = True
+                out[f"truth_s{i + 1}_emi"] = emi
+                top = 2 ** (_ADC_BITS - 1)
+                s_n = np.clip(np.round(s_ch / lsb), -top, top - 1) * lsb
+                c_n = np.clip(np.round(c_ch / lsb), -top, top - 1) * lsb
+                out[f"s{i + 1}_phase"] = _wrap_phase(
+                    np.degrees(np.arctan2(s_n, c_n)) / 6.0 + run.imp.phase_zero_deg[i]
+                )
+                count = self._count((i, "noisy"), s_cmp, c_cmp, i, float(ref[0]))
+                lag = run.imp.register_lag_samples[i]
+                if lag:
+                    tail = self.lag_tail[i]
+                    head = np.full(lag, count[0]) if tail is None else tail
+                    both = np.concatenate([head, count])
+                    count, self.lag_tail[i] = both[:m], both[m:]
+                out[f"s{i + 1}_count"] = np.mod(count, run.modulus).astype(np.int64)
+                continue
+            s0, c0 = clean
+            out[f"phase0_{i}"] = _wrap_phase(np.degrees(np.arctan2(s0, c0)) / 6.0)
+            out[f"count0_{i}"] = self._count((i, "twin"), s0, c0, i, float(ref[0]))
+            geometric = np.zeros(m, dtype=bool)
+            for g0 in run.gaps_m:
+                geometric |= (ref + geo.front_m > g0) & (ref + geo.back_m < g0 + run.gap_len_m)
+            out[f"geometric_{i}"] = geometric
+            own_phase, own_count = truth_phase, truth_count - i * run.periods_offset
+            if i == 1 and run.imp.pair_offset_mm != 0.0:
+                ratio2 = ref / tau_m
+                own_count = np.floor(ratio2).astype(np.int64)
+                own_phase = 60.0 * (ratio2 - own_count)
+                own_count = own_count + run.start
+            out[f"own_phase_{i}"] = own_phase
+            out[f"own_count_{i}"] = own_count
+        out["t"] = t + run.imp.start_time_s
+        out["truth_position_m"] = x1
+        out["truth_speed_mps"] = v
+        out["truth_count"] = truth_count
+        out["truth_phase_deg"] = truth_phase
+        return out
+
+
+def _validity_intervals(run: _Run, block: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per sensor, the travel intervals in which ``truth_s{i}_valid`` is False.
+
+    The same rule as :func:`_affected`, in two passes over the noise-free twin: the first
+    finds the directly affected samples (phase error, geometric overlap), the second the
+    settled count of every healthy stretch between them and the samples that differ from
+    it. Only intervals and per-stretch count histograms are kept, never a column.
+    """
+    reach = _VALID_DILATION_MM * 1e-3
+    direct: list[list[tuple[float, float]]] = [[], []]
+    blocks = _Blocks(run)
+    for k0 in range(0, run.n_samples, block):
+        b = blocks.block(k0, min(k0 + block, run.n_samples), noisy=False)
+        for i in range(2):
+            err = np.mod(b[f"phase0_{i}"] - b[f"own_phase_{i}"] + 30.0, 60.0) - 30.0
+            raw = (np.abs(err) > _VALID_PHASE_TOL_DEG) | b[f"geometric_{i}"]
+            direct[i] += _run_intervals(raw, b["travel"], reach)
+    merged = [_merge(d) for d in direct]
+    hist: list[list[dict[int, int]]] = [[], []]
+    values_at: list[list[dict[int, list[tuple[float, float]]]]] = [[], []]
+    open_run = [False, False]
+    blocks = _Blocks(run)
+    for k0 in range(0, run.n_samples, block):
+        b = blocks.block(k0, min(k0 + block, run.n_samples), noisy=False)
+        travel = b["travel"]
+        for i in range(2):
+            healthy = ~_inside(travel, *merged[i])
+            own_phase = b[f"own_phase_{i}"]
+            edge_ok = (own_phase > _VALID_EDGE_GUARD_DEG) & (
+                own_phase < 60.0 - _VALID_EDGE_GUARD_DEG
+            )
+            count_err = b[f"count0_{i}"] - b[f"own_count_{i}"]
+            runs = np.concatenate([[False], healthy, [False]]).astype(np.int8)
+            edges = np.flatnonzero(np.diff(runs))
+            for first, stop in zip(edges[::2], edges[1::2], strict=True):
+                if not (first == 0 and open_run[i]):
+                    hist[i].append({})
+                    values_at[i].append({})
+                sel = edge_ok[first:stop]
+                err = count_err[first:stop]
+                for value in np.unique(err[sel]):
+                    mask = sel & (err == value)
+                    key = int(value)
+                    hist[i][-1][key] = hist[i][-1].get(key, 0) + int(mask.sum())
+                    values_at[i][-1].setdefault(key, []).extend(
+                        _run_intervals(mask, travel[first:stop], reach)
+                    )
+            open_run[i] = bool(healthy[-1])
+    out = []
+    for i in range(2):
+        intervals = list(direct[i])
+        for counts, where in zip(hist[i], values_at[i], strict=True):
+            if not counts:
+                continue
+            most = max(counts.values())
+            settled = min(v for v, c in counts.items() if c == most)
+            for value, spans in where.items():
+                if value != settled:
+                    intervals += spans
+        out.append(_merge(intervals))
+    return out
+
+
+def write_longstator(
+    path: str | Path,
+    scenario: str = "constant",
+    *,
+    seed: int = 0,
+    noise: str = "nominal",
+    duration_s: float | None = None,
+    speed_kmh: float | None = None,
+    vehicle: VehicleConfig | None = None,
+    line: LineConfig | None = None,
+    sensor: SensorModel | None = None,
+    sensor_family: str = "compact",
+    distortion: str = "mixed",
+    imperfections: PairImperfections | None = None,
+    block_samples: int = _BLOCK_SAMPLES,
+) -> tuple[int, float]:
+    """Write :func:`simulate_longstator`'s recording of any duration in bounded memory.
+
+    The run is generated in blocks of ``block_samples`` with explicit state (the random
+    streams, the motion, the demodulator filters, the edge counters, the register lags) and
+    written block by block through :class:`~maglev_spd.streaming.TableWriter`; the output
+    equals ``write_recording(simulate_longstator(...), path)`` value for value, for any
+    block size. The truth validity takes two extra noise-free passes (about 3× the time
+    of one pass); memory holds one block, the EMI impulse list (a few numbers per impulse)
+    and the validity intervals. Above ~0.1 tooth-slot periods per sample (where the
+    counter is simulated on a finer grid) and for ``.mf4`` the recording is made whole,
+    within :func:`simulate_longstator`'s sample limit.
+
+    Parameters
+    ----------
+    path
+        Recording to write (``.parquet``, ``.csv``; ``.mf4`` whole).
+    scenario, seed, noise, duration_s, speed_kmh, vehicle, line, sensor, sensor_family, distortion, imperfections
+        As :func:`simulate_longstator`; ``duration_s`` has no upper limit here.
+    block_samples
+        Samples per block [-].
+
+    Returns
+    -------
+    tuple of (int, float)
+        Samples written and the recording's duration [s].
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "rec.parquet"
+    >>> write_longstator(out, seed=3, speed_kmh=10.0, block_samples=500)[0] > 500
+    True
+    """
+    from maglev_spd.io.formats import writer_for
+    from maglev_spd.recording import write_recording
+    from maglev_spd.streaming import TableWriter
+
+    _check_args(scenario, noise, duration_s, speed_kmh, max_duration_s=math.inf)
+    if distortion not in DISTORTIONS:
+        raise InputError(
+            f"distortion={distortion!r} is not known (expected one of: {', '.join(DISTORTIONS)})"
+        )
+    if block_samples < 1:
+        raise InputError(f"block_samples={block_samples!r} must be >= 1")
+    kwargs: dict[str, Any] = dict(
+        seed=seed,
+        noise=noise,
+        duration_s=duration_s,
+        speed_kmh=speed_kmh,
+        vehicle=vehicle,
+        line=line,
+        sensor=sensor,
+        sensor_family=sensor_family,
+        distortion=distortion,
+        imperfections=imperfections,
+    )
+    vehicle = vehicle if vehicle is not None else VehicleConfig()
+    line = line if line is not None else LineConfig()
+    run = _setup_run(scenario, kwargs, vehicle, line, block_samples)
+    if run is None or writer_for(path) is not None:
+        if duration_s is not None and duration_s > 600.0:
+            raise InputError(
+                f"duration_s={duration_s:g} s: at this speed (above ~0.1 tooth-slot periods"
+                " per sample) or for .mf4 the recording is made whole, at most 600 s"
+            )
+        rec = simulate_longstator(scenario, **kwargs)
+        write_recording(rec, path)
+        return len(rec), float(rec.t[-1] - rec.t[0])
+    invalid = _validity_intervals(run, block_samples)
+    meta = {
+        b"maglev_spd.vehicle_toml": to_toml_text(vehicle).encode(),
+        b"maglev_spd.line_toml": to_toml_text(line).encode(),
+        b"maglev_spd.kind": b"longstator",
+    }
+    blocks = _Blocks(run)
+    with TableWriter(path, metadata=meta) as writer:
+        for k0 in range(0, run.n_samples, block_samples):
+            b = blocks.block(k0, min(k0 + block_samples, run.n_samples), noisy=True)
+            for i in range(2):
+                b[f"truth_s{i + 1}_valid"] = ~_inside(b["travel"], *invalid[i])
+            writer.write({name: b[name] for name in _COLUMN_ORDER})
+    return run.n_samples, (run.n_samples - 1) * run.dt_s
+
+
+def _setup_run(
+    scenario: str,
+    kwargs: dict[str, Any],
+    vehicle: VehicleConfig,
+    line: LineConfig,
+    block: int,
+) -> _Run | None:
+    """The run :func:`simulate_longstator` would draw, as starting states (None: the
+    counter needs the fine grid, so the run is made whole)."""
+    ls = vehicle.longstator
+    tau_m = ls.tooth_slot_period_mm * 1e-3
+    dt_s = ls.sample_period_s
+    level = _NOISE[kwargs["noise"]]
+    root = np.random.default_rng(kwargs["seed"])
+    rng_sensor, rng_plan, rng_gap, rng_noise, rng_emi, rng_count, rng_face = root.spawn(7)
+    sensor = kwargs["sensor"]
+    if sensor is None:
+        sensor = SensorModel.random(
+            rng_sensor, ls.tooth_slot_period_mm, family=kwargs["sensor_family"]
+        )
+    width_mm = sensor.coil_width_mm(ls.tooth_slot_period_mm)
+    if not 0.1 * ls.tooth_slot_period_mm <= width_mm <= ls.tooth_slot_period_mm:
+        return None  # simulate_longstator raises the error
+    spacing_m = ls.sensor_spacing_periods * tau_m
+    geos = [
+        _geometry(sensor, tau_m, spacing_m, math.radians(sensor.quadrature_error_deg[i]))
+        for i in range(2)
+    ]
+    plan = _plan(scenario, rng_plan, kwargs["speed_kmh"], geos[0], line)
+    total_s = kwargs["duration_s"] if kwargs["duration_s"] is not None else plan.duration_s
+    n_samples = math.floor(total_s / dt_s) + 1
+    imp = kwargs["imperfections"] or PairImperfections()
+    lo, hi, v_max = math.inf, -math.inf, 0.0
+    for k0 in range(0, n_samples, block):
+        x1, v = plan.evaluate(np.arange(k0, min(k0 + block, n_samples)) * dt_s)
+        x2 = x1 - spacing_m - imp.pair_offset_mm * 1e-3
+        lo = min(lo, float(min(x2.min(), x1.min())))
+        hi, v_max = max(hi, float(x1.max())), max(v_max, float(np.max(np.abs(v))))
+    if v_max * dt_s / tau_m > 0.1:
+        return None
+    gap_len_m = line.longstator.gap_length_mm * 1e-3
+    reach = max(g.front_m for g in geos) + 0.5
+    gaps_m = line.longstator.gap_starts_m(lo - reach, hi + reach)
+    wander = _GapWander.draw(rng_gap, level)
+    faces = _end_faces(gaps_m, gap_len_m, kwargs["distortion"], rng_face)
+    start = int(rng_count.integers(0, ls.count_modulus))
+    n_emi = rng_emi.poisson(level.emi_rate_hz * total_s)
+    emi = (
+        rng_emi.integers(0, n_samples, size=n_emi),
+        rng_emi.integers(1, 3, size=n_emi),
+        rng_emi.choice(np.array([1, 2, 3]), size=n_emi, p=[0.4, 0.4, 0.2]),
+        rng_emi.uniform(0.4, 2.0, size=n_emi),
+        rng_emi.uniform(0.0, 2 * np.pi, size=n_emi),
+    )
+    gap2 = _skip_normals(rng_gap, n_samples, block)
+    s1c = _skip_normals(rng_noise, n_samples, block)
+    s2s = _skip_normals(s1c, n_samples, block)
+    s2c = _skip_normals(s2s, n_samples, block)
+    return _Run(
+        n_samples=n_samples,
+        dt_s=dt_s,
+        tau_m=tau_m,
+        spacing_m=spacing_m,
+        plan=plan,
+        sensor=sensor,
+        geos=geos,
+        imp=imp,
+        level=level,
+        wander=wander,
+        gaps_m=gaps_m,
+        gap_len_m=gap_len_m,
+        faces=faces,
+        start=start,
+        emi=emi,
+        rng_gap=[copy.deepcopy(rng_gap), gap2],
+        rng_noise=[(copy.deepcopy(rng_noise), s1c), (s2s, s2c)],
+        modulus=ls.count_modulus,
+        periods_offset=ls.sensor_spacing_periods,
+        over=1,
     )
