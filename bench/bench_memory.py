@@ -11,6 +11,10 @@ Usage::
 
     python bench/bench_memory.py --durations 60,600,3600 --json bench/memory.json
     python bench/bench_memory.py --src /path/to/other/checkout/src   # another version
+    python bench/bench_memory.py --commands simulate --durations 60,600,3600
+
+``simulate`` measures ``simulate longstator --duration-s D`` itself (a failure, e.g. a
+version that refuses the duration, is reported and the bench goes on).
 
 ``--src`` is put first on ``PYTHONPATH`` for the measured commands (default: this
 checkout's ``src``); the recordings are made with this checkout's simulator either way.
@@ -65,8 +69,12 @@ def measure(args: list[str], src: Path, numba_cache: Path) -> tuple[float, float
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     code, peak_kb, wall = out.stdout.split()
     if int(code) != 0:
-        raise SystemExit(f"failed ({code}): {' '.join(args)}")
+        raise CommandFailed(f"exit {code}")
     return int(peak_kb) / 1024.0, float(wall)
+
+
+class CommandFailed(Exception):
+    """The measured command exited non-zero (e.g. a version refusing a long ``simulate``)."""
 
 
 def tile(src_path: Path, dst: Path, duration_s: float, carry: tuple[str, ...]) -> None:
@@ -148,17 +156,22 @@ def main() -> None:
     ap.add_argument("--durations", default="60,600", help="seconds, comma-separated")
     ap.add_argument("--src", type=Path, default=SRC, help="sources of the measured version")
     ap.add_argument("--work", type=Path, default=Path("out/bench_memory"))
-    ap.add_argument("--commands", default="switch,gaps,fuse")
+    ap.add_argument("--commands", default="switch,gaps,fuse", help="also: simulate")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
     durations = [float(x) for x in a.durations.split(",")]
-    recs = make_recordings(a.work, durations, SRC)
+    commands = a.commands.split(",")
+    need = any(c != "simulate" for c in commands)
+    recs = make_recordings(a.work, durations, SRC) if need else {}
     rows = []
-    for cmd in a.commands.split(","):
+    for cmd in commands:
         for d in durations:
             out = a.work / f"out_{cmd}_{d:g}.parquet"
             if cmd == "switch":
                 args = ["switch", str(recs["longstator"][d]), "-o", str(out)]
+            elif cmd == "simulate":
+                out.unlink(missing_ok=True)
+                args = ["simulate", "longstator", "-o", str(out), "--duration-s", f"{d:g}"]
             else:
                 rec = recs["shortstator"][d]
                 args = [cmd, str(rec), "-o", str(out)]
@@ -166,13 +179,19 @@ def main() -> None:
             # first, so no measurement includes compiling)
             cache = a.work / f".numba-cache-{a.src.resolve().parent.name}"
             warm = cache / f".warm-{cmd}"
-            if not warm.exists():
-                measure(args, a.src, cache)
-                warm.touch()
-            peak_mb, wall = measure(args, a.src, cache)
+            try:
+                if not warm.exists():
+                    measure(args, a.src, cache)
+                    warm.touch()
+                    out.unlink(missing_ok=True)
+                peak_mb, wall = measure(args, a.src, cache)
+            except CommandFailed as exc:
+                rows.append({"command": cmd, "duration_s": d, "failed": str(exc)})
+                print(f"{cmd:8s} {d:7g} s  failed ({exc})", flush=True)
+                continue
             rows.append({"command": cmd, "duration_s": d, "peak_rss_mb": round(peak_mb, 1),
                          "wall_s": round(wall, 2)})  # fmt: skip
-            print(f"{cmd:7s} {d:7g} s  peak RSS {peak_mb:8.1f} MB  wall {wall:7.2f} s", flush=True)
+            print(f"{cmd:8s} {d:7g} s  peak RSS {peak_mb:8.1f} MB  wall {wall:7.2f} s", flush=True)
     if a.json is not None:
         a.json.write_text(json.dumps({"src": str(a.src), "rows": rows}, indent=1) + "\n")
 

@@ -1185,7 +1185,9 @@ def _inside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return (j >= 0) & (x <= hi[np.maximum(j, 0)])
 
 
-def _run_intervals(mask: np.ndarray, travel_m: np.ndarray, reach_m: float) -> list[tuple[float, float]]:
+def _run_intervals(
+    mask: np.ndarray, travel_m: np.ndarray, reach_m: float
+) -> list[tuple[float, float]]:
     """Travel intervals ``[T_first - reach, T_last + reach]`` of the runs of True in ``mask``.
 
     With travel non-decreasing, a sample is in :func:`_dilate`'s output exactly when its
@@ -1254,7 +1256,9 @@ class _Blocks:
         self.demod[key] = zf
         return np.asarray(y)
 
-    def _count(self, key: tuple[int, str], s: np.ndarray, c: np.ndarray, i: int, ref0: float) -> np.ndarray:
+    def _count(
+        self, key: tuple[int, str], s: np.ndarray, c: np.ndarray, i: int, ref0: float
+    ) -> np.ndarray:
         run = self.run
         if key not in self.counters:
             theta0 = 2 * np.pi * ref0 / run.tau_m
@@ -1463,8 +1467,10 @@ def write_longstator(
     ----------
     path
         Recording to write (``.parquet``, ``.csv``; ``.mf4`` whole).
-    scenario, seed, noise, duration_s, speed_kmh, vehicle, line, sensor, sensor_family, distortion, imperfections
+    scenario, seed, noise, duration_s, speed_kmh, vehicle, line
         As :func:`simulate_longstator`; ``duration_s`` has no upper limit here.
+    sensor, sensor_family, distortion, imperfections
+        As :func:`simulate_longstator`.
     block_samples
         Samples per block [-].
 
