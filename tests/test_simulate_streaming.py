@@ -1,6 +1,7 @@
-"""The simulators written block by block: the streamed recording equals the whole one,
-value for value and type for type, for any block size (random streams, demodulator
-filters, edge counters, register lags and the truth validity carried across blocks)."""
+"""The simulators (long- and short-stator) written block by block: the streamed
+recording equals the whole one, value for value and type for type, for any block size
+(random streams, filters, edge counters, register lags, the truth validity and the
+probe faults carried across blocks)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from maglev_spd.cli import main
+from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import InputError
 from maglev_spd.longstator.simulate import (
     PairImperfections,
@@ -20,6 +22,13 @@ from maglev_spd.longstator.simulate import (
     write_longstator,
 )
 from maglev_spd.recording import write_recording
+from maglev_spd.shortstator.simulate import (
+    ProbeFault,
+    SensorImperfections,
+    ShortStatorBlocks,
+    ShortStatorScenario,
+    simulate_shortstator,
+)
 
 
 def same_tables(a_path: Path, b_path: Path) -> list[str]:
@@ -81,8 +90,6 @@ def test_longstator_blocks_see_the_truth_validity(tmp_path: Path) -> None:
 def test_longstator_beyond_600_s_is_written(tmp_path: Path) -> None:
     """Past the whole simulator's limit the recording is still made (shortened here by a
     coarse sample period so the test stays fast)."""
-    from maglev_spd.config import VehicleConfig
-
     vehicle = VehicleConfig.model_validate({"longstator": {"sample_period_s": 0.01}})
     with pytest.raises(InputError, match="600"):
         simulate_longstator("constant", duration_s=700.0, vehicle=vehicle)
@@ -106,3 +113,56 @@ def test_simulate_cli_takes_any_duration(tmp_path: Path) -> None:
             main(["simulate", "longstator", "-o", str(out), "--duration-s", "2"])
     write_recording(simulate_longstator(duration_s=2.0), tmp_path / "whole.parquet")
     assert same_tables(tmp_path / "whole.parquet", out) == []
+
+
+@pytest.mark.parametrize(
+    ("scenario", "block"),
+    [
+        (ShortStatorScenario(seed=1, distance_m=30.0, line_length_m=300.0, points=[1, 2]), 1777),
+        (
+            ShortStatorScenario(
+                motion="shuttle", seed=2, distance_m=12.0, line_length_m=300.0, points=[3]
+            ),
+            500,
+        ),
+        (
+            ShortStatorScenario(
+                seed=3,
+                distance_m=25.0,
+                line_length_m=300.0,
+                points=[1, 2],
+                missed_fraction=0.1,
+                spurious_per_km=20.0,
+                sensor=SensorImperfections.random(np.random.default_rng(5)),
+                faults=(
+                    ProbeFault(1, 2, "dead", 0.5, "zero"),
+                    ProbeFault(1, 3, "stuck", 0.7),
+                    ProbeFault(2, 1, "noisy", 0.3),
+                    ProbeFault(2, 2, "drift", 0.2),
+                    ProbeFault(1, 4, "dropout", 0.1),
+                ),
+            ),
+            999,
+        ),
+        (ShortStatorScenario(motion="landed", seed=4, points=[1], duration_s=0.05), 1),
+    ],
+)
+def test_shortstator_blocks_equal_whole(
+    tmp_path: Path, scenario: ShortStatorScenario, block: int
+) -> None:
+    v, line = VehicleConfig(), LineConfig()
+    sim = simulate_shortstator(v, line, scenario)
+    write_recording(sim.recording, tmp_path / "whole.parquet")
+    run = ShortStatorBlocks(v, line, scenario, block_samples=block)
+    assert run.write(tmp_path / "blocks.parquet") == len(sim.recording)
+    assert run.max_position_m == float(sim.recording.columns["truth_position_m"].max())
+    assert same_tables(tmp_path / "whole.parquet", tmp_path / "blocks.parquet") == []
+    assert {k: list(x) for k, x in run.joints.items()} == {
+        k: list(x) for k, x in sim.joints.items()
+    }
+
+
+def test_shortstator_blocks_refuse_more_than_a_day() -> None:
+    sc = ShortStatorScenario(distance_m=1e9, line_length_m=300.0, points=[1])
+    with pytest.raises(InputError, match="a day"):
+        ShortStatorBlocks(VehicleConfig(), LineConfig(), sc)

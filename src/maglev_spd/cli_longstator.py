@@ -85,8 +85,8 @@ def simulate_longstator_cmd(
     duration_s: Annotated[
         float | None,
         typer.Option(
-            help="Duration [s] (default: the scenario's; any length, written block by block).",
-            callback=number_check("--duration-s", gt=0, unit="s"),
+            help="Duration [s] (default: the scenario's; up to a day, written block by block).",
+            callback=number_check("--duration-s", gt=0, le=86_400, unit="s"),
         ),
     ] = None,
     speed_kmh: Annotated[

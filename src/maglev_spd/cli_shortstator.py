@@ -495,16 +495,14 @@ def simulate_shortstator_cmd(
 
     Example: maglev-spd simulate shortstator -o line.parquet --speed-kmh 60
     """
-    import numpy as np
 
     from maglev_spd.config import load_line, load_vehicle
-    from maglev_spd.recording import write_recording
     from maglev_spd.shortstator.joint_table import (
         joint_table_path,
         read_joint_table,
         write_joint_table,
     )
-    from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+    from maglev_spd.shortstator.simulate import ShortStatorBlocks, ShortStatorScenario
 
     check_outputs([out, joint_table_path(out)], [vehicle, line, joint_map])
     v, ln = load_vehicle(vehicle), load_line(line)
@@ -533,19 +531,19 @@ def simulate_shortstator_cmd(
         spurious_per_km=spurious_per_km,
     )
     with console.status("simulating"):
-        sim = simulate_shortstator(v, ln, sc)
-    reach = float(np.max(sim.recording.columns["truth_position_m"]))
-    if jm is None and reach > line_length_m:
-        raise InputError(
-            f"--line-length-m {line_length_m:g}: the run reaches {reach:.1f} m, beyond the "
-            "end of the line (give a longer line or a shorter --distance-m)"
-        )
-    write_recording(sim.recording, out)
-    jpath = joint_table_path(out)
-    write_joint_table(sim.joints, jpath)
+        run = ShortStatorBlocks(v, ln, sc)
+        reach = run.max_position_m
+        if jm is None and reach > line_length_m:
+            raise InputError(
+                f"--line-length-m {line_length_m:g}: the run reaches {reach:.1f} m, beyond "
+                "the end of the line (give a longer line or a shorter --distance-m)"
+            )
+        jpath = joint_table_path(out)
+        rows = run.write(out)
+        write_joint_table(run.joints, jpath)
     console.print(
-        f"wrote {out} ({len(sim.recording)} samples x {len(sim.points)} points, "
-        f"{sim.recording.t[-1]:.2f} s) and {jpath} ({len(sim.joints['joint'])} joints)"
+        f"wrote {out} ({rows} samples x {len(run.points)} points, "
+        f"{(rows - 1) / run.fs:.2f} s) and {jpath} ({len(run.joints['joint'])} joints)"
     )
 
 

@@ -1154,6 +1154,7 @@ _COLUMN_ORDER: tuple[str, ...] = (
     "truth_s2_emi",
 )
 _BLOCK_SAMPLES = 100_000  # samples per block of :func:`write_longstator`
+MAX_STREAM_S = 86_400.0  # longest recording :func:`write_longstator` makes (a day's log) [s]
 
 
 def _skip_normals(rng: np.random.Generator, n: int, block: int) -> np.random.Generator:
@@ -1468,7 +1469,7 @@ def write_longstator(
     path
         Recording to write (``.parquet``, ``.csv``; ``.mf4`` whole).
     scenario, seed, noise, duration_s, speed_kmh, vehicle, line
-        As :func:`simulate_longstator`; ``duration_s`` has no upper limit here.
+        As :func:`simulate_longstator`; ``duration_s`` up to :data:`MAX_STREAM_S` (a day).
     sensor, sensor_family, distortion, imperfections
         As :func:`simulate_longstator`.
     block_samples
@@ -1490,7 +1491,7 @@ def write_longstator(
     from maglev_spd.recording import write_recording
     from maglev_spd.streaming import TableWriter
 
-    _check_args(scenario, noise, duration_s, speed_kmh, max_duration_s=math.inf)
+    _check_args(scenario, noise, duration_s, speed_kmh, max_duration_s=MAX_STREAM_S)
     if distortion not in DISTORTIONS:
         raise InputError(
             f"distortion={distortion!r} is not known (expected one of: {', '.join(DISTORTIONS)})"

@@ -45,7 +45,11 @@ True
 
 from __future__ import annotations
 
+import copy
+import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -61,10 +65,12 @@ __all__ = [
     "MOTIONS",
     "ProbeFault",
     "SensorImperfections",
+    "ShortStatorBlocks",
     "ShortStatorScenario",
     "SimulatedRun",
     "make_line",
     "simulate_shortstator",
+    "speed_law",
     "speed_profile",
 ]
 
@@ -407,37 +413,39 @@ def make_line(
 
 def speed_profile(sc: ShortStatorScenario, fs: float) -> tuple[np.ndarray, np.ndarray]:
     """Time [s] and signed speed [m/s] of the train reference point, sampled at ``fs``."""
+    n, speed_at = speed_law(sc, fs)
+    t = np.arange(n) / fs
+    return t, speed_at(t)
+
+
+def speed_law(sc: ShortStatorScenario, fs: float) -> tuple[int, Callable[[np.ndarray], np.ndarray]]:
+    """Number of samples and the signed speed [m/s] as a function of time [s]: the law
+    :func:`speed_profile` samples, for a run generated block by block."""
     v0 = sc.speed_kmh / 3.6
     a, d = sc.accel_mps2, sc.decel_mps2
     if sc.motion == "landed":
         dur = sc.duration_s or 2.0
-        n = round(dur * fs)
-        t = np.arange(n) / fs
-        return t, np.zeros(n)
+        return round(dur * fs), lambda t: np.zeros(len(t))
     if sc.motion in ("constant", "reverse"):
         dur = sc.duration_s or sc.distance_m / v0
-        t = np.arange(round(dur * fs)) / fs
-        v = np.full(len(t), -v0 if sc.motion == "reverse" else v0)
-        return t, v
+        signed = -v0 if sc.motion == "reverse" else v0
+        return round(dur * fs), lambda t: np.full(len(t), signed)
     if sc.motion == "accelerate":
         t_acc = v0 / a
         cruise = max(sc.distance_m - 0.5 * a * t_acc**2, 0.0) / v0
         dur = sc.duration_s or t_acc + cruise
-        t = np.arange(round(dur * fs)) / fs
-        return t, np.minimum(a * t, v0)
+        return round(dur * fs), lambda t: np.minimum(a * t, v0)
     if sc.motion == "brake":
         t_brk = v0 / d
         cruise = sc.distance_m / v0
         dur = sc.duration_s or cruise + t_brk + 1.0
-        t = np.arange(round(dur * fs)) / fs
-        return t, np.clip(v0 - d * (t - cruise), 0.0, v0)
+        return round(dur * fs), lambda t: np.clip(v0 - d * (t - cruise), 0.0, v0)
     if sc.motion == "shuttle":
         # cruise, brake, stand, accelerate backwards, cruise back: speed knots, linear between
         cruise = 0.5 * sc.distance_m / v0
         kt = np.cumsum([0.0, cruise, v0 / d, sc.stand_s, v0 / a, cruise])
         kv = np.array([v0, v0, 0.0, 0.0, -v0, -v0])
-        t = np.arange(round((sc.duration_s or kt[-1]) * fs)) / fs
-        return t, np.interp(t, kt, kv)
+        return round((sc.duration_s or kt[-1]) * fs), lambda t: np.interp(t, kt, kv)
     if sc.motion == "legs":
         kts, kvs = [0.0], [0.0]
         for kmh, dist in sc.legs:
@@ -446,8 +454,8 @@ def speed_profile(sc: ShortStatorScenario, fs: float) -> tuple[np.ndarray, np.nd
             for dt_, vk in ((u / a, vl), (dist / u, vl), (u / d, 0.0), (sc.stand_s, 0.0)):
                 kts.append(kts[-1] + dt_)
                 kvs.append(vk)
-        t = np.arange(round((sc.duration_s or kts[-1]) * fs)) / fs
-        return t, np.interp(t, np.asarray(kts), np.asarray(kvs))
+        kt_arr, kv_arr = np.asarray(kts), np.asarray(kvs)
+        return round((sc.duration_s or kts[-1]) * fs), lambda t: np.interp(t, kt_arr, kv_arr)
     # stop-and-go: cruise, brake, stand, accelerate, cruise
     t_brk, t_acc = v0 / d, v0 / a
     cruise = 0.5 * sc.distance_m / v0
@@ -455,13 +463,15 @@ def speed_profile(sc: ShortStatorScenario, fs: float) -> tuple[np.ndarray, np.nd
     t2 = t1 + t_brk
     t3 = t2 + sc.stand_s
     t4 = t3 + t_acc
-    dur = sc.duration_s or t4 + cruise
-    t = np.arange(round(dur * fs)) / fs
-    v = np.full(len(t), v0)
-    v = np.where((t >= t1) & (t < t2), v0 - d * (t - t1), v)
-    v = np.where((t >= t2) & (t < t3), 0.0, v)
-    v = np.where((t >= t3) & (t < t4), a * (t - t3), v)
-    return t, np.clip(v, 0.0, v0)
+
+    def stop_and_go(t: np.ndarray) -> np.ndarray:
+        v = np.full(len(t), v0)
+        v = np.where((t >= t1) & (t < t2), v0 - d * (t - t1), v)
+        v = np.where((t >= t2) & (t < t3), 0.0, v)
+        v = np.where((t >= t3) & (t < t4), a * (t - t3), v)
+        return np.clip(v, 0.0, v0)
+
+    return round((sc.duration_s or t4 + cruise) * fs), stop_and_go
 
 
 def _bumps(
@@ -532,14 +542,19 @@ def _bumps(
 MAX_SAMPLES = 20_000_000
 
 
-def simulate_shortstator(
-    vehicle: VehicleConfig, line: LineConfig, scenario: ShortStatorScenario
-) -> SimulatedRun:
-    """Simulate one run; returns the recording (gap channels + truth) and the joint table."""
-    sc = scenario
+def _prepare(
+    vehicle: VehicleConfig, line: LineConfig, sc: ShortStatorScenario
+) -> tuple[
+    np.random.Generator,
+    np.random.Generator,
+    dict[str, np.ndarray],
+    dict[str, np.ndarray],
+    list[int],
+]:
+    """The run's checks, random streams (after the line's draws), joints, spurious
+    bumps and recorded points."""
     rng = np.random.default_rng(sc.seed)
     gs = vehicle.gap_sensor
-    fs = gs.sample_rate_hz
     n_points_all = len(vehicle.levitation_points)
     points = sc.points or list(range(1, n_points_all + 1))
     bad = [p for p in points if not 1 <= p <= n_points_all]
@@ -580,6 +595,18 @@ def simulate_shortstator(
         "side": rng2.integers(0, 2, n_sp).astype(np.int8),
         "amp_scale": rng2.uniform(10.0, 14.0, n_sp) / 11.0,
     }
+    return rng, rng2, joints, spurious, points
+
+
+def simulate_shortstator(
+    vehicle: VehicleConfig, line: LineConfig, scenario: ShortStatorScenario
+) -> SimulatedRun:
+    """Simulate one run; returns the recording (gap channels + truth) and the joint table."""
+    sc = scenario
+    rng, rng2, joints, spurious, points = _prepare(vehicle, line, sc)
+    gs = vehicle.gap_sensor
+    fs = gs.sample_rate_hz
+    visible = joints["visible"]
     slowest_mps = max(sc.speed_kmh / 3.6, 1e-9)
     if sc.motion != "legs" and sc.distance_m / slowest_mps * fs > MAX_SAMPLES:
         raise InputError(
@@ -694,3 +721,271 @@ def simulate_shortstator(
         kind="shortstator",
     )
     return SimulatedRun(rec, joints, sc, points, spurious)
+
+
+# --------------------------------------------------------------------------- block by block
+
+_BLOCK_SAMPLES = 100_000  # samples per block of :class:`ShortStatorBlocks`
+MAX_STREAM_S = 86_400.0  # longest run :class:`ShortStatorBlocks` makes (a day's log) [s]
+
+
+def _skip_normals(rng: np.random.Generator, n: int, block: int) -> None:
+    """Advance ``rng`` by ``n`` standard normals, block by block."""
+    for k0 in range(0, n, block):
+        rng.standard_normal(min(block, n - k0))
+
+
+class ShortStatorBlocks:
+    """:func:`simulate_shortstator`'s run, generated block by block in bounded memory.
+
+    The random streams are positioned once (a pass that only draws numbers), then every
+    block carries the state of each stage: the travelled distance (trapezoidal sum), the
+    suspension controller and probe lag filters, the stuck value of a stuck probe. The
+    recording written by :meth:`write` equals ``simulate_shortstator(...).recording``
+    value for value, for any block size, for runs of up to :data:`MAX_STREAM_S` (a day).
+    Memory: one block, the
+    joint table, and a few numbers per dropout of a ``dropout`` fault.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from maglev_spd.config import LineConfig, VehicleConfig
+    >>> sc = ShortStatorScenario(distance_m=20.0, line_length_m=200.0, points=[1])
+    >>> run = ShortStatorBlocks(VehicleConfig(), LineConfig(), sc, block_samples=1000)
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "rec.parquet"
+    >>> run.write(out) == run.n_samples
+    True
+    """
+
+    def __init__(
+        self,
+        vehicle: VehicleConfig,
+        line: LineConfig,
+        scenario: ShortStatorScenario,
+        block_samples: int = _BLOCK_SAMPLES,
+    ) -> None:
+        if block_samples < 1:
+            raise InputError(f"block_samples={block_samples!r} must be >= 1")
+        sc = scenario
+        self.vehicle, self.line, self.scenario, self.block = vehicle, line, sc, block_samples
+        rng, rng2, self.joints, self.spurious, self.points = _prepare(vehicle, line, sc)
+        gs = vehicle.gap_sensor
+        self.fs = gs.sample_rate_hz
+        slowest_mps = max(sc.speed_kmh / 3.6, 1e-9)
+        if sc.motion != "legs" and sc.distance_m / slowest_mps > MAX_STREAM_S:
+            raise InputError(
+                f"distance_m={sc.distance_m:g} at speed_kmh={sc.speed_kmh:g} lasts about "
+                f"{sc.distance_m / slowest_mps:.3g} s (at most {MAX_STREAM_S:g} s, a day): "
+                "simulate a shorter run"
+            )
+        self.n_samples, self.speed_at = speed_law(sc, self.fs)
+        if self.n_samples < 2:
+            raise InputError("scenario is shorter than two samples")
+        if self.n_samples > MAX_STREAM_S * self.fs:
+            raise InputError(
+                f"the run lasts {self.n_samples / self.fs:.3g} s (at most {MAX_STREAM_S:g} s,"
+                " a day): simulate a shorter run"
+            )
+        n = self.n_samples
+        offsets_m = np.asarray(gs.probe_offsets_mm) / 1000.0
+        self.offsets_m = offsets_m - offsets_m[0]
+        # every random draw in simulate_shortstator's order; the per-sample streams as
+        # copies at their first draw
+        self.per_point: list[dict] = []
+        for p in self.points:
+            true_offs = self.offsets_m + rng2.normal(
+                0.0, sc.spacing_tol_mm / 1000.0, len(self.offsets_m)
+            )
+            gains = 1.0 + rng2.uniform(
+                -sc.probe_gain_spread, sc.probe_gain_spread, len(self.offsets_m)
+            )
+            info: dict = {"true_offs": true_offs, "gains": gains, "probes": []}
+            if sc.motion == "landed":
+                info["height"] = rng.uniform(14.5, 17.5)
+            else:
+                info["freqs"] = rng.uniform(0.5, 4.0, 3)
+                info["phases"] = rng.uniform(0, 2 * np.pi, 3)
+            for j in range(len(self.offsets_m)):
+                probe: dict = {"noise": copy.deepcopy(rng), "faults": []}
+                _skip_normals(rng, n, block_samples)
+                for f in sc.faults:
+                    if f.point != p or f.probe != j + 1:
+                        continue
+                    k0 = self._first_at(f.onset_s)
+                    extra: dict = {"fault": f, "k0": min(k0, n - 1)}
+                    if f.kind == "noisy":
+                        extra["rng"] = copy.deepcopy(rng)
+                        _skip_normals(rng, n, block_samples)
+                    elif f.kind == "dropout":
+                        spans = []
+                        k = k0
+                        while k < n:
+                            k += int(rng.exponential(0.2) * self.fs) + 1
+                            length = int(rng.uniform(0.002, 0.020) * self.fs) + 1
+                            spans.append((k, k + length))
+                            k += length
+                        extra["spans"] = spans
+                    probe["faults"].append(extra)
+                info["probes"].append(probe)
+            self.per_point.append(info)
+        self.max_position_m = -math.inf
+        for block in self._motion():
+            self.max_position_m = max(self.max_position_m, float(block[3].max()))
+
+    def _first_at(self, t_s: float) -> int:
+        """``np.searchsorted(t, t_s)`` for ``t = arange(n) / fs``, without ``t``."""
+        n, fs = self.n_samples, self.fs
+        k = min(max(math.ceil(t_s * fs), 0), n)
+        while k > 0 and (k - 1) / fs >= t_s:
+            k -= 1
+        while k < n and k / fs < t_s:
+            k += 1
+        return k
+
+    def _motion(self) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+        """Per block: first sample, ``t``, speed and position (the trapezoidal sum carried
+        across blocks, as :func:`simulate_shortstator` sums it)."""
+        sc, fs = self.scenario, self.fs
+        x0 = sc.start_position_m
+        if x0 is None:
+            x0 = 60.0 + (sc.distance_m if sc.motion == "reverse" else 0.0)
+        v_last: np.ndarray | None = None
+        dist = 0.0
+        for k0 in range(0, self.n_samples, self.block):
+            t = np.arange(k0, min(k0 + self.block, self.n_samples)) / fs
+            v = self.speed_at(t)
+            if v_last is None:
+                part = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) / fs)])
+            else:
+                both = np.concatenate([v_last, v])
+                steps = 0.5 * (both[1:] + both[:-1]) / fs
+                part = np.cumsum(np.concatenate([[dist], steps]))[1:]
+            dist, v_last = float(part[-1]), v[-1:]
+            yield k0, t, v, x0 + part
+
+    def write(self, path: str | Path) -> int:
+        """Write the recording to ``path`` (``.parquet``/``.csv``) block by block, through
+        the safe-write path; returns the number of samples."""
+        from maglev_spd.recording import write_recording
+        from maglev_spd.streaming import TableWriter
+
+        if _whole_format(path):
+            sim = simulate_shortstator(self.vehicle, self.line, self.scenario)
+            write_recording(sim.recording, path)
+            return self.n_samples
+        meta = {
+            b"maglev_spd.vehicle_toml": to_toml_text(self.vehicle).encode(),
+            b"maglev_spd.line_toml": to_toml_text(self.line).encode(),
+            b"maglev_spd.kind": b"shortstator",
+        }
+        state: dict = {}
+        with TableWriter(path, metadata=meta) as writer:
+            for k0, t, v, x in self._motion():
+                writer.write(self._block(k0, t, v, x, state))
+        return self.n_samples
+
+    def _block(
+        self, k0: int, t: np.ndarray, v: np.ndarray, x: np.ndarray, state: dict
+    ) -> dict[str, np.ndarray]:
+        sc, vehicle, gs, fs = self.scenario, self.vehicle, self.vehicle.gap_sensor, self.fs
+        joints, spurious = self.joints, self.spurious
+        m = len(t)
+        columns: dict[str, np.ndarray] = {"t": t}
+        lsb = (gs.range_max_mm - gs.range_min_mm) / 2**sc.adc_bits
+        lag = 1.0 - np.exp(-1.0 / (fs * 80e-6))
+        ctrl = 1.0 - np.exp(-1.0 / (fs * 0.030))
+        visible = joints["visible"]
+        for p, info in zip(self.points, self.per_point, strict=True):
+            lp = vehicle.levitation_points[p - 1]
+            side = 0 if lp.side == "left" else 1
+            sel = joints["side"] == side
+            jpos = np.asarray(joints["position_m"], dtype=np.float64)[sel]
+            jw = np.asarray(joints["width_mm"], dtype=np.float64)[sel]
+            jst = np.asarray(joints["step_mm"], dtype=np.float64)[sel]
+            levels = np.concatenate([[0.0], np.cumsum(jst)])
+            vis = visible[sel].astype(np.float64)
+            ssel = spurious["side"] == side
+            spos = spurious["position_m"][ssel]
+            sorder = np.argsort(spos)
+            spos, samp = spos[sorder], spurious["amp_scale"][ssel][sorder]
+            bumps, surf = [], []
+            for off in info["true_offs"]:
+                xj = x - lp.offset_m - off
+                b, lev = _bumps(xj, v, jpos, jw, levels, gs.footprint_mm, vis, sc.sensor)
+                if len(spos):
+                    b = (
+                        b
+                        + _bumps(
+                            xj,
+                            v,
+                            spos,
+                            np.full(len(spos), 15.0),
+                            np.zeros(len(spos) + 1),
+                            gs.footprint_mm,
+                            samp,
+                            sc.sensor,
+                        )[0]
+                    )
+                bumps.append(b)
+                surf.append(lev)
+            bump_arr, surf_arr = np.array(bumps), np.array(surf)
+            if sc.motion == "landed":
+                z = np.full(m, info["height"]) - surf_arr.mean(axis=0)
+            else:
+                fluct = sum(
+                    np.sin(2 * np.pi * f * t + ph)
+                    for f, ph in zip(info["freqs"], info["phases"], strict=True)
+                )
+                setpoint = 8.4 + 0.45 * fluct
+                seen = surf_arr.mean(axis=0) + 0.25 * bump_arr.mean(axis=0)
+                seen0, zi = state.get((p, "ctrl"), (seen[0], np.array([0.0])))
+                reaction, zf = lfilter([ctrl], [1.0, ctrl - 1.0], seen - seen0, zi=zi)
+                state[(p, "ctrl")] = (seen0, zf)
+                z = setpoint - reaction - seen0
+            for j, probe in enumerate(info["probes"]):
+                clean = info["gains"][j] * (z + surf_arr[j] + bump_arr[j])
+                lag_j = lag
+                if sc.sensor is not None:
+                    clean = sc.sensor.gain[j] * clean + sc.sensor.offset_mm[j]
+                    lag_j = 1.0 - np.exp(-1.0 / (fs * sc.sensor.lag_s[j]))
+                zi = state.get((p, j, "lag"), [(1.0 - lag_j) * clean[0]])
+                lagged, state[(p, j, "lag")] = lfilter([lag_j], [1.0, lag_j - 1.0], clean, zi=zi)
+                reading = lagged + probe["noise"].normal(0.0, sc.noise_mm, m)
+                for extra in probe["faults"]:
+                    f = extra["fault"]
+                    on = t >= f.onset_s
+                    if f.kind == "dead":
+                        reading = np.where(on, 0.0 if f.value == "zero" else 1e9, reading)
+                    elif f.kind == "stuck":
+                        at = extra["k0"] - k0
+                        if 0 <= at < m:
+                            state[(p, j, "stuck", id(extra))] = reading[at]
+                        if on.any():
+                            reading = np.where(on, state[(p, j, "stuck", id(extra))], reading)
+                    elif f.kind == "noisy":
+                        reading = reading + on * extra["rng"].normal(0.0, 1.5, m)
+                    elif f.kind == "drift":
+                        reading = reading + on * 0.5 * (t - f.onset_s)
+                    elif f.kind == "dropout":
+                        mask = np.zeros(m, dtype=bool)
+                        for a, b in extra["spans"]:
+                            lo, hi = max(a, k0), min(b, k0 + m)
+                            if lo < hi:
+                                mask[lo - k0 : hi - k0] = True
+                        reading = np.where(mask, 0.0, reading)
+                top = gs.range_max_mm
+                if sc.sensor is not None and sc.sensor.saturation_mm is not None:
+                    top = min(top, sc.sensor.saturation_mm)
+                reading = np.clip(reading, gs.range_min_mm, top)
+                reading = gs.range_min_mm + np.round((reading - gs.range_min_mm) / lsb) * lsb
+                columns[f"point{p}_gap{j + 1}"] = reading.astype(np.float32)
+        columns["truth_position_m"] = x
+        columns["truth_speed_mps"] = v
+        return columns
+
+
+def _whole_format(path: str | Path) -> bool:
+    """Whether ``path``'s format has its own whole-recording writer (``.mf4``)."""
+    from maglev_spd.io.formats import writer_for
+
+    return writer_for(path) is not None
