@@ -811,27 +811,28 @@ def evaluate_gaps_cmd(
 
     Example: maglev-spd evaluate-gaps line.parquet events.parquet -o metrics.json
     """
+    import numpy as np
+
     from maglev_spd.evaluation.contract_shortstator import evaluate_joint_events_contract
     from maglev_spd.evaluation.shortstator import evaluate_gaps
-    from maglev_spd.recording import read_recording, shortstator_channels
+    from maglev_spd.recording import Recording, shortstator_channels
     from maglev_spd.shortstator.joint_table import find_joint_table, read_joint_table
+    from maglev_spd.streaming import read_columns
 
     beside = find_joint_table(rec_path)
     check_outputs([out], [rec_path, events, joints, beside, vehicle, line])
-    rec = read_recording(rec_path)
+    # only the three truth columns the scores use, not the gap channels
+    rec, names = read_columns(rec_path, ["t", "truth_position_m", "truth_speed_mps"])
     v, _ = recording_configs(rec, vehicle, line)
-    rec.require(["truth_position_m", "truth_speed_mps"])
+    pts = sorted(shortstator_channels(Recording({c: np.zeros(0) for c in names})))
     faults = [parse_truth_fault(f) for f in truth_fault or []]
     ev = read_events(events)
     table_path = joints if joints is not None else beside
     if table_path is None:
-        m = evaluate_joint_events_contract(
-            ev, rec.columns, v, None, faults, points=sorted(shortstator_channels(rec))
-        )
+        m = evaluate_joint_events_contract(ev, rec.columns, v, None, faults, points=pts)
         _print_contract_metrics(m)
     else:
         jt = read_joint_table(table_path)
-        pts = sorted(shortstator_channels(rec))
         m = evaluate_gaps(ev, rec.columns, jt, v, points=pts)
         m["contract"] = evaluate_joint_events_contract(ev, rec.columns, v, jt, faults, pts)
         _print_metrics(m)

@@ -48,7 +48,13 @@ from maglev_spd.errors import RecordingError
 from maglev_spd.outputs import atomic_path
 from maglev_spd.recording import Recording
 
-__all__ = ["DEFAULT_BATCH_ROWS", "RecordingStream", "TableWriter", "rows_offset"]
+__all__ = [
+    "DEFAULT_BATCH_ROWS",
+    "RecordingStream",
+    "TableWriter",
+    "read_columns",
+    "rows_offset",
+]
 
 #: rows read per batch: 65536 rows of a 2 kHz recording are 33 s
 DEFAULT_BATCH_ROWS = 1 << 16
@@ -293,6 +299,42 @@ class RecordingStream:
             kind=self.kind,
             path=str(self.path),
         )
+
+
+def read_columns(
+    path: str | Path, columns: Sequence[str], batch_rows: int | None = None
+) -> tuple[Recording, list[str]]:
+    """Only ``columns`` of a recording, read batch by batch and joined, and the names of
+    all its columns.
+
+    Memory is those columns, not the whole file: a scorer that needs the truth columns
+    of a recording whose bulk is sensor channels reads a fraction of it. The batches are
+    checked as :meth:`RecordingStream.batches` checks them; the result carries the
+    embedded configuration and kind.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from maglev_spd.recording import write_recording
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "r.parquet"
+    >>> write_recording(Recording({"t": np.arange(3.0), "a": np.ones(3)}), path)
+    >>> rec, names = read_columns(path, ["t"], batch_rows=2)
+    >>> list(rec.columns), names, len(rec)
+    (['t'], ['t', 'a'], 3)
+    """
+    stream = RecordingStream(path, batch_rows)
+    parts: dict[str, list[np.ndarray]] = {c: [] for c in columns}
+    for batch in stream.batches(columns):
+        for c in columns:
+            parts[c].append(batch[c])
+    rec = Recording(
+        {c: np.concatenate(parts[c]) for c in columns},
+        vehicle_toml=stream.vehicle_toml,
+        line_toml=stream.line_toml,
+        kind=stream.kind,
+        path=str(stream.path),
+    )
+    return rec, list(stream.columns)
 
 
 class TableWriter:
