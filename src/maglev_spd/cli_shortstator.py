@@ -530,6 +530,14 @@ def simulate_shortstator_cmd(
         missed_fraction=missed_fraction,
         spurious_per_km=spurious_per_km,
     )
+    # these motions travel at least distance_m from the 60 m start: refuse a run beyond
+    # the line before its (long) simulation
+    if jm is None and motion in ONE_WAY and 60.0 + distance_m > line_length_m:
+        raise InputError(
+            f"--line-length-m {line_length_m:g}: the run reaches at least "
+            f"{60.0 + distance_m:.1f} m, beyond the end of the line (give a longer line or a "
+            "shorter --distance-m)"
+        )
     with console.status("simulating"):
         run = ShortStatorBlocks(v, ln, sc)
         reach = run.max_position_m
@@ -545,6 +553,10 @@ def simulate_shortstator_cmd(
         f"wrote {out} ({rows} samples x {len(run.points)} points, "
         f"{(rows - 1) / run.fs:.2f} s) and {jpath} ({len(run.joints['joint'])} joints)"
     )
+
+
+#: motions that travel at least ``distance_m`` away from their start
+ONE_WAY = ("constant", "reverse", "accelerate", "brake", "stop-and-go")
 
 
 @app.command("gaps")
