@@ -495,16 +495,14 @@ def simulate_shortstator_cmd(
 
     Example: maglev-spd simulate shortstator -o line.parquet --speed-kmh 60
     """
-    import numpy as np
 
     from maglev_spd.config import load_line, load_vehicle
-    from maglev_spd.recording import write_recording
     from maglev_spd.shortstator.joint_table import (
         joint_table_path,
         read_joint_table,
         write_joint_table,
     )
-    from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+    from maglev_spd.shortstator.simulate import ShortStatorBlocks, ShortStatorScenario
 
     check_outputs([out, joint_table_path(out)], [vehicle, line, joint_map])
     v, ln = load_vehicle(vehicle), load_line(line)
@@ -532,21 +530,33 @@ def simulate_shortstator_cmd(
         missed_fraction=missed_fraction,
         spurious_per_km=spurious_per_km,
     )
-    with console.status("simulating"):
-        sim = simulate_shortstator(v, ln, sc)
-    reach = float(np.max(sim.recording.columns["truth_position_m"]))
-    if jm is None and reach > line_length_m:
+    # these motions travel at least distance_m from the 60 m start: refuse a run beyond
+    # the line before its (long) simulation
+    if jm is None and motion in ONE_WAY and 60.0 + distance_m > line_length_m:
         raise InputError(
-            f"--line-length-m {line_length_m:g}: the run reaches {reach:.1f} m, beyond the "
-            "end of the line (give a longer line or a shorter --distance-m)"
+            f"--line-length-m {line_length_m:g}: the run reaches at least "
+            f"{60.0 + distance_m:.1f} m, beyond the end of the line (give a longer line or a "
+            "shorter --distance-m)"
         )
-    write_recording(sim.recording, out)
-    jpath = joint_table_path(out)
-    write_joint_table(sim.joints, jpath)
+    with console.status("simulating"):
+        run = ShortStatorBlocks(v, ln, sc)
+        reach = run.max_position_m
+        if jm is None and reach > line_length_m:
+            raise InputError(
+                f"--line-length-m {line_length_m:g}: the run reaches {reach:.1f} m, beyond "
+                "the end of the line (give a longer line or a shorter --distance-m)"
+            )
+        jpath = joint_table_path(out)
+        rows = run.write(out)
+        write_joint_table(run.joints, jpath)
     console.print(
-        f"wrote {out} ({len(sim.recording)} samples x {len(sim.points)} points, "
-        f"{sim.recording.t[-1]:.2f} s) and {jpath} ({len(sim.joints['joint'])} joints)"
+        f"wrote {out} ({rows} samples x {len(run.points)} points, "
+        f"{(rows - 1) / run.fs:.2f} s) and {jpath} ({len(run.joints['joint'])} joints)"
     )
+
+
+#: motions that travel at least ``distance_m`` away from their start
+ONE_WAY = ("constant", "reverse", "accelerate", "brake", "stop-and-go")
 
 
 @app.command("gaps")
@@ -813,27 +823,28 @@ def evaluate_gaps_cmd(
 
     Example: maglev-spd evaluate-gaps line.parquet events.parquet -o metrics.json
     """
+    import numpy as np
+
     from maglev_spd.evaluation.contract_shortstator import evaluate_joint_events_contract
     from maglev_spd.evaluation.shortstator import evaluate_gaps
-    from maglev_spd.recording import read_recording, shortstator_channels
+    from maglev_spd.recording import Recording, shortstator_channels
     from maglev_spd.shortstator.joint_table import find_joint_table, read_joint_table
+    from maglev_spd.streaming import read_columns
 
     beside = find_joint_table(rec_path)
     check_outputs([out], [rec_path, events, joints, beside, vehicle, line])
-    rec = read_recording(rec_path)
+    # only the three truth columns the scores use, not the gap channels
+    rec, names = read_columns(rec_path, ["t", "truth_position_m", "truth_speed_mps"])
     v, _ = recording_configs(rec, vehicle, line)
-    rec.require(["truth_position_m", "truth_speed_mps"])
+    pts = sorted(shortstator_channels(Recording({c: np.zeros(0) for c in names})))
     faults = [parse_truth_fault(f) for f in truth_fault or []]
     ev = read_events(events)
     table_path = joints if joints is not None else beside
     if table_path is None:
-        m = evaluate_joint_events_contract(
-            ev, rec.columns, v, None, faults, points=sorted(shortstator_channels(rec))
-        )
+        m = evaluate_joint_events_contract(ev, rec.columns, v, None, faults, points=pts)
         _print_contract_metrics(m)
     else:
         jt = read_joint_table(table_path)
-        pts = sorted(shortstator_channels(rec))
         m = evaluate_gaps(ev, rec.columns, jt, v, points=pts)
         m["contract"] = evaluate_joint_events_contract(ev, rec.columns, v, jt, faults, pts)
         _print_metrics(m)
