@@ -328,3 +328,23 @@ def test_a_speedless_second_event_long_after_the_anchor_opens_an_ambiguity() -> 
     np.testing.assert_array_equal(out["map_joint"][named], truth[named])  # no wrong id
     assert np.all(out["map_joint"][5:] == -1)
     assert all("joint ambiguous since t=19.687 s" in str(s) for s in out["position_status"][5:])
+
+
+def test_an_event_placed_before_the_map_alignment_is_found_is_not_ok() -> None:
+    # an unknown start (no initial position): until the map's panel pattern places the
+    # train, events have no position; each says so, and the first placed one is "ok"
+    panels_m = np.random.default_rng(7).choice([6.0, 9.0, 12.0, 15.0], 40)  # no period
+    jp = tuple(float(x) for x in np.cumsum(panels_m))
+    t, v, truth = profile_crossings([(15.0, 0.0)], 40.0, 15.0, (), positions_m=jp)
+    out = MapMatcher(joint_positions_m=jp, initial_position_m=None, initial_speed_mps=15.0).process(
+        t, v
+    )
+    unknown = np.isnan(out["position_m"])
+    assert 0 < unknown.sum() < len(t)
+    assert np.all(
+        out["position_status"][unknown] == "degraded: position unknown, acquiring on the joint map"
+    )
+    assert out["position_status"][np.argmin(unknown)] == "ok"
+    assert np.all(out["map_joint"][unknown] == -1)
+    placed = ~unknown
+    np.testing.assert_array_equal(out["map_joint"][placed], truth[placed])

@@ -1754,6 +1754,9 @@ class MapMatcher(_DeadReckoner):
         if st[_LOCKED] == 0.0:
             off = self._acquire()
             if off is None:
+                # no alignment explains the buffered events yet: no position, and the
+                # event says so (a NaN position must not read "ok")
+                self._event_flag = "degraded: position unknown, acquiring on the joint map"
                 return math.nan, -1
             st[_LOCKED] = 1.0
             st[_ANCHOR] = off + st[_ODO] - st[_SINCE]  # anchor + since = off + odometer
