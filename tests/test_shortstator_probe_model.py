@@ -6,7 +6,7 @@ import pytest
 from maglev_spd.config import LineConfig, ShortStatorLineConfig, VehicleConfig
 from maglev_spd.errors import InputError
 from maglev_spd.shortstator.pipeline import analyze_gaps, point_pipeline
-from maglev_spd.shortstator.probe_model import ProbeTimingModel
+from maglev_spd.shortstator.probe_model import ProbeTimingModel, lag_delay_s
 from maglev_spd.shortstator.simulate import (
     SensorImperfections,
     ShortStatorScenario,
@@ -123,3 +123,32 @@ def test_chunked_equals_whole_with_a_lagged_sensor():
     np.testing.assert_array_equal(v1, v2)
     np.testing.assert_array_equal(lag1, lag2)
     assert np.abs(lag1 - (LAG_S - LAG_S.mean())).max() < 40e-6
+
+
+def test_commissioned_lags_are_the_start_and_are_still_learned():
+    wrong = LAG_S[::-1].copy()  # a stale commissioning: the online estimate takes over
+    model = ProbeTimingModel(X_MM, (12.0, 7.5, 3.2), initial_lags_s=tuple(wrong))
+    np.testing.assert_allclose(model.lags_s(), wrong - wrong.mean())
+    _passages(model, (12.0, 7.5, 3.2))
+    assert np.abs(model.lags_s() - (LAG_S - LAG_S.mean())).max() < 5e-6
+    with pytest.raises(InputError):
+        ProbeTimingModel(X_MM, initial_lags_s=(1e-4, 2e-4))
+
+
+def test_a_commissioned_vehicle_starts_without_the_lag_bias():
+    vehicle, line, sim = _case()
+    c = sim.recording.columns
+    chans = {1: [c[f"point1_gap{j}"] for j in range(1, 5)]}
+    errs = []
+    for lag_s in (None, list(LAG_S)):  # the simulator's lags are time constants, as in toml
+        v = vehicle.model_copy(deep=True)
+        v.gap_sensor.probe_lag_s = lag_s
+        pipe = point_pipeline(v, line, 1, initial_position_m=0.0, initial_speed_mps=None, t0_s=0.0)
+        delay = np.array(lag_delay_s(lag_s, 5000.0)) if lag_s else np.zeros(4)
+        np.testing.assert_allclose(pipe.probe_lags_s, delay - delay.mean())
+        ev = analyze_gaps(c["t"], chans, v, line, joint_map=sim.joints)
+        vt = np.interp(ev["t"], c["t"], c["truth_speed_mps"])
+        errs.append(np.abs(ev["speed_mps"] - vt)[:3] * 3.6)
+    # the first passage, before any lag is learned: 0.66 km/h biased without, 0.07 with
+    assert errs[0][0] > 0.4
+    assert errs[1].max() < 0.3 and errs[1][0] < 0.2

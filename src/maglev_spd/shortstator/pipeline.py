@@ -28,6 +28,7 @@ from maglev_spd.shortstator.joints import MAX_JOINT_WIDTH_MM, CrossingDetector, 
 from maglev_spd.shortstator.kernel import FUSED, WRITE_CODES, run_kernel
 from maglev_spd.shortstator.position import PanelPositioner
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
+from maglev_spd.shortstator.probe_model import lag_delay_s
 from maglev_spd.shortstator.speed import PairSpeedEstimator
 from maglev_spd.shortstator.speed_lsq import LsqSpeedEstimator
 from maglev_spd.shortstator.start import DEFAULT_INITIAL_POSITION_M
@@ -213,12 +214,15 @@ class GapPointPipeline(Stage):
         geometry = (tuple(gs.probe_offsets_mm), gs.footprint_mm, fs)
         self._speed: PairSpeedEstimator
         if SPEED_STAGES[speed] is LsqSpeedEstimator:
-            # each probe's lag is learned from the intervals between panels' joints
+            # each probe's lag is learned from the intervals between panels' joints,
+            # starting from the commissioned lags when calibrate wrote them
+            lag0 = None if gs.probe_lag_s is None else lag_delay_s(gs.probe_lag_s, fs)
             self._speed = LsqSpeedEstimator(
                 *geometry,
                 off_mm=self._crossings.off_mm,
                 t0_s=t0_s,
                 panel_lengths_m=self.panel_lengths_m,
+                initial_lags_s=lag0,
             )
         else:
             self._speed = SPEED_STAGES[speed](*geometry, off_mm=self._crossings.off_mm, t0_s=t0_s)

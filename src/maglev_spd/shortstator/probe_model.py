@@ -34,6 +34,12 @@ A fixed error of a probe's offset ``δx_j`` would look like ``δx_j/v``: it chan
 speed, a lag does not. The model assumes lags (the sensor's physics); a geometry error
 shows as an estimate that follows the speed.
 
+4. **A commissioned sensor** (``maglev-spd calibrate`` wrote ``[gap_sensor] probe_lag_s``)
+   starts from those lags: until a probe has three passages of its own (step 2), its
+   calibrated lag stands in for steps 2-3, so the first passages' speeds carry no lag
+   bias. The estimate is still learned online and takes over from then on (a lag that
+   drifts with temperature or age is followed; a stale calibration is not kept).
+
 Only differences of lags are observable here (a lag common to all probes shifts every
 time alike): :meth:`ProbeTimingModel.lags_s` has mean zero over the probes.
 
@@ -63,9 +69,23 @@ import numpy as np
 from maglev_spd.errors import InputError
 from maglev_spd.stage import Outputs, Stage
 
-__all__ = ["ProbeTimingModel"]
+__all__ = ["ProbeTimingModel", "lag_delay_s"]
 
 _N_BINS = 401
+
+
+def lag_delay_s(time_constant_s: list[float], sample_rate_hz: float) -> tuple[float, ...]:
+    """The delay of a bump's centroid [s] through each probe's sampled first-order lag of
+    time constant ``time_constant_s`` (``[gap_sensor] probe_lag_s``): ``h/(exp(h/τ) − 1)``
+    at the sample period ``h`` (the mean of the lag's impulse response).
+
+    Examples
+    --------
+    >>> [round(d * 1e6, 1) for d in lag_delay_s([100e-6, 200e-6], 5000.0)]
+    [31.3, 116.4]
+    """
+    h = 1.0 / sample_rate_hz
+    return tuple(h / math.expm1(h / tau) for tau in time_constant_s)
 
 
 class ProbeTimingModel(Stage):
@@ -93,6 +113,10 @@ class ProbeTimingModel(Stage):
     memory_passages
         The estimate is the median of the latest this many passages' residuals [-]
         (robust to a minority of intervals given a wrong panel length).
+    initial_lags_s
+        Each probe's time offset (centroid delay) from a commissioning [s], or ``None``:
+        the estimate until a probe has three passages of its own (module docstring,
+        step 4); only the differences matter.
 
     Inputs per passage (:meth:`process`): the raw crossing times of the probes ``(P,)``
     [s] (NaN: none), which of them are usable ``(P,)`` (a crossing and no fault mark), and
@@ -117,6 +141,7 @@ class ProbeTimingModel(Stage):
         length_sd_rel: float = 2e-3,
         memory_passages: int = 31,
         max_accel_mps2: float = 2.0,
+        initial_lags_s: tuple[float, ...] | None = None,
     ) -> None:
         x = np.asarray(probe_offsets_mm, dtype=np.float64)
         if x.ndim != 1 or len(x) < 2 or not np.all(np.diff(x) > 0):
@@ -138,6 +163,12 @@ class ProbeTimingModel(Stage):
         self.length_sd_rel = length_sd_rel
         self.memory_passages = int(memory_passages)
         self.max_accel_mps2 = max_accel_mps2
+        if initial_lags_s is not None:
+            lag0 = np.asarray(initial_lags_s, dtype=np.float64)
+            if lag0.shape != x.shape or not np.all(np.isfinite(lag0)):
+                raise InputError(f"initial_lags_s={initial_lags_s!r}: one finite lag per probe [s]")
+            initial_lags_s = tuple(float(v) for v in lag0 - lag0.mean())
+        self.initial_lags_s = initial_lags_s
         self._x = ((x - x[0]) / 1000.0).tolist()
         self._p = len(x)
         span = self._x[-1]
@@ -170,10 +201,18 @@ class ProbeTimingModel(Stage):
 
     def _tau(self) -> np.ndarray:
         ring = self._state["ring"]
-        if np.isfinite(ring).sum(axis=0).min() < 3 and self._p >= 3:
-            # no lag-free speed yet: the part of the lags off the line through the probes
-            # (step 3), which is what makes a probe look out of line
-            ring = self._state["perp"]
+        if np.isfinite(ring).sum(axis=0).min() < 3:
+            if self.initial_lags_s is not None:
+                # step 4: the commissioned lag of each probe with fewer than three
+                # passages of its own, the learned one of the others
+                start = np.array(self.initial_lags_s)
+                for i in np.nonzero(np.isfinite(ring).sum(axis=0) >= 3)[0]:
+                    start[i] = float(np.median(ring[np.isfinite(ring[:, i]), i]))
+                return start
+            if self._p >= 3:
+                # no lag-free speed yet: the part of the lags off the line through the
+                # probes (step 3), which is what makes a probe look out of line
+                ring = self._state["perp"]
         have = np.isfinite(ring)
         tau = np.zeros(self._p)
         for j in range(self._p):

@@ -182,6 +182,11 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         fits in the standard, holdout and fresh-seed suites the longest with a right speed
         is 88 mm, the shortest with a wrong one 136 mm (a rail feature 0.1 m before a joint
         interleaves the probes' crossings: 272 km/h at 92 km/h).
+    panel_lengths_m
+        The line's panel lengths [m], from which each probe's lag is learned
+        (:class:`~maglev_spd.shortstator.probe_model.ProbeTimingModel`).
+    initial_lags_s
+        Each probe's commissioned time offset [s] (``None``: none), the lag model's start.
 
     Examples
     --------
@@ -207,6 +212,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         use_fault_marks: bool = True,
         max_bump_mm: float = 120.0,
         panel_lengths_m: tuple[float, ...] = (),
+        initial_lags_s: tuple[float, ...] | None = None,
     ) -> None:
         for name, val in (
             ("residual_floor_mm", residual_floor_mm),
@@ -227,6 +233,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
             self.panel_lengths_m,
             sample_rate_hz,
             max_accel_mps2=max_accel_mps2,
+            initial_lags_s=initial_lags_s,
         )
         super().__init__(probe_offsets_mm, footprint_mm, sample_rate_hz, off_mm, max_group_s, t0_s)
         self._designs = _line_designs(tuple(self._xl))
