@@ -152,3 +152,38 @@ def test_a_commissioned_vehicle_starts_without_the_lag_bias():
     # the first passage, before any lag is learned: 0.66 km/h biased without, 0.07 with
     assert errs[0][0] > 0.4
     assert errs[1].max() < 0.3 and errs[1][0] < 0.2
+
+
+def test_the_driver_reports_each_points_learned_lags():
+    from maglev_spd.shortstator.driver import GapsDriver
+
+    vehicle, line, sim = _case(seed=6)
+    c = sim.recording.columns
+    gaps = [c[f"point1_gap{j}"] for j in range(1, 5)]
+    kw = dict(initial_position_m=float(c["truth_position_m"][0]), joint_map=sim.joints)
+    driver = GapsDriver(vehicle, line, [1], **kw)
+    driver.feed(c["t"], {1: gaps})
+    driver.finish()
+    pipe = point_pipeline(vehicle, line, 1, initial_speed_mps=None, t0_s=float(c["t"][0]), **kw)
+    pipe.process(c["t"], *gaps)
+    pipe.flush()
+    assert list(driver.probe_lags_s) == [1]
+    np.testing.assert_array_equal(driver.probe_lags_s[1], pipe.probe_lags_s)
+    assert np.abs(driver.probe_lags_s[1] - (LAG_S - LAG_S.mean())).max() < 40e-6
+
+
+def test_gaps_summary_prints_the_learned_lags(tmp_path, capsys, monkeypatch):
+    from maglev_spd import cli_shortstator  # noqa: F401  (registers the commands)
+    from maglev_spd.cli import main
+
+    monkeypatch.setenv("COLUMNS", "200")
+    rec = tmp_path / "rec.parquet"
+    main(["simulate", "shortstator", "-o", str(rec), "--distance-m", "60", "--points", "1"])
+    capsys.readouterr()
+    main(["gaps", str(rec), "-o", str(tmp_path / "ev.parquet")])
+    out = capsys.readouterr().out
+    assert "probe lags µs" in out
+    rows = [line.split("\u2502") for line in out.splitlines() if line.count("\u2502") == 9]
+    row = next(cells for cells in rows if cells[1].strip() == "1")
+    lags = [float(w) for w in row[-2].split()]
+    assert len(lags) == 4 and abs(sum(lags)) <= 2  # relative to the probes' mean

@@ -268,12 +268,15 @@ def stream_gaps(
     speed: str = "lsq",
     position: str | None = None,
     train_check: bool | None = None,
-) -> tuple[dict[str, np.ndarray], list[tuple[float, float]], list[Any], VehicleConfig]:
+) -> tuple[
+    dict[str, np.ndarray], list[tuple[float, float]], list[Any], VehicleConfig, dict[int, Any]
+]:
     """Joint events of a recording read in batches (:class:`~maglev_spd.streaming.
     RecordingStream`) through :class:`~maglev_spd.shortstator.driver.GapsDriver`: memory
     for one batch and the events, whatever the recording's length; the same events as
     :func:`run_gaps` on the whole recording (tested). Returns the events, the segments'
-    time spans, the holes in ``t`` and the vehicle configuration."""
+    time spans, the holes in ``t``, the vehicle configuration and each point's learned probe
+    lags [s] (:attr:`~maglev_spd.shortstator.driver.GapsDriver.probe_lags_s`)."""
     import numpy as np
 
     from maglev_spd.recording import Recording, check_sample_rate
@@ -322,7 +325,7 @@ def stream_gaps(
         rows += n
         t_last = float(t[-1])
     ev = driver.finish()
-    return ev, segment_spans(t_first, t_last, driver.holes), driver.holes, v
+    return ev, segment_spans(t_first, t_last, driver.holes), driver.holes, v, driver.probe_lags_s
 
 
 def report_holes(holes: list[Any], path: Path) -> None:
@@ -606,7 +609,7 @@ def gaps_cmd(
     check_outputs([out, track], [rec_path, joint_map, vehicle, line])
     x0 = resolve_initial_position_m(initial_position_m, joint_map, unknown_start=unknown_start)
     with console.status("processing"):
-        ev, spans, holes, v = stream_gaps(
+        ev, spans, holes, v, lags = stream_gaps(
             rec_path,
             vehicle,
             line,
@@ -624,7 +627,8 @@ def gaps_cmd(
         write_table(fuse_track(spans, ev, v), track)
         console.print(f"wrote fused track {track}")
     table = Table(title=f"joint events: {out}")
-    for col in ("point", "joints", "ok", "degraded", "fault", "median km/h", "last position m"):
+    cols = ("point", "joints", "ok", "degraded", "fault", "median km/h", "last position m")
+    for col in (*cols, "probe lags µs"):
         table.add_column(col, justify="right")
     for p in np.unique(ev["point"]):
         s = ev["point"] == p
@@ -641,6 +645,8 @@ def gaps_cmd(
             str(int(bad.sum())),
             med,
             f"{ev['position_m'][s][-1]:.2f}",
+            # learned, relative to the probes' mean (ProbeTimingModel)
+            " ".join(f"{round(x * 1e6):+d}" for x in lags[p]) if p in lags else "-",
         )
     console.print(table)
     print_holes(holes)
@@ -733,7 +739,7 @@ def fuse_cmd(
     check_outputs([out], [rec_path, joint_map, vehicle, line])
     x0 = resolve_initial_position_m(initial_position_m, joint_map, unknown_start=unknown_start)
     with console.status("processing"):
-        ev, spans, holes, v = stream_gaps(
+        ev, spans, holes, v, _ = stream_gaps(
             rec_path,
             vehicle,
             line,

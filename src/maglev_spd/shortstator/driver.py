@@ -104,11 +104,19 @@ class GapsDriver:
         )
         self._map_restart = joint_map is not None and position in (None, "map")
         self._dead_reckoned_since: TimeHole | None = None
+        self._lags: dict[int, np.ndarray] = {}
 
     @property
     def holes(self) -> list[TimeHole]:
         """The holes found so far."""
         return list(self._finder.holes)
+
+    @property
+    def probe_lags_s(self) -> dict[int, np.ndarray]:
+        """Each point's probe lags (relative to the probes' mean) [s] as learned by the end
+        of the last segment closed (:attr:`~maglev_spd.shortstator.pipeline.
+        GapPointPipeline.probe_lags_s`); a point whose speed stage learns none is left out."""
+        return dict(self._lags)
 
     def _start(self, t0_s: float) -> None:
         from maglev_spd.shortstator.pipeline import point_pipeline
@@ -160,6 +168,9 @@ class GapsDriver:
             parts = []
             for p, pipe in self._pipes.items():
                 chunks = [*self._chunks[p], pipe.flush()]  # type: ignore[attr-defined]
+                lags = pipe.probe_lags_s  # type: ignore[attr-defined]
+                if lags is not None:
+                    self._lags[p] = lags
                 ev = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
                 parts.append(tag_point_events(ev, p, uses_map=uses_map))
             check = train_check_from_config(self.vehicle) if self.train_check else None
