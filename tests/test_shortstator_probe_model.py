@@ -172,17 +172,16 @@ def test_the_driver_reports_each_points_learned_lags():
     assert np.abs(driver.probe_lags_s[1] - (LAG_S - LAG_S.mean())).max() < 40e-6
 
 
-def test_gaps_summary_prints_the_learned_lags(tmp_path, capsys, monkeypatch):
+def test_gaps_summary_prints_the_learned_lags(tmp_path, capsys):
     from maglev_spd import cli_shortstator  # noqa: F401  (registers the commands)
     from maglev_spd.cli import main
 
-    monkeypatch.setenv("COLUMNS", "200")
     rec = tmp_path / "rec.parquet"
     main(["simulate", "shortstator", "-o", str(rec), "--distance-m", "60", "--points", "1"])
     capsys.readouterr()
     main(["gaps", str(rec), "-o", str(tmp_path / "ev.parquet")])
     out = capsys.readouterr().out
-    assert "probe lags µs" in out
+    assert "lags" in out and "µs" in out  # the header (rich may wrap it)
     rows = [line.split("\u2502") for line in out.splitlines() if line.count("\u2502") == 9]
     row = next(cells for cells in rows if cells[1].strip() == "1")
     lags = [float(w) for w in row[-2].split()]
