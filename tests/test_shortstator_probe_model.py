@@ -172,10 +172,11 @@ def test_the_driver_reports_each_points_learned_lags():
     assert np.abs(driver.probe_lags_s[1] - (LAG_S - LAG_S.mean())).max() < 40e-6
 
 
-def test_gaps_summary_prints_the_learned_lags(tmp_path, capsys):
-    from maglev_spd import cli_shortstator  # noqa: F401  (registers the commands)
+def test_gaps_summary_prints_the_learned_lags(tmp_path, capsys, monkeypatch):
+    from maglev_spd import cli_shortstator
     from maglev_spd.cli import main
 
+    monkeypatch.setattr(cli_shortstator.console, "width", 200)  # no wrapped cells
     rec = tmp_path / "rec.parquet"
     main(["simulate", "shortstator", "-o", str(rec), "--distance-m", "60", "--points", "1"])
     capsys.readouterr()
