@@ -55,7 +55,7 @@ from typing import Literal
 import numpy as np
 from scipy.signal import lfilter
 
-from maglev_spd.config import LineConfig, VehicleConfig, to_toml_text
+from maglev_spd.config import GapSensorConfig, LineConfig, VehicleConfig, to_toml_text
 from maglev_spd.errors import InputError
 from maglev_spd.recording import Recording
 
@@ -474,6 +474,42 @@ def speed_law(sc: ShortStatorScenario, fs: float) -> tuple[int, Callable[[np.nda
     return round((sc.duration_s or t4 + cruise) * fs), stop_and_go
 
 
+def _probe_bumps(
+    x_point_m: np.ndarray,
+    v: np.ndarray,
+    true_offs: np.ndarray,
+    joints: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    spurious: tuple[np.ndarray, np.ndarray],
+    gs: GapSensorConfig,
+    sc: ShortStatorScenario,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each probe's bumps (joints plus spurious rail features) and the rail surface level
+    under it, ``(probes, samples)`` each: the whole run and its blocks share this."""
+    jpos, jw, levels, vis = joints
+    spos, samp = spurious
+    bumps, surf = [], []
+    for off in true_offs:
+        xj = x_point_m - off
+        b, lev = _bumps(xj, v, jpos, jw, levels, gs.footprint_mm, vis, sc.sensor)
+        if len(spos):
+            b = (
+                b
+                + _bumps(
+                    xj,
+                    v,
+                    spos,
+                    np.full(len(spos), 15.0),
+                    np.zeros(len(spos) + 1),
+                    gs.footprint_mm,
+                    samp,
+                    sc.sensor,
+                )[0]
+            )
+        bumps.append(b)
+        surf.append(lev)
+    return np.array(bumps), np.array(surf)
+
+
 def _bumps(
     x: np.ndarray,
     speed: np.ndarray,
@@ -644,27 +680,9 @@ def simulate_shortstator(
         spos, samp = spos[sorder], spurious["amp_scale"][ssel][sorder]
         true_offs = offsets_m + rng2.normal(0.0, sc.spacing_tol_mm / 1000.0, len(offsets_m))
         gains = 1.0 + rng2.uniform(-sc.probe_gain_spread, sc.probe_gain_spread, len(offsets_m))
-        bumps, surf = [], []
-        for off in true_offs:
-            xj = x - lp.offset_m - off
-            b, lev = _bumps(xj, v, jpos, jw, levels, gs.footprint_mm, vis, sc.sensor)
-            if len(spos):
-                b = (
-                    b
-                    + _bumps(
-                        xj,
-                        v,
-                        spos,
-                        np.full(len(spos), 15.0),
-                        np.zeros(len(spos) + 1),
-                        gs.footprint_mm,
-                        samp,
-                        sc.sensor,
-                    )[0]
-                )
-            bumps.append(b)
-            surf.append(lev)
-        bump_arr, surf_arr = np.array(bumps), np.array(surf)
+        bump_arr, surf_arr = _probe_bumps(
+            x - lp.offset_m, v, true_offs, (jpos, jw, levels, vis), (spos, samp), gs, sc
+        )
         if landed:
             z = np.full(len(t), rng.uniform(14.5, 17.5)) - surf_arr.mean(axis=0)
         else:
@@ -908,27 +926,9 @@ class ShortStatorBlocks:
             spos = spurious["position_m"][ssel]
             sorder = np.argsort(spos)
             spos, samp = spos[sorder], spurious["amp_scale"][ssel][sorder]
-            bumps, surf = [], []
-            for off in info["true_offs"]:
-                xj = x - lp.offset_m - off
-                b, lev = _bumps(xj, v, jpos, jw, levels, gs.footprint_mm, vis, sc.sensor)
-                if len(spos):
-                    b = (
-                        b
-                        + _bumps(
-                            xj,
-                            v,
-                            spos,
-                            np.full(len(spos), 15.0),
-                            np.zeros(len(spos) + 1),
-                            gs.footprint_mm,
-                            samp,
-                            sc.sensor,
-                        )[0]
-                    )
-                bumps.append(b)
-                surf.append(lev)
-            bump_arr, surf_arr = np.array(bumps), np.array(surf)
+            bump_arr, surf_arr = _probe_bumps(
+                x - lp.offset_m, v, info["true_offs"], (jpos, jw, levels, vis), (spos, samp), gs, sc
+            )
             if sc.motion == "landed":
                 z = np.full(m, info["height"]) - surf_arr.mean(axis=0)
             else:
