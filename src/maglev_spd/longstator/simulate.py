@@ -1113,23 +1113,8 @@ def simulate_longstator(
     columns["truth_speed_mps"] = v
     columns["truth_count"] = truth_count
     columns["truth_phase_deg"] = truth_phase
-    order = [
-        "t",
-        "s1_phase",
-        "s1_count",
-        "s2_phase",
-        "s2_count",
-        "truth_position_m",
-        "truth_speed_mps",
-        "truth_s1_valid",
-        "truth_s2_valid",
-        "truth_count",
-        "truth_phase_deg",
-        "truth_s1_emi",
-        "truth_s2_emi",
-    ]
     return Recording(
-        {name: columns[name] for name in order},
+        {name: columns[name] for name in _COLUMN_ORDER},
         vehicle_toml=to_toml_text(vehicle),
         line_toml=to_toml_text(line),
         kind="longstator",
@@ -1138,6 +1123,7 @@ def simulate_longstator(
 
 # --------------------------------------------------------------------------- block by block
 
+#: the recording's columns in their order (whole and block-by-block simulation alike)
 _COLUMN_ORDER: tuple[str, ...] = (
     "t",
     "s1_phase",

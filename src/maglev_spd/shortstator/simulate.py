@@ -474,6 +474,23 @@ def speed_law(sc: ShortStatorScenario, fs: float) -> tuple[int, Callable[[np.nda
     return round((sc.duration_s or t4 + cruise) * fs), stop_and_go
 
 
+def _side_features(
+    joints: dict[str, np.ndarray], visible: np.ndarray, spurious: dict[str, np.ndarray], side: int
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """One rail side's joints ``(position_m, width_mm, surface levels, visible)`` and its
+    spurious features ``(position_m sorted, amp_scale)``, as :func:`_probe_bumps` takes them."""
+    sel = joints["side"] == side
+    jpos = np.asarray(joints["position_m"], dtype=np.float64)[sel]
+    jw = np.asarray(joints["width_mm"], dtype=np.float64)[sel]
+    jst = np.asarray(joints["step_mm"], dtype=np.float64)[sel]
+    levels = np.concatenate([[0.0], np.cumsum(jst)])
+    vis = visible[sel].astype(np.float64)
+    ssel = spurious["side"] == side
+    spos = spurious["position_m"][ssel]
+    sorder = np.argsort(spos)
+    return (jpos, jw, levels, vis), (spos[sorder], spurious["amp_scale"][ssel][sorder])
+
+
 def _probe_bumps(
     x_point_m: np.ndarray,
     v: np.ndarray,
@@ -668,21 +685,10 @@ def simulate_shortstator(
     for p in points:
         lp = vehicle.levitation_points[p - 1]
         side = 0 if lp.side == "left" else 1
-        sel = joints["side"] == side
-        jpos = np.asarray(joints["position_m"], dtype=np.float64)[sel]
-        jw = np.asarray(joints["width_mm"], dtype=np.float64)[sel]
-        jst = np.asarray(joints["step_mm"], dtype=np.float64)[sel]
-        levels = np.concatenate([[0.0], np.cumsum(jst)])
-        vis = visible[sel].astype(np.float64)
-        ssel = spurious["side"] == side
-        spos = spurious["position_m"][ssel]
-        sorder = np.argsort(spos)
-        spos, samp = spos[sorder], spurious["amp_scale"][ssel][sorder]
+        rail, features = _side_features(joints, visible, spurious, side)
         true_offs = offsets_m + rng2.normal(0.0, sc.spacing_tol_mm / 1000.0, len(offsets_m))
         gains = 1.0 + rng2.uniform(-sc.probe_gain_spread, sc.probe_gain_spread, len(offsets_m))
-        bump_arr, surf_arr = _probe_bumps(
-            x - lp.offset_m, v, true_offs, (jpos, jw, levels, vis), (spos, samp), gs, sc
-        )
+        bump_arr, surf_arr = _probe_bumps(x - lp.offset_m, v, true_offs, rail, features, gs, sc)
         if landed:
             z = np.full(len(t), rng.uniform(14.5, 17.5)) - surf_arr.mean(axis=0)
         else:
@@ -916,18 +922,9 @@ class ShortStatorBlocks:
         for p, info in zip(self.points, self.per_point, strict=True):
             lp = vehicle.levitation_points[p - 1]
             side = 0 if lp.side == "left" else 1
-            sel = joints["side"] == side
-            jpos = np.asarray(joints["position_m"], dtype=np.float64)[sel]
-            jw = np.asarray(joints["width_mm"], dtype=np.float64)[sel]
-            jst = np.asarray(joints["step_mm"], dtype=np.float64)[sel]
-            levels = np.concatenate([[0.0], np.cumsum(jst)])
-            vis = visible[sel].astype(np.float64)
-            ssel = spurious["side"] == side
-            spos = spurious["position_m"][ssel]
-            sorder = np.argsort(spos)
-            spos, samp = spos[sorder], spurious["amp_scale"][ssel][sorder]
+            rail, features = _side_features(joints, visible, spurious, side)
             bump_arr, surf_arr = _probe_bumps(
-                x - lp.offset_m, v, info["true_offs"], (jpos, jw, levels, vis), (spos, samp), gs, sc
+                x - lp.offset_m, v, info["true_offs"], rail, features, gs, sc
             )
             if sc.motion == "landed":
                 z = np.full(m, info["height"]) - surf_arr.mean(axis=0)
