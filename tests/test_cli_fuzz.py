@@ -35,9 +35,7 @@ from hypothesis import strategies as st
 from maglev_spd.recording import Recording, read_table, write_recording
 
 from cli_run import run_cli
-
-#: case class -> counts of cases and of their exit codes; printed by the last test.
-TALLY: dict[str, Counter[str]] = {}
+from fuzz_tally import TALLY
 
 
 def examples(n: int) -> int:
@@ -695,16 +693,6 @@ def test_internal_error_asks_for_a_report(work: Path, monkeypatch: pytest.Monkey
     code, _, err = run_cli(["gaps", str(work / "ss.parquet"), "-o", str(work / "o.parquet")])
     assert code == 1 and "Traceback" in err and "please report it" in err
     assert not (work / "o.parquet").exists()
-
-
-def test_zz_print_the_audit_table() -> None:
-    """Not a check: prints the cases run per class (``pytest -s`` shows it)."""
-    rows = [
-        f"{k:40s} {v['cases']:5d}  "
-        + ", ".join(f"{c} x{n}" for c, n in sorted(v.items()) if c != "cases")
-        for k, v in sorted(TALLY.items())
-    ]
-    print("\n" + "\n".join(rows))
 
 
 # ---------------------------------------------------------------- silent holes
