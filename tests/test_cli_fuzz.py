@@ -1,4 +1,4 @@
-"""Fuzzing the command line as a hostile but realistic user would (issue 25).
+"""Fuzzing the command line as a hostile but realistic user would.
 
 Every case runs one subcommand on a generated bad file, config, option value or output
 path and checks the three promises: the exit code is 0 or 2, stderr holds no traceback
@@ -384,7 +384,7 @@ def test_numeric_options(case: tuple[str, str], value: str) -> None:
     ],
 )
 def test_audit_options_are_refused(argv: str, needle: str, work: Path) -> None:
-    """The option values of the issue's audit: each one line, exit 2, naming the option."""
+    """Out-of-range and malformed option values: each one line, exit 2, naming the option."""
     code, err = check_promises("audit option", _fill(argv, work), [work / "ss.parquet"])
     assert code == 2 and needle in err, err
     assert not (work / "o.parquet").exists()
