@@ -40,7 +40,7 @@ CHROMIUM_ARGS = [
 #: it lost. This is a liveness bound, not a latency figure: the frame-to-page latency
 #: (about 0.1 s here: 20 Hz updates + 10 ms blocks + 20 ms hold) is measured by
 #: ``bench/bench_live.py``; a shared CI machine under load can take seconds.
-PAGE_TIMEOUT_S = 15.0
+PAGE_TIMEOUT_S = 30.0
 V = VehicleConfig()
 L = LineConfig()
 
@@ -143,13 +143,13 @@ def warm_up_shortstator(points: tuple[int, ...] = (1, 2)) -> None:
         run_bus(rx, LiveProcessor(codec, V, L), idle_exit_s=0.3, duration_s=20)
 
 
-def test_page_shows_bus_values_within_latency_in_two_tabs_and_survives_quiet():
+def test_page_shows_bus_values_in_two_tabs_and_survives_quiet():
     warm_up_shortstator()
     with browser() as b, live_stack("shortstator") as (server, tx, codec, _proc):
         tabs = [b.new_page(), b.new_page()]
         for tab in tabs:
             tab.goto(server.url)
-            tab.wait_for_selector("#p2-g4", timeout=10000)
+            tab.wait_for_selector("#p2-g4", timeout=PAGE_TIMEOUT_S * 1000)
         send_constant(tx, codec, (8.11, 8.22, 8.33, 8.44), 0, 100)
         for tab in tabs:
             wait_text(tab, "#p2-g4", "8.44", PAGE_TIMEOUT_S)
@@ -179,7 +179,7 @@ def test_longstator_page_and_bus_disconnect_button():
     with browser() as b, live_stack("longstator") as (server, tx, codec, proc):
         page = b.new_page()
         page.goto(server.url)
-        page.wait_for_selector("#ls-count", timeout=10000)
+        page.wait_for_selector("#ls-count", timeout=PAGE_TIMEOUT_S * 1000)
         send_paced(tx, recording_frames(rec.columns, codec), 4.0)
         ref = run_switching(
             codec.quantize(rec.columns), switcher_from_config(V.longstator, V.switching)
