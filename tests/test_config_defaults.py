@@ -1,7 +1,7 @@
 """Class defaults are the configuration's defaults: a stage built in a notebook with its
 defaults runs what ``maglev-spd switch``, ``gaps`` and ``fuse`` run (config.py is the one
-source); every ``[positioning]`` and ``[fusion]`` key reaches its stage, and the command
-line's options override them."""
+source); every ``[switching]``, ``[switching.voting]``, ``[positioning]`` and ``[fusion]``
+key reaches its stage, and the command line's options override them."""
 
 import inspect
 
@@ -9,18 +9,20 @@ import numpy as np
 import pytest
 
 from maglev_spd.config import (
+    MOVED_VOTING_KEYS,
     PAPER_A_DEFAULTS,
     FusionConfig,
     LineConfig,
     PositioningConfig,
     SwitchingConfig,
     VehicleConfig,
+    VotingConfig,
     to_toml_text,
     vehicle_from_toml_text,
 )
 from maglev_spd.longstator.detectors import FullDetector, PredictionDetector, SimplifiedDetector
 from maglev_spd.longstator.simulate import simulate_longstator
-from maglev_spd.longstator.switching import PaperSwitcher, switcher_from_config
+from maglev_spd.longstator.switching import ALGORITHMS, PaperSwitcher, switcher_from_config
 from maglev_spd.longstator.voting import VotingSwitcher
 from maglev_spd.shortstator.consistency import TrainConsistencyCheck
 from maglev_spd.shortstator.fusion import TrainFusion, event_inputs, fusion_from_config
@@ -47,13 +49,9 @@ MAPPING = {
         "tooth_slot_period_mm": LS.tooth_slot_period_mm,
         "sample_period_s": LS.sample_period_s,
         "pair_offset_deg": LS.pair_offset_deg,
-        "gate_deg": SW.voting_gate_deg,
-        "readmit_samples": SW.voting_readmit_samples,
-        "max_coast_samples": SW.voting_max_coast_samples,
-        "max_speed_mps": SW.voting_max_speed_mps,
         "spike_tolerance_deg": SW.spike_tolerance_deg,
         "spike_edge_window_deg": SW.spike_edge_window_deg,
-        "count_edge_misalignment_deg": SW.voting_count_edge_misalignment_deg,
+        **dict(SW.voting),
     },
     PaperSwitcher: {
         "sensor_spacing_periods": LS.sensor_spacing_periods,
@@ -102,6 +100,11 @@ MAPPING = {
 #: constructor parameters that are inputs (from the vehicle, the line, the run or the
 #: command), not tunables
 INPUTS = {
+    VotingSwitcher: set(),
+    PaperSwitcher: {"detector", "detector_params"},
+    PredictionDetector: set(),
+    FullDetector: set(),
+    SimplifiedDetector: set(),
     TrainFusion: {"n_points", "store_history"},
     SnapPositioner: {
         "panel_lengths_m",
@@ -146,9 +149,11 @@ def test_every_config_key_reaches_a_stage() -> None:
     assert POSITIONING_KEYS["panel"] == ()
 
 
-def _changed(cfg: FusionConfig | PositioningConfig, key: str) -> object:
+def _changed(cfg: object, key: str) -> object:
     """A value of ``cfg.key`` other than its default, within its range."""
     value = getattr(cfg, key)
+    if isinstance(value, str):
+        return {"wavelet": "db2"}[key]
     if isinstance(value, int):
         return value + 1
     return value * 1.5 if value else 0.0625
@@ -180,6 +185,72 @@ def test_a_positioning_key_reaches_its_stage(key: str) -> None:
         assert getattr(pipe.positioner, key) == want, (position, key)
 
 
+@pytest.mark.parametrize("key", list(VotingConfig.model_fields))
+def test_a_voting_key_reaches_the_voting_switcher(key: str) -> None:
+    voting = VotingConfig(**{key: _changed(SW.voting, key)})
+    switching = SwitchingConfig(voting=voting)
+    sw = switcher_from_config(LS, switching, "voting")
+    assert isinstance(sw, VotingSwitcher)
+    assert getattr(sw, key) == getattr(voting, key) != getattr(VotingSwitcher(), key)
+
+
+@pytest.mark.parametrize(
+    "key", [k for k in SwitchingConfig.model_fields if k not in ("algorithm", "voting")]
+)
+def test_a_switching_key_reaches_a_switcher(key: str) -> None:
+    # some algorithm's switcher is built differently once the key changes
+    changed = SwitchingConfig(**{key: _changed(SW, key)})
+    differs = [
+        name
+        for name in ALGORITHMS
+        if repr(switcher_from_config(LS, changed, name)) != repr(switcher_from_config(LS, SW, name))
+    ]
+    assert differs, key
+
+
+def test_the_algorithm_key_picks_the_switcher() -> None:
+    for name in ALGORITHMS:
+        sw = switcher_from_config(LS, SwitchingConfig(algorithm=name))
+        assert isinstance(sw, VotingSwitcher) == (name == "voting")
+        if name != "voting":
+            assert sw.detector == name  # type: ignore[attr-defined]
+
+
+def test_every_voting_parameter_is_a_voting_key() -> None:
+    params = set(inspect.signature(VotingSwitcher.__init__).parameters) - {"self"}
+    geometry = {*type(LS).model_fields, "spike_tolerance_deg", "spike_edge_window_deg"}
+    assert params - geometry == set(VotingConfig.model_fields)
+
+
+@pytest.mark.parametrize("old", list(MOVED_VOTING_KEYS))
+def test_the_old_voting_keys_still_load(old: str) -> None:
+    new = MOVED_VOTING_KEYS[old]
+    value = _changed(SW.voting, new)
+    with pytest.warns(FutureWarning, match=f"\\[switching\\] {old} is deprecated"):
+        v = vehicle_from_toml_text(f"[switching]\n{old} = {value!r}\n")
+    assert getattr(v.switching.voting, new) == value
+    assert v.switching.voting == VotingConfig(**{new: value})
+    # the same value under both spellings loads; different values are an error
+    both = f"[switching]\n{old} = {value!r}\n[switching.voting]\n{new} = {value!r}\n"
+    with pytest.warns(FutureWarning):
+        assert vehicle_from_toml_text(both).switching.voting == v.switching.voting
+    other = _changed(v.switching.voting, new)
+    clash = f"[switching]\n{old} = {value!r}\n[switching.voting]\n{new} = {other!r}\n"
+    with pytest.raises(Exception, match="deprecated spelling"):
+        vehicle_from_toml_text(clash)
+
+
+def test_the_voting_section_is_checked() -> None:
+    with pytest.raises(Exception, match="tol_min_deg must be at most tol_max_deg"):
+        vehicle_from_toml_text("[switching.voting]\ntol_min_deg = 6.0\n")
+    with pytest.raises(Exception, match="switching.voting.gate_deg"):
+        vehicle_from_toml_text("[switching.voting]\ngate_deg = 0.0\n")
+    with pytest.raises(Exception, match="unknown key"):
+        vehicle_from_toml_text("[switching.voting]\ngate = 6.0\n")
+    with pytest.raises(Exception, match="below spike_edge_window_deg"):
+        vehicle_from_toml_text("[switching]\nspike_edge_window_deg = 2.0\n")
+
+
 @pytest.mark.parametrize("key", list(FusionConfig.model_fields))
 def test_a_fusion_key_reaches_the_fusion(key: str) -> None:
     vehicle = VehicleConfig(fusion=FusionConfig(**{key: _changed(FU, key)}))
@@ -190,9 +261,10 @@ def test_the_sections_round_trip_through_toml() -> None:
     v = VehicleConfig(
         fusion=FusionConfig(stand_release_s=float("inf"), output_rate_hz=100.0),
         positioning=PositioningConfig(gate_m=0.2),
+        switching=SwitchingConfig(voting=VotingConfig(track_beta=0.03, max_speed_mps=50.0)),
     )
     again = vehicle_from_toml_text(to_toml_text(v))
-    assert again.fusion == v.fusion and again.positioning == v.positioning
+    assert again == v
     with pytest.raises(Exception, match="min_events must be at most buffer_events"):
         vehicle_from_toml_text("[positioning]\nmin_events = 60\nbuffer_events = 50\n")
 

@@ -411,11 +411,11 @@ def test_sensor_standing_in_gap_is_not_readmitted_during_a_coast() -> None:
 
 
 def test_config_geometry_and_speed_limit_reach_the_voting_switcher() -> None:
-    """The configured sample period, tooth-slot period and voting_max_speed_mps set the
+    """The configured sample period, tooth-slot period and voting max_speed_mps set the
     switcher's acceleration and start-up step limits (they were left at the defaults)."""
     v = vehicle_from_toml_text(
         "[longstator]\nsample_period_s = 0.00025\ntooth_slot_period_mm = 80.0\n"
-        "[switching]\nvoting_max_speed_mps = 4.0\n"
+        "[switching.voting]\nmax_speed_mps = 4.0\n"
     )
     sw = switcher_from_config(v.longstator, v.switching, "voting")
     assert isinstance(sw, VotingSwitcher)
@@ -743,7 +743,7 @@ def test_a_known_smaller_count_edge_misalignment_shortens_the_start_up_alarm() -
     for deg in (2.5, 0.5):
         v = vehicle_from_toml_text(
             "[longstator]\npair_offset_deg = 0.0\n"
-            f"[switching]\nvoting_count_edge_misalignment_deg = {deg}\n"
+            f"[switching.voting]\ncount_edge_misalignment_deg = {deg}\n"
         )
         sw = switcher_from_config(v.longstator, v.switching, "voting")
         out = sw.process(p1, n1, p2, n2)

@@ -15,7 +15,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from maglev_spd.config import LineConfig, VehicleConfig
+from maglev_spd.config import MOVED_VOTING_KEYS, LineConfig, VehicleConfig
 
 OUT = Path(__file__).parents[1] / "docs" / "config.md"
 
@@ -30,16 +30,27 @@ def _range(info: Any) -> str:
     return ", ".join(parts)
 
 
-def _table(sub: type[BaseModel]) -> list[str]:
+def _submodel(info: Any) -> type[BaseModel] | None:
+    """The model of a field that is a table of its own (``[section.sub]``), else None."""
+    ann = info.annotation
+    return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+
+
+def _table(sub: type[BaseModel], name: str = "") -> list[str]:
     rows = ["| key | default | allowed | meaning |", "|---|---|---|---|"]
+    tables = []
     for k, f in sub.model_fields.items():
+        nested = _submodel(f)
+        if nested is not None:
+            tables += [f"\n#### `[{name}.{k}]`\n", *_table(nested, f"{name}.{k}")]
+            continue
         if f.is_required():
             default = "(required)"
         else:
             default = "(unset)" if f.default is None else f"`{f.default!r}`"
         desc = (f.description or "").replace("|", "\\|").replace("\n", " ")
         rows.append(f"| `{k}` | {default} | {_range(f)} | {desc} |")
-    return rows
+    return rows + tables
 
 
 def _rows(model: type[BaseModel], prefix: str) -> list[str]:
@@ -48,7 +59,7 @@ def _rows(model: type[BaseModel], prefix: str) -> list[str]:
         ann = info.annotation
         args = typing.get_args(ann)
         if isinstance(ann, type) and issubclass(ann, BaseModel):
-            rows += [f"\n### `[{name}]` ({prefix})\n", *_table(ann)]
+            rows += [f"\n### `[{name}]` ({prefix})\n", *_table(ann, name)]
         elif args and isinstance(args[0], type) and issubclass(args[0], BaseModel):
             desc = info.description or args[0].__doc__ or ""
             rows += [f"\n### `[[{name}]]` ({prefix}), one table per entry\n", desc.strip(), ""]
@@ -70,6 +81,18 @@ def render() -> str:
         "",
         "## vehicle.toml",
         *_rows(VehicleConfig, "vehicle.toml"),
+        "",
+        "### Deprecated keys (vehicle.toml)",
+        "",
+        "These spellings still load, with a warning naming the new key; a file that gives",
+        "both spellings with different values is an error.",
+        "",
+        "| deprecated | use |",
+        "|---|---|",
+        *(
+            f"| `[switching] {old}` | `[switching.voting] {new}` |"
+            for old, new in MOVED_VOTING_KEYS.items()
+        ),
         "",
         "## line.toml",
         *_rows(LineConfig, "line.toml"),

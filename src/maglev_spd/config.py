@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import itertools
 import tomllib
+import warnings
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
@@ -32,6 +33,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from maglev_spd.errors import ConfigError
 
 __all__ = [
+    "MOVED_VOTING_KEYS",
     "PAPER_A_DEFAULTS",
     "FusionConfig",
     "GapSensorConfig",
@@ -43,6 +45,7 @@ __all__ = [
     "ShortStatorLineConfig",
     "SwitchingConfig",
     "VehicleConfig",
+    "VotingConfig",
     "fusion_default",
     "line_from_toml_text",
     "load_line",
@@ -52,6 +55,7 @@ __all__ = [
     "switching_default",
     "to_toml_text",
     "vehicle_from_toml_text",
+    "voting_default",
 ]
 
 
@@ -103,6 +107,145 @@ class LongStatorSensorConfig(_Strict):
     def sensor_spacing_mm(self) -> float:
         """Sensor spacing [mm] = periods × τ (258 mm by default)."""
         return self.sensor_spacing_periods * self.tooth_slot_period_mm
+
+
+class VotingConfig(_Strict):
+    """Parameters of the voting switcher (:class:`~maglev_spd.longstator.voting.
+    VotingSwitcher`), ``[switching.voting]`` in ``vehicle.toml``.
+
+    The sensors' geometry and timing (spacing, counter modulus, τ, sample period, the
+    pair offset) come from ``[longstator]``, the converter's edge-spike removal from
+    ``[switching]`` (``spike_tolerance_deg``, ``spike_edge_window_deg``, shared with paper
+    A's switcher). Paper A has no voting switcher, so no published values differ from
+    these.
+
+    Examples
+    --------
+    >>> VotingConfig().readmit_samples
+    8
+    """
+
+    gate_deg: float = Field(
+        6.0,
+        gt=0.0,
+        le=30.0,
+        description="A sensor matches the motion prediction within this [deg].",
+    )
+    k_sigma: float = Field(
+        6.0,
+        gt=0.0,
+        le=100.0,
+        description="Agreement tolerance tol = clip(k_sigma x sigma_d, tol_min_deg, "
+        "tol_max_deg), sigma_d the running RMS of the successive differences of the two "
+        "healthy sensors' disagreement [-].",
+    )
+    tol_min_deg: float = Field(
+        1.5,
+        gt=0.0,
+        le=30.0,
+        description="Smallest agreement tolerance; at most tol_max_deg [deg].",
+    )
+    tol_max_deg: float = Field(
+        5.0, gt=0.0, le=30.0, description="Largest agreement tolerance [deg]."
+    )
+    readmit_samples: int = Field(
+        8,
+        ge=1,
+        le=100000,
+        description="Agreeing samples before a masked sensor is "
+        "re-admitted (its count re-synchronised) [samples].",
+    )
+    confirm_samples: int = Field(
+        3,
+        ge=1,
+        le=100000,
+        description="During a short coast (and after a short EMI hit), samples a masked "
+        "sensor must agree with the prediction to end the coast or be re-admitted [samples].",
+    )
+    max_coast_samples: int = Field(
+        10,
+        ge=0,
+        le=10000,
+        description="Samples of coasting on the prediction before the alarm [samples].",
+    )
+    track_alpha: float = Field(
+        0.3,
+        gt=0.0,
+        le=1.0,
+        description="Position gain of the motion track while both sensors agree [-].",
+    )
+    track_alpha_lone: float = Field(
+        0.02,
+        gt=0.0,
+        le=1.0,
+        description="Position gain of the motion track fed by a lone healthy sensor (small, "
+        "so a slowly stalling lone sensor drifts away from it) [-].",
+    )
+    track_beta: float = Field(
+        0.02, gt=0.0, le=1.0, description="Velocity gain of the motion track [-]."
+    )
+    max_accel_mps2: float = Field(
+        3.0,
+        gt=0.0,
+        le=20.0,
+        description="Largest acceleration the motion track may follow (a train cannot "
+        "follow a sensor whose phase stalls) [m/s²].",
+    )
+    max_speed_mps: float | None = Field(
+        None,
+        gt=0.0,
+        le=500.0,
+        description="Largest speed of use; faster is an alarm (event over-speed), and "
+        "at start-up a step of the output larger than this speed's travel in one sample plus "
+        "twice the agreement tolerance is a common-mode EMI hit. Default (unset): what the "
+        "sample period allows, 0.6 tooth-slot periods per sample (103 m/s at 86 mm, 500 us) "
+        "[m/s].",
+    )
+    count_edge_misalignment_deg: float = Field(
+        2.5,
+        gt=0.0,
+        le=30.0,
+        description="How far from its phase wrap a sensor's count edge may lie "
+        "(misalignment of phase and count edges plus hysteresis); a recording that starts "
+        "with both phases this close to the edge raises the alarm until a phase has left "
+        "it, since both counts may be a period off the same way. Must be below "
+        "[switching] spike_edge_window_deg [deg].",
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> VotingConfig:
+        if not self.tol_min_deg <= self.tol_max_deg:
+            raise ValueError(
+                f"tol_min_deg must be at most tol_max_deg, got {self.tol_min_deg} > "
+                f"{self.tol_max_deg}"
+            )
+        return self
+
+
+def voting_default(key: str) -> Any:
+    """The default of ``[switching.voting] key`` - the one value
+    :class:`~maglev_spd.longstator.voting.VotingSwitcher`'s defaults read.
+
+    Examples
+    --------
+    >>> voting_default("gate_deg")
+    6.0
+    """
+    return VotingConfig.model_fields[key].default
+
+
+#: the voting keys that sat in ``[switching]`` as ``voting_<key>``: they still load
+#: (with a FutureWarning) into ``[switching.voting] <key>``
+MOVED_VOTING_KEYS: dict[str, str] = {
+    f"voting_{k}": k
+    for k in (
+        "gate_deg",
+        "readmit_samples",
+        "max_coast_samples",
+        "max_speed_mps",
+        "count_edge_misalignment_deg",
+    )
+}
 
 
 class SwitchingConfig(_Strict):
@@ -161,45 +304,6 @@ class SwitchingConfig(_Strict):
         "than the travel between the two sensors' gap zones (about 40 mm = 7 samples at "
         "20 km/h) [samples].",
     )
-    voting_gate_deg: float = Field(
-        6.0,
-        gt=0.0,
-        le=30.0,
-        description="Voting: a sensor matches the motion prediction within this [deg].",
-    )
-    voting_readmit_samples: int = Field(
-        8,
-        ge=1,
-        le=100000,
-        description="Voting: agreeing samples before a masked sensor is "
-        "re-admitted (its count re-synchronised) [samples].",
-    )
-    voting_max_coast_samples: int = Field(
-        10,
-        ge=0,
-        le=10000,
-        description="Voting: samples of coasting on the prediction before the alarm [samples].",
-    )
-    voting_max_speed_mps: float | None = Field(
-        None,
-        gt=0.0,
-        le=500.0,
-        description="Voting: largest speed of use; faster is an alarm (event over-speed), and "
-        "at start-up a step of the output larger than this speed's travel in one sample plus "
-        "twice the agreement tolerance is a common-mode EMI hit. Default (unset): what the "
-        "sample period allows, 0.6 tooth-slot periods per sample (103 m/s at 86 mm, 500 us) "
-        "[m/s].",
-    )
-    voting_count_edge_misalignment_deg: float = Field(
-        2.5,
-        gt=0.0,
-        le=30.0,
-        description="Voting: how far from its phase wrap a sensor's count edge may lie "
-        "(misalignment of phase and count edges plus hysteresis); a recording that starts "
-        "with both phases this close to the edge raises the alarm until a phase has left "
-        "it, since both counts may be a period off the same way. Must be below "
-        "spike_edge_window_deg [deg].",
-    )
     agreement_tolerance_deg: float = Field(
         10.0,
         gt=0.0,
@@ -207,12 +311,52 @@ class SwitchingConfig(_Strict):
         description="Two sensors agree when their referred phases differ by less than this [deg].",
     )
 
+    voting: VotingConfig = Field(
+        default_factory=VotingConfig,
+        description="The voting switcher's parameters ([switching.voting]).",
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _moved_voting_keys(cls, data: Any) -> Any:
+        """Load the voting keys that used to sit in ``[switching]`` as ``voting_<key>``
+        into ``[switching.voting] <key>``, with a FutureWarning naming the new key."""
+        if not isinstance(data, dict):
+            return data
+        old = [k for k in data if k in MOVED_VOTING_KEYS]
+        if not old:
+            return data
+        data = dict(data)
+        given = data.get("voting")
+        if isinstance(given, VotingConfig):
+            voting = given.model_dump(exclude_unset=True)
+        else:
+            voting = dict(given or {})
+        for key in old:
+            new = MOVED_VOTING_KEYS[key]
+            value = data.pop(key)
+            if new in voting and voting[new] != value:
+                raise ValueError(
+                    f"{key} = {value!r} and voting.{new} = {voting[new]!r} disagree: {key} is "
+                    f"the deprecated spelling of [switching.voting] {new}; give only that"
+                )
+            voting[new] = value
+            warnings.warn(
+                f"[switching] {key} is deprecated: it is [switching.voting] {new} (the old "
+                "key still loads, for now)",
+                FutureWarning,
+                stacklevel=2,
+            )
+        data["voting"] = voting
+        return data
+
     @model_validator(mode="after")
     def _check(self) -> SwitchingConfig:
-        if not self.voting_count_edge_misalignment_deg < self.spike_edge_window_deg:
+        edge = self.voting.count_edge_misalignment_deg
+        if not edge < self.spike_edge_window_deg:
             raise ValueError(
-                "voting_count_edge_misalignment_deg must be below spike_edge_window_deg, got "
-                f"{self.voting_count_edge_misalignment_deg} >= {self.spike_edge_window_deg}"
+                "voting.count_edge_misalignment_deg must be below spike_edge_window_deg, got "
+                f"{edge} >= {self.spike_edge_window_deg}"
             )
         return self
 

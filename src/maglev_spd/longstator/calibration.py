@@ -176,7 +176,7 @@ def calibrated_vehicle_toml(
     """``base_toml`` (a complete vehicle.toml) with the estimated keys set and commented.
 
     The ``[longstator]`` table's ``sample_period_s`` and ``pair_offset_deg`` are replaced,
-    and ``[switching] voting_count_edge_misalignment_deg`` by :func:`count_edge_bound_deg`
+    and ``[switching.voting] count_edge_misalignment_deg`` by :func:`count_edge_bound_deg`
     where the count edges tell it (the start-up rule's bound; an accelerating recording);
     each estimated key, and the count edges, get a comment with the value, its uncertainty
     and the evidence.
@@ -185,23 +185,23 @@ def calibrated_vehicle_toml(
     window = float(tomllib.loads(base_toml).get("switching", {}).get("spike_edge_window_deg", 12.0))
     bound = count_edge_bound_deg(cal.edges, window)
     out: list[str] = []
-    in_ls = in_sw = False
+    in_ls = in_voting = False
     for line in lines:
         stripped = line.strip()
         if stripped.startswith("["):
             in_ls = stripped == "[longstator]"
-            in_sw = stripped == "[switching]"
+            in_voting = stripped == "[switching.voting]"
         key = stripped.split("=", 1)[0].strip() if "=" in stripped else ""
         if in_ls and key in ("sample_period_s", "pair_offset_deg"):
             continue
-        if in_sw and key == "voting_count_edge_misalignment_deg" and bound is not None:
+        if in_voting and key == "count_edge_misalignment_deg" and bound is not None:
             fits = ", ".join(
                 f"{e.edge_offset_deg:+.2f} +- {e.edge_offset_std_deg:.2f}" for e in cal.edges
             )
             out += [
                 "# estimated: the farther count edge from its phase wrap, plus 3 sigma "
                 f"({fits} deg)",
-                f"voting_count_edge_misalignment_deg = {bound:.3f}",
+                f"count_edge_misalignment_deg = {bound:.3f}",
             ]
             continue
         out.append(line)

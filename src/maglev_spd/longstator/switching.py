@@ -629,7 +629,8 @@ def switcher_from_config(
     """Build a switcher from validated configuration (``algorithm`` overrides the config's).
 
     ``prediction``, ``full`` and ``simplified`` are paper A's switcher with that detector;
-    ``voting`` is :class:`~maglev_spd.longstator.voting.VotingSwitcher`.
+    ``voting`` is :class:`~maglev_spd.longstator.voting.VotingSwitcher`, every key of
+    ``switching.voting`` one of its parameters of the same name.
     """
     name = algorithm or switching.algorithm
     if name not in ALGORITHMS:
@@ -640,16 +641,12 @@ def switcher_from_config(
         return VotingSwitcher(
             sensor_spacing_periods=sensors.sensor_spacing_periods,
             count_modulus=sensors.count_modulus,
-            gate_deg=switching.voting_gate_deg,
-            readmit_samples=switching.voting_readmit_samples,
-            max_coast_samples=switching.voting_max_coast_samples,
-            max_speed_mps=switching.voting_max_speed_mps,
             tooth_slot_period_mm=sensors.tooth_slot_period_mm,
             sample_period_s=sensors.sample_period_s,
             spike_tolerance_deg=switching.spike_tolerance_deg,
             spike_edge_window_deg=switching.spike_edge_window_deg,
-            count_edge_misalignment_deg=switching.voting_count_edge_misalignment_deg,
             pair_offset_deg=sensors.pair_offset_deg,
+            **dict(switching.voting),
         )
     if name == "simplified":
         params: dict[str, Any] = {

@@ -122,6 +122,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from maglev_spd.config import switching_default, voting_default
 from maglev_spd.errors import InputError
 from maglev_spd.longstator.count_edge import CountEdgeEstimate, CountEdgeEstimator
 from maglev_spd.longstator.events import EventKind
@@ -133,11 +134,6 @@ from maglev_spd.stage import Outputs, Stage
 
 __all__ = ["MAX_PERIODS_PER_SAMPLE", "MAX_REGISTER_LAG_SAMPLES", "VotingSwitcher"]
 
-# A count edge lies this close to its phase wrap at most (count-edge offset and
-# hysteresis; the simulator's sensors read a count a period off only within 1.99° of the
-# edge): at an open start inside it, the count is not known yet [deg]. The default of
-# ``VotingSwitcher(count_edge_misalignment_deg=...)``.
-_COUNT_EDGE_MISALIGNMENT_DEG = 2.5
 #: the default largest speed of use [tooth-slot periods per sample]: nearer a period per
 #: sample, a sample's travel looks like a 60° count-edge spike to the converter
 MAX_PERIODS_PER_SAMPLE = 0.6
@@ -149,6 +145,10 @@ MAX_REGISTER_LAG_SAMPLES = 3.0
 
 class VotingSwitcher(Stage):
     """Two sensors plus a motion prediction vote; a distorted sensor is masked at once.
+
+    The geometry and timing are ``[longstator]`` keys, ``spike_*`` ``[switching]`` keys
+    and every other parameter a ``[switching.voting]`` key of the same name
+    (:class:`~maglev_spd.config.VotingConfig`), whose defaults are the ones here.
 
     Parameters
     ----------
@@ -219,23 +219,23 @@ class VotingSwitcher(Stage):
         self,
         sensor_spacing_periods: int = 3,
         count_modulus: int = 65536,
-        gate_deg: float = 6.0,
-        k_sigma: float = 6.0,
-        tol_min_deg: float = 1.5,
-        tol_max_deg: float = 5.0,
-        readmit_samples: int = 8,
-        confirm_samples: int = 3,
-        max_coast_samples: int = 10,
-        track_alpha: float = 0.3,
-        track_alpha_lone: float = 0.02,
-        track_beta: float = 0.02,
-        max_accel_mps2: float = 3.0,
-        max_speed_mps: float | None = None,
+        gate_deg: float = voting_default("gate_deg"),
+        k_sigma: float = voting_default("k_sigma"),
+        tol_min_deg: float = voting_default("tol_min_deg"),
+        tol_max_deg: float = voting_default("tol_max_deg"),
+        readmit_samples: int = voting_default("readmit_samples"),
+        confirm_samples: int = voting_default("confirm_samples"),
+        max_coast_samples: int = voting_default("max_coast_samples"),
+        track_alpha: float = voting_default("track_alpha"),
+        track_alpha_lone: float = voting_default("track_alpha_lone"),
+        track_beta: float = voting_default("track_beta"),
+        max_accel_mps2: float = voting_default("max_accel_mps2"),
+        max_speed_mps: float | None = voting_default("max_speed_mps"),
         tooth_slot_period_mm: float = 86.0,
         sample_period_s: float = 5e-4,
-        spike_tolerance_deg: float = 12.0,
-        spike_edge_window_deg: float = 12.0,
-        count_edge_misalignment_deg: float = _COUNT_EDGE_MISALIGNMENT_DEG,
+        spike_tolerance_deg: float = switching_default("spike_tolerance_deg"),
+        spike_edge_window_deg: float = switching_default("spike_edge_window_deg"),
+        count_edge_misalignment_deg: float = voting_default("count_edge_misalignment_deg"),
         pair_offset_deg: float | None = None,
     ) -> None:
         if not 0 < count_edge_misalignment_deg < spike_edge_window_deg:
