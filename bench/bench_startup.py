@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 CLI = [sys.executable, "-m", "maglev_spd.cli"]
-IMPORT_ONLY = "import maglev_spd.cli as c; c._register_subcommands()"
+IMPORT_ONLY = "import maglev_spd.cli"
 
 
 def wall_s(cmd: list[str], runs: int) -> float:

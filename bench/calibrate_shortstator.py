@@ -123,12 +123,12 @@ def score_case(seed: int) -> dict[str, Any]:
 
 def foreign(root: Path) -> None:
     """Calibrate each folder of ``root`` and compare ``gaps`` with and without it."""
-    from maglev_spd.cli_shortstator import run_gaps
     from maglev_spd.config import load_line, load_vehicle, vehicle_from_toml_text
     from maglev_spd.evaluation.contract_shortstator import evaluate_joint_events_contract
     from maglev_spd.recording import read_recording, shortstator_channels
     from maglev_spd.shortstator.commissioning import calibrated_gap_sensor_toml
     from maglev_spd.shortstator.joint_table import read_joint_table
+    from maglev_spd.shortstator.run import run_gaps
 
     for folder in sorted(p for p in root.iterdir() if (p / "recording.parquet").exists()):
         rec = read_recording(folder / "recording.parquet")

@@ -7,7 +7,7 @@ For every folder of ``DIR`` (default ``/work/shared/foreign/shortstator``) it ru
 with the improved chain (``lsq`` speed, ``map`` position where the folder has a joint map,
 and ``snap`` without the map) and paper B's chain (``pair`` + ``panel``), and ``fuse`` on
 the improved chain's events, through the same functions the command line calls
-(:func:`~maglev_spd.cli_shortstator.run_gaps`, :func:`~maglev_spd.cli_shortstator.
+(:func:`~maglev_spd.shortstator.run.run_gaps`, :func:`~maglev_spd.shortstator.run.
 run_fusion`), with nothing but the folder's ``vehicle.toml``, ``line.toml``,
 ``joint_map.parquet`` and ``start.txt``. It scores them from the contract's truth alone
 (:func:`~maglev_spd.evaluation.contract_shortstator.evaluate_joint_events_contract`) and
@@ -29,7 +29,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from maglev_spd.cli_shortstator import run_fusion, run_gaps
 from maglev_spd.config import load_line, load_vehicle
 from maglev_spd.evaluation.contract_shortstator import (
     SPEED_BANDS_KMH,
@@ -38,6 +37,7 @@ from maglev_spd.evaluation.contract_shortstator import (
 )
 from maglev_spd.recording import read_recording, shortstator_channels
 from maglev_spd.shortstator.joint_table import read_joint_table
+from maglev_spd.shortstator.run import run_fusion, run_gaps
 
 ROOT = Path("/work/shared/foreign/shortstator")
 #: (point, probe, onset after the first sample [s]) per folder, from the sample's README

@@ -193,7 +193,7 @@ def test_the_switching_summary_fits_80_columns() -> None:
     """Four algorithms' metrics at 80 columns: nothing cut (no ellipsis), units shown."""
     from rich.console import Console
 
-    from maglev_spd.cli_longstator import metrics_table
+    from maglev_spd.cli.longstator import metrics_table
 
     m = {
         "count_slips": 105, "false_switches": 112, "missed_switches": 20,
@@ -209,7 +209,7 @@ def test_the_switching_summary_fits_80_columns() -> None:
 
 
 def test_an_error_line_prints_brackets_as_written(capsys: pytest.CaptureFixture[str]) -> None:
-    from maglev_spd import cli
+    from maglev_spd.cli import root as cli
 
     cli._error_line("install maglev-spd[cluster]; see [switching] voting_gate_deg")
     err = capsys.readouterr().err

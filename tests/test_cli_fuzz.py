@@ -662,7 +662,7 @@ def test_keyboard_interrupt_inside_a_kernel_is_an_abort(
 ) -> None:
     """A Ctrl-C that reaches Python inside a numba kernel surfaces as ``SystemError``
     (``CPUDispatcher(...) returned a result with an exception set``): still an abort."""
-    import maglev_spd.cli as cli
+    import maglev_spd.cli.root as cli
     from maglev_spd.shortstator.driver import GapsDriver
 
     real = GapsDriver.feed  # what gaps runs, batch by batch

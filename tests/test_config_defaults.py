@@ -285,7 +285,7 @@ def gap_events() -> tuple:
 
 
 def test_a_fusion_with_its_defaults_is_what_fuse_runs(gap_events: tuple) -> None:
-    from maglev_spd.cli_shortstator import run_fusion
+    from maglev_spd.shortstator.run import run_fusion
 
     sim, ev = gap_events
     rec = sim.recording
@@ -298,7 +298,7 @@ def test_a_fusion_with_its_defaults_is_what_fuse_runs(gap_events: tuple) -> None
 
 
 def test_fuse_options_override_the_fusion_section(gap_events: tuple) -> None:
-    from maglev_spd.cli_shortstator import run_fusion
+    from maglev_spd.shortstator.run import run_fusion
 
     sim, ev = gap_events
     rec = sim.recording
@@ -349,7 +349,6 @@ def test_paper_a_values_are_selectable() -> None:
 
 
 def test_fuse_rate_option_overrides_the_vehicle_file(tmp_path, gap_events: tuple) -> None:
-    from maglev_spd import cli_shortstator  # noqa: F401  (registers the commands)
     from maglev_spd.cli import main
     from maglev_spd.recording import read_table, write_recording
 

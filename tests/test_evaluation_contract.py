@@ -124,7 +124,6 @@ def test_track_errors():
 
 
 def test_cli_scores_a_recording_without_a_joint_table(tmp_path, capsys):
-    from maglev_spd import cli_shortstator  # noqa: F401  (registers the commands)
     from maglev_spd.cli import main
     from maglev_spd.recording import write_table
 

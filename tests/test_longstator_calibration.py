@@ -1,5 +1,5 @@
 """``maglev-spd calibrate`` on randomised simulated pairs, against their truth
-(longstator/calibration.py, cli_calibrate.py)."""
+(longstator/calibration.py, cli/calibrate.py)."""
 
 from pathlib import Path
 

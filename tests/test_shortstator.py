@@ -242,8 +242,8 @@ def test_stop_and_go_no_silent_wrong_speed():
 
 def test_bad_input_errors(tmp_path):
     from maglev_spd.cli import main
-    from maglev_spd.cli_shortstator import gap_channels
     from maglev_spd.recording import write_recording
+    from maglev_spd.shortstator.run import gap_channels
 
     t = np.arange(100) / 5000.0
     rec = Recording(
@@ -274,7 +274,6 @@ def test_bad_input_errors(tmp_path):
 
 
 def test_cli_roundtrip(tmp_path):
-    from maglev_spd import cli_shortstator  # noqa: F401  (registers the commands)
     from maglev_spd.cli import main
 
     rec = tmp_path / "rec.parquet"

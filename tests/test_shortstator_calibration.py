@@ -1,5 +1,5 @@
 """``maglev-spd calibrate`` on randomised simulated gap sensors, against their truth
-(shortstator/bumps.py, calibration.py, footprint_fit.py, commissioning.py, cli_calibrate.py)."""
+(shortstator/bumps.py, calibration.py, footprint_fit.py, commissioning.py, cli/calibrate.py)."""
 
 from pathlib import Path
 

@@ -121,7 +121,6 @@ def test_fused_kernel_equals_separate_stages_with_close_probes(close_run):
 
 @pytest.mark.parametrize("command", ["gaps", "fuse"])
 def test_a_recording_in_milliseconds_is_refused(tmp_path, capsys, command):
-    from maglev_spd import cli_shortstator  # noqa: F401  (registers the commands)
     from maglev_spd.cli import main
     from maglev_spd.recording import Recording, write_recording
 

@@ -173,8 +173,8 @@ def test_the_driver_reports_each_points_learned_lags():
 
 
 def test_gaps_summary_prints_the_learned_lags(tmp_path, capsys, monkeypatch):
-    from maglev_spd import cli_shortstator
     from maglev_spd.cli import main
+    from maglev_spd.cli import shortstator as cli_shortstator
 
     monkeypatch.setattr(cli_shortstator.console, "width", 200)  # no wrapped cells
     rec = tmp_path / "rec.parquet"

@@ -146,10 +146,10 @@ def short_rec(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_streamed_gaps_and_fuse_equal_the_whole_file_run(
     short_rec: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, batch_rows: int, block: list
 ) -> None:
-    from maglev_spd.cli import recording_configs
-    from maglev_spd.cli_shortstator import run_fusion, run_gaps
+    from maglev_spd.config import recording_configs
     from maglev_spd.recording import read_recording
     from maglev_spd.shortstator.joint_table import joint_table_path, read_joint_table
+    from maglev_spd.shortstator.run import run_fusion, run_gaps
 
     joints = joint_table_path(short_rec.with_name("ss.parquet"))
     rec = read_recording(short_rec)

@@ -25,12 +25,15 @@ import itertools
 import tomllib
 import warnings
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from maglev_spd.errors import ConfigError
+
+if TYPE_CHECKING:
+    from maglev_spd.recording import Recording
 
 __all__ = [
     "MOVED_VOTING_KEYS",
@@ -51,6 +54,7 @@ __all__ = [
     "load_line",
     "load_vehicle",
     "positioning_default",
+    "recording_configs",
     "shortstator_line_default",
     "switching_default",
     "to_toml_text",
@@ -1080,3 +1084,32 @@ def load_line(path: str | Path | None) -> LineConfig:
 def to_toml_text(config: BaseModel) -> str:
     """Serialise a configuration to TOML (``None`` values are omitted)."""
     return tomli_w.dumps(config.model_dump(mode="json", exclude_none=True))
+
+
+def recording_configs(
+    rec: Recording, vehicle: Path | None, line: Path | None
+) -> tuple[VehicleConfig, LineConfig]:
+    """The configs a command uses: files given as options, else the recording's embedded
+    TOML, else the defaults.
+
+    Examples
+    --------
+    >>> from maglev_spd.recording import Recording
+    >>> rec = Recording({"t": [0.0, 5e-4]}, vehicle_toml="[longstator]\\ncount_modulus = 4096")
+    >>> recording_configs(rec, None, None)[0].longstator.count_modulus
+    4096
+    """
+    src = rec.path or "<recording>"
+    if vehicle is not None:
+        v = load_vehicle(vehicle)
+    elif rec.vehicle_toml:
+        v = vehicle_from_toml_text(rec.vehicle_toml, f"{src} (embedded vehicle.toml)")
+    else:
+        v = VehicleConfig()
+    if line is not None:
+        ln = load_line(line)
+    elif rec.line_toml:
+        ln = line_from_toml_text(rec.line_toml, f"{src} (embedded line.toml)")
+    else:
+        ln = LineConfig()
+    return v, ln

@@ -237,7 +237,7 @@ def failed_status(entry: ManifestEntry, error: str, run_s: float = 0.0) -> Recor
 
 
 def _switch_tables(rec: Recording, entry: ManifestEntry) -> dict[str, dict[str, np.ndarray]]:
-    from maglev_spd.cli import recording_configs
+    from maglev_spd.config import recording_configs
     from maglev_spd.longstator.run import run_switching
     from maglev_spd.longstator.switching import switcher_from_config
     from maglev_spd.recording import check_longstator, check_sample_rate
@@ -260,10 +260,10 @@ def _switch_tables(rec: Recording, entry: ManifestEntry) -> dict[str, dict[str, 
 def _gap_tables(rec: Recording, entry: ManifestEntry) -> dict[str, dict[str, np.ndarray]]:
     import numpy as np
 
-    from maglev_spd.cli import recording_configs
-    from maglev_spd.cli_shortstator import run_fusion, run_gaps
+    from maglev_spd.config import recording_configs
     from maglev_spd.shortstator.joint_table import read_joint_table
     from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
+    from maglev_spd.shortstator.run import run_fusion, run_gaps
 
     v, ln = recording_configs(rec, entry.vehicle, entry.line)
     jm = read_joint_table(entry.joint_map) if entry.joint_map is not None else None

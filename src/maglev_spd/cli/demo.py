@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from maglev_spd.cli import app, console
+from maglev_spd.cli.root import app, console
 
 
 def longstator_demo(out_dir: Path) -> dict[str, dict[str, object]]:
@@ -49,7 +49,7 @@ def demo(
     """
     from rich.table import Table
 
-    from maglev_spd.cli_longstator import metrics_markdown, metrics_table
+    from maglev_spd.cli.longstator import metrics_markdown, metrics_table
     from maglev_spd.outputs import check_outputs, write_text
 
     check_outputs([], out_dirs=[out])

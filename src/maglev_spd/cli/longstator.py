@@ -8,13 +8,12 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from maglev_spd.cli import (
+from maglev_spd.cli.root import (
     app,
     console,
     deprecated_option,
     err_console,
     number_check,
-    recording_configs,
     simulate_app,
 )
 from maglev_spd.errors import ConfigError, RecordingError
@@ -162,6 +161,7 @@ def switch(
     import numpy as np
     from rich.table import Table
 
+    from maglev_spd.config import recording_configs
     from maglev_spd.holes import describe_holes
     from maglev_spd.longstator.events import EventKind
     from maglev_spd.longstator.run import SwitchingDriver
@@ -409,7 +409,7 @@ def evaluate(
     """
     from rich.table import Table
 
-    from maglev_spd.config import load_vehicle
+    from maglev_spd.config import load_vehicle, recording_configs
     from maglev_spd.recording import read_recording, read_table, write_recording
 
     if replay is not None and suite is not None:
@@ -462,7 +462,7 @@ def evaluate(
         raise ConfigError("give RESULT and --truth REC, or --suite NAME")
     columns, _ = read_table(result, allow_text=True)
     if "speed_mps" in columns and "joint" in columns:  # short-stator joint events
-        from maglev_spd.cli_shortstator import evaluate_gaps_cmd
+        from maglev_spd.cli.shortstator import evaluate_gaps_cmd
 
         evaluate_gaps_cmd(truth, result, out=json_out)
         return
@@ -669,6 +669,7 @@ def report(
 
     Example: maglev-spd report rec.parquet -o figures/
     """
+    from maglev_spd.config import recording_configs
     from maglev_spd.evaluation.figures_longstator import write_longstator_figures
     from maglev_spd.recording import check_longstator, read_recording
 
@@ -694,9 +695,10 @@ def _report_shortstator(
     joint_map: Path | None,
     initial_position_m: float | None,
 ) -> None:
-    from maglev_spd.cli_shortstator import read_events, run_gaps
+    from maglev_spd.config import recording_configs
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
     from maglev_spd.shortstator.joint_table import read_joint_table
+    from maglev_spd.shortstator.run import read_events, run_gaps
     from maglev_spd.shortstator.start import resolve_initial_position_m
 
     v, ln = recording_configs(rec, vehicle, line)

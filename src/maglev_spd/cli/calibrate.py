@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from maglev_spd.cli import app, console, recording_configs
+from maglev_spd.cli.root import app, console
 from maglev_spd.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -47,7 +47,7 @@ def calibrate(
 
     Example: maglev-spd calibrate run.parquet -o vehicle.toml --vehicle drawings.toml
     """
-    from maglev_spd.config import to_toml_text, vehicle_from_toml_text
+    from maglev_spd.config import recording_configs, to_toml_text, vehicle_from_toml_text
     from maglev_spd.longstator.calibration import calibrate_longstator, calibrated_vehicle_toml
     from maglev_spd.recording import check_longstator, check_time, read_recording
 
@@ -87,7 +87,7 @@ def _calibrate_gap_sensor(
     rec: Recording, out: Path, vehicle: Path | None, line: Path | None
 ) -> None:
     """The short-stator branch of :func:`calibrate`."""
-    from maglev_spd.config import vehicle_from_toml_text
+    from maglev_spd.config import recording_configs, vehicle_from_toml_text
     from maglev_spd.recording import check_sample_rate
     from maglev_spd.shortstator.commissioning import (
         calibrate_shortstator,

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from maglev_spd.cli import app, console, err_console, number_check
+from maglev_spd.cli.root import app, console, err_console, number_check
 from maglev_spd.errors import ConfigError
 from maglev_spd.outputs import check_outputs
 
@@ -130,7 +130,7 @@ def _run_with_progress(
     workers: int | None,
     force: bool,
 ) -> BatchSummary:
-    from maglev_spd.cli_longstator import progress_bar
+    from maglev_spd.cli.longstator import progress_bar
 
     with progress_bar() as bar:
         task = bar.add_task("recordings", total=None)

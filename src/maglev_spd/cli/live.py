@@ -1,6 +1,6 @@
 """Live subcommands: ``replay`` (recording → CAN frames) and ``live`` (frames → results).
 
-Importing this module registers the commands on :data:`maglev_spd.cli.app`.
+Importing this module registers the commands on :data:`maglev_spd.cli.root.app`.
 """
 
 from __future__ import annotations
@@ -13,14 +13,13 @@ from typing import Annotated, Any
 
 import typer
 
-from maglev_spd.cli import (
+from maglev_spd.cli.root import (
     acknowledge_interrupt,
     app,
     console,
     deprecated_option,
     err_console,
     number_check,
-    recording_configs,
 )
 from maglev_spd.errors import InputError, RecordingError
 from maglev_spd.outputs import check_outputs
@@ -142,6 +141,7 @@ def replay(
 
     Example: maglev-spd replay rec.parquet -o rec.blf
     """
+    from maglev_spd.config import recording_configs
     from maglev_spd.io.can import open_bus, recording_frames, send_paced, write_log
     from maglev_spd.recording import read_recording
 

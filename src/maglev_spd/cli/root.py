@@ -1,4 +1,5 @@
-"""The ``maglev-spd`` command line (design.md §2).
+"""The ``maglev-spd`` root command: the typer app, the options and messages the
+subcommands share, and :func:`main` (exit codes, signals, staged outputs).
 
 Each subcommand is a thin layer: it reads files, builds the stages from validated
 configuration, runs them with a progress bar, writes files and prints a rich summary.
@@ -6,8 +7,9 @@ User mistakes end with one line on stderr and exit code 2, never a traceback; Ct
 SIGTERM with exit code 130 and 143 and the line ``aborted``. A command's outputs are staged
 and appear together only when it succeeds (:mod:`maglev_spd.outputs`).
 
-Start-up: this module and the subcommand modules it registers import at their top only what
-typer needs to build the commands (typer, rich's console, the errors and the output set).
+Start-up: this module and the subcommand modules (importing :mod:`maglev_spd.cli` registers
+them) import at their top only what typer needs to build the commands (typer, rich's
+console, the errors and the output set).
 numpy, pyarrow, the configs, rich tables and every algorithm, evaluation, figure and live
 module are imported inside the commands that use them, so ``--help`` or a short command does
 not pay for the others; ``tests/test_startup.py`` checks it.
@@ -34,7 +36,6 @@ from maglev_spd.errors import ConfigError, SpdError
 from maglev_spd.outputs import output_set
 
 if TYPE_CHECKING:
-    from maglev_spd.config import LineConfig, VehicleConfig
     from maglev_spd.recording import Recording
 
 app = typer.Typer(
@@ -75,36 +76,6 @@ def _root(
     ] = False,
 ) -> None:
     """Speed and position detection for maglev trains from raw onboard sensor signals."""
-
-
-def recording_configs(
-    rec: Recording, vehicle: Path | None, line: Path | None
-) -> tuple[VehicleConfig, LineConfig]:
-    """The configs a command uses: files given as options, else the recording's embedded
-    TOML, else the defaults."""
-    from maglev_spd.config import (
-        LineConfig,
-        VehicleConfig,
-        line_from_toml_text,
-        load_line,
-        load_vehicle,
-        vehicle_from_toml_text,
-    )
-
-    src = rec.path or "<recording>"
-    if vehicle is not None:
-        v = load_vehicle(vehicle)
-    elif rec.vehicle_toml:
-        v = vehicle_from_toml_text(rec.vehicle_toml, f"{src} (embedded vehicle.toml)")
-    else:
-        v = VehicleConfig()
-    if line is not None:
-        ln = load_line(line)
-    elif rec.line_toml:
-        ln = line_from_toml_text(rec.line_toml, f"{src} (embedded line.toml)")
-    else:
-        ln = LineConfig()
-    return v, ln
 
 
 def warn_time_holes(rec: Recording) -> None:
@@ -293,18 +264,6 @@ def defaults(
     typer.echo(to_toml_text(model), nl=False)
 
 
-def _register_subcommands() -> None:
-    # Subsystem commands live beside their subsystem; importing registers them on `app`.
-    from maglev_spd import (  # noqa: F401
-        cli_calibrate,
-        cli_demo,
-        cli_fleet,
-        cli_live,
-        cli_longstator,
-        cli_shortstator,
-    )
-
-
 #: Signals received during the current command (SIGINT, SIGTERM), in order.
 _SIGNALS: list[int] = []
 INTERNAL_ERROR_HINT = (
@@ -378,7 +337,6 @@ def main(argv: list[str] | None = None) -> None:
     output replaced, temporary files removed); 1 an internal error (traceback and a request
     to report it).
     """
-    _register_subcommands()
     _SIGNALS.clear()
     code, aborted = 0, False
     try:
@@ -439,11 +397,3 @@ def _classify(exc: BaseException) -> int:
     traceback.print_exception(exc)
     _error_line(INTERNAL_ERROR_HINT)
     return 1
-
-
-if __name__ == "__main__":  # python -m maglev_spd.cli
-    # The subcommand modules register on maglev_spd.cli.app, which under -m is a different
-    # module object from this __main__: run that one's main.
-    from maglev_spd import cli as _cli
-
-    _cli.main()
