@@ -37,10 +37,10 @@ from maglev_spd.fleet.manifest import ManifestEntry
 def write_fleet(folder: Path, n: int, duration_s: float) -> list[ManifestEntry]:
     """``n`` recordings, alternately long- and short-stator, in ``folder``."""
     from maglev_spd.config import LineConfig, VehicleConfig
-    from maglev_spd.longstator.simulate import simulate_longstator
     from maglev_spd.recording import write_recording
     from maglev_spd.shortstator.joint_table import write_joint_table
-    from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+    from maglev_spd.simulation.longstator import simulate_longstator
+    from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 
     entries = []
     for i in range(n):

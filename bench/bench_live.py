@@ -34,8 +34,8 @@ from maglev_spd.io.can import FrameCodec, load_database, open_bus, recording_fra
 from maglev_spd.live.pipeline import LiveProcessor
 from maglev_spd.live.runner import ResultEncoder, run_bus, run_log
 from maglev_spd.live.web import DisplayServer
-from maglev_spd.longstator.simulate import simulate_longstator
-from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.longstator import simulate_longstator
+from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 
 V = VehicleConfig()
 L = LineConfig()

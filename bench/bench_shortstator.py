@@ -28,7 +28,7 @@ from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.shortstator.fusion import TrainFusion
 from maglev_spd.shortstator.kernel import run_fused
 from maglev_spd.shortstator.pipeline import GapPointPipeline, analyze_gaps
-from maglev_spd.shortstator.simulate import (
+from maglev_spd.simulation.shortstator import (
     ShortStatorScenario,
     SimulatedRun,
     simulate_shortstator,

@@ -43,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from maglev_spd.errors import RecordingError
 from maglev_spd.shortstator.commissioning import calibrate_shortstator
-from maglev_spd.shortstator.simulate import simulate_shortstator
+from maglev_spd.simulation.shortstator import simulate_shortstator
 from random_shortstator import draw_case
 
 

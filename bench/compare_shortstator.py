@@ -33,7 +33,7 @@ from maglev_spd.evaluation.suite_shortstator import (
 )
 from maglev_spd.shortstator.fusion import TrainFusion, event_inputs
 from maglev_spd.shortstator.pipeline import analyze_gaps
-from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.shortstator import ProbeFault, ShortStatorScenario, simulate_shortstator
 
 V, L = VehicleConfig(), LineConfig()
 BANDS_KMH = ((0.0, 10.0), (10.0, 40.0), (40.0, 70.0), (70.0, 101.0))

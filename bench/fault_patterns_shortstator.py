@@ -32,7 +32,7 @@ import numpy as np
 from maglev_spd.config import GapSensorConfig, LevitationPoint, LineConfig, VehicleConfig
 from maglev_spd.evaluation.shortstator import match_events
 from maglev_spd.shortstator.pipeline import analyze_gaps
-from maglev_spd.shortstator.simulate import (
+from maglev_spd.simulation.shortstator import (
     ProbeFault,
     SensorImperfections,
     ShortStatorScenario,

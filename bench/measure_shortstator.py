@@ -11,7 +11,7 @@ import json
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.shortstator import evaluate_gaps
 from maglev_spd.shortstator.pipeline import analyze_gaps
-from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.shortstator import ProbeFault, ShortStatorScenario, simulate_shortstator
 
 V, L = VehicleConfig(), LineConfig()
 

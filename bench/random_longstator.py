@@ -1,7 +1,7 @@
 """Voting on randomised sensor pairs, scored from the contract's truth alone.
 
 Each case draws, from its seed, a scenario, a noise level, a sensor model and the pair's
-imperfections (:class:`~maglev_spd.longstator.simulate.PairImperfections`: mounting offset
+imperfections (:class:`~maglev_spd.simulation.longstator.PairImperfections`: mounting offset
 ±20 mm, phase zeros ±3°, register lags 0–3 samples, start time). Suites:
 
 - ``random``: seeds 1000-1059, for development;
@@ -27,14 +27,14 @@ from maglev_spd.config import VehicleConfig
 from maglev_spd.evaluation.longstator_contract import evaluate_switching_contract
 from maglev_spd.evaluation.suite_longstator import Case, simulate_case, suite_cases
 from maglev_spd.longstator.run import run_switching
-from maglev_spd.longstator.simulate import (
+from maglev_spd.longstator.switching import switcher_from_config
+from maglev_spd.recording import Recording
+from maglev_spd.simulation.longstator import (
     NOISE_LEVELS,
     SCENARIOS,
     PairImperfections,
     simulate_longstator,
 )
-from maglev_spd.longstator.switching import switcher_from_config
-from maglev_spd.recording import Recording
 
 SUITES = {
     "random": range(1000, 1060),

@@ -3,7 +3,7 @@
 Each case draws, from its seed, what a real gap sensor and line do not guarantee: the probe
 layout (4 probes, 20-100 mm apart, uneven; the user's ``vehicle.toml`` has it), the probes'
 lag, gain, offset, footprint family, bump law and saturation
-(:class:`~maglev_spd.shortstator.simulate.SensorImperfections`, unknown to the algorithm),
+(:class:`~maglev_spd.simulation.shortstator.SensorImperfections`, unknown to the algorithm),
 the rail stagger (30-120 mm, both rails laid from the same drawings), a panel set other than
 the default (3-5 lengths of 3-25 m, the user's ``line.toml`` has it) laid with ±4 mm
 tolerance, a motion, a top speed of 10-100 km/h, a start from rest or in motion, and in a
@@ -46,13 +46,13 @@ from maglev_spd.evaluation.contract_shortstator import (
 )
 from maglev_spd.shortstator.fusion import TRACK_COLUMNS, TrainFusion, event_inputs
 from maglev_spd.shortstator.pipeline import analyze_gaps
-from maglev_spd.shortstator.simulate import (
+from maglev_spd.shortstator.status import position_flagged
+from maglev_spd.simulation.shortstator import (
     ProbeFault,
     SensorImperfections,
     ShortStatorScenario,
     simulate_shortstator,
 )
-from maglev_spd.shortstator.status import position_flagged
 
 SUITES = {"random": range(3000, 3024), "holdout": range(8000, 8024)}
 MOTIONS = ("constant", "accelerate", "brake", "stop-and-go", "legs")

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from maglev_spd.config import LineConfig, VehicleConfig
-from maglev_spd.longstator.simulate import simulate_longstator
 from maglev_spd.recording import write_recording
 from maglev_spd.shortstator.joint_table import write_joint_table
-from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.longstator import simulate_longstator
+from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 
 
 def write_longstator(path: Path, seed: int = 1, duration_s: float = 1.0) -> Path:

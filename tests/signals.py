@@ -8,7 +8,7 @@ import numpy as np
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.shortstator.pipeline import analyze_gaps
-from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 
 
 def split(true: np.ndarray, modulus: int = 65536) -> tuple[np.ndarray, np.ndarray]:

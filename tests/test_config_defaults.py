@@ -21,7 +21,6 @@ from maglev_spd.config import (
     vehicle_from_toml_text,
 )
 from maglev_spd.longstator.detectors import FullDetector, PredictionDetector, SimplifiedDetector
-from maglev_spd.longstator.simulate import simulate_longstator
 from maglev_spd.longstator.switching import ALGORITHMS, PaperSwitcher, switcher_from_config
 from maglev_spd.longstator.voting import VotingSwitcher
 from maglev_spd.shortstator.consistency import TrainConsistencyCheck
@@ -34,7 +33,8 @@ from maglev_spd.shortstator.pipeline import (
     train_check_from_config,
 )
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner, interval_distance
-from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.longstator import simulate_longstator
+from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 
 V = VehicleConfig()
 LS, SW = V.longstator, V.switching

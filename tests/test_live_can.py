@@ -25,11 +25,11 @@ from maglev_spd.io.can import (
 from maglev_spd.live.pipeline import LiveProcessor
 from maglev_spd.live.runner import ResultEncoder, run_bus, run_log
 from maglev_spd.longstator.run import run_switching
-from maglev_spd.longstator.simulate import simulate_longstator
 from maglev_spd.longstator.switching import switcher_from_config
 from maglev_spd.recording import write_recording
 from maglev_spd.shortstator.pipeline import analyze_gaps
-from maglev_spd.shortstator.simulate import (
+from maglev_spd.simulation.longstator import simulate_longstator
+from maglev_spd.simulation.shortstator import (
     ShortStatorScenario,
     simulate_shortstator,
 )

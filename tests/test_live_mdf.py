@@ -10,9 +10,9 @@ from maglev_spd.cli import main
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import RecordingError
 from maglev_spd.io.mdf import channel_unit
-from maglev_spd.longstator.simulate import simulate_longstator
 from maglev_spd.recording import read_recording, write_recording
-from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.longstator import simulate_longstator
+from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 
 # asammdf's MDF4.__del__ fails on an object whose open failed (truncated file); harmless.
 pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")

@@ -24,8 +24,8 @@ from maglev_spd.live.pipeline import LiveProcessor
 from maglev_spd.live.runner import run_bus
 from maglev_spd.live.web import DisplayServer
 from maglev_spd.longstator.run import run_switching
-from maglev_spd.longstator.simulate import simulate_longstator
 from maglev_spd.longstator.switching import switcher_from_config
+from maglev_spd.simulation.longstator import simulate_longstator
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [

@@ -11,9 +11,9 @@ from maglev_spd.config import load_vehicle
 from maglev_spd.evaluation.longstator_contract import evaluate_switching_contract
 from maglev_spd.longstator.calibration import calibrate_longstator
 from maglev_spd.longstator.run import run_switching
-from maglev_spd.longstator.simulate import PairImperfections, simulate_longstator
 from maglev_spd.longstator.switching import switcher_from_config
 from maglev_spd.recording import write_recording
+from maglev_spd.simulation.longstator import PairImperfections, simulate_longstator
 
 # the offset's truth here is the mounting offset and the phase zeros only; the sensors' own
 # static phase errors (quadrature, gain mismatch) add a few hundredths of a degree

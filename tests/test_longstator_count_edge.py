@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from maglev_spd.config import VehicleConfig
 from maglev_spd.longstator.calibration import calibrate_longstator, count_edge_bound_deg
 from maglev_spd.longstator.count_edge import CountEdgeEstimator, fit_count_edge
-from maglev_spd.longstator.simulate import PairImperfections, simulate_longstator
 from maglev_spd.longstator.switching import switcher_from_config
+from maglev_spd.simulation.longstator import PairImperfections, simulate_longstator
 
 from stage_contract import check_stage_contract, run_chunked, split_points
 

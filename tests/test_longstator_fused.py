@@ -12,13 +12,13 @@ from maglev_spd.dsp.swt import CausalSWT
 from maglev_spd.errors import InputError
 from maglev_spd.longstator.detectors import DETECTORS, PredictionDetector, make_detector
 from maglev_spd.longstator.preprocess import PhaseConverter
-from maglev_spd.longstator.simulate import simulate_longstator
 from maglev_spd.longstator.switching import (
     EVENT_KINDS,
     PaperSwitcher,
     _sensor_state,
     _switch_kernel,
 )
+from maglev_spd.simulation.longstator import simulate_longstator
 from maglev_spd.stage import Outputs, concat_outputs
 
 from signals import two_sensors as _two_sensors

@@ -10,14 +10,14 @@ import pytest
 
 from maglev_spd.config import LineConfig, LongStatorLineConfig, VehicleConfig
 from maglev_spd.errors import InputError
-from maglev_spd.longstator.simulate import (
+from maglev_spd.recording import Recording, check_longstator
+from maglev_spd.simulation.longstator import (
     DISTORTIONS,
     NOISE_LEVELS,
     SCENARIOS,
     SensorModel,
     simulate_longstator,
 )
-from maglev_spd.recording import Recording, check_longstator
 
 MODULUS = 65536
 SPACING = 3
@@ -363,7 +363,7 @@ def test_count_loss_emerges_in_the_default_family(mode_runs) -> None:
 
 
 def test_truth_valid_covers_every_noise_free_distortion(monkeypatch) -> None:
-    from maglev_spd.longstator import simulate as sim
+    from maglev_spd.simulation import longstator as sim
 
     quiet = sim.NoiseLevel(channel_noise=0.0, emi_rate_hz=0.0, vibration_mm=0.0)
     monkeypatch.setattr(sim, "_NOISE", dict.fromkeys(NOISE_LEVELS, quiet))

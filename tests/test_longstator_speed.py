@@ -6,8 +6,8 @@ import pytest
 from maglev_spd.config import VehicleConfig
 from maglev_spd.evaluation.longstator_contract import evaluate_switching_contract
 from maglev_spd.longstator.run import run_switching
-from maglev_spd.longstator.simulate import PairImperfections, simulate_longstator
 from maglev_spd.longstator.switching import switcher_from_config
+from maglev_spd.simulation.longstator import PairImperfections, simulate_longstator
 
 
 @pytest.mark.parametrize("speed_kmh", [108.0, 197.0, 280.0])

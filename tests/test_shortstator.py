@@ -19,8 +19,8 @@ from maglev_spd.shortstator.joints import CrossingDetector
 from maglev_spd.shortstator.kernel import run_fused
 from maglev_spd.shortstator.pipeline import GapPointPipeline, analyze_gaps
 from maglev_spd.shortstator.position import PanelPositioner
-from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
 from maglev_spd.shortstator.speed import PairSpeedEstimator, choose_pair
+from maglev_spd.simulation.shortstator import ProbeFault, ShortStatorScenario, simulate_shortstator
 
 from stage_contract import check_stage_contract, split_points
 

@@ -21,7 +21,7 @@ from maglev_spd.recording import write_recording
 from maglev_spd.shortstator.calibration import delay_from_k3
 from maglev_spd.shortstator.commissioning import calibrate_shortstator
 from maglev_spd.shortstator.pipeline import analyze_gaps
-from maglev_spd.shortstator.simulate import (
+from maglev_spd.simulation.shortstator import (
     SensorImperfections,
     ShortStatorScenario,
     simulate_shortstator,

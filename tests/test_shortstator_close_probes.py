@@ -21,7 +21,7 @@ from maglev_spd.shortstator.faults import ProbeFaultMonitor
 from maglev_spd.shortstator.joints import CrossingDetector, near_masks
 from maglev_spd.shortstator.kernel import run_fused
 from maglev_spd.shortstator.pipeline import GapPointPipeline, analyze_gaps
-from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 
 from stage_contract import check_stage_contract, split_points
 

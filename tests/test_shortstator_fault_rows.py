@@ -9,7 +9,7 @@ from hypothesis import given, settings
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.shortstator.pipeline import GapPointPipeline, analyze_gaps
-from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.shortstator import ProbeFault, ShortStatorScenario, simulate_shortstator
 
 from stage_contract import check_stage_contract, split_points
 

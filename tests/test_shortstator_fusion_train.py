@@ -10,7 +10,7 @@ import pytest
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.evaluation.suite_shortstator import restart_windows
 from maglev_spd.shortstator.fusion import TrainFusion, event_inputs
-from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 
 from signals import map_events
 

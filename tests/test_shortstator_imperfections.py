@@ -6,7 +6,7 @@ import pytest
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import InputError
-from maglev_spd.shortstator.simulate import (
+from maglev_spd.simulation.shortstator import (
     SensorImperfections,
     ShortStatorScenario,
     simulate_shortstator,

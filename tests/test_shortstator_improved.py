@@ -14,13 +14,13 @@ from maglev_spd.evaluation.shortstator import match_events
 from maglev_spd.shortstator.fusion import TrainFusion, event_inputs
 from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.position_map import MapMatcher, SnapPositioner
-from maglev_spd.shortstator.simulate import (
+from maglev_spd.shortstator.speed_lsq import LsqSpeedEstimator
+from maglev_spd.simulation.shortstator import (
     ProbeFault,
     ShortStatorScenario,
     make_line,
     simulate_shortstator,
 )
-from maglev_spd.shortstator.speed_lsq import LsqSpeedEstimator
 
 from stage_contract import assert_outputs_equal, check_stage_contract, split_points
 

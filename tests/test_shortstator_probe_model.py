@@ -7,7 +7,7 @@ from maglev_spd.config import LineConfig, ShortStatorLineConfig, VehicleConfig
 from maglev_spd.errors import InputError
 from maglev_spd.shortstator.pipeline import analyze_gaps, point_pipeline
 from maglev_spd.shortstator.probe_model import ProbeTimingModel, lag_delay_s
-from maglev_spd.shortstator.simulate import (
+from maglev_spd.simulation.shortstator import (
     SensorImperfections,
     ShortStatorScenario,
     simulate_shortstator,

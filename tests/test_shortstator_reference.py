@@ -22,7 +22,7 @@ import pytest
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.shortstator.pipeline import analyze_gaps
-from maglev_spd.shortstator.simulate import ProbeFault, ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.shortstator import ProbeFault, ShortStatorScenario, simulate_shortstator
 
 REFERENCE = Path(__file__).parent / "data" / "shortstator_reference.npz"
 

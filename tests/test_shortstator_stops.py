@@ -24,7 +24,11 @@ from maglev_spd.shortstator.position_map import (
     SnapPositioner,
     interval_distance,
 )
-from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator, speed_profile
+from maglev_spd.simulation.shortstator import (
+    ShortStatorScenario,
+    simulate_shortstator,
+    speed_profile,
+)
 
 from signals import stop_and_go_train
 from stage_contract import assert_outputs_equal, check_stage_contract, split_points

@@ -16,13 +16,13 @@ import pytest
 from maglev_spd.cli import main
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.errors import InputError
-from maglev_spd.longstator.simulate import (
+from maglev_spd.recording import write_recording
+from maglev_spd.simulation.longstator import (
     PairImperfections,
     simulate_longstator,
     write_longstator,
 )
-from maglev_spd.recording import write_recording
-from maglev_spd.shortstator.simulate import (
+from maglev_spd.simulation.shortstator import (
     ProbeFault,
     SensorImperfections,
     ShortStatorBlocks,

@@ -13,9 +13,9 @@ import maglev_spd.streaming as streaming
 from maglev_spd.config import VehicleConfig
 from maglev_spd.errors import RecordingError
 from maglev_spd.longstator.run import run_switching
-from maglev_spd.longstator.simulate import simulate_longstator
 from maglev_spd.longstator.switching import switcher_from_config
 from maglev_spd.recording import Recording, read_table, write_recording
+from maglev_spd.simulation.longstator import simulate_longstator
 from maglev_spd.streaming import RecordingStream, TableWriter
 
 from cli_run import run_cli

@@ -11,11 +11,11 @@ import pytest
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.holes import HoleFinder, find_time_holes, segment_bounds
 from maglev_spd.longstator.run import TIME_HOLE_KIND, run_switching
-from maglev_spd.longstator.simulate import simulate_longstator
 from maglev_spd.longstator.switching import switcher_from_config
 from maglev_spd.recording import Recording, read_table, write_recording
 from maglev_spd.shortstator.joint_table import joint_table_path, read_joint_table
 from maglev_spd.shortstator.pipeline import analyze_gaps
+from maglev_spd.simulation.longstator import simulate_longstator
 
 from cli_run import run_cli
 

@@ -40,14 +40,14 @@ import numpy as np
 from maglev_spd.config import VehicleConfig, load_vehicle
 from maglev_spd.evaluation.suite_longstator import parse_case, simulate_case
 from maglev_spd.longstator.run import run_switching
-from maglev_spd.longstator.simulate import (
+from maglev_spd.longstator.switching import switcher_from_config
+from maglev_spd.longstator.voting import VotingSwitcher
+from maglev_spd.recording import read_recording
+from maglev_spd.simulation.longstator import (
     DISTORTIONS,
     NOISE_LEVELS,
     SCENARIOS,
 )
-from maglev_spd.longstator.switching import switcher_from_config
-from maglev_spd.longstator.voting import VotingSwitcher
-from maglev_spd.recording import read_recording
 from maglev_spd.stage import Stage
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -17,9 +17,9 @@ def longstator_demo(out_dir: Path) -> dict[str, dict[str, object]]:
     from maglev_spd.evaluation.figures_longstator import write_longstator_figures
     from maglev_spd.evaluation.longstator import evaluate_switching
     from maglev_spd.longstator.run import run_switching
-    from maglev_spd.longstator.simulate import simulate_longstator
     from maglev_spd.longstator.switching import ALGORITHMS, switcher_from_config
     from maglev_spd.recording import write_recording, write_table
+    from maglev_spd.simulation.longstator import simulate_longstator
 
     out_dir.mkdir(parents=True, exist_ok=True)
     vehicle = VehicleConfig()
@@ -58,7 +58,7 @@ def demo(
         rows = longstator_demo(out / "longstator")
     title = "long-stator: default scenario (constant speed, seed 0)"
     console.print(metrics_table(rows, title))
-    from maglev_spd.shortstator.demo import run_shortstator_demo
+    from maglev_spd.evaluation.demo_shortstator import run_shortstator_demo
 
     with console.status("short-stator: simulate, gaps, evaluate, report ..."):
         summary = run_shortstator_demo(out / "shortstator")

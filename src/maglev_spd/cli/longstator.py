@@ -103,7 +103,7 @@ def simulate_longstator_cmd(
     Example: maglev-spd simulate longstator -o rec.parquet --scenario stop-in-gap --seed 3
     """
     from maglev_spd.config import load_line, load_vehicle
-    from maglev_spd.longstator.simulate import NOISE_LEVELS, SCENARIOS, write_longstator
+    from maglev_spd.simulation.longstator import NOISE_LEVELS, SCENARIOS, write_longstator
 
     if scenario not in SCENARIOS:
         raise ConfigError(f"--scenario {scenario!r} unknown; choose one of {', '.join(SCENARIOS)}")

@@ -26,7 +26,7 @@ from maglev_spd.outputs import check_outputs, write_text
 
 def parse_fault(spec: str) -> Any:
     """``POINT:PROBE:KIND[:ONSET_S[:max]]`` → :class:`ProbeFault` (e.g. ``1:2:dead:0.5``)."""
-    from maglev_spd.shortstator.simulate import FAULT_KINDS, ProbeFault
+    from maglev_spd.simulation.shortstator import FAULT_KINDS, ProbeFault
 
     parts = spec.split(":")
     if len(parts) < 3 or parts[2] not in FAULT_KINDS:
@@ -218,7 +218,7 @@ def simulate_shortstator_cmd(
         read_joint_table,
         write_joint_table,
     )
-    from maglev_spd.shortstator.simulate import ShortStatorBlocks, ShortStatorScenario
+    from maglev_spd.simulation.shortstator import ShortStatorBlocks, ShortStatorScenario
 
     check_outputs([out, joint_table_path(out)], [vehicle, line, joint_map])
     v, ln = load_vehicle(vehicle), load_line(line)

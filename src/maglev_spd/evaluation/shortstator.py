@@ -10,7 +10,7 @@ Examples
 --------
 >>> import numpy as np
 >>> from maglev_spd.config import VehicleConfig, LineConfig
->>> from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+>>> from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 >>> from maglev_spd.shortstator.pipeline import analyze_gaps
 >>> v, l = VehicleConfig(), LineConfig()
 >>> sim = simulate_shortstator(v, l, ShortStatorScenario(speed_kmh=36, distance_m=40,

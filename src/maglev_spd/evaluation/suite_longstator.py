@@ -63,7 +63,7 @@ def suite_cases(name: str, distortion: str = "mixed", seeds: range | None = None
     """The cases of a named suite: every scenario × noise level × seed, one distortion mode;
     ``seeds`` replaces the suite's own seeds (e.g. fresh ones, to check that a change
     generalises)."""
-    from maglev_spd.longstator.simulate import DISTORTIONS, NOISE_LEVELS, SCENARIOS
+    from maglev_spd.simulation.longstator import DISTORTIONS, NOISE_LEVELS, SCENARIOS
 
     if name not in SUITES:
         raise ConfigError(f"suite {name!r} unknown; choose one of {', '.join(SUITES)}")
@@ -92,7 +92,7 @@ def parse_case(name: str) -> Case:
 
 def simulate_case(case: Case, vehicle: VehicleConfig | None = None) -> Recording:
     """The recording of one case (the same one the suite scored)."""
-    from maglev_spd.longstator.simulate import simulate_longstator
+    from maglev_spd.simulation.longstator import simulate_longstator
 
     return simulate_longstator(
         case.scenario,

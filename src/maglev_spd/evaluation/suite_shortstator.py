@@ -192,12 +192,12 @@ def parse_case(name: str) -> Case:
 
 
 def scenario_of(case: Case, vehicle: VehicleConfig | None = None) -> Any:
-    """The :class:`~maglev_spd.shortstator.simulate.ShortStatorScenario` of a case.
+    """The :class:`~maglev_spd.simulation.shortstator.ShortStatorScenario` of a case.
 
     Drawn from a generator seeded by the case's seed and the indices of its motion,
     condition and band, so a name always regenerates the same recording.
     """
-    from maglev_spd.shortstator.simulate import (
+    from maglev_spd.simulation.shortstator import (
         FAULT_KINDS,
         ProbeFault,
         ShortStatorScenario,
@@ -277,9 +277,9 @@ def scenario_of(case: Case, vehicle: VehicleConfig | None = None) -> Any:
 def simulate_case(
     case: Case, vehicle: VehicleConfig | None = None, line: LineConfig | None = None
 ) -> Any:
-    """The :class:`~maglev_spd.shortstator.simulate.SimulatedRun` of one case (the same one
+    """The :class:`~maglev_spd.simulation.shortstator.SimulatedRun` of one case (the same one
     the suite scored)."""
-    from maglev_spd.shortstator.simulate import simulate_shortstator
+    from maglev_spd.simulation.shortstator import simulate_shortstator
 
     vehicle = vehicle or VehicleConfig()
     return simulate_shortstator(vehicle, line or LineConfig(), scenario_of(case, vehicle))

@@ -20,7 +20,7 @@ maximum and the fringe reaches 5 % sensitivity, ``0.54 F``), ``footprint_model``
 Examples
 --------
 >>> from maglev_spd.config import VehicleConfig, LineConfig
->>> from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+>>> from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 >>> sim = simulate_shortstator(VehicleConfig(), LineConfig(), ShortStatorScenario(
 ...     motion="brake", speed_kmh=60, distance_m=150, points=[1]))
 >>> cal = calibrate_shortstator(sim.recording.columns, VehicleConfig(), LineConfig())

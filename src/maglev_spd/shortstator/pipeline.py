@@ -3,7 +3,7 @@
 Examples
 --------
 >>> from maglev_spd.config import VehicleConfig, LineConfig
->>> from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+>>> from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 >>> sim = simulate_shortstator(VehicleConfig(), LineConfig(),
 ...     ShortStatorScenario(speed_kmh=36, distance_m=40, points=[1]))
 >>> cols = sim.recording.columns

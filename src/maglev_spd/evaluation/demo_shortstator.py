@@ -18,7 +18,7 @@ from maglev_spd.evaluation.shortstator import evaluate_gaps
 from maglev_spd.recording import write_recording, write_table
 from maglev_spd.shortstator.joint_table import joint_table_path, write_joint_table
 from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS, analyze_gaps
-from maglev_spd.shortstator.simulate import ShortStatorScenario, simulate_shortstator
+from maglev_spd.simulation.shortstator import ShortStatorScenario, simulate_shortstator
 
 __all__ = ["run_shortstator_demo"]
 
