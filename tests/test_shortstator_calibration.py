@@ -1,5 +1,5 @@
 """``maglev-spd calibrate`` on randomised simulated gap sensors, against their truth
-(shortstator/bumps.py, calibration.py, footprint_fit.py, commissioning.py, cli_calibrate.py)."""
+(shortstator/bumps.py, calibration.py, footprint_fit.py, commissioning.py, cli/calibrate.py)."""
 
 from pathlib import Path
 
@@ -21,7 +21,7 @@ from maglev_spd.recording import write_recording
 from maglev_spd.shortstator.calibration import delay_from_k3
 from maglev_spd.shortstator.commissioning import calibrate_shortstator
 from maglev_spd.shortstator.pipeline import analyze_gaps
-from maglev_spd.shortstator.simulate import (
+from maglev_spd.simulation.shortstator import (
     SensorImperfections,
     ShortStatorScenario,
     simulate_shortstator,
