@@ -4,6 +4,8 @@ The public Python API, one name per job (each is documented where it is defined,
 example; ``docs/api.md`` shows them used together):
 
 =====================================  ==================================================
+one call, pandas in and out            :func:`switch` (long-stator), :func:`gaps`,
+                                       :func:`fuse` (short-stator), :class:`Switched`
 configuration                          :class:`VehicleConfig`, :class:`LineConfig`,
                                        :func:`load_vehicle`, :func:`load_line`
 recordings (Parquet, CSV)              :class:`Recording`, :func:`read_recording`,
@@ -30,10 +32,12 @@ pyarrow until a name that needs them is touched).
 
 Examples
 --------
->>> import maglev_spd
->>> sorted(maglev_spd.__all__)[:3]
-['ConfigError', 'GapPointPipeline', 'InputError']
->>> maglev_spd.VehicleConfig().longstator.tooth_slot_period_mm
+>>> import maglev_spd as ms
+>>> rec = ms.simulate_longstator("constant", seed=1, duration_s=0.5)
+>>> samples, events = ms.switch(rec)           # pandas DataFrames
+>>> list(samples.columns[:3])
+['t', 'phase_deg', 'count']
+>>> ms.VehicleConfig().longstator.tooth_slot_period_mm
 86.0
 """
 
@@ -72,6 +76,10 @@ _EXPORTS = {
     "evaluate_switching": "maglev_spd.evaluation.longstator",
     "evaluate_switching_contract": "maglev_spd.evaluation.longstator_contract",
     "evaluate_joint_events_contract": "maglev_spd.evaluation.contract_shortstator",
+    "switch": "maglev_spd.api",
+    "gaps": "maglev_spd.api",
+    "fuse": "maglev_spd.api",
+    "Switched": "maglev_spd.api",
     "SpdError": "maglev_spd.errors",
     "InputError": "maglev_spd.errors",
     "ConfigError": "maglev_spd.errors",
