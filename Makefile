@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed-dev
 export NUMBA_CACHE_DIR := $(CURDIR)/$(VENV)/numba-cache
 export MPLBACKEND := Agg
 
-.PHONY: demo test fuzz bench lint install clean
+.PHONY: demo test fuzz bench report lint install clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -30,6 +30,10 @@ fuzz: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py --out bench/results.json
+
+# docs/validation.md and the README's results from the bench outputs in bench/ (no re-run)
+report: $(STAMP)
+	$(BIN)/python tools/validation_report.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
