@@ -661,26 +661,38 @@ def report(
     ] = None,
     vehicle: VehicleOpt = None,
     line: LineOpt = None,
+    window: Annotated[
+        str | None,
+        typer.Option(
+            "--window",
+            help="T0:T1: show this window [s since the first sample] (default: around "
+            "sensor 1's first gap crossing; short-stator: the whole recording).",
+        ),
+    ] = None,
 ) -> None:
     """Figures like paper A's Figs. 5-10 and 12 (long-stator recording) or paper B's
     Figs. 2, 5, 6 (short-stator recording).
 
     Without truth columns in the recording, each figure says so where the error would be.
 
-    Example: maglev-spd report rec.parquet -o figures/
+    Example: maglev-spd report rec.parquet -o figures/ --window 2.5:3.0
     """
+    from maglev_spd.evaluation.figure_window import parse_window_s
     from maglev_spd.evaluation.figures_longstator import write_longstator_figures
     from maglev_spd.recording import check_longstator, read_recording
 
+    span_s = parse_window_s(window)
     check_outputs([], [recording, events, joint_map, vehicle, line], out_dirs=[out_dir])
     rec = read_recording(recording)
     if rec.kind == "shortstator":
-        _report_shortstator(rec, events, out_dir, vehicle, line, joint_map, initial_position_m)
+        _report_shortstator(
+            rec, events, out_dir, vehicle, line, joint_map, initial_position_m, span_s
+        )
         return
     v, _ = recording_configs(rec, vehicle, None)
     check_longstator(rec, v.longstator.count_modulus)
     with console.status("drawing figures ..."):
-        paths = write_longstator_figures(rec.columns, v, out_dir)
+        paths = write_longstator_figures(rec.columns, v, out_dir, span_s)
     for p in paths:
         console.print(f"wrote {p}")
 
@@ -693,6 +705,7 @@ def _report_shortstator(
     line: Path | None,
     joint_map: Path | None,
     initial_position_m: float | None,
+    span_s: tuple[float, float] | None = None,
 ) -> None:
     from maglev_spd.cli_shortstator import read_events, run_gaps
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
@@ -713,6 +726,6 @@ def _report_shortstator(
                 initial_position_m=resolve_initial_position_m(initial_position_m, jm),
             )
     points = sorted(int(p) for p in set(ev["point"].tolist())) or [1]
-    paths = write_gap_figures(rec.columns, ev, out_dir, point=points[0], vehicle=v)
+    paths = write_gap_figures(rec.columns, ev, out_dir, point=points[0], vehicle=v, span_s=span_s)
     for p in paths:
         console.print(f"wrote {p}")

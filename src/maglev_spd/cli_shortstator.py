@@ -827,17 +827,23 @@ def report_gaps_cmd(
         typer.Option(help="Levitation point to show.", callback=number_check("--point", ge=1)),
     ] = 1,
     vehicle: VehicleOpt = None,
+    window: Annotated[
+        str | None,
+        typer.Option("--window", help="T0:T1: show this window [s since the first sample]."),
+    ] = None,
 ) -> None:
     """Figures like paper B's Figs. 2, 5, 6 (probes over a joint, speed, position).
 
     Time in seconds since the recording's first sample; without truth columns in the
     recording each figure says so in the panel where the error would be.
 
-    Example: maglev-spd report-gaps line.parquet events.parquet -o figures/
+    Example: maglev-spd report-gaps line.parquet events.parquet -o figures/ --window 1:3
     """
+    from maglev_spd.evaluation.figure_window import parse_window_s
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
     from maglev_spd.recording import read_recording, shortstator_channels
 
+    span_s = parse_window_s(window)
     check_outputs([], [rec_path, events, vehicle], out_dirs=[out])
     rec = read_recording(rec_path)
     v, _ = recording_configs(rec, vehicle, None)
@@ -849,7 +855,7 @@ def report_gaps_cmd(
             path=rec.path,
         )
     ev = read_events(events)
-    paths = write_gap_figures(rec.columns, ev, out, point=point, vehicle=v)
+    paths = write_gap_figures(rec.columns, ev, out, point=point, vehicle=v, span_s=span_s)
     console.print("wrote " + ", ".join(str(p) for p in paths))
 
 

@@ -1,4 +1,11 @@
-"""Figures for the long-stator system, analogous to paper A's Figs. 5–10 and 12."""
+"""Figures for the long-stator system, analogous to paper A's Figs. 5–10 and 12.
+
+Time runs in seconds since the recording's first sample; phases are drawn relative to
+sensor 1's converted phase at the window's start (the travel since then, not the
+firmware's absolute count). The window is the one asked for (``report --window T0:T1``),
+else the samples around sensor 1's first gap crossing. Legends sit right of the data;
+without truth the error panel says so.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +21,7 @@ import numpy as np
 from maglev_spd.config import VehicleConfig
 from maglev_spd.dsp.nlms import NlmsPredictor
 from maglev_spd.dsp.swt import CausalSWT
+from maglev_spd.evaluation.figure_window import window_rows
 from maglev_spd.evaluation.longstator import runs_of
 from maglev_spd.evaluation.longstator_contract import first_second_median
 from maglev_spd.longstator.preprocess import PhaseConverter
@@ -82,6 +90,11 @@ def _no_truth(ax: plt.Axes) -> None:
     ax.set(yticks=[])
 
 
+def _legend(ax: plt.Axes) -> None:
+    """The legend outside the data, right of the axes."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize="small")
+
+
 def _save(fig: plt.Figure, path: Path) -> Path:
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
@@ -90,9 +103,25 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 
 
 def write_longstator_figures(
-    columns: Mapping[str, np.ndarray], vehicle: VehicleConfig, out_dir: Path
+    columns: Mapping[str, np.ndarray],
+    vehicle: VehicleConfig,
+    out_dir: Path,
+    span_s: tuple[float, float] | None = None,
 ) -> list[Path]:
-    """Write the figures for the first gap crossing of sensor 1; returns the paths."""
+    """Write the figures; returns the paths.
+
+    Parameters
+    ----------
+    columns
+        The recording's columns (``t`` [s], the four long-stator channels, optional truth).
+    vehicle
+        The configuration the switchers run with.
+    out_dir
+        Directory for the PNGs.
+    span_s
+        ``(T0, T1)``: the window [s since the first sample] every figure shows (default:
+        around sensor 1's first gap crossing).
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     sw_cfg = vehicle.switching
@@ -104,7 +133,11 @@ def write_longstator_figures(
     # the two-sensor runs first: voting's first mask places the window without truth
     run = run_switching(columns, switcher_from_config(vehicle.longstator, sw_cfg, "simplified"))
     vote = run_switching(columns, switcher_from_config(vehicle.longstator, sw_cfg, "voting"))
-    win = _window(columns, n, vote.events)
+    win = (
+        window_rows(columns["t"], span_s)
+        if span_s is not None
+        else _window(columns, n, vote.events)
+    )
     t_all = np.asarray(columns["t"], float) - float(columns["t"][0])
     k = t_all[win]  # time since the recording's start [s]
     xlabel = "time since the recording's start [s]"
@@ -122,7 +155,7 @@ def write_longstator_figures(
         ylabel=f"phase since t = {k[0]:.3f} s [deg]" if len(k) else "phase [deg]",
         title="Converted phase near a joint gap (cf. paper A Fig. 5)",
     )
-    ax.legend(loc="best", fontsize="small")
+    _legend(ax)
     paths.append(_save(fig, out_dir / "fig05_converted_signal.png"))
 
     pred = NlmsPredictor(sw_cfg.nlms_order, eps=sw_cfg.nlms_eps).process(p_ha)
@@ -130,11 +163,11 @@ def write_longstator_figures(
     axs[0].plot(k, p_ha[win] - base, "k-", lw=1, label="$p_{ha}$")
     axs[0].plot(k, pred["prediction"][win] - base, "b--", lw=1, label="NLMS prediction")
     axs[0].set(ylabel="phase since window start [deg]", title="Adaptive prediction (cf. Fig. 6)")
-    axs[0].legend(loc="best", fontsize="small")
+    _legend(axs[0])
     axs[1].plot(k, np.abs(pred["error"][win]), "r-", lw=1)
     axs[1].axhline(sw_cfg.prediction_threshold_deg, color="gray", ls=":", label="threshold")
     axs[1].set(xlabel=xlabel, ylabel="|e(k)| [deg]")
-    axs[1].legend(loc="best", fontsize="small")
+    _legend(axs[1])
     paths.append(_save(fig, out_dir / "fig06_prediction_error.png"))
 
     swt = CausalSWT(
@@ -153,10 +186,12 @@ def write_longstator_figures(
     axs[0, 0].plot(k, p_ha[win] - base, "k-", lw=0.8)
     axs[0, 0].set(title="signal (scale 0)", ylabel="phase since window start [deg]")
     axs[0, 1].plot(k, a_top[win] - base, "k-", lw=0.8)
-    axs[0, 1].set(title=f"scale coefficients $a^{jj}$", ylabel="[deg]")
+    axs[0, 1].set(title=f"scale coefficients $a^{jj}$", ylabel="phase since window start [deg]")
     for col, j in enumerate((jj - 1, jj)):
         axs[1, col].plot(k, aligned(f"d{j}", int(delays[j - 1]))[win], "b-", lw=0.8)
-        axs[1, col].set(title=f"wavelet coefficients $d^{j}$", xlabel=xlabel, ylabel="[deg]")
+        axs[1, col].set(
+            title=f"wavelet coefficients $d^{j}$", xlabel=xlabel, ylabel=f"$d^{j}$ [deg]"
+        )
     fig.suptitle("Causal SWT (cf. Fig. 7)")
     paths.append(_save(fig, out_dir / "fig07_swt_coefficients.png"))
 
@@ -170,7 +205,7 @@ def write_longstator_figures(
         yscale="symlog",
         title="Multiscale product (cf. Fig. 8)",
     )
-    ax.legend(loc="best", fontsize="small")
+    _legend(ax)
     paths.append(_save(fig, out_dir / "fig08_multiscale_product.png"))
 
     rec = aligned("reconstruction", int(delays[-1]))
@@ -185,7 +220,7 @@ def write_longstator_figures(
         ylabel="phase since window start [deg]",
         title="Reconstructed and predicted signal (cf. Fig. 9)",
     )
-    ax.legend(loc="best", fontsize="small")
+    _legend(ax)
     paths.append(_save(fig, out_dir / "fig09_reconstruction.png"))
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -196,7 +231,7 @@ def write_longstator_figures(
         ylabel="|e(k)| [deg]",
         title="Prediction error after wavelet denoising (cf. Fig. 10)",
     )
-    ax.legend(loc="best", fontsize="small")
+    _legend(ax)
     paths.append(_save(fig, out_dir / "fig10_denoised_prediction_error.png"))
 
     # Fig. 12: the two-sensor switching result over both sensors' crossings
@@ -205,7 +240,7 @@ def write_longstator_figures(
         key = f"truth_s{i}_valid"
         if key in columns:
             zones += runs_of(~np.asarray(columns[key], bool))
-    if zones:
+    if zones and span_s is None:
         first = min(z[0] for z in zones[:2] if z)
         last = max(z[1] for z in zones[:2] if z)
         w2 = slice(max(0, first - 150), min(n, last + 150))
@@ -219,8 +254,10 @@ def write_longstator_figures(
     axs[0].plot(k2, columns["s2_phase"][w2], "b-", lw=0.9, alpha=0.7, label="sensor 2")
     axs[0].plot(k2, run.output["phase_deg"][w2], "k-", lw=1.3, label="paper A (simplified)")
     axs[0].plot(k2, vote.output["phase_deg"][w2], "g:", lw=1.3, label="voting")
-    axs[0].set(ylabel="phase [deg]", title="Two-sensor switching (cf. paper A Fig. 12)")
-    axs[0].legend(loc="upper left", fontsize="small", ncol=4, framealpha=0.8)
+    axs[0].set(
+        ylabel="phase within the period [deg]", title="Two-sensor switching (cf. paper A Fig. 12)"
+    )
+    _legend(axs[0])
     if truth is not None:
         axs[1].plot(
             k2,
@@ -233,13 +270,13 @@ def write_longstator_figures(
             k2, (vote.output["phase_unwrapped_deg"] - truth)[w2], "g-", lw=1, label="voting"
         )
         axs[1].set(ylabel="output error [deg]")
-        axs[1].legend(loc="best", fontsize="small")
+        _legend(axs[1])
     else:
         _no_truth(axs[1])
     axs[2].step(k2, run.output["active"][w2], "k-", where="post", label="active (paper)")
     axs[2].step(k2, vote.output["active"][w2] + 0.05, "g-", where="post", label="active (voting)")
     axs[2].plot(k2, run.output["alarm"][w2].astype(int) * 0.5, "m-", lw=1, label="alarm (paper)")
-    axs[2].set(xlabel=xlabel, ylabel="active", yticks=[0, 1, 2])
-    axs[2].legend(loc="upper left", fontsize="small", ncol=3, framealpha=0.8)
+    axs[2].set(xlabel=xlabel, ylabel="active sensor", yticks=[0, 1, 2])
+    _legend(axs[2])
     paths.append(_save(fig, out_dir / "fig12_switching_result.png"))
     return paths

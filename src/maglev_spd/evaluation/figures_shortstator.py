@@ -1,6 +1,7 @@
 """Figures analogous to paper B's Figs. 2, 5 and 6 (matplotlib, Agg backend).
 
-Time runs in seconds since the recording's first sample. Where the recording has truth
+Time runs in seconds since the recording's first sample; ``span_s`` (``report-gaps
+--window T0:T1``) limits every figure to that window. Where the recording has truth
 (``truth_speed_mps``, ``truth_position_m``), Figs. 5 and 6 draw it and the error of each
 joint event below; where it has none, the error panel says so, and nothing is called
 "true". Events whose status is not ``ok`` are drawn apart (flagged), and a point's fault
@@ -31,6 +32,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from maglev_spd.config import VehicleConfig
+from maglev_spd.evaluation.figure_window import window_rows
 from maglev_spd.outputs import save_figure
 
 __all__ = ["NO_TRUTH_NOTE", "write_gap_figures"]
@@ -79,6 +81,7 @@ def write_gap_figures(
     point: int = 1,
     window_s: float | None = None,
     vehicle: VehicleConfig | None = None,
+    span_s: tuple[float, float] | None = None,
 ) -> list[Path]:
     """Write Fig. 2 (the probes of ``point`` over its first joint), Fig. 5 (speed at the
     joints) and Fig. 6 (position at the joints) as PNGs; returns their paths.
@@ -99,6 +102,9 @@ def write_gap_figures(
         event's speed, 0.01-2 s).
     vehicle
         For the probes' offsets in Fig. 2's legend.
+    span_s
+        ``(T0, T1)`` [s since the first sample]: the window the figures show (Fig. 2: its
+        first joint); default the whole recording.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -106,6 +112,12 @@ def write_gap_figures(
     t0 = float(t[0]) if len(t) else 0.0
     ts = t - t0
     sel = np.asarray(events["point"]) == point
+    if span_s is not None:
+        rows = window_rows(t, span_s)
+        columns = {k: np.asarray(c)[rows] for k, c in columns.items()}
+        ts = ts[rows]
+        ev_all = np.asarray(events["t"], dtype=float) - t0
+        sel = sel & (ev_all >= span_s[0]) & (ev_all <= span_s[1])
     ev_t = np.asarray(events["t"], dtype=float)[sel] - t0
     n_ev = len(ev_t)
     status = (
