@@ -545,7 +545,13 @@ def _evaluate_suite(
             vehicle=vehicle,
             progress=lambda done: bar.update(task, completed=done),
         )
-    agg = write_suite_report(out_dir, f"{name}, {distortion} distortion", results)
+    agg = write_suite_report(
+        out_dir,
+        f"{name}, {distortion} distortion",
+        results,
+        vehicle,
+        command=f"maglev-spd evaluate --suite {name} --distortion {distortion}",
+    )
     console.print(metrics_table(agg, f"long-stator suite {name}: {len(cases)} runs"))
     console.print(f"wrote {out_dir / 'report.html'}, summary.md and summary.json")
 
@@ -623,6 +629,8 @@ def _evaluate_suite_shortstator(
         elapsed_s=elapsed,
         workers=n_workers,
         full_cases=len(suite_cases("full")),
+        vehicle=vehicle,
+        command=f"maglev-spd evaluate --suite {name} --system shortstator",
     )
     crossings = next(iter(agg.values()))["crossings"]
     console.print(

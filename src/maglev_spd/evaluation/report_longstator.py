@@ -12,7 +12,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from maglev_spd.evaluation.suite_longstator import Case, aggregate, by_group
+from maglev_spd.config import VehicleConfig
+from maglev_spd.evaluation import longstator as metrics_module
+from maglev_spd.evaluation.report_page import (
+    STYLE,
+    definitions_html,
+    provenance_html,
+    save_small_figure,
+    small_figure,
+)
+from maglev_spd.evaluation.suite_longstator import Case, aggregate, by_group, simulate_case
 from maglev_spd.outputs import save_figure, write_text
 
 __all__ = ["write_suite_report"]
@@ -104,12 +113,44 @@ def _figures(results: list[tuple[Case, dict[str, dict]]], out_dir: Path) -> list
     return ["slips_by_scenario.png", "delays.png"]
 
 
+def _worst_plot(case: Case, algs: list[str], vehicle: VehicleConfig | None, path: Path) -> str:
+    """One worst case: each algorithm's output error against truth over time (the case
+    re-simulated from its seed, as ``evaluate --replay`` does)."""
+    from maglev_spd.longstator.run import run_switching
+    from maglev_spd.longstator.switching import switcher_from_config
+
+    v = vehicle or VehicleConfig()
+    rec = simulate_case(case, v)
+    c = rec.columns
+    t = np.asarray(c["t"], float) - float(c["t"][0])
+    truth = 60.0 * np.asarray(c["truth_count"], float) + np.asarray(c["truth_phase_deg"], float)
+    turn = 60.0 * v.longstator.count_modulus
+    fig, ax = small_figure()
+    for alg in algs:
+        out = run_switching(c, switcher_from_config(v.longstator, v.switching, alg)).output
+        err = np.asarray(out["phase_unwrapped_deg"], float) - truth
+        err -= turn * np.round(err[0] / turn)
+        err[np.asarray(out["alarm"], bool)] = np.nan  # alarmed samples: no claim made
+        ax.plot(t, err, lw=0.9, label=alg)
+    ax.set(xlabel="time [s]", ylabel="error [deg]", title=case.name)
+    ax.title.set_fontsize(7)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=6, borderaxespad=0.0)
+    return save_small_figure(fig, path)
+
+
 def write_suite_report(
-    out_dir: Path, title: str, results: list[tuple[Case, dict[str, dict]]]
+    out_dir: Path,
+    title: str,
+    results: list[tuple[Case, dict[str, dict]]],
+    vehicle: VehicleConfig | None = None,
+    command: str = "maglev-spd evaluate --suite",
 ) -> dict[str, dict[str, object]]:
     """Write ``summary.md``, ``summary.json`` and ``report.html`` (+ PNGs) into ``out_dir``.
 
-    Returns the headline aggregate per algorithm.
+    The page carries the date, the package version, ``command`` and the configuration
+    (``vehicle``, default the defaults), the metrics' definitions and, per worst case, a
+    small plot of each algorithm's output error (without alarm) over time. Returns the
+    headline aggregate per algorithm.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -153,20 +194,34 @@ def write_suite_report(
         json.dumps({"aggregate": agg, "cases": per_case}, indent=1, default=float),
     )
     figs = _figures(results, out_dir)
-    worst_html = "".join(f"<li><code>{html.escape(c.name)}</code></li>" for c, _ in worst)
+    algs = list(results[0][1]) if results else []
+    worst_html = []
+    for i, (c, r) in enumerate(worst):
+        png = _worst_plot(c, algs, vehicle, out_dir / f"worst_{i + 1}.png")
+        scores = ", ".join(
+            f"{a} {float(m['max_phase_error_deg']):.1f} deg / {m['count_slips']} slips"
+            for a, m in r.items()
+        )
+        worst_html.append(
+            f"<div class='worst'><img src='{png}' alt='{html.escape(c.name)}'><br>"
+            f"<code>{html.escape(c.name)}</code>: {html.escape(scores)}</div>"
+        )
     page = [
         "<!doctype html><html><head><meta charset='utf-8'>",
-        f"<title>maglev-spd suite {html.escape(title)}</title><style>",
-        "body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;margin:1em 0}",
-        "td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}",
-        "</style></head><body>",
+        f"<title>maglev-spd suite {html.escape(title)}</title><style>{STYLE}</style>",
+        "</head><body>",
         f"<h1>Long-stator suite: {html.escape(title)}</h1>",
-        f"<p>{len(results)} runs. Metrics as defined in "
-        "<code>maglev_spd.evaluation.longstator</code>.</p>",
+        provenance_html(vehicle, command),
+        f"<p>{len(results)} runs.</p>",
+        "<h2>Metrics</h2><p>In samples of the recording, against the simulator's truth "
+        "(<code>maglev_spd.evaluation.longstator</code>):</p>",
+        definitions_html(metrics_module.__doc__),
         *[_html_table(name, rows) for name, rows in groups.items()],
         *[f"<p><img src='{f}' alt='{f}'></p>" for f in figs],
-        "<h2>Worst cases</h2><p>Regenerate one with <code>maglev-spd evaluate --replay CASE "
-        f"-o rec.parquet</code>.</p><ul>{worst_html}</ul>",
+        "<h2>Worst cases</h2><p>By the largest phase error; each plot shows every "
+        "algorithm's output error over time (gaps: samples in alarm). Regenerate one with "
+        "<code>maglev-spd evaluate --replay CASE -o rec.parquet</code>.</p>",
+        *worst_html,
         "</body></html>",
     ]
     write_text(out_dir / "report.html", "\n".join(page))

@@ -14,6 +14,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from maglev_spd.config import VehicleConfig
+from maglev_spd.evaluation.report_page import (
+    STYLE,
+    provenance_html,
+    save_small_figure,
+    small_figure,
+)
 from maglev_spd.evaluation.suite_shortstator import (
     ALGORITHMS,
     CONDITIONS,
@@ -190,6 +197,19 @@ def _worst_rows(results: Results) -> list[dict[str, Any]]:
     return rows
 
 
+def _worst_plot(name: str, per_chain: dict[str, dict[str, Any]], path: Path) -> str:
+    """One worst case: each chain's speed error at its events, in event order."""
+    fig, ax = small_figure()
+    for alg, rec in per_chain.items():
+        e = np.asarray(rec["ev_speed_err_kmh"], float)
+        ax.plot(np.arange(1, len(e) + 1), e, ".-", ms=3, lw=0.6, label=alg)
+    ax.axhline(0.0, color="gray", lw=0.5)
+    ax.set(xlabel="joint event (in time order)", ylabel="speed error [km/h]", title=name)
+    ax.title.set_fontsize(7)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=6, borderaxespad=0.0)
+    return save_small_figure(fig, path)
+
+
 def _bars(ax: Any, groups: dict[str, dict[str, dict[str, Any]]], key: str) -> None:
     algs = list(ALGORITHMS)
     width = 0.8 / len(algs)
@@ -253,12 +273,16 @@ def write_suite_report(
     elapsed_s: float | None = None,
     workers: int | None = None,
     full_cases: int | None = None,
+    vehicle: VehicleConfig | None = None,
+    command: str = "maglev-spd evaluate --suite --system shortstator",
 ) -> dict[str, dict[str, Any]]:
     """Write ``summary.md``, ``summary.json`` and ``report.html`` (+ PNGs) into ``out_dir``.
 
     ``elapsed_s``, ``workers`` and ``full_cases`` (the number of cases of the ``full`` suite)
-    add the run time and an estimate of the full suite's. Returns the headline aggregate
-    per chain.
+    add the run time and an estimate of the full suite's. The page carries the date, the
+    package version, ``command`` and the configuration (``vehicle``), the metrics'
+    definitions and, per worst case, a small plot of each chain's speed errors. Returns the
+    headline aggregate per chain.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -331,28 +355,32 @@ def write_suite_report(
         ),
     )
     figs = _figures(results, out_dir)
+    by_name = {c.name: r for c, r in results}
     worst_html = "".join(
-        f"<li><code>{html.escape(r['case'])}</code> ({html.escape(r['listed for'])})<br>"
+        "<div class='worst'><img src='"
+        + _worst_plot(r["case"], by_name[r["case"]], out_dir / f"worst_{i + 1}.png")
+        + f"' alt='{html.escape(r['case'])}'><br><code>{html.escape(r['case'])}</code> "
+        f"({html.escape(r['listed for'])})<br>"
         + "<br>".join(f"{html.escape(a)}: {html.escape(r[a])}" for a in ALGORITHMS if a in r)
-        + "</li>"
-        for r in worst
+        + "</div>"
+        for i, r in enumerate(worst)
     )
     notes = "".join(f"<li>{html.escape(n).replace('`', '')}</li>" for n in _NOTES)
     page = [
         "<!doctype html><html><head><meta charset='utf-8'>",
-        f"<title>maglev-spd short-stator suite {html.escape(title)}</title><style>",
-        "body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;margin:1em 0}",
-        "td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}th{background:#eee}",
-        "</style></head><body>",
+        f"<title>maglev-spd short-stator suite {html.escape(title)}</title>",
+        f"<style>{STYLE}</style></head><body>",
         f"<h1>Short-stator suite: {html.escape(title)}</h1>",
+        provenance_html(vehicle, command),
         *[f"<p>{html.escape(x).replace('`', '')}</p>" for x in lines],
-        f"<ul>{notes}</ul>",
+        f"<h2>Metrics</h2><ul>{notes}</ul>",
         *[_html_table(name, rows) for name, rows in groups.items()],
         _html_table(f"Train-level fusion of the {FUSED_CHAIN} events", fusion, FUSION_COLUMNS),
         *[f"<p><img src='{f}' alt='{f}'></p>" for f in figs],
         "<h2>Worst cases</h2><p>Regenerate one with <code>maglev-spd evaluate --replay CASE "
-        "-o rec.parquet</code> (rec.joints.parquet is written beside it).</p>"
-        f"<ul>{worst_html}</ul>",
+        "-o rec.parquet</code> (rec.joints.parquet is written beside it). Each plot: every "
+        "chain's speed error at its joint events, in time order.</p>",
+        worst_html,
         "</body></html>",
     ]
     write_text(out_dir / "report.html", "\n".join(page))
