@@ -28,9 +28,16 @@ from maglev_spd.outputs import check_outputs
 __all__ = ["codec_for_recording", "drop_plan", "parse_points"]
 
 BUS_HELP = (
-    "python-can bus as INTERFACE:CHANNEL, e.g. virtual:maglev (in-process, tests) or "
-    "socketcan:can0."
+    "python-can bus as INTERFACE:CHANNEL, e.g. socketcan:can0, or udp_multicast:239.74.163.2 "
+    "to connect two shells on one machine (virtual:NAME connects only within one process)."
 )
+#: what to use instead of a virtual bus between two processes
+ACROSS_PROCESSES = "udp_multicast:239.74.163.2 (extra 'live')"
+
+
+def is_virtual_bus(spec: str | None) -> bool:
+    """``virtual:NAME`` buses connect only within one process."""
+    return spec is not None and spec.split(":", 1)[0].strip().lower() == "virtual"
 
 
 def parse_points(spec: str | None) -> list[int] | None:
@@ -159,6 +166,12 @@ def replay(
         console.print(f"wrote {n} frames to {log}")
         return
     assert bus is not None
+    if is_virtual_bus(bus):
+        raise InputError(
+            f"--bus {bus!r}: a virtual bus connects only within one process, so frames sent "
+            f"from this command reach nobody (not a `live` in another shell); use "
+            f"{ACROSS_PROCESSES}, a real interface, or -o FILE.blf"
+        )
     with open_bus(bus) as b:
         n = send_paced(b, frames, rate)
     console.print(f"sent {n} frames on {bus} ({len(drop)} dropped on purpose)")
@@ -174,6 +187,20 @@ def _maybe_display(web: bool, host: str, port: int, proc: Any) -> Iterator[Any]:
     with DisplayServer(proc, host=host, port=port) as server:
         console.print(f"display on {server.url}")
         yield server
+
+
+def _keep_display(server: Any, duration_s: float | None) -> None:
+    """After a log is processed: keep the display up ``duration_s`` seconds, or until
+    Ctrl-C when none is given (the page shows the whole run meanwhile)."""
+    if duration_s:
+        threading.Event().wait(duration_s)
+        return
+    console.print(f"log processed; the display stays up on {server.url} until Ctrl-C")
+    try:
+        while True:
+            threading.Event().wait(3600.0)
+    except KeyboardInterrupt:
+        acknowledge_interrupt()
 
 
 @app.command()
@@ -208,7 +235,7 @@ def live(
         float | None,
         typer.Option(
             help="Stop after this many seconds [s] (with --log --web: keep the display up "
-            "this long after the log ends).",
+            "this long after the log ends; default there: until Ctrl-C).",
             callback=number_check("--duration-s", gt=0, unit="s"),
         ),
     ] = None,
@@ -315,10 +342,16 @@ def live(
         sinks = [server.sink] if server is not None else []
         if log is not None:
             result = run_log(read_log(log, truncated.append, junk.append), proc, sinks=sinks)
-            if server is not None and duration_s:
-                threading.Event().wait(duration_s)
+            if server is not None:
+                _keep_display(server, duration_s)
         else:
             assert bus is not None
+            if is_virtual_bus(bus):
+                console.print(
+                    f"note: {bus} is an in-process bus: a `replay` in another shell cannot "
+                    f"reach it; use --bus {ACROSS_PROCESSES}",
+                    highlight=False,
+                )
             with open_bus(bus) as b:
                 try:
                     result = run_bus(
@@ -362,7 +395,14 @@ def live(
         from maglev_spd.recording import write_table
 
         if empty:
-            raise RecordingError("no results to write (no sensor frames received)", path=str(out))
+            hint = (
+                f"; {bus} is an in-process bus: use {ACROSS_PROCESSES} between two shells"
+                if is_virtual_bus(bus)
+                else ""
+            )
+            raise RecordingError(
+                f"no results to write (no sensor frames received{hint})", path=str(out)
+            )
         table = (
             result.samples
             if kind == "longstator"
