@@ -88,3 +88,16 @@ def test_report_gaps_window(tmp_path: Path) -> None:
     code, _, err = run_cli([*args, "-o", str(tmp_path / "f"), "--window", "0.5:1.5"])
     assert code == 0, err
     assert len(list((tmp_path / "f").glob("fig*.png"))) == 3
+
+
+def test_an_events_csv_with_no_position_yet_is_read(tmp_path: Path) -> None:
+    """``gaps`` on an unknown start writes a ``position_m`` of only NaN: its CSV (a column
+    of "nan") is read back as floats, not refused."""
+    from maglev_spd.recording import read_table
+
+    path = tmp_path / "ev.csv"
+    path.write_text('t,position_m,status\n0.1,nan,"degraded: x"\n0.2,nan,"degraded: x"\n')
+    cols, _ = read_table(path, allow_text=True, allow_nan=True)
+    assert cols["position_m"].dtype == np.float64 and np.isnan(cols["position_m"]).all()
+    with pytest.raises(ms.RecordingError, match="empty or NaN value"):
+        read_table(path, allow_text=True)

@@ -209,6 +209,8 @@ def read_table(
     columns: dict[str, np.ndarray] = {}
     for name in names:
         col = table.column(name)
+        if allow_nan and pa.types.is_null(col.type):  # a CSV column of only "nan"
+            col = col.cast(pa.float64())
         if col.null_count and not (allow_nan and pa.types.is_floating(col.type)):
             row = int(np.flatnonzero(col.is_null().to_numpy(zero_copy_only=False))[0])
             raise RecordingError("empty or NaN value", path=str(path), column=name, row=row)
