@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -67,7 +68,7 @@ def as_recording(data: RecordingLike) -> Recording:
         check_time(data)
         return data
     if isinstance(data, str | os.PathLike):
-        return read_recording(data)
+        return read_recording(Path(data))
     import pandas as pd
 
     if not isinstance(data, pd.DataFrame):
@@ -101,7 +102,7 @@ def configs(
     if isinstance(vehicle, VehicleConfig):
         v = vehicle
     elif vehicle is not None:
-        v = load_vehicle(vehicle)
+        v = load_vehicle(Path(vehicle))
     elif rec.vehicle_toml:
         v = vehicle_from_toml_text(rec.vehicle_toml, f"{src} (embedded vehicle.toml)")
     else:
@@ -109,7 +110,7 @@ def configs(
     if isinstance(line, LineConfig):
         ln = line
     elif line is not None:
-        ln = load_line(line)
+        ln = load_line(Path(line))
     elif rec.line_toml:
         ln = line_from_toml_text(rec.line_toml, f"{src} (embedded line.toml)")
     else:
@@ -228,7 +229,7 @@ def _gaps_driver_run(
     rec = as_recording(recording)
     v, ln = configs(rec, vehicle, line)
     if isinstance(joint_map, str | os.PathLike):
-        jm: Mapping[str, np.ndarray] | None = read_joint_table(joint_map)
+        jm: Mapping[str, np.ndarray] | None = read_joint_table(Path(joint_map))
     elif joint_map is not None:
         jm = _joint_table(joint_map)
     else:
@@ -261,7 +262,6 @@ def _joint_table(table: Any) -> dict[str, np.ndarray]:
     """A joint table given as a DataFrame or a mapping, checked like a file's
     (:func:`~maglev_spd.shortstator.joint_table.read_joint_table`)."""
     import tempfile
-    from pathlib import Path
 
     from maglev_spd.recording import write_table
     from maglev_spd.shortstator.joint_table import JOINT_COLUMNS, read_joint_table
