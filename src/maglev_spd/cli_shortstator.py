@@ -24,7 +24,6 @@ from maglev_spd.cli import (
 )
 from maglev_spd.errors import InputError, RecordingError
 from maglev_spd.outputs import check_outputs, write_text
-from maglev_spd.shortstator.run import fuse_track, gap_channels, segment_spans
 
 if TYPE_CHECKING:
     import numpy as np
@@ -33,15 +32,24 @@ if TYPE_CHECKING:
     from maglev_spd.recording import Recording
 
 __all__ = [
-    "fuse_track",
-    "gap_channels",
     "parse_fault",
     "read_events",
     "run_fusion",
     "run_gaps",
-    "segment_spans",
     "stream_gaps",
 ]
+
+#: names kept importable from here; they live in :mod:`maglev_spd.shortstator.run`
+_MOVED = ("fuse_track", "gap_channels", "segment_spans")
+
+
+def __getattr__(name: str) -> Any:
+    """The moved names, imported on first use (``maglev-spd --help`` loads no numpy)."""
+    if name in _MOVED:
+        from maglev_spd.shortstator import run
+
+        return getattr(run, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def parse_fault(spec: str) -> Any:
@@ -88,6 +96,7 @@ def run_gaps(
     on ``joint_map``."""
     from maglev_spd.recording import check_sample_rate
     from maglev_spd.shortstator.pipeline import analyze_gaps
+    from maglev_spd.shortstator.run import gap_channels
 
     if len(rec) < 2:
         raise RecordingError(
@@ -142,6 +151,7 @@ def run_fusion(
     import numpy as np
 
     from maglev_spd.holes import find_time_holes
+    from maglev_spd.shortstator.run import fuse_track, segment_spans
 
     t = np.asarray(rec.t, np.float64)
     holes = find_time_holes(t, 1.0 / vehicle.gap_sensor.sample_rate_hz)
@@ -183,6 +193,7 @@ def stream_gaps(
     from maglev_spd.recording import Recording, check_sample_rate
     from maglev_spd.shortstator.driver import GapsDriver
     from maglev_spd.shortstator.joint_table import read_joint_table
+    from maglev_spd.shortstator.run import gap_channels, segment_spans
     from maglev_spd.streaming import RecordingStream, rows_offset
 
     stream = RecordingStream(rec_path)
@@ -511,6 +522,7 @@ def gaps_cmd(
 
     from maglev_spd.recording import write_table
     from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
+    from maglev_spd.shortstator.run import fuse_track
     from maglev_spd.shortstator.start import resolve_initial_position_m
 
     speed_method = deprecated_option("--speed", "--speed-method", speed, speed_method)
@@ -641,6 +653,7 @@ def fuse_cmd(
     import numpy as np
 
     from maglev_spd.recording import write_table
+    from maglev_spd.shortstator.run import fuse_track
     from maglev_spd.shortstator.start import resolve_initial_position_m
 
     speed_method = deprecated_option("--speed", "--speed-method", speed, speed_method)
