@@ -142,12 +142,17 @@ FORBIDDEN = {
     "live": {"cli", "evaluation", "fleet"},
     "fleet": {"cli", "live"},
     "io": {"cli", "evaluation", "live", "fleet", "simulation"},
+    # the Python API (``maglev_spd.api``) is a facade over the algorithms, like the CLI
+    # but without printing: it may not import the CLI, live or the fleet
+    "api": {"cli", "live", "fleet", "evaluation"},
 }
 
 
 def layer(module: str) -> str:
     """The sub-package of ``module`` (``top`` for the top-level modules)."""
     parts = module.split(".")
+    if module == "maglev_spd.api":
+        return "api"
     return parts[1] if len(parts) > 1 and parts[1] in {*FORBIDDEN, "cli"} else "top"
 
 

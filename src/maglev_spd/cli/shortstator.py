@@ -656,6 +656,7 @@ def report_gaps_cmd(
     Example: maglev-spd report-gaps line.parquet events.parquet -o figures/ --window 1:3
     """
     from maglev_spd.config import recording_configs
+    from maglev_spd.evaluation.figure_window import parse_window_s
     from maglev_spd.evaluation.figures_shortstator import write_gap_figures
     from maglev_spd.recording import read_recording, shortstator_channels
     from maglev_spd.shortstator.run import read_events
