@@ -14,7 +14,9 @@ Usage::
     python bench/bench_memory.py --commands simulate --durations 60,600,3600
 
 ``simulate`` measures ``simulate longstator --duration-s D`` itself (a failure, e.g. a
-version that refuses the duration, is reported and the bench goes on).
+version that refuses the duration, is reported and the bench goes on). ``evaluate``
+measures scoring a ``switch`` result (made first, not measured) against its long-stator
+recording: ``evaluate RESULT --truth REC``.
 
 ``--src`` is put first on ``PYTHONPATH`` for the measured commands (default: this
 checkout's ``src``); the recordings are made with this checkout's simulator either way.
@@ -156,7 +158,7 @@ def main() -> None:
     ap.add_argument("--durations", default="60,600", help="seconds, comma-separated")
     ap.add_argument("--src", type=Path, default=SRC, help="sources of the measured version")
     ap.add_argument("--work", type=Path, default=Path("out/bench_memory"))
-    ap.add_argument("--commands", default="switch,gaps,fuse", help="also: simulate")
+    ap.add_argument("--commands", default="switch,gaps,fuse,evaluate", help="also: simulate")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
     durations = [float(x) for x in a.durations.split(",")]
@@ -169,6 +171,12 @@ def main() -> None:
             out = a.work / f"out_{cmd}_{d:g}.parquet"
             if cmd == "switch":
                 args = ["switch", str(recs["longstator"][d]), "-o", str(out)]
+            elif cmd == "evaluate":
+                rec = recs["longstator"][d]
+                result = a.work / f"result_{d:g}.parquet"
+                if not result.exists():
+                    run_cli(["switch", str(rec), "-o", str(result)], a.src)
+                args = ["evaluate", str(result), "--truth", str(rec)]
             elif cmd == "simulate":
                 out.unlink(missing_ok=True)
                 args = ["simulate", "longstator", "-o", str(out), "--duration-s", f"{d:g}"]

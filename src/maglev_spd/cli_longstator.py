@@ -410,7 +410,7 @@ def evaluate(
     from rich.table import Table
 
     from maglev_spd.config import load_vehicle
-    from maglev_spd.recording import read_recording, read_table, write_recording
+    from maglev_spd.recording import write_recording
 
     if replay is not None and suite is not None:
         raise ConfigError("give one of --replay CASE or --suite NAME")
@@ -456,28 +456,36 @@ def evaluate(
         return
     if seeds is not None:
         raise ConfigError("--seeds needs --suite NAME")
-    from maglev_spd.evaluation.longstator import evaluate_switching
+    from maglev_spd.evaluation.longstator_contract import ContractSwitchingMetrics
+    from maglev_spd.evaluation.longstator_files import score_switching_files
+    from maglev_spd.streaming import RecordingStream
 
     if result is None or truth is None:
         raise ConfigError("give RESULT and --truth REC, or --suite NAME")
-    columns, _ = read_table(result, allow_text=True)
+    columns = RecordingStream(result).columns
     if "speed_mps" in columns and "joint" in columns:  # short-stator joint events
         from maglev_spd.cli_shortstator import evaluate_gaps_cmd
 
         evaluate_gaps_cmd(truth, result, out=json_out)
         return
-    rec = read_recording(truth)
+    v, _ = recording_configs(RecordingStream(truth).head(["t"]), vehicle, None)
     if "phase_unwrapped_deg" not in columns:
         raise RecordingError(
             "not a switching result (no phase_unwrapped_deg column)", path=str(result)
         )
-    v, _ = recording_configs(rec, vehicle, None)
-    if "truth_count" not in rec.columns:  # a recording with the contract's truth only
-        from maglev_spd.evaluation.longstator_contract import evaluate_switching_contract
-
-        mc = evaluate_switching_contract(
-            columns, rec.columns, tooth_slot_period_mm=v.longstator.tooth_slot_period_mm
-        ).as_dict()
+    sim_truth = "truth_count" in RecordingStream(truth).columns
+    if sim_truth and not events_path(result).exists():
+        _read_events(result)  # its one-line error
+    m = score_switching_files(
+        result,
+        truth,
+        events=events_path(result),
+        spacing_periods=v.longstator.sensor_spacing_periods,
+        count_modulus=v.longstator.count_modulus,
+        tooth_slot_period_mm=v.longstator.tooth_slot_period_mm,
+    )
+    if isinstance(m, ContractSwitchingMetrics):  # a recording with the contract's truth only
+        mc = m.as_dict()
         table = Table(title=f"evaluation against {truth} (truth_position_m)")
         for col in mc:
             table.add_column(col.replace("_", " "), justify="right")
@@ -486,13 +494,6 @@ def evaluate(
         if json_out is not None:
             write_text(json_out, json.dumps(mc, indent=1))
         return
-    m = evaluate_switching(
-        columns,
-        _read_events(result),
-        rec.columns,
-        spacing_periods=v.longstator.sensor_spacing_periods,
-        count_modulus=v.longstator.count_modulus,
-    )
     console.print(metrics_table({result.name: m.as_dict()}, f"evaluation against {truth}"))
     console.print(
         f"gap zones {m.zones}, distorted {m.distorted_zones}, detected {m.detected}, "

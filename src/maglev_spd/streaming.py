@@ -52,6 +52,7 @@ __all__ = [
     "DEFAULT_BATCH_ROWS",
     "RecordingStream",
     "TableWriter",
+    "aligned_batches",
     "read_columns",
     "rows_offset",
 ]
@@ -218,10 +219,12 @@ class RecordingStream:
         *,
         allow_nan: bool = False,
         check_t: bool = True,
+        allow_text: bool = False,
     ) -> Iterator[dict[str, np.ndarray]]:
         """The recording's batches as numpy columns (``columns``: only these, in this
         order; default all), checked (no empty values unless ``allow_nan`` for float
-        columns, numbers only, ``t`` finite and strictly increasing across batches)."""
+        columns, numbers only unless ``allow_text`` (an events table's ``kind``), ``t``
+        finite and strictly increasing across batches)."""
         if columns is not None:
             missing = [c for c in columns if c not in self.columns]
             if missing:
@@ -250,7 +253,7 @@ class RecordingStream:
                 raise _unreadable(self.path, exc) from None
             if batch.num_rows == 0:
                 continue
-            cols = self._to_numpy(batch, row0, allow_nan)
+            cols = self._to_numpy(batch, row0, allow_nan, allow_text)
             if check_t and "t" in cols:
                 last_t = self._check_t(cols["t"], row0, last_t)
             yield cols
@@ -258,7 +261,9 @@ class RecordingStream:
         if row0 == 0:
             raise RecordingError("recording has no rows", path=str(self.path))
 
-    def _to_numpy(self, batch: pa.RecordBatch, row0: int, allow_nan: bool) -> dict[str, np.ndarray]:
+    def _to_numpy(
+        self, batch: pa.RecordBatch, row0: int, allow_nan: bool, allow_text: bool = False
+    ) -> dict[str, np.ndarray]:
         cols: dict[str, np.ndarray] = {}
         for name, col in zip(batch.schema.names, batch.columns, strict=True):
             if col.null_count and not (allow_nan and pa.types.is_floating(col.type)):
@@ -270,6 +275,8 @@ class RecordingStream:
                 pa.types.is_integer(col.type)
                 or pa.types.is_floating(col.type)
                 or pa.types.is_boolean(col.type)
+                or (allow_text and pa.types.is_string(col.type))
+                or (allow_text and pa.types.is_large_string(col.type))
             ):
                 raise RecordingError(
                     f"expected numbers, got type {col.type}", path=str(self.path), column=name
@@ -425,3 +432,56 @@ class TableWriter:
             if exc is None:
                 return self._atomic.__exit__(type(close_exc), close_exc, close_exc.__traceback__)
         return self._atomic.__exit__(exc_type, exc, tb)
+
+
+def aligned_batches(
+    first: RecordingStream,
+    first_columns: Sequence[str],
+    second: RecordingStream,
+    second_columns: Sequence[str],
+    *,
+    allow_nan: bool = False,
+) -> Iterator[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]]:
+    """Batches of two tables row by row: pairs of equally long batches of
+    ``first_columns`` of ``first`` and ``second_columns`` of ``second``, whatever their
+    row groups; a :class:`~maglev_spd.errors.RecordingError` naming both row counts when
+    one table ends before the other.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from maglev_spd.recording import write_recording
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> write_recording(Recording({"t": np.arange(5.0)}), d / "a.parquet")
+    >>> write_recording(Recording({"t": np.arange(5.0), "x": np.ones(5)}), d / "b.parquet")
+    >>> pairs = aligned_batches(RecordingStream(d / "a.parquet", 2), ["t"],
+    ...                         RecordingStream(d / "b.parquet", 3), ["x"])
+    >>> [(len(a["t"]), len(b["x"])) for a, b in pairs]
+    [(2, 2), (1, 1), (2, 2)]
+    """
+    it_a = first.batches(first_columns, allow_nan=allow_nan)
+    it_b = second.batches(second_columns, allow_nan=allow_nan)
+    rows = [0, 0]
+    rest: list[dict[str, np.ndarray] | None] = [None, None]
+    while True:
+        for side, it in ((0, it_a), (1, it_b)):
+            if rest[side] is None or len(next(iter(rest[side].values()))) == 0:  # type: ignore[union-attr]
+                got = next(it, None)
+                if got is not None:
+                    rows[side] += len(next(iter(got.values())))
+                rest[side] = got
+        a, b = rest
+        if a is None or b is None:
+            break
+        m = min(len(next(iter(a.values()))), len(next(iter(b.values()))))
+        yield {k: v[:m] for k, v in a.items()}, {k: v[:m] for k, v in b.items()}
+        rest = [{k: v[m:] for k, v in a.items()}, {k: v[m:] for k, v in b.items()}]
+    for side, it in ((0, it_a), (1, it_b)):
+        left = rest[side]
+        if left is not None:
+            rows[side] += sum(len(next(iter(x.values()))) for x in it)
+    if rows[0] != rows[1]:
+        raise RecordingError(
+            f"{first.path} has {rows[0]} rows but {second.path} has {rows[1]}",
+            path=str(second.path),
+        )
