@@ -80,8 +80,22 @@ def test_scan_directory_leaves_out_tables_and_the_dataset(tmp_path: Path) -> Non
         "a.parquet",
         "b.csv",
     ]
-    with pytest.raises(ConfigError, match="no recordings"):
+    with pytest.raises(ConfigError, match="a batch dataset"):
         scan_directory(tmp_path / "ds")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ConfigError, match="no recordings"):
+        scan_directory(tmp_path / "empty", exclude=tmp_path / "other")
+
+
+@pytest.mark.parametrize("out", [".", "..", "sub/.."])
+def test_output_dataset_equal_to_or_holding_the_input_is_a_clear_error(
+    tmp_path: Path, out: str
+) -> None:
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "a.parquet").write_text("x")
+    with pytest.raises(ConfigError, match="is this directory or holds it") as exc:
+        scan_directory(tmp_path / "sub", exclude=tmp_path / "sub" / out)
+    assert "\n" not in str(exc.value)
 
 
 def test_detect_system_from_columns() -> None:
@@ -171,3 +185,12 @@ def test_a_corrupt_recording_is_a_failed_row_without_outputs(tmp_path: Path) -> 
     row = process_recording(ManifestEntry(nothing, date="2026-03-01"), tmp_path / "ds")
     assert row.status == "failed" and "neither long-stator" in row.error
     assert (row.rows, row.system) == (2, "")
+
+
+def test_batch_into_its_own_input_directory_exits_2(tmp_path: Path) -> None:
+    from cli_run import run_cli
+
+    (tmp_path / "a.parquet").write_text("x")
+    code, out, err = run_cli(["batch", str(tmp_path), "-o", str(tmp_path)])
+    assert code == 2, (out, err)
+    assert "is this directory or holds it" in err and "no recordings" not in err

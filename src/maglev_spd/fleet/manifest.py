@@ -289,6 +289,16 @@ def scan_directory(
     ``status.parquet``) and anything under ``exclude`` left out), each with ``defaults``
     (the command's options)."""
     folder = Path(folder)
+    if exclude is not None and folder.resolve().is_relative_to(exclude.resolve()):
+        raise ConfigError(
+            f"{folder}: the output dataset {exclude} is this directory or holds it; give -o "
+            "a folder outside the recordings' directory (or inside it, as a subfolder)"
+        )
+    if (folder / "status.parquet").is_file():
+        raise ConfigError(
+            f"{folder}: a batch dataset (it has status.parquet), not a directory of "
+            "recordings: give the recordings' directory or a manifest"
+        )
     skip = [d.parent.resolve() for d in folder.rglob("status.parquet")]  # batch datasets
     if exclude is not None:
         skip.append(exclude.resolve())
