@@ -3,8 +3,12 @@ the pipelines at holes in ``t`` (:mod:`maglev_spd.holes`).
 
 The joint events are few (one per joint and point), so they are kept; the samples are
 not: a caller reading a recording in row-group batches needs memory for one batch and the
-events only. :func:`~maglev_spd.shortstator.pipeline.analyze_gaps` is this driver fed one
-block (or ``block_size`` blocks).
+events only. The events are kept compact: the train check runs on each block's events as
+they are emitted (the check is a stage fed in emission order, so a block at a time is the
+same as the whole segment), and their text columns (``status``, ``probes``) are held as
+references to one string per distinct text, about 100 bytes an event in all; the segment
+is sorted by crossing time at its end. :func:`~maglev_spd.shortstator.pipeline.
+analyze_gaps` is this driver fed one block (or ``block_size`` blocks).
 
 At a hole the pipelines of every point start afresh at the first sample after it, with an
 unknown speed. With a joint map (and the ``map`` positioner) the position after the hole
@@ -36,12 +40,14 @@ import numpy as np
 
 from maglev_spd.config import LineConfig, VehicleConfig
 from maglev_spd.holes import HoleFinder, TimeHole, segment_bounds
-from maglev_spd.shortstator.consistency import merge_train_events, tag_point_events
+from maglev_spd.shortstator.consistency import tag_point_events
 from maglev_spd.shortstator.pipeline import EVENTS_COLUMNS
 from maglev_spd.shortstator.status import merge_position_status
 
 __all__ = ["EVENT_KEYS", "GapsDriver"]
 
+#: the text columns, held compact (one string object per distinct text of a block)
+TEXT_KEYS = ("probes", "status")
 #: the columns of the driver's events (the events table's plus the fusion's inputs)
 EVENT_KEYS = (
     *EVENTS_COLUMNS,
@@ -89,7 +95,10 @@ class GapsDriver:
         self._finder = HoleFinder(1.0 / vehicle.gap_sensor.sample_rate_hz)
         self._segments: list[dict[str, np.ndarray]] = []
         self._pipes: dict[int, object] = {}
-        self._chunks: dict[int, list[dict[str, np.ndarray]]] = {}
+        self._blocks: list[dict[str, np.ndarray]] = []  # the segment's checked events
+        self._emitted: dict[int, int] = {}  # events emitted per point in the segment
+        self._check: object | None = None
+        self._columns: dict[str, np.ndarray] | None = None  # each column's empty array
         self._hole: TimeHole | None = None  # the hole before the current segment
         self._seg_start: tuple[float | None, float | None] = (
             initial_position_m,
@@ -129,7 +138,14 @@ class GapsDriver:
             )
             for p in self.points
         }
-        self._chunks = {p: [] for p in self.points}
+        self._blocks = []
+        self._emitted = {p: 0 for p in self.points}
+        if self.train_check:
+            from maglev_spd.shortstator.pipeline import train_check_from_config
+
+            self._check = train_check_from_config(self.vehicle)
+        else:
+            self._check = None
 
     def feed(self, t: np.ndarray, channels: Mapping[int, Sequence[np.ndarray]]) -> None:
         """One block: ``t`` [s] and each point's probe readings [mm] for it."""
@@ -142,33 +158,59 @@ class GapsDriver:
                 self._end_segment(hole)
             if not self._pipes:
                 self._start(float(t[lo]))
+            new = {}
             for p, gaps in channels.items():
-                c = self._pipes[
-                    p
-                ].process(  # type: ignore[attr-defined]
+                new[p] = self._pipes[p].process(  # type: ignore[attr-defined]
                     t[lo:hi], *[np.asarray(g)[lo:hi] for g in gaps]
                 )
-                if len(c["t"]) or not self._chunks[p]:
-                    self._chunks[p].append(c)
+            self._add_block(new)
+
+    def _add_block(self, chunks: Mapping[int, Mapping[str, np.ndarray]]) -> None:
+        """The points' events emitted in one block: tagged, merged point by point, checked
+        against the train (in emission order), kept compact with their sort keys."""
+        from maglev_spd.shortstator.consistency import check_train_consistency
+
+        uses_map = self.joint_map is not None
+        parts = []
+        for rank, p in enumerate(self.points):
+            c = chunks.get(p)
+            if c is None:
+                continue
+            ev = tag_point_events(c, p, uses_map=uses_map)
+            ev = {k: np.asarray(ev[k]) for k in EVENT_KEYS}
+            if self._columns is None:
+                self._columns = {k: v[:0] for k, v in ev.items()}
+            n = len(ev["t"])
+            if not n:
+                continue
+            ev["_rank"] = np.full(n, rank, np.int64)
+            ev["_emit"] = self._emitted[p] + np.arange(n, dtype=np.int64)
+            self._emitted[p] += n
+            parts.append(ev)
+        if not parts:
+            return
+        merged = {k: np.concatenate([e[k] for e in parts]) for k in parts[0]}
+        if self._check is not None:
+            merged = check_train_consistency(
+                self._check,  # type: ignore[arg-type]
+                merged,
+                uses_map=uses_map,
+            )
+        self._blocks.append(_compact(merged))
 
     def _end_segment(self, next_hole: TimeHole | None) -> None:
         """Flush the pipelines, check the train, flag after the last hole; set the next
         segment's start from ``next_hole`` (``None``: the end)."""
         if self._pipes:
-            from maglev_spd.shortstator.pipeline import train_check_from_config
-
-            uses_map = self.joint_map is not None
-            parts = []
+            flushed = {}
             for p, pipe in self._pipes.items():
-                chunks = [*self._chunks[p], pipe.flush()]  # type: ignore[attr-defined]
+                flushed[p] = pipe.flush()  # type: ignore[attr-defined]
                 lags = pipe.probe_lags_s  # type: ignore[attr-defined]
                 if lags is not None:
                     self._lags[p] = lags
-                ev = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
-                parts.append(tag_point_events(ev, p, uses_map=uses_map))
-            check = train_check_from_config(self.vehicle) if self.train_check else None
-            seg = merge_train_events(parts, check, uses_map=uses_map, keys=EVENT_KEYS)
-            self._segments.append(self._flag(seg))
+            self._add_block(flushed)
+            self._segments.append(self._flag(self._sorted_segment()))
+            self._blocks = []
         self._pipes = {}
         if next_hole is None:
             return
@@ -178,6 +220,16 @@ class GapsDriver:
         else:
             self._dead_reckoned_since = self._dead_reckoned_since or next_hole
             self._seg_start = (self._dead_reckon(next_hole.t_after_s), None)
+
+    def _sorted_segment(self) -> dict[str, np.ndarray]:
+        """The segment's events sorted by crossing time ``t``, as a stable sort of the
+        points' events one point after the other (the point's order, then emission)."""
+        if not self._blocks:
+            cols = self._columns or {}
+            return {k: np.asarray(cols.get(k, np.zeros(0)))[:0] for k in EVENT_KEYS}
+        seg = {k: np.concatenate([b[k] for b in self._blocks]) for k in self._blocks[0]}
+        order = np.lexsort((seg.pop("_emit"), seg.pop("_rank"), seg["t"]))
+        return {k: v[order] for k, v in seg.items()}
 
     def _dead_reckon(self, t_s: float) -> float | None:
         """The last event's position carried to ``t_s`` at its speed (else the last start)."""
@@ -190,7 +242,7 @@ class GapsDriver:
         return self._seg_start[0]
 
     def _flag(self, seg: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        status = np.asarray(seg["status"]).astype(str)
+        status = np.asarray(seg["status"])
         if self._dead_reckoned_since is not None:
             h = self._dead_reckoned_since
             note = np.full(
@@ -208,18 +260,35 @@ class GapsDriver:
             for p in np.unique(seg["point"]):
                 rows = np.flatnonzero(seg["point"] == p)
                 good = np.flatnonzero(
-                    np.char.startswith(status[rows], "ok")
+                    np.array([str(x).startswith("ok") for x in status[rows]], bool)
                     & np.isfinite(np.asarray(seg["position_m"], np.float64)[rows])
                 )
                 until = int(good[0]) if len(good) else len(rows)
                 note[rows[:until]] = text
         else:
             return seg
-        return {**seg, "status": merge_position_status(status, note)}
+        return _compact({**seg, "status": merge_position_status(status, note)})
 
     def finish(self) -> dict[str, np.ndarray]:
-        """Close the last segment; every segment's events, sorted by ``t``."""
+        """Close the last segment; every segment's events, sorted by ``t`` (the text
+        columns as string arrays)."""
         self._end_segment(None)
         if not self._segments:
             return {k: np.zeros(0) for k in EVENT_KEYS}
-        return {k: np.concatenate([s[k] for s in self._segments]) for k in EVENT_KEYS}
+        out = {k: np.concatenate([s[k] for s in self._segments]) for k in EVENT_KEYS}
+        for k in TEXT_KEYS:
+            out[k] = np.array(out[k].tolist(), dtype=str) if len(out[k]) else out[k].astype(str)
+        return out
+
+
+def _compact(events: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``events`` with its text columns as object arrays sharing one string per distinct
+    text (a fixed-width string array takes its widest text's room for every row)."""
+    out = dict(events)
+    for k in TEXT_KEYS:
+        if k in out:
+            a = np.asarray(out[k])
+            if a.dtype.kind in ("U", "S"):
+                uniq, inv = np.unique(a, return_inverse=True)
+                out[k] = np.asarray([str(u) for u in uniq], dtype=object)[inv.reshape(-1)]
+    return out
