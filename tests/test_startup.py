@@ -87,3 +87,38 @@ def test_help_imports_no_heavy_module() -> None:
         "from maglev_spd.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass"
     )
     assert imported_after(code) == []
+
+
+def test_switch_keeps_pandas_out_and_the_guard_is_undone(tmp_path) -> None:
+    """pyarrow imports pandas at its first numpy conversion; ``switch`` hides it (the same
+    output), and the guard leaves the interpreter as it was."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    k = np.arange(200)
+    phase = np.mod(0.5 * k, 60.0)
+    count = (0.5 * k // 60).astype(np.int64) + 100
+    table = pa.table({"t": k * 5e-4, "s1_phase": phase, "s1_count": count,
+                      "s2_phase": phase, "s2_count": count - 3})  # fmt: skip
+    pq.write_table(table, tmp_path / "r.parquet")
+    code = (
+        "from maglev_spd.cli import main\n"
+        f"main(['switch', {str(tmp_path / 'r.parquet')!r}, '-o', "
+        f"{str(tmp_path / 'o.parquet')!r}])\n"
+        "import sys\nassert not any(type(f).__name__ == '_NoPandas' for f in sys.meta_path)"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", f"import json, sys\n{code}\nprint(json.dumps(sorted(sys.modules)))"],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, res.stderr
+    assert "pandas" not in json.loads(res.stdout.splitlines()[-1])
+    assert pq.read_table(tmp_path / "o.parquet").num_rows == 200
+
+
+def test_pandas_guard_applies_to_the_offline_commands_only() -> None:
+    from maglev_spd.pandas_guard import COMMANDS
+
+    assert {"switch", "gaps", "fuse", "evaluate"} <= COMMANDS
+    assert not {"batch", "track", "report", "live"} & COMMANDS

@@ -32,6 +32,7 @@ from rich.text import Text
 
 from maglev_spd.errors import ConfigError, SpdError
 from maglev_spd.outputs import output_set
+from maglev_spd.pandas_guard import pandas_hidden_for
 
 if TYPE_CHECKING:
     from maglev_spd.config import LineConfig, VehicleConfig
@@ -382,7 +383,7 @@ def main(argv: list[str] | None = None) -> None:
     _SIGNALS.clear()
     code, aborted = 0, False
     try:
-        with _signal_handlers(), output_set():
+        with _signal_handlers(), output_set(), pandas_hidden_for(argv):
             rv = app(args=argv, standalone_mode=False)
             # typer turns a KeyboardInterrupt into a returned 130 and any typer.Exit into
             # its code: neither may commit the outputs.
