@@ -145,3 +145,32 @@ def test_track_mistakes_are_one_line_errors(
     (tmp_path / "ds").mkdir()
     code, _, err = run_cli(["track", "ingest", str(tmp_path / "ds"), "--db", "x.duckdb"], capsys)
     assert code == 2 and "no status.parquet" in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_html_report_shows_the_widened_joints_and_the_flagged_apart(
+    history: dict[str, object], capsys: pytest.CaptureFixture[str]
+) -> None:
+    import re
+
+    ds, d = Path(str(history["ds"])), Path(str(history["dir"]))
+    db = d / "html.duckdb"
+    ingest(ds, db)
+    page_path = d / "report.html"
+    code, _, err = run_cli(
+        ["track", "report", "--db", str(db), "--step-mm", "1", "-o", str(page_path)], capsys
+    )
+    assert code == 0, err
+    page = page_path.read_text()
+    alerts = page[page.index('id="alerts"') : page.index("<h2>Along the line")]
+    flagged = page[page.index('id="flagged"') :]
+    every = page[page.index('id="joints"') : page.index('id="flagged"')]
+    alert_joints = {int(j) for j in re.findall(r'<tr class="alert"><td>(\d+)</td>', alerts)}
+    assert alert_joints == {*history["widened"], history["stepped"]}  # type: ignore[misc]
+    assert len(re.findall(r"<tr[^>]*><td>\d+</td>", every)) == 5
+    # the flagged observation is listed apart, once, and is in no trend
+    assert flagged.count("degraded: probe 2 noisy") == 1 and "90.00" in flagged
+    assert "90.00" not in every
+    # one figure along the line, one per joint with an alert
+    assert page.count("data:image/png;base64,") == 1 + len(alert_joints)
+    for j in alert_joints:
+        assert f"<h2>Joint {j} (" in page

@@ -226,6 +226,10 @@ def track_report(
     all_joints: Annotated[
         bool, typer.Option("--all", help="Show every joint, not only those with an alert.")
     ] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option("-o", "--out", help="Also write the report as one HTML page (trends, plots)."),
+    ] = None,
 ) -> None:
     """Per joint: width and height step on the first and latest day, their trend
     [mm/day] and spread, and the joints whose width grew or whose step exceeds a limit.
@@ -240,8 +244,13 @@ def track_report(
 
     from maglev_spd.fleet.track_history import joint_report
 
-    check_outputs([], [db])
+    check_outputs([out], [db])
     rows = joint_report(db, growth_mm=growth_mm, step_mm=step_mm)
+    if out is not None:
+        from maglev_spd.fleet.track_html import write_track_report_html
+
+        write_track_report_html(db, out, growth_mm=growth_mm, step_mm=step_mm)
+        console.print(f"wrote {out}")
     hits = [r for r in rows if r["alerts"]]
     shown = rows if all_joints else hits
     table = Table(title=f"track condition: {db}")

@@ -35,7 +35,7 @@ from typing import Any
 
 from maglev_spd.errors import ConfigError, RecordingError
 
-__all__ = ["TREND_COLUMNS", "IngestSummary", "ingest", "joint_report"]
+__all__ = ["TREND_COLUMNS", "IngestSummary", "ingest", "joint_report", "open_db"]
 
 #: ``joint_observations``: the events' columns, the partitions and a time stamp
 OBSERVATIONS_SQL = """
@@ -198,7 +198,9 @@ def ingest(dataset: str | Path, db: str | Path) -> IngestSummary:
 
 
 @contextlib.contextmanager
-def _open(db: str | Path) -> Iterator[Any]:
+def open_db(db: str | Path) -> Iterator[Any]:
+    """A read-only DuckDB connection to the track database ``db`` (one-line errors for a
+    missing file or another kind of file)."""
     duckdb = _duckdb()
     if not Path(db).exists():
         raise RecordingError(
@@ -229,7 +231,7 @@ def joint_report(
     ``growth_mm`` [mm] (``width``) and the latest day's |step| above ``step_mm``
     [mm] (``step``), comma-separated, ``""`` without. With ``only_alerts`` only the joints with an
     alert, largest width growth first."""
-    with _open(db) as con:
+    with open_db(db) as con:
         try:
             rel = con.execute("SELECT * FROM joint_trend")
         except Exception as exc:
