@@ -187,3 +187,51 @@ def test_gaps_summary_prints_the_learned_lags(tmp_path, capsys, monkeypatch):
     row = next(cells for cells in rows if cells[1].strip() == "1")
     lags = [float(w) for w in row[-2].split()]
     assert len(lags) == 4 and abs(sum(lags)) <= 2  # relative to the probes' mean
+
+
+def _named_passages(model, lengths, n=30, scale=1.0, name=True, seed=1):
+    """As :func:`_passages` at constant speed, each passage named on the map (its joint's
+    position, the distances times ``scale``) when ``name``."""
+    rng = np.random.default_rng(seed)
+    x = np.array(X_MM) / 1000.0
+    t, v, joint_m = 0.0, 25.0, 100.0
+    for _ in range(n):
+        tc = t + x / v + LAG_S + rng.normal(0, 2e-6, 4)
+        v_hat = 1.0 / np.polyfit(x, tc - model.lags_s(), 1)[0]
+        model.process(tc, np.ones(4, bool), np.array(v_hat))
+        if name:
+            model.locate(joint_m)
+        length = float(rng.choice(lengths))
+        t, joint_m = t + length / v, joint_m + scale * length
+
+
+def test_map_named_passages_teach_the_lags_where_the_vote_cannot():
+    close = (19.13, 19.03)  # too close for the vote to tell apart
+    voted = ProbeTimingModel(X_MM, close)
+    _named_passages(voted, close, name=False)
+    assert voted.n_updates == 0
+    named = ProbeTimingModel(X_MM, close, map_feed=True)
+    _named_passages(named, close)
+    assert named.n_updates >= 20
+    assert np.abs(named.lags_s() - (LAG_S - LAG_S.mean())).max() < 5e-6
+    # from the third passage on: three passages of its own after five
+    early = ProbeTimingModel(X_MM, close, map_feed=True)
+    _named_passages(early, close, n=5)
+    assert early.n_updates == 3
+
+
+def test_a_named_distance_the_speeds_do_not_explain_is_not_used():
+    model = ProbeTimingModel(X_MM, (), map_feed=True)
+    _named_passages(model, (12.0, 7.5), scale=1.5)  # wrong names: 50 % off
+    assert model.n_updates == 0
+
+
+def test_unnamed_passages_learn_as_without_the_map():
+    a = ProbeTimingModel(X_MM, (12.0, 7.5, 3.2))
+    b = ProbeTimingModel(X_MM, (12.0, 7.5, 3.2), map_feed=True)
+    _named_passages(a, (12.0, 7.5, 3.2), name=False)
+    _named_passages(b, (12.0, 7.5, 3.2), name=False)
+    # (the same votes; step 2 runs at the next passage, after this one's step 3)
+    np.testing.assert_allclose(a.lags_s(), b.lags_s(), rtol=0, atol=0.5e-6)
+    assert a.n_updates - 1 <= b.n_updates <= a.n_updates
+    assert b.n_updates > 0

@@ -15,6 +15,7 @@ True
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -223,6 +224,7 @@ class GapPointPipeline(Stage):
                 t0_s=t0_s,
                 panel_lengths_m=self.panel_lengths_m,
                 initial_lags_s=lag0,
+                map_feed=position == "map",
             )
         else:
             self._speed = SPEED_STAGES[speed](*geometry, off_mm=self._crossings.off_mm, t0_s=t0_s)
@@ -242,7 +244,23 @@ class GapPointPipeline(Stage):
             improved = SnapPositioner if position == "snap" else MapMatcher
             tunables = {k: getattr(vehicle.positioning, k) for k in POSITIONING_KEYS[position]}
             self._position = improved(*args, spurious_per_m=spurious_per_m, **tunables)
+        #: with a joint map the lsq speed names each passage on the map as it estimates it
+        #: (the map's distances teach the probes' lags): the positions of this block's
+        #: events so far, one output per event
+        self._named: list[Outputs] | None = None
+        if isinstance(self._speed, LsqSpeedEstimator) and self._speed.map_feed:
+            self._named = []
+            self._speed.set_joint_feed(self._name_joint)
         super().__init__()
+
+    def _name_joint(self, t_event: float, speed_mps: float) -> float:
+        """Position one passage as the speed stage estimates it; the map position [m] of
+        its joint when the map matcher names it (NaN: not named)."""
+        pos = self._position.process(np.array([t_event]), np.array([speed_mps]))
+        if self._named is not None:
+            self._named.append(pos)
+        named = int(pos["map_joint"][0]) >= 0
+        return float(pos["position_m"][0]) if named else math.nan
 
     @property
     def positioner(self) -> PanelPositioner | SnapPositioner | MapMatcher:
@@ -278,6 +296,8 @@ class GapPointPipeline(Stage):
         self._state = {"alarm_mask": np.zeros(1, dtype=np.int64)}
         # the outputs of a block without events (most blocks of a live stream), once seen
         self._no_events: Outputs | None = None
+        if self._named is not None:
+            self._named = []
 
     def _fault_rows(self, t: np.ndarray, codes: np.ndarray) -> tuple[np.ndarray, list[str]]:
         """Indices into ``t`` and statuses of this block's fault rows (class docstring) from
@@ -329,7 +349,13 @@ class GapPointPipeline(Stage):
         return {k: v[order] for k, v in merged.items()}
 
     def _finish(self, ev: Outputs) -> Outputs:
-        pos = dict(self._position.process(ev["t"], ev["speed_mps"]))
+        if self._named:  # positioned passage by passage as the speed stage estimated them
+            named, self._named = self._named, []
+            pos = {k: np.concatenate([np.asarray(p[k]) for p in named]) for k in named[0]}
+            if len(pos["position_m"]) != len(ev["t"]):
+                raise RuntimeError("joint feed out of step with the speed stage's events")
+        else:
+            pos = dict(self._position.process(ev["t"], ev["speed_mps"]))
         # the improved positioners say why a position or joint id is doubtful: the
         # event's status carries it (paper B's panel positioner has no such output)
         pstatus = pos.pop("position_status", None)

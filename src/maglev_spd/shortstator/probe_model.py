@@ -40,6 +40,14 @@ shows as an estimate that follows the speed.
    bias. The estimate is still learned online and takes over from then on (a lag that
    drifts with temperature or age is followed; a stale calibration is not kept).
 
+5. **Joints named by the map** (``map_feed=True``): when the caller tells, after each
+   passage, which map joint it was (:meth:`ProbeTimingModel.locate`, the position the map
+   matcher snapped it to), the distance between two passages so named is the map's, not a
+   panel length chosen by the vote: step 1 needs no vote and no panel lengths told apart,
+   and step 2 learns from the third passage on. A named distance that the speed through
+   the probes does not explain within the lags' bound (a stop in between, a wrong name) is
+   not used; a passage not named falls back to step 1's vote.
+
 Only differences of lags are observable here (a lag common to all probes shifts every
 time alike): :meth:`ProbeTimingModel.lags_s` has mean zero over the probes.
 
@@ -117,6 +125,9 @@ class ProbeTimingModel(Stage):
         Each probe's time offset (centroid delay) from a commissioning [s], or ``None``:
         the estimate until a probe has three passages of its own (module docstring,
         step 4); only the differences matter.
+    map_feed
+        The caller names every passage's map joint (:meth:`locate`) before the next one
+        (module docstring, step 5); a passage it leaves unnamed is taken as not named.
 
     Inputs per passage (:meth:`process`): the raw crossing times of the probes ``(P,)``
     [s] (NaN: none), which of them are usable ``(P,)`` (a crossing and no fault mark), and
@@ -142,6 +153,7 @@ class ProbeTimingModel(Stage):
         memory_passages: int = 31,
         max_accel_mps2: float = 2.0,
         initial_lags_s: tuple[float, ...] | None = None,
+        map_feed: bool = False,
     ) -> None:
         x = np.asarray(probe_offsets_mm, dtype=np.float64)
         if x.ndim != 1 or len(x) < 2 or not np.all(np.diff(x) > 0):
@@ -169,6 +181,7 @@ class ProbeTimingModel(Stage):
                 raise InputError(f"initial_lags_s={initial_lags_s!r}: one finite lag per probe [s]")
             initial_lags_s = tuple(float(v) for v in lag0 - lag0.mean())
         self.initial_lags_s = initial_lags_s
+        self.map_feed = bool(map_feed)
         self._x = ((x - x[0]) / 1000.0).tolist()
         self._p = len(x)
         span = self._x[-1]
@@ -192,6 +205,10 @@ class ProbeTimingModel(Stage):
             # the latest full passages' residuals from a line through all probes
             "perp": np.full((self.memory_passages, p), np.nan),
             "perp_i": np.zeros(1, dtype=np.int64),
+            # map feed: the voted interval of the passage awaiting its name (midpoint time,
+            # lag-free speed) and 1 while it waits; the last passage's map position [m]
+            "pending": np.array([math.nan, math.nan, 0.0]),
+            "joint_m": np.full(1, np.nan),
         }
 
     @property
@@ -260,6 +277,8 @@ class ProbeTimingModel(Stage):
         if len(tc) != self._p or len(ok) != self._p:
             raise InputError(f"expected {self._p} crossing times and usable flags")
         times = [t if u and math.isfinite(t) else math.nan for t, u in zip(tc, ok, strict=True)]
+        if self._state["pending"][2]:
+            self.locate(math.nan)  # the last passage was left unnamed
         self._observe(times, v)
         self._observe_line(times, v)
         return {}
@@ -270,14 +289,87 @@ class ProbeTimingModel(Stage):
         tb = st["times"][1].tolist()
         vb = float(st["speed"][1])
         interval = self._interval(tb, vb, tc, v) if math.isfinite(v) else None
-        prev = st["interval"].tolist()
-        if interval is not None and math.isfinite(prev[0]):
-            self._update(tb, prev, interval)
-        st["interval"][:] = interval if interval is not None else (math.nan, math.nan)
+        if self.map_feed:
+            # decided when the passage is named (locate)
+            st["pending"][:] = (*(interval or (math.nan, math.nan)), 1.0)
+        else:
+            self._advance(tb, interval)
         st["times"][0] = st["times"][1]
         st["speed"][0] = st["speed"][1]
         st["times"][1] = tc
         st["speed"][1] = v
+
+    def _advance(self, tb: list[float], interval: tuple[float, float] | None) -> None:
+        """Step 2 for passage ``b`` (times ``tb``) once the interval after it is known."""
+        st = self._state
+        prev = st["interval"].tolist()
+        if interval is not None and math.isfinite(prev[0]):
+            self._update(tb, prev, interval)
+        st["interval"][:] = interval if interval is not None else (math.nan, math.nan)
+
+    def locate(self, joint_m: float) -> None:
+        """Name the passage just processed: the map position [m] of its joint (any fixed
+        reference along the line; NaN: not named). Only with ``map_feed`` (module
+        docstring, step 5).
+
+        Examples
+        --------
+        >>> m = ProbeTimingModel((0.0, 80.0), map_feed=True)
+        >>> _ = m.process(np.array([1.0, 1.008]), np.ones(2, bool), np.array(10.0))
+        >>> m.locate(12.0)
+        >>> _ = m.process(np.array([2.2, 2.208]), np.ones(2, bool), np.array(10.0))
+        >>> m.locate(24.0)
+        >>> round(m.last_interval_mps, 9)
+        10.0
+        """
+        st = self._state
+        pending = st["pending"]
+        if not pending[2]:
+            return
+        pending[2] = 0.0
+        interval = (float(pending[0]), float(pending[1])) if math.isfinite(pending[0]) else None
+        tb, tc = st["times"][0].tolist(), st["times"][1].tolist()
+        vb, vc = float(st["speed"][0]), float(st["speed"][1])
+        x_b = float(st["joint_m"][0])
+        st["joint_m"][0] = joint_m
+        if math.isfinite(joint_m) and math.isfinite(x_b):
+            named = self._named_interval(tb, vb, tc, vc, abs(joint_m - x_b))
+            if named is not None:
+                interval = named
+        self._advance(tb, interval)
+
+    @property
+    def last_interval_mps(self) -> float:
+        """The lag-free speed of the last interval between two passages [m/s] (NaN: none)."""
+        return float(self._state["interval"][1])
+
+    def _median_dt(self, tb: list[float], tc: list[float]) -> tuple[float, float]:
+        """Median over the probes in both passages of the time between them [s], and the
+        mean of their midpoints [s] (NaN: no probe in both)."""
+        both = [j for j in range(self._p) if math.isfinite(tb[j]) and math.isfinite(tc[j])]
+        if not both:
+            return math.nan, math.nan
+        dts = sorted(tc[j] - tb[j] for j in both)
+        big_t = dts[len(dts) // 2] if len(dts) % 2 else 0.5 * sum(dts[len(dts) // 2 - 1 :][:2])
+        return big_t, sum(0.5 * (tb[j] + tc[j]) for j in both) / len(both)
+
+    def _named_interval(
+        self, tb: list[float], vb: float, tc: list[float], vc: float, length_m: float
+    ) -> tuple[float, float] | None:
+        """Step 5: the interval between passages ``b`` and ``c`` named ``length_m`` apart by
+        the map, when the speeds through the probes explain that distance within the lags'
+        bound (no stop in between, no wrong name); else ``None``."""
+        if not length_m > 0 or not math.isfinite(vb) or vb * vc <= 0:
+            return None
+        big_t, t_mid = self._median_dt(tb, tc)
+        if not big_t > 0:
+            return None
+        u_hat = 0.5 * (1.0 / abs(vb) + 1.0 / abs(vc))
+        v_mean = 1.0 / u_hat
+        # the speeds' lag bias is at most c_max·|v| (the vote's range), plus the laying
+        if abs(length_m * u_hat / big_t - 1.0) > self._c_max * v_mean + 3 * self.length_sd_rel:
+            return None
+        return t_mid, math.copysign(length_m / big_t, vc)
 
     def _observe_line(self, tc: list[float], v: float) -> None:
         """Step 3: the residuals of a line through every probe's crossing, when all crossed

@@ -70,6 +70,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -187,6 +188,10 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         (:class:`~maglev_spd.shortstator.probe_model.ProbeTimingModel`).
     initial_lags_s
         Each probe's commissioned time offset [s] (``None``: none), the lag model's start.
+    map_feed
+        Each passage is named on the line's joint map as it is estimated
+        (:meth:`set_joint_feed`), and the lag model learns from the map's distances
+        (:class:`~maglev_spd.shortstator.probe_model.ProbeTimingModel`, step 5).
 
     Examples
     --------
@@ -213,6 +218,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         max_bump_mm: float = 120.0,
         panel_lengths_m: tuple[float, ...] = (),
         initial_lags_s: tuple[float, ...] | None = None,
+        map_feed: bool = False,
     ) -> None:
         for name, val in (
             ("residual_floor_mm", residual_floor_mm),
@@ -234,7 +240,10 @@ class LsqSpeedEstimator(PairSpeedEstimator):
             sample_rate_hz,
             max_accel_mps2=max_accel_mps2,
             initial_lags_s=initial_lags_s,
+            map_feed=map_feed,
         )
+        self.map_feed = bool(map_feed)
+        self._joint_feed: Callable[[float, float], float] | None = None
         super().__init__(probe_offsets_mm, footprint_mm, sample_rate_hz, off_mm, max_group_s, t0_s)
         self._designs = _line_designs(tuple(self._xl))
         #: why the passage being estimated has no speed, in words ("" = it has one)
@@ -242,6 +251,22 @@ class LsqSpeedEstimator(PairSpeedEstimator):
 
     def _substages(self) -> dict[str, Stage]:
         return {"timing": self.timing}
+
+    def set_joint_feed(self, feed: Callable[[float, float], float] | None) -> None:
+        """With ``map_feed``: ``feed(t_event, speed_mps)`` is called for every passage as it
+        is estimated, in the order of the outputs, and returns the map position [m] of the
+        passage's joint (NaN: not named); the lag model learns from it before the next
+        passage (a map matcher run event by event gives the same positions as over a
+        block, so the outputs do not depend on the blocks).
+
+        Examples
+        --------
+        >>> est = LsqSpeedEstimator(map_feed=True)
+        >>> est.set_joint_feed(lambda t, v: float("nan"))
+        """
+        if feed is not None and not self.map_feed:
+            raise InputError("set_joint_feed needs map_feed=True")
+        self._joint_feed = feed
 
     def _extra_state(self) -> dict[str, np.ndarray]:
         # running mean square of accepted studentized residuals [mm²]
@@ -260,8 +285,13 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         # the crossing times without the probes' learned lags (module docstring)
         g = [[t, *row[1:]] for t, row in zip(self.timing.correct(raw), g, strict=True)]
         out = self._estimate_corrected(g, have, reason, direction)
-        if math.isfinite(out[0]):
+        timed = math.isfinite(out[0])
+        if timed:
             self.timing.process(np.array(raw), np.array(usable), np.array(out[0]))
+        if self._joint_feed is not None:
+            joint_m = self._joint_feed(out[1], out[0])
+            if timed:
+                self.timing.locate(joint_m)
         return out
 
     def _estimate_corrected(
