@@ -457,7 +457,7 @@ def aligned_batches(
     >>> pairs = aligned_batches(RecordingStream(d / "a.parquet", 2), ["t"],
     ...                         RecordingStream(d / "b.parquet", 3), ["x"])
     >>> [(len(a["t"]), len(b["x"])) for a, b in pairs]
-    [(2, 2), (1, 1), (2, 2)]
+    [(2, 2), (1, 1), (1, 1), (1, 1)]
     """
     it_a = first.batches(first_columns, allow_nan=allow_nan)
     it_b = second.batches(second_columns, allow_nan=allow_nan)
