@@ -147,6 +147,13 @@ def _warm_up(long_rec, codec, db) -> None:
         )
 
 
+def send_stamped(bus, frames) -> None:
+    """Send ``(t, frame)`` flat out, each frame stamped with its sample time ``t``."""
+    for t, f in frames:
+        f.timestamp = t
+        bus.send(f)
+
+
 def test_virtual_bus_round_trip_and_result_frames(long_rec):
     codec = FrameCodec.for_longstator()
     db = load_database()
@@ -158,13 +165,22 @@ def test_virtual_bus_round_trip_and_result_frames(long_rec):
         open_bus(f"virtual:{channel}") as tx,
         open_bus(f"virtual:{channel}") as listener,
     ):
+        # frames stamped with their sample time, not the wall clock, and a quiet bus only
+        # after seconds: a sender thread stalled by a loaded machine must not read as a bus
+        # silence (which resyncs the live output by design; tests/test_live_web.py covers it)
         sender = threading.Thread(
-            target=send_paced, args=(tx, recording_frames(long_rec.columns, codec), 0.0)
+            target=send_stamped, args=(tx, recording_frames(long_rec.columns, codec))
         )
         proc = LiveProcessor(codec, V, L)
         sender.start()
         out = run_bus(
-            rx, proc, encoder=ResultEncoder(db), out_bus=rx, idle_exit_s=0.5, duration_s=20
+            rx,
+            proc,
+            encoder=ResultEncoder(db),
+            out_bus=rx,
+            idle_exit_s=3.0,
+            quiet_s=3.0,
+            duration_s=60,
         ).samples
         sender.join()
         results = []
