@@ -11,9 +11,11 @@ write the files and print a summary.
   :mod:`~maglev_spd.cli.live` (``replay``, ``live``), :mod:`~maglev_spd.cli.fleet`
   (``batch``, ``track``).
 
-Importing this package registers every subcommand on the root app; the subcommand modules
-import only :mod:`~maglev_spd.cli.root` and the library, never each other's package.
-The console entry point and ``python -m maglev_spd.cli`` run :func:`main`.
+Importing this package registers every subcommand on the root app. The subcommand modules
+import :mod:`~maglev_spd.cli.root`, the library and, inside a command, another subcommand
+module's presentation helpers; never this package (``tests/test_layout.py``: no cycle), and
+nothing outside ``cli/`` imports them. The console entry point and
+``python -m maglev_spd.cli`` run :func:`main`.
 """
 
 from maglev_spd.cli import calibrate, demo, fleet, live, longstator, shortstator
