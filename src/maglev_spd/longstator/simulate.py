@@ -339,11 +339,19 @@ class PairImperfections:
         Samples by which each sensor's count register lags its phase register [samples].
     start_time_s
         ``t`` of the first sample [s] (a recording cut from a longer log).
+    count_edge_deg
+        Where each sensor's count edge sits off its reported phase wrap, before the
+        comparators' hysteresis [deg]: the edge counter's comparators see the channels
+        rotated by this angle against the phase computation (their own alignment,
+        calibrated apart from the phase zero). None: the comparators are aligned with the
+        uncalibrated phase, so the count edge sits ``phase_zero_deg`` off the reported wrap.
 
     Examples
     --------
     >>> p = PairImperfections.random(np.random.default_rng(2))
     >>> abs(p.pair_offset_mm) <= 20.0 and all(0 <= k <= 3 for k in p.register_lag_samples)
+    True
+    >>> all(abs(e) <= 6.0 for e in p.count_edge_deg)
     True
     """
 
@@ -351,6 +359,7 @@ class PairImperfections:
     phase_zero_deg: tuple[float, float] = (0.0, 0.0)
     register_lag_samples: tuple[int, int] = (0, 0)
     start_time_s: float = 0.0
+    count_edge_deg: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if not -30.0 <= self.pair_offset_mm <= 30.0:
@@ -363,16 +372,39 @@ class PairImperfections:
             )
         if not (math.isfinite(self.start_time_s) and self.start_time_s >= 0.0):
             raise InputError(f"start_time_s={self.start_time_s}: must be finite and >= 0 s")
+        if self.count_edge_deg is not None and any(
+            not -15.0 <= e <= 15.0 for e in self.count_edge_deg
+        ):
+            raise InputError(f"count_edge_deg={self.count_edge_deg}: each in [-15, 15] deg")
+
+    def comparator_rotation_rad(self, sensor: int) -> float:
+        """The angle [rad of the 360° coil cycle] by which sensor ``sensor`` (0-based)'s
+        edge comparators see their channels rotated, so that its count edge sits
+        ``count_edge_deg`` off the reported phase wrap (the reported phase is the coil
+        angle / 6 plus ``phase_zero_deg``); 0 when ``count_edge_deg`` is None."""
+        if self.count_edge_deg is None:
+            return 0.0
+        return math.radians(6.0 * (self.count_edge_deg[sensor] - self.phase_zero_deg[sensor]))
 
     @classmethod
     def random(cls, rng: np.random.Generator) -> PairImperfections:
         """Draw a pair: offset ±20 mm, phase zeros ±3°, register lags 0–3 samples, start
-        time 0–10,000 s."""
+        time 0–10,000 s, count edges ±6° off the reported phase wrap; each sensor's drawn
+        on its own.
+
+        The count edges come from a child generator (``rng.spawn``), which leaves ``rng``'s
+        own stream where it was: what a caller draws from ``rng`` afterwards does not
+        depend on them."""
+        edge_rng = rng.spawn(1)[0]
         return cls(
             pair_offset_mm=float(rng.uniform(-20.0, 20.0)),
             phase_zero_deg=(float(rng.uniform(-3.0, 3.0)), float(rng.uniform(-3.0, 3.0))),
             register_lag_samples=(int(rng.integers(0, 4)), int(rng.integers(0, 4))),
             start_time_s=float(np.round(rng.uniform(0.0, 1e4), 3)),
+            count_edge_deg=(
+                float(edge_rng.uniform(-6.0, 6.0)),
+                float(edge_rng.uniform(-6.0, 6.0)),
+            ),
         )
 
 
@@ -810,6 +842,26 @@ def _suspension_gap_mm(
     return _GapWander.draw(rng, level).evaluate(t)
 
 
+def _rotate(s: np.ndarray, c: np.ndarray, angle_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """The channels ``s ∝ sin θ``, ``c ∝ cos θ`` as comparators rotated by ``angle_rad``
+    see them: ``sin(θ - a)``, ``cos(θ - a)`` (copies; unchanged for ``a = 0``)."""
+    if angle_rad == 0.0:
+        return s.copy(), c.copy()
+    ca, sa = math.cos(angle_rad), math.sin(angle_rad)
+    return s * ca - c * sa, c * ca + s * sa
+
+
+def _counter_start(
+    ref0_m: float, tau_m: float, angle_rad: float, start: int
+) -> tuple[int, int, int]:
+    """``(A, B, n)``: the comparators' states and the period count of a counter rotated by
+    ``angle_rad`` that has been counting since long before ``ref0_m`` (its count steps
+    where the rotated ``s`` comparator rises)."""
+    theta0 = 2 * np.pi * ref0_m / tau_m - angle_rad
+    a0, b0 = int(math.sin(theta0) > 0), int(math.cos(theta0) > 0)
+    return a0, b0, start + math.floor(theta0 / (2 * np.pi))
+
+
 def _wrap_phase(phase_deg: np.ndarray) -> np.ndarray:
     phase = np.mod(phase_deg, 60.0)
     phase[phase >= 60.0] = 0.0
@@ -1042,7 +1094,8 @@ def simulate_longstator(
         s_ch, c_ch = (y + level.channel_noise * rng_noise.standard_normal(n_samples) for y in clean)
         # The edge comparators work on the analog demodulated signal behind their own input
         # filter; an EMI glitch at the sampling instant only reaches the sampled (ADC) path.
-        s_cmp, c_cmp = s_ch.copy(), c_ch.copy()
+        rot = imp.comparator_rotation_rad(i)
+        s_cmp, c_cmp = _rotate(s_ch, c_ch, rot)
         emi = np.zeros(n_samples, dtype=bool)
         for k0, ln, who, size, ang in zip(
             emi_at, emi_len, emi_who, emi_size, emi_angle, strict=True
@@ -1061,6 +1114,7 @@ def simulate_longstator(
         theta0 = 2 * np.pi * ref[0] / tau_m
         n0 = start + math.floor(ref[0] / tau_m)
         a0, b0 = int(math.sin(theta0) > 0), int(math.cos(theta0) > 0)
+        a0r, b0r, n0r = _counter_start(float(ref[0]), tau_m, rot, start)
         hyst, edge = sensor.hysteresis[i], sensor.edge_offset[i]
         if over > 1:
             # the comparator path on the fine grid: the same coil physics, demodulator
@@ -1079,9 +1133,10 @@ def simulate_longstator(
                 )
                 fine.append(y + off)
             noisy = [y + level.channel_noise * rng_noise.standard_normal(len(y)) for y in fine]
-            count = _quadrature_count(noisy[0], noisy[1], hyst, edge, a0, b0, n0)[::over]
+            s_f, c_f = _rotate(noisy[0], noisy[1], rot)
+            count = _quadrature_count(s_f, c_f, hyst, edge, a0r, b0r, n0r)[::over]
         else:
-            count = _quadrature_count(s_cmp, c_cmp, hyst, edge, a0, b0, n0)
+            count = _quadrature_count(s_cmp, c_cmp, hyst, edge, a0r, b0r, n0r)
         lag = imp.register_lag_samples[i]
         if lag:
             count = np.r_[np.full(lag, count[0]), count[:-lag]]
@@ -1248,10 +1303,11 @@ class _Blocks:
     ) -> np.ndarray:
         run = self.run
         if key not in self.counters:
-            theta0 = 2 * np.pi * ref0 / run.tau_m
-            a0, b0 = int(math.sin(theta0) > 0), int(math.cos(theta0) > 0)
+            # the recording's counter sees its channels rotated (count_edge_deg), the
+            # noise-free twin's does not
+            rot = run.imp.comparator_rotation_rad(i) if key[1] == "noisy" else 0.0
+            a0, b0, n0 = _counter_start(ref0, run.tau_m, rot, run.start)
             q0 = (2, 3, 1, 0)[2 * a0 + b0]
-            n0 = run.start + math.floor(ref0 / run.tau_m)
             self.counters[key] = np.array([a0, b0, q0, n0], dtype=np.int64)
         sensor = run.sensor
         return _quadrature_count_from(
@@ -1312,7 +1368,7 @@ class _Blocks:
                 rs, rc = self.noise_rng[i]
                 s_ch = clean[0] + level.channel_noise * rs.standard_normal(m)
                 c_ch = clean[1] + level.channel_noise * rc.standard_normal(m)
-                s_cmp, c_cmp = s_ch.copy(), c_ch.copy()
+                s_cmp, c_cmp = _rotate(s_ch, c_ch, run.imp.comparator_rotation_rad(i))
                 emi = np.zeros(m, dtype=bool)
                 for e0, ln, who, size, ang in zip(*run.emi, strict=True):
                     lo, hi = max(int(e0), k0), min(int(e0) + int(ln), k1)
