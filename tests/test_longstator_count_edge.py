@@ -108,3 +108,78 @@ def test_at_360_kmh_the_absolute_count_is_flagged_not_silently_off(lag: int) -> 
     periods_low = -int(np.round(np.median(err[ok]) / 60.0))
     assert sw.absolute_count_uncertainty_periods >= max(periods_low, 1)
     assert any("absolute count" in line for line in sw.summary_lines())
+
+
+@pytest.mark.parametrize("lag", [0, 3])
+def test_at_a_constant_speed_the_lag_is_not_separable_from_the_edge(lag: int) -> None:
+    """A noisy phase at a constant speed: the step into a count step's sample shares its
+    noise, which once gave a lag of 0 with a small uncertainty. The fit says instead that
+    lag and edge are one number, and bounds the edge by the lag's range."""
+    rng = np.random.default_rng(lag)
+    k = np.arange(20000)
+    true = 60.0 * 400 + 1.1 * k + 2.0  # 1.1 deg/sample, edge 2 deg before the wrap
+    late = np.r_[np.full(lag, true[0]), true[: len(k) - lag]]
+    phase = np.mod(true + 0.2 * rng.standard_normal(len(k)), 60.0)
+    est = CountEdgeEstimator()
+    est.process(phase, (late // 60).astype(np.int64))
+    e = est.estimate
+    assert e is not None and not e.lag_separable
+    assert np.isnan(e.register_lag_samples) and e.register_lag_std_samples == np.inf
+    assert "speed" in e.reason and "not separable" in e.describe()
+    # the offset's bound holds the truth (-2 deg: the count steps 2 deg past the wrap)
+    assert abs(e.edge_offset_deg - (-2.0)) < 2.0 * e.edge_offset_std_deg + 0.3
+
+
+def test_where_the_phase_at_a_count_step_may_wrap_nothing_is_estimated() -> None:
+    k = np.arange(4000)
+    true = 60.0 * 400 + 20.0 * k + 0.0005 * k**2  # 20-24 deg/sample
+    late = np.r_[np.full(3, true[0]), true[:-3]]
+    est = CountEdgeEstimator()
+    est.process(np.mod(true, 60.0), (late // 60).astype(np.int64))
+    e = est.estimate
+    assert e is not None and not e.lag_separable
+    assert np.isnan(e.edge_offset_deg) and "modulo a period" in e.reason
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_learnt_edge_and_lag_hold_the_simulated_truth(seed: int) -> None:
+    """An accelerating run with count edges ±6° off the phase wrap: the fit finds each
+    sensor's lag, and its edge within the comparators' hysteresis (< 1.5°) plus 3 σ."""
+    imp = PairImperfections(
+        pair_offset_mm=2.0, phase_zero_deg=(1.0, -1.0), register_lag_samples=(3, 1),
+        count_edge_deg=(5.0, -6.0), start_time_s=10.0,
+    )  # fmt: skip
+    v = VehicleConfig()
+    rec = simulate_longstator("accelerate", seed=seed, noise="low", imperfections=imp, vehicle=v)
+    c = rec.columns
+    sw = switcher_from_config(v.longstator, v.switching)
+    out = sw.process(c["s1_phase"], c["s1_count"], c["s2_phase"], c["s2_count"])
+    for i in range(2):
+        e = sw.count_edges[i]
+        assert e is not None and e.lag_separable
+        assert abs(e.register_lag_samples - imp.register_lag_samples[i]) < 0.5
+        edge = imp.count_edge_deg[i]
+        assert (
+            -3 * e.edge_offset_std_deg < e.edge_offset_deg - edge < 1.5 + 3 * e.edge_offset_std_deg
+        )
+        # the per-sample band the vote uses: NaN until told, then the learnt edge's reach
+        band = out[f"edge_band{i + 1}_deg"]
+        assert (
+            np.isnan(band[0])
+            and abs(band[-1] - (abs(e.edge_offset_deg) + 3 * e.edge_offset_std_deg)) < 1.0
+        )
+
+
+def test_calibrate_says_when_the_lag_is_not_separable() -> None:
+    from maglev_spd.config import LongStatorSensorConfig, to_toml_text
+    from maglev_spd.longstator.calibration import calibrated_vehicle_toml
+
+    imp = PairImperfections(register_lag_samples=(2, 2), count_edge_deg=(3.0, 3.0))
+    rec = simulate_longstator("constant", seed=3, speed_kmh=15.0, imperfections=imp)
+    cal = calibrate_longstator(rec.columns)
+    assert all(not e.lag_separable for e in cal.edges) or all(
+        e.register_lag_std_samples > 0.2 for e in cal.edges
+    )
+    text = calibrated_vehicle_toml(cal, to_toml_text(VehicleConfig()), LongStatorSensorConfig())
+    if not cal.edges[0].lag_separable:
+        assert "not separable" in text

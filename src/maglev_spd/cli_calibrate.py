@@ -75,11 +75,7 @@ def calibrate(
         f"+- {cal.pair_offset_std_deg:.3f} deg"
     )
     for i, e in enumerate(cal.edges, start=1):
-        console.print(
-            f"sensor {i}: count edge {e.edge_offset_deg:+.2f} +- {e.edge_offset_std_deg:.2f} deg, "
-            f"register lag {e.register_lag_samples:.2f} +- {e.register_lag_std_samples:.2f} "
-            f"samples ({e.count_steps} count steps)"
-        )
+        console.print(f"sensor {i}: count edge {e.describe()}")
     console.print(f"wrote {out}")
 
 

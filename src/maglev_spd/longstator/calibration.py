@@ -11,10 +11,12 @@ What a real pair does not guarantee, estimated from its own signals (no truth):
   independent windows that fed it.
 - **Count edge** of each sensor: where its count steps, the phase it reads is the count
   edge's offset ``m`` from the phase wrap plus the travel during the count register's lag
-  ``L``: ``φ_k = m + v_k L`` (forward; mirrored in reverse), fitted over all its count
-  steps by :func:`~maglev_spd.longstator.count_edge.fit_count_edge` (the same maths the
-  voting switcher applies online); ``L`` is told apart from ``m`` only where the speed
-  varies (its uncertainty says how well).
+  ``L``: ``φ_k = m + v_k (L + u)`` (forward; mirrored in reverse), fitted over all its
+  count steps by :func:`~maglev_spd.longstator.count_edge.fit_count_edge` (the same maths
+  the voting switcher applies online). ``L`` is told apart from ``m`` only where the
+  speed varies: at a nearly constant speed the estimate says the lag is not separable
+  (no value, uncertainty ∞) and gives ``m`` only as far as a lag of 0-3 samples leaves
+  it; where the phase at a count step may have wrapped (at speed) neither is estimated.
 
 A recording with fewer than :data:`MIN_COUNT_STEPS` count steps per sensor, or whose pair
 never agreed steadily, is refused (:class:`~maglev_spd.errors.RecordingError`): there is
@@ -47,6 +49,7 @@ from maglev_spd.longstator.count_edge import (
     MIN_COUNT_STEPS,
     CountEdgeEstimate,
     count_edge_steps,
+    edge_band_deg,
     fit_count_edge,
 )
 from maglev_spd.longstator.preprocess import PhaseConverter
@@ -77,8 +80,8 @@ def _count_edge(phase: np.ndarray, count: np.ndarray, modulus: int) -> CountEdge
     """Fit ``φ_k = m + v_k L`` over the count steps of one sensor
     (:func:`~maglev_spd.longstator.count_edge.fit_count_edge`)."""
     conv = PhaseConverter(count_modulus=modulus, edge_rule="hold").process(phase, count)
-    past, step = count_edge_steps(phase, conv["count_unwrapped"])
-    est = fit_count_edge(past, step)
+    past, step, d2 = count_edge_steps(phase, conv["count_unwrapped"])
+    est = fit_count_edge(past, step, d2)
     if est is None:
         raise RecordingError(
             f"only {len(past)} count steps (need {MIN_COUNT_STEPS}): the recording is too "
@@ -147,9 +150,9 @@ def count_edge_bound_deg(
 ) -> float | None:
     """How far from its phase wrap either sensor's count edge may lie [deg]: the farther
     fitted edge offset plus 3 standard deviations, within [0.5°, ``window_deg`` - 0.5°];
-    None when a fit cannot tell the edge (its lag and offset are confounded at a constant
-    speed, its offset is uncertain by 0.5° or more, or it is off the physical range: 15°
-    from the wrap, a lag of -0.5 to 3.5 samples).
+    None when a fit cannot tell the edge (its offset is uncertain by 0.5° or more - a lag
+    that is not separable leaves it uncertain by its travel -, not estimated, or off the
+    physical range, :data:`~maglev_spd.longstator.count_edge.EDGE_RANGE_DEG`).
 
     Examples
     --------
@@ -159,14 +162,10 @@ def count_edge_bound_deg(
     """
     worst = 0.0
     for e in edges:
-        if (
-            e.edge_offset_std_deg >= 0.5
-            or e.register_lag_std_samples >= 0.25
-            or abs(e.edge_offset_deg) > 15.0
-            or not -0.5 <= e.register_lag_samples <= 3.5
-        ):
+        band = edge_band_deg(e)
+        if not np.isfinite(band):
             return None
-        worst = max(worst, abs(e.edge_offset_deg) + 3.0 * e.edge_offset_std_deg)
+        worst = max(worst, band)
     return float(min(max(worst, 0.5), window_deg - 0.5))
 
 
@@ -217,9 +216,6 @@ def calibrated_vehicle_toml(
             ]
             for i, e in enumerate(cal.edges, start=1):
                 out.append(
-                    f"# sensor {i} count edge (also learnt online by the voting): "
-                    f"{e.edge_offset_deg:+.2f} +- {e.edge_offset_std_deg:.2f} deg from the "
-                    f"phase wrap, register lag {e.register_lag_samples:.2f} +- "
-                    f"{e.register_lag_std_samples:.2f} samples, from {e.count_steps} count steps"
+                    f"# sensor {i} count edge (also learnt online by the voting): " + e.describe()
                 )
     return "\n".join(out) + "\n"

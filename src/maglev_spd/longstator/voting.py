@@ -123,7 +123,7 @@ from __future__ import annotations
 import numpy as np
 
 from maglev_spd.errors import InputError
-from maglev_spd.longstator.count_edge import CountEdgeEstimate, CountEdgeEstimator
+from maglev_spd.longstator.count_edge import EDGE_RANGE_DEG, CountEdgeEstimate, CountEdgeEstimator
 from maglev_spd.longstator.events import EventKind
 from maglev_spd.longstator.pair_offset import PairOffsetEstimator
 from maglev_spd.longstator.preprocess import PhaseConverter
@@ -283,7 +283,6 @@ class VotingSwitcher(Stage):
             "beta": track_beta,
             "dv_max": dv_max,
             "sigma_a": 0.01,  # gain of the disagreement's and the local residual's variances
-            "edge_misalign": count_edge_misalignment_deg,
         }
         self._gains = np.array([gains[k] for k in GAIN_NAMES])
         self._gains.setflags(write=False)
@@ -345,20 +344,19 @@ class VotingSwitcher(Stage):
     def learnt_register_lag(self, sensor: int) -> float | None:
         """Sensor ``sensor``'s (0-based) register lag [samples] as far as its count edge
         tells it: the learnt lag plus two standard deviations, or None where the fit cannot
-        tell it - at a constant speed lag and edge offset are one number; an estimate off
-        the physical range (edge within 15° of the wrap, lag 0 to
-        :data:`MAX_REGISTER_LAG_SAMPLES`), or uncertain by a quarter sample or more, is
-        that; and at speed the phase at a count step (known modulo a period) wraps."""
+        tell it - where it says the lag is not separable from the edge offset (a nearly
+        constant speed, or at speed, where the phase at a count step is known only modulo
+        a period), or its estimate is off the physical range (edge within
+        :data:`~maglev_spd.longstator.count_edge.EDGE_RANGE_DEG` of the wrap, lag 0 to
+        :data:`MAX_REGISTER_LAG_SAMPLES`) or uncertain by a quarter sample or more."""
         e = self.count_edges[sensor]
-        if e is None or e.register_lag_std_samples >= 0.25 or abs(e.edge_offset_deg) > 15.0:
+        if e is None or not e.lag_separable or not e.register_lag_std_samples < 0.25:
+            return None
+        if not abs(e.edge_offset_deg) <= EDGE_RANGE_DEG:
             return None
         if not -0.5 <= e.register_lag_samples <= MAX_REGISTER_LAG_SAMPLES + 0.5:
             return None
-        lag = min(max(e.register_lag_samples + 2.0 * e.register_lag_std_samples, 0.0), 3.0)
-        v = float(self._state["v_start"][0])
-        if np.isfinite(v) and abs(v) * (lag + 1.0) >= 30.0:
-            return None
-        return lag
+        return min(max(e.register_lag_samples + 2.0 * e.register_lag_std_samples, 0.0), 3.0)
 
     def summary_lines(self) -> list[str]:
         """What the switcher learnt about the pair, for a command's summary."""
@@ -367,12 +365,7 @@ class VotingSwitcher(Stage):
             if e is None:
                 lines.append(f"sensor {i} count edge: not learnt (too few count steps)")
             else:
-                lines.append(
-                    f"sensor {i} count edge learnt: {e.edge_offset_deg:+.2f} +- "
-                    f"{e.edge_offset_std_deg:.2f} deg from the phase wrap, register lag "
-                    f"{e.register_lag_samples:.2f} +- {e.register_lag_std_samples:.2f} "
-                    f"samples ({e.count_steps} count steps)"
-                )
+                lines.append(f"sensor {i} count edge learnt: {e.describe()}")
         k = self.absolute_count_uncertainty_periods
         if k:
             lines.append(
@@ -442,8 +435,14 @@ class VotingSwitcher(Stage):
             raise InputError("all four arrays must have one length")
         c1 = self._conv[0].process(arrays[0], arrays[1])
         c2 = self._conv[1].process(arrays[2], arrays[3])
-        self._edges[0].process(arrays[0], arrays[1])
-        self._edges[1].process(arrays[2], arrays[3])
+        # each sensor's count edge reach: learnt where its fit tells it, else the prior
+        bands = [
+            np.where(np.isnan(b), self.count_edge_misalignment_deg, b)
+            for b in (
+                self._edges[0].process(arrays[0], arrays[1])["edge_band_deg"],
+                self._edges[1].process(arrays[2], arrays[3])["edge_band_deg"],
+            )
+        ]
         if len(arrays[0]) and np.isnan(self._state["phase0"][0]):
             self._state["phase0"][:] = (arrays[0][0], arrays[2][0])
         off = self._offset.process(c1["p_ha"], c2["p_ha"])
@@ -466,6 +465,8 @@ class VotingSwitcher(Stage):
             c2["count_unwrapped"],
             c1["start_open"],
             c2["start_open"],
+            bands[0],
+            bands[1],
             self.spike_edge_window_deg,
             self.sensor_spacing_periods,
             self.count_modulus,
@@ -539,6 +540,8 @@ class VotingSwitcher(Stage):
             "flag1": masked[:, 0].copy(),
             "flag2": masked[:, 1].copy(),
             "pair_offset_deg": off["pair_offset_deg"],
+            "edge_band1_deg": bands[0],
+            "edge_band2_deg": bands[1],
             "event_index": ev[:, 0].copy(),
             "event_kind": ev[:, 1].astype(np.int8),
             "event_sensor": ev[:, 2].astype(np.int8),

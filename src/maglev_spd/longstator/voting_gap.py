@@ -67,6 +67,7 @@ __all__ = [
     "learn_disagreement",
     "mark_masked",
     "mask_inconsistent",
+    "meets_masked_gap",
     "record_gap_zone",
 ]
 
@@ -199,7 +200,7 @@ def disagreement_vote(
 def choose_sensor(
     st: np.ndarray, sf: np.ndarray, r: tuple[float, float], ok1: bool, ok2: bool, pred: float,
     tol: float, gate: float, tol_min: float, lead: int, active: int, n: int, sig_a: float,
-    gate_deg: float,
+    gate_deg: float, spac: float,
 ) -> tuple[int, bool, bool]:  # pragma: no cover - compiled  # fmt: skip
     """``(chosen, agree, emi_hold)``: the sensor the output takes (0: none, coast).
 
@@ -214,7 +215,8 @@ def choose_sensor(
     together off the prediction (common-mode EMI) is a coast. Else
     :func:`disagreement_vote`. A lone healthy sensor is chosen within ``gate`` of the
     prediction - or, while the track is no reference yet, within ``gate_deg`` of the local
-    predictor once that is warm."""
+    predictor once that is warm - and within ``tol`` of it where it has reached the place
+    where the other one's mask began, one spacing on (:func:`meets_masked_gap`)."""
     r1, r2 = r
     chosen = 0
     agree = False
@@ -250,9 +252,36 @@ def choose_sensor(
             # than the gate is crossing its gap (at speed, within a few samples of the first
             # agreement), not moving as a train can
             lone_gate = gate_deg
+        if meets_masked_gap(st, sf, 1 - i, pred, spac):
+            lone_gate = min(lone_gate, tol)
         if abs(r[i] - ref) < lone_gate:
             chosen = i + 1
     return chosen, agree, emi_hold
+
+
+@njit(cache=True, inline="always")
+def meets_masked_gap(
+    st: np.ndarray, sf: np.ndarray, j: int, pred: float, spac: float
+) -> bool:  # pragma: no cover - compiled
+    """Whether the lone sensor has reached, while sensor ``j`` (0-based) is still masked,
+    the place where ``j``'s mask began, one spacing on in the direction of travel (from
+    ``SAME_GAP_NEAR_DEG`` before it): sensor 2 meets sensor 1's gap at ``r + S·60°``
+    going forward, sensor 1 meets sensor 2's at ``r - S·60°`` in reverse.
+
+    At low speed the masked sensor has left its gap zone and been re-admitted before the
+    other one gets there; when the train covers the spacing in fewer samples than that
+    takes (``S·60° / |v|`` < the zone's samples plus ``readmit_samples``: at 100 m/s,
+    500 µs and 3τ, 5 samples), the lone sensor enters the same gap with no other sensor
+    to check it, only the prediction. A stall grows from zero, and the gate, sized for
+    the prediction's uncertainty over a coast, lets its first degrees pass; the
+    tolerance the two sensors are held to while they agree does not."""
+    if st[ST_MASKED + j] == 0:
+        return False
+    direction = 1 if j == 0 else -1
+    if st[ST_DIRECTION] != direction:
+        return False
+    target = sf[SF_MASK_FROM + j] + direction * spac
+    return direction * (pred - target) > -SAME_GAP_NEAR_DEG
 
 
 @njit(cache=True, inline="always")

@@ -63,7 +63,6 @@ from maglev_spd.longstator.voting_state import (
     G_ALPHA_LONE,
     G_BETA,
     G_DV_MAX,
-    G_EDGE_MISALIGN,
     G_SIGMA_A,
     LOCAL_WARMUP_SAMPLES,
     SF_D_VAR,
@@ -104,6 +103,8 @@ def vote_kernel(
     n2: np.ndarray,
     open1: np.ndarray,
     open2: np.ndarray,
+    band1: np.ndarray,
+    band2: np.ndarray,
     edge_window: float,
     spacing: int,
     modulus: int,
@@ -133,11 +134,12 @@ def vote_kernel(
 
     ``st`` (int64) and ``sf`` (float64) are the switcher's state, laid out by
     ``ST_FIELDS`` and ``SF_FIELDS`` (name, slots, meaning: the legend);
-    ``gains`` holds the ``GAIN_NAMES``. Outputs go to ``out_*``, events to ``ev``
-    (their number in ``n_ev[0]``).
+    ``gains`` holds the ``GAIN_NAMES``; ``band1``/``band2`` are each sensor's count-edge
+    reach from its phase wrap at each sample [deg] (learnt, or the configured prior).
+    Outputs go to ``out_*``, events to ``ev`` (their number in ``n_ev[0]``).
     """
     alpha, alpha_lone, beta = gains[G_ALPHA], gains[G_ALPHA_LONE], gains[G_BETA]
-    dv_max, sig_a, edge_misalign = gains[G_DV_MAX], gains[G_SIGMA_A], gains[G_EDGE_MISALIGN]
+    dv_max, sig_a = gains[G_DV_MAX], gains[G_SIGMA_A]
     spac = 60.0 * spacing
     for s in range(u1.shape[0]):
         n = st[ST_INDEX]
@@ -149,8 +151,8 @@ def vote_kernel(
             )  # fmt: skip
             continue
         start_open = open_start(
-            st, sf, n, u1[s], u2[s], off2[s], open1[s], open2[s], spacing, edge_misalign,
-            travel, tol_min,
+            st, sf, n, u1[s], u2[s], off2[s], open1[s], open2[s], spacing, band1[s],
+            band2[s], travel, tol_min,
         )  # fmt: skip
         first = st[ST_STARTED] == 0  # the first sample (of a fresh start)
         if first:
@@ -182,7 +184,7 @@ def vote_kernel(
         after_emi_hold = st[ST_EMI_HOLD_RUN] > 0  # held over an EMI hit last sample
         lead = lead_sensor(st, sf, pred, spac)
         chosen, agree, emi_hold = choose_sensor(
-            st, sf, r, ok1, ok2, pred, tol, gate, tol_min, lead, active, n, sig_a, gate_deg
+            st, sf, r, ok1, ok2, pred, tol, gate, tol_min, lead, active, n, sig_a, gate_deg, spac
         )
         mask_inconsistent(st, sf, r, chosen, emi_hold, pred, tol, gate, n, readmit, ev, n_ev)
         snap = False

@@ -130,31 +130,33 @@ def offset_unknown(
 @njit(cache=True, inline="always")
 def open_start(
     st: np.ndarray, sf: np.ndarray, n: int, u1: float, u2: float, off2: float, open1: int,
-    open2: int, spacing: int, edge_misalign: float, travel: float, tol_min: float,
+    open2: int, spacing: int, band1: float, band2: float, travel: float, tol_min: float,
 ) -> bool:  # pragma: no cover - compiled  # fmt: skip
     """Whether the start is still open (nothing trusted); starts afresh when it told that
     all before was a period off.
 
     Both converters' starts open and one crossed the edge with no count step
     (:class:`PhaseConverter`'s ``start_open`` 3): each may read a whole period off, the
-    same way (their phases match). So too while both starts are open and both phases have
-    stayed within a count edge's reach (``edge_misalign``) of the wrap since the first
-    sample (the latch ``ST_AMBIGUOUS``): a first sample just below 60 whose counts have
-    both led their wraps reads 60° high on both, just above 0 with both lagging 60° low.
-    Once a phase has been farther than that from the edge, its count has told (one that
-    had led steps back there). If a converter then jumps a whole period from its last
-    plausible value (the first counts had led their wraps, or lagged and stepped), all
-    that came before was a period off: the state is cleared (keeping the alarm and the
-    index) and the switcher starts afresh at this sample; otherwise it goes on, warm."""
+    same way (their phases match). So too while one converter is undecided so and its
+    sensor reads a whole period off the other one, whose start has closed: the undecided
+    one's other reading would agree, and which of the two is right only its converter
+    tells. So too while both starts are open and both phases have stayed within their
+    count edge's reach (``band1``, ``band2``: each sensor's own, learnt or the configured
+    prior) of the wrap since the first sample (the latch ``ST_AMBIGUOUS``): a first sample
+    just below 60 whose counts have both led their wraps reads 60° high on both, just
+    above 0 with both lagging 60° low. Once a phase has been farther than that from the
+    edge, its count has told (one that had led steps back there). If a converter then
+    jumps a whole period from its last plausible value (the first counts had led their
+    wraps, or lagged and stepped), all that came before was a period off: the state is
+    cleared (keeping the alarm and the index) and the switcher starts afresh at this
+    sample; otherwise it goes on, warm."""
     start_open = open1 >= 2 and open2 >= 2 and (open1 == 3 or open2 == 3)
+    if not start_open and (open1 == 3 or open2 == 3):
+        r1, r2 = refer(st, u1, u2, off2, spacing)
+        start_open = abs(abs(r1 - r2) - 60.0) <= travel + 2 * tol_min
     if st[ST_STARTED] == 0 and st[ST_START_OPEN] == 0:  # the recording's first sample
         st[ST_AMBIGUOUS] = 1
-    near = (
-        open1 >= 2
-        and open2 >= 2
-        and edge_distance(u1) < edge_misalign
-        and edge_distance(u2) < edge_misalign
-    )
+    near = open1 >= 2 and open2 >= 2 and edge_distance(u1) < band1 and edge_distance(u2) < band2
     if not near:
         st[ST_AMBIGUOUS] = 0
     if start_open or st[ST_AMBIGUOUS] == 1:

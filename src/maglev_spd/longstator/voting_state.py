@@ -35,7 +35,6 @@ __all__ = [
     "G_ALPHA_LONE",
     "G_BETA",
     "G_DV_MAX",
-    "G_EDGE_MISALIGN",
     "G_SIGMA_A",
     "LOCAL_ALPHA",
     "LOCAL_BETA",
@@ -193,8 +192,8 @@ cross_run       1  samples the output has been the other sensor plus SF_DBAR (0:
 right_sensor    1  0-based index of the right sensor found by edge_spike_at_start
 readmit_at      2  index of the sensor's last re-admission
 start_open      1  1 while both converters' starts are open and undecided
-ambiguous       1  1 while both phases have stayed within count_edge_misalignment_deg of
-                   the edge since the first sample
+ambiguous       1  1 while both phases have stayed within their count edge's reach of the
+                   wrap since the first sample
 warm_once       1  1 once the track has learnt the speed since the (fresh) start
 """
 SF_LEGEND = """
@@ -247,7 +246,7 @@ def _fields(legend: str) -> tuple[tuple[str, int, str], ...]:
 ST_FIELDS = _fields(ST_LEGEND)
 SF_FIELDS = _fields(SF_LEGEND)
 #: the kernel's parameters packed in ``gains`` (read-only), in this order
-GAIN_NAMES = ("alpha", "alpha_lone", "beta", "dv_max", "sigma_a", "edge_misalign")
+GAIN_NAMES = ("alpha", "alpha_lone", "beta", "dv_max", "sigma_a")
 
 
 def _offsets(fields: tuple[tuple[str, int, str], ...]) -> tuple[int, ...]:
@@ -314,4 +313,4 @@ def _offsets(fields: tuple[tuple[str, int, str], ...]) -> tuple[int, ...]:
     SF_D_SMOOTH,
     SF_SIZE,
 ) = _offsets(SF_FIELDS)
-(G_ALPHA, G_ALPHA_LONE, G_BETA, G_DV_MAX, G_SIGMA_A, G_EDGE_MISALIGN) = range(len(GAIN_NAMES))
+(G_ALPHA, G_ALPHA_LONE, G_BETA, G_DV_MAX, G_SIGMA_A) = range(len(GAIN_NAMES))
