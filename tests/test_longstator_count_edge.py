@@ -6,6 +6,7 @@ import pytest
 from hypothesis import given, settings
 
 from maglev_spd.config import VehicleConfig
+from maglev_spd.evaluation.longstator_contract import evaluate_switching_contract
 from maglev_spd.longstator.calibration import calibrate_longstator, count_edge_bound_deg
 from maglev_spd.longstator.count_edge import CountEdgeEstimator, fit_count_edge
 from maglev_spd.longstator.simulate import PairImperfections, simulate_longstator
@@ -117,7 +118,7 @@ def test_at_a_constant_speed_the_lag_is_not_separable_from_the_edge(lag: int) ->
     lag and edge are one number, and bounds the edge by the lag's range."""
     rng = np.random.default_rng(lag)
     k = np.arange(20000)
-    true = 60.0 * 400 + 1.1 * k + 2.0  # 1.1 deg/sample, edge 2 deg before the wrap
+    true = 60.0 * 400 + 1.1 * k + 2.0  # 1.1 deg/sample; the count edge at the phase wrap
     late = np.r_[np.full(lag, true[0]), true[: len(k) - lag]]
     phase = np.mod(true + 0.2 * rng.standard_normal(len(k)), 60.0)
     est = CountEdgeEstimator()
@@ -126,8 +127,9 @@ def test_at_a_constant_speed_the_lag_is_not_separable_from_the_edge(lag: int) ->
     assert e is not None and not e.lag_separable
     assert np.isnan(e.register_lag_samples) and e.register_lag_std_samples == np.inf
     assert "speed" in e.reason and "not separable" in e.describe()
-    # the offset's bound holds the truth (-2 deg: the count steps 2 deg past the wrap)
-    assert abs(e.edge_offset_deg - (-2.0)) < 2.0 * e.edge_offset_std_deg + 0.3
+    # the offset's bound (a lag of 0-3 samples' travel) holds the truth, 0
+    assert abs(e.edge_offset_deg) < 2.0 * e.edge_offset_std_deg + 0.3
+    assert e.edge_offset_std_deg > 0.5  # the travel of 3 samples' lag: not known better
 
 
 def test_where_the_phase_at_a_count_step_may_wrap_nothing_is_estimated() -> None:
@@ -162,10 +164,10 @@ def test_the_learnt_edge_and_lag_hold_the_simulated_truth(seed: int) -> None:
         assert (
             -3 * e.edge_offset_std_deg < e.edge_offset_deg - edge < 1.5 + 3 * e.edge_offset_std_deg
         )
-        # the per-sample band the vote uses: NaN until told, then the learnt edge's reach
+        # the per-sample band the vote uses: the prior until told, then the learnt reach
         band = out[f"edge_band{i + 1}_deg"]
         assert (
-            np.isnan(band[0])
+            band[0] == v.switching.voting_count_edge_misalignment_deg
             and abs(band[-1] - (abs(e.edge_offset_deg) + 3 * e.edge_offset_std_deg)) < 1.0
         )
 
@@ -183,3 +185,17 @@ def test_calibrate_says_when_the_lag_is_not_separable() -> None:
     text = calibrated_vehicle_toml(cal, to_toml_text(VehicleConfig()), LongStatorSensorConfig())
     if not cal.edges[0].lag_separable:
         assert "not separable" in text
+
+
+def test_a_lone_sensor_meeting_the_other_ones_gap_at_speed_is_held_to_the_tolerance() -> None:
+    """At 100 m/s sensor 2 reaches the gap that masked sensor 1, 3τ back, 5 samples
+    later, before sensor 1 can be re-admitted: its first gap step (under the 6° gate) is
+    not followed - the output coasts on the prediction instead."""
+    v = VehicleConfig()
+    rec = simulate_longstator("constant", seed=11, speed_kmh=360.0, noise="low", vehicle=v)
+    c = rec.columns
+    sw = switcher_from_config(v.longstator, v.switching)
+    out = sw.process(c["s1_phase"], c["s1_count"], c["s2_phase"], c["s2_count"])
+    m = evaluate_switching_contract(out, c)
+    assert m.count_slips == 0 and m.silent_samples == 0 and m.max_unflagged_excess_deg < 3.0
+    assert m.alarm_samples_after_start == 0

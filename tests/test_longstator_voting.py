@@ -727,9 +727,17 @@ def test_after_a_start_the_counts_lagged_the_switcher_goes_on_warm() -> None:
     n2[20:23] -= 1
     for p in (p1, p2):
         p[34] += 4.8  # common-mode EMI, 11 samples after the alarm
-    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
+    # the first sample 7.9 deg from the wrap: a count edge reaching 9 deg may have led it
+    out = VotingSwitcher(pair_offset_deg=0.0, count_edge_misalignment_deg=9.0).process(
+        p1, n1, p2, n2
+    )
     assert out["alarm"][20:23].all() and not out["alarm"][23:].any()
     assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 0.5
+    # ... one reaching 2.5 deg cannot have: the crossing without a count step is the
+    # registers' lag, which the converters' continuity reads right - no alarm
+    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
+    assert not out["alarm"][1:].any()
+    assert np.abs(out["phase_unwrapped_deg"] - true)[1:].max() < 0.5
 
 
 def test_a_known_smaller_count_edge_misalignment_shortens_the_start_up_alarm() -> None:

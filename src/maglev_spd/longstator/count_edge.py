@@ -147,8 +147,8 @@ def _steps_kernel(
     """:func:`count_edge_steps` streamed into the ring ``steps`` (``seen`` count steps so
     far); ``last_phase`` = a ring of the last ``SPEED_WINDOW_SAMPLES + 1`` phases,
     unwrapped by their steps, then the samples seen, and ``last_count`` = ``[unwrapped
-    count, raw count, has one]`` carry the samples before the block. Stops after the sample at which ``seen`` reaches
-    ``stop_at``; returns the samples consumed."""
+    count, raw count, has one]`` carry the samples before the block. Stops after the
+    sample at which ``seen`` reaches ``stop_at``; returns the samples consumed."""
     half = modulus // 2
     w = SPEED_WINDOW_SAMPLES
     for s in range(phase.shape[0]):

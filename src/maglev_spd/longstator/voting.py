@@ -34,6 +34,10 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   within ``tol`` of the slow track.
 - An inconsistent sensor is *masked* at once — on the first distorted sample, with no
   detection delay — and the output moves to the other sensor.
+- A lone sensor that reaches, one spacing on, the place where the other one's current
+  mask began is held to ``tol`` of the prediction, not ``gate_deg``: at speed it gets
+  there before the other one can be re-admitted, it is entering that same gap, and only
+  the prediction checks it (a stall grows from zero through the gate's first degrees).
 - A masked sensor is re-admitted only after its count is re-synchronised (the whole number
   of periods by which it differs from the output) and it has agreed within ``tol`` for
   ``readmit_samples`` in a row; after a gap zone or with a count to correct, that agreement
@@ -94,8 +98,13 @@ both lagging it, their phases match): while both converters' starts are open and
 crossed the edge with no count step (``start_open``, see
 :class:`~maglev_spd.longstator.preprocess.PhaseConverter`) either sensor may read a whole
 period off, so nothing is trusted (``active = 0``, ``alarm``) until the converters have
-told. So too from the first sample while both phases stay within 2.5° of the edge (a
-count edge lies at most that close to its wrap) and the two agree: both counts may then be
+told - where the undecided one's first sample lay within its count edge's reach of the
+wrap (below), as a count that led its wrap then must; so too, before the first
+consensus, while one converter is undecided so and its sensor reads a whole period off
+the other one. So too from the first sample while both phases stay within their
+count edge's reach of the wrap (each sensor's own, learnt from its count steps by
+:class:`~maglev_spd.longstator.count_edge.CountEdgeEstimator`, the configured
+``count_edge_misalignment_deg`` until then) and the two agree: both counts may then be
 a period off the same way, which only the phases' motion tells. If a converter then jumps
 a whole period (the first counts had led, or had lagged and stepped), the switcher starts
 afresh there, else it goes on warm.
@@ -134,9 +143,8 @@ from maglev_spd.stage import Outputs, Stage
 __all__ = ["MAX_PERIODS_PER_SAMPLE", "MAX_REGISTER_LAG_SAMPLES", "VotingSwitcher"]
 
 # A count edge lies this close to its phase wrap at most (count-edge offset and
-# hysteresis; the simulator's sensors read a count a period off only within 1.99° of the
-# edge): at an open start inside it, the count is not known yet [deg]. The default of
-# ``VotingSwitcher(count_edge_misalignment_deg=...)``.
+# hysteresis), until a sensor's own is learnt: at an open start inside it, the count is
+# not known yet [deg]. The default of ``VotingSwitcher(count_edge_misalignment_deg=...)``.
 _COUNT_EDGE_MISALIGNMENT_DEG = 2.5
 #: the default largest speed of use [tooth-slot periods per sample]: nearer a period per
 #: sample, a sample's travel looks like a 60° count-edge spike to the converter
@@ -193,9 +201,14 @@ class VotingSwitcher(Stage):
         misalignment of phase and count edges (paper A §2) plus the counter's hysteresis.
         A recording that starts with both phases this close to the edge is ``alarm`` until
         a phase has left it (both counts may be a period off the same way, which only the
-        motion tells). 2.5° covers the simulator's sensors (a count a period off only
-        within 1.99° of the edge); a sensor whose edge offset is known to be smaller
-        shortens that start-up alarm. Must be below ``spike_edge_window_deg``.
+        motion tells). It is the prior of each sensor's own reach, which replaces it once
+        learnt from the sensor's count steps (``|m| + 3σ`` of
+        :class:`~maglev_spd.longstator.count_edge.CountEdgeEstimator`'s fit, refitted every
+        :data:`~maglev_spd.longstator.count_edge.REFIT_STEPS` count steps; it sees the
+        edge in the directions the recording travelled, not the hysteresis of the
+        others). A smaller value shortens that start-up alarm; one below a sensor's real
+        edge may leave both counts a period off from the start. Must be below
+        ``spike_edge_window_deg``.
     pair_offset_deg
         Starting value of the pair's fractional phase offset ``δ`` [deg] (sensor 2 plus
         ``60 S`` plus ``δ`` reads sensor 1); None: acquired from the data. Either way it
@@ -207,7 +220,9 @@ class VotingSwitcher(Stage):
     ``process(s1_phase, s1_count, s2_phase, s2_count)`` returns the same keys as
     :class:`~maglev_spd.longstator.switching.PaperSwitcher`; ``statistic1/2`` are the
     sensors' deviations from the output [deg], ``flag1/2`` whether each is masked, and
-    ``pair_offset_deg`` the offset ``δ`` applied to sensor 2 at each sample [deg]; the
+    ``pair_offset_deg`` the offset ``δ`` applied to sensor 2 at each sample [deg],
+    ``edge_band1_deg`` / ``edge_band2_deg`` each sensor's count-edge reach the start-up
+    rule used at each sample (learnt, or ``count_edge_misalignment_deg``) [deg]; the
     estimator's acquisitions are events ``pair-offset-acquired`` / ``-reacquired`` with
     the new ``δ`` in millidegrees as their value.
     Latency 0 samples.
@@ -327,7 +342,13 @@ class VotingSwitcher(Stage):
         starts [deg/sample] and ``w`` the converter's edge window
         (``spike_edge_window_deg``: a lag within it is told at the start). Relative counts
         (and slips) are unaffected. ``L`` is the learnt lag (:meth:`learnt_register_lag`)
-        where the count edges tell it, else :data:`MAX_REGISTER_LAG_SAMPLES`."""
+        where the count edges tell it, else :data:`MAX_REGISTER_LAG_SAMPLES`.
+
+        A bound, not a correction: where a lag is learnt (only from count steps slower
+        than the wrap of their phase allows, see
+        :mod:`~maglev_spd.longstator.count_edge`) it misses the counter's own timing at
+        speed, and with the lag known only within a sample the count of a start at speed
+        is not told."""
         v = float(self._state["v_start"][0])
         if not np.isfinite(v):
             return 0
@@ -467,6 +488,7 @@ class VotingSwitcher(Stage):
             c2["start_open"],
             bands[0],
             bands[1],
+            self._state["phase0"],
             self.spike_edge_window_deg,
             self.sensor_spacing_periods,
             self.count_modulus,

@@ -40,6 +40,7 @@ from maglev_spd.longstator.voting_state import (
     SF_GAP_TO,
     SF_LOCAL_V,
     SF_LOCAL_X,
+    SF_LONE_LAG,
     SF_MASK_FROM,
     SF_MASKED_X,
     SF_ONSET,
@@ -215,8 +216,9 @@ def choose_sensor(
     together off the prediction (common-mode EMI) is a coast. Else
     :func:`disagreement_vote`. A lone healthy sensor is chosen within ``gate`` of the
     prediction - or, while the track is no reference yet, within ``gate_deg`` of the local
-    predictor once that is warm - and within ``tol`` of it where it has reached the place
-    where the other one's mask began, one spacing on (:func:`meets_masked_gap`)."""
+    predictor once that is warm - and, where it is at the place where the other one's
+    mask began, one spacing on (:func:`meets_masked_gap`), within ``tol`` of the
+    prediction plus its own mean lead over the track (``SF_LONE_LAG``)."""
     r1, r2 = r
     chosen = 0
     agree = False
@@ -252,10 +254,13 @@ def choose_sensor(
             # than the gate is crossing its gap (at speed, within a few samples of the first
             # agreement), not moving as a train can
             lone_gate = gate_deg
-        if meets_masked_gap(st, sf, 1 - i, pred, spac):
-            lone_gate = min(lone_gate, tol)
         if abs(r[i] - ref) < lone_gate:
             chosen = i + 1
+        if chosen != 0 and meets_masked_gap(st, sf, 1 - i, pred, spac):
+            # ... against the prediction plus the lone sensor's mean lead over the slow
+            # track (which lags an accelerating train)
+            if abs(r[i] - pred - sf[SF_LONE_LAG]) >= tol:
+                chosen = 0
     return chosen, agree, emi_hold
 
 
@@ -263,10 +268,11 @@ def choose_sensor(
 def meets_masked_gap(
     st: np.ndarray, sf: np.ndarray, j: int, pred: float, spac: float
 ) -> bool:  # pragma: no cover - compiled
-    """Whether the lone sensor has reached, while sensor ``j`` (0-based) is still masked,
-    the place where ``j``'s mask began, one spacing on in the direction of travel (from
-    ``SAME_GAP_NEAR_DEG`` before it): sensor 2 meets sensor 1's gap at ``r + S·60°``
-    going forward, sensor 1 meets sensor 2's at ``r - S·60°`` in reverse.
+    """Whether the lone sensor is, while sensor ``j`` (0-based) is still masked, at the
+    place where ``j``'s mask began, one spacing on in the direction of travel (from
+    ``SAME_GAP_NEAR_DEG`` before it to ``SAME_GAP_DEG`` after: where a stall begins):
+    sensor 2 meets sensor 1's gap at ``r + S·60°`` going forward, sensor 1 meets sensor
+    2's at ``r - S·60°`` in reverse.
 
     At low speed the masked sensor has left its gap zone and been re-admitted before the
     other one gets there; when the train covers the spacing in fewer samples than that
@@ -281,7 +287,7 @@ def meets_masked_gap(
     if st[ST_DIRECTION] != direction:
         return False
     target = sf[SF_MASK_FROM + j] + direction * spac
-    return direction * (pred - target) > -SAME_GAP_NEAR_DEG
+    return -SAME_GAP_NEAR_DEG < direction * (pred - target) < SAME_GAP_DEG
 
 
 @njit(cache=True, inline="always")

@@ -105,6 +105,7 @@ def vote_kernel(
     open2: np.ndarray,
     band1: np.ndarray,
     band2: np.ndarray,
+    phase0: np.ndarray,
     edge_window: float,
     spacing: int,
     modulus: int,
@@ -135,7 +136,8 @@ def vote_kernel(
     ``st`` (int64) and ``sf`` (float64) are the switcher's state, laid out by
     ``ST_FIELDS`` and ``SF_FIELDS`` (name, slots, meaning: the legend);
     ``gains`` holds the ``GAIN_NAMES``; ``band1``/``band2`` are each sensor's count-edge
-    reach from its phase wrap at each sample [deg] (learnt, or the configured prior).
+    reach from its phase wrap at each sample [deg] (learnt, or the configured prior),
+    ``phase0`` the two sensors' first phases of the recording [deg].
     Outputs go to ``out_*``, events to ``ev`` (their number in ``n_ev[0]``).
     """
     alpha, alpha_lone, beta = gains[G_ALPHA], gains[G_ALPHA_LONE], gains[G_BETA]
@@ -152,7 +154,7 @@ def vote_kernel(
             continue
         start_open = open_start(
             st, sf, n, u1[s], u2[s], off2[s], open1[s], open2[s], spacing, band1[s],
-            band2[s], travel, tol_min,
+            band2[s], phase0, travel, tol_min,
         )  # fmt: skip
         first = st[ST_STARTED] == 0  # the first sample (of a fresh start)
         if first:

@@ -130,28 +130,37 @@ def offset_unknown(
 @njit(cache=True, inline="always")
 def open_start(
     st: np.ndarray, sf: np.ndarray, n: int, u1: float, u2: float, off2: float, open1: int,
-    open2: int, spacing: int, band1: float, band2: float, travel: float, tol_min: float,
+    open2: int, spacing: int, band1: float, band2: float, phase0: np.ndarray, travel: float,
+    tol_min: float,
 ) -> bool:  # pragma: no cover - compiled  # fmt: skip
     """Whether the start is still open (nothing trusted); starts afresh when it told that
     all before was a period off.
 
     Both converters' starts open and one crossed the edge with no count step
     (:class:`PhaseConverter`'s ``start_open`` 3): each may read a whole period off, the
-    same way (their phases match). So too while one converter is undecided so and its
-    sensor reads a whole period off the other one, whose start has closed: the undecided
-    one's other reading would agree, and which of the two is right only its converter
-    tells. So too while both starts are open and both phases have stayed within their
-    count edge's reach (``band1``, ``band2``: each sensor's own, learnt or the configured
-    prior) of the wrap since the first sample (the latch ``ST_AMBIGUOUS``): a first sample
-    just below 60 whose counts have both led their wraps reads 60° high on both, just
-    above 0 with both lagging 60° low. Once a phase has been farther than that from the
-    edge, its count has told (one that had led steps back there). If a converter then
-    jumps a whole period from its last plausible value (the first counts had led their
-    wraps, or lagged and stepped), all that came before was a period off: the state is
-    cleared (keeping the alarm and the index) and the switcher starts afresh at this
-    sample; otherwise it goes on, warm."""
-    start_open = open1 >= 2 and open2 >= 2 and (open1 == 3 or open2 == 3)
-    if not start_open and (open1 == 3 or open2 == 3):
+    same way (their phases match) - where that one's first sample (``phase0``, the
+    recording's first phases) lay within its count edge's reach of the wrap (``band1``,
+    ``band2``: each sensor's own, learnt or the configured prior): a count leads its wrap
+    by no more, so farther from the wrap its first count cannot have led it, and the
+    crossing without a step is its register's lag, which the converter's continuity
+    reads right. So too, before the first consensus, while one converter is undecided so
+    and its sensor reads a whole period off the other one, whose start has closed: the
+    undecided one's other reading would agree, and which of the two is right only its
+    converter tells (after a consensus the edge rule, :func:`edge_spike_at_start`, has
+    told). So too while
+    both starts are open and both phases have stayed within their count edge's reach of
+    the wrap since the first sample (the latch ``ST_AMBIGUOUS``): a first sample just
+    below 60 whose counts have both led their wraps reads 60° high on both, just above 0
+    with both lagging 60° low. Once a phase has been farther than that from the edge, its
+    count has told (one that had led steps back there). If a converter then jumps a whole
+    period from its last plausible value (the first counts had led their wraps, or lagged
+    and stepped), all that came before was a period off: the state is cleared (keeping
+    the alarm and the index) and the switcher starts afresh at this sample; otherwise it
+    goes on, warm."""
+    undecided1 = open1 == 3 and edge_distance(phase0[0]) < band1
+    undecided2 = open2 == 3 and edge_distance(phase0[1]) < band2
+    start_open = open1 >= 2 and open2 >= 2 and (undecided1 or undecided2)
+    if not start_open and (undecided1 or undecided2) and st[ST_CONSENSUS] == 0:
         r1, r2 = refer(st, u1, u2, off2, spacing)
         start_open = abs(abs(r1 - r2) - 60.0) <= travel + 2 * tol_min
     if st[ST_STARTED] == 0 and st[ST_START_OPEN] == 0:  # the recording's first sample
