@@ -131,7 +131,8 @@ def edge_truth(case: RandomPair, sensor: int) -> tuple[float, float]:
     direction of travel [deg], and its register lag [samples]."""
     model = case.recording_sensor
     imp = case.imperfections
-    edge = imp.count_edge_deg[sensor] if imp.count_edge_deg else imp.phase_zero_deg[sensor]
+    edges = getattr(imp, "count_edge_deg", None)
+    edge = edges[sensor] if edges else imp.phase_zero_deg[sensor]
     h, o = model.hysteresis[sensor], model.edge_offset[sensor]
     if case.scenario == "reverse":
         edge = -(edge + np.degrees(np.arcsin(o - h)) / 6.0)
@@ -154,7 +155,7 @@ def edge_rows(case: RandomPair, edges: tuple[object, object], prefix: str) -> di
             continue
         row[f"{prefix}s{i + 1}_edge_err_deg"] = float(e.edge_offset_deg - true_edge)
         row[f"{prefix}s{i + 1}_edge_std_deg"] = float(e.edge_offset_std_deg)
-        row[f"{prefix}s{i + 1}_separable"] = bool(e.lag_separable)
+        row[f"{prefix}s{i + 1}_separable"] = bool(getattr(e, "lag_separable", True))
         row[f"{prefix}s{i + 1}_lag_err"] = float(e.register_lag_samples - true_lag)
         row[f"{prefix}s{i + 1}_lag_std"] = float(e.register_lag_std_samples)
     return row
