@@ -22,8 +22,9 @@ PERIOD_DEG = 60.0
 _OUTLIER_ACCEPT = 3  # a jump that persists this many samples becomes the reference
 # ... a jump of at least this fraction of the spike tolerance is one (nearest rule): a
 # smaller one may become the reference, and a later 60° jump off it still reads as a spike
-# (an 11.5° EMI hit just below the phase edge, taken as the reference, left the next
-# sample's lagging count 47° off it - no spike - and a whole period off on both sensors)
+# (an EMI hit near the tolerance just below the phase edge, taken as the reference, would
+# leave the next sample's lagging count off it by less than 60 - tolerance: no spike, and
+# a whole period off)
 _OUTLIER_FRACTION = 0.5
 # motion rule: gain of the converter's velocity estimate after its first few samples
 _VELOCITY_GAIN = 0.2
