@@ -122,7 +122,7 @@ def switching_delays(run_events: dict[str, np.ndarray], cols: dict[str, np.ndarr
                 continue
             hit = masks[(masks >= a - 20) & (masks < b + 20)]
             if len(hit):
-                delays.append(int(hit.min()) - (a + int(bad[0])))
+                delays.append(int(hit.min()) - int(a) - int(bad[0]))
     return delays
 
 
