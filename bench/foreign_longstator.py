@@ -5,7 +5,7 @@ Runs every long-stator folder under ``ROOT`` (default ``../shared/foreign/longst
 scores each with :func:`~maglev_spd.evaluation.longstator_contract.evaluate_switching_contract`.
 
 Usage: ``python bench/foreign_longstator.py [ROOT] [--algorithms voting,simplified]
-[--json out.json]``
+[--edge-prior DEG] [--json out.json]``
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ def main() -> None:
     )
     ap.add_argument("--algorithms", default="voting")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--edge-prior", type=float, default=None, help="count-edge prior [deg]")
     args = ap.parse_args()
     rows: dict[str, dict[str, object]] = {}
     for folder in sorted(Path(args.root).iterdir()):
@@ -44,7 +45,12 @@ def main() -> None:
         rec = read_recording(folder / "recording.parquet")
         v = load_vehicle(folder / "vehicle.toml")
         for name in args.algorithms.split(","):
-            sw = switcher_from_config(v.longstator, v.switching, name)
+            switching = v.switching
+            if args.edge_prior is not None:
+                switching = switching.model_copy(
+                    update={"voting_count_edge_misalignment_deg": args.edge_prior}
+                )
+            sw = switcher_from_config(v.longstator, switching, name)
             run = run_switching(rec.columns, sw)
             m = evaluate_switching_contract(
                 run.output, rec.columns, tooth_slot_period_mm=v.longstator.tooth_slot_period_mm

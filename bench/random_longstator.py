@@ -20,8 +20,10 @@ truth of an edge is where the simulated counter steps off the reported phase wra
 direction of travel: the drawn ``count_edge_deg`` plus the comparator's offset and
 hysteresis.
 
+``--edge-prior DEG`` runs the voting with ``voting_count_edge_misalignment_deg = DEG``.
+
 Usage: ``python bench/random_longstator.py [--suite random|holdout|fast|standard]
-[--calibrate] [--json F]``
+[--calibrate] [--edge-prior DEG] [--json F]``
 """
 
 from __future__ import annotations
@@ -161,10 +163,20 @@ def edge_rows(case: RandomPair, edges: tuple[object, object], prefix: str) -> di
     return row
 
 
+#: ``--edge-prior DEG``: the voting's count-edge prior (None: the configured default)
+EDGE_PRIOR: list[float | None] = [None]
+
+
+def _switching(v: VehicleConfig) -> object:
+    if EDGE_PRIOR[0] is None:
+        return v.switching
+    return v.switching.model_copy(update={"voting_count_edge_misalignment_deg": EDGE_PRIOR[0]})
+
+
 def run_one(seed: int, fast: bool, calibrate: bool = False) -> dict[str, object]:
     case = draw_pair(seed, fast)
     v, imp, cols = case.vehicle, case.imperfections, case.recording.columns
-    sw = switcher_from_config(v.longstator, v.switching, "voting")
+    sw = switcher_from_config(v.longstator, _switching(v), "voting")  # type: ignore[arg-type]
     run = run_switching(cols, sw)
     m = evaluate_switching_contract(run.output, cols).as_dict()
     m["delays_samples"] = switching_delays(run.events, cols)
@@ -189,7 +201,7 @@ def run_standard_case(case: Case) -> dict[str, object]:
     """One case of the old standard grid (pair exactly 3τ apart), scored by the contract."""
     v = VehicleConfig()
     cols = simulate_case(case, v).columns
-    sw = switcher_from_config(v.longstator, v.switching, "voting")
+    sw = switcher_from_config(v.longstator, _switching(v), "voting")  # type: ignore[arg-type]
     run = run_switching(cols, sw)
     m = evaluate_switching_contract(run.output, cols).as_dict()
     m["delays_samples"] = switching_delays(run.events, cols)
@@ -204,7 +216,9 @@ def main() -> None:
     ap.add_argument("--suite", default="random", choices=sorted(SUITES))
     ap.add_argument("--json", default=None)
     ap.add_argument("--calibrate", action="store_true", help="also score calibrate's fit")
+    ap.add_argument("--edge-prior", type=float, default=None, help="count-edge prior [deg]")
     args = ap.parse_args()
+    EDGE_PRIOR[0] = args.edge_prior
     if args.suite == "standard":
         rows = [run_standard_case(c) for c in suite_cases("standard")]
     else:
