@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from maglev_spd.config import VehicleConfig
+from maglev_spd.errors import RecordingError
 from maglev_spd.evaluation.longstator_contract import (
     evaluate_switching_contract,
     first_second_median,
@@ -182,8 +183,12 @@ def run_one(seed: int, fast: bool, calibrate: bool = False) -> dict[str, object]
     m["delays_samples"] = switching_delays(run.events, cols)
     m.update(edge_rows(case, sw.count_edges, "online_"))  # type: ignore[attr-defined]
     if calibrate:
-        cal = calibrate_longstator(cols, v.longstator)
-        m.update(edge_rows(case, cal.edges, "calibrate_"))
+        try:
+            edges = calibrate_longstator(cols, v.longstator).edges
+        except RecordingError:  # too short or too still to calibrate from: refused
+            edges = (None, None)
+        m.update(edge_rows(case, edges, "calibrate_"))
+        m["calibrate_refused"] = edges == (None, None)
     true_deg = imp.pair_offset_mm * 60.0 / v.longstator.tooth_slot_period_mm
     true_deg += imp.phase_zero_deg[0] - imp.phase_zero_deg[1]
     est = sw.pair_offset_estimate_deg  # type: ignore[attr-defined]
