@@ -216,9 +216,10 @@ def choose_sensor(
     together off the prediction (common-mode EMI) is a coast. Else
     :func:`disagreement_vote`. A lone healthy sensor is chosen within ``gate`` of the
     prediction - or, while the track is no reference yet, within ``gate_deg`` of the local
-    predictor once that is warm - and, where it is at the place where the other one's
-    mask began, one spacing on (:func:`meets_masked_gap`), within ``tol`` of the
-    prediction plus its own mean lead over the track (``SF_LONE_LAG``)."""
+    predictor once that is warm - and, once the track is a reference, where it is at the
+    place where the other one's mask began, one spacing on (:func:`meets_masked_gap`),
+    within ``tol`` of the prediction plus its own mean lead over the track
+    (``SF_LONE_LAG``)."""
     r1, r2 = r
     chosen = 0
     agree = False
@@ -256,7 +257,7 @@ def choose_sensor(
             lone_gate = gate_deg
         if abs(r[i] - ref) < lone_gate:
             chosen = i + 1
-        if chosen != 0 and meets_masked_gap(st, sf, 1 - i, pred, spac):
+        if chosen != 0 and np.isfinite(gate) and meets_masked_gap(st, sf, 1 - i, pred, spac):
             # ... against the prediction plus the lone sensor's mean lead over the slow
             # track (which lags an accelerating train)
             if abs(r[i] - pred - sf[SF_LONE_LAG]) >= tol:
