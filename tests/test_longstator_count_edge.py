@@ -199,3 +199,26 @@ def test_a_lone_sensor_meeting_the_other_ones_gap_at_speed_is_held_to_the_tolera
     m = evaluate_switching_contract(out, c)
     assert m.count_slips == 0 and m.silent_samples == 0 and m.max_unflagged_excess_deg < 3.0
     assert m.alarm_samples_after_start == 0
+
+
+def test_a_lone_start_at_speed_is_not_held_against_an_unlearnt_prediction() -> None:
+    """Sensor 1 a period off at a start at 268 km/h (its count edge 5.6° before the wrap,
+    lag 2), masked; sensor 2 alone while the track has not learnt the speed from two
+    agreeing sensors: the gap check of a lone sensor has no reference yet and must not
+    turn the output into a coast on that prediction."""
+    imp = PairImperfections(
+        pair_offset_mm=-9.92408072927789, phase_zero_deg=(1.0965674401331507, -1.576950555404343),
+        register_lag_samples=(2, 1), start_time_s=3858.98,
+        count_edge_deg=(-5.605060184326307, -3.8039030792667217),
+    )  # fmt: skip
+    v = VehicleConfig()
+    rec = simulate_longstator(
+        "constant", seed=2011, noise="high", speed_kmh=268.26907009833235, imperfections=imp,
+        vehicle=v, duration_s=1.0,
+    )  # fmt: skip
+    c = rec.columns
+    sw = switcher_from_config(v.longstator, v.switching)
+    out = sw.process(c["s1_phase"], c["s1_count"], c["s2_phase"], c["s2_count"])
+    m = evaluate_switching_contract(out, c)
+    assert m.count_slips == 0 and m.silent_samples == 0
+    assert m.alarm_share_after_start < 1e-3
