@@ -28,7 +28,10 @@ What the data cannot tell, the estimate says (:attr:`CountEdgeEstimate.lag_separ
   the true spread is less than that noise the two are one number: the lag is not
   estimated (NaN, uncertainty ∞) and the offset only bounded, ``m`` in
   ``φ̄ - v̄ (L + ½)`` over ``L`` in 0..:data:`MAX_LAG_SAMPLES` (its midpoint, with the
-  uniform spread of that interval as its uncertainty).
+  uniform spread of that interval as its uncertainty). Where it is told, its uncertainty
+  is no smaller than a jackknife over runs of successive count steps gives: steps that
+  err together (inside a gap's distortion the phase slows and shifts at once) would
+  otherwise carry the slope with a small least-squares uncertainty.
 - **Speed.** The phase at a count step is known modulo a period: where
   ``EDGE_RANGE_DEG + |v| (MAX_LAG_SAMPLES + 1)`` reaches 30°, a step's phase may have
   wrapped into the other half-period, and the line no longer holds. Such steps are left
@@ -64,6 +67,7 @@ from maglev_spd.stage import Outputs, Stage
 __all__ = [
     "BUFFER_STEPS",
     "EDGE_RANGE_DEG",
+    "JACKKNIFE_GROUPS",
     "MAX_LAG_SAMPLES",
     "MIN_COUNT_STEPS",
     "REFIT_STEPS",
@@ -89,6 +93,8 @@ MAX_LAG_SAMPLES = 3
 #: beyond it is not one, and a count step's phase beyond it plus the lag's travel may
 #: have wrapped
 EDGE_RANGE_DEG = 15.0
+#: runs of successive count steps the lag's jackknife uncertainty leaves out in turn
+JACKKNIFE_GROUPS = 8
 # the columns of a stored count step
 _PAST, _STEP, _D2 = range(3)
 
@@ -310,6 +316,10 @@ def fit_count_edge(
     resid = past - m - b * v
     sigma2 = float(resid @ resid) / max(n - 2, 1)
     se_b = float(np.sqrt(sigma2 / (n * var_obs))) / lam
+    # ... and no smaller than a delete-a-group jackknife over JACKKNIFE_GROUPS runs of
+    # successive count steps says: steps that err together (a gap's distortion slows the
+    # phase and shifts it at once) are not independent, and may carry the slope alone
+    se_b = max(se_b, _jackknife_slope_se(past, v, var_noise))
     se_m = float(np.sqrt(sigma2 / n + (v_mean * se_b) ** 2))
     # the count edge falls between two samples: at the sample that shows the step, the
     # phase has moved on by u (½ on average) of a sample's travel, which the slope carries
@@ -322,6 +332,25 @@ def fit_count_edge(
         lag_separable=True,
         mean_step_deg=v_mean,
     )
+
+
+def _jackknife_slope_se(past: np.ndarray, v: np.ndarray, var_noise: float) -> float:
+    """The delete-a-group jackknife standard error of the corrected slope, over
+    :data:`JACKKNIFE_GROUPS` runs of successive count steps (∞ where a group's removal
+    leaves no speed spread above the noise)."""
+    groups = np.array_split(np.arange(len(past)), JACKKNIFE_GROUPS)
+    slopes = []
+    for g in groups:
+        keep = np.ones(len(past), bool)
+        keep[g] = False
+        pv, vv = past[keep], v[keep]
+        var_true = float(np.var(vv)) - var_noise
+        if var_true <= 0.0:
+            return float("inf")
+        slopes.append(float(np.mean((vv - vv.mean()) * (pv - pv.mean()))) / var_true)
+    k = len(slopes)
+    s = np.asarray(slopes)
+    return float(np.sqrt((k - 1) / k * float(np.sum((s - s.mean()) ** 2))))
 
 
 def edge_band_deg(e: CountEdgeEstimate | None) -> float:
@@ -404,6 +433,8 @@ class CountEdgeEstimator(Stage):
     def estimate(self) -> CountEdgeEstimate | None:
         """The fit of the buffered count steps (None with too few of them)."""
         size = int(self._state["steps"].shape[0])
-        k = min(int(self._state["seen"][0]), size)
-        buf = self._state["steps"][:k]
+        seen = int(self._state["seen"][0])
+        buf = self._state["steps"][: min(seen, size)]
+        if seen > size:  # the ring in time order (the jackknife groups successive steps)
+            buf = np.roll(buf, -(seen % size), axis=0)
         return fit_count_edge(buf[:, _PAST], buf[:, _STEP], buf[:, _D2])
