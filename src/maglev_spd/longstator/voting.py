@@ -34,6 +34,10 @@ and nothing while they disagree or the output coasts (it extrapolates). The outp
   within ``tol`` of the slow track.
 - An inconsistent sensor is *masked* at once — on the first distorted sample, with no
   detection delay — and the output moves to the other sensor.
+- A lone sensor that reaches, one spacing on, the place where the other one's current
+  mask began is held to ``tol`` of the prediction, not ``gate_deg``: at speed it gets
+  there before the other one can be re-admitted, it is entering that same gap, and only
+  the prediction checks it (a stall grows from zero through the gate's first degrees).
 - A masked sensor is re-admitted only after its count is re-synchronised (the whole number
   of periods by which it differs from the output) and it has agreed within ``tol`` for
   ``readmit_samples`` in a row; after a gap zone or with a count to correct, that agreement
@@ -94,8 +98,13 @@ both lagging it, their phases match): while both converters' starts are open and
 crossed the edge with no count step (``start_open``, see
 :class:`~maglev_spd.longstator.preprocess.PhaseConverter`) either sensor may read a whole
 period off, so nothing is trusted (``active = 0``, ``alarm``) until the converters have
-told. So too from the first sample while both phases stay within 2.5° of the edge (a
-count edge lies at most that close to its wrap) and the two agree: both counts may then be
+told - where the undecided one's first sample lay within its count edge's reach of the
+wrap (below), as a count that led its wrap then must; so too, before the first
+consensus, while one converter is undecided so and its sensor reads a whole period off
+the other one. So too from the first sample while both phases stay within their
+count edge's reach of the wrap (each sensor's own, learnt from its count steps by
+:class:`~maglev_spd.longstator.count_edge.CountEdgeEstimator`, the configured
+``count_edge_misalignment_deg`` until then) and the two agree: both counts may then be
 a period off the same way, which only the phases' motion tells. If a converter then jumps
 a whole period (the first counts had led, or had lagged and stepped), the switcher starts
 afresh there, else it goes on warm.
@@ -124,7 +133,7 @@ import numpy as np
 
 from maglev_spd.config import switching_default, voting_default
 from maglev_spd.errors import InputError
-from maglev_spd.longstator.count_edge import CountEdgeEstimate, CountEdgeEstimator
+from maglev_spd.longstator.count_edge import EDGE_RANGE_DEG, CountEdgeEstimate, CountEdgeEstimator
 from maglev_spd.longstator.events import EventKind
 from maglev_spd.longstator.pair_offset import PairOffsetEstimator
 from maglev_spd.longstator.preprocess import PhaseConverter
@@ -193,9 +202,14 @@ class VotingSwitcher(Stage):
         misalignment of phase and count edges (paper A §2) plus the counter's hysteresis.
         A recording that starts with both phases this close to the edge is ``alarm`` until
         a phase has left it (both counts may be a period off the same way, which only the
-        motion tells). 2.5° covers the simulator's sensors (a count a period off only
-        within 1.99° of the edge); a sensor whose edge offset is known to be smaller
-        shortens that start-up alarm. Must be below ``spike_edge_window_deg``.
+        motion tells). It is the prior of each sensor's own reach, which replaces it once
+        learnt from the sensor's count steps (``|m| + 3σ`` of
+        :class:`~maglev_spd.longstator.count_edge.CountEdgeEstimator`'s fit, refitted every
+        :data:`~maglev_spd.longstator.count_edge.REFIT_STEPS` count steps; it sees the
+        edge in the directions the recording travelled, not the hysteresis of the
+        others). A smaller value shortens that start-up alarm; one below a sensor's real
+        edge may leave both counts a period off from the start. Must be below
+        ``spike_edge_window_deg``.
     pair_offset_deg
         Starting value of the pair's fractional phase offset ``δ`` [deg] (sensor 2 plus
         ``60 S`` plus ``δ`` reads sensor 1); None: acquired from the data. Either way it
@@ -207,7 +221,9 @@ class VotingSwitcher(Stage):
     ``process(s1_phase, s1_count, s2_phase, s2_count)`` returns the same keys as
     :class:`~maglev_spd.longstator.switching.PaperSwitcher`; ``statistic1/2`` are the
     sensors' deviations from the output [deg], ``flag1/2`` whether each is masked, and
-    ``pair_offset_deg`` the offset ``δ`` applied to sensor 2 at each sample [deg]; the
+    ``pair_offset_deg`` the offset ``δ`` applied to sensor 2 at each sample [deg],
+    ``edge_band1_deg`` / ``edge_band2_deg`` each sensor's count-edge reach the start-up
+    rule used at each sample (learnt, or ``count_edge_misalignment_deg``) [deg]; the
     estimator's acquisitions are events ``pair-offset-acquired`` / ``-reacquired`` with
     the new ``δ`` in millidegrees as their value.
     Latency 0 samples.
@@ -283,7 +299,6 @@ class VotingSwitcher(Stage):
             "beta": track_beta,
             "dv_max": dv_max,
             "sigma_a": 0.01,  # gain of the disagreement's and the local residual's variances
-            "edge_misalign": count_edge_misalignment_deg,
         }
         self._gains = np.array([gains[k] for k in GAIN_NAMES])
         self._gains.setflags(write=False)
@@ -328,7 +343,13 @@ class VotingSwitcher(Stage):
         starts [deg/sample] and ``w`` the converter's edge window
         (``spike_edge_window_deg``: a lag within it is told at the start). Relative counts
         (and slips) are unaffected. ``L`` is the learnt lag (:meth:`learnt_register_lag`)
-        where the count edges tell it, else :data:`MAX_REGISTER_LAG_SAMPLES`."""
+        where the count edges tell it, else :data:`MAX_REGISTER_LAG_SAMPLES`.
+
+        A bound, not a correction: where a lag is learnt (only from count steps slower
+        than the wrap of their phase allows, see
+        :mod:`~maglev_spd.longstator.count_edge`) it misses the counter's own timing at
+        speed, and with the lag known only within a sample the count of a start at speed
+        is not told."""
         v = float(self._state["v_start"][0])
         if not np.isfinite(v):
             return 0
@@ -345,20 +366,19 @@ class VotingSwitcher(Stage):
     def learnt_register_lag(self, sensor: int) -> float | None:
         """Sensor ``sensor``'s (0-based) register lag [samples] as far as its count edge
         tells it: the learnt lag plus two standard deviations, or None where the fit cannot
-        tell it - at a constant speed lag and edge offset are one number; an estimate off
-        the physical range (edge within 15° of the wrap, lag 0 to
-        :data:`MAX_REGISTER_LAG_SAMPLES`), or uncertain by a quarter sample or more, is
-        that; and at speed the phase at a count step (known modulo a period) wraps."""
+        tell it - where it says the lag is not separable from the edge offset (a nearly
+        constant speed, or at speed, where the phase at a count step is known only modulo
+        a period), or its estimate is off the physical range (edge within
+        :data:`~maglev_spd.longstator.count_edge.EDGE_RANGE_DEG` of the wrap, lag 0 to
+        :data:`MAX_REGISTER_LAG_SAMPLES`) or uncertain by a quarter sample or more."""
         e = self.count_edges[sensor]
-        if e is None or e.register_lag_std_samples >= 0.25 or abs(e.edge_offset_deg) > 15.0:
+        if e is None or not e.lag_separable or not e.register_lag_std_samples < 0.25:
+            return None
+        if not abs(e.edge_offset_deg) <= EDGE_RANGE_DEG:
             return None
         if not -0.5 <= e.register_lag_samples <= MAX_REGISTER_LAG_SAMPLES + 0.5:
             return None
-        lag = min(max(e.register_lag_samples + 2.0 * e.register_lag_std_samples, 0.0), 3.0)
-        v = float(self._state["v_start"][0])
-        if np.isfinite(v) and abs(v) * (lag + 1.0) >= 30.0:
-            return None
-        return lag
+        return min(max(e.register_lag_samples + 2.0 * e.register_lag_std_samples, 0.0), 3.0)
 
     def summary_lines(self) -> list[str]:
         """What the switcher learnt about the pair, for a command's summary."""
@@ -367,12 +387,7 @@ class VotingSwitcher(Stage):
             if e is None:
                 lines.append(f"sensor {i} count edge: not learnt (too few count steps)")
             else:
-                lines.append(
-                    f"sensor {i} count edge learnt: {e.edge_offset_deg:+.2f} +- "
-                    f"{e.edge_offset_std_deg:.2f} deg from the phase wrap, register lag "
-                    f"{e.register_lag_samples:.2f} +- {e.register_lag_std_samples:.2f} "
-                    f"samples ({e.count_steps} count steps)"
-                )
+                lines.append(f"sensor {i} count edge learnt: {e.describe()}")
         k = self.absolute_count_uncertainty_periods
         if k:
             lines.append(
@@ -442,8 +457,14 @@ class VotingSwitcher(Stage):
             raise InputError("all four arrays must have one length")
         c1 = self._conv[0].process(arrays[0], arrays[1])
         c2 = self._conv[1].process(arrays[2], arrays[3])
-        self._edges[0].process(arrays[0], arrays[1])
-        self._edges[1].process(arrays[2], arrays[3])
+        # each sensor's count edge reach: learnt where its fit tells it, else the prior
+        bands = [
+            np.where(np.isnan(b), self.count_edge_misalignment_deg, b)
+            for b in (
+                self._edges[0].process(arrays[0], arrays[1])["edge_band_deg"],
+                self._edges[1].process(arrays[2], arrays[3])["edge_band_deg"],
+            )
+        ]
         if len(arrays[0]) and np.isnan(self._state["phase0"][0]):
             self._state["phase0"][:] = (arrays[0][0], arrays[2][0])
         off = self._offset.process(c1["p_ha"], c2["p_ha"])
@@ -466,6 +487,9 @@ class VotingSwitcher(Stage):
             c2["count_unwrapped"],
             c1["start_open"],
             c2["start_open"],
+            bands[0],
+            bands[1],
+            self._state["phase0"],
             self.spike_edge_window_deg,
             self.sensor_spacing_periods,
             self.count_modulus,
@@ -539,6 +563,8 @@ class VotingSwitcher(Stage):
             "flag1": masked[:, 0].copy(),
             "flag2": masked[:, 1].copy(),
             "pair_offset_deg": off["pair_offset_deg"],
+            "edge_band1_deg": bands[0],
+            "edge_band2_deg": bands[1],
             "event_index": ev[:, 0].copy(),
             "event_kind": ev[:, 1].astype(np.int8),
             "event_sensor": ev[:, 2].astype(np.int8),

@@ -40,6 +40,7 @@ from maglev_spd.longstator.voting_state import (
     SF_GAP_TO,
     SF_LOCAL_V,
     SF_LOCAL_X,
+    SF_LONE_LAG,
     SF_MASK_FROM,
     SF_MASKED_X,
     SF_ONSET,
@@ -67,6 +68,7 @@ __all__ = [
     "learn_disagreement",
     "mark_masked",
     "mask_inconsistent",
+    "meets_masked_gap",
     "record_gap_zone",
 ]
 
@@ -199,7 +201,7 @@ def disagreement_vote(
 def choose_sensor(
     st: np.ndarray, sf: np.ndarray, r: tuple[float, float], ok1: bool, ok2: bool, pred: float,
     tol: float, gate: float, tol_min: float, lead: int, active: int, n: int, sig_a: float,
-    gate_deg: float,
+    gate_deg: float, spac: float,
 ) -> tuple[int, bool, bool]:  # pragma: no cover - compiled  # fmt: skip
     """``(chosen, agree, emi_hold)``: the sensor the output takes (0: none, coast).
 
@@ -214,7 +216,10 @@ def choose_sensor(
     together off the prediction (common-mode EMI) is a coast. Else
     :func:`disagreement_vote`. A lone healthy sensor is chosen within ``gate`` of the
     prediction - or, while the track is no reference yet, within ``gate_deg`` of the local
-    predictor once that is warm."""
+    predictor once that is warm - and, once the track is a reference, where it is at the
+    place where the other one's mask began, one spacing on (:func:`meets_masked_gap`),
+    within ``tol`` of the prediction plus its own mean lead over the track
+    (``SF_LONE_LAG``)."""
     r1, r2 = r
     chosen = 0
     agree = False
@@ -252,7 +257,38 @@ def choose_sensor(
             lone_gate = gate_deg
         if abs(r[i] - ref) < lone_gate:
             chosen = i + 1
+        if chosen != 0 and np.isfinite(gate) and meets_masked_gap(st, sf, 1 - i, pred, spac):
+            # ... against the prediction plus the lone sensor's mean lead over the slow
+            # track (which lags an accelerating train)
+            if abs(r[i] - pred - sf[SF_LONE_LAG]) >= tol:
+                chosen = 0
     return chosen, agree, emi_hold
+
+
+@njit(cache=True, inline="always")
+def meets_masked_gap(
+    st: np.ndarray, sf: np.ndarray, j: int, pred: float, spac: float
+) -> bool:  # pragma: no cover - compiled
+    """Whether the lone sensor is, while sensor ``j`` (0-based) is still masked, at the
+    place where ``j``'s mask began, one spacing on in the direction of travel (from
+    ``SAME_GAP_NEAR_DEG`` before it to ``SAME_GAP_DEG`` after: where a stall begins):
+    sensor 2 meets sensor 1's gap at ``r + S·60°`` going forward, sensor 1 meets sensor
+    2's at ``r - S·60°`` in reverse.
+
+    At low speed the masked sensor has left its gap zone and been re-admitted before the
+    other one gets there; when the train covers the spacing in fewer samples than that
+    takes (``S·60° / |v|`` < the zone's samples plus ``readmit_samples``: at 100 m/s,
+    500 µs and 3τ, 5 samples), the lone sensor enters the same gap with no other sensor
+    to check it, only the prediction. A stall grows from zero, and the gate, sized for
+    the prediction's uncertainty over a coast, lets its first degrees pass; the
+    tolerance the two sensors are held to while they agree does not."""
+    if st[ST_MASKED + j] == 0:
+        return False
+    direction = 1 if j == 0 else -1
+    if st[ST_DIRECTION] != direction:
+        return False
+    target = sf[SF_MASK_FROM + j] + direction * spac
+    return -SAME_GAP_NEAR_DEG < direction * (pred - target) < SAME_GAP_DEG
 
 
 @njit(cache=True, inline="always")
