@@ -47,9 +47,10 @@ def main() -> None:
         for name in args.algorithms.split(","):
             switching = v.switching
             if args.edge_prior is not None:
-                switching = switching.model_copy(
-                    update={"voting_count_edge_misalignment_deg": args.edge_prior}
+                voting = switching.voting.model_copy(
+                    update={"count_edge_misalignment_deg": args.edge_prior}
                 )
+                switching = switching.model_copy(update={"voting": voting})
             sw = switcher_from_config(v.longstator, switching, name)
             run = run_switching(rec.columns, sw)
             m = evaluate_switching_contract(

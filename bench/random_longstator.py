@@ -20,7 +20,7 @@ truth of an edge is where the simulated counter steps off the reported phase wra
 direction of travel: the drawn ``count_edge_deg`` plus the comparator's offset and
 hysteresis.
 
-``--edge-prior DEG`` runs the voting with ``voting_count_edge_misalignment_deg = DEG``.
+``--edge-prior DEG`` runs the voting with ``[switching.voting] count_edge_misalignment_deg = DEG``.
 
 Usage: ``python bench/random_longstator.py [--suite random|holdout|fast|standard]
 [--calibrate] [--edge-prior DEG] [--json F]``
@@ -171,7 +171,8 @@ EDGE_PRIOR: list[float | None] = [None]
 def _switching(v: VehicleConfig) -> object:
     if EDGE_PRIOR[0] is None:
         return v.switching
-    return v.switching.model_copy(update={"voting_count_edge_misalignment_deg": EDGE_PRIOR[0]})
+    voting = v.switching.voting.model_copy(update={"count_edge_misalignment_deg": EDGE_PRIOR[0]})
+    return v.switching.model_copy(update={"voting": voting})
 
 
 def run_one(seed: int, fast: bool, calibrate: bool = False) -> dict[str, object]:

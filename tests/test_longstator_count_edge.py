@@ -167,7 +167,7 @@ def test_the_learnt_edge_and_lag_hold_the_simulated_truth(seed: int) -> None:
         # the per-sample band the vote uses: the prior until told, then the learnt reach
         band = out[f"edge_band{i + 1}_deg"]
         assert (
-            band[0] == v.switching.voting_count_edge_misalignment_deg
+            band[0] == v.switching.voting.count_edge_misalignment_deg
             and abs(band[-1] - (abs(e.edge_offset_deg) + 3 * e.edge_offset_std_deg)) < 1.0
         )
 
