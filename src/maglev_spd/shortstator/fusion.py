@@ -32,7 +32,9 @@ them: in the whole-train harsh runs (0.1 mm tolerance) the speed between joints 
 without a speed is not used: its time is its first crossing's, not probe 1's (there is no
 line to extrapolate along), so its position is up to the sensor's length off, and a speed
 withheld as implausible (:class:`~maglev_spd.shortstator.speed_lsq.LsqSpeedEstimator`)
-means its crossings are not a joint's. Taken as a position alone, such events — a garbled
+means its crossings are not a joint's. Nor is a speed only bounded by the probes' lags not
+yet learned (:func:`fusable_speeds`): a bias the same for every such passage, of up to
+the bound its status states. Taken as a position alone, such events — a garbled
 passage's duplicates 0.1–0.2 m off, milliseconds apart — ran the track 7–9 km/h fast and
 up to 26 m off in two holdout runs (``brake/missed-spurious/70-100/seed100``,
 ``accelerate/missed-spurious/40-70/seed102``). An event whose normalised
@@ -139,6 +141,7 @@ __all__ = [
     "TrainFusion",
     "event_inputs",
     "flagged_events",
+    "fusable_speeds",
     "fusion_from_config",
     "rts_smooth",
     "speed_levers",
@@ -1195,6 +1198,30 @@ def speed_levers(probes: np.ndarray, probe_offsets_mm: Sequence[float]) -> np.nd
     return out
 
 
+#: words of a joint event's ``status`` whose speed carries a bias bounded, not measured:
+#: the least-squares line through probes whose lags are not learned yet
+#: (:class:`~maglev_spd.shortstator.speed_lsq.LsqSpeedEstimator`)
+UNLEARNED_LAG_WORDS = "lags not yet learned"
+
+
+def fusable_speeds(speed_mps: np.ndarray, status: np.ndarray) -> np.ndarray:
+    """The events' speeds as the fusion takes them: NaN (the event is not used) where the
+    ``status`` says the speed is only bounded by the probes' lags not yet learned
+    (:data:`UNLEARNED_LAG_WORDS`). Its error is a bias of up to the stated bound, the same
+    for every such passage of a point, not the noise the fusion's ``σ_v`` describes;
+    before such a rule existed these passages had no speed at all.
+
+    Examples
+    --------
+    >>> fusable_speeds(np.array([10.0, 10.2]), np.array(["ok",
+    ...     "degraded: speed within ±0.90 km/h (lags not yet learned, ±150 µs)"])).tolist()
+    [10.0, nan]
+    """
+    v = np.asarray(speed_mps, dtype=np.float64)
+    bounded = np.char.find(np.asarray(status).astype(str), UNLEARNED_LAG_WORDS) >= 0
+    return np.where(bounded, np.nan, v) if bounded.any() else v
+
+
 def flagged_events(status: np.ndarray) -> np.ndarray:
     """Which joint events the per-point stages flagged: ``status`` (design.md §2) starting
     with ``degraded`` or ``fault`` — the ``ev_flagged`` input of :meth:`TrainFusion.process`.
@@ -1246,7 +1273,7 @@ def event_inputs(
         ev["t_emit"],
         ev["point"],
         ev["position_m"],
-        ev["speed_mps"],
+        fusable_speeds(ev["speed_mps"], ev["status"]) if "status" in ev else ev["speed_mps"],
         ev.get("accel_mps2"),
         flagged_events(ev["status"]) if flags else None,
         speed_levers(ev["probes"], probe_offsets_mm) if levers and "probes" in ev else None,

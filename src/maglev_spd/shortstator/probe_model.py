@@ -239,6 +239,36 @@ class ProbeTimingModel(Stage):
                 out[j] = 1.4826 * 1.2533 * mad / math.sqrt(len(r))
         return out
 
+    def lag_bound_s(self) -> float:
+        """How far one passage's crossing time of any probe, corrected by :meth:`lags_s`,
+        may still be off by its lag [s]: the 3-sigma prediction interval of the least sure
+        probe, ``3·σ·√(1 + 1.2533²/n)`` (``σ`` the spread of its ``n`` latest residuals
+        about their median, from their MAD; step 2's residuals, else step 3's), or, with
+        fewer than three residuals of either kind for some probe, half ``max_lag_s``
+        (nothing learned yet: a lag anywhere in the plausible range).
+
+        A probe whose crossing is out of line by no more than this bound allows is not
+        shown to be faulty: its lag may not be learned yet
+        (:class:`~maglev_spd.shortstator.speed_lsq.LsqSpeedEstimator`).
+
+        Examples
+        --------
+        >>> ProbeTimingModel((0.0, 80.0, 150.0), max_lag_s=3e-4).lag_bound_s()
+        0.00015
+        """
+        for key in ("ring", "perp"):
+            ring = self._state[key]
+            if np.isfinite(ring).sum(axis=0).min() < 3:
+                continue
+            worst = 0.0
+            for j in range(self._p):
+                r = ring[np.isfinite(ring[:, j]), j]
+                # MAD → sd (×1.4826); the median's own error (efficiency 1/1.2533²)
+                sd = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+                worst = max(worst, 3.0 * sd * math.sqrt(1.0 + 1.2533**2 / len(r)))
+            return worst
+        return 0.5 * self.max_lag_s
+
     def correct(self, t_cross: list[float]) -> list[float]:
         """The crossing times ``t_cross`` (one per probe) without the probes' lags [s].
 

@@ -70,6 +70,7 @@ from maglev_spd.stage import Outputs, Stage
 __all__ = [
     "BUMP_TOO_LONG",
     "EVENT_FIELDS",
+    "SET_ASIDE",
     "PairSpeedEstimator",
     "choose_pair",
     "fault_words",
@@ -86,10 +87,15 @@ _FAULT_WORDS = {
     7: "inconsistent",
     8: "marked faulty",
     9: "bump too long",
+    10: "set aside (within unlearned lags)",
 }
 #: reason code of a probe whose bump, at the fitted speed, is longer than any joint's
 #: (:class:`~maglev_spd.shortstator.speed_lsq.LsqSpeedEstimator`; the pair rule never sets it)
 BUMP_TOO_LONG = 9
+#: reason code of a probe left out of a fit as out of line, by no more than the probes'
+#: lags not yet learned allow (:class:`~maglev_spd.shortstator.speed_lsq.LsqSpeedEstimator`):
+#: no evidence of a fault, so not named inconsistent
+SET_ASIDE = 10
 EVENT_FIELDS = (
     "t",
     "joint",
@@ -435,6 +441,9 @@ class PairSpeedEstimator(Stage):
             status = "ok"
         else:
             status = f"{rule}: {fault_words(reason)}; {self._used_word} {probes}"
+        note = self._speed_note() if rule is not None else ""
+        if note:
+            status = f"degraded: {note}" if status == "ok" else f"{status}; {note}"
         out["t"].append(t_event)
         out["joint"].append(int(count[0]))
         out["speed_mps"].append(speed)
@@ -451,6 +460,11 @@ class PairSpeedEstimator(Stage):
             count[1] = direction + 1
         _clear(g)
         b.mask = 0
+
+    def _speed_note(self) -> str:
+        """A caveat on the speed just estimated, for its status ("" = none; paper B's pair
+        rule has none)."""
+        return ""
 
     def _alarm_status(self, reason: dict[int, int], direction: int) -> str:
         """``status`` of a passage without a speed: the faulty *logical* probes (paper B's

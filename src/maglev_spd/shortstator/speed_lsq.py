@@ -78,6 +78,7 @@ from maglev_spd.errors import InputError
 from maglev_spd.shortstator.probe_model import ProbeTimingModel
 from maglev_spd.shortstator.speed import (
     BUMP_TOO_LONG,
+    SET_ASIDE,
     Group,
     PairSpeedEstimator,
     fault_words,
@@ -239,6 +240,8 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         self._designs = _line_designs(tuple(self._xl))
         #: why the passage being estimated has no speed, in words ("" = it has one)
         self._withheld = ""
+        #: the caveat on its speed ("" = none)
+        self._lag_note = ""
 
     def _substages(self) -> dict[str, Stage]:
         return {"timing": self.timing}
@@ -256,7 +259,9 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         self, g: Group, have: list[int], reason: dict[int, int], direction: int
     ) -> tuple[float, float, list[int], str, str | None, float]:
         raw = [row[0] for row in g]
-        usable = [math.isfinite(t) and reason.get(j, 0) in (0, 7) for j, t in enumerate(raw)]
+        usable = [
+            math.isfinite(t) and reason.get(j, 0) in (0, 7, SET_ASIDE) for j, t in enumerate(raw)
+        ]
         # the crossing times without the probes' learned lags (module docstring)
         g = [[t, *row[1:]] for t, row in zip(self.timing.correct(raw), g, strict=True)]
         out = self._estimate_corrected(g, have, reason, direction)
@@ -274,6 +279,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         used = [j for j in have if j not in reason]
         tol = self._tol_mm()
         self._withheld = ""
+        self._lag_note = ""
         while direction != 0 and len(used) >= 2:
             fit = self._fit(g, used, reason, tol)
             if fit is None:
@@ -297,6 +303,8 @@ class LsqSpeedEstimator(PairSpeedEstimator):
         # operations of the numpy expressions they replace (the same bits)
         nan = math.nan
         rule = "ok"
+        self._lag_note = ""
+        first = list(used)  # the probes before any is rejected (the lags' fallback)
         while True:
             tt = [g[j][0] for j in used]
             design = self._designs[tuple(used)]
@@ -328,7 +336,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
                     ri = _line_fit(self._designs[tuple(rest)], tt[:i] + tt[i + 1 :])[2]
                     rss.append(np_sum([r * r for r in ri]))
                 worst = min(range(n), key=rss.__getitem__)  # the first smallest, as argmin
-                reason[used[worst]] = 7
+                reason[used[worst]] = self._rejection_code(tt, used, worst, tol)
                 used.pop(worst)
                 continue
             # three probes, not on a line: the exact quadratic if its acceleration is plausible
@@ -346,9 +354,88 @@ class LsqSpeedEstimator(PairSpeedEstimator):
                     f"extrapolated crossing, on the far side of a standstill"
                 )
                 return None
+            lagged = self._lag_bound_fit(g, first, reason)
+            if lagged is not None:
+                return lagged
             for j in used:
                 reason.setdefault(j, 7)
             return None
+
+    def _lag_bound_fit(self, g: Group, used: list[int], reason: dict[int, int]) -> _Fit | None:
+        """The line through every probe of ``used`` when no consistent fit is left, if its
+        residuals are within what the timing noise and the lags not yet learned allow
+        (else ``None``: the passage alarms).
+
+        With each probe's crossing off its lag estimate by up to ``B``
+        (:meth:`~maglev_spd.shortstator.probe_model.ProbeTimingModel.lag_bound_s`), the
+        residual of probe ``j`` is ``Σ_i (I − H)_ji δ_i``, at most ``B·Σ_i |(I − H)_ji|``
+        (``H`` the line's hat matrix); the noise adds ``tol·√(1 − h_j)`` (in quadrature).
+        The line through all probes is then the speed least biased by the lags (the
+        widest lever): ``β`` moves by at most ``B·Σ|x_i − x̄|/Sxx``, the speed by ``v²``
+        times that, which the status states (``degraded: speed within ±… km/h (lags not
+        yet learned)``). The probes left out on the way are used again: none is shown to
+        be faulty."""
+        if len(used) < 3:
+            return None
+        tt = [g[j][0] for j in used]
+        design = self._designs[tuple(used)]
+        alpha, beta, r1 = _line_fit(design, tt)
+        if beta == 0:
+            return None
+        speed = 1.0 / beta
+        bound_s = self.timing.lag_bound_s()
+        tol_s = self._tol_mm() / (abs(speed) * 1000.0)
+        x = [self._xl[j] for j in used]
+        n = len(x)
+        xm = sum(x) / n
+        sxx = sum((v - xm) * (v - xm) for v in x)
+        for j, (rj, hj) in enumerate(zip(r1, design[3], strict=True)):
+            ih = [(1.0 if i == j else 0.0) - (1.0 / n + (x[j] - xm) * (v - xm) / sxx)
+                  for i, v in enumerate(x)]  # fmt: skip
+            room = math.hypot(tol_s * math.sqrt(max(1.0 - hj, 0.0)), bound_s * sum(map(abs, ih)))
+            if not abs(rj) <= room:
+                return None
+        for j in used:
+            if reason.get(j) in (7, SET_ASIDE):
+                del reason[j]
+        dv = speed * speed * bound_s * sum(abs(v - xm) for v in x) / sxx
+        self._lag_note = (
+            f"speed within ±{dv * 3.6:.2f} km/h (lags not yet learned, "
+            f"±{bound_s * 1e6:.0f} µs)"
+        )
+        status = "degraded" if reason else "ok"
+        return _Fit(alpha, speed, list(used), status, math.nan, [r * speed for r in r1])
+
+    def _speed_note(self) -> str:
+        return self._lag_note
+
+    def _rejection_code(self, tt: list[float], used: list[int], worst: int, tol: float) -> int:
+        """Why probe ``used[worst]`` is left out of the fit (its crossing time ``tt[worst]``):
+        ``SET_ASIDE`` when its offset from the line through the others is no more than the
+        timing noise and the lags not yet learned allow, else 7 (inconsistent).
+
+        The line through the others predicts its crossing as ``Σ w_i t_i`` (``w_i`` the
+        prediction weights at its place, ``Σ w_i = 1``). A crossing off its lag estimate by
+        up to ``B`` (:meth:`~maglev_spd.shortstator.probe_model.ProbeTimingModel.lag_bound_s`)
+        on every probe moves the offset by up to ``B·(1 + Σ|w_i|)``, the timing noise by
+        ``tol·√(1 + Σ w_i²)`` along the rail: within both (in quadrature), the probe is not
+        shown to be faulty. Only the words change: the probe is left out of the fit either
+        way, the speed is the same."""
+        rest = used[:worst] + used[worst + 1 :]
+        alpha, beta, _ = _line_fit(self._designs[tuple(rest)], tt[:worst] + tt[worst + 1 :])
+        if beta == 0:
+            return 7
+        x = self._xl
+        xw = x[used[worst]]
+        xr = [x[j] for j in rest]
+        xm = sum(xr) / len(xr)
+        sxx = sum((v - xm) * (v - xm) for v in xr)
+        w = [1.0 / len(xr) + (xw - xm) * (v - xm) / sxx for v in xr]
+        speed = abs(1.0 / beta)
+        off_mm = abs(tt[worst] - (alpha + beta * xw)) * speed * 1000.0
+        noise_mm = tol * math.sqrt(1.0 + sum(v * v for v in w))
+        lag_mm = speed * self.timing.lag_bound_s() * (1.0 + sum(abs(v) for v in w)) * 1000.0
+        return SET_ASIDE if off_mm <= math.hypot(noise_mm, lag_mm) else 7
 
     def _longest_implausible_bump(self, g: Group, fit: _Fit) -> tuple[int, float]:
         """The probe of ``fit`` whose bump, ``|V|`` at its crossing (with the fit's
