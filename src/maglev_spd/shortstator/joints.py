@@ -206,7 +206,7 @@ class CrossingDetector(Stage):
 
     def _reset(self) -> None:
         self._state = {
-            "probes": np.zeros((self.n_probes, 11)),
+            "probes": np.zeros((self.n_probes, 19)),
             "pairs": np.zeros((len(self._pairs), 7)),
         }
 

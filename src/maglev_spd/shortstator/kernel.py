@@ -115,7 +115,10 @@ def _mid3(a: float, b: float, c: float) -> float:  # pragma: no cover
 # (height step), on their state as tuples in the columns' order of the state arrays: the
 # general kernel keeps the state in the arrays and the four-probe kernel in locals, with
 # one copy of the rules.
-_F11 = tuple[float, float, float, float, float, float, float, float, float, float, float]
+_F19 = tuple[
+    float, float, float, float, float, float, float, float, float, float,
+    float, float, float, float, float, float, float, float, float,
+]  # fmt: skip
 _F12 = tuple[float, float, float, float, float, float, float, float, float, float, float, float]
 _F7 = tuple[float, float, float, float, float, float, float]
 _F10 = tuple[float, float, float, float, float, float, float, float, float, float]
@@ -145,10 +148,11 @@ def _params(
 
 
 @njit(cache=True, inline="always")
-def _row11(a: np.ndarray, j: int) -> _F11:  # pragma: no cover
+def _row19(a: np.ndarray, j: int) -> _F19:  # pragma: no cover
     return (
-        a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5],
-        a[j, 6], a[j, 7], a[j, 8], a[j, 9], a[j, 10],
+        a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5], a[j, 6], a[j, 7], a[j, 8],
+        a[j, 9], a[j, 10], a[j, 11], a[j, 12], a[j, 13], a[j, 14], a[j, 15], a[j, 16],
+        a[j, 17], a[j, 18],
     )  # fmt: skip
 
 
@@ -167,9 +171,11 @@ def _put12(a: np.ndarray, j: int, s: _F12) -> None:  # pragma: no cover
 
 
 @njit(cache=True, inline="always")
-def _put11(a: np.ndarray, j: int, s: _F11) -> None:  # pragma: no cover
+def _put19(a: np.ndarray, j: int, s: _F19) -> None:  # pragma: no cover
     a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5] = s[0], s[1], s[2], s[3], s[4], s[5]
-    a[j, 6], a[j, 7], a[j, 8], a[j, 9], a[j, 10] = s[6], s[7], s[8], s[9], s[10]
+    a[j, 6], a[j, 7], a[j, 8], a[j, 9], a[j, 10], a[j, 11] = s[6], s[7], s[8], s[9], s[10], s[11]
+    a[j, 12], a[j, 13], a[j, 14], a[j, 15] = s[12], s[13], s[14], s[15]
+    a[j, 16], a[j, 17], a[j, 18] = s[16], s[17], s[18]
 
 
 @njit(cache=True, inline="always")
@@ -261,37 +267,63 @@ def _fault_code(s: _F12, qp: _F10, noisy: bool) -> int:  # pragma: no cover
 
 @njit(cache=True)
 def _crossing_state(
-    c: int, sj: float, ref: float, tk: float, cp: _F7, s: _F11
-) -> tuple[_F11, bool]:  # pragma: no cover
-    """Step 3 for one probe: its bump state after the filtered reading ``sj`` (fault code
-    ``c``, ``ref`` the healthy probes' median or NaN) at ``tk``; whether a crossing ends
-    here (its fields are then in the returned state). ``s`` (``pst[j]``): 0 phase, 1 t0,
-    2 sum w, 3 sum w·(t−t0), 4 peak, 5 area, 6 n, 7 max code, 8 baseline, 9 baseline
-    ready, 10 probe offset; ``cp`` the parameters (``CrossingDetector._par``)."""
-    ph, t0, sw, swt, peak, area, nn, cmax, base, ready, offs = s
+    c: int, uj: float, ref: float, tk: float, cp: _F7, s: _F19
+) -> tuple[_F19, bool]:  # pragma: no cover
+    """Step 3 for one probe: its bump state after the filtered reading ``uj`` (less the
+    probe's panel level ``s[17]``; fault code ``c``, ``ref`` the healthy probes' median of
+    the same, or NaN) at ``tk``; whether a crossing ends here (its fields are then in the
+    returned state). ``s`` (``pst[j]``): 0 phase, 1 t0, 2 sum w, 3 sum w·(t−t0), 4 peak,
+    5 area, 6 n, 7 max code, 8 baseline, 9 baseline ready, 10 probe offset, 11 rise (time
+    from the bump's start to its first sample at ``on_mm``; −1 none), 12 last time at
+    ``on_mm``, 13–16 sums 2, 3, 5, 6 of the bump's symmetric part (``s[16] = 0``: none),
+    17 the panel level under the probe, 18 when to read the level after the last bump
+    (0: not); ``cp`` the parameters (``CrossingDetector`` ``kernel_parameters``).
+
+    A height step between panels (``joints`` module docstring): a bump that has fallen
+    from ``on_mm`` but stays above ``off_mm`` twice its rise time (plus three samples, for
+    the lag's tail) after it was last at ``on_mm`` ends on a new level: the crossing is
+    the centroid of its symmetric part (up to its rise time plus two samples after the
+    last ``on_mm`` sample), and the level is the probe's new panel level. A bump that ends
+    below ``−off_mm`` that long after its end is a step down, taken the same way."""
+    ph, t0, sw, swt, peak, area, nn, cmax, base, ready, offs = s[:11]
+    rise, t_on, sw_s, swt_s, area_s, nn_s, level, watch = s[11:]
     on, off, min_n, max_dur, a_step, dt, a_off = cp
     emit = False
     if c == 1 or c == 2:
         ph = 0.0
     else:
         if ready == 0.0:
-            base = sj
+            base = uj
             ready = 1.0
-            if np.isfinite(ref) and abs(sj - ref) > off:
+            if np.isfinite(ref) and abs(uj - ref) > off:
                 # a probe calibrated more than off_mm from the others would start in a
                 # "bump" that never ends (its offset is tracked only between bumps): its
                 # offset starts at its first reading's
-                offs = sj - ref
-        e = sj - ref - offs if np.isfinite(ref) else sj - base
+                offs = uj - ref
+        e = uj - ref - offs if np.isfinite(ref) else uj - base
         if ph == 0.0:
-            base += a_step * (sj - base)
+            if watch != 0.0 and tk >= watch:
+                watch = 0.0
+                if np.isfinite(ref) and e < -off:
+                    # the probe settled below the others after its bump: a step down to
+                    # the next panel, its level from now on (a track feature, no fault)
+                    level += e
+                    uj -= e
+                    e = 0.0
+            base += a_step * (uj - base)
             if np.isfinite(ref):
                 # slow offset of this probe from the others (calibration, drift)
-                offs += a_off * (sj - ref - offs)
+                offs += a_off * (uj - ref - offs)
             if e > off:
                 ph, t0, sw, swt, peak, area, nn, cmax = 1.0, tk, e - off, 0.0, e, e * dt, 1.0, c
+                rise, t_on, nn_s, watch = -1.0, tk, 0.0, 0.0
+                if e >= on:
+                    rise = 0.0
         elif ph == 1.0:
             if e > off:
+                if e < on and rise >= 0.0 and nn_s == 0.0 and tk - t_on > rise + 2.0 * dt:
+                    # past the bump's symmetric part: its sums so far
+                    sw_s, swt_s, area_s, nn_s = sw, swt, area, nn
                 w = e - off
                 sw += w
                 swt += w * (tk - t0)
@@ -299,14 +331,28 @@ def _crossing_state(
                 area += e * dt
                 nn += 1.0
                 cmax = max(cmax, c)
-                if tk - t0 > max_dur:
+                if e >= on:
+                    if rise < 0.0:
+                        rise = tk - t0
+                    t_on = tk
+                    nn_s = 0.0
+                if nn_s > 0.0 and np.isfinite(ref) and tk - t_on > 2.0 * rise + 3.0 * dt:
+                    # a new level, not the bump's tail: a step up to the next panel
+                    emit = peak >= on and nn_s >= min_n
+                    sw, swt, area, nn = sw_s, swt_s, area_s, nn_s
+                    level += e
+                    ph = 0.0
+                elif tk - t0 > max_dur:
                     ph = 2.0
             else:
                 emit = peak >= on and nn >= min_n
                 ph = 0.0
+                if rise >= 0.0:
+                    watch = tk + 2.0 * rise + 3.0 * dt
         elif e <= off:
             ph = 0.0
-    return (ph, t0, sw, swt, peak, area, nn, float(cmax), base, ready, offs), emit
+    st = (ph, t0, sw, swt, peak, area, nn, float(cmax), base, ready, offs)
+    return st + (rise, t_on, sw_s, swt_s, area_s, nn_s, level, watch), emit
 
 
 @njit(cache=True)
@@ -436,7 +482,7 @@ def _overlap_ref(
 
 @njit(cache=True, inline="always")
 def _emit_crossing(
-    ev: np.ndarray, ne: int, j: int, s: _F11, mask: int, tk: float, dt: float
+    ev: np.ndarray, ne: int, j: int, s: _F19, mask: int, tk: float, dt: float
 ) -> None:  # pragma: no cover
     """Row ``ne`` of the crossing events: probe ``j`` (0-based), its bump ``s`` just ended
     at ``tk``; the crossing time is the centroid of (excess − off) over the bump."""
@@ -535,6 +581,7 @@ def point_kernel(
     ne = 0
     ns = 0
     s = np.empty(n_p)
+    u = np.empty(n_p)
     code = np.zeros(n_p, dtype=np.int8)
     vals = np.empty(n_p)
     buf = np.empty(n_p)
@@ -624,11 +671,13 @@ def point_kernel(
                 continue
             # ---------------------------------------------------------------- 3. crossings
             tk = t[k]
-            ref, mask = _healthy_ref(s, code, vals, buf, n_p)
-            ref = _overlap_ref(s, code, pst, near, vals, buf, n_p, ref)
             for j in range(n_p):
-                st, emit = _crossing_state(code[j], s[j], ref, tk, cp, _row11(pst, j))
-                _put11(pst, j, st)
+                u[j] = s[j] - pst[j, 17]  # less the panel level under the probe
+            ref, mask = _healthy_ref(u, code, vals, buf, n_p)
+            ref = _overlap_ref(u, code, pst, near, vals, buf, n_p, ref)
+            for j in range(n_p):
+                st, emit = _crossing_state(code[j], u[j], ref, tk, cp, _row19(pst, j))
+                _put19(pst, j, st)
                 if emit:
                     _emit_crossing(ev, ne, j, st, mask, tk, dt)
                     ne += 1
@@ -699,7 +748,7 @@ def _point_kernel4(
     recursions' latency unhidden; four probes side by side, the core overlaps them.
     Bit-identical to the general kernel (``test_fused_kernel_equals_separate_stages``)."""
     n = x.shape[1]
-    pst_loc = np.zeros((4, 11))  # phases and offsets for _overlap_ref
+    pst_loc = np.zeros((4, 19))  # phases and offsets for _overlap_ref
     ev = np.empty((16 + 4, N_CROSS_FIELDS))
     sv = np.empty((16 + 6, N_STEP_FIELDS))
     ne = 0
@@ -715,7 +764,7 @@ def _point_kernel4(
     z00, z01, z10, z11 = zi[0, 0], zi[0, 1], zi[1, 0], zi[1, 1]
     z20, z21, z30, z31 = zi[2, 0], zi[2, 1], zi[3, 0], zi[3, 1]
     f0, f1, f2, f3 = _row12(qst, 0), _row12(qst, 1), _row12(qst, 2), _row12(qst, 3)
-    p0, p1, p2, p3 = _row11(pst, 0), _row11(pst, 1), _row11(pst, 2), _row11(pst, 3)
+    p0, p1, p2, p3 = _row19(pst, 0), _row19(pst, 1), _row19(pst, 2), _row19(pst, 3)
     q01, q02, q03 = _row7(pair_st, 0), _row7(pair_st, 1), _row7(pair_st, 2)
     q12, q13, q23 = _row7(pair_st, 3), _row7(pair_st, 4), _row7(pair_st, 5)
     y0 = y1 = y2 = y3 = np.nan
@@ -761,36 +810,37 @@ def _point_kernel4(
             c3 = _fault_code(f3, qp, n3)
             if write_codes:
                 code_out[0, k], code_out[1, k], code_out[2, k], code_out[3, k] = c0, c1, c2, c3
-            # 3. crossings
+            # 3. crossings, on the readings less the panel levels under the probes
             tk = t[k]
-            if c0 == 0 and c1 == 0 and c2 == 0 and c3 == 0 and np.isfinite(y0 + y1 + y2 + y3):
-                ref = median4(y0, y1, y2, y3)
+            u0, u1, u2, u3 = y0 - p0[17], y1 - p1[17], y2 - p2[17], y3 - p3[17]
+            if c0 == 0 and c1 == 0 and c2 == 0 and c3 == 0 and np.isfinite(u0 + u1 + u2 + u3):
+                ref = median4(u0, u1, u2, u3)
                 mask = 0
             else:
-                s[0], s[1], s[2], s[3] = y0, y1, y2, y3
+                s[0], s[1], s[2], s[3] = u0, u1, u2, u3
                 code[0], code[1], code[2], code[3] = c0, c1, c2, c3
                 ref, mask = _healthy_ref(s, code, vals, buf, 4)
             if p0[0] != 0.0 or p1[0] != 0.0 or p2[0] != 0.0 or p3[0] != 0.0:
                 # a bump: the reference of close probes (_overlap_ref), through arrays
-                s[0], s[1], s[2], s[3] = y0, y1, y2, y3
+                s[0], s[1], s[2], s[3] = u0, u1, u2, u3
                 code[0], code[1], code[2], code[3] = c0, c1, c2, c3
                 for j, pj in enumerate((p0, p1, p2, p3)):
                     pst_loc[j, 0] = pj[0]
                     pst_loc[j, 10] = pj[10]
                 ref = _overlap_ref(s, code, pst_loc, near, vals, buf, 4, ref)
-            p0, e0 = _crossing_state(c0, y0, ref, tk, cp, p0)
+            p0, e0 = _crossing_state(c0, u0, ref, tk, cp, p0)
             if e0:
                 _emit_crossing(ev, ne, 0, p0, mask, tk, dt)
                 ne += 1
-            p1, e1 = _crossing_state(c1, y1, ref, tk, cp, p1)
+            p1, e1 = _crossing_state(c1, u1, ref, tk, cp, p1)
             if e1:
                 _emit_crossing(ev, ne, 1, p1, mask, tk, dt)
                 ne += 1
-            p2, e2 = _crossing_state(c2, y2, ref, tk, cp, p2)
+            p2, e2 = _crossing_state(c2, u2, ref, tk, cp, p2)
             if e2:
                 _emit_crossing(ev, ne, 2, p2, mask, tk, dt)
                 ne += 1
-            p3, e3 = _crossing_state(c3, y3, ref, tk, cp, p3)
+            p3, e3 = _crossing_state(c3, u3, ref, tk, cp, p3)
             if e3:
                 _emit_crossing(ev, ne, 3, p3, mask, tk, dt)
                 ne += 1
@@ -827,7 +877,7 @@ def _point_kernel4(
     for j, f in enumerate((f0, f1, f2, f3)):
         _put12(qst, j, f)
     for j, p in enumerate((p0, p1, p2, p3)):
-        _put11(pst, j, p)
+        _put19(pst, j, p)
     for j, q in enumerate((q01, q02, q03, q12, q13, q23)):
         _put7(pair_st, j, q)
     if n > 0:
@@ -887,7 +937,7 @@ def run_kernel(
             crossings._state["pairs"],
         )
         if crossings is not None
-        else (np.zeros(7), _NO_PAIRS, _NO_NEAR, np.zeros((0, 11)), np.zeros((0, 7)))
+        else (np.zeros(7), _NO_PAIRS, _NO_NEAR, np.zeros((0, 19)), np.zeros((0, 7)))
     )
     return point_kernel(  # type: ignore[call-arg]
         flags, t, x, s_in, code_in, *_filter_args(filt), *q, *c, code_out
