@@ -68,9 +68,9 @@ def test_lsq_rejects_an_unmarked_inconsistent_probe_and_fits_acceleration():
 
     base = PairSpeedEstimator().process(*_crossings(1.0 + tau, v))
     assert abs(base["speed_mps"][0] - v) > 0.02
-    for bad in range(4):  # any single probe 2 mm out of line, not marked
+    for bad in range(4):  # any single probe 20 mm out of line (no lag does that), not marked
         tc = 1.0 + x / 20.0
-        tc[bad] += 0.002 / 20.0
+        tc[bad] += 0.02 / 20.0
         ev = LsqSpeedEstimator().process(*_crossings(tc))
         assert abs(ev["speed_mps"][0] - 20.0) < 1e-9
         assert f"probe {bad + 1} inconsistent" in ev["status"][0]

@@ -138,7 +138,7 @@ def test_outputs_equal_the_reference(reference: dict[str, np.ndarray]) -> None:
     assert sum(len(reference[f"{s}/pair+panel/t"]) for s in SCENARIOS) >= 60
     statuses = np.concatenate([reference[f"{s}/{c}/status"] for s in SCENARIOS for c in CHAINS])
     # the reference exercises the rules, not only healthy passages
-    for word in ("ok", "degraded", "fault", "inconsistent"):
+    for word in ("ok", "degraded", "fault", "set aside"):
         assert any(word in s for s in statuses), word
     got = compute()
     assert sorted(got) == sorted(reference)
