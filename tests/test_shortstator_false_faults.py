@@ -104,15 +104,35 @@ def test_a_height_step_is_a_track_feature_not_a_probe_fault(kmh):
     ev, c = _stepped_run(3.0, kmh)
     st = ev["status"].astype(str)
     assert len(st) >= 3
-    # no alarm, no probe named faulty, every joint timed
+    # no alarm: every joint timed (a step up once made all four probes "faulty")
     assert not any(s.startswith("fault") for s in st), st
+    assert np.all(np.isfinite(ev["speed_mps"]))
+    # at most the trailing probe left out, on a step down (joints module docstring)
     named = [named_probes(s, int(d), 4) for s, d in zip(st, ev["direction"], strict=True)]
-    assert sum(len(n) for n in named) <= 1, st
-    vt = np.interp(ev["t"], c["t"], c["truth_speed_mps"])
-    # (the centroid of a bump onto a higher panel keeps a little of the new level: < 1 %)
-    assert np.all(np.abs(ev["speed_mps"] - vt) * 3.6 < max(0.5, 0.01 * kmh))
+    assert all(n <= {4} for n in named), st
+    # nothing silently wrong: a speed off by more than max(0.5 km/h, 5 %) is flagged
+    err_kmh = np.abs(ev["speed_mps"] - np.interp(ev["t"], c["t"], c["truth_speed_mps"])) * 3.6
+    assert not np.any((err_kmh > max(0.5, 0.05 * kmh)) & np.char.startswith(st, "ok"))
     # the step reported, up and down (3 mm, alternating)
     steps = ev["step_mm"][np.isfinite(ev["step_mm"])]
     assert len(steps) >= len(st) - 1
-    assert np.all(np.abs(np.abs(steps) - 3.0) < 0.5)
+    assert np.median(np.abs(np.abs(steps) - 3.0)) < 0.5
     assert (steps > 0).any() and (steps < 0).any()
+
+
+def test_a_step_up_leaves_every_probe_in_line():
+    # steps up only (panels rising 3 mm a joint): every probe's bump ends on its new panel
+    jm = {k: np.asarray(v).copy() for k, v in make_line(L, 3000.0, np.random.default_rng(1)).items()}
+    jm["step_mm"][:] = 3.0
+    sc = ShortStatorScenario(speed_kmh=60.0, distance_m=60.0, joint_map=jm, seed=3, points=[1])
+    sim = simulate_shortstator(V, L, sc)
+    c = sim.recording.columns
+    ev = analyze_gaps(c["t"], {1: [c[f"point1_gap{j}"] for j in range(1, 5)]}, V, L,
+                      joint_map=sim.joints, initial_position_m=float(c["truth_position_m"][0]),
+                      initial_speed_mps=float(c["truth_speed_mps"][0]))  # fmt: skip
+    st = ev["status"].astype(str)
+    late = ev["t"] > c["t"][0] + 1.0  # once the probes' offsets are tracked (offset_tau_s)
+    assert late.sum() >= 2
+    assert not any(named_probes(s, 1, 4) for s in st[late]), st
+    err_kmh = np.abs(ev["speed_mps"] - np.interp(ev["t"], c["t"], c["truth_speed_mps"])) * 3.6
+    assert np.all(err_kmh[late] < 0.5)

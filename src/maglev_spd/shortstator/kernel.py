@@ -276,17 +276,21 @@ def _crossing_state(
     5 area, 6 n, 7 max code, 8 baseline, 9 baseline ready, 10 probe offset, 11 rise (time
     from the bump's start to its first sample at ``on_mm``; −1 none), 12 last time at
     ``on_mm``, 13–16 sums 2, 3, 5, 6 of the bump's symmetric part (``s[16] = 0``: none),
-    17 the panel level under the probe, 18 when to read the level after the last bump
-    (0: not); ``cp`` the parameters (``CrossingDetector`` ``kernel_parameters``).
+    17 the panel level under the probe, 18 samples its offset was tracked; ``cp`` the
+    parameters (``CrossingDetector._par``).
 
     A height step between panels (``joints`` module docstring): a bump that has fallen
     from ``on_mm`` but stays above ``off_mm`` twice its rise time (plus three samples, for
     the lag's tail) after it was last at ``on_mm`` ends on a new level: the crossing is
     the centroid of its symmetric part (up to its rise time plus two samples after the
-    last ``on_mm`` sample), and the level is the probe's new panel level. A bump that ends
-    below ``−off_mm`` that long after its end is a step down, taken the same way."""
+    last ``on_mm`` sample), and the level is the probe's new panel level (once its offset
+    has been tracked for ``offset_tau_s``: before, a level cannot be told from it); the
+    median of the readings less their levels stays the common gap while the others cross. A
+    step down is not taken up (a transient after a bump cannot be told from it here): up
+    to twice ``off_mm`` it moves no bump with four probes; a larger one starts the
+    trailing probes' bumps early, which the speed stage may read as a probe out of line."""
     ph, t0, sw, swt, peak, area, nn, cmax, base, ready, offs = s[:11]
-    rise, t_on, sw_s, swt_s, area_s, nn_s, level, watch = s[11:]
+    rise, t_on, sw_s, swt_s, area_s, nn_s, level, tracked = s[11:]
     on, off, min_n, max_dur, a_step, dt, a_off = cp
     emit = False
     if c == 1 or c == 2:
@@ -302,21 +306,14 @@ def _crossing_state(
                 offs = uj - ref
         e = uj - ref - offs if np.isfinite(ref) else uj - base
         if ph == 0.0:
-            if watch != 0.0 and tk >= watch:
-                watch = 0.0
-                if np.isfinite(ref) and e < -off:
-                    # the probe settled below the others after its bump: a step down to
-                    # the next panel, its level from now on (a track feature, no fault)
-                    level += e
-                    uj -= e
-                    e = 0.0
             base += a_step * (uj - base)
             if np.isfinite(ref):
                 # slow offset of this probe from the others (calibration, drift)
                 offs += a_off * (uj - ref - offs)
+                tracked += 1.0
             if e > off:
                 ph, t0, sw, swt, peak, area, nn, cmax = 1.0, tk, e - off, 0.0, e, e * dt, 1.0, c
-                rise, t_on, nn_s, watch = -1.0, tk, 0.0, 0.0
+                rise, t_on, nn_s = -1.0, tk, 0.0
                 if e >= on:
                     rise = 0.0
         elif ph == 1.0:
@@ -336,7 +333,8 @@ def _crossing_state(
                         rise = tk - t0
                     t_on = tk
                     nn_s = 0.0
-                if nn_s > 0.0 and np.isfinite(ref) and tk - t_on > 2.0 * rise + 3.0 * dt:
+                settled = tracked * a_off >= 1.0  # its offset from the others is known
+                if nn_s > 0.0 and c == 0 and settled and tk - t_on > 2.0 * rise + 3.0 * dt:
                     # a new level, not the bump's tail: a step up to the next panel
                     emit = peak >= on and nn_s >= min_n
                     sw, swt, area, nn = sw_s, swt_s, area_s, nn_s
@@ -347,12 +345,10 @@ def _crossing_state(
             else:
                 emit = peak >= on and nn >= min_n
                 ph = 0.0
-                if rise >= 0.0:
-                    watch = tk + 2.0 * rise + 3.0 * dt
         elif e <= off:
             ph = 0.0
     st = (ph, t0, sw, swt, peak, area, nn, float(cmax), base, ready, offs)
-    return st + (rise, t_on, sw_s, swt_s, area_s, nn_s, level, watch), emit
+    return st + (rise, t_on, sw_s, swt_s, area_s, nn_s, level, tracked), emit
 
 
 @njit(cache=True)
