@@ -22,8 +22,8 @@ X_M = np.array([0.0, 0.08, 0.16, 0.24])
 def _crossings(tc):
     n = len(tc)
     z = np.zeros(n, int)
-    return [np.arange(1, n + 1), tc, np.full(n, 12.0), np.full(n, 0.06), np.full(n, 0.004),
-            z, z, tc + 0.002, np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0)]  # fmt: skip
+    head = [np.arange(1, n + 1), tc, np.full(n, 12.0), np.full(n, 0.06), np.full(n, 0.004)]
+    return [*head, z, z, tc + 0.002, np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0)]
 
 
 @pytest.mark.parametrize("bad", [0, 1, 2, 3])
@@ -85,7 +85,9 @@ def test_the_lag_bound_narrows_as_the_lags_are_learned():
 
 
 def _stepped_run(step_mm, kmh, seed=3):
-    jm = {k: np.asarray(v).copy() for k, v in make_line(L, 3000.0, np.random.default_rng(1)).items()}
+    jm = {
+        k: np.asarray(v).copy() for k, v in make_line(L, 3000.0, np.random.default_rng(1)).items()
+    }
     i = np.arange(len(jm["step_mm"]))
     jm["step_mm"][:] = 0.0
     jm["step_mm"][i % 4 == 1] = step_mm  # every left joint: up, then down again
@@ -122,7 +124,9 @@ def test_a_height_step_is_a_track_feature_not_a_probe_fault(kmh):
 
 def test_a_step_up_leaves_every_probe_in_line():
     # steps up only (panels rising 3 mm a joint): every probe's bump ends on its new panel
-    jm = {k: np.asarray(v).copy() for k, v in make_line(L, 3000.0, np.random.default_rng(1)).items()}
+    jm = {
+        k: np.asarray(v).copy() for k, v in make_line(L, 3000.0, np.random.default_rng(1)).items()
+    }
     jm["step_mm"][:] = 3.0
     sc = ShortStatorScenario(speed_kmh=60.0, distance_m=60.0, joint_map=jm, seed=3, points=[1])
     sim = simulate_shortstator(V, L, sc)

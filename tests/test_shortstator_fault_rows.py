@@ -66,3 +66,30 @@ def test_contract_through_a_fault_alarm(data):
     check_stage_contract(
         functools.partial(GapPointPipeline, V, initial_position_m=60.0), [_T, *_GAPS], data
     )
+
+
+@pytest.mark.parametrize("kind", ["stuck", "noisy"])
+@pytest.mark.parametrize("motion", ["landed", "constant"])
+def test_three_faulty_probes_of_any_kind_alarm_with_no_joint_seen(kind, motion):
+    # three noisy probes: against the median of the others (noisy too) none was noisy
+    sc = ShortStatorScenario(
+        motion=motion,
+        duration_s=2.0 if motion == "landed" else None,
+        distance_m=15.0,
+        speed_kmh=30.0,
+        points=[1],
+        faults=tuple(ProbeFault(1, p, kind, 0.5) for p in (1, 2, 3)),
+        seed=3,
+    )
+    c = simulate_shortstator(V, L, sc).recording.columns
+    gaps = [c[f"point1_gap{j}"].astype(float) for j in range(1, 5)]
+    ev = analyze_gaps(c["t"], {1: gaps}, V, L, initial_position_m=60.0)
+    st = ev["status"].astype(str)
+    rows = np.char.find(st, "fewer than two healthy probes") >= 0
+    assert rows.any(), st
+    first = float(ev["t"][rows][0])
+    assert 0.5 <= first <= 0.5 + 0.3  # within the monitor's judgement of the onset
+    assert all(f"probe {p} {kind}" in str(st[rows][-1]) for p in (1, 2, 3))
+    # and no speed after the onset from the three faulty probes' bumps
+    after = ev["t"] > first
+    assert np.all(np.isnan(ev["speed_mps"][after]))

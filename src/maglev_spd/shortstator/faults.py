@@ -10,7 +10,8 @@ code name      rule (all thresholds are constructor parameters)
                for longer than ``dead_s``
 2    stuck     raw reading exactly unchanged for longer than ``stuck_s``
 3    noisy     running mean |second difference| above ``noisy_mm`` and above
-               ``noisy_ratio`` × the median of the other probes'
+               ``noisy_ratio`` × the quietest other probe's (a majority of noisy
+               probes is noisy too)
 4    drift     running mean of (reading − median of all probes), clipped to ±5 mm,
                beyond ±``drift_mm`` from the probe's own offset (that mean three
                ``drift_tau_s`` after its first valid reading: a calibration offset or
@@ -66,7 +67,7 @@ class ProbeFaultMonitor(Stage):
         Dead/stuck/dropout stay marked this long after the condition ends [s].
     noisy_tau_s, noisy_mm, noisy_ratio
         Time constant [s] of the running mean |second difference|, its absolute threshold
-        [mm] and its ratio to the median of the other probes [-].
+        [mm] and its ratio to the quietest other probe's [-].
     drift_tau_s, drift_mm
         Time constant [s] and threshold [mm] of the running offset from the probes' median.
 

@@ -20,6 +20,21 @@ centroids apart; the reference is then the median of the offset-corrected readin
 from any subset). With no probe within reach of another (the default 80 mm spacing) this
 changes nothing unless two probes are in a bump at the same time.
 
+Height steps as track features: a probe that has crossed onto a panel a few mm higher reads
+that much above the probes still on the old one, and its excess would stay above
+``off_mm`` until they follow — a "bump" as long as the sensor, its centroid far off
+(a 3 mm step once made all four probes of a passage look faulty). A bump that has fallen
+from ``on_mm`` and stays above ``off_mm`` for twice its rise time (plus three samples for
+the lag's tail) after it was last at ``on_mm`` has ended on a new level: its crossing is
+the centroid of its symmetric part, and the level becomes the probe's *panel level*,
+subtracted from its readings for the reference and the excess (so the median of the
+readings less their levels stays the common gap while the others cross). Only once the
+probe's offset has been tracked for ``offset_tau_s`` (before, a level cannot be told from
+it). A step down is not taken up: a transient below the others after a bump cannot be told
+from it here; up to twice ``off_mm`` it moves no bump with four probes, a larger one starts
+the trailing probes' bumps early (the speed stage sets them aside or calls them
+inconsistent). With steps below ``off_mm`` nothing of this applies.
+
 The height step between panels is measured on every probe pair ``(a, b)`` from the
 difference ``s_a − s_b`` (free of the common gap): its mean before the leading probe's
 bump, and between the end of that bump and the start of the trailing probe's bump; the

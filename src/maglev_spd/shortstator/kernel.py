@@ -103,14 +103,6 @@ def median_sorted(vals: np.ndarray, buf: np.ndarray, m: int) -> float:  # pragma
     return buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
 
 
-@njit(cache=True)
-def _mid3(a: float, b: float, c: float) -> float:  # pragma: no cover
-    """The middle of three finite numbers (what :func:`median_sorted` gives for three)."""
-    lo = a if a < b else b
-    hi = b if a < b else a
-    return lo if lo > c else (c if c < hi else hi)
-
-
 # Per-sample steps of one probe (step 1 at order 2, step 2, step 3) and of one probe pair
 # (height step), on their state as tuples in the columns' order of the state arrays: the
 # general kernel keeps the state in the arrays and the four-probe kernel in locals, with
@@ -347,8 +339,10 @@ def _crossing_state(
                 ph = 0.0
         elif e <= off:
             ph = 0.0
-    st = (ph, t0, sw, swt, peak, area, nn, float(cmax), base, ready, offs)
-    return st + (rise, t_on, sw_s, swt_s, area_s, nn_s, level, tracked), emit
+    return (
+        ph, t0, sw, swt, peak, area, nn, float(cmax), base, ready, offs,
+        rise, t_on, sw_s, swt_s, area_s, nn_s, level, tracked,
+    ), emit  # fmt: skip
 
 
 @njit(cache=True)
@@ -644,17 +638,17 @@ def point_kernel(
                 for j in range(n_p):
                     fst = _fault_state(x[j, k], med, qp, _row12(qst, j))
                     _put12(qst, j, fst)
-                    # noisy: above noisy_mm and above noisy_ratio × the median of the other
-                    # probes' noise levels (probes < j already updated at this sample,
-                    # probes > j not yet); the median is needed only above noisy_mm
+                    # noisy: above noisy_mm and above noisy_ratio × the quietest other
+                    # probe's noise level (probes < j already updated at this sample,
+                    # probes > j not yet): the probes share one gap and one electronics,
+                    # so a healthy one is as quiet as the quietest, and a majority of noisy
+                    # probes is noisy too (against their median it would not be)
                     noisy = False
                     if fst[7] > noisy_mm:
-                        q = 0
+                        ref = np.inf if n_p > 1 else 0.0
                         for i in range(n_p):
                             if i != j:
-                                vals[q] = qst[i, 7]
-                                q += 1
-                        ref = median_sorted(vals, buf, q) if q > 0 else 0.0
+                                ref = min(ref, qst[i, 7])
                         noisy = fst[7] > noisy_ratio * ref
                     c = _fault_code(fst, qp, noisy)
                     code[j] = c
@@ -793,16 +787,16 @@ def _point_kernel4(
                         m += 1
                 med = median_sorted(vals, buf, m)
             f0 = _fault_state(v0, med, qp, f0)
-            n0 = f0[7] > noisy_mm and f0[7] > noisy_ratio * _mid3(f1[7], f2[7], f3[7])
+            n0 = f0[7] > noisy_mm and f0[7] > noisy_ratio * min(f1[7], f2[7], f3[7])
             c0 = _fault_code(f0, qp, n0)
             f1 = _fault_state(v1, med, qp, f1)
-            n1 = f1[7] > noisy_mm and f1[7] > noisy_ratio * _mid3(f0[7], f2[7], f3[7])
+            n1 = f1[7] > noisy_mm and f1[7] > noisy_ratio * min(f0[7], f2[7], f3[7])
             c1 = _fault_code(f1, qp, n1)
             f2 = _fault_state(v2, med, qp, f2)
-            n2 = f2[7] > noisy_mm and f2[7] > noisy_ratio * _mid3(f0[7], f1[7], f3[7])
+            n2 = f2[7] > noisy_mm and f2[7] > noisy_ratio * min(f0[7], f1[7], f3[7])
             c2 = _fault_code(f2, qp, n2)
             f3 = _fault_state(v3, med, qp, f3)
-            n3 = f3[7] > noisy_mm and f3[7] > noisy_ratio * _mid3(f0[7], f1[7], f2[7])
+            n3 = f3[7] > noisy_mm and f3[7] > noisy_ratio * min(f0[7], f1[7], f2[7])
             c3 = _fault_code(f3, qp, n3)
             if write_codes:
                 code_out[0, k], code_out[1, k], code_out[2, k], code_out[3, k] = c0, c1, c2, c3

@@ -400,8 +400,7 @@ class LsqSpeedEstimator(PairSpeedEstimator):
                 del reason[j]
         dv = speed * speed * bound_s * sum(abs(v - xm) for v in x) / sxx
         self._lag_note = (
-            f"speed within ±{dv * 3.6:.2f} km/h (lags not yet learned, "
-            f"±{bound_s * 1e6:.0f} µs)"
+            f"speed within ±{dv * 3.6:.2f} km/h (lags not yet learned, ±{bound_s * 1e6:.0f} µs)"
         )
         status = "degraded" if reason else "ok"
         return _Fit(alpha, speed, list(used), status, math.nan, [r * speed for r in r1])
