@@ -23,6 +23,11 @@ residuals (so it follows the actual timing noise). With four or more probes:
 3. else the probe whose removal leaves the most consistent line (smallest residual sum
    of squares of the others, i.e. the largest externally studentized residual) is
    rejected as inconsistent, by itself, without a fault mark, and the fit is repeated.
+   A probe out of line by no more than the lags not yet learned allow (with the noise) is
+   *set aside* instead: the same fit, but no evidence of a fault
+   (:meth:`LsqSpeedEstimator._rejection_code`); with no consistent fit left, the line
+   through every probe within that bound gives a speed stating its bound
+   (``degraded: speed within ±… km/h (lags not yet learned, ±… µs)``).
 
 With three probes left, one inconsistent probe cannot be identified (one degree of freedom):
 the exact quadratic is used when its acceleration is plausible (status says "unchecked"),
@@ -57,7 +62,7 @@ Examples
 >>> est = LsqSpeedEstimator()
 >>> v = 10.0
 >>> tc = 1.0 + np.array([0.0, 0.08, 0.16, 0.24]) / v
->>> tc[1] += 0.0003  # probe 2 is 3 mm late, and not marked faulty
+>>> tc[1] += 0.001  # probe 2 is 10 mm late (no lag does that), not marked faulty
 >>> ev = est.process(np.array([1, 2, 3, 4]), tc, np.full(4, 12.0), np.full(4, 0.06),
 ...     np.full(4, 0.006), np.zeros(4, int), np.zeros(4, int), tc + 0.004,
 ...     np.zeros(0), np.zeros(0, int), np.zeros(0, int), np.zeros(0))
