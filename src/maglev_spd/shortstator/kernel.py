@@ -103,19 +103,14 @@ def median_sorted(vals: np.ndarray, buf: np.ndarray, m: int) -> float:  # pragma
     return buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
 
 
-@njit(cache=True)
-def _mid3(a: float, b: float, c: float) -> float:  # pragma: no cover
-    """The middle of three finite numbers (what :func:`median_sorted` gives for three)."""
-    lo = a if a < b else b
-    hi = b if a < b else a
-    return lo if lo > c else (c if c < hi else hi)
-
-
 # Per-sample steps of one probe (step 1 at order 2, step 2, step 3) and of one probe pair
 # (height step), on their state as tuples in the columns' order of the state arrays: the
 # general kernel keeps the state in the arrays and the four-probe kernel in locals, with
 # one copy of the rules.
-_F11 = tuple[float, float, float, float, float, float, float, float, float, float, float]
+_F19 = tuple[
+    float, float, float, float, float, float, float, float, float, float,
+    float, float, float, float, float, float, float, float, float,
+]  # fmt: skip
 _F12 = tuple[float, float, float, float, float, float, float, float, float, float, float, float]
 _F7 = tuple[float, float, float, float, float, float, float]
 _F10 = tuple[float, float, float, float, float, float, float, float, float, float]
@@ -145,10 +140,11 @@ def _params(
 
 
 @njit(cache=True, inline="always")
-def _row11(a: np.ndarray, j: int) -> _F11:  # pragma: no cover
+def _row19(a: np.ndarray, j: int) -> _F19:  # pragma: no cover
     return (
-        a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5],
-        a[j, 6], a[j, 7], a[j, 8], a[j, 9], a[j, 10],
+        a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5], a[j, 6], a[j, 7], a[j, 8],
+        a[j, 9], a[j, 10], a[j, 11], a[j, 12], a[j, 13], a[j, 14], a[j, 15], a[j, 16],
+        a[j, 17], a[j, 18],
     )  # fmt: skip
 
 
@@ -167,9 +163,11 @@ def _put12(a: np.ndarray, j: int, s: _F12) -> None:  # pragma: no cover
 
 
 @njit(cache=True, inline="always")
-def _put11(a: np.ndarray, j: int, s: _F11) -> None:  # pragma: no cover
+def _put19(a: np.ndarray, j: int, s: _F19) -> None:  # pragma: no cover
     a[j, 0], a[j, 1], a[j, 2], a[j, 3], a[j, 4], a[j, 5] = s[0], s[1], s[2], s[3], s[4], s[5]
-    a[j, 6], a[j, 7], a[j, 8], a[j, 9], a[j, 10] = s[6], s[7], s[8], s[9], s[10]
+    a[j, 6], a[j, 7], a[j, 8], a[j, 9], a[j, 10], a[j, 11] = s[6], s[7], s[8], s[9], s[10], s[11]
+    a[j, 12], a[j, 13], a[j, 14], a[j, 15] = s[12], s[13], s[14], s[15]
+    a[j, 16], a[j, 17], a[j, 18] = s[16], s[17], s[18]
 
 
 @njit(cache=True, inline="always")
@@ -261,37 +259,60 @@ def _fault_code(s: _F12, qp: _F10, noisy: bool) -> int:  # pragma: no cover
 
 @njit(cache=True)
 def _crossing_state(
-    c: int, sj: float, ref: float, tk: float, cp: _F7, s: _F11
-) -> tuple[_F11, bool]:  # pragma: no cover
-    """Step 3 for one probe: its bump state after the filtered reading ``sj`` (fault code
-    ``c``, ``ref`` the healthy probes' median or NaN) at ``tk``; whether a crossing ends
-    here (its fields are then in the returned state). ``s`` (``pst[j]``): 0 phase, 1 t0,
-    2 sum w, 3 sum w·(t−t0), 4 peak, 5 area, 6 n, 7 max code, 8 baseline, 9 baseline
-    ready, 10 probe offset; ``cp`` the parameters (``CrossingDetector._par``)."""
-    ph, t0, sw, swt, peak, area, nn, cmax, base, ready, offs = s
+    c: int, uj: float, ref: float, tk: float, cp: _F7, s: _F19
+) -> tuple[_F19, bool]:  # pragma: no cover
+    """Step 3 for one probe: its bump state after the filtered reading ``uj`` (less the
+    probe's panel level ``s[17]``; fault code ``c``, ``ref`` the healthy probes' median of
+    the same, or NaN) at ``tk``; whether a crossing ends here (its fields are then in the
+    returned state). ``s`` (``pst[j]``): 0 phase, 1 t0, 2 sum w, 3 sum w·(t−t0), 4 peak,
+    5 area, 6 n, 7 max code, 8 baseline, 9 baseline ready, 10 probe offset, 11 rise (time
+    from the bump's start to its first sample at ``on_mm``; −1 none), 12 last time at
+    ``on_mm``, 13–16 sums 2, 3, 5, 6 of the bump's symmetric part (``s[16] = 0``: none),
+    17 the panel level under the probe, 18 samples its offset was tracked; ``cp`` the
+    parameters (``CrossingDetector._par``).
+
+    A height step between panels (``joints`` module docstring): a bump that has fallen
+    from ``on_mm`` but stays above ``off_mm`` twice its rise time (plus three samples, for
+    the lag's tail) after it was last at ``on_mm`` ends on a new level: the crossing is
+    the centroid of its symmetric part (up to its rise time plus two samples after the
+    last ``on_mm`` sample), and the level is the probe's new panel level (once its offset
+    has been tracked for ``offset_tau_s``: before, a level cannot be told from it); the
+    median of the readings less their levels stays the common gap while the others cross. A
+    step down is not taken up (a transient after a bump cannot be told from it here): up
+    to twice ``off_mm`` it moves no bump with four probes; a larger one starts the
+    trailing probes' bumps early, which the speed stage may read as a probe out of line."""
+    ph, t0, sw, swt, peak, area, nn, cmax, base, ready, offs = s[:11]
+    rise, t_on, sw_s, swt_s, area_s, nn_s, level, tracked = s[11:]
     on, off, min_n, max_dur, a_step, dt, a_off = cp
     emit = False
     if c == 1 or c == 2:
         ph = 0.0
     else:
         if ready == 0.0:
-            base = sj
+            base = uj
             ready = 1.0
-            if np.isfinite(ref) and abs(sj - ref) > off:
+            if np.isfinite(ref) and abs(uj - ref) > off:
                 # a probe calibrated more than off_mm from the others would start in a
                 # "bump" that never ends (its offset is tracked only between bumps): its
                 # offset starts at its first reading's
-                offs = sj - ref
-        e = sj - ref - offs if np.isfinite(ref) else sj - base
+                offs = uj - ref
+        e = uj - ref - offs if np.isfinite(ref) else uj - base
         if ph == 0.0:
-            base += a_step * (sj - base)
+            base += a_step * (uj - base)
             if np.isfinite(ref):
                 # slow offset of this probe from the others (calibration, drift)
-                offs += a_off * (sj - ref - offs)
+                offs += a_off * (uj - ref - offs)
+                tracked += 1.0
             if e > off:
                 ph, t0, sw, swt, peak, area, nn, cmax = 1.0, tk, e - off, 0.0, e, e * dt, 1.0, c
+                rise, t_on, nn_s = -1.0, tk, 0.0
+                if e >= on:
+                    rise = 0.0
         elif ph == 1.0:
             if e > off:
+                if e < on and rise >= 0.0 and nn_s == 0.0 and tk - t_on > rise + 2.0 * dt:
+                    # past the bump's symmetric part: its sums so far
+                    sw_s, swt_s, area_s, nn_s = sw, swt, area, nn
                 w = e - off
                 sw += w
                 swt += w * (tk - t0)
@@ -299,14 +320,29 @@ def _crossing_state(
                 area += e * dt
                 nn += 1.0
                 cmax = max(cmax, c)
-                if tk - t0 > max_dur:
+                if e >= on:
+                    if rise < 0.0:
+                        rise = tk - t0
+                    t_on = tk
+                    nn_s = 0.0
+                settled = tracked * a_off >= 1.0  # its offset from the others is known
+                if nn_s > 0.0 and c == 0 and settled and tk - t_on > 2.0 * rise + 3.0 * dt:
+                    # a new level, not the bump's tail: a step up to the next panel
+                    emit = peak >= on and nn_s >= min_n
+                    sw, swt, area, nn = sw_s, swt_s, area_s, nn_s
+                    level += e
+                    ph = 0.0
+                elif tk - t0 > max_dur:
                     ph = 2.0
             else:
                 emit = peak >= on and nn >= min_n
                 ph = 0.0
         elif e <= off:
             ph = 0.0
-    return (ph, t0, sw, swt, peak, area, nn, float(cmax), base, ready, offs), emit
+    return (
+        ph, t0, sw, swt, peak, area, nn, float(cmax), base, ready, offs,
+        rise, t_on, sw_s, swt_s, area_s, nn_s, level, tracked,
+    ), emit  # fmt: skip
 
 
 @njit(cache=True)
@@ -436,7 +472,7 @@ def _overlap_ref(
 
 @njit(cache=True, inline="always")
 def _emit_crossing(
-    ev: np.ndarray, ne: int, j: int, s: _F11, mask: int, tk: float, dt: float
+    ev: np.ndarray, ne: int, j: int, s: _F19, mask: int, tk: float, dt: float
 ) -> None:  # pragma: no cover
     """Row ``ne`` of the crossing events: probe ``j`` (0-based), its bump ``s`` just ended
     at ``tk``; the crossing time is the centroid of (excess − off) over the bump."""
@@ -535,6 +571,7 @@ def point_kernel(
     ne = 0
     ns = 0
     s = np.empty(n_p)
+    u = np.empty(n_p)
     code = np.zeros(n_p, dtype=np.int8)
     vals = np.empty(n_p)
     buf = np.empty(n_p)
@@ -601,17 +638,17 @@ def point_kernel(
                 for j in range(n_p):
                     fst = _fault_state(x[j, k], med, qp, _row12(qst, j))
                     _put12(qst, j, fst)
-                    # noisy: above noisy_mm and above noisy_ratio × the median of the other
-                    # probes' noise levels (probes < j already updated at this sample,
-                    # probes > j not yet); the median is needed only above noisy_mm
+                    # noisy: above noisy_mm and above noisy_ratio × the quietest other
+                    # probe's noise level (probes < j already updated at this sample,
+                    # probes > j not yet): the probes share one gap and one electronics,
+                    # so a healthy one is as quiet as the quietest, and a majority of noisy
+                    # probes is noisy too (against their median it would not be)
                     noisy = False
                     if fst[7] > noisy_mm:
-                        q = 0
+                        ref = np.inf if n_p > 1 else 0.0
                         for i in range(n_p):
                             if i != j:
-                                vals[q] = qst[i, 7]
-                                q += 1
-                        ref = median_sorted(vals, buf, q) if q > 0 else 0.0
+                                ref = min(ref, qst[i, 7])
                         noisy = fst[7] > noisy_ratio * ref
                     c = _fault_code(fst, qp, noisy)
                     code[j] = c
@@ -624,11 +661,13 @@ def point_kernel(
                 continue
             # ---------------------------------------------------------------- 3. crossings
             tk = t[k]
-            ref, mask = _healthy_ref(s, code, vals, buf, n_p)
-            ref = _overlap_ref(s, code, pst, near, vals, buf, n_p, ref)
             for j in range(n_p):
-                st, emit = _crossing_state(code[j], s[j], ref, tk, cp, _row11(pst, j))
-                _put11(pst, j, st)
+                u[j] = s[j] - pst[j, 17]  # less the panel level under the probe
+            ref, mask = _healthy_ref(u, code, vals, buf, n_p)
+            ref = _overlap_ref(u, code, pst, near, vals, buf, n_p, ref)
+            for j in range(n_p):
+                st, emit = _crossing_state(code[j], u[j], ref, tk, cp, _row19(pst, j))
+                _put19(pst, j, st)
                 if emit:
                     _emit_crossing(ev, ne, j, st, mask, tk, dt)
                     ne += 1
@@ -699,7 +738,7 @@ def _point_kernel4(
     recursions' latency unhidden; four probes side by side, the core overlaps them.
     Bit-identical to the general kernel (``test_fused_kernel_equals_separate_stages``)."""
     n = x.shape[1]
-    pst_loc = np.zeros((4, 11))  # phases and offsets for _overlap_ref
+    pst_loc = np.zeros((4, 19))  # phases and offsets for _overlap_ref
     ev = np.empty((16 + 4, N_CROSS_FIELDS))
     sv = np.empty((16 + 6, N_STEP_FIELDS))
     ne = 0
@@ -715,7 +754,7 @@ def _point_kernel4(
     z00, z01, z10, z11 = zi[0, 0], zi[0, 1], zi[1, 0], zi[1, 1]
     z20, z21, z30, z31 = zi[2, 0], zi[2, 1], zi[3, 0], zi[3, 1]
     f0, f1, f2, f3 = _row12(qst, 0), _row12(qst, 1), _row12(qst, 2), _row12(qst, 3)
-    p0, p1, p2, p3 = _row11(pst, 0), _row11(pst, 1), _row11(pst, 2), _row11(pst, 3)
+    p0, p1, p2, p3 = _row19(pst, 0), _row19(pst, 1), _row19(pst, 2), _row19(pst, 3)
     q01, q02, q03 = _row7(pair_st, 0), _row7(pair_st, 1), _row7(pair_st, 2)
     q12, q13, q23 = _row7(pair_st, 3), _row7(pair_st, 4), _row7(pair_st, 5)
     y0 = y1 = y2 = y3 = np.nan
@@ -748,49 +787,50 @@ def _point_kernel4(
                         m += 1
                 med = median_sorted(vals, buf, m)
             f0 = _fault_state(v0, med, qp, f0)
-            n0 = f0[7] > noisy_mm and f0[7] > noisy_ratio * _mid3(f1[7], f2[7], f3[7])
+            n0 = f0[7] > noisy_mm and f0[7] > noisy_ratio * min(f1[7], f2[7], f3[7])
             c0 = _fault_code(f0, qp, n0)
             f1 = _fault_state(v1, med, qp, f1)
-            n1 = f1[7] > noisy_mm and f1[7] > noisy_ratio * _mid3(f0[7], f2[7], f3[7])
+            n1 = f1[7] > noisy_mm and f1[7] > noisy_ratio * min(f0[7], f2[7], f3[7])
             c1 = _fault_code(f1, qp, n1)
             f2 = _fault_state(v2, med, qp, f2)
-            n2 = f2[7] > noisy_mm and f2[7] > noisy_ratio * _mid3(f0[7], f1[7], f3[7])
+            n2 = f2[7] > noisy_mm and f2[7] > noisy_ratio * min(f0[7], f1[7], f3[7])
             c2 = _fault_code(f2, qp, n2)
             f3 = _fault_state(v3, med, qp, f3)
-            n3 = f3[7] > noisy_mm and f3[7] > noisy_ratio * _mid3(f0[7], f1[7], f2[7])
+            n3 = f3[7] > noisy_mm and f3[7] > noisy_ratio * min(f0[7], f1[7], f2[7])
             c3 = _fault_code(f3, qp, n3)
             if write_codes:
                 code_out[0, k], code_out[1, k], code_out[2, k], code_out[3, k] = c0, c1, c2, c3
-            # 3. crossings
+            # 3. crossings, on the readings less the panel levels under the probes
             tk = t[k]
-            if c0 == 0 and c1 == 0 and c2 == 0 and c3 == 0 and np.isfinite(y0 + y1 + y2 + y3):
-                ref = median4(y0, y1, y2, y3)
+            u0, u1, u2, u3 = y0 - p0[17], y1 - p1[17], y2 - p2[17], y3 - p3[17]
+            if c0 == 0 and c1 == 0 and c2 == 0 and c3 == 0 and np.isfinite(u0 + u1 + u2 + u3):
+                ref = median4(u0, u1, u2, u3)
                 mask = 0
             else:
-                s[0], s[1], s[2], s[3] = y0, y1, y2, y3
+                s[0], s[1], s[2], s[3] = u0, u1, u2, u3
                 code[0], code[1], code[2], code[3] = c0, c1, c2, c3
                 ref, mask = _healthy_ref(s, code, vals, buf, 4)
             if p0[0] != 0.0 or p1[0] != 0.0 or p2[0] != 0.0 or p3[0] != 0.0:
                 # a bump: the reference of close probes (_overlap_ref), through arrays
-                s[0], s[1], s[2], s[3] = y0, y1, y2, y3
+                s[0], s[1], s[2], s[3] = u0, u1, u2, u3
                 code[0], code[1], code[2], code[3] = c0, c1, c2, c3
                 for j, pj in enumerate((p0, p1, p2, p3)):
                     pst_loc[j, 0] = pj[0]
                     pst_loc[j, 10] = pj[10]
                 ref = _overlap_ref(s, code, pst_loc, near, vals, buf, 4, ref)
-            p0, e0 = _crossing_state(c0, y0, ref, tk, cp, p0)
+            p0, e0 = _crossing_state(c0, u0, ref, tk, cp, p0)
             if e0:
                 _emit_crossing(ev, ne, 0, p0, mask, tk, dt)
                 ne += 1
-            p1, e1 = _crossing_state(c1, y1, ref, tk, cp, p1)
+            p1, e1 = _crossing_state(c1, u1, ref, tk, cp, p1)
             if e1:
                 _emit_crossing(ev, ne, 1, p1, mask, tk, dt)
                 ne += 1
-            p2, e2 = _crossing_state(c2, y2, ref, tk, cp, p2)
+            p2, e2 = _crossing_state(c2, u2, ref, tk, cp, p2)
             if e2:
                 _emit_crossing(ev, ne, 2, p2, mask, tk, dt)
                 ne += 1
-            p3, e3 = _crossing_state(c3, y3, ref, tk, cp, p3)
+            p3, e3 = _crossing_state(c3, u3, ref, tk, cp, p3)
             if e3:
                 _emit_crossing(ev, ne, 3, p3, mask, tk, dt)
                 ne += 1
@@ -827,7 +867,7 @@ def _point_kernel4(
     for j, f in enumerate((f0, f1, f2, f3)):
         _put12(qst, j, f)
     for j, p in enumerate((p0, p1, p2, p3)):
-        _put11(pst, j, p)
+        _put19(pst, j, p)
     for j, q in enumerate((q01, q02, q03, q12, q13, q23)):
         _put7(pair_st, j, q)
     if n > 0:
@@ -887,7 +927,7 @@ def run_kernel(
             crossings._state["pairs"],
         )
         if crossings is not None
-        else (np.zeros(7), _NO_PAIRS, _NO_NEAR, np.zeros((0, 11)), np.zeros((0, 7)))
+        else (np.zeros(7), _NO_PAIRS, _NO_NEAR, np.zeros((0, 19)), np.zeros((0, 7)))
     )
     return point_kernel(  # type: ignore[call-arg]
         flags, t, x, s_in, code_in, *_filter_args(filt), *q, *c, code_out
