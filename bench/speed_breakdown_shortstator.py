@@ -28,7 +28,7 @@ import numpy as np
 from maglev_spd.evaluation.contract_shortstator import SPEED_BANDS_KMH
 from maglev_spd.shortstator import probe_model, speed_lsq
 from maglev_spd.shortstator.pipeline import analyze_gaps
-from maglev_spd.shortstator.simulate import simulate_shortstator
+from maglev_spd.simulation.shortstator import simulate_shortstator
 from random_shortstator import SUITES, draw_case
 
 _ORACLE: dict[str, Any] = {"lags": None}

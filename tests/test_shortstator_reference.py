@@ -184,6 +184,8 @@ def test_a_number_where_the_reference_has_nan_fails(reference: dict[str, np.ndar
 def test_an_exact_column_fails_on_any_change(reference: dict[str, np.ndarray], column: str) -> None:
     key = f"faults/lsq+map/{column}"
     changed = reference[key].copy()
+    if changed.dtype.kind == "U":  # one character wider, so the appended one is kept
+        changed = changed.astype(f"U{changed.dtype.itemsize // 4 + 1}")
     changed[0] = changed[0] + ("x" if changed.dtype.kind == "U" else 1)
     with pytest.raises(AssertionError, match=re.escape(key)):
         assert_matches({key: changed}, reference)

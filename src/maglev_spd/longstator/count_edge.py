@@ -209,10 +209,11 @@ def count_edge_steps(
     Examples
     --------
     >>> import numpy as np
-    >>> phase = np.array([34.0, 42.0, 50.0, 58.0, 6.0, 14.0, 22.0])
-    >>> count = np.array([3, 3, 3, 3, 3, 4, 4])            # the count steps one sample late
-    >>> count_edge_steps(phase, count)
-    (array([14.]), array([8.]), array([0.]))
+    >>> k = np.arange(20)
+    >>> phase = (34.0 + 8.0 * k) % 60.0                    # 8°/sample, wraps at k = 4, 11, 19
+    >>> count = 3 + np.r_[0, (34.0 + 8.0 * k[:-1]) // 60]  # each count step one sample late
+    >>> count_edge_steps(phase, count)  # only the step at k = 12 has its speed window behind it
+    (array([10.]), array([8.]), array([0.]))
     """
     phase = np.asarray(phase, np.float64)
     n = np.asarray(count_unwrapped, np.int64)
