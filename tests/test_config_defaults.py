@@ -150,13 +150,24 @@ def test_every_config_key_reaches_a_stage() -> None:
 
 
 def _changed(cfg: object, key: str) -> object:
-    """A value of ``cfg.key`` other than its default, within its range."""
+    """A value of ``cfg.key`` other than its default, within its range (and its model's
+    checks across keys): 1.5 times the default, else 0.75 times it."""
     value = getattr(cfg, key)
     if isinstance(value, str):
         return {"wavelet": "db2"}[key]
     if isinstance(value, int):
         return value + 1
-    return value * 1.5 if value else 0.0625
+    if not value:
+        return 0.0625
+    for factor in (1.5, 0.75):
+        try:
+            changed = type(cfg).model_validate({**cfg.model_dump(), key: value * factor})  # type: ignore[attr-defined]
+            if isinstance(changed, VotingConfig):  # checked against [switching] too
+                SwitchingConfig(voting=changed)
+        except ValueError:
+            continue
+        return value * factor
+    raise AssertionError(f"no value of {key} other than its default passes its checks")
 
 
 @pytest.mark.parametrize("key", list(PositioningConfig.model_fields))

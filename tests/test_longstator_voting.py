@@ -735,13 +735,15 @@ def test_after_a_start_the_counts_lagged_the_switcher_goes_on_warm() -> None:
     assert np.abs(out["phase_unwrapped_deg"] - true)[~out["alarm"]].max() < 0.5
     # ... one reaching 2.5 deg cannot have: the crossing without a count step is the
     # registers' lag, which the converters' continuity reads right - no alarm
-    out = VotingSwitcher(pair_offset_deg=0.0).process(p1, n1, p2, n2)
+    out = VotingSwitcher(pair_offset_deg=0.0, count_edge_misalignment_deg=2.5).process(
+        p1, n1, p2, n2
+    )
     assert not out["alarm"][1:].any()
     assert np.abs(out["phase_unwrapped_deg"] - true)[1:].max() < 0.5
 
 
 def test_a_known_smaller_count_edge_misalignment_shortens_the_start_up_alarm() -> None:
-    """A slow start 0.4° after the phase wrap, both counts right: with the default 2.5°
+    """A slow start 0.4° after the phase wrap, both counts right: with 2.5° configured
     the switcher cannot know both counts are not lagging until a phase has left 2.5° (53
     samples at 0.04°/sample); configured to 0.5°, until it has left 0.5°. Neither
     emits a wrong value unflagged, and the setting reaches it from vehicle.toml."""

@@ -12,8 +12,8 @@ from maglev_spd.evaluation.contract_shortstator import named_probes
 from maglev_spd.shortstator.fusion import event_inputs, fusable_speeds
 from maglev_spd.shortstator.pipeline import analyze_gaps
 from maglev_spd.shortstator.probe_model import ProbeTimingModel
-from maglev_spd.simulation.shortstator import ShortStatorScenario, make_line, simulate_shortstator
 from maglev_spd.shortstator.speed_lsq import LsqSpeedEstimator
+from maglev_spd.simulation.shortstator import ShortStatorScenario, make_line, simulate_shortstator
 
 V, L = VehicleConfig(), LineConfig()
 X_M = np.array([0.0, 0.08, 0.16, 0.24])

@@ -206,11 +206,13 @@ class VotingConfig(_Strict):
         "[m/s].",
     )
     count_edge_misalignment_deg: float = Field(
-        2.5,
+        8.0,
         gt=0.0,
         le=30.0,
         description="How far from its phase wrap a sensor's count edge may lie "
-        "(misalignment of phase and count edges plus hysteresis); a recording that starts "
+        "(misalignment of phase and count edges plus hysteresis), until each sensor's own "
+        "is learnt from its count steps; the default covers a ±6° edge offset plus about "
+        "2° of hysteresis. A recording that starts "
         "with both phases this close to the edge raises the alarm until a phase has left "
         "it, since both counts may be a period off the same way. Must be below "
         "[switching] spike_edge_window_deg [deg].",
