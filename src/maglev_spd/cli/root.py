@@ -251,10 +251,17 @@ def _info_joint_table(path: Path) -> None:
 @app.command()
 def defaults(
     which: Annotated[str, typer.Argument(help="vehicle or line")] = "vehicle",
+    comments: Annotated[
+        bool,
+        typer.Option(
+            "--comments",
+            help="Precede every key with its meaning, unit, allowed range and default.",
+        ),
+    ] = False,
 ) -> None:
     """Print the default vehicle.toml or line.toml (every key, with its default value).
 
-    Example: maglev-spd defaults vehicle > vehicle.toml
+    Example: maglev-spd defaults vehicle --comments > vehicle.toml
     """
     from maglev_spd.config import LineConfig, VehicleConfig, to_toml_text
     from maglev_spd.errors import ConfigError
@@ -262,6 +269,11 @@ def defaults(
     if which not in ("vehicle", "line"):
         raise ConfigError(f"defaults {which!r}: choose vehicle or line")
     model = VehicleConfig() if which == "vehicle" else LineConfig()
+    if comments:
+        from maglev_spd.config_comments import commented_toml_text
+
+        typer.echo(commented_toml_text(model), nl=False)
+        return
     typer.echo(to_toml_text(model), nl=False)
 
 
