@@ -345,6 +345,23 @@ MUST_REFUSE = ["nan", "inf", "-inf", "-5"]
 SIGNED = ("--initial-position-m", "--initial-position", "--initial-speed-mps")
 
 
+#: simulator options whose valid values set the amount of work: (largest value run, the
+#: option's own maximum). A valid value between the two (a day-long recording) would run
+#: for minutes, so the case is skipped; values above the maximum must still be refused.
+WORK_SIZES = {"--duration-s": (5.0, 86_400.0), "--distance-m": (200.0, 1e6)}
+
+
+def _too_much_work(option: str, value: str) -> bool:
+    if option not in WORK_SIZES:
+        return False
+    try:
+        x = float(value)
+    except ValueError:
+        return False
+    run_up_to, maximum = WORK_SIZES[option]
+    return run_up_to < x <= maximum
+
+
 @settings(max_examples=examples(50))
 @given(case=st.sampled_from(NUMERIC_OPTIONS), value=NUMBERS)
 def test_numeric_options(case: tuple[str, str], value: str) -> None:
@@ -354,6 +371,8 @@ def test_numeric_options(case: tuple[str, str], value: str) -> None:
         return  # a valid worker count would run the whole suite
     if option == "--idle-exit" and value not in MUST_REFUSE:
         return  # a valid idle time waits on an empty bus
+    if cmd.startswith("simulate") and _too_much_work(option, value):
+        return
     with fresh_copy() as d:
         argv = [*_fill(cmd, d), f"{option}={value}"]
         inputs = [d / n for n in ("ls.parquet", "ss.parquet", "ev.parquet", "ls.blf")]
