@@ -112,7 +112,8 @@ def test_faster_than_the_speed_of_use_is_a_loud_alarm() -> None:
     sensor, and the event says why; at 6 m/s nothing is alarmed."""
     for speed_mps, expect_alarm in ((30.0, True), (6.0, False)):
         step = speed_mps * 5e-4 / 0.086 * 60.0
-        true = 60.0 * 700 + 3.0 + step * np.arange(4000)
+        # mid-period start: clear of the count edges' reach (their start-up rule)
+        true = 60.0 * 700 + 30.0 + step * np.arange(4000)
         p1, n1 = split(true)
         p2, n2 = split(true - 180.0)
         out = VotingSwitcher(pair_offset_deg=0.0, max_speed_mps=8.0).process(p1, n1, p2, n2)
