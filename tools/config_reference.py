@@ -18,19 +18,10 @@ from typing import Any
 from pydantic import BaseModel
 
 from maglev_spd.config import MOVED_VOTING_KEYS, LineConfig, VehicleConfig
+from maglev_spd.config_comments import allowed_range
 
 OUT = Path(__file__).parents[1] / "docs" / "config.md"
 OUT_COMMENTED = Path(__file__).parents[1] / "docs" / "configuration.md"
-
-
-def _range(info: Any) -> str:
-    parts = []
-    for m in info.metadata:
-        for attr, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<")):
-            v = getattr(m, attr, None)
-            if v is not None:
-                parts.append(f"{sym} {v}")
-    return ", ".join(parts)
 
 
 def _submodel(info: Any) -> type[BaseModel] | None:
@@ -52,7 +43,7 @@ def _table(sub: type[BaseModel], name: str = "") -> list[str]:
         else:
             default = "(unset)" if f.default is None else f"`{f.default!r}`"
         desc = (f.description or "").replace("|", "\\|").replace("\n", " ")
-        rows.append(f"| `{k}` | {default} | {_range(f)} | {desc} |")
+        rows.append(f"| `{k}` | {default} | {allowed_range(f)} | {desc} |")
     return rows + tables
 
 

@@ -260,17 +260,11 @@ def _gaps_driver_run(
 
 def _joint_table(table: Any) -> dict[str, np.ndarray]:
     """A joint table given as a DataFrame or a mapping, checked like a file's
-    (:func:`~maglev_spd.shortstator.joint_table.read_joint_table`)."""
-    import tempfile
-
-    from maglev_spd.recording import write_table
-    from maglev_spd.shortstator.joint_table import JOINT_COLUMNS, read_joint_table
+    (:func:`~maglev_spd.shortstator.joint_table.check_joint_table`)."""
+    from maglev_spd.shortstator.joint_table import JOINT_COLUMNS, check_joint_table
 
     cols = {c: np.asarray(table[c]) for c in JOINT_COLUMNS if c in table}
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "joints.parquet"
-        write_table(cols, path)
-        return read_joint_table(path)
+    return check_joint_table(cols, "<joint map>")
 
 
 def gaps(

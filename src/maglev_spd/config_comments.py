@@ -27,14 +27,21 @@ from typing import Any
 import tomli_w
 from pydantic import BaseModel
 
-__all__ = ["commented_toml_text"]
+__all__ = ["allowed_range", "commented_toml_text"]
 
 #: width of the comment lines [characters]
 WIDTH = 88
 
 
-def _allowed(info: Any) -> str:
-    """The range a field's validators allow, e.g. ``> 0.0, <= 30.0`` (empty if none)."""
+def allowed_range(info: Any) -> str:
+    """The range a field's validators allow, e.g. ``> 0.0, <= 30.0`` (empty if none).
+
+    Examples
+    --------
+    >>> from maglev_spd.config import LongStatorSensorConfig
+    >>> allowed_range(LongStatorSensorConfig.model_fields["tooth_slot_period_mm"])
+    '>= 10.0, <= 500.0'
+    """
     parts = []
     for m in info.metadata:
         for attr, sym in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<")):
@@ -73,7 +80,7 @@ def _keys(model: type[BaseModel], values: dict[str, Any]) -> tuple[list[str], li
         ):
             tables.append(name)
             continue
-        allowed = _allowed(info)
+        allowed = allowed_range(info)
         default = "required" if info.is_required() else f"default {info.default!r}"
         meta = f"({allowed}; {default})" if allowed else f"({default})"
         lines += ["", *_comment(f"{info.description or ''} {meta}".strip())]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -30,6 +31,7 @@ from maglev_spd.recording import read_parquet, write_table
 
 __all__ = [
     "JOINT_COLUMNS",
+    "check_joint_table",
     "find_joint_table",
     "joint_table_path",
     "read_joint_table",
@@ -80,10 +82,26 @@ def read_joint_table(path: str | Path) -> dict[str, np.ndarray]:
         table = read_parquet(path) if path.suffix.lower() == ".parquet" else pacsv.read_csv(path)
     except (pa.ArrowInvalid, OSError) as exc:
         raise RecordingError(f"unreadable joint table ({exc})", path=str(path)) from None
-    missing = [c for c in JOINT_COLUMNS if c not in table.column_names]
+    columns = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
+    return check_joint_table(columns, str(path))
+
+
+def check_joint_table(columns: Mapping[str, Any], source: str) -> dict[str, np.ndarray]:
+    """A joint table's columns checked and normalised as :func:`read_joint_table` does
+    (``side`` 0 left / 1 right, sorted by ``position_m``); errors name ``source``.
+
+    Examples
+    --------
+    >>> t = check_joint_table({"joint": [2, 1], "side": ["left", "left"],
+    ...     "position_m": [20.0, 8.0], "width_mm": [20.0, 20.0], "step_mm": [0.0, 0.0]}, "t")
+    >>> t["joint"].tolist(), t["side"].tolist()
+    ([1, 2], [0, 0])
+    """
+    path = Path(source)
+    missing = [c for c in JOINT_COLUMNS if c not in columns]
     if missing:
         raise RecordingError(f"missing column(s) {', '.join(missing)}", path=str(path))
-    out = {c: table.column(c).to_numpy(zero_copy_only=False) for c in JOINT_COLUMNS}
+    out = {c: np.asarray(columns[c]) for c in JOINT_COLUMNS}
     side = out["side"]
     if side.dtype.kind in "OUS":
         names = np.char.lower(side.astype(str))
@@ -108,11 +126,11 @@ def read_joint_table(path: str | Path) -> dict[str, np.ndarray]:
     out["joint"] = out["joint"].astype(np.int64)
     order = np.argsort(out["position_m"], kind="stable")
     res = {k: v[order] for k, v in out.items()}
-    for side in (0, 1):
-        pos = res["position_m"][res["side"] == side]
+    for side_code in (0, 1):
+        pos = res["position_m"][res["side"] == side_code]
         dup = np.flatnonzero(np.diff(pos) <= 0)
         if len(dup):
-            row = int(order[np.flatnonzero(res["side"] == side)[dup[0] + 1]])
+            row = int(order[np.flatnonzero(res["side"] == side_code)[dup[0] + 1]])
             raise RecordingError(
                 f"two joints on one side at position_m = {float(pos[dup[0]])!r}",
                 path=str(path),
